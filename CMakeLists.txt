@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.22)
+project(vkdps VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(EmbedShaders)
+
+find_package(Vulkan REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+
+# Vulkan structs are initialised as `VkFoo info{VK_STRUCTURE_TYPE_FOO}`, which zeroes the
+# remaining members by design; -Wmissing-field-initializers would flag every one.
+set(VKDPS_WARNINGS -Wall -Wextra -Wno-missing-field-initializers)
+
+set(VKDPS_SHADERS
+  shaders/conv2d.comp
+  shaders/conv3d.comp
+  shaders/avgpool2d.comp
+  shaders/upsample_bilinear.comp
+  shaders/plane_sweep_warp.comp
+  shaders/depth_regression.comp
+  shaders/copy_strided.comp
+)
+list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
+set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
+vkdps_embed_shaders(vkdps_shaders ${VKDPS_GENERATED} ${VKDPS_SHADERS})
+
+add_library(vkdps_core STATIC
+  src/error.cpp
+  src/vk/check.cpp
+  src/vk/instance.cpp
+  src/vk/device.cpp
+  src/vk/memory_allocator.cpp
+  src/vk/buffer.cpp
+  src/vk/pipeline.cpp
+  src/vk/command_recorder.cpp
+  src/runtime/gpu_context.cpp
+  src/ops/op_context.cpp
+  src/ops/conv_common.cpp
+  src/ops/conv2d.cpp
+  src/ops/conv3d.cpp
+  src/ops/pooling.cpp
+  src/ops/plane_sweep.cpp
+  src/reference/reference_ops.cpp
+)
+add_dependencies(vkdps_core vkdps_shaders)
+target_include_directories(vkdps_core
+  PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED})
+target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen)
+target_compile_options(vkdps_core PRIVATE ${VKDPS_WARNINGS})
+
+option(VKDPS_BUILD_TESTS "Build the test suite" ON)
+if(VKDPS_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

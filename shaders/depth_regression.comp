@@ -1,0 +1,48 @@
+#version 450
+// Depth from a label-major cost volume [L][h][w]: bilinear upsampling of every label slice to
+// H x W (align_corners = false), softmax over labels (max subtracted first), expected label
+// e = sum_i i * p_i, depth = L * min_depth / (e + 1e-16). With h = H and w = W the resize is
+// the identity, so this is also the plain softmax / soft-argmin op.
+layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+
+layout(std430, binding = 0) readonly buffer Cost { float cost[]; };
+layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
+
+layout(push_constant) uniform Params {
+  uint in_base, out_base;
+  int labels, in_h, in_w, out_h, out_w;
+  float scale_y, scale_x;
+  float min_depth;
+} p;
+
+void main() {
+  int ox = int(gl_GlobalInvocationID.x);
+  int oy = int(gl_GlobalInvocationID.y);
+  if (ox >= p.out_w || oy >= p.out_h) return;
+  float sy = max((float(oy) + 0.5) * p.scale_y - 0.5, 0.0);
+  float sx = max((float(ox) + 0.5) * p.scale_x - 0.5, 0.0);
+  int y0 = int(sy), x0 = int(sx);
+  int y1 = min(y0 + 1, p.in_h - 1), x1 = min(x0 + 1, p.in_w - 1);
+  float ly = sy - float(y0), lx = sx - float(x0);
+  float w00 = (1.0 - ly) * (1.0 - lx), w01 = (1.0 - ly) * lx, w10 = ly * (1.0 - lx), w11 = ly * lx;
+  uint i00 = uint(y0 * p.in_w + x0), i01 = uint(y0 * p.in_w + x1);
+  uint i10 = uint(y1 * p.in_w + x0), i11 = uint(y1 * p.in_w + x1);
+  uint plane = uint(p.in_h * p.in_w);
+
+  float best = -3.402823e38;
+  for (int l = 0; l < p.labels; ++l) {
+    uint b = p.in_base + uint(l) * plane;
+    float v = w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11];
+    best = max(best, v);
+  }
+  float total = 0.0, weighted = 0.0;
+  for (int l = 0; l < p.labels; ++l) {
+    uint b = p.in_base + uint(l) * plane;
+    float v = w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11];
+    float e = exp(v - best);
+    total += e;
+    weighted += float(l) * e;
+  }
+  float expected = weighted / total;
+  depth[p.out_base + uint(oy * p.out_w + ox)] = float(p.labels) * p.min_depth / (expected + 1e-16);
+}

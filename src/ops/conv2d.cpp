@@ -1,0 +1,84 @@
+#include "ops/conv2d.hpp"
+
+#include <algorithm>
+#include <string>
+
+#include "shaders/conv2d.spv.h"
+#include "vkdps/error.hpp"
+
+namespace vkdps::ops {
+namespace {
+
+const vk::ShaderCode kShader{"conv2d", conv2d_spv, sizeof(conv2d_spv), 5};
+
+struct PushConstants {
+  uint32_t in_base, out_base, res_base;
+  uint32_t w_base, e_base;
+  int32_t in_c, in_h, in_w;
+  int32_t out_c, out_h, out_w;
+  int32_t stride, dilation, pad;
+  uint32_t in_batch_stride, out_batch_stride, res_batch_stride;
+  int32_t oc_blocks;
+};
+static_assert(sizeof(PushConstants) <= 128);
+
+constexpr int kPixelsPerInvocation = 4;
+constexpr int kGroupX = 8, kGroupY = 8;
+
+}  // namespace
+
+void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights,
+                   const Conv2dArgs& args) {
+  if (shape.kernel != 1 && shape.kernel != 3)
+    throw Error(ErrorCode::InvalidArgument, "conv2d supports kernel 1 or 3, got " + std::to_string(shape.kernel));
+  const int out_h = conv_output_size(args.in_h, shape.kernel, shape.stride, shape.dilation, shape.padding);
+  const int out_w = conv_output_size(args.in_w, shape.kernel, shape.stride, shape.dilation, shape.padding);
+  if (out_h <= 0 || out_w <= 0)
+    throw Error(ErrorCode::InvalidArgument, "conv2d input " + std::to_string(args.in_h) + "x" +
+                                                std::to_string(args.in_w) + " is too small");
+  const size_t in_item = static_cast<size_t>(shape.in_channels) * args.in_h * args.in_w;
+  const size_t out_item = static_cast<size_t>(shape.out_channels) * out_h * out_w;
+  const size_t in_stride = args.in_batch_stride ? args.in_batch_stride : in_item;
+  const size_t out_stride = args.out_batch_stride ? args.out_batch_stride : out_item;
+  const size_t res_stride = args.res_batch_stride ? args.res_batch_stride : out_item;
+  const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
+
+  // Split the batch so that no binding exceeds maxStorageBufferRange.
+  const size_t limit = max_binding_elements(ctx.device);
+  auto span_of = [](size_t items, size_t stride, size_t item) { return (items - 1) * stride + item; };
+  int per_dispatch = args.batch;
+  while (per_dispatch > 1 &&
+         (span_of(per_dispatch, in_stride, in_item) > limit ||
+          span_of(per_dispatch, out_stride, out_item) > limit ||
+          (shape.residual && span_of(per_dispatch, res_stride, out_item) > limit)))
+    per_dispatch = (per_dispatch + 1) / 2;
+  if (args.max_batch_per_dispatch > 0) per_dispatch = std::min(per_dispatch, args.max_batch_per_dispatch);
+
+  const auto& pipeline = ctx.pipelines.get(
+      kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
+                shape.residual ? 1u : 0u});
+  for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
+    const int count = std::min(per_dispatch, args.batch - n0);
+    BoundSpan in = bind_span(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)), false);
+    BoundSpan w = bind_span(ctx.device, weights.weights, false);
+    BoundSpan e = bind_span(ctx.device, weights.epilogue, false);
+    BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
+    BoundSpan res = shape.residual
+                        ? bind_span(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)), false)
+                        : e;  // unused by the shader; any readable binding will do
+    PushConstants pc{in.base, out.base, res.base, w.base / 4, e.base / 4,
+                     shape.in_channels, args.in_h, args.in_w,
+                     shape.out_channels, out_h, out_w,
+                     shape.stride, shape.dilation, shape.padding,
+                     static_cast<uint32_t>(in_stride), static_cast<uint32_t>(out_stride),
+                     static_cast<uint32_t>(res_stride), oc_blocks};
+    if (w.base % 4 != 0 || e.base % 4 != 0)
+      throw Error(ErrorCode::InvalidArgument, "conv2d weights must be 16-byte aligned");
+    const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
+    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc),
+                          div_up(div_up(out_w, kPixelsPerInvocation), kGroupX), div_up(out_h, kGroupY),
+                          static_cast<uint32_t>(count * oc_blocks));
+  }
+}
+
+}  // namespace vkdps::ops

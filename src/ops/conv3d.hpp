@@ -1,0 +1,29 @@
+// 3x3x3 convolution, padding 1, on label-major volumes [D][C][H][W], with bias /
+// folded batch norm, ReLU and a residual add fused. Volumes larger than one
+// storage-buffer binding are processed in label chunks.
+#pragma once
+
+#include "ops/conv_common.hpp"
+
+namespace vkdps::ops {
+
+struct Conv3dShape {
+  int in_channels = 0;
+  int out_channels = 0;
+  Activation activation = Activation::None;  // None or ReLU
+  bool residual = false;
+};
+
+struct Conv3dArgs {
+  DeviceSpan input;     // depth x in_channels x h x w
+  DeviceSpan output;    // depth x out_channels x h x w
+  DeviceSpan residual;  // like output; used when shape.residual (may alias output)
+  int depth = 0, h = 0, w = 0;
+  // Test hook: at most this many output labels per dispatch (0 = as many as fit a binding).
+  int max_labels_per_dispatch = 0;
+};
+
+void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights,
+                   const Conv3dArgs& args);
+
+}  // namespace vkdps::ops

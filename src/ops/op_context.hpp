@@ -1,0 +1,50 @@
+// What every op's host side needs: the device, the pipeline cache and the
+// recorder it appends to, plus a way to bind a span of a buffer that keeps to
+// the device's offset alignment and binding-size limits.
+#pragma once
+
+#include <vulkan/vulkan.h>
+
+#include <cstddef>
+#include <cstdint>
+
+#include "vk/command_recorder.hpp"
+#include "vk/device.hpp"
+#include "vk/pipeline.hpp"
+
+namespace vkdps::ops {
+
+// `count` float32 elements starting `offset` bytes into `buffer` (offset a multiple of 4).
+struct DeviceSpan {
+  VkBuffer buffer = VK_NULL_HANDLE;
+  VkDeviceSize offset = 0;
+  size_t count = 0;
+
+  DeviceSpan sub(size_t first, size_t n) const { return {buffer, offset + first * 4, n}; }
+};
+
+struct OpContext {
+  const vk::Device& device;
+  vk::PipelineCache& pipelines;
+  vk::CommandRecorder& recorder;
+};
+
+// A binding plus the element index, inside the bound range, where the span starts:
+// the binding's offset is rounded down to minStorageBufferOffsetAlignment and the
+// remainder is handed to the shader as a base index.
+struct BoundSpan {
+  vk::BufferBinding binding;
+  uint32_t base = 0;
+};
+
+BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written);
+
+// Largest number of float elements one binding may cover, keeping room for the
+// alignment remainder.
+size_t max_binding_elements(const vk::Device& device);
+
+inline uint32_t div_up(size_t value, size_t divisor) {
+  return static_cast<uint32_t>((value + divisor - 1) / divisor);
+}
+
+}  // namespace vkdps::ops

@@ -1,0 +1,57 @@
+// The plane-sweep warp that builds DPSNet's cost volume, and the softmax /
+// soft-argmin depth regression (with the bilinear upsampling of the cost
+// volume fused in) that turns a cost volume into depth.
+#pragma once
+
+#include <array>
+
+#include "ops/op_context.hpp"
+
+namespace vkdps::ops {
+
+// The homography of the plane at depth d maps reference pixel [x, y, 1] to
+// d * M [x, y, 1] + k in the source view, with M = K R K^-1 and k = K t, where
+// (R, t) maps reference-camera to source-camera coordinates and K is the
+// intrinsic matrix at the feature map's scale. Row-major 3x3 and 3-vector.
+struct PlaneSweepGeometry {
+  std::array<double, 9> m{};
+  std::array<double, 3> k{};
+};
+
+// K (3x3 row-major, at the scale of the warped maps), relative pose R (3x3
+// row-major) and t.
+PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K, const std::array<double, 9>& R,
+                                        const std::array<double, 3>& t);
+
+struct PlaneSweepArgs {
+  DeviceSpan reference;  // c_ref x h x w (unused when c_ref = 0)
+  DeviceSpan source;     // c_src x h x w
+  DeviceSpan output;     // labels x (c_ref + c_src) x h x w, label-major
+  int c_ref = 0, c_src = 0, h = 0, w = 0;
+  int labels = 0;
+  float min_depth = 0.5f;
+  // Only labels [first_label, first_label + label_count) are written; output
+  // holds labels starting at first_label (so a caller can keep a chunk only).
+  int first_label = 0, label_count = 0;
+  PlaneSweepGeometry geometry;
+  // Test hook: at most this many labels per dispatch (0 = as many as fit a binding).
+  int max_labels_per_dispatch = 0;
+};
+
+void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args);
+
+struct DepthRegressionArgs {
+  DeviceSpan cost;   // labels x in_h x in_w
+  DeviceSpan depth;  // out_h x out_w
+  int labels = 0, in_h = 0, in_w = 0, out_h = 0, out_w = 0;
+  float min_depth = 0.5f;
+};
+
+void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);
+
+// dst[n * dst_stride + i] = src[n * src_stride + i] for i < count, n < batches.
+// A src_stride of 0 broadcasts one block into every batch item.
+void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count,
+                         size_t batches, size_t src_stride, size_t dst_stride);
+
+}  // namespace vkdps::ops

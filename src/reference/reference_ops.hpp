@@ -1,0 +1,51 @@
+// CPU reference implementations of every op, written for clarity: the oracle
+// the Vulkan shaders are tested against, and the building blocks of the CPU
+// reference network. Convolutions use im2col + Eigen's GEMM so the whole
+// network stays fast enough to run in tests.
+#pragma once
+
+#include <array>
+#include <vector>
+
+namespace vkdps::reference {
+
+enum class Activation { None, ReLU, LeakyReLU };  // LeakyReLU slope 0.1
+
+struct Epilogue {
+  const float* bias = nullptr;   // per output channel, or null
+  const float* scale = nullptr;  // per output channel (folded BN), or null
+  const float* shift = nullptr;  // per output channel (folded BN), or null
+  Activation activation = Activation::None;
+  const float* residual = nullptr;  // added after the activation, same layout as the output
+};
+
+// input [n][c][h][w], weights [oc][c][k][k]; returns [n][oc][oh][ow].
+std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights,
+                          int oc, int kernel, int stride, int dilation, int padding,
+                          const Epilogue& epilogue);
+
+// Label-major input [d][c][h][w], weights [oc][c][3][3][3], padding 1;
+// returns [d][oc][h][w].
+std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const float* weights,
+                          int oc, const Epilogue& epilogue);
+
+// [c][h][w] -> [c][h/k][w/k], floor mode.
+std::vector<float> avgpool2d(const float* input, int c, int h, int w, int kernel);
+
+// [c][h][w] -> [c][oh][ow], align_corners = false.
+std::vector<float> upsample_bilinear(const float* input, int c, int h, int w, int oh, int ow);
+
+// DPSNet's plane sweep, written directly from its definition: for label i at
+// depth d = L*dmin/(i+1e-16), X = d K^-1 [x y 1], p = K (R X + t). Returns the
+// label-major volume [labels][c_ref + c_src][h][w]. K, R row-major.
+std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src,
+                               int h, int w, int labels, float min_depth,
+                               const std::array<double, 9>& K, const std::array<double, 9>& R,
+                               const std::array<double, 3>& t);
+
+// Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
+// (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
+std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow,
+                                    float min_depth);
+
+}  // namespace vkdps::reference

@@ -1,0 +1,212 @@
+#include "vk/command_recorder.hpp"
+
+#include <algorithm>
+#include <string>
+
+#include "vk/check.hpp"
+#include "vk/device.hpp"
+#include "vk/pipeline.hpp"
+
+namespace vkdps::vk {
+namespace {
+
+constexpr uint32_t kSetsPerPool = 512;
+constexpr uint32_t kMaxBindingsPerSet = 8;
+
+}  // namespace
+
+CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
+  VkCommandPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
+  pool_info.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
+  pool_info.queueFamilyIndex = device.queue_family();
+  check(vkCreateCommandPool(device.handle(), &pool_info, nullptr, &pool_), "vkCreateCommandPool");
+  VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
+  alloc.commandPool = pool_;
+  alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
+  alloc.commandBufferCount = 1;
+  VkFenceCreateInfo fence_info{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
+  VkResult result = vkAllocateCommandBuffers(device.handle(), &alloc, &command_buffer_);
+  if (result == VK_SUCCESS) result = vkCreateFence(device.handle(), &fence_info, nullptr, &fence_);
+  if (result != VK_SUCCESS) {
+    vkDestroyCommandPool(device.handle(), pool_, nullptr);
+    throw_vk_error(result, "creating a command buffer");
+  }
+}
+
+CommandRecorder::~CommandRecorder() {
+  if (pending_) vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
+  for (auto pool : descriptor_pools_) vkDestroyDescriptorPool(device_.handle(), pool, nullptr);
+  vkDestroyFence(device_.handle(), fence_, nullptr);
+  vkDestroyCommandPool(device_.handle(), pool_, nullptr);
+}
+
+void CommandRecorder::begin() {
+  if (pending_) wait();
+  check(vkResetCommandBuffer(command_buffer_, 0), "vkResetCommandBuffer");
+  for (auto pool : descriptor_pools_) vkResetDescriptorPool(device_.handle(), pool, 0);
+  current_pool_ = 0;
+  VkCommandBufferBeginInfo info{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+  info.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+  check(vkBeginCommandBuffer(command_buffer_, &info), "vkBeginCommandBuffer");
+  written_since_barrier_.clear();
+  read_since_barrier_.clear();
+  dispatch_count_ = 0;
+  barrier_count_ = 0;
+  recording_ = true;
+}
+
+VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
+  while (true) {
+    if (current_pool_ == descriptor_pools_.size()) {
+      VkDescriptorPoolSize size{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, kSetsPerPool * kMaxBindingsPerSet};
+      VkDescriptorPoolCreateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
+      info.maxSets = kSetsPerPool;
+      info.poolSizeCount = 1;
+      info.pPoolSizes = &size;
+      VkDescriptorPool pool;
+      check(vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool),
+            "vkCreateDescriptorPool");
+      descriptor_pools_.push_back(pool);
+    }
+    VkDescriptorSetAllocateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
+    info.descriptorPool = descriptor_pools_[current_pool_];
+    info.descriptorSetCount = 1;
+    info.pSetLayouts = &layout;
+    VkDescriptorSet set;
+    VkResult result = vkAllocateDescriptorSets(device_.handle(), &info, &set);
+    if (result == VK_SUCCESS) return set;
+    if (result != VK_ERROR_OUT_OF_POOL_MEMORY && result != VK_ERROR_FRAGMENTED_POOL)
+      throw_vk_error(result, "vkAllocateDescriptorSets");
+    ++current_pool_;
+  }
+}
+
+void CommandRecorder::barrier() {
+  VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+  memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
+  // SHADER_WRITE / TRANSFER_WRITE in the destination too: a later write to the
+  // same buffer must not overtake the earlier one (write-after-write).
+  memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT |
+                         VK_ACCESS_TRANSFER_READ_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
+  VkPipelineStageFlags stages = VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT;
+  vkCmdPipelineBarrier(command_buffer_, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  written_since_barrier_.clear();
+  read_since_barrier_.clear();
+  ++barrier_count_;
+}
+
+void CommandRecorder::before_access(const std::vector<VkBuffer>& reads,
+                                    const std::vector<VkBuffer>& writes) {
+  bool hazard = false;
+  for (VkBuffer b : reads) hazard |= written_since_barrier_.count(b) > 0;
+  for (VkBuffer b : writes)
+    hazard |= written_since_barrier_.count(b) > 0 || read_since_barrier_.count(b) > 0;
+  if (hazard) barrier();
+  read_since_barrier_.insert(reads.begin(), reads.end());
+  written_since_barrier_.insert(writes.begin(), writes.end());
+}
+
+void CommandRecorder::dispatch(const ComputePipeline& pipeline,
+                               std::span<const BufferBinding> bindings, const void* push_constants,
+                               uint32_t push_size, uint32_t groups_x, uint32_t groups_y,
+                               uint32_t groups_z) {
+  if (!recording_) throw Error(ErrorCode::InvalidArgument, "dispatch outside begin()/submit()");
+  if (bindings.size() != pipeline.binding_count())
+    throw Error(ErrorCode::InvalidArgument,
+                "shader " + pipeline.name() + " takes " + std::to_string(pipeline.binding_count()) +
+                    " buffers, " + std::to_string(bindings.size()) + " were bound");
+  if (groups_x == 0 || groups_y == 0 || groups_z == 0) return;
+  const auto& limits = device_.limits();
+  std::vector<VkDescriptorBufferInfo> infos(bindings.size());
+  std::vector<VkWriteDescriptorSet> writes(bindings.size());
+  std::vector<VkBuffer> reads, written;
+  VkDescriptorSet set = allocate_set(pipeline.set_layout());
+  for (size_t i = 0; i < bindings.size(); ++i) {
+    const auto& b = bindings[i];
+    if (b.range > limits.maxStorageBufferRange)
+      throw Error(ErrorCode::LimitExceeded,
+                  "shader " + pipeline.name() + " binding " + std::to_string(i) + " spans " +
+                      std::to_string(b.range) + " bytes, above the device's maxStorageBufferRange of " +
+                      std::to_string(limits.maxStorageBufferRange));
+    if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
+      throw Error(ErrorCode::InvalidArgument,
+                  "shader " + pipeline.name() + " binding " + std::to_string(i) +
+                      " offset is not aligned to minStorageBufferOffsetAlignment");
+    infos[i] = {b.buffer, b.offset, b.range};
+    writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
+    writes[i].dstSet = set;
+    writes[i].dstBinding = static_cast<uint32_t>(i);
+    writes[i].descriptorCount = 1;
+    writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+    writes[i].pBufferInfo = &infos[i];
+    (b.written ? written : reads).push_back(b.buffer);
+  }
+  vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0,
+                         nullptr);
+  before_access(reads, written);
+  vkCmdBindPipeline(command_buffer_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.handle());
+  vkCmdBindDescriptorSets(command_buffer_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1,
+                          &set, 0, nullptr);
+  if (push_size > 0)
+    vkCmdPushConstants(command_buffer_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0,
+                       push_size, push_constants);
+  const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
+  const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
+  const uint32_t max_z = limits.maxComputeWorkGroupCount[2];
+  for (uint32_t z = 0; z < groups_z; z += max_z)
+    for (uint32_t y = 0; y < groups_y; y += max_y)
+      for (uint32_t x = 0; x < groups_x; x += max_x) {
+        vkCmdDispatchBase(command_buffer_, x, y, z, std::min(max_x, groups_x - x),
+                          std::min(max_y, groups_y - y), std::min(max_z, groups_z - z));
+        ++dispatch_count_;
+      }
+}
+
+void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst,
+                           VkDeviceSize dst_offset, VkDeviceSize size) {
+  before_access({src}, {dst});
+  VkBufferCopy region{src_offset, dst_offset, size};
+  vkCmdCopyBuffer(command_buffer_, src, dst, 1, &region);
+}
+
+void CommandRecorder::fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size,
+                           uint32_t pattern) {
+  before_access({}, {buffer});
+  vkCmdFillBuffer(command_buffer_, buffer, offset, size, pattern);
+}
+
+void CommandRecorder::write_timestamp(VkQueryPool pool, uint32_t query) {
+  vkCmdWriteTimestamp(command_buffer_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, pool, query);
+}
+
+void CommandRecorder::reset_queries(VkQueryPool pool, uint32_t first, uint32_t count) {
+  vkCmdResetQueryPool(command_buffer_, pool, first, count);
+}
+
+void CommandRecorder::submit() {
+  if (!recording_) throw Error(ErrorCode::InvalidArgument, "submit() without begin()");
+  // Make every device write visible to the host once the fence signals.
+  VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+  memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
+  memory.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
+  vkCmdPipelineBarrier(command_buffer_,
+                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
+                       VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  recording_ = false;
+  check(vkEndCommandBuffer(command_buffer_), "vkEndCommandBuffer");
+  check(vkResetFences(device_.handle(), 1, &fence_), "vkResetFences");
+  VkSubmitInfo info{VK_STRUCTURE_TYPE_SUBMIT_INFO};
+  info.commandBufferCount = 1;
+  info.pCommandBuffers = &command_buffer_;
+  check(vkQueueSubmit(device_.queue(), 1, &info, fence_), "vkQueueSubmit");
+  pending_ = true;
+}
+
+void CommandRecorder::wait() {
+  if (!pending_) return;
+  VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
+  pending_ = false;
+  check(result, "vkWaitForFences");
+}
+
+}  // namespace vkdps::vk

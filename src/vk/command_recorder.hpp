@@ -1,0 +1,75 @@
+// Records a sequence of compute dispatches and copies into one command
+// buffer and submits it once. Barriers are derived from each buffer's use:
+// a dispatch that reads or writes a buffer written since the last barrier
+// (or writes one read since then) gets a barrier before it, nothing else does.
+#pragma once
+
+#include <vulkan/vulkan.h>
+
+#include <cstdint>
+#include <set>
+#include <span>
+#include <vector>
+
+namespace vkdps::vk {
+
+class Device;
+class ComputePipeline;
+
+struct BufferBinding {
+  VkBuffer buffer = VK_NULL_HANDLE;
+  VkDeviceSize offset = 0;  // bytes; a multiple of minStorageBufferOffsetAlignment
+  VkDeviceSize range = 0;   // bytes; at most maxStorageBufferRange
+  bool written = false;     // the shader writes through this binding
+};
+
+class CommandRecorder {
+ public:
+  explicit CommandRecorder(const Device& device);
+  ~CommandRecorder();
+  CommandRecorder(const CommandRecorder&) = delete;
+  CommandRecorder& operator=(const CommandRecorder&) = delete;
+
+  // Starts a new recording; the previous one must have completed.
+  void begin();
+  // Records one dispatch of `groups` workgroups; splits it into several
+  // vkCmdDispatchBase calls when a count exceeds maxComputeWorkGroupCount.
+  void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
+                const void* push_constants, uint32_t push_size, uint32_t groups_x,
+                uint32_t groups_y, uint32_t groups_z);
+  void copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset,
+            VkDeviceSize size);
+  // Fills `size` bytes (a multiple of 4) with a 32-bit pattern.
+  void fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern);
+  void write_timestamp(VkQueryPool pool, uint32_t query);
+  void reset_queries(VkQueryPool pool, uint32_t first, uint32_t count);
+
+  // Ends recording and submits; returns at once.
+  void submit();
+  // Waits for the last submission; throws DeviceLost and friends.
+  void wait();
+  void submit_and_wait() { submit(); wait(); }
+
+  uint32_t dispatch_count() const { return dispatch_count_; }
+  uint32_t barrier_count() const { return barrier_count_; }
+
+ private:
+  void before_access(const std::vector<VkBuffer>& reads, const std::vector<VkBuffer>& writes);
+  void barrier();
+  VkDescriptorSet allocate_set(VkDescriptorSetLayout layout);
+
+  const Device& device_;
+  VkCommandPool pool_ = VK_NULL_HANDLE;
+  VkCommandBuffer command_buffer_ = VK_NULL_HANDLE;
+  VkFence fence_ = VK_NULL_HANDLE;
+  std::vector<VkDescriptorPool> descriptor_pools_;
+  size_t current_pool_ = 0;
+  bool recording_ = false;
+  bool pending_ = false;
+  std::set<VkBuffer> written_since_barrier_;
+  std::set<VkBuffer> read_since_barrier_;
+  uint32_t dispatch_count_ = 0;
+  uint32_t barrier_count_ = 0;
+};
+
+}  // namespace vkdps::vk

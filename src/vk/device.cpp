@@ -1,0 +1,151 @@
+#include "vk/device.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <cstdlib>
+
+#include "vk/check.hpp"
+#include "vk/instance.hpp"
+
+namespace vkdps::vk {
+namespace {
+
+const char* type_name(VkPhysicalDeviceType type) {
+  switch (type) {
+    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU: return "discrete";
+    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU: return "integrated";
+    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU: return "virtual";
+    case VK_PHYSICAL_DEVICE_TYPE_CPU: return "cpu";
+    default: return "other";
+  }
+}
+
+int type_rank(const std::string& type) {
+  if (type == "discrete") return 0;
+  if (type == "integrated") return 1;
+  if (type == "virtual") return 2;
+  if (type == "cpu") return 3;
+  return 4;
+}
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+std::string describe(const std::vector<PhysicalDeviceInfo>& devices) {
+  if (devices.empty()) return "no Vulkan devices are present";
+  std::string text = "available devices:";
+  for (const auto& d : devices)
+    text += " [" + std::to_string(d.index) + "] " + d.name + " (" + d.type + ")";
+  return text;
+}
+
+}  // namespace
+
+std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance) {
+  std::vector<PhysicalDeviceInfo> result;
+  auto handles = instance.physical_devices();
+  for (uint32_t i = 0; i < handles.size(); ++i) {
+    VkPhysicalDeviceDriverProperties driver{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_DRIVER_PROPERTIES};
+    VkPhysicalDeviceProperties2 props{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
+    props.pNext = &driver;
+    vkGetPhysicalDeviceProperties2(handles[i], &props);
+    VkPhysicalDeviceMemoryProperties memory;
+    vkGetPhysicalDeviceMemoryProperties(handles[i], &memory);
+    PhysicalDeviceInfo info;
+    info.index = i;
+    info.handle = handles[i];
+    info.name = props.properties.deviceName;
+    info.type = type_name(props.properties.deviceType);
+    info.driver = std::string(driver.driverName) + " " + driver.driverInfo;
+    info.api_version = props.properties.apiVersion;
+    for (uint32_t h = 0; h < memory.memoryHeapCount; ++h)
+      if (memory.memoryHeaps[h].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT)
+        info.device_local_bytes += memory.memoryHeaps[h].size;
+    result.push_back(info);
+  }
+  return result;
+}
+
+PhysicalDeviceInfo select_physical_device(const Instance& instance, const std::string& selector) {
+  auto devices = list_physical_devices(instance);
+  if (devices.empty())
+    throw Error(ErrorCode::NoDevice,
+                "no Vulkan device found (on a machine without a GPU install mesa-vulkan-drivers "
+                "to get lavapipe)");
+  std::string wanted = selector;
+  if (wanted.empty()) {
+    const char* env = std::getenv("VKDPS_DEVICE");
+    if (env != nullptr) wanted = env;
+  }
+  if (wanted.empty()) {
+    return *std::min_element(devices.begin(), devices.end(), [](const auto& a, const auto& b) {
+      return type_rank(a.type) < type_rank(b.type);
+    });
+  }
+  bool numeric = std::all_of(wanted.begin(), wanted.end(), [](unsigned char c) { return std::isdigit(c); });
+  if (numeric) {
+    unsigned long index = std::strtoul(wanted.c_str(), nullptr, 10);
+    if (index < devices.size()) return devices[index];
+    throw Error(ErrorCode::NoDevice,
+                "device index " + wanted + " is out of range; " + describe(devices));
+  }
+  for (const auto& d : devices)
+    if (lower(d.name).find(lower(wanted)) != std::string::npos) return d;
+  throw Error(ErrorCode::NoDevice, "no device name contains '" + wanted + "'; " + describe(devices));
+}
+
+Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(physical) {
+  vkGetPhysicalDeviceProperties(physical_.handle, &properties_);
+  vkGetPhysicalDeviceMemoryProperties(physical_.handle, &memory_);
+
+  VkPhysicalDeviceSubgroupProperties subgroup{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
+  VkPhysicalDeviceMaintenance3Properties maintenance3{
+      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
+  subgroup.pNext = &maintenance3;
+  VkPhysicalDeviceProperties2 props2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
+  props2.pNext = &subgroup;
+  vkGetPhysicalDeviceProperties2(physical_.handle, &props2);
+  subgroup_size_ = subgroup.subgroupSize;
+  max_allocation_size_ = maintenance3.maxMemoryAllocationSize;
+
+  uint32_t family_count = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, nullptr);
+  std::vector<VkQueueFamilyProperties> families(family_count);
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, families.data());
+  // Prefer a compute-only family (async compute on discrete GPUs), else any with compute.
+  int chosen = -1;
+  for (uint32_t f = 0; f < family_count; ++f) {
+    bool compute = families[f].queueFlags & VK_QUEUE_COMPUTE_BIT;
+    bool graphics = families[f].queueFlags & VK_QUEUE_GRAPHICS_BIT;
+    if (compute && !graphics) { chosen = static_cast<int>(f); break; }
+  }
+  if (chosen < 0)
+    for (uint32_t f = 0; f < family_count; ++f)
+      if (families[f].queueFlags & VK_QUEUE_COMPUTE_BIT) { chosen = static_cast<int>(f); break; }
+  if (chosen < 0)
+    throw Error(ErrorCode::NoDevice, "device '" + physical_.name + "' has no compute queue");
+  queue_family_ = static_cast<uint32_t>(chosen);
+  timestamp_valid_bits_ = families[queue_family_].timestampValidBits;
+
+  float priority = 1.0f;
+  VkDeviceQueueCreateInfo queue_info{VK_STRUCTURE_TYPE_DEVICE_QUEUE_CREATE_INFO};
+  queue_info.queueFamilyIndex = queue_family_;
+  queue_info.queueCount = 1;
+  queue_info.pQueuePriorities = &priority;
+  VkDeviceCreateInfo info{VK_STRUCTURE_TYPE_DEVICE_CREATE_INFO};
+  info.queueCreateInfoCount = 1;
+  info.pQueueCreateInfos = &queue_info;
+  check(vkCreateDevice(physical_.handle, &info, nullptr, &device_), "vkCreateDevice");
+  vkGetDeviceQueue(device_, queue_family_, 0, &queue_);
+}
+
+Device::~Device() {
+  if (device_ != VK_NULL_HANDLE) {
+    vkDeviceWaitIdle(device_);
+    vkDestroyDevice(device_, nullptr);
+  }
+}
+
+}  // namespace vkdps::vk

@@ -1,0 +1,71 @@
+// Compute pipelines. Every vkdps shader binds N storage buffers at set 0,
+// bindings 0..N-1, and takes one push-constant block of at most 128 bytes;
+// specialization constants are 32-bit values with ids 0..K-1.
+#pragma once
+
+#include <vulkan/vulkan.h>
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+namespace vkdps::vk {
+
+class Device;
+
+struct ShaderCode {
+  const char* name;
+  const uint32_t* words;
+  size_t size_bytes;
+  uint32_t binding_count;
+};
+
+class ComputePipeline {
+ public:
+  ComputePipeline(const Device& device, const ShaderCode& shader,
+                  const std::vector<uint32_t>& specialization, VkPipelineCache cache);
+  ~ComputePipeline();
+  ComputePipeline(const ComputePipeline&) = delete;
+  ComputePipeline& operator=(const ComputePipeline&) = delete;
+
+  VkPipeline handle() const { return pipeline_; }
+  VkPipelineLayout layout() const { return layout_; }
+  VkDescriptorSetLayout set_layout() const { return set_layout_; }
+  uint32_t binding_count() const { return binding_count_; }
+  const std::string& name() const { return name_; }
+
+ private:
+  VkDevice device_;
+  std::string name_;
+  uint32_t binding_count_;
+  VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
+  VkPipelineLayout layout_ = VK_NULL_HANDLE;
+  VkPipeline pipeline_ = VK_NULL_HANDLE;
+};
+
+// Builds each (shader, specialization) pair once and hands out the same
+// pipeline afterwards. Thread-safe.
+class PipelineCache {
+ public:
+  explicit PipelineCache(const Device& device);
+  ~PipelineCache();
+  PipelineCache(const PipelineCache&) = delete;
+  PipelineCache& operator=(const PipelineCache&) = delete;
+
+  const ComputePipeline& get(const ShaderCode& shader, const std::vector<uint32_t>& specialization);
+  size_t size() const;
+  // Total wall time spent creating pipelines, in seconds (reported apart from run time).
+  double creation_seconds() const;
+
+ private:
+  const Device& device_;
+  VkPipelineCache cache_ = VK_NULL_HANDLE;
+  mutable std::mutex mutex_;
+  std::map<std::pair<std::string, std::vector<uint32_t>>, std::unique_ptr<ComputePipeline>> pipelines_;
+  double creation_seconds_ = 0;
+};
+
+}  // namespace vkdps::vk

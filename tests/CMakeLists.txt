@@ -1,0 +1,19 @@
+find_package(GTest REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+
+# Every Vulkan test runs on lavapipe with the validation layer on (see tests/gpu_test.hpp);
+# VKDPS_TEST_DEVICE overrides the device, e.g. to run the suite on a real GPU.
+set(VKDPS_TEST_DEVICE "llvmpipe" CACHE STRING "Device selector the tests use")
+
+function(vkdps_add_test name)
+  add_executable(${name} ${ARGN})
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
+  target_link_libraries(${name} PRIVATE vkdps_core GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
+  target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
+  gtest_discover_tests(${name}
+    PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+    DISCOVERY_TIMEOUT 60)
+endfunction()
+
+include(GoogleTest)
+vkdps_add_test(test_ops test_ops.cpp gpu_test.cpp)

@@ -1,0 +1,434 @@
+// Parity of every op's shader with its CPU reference, on random inputs and
+// shapes that are odd or not multiples of the workgroup tile; outputs are
+// poisoned with NaN first so an unwritten element fails.
+#include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+
+#include "gpu_test.hpp"
+#include "ops/conv2d.hpp"
+#include "ops/conv3d.hpp"
+#include "ops/plane_sweep.hpp"
+#include "ops/pooling.hpp"
+#include "reference/reference_ops.hpp"
+
+namespace vkdps::testing {
+namespace {
+
+reference::Activation to_reference(ops::Activation a) {
+  switch (a) {
+    case ops::Activation::ReLU: return reference::Activation::ReLU;
+    case ops::Activation::LeakyReLU: return reference::Activation::LeakyReLU;
+    default: return reference::Activation::None;
+  }
+}
+
+// Random conv parameters of one layer, uploaded in the shaders' packed layout.
+struct ConvLayer {
+  std::vector<float> weights, bias, scale, shift;
+  DeviceArray packed_weights, packed_epilogue;
+  ops::ConvWeights device() const { return {packed_weights.span(), packed_epilogue.span()}; }
+};
+
+ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn, std::mt19937& rng) {
+  ConvLayer layer;
+  float bound = 1.0f / std::sqrt(static_cast<float>(in_c * taps));
+  layer.weights = random_values(static_cast<size_t>(out_c) * in_c * taps, rng, -bound, bound);
+  if (with_bias) layer.bias = random_values(out_c, rng, -0.5f, 0.5f);
+  if (with_bn) {
+    layer.scale = random_values(out_c, rng, 0.5f, 1.5f);
+    layer.shift = random_values(out_c, rng, -0.5f, 0.5f);
+  }
+  auto packed = ops::pack_conv(in_c, out_c, taps, layer.weights.data(),
+                               with_bias ? layer.bias.data() : nullptr,
+                               with_bn ? layer.scale.data() : nullptr, with_bn ? layer.shift.data() : nullptr);
+  layer.packed_weights = upload(packed.weights);
+  layer.packed_epilogue = upload(packed.epilogue);
+  return layer;
+}
+
+reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation act, const float* residual) {
+  reference::Epilogue e;
+  e.bias = layer.bias.empty() ? nullptr : layer.bias.data();
+  e.scale = layer.scale.empty() ? nullptr : layer.scale.data();
+  e.shift = layer.shift.empty() ? nullptr : layer.shift.data();
+  e.activation = to_reference(act);
+  e.residual = residual;
+  return e;
+}
+
+// ---------------------------------------------------------------- conv2d
+
+struct Conv2dCase {
+  const char* name;
+  int batch, in_c, h, w, out_c, kernel, stride, dilation, padding;
+  ops::Activation activation;
+  bool bias, bn, residual;
+  int max_batch_per_dispatch;
+};
+
+class Conv2dTest : public GpuTest, public ::testing::WithParamInterface<Conv2dCase> {};
+
+TEST_P(Conv2dTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(1234);
+  ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng);
+  const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
+  const int ow = ops::conv_output_size(c.w, c.kernel, c.stride, c.dilation, c.padding);
+  auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
+  const size_t out_count = static_cast<size_t>(c.batch) * c.out_c * oh * ow;
+  auto residual = random_values(out_count, rng);
+  auto expected = reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                    c.kernel, c.stride, c.dilation, c.padding,
+                                    reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
+
+  DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
+  ops::Conv2dShape shape{c.in_c, c.out_c, c.kernel, c.stride, c.dilation, c.padding, c.activation, c.residual};
+  ops::Conv2dArgs args;
+  args.input = in.span();
+  args.output = out.span();
+  args.residual = res.span();
+  args.batch = c.batch;
+  args.in_h = c.h;
+  args.in_w = c.w;
+  args.max_batch_per_dispatch = c.max_batch_per_dispatch;
+  run_ops([&](ops::OpContext& ctx) { ops::record_conv2d(ctx, shape, layer.device(), args); });
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name));
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, Conv2dTest,
+    ::testing::Values(
+        Conv2dCase{"firstconv_3to32_s2_relu", 1, 3, 37, 45, 32, 3, 2, 1, 1, ops::Activation::ReLU, false, true, false, 0},
+        Conv2dCase{"block_32_residual", 2, 32, 30, 41, 32, 3, 1, 1, 1, ops::Activation::None, false, true, true, 0},
+        Conv2dCase{"downsample_1x1_s2", 1, 32, 25, 33, 64, 1, 2, 1, 0, ops::Activation::None, false, true, false, 0},
+        Conv2dCase{"context_33to20_d4_leaky_bias", 3, 33, 17, 23, 20, 3, 1, 4, 4, ops::Activation::LeakyReLU, true, false, false, 2},
+        Conv2dCase{"dilation16_leaky", 1, 8, 40, 50, 12, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, false, false, 0},
+        Conv2dCase{"dilation2_bias_bn_residual", 2, 16, 19, 13, 9, 3, 1, 2, 2, ops::Activation::ReLU, true, true, true, 1},
+        Conv2dCase{"lastconv_1x1_no_bias", 1, 128, 15, 21, 32, 1, 1, 1, 0, ops::Activation::None, false, false, false, 0}),
+    [](const auto& info) { return std::string(info.param.name); });
+
+// Two convs in one submission: the second reads what the first wrote, so
+// this fails without the barrier the recorder derives between them.
+TEST_F(GpuTest, ChainedConvsInOneSubmission) {
+  std::mt19937 rng(7);
+  const int c = 16, h = 23, w = 29;
+  ConvLayer a = make_layer(c, c, 9, false, true, rng), b = make_layer(c, c, 9, false, true, rng);
+  auto input = random_values(static_cast<size_t>(c) * h * w, rng);
+  auto mid = reference::conv2d(input.data(), 1, c, h, w, a.weights.data(), c, 3, 1, 1, 1,
+                               reference_epilogue(a, ops::Activation::ReLU, nullptr));
+  auto expected = reference::conv2d(mid.data(), 1, c, h, w, b.weights.data(), c, 3, 1, 1, 1,
+                                    reference_epilogue(b, ops::Activation::None, input.data()));
+  DeviceArray in = upload(input), tmp = poisoned(mid.size()), out = poisoned(expected.size());
+  run_ops([&](ops::OpContext& ctx) {
+    ops::Conv2dArgs first{in.span(), tmp.span(), {}, 1, h, w};
+    ops::record_conv2d(ctx, {c, c, 3, 1, 1, 1, ops::Activation::ReLU, false}, a.device(), first);
+    ops::Conv2dArgs second{tmp.span(), out.span(), in.span(), 1, h, w};
+    ops::record_conv2d(ctx, {c, c, 3, 1, 1, 1, ops::Activation::None, true}, b.device(), second);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected, "conv2d chain (basic block)"));
+}
+
+// ---------------------------------------------------------------- conv3d
+
+struct Conv3dCase {
+  const char* name;
+  int depth, in_c, h, w, out_c;
+  ops::Activation activation;
+  bool bn, residual;
+  int max_labels_per_dispatch;
+};
+
+class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCase> {};
+
+TEST_P(Conv3dTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(99);
+  ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng);
+  auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
+  const size_t out_count = static_cast<size_t>(c.depth) * c.out_c * c.h * c.w;
+  auto residual = random_values(out_count, rng);
+  auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                    reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
+  DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
+  ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.max_labels_per_dispatch};
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_conv3d(ctx, {c.in_c, c.out_c, c.activation, c.residual}, layer.device(), args);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name));
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, Conv3dTest,
+    ::testing::Values(
+        Conv3dCase{"dres0_64to32_relu", 5, 64, 9, 13, 32, ops::Activation::ReLU, true, false, 0},
+        Conv3dCase{"dres_32_residual_chunked", 7, 32, 11, 17, 32, ops::Activation::None, true, true, 2},
+        Conv3dCase{"classify_32to1", 6, 32, 10, 7, 1, ops::Activation::None, false, false, 4},
+        Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0}),
+    [](const auto& info) { return std::string(info.param.name); });
+
+// A volume above lavapipe's 128 MiB binding limit: record_conv3d must split
+// it into label chunks whose bindings fit.
+TEST_F(GpuTest, Conv3dAboveBindingLimit) {
+  std::mt19937 rng(5);
+  const int depth = 100, c = 2, h = 360, w = 480;
+  const size_t count = static_cast<size_t>(depth) * c * h * w;
+  ASSERT_GT(count * 4, gpu().device().limits().maxStorageBufferRange);
+  ConvLayer layer = make_layer(c, c, 27, false, true, rng);
+  auto input = random_values(count, rng);
+  auto expected = reference::conv3d(input.data(), depth, c, h, w, layer.weights.data(), c,
+                                    reference_epilogue(layer, ops::Activation::ReLU, input.data()));
+  DeviceArray in = upload(input), out = poisoned(count);
+  ops::Conv3dArgs args{in.span(), out.span(), in.span(), depth, h, w};
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, layer.device(), args);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected, "conv3d 2x100x360x480 (138 MB)"));
+}
+
+// ---------------------------------------------------------------- pooling / upsampling
+
+struct PoolCase {
+  int c, h, w, kernel;
+};
+
+class AvgPoolTest : public GpuTest, public ::testing::WithParamInterface<PoolCase> {};
+
+TEST_P(AvgPoolTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(3);
+  auto input = random_values(static_cast<size_t>(c.c) * c.h * c.w, rng, -10.0f, 10.0f);
+  auto expected = reference::avgpool2d(input.data(), c.c, c.h, c.w, c.kernel);
+  DeviceArray in = upload(input), out = poisoned(expected.size());
+  run_ops([&](ops::OpContext& ctx) { ops::record_avgpool2d(ctx, in.span(), out.span(), c.c, c.h, c.w, c.kernel); });
+  EXPECT_TRUE(matches_reference(download(out), expected,
+                                "avgpool2d k" + std::to_string(c.kernel) + " " + std::to_string(c.h) + "x" +
+                                    std::to_string(c.w)));
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, AvgPoolTest,
+                         ::testing::Values(PoolCase{5, 70, 93, 4}, PoolCase{3, 61, 83, 8}, PoolCase{2, 47, 50, 16},
+                                           PoolCase{4, 64, 97, 32}, PoolCase{128, 32, 40, 32}));
+
+struct UpsampleCase {
+  int c, h, w, oh, ow;
+};
+
+class UpsampleTest : public GpuTest, public ::testing::WithParamInterface<UpsampleCase> {};
+
+TEST_P(UpsampleTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(4);
+  auto input = random_values(static_cast<size_t>(c.c) * c.h * c.w, rng);
+  auto expected = reference::upsample_bilinear(input.data(), c.c, c.h, c.w, c.oh, c.ow);
+  DeviceArray in = upload(input), out = poisoned(expected.size());
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_upsample_bilinear(ctx, in.span(), out.span(), c.c, c.h, c.w, c.oh, c.ow);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected,
+                                "upsample " + std::to_string(c.h) + "x" + std::to_string(c.w) + " -> " +
+                                    std::to_string(c.oh) + "x" + std::to_string(c.ow)));
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, UpsampleTest,
+                         ::testing::Values(UpsampleCase{4, 3, 5, 30, 41}, UpsampleCase{32, 1, 1, 15, 20},
+                                           UpsampleCase{3, 9, 11, 36, 44}, UpsampleCase{2, 13, 7, 5, 3},
+                                           UpsampleCase{5, 8, 8, 8, 8}));
+
+// ---------------------------------------------------------------- plane sweep
+
+struct Pose {
+  std::array<double, 9> R;
+  std::array<double, 3> t;
+};
+
+Pose rotation_xyz(double ax, double ay, double az, std::array<double, 3> t) {
+  Eigen::Matrix3d r = (Eigen::AngleAxisd(az, Eigen::Vector3d::UnitZ()) *
+                       Eigen::AngleAxisd(ay, Eigen::Vector3d::UnitY()) *
+                       Eigen::AngleAxisd(ax, Eigen::Vector3d::UnitX()))
+                          .toRotationMatrix();
+  Pose p;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) p.R[i * 3 + j] = r(i, j);
+  p.t = t;
+  return p;
+}
+
+std::array<double, 9> intrinsics(int h, int w) {
+  return {0.9 * w, 0, (w - 1) / 2.0 + 0.3, 0, 0.9 * w, (h - 1) / 2.0 - 0.2, 0, 0, 1};
+}
+
+// Smooth random map: a sum of low-frequency sinusoids, so bilinear sampling is well conditioned.
+std::vector<float> smooth_map(int c, int h, int w, std::mt19937& rng) {
+  std::uniform_real_distribution<float> dist(0.0f, 1.0f);
+  std::vector<float> map(static_cast<size_t>(c) * h * w);
+  for (int ch = 0; ch < c; ++ch) {
+    float fx = 0.05f + 0.2f * dist(rng), fy = 0.05f + 0.2f * dist(rng), phase = 6.28f * dist(rng);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        map[(static_cast<size_t>(ch) * h + y) * w + x] =
+            std::sin(fx * x + phase) * std::cos(fy * y - phase) + 0.3f * std::sin(0.7f * (fx + fy) * (x + y));
+  }
+  return map;
+}
+
+struct SweepCase {
+  const char* name;
+  int c, h, w, labels;
+  float min_depth;
+  double ax, ay, az, tx, ty, tz;
+  int max_labels_per_dispatch;
+};
+
+class PlaneSweepTest : public GpuTest, public ::testing::WithParamInterface<SweepCase> {};
+
+TEST_P(PlaneSweepTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(11);
+  auto ref = random_values(static_cast<size_t>(c.c) * c.h * c.w, rng);
+  auto src = smooth_map(c.c, c.h, c.w, rng);
+  auto K = intrinsics(c.h, c.w);
+  Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
+  auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K,
+                                         pose.R, pose.t);
+  DeviceArray r = upload(ref), s = upload(src), out = poisoned(expected.size());
+  ops::PlaneSweepArgs args;
+  args.reference = r.span();
+  args.source = s.span();
+  args.output = out.span();
+  args.c_ref = args.c_src = c.c;
+  args.h = c.h;
+  args.w = c.w;
+  args.labels = c.labels;
+  args.min_depth = c.min_depth;
+  args.first_label = 0;
+  args.label_count = c.labels;
+  args.geometry = ops::plane_sweep_geometry(K, pose.R, pose.t);
+  args.max_labels_per_dispatch = c.max_labels_per_dispatch;
+  run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("plane sweep ") + c.name));
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Shapes, PlaneSweepTest,
+    ::testing::Values(SweepCase{"32ch_31x41_L16", 32, 31, 41, 16, 0.5f, 0.03, -0.05, 0.02, 0.2, -0.05, 0.03, 0},
+                      SweepCase{"8ch_60x80_L64_chunked", 8, 60, 80, 64, 0.5f, -0.02, 0.04, 0.01, -0.15, 0.1, -0.1, 5},
+                      SweepCase{"3ch_17x23_L7_behind_camera", 3, 17, 23, 7, 0.2f, 0.4, 0.6, 0.1, 0.8, 0.5, -1.5, 0}),
+    [](const auto& info) { return std::string(info.param.name); });
+
+// The warp against OpenCV: for one label, the warped source channel must equal
+// cv::warpPerspective with the plane's homography (WARP_INVERSE_MAP) wherever
+// both sample inside the map. OpenCV interpolates with 5-bit fixed-point
+// weights, hence the looser tolerance.
+TEST_F(GpuTest, PlaneSweepMatchesOpenCvWarpPerspective) {
+  std::mt19937 rng(21);
+  const int h = 45, w = 61, labels = 12, label = 5;
+  const float min_depth = 0.5f;
+  auto src = smooth_map(1, h, w, rng);
+  auto K = intrinsics(h, w);
+  Pose pose = rotation_xyz(0.02, -0.03, 0.015, {0.12, -0.04, 0.05});
+  auto g = ops::plane_sweep_geometry(K, pose.R, pose.t);
+  DeviceArray s = upload(src), out = poisoned(static_cast<size_t>(labels) * h * w);
+  ops::PlaneSweepArgs args;
+  args.reference = s.span();
+  args.source = s.span();
+  args.output = out.span();
+  args.c_ref = 0;
+  args.c_src = 1;
+  args.h = h;
+  args.w = w;
+  args.labels = labels;
+  args.min_depth = min_depth;
+  args.label_count = labels;
+  args.geometry = g;
+  run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
+  auto volume = download(out);
+
+  const double depth = labels * static_cast<double>(min_depth) / (label + 1e-16);
+  cv::Matx33d H;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) H(i, j) = depth * g.m[i * 3 + j];
+    H(i, 2) += g.k[i];
+  }
+  cv::Mat source(h, w, CV_32F, src.data()), warped;
+  cv::warpPerspective(source, warped, cv::Mat(H), source.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                      cv::BORDER_CONSTANT, 0);
+  int compared = 0;
+  double max_err = 0;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      cv::Vec3d p = H * cv::Vec3d(x, y, 1);
+      double u = p[0] / p[2], v = p[1] / p[2];
+      if (p[2] <= 1e-3 || u < 1 || u > w - 2 || v < 1 || v > h - 2) continue;  // both valid, away from the border
+      max_err = std::max<double>(max_err, std::fabs(volume[label * h * w + y * w + x] - warped.at<float>(y, x)));
+      ++compared;
+    }
+  std::printf("[error] plane sweep vs cv::warpPerspective: max %.3g over %d pixels\n", max_err, compared);
+  EXPECT_GT(compared, h * w / 2);
+  EXPECT_LT(max_err, 2e-2);
+}
+
+// ---------------------------------------------------------------- depth regression
+
+struct RegressionCase {
+  int labels, h, w, oh, ow;
+  float min_depth, cost_offset, cost_scale;
+};
+
+class DepthRegressionTest : public GpuTest, public ::testing::WithParamInterface<RegressionCase> {};
+
+TEST_P(DepthRegressionTest, MatchesReference) {
+  const auto& c = GetParam();
+  std::mt19937 rng(8);
+  auto cost = random_values(static_cast<size_t>(c.labels) * c.h * c.w, rng, c.cost_offset - c.cost_scale,
+                             c.cost_offset + c.cost_scale);
+  auto expected = reference::depth_regression(cost.data(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth);
+  DeviceArray in = upload(cost), out = poisoned(expected.size());
+  ops::DepthRegressionArgs args{in.span(), out.span(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth};
+  run_ops([&](ops::OpContext& ctx) { ops::record_depth_regression(ctx, args); });
+  EXPECT_TRUE(matches_reference(download(out), expected,
+                                "depth regression L" + std::to_string(c.labels) + " " + std::to_string(c.h) + "x" +
+                                    std::to_string(c.w) + " -> " + std::to_string(c.oh) + "x" +
+                                    std::to_string(c.ow)));
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, DepthRegressionTest,
+                         ::testing::Values(RegressionCase{16, 9, 13, 36, 52, 0.5f, 0.0f, 3.0f},
+                                           RegressionCase{7, 10, 10, 10, 10, 0.25f, 0.0f, 1.0f},
+                                           RegressionCase{64, 30, 40, 120, 160, 0.5f, 0.0f, 5.0f},
+                                           // Costs near 1000: exp overflows unless the max is subtracted.
+                                           RegressionCase{24, 11, 5, 43, 21, 0.5f, 1000.0f, 4.0f}));
+
+// ---------------------------------------------------------------- copy
+
+TEST_F(GpuTest, CopyStridedBroadcastsAndInterleaves) {
+  std::mt19937 rng(2);
+  const size_t block = 1000, batches = 5, dst_stride = 1300;
+  auto src = random_values(block, rng);
+  DeviceArray s = upload(src), d = poisoned(batches * dst_stride);
+  run_ops([&](ops::OpContext& ctx) { ops::record_copy_strided(ctx, s.span(), d.span(), block, batches, 0, dst_stride); });
+  auto out = download(d);
+  std::vector<float> got, expected;
+  for (size_t n = 0; n < batches; ++n)
+    for (size_t i = 0; i < block; ++i) {
+      got.push_back(out[n * dst_stride + i]);
+      expected.push_back(src[i]);
+    }
+  EXPECT_TRUE(matches_reference(got, expected, "copy_strided broadcast", 0.0));
+  EXPECT_TRUE(std::isnan(out[block])) << "copy wrote past its block";
+}
+
+// More workgroups along x than maxComputeWorkGroupCount[0]: the recorder must
+// split the dispatch (vkCmdDispatchBase) and cover every element.
+TEST_F(GpuTest, DispatchAboveWorkgroupCountLimitIsSplit) {
+  const size_t count = (static_cast<size_t>(gpu().device().limits().maxComputeWorkGroupCount[0]) + 100) * 64;
+  std::vector<float> src(count);
+  for (size_t i = 0; i < count; ++i) src[i] = static_cast<float>(i % 1000003);
+  DeviceArray s = upload(src), d = poisoned(count);
+  run_ops([&](ops::OpContext& ctx) { ops::record_copy_strided(ctx, s.span(), d.span(), count, 1, 0, 0); });
+  EXPECT_TRUE(matches_reference(download(d), src, "copy above the workgroup-count limit", 0.0));
+}
+
+}  // namespace
+}  // namespace vkdps::testing
