@@ -49,6 +49,13 @@ add_library(vkdps_core STATIC
   src/ops/pooling.cpp
   src/ops/plane_sweep.cpp
   src/reference/reference_ops.cpp
+  src/reference/dpsnet_reference.cpp
+  src/weights/weights_file.cpp
+  src/io/npy.cpp
+  src/net/dpsnet_architecture.cpp
+  src/net/dpsnet_input.cpp
+  src/net/device_weights.cpp
+  src/net/dpsnet_vulkan.cpp
 )
 add_dependencies(vkdps_core vkdps_shaders)
 target_include_directories(vkdps_core

@@ -17,3 +17,4 @@ endfunction()
 
 include(GoogleTest)
 vkdps_add_test(test_ops test_ops.cpp gpu_test.cpp)
+vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)

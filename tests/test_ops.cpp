@@ -291,7 +291,7 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   auto K = intrinsics(c.h, c.w);
   Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
   auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K,
-                                         pose.R, pose.t);
+                                         K, pose.R, pose.t);
   DeviceArray r = upload(ref), s = upload(src), out = poisoned(expected.size());
   ops::PlaneSweepArgs args;
   args.reference = r.span();
@@ -304,7 +304,7 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   args.min_depth = c.min_depth;
   args.first_label = 0;
   args.label_count = c.labels;
-  args.geometry = ops::plane_sweep_geometry(K, pose.R, pose.t);
+  args.geometry = ops::plane_sweep_geometry(K, K, pose.R, pose.t);
   args.max_labels_per_dispatch = c.max_labels_per_dispatch;
   run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
   EXPECT_TRUE(matches_reference(download(out), expected, std::string("plane sweep ") + c.name));
@@ -328,7 +328,7 @@ TEST_F(GpuTest, PlaneSweepMatchesOpenCvWarpPerspective) {
   auto src = smooth_map(1, h, w, rng);
   auto K = intrinsics(h, w);
   Pose pose = rotation_xyz(0.02, -0.03, 0.015, {0.12, -0.04, 0.05});
-  auto g = ops::plane_sweep_geometry(K, pose.R, pose.t);
+  auto g = ops::plane_sweep_geometry(K, K, pose.R, pose.t);
   DeviceArray s = upload(src), out = poisoned(static_cast<size_t>(labels) * h * w);
   ops::PlaneSweepArgs args;
   args.reference = s.span();

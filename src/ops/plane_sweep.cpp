@@ -40,13 +40,16 @@ static_assert(sizeof(CopyPush) <= 128);
 
 }  // namespace
 
-PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K, const std::array<double, 9>& R,
-                                        const std::array<double, 3>& t) {
-  Eigen::Matrix3d k = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(K.data());
-  Eigen::Matrix3d r = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data());
+PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref,
+                                        const std::array<double, 9>& K_src,
+                                        const std::array<double, 9>& R, const std::array<double, 3>& t) {
+  using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+  Eigen::Matrix3d k_ref = Eigen::Map<const RowMajor3>(K_ref.data());
+  Eigen::Matrix3d k_src = Eigen::Map<const RowMajor3>(K_src.data());
+  Eigen::Matrix3d r = Eigen::Map<const RowMajor3>(R.data());
   Eigen::Vector3d tv(t[0], t[1], t[2]);
-  Eigen::Matrix<double, 3, 3, Eigen::RowMajor> m = k * r * k.inverse();
-  Eigen::Vector3d kt = k * tv;
+  RowMajor3 m = k_src * r * k_ref.inverse();
+  Eigen::Vector3d kt = k_src * tv;
   PlaneSweepGeometry g;
   std::copy(m.data(), m.data() + 9, g.m.begin());
   g.k = {kt[0], kt[1], kt[2]};

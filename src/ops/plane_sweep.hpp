@@ -10,18 +10,17 @@
 namespace vkdps::ops {
 
 // The homography of the plane at depth d maps reference pixel [x, y, 1] to
-// d * M [x, y, 1] + k in the source view, with M = K R K^-1 and k = K t, where
-// (R, t) maps reference-camera to source-camera coordinates and K is the
-// intrinsic matrix at the feature map's scale. Row-major 3x3 and 3-vector.
+// d * M [x, y, 1] + k in the source view, with M = K_src R K_ref^-1 and
+// k = K_src t, where (R, t) maps reference-camera to source-camera coordinates
+// and the K are intrinsic matrices at the warped maps' scale. Row-major.
 struct PlaneSweepGeometry {
   std::array<double, 9> m{};
   std::array<double, 3> k{};
 };
 
-// K (3x3 row-major, at the scale of the warped maps), relative pose R (3x3
-// row-major) and t.
-PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K, const std::array<double, 9>& R,
-                                        const std::array<double, 3>& t);
+PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref,
+                                        const std::array<double, 9>& K_src,
+                                        const std::array<double, 9>& R, const std::array<double, 3>& t);
 
 struct PlaneSweepArgs {
   DeviceSpan reference;  // c_ref x h x w (unused when c_ref = 0)

@@ -150,15 +150,16 @@ std::vector<float> upsample_bilinear(const float* input, int c, int h, int w, in
 
 std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src,
                                int h, int w, int labels, float min_depth,
-                               const std::array<double, 9>& K, const std::array<double, 9>& R,
-                               const std::array<double, 3>& t) {
+                               const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
+                               const std::array<double, 9>& R, const std::array<double, 3>& t) {
   const size_t plane = static_cast<size_t>(h) * w;
   const int channels = c_ref + c_src;
   std::vector<float> out(static_cast<size_t>(labels) * channels * plane);
-  Eigen::Matrix3d k = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(K.data());
-  Eigen::Matrix3d r = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data());
+  using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+  Eigen::Matrix3d k_src = Eigen::Map<const RowMajor3>(K_src.data());
+  Eigen::Matrix3d r = Eigen::Map<const RowMajor3>(R.data());
   Eigen::Vector3d tv(t[0], t[1], t[2]);
-  Eigen::Matrix3d k_inv = k.inverse();
+  Eigen::Matrix3d k_inv = Eigen::Map<const RowMajor3>(K_ref.data()).inverse();
   for (int l = 0; l < labels; ++l) {
     float* label_out = out.data() + static_cast<size_t>(l) * channels * plane;
     std::copy(reference, reference + c_ref * plane, label_out);
@@ -166,7 +167,7 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
     for (int y = 0; y < h; ++y)
       for (int x = 0; x < w; ++x) {
         Eigen::Vector3d X = depth * (k_inv * Eigen::Vector3d(x, y, 1));
-        Eigen::Vector3d p = k * (r * X + tv);
+        Eigen::Vector3d p = k_src * (r * X + tv);
         double z = std::max(p.z(), 1e-3);
         double u = p.x() / z, v = p.y() / z;
         bool inside = u >= 0 && u <= w - 1 && v >= 0 && v <= h - 1;

@@ -36,12 +36,12 @@ std::vector<float> avgpool2d(const float* input, int c, int h, int w, int kernel
 std::vector<float> upsample_bilinear(const float* input, int c, int h, int w, int oh, int ow);
 
 // DPSNet's plane sweep, written directly from its definition: for label i at
-// depth d = L*dmin/(i+1e-16), X = d K^-1 [x y 1], p = K (R X + t). Returns the
-// label-major volume [labels][c_ref + c_src][h][w]. K, R row-major.
+// depth d = L*dmin/(i+1e-16), X = d K_ref^-1 [x y 1], p = K_src (R X + t).
+// Returns the label-major volume [labels][c_ref + c_src][h][w]. K, R row-major.
 std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src,
                                int h, int w, int labels, float min_depth,
-                               const std::array<double, 9>& K, const std::array<double, 9>& R,
-                               const std::array<double, 3>& t);
+                               const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
+                               const std::array<double, 9>& R, const std::array<double, 3>& t);
 
 // Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).

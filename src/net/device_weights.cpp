@@ -1,0 +1,50 @@
+#include "net/device_weights.hpp"
+
+#include <algorithm>
+
+#include "vkdps/error.hpp"
+
+namespace vkdps::net {
+
+DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
+  validate_dpsnet_weights(file, "weights");
+  const auto& arch = dpsnet_architecture();
+  // Each packed array starts at a multiple of the binding alignment (and of 16
+  // bytes, for the shaders' vec4 loads), so its binding has base index 0.
+  const size_t alignment =
+      std::max<size_t>(16, gpu.device().limits().minStorageBufferOffsetAlignment) / 4;
+  auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
+  std::vector<float> packed_all;
+  struct Placement { size_t weights, epilogue, weights_count, epilogue_count; };
+  std::map<std::string, Placement> placements;
+  for (const ConvSpec* spec : all_convs(arch)) {
+    const auto& w = file.tensor(spec->name + ".weight");
+    const float* bias = spec->has_bias ? file.tensor(spec->name + ".bias").values.data() : nullptr;
+    int taps = 1;
+    for (size_t d = 2; d < w.shape.size(); ++d) taps *= static_cast<int>(w.shape[d]);
+    auto packed = ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr);
+    Placement p;
+    p.weights = align(packed_all.size());
+    packed_all.resize(p.weights, 0.0f);
+    packed_all.insert(packed_all.end(), packed.weights.begin(), packed.weights.end());
+    p.epilogue = align(packed_all.size());
+    packed_all.resize(p.epilogue, 0.0f);
+    packed_all.insert(packed_all.end(), packed.epilogue.begin(), packed.epilogue.end());
+    p.weights_count = packed.weights.size();
+    p.epilogue_count = packed.epilogue.size();
+    placements[spec->name] = p;
+  }
+  buffer_ = gpu.create_buffer(packed_all.size() * 4);
+  gpu.upload(buffer_, packed_all.data(), packed_all.size() * 4);
+  ops::DeviceSpan all{buffer_.handle(), 0, packed_all.size()};
+  for (const auto& [name, p] : placements)
+    convs_[name] = {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count)};
+}
+
+const ops::ConvWeights& DeviceWeights::conv(const ConvSpec& spec) const {
+  auto it = convs_.find(spec.name);
+  if (it == convs_.end()) throw Error(ErrorCode::InvalidArgument, "no device weights for " + spec.name);
+  return it->second;
+}
+
+}  // namespace vkdps::net

@@ -1,0 +1,105 @@
+#include "net/dpsnet_input.hpp"
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <string>
+
+#include "vkdps/error.hpp"
+
+namespace vkdps::net {
+namespace {
+
+using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+
+std::string view_name(size_t index) {
+  return index == 0 ? "the reference view" : "source view " + std::to_string(index);
+}
+
+void validate_view(const ViewInput& v, size_t index) {
+  const std::string name = view_name(index);
+  if (v.rgb == nullptr) throw Error(ErrorCode::InvalidArgument, name + " has no pixels");
+  if (v.width < 128 || v.height < 128)
+    throw Error(ErrorCode::InvalidArgument,
+                name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
+                    "; DPSNet needs at least 128x128 (its 32x32 pooling runs on the 1/4-scale features)");
+  for (int i = 0; i < 9; ++i)
+    if (!std::isfinite(v.K[i]))
+      throw Error(ErrorCode::InvalidArgument, name + ": intrinsic matrix entry " + std::to_string(i) +
+                                                  " is not finite");
+  RowMajor3 k = Eigen::Map<const RowMajor3>(v.K.data());
+  if (k(2, 0) != 0 || k(2, 1) != 0 || k(2, 2) != 1 || k(1, 0) != 0)
+    throw Error(ErrorCode::InvalidArgument, name + ": intrinsic matrix must have the form "
+                                                   "[fx s cx; 0 fy cy; 0 0 1]");
+  if (!(k(0, 0) > 0) || !(k(1, 1) > 0))
+    throw Error(ErrorCode::InvalidArgument, name + ": focal lengths must be positive (fx = " +
+                                                std::to_string(k(0, 0)) + ", fy = " + std::to_string(k(1, 1)) + ")");
+  for (int i = 0; i < 12; ++i)
+    if (!std::isfinite(v.pose[i]))
+      throw Error(ErrorCode::InvalidArgument, name + ": pose entry " + std::to_string(i) + " is not finite");
+  Eigen::Matrix3d r;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) r(i, j) = v.pose[i * 4 + j];
+  double orthogonality = (r * r.transpose() - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (orthogonality > 1e-3 || std::fabs(r.determinant() - 1) > 1e-3)
+    throw Error(ErrorCode::InvalidArgument,
+                name + ": the pose's 3x3 part is not a rotation (|R R^T - I| = " + std::to_string(orthogonality) +
+                    ", det = " + std::to_string(r.determinant()) + ")");
+}
+
+}  // namespace
+
+void validate_input(const DpsnetInput& input) {
+  if (input.sources.empty())
+    throw Error(ErrorCode::InvalidArgument, "DPSNet needs at least one source view, got none");
+  if (input.labels < 2)
+    throw Error(ErrorCode::InvalidArgument, "the label count must be at least 2, got " + std::to_string(input.labels));
+  if (!std::isfinite(input.min_depth) || input.min_depth <= 0)
+    throw Error(ErrorCode::InvalidArgument, "min depth must be positive and finite, got " +
+                                                std::to_string(input.min_depth));
+  validate_view(input.reference, 0);
+  for (size_t i = 0; i < input.sources.size(); ++i) {
+    const auto& s = input.sources[i];
+    validate_view(s, i + 1);
+    if (s.width != input.reference.width || s.height != input.reference.height)
+      throw Error(ErrorCode::InvalidArgument,
+                  view_name(i + 1) + " is " + std::to_string(s.width) + "x" + std::to_string(s.height) +
+                      " but the reference is " + std::to_string(input.reference.width) + "x" +
+                      std::to_string(input.reference.height) + "; all views must have one size");
+  }
+}
+
+int half_size(int image_size) { return (image_size + 2 - 3) / 2 + 1; }
+
+int feature_size(int image_size) { return half_size(half_size(image_size)); }
+
+std::array<double, 9> feature_intrinsics(const std::array<double, 9>& K) {
+  std::array<double, 9> k4 = K;
+  for (int i = 0; i < 6; ++i) k4[i] /= 4.0;
+  return k4;
+}
+
+RelativePose relative_pose(const std::array<double, 12>& reference, const std::array<double, 12>& source) {
+  auto to_matrix = [](const std::array<double, 12>& p) {
+    Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 4; ++j) m(i, j) = p[i * 4 + j];
+    return m;
+  };
+  Eigen::Matrix4d t = to_matrix(source) * to_matrix(reference).inverse();
+  RelativePose rel;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) rel.R[i * 3 + j] = t(i, j);
+    rel.t[i] = t(i, 3);
+  }
+  return rel;
+}
+
+std::vector<float> normalize_image(const ViewInput& view) {
+  const size_t plane = static_cast<size_t>(view.width) * view.height;
+  std::vector<float> chw(3 * plane);
+  for (size_t i = 0; i < plane; ++i)
+    for (int c = 0; c < 3; ++c) chw[c * plane + i] = (view.rgb[i * 3 + c] / 255.0f - 0.5f) / 0.5f;
+  return chw;
+}
+
+}  // namespace vkdps::net

@@ -1,0 +1,48 @@
+// What one DPSNet forward consumes, its validation, and the geometry and
+// pixel normalisation both implementations (Vulkan and CPU reference) share.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <vector>
+
+namespace vkdps::net {
+
+struct ViewInput {
+  int width = 0, height = 0;
+  const uint8_t* rgb = nullptr;         // height x width x 3, row-major, RGB
+  std::array<double, 9> K{};            // intrinsics at the image's resolution, row-major
+  std::array<double, 12> pose{};        // world-to-camera [R | t], row-major 3x4
+};
+
+struct DpsnetInput {
+  ViewInput reference;
+  std::vector<ViewInput> sources;
+  int labels = 64;
+  float min_depth = 0.5f;
+};
+
+// Throws vkdps::Error(InvalidArgument) naming the view and value at fault:
+// images below 128 x 128 or of different sizes, no source view, non-finite or
+// singular intrinsics, non-finite poses or a non-rotation R, labels < 2,
+// min_depth not positive and finite.
+void validate_input(const DpsnetInput& input);
+
+// Feature-map size for an image dimension: two stride-2 3x3 convs with padding 1.
+int feature_size(int image_size);
+int half_size(int image_size);
+
+// K with its first two rows divided by 4, as DPSNet does for its 1/4-scale features.
+std::array<double, 9> feature_intrinsics(const std::array<double, 9>& K);
+
+// Relative pose T = P_src * inverse(P_ref): reference camera -> source camera.
+struct RelativePose {
+  std::array<double, 9> R{};
+  std::array<double, 3> t{};
+};
+RelativePose relative_pose(const std::array<double, 12>& reference, const std::array<double, 12>& source);
+
+// RGB8 HWC -> float CHW with DPSNet's normalisation (v / 255 - 0.5) / 0.5.
+std::vector<float> normalize_image(const ViewInput& view);
+
+}  // namespace vkdps::net

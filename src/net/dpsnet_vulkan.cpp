@@ -1,0 +1,281 @@
+#include "net/dpsnet_vulkan.hpp"
+
+#include <algorithm>
+#include <chrono>
+
+#include "ops/conv2d.hpp"
+#include "ops/conv3d.hpp"
+#include "ops/plane_sweep.hpp"
+#include "ops/pooling.hpp"
+
+namespace vkdps::net {
+namespace {
+
+using ops::Activation;
+using ops::DeviceSpan;
+
+constexpr int kF = Architecture::kFeatureChannels;
+
+// One device buffer per planned tensor; the planner below decides which
+// tensors share a buffer because their lifetimes do not overlap.
+struct Slab {
+  vk::Buffer buffer;
+  size_t count = 0;
+  DeviceSpan span() const { return {buffer.handle(), 0, count}; }
+};
+
+Slab make_slab(GpuContext& gpu, size_t count) { return {gpu.create_buffer(count * 4), count}; }
+
+class Recorder {
+ public:
+  Recorder(GpuContext& gpu, const DeviceWeights& weights, vk::CommandRecorder& recorder)
+      : ctx_{gpu.device(), gpu.pipelines(), recorder}, weights_(weights) {}
+
+  // conv2d with the spec's own stride/dilation/padding, on `batch` items.
+  void conv2d(const ConvSpec& spec, Activation act, DeviceSpan in, int h, int w, DeviceSpan out,
+              const DeviceSpan* residual = nullptr, int batch = 1, size_t in_stride = 0, size_t out_stride = 0,
+              size_t res_stride = 0) {
+    ops::Conv2dShape shape{spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, act,
+                           residual != nullptr};
+    ops::Conv2dArgs args;
+    args.input = in;
+    args.output = out;
+    if (residual) args.residual = *residual;
+    args.batch = batch;
+    args.in_h = h;
+    args.in_w = w;
+    args.in_batch_stride = in_stride;
+    args.out_batch_stride = out_stride;
+    args.res_batch_stride = res_stride;
+    ops::record_conv2d(ctx_, shape, weights_.conv(spec), args);
+  }
+
+  void conv3d(const ConvSpec& spec, Activation act, DeviceSpan in, int depth, int h, int w, DeviceSpan out,
+              const DeviceSpan* residual = nullptr, const ops::ConvWeights* override_weights = nullptr) {
+    ops::Conv3dArgs args;
+    args.input = in;
+    args.output = out;
+    if (residual) args.residual = *residual;
+    args.depth = depth;
+    args.h = h;
+    args.w = w;
+    ops::record_conv3d(ctx_, {spec.in, spec.out, act, residual != nullptr},
+                       override_weights ? *override_weights : weights_.conv(spec), args);
+  }
+
+  ops::OpContext& ctx() { return ctx_; }
+
+ private:
+  ops::OpContext ctx_;
+  const DeviceWeights& weights_;
+};
+
+}  // namespace
+
+DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights) : gpu_(gpu), weights_(weights) {}
+
+DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& options) {
+  validate_input(input);
+  const auto start = std::chrono::steady_clock::now();
+  auto progress = [&](const char* stage) {
+    if (options.progress)
+      options.progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  };
+  const auto& arch = dpsnet_architecture();
+  const int H = input.reference.height, W = input.reference.width;
+  const int h2 = half_size(H), w2 = half_size(W);
+  const int h4 = feature_size(H), w4 = feature_size(W);
+  const int L = input.labels;
+  const int views = static_cast<int>(input.sources.size());
+  const size_t plane2 = static_cast<size_t>(h2) * w2, plane4 = static_cast<size_t>(h4) * w4;
+  const size_t image_plane = static_cast<size_t>(H) * W;
+  gpu_.allocator().reset_peak();
+
+  // ---- memory plan -------------------------------------------------------
+  // Feature extraction: four scratch maps (block input, block temp, block
+  // output, downsample) sized for the larger of 32 ch at 1/2 and 128 ch at 1/4,
+  // the 320-channel lastconv concatenation, and the pyramid branches.
+  // 3D network: `volume` holds the 64-channel cost volume, then (dead after
+  // dres0's first conv) serves as the 32-channel temporary of every block;
+  // `ping`/`pong` alternate as the running 32-channel volume. The context
+  // network then reuses all three: its batched 33-channel input in `volume`,
+  // its 128-channel activations in `ping`/`pong`, a chunk of labels at a time.
+  const size_t limit = ops::max_binding_elements(gpu_.device());
+  const int context_chunk =
+      static_cast<int>(std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (128 * plane4))));
+  const size_t scratch_count = std::max(kF * plane2, 128 * plane4);
+  const size_t volume_count = std::max(2 * kF * L * plane4, 33 * context_chunk * plane4);
+  const size_t pingpong_count = std::max(kF * L * plane4, 128 * context_chunk * plane4);
+
+  Slab images = make_slab(gpu_, 3 * image_plane * (views + 1));
+  Slab features = make_slab(gpu_, kF * plane4 * (views + 1));
+  Slab scratch[4] = {make_slab(gpu_, scratch_count), make_slab(gpu_, scratch_count),
+                     make_slab(gpu_, scratch_count), make_slab(gpu_, scratch_count)};
+  Slab concat = make_slab(gpu_, 320 * plane4);
+  Slab pooled = make_slab(gpu_, 128 * (plane4 / 16));
+  Slab branch = make_slab(gpu_, kF * (plane4 / 16));
+  Slab volume = make_slab(gpu_, volume_count);
+  Slab ping = make_slab(gpu_, pingpong_count);
+  Slab pong = make_slab(gpu_, pingpong_count);
+  Slab cost = make_slab(gpu_, L * plane4);
+  Slab refined = make_slab(gpu_, L * plane4);
+  Slab depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
+
+  // classify's last conv with its output scaled by 1/N: accumulating it into
+  // `cost` view by view yields the mean over source views with no extra pass.
+  const auto& classify_w = weights_.conv(arch.classify2);
+  std::vector<float> mean_epilogue(ops::kOutChannelBlock * 2, 0.0f);
+  mean_epilogue[0] = 1.0f / views;
+  Slab mean_slab = make_slab(gpu_, mean_epilogue.size());
+  gpu_.upload(mean_slab.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
+  const ops::ConvWeights classify_mean{classify_w.weights, mean_slab.span()};
+
+  for (int v = 0; v <= views; ++v) {
+    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
+    auto chw = normalize_image(view);
+    gpu_.upload(images.buffer, chw.data(), chw.size() * 4, v * chw.size() * 4);
+  }
+  progress("upload");
+
+  vk::CommandRecorder command(gpu_.device());
+  Recorder rec(gpu_, weights_, command);
+  command.begin();
+
+  // ---- feature extraction, the same weights for every image ---------------
+  auto run_layer = [&](const std::vector<BlockSpec>& blocks, int& cur, int& h, int& w, DeviceSpan final_out) {
+    for (size_t b = 0; b < blocks.size(); ++b) {
+      const auto& block = blocks[b];
+      const int in_h = h, in_w = w;
+      h = ops::conv_output_size(in_h, 3, block.conv1.stride, block.conv1.dilation, block.conv1.padding);
+      w = ops::conv_output_size(in_w, 3, block.conv1.stride, block.conv1.dilation, block.conv1.padding);
+      int tmp = (cur + 1) % 4, out = (cur + 2) % 4, ds = (cur + 3) % 4;
+      DeviceSpan shortcut = scratch[cur].span();
+      if (block.downsample) {
+        rec.conv2d(*block.downsample, Activation::None, scratch[cur].span(), in_h, in_w, scratch[ds].span());
+        shortcut = scratch[ds].span();
+      }
+      rec.conv2d(block.conv1, Activation::ReLU, scratch[cur].span(), in_h, in_w, scratch[tmp].span());
+      DeviceSpan target = b + 1 == blocks.size() && final_out.buffer ? final_out : scratch[out].span();
+      rec.conv2d(block.conv2, Activation::None, scratch[tmp].span(), h, w, target, &shortcut);
+      cur = out;
+    }
+  };
+  for (int v = 0; v <= views; ++v) {
+    DeviceSpan image = images.span().sub(v * 3 * image_plane, 3 * image_plane);
+    rec.conv2d(arch.firstconv[0], Activation::ReLU, image, H, W, scratch[0].span());
+    rec.conv2d(arch.firstconv[1], Activation::ReLU, scratch[0].span(), h2, w2, scratch[1].span());
+    rec.conv2d(arch.firstconv[2], Activation::ReLU, scratch[1].span(), h2, w2, scratch[0].span());
+    int cur = 0, h = h2, w = w2;
+    run_layer(arch.layer1, cur, h, w, {});
+    // layer2's and layer4's outputs are written straight into their slots of the
+    // lastconv concatenation [layer2 64 | layer4 128 | branch4 | branch3 | branch2 | branch1].
+    DeviceSpan layer2_out = concat.span().sub(0, 64 * plane4);
+    DeviceSpan layer4_out = concat.span().sub(64 * plane4, 128 * plane4);
+    run_layer(arch.layer2, cur, h, w, layer2_out);
+    // layer3 reads layer2's output from the concatenation: copy it into a scratch slot.
+    ops::record_copy_strided(rec.ctx(), layer2_out, scratch[cur].span(), 64 * plane4, 1, 0, 0);
+    run_layer(arch.layer3, cur, h, w, {});
+    run_layer(arch.layer4, cur, h, w, layer4_out);
+    for (int b = 0; b < 4; ++b) {
+      const auto& br = arch.branches[b];
+      const int ph = h4 / br.pool, pw = w4 / br.pool;
+      ops::record_avgpool2d(rec.ctx(), layer4_out, pooled.span(), 128, h4, w4, br.pool);
+      rec.conv2d(br.conv, Activation::ReLU, pooled.span(), ph, pw, branch.span());
+      ops::record_upsample_bilinear(rec.ctx(), branch.span(), concat.span().sub((192 + kF * (3 - b)) * plane4, kF * plane4),
+                                    kF, ph, pw, h4, w4);
+    }
+    rec.conv2d(arch.lastconv0, Activation::ReLU, concat.span(), h4, w4, scratch[0].span());
+    rec.conv2d(arch.lastconv2, Activation::None, scratch[0].span(), h4, w4,
+               features.span().sub(v * kF * plane4, kF * plane4));
+  }
+
+  // ---- cost volume and 3D network, per source view -------------------------
+  const DeviceSpan ref_features = features.span().sub(0, kF * plane4);
+  const auto K_ref = feature_intrinsics(input.reference.K);
+  DeviceSpan cost_span = cost.span();
+  for (int j = 0; j < views; ++j) {
+    const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
+    ops::PlaneSweepArgs sweep;
+    sweep.reference = ref_features;
+    sweep.source = features.span().sub((j + 1) * kF * plane4, kF * plane4);
+    sweep.output = volume.span();
+    sweep.c_ref = kF;
+    sweep.c_src = kF;
+    sweep.h = h4;
+    sweep.w = w4;
+    sweep.labels = L;
+    sweep.min_depth = input.min_depth;
+    sweep.first_label = 0;
+    sweep.label_count = L;
+    sweep.geometry = ops::plane_sweep_geometry(K_ref, feature_intrinsics(input.sources[j].K), rel.R, rel.t);
+    ops::record_plane_sweep(rec.ctx(), sweep);
+
+    DeviceSpan tmp = volume.span();
+    DeviceSpan c = ping.span(), next = pong.span();
+    rec.conv3d(arch.dres0[0], Activation::ReLU, volume.span(), L, h4, w4, next);
+    rec.conv3d(arch.dres0[1], Activation::ReLU, next, L, h4, w4, c);
+    for (const auto& pair : arch.dres) {
+      rec.conv3d(pair[0], Activation::ReLU, c, L, h4, w4, tmp);
+      rec.conv3d(pair[1], Activation::None, tmp, L, h4, w4, next, &c);
+      std::swap(c, next);
+    }
+    rec.conv3d(arch.classify0, Activation::ReLU, c, L, h4, w4, tmp);
+    rec.conv3d(arch.classify2, Activation::None, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr,
+               &classify_mean);
+  }
+
+  // ---- context-aware aggregation, a chunk of labels per batched conv -------
+  for (int l0 = 0; l0 < L; l0 += context_chunk) {
+    const int n = std::min(context_chunk, L - l0);
+    const size_t in_item = 33 * plane4;
+    DeviceSpan x = volume.span();
+    ops::record_copy_strided(rec.ctx(), ref_features, x, kF * plane4, n, 0, in_item);
+    DeviceSpan slices = cost_span.sub(l0 * plane4, n * plane4);
+    ops::record_copy_strided(rec.ctx(), slices, x.sub(kF * plane4, (n - 1) * in_item + plane4), plane4, n, plane4,
+                             in_item);
+    DeviceSpan a = ping.span(), b = pong.span();
+    rec.conv2d(arch.context[0], Activation::LeakyReLU, x, h4, w4, a, nullptr, n);
+    for (int i = 1; i < 6; ++i) {
+      rec.conv2d(arch.context[i], Activation::LeakyReLU, a, h4, w4, b, nullptr, n);
+      std::swap(a, b);
+    }
+    // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.
+    DeviceSpan out = refined.span().sub(l0 * plane4, n * plane4);
+    rec.conv2d(arch.context[6], Activation::LeakyReLU, a, h4, w4, out, &slices, n, 0, plane4, plane4);
+  }
+
+  // ---- depth regression ----------------------------------------------------
+  ops::DepthRegressionArgs regression{refined.span(), depth.span().sub(0, image_plane), L, h4, w4, H, W,
+                                      input.min_depth};
+  ops::record_depth_regression(rec.ctx(), regression);
+  if (options.initial_depth) {
+    regression.cost = cost.span();
+    regression.depth = depth.span().sub(image_plane, image_plane);
+    ops::record_depth_regression(rec.ctx(), regression);
+  }
+  command.submit_and_wait();
+  progress("forward");
+
+  DpsnetOutputs out;
+  out.height = H;
+  out.width = W;
+  out.feature_height = h4;
+  out.feature_width = w4;
+  out.depth.resize(image_plane);
+  gpu_.download(depth.buffer, out.depth.data(), image_plane * 4);
+  if (options.initial_depth) {
+    out.initial_depth.resize(image_plane);
+    gpu_.download(depth.buffer, out.initial_depth.data(), image_plane * 4, image_plane * 4);
+  }
+  if (options.volumes) {
+    out.cost.resize(L * plane4);
+    out.refined.resize(L * plane4);
+    gpu_.download(cost.buffer, out.cost.data(), out.cost.size() * 4);
+    gpu_.download(refined.buffer, out.refined.data(), out.refined.size() * 4);
+  }
+  out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
+  progress("download");
+  return out;
+}
+
+}  // namespace vkdps::net

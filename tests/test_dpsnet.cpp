@@ -1,0 +1,108 @@
+// The whole DPSNet forward: Vulkan against the CPU reference network (random
+// weights), and input validation.
+#include <cmath>
+
+#include "gpu_test.hpp"
+#include "net/dpsnet_vulkan.hpp"
+#include "random_weights.hpp"
+#include "reference/dpsnet_reference.hpp"
+
+namespace vkdps::testing {
+namespace {
+
+// Relative error as the DPSNet parity criteria use it.
+struct DepthError {
+  double median = 0, max = 0;
+};
+
+DepthError relative_depth_error(const std::vector<float>& actual, const std::vector<float>& expected) {
+  std::vector<double> rel(actual.size());
+  for (size_t i = 0; i < actual.size(); ++i)
+    rel[i] = std::fabs(static_cast<double>(actual[i]) - expected[i]) / std::fabs(static_cast<double>(expected[i]));
+  std::vector<double> sorted = rel;
+  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+  DepthError e;
+  e.median = sorted[sorted.size() / 2];
+  e.max = *std::max_element(rel.begin(), rel.end());
+  return e;
+}
+
+struct Scene {
+  std::vector<std::vector<uint8_t>> pixels;
+  net::DpsnetInput input;
+};
+
+// Smooth random textures; source views see the reference scene from poses a
+// few degrees and centimetres away.
+Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  Scene s;
+  for (int v = 0; v <= sources; ++v) {
+    std::vector<uint8_t> px(static_cast<size_t>(h) * w * 3);
+    double f[3] = {0.03 + 0.1 * u(rng), 0.03 + 0.1 * u(rng), 0.03 + 0.1 * u(rng)};
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        for (int c = 0; c < 3; ++c)
+          px[(static_cast<size_t>(y) * w + x) * 3 + c] = static_cast<uint8_t>(
+              127.5 + 100 * std::sin(f[c] * x + c) * std::cos(f[(c + 1) % 3] * y) + 20 * (u(rng) - 0.5));
+    s.pixels.push_back(std::move(px));
+  }
+  std::array<double, 9> K = {0.9 * w, 0, w / 2.0 - 0.5, 0, 0.9 * w, h / 2.0 + 0.5, 0, 0, 1};
+  for (int v = 0; v <= sources; ++v) {
+    net::ViewInput view;
+    view.width = w;
+    view.height = h;
+    view.rgb = s.pixels[v].data();
+    view.K = K;
+    double a = 0.03 * v, b = -0.02 * v;
+    // Rotation about y then x, translation along x and z.
+    double ca = std::cos(a), sa = std::sin(a), cb = std::cos(b), sb = std::sin(b);
+    view.pose = {ca, sa * sb, sa * cb, 0.1 * v, 0, cb, -sb, -0.05 * v, -sa, ca * sb, ca * cb, 0.03 * v};
+    if (v == 0) s.input.reference = view;
+    else s.input.sources.push_back(view);
+  }
+  s.input.labels = labels;
+  s.input.min_depth = 0.5f;
+  return s;
+}
+
+double relative_max_abs(const std::vector<float>& a, const std::vector<float>& b) {
+  double err = 0, ref = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    err = std::max(err, std::fabs(static_cast<double>(a[i]) - b[i]));
+    ref = std::max(ref, std::fabs(static_cast<double>(b[i])));
+  }
+  return err / ref;
+}
+
+TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
+  WeightsFile weights = random_dpsnet_weights(42);
+  net::DeviceWeights device_weights(gpu(), weights);
+  net::DpsnetVulkan vulkan(gpu(), device_weights);
+  Scene scene = make_scene(130, 150, 2, 10, 3);
+  net::DpsnetOptions options;
+  options.initial_depth = true;
+  options.volumes = true;
+  auto got = vulkan.run(scene.input, options);
+  auto want = reference::dpsnet_forward(weights, scene.input);
+
+  double cost_err = relative_max_abs(got.cost, want.cost);
+  double refined_err = relative_max_abs(got.refined, want.refined);
+  auto depth = relative_depth_error(got.depth, want.depth);
+  auto initial = relative_depth_error(got.initial_depth, want.initial_depth);
+  std::printf("[error] vulkan vs cpu: cost %.3g, refined %.3g, depth median %.3g max %.3g, initial depth median %.3g max %.3g\n",
+              cost_err, refined_err, depth.median, depth.max, initial.median, initial.max);
+  EXPECT_LE(cost_err, 1e-4);
+  EXPECT_LE(refined_err, 1e-4);
+  EXPECT_LE(depth.median, 1e-4);
+  EXPECT_LE(depth.max, 1e-2);
+  EXPECT_LE(initial.median, 1e-4);
+  EXPECT_LE(initial.max, 1e-2);
+  // The check is only meaningful if the random network produces a varied depth map.
+  auto [lo, hi] = std::minmax_element(want.depth.begin(), want.depth.end());
+  EXPECT_GT(*hi / *lo, 1.2) << "random weights gave a nearly constant depth map";
+}
+
+}  // namespace
+}  // namespace vkdps::testing
