@@ -27,6 +27,9 @@ set(VKDPS_SHADERS
   shaders/plane_sweep_warp.comp
   shaders/depth_regression.comp
   shaders/copy_strided.comp
+  shaders/zncc_cost.comp
+  shaders/box_filter.comp
+  shaders/guided_filter.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -48,20 +51,24 @@ add_library(vkdps_core STATIC
   src/ops/conv3d.cpp
   src/ops/pooling.cpp
   src/ops/plane_sweep.cpp
+  src/ops/cost_filtering.cpp
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/weights/weights_file.cpp
   src/io/npy.cpp
+  src/io/atomic_file.cpp
   src/net/dpsnet_architecture.cpp
   src/net/dpsnet_input.cpp
   src/net/device_weights.cpp
   src/net/dpsnet_vulkan.cpp
+  src/net/classic_stereo.cpp
 )
 add_dependencies(vkdps_core vkdps_shaders)
 target_include_directories(vkdps_core
   PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED})
-target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS})
 target_compile_options(vkdps_core PRIVATE ${VKDPS_WARNINGS})
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)

@@ -2,7 +2,8 @@
 // Depth from a label-major cost volume [L][h][w]: bilinear upsampling of every label slice to
 // H x W (align_corners = false), softmax over labels (max subtracted first), expected label
 // e = sum_i i * p_i, depth = L * min_depth / (e + 1e-16). With h = H and w = W the resize is
-// the identity, so this is also the plain softmax / soft-argmin op.
+// the identity, so this is also the plain softmax / soft-argmin op. Values are multiplied by
+// value_scale first (1 for DPSNet; a negative sharpness for a classical cost, where low is good).
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 layout(std430, binding = 0) readonly buffer Cost { float cost[]; };
@@ -13,6 +14,7 @@ layout(push_constant) uniform Params {
   int labels, in_h, in_w, out_h, out_w;
   float scale_y, scale_x;
   float min_depth;
+  float value_scale;
 } p;
 
 void main() {
@@ -32,13 +34,13 @@ void main() {
   float best = -3.402823e38;
   for (int l = 0; l < p.labels; ++l) {
     uint b = p.in_base + uint(l) * plane;
-    float v = w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11];
+    float v = p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
     best = max(best, v);
   }
   float total = 0.0, weighted = 0.0;
   for (int l = 0; l < p.labels; ++l) {
     uint b = p.in_base + uint(l) * plane;
-    float v = w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11];
+    float v = p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
     float e = exp(v - best);
     total += e;
     weighted += float(l) * e;

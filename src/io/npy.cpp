@@ -13,9 +13,9 @@
 #include <fstream>
 #include <limits>
 #include <optional>
-#include <random>
 #include <string_view>
 
+#include "io/atomic_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
@@ -322,28 +322,7 @@ void write_npy_f32(const std::string& path, const std::vector<size_t>& shape, co
     for (int b = 0; b < 4; ++b) bytes.push_back(static_cast<uint8_t>(bits >> (8 * b)));
   }
 
-  // A random suffix keeps concurrent writers of the same path apart.
-  const std::string temp = path + ".tmp-" + std::to_string(std::random_device{}());
-  std::error_code ignored;
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      throw Error(ErrorCode::Io, path + ": cannot create " + temp + ": " + std::strerror(errno));
-    }
-    out.write(reinterpret_cast<const char*>(bytes.data()),
-              static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::filesystem::remove(temp, ignored);
-      throw Error(ErrorCode::Io, path + ": writing " + temp + " failed");
-    }
-  }
-  std::error_code error;
-  std::filesystem::rename(temp, path, error);
-  if (error) {
-    std::filesystem::remove(temp, ignored);
-    throw Error(ErrorCode::Io, path + ": cannot rename " + temp + " to it: " + error.message());
-  }
+  io::write_file_atomically(path, bytes);
 }
 
 }  // namespace vkdps

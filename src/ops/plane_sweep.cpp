@@ -28,7 +28,7 @@ static_assert(sizeof(WarpPush) <= 128);
 struct RegressionPush {
   uint32_t in_base, out_base;
   int32_t labels, in_h, in_w, out_h, out_w;
-  float scale_y, scale_x, min_depth;
+  float scale_y, scale_x, min_depth, value_scale;
 };
 static_assert(sizeof(RegressionPush) <= 128);
 
@@ -105,7 +105,7 @@ void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
   BoundSpan out = bind_span(ctx.device, args.depth.sub(0, static_cast<size_t>(args.out_h) * args.out_w), true);
   RegressionPush pc{in.base, out.base, args.labels, args.in_h, args.in_w, args.out_h, args.out_w,
                     static_cast<float>(args.in_h) / args.out_h, static_cast<float>(args.in_w) / args.out_w,
-                    args.min_depth};
+                    args.min_depth, args.value_scale};
   const vk::BufferBinding bindings[] = {in.binding, out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get(kRegression, {}), bindings, &pc, sizeof(pc),
                         div_up(args.out_w, 8), div_up(args.out_h, 8), 1);

@@ -44,6 +44,7 @@ struct DepthRegressionArgs {
   DeviceSpan depth;  // out_h x out_w
   int labels = 0, in_h = 0, in_w = 0, out_h = 0, out_w = 0;
   float min_depth = 0.5f;
+  float value_scale = 1.0f;  // softmax of value_scale * cost; negative for costs where low is good
 };
 
 void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);

@@ -192,8 +192,9 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 }
 
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow,
-                                    float min_depth) {
+                                    float min_depth, float value_scale) {
   std::vector<float> up = upsample_bilinear(cost, labels, h, w, oh, ow);
+  for (auto& v : up) v *= value_scale;
   const size_t plane = static_cast<size_t>(oh) * ow;
   std::vector<float> depth(plane);
   for (size_t i = 0; i < plane; ++i) {
@@ -208,6 +209,77 @@ std::vector<float> depth_regression(const float* cost, int labels, int h, int w,
     depth[i] = static_cast<float>(labels * static_cast<double>(min_depth) / (weighted / total + 1e-16));
   }
   return depth;
+}
+
+std::vector<float> zncc_cost(const float* reference, const float* warped, int labels, int h, int w, int radius) {
+  const size_t plane = static_cast<size_t>(h) * w;
+  std::vector<float> cost(labels * plane);
+  for (int l = 0; l < labels; ++l)
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        double si = 0, sw = 0, sii = 0, sww = 0, siw = 0;
+        int valid = 0, total = 0;
+        for (int yy = std::max(0, y - radius); yy <= std::min(h - 1, y + radius); ++yy)
+          for (int xx = std::max(0, x - radius); xx <= std::min(w - 1, x + radius); ++xx) {
+            ++total;
+            double wv = warped[l * plane + yy * w + xx];
+            if (wv < 0.5) continue;
+            double iv = reference[yy * w + xx] - 1.5;
+            wv -= 1.5;
+            si += iv, sw += wv, sii += iv * iv, sww += wv * wv, siw += iv * wv;
+            ++valid;
+          }
+        double c = 1.0;
+        if (2 * valid >= total) {
+          double n = valid, floor_var = n * 1e-4;
+          double var_i = std::max(sii - si * si / n, floor_var), var_w = std::max(sww - sw * sw / n, floor_var);
+          c = 1.0 - (siw - si * sw / n) / std::sqrt(var_i * var_w);
+        }
+        cost[l * plane + y * w + x] = static_cast<float>(c);
+      }
+  return cost;
+}
+
+std::vector<float> box_filter(const float* input, int planes, int h, int w, int radius) {
+  const size_t plane = static_cast<size_t>(h) * w;
+  std::vector<float> out(planes * plane);
+  for (int k = 0; k < planes; ++k)
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        double sum = 0;
+        int count = 0;
+        for (int yy = std::max(0, y - radius); yy <= std::min(h - 1, y + radius); ++yy)
+          for (int xx = std::max(0, x - radius); xx <= std::min(w - 1, x + radius); ++xx) {
+            sum += input[k * plane + yy * w + xx];
+            ++count;
+          }
+        out[k * plane + y * w + x] = static_cast<float>(sum / count);
+      }
+  return out;
+}
+
+std::vector<float> guided_filter(const float* p, int planes, const float* guide, int h, int w, int radius, float eps) {
+  const size_t plane = static_cast<size_t>(h) * w;
+  std::vector<float> ii(plane);
+  for (size_t i = 0; i < plane; ++i) ii[i] = guide[i] * guide[i];
+  auto mean_i = box_filter(guide, 1, h, w, radius), mean_ii = box_filter(ii.data(), 1, h, w, radius);
+  std::vector<float> ip(planes * plane);
+  for (int k = 0; k < planes; ++k)
+    for (size_t i = 0; i < plane; ++i) ip[k * plane + i] = guide[i] * p[k * plane + i];
+  auto mean_p = box_filter(p, planes, h, w, radius), mean_ip = box_filter(ip.data(), planes, h, w, radius);
+  std::vector<float> a(planes * plane), b(planes * plane);
+  for (int k = 0; k < planes; ++k)
+    for (size_t i = 0; i < plane; ++i) {
+      double var = mean_ii[i] - static_cast<double>(mean_i[i]) * mean_i[i];
+      double cov = mean_ip[k * plane + i] - static_cast<double>(mean_i[i]) * mean_p[k * plane + i];
+      a[k * plane + i] = static_cast<float>(cov / (var + eps));
+      b[k * plane + i] = static_cast<float>(mean_p[k * plane + i] - a[k * plane + i] * mean_i[i]);
+    }
+  auto mean_a = box_filter(a.data(), planes, h, w, radius), mean_b = box_filter(b.data(), planes, h, w, radius);
+  std::vector<float> q(planes * plane);
+  for (int k = 0; k < planes; ++k)
+    for (size_t i = 0; i < plane; ++i) q[k * plane + i] = mean_a[k * plane + i] * guide[i] + mean_b[k * plane + i];
+  return q;
 }
 
 }  // namespace vkdps::reference

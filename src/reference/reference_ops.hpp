@@ -46,6 +46,16 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 // Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow,
-                                    float min_depth);
+                                    float min_depth, float value_scale = 1.0f);
+
+// 1 - ZNCC of reference and warped [labels][h][w] over a (2r+1)^2 window, as
+// zncc_cost.comp defines it (intensities offset by +1; warped 0 = invalid).
+std::vector<float> zncc_cost(const float* reference, const float* warped, int labels, int h, int w, int radius);
+
+// Box mean of radius r of each of `planes` planes, normalised by the in-image window area.
+std::vector<float> box_filter(const float* input, int planes, int h, int w, int radius);
+
+// Guided filter (He et al.) of each plane of p with guide I: q = mean(a) I + mean(b).
+std::vector<float> guided_filter(const float* p, int planes, const float* guide, int h, int w, int radius, float eps);
 
 }  // namespace vkdps::reference

@@ -14,10 +14,10 @@
 #include <iterator>
 #include <limits>
 #include <numeric>
-#include <random>
 #include <string_view>
 #include <unordered_set>
 
+#include "io/atomic_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
@@ -278,31 +278,6 @@ std::vector<uint8_t> read_file_bounded(const std::string& path) {
     done += chunk;
   }
   return bytes;
-}
-
-void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes) {
-  // A random suffix keeps concurrent writers of the same path apart.
-  const std::string temp = path + ".tmp-" + std::to_string(std::random_device{}());
-  std::error_code ignored;
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      throw Error(ErrorCode::Io, path + ": cannot create " + temp + ": " + std::strerror(errno));
-    }
-    out.write(reinterpret_cast<const char*>(bytes.data()),
-              static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::filesystem::remove(temp, ignored);
-      throw Error(ErrorCode::Io, path + ": writing " + temp + " failed");
-    }
-  }
-  std::error_code error;
-  std::filesystem::rename(temp, path, error);
-  if (error) {
-    std::filesystem::remove(temp, ignored);
-    throw Error(ErrorCode::Io, path + ": cannot rename " + temp + " to it: " + error.message());
-  }
 }
 
 // --- Parsing --------------------------------------------------------------
@@ -658,7 +633,7 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header,
 
 void WeightsFile::save(const std::string& path, const WeightsHeader& header,
                        const std::vector<WeightTensor>& tensors, bool fp16) {
-  write_file_atomically(path, serialize(header, tensors, fp16));
+  io::write_file_atomically(path, serialize(header, tensors, fp16));
 }
 
 std::vector<std::pair<std::string, std::vector<int64_t>>> dpsnet_weight_schema() {
