@@ -62,6 +62,11 @@ add_library(vkdps_core STATIC
   src/net/device_weights.cpp
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
+  src/api/vkdps.cpp
+  src/io/scene.cpp
+  src/io/image.cpp
+  src/io/depth_io.cpp
+  src/io/metrics.cpp
 )
 add_dependencies(vkdps_core vkdps_shaders)
 target_include_directories(vkdps_core
@@ -70,6 +75,16 @@ target_include_directories(vkdps_core
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS})
 target_compile_options(vkdps_core PRIVATE ${VKDPS_WARNINGS})
+
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json REQUIRED)
+target_link_libraries(vkdps_core PRIVATE nlohmann_json::nlohmann_json)
+
+add_executable(vkdps src/cli/main.cpp)
+target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(vkdps PRIVATE vkdps_core CLI11::CLI11)
+target_compile_options(vkdps PRIVATE ${VKDPS_WARNINGS})
+target_compile_definitions(vkdps PRIVATE VKDPS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)
 if(VKDPS_BUILD_TESTS)

@@ -11,7 +11,7 @@ function(vkdps_add_test name)
   target_link_libraries(${name} PRIVATE vkdps_core GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
   gtest_discover_tests(${name}
-    PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+    PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
@@ -22,3 +22,6 @@ vkdps_add_test(test_weights_file test_weights_file.cpp)
 vkdps_add_test(test_dpsnet_torch test_dpsnet_torch.cpp gpu_test.cpp)
 target_compile_definitions(test_dpsnet_torch PRIVATE VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
 vkdps_add_test(test_cost_filtering test_cost_filtering.cpp gpu_test.cpp)
+vkdps_add_test(test_cli test_cli.cpp)
+target_compile_definitions(test_cli PRIVATE VKDPS_CLI="$<TARGET_FILE:vkdps>" VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
+add_dependencies(test_cli vkdps)

@@ -1,0 +1,314 @@
+// vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp) and the
+// file-format library (src/io).
+//
+// Exit codes: 0 success, 2 bad input or arguments, 1 runtime failure (no
+// device, out of memory, device lost, I/O).
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <sys/wait.h>
+
+#include "io/depth_io.hpp"
+#include "io/image.hpp"
+#include "io/metrics.hpp"
+#include "io/scene.hpp"
+#include "vkdps/vkdps.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+int exit_code_for(vkdps::ErrorCode code) {
+  switch (code) {
+    case vkdps::ErrorCode::InvalidArgument:
+    case vkdps::ErrorCode::InvalidInput:
+      return 2;
+    default:
+      return 1;
+  }
+}
+
+class Progress {
+ public:
+  explicit Progress(bool quiet) : quiet_(quiet), start_(std::chrono::steady_clock::now()) {}
+  double elapsed() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  void line(const std::string& stage, const std::string& detail = "") const {
+    if (quiet_) return;
+    std::fprintf(stderr, "[%7.2fs] %s%s%s\n", elapsed(), stage.c_str(), detail.empty() ? "" : ": ", detail.c_str());
+  }
+
+ private:
+  bool quiet_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+std::string mib(uint64_t bytes) {
+  char text[32];
+  std::snprintf(text, sizeof(text), "%.0f MiB", bytes / 1048576.0);
+  return text;
+}
+
+// ---------------------------------------------------------------- devices
+
+int cmd_devices() {
+  auto devices = vkdps::Context::list_devices();
+  if (devices.empty()) {
+    std::fprintf(stderr, "vkdps: no Vulkan device found (install mesa-vulkan-drivers for lavapipe)\n");
+    return 1;
+  }
+  std::printf("%-5s %-11s %-10s %-40s %s\n", "index", "type", "memory", "name", "driver");
+  for (const auto& d : devices)
+    std::printf("%-5u %-11s %-10s %-40s %s\n", d.index, d.type.c_str(), mib(d.memory_bytes).c_str(), d.name.c_str(),
+                d.driver.c_str());
+  return 0;
+}
+
+// ---------------------------------------------------------------- convert
+
+std::string converter_script() {
+  if (const char* env = std::getenv("VKDPS_CONVERTER")) return env;
+  // Installed layout first (bin/../share/vkdps), then the source tree.
+  std::error_code ec;
+  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    fs::path installed = exe.parent_path().parent_path() / "share" / "vkdps" / "convert_checkpoint.py";
+    if (fs::exists(installed)) return installed.string();
+  }
+  return std::string(VKDPS_SOURCE_DIR) + "/weights/convert_checkpoint.py";
+}
+
+std::string shell_quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
+  const char* python_env = std::getenv("VKDPS_PYTHON");
+  // Debian's interpreter is the one python3-torch installs into.
+  std::string python = python_env ? python_env : (fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3");
+  std::string command = shell_quote(python) + " " + shell_quote(converter_script()) + " " + shell_quote(checkpoint) +
+                        " -o " + shell_quote(output) + (fp16 ? " --fp16" : "");
+  int status = std::system(command.c_str());
+  if (status == -1 || !WIFEXITED(status)) {
+    std::fprintf(stderr, "vkdps convert: could not run %s\n", python.c_str());
+    return 1;
+  }
+  return WEXITSTATUS(status);
+}
+
+// ---------------------------------------------------------------- run
+
+struct RunArgs {
+  std::string scene, outdir, weights, method = "dpsnet", ref, size, device;
+  std::vector<std::string> sources;
+  int labels = 64;
+  float min_depth = 0.5f;
+  bool quiet = false, also_initial = false;
+};
+
+void parse_size(const std::string& text, int* w, int* h) {
+  char x = 0;
+  char extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c", w, &x, h, &extra) != 3 || (x != 'x' && x != 'X') || *w <= 0 || *h <= 0)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--size " + text + ": expected WIDTHxHEIGHT, e.g. 640x480");
+}
+
+// Pixels beyond the farthest finite plane (label 1, at labels * min_depth)
+// regress towards the plane at infinity: they are marked invalid (0).
+vkdps::io::DepthMap to_output(const vkdps::DepthMap& d, float far_limit) {
+  vkdps::io::DepthMap out{d.width, d.height, d.values};
+  for (auto& v : out.values)
+    if (!std::isfinite(v) || v <= 0 || v > far_limit) v = 0;
+  return out;
+}
+
+// Colour range: the 2nd to 98th percentile of valid depths.
+std::pair<float, float> colour_range(const vkdps::io::DepthMap& d, float fallback_min, float fallback_max) {
+  std::vector<float> valid;
+  for (float v : d.values)
+    if (v > 0) valid.push_back(v);
+  if (valid.size() < 2) return {fallback_min, fallback_max};
+  std::sort(valid.begin(), valid.end());
+  float lo = valid[valid.size() * 2 / 100], hi = valid[valid.size() * 98 / 100];
+  if (!(hi > lo)) hi = lo * 1.01f + 1e-3f;
+  return {lo, hi};
+}
+
+void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::io::DepthMap& depth,
+                   const vkdps::io::SceneView& view, const std::array<double, 9>& K, const vkdps::io::RgbImage& colour,
+                   const Progress& progress) {
+  const std::string base = (fs::path(dir) / prefix).string();
+  vkdps::io::write_depth_npy(base + ".npy", depth);
+  vkdps::io::write_depth_pfm(base + ".pfm", depth);
+  vkdps::io::write_depth_png_mm(base + ".png", depth);
+  auto [lo, hi] = colour_range(depth, 0.5f, 10.0f);
+  vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi);
+  std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
+  vkdps::io::write_point_cloud_ply(ply, depth, K, view.pose, colour, true);
+  progress.line("write", base + ".{npy,pfm,png}, " + base + "_color.png, " + ply);
+}
+
+int cmd_run(const RunArgs& a) {
+  Progress progress(a.quiet);
+  if (a.weights.empty() && a.method != "classic")
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "give --weights FILE for DPSNet, or --method classic");
+  if (!a.weights.empty() && a.method == "classic")
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--weights and --method classic exclude each other");
+  if (a.also_initial && a.method == "classic")
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--also-initial needs DPSNet (--weights)");
+  int target_w = 0, target_h = 0;
+  if (!a.size.empty()) parse_size(a.size, &target_w, &target_h);
+
+  const auto scene = vkdps::io::load_scene(a.scene);
+  const auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
+  std::vector<size_t> order = {selection.reference};
+  order.insert(order.end(), selection.sources.begin(), selection.sources.end());
+  std::vector<vkdps::io::RgbImage> images;
+  std::vector<std::array<double, 9>> intrinsics;
+  for (size_t index : order) {
+    const auto& view = scene.views[index];
+    auto image = vkdps::io::read_image(view.image_path);
+    vkdps::io::check_image_size(view, image.width, image.height);
+    auto K = view.K;
+    if (target_w > 0 && (image.width != target_w || image.height != target_h)) {
+      K = vkdps::io::scale_intrinsics(K, static_cast<double>(target_w) / image.width,
+                                      static_cast<double>(target_h) / image.height);
+      image = vkdps::io::resize_image(image, target_w, target_h);
+    }
+    images.push_back(std::move(image));
+    intrinsics.push_back(K);
+  }
+  const int width = images[0].width, height = images[0].height;
+  std::string source_names;
+  for (size_t i = 1; i < order.size(); ++i) source_names += (i > 1 ? ", " : "") + scene.views[order[i]].name;
+  progress.line("load", scene.format + " scene " + a.scene + ", reference " + scene.views[order[0]].name +
+                            ", sources " + source_names + ", " + std::to_string(width) + "x" + std::to_string(height));
+
+  vkdps::DepthRequest request;
+  request.labels = a.labels;
+  request.min_depth = a.min_depth;
+  request.initial_depth = a.also_initial;
+  for (size_t i = 0; i < order.size(); ++i) {
+    vkdps::View view{{images[i].width, images[i].height, images[i].rgb.data()},
+                     {intrinsics[i], scene.views[order[i]].pose}};
+    if (i == 0) request.reference = view;
+    else request.sources.push_back(view);
+  }
+
+  // Weights are checked before the device is opened, so a bad file fails fast.
+  std::shared_ptr<const vkdps::Weights> weights;
+  if (!a.weights.empty()) {
+    weights = vkdps::Weights::load(a.weights);
+    progress.line("weights", a.weights);
+  }
+  vkdps::ContextOptions context_options;
+  context_options.device = a.device;
+  auto context = std::make_shared<vkdps::Context>(context_options);
+  progress.line("device", context->device().name + " (" + context->device().driver + ")");
+  char sweep[160];
+  std::snprintf(sweep, sizeof(sweep), "%d labels, depth planes %.3g m to %.3g m plus infinity", a.labels,
+                a.labels * a.min_depth / (a.labels - 1), a.labels * a.min_depth);
+  progress.line("sweep", sweep);
+
+  auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
+  const double before_run = progress.elapsed();
+  auto result = estimator.run(request, [&](const std::string& stage, double) { progress.line(stage); });
+
+  fs::create_directories(a.outdir);
+  const float far_limit = a.labels * a.min_depth;
+  const auto& ref_view = scene.views[order[0]];
+  write_outputs(a.outdir, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
+  if (a.also_initial)
+    write_outputs(a.outdir, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
+                  images[0], progress);
+  std::fprintf(stderr, "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory %s\n",
+               estimator.method(), context->device().name.c_str(), width, height, a.labels, request.sources.size(),
+               progress.elapsed(), progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str());
+  if (size_t messages = context->validation_message_count()) {
+    std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
+    return 1;
+  }
+  return 0;
+}
+
+// ---------------------------------------------------------------- eval
+
+int cmd_eval(const std::string& pred_path, const std::string& gt_path, double min_depth, double max_depth, bool json) {
+  auto pred = vkdps::io::read_depth(pred_path);
+  auto gt = vkdps::io::read_depth(gt_path);
+  auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
+  std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << std::endl;
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"vkdps: DPSNet multi-view stereo on any Vulkan device"};
+  app.require_subcommand(1);
+
+  app.add_subcommand("devices", "List Vulkan devices with index, type, memory and driver");
+
+  auto* convert = app.add_subcommand("convert", "Convert the official DPSNet checkpoint to a vkdps weights file");
+  std::string checkpoint, converted;
+  bool fp16 = false;
+  convert->add_option("CHECKPOINT", checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")->required();
+  convert->add_option("-o,--output", converted, "output weights file")->required();
+  convert->add_flag("--fp16", fp16, "store weights as float16");
+
+  RunArgs run_args;
+  auto* run = app.add_subcommand("run", "Estimate the reference view's depth for a scene");
+  run->add_option("SCENE", run_args.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")->required();
+  run->add_option("-o,--output", run_args.outdir, "output folder (created if needed)")->required();
+  run->add_option("--weights", run_args.weights, "DPSNet weights file (from vkdps convert)");
+  run->add_option("--method", run_args.method, "dpsnet (needs --weights) or classic (no weights)")
+      ->check(CLI::IsMember({"dpsnet", "classic"}));
+  run->add_option("--ref", run_args.ref, "reference image name (default: the first view)");
+  run->add_option("--src", run_args.sources, "source image name (repeatable; default: all other views)");
+  run->add_option("--labels", run_args.labels, "number of depth labels (the released model used 64)")
+      ->check(CLI::Range(2, 1024));
+  run->add_option("--min-depth", run_args.min_depth, "nearest depth plane in metres (the released model used 0.5)")
+      ->check(CLI::PositiveNumber);
+  run->add_option("--size", run_args.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
+  run->add_option("--device", run_args.device, "device index or name substring (see vkdps devices)");
+  run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
+  run->add_flag("-q,--quiet", run_args.quiet, "no progress lines");
+
+  auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");
+  std::string pred, gt;
+  double eval_min = 0.5, eval_max = 10.0;
+  bool json = false;
+  eval->add_option("PRED", pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")->required();
+  eval->add_option("GT", gt, "ground-truth depth (same formats; 0 = invalid)")->required();
+  eval->add_option("--min-depth", eval_min, "smallest ground-truth depth evaluated (metres)");
+  eval->add_option("--max-depth", eval_max, "largest ground-truth depth evaluated (metres)");
+  eval->add_flag("--json", json, "print JSON instead of a table");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int code = app.exit(e);
+    return code == 0 ? 0 : 2;
+  }
+  try {
+    if (app.got_subcommand("devices")) return cmd_devices();
+    if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
+    if (app.got_subcommand("run")) return cmd_run(run_args);
+    if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
+  } catch (const vkdps::Error& e) {
+    std::fprintf(stderr, "vkdps: %s\n", e.what());
+    return exit_code_for(e.code());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
+    return 1;
+  }
+  return 2;
+}

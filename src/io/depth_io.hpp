@@ -1,0 +1,60 @@
+// Depth maps and point clouds to and from files. Every writer encodes the whole
+// file in memory, then hands it to write_file_atomically(), so an interrupted
+// run never leaves a half-written file; writers throw vkdps::Error(Io) when the
+// file cannot be written and InvalidArgument for malformed arguments.
+#pragma once
+
+#include <array>
+#include <string>
+#include <vector>
+
+#include "io/image.hpp"
+
+namespace vkdps::io {
+
+struct DepthMap {
+  int width = 0, height = 0;
+  std::vector<float> values;  // height x width, row-major, metres; 0 or non-finite = invalid
+};
+
+// NumPy float32 array of shape (height, width).
+void write_depth_npy(const std::string& path, const DepthMap& depth);
+
+// PFM, greyscale ("Pf"), scale -1.0 (little-endian floats). As the PFM
+// specification says, rows are stored bottom to top: the first row in the file
+// is the image's last. Values are written unchanged, invalid ones included.
+void write_depth_pfm(const std::string& path, const DepthMap& depth);
+
+// 16-bit greyscale PNG in millimetres, rounded to nearest. Invalid and
+// negative depths become 0; a valid depth below 0.5 mm becomes 1 so that it
+// stays valid; depths beyond 65.535 m are clamped to 65535.
+void write_depth_png_mm(const std::string& path, const DepthMap& depth);
+
+// An 8-bit colour PNG for people: the depth map coloured with
+// cv::COLORMAP_MAGMA, linear in inverse depth (as DPSNet's depth planes are)
+// between max_depth (dark purple) and min_depth (bright yellow), depths outside
+// the range clamped to its ends, invalid pixels black. A colour bar on the
+// right, labelled with min_depth, max_depth and the depth half-way up, makes
+// the image self-describing; the image is wider than the depth map by it.
+// Throws InvalidArgument unless 0 < min_depth < max_depth, both finite.
+void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth,
+                           float max_depth);
+
+// Binary little-endian PLY 1.0: one vertex (float x y z, uchar red green blue)
+// per valid pixel, in row-major pixel order. Pixel (u, v) with depth d
+// unprojects to X = d K^-1 (u, v, 1) in the camera frame (x right, y down, z
+// forward, z = d); with world_frame the points are mapped to the world as
+// R^T (X - t), with [R|t] = world_to_camera. `colour` must be the depth map's
+// size (resize_image() it first).
+void write_point_cloud_ply(const std::string& path, const DepthMap& depth,
+                           const std::array<double, 9>& K, const std::array<double, 12>& world_to_camera,
+                           const RgbImage& colour, bool world_frame);
+
+// Reads a depth map by file extension (any case):
+//  .npy  float32, float64 (metres) or uint16 (millimetres), shape H x W or H x W x 1;
+//  .pfm  "Pf", or the first channel of "PF", either endianness, rows bottom to top;
+//  .png  16-bit single-channel millimetres, 0 = invalid (8-bit PNGs are rejected).
+// Throws vkdps::Error(InvalidInput, "<path>: ...") for anything else.
+DepthMap read_depth(const std::string& path);
+
+}  // namespace vkdps::io

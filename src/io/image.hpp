@@ -1,0 +1,56 @@
+// Image files in and out of memory, and the intrinsics that go with resizing.
+//
+// Pixel convention (shared with io/scene.hpp): the centre of pixel (x, y) is
+// at coordinates (x, y), so pixel (0, 0) covers [-0.5, 0.5) and an image W
+// pixels wide spans [-0.5, W - 0.5).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace vkdps::io {
+
+// Bounds checked on the header before any pixel is decoded, so a crafted or
+// corrupt header cannot make the decoder allocate gigabytes.
+inline constexpr int kMaxImageSide = 16384;
+inline constexpr int64_t kMaxImagePixels = int64_t{1} << 26;  // 64 Mpixel
+
+struct RgbImage {
+  int width = 0, height = 0;
+  std::vector<uint8_t> rgb;  // height x width x 3, row-major
+};
+
+struct Gray16Image {
+  int width = 0, height = 0;
+  std::vector<uint16_t> values;  // height x width, row-major
+};
+
+// Decodes a JPEG or PNG to 8-bit RGB: grey is replicated, alpha dropped, 16-bit
+// channels reduced to 8 bits. Throws vkdps::Error(InvalidInput, "<path>: ...")
+// for unreadable, corrupt or oversized (see the bounds above) files.
+RgbImage read_image(const std::string& path);
+
+// Decodes a single-channel 16-bit PNG (depth maps) without loss. Throws
+// InvalidInput as read_image does, and for 8-bit or multi-channel images.
+Gray16Image read_gray16_image(const std::string& path);
+
+// Resamples with OpenCV: cv::INTER_AREA when neither side grows (it averages
+// every source pixel, avoiding aliasing), cv::INTER_LINEAR otherwise. Both
+// align pixel centres as scale_intrinsics() assumes. Throws InvalidArgument
+// for a malformed image or a target size outside 1..kMaxImageSide.
+RgbImage resize_image(const RgbImage& image, int width, int height);
+
+// K for an image resized by sx = new_width / old_width, sy = new_height /
+// old_height (K row-major [fx s cx; 0 fy cy; 0 0 1]):
+//   fx' = fx sx, s' = s sx, fy' = fy sy,
+//   cx' = (cx + 0.5) sx - 0.5, cy' = (cy + 0.5) sy - 0.5.
+// Resizing scales the continuous image plane whose edge is at -0.5 (see the
+// pixel convention above), so a point at x maps to (x + 0.5) sx - 0.5; this
+// is also what cv::resize samples. DPSNet's own loader scales cx by sx alone,
+// which shifts the image by 0.5 (1 - sx) pixels, a quarter pixel at half size.
+// Throws InvalidArgument unless sx and sy are finite and positive.
+std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy);
+
+}  // namespace vkdps::io

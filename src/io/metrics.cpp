@@ -1,0 +1,113 @@
+#include "io/metrics.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+
+#include "vkdps/error.hpp"
+
+namespace vkdps::io {
+namespace {
+
+std::string describe(const DepthMap& depth) {
+  return std::to_string(depth.width) + "x" + std::to_string(depth.height) + " (" +
+         std::to_string(depth.values.size()) + " values)";
+}
+
+bool well_formed(const DepthMap& depth) {
+  return depth.width > 0 && depth.height > 0 &&
+         depth.values.size() == size_t(depth.width) * size_t(depth.height);
+}
+
+}  // namespace
+
+DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth,
+                            double max_depth) {
+  if (!well_formed(pred) || !well_formed(gt) || pred.width != gt.width || pred.height != gt.height) {
+    throw Error(ErrorCode::InvalidArgument, "the prediction is " + describe(pred) +
+                                                " but the ground truth is " + describe(gt));
+  }
+  if (!(min_depth >= 0 && max_depth >= min_depth)) {
+    throw Error(ErrorCode::InvalidArgument, "the evaluation range needs 0 <= min_depth <= max_depth, got " +
+                                                std::to_string(min_depth) + " and " +
+                                                std::to_string(max_depth));
+  }
+  double abs_rel = 0, abs_diff = 0, sq_rel = 0, sq = 0, sq_log = 0;
+  size_t a1 = 0, a2 = 0, a3 = 0;
+  DepthMetrics m;
+  for (size_t i = 0; i < gt.values.size(); ++i) {
+    const double g = gt.values[i];
+    if (!(std::isfinite(g) && g > 0 && g >= min_depth && g <= max_depth)) continue;
+    double p = pred.values[i];
+    if (!(std::isfinite(p) && p > 0)) {
+      p = kInvalidPredictionDepth;
+      ++m.invalid_predictions;
+    }
+    ++m.valid_pixels;
+    const double diff = g - p;
+    abs_rel += std::abs(diff) / g;
+    abs_diff += std::abs(diff);
+    sq_rel += diff * diff / g;
+    sq += diff * diff;
+    const double log_diff = std::log(g) - std::log(p);
+    sq_log += log_diff * log_diff;
+    const double ratio = std::max(g / p, p / g);
+    a1 += ratio < 1.25;
+    a2 += ratio < 1.25 * 1.25;
+    a3 += ratio < 1.25 * 1.25 * 1.25;
+  }
+  if (m.valid_pixels == 0) {
+    throw Error(ErrorCode::InvalidArgument, "no ground-truth pixel is valid and within [" +
+                                                std::to_string(min_depth) + ", " +
+                                                std::to_string(max_depth) + "] m; nothing to evaluate");
+  }
+  const double n = static_cast<double>(m.valid_pixels);
+  m.abs_rel = abs_rel / n;
+  m.abs_diff = abs_diff / n;
+  m.sq_rel = sq_rel / n;
+  m.rmse = std::sqrt(sq / n);
+  m.rmse_log = std::sqrt(sq_log / n);
+  m.a1 = a1 / n;
+  m.a2 = a2 / n;
+  m.a3 = a3 / n;
+  return m;
+}
+
+std::string metrics_json(const DepthMetrics& m) {
+  const nlohmann::ordered_json json = {
+      {"abs_rel", m.abs_rel}, {"abs_diff", m.abs_diff},
+      {"sq_rel", m.sq_rel},   {"rmse", m.rmse},
+      {"rmse_log", m.rmse_log}, {"a1", m.a1},
+      {"a2", m.a2},           {"a3", m.a3},
+      {"valid_pixels", m.valid_pixels}, {"invalid_predictions", m.invalid_predictions},
+  };
+  return json.dump(2);
+}
+
+std::string metrics_table(const DepthMetrics& m) {
+  const struct {
+    const char* name;
+    double value;
+    const char* meaning;
+  } rows[] = {
+      {"abs_rel", m.abs_rel, "mean |gt - pred| / gt"},
+      {"abs_diff", m.abs_diff, "mean |gt - pred| (m)"},
+      {"sq_rel", m.sq_rel, "mean (gt - pred)^2 / gt (m)"},
+      {"rmse", m.rmse, "sqrt(mean (gt - pred)^2) (m)"},
+      {"rmse_log", m.rmse_log, "sqrt(mean (ln gt - ln pred)^2)"},
+      {"a1", m.a1, "share with max(gt/pred, pred/gt) < 1.25"},
+      {"a2", m.a2, "share with max(gt/pred, pred/gt) < 1.25^2"},
+      {"a3", m.a3, "share with max(gt/pred, pred/gt) < 1.25^3"},
+  };
+  std::string table;
+  char line[160];
+  for (const auto& row : rows) {
+    std::snprintf(line, sizeof line, "%-9s %10.6f  %s\n", row.name, row.value, row.meaning);
+    table += line;
+  }
+  std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
+                "pixels", m.valid_pixels, m.invalid_predictions);
+  return table + line;
+}
+
+}  // namespace vkdps::io

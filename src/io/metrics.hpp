@@ -1,0 +1,45 @@
+// Depth accuracy metrics as DPSNet (and DeMoN before it) report them.
+#pragma once
+
+#include <cstddef>
+#include <string>
+
+#include "io/depth_io.hpp"
+
+namespace vkdps::io {
+
+// The depth, in metres, that stands in for an invalid prediction (0, negative
+// or non-finite) at a pixel with valid ground truth. Leaving such pixels out
+// would let a method score better by giving up on hard pixels; a near-zero
+// stand-in instead fails every a1..a3 threshold and costs about the worst an
+// underestimate can cost in every error mean (|gt - pred| / gt ~ 1, a huge
+// log error). DepthMetrics::invalid_predictions says how many there were.
+inline constexpr double kInvalidPredictionDepth = 1e-3;
+
+struct DepthMetrics {
+  double abs_rel = 0;   // mean |gt - pred| / gt
+  double abs_diff = 0;  // mean |gt - pred|, metres
+  double sq_rel = 0;    // mean (gt - pred)^2 / gt, metres
+  double rmse = 0;      // sqrt(mean (gt - pred)^2), metres
+  double rmse_log = 0;  // sqrt(mean (ln gt - ln pred)^2)
+  double a1 = 0;        // share of pixels with max(gt / pred, pred / gt) < 1.25
+  double a2 = 0;        // ... < 1.25^2
+  double a3 = 0;        // ... < 1.25^3
+  size_t valid_pixels = 0;         // pixels evaluated: finite gt > 0 with min_depth <= gt <= max_depth
+  size_t invalid_predictions = 0;  // of those, pixels whose prediction was invalid
+};
+
+// Evaluates `pred` against `gt` over the pixels counted in valid_pixels (the
+// paper's protocol). Throws InvalidArgument for maps of different sizes, a
+// range other than 0 <= min_depth <= max_depth (max_depth may be infinite) or
+// no pixel to evaluate.
+DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth,
+                            double max_depth);
+
+// A JSON object with the fields of DepthMetrics, in declaration order.
+std::string metrics_json(const DepthMetrics& metrics);
+
+// An aligned table for people, one metric a line with what it measures.
+std::string metrics_table(const DepthMetrics& metrics);
+
+}  // namespace vkdps::io

@@ -1,0 +1,70 @@
+// Scene folders: a set of images with known intrinsics and world-to-camera
+// poses, in either of the two layouts vkdps reads.
+//
+//  * DeMoN/DPSNet folder: images *.jpg / *.jpeg / *.png (any case) sorted by
+//    file name, cam.txt (the 3x3 K, three lines of three numbers) and
+//    poses.txt (one world-to-camera 3x4 [R|t] a line, 12 numbers row-major,
+//    in image order). Blank lines and '#' comment lines are skipped, as
+//    np.genfromtxt (DPSNet's own loader) skips them.
+//  * COLMAP text model: sparse/cameras.txt (PINHOLE or SIMPLE_PINHOLE
+//    cameras), sparse/images.txt (two lines per image, the first being
+//    IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME) and the images under
+//    images/. Views keep the images.txt order, so the first image listed is
+//    the default reference.
+//
+// Pixel convention: every K in a SceneView puts the centre of pixel (0, 0) at
+// (0, 0), as DeMoN, DPSNet and OpenCV do. COLMAP puts it at (0.5, 0.5)
+// (the upper-left image corner is its origin), so its principal point is
+// moved by -0.5 pixel on load; see kColmapPixelCentre.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace vkdps::io {
+
+// Where COLMAP puts the centre of the upper-left pixel, in its own image
+// coordinates. Subtracted from COLMAP's cx and cy.
+inline constexpr double kColmapPixelCentre = 0.5;
+
+struct SceneView {
+  std::string name;        // as the scene names it: file name (DeMoN) or images.txt NAME (COLMAP)
+  std::string image_path;  // the file to read
+  std::array<double, 9> K;      // row-major [fx s cx; 0 fy cy; 0 0 1], pixels, native image size
+  std::array<double, 12> pose;  // world-to-camera [R|t], row-major 3x4, R a rotation
+  // The size the camera model was calibrated for (COLMAP), 0 = unknown (DeMoN).
+  int width = 0, height = 0;
+};
+
+struct Scene {
+  std::string root;
+  std::string format;  // "demon" or "colmap"
+  std::vector<SceneView> views;
+};
+
+// Detects the layout of the folder at `path` and loads it. Throws
+// vkdps::Error(InvalidInput) for a missing or unrecognised folder and for
+// malformed files (messages name the file and, for text, the 1-based line).
+// Every image file must exist; its content is not read here.
+Scene load_scene(const std::string& path);
+
+struct ViewSelection {
+  size_t reference = 0;
+  std::vector<size_t> sources;  // indices into Scene::views
+};
+
+// ref_name empty: views[0]. src_names empty: every view but the reference, in
+// scene order. Throws InvalidInput for a scene with a single image and
+// InvalidArgument for unknown or repeated names (listing the available ones)
+// or for a source that is the reference.
+ViewSelection select_views(const Scene& scene, const std::string& ref_name,
+                           const std::vector<std::string>& src_names);
+
+// Checks the decoded size of a view's image against the camera's WIDTH and
+// HEIGHT (skipped when unknown): intrinsics calibrated for another size would
+// silently misplace every pixel. Throws InvalidInput naming both sizes.
+void check_image_size(const SceneView& view, int width, int height);
+
+}  // namespace vkdps::io

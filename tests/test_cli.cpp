@@ -1,0 +1,290 @@
+// End-to-end tests of the vkdps command line on the bundled real scenes:
+// classic mode on both scene formats, DPSNet mode with a small random-weights
+// file, every output read back and checked, eval on known metrics, convert,
+// and each bad-input case with its exit code and message.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "io/depth_io.hpp"
+#include "io/metrics.hpp"
+#include "io/npy.hpp"
+#include "random_weights.hpp"
+
+namespace vkdps::testing {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string source_dir() {
+  const char* env = std::getenv("VKDPS_SOURCE_DIR");
+  return env ? env : VKDPS_SOURCE_DIR_FALLBACK;
+}
+
+struct Result {
+  int code = -1;
+  std::string output;  // stdout and stderr together
+};
+
+Result vkdps(const std::string& args) {
+  std::string command = std::string(VKDPS_CLI) + " " + args + " 2>&1";
+  Result r;
+  FILE* pipe = popen(command.c_str(), "r");
+  if (!pipe) return r;
+  char buffer[4096];
+  size_t n;
+  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) r.output.append(buffer, n);
+  int status = pclose(pipe);
+  r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::printf("$ vkdps %s\n%s(exit %d)\n", args.c_str(), r.output.c_str(), r.code);
+  return r;
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("vkdps_cli_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string path(const std::string& name) const { return (dir_ / name).string(); }
+  std::string sample(const std::string& name) const { return source_dir() + "/samples/" + name; }
+
+  // Copies a bundled scene so a test can break one of its files.
+  std::string copy_scene(const std::string& name) {
+    fs::path to = dir_ / ("scene_" + name);
+    fs::copy(sample(name), to, fs::copy_options::recursive);
+    for (auto& entry : fs::recursive_directory_iterator(to))
+      fs::permissions(entry.path(), fs::perms::owner_write, fs::perm_options::add);
+    return to.string();
+  }
+
+  fs::path dir_;
+};
+
+void write_text(const std::string& path, const std::string& text) { std::ofstream(path) << text; }
+
+// Every output of `vkdps run` is there, consistent across formats, and the PLY
+// has one vertex per valid pixel.
+void check_outputs(const std::string& out, const std::string& prefix, int width, int height,
+                   double min_valid_fraction = 0.5) {
+  auto npy = io::read_depth(out + "/" + prefix + ".npy");
+  auto pfm = io::read_depth(out + "/" + prefix + ".pfm");
+  auto png = io::read_depth(out + "/" + prefix + ".png");
+  ASSERT_EQ(npy.width, width);
+  ASSERT_EQ(npy.height, height);
+  ASSERT_EQ(pfm.values.size(), npy.values.size());
+  ASSERT_EQ(png.values.size(), npy.values.size());
+  size_t valid = 0;
+  for (size_t i = 0; i < npy.values.size(); ++i) {
+    const float d = npy.values[i];
+    ASSERT_TRUE(std::isfinite(d)) << "pixel " << i;
+    ASSERT_GE(d, 0.0f);
+    ASSERT_EQ(pfm.values[i], d) << "pfm and npy differ at pixel " << i;
+    if (d > 0 && d < 65.0f) {
+      ASSERT_NEAR(png.values[i], d, 0.0005 + 1e-6) << "png and npy differ at pixel " << i;
+    }
+    valid += d > 0;
+  }
+  EXPECT_GE(valid, min_valid_fraction * npy.values.size()) << "too few pixels have a depth";
+  cv::Mat colour = cv::imread(out + "/" + prefix + "_color.png", cv::IMREAD_COLOR);
+  ASSERT_FALSE(colour.empty());
+  EXPECT_EQ(colour.rows, height);
+  EXPECT_GT(colour.cols, width);  // the colour bar widens it
+  cv::Scalar mean, stddev;
+  cv::meanStdDev(colour, mean, stddev);
+  EXPECT_GT(stddev[0] + stddev[1] + stddev[2], 10.0) << "the colour map is flat";
+
+  std::string ply = out + "/" + (prefix == "depth" ? "points.ply" : prefix + "_points.ply");
+  std::ifstream in(ply, std::ios::binary);
+  ASSERT_TRUE(in) << ply;
+  std::string line, header;
+  size_t vertices = 0;
+  while (std::getline(in, line)) {
+    header += line + "\n";
+    if (line.rfind("element vertex ", 0) == 0) vertices = std::stoul(line.substr(15));
+    if (line == "end_header") break;
+  }
+  EXPECT_NE(header.find("format binary_little_endian 1.0"), std::string::npos);
+  EXPECT_EQ(vertices, valid);
+  const auto body_start = in.tellg();
+  in.seekg(0, std::ios::end);
+  EXPECT_EQ(static_cast<size_t>(in.tellg() - body_start), vertices * (3 * 4 + 3)) << "vertex data size";
+}
+
+io::DepthMetrics parse_metrics(const std::string& json_text) {
+  auto j = nlohmann::json::parse(json_text.substr(json_text.find('{')));
+  io::DepthMetrics m;
+  m.abs_rel = j.at("abs_rel");
+  m.a1 = j.at("a1");
+  m.rmse = j.at("rmse");
+  m.valid_pixels = j.at("valid_pixels");
+  return m;
+}
+
+TEST_F(CliTest, DevicesListsLavapipe) {
+  auto r = vkdps("devices");
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("llvmpipe"), std::string::npos);
+}
+
+TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
+  auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic");
+  ASSERT_EQ(r.code, 0);
+  for (const char* stage : {"load", "device", "sweep", "write", "classic on"})
+    EXPECT_NE(r.output.find(stage), std::string::npos) << "no progress line for " << stage;
+  check_outputs(path("out"), "depth", 640, 480);
+  auto e = vkdps("eval " + path("out/depth.npy") + " " + sample("mvs_test_00000/0000.npy") + " --json");
+  ASSERT_EQ(e.code, 0);
+  auto m = parse_metrics(e.output);
+  // The bar: COLMAP's figures on the MVS test set in the DPSNet paper.
+  EXPECT_LE(m.abs_rel, 0.38);
+  EXPECT_GE(m.a1, 0.48);
+}
+
+TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
+  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") +
+                 " --method classic --ref 00142.png --src 00140.png --src 00138.png --labels 48 --quiet");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_EQ(r.output.find("[ "), std::string::npos) << "--quiet printed progress lines";
+  check_outputs(path("out"), "depth", 540, 360);
+  auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
+  ASSERT_EQ(e.code, 0);
+  EXPECT_GT(parse_metrics(e.output).a1, 0.4);
+}
+
+TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --weights " + path("random.vkdpsw") +
+                 " --size 160x128 --labels 8 --also-initial");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("dpsnet on"), std::string::npos);
+  check_outputs(path("out"), "depth", 160, 128);
+  check_outputs(path("out"), "initial_depth", 160, 128);
+}
+
+TEST_F(CliTest, ConvertThenRun) {
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " + path("ckpt") +
+                         " > /dev/null").c_str()),
+            0);
+  auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"));
+  ASSERT_EQ(c.code, 0);
+  auto bad = vkdps("convert " + path("ckpt/bad.pth") + " -o " + path("bad.vkdpsw"));
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_NE(bad.output.find("not a DPSNet checkpoint"), std::string::npos);
+  EXPECT_FALSE(fs::exists(path("bad.vkdpsw")));
+  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + path("converted.vkdpsw") +
+                 " --size 128x128 --labels 4 -q");
+  ASSERT_EQ(r.code, 0);
+  // Untrained random weights: the depth is arbitrary, many pixels may fall beyond the farthest plane.
+  check_outputs(path("out"), "depth", 128, 128, 0.0);
+}
+
+TEST_F(CliTest, EvalReportsKnownMetrics) {
+  // gt 2 m everywhere except an invalid row; pred 10% too far on the left half, exact on the right.
+  const size_t w = 20, h = 10;
+  std::vector<float> gt(w * h, 2.0f), pred(w * h);
+  for (size_t x = 0; x < w; ++x) gt[x] = 0.0f;
+  for (size_t y = 0; y < h; ++y)
+    for (size_t x = 0; x < w; ++x) pred[y * w + x] = x < w / 2 ? 2.2f : 2.0f;
+  write_npy_f32(path("gt.npy"), {h, w}, gt.data());
+  write_npy_f32(path("pred.npy"), {h, w}, pred.data());
+  auto r = vkdps("eval " + path("pred.npy") + " " + path("gt.npy") + " --json");
+  ASSERT_EQ(r.code, 0);
+  auto m = parse_metrics(r.output);
+  EXPECT_EQ(m.valid_pixels, (h - 1) * w);
+  EXPECT_NEAR(m.abs_rel, 0.05, 1e-6);  // half the pixels at 0.1
+  EXPECT_NEAR(m.rmse, std::sqrt(0.5 * 0.04), 1e-6);
+  EXPECT_NEAR(m.a1, 1.0, 1e-12);
+  auto table = vkdps("eval " + path("pred.npy") + " " + path("gt.npy") + " --max-depth 1.5");
+  EXPECT_EQ(table.code, 2) << "no ground-truth pixel inside the range must be an error";
+}
+
+// ---------------------------------------------------------------- bad input: exit 2 with a message naming the fault
+
+// The error is the last line of the output, one line starting "vkdps: " (progress lines may precede it).
+void expect_error(const Result& r, int code, const std::string& fragment) {
+  EXPECT_EQ(r.code, code);
+  std::string text = r.output;
+  while (!text.empty() && text.back() == '\n') text.pop_back();
+  const std::string last = text.substr(text.rfind('\n') == std::string::npos ? 0 : text.rfind('\n') + 1);
+  EXPECT_EQ(last.rfind("vkdps", 0), 0u) << "the last line should be the error message: " << last;
+  EXPECT_NE(last.find(fragment), std::string::npos) << "message should mention '" << fragment << "': " << last;
+}
+
+TEST_F(CliTest, MissingSceneFolder) {
+  expect_error(vkdps("run " + path("nowhere") + " -o " + path("out") + " --method classic"), 2, "nowhere");
+  EXPECT_FALSE(fs::exists(path("out")));
+}
+
+TEST_F(CliTest, MalformedCamTxtNamesFileAndLine) {
+  std::string scene = copy_scene("mvs_test_00000");
+  write_text(scene + "/cam.txt", "570 0 320\n0 570 oops\n0 0 1\n");
+  expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "cam.txt:2");
+}
+
+TEST_F(CliTest, PoseCountMismatch) {
+  std::string scene = copy_scene("mvs_test_00000");
+  std::ifstream in(scene + "/poses.txt");
+  std::string first;
+  std::getline(in, first);
+  in.close();
+  write_text(scene + "/poses.txt", first + "\n");
+  expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "poses.txt");
+}
+
+TEST_F(CliTest, UnknownReferenceName) {
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --ref 9999.jpg"), 2,
+               "9999.jpg");
+}
+
+TEST_F(CliTest, UnsupportedColmapCameraModel) {
+  std::string scene = copy_scene("hololens_00142");
+  write_text(scene + "/sparse/cameras.txt", "1 SIMPLE_RADIAL 540 360 495.5 269.5 169.2 0.01\n");
+  expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "SIMPLE_RADIAL");
+}
+
+TEST_F(CliTest, SingleImageScene) {
+  std::string scene = copy_scene("mvs_test_00000");
+  fs::remove(scene + "/0001.jpg");
+  std::ifstream in(scene + "/poses.txt");
+  std::string first;
+  std::getline(in, first);
+  in.close();
+  write_text(scene + "/poses.txt", first + "\n");
+  expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "only one image");
+}
+
+TEST_F(CliTest, CorruptImage) {
+  std::string scene = copy_scene("mvs_test_00000");
+  write_text(scene + "/0001.jpg", "this is not a jpeg");
+  expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "0001.jpg");
+}
+
+TEST_F(CliTest, BadArguments) {
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out")), 2, "--weights");
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 64"), 2,
+               "--size");
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --weights " + path("missing.vkdpsw")),
+               2, "missing.vkdpsw");
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 100x100"), 2,
+               "128x128");
+}
+
+TEST_F(CliTest, UnknownDeviceIsARuntimeFailure) {
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --device no-such-gpu"),
+               1, "no-such-gpu");
+}
+
+}  // namespace
+}  // namespace vkdps::testing
