@@ -6,6 +6,7 @@
 #include "net/dpsnet_vulkan.hpp"
 #include "random_weights.hpp"
 #include "reference/dpsnet_reference.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -102,6 +103,51 @@ TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   // The check is only meaningful if the random network produces a varied depth map.
   auto [lo, hi] = std::minmax_element(want.depth.begin(), want.depth.end());
   EXPECT_GT(*hi / *lo, 1.2) << "random weights gave a nearly constant depth map";
+}
+
+// Bad input is rejected before any device work, with a message naming the fault.
+void expect_rejected(const net::DpsnetInput& input, const std::string& fragment) {
+  try {
+    net::validate_input(input);
+    ADD_FAILURE() << "accepted input that should fail with '" << fragment << "'";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::InvalidArgument);
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+  }
+}
+
+TEST(DpsnetInputTest, RejectsBadInput) {
+  Scene scene = make_scene(128, 160, 2, 8, 1);
+  EXPECT_NO_THROW(net::validate_input(scene.input));
+  auto bad = [&] { return scene.input; };
+
+  auto small = bad();
+  small.reference.height = 120;
+  expect_rejected(small, "at least 128x128");
+  auto sizes = bad();
+  sizes.sources[1].width = 150;
+  expect_rejected(sizes, "all views must have one size");
+  auto none = bad();
+  none.sources.clear();
+  expect_rejected(none, "at least one source view");
+  auto nan_k = bad();
+  nan_k.sources[0].K[2] = std::nan("");
+  expect_rejected(nan_k, "source view 1: intrinsic matrix entry 2 is not finite");
+  auto singular = bad();
+  singular.reference.K[4] = 0;
+  expect_rejected(singular, "focal lengths must be positive");
+  auto inf_pose = bad();
+  inf_pose.sources[1].pose[7] = INFINITY;
+  expect_rejected(inf_pose, "source view 2: pose entry 7 is not finite");
+  auto not_rotation = bad();
+  not_rotation.reference.pose[0] = 2.0;
+  expect_rejected(not_rotation, "not a rotation");
+  auto labels = bad();
+  labels.labels = 1;
+  expect_rejected(labels, "label count");
+  auto depth = bad();
+  depth.min_depth = -1;
+  expect_rejected(depth, "min depth");
 }
 
 }  // namespace
