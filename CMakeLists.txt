@@ -44,6 +44,7 @@ add_library(vkdps_core STATIC
   src/vk/buffer.cpp
   src/vk/pipeline.cpp
   src/vk/command_recorder.cpp
+  src/vk/timestamp_query_pool.cpp
   src/runtime/gpu_context.cpp
   src/ops/op_context.cpp
   src/ops/conv_common.cpp
@@ -85,6 +86,11 @@ target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vkdps PRIVATE vkdps_core CLI11::CLI11)
 target_compile_options(vkdps PRIVATE ${VKDPS_WARNINGS})
 target_compile_definitions(vkdps PRIVATE VKDPS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+
+add_executable(vkdps-bench bench/vkdps_bench.cpp)
+target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(vkdps-bench PRIVATE vkdps_core CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)
 if(VKDPS_BUILD_TESTS)

@@ -25,3 +25,8 @@ vkdps_add_test(test_cost_filtering test_cost_filtering.cpp gpu_test.cpp)
 vkdps_add_test(test_cli test_cli.cpp)
 target_compile_definitions(test_cli PRIVATE VKDPS_CLI="$<TARGET_FILE:vkdps>" VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
 add_dependencies(test_cli vkdps)
+
+# The benchmark harness on a tiny configuration, so it cannot rot: it checks
+# every op against the CPU reference before timing it and exits non-zero if not.
+add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
+set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")

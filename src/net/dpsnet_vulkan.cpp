@@ -7,6 +7,7 @@
 #include "ops/conv3d.hpp"
 #include "ops/plane_sweep.hpp"
 #include "ops/pooling.hpp"
+#include "vk/timestamp_query_pool.hpp"
 
 namespace vkdps::net {
 namespace {
@@ -130,16 +131,35 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   gpu_.upload(mean_slab.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
   const ops::ConvWeights classify_mean{classify_w.weights, mean_slab.span()};
 
+  auto seconds_since = [](std::chrono::steady_clock::time_point t) {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+  };
+  const auto upload_start = std::chrono::steady_clock::now();
   for (int v = 0; v <= views; ++v) {
     const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
     auto chw = normalize_image(view);
     gpu_.upload(images.buffer, chw.data(), chw.size() * 4, v * chw.size() * 4);
   }
+  double transfer_seconds = seconds_since(upload_start);
   progress("upload");
 
   vk::CommandRecorder command(gpu_.device());
   Recorder rec(gpu_, weights_, command);
   command.begin();
+  // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.
+  std::unique_ptr<vk::TimestampQueryPool> timestamps;
+  std::vector<std::string> marks;
+  const uint32_t max_marks = 4 + 2 * views;
+  if (options.stage_timings) {
+    timestamps = std::make_unique<vk::TimestampQueryPool>(gpu_.device(), max_marks + 1);
+    command.reset_queries(timestamps->handle(), 0, max_marks + 1);
+    command.write_timestamp(timestamps->handle(), 0);
+  }
+  auto mark = [&](const char* stage) {
+    if (!timestamps) return;
+    marks.push_back(stage);
+    command.write_timestamp(timestamps->handle(), static_cast<uint32_t>(marks.size()));
+  };
 
   // ---- feature extraction, the same weights for every image ---------------
   auto run_layer = [&](const std::vector<BlockSpec>& blocks, int& cur, int& h, int& w, DeviceSpan final_out) {
@@ -188,6 +208,7 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     rec.conv2d(arch.lastconv2, Activation::None, scratch[0].span(), h4, w4,
                features.span().sub(v * kF * plane4, kF * plane4));
   }
+  mark("features");
 
   // ---- cost volume and 3D network, per source view -------------------------
   const DeviceSpan ref_features = features.span().sub(0, kF * plane4);
@@ -209,6 +230,7 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     sweep.label_count = L;
     sweep.geometry = ops::plane_sweep_geometry(K_ref, feature_intrinsics(input.sources[j].K), rel.R, rel.t);
     ops::record_plane_sweep(rec.ctx(), sweep);
+    mark("cost volume");
 
     DeviceSpan tmp = volume.span();
     DeviceSpan c = ping.span(), next = pong.span();
@@ -222,6 +244,7 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     rec.conv3d(arch.classify0, Activation::ReLU, c, L, h4, w4, tmp);
     rec.conv3d(arch.classify2, Activation::None, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr,
                &classify_mean);
+    mark("3d network");
   }
 
   // ---- context-aware aggregation, a chunk of labels per batched conv -------
@@ -243,6 +266,7 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     DeviceSpan out = refined.span().sub(l0 * plane4, n * plane4);
     rec.conv2d(arch.context[6], Activation::LeakyReLU, a, h4, w4, out, &slices, n, 0, plane4, plane4);
   }
+  mark("aggregation");
 
   // ---- depth regression ----------------------------------------------------
   ops::DepthRegressionArgs regression{refined.span(), depth.span().sub(0, image_plane), L, h4, w4, H, W,
@@ -253,10 +277,21 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     regression.depth = depth.span().sub(image_plane, image_plane);
     ops::record_depth_regression(rec.ctx(), regression);
   }
+  mark("regression");
   command.submit_and_wait();
   progress("forward");
 
+  const auto download_start = std::chrono::steady_clock::now();
   DpsnetOutputs out;
+  if (timestamps) {
+    auto t = timestamps->read_seconds(static_cast<uint32_t>(marks.size() + 1));
+    for (size_t i = 0; i < marks.size(); ++i) {
+      auto it = std::find_if(out.stage_seconds.begin(), out.stage_seconds.end(),
+                             [&](const StageTime& s) { return s.stage == marks[i]; });
+      if (it == out.stage_seconds.end()) it = out.stage_seconds.insert(out.stage_seconds.end(), {marks[i], 0.0});
+      it->seconds += t[i + 1] - t[i];
+    }
+  }
   out.height = H;
   out.width = W;
   out.feature_height = h4;
@@ -274,6 +309,7 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     gpu_.download(refined.buffer, out.refined.data(), out.refined.size() * 4);
   }
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
+  out.transfer_seconds = transfer_seconds + seconds_since(download_start);
   progress("download");
   return out;
 }

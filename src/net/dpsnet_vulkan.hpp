@@ -17,6 +17,14 @@ struct DpsnetOptions {
   bool volumes = false;        // also return the initial and refined cost volumes
   // Called with a stage name and the seconds since run() started.
   std::function<void(const std::string& stage, double seconds)> progress;
+  // Measure each stage's device time with timestamp queries (see stage_seconds).
+  bool stage_timings = false;
+};
+
+// Device seconds of one stage of the forward, summed over views.
+struct StageTime {
+  std::string stage;  // "features", "cost volume", "3d network", "aggregation", "regression"
+  double seconds = 0;
 };
 
 struct DpsnetOutputs {
@@ -27,6 +35,8 @@ struct DpsnetOutputs {
   std::vector<float> cost;                    // labels x fh x fw, when volumes requested
   std::vector<float> refined;                 // labels x fh x fw, when volumes requested
   size_t peak_device_bytes = 0;               // allocator peak during the run
+  std::vector<StageTime> stage_seconds;       // when stage_timings was set
+  double transfer_seconds = 0;                // host wall time of uploads and downloads
 };
 
 class DpsnetVulkan {

@@ -1,0 +1,464 @@
+// vkdps-bench: per-op and end-to-end timings on any Vulkan device.
+//
+// Every op case is first checked against the CPU reference at the same shape;
+// only then is it timed: device time from timestamp queries around each of
+// `repeats` back-to-back runs in one submission, after a warm-up submission
+// that absorbs pipeline compilation (lavapipe JIT-compiles at first dispatch).
+// End-to-end cases time whole forwards (wall clock): the first (cold) run apart
+// from the steady-state median, with a per-stage device-time breakdown.
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "io/image.hpp"
+#include "io/scene.hpp"
+#include "net/classic_stereo.hpp"
+#include "net/device_weights.hpp"
+#include "net/dpsnet_vulkan.hpp"
+#include "ops/conv2d.hpp"
+#include "ops/conv3d.hpp"
+#include "ops/plane_sweep.hpp"
+#include "reference/reference_ops.hpp"
+#include "runtime/gpu_context.hpp"
+#include "vk/timestamp_query_pool.hpp"
+#include "vkdps/error.hpp"
+#include "weights/weights_file.hpp"
+
+using namespace vkdps;
+using json = nlohmann::json;
+
+namespace {
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0 : (v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]));
+}
+
+std::vector<float> random_values(size_t n, std::mt19937& rng, float lo = -1, float hi = 1) {
+  std::uniform_real_distribution<float> d(lo, hi);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+struct Array {
+  vk::Buffer buffer;
+  size_t count;
+  ops::DeviceSpan span() const { return {buffer.handle(), 0, count}; }
+};
+
+Array upload(GpuContext& gpu, const std::vector<float>& v) {
+  Array a{gpu.create_buffer(v.size() * 4), v.size()};
+  gpu.upload(a.buffer, v.data(), v.size() * 4);
+  return a;
+}
+
+std::vector<float> download(GpuContext& gpu, const Array& a) {
+  std::vector<float> v(a.count);
+  gpu.download(a.buffer, v.data(), v.size() * 4);
+  return v;
+}
+
+double max_relative_error(const std::vector<float>& got, const std::vector<float>& want) {
+  double err = 0, ref = 1;
+  for (size_t i = 0; i < want.size(); ++i) {
+    if (!std::isfinite(got[i])) return INFINITY;
+    err = std::max(err, std::fabs(static_cast<double>(got[i]) - want[i]));
+    ref = std::max(ref, std::fabs(static_cast<double>(want[i])));
+  }
+  return err / ref;
+}
+
+// One op case: how to record it, its reference output, and its work counts.
+struct OpCase {
+  std::string name, shape;
+  double flop = 0, bytes = 0;
+  std::function<void(ops::OpContext&)> record;
+  std::function<std::vector<float>()> result;  // downloads the output
+  std::vector<float> expected;
+  std::vector<std::shared_ptr<void>> keep;  // device arrays the case owns
+};
+
+OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
+                   int stride, int dilation, ops::Activation act, std::mt19937& rng) {
+  OpCase c;
+  const int pad = kernel == 1 ? 0 : dilation;
+  const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad), ow = ops::conv_output_size(w, kernel, stride, dilation, pad);
+  auto weights = random_values(static_cast<size_t>(out_c) * in_c * kernel * kernel, rng, -0.1f, 0.1f);
+  auto bias = random_values(out_c, rng);
+  auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
+  auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr);
+  auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
+       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
+  c.keep = {in, pw, pe, out};
+  reference::Epilogue e;
+  e.bias = bias.data();
+  e.activation = act == ops::Activation::ReLU ? reference::Activation::ReLU
+                 : act == ops::Activation::LeakyReLU ? reference::Activation::LeakyReLU : reference::Activation::None;
+  c.expected = reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
+  c.name = name;
+  c.shape = std::to_string(batch) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
+            " -> " + std::to_string(out_c) + " k" + std::to_string(kernel) + " s" + std::to_string(stride) + " d" +
+            std::to_string(dilation);
+  c.flop = 2.0 * batch * out_c * oh * ow * in_c * kernel * kernel;
+  c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
+  ops::Conv2dShape shape{in_c, out_c, kernel, stride, dilation, pad, act, false};
+  c.record = [=](ops::OpContext& ctx) {
+    ops::Conv2dArgs args;
+    args.input = in->span();
+    args.output = out->span();
+    args.batch = batch;
+    args.in_h = h;
+    args.in_w = w;
+    ops::record_conv2d(ctx, shape, {pw->span(), pe->span()}, args);
+  };
+  c.result = [&gpu, out] { return download(gpu, *out); };
+  return c;
+}
+
+OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c, int h, int w, int out_c,
+                   std::mt19937& rng) {
+  OpCase c;
+  auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
+  auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr);
+  auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
+       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(depth) * out_c * h * w, NAN)));
+  c.keep = {in, pw, pe, out};
+  reference::Epilogue e;
+  e.activation = reference::Activation::ReLU;
+  c.expected = reference::conv3d(input.data(), depth, in_c, h, w, weights.data(), out_c, e);
+  c.name = name;
+  c.shape = std::to_string(depth) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
+            " -> " + std::to_string(out_c);
+  c.flop = 2.0 * depth * out_c * h * w * in_c * 27;
+  c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
+  c.record = [=](ops::OpContext& ctx) {
+    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span()},
+                       {in->span(), out->span(), {}, depth, h, w});
+  };
+  c.result = [&gpu, out] { return download(gpu, *out); };
+  return c;
+}
+
+OpCase warp_case(GpuContext& gpu, int labels, int c_feat, int h, int w, std::mt19937& rng) {
+  OpCase c;
+  auto ref = random_values(static_cast<size_t>(c_feat) * h * w, rng), src = random_values(ref.size(), rng);
+  std::array<double, 9> K = {0.9 * w, 0, w / 2.0, 0, 0.9 * w, h / 2.0, 0, 0, 1};
+  std::array<double, 9> R = {0.9998, -0.0175, 0.0087, 0.0174, 0.9998, 0.0087, -0.0088, -0.0085, 0.9999};
+  std::array<double, 3> t = {0.2, -0.05, 0.03};
+  auto r = std::make_shared<Array>(upload(gpu, ref)), s = std::make_shared<Array>(upload(gpu, src));
+  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(labels) * 2 * c_feat * h * w, NAN)));
+  c.keep = {r, s, out};
+  c.expected = reference::plane_sweep(ref.data(), c_feat, src.data(), c_feat, h, w, labels, 0.5f, K, K, R, t);
+  c.name = "plane_sweep_warp";
+  c.shape = std::to_string(labels) + " labels x " + std::to_string(2 * c_feat) + "ch x " + std::to_string(h) + "x" +
+            std::to_string(w);
+  c.flop = 0;
+  c.bytes = 4.0 * (ref.size() + 4.0 * src.size() * labels + c.expected.size());
+  auto geometry = ops::plane_sweep_geometry(K, K, R, t);
+  c.record = [=](ops::OpContext& ctx) {
+    ops::PlaneSweepArgs a;
+    a.reference = r->span();
+    a.source = s->span();
+    a.output = out->span();
+    a.c_ref = a.c_src = c_feat;
+    a.h = h;
+    a.w = w;
+    a.labels = a.label_count = labels;
+    a.min_depth = 0.5f;
+    a.geometry = geometry;
+    ops::record_plane_sweep(ctx, a);
+  };
+  c.result = [&gpu, out] { return download(gpu, *out); };
+  return c;
+}
+
+OpCase regression_case(GpuContext& gpu, int labels, int h, int w, int oh, int ow, std::mt19937& rng) {
+  OpCase c;
+  auto cost = random_values(static_cast<size_t>(labels) * h * w, rng, -3, 3);
+  auto in = std::make_shared<Array>(upload(gpu, cost));
+  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(oh) * ow, NAN)));
+  c.keep = {in, out};
+  c.expected = reference::depth_regression(cost.data(), labels, h, w, oh, ow, 0.5f);
+  c.name = "upsample_softmax_softargmin";
+  c.shape = std::to_string(labels) + "x" + std::to_string(h) + "x" + std::to_string(w) + " -> " + std::to_string(oh) +
+            "x" + std::to_string(ow);
+  c.flop = 0;
+  c.bytes = 4.0 * (2.0 * 4 * labels * oh * ow + oh * ow);  // two passes of four taps per label per pixel
+  c.record = [=](ops::OpContext& ctx) {
+    ops::record_depth_regression(ctx, {in->span(), out->span(), labels, h, w, oh, ow, 0.5f});
+  };
+  c.result = [&gpu, out] { return download(gpu, *out); };
+  return c;
+}
+
+// ---------------------------------------------------------------- end to end
+
+struct SceneImages {
+  std::vector<std::vector<uint8_t>> pixels;
+  net::DpsnetInput input;
+};
+
+// Synthetic views (smooth textures, poses a few degrees apart), or the views
+// of a scene folder resized to the configuration's size.
+SceneImages make_input(int w, int h, int views, int labels, const std::string& scene_dir) {
+  SceneImages s;
+  std::vector<std::array<double, 9>> Ks;
+  std::vector<std::array<double, 12>> poses;
+  if (!scene_dir.empty()) {
+    auto scene = io::load_scene(scene_dir);
+    if (static_cast<int>(scene.views.size()) < views + 1)
+      throw Error(ErrorCode::InvalidArgument, scene_dir + " has fewer than " + std::to_string(views + 1) + " images");
+    for (int v = 0; v <= views; ++v) {
+      auto image = io::read_image(scene.views[v].image_path);
+      Ks.push_back(io::scale_intrinsics(scene.views[v].K, static_cast<double>(w) / image.width,
+                                        static_cast<double>(h) / image.height));
+      s.pixels.push_back(io::resize_image(image, w, h).rgb);
+      poses.push_back(scene.views[v].pose);
+    }
+  } else {
+    std::mt19937 rng(7);
+    for (int v = 0; v <= views; ++v) {
+      std::vector<uint8_t> px(static_cast<size_t>(w) * h * 3);
+      for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+          for (int c = 0; c < 3; ++c)
+            px[(static_cast<size_t>(y) * w + x) * 3 + c] =
+                static_cast<uint8_t>(128 + 100 * std::sin(0.05 * x + c + v) * std::cos(0.07 * y - c) + rng() % 16);
+      s.pixels.push_back(std::move(px));
+      Ks.push_back({0.9 * w, 0, w / 2.0, 0, 0.9 * w, h / 2.0, 0, 0, 1});
+      double a = 0.02 * v;
+      poses.push_back({std::cos(a), 0, std::sin(a), 0.1 * v, 0, 1, 0, 0, -std::sin(a), 0, std::cos(a), 0.02 * v});
+    }
+  }
+  for (int v = 0; v <= views; ++v) {
+    net::ViewInput view{w, h, s.pixels[v].data(), Ks[v], poses[v]};
+    if (v == 0) s.input.reference = view;
+    else s.input.sources.push_back(view);
+  }
+  s.input.labels = labels;
+  return s;
+}
+
+struct Config {
+  std::string method;  // "dpsnet" or "classic"
+  int width, height, views;
+};
+
+std::vector<Config> parse_configs(const std::string& text) {
+  std::vector<Config> configs;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    Config c{"dpsnet", 0, 0, 0};
+    std::string body = item;
+    if (body.rfind("classic:", 0) == 0) {
+      c.method = "classic";
+      body = body.substr(8);
+    }
+    if (std::sscanf(body.c_str(), "%dx%dx%d", &c.width, &c.height, &c.views) != 3 || c.width <= 0 || c.views <= 0)
+      throw Error(ErrorCode::InvalidArgument, "bad --e2e configuration '" + item + "' (expected WxHxVIEWS or classic:WxHxVIEWS)");
+    configs.push_back(c);
+  }
+  return configs;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
+  std::string device, json_path, filter, weights_path, scene_dir;
+  std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x1";
+  int repeats = 5, labels = 64, e2e_runs = 3;
+  bool tiny = false, no_ops = false, no_e2e = false;
+  app.add_option("--device", device, "device index or name substring");
+  app.add_option("--json", json_path, "write every figure to this JSON file");
+  app.add_option("--filter", filter, "only op cases whose name contains this");
+  app.add_option("--repeats", repeats, "timed repetitions per op case")->check(CLI::Range(1, 1000));
+  app.add_option("--labels", labels, "labels for the DPSNet-shaped cases")->check(CLI::Range(2, 512));
+  app.add_option("--e2e", e2e, "end-to-end configurations, e.g. 320x240x2,classic:640x480x1");
+  app.add_option("--e2e-runs", e2e_runs, "forwards per configuration (the first is the cold run)")->check(CLI::Range(2, 100));
+  app.add_option("--weights", weights_path, "DPSNet weights file (default: random weights of the right shape)");
+  app.add_option("--scene", scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
+  app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
+  app.add_flag("--no-ops", no_ops, "skip the per-op cases");
+  app.add_flag("--no-e2e", no_e2e, "skip the end-to-end cases");
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    GpuContextOptions options;
+    options.device = device;
+    const char* validation = std::getenv("VKDPS_VALIDATION");
+    options.validation = validation && std::string(validation) == "1";
+    GpuContext gpu(options);
+    const auto& info = gpu.device().info();
+    const char* threads = std::getenv("LP_NUM_THREADS");
+    json report = {{"device", info.name},
+                   {"driver", info.driver},
+                   {"LP_NUM_THREADS", threads ? threads : ""},
+                   {"repeats", repeats},
+                   {"labels", labels},
+                   {"tiny", tiny}};
+    std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(), threads ? threads : "unset");
+
+    if (!no_ops) {
+      std::mt19937 rng(1);
+      // DPSNet's shapes at 320 x 240 (1/2 scale 120 x 160, 1/4 scale 60 x 80), or small ones.
+      const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
+      const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
+      std::vector<std::function<OpCase()>> makers = {
+          [&] { return conv2d_case(gpu, "conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, ops::Activation::ReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, ops::Activation::ReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, ops::Activation::ReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, ops::Activation::ReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, ops::Activation::ReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, ops::Activation::None, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv3d_case(gpu, "conv3d dres0 64->32", L, 64, H4, W4, 32, rng); },
+          [&] { return conv3d_case(gpu, "conv3d dres 32->32", L, 32, H4, W4, 32, rng); },
+          [&] { return conv3d_case(gpu, "conv3d classify 32->1", L, 32, H4, W4, 1, rng); },
+          [&] { return warp_case(gpu, L, 32, H4, W4, rng); },
+          [&] { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); },
+      };
+      std::printf("\n%-32s %-34s %10s %10s %9s %8s %9s %10s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
+                  "GB/s", "max err", "first ms");
+      json op_rows = json::array();
+      for (auto& make : makers) {
+        OpCase c = make();
+        if (!filter.empty() && c.name.find(filter) == std::string::npos) continue;
+        // Check first (this submission also JIT-compiles the pipeline).
+        vk::CommandRecorder recorder(gpu.device());
+        ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder};
+        auto first_start = std::chrono::steady_clock::now();
+        recorder.begin();
+        c.record(ctx);
+        recorder.submit_and_wait();
+        double first_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
+        double error = max_relative_error(c.result(), c.expected);
+        if (!(error <= 1e-4)) {
+          std::fprintf(stderr, "vkdps-bench: %s failed its check (max relative error %.3g); not timing it\n", c.name.c_str(), error);
+          return 1;
+        }
+        vk::TimestampQueryPool pool(gpu.device(), repeats + 1);
+        recorder.begin();
+        recorder.reset_queries(pool.handle(), 0, repeats + 1);
+        recorder.write_timestamp(pool.handle(), 0);
+        for (int r = 0; r < repeats; ++r) {
+          c.record(ctx);
+          recorder.write_timestamp(pool.handle(), r + 1);
+        }
+        recorder.submit_and_wait();
+        auto t = pool.read_seconds(repeats + 1);
+        std::vector<double> times;
+        for (int r = 0; r < repeats; ++r) times.push_back(t[r + 1] - t[r]);
+        double med = median(times), best = *std::min_element(times.begin(), times.end());
+        double gflops = c.flop / med * 1e-9, gbps = c.bytes / med * 1e-9;
+        std::printf("%-32s %-34s %10.2f %10.2f %9.1f %8.1f %9.2g %10.1f\n", c.name.c_str(), c.shape.c_str(), med * 1e3,
+                    best * 1e3, gflops, gbps, error, first_ms);
+        std::fflush(stdout);
+        op_rows.push_back({{"op", c.name}, {"shape", c.shape}, {"median_ms", med * 1e3}, {"min_ms", best * 1e3},
+                           {"gflop", c.flop * 1e-9}, {"gflops", gflops}, {"gbps", gbps}, {"max_rel_error", error},
+                           {"first_run_ms", first_ms}});
+      }
+      report["ops"] = op_rows;
+    }
+
+    if (!no_e2e) {
+      auto configs = parse_configs(tiny ? "128x128x1,classic:128x128x1" : e2e);
+      const int e2e_labels = tiny ? 4 : labels;
+      std::unique_ptr<WeightsFile> weights;
+      if (!weights_path.empty()) {
+        weights = std::make_unique<WeightsFile>(WeightsFile::load(weights_path));
+      } else {
+        // Random weights of DPSNet's shapes: the timing does not depend on their values.
+        std::vector<WeightTensor> tensors;
+        std::mt19937 rng(3);
+        for (const auto& [name, shape] : dpsnet_weight_schema()) {
+          size_t n = 1;
+          for (auto d : shape) n *= static_cast<size_t>(d);
+          tensors.push_back({name, shape, random_values(n, rng, -0.05f, 0.05f)});
+        }
+        weights = std::make_unique<WeightsFile>(WeightsFile::parse(WeightsFile::serialize({}, tensors, false), "random"));
+      }
+      net::DeviceWeights device_weights(gpu, *weights);
+      net::DpsnetVulkan dpsnet(gpu, device_weights);
+      net::ClassicStereo classic(gpu);
+      std::printf("\n%-28s %9s %9s %9s %10s  %s\n", "end to end", "cold s", "median s", "min s", "peak MiB",
+                  "device seconds per stage (steady state)");
+      json rows = json::array();
+      for (const auto& c : configs) {
+        auto scene = make_input(c.width, c.height, c.views, e2e_labels, scene_dir);
+        std::vector<double> times;
+        net::DpsnetOutputs last;
+        size_t peak = 0;
+        const double pipelines_before = gpu.pipelines().creation_seconds();
+        for (int r = 0; r < e2e_runs; ++r) {
+          auto start = std::chrono::steady_clock::now();
+          if (c.method == "dpsnet") {
+            net::DpsnetOptions o;
+            o.stage_timings = true;
+            last = dpsnet.run(scene.input, o);
+            peak = last.peak_device_bytes;
+          } else {
+            peak = classic.run(scene.input).peak_device_bytes;
+          }
+          times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+        }
+        std::vector<double> warm(times.begin() + 1, times.end());
+        std::string label = c.method + " " + std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
+                            std::to_string(c.views) + (c.views == 1 ? " view" : " views");
+        std::string stages;
+        json stage_json = json::object();
+        for (const auto& s : last.stage_seconds) {
+          char text[64];
+          std::snprintf(text, sizeof(text), "%s %.2f, ", s.stage.c_str(), s.seconds);
+          stages += text;
+          stage_json[s.stage] = s.seconds;
+        }
+        if (c.method == "dpsnet") {
+          char text[48];
+          std::snprintf(text, sizeof(text), "transfers %.3f", last.transfer_seconds);
+          stages += text;
+          stage_json["transfers"] = last.transfer_seconds;
+        }
+        std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s\n", label.c_str(), times[0], median(warm),
+                    *std::min_element(warm.begin(), warm.end()), peak / 1048576.0, stages.c_str());
+        std::fflush(stdout);
+        rows.push_back({{"config", label}, {"method", c.method}, {"width", c.width}, {"height", c.height},
+                        {"views", c.views}, {"labels", e2e_labels}, {"cold_s", times[0]}, {"median_s", median(warm)},
+                        {"min_s", *std::min_element(warm.begin(), warm.end())}, {"runs_s", times},
+                        {"pipeline_creation_s", gpu.pipelines().creation_seconds() - pipelines_before},
+                        {"first_run_overhead_s", times[0] - median(warm)}, {"peak_device_mib", peak / 1048576.0},
+                        {"stages_s", stage_json}});
+      }
+      report["end_to_end"] = rows;
+    }
+    if (gpu.validation_message_count() > 0) {
+      std::fprintf(stderr, "vkdps-bench: the validation layer reported %zu message(s)\n", gpu.validation_message_count());
+      return 1;
+    }
+    if (!json_path.empty()) {
+      std::ofstream(json_path) << report.dump(1) << "\n";
+      std::printf("\nwrote %s\n", json_path.c_str());
+    }
+  } catch (const Error& e) {
+    std::fprintf(stderr, "vkdps-bench: %s\n", e.what());
+    return e.code() == ErrorCode::InvalidArgument || e.code() == ErrorCode::InvalidInput ? 2 : 1;
+  }
+  return 0;
+}
