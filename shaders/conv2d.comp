@@ -1,86 +1,124 @@
 #version 450
+#extension GL_EXT_control_flow_attributes : require
 // 2D convolution, NCHW, with the epilogue fused: y = act(conv(x) * scale + shift) + residual.
-// Each invocation computes 4 neighbouring output pixels along x for 8 output channels, so
-// every input value loaded feeds 8 multiply-adds and every weight vec4 feeds 4 pixels.
-// Weights are pre-packed on the host as [oc_block][ic][ky][kx][8 oc] (zero-padded oc).
-layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+//
+// Written for lavapipe, where loads, not arithmetic, set the speed: the input, weights, epilogue
+// and residual are read through uniform texel buffers (texelFetch is one gather there, while a
+// storage-buffer load with per-invocation addresses is a per-lane scalar loop), and each
+// invocation holds a register tile of PX = 16 output pixels along x by 8 output channels, so
+// every input value fetched feeds up to 24 multiply-adds and every weight 16 (16 pixels measured
+// faster than 8 or 32). Stride and dilation are specialization constants: the input columns a
+// tile row touches are then compile-time offsets, each fetched once per input row and shared by
+// the kernel's columns (columns no tap uses, as between strided or widely dilated taps, are
+// dropped by the compiler). Pixels are numbered flat (tile, row), so that rows whose width is
+// not a multiple of a workgroup's 64 tiles leave no lanes idle.
+// Weights are pre-packed as [oc_block][ic][ky][kx][8 oc] (zero-padded oc) and read as float4
+// texels; the epilogue as [oc_block][scale 8][shift 8].
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int KERNEL = 3;
 layout(constant_id = 1) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
 layout(constant_id = 2) const int HAS_RESIDUAL = 0;
+layout(constant_id = 3) const int STRIDE = 1;
+layout(constant_id = 4) const int DILATION = 1;
+// Output channels per invocation, in float4s: 2, or 1 for convs of at most 4 output channels.
+layout(constant_id = 5) const int OC_VECS = 2;
 
-const int PX = 4;
+const int PX = 16;
+const int TAPS = KERNEL * KERNEL;
+// Input columns one tile row spans, from the first one its taps read.
+const int SPAN = (PX - 1) * STRIDE + (KERNEL - 1) * DILATION + 1;
 
-layout(std430, binding = 0) readonly buffer Input { float x[]; };
-layout(std430, binding = 1) readonly buffer Weights { vec4 w[]; };
-layout(std430, binding = 2) readonly buffer Epilogue { vec4 e[]; };  // [oc_block][scale0, scale1, shift0, shift1]
+layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
+layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(std430, binding = 4) readonly buffer Residual { float r[]; };
+layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
 layout(push_constant) uniform Params {
-  uint in_base, out_base, res_base;
-  uint w_base, e_base;  // in vec4 units
+  int in_base, out_base, res_base;  // in texels / floats of each binding
+  int w_base, e_base;               // in float4 texels
   int in_c, in_h, in_w;
   int out_c, out_h, out_w;
-  int stride, dilation, pad;
-  uint in_batch_stride, out_batch_stride, res_batch_stride;
-  int oc_blocks;
+  int pad;
+  int in_batch_stride, out_batch_stride, res_batch_stride;
+  int oc_blocks;                    // blocks of 4 * OC_VECS output channels
 } p;
 
 void main() {
-  int ox0 = int(gl_GlobalInvocationID.x) * PX;
-  int oy = int(gl_GlobalInvocationID.y);
-  int n = int(gl_GlobalInvocationID.z) / p.oc_blocks;
-  int ocb = int(gl_GlobalInvocationID.z) - n * p.oc_blocks;
-  if (ox0 >= p.out_w || oy >= p.out_h) return;
+  const int tiles_x = (p.out_w + PX - 1) / PX;
+  const int tile = int(gl_GlobalInvocationID.x);
+  const int oy = tile / tiles_x;
+  const int ox0 = (tile - oy * tiles_x) * PX;
+  const int n = int(gl_GlobalInvocationID.z) / p.oc_blocks;
+  const int ocb = int(gl_GlobalInvocationID.z) - n * p.oc_blocks;
+  if (oy >= p.out_h) return;
 
-  vec4 acc_lo[PX], acc_hi[PX];
-  for (int i = 0; i < PX; ++i) { acc_lo[i] = vec4(0.0); acc_hi[i] = vec4(0.0); }
+  // Clamp every fetch into the image so it stays in bounds on any device, and zero the padding.
+  const int ix0 = ox0 * STRIDE - p.pad;
+  int col[SPAN];
+  bool col_in[SPAN];
+  [[unroll]] for (int j = 0; j < SPAN; ++j) {
+    int ix = ix0 + j;
+    col_in[j] = ix >= 0 && ix < p.in_w;
+    col[j] = clamp(ix, 0, p.in_w - 1);
+  }
 
-  uint plane = uint(p.in_h * p.in_w);
-  uint in_n = p.in_base + uint(n) * p.in_batch_stride;
-  int wbase = int(p.w_base) + ocb * p.in_c * KERNEL * KERNEL * 2;
-  for (int ic = 0; ic < p.in_c; ++ic) {
-    uint in_plane = in_n + uint(ic) * plane;
-    for (int ky = 0; ky < KERNEL; ++ky) {
-      int iy = oy * p.stride - p.pad + ky * p.dilation;
-      if (iy < 0 || iy >= p.in_h) continue;
-      uint row = in_plane + uint(iy * p.in_w);
-      for (int kx = 0; kx < KERNEL; ++kx) {
-        int widx = wbase + ((ic * KERNEL + ky) * KERNEL + kx) * 2;
-        vec4 w_lo = w[widx];
-        vec4 w_hi = w[widx + 1];
-        int ix0 = ox0 * p.stride - p.pad + kx * p.dilation;
-        for (int i = 0; i < PX; ++i) {
-          int ix = ix0 + i * p.stride;
-          float v = (ix >= 0 && ix < p.in_w) ? x[row + uint(ix)] : 0.0;
-          acc_lo[i] += v * w_lo;
-          acc_hi[i] += v * w_hi;
-        }
+  // Packed weights come in blocks of 8 output channels; a 4-channel invocation reads one half.
+  const int block8 = OC_VECS == 2 ? ocb : ocb >> 1;
+  const int half0 = OC_VECS == 2 ? 0 : ocb & 1;
+
+  vec4 acc[PX][OC_VECS];
+  [[unroll]] for (int i = 0; i < PX; ++i)
+    [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] = vec4(0.0);
+
+  const int plane = p.in_h * p.in_w;
+  int in_plane = p.in_base + n * p.in_batch_stride;
+  int widx = p.w_base + block8 * p.in_c * TAPS * 2 + half0;
+  for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane) {
+    [[unroll]] for (int ky = 0; ky < KERNEL; ++ky, widx += KERNEL * 2) {
+      int iy = oy * STRIDE - p.pad + ky * DILATION;
+      bool row_in = iy >= 0 && iy < p.in_h;
+      int row = in_plane + clamp(iy, 0, p.in_h - 1) * p.in_w;
+      float v[SPAN];
+      [[unroll]] for (int j = 0; j < SPAN; ++j) {
+        float t = texelFetch(x, row + col[j]).r;
+        v[j] = (row_in && col_in[j]) ? t : 0.0;
+      }
+      [[unroll]] for (int kx = 0; kx < KERNEL; ++kx) {
+        vec4 wv[OC_VECS];
+        [[unroll]] for (int h = 0; h < OC_VECS; ++h) wv[h] = texelFetch(w, widx + kx * 2 + h);
+        [[unroll]] for (int i = 0; i < PX; ++i)
+          [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] += v[i * STRIDE + kx * DILATION] * wv[h];
       }
     }
   }
 
-  vec4 scale_lo = e[p.e_base + uint(ocb * 4 + 0)], scale_hi = e[p.e_base + uint(ocb * 4 + 1)];
-  vec4 shift_lo = e[p.e_base + uint(ocb * 4 + 2)], shift_hi = e[p.e_base + uint(ocb * 4 + 3)];
-  uint out_plane = uint(p.out_h * p.out_w);
-  for (int i = 0; i < PX; ++i) {
+  const int ebase = p.e_base + block8 * 4 + half0;
+  vec4 scale[OC_VECS], shift[OC_VECS];
+  [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
+    scale[h] = texelFetch(e, ebase + h);
+    shift[h] = texelFetch(e, ebase + 2 + h);
+  }
+  const int out_plane = p.out_h * p.out_w;
+  const int oc0 = ocb * 4 * OC_VECS;
+  const int out_n = p.out_base + n * p.out_batch_stride;
+  const int res_n = p.res_base + n * p.res_batch_stride;
+  [[unroll]] for (int i = 0; i < PX; ++i) {
     int ox = ox0 + i;
     if (ox >= p.out_w) break;
-    vec4 v[2];
-    v[0] = acc_lo[i] * scale_lo + shift_lo;
-    v[1] = acc_hi[i] * scale_hi + shift_hi;
-    for (int h = 0; h < 2; ++h) {
-      if (ACTIVATION == 1) v[h] = max(v[h], vec4(0.0));
-      if (ACTIVATION == 2) v[h] = mix(v[h] * 0.1, v[h], greaterThanEqual(v[h], vec4(0.0)));
-    }
-    for (int j = 0; j < 8; ++j) {
-      int oc = ocb * 8 + j;
-      if (oc >= p.out_c) break;
-      uint pix = uint(oc) * out_plane + uint(oy * p.out_w + ox);
-      float value = v[j >> 2][j & 3];
-      if (HAS_RESIDUAL != 0) value += r[p.res_base + uint(n) * p.res_batch_stride + pix];
-      y[p.out_base + uint(n) * p.out_batch_stride + pix] = value;
+    [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
+      vec4 v = acc[i][h] * scale[h] + shift[h];
+      if (ACTIVATION == 1) v = max(v, vec4(0.0));
+      if (ACTIVATION == 2) v = mix(v * 0.1, v, greaterThanEqual(v, vec4(0.0)));
+      [[unroll]] for (int j = 0; j < 4; ++j) {
+        int oc = oc0 + h * 4 + j;
+        if (oc >= p.out_c) break;
+        int pix = oc * out_plane + oy * p.out_w + ox;
+        float value = v[j];
+        if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
+        y[out_n + pix] = value;
+      }
     }
   }
 }

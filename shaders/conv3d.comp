@@ -1,89 +1,117 @@
 #version 450
+#extension GL_EXT_control_flow_attributes : require
 // 3D convolution 3x3x3, padding 1, on label-major volumes [D][C][H][W] with the epilogue fused:
 // y = act(conv(x) * scale + shift) + residual. Label-major layout keeps a run of labels
 // contiguous, so a volume larger than one binding is processed in label chunks: the input is
 // bound from label in_label_first, the output and residual from out_label_first.
-// Each invocation computes 4 output pixels along x for 8 output channels.
-// Weights are pre-packed as [oc_block][ic][kd][ky][kx][8 oc].
-layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
+//
+// Same scheme as conv2d.comp, for lavapipe: input, weights, epilogue and residual are read
+// through uniform texel buffers, and each invocation holds 16 output pixels along x by 8 output
+// channels (4 for convs of at most 4 channels); the 18 input columns of a tile row are fetched
+// once and shared by the 3 kernel columns. Pixels of a label are numbered flat (tile, row).
+// Weights are pre-packed as [oc_block][ic][kd][ky][kx][8 oc] and read as float4 texels.
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU
 layout(constant_id = 1) const int HAS_RESIDUAL = 0;
+// Output channels per invocation, in float4s: 2, or 1 for convs of at most 4 output channels.
+layout(constant_id = 2) const int OC_VECS = 2;
 
-const int PX = 4;
+const int PX = 16;
+const int SPAN = PX + 2;
 
-layout(std430, binding = 0) readonly buffer Input { float x[]; };
-layout(std430, binding = 1) readonly buffer Weights { vec4 w[]; };
-layout(std430, binding = 2) readonly buffer Epilogue { vec4 e[]; };
+layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
+layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(std430, binding = 4) readonly buffer Residual { float r[]; };
+layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
 layout(push_constant) uniform Params {
-  uint in_base, out_base, res_base;
-  uint w_base, e_base;  // in vec4 units
+  int in_base, out_base, res_base;  // in texels / floats of each binding
+  int w_base, e_base;               // in float4 texels
   int in_c, out_c, depth, h, w;
   int first_label;      // absolute output label of this dispatch's z = 0
   int in_label_first;   // absolute label stored at in_base
   int out_label_first;  // absolute label stored at out_base / res_base
-  int oc_blocks;
+  int oc_blocks;        // blocks of 4 * OC_VECS output channels
 } p;
 
 void main() {
-  int ox0 = int(gl_GlobalInvocationID.x) * PX;
-  int oy = int(gl_GlobalInvocationID.y);
-  int zl = int(gl_GlobalInvocationID.z) / p.oc_blocks;
-  int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_blocks;
-  int od = p.first_label + zl;
-  if (ox0 >= p.w || oy >= p.h) return;
+  const int tiles_x = (p.w + PX - 1) / PX;
+  const int tile = int(gl_GlobalInvocationID.x);
+  const int oy = tile / tiles_x;
+  const int ox0 = (tile - oy * tiles_x) * PX;
+  const int zl = int(gl_GlobalInvocationID.z) / p.oc_blocks;
+  const int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_blocks;
+  const int od = p.first_label + zl;
+  if (oy >= p.h) return;
 
-  vec4 acc_lo[PX], acc_hi[PX];
-  for (int i = 0; i < PX; ++i) { acc_lo[i] = vec4(0.0); acc_hi[i] = vec4(0.0); }
+  // Clamp every fetch into the plane so it stays in bounds on any device, and zero the padding.
+  int col[SPAN];
+  bool col_in[SPAN];
+  [[unroll]] for (int j = 0; j < SPAN; ++j) {
+    int ix = ox0 - 1 + j;
+    col_in[j] = ix >= 0 && ix < p.w;
+    col[j] = clamp(ix, 0, p.w - 1);
+  }
 
-  uint plane = uint(p.h * p.w);
-  int wbase = int(p.w_base) + ocb * p.in_c * 27 * 2;
+  // Packed weights come in blocks of 8 output channels; a 4-channel invocation reads one half.
+  const int block8 = OC_VECS == 2 ? ocb : ocb >> 1;
+  const int half0 = OC_VECS == 2 ? 0 : ocb & 1;
+
+  vec4 acc[PX][OC_VECS];
+  [[unroll]] for (int i = 0; i < PX; ++i)
+    [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] = vec4(0.0);
+
+  const int plane = p.h * p.w;
+  const int wblock = p.w_base + block8 * p.in_c * 27 * 2 + half0;
   for (int kd = 0; kd < 3; ++kd) {
     int id = od - 1 + kd;
-    if (id < 0 || id >= p.depth) continue;
-    uint label_base = p.in_base + uint(id - p.in_label_first) * uint(p.in_c) * plane;
-    for (int ic = 0; ic < p.in_c; ++ic) {
-      uint in_plane = label_base + uint(ic) * plane;
-      for (int ky = 0; ky < 3; ++ky) {
+    if (id < 0 || id >= p.depth) continue;  // the same for the whole workgroup
+    int in_plane = p.in_base + (id - p.in_label_first) * p.in_c * plane;
+    int widx = wblock + kd * 9 * 2;
+    for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane, widx += 27 * 2) {
+      [[unroll]] for (int ky = 0; ky < 3; ++ky) {
         int iy = oy - 1 + ky;
-        if (iy < 0 || iy >= p.h) continue;
-        uint row = in_plane + uint(iy * p.w);
-        for (int kx = 0; kx < 3; ++kx) {
-          int widx = wbase + (((ic * 3 + kd) * 3 + ky) * 3 + kx) * 2;
-          vec4 w_lo = w[widx];
-          vec4 w_hi = w[widx + 1];
-          int ix0 = ox0 - 1 + kx;
-          for (int i = 0; i < PX; ++i) {
-            int ix = ix0 + i;
-            float v = (ix >= 0 && ix < p.w) ? x[row + uint(ix)] : 0.0;
-            acc_lo[i] += v * w_lo;
-            acc_hi[i] += v * w_hi;
-          }
+        bool row_in = iy >= 0 && iy < p.h;
+        int row = in_plane + clamp(iy, 0, p.h - 1) * p.w;
+        float v[SPAN];
+        [[unroll]] for (int j = 0; j < SPAN; ++j) {
+          float t = texelFetch(x, row + col[j]).r;
+          v[j] = (row_in && col_in[j]) ? t : 0.0;
+        }
+        [[unroll]] for (int kx = 0; kx < 3; ++kx) {
+          vec4 wv[OC_VECS];
+          [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) wv[hv] = texelFetch(w, widx + (ky * 3 + kx) * 2 + hv);
+          [[unroll]] for (int i = 0; i < PX; ++i)
+            [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) acc[i][hv] += v[i + kx] * wv[hv];
         }
       }
     }
   }
 
-  vec4 scale_lo = e[p.e_base + uint(ocb * 4 + 0)], scale_hi = e[p.e_base + uint(ocb * 4 + 1)];
-  vec4 shift_lo = e[p.e_base + uint(ocb * 4 + 2)], shift_hi = e[p.e_base + uint(ocb * 4 + 3)];
-  uint out_label = uint(od - p.out_label_first) * uint(p.out_c) * plane;
-  for (int i = 0; i < PX; ++i) {
+  const int ebase = p.e_base + block8 * 4 + half0;
+  vec4 scale[OC_VECS], shift[OC_VECS];
+  [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) {
+    scale[hv] = texelFetch(e, ebase + hv);
+    shift[hv] = texelFetch(e, ebase + 2 + hv);
+  }
+  const int out_label = (od - p.out_label_first) * p.out_c * plane;
+  const int oc0 = ocb * 4 * OC_VECS;
+  [[unroll]] for (int i = 0; i < PX; ++i) {
     int ox = ox0 + i;
     if (ox >= p.w) break;
-    vec4 v[2];
-    v[0] = acc_lo[i] * scale_lo + shift_lo;
-    v[1] = acc_hi[i] * scale_hi + shift_hi;
-    if (ACTIVATION == 1) { v[0] = max(v[0], vec4(0.0)); v[1] = max(v[1], vec4(0.0)); }
-    for (int j = 0; j < 8; ++j) {
-      int oc = ocb * 8 + j;
-      if (oc >= p.out_c) break;
-      uint idx = out_label + uint(oc) * plane + uint(oy * p.w + ox);
-      float value = v[j >> 2][j & 3];
-      if (HAS_RESIDUAL != 0) value += r[p.res_base + idx];
-      y[p.out_base + idx] = value;
+    [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) {
+      vec4 v = acc[i][hv] * scale[hv] + shift[hv];
+      if (ACTIVATION == 1) v = max(v, vec4(0.0));
+      [[unroll]] for (int j = 0; j < 4; ++j) {
+        int oc = oc0 + hv * 4 + j;
+        if (oc >= p.out_c) break;
+        int idx = out_label + oc * plane + oy * p.w + ox;
+        float value = v[j];
+        if (HAS_RESIDUAL != 0) value += texelFetch(r, p.res_base + idx).r;
+        y[p.out_base + idx] = value;
+      }
     }
   }
 }

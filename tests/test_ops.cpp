@@ -130,6 +130,48 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
   EXPECT_TRUE(matches_reference(download(out), expected, "conv2d chain (basic block)"));
 }
 
+// Batch items at strides that leave gaps (so most items start off a 16-byte boundary),
+// split over several dispatches, with the residual aliasing the output as the
+// network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
+TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
+  std::mt19937 rng(31);
+  const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
+  const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
+  const size_t in_stride = in_item + 7, out_stride = out_item + 5;
+  ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng);
+  auto input = random_values((batch - 1) * in_stride + in_item, rng);
+  auto initial = random_values((batch - 1) * out_stride + out_item, rng);
+  std::vector<float> dense_in, dense_res;
+  for (int n = 0; n < batch; ++n) {
+    dense_in.insert(dense_in.end(), input.begin() + n * in_stride, input.begin() + n * in_stride + in_item);
+    dense_res.insert(dense_res.end(), initial.begin() + n * out_stride, initial.begin() + n * out_stride + out_item);
+  }
+  auto dense = reference::conv2d(dense_in.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1,
+                                 dilation, dilation,
+                                 reference_epilogue(layer, ops::Activation::LeakyReLU, dense_res.data()));
+  std::vector<float> expected = initial;
+  for (int n = 0; n < batch; ++n)
+    std::copy(dense.begin() + n * out_item, dense.begin() + (n + 1) * out_item, expected.begin() + n * out_stride);
+
+  DeviceArray in = upload(input), out = upload(initial);
+  ops::Conv2dArgs args;
+  args.input = in.span();
+  args.output = out.span();
+  args.residual = out.span();
+  args.batch = batch;
+  args.in_h = h;
+  args.in_w = w;
+  args.in_batch_stride = in_stride;
+  args.out_batch_stride = out_stride;
+  args.res_batch_stride = out_stride;
+  args.max_batch_per_dispatch = 2;
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::LeakyReLU, true},
+                       layer.device(), args);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected, "conv2d batch strides, residual = output"));
+}
+
 // ---------------------------------------------------------------- conv3d
 
 struct Conv3dCase {
@@ -167,6 +209,24 @@ INSTANTIATE_TEST_SUITE_P(
         Conv3dCase{"classify_32to1", 6, 32, 10, 7, 1, ops::Activation::None, false, false, 4},
         Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0}),
     [](const auto& info) { return std::string(info.param.name); });
+
+// Few output channels (a 4-channel tile), a width that is no multiple of the pixel
+// tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
+TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
+  std::mt19937 rng(17);
+  const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
+  ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng);
+  auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+  auto initial = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
+  auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
+                                    reference_epilogue(layer, ops::Activation::None, initial.data()));
+  DeviceArray in = upload(input), out = upload(initial);
+  ops::Conv3dArgs args{in.span(), out.span(), out.span(), depth, h, w, 2};
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
+  });
+  EXPECT_TRUE(matches_reference(download(out), expected, "conv3d residual = output"));
+}
 
 // A volume above lavapipe's 128 MiB binding limit: record_conv3d must split
 // it into label chunks whose bindings fit.

@@ -9,10 +9,9 @@ namespace vkdps::net {
 DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
   validate_dpsnet_weights(file, "weights");
   const auto& arch = dpsnet_architecture();
-  // Each packed array starts at a multiple of the binding alignment (and of 16
-  // bytes, for the shaders' vec4 loads), so its binding has base index 0.
-  const size_t alignment =
-      std::max<size_t>(16, gpu.device().limits().minStorageBufferOffsetAlignment) / 4;
+  // Each packed array starts at a multiple of the binding alignments (and of 16
+  // bytes, for the shaders' float4 texels), so its binding has base index 0.
+  const size_t alignment = ops::conv_weights_alignment_bytes(gpu.device()) / 4;
   auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
   std::vector<float> packed_all;
   struct Placement { size_t weights, epilogue, weights_count, epilogue_count; };

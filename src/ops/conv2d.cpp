@@ -9,21 +9,22 @@
 namespace vkdps::ops {
 namespace {
 
-const vk::ShaderCode kShader{"conv2d", conv2d_spv, sizeof(conv2d_spv), 5};
+// Bindings: input, weights, epilogue and residual are uniform texel buffers, the output a storage buffer.
+const vk::ShaderCode kShader{"conv2d", conv2d_spv, sizeof(conv2d_spv), 5, 0b10111};
 
 struct PushConstants {
-  uint32_t in_base, out_base, res_base;
-  uint32_t w_base, e_base;
+  int32_t in_base, out_base, res_base;
+  int32_t w_base, e_base;
   int32_t in_c, in_h, in_w;
   int32_t out_c, out_h, out_w;
-  int32_t stride, dilation, pad;
-  uint32_t in_batch_stride, out_batch_stride, res_batch_stride;
+  int32_t pad;
+  int32_t in_batch_stride, out_batch_stride, res_batch_stride;
   int32_t oc_blocks;
 };
 static_assert(sizeof(PushConstants) <= 128);
 
-constexpr int kPixelsPerInvocation = 4;
-constexpr int kGroupX = 8, kGroupY = 8;
+constexpr int kPixelsPerInvocation = 16;
+constexpr int kGroupSize = 64;
 
 }  // namespace
 
@@ -41,43 +42,45 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t in_stride = args.in_batch_stride ? args.in_batch_stride : in_item;
   const size_t out_stride = args.out_batch_stride ? args.out_batch_stride : out_item;
   const size_t res_stride = args.res_batch_stride ? args.res_batch_stride : out_item;
-  const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
+  const ConvTiling tiling = conv_tiling(shape.out_channels);
 
-  // Split the batch so that no binding exceeds maxStorageBufferRange.
-  const size_t limit = max_binding_elements(ctx.device);
+  // Split the batch so that no binding exceeds its limit: the output is a storage buffer,
+  // the input and residual are texel buffers.
+  const size_t storage_limit = max_binding_elements(ctx.device);
+  const size_t texel_limit = max_texel_binding_elements(ctx.device);
   auto span_of = [](size_t items, size_t stride, size_t item) { return (items - 1) * stride + item; };
   int per_dispatch = args.batch;
   while (per_dispatch > 1 &&
-         (span_of(per_dispatch, in_stride, in_item) > limit ||
-          span_of(per_dispatch, out_stride, out_item) > limit ||
-          (shape.residual && span_of(per_dispatch, res_stride, out_item) > limit)))
+         (span_of(per_dispatch, in_stride, in_item) > texel_limit ||
+          span_of(per_dispatch, out_stride, out_item) > storage_limit ||
+          (shape.residual && span_of(per_dispatch, res_stride, out_item) > texel_limit)))
     per_dispatch = (per_dispatch + 1) / 2;
   if (args.max_batch_per_dispatch > 0) per_dispatch = std::min(per_dispatch, args.max_batch_per_dispatch);
 
   const auto& pipeline = ctx.pipelines.get(
       kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
-                shape.residual ? 1u : 0u});
+                shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
+                static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
+  BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
+  BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
+  const uint32_t groups_x = div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
-    BoundSpan in = bind_span(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)), false);
-    BoundSpan w = bind_span(ctx.device, weights.weights, false);
-    BoundSpan e = bind_span(ctx.device, weights.epilogue, false);
+    BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
+                               VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
     BoundSpan res = shape.residual
-                        ? bind_span(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)), false)
-                        : e;  // unused by the shader; any readable binding will do
-    PushConstants pc{in.base, out.base, res.base, w.base / 4, e.base / 4,
+                        ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
+                                      VK_FORMAT_R32_SFLOAT)
+                        : in;  // unused by the shader; any texel binding will do
+    auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
+    PushConstants pc{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
                      shape.in_channels, args.in_h, args.in_w,
-                     shape.out_channels, out_h, out_w,
-                     shape.stride, shape.dilation, shape.padding,
-                     static_cast<uint32_t>(in_stride), static_cast<uint32_t>(out_stride),
-                     static_cast<uint32_t>(res_stride), oc_blocks};
-    if (w.base % 4 != 0 || e.base % 4 != 0)
-      throw Error(ErrorCode::InvalidArgument, "conv2d weights must be 16-byte aligned");
+                     shape.out_channels, out_h, out_w, shape.padding,
+                     i32(in_stride), i32(out_stride), i32(res_stride), tiling.oc_blocks};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc),
-                          div_up(div_up(out_w, kPixelsPerInvocation), kGroupX), div_up(out_h, kGroupY),
-                          static_cast<uint32_t>(count * oc_blocks));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), groups_x, 1,
+                          static_cast<uint32_t>(count * tiling.oc_blocks));
   }
 }
 

@@ -1,5 +1,7 @@
 #include "ops/conv_common.hpp"
 
+#include <algorithm>
+
 namespace vkdps::ops {
 
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
@@ -27,6 +29,18 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
     packed.epilogue[block * 2 * kOutChannelBlock + kOutChannelBlock + lane] = b * s + t;
   }
   return packed;
+}
+
+size_t conv_weights_alignment_bytes(const vk::Device& device) {
+  const auto& limits = device.limits();
+  return std::max<size_t>({16, limits.minTexelBufferOffsetAlignment, limits.minStorageBufferOffsetAlignment});
+}
+
+ConvTiling conv_tiling(int out_channels) {
+  ConvTiling tiling;
+  tiling.oc_vecs = out_channels <= 4 ? 1 : 2;
+  tiling.oc_blocks = (out_channels + 4 * tiling.oc_vecs - 1) / (4 * tiling.oc_vecs);
+  return tiling;
 }
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding) {

@@ -11,6 +11,11 @@ size_t max_binding_elements(const vk::Device& device) {
   return (limits.maxStorageBufferRange - limits.minStorageBufferOffsetAlignment) / 4;
 }
 
+size_t max_texel_binding_elements(const vk::Device& device) {
+  const auto& limits = device.limits();
+  return limits.maxTexelBufferElements - limits.minTexelBufferOffsetAlignment / 4;
+}
+
 BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written) {
   if (span.buffer == VK_NULL_HANDLE || span.count == 0)
     throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");
@@ -28,6 +33,26 @@ BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool writt
   BoundSpan bound;
   bound.binding = {span.buffer, aligned, range, written};
   bound.base = static_cast<uint32_t>((span.offset - aligned) / 4);
+  return bound;
+}
+
+BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format) {
+  if (span.buffer == VK_NULL_HANDLE || span.count == 0)
+    throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");
+  const VkDeviceSize texel = format == VK_FORMAT_R32G32B32A32_SFLOAT ? 16 : 4;
+  if (span.offset % texel != 0 || span.count * 4 % texel != 0)
+    throw Error(ErrorCode::InvalidArgument, "a texel-buffer span is not a whole number of texels");
+  const VkDeviceSize alignment = device.limits().minTexelBufferOffsetAlignment;
+  VkDeviceSize aligned = span.offset / alignment * alignment;
+  VkDeviceSize range = span.offset - aligned + span.count * 4;
+  if (range / texel > device.limits().maxTexelBufferElements)
+    throw Error(ErrorCode::LimitExceeded,
+                "a texel-buffer binding of " + std::to_string(range / texel) +
+                    " texels exceeds maxTexelBufferElements (" +
+                    std::to_string(device.limits().maxTexelBufferElements) + "); the op must be chunked");
+  BoundSpan bound;
+  bound.binding = {span.buffer, aligned, range, false, format};
+  bound.base = static_cast<uint32_t>((span.offset - aligned) / texel);
   return bound;
 }
 

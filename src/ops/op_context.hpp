@@ -39,9 +39,17 @@ struct BoundSpan {
 
 BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written);
 
+// The same for a read-only uniform texel buffer of `format` (VK_FORMAT_R32_SFLOAT,
+// or VK_FORMAT_R32G32B32A32_SFLOAT for float4 texels): the offset is rounded down
+// to minTexelBufferOffsetAlignment and `base` counts texels. A float4 view needs
+// the span to start and end on whole float4s.
+BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format);
+
 // Largest number of float elements one binding may cover, keeping room for the
 // alignment remainder.
 size_t max_binding_elements(const vk::Device& device);
+// The same for an R32_SFLOAT uniform texel buffer (maxTexelBufferElements).
+size_t max_texel_binding_elements(const vk::Device& device);
 
 inline uint32_t div_up(size_t value, size_t divisor) {
   return static_cast<uint32_t>((value + divisor - 1) / divisor);

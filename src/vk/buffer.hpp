@@ -1,5 +1,7 @@
-// A VkBuffer placed in memory from the MemoryAllocator. Storage buffers are
-// also transfer sources and destinations so they can be staged either way.
+// A VkBuffer placed in memory from the MemoryAllocator. Every buffer can be
+// bound as a storage buffer or a uniform texel buffer (shaders read their hot
+// inputs through texel buffers, which are much faster on lavapipe), and is a
+// transfer source and destination so it can be staged either way.
 #pragma once
 
 #include <vulkan/vulkan.h>

@@ -13,6 +13,14 @@ namespace {
 constexpr uint32_t kSetsPerPool = 512;
 constexpr uint32_t kMaxBindingsPerSet = 8;
 
+VkDeviceSize texel_bytes(VkFormat format) {
+  switch (format) {
+    case VK_FORMAT_R32_SFLOAT: return 4;
+    case VK_FORMAT_R32G32B32A32_SFLOAT: return 16;
+    default: throw Error(ErrorCode::InvalidArgument, "unsupported texel-buffer format");
+  }
+}
+
 }  // namespace
 
 CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
@@ -35,6 +43,7 @@ CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
 
 CommandRecorder::~CommandRecorder() {
   if (pending_) vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
+  destroy_views();
   for (auto pool : descriptor_pools_) vkDestroyDescriptorPool(device_.handle(), pool, nullptr);
   vkDestroyFence(device_.handle(), fence_, nullptr);
   vkDestroyCommandPool(device_.handle(), pool_, nullptr);
@@ -43,6 +52,7 @@ CommandRecorder::~CommandRecorder() {
 void CommandRecorder::begin() {
   if (pending_) wait();
   check(vkResetCommandBuffer(command_buffer_, 0), "vkResetCommandBuffer");
+  destroy_views();
   for (auto pool : descriptor_pools_) vkResetDescriptorPool(device_.handle(), pool, 0);
   current_pool_ = 0;
   VkCommandBufferBeginInfo info{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
@@ -58,11 +68,13 @@ void CommandRecorder::begin() {
 VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
   while (true) {
     if (current_pool_ == descriptor_pools_.size()) {
-      VkDescriptorPoolSize size{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, kSetsPerPool * kMaxBindingsPerSet};
+      const VkDescriptorPoolSize sizes[] = {
+          {VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, kSetsPerPool * kMaxBindingsPerSet},
+          {VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER, kSetsPerPool * kMaxBindingsPerSet}};
       VkDescriptorPoolCreateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
       info.maxSets = kSetsPerPool;
-      info.poolSizeCount = 1;
-      info.pPoolSizes = &size;
+      info.poolSizeCount = 2;
+      info.pPoolSizes = sizes;
       VkDescriptorPool pool;
       check(vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool),
             "vkCreateDescriptorPool");
@@ -79,6 +91,26 @@ VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
       throw_vk_error(result, "vkAllocateDescriptorSets");
     ++current_pool_;
   }
+}
+
+VkBufferView CommandRecorder::view_of(const BufferBinding& b) {
+  auto key = std::make_tuple(b.buffer, b.offset, b.range, b.texel_format);
+  auto it = views_.find(key);
+  if (it != views_.end()) return it->second;
+  VkBufferViewCreateInfo info{VK_STRUCTURE_TYPE_BUFFER_VIEW_CREATE_INFO};
+  info.buffer = b.buffer;
+  info.format = b.texel_format;
+  info.offset = b.offset;
+  info.range = b.range;
+  VkBufferView view;
+  check(vkCreateBufferView(device_.handle(), &info, nullptr, &view), "vkCreateBufferView");
+  views_.emplace(key, view);
+  return view;
+}
+
+void CommandRecorder::destroy_views() {
+  for (const auto& [key, view] : views_) vkDestroyBufferView(device_.handle(), view, nullptr);
+  views_.clear();
 }
 
 void CommandRecorder::barrier() {
@@ -121,24 +153,44 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
   std::vector<VkWriteDescriptorSet> writes(bindings.size());
   std::vector<VkBuffer> reads, written;
   VkDescriptorSet set = allocate_set(pipeline.set_layout());
+  std::vector<VkBufferView> views(bindings.size(), VK_NULL_HANDLE);
   for (size_t i = 0; i < bindings.size(); ++i) {
     const auto& b = bindings[i];
-    if (b.range > limits.maxStorageBufferRange)
-      throw Error(ErrorCode::LimitExceeded,
-                  "shader " + pipeline.name() + " binding " + std::to_string(i) + " spans " +
-                      std::to_string(b.range) + " bytes, above the device's maxStorageBufferRange of " +
-                      std::to_string(limits.maxStorageBufferRange));
-    if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
+    const std::string what = "shader " + pipeline.name() + " binding " + std::to_string(i);
+    const bool texel = pipeline.is_texel_binding(static_cast<uint32_t>(i));
+    if (texel != (b.texel_format != VK_FORMAT_UNDEFINED))
       throw Error(ErrorCode::InvalidArgument,
-                  "shader " + pipeline.name() + " binding " + std::to_string(i) +
-                      " offset is not aligned to minStorageBufferOffsetAlignment");
-    infos[i] = {b.buffer, b.offset, b.range};
+                  what + (texel ? " is a texel buffer but was bound without a format"
+                                : " is a storage buffer but was bound with a texel format"));
     writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET};
     writes[i].dstSet = set;
     writes[i].dstBinding = static_cast<uint32_t>(i);
     writes[i].descriptorCount = 1;
-    writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
-    writes[i].pBufferInfo = &infos[i];
+    if (texel) {
+      const VkDeviceSize texel_size = texel_bytes(b.texel_format);
+      if (b.range % texel_size != 0 || b.range / texel_size > limits.maxTexelBufferElements)
+        throw Error(ErrorCode::LimitExceeded,
+                    what + " spans " + std::to_string(b.range) + " bytes, not a whole number of at most " +
+                        std::to_string(limits.maxTexelBufferElements) + " texels (maxTexelBufferElements)");
+      if (b.offset % limits.minTexelBufferOffsetAlignment != 0)
+        throw Error(ErrorCode::InvalidArgument,
+                    what + " offset is not aligned to minTexelBufferOffsetAlignment");
+      views[i] = view_of(b);
+      writes[i].descriptorType = VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER;
+      writes[i].pTexelBufferView = &views[i];
+    } else {
+      if (b.range > limits.maxStorageBufferRange)
+        throw Error(ErrorCode::LimitExceeded,
+                    what + " spans " + std::to_string(b.range) +
+                        " bytes, above the device's maxStorageBufferRange of " +
+                        std::to_string(limits.maxStorageBufferRange));
+      if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
+        throw Error(ErrorCode::InvalidArgument,
+                    what + " offset is not aligned to minStorageBufferOffsetAlignment");
+      infos[i] = {b.buffer, b.offset, b.range};
+      writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+      writes[i].pBufferInfo = &infos[i];
+    }
     (b.written ? written : reads).push_back(b.buffer);
   }
   vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0,

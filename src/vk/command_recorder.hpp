@@ -7,7 +7,9 @@
 #include <vulkan/vulkan.h>
 
 #include <cstdint>
+#include <map>
 #include <set>
+#include <tuple>
 #include <span>
 #include <vector>
 
@@ -16,11 +18,16 @@ namespace vkdps::vk {
 class Device;
 class ComputePipeline;
 
+// A range of a buffer bound to one of a shader's bindings. A storage-buffer
+// binding leaves texel_format undefined; a uniform-texel-buffer binding names
+// the view's format, and its offset and range then follow the texel-buffer
+// limits (minTexelBufferOffsetAlignment, maxTexelBufferElements) instead.
 struct BufferBinding {
   VkBuffer buffer = VK_NULL_HANDLE;
   VkDeviceSize offset = 0;  // bytes; a multiple of minStorageBufferOffsetAlignment
   VkDeviceSize range = 0;   // bytes; at most maxStorageBufferRange
   bool written = false;     // the shader writes through this binding
+  VkFormat texel_format = VK_FORMAT_UNDEFINED;
 };
 
 class CommandRecorder {
@@ -57,12 +64,17 @@ class CommandRecorder {
   void before_access(const std::vector<VkBuffer>& reads, const std::vector<VkBuffer>& writes);
   void barrier();
   VkDescriptorSet allocate_set(VkDescriptorSetLayout layout);
+  VkBufferView view_of(const BufferBinding& binding);
+  void destroy_views();
 
   const Device& device_;
   VkCommandPool pool_ = VK_NULL_HANDLE;
   VkCommandBuffer command_buffer_ = VK_NULL_HANDLE;
   VkFence fence_ = VK_NULL_HANDLE;
   std::vector<VkDescriptorPool> descriptor_pools_;
+  // Texel-buffer views of the current recording, shared by dispatches that bind the
+  // same range; destroyed once the recording has completed (at the next begin()).
+  std::map<std::tuple<VkBuffer, VkDeviceSize, VkDeviceSize, VkFormat>, VkBufferView> views_;
   size_t current_pool_ = 0;
   bool recording_ = false;
   bool pending_ = false;

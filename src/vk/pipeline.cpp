@@ -12,11 +12,13 @@ constexpr uint32_t kPushConstantBytes = 128;
 ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
                                  const std::vector<uint32_t>& specialization,
                                  VkPipelineCache cache)
-    : device_(device.handle()), name_(shader.name), binding_count_(shader.binding_count) {
+    : device_(device.handle()), name_(shader.name), binding_count_(shader.binding_count),
+      texel_buffer_mask_(shader.texel_buffer_mask) {
   std::vector<VkDescriptorSetLayoutBinding> bindings(binding_count_);
   for (uint32_t i = 0; i < binding_count_; ++i) {
     bindings[i].binding = i;
-    bindings[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+    bindings[i].descriptorType = is_texel_binding(i) ? VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER
+                                                     : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
     bindings[i].descriptorCount = 1;
     bindings[i].stageFlags = VK_SHADER_STAGE_COMPUTE_BIT;
   }

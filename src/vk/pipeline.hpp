@@ -1,6 +1,7 @@
-// Compute pipelines. Every vkdps shader binds N storage buffers at set 0,
-// bindings 0..N-1, and takes one push-constant block of at most 128 bytes;
-// specialization constants are 32-bit values with ids 0..K-1.
+// Compute pipelines. Every vkdps shader binds N buffers at set 0, bindings
+// 0..N-1 (storage buffers, or uniform texel buffers where the shader says so),
+// and takes one push-constant block of at most 128 bytes; specialization
+// constants are 32-bit values with ids 0..K-1.
 #pragma once
 
 #include <vulkan/vulkan.h>
@@ -21,6 +22,8 @@ struct ShaderCode {
   const uint32_t* words;
   size_t size_bytes;
   uint32_t binding_count;
+  // Bit i set: binding i is a uniform texel buffer (samplerBuffer), else a storage buffer.
+  uint32_t texel_buffer_mask = 0;
 };
 
 class ComputePipeline {
@@ -35,12 +38,14 @@ class ComputePipeline {
   VkPipelineLayout layout() const { return layout_; }
   VkDescriptorSetLayout set_layout() const { return set_layout_; }
   uint32_t binding_count() const { return binding_count_; }
+  bool is_texel_binding(uint32_t binding) const { return (texel_buffer_mask_ >> binding) & 1u; }
   const std::string& name() const { return name_; }
 
  private:
   VkDevice device_;
   std::string name_;
   uint32_t binding_count_;
+  uint32_t texel_buffer_mask_;
   VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
   VkPipelineLayout layout_ = VK_NULL_HANDLE;
   VkPipeline pipeline_ = VK_NULL_HANDLE;
