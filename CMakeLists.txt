@@ -10,6 +10,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(GNUInstallDirs)
 include(EmbedShaders)
 
 find_package(Vulkan REQUIRED)
@@ -35,7 +36,13 @@ list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
 vkdps_embed_shaders(vkdps_shaders ${VKDPS_GENERATED} ${VKDPS_SHADERS})
 
-add_library(vkdps_core STATIC
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json REQUIRED)
+
+# The library's objects are compiled once and linked into both the static
+# library (which the CLI, the benchmark and the tests use) and the shared one.
+add_library(vkdps_objects OBJECT
   src/error.cpp
   src/vk/check.cpp
   src/vk/instance.cpp
@@ -69,17 +76,28 @@ add_library(vkdps_core STATIC
   src/io/depth_io.cpp
   src/io/metrics.cpp
 )
-add_dependencies(vkdps_core vkdps_shaders)
-target_include_directories(vkdps_core
-  PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+add_dependencies(vkdps_objects vkdps_shaders)
+target_include_directories(vkdps_objects
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED})
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
-target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS})
-target_compile_options(vkdps_core PRIVATE ${VKDPS_WARNINGS})
+target_link_libraries(vkdps_objects
+  PUBLIC Vulkan::Vulkan
+  PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_compile_options(vkdps_objects PRIVATE ${VKDPS_WARNINGS})
 
-find_package(CLI11 REQUIRED)
-find_package(nlohmann_json REQUIRED)
-target_link_libraries(vkdps_core PRIVATE nlohmann_json::nlohmann_json)
+add_library(vkdps_core STATIC $<TARGET_OBJECTS:vkdps_objects>)
+add_library(vkdps_shared SHARED $<TARGET_OBJECTS:vkdps_objects>)
+foreach(lib vkdps_core vkdps_shared)
+  target_include_directories(${lib} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  set_target_properties(${lib} PROPERTIES OUTPUT_NAME vkdps)
+endforeach()
+target_link_libraries(vkdps_shared PUBLIC Vulkan::Vulkan PRIVATE Eigen3::Eigen ${OpenCV_LIBS})
+# A static library carries its dependencies to the final link.
+target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS})
+set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+                                              EXPORT_NAME vkdps)
+set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
 
 add_executable(vkdps src/cli/main.cpp)
 target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
@@ -91,6 +109,8 @@ add_executable(vkdps-bench bench/vkdps_bench.cpp)
 target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vkdps-bench PRIVATE vkdps_core CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
+
+include(Install)
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)
 if(VKDPS_BUILD_TESTS)

@@ -30,3 +30,7 @@ add_dependencies(test_cli vkdps)
 # every op against the CPU reference before timing it and exits non-zero if not.
 add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
 set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")
+
+# `cmake --install` + a consumer project using find_package(vkdps) and pkg-config.
+add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Installs the build tree into a temporary prefix, builds tests/consumer against
+# it with find_package(vkdps) (shared and static) and with pkg-config, and runs them.
+set -euo pipefail
+build_dir=$1
+source_dir=$2
+prefix=$(mktemp -d)
+trap 'rm -rf "$prefix"' EXIT
+cmake --install "$build_dir" --prefix "$prefix" > /dev/null
+cmake -S "$source_dir/tests/consumer" -B "$prefix/consumer-build" -DCMAKE_PREFIX_PATH="$prefix" > /dev/null
+cmake --build "$prefix/consumer-build" -j 2 > /dev/null
+LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-build/consumer"
+"$prefix/consumer-build/consumer_static"
+PKG_CONFIG_PATH="$prefix/lib/pkgconfig" g++ -std=c++20 "$source_dir/tests/consumer/consumer.cpp" -o "$prefix/consumer-pc" \
+  $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps)
+LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-pc"
+test -x "$prefix/bin/vkdps" && test -f "$prefix/share/vkdps/convert_checkpoint.py"
+echo "install_consumer: find_package (shared, static) and pkg-config consumers passed"
