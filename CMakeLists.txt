@@ -23,6 +23,8 @@ set(VKDPS_WARNINGS -Wall -Wextra -Wno-missing-field-initializers)
 set(VKDPS_SHADERS
   shaders/conv2d.comp
   shaders/conv3d.comp
+  shaders/conv2d_winograd.comp
+  shaders/conv3d_winograd.comp
   shaders/avgpool2d.comp
   shaders/upsample_bilinear.comp
   shaders/plane_sweep_warp.comp
@@ -31,6 +33,7 @@ set(VKDPS_SHADERS
   shaders/zncc_cost.comp
   shaders/box_filter.comp
   shaders/guided_filter.comp
+  shaders/unpack_rgba8.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -60,6 +63,7 @@ add_library(vkdps_objects OBJECT
   src/ops/pooling.cpp
   src/ops/plane_sweep.cpp
   src/ops/cost_filtering.cpp
+  src/ops/image_input.cpp
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/weights/weights_file.cpp

@@ -17,7 +17,9 @@ std::string view_name(size_t index) {
 
 void validate_view(const ViewInput& v, size_t index) {
   const std::string name = view_name(index);
-  if (v.rgb == nullptr) throw Error(ErrorCode::InvalidArgument, name + " has no pixels");
+  const int sources = (v.rgb != nullptr) + (v.image != VK_NULL_HANDLE) + (v.buffer != VK_NULL_HANDLE);
+  if (sources != 1)
+    throw Error(ErrorCode::InvalidArgument, name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
   if (v.width < 128 || v.height < 128)
     throw Error(ErrorCode::InvalidArgument,
                 name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
@@ -95,6 +97,8 @@ RelativePose relative_pose(const std::array<double, 12>& reference, const std::a
 }
 
 std::vector<float> normalize_image(const ViewInput& view) {
+  if (view.rgb == nullptr)
+    throw Error(ErrorCode::InvalidArgument, "this path reads images from host memory only");
   const size_t plane = static_cast<size_t>(view.width) * view.height;
   std::vector<float> chw(3 * plane);
   for (size_t i = 0; i < plane; ++i)

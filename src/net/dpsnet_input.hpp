@@ -2,6 +2,8 @@
 // pixel normalisation both implementations (Vulkan and CPU reference) share.
 #pragma once
 
+#include <vulkan/vulkan.h>
+
 #include <array>
 #include <cstdint>
 #include <vector>
@@ -10,7 +12,13 @@ namespace vkdps::net {
 
 struct ViewInput {
   int width = 0, height = 0;
+  // Exactly one pixel source: host RGB8, or (Vulkan path only) the
+  // application's RGBA8 VkImage or VkBuffer of tightly packed RGBA8 pixels.
   const uint8_t* rgb = nullptr;         // height x width x 3, row-major, RGB
+  VkImage image = VK_NULL_HANDLE;       // R8G8B8A8, usage TRANSFER_SRC, in image_layout
+  VkImageLayout image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
+  VkBuffer buffer = VK_NULL_HANDLE;     // usage TRANSFER_SRC
+  VkDeviceSize buffer_offset = 0;
   std::array<double, 9> K{};            // intrinsics at the image's resolution, row-major
   std::array<double, 12> pose{};        // world-to-camera [R | t], row-major 3x4
 };

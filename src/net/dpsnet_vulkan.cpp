@@ -5,9 +5,11 @@
 
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
+#include "ops/image_input.hpp"
 #include "ops/plane_sweep.hpp"
 #include "ops/pooling.hpp"
 #include "vk/timestamp_query_pool.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::net {
 namespace {
@@ -73,14 +75,40 @@ class Recorder {
 
 }  // namespace
 
+// Every buffer of one forward, alive until the next one is recorded (the
+// application may still be executing a command buffer that reads them).
+struct DpsnetVulkan::Workspace {
+  DpsnetOptions options;
+  int H = 0, W = 0, h4 = 0, w4 = 0, labels = 0;
+  Slab pixels, images, features, scratch[4], concat, pooled, branch, volume, ping, pong, cost, refined, depth, mean;
+  std::unique_ptr<vk::TimestampQueryPool> timestamps;
+  std::vector<std::string> marks;
+  double transfer_seconds = 0;
+  std::chrono::steady_clock::time_point start;
+};
+
 DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights) : gpu_(gpu), weights_(weights) {}
+DpsnetVulkan::~DpsnetVulkan() = default;
 
 DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& options) {
+  if (!recorder_) recorder_ = std::make_unique<vk::CommandRecorder>(gpu_.device());
+  recorder_->begin();
+  record(input, options, *recorder_, nullptr);
+  recorder_->submit_and_wait();
+  return collect();
+}
+
+void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& command,
+                          const DepthTarget* target) {
   validate_input(input);
-  const auto start = std::chrono::steady_clock::now();
+  workspace_.reset();  // the previous forward's buffers: the caller has waited for it
+  workspace_ = std::make_unique<Workspace>();
+  Workspace& ws = *workspace_;
+  ws.options = options;
+  ws.start = std::chrono::steady_clock::now();
   auto progress = [&](const char* stage) {
     if (options.progress)
-      options.progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+      options.progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
   };
   const auto& arch = dpsnet_architecture();
   const int H = input.reference.height, W = input.reference.width;
@@ -90,6 +118,11 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   const int views = static_cast<int>(input.sources.size());
   const size_t plane2 = static_cast<size_t>(h2) * w2, plane4 = static_cast<size_t>(h4) * w4;
   const size_t image_plane = static_cast<size_t>(H) * W;
+  ws.H = H;
+  ws.W = W;
+  ws.h4 = h4;
+  ws.w4 = w4;
+  ws.labels = L;
   gpu_.allocator().reset_peak();
 
   // ---- memory plan -------------------------------------------------------
@@ -108,58 +141,67 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   const size_t volume_count = std::max(2 * kF * L * plane4, 33 * context_chunk * plane4);
   const size_t pingpong_count = std::max(kF * L * plane4, 128 * context_chunk * plane4);
 
-  Slab images = make_slab(gpu_, 3 * image_plane * (views + 1));
-  Slab features = make_slab(gpu_, kF * plane4 * (views + 1));
-  Slab scratch[4] = {make_slab(gpu_, scratch_count), make_slab(gpu_, scratch_count),
-                     make_slab(gpu_, scratch_count), make_slab(gpu_, scratch_count)};
-  Slab concat = make_slab(gpu_, 320 * plane4);
-  Slab pooled = make_slab(gpu_, 128 * (plane4 / 16));
-  Slab branch = make_slab(gpu_, kF * (plane4 / 16));
-  Slab volume = make_slab(gpu_, volume_count);
-  Slab ping = make_slab(gpu_, pingpong_count);
-  Slab pong = make_slab(gpu_, pingpong_count);
-  Slab cost = make_slab(gpu_, L * plane4);
-  Slab refined = make_slab(gpu_, L * plane4);
-  Slab depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
+  // Images arrive as RGBA8 words (one per pixel), from the host or the application's VkImage/VkBuffer.
+  ws.pixels = make_slab(gpu_, image_plane * (views + 1));
+  ws.images = make_slab(gpu_, 3 * image_plane * (views + 1));
+  ws.features = make_slab(gpu_, kF * plane4 * (views + 1));
+  for (auto& s : ws.scratch) s = make_slab(gpu_, scratch_count);
+  ws.concat = make_slab(gpu_, 320 * plane4);
+  ws.pooled = make_slab(gpu_, 128 * (plane4 / 16));
+  ws.branch = make_slab(gpu_, kF * (plane4 / 16));
+  ws.volume = make_slab(gpu_, volume_count);
+  ws.ping = make_slab(gpu_, pingpong_count);
+  ws.pong = make_slab(gpu_, pingpong_count);
+  ws.cost = make_slab(gpu_, L * plane4);
+  ws.refined = make_slab(gpu_, L * plane4);
+  ws.depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
+  Slab* scratch = ws.scratch;
+  const Slab &images = ws.images, &features = ws.features, &concat = ws.concat, &pooled = ws.pooled,
+             &branch = ws.branch, &volume = ws.volume, &ping = ws.ping, &pong = ws.pong, &cost = ws.cost,
+             &refined = ws.refined, &depth = ws.depth;
 
   // classify's last conv with its output scaled by 1/N: accumulating it into
   // `cost` view by view yields the mean over source views with no extra pass.
   const auto& classify_w = weights_.conv(arch.classify2);
   std::vector<float> mean_epilogue(ops::kOutChannelBlock * 2, 0.0f);
   mean_epilogue[0] = 1.0f / views;
-  Slab mean_slab = make_slab(gpu_, mean_epilogue.size());
-  gpu_.upload(mean_slab.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
-  const ops::ConvWeights classify_mean{classify_w.weights, mean_slab.span()};
+  ws.mean = make_slab(gpu_, mean_epilogue.size());
+  gpu_.upload(ws.mean.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
+  const ops::ConvWeights classify_mean{classify_w.weights, ws.mean.span()};
 
-  auto seconds_since = [](std::chrono::steady_clock::time_point t) {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+  Recorder rec(gpu_, weights_, command);
+  // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.
+  const uint32_t max_marks = 4 + 2 * views;
+  if (options.stage_timings) {
+    ws.timestamps = std::make_unique<vk::TimestampQueryPool>(gpu_.device(), max_marks + 1);
+    command.reset_queries(ws.timestamps->handle(), 0, max_marks + 1);
+    command.write_timestamp(ws.timestamps->handle(), 0);
+  }
+  auto mark = [&](const char* stage) {
+    if (!ws.timestamps) return;
+    ws.marks.push_back(stage);
+    command.write_timestamp(ws.timestamps->handle(), static_cast<uint32_t>(ws.marks.size()));
   };
+
+  // ---- inputs: RGBA8 pixels -> normalised planar RGB -----------------------
   const auto upload_start = std::chrono::steady_clock::now();
   for (int v = 0; v <= views; ++v) {
     const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
-    auto chw = normalize_image(view);
-    gpu_.upload(images.buffer, chw.data(), chw.size() * 4, v * chw.size() * 4);
+    const VkDeviceSize offset = v * image_plane * 4;
+    if (view.rgb) {
+      auto words = ops::pack_rgba8(view.rgb, image_plane);
+      gpu_.upload(ws.pixels.buffer, words.data(), words.size() * 4, offset);
+    } else if (view.image != VK_NULL_HANDLE) {
+      command.copy_image_to_buffer(view.image, view.image_layout, W, H, ws.pixels.buffer.handle(), offset);
+    } else {
+      command.copy(view.buffer, view.buffer_offset, ws.pixels.buffer.handle(), offset, image_plane * 4);
+    }
   }
-  double transfer_seconds = seconds_since(upload_start);
+  ws.transfer_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
+  for (int v = 0; v <= views; ++v)
+    ops::record_unpack_rgba8(rec.ctx(), ws.pixels.span().sub(v * image_plane, image_plane),
+                             images.span().sub(v * 3 * image_plane, 3 * image_plane), image_plane);
   progress("upload");
-
-  vk::CommandRecorder command(gpu_.device());
-  Recorder rec(gpu_, weights_, command);
-  command.begin();
-  // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.
-  std::unique_ptr<vk::TimestampQueryPool> timestamps;
-  std::vector<std::string> marks;
-  const uint32_t max_marks = 4 + 2 * views;
-  if (options.stage_timings) {
-    timestamps = std::make_unique<vk::TimestampQueryPool>(gpu_.device(), max_marks + 1);
-    command.reset_queries(timestamps->handle(), 0, max_marks + 1);
-    command.write_timestamp(timestamps->handle(), 0);
-  }
-  auto mark = [&](const char* stage) {
-    if (!timestamps) return;
-    marks.push_back(stage);
-    command.write_timestamp(timestamps->handle(), static_cast<uint32_t>(marks.size()));
-  };
 
   // ---- feature extraction, the same weights for every image ---------------
   auto run_layer = [&](const std::vector<BlockSpec>& blocks, int& cur, int& h, int& w, DeviceSpan final_out) {
@@ -278,39 +320,50 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
     ops::record_depth_regression(rec.ctx(), regression);
   }
   mark("regression");
-  command.submit_and_wait();
-  progress("forward");
+  if (target && target->buffer != VK_NULL_HANDLE)
+    command.copy(depth.buffer.handle(), 0, target->buffer, target->buffer_offset, image_plane * 4);
+  if (target && target->image != VK_NULL_HANDLE)
+    command.copy_buffer_to_image(depth.buffer.handle(), 0, target->image, target->image_layout, W, H);
+  progress("recorded");
+}
 
+DpsnetOutputs DpsnetVulkan::collect() {
+  if (!workspace_) throw Error(ErrorCode::InvalidArgument, "collect() before any forward was recorded");
+  Workspace& ws = *workspace_;
   const auto download_start = std::chrono::steady_clock::now();
+  const size_t image_plane = static_cast<size_t>(ws.H) * ws.W, plane4 = static_cast<size_t>(ws.h4) * ws.w4;
   DpsnetOutputs out;
-  if (timestamps) {
-    auto t = timestamps->read_seconds(static_cast<uint32_t>(marks.size() + 1));
-    for (size_t i = 0; i < marks.size(); ++i) {
+  if (ws.timestamps) {
+    auto t = ws.timestamps->read_seconds(static_cast<uint32_t>(ws.marks.size() + 1));
+    for (size_t i = 0; i < ws.marks.size(); ++i) {
       auto it = std::find_if(out.stage_seconds.begin(), out.stage_seconds.end(),
-                             [&](const StageTime& s) { return s.stage == marks[i]; });
-      if (it == out.stage_seconds.end()) it = out.stage_seconds.insert(out.stage_seconds.end(), {marks[i], 0.0});
+                             [&](const StageTime& s) { return s.stage == ws.marks[i]; });
+      if (it == out.stage_seconds.end()) it = out.stage_seconds.insert(out.stage_seconds.end(), {ws.marks[i], 0.0});
       it->seconds += t[i + 1] - t[i];
     }
   }
-  out.height = H;
-  out.width = W;
-  out.feature_height = h4;
-  out.feature_width = w4;
+  out.height = ws.H;
+  out.width = ws.W;
+  out.feature_height = ws.h4;
+  out.feature_width = ws.w4;
   out.depth.resize(image_plane);
-  gpu_.download(depth.buffer, out.depth.data(), image_plane * 4);
-  if (options.initial_depth) {
+  gpu_.download(ws.depth.buffer, out.depth.data(), image_plane * 4);
+  if (ws.options.initial_depth) {
     out.initial_depth.resize(image_plane);
-    gpu_.download(depth.buffer, out.initial_depth.data(), image_plane * 4, image_plane * 4);
+    gpu_.download(ws.depth.buffer, out.initial_depth.data(), image_plane * 4, image_plane * 4);
   }
-  if (options.volumes) {
-    out.cost.resize(L * plane4);
-    out.refined.resize(L * plane4);
-    gpu_.download(cost.buffer, out.cost.data(), out.cost.size() * 4);
-    gpu_.download(refined.buffer, out.refined.data(), out.refined.size() * 4);
+  if (ws.options.volumes) {
+    out.cost.resize(ws.labels * plane4);
+    out.refined.resize(ws.labels * plane4);
+    gpu_.download(ws.cost.buffer, out.cost.data(), out.cost.size() * 4);
+    gpu_.download(ws.refined.buffer, out.refined.data(), out.refined.size() * 4);
   }
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
-  out.transfer_seconds = transfer_seconds + seconds_since(download_start);
-  progress("download");
+  out.transfer_seconds = ws.transfer_seconds +
+                         std::chrono::duration<double>(std::chrono::steady_clock::now() - download_start).count();
+  if (ws.options.progress)
+    ws.options.progress("download",
+                        std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
   return out;
 }
 

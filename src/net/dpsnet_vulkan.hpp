@@ -3,6 +3,7 @@
 #pragma once
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -39,14 +40,36 @@ struct DpsnetOutputs {
   double transfer_seconds = 0;                // host wall time of uploads and downloads
 };
 
+// Where record() also copies the depth map (float32 metres, row-major) on the
+// device: an application's VkBuffer and/or R32_SFLOAT VkImage.
+struct DepthTarget {
+  VkBuffer buffer = VK_NULL_HANDLE;
+  VkDeviceSize buffer_offset = 0;
+  VkImage image = VK_NULL_HANDLE;
+  VkImageLayout image_layout = VK_IMAGE_LAYOUT_GENERAL;  // GENERAL or TRANSFER_DST_OPTIMAL
+};
+
 class DpsnetVulkan {
  public:
   DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights);
+  ~DpsnetVulkan();
+
+  // Plans memory, uploads host inputs and records the whole forward into
+  // `recorder` (begun by the caller, ours or the application's); nothing runs
+  // until the caller submits. The buffers live until the next record().
+  void record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
+              const DepthTarget* target);
+  // After the recorded work has completed: downloads the host outputs.
+  DpsnetOutputs collect();
+  // record + submit + wait + collect.
   DpsnetOutputs run(const DpsnetInput& input, const DpsnetOptions& options = {});
 
  private:
+  struct Workspace;
   GpuContext& gpu_;
   const DeviceWeights& weights_;
+  std::unique_ptr<Workspace> workspace_;
+  std::unique_ptr<vk::CommandRecorder> recorder_;  // for run()
 };
 
 }  // namespace vkdps::net

@@ -2,6 +2,8 @@
 
 #include <cstring>
 
+#include "vkdps/error.hpp"
+
 namespace vkdps {
 
 GpuContext::GpuContext(const GpuContextOptions& options) {
@@ -11,6 +13,24 @@ GpuContext::GpuContext(const GpuContextOptions& options) {
   instance_ = std::make_unique<vk::Instance>(instance_options);
   auto physical = vk::select_physical_device(*instance_, options.device);
   device_ = std::make_unique<vk::Device>(*instance_, physical);
+  allocator_ = std::make_unique<vk::MemoryAllocator>(*device_);
+  pipelines_ = std::make_unique<vk::PipelineCache>(*device_);
+  transfer_ = std::make_unique<vk::CommandRecorder>(*device_);
+}
+
+GpuContext::GpuContext(const AdoptedVulkan& adopted) {
+  if (adopted.physical_device == VK_NULL_HANDLE)
+    throw Error(ErrorCode::InvalidArgument, "an adopted context needs the VkPhysicalDevice its VkDevice was made from");
+  instance_ = std::make_unique<vk::Instance>(adopted.instance);
+  vk::PhysicalDeviceInfo physical;
+  bool found = false;
+  for (const auto& d : vk::list_physical_devices(*instance_))
+    if (d.handle == adopted.physical_device) {
+      physical = d;
+      found = true;
+    }
+  if (!found) throw Error(ErrorCode::InvalidArgument, "the adopted VkPhysicalDevice does not belong to the adopted VkInstance");
+  device_ = std::make_unique<vk::Device>(physical, adopted.device, adopted.queue, adopted.queue_family);
   allocator_ = std::make_unique<vk::MemoryAllocator>(*device_);
   pipelines_ = std::make_unique<vk::PipelineCache>(*device_);
   transfer_ = std::make_unique<vk::CommandRecorder>(*device_);
@@ -37,6 +57,7 @@ void GpuContext::upload(const vk::Buffer& buffer, const void* data, size_t bytes
   }
   vk::Buffer staging(*device_, *allocator_, bytes, vk::MemoryKind::HostStaging);
   std::memcpy(staging.mapped(), data, bytes);
+  std::lock_guard<std::mutex> lock(transfer_mutex_);
   transfer_->begin();
   transfer_->copy(staging.handle(), 0, buffer.handle(), offset, bytes);
   transfer_->submit_and_wait();
@@ -49,6 +70,7 @@ void GpuContext::download(const vk::Buffer& buffer, void* data, size_t bytes, si
     return;
   }
   vk::Buffer staging(*device_, *allocator_, bytes, vk::MemoryKind::HostStaging);
+  std::lock_guard<std::mutex> lock(transfer_mutex_);
   transfer_->begin();
   transfer_->copy(buffer.handle(), offset, staging.handle(), 0, bytes);
   transfer_->submit_and_wait();

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <memory>
+#include <mutex>
 #include <string>
 
 #include "vk/buffer.hpp"
@@ -15,6 +16,15 @@
 
 namespace vkdps {
 
+// The application's Vulkan objects, for a context that runs inside them.
+struct AdoptedVulkan {
+  VkInstance instance = VK_NULL_HANDLE;
+  VkPhysicalDevice physical_device = VK_NULL_HANDLE;
+  VkDevice device = VK_NULL_HANDLE;
+  VkQueue queue = VK_NULL_HANDLE;
+  uint32_t queue_family = 0;
+};
+
 struct GpuContextOptions {
   std::string device;  // index or name substring; empty = VKDPS_DEVICE, then type preference
   bool validation = false;
@@ -24,6 +34,7 @@ struct GpuContextOptions {
 class GpuContext {
  public:
   explicit GpuContext(const GpuContextOptions& options);
+  explicit GpuContext(const AdoptedVulkan& adopted);
   ~GpuContext();
   GpuContext(const GpuContext&) = delete;
   GpuContext& operator=(const GpuContext&) = delete;
@@ -47,6 +58,7 @@ class GpuContext {
   std::unique_ptr<vk::MemoryAllocator> allocator_;
   std::unique_ptr<vk::PipelineCache> pipelines_;
   std::unique_ptr<vk::CommandRecorder> transfer_;
+  std::mutex transfer_mutex_;  // upload/download may be called from several threads
 };
 
 }  // namespace vkdps

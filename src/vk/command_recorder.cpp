@@ -58,11 +58,68 @@ void CommandRecorder::begin() {
   VkCommandBufferBeginInfo info{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
   info.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
   check(vkBeginCommandBuffer(command_buffer_, &info), "vkBeginCommandBuffer");
+  active_ = command_buffer_;
   written_since_barrier_.clear();
   read_since_barrier_.clear();
   dispatch_count_ = 0;
   barrier_count_ = 0;
   recording_ = true;
+}
+
+void CommandRecorder::begin_external(VkCommandBuffer command_buffer) {
+  if (pending_) wait();
+  destroy_views();
+  for (auto pool : descriptor_pools_) vkResetDescriptorPool(device_.handle(), pool, 0);
+  current_pool_ = 0;
+  active_ = command_buffer;
+  written_since_barrier_.clear();
+  read_since_barrier_.clear();
+  dispatch_count_ = 0;
+  barrier_count_ = 0;
+  recording_ = true;
+  // Whatever the application recorded or submitted before (e.g. writing the
+  // input images) completes and is visible before vkdps reads it.
+  VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+  memory.srcAccessMask = VK_ACCESS_MEMORY_WRITE_BIT;
+  memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_READ_BIT |
+                         VK_ACCESS_TRANSFER_WRITE_BIT;
+  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT,
+                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &memory, 0,
+                       nullptr, 0, nullptr);
+}
+
+void CommandRecorder::end_external() {
+  if (!recording_ || active_ == command_buffer_)
+    throw Error(ErrorCode::InvalidArgument, "end_external() without begin_external()");
+  // vkdps's writes (the output buffer or image) complete and are visible to
+  // every later command and to the host once the application's submission is done.
+  VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
+  memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
+  memory.dstAccessMask = VK_ACCESS_MEMORY_READ_BIT | VK_ACCESS_MEMORY_WRITE_BIT | VK_ACCESS_HOST_READ_BIT;
+  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
+                       VK_PIPELINE_STAGE_ALL_COMMANDS_BIT | VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0,
+                       nullptr);
+  recording_ = false;
+}
+
+void CommandRecorder::copy_image_to_buffer(VkImage image, VkImageLayout layout, uint32_t width, uint32_t height,
+                                           VkBuffer buffer, VkDeviceSize offset) {
+  before_access({}, {buffer});
+  VkBufferImageCopy region{};
+  region.bufferOffset = offset;
+  region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+  region.imageExtent = {width, height, 1};
+  vkCmdCopyImageToBuffer(active_, image, layout, buffer, 1, &region);
+}
+
+void CommandRecorder::copy_buffer_to_image(VkBuffer buffer, VkDeviceSize offset, VkImage image, VkImageLayout layout,
+                                           uint32_t width, uint32_t height) {
+  before_access({buffer}, {});
+  VkBufferImageCopy region{};
+  region.bufferOffset = offset;
+  region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
+  region.imageExtent = {width, height, 1};
+  vkCmdCopyBufferToImage(active_, buffer, image, layout, 1, &region);
 }
 
 VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
@@ -121,7 +178,7 @@ void CommandRecorder::barrier() {
   memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT |
                          VK_ACCESS_TRANSFER_READ_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   VkPipelineStageFlags stages = VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT;
-  vkCmdPipelineBarrier(command_buffer_, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  vkCmdPipelineBarrier(active_, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
   written_since_barrier_.clear();
   read_since_barrier_.clear();
   ++barrier_count_;
@@ -196,11 +253,11 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
   vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0,
                          nullptr);
   before_access(reads, written);
-  vkCmdBindPipeline(command_buffer_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.handle());
-  vkCmdBindDescriptorSets(command_buffer_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1,
+  vkCmdBindPipeline(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.handle());
+  vkCmdBindDescriptorSets(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1,
                           &set, 0, nullptr);
   if (push_size > 0)
-    vkCmdPushConstants(command_buffer_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0,
+    vkCmdPushConstants(active_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0,
                        push_size, push_constants);
   const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
   const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
@@ -208,7 +265,7 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
   for (uint32_t z = 0; z < groups_z; z += max_z)
     for (uint32_t y = 0; y < groups_y; y += max_y)
       for (uint32_t x = 0; x < groups_x; x += max_x) {
-        vkCmdDispatchBase(command_buffer_, x, y, z, std::min(max_x, groups_x - x),
+        vkCmdDispatchBase(active_, x, y, z, std::min(max_x, groups_x - x),
                           std::min(max_y, groups_y - y), std::min(max_z, groups_z - z));
         ++dispatch_count_;
       }
@@ -218,30 +275,31 @@ void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst,
                            VkDeviceSize dst_offset, VkDeviceSize size) {
   before_access({src}, {dst});
   VkBufferCopy region{src_offset, dst_offset, size};
-  vkCmdCopyBuffer(command_buffer_, src, dst, 1, &region);
+  vkCmdCopyBuffer(active_, src, dst, 1, &region);
 }
 
 void CommandRecorder::fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size,
                            uint32_t pattern) {
   before_access({}, {buffer});
-  vkCmdFillBuffer(command_buffer_, buffer, offset, size, pattern);
+  vkCmdFillBuffer(active_, buffer, offset, size, pattern);
 }
 
 void CommandRecorder::write_timestamp(VkQueryPool pool, uint32_t query) {
-  vkCmdWriteTimestamp(command_buffer_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, pool, query);
+  vkCmdWriteTimestamp(active_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, pool, query);
 }
 
 void CommandRecorder::reset_queries(VkQueryPool pool, uint32_t first, uint32_t count) {
-  vkCmdResetQueryPool(command_buffer_, pool, first, count);
+  vkCmdResetQueryPool(active_, pool, first, count);
 }
 
 void CommandRecorder::submit() {
-  if (!recording_) throw Error(ErrorCode::InvalidArgument, "submit() without begin()");
+  if (!recording_ || active_ != command_buffer_)
+    throw Error(ErrorCode::InvalidArgument, "submit() without begin()");
   // Make every device write visible to the host once the fence signals.
   VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   memory.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(command_buffer_,
+  vkCmdPipelineBarrier(active_,
                        VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
                        VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
   recording_ = false;
@@ -250,7 +308,7 @@ void CommandRecorder::submit() {
   VkSubmitInfo info{VK_STRUCTURE_TYPE_SUBMIT_INFO};
   info.commandBufferCount = 1;
   info.pCommandBuffers = &command_buffer_;
-  check(vkQueueSubmit(device_.queue(), 1, &info, fence_), "vkQueueSubmit");
+  device_.submit(info, fence_);
   pending_ = true;
 }
 

@@ -39,6 +39,12 @@ class CommandRecorder {
 
   // Starts a new recording; the previous one must have completed.
   void begin();
+  // Records into the application's command buffer (in the recording state)
+  // instead, between a barrier that makes everything before visible to vkdps
+  // and one (end_external) that makes vkdps's writes visible to everything
+  // after. Descriptor sets and views stay alive until the next begin.
+  void begin_external(VkCommandBuffer command_buffer);
+  void end_external();
   // Records one dispatch of `groups` workgroups; splits it into several
   // vkCmdDispatchBase calls when a count exceeds maxComputeWorkGroupCount.
   void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
@@ -48,6 +54,11 @@ class CommandRecorder {
             VkDeviceSize size);
   // Fills `size` bytes (a multiple of 4) with a 32-bit pattern.
   void fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern);
+  // Whole-image copies of mip 0, layer 0, colour aspect, tightly packed.
+  void copy_image_to_buffer(VkImage image, VkImageLayout layout, uint32_t width, uint32_t height, VkBuffer buffer,
+                            VkDeviceSize offset);
+  void copy_buffer_to_image(VkBuffer buffer, VkDeviceSize offset, VkImage image, VkImageLayout layout, uint32_t width,
+                            uint32_t height);
   void write_timestamp(VkQueryPool pool, uint32_t query);
   void reset_queries(VkQueryPool pool, uint32_t first, uint32_t count);
 
@@ -69,7 +80,8 @@ class CommandRecorder {
 
   const Device& device_;
   VkCommandPool pool_ = VK_NULL_HANDLE;
-  VkCommandBuffer command_buffer_ = VK_NULL_HANDLE;
+  VkCommandBuffer command_buffer_ = VK_NULL_HANDLE;  // ours
+  VkCommandBuffer active_ = VK_NULL_HANDLE;          // being recorded: ours or the application's
   VkFence fence_ = VK_NULL_HANDLE;
   std::vector<VkDescriptorPool> descriptor_pools_;
   // Texel-buffer views of the current recording, shared by dispatches that bind the

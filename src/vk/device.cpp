@@ -96,10 +96,29 @@ PhysicalDeviceInfo select_physical_device(const Instance& instance, const std::s
   throw Error(ErrorCode::NoDevice, "no device name contains '" + wanted + "'; " + describe(devices));
 }
 
-Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(physical) {
+void check_device_requirements(VkPhysicalDevice physical) {
+  VkPhysicalDeviceProperties props;
+  vkGetPhysicalDeviceProperties(physical, &props);
+  const std::string name = props.deviceName;
+  if (VK_API_VERSION_MAJOR(props.apiVersion) == 1 && VK_API_VERSION_MINOR(props.apiVersion) < 1)
+    throw Error(ErrorCode::NoDevice, "device '" + name + "' supports only Vulkan 1.0; vkdps needs 1.1 (vkCmdDispatchBase)");
+  for (VkFormat format : {VK_FORMAT_R32_SFLOAT, VK_FORMAT_R32G32B32A32_SFLOAT}) {
+    VkFormatProperties fp;
+    vkGetPhysicalDeviceFormatProperties(physical, format, &fp);
+    if (!(fp.bufferFeatures & VK_FORMAT_FEATURE_UNIFORM_TEXEL_BUFFER_BIT))
+      throw Error(ErrorCode::NoDevice, "device '" + name + "' cannot read " +
+                                           (format == VK_FORMAT_R32_SFLOAT ? "R32_SFLOAT" : "R32G32B32A32_SFLOAT") +
+                                           " uniform texel buffers, which vkdps's convolutions need");
+  }
+  if (props.limits.maxStorageBufferRange < (16u << 20))
+    throw Error(ErrorCode::NoDevice, "device '" + name + "' binds at most " +
+                                         std::to_string(props.limits.maxStorageBufferRange) +
+                                         " bytes per storage buffer; vkdps needs 16 MiB");
+}
+
+void Device::query_properties() {
   vkGetPhysicalDeviceProperties(physical_.handle, &properties_);
   vkGetPhysicalDeviceMemoryProperties(physical_.handle, &memory_);
-
   VkPhysicalDeviceSubgroupProperties subgroup{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
   VkPhysicalDeviceMaintenance3Properties maintenance3{
       VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
@@ -109,6 +128,27 @@ Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(
   vkGetPhysicalDeviceProperties2(physical_.handle, &props2);
   subgroup_size_ = subgroup.subgroupSize;
   max_allocation_size_ = maintenance3.maxMemoryAllocationSize;
+}
+
+Device::Device(const PhysicalDeviceInfo& physical, VkDevice device, VkQueue queue, uint32_t queue_family)
+    : physical_(physical), device_(device), queue_(queue), queue_family_(queue_family), owns_device_(false) {
+  if (device == VK_NULL_HANDLE || queue == VK_NULL_HANDLE)
+    throw Error(ErrorCode::InvalidArgument, "an adopted device needs a VkDevice and a VkQueue");
+  check_device_requirements(physical.handle);
+  query_properties();
+  uint32_t family_count = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, nullptr);
+  std::vector<VkQueueFamilyProperties> families(family_count);
+  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, families.data());
+  if (queue_family >= family_count || !(families[queue_family].queueFlags & VK_QUEUE_COMPUTE_BIT))
+    throw Error(ErrorCode::InvalidArgument, "queue family " + std::to_string(queue_family) +
+                                                " of the adopted device does not support compute");
+  timestamp_valid_bits_ = families[queue_family].timestampValidBits;
+}
+
+Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(physical) {
+  check_device_requirements(physical.handle);
+  query_properties();
 
   uint32_t family_count = 0;
   vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, nullptr);
@@ -142,10 +182,15 @@ Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(
 }
 
 Device::~Device() {
-  if (device_ != VK_NULL_HANDLE) {
+  if (owns_device_ && device_ != VK_NULL_HANDLE) {
     vkDeviceWaitIdle(device_);
     vkDestroyDevice(device_, nullptr);
   }
+}
+
+void Device::submit(const VkSubmitInfo& info, VkFence fence) const {
+  std::lock_guard<std::mutex> lock(queue_mutex_);
+  check(vkQueueSubmit(queue_, 1, &info, fence), "vkQueueSubmit");
 }
 
 }  // namespace vkdps::vk

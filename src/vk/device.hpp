@@ -4,6 +4,7 @@
 
 #include <vulkan/vulkan.h>
 
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -30,9 +31,17 @@ std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance);
 // list of available devices when nothing matches.
 PhysicalDeviceInfo select_physical_device(const Instance& instance, const std::string& selector);
 
+// Throws NoDevice naming what `physical` lacks for vkdps: Vulkan 1.1
+// (vkCmdDispatchBase), uniform texel buffers of R32_SFLOAT and
+// R32G32B32A32_SFLOAT, storage buffers of at least 16 MiB per binding.
+void check_device_requirements(VkPhysicalDevice physical);
+
 class Device {
  public:
+  // Creates a logical device with one compute queue on `physical`.
   Device(const Instance& instance, const PhysicalDeviceInfo& physical);
+  // Adopts the application's device and queue; never destroys them.
+  Device(const PhysicalDeviceInfo& physical, VkDevice device, VkQueue queue, uint32_t queue_family);
   ~Device();
   Device(const Device&) = delete;
   Device& operator=(const Device&) = delete;
@@ -41,6 +50,10 @@ class Device {
   VkPhysicalDevice physical() const { return physical_.handle; }
   const PhysicalDeviceInfo& info() const { return physical_; }
   VkQueue queue() const { return queue_; }
+  // vkQueueSubmit under a lock: a VkQueue must be externally synchronised, and
+  // several engines (threads) may share this device's queue.
+  void submit(const VkSubmitInfo& info, VkFence fence) const;
+  bool adopted() const { return !owns_device_; }
   uint32_t queue_family() const { return queue_family_; }
   const VkPhysicalDeviceLimits& limits() const { return properties_.limits; }
   const VkPhysicalDeviceMemoryProperties& memory_properties() const { return memory_; }
@@ -60,6 +73,10 @@ class Device {
   uint32_t subgroup_size_ = 0;
   uint32_t timestamp_valid_bits_ = 0;
   VkDeviceSize max_allocation_size_ = 0;
+  bool owns_device_ = true;
+  mutable std::mutex queue_mutex_;
+
+  void query_properties();
 };
 
 }  // namespace vkdps::vk

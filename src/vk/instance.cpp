@@ -78,7 +78,12 @@ Instance::Instance(const InstanceOptions& options) : print_messages_(options.pri
   }
 }
 
+Instance::Instance(VkInstance adopted) : instance_(adopted), owns_instance_(false) {
+  if (adopted == VK_NULL_HANDLE) throw Error(ErrorCode::InvalidArgument, "an adopted VkInstance must not be null");
+}
+
 Instance::~Instance() {
+  if (!owns_instance_) return;
   if (messenger_ != VK_NULL_HANDLE) {
     auto destroy = reinterpret_cast<PFN_vkDestroyDebugUtilsMessengerEXT>(
         vkGetInstanceProcAddr(instance_, "vkDestroyDebugUtilsMessengerEXT"));

@@ -20,6 +20,9 @@ struct InstanceOptions {
 class Instance {
  public:
   explicit Instance(const InstanceOptions& options);
+  // Adopts the application's instance; never destroys it. No messenger: the
+  // application owns its validation setup.
+  explicit Instance(VkInstance adopted);
   ~Instance();
   Instance(const Instance&) = delete;
   Instance& operator=(const Instance&) = delete;
@@ -40,6 +43,7 @@ class Instance {
   VkInstance instance_ = VK_NULL_HANDLE;
   VkDebugUtilsMessengerEXT messenger_ = VK_NULL_HANDLE;
   bool print_messages_ = true;
+  bool owns_instance_ = true;
   std::atomic<size_t> message_count_{0};
   mutable std::mutex messages_mutex_;
   std::vector<std::string> messages_;
