@@ -23,8 +23,6 @@ set(VKDPS_WARNINGS -Wall -Wextra -Wno-missing-field-initializers)
 set(VKDPS_SHADERS
   shaders/conv2d.comp
   shaders/conv3d.comp
-  shaders/conv2d_winograd.comp
-  shaders/conv3d_winograd.comp
   shaders/avgpool2d.comp
   shaders/upsample_bilinear.comp
   shaders/plane_sweep_warp.comp
@@ -117,6 +115,10 @@ target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
 include(Install)
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)
+option(VKDPS_BUILD_EXAMPLES "Build the examples" ON)
+if(VKDPS_BUILD_EXAMPLES)
+  add_subdirectory(examples/embed)
+endif()
 if(VKDPS_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -1,5 +1,5 @@
 find_package(GTest REQUIRED)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 
 # Every Vulkan test runs on lavapipe with the validation layer on (see tests/gpu_test.hpp);
 # VKDPS_TEST_DEVICE overrides the device, e.g. to run the suite on a real GPU.
@@ -34,3 +34,21 @@ set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TES
 # `cmake --install` + a consumer project using find_package(vkdps) and pkg-config.
 add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")
+
+# A random-weights file for the tests and examples that need one without PyTorch.
+add_executable(make_random_weights make_random_weights.cpp)
+target_include_directories(make_random_weights PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
+target_link_libraries(make_random_weights PRIVATE vkdps_core)
+add_test(NAME make_random_weights COMMAND make_random_weights ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw)
+set_tests_properties(make_random_weights PROPERTIES FIXTURES_SETUP random_weights)
+
+if(VKDPS_BUILD_EXAMPLES)
+  # The embedding example plays the application; validation messages fail it.
+  add_test(NAME example_embed COMMAND embed ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw)
+  set_tests_properties(example_embed PROPERTIES
+    FIXTURES_REQUIRED random_weights
+    ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+    FAIL_REGULAR_EXPRESSION "Validation (Error|Warning)|VUID-")
+endif()
+vkdps_add_test(test_api test_api.cpp)
+vkdps_add_test(test_io test_io.cpp)

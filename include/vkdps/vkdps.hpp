@@ -19,6 +19,8 @@
 // message naming the value at fault.
 #pragma once
 
+#include <vulkan/vulkan.h>
+
 #include <array>
 #include <cstdint>
 #include <functional>
@@ -49,10 +51,30 @@ struct ContextOptions {
   bool validation = false;
 };
 
+// The application's own Vulkan objects, for a Context that runs inside them
+// (docs/embedding.md). vkdps never destroys them. Requirements, checked with a
+// message naming what is missing: Vulkan 1.1 (the device's API version),
+// uniform texel buffers of R32_SFLOAT and R32G32B32A32_SFLOAT, and a queue
+// family with compute. No device feature or extension needs to be enabled.
+// The queue must not be used by the application while vkdps submits to it from
+// run()/submit(), or hand vkdps a queue of its own (VkQueue access must be
+// externally synchronised); vkdps serialises its own submissions.
+struct ExternalVulkan {
+  VkInstance instance = VK_NULL_HANDLE;
+  VkPhysicalDevice physical_device = VK_NULL_HANDLE;
+  VkDevice device = VK_NULL_HANDLE;
+  VkQueue queue = VK_NULL_HANDLE;
+  uint32_t queue_family_index = 0;
+  // vkdps calls Vulkan through the system loader (libvulkan.so.1); if given,
+  // this must be that loader's vkGetInstanceProcAddr.
+  PFN_vkGetInstanceProcAddr get_instance_proc_addr = nullptr;
+};
+
 // A Vulkan instance and device that estimators run on.
 class Context {
  public:
   explicit Context(const ContextOptions& options = {});
+  explicit Context(const ExternalVulkan& external);
   ~Context();
   Context(const Context&) = delete;
   Context& operator=(const Context&) = delete;
@@ -70,12 +92,13 @@ class Context {
 
 // DPSNet weights in vkdps's flat format (weights/FORMAT.md; make one from the
 // official checkpoint with `vkdps convert`). Validated completely on load.
+// Uploaded to a device once per Context, however many estimators use them.
 class Weights {
  public:
   static std::shared_ptr<const Weights> load(const std::string& path);
   ~Weights();
   struct Data;
-  const Data& data() const { return *data_; }  // internal
+  Data& data() const { return *data_; }  // internal
 
  private:
   explicit Weights(std::unique_ptr<Data> data);
@@ -87,9 +110,20 @@ struct Camera {
   std::array<double, 12> world_to_camera{};  // [R | t], row-major 3x4
 };
 
+// One image: exactly one of host pixels, an application VkImage or VkBuffer.
+// Device images need a Context on the application's device (ExternalVulkan)
+// and are supported by DPSNet; the classic method reads host pixels only.
 struct ImageRGB8 {
   int width = 0, height = 0;
-  const uint8_t* pixels = nullptr;  // height x width x 3, row-major; must outlive run()
+  const uint8_t* pixels = nullptr;  // host: height x width x 3 RGB, row-major; must outlive run()
+  // Device: VK_FORMAT_R8G8B8A8_UNORM (alpha ignored), 2D, mip 0 / layer 0,
+  // usage TRANSFER_SRC, in vk_image_layout (TRANSFER_SRC_OPTIMAL or GENERAL)
+  // when vkdps's commands execute, owned by the context's queue family.
+  VkImage vk_image = VK_NULL_HANDLE;
+  VkImageLayout vk_image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
+  // Device: tightly packed RGBA8 pixels (4 bytes each, R first), usage TRANSFER_SRC.
+  VkBuffer vk_buffer = VK_NULL_HANDLE;
+  VkDeviceSize vk_buffer_offset = 0;
 };
 
 struct View {
@@ -103,6 +137,14 @@ struct DepthRequest {
   int labels = 64;            // the released model was trained with 64
   float min_depth = 0.5f;     // metres; the released model was trained with 0.5
   bool initial_depth = false; // DPSNet: also return the depth before cost aggregation
+  // DPSNet: also copy the depth (float32 metres, row-major) into the
+  // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
+  // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
+  // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL).
+  VkBuffer depth_buffer = VK_NULL_HANDLE;
+  VkDeviceSize depth_buffer_offset = 0;
+  VkImage depth_image = VK_NULL_HANDLE;
+  VkImageLayout depth_image_layout = VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL;
 };
 
 struct DepthMap {
@@ -120,6 +162,32 @@ struct DepthResult {
 // Called from run() with a stage name and the seconds since run() started.
 using ProgressCallback = std::function<void(const std::string& stage, double seconds)>;
 
+class DepthEstimator;
+
+// A forward submitted with DepthEstimator::submit(), running on the device.
+class Submission {
+ public:
+  bool ready() const;   // has the device finished?
+  DepthResult wait();   // blocks until finished, then returns the result (once)
+
+ private:
+  friend class DepthEstimator;
+  explicit Submission(DepthEstimator* owner) : owner_(owner) {}
+  DepthEstimator* owner_;
+};
+
+// Three ways to execute, all with the same result:
+//  - run(): synchronous;
+//  - submit(): returns at once; Submission::wait() blocks and returns the result;
+//  - record(cmd): records the forward into the application's command buffer
+//    (in the recording state) and returns; the application submits it and,
+//    after it has completed (fence or semaphore wait), calls collect() for the
+//    host outputs. The recording starts with a barrier that makes all earlier
+//    writes (e.g. to the input images) visible to vkdps, and ends with one that
+//    makes vkdps's writes (depth_buffer / depth_image) visible to all later
+//    commands, so no further barrier is needed in between.
+// One estimator runs one forward at a time: its buffers are reused, so a new
+// run/submit/record must wait until the previous one has completed.
 class DepthEstimator {
  public:
   // DPSNet with `weights`, uploaded once to the context's device.
@@ -131,10 +199,14 @@ class DepthEstimator {
   DepthEstimator& operator=(DepthEstimator&&) noexcept;
 
   DepthResult run(const DepthRequest& request, const ProgressCallback& progress = {});
+  Submission submit(const DepthRequest& request);
+  void record(VkCommandBuffer command_buffer, const DepthRequest& request);  // DPSNet only
+  DepthResult collect();
   // "dpsnet" or "classic".
   const char* method() const;
 
  private:
+  friend class Submission;
   struct Impl;
   explicit DepthEstimator(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;

@@ -5,12 +5,14 @@
 
 #include <chrono>
 #include <cstdlib>
+#include <map>
 #include <mutex>
 
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "runtime/gpu_context.hpp"
+#include "vk/command_recorder.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -25,6 +27,10 @@ net::ViewInput to_view(const View& v) {
   in.width = v.image.width;
   in.height = v.image.height;
   in.rgb = v.image.pixels;
+  in.image = v.image.vk_image;
+  in.image_layout = v.image.vk_image_layout;
+  in.buffer = v.image.vk_buffer;
+  in.buffer_offset = v.image.vk_buffer_offset;
   in.K = v.camera.K;
   in.pose = v.camera.world_to_camera;
   return in;
@@ -51,6 +57,17 @@ Context::Context(const ContextOptions& options) {
   info_ = to_info(gpu_->device().info());
 }
 
+Context::Context(const ExternalVulkan& external) {
+  if (external.get_instance_proc_addr != nullptr && external.get_instance_proc_addr != &vkGetInstanceProcAddr)
+    throw Error(ErrorCode::InvalidArgument,
+                "vkdps calls Vulkan through the system loader (libvulkan.so.1); the given vkGetInstanceProcAddr "
+                "is another loader's or a layer's");
+  AdoptedVulkan adopted{external.instance, external.physical_device, external.device, external.queue,
+                        external.queue_family_index};
+  gpu_ = std::make_unique<GpuContext>(adopted);
+  info_ = to_info(gpu_->device().info());
+}
+
 Context::~Context() = default;
 
 std::vector<DeviceInfo> Context::list_devices() {
@@ -66,13 +83,28 @@ GpuContext& Context::gpu() { return *gpu_; }
 
 struct Weights::Data {
   WeightsFile file;
+  // The device copy per context, shared by every estimator on that context.
+  std::mutex mutex;
+  std::map<GpuContext*, std::weak_ptr<net::DeviceWeights>> on_device;
+
+  std::shared_ptr<net::DeviceWeights> device_copy(GpuContext& gpu) {
+    std::lock_guard<std::mutex> lock(mutex);
+    auto& slot = on_device[&gpu];
+    auto copy = slot.lock();
+    if (!copy) {
+      copy = std::make_shared<net::DeviceWeights>(gpu, file);
+      slot = copy;
+    }
+    return copy;
+  }
 };
 
 Weights::Weights(std::unique_ptr<Data> data) : data_(std::move(data)) {}
 Weights::~Weights() = default;
 
 std::shared_ptr<const Weights> Weights::load(const std::string& path) {
-  auto data = std::make_unique<Data>(Data{WeightsFile::load(path)});
+  auto data = std::make_unique<Data>();
+  data->file = WeightsFile::load(path);
   validate_dpsnet_weights(data->file, path);
   return std::shared_ptr<const Weights>(new Weights(std::move(data)));
 }
@@ -80,11 +112,53 @@ std::shared_ptr<const Weights> Weights::load(const std::string& path) {
 struct DepthEstimator::Impl {
   std::shared_ptr<Context> context;
   std::shared_ptr<const Weights> weights;
-  std::unique_ptr<net::DeviceWeights> device_weights;  // DPSNet only
+  std::shared_ptr<net::DeviceWeights> device_weights;  // DPSNet only, shared per context
   std::unique_ptr<net::DpsnetVulkan> dpsnet;
   std::unique_ptr<net::ClassicStereo> classic;
   std::mutex mutex;  // one request at a time per estimator
+  std::unique_ptr<vk::CommandRecorder> recorder;  // submit()
+  // The request being executed by submit() or record(), for collect().
+  int width = 0, height = 0;
+  bool initial_depth = false, in_flight = false;
+  std::chrono::steady_clock::time_point start;
+
+  void check_dpsnet(const char* what) const {
+    if (!dpsnet) throw Error(ErrorCode::InvalidArgument, std::string(what) + " is available for DPSNet only");
+  }
+  void begin(const DepthRequest& request) {
+    if (in_flight) throw Error(ErrorCode::InvalidArgument, "the previous forward of this estimator is not collected yet");
+    width = request.reference.image.width;
+    height = request.reference.image.height;
+    initial_depth = request.initial_depth;
+    start = std::chrono::steady_clock::now();
+    in_flight = true;
+  }
+  DepthResult finish() {
+    in_flight = false;
+    auto out = dpsnet->collect();
+    DepthResult result;
+    result.depth = {width, height, std::move(out.depth)};
+    if (initial_depth) result.initial_depth = {width, height, std::move(out.initial_depth)};
+    result.peak_device_bytes = out.peak_device_bytes;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+  }
 };
+
+namespace {
+
+net::DepthTarget to_target(const DepthRequest& r) {
+  return {r.depth_buffer, r.depth_buffer_offset, r.depth_image, r.depth_image_layout};
+}
+
+bool has_device_images(const DepthRequest& r) {
+  if (r.reference.image.vk_image || r.reference.image.vk_buffer) return true;
+  for (const auto& s : r.sources)
+    if (s.image.vk_image || s.image.vk_buffer) return true;
+  return false;
+}
+
+}  // namespace
 
 DepthEstimator::DepthEstimator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
@@ -93,7 +167,7 @@ DepthEstimator::DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr
   if (!context || !weights) throw Error(ErrorCode::InvalidArgument, "DepthEstimator needs a context and weights");
   impl_->context = std::move(context);
   impl_->weights = std::move(weights);
-  impl_->device_weights = std::make_unique<net::DeviceWeights>(impl_->context->gpu(), impl_->weights->data().file);
+  impl_->device_weights = impl_->weights->data().device_copy(impl_->context->gpu());
   impl_->dpsnet = std::make_unique<net::DpsnetVulkan>(impl_->context->gpu(), *impl_->device_weights);
 }
 
@@ -113,27 +187,99 @@ const char* DepthEstimator::method() const { return impl_->dpsnet ? "dpsnet" : "
 
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  const auto start = std::chrono::steady_clock::now();
   const net::DpsnetInput input = to_input(request);
-  DepthResult result;
-  const int w = request.reference.image.width, h = request.reference.image.height;
   if (impl_->dpsnet) {
     net::DpsnetOptions options;
     options.initial_depth = request.initial_depth;
     options.progress = progress;
-    auto out = impl_->dpsnet->run(input, options);
-    result.depth = {w, h, std::move(out.depth)};
-    if (request.initial_depth) result.initial_depth = {w, h, std::move(out.initial_depth)};
-    result.peak_device_bytes = out.peak_device_bytes;
-  } else {
-    if (request.initial_depth)
-      throw Error(ErrorCode::InvalidArgument, "the initial (pre-aggregation) depth exists only for DPSNet");
-    auto out = impl_->classic->run(input, progress);
-    result.depth = {w, h, std::move(out.depth)};
-    result.peak_device_bytes = out.peak_device_bytes;
+    if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
+    impl_->begin(request);
+    try {
+      impl_->recorder->begin();
+      const net::DepthTarget target = to_target(request);
+      impl_->dpsnet->record(input, options, *impl_->recorder, &target);
+      impl_->recorder->submit_and_wait();
+    } catch (...) {
+      impl_->in_flight = false;
+      throw;
+    }
+    return impl_->finish();
   }
+  if (request.initial_depth)
+    throw Error(ErrorCode::InvalidArgument, "the initial (pre-aggregation) depth exists only for DPSNet");
+  if (has_device_images(request) || request.depth_buffer || request.depth_image)
+    throw Error(ErrorCode::InvalidArgument, "the classic method reads and writes host memory only");
+  const auto start = std::chrono::steady_clock::now();
+  auto out = impl_->classic->run(input, progress);
+  DepthResult result;
+  result.depth = {request.reference.image.width, request.reference.image.height, std::move(out.depth)};
+  result.peak_device_bytes = out.peak_device_bytes;
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;
+}
+
+Submission DepthEstimator::submit(const DepthRequest& request) {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  impl_->check_dpsnet("submit()");
+  const net::DpsnetInput input = to_input(request);
+  net::DpsnetOptions options;
+  options.initial_depth = request.initial_depth;
+  if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
+  impl_->begin(request);
+  try {
+    impl_->recorder->begin();
+    const net::DepthTarget target = to_target(request);
+    impl_->dpsnet->record(input, options, *impl_->recorder, &target);
+    impl_->recorder->submit();
+  } catch (...) {
+    impl_->in_flight = false;
+    throw;
+  }
+  return Submission(this);
+}
+
+bool Submission::ready() const {
+  std::lock_guard<std::mutex> lock(owner_->impl_->mutex);
+  return owner_->impl_->recorder->finished();
+}
+
+DepthResult Submission::wait() {
+  std::lock_guard<std::mutex> lock(owner_->impl_->mutex);
+  if (!owner_->impl_->in_flight) throw Error(ErrorCode::InvalidArgument, "this submission was already waited for");
+  try {
+    owner_->impl_->recorder->wait();
+  } catch (...) {
+    owner_->impl_->in_flight = false;
+    throw;
+  }
+  return owner_->impl_->finish();
+}
+
+void DepthEstimator::record(VkCommandBuffer command_buffer, const DepthRequest& request) {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  impl_->check_dpsnet("record()");
+  if (command_buffer == VK_NULL_HANDLE) throw Error(ErrorCode::InvalidArgument, "record() needs a command buffer");
+  const net::DpsnetInput input = to_input(request);
+  net::DpsnetOptions options;
+  options.initial_depth = request.initial_depth;
+  if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
+  impl_->begin(request);
+  try {
+    impl_->recorder->begin_external(command_buffer);
+    const net::DepthTarget target = to_target(request);
+    impl_->dpsnet->record(input, options, *impl_->recorder, &target);
+    impl_->recorder->end_external();
+  } catch (...) {
+    impl_->in_flight = false;
+    throw;
+  }
+}
+
+DepthResult DepthEstimator::collect() {
+  std::lock_guard<std::mutex> lock(impl_->mutex);
+  impl_->check_dpsnet("collect()");
+  if (!impl_->in_flight) throw Error(ErrorCode::InvalidArgument, "collect() without a recorded forward");
+  return impl_->finish();
 }
 
 }  // namespace vkdps

@@ -19,8 +19,7 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
     if (!out) {
       throw Error(ErrorCode::Io, path + ": cannot create " + temp + ": " + std::strerror(errno));
     }
-    out.write(reinterpret_cast<const char*>(bytes.data()),
-              static_cast<std::streamsize>(bytes.size()));
+    out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
     out.close();
     if (!out) {
       std::filesystem::remove(temp, ignored);

@@ -27,9 +27,7 @@ namespace {
   throw Error(ErrorCode::InvalidInput, path + ": " + what);
 }
 
-[[noreturn]] void invalid_argument(const std::string& what) {
-  throw Error(ErrorCode::InvalidArgument, what);
-}
+[[noreturn]] void invalid_argument(const std::string& what) { throw Error(ErrorCode::InvalidArgument, what); }
 
 std::string size_string(int width, int height) {
   return std::to_string(width) + "x" + std::to_string(height);
@@ -38,8 +36,8 @@ std::string size_string(int width, int height) {
 void check_depth(const DepthMap& depth, const std::string& path) {
   if (depth.width <= 0 || depth.height <= 0 ||
       depth.values.size() != size_t(depth.width) * size_t(depth.height)) {
-    invalid_argument(path + ": malformed " + size_string(depth.width, depth.height) +
-                     " depth map with " + std::to_string(depth.values.size()) + " values");
+    invalid_argument(path + ": malformed " + size_string(depth.width, depth.height) + " depth map with " +
+                     std::to_string(depth.values.size()) + " values");
   }
 }
 
@@ -134,8 +132,8 @@ DepthMap read_depth_pfm(const std::string& path) {
   double scale = 0;
   const auto [end, status] =
       std::from_chars(scale_token.data(), scale_token.data() + scale_token.size(), scale);
-  if (status != std::errc() || end != scale_token.data() + scale_token.size() ||
-      !std::isfinite(scale) || scale == 0) {
+  if (status != std::errc() || end != scale_token.data() + scale_token.size() || !std::isfinite(scale) ||
+      scale == 0) {
     fail(path, "malformed PFM header: the scale must be a non-zero number");
   }
   // Exactly one whitespace byte ends the header (next_token() saw it).
@@ -148,8 +146,7 @@ DepthMap read_depth_pfm(const std::string& path) {
   const uintmax_t available = file_size - data_start;
   if (pixels > available / (4 * channels) || pixels * 4 * channels != available) {
     fail(path, "a " + size_string(width, height) + " PFM needs " + std::to_string(4 * channels) +
-                   " data bytes per pixel, the file has " + std::to_string(available) +
-                   " after the header");
+                   " data bytes per pixel, the file has " + std::to_string(available) + " after the header");
   }
   std::vector<uint8_t> data(static_cast<size_t>(available));
   in.seekg(static_cast<std::streamoff>(data_start));
@@ -161,11 +158,9 @@ DepthMap read_depth_pfm(const std::string& path) {
     float* row = &depth.values[size_t(height - 1 - file_row) * size_t(width)];
     for (int x = 0; x < width; ++x) {
       const uint8_t* p = &data[(size_t(file_row) * size_t(width) + size_t(x)) * channels * 4];
-      const uint32_t bits = little_endian
-                                ? uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 |
-                                      uint32_t{p[3]} << 24
-                                : uint32_t{p[3]} | uint32_t{p[2]} << 8 | uint32_t{p[1]} << 16 |
-                                      uint32_t{p[0]} << 24;
+      const uint32_t bits =
+          little_endian ? uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24
+                        : uint32_t{p[3]} | uint32_t{p[2]} << 8 | uint32_t{p[1]} << 16 | uint32_t{p[0]} << 24;
       row[x] = std::bit_cast<float>(bits);
     }
   }
@@ -205,8 +200,7 @@ void write_depth_npy(const std::string& path, const DepthMap& depth) {
 void write_depth_pfm(const std::string& path, const DepthMap& depth) {
   check_depth(depth, path);
   std::vector<uint8_t> bytes;
-  append_text(bytes, "Pf\n" + std::to_string(depth.width) + " " + std::to_string(depth.height) +
-                         "\n-1.0\n");
+  append_text(bytes, "Pf\n" + std::to_string(depth.width) + " " + std::to_string(depth.height) + "\n-1.0\n");
   bytes.reserve(bytes.size() + depth.values.size() * 4);
   for (int y = depth.height - 1; y >= 0; --y) {
     for (int x = 0; x < depth.width; ++x) append_f32(bytes, depth.values[size_t(y) * depth.width + x]);
@@ -220,14 +214,13 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
   auto* out = image.ptr<uint16_t>();  // freshly allocated, hence continuous
   for (size_t i = 0; i < depth.values.size(); ++i) {
     const float d = depth.values[i];
-    out[i] = valid_depth(d) ? static_cast<uint16_t>(std::clamp(std::round(double(d) * 1000.0), 1.0, 65535.0))
-                            : 0;
+    out[i] =
+        valid_depth(d) ? static_cast<uint16_t>(std::clamp(std::round(double(d) * 1000.0), 1.0, 65535.0)) : 0;
   }
   write_png(path, image);
 }
 
-void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth,
-                           float max_depth) {
+void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth) {
   check_depth(depth, path);
   if (!(std::isfinite(min_depth) && std::isfinite(max_depth) && min_depth > 0 && min_depth < max_depth)) {
     invalid_argument(path + ": the colour range needs 0 < min_depth < max_depth, got " +
@@ -277,24 +270,24 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
   const int text_x = width + gap + bar_width + gap;
   const int baselines[3] = {text_height + 1, (height + text_height) / 2, height - baseline - 1};
   for (int i = 0; i < 3; ++i) {
-    cv::putText(canvas, labels[i], cv::Point(text_x, baselines[i]), kFont, font_scale,
-                cv::Scalar::all(255), 1, cv::LINE_AA);
+    cv::putText(canvas, labels[i], cv::Point(text_x, baselines[i]), kFont, font_scale, cv::Scalar::all(255),
+                1, cv::LINE_AA);
   }
   write_png(path, canvas);
 }
 
-void write_point_cloud_ply(const std::string& path, const DepthMap& depth,
-                           const std::array<double, 9>& K, const std::array<double, 12>& world_to_camera,
-                           const RgbImage& colour, bool world_frame) {
+void write_point_cloud_ply(const std::string& path, const DepthMap& depth, const std::array<double, 9>& K,
+                           const std::array<double, 12>& world_to_camera, const RgbImage& colour,
+                           bool world_frame) {
   check_depth(depth, path);
   if (colour.width != depth.width || colour.height != depth.height ||
       colour.rgb.size() != size_t(colour.width) * size_t(colour.height) * 3) {
     invalid_argument(path + ": the colour image is " + size_string(colour.width, colour.height) +
                      " but the depth map is " + size_string(depth.width, depth.height));
   }
-  const bool finite = std::all_of(K.begin(), K.end(), [](double v) { return std::isfinite(v); }) &&
-                      std::all_of(world_to_camera.begin(), world_to_camera.end(),
-                                  [](double v) { return std::isfinite(v); });
+  const bool finite =
+      std::all_of(K.begin(), K.end(), [](double v) { return std::isfinite(v); }) &&
+      std::all_of(world_to_camera.begin(), world_to_camera.end(), [](double v) { return std::isfinite(v); });
   if (!finite || !(K[0] > 0) || !(K[4] > 0) || K[3] != 0 || K[6] != 0 || K[7] != 0 || K[8] != 1) {
     invalid_argument(path + ": K must be [fx s cx; 0 fy cy; 0 0 1] with fx, fy > 0 and the pose finite");
   }
@@ -303,14 +296,15 @@ void write_point_cloud_ply(const std::string& path, const DepthMap& depth,
   const Eigen::Matrix3d R_transposed = pose.leftCols<3>().transpose();
   const Eigen::Vector3d t = pose.col(3);
 
-  const size_t count = static_cast<size_t>(std::count_if(depth.values.begin(), depth.values.end(), valid_depth));
+  const size_t count =
+      static_cast<size_t>(std::count_if(depth.values.begin(), depth.values.end(), valid_depth));
   std::vector<uint8_t> bytes;
-  append_text(bytes, "ply\nformat binary_little_endian 1.0\ncomment written by vkdps, " +
-                         std::string(world_frame ? "world frame"
-                                                 : "camera frame (x right, y down, z forward)") +
-                         "\nelement vertex " + std::to_string(count) +
-                         "\nproperty float x\nproperty float y\nproperty float z\n"
-                         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
+  append_text(bytes,
+              "ply\nformat binary_little_endian 1.0\ncomment written by vkdps, " +
+                  std::string(world_frame ? "world frame" : "camera frame (x right, y down, z forward)") +
+                  "\nelement vertex " + std::to_string(count) +
+                  "\nproperty float x\nproperty float y\nproperty float z\n"
+                  "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
   bytes.reserve(bytes.size() + count * 15);
   for (int v = 0; v < depth.height; ++v) {
     for (int u = 0; u < depth.width; ++u) {

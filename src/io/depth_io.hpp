@@ -37,8 +37,7 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth);
 // right, labelled with min_depth, max_depth and the depth half-way up, makes
 // the image self-describing; the image is wider than the depth map by it.
 // Throws InvalidArgument unless 0 < min_depth < max_depth, both finite.
-void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth,
-                           float max_depth);
+void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth);
 
 // Binary little-endian PLY 1.0: one vertex (float x y z, uchar red green blue)
 // per valid pixel, in row-major pixel order. Pixel (u, v) with depth d
@@ -46,9 +45,9 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
 // forward, z = d); with world_frame the points are mapped to the world as
 // R^T (X - t), with [R|t] = world_to_camera. `colour` must be the depth map's
 // size (resize_image() it first).
-void write_point_cloud_ply(const std::string& path, const DepthMap& depth,
-                           const std::array<double, 9>& K, const std::array<double, 12>& world_to_camera,
-                           const RgbImage& colour, bool world_frame);
+void write_point_cloud_ply(const std::string& path, const DepthMap& depth, const std::array<double, 9>& K,
+                           const std::array<double, 12>& world_to_camera, const RgbImage& colour,
+                           bool world_frame);
 
 // Reads a depth map by file extension (any case):
 //  .npy  float32, float64 (metres) or uint16 (millimetres), shape H x W or H x W x 1;

@@ -2,128 +2,171 @@
 
 #include <cerrno>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <memory>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "vkdps/error.hpp"
 
-// Only the formats vkdps reads: less decoder code exposed to hostile files.
-#define STB_IMAGE_IMPLEMENTATION
-#define STBI_ONLY_JPEG
-#define STBI_ONLY_PNG
-#include <stb/stb_image.h>
-
 namespace vkdps::io {
 namespace {
+
+// Far above any real JPEG or PNG within the pixel bounds; keeps a huge file
+// from being read into memory whole.
+constexpr uintmax_t kMaxImageFileBytes = uintmax_t{1} << 30;
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
   throw Error(ErrorCode::InvalidInput, path + ": " + what);
 }
 
-std::string stb_reason() {
-  const char* reason = stbi_failure_reason();
-  return reason ? reason : "unknown error";
+std::vector<uint8_t> read_file(const std::string& path) {
+  std::error_code error;
+  const auto status = std::filesystem::status(path, error);
+  if (status.type() == std::filesystem::file_type::not_found) fail(path, "no such file");
+  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
+  const uintmax_t size = std::filesystem::file_size(path, error);
+  if (error) fail(path, "cannot determine the size: " + error.message());
+  if (size > kMaxImageFileBytes) {
+    fail(path, std::to_string(size) + " bytes is too large for an image file (at most " +
+                   std::to_string(kMaxImageFileBytes) + ")");
+  }
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
+  std::vector<uint8_t> bytes(static_cast<size_t>(size));
+  in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  if (static_cast<size_t>(in.gcount()) != bytes.size()) fail(path, "read failed");
+  return bytes;
 }
 
-struct FileCloser {
-  void operator()(FILE* file) const { std::fclose(file); }
-};
-using File = std::unique_ptr<FILE, FileCloser>;
+uint32_t big_endian(const uint8_t* p, int bytes) {
+  uint32_t value = 0;
+  for (int i = 0; i < bytes; ++i) value = value << 8 | p[i];
+  return value;
+}
 
 struct Header {
-  int width = 0, height = 0, channels = 0;
-  bool sixteen_bit = false;
+  bool png = false;
+  uint32_t width = 0, height = 0;
+  int png_bit_depth = 0, png_colour_type = 0;
 };
 
-// Opens `path` and checks its header against the bounds before anything is
-// decoded. The stb_image *_from_file queries restore the file position, so
-// the returned file is ready for decoding.
-File open_image(const std::string& path, Header& header) {
-  std::error_code error;
-  if (!std::filesystem::is_regular_file(path, error)) {
-    fail(path, std::filesystem::exists(path, error) ? "not a regular file" : "no such file");
+// PNG: the signature, then the IHDR chunk, always first and 13 bytes long.
+Header png_header(const std::vector<uint8_t>& bytes, const std::string& path) {
+  if (bytes.size() < 8 + 8 + 13 || big_endian(&bytes[8], 4) != 13 ||
+      std::memcmp(&bytes[12], "IHDR", 4) != 0) {
+    fail(path, "corrupt PNG: no IHDR header");
   }
-  File file(std::fopen(path.c_str(), "rb"));
-  if (!file) fail(path, std::string("cannot open: ") + std::strerror(errno));
-  if (!stbi_info_from_file(file.get(), &header.width, &header.height, &header.channels)) {
-    // stb_image refuses some huge headers itself, and its final reason is
-    // then "unknown image type", so the message has to cover that case too.
-    fail(path, "cannot read the image header (not a JPEG or PNG, corrupt, or larger than " +
-                   std::to_string(kMaxImageSide) + " pixels per side): " + stb_reason());
-  }
-  if (header.width <= 0 || header.height <= 0 || header.width > kMaxImageSide ||
-      header.height > kMaxImageSide) {
-    fail(path, "the image claims to be " + std::to_string(header.width) + "x" +
-                   std::to_string(header.height) + " pixels; at most " +
-                   std::to_string(kMaxImageSide) + " pixels per side are supported");
-  }
-  if (int64_t{header.width} * header.height > kMaxImagePixels) {
-    fail(path, "the image claims to be " + std::to_string(header.width) + "x" +
-                   std::to_string(header.height) + " pixels; at most " +
-                   std::to_string(kMaxImagePixels) + " pixels (64 Mpixel) in all are supported");
-  }
-  header.sixteen_bit = stbi_is_16_bit_from_file(file.get()) != 0;
-  return file;
+  return Header{true, big_endian(&bytes[16], 4), big_endian(&bytes[20], 4), bytes[24], bytes[25]};
 }
 
-template <typename T>
-std::vector<T> take_pixels(T* pixels, const Header& header, int width, int height, int channels,
-                           const std::string& path) {
-  const std::unique_ptr<T, decltype(&stbi_image_free)> owner(pixels, &stbi_image_free);
-  if (!pixels) fail(path, "cannot decode the image: " + stb_reason());
-  // The header was read from the same file, so only a file changed meanwhile
-  // can decode to another size; the bounds were checked for the old one.
-  if (width != header.width || height != header.height) {
-    fail(path, "the image changed while it was read");
+// JPEG: walks the marker segments after SOI up to the frame header (SOFn).
+Header jpeg_header(const std::vector<uint8_t>& bytes, const std::string& path) {
+  size_t pos = 2;
+  while (true) {
+    if (pos >= bytes.size() || bytes[pos] != 0xFF) fail(path, "corrupt JPEG: no frame header");
+    while (pos < bytes.size() && bytes[pos] == 0xFF) ++pos;  // fill bytes
+    if (pos >= bytes.size()) fail(path, "corrupt JPEG: no frame header");
+    const uint8_t marker = bytes[pos++];
+    if (marker == 0x01 || (marker >= 0xD0 && marker <= 0xD8)) continue;  // TEM, RSTn, SOI: no length
+    if (marker == 0xD9 || marker == 0xDA) fail(path, "corrupt JPEG: no frame header before the image data");
+    if (pos + 2 > bytes.size()) fail(path, "corrupt JPEG: truncated header");
+    const size_t length = big_endian(&bytes[pos], 2);
+    const bool frame = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
+    if (frame) {
+      if (length < 8 || pos + 7 > bytes.size()) fail(path, "corrupt JPEG: truncated frame header");
+      return Header{false, big_endian(&bytes[pos + 5], 2), big_endian(&bytes[pos + 3], 2), 0, 0};
+    }
+    if (length < 2) fail(path, "corrupt JPEG: bad segment length");
+    pos += length;
   }
-  return std::vector<T>(pixels, pixels + size_t(width) * size_t(height) * size_t(channels));
+}
+
+// The header of a JPEG or PNG file, checked against the bounds.
+Header checked_header(const std::vector<uint8_t>& bytes, const std::string& path) {
+  constexpr uint8_t kPng[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n'};
+  constexpr uint8_t kJpeg[] = {0xFF, 0xD8, 0xFF};  // what OpenCV's JPEG decoder takes
+  Header header;
+  if (bytes.size() >= sizeof kPng && std::memcmp(bytes.data(), kPng, sizeof kPng) == 0) {
+    header = png_header(bytes, path);
+  } else if (bytes.size() >= sizeof kJpeg && std::memcmp(bytes.data(), kJpeg, sizeof kJpeg) == 0) {
+    header = jpeg_header(bytes, path);
+  } else {
+    fail(path, "not a JPEG or PNG image");
+  }
+  const std::string size = std::to_string(header.width) + "x" + std::to_string(header.height);
+  if (header.width == 0 || header.height == 0) fail(path, "the image header claims " + size + " pixels");
+  if (header.width > uint32_t{kMaxImageSide} || header.height > uint32_t{kMaxImageSide}) {
+    fail(path, "the image claims to be " + size + " pixels; at most " + std::to_string(kMaxImageSide) +
+                   " pixels per side are supported");
+  }
+  if (int64_t{header.width} * header.height > kMaxImagePixels) {
+    fail(path, "the image claims to be " + size + " pixels; at most " + std::to_string(kMaxImagePixels) +
+                   " pixels (64 Mpixel) in all are supported");
+  }
+  return header;
+}
+
+cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flags, const std::string& path) {
+  const cv::Mat image = cv::imdecode(
+      cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<uint8_t*>(bytes.data())), flags);
+  if (image.empty())
+    fail(path, std::string("cannot decode the ") + (header.png ? "PNG" : "JPEG") +
+                   " image: corrupt or truncated data");
+  // Only a file that does not match its own header decodes to another size.
+  if (uint32_t(image.cols) != header.width || uint32_t(image.rows) != header.height) {
+    fail(path, "decoded to another size than its header states");
+  }
+  return image;
 }
 
 }  // namespace
 
 RgbImage read_image(const std::string& path) {
-  Header header;
-  const File file = open_image(path, header);
-  RgbImage image;
-  int channels = 0;
-  stbi_uc* pixels = stbi_load_from_file(file.get(), &image.width, &image.height, &channels, 3);
-  image.rgb = take_pixels(pixels, header, image.width, image.height, 3, path);
+  const std::vector<uint8_t> bytes = read_file(path);
+  const Header header = checked_header(bytes, path);
+  const cv::Mat bgr = decode(bytes, header, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, path);
+  RgbImage image{bgr.cols, bgr.rows, std::vector<uint8_t>(bgr.total() * 3)};
+  cv::Mat rgb(bgr.rows, bgr.cols, CV_8UC3, image.rgb.data());
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
   return image;
 }
 
 Gray16Image read_gray16_image(const std::string& path) {
-  Header header;
-  const File file = open_image(path, header);
-  if (!header.sixteen_bit) {
-    fail(path, "is an 8-bit image; a depth PNG must be 16-bit single-channel (millimetres)");
+  const std::vector<uint8_t> bytes = read_file(path);
+  const Header header = checked_header(bytes, path);
+  constexpr const char* kNeed = "a depth PNG must be 16-bit single-channel (millimetres)";
+  if (!header.png) fail(path, std::string("is a JPEG image; ") + kNeed);
+  if (header.png_bit_depth != 16) {
+    fail(path, "is a " + std::to_string(header.png_bit_depth) + "-bit image; " + kNeed);
   }
-  if (header.channels != 1) {
-    fail(path, "has " + std::to_string(header.channels) +
-                   " channels; a depth PNG must be 16-bit single-channel (millimetres)");
+  if (header.png_colour_type != 0) {  // 0 is greyscale
+    const char* const kinds[] = {"", "", "an RGB", "a palette", "a grey + alpha", "", "an RGBA"};
+    const int type = header.png_colour_type;
+    fail(path, std::string("is ") + (type < 7 && *kinds[type] ? kinds[type] : "an unknown kind of") +
+                   " image; " + kNeed);
   }
-  Gray16Image image;
-  int channels = 0;
-  stbi_us* values = stbi_load_from_file_16(file.get(), &image.width, &image.height, &channels, 1);
-  image.values = take_pixels(values, header, image.width, image.height, 1, path);
+  const cv::Mat values = decode(bytes, header, cv::IMREAD_UNCHANGED, path);
+  if (values.type() != CV_16UC1) fail(path, std::string("did not decode to 16-bit greyscale; ") + kNeed);
+  Gray16Image image{values.cols, values.rows, std::vector<uint16_t>(values.total())};
+  cv::Mat target(values.rows, values.cols, CV_16UC1, image.values.data());
+  values.copyTo(target);
   return image;
 }
 
 RgbImage resize_image(const RgbImage& image, int width, int height) {
   if (image.width <= 0 || image.height <= 0 ||
       image.rgb.size() != size_t(image.width) * size_t(image.height) * 3) {
-    throw Error(ErrorCode::InvalidArgument,
-                "resize_image: malformed " + std::to_string(image.width) + "x" +
-                    std::to_string(image.height) + " image with " + std::to_string(image.rgb.size()) +
-                    " bytes");
+    throw Error(ErrorCode::InvalidArgument, "resize_image: malformed " + std::to_string(image.width) + "x" +
+                                                std::to_string(image.height) + " image with " +
+                                                std::to_string(image.rgb.size()) + " bytes");
   }
   if (width <= 0 || height <= 0 || width > kMaxImageSide || height > kMaxImageSide ||
       int64_t{width} * height > kMaxImagePixels) {
-    throw Error(ErrorCode::InvalidArgument,
-                "resize_image: target size " + std::to_string(width) + "x" + std::to_string(height) +
-                    " is outside 1.." + std::to_string(kMaxImageSide) + " pixels per side");
+    throw Error(ErrorCode::InvalidArgument, "resize_image: target size " + std::to_string(width) + "x" +
+                                                std::to_string(height) + " is outside 1.." +
+                                                std::to_string(kMaxImageSide) + " pixels per side");
   }
   RgbImage out{width, height, std::vector<uint8_t>(size_t(width) * size_t(height) * 3)};
   // cv::Mat headers over the vectors: no copies, and cv::resize writes into
@@ -137,9 +180,9 @@ RgbImage resize_image(const RgbImage& image, int width, int height) {
 
 std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
   if (!(std::isfinite(sx) && sx > 0 && std::isfinite(sy) && sy > 0)) {
-    throw Error(ErrorCode::InvalidArgument, "scale_intrinsics: scale factors must be finite and "
-                                            "positive, got " + std::to_string(sx) + " and " +
-                                                std::to_string(sy));
+    throw Error(ErrorCode::InvalidArgument,
+                "scale_intrinsics: scale factors must be finite and positive, got " + std::to_string(sx) +
+                    " and " + std::to_string(sy));
   }
   std::array<double, 9> scaled = K;
   scaled[0] = K[0] * sx;

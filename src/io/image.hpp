@@ -1,5 +1,12 @@
 // Image files in and out of memory, and the intrinsics that go with resizing.
 //
+// Decoding goes through OpenCV (libjpeg-turbo and libpng), not stb_image: the
+// stb_image 2.27 in Debian 12 corrupts memory on crafted JPEG Huffman tables,
+// already inside stbi_info(). Only JPEG and PNG files get that far: their
+// headers are read here first and checked against the bounds below, so other
+// decoders never see hostile bytes and no header can make a decoder allocate
+// gigabytes.
+//
 // Pixel convention (shared with io/scene.hpp): the centre of pixel (x, y) is
 // at coordinates (x, y), so pixel (0, 0) covers [-0.5, 0.5) and an image W
 // pixels wide spans [-0.5, W - 0.5).
@@ -12,8 +19,7 @@
 
 namespace vkdps::io {
 
-// Bounds checked on the header before any pixel is decoded, so a crafted or
-// corrupt header cannot make the decoder allocate gigabytes.
+// Bounds checked on the header before any pixel is decoded.
 inline constexpr int kMaxImageSide = 16384;
 inline constexpr int64_t kMaxImagePixels = int64_t{1} << 26;  // 64 Mpixel
 
@@ -28,8 +34,10 @@ struct Gray16Image {
 };
 
 // Decodes a JPEG or PNG to 8-bit RGB: grey is replicated, alpha dropped, 16-bit
-// channels reduced to 8 bits. Throws vkdps::Error(InvalidInput, "<path>: ...")
-// for unreadable, corrupt or oversized (see the bounds above) files.
+// channels reduced to 8 bits, and EXIF orientation ignored (as COLMAP and
+// DPSNet's loader ignore it, so the intrinsics keep fitting). Throws
+// vkdps::Error(InvalidInput, "<path>: ...") for unreadable, corrupt or
+// oversized (see the bounds above) files.
 RgbImage read_image(const std::string& path);
 
 // Decodes a single-channel 16-bit PNG (depth maps) without loss. Throws

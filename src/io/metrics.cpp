@@ -21,11 +21,10 @@ bool well_formed(const DepthMap& depth) {
 
 }  // namespace
 
-DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth,
-                            double max_depth) {
+DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth) {
   if (!well_formed(pred) || !well_formed(gt) || pred.width != gt.width || pred.height != gt.height) {
-    throw Error(ErrorCode::InvalidArgument, "the prediction is " + describe(pred) +
-                                                " but the ground truth is " + describe(gt));
+    throw Error(ErrorCode::InvalidArgument,
+                "the prediction is " + describe(pred) + " but the ground truth is " + describe(gt));
   }
   if (!(min_depth >= 0 && max_depth >= min_depth)) {
     throw Error(ErrorCode::InvalidArgument, "the evaluation range needs 0 <= min_depth <= max_depth, got " +
@@ -58,8 +57,8 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
   }
   if (m.valid_pixels == 0) {
     throw Error(ErrorCode::InvalidArgument, "no ground-truth pixel is valid and within [" +
-                                                std::to_string(min_depth) + ", " +
-                                                std::to_string(max_depth) + "] m; nothing to evaluate");
+                                                std::to_string(min_depth) + ", " + std::to_string(max_depth) +
+                                                "] m; nothing to evaluate");
   }
   const double n = static_cast<double>(m.valid_pixels);
   m.abs_rel = abs_rel / n;
@@ -75,11 +74,16 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
 
 std::string metrics_json(const DepthMetrics& m) {
   const nlohmann::ordered_json json = {
-      {"abs_rel", m.abs_rel}, {"abs_diff", m.abs_diff},
-      {"sq_rel", m.sq_rel},   {"rmse", m.rmse},
-      {"rmse_log", m.rmse_log}, {"a1", m.a1},
-      {"a2", m.a2},           {"a3", m.a3},
-      {"valid_pixels", m.valid_pixels}, {"invalid_predictions", m.invalid_predictions},
+      {"abs_rel", m.abs_rel},
+      {"abs_diff", m.abs_diff},
+      {"sq_rel", m.sq_rel},
+      {"rmse", m.rmse},
+      {"rmse_log", m.rmse_log},
+      {"a1", m.a1},
+      {"a2", m.a2},
+      {"a3", m.a3},
+      {"valid_pixels", m.valid_pixels},
+      {"invalid_predictions", m.invalid_predictions},
   };
   return json.dump(2);
 }
@@ -105,8 +109,9 @@ std::string metrics_table(const DepthMetrics& m) {
     std::snprintf(line, sizeof line, "%-9s %10.6f  %s\n", row.name, row.value, row.meaning);
     table += line;
   }
-  std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
-                "pixels", m.valid_pixels, m.invalid_predictions);
+  std::snprintf(line, sizeof line,
+                "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n", "pixels",
+                m.valid_pixels, m.invalid_predictions);
   return table + line;
 }
 

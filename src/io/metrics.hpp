@@ -17,14 +17,14 @@ namespace vkdps::io {
 inline constexpr double kInvalidPredictionDepth = 1e-3;
 
 struct DepthMetrics {
-  double abs_rel = 0;   // mean |gt - pred| / gt
-  double abs_diff = 0;  // mean |gt - pred|, metres
-  double sq_rel = 0;    // mean (gt - pred)^2 / gt, metres
-  double rmse = 0;      // sqrt(mean (gt - pred)^2), metres
-  double rmse_log = 0;  // sqrt(mean (ln gt - ln pred)^2)
-  double a1 = 0;        // share of pixels with max(gt / pred, pred / gt) < 1.25
-  double a2 = 0;        // ... < 1.25^2
-  double a3 = 0;        // ... < 1.25^3
+  double abs_rel = 0;              // mean |gt - pred| / gt
+  double abs_diff = 0;             // mean |gt - pred|, metres
+  double sq_rel = 0;               // mean (gt - pred)^2 / gt, metres
+  double rmse = 0;                 // sqrt(mean (gt - pred)^2), metres
+  double rmse_log = 0;             // sqrt(mean (ln gt - ln pred)^2)
+  double a1 = 0;                   // share of pixels with max(gt / pred, pred / gt) < 1.25
+  double a2 = 0;                   // ... < 1.25^2
+  double a3 = 0;                   // ... < 1.25^3
   size_t valid_pixels = 0;         // pixels evaluated: finite gt > 0 with min_depth <= gt <= max_depth
   size_t invalid_predictions = 0;  // of those, pixels whose prediction was invalid
 };
@@ -33,8 +33,7 @@ struct DepthMetrics {
 // paper's protocol). Throws InvalidArgument for maps of different sizes, a
 // range other than 0 <= min_depth <= max_depth (max_depth may be infinite) or
 // no pixel to evaluate.
-DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth,
-                            double max_depth);
+DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth);
 
 // A JSON object with the fields of DepthMetrics, in declaration order.
 std::string metrics_json(const DepthMetrics& metrics);

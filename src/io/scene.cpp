@@ -213,8 +213,7 @@ std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
     ++rows;
   }
   if (rows < 3) {
-    fail(file.path() + ": expected the 3 rows of the 3x3 intrinsic matrix K, found " +
-         std::to_string(rows));
+    fail(file.path() + ": expected the 3 rows of the 3x3 intrinsic matrix K, found " + std::to_string(rows));
   }
   return K;
 }
@@ -245,8 +244,7 @@ Scene load_demon(const fs::path& root, const std::string& name) {
   std::error_code error;
   for (fs::directory_iterator it(root, error), end; !error && it != end; it.increment(error)) {
     const std::string extension = lowercase(it->path().extension().string());
-    if ((extension == ".jpg" || extension == ".jpeg" || extension == ".png") &&
-        is_file(it->path())) {
+    if ((extension == ".jpg" || extension == ".jpeg" || extension == ".png") && is_file(it->path())) {
       images.push_back(it->path().filename().string());
     }
   }
@@ -292,8 +290,8 @@ std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
     const auto tokens = split(line);
     if (tokens.empty() || tokens[0].front() == '#') continue;
     if (tokens.size() < 4) {
-      file.error("expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS..., found " +
-                 std::to_string(tokens.size()) + " fields");
+      file.error("expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS..., found " + std::to_string(tokens.size()) +
+                 " fields");
     }
     const uint64_t id = parse_unsigned(file, tokens[0], "CAMERA_ID");
     const std::string model(tokens[1]);
@@ -323,12 +321,10 @@ std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
     const double cx = params[param_count - 2] - kColmapPixelCentre;
     const double cy = params[param_count - 1] - kColmapPixelCentre;
     if (!(fx > 0) || !(fy > 0)) {
-      file.error("focal lengths must be positive, found " + format_number(fx) + " and " +
-                 format_number(fy));
+      file.error("focal lengths must be positive, found " + format_number(fx) + " and " + format_number(fy));
     }
-    const auto [it, inserted] =
-        cameras.try_emplace(id, ColmapCamera{{fx, 0, cx, 0, fy, cy, 0, 0, 1}, width, height,
-                                             file.line_number()});
+    const auto [it, inserted] = cameras.try_emplace(
+        id, ColmapCamera{{fx, 0, cx, 0, fy, cy, 0, 0, 1}, width, height, file.line_number()});
     if (!inserted) {
       file.error("CAMERA_ID " + std::to_string(id) + " defined twice (first on line " +
                  std::to_string(it->second.line) + ")");
@@ -351,15 +347,15 @@ std::string list_camera_ids(const std::map<uint64_t, ColmapCamera>& cameras) {
 Scene load_colmap(const fs::path& root, const std::string& name) {
   const fs::path images_txt = root / "sparse" / "images.txt";
   if (!is_file(images_txt)) {
-    fail(images_txt.string() + ": missing; a COLMAP text model needs sparse/cameras.txt and "
-                               "sparse/images.txt");
+    fail(images_txt.string() +
+         ": missing; a COLMAP text model needs sparse/cameras.txt and sparse/images.txt");
   }
   const auto cameras = read_colmap_cameras(root / "sparse" / "cameras.txt");
   TextFile file(images_txt);
   Scene scene{name, "colmap", {}};
-  std::map<uint64_t, size_t> image_ids;     // IMAGE_ID -> line
+  std::map<uint64_t, size_t> image_ids;      // IMAGE_ID -> line
   std::map<std::string, size_t> name_lines;  // NAME -> line
-  size_t points_of_line = 0;                // the image line whose POINTS2D line comes next, or 0
+  size_t points_of_line = 0;                 // the image line whose POINTS2D line comes next, or 0
   std::string line;
   while (file.next(line)) {
     const auto tokens = split(line);
@@ -368,8 +364,7 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
       // two-lines-per-image layout is off and later images would be misread.
       if (tokens.size() % 3 != 0) {
         file.error("expected the POINTS2D line (X Y POINT3D_ID triples) of the image on line " +
-                   std::to_string(points_of_line) + ", found " + std::to_string(tokens.size()) +
-                   " fields");
+                   std::to_string(points_of_line) + ", found " + std::to_string(tokens.size()) + " fields");
       }
       points_of_line = 0;
       continue;
@@ -400,8 +395,7 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
     const auto camera = cameras.find(camera_id);
     if (camera == cameras.end()) {
       file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" +
-                 (root / "sparse" / "cameras.txt").string() +
-                 " defines: " + list_camera_ids(cameras) + ")");
+                 (root / "sparse" / "cameras.txt").string() + " defines: " + list_camera_ids(cameras) + ")");
     }
     if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
       file.error("image " + printable(image_name) + " listed twice (first on line " +
@@ -412,8 +406,8 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
 
     // COLMAP stores Hamilton quaternions, QW first, rotating world into camera.
     const Eigen::Matrix3d R = Eigen::Quaterniond(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
-    SceneView view{image_name, image_path.string(), camera->second.K, {}, camera->second.width,
-                   camera->second.height};
+    const ColmapCamera& intrinsics = camera->second;
+    SceneView view{image_name, image_path.string(), intrinsics.K, {}, intrinsics.width, intrinsics.height};
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) view.pose[4 * r + c] = R(r, c);
       view.pose[4 * r + 3] = v[4 + r];
@@ -437,8 +431,9 @@ Scene load_scene(const std::string& path) {
 
   if (is_file(root / "sparse" / "cameras.txt")) return load_colmap(root, path);
   if (is_file(root / "sparse" / "cameras.bin")) {
-    fail(path + ": has a binary COLMAP model; convert it to text with `colmap model_converter "
-                "--input_path sparse --output_path sparse --output_type TXT`");
+    const std::string convert =
+        "colmap model_converter --input_path sparse --output_path sparse --output_type TXT";
+    fail(path + ": has a binary COLMAP model; convert it to text with `" + convert + "`");
   }
   const bool has_cam = is_file(root / "cam.txt");
   const bool has_poses = is_file(root / "poses.txt");
@@ -447,8 +442,8 @@ Scene load_scene(const std::string& path) {
     fail(path + ": has " + (has_cam ? "cam.txt but no poses.txt" : "poses.txt but no cam.txt") +
          "; a DeMoN scene folder needs both");
   }
-  fail(path + ": not a scene folder (expected cam.txt + poses.txt, or sparse/cameras.txt + "
-              "sparse/images.txt)");
+  fail(path +
+       ": not a scene folder (expected cam.txt + poses.txt, or sparse/cameras.txt + sparse/images.txt)");
 }
 
 ViewSelection select_views(const Scene& scene, const std::string& ref_name,
@@ -461,9 +456,8 @@ ViewSelection select_views(const Scene& scene, const std::string& ref_name,
     for (size_t i = 0; i < scene.views.size(); ++i) {
       if (scene.views[i].name == name) return i;
     }
-    throw Error(ErrorCode::InvalidArgument, "no " + std::string(role) + " image '" + name +
-                                                "' in scene " + scene.root +
-                                                "; its images are: " + list_names(scene.views));
+    throw Error(ErrorCode::InvalidArgument, "no " + std::string(role) + " image '" + name + "' in scene " +
+                                                scene.root + "; its images are: " + list_names(scene.views));
   };
   ViewSelection selection;
   selection.reference = ref_name.empty() ? 0 : find(ref_name, "reference");

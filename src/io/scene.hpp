@@ -30,8 +30,8 @@ namespace vkdps::io {
 inline constexpr double kColmapPixelCentre = 0.5;
 
 struct SceneView {
-  std::string name;        // as the scene names it: file name (DeMoN) or images.txt NAME (COLMAP)
-  std::string image_path;  // the file to read
+  std::string name;             // as the scene names it: file name (DeMoN) or images.txt NAME (COLMAP)
+  std::string image_path;       // the file to read
   std::array<double, 9> K;      // row-major [fx s cx; 0 fy cy; 0 0 1], pixels, native image size
   std::array<double, 12> pose;  // world-to-camera [R|t], row-major 3x4, R a rotation
   // The size the camera model was calibrated for (COLMAP), 0 = unknown (DeMoN).

@@ -312,6 +312,10 @@ void CommandRecorder::submit() {
   pending_ = true;
 }
 
+bool CommandRecorder::finished() const {
+  return !pending_ || vkGetFenceStatus(device_.handle(), fence_) == VK_SUCCESS;
+}
+
 void CommandRecorder::wait() {
   if (!pending_) return;
   VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);

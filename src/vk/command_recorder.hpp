@@ -66,6 +66,8 @@ class CommandRecorder {
   void submit();
   // Waits for the last submission; throws DeviceLost and friends.
   void wait();
+  // True when nothing is pending or the last submission has completed.
+  bool finished() const;
   void submit_and_wait() { submit(); wait(); }
 
   uint32_t dispatch_count() const { return dispatch_count_; }

@@ -1,0 +1,116 @@
+// The public API (vkdps/vkdps.hpp): two threads sharing one context and one
+// weights object, the asynchronous path, and misuse errors.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <thread>
+#include <unistd.h>
+
+#include "random_weights.hpp"
+#include "vkdps/vkdps.hpp"
+
+namespace vkdps::testing {
+namespace {
+
+struct Views {
+  int w = 128, h = 128;
+  std::vector<uint8_t> ref, src;
+  DepthRequest request;
+};
+
+Views make_views(double shift) {
+  Views v;
+  v.ref.resize(v.w * v.h * 3);
+  v.src.resize(v.w * v.h * 3);
+  for (int y = 0; y < v.h; ++y)
+    for (int x = 0; x < v.w; ++x)
+      for (int c = 0; c < 3; ++c) {
+        auto tex = [&](double u) { return 128 + 60 * std::sin(0.31 * u + c) * std::cos(0.17 * y) + 30 * std::sin(0.09 * u + 0.05 * y); };
+        v.ref[(y * v.w + x) * 3 + c] = static_cast<uint8_t>(tex(x));
+        v.src[(y * v.w + x) * 3 + c] = static_cast<uint8_t>(tex(x + shift));
+      }
+  const double f = 100;
+  v.request.reference = {{v.w, v.h, v.ref.data()}, {{f, 0, 64, 0, f, 64, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
+  v.request.sources.push_back({{v.w, v.h, v.src.data()}, {v.request.reference.camera.K, {1, 0, 0, -0.1, 0, 1, 0, 0, 0, 0, 1, 0}}});
+  v.request.labels = 6;
+  return v;
+}
+
+class ApiTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    path_ = (std::filesystem::temp_directory_path() / ("vkdps_api_" + std::to_string(::getpid()) + ".vkdpsw")).string();
+    WeightsFile::save(path_, WeightsHeader{}, random_dpsnet_weights(9).tensors(), false);
+  }
+  static void TearDownTestSuite() { std::filesystem::remove(path_); }
+  static std::string path_;
+};
+std::string ApiTest::path_;
+
+TEST_F(ApiTest, TwoThreadsShareContextAndWeights) {
+  auto context = std::make_shared<Context>();
+  auto weights = Weights::load(path_);
+  Views a = make_views(4.0), b = make_views(9.0);
+  // Sequential results first, on one estimator.
+  DepthEstimator single(context, weights);
+  const auto want_a = single.run(a.request).depth.values;
+  const auto want_b = single.run(b.request).depth.values;
+  ASSERT_NE(want_a, want_b);
+
+  std::vector<float> got_a[2], got_b[2];
+  std::thread t1([&] {
+    DepthEstimator e(context, weights);
+    for (auto& out : got_a) out = e.run(a.request).depth.values;
+  });
+  std::thread t2([&] {
+    DepthEstimator e(context, weights);
+    for (auto& out : got_b) out = e.run(b.request).depth.values;
+  });
+  t1.join();
+  t2.join();
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(got_a[i], want_a) << "thread 1, run " << i;
+    EXPECT_EQ(got_b[i], want_b) << "thread 2, run " << i;
+  }
+  EXPECT_EQ(context->validation_message_count(), 0u);
+}
+
+TEST_F(ApiTest, SubmitThenWaitEqualsRun) {
+  auto context = std::make_shared<Context>();
+  DepthEstimator e(context, Weights::load(path_));
+  Views v = make_views(5.0);
+  const auto want = e.run(v.request).depth.values;
+  Submission s = e.submit(v.request);
+  EXPECT_THROW(e.submit(v.request), Error) << "a second forward while one is in flight must be refused";
+  auto result = s.wait();
+  EXPECT_TRUE(s.ready());
+  EXPECT_EQ(result.depth.values, want);
+  EXPECT_THROW(s.wait(), Error) << "a submission is waited for once";
+}
+
+TEST_F(ApiTest, MisuseIsReportedNotCrashed) {
+  auto context = std::make_shared<Context>();
+  auto classic = DepthEstimator::classic(context);
+  Views v = make_views(5.0);
+  DepthRequest device_request = v.request;
+  device_request.reference.image.pixels = nullptr;
+  device_request.reference.image.vk_buffer = reinterpret_cast<VkBuffer>(uintptr_t{1});
+  EXPECT_THROW(classic.run(device_request), Error);
+  EXPECT_THROW(classic.submit(v.request), Error);
+  EXPECT_THROW(classic.collect(), Error);
+  DepthEstimator dpsnet(context, Weights::load(path_));
+  EXPECT_THROW(dpsnet.collect(), Error) << "collect() before record()";
+  try {
+    Weights::load("/nonexistent/weights.vkdpsw");
+    FAIL() << "loading a missing file must throw";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::InvalidInput);
+    EXPECT_NE(std::string(e.what()).find("/nonexistent/weights.vkdpsw"), std::string::npos);
+  }
+  ExternalVulkan bad{};
+  EXPECT_THROW(Context{bad}, Error);
+}
+
+}  // namespace
+}  // namespace vkdps::testing
