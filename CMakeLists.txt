@@ -53,6 +53,7 @@ add_library(vkdps_objects OBJECT
   src/vk/pipeline.cpp
   src/vk/command_recorder.cpp
   src/vk/timestamp_query_pool.cpp
+  src/vk/fault_injection.cpp
   src/runtime/gpu_context.cpp
   src/ops/op_context.cpp
   src/ops/conv_common.cpp

@@ -34,8 +34,8 @@ struct Result {
   std::string output;  // stdout and stderr together
 };
 
-Result vkdps(const std::string& args) {
-  std::string command = std::string(VKDPS_CLI) + " " + args + " 2>&1";
+Result vkdps(const std::string& args, const std::string& environment = "") {
+  std::string command = environment + " " + std::string(VKDPS_CLI) + " " + args + " 2>&1";
   Result r;
   FILE* pipe = popen(command.c_str(), "r");
   if (!pipe) return r;
@@ -279,6 +279,17 @@ TEST_F(CliTest, BadArguments) {
                2, "missing.vkdpsw");
   expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 100x100"), 2,
                "128x128");
+}
+
+// Injected faults (vk/fault_injection.hpp) become exit code 1 with a clear
+// message, and leave no output behind.
+TEST_F(CliTest, DeviceLostAndOutOfMemoryAreRuntimeFailures) {
+  const std::string run = "run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 160x128 --labels 8";
+  expect_error(vkdps(run, "VKDPS_FAULT=device_lost"), 1, "DEVICE_LOST");
+  EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+  expect_error(vkdps(run, "VKDPS_FAULT=device_alloc:3"), 1, "device memory exhausted");
+  expect_error(vkdps(run, "VKDPS_FAULT=host_alloc:2"), 1, "host memory exhausted");
+  EXPECT_FALSE(fs::exists(path("out/depth.npy")));
 }
 
 TEST_F(CliTest, UnknownDeviceIsARuntimeFailure) {

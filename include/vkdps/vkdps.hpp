@@ -208,6 +208,7 @@ class DepthEstimator {
  private:
   friend class Submission;
   struct Impl;
+  DepthResult run_locked(const DepthRequest& request, const ProgressCallback& progress);
   explicit DepthEstimator(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };

@@ -185,7 +185,25 @@ DepthEstimator& DepthEstimator::operator=(DepthEstimator&&) noexcept = default;
 
 const char* DepthEstimator::method() const { return impl_->dpsnet ? "dpsnet" : "classic"; }
 
+namespace {
+
+// Host allocation failures inside the library surface as vkdps::Error like every other failure.
+template <typename F>
+auto host_memory_guard(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    throw Error(ErrorCode::OutOfMemory, "host memory exhausted");
+  }
+}
+
+}  // namespace
+
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {
+  return host_memory_guard([&] { return run_locked(request, progress); });
+}
+
+DepthResult DepthEstimator::run_locked(const DepthRequest& request, const ProgressCallback& progress) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   const net::DpsnetInput input = to_input(request);
   if (impl_->dpsnet) {

@@ -73,6 +73,63 @@ class Recorder {
   const DeviceWeights& weights_;
 };
 
+// Element counts of the forward's buffers, derived from the input size alone,
+// so the need can be checked against the device before anything is allocated.
+struct MemoryPlan {
+  int context_chunk = 1;
+  size_t scratch = 0, volume = 0, pingpong = 0;
+  size_t total_bytes = 0;
+};
+
+MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views, bool initial_depth) {
+  const size_t plane2 = static_cast<size_t>(half_size(H)) * half_size(W);
+  const size_t plane4 = static_cast<size_t>(feature_size(H)) * feature_size(W);
+  const size_t image_plane = static_cast<size_t>(H) * W;
+  const size_t limit = ops::max_binding_elements(device);
+  MemoryPlan p;
+  p.context_chunk =
+      static_cast<int>(std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (128 * plane4))));
+  p.scratch = std::max(kF * plane2, 128 * plane4);
+  p.volume = std::max(2 * kF * L * plane4, 33 * p.context_chunk * plane4);
+  p.pingpong = std::max(kF * L * plane4, 128 * p.context_chunk * plane4);
+  const size_t floats = image_plane * (views + 1) * 4 + kF * plane4 * (views + 1) + 4 * p.scratch + 320 * plane4 +
+                        160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 +
+                        image_plane * (initial_depth ? 2 : 1);
+  p.total_bytes = floats * 4;
+  return p;
+}
+
+uint64_t device_local_heap_bytes(const vk::Device& device) {
+  uint64_t largest = 0;
+  const auto& m = device.memory_properties();
+  for (uint32_t h = 0; h < m.memoryHeapCount; ++h)
+    if (m.memoryHeaps[h].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) largest = std::max<uint64_t>(largest, m.memoryHeaps[h].size);
+  return largest;
+}
+
+// Refuses, before allocating, a forward whose buffers cannot fit the device's
+// heap next to what is already allocated, and says what would fit.
+void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, int views, bool initial_depth) {
+  const uint64_t heap = device_local_heap_bytes(gpu.device());
+  const uint64_t in_use = gpu.allocator().allocated_bytes();
+  if (heap == 0 || plan.total_bytes + in_use <= heap) return;
+  auto mib = [](uint64_t b) { return std::to_string(b >> 20) + " MiB"; };
+  int labels = L;
+  while (labels >= 2 && plan_memory(gpu.device(), H, W, labels, views, initial_depth).total_bytes + in_use > heap) --labels;
+  double scale = 1.0;
+  while (scale > 0.05 && plan_memory(gpu.device(), static_cast<int>(H * scale), static_cast<int>(W * scale), L, views,
+                                     initial_depth).total_bytes + in_use > heap)
+    scale *= 0.95;
+  throw Error(ErrorCode::LimitExceeded,
+              "a " + std::to_string(W) + "x" + std::to_string(H) + " forward with " + std::to_string(L) + " labels and " +
+                  std::to_string(views) + " source view(s) needs " + mib(plan.total_bytes) + " of device memory; the " +
+                  "device's heap is " + mib(heap) + " with " + mib(in_use) + " in use. " +
+                  (labels > 2 ? "At this size at most " + std::to_string(labels) + " labels fit"
+                              : std::string("No label count fits at this size")) +
+                  "; with " + std::to_string(L) + " labels about " + std::to_string(static_cast<int>(W * scale)) + "x" +
+                  std::to_string(static_cast<int>(H * scale)) + " does (--size)");
+}
+
 }  // namespace
 
 // Every buffer of one forward, alive until the next one is recorded (the
@@ -100,6 +157,16 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
 
 void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& command,
                           const DepthTarget* target) {
+  try {
+    record_into_workspace(input, options, command, target);
+  } catch (...) {
+    workspace_.reset();  // a failed forward keeps no device memory
+    throw;
+  }
+}
+
+void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetOptions& options,
+                                         vk::CommandRecorder& command, const DepthTarget* target) {
   validate_input(input);
   workspace_.reset();  // the previous forward's buffers: the caller has waited for it
   workspace_ = std::make_unique<Workspace>();
@@ -116,7 +183,7 @@ void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options
   const int h4 = feature_size(H), w4 = feature_size(W);
   const int L = input.labels;
   const int views = static_cast<int>(input.sources.size());
-  const size_t plane2 = static_cast<size_t>(h2) * w2, plane4 = static_cast<size_t>(h4) * w4;
+  const size_t plane4 = static_cast<size_t>(h4) * w4;
   const size_t image_plane = static_cast<size_t>(H) * W;
   ws.H = H;
   ws.W = W;
@@ -134,12 +201,10 @@ void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options
   // `ping`/`pong` alternate as the running 32-channel volume. The context
   // network then reuses all three: its batched 33-channel input in `volume`,
   // its 128-channel activations in `ping`/`pong`, a chunk of labels at a time.
-  const size_t limit = ops::max_binding_elements(gpu_.device());
-  const int context_chunk =
-      static_cast<int>(std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (128 * plane4))));
-  const size_t scratch_count = std::max(kF * plane2, 128 * plane4);
-  const size_t volume_count = std::max(2 * kF * L * plane4, 33 * context_chunk * plane4);
-  const size_t pingpong_count = std::max(kF * L * plane4, 128 * context_chunk * plane4);
+  const MemoryPlan plan = plan_memory(gpu_.device(), H, W, L, views, options.initial_depth);
+  check_fits(gpu_, plan, H, W, L, views, options.initial_depth);
+  const int context_chunk = plan.context_chunk;
+  const size_t scratch_count = plan.scratch, volume_count = plan.volume, pingpong_count = plan.pingpong;
 
   // Images arrive as RGBA8 words (one per pixel), from the host or the application's VkImage/VkBuffer.
   ws.pixels = make_slab(gpu_, image_plane * (views + 1));

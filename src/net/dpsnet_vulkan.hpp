@@ -66,6 +66,8 @@ class DpsnetVulkan {
 
  private:
   struct Workspace;
+  void record_into_workspace(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
+                             const DepthTarget* target);
   GpuContext& gpu_;
   const DeviceWeights& weights_;
   std::unique_ptr<Workspace> workspace_;

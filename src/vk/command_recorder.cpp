@@ -5,6 +5,7 @@
 
 #include "vk/check.hpp"
 #include "vk/device.hpp"
+#include "vk/fault_injection.hpp"
 #include "vk/pipeline.hpp"
 
 namespace vkdps::vk {
@@ -320,6 +321,7 @@ void CommandRecorder::wait() {
   if (!pending_) return;
   VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
   pending_ = false;
+  if (result == VK_SUCCESS && fault_fires(Fault::DeviceLost)) result = VK_ERROR_DEVICE_LOST;
   check(result, "vkWaitForFences");
 }
 

@@ -5,6 +5,7 @@
 
 #include "vk/check.hpp"
 #include "vk/device.hpp"
+#include "vk/fault_injection.hpp"
 
 namespace vkdps::vk {
 namespace {
@@ -66,6 +67,9 @@ bool MemoryAllocator::try_place(Block& block, VkDeviceSize size, VkDeviceSize al
 
 Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, MemoryKind kind) {
   std::lock_guard<std::mutex> lock(mutex_);
+  // Injected failures hit every allocation, also those a block could serve.
+  if (fault_fires(Fault::DeviceAllocation))
+    throw_vk_error(VK_ERROR_OUT_OF_DEVICE_MEMORY, ("allocating " + std::to_string(requirements.size) + " bytes").c_str());
   uint32_t type = find_memory_type(requirements.memoryTypeBits, kind);
   VkDeviceSize alignment = std::max<VkDeviceSize>(requirements.alignment, 64);
   VkDeviceSize size = align_up(requirements.size, alignment);
