@@ -23,6 +23,8 @@ set(VKDPS_WARNINGS -Wall -Wextra -Wno-missing-field-initializers)
 set(VKDPS_SHADERS
   shaders/conv2d.comp
   shaders/conv3d.comp
+  shaders/conv2d_winograd.comp
+  shaders/conv3d_winograd.comp
   shaders/avgpool2d.comp
   shaders/upsample_bilinear.comp
   shaders/plane_sweep_warp.comp

@@ -93,7 +93,8 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * kernel * kernel, rng, -0.1f, 0.1f);
   auto bias = random_values(out_c, rng);
   auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr);
+  auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
+                               ops::conv2d_layout(in_c, out_c, kernel, stride, dilation));
   auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
        pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
   auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
@@ -110,6 +111,7 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   c.flop = 2.0 * batch * out_c * oh * ow * in_c * kernel * kernel;
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
   ops::Conv2dShape shape{in_c, out_c, kernel, stride, dilation, pad, act, false};
+  const ops::ConvLayout layout = packed.layout;
   c.record = [=](ops::OpContext& ctx) {
     ops::Conv2dArgs args;
     args.input = in->span();
@@ -117,7 +119,7 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
     args.batch = batch;
     args.in_h = h;
     args.in_w = w;
-    ops::record_conv2d(ctx, shape, {pw->span(), pe->span()}, args);
+    ops::record_conv2d(ctx, shape, {pw->span(), pe->span(), layout}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
@@ -128,7 +130,8 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   OpCase c;
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr);
+  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, ops::conv3d_layout(in_c, out_c));
+  const ops::ConvLayout layout = packed.layout;
   auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
        pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
   auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(depth) * out_c * h * w, NAN)));
@@ -142,7 +145,7 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   c.flop = 2.0 * depth * out_c * h * w * in_c * 27;
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
   c.record = [=](ops::OpContext& ctx) {
-    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span()},
+    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), layout},
                        {in->span(), out->span(), {}, depth, h, w});
   };
   c.result = [&gpu, out] { return download(gpu, *out); };

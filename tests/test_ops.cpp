@@ -28,10 +28,25 @@ reference::Activation to_reference(ops::Activation a) {
 struct ConvLayer {
   std::vector<float> weights, bias, scale, shift;
   DeviceArray packed_weights, packed_epilogue;
-  ops::ConvWeights device() const { return {packed_weights.span(), packed_epilogue.span()}; }
+  ops::ConvLayout layout = ops::ConvLayout::Direct;
+  ops::ConvWeights device() const { return {packed_weights.span(), packed_epilogue.span(), layout}; }
 };
 
-ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn, std::mt19937& rng) {
+const char* layout_name(ops::ConvLayout layout) {
+  return layout == ops::ConvLayout::Winograd2x2 ? " [winograd]" : " [direct]";
+}
+
+// The layouts a conv test runs with: always Direct, and the one the recorders would pick
+// for the shape; `force_winograd` adds Winograd where the shape allows it but the choice
+// is Direct (few output channels), so its masking is tested too.
+std::vector<ops::ConvLayout> layouts_to_test(ops::ConvLayout chosen, bool winograd_possible) {
+  std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Direct};
+  if (chosen != ops::ConvLayout::Direct || winograd_possible) layouts.push_back(ops::ConvLayout::Winograd2x2);
+  return layouts;
+}
+
+ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn, std::mt19937& rng,
+                     ops::ConvLayout layout = ops::ConvLayout::Direct) {
   ConvLayer layer;
   float bound = 1.0f / std::sqrt(static_cast<float>(in_c * taps));
   layer.weights = random_values(static_cast<size_t>(out_c) * in_c * taps, rng, -bound, bound);
@@ -42,7 +57,8 @@ ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn
   }
   auto packed = ops::pack_conv(in_c, out_c, taps, layer.weights.data(),
                                with_bias ? layer.bias.data() : nullptr,
-                               with_bn ? layer.scale.data() : nullptr, with_bn ? layer.shift.data() : nullptr);
+                               with_bn ? layer.scale.data() : nullptr, with_bn ? layer.shift.data() : nullptr, layout);
+  layer.layout = packed.layout;
   layer.packed_weights = upload(packed.weights);
   layer.packed_epilogue = upload(packed.epilogue);
   return layer;
@@ -72,8 +88,11 @@ class Conv2dTest : public GpuTest, public ::testing::WithParamInterface<Conv2dCa
 
 TEST_P(Conv2dTest, MatchesReference) {
   const auto& c = GetParam();
+  const bool winograd_possible = c.kernel == 3 && c.stride == 1;
+  for (ops::ConvLayout layout :
+       layouts_to_test(ops::conv2d_layout(c.in_c, c.out_c, c.kernel, c.stride, c.dilation), winograd_possible)) {
   std::mt19937 rng(1234);
-  ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng);
+  ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, layout);
   const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
   const int ow = ops::conv_output_size(c.w, c.kernel, c.stride, c.dilation, c.padding);
   auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
@@ -94,7 +113,8 @@ TEST_P(Conv2dTest, MatchesReference) {
   args.in_w = c.w;
   args.max_batch_per_dispatch = c.max_batch_per_dispatch;
   run_ops([&](ops::OpContext& ctx) { ops::record_conv2d(ctx, shape, layer.device(), args); });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name));
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name + layout_name(layout)));
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -106,7 +126,20 @@ INSTANTIATE_TEST_SUITE_P(
         Conv2dCase{"context_33to20_d4_leaky_bias", 3, 33, 17, 23, 20, 3, 1, 4, 4, ops::Activation::LeakyReLU, true, false, false, 2},
         Conv2dCase{"dilation16_leaky", 1, 8, 40, 50, 12, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, false, false, 0},
         Conv2dCase{"dilation2_bias_bn_residual", 2, 16, 19, 13, 9, 3, 1, 2, 2, ops::Activation::ReLU, true, true, true, 1},
-        Conv2dCase{"lastconv_1x1_no_bias", 1, 128, 15, 21, 32, 1, 1, 1, 0, ops::Activation::None, false, false, false, 0}),
+        Conv2dCase{"lastconv_1x1_no_bias", 1, 128, 15, 21, 32, 1, 1, 1, 0, ops::Activation::None, false, false, false, 0},
+        // Winograd-specific: each of DPSNet's dilations on maps that are no multiple of 2d (ragged
+        // strips and tile rows), partial 8-channel blocks, batches split over dispatches,
+        // maps smaller than one tile, and paddings other than the dilation.
+        Conv2dCase{"wino_d1_odd_map", 2, 7, 9, 13, 11, 3, 1, 1, 1, ops::Activation::ReLU, true, true, true, 1},
+        Conv2dCase{"wino_d1_pad0", 1, 5, 12, 23, 16, 3, 1, 1, 0, ops::Activation::None, true, false, false, 0},
+        Conv2dCase{"wino_d1_wide", 1, 33, 21, 83, 24, 3, 1, 1, 1, ops::Activation::LeakyReLU, false, false, true, 0},
+        Conv2dCase{"wino_d2", 3, 9, 15, 27, 13, 3, 1, 2, 2, ops::Activation::LeakyReLU, true, true, true, 2},
+        Conv2dCase{"wino_d4", 1, 16, 23, 31, 8, 3, 1, 4, 4, ops::Activation::ReLU, false, true, false, 0},
+        Conv2dCase{"wino_d8", 2, 6, 29, 43, 20, 3, 1, 8, 8, ops::Activation::LeakyReLU, true, false, true, 1},
+        Conv2dCase{"wino_d16", 1, 12, 45, 83, 16, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, true, true, 0},
+        Conv2dCase{"wino_d16_tiny_map", 1, 4, 5, 7, 9, 3, 1, 16, 16, ops::Activation::None, true, false, true, 0},
+        Conv2dCase{"wino_d2_pad1", 1, 8, 14, 18, 12, 3, 1, 2, 1, ops::Activation::ReLU, false, true, false, 0},
+        Conv2dCase{"wino_1x1_map", 1, 10, 1, 1, 10, 3, 1, 1, 1, ops::Activation::None, true, false, false, 0}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // Two convs in one submission: the second reads what the first wrote, so
@@ -114,7 +147,9 @@ INSTANTIATE_TEST_SUITE_P(
 TEST_F(GpuTest, ChainedConvsInOneSubmission) {
   std::mt19937 rng(7);
   const int c = 16, h = 23, w = 29;
-  ConvLayer a = make_layer(c, c, 9, false, true, rng), b = make_layer(c, c, 9, false, true, rng);
+  // In the layout the network packs such convs in (Winograd).
+  const ops::ConvLayout layout = ops::conv2d_layout(c, c, 3, 1, 1);
+  ConvLayer a = make_layer(c, c, 9, false, true, rng, layout), b = make_layer(c, c, 9, false, true, rng, layout);
   auto input = random_values(static_cast<size_t>(c) * h * w, rng);
   auto mid = reference::conv2d(input.data(), 1, c, h, w, a.weights.data(), c, 3, 1, 1, 1,
                                reference_epilogue(a, ops::Activation::ReLU, nullptr));
@@ -127,18 +162,19 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
     ops::Conv2dArgs second{tmp.span(), out.span(), in.span(), 1, h, w};
     ops::record_conv2d(ctx, {c, c, 3, 1, 1, 1, ops::Activation::None, true}, b.device(), second);
   });
-  EXPECT_TRUE(matches_reference(download(out), expected, "conv2d chain (basic block)"));
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d chain (basic block)") + layout_name(layout)));
 }
 
 // Batch items at strides that leave gaps (so most items start off a 16-byte boundary),
 // split over several dispatches, with the residual aliasing the output as the
 // network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
 TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
+  for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
   std::mt19937 rng(31);
   const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
   const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
   const size_t in_stride = in_item + 7, out_stride = out_item + 5;
-  ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng);
+  ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
   auto input = random_values((batch - 1) * in_stride + in_item, rng);
   auto initial = random_values((batch - 1) * out_stride + out_item, rng);
   std::vector<float> dense_in, dense_res;
@@ -169,7 +205,9 @@ TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
     ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::LeakyReLU, true},
                        layer.device(), args);
   });
-  EXPECT_TRUE(matches_reference(download(out), expected, "conv2d batch strides, residual = output"));
+  EXPECT_TRUE(matches_reference(download(out), expected,
+                                std::string("conv2d batch strides, residual = output") + layout_name(layout)));
+  }
 }
 
 // ---------------------------------------------------------------- conv3d
@@ -186,8 +224,9 @@ class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCa
 
 TEST_P(Conv3dTest, MatchesReference) {
   const auto& c = GetParam();
+  for (ops::ConvLayout layout : layouts_to_test(ops::conv3d_layout(c.in_c, c.out_c), true)) {
   std::mt19937 rng(99);
-  ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng);
+  ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, layout);
   auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
   const size_t out_count = static_cast<size_t>(c.depth) * c.out_c * c.h * c.w;
   auto residual = random_values(out_count, rng);
@@ -198,7 +237,8 @@ TEST_P(Conv3dTest, MatchesReference) {
   run_ops([&](ops::OpContext& ctx) {
     ops::record_conv3d(ctx, {c.in_c, c.out_c, c.activation, c.residual}, layer.device(), args);
   });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name));
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name + layout_name(layout)));
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -207,15 +247,21 @@ INSTANTIATE_TEST_SUITE_P(
         Conv3dCase{"dres0_64to32_relu", 5, 64, 9, 13, 32, ops::Activation::ReLU, true, false, 0},
         Conv3dCase{"dres_32_residual_chunked", 7, 32, 11, 17, 32, ops::Activation::None, true, true, 2},
         Conv3dCase{"classify_32to1", 6, 32, 10, 7, 1, ops::Activation::None, false, false, 4},
-        Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0}),
+        Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0},
+        // Winograd-specific: maps that are no multiple of the 2x2 tile or of a strip, label
+        // chunks of 1 and 3 (halo labels at each chunk edge), a 1x1 map.
+        Conv3dCase{"wino_ragged_chunk3", 8, 12, 7, 21, 20, ops::Activation::ReLU, true, true, 3},
+        Conv3dCase{"wino_chunk1", 4, 9, 6, 9, 16, ops::Activation::None, false, true, 1},
+        Conv3dCase{"wino_1x1_map", 3, 8, 1, 1, 8, ops::Activation::ReLU, true, false, 0}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel
 // tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
 TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
+  for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
   std::mt19937 rng(17);
   const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
-  ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng);
+  ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
   auto initial = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
   auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
@@ -225,7 +271,8 @@ TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
   run_ops([&](ops::OpContext& ctx) {
     ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
   });
-  EXPECT_TRUE(matches_reference(download(out), expected, "conv3d residual = output"));
+  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d residual = output") + layout_name(layout)));
+  }
 }
 
 // A volume above lavapipe's 128 MiB binding limit: record_conv3d must split
@@ -236,15 +283,21 @@ TEST_F(GpuTest, Conv3dAboveBindingLimit) {
   const size_t count = static_cast<size_t>(depth) * c * h * w;
   ASSERT_GT(count * 4, gpu().device().limits().maxStorageBufferRange);
   ConvLayer layer = make_layer(c, c, 27, false, true, rng);
+  std::mt19937 rng_copy(5);
+  ConvLayer winograd = make_layer(c, c, 27, false, true, rng_copy, ops::ConvLayout::Winograd2x2);
   auto input = random_values(count, rng);
   auto expected = reference::conv3d(input.data(), depth, c, h, w, layer.weights.data(), c,
                                     reference_epilogue(layer, ops::Activation::ReLU, input.data()));
-  DeviceArray in = upload(input), out = poisoned(count);
-  ops::Conv3dArgs args{in.span(), out.span(), in.span(), depth, h, w};
-  run_ops([&](ops::OpContext& ctx) {
-    ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, layer.device(), args);
-  });
-  EXPECT_TRUE(matches_reference(download(out), expected, "conv3d 2x100x360x480 (138 MB)"));
+  DeviceArray in = upload(input);
+  for (const ConvLayer* l : {&layer, &winograd}) {
+    DeviceArray out = poisoned(count);
+    ops::Conv3dArgs args{in.span(), out.span(), in.span(), depth, h, w};
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, l->device(), args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected,
+                                  std::string("conv3d 2x100x360x480 (138 MB)") + layout_name(l->layout)));
+  }
 }
 
 // ---------------------------------------------------------------- pooling / upsampling

@@ -232,7 +232,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   mean_epilogue[0] = 1.0f / views;
   ws.mean = make_slab(gpu_, mean_epilogue.size());
   gpu_.upload(ws.mean.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
-  const ops::ConvWeights classify_mean{classify_w.weights, ws.mean.span()};
+  const ops::ConvWeights classify_mean{classify_w.weights, ws.mean.span(), classify_w.layout};
 
   Recorder rec(gpu_, weights_, command);
   // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "shaders/conv2d.spv.h"
+#include "shaders/conv2d_winograd.spv.h"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
@@ -23,8 +24,32 @@ struct PushConstants {
 };
 static_assert(sizeof(PushConstants) <= 128);
 
+const vk::ShaderCode kWinogradShader{"conv2d_winograd", conv2d_winograd_spv, sizeof(conv2d_winograd_spv), 5, 0b10111};
+
+struct WinogradPushConstants {
+  PushConstants base;
+  int32_t strips_x;
+};
+static_assert(sizeof(WinogradPushConstants) <= 128);
+
 constexpr int kPixelsPerInvocation = 16;
 constexpr int kGroupSize = 64;
+
+// 2x2 Winograd tiles per invocation of conv2d_winograd.comp, along x (2, 3 or 4). A strip of
+// T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs takes
+// ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an 80-pixel
+// row: 5 outputs per class). Measured on layer4's shape, a strip costs about 2 + T tiles' time
+// (T = 1 ran 2x slower per tile than T = 4, T = 2 about 1.05-1.3x): take the T with the least
+// strips * (2 + T), the larger T on ties. 80-wide rows: T = 4 at d = 1, 2, 4; T = 3 at d = 16.
+int winograd_tiles(int out_w, int dilation) {
+  const int per_class = static_cast<int>(div_up(out_w, dilation));
+  int best = 4, best_cost = 0;
+  for (int t = 4; t >= 2; --t) {
+    const int cost = static_cast<int>(div_up(per_class, 2 * t)) * (2 + t);
+    if (t == 4 || cost < best_cost) best = t, best_cost = cost;
+  }
+  return best;
+}
 
 }  // namespace
 
@@ -42,6 +67,12 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t in_stride = args.in_batch_stride ? args.in_batch_stride : in_item;
   const size_t out_stride = args.out_batch_stride ? args.out_batch_stride : out_item;
   const size_t res_stride = args.res_batch_stride ? args.res_batch_stride : out_item;
+  const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  if (winograd && (shape.kernel != 3 || shape.stride != 1))
+    throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
+  if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels,
+                                                    shape.kernel * shape.kernel, weights.layout))
+    throw Error(ErrorCode::InvalidArgument, "conv2d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
 
   // Split the batch so that no binding exceeds its limit: the output is a storage buffer,
@@ -57,13 +88,24 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     per_dispatch = (per_dispatch + 1) / 2;
   if (args.max_batch_per_dispatch > 0) per_dispatch = std::min(per_dispatch, args.max_batch_per_dispatch);
 
-  const auto& pipeline = ctx.pipelines.get(
-      kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
-                shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
-                static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
+  // Winograd: strips of `tiles` 2x2 tiles, in a d-strided pattern (see conv2d_winograd.comp);
+  // direct: 16-pixel runs of a row.
+  const int d = shape.dilation;
+  const int tiles = winograd ? winograd_tiles(out_w, d) : 0;
+  const int strips_x = winograd ? d * static_cast<int>(div_up(div_up(out_w, d), 2 * tiles)) : 0;
+  const int tile_rows = winograd ? d * static_cast<int>(div_up(div_up(out_h, d), 2)) : 0;
+  const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
+  const auto& pipeline =
+      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+                                                     static_cast<uint32_t>(d), static_cast<uint32_t>(tiles)})
+               : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
+                                             shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
+                                             static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
-  const uint32_t groups_x = div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
+  const uint32_t groups_x =
+      winograd ? div_up(static_cast<size_t>(strips_x) * tile_rows, kGroupSize)
+               : div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
@@ -74,13 +116,14 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                                       VK_FORMAT_R32_SFLOAT)
                         : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    PushConstants pc{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
-                     shape.in_channels, args.in_h, args.in_w,
-                     shape.out_channels, out_h, out_w, shape.padding,
-                     i32(in_stride), i32(out_stride), i32(res_stride), tiling.oc_blocks};
+    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
+                              shape.in_channels, args.in_h, args.in_w,
+                              shape.out_channels, out_h, out_w, shape.padding,
+                              i32(in_stride), i32(out_stride), i32(res_stride), oc_groups},
+                             strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), groups_x, 1,
-                          static_cast<uint32_t>(count * tiling.oc_blocks));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,
+                          static_cast<uint32_t>(count * oc_groups));
   }
 }
 

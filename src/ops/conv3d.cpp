@@ -4,6 +4,7 @@
 #include <string>
 
 #include "shaders/conv3d.spv.h"
+#include "shaders/conv3d_winograd.spv.h"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
@@ -20,6 +21,17 @@ struct PushConstants {
   int32_t oc_blocks;
 };
 static_assert(sizeof(PushConstants) <= 128);
+
+const vk::ShaderCode kWinogradShader{"conv3d_winograd", conv3d_winograd_spv, sizeof(conv3d_winograd_spv), 5, 0b10111};
+
+struct WinogradPushConstants {
+  PushConstants base;
+  int32_t strips_x;
+};
+static_assert(sizeof(WinogradPushConstants) <= 128);
+
+// 2x2 Winograd tiles per invocation of conv3d_winograd.comp, along x.
+constexpr int kWinogradTiles = 4;
 
 constexpr int kPixelsPerInvocation = 16;
 constexpr int kGroupSize = 64;
@@ -45,14 +57,23 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                     " floats does not fit the device's binding limits");
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
+  const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
+    throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
+  const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
+  const int strips_x = static_cast<int>(div_up(args.w, 2 * kWinogradTiles));
 
-  const auto& pipeline = ctx.pipelines.get(
-      kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
-                static_cast<uint32_t>(tiling.oc_vecs)});
+  const auto& pipeline =
+      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+                                                     static_cast<uint32_t>(kWinogradTiles)})
+               : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+                                             static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
-  const uint32_t groups_x = div_up(static_cast<size_t>(div_up(args.w, kPixelsPerInvocation)) * args.h, kGroupSize);
+  const uint32_t groups_x =
+      winograd ? div_up(static_cast<size_t>(strips_x) * div_up(args.h, 2), kGroupSize)
+               : div_up(static_cast<size_t>(div_up(args.w, kPixelsPerInvocation)) * args.h, kGroupSize);
   for (int d0 = 0; d0 < args.depth; d0 += chunk) {
     const int d1 = std::min(args.depth, d0 + chunk);
     const int in_first = std::max(0, d0 - 1), in_last = std::min(args.depth, d1 + 1);
@@ -64,12 +85,13 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                       VK_FORMAT_R32_SFLOAT)
                         : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    PushConstants pc{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
-                     shape.in_channels, shape.out_channels, args.depth, args.h, args.w,
-                     d0, in_first, d0, tiling.oc_blocks};
+    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
+                              shape.in_channels, shape.out_channels, args.depth, args.h, args.w,
+                              d0, in_first, d0, oc_groups},
+                             strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), groups_x, 1,
-                          static_cast<uint32_t>((d1 - d0) * tiling.oc_blocks));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,
+                          static_cast<uint32_t>((d1 - d0) * oc_groups));
   }
 }
 

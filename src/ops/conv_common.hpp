@@ -21,22 +21,47 @@ constexpr int kOutChannelBlock = 8;
 // conv's optional bias has been folded into the shift: y = conv * scale + shift.
 // The shaders read both as float4 texels, so each device copy must start at a
 // multiple of conv_weights_alignment_bytes().
+//
+// Which kernel a conv runs with, and so how its weights are packed:
+// - Direct: the direct-convolution shaders, weights [oc_block][ic][taps][8 oc].
+// - Winograd2x2: Winograd F(2x2, 3x3) shaders (3x3 stride-1 convs, any dilation, and
+//   3x3x3 convs with Winograd over h, w and a direct sum over the 3 depth taps). The
+//   weights are transformed on the host, U = G g G^T per (oc, ic[, kd]), and packed as
+//   [oc_block][ic][kd (3D only)][16 Winograd points, row-major 4x4][8 oc].
+// The epilogue layout is the same for both.
+enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1 };
+
 struct PackedConv {
   std::vector<float> weights;
   std::vector<float> epilogue;
   int oc_blocks = 0;
+  ConvLayout layout = ConvLayout::Direct;
 };
 
 // `weights` is PyTorch's [out][in][taps] layout with `taps` = kh*kw or kd*kh*kw.
 // `bias`, `scale`, `shift` are per output channel and may be null.
+// This overload packs the Direct layout.
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
                      const float* bias, const float* scale, const float* shift);
+// The same in a chosen layout; Winograd2x2 needs taps = 9 (3x3) or 27 (3x3x3).
+PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
+                     const float* bias, const float* scale, const float* shift, ConvLayout layout);
 
-// Device copies of a PackedConv.
+// The layout (and kernel) the conv recorders should run a conv with; pack its weights
+// in this layout. See conv_common.cpp for the reasons.
+ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation);
+ConvLayout conv3d_layout(int in_channels, int out_channels);
+
+// Device copies of a PackedConv. `layout` tells record_conv2d / record_conv3d which
+// kernel the weights are for; it must be the PackedConv's layout.
 struct ConvWeights {
   DeviceSpan weights;
   DeviceSpan epilogue;
+  ConvLayout layout = ConvLayout::Direct;
 };
+
+// Number of floats of PackedConv::weights for a layout (the recorders check it).
+size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout);
 
 // Byte alignment the device copies of PackedConv::weights and ::epilogue need:
 // they are bound as float4 uniform texel buffers (and may be bound as storage buffers).

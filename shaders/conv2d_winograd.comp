@@ -1,0 +1,158 @@
+#version 450
+#extension GL_EXT_control_flow_attributes : require
+// 3x3 stride-1 2D convolution (any dilation d, any padding), NCHW, by Winograd F(2x2, 3x3), with
+// the epilogue fused: y = act(conv(x) * scale + shift) + residual. Same epilogue and bindings as
+// conv2d.comp.
+//
+// Dilation is an address stride: a 2x2 output tile at (x0, y0), (x0+d, y0), (x0, y0+d),
+// (x0+d, y0+d) reads the 4x4 input points (x0 - pad + {0,d,2d,3d}, y0 - pad + {0,d,2d,3d}).
+// Each invocation holds a strip of TILES such tiles along x, at x0 + 2d * t, so neighbouring
+// tiles share two input columns and the strip reads 4 rows of 2 * TILES + 2 columns per input
+// channel. Strips cover the map in a d-strided pattern: strip s of a tile row starts at
+// x0 = (s / d) * 2 * TILES * d + s % d, tile row r at y0 = (r / d) * 2d + r % d; outputs past
+// the map's right / bottom edge are masked. Per input channel the 4x4 input tiles are
+// transformed (V = B^T x B, adds only) and multiplied point-wise with the host-transformed
+// weights U = G g G^T of 8 output channels: 16 points x 8 channels per tile, against 36 x 8
+// multiply-adds of a direct 2x2 tile. The sums are transformed back (A^T M A) at the end.
+// Weights are packed as [oc_block][ic][16 points][8 oc] and read as float4 texels; the
+// epilogue as [oc_block][scale 8][shift 8].
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
+layout(constant_id = 1) const int HAS_RESIDUAL = 0;
+layout(constant_id = 2) const int DILATION = 1;
+layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along x
+
+const int COLS = 2 * TILES + 2;
+
+layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
+layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
+layout(std430, binding = 3) writeonly buffer Output { float y[]; };
+layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+
+layout(push_constant) uniform Params {
+  int in_base, out_base, res_base;  // in texels / floats of each binding
+  int w_base, e_base;               // in float4 texels
+  int in_c, in_h, in_w;
+  int out_c, out_h, out_w;
+  int pad;
+  int in_batch_stride, out_batch_stride, res_batch_stride;
+  int oc_blocks;                    // blocks of 8 output channels
+  int strips_x;                     // strips per tile row
+} p;
+
+void main() {
+  const int inv = int(gl_GlobalInvocationID.x);
+  const int ty = inv / p.strips_x;
+  const int s = inv - ty * p.strips_x;
+  const int y0 = (ty / DILATION) * 2 * DILATION + ty % DILATION;
+  const int x0 = (s / DILATION) * 2 * TILES * DILATION + s % DILATION;
+  const int n = int(gl_GlobalInvocationID.z) / p.oc_blocks;
+  const int ocb = int(gl_GlobalInvocationID.z) - n * p.oc_blocks;
+  if (y0 >= p.out_h || x0 >= p.out_w) return;
+
+  // Clamp every fetch into the image so it stays in bounds on any device, and zero the padding.
+  int col[COLS];
+  bool col_in[COLS];
+  [[unroll]] for (int k = 0; k < COLS; ++k) {
+    int ix = x0 - p.pad + k * DILATION;
+    col_in[k] = ix >= 0 && ix < p.in_w;
+    col[k] = clamp(ix, 0, p.in_w - 1);
+  }
+  int row[4];
+  bool row_in[4];
+  [[unroll]] for (int j = 0; j < 4; ++j) {
+    int iy = y0 - p.pad + j * DILATION;
+    row_in[j] = iy >= 0 && iy < p.in_h;
+    row[j] = clamp(iy, 0, p.in_h - 1) * p.in_w;
+  }
+
+  vec4 acc[TILES][16][2];
+  [[unroll]] for (int t = 0; t < TILES; ++t)
+    [[unroll]] for (int q = 0; q < 16; ++q) {
+      acc[t][q][0] = vec4(0.0);
+      acc[t][q][1] = vec4(0.0);
+    }
+
+  const int plane = p.in_h * p.in_w;
+  int in_plane = p.in_base + n * p.in_batch_stride;
+  int widx = p.w_base + ocb * p.in_c * 32;
+  for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane, widx += 32) {
+    float v[4][COLS];
+    [[unroll]] for (int j = 0; j < 4; ++j)
+      [[unroll]] for (int k = 0; k < COLS; ++k) {
+        float t = texelFetch(x, in_plane + row[j] + col[k]).r;
+        v[j][k] = (row_in[j] && col_in[k]) ? t : 0.0;
+      }
+    // B^T along y, once per column (shared by the strip's tiles) ...
+    float b[4][COLS];
+    [[unroll]] for (int k = 0; k < COLS; ++k) {
+      b[0][k] = v[0][k] - v[2][k];
+      b[1][k] = v[1][k] + v[2][k];
+      b[2][k] = v[2][k] - v[1][k];
+      b[3][k] = v[1][k] - v[3][k];
+    }
+    // ... then B along x per tile.
+    float V[TILES][16];
+    [[unroll]] for (int t = 0; t < TILES; ++t)
+      [[unroll]] for (int i = 0; i < 4; ++i) {
+        V[t][i * 4 + 0] = b[i][2 * t] - b[i][2 * t + 2];
+        V[t][i * 4 + 1] = b[i][2 * t + 1] + b[i][2 * t + 2];
+        V[t][i * 4 + 2] = b[i][2 * t + 2] - b[i][2 * t + 1];
+        V[t][i * 4 + 3] = b[i][2 * t + 1] - b[i][2 * t + 3];
+      }
+    [[unroll]] for (int q = 0; q < 16; ++q) {
+      vec4 w0 = texelFetch(w, widx + q * 2), w1 = texelFetch(w, widx + q * 2 + 1);
+      [[unroll]] for (int t = 0; t < TILES; ++t) {
+        acc[t][q][0] += V[t][q] * w0;
+        acc[t][q][1] += V[t][q] * w1;
+      }
+    }
+  }
+
+  const int ebase = p.e_base + ocb * 4;
+  vec4 scale[2], shift[2];
+  [[unroll]] for (int h = 0; h < 2; ++h) {
+    scale[h] = texelFetch(e, ebase + h);
+    shift[h] = texelFetch(e, ebase + 2 + h);
+  }
+  const int out_plane = p.out_h * p.out_w;
+  const int oc0 = ocb * 8;
+  const int out_n = p.out_base + n * p.out_batch_stride;
+  const int res_n = p.res_base + n * p.res_batch_stride;
+  [[unroll]] for (int t = 0; t < TILES; ++t) {
+    [[unroll]] for (int h = 0; h < 2; ++h) {
+      // A^T M A: rows first, then columns.
+      vec4 m0[4], m1[4];
+      [[unroll]] for (int c = 0; c < 4; ++c) {
+        m0[c] = acc[t][c][h] + acc[t][4 + c][h] + acc[t][8 + c][h];
+        m1[c] = acc[t][4 + c][h] - acc[t][8 + c][h] - acc[t][12 + c][h];
+      }
+      vec4 yt[2][2];
+      yt[0][0] = m0[0] + m0[1] + m0[2];
+      yt[0][1] = m0[1] - m0[2] - m0[3];
+      yt[1][0] = m1[0] + m1[1] + m1[2];
+      yt[1][1] = m1[1] - m1[2] - m1[3];
+      [[unroll]] for (int ry = 0; ry < 2; ++ry) {
+        int oy = y0 + ry * DILATION;
+        if (oy >= p.out_h) break;
+        [[unroll]] for (int rx = 0; rx < 2; ++rx) {
+          int ox = x0 + (2 * t + rx) * DILATION;
+          if (ox >= p.out_w) break;
+          vec4 val = yt[ry][rx] * scale[h] + shift[h];
+          if (ACTIVATION == 1) val = max(val, vec4(0.0));
+          if (ACTIVATION == 2) val = mix(val * 0.1, val, greaterThanEqual(val, vec4(0.0)));
+          [[unroll]] for (int j = 0; j < 4; ++j) {
+            int oc = oc0 + h * 4 + j;
+            if (oc >= p.out_c) break;
+            int pix = oc * out_plane + oy * p.out_w + ox;
+            float value = val[j];
+            if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
+            y[out_n + pix] = value;
+          }
+        }
+      }
+    }
+  }
+}

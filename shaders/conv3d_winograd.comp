@@ -1,0 +1,155 @@
+#version 450
+#extension GL_EXT_control_flow_attributes : require
+// 3x3x3 convolution, padding 1, on label-major volumes [D][C][H][W], with the epilogue fused:
+// y = act(conv(x) * scale + shift) + residual; label chunks as in conv3d.comp (the input is
+// bound from label in_label_first, the output and residual from out_label_first).
+//
+// Winograd F(2x2, 3x3) over h and w (the scheme of conv2d_winograd.comp at dilation 1: each
+// invocation holds a strip of TILES 2x2 output tiles along x by 8 output channels) and a direct
+// sum over the 3 depth taps: per depth tap and input channel, the 4 x (2 * TILES + 2) input
+// points are fetched and transformed, then multiplied point-wise with that tap's transformed
+// weights. Weights are packed as [oc_block][ic][kd][16 points][8 oc], read as float4 texels.
+layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
+
+layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU
+layout(constant_id = 1) const int HAS_RESIDUAL = 0;
+layout(constant_id = 2) const int TILES = 4;  // 2x2 tiles per invocation, along x
+
+const int COLS = 2 * TILES + 2;
+
+layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
+layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
+layout(std430, binding = 3) writeonly buffer Output { float y[]; };
+layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+
+layout(push_constant) uniform Params {
+  int in_base, out_base, res_base;  // in texels / floats of each binding
+  int w_base, e_base;               // in float4 texels
+  int in_c, out_c, depth, h, w;
+  int first_label;      // absolute output label of this dispatch's z = 0
+  int in_label_first;   // absolute label stored at in_base
+  int out_label_first;  // absolute label stored at out_base / res_base
+  int oc_blocks;        // blocks of 8 output channels
+  int strips_x;         // strips per tile row
+} p;
+
+void main() {
+  const int inv = int(gl_GlobalInvocationID.x);
+  const int ty = inv / p.strips_x;
+  const int s = inv - ty * p.strips_x;
+  const int y0 = 2 * ty;
+  const int x0 = 2 * TILES * s;
+  const int zl = int(gl_GlobalInvocationID.z) / p.oc_blocks;
+  const int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_blocks;
+  const int od = p.first_label + zl;
+  if (y0 >= p.h || x0 >= p.w) return;
+
+  // Clamp every fetch into the plane so it stays in bounds on any device, and zero the padding.
+  int col[COLS];
+  bool col_in[COLS];
+  [[unroll]] for (int k = 0; k < COLS; ++k) {
+    int ix = x0 - 1 + k;
+    col_in[k] = ix >= 0 && ix < p.w;
+    col[k] = clamp(ix, 0, p.w - 1);
+  }
+  int row[4];
+  bool row_in[4];
+  [[unroll]] for (int j = 0; j < 4; ++j) {
+    int iy = y0 - 1 + j;
+    row_in[j] = iy >= 0 && iy < p.h;
+    row[j] = clamp(iy, 0, p.h - 1) * p.w;
+  }
+
+  vec4 acc[TILES][16][2];
+  [[unroll]] for (int t = 0; t < TILES; ++t)
+    [[unroll]] for (int q = 0; q < 16; ++q) {
+      acc[t][q][0] = vec4(0.0);
+      acc[t][q][1] = vec4(0.0);
+    }
+
+  const int plane = p.h * p.w;
+  const int wblock = p.w_base + ocb * p.in_c * 96;
+  for (int kd = 0; kd < 3; ++kd) {
+    int id = od - 1 + kd;
+    if (id < 0 || id >= p.depth) continue;  // the same for the whole workgroup
+    int in_plane = p.in_base + (id - p.in_label_first) * p.in_c * plane;
+    int widx = wblock + kd * 32;
+    for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane, widx += 96) {
+      float v[4][COLS];
+      [[unroll]] for (int j = 0; j < 4; ++j)
+        [[unroll]] for (int k = 0; k < COLS; ++k) {
+          float t = texelFetch(x, in_plane + row[j] + col[k]).r;
+          v[j][k] = (row_in[j] && col_in[k]) ? t : 0.0;
+        }
+      // B^T along y, once per column (shared by the strip's tiles) ...
+      float b[4][COLS];
+      [[unroll]] for (int k = 0; k < COLS; ++k) {
+        b[0][k] = v[0][k] - v[2][k];
+        b[1][k] = v[1][k] + v[2][k];
+        b[2][k] = v[2][k] - v[1][k];
+        b[3][k] = v[1][k] - v[3][k];
+      }
+      // ... then B along x per tile.
+      float V[TILES][16];
+      [[unroll]] for (int t = 0; t < TILES; ++t)
+        [[unroll]] for (int i = 0; i < 4; ++i) {
+          V[t][i * 4 + 0] = b[i][2 * t] - b[i][2 * t + 2];
+          V[t][i * 4 + 1] = b[i][2 * t + 1] + b[i][2 * t + 2];
+          V[t][i * 4 + 2] = b[i][2 * t + 2] - b[i][2 * t + 1];
+          V[t][i * 4 + 3] = b[i][2 * t + 1] - b[i][2 * t + 3];
+        }
+      [[unroll]] for (int q = 0; q < 16; ++q) {
+        vec4 w0 = texelFetch(w, widx + q * 2), w1 = texelFetch(w, widx + q * 2 + 1);
+        [[unroll]] for (int t = 0; t < TILES; ++t) {
+          acc[t][q][0] += V[t][q] * w0;
+          acc[t][q][1] += V[t][q] * w1;
+        }
+      }
+    }
+  }
+
+  const int ebase = p.e_base + ocb * 4;
+  vec4 scale[2], shift[2];
+  [[unroll]] for (int h = 0; h < 2; ++h) {
+    scale[h] = texelFetch(e, ebase + h);
+    shift[h] = texelFetch(e, ebase + 2 + h);
+  }
+  const int out_plane = plane;
+  const int oc0 = ocb * 8;
+  const int out_n = p.out_base + (od - p.out_label_first) * p.out_c * plane;
+  const int res_n = p.res_base + (od - p.out_label_first) * p.out_c * plane;
+  [[unroll]] for (int t = 0; t < TILES; ++t) {
+    [[unroll]] for (int h = 0; h < 2; ++h) {
+      // A^T M A: rows first, then columns.
+      vec4 m0[4], m1[4];
+      [[unroll]] for (int c = 0; c < 4; ++c) {
+        m0[c] = acc[t][c][h] + acc[t][4 + c][h] + acc[t][8 + c][h];
+        m1[c] = acc[t][4 + c][h] - acc[t][8 + c][h] - acc[t][12 + c][h];
+      }
+      vec4 yt[2][2];
+      yt[0][0] = m0[0] + m0[1] + m0[2];
+      yt[0][1] = m0[1] - m0[2] - m0[3];
+      yt[1][0] = m1[0] + m1[1] + m1[2];
+      yt[1][1] = m1[1] - m1[2] - m1[3];
+      [[unroll]] for (int ry = 0; ry < 2; ++ry) {
+        int oy = y0 + ry;
+        if (oy >= p.h) break;
+        [[unroll]] for (int rx = 0; rx < 2; ++rx) {
+          int ox = x0 + 2 * t + rx;
+          if (ox >= p.w) break;
+          vec4 val = yt[ry][rx] * scale[h] + shift[h];
+          if (ACTIVATION == 1) val = max(val, vec4(0.0));
+          [[unroll]] for (int j = 0; j < 4; ++j) {
+            int oc = oc0 + h * 4 + j;
+            if (oc >= p.out_c) break;
+            int pix = oc * out_plane + oy * p.w + ox;
+            float value = val[j];
+            if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
+            y[out_n + pix] = value;
+          }
+        }
+      }
+    }
+  }
+}
