@@ -10,7 +10,8 @@ GpuContext& gpu() {
   static std::unique_ptr<GpuContext> context = [] {
     GpuContextOptions options;
     options.validation = true;
-    options.sync_validation = std::getenv("VKDPS_SYNC_VALIDATION") != nullptr;
+    const char* sync = std::getenv("VKDPS_SYNC_VALIDATION");
+    options.sync_validation = sync != nullptr && std::string(sync) == "1";
     auto ctx = std::make_unique<GpuContext>(options);
     std::printf("[device] %s (%s)\n", ctx->device().info().name.c_str(), ctx->device().info().driver.c_str());
     return ctx;

@@ -53,6 +53,10 @@ Context::Context(const ContextOptions& options) {
   // VKDPS_VALIDATION=1 turns the layer on for programs that do not expose the option (the tests set it).
   const char* env = std::getenv("VKDPS_VALIDATION");
   gpu_options.validation = options.validation || (env != nullptr && std::string(env) == "1");
+  // VKDPS_SYNC_VALIDATION=1 adds synchronization validation (hazards between dispatches).
+  const char* sync = std::getenv("VKDPS_SYNC_VALIDATION");
+  gpu_options.sync_validation = sync != nullptr && std::string(sync) == "1";
+  gpu_options.validation = gpu_options.validation || gpu_options.sync_validation;
   gpu_ = std::make_unique<GpuContext>(gpu_options);
   info_ = to_info(gpu_->device().info());
 }

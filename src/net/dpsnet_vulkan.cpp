@@ -429,6 +429,7 @@ DpsnetOutputs DpsnetVulkan::collect() {
   if (ws.options.progress)
     ws.options.progress("download",
                         std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
+  workspace_.reset();  // the forward is complete: give its device memory back
   return out;
 }
 

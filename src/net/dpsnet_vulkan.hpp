@@ -59,7 +59,8 @@ class DpsnetVulkan {
   // until the caller submits. The buffers live until the next record().
   void record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
               const DepthTarget* target);
-  // After the recorded work has completed: downloads the host outputs.
+  // After the recorded work has completed: downloads the host outputs and
+  // releases the forward's buffers.
   DpsnetOutputs collect();
   // record + submit + wait + collect.
   DpsnetOutputs run(const DpsnetInput& input, const DpsnetOptions& options = {});
