@@ -10,6 +10,7 @@ packages=(
   libeigen3-dev libopencv-dev libstb-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-numpy python3-torch
+  clang libclang-rt-14-dev valgrind
 )
 
 missing=()

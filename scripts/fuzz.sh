@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Fuzzes the readers of hostile files with libFuzzer (fuzz/, clang, ASan + UBSan).
+#
+#   scripts/fuzz.sh [SECONDS]     default 60 seconds per target
+#
+# Builds fuzz/ into build-fuzz/, then for every fuzz/fuzz_*.cpp target:
+#  1. replays each input under fuzz/regressions/<target>/ (once-found crashes
+#     that must stay fixed);
+#  2. fuzzes for SECONDS on a fresh copy of the seed corpus fuzz/corpus/<target>/
+#     (-timeout=10 s per input, -rss_limit_mb=2048).
+# Exits non-zero on the first crash, uncaught exception, sanitizer report, leak,
+# timeout or out-of-memory. libFuzzer saves the input at fault as
+# build-fuzz/findings/<target>/{crash,leak,timeout,oom}-<sha1>: fix the bug,
+# then add that file to fuzz/regressions/<target>/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seconds=${1:-60}
+
+cmake -S fuzz -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ >/dev/null
+cmake --build build-fuzz -j "$(nproc)" >/dev/null
+
+work=build-fuzz/work
+rm -rf "$work" build-fuzz/findings
+mkdir -p "$work/tmp"
+# The targets write their inputs as files; keep those in the work folder.
+export TMPDIR=$PWD/$work/tmp
+export UBSAN_OPTIONS=print_stacktrace=1:${UBSAN_OPTIONS:-}
+fuzz_options=(-timeout=10 -rss_limit_mb=2048)
+
+# Runs one libFuzzer command with its chatty log in a file; on failure shows
+# the end of the log, which holds the report.
+run_logged() {
+  local log=$1
+  shift
+  if ! "$@" >"$log" 2>&1; then
+    tail -n 80 "$log" >&2
+    echo "fuzz: FAILED: $* (full log: $log)" >&2
+    exit 1
+  fi
+}
+
+for source in fuzz/fuzz_*.cpp; do
+  target=$(basename "$source" .cpp)
+  binary=build-fuzz/$target
+  findings=build-fuzz/findings/$target
+  mkdir -p "$findings" "$work/$target"
+
+  regressions=(fuzz/regressions/"$target"/*)
+  if [ -e "${regressions[0]}" ]; then
+    run_logged "$work/$target/regressions.log" \
+      "$binary" "${fuzz_options[@]}" -artifact_prefix="$findings/" "${regressions[@]}"
+    echo "fuzz: $target: ${#regressions[@]} regression input(s) rejected cleanly"
+  fi
+
+  corpus=$work/$target/corpus
+  cp -r "fuzz/corpus/$target" "$corpus"
+  run_logged "$work/$target/fuzz.log" \
+    "$binary" "${fuzz_options[@]}" -max_total_time="$seconds" -print_final_stats=1 \
+    -artifact_prefix="$findings/" "$corpus"
+  runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/$target/fuzz.log")
+  echo "fuzz: $target: $runs inputs in ${seconds} s, no findings; corpus grew to $(ls "$corpus" | wc -l) inputs"
+done
