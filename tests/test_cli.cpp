@@ -169,6 +169,8 @@ TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
                  " --size 160x128 --labels 8 --also-initial");
   ASSERT_EQ(r.code, 0);
   EXPECT_NE(r.output.find("dpsnet on"), std::string::npos);
+  for (const char* stage : {"features:", "cost volume:", "3d network:", "aggregation:", "regression:", "write:"})
+    EXPECT_NE(r.output.find(stage), std::string::npos) << "no progress line for " << stage;
   check_outputs(path("out"), "depth", 160, 128);
   check_outputs(path("out"), "initial_depth", 160, 128);
 }

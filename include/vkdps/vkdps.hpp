@@ -26,6 +26,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "vkdps/error.hpp"
@@ -157,6 +158,10 @@ struct DepthResult {
   DepthMap initial_depth;  // when requested (DPSNet only)
   double seconds = 0;      // wall time of run()
   uint64_t peak_device_bytes = 0;
+  // DPSNet via run() with a progress callback: device seconds per stage
+  // ("features", "cost volume", "3d network", "aggregation", "regression"),
+  // measured with timestamp queries inside the one submission of the forward.
+  std::vector<std::pair<std::string, double>> stage_seconds;
 };
 
 // Called from run() with a stage name and the seconds since run() started.

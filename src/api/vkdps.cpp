@@ -144,6 +144,7 @@ struct DepthEstimator::Impl {
     result.depth = {width, height, std::move(out.depth)};
     if (initial_depth) result.initial_depth = {width, height, std::move(out.initial_depth)};
     result.peak_device_bytes = out.peak_device_bytes;
+    for (const auto& stage : out.stage_seconds) result.stage_seconds.emplace_back(stage.stage, stage.seconds);
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
   }
@@ -214,6 +215,7 @@ DepthResult DepthEstimator::run_locked(const DepthRequest& request, const Progre
     net::DpsnetOptions options;
     options.initial_depth = request.initial_depth;
     options.progress = progress;
+    options.stage_timings = static_cast<bool>(progress) && impl_->context->gpu().device().timestamps_supported();
     if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
     impl_->begin(request);
     try {

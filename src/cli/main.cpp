@@ -221,6 +221,13 @@ int cmd_run(const RunArgs& a) {
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
   auto result = estimator.run(request, [&](const std::string& stage, double) { progress.line(stage); });
+  // The forward is one submission, so its stages are reported with their
+  // device time once it has completed.
+  for (const auto& [stage, seconds] : result.stage_seconds) {
+    char detail[64];
+    std::snprintf(detail, sizeof(detail), "%.2f s on the device", seconds);
+    progress.line(stage, detail);
+  }
 
   fs::create_directories(a.outdir);
   const float far_limit = a.labels * a.min_depth;
