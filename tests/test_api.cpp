@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <algorithm>
 #include <thread>
 #include <unistd.h>
 
@@ -87,6 +88,28 @@ TEST_F(ApiTest, SubmitThenWaitEqualsRun) {
   EXPECT_TRUE(s.ready());
   EXPECT_EQ(result.depth.values, want);
   EXPECT_THROW(s.wait(), Error) << "a submission is waited for once";
+}
+
+// Float host pixels holding the same values as the 8-bit ones give DPSNet's depth bit for bit;
+// the classic method converts 8-bit images to integer grey levels, float ones exactly, so it
+// agrees closely rather than exactly.
+TEST_F(ApiTest, FloatHostPixelsEqualEightBitPixels) {
+  auto context = std::make_shared<Context>();
+  DepthEstimator dpsnet(context, Weights::load(path_));
+  auto classic = DepthEstimator::classic(context);
+  Views v = make_views(5.0);
+  std::vector<float> ref_f(v.ref.begin(), v.ref.end()), src_f(v.src.begin(), v.src.end());
+  DepthRequest as_float = v.request;
+  as_float.reference.image.pixels = nullptr;
+  as_float.reference.image.pixels_f32 = ref_f.data();
+  as_float.sources[0].image.pixels = nullptr;
+  as_float.sources[0].image.pixels_f32 = src_f.data();
+  EXPECT_EQ(dpsnet.run(as_float).depth.values, dpsnet.run(v.request).depth.values);
+  auto a = classic.run(as_float).depth.values, b = classic.run(v.request).depth.values;
+  std::vector<double> rel(a.size());
+  for (size_t i = 0; i < a.size(); ++i) rel[i] = std::fabs(a[i] - b[i]) / b[i];
+  std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
+  EXPECT_LT(rel[rel.size() / 2], 1e-2);
 }
 
 TEST_F(ApiTest, MisuseIsReportedNotCrashed) {

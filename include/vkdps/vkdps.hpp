@@ -111,12 +111,13 @@ struct Camera {
   std::array<double, 12> world_to_camera{};  // [R | t], row-major 3x4
 };
 
-// One image: exactly one of host pixels, an application VkImage or VkBuffer.
+// One image: exactly one of host pixels (8-bit or float), an application VkImage or VkBuffer.
 // Device images need a Context on the application's device (ExternalVulkan)
 // and are supported by DPSNet; the classic method reads host pixels only.
 struct ImageRGB8 {
   int width = 0, height = 0;
   const uint8_t* pixels = nullptr;  // host: height x width x 3 RGB, row-major; must outlive run()
+  const float* pixels_f32 = nullptr;  // or host float RGB, same layout, on the same 0..255 scale
   // Device: VK_FORMAT_R8G8B8A8_UNORM (alpha ignored), 2D, mip 0 / layer 0,
   // usage TRANSFER_SRC, in vk_image_layout (TRANSFER_SRC_OPTIMAL or GENERAL)
   // when vkdps's commands execute, owned by the context's queue family.

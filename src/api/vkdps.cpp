@@ -27,6 +27,7 @@ net::ViewInput to_view(const View& v) {
   in.width = v.image.width;
   in.height = v.image.height;
   in.rgb = v.image.pixels;
+  in.rgb_f32 = v.image.pixels_f32;
   in.image = v.image.vk_image;
   in.image_layout = v.image.vk_image_layout;
   in.buffer = v.image.vk_buffer;

@@ -13,9 +13,14 @@ namespace {
 
 // Grey levels in [0, 1] of an RGB8 image, resized to w x h (area averaging).
 cv::Mat grey_image(const ViewInput& view, int w, int h) {
-  cv::Mat rgb(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb)), grey, grey_f, resized;
-  cv::cvtColor(rgb, grey, cv::COLOR_RGB2GRAY);
-  grey.convertTo(grey_f, CV_32F, 1.0 / 255.0);
+  cv::Mat grey, grey_f, resized;
+  if (view.rgb) {
+    cv::cvtColor(cv::Mat(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb)), grey, cv::COLOR_RGB2GRAY);
+    grey.convertTo(grey_f, CV_32F, 1.0 / 255.0);
+  } else {
+    cv::cvtColor(cv::Mat(view.height, view.width, CV_32FC3, const_cast<float*>(view.rgb_f32)), grey, cv::COLOR_RGB2GRAY);
+    grey_f = grey / 255.0f;
+  }
   cv::resize(grey_f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
   return resized;
 }

@@ -17,7 +17,8 @@ std::string view_name(size_t index) {
 
 void validate_view(const ViewInput& v, size_t index) {
   const std::string name = view_name(index);
-  const int sources = (v.rgb != nullptr) + (v.image != VK_NULL_HANDLE) + (v.buffer != VK_NULL_HANDLE);
+  const int sources =
+      (v.rgb != nullptr) + (v.rgb_f32 != nullptr) + (v.image != VK_NULL_HANDLE) + (v.buffer != VK_NULL_HANDLE);
   if (sources != 1)
     throw Error(ErrorCode::InvalidArgument, name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
   if (v.width < 128 || v.height < 128)
@@ -97,12 +98,15 @@ RelativePose relative_pose(const std::array<double, 12>& reference, const std::a
 }
 
 std::vector<float> normalize_image(const ViewInput& view) {
-  if (view.rgb == nullptr)
+  if (view.rgb == nullptr && view.rgb_f32 == nullptr)
     throw Error(ErrorCode::InvalidArgument, "this path reads images from host memory only");
   const size_t plane = static_cast<size_t>(view.width) * view.height;
   std::vector<float> chw(3 * plane);
   for (size_t i = 0; i < plane; ++i)
-    for (int c = 0; c < 3; ++c) chw[c * plane + i] = (view.rgb[i * 3 + c] / 255.0f - 0.5f) / 0.5f;
+    for (int c = 0; c < 3; ++c) {
+      const float v = view.rgb ? static_cast<float>(view.rgb[i * 3 + c]) : view.rgb_f32[i * 3 + c];
+      chw[c * plane + i] = (v / 255.0f - 0.5f) / 0.5f;
+    }
   return chw;
 }
 

@@ -15,6 +15,7 @@ struct ViewInput {
   // Exactly one pixel source: host RGB8, or (Vulkan path only) the
   // application's RGBA8 VkImage or VkBuffer of tightly packed RGBA8 pixels.
   const uint8_t* rgb = nullptr;         // height x width x 3, row-major, RGB
+  const float* rgb_f32 = nullptr;       // or float RGB, same layout, 0..255 scale
   VkImage image = VK_NULL_HANDLE;       // R8G8B8A8, usage TRANSFER_SRC, in image_layout
   VkImageLayout image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
   VkBuffer buffer = VK_NULL_HANDLE;     // usage TRANSFER_SRC
@@ -50,7 +51,7 @@ struct RelativePose {
 };
 RelativePose relative_pose(const std::array<double, 12>& reference, const std::array<double, 12>& source);
 
-// RGB8 HWC -> float CHW with DPSNet's normalisation (v / 255 - 0.5) / 0.5.
+// Host RGB (8-bit or float) HWC -> float CHW with DPSNet's normalisation (v / 255 - 0.5) / 0.5.
 std::vector<float> normalize_image(const ViewInput& view);
 
 }  // namespace vkdps::net

@@ -256,6 +256,10 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     if (view.rgb) {
       auto words = ops::pack_rgba8(view.rgb, image_plane);
       gpu_.upload(ws.pixels.buffer, words.data(), words.size() * 4, offset);
+    } else if (view.rgb_f32) {
+      // Float pixels skip the RGBA8 unpack: normalised here with the same operations.
+      auto chw = normalize_image(view);
+      gpu_.upload(ws.images.buffer, chw.data(), chw.size() * 4, v * 3 * image_plane * 4);
     } else if (view.image != VK_NULL_HANDLE) {
       command.copy_image_to_buffer(view.image, view.image_layout, W, H, ws.pixels.buffer.handle(), offset);
     } else {
@@ -263,9 +267,12 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     }
   }
   ws.transfer_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
-  for (int v = 0; v <= views; ++v)
+  for (int v = 0; v <= views; ++v) {
+    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
+    if (view.rgb_f32) continue;  // normalised on the host above
     ops::record_unpack_rgba8(rec.ctx(), ws.pixels.span().sub(v * image_plane, image_plane),
                              images.span().sub(v * 3 * image_plane, 3 * image_plane), image_plane);
+  }
   progress("upload");
 
   // ---- feature extraction, the same weights for every image ---------------
