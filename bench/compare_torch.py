@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """vkdps against PyTorch on the same model, weights, inputs and machine.
 
-For each configuration WIDTHxHEIGHTxVIEWS this writes one scene (the ray-cast
+For each configuration WIDTHxHEIGHTxVIEWS (VIEWS counts the
+reference, as the DPSNet spec does: 320x240x2 is a reference and one source) this writes one scene (the ray-cast
 scene of tests/reference/make_case.py) and one random-weights DPSNet checkpoint,
 converts the checkpoint with weights/convert_checkpoint.py, times vkdps with
 `vkdps-bench --scene ... --weights ...`, then times the PyTorch reference model
@@ -138,8 +139,10 @@ def main():
     rows = []
     for config in a.configs.split(','):
         W, H, V = (int(x) for x in config.split('x'))
+        if V < 2:
+            ap.error('config %s: VIEWS counts the reference and must be at least 2' % config)
         rng = np.random.default_rng(1)
-        K, poses, images, _, _ = make_case.make_scene(rng, H, W, a.labels, 0.5, V)
+        K, poses, images, _, _ = make_case.make_scene(rng, H, W, a.labels, 0.5, V - 1)
         scene = os.path.join(work, config)
         write_scene(scene, K, poses, images)
         out_json = os.path.join(work, config + '.json')

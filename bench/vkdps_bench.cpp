@@ -7,6 +7,7 @@
 // End-to-end cases time whole forwards (wall clock): the first (cold) run apart
 // from the steady-state median, with a per-stage device-time breakdown.
 #include <CLI/CLI.hpp>
+#include <sys/resource.h>
 
 #include <algorithm>
 #include <chrono>
@@ -34,6 +35,16 @@ using namespace vkdps;
 using json = nlohmann::json;
 
 namespace {
+
+// CPU seconds this process has used, all threads. On a CPU device (lavapipe)
+// this is the work an op costs, and it stays meaningful when other jobs share
+// the cores and stretch the device time.
+double process_cpu_seconds() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  auto seconds = [](const timeval& t) { return static_cast<double>(t.tv_sec) + 1e-6 * static_cast<double>(t.tv_usec); };
+  return seconds(usage.ru_utime) + seconds(usage.ru_stime);
+}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -212,15 +223,18 @@ struct SceneImages {
 };
 
 // Synthetic views (smooth textures, poses a few degrees apart), or the views
-// of a scene folder resized to the configuration's size.
-SceneImages make_input(int w, int h, int views, int labels, const std::string& scene_dir) {
+// of a scene folder resized to the configuration's size. `images` counts the
+// reference view too, as the issues and docs/dpsnet.md count views: "2 views"
+// is a reference and one source.
+SceneImages make_input(int w, int h, int images, int labels, const std::string& scene_dir) {
+  const int views = images - 1;  // source views
   SceneImages s;
   std::vector<std::array<double, 9>> Ks;
   std::vector<std::array<double, 12>> poses;
   if (!scene_dir.empty()) {
     auto scene = io::load_scene(scene_dir);
-    if (static_cast<int>(scene.views.size()) < views + 1)
-      throw Error(ErrorCode::InvalidArgument, scene_dir + " has fewer than " + std::to_string(views + 1) + " images");
+    if (static_cast<int>(scene.views.size()) < images)
+      throw Error(ErrorCode::InvalidArgument, scene_dir + " has fewer than " + std::to_string(images) + " images");
     for (int v = 0; v <= views; ++v) {
       auto image = io::read_image(scene.views[v].image_path);
       Ks.push_back(io::scale_intrinsics(scene.views[v].K, static_cast<double>(w) / image.width,
@@ -273,8 +287,9 @@ std::vector<Config> parse_configs(const std::string& text) {
       c.method = "classic";
       body = body.substr(8);
     }
-    if (std::sscanf(body.c_str(), "%dx%dx%d", &c.width, &c.height, &c.views) != 3 || c.width <= 0 || c.views <= 0)
-      throw Error(ErrorCode::InvalidArgument, "bad --e2e configuration '" + item + "' (expected WxHxVIEWS or classic:WxHxVIEWS)");
+    if (std::sscanf(body.c_str(), "%dx%dx%d", &c.width, &c.height, &c.views) != 3 || c.width <= 0 || c.views < 2)
+      throw Error(ErrorCode::InvalidArgument, "bad --e2e configuration '" + item +
+                                                  "' (expected WxHxVIEWS or classic:WxHxVIEWS, VIEWS >= 2 counting the reference)");
     configs.push_back(c);
   }
   return configs;
@@ -285,7 +300,7 @@ std::vector<Config> parse_configs(const std::string& text) {
 int main(int argc, char** argv) {
   CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
   std::string device, json_path, filter, weights_path, scene_dir;
-  std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x1";
+  std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x2";
   int repeats = 5, labels = 64, e2e_runs = 3;
   bool tiny = false, no_ops = false, no_e2e = false;
   app.add_option("--device", device, "device index or name substring");
@@ -293,7 +308,7 @@ int main(int argc, char** argv) {
   app.add_option("--filter", filter, "only op cases whose name contains this");
   app.add_option("--repeats", repeats, "timed repetitions per op case")->check(CLI::Range(1, 1000));
   app.add_option("--labels", labels, "labels for the DPSNet-shaped cases")->check(CLI::Range(2, 512));
-  app.add_option("--e2e", e2e, "end-to-end configurations, e.g. 320x240x2,classic:640x480x1");
+  app.add_option("--e2e", e2e, "end-to-end configurations WIDTHxHEIGHTxVIEWS, VIEWS counting the reference: 320x240x2 is a reference and one source");
   app.add_option("--e2e-runs", e2e_runs, "forwards per configuration (the first is the cold run)")->check(CLI::Range(2, 100));
   app.add_option("--weights", weights_path, "DPSNet weights file (default: random weights of the right shape)");
   app.add_option("--scene", scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
@@ -343,8 +358,8 @@ int main(int argc, char** argv) {
           [&] { return warp_case(gpu, L, 32, H4, W4, rng); },
           [&] { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); },
       };
-      std::printf("\n%-32s %-34s %10s %10s %9s %8s %9s %10s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
-                  "GB/s", "max err", "first ms");
+      std::printf("\n%-32s %-34s %10s %10s %9s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
+                  "GB/s", "max err", "first ms", "cpu ms");
       json op_rows = json::array();
       for (auto& make : makers) {
         OpCase c = make();
@@ -370,24 +385,26 @@ int main(int argc, char** argv) {
           c.record(ctx);
           recorder.write_timestamp(pool.handle(), r + 1);
         }
+        const double cpu_start = process_cpu_seconds();
         recorder.submit_and_wait();
+        const double cpu_ms = (process_cpu_seconds() - cpu_start) * 1e3 / repeats;
         auto t = pool.read_seconds(repeats + 1);
         std::vector<double> times;
         for (int r = 0; r < repeats; ++r) times.push_back(t[r + 1] - t[r]);
         double med = median(times), best = *std::min_element(times.begin(), times.end());
         double gflops = c.flop / med * 1e-9, gbps = c.bytes / med * 1e-9;
-        std::printf("%-32s %-34s %10.2f %10.2f %9.1f %8.1f %9.2g %10.1f\n", c.name.c_str(), c.shape.c_str(), med * 1e3,
-                    best * 1e3, gflops, gbps, error, first_ms);
+        std::printf("%-32s %-34s %10.2f %10.2f %9.1f %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
+                    med * 1e3, best * 1e3, gflops, gbps, error, first_ms, cpu_ms);
         std::fflush(stdout);
         op_rows.push_back({{"op", c.name}, {"shape", c.shape}, {"median_ms", med * 1e3}, {"min_ms", best * 1e3},
                            {"gflop", c.flop * 1e-9}, {"gflops", gflops}, {"gbps", gbps}, {"max_rel_error", error},
-                           {"first_run_ms", first_ms}});
+                           {"first_run_ms", first_ms}, {"cpu_ms", cpu_ms}});
       }
       report["ops"] = op_rows;
     }
 
     if (!no_e2e) {
-      auto configs = parse_configs(tiny ? "128x128x1,classic:128x128x1" : e2e);
+      auto configs = parse_configs(tiny ? "128x128x2,classic:128x128x2" : e2e);
       const int e2e_labels = tiny ? 4 : labels;
       std::unique_ptr<WeightsFile> weights;
       if (!weights_path.empty()) {
@@ -429,7 +446,7 @@ int main(int argc, char** argv) {
         }
         std::vector<double> warm(times.begin() + 1, times.end());
         std::string label = c.method + " " + std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
-                            std::to_string(c.views) + (c.views == 1 ? " view" : " views");
+                            std::to_string(c.views) + " views";
         std::string stages;
         json stage_json = json::object();
         for (const auto& s : last.stage_seconds) {

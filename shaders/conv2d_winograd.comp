@@ -19,7 +19,7 @@
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
-layout(constant_id = 1) const int HAS_RESIDUAL = 0;
+layout(constant_id = 1) const int HAS_RESIDUAL = 0;  // 0 none, 1 after the activation, 2 before it
 layout(constant_id = 2) const int DILATION = 1;
 layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along x
 
@@ -141,6 +141,11 @@ void main() {
           int ox = x0 + (2 * t + rx) * DILATION;
           if (ox >= p.out_w) break;
           vec4 val = yt[ry][rx] * scale[h] + shift[h];
+          if (HAS_RESIDUAL == 2)
+            [[unroll]] for (int j = 0; j < 4; ++j) {
+              int oc = min(oc0 + h * 4 + j, p.out_c - 1);  // padding channels are not stored
+              val[j] += texelFetch(r, res_n + oc * out_plane + oy * p.out_w + ox).r;
+            }
           if (ACTIVATION == 1) val = max(val, vec4(0.0));
           if (ACTIVATION == 2) val = mix(val * 0.1, val, greaterThanEqual(val, vec4(0.0)));
           [[unroll]] for (int j = 0; j < 4; ++j) {
@@ -148,7 +153,7 @@ void main() {
             if (oc >= p.out_c) break;
             int pix = oc * out_plane + oy * p.out_w + ox;
             float value = val[j];
-            if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
+            if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + pix).r;
             y[out_n + pix] = value;
           }
         }

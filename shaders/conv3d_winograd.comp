@@ -3,6 +3,10 @@
 // 3x3x3 convolution, padding 1, on label-major volumes [D][C][H][W], with the epilogue fused:
 // y = act(conv(x) * scale + shift) + residual; label chunks as in conv3d.comp (the input is
 // bound from label in_label_first, the output and residual from out_label_first).
+// With HAS_RESIDUAL = 2 a per-label-independent map is added before the activation instead,
+// y = act(conv(x) * scale + shift + map): the reference-feature part of DPSNet's dres0, whose
+// input channels were split. The map holds three [out_c][h][w] planes: for interior labels, for
+// label 0 and for label depth - 1 (whose zero padding along the labels drops a depth tap).
 //
 // Winograd F(2x2, 3x3) over h and w (the scheme of conv2d_winograd.comp at dilation 1: each
 // invocation holds a strip of TILES 2x2 output tiles along x by 8 output channels) and a direct
@@ -12,7 +16,7 @@
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU
-layout(constant_id = 1) const int HAS_RESIDUAL = 0;
+layout(constant_id = 1) const int HAS_RESIDUAL = 0;  // 0 none, 1 after the activation, 2 map before it
 layout(constant_id = 2) const int TILES = 4;  // 2x2 tiles per invocation, along x
 
 const int COLS = 2 * TILES + 2;
@@ -118,7 +122,8 @@ void main() {
   const int out_plane = plane;
   const int oc0 = ocb * 8;
   const int out_n = p.out_base + (od - p.out_label_first) * p.out_c * plane;
-  const int res_n = p.res_base + (od - p.out_label_first) * p.out_c * plane;
+  const int map = od == 0 ? 1 : (od == p.depth - 1 ? 2 : 0);
+  const int res_n = p.res_base + (HAS_RESIDUAL == 2 ? map : od - p.out_label_first) * p.out_c * plane;
   [[unroll]] for (int t = 0; t < TILES; ++t) {
     [[unroll]] for (int h = 0; h < 2; ++h) {
       // A^T M A: rows first, then columns.
@@ -139,13 +144,18 @@ void main() {
           int ox = x0 + 2 * t + rx;
           if (ox >= p.w) break;
           vec4 val = yt[ry][rx] * scale[h] + shift[h];
+          if (HAS_RESIDUAL == 2)
+            [[unroll]] for (int j = 0; j < 4; ++j) {
+              int oc = min(oc0 + h * 4 + j, p.out_c - 1);  // padding channels are not stored
+              val[j] += texelFetch(r, res_n + oc * out_plane + oy * p.w + ox).r;
+            }
           if (ACTIVATION == 1) val = max(val, vec4(0.0));
           [[unroll]] for (int j = 0; j < 4; ++j) {
             int oc = oc0 + h * 4 + j;
             if (oc >= p.out_c) break;
             int pix = oc * out_plane + oy * p.w + ox;
             float value = val[j];
-            if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
+            if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + pix).r;
             y[out_n + pix] = value;
           }
         }

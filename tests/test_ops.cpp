@@ -12,6 +12,7 @@
 #include "ops/plane_sweep.hpp"
 #include "ops/pooling.hpp"
 #include "reference/reference_ops.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -210,6 +211,63 @@ TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
   }
 }
 
+// y = act(v + map) per element, the reference of a residual added before the activation;
+// `v` is the conv's output with its epilogue but without the activation.
+std::vector<float> add_then_activate(std::vector<float> v, const float* map, size_t map_count, ops::Activation act) {
+  for (size_t i = 0; i < v.size(); ++i) {
+    float x = v[i] + map[i % map_count];
+    if (act == ops::Activation::ReLU) x = std::max(x, 0.0f);
+    if (act == ops::Activation::LeakyReLU) x = x >= 0 ? x : 0.1f * x;
+    v[i] = x;
+  }
+  return v;
+}
+
+// A split conv's per-label part (DPSNet's context layer 0): every batch item adds the
+// same map before the activation. Maps of widths that take Winograd strips of 5, 4 and 3
+// tiles, a partial 8-channel block, batches split over dispatches.
+TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
+  struct Case { int batch, in_c, h, w, out_c, dilation; ops::Activation act; };
+  for (const Case& c : {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
+                        Case{2, 3, 29, 43, 9, 8, ops::Activation::None}}) {
+    std::mt19937 rng(77);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, ops::ConvLayout::Winograd2x2);
+    const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
+    auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
+    auto map = random_values(item, rng);
+    auto expected = add_then_activate(
+        reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c, 3, 1, c.dilation,
+                          c.dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
+        map.data(), item, c.act);
+    DeviceArray in = upload(input), res = upload(map), out = poisoned(expected.size());
+    ops::Conv2dArgs args;
+    args.input = in.span();
+    args.output = out.span();
+    args.residual = res.span();
+    args.residual_shared = true;
+    args.batch = c.batch;
+    args.in_h = c.h;
+    args.in_w = c.w;
+    args.max_batch_per_dispatch = 2;
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv2d(ctx, {c.in_c, c.out_c, 3, 1, c.dilation, c.dilation, c.act, true, true}, layer.device(), args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected,
+                                  "conv2d shared residual before activation, w " + std::to_string(c.w)));
+  }
+}
+
+TEST_F(GpuTest, ResidualBeforeActivationNeedsWinogradWeights) {
+  std::mt19937 rng(5);
+  ConvLayer layer = make_layer(4, 8, 9, false, false, rng, ops::ConvLayout::Direct);
+  DeviceArray in = upload(random_values(4 * 6 * 6, rng)), out = poisoned(8 * 6 * 6);
+  ops::Conv2dArgs args{in.span(), out.span(), in.span(), 1, 6, 6};
+  EXPECT_THROW(run_ops([&](ops::OpContext& ctx) {
+                 ops::record_conv2d(ctx, {4, 8, 3, 1, 1, 1, ops::Activation::ReLU, true, true}, layer.device(), args);
+               }),
+               Error);
+}
+
 // ---------------------------------------------------------------- conv3d
 
 struct Conv3dCase {
@@ -272,6 +330,32 @@ TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
     ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
   });
   EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d residual = output") + layout_name(layout)));
+  }
+}
+
+// A split conv's per-label part (DPSNet's dres0): three maps added before the ReLU, for
+// interior labels, label 0 and the last label, also when the labels are chunked over
+// dispatches and when there are only two labels (no interior one).
+TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
+  struct Case { int depth, in_c, h, w, out_c, chunk; };
+  for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}}) {
+    std::mt19937 rng(123);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, ops::ConvLayout::Winograd2x2);
+    const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
+    auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
+    auto maps = random_values(3 * label, rng);
+    auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                      reference_epilogue(layer, ops::Activation::None, nullptr));
+    for (int d = 0; d < c.depth; ++d) {
+      const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
+      for (size_t i = 0; i < label; ++i) expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+    }
+    DeviceArray in = upload(input), res = upload(maps), out = poisoned(expected.size());
+    ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv3d(ctx, {c.in_c, c.out_c, ops::Activation::ReLU, true, true}, layer.device(), args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected, "conv3d label maps, depth " + std::to_string(c.depth)));
   }
 }
 

@@ -5,6 +5,36 @@
 #include "vkdps/error.hpp"
 
 namespace vkdps::net {
+namespace {
+
+// Input channels [first, first + count) of PyTorch-layout weights [out][in][taps].
+std::vector<float> input_channels(const std::vector<float>& w, int out, int in, int taps, int first, int count) {
+  std::vector<float> part(static_cast<size_t>(out) * count * taps);
+  for (int o = 0; o < out; ++o)
+    for (int i = 0; i < count; ++i)
+      std::copy_n(w.begin() + (static_cast<size_t>(o) * in + first + i) * taps, taps,
+                  part.begin() + (static_cast<size_t>(o) * count + i) * taps);
+  return part;
+}
+
+// dres0.0's reference part as a 2D conv 32 -> 96 (see SplitConv): per output
+// channel o, map m sums the 3x3 kernels of the depth taps that map keeps.
+std::vector<float> reference_depth_sums(const std::vector<float>& w, int out, int in, int ref) {
+  static const bool kKeeps[3][3] = {{true, true, true}, {false, true, true}, {true, true, false}};
+  std::vector<float> sums(static_cast<size_t>(3) * out * ref * 9);
+  for (int m = 0; m < 3; ++m)
+    for (int o = 0; o < out; ++o)
+      for (int i = 0; i < ref; ++i)
+        for (int t = 0; t < 9; ++t) {
+          double sum = 0;  // summed in float64, rounded once
+          for (int kd = 0; kd < 3; ++kd)
+            if (kKeeps[m][kd]) sum += w[((static_cast<size_t>(o) * in + i) * 3 + kd) * 9 + t];
+          sums[((static_cast<size_t>(m) * out + o) * ref + i) * 9 + t] = static_cast<float>(sum);
+        }
+  return sums;
+}
+
+}  // namespace
 
 DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
   validate_dpsnet_weights(file, "weights");
@@ -18,18 +48,7 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     size_t weights, epilogue, weights_count, epilogue_count;
     ops::ConvLayout layout;
   };
-  std::map<std::string, Placement> placements;
-  for (const ConvSpec* spec : all_convs(arch)) {
-    const auto& w = file.tensor(spec->name + ".weight");
-    const float* bias = spec->has_bias ? file.tensor(spec->name + ".bias").values.data() : nullptr;
-    int taps = 1;
-    for (size_t d = 2; d < w.shape.size(); ++d) taps *= static_cast<int>(w.shape[d]);
-    // Each conv is packed for the kernel the recorders will run it with (Winograd for 3x3
-    // stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
-    const bool is_3d = w.shape.size() == 5;
-    const ops::ConvLayout layout = is_3d ? ops::conv3d_layout(spec->in, spec->out)
-                                         : ops::conv2d_layout(spec->in, spec->out, spec->kernel, spec->stride, spec->dilation);
-    auto packed = ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout);
+  auto place = [&](const ops::PackedConv& packed) {
     Placement p;
     p.weights = align(packed_all.size());
     packed_all.resize(p.weights, 0.0f);
@@ -40,18 +59,64 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     p.weights_count = packed.weights.size();
     p.epilogue_count = packed.epilogue.size();
     p.layout = packed.layout;
-    placements[spec->name] = p;
+    return p;
+  };
+  // Each conv is packed for the kernel the recorders will run it with (Winograd for 3x3
+  // stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
+  auto layout_2d = [](int in, int out, const ConvSpec& spec) {
+    return ops::conv2d_layout(in, out, spec.kernel, spec.stride, spec.dilation);
+  };
+  std::map<std::string, Placement> placements;
+  std::map<std::string, std::pair<Placement, Placement>> split_placements;
+  constexpr int kRef = Architecture::kFeatureChannels;
+  for (const ConvSpec* spec : all_convs(arch)) {
+    const auto& w = file.tensor(spec->name + ".weight");
+    const float* bias = spec->has_bias ? file.tensor(spec->name + ".bias").values.data() : nullptr;
+    int taps = 1;
+    for (size_t d = 2; d < w.shape.size(); ++d) taps *= static_cast<int>(w.shape[d]);
+    const bool is_3d = w.shape.size() == 5;
+    if (spec == &arch.dres0[0]) {
+      const int rest = spec->in - kRef;
+      const auto sums = reference_depth_sums(w.values, spec->out, spec->in, kRef);
+      const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
+      split_placements[spec->name] = {
+          place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr, nullptr,
+                               layout_2d(kRef, 3 * spec->out, *spec))),
+          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
+                               ops::conv3d_layout(rest, spec->out)))};
+    } else if (spec == &arch.context[0]) {
+      const int rest = spec->in - kRef;
+      const auto reference = input_channels(w.values, spec->out, spec->in, taps, 0, kRef);
+      const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
+      split_placements[spec->name] = {
+          place(ops::pack_conv(kRef, spec->out, taps, reference.data(), nullptr, nullptr, nullptr,
+                               layout_2d(kRef, spec->out, *spec))),
+          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
+                               layout_2d(rest, spec->out, *spec)))};
+    } else {
+      const ops::ConvLayout layout = is_3d ? ops::conv3d_layout(spec->in, spec->out) : layout_2d(spec->in, spec->out, *spec);
+      placements[spec->name] = place(ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout));
+    }
   }
   buffer_ = gpu.create_buffer(packed_all.size() * 4);
   gpu.upload(buffer_, packed_all.data(), packed_all.size() * 4);
   ops::DeviceSpan all{buffer_.handle(), 0, packed_all.size()};
-  for (const auto& [name, p] : placements)
-    convs_[name] = {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.layout};
+  auto weights = [&](const Placement& p) -> ops::ConvWeights {
+    return {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.layout};
+  };
+  for (const auto& [name, p] : placements) convs_[name] = weights(p);
+  for (const auto& [name, p] : split_placements) splits_[name] = {weights(p.first), weights(p.second)};
 }
 
 const ops::ConvWeights& DeviceWeights::conv(const ConvSpec& spec) const {
   auto it = convs_.find(spec.name);
   if (it == convs_.end()) throw Error(ErrorCode::InvalidArgument, "no device weights for " + spec.name);
+  return it->second;
+}
+
+const SplitConv& DeviceWeights::split(const ConvSpec& spec) const {
+  auto it = splits_.find(spec.name);
+  if (it == splits_.end()) throw Error(ErrorCode::InvalidArgument, "no split device weights for " + spec.name);
   return it->second;
 }
 

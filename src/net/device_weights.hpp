@@ -13,17 +13,35 @@
 
 namespace vkdps::net {
 
+// A conv whose first 32 input channels are the reference features, which do not
+// change along the label axis (dres0's first conv3d, context layer 0): its
+// reference part is a 2D conv computed once per forward, added before the
+// activation of the per-label part, which convolves only the other channels.
+//  - dres0.0: `reference` is 32 -> 96 3x3, three 32-channel maps: the kernel
+//    summed over its 3 depth taps (interior labels), over taps 1-2 (label 0,
+//    whose tap 0 reads the zero padding) and over taps 0-1 (the last label);
+//    no bias: the (batch-norm folded) bias stays with `per_label` (3D 32 -> 32).
+//  - convs.0: `reference` is 32 -> 128, `per_label` the cost slice's 1 -> 128.
+struct SplitConv {
+  ops::ConvWeights reference;
+  ops::ConvWeights per_label;
+};
+
 class DeviceWeights {
  public:
   // Validates `file` against DPSNet's schema first; throws InvalidInput on mismatch.
   DeviceWeights(GpuContext& gpu, const WeightsFile& file);
 
+  // Any conv but the two split ones.
   const ops::ConvWeights& conv(const ConvSpec& spec) const;
+  // dres0[0] or context[0].
+  const SplitConv& split(const ConvSpec& spec) const;
   size_t bytes() const { return buffer_.size(); }
 
  private:
   vk::Buffer buffer_;
   std::map<std::string, ops::ConvWeights> convs_;
+  std::map<std::string, SplitConv> splits_;
 };
 
 }  // namespace vkdps::net

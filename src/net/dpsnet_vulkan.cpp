@@ -18,6 +18,10 @@ using ops::Activation;
 using ops::DeviceSpan;
 
 constexpr int kF = Architecture::kFeatureChannels;
+// Channels of the split convs' reference parts: dres0's three 32-channel maps
+// and context layer 0's 128 channels (see SplitConv).
+constexpr int kDres0ReferenceMaps = 3;
+constexpr size_t kReferenceMaps = kDres0ReferenceMaps * kF + 128;
 
 // One device buffer per planned tensor; the planner below decides which
 // tensors share a buffer because their lifetimes do not overlap.
@@ -66,6 +70,50 @@ class Recorder {
                        override_weights ? *override_weights : weights_.conv(spec), args);
   }
 
+  // The reference-feature part of a split conv (see SplitConv): one 2D conv of the
+  // reference features, with `maps` x spec.out output channels.
+  void split_reference(const ConvSpec& spec, int maps, DeviceSpan ref_features, int h, int w, DeviceSpan out) {
+    ops::Conv2dShape shape{kF, maps * spec.out, 3, 1, 1, 1, Activation::None, false};
+    ops::Conv2dArgs args;
+    args.input = ref_features;
+    args.output = out;
+    args.in_h = h;
+    args.in_w = w;
+    ops::record_conv2d(ctx_, shape, weights_.split(spec).reference, args);
+  }
+
+  // context[0]'s per-label part: the cost slices (1 channel each, `batch` of them)
+  // convolved and added to the shared reference part before the LeakyReLU.
+  void context0_per_label(const ConvSpec& spec, DeviceSpan slices, int batch, int h, int w, DeviceSpan reference,
+                          DeviceSpan out) {
+    ops::Conv2dShape shape{spec.in - kF, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
+                           Activation::LeakyReLU, true, true};
+    ops::Conv2dArgs args;
+    args.input = slices;
+    args.output = out;
+    args.residual = reference;
+    args.residual_shared = true;
+    args.batch = batch;
+    args.in_h = h;
+    args.in_w = w;
+    ops::record_conv2d(ctx_, shape, weights_.split(spec).per_label, args);
+  }
+
+  // dres0[0]'s per-label part: the warped source features (32 channels) convolved
+  // and added to the reference part's three maps before the ReLU.
+  void dres0_per_label(const ConvSpec& spec, DeviceSpan warped, int depth, int h, int w, DeviceSpan reference_maps,
+                       DeviceSpan out) {
+    ops::Conv3dArgs args;
+    args.input = warped;
+    args.output = out;
+    args.residual = reference_maps;
+    args.depth = depth;
+    args.h = h;
+    args.w = w;
+    ops::record_conv3d(ctx_, {spec.in - kF, spec.out, Activation::ReLU, true, true}, weights_.split(spec).per_label,
+                       args);
+  }
+
   ops::OpContext& ctx() { return ctx_; }
 
  private:
@@ -90,11 +138,11 @@ MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views,
   p.context_chunk =
       static_cast<int>(std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (128 * plane4))));
   p.scratch = std::max(kF * plane2, 128 * plane4);
-  p.volume = std::max(2 * kF * L * plane4, 33 * p.context_chunk * plane4);
+  p.volume = kF * L * plane4;
   p.pingpong = std::max(kF * L * plane4, 128 * p.context_chunk * plane4);
   const size_t floats = image_plane * (views + 1) * 4 + kF * plane4 * (views + 1) + 4 * p.scratch + 320 * plane4 +
                         160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 +
-                        image_plane * (initial_depth ? 2 : 1);
+                        kReferenceMaps * plane4 + image_plane * (initial_depth ? 2 : 1);
   p.total_bytes = floats * 4;
   return p;
 }
@@ -137,7 +185,8 @@ void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, in
 struct DpsnetVulkan::Workspace {
   DpsnetOptions options;
   int H = 0, W = 0, h4 = 0, w4 = 0, labels = 0;
-  Slab pixels, images, features, scratch[4], concat, pooled, branch, volume, ping, pong, cost, refined, depth, mean;
+  Slab pixels, images, features, scratch[4], concat, pooled, branch, reference_maps, volume, ping, pong, cost, refined,
+      depth, mean;
   std::unique_ptr<vk::TimestampQueryPool> timestamps;
   std::vector<std::string> marks;
   double transfer_seconds = 0;
@@ -196,11 +245,14 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   // Feature extraction: four scratch maps (block input, block temp, block
   // output, downsample) sized for the larger of 32 ch at 1/2 and 128 ch at 1/4,
   // the 320-channel lastconv concatenation, and the pyramid branches.
-  // 3D network: `volume` holds the 64-channel cost volume, then (dead after
-  // dres0's first conv) serves as the 32-channel temporary of every block;
-  // `ping`/`pong` alternate as the running 32-channel volume. The context
-  // network then reuses all three: its batched 33-channel input in `volume`,
-  // its 128-channel activations in `ping`/`pong`, a chunk of labels at a time.
+  // The reference features' contributions to dres0's first conv and to context
+  // layer 0 do not depend on the label: `reference_maps` holds them, computed
+  // once per forward (see SplitConv). So the cost volume is only the warped
+  // source features, 32 channels: `volume` holds it, then (dead after dres0's
+  // first conv) serves as the 32-channel temporary of every block; `ping`/`pong`
+  // alternate as the running 32-channel volume. The context network reads the
+  // cost slices in place and keeps its 128-channel activations in `ping`/`pong`,
+  // a chunk of labels at a time.
   const MemoryPlan plan = plan_memory(gpu_.device(), H, W, L, views, options.initial_depth);
   check_fits(gpu_, plan, H, W, L, views, options.initial_depth);
   const int context_chunk = plan.context_chunk;
@@ -214,6 +266,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   ws.concat = make_slab(gpu_, 320 * plane4);
   ws.pooled = make_slab(gpu_, 128 * (plane4 / 16));
   ws.branch = make_slab(gpu_, kF * (plane4 / 16));
+  ws.reference_maps = make_slab(gpu_, kReferenceMaps * plane4);
   ws.volume = make_slab(gpu_, volume_count);
   ws.ping = make_slab(gpu_, pingpong_count);
   ws.pong = make_slab(gpu_, pingpong_count);
@@ -222,7 +275,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   ws.depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
   Slab* scratch = ws.scratch;
   const Slab &images = ws.images, &features = ws.features, &concat = ws.concat, &pooled = ws.pooled,
-             &branch = ws.branch, &volume = ws.volume, &ping = ws.ping, &pong = ws.pong, &cost = ws.cost,
+             &branch = ws.branch, &reference_maps = ws.reference_maps, &volume = ws.volume, &ping = ws.ping, &pong = ws.pong, &cost = ws.cost,
              &refined = ws.refined, &depth = ws.depth;
 
   // classify's last conv with its output scaled by 1/N: accumulating it into
@@ -324,17 +377,23 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   }
   mark("features");
 
-  // ---- cost volume and 3D network, per source view -------------------------
+  // ---- the label-independent parts of dres0 and context layer 0 -------------
   const DeviceSpan ref_features = features.span().sub(0, kF * plane4);
+  const DeviceSpan dres0_reference = reference_maps.span().sub(0, kDres0ReferenceMaps * kF * plane4);
+  const DeviceSpan context_reference =
+      reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4, (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
+  rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference);
+  rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference);
+
+  // ---- cost volume and 3D network, per source view -------------------------
   const auto K_ref = feature_intrinsics(input.reference.K);
   DeviceSpan cost_span = cost.span();
   for (int j = 0; j < views; ++j) {
     const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
     ops::PlaneSweepArgs sweep;
-    sweep.reference = ref_features;
     sweep.source = features.span().sub((j + 1) * kF * plane4, kF * plane4);
     sweep.output = volume.span();
-    sweep.c_ref = kF;
+    sweep.c_ref = 0;  // the reference half of the volume is in dres0_reference
     sweep.c_src = kF;
     sweep.h = h4;
     sweep.w = w4;
@@ -348,7 +407,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
 
     DeviceSpan tmp = volume.span();
     DeviceSpan c = ping.span(), next = pong.span();
-    rec.conv3d(arch.dres0[0], Activation::ReLU, volume.span(), L, h4, w4, next);
+    rec.dres0_per_label(arch.dres0[0], volume.span(), L, h4, w4, dres0_reference, next);
     rec.conv3d(arch.dres0[1], Activation::ReLU, next, L, h4, w4, c);
     for (const auto& pair : arch.dres) {
       rec.conv3d(pair[0], Activation::ReLU, c, L, h4, w4, tmp);
@@ -364,14 +423,9 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   // ---- context-aware aggregation, a chunk of labels per batched conv -------
   for (int l0 = 0; l0 < L; l0 += context_chunk) {
     const int n = std::min(context_chunk, L - l0);
-    const size_t in_item = 33 * plane4;
-    DeviceSpan x = volume.span();
-    ops::record_copy_strided(rec.ctx(), ref_features, x, kF * plane4, n, 0, in_item);
     DeviceSpan slices = cost_span.sub(l0 * plane4, n * plane4);
-    ops::record_copy_strided(rec.ctx(), slices, x.sub(kF * plane4, (n - 1) * in_item + plane4), plane4, n, plane4,
-                             in_item);
     DeviceSpan a = ping.span(), b = pong.span();
-    rec.conv2d(arch.context[0], Activation::LeakyReLU, x, h4, w4, a, nullptr, n);
+    rec.context0_per_label(arch.context[0], slices, n, h4, w4, context_reference, a);
     for (int i = 1; i < 6; ++i) {
       rec.conv2d(arch.context[i], Activation::LeakyReLU, a, h4, w4, b, nullptr, n);
       std::swap(a, b);

@@ -35,22 +35,6 @@ static_assert(sizeof(WinogradPushConstants) <= 128);
 constexpr int kPixelsPerInvocation = 16;
 constexpr int kGroupSize = 64;
 
-// 2x2 Winograd tiles per invocation of conv2d_winograd.comp, along x (2, 3 or 4). A strip of
-// T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs takes
-// ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an 80-pixel
-// row: 5 outputs per class). Measured on layer4's shape, a strip costs about 2 + T tiles' time
-// (T = 1 ran 2x slower per tile than T = 4, T = 2 about 1.05-1.3x): take the T with the least
-// strips * (2 + T), the larger T on ties. 80-wide rows: T = 4 at d = 1, 2, 4; T = 3 at d = 16.
-int winograd_tiles(int out_w, int dilation) {
-  const int per_class = static_cast<int>(div_up(out_w, dilation));
-  int best = 4, best_cost = 0;
-  for (int t = 4; t >= 2; --t) {
-    const int cost = static_cast<int>(div_up(per_class, 2 * t)) * (2 + t);
-    if (t == 4 || cost < best_cost) best = t, best_cost = cost;
-  }
-  return best;
-}
-
 }  // namespace
 
 void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights,
@@ -66,8 +50,12 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t out_item = static_cast<size_t>(shape.out_channels) * out_h * out_w;
   const size_t in_stride = args.in_batch_stride ? args.in_batch_stride : in_item;
   const size_t out_stride = args.out_batch_stride ? args.out_batch_stride : out_item;
-  const size_t res_stride = args.res_batch_stride ? args.res_batch_stride : out_item;
+  const size_t res_stride = args.residual_shared ? 0 : args.res_batch_stride ? args.res_batch_stride : out_item;
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  if (shape.residual_before_activation && (!shape.residual || !winograd))
+    throw Error(ErrorCode::InvalidArgument,
+                "conv2d: a residual before the activation needs a residual and Winograd weights");
+  const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
   if (winograd && (shape.kernel != 3 || shape.stride != 1))
     throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels,
@@ -91,12 +79,12 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   // Winograd: strips of `tiles` 2x2 tiles, in a d-strided pattern (see conv2d_winograd.comp);
   // direct: 16-pixel runs of a row.
   const int d = shape.dilation;
-  const int tiles = winograd ? winograd_tiles(out_w, d) : 0;
+  const int tiles = winograd ? winograd_strip_tiles(out_w, d) : 0;
   const int strips_x = winograd ? d * static_cast<int>(div_up(div_up(out_w, d), 2 * tiles)) : 0;
   const int tile_rows = winograd ? d * static_cast<int>(div_up(div_up(out_h, d), 2)) : 0;
   const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
                                                      static_cast<uint32_t>(d), static_cast<uint32_t>(tiles)})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
                                              shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),

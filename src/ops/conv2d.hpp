@@ -15,6 +15,9 @@ struct Conv2dShape {
   int padding = 0;
   Activation activation = Activation::None;
   bool residual = false;
+  // With `residual`: add it before the activation, y = act(conv(x) * scale + shift + residual),
+  // as the other part of a conv whose input channels were split. Winograd layout only.
+  bool residual_before_activation = false;
 };
 
 struct Conv2dArgs {
@@ -25,6 +28,8 @@ struct Conv2dArgs {
   int in_h = 0, in_w = 0;
   // Element distance between consecutive batch items; 0 means densely packed.
   size_t in_batch_stride = 0, out_batch_stride = 0, res_batch_stride = 0;
+  // Every batch item adds the same residual (one item's worth); res_batch_stride is ignored.
+  bool residual_shared = false;
   // Test hook: at most this many batch items per dispatch (0 = as many as fit a binding).
   int max_batch_per_dispatch = 0;
 };

@@ -30,9 +30,6 @@ struct WinogradPushConstants {
 };
 static_assert(sizeof(WinogradPushConstants) <= 128);
 
-// 2x2 Winograd tiles per invocation of conv3d_winograd.comp, along x.
-constexpr int kWinogradTiles = 4;
-
 constexpr int kPixelsPerInvocation = 16;
 constexpr int kGroupSize = 64;
 
@@ -58,15 +55,20 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  if (shape.residual_before_activation && (!shape.residual || !winograd))
+    throw Error(ErrorCode::InvalidArgument,
+                "conv3d: a residual before the activation needs a residual and Winograd weights");
+  const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
   const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
-  const int strips_x = static_cast<int>(div_up(args.w, 2 * kWinogradTiles));
+  const int tiles = winograd_strip_tiles(args.w, 1);
+  const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
-                                                     static_cast<uint32_t>(kWinogradTiles)})
+      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
+                                                     static_cast<uint32_t>(tiles)})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
                                              static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
@@ -80,7 +82,9 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     BoundSpan in = bind_texels(ctx.device, args.input.sub(in_first * in_label, (in_last - in_first) * in_label),
                                VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(d0 * out_label, (d1 - d0) * out_label), true);
-    BoundSpan res = shape.residual
+    BoundSpan res = shape.residual_before_activation
+                        ? bind_texels(ctx.device, args.residual.sub(0, 3 * out_label), VK_FORMAT_R32_SFLOAT)
+                    : shape.residual
                         ? bind_texels(ctx.device, args.residual.sub(d0 * out_label, (d1 - d0) * out_label),
                                       VK_FORMAT_R32_SFLOAT)
                         : in;  // unused by the shader; any texel binding will do

@@ -12,6 +12,11 @@ struct Conv3dShape {
   int out_channels = 0;
   Activation activation = Activation::None;  // None or ReLU
   bool residual = false;
+  // With `residual`: add a label-independent map before the activation instead,
+  // y = act(conv(x) * scale + shift + map), as the other part of a conv whose input channels
+  // were split. `Conv3dArgs::residual` then holds three out_channels x h x w maps: for interior
+  // labels, for label 0 and for label depth - 1. Winograd layout only.
+  bool residual_before_activation = false;
 };
 
 struct Conv3dArgs {

@@ -42,13 +42,13 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // lanes, while the Winograd kernel's 8-channel block would compute mostly padding. 1x1 and
 // stride-2 convs have no Winograd form here. DPSNet's smallest 3x3 stride-1 map is 60 x 80 at
 // 1/4 scale, large enough for the Winograd kernel's strips (see conv2d.cpp for how it covers
-// dilated maps). Measured on lavapipe, 2 threads, DPSNet's 60 x 80 maps, direct and Winograd
-// interleaved in one submission: Winograd ran 1.15-1.45x faster at dilations 1, 2, 4 and 16, but
-// 0.8-1.0x at dilation 8 (context3 128 -> 96: 10 outputs per residue class of an 80-pixel row,
-// a poor fit for the 4-8-output strips), so dilation 8 stays direct.
+// dilated maps). Dilation 8 (context3 128 -> 96) was direct while strips held at most 4 tiles
+// (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
+// strips it is Winograd too, measured 0.55x the direct kernel's time on lavapipe.
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation) {
   (void)in_channels;
-  if (kernel == 3 && stride == 1 && out_channels > 4 && dilation != 8) return ConvLayout::Winograd2x2;
+  (void)dilation;
+  if (kernel == 3 && stride == 1 && out_channels > 4) return ConvLayout::Winograd2x2;
   return ConvLayout::Direct;
 }
 
@@ -58,6 +58,24 @@ ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stri
 ConvLayout conv3d_layout(int in_channels, int out_channels) {
   (void)in_channels;
   return out_channels > 4 ? ConvLayout::Winograd2x2 : ConvLayout::Direct;
+}
+
+// A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs
+// takes ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an
+// 80-pixel row: 5 outputs per class). A strip costs about 2 + T tiles' time (its weight fetches
+// are shared by its tiles): measured on lavapipe at 60 x 80, 5-tile strips ran 0.8-0.9x the
+// time of 4-tile ones at dilations 2 and 4, where both fit the rows exactly, T = 1 ran 2x
+// slower per tile than T = 4, and T = 6, 7 or 8 were slower than 5 (their accumulators
+// overflow what LLVM keeps close). Take the T with the least strips * (2 + T), the larger on
+// ties. 80-wide rows: T = 5 at d = 1, 2, 4, 8; T = 3 at d = 16.
+int winograd_strip_tiles(int out_w, int dilation) {
+  const int per_class = (out_w + dilation - 1) / dilation;
+  int best = 0, best_cost = 0;
+  for (int t = 5; t >= 2; --t) {
+    const int cost = (per_class + 2 * t - 1) / (2 * t) * (2 + t);
+    if (best == 0 || cost < best_cost) best = t, best_cost = cost;
+  }
+  return best;
 }
 
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,

@@ -52,6 +52,10 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation);
 ConvLayout conv3d_layout(int in_channels, int out_channels);
 
+// 2x2 Winograd tiles per invocation along x (2 to 5) for a map `out_w` wide at a dilation:
+// the strip length of conv2d_winograd.comp and conv3d_winograd.comp.
+int winograd_strip_tiles(int out_w, int dilation);
+
 // Device copies of a PackedConv. `layout` tells record_conv2d / record_conv3d which
 // kernel the weights are for; it must be the PackedConv's layout.
 struct ConvWeights {
