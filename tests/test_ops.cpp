@@ -257,6 +257,67 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   }
 }
 
+// Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].
+std::vector<float> pack4(const std::vector<float>& planar, int batch, int c, int h, int w) {
+  std::vector<float> packed(planar.size());
+  const size_t plane = static_cast<size_t>(h) * w;
+  for (int n = 0; n < batch; ++n)
+    for (int ch = 0; ch < c; ++ch)
+      for (size_t i = 0; i < plane; ++i)
+        packed[((static_cast<size_t>(n) * c / 4 + ch / 4) * plane + i) * 4 + ch % 4] =
+            planar[(static_cast<size_t>(n) * c + ch) * plane + i];
+  return packed;
+}
+
+// Every combination of planar and packed input and output, with a residual after the
+// activation, and a shared one before it; batches split over dispatches.
+TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
+  using L = ops::ChannelLayout;
+  const int batch = 3, in_c = 12, h = 11, w = 37, out_c = 20, dilation = 2;
+  for (L in_layout : {L::Planar, L::Packed4})
+    for (L out_layout : {L::Planar, L::Packed4})
+      for (bool before : {false, true}) {
+        std::mt19937 rng(41);
+        ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, ops::ConvLayout::Winograd2x2);
+        const size_t item = static_cast<size_t>(out_c) * h * w;
+        auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
+        auto residual = random_values(before ? item : batch * item, rng);
+        std::vector<float> expected;
+        if (before) {
+          expected = add_then_activate(
+              reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation, dilation,
+                                reference_epilogue(layer, ops::Activation::None, nullptr)),
+              residual.data(), item, ops::Activation::ReLU);
+        } else {
+          expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                       dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+        }
+        const bool packed_out = out_layout == L::Packed4;
+        DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
+        DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
+        DeviceArray out = poisoned(expected.size());
+        ops::Conv2dArgs args;
+        args.input = in.span();
+        args.output = out.span();
+        args.residual = res.span();
+        args.residual_shared = before;
+        args.batch = batch;
+        args.in_h = h;
+        args.in_w = w;
+        args.max_batch_per_dispatch = 2;
+        args.input_layout = in_layout;
+        args.output_layout = out_layout;
+        run_ops([&](ops::OpContext& ctx) {
+          ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
+                             layer.device(), args);
+        });
+        EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
+                                      std::string("conv2d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
+                                          ", out " + (packed_out ? "packed" : "planar") +
+                                          (before ? ", residual before" : ", residual after")));
+      }
+}
+
 TEST_F(GpuTest, ResidualBeforeActivationNeedsWinogradWeights) {
   std::mt19937 rng(5);
   ConvLayer layer = make_layer(4, 8, 9, false, false, rng, ops::ConvLayout::Direct);

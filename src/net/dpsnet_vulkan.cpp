@@ -71,14 +71,17 @@ class Recorder {
   }
 
   // The reference-feature part of a split conv (see SplitConv): one 2D conv of the
-  // reference features, with `maps` x spec.out output channels.
-  void split_reference(const ConvSpec& spec, int maps, DeviceSpan ref_features, int h, int w, DeviceSpan out) {
+  // reference features, with `maps` x spec.out output channels in `layout` (the
+  // per-label part's output layout).
+  void split_reference(const ConvSpec& spec, int maps, DeviceSpan ref_features, int h, int w, DeviceSpan out,
+                       ops::ChannelLayout layout) {
     ops::Conv2dShape shape{kF, maps * spec.out, 3, 1, 1, 1, Activation::None, false};
     ops::Conv2dArgs args;
     args.input = ref_features;
     args.output = out;
     args.in_h = h;
     args.in_w = w;
+    args.output_layout = layout;
     ops::record_conv2d(ctx_, shape, weights_.split(spec).reference, args);
   }
 
@@ -96,7 +99,24 @@ class Recorder {
     args.batch = batch;
     args.in_h = h;
     args.in_w = w;
+    args.output_layout = ops::ChannelLayout::Packed4;
     ops::record_conv2d(ctx_, shape, weights_.split(spec).per_label, args);
+  }
+
+  // A context layer on `batch` labels with LeakyReLU, in and out in the given layouts.
+  void context_layer(const ConvSpec& spec, DeviceSpan in, int batch, int h, int w, DeviceSpan out,
+                     ops::ChannelLayout in_layout, ops::ChannelLayout out_layout) {
+    ops::Conv2dShape shape{spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
+                           Activation::LeakyReLU, false};
+    ops::Conv2dArgs args;
+    args.input = in;
+    args.output = out;
+    args.batch = batch;
+    args.in_h = h;
+    args.in_w = w;
+    args.input_layout = in_layout;
+    args.output_layout = out_layout;
+    ops::record_conv2d(ctx_, shape, weights_.conv(spec), args);
   }
 
   // dres0[0]'s per-label part: the warped source features (32 channels) convolved
@@ -382,8 +402,9 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   const DeviceSpan dres0_reference = reference_maps.span().sub(0, kDres0ReferenceMaps * kF * plane4);
   const DeviceSpan context_reference =
       reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4, (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
-  rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference);
-  rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference);
+  rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference,
+                      ops::ChannelLayout::Planar);
+  rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference, ops::ChannelLayout::Packed4);
 
   // ---- cost volume and 3D network, per source view -------------------------
   const auto K_ref = feature_intrinsics(input.reference.K);
@@ -426,8 +447,12 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     DeviceSpan slices = cost_span.sub(l0 * plane4, n * plane4);
     DeviceSpan a = ping.span(), b = pong.span();
     rec.context0_per_label(arch.context[0], slices, n, h4, w4, context_reference, a);
+    // Layers 0-5 keep their activations packed four channels per texel (cheaper
+    // input loads, see ops::ChannelLayout); layer 5 writes planar for layer 6's
+    // direct kernel.
     for (int i = 1; i < 6; ++i) {
-      rec.conv2d(arch.context[i], Activation::LeakyReLU, a, h4, w4, b, nullptr, n);
+      rec.context_layer(arch.context[i], a, n, h4, w4, b, ops::ChannelLayout::Packed4,
+                        i < 5 ? ops::ChannelLayout::Packed4 : ops::ChannelLayout::Planar);
       std::swap(a, b);
     }
     // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.

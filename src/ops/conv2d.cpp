@@ -61,16 +61,25 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels,
                                                     shape.kernel * shape.kernel, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv2d: the packed weights do not match the shape and layout");
+  const bool packed_in = args.input_layout == ChannelLayout::Packed4;
+  const bool packed_out = args.output_layout == ChannelLayout::Packed4;
+  if ((packed_in || packed_out) && !winograd)
+    throw Error(ErrorCode::InvalidArgument, "conv2d: packed channel layouts need Winograd weights");
+  if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "conv2d: a packed channel layout needs a multiple of 4 channels");
+  if (packed_in && (in_stride % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "conv2d: a packed input needs a batch stride of whole texels");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
 
   // Split the batch so that no binding exceeds its limit: the output is a storage buffer,
   // the input and residual are texel buffers.
   const size_t storage_limit = max_binding_elements(ctx.device);
   const size_t texel_limit = max_texel_binding_elements(ctx.device);
+  const size_t in_limit = packed_in ? 4 * texel_limit : texel_limit;  // in floats
   auto span_of = [](size_t items, size_t stride, size_t item) { return (items - 1) * stride + item; };
   int per_dispatch = args.batch;
   while (per_dispatch > 1 &&
-         (span_of(per_dispatch, in_stride, in_item) > texel_limit ||
+         (span_of(per_dispatch, in_stride, in_item) > in_limit ||
           span_of(per_dispatch, out_stride, out_item) > storage_limit ||
           (shape.residual && span_of(per_dispatch, res_stride, out_item) > texel_limit)))
     per_dispatch = (per_dispatch + 1) / 2;
@@ -85,7 +94,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
   const auto& pipeline =
       winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
-                                                     static_cast<uint32_t>(d), static_cast<uint32_t>(tiles)})
+                                                     static_cast<uint32_t>(d), static_cast<uint32_t>(tiles),
+                                                     packed_in ? 1u : 0u, packed_out ? 1u : 0u})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
                                              shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
                                              static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
@@ -97,7 +107,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
-                               VK_FORMAT_R32_SFLOAT);
+                               packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
     BoundSpan res = shape.residual
                         ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
@@ -107,7 +117,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
                               shape.in_channels, args.in_h, args.in_w,
                               shape.out_channels, out_h, out_w, shape.padding,
-                              i32(in_stride), i32(out_stride), i32(res_stride), oc_groups},
+                              i32(packed_in ? in_stride / 4 : in_stride), i32(out_stride), i32(res_stride), oc_groups},
                              strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
     ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,

@@ -30,6 +30,9 @@ struct Conv2dArgs {
   size_t in_batch_stride = 0, out_batch_stride = 0, res_batch_stride = 0;
   // Every batch item adds the same residual (one item's worth); res_batch_stride is ignored.
   bool residual_shared = false;
+  // Layouts of the input and of the output (the residual has the output's); Packed4 needs
+  // Winograd weights and channel counts that are multiples of 4.
+  ChannelLayout input_layout = ChannelLayout::Planar, output_layout = ChannelLayout::Planar;
   // Test hook: at most this many batch items per dispatch (0 = as many as fit a binding).
   int max_batch_per_dispatch = 0;
 };

@@ -31,6 +31,11 @@ constexpr int kOutChannelBlock = 8;
 // The epilogue layout is the same for both.
 enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1 };
 
+// How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
+// [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
+// channels per float4 texel. Both hold the same number of floats.
+enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
+
 struct PackedConv {
   std::vector<float> weights;
   std::vector<float> epilogue;
