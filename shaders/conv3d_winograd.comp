@@ -18,10 +18,15 @@ layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU
 layout(constant_id = 1) const int HAS_RESIDUAL = 0;  // 0 none, 1 after the activation, 2 map before it
 layout(constant_id = 2) const int TILES = 4;  // 2x2 tiles per invocation, along x
+// Channel layouts of each label, as in conv2d_winograd.comp: planar [c][h][w] or packed
+// [c / 4][h][w][4 channels], read four channels per RGBA32F texel. The residual has the
+// output's layout.
+layout(constant_id = 3) const int PACKED_IN = 0;
+layout(constant_id = 4) const int PACKED_OUT = 0;
 
 const int COLS = 2 * TILES + 2;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
 layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
@@ -37,6 +42,12 @@ layout(push_constant) uniform Params {
   int oc_blocks;        // blocks of 8 output channels
   int strips_x;         // strips per tile row
 } p;
+
+// Index of (channel, y, x) within one label of the output (and residual) in its layout.
+int out_index(int oc, int oy, int ox) {
+  int pix = oy * p.w + ox;
+  return PACKED_OUT != 0 ? ((oc >> 2) * p.h * p.w + pix) * 4 + (oc & 3) : oc * p.h * p.w + pix;
+}
 
 void main() {
   const int inv = int(gl_GlobalInvocationID.x);
@@ -77,37 +88,40 @@ void main() {
   for (int kd = 0; kd < 3; ++kd) {
     int id = od - 1 + kd;
     if (id < 0 || id >= p.depth) continue;  // the same for the whole workgroup
-    int in_plane = p.in_base + (id - p.in_label_first) * p.in_c * plane;
+    const int IC_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
+    int in_plane = p.in_base + (id - p.in_label_first) * (p.in_c / IC_PER_TEXEL) * plane;
     int widx = wblock + kd * 32;
-    for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane, widx += 96) {
-      float v[4][COLS];
+    for (int g = 0; g < p.in_c; g += IC_PER_TEXEL, in_plane += plane) {
+      vec4 v[4][COLS];
       [[unroll]] for (int j = 0; j < 4; ++j)
         [[unroll]] for (int k = 0; k < COLS; ++k) {
-          float t = texelFetch(x, in_plane + row[j] + col[k]).r;
-          v[j][k] = (row_in[j] && col_in[k]) ? t : 0.0;
+          vec4 t = texelFetch(x, in_plane + row[j] + col[k]);
+          v[j][k] = (row_in[j] && col_in[k]) ? t : vec4(0.0);
         }
       // B^T along y, once per column (shared by the strip's tiles) ...
-      float b[4][COLS];
+      vec4 b[4][COLS];
       [[unroll]] for (int k = 0; k < COLS; ++k) {
         b[0][k] = v[0][k] - v[2][k];
         b[1][k] = v[1][k] + v[2][k];
         b[2][k] = v[2][k] - v[1][k];
         b[3][k] = v[1][k] - v[3][k];
       }
-      // ... then B along x per tile.
-      float V[TILES][16];
-      [[unroll]] for (int t = 0; t < TILES; ++t)
-        [[unroll]] for (int i = 0; i < 4; ++i) {
-          V[t][i * 4 + 0] = b[i][2 * t] - b[i][2 * t + 2];
-          V[t][i * 4 + 1] = b[i][2 * t + 1] + b[i][2 * t + 2];
-          V[t][i * 4 + 2] = b[i][2 * t + 2] - b[i][2 * t + 1];
-          V[t][i * 4 + 3] = b[i][2 * t + 1] - b[i][2 * t + 3];
-        }
-      [[unroll]] for (int q = 0; q < 16; ++q) {
-        vec4 w0 = texelFetch(w, widx + q * 2), w1 = texelFetch(w, widx + q * 2 + 1);
-        [[unroll]] for (int t = 0; t < TILES; ++t) {
-          acc[t][q][0] += V[t][q] * w0;
-          acc[t][q][1] += V[t][q] * w1;
+      [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c, widx += 96) {
+        // ... then B along x per tile, for each channel of the texel.
+        float V[TILES][16];
+        [[unroll]] for (int t = 0; t < TILES; ++t)
+          [[unroll]] for (int i = 0; i < 4; ++i) {
+            V[t][i * 4 + 0] = b[i][2 * t][c] - b[i][2 * t + 2][c];
+            V[t][i * 4 + 1] = b[i][2 * t + 1][c] + b[i][2 * t + 2][c];
+            V[t][i * 4 + 2] = b[i][2 * t + 2][c] - b[i][2 * t + 1][c];
+            V[t][i * 4 + 3] = b[i][2 * t + 1][c] - b[i][2 * t + 3][c];
+          }
+        [[unroll]] for (int q = 0; q < 16; ++q) {
+          vec4 w0 = texelFetch(w, widx + q * 2), w1 = texelFetch(w, widx + q * 2 + 1);
+          [[unroll]] for (int t = 0; t < TILES; ++t) {
+            acc[t][q][0] += V[t][q] * w0;
+            acc[t][q][1] += V[t][q] * w1;
+          }
         }
       }
     }
@@ -119,7 +133,6 @@ void main() {
     scale[h] = texelFetch(e, ebase + h);
     shift[h] = texelFetch(e, ebase + 2 + h);
   }
-  const int out_plane = plane;
   const int oc0 = ocb * 8;
   const int out_n = p.out_base + (od - p.out_label_first) * p.out_c * plane;
   const int map = od == 0 ? 1 : (od == p.depth - 1 ? 2 : 0);
@@ -147,13 +160,13 @@ void main() {
           if (HAS_RESIDUAL == 2)
             [[unroll]] for (int j = 0; j < 4; ++j) {
               int oc = min(oc0 + h * 4 + j, p.out_c - 1);  // padding channels are not stored
-              val[j] += texelFetch(r, res_n + oc * out_plane + oy * p.w + ox).r;
+              val[j] += texelFetch(r, res_n + out_index(oc, oy, ox)).r;
             }
           if (ACTIVATION == 1) val = max(val, vec4(0.0));
           [[unroll]] for (int j = 0; j < 4; ++j) {
             int oc = oc0 + h * 4 + j;
             if (oc >= p.out_c) break;
-            int pix = oc * out_plane + oy * p.w + ox;
+            int pix = out_index(oc, oy, ox);
             float value = val[j];
             if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + pix).r;
             y[out_n + pix] = value;

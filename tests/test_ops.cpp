@@ -394,6 +394,35 @@ TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
   }
 }
 
+// Packed and planar labels in every combination, with a residual after the activation,
+// over label chunks with their halo labels.
+TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
+  using L = ops::ChannelLayout;
+  const int depth = 5, in_c = 8, h = 7, w = 19, out_c = 12;
+  for (L in_layout : {L::Planar, L::Packed4})
+    for (L out_layout : {L::Planar, L::Packed4}) {
+      std::mt19937 rng(17);
+      ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, ops::ConvLayout::Winograd2x2);
+      auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+      auto residual = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
+      auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
+                                        reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+      const bool packed_out = out_layout == L::Packed4;
+      DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, depth, in_c, h, w) : input);
+      DeviceArray res = upload(packed_out ? pack4(residual, depth, out_c, h, w) : residual);
+      DeviceArray out = poisoned(expected.size());
+      ops::Conv3dArgs args{in.span(), out.span(), res.span(), depth, h, w, 2};
+      args.input_layout = in_layout;
+      args.output_layout = out_layout;
+      run_ops([&](ops::OpContext& ctx) {
+        ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, true}, layer.device(), args);
+      });
+      EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, depth, out_c, h, w) : expected,
+                                    std::string("conv3d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
+                                        ", out " + (packed_out ? "packed" : "planar")));
+    }
+}
+
 // A split conv's per-label part (DPSNet's dres0): three maps added before the ReLU, for
 // interior labels, label 0 and the last label, also when the labels are chunked over
 // dispatches and when there are only two labels (no interior one).

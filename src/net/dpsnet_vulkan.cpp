@@ -58,10 +58,14 @@ class Recorder {
   }
 
   void conv3d(const ConvSpec& spec, Activation act, DeviceSpan in, int depth, int h, int w, DeviceSpan out,
-              const DeviceSpan* residual = nullptr, const ops::ConvWeights* override_weights = nullptr) {
+              const DeviceSpan* residual = nullptr, const ops::ConvWeights* override_weights = nullptr,
+              ops::ChannelLayout in_layout = ops::ChannelLayout::Planar,
+              ops::ChannelLayout out_layout = ops::ChannelLayout::Planar) {
     ops::Conv3dArgs args;
     args.input = in;
     args.output = out;
+    args.input_layout = in_layout;
+    args.output_layout = out_layout;
     if (residual) args.residual = *residual;
     args.depth = depth;
     args.h = h;
@@ -120,7 +124,7 @@ class Recorder {
   }
 
   // dres0[0]'s per-label part: the warped source features (32 channels) convolved
-  // and added to the reference part's three maps before the ReLU.
+  // and added to the reference part's three maps before the ReLU, written packed.
   void dres0_per_label(const ConvSpec& spec, DeviceSpan warped, int depth, int h, int w, DeviceSpan reference_maps,
                        DeviceSpan out) {
     ops::Conv3dArgs args;
@@ -130,6 +134,7 @@ class Recorder {
     args.depth = depth;
     args.h = h;
     args.w = w;
+    args.output_layout = ops::ChannelLayout::Packed4;
     ops::record_conv3d(ctx_, {spec.in - kF, spec.out, Activation::ReLU, true, true}, weights_.split(spec).per_label,
                        args);
   }
@@ -403,7 +408,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   const DeviceSpan context_reference =
       reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4, (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
   rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference,
-                      ops::ChannelLayout::Planar);
+                      ops::ChannelLayout::Packed4);
   rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference, ops::ChannelLayout::Packed4);
 
   // ---- cost volume and 3D network, per source view -------------------------
@@ -429,13 +434,17 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     DeviceSpan tmp = volume.span();
     DeviceSpan c = ping.span(), next = pong.span();
     rec.dres0_per_label(arch.dres0[0], volume.span(), L, h4, w4, dres0_reference, next);
-    rec.conv3d(arch.dres0[1], Activation::ReLU, next, L, h4, w4, c);
+    // The 32-channel volumes between dres0 and classify0 are packed four channels
+    // per texel (cheaper input loads, see ops::ChannelLayout); classify0 writes
+    // planar for classify's last, direct, conv.
+    constexpr auto kPacked = ops::ChannelLayout::Packed4, kPlanar = ops::ChannelLayout::Planar;
+    rec.conv3d(arch.dres0[1], Activation::ReLU, next, L, h4, w4, c, nullptr, nullptr, kPacked, kPacked);
     for (const auto& pair : arch.dres) {
-      rec.conv3d(pair[0], Activation::ReLU, c, L, h4, w4, tmp);
-      rec.conv3d(pair[1], Activation::None, tmp, L, h4, w4, next, &c);
+      rec.conv3d(pair[0], Activation::ReLU, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPacked);
+      rec.conv3d(pair[1], Activation::None, tmp, L, h4, w4, next, &c, nullptr, kPacked, kPacked);
       std::swap(c, next);
     }
-    rec.conv3d(arch.classify0, Activation::ReLU, c, L, h4, w4, tmp);
+    rec.conv3d(arch.classify0, Activation::ReLU, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPlanar);
     rec.conv3d(arch.classify2, Activation::None, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr,
                &classify_mean);
     mark("3d network");

@@ -44,8 +44,10 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   // The input and residual are texel buffers, the output a storage buffer: each has its own limit.
   const size_t texel_limit = max_texel_binding_elements(ctx.device);
   const size_t storage_limit = max_binding_elements(ctx.device);
+  const bool packed_in = args.input_layout == ChannelLayout::Packed4;
+  const bool packed_out = args.output_layout == ChannelLayout::Packed4;
   // A chunk of n output labels reads n + 2 input labels (one halo label each side).
-  const size_t by_input = texel_limit / in_label;
+  const size_t by_input = (packed_in ? 4 * texel_limit : texel_limit) / in_label;
   const size_t by_output = std::min(storage_limit, texel_limit) / out_label;
   if (by_input < 3 || by_output < 1)
     throw Error(ErrorCode::LimitExceeded,
@@ -59,6 +61,10 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument,
                 "conv3d: a residual before the activation needs a residual and Winograd weights");
   const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
+  if ((packed_in || packed_out) && !winograd)
+    throw Error(ErrorCode::InvalidArgument, "conv3d: packed channel layouts need Winograd weights");
+  if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "conv3d: a packed channel layout needs a multiple of 4 channels");
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
@@ -68,7 +74,8 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
 
   const auto& pipeline =
       winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
-                                                     static_cast<uint32_t>(tiles)})
+                                                     static_cast<uint32_t>(tiles), packed_in ? 1u : 0u,
+                                                     packed_out ? 1u : 0u})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
                                              static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
@@ -80,7 +87,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     const int d1 = std::min(args.depth, d0 + chunk);
     const int in_first = std::max(0, d0 - 1), in_last = std::min(args.depth, d1 + 1);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(in_first * in_label, (in_last - in_first) * in_label),
-                               VK_FORMAT_R32_SFLOAT);
+                               packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(d0 * out_label, (d1 - d0) * out_label), true);
     BoundSpan res = shape.residual_before_activation
                         ? bind_texels(ctx.device, args.residual.sub(0, 3 * out_label), VK_FORMAT_R32_SFLOAT)

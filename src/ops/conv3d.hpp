@@ -26,6 +26,9 @@ struct Conv3dArgs {
   int depth = 0, h = 0, w = 0;
   // Test hook: at most this many output labels per dispatch (0 = as many as fit a binding).
   int max_labels_per_dispatch = 0;
+  // Layouts of each label of the input and of the output (the residual has the output's);
+  // Packed4 needs Winograd weights and channel counts that are multiples of 4.
+  ChannelLayout input_layout = ChannelLayout::Planar, output_layout = ChannelLayout::Planar;
 };
 
 void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights,
