@@ -96,8 +96,10 @@ struct OpCase {
   std::vector<std::shared_ptr<void>> keep;  // device arrays the case owns
 };
 
+// `packed`: input and output in the Packed4 channel layout, as the network runs its
+// context layers and 3D volumes (see ops::ChannelLayout).
 OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
-                   int stride, int dilation, ops::Activation act, std::mt19937& rng) {
+                   int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false) {
   OpCase c;
   const int pad = kernel == 1 ? 0 : dilation;
   const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad), ow = ops::conv_output_size(w, kernel, stride, dilation, pad);
@@ -106,8 +108,8 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
   auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
                                ops::conv2d_layout(in_c, out_c, kernel, stride, dilation));
-  auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
-       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  auto in = std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
+       pw = std::make_shared<Array>(upload(gpu, packed.weights)), pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
   auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
   c.keep = {in, pw, pe, out};
   reference::Epilogue e;
@@ -115,6 +117,7 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   e.activation = act == ops::Activation::ReLU ? reference::Activation::ReLU
                  : act == ops::Activation::LeakyReLU ? reference::Activation::LeakyReLU : reference::Activation::None;
   c.expected = reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
+  if (packed_layout) c.expected = ops::pack_channels4(c.expected, batch, out_c, static_cast<size_t>(oh) * ow);
   c.name = name;
   c.shape = std::to_string(batch) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
             " -> " + std::to_string(out_c) + " k" + std::to_string(kernel) + " s" + std::to_string(stride) + " d" +
@@ -130,6 +133,7 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
     args.batch = batch;
     args.in_h = h;
     args.in_w = w;
+    if (packed_layout) args.input_layout = args.output_layout = ops::ChannelLayout::Packed4;
     ops::record_conv2d(ctx, shape, {pw->span(), pe->span(), layout}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
@@ -137,27 +141,30 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
 }
 
 OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c, int h, int w, int out_c,
-                   std::mt19937& rng) {
+                   std::mt19937& rng, bool packed_layout = false) {
   OpCase c;
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
   auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, ops::conv3d_layout(in_c, out_c));
   const ops::ConvLayout layout = packed.layout;
-  auto in = std::make_shared<Array>(upload(gpu, input)), pw = std::make_shared<Array>(upload(gpu, packed.weights)),
-       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  const size_t plane = static_cast<size_t>(h) * w;
+  auto in = std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, depth, in_c, plane) : input)),
+       pw = std::make_shared<Array>(upload(gpu, packed.weights)), pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
   auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(depth) * out_c * h * w, NAN)));
   c.keep = {in, pw, pe, out};
   reference::Epilogue e;
   e.activation = reference::Activation::ReLU;
   c.expected = reference::conv3d(input.data(), depth, in_c, h, w, weights.data(), out_c, e);
+  if (packed_layout) c.expected = ops::pack_channels4(c.expected, depth, out_c, plane);
   c.name = name;
   c.shape = std::to_string(depth) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
             " -> " + std::to_string(out_c);
   c.flop = 2.0 * depth * out_c * h * w * in_c * 27;
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
   c.record = [=](ops::OpContext& ctx) {
-    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), layout},
-                       {in->span(), out->span(), {}, depth, h, w});
+    ops::Conv3dArgs args{in->span(), out->span(), {}, depth, h, w};
+    if (packed_layout) args.input_layout = args.output_layout = ops::ChannelLayout::Packed4;
+    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), layout}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
@@ -346,14 +353,16 @@ int main(int argc, char** argv) {
           [&] { return conv2d_case(gpu, "conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, ops::Activation::ReLU, rng); },
           [&] { return conv2d_case(gpu, "conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, ops::Activation::None, rng); },
           [&] { return conv2d_case(gpu, "conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng, true); },
+          [&] { return conv2d_case(gpu, "conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng); },
+          [&] { return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, ops::Activation::LeakyReLU, rng, true); },
+          [&] { return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, ops::Activation::LeakyReLU, rng, true); },
+          [&] { return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, ops::Activation::LeakyReLU, rng, true); },
           [&] { return conv2d_case(gpu, "conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
           [&] { return conv2d_case(gpu, "conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
           [&] { return conv3d_case(gpu, "conv3d dres0 64->32", L, 64, H4, W4, 32, rng); },
-          [&] { return conv3d_case(gpu, "conv3d dres 32->32", L, 32, H4, W4, 32, rng); },
+          [&] { return conv3d_case(gpu, "conv3d dres 32->32", L, 32, H4, W4, 32, rng, true); },
+          [&] { return conv3d_case(gpu, "conv3d dres planar", L, 32, H4, W4, 32, rng); },
           [&] { return conv3d_case(gpu, "conv3d classify 32->1", L, 32, H4, W4, 1, rng); },
           [&] { return warp_case(gpu, L, 32, H4, W4, rng); },
           [&] { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); },

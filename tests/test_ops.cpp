@@ -259,14 +259,7 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
 
 // Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].
 std::vector<float> pack4(const std::vector<float>& planar, int batch, int c, int h, int w) {
-  std::vector<float> packed(planar.size());
-  const size_t plane = static_cast<size_t>(h) * w;
-  for (int n = 0; n < batch; ++n)
-    for (int ch = 0; ch < c; ++ch)
-      for (size_t i = 0; i < plane; ++i)
-        packed[((static_cast<size_t>(n) * c / 4 + ch / 4) * plane + i) * 4 + ch % 4] =
-            planar[(static_cast<size_t>(n) * c + ch) * plane + i];
-  return packed;
+  return ops::pack_channels4(planar, batch, c, static_cast<size_t>(h) * w);
 }
 
 // Every combination of planar and packed input and output, with a residual after the

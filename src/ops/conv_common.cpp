@@ -29,6 +29,17 @@ void winograd_transform(const float* g, float* u) {
 
 }  // namespace
 
+std::vector<float> pack_channels4(const std::vector<float>& planar, int items, int channels, size_t plane) {
+  if (channels % 4 != 0 || planar.size() != static_cast<size_t>(items) * channels * plane)
+    throw Error(ErrorCode::InvalidArgument, "pack_channels4: the size is not items x channels x plane");
+  std::vector<float> packed(planar.size());
+  for (size_t item = 0; item < static_cast<size_t>(items); ++item)
+    for (int c = 0; c < channels; ++c)
+      for (size_t i = 0; i < plane; ++i)
+        packed[((item * channels / 4 + c / 4) * plane + i) * 4 + c % 4] = planar[(item * channels + c) * plane + i];
+  return packed;
+}
+
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout) {
   const size_t padded = static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock;
   const size_t packed_taps = layout == ConvLayout::Winograd2x2 ? static_cast<size_t>(taps / 9) * 16 : taps;

@@ -36,6 +36,9 @@ enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1 };
 // channels per float4 texel. Both hold the same number of floats.
 enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
 
+// Host copy of `items` x channels x plane floats from Planar to Packed4 (channels a multiple of 4).
+std::vector<float> pack_channels4(const std::vector<float>& planar, int items, int channels, size_t plane);
+
 struct PackedConv {
   std::vector<float> weights;
   std::vector<float> epilogue;
