@@ -45,6 +45,12 @@ layout(push_constant) uniform Params {
   int oc_blocks;                    // blocks of 4 * OC_VECS output channels
 } p;
 
+// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
+// (it offers no flush-to-zero float controls), and arithmetic on denormal inputs took 2x the
+// time of a conv3d measured here; a deep ReLU network's activations can decay into that
+// range. The values lost are below 1.2e-38.
+float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+
 void main() {
   const int tiles_x = (p.out_w + PX - 1) / PX;
   const int tile = int(gl_GlobalInvocationID.x);
@@ -117,7 +123,7 @@ void main() {
         int pix = oc * out_plane + oy * p.out_w + ox;
         float value = v[j];
         if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
-        y[out_n + pix] = value;
+        y[out_n + pix] = flush_denormal(value);
       }
     }
   }

@@ -36,6 +36,12 @@ layout(push_constant) uniform Params {
   int oc_blocks;        // blocks of 4 * OC_VECS output channels
 } p;
 
+// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
+// (it offers no flush-to-zero float controls), and arithmetic on denormal inputs took 2x the
+// time of a conv3d measured here; a deep ReLU network's activations can decay into that
+// range. The values lost are below 1.2e-38.
+float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+
 void main() {
   const int tiles_x = (p.w + PX - 1) / PX;
   const int tile = int(gl_GlobalInvocationID.x);
@@ -110,7 +116,7 @@ void main() {
         int idx = out_label + oc * plane + oy * p.w + ox;
         float value = v[j];
         if (HAS_RESIDUAL != 0) value += texelFetch(r, p.res_base + idx).r;
-        y[p.out_base + idx] = value;
+        y[p.out_base + idx] = flush_denormal(value);
       }
     }
   }

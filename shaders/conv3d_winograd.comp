@@ -49,6 +49,12 @@ int out_index(int oc, int oy, int ox) {
   return PACKED_OUT != 0 ? ((oc >> 2) * p.h * p.w + pix) * 4 + (oc & 3) : oc * p.h * p.w + pix;
 }
 
+// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
+// (it offers no flush-to-zero float controls), and arithmetic on denormal inputs took 2x the
+// time of a conv3d measured here; a deep ReLU network's activations can decay into that
+// range. The values lost are below 1.2e-38.
+float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+
 void main() {
   const int inv = int(gl_GlobalInvocationID.x);
   const int ty = inv / p.strips_x;
@@ -169,7 +175,7 @@ void main() {
             int pix = out_index(oc, oy, ox);
             float value = val[j];
             if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + pix).r;
-            y[out_n + pix] = value;
+            y[out_n + pix] = flush_denormal(value);
           }
         }
       }
