@@ -13,10 +13,10 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <string>
-#include <string_view>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <string_view>
 #include <utility>
 
 namespace vkdps::fuzz {
@@ -31,7 +31,7 @@ namespace fs = std::filesystem;
 }
 
 // A folder of its own for this process under $TMPDIR (scripts/fuzz.sh points
-// that at its work folder), removed when the process exits normally.
+// it at tmpfs), removed when the process exits normally.
 class ScratchDir {
  public:
   ScratchDir() {

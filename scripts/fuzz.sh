@@ -8,8 +8,10 @@
 #     that must stay fixed);
 #  2. fuzzes for SECONDS on a fresh copy of the seed corpus fuzz/corpus/<target>/
 #     (-timeout=10 s per input, -rss_limit_mb=2048).
-# Exits non-zero on the first crash, uncaught exception, sanitizer report, leak,
-# timeout or out-of-memory. libFuzzer saves the input at fault as
+# Targets run one per CPU core at a time, so the wall time is about
+# SECONDS x targets / cores. Exits non-zero if any target finds a crash,
+# uncaught exception, sanitizer report, leak, timeout or out-of-memory;
+# libFuzzer saves the input at fault as
 # build-fuzz/findings/<target>/{crash,leak,timeout,oom}-<sha1>: fix the bug,
 # then add that file to fuzz/regressions/<target>/.
 set -euo pipefail
@@ -21,9 +23,14 @@ cmake --build build-fuzz -j "$(nproc)" >/dev/null
 
 work=build-fuzz/work
 rm -rf "$work" build-fuzz/findings
-mkdir -p "$work/tmp"
-# The targets write their inputs as files; keep those in the work folder.
-export TMPDIR=$PWD/$work/tmp
+mkdir -p "$work"
+# The targets write every input to files; tmpfs makes that several times
+# faster than a disk.
+scratch_root=$PWD/$work
+[ -w /dev/shm ] && scratch_root=/dev/shm
+scratch=$(mktemp -d "$scratch_root/vkdps_fuzz.XXXXXX")
+trap 'rm -rf "$scratch"' EXIT
+export TMPDIR=$scratch
 export UBSAN_OPTIONS=print_stacktrace=1:${UBSAN_OPTIONS:-}
 fuzz_options=(-timeout=10 -rss_limit_mb=2048)
 
@@ -35,28 +42,43 @@ run_logged() {
   if ! "$@" >"$log" 2>&1; then
     tail -n 80 "$log" >&2
     echo "fuzz: FAILED: $* (full log: $log)" >&2
-    exit 1
+    return 1
   fi
 }
 
-for source in fuzz/fuzz_*.cpp; do
-  target=$(basename "$source" .cpp)
-  binary=build-fuzz/$target
-  findings=build-fuzz/findings/$target
+fuzz_target() {
+  local target=$1
+  local binary=build-fuzz/$target findings=build-fuzz/findings/$target
   mkdir -p "$findings" "$work/$target"
 
-  regressions=(fuzz/regressions/"$target"/*)
+  local regressions=(fuzz/regressions/"$target"/*)
   if [ -e "${regressions[0]}" ]; then
     run_logged "$work/$target/regressions.log" \
-      "$binary" "${fuzz_options[@]}" -artifact_prefix="$findings/" "${regressions[@]}"
+      "$binary" "${fuzz_options[@]}" -artifact_prefix="$findings/" "${regressions[@]}" || return 1
     echo "fuzz: $target: ${#regressions[@]} regression input(s) rejected cleanly"
   fi
 
-  corpus=$work/$target/corpus
+  local corpus=$work/$target/corpus
   cp -r "fuzz/corpus/$target" "$corpus"
   run_logged "$work/$target/fuzz.log" \
     "$binary" "${fuzz_options[@]}" -max_total_time="$seconds" -print_final_stats=1 \
-    -artifact_prefix="$findings/" "$corpus"
+    -artifact_prefix="$findings/" "$corpus" || return 1
+  local runs
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/$target/fuzz.log")
-  echo "fuzz: $target: $runs inputs in ${seconds} s, no findings; corpus grew to $(ls "$corpus" | wc -l) inputs"
+  echo "fuzz: $target: $runs inputs in $seconds s, no findings; corpus grew to $(ls "$corpus" | wc -l) inputs"
+}
+
+targets=()
+for source in fuzz/fuzz_*.cpp; do targets+=("$(basename "$source" .cpp)"); done
+# One lane per core, each working through every lanes-th target.
+lanes=$(nproc)
+pids=()
+for ((lane = 0; lane < lanes && lane < ${#targets[@]}; ++lane)); do
+  (
+    for ((i = lane; i < ${#targets[@]}; i += lanes)); do fuzz_target "${targets[i]}" || exit 1; done
+  ) &
+  pids+=($!)
 done
+status=0
+for pid in "${pids[@]}"; do wait "$pid" || status=1; done
+exit "$status"

@@ -53,3 +53,5 @@ endif()
 vkdps_add_test(test_api test_api.cpp)
 vkdps_add_test(test_io test_io.cpp)
 vkdps_add_test(test_faults test_faults.cpp gpu_test.cpp)
+# Every input under fuzz/regressions/ (found by fuzz/), rejected with vkdps::Error.
+vkdps_add_test(test_fuzz_regressions test_fuzz_regressions.cpp)

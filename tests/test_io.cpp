@@ -431,6 +431,12 @@ TEST(Scene, ColmapErrorsNameFileAndLine) {
        "images.txt:3:", "IMAGE_ID 1 listed twice"},
       {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 a.png\n\n", "images.txt:3:", "listed twice"},
       {cam, "# nothing\n", "images.txt", "no images"},
+      // NAME must stay inside images/: no "..", no absolute path (the files exist).
+      {cam, "1 1 0 0 0 0 0 0 1 ../sparse/cameras.txt\n\n", "images.txt:1:",
+       "image name ../sparse/cameras.txt is not a path inside the images folder"},
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 sub/../../sparse/images.txt\n\n", "images.txt:3:",
+       "is not a path inside the images folder"},
+      {cam, "1 1 0 0 0 0 0 0 1 /etc/hostname\n\n", "images.txt:1:", "is not a path inside the images folder"},
   };
   int index = 0;
   for (const Case& c : cases) {
@@ -561,6 +567,54 @@ TEST(Image, RejectsBadFiles) {
   EXPECT_VKDPS_ERROR(read_image(dir.file("no_frame.jpg")), ErrorCode::InvalidInput, "no frame header");
   write_bytes(dir.path() / "cut.jpg", {0xFF, 0xD8, 0xFF, 0xE0, 0, 40, 0xAA});
   EXPECT_VKDPS_ERROR(read_image(dir.file("cut.jpg")), ErrorCode::InvalidInput, "corrupt JPEG");
+}
+
+// The offset just past the first segment with `marker` (0xFF marker, length).
+size_t after_segment(const std::vector<uint8_t>& jpeg, uint8_t marker) {
+  for (size_t pos = 2; pos + 4 <= jpeg.size();) {
+    EXPECT_EQ(jpeg[pos], 0xFF) << "not at a marker at " << pos;
+    const size_t length = size_t{jpeg[pos + 2]} << 8 | jpeg[pos + 3];
+    if (jpeg[pos + 1] == marker) return pos + 2 + length;
+    pos += 2 + length;
+  }
+  ADD_FAILURE() << "no segment 0xFF 0x" << std::hex << int{marker};
+  return 0;
+}
+
+TEST(Image, RejectsATruncatedJpeg) {
+  // libjpeg only warns on a JPEG that ends early, and OpenCV returns it padded
+  // with grey; vkdps requires the end-of-image marker.
+  TempDir dir;
+  const auto jpg = read_bytes(sample("mvs_test_00000") / "0000.jpg");
+  ASSERT_GT(jpg.size(), 10000u);
+  write_bytes(dir.path() / "half.jpg", std::vector<uint8_t>(jpg.begin(), jpg.begin() + jpg.size() / 2));
+  EXPECT_VKDPS_ERROR(read_image(dir.file("half.jpg")), ErrorCode::InvalidInput, "half.jpg", "truncated JPEG");
+  // Only the end-of-image marker missing.
+  write_bytes(dir.path() / "no_eoi.jpg", std::vector<uint8_t>(jpg.begin(), jpg.end() - 2));
+  EXPECT_VKDPS_ERROR(read_image(dir.file("no_eoi.jpg")), ErrorCode::InvalidInput, "truncated JPEG");
+  // Cut inside the frame header itself.
+  const size_t frame_end = after_segment(jpg, 0xC0);
+  ASSERT_GT(frame_end, 0u);
+  write_bytes(dir.path() / "cut_frame.jpg", std::vector<uint8_t>(jpg.begin(), jpg.begin() + frame_end - 2));
+  EXPECT_VKDPS_ERROR(read_image(dir.file("cut_frame.jpg")), ErrorCode::InvalidInput, "truncated JPEG");
+
+  // The bytes 0xFF 0xD9 inside a segment after the frame header (a comment
+  // here; a quantisation table can hold them too) are no end-of-image marker.
+  std::vector<uint8_t> commented(jpg.begin(), jpg.begin() + frame_end);
+  commented.insert(commented.end(), {0xFF, 0xFE, 0, 6, 0xFF, 0xD9, 0xFF, 0xD9});  // COM "\xFF\xD9\xFF\xD9"
+  commented.insert(commented.end(), jpg.begin() + frame_end, jpg.end());
+  write_bytes(dir.path() / "commented.jpg", commented);
+  const RgbImage whole = read_image(dir.file("commented.jpg"));
+  EXPECT_EQ(whole.rgb, read_image((sample("mvs_test_00000") / "0000.jpg").string()).rgb);
+  write_bytes(dir.path() / "commented_half.jpg",
+              std::vector<uint8_t>(commented.begin(), commented.begin() + commented.size() / 2));
+  EXPECT_VKDPS_ERROR(read_image(dir.file("commented_half.jpg")), ErrorCode::InvalidInput, "truncated JPEG");
+
+  // Bytes after the end-of-image marker (some cameras append data) are fine.
+  std::vector<uint8_t> trailing = jpg;
+  trailing.insert(trailing.end(), 100, 0x00);
+  write_bytes(dir.path() / "trailing.jpg", trailing);
+  EXPECT_EQ(read_image(dir.file("trailing.jpg")).width, 640);
 }
 
 TEST(Image, SurvivesAHostileJpegHuffmanTable) {

@@ -50,6 +50,7 @@ struct Header {
   bool png = false;
   uint32_t width = 0, height = 0;
   int png_bit_depth = 0, png_colour_type = 0;
+  size_t jpeg_frame = 0;  // offset of the JPEG frame header's length field (after its SOFn marker)
 };
 
 // PNG: the signature, then the IHDR chunk, always first and 13 bytes long.
@@ -76,7 +77,7 @@ Header jpeg_header(const std::vector<uint8_t>& bytes, const std::string& path) {
     const bool frame = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
     if (frame) {
       if (length < 8 || pos + 7 > bytes.size()) fail(path, "corrupt JPEG: truncated frame header");
-      return Header{false, big_endian(&bytes[pos + 5], 2), big_endian(&bytes[pos + 3], 2), 0, 0};
+      return Header{false, big_endian(&bytes[pos + 5], 2), big_endian(&bytes[pos + 3], 2), 0, 0, pos};
     }
     if (length < 2) fail(path, "corrupt JPEG: bad segment length");
     pos += length;
@@ -108,6 +109,38 @@ Header checked_header(const std::vector<uint8_t>& bytes, const std::string& path
   return header;
 }
 
+// libjpeg only warns when a JPEG ends early, and OpenCV then returns the
+// image padded with grey: a truncated file would silently give a wrong depth
+// map. So the segments after the frame header are walked up to the
+// end-of-image marker (0xFF 0xD9), skipping each segment by its length and
+// the entropy-coded data after each scan header byte by byte (in it, 0xFF is
+// only ever followed by a stuffed 0x00 or a restart marker). A file that ends
+// first has been cut short. The walk is no stricter than libjpeg: stray bytes
+// between segments are skipped as it skips them.
+void require_jpeg_end(const std::vector<uint8_t>& bytes, const Header& header, const std::string& path) {
+  const size_t size = bytes.size();
+  size_t pos = header.jpeg_frame + big_endian(&bytes[header.jpeg_frame], 2);  // past the frame header
+  while (pos < size) {
+    if (bytes[pos] != 0xFF) {
+      ++pos;
+      continue;
+    }
+    size_t next = pos + 1;
+    while (next < size && bytes[next] == 0xFF) ++next;  // fill bytes
+    if (next >= size) break;
+    const uint8_t marker = bytes[next];
+    pos = next + 1;
+    if (marker == 0xD9) return;
+    // A stuffed zero, TEM, RSTn or SOI: no length follows.
+    if (marker == 0x00 || marker == 0x01 || (marker >= 0xD0 && marker <= 0xD8)) continue;
+    if (pos + 2 > size) break;
+    const size_t length = big_endian(&bytes[pos], 2);
+    if (length < 2) fail(path, "corrupt JPEG: bad segment length");
+    pos += length;
+  }
+  fail(path, "truncated JPEG: the file ends before its end-of-image marker");
+}
+
 cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flags, const std::string& path) {
   const cv::Mat image = cv::imdecode(
       cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<uint8_t*>(bytes.data())), flags);
@@ -126,6 +159,7 @@ cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flag
 RgbImage read_image(const std::string& path) {
   const std::vector<uint8_t> bytes = read_file(path);
   const Header header = checked_header(bytes, path);
+  if (!header.png) require_jpeg_end(bytes, header, path);
   const cv::Mat bgr = decode(bytes, header, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, path);
   RgbImage image{bgr.cols, bgr.rows, std::vector<uint8_t>(bgr.total() * 3)};
   cv::Mat rgb(bgr.rows, bgr.cols, CV_8UC3, image.rgb.data());

@@ -401,6 +401,13 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
       file.error("image " + printable(image_name) + " listed twice (first on line " +
                  std::to_string(it->second) + ")");
     }
+    // NAME is relative to the images folder (COLMAP's image_path): an absolute
+    // path or a ".." would let a hostile model make vkdps read any file.
+    const fs::path relative_name(image_name);
+    if (relative_name.is_absolute() ||
+        std::find(relative_name.begin(), relative_name.end(), fs::path("..")) != relative_name.end()) {
+      file.error("image name " + printable(image_name) + " is not a path inside the images folder");
+    }
     const fs::path image_path = root / "images" / image_name;
     if (!is_file(image_path)) file.error("image file " + image_path.string() + " does not exist");
 
