@@ -5,6 +5,12 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 # VKDPS_TEST_DEVICE overrides the device, e.g. to run the suite on a real GPU.
 set(VKDPS_TEST_DEVICE "llvmpipe" CACHE STRING "Device selector the tests use")
 
+# A test fails if anything it runs prints a validation-layer message (vkdps
+# prints them as "[validation error] ..." / "[validation warning] ..."), on top
+# of the checks in the tests themselves; with VKDPS_SYNC_VALIDATION=1 in the
+# environment the layer also validates synchronization (scripts/ci_reliability.sh).
+set(VKDPS_TEST_FAIL_REGEX "\\[validation (error|warning)\\]|Validation (Error|Warning)|VUID-")
+
 function(vkdps_add_test name)
   add_executable(${name} ${ARGN})
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
@@ -12,6 +18,7 @@ function(vkdps_add_test name)
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
   gtest_discover_tests(${name}
     PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
+               FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}"
     DISCOVERY_TIMEOUT 60)
 endfunction()
 
@@ -29,11 +36,13 @@ add_dependencies(test_cli vkdps)
 # The benchmark harness on a tiny configuration, so it cannot rot: it checks
 # every op against the CPU reference before timing it and exits non-zero if not.
 add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
-set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")
+set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+                                           FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
 # `cmake --install` + a consumer project using find_package(vkdps) and pkg-config.
 add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
-set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1")
+set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+                                                 FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
 # A random-weights file for the tests and examples that need one without PyTorch.
 add_executable(make_random_weights make_random_weights.cpp)
@@ -48,10 +57,14 @@ if(VKDPS_BUILD_EXAMPLES)
   set_tests_properties(example_embed PROPERTIES
     FIXTURES_REQUIRED random_weights
     ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
-    FAIL_REGULAR_EXPRESSION "Validation (Error|Warning)|VUID-")
+    FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 endif()
 vkdps_add_test(test_api test_api.cpp)
 vkdps_add_test(test_io test_io.cpp)
 vkdps_add_test(test_faults test_faults.cpp gpu_test.cpp)
 # Every input under fuzz/regressions/ (found by fuzz/), rejected with vkdps::Error.
 vkdps_add_test(test_fuzz_regressions test_fuzz_regressions.cpp)
+# Synchronization validation sees a missing barrier, and the recorder's barriers keep it silent.
+vkdps_add_test(test_sync_validation test_sync_validation.cpp)
+target_include_directories(test_sync_validation PRIVATE ${VKDPS_GENERATED})
+add_dependencies(test_sync_validation vkdps_shaders)

@@ -1,6 +1,8 @@
 #include "runtime/gpu_context.hpp"
 
+#include <cstdlib>
 #include <cstring>
+#include <string>
 
 #include "vkdps/error.hpp"
 
@@ -8,8 +10,11 @@ namespace vkdps {
 
 GpuContext::GpuContext(const GpuContextOptions& options) {
   vk::InstanceOptions instance_options;
-  instance_options.validation = options.validation;
-  instance_options.sync_validation = options.sync_validation;
+  const char* sync = std::getenv("VKDPS_SYNC_VALIDATION");
+  const bool sync_from_env = sync != nullptr && std::string(sync) == "1";
+  instance_options.sync_validation = options.sync_validation || (options.validation && sync_from_env);
+  instance_options.validation = options.validation || instance_options.sync_validation;
+  instance_options.print_messages = options.print_messages;
   instance_ = std::make_unique<vk::Instance>(instance_options);
   auto physical = vk::select_physical_device(*instance_, options.device);
   device_ = std::make_unique<vk::Device>(*instance_, physical);

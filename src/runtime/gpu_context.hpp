@@ -28,7 +28,11 @@ struct AdoptedVulkan {
 struct GpuContextOptions {
   std::string device;  // index or name substring; empty = VKDPS_DEVICE, then type preference
   bool validation = false;
+  // Synchronization validation too (implies validation). VKDPS_SYNC_VALIDATION=1
+  // turns it on for every context made with validation, so that one variable
+  // covers the tests, the CLI and the benchmark alike.
   bool sync_validation = false;
+  bool print_messages = true;  // echo validation messages to stderr as they arrive
 };
 
 class GpuContext {

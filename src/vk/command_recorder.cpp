@@ -191,7 +191,7 @@ void CommandRecorder::before_access(const std::vector<VkBuffer>& reads,
   for (VkBuffer b : reads) hazard |= written_since_barrier_.count(b) > 0;
   for (VkBuffer b : writes)
     hazard |= written_since_barrier_.count(b) > 0 || read_since_barrier_.count(b) > 0;
-  if (hazard) barrier();
+  if (hazard && !skip_barriers_for_testing_) barrier();
   read_since_barrier_.insert(reads.begin(), reads.end());
   written_since_barrier_.insert(writes.begin(), writes.end());
 }
@@ -266,8 +266,16 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
   for (uint32_t z = 0; z < groups_z; z += max_z)
     for (uint32_t y = 0; y < groups_y; y += max_y)
       for (uint32_t x = 0; x < groups_x; x += max_x) {
-        vkCmdDispatchBase(active_, x, y, z, std::min(max_x, groups_x - x),
-                          std::min(max_y, groups_y - y), std::min(max_z, groups_z - z));
+        const uint32_t count_x = std::min(max_x, groups_x - x), count_y = std::min(max_y, groups_y - y),
+                       count_z = std::min(max_z, groups_z - z);
+        // vkCmdDispatch where the base is 0 (every dispatch within the limits):
+        // the same work, and the Khronos layer's synchronization validation
+        // (1.3.239, Debian 12) checks vkCmdDispatch but not vkCmdDispatchBase,
+        // so only this way does VKDPS_SYNC_VALIDATION see the dispatches.
+        if (x == 0 && y == 0 && z == 0)
+          vkCmdDispatch(active_, count_x, count_y, count_z);
+        else
+          vkCmdDispatchBase(active_, x, y, z, count_x, count_y, count_z);
         ++dispatch_count_;
       }
 }

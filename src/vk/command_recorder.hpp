@@ -45,7 +45,7 @@ class CommandRecorder {
   // after. Descriptor sets and views stay alive until the next begin.
   void begin_external(VkCommandBuffer command_buffer);
   void end_external();
-  // Records one dispatch of `groups` workgroups; splits it into several
+  // Records one dispatch of `groups` workgroups: one vkCmdDispatch, or several
   // vkCmdDispatchBase calls when a count exceeds maxComputeWorkGroupCount.
   void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
                 const void* push_constants, uint32_t push_size, uint32_t groups_x,
@@ -73,6 +73,11 @@ class CommandRecorder {
   uint32_t dispatch_count() const { return dispatch_count_; }
   uint32_t barrier_count() const { return barrier_count_; }
 
+  // Test only: records no barrier between dispatches and copies, however they
+  // use their buffers, so that tests can check synchronization validation sees
+  // the hazards (tests/test_sync_validation.cpp). Never set outside tests.
+  void skip_barriers_for_testing() { skip_barriers_for_testing_ = true; }
+
  private:
   void before_access(const std::vector<VkBuffer>& reads, const std::vector<VkBuffer>& writes);
   void barrier();
@@ -96,6 +101,7 @@ class CommandRecorder {
   std::set<VkBuffer> read_since_barrier_;
   uint32_t dispatch_count_ = 0;
   uint32_t barrier_count_ = 0;
+  bool skip_barriers_for_testing_ = false;
 };
 
 }  // namespace vkdps::vk
