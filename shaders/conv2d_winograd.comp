@@ -23,8 +23,10 @@ layout(constant_id = 1) const int HAS_RESIDUAL = 0;  // 0 none, 1 after the acti
 layout(constant_id = 2) const int DILATION = 1;
 layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along x
 // Channel layouts: planar NCHW, or packed [n][c / 4][h][w][4 channels] (c a multiple of 4), whose
-// input texels (RGBA32F) carry four channels: a gather costs lavapipe the same for a float4 as for
-// a float, so packing cuts the input gathers 4x. The residual has the output's layout.
+// input texels (RGBA32F) carry four channels: a gather costs lavapipe about the same for a float4
+// as for a float, so packing cuts the input gathers 4x. Measured on lavapipe: 1.2-1.4x faster per
+// conv while other jobs shared the cores, no difference on an idle machine. The residual has the
+// output's layout.
 layout(constant_id = 4) const int PACKED_IN = 0;
 layout(constant_id = 5) const int PACKED_OUT = 0;
 
