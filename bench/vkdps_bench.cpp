@@ -102,21 +102,27 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
                    int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false) {
   OpCase c;
   const int pad = kernel == 1 ? 0 : dilation;
-  const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad), ow = ops::conv_output_size(w, kernel, stride, dilation, pad);
+  const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad),
+            ow = ops::conv_output_size(w, kernel, stride, dilation, pad);
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * kernel * kernel, rng, -0.1f, 0.1f);
   auto bias = random_values(out_c, rng);
   auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
   auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
                                ops::conv2d_layout(in_c, out_c, kernel, stride, dilation));
-  auto in = std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
-       pw = std::make_shared<Array>(upload(gpu, packed.weights)), pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
-  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
+  auto in = std::make_shared<Array>(
+           upload(gpu, packed_layout ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
+       pw = std::make_shared<Array>(upload(gpu, packed.weights)),
+       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  auto out =
+      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
   c.keep = {in, pw, pe, out};
   reference::Epilogue e;
   e.bias = bias.data();
-  e.activation = act == ops::Activation::ReLU ? reference::Activation::ReLU
-                 : act == ops::Activation::LeakyReLU ? reference::Activation::LeakyReLU : reference::Activation::None;
-  c.expected = reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
+  e.activation = act == ops::Activation::ReLU        ? reference::Activation::ReLU
+                 : act == ops::Activation::LeakyReLU ? reference::Activation::LeakyReLU
+                                                     : reference::Activation::None;
+  c.expected =
+      reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
   if (packed_layout) c.expected = ops::pack_channels4(c.expected, batch, out_c, static_cast<size_t>(oh) * ow);
   c.name = name;
   c.shape = std::to_string(batch) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
@@ -145,11 +151,14 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   OpCase c;
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, ops::conv3d_layout(in_c, out_c));
+  auto packed =
+      ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, ops::conv3d_layout(in_c, out_c));
   const ops::ConvLayout layout = packed.layout;
   const size_t plane = static_cast<size_t>(h) * w;
-  auto in = std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, depth, in_c, plane) : input)),
-       pw = std::make_shared<Array>(upload(gpu, packed.weights)), pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+  auto in =
+           std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, depth, in_c, plane) : input)),
+       pw = std::make_shared<Array>(upload(gpu, packed.weights)),
+       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
   auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(depth) * out_c * h * w, NAN)));
   c.keep = {in, pw, pe, out};
   reference::Epilogue e;
@@ -177,7 +186,8 @@ OpCase warp_case(GpuContext& gpu, int labels, int c_feat, int h, int w, std::mt1
   std::array<double, 9> R = {0.9998, -0.0175, 0.0087, 0.0174, 0.9998, 0.0087, -0.0088, -0.0085, 0.9999};
   std::array<double, 3> t = {0.2, -0.05, 0.03};
   auto r = std::make_shared<Array>(upload(gpu, ref)), s = std::make_shared<Array>(upload(gpu, src));
-  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(labels) * 2 * c_feat * h * w, NAN)));
+  auto out =
+      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(labels) * 2 * c_feat * h * w, NAN)));
   c.keep = {r, s, out};
   c.expected = reference::plane_sweep(ref.data(), c_feat, src.data(), c_feat, h, w, labels, 0.5f, K, K, R, t);
   c.name = "plane_sweep_warp";
@@ -271,8 +281,10 @@ SceneImages make_input(int w, int h, int images, int labels, const std::string& 
     view.rgb = s.pixels[v].data();
     view.K = Ks[v];
     view.pose = poses[v];
-    if (v == 0) s.input.reference = view;
-    else s.input.sources.push_back(view);
+    if (v == 0)
+      s.input.reference = view;
+    else
+      s.input.sources.push_back(view);
   }
   s.input.labels = labels;
   return s;
@@ -295,8 +307,9 @@ std::vector<Config> parse_configs(const std::string& text) {
       body = body.substr(8);
     }
     if (std::sscanf(body.c_str(), "%dx%dx%d", &c.width, &c.height, &c.views) != 3 || c.width <= 0 || c.views < 2)
-      throw Error(ErrorCode::InvalidArgument, "bad --e2e configuration '" + item +
-                                                  "' (expected WxHxVIEWS or classic:WxHxVIEWS, VIEWS >= 2 counting the reference)");
+      throw Error(ErrorCode::InvalidArgument,
+                  "bad --e2e configuration '" + item +
+                      "' (expected WxHxVIEWS or classic:WxHxVIEWS, VIEWS >= 2 counting the reference)");
     configs.push_back(c);
   }
   return configs;
@@ -315,8 +328,11 @@ int main(int argc, char** argv) {
   app.add_option("--filter", filter, "only op cases whose name contains this");
   app.add_option("--repeats", repeats, "timed repetitions per op case")->check(CLI::Range(1, 1000));
   app.add_option("--labels", labels, "labels for the DPSNet-shaped cases")->check(CLI::Range(2, 512));
-  app.add_option("--e2e", e2e, "end-to-end configurations WIDTHxHEIGHTxVIEWS, VIEWS counting the reference: 320x240x2 is a reference and one source");
-  app.add_option("--e2e-runs", e2e_runs, "forwards per configuration (the first is the cold run)")->check(CLI::Range(2, 100));
+  app.add_option("--e2e", e2e,
+                 "end-to-end configurations WIDTHxHEIGHTxVIEWS, VIEWS counting the reference: 320x240x2 is a reference "
+                 "and one source");
+  app.add_option("--e2e-runs", e2e_runs, "forwards per configuration (the first is the cold run)")
+      ->check(CLI::Range(2, 100));
   app.add_option("--weights", weights_path, "DPSNet weights file (default: random weights of the right shape)");
   app.add_option("--scene", scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
   app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
@@ -332,13 +348,10 @@ int main(int argc, char** argv) {
     GpuContext gpu(options);
     const auto& info = gpu.device().info();
     const char* threads = std::getenv("LP_NUM_THREADS");
-    json report = {{"device", info.name},
-                   {"driver", info.driver},
-                   {"LP_NUM_THREADS", threads ? threads : ""},
-                   {"repeats", repeats},
-                   {"labels", labels},
-                   {"tiny", tiny}};
-    std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(), threads ? threads : "unset");
+    json report = {{"device", info.name}, {"driver", info.driver}, {"LP_NUM_THREADS", threads ? threads : ""},
+                   {"repeats", repeats},  {"labels", labels},      {"tiny", tiny}};
+    std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(),
+                threads ? threads : "unset");
 
     if (!no_ops) {
       std::mt19937 rng(1);
@@ -346,20 +359,62 @@ int main(int argc, char** argv) {
       const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
       const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
       std::vector<std::function<OpCase()>> makers = {
-          [&] { return conv2d_case(gpu, "conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, ops::Activation::ReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, ops::Activation::ReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, ops::Activation::ReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, ops::Activation::ReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, ops::Activation::ReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, ops::Activation::None, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng, true); },
-          [&] { return conv2d_case(gpu, "conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, ops::Activation::LeakyReLU, rng, true); },
-          [&] { return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, ops::Activation::LeakyReLU, rng, true); },
-          [&] { return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, ops::Activation::LeakyReLU, rng, true); },
-          [&] { return conv2d_case(gpu, "conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
-          [&] { return conv2d_case(gpu, "conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, ops::Activation::LeakyReLU, rng); },
+          [&] {
+            return conv2d_case(gpu, "conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1,
+                               ops::Activation::ReLU, rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, ops::Activation::ReLU,
+                               rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, ops::Activation::ReLU,
+                               rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, ops::Activation::ReLU,
+                               rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, ops::Activation::ReLU,
+                               rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, ops::Activation::None,
+                               rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1,
+                               ops::Activation::LeakyReLU, rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2,
+                               ops::Activation::LeakyReLU, rng, true);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2,
+                               ops::Activation::LeakyReLU, rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4,
+                               ops::Activation::LeakyReLU, rng, true);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8,
+                               ops::Activation::LeakyReLU, rng, true);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16,
+                               ops::Activation::LeakyReLU, rng, true);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1,
+                               ops::Activation::LeakyReLU, rng);
+          },
+          [&] {
+            return conv2d_case(gpu, "conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1,
+                               ops::Activation::LeakyReLU, rng);
+          },
           [&] { return conv3d_case(gpu, "conv3d dres0 64->32", L, 64, H4, W4, 32, rng); },
           [&] { return conv3d_case(gpu, "conv3d dres 32->32", L, 32, H4, W4, 32, rng, true); },
           [&] { return conv3d_case(gpu, "conv3d dres planar", L, 32, H4, W4, 32, rng); },
@@ -380,10 +435,12 @@ int main(int argc, char** argv) {
         recorder.begin();
         c.record(ctx);
         recorder.submit_and_wait();
-        double first_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
+        double first_ms =
+            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
         double error = max_relative_error(c.result(), c.expected);
         if (!(error <= 1e-4)) {
-          std::fprintf(stderr, "vkdps-bench: %s failed its check (max relative error %.3g); not timing it\n", c.name.c_str(), error);
+          std::fprintf(stderr, "vkdps-bench: %s failed its check (max relative error %.3g); not timing it\n",
+                       c.name.c_str(), error);
           return 1;
         }
         vk::TimestampQueryPool pool(gpu.device(), repeats + 1);
@@ -405,9 +462,16 @@ int main(int argc, char** argv) {
         std::printf("%-32s %-34s %10.2f %10.2f %9.1f %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
                     med * 1e3, best * 1e3, gflops, gbps, error, first_ms, cpu_ms);
         std::fflush(stdout);
-        op_rows.push_back({{"op", c.name}, {"shape", c.shape}, {"median_ms", med * 1e3}, {"min_ms", best * 1e3},
-                           {"gflop", c.flop * 1e-9}, {"gflops", gflops}, {"gbps", gbps}, {"max_rel_error", error},
-                           {"first_run_ms", first_ms}, {"cpu_ms", cpu_ms}});
+        op_rows.push_back({{"op", c.name},
+                           {"shape", c.shape},
+                           {"median_ms", med * 1e3},
+                           {"min_ms", best * 1e3},
+                           {"gflop", c.flop * 1e-9},
+                           {"gflops", gflops},
+                           {"gbps", gbps},
+                           {"max_rel_error", error},
+                           {"first_run_ms", first_ms},
+                           {"cpu_ms", cpu_ms}});
       }
       report["ops"] = op_rows;
     }
@@ -427,7 +491,8 @@ int main(int argc, char** argv) {
           for (auto d : shape) n *= static_cast<size_t>(d);
           tensors.push_back({name, shape, random_values(n, rng, -0.05f, 0.05f)});
         }
-        weights = std::make_unique<WeightsFile>(WeightsFile::parse(WeightsFile::serialize({}, tensors, false), "random"));
+        weights =
+            std::make_unique<WeightsFile>(WeightsFile::parse(WeightsFile::serialize({}, tensors, false), "random"));
       }
       net::DeviceWeights device_weights(gpu, *weights);
       net::DpsnetVulkan dpsnet(gpu, device_weights);
@@ -473,17 +538,26 @@ int main(int argc, char** argv) {
         std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s\n", label.c_str(), times[0], median(warm),
                     *std::min_element(warm.begin(), warm.end()), peak / 1048576.0, stages.c_str());
         std::fflush(stdout);
-        rows.push_back({{"config", label}, {"method", c.method}, {"width", c.width}, {"height", c.height},
-                        {"views", c.views}, {"labels", e2e_labels}, {"cold_s", times[0]}, {"median_s", median(warm)},
-                        {"min_s", *std::min_element(warm.begin(), warm.end())}, {"runs_s", times},
+        rows.push_back({{"config", label},
+                        {"method", c.method},
+                        {"width", c.width},
+                        {"height", c.height},
+                        {"views", c.views},
+                        {"labels", e2e_labels},
+                        {"cold_s", times[0]},
+                        {"median_s", median(warm)},
+                        {"min_s", *std::min_element(warm.begin(), warm.end())},
+                        {"runs_s", times},
                         {"pipeline_creation_s", gpu.pipelines().creation_seconds() - pipelines_before},
-                        {"first_run_overhead_s", times[0] - median(warm)}, {"peak_device_mib", peak / 1048576.0},
+                        {"first_run_overhead_s", times[0] - median(warm)},
+                        {"peak_device_mib", peak / 1048576.0},
                         {"stages_s", stage_json}});
       }
       report["end_to_end"] = rows;
     }
     if (gpu.validation_message_count() > 0) {
-      std::fprintf(stderr, "vkdps-bench: the validation layer reported %zu message(s)\n", gpu.validation_message_count());
+      std::fprintf(stderr, "vkdps-bench: the validation layer reported %zu message(s)\n",
+                   gpu.validation_message_count());
       return 1;
     }
     if (!json_path.empty()) {

@@ -47,8 +47,7 @@ bool fix_checksums(std::vector<uint8_t>& bytes) {
   if (bytes.size() < kHeaderSize) return false;
   const uint64_t data_offset = load_u64(bytes, kDataOffsetField);
   const uint64_t data_size = load_u64(bytes, kDataSizeField);
-  if (data_offset < kHeaderSize || data_offset > bytes.size() ||
-      data_size > bytes.size() - data_offset) {
+  if (data_offset < kHeaderSize || data_offset > bytes.size() || data_size > bytes.size() - data_offset) {
     return false;
   }
   const uint32_t data_crc = ~crc32_update(~0u, bytes.data() + data_offset, data_size);

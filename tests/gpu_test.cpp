@@ -42,8 +42,7 @@ std::vector<float> random_values(size_t count, std::mt19937& rng, float lo, floa
   return values;
 }
 
-::testing::AssertionResult matches_reference(const std::vector<float>& actual,
-                                             const std::vector<float>& expected,
+::testing::AssertionResult matches_reference(const std::vector<float>& actual, const std::vector<float>& expected,
                                              const std::string& what, double tolerance) {
   if (actual.size() != expected.size())
     return ::testing::AssertionFailure() << what << ": size " << actual.size() << " vs " << expected.size();
@@ -55,15 +54,17 @@ std::vector<float> random_values(size_t count, std::mt19937& rng, float lo, floa
                                            << " (unwritten or non-finite), expected " << expected[i];
     max_ref = std::max(max_ref, std::fabs(static_cast<double>(expected[i])));
     double err = std::fabs(static_cast<double>(actual[i]) - expected[i]);
-    if (err > max_err) { max_err = err; worst = i; }
+    if (err > max_err) {
+      max_err = err;
+      worst = i;
+    }
   }
   double bound = tolerance * std::max(1.0, max_ref);
-  std::printf("[error] %-48s max|gpu-ref| = %.3g (max|ref| = %.3g, bound %.3g)\n", what.c_str(), max_err,
-              max_ref, bound);
+  std::printf("[error] %-48s max|gpu-ref| = %.3g (max|ref| = %.3g, bound %.3g)\n", what.c_str(), max_err, max_ref,
+              bound);
   if (max_err <= bound) return ::testing::AssertionSuccess();
-  return ::testing::AssertionFailure() << what << ": max error " << max_err << " at element " << worst
-                                       << " (gpu " << actual[worst] << ", ref " << expected[worst]
-                                       << ") exceeds " << bound;
+  return ::testing::AssertionFailure() << what << ": max error " << max_err << " at element " << worst << " (gpu "
+                                       << actual[worst] << ", ref " << expected[worst] << ") exceeds " << bound;
 }
 
 void GpuTest::SetUp() { messages_before_ = gpu().validation_message_count(); }

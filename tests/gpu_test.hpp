@@ -44,8 +44,7 @@ void run_ops(F&& record) {
 
 // Passes when max |actual - expected| <= tolerance * max(1, max |expected|) and
 // every value is finite; prints the observed error either way.
-::testing::AssertionResult matches_reference(const std::vector<float>& actual,
-                                             const std::vector<float>& expected,
+::testing::AssertionResult matches_reference(const std::vector<float>& actual, const std::vector<float>& expected,
                                              const std::string& what, double tolerance = 1e-4);
 
 // Fails the current test if the validation layer reported anything during it.

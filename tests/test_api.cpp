@@ -27,13 +27,17 @@ Views make_views(double shift) {
   for (int y = 0; y < v.h; ++y)
     for (int x = 0; x < v.w; ++x)
       for (int c = 0; c < 3; ++c) {
-        auto tex = [&](double u) { return 128 + 60 * std::sin(0.31 * u + c) * std::cos(0.17 * y) + 30 * std::sin(0.09 * u + 0.05 * y); };
+        auto tex = [&](double u) {
+          return 128 + 60 * std::sin(0.31 * u + c) * std::cos(0.17 * y) + 30 * std::sin(0.09 * u + 0.05 * y);
+        };
         v.ref[(y * v.w + x) * 3 + c] = static_cast<uint8_t>(tex(x));
         v.src[(y * v.w + x) * 3 + c] = static_cast<uint8_t>(tex(x + shift));
       }
   const double f = 100;
-  v.request.reference = {{v.w, v.h, v.ref.data()}, {{f, 0, 64, 0, f, 64, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
-  v.request.sources.push_back({{v.w, v.h, v.src.data()}, {v.request.reference.camera.K, {1, 0, 0, -0.1, 0, 1, 0, 0, 0, 0, 1, 0}}});
+  v.request.reference = {{v.w, v.h, v.ref.data()},
+                         {{f, 0, 64, 0, f, 64, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
+  v.request.sources.push_back(
+      {{v.w, v.h, v.src.data()}, {v.request.reference.camera.K, {1, 0, 0, -0.1, 0, 1, 0, 0, 0, 0, 1, 0}}});
   v.request.labels = 6;
   return v;
 }

@@ -176,8 +176,9 @@ TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
 }
 
 TEST_F(CliTest, ConvertThenRun) {
-  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " + path("ckpt") +
-                         " > /dev/null").c_str()),
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " +
+                         path("ckpt") + " > /dev/null")
+                            .c_str()),
             0);
   auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"));
   ASSERT_EQ(c.code, 0);
@@ -286,7 +287,8 @@ TEST_F(CliTest, BadArguments) {
 // Injected faults (vk/fault_injection.hpp) become exit code 1 with a clear
 // message, and leave no output behind.
 TEST_F(CliTest, DeviceLostAndOutOfMemoryAreRuntimeFailures) {
-  const std::string run = "run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 160x128 --labels 8";
+  const std::string run =
+      "run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --size 160x128 --labels 8";
   expect_error(vkdps(run, "VKDPS_FAULT=device_lost"), 1, "DEVICE_LOST");
   EXPECT_FALSE(fs::exists(path("out/depth.npy")));
   expect_error(vkdps(run, "VKDPS_FAULT=device_alloc:3"), 1, "device memory exhausted");
@@ -295,8 +297,9 @@ TEST_F(CliTest, DeviceLostAndOutOfMemoryAreRuntimeFailures) {
 }
 
 TEST_F(CliTest, UnknownDeviceIsARuntimeFailure) {
-  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --device no-such-gpu"),
-               1, "no-such-gpu");
+  expect_error(
+      vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --device no-such-gpu"), 1,
+      "no-such-gpu");
 }
 
 }  // namespace

@@ -34,7 +34,8 @@ TEST_P(ZnccTest, MatchesReference) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, ZnccTest,
-                         ::testing::Values(FilterCase{3, 17, 23, 2}, FilterCase{5, 40, 31, 5}, FilterCase{1, 9, 70, 3}));
+                         ::testing::Values(FilterCase{3, 17, 23, 2}, FilterCase{5, 40, 31, 5},
+                                           FilterCase{1, 9, 70, 3}));
 
 TEST_F(GpuTest, ZnccCostAccumulatesOverViews) {
   std::mt19937 rng(18);
@@ -80,7 +81,8 @@ TEST_P(BoxFilterTest, MatchesReferenceAndOpenCv) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, BoxFilterTest,
-                         ::testing::Values(FilterCase{2, 37, 41, 4}, FilterCase{3, 64, 80, 15}, FilterCase{1, 33, 35, 1}));
+                         ::testing::Values(FilterCase{2, 37, 41, 4}, FilterCase{3, 64, 80, 15},
+                                           FilterCase{1, 33, 35, 1}));
 
 class GuidedFilterTest : public GpuTest, public ::testing::WithParamInterface<FilterCase> {};
 
@@ -100,8 +102,8 @@ TEST_P(GuidedFilterTest, MatchesReference) {
   std::vector<float> stats = guide;
   stats.insert(stats.end(), mean_i.begin(), mean_i.end());
   for (size_t i = 0; i < plane; ++i) stats.push_back(mean_ii[i] - mean_i[i] * mean_i[i]);
-  DeviceArray pd = upload(p), st = upload(stats), mp = poisoned(n), mip = poisoned(n), a = poisoned(n),
-              b = poisoned(n), scratch = poisoned(n), q = poisoned(n);
+  DeviceArray pd = upload(p), st = upload(stats), mp = poisoned(n), mip = poisoned(n), a = poisoned(n), b = poisoned(n),
+              scratch = poisoned(n), q = poisoned(n);
   const ops::DeviceSpan guide_span = st.span().sub(0, plane);
   run_ops([&](ops::OpContext& ctx) {
     ops::record_box_filter(ctx, pd.span(), mp.span(), scratch.span(), c.planes, c.h, c.w, c.radius);
@@ -115,7 +117,8 @@ TEST_P(GuidedFilterTest, MatchesReference) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, GuidedFilterTest,
-                         ::testing::Values(FilterCase{2, 29, 37, 3}, FilterCase{4, 48, 64, 9}, FilterCase{1, 20, 90, 15}));
+                         ::testing::Values(FilterCase{2, 29, 37, 3}, FilterCase{4, 48, 64, 9},
+                                           FilterCase{1, 20, 90, 15}));
 
 }  // namespace
 }  // namespace vkdps::testing

@@ -60,8 +60,10 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
     // Rotation about y then x, translation along x and z.
     double ca = std::cos(a), sa = std::sin(a), cb = std::cos(b), sb = std::sin(b);
     view.pose = {ca, sa * sb, sa * cb, 0.1 * v, 0, cb, -sb, -0.05 * v, -sa, ca * sb, ca * cb, 0.03 * v};
-    if (v == 0) s.input.reference = view;
-    else s.input.sources.push_back(view);
+    if (v == 0)
+      s.input.reference = view;
+    else
+      s.input.sources.push_back(view);
   }
   s.input.labels = labels;
   s.input.min_depth = 0.5f;
@@ -92,8 +94,10 @@ TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   double refined_err = relative_max_abs(got.refined, want.refined);
   auto depth = relative_depth_error(got.depth, want.depth);
   auto initial = relative_depth_error(got.initial_depth, want.initial_depth);
-  std::printf("[error] vulkan vs cpu: cost %.3g, refined %.3g, depth median %.3g max %.3g, initial depth median %.3g max %.3g\n",
-              cost_err, refined_err, depth.median, depth.max, initial.median, initial.max);
+  std::printf(
+      "[error] vulkan vs cpu: cost %.3g, refined %.3g, depth median %.3g max %.3g, initial depth median %.3g max "
+      "%.3g\n",
+      cost_err, refined_err, depth.median, depth.max, initial.median, initial.max);
   EXPECT_LE(cost_err, 1e-4);
   EXPECT_LE(refined_err, 1e-4);
   EXPECT_LE(depth.median, 1e-4);

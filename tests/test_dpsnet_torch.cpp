@@ -38,7 +38,7 @@ struct TorchCase {
 };
 
 struct Comparison {
-  double cost = 0, refined = 0;  // max |a - b| / max |b|
+  double cost = 0, refined = 0;            // max |a - b| / max |b|
   double depth_median = 0, depth_max = 0;  // relative error
 };
 
@@ -78,7 +78,8 @@ class TorchParityTest : public GpuTest, public ::testing::WithParamInterface<Tor
 
 TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
   const auto& c = GetParam();
-  const fs::path dir = fs::temp_directory_path() / ("vkdps_torch_" + std::string(c.name) + "_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("vkdps_torch_" + std::string(c.name) + "_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   const std::string src = source_dir();
   run_command("/usr/bin/python3 " + src + "/tests/reference/make_case.py --height " + std::to_string(c.height) +
@@ -112,8 +113,10 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
     view.rgb = pixels[v].data();
     std::copy(K.begin(), K.end(), view.K.begin());
     std::copy(poses.begin() + 12 * v, poses.begin() + 12 * (v + 1), view.pose.begin());
-    if (v == 0) input.reference = view;
-    else input.sources.push_back(view);
+    if (v == 0)
+      input.reference = view;
+    else
+      input.sources.push_back(view);
   }
   auto want_depth = npy_as_float(read_npy((dir / "depth.npy").string()));
   auto want_cost = npy_as_float(read_npy((dir / "cost.npy").string()));
@@ -129,7 +132,8 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
   expect_parity(compare(got.cost, got.refined, got.depth, want_cost, want_refined, want_depth), "vulkan vs pytorch");
 
   auto cpu = reference::dpsnet_forward(weights, input);
-  expect_parity(compare(cpu.cost, cpu.refined, cpu.depth, want_cost, want_refined, want_depth), "cpu reference vs pytorch");
+  expect_parity(compare(cpu.cost, cpu.refined, cpu.depth, want_cost, want_refined, want_depth),
+                "cpu reference vs pytorch");
   expect_parity(compare(got.cost, got.refined, got.depth, cpu.cost, cpu.refined, cpu.depth), "vulkan vs cpu reference");
   fs::remove_all(dir);
 }

@@ -69,8 +69,7 @@ void write_tiny_image(const fs::path& path) {
 }
 
 // The scene targets' inputs are two text files joined by a NUL.
-void load_scene_from(const fs::path& input, const fs::path& root, const fs::path& first,
-                     const fs::path& second) {
+void load_scene_from(const fs::path& input, const fs::path& root, const fs::path& first, const fs::path& second) {
   const std::string bytes = read_bytes(input);
   const size_t nul = bytes.find('\0');
   write_bytes(root / first, bytes.substr(0, nul));
@@ -90,9 +89,7 @@ const std::map<std::string, Check>& checks() {
          EXPECT_THROW(validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
        }},
       {"fuzz_npy",
-       [](const fs::path& input, const fs::path&) {
-         EXPECT_THROW(npy_as_float(read_npy(input.string())), Error);
-       }},
+       [](const fs::path& input, const fs::path&) { EXPECT_THROW(npy_as_float(read_npy(input.string())), Error); }},
       {"fuzz_depth_readers",
        [](const fs::path& input, const fs::path& scratch) {
          for (const char* extension : {".npy", ".pfm", ".png"}) {

@@ -164,8 +164,7 @@ std::array<double, 9> quaternion_to_rotation(double w, double x, double y, doubl
 bool same_values(const std::vector<float>& a, const std::vector<float>& b) {
   if (a.size() != b.size()) return false;
   for (size_t i = 0; i < a.size(); ++i) {
-    if (std::isnan(a[i]) ? !std::isnan(b[i])
-                         : std::bit_cast<uint32_t>(a[i]) != std::bit_cast<uint32_t>(b[i])) {
+    if (std::isnan(a[i]) ? !std::isnan(b[i]) : std::bit_cast<uint32_t>(a[i]) != std::bit_cast<uint32_t>(b[i])) {
       return false;
     }
   }
@@ -257,8 +256,8 @@ TEST(Scene, LoadsTheColmapSample) {
     const RgbImage image = read_image(view.image_path);
     EXPECT_NO_THROW(check_image_size(view, image.width, image.height));
   }
-  EXPECT_VKDPS_ERROR(check_image_size(scene.views[0], 640, 480), ErrorCode::InvalidInput, "640x480",
-                     "540x360", "00142.png");
+  EXPECT_VKDPS_ERROR(check_image_size(scene.views[0], 640, 480), ErrorCode::InvalidInput, "640x480", "540x360",
+                     "00142.png");
 }
 
 TEST(Scene, SelectsViewsByName) {
@@ -272,12 +271,9 @@ TEST(Scene, SelectsViewsByName) {
 
   EXPECT_VKDPS_ERROR(select_views(scene, "nope.png", {}), ErrorCode::InvalidArgument, "nope.png",
                      "00142.png, 00140.png, 00138.png");
-  EXPECT_VKDPS_ERROR(select_views(scene, "", {"00140.png", "x.png"}), ErrorCode::InvalidArgument, "x.png",
-                     "00138.png");
-  EXPECT_VKDPS_ERROR(select_views(scene, "00140.png", {"00140.png"}), ErrorCode::InvalidArgument,
-                     "its own source");
-  EXPECT_VKDPS_ERROR(select_views(scene, "", {"00140.png", "00140.png"}), ErrorCode::InvalidArgument,
-                     "twice");
+  EXPECT_VKDPS_ERROR(select_views(scene, "", {"00140.png", "x.png"}), ErrorCode::InvalidArgument, "x.png", "00138.png");
+  EXPECT_VKDPS_ERROR(select_views(scene, "00140.png", {"00140.png"}), ErrorCode::InvalidArgument, "its own source");
+  EXPECT_VKDPS_ERROR(select_views(scene, "", {"00140.png", "00140.png"}), ErrorCode::InvalidArgument, "twice");
 }
 
 TEST(Scene, OneImageIsNotEnough) {
@@ -298,8 +294,7 @@ TEST(Scene, DemonFolderDetails) {
   write_text(root / "notes.txt", "not an image");
   write_tiny_image(root / "sub" / "d.png");  // not in the folder itself
   write_text(root / "cam.txt", "# K\r\n500 0 320\r\n0 500 240  # row 2\r\n0 0 1\r\n\r\n");
-  write_text(root / "poses.txt",
-             kIdentityPose + "\n" + kIdentityPose + "+1 0 0 0 0 1 0 0 0 0 1 -2.5e-3\n\n\n");
+  write_text(root / "poses.txt", kIdentityPose + "\n" + kIdentityPose + "+1 0 0 0 0 1 0 0 0 0 1 -2.5e-3\n\n\n");
   const Scene scene = load_scene(root.string());
   ASSERT_EQ(scene.views.size(), 3u);
   EXPECT_EQ(scene.views[0].name, "a.jpg");
@@ -344,8 +339,7 @@ TEST(Scene, DemonErrorsNameFileAndLine) {
     SCOPED_TRACE(index);
     TempDir case_dir;
     const fs::path root = make_demon_scene(case_dir, 2, c.cam, c.poses);
-    EXPECT_VKDPS_ERROR(load_scene(root.string()), ErrorCode::InvalidInput, c.expected_location,
-                       c.expected_detail);
+    EXPECT_VKDPS_ERROR(load_scene(root.string()), ErrorCode::InvalidInput, c.expected_location, c.expected_detail);
     ++index;
   }
 }
@@ -388,9 +382,9 @@ TEST(Scene, RecognisesFolders) {
 
 TEST(Scene, ColmapPerImageIntrinsics) {
   TempDir dir;
-  const fs::path root = make_colmap_scene(
-      dir, "# cameras\n1 PINHOLE 6 4 5 6 3 2\n2 SIMPLE_PINHOLE 6 4 7 3.5 2.5\n",
-      "1 1 0 0 0 0.5 0 0 1 a.png\n\n2 0.7071067811865476 0 0.7071067811865476 0 0 1 2 2 b.png\n");
+  const fs::path root =
+      make_colmap_scene(dir, "# cameras\n1 PINHOLE 6 4 5 6 3 2\n2 SIMPLE_PINHOLE 6 4 7 3.5 2.5\n",
+                        "1 1 0 0 0 0.5 0 0 1 a.png\n\n2 0.7071067811865476 0 0.7071067811865476 0 0 1 2 2 b.png\n");
   const Scene scene = load_scene(root.string());
   ASSERT_EQ(scene.views.size(), 2u);
   EXPECT_EQ(scene.views[0].K, (std::array<double, 9>{5, 0, 2.5, 0, 6, 1.5, 0, 0, 1}));
@@ -427,15 +421,14 @@ TEST(Scene, ColmapErrorsNameFileAndLine) {
       {cam, "1 1 0 0 0 0 0 0 1 a.png extra\n\n", "images.txt:1:", "found 11 fields"},
       {cam, "1 1 0 0 0 0 0 0 1\n\n", "images.txt:1:", "found 9 fields"},
       {cam, "1 1 0 0 0 0 0 0 1 missing.png\n\n", "images.txt:1:", "does not exist"},
-      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n1 1 0 0 0 0 0 0 1 b.png\n\n",
-       "images.txt:3:", "IMAGE_ID 1 listed twice"},
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n1 1 0 0 0 0 0 0 1 b.png\n\n", "images.txt:3:", "IMAGE_ID 1 listed twice"},
       {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 a.png\n\n", "images.txt:3:", "listed twice"},
       {cam, "# nothing\n", "images.txt", "no images"},
       // NAME must stay inside images/: no "..", no absolute path (the files exist).
-      {cam, "1 1 0 0 0 0 0 0 1 ../sparse/cameras.txt\n\n", "images.txt:1:",
-       "image name ../sparse/cameras.txt is not a path inside the images folder"},
-      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 sub/../../sparse/images.txt\n\n", "images.txt:3:",
-       "is not a path inside the images folder"},
+      {cam, "1 1 0 0 0 0 0 0 1 ../sparse/cameras.txt\n\n",
+       "images.txt:1:", "image name ../sparse/cameras.txt is not a path inside the images folder"},
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 sub/../../sparse/images.txt\n\n",
+       "images.txt:3:", "is not a path inside the images folder"},
       {cam, "1 1 0 0 0 0 0 0 1 /etc/hostname\n\n", "images.txt:1:", "is not a path inside the images folder"},
   };
   int index = 0;
@@ -443,8 +436,7 @@ TEST(Scene, ColmapErrorsNameFileAndLine) {
     SCOPED_TRACE(index);
     TempDir dir;
     const fs::path root = make_colmap_scene(dir, c.cameras, c.images);
-    EXPECT_VKDPS_ERROR(load_scene(root.string()), ErrorCode::InvalidInput, c.expected_location,
-                       c.expected_detail);
+    EXPECT_VKDPS_ERROR(load_scene(root.string()), ErrorCode::InvalidInput, c.expected_location, c.expected_detail);
     ++index;
   }
   TempDir dir;
@@ -460,8 +452,7 @@ TEST(Image, ReadsTheSamples) {
   EXPECT_EQ(jpg.width, 640);
   EXPECT_EQ(jpg.height, 480);
   ASSERT_EQ(jpg.rgb.size(), 640u * 480 * 3);
-  EXPECT_NE(*std::min_element(jpg.rgb.begin(), jpg.rgb.end()),
-            *std::max_element(jpg.rgb.begin(), jpg.rgb.end()));
+  EXPECT_NE(*std::min_element(jpg.rgb.begin(), jpg.rgb.end()), *std::max_element(jpg.rgb.begin(), jpg.rgb.end()));
 
   const std::string png_path = (sample("hololens_00142") / "images" / "00142.png").string();
   const RgbImage png = read_image(png_path);
@@ -526,18 +517,15 @@ std::vector<uint8_t> png_header(uint32_t width, uint32_t height, uint8_t colour_
 
 TEST(Image, RejectsBadFiles) {
   TempDir dir;
-  EXPECT_VKDPS_ERROR(read_image(dir.file("absent.png")), ErrorCode::InvalidInput, "absent.png",
-                     "no such file");
+  EXPECT_VKDPS_ERROR(read_image(dir.file("absent.png")), ErrorCode::InvalidInput, "absent.png", "no such file");
   EXPECT_VKDPS_ERROR(read_image(dir.path().string()), ErrorCode::InvalidInput, "not a regular file");
 
   write_text(dir.path() / "text.jpg", "this is not an image\n");
-  EXPECT_VKDPS_ERROR(read_image(dir.file("text.jpg")), ErrorCode::InvalidInput, "text.jpg",
-                     "not a JPEG or PNG");
+  EXPECT_VKDPS_ERROR(read_image(dir.file("text.jpg")), ErrorCode::InvalidInput, "text.jpg", "not a JPEG or PNG");
 
   const auto png = read_bytes(sample("hololens_00142") / "images" / "00140.png");
   write_bytes(dir.path() / "truncated.png", std::vector<uint8_t>(png.begin(), png.begin() + 2000));
-  EXPECT_VKDPS_ERROR(read_image(dir.file("truncated.png")), ErrorCode::InvalidInput, "truncated.png",
-                     "cannot decode");
+  EXPECT_VKDPS_ERROR(read_image(dir.file("truncated.png")), ErrorCode::InvalidInput, "truncated.png", "cannot decode");
   std::vector<uint8_t> corrupt = png;
   std::fill(corrupt.begin() + 100, corrupt.end(), 0x5A);
   write_bytes(dir.path() / "corrupt.png", corrupt);
@@ -659,15 +647,13 @@ TEST(Image, ResizeAndScaledIntrinsicsAgree) {
   for (int y = 0; y < 48; ++y) {
     for (int x = 0; x < 64; ++x) {
       const double g = 255 * std::exp(-((x - u) * (x - u) + (y - v) * (y - v)) / (2 * 2.5 * 2.5));
-      for (int c = 0; c < 3; ++c)
-        image.rgb[3 * (size_t(y) * 64 + x) + c] = static_cast<uint8_t>(std::lround(g));
+      for (int c = 0; c < 3; ++c) image.rgb[3 * (size_t(y) * 64 + x) + c] = static_cast<uint8_t>(std::lround(g));
     }
   }
   const auto original = centroid(image);
   ASSERT_NEAR(original[0], u, 0.02);
   ASSERT_NEAR(original[1], v, 0.02);
-  for (const auto& [width, height] :
-       std::vector<std::pair<int, int>>{{32, 24}, {40, 30}, {128, 96}, {100, 70}}) {
+  for (const auto& [width, height] : std::vector<std::pair<int, int>>{{32, 24}, {40, 30}, {128, 96}, {100, 70}}) {
     SCOPED_TRACE(std::to_string(width) + "x" + std::to_string(height));
     const RgbImage resized = resize_image(image, width, height);
     ASSERT_EQ(resized.width, width);
@@ -715,13 +701,11 @@ TEST(DepthIo, NpyRoundTrip) {
 }
 
 // A version 1.0 .npy file of the given dtype and shape holding `data`.
-std::vector<uint8_t> npy_file(const std::string& dtype, const std::string& shape,
-                              const std::vector<uint8_t>& data) {
+std::vector<uint8_t> npy_file(const std::string& dtype, const std::string& shape, const std::vector<uint8_t>& data) {
   std::string header = "{'descr': '" + dtype + "', 'fortran_order': False, 'shape': " + shape + ", }";
   header.append(63 - (10 + header.size()) % 64, ' ');
   header += '\n';
-  const std::string text =
-      std::string("\x93NUMPY\x01\x00", 8) + static_cast<char>(header.size()) + '\0' + header;
+  const std::string text = std::string("\x93NUMPY\x01\x00", 8) + static_cast<char>(header.size()) + '\0' + header;
   std::vector<uint8_t> bytes(text.begin(), text.end());
   bytes.insert(bytes.end(), data.begin(), data.end());
   return bytes;
@@ -789,8 +773,7 @@ TEST(DepthIo, PfmVariantsAndDamage) {
   const DepthMap depth = read_depth(dir.file("colour.PFM"));
   EXPECT_EQ(depth.values, (std::vector<float>{1, 2, 3, 4}));
 
-  auto expect_bad = [&](const std::string& name, const std::vector<uint8_t>& bytes,
-                        const std::string& detail) {
+  auto expect_bad = [&](const std::string& name, const std::vector<uint8_t>& bytes, const std::string& detail) {
     write_bytes(dir.path() / name, bytes);
     EXPECT_VKDPS_ERROR(read_depth(dir.file(name)), ErrorCode::InvalidInput, name, detail);
   };
@@ -854,9 +837,7 @@ TEST(DepthIo, WritersRejectBadArgumentsAndReportIo) {
       write_depth_pfm,
       write_depth_png_mm,
       [](const std::string& path, const DepthMap& d) { write_depth_color_png(path, d, 0.5f, 5.0f); },
-      [&](const std::string& path, const DepthMap& d) {
-        write_point_cloud_ply(path, d, K, pose, colour, false);
-      },
+      [&](const std::string& path, const DepthMap& d) { write_point_cloud_ply(path, d, K, pose, colour, false); },
   };
   const DepthMap malformed{7, 5, std::vector<float>(34)};
   for (size_t i = 0; i < writers.size(); ++i) {
@@ -871,12 +852,10 @@ TEST(DepthIo, WritersRejectBadArgumentsAndReportIo) {
                      "min_depth < max_depth");
   EXPECT_VKDPS_ERROR(write_depth_color_png(dir.file("c.png"), depth, 0.0f, 5.0f), ErrorCode::InvalidArgument,
                      "0 < min_depth");
-  EXPECT_VKDPS_ERROR(
-      write_point_cloud_ply(dir.file("p.ply"), depth, K, pose, RgbImage{5, 7, colour.rgb}, false),
-      ErrorCode::InvalidArgument, "5x7", "7x5");
-  EXPECT_VKDPS_ERROR(
-      write_point_cloud_ply(dir.file("p.ply"), depth, {0, 0, 3, 0, 5, 2, 0, 0, 1}, pose, colour, true),
-      ErrorCode::InvalidArgument, "fx, fy > 0");
+  EXPECT_VKDPS_ERROR(write_point_cloud_ply(dir.file("p.ply"), depth, K, pose, RgbImage{5, 7, colour.rgb}, false),
+                     ErrorCode::InvalidArgument, "5x7", "7x5");
+  EXPECT_VKDPS_ERROR(write_point_cloud_ply(dir.file("p.ply"), depth, {0, 0, 3, 0, 5, 2, 0, 0, 1}, pose, colour, true),
+                     ErrorCode::InvalidArgument, "fx, fy > 0");
 }
 
 TEST(DepthIo, ColourPngIsSelfDescribing) {
@@ -951,13 +930,11 @@ TEST(DepthIo, PointCloudPly) {
     EXPECT_EQ(ply.header[1], "format binary_little_endian 1.0");
     std::vector<std::string> elements;
     for (const std::string& line : ply.header) {
-      if (line.rfind("comment", 0) != 0 && line != "ply" && line.rfind("format", 0) != 0)
-        elements.push_back(line);
+      if (line.rfind("comment", 0) != 0 && line != "ply" && line.rfind("format", 0) != 0) elements.push_back(line);
     }
-    EXPECT_EQ(elements,
-              (std::vector<std::string>{"element vertex 8", "property float x", "property float y",
-                                        "property float z", "property uchar red", "property uchar green",
-                                        "property uchar blue", "end_header"}));
+    EXPECT_EQ(elements, (std::vector<std::string>{"element vertex 8", "property float x", "property float y",
+                                                  "property float z", "property uchar red", "property uchar green",
+                                                  "property uchar blue", "end_header"}));
     ASSERT_EQ(ply.data.size(), 8u * 15);
 
     // The fifth valid pixel in row-major order is (u, v) = (2, 1), depth 5.
@@ -975,8 +952,7 @@ TEST(DepthIo, PointCloudPly) {
     for (int k = 0; k < 3; ++k) EXPECT_EQ(ply.data[offset + 12 + k], colour.rgb[3 * 6 + k]);
     if (world) {
       // Mapping back to the camera gives the camera-frame point.
-      const float x = f32_at(ply.data, offset), y = f32_at(ply.data, offset + 4),
-                  z = f32_at(ply.data, offset + 8);
+      const float x = f32_at(ply.data, offset), y = f32_at(ply.data, offset + 4), z = f32_at(ply.data, offset + 8);
       EXPECT_NEAR(pose[0] * x + pose[1] * y + pose[2] * z + pose[3], xc, 1e-5);
       EXPECT_NEAR(pose[4] * x + pose[5] * y + pose[6] * z + pose[7], yc, 1e-5);
       EXPECT_NEAR(pose[8] * x + pose[9] * y + pose[10] * z + pose[11], zc, 1e-5);

@@ -19,9 +19,12 @@ namespace {
 
 reference::Activation to_reference(ops::Activation a) {
   switch (a) {
-    case ops::Activation::ReLU: return reference::Activation::ReLU;
-    case ops::Activation::LeakyReLU: return reference::Activation::LeakyReLU;
-    default: return reference::Activation::None;
+    case ops::Activation::ReLU:
+      return reference::Activation::ReLU;
+    case ops::Activation::LeakyReLU:
+      return reference::Activation::LeakyReLU;
+    default:
+      return reference::Activation::None;
   }
 }
 
@@ -56,8 +59,7 @@ ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn
     layer.scale = random_values(out_c, rng, 0.5f, 1.5f);
     layer.shift = random_values(out_c, rng, -0.5f, 0.5f);
   }
-  auto packed = ops::pack_conv(in_c, out_c, taps, layer.weights.data(),
-                               with_bias ? layer.bias.data() : nullptr,
+  auto packed = ops::pack_conv(in_c, out_c, taps, layer.weights.data(), with_bias ? layer.bias.data() : nullptr,
                                with_bn ? layer.scale.data() : nullptr, with_bn ? layer.shift.data() : nullptr, layout);
   layer.layout = packed.layout;
   layer.packed_weights = upload(packed.weights);
@@ -92,42 +94,47 @@ TEST_P(Conv2dTest, MatchesReference) {
   const bool winograd_possible = c.kernel == 3 && c.stride == 1;
   for (ops::ConvLayout layout :
        layouts_to_test(ops::conv2d_layout(c.in_c, c.out_c, c.kernel, c.stride, c.dilation), winograd_possible)) {
-  std::mt19937 rng(1234);
-  ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, layout);
-  const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
-  const int ow = ops::conv_output_size(c.w, c.kernel, c.stride, c.dilation, c.padding);
-  auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
-  const size_t out_count = static_cast<size_t>(c.batch) * c.out_c * oh * ow;
-  auto residual = random_values(out_count, rng);
-  auto expected = reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
-                                    c.kernel, c.stride, c.dilation, c.padding,
-                                    reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
+    std::mt19937 rng(1234);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, layout);
+    const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
+    const int ow = ops::conv_output_size(c.w, c.kernel, c.stride, c.dilation, c.padding);
+    auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
+    const size_t out_count = static_cast<size_t>(c.batch) * c.out_c * oh * ow;
+    auto residual = random_values(out_count, rng);
+    auto expected = reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c, c.kernel,
+                                      c.stride, c.dilation, c.padding,
+                                      reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
 
-  DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
-  ops::Conv2dShape shape{c.in_c, c.out_c, c.kernel, c.stride, c.dilation, c.padding, c.activation, c.residual};
-  ops::Conv2dArgs args;
-  args.input = in.span();
-  args.output = out.span();
-  args.residual = res.span();
-  args.batch = c.batch;
-  args.in_h = c.h;
-  args.in_w = c.w;
-  args.max_batch_per_dispatch = c.max_batch_per_dispatch;
-  run_ops([&](ops::OpContext& ctx) { ops::record_conv2d(ctx, shape, layer.device(), args); });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name + layout_name(layout)));
+    DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
+    ops::Conv2dShape shape{c.in_c, c.out_c, c.kernel, c.stride, c.dilation, c.padding, c.activation, c.residual};
+    ops::Conv2dArgs args;
+    args.input = in.span();
+    args.output = out.span();
+    args.residual = res.span();
+    args.batch = c.batch;
+    args.in_h = c.h;
+    args.in_w = c.w;
+    args.max_batch_per_dispatch = c.max_batch_per_dispatch;
+    run_ops([&](ops::OpContext& ctx) { ops::record_conv2d(ctx, shape, layer.device(), args); });
+    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name + layout_name(layout)));
   }
 }
 
 INSTANTIATE_TEST_SUITE_P(
     Shapes, Conv2dTest,
     ::testing::Values(
-        Conv2dCase{"firstconv_3to32_s2_relu", 1, 3, 37, 45, 32, 3, 2, 1, 1, ops::Activation::ReLU, false, true, false, 0},
+        Conv2dCase{"firstconv_3to32_s2_relu", 1, 3, 37, 45, 32, 3, 2, 1, 1, ops::Activation::ReLU, false, true, false,
+                   0},
         Conv2dCase{"block_32_residual", 2, 32, 30, 41, 32, 3, 1, 1, 1, ops::Activation::None, false, true, true, 0},
         Conv2dCase{"downsample_1x1_s2", 1, 32, 25, 33, 64, 1, 2, 1, 0, ops::Activation::None, false, true, false, 0},
-        Conv2dCase{"context_33to20_d4_leaky_bias", 3, 33, 17, 23, 20, 3, 1, 4, 4, ops::Activation::LeakyReLU, true, false, false, 2},
-        Conv2dCase{"dilation16_leaky", 1, 8, 40, 50, 12, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, false, false, 0},
-        Conv2dCase{"dilation2_bias_bn_residual", 2, 16, 19, 13, 9, 3, 1, 2, 2, ops::Activation::ReLU, true, true, true, 1},
-        Conv2dCase{"lastconv_1x1_no_bias", 1, 128, 15, 21, 32, 1, 1, 1, 0, ops::Activation::None, false, false, false, 0},
+        Conv2dCase{"context_33to20_d4_leaky_bias", 3, 33, 17, 23, 20, 3, 1, 4, 4, ops::Activation::LeakyReLU, true,
+                   false, false, 2},
+        Conv2dCase{"dilation16_leaky", 1, 8, 40, 50, 12, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, false, false,
+                   0},
+        Conv2dCase{"dilation2_bias_bn_residual", 2, 16, 19, 13, 9, 3, 1, 2, 2, ops::Activation::ReLU, true, true, true,
+                   1},
+        Conv2dCase{"lastconv_1x1_no_bias", 1, 128, 15, 21, 32, 1, 1, 1, 0, ops::Activation::None, false, false, false,
+                   0},
         // Winograd-specific: each of DPSNet's dilations on maps that are no multiple of 2d (ragged
         // strips and tile rows), partial 8-channel blocks, batches split over dispatches,
         // maps smaller than one tile, and paddings other than the dilation.
@@ -163,7 +170,8 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
     ops::Conv2dArgs second{tmp.span(), out.span(), in.span(), 1, h, w};
     ops::record_conv2d(ctx, {c, c, 3, 1, 1, 1, ops::Activation::None, true}, b.device(), second);
   });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d chain (basic block)") + layout_name(layout)));
+  EXPECT_TRUE(
+      matches_reference(download(out), expected, std::string("conv2d chain (basic block)") + layout_name(layout)));
 }
 
 // Batch items at strides that leave gaps (so most items start off a 16-byte boundary),
@@ -171,43 +179,42 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
 // network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
 TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
   for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
-  std::mt19937 rng(31);
-  const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
-  const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
-  const size_t in_stride = in_item + 7, out_stride = out_item + 5;
-  ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
-  auto input = random_values((batch - 1) * in_stride + in_item, rng);
-  auto initial = random_values((batch - 1) * out_stride + out_item, rng);
-  std::vector<float> dense_in, dense_res;
-  for (int n = 0; n < batch; ++n) {
-    dense_in.insert(dense_in.end(), input.begin() + n * in_stride, input.begin() + n * in_stride + in_item);
-    dense_res.insert(dense_res.end(), initial.begin() + n * out_stride, initial.begin() + n * out_stride + out_item);
-  }
-  auto dense = reference::conv2d(dense_in.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1,
-                                 dilation, dilation,
-                                 reference_epilogue(layer, ops::Activation::LeakyReLU, dense_res.data()));
-  std::vector<float> expected = initial;
-  for (int n = 0; n < batch; ++n)
-    std::copy(dense.begin() + n * out_item, dense.begin() + (n + 1) * out_item, expected.begin() + n * out_stride);
+    std::mt19937 rng(31);
+    const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
+    const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
+    const size_t in_stride = in_item + 7, out_stride = out_item + 5;
+    ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
+    auto input = random_values((batch - 1) * in_stride + in_item, rng);
+    auto initial = random_values((batch - 1) * out_stride + out_item, rng);
+    std::vector<float> dense_in, dense_res;
+    for (int n = 0; n < batch; ++n) {
+      dense_in.insert(dense_in.end(), input.begin() + n * in_stride, input.begin() + n * in_stride + in_item);
+      dense_res.insert(dense_res.end(), initial.begin() + n * out_stride, initial.begin() + n * out_stride + out_item);
+    }
+    auto dense = reference::conv2d(dense_in.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                   dilation, reference_epilogue(layer, ops::Activation::LeakyReLU, dense_res.data()));
+    std::vector<float> expected = initial;
+    for (int n = 0; n < batch; ++n)
+      std::copy(dense.begin() + n * out_item, dense.begin() + (n + 1) * out_item, expected.begin() + n * out_stride);
 
-  DeviceArray in = upload(input), out = upload(initial);
-  ops::Conv2dArgs args;
-  args.input = in.span();
-  args.output = out.span();
-  args.residual = out.span();
-  args.batch = batch;
-  args.in_h = h;
-  args.in_w = w;
-  args.in_batch_stride = in_stride;
-  args.out_batch_stride = out_stride;
-  args.res_batch_stride = out_stride;
-  args.max_batch_per_dispatch = 2;
-  run_ops([&](ops::OpContext& ctx) {
-    ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::LeakyReLU, true},
-                       layer.device(), args);
-  });
-  EXPECT_TRUE(matches_reference(download(out), expected,
-                                std::string("conv2d batch strides, residual = output") + layout_name(layout)));
+    DeviceArray in = upload(input), out = upload(initial);
+    ops::Conv2dArgs args;
+    args.input = in.span();
+    args.output = out.span();
+    args.residual = out.span();
+    args.batch = batch;
+    args.in_h = h;
+    args.in_w = w;
+    args.in_batch_stride = in_stride;
+    args.out_batch_stride = out_stride;
+    args.res_batch_stride = out_stride;
+    args.max_batch_per_dispatch = 2;
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::LeakyReLU, true}, layer.device(),
+                         args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected,
+                                  std::string("conv2d batch strides, residual = output") + layout_name(layout)));
   }
 }
 
@@ -227,9 +234,13 @@ std::vector<float> add_then_activate(std::vector<float> v, const float* map, siz
 // same map before the activation. Maps of widths that take Winograd strips of 5, 4 and 3
 // tiles, a partial 8-channel block, batches split over dispatches.
 TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
-  struct Case { int batch, in_c, h, w, out_c, dilation; ops::Activation act; };
-  for (const Case& c : {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
-                        Case{2, 3, 29, 43, 9, 8, ops::Activation::None}}) {
+  struct Case {
+    int batch, in_c, h, w, out_c, dilation;
+    ops::Activation act;
+  };
+  for (const Case& c :
+       {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
+        Case{2, 3, 29, 43, 9, 8, ops::Activation::None}}) {
     std::mt19937 rng(77);
     ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, ops::ConvLayout::Winograd2x2);
     const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
@@ -337,53 +348,53 @@ class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCa
 TEST_P(Conv3dTest, MatchesReference) {
   const auto& c = GetParam();
   for (ops::ConvLayout layout : layouts_to_test(ops::conv3d_layout(c.in_c, c.out_c), true)) {
-  std::mt19937 rng(99);
-  ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, layout);
-  auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
-  const size_t out_count = static_cast<size_t>(c.depth) * c.out_c * c.h * c.w;
-  auto residual = random_values(out_count, rng);
-  auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
-                                    reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
-  DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
-  ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.max_labels_per_dispatch};
-  run_ops([&](ops::OpContext& ctx) {
-    ops::record_conv3d(ctx, {c.in_c, c.out_c, c.activation, c.residual}, layer.device(), args);
-  });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name + layout_name(layout)));
+    std::mt19937 rng(99);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, layout);
+    auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
+    const size_t out_count = static_cast<size_t>(c.depth) * c.out_c * c.h * c.w;
+    auto residual = random_values(out_count, rng);
+    auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                      reference_epilogue(layer, c.activation, c.residual ? residual.data() : nullptr));
+    DeviceArray in = upload(input), res = upload(residual), out = poisoned(out_count);
+    ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.max_labels_per_dispatch};
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv3d(ctx, {c.in_c, c.out_c, c.activation, c.residual}, layer.device(), args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name + layout_name(layout)));
   }
 }
 
 INSTANTIATE_TEST_SUITE_P(
     Shapes, Conv3dTest,
-    ::testing::Values(
-        Conv3dCase{"dres0_64to32_relu", 5, 64, 9, 13, 32, ops::Activation::ReLU, true, false, 0},
-        Conv3dCase{"dres_32_residual_chunked", 7, 32, 11, 17, 32, ops::Activation::None, true, true, 2},
-        Conv3dCase{"classify_32to1", 6, 32, 10, 7, 1, ops::Activation::None, false, false, 4},
-        Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0},
-        // Winograd-specific: maps that are no multiple of the 2x2 tile or of a strip, label
-        // chunks of 1 and 3 (halo labels at each chunk edge), a 1x1 map.
-        Conv3dCase{"wino_ragged_chunk3", 8, 12, 7, 21, 20, ops::Activation::ReLU, true, true, 3},
-        Conv3dCase{"wino_chunk1", 4, 9, 6, 9, 16, ops::Activation::None, false, true, 1},
-        Conv3dCase{"wino_1x1_map", 3, 8, 1, 1, 8, ops::Activation::ReLU, true, false, 0}),
+    ::testing::Values(Conv3dCase{"dres0_64to32_relu", 5, 64, 9, 13, 32, ops::Activation::ReLU, true, false, 0},
+                      Conv3dCase{"dres_32_residual_chunked", 7, 32, 11, 17, 32, ops::Activation::None, true, true, 2},
+                      Conv3dCase{"classify_32to1", 6, 32, 10, 7, 1, ops::Activation::None, false, false, 4},
+                      Conv3dCase{"odd_channels_single_label", 1, 5, 3, 5, 11, ops::Activation::ReLU, true, true, 0},
+                      // Winograd-specific: maps that are no multiple of the 2x2 tile or of a strip, label
+                      // chunks of 1 and 3 (halo labels at each chunk edge), a 1x1 map.
+                      Conv3dCase{"wino_ragged_chunk3", 8, 12, 7, 21, 20, ops::Activation::ReLU, true, true, 3},
+                      Conv3dCase{"wino_chunk1", 4, 9, 6, 9, 16, ops::Activation::None, false, true, 1},
+                      Conv3dCase{"wino_1x1_map", 3, 8, 1, 1, 8, ops::Activation::ReLU, true, false, 0}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel
 // tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
 TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
   for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
-  std::mt19937 rng(17);
-  const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
-  ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
-  auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-  auto initial = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
-  auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
-                                    reference_epilogue(layer, ops::Activation::None, initial.data()));
-  DeviceArray in = upload(input), out = upload(initial);
-  ops::Conv3dArgs args{in.span(), out.span(), out.span(), depth, h, w, 2};
-  run_ops([&](ops::OpContext& ctx) {
-    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
-  });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d residual = output") + layout_name(layout)));
+    std::mt19937 rng(17);
+    const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
+    ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
+    auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+    auto initial = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
+    auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
+                                      reference_epilogue(layer, ops::Activation::None, initial.data()));
+    DeviceArray in = upload(input), out = upload(initial);
+    ops::Conv3dArgs args{in.span(), out.span(), out.span(), depth, h, w, 2};
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
+    });
+    EXPECT_TRUE(
+        matches_reference(download(out), expected, std::string("conv3d residual = output") + layout_name(layout)));
   }
 }
 
@@ -420,7 +431,9 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
 // interior labels, label 0 and the last label, also when the labels are chunked over
 // dispatches and when there are only two labels (no interior one).
 TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
-  struct Case { int depth, in_c, h, w, out_c, chunk; };
+  struct Case {
+    int depth, in_c, h, w, out_c, chunk;
+  };
   for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}}) {
     std::mt19937 rng(123);
     ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, ops::ConvLayout::Winograd2x2);
@@ -431,7 +444,8 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
                                       reference_epilogue(layer, ops::Activation::None, nullptr));
     for (int d = 0; d < c.depth; ++d) {
       const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
-      for (size_t i = 0; i < label; ++i) expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+      for (size_t i = 0; i < label; ++i)
+        expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
     }
     DeviceArray in = upload(input), res = upload(maps), out = poisoned(expected.size());
     ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
@@ -482,9 +496,9 @@ TEST_P(AvgPoolTest, MatchesReference) {
   auto expected = reference::avgpool2d(input.data(), c.c, c.h, c.w, c.kernel);
   DeviceArray in = upload(input), out = poisoned(expected.size());
   run_ops([&](ops::OpContext& ctx) { ops::record_avgpool2d(ctx, in.span(), out.span(), c.c, c.h, c.w, c.kernel); });
-  EXPECT_TRUE(matches_reference(download(out), expected,
-                                "avgpool2d k" + std::to_string(c.kernel) + " " + std::to_string(c.h) + "x" +
-                                    std::to_string(c.w)));
+  EXPECT_TRUE(matches_reference(
+      download(out), expected,
+      "avgpool2d k" + std::to_string(c.kernel) + " " + std::to_string(c.h) + "x" + std::to_string(c.w)));
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, AvgPoolTest,
@@ -524,10 +538,10 @@ struct Pose {
 };
 
 Pose rotation_xyz(double ax, double ay, double az, std::array<double, 3> t) {
-  Eigen::Matrix3d r = (Eigen::AngleAxisd(az, Eigen::Vector3d::UnitZ()) *
-                       Eigen::AngleAxisd(ay, Eigen::Vector3d::UnitY()) *
-                       Eigen::AngleAxisd(ax, Eigen::Vector3d::UnitX()))
-                          .toRotationMatrix();
+  Eigen::Matrix3d r =
+      (Eigen::AngleAxisd(az, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(ay, Eigen::Vector3d::UnitY()) *
+       Eigen::AngleAxisd(ax, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
   Pose p;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) p.R[i * 3 + j] = r(i, j);
@@ -570,8 +584,8 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   auto src = smooth_map(c.c, c.h, c.w, rng);
   auto K = intrinsics(c.h, c.w);
   Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
-  auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K,
-                                         K, pose.R, pose.t);
+  auto expected =
+      reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K, K, pose.R, pose.t);
   DeviceArray r = upload(ref), s = upload(src), out = poisoned(expected.size());
   ops::PlaneSweepArgs args;
   args.reference = r.span();
@@ -662,15 +676,14 @@ TEST_P(DepthRegressionTest, MatchesReference) {
   const auto& c = GetParam();
   std::mt19937 rng(8);
   auto cost = random_values(static_cast<size_t>(c.labels) * c.h * c.w, rng, c.cost_offset - c.cost_scale,
-                             c.cost_offset + c.cost_scale);
+                            c.cost_offset + c.cost_scale);
   auto expected = reference::depth_regression(cost.data(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth);
   DeviceArray in = upload(cost), out = poisoned(expected.size());
   ops::DepthRegressionArgs args{in.span(), out.span(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth};
   run_ops([&](ops::OpContext& ctx) { ops::record_depth_regression(ctx, args); });
   EXPECT_TRUE(matches_reference(download(out), expected,
                                 "depth regression L" + std::to_string(c.labels) + " " + std::to_string(c.h) + "x" +
-                                    std::to_string(c.w) + " -> " + std::to_string(c.oh) + "x" +
-                                    std::to_string(c.ow)));
+                                    std::to_string(c.w) + " -> " + std::to_string(c.oh) + "x" + std::to_string(c.ow)));
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, DepthRegressionTest,
@@ -687,7 +700,8 @@ TEST_F(GpuTest, CopyStridedBroadcastsAndInterleaves) {
   const size_t block = 1000, batches = 5, dst_stride = 1300;
   auto src = random_values(block, rng);
   DeviceArray s = upload(src), d = poisoned(batches * dst_stride);
-  run_ops([&](ops::OpContext& ctx) { ops::record_copy_strided(ctx, s.span(), d.span(), block, batches, 0, dst_stride); });
+  run_ops(
+      [&](ops::OpContext& ctx) { ops::record_copy_strided(ctx, s.span(), d.span(), block, batches, 0, dst_stride); });
   auto out = download(d);
   std::vector<float> got, expected;
   for (size_t n = 0; n < batches; ++n)

@@ -161,8 +161,7 @@ TEST(WeightsFile, RoundTripF32IsExact) {
     EXPECT_EQ(file.tensors()[i].shape, tensors[i].shape);
     ASSERT_EQ(file.tensors()[i].values.size(), tensors[i].values.size());
     for (size_t k = 0; k < tensors[i].values.size(); ++k) {
-      EXPECT_EQ(std::bit_cast<uint32_t>(file.tensors()[i].values[k]),
-                std::bit_cast<uint32_t>(tensors[i].values[k]));
+      EXPECT_EQ(std::bit_cast<uint32_t>(file.tensors()[i].values[k]), std::bit_cast<uint32_t>(tensors[i].values[k]));
     }
   }
   EXPECT_TRUE(file.has("a"));
@@ -172,14 +171,11 @@ TEST(WeightsFile, RoundTripF32IsExact) {
 
 TEST(WeightsFile, RoundTripF16RoundsToNearestEven) {
   const float inf = std::numeric_limits<float>::infinity();
-  const std::vector<float> input = {1.0f,     1.0f / 3, 65504.0f, 65519.0f,       65520.0f,
-                                    -0.0f,    1e-7f,    0x1p-24f, 0x1p-25f,       0x1.8p-25f,
-                                    0x1p-14f, -2.5e-5f, 1e9f,     1.0f + 0x1p-11f};
-  const std::vector<float> expected = {1.0f,     0.333251953125f, 65504.0f, 65504.0f, inf,
-                                       -0.0f,    0x2p-24f,        0x1p-24f, 0.0f,     0x1p-24f,
-                                       0x1p-14f, -0x1a3p-24f,     inf,      1.0f};
-  const WeightsFile file =
-      parse_tensors({{"t", {static_cast<int64_t>(input.size())}, input}}, true);
+  const std::vector<float> input = {1.0f,     1.0f / 3, 65504.0f,   65519.0f, 65520.0f, -0.0f, 1e-7f,
+                                    0x1p-24f, 0x1p-25f, 0x1.8p-25f, 0x1p-14f, -2.5e-5f, 1e9f,  1.0f + 0x1p-11f};
+  const std::vector<float> expected = {1.0f, 0.333251953125f, 65504.0f, 65504.0f,    inf, -0.0f, 0x2p-24f, 0x1p-24f,
+                                       0.0f, 0x1p-24f,        0x1p-14f, -0x1a3p-24f, inf, 1.0f};
+  const WeightsFile file = parse_tensors({{"t", {static_cast<int64_t>(input.size())}, input}}, true);
   const auto& values = file.tensor("t").values;
   ASSERT_EQ(values.size(), expected.size());
   for (size_t i = 0; i < expected.size(); ++i) {
@@ -187,8 +183,7 @@ TEST(WeightsFile, RoundTripF16RoundsToNearestEven) {
     EXPECT_EQ(std::signbit(values[i]), std::signbit(expected[i])) << "input " << input[i];
   }
   // NaN survives as NaN.
-  const WeightsFile nan_file =
-      parse_tensors({{"n", {1}, {std::numeric_limits<float>::quiet_NaN()}}}, true);
+  const WeightsFile nan_file = parse_tensors({{"n", {1}, {std::numeric_limits<float>::quiet_NaN()}}}, true);
   EXPECT_TRUE(std::isnan(nan_file.tensor("n").values[0]));
 }
 
@@ -225,9 +220,7 @@ TEST(WeightsFile, SaveAndLoadThroughTheFileSystem) {
     FAIL() << "saving into a missing directory must throw";
   } catch (const Error& error) {
     EXPECT_EQ(error.code(), ErrorCode::Io);
-    EXPECT_EQ(std::string(error.what()).rfind(dir.file("no/such/dir.vkw") + ": cannot create", 0),
-              0u)
-        << error.what();
+    EXPECT_EQ(std::string(error.what()).rfind(dir.file("no/such/dir.vkw") + ": cannot create", 0), 0u) << error.what();
   }
 }
 
@@ -317,8 +310,7 @@ TEST(DpsnetSchema, HasEveryConvolutionAndFoldedBias) {
   }
   for (const char* no_bias :
        {"feature_extraction.lastconv.2.bias", "convs.0.0.bias", "convs.6.0.bias", "classify.2.bias",
-        "feature_extraction.layer4.0.downsample.0.weight",
-        "feature_extraction.layer1.0.downsample.0.weight"}) {
+        "feature_extraction.layer4.0.downsample.0.weight", "feature_extraction.layer1.0.downsample.0.weight"}) {
     EXPECT_FALSE(by_name.count(no_bias)) << no_bias;
   }
 }
@@ -331,13 +323,10 @@ TEST(DpsnetSchema, FullRandomFileValidates) {
 
 TEST(DpsnetSchema, RejectsMissingTensor) {
   auto tensors = random_dpsnet_tensors(2);
-  std::erase_if(tensors, [](const WeightTensor& t) {
-    return t.name == "feature_extraction.layer1.0.conv1.0.0.bias";
-  });
+  std::erase_if(tensors, [](const WeightTensor& t) { return t.name == "feature_extraction.layer1.0.conv1.0.0.bias"; });
   const std::string message = validate_error(parse_tensors(tensors));
   EXPECT_NE(message.find("model.vkw: not DPSNet weights"), std::string::npos) << message;
-  EXPECT_NE(message.find("missing 1 tensor (first: feature_extraction.layer1.0.conv1.0.0.bias)"),
-            std::string::npos)
+  EXPECT_NE(message.find("missing 1 tensor (first: feature_extraction.layer1.0.conv1.0.0.bias)"), std::string::npos)
       << message;
 }
 
@@ -345,8 +334,7 @@ TEST(DpsnetSchema, RejectsExtraTensor) {
   auto tensors = random_dpsnet_tensors(2);
   tensors.push_back({"dres5.0.0.weight", {1}, {0.0f}});
   const std::string message = validate_error(parse_tensors(tensors));
-  EXPECT_NE(message.find("1 unexpected tensor (first: dres5.0.0.weight)"), std::string::npos)
-      << message;
+  EXPECT_NE(message.find("1 unexpected tensor (first: dres5.0.0.weight)"), std::string::npos) << message;
 }
 
 TEST(DpsnetSchema, RejectsMisshapenTensor) {
@@ -378,9 +366,7 @@ TEST(DpsnetSchema, RejectsNonFiniteValue) {
   auto tensors = random_dpsnet_tensors(2);
   tensors[20].values[17] = std::numeric_limits<float>::quiet_NaN();
   const std::string message = validate_error(parse_tensors(tensors));
-  EXPECT_NE(message.find("tensor '" + tensors[20].name + "' has a non-finite value"),
-            std::string::npos)
-      << message;
+  EXPECT_NE(message.find("tensor '" + tensors[20].name + "' has a non-finite value"), std::string::npos) << message;
   EXPECT_NE(message.find("at index 17"), std::string::npos) << message;
 
   // An fp16 overflow is caught the same way.
@@ -392,8 +378,7 @@ TEST(DpsnetSchema, RejectsOtherArchitecture) {
   WeightsHeader header;
   header.architecture = "psmnet";
   const auto bytes = WeightsFile::serialize(header, random_dpsnet_tensors(2), false);
-  EXPECT_NE(validate_error(WeightsFile::parse(bytes, "m")).find("architecture is 'psmnet'"),
-            std::string::npos);
+  EXPECT_NE(validate_error(WeightsFile::parse(bytes, "m")).find("architecture is 'psmnet'"), std::string::npos);
 }
 
 // --- Rejections by the parser ----------------------------------------------
@@ -415,12 +400,11 @@ TEST(WeightsFileParse, RejectsUnsupportedVersion) {
 
 TEST(WeightsFileParse, RejectsTruncationAnywhere) {
   const auto bytes = small_file();
-  for (const size_t size : {size_t{0}, size_t{8}, size_t{79}, size_t{80}, size_t{100}, kTableEnd,
-                            kDataOffset, kDataOffset + 30, kFileSize - 1}) {
+  for (const size_t size : {size_t{0}, size_t{8}, size_t{79}, size_t{80}, size_t{100}, kTableEnd, kDataOffset,
+                            kDataOffset + 30, kFileSize - 1}) {
     const std::vector<uint8_t> cut(bytes.begin(), bytes.begin() + size);
     const std::string message = parse_error(cut);
-    EXPECT_NE(message.find("crafted.vkw: truncated"), std::string::npos)
-        << "at " << size << ": " << message;
+    EXPECT_NE(message.find("crafted.vkw: truncated"), std::string::npos) << "at " << size << ": " << message;
   }
 }
 
@@ -455,9 +439,8 @@ TEST(WeightsFileParse, RejectsOffsetOutOfBounds) {
   put_u64(bytes, kOffsetB, 128);  // 16 bytes at 128 in a 128-byte region
   reseal_header(bytes);
   std::string message = parse_error(bytes);
-  EXPECT_NE(
-      message.find("tensor 'b': 16 bytes at data offset 128 lie outside the 128-byte data region"),
-      std::string::npos)
+  EXPECT_NE(message.find("tensor 'b': 16 bytes at data offset 128 lie outside the 128-byte data region"),
+            std::string::npos)
       << message;
   put_u64(bytes, kOffsetB, ~uint64_t{63});  // offset + size would wrap around
   reseal_header(bytes);
@@ -469,8 +452,7 @@ TEST(WeightsFileParse, RejectsMisalignedOffset) {
   auto bytes = small_file();
   put_u64(bytes, kOffsetB, 32);
   reseal_header(bytes);
-  EXPECT_NE(parse_error(bytes).find("tensor 'b': data offset 32 is not a multiple of 64"),
-            std::string::npos);
+  EXPECT_NE(parse_error(bytes).find("tensor 'b': data offset 32 is not a multiple of 64"), std::string::npos);
 }
 
 TEST(WeightsFileParse, RejectsOverlappingTensors) {
@@ -485,9 +467,7 @@ TEST(WeightsFileParse, RejectsSizeNotMatchingShape) {
   put_u64(bytes, kSizeA, 28);
   reseal_header(bytes);
   const std::string message = parse_error(bytes);
-  EXPECT_NE(message.find("tensor 'a': byte size 28 does not match shape [2, 3] of f32"),
-            std::string::npos)
-      << message;
+  EXPECT_NE(message.find("tensor 'a': byte size 28 does not match shape [2, 3] of f32"), std::string::npos) << message;
 }
 
 TEST(WeightsFileParse, RejectsAbsurdShapes) {
@@ -524,9 +504,7 @@ TEST(WeightsFileParse, RejectsBadNames) {
   bytes[kNameB] = 0xFF;
   reseal_header(bytes);
   std::string message = parse_error(bytes);
-  EXPECT_NE(message.find("tensor table entry 1: name \"\\xff\" is not valid UTF-8"),
-            std::string::npos)
-      << message;
+  EXPECT_NE(message.find("tensor table entry 1: name \"\\xff\" is not valid UTF-8"), std::string::npos) << message;
 
   bytes = small_file();
   bytes[kNameB] = 'a';
@@ -538,9 +516,7 @@ TEST(WeightsFileParse, RejectsBadNames) {
   bytes[kNameLengthB + 1] = 0x01;
   reseal_header(bytes);
   message = parse_error(bytes);
-  EXPECT_NE(message.find("tensor table entry 1: name length 300 is not in 1..256"),
-            std::string::npos)
-      << message;
+  EXPECT_NE(message.find("tensor table entry 1: name length 300 is not in 1..256"), std::string::npos) << message;
 
   bytes = small_file();
   bytes[kNameLengthB] = 40;  // runs past the end of the table
@@ -653,8 +629,7 @@ TEST(WeightsFile, SerializeRejectsWhatTheFormatCannotHold) {
 
 // --- .npy --------------------------------------------------------------------
 
-std::vector<uint8_t> npy_bytes(const std::string& header, const std::vector<uint8_t>& data,
-                               uint8_t major = 1) {
+std::vector<uint8_t> npy_bytes(const std::string& header, const std::vector<uint8_t>& data, uint8_t major = 1) {
   std::vector<uint8_t> bytes = {0x93, 'N', 'U', 'M', 'P', 'Y', major, 0};
   bytes.push_back(static_cast<uint8_t>(header.size()));
   bytes.push_back(static_cast<uint8_t>(header.size() >> 8));
@@ -666,8 +641,7 @@ std::vector<uint8_t> npy_bytes(const std::string& header, const std::vector<uint
 
 void write_bytes(const std::string& path, const std::vector<uint8_t>& bytes) {
   std::ofstream(path, std::ios::binary)
-      .write(reinterpret_cast<const char*>(bytes.data()),
-             static_cast<std::streamsize>(bytes.size()));
+      .write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
 }
 
 std::string npy_error(const std::string& path) {
@@ -682,8 +656,8 @@ std::string npy_error(const std::string& path) {
 
 TEST(Npy, RoundTripF32) {
   TempDir dir;
-  for (const std::vector<size_t>& shape : {std::vector<size_t>{2, 3}, std::vector<size_t>{5},
-                                           std::vector<size_t>{}, std::vector<size_t>{0, 4}}) {
+  for (const std::vector<size_t>& shape :
+       {std::vector<size_t>{2, 3}, std::vector<size_t>{5}, std::vector<size_t>{}, std::vector<size_t>{0, 4}}) {
     size_t count = 1;
     for (const size_t dim : shape) count *= dim;
     std::vector<float> values(count);
@@ -701,17 +675,14 @@ TEST(Npy, RoundTripF32) {
 TEST(Npy, ReadsOtherDtypesAndVersion2) {
   TempDir dir;
   const std::string path = dir.file("a.npy");
-  write_bytes(
-      path, npy_bytes("{'descr': '|u1', 'fortran_order': False, 'shape': (3,), }\n", {0, 7, 255}));
+  write_bytes(path, npy_bytes("{'descr': '|u1', 'fortran_order': False, 'shape': (3,), }\n", {0, 7, 255}));
   EXPECT_EQ(npy_as_float(read_npy(path)), (std::vector<float>{0, 7, 255}));
-  write_bytes(path, npy_bytes("{'shape': (2,), 'fortran_order': False, 'descr': '<u2'}\n",
-                              {0x01, 0x02, 0xFF, 0xFF}));
+  write_bytes(path, npy_bytes("{'shape': (2,), 'fortran_order': False, 'descr': '<u2'}\n", {0x01, 0x02, 0xFF, 0xFF}));
   EXPECT_EQ(npy_as_double(read_npy(path)), (std::vector<double>{513, 65535}));
   const double value = 0.1;
   std::vector<uint8_t> data(8);
   std::memcpy(data.data(), &value, 8);  // the test host is little-endian like the file
-  write_bytes(path,
-              npy_bytes("{\"descr\": \"<f8\", \"fortran_order\": False, \"shape\": ()}", data, 2));
+  write_bytes(path, npy_bytes("{\"descr\": \"<f8\", \"fortran_order\": False, \"shape\": ()}", data, 2));
   EXPECT_EQ(npy_as_double(read_npy(path)), (std::vector<double>{0.1}));
   EXPECT_EQ(npy_as_float(read_npy(path)), (std::vector<float>{0.1f}));
 }
@@ -731,8 +702,7 @@ TEST(Npy, RejectsBadFiles) {
   EXPECT_NE(npy_error(path).find("unsupported .npy format version 3.0"), std::string::npos);
 
   write_bytes(path, npy_bytes("{'descr': '<f4', 'fortran_order': True, 'shape': (2,), }", eight));
-  EXPECT_NE(npy_error(path).find(path + ": Fortran-order arrays are not supported"),
-            std::string::npos);
+  EXPECT_NE(npy_error(path).find(path + ": Fortran-order arrays are not supported"), std::string::npos);
 
   write_bytes(path, npy_bytes("{'descr': '>f4', 'fortran_order': False, 'shape': (2,), }", eight));
   EXPECT_NE(npy_error(path).find("unsupported dtype '>f4'"), std::string::npos);
@@ -745,11 +715,11 @@ TEST(Npy, RejectsBadFiles) {
   write_bytes(path, npy_bytes(good, std::vector<uint8_t>(12)));
   EXPECT_NE(npy_error(path).find("4 unexpected bytes"), std::string::npos);
 
-  for (const char* header : {"{'descr': '<f4', 'fortran_order': False}",
-                             "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), 'x': 1}",
-                             "{'descr': '<f4', 'fortran_order': False, 'shape': (-2,)}",
-                             "{'descr': '<f4' 'fortran_order': False, 'shape': (2,)}",
-                             "{'descr': '<f4', 'fortran_order': Maybe, 'shape': (2,)}"}) {
+  for (const char* header :
+       {"{'descr': '<f4', 'fortran_order': False}", "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), 'x': 1}",
+        "{'descr': '<f4', 'fortran_order': False, 'shape': (-2,)}",
+        "{'descr': '<f4' 'fortran_order': False, 'shape': (2,)}",
+        "{'descr': '<f4', 'fortran_order': Maybe, 'shape': (2,)}"}) {
     write_bytes(path, npy_bytes(header, eight));
     EXPECT_NE(npy_error(path).find(path + ": malformed .npy header"), std::string::npos) << header;
   }
@@ -778,9 +748,7 @@ fs::path source_dir() {
   return fs::absolute(fs::path(__FILE__)).parent_path().parent_path();
 }
 
-bool python_has_torch() {
-  return std::system("/usr/bin/python3 -c 'import torch, numpy' >/dev/null 2>&1") == 0;
-}
+bool python_has_torch() { return std::system("/usr/bin/python3 -c 'import torch, numpy' >/dev/null 2>&1") == 0; }
 
 struct CommandResult {
   int exit_code;
@@ -804,8 +772,7 @@ std::string quoted(const std::string& text) { return "'" + text + "'"; }
 // The BatchNorm of a folded convolution "X.weight" is "B" where X ends in
 // ".0" and B is X with that last "0" replaced by "1" (weights/FORMAT.md).
 std::string batchnorm_key(const std::string& weight_name) {
-  const std::string conv =
-      weight_name.substr(0, weight_name.size() - std::string(".weight").size());
+  const std::string conv = weight_name.substr(0, weight_name.size() - std::string(".weight").size());
   return conv.substr(0, conv.size() - 1) + "1";
 }
 
@@ -860,28 +827,24 @@ TEST(ConvertCheckpoint, LegacyAndZipCheckpointsConvertAndLoad) {
   const std::string python = "/usr/bin/python3 ";
   const std::string convert = python + quoted(weights + "/convert_checkpoint.py") + " ";
 
-  const CommandResult made = run_command(
-      python + quoted(weights + "/tests_make_random_checkpoint.py") + " " + quoted(work));
+  const CommandResult made =
+      run_command(python + quoted(weights + "/tests_make_random_checkpoint.py") + " " + quoted(work));
   ASSERT_EQ(made.exit_code, 0) << made.output;
 
   // Each conversion starts its own Python with torch; run them side by side.
   const std::string legacy_out = dir.file("legacy.vkw");
   const std::string zip_out = dir.file("zip_fp16.vkw");
-  auto legacy_run =
-      std::async(std::launch::async, run_command,
-                 convert + quoted(dir.file("legacy.pth.tar")) + " -o " + quoted(legacy_out));
-  auto zip_run =
-      std::async(std::launch::async, run_command,
-                 convert + quoted(dir.file("zip.pth")) + " -o " + quoted(zip_out) + " --fp16");
-  auto bad_run =
-      std::async(std::launch::async, run_command,
-                 convert + quoted(dir.file("bad.pth")) + " -o " + quoted(dir.file("bad.vkw")));
+  auto legacy_run = std::async(std::launch::async, run_command,
+                               convert + quoted(dir.file("legacy.pth.tar")) + " -o " + quoted(legacy_out));
+  auto zip_run = std::async(std::launch::async, run_command,
+                            convert + quoted(dir.file("zip.pth")) + " -o " + quoted(zip_out) + " --fp16");
+  auto bad_run = std::async(std::launch::async, run_command,
+                            convert + quoted(dir.file("bad.pth")) + " -o " + quoted(dir.file("bad.vkw")));
   const CommandResult legacy = legacy_run.get();
   const CommandResult zip = zip_run.get();
   const CommandResult bad = bad_run.get();
   ASSERT_EQ(legacy.exit_code, 0) << legacy.output;
-  EXPECT_NE(legacy.output.find("151 tensors, 4,185,760 parameters, 16,754,880 bytes"),
-            std::string::npos)
+  EXPECT_NE(legacy.output.find("151 tensors, 4,185,760 parameters, 16,754,880 bytes"), std::string::npos)
       << legacy.output;
   ASSERT_EQ(zip.exit_code, 0) << zip.output;
 
@@ -901,13 +864,11 @@ TEST(ConvertCheckpoint, LegacyAndZipCheckpointsConvertAndLoad) {
   // exactly because they are already binary16).
   std::vector<uint8_t> python_bytes(fs::file_size(legacy_out));
   std::ifstream(legacy_out, std::ios::binary)
-      .read(reinterpret_cast<char*>(python_bytes.data()),
-            static_cast<std::streamsize>(python_bytes.size()));
+      .read(reinterpret_cast<char*>(python_bytes.data()), static_cast<std::streamsize>(python_bytes.size()));
   EXPECT_TRUE(WeightsFile::serialize(f32.header(), f32.tensors(), false) == python_bytes);
   python_bytes.resize(fs::file_size(zip_out));
   std::ifstream(zip_out, std::ios::binary)
-      .read(reinterpret_cast<char*>(python_bytes.data()),
-            static_cast<std::streamsize>(python_bytes.size()));
+      .read(reinterpret_cast<char*>(python_bytes.data()), static_cast<std::streamsize>(python_bytes.size()));
   EXPECT_TRUE(WeightsFile::serialize(f16.header(), f16.tensors(), true) == python_bytes);
 
   EXPECT_EQ(bad.exit_code, 2) << bad.output;
@@ -916,8 +877,7 @@ TEST(ConvertCheckpoint, LegacyAndZipCheckpointsConvertAndLoad) {
             std::string::npos)
       << bad.output;
   EXPECT_NE(bad.output.find("1 unexpected key (first: extra.weight)"), std::string::npos);
-  EXPECT_NE(bad.output.find("classify.2.weight is [2, 32, 3, 3, 3], expected [1, 32, 3, 3, 3]"),
-            std::string::npos);
+  EXPECT_NE(bad.output.find("classify.2.weight is [2, 32, 3, 3, 3], expected [1, 32, 3, 3, 3]"), std::string::npos);
   EXPECT_FALSE(fs::exists(dir.file("bad.vkw")));
 }
 

@@ -212,7 +212,8 @@ int main(int argc, char** argv) {
 
     // The application's images: RGBA8 inputs, an R32_SFLOAT depth output.
     std::vector<std::vector<uint8_t>> rgb = {synthetic_rgb(w, h, 0.0), synthetic_rgb(w, h, 6.0)};
-    Image inputs[2] = {make_image(app, VK_FORMAT_R8G8B8A8_UNORM, w, h), make_image(app, VK_FORMAT_R8G8B8A8_UNORM, w, h)};
+    Image inputs[2] = {make_image(app, VK_FORMAT_R8G8B8A8_UNORM, w, h),
+                       make_image(app, VK_FORMAT_R8G8B8A8_UNORM, w, h)};
     Image depth_image = make_image(app, VK_FORMAT_R32_SFLOAT, w, h);
     HostBuffer staging = make_host_buffer(app, static_cast<VkDeviceSize>(w) * h * 4 * 2);
     auto* words = static_cast<uint8_t*>(staging.mapped);
@@ -293,8 +294,9 @@ int main(int argc, char** argv) {
       differ_async += async.depth.values[i] != host.depth.values[i];
       differ_collect += recorded.depth.values[i] != host.depth.values[i];
     }
-    std::printf("embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ; submit(): %zu; collect(): %zu\n",
-                w, h, context->device().name.c_str(), differ_image, from_image.size(), differ_async, differ_collect);
+    std::printf(
+        "embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ; submit(): %zu; collect(): %zu\n", w, h,
+        context->device().name.c_str(), differ_image, from_image.size(), differ_async, differ_collect);
 
     destroy(app, staging);
     for (Image* img : {&inputs[0], &inputs[1], &depth_image}) {

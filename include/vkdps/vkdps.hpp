@@ -37,9 +37,9 @@ class GpuContext;
 
 struct DeviceInfo {
   uint32_t index = 0;
-  std::string name;        // e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
-  std::string type;        // "discrete", "integrated", "virtual", "cpu" or "other"
-  std::string driver;      // driver name and version
+  std::string name;           // e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+  std::string type;           // "discrete", "integrated", "virtual", "cpu" or "other"
+  std::string driver;         // driver name and version
   uint64_t memory_bytes = 0;  // device-local heap size
 };
 
@@ -107,7 +107,7 @@ class Weights {
 };
 
 struct Camera {
-  std::array<double, 9> K{};                // intrinsics in pixels, row-major
+  std::array<double, 9> K{};                 // intrinsics in pixels, row-major
   std::array<double, 12> world_to_camera{};  // [R | t], row-major 3x4
 };
 
@@ -116,7 +116,7 @@ struct Camera {
 // and are supported by DPSNet; the classic method reads host pixels only.
 struct ImageRGB8 {
   int width = 0, height = 0;
-  const uint8_t* pixels = nullptr;  // host: height x width x 3 RGB, row-major; must outlive run()
+  const uint8_t* pixels = nullptr;    // host: height x width x 3 RGB, row-major; must outlive run()
   const float* pixels_f32 = nullptr;  // or host float RGB, same layout, on the same 0..255 scale
   // Device: VK_FORMAT_R8G8B8A8_UNORM (alpha ignored), 2D, mip 0 / layer 0,
   // usage TRANSFER_SRC, in vk_image_layout (TRANSFER_SRC_OPTIMAL or GENERAL)
@@ -135,10 +135,10 @@ struct View {
 
 struct DepthRequest {
   View reference;
-  std::vector<View> sources;  // at least one, all the reference's size
-  int labels = 64;            // the released model was trained with 64
-  float min_depth = 0.5f;     // metres; the released model was trained with 0.5
-  bool initial_depth = false; // DPSNet: also return the depth before cost aggregation
+  std::vector<View> sources;   // at least one, all the reference's size
+  int labels = 64;             // the released model was trained with 64
+  float min_depth = 0.5f;      // metres; the released model was trained with 0.5
+  bool initial_depth = false;  // DPSNet: also return the depth before cost aggregation
   // DPSNet: also copy the depth (float32 metres, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
@@ -173,8 +173,8 @@ class DepthEstimator;
 // A forward submitted with DepthEstimator::submit(), running on the device.
 class Submission {
  public:
-  bool ready() const;   // has the device finished?
-  DepthResult wait();   // blocks until finished, then returns the result (once)
+  bool ready() const;  // has the device finished?
+  DepthResult wait();  // blocks until finished, then returns the result (once)
 
  private:
   friend class DepthEstimator;

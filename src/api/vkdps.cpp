@@ -120,7 +120,7 @@ struct DepthEstimator::Impl {
   std::shared_ptr<net::DeviceWeights> device_weights;  // DPSNet only, shared per context
   std::unique_ptr<net::DpsnetVulkan> dpsnet;
   std::unique_ptr<net::ClassicStereo> classic;
-  std::mutex mutex;  // one request at a time per estimator
+  std::mutex mutex;                               // one request at a time per estimator
   std::unique_ptr<vk::CommandRecorder> recorder;  // submit()
   // The request being executed by submit() or record(), for collect().
   int width = 0, height = 0;
@@ -131,7 +131,8 @@ struct DepthEstimator::Impl {
     if (!dpsnet) throw Error(ErrorCode::InvalidArgument, std::string(what) + " is available for DPSNet only");
   }
   void begin(const DepthRequest& request) {
-    if (in_flight) throw Error(ErrorCode::InvalidArgument, "the previous forward of this estimator is not collected yet");
+    if (in_flight)
+      throw Error(ErrorCode::InvalidArgument, "the previous forward of this estimator is not collected yet");
     width = request.reference.image.width;
     height = request.reference.image.height;
     initial_depth = request.initial_depth;

@@ -36,9 +36,7 @@ int exit_code_for(vkdps::ErrorCode code) {
 class Progress {
  public:
   explicit Progress(bool quiet) : quiet_(quiet), start_(std::chrono::steady_clock::now()) {}
-  double elapsed() const {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  }
+  double elapsed() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); }
   void line(const std::string& stage, const std::string& detail = "") const {
     if (quiet_) return;
     std::fprintf(stderr, "[%7.2fs] %s%s%s\n", elapsed(), stage.c_str(), detail.empty() ? "" : ": ", detail.c_str());
@@ -199,8 +197,10 @@ int cmd_run(const RunArgs& a) {
   for (size_t i = 0; i < order.size(); ++i) {
     vkdps::View view{{images[i].width, images[i].height, images[i].rgb.data()},
                      {intrinsics[i], scene.views[order[i]].pose}};
-    if (i == 0) request.reference = view;
-    else request.sources.push_back(view);
+    if (i == 0)
+      request.reference = view;
+    else
+      request.sources.push_back(view);
   }
 
   // Weights are checked before the device is opened, so a bad file fails fast.
@@ -236,7 +236,8 @@ int cmd_run(const RunArgs& a) {
   if (a.also_initial)
     write_outputs(a.outdir, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
                   images[0], progress);
-  std::fprintf(stderr, "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory %s\n",
+  std::fprintf(stderr,
+               "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory %s\n",
                estimator.method(), context->device().name.c_str(), width, height, a.labels, request.sources.size(),
                progress.elapsed(), progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str());
   if (size_t messages = context->validation_message_count()) {
@@ -273,7 +274,8 @@ int main(int argc, char** argv) {
 
   RunArgs run_args;
   auto* run = app.add_subcommand("run", "Estimate the reference view's depth for a scene");
-  run->add_option("SCENE", run_args.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")->required();
+  run->add_option("SCENE", run_args.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")
+      ->required();
   run->add_option("-o,--output", run_args.outdir, "output folder (created if needed)")->required();
   run->add_option("--weights", run_args.weights, "DPSNet weights file (from vkdps convert)");
   run->add_option("--method", run_args.method, "dpsnet (needs --weights) or classic (no weights)")

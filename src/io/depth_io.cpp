@@ -29,13 +29,10 @@ namespace {
 
 [[noreturn]] void invalid_argument(const std::string& what) { throw Error(ErrorCode::InvalidArgument, what); }
 
-std::string size_string(int width, int height) {
-  return std::to_string(width) + "x" + std::to_string(height);
-}
+std::string size_string(int width, int height) { return std::to_string(width) + "x" + std::to_string(height); }
 
 void check_depth(const DepthMap& depth, const std::string& path) {
-  if (depth.width <= 0 || depth.height <= 0 ||
-      depth.values.size() != size_t(depth.width) * size_t(depth.height)) {
+  if (depth.width <= 0 || depth.height <= 0 || depth.values.size() != size_t(depth.width) * size_t(depth.height)) {
     invalid_argument(path + ": malformed " + size_string(depth.width, depth.height) + " depth map with " +
                      std::to_string(depth.values.size()) + " values");
   }
@@ -71,8 +68,7 @@ DepthMap read_depth_npy(const std::string& path) {
   const NpyArray array = read_npy(path);
   const bool millimetres = array.dtype == "<u2";
   if (array.dtype != "<f4" && array.dtype != "<f8" && !millimetres) {
-    fail(path, "dtype " + array.dtype +
-                   " is no depth map (expected float32 or float64 metres, or uint16 millimetres)");
+    fail(path, "dtype " + array.dtype + " is no depth map (expected float32 or float64 metres, or uint16 millimetres)");
   }
   const auto& shape = array.shape;
   if (!(shape.size() == 2 || (shape.size() == 3 && shape[2] == 1))) {
@@ -82,8 +78,8 @@ DepthMap read_depth_npy(const std::string& path) {
   }
   constexpr size_t kMaxSide = std::numeric_limits<int>::max();
   if (shape[0] == 0 || shape[1] == 0 || shape[0] > kMaxSide || shape[1] > kMaxSide) {
-    fail(path, "a depth map of " + std::to_string(shape[0]) + " x " + std::to_string(shape[1]) +
-                   " pixels is not supported");
+    fail(path,
+         "a depth map of " + std::to_string(shape[0]) + " x " + std::to_string(shape[1]) + " pixels is not supported");
   }
   DepthMap depth{static_cast<int>(shape[1]), static_cast<int>(shape[0]), npy_as_float(array)};
   if (millimetres) {
@@ -130,10 +126,8 @@ DepthMap read_depth_pfm(const std::string& path) {
   const int height = parse_size(next_token("height"), "height");
   const std::string_view scale_token = next_token("scale");
   double scale = 0;
-  const auto [end, status] =
-      std::from_chars(scale_token.data(), scale_token.data() + scale_token.size(), scale);
-  if (status != std::errc() || end != scale_token.data() + scale_token.size() || !std::isfinite(scale) ||
-      scale == 0) {
+  const auto [end, status] = std::from_chars(scale_token.data(), scale_token.data() + scale_token.size(), scale);
+  if (status != std::errc() || end != scale_token.data() + scale_token.size() || !std::isfinite(scale) || scale == 0) {
     fail(path, "malformed PFM header: the scale must be a non-zero number");
   }
   // Exactly one whitespace byte ends the header (next_token() saw it).
@@ -158,9 +152,9 @@ DepthMap read_depth_pfm(const std::string& path) {
     float* row = &depth.values[size_t(height - 1 - file_row) * size_t(width)];
     for (int x = 0; x < width; ++x) {
       const uint8_t* p = &data[(size_t(file_row) * size_t(width) + size_t(x)) * channels * 4];
-      const uint32_t bits =
-          little_endian ? uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24
-                        : uint32_t{p[3]} | uint32_t{p[2]} << 8 | uint32_t{p[1]} << 16 | uint32_t{p[0]} << 24;
+      const uint32_t bits = little_endian
+                                ? uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24
+                                : uint32_t{p[3]} | uint32_t{p[2]} << 8 | uint32_t{p[1]} << 16 | uint32_t{p[0]} << 24;
       row[x] = std::bit_cast<float>(bits);
     }
   }
@@ -214,8 +208,7 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
   auto* out = image.ptr<uint16_t>();  // freshly allocated, hence continuous
   for (size_t i = 0; i < depth.values.size(); ++i) {
     const float d = depth.values[i];
-    out[i] =
-        valid_depth(d) ? static_cast<uint16_t>(std::clamp(std::round(double(d) * 1000.0), 1.0, 65535.0)) : 0;
+    out[i] = valid_depth(d) ? static_cast<uint16_t>(std::clamp(std::round(double(d) * 1000.0), 1.0, 65535.0)) : 0;
   }
   write_png(path, image);
 }
@@ -223,8 +216,8 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
 void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth) {
   check_depth(depth, path);
   if (!(std::isfinite(min_depth) && std::isfinite(max_depth) && min_depth > 0 && min_depth < max_depth)) {
-    invalid_argument(path + ": the colour range needs 0 < min_depth < max_depth, got " +
-                     std::to_string(min_depth) + " and " + std::to_string(max_depth));
+    invalid_argument(path + ": the colour range needs 0 < min_depth < max_depth, got " + std::to_string(min_depth) +
+                     " and " + std::to_string(max_depth));
   }
   const double near_inverse = 1.0 / min_depth, far_inverse = 1.0 / max_depth;
   auto fraction = [&](double d) { return (1.0 / d - far_inverse) / (near_inverse - far_inverse); };
@@ -270,15 +263,14 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
   const int text_x = width + gap + bar_width + gap;
   const int baselines[3] = {text_height + 1, (height + text_height) / 2, height - baseline - 1};
   for (int i = 0; i < 3; ++i) {
-    cv::putText(canvas, labels[i], cv::Point(text_x, baselines[i]), kFont, font_scale, cv::Scalar::all(255),
-                1, cv::LINE_AA);
+    cv::putText(canvas, labels[i], cv::Point(text_x, baselines[i]), kFont, font_scale, cv::Scalar::all(255), 1,
+                cv::LINE_AA);
   }
   write_png(path, canvas);
 }
 
 void write_point_cloud_ply(const std::string& path, const DepthMap& depth, const std::array<double, 9>& K,
-                           const std::array<double, 12>& world_to_camera, const RgbImage& colour,
-                           bool world_frame) {
+                           const std::array<double, 12>& world_to_camera, const RgbImage& colour, bool world_frame) {
   check_depth(depth, path);
   if (colour.width != depth.width || colour.height != depth.height ||
       colour.rgb.size() != size_t(colour.width) * size_t(colour.height) * 3) {
@@ -296,15 +288,13 @@ void write_point_cloud_ply(const std::string& path, const DepthMap& depth, const
   const Eigen::Matrix3d R_transposed = pose.leftCols<3>().transpose();
   const Eigen::Vector3d t = pose.col(3);
 
-  const size_t count =
-      static_cast<size_t>(std::count_if(depth.values.begin(), depth.values.end(), valid_depth));
+  const size_t count = static_cast<size_t>(std::count_if(depth.values.begin(), depth.values.end(), valid_depth));
   std::vector<uint8_t> bytes;
-  append_text(bytes,
-              "ply\nformat binary_little_endian 1.0\ncomment written by vkdps, " +
-                  std::string(world_frame ? "world frame" : "camera frame (x right, y down, z forward)") +
-                  "\nelement vertex " + std::to_string(count) +
-                  "\nproperty float x\nproperty float y\nproperty float z\n"
-                  "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
+  append_text(bytes, "ply\nformat binary_little_endian 1.0\ncomment written by vkdps, " +
+                         std::string(world_frame ? "world frame" : "camera frame (x right, y down, z forward)") +
+                         "\nelement vertex " + std::to_string(count) +
+                         "\nproperty float x\nproperty float y\nproperty float z\n"
+                         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n");
   bytes.reserve(bytes.size() + count * 15);
   for (int v = 0; v < depth.height; ++v) {
     for (int u = 0; u < depth.width; ++u) {

@@ -46,8 +46,7 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
 // R^T (X - t), with [R|t] = world_to_camera. `colour` must be the depth map's
 // size (resize_image() it first).
 void write_point_cloud_ply(const std::string& path, const DepthMap& depth, const std::array<double, 9>& K,
-                           const std::array<double, 12>& world_to_camera, const RgbImage& colour,
-                           bool world_frame);
+                           const std::array<double, 12>& world_to_camera, const RgbImage& colour, bool world_frame);
 
 // Reads a depth map by file extension (any case):
 //  .npy  float32, float64 (metres) or uint16 (millimetres), shape H x W or H x W x 1;

@@ -55,8 +55,7 @@ struct Header {
 
 // PNG: the signature, then the IHDR chunk, always first and 13 bytes long.
 Header png_header(const std::vector<uint8_t>& bytes, const std::string& path) {
-  if (bytes.size() < 8 + 8 + 13 || big_endian(&bytes[8], 4) != 13 ||
-      std::memcmp(&bytes[12], "IHDR", 4) != 0) {
+  if (bytes.size() < 8 + 8 + 13 || big_endian(&bytes[8], 4) != 13 || std::memcmp(&bytes[12], "IHDR", 4) != 0) {
     fail(path, "corrupt PNG: no IHDR header");
   }
   return Header{true, big_endian(&bytes[16], 4), big_endian(&bytes[20], 4), bytes[24], bytes[25]};
@@ -142,11 +141,10 @@ void require_jpeg_end(const std::vector<uint8_t>& bytes, const Header& header, c
 }
 
 cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flags, const std::string& path) {
-  const cv::Mat image = cv::imdecode(
-      cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<uint8_t*>(bytes.data())), flags);
+  const cv::Mat image =
+      cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<uint8_t*>(bytes.data())), flags);
   if (image.empty())
-    fail(path, std::string("cannot decode the ") + (header.png ? "PNG" : "JPEG") +
-                   " image: corrupt or truncated data");
+    fail(path, std::string("cannot decode the ") + (header.png ? "PNG" : "JPEG") + " image: corrupt or truncated data");
   // Only a file that does not match its own header decodes to another size.
   if (uint32_t(image.cols) != header.width || uint32_t(image.rows) != header.height) {
     fail(path, "decoded to another size than its header states");
@@ -178,8 +176,8 @@ Gray16Image read_gray16_image(const std::string& path) {
   if (header.png_colour_type != 0) {  // 0 is greyscale
     const char* const kinds[] = {"", "", "an RGB", "a palette", "a grey + alpha", "", "an RGBA"};
     const int type = header.png_colour_type;
-    fail(path, std::string("is ") + (type < 7 && *kinds[type] ? kinds[type] : "an unknown kind of") +
-                   " image; " + kNeed);
+    fail(path,
+         std::string("is ") + (type < 7 && *kinds[type] ? kinds[type] : "an unknown kind of") + " image; " + kNeed);
   }
   const cv::Mat values = decode(bytes, header, cv::IMREAD_UNCHANGED, path);
   if (values.type() != CV_16UC1) fail(path, std::string("did not decode to 16-bit greyscale; ") + kNeed);
@@ -190,8 +188,7 @@ Gray16Image read_gray16_image(const std::string& path) {
 }
 
 RgbImage resize_image(const RgbImage& image, int width, int height) {
-  if (image.width <= 0 || image.height <= 0 ||
-      image.rgb.size() != size_t(image.width) * size_t(image.height) * 3) {
+  if (image.width <= 0 || image.height <= 0 || image.rgb.size() != size_t(image.width) * size_t(image.height) * 3) {
     throw Error(ErrorCode::InvalidArgument, "resize_image: malformed " + std::to_string(image.width) + "x" +
                                                 std::to_string(image.height) + " image with " +
                                                 std::to_string(image.rgb.size()) + " bytes");
@@ -214,9 +211,8 @@ RgbImage resize_image(const RgbImage& image, int width, int height) {
 
 std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
   if (!(std::isfinite(sx) && sx > 0 && std::isfinite(sy) && sy > 0)) {
-    throw Error(ErrorCode::InvalidArgument,
-                "scale_intrinsics: scale factors must be finite and positive, got " + std::to_string(sx) +
-                    " and " + std::to_string(sy));
+    throw Error(ErrorCode::InvalidArgument, "scale_intrinsics: scale factors must be finite and positive, got " +
+                                                std::to_string(sx) + " and " + std::to_string(sy));
   }
   std::array<double, 9> scaled = K;
   scaled[0] = K[0] * sx;

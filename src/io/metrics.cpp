@@ -10,13 +10,12 @@ namespace vkdps::io {
 namespace {
 
 std::string describe(const DepthMap& depth) {
-  return std::to_string(depth.width) + "x" + std::to_string(depth.height) + " (" +
-         std::to_string(depth.values.size()) + " values)";
+  return std::to_string(depth.width) + "x" + std::to_string(depth.height) + " (" + std::to_string(depth.values.size()) +
+         " values)";
 }
 
 bool well_formed(const DepthMap& depth) {
-  return depth.width > 0 && depth.height > 0 &&
-         depth.values.size() == size_t(depth.width) * size_t(depth.height);
+  return depth.width > 0 && depth.height > 0 && depth.values.size() == size_t(depth.width) * size_t(depth.height);
 }
 
 }  // namespace
@@ -28,8 +27,7 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
   }
   if (!(min_depth >= 0 && max_depth >= min_depth)) {
     throw Error(ErrorCode::InvalidArgument, "the evaluation range needs 0 <= min_depth <= max_depth, got " +
-                                                std::to_string(min_depth) + " and " +
-                                                std::to_string(max_depth));
+                                                std::to_string(min_depth) + " and " + std::to_string(max_depth));
   }
   double abs_rel = 0, abs_diff = 0, sq_rel = 0, sq = 0, sq_log = 0;
   size_t a1 = 0, a2 = 0, a3 = 0;
@@ -56,9 +54,8 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
     a3 += ratio < 1.25 * 1.25 * 1.25;
   }
   if (m.valid_pixels == 0) {
-    throw Error(ErrorCode::InvalidArgument, "no ground-truth pixel is valid and within [" +
-                                                std::to_string(min_depth) + ", " + std::to_string(max_depth) +
-                                                "] m; nothing to evaluate");
+    throw Error(ErrorCode::InvalidArgument, "no ground-truth pixel is valid and within [" + std::to_string(min_depth) +
+                                                ", " + std::to_string(max_depth) + "] m; nothing to evaluate");
   }
   const double n = static_cast<double>(m.valid_pixels);
   m.abs_rel = abs_rel / n;
@@ -109,9 +106,8 @@ std::string metrics_table(const DepthMetrics& m) {
     std::snprintf(line, sizeof line, "%-9s %10.6f  %s\n", row.name, row.value, row.meaning);
     table += line;
   }
-  std::snprintf(line, sizeof line,
-                "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n", "pixels",
-                m.valid_pixels, m.invalid_predictions);
+  std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
+                "pixels", m.valid_pixels, m.invalid_predictions);
   return table + line;
 }
 

@@ -186,9 +186,8 @@ std::vector<T> convert(const NpyArray& array) {
   size_t count = 0;
   if (!checked_element_count(array.shape, count) || array.bytes.size() / size != count ||
       array.bytes.size() % size != 0) {
-    throw Error(ErrorCode::InvalidArgument, "npy array of shape " + shape_string(array.shape) +
-                                                " has " + std::to_string(array.bytes.size()) +
-                                                " bytes of " + array.dtype);
+    throw Error(ErrorCode::InvalidArgument, "npy array of shape " + shape_string(array.shape) + " has " +
+                                                std::to_string(array.bytes.size()) + " bytes of " + array.dtype);
   }
   std::vector<T> values(count);
   const uint8_t* p = array.bytes.data();
@@ -229,8 +228,7 @@ NpyArray read_npy(const std::string& path) {
   };
 
   std::array<uint8_t, 12> preamble{};
-  if (file_size < 10)
-    fail(path, "truncated: " + std::to_string(file_size) + " bytes is no .npy file");
+  if (file_size < 10) fail(path, "truncated: " + std::to_string(file_size) + " bytes is no .npy file");
   read_exactly(preamble.data(), 8, "preamble");
   if (!std::equal(kMagic, kMagic + kMagicBytes, reinterpret_cast<const char*>(preamble.data()))) {
     fail(path, "not a .npy file (wrong magic)");
@@ -245,12 +243,12 @@ NpyArray read_npy(const std::string& path) {
     header_start = 10;
   } else if (major == 2 && minor == 0) {
     read_exactly(preamble.data() + 8, 4, "header length");
-    header_length = preamble[8] | (size_t{preamble[9]} << 8) | (size_t{preamble[10]} << 16) |
-                    (size_t{preamble[11]} << 24);
+    header_length =
+        preamble[8] | (size_t{preamble[9]} << 8) | (size_t{preamble[10]} << 16) | (size_t{preamble[11]} << 24);
     header_start = 12;
   } else {
-    fail(path, "unsupported .npy format version " + std::to_string(major) + "." +
-                   std::to_string(minor) + " (supported: 1.0, 2.0)");
+    fail(path, "unsupported .npy format version " + std::to_string(major) + "." + std::to_string(minor) +
+                   " (supported: 1.0, 2.0)");
   }
   if (header_length > kMaxHeaderBytes) {
     fail(path, ".npy header of " + std::to_string(header_length) + " bytes is implausibly long");
@@ -270,20 +268,18 @@ NpyArray read_npy(const std::string& path) {
     fail(path, "unsupported dtype '" + array.dtype + "' (supported: <f4, <f8, |u1, <u2)");
   }
   size_t count = 0;
-  if (!checked_element_count(array.shape, count) ||
-      count > std::numeric_limits<size_t>::max() / size) {
+  if (!checked_element_count(array.shape, count) || count > std::numeric_limits<size_t>::max() / size) {
     fail(path, "shape " + shape_string(array.shape) + " is too large");
   }
   const size_t data_bytes = count * size;
   const uintmax_t available = file_size - header_start - header_length;
   if (available < data_bytes) {
     fail(path, "truncated: shape " + shape_string(array.shape) + " of " + array.dtype + " needs " +
-                   std::to_string(data_bytes) + " data bytes, the file has " +
-                   std::to_string(available));
+                   std::to_string(data_bytes) + " data bytes, the file has " + std::to_string(available));
   }
   if (available > data_bytes) {
-    fail(path, std::to_string(available - data_bytes) +
-                   " unexpected bytes after the data of shape " + shape_string(array.shape));
+    fail(path, std::to_string(available - data_bytes) + " unexpected bytes after the data of shape " +
+                   shape_string(array.shape));
   }
   array.bytes.resize(data_bytes);
   read_exactly(array.bytes.data(), data_bytes, "data");
@@ -297,18 +293,16 @@ std::vector<double> npy_as_double(const NpyArray& array) { return convert<double
 void write_npy_f32(const std::string& path, const std::vector<size_t>& shape, const float* data) {
   size_t count = 0;
   if (!checked_element_count(shape, count) || count > std::numeric_limits<size_t>::max() / 4) {
-    throw Error(ErrorCode::InvalidArgument,
-                path + ": shape " + shape_string(shape) + " is too large");
+    throw Error(ErrorCode::InvalidArgument, path + ": shape " + shape_string(shape) + " is too large");
   }
-  std::string header =
-      "{'descr': '<f4', 'fortran_order': False, 'shape': " + shape_string(shape) + ", }";
+  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': " + shape_string(shape) + ", }";
   // numpy pads with spaces and a final newline so the data starts 64-byte aligned.
   const size_t unpadded = 10 + header.size() + 1;
   header.append((kHeaderAlignment - unpadded % kHeaderAlignment) % kHeaderAlignment, ' ');
   header += '\n';
   if (header.size() > std::numeric_limits<uint16_t>::max()) {
-    throw Error(ErrorCode::InvalidArgument, path + ": shape " + shape_string(shape) +
-                                                " needs a header too long for .npy version 1.0");
+    throw Error(ErrorCode::InvalidArgument,
+                path + ": shape " + shape_string(shape) + " needs a header too long for .npy version 1.0");
   }
   std::vector<uint8_t> bytes(kMagic, kMagic + kMagicBytes);
   bytes.push_back(1);  // version 1.0

@@ -171,9 +171,7 @@ std::string list_names(const std::vector<SceneView>& views) {
 
 // The numbers of a data line, or nothing for a blank or comment line; '#'
 // starts a comment anywhere, as in np.genfromtxt.
-std::vector<std::string_view> data_tokens(std::string_view line) {
-  return split(line.substr(0, line.find('#')));
-}
+std::vector<std::string_view> data_tokens(std::string_view line) { return split(line.substr(0, line.find('#'))); }
 
 std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
   TextFile file(path);
@@ -190,8 +188,7 @@ std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
     }
     double* row = &K[3 * rows];
     for (int col = 0; col < 3; ++col) {
-      row[col] = parse_number(file, tokens[col],
-                              "K(" + std::to_string(rows + 1) + "," + std::to_string(col + 1) + ")");
+      row[col] = parse_number(file, tokens[col], "K(" + std::to_string(rows + 1) + "," + std::to_string(col + 1) + ")");
     }
     auto require_constant = [&](int col, double expected) {
       if (std::abs(row[col] - expected) > kIntrinsicsTolerance) {
@@ -290,8 +287,7 @@ std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
     const auto tokens = split(line);
     if (tokens.empty() || tokens[0].front() == '#') continue;
     if (tokens.size() < 4) {
-      file.error("expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS..., found " + std::to_string(tokens.size()) +
-                 " fields");
+      file.error("expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS..., found " + std::to_string(tokens.size()) + " fields");
     }
     const uint64_t id = parse_unsigned(file, tokens[0], "CAMERA_ID");
     const std::string model(tokens[1]);
@@ -323,8 +319,8 @@ std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
     if (!(fx > 0) || !(fy > 0)) {
       file.error("focal lengths must be positive, found " + format_number(fx) + " and " + format_number(fy));
     }
-    const auto [it, inserted] = cameras.try_emplace(
-        id, ColmapCamera{{fx, 0, cx, 0, fy, cy, 0, 0, 1}, width, height, file.line_number()});
+    const auto [it, inserted] =
+        cameras.try_emplace(id, ColmapCamera{{fx, 0, cx, 0, fy, cy, 0, 0, 1}, width, height, file.line_number()});
     if (!inserted) {
       file.error("CAMERA_ID " + std::to_string(id) + " defined twice (first on line " +
                  std::to_string(it->second.line) + ")");
@@ -347,8 +343,7 @@ std::string list_camera_ids(const std::map<uint64_t, ColmapCamera>& cameras) {
 Scene load_colmap(const fs::path& root, const std::string& name) {
   const fs::path images_txt = root / "sparse" / "images.txt";
   if (!is_file(images_txt)) {
-    fail(images_txt.string() +
-         ": missing; a COLMAP text model needs sparse/cameras.txt and sparse/images.txt");
+    fail(images_txt.string() + ": missing; a COLMAP text model needs sparse/cameras.txt and sparse/images.txt");
   }
   const auto cameras = read_colmap_cameras(root / "sparse" / "cameras.txt");
   TextFile file(images_txt);
@@ -371,14 +366,13 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
     }
     if (tokens.empty() || tokens[0].front() == '#') continue;
     if (tokens.size() != 10) {
-      file.error("expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, found " +
-                 std::to_string(tokens.size()) + " fields" +
-                 (tokens.size() > 10 ? " (image names with spaces are not supported)" : ""));
+      file.error("expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, found " + std::to_string(tokens.size()) +
+                 " fields" + (tokens.size() > 10 ? " (image names with spaces are not supported)" : ""));
     }
     const uint64_t image_id = parse_unsigned(file, tokens[0], "IMAGE_ID");
     if (const auto [it, inserted] = image_ids.try_emplace(image_id, file.line_number()); !inserted) {
-      file.error("IMAGE_ID " + std::to_string(image_id) + " listed twice (first on line " +
-                 std::to_string(it->second) + ")");
+      file.error("IMAGE_ID " + std::to_string(image_id) + " listed twice (first on line " + std::to_string(it->second) +
+                 ")");
     }
     const char* const fields[] = {"QW", "QX", "QY", "QZ", "TX", "TY", "TZ"};
     double v[7];
@@ -388,18 +382,16 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
 
     const double norm = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]);
     if (!(norm > 1e-6) || !std::isfinite(norm)) {
-      file.error("quaternion (" + format_number(v[0]) + ", " + format_number(v[1]) + ", " +
-                 format_number(v[2]) + ", " + format_number(v[3]) +
-                 ") has a zero or non-finite norm and is no rotation");
+      file.error("quaternion (" + format_number(v[0]) + ", " + format_number(v[1]) + ", " + format_number(v[2]) + ", " +
+                 format_number(v[3]) + ") has a zero or non-finite norm and is no rotation");
     }
     const auto camera = cameras.find(camera_id);
     if (camera == cameras.end()) {
-      file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" +
-                 (root / "sparse" / "cameras.txt").string() + " defines: " + list_camera_ids(cameras) + ")");
+      file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" + (root / "sparse" / "cameras.txt").string() +
+                 " defines: " + list_camera_ids(cameras) + ")");
     }
     if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
-      file.error("image " + printable(image_name) + " listed twice (first on line " +
-                 std::to_string(it->second) + ")");
+      file.error("image " + printable(image_name) + " listed twice (first on line " + std::to_string(it->second) + ")");
     }
     // NAME is relative to the images folder (COLMAP's image_path): an absolute
     // path or a ".." would let a hostile model make vkdps read any file.
@@ -438,8 +430,7 @@ Scene load_scene(const std::string& path) {
 
   if (is_file(root / "sparse" / "cameras.txt")) return load_colmap(root, path);
   if (is_file(root / "sparse" / "cameras.bin")) {
-    const std::string convert =
-        "colmap model_converter --input_path sparse --output_path sparse --output_type TXT";
+    const std::string convert = "colmap model_converter --input_path sparse --output_path sparse --output_type TXT";
     fail(path + ": has a binary COLMAP model; convert it to text with `" + convert + "`");
   }
   const bool has_cam = is_file(root / "cam.txt");
@@ -449,12 +440,10 @@ Scene load_scene(const std::string& path) {
     fail(path + ": has " + (has_cam ? "cam.txt but no poses.txt" : "poses.txt but no cam.txt") +
          "; a DeMoN scene folder needs both");
   }
-  fail(path +
-       ": not a scene folder (expected cam.txt + poses.txt, or sparse/cameras.txt + sparse/images.txt)");
+  fail(path + ": not a scene folder (expected cam.txt + poses.txt, or sparse/cameras.txt + sparse/images.txt)");
 }
 
-ViewSelection select_views(const Scene& scene, const std::string& ref_name,
-                           const std::vector<std::string>& src_names) {
+ViewSelection select_views(const Scene& scene, const std::string& ref_name, const std::vector<std::string>& src_names) {
   if (scene.views.size() < 2) {
     fail("scene " + scene.root + " has only " + (scene.views.empty() ? "no" : "one") +
          " image; DPSNet needs at least one source view");
@@ -463,8 +452,8 @@ ViewSelection select_views(const Scene& scene, const std::string& ref_name,
     for (size_t i = 0; i < scene.views.size(); ++i) {
       if (scene.views[i].name == name) return i;
     }
-    throw Error(ErrorCode::InvalidArgument, "no " + std::string(role) + " image '" + name + "' in scene " +
-                                                scene.root + "; its images are: " + list_names(scene.views));
+    throw Error(ErrorCode::InvalidArgument, "no " + std::string(role) + " image '" + name + "' in scene " + scene.root +
+                                                "; its images are: " + list_names(scene.views));
   };
   ViewSelection selection;
   selection.reference = ref_name.empty() ? 0 : find(ref_name, "reference");
@@ -492,8 +481,8 @@ void check_image_size(const SceneView& view, int width, int height) {
   if (view.width == 0 && view.height == 0) return;
   if (width != view.width || height != view.height) {
     fail(view.image_path + ": the image is " + std::to_string(width) + "x" + std::to_string(height) +
-         " but its camera was calibrated for " + std::to_string(view.width) + "x" +
-         std::to_string(view.height) + "; the intrinsics would not fit it");
+         " but its camera was calibrated for " + std::to_string(view.width) + "x" + std::to_string(view.height) +
+         "; the intrinsics would not fit it");
   }
 }
 

@@ -59,8 +59,7 @@ struct ViewSelection {
 // scene order. Throws InvalidInput for a scene with a single image and
 // InvalidArgument for unknown or repeated names (listing the available ones)
 // or for a source that is the reference.
-ViewSelection select_views(const Scene& scene, const std::string& ref_name,
-                           const std::vector<std::string>& src_names);
+ViewSelection select_views(const Scene& scene, const std::string& ref_name, const std::vector<std::string>& src_names);
 
 // Checks the decoded size of a view's image against the camera's WIDTH and
 // HEIGHT (skipped when unknown): intrinsics calibrated for another size would

@@ -18,7 +18,8 @@ cv::Mat grey_image(const ViewInput& view, int w, int h) {
     cv::cvtColor(cv::Mat(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb)), grey, cv::COLOR_RGB2GRAY);
     grey.convertTo(grey_f, CV_32F, 1.0 / 255.0);
   } else {
-    cv::cvtColor(cv::Mat(view.height, view.width, CV_32FC3, const_cast<float*>(view.rgb_f32)), grey, cv::COLOR_RGB2GRAY);
+    cv::cvtColor(cv::Mat(view.height, view.width, CV_32FC3, const_cast<float*>(view.rgb_f32)), grey,
+                 cv::COLOR_RGB2GRAY);
     grey_f = grey / 255.0f;
   }
   cv::resize(grey_f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
@@ -131,17 +132,23 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
       sweep.min_depth = input.min_depth;
       sweep.first_label = l0;
       sweep.label_count = n;
-      sweep.geometry = ops::plane_sweep_geometry(K_ref, downscaled_intrinsics(input.sources[j].K, sx, sy), rel.R,
-                                                 rel.t);
+      sweep.geometry =
+          ops::plane_sweep_geometry(K_ref, downscaled_intrinsics(input.sources[j].K, sx, sy), rel.R, rel.t);
       ops::record_plane_sweep(ctx, sweep);
-      ops::ZnccCostArgs zncc{greys_span.sub(0, plane), span(warped, count), span(cost, count), h, w, n,
-                             options_.zncc_radius, j > 0, 1.0f / views};
+      ops::ZnccCostArgs zncc{greys_span.sub(0, plane),
+                             span(warped, count),
+                             span(cost, count),
+                             h,
+                             w,
+                             n,
+                             options_.zncc_radius,
+                             j > 0,
+                             1.0f / views};
       ops::record_zncc_cost(ctx, zncc);
     }
     const int r = options_.filter_radius;
     ops::record_box_filter(ctx, span(cost, count), span(mean_p, count), span(scratch, count), n, h, w, r);
-    ops::record_box_filter(ctx, span(cost, count), span(mean_ip, count), span(scratch, count), n, h, w, r,
-                           &guide_span);
+    ops::record_box_filter(ctx, span(cost, count), span(mean_ip, count), span(scratch, count), n, h, w, r, &guide_span);
     ops::record_guided_coefficients(ctx, span(mean_p, count), span(mean_ip, count), stats_span, span(a, count),
                                     span(b, count), n, h, w, options_.filter_eps);
     // mean(a) and mean(b) overwrite mean(p) and mean(Ip), which are dead by now.
@@ -150,8 +157,9 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
     ops::record_guided_output(ctx, span(mean_p, count), span(mean_ip, count), stats_span,
                               span(filtered, L * plane).sub(l0 * plane, count), n, h, w);
   }
-  ops::DepthRegressionArgs regression{span(filtered, L * plane), span(depth, static_cast<size_t>(H) * W), L, h, w,
-                                      H, W, input.min_depth, -options_.sharpness};
+  ops::DepthRegressionArgs regression{
+      span(filtered, L * plane), span(depth, static_cast<size_t>(H) * W), L, h, w, H, W, input.min_depth,
+      -options_.sharpness};
   ops::record_depth_regression(ctx, regression);
   recorder.submit_and_wait();
   report("cost volume, filtering and regression");

@@ -18,11 +18,11 @@ namespace vkdps::net {
 // Defaults chosen on mvs_test_00000 (640 x 480, 64 labels) against its ground truth;
 // see the README's classic-mode section for the figures.
 struct ClassicOptions {
-  int downscale = 2;          // the cost volume is built at 1/downscale of the input size
-  int zncc_radius = 5;        // matching window (2r+1)^2, at the cost-volume scale
-  int filter_radius = 15;     // guided filter window, at the cost-volume scale
-  float filter_eps = 1e-2f;   // guided filter regulariser (intensities in [0, 1])
-  float sharpness = 70.0f;    // softmax over -sharpness * cost (1 - ZNCC lies in [0, 2])
+  int downscale = 2;         // the cost volume is built at 1/downscale of the input size
+  int zncc_radius = 5;       // matching window (2r+1)^2, at the cost-volume scale
+  int filter_radius = 15;    // guided filter window, at the cost-volume scale
+  float filter_eps = 1e-2f;  // guided filter regulariser (intensities in [0, 1])
+  float sharpness = 70.0f;   // softmax over -sharpness * cost (1 - ZNCC lies in [0, 2])
 };
 
 struct ClassicOutputs {
@@ -34,8 +34,7 @@ struct ClassicOutputs {
 class ClassicStereo {
  public:
   ClassicStereo(GpuContext& gpu, const ClassicOptions& options = {});
-  ClassicOutputs run(const DpsnetInput& input,
-                     const std::function<void(const std::string&, double)>& progress = {});
+  ClassicOutputs run(const DpsnetInput& input, const std::function<void(const std::string&, double)>& progress = {});
 
  private:
   GpuContext& gpu_;

@@ -79,23 +79,23 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
       const int rest = spec->in - kRef;
       const auto sums = reference_depth_sums(w.values, spec->out, spec->in, kRef);
       const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      split_placements[spec->name] = {
-          place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr, nullptr,
-                               layout_2d(kRef, 3 * spec->out, *spec))),
-          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
-                               ops::conv3d_layout(rest, spec->out)))};
+      split_placements[spec->name] = {place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr,
+                                                           nullptr, layout_2d(kRef, 3 * spec->out, *spec))),
+                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
+                                                           nullptr, ops::conv3d_layout(rest, spec->out)))};
     } else if (spec == &arch.context[0]) {
       const int rest = spec->in - kRef;
       const auto reference = input_channels(w.values, spec->out, spec->in, taps, 0, kRef);
       const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      split_placements[spec->name] = {
-          place(ops::pack_conv(kRef, spec->out, taps, reference.data(), nullptr, nullptr, nullptr,
-                               layout_2d(kRef, spec->out, *spec))),
-          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
-                               layout_2d(rest, spec->out, *spec)))};
+      split_placements[spec->name] = {place(ops::pack_conv(kRef, spec->out, taps, reference.data(), nullptr, nullptr,
+                                                           nullptr, layout_2d(kRef, spec->out, *spec))),
+                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
+                                                           nullptr, layout_2d(rest, spec->out, *spec)))};
     } else {
-      const ops::ConvLayout layout = is_3d ? ops::conv3d_layout(spec->in, spec->out) : layout_2d(spec->in, spec->out, *spec);
-      placements[spec->name] = place(ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout));
+      const ops::ConvLayout layout =
+          is_3d ? ops::conv3d_layout(spec->in, spec->out) : layout_2d(spec->in, spec->out, *spec);
+      placements[spec->name] =
+          place(ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout));
     }
   }
   buffer_ = gpu.create_buffer(packed_all.size() * 4);

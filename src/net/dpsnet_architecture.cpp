@@ -36,10 +36,13 @@ Architecture build() {
   a.layer4 = layer("layer4", 3, 128, 128, 1, 2);
   const int pools[4] = {32, 16, 8, 4};
   for (int i = 0; i < 4; ++i)
-    a.branches[i] = {pools[i], conv("feature_extraction.branch" + std::to_string(i + 1) + ".1.0", 128, 32, 1, 1, 1, true)};
+    a.branches[i] = {pools[i],
+                     conv("feature_extraction.branch" + std::to_string(i + 1) + ".1.0", 128, 32, 1, 1, 1, true)};
   a.lastconv0 = conv("feature_extraction.lastconv.0.0", 320, 128, 3, 1, 1, true);
   a.lastconv2 = conv("feature_extraction.lastconv.2", 128, 32, 1, 1, 1, false);
-  auto conv3d = [](std::string name, int in, int out, bool bias) { return ConvSpec{std::move(name), in, out, 3, 1, 1, 1, bias}; };
+  auto conv3d = [](std::string name, int in, int out, bool bias) {
+    return ConvSpec{std::move(name), in, out, 3, 1, 1, 1, bias};
+  };
   a.dres0 = {conv3d("dres0.0.0", 64, 32, true), conv3d("dres0.2.0", 32, 32, true)};
   for (int k = 0; k < 4; ++k) {
     std::string prefix = "dres" + std::to_string(k + 1);

@@ -24,7 +24,7 @@ struct BlockSpec {
 };
 
 struct BranchSpec {
-  int pool = 0;  // average pooling kernel = stride
+  int pool = 0;   // average pooling kernel = stride
   ConvSpec conv;  // 1x1 128 -> 32, followed by ReLU
 };
 
@@ -33,14 +33,14 @@ struct Architecture {
   std::array<ConvSpec, 3> firstconv;  // each followed by ReLU
   std::vector<BlockSpec> layer1, layer2, layer3, layer4;
   // Order of the lastconv concatenation after layer2 and layer4: branch4, branch3, branch2, branch1.
-  std::array<BranchSpec, 4> branches;  // branch1..branch4 (pools 32, 16, 8, 4)
-  ConvSpec lastconv0;                  // 320 -> 128, ReLU
-  ConvSpec lastconv2;                  // 1x1 128 -> 32, no BN, no activation
-  std::array<ConvSpec, 2> dres0;       // 64 -> 32 -> 32, each followed by ReLU
+  std::array<BranchSpec, 4> branches;           // branch1..branch4 (pools 32, 16, 8, 4)
+  ConvSpec lastconv0;                           // 320 -> 128, ReLU
+  ConvSpec lastconv2;                           // 1x1 128 -> 32, no BN, no activation
+  std::array<ConvSpec, 2> dres0;                // 64 -> 32 -> 32, each followed by ReLU
   std::array<std::array<ConvSpec, 2>, 4> dres;  // dres1..4: c = conv_b(ReLU(conv_a(c))) + c
-  ConvSpec classify0;                  // 32 -> 32, ReLU
-  ConvSpec classify2;                  // 32 -> 1, no BN
-  std::array<ConvSpec, 7> context;     // each followed by LeakyReLU(0.1)
+  ConvSpec classify0;                           // 32 -> 32, ReLU
+  ConvSpec classify2;                           // 32 -> 1, no BN
+  std::array<ConvSpec, 7> context;              // each followed by LeakyReLU(0.1)
 };
 
 const Architecture& dpsnet_architecture();

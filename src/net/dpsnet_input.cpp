@@ -20,22 +20,24 @@ void validate_view(const ViewInput& v, size_t index) {
   const int sources =
       (v.rgb != nullptr) + (v.rgb_f32 != nullptr) + (v.image != VK_NULL_HANDLE) + (v.buffer != VK_NULL_HANDLE);
   if (sources != 1)
-    throw Error(ErrorCode::InvalidArgument, name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
+    throw Error(ErrorCode::InvalidArgument,
+                name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
   if (v.width < 128 || v.height < 128)
     throw Error(ErrorCode::InvalidArgument,
                 name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
                     "; DPSNet needs at least 128x128 (its 32x32 pooling runs on the 1/4-scale features)");
   for (int i = 0; i < 9; ++i)
     if (!std::isfinite(v.K[i]))
-      throw Error(ErrorCode::InvalidArgument, name + ": intrinsic matrix entry " + std::to_string(i) +
-                                                  " is not finite");
+      throw Error(ErrorCode::InvalidArgument,
+                  name + ": intrinsic matrix entry " + std::to_string(i) + " is not finite");
   RowMajor3 k = Eigen::Map<const RowMajor3>(v.K.data());
   if (k(2, 0) != 0 || k(2, 1) != 0 || k(2, 2) != 1 || k(1, 0) != 0)
-    throw Error(ErrorCode::InvalidArgument, name + ": intrinsic matrix must have the form "
-                                                   "[fx s cx; 0 fy cy; 0 0 1]");
+    throw Error(ErrorCode::InvalidArgument, name +
+                                                ": intrinsic matrix must have the form "
+                                                "[fx s cx; 0 fy cy; 0 0 1]");
   if (!(k(0, 0) > 0) || !(k(1, 1) > 0))
-    throw Error(ErrorCode::InvalidArgument, name + ": focal lengths must be positive (fx = " +
-                                                std::to_string(k(0, 0)) + ", fy = " + std::to_string(k(1, 1)) + ")");
+    throw Error(ErrorCode::InvalidArgument, name + ": focal lengths must be positive (fx = " + std::to_string(k(0, 0)) +
+                                                ", fy = " + std::to_string(k(1, 1)) + ")");
   for (int i = 0; i < 12; ++i)
     if (!std::isfinite(v.pose[i]))
       throw Error(ErrorCode::InvalidArgument, name + ": pose entry " + std::to_string(i) + " is not finite");
@@ -52,13 +54,12 @@ void validate_view(const ViewInput& v, size_t index) {
 }  // namespace
 
 void validate_input(const DpsnetInput& input) {
-  if (input.sources.empty())
-    throw Error(ErrorCode::InvalidArgument, "DPSNet needs at least one source view, got none");
+  if (input.sources.empty()) throw Error(ErrorCode::InvalidArgument, "DPSNet needs at least one source view, got none");
   if (input.labels < 2)
     throw Error(ErrorCode::InvalidArgument, "the label count must be at least 2, got " + std::to_string(input.labels));
   if (!std::isfinite(input.min_depth) || input.min_depth <= 0)
-    throw Error(ErrorCode::InvalidArgument, "min depth must be positive and finite, got " +
-                                                std::to_string(input.min_depth));
+    throw Error(ErrorCode::InvalidArgument,
+                "min depth must be positive and finite, got " + std::to_string(input.min_depth));
   validate_view(input.reference, 0);
   for (size_t i = 0; i < input.sources.size(); ++i) {
     const auto& s = input.sources[i];

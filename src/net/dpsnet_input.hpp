@@ -14,14 +14,14 @@ struct ViewInput {
   int width = 0, height = 0;
   // Exactly one pixel source: host RGB8, or (Vulkan path only) the
   // application's RGBA8 VkImage or VkBuffer of tightly packed RGBA8 pixels.
-  const uint8_t* rgb = nullptr;         // height x width x 3, row-major, RGB
-  const float* rgb_f32 = nullptr;       // or float RGB, same layout, 0..255 scale
-  VkImage image = VK_NULL_HANDLE;       // R8G8B8A8, usage TRANSFER_SRC, in image_layout
+  const uint8_t* rgb = nullptr;    // height x width x 3, row-major, RGB
+  const float* rgb_f32 = nullptr;  // or float RGB, same layout, 0..255 scale
+  VkImage image = VK_NULL_HANDLE;  // R8G8B8A8, usage TRANSFER_SRC, in image_layout
   VkImageLayout image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
-  VkBuffer buffer = VK_NULL_HANDLE;     // usage TRANSFER_SRC
+  VkBuffer buffer = VK_NULL_HANDLE;  // usage TRANSFER_SRC
   VkDeviceSize buffer_offset = 0;
-  std::array<double, 9> K{};            // intrinsics at the image's resolution, row-major
-  std::array<double, 12> pose{};        // world-to-camera [R | t], row-major 3x4
+  std::array<double, 9> K{};      // intrinsics at the image's resolution, row-major
+  std::array<double, 12> pose{};  // world-to-camera [R | t], row-major 3x4
 };
 
 struct DpsnetInput {

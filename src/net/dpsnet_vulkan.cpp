@@ -42,8 +42,8 @@ class Recorder {
   void conv2d(const ConvSpec& spec, Activation act, DeviceSpan in, int h, int w, DeviceSpan out,
               const DeviceSpan* residual = nullptr, int batch = 1, size_t in_stride = 0, size_t out_stride = 0,
               size_t res_stride = 0) {
-    ops::Conv2dShape shape{spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, act,
-                           residual != nullptr};
+    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel, spec.stride,
+                           spec.dilation, spec.padding, act,         residual != nullptr};
     ops::Conv2dArgs args;
     args.input = in;
     args.output = out;
@@ -93,8 +93,8 @@ class Recorder {
   // convolved and added to the shared reference part before the LeakyReLU.
   void context0_per_label(const ConvSpec& spec, DeviceSpan slices, int batch, int h, int w, DeviceSpan reference,
                           DeviceSpan out) {
-    ops::Conv2dShape shape{spec.in - kF, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
-                           Activation::LeakyReLU, true, true};
+    ops::Conv2dShape shape{spec.in - kF,          spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
+                           Activation::LeakyReLU, true,     true};
     ops::Conv2dArgs args;
     args.input = slices;
     args.output = out;
@@ -110,8 +110,8 @@ class Recorder {
   // A context layer on `batch` labels with LeakyReLU, in and out in the given layouts.
   void context_layer(const ConvSpec& spec, DeviceSpan in, int batch, int h, int w, DeviceSpan out,
                      ops::ChannelLayout in_layout, ops::ChannelLayout out_layout) {
-    ops::Conv2dShape shape{spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
-                           Activation::LeakyReLU, false};
+    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,           spec.stride,
+                           spec.dilation, spec.padding, Activation::LeakyReLU, false};
     ops::Conv2dArgs args;
     args.input = in;
     args.output = out;
@@ -166,8 +166,8 @@ MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views,
   p.volume = kF * L * plane4;
   p.pingpong = std::max(kF * L * plane4, 128 * p.context_chunk * plane4);
   const size_t floats = image_plane * (views + 1) * 4 + kF * plane4 * (views + 1) + 4 * p.scratch + 320 * plane4 +
-                        160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 +
-                        kReferenceMaps * plane4 + image_plane * (initial_depth ? 2 : 1);
+                        160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 + kReferenceMaps * plane4 +
+                        image_plane * (initial_depth ? 2 : 1);
   p.total_bytes = floats * 4;
   return p;
 }
@@ -176,7 +176,8 @@ uint64_t device_local_heap_bytes(const vk::Device& device) {
   uint64_t largest = 0;
   const auto& m = device.memory_properties();
   for (uint32_t h = 0; h < m.memoryHeapCount; ++h)
-    if (m.memoryHeaps[h].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT) largest = std::max<uint64_t>(largest, m.memoryHeaps[h].size);
+    if (m.memoryHeaps[h].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT)
+      largest = std::max<uint64_t>(largest, m.memoryHeaps[h].size);
   return largest;
 }
 
@@ -188,15 +189,19 @@ void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, in
   if (heap == 0 || plan.total_bytes + in_use <= heap) return;
   auto mib = [](uint64_t b) { return std::to_string(b >> 20) + " MiB"; };
   int labels = L;
-  while (labels >= 2 && plan_memory(gpu.device(), H, W, labels, views, initial_depth).total_bytes + in_use > heap) --labels;
+  while (labels >= 2 && plan_memory(gpu.device(), H, W, labels, views, initial_depth).total_bytes + in_use > heap)
+    --labels;
   double scale = 1.0;
-  while (scale > 0.05 && plan_memory(gpu.device(), static_cast<int>(H * scale), static_cast<int>(W * scale), L, views,
-                                     initial_depth).total_bytes + in_use > heap)
+  while (scale > 0.05 &&
+         plan_memory(gpu.device(), static_cast<int>(H * scale), static_cast<int>(W * scale), L, views, initial_depth)
+                     .total_bytes +
+                 in_use >
+             heap)
     scale *= 0.95;
   throw Error(ErrorCode::LimitExceeded,
-              "a " + std::to_string(W) + "x" + std::to_string(H) + " forward with " + std::to_string(L) + " labels and " +
-                  std::to_string(views) + " source view(s) needs " + mib(plan.total_bytes) + " of device memory; the " +
-                  "device's heap is " + mib(heap) + " with " + mib(in_use) + " in use. " +
+              "a " + std::to_string(W) + "x" + std::to_string(H) + " forward with " + std::to_string(L) +
+                  " labels and " + std::to_string(views) + " source view(s) needs " + mib(plan.total_bytes) +
+                  " of device memory; the " + "device's heap is " + mib(heap) + " with " + mib(in_use) + " in use. " +
                   (labels > 2 ? "At this size at most " + std::to_string(labels) + " labels fit"
                               : std::string("No label count fits at this size")) +
                   "; with " + std::to_string(L) + " labels about " + std::to_string(static_cast<int>(W * scale)) + "x" +
@@ -300,8 +305,8 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   ws.depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
   Slab* scratch = ws.scratch;
   const Slab &images = ws.images, &features = ws.features, &concat = ws.concat, &pooled = ws.pooled,
-             &branch = ws.branch, &reference_maps = ws.reference_maps, &volume = ws.volume, &ping = ws.ping, &pong = ws.pong, &cost = ws.cost,
-             &refined = ws.refined, &depth = ws.depth;
+             &branch = ws.branch, &reference_maps = ws.reference_maps, &volume = ws.volume, &ping = ws.ping,
+             &pong = ws.pong, &cost = ws.cost, &refined = ws.refined, &depth = ws.depth;
 
   // classify's last conv with its output scaled by 1/N: accumulating it into
   // `cost` view by view yields the mean over source views with no extra pass.
@@ -393,8 +398,8 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
       const int ph = h4 / br.pool, pw = w4 / br.pool;
       ops::record_avgpool2d(rec.ctx(), layer4_out, pooled.span(), 128, h4, w4, br.pool);
       rec.conv2d(br.conv, Activation::ReLU, pooled.span(), ph, pw, branch.span());
-      ops::record_upsample_bilinear(rec.ctx(), branch.span(), concat.span().sub((192 + kF * (3 - b)) * plane4, kF * plane4),
-                                    kF, ph, pw, h4, w4);
+      ops::record_upsample_bilinear(rec.ctx(), branch.span(),
+                                    concat.span().sub((192 + kF * (3 - b)) * plane4, kF * plane4), kF, ph, pw, h4, w4);
     }
     rec.conv2d(arch.lastconv0, Activation::ReLU, concat.span(), h4, w4, scratch[0].span());
     rec.conv2d(arch.lastconv2, Activation::None, scratch[0].span(), h4, w4,
@@ -405,8 +410,8 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   // ---- the label-independent parts of dres0 and context layer 0 -------------
   const DeviceSpan ref_features = features.span().sub(0, kF * plane4);
   const DeviceSpan dres0_reference = reference_maps.span().sub(0, kDres0ReferenceMaps * kF * plane4);
-  const DeviceSpan context_reference =
-      reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4, (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
+  const DeviceSpan context_reference = reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4,
+                                                                 (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
   rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference,
                       ops::ChannelLayout::Packed4);
   rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference, ops::ChannelLayout::Packed4);
@@ -519,11 +524,10 @@ DpsnetOutputs DpsnetVulkan::collect() {
     gpu_.download(ws.refined.buffer, out.refined.data(), out.refined.size() * 4);
   }
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
-  out.transfer_seconds = ws.transfer_seconds +
-                         std::chrono::duration<double>(std::chrono::steady_clock::now() - download_start).count();
+  out.transfer_seconds =
+      ws.transfer_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - download_start).count();
   if (ws.options.progress)
-    ws.options.progress("download",
-                        std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
+    ws.options.progress("download", std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
   workspace_.reset();  // the forward is complete: give its device memory back
   return out;
 }

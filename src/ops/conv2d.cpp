@@ -37,15 +37,14 @@ constexpr int kGroupSize = 64;
 
 }  // namespace
 
-void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights,
-                   const Conv2dArgs& args) {
+void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights, const Conv2dArgs& args) {
   if (shape.kernel != 1 && shape.kernel != 3)
     throw Error(ErrorCode::InvalidArgument, "conv2d supports kernel 1 or 3, got " + std::to_string(shape.kernel));
   const int out_h = conv_output_size(args.in_h, shape.kernel, shape.stride, shape.dilation, shape.padding);
   const int out_w = conv_output_size(args.in_w, shape.kernel, shape.stride, shape.dilation, shape.padding);
   if (out_h <= 0 || out_w <= 0)
-    throw Error(ErrorCode::InvalidArgument, "conv2d input " + std::to_string(args.in_h) + "x" +
-                                                std::to_string(args.in_w) + " is too small");
+    throw Error(ErrorCode::InvalidArgument,
+                "conv2d input " + std::to_string(args.in_h) + "x" + std::to_string(args.in_w) + " is too small");
   const size_t in_item = static_cast<size_t>(shape.in_channels) * args.in_h * args.in_w;
   const size_t out_item = static_cast<size_t>(shape.out_channels) * out_h * out_w;
   const size_t in_stride = args.in_batch_stride ? args.in_batch_stride : in_item;
@@ -58,8 +57,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
   if (winograd && (shape.kernel != 3 || shape.stride != 1))
     throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
-  if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels,
-                                                    shape.kernel * shape.kernel, weights.layout))
+  if (weights.weights.count !=
+      packed_weights_count(shape.in_channels, shape.out_channels, shape.kernel * shape.kernel, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv2d: the packed weights do not match the shape and layout");
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
@@ -78,10 +77,9 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t in_limit = packed_in ? 4 * texel_limit : texel_limit;  // in floats
   auto span_of = [](size_t items, size_t stride, size_t item) { return (items - 1) * stride + item; };
   int per_dispatch = args.batch;
-  while (per_dispatch > 1 &&
-         (span_of(per_dispatch, in_stride, in_item) > in_limit ||
-          span_of(per_dispatch, out_stride, out_item) > storage_limit ||
-          (shape.residual && span_of(per_dispatch, res_stride, out_item) > texel_limit)))
+  while (per_dispatch > 1 && (span_of(per_dispatch, in_stride, in_item) > in_limit ||
+                              span_of(per_dispatch, out_stride, out_item) > storage_limit ||
+                              (shape.residual && span_of(per_dispatch, res_stride, out_item) > texel_limit)))
     per_dispatch = (per_dispatch + 1) / 2;
   if (args.max_batch_per_dispatch > 0) per_dispatch = std::min(per_dispatch, args.max_batch_per_dispatch);
 
@@ -93,30 +91,31 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int tile_rows = winograd ? d * static_cast<int>(div_up(div_up(out_h, d), 2)) : 0;
   const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
-                                                     static_cast<uint32_t>(d), static_cast<uint32_t>(tiles),
-                                                     packed_in ? 1u : 0u, packed_out ? 1u : 0u})
-               : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
-                                             shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
-                                             static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
+      winograd
+          ? ctx.pipelines.get(kWinogradShader,
+                              {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(d),
+                               static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u})
+          : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
+                                        shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
+                                        static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
-  const uint32_t groups_x =
-      winograd ? div_up(static_cast<size_t>(strips_x) * tile_rows, kGroupSize)
-               : div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
+  const uint32_t groups_x = winograd
+                                ? div_up(static_cast<size_t>(strips_x) * tile_rows, kGroupSize)
+                                : div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
                                packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
-    BoundSpan res = shape.residual
-                        ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
-                                      VK_FORMAT_R32_SFLOAT)
-                        : in;  // unused by the shader; any texel binding will do
+    BoundSpan res =
+        shape.residual
+            ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
+                          VK_FORMAT_R32_SFLOAT)
+            : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
-                              shape.in_channels, args.in_h, args.in_w,
-                              shape.out_channels, out_h, out_w, shape.padding,
+    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
+                              args.in_h, args.in_w, shape.out_channels, out_h, out_w, shape.padding,
                               i32(packed_in ? in_stride / 4 : in_stride), i32(out_stride), i32(res_stride), oc_groups},
                              strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};

@@ -37,7 +37,6 @@ struct Conv2dArgs {
   int max_batch_per_dispatch = 0;
 };
 
-void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights,
-                   const Conv2dArgs& args);
+void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights, const Conv2dArgs& args);
 
 }  // namespace vkdps::ops

@@ -35,8 +35,7 @@ constexpr int kGroupSize = 64;
 
 }  // namespace
 
-void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights,
-                   const Conv3dArgs& args) {
+void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights, const Conv3dArgs& args) {
   if (shape.activation == Activation::LeakyReLU)
     throw Error(ErrorCode::InvalidArgument, "conv3d supports no LeakyReLU");
   const size_t plane = static_cast<size_t>(args.h) * args.w;
@@ -50,10 +49,9 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const size_t by_input = (packed_in ? 4 * texel_limit : texel_limit) / in_label;
   const size_t by_output = std::min(storage_limit, texel_limit) / out_label;
   if (by_input < 3 || by_output < 1)
-    throw Error(ErrorCode::LimitExceeded,
-                "conv3d: one label of " + std::to_string(shape.in_channels) + "x" +
-                    std::to_string(args.h) + "x" + std::to_string(args.w) +
-                    " floats does not fit the device's binding limits");
+    throw Error(ErrorCode::LimitExceeded, "conv3d: one label of " + std::to_string(shape.in_channels) + "x" +
+                                              std::to_string(args.h) + "x" + std::to_string(args.w) +
+                                              " floats does not fit the device's binding limits");
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;
@@ -73,9 +71,9 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(kWinogradShader, {static_cast<uint32_t>(shape.activation), residual_mode,
-                                                     static_cast<uint32_t>(tiles), packed_in ? 1u : 0u,
-                                                     packed_out ? 1u : 0u})
+      winograd ? ctx.pipelines.get(kWinogradShader,
+                                   {static_cast<uint32_t>(shape.activation), residual_mode,
+                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
                                              static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
@@ -91,14 +89,12 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     BoundSpan out = bind_span(ctx.device, args.output.sub(d0 * out_label, (d1 - d0) * out_label), true);
     BoundSpan res = shape.residual_before_activation
                         ? bind_texels(ctx.device, args.residual.sub(0, 3 * out_label), VK_FORMAT_R32_SFLOAT)
-                    : shape.residual
-                        ? bind_texels(ctx.device, args.residual.sub(d0 * out_label, (d1 - d0) * out_label),
-                                      VK_FORMAT_R32_SFLOAT)
-                        : in;  // unused by the shader; any texel binding will do
+                    : shape.residual ? bind_texels(ctx.device, args.residual.sub(d0 * out_label, (d1 - d0) * out_label),
+                                                   VK_FORMAT_R32_SFLOAT)
+                                     : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base),
-                              shape.in_channels, shape.out_channels, args.depth, args.h, args.w,
-                              d0, in_first, d0, oc_groups},
+    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
+                              shape.out_channels, args.depth, args.h, args.w, d0, in_first, d0, oc_groups},
                              strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
     ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,

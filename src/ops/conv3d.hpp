@@ -31,7 +31,6 @@ struct Conv3dArgs {
   ChannelLayout input_layout = ChannelLayout::Planar, output_layout = ChannelLayout::Planar;
 };
 
-void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights,
-                   const Conv3dArgs& args);
+void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights, const Conv3dArgs& args);
 
 }  // namespace vkdps::ops

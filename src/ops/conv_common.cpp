@@ -41,7 +41,8 @@ std::vector<float> pack_channels4(const std::vector<float>& planar, int items, i
 }
 
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout) {
-  const size_t padded = static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock;
+  const size_t padded =
+      static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock;
   const size_t packed_taps = layout == ConvLayout::Winograd2x2 ? static_cast<size_t>(taps / 9) * 16 : taps;
   return padded * in_channels * packed_taps;
 }
@@ -89,13 +90,13 @@ int winograd_strip_tiles(int out_w, int dilation) {
   return best;
 }
 
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
-                     const float* bias, const float* scale, const float* shift) {
+PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
+                     const float* scale, const float* shift) {
   return pack_conv(in_channels, out_channels, taps, weights, bias, scale, shift, ConvLayout::Direct);
 }
 
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
-                     const float* bias, const float* scale, const float* shift, ConvLayout layout) {
+PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
+                     const float* scale, const float* shift, ConvLayout layout) {
   if (layout == ConvLayout::Winograd2x2 && taps != 9 && taps != 27)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd weights need a 3x3 or 3x3x3 kernel, got " + std::to_string(taps) + " taps");

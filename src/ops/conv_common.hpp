@@ -50,11 +50,11 @@ struct PackedConv {
 // `weights` is PyTorch's [out][in][taps] layout with `taps` = kh*kw or kd*kh*kw.
 // `bias`, `scale`, `shift` are per output channel and may be null.
 // This overload packs the Direct layout.
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
-                     const float* bias, const float* scale, const float* shift);
+PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
+                     const float* scale, const float* shift);
 // The same in a chosen layout; Winograd2x2 needs taps = 9 (3x3) or 27 (3x3x3).
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights,
-                     const float* bias, const float* scale, const float* shift, ConvLayout layout);
+PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
+                     const float* scale, const float* shift, ConvLayout layout);
 
 // The layout (and kernel) the conv recorders should run a conv with; pack its weights
 // in this layout. See conv_common.cpp for the reasons.

@@ -51,11 +51,11 @@ void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
   BoundSpan warped = bind_span(ctx.device, args.warped.sub(0, args.labels * plane), false);
   // Read-modify-write when accumulating.
   BoundSpan cost = bind_span(ctx.device, args.cost.sub(0, args.labels * plane), true);
-  ZnccPush pc{ref.base, warped.base, cost.base, args.h, args.w, args.labels, args.radius, args.accumulate ? 1 : 0,
+  ZnccPush pc{ref.base,   warped.base, cost.base, args.h, args.w, args.labels, args.radius, args.accumulate ? 1 : 0,
               args.weight};
   const vk::BufferBinding bindings[] = {ref.binding, warped.binding, cost.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kZncc, {}), bindings, &pc, sizeof(pc), div_up(args.w, 8),
-                        div_up(args.h, 8), static_cast<uint32_t>(args.labels));
+  ctx.recorder.dispatch(ctx.pipelines.get(kZncc, {}), bindings, &pc, sizeof(pc), div_up(args.w, 8), div_up(args.h, 8),
+                        static_cast<uint32_t>(args.labels));
 }
 
 void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes, int h,
@@ -64,8 +64,9 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
   const uint32_t guided = multiply_by_guide ? 1u : 0u;
   BoundSpan in = bind_span(ctx.device, input.sub(0, n), false);
   BoundSpan tmp_out = bind_span(ctx.device, scratch.sub(0, n), true);
-  BoundSpan guide = multiply_by_guide ? bind_span(ctx.device, multiply_by_guide->sub(0, static_cast<size_t>(h) * w), false)
-                                      : in;  // unused by the shader
+  BoundSpan guide = multiply_by_guide
+                        ? bind_span(ctx.device, multiply_by_guide->sub(0, static_cast<size_t>(h) * w), false)
+                        : in;  // unused by the shader
   BoxPush pc{in.base, guide.base, tmp_out.base, h, w, planes, radius};
   const vk::BufferBinding pass0[] = {in.binding, guide.binding, tmp_out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get(kBox, {0u, guided}), pass0, &pc, sizeof(pc), div_up(w, 8), div_up(h, 8),
@@ -78,8 +79,8 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
                         static_cast<uint32_t>(planes));
 }
 
-void record_guided_coefficients(OpContext& ctx, DeviceSpan mean_p, DeviceSpan mean_ip, DeviceSpan stats,
-                                DeviceSpan a, DeviceSpan b, int planes, int h, int w, float eps) {
+void record_guided_coefficients(OpContext& ctx, DeviceSpan mean_p, DeviceSpan mean_ip, DeviceSpan stats, DeviceSpan a,
+                                DeviceSpan b, int planes, int h, int w, float eps) {
   guided_stage(ctx, 0, mean_p, mean_ip, stats, a, b, planes, h, w, eps);
 }
 

@@ -20,13 +20,13 @@ void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args);
 // Box mean of radius r over `planes` planes of h x w (normalised by the
 // in-image window area), optionally of input * guide. `scratch` holds one
 // intermediate of the same size as input.
-void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes,
-                       int h, int w, int radius, const DeviceSpan* multiply_by_guide = nullptr);
+void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes, int h,
+                       int w, int radius, const DeviceSpan* multiply_by_guide = nullptr);
 
 // stats: [guide I][mean I][var I], three h x w planes.
 // Stage 0: a, b from mean(p), mean(I p). Stage 1: q = mean(a) I + mean(b) (b unused).
-void record_guided_coefficients(OpContext& ctx, DeviceSpan mean_p, DeviceSpan mean_ip, DeviceSpan stats,
-                                DeviceSpan a, DeviceSpan b, int planes, int h, int w, float eps);
+void record_guided_coefficients(OpContext& ctx, DeviceSpan mean_p, DeviceSpan mean_ip, DeviceSpan stats, DeviceSpan a,
+                                DeviceSpan b, int planes, int h, int w, float eps);
 void record_guided_output(OpContext& ctx, DeviceSpan mean_a, DeviceSpan mean_b, DeviceSpan stats, DeviceSpan q,
                           int planes, int h, int w);
 

@@ -19,17 +19,14 @@ size_t max_texel_binding_elements(const vk::Device& device) {
 BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written) {
   if (span.buffer == VK_NULL_HANDLE || span.count == 0)
     throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");
-  if (span.offset % 4 != 0)
-    throw Error(ErrorCode::InvalidArgument, "a buffer span is not aligned to 4 bytes");
+  if (span.offset % 4 != 0) throw Error(ErrorCode::InvalidArgument, "a buffer span is not aligned to 4 bytes");
   const VkDeviceSize alignment = device.limits().minStorageBufferOffsetAlignment;
   VkDeviceSize aligned = span.offset / alignment * alignment;
   VkDeviceSize range = span.offset - aligned + span.count * 4;
   if (range > device.limits().maxStorageBufferRange)
     throw Error(ErrorCode::LimitExceeded,
-                "a binding of " + std::to_string(range) +
-                    " bytes exceeds maxStorageBufferRange (" +
-                    std::to_string(device.limits().maxStorageBufferRange) +
-                    "); the op must be chunked");
+                "a binding of " + std::to_string(range) + " bytes exceeds maxStorageBufferRange (" +
+                    std::to_string(device.limits().maxStorageBufferRange) + "); the op must be chunked");
   BoundSpan bound;
   bound.binding = {span.buffer, aligned, range, written};
   bound.base = static_cast<uint32_t>((span.offset - aligned) / 4);
@@ -46,10 +43,10 @@ BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat
   VkDeviceSize aligned = span.offset / alignment * alignment;
   VkDeviceSize range = span.offset - aligned + span.count * 4;
   if (range / texel > device.limits().maxTexelBufferElements)
-    throw Error(ErrorCode::LimitExceeded,
-                "a texel-buffer binding of " + std::to_string(range / texel) +
-                    " texels exceeds maxTexelBufferElements (" +
-                    std::to_string(device.limits().maxTexelBufferElements) + "); the op must be chunked");
+    throw Error(ErrorCode::LimitExceeded, "a texel-buffer binding of " + std::to_string(range / texel) +
+                                              " texels exceeds maxTexelBufferElements (" +
+                                              std::to_string(device.limits().maxTexelBufferElements) +
+                                              "); the op must be chunked");
   BoundSpan bound;
   bound.binding = {span.buffer, aligned, range, false, format};
   bound.base = static_cast<uint32_t>((span.offset - aligned) / texel);

@@ -51,8 +51,6 @@ size_t max_binding_elements(const vk::Device& device);
 // The same for an R32_SFLOAT uniform texel buffer (maxTexelBufferElements).
 size_t max_texel_binding_elements(const vk::Device& device);
 
-inline uint32_t div_up(size_t value, size_t divisor) {
-  return static_cast<uint32_t>((value + divisor - 1) / divisor);
-}
+inline uint32_t div_up(size_t value, size_t divisor) { return static_cast<uint32_t>((value + divisor - 1) / divisor); }
 
 }  // namespace vkdps::ops

@@ -40,8 +40,7 @@ static_assert(sizeof(CopyPush) <= 128);
 
 }  // namespace
 
-PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref,
-                                        const std::array<double, 9>& K_src,
+PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
                                         const std::array<double, 9>& R, const std::array<double, 3>& t) {
   using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
   Eigen::Matrix3d k_ref = Eigen::Map<const RowMajor3>(K_ref.data());
@@ -72,7 +71,8 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
   const auto& pipeline = ctx.pipelines.get(kWarp, {});
   for (int l0 = args.first_label; l0 < args.first_label + args.label_count; l0 += chunk) {
     const int count = std::min(chunk, args.first_label + args.label_count - l0);
-    BoundSpan out = bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
+    BoundSpan out =
+        bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
     WarpPush pc{};
     for (int c = 0; c < 3; ++c) {
       pc.m0[c] = static_cast<float>(g.m[c]);
@@ -103,16 +103,24 @@ void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
   const size_t in_count = static_cast<size_t>(args.labels) * args.in_h * args.in_w;
   BoundSpan in = bind_span(ctx.device, args.cost.sub(0, in_count), false);
   BoundSpan out = bind_span(ctx.device, args.depth.sub(0, static_cast<size_t>(args.out_h) * args.out_w), true);
-  RegressionPush pc{in.base, out.base, args.labels, args.in_h, args.in_w, args.out_h, args.out_w,
-                    static_cast<float>(args.in_h) / args.out_h, static_cast<float>(args.in_w) / args.out_w,
-                    args.min_depth, args.value_scale};
+  RegressionPush pc{in.base,
+                    out.base,
+                    args.labels,
+                    args.in_h,
+                    args.in_w,
+                    args.out_h,
+                    args.out_w,
+                    static_cast<float>(args.in_h) / args.out_h,
+                    static_cast<float>(args.in_w) / args.out_w,
+                    args.min_depth,
+                    args.value_scale};
   const vk::BufferBinding bindings[] = {in.binding, out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kRegression, {}), bindings, &pc, sizeof(pc),
-                        div_up(args.out_w, 8), div_up(args.out_h, 8), 1);
+  ctx.recorder.dispatch(ctx.pipelines.get(kRegression, {}), bindings, &pc, sizeof(pc), div_up(args.out_w, 8),
+                        div_up(args.out_h, 8), 1);
 }
 
-void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count,
-                         size_t batches, size_t src_stride, size_t dst_stride) {
+void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count, size_t batches,
+                         size_t src_stride, size_t dst_stride) {
   BoundSpan s = bind_span(ctx.device, src.sub(0, (batches - 1) * src_stride + count), false);
   BoundSpan d = bind_span(ctx.device, dst.sub(0, (batches - 1) * dst_stride + count), true);
   CopyPush pc{s.base, d.base, static_cast<uint32_t>(count), static_cast<uint32_t>(src_stride),

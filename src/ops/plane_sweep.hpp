@@ -18,8 +18,7 @@ struct PlaneSweepGeometry {
   std::array<double, 3> k{};
 };
 
-PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref,
-                                        const std::array<double, 9>& K_src,
+PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
                                         const std::array<double, 9>& R, const std::array<double, 3>& t);
 
 struct PlaneSweepArgs {
@@ -51,7 +50,7 @@ void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);
 
 // dst[n * dst_stride + i] = src[n * src_stride + i] for i < count, n < batches.
 // A src_stride of 0 broadcasts one block into every batch item.
-void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count,
-                         size_t batches, size_t src_stride, size_t dst_stride);
+void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count, size_t batches,
+                         size_t src_stride, size_t dst_stride);
 
 }  // namespace vkdps::ops

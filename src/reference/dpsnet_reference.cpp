@@ -43,7 +43,8 @@ std::vector<float> run_layer(const Convs& convs, const std::vector<net::BlockSpe
     const int in_h = h, in_w = w;
     h = (in_h + 2 * block.conv1.padding - block.conv1.dilation * 2 - 1) / block.conv1.stride + 1;
     w = (in_w + 2 * block.conv1.padding - block.conv1.dilation * 2 - 1) / block.conv1.stride + 1;
-    std::vector<float> shortcut = block.downsample ? convs.conv2d(*block.downsample, Activation::None, x, 1, in_h, in_w) : x;
+    std::vector<float> shortcut =
+        block.downsample ? convs.conv2d(*block.downsample, Activation::None, x, 1, in_h, in_w) : x;
     auto tmp = convs.conv2d(block.conv1, Activation::ReLU, x, 1, in_h, in_w);
     x = convs.conv2d(block.conv2, Activation::None, tmp, 1, h, w, shortcut.data());
   }

@@ -40,9 +40,8 @@ Tap source_tap(int dst, int in_size, int out_size) {
 
 }  // namespace
 
-std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights,
-                          int oc, int kernel, int stride, int dilation, int padding,
-                          const Epilogue& epilogue) {
+std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights, int oc, int kernel,
+                          int stride, int dilation, int padding, const Epilogue& epilogue) {
   const int oh = (h + 2 * padding - dilation * (kernel - 1) - 1) / stride + 1;
   const int ow = (w + 2 * padding - dilation * (kernel - 1) - 1) / stride + 1;
   const int rows = c * kernel * kernel;
@@ -78,8 +77,8 @@ std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const 
   return out;
 }
 
-std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const float* weights,
-                          int oc, const Epilogue& epilogue) {
+std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const float* weights, int oc,
+                          const Epilogue& epilogue) {
   const size_t plane = static_cast<size_t>(h) * w;
   const int rows = c * 27;
   std::vector<float> out(static_cast<size_t>(d) * oc * plane);
@@ -97,8 +96,7 @@ std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const 
               for (int x = 0; x < w; ++x) {
                 int ix = x - 1 + kx;
                 bool inside = id >= 0 && id < d && iy >= 0 && iy < h && ix >= 0 && ix < w;
-                row[y * w + x] =
-                    inside ? input[((static_cast<size_t>(id) * c + ic) * h + iy) * w + ix] : 0.0f;
+                row[y * w + x] = inside ? input[((static_cast<size_t>(id) * c + ic) * h + iy) * w + ix] : 0.0f;
               }
             }
           }
@@ -148,10 +146,10 @@ std::vector<float> upsample_bilinear(const float* input, int c, int h, int w, in
   return out;
 }
 
-std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src,
-                               int h, int w, int labels, float min_depth,
-                               const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
-                               const std::array<double, 9>& R, const std::array<double, 3>& t) {
+std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src, int h, int w,
+                               int labels, float min_depth, const std::array<double, 9>& K_ref,
+                               const std::array<double, 9>& K_src, const std::array<double, 9>& R,
+                               const std::array<double, 3>& t) {
   const size_t plane = static_cast<size_t>(h) * w;
   const int channels = c_ref + c_src;
   std::vector<float> out(static_cast<size_t>(labels) * channels * plane);
@@ -181,8 +179,8 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
             auto tap = [&](int yy, int xx) -> double {
               return (yy < h && xx < w) ? src[static_cast<size_t>(yy) * w + xx] : 0.0;
             };
-            s = (1 - lx) * (1 - ly) * tap(y0, x0) + lx * (1 - ly) * tap(y0, x0 + 1) +
-                (1 - lx) * ly * tap(y0 + 1, x0) + lx * ly * tap(y0 + 1, x0 + 1);
+            s = (1 - lx) * (1 - ly) * tap(y0, x0) + lx * (1 - ly) * tap(y0, x0 + 1) + (1 - lx) * ly * tap(y0 + 1, x0) +
+                lx * ly * tap(y0 + 1, x0 + 1);
           }
           label_out[(c_ref + ch) * plane + static_cast<size_t>(y) * w + x] = static_cast<float>(s);
         }
@@ -191,8 +189,8 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
   return out;
 }
 
-std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow,
-                                    float min_depth, float value_scale) {
+std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
+                                    float value_scale) {
   std::vector<float> up = upsample_bilinear(cost, labels, h, w, oh, ow);
   for (auto& v : up) v *= value_scale;
   const size_t plane = static_cast<size_t>(oh) * ow;

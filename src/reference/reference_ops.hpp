@@ -20,14 +20,13 @@ struct Epilogue {
 };
 
 // input [n][c][h][w], weights [oc][c][k][k]; returns [n][oc][oh][ow].
-std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights,
-                          int oc, int kernel, int stride, int dilation, int padding,
-                          const Epilogue& epilogue);
+std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights, int oc, int kernel,
+                          int stride, int dilation, int padding, const Epilogue& epilogue);
 
 // Label-major input [d][c][h][w], weights [oc][c][3][3][3], padding 1;
 // returns [d][oc][h][w].
-std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const float* weights,
-                          int oc, const Epilogue& epilogue);
+std::vector<float> conv3d(const float* input, int d, int c, int h, int w, const float* weights, int oc,
+                          const Epilogue& epilogue);
 
 // [c][h][w] -> [c][h/k][w/k], floor mode.
 std::vector<float> avgpool2d(const float* input, int c, int h, int w, int kernel);
@@ -38,15 +37,15 @@ std::vector<float> upsample_bilinear(const float* input, int c, int h, int w, in
 // DPSNet's plane sweep, written directly from its definition: for label i at
 // depth d = L*dmin/(i+1e-16), X = d K_ref^-1 [x y 1], p = K_src (R X + t).
 // Returns the label-major volume [labels][c_ref + c_src][h][w]. K, R row-major.
-std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src,
-                               int h, int w, int labels, float min_depth,
-                               const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
-                               const std::array<double, 9>& R, const std::array<double, 3>& t);
+std::vector<float> plane_sweep(const float* reference, int c_ref, const float* source, int c_src, int h, int w,
+                               int labels, float min_depth, const std::array<double, 9>& K_ref,
+                               const std::array<double, 9>& K_src, const std::array<double, 9>& R,
+                               const std::array<double, 3>& t);
 
 // Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
-std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow,
-                                    float min_depth, float value_scale = 1.0f);
+std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
+                                    float value_scale = 1.0f);
 
 // 1 - ZNCC of reference and warped [labels][h][w] over a (2r+1)^2 window, as
 // zncc_cost.comp defines it (intensities offset by +1; warped 0 = invalid).

@@ -34,7 +34,8 @@ GpuContext::GpuContext(const AdoptedVulkan& adopted) {
       physical = d;
       found = true;
     }
-  if (!found) throw Error(ErrorCode::InvalidArgument, "the adopted VkPhysicalDevice does not belong to the adopted VkInstance");
+  if (!found)
+    throw Error(ErrorCode::InvalidArgument, "the adopted VkPhysicalDevice does not belong to the adopted VkInstance");
   device_ = std::make_unique<vk::Device>(physical, adopted.device, adopted.queue, adopted.queue_family);
   allocator_ = std::make_unique<vk::MemoryAllocator>(*device_);
   pipelines_ = std::make_unique<vk::PipelineCache>(*device_);

@@ -22,8 +22,7 @@ Buffer::Buffer(const Device& device, MemoryAllocator& allocator, VkDeviceSize si
   vkGetBufferMemoryRequirements(device_, buffer_, &requirements);
   try {
     allocation_ = allocator.allocate(requirements, kind);
-    check(vkBindBufferMemory(device_, buffer_, allocation_.memory, allocation_.offset),
-          "vkBindBufferMemory");
+    check(vkBindBufferMemory(device_, buffer_, allocation_.memory, allocation_.offset), "vkBindBufferMemory");
   } catch (...) {
     release();
     throw;

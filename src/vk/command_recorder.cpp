@@ -16,9 +16,12 @@ constexpr uint32_t kMaxBindingsPerSet = 8;
 
 VkDeviceSize texel_bytes(VkFormat format) {
   switch (format) {
-    case VK_FORMAT_R32_SFLOAT: return 4;
-    case VK_FORMAT_R32G32B32A32_SFLOAT: return 16;
-    default: throw Error(ErrorCode::InvalidArgument, "unsupported texel-buffer format");
+    case VK_FORMAT_R32_SFLOAT:
+      return 4;
+    case VK_FORMAT_R32G32B32A32_SFLOAT:
+      return 16;
+    default:
+      throw Error(ErrorCode::InvalidArgument, "unsupported texel-buffer format");
   }
 }
 
@@ -85,8 +88,8 @@ void CommandRecorder::begin_external(VkCommandBuffer command_buffer) {
   memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_READ_BIT |
                          VK_ACCESS_TRANSFER_WRITE_BIT;
   vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT,
-                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &memory, 0,
-                       nullptr, 0, nullptr);
+                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &memory, 0, nullptr,
+                       0, nullptr);
 }
 
 void CommandRecorder::end_external() {
@@ -134,8 +137,7 @@ VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
       info.poolSizeCount = 2;
       info.pPoolSizes = sizes;
       VkDescriptorPool pool;
-      check(vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool),
-            "vkCreateDescriptorPool");
+      check(vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool), "vkCreateDescriptorPool");
       descriptor_pools_.push_back(pool);
     }
     VkDescriptorSetAllocateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
@@ -176,8 +178,8 @@ void CommandRecorder::barrier() {
   memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   // SHADER_WRITE / TRANSFER_WRITE in the destination too: a later write to the
   // same buffer must not overtake the earlier one (write-after-write).
-  memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT |
-                         VK_ACCESS_TRANSFER_READ_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
+  memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_READ_BIT |
+                         VK_ACCESS_TRANSFER_WRITE_BIT;
   VkPipelineStageFlags stages = VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT;
   vkCmdPipelineBarrier(active_, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
   written_since_barrier_.clear();
@@ -185,26 +187,23 @@ void CommandRecorder::barrier() {
   ++barrier_count_;
 }
 
-void CommandRecorder::before_access(const std::vector<VkBuffer>& reads,
-                                    const std::vector<VkBuffer>& writes) {
+void CommandRecorder::before_access(const std::vector<VkBuffer>& reads, const std::vector<VkBuffer>& writes) {
   bool hazard = false;
   for (VkBuffer b : reads) hazard |= written_since_barrier_.count(b) > 0;
-  for (VkBuffer b : writes)
-    hazard |= written_since_barrier_.count(b) > 0 || read_since_barrier_.count(b) > 0;
+  for (VkBuffer b : writes) hazard |= written_since_barrier_.count(b) > 0 || read_since_barrier_.count(b) > 0;
   if (hazard && !skip_barriers_for_testing_) barrier();
   read_since_barrier_.insert(reads.begin(), reads.end());
   written_since_barrier_.insert(writes.begin(), writes.end());
 }
 
-void CommandRecorder::dispatch(const ComputePipeline& pipeline,
-                               std::span<const BufferBinding> bindings, const void* push_constants,
-                               uint32_t push_size, uint32_t groups_x, uint32_t groups_y,
+void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
+                               const void* push_constants, uint32_t push_size, uint32_t groups_x, uint32_t groups_y,
                                uint32_t groups_z) {
   if (!recording_) throw Error(ErrorCode::InvalidArgument, "dispatch outside begin()/submit()");
   if (bindings.size() != pipeline.binding_count())
-    throw Error(ErrorCode::InvalidArgument,
-                "shader " + pipeline.name() + " takes " + std::to_string(pipeline.binding_count()) +
-                    " buffers, " + std::to_string(bindings.size()) + " were bound");
+    throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + " takes " +
+                                                std::to_string(pipeline.binding_count()) + " buffers, " +
+                                                std::to_string(bindings.size()) + " were bound");
   if (groups_x == 0 || groups_y == 0 || groups_z == 0) return;
   const auto& limits = device_.limits();
   std::vector<VkDescriptorBufferInfo> infos(bindings.size());
@@ -231,35 +230,29 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
                     what + " spans " + std::to_string(b.range) + " bytes, not a whole number of at most " +
                         std::to_string(limits.maxTexelBufferElements) + " texels (maxTexelBufferElements)");
       if (b.offset % limits.minTexelBufferOffsetAlignment != 0)
-        throw Error(ErrorCode::InvalidArgument,
-                    what + " offset is not aligned to minTexelBufferOffsetAlignment");
+        throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minTexelBufferOffsetAlignment");
       views[i] = view_of(b);
       writes[i].descriptorType = VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER;
       writes[i].pTexelBufferView = &views[i];
     } else {
       if (b.range > limits.maxStorageBufferRange)
-        throw Error(ErrorCode::LimitExceeded,
-                    what + " spans " + std::to_string(b.range) +
-                        " bytes, above the device's maxStorageBufferRange of " +
-                        std::to_string(limits.maxStorageBufferRange));
+        throw Error(ErrorCode::LimitExceeded, what + " spans " + std::to_string(b.range) +
+                                                  " bytes, above the device's maxStorageBufferRange of " +
+                                                  std::to_string(limits.maxStorageBufferRange));
       if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
-        throw Error(ErrorCode::InvalidArgument,
-                    what + " offset is not aligned to minStorageBufferOffsetAlignment");
+        throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minStorageBufferOffsetAlignment");
       infos[i] = {b.buffer, b.offset, b.range};
       writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
       writes[i].pBufferInfo = &infos[i];
     }
     (b.written ? written : reads).push_back(b.buffer);
   }
-  vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0,
-                         nullptr);
+  vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0, nullptr);
   before_access(reads, written);
   vkCmdBindPipeline(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.handle());
-  vkCmdBindDescriptorSets(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1,
-                          &set, 0, nullptr);
+  vkCmdBindDescriptorSets(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1, &set, 0, nullptr);
   if (push_size > 0)
-    vkCmdPushConstants(active_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0,
-                       push_size, push_constants);
+    vkCmdPushConstants(active_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, push_size, push_constants);
   const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
   const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
   const uint32_t max_z = limits.maxComputeWorkGroupCount[2];
@@ -280,15 +273,14 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline,
       }
 }
 
-void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst,
-                           VkDeviceSize dst_offset, VkDeviceSize size) {
+void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset,
+                           VkDeviceSize size) {
   before_access({src}, {dst});
   VkBufferCopy region{src_offset, dst_offset, size};
   vkCmdCopyBuffer(active_, src, dst, 1, &region);
 }
 
-void CommandRecorder::fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size,
-                           uint32_t pattern) {
+void CommandRecorder::fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern) {
   before_access({}, {buffer});
   vkCmdFillBuffer(active_, buffer, offset, size, pattern);
 }
@@ -302,14 +294,12 @@ void CommandRecorder::reset_queries(VkQueryPool pool, uint32_t first, uint32_t c
 }
 
 void CommandRecorder::submit() {
-  if (!recording_ || active_ != command_buffer_)
-    throw Error(ErrorCode::InvalidArgument, "submit() without begin()");
+  if (!recording_ || active_ != command_buffer_) throw Error(ErrorCode::InvalidArgument, "submit() without begin()");
   // Make every device write visible to the host once the fence signals.
   VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   memory.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(active_,
-                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
+  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
                        VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
   recording_ = false;
   check(vkEndCommandBuffer(command_buffer_), "vkEndCommandBuffer");
@@ -321,9 +311,7 @@ void CommandRecorder::submit() {
   pending_ = true;
 }
 
-bool CommandRecorder::finished() const {
-  return !pending_ || vkGetFenceStatus(device_.handle(), fence_) == VK_SUCCESS;
-}
+bool CommandRecorder::finished() const { return !pending_ || vkGetFenceStatus(device_.handle(), fence_) == VK_SUCCESS; }
 
 void CommandRecorder::wait() {
   if (!pending_) return;

@@ -47,11 +47,9 @@ class CommandRecorder {
   void end_external();
   // Records one dispatch of `groups` workgroups: one vkCmdDispatch, or several
   // vkCmdDispatchBase calls when a count exceeds maxComputeWorkGroupCount.
-  void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
-                const void* push_constants, uint32_t push_size, uint32_t groups_x,
-                uint32_t groups_y, uint32_t groups_z);
-  void copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset,
-            VkDeviceSize size);
+  void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings, const void* push_constants,
+                uint32_t push_size, uint32_t groups_x, uint32_t groups_y, uint32_t groups_z);
+  void copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset, VkDeviceSize size);
   // Fills `size` bytes (a multiple of 4) with a 32-bit pattern.
   void fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern);
   // Whole-image copies of mip 0, layer 0, colour aspect, tightly packed.
@@ -68,7 +66,10 @@ class CommandRecorder {
   void wait();
   // True when nothing is pending or the last submission has completed.
   bool finished() const;
-  void submit_and_wait() { submit(); wait(); }
+  void submit_and_wait() {
+    submit();
+    wait();
+  }
 
   uint32_t dispatch_count() const { return dispatch_count_; }
   uint32_t barrier_count() const { return barrier_count_; }

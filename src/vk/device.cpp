@@ -12,11 +12,16 @@ namespace {
 
 const char* type_name(VkPhysicalDeviceType type) {
   switch (type) {
-    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU: return "discrete";
-    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU: return "integrated";
-    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU: return "virtual";
-    case VK_PHYSICAL_DEVICE_TYPE_CPU: return "cpu";
-    default: return "other";
+    case VK_PHYSICAL_DEVICE_TYPE_DISCRETE_GPU:
+      return "discrete";
+    case VK_PHYSICAL_DEVICE_TYPE_INTEGRATED_GPU:
+      return "integrated";
+    case VK_PHYSICAL_DEVICE_TYPE_VIRTUAL_GPU:
+      return "virtual";
+    case VK_PHYSICAL_DEVICE_TYPE_CPU:
+      return "cpu";
+    default:
+      return "other";
   }
 }
 
@@ -36,8 +41,7 @@ std::string lower(std::string s) {
 std::string describe(const std::vector<PhysicalDeviceInfo>& devices) {
   if (devices.empty()) return "no Vulkan devices are present";
   std::string text = "available devices:";
-  for (const auto& d : devices)
-    text += " [" + std::to_string(d.index) + "] " + d.name + " (" + d.type + ")";
+  for (const auto& d : devices) text += " [" + std::to_string(d.index) + "] " + d.name + " (" + d.type + ")";
   return text;
 }
 
@@ -80,16 +84,14 @@ PhysicalDeviceInfo select_physical_device(const Instance& instance, const std::s
     if (env != nullptr) wanted = env;
   }
   if (wanted.empty()) {
-    return *std::min_element(devices.begin(), devices.end(), [](const auto& a, const auto& b) {
-      return type_rank(a.type) < type_rank(b.type);
-    });
+    return *std::min_element(devices.begin(), devices.end(),
+                             [](const auto& a, const auto& b) { return type_rank(a.type) < type_rank(b.type); });
   }
   bool numeric = std::all_of(wanted.begin(), wanted.end(), [](unsigned char c) { return std::isdigit(c); });
   if (numeric) {
     unsigned long index = std::strtoul(wanted.c_str(), nullptr, 10);
     if (index < devices.size()) return devices[index];
-    throw Error(ErrorCode::NoDevice,
-                "device index " + wanted + " is out of range; " + describe(devices));
+    throw Error(ErrorCode::NoDevice, "device index " + wanted + " is out of range; " + describe(devices));
   }
   for (const auto& d : devices)
     if (lower(d.name).find(lower(wanted)) != std::string::npos) return d;
@@ -101,7 +103,8 @@ void check_device_requirements(VkPhysicalDevice physical) {
   vkGetPhysicalDeviceProperties(physical, &props);
   const std::string name = props.deviceName;
   if (VK_API_VERSION_MAJOR(props.apiVersion) == 1 && VK_API_VERSION_MINOR(props.apiVersion) < 1)
-    throw Error(ErrorCode::NoDevice, "device '" + name + "' supports only Vulkan 1.0; vkdps needs 1.1 (vkCmdDispatchBase)");
+    throw Error(ErrorCode::NoDevice,
+                "device '" + name + "' supports only Vulkan 1.0; vkdps needs 1.1 (vkCmdDispatchBase)");
   for (VkFormat format : {VK_FORMAT_R32_SFLOAT, VK_FORMAT_R32G32B32A32_SFLOAT}) {
     VkFormatProperties fp;
     vkGetPhysicalDeviceFormatProperties(physical, format, &fp);
@@ -120,8 +123,7 @@ void Device::query_properties() {
   vkGetPhysicalDeviceProperties(physical_.handle, &properties_);
   vkGetPhysicalDeviceMemoryProperties(physical_.handle, &memory_);
   VkPhysicalDeviceSubgroupProperties subgroup{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
-  VkPhysicalDeviceMaintenance3Properties maintenance3{
-      VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
+  VkPhysicalDeviceMaintenance3Properties maintenance3{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
   subgroup.pNext = &maintenance3;
   VkPhysicalDeviceProperties2 props2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   props2.pNext = &subgroup;
@@ -141,8 +143,8 @@ Device::Device(const PhysicalDeviceInfo& physical, VkDevice device, VkQueue queu
   std::vector<VkQueueFamilyProperties> families(family_count);
   vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, families.data());
   if (queue_family >= family_count || !(families[queue_family].queueFlags & VK_QUEUE_COMPUTE_BIT))
-    throw Error(ErrorCode::InvalidArgument, "queue family " + std::to_string(queue_family) +
-                                                " of the adopted device does not support compute");
+    throw Error(ErrorCode::InvalidArgument,
+                "queue family " + std::to_string(queue_family) + " of the adopted device does not support compute");
   timestamp_valid_bits_ = families[queue_family].timestampValidBits;
 }
 
@@ -159,13 +161,18 @@ Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(
   for (uint32_t f = 0; f < family_count; ++f) {
     bool compute = families[f].queueFlags & VK_QUEUE_COMPUTE_BIT;
     bool graphics = families[f].queueFlags & VK_QUEUE_GRAPHICS_BIT;
-    if (compute && !graphics) { chosen = static_cast<int>(f); break; }
+    if (compute && !graphics) {
+      chosen = static_cast<int>(f);
+      break;
+    }
   }
   if (chosen < 0)
     for (uint32_t f = 0; f < family_count; ++f)
-      if (families[f].queueFlags & VK_QUEUE_COMPUTE_BIT) { chosen = static_cast<int>(f); break; }
-  if (chosen < 0)
-    throw Error(ErrorCode::NoDevice, "device '" + physical_.name + "' has no compute queue");
+      if (families[f].queueFlags & VK_QUEUE_COMPUTE_BIT) {
+        chosen = static_cast<int>(f);
+        break;
+      }
+  if (chosen < 0) throw Error(ErrorCode::NoDevice, "device '" + physical_.name + "' has no compute queue");
   queue_family_ = static_cast<uint32_t>(chosen);
   timestamp_valid_bits_ = families[queue_family_].timestampValidBits;
 

@@ -48,8 +48,7 @@ uint32_t MemoryAllocator::find_memory_type(uint32_t type_bits, MemoryKind kind) 
   return static_cast<uint32_t>(type);
 }
 
-bool MemoryAllocator::try_place(Block& block, VkDeviceSize size, VkDeviceSize alignment,
-                                VkDeviceSize* offset) {
+bool MemoryAllocator::try_place(Block& block, VkDeviceSize size, VkDeviceSize alignment, VkDeviceSize* offset) {
   for (auto it = block.free_ranges.begin(); it != block.free_ranges.end(); ++it) {
     VkDeviceSize start = align_up(it->first, alignment);
     VkDeviceSize end = it->first + it->second;
@@ -69,7 +68,8 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   std::lock_guard<std::mutex> lock(mutex_);
   // Injected failures hit every allocation, also those a block could serve.
   if (fault_fires(Fault::DeviceAllocation))
-    throw_vk_error(VK_ERROR_OUT_OF_DEVICE_MEMORY, ("allocating " + std::to_string(requirements.size) + " bytes").c_str());
+    throw_vk_error(VK_ERROR_OUT_OF_DEVICE_MEMORY,
+                   ("allocating " + std::to_string(requirements.size) + " bytes").c_str());
   uint32_t type = find_memory_type(requirements.memoryTypeBits, kind);
   VkDeviceSize alignment = std::max<VkDeviceSize>(requirements.alignment, 64);
   VkDeviceSize size = align_up(requirements.size, alignment);
@@ -95,9 +95,10 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   VkDeviceSize new_size = std::max(block_size_, size);
   if (new_size > device_.max_allocation_size() && device_.max_allocation_size() > 0) {
     if (size > device_.max_allocation_size())
-      throw Error(ErrorCode::LimitExceeded,
-                  "a buffer of " + std::to_string(size) + " bytes exceeds the device's maximum "
-                  "allocation size of " + std::to_string(device_.max_allocation_size()) + " bytes");
+      throw Error(ErrorCode::LimitExceeded, "a buffer of " + std::to_string(size) +
+                                                " bytes exceeds the device's maximum "
+                                                "allocation size of " +
+                                                std::to_string(device_.max_allocation_size()) + " bytes");
     new_size = device_.max_allocation_size();
   }
   VkMemoryAllocateInfo info{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};

@@ -10,23 +10,23 @@ namespace vkdps::vk {
 constexpr uint32_t kPushConstantBytes = 128;
 
 ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
-                                 const std::vector<uint32_t>& specialization,
-                                 VkPipelineCache cache)
-    : device_(device.handle()), name_(shader.name), binding_count_(shader.binding_count),
+                                 const std::vector<uint32_t>& specialization, VkPipelineCache cache)
+    : device_(device.handle()),
+      name_(shader.name),
+      binding_count_(shader.binding_count),
       texel_buffer_mask_(shader.texel_buffer_mask) {
   std::vector<VkDescriptorSetLayoutBinding> bindings(binding_count_);
   for (uint32_t i = 0; i < binding_count_; ++i) {
     bindings[i].binding = i;
-    bindings[i].descriptorType = is_texel_binding(i) ? VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER
-                                                     : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+    bindings[i].descriptorType =
+        is_texel_binding(i) ? VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
     bindings[i].descriptorCount = 1;
     bindings[i].stageFlags = VK_SHADER_STAGE_COMPUTE_BIT;
   }
   VkDescriptorSetLayoutCreateInfo set_info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
   set_info.bindingCount = binding_count_;
   set_info.pBindings = bindings.data();
-  check(vkCreateDescriptorSetLayout(device_, &set_info, nullptr, &set_layout_),
-        "vkCreateDescriptorSetLayout");
+  check(vkCreateDescriptorSetLayout(device_, &set_info, nullptr, &set_layout_), "vkCreateDescriptorSetLayout");
 
   VkPushConstantRange push{VK_SHADER_STAGE_COMPUTE_BIT, 0, kPushConstantBytes};
   VkPipelineLayoutCreateInfo layout_info{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
@@ -91,16 +91,14 @@ PipelineCache::~PipelineCache() {
   vkDestroyPipelineCache(device_.handle(), cache_, nullptr);
 }
 
-const ComputePipeline& PipelineCache::get(const ShaderCode& shader,
-                                          const std::vector<uint32_t>& specialization) {
+const ComputePipeline& PipelineCache::get(const ShaderCode& shader, const std::vector<uint32_t>& specialization) {
   std::lock_guard<std::mutex> lock(mutex_);
   auto key = std::make_pair(std::string(shader.name), specialization);
   auto it = pipelines_.find(key);
   if (it != pipelines_.end()) return *it->second;
   auto start = std::chrono::steady_clock::now();
   auto pipeline = std::make_unique<ComputePipeline>(device_, shader, specialization, cache_);
-  creation_seconds_ +=
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  creation_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return *pipelines_.emplace(key, std::move(pipeline)).first->second;
 }
 

@@ -28,8 +28,8 @@ struct ShaderCode {
 
 class ComputePipeline {
  public:
-  ComputePipeline(const Device& device, const ShaderCode& shader,
-                  const std::vector<uint32_t>& specialization, VkPipelineCache cache);
+  ComputePipeline(const Device& device, const ShaderCode& shader, const std::vector<uint32_t>& specialization,
+                  VkPipelineCache cache);
   ~ComputePipeline();
   ComputePipeline(const ComputePipeline&) = delete;
   ComputePipeline& operator=(const ComputePipeline&) = delete;

@@ -66,8 +66,7 @@ constexpr std::array<uint32_t, 256> kCrcTable = make_crc_table();
 class Crc32 {
  public:
   void update(const uint8_t* data, size_t size) {
-    for (size_t i = 0; i < size; ++i)
-      state_ = (state_ >> 8) ^ kCrcTable[(state_ ^ data[i]) & 0xFFu];
+    for (size_t i = 0; i < size; ++i) state_ = (state_ >> 8) ^ kCrcTable[(state_ ^ data[i]) & 0xFFu];
   }
   uint32_t value() const { return state_ ^ 0xFFFFFFFFu; }
 
@@ -83,9 +82,7 @@ uint32_t read_u32(const uint8_t* p) {
   return uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
 }
 
-uint64_t read_u64(const uint8_t* p) {
-  return uint64_t{read_u32(p)} | (uint64_t{read_u32(p + 4)} << 32);
-}
+uint64_t read_u64(const uint8_t* p) { return uint64_t{read_u32(p)} | (uint64_t{read_u32(p + 4)} << 32); }
 
 void store_u32(uint8_t* p, uint32_t v) {
   for (int i = 0; i < 4; ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
@@ -181,8 +178,7 @@ bool is_valid_name(std::string_view name) {
       size_t length;
       uint32_t smallest;
     };
-    static constexpr Form kForms[] = {
-        {0xE0, 0xC0, 2, 0x80}, {0xF0, 0xE0, 3, 0x800}, {0xF8, 0xF0, 4, 0x10000}};
+    static constexpr Form kForms[] = {{0xE0, 0xC0, 2, 0x80}, {0xF0, 0xE0, 3, 0x800}, {0xF8, 0xF0, 4, 0x10000}};
     const Form* form = std::find_if(std::begin(kForms), std::end(kForms),
                                     [lead](const Form& f) { return (lead & f.mask) == f.pattern; });
     if (form == std::end(kForms)) return false;
@@ -272,8 +268,7 @@ std::vector<uint8_t> read_file_bounded(const std::string& path) {
     const size_t chunk = std::min(kChunk, bytes.size() - done);
     in.read(reinterpret_cast<char*>(bytes.data() + done), static_cast<std::streamsize>(chunk));
     if (static_cast<size_t>(in.gcount()) != chunk) {
-      fail(path, "read failed after " + std::to_string(done + in.gcount()) + " of " +
-                     std::to_string(size) + " bytes");
+      fail(path, "read failed after " + std::to_string(done + in.gcount()) + " of " + std::to_string(size) + " bytes");
     }
     done += chunk;
   }
@@ -293,8 +288,8 @@ struct TableEntry {
 
 // Reads one table entry at `pos`, never past `table_end`; checks everything
 // that can be checked without looking at other entries.
-TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint32_t index,
-                       uint64_t data_size, const std::string& file) {
+TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint32_t index, uint64_t data_size,
+                       const std::string& file) {
   const std::string where = "tensor table entry " + std::to_string(index);
   auto need = [&](size_t bytes, const char* field) {
     if (table_end - pos < bytes) fail(file, where + " is truncated (" + field + ")");
@@ -304,15 +299,14 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   const uint16_t name_length = read_u16(base + pos);
   pos += 2;
   if (name_length == 0 || name_length > kMaxNameBytes) {
-    fail(file, where + ": name length " + std::to_string(name_length) + " is not in 1.." +
-                   std::to_string(kMaxNameBytes));
+    fail(file,
+         where + ": name length " + std::to_string(name_length) + " is not in 1.." + std::to_string(kMaxNameBytes));
   }
   need(name_length, "name");
   entry.name.assign(reinterpret_cast<const char*>(base + pos), name_length);
   pos += name_length;
   if (!is_valid_name(entry.name)) {
-    fail(file, where + ": name \"" + printable(entry.name) +
-                   "\" is not valid UTF-8 or contains control characters");
+    fail(file, where + ": name \"" + printable(entry.name) + "\" is not valid UTF-8 or contains control characters");
   }
   const std::string tensor = "tensor '" + entry.name + "'";
   need(2, "dtype and rank");
@@ -320,12 +314,10 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   const uint8_t rank = base[pos + 1];
   pos += 2;
   if (entry.dtype != kDTypeF32 && entry.dtype != kDTypeF16) {
-    fail(file,
-         tensor + ": unknown dtype code " + std::to_string(entry.dtype) + " (0 = f32, 1 = f16)");
+    fail(file, tensor + ": unknown dtype code " + std::to_string(entry.dtype) + " (0 = f32, 1 = f16)");
   }
   if (rank == 0 || rank > kMaxRank) {
-    fail(file,
-         tensor + ": rank " + std::to_string(rank) + " is not in 1.." + std::to_string(kMaxRank));
+    fail(file, tensor + ": rank " + std::to_string(rank) + " is not in 1.." + std::to_string(kMaxRank));
   }
   need(size_t{8} * rank + 16, "shape, offset and size");
   entry.element_count = 1;
@@ -333,8 +325,8 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
     const uint64_t dim = read_u64(base + pos);
     pos += 8;
     if (dim == 0 || dim > kMaxDim) {
-      fail(file, tensor + ": dimension " + std::to_string(d) + " is " + std::to_string(dim) +
-                     ", not in 1.." + std::to_string(kMaxDim));
+      fail(file, tensor + ": dimension " + std::to_string(d) + " is " + std::to_string(dim) + ", not in 1.." +
+                     std::to_string(kMaxDim));
     }
     entry.shape.push_back(static_cast<int64_t>(dim));
     if (!checked_mul(entry.element_count, dim, entry.element_count)) {
@@ -346,15 +338,12 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   pos += 16;
   const uint64_t element_bytes = entry.dtype == kDTypeF32 ? 4 : 2;
   uint64_t expected_bytes = 0;
-  if (!checked_mul(entry.element_count, element_bytes, expected_bytes) ||
-      entry.byte_size != expected_bytes) {
-    fail(file, tensor + ": byte size " + std::to_string(entry.byte_size) +
-                   " does not match shape " + shape_string(entry.shape) + " of " +
-                   (entry.dtype == kDTypeF32 ? "f32" : "f16"));
+  if (!checked_mul(entry.element_count, element_bytes, expected_bytes) || entry.byte_size != expected_bytes) {
+    fail(file, tensor + ": byte size " + std::to_string(entry.byte_size) + " does not match shape " +
+                   shape_string(entry.shape) + " of " + (entry.dtype == kDTypeF32 ? "f32" : "f16"));
   }
   if (entry.offset % kAlignment != 0) {
-    fail(file,
-         tensor + ": data offset " + std::to_string(entry.offset) + " is not a multiple of 64");
+    fail(file, tensor + ": data offset " + std::to_string(entry.offset) + " is not a multiple of 64");
   }
   if (entry.byte_size > data_size || entry.offset > data_size - entry.byte_size) {
     fail(file, tensor + ": " + std::to_string(entry.byte_size) + " bytes at data offset " +
@@ -376,9 +365,7 @@ const WeightTensor& WeightsFile::tensor(const std::string& name) const {
   return tensors_[it->second];
 }
 
-WeightsFile WeightsFile::load(const std::string& path) {
-  return parse(read_file_bounded(path), path);
-}
+WeightsFile WeightsFile::load(const std::string& path) { return parse(read_file_bounded(path), path); }
 
 WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::string& file) {
   const uint8_t* base = bytes.data();
@@ -386,8 +373,8 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
 
   // 1. Fixed header present, right magic and version.
   if (file_size < kHeaderSize) {
-    fail(file, "truncated: " + std::to_string(file_size) + " bytes is shorter than the " +
-                   std::to_string(kHeaderSize) + "-byte header");
+    fail(file, "truncated: " + std::to_string(file_size) + " bytes is shorter than the " + std::to_string(kHeaderSize) +
+                   "-byte header");
   }
   if (!std::equal(kMagic.begin(), kMagic.end(), base)) {
     fail(file,
@@ -420,8 +407,8 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
                    std::to_string(kHeaderSize + table_size) + ")");
   }
   if (file_size < data_offset) {
-    fail(file, "truncated: " + std::to_string(file_size) +
-                   " bytes, but the tensor table runs to byte " + std::to_string(data_offset));
+    fail(file, "truncated: " + std::to_string(file_size) + " bytes, but the tensor table runs to byte " +
+                   std::to_string(data_offset));
   }
 
   // 3. Header and table are intact.
@@ -429,16 +416,15 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   header_check.update(base, kHeaderCrcOffset);
   header_check.update(base + kHeaderSize, data_offset - kHeaderSize);
   if (header_check.value() != header_crc) {
-    fail(file, "header checksum mismatch (stored " + hex32(header_crc) + ", computed " +
-                   hex32(header_check.value()) + "): the header or tensor table is corrupt");
+    fail(file, "header checksum mismatch (stored " + hex32(header_crc) + ", computed " + hex32(header_check.value()) +
+                   "): the header or tensor table is corrupt");
   }
 
   // 4. The data region is exactly the rest of the file.
   const uint64_t available = file_size - data_offset;
   if (data_size > available) {
-    fail(file, "truncated: the data region needs " + std::to_string(data_size) +
-                   " bytes at offset " + std::to_string(data_offset) + " but the file has only " +
-                   std::to_string(available) + " after it");
+    fail(file, "truncated: the data region needs " + std::to_string(data_size) + " bytes at offset " +
+                   std::to_string(data_offset) + " but the file has only " + std::to_string(available) + " after it");
   }
   if (data_size < available) {
     fail(file, std::to_string(available - data_size) + " unexpected bytes after the data region");
@@ -453,13 +439,12 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   }
   WeightsFile result;
   const auto* architecture = reinterpret_cast<const char*>(base + kArchitectureOffset);
-  const size_t architecture_length =
-      std::find(architecture, architecture + kArchitectureBytes, '\0') - architecture;
-  const bool padded = architecture_length < kArchitectureBytes &&
-                      std::all_of(architecture + architecture_length,
-                                  architecture + kArchitectureBytes, [](char c) { return c == 0; });
-  const bool printable_ascii = std::all_of(architecture, architecture + architecture_length,
-                                           [](char c) { return c >= 0x20 && c < 0x7F; });
+  const size_t architecture_length = std::find(architecture, architecture + kArchitectureBytes, '\0') - architecture;
+  const bool padded =
+      architecture_length < kArchitectureBytes &&
+      std::all_of(architecture + architecture_length, architecture + kArchitectureBytes, [](char c) { return c == 0; });
+  const bool printable_ascii =
+      std::all_of(architecture, architecture + architecture_length, [](char c) { return c >= 0x20 && c < 0x7F; });
   if (architecture_length == 0 || !padded || !printable_ascii) {
     fail(file, "architecture field is not a NUL-padded ASCII name");
   }
@@ -478,8 +463,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   result.header_.default_min_depth = min_depth;
   result.header_.feature_channels = static_cast<int>(feature_channels);
   if (tensor_count > kMaxTensors) {
-    fail(file, "tensor count " + std::to_string(tensor_count) + " exceeds the limit of " +
-                   std::to_string(kMaxTensors));
+    fail(file, "tensor count " + std::to_string(tensor_count) + " exceeds the limit of " + std::to_string(kMaxTensors));
   }
 
   // 6. Tensor table.
@@ -493,8 +477,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
     if (!inserted) fail(file, "duplicate tensor name '" + entries.back().name + "'");
   }
   if (pos != table_end) {
-    fail(file, "tensor table has " + std::to_string(table_end - pos) +
-                   " unused bytes after its last entry");
+    fail(file, "tensor table has " + std::to_string(table_end - pos) + " unused bytes after its last entry");
   }
   std::vector<size_t> by_offset(entries.size());
   std::iota(by_offset.begin(), by_offset.end(), size_t{0});
@@ -505,8 +488,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
     const TableEntry& current = entries[by_offset[i]];
     // Both lie inside the data region, so the sum cannot overflow.
     if (previous.offset + previous.byte_size > current.offset) {
-      fail(file,
-           "tensors '" + previous.name + "' and '" + current.name + "' overlap in the data region");
+      fail(file, "tensors '" + previous.name + "' and '" + current.name + "' overlap in the data region");
     }
   }
 
@@ -515,8 +497,8 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   Crc32 data_check;
   data_check.update(data, static_cast<size_t>(data_size));
   if (data_check.value() != data_crc) {
-    fail(file, "data checksum mismatch (stored " + hex32(data_crc) + ", computed " +
-                   hex32(data_check.value()) + "): the tensor data is corrupt");
+    fail(file, "data checksum mismatch (stored " + hex32(data_crc) + ", computed " + hex32(data_check.value()) +
+                   "): the tensor data is corrupt");
   }
   result.tensors_.reserve(entries.size());
   for (TableEntry& entry : entries) {
@@ -539,16 +521,15 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   return result;
 }
 
-std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header,
-                                            const std::vector<WeightTensor>& tensors, bool fp16) {
+std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
+                                            bool fp16) {
   const std::string& architecture = header.architecture;
   if (architecture.empty() || architecture.size() >= kArchitectureBytes ||
-      !std::all_of(architecture.begin(), architecture.end(),
-                   [](char c) { return c >= 0x20 && c < 0x7F; })) {
+      !std::all_of(architecture.begin(), architecture.end(), [](char c) { return c >= 0x20 && c < 0x7F; })) {
     fail_argument("architecture must be 1 to 15 printable ASCII characters");
   }
-  if (header.default_labels < 1 || header.feature_channels < 1 ||
-      !std::isfinite(header.default_min_depth) || header.default_min_depth <= 0) {
+  if (header.default_labels < 1 || header.feature_channels < 1 || !std::isfinite(header.default_min_depth) ||
+      header.default_min_depth <= 0) {
     fail_argument("header hyper-parameters must be positive");
   }
   if (tensors.size() > kMaxTensors) fail_argument("more than 65536 tensors");
@@ -564,18 +545,15 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header,
       fail_argument(what + ": name must be 1 to 256 bytes of UTF-8 without control characters");
     }
     if (!names.insert(tensor.name).second) fail_argument(what + " appears twice");
-    if (tensor.shape.empty() || tensor.shape.size() > kMaxRank)
-      fail_argument(what + ": rank not in 1..8");
+    if (tensor.shape.empty() || tensor.shape.size() > kMaxRank) fail_argument(what + ": rank not in 1..8");
     uint64_t count = 1;
     for (const int64_t dim : tensor.shape) {
-      if (dim < 1 || static_cast<uint64_t>(dim) > kMaxDim)
-        fail_argument(what + ": dimension out of range");
-      if (!checked_mul(count, static_cast<uint64_t>(dim), count))
-        fail_argument(what + ": shape too large");
+      if (dim < 1 || static_cast<uint64_t>(dim) > kMaxDim) fail_argument(what + ": dimension out of range");
+      if (!checked_mul(count, static_cast<uint64_t>(dim), count)) fail_argument(what + ": shape too large");
     }
     if (count != tensor.values.size()) {
-      fail_argument(what + ": shape " + shape_string(tensor.shape) + " needs " +
-                    std::to_string(count) + " values, got " + std::to_string(tensor.values.size()));
+      fail_argument(what + ": shape " + shape_string(tensor.shape) + " needs " + std::to_string(count) +
+                    " values, got " + std::to_string(tensor.values.size()));
     }
     append_u16(table, static_cast<uint16_t>(tensor.name.size()));
     table.insert(table.end(), tensor.name.begin(), tensor.name.end());
@@ -631,8 +609,8 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header,
   return out;
 }
 
-void WeightsFile::save(const std::string& path, const WeightsHeader& header,
-                       const std::vector<WeightTensor>& tensors, bool fp16) {
+void WeightsFile::save(const std::string& path, const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
+                       bool fp16) {
   io::write_file_atomically(path, serialize(header, tensors, fp16));
 }
 
@@ -664,8 +642,7 @@ std::vector<std::pair<std::string, std::vector<int64_t>>> dpsnet_weight_schema()
       {1, 3, 32, 32, false}, {2, 16, 32, 64, true}, {3, 3, 64, 128, true}, {4, 3, 128, 128, false}};
   for (const Layer& layer : kLayers) {
     for (int b = 0; b < layer.blocks; ++b) {
-      const std::string block =
-          fe + "layer" + std::to_string(layer.index) + "." + std::to_string(b) + ".";
+      const std::string block = fe + "layer" + std::to_string(layer.index) + "." + std::to_string(b) + ".";
       const int64_t in = b == 0 ? layer.in_channels : layer.out_channels;
       const int64_t out = layer.out_channels;
       conv_bn(block + "conv1.0.0", {out, in, 3, 3});
@@ -702,8 +679,7 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
     fail(name_for_errors, "architecture is '" + header.architecture + "', expected 'dpsnet'");
   }
   if (header.feature_channels != 32) {
-    fail(name_for_errors, "feature channel count is " + std::to_string(header.feature_channels) +
-                              ", DPSNet's is 32");
+    fail(name_for_errors, "feature channel count is " + std::to_string(header.feature_channels) + ", DPSNet's is 32");
   }
   const Schema schema = dpsnet_weight_schema();
   std::vector<std::string> missing;
@@ -714,8 +690,7 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
     if (!file.has(name)) {
       missing.push_back(name);
     } else if (file.tensor(name).shape != shape) {
-      misshapen.push_back(name + " is " + shape_string(file.tensor(name).shape) + ", expected " +
-                          shape_string(shape));
+      misshapen.push_back(name + " is " + shape_string(file.tensor(name).shape) + ", expected " + shape_string(shape));
     }
   }
   std::vector<std::string> unexpected;
@@ -724,16 +699,13 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
   }
   std::vector<std::string> problems;
   if (!missing.empty()) {
-    problems.push_back("missing " + count_of(missing.size(), "tensor") +
-                       " (first: " + first_few(missing) + ")");
+    problems.push_back("missing " + count_of(missing.size(), "tensor") + " (first: " + first_few(missing) + ")");
   }
   if (!unexpected.empty()) {
-    problems.push_back(count_of(unexpected.size(), "unexpected tensor") +
-                       " (first: " + first_few(unexpected) + ")");
+    problems.push_back(count_of(unexpected.size(), "unexpected tensor") + " (first: " + first_few(unexpected) + ")");
   }
   if (!misshapen.empty()) {
-    problems.push_back(count_of(misshapen.size(), "misshapen tensor") +
-                       " (first: " + first_few(misshapen) + ")");
+    problems.push_back(count_of(misshapen.size(), "misshapen tensor") + " (first: " + first_few(misshapen) + ")");
   }
   if (!problems.empty()) {
     std::string message = "not DPSNet weights: ";
@@ -742,11 +714,9 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
   }
   for (const auto& [name, shape] : schema) {
     const std::vector<float>& values = file.tensor(name).values;
-    const auto bad =
-        std::find_if(values.begin(), values.end(), [](float v) { return !std::isfinite(v); });
+    const auto bad = std::find_if(values.begin(), values.end(), [](float v) { return !std::isfinite(v); });
     if (bad != values.end()) {
-      fail(name_for_errors, "tensor '" + name + "' has a non-finite value (" +
-                                std::to_string(*bad) + ") at index " +
+      fail(name_for_errors, "tensor '" + name + "' has a non-finite value (" + std::to_string(*bad) + ") at index " +
                                 std::to_string(bad - values.begin()));
     }
   }

@@ -44,12 +44,12 @@ class WeightsFile {
   // tensors the format cannot hold (bad names, duplicates, rank, value count
   // not matching the shape). Values are not checked for finiteness, so tests
   // can build files that validate_dpsnet_weights() must reject.
-  static std::vector<uint8_t> serialize(const WeightsHeader& header,
-                                        const std::vector<WeightTensor>& tensors, bool fp16);
+  static std::vector<uint8_t> serialize(const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
+                                        bool fp16);
   // serialize() written to a temporary file next to `path`, then renamed over
   // it, so readers never see a half-written file. Throws Io on write failure.
-  static void save(const std::string& path, const WeightsHeader& header,
-                   const std::vector<WeightTensor>& tensors, bool fp16);
+  static void save(const std::string& path, const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
+                   bool fp16);
 
  private:
   WeightsHeader header_;

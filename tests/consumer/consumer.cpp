@@ -9,7 +9,8 @@
 
 int main() {
   try {
-    for (const auto& d : vkdps::Context::list_devices()) std::printf("device %u: %s (%s)\n", d.index, d.name.c_str(), d.type.c_str());
+    for (const auto& d : vkdps::Context::list_devices())
+      std::printf("device %u: %s (%s)\n", d.index, d.name.c_str(), d.type.c_str());
     auto context = std::make_shared<vkdps::Context>();
     const int w = 160, h = 128;
     std::vector<uint8_t> ref(w * h * 3), src(w * h * 3);
@@ -27,8 +28,10 @@ int main() {
           src[(y * w + x) * 3 + c] = static_cast<uint8_t>(texture(x + shift));
         }
     vkdps::DepthRequest request;
-    request.reference = {{w, h, ref.data()}, {{f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
-    request.sources.push_back({{w, h, src.data()}, {request.reference.camera.K, {1, 0, 0, -baseline, 0, 1, 0, 0, 0, 0, 1, 0}}});
+    request.reference = {{w, h, ref.data()},
+                         {{f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
+    request.sources.push_back(
+        {{w, h, src.data()}, {request.reference.camera.K, {1, 0, 0, -baseline, 0, 1, 0, 0, 0, 0, 1, 0}}});
     auto estimator = vkdps::DepthEstimator::classic(context);
     auto result = estimator.run(request);
     std::vector<float> centre;
