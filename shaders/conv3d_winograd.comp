@@ -13,6 +13,8 @@
 // sum over the 3 depth taps: per depth tap and input channel, the 4 x (2 * TILES + 2) input
 // points are fetched and transformed, then multiplied point-wise with that tap's transformed
 // weights. Weights are packed as [oc_block][ic][kd][16 points][8 oc], read as float4 texels.
+// An invocation computes OC_BLOCKS such blocks, so that each input fetch and transform serves
+// 8 * OC_BLOCKS output channels.
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int ACTIVATION = 0;  // 0 none, 1 ReLU
@@ -23,8 +25,11 @@ layout(constant_id = 2) const int TILES = 4;  // 2x2 tiles per invocation, along
 // output's layout.
 layout(constant_id = 3) const int PACKED_IN = 0;
 layout(constant_id = 4) const int PACKED_OUT = 0;
+layout(constant_id = 5) const int OC_BLOCKS = 1;  // blocks of 8 output channels per invocation
 
 const int COLS = 2 * TILES + 2;
+const int IC_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
+const int OC_VECS = 2 * OC_BLOCKS;  // float4 groups of output channels
 
 layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
@@ -39,7 +44,7 @@ layout(push_constant) uniform Params {
   int first_label;      // absolute output label of this dispatch's z = 0
   int in_label_first;   // absolute label stored at in_base
   int out_label_first;  // absolute label stored at out_base / res_base
-  int oc_blocks;        // blocks of 8 output channels
+  int oc_groups;        // groups of OC_BLOCKS blocks of 8 output channels
   int strips_x;         // strips per tile row
 } p;
 
@@ -61,8 +66,8 @@ void main() {
   const int s = inv - ty * p.strips_x;
   const int y0 = 2 * ty;
   const int x0 = 2 * TILES * s;
-  const int zl = int(gl_GlobalInvocationID.z) / p.oc_blocks;
-  const int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_blocks;
+  const int zl = int(gl_GlobalInvocationID.z) / p.oc_groups;
+  const int ocb = (int(gl_GlobalInvocationID.z) - zl * p.oc_groups) * OC_BLOCKS;  // first block
   const int od = p.first_label + zl;
   if (y0 >= p.h || x0 >= p.w) return;
 
@@ -82,21 +87,19 @@ void main() {
     row[j] = clamp(iy, 0, p.h - 1) * p.w;
   }
 
-  vec4 acc[TILES][16][2];
+  vec4 acc[TILES][16][OC_VECS];
   [[unroll]] for (int t = 0; t < TILES; ++t)
-    [[unroll]] for (int q = 0; q < 16; ++q) {
-      acc[t][q][0] = vec4(0.0);
-      acc[t][q][1] = vec4(0.0);
-    }
+    [[unroll]] for (int q = 0; q < 16; ++q)
+      [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[t][q][h] = vec4(0.0);
 
   const int plane = p.h * p.w;
-  const int wblock = p.w_base + ocb * p.in_c * 96;
   for (int kd = 0; kd < 3; ++kd) {
     int id = od - 1 + kd;
     if (id < 0 || id >= p.depth) continue;  // the same for the whole workgroup
-    const int IC_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
     int in_plane = p.in_base + (id - p.in_label_first) * (p.in_c / IC_PER_TEXEL) * plane;
-    int widx = wblock + kd * 32;
+    // Texel of (block ocb + b, channel g + c, point q, half h) at this tap: wbase[b] + c * 96 + q * 2 + h.
+    int wbase[OC_BLOCKS];
+    [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) wbase[b] = p.w_base + (ocb + b) * p.in_c * 96 + kd * 32;
     for (int g = 0; g < p.in_c; g += IC_PER_TEXEL, in_plane += plane) {
       vec4 v[4][COLS];
       [[unroll]] for (int j = 0; j < 4; ++j)
@@ -112,39 +115,44 @@ void main() {
         b[2][k] = v[2][k] - v[1][k];
         b[3][k] = v[1][k] - v[3][k];
       }
-      [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c, widx += 96) {
-        // ... then B along x per tile, for each channel of the texel.
-        float V[TILES][16];
+      // ... then B along x per tile, for each channel of the texel.
+      float V[IC_PER_TEXEL][TILES][16];
+      [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c)
         [[unroll]] for (int t = 0; t < TILES; ++t)
           [[unroll]] for (int i = 0; i < 4; ++i) {
-            V[t][i * 4 + 0] = b[i][2 * t][c] - b[i][2 * t + 2][c];
-            V[t][i * 4 + 1] = b[i][2 * t + 1][c] + b[i][2 * t + 2][c];
-            V[t][i * 4 + 2] = b[i][2 * t + 2][c] - b[i][2 * t + 1][c];
-            V[t][i * 4 + 3] = b[i][2 * t + 1][c] - b[i][2 * t + 3][c];
+            V[c][t][i * 4 + 0] = b[i][2 * t][c] - b[i][2 * t + 2][c];
+            V[c][t][i * 4 + 1] = b[i][2 * t + 1][c] + b[i][2 * t + 2][c];
+            V[c][t][i * 4 + 2] = b[i][2 * t + 2][c] - b[i][2 * t + 1][c];
+            V[c][t][i * 4 + 3] = b[i][2 * t + 1][c] - b[i][2 * t + 3][c];
           }
-        [[unroll]] for (int q = 0; q < 16; ++q) {
-          vec4 w0 = texelFetch(w, widx + q * 2), w1 = texelFetch(w, widx + q * 2 + 1);
-          [[unroll]] for (int t = 0; t < TILES; ++t) {
-            acc[t][q][0] += V[t][q] * w0;
-            acc[t][q][1] += V[t][q] * w1;
+      // Each accumulator takes the texel's channels in a row, with fma(): see conv2d_winograd.comp.
+      [[unroll]] for (int q = 0; q < 16; ++q) {
+        vec4 wq[IC_PER_TEXEL][OC_VECS];
+        [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c)
+          [[unroll]] for (int h = 0; h < OC_VECS; ++h)
+            wq[c][h] = texelFetch(w, wbase[h / 2] + (g + c) * 96 + q * 2 + h % 2);
+        [[unroll]] for (int t = 0; t < TILES; ++t)
+          [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
+            vec4 a = acc[t][q][h];
+            [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c) a = fma(vec4(V[c][t][q]), wq[c][h], a);
+            acc[t][q][h] = a;
           }
-        }
       }
     }
   }
 
   const int ebase = p.e_base + ocb * 4;
-  vec4 scale[2], shift[2];
-  [[unroll]] for (int h = 0; h < 2; ++h) {
-    scale[h] = texelFetch(e, ebase + h);
-    shift[h] = texelFetch(e, ebase + 2 + h);
+  vec4 scale[OC_VECS], shift[OC_VECS];
+  [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
+    scale[h] = texelFetch(e, ebase + (h / 2) * 4 + h % 2);
+    shift[h] = texelFetch(e, ebase + (h / 2) * 4 + 2 + h % 2);
   }
   const int oc0 = ocb * 8;
   const int out_n = p.out_base + (od - p.out_label_first) * p.out_c * plane;
   const int map = od == 0 ? 1 : (od == p.depth - 1 ? 2 : 0);
   const int res_n = p.res_base + (HAS_RESIDUAL == 2 ? map : od - p.out_label_first) * p.out_c * plane;
   [[unroll]] for (int t = 0; t < TILES; ++t) {
-    [[unroll]] for (int h = 0; h < 2; ++h) {
+    [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
       // A^T M A: rows first, then columns.
       vec4 m0[4], m1[4];
       [[unroll]] for (int c = 0; c < 4; ++c) {

@@ -20,7 +20,7 @@ struct PushConstants {
   int32_t out_c, out_h, out_w;
   int32_t pad;
   int32_t in_batch_stride, out_batch_stride, res_batch_stride;
-  int32_t oc_blocks;
+  int32_t oc_blocks;  // Winograd: groups of OC_BLOCKS blocks of 8 output channels
 };
 static_assert(sizeof(PushConstants) <= 128);
 
@@ -89,12 +89,15 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int tiles = winograd ? winograd_strip_tiles(out_w, d) : 0;
   const int strips_x = winograd ? d * static_cast<int>(div_up(div_up(out_w, d), 2 * tiles)) : 0;
   const int tile_rows = winograd ? d * static_cast<int>(div_up(div_up(out_h, d), 2)) : 0;
-  const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
+  const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
+  const int blocks_per_invocation = winograd_blocks_per_invocation(oc_blocks);
+  const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const auto& pipeline =
       winograd
           ? ctx.pipelines.get(kWinogradShader,
                               {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(d),
-                               static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u})
+                               static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
+                               static_cast<uint32_t>(blocks_per_invocation)})
           : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
                                         shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
                                         static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});

@@ -18,7 +18,7 @@ struct PushConstants {
   int32_t w_base, e_base;
   int32_t in_c, out_c, depth, h, w;
   int32_t first_label, in_label_first, out_label_first;
-  int32_t oc_blocks;
+  int32_t oc_blocks;  // Winograd: groups of OC_BLOCKS blocks of 8 output channels
 };
 static_assert(sizeof(PushConstants) <= 128);
 
@@ -66,14 +66,17 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
-  const int oc_groups = winograd ? (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock : tiling.oc_blocks;
+  const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
+  const int blocks_per_invocation = winograd_blocks_per_invocation(oc_blocks);
+  const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const int tiles = winograd_strip_tiles(args.w, 1);
   const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 
   const auto& pipeline =
       winograd ? ctx.pipelines.get(kWinogradShader,
                                    {static_cast<uint32_t>(shape.activation), residual_mode,
-                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u})
+                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
+                                    static_cast<uint32_t>(blocks_per_invocation)})
                : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
                                              static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);

@@ -139,6 +139,8 @@ size_t conv_weights_alignment_bytes(const vk::Device& device) {
   return std::max<size_t>({16, limits.minTexelBufferOffsetAlignment, limits.minStorageBufferOffsetAlignment});
 }
 
+int winograd_blocks_per_invocation(int oc_blocks) { return oc_blocks % 2 == 0 ? 2 : 1; }
+
 ConvTiling conv_tiling(int out_channels) {
   ConvTiling tiling;
   tiling.oc_vecs = out_channels <= 4 ? 1 : 2;
