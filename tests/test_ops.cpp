@@ -147,7 +147,14 @@ INSTANTIATE_TEST_SUITE_P(
         Conv2dCase{"wino_d16", 1, 12, 45, 83, 16, 3, 1, 16, 16, ops::Activation::LeakyReLU, false, true, true, 0},
         Conv2dCase{"wino_d16_tiny_map", 1, 4, 5, 7, 9, 3, 1, 16, 16, ops::Activation::None, true, false, true, 0},
         Conv2dCase{"wino_d2_pad1", 1, 8, 14, 18, 12, 3, 1, 2, 1, ops::Activation::ReLU, false, true, false, 0},
-        Conv2dCase{"wino_1x1_map", 1, 10, 1, 1, 10, 3, 1, 1, 1, ops::Activation::None, true, false, false, 0}),
+        Conv2dCase{"wino_1x1_map", 1, 10, 1, 1, 10, 3, 1, 1, 1, ops::Activation::None, true, false, false, 0},
+        // At least 96 input channels and an even number of 8-channel output blocks: each
+        // invocation computes two blocks (the second one partial here, and the pair split over
+        // dispatches in the batch).
+        Conv2dCase{"wino_block_pairs_d2", 3, 96, 9, 23, 12, 3, 1, 2, 2, ops::Activation::LeakyReLU, true, true, true,
+                   2},
+        Conv2dCase{"wino_block_pairs_d8", 1, 128, 17, 29, 32, 3, 1, 8, 8, ops::Activation::ReLU, false, true, false,
+                   0}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // Two convs in one submission: the second reads what the first wrote, so
@@ -277,49 +284,52 @@ std::vector<float> pack4(const std::vector<float>& planar, int batch, int c, int
 // activation, and a shared one before it; batches split over dispatches.
 TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
   using L = ops::ChannelLayout;
-  const int batch = 3, in_c = 12, h = 11, w = 37, out_c = 20, dilation = 2;
-  for (L in_layout : {L::Planar, L::Packed4})
-    for (L out_layout : {L::Planar, L::Packed4})
-      for (bool before : {false, true}) {
-        std::mt19937 rng(41);
-        ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, ops::ConvLayout::Winograd2x2);
-        const size_t item = static_cast<size_t>(out_c) * h * w;
-        auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-        auto residual = random_values(before ? item : batch * item, rng);
-        std::vector<float> expected;
-        if (before) {
-          expected = add_then_activate(
-              reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation, dilation,
-                                reference_epilogue(layer, ops::Activation::None, nullptr)),
-              residual.data(), item, ops::Activation::ReLU);
-        } else {
-          expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
-                                       dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+  const int batch = 3, h = 11, w = 37, dilation = 2;
+  // One 8-channel output block per invocation (12 -> 20), and two (96 -> 12, the second partial).
+  for (auto [in_c, out_c] : {std::pair{12, 20}, std::pair{96, 12}})
+    for (L in_layout : {L::Planar, L::Packed4})
+      for (L out_layout : {L::Planar, L::Packed4})
+        for (bool before : {false, true}) {
+          std::mt19937 rng(41);
+          ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, ops::ConvLayout::Winograd2x2);
+          const size_t item = static_cast<size_t>(out_c) * h * w;
+          auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
+          auto residual = random_values(before ? item : batch * item, rng);
+          std::vector<float> expected;
+          if (before) {
+            expected = add_then_activate(
+                reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                  dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
+                residual.data(), item, ops::Activation::ReLU);
+          } else {
+            expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                         dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+          }
+          const bool packed_out = out_layout == L::Packed4;
+          DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
+          DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
+          DeviceArray out = poisoned(expected.size());
+          ops::Conv2dArgs args;
+          args.input = in.span();
+          args.output = out.span();
+          args.residual = res.span();
+          args.residual_shared = before;
+          args.batch = batch;
+          args.in_h = h;
+          args.in_w = w;
+          args.max_batch_per_dispatch = 2;
+          args.input_layout = in_layout;
+          args.output_layout = out_layout;
+          run_ops([&](ops::OpContext& ctx) {
+            ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
+                               layer.device(), args);
+          });
+          EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
+                                        std::string("conv2d ") + std::to_string(in_c) + "->" + std::to_string(out_c) +
+                                            " in " + (in_layout == L::Packed4 ? "packed" : "planar") + ", out " +
+                                            (packed_out ? "packed" : "planar") +
+                                            (before ? ", residual before" : ", residual after")));
         }
-        const bool packed_out = out_layout == L::Packed4;
-        DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
-        DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
-        DeviceArray out = poisoned(expected.size());
-        ops::Conv2dArgs args;
-        args.input = in.span();
-        args.output = out.span();
-        args.residual = res.span();
-        args.residual_shared = before;
-        args.batch = batch;
-        args.in_h = h;
-        args.in_w = w;
-        args.max_batch_per_dispatch = 2;
-        args.input_layout = in_layout;
-        args.output_layout = out_layout;
-        run_ops([&](ops::OpContext& ctx) {
-          ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
-                             layer.device(), args);
-        });
-        EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
-                                      std::string("conv2d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
-                                          ", out " + (packed_out ? "packed" : "planar") +
-                                          (before ? ", residual before" : ", residual after")));
-      }
 }
 
 TEST_F(GpuTest, ResidualBeforeActivationNeedsWinogradWeights) {
@@ -374,7 +384,9 @@ INSTANTIATE_TEST_SUITE_P(
                       // chunks of 1 and 3 (halo labels at each chunk edge), a 1x1 map.
                       Conv3dCase{"wino_ragged_chunk3", 8, 12, 7, 21, 20, ops::Activation::ReLU, true, true, 3},
                       Conv3dCase{"wino_chunk1", 4, 9, 6, 9, 16, ops::Activation::None, false, true, 1},
-                      Conv3dCase{"wino_1x1_map", 3, 8, 1, 1, 8, ops::Activation::ReLU, true, false, 0}),
+                      Conv3dCase{"wino_1x1_map", 3, 8, 1, 1, 8, ops::Activation::ReLU, true, false, 0},
+                      // Two 8-channel output blocks per invocation (>= 96 input channels).
+                      Conv3dCase{"wino_block_pairs", 5, 96, 6, 13, 12, ops::Activation::ReLU, true, true, 2}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel

@@ -90,7 +90,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int strips_x = winograd ? d * static_cast<int>(div_up(div_up(out_w, d), 2 * tiles)) : 0;
   const int tile_rows = winograd ? d * static_cast<int>(div_up(div_up(out_h, d), 2)) : 0;
   const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
-  const int blocks_per_invocation = winograd_blocks_per_invocation(oc_blocks);
+  const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const auto& pipeline =
       winograd

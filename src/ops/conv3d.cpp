@@ -67,18 +67,18 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
   const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
-  const int blocks_per_invocation = winograd_blocks_per_invocation(oc_blocks);
+  const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const int tiles = winograd_strip_tiles(args.w, 1);
   const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(kWinogradShader,
-                                   {static_cast<uint32_t>(shape.activation), residual_mode,
-                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
-                                    static_cast<uint32_t>(blocks_per_invocation)})
-               : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
-                                             static_cast<uint32_t>(tiling.oc_vecs)});
+      winograd
+          ? ctx.pipelines.get(kWinogradShader,
+                              {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(tiles),
+                               packed_in ? 1u : 0u, packed_out ? 1u : 0u, static_cast<uint32_t>(blocks_per_invocation)})
+          : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+                                        static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   const uint32_t groups_x =

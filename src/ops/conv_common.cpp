@@ -139,7 +139,9 @@ size_t conv_weights_alignment_bytes(const vk::Device& device) {
   return std::max<size_t>({16, limits.minTexelBufferOffsetAlignment, limits.minStorageBufferOffsetAlignment});
 }
 
-int winograd_blocks_per_invocation(int oc_blocks) { return oc_blocks % 2 == 0 ? 2 : 1; }
+int winograd_blocks_per_invocation(int in_channels, int oc_blocks) {
+  return in_channels >= 96 && oc_blocks % 2 == 0 ? 2 : 1;
+}
 
 ConvTiling conv_tiling(int out_channels) {
   ConvTiling tiling;

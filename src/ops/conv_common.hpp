@@ -65,10 +65,13 @@ ConvLayout conv3d_layout(int in_channels, int out_channels);
 // the strip length of conv2d_winograd.comp and conv3d_winograd.comp.
 int winograd_strip_tiles(int out_w, int dilation);
 
-// Blocks of 8 output channels per invocation of the Winograd shaders (OC_BLOCKS): 2 where the
-// blocks pair up, so that each input fetch and transform serves 16 output channels (measured
-// 1.2-1.3x faster than 1 on context1 on lavapipe; 4 was slower), else 1.
-int winograd_blocks_per_invocation(int oc_blocks);
+// Blocks of 8 output channels per invocation of the Winograd shaders (OC_BLOCKS): 2 for convs
+// of at least 96 input channels whose blocks pair up, so that each input fetch and transform
+// serves 16 output channels, else 1. Measured on lavapipe, 320 x 240, 2 views: the context
+// network (128 / 96 channels) 0.9x the time with 1, the 3D network (32 channels) 0.96x and the
+// feature network no change, while 2 blocks double LLVM's compile time of a variant (a 3D
+// 32 -> 32 conv: 5.0 s against 2.1 s without the shader cache); 4 blocks were slower.
+int winograd_blocks_per_invocation(int in_channels, int oc_blocks);
 
 // Device copies of a PackedConv. `layout` tells record_conv2d / record_conv3d which
 // kernel the weights are for; it must be the PackedConv's layout.
