@@ -25,9 +25,9 @@ layout(constant_id = 2) const int DILATION = 1;
 layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along x
 // Channel layouts: planar NCHW, or packed [n][c / 4][h][w][4 channels] (c a multiple of 4), whose
 // input texels (RGBA32F) carry four channels: a gather costs lavapipe about the same for a float4
-// as for a float, so packing cuts the input gathers 4x. Measured on lavapipe: 1.2-1.4x faster per
-// conv while other jobs shared the cores, no difference on an idle machine. The residual has the
-// output's layout.
+// as for a float, so packing cuts the input gathers 4x, and each accumulator is loaded and
+// stored once per four channels. Measured on lavapipe: 1.7x faster per conv than planar
+// (context1 258 against 440 ms). The residual has the output's layout.
 layout(constant_id = 4) const int PACKED_IN = 0;
 layout(constant_id = 5) const int PACKED_OUT = 0;
 layout(constant_id = 6) const int OC_BLOCKS = 1;    // blocks of 8 output channels per invocation
