@@ -4,17 +4,25 @@
 // e = sum_i i * p_i, depth = L * min_depth / (e + 1e-16). With h = H and w = W the resize is
 // the identity, so this is also the plain softmax / soft-argmin op. Values are multiplied by
 // value_scale first (1 for DPSNet; a negative sharpness for a classical cost, where low is good).
+//
+// With write_confidence, also the confidence of that depth as MVSNet defines its probability
+// map: the softmax mass of the four labels floor(e) - 1 .. floor(e) + 2 around the expected
+// label (those outside 0..L-1 count as 0). A sharp, unimodal distribution gives ~1; a flat or
+// multi-modal one, where the soft-argmin averages unrelated depths, gives little.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 layout(std430, binding = 0) readonly buffer Cost { float cost[]; };
 layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
+// Bound to the depth buffer itself when write_confidence is 0 (never written then).
+layout(std430, binding = 2) writeonly buffer Confidence { float confidence[]; };
 
 layout(push_constant) uniform Params {
-  uint in_base, out_base;
+  uint in_base, out_base, confidence_base;
   int labels, in_h, in_w, out_h, out_w;
   float scale_y, scale_x;
   float min_depth;
   float value_scale;
+  int write_confidence;
 } p;
 
 void main() {
@@ -46,5 +54,17 @@ void main() {
     weighted += float(l) * e;
   }
   float expected = weighted / total;
-  depth[p.out_base + uint(oy * p.out_w + ox)] = float(p.labels) * p.min_depth / (expected + 1e-16);
+  uint out_index = uint(oy * p.out_w + ox);
+  depth[p.out_base + out_index] = float(p.labels) * p.min_depth / (expected + 1e-16);
+  if (p.write_confidence != 0) {
+    int centre = int(floor(expected));
+    float mass = 0.0;
+    for (int l = max(centre - 1, 0); l <= min(centre + 2, p.labels - 1); ++l) {
+      uint b = p.in_base + uint(l) * plane;
+      float v =
+          p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
+      mass += exp(v - best);
+    }
+    confidence[p.confidence_base + out_index] = mass / total;
+  }
 }

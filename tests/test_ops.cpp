@@ -689,13 +689,38 @@ TEST_P(DepthRegressionTest, MatchesReference) {
   std::mt19937 rng(8);
   auto cost = random_values(static_cast<size_t>(c.labels) * c.h * c.w, rng, c.cost_offset - c.cost_scale,
                             c.cost_offset + c.cost_scale);
-  auto expected = reference::depth_regression(cost.data(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth);
-  DeviceArray in = upload(cost), out = poisoned(expected.size());
+  std::vector<float> expected_confidence;
+  auto expected =
+      reference::depth_regression(cost.data(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth, 1.0f, &expected_confidence);
+  DeviceArray in = upload(cost), out = poisoned(expected.size()), confidence = poisoned(expected.size());
   ops::DepthRegressionArgs args{in.span(), out.span(), c.labels, c.h, c.w, c.oh, c.ow, c.min_depth};
+  args.confidence = confidence.span();
   run_ops([&](ops::OpContext& ctx) { ops::record_depth_regression(ctx, args); });
-  EXPECT_TRUE(matches_reference(download(out), expected,
-                                "depth regression L" + std::to_string(c.labels) + " " + std::to_string(c.h) + "x" +
-                                    std::to_string(c.w) + " -> " + std::to_string(c.oh) + "x" + std::to_string(c.ow)));
+  const std::string shape = "L" + std::to_string(c.labels) + " " + std::to_string(c.h) + "x" + std::to_string(c.w) +
+                            " -> " + std::to_string(c.oh) + "x" + std::to_string(c.ow);
+  EXPECT_TRUE(matches_reference(download(out), expected, "depth regression " + shape));
+  EXPECT_TRUE(matches_reference(download(confidence), expected_confidence, "confidence " + shape));
+  for (float v : expected_confidence) ASSERT_TRUE(v > 0 && v <= 1.0f + 1e-6f) << v;
+}
+
+// A distribution peaked on one label puts nearly all its mass in the four
+// labels around it; a flat one puts 4/L there.
+TEST_F(GpuTest, DepthRegressionConfidenceOfPeakedAndFlatCosts) {
+  const int labels = 32, h = 4, w = 4;
+  const size_t plane = h * w;
+  std::vector<float> cost(labels * plane, 0.0f);
+  for (size_t i = 0; i < plane / 2; ++i) cost[10 * plane + i] = 40.0f;  // peaked at label 10
+  DeviceArray in = upload(cost), out = poisoned(plane), confidence = poisoned(plane);
+  ops::DepthRegressionArgs args{in.span(), out.span(), labels, h, w, h, w, 0.5f};
+  args.confidence = confidence.span();
+  run_ops([&](ops::OpContext& ctx) { ops::record_depth_regression(ctx, args); });
+  const auto got = download(confidence);
+  for (size_t i = 0; i < plane; ++i) {
+    if (i < plane / 2)
+      EXPECT_GT(got[i], 0.999f) << i;
+    else
+      EXPECT_NEAR(got[i], 4.0f / labels, 1e-5f) << i;
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, DepthRegressionTest,

@@ -157,7 +157,11 @@ struct DepthMap {
 struct DepthResult {
   DepthMap depth;
   DepthMap initial_depth;  // when requested (DPSNet only)
-  double seconds = 0;      // wall time of run()
+  // Per pixel, in [0, 1]: the softmax probability mass of the four depth labels
+  // around the regressed one (MVSNet's probability map). Near 1 where the
+  // matching is unambiguous; a filter for fusion (both methods).
+  DepthMap confidence;
+  double seconds = 0;  // wall time of run()
   uint64_t peak_device_bytes = 0;
   // DPSNet via run() with a progress callback: device seconds per stage
   // ("features", "cost volume", "3d network", "aggregation", "regression"),

@@ -144,6 +144,7 @@ struct DepthEstimator::Impl {
     auto out = dpsnet->collect();
     DepthResult result;
     result.depth = {width, height, std::move(out.depth)};
+    result.confidence = {width, height, std::move(out.confidence)};
     if (initial_depth) result.initial_depth = {width, height, std::move(out.initial_depth)};
     result.peak_device_bytes = out.peak_device_bytes;
     for (const auto& stage : out.stage_seconds) result.stage_seconds.emplace_back(stage.stage, stage.seconds);
@@ -239,6 +240,7 @@ DepthResult DepthEstimator::run_locked(const DepthRequest& request, const Progre
   auto out = impl_->classic->run(input, progress);
   DepthResult result;
   result.depth = {request.reference.image.width, request.reference.image.height, std::move(out.depth)};
+  result.confidence = {request.reference.image.width, request.reference.image.height, std::move(out.confidence)};
   result.peak_device_bytes = out.peak_device_bytes;
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return result;

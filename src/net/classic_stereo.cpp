@@ -103,7 +103,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   vk::Buffer grey_buf = buffer(greys.size()), stats_buf = buffer(stats.size());
   vk::Buffer warped = buffer(volume), cost = buffer(volume), mean_p = buffer(volume), mean_ip = buffer(volume),
              a = buffer(volume), b = buffer(volume), scratch = buffer(volume), filtered = buffer(L * plane),
-             depth = buffer(static_cast<size_t>(H) * W);
+             depth = buffer(static_cast<size_t>(H) * W), confidence = buffer(static_cast<size_t>(H) * W);
   gpu_.upload(grey_buf, greys.data(), greys.size() * 4);
   gpu_.upload(stats_buf, stats.data(), stats.size() * 4);
   auto span = [](const vk::Buffer& buf, size_t count) { return ops::DeviceSpan{buf.handle(), 0, count}; };
@@ -160,6 +160,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   ops::DepthRegressionArgs regression{
       span(filtered, L * plane), span(depth, static_cast<size_t>(H) * W), L, h, w, H, W, input.min_depth,
       -options_.sharpness};
+  regression.confidence = span(confidence, static_cast<size_t>(H) * W);
   ops::record_depth_regression(ctx, regression);
   recorder.submit_and_wait();
   report("cost volume, filtering and regression");
@@ -169,6 +170,8 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   out.width = W;
   out.depth.resize(static_cast<size_t>(H) * W);
   gpu_.download(depth, out.depth.data(), out.depth.size() * 4);
+  out.confidence.resize(out.depth.size());
+  gpu_.download(confidence, out.confidence.data(), out.confidence.size() * 4);
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
   return out;
 }

@@ -27,7 +27,8 @@ struct ClassicOptions {
 
 struct ClassicOutputs {
   int height = 0, width = 0;
-  std::vector<float> depth;  // height x width
+  std::vector<float> depth;       // height x width
+  std::vector<float> confidence;  // height x width, softmax mass around the depth (see ops::DepthRegressionArgs)
   size_t peak_device_bytes = 0;
 };
 

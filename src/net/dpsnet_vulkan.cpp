@@ -167,7 +167,7 @@ MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views,
   p.pingpong = std::max(kF * L * plane4, 128 * p.context_chunk * plane4);
   const size_t floats = image_plane * (views + 1) * 4 + kF * plane4 * (views + 1) + 4 * p.scratch + 320 * plane4 +
                         160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 + kReferenceMaps * plane4 +
-                        image_plane * (initial_depth ? 2 : 1);
+                        image_plane * (initial_depth ? 3 : 2);  // depth(s) and confidence
   p.total_bytes = floats * 4;
   return p;
 }
@@ -216,7 +216,7 @@ struct DpsnetVulkan::Workspace {
   DpsnetOptions options;
   int H = 0, W = 0, h4 = 0, w4 = 0, labels = 0;
   Slab pixels, images, features, scratch[4], concat, pooled, branch, reference_maps, volume, ping, pong, cost, refined,
-      depth, mean;
+      depth, confidence, mean;
   std::unique_ptr<vk::TimestampQueryPool> timestamps;
   std::vector<std::string> marks;
   double transfer_seconds = 0;
@@ -303,6 +303,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   ws.cost = make_slab(gpu_, L * plane4);
   ws.refined = make_slab(gpu_, L * plane4);
   ws.depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
+  ws.confidence = make_slab(gpu_, image_plane);
   Slab* scratch = ws.scratch;
   const Slab &images = ws.images, &features = ws.features, &concat = ws.concat, &pooled = ws.pooled,
              &branch = ws.branch, &reference_maps = ws.reference_maps, &volume = ws.volume, &ping = ws.ping,
@@ -478,8 +479,10 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   // ---- depth regression ----------------------------------------------------
   ops::DepthRegressionArgs regression{refined.span(), depth.span().sub(0, image_plane), L, h4, w4, H, W,
                                       input.min_depth};
+  regression.confidence = ws.confidence.span();
   ops::record_depth_regression(rec.ctx(), regression);
   if (options.initial_depth) {
+    regression.confidence = {};
     regression.cost = cost.span();
     regression.depth = depth.span().sub(image_plane, image_plane);
     ops::record_depth_regression(rec.ctx(), regression);
@@ -513,6 +516,8 @@ DpsnetOutputs DpsnetVulkan::collect() {
   out.feature_width = ws.w4;
   out.depth.resize(image_plane);
   gpu_.download(ws.depth.buffer, out.depth.data(), image_plane * 4);
+  out.confidence.resize(image_plane);
+  gpu_.download(ws.confidence.buffer, out.confidence.data(), image_plane * 4);
   if (ws.options.initial_depth) {
     out.initial_depth.resize(image_plane);
     gpu_.download(ws.depth.buffer, out.initial_depth.data(), image_plane * 4, image_plane * 4);

@@ -32,6 +32,7 @@ struct DpsnetOutputs {
   int height = 0, width = 0;                  // depth map size (the input size)
   int feature_height = 0, feature_width = 0;  // cost volume size
   std::vector<float> depth;                   // height x width, from the refined volume
+  std::vector<float> confidence;              // height x width, softmax mass around depth (ops::DepthRegressionArgs)
   std::vector<float> initial_depth;           // height x width, when requested
   std::vector<float> cost;                    // labels x fh x fw, when volumes requested
   std::vector<float> refined;                 // labels x fh x fw, when volumes requested

@@ -44,6 +44,9 @@ struct DepthRegressionArgs {
   int labels = 0, in_h = 0, in_w = 0, out_h = 0, out_w = 0;
   float min_depth = 0.5f;
   float value_scale = 1.0f;  // softmax of value_scale * cost; negative for costs where low is good
+  // Optional out_h x out_w: the softmax mass of the four labels around the
+  // expected one (MVSNet's probability map), see depth_regression.comp.
+  DeviceSpan confidence{};
 };
 
 void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);

@@ -190,11 +190,12 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 }
 
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
-                                    float value_scale) {
+                                    float value_scale, std::vector<float>* confidence) {
   std::vector<float> up = upsample_bilinear(cost, labels, h, w, oh, ow);
   for (auto& v : up) v *= value_scale;
   const size_t plane = static_cast<size_t>(oh) * ow;
   std::vector<float> depth(plane);
+  if (confidence) confidence->assign(plane, 0.0f);
   for (size_t i = 0; i < plane; ++i) {
     double best = -INFINITY;
     for (int l = 0; l < labels; ++l) best = std::max(best, static_cast<double>(up[l * plane + i]));
@@ -204,7 +205,15 @@ std::vector<float> depth_regression(const float* cost, int labels, int h, int w,
       total += e;
       weighted += l * e;
     }
-    depth[i] = static_cast<float>(labels * static_cast<double>(min_depth) / (weighted / total + 1e-16));
+    const double expected = weighted / total;
+    depth[i] = static_cast<float>(labels * static_cast<double>(min_depth) / (expected + 1e-16));
+    if (confidence) {
+      const int centre = static_cast<int>(std::floor(expected));
+      double mass = 0;
+      for (int l = std::max(centre - 1, 0); l <= std::min(centre + 2, labels - 1); ++l)
+        mass += std::exp(up[l * plane + i] - best);
+      (*confidence)[i] = static_cast<float>(mass / total);
+    }
   }
   return depth;
 }
