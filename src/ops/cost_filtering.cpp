@@ -3,6 +3,9 @@
 #include "shaders/box_filter.spv.h"
 #include "shaders/guided_filter.spv.h"
 #include "shaders/zncc_cost.spv.h"
+#include "vkdps/error.hpp"
+
+#include <string>
 
 namespace vkdps::ops {
 namespace {
@@ -46,6 +49,11 @@ void guided_stage(OpContext& ctx, uint32_t stage, DeviceSpan in1, DeviceSpan in2
 }  // namespace
 
 void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
+  if (args.radius < 1 || args.radius > kMaxZnccRadius)
+    throw Error(ErrorCode::LimitExceeded, "zncc cost: the window radius must be 1.." + std::to_string(kMaxZnccRadius) +
+                                              ", is " + std::to_string(args.radius));
+  // Each invocation computes a run of this many pixels of a row (zncc_cost.comp).
+  constexpr int kRun = 8;
   const size_t plane = static_cast<size_t>(args.h) * args.w;
   BoundSpan ref = bind_span(ctx.device, args.reference.sub(0, plane), false);
   BoundSpan warped = bind_span(ctx.device, args.warped.sub(0, args.labels * plane), false);
@@ -54,8 +62,8 @@ void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
   ZnccPush pc{ref.base,   warped.base, cost.base, args.h, args.w, args.labels, args.radius, args.accumulate ? 1 : 0,
               args.weight};
   const vk::BufferBinding bindings[] = {ref.binding, warped.binding, cost.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kZncc, {}), bindings, &pc, sizeof(pc), div_up(args.w, 8), div_up(args.h, 8),
-                        static_cast<uint32_t>(args.labels));
+  ctx.recorder.dispatch(ctx.pipelines.get(kZncc, {}), bindings, &pc, sizeof(pc), div_up(div_up(args.w, kRun), 8),
+                        div_up(args.h, 8), static_cast<uint32_t>(args.labels));
 }
 
 void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes, int h,

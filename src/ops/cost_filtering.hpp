@@ -15,6 +15,10 @@ struct ZnccCostArgs {
   float weight = 1.0f;      // e.g. 1 / number of source views
 };
 
+// The largest window radius the shader holds column sums for (MAX_RADIUS in
+// zncc_cost.comp); record_zncc_cost throws LimitExceeded beyond it.
+inline constexpr int kMaxZnccRadius = 8;
+
 void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args);
 
 // Box mean of radius r over `planes` planes of h x w (normalised by the
