@@ -81,6 +81,12 @@ add_library(vkdps_objects OBJECT
   src/io/image.cpp
   src/io/depth_io.cpp
   src/io/metrics.cpp
+  src/recon/pairs.cpp
+  src/recon/view_selection.cpp
+  src/recon/fusion.cpp
+  src/recon/colmap_workspace.cpp
+  src/recon/reconstruct.cpp
+  src/recon/scene_eval.cpp
 )
 add_dependencies(vkdps_objects vkdps_shaders)
 target_include_directories(vkdps_objects

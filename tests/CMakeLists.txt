@@ -68,3 +68,5 @@ vkdps_add_test(test_fuzz_regressions test_fuzz_regressions.cpp)
 vkdps_add_test(test_sync_validation test_sync_validation.cpp)
 target_include_directories(test_sync_validation PRIVATE ${VKDPS_GENERATED})
 add_dependencies(test_sync_validation vkdps_shaders)
+# Scene reconstruction without a device: pairs, view selection, fusion, the COLMAP workspace.
+vkdps_add_test(test_recon test_recon.cpp)

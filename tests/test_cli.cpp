@@ -18,6 +18,8 @@
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "random_weights.hpp"
+#include "recon/fusion.hpp"
+#include "recon/pairs.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -122,6 +124,30 @@ void check_outputs(const std::string& out, const std::string& prefix, int width,
   EXPECT_EQ(static_cast<size_t>(in.tellg() - body_start), vertices * (3 * 4 + 3)) << "vertex data size";
 }
 
+// A confidence map (BASE.npy, BASE.png) of the depth map's size: values in
+// [0, 1], 0 where the depth is invalid, not all alike, the PNG the same * 255.
+void check_confidence(const std::string& base, const std::string& depth_path) {
+  const auto confidence = io::read_depth(base + ".npy");
+  const auto depth = io::read_depth(depth_path);
+  ASSERT_EQ(confidence.width, depth.width);
+  ASSERT_EQ(confidence.height, depth.height);
+  cv::Mat png = cv::imread(base + ".png", cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(png.type(), CV_8UC1);
+  float lo = 1, hi = 0;
+  for (size_t i = 0; i < confidence.values.size(); ++i) {
+    const float c = confidence.values[i];
+    ASSERT_TRUE(c >= 0 && c <= 1.0f + 1e-6f) << c;
+    if (depth.values[i] == 0) {
+      ASSERT_EQ(c, 0.0f);
+    } else {
+      lo = std::min(lo, c);
+      hi = std::max(hi, c);
+    }
+    ASSERT_NEAR(png.data[i], c * 255, 0.51);
+  }
+  EXPECT_GT(hi - lo, 0.2f) << "the confidence is flat";
+}
+
 io::DepthMetrics parse_metrics(const std::string& json_text) {
   auto j = nlohmann::json::parse(json_text.substr(json_text.find('{')));
   io::DepthMetrics m;
@@ -158,6 +184,7 @@ TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
   ASSERT_EQ(r.code, 0);
   EXPECT_EQ(r.output.find("[ "), std::string::npos) << "--quiet printed progress lines";
   check_outputs(path("out"), "depth", 540, 360);
+  check_confidence(path("out/confidence"), path("out/depth.npy"));
   auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
   ASSERT_EQ(e.code, 0);
   EXPECT_GT(parse_metrics(e.output).a1, 0.4);
@@ -300,6 +327,162 @@ TEST_F(CliTest, UnknownDeviceIsARuntimeFailure) {
   expect_error(
       vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic --device no-such-gpu"), 1,
       "no-such-gpu");
+}
+
+// ---------------------------------------------------------------- reconstruct
+
+// Five consecutive views of a real HoloLens sequence, reduced in size so the suite stays quick.
+constexpr const char* kSequence = "hololens_seq_5";
+constexpr const char* kSmall = " --size 270x180 --labels 32";
+const char* const kSequenceStems[] = {"00150", "00152", "00154", "00156", "00158"};
+
+std::string read_bytes(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// Every regular file under `dir`, relative.
+std::vector<std::string> files_under(const fs::path& dir) {
+  std::vector<std::string> files;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) files.push_back(fs::relative(e.path(), dir).string());
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+TEST_F(CliTest, ReconstructClassicSequence) {
+  const std::string out = path("out");
+  auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic" + kSmall);
+  ASSERT_EQ(r.code, 0);
+  for (const char* fragment : {"neighbours from the poses", "pairs (", "[5/5] 00158.png", "ETA", "5 view(s) done",
+                               "0 skipped", "fused ", "5 image(s) decoded"})
+    EXPECT_NE(r.output.find(fragment), std::string::npos) << fragment;
+  const auto pairs = recon::read_pairs(out + "/pairs.txt", 5);
+  ASSERT_EQ(pairs.size(), 5u);
+  for (const auto& e : pairs) EXPECT_GE(e.neighbours.size(), 2u) << "view " << e.reference;
+  for (const char* stem : kSequenceStems) {
+    const std::string depth = out + "/depth/" + stem + ".npy";
+    const auto d = io::read_depth(depth);
+    EXPECT_EQ(d.width, 270);
+    EXPECT_EQ(d.height, 180);
+    EXPECT_EQ(io::read_depth(out + "/depth/" + stem + ".png").values.size(), d.values.size());
+    EXPECT_FALSE(cv::imread(out + "/depth/" + stem + "_color.png").empty());
+    check_confidence(out + "/confidence/" + stem, depth);
+    const cv::Mat mask = cv::imread(out + "/masks/" + stem + ".png", cv::IMREAD_UNCHANGED);
+    ASSERT_EQ(mask.type(), CV_8UC1);
+    EXPECT_GT(cv::countNonZero(mask), 270 * 180 / 10) << stem;
+    EXPECT_TRUE(fs::is_regular_file(out + "/colmap/stereo/depth_maps/" + stem + ".png.geometric.bin"));
+    EXPECT_TRUE(fs::is_regular_file(out + "/colmap/stereo/normal_maps/" + stem + ".png.geometric.bin"));
+    EXPECT_TRUE(fs::is_regular_file(out + "/colmap/images/" + stem + ".png"));
+  }
+  const auto points = recon::read_fused_ply(out + "/fused.ply");
+  EXPECT_GT(points.size(), 20000u);
+  EXPECT_NE(r.output.find("fused " + std::to_string(points.size()) + " points"), std::string::npos);
+
+  // The filter keeps the better pixels, and the fused cloud lies near the ground truth.
+  auto e = vkdps("eval-scene " + out + " " + sample(kSequence) + " --json");
+  ASSERT_EQ(e.code, 0);
+  const auto j = nlohmann::json::parse(e.output.substr(e.output.find('{')));
+  EXPECT_EQ(j.at("views"), 5);
+  EXPECT_GT(j.at("mean_a1").get<double>(), 0.7);
+  EXPECT_GT(j.at("kept_a1").get<double>(), j.at("mean_a1").get<double>());
+  EXPECT_GT(j.at("kept_share").get<double>(), 0.2);
+  EXPECT_GT(j.at("accuracy").get<double>(), 0.5);
+  EXPECT_GT(j.at("f_score").get<double>(), 0.3);
+
+  // A rerun finds every view complete and computes nothing.
+  const auto before = fs::last_write_time(out + "/depth/00154.npy");
+  r = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic" + kSmall);
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("5 view(s) already complete"), std::string::npos);
+  EXPECT_EQ(r.output.find("device "), std::string::npos) << "no view to compute: no device needed";
+  EXPECT_EQ(fs::last_write_time(out + "/depth/00154.npy"), before);
+  // Other settings into the same folder are refused rather than mixed in.
+  expect_error(vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic --size 270x180"), 2,
+               "other settings");
+}
+
+// Shards 1/2 and 2/2 then `vkdps fuse` write what one run writes, byte for
+// byte, with DPSNet (random weights).
+TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  const std::string args = " --weights " + path("random.vkdpsw") +
+                           " --size 192x128 --labels 16 --views 00150.png "
+                           "00152.png 00154.png --quiet";
+  ASSERT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("one") + args).code, 0);
+  auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("sharded") + args + " --shard 1/2");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("run: vkdps fuse"), std::string::npos);
+  EXPECT_FALSE(fs::exists(path("sharded/fused.ply")));
+  expect_error(vkdps("fuse " + path("sharded")), 2, "00152.png has no complete depth");
+  ASSERT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("sharded") + args + " --shard 2/2").code, 0);
+  ASSERT_EQ(vkdps("fuse " + path("sharded")).code, 0);
+  const auto files = files_under(path("one"));
+  EXPECT_EQ(files, files_under(path("sharded")));
+  EXPECT_GT(files.size(), 20u);
+  for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("sharded/" + f))) << f;
+  check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"));
+}
+
+// Debian's colmap (3.8) reads the dense workspace and fuses it.
+TEST_F(CliTest, ColmapStereoFusionReadsTheWorkspace) {
+  if (std::system("command -v colmap > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap is not installed";
+  const std::string out = path("out");
+  ASSERT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic --quiet" + kSmall).code, 0);
+  const std::string ply = out + "/colmap/fused.ply";
+  const std::string command = "QT_QPA_PLATFORM=offscreen colmap stereo_fusion --workspace_path " + out +
+                              "/colmap --workspace_format COLMAP --input_type geometric --output_path " + ply + " > " +
+                              path("colmap.log") + " 2>&1";
+  const int status = std::system(command.c_str());
+  std::printf("%s", read_bytes(path("colmap.log")).c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  std::ifstream in(ply, std::ios::binary);
+  std::string line;
+  size_t vertices = 0;
+  while (std::getline(in, line) && line != "end_header")
+    if (line.rfind("element vertex ", 0) == 0) vertices = std::stoul(line.substr(15));
+  EXPECT_GT(vertices, 1000u) << "colmap fused no points from the workspace";
+}
+
+TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {
+  write_text(path("pairs.txt"), "2\n0\n0\n1\n1 2 1.0\n");
+  auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("out") + " --method classic --pairs " +
+                 path("pairs.txt") + kSmall);
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("1 view(s) done, 1 skipped"), std::string::npos);
+  EXPECT_NE(r.output.find("skipped 00150.png: no usable neighbour"), std::string::npos);
+  EXPECT_TRUE(fs::exists(path("out/depth/00152.npy")));
+  EXPECT_FALSE(fs::exists(path("out/depth/00150.npy")));
+  EXPECT_EQ(read_bytes(path("out/pairs.txt")), read_bytes(path("pairs.txt")));
+}
+
+// Bad input stops the run with exit 2, naming the culprit, before the device is opened.
+TEST_F(CliTest, ReconstructBadInputStopsBeforeTheDevice) {
+  const std::string base = " -o " + path("out") + " --method classic" + kSmall;
+  auto before_device = [](const Result& r) { EXPECT_EQ(r.output.find("device "), std::string::npos); };
+  std::string scene = copy_scene(kSequence);
+  write_text(scene + "/images/00154.png", "not a png");
+  auto r = vkdps("reconstruct " + scene + base);
+  expect_error(r, 2, "00154.png");
+  before_device(r);
+  fs::remove(scene + "/images/00154.png");
+  expect_error(vkdps("reconstruct " + scene + base), 2, "00154.png does not exist");
+
+  scene = copy_scene(kSequence);
+  std::string images = read_bytes(scene + "/sparse/images.txt");
+  images.replace(images.find("-3.792415343"), 12, "nan");
+  write_text(scene + "/sparse/images.txt", images);
+  r = vkdps("reconstruct " + scene + base);
+  expect_error(r, 2, "images.txt:6");
+  before_device(r);
+
+  write_text(path("pairs.txt"), "2\n0\n1 1 0.5\n1\n1 1 0.5\n");
+  r = vkdps("reconstruct " + sample(kSequence) + base + " --pairs " + path("pairs.txt"));
+  expect_error(r, 2, "pairs.txt:5: view 1 is listed as its own neighbour");
+  before_device(r);
+  expect_error(vkdps("reconstruct " + sample(kSequence) + base + " --views 00999.png"), 2, "00999.png");
+  expect_error(vkdps("reconstruct " + sample(kSequence) + base + " --shard 3/2"), 2, "--shard 3/2");
+  EXPECT_FALSE(fs::exists(path("out/depth")));
 }
 
 }  // namespace

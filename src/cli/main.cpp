@@ -17,6 +17,8 @@
 #include "io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/scene.hpp"
+#include "recon/reconstruct.hpp"
+#include "recon/scene_eval.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace fs = std::filesystem;
@@ -112,13 +114,6 @@ struct RunArgs {
   bool quiet = false, also_initial = false;
 };
 
-void parse_size(const std::string& text, int* w, int* h) {
-  char x = 0;
-  char extra = 0;
-  if (std::sscanf(text.c_str(), "%d%c%d%c", w, &x, h, &extra) != 3 || (x != 'x' && x != 'X') || *w <= 0 || *h <= 0)
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--size " + text + ": expected WIDTHxHEIGHT, e.g. 640x480");
-}
-
 // Pixels beyond the farthest finite plane (label 1, at labels * min_depth)
 // regress towards the plane at infinity: they are marked invalid (0).
 vkdps::io::DepthMap to_output(const vkdps::DepthMap& d, float far_limit) {
@@ -128,18 +123,6 @@ vkdps::io::DepthMap to_output(const vkdps::DepthMap& d, float far_limit) {
   return out;
 }
 
-// Colour range: the 2nd to 98th percentile of valid depths.
-std::pair<float, float> colour_range(const vkdps::io::DepthMap& d, float fallback_min, float fallback_max) {
-  std::vector<float> valid;
-  for (float v : d.values)
-    if (v > 0) valid.push_back(v);
-  if (valid.size() < 2) return {fallback_min, fallback_max};
-  std::sort(valid.begin(), valid.end());
-  float lo = valid[valid.size() * 2 / 100], hi = valid[valid.size() * 98 / 100];
-  if (!(hi > lo)) hi = lo * 1.01f + 1e-3f;
-  return {lo, hi};
-}
-
 void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::io::DepthMap& depth,
                    const vkdps::io::SceneView& view, const std::array<double, 9>& K, const vkdps::io::RgbImage& colour,
                    const Progress& progress) {
@@ -147,7 +130,7 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
   vkdps::io::write_depth_npy(base + ".npy", depth);
   vkdps::io::write_depth_pfm(base + ".pfm", depth);
   vkdps::io::write_depth_png_mm(base + ".png", depth);
-  auto [lo, hi] = colour_range(depth, 0.5f, 10.0f);
+  auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f);
   vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi);
   std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
   vkdps::io::write_point_cloud_ply(ply, depth, K, view.pose, colour, true);
@@ -163,7 +146,7 @@ int cmd_run(const RunArgs& a) {
   if (a.also_initial && a.method == "classic")
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--also-initial needs DPSNet (--weights)");
   int target_w = 0, target_h = 0;
-  if (!a.size.empty()) parse_size(a.size, &target_w, &target_h);
+  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target_w, &target_h);
 
   const auto scene = vkdps::io::load_scene(a.scene);
   const auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
@@ -233,6 +216,14 @@ int cmd_run(const RunArgs& a) {
   const float far_limit = a.labels * a.min_depth;
   const auto& ref_view = scene.views[order[0]];
   write_outputs(a.outdir, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
+  vkdps::io::DepthMap confidence{result.confidence.width, result.confidence.height, result.confidence.values};
+  const auto written = to_output(result.depth, far_limit);
+  for (size_t i = 0; i < confidence.values.size(); ++i)
+    if (written.values[i] == 0) confidence.values[i] = 0;
+  const std::string confidence_base = (fs::path(a.outdir) / "confidence").string();
+  vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
+  vkdps::io::write_unit_png(confidence_base + ".png", confidence);
+  progress.line("write", confidence_base + ".{npy,png}");
   if (a.also_initial)
     write_outputs(a.outdir, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
                   images[0], progress);
@@ -255,6 +246,30 @@ int cmd_eval(const std::string& pred_path, const std::string& gt_path, double mi
   auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
   std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << std::endl;
   return 0;
+}
+
+// The filter's thresholds (recon/fusion.hpp), shared by reconstruct and fuse.
+void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
+  app->add_option("--min-confidence", o.min_confidence, "fusion: least confidence a pixel needs")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  app->add_option("--min-consistent", o.min_consistent, "fusion: neighbours that must agree with a pixel")
+      ->check(CLI::Range(0, 64))
+      ->capture_default_str();
+  app->add_option("--max-depth-error", o.max_relative_depth_error,
+                  "fusion: largest relative depth difference after reprojection")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  app->add_option("--max-reprojection-error", o.max_reprojection_error, "fusion: largest reprojection error in pixels")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+}
+
+void parse_shard(const std::string& text, int* index, int* count) {
+  char slash = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c", index, &slash, count, &extra) != 3 || slash != '/' || *count < 1 ||
+      *index < 1 || *index > *count)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--shard " + text + ": expected I/N with 1 <= I <= N");
 }
 
 }  // namespace
@@ -291,6 +306,48 @@ int main(int argc, char** argv) {
   run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
   run->add_flag("-q,--quiet", run_args.quiet, "no progress lines");
 
+  vkdps::recon::ReconstructOptions rec;
+  std::string rec_method = "dpsnet", shard;
+  auto* reconstruct =
+      app.add_subcommand("reconstruct", "Depth for every view of a scene, neighbours chosen per view, then fused");
+  reconstruct->add_option("SCENE", rec.scene, "DeMoN folder or COLMAP text model")->required();
+  reconstruct->add_option("-o,--output", rec.out, "output folder (created if needed; reruns skip complete views)")
+      ->required();
+  reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)");
+  reconstruct->add_option("--method", rec_method, "dpsnet (needs --weights) or classic (no weights)")
+      ->check(CLI::IsMember({"dpsnet", "classic"}));
+  reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)");
+  reconstruct->add_option("--every", rec.every, "reconstruct every K-th view (scene order)")
+      ->check(CLI::PositiveNumber);
+  reconstruct->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2)")
+      ->check(CLI::Range(1, 64));
+  reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
+  reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
+  reconstruct->add_option("--min-depth", rec.min_depth, "nearest depth plane in metres")->check(CLI::PositiveNumber);
+  reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
+  reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
+  reconstruct->add_option("--device", rec.device, "device index or name substring");
+  add_fusion_options(reconstruct, rec.fusion);
+  reconstruct->add_flag("-q,--quiet", rec.quiet, "no progress lines");
+
+  std::string fuse_dir;
+  vkdps::recon::FusionOptions fuse_options;
+  bool fuse_quiet = false;
+  auto* fuse = app.add_subcommand("fuse", "Filter and fuse the depth maps of a reconstruction (after its shards)");
+  fuse->add_option("OUT", fuse_dir, "the reconstruct output folder")->required();
+  add_fusion_options(fuse, fuse_options);
+  fuse->add_flag("-q,--quiet", fuse_quiet, "no progress lines");
+
+  std::string eval_out, eval_scene;
+  vkdps::recon::SceneEvalOptions scene_eval_options;
+  bool scene_json = false;
+  auto* eval_scene_cmd =
+      app.add_subcommand("eval-scene", "Compare a reconstruction (depth maps, filter, fused cloud) with ground truth");
+  eval_scene_cmd->add_option("OUT", eval_out, "the reconstruct output folder")->required();
+  eval_scene_cmd->add_option("SCENE", eval_scene, "the scene, with depth/NAME.png ground truth")->required();
+  eval_scene_cmd->add_option("--threshold", scene_eval_options.threshold, "distance for accuracy and completeness (m)");
+  eval_scene_cmd->add_flag("--json", scene_json, "print JSON instead of a table");
+
   auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");
   std::string pred, gt;
   double eval_min = 0.5, eval_max = 10.0;
@@ -312,6 +369,23 @@ int main(int argc, char** argv) {
     if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
     if (app.got_subcommand("run")) return cmd_run(run_args);
     if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
+    if (app.got_subcommand("reconstruct")) {
+      rec.classic = rec_method == "classic";
+      if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
+      return vkdps::recon::reconstruct(rec);
+    }
+    if (app.got_subcommand("fuse")) {
+      const size_t points = vkdps::recon::fuse_output(fuse_dir, fuse_options, fuse_quiet);
+      std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
+      return 0;
+    }
+    if (app.got_subcommand("eval-scene")) {
+      const auto result = vkdps::recon::evaluate_scene(eval_out, eval_scene, scene_eval_options);
+      std::cout << (scene_json ? vkdps::recon::scene_eval_json(result, scene_eval_options)
+                               : vkdps::recon::scene_eval_table(result, scene_eval_options))
+                << std::endl;
+      return 0;
+    }
   } catch (const vkdps::Error& e) {
     std::fprintf(stderr, "vkdps: %s\n", e.what());
     return exit_code_for(e.code());

@@ -213,6 +213,27 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
   write_png(path, image);
 }
 
+std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max) {
+  std::vector<float> valid;
+  for (float v : depth.values)
+    if (valid_depth(v)) valid.push_back(v);
+  if (valid.size() < 2) return {fallback_min, fallback_max};
+  std::sort(valid.begin(), valid.end());
+  float lo = valid[valid.size() * 2 / 100], hi = valid[valid.size() * 98 / 100];
+  if (!(hi > lo)) hi = lo * 1.01f + 1e-3f;
+  return {lo, hi};
+}
+
+void write_unit_png(const std::string& path, const DepthMap& values) {
+  check_depth(values, path);
+  cv::Mat image(values.height, values.width, CV_8UC1);
+  for (size_t i = 0; i < values.values.size(); ++i) {
+    const float v = values.values[i];
+    image.data[i] = std::isfinite(v) ? static_cast<uint8_t>(std::lround(std::clamp(v, 0.0f, 1.0f) * 255)) : 0;
+  }
+  write_png(path, image);
+}
+
 void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth) {
   check_depth(depth, path);
   if (!(std::isfinite(min_depth) && std::isfinite(max_depth) && min_depth > 0 && min_depth < max_depth)) {

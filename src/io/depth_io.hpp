@@ -6,6 +6,7 @@
 
 #include <array>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "io/image.hpp"
@@ -38,6 +39,14 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth);
 // the image self-describing; the image is wider than the depth map by it.
 // Throws InvalidArgument unless 0 < min_depth < max_depth, both finite.
 void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth);
+
+// The colour range write_depth_color_png() is given by the CLI: the 2nd to
+// 98th percentile of the valid depths (the fallback with fewer than two).
+std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max);
+
+// An 8-bit greyscale PNG of a map of values in [0, 1] (confidence): value *
+// 255 rounded, clamped, non-finite values 0.
+void write_unit_png(const std::string& path, const DepthMap& values);
 
 // Binary little-endian PLY 1.0: one vertex (float x y z, uchar red green blue)
 // per valid pixel, in row-major pixel order. Pixel (u, v) with depth d

@@ -2,6 +2,7 @@
 
 #include <cerrno>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -221,6 +222,13 @@ std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx
   scaled[4] = K[4] * sy;
   scaled[5] = (K[5] + 0.5) * sy - 0.5;
   return scaled;
+}
+
+void parse_size_argument(const std::string& text, int* width, int* height) {
+  char x = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c", width, &x, height, &extra) != 3 || (x != 'x' && x != 'X') || *width <= 0 ||
+      *height <= 0 || *width > kMaxImageSide || *height > kMaxImageSide)
+    throw Error(ErrorCode::InvalidArgument, "--size " + text + ": expected WIDTHxHEIGHT, e.g. 640x480");
 }
 
 }  // namespace vkdps::io

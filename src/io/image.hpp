@@ -61,4 +61,8 @@ RgbImage resize_image(const RgbImage& image, int width, int height);
 // Throws InvalidArgument unless sx and sy are finite and positive.
 std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy);
 
+// Parses a --size argument "WIDTHxHEIGHT" (or "WIDTHXHEIGHT"). Throws
+// InvalidArgument naming the text otherwise.
+void parse_size_argument(const std::string& text, int* width, int* height);
+
 }  // namespace vkdps::io

@@ -406,7 +406,7 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
     // COLMAP stores Hamilton quaternions, QW first, rotating world into camera.
     const Eigen::Matrix3d R = Eigen::Quaterniond(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
     const ColmapCamera& intrinsics = camera->second;
-    SceneView view{image_name, image_path.string(), intrinsics.K, {}, intrinsics.width, intrinsics.height};
+    SceneView view{image_name, image_path.string(), intrinsics.K, {}, intrinsics.width, intrinsics.height, image_id};
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 3; ++c) view.pose[4 * r + c] = R(r, c);
       view.pose[4 * r + 3] = v[4 + r];

@@ -20,6 +20,7 @@
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -36,6 +37,7 @@ struct SceneView {
   std::array<double, 12> pose;  // world-to-camera [R|t], row-major 3x4, R a rotation
   // The size the camera model was calibrated for (COLMAP), 0 = unknown (DeMoN).
   int width = 0, height = 0;
+  uint64_t colmap_id = 0;  // IMAGE_ID in images.txt (COLMAP), 0 for DeMoN folders
 };
 
 struct Scene {

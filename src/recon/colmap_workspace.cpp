@@ -1,0 +1,91 @@
+#include "recon/colmap_workspace.hpp"
+
+#include <Eigen/Geometry>
+#include <bit>
+#include <cstdio>
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "io/atomic_file.hpp"
+#include "io/scene.hpp"
+#include "vkdps/error.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+namespace fs = std::filesystem;
+
+void write_text(const fs::path& path, const std::string& text) {
+  fs::create_directories(path.parent_path());
+  io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
+}
+
+std::string number(double v) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.17g", v);
+  return text;
+}
+
+}  // namespace
+
+std::vector<uint8_t> colmap_mat_bytes(int width, int height, int channels, const float* planar) {
+  const std::string header =
+      std::to_string(width) + "&" + std::to_string(height) + "&" + std::to_string(channels) + "&";
+  std::vector<uint8_t> bytes(header.begin(), header.end());
+  const size_t count = static_cast<size_t>(width) * height * channels;
+  bytes.reserve(bytes.size() + 4 * count);
+  for (size_t i = 0; i < count; ++i) {
+    const uint32_t bits = std::bit_cast<uint32_t>(planar[i]);
+    for (int b = 0; b < 4; ++b) bytes.push_back(static_cast<uint8_t>(bits >> (8 * b)));
+  }
+  return bytes;
+}
+
+void write_colmap_workspace(const std::string& dir, const std::vector<FusionView>& views, const FusionResult& fused) {
+  const fs::path root(dir);
+  std::string cameras = "# CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[] (one camera per image, at the depth maps' size)\n";
+  std::string images = "# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] (none)\n";
+  std::string names;
+  for (size_t i = 0; i < views.size(); ++i) {
+    const FusionView& v = views[i];
+    const std::string id = std::to_string(i + 1);
+    // vkdps puts pixel centres at integers, COLMAP at +0.5 (io/scene.hpp).
+    cameras += id + " PINHOLE " + std::to_string(v.width) + " " + std::to_string(v.height) + " " + number(v.K[0]) +
+               " " + number(v.K[4]) + " " + number(v.K[2] + io::kColmapPixelCentre) + " " +
+               number(v.K[5] + io::kColmapPixelCentre) + "\n";
+    Eigen::Matrix3d R;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) R(r, c) = v.pose[4 * r + c];
+    const Eigen::Quaterniond q(R);
+    images += id + " " + number(q.w()) + " " + number(q.x()) + " " + number(q.y()) + " " + number(q.z()) + " " +
+              number(v.pose[3]) + " " + number(v.pose[7]) + " " + number(v.pose[11]) + " " + id + " " + v.name + "\n\n";
+    names += v.name + "\n";
+
+    const fs::path image_path = root / "images" / v.name;
+    fs::create_directories(image_path.parent_path());
+    cv::Mat rgb(v.height, v.width, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    std::vector<uint8_t> encoded;
+    const std::string extension = fs::path(v.name).extension().string();
+    if (!cv::imencode(extension.empty() ? ".png" : extension, bgr, encoded))
+      throw Error(ErrorCode::Io, image_path.string() + ": cannot encode the image");
+    io::write_file_atomically(image_path.string(), encoded);
+
+    const size_t plane = static_cast<size_t>(v.width) * v.height;
+    std::vector<float> depth(plane);
+    for (size_t p = 0; p < plane; ++p) depth[p] = fused.kept[i][p] ? v.depth[p] : 0.0f;
+    const fs::path depth_path = root / "stereo" / "depth_maps" / (v.name + ".geometric.bin");
+    const fs::path normal_path = root / "stereo" / "normal_maps" / (v.name + ".geometric.bin");
+    fs::create_directories(depth_path.parent_path());
+    fs::create_directories(normal_path.parent_path());
+    io::write_file_atomically(depth_path.string(), colmap_mat_bytes(v.width, v.height, 1, depth.data()));
+    io::write_file_atomically(normal_path.string(), colmap_mat_bytes(v.width, v.height, 3, fused.normals[i].data()));
+  }
+  write_text(root / "sparse" / "cameras.txt", cameras);
+  write_text(root / "sparse" / "images.txt", images);
+  write_text(root / "sparse" / "points3D.txt", "# POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] (none)\n");
+  write_text(root / "stereo" / "fusion.cfg", names);
+}
+
+}  // namespace vkdps::recon

@@ -1,0 +1,31 @@
+// COLMAP's dense workspace layout, so that COLMAP's CPU tools
+// (`colmap stereo_fusion`, `poisson_mesher`, `delaunay_mesher`) can take over
+// from vkdps's depth maps:
+//
+//   DIR/images/NAME                       the image at the depth maps' size
+//   DIR/sparse/{cameras,images,points3D}.txt   PINHOLE cameras for that size, the poses, no points
+//   DIR/stereo/depth_maps/NAME.geometric.bin   filtered depth (0 = dropped)
+//   DIR/stereo/normal_maps/NAME.geometric.bin  unit normals, camera frame
+//   DIR/stereo/fusion.cfg                  the image names, one a line
+//
+// The .bin files are COLMAP's mvs::Mat<float>: the text header
+// "WIDTH&HEIGHT&CHANNELS&" then float32 little-endian values, channel planes
+// one after the other, each row-major. Run, for example,
+//   colmap stereo_fusion --workspace_path DIR --input_type geometric --output_path DIR/fused.ply
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "recon/fusion.hpp"
+
+namespace vkdps::recon {
+
+// Writes the workspace for `views` with their filtered depth (depth where
+// kept[i], else 0) and normals from `fused`. Every file is written atomically.
+void write_colmap_workspace(const std::string& dir, const std::vector<FusionView>& views, const FusionResult& fused);
+
+// COLMAP's mvs::Mat<float> file for a width x height x channels array.
+std::vector<uint8_t> colmap_mat_bytes(int width, int height, int channels, const float* planar);
+
+}  // namespace vkdps::recon

@@ -1,0 +1,224 @@
+#include "recon/fusion.hpp"
+
+#include <Eigen/Dense>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <thread>
+
+#include "io/atomic_file.hpp"
+#include "vkdps/error.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+struct Camera {
+  Eigen::Matrix3d R, K, K_inv;
+  Eigen::Vector3d t;
+};
+
+Camera camera_of(const FusionView& v) {
+  Camera c;
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) {
+      c.R(r, k) = v.pose[4 * r + k];
+      c.K(r, k) = v.K[3 * r + k];
+    }
+    c.t[r] = v.pose[4 * r + 3];
+  }
+  c.K_inv = c.K.inverse();
+  return c;
+}
+
+// Normals in the camera frame from the cross product of the back-projected
+// depth map's differences to the next pixel right and down (to the previous
+// one at edges and next to invalid pixels), turned to face the camera.
+std::vector<float> normal_map(const FusionView& v, const Camera& c) {
+  const int W = v.width, H = v.height;
+  const size_t plane = static_cast<size_t>(W) * H;
+  std::vector<float> normals(3 * plane, 0.0f);
+  auto point = [&](int x, int y) -> Eigen::Vector3d {
+    return v.depth[static_cast<size_t>(y) * W + x] * (c.K_inv * Eigen::Vector3d(x, y, 1));
+  };
+  auto valid = [&](int x, int y) { return x >= 0 && y >= 0 && x < W && y < H && v.depth[size_t(y) * W + x] > 0; };
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      if (!valid(x, y)) continue;
+      const Eigen::Vector3d p = point(x, y);
+      auto difference = [&](int ax, int ay) -> Eigen::Vector3d {
+        if (valid(x + ax, y + ay)) return point(x + ax, y + ay) - p;
+        if (valid(x - ax, y - ay)) return p - point(x - ax, y - ay);
+        return Eigen::Vector3d::Zero();
+      };
+      const Eigen::Vector3d dx = difference(1, 0), dy = difference(0, 1);
+      Eigen::Vector3d n = dx.cross(dy);
+      // An isolated pixel has no surface around it: it faces the camera.
+      if (!(n.norm() > 0)) n = -p;
+      n.normalize();
+      if (n.dot(p) > 0) n = -n;
+      const size_t i = static_cast<size_t>(y) * W + x;
+      for (int k = 0; k < 3; ++k) normals[k * plane + i] = static_cast<float>(n[k]);
+    }
+  return normals;
+}
+
+void fuse_view(const std::vector<FusionView>& views, const std::vector<Camera>& cameras, size_t r,
+               const FusionOptions& options, FusionResult& result, std::vector<FusedPoint>& points) {
+  const FusionView& v = views[r];
+  const Camera& c = cameras[r];
+  const int W = v.width, H = v.height;
+  const size_t plane = static_cast<size_t>(W) * H;
+  result.normals[r] = normal_map(v, c);
+  auto& kept = result.kept[r];
+  kept.assign(plane, 0);
+  const Eigen::Matrix3d R_t = c.R.transpose();
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const size_t i = static_cast<size_t>(y) * W + x;
+      const double d = v.depth[i];
+      if (!(d > 0) || !(v.confidence[i] >= options.min_confidence)) continue;
+      const Eigen::Vector3d world = R_t * (d * (c.K_inv * Eigen::Vector3d(x, y, 1)) - c.t);
+      Eigen::Vector3d sum = world;
+      int consistent = 0;
+      for (size_t s : v.neighbours) {
+        const FusionView& n = views[s];
+        const Camera& cn = cameras[s];
+        const Eigen::Vector3d in_n = cn.R * world + cn.t;
+        if (!(in_n.z() > 0)) continue;
+        const Eigen::Vector3d q = cn.K * in_n;
+        const double u = q.x() / q.z(), w = q.y() / q.z();
+        const long qx = std::lround(u), qy = std::lround(w);
+        if (qx < 0 || qy < 0 || qx >= n.width || qy >= n.height) continue;
+        const double dn = n.depth[static_cast<size_t>(qy) * n.width + qx];
+        if (!(dn > 0)) continue;
+        const Eigen::Vector3d back = cn.R.transpose() * (dn * (cn.K_inv * Eigen::Vector3d(u, w, 1)) - cn.t);
+        const Eigen::Vector3d in_r = c.R * back + c.t;
+        if (!(in_r.z() > 0)) continue;
+        const Eigen::Vector3d p = c.K * in_r;
+        const double ex = p.x() / p.z() - x, ey = p.y() / p.z() - y;
+        if (ex * ex + ey * ey > options.max_reprojection_error * options.max_reprojection_error) continue;
+        if (std::abs(in_r.z() - d) > options.max_relative_depth_error * d) continue;
+        ++consistent;
+        sum += back;
+      }
+      if (consistent < options.min_consistent) continue;
+      kept[i] = 1;
+      const Eigen::Vector3d mean = sum / (consistent + 1);
+      const Eigen::Vector3d normal =
+          R_t * Eigen::Vector3d(result.normals[r][i], result.normals[r][plane + i], result.normals[r][2 * plane + i]);
+      points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()),
+                        static_cast<float>(normal.x()), static_cast<float>(normal.y()), static_cast<float>(normal.z()),
+                        v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
+    }
+}
+
+void append_f32(std::vector<uint8_t>& bytes, float value) {
+  const uint32_t bits = std::bit_cast<uint32_t>(value);
+  for (int b = 0; b < 4; ++b) bytes.push_back(static_cast<uint8_t>(bits >> (8 * b)));
+}
+
+float read_f32(const uint8_t* p) {
+  uint32_t bits = 0;
+  for (int b = 0; b < 4; ++b) bits |= static_cast<uint32_t>(p[b]) << (8 * b);
+  return std::bit_cast<float>(bits);
+}
+
+constexpr const char* kPlyProperties =
+    "property float x\nproperty float y\nproperty float z\n"
+    "property float nx\nproperty float ny\nproperty float nz\n"
+    "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+constexpr size_t kPlyVertexBytes = 27;
+
+}  // namespace
+
+FusionResult fuse(const std::vector<FusionView>& views, const FusionOptions& options) {
+  std::vector<Camera> cameras;
+  for (const auto& v : views) {
+    const size_t plane = static_cast<size_t>(v.width) * v.height;
+    if (v.width <= 0 || v.height <= 0 || v.depth.size() != plane || v.confidence.size() != plane ||
+        v.rgb.size() != 3 * plane)
+      throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
+    for (size_t s : v.neighbours)
+      if (s >= views.size()) throw Error(ErrorCode::InvalidArgument, "fusion: neighbour index out of range");
+    cameras.push_back(camera_of(v));
+  }
+  FusionResult result;
+  result.kept.resize(views.size());
+  result.normals.resize(views.size());
+  // Views are independent: two workers take alternate views, and the points
+  // are concatenated in view order, so the output does not depend on timing.
+  std::vector<std::vector<FusedPoint>> per_view(views.size());
+  const size_t workers = std::max(1u, std::min(2u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> threads;
+  std::exception_ptr failure;
+  for (size_t w = 0; w < workers; ++w)
+    threads.emplace_back([&, w] {
+      try {
+        for (size_t r = w; r < views.size(); r += workers) fuse_view(views, cameras, r, options, result, per_view[r]);
+      } catch (...) {
+        failure = std::current_exception();
+      }
+    });
+  for (auto& t : threads) t.join();
+  if (failure) std::rethrow_exception(failure);
+  for (auto& p : per_view) result.points.insert(result.points.end(), p.begin(), p.end());
+  return result;
+}
+
+void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points) {
+  const std::string header =
+      "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(points.size()) + "\n" + kPlyProperties;
+  std::vector<uint8_t> bytes(header.begin(), header.end());
+  bytes.reserve(bytes.size() + points.size() * kPlyVertexBytes);
+  for (const auto& p : points) {
+    for (float v : {p.x, p.y, p.z, p.nx, p.ny, p.nz}) append_f32(bytes, v);
+    bytes.push_back(p.r);
+    bytes.push_back(p.g);
+    bytes.push_back(p.b);
+  }
+  io::write_file_atomically(path, bytes);
+}
+
+std::vector<FusedPoint> read_fused_ply(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::InvalidInput, path + ": cannot open");
+  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string prefix = "ply\nformat binary_little_endian 1.0\nelement vertex ";
+  auto fail = [&](const std::string& what) -> std::vector<FusedPoint> {
+    throw Error(ErrorCode::InvalidInput, path + ": " + what);
+  };
+  if (bytes.size() < prefix.size() || std::memcmp(bytes.data(), prefix.data(), prefix.size()) != 0)
+    return fail("not a binary little-endian PLY written by vkdps fuse");
+  size_t pos = prefix.size(), count = 0;
+  for (; pos < bytes.size() && bytes[pos] != '\n'; ++pos) {
+    if (bytes[pos] < '0' || bytes[pos] > '9' || count > (size_t{1} << 40)) return fail("bad vertex count");
+    count = count * 10 + (bytes[pos] - '0');
+  }
+  ++pos;
+  const std::string properties = kPlyProperties;
+  if (bytes.size() < pos + properties.size() ||
+      std::memcmp(bytes.data() + pos, properties.data(), properties.size()) != 0)
+    return fail("unexpected vertex properties (expected x y z nx ny nz red green blue)");
+  pos += properties.size();
+  if (bytes.size() - pos != count * kPlyVertexBytes)
+    return fail(std::to_string(count) + " vertices announced but the data has " + std::to_string(bytes.size() - pos) +
+                " bytes");
+  std::vector<FusedPoint> points(count);
+  for (size_t i = 0; i < count; ++i) {
+    const uint8_t* p = bytes.data() + pos + i * kPlyVertexBytes;
+    points[i] = {read_f32(p),
+                 read_f32(p + 4),
+                 read_f32(p + 8),
+                 read_f32(p + 12),
+                 read_f32(p + 16),
+                 read_f32(p + 20),
+                 p[24],
+                 p[25],
+                 p[26]};
+  }
+  return points;
+}
+
+}  // namespace vkdps::recon

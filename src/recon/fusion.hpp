@@ -1,0 +1,67 @@
+// Depth-map filtering and fusion into one point cloud, after MVSNet's filter
+// (depthfusion.py / eval.py) and COLMAP's stereo_fusion:
+//
+// A pixel p of reference view r with depth d is kept when
+//  1. its confidence (the softmax mass around the regressed label) is at least
+//     min_confidence, and
+//  2. it is geometrically consistent with at least min_consistent of r's
+//     neighbours s: its 3D point X, projected into s, lands on a pixel q
+//     (nearest) with a valid depth; q back-projected with that depth and
+//     projected back into r lands within max_reprojection_error pixels of p
+//     with a depth within max_relative_depth_error * d of d.
+// The fused point is the mean of X and the consistent neighbours' points (it
+// averages the views' independent errors), coloured from r's image, with
+// r's normal (from the depth map's neighbouring pixels) rotated to the world.
+// Every view contributes its own kept pixels, so a surface seen by several
+// views has several nearby points, as MVSNet's clouds do.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace vkdps::recon {
+
+struct FusionOptions {
+  float min_confidence = 0.3f;
+  int min_consistent = 2;
+  double max_relative_depth_error = 0.01;
+  double max_reprojection_error = 1.0;  // pixels
+};
+
+struct FusionView {
+  std::string name;
+  int width = 0, height = 0;
+  std::array<double, 9> K{};       // for this size, pixel centres at integers
+  std::array<double, 12> pose{};   // world-to-camera [R|t]
+  std::vector<float> depth;        // metres, 0 = invalid
+  std::vector<float> confidence;   // in [0, 1]
+  std::vector<uint8_t> rgb;        // height x width x 3
+  std::vector<size_t> neighbours;  // indices into the views given to fuse()
+};
+
+struct FusedPoint {
+  float x, y, z, nx, ny, nz;
+  uint8_t r, g, b;
+};
+
+struct FusionResult {
+  std::vector<FusedPoint> points;          // view by view, pixels row-major
+  std::vector<std::vector<uint8_t>> kept;  // per view: 1 where the pixel was kept
+  // Per view: unit normals in the camera frame, 3 x height x width planar
+  // (COLMAP's normal-map layout), 0 where the depth is invalid.
+  std::vector<std::vector<float>> normals;
+};
+
+// Throws InvalidArgument for views whose arrays do not match their size or a
+// neighbour index out of range.
+FusionResult fuse(const std::vector<FusionView>& views, const FusionOptions& options);
+
+// Binary little-endian PLY: float x y z, float nx ny nz, uchar red green blue
+// (the layout Open3D, MeshLab and COLMAP read). Written atomically.
+void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points);
+// Reads exactly that layout back; throws InvalidInput naming the file otherwise.
+std::vector<FusedPoint> read_fused_ply(const std::string& path);
+
+}  // namespace vkdps::recon

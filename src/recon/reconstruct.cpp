@@ -1,0 +1,420 @@
+#include "recon/reconstruct.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <list>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <set>
+
+#include "io/atomic_file.hpp"
+#include "io/depth_io.hpp"
+#include "io/image.hpp"
+#include "io/npy.hpp"
+#include "io/scene.hpp"
+#include "recon/colmap_workspace.hpp"
+#include "recon/pairs.hpp"
+#include "recon/view_selection.hpp"
+#include "vkdps/vkdps.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Decoded images kept for reuse as sources: a sequence's neighbours are near
+// each other, so with this many each image is decoded once, and memory stays
+// bounded for scenes of any size (540 x 360 RGB: ~0.6 MB an image).
+constexpr size_t kImageCacheViews = 64;
+
+[[noreturn]] void bad_input(const std::string& what) { throw Error(ErrorCode::InvalidInput, what); }
+[[noreturn]] void bad_argument(const std::string& what) { throw Error(ErrorCode::InvalidArgument, what); }
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+std::string duration_text(double seconds) {
+  char text[32];
+  if (seconds < 60)
+    std::snprintf(text, sizeof text, "%.1f s", seconds);
+  else
+    std::snprintf(text, sizeof text, "%dm%02ds", static_cast<int>(seconds) / 60, static_cast<int>(seconds) % 60);
+  return text;
+}
+
+struct Loaded {
+  io::RgbImage image;
+  std::array<double, 9> K;
+};
+
+// An image at the depth maps' size with its intrinsics, decoded on first use
+// and kept in a least-recently-used cache of kImageCacheViews.
+class ImageCache {
+ public:
+  ImageCache(const io::Scene& scene, int width, int height) : scene_(scene), width_(width), height_(height) {}
+
+  const Loaded& get(size_t view) {
+    if (auto it = index_.find(view); it != index_.end()) {
+      entries_.splice(entries_.begin(), entries_, it->second);
+      return it->second->second;
+    }
+    const io::SceneView& v = scene_.views[view];
+    Loaded loaded{io::read_image(v.image_path), v.K};
+    io::check_image_size(v, loaded.image.width, loaded.image.height);
+    if (width_ > 0 && (loaded.image.width != width_ || loaded.image.height != height_)) {
+      loaded.K = io::scale_intrinsics(v.K, static_cast<double>(width_) / loaded.image.width,
+                                      static_cast<double>(height_) / loaded.image.height);
+      loaded.image = io::resize_image(loaded.image, width_, height_);
+    }
+    ++decoded_;
+    entries_.emplace_front(view, std::move(loaded));
+    index_[view] = entries_.begin();
+    if (entries_.size() > kImageCacheViews) {
+      index_.erase(entries_.back().first);
+      entries_.pop_back();
+    }
+    return entries_.front().second;
+  }
+  size_t decoded() const { return decoded_; }
+
+ private:
+  const io::Scene& scene_;
+  int width_, height_;
+  std::list<std::pair<size_t, Loaded>> entries_;
+  std::map<size_t, std::list<std::pair<size_t, Loaded>>::iterator> index_;
+  size_t decoded_ = 0;
+};
+
+std::string output_stem(const std::string& name) { return fs::path(name).replace_extension("").string(); }
+
+std::vector<std::string> view_outputs(const fs::path& out, const std::string& stem) {
+  return {(out / "depth" / (stem + ".npy")).string(), (out / "depth" / (stem + ".png")).string(),
+          (out / "depth" / (stem + "_color.png")).string(), (out / "confidence" / (stem + ".npy")).string(),
+          (out / "confidence" / (stem + ".png")).string()};
+}
+
+bool complete(const fs::path& out, const std::string& stem) {
+  for (const auto& path : view_outputs(out, stem)) {
+    std::error_code ignored;
+    if (!fs::is_regular_file(path, ignored)) return false;
+  }
+  return true;
+}
+
+// The references to reconstruct, in scene order.
+std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructOptions& o, const PairList* pairs) {
+  std::vector<size_t> refs;
+  if (!o.views.empty()) {
+    std::set<size_t> seen;
+    for (const auto& name : o.views) {
+      size_t i = 0;
+      while (i < scene.views.size() && scene.views[i].name != name) ++i;
+      if (i == scene.views.size()) bad_argument("--views: no image '" + name + "' in scene " + scene.root);
+      if (!seen.insert(i).second) bad_argument("--views: image '" + name + "' given twice");
+    }
+    refs.assign(seen.begin(), seen.end());
+  } else if (pairs) {
+    for (const auto& e : *pairs) refs.push_back(e.reference);
+    std::sort(refs.begin(), refs.end());
+  } else {
+    for (size_t i = 0; i < scene.views.size(); ++i) refs.push_back(i);
+  }
+  if (o.every > 1) {
+    std::vector<size_t> kept;
+    for (size_t i : refs)
+      if (i % static_cast<size_t>(o.every) == 0) kept.push_back(i);
+    refs = kept;
+  }
+  return refs;
+}
+
+nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions& o, int width, int height,
+                                const std::vector<size_t>& refs) {
+  nlohmann::ordered_json views = nlohmann::ordered_json::array();
+  for (size_t r : refs)
+    views.push_back({{"index", r}, {"name", scene.views[r].name}, {"stem", output_stem(scene.views[r].name)}});
+  return {{"scene", fs::absolute(scene.root).lexically_normal().string()},
+          {"method", o.classic ? "classic" : "dpsnet"},
+          {"labels", o.labels},
+          {"min_depth", o.min_depth},
+          {"width", width},
+          {"height", height},
+          {"neighbours", o.neighbours},
+          {"views", views}};
+}
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) bad_input(path.string() + ": cannot open");
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+void write_text(const fs::path& path, const std::string& text) {
+  io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
+}
+
+void write_png(const fs::path& path, const cv::Mat& image) {
+  std::vector<uint8_t> bytes;
+  if (!cv::imencode(".png", image, bytes)) throw Error(ErrorCode::Io, path.string() + ": PNG encoding failed");
+  io::write_file_atomically(path.string(), bytes);
+}
+
+void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit) {
+  io::DepthMap depth{result.depth.width, result.depth.height, result.depth.values};
+  io::DepthMap confidence{result.confidence.width, result.confidence.height, result.confidence.values};
+  // Beyond the farthest finite plane is the plane at infinity: invalid, as in `vkdps run`.
+  for (size_t i = 0; i < depth.values.size(); ++i) {
+    float& d = depth.values[i];
+    if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
+    if (d == 0) confidence.values[i] = 0;
+  }
+  const auto paths = view_outputs(out, stem);
+  for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
+  auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);
+  io::write_depth_png_mm(paths[1], depth);
+  io::write_depth_color_png(paths[2], depth, lo, hi);
+  io::write_depth_npy(paths[3], confidence);
+  io::write_unit_png(paths[4], confidence);
+  io::write_depth_npy(paths[0], depth);
+}
+
+}  // namespace
+
+int reconstruct(const ReconstructOptions& o) {
+  const auto start = std::chrono::steady_clock::now();
+  auto say = [&](const std::string& line) {
+    if (!o.quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
+  };
+  if (o.weights.empty() && !o.classic) bad_argument("give --weights FILE for DPSNet, or --method classic");
+  if (!o.weights.empty() && o.classic) bad_argument("--weights and --method classic exclude each other");
+  if (o.shard_count < 1 || o.shard_index < 1 || o.shard_index > o.shard_count)
+    bad_argument("--shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
+                 ": expected I/N with 1 <= I <= N");
+  if (o.neighbours < 1) bad_argument("--neighbours must be at least 1");
+  if (!o.views.empty() && o.every > 1) bad_argument("--views and --every exclude each other");
+  int width = 0, height = 0;
+  if (!o.size.empty()) io::parse_size_argument(o.size, &width, &height);
+
+  // ---- every check of the input, before the device is opened ----------------
+  const io::Scene scene = io::load_scene(o.scene);
+  if (scene.views.size() < 2) bad_input("scene " + scene.root + " has fewer than two images");
+  std::unique_ptr<PairList> given_pairs;
+  if (!o.pairs_file.empty()) given_pairs = std::make_unique<PairList>(read_pairs(o.pairs_file, scene.views.size()));
+  const std::vector<size_t> refs = choose_references(scene, o, given_pairs.get());
+  if (refs.empty()) bad_argument("no view to reconstruct (--every " + std::to_string(o.every) + ")");
+  std::map<std::string, size_t> stems;
+  for (size_t r : refs)
+    if (auto [it, fresh] = stems.try_emplace(output_stem(scene.views[r].name), r); !fresh)
+      bad_input("images " + scene.views[it->second].name + " and " + scene.views[r].name +
+                " would share the output name " + it->first + " (names differing only in the extension)");
+  // Every image is decoded here: a missing or corrupt one stops the run now,
+  // naming it, rather than after an hour of GPU work.
+  ImageCache images(scene, width, height);
+  std::vector<ViewSize> sizes(scene.views.size());
+  for (size_t i = 0; i < scene.views.size(); ++i) {
+    const Loaded& l = images.get(i);
+    sizes[i] = {l.image.width, l.image.height, l.K};
+  }
+  say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
+      std::to_string(refs.size()) + " to reconstruct");
+
+  PairList pairs;
+  if (given_pairs) {
+    std::map<size_t, const PairEntry*> by_ref;
+    for (const auto& e : *given_pairs) by_ref[e.reference] = &e;
+    for (size_t r : refs) pairs.push_back(by_ref.count(r) ? *by_ref[r] : PairEntry{r, {}});
+  } else {
+    ViewSelectionOptions selection;
+    selection.min_depth = o.labels * static_cast<double>(o.min_depth) / (o.labels - 1);
+    selection.max_depth = o.labels * static_cast<double>(o.min_depth);
+    const auto points = read_sparse_points(scene);
+    say(points.empty() ? std::string("neighbours from the poses (no sparse points)")
+                       : "neighbours from " + std::to_string(points.size()) + " sparse points");
+    pairs = select_neighbours(scene, sizes, points, refs, selection);
+  }
+
+  const fs::path out(o.out);
+  fs::create_directories(out);
+  const std::string manifest_text = manifest(scene, o, width, height, refs).dump(2) + "\n";
+  const fs::path manifest_path = out / "reconstruct.json";
+  if (fs::exists(manifest_path) && read_text(manifest_path) != manifest_text)
+    bad_argument(o.out + " holds a reconstruction with other settings or views (" + manifest_path.string() +
+                 "); use another -o folder or remove it");
+  write_text(manifest_path, manifest_text);
+  write_pairs((out / "pairs.txt").string(), pairs);
+  if (!o.quiet) {
+    std::string listing = "pairs (" + (out / "pairs.txt").string() + "):\n";
+    for (const auto& e : pairs) {
+      listing += "  " + std::to_string(e.reference) + " " + scene.views[e.reference].name + ":";
+      if (e.neighbours.empty()) listing += " none usable";
+      for (const auto& n : e.neighbours) {
+        char score[32];
+        std::snprintf(score, sizeof score, " %.3g", n.score);
+        listing += " " + scene.views[n.view].name + score;
+      }
+      listing += "\n";
+    }
+    std::fputs(listing.c_str(), stdout);
+    std::fflush(stdout);
+  }
+
+  // ---- the shard's views ------------------------------------------------------
+  std::vector<size_t> todo;  // indices into pairs
+  std::vector<std::string> skipped;
+  size_t already = 0;
+  for (size_t p = 0; p < pairs.size(); ++p) {
+    if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
+    const auto& name = scene.views[pairs[p].reference].name;
+    if (pairs[p].neighbours.empty())
+      skipped.push_back(name + ": no usable neighbour");
+    else if (complete(out, output_stem(name)))
+      ++already;
+    else
+      todo.push_back(p);
+  }
+  if (o.shard_count > 1)
+    say("shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) + ": " +
+        std::to_string(todo.size() + already + skipped.size()) + " of " + std::to_string(pairs.size()) + " views");
+  if (already) say(std::to_string(already) + " view(s) already complete in " + o.out + ", skipped");
+
+  size_t done = 0;
+  if (!todo.empty()) {
+    std::shared_ptr<const Weights> weights;
+    if (!o.classic) weights = Weights::load(o.weights);
+    ContextOptions context_options;
+    context_options.device = o.device;
+    auto context = std::make_shared<Context>(context_options);
+    say("device " + context->device().name + " (" + context->device().driver + ")");
+    auto estimator = weights ? DepthEstimator(context, weights) : DepthEstimator::classic(context);
+    const float far_limit = o.labels * o.min_depth;
+    const auto loop_start = std::chrono::steady_clock::now();
+    for (size_t p : todo) {
+      const auto view_start = std::chrono::steady_clock::now();
+      const PairEntry& entry = pairs[p];
+      const size_t count = std::min<size_t>(o.neighbours, entry.neighbours.size());
+      DepthRequest request;
+      request.labels = o.labels;
+      request.min_depth = o.min_depth;
+      // The cache may evict while sources are fetched: keep copies of what this request reads.
+      std::vector<Loaded> held;
+      held.push_back(images.get(entry.reference));
+      for (size_t k = 0; k < count; ++k) held.push_back(images.get(entry.neighbours[k].view));
+      std::string sources;
+      for (size_t k = 0; k < held.size(); ++k) {
+        const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
+        View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
+                  {held[k].K, scene.views[v].pose}};
+        if (k == 0) {
+          request.reference = view;
+        } else {
+          request.sources.push_back(view);
+          sources += (k > 1 ? " " : "") + scene.views[v].name;
+        }
+      }
+      const auto result = estimator.run(request);
+      const std::string& name = scene.views[entry.reference].name;
+      write_view_outputs(out, output_stem(name), result, far_limit);
+      ++done;
+      const double elapsed = seconds_since(loop_start);
+      const double eta = elapsed / done * (todo.size() - done);
+      char line[256];
+      std::snprintf(line, sizeof line, "[%zu/%zu] %s: %.2f s (sources %s), ETA %s", done, todo.size(), name.c_str(),
+                    seconds_since(view_start), sources.c_str(), duration_text(eta).c_str());
+      say(line);
+    }
+    if (size_t messages = context->validation_message_count()) {
+      std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
+      return 1;
+    }
+  }
+
+  size_t fused = 0;
+  const bool fuses = o.shard_count == 1;
+  if (fuses) fused = fuse_output(o.out, o.fusion, o.quiet);
+  std::string summary = "vkdps reconstruct: " + std::to_string(done) + " view(s) done";
+  if (already) summary += ", " + std::to_string(already) + " already complete";
+  summary += ", " + std::to_string(skipped.size()) + " skipped";
+  for (const auto& s : skipped) summary += "\n  skipped " + s;
+  summary += fuses ? "\n  fused " + std::to_string(fused) + " points into " + (out / "fused.ply").string()
+                   : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
+                         " done; once every shard is, run: vkdps fuse " + o.out;
+  char time[64];
+  std::snprintf(time, sizeof time, "\n  %.1f s (%zu image(s) decoded)", seconds_since(start), images.decoded());
+  summary += time;
+  std::fprintf(stderr, "%s\n", summary.c_str());
+  return 0;
+}
+
+size_t fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
+  const auto start = std::chrono::steady_clock::now();
+  const fs::path out(out_dir);
+  const fs::path manifest_path = out / "reconstruct.json";
+  nlohmann::json manifest;
+  try {
+    manifest = nlohmann::json::parse(read_text(manifest_path));
+  } catch (const nlohmann::json::exception& e) {
+    bad_input(manifest_path.string() + ": " + e.what());
+  }
+  const io::Scene scene = io::load_scene(manifest.at("scene").get<std::string>());
+  const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
+  const int width = manifest.at("width").get<int>(), height = manifest.at("height").get<int>();
+  ImageCache images(scene, width, height);
+
+  std::vector<FusionView> views;
+  std::map<size_t, size_t> slot;  // scene view -> index in views
+  for (const auto& entry : pairs) {
+    if (entry.neighbours.empty()) continue;
+    const io::SceneView& sv = scene.views[entry.reference];
+    const std::string stem = output_stem(sv.name);
+    if (!complete(out, stem))
+      bad_input(out_dir + ": view " + sv.name +
+                " has no complete depth and confidence maps yet (a shard still "
+                "running or failed?); run its shard again");
+    const Loaded& loaded = images.get(entry.reference);
+    FusionView v;
+    v.name = sv.name;
+    const auto depth = io::read_depth(view_outputs(out, stem)[0]);
+    const auto confidence = io::read_depth(view_outputs(out, stem)[3]);
+    if (depth.width != loaded.image.width || depth.height != loaded.image.height || confidence.width != depth.width ||
+        confidence.height != depth.height)
+      bad_input(view_outputs(out, stem)[0] + ": its size does not match the image at the reconstruction's size");
+    v.width = depth.width;
+    v.height = depth.height;
+    v.K = loaded.K;
+    v.pose = sv.pose;
+    v.depth = depth.values;
+    v.confidence = confidence.values;
+    v.rgb = loaded.image.rgb;
+    slot[entry.reference] = views.size();
+    views.push_back(std::move(v));
+  }
+  for (const auto& entry : pairs) {
+    auto it = slot.find(entry.reference);
+    if (it == slot.end()) continue;
+    for (const auto& n : entry.neighbours)
+      if (auto s = slot.find(n.view); s != slot.end()) views[it->second].neighbours.push_back(s->second);
+  }
+  const FusionResult result = fuse(views, options);
+  fs::create_directories(out / "masks");
+  for (size_t i = 0; i < views.size(); ++i) {
+    cv::Mat mask(views[i].height, views[i].width, CV_8UC1);
+    for (size_t p = 0; p < result.kept[i].size(); ++p) mask.data[p] = result.kept[i][p] ? 255 : 0;
+    const fs::path path = out / "masks" / (output_stem(views[i].name) + ".png");
+    fs::create_directories(path.parent_path());
+    write_png(path, mask);
+  }
+  write_fused_ply((out / "fused.ply").string(), result.points);
+  write_colmap_workspace((out / "colmap").string(), views, result);
+  if (!quiet)
+    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", views.size(),
+                 result.points.size(), (out / "fused.ply").string().c_str(), seconds_since(start));
+  return result.points.size();
+}
+
+}  // namespace vkdps::recon

@@ -1,0 +1,55 @@
+// `vkdps reconstruct` and `vkdps fuse`: the depth of every view of a scene in
+// one process (device, pipelines and weights created once, each image decoded
+// once while it stays in a bounded cache), with neighbours chosen per view,
+// then filtered and fused.
+//
+// OUT holds, besides what fusion writes (see fuse_output):
+//   reconstruct.json          the scene, settings and views (index, name, output stem)
+//   pairs.txt                 the neighbours of every view (recon/pairs.hpp)
+//   depth/STEM.npy, .png      float32 metres; uint16 millimetres (0 = invalid)
+//   depth/STEM_color.png      colour preview
+//   confidence/STEM.npy, .png float32 in [0, 1]; 8-bit
+// STEM is the image name without its extension. A view is complete when all
+// five exist (each is written atomically), and a rerun skips complete views.
+// --shard I/N takes the views at positions I-1, I-1+N, ... of the view list,
+// so shards on any number of machines cover every view once.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "recon/fusion.hpp"
+
+namespace vkdps::recon {
+
+struct ReconstructOptions {
+  std::string scene, out;
+  std::string weights;  // DPSNet; empty with classic
+  bool classic = false;
+  std::string device;
+  std::vector<std::string> views;  // reference names; empty: all (or every `every`-th)
+  int every = 0;
+  int neighbours = 2;      // source views per depth map (the best of the pair list)
+  std::string pairs_file;  // --pairs: the neighbours instead of choosing them
+  int labels = 64;
+  float min_depth = 0.5f;
+  std::string size;  // WIDTHxHEIGHT, empty for native
+  int shard_index = 1, shard_count = 1;
+  bool quiet = false;
+  FusionOptions fusion;
+};
+
+// Runs the reconstruction; fuses when it is not a shard of several. Every
+// check of the input (scene, images, poses, --pairs, arguments) happens before
+// the device is opened and throws vkdps::Error(InvalidInput/InvalidArgument)
+// naming the file, line or value. Returns the process exit code.
+int reconstruct(const ReconstructOptions& options);
+
+// Fuses the depth maps in `out` (written by reconstruct, possibly by several
+// shards): writes out/fused.ply, out/masks/STEM.png (255 = kept) and COLMAP's
+// dense workspace in out/colmap (recon/colmap_workspace.hpp). Throws
+// InvalidInput when a view that has neighbours has no complete outputs yet.
+// Returns the number of points fused.
+size_t fuse_output(const std::string& out, const FusionOptions& options, bool quiet);
+
+}  // namespace vkdps::recon

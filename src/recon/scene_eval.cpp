@@ -1,0 +1,208 @@
+#include "recon/scene_eval.hpp"
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <unordered_map>
+
+#include "io/depth_io.hpp"
+#include "io/image.hpp"
+#include "io/metrics.hpp"
+#include "io/scene.hpp"
+#include "recon/fusion.hpp"
+#include "vkdps/error.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+namespace fs = std::filesystem;
+
+[[noreturn]] void bad_input(const std::string& what) { throw Error(ErrorCode::InvalidInput, what); }
+
+std::string ground_truth_path(const io::Scene& scene, const std::string& name) {
+  const std::string stem = fs::path(name).replace_extension("").string();
+  const fs::path root(scene.root);
+  for (const fs::path& p : {root / "depth" / (stem + ".png"), root / "depth" / (stem + ".npy"), root / (stem + ".npy")})
+    if (fs::is_regular_file(p)) return p.string();
+  bad_input("no ground truth for " + name + " (looked for " + (root / "depth" / (stem + ".png")).string() + ", .npy)");
+}
+
+// Points hashed by the cell of side `cell` they fall in.
+class Grid {
+ public:
+  explicit Grid(double cell) : cell_(cell) {}
+  void add(const Eigen::Vector3f& p) { cells_[key(cell_of(p))].push_back(p); }
+  // Is any stored point within r (<= cell) of p? The own cell is tried first.
+  bool near(const Eigen::Vector3f& p, double r) const {
+    const Eigen::Vector3i c = cell_of(p);
+    const float r2 = static_cast<float>(r * r);
+    auto test = [&](const Eigen::Vector3i& k) {
+      auto it = cells_.find(key(k));
+      if (it == cells_.end()) return false;
+      for (const auto& q : it->second)
+        if ((q - p).squaredNorm() <= r2) return true;
+      return false;
+    };
+    if (test(c)) return true;
+    for (int dz = -1; dz <= 1; ++dz)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx)
+          if ((dx || dy || dz) && test(c + Eigen::Vector3i(dx, dy, dz))) return true;
+    return false;
+  }
+
+ private:
+  Eigen::Vector3i cell_of(const Eigen::Vector3f& p) const {
+    return {static_cast<int>(std::floor(p.x() / cell_)), static_cast<int>(std::floor(p.y() / cell_)),
+            static_cast<int>(std::floor(p.z() / cell_))};
+  }
+  static uint64_t key(const Eigen::Vector3i& c) {
+    return (static_cast<uint64_t>(c.x() & 0x1fffff) << 42) | (static_cast<uint64_t>(c.y() & 0x1fffff) << 21) |
+           static_cast<uint64_t>(c.z() & 0x1fffff);
+  }
+  double cell_;
+  std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
+};
+
+}  // namespace
+
+SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
+  const fs::path out(out_dir);
+  const io::Scene scene = io::load_scene(scene_dir);
+  SceneEval eval;
+  size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;
+  double kept_abs_rel = 0;
+  struct Voxel {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    int count = 0;
+  };
+  std::unordered_map<uint64_t, Voxel> voxels;
+  auto voxel_key = [&](const Eigen::Vector3d& p) {
+    const auto c = [&](double v) {
+      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / options.voxel_size)) & 0x1fffff);
+    };
+    return (c(p.x()) << 42) | (c(p.y()) << 21) | c(p.z());
+  };
+  for (const auto& view : scene.views) {
+    const std::string stem = fs::path(view.name).replace_extension("").string();
+    const fs::path depth_path = out / "depth" / (stem + ".npy");
+    if (!fs::is_regular_file(depth_path)) continue;
+    const io::DepthMap pred = io::read_depth(depth_path.string());
+    io::DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
+    // Ground-truth points at the ground truth's own size, with K scaled to it from the calibrated size.
+    const int calibrated_w = view.width > 0 ? view.width : gt.width,
+              calibrated_h = view.height > 0 ? view.height : gt.height;
+    const auto K_gt = io::scale_intrinsics(view.K, static_cast<double>(gt.width) / calibrated_w,
+                                           static_cast<double>(gt.height) / calibrated_h);
+    Eigen::Matrix3d K, R;
+    Eigen::Vector3d t;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) {
+        K(r, c) = K_gt[3 * r + c];
+        R(r, c) = view.pose[4 * r + c];
+      }
+      t[r] = view.pose[4 * r + 3];
+    }
+    const Eigen::Matrix3d K_inv = K.inverse();
+    for (int y = 0; y < gt.height; ++y)
+      for (int x = 0; x < gt.width; ++x) {
+        const double d = gt.values[static_cast<size_t>(y) * gt.width + x];
+        if (!(d >= options.min_depth && d <= options.max_depth)) continue;
+        const Eigen::Vector3d world = R.transpose() * (d * (K_inv * Eigen::Vector3d(x, y, 1)) - t);
+        Voxel& v = voxels[voxel_key(world)];
+        v.sum += world;
+        ++v.count;
+      }
+    // The per-pixel metrics at the prediction's size (nearest-neighbour ground truth).
+    if (gt.width != pred.width || gt.height != pred.height) {
+      cv::Mat g(gt.height, gt.width, CV_32F, gt.values.data()), resized;
+      cv::resize(g, resized, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
+      gt = {pred.width, pred.height, std::vector<float>(resized.ptr<float>(), resized.ptr<float>() + resized.total())};
+    }
+    const auto metrics = io::evaluate_depth(pred, gt, options.min_depth, options.max_depth);
+    ++eval.views;
+    eval.mean_abs_rel += metrics.abs_rel;
+    eval.mean_a1 += metrics.a1;
+    const fs::path mask_path = out / "masks" / (stem + ".png");
+    const cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
+    if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
+      bad_input(mask_path.string() + ": missing or not an 8-bit mask of the depth map's size (run vkdps fuse)");
+    for (size_t i = 0; i < gt.values.size(); ++i) {
+      const double g = gt.values[i];
+      if (!(g >= options.min_depth && g <= options.max_depth)) continue;
+      ++gt_pixels;
+      if (!mask.data[i]) continue;
+      const double p = pred.values[i];
+      ++kept_pixels;
+      kept_abs_rel += std::abs(g - p) / g;
+      if (std::max(g / p, p / g) < 1.25) ++kept_a1;
+    }
+  }
+  if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
+  eval.mean_abs_rel /= eval.views;
+  eval.mean_a1 /= eval.views;
+  eval.kept_share = gt_pixels ? static_cast<double>(kept_pixels) / gt_pixels : 0;
+  eval.kept_a1 = kept_pixels ? static_cast<double>(kept_a1) / kept_pixels : 0;
+  eval.kept_abs_rel = kept_pixels ? kept_abs_rel / kept_pixels : 0;
+
+  const auto fused = read_fused_ply((out / "fused.ply").string());
+  Grid gt_grid(options.threshold), fused_grid(options.threshold);
+  std::vector<Eigen::Vector3f> gt_points;
+  for (const auto& [key, v] : voxels) gt_points.push_back((v.sum / v.count).cast<float>());
+  for (const auto& p : gt_points) gt_grid.add(p);
+  for (const auto& p : fused) fused_grid.add({p.x, p.y, p.z});
+  size_t accurate = 0, covered = 0;
+  for (const auto& p : fused) accurate += gt_grid.near({p.x, p.y, p.z}, options.threshold);
+  for (const auto& p : gt_points) covered += fused_grid.near(p, options.threshold);
+  eval.fused_points = fused.size();
+  eval.gt_points = gt_points.size();
+  eval.accuracy = fused.empty() ? 0 : static_cast<double>(accurate) / fused.size();
+  eval.completeness = gt_points.empty() ? 0 : static_cast<double>(covered) / gt_points.size();
+  eval.f_score = eval.accuracy + eval.completeness > 0
+                     ? 2 * eval.accuracy * eval.completeness / (eval.accuracy + eval.completeness)
+                     : 0;
+  return eval;
+}
+
+std::string scene_eval_json(const SceneEval& e, const SceneEvalOptions& o) {
+  const nlohmann::ordered_json json = {{"views", e.views},
+                                       {"mean_abs_rel", e.mean_abs_rel},
+                                       {"mean_a1", e.mean_a1},
+                                       {"kept_a1", e.kept_a1},
+                                       {"kept_abs_rel", e.kept_abs_rel},
+                                       {"kept_share", e.kept_share},
+                                       {"fused_points", e.fused_points},
+                                       {"gt_points", e.gt_points},
+                                       {"threshold", o.threshold},
+                                       {"accuracy", e.accuracy},
+                                       {"completeness", e.completeness},
+                                       {"f_score", e.f_score}};
+  return json.dump(2);
+}
+
+std::string scene_eval_table(const SceneEval& e, const SceneEvalOptions& o) {
+  char text[1024];
+  std::snprintf(text, sizeof text,
+                "views evaluated          %zu\n"
+                "mean abs_rel (per view)  %.4f\n"
+                "mean a1 (per view)       %.4f\n"
+                "kept a1 (filtered)       %.4f\n"
+                "kept abs_rel (filtered)  %.4f\n"
+                "kept share of GT pixels  %.4f\n"
+                "fused points             %zu\n"
+                "GT points (%.0f cm voxels) %zu\n"
+                "accuracy @ %.0f cm        %.4f\n"
+                "completeness @ %.0f cm    %.4f\n"
+                "F-score @ %.0f cm         %.4f",
+                e.views, e.mean_abs_rel, e.mean_a1, e.kept_a1, e.kept_abs_rel, e.kept_share, e.fused_points,
+                o.voxel_size * 100, e.gt_points, o.threshold * 100, e.accuracy, o.threshold * 100, e.completeness,
+                o.threshold * 100, e.f_score);
+  return text;
+}
+
+}  // namespace vkdps::recon

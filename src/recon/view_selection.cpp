@@ -1,0 +1,173 @@
+#include "recon/view_selection.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+
+#include "vkdps/error.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+constexpr double kTheta0 = 5.0, kSigma1 = 1.0, kSigma2 = 10.0;  // degrees, MVSNet's view selection
+constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;       // pose-based frustum samples
+
+double angle_weight(double theta_deg) {
+  const double sigma = theta_deg <= kTheta0 ? kSigma1 : kSigma2;
+  const double d = theta_deg - kTheta0;
+  return std::exp(-d * d / (2 * sigma * sigma));
+}
+
+struct Camera {
+  Eigen::Matrix3d R, K;
+  Eigen::Vector3d t, centre, axis;
+  int width, height;
+};
+
+Camera camera_of(const io::SceneView& view, const ViewSize& size) {
+  Camera c;
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) {
+      c.R(r, k) = view.pose[4 * r + k];
+      c.K(r, k) = size.K[3 * r + k];
+    }
+    c.t[r] = view.pose[4 * r + 3];
+  }
+  c.centre = -c.R.transpose() * c.t;
+  c.axis = c.R.row(2).transpose();
+  c.width = size.width;
+  c.height = size.height;
+  return c;
+}
+
+double degrees_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const double cosine = std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0);
+  return std::acos(cosine) * 180.0 / M_PI;
+}
+
+// The score of `source` for `reference` from the poses, 0 when not usable.
+double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptions& options) {
+  if (degrees_between(ref.axis, src.axis) > options.max_view_angle_deg) return 0;
+  if ((ref.centre - src.centre).norm() < 1e-9) return 0;
+  const Eigen::Matrix3d K_inv = ref.K.inverse();
+  int inside = 0, total = 0;
+  double sum = 0;
+  for (int d = 0; d < kDepthSamples; ++d) {
+    const double inv_near = 1 / options.min_depth, inv_far = 1 / options.max_depth;
+    const double depth = 1 / (inv_near + (inv_far - inv_near) * (d + 0.5) / kDepthSamples);
+    for (int gy = 0; gy < kGridY; ++gy)
+      for (int gx = 0; gx < kGridX; ++gx) {
+        ++total;
+        const Eigen::Vector3d pixel((gx + 0.5) * ref.width / kGridX - 0.5, (gy + 0.5) * ref.height / kGridY - 0.5, 1);
+        const Eigen::Vector3d world = ref.R.transpose() * (depth * (K_inv * pixel) - ref.t);
+        const Eigen::Vector3d in_src = src.R * world + src.t;
+        if (!(in_src.z() > 0)) continue;
+        const Eigen::Vector3d p = src.K * in_src;
+        const double u = p.x() / p.z(), v = p.y() / p.z();
+        if (!(u >= -0.5 && u < src.width - 0.5 && v >= -0.5 && v < src.height - 0.5)) continue;
+        ++inside;
+        sum += angle_weight(degrees_between(ref.centre - world, src.centre - world));
+      }
+  }
+  if (inside < options.min_overlap * total) return 0;
+  return sum / total;
+}
+
+}  // namespace
+
+std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
+  const std::filesystem::path path = std::filesystem::path(scene.root) / "sparse" / "points3D.txt";
+  std::vector<SparsePoint> points;
+  if (scene.format != "colmap" || !std::filesystem::is_regular_file(path)) return points;
+  std::map<uint64_t, size_t> index_of;
+  for (size_t i = 0; i < scene.views.size(); ++i) index_of[scene.views[i].colmap_id] = i;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(ErrorCode::InvalidInput, path.string() + ": cannot open");
+  std::string line;
+  size_t number = 0;
+  auto fail = [&](const std::string& what) {
+    throw Error(ErrorCode::InvalidInput, path.string() + ":" + std::to_string(number) + ": " + what);
+  };
+  while (std::getline(in, line)) {
+    ++number;
+    std::istringstream fields(line);
+    std::vector<std::string> tokens;
+    for (std::string token; fields >> token;) tokens.push_back(token);
+    if (tokens.empty() || tokens[0].front() == '#') continue;
+    if (tokens.size() < 8 || (tokens.size() - 8) % 2 != 0)
+      fail("expected POINT3D_ID X Y Z R G B ERROR then IMAGE_ID POINT2D_IDX pairs, found " +
+           std::to_string(tokens.size()) + " fields");
+    SparsePoint point;
+    for (int k = 0; k < 3; ++k) {
+      const std::string& text = tokens[1 + k];
+      const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), point.xyz[k]);
+      if (status != std::errc() || end != text.data() + text.size() || !std::isfinite(point.xyz[k]))
+        fail("coordinate '" + text.substr(0, 40) + "' is not a finite number");
+    }
+    for (size_t k = 8; k < tokens.size(); k += 2) {
+      uint64_t id = 0;
+      const std::string& text = tokens[k];
+      const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), id);
+      if (status != std::errc() || end != text.data() + text.size())
+        fail("IMAGE_ID '" + text.substr(0, 40) + "' is not a non-negative integer");
+      const auto it = index_of.find(id);
+      if (it == index_of.end()) fail("IMAGE_ID " + text + " is not in images.txt");
+      if (std::find(point.views.begin(), point.views.end(), it->second) == point.views.end())
+        point.views.push_back(it->second);
+    }
+    if (point.views.size() >= 2) points.push_back(std::move(point));
+  }
+  return points;
+}
+
+PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes,
+                           const std::vector<SparsePoint>& points, const std::vector<size_t>& references,
+                           const ViewSelectionOptions& options) {
+  const size_t n = scene.views.size();
+  std::vector<Camera> cameras;
+  for (size_t i = 0; i < n; ++i) cameras.push_back(camera_of(scene.views[i], sizes[i]));
+  PairList pairs;
+  std::map<size_t, size_t> entry_of;  // reference view -> index in pairs
+  for (size_t r : references) {
+    entry_of[r] = pairs.size();
+    pairs.push_back({r, {}});
+  }
+  // Scores for every (reference, candidate) pair.
+  std::vector<std::vector<double>> scores(references.size(), std::vector<double>(n, 0.0));
+  if (!points.empty()) {
+    for (const auto& point : points) {
+      const Eigen::Vector3d x(point.xyz[0], point.xyz[1], point.xyz[2]);
+      for (size_t a : point.views) {
+        const auto it = entry_of.find(a);
+        if (it == entry_of.end()) continue;
+        for (size_t b : point.views) {
+          if (b == a) continue;
+          const double theta = degrees_between(cameras[a].centre - x, cameras[b].centre - x);
+          scores[it->second][b] += angle_weight(theta);
+        }
+      }
+    }
+  } else {
+    for (size_t e = 0; e < references.size(); ++e)
+      for (size_t s = 0; s < n; ++s)
+        if (s != references[e]) scores[e][s] = pose_score(cameras[references[e]], cameras[s], options);
+  }
+  for (size_t e = 0; e < references.size(); ++e) {
+    auto& list = pairs[e].neighbours;
+    for (size_t s = 0; s < n; ++s)
+      if (s != references[e] && scores[e][s] >= options.min_score) list.push_back({s, scores[e][s]});
+    // Ties broken by index, so the choice is deterministic.
+    std::sort(list.begin(), list.end(), [](const Neighbour& a, const Neighbour& b) {
+      return a.score != b.score ? a.score > b.score : a.view < b.view;
+    });
+    if (list.size() > options.candidates) list.resize(options.candidates);
+  }
+  return pairs;
+}
+
+}  // namespace vkdps::recon

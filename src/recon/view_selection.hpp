@@ -1,0 +1,63 @@
+// Neighbour (source view) selection for every reference view of a scene.
+//
+// With COLMAP sparse points (sparse/points3D.txt with tracks), as COLMAP's
+// and MVSNet's view selection do: a pair scores the sum, over the points both
+// views see, of a Gaussian of the point's triangulation angle theta,
+//   G(theta) = exp(-(theta - theta0)^2 / (2 sigma^2)), sigma = sigma1 below theta0 and sigma2 above,
+// theta0 = 5 deg, sigma1 = 1 deg, sigma2 = 10 deg (MVSNet's colmap2mvsnet.py):
+// too small an angle gives no depth resolution, a large one little overlap.
+//
+// Without points (DeMoN folders, sequences, an empty points3D.txt): from the
+// poses. Sample points fill the reference frustum (a pixel grid times depths
+// spaced evenly in inverse depth over the swept range, as the labels are); a
+// candidate is usable when its viewing direction is within
+// max_view_angle_deg of the reference's and at least min_overlap of the
+// samples project into its image in front of it; it scores the same G(theta)
+// summed over those samples, divided by their count.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "io/scene.hpp"
+#include "recon/pairs.hpp"
+
+namespace vkdps::recon {
+
+struct ViewSelectionOptions {
+  size_t candidates = 10;  // neighbours listed per view (MVSNet lists 10)
+  // The swept depth range, for the pose-based frustum samples.
+  double min_depth = 0.5, max_depth = 32;
+  double max_view_angle_deg = 60;
+  double min_overlap = 0.2;
+  // Pairs scoring below this are not usable (a triangulation angle under
+  // ~1 deg everywhere: the depth would be noise).
+  double min_score = 1e-3;
+};
+
+// The image size of every view, as the depth maps will have it (for the
+// pose-based overlap; the intrinsics in `scene` are for `sizes` divided by
+// `scale`, see select_neighbours).
+struct ViewSize {
+  int width = 0, height = 0;
+  std::array<double, 9> K{};
+};
+
+// Sparse points of a COLMAP model: per point, the indices (into scene.views)
+// of the images that see it, and its position. Empty when sparse/points3D.txt
+// is absent or lists no point. Throws InvalidInput naming the file and line for
+// a malformed line or an IMAGE_ID that images.txt does not list.
+struct SparsePoint {
+  std::array<double, 3> xyz{};
+  std::vector<size_t> views;
+};
+std::vector<SparsePoint> read_sparse_points(const io::Scene& scene);
+
+// For each of `references` (indices into scene.views), its usable neighbours
+// among all the scene's views, best first, at most options.candidates. A
+// reference with none gets an empty list (the caller skips it with a reason).
+PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes,
+                           const std::vector<SparsePoint>& points, const std::vector<size_t>& references,
+                           const ViewSelectionOptions& options);
+
+}  // namespace vkdps::recon

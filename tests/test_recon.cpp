@@ -1,0 +1,293 @@
+// Scene reconstruction without a device: pair files, neighbour selection,
+// filtering and fusion on synthetic scenes with exact depth, the PLY and
+// COLMAP workspace formats.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <unistd.h>
+
+#include "io/scene.hpp"
+#include "recon/colmap_workspace.hpp"
+#include "recon/fusion.hpp"
+#include "recon/pairs.hpp"
+#include "recon/view_selection.hpp"
+#include "vkdps/error.hpp"
+
+namespace vkdps::recon {
+namespace {
+
+namespace fs = std::filesystem;
+
+class TempDir : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("vkdps_recon_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string write(const std::string& name, const std::string& text) {
+    const std::string path = (dir_ / name).string();
+    std::ofstream(path) << text;
+    return path;
+  }
+  fs::path dir_;
+};
+
+// ---------------------------------------------------------------- pairs
+
+using PairsTest = TempDir;
+
+TEST_F(PairsTest, RoundTrip) {
+  const PairList pairs = {{0, {{2, 10.5}, {1, 3}}}, {2, {}}, {1, {{0, 0.25}}}};
+  const std::string path = (dir_ / "pair.txt").string();
+  write_pairs(path, pairs);
+  const PairList back = read_pairs(path, 3);
+  ASSERT_EQ(back.size(), 3u);
+  EXPECT_EQ(format_pairs(back), format_pairs(pairs));
+  EXPECT_EQ(format_pairs(pairs), "3\n0\n2 2 10.5 1 3\n2\n0\n1\n1 0 0.25\n");
+}
+
+void expect_rejected(const std::string& path, size_t views, const std::string& message) {
+  try {
+    read_pairs(path, views);
+    FAIL() << "accepted " << path;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::InvalidInput);
+    EXPECT_NE(std::string(e.what()).find(message), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(PairsTest, MalformedFilesNameTheLine) {
+  expect_rejected(write("a", "2\n0\n1 1 5\n1\n1 x 5\n"), 2, "a:5: expected a non-negative integer");
+  expect_rejected(write("b", "1\n0\n1 7 5\n"), 3, "b:3: a neighbour view index 7 is out of range");
+  expect_rejected(write("c", "1\n0\n1 0 5\n"), 3, "c:3: view 0 is listed as its own neighbour");
+  expect_rejected(write("d", "1\n0\n2 1 5 1 4\n"), 3, "d:3: neighbour 1 listed twice");
+  expect_rejected(write("e", "2\n0\n1 1 5\n"), 3, "e:3: expected a reference view index, found the end");
+  expect_rejected(write("f", "1\n0\n1 1 5\n2\n"), 3, "f:4: data after the 1 entries");
+  expect_rejected(write("g", "1\n0\n1 1 nan\n"), 3, "g:3: expected a finite number");
+  expect_rejected(write("h", "2\n0\n1 1 5\n0\n1 2 5\n"), 3, "h:4: reference view 0 has a second entry");
+  expect_rejected((dir_ / "missing").string(), 3, "missing: cannot open");
+}
+
+// ---------------------------------------------------------------- synthetic cameras
+
+// A camera at `centre` looking along +z rotated by `yaw` degrees about y.
+std::array<double, 12> pose_at(const Eigen::Vector3d& centre, double yaw_deg = 0) {
+  const Eigen::Matrix3d R_wc = Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  const Eigen::Matrix3d R = R_wc.transpose();  // world to camera
+  const Eigen::Vector3d t = -R * centre;
+  std::array<double, 12> pose{};
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) pose[4 * r + c] = R(r, c);
+    pose[4 * r + 3] = t[r];
+  }
+  return pose;
+}
+
+constexpr int kW = 64, kH = 48;
+const std::array<double, 9> kK = {60, 0, 31.5, 0, 60, 23.5, 0, 0, 1};
+
+io::Scene line_of_cameras(const std::vector<std::array<double, 12>>& poses) {
+  io::Scene scene{"synthetic", "demon", {}};
+  for (size_t i = 0; i < poses.size(); ++i)
+    scene.views.push_back({"v" + std::to_string(i), "", kK, poses[i], kW, kH, i + 1});
+  return scene;
+}
+
+TEST(ViewSelection, FromPosesPrefersUsefulBaselinesAndDropsViewsFacingAway) {
+  // Cameras 3 cm apart on a line, all looking along +z but view 5, which looks backwards.
+  std::vector<std::array<double, 12>> poses;
+  for (int i = 0; i < 5; ++i) poses.push_back(pose_at({0.03 * i, 0, 0}));
+  poses.push_back(pose_at({0.06, 0, 0}, 180));
+  const io::Scene scene = line_of_cameras(poses);
+  const std::vector<ViewSize> sizes(scene.views.size(), ViewSize{kW, kH, kK});
+  ViewSelectionOptions options;
+  options.min_depth = 0.5;
+  options.max_depth = 32;
+  const PairList pairs = select_neighbours(scene, sizes, {}, {0, 2, 5}, options);
+  ASSERT_EQ(pairs.size(), 3u);
+  // View 0: every other forward camera is usable, the one facing away is not.
+  ASSERT_EQ(pairs[0].neighbours.size(), 4u);
+  for (const auto& n : pairs[0].neighbours) EXPECT_NE(n.view, 5u);
+  // The triangulation-angle score prefers wider baselines up to ~5 degrees (at
+  // the swept depths, mostly 0.5-3 m): from view 2, views 0 and 4 (6 cm) over 1 and 3 (3 cm).
+  EXPECT_TRUE(pairs[1].neighbours[0].view == 0 || pairs[1].neighbours[0].view == 4) << pairs[1].neighbours[0].view;
+  for (size_t k = 1; k < pairs[1].neighbours.size(); ++k)
+    EXPECT_GE(pairs[1].neighbours[k - 1].score, pairs[1].neighbours[k].score);
+  // View 5 has nobody looking its way.
+  EXPECT_TRUE(pairs[2].neighbours.empty());
+}
+
+TEST(ViewSelection, FromSparsePointsCountsSharedPointsWeightedByAngle) {
+  std::vector<std::array<double, 12>> poses;
+  for (int i = 0; i < 4; ++i) poses.push_back(pose_at({0.1 * i, 0, 0}));
+  const io::Scene scene = line_of_cameras(poses);
+  const std::vector<ViewSize> sizes(scene.views.size(), ViewSize{kW, kH, kK});
+  // Views 0 and 3 share many points; 0 and 1 share one.
+  std::vector<SparsePoint> points;
+  for (int i = 0; i < 20; ++i) points.push_back({{0.1 * i, 0, 2}, {0, 3}});
+  points.push_back({{0, 0, 2}, {0, 1}});
+  const PairList pairs = select_neighbours(scene, sizes, points, {0}, {});
+  ASSERT_EQ(pairs[0].neighbours.size(), 2u);
+  EXPECT_EQ(pairs[0].neighbours[0].view, 3u);
+  EXPECT_EQ(pairs[0].neighbours[1].view, 1u);
+  EXPECT_GT(pairs[0].neighbours[0].score, 10 * pairs[0].neighbours[1].score);
+}
+
+// ---------------------------------------------------------------- fusion
+
+// A view of the plane z = 2 (world), depth exact, confidence 1.
+FusionView plane_view(const std::string& name, const std::array<double, 12>& pose) {
+  FusionView v;
+  v.name = name;
+  v.width = kW;
+  v.height = kH;
+  v.K = kK;
+  v.pose = pose;
+  v.depth.assign(kW * kH, 0.0f);
+  v.confidence.assign(kW * kH, 1.0f);
+  v.rgb.assign(3 * kW * kH, 128);
+  Eigen::Matrix3d R;
+  Eigen::Vector3d t;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) R(r, c) = pose[4 * r + c];
+    t[r] = pose[4 * r + 3];
+  }
+  const Eigen::Vector3d centre = -R.transpose() * t;
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      const Eigen::Vector3d ray = R.transpose() * Eigen::Vector3d((x - kK[2]) / kK[0], (y - kK[5]) / kK[4], 1);
+      const double s = (2 - centre.z()) / ray.z();  // camera-frame z of the hit is s
+      v.depth[y * kW + x] = static_cast<float>(s);
+    }
+  return v;
+}
+
+std::vector<FusionView> three_plane_views() {
+  std::vector<FusionView> views = {plane_view("a", pose_at({0, 0, 0})), plane_view("b", pose_at({0.1, 0, 0})),
+                                   plane_view("c", pose_at({-0.1, 0, 0}))};
+  views[0].neighbours = {1, 2};
+  views[1].neighbours = {0, 2};
+  views[2].neighbours = {0, 1};
+  return views;
+}
+
+size_t kept_count(const std::vector<uint8_t>& kept) {
+  size_t n = 0;
+  for (uint8_t k : kept) n += k;
+  return n;
+}
+
+TEST(Fusion, ExactDepthIsKeptWhereTheNeighboursSeeIt) {
+  const auto views = three_plane_views();
+  const FusionResult result = fuse(views, {});
+  // View a sees the plane's middle, which both others see too, except near the
+  // left and right edges (each neighbour is shifted by 0.1 m = 3 px at 2 m).
+  EXPECT_GT(kept_count(result.kept[0]), size_t(0.85 * kW * kH));
+  EXPECT_EQ(result.points.size(), kept_count(result.kept[0]) + kept_count(result.kept[1]) + kept_count(result.kept[2]));
+  for (const auto& p : result.points) {
+    ASSERT_NEAR(p.z, 2.0f, 1e-4f);
+    // The plane faces the cameras, which look along +z: its normal is -z.
+    ASSERT_NEAR(p.nz, -1.0f, 1e-3f);
+    ASSERT_EQ(p.r, 128);
+  }
+  // Normal maps, camera frame: also -z, unit length.
+  const size_t plane = kW * kH;
+  EXPECT_NEAR(result.normals[0][2 * plane + 10 * kW + 10], -1.0f, 1e-3f);
+}
+
+TEST(Fusion, InconsistentOrUnconfidentPixelsAreDropped) {
+  auto views = three_plane_views();
+  // View a is 3% too far on its left half (beyond the 1% relative depth error),
+  // and unconfident on its bottom rows.
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW / 2; ++x) views[0].depth[y * kW + x] *= 1.03f;
+  for (int y = kH - 8; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) views[0].confidence[y * kW + x] = 0.1f;
+  const FusionResult result = fuse(views, {});
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      const bool kept = result.kept[0][y * kW + x];
+      if (x < kW / 2 || y >= kH - 8) {
+        ASSERT_FALSE(kept) << x << "," << y;
+      }
+    }
+  EXPECT_GT(kept_count(result.kept[0]), size_t(0.3 * kW * kH));
+  // With one consistent neighbour required instead of two, the right half of
+  // b and c still agree with each other where a disagrees.
+  FusionOptions lenient;
+  lenient.min_consistent = 1;
+  EXPECT_GT(kept_count(fuse(views, lenient).kept[1]), kept_count(result.kept[1]));
+}
+
+TEST(Fusion, RejectsMismatchedArrays) {
+  auto views = three_plane_views();
+  views[1].confidence.pop_back();
+  EXPECT_THROW(fuse(views, {}), Error);
+  views = three_plane_views();
+  views[0].neighbours.push_back(7);
+  EXPECT_THROW(fuse(views, {}), Error);
+}
+
+using FusedPlyTest = TempDir;
+
+TEST_F(FusedPlyTest, RoundTripAndRejectsOtherFiles) {
+  const std::vector<FusedPoint> points = {{1, 2, 3, 0, 0, -1, 10, 20, 30}, {-1.5f, 0, 7, 1, 0, 0, 255, 0, 1}};
+  const std::string path = (dir_ / "fused.ply").string();
+  write_fused_ply(path, points);
+  const auto back = read_fused_ply(path);
+  ASSERT_EQ(back.size(), 2u);
+  for (size_t i = 0; i < 2; ++i) {
+    const auto &a = back[i], &b = points[i];
+    EXPECT_TRUE(a.x == b.x && a.y == b.y && a.z == b.z && a.nx == b.nx && a.ny == b.ny && a.nz == b.nz && a.r == b.r &&
+                a.g == b.g && a.b == b.b)
+        << i;
+  }
+  std::string text;
+  {
+    std::ifstream in(path, std::ios::binary);
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  write("truncated.ply", text.substr(0, text.size() - 1));
+  EXPECT_THROW(read_fused_ply((dir_ / "truncated.ply").string()), Error);
+  write("ascii.ply", "ply\nformat ascii 1.0\nelement vertex 0\nend_header\n");
+  EXPECT_THROW(read_fused_ply((dir_ / "ascii.ply").string()), Error);
+}
+
+// ---------------------------------------------------------------- COLMAP workspace
+
+using ColmapWorkspaceTest = TempDir;
+
+TEST_F(ColmapWorkspaceTest, MatFormatAndLayout) {
+  const float values[6] = {1, 2, 3, 4, 5, 6};
+  const auto bytes = colmap_mat_bytes(3, 1, 2, values);
+  const std::string header = "3&1&2&";
+  ASSERT_EQ(bytes.size(), header.size() + 24);
+  EXPECT_EQ(std::string(bytes.begin(), bytes.begin() + header.size()), header);
+  float second;
+  std::memcpy(&second, bytes.data() + header.size() + 4, 4);
+  EXPECT_EQ(second, 2.0f);
+
+  const auto views = three_plane_views();
+  const FusionResult fused = fuse(views, {});
+  write_colmap_workspace(dir_.string(), views, fused);
+  for (const char* file : {"sparse/cameras.txt", "sparse/images.txt", "sparse/points3D.txt", "stereo/fusion.cfg",
+                           "images/a", "stereo/depth_maps/a.geometric.bin", "stereo/normal_maps/c.geometric.bin"})
+    EXPECT_TRUE(fs::is_regular_file(dir_ / file)) << file;
+  EXPECT_EQ(fs::file_size(dir_ / "stereo/depth_maps/b.geometric.bin"), std::string("64&48&1&").size() + 4 * kW * kH);
+  // The sparse model reads back as the same cameras (vkdps's own COLMAP loader).
+  fs::create_directories(dir_ / "images");
+  const io::Scene scene = io::load_scene(dir_.string());
+  ASSERT_EQ(scene.views.size(), 3u);
+  for (int k = 0; k < 9; ++k) EXPECT_NEAR(scene.views[1].K[k], kK[k], 1e-12);
+  for (int k = 0; k < 12; ++k) EXPECT_NEAR(scene.views[1].pose[k], views[1].pose[k], 1e-9);
+}
+
+}  // namespace
+}  // namespace vkdps::recon
