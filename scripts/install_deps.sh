@@ -12,6 +12,11 @@ packages=(
   python3 python3-numpy python3-torch
   clang libclang-rt-14-dev valgrind
 )
+# --test adds what only the test suite uses: Debian's colmap, to check that it
+# reads the dense workspace `vkdps reconstruct` writes (the test skips without it).
+if [ "${1:-}" = "--test" ]; then
+  packages+=(colmap)
+fi
 
 missing=()
 for p in "${packages[@]}"; do

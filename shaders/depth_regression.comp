@@ -5,6 +5,10 @@
 // the identity, so this is also the plain softmax / soft-argmin op. Values are multiplied by
 // value_scale first (1 for DPSNet; a negative sharpness for a classical cost, where low is good).
 //
+// With peak, the expected label is replaced by the best label refined by a parabola through its
+// value and its two neighbours' (the classic method: its softmax is nearly one-hot, so the
+// soft-argmin would be stuck on the labels, 6% apart at 2 m with 64 labels).
+//
 // With write_confidence, also the confidence of that depth as MVSNet defines its probability
 // map: the softmax mass of the four labels floor(e) - 1 .. floor(e) + 2 around the expected
 // label (those outside 0..L-1 count as 0). A sharp, unimodal distribution gives ~1; a flat or
@@ -23,7 +27,13 @@ layout(push_constant) uniform Params {
   float min_depth;
   float value_scale;
   int write_confidence;
+  int peak;
 } p;
+
+float value_at(int l, uint i00, uint i01, uint i10, uint i11, float w00, float w01, float w10, float w11, uint plane) {
+  uint b = p.in_base + uint(l) * plane;
+  return p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
+}
 
 void main() {
   int ox = int(gl_GlobalInvocationID.x);
@@ -40,10 +50,13 @@ void main() {
   uint plane = uint(p.in_h * p.in_w);
 
   float best = -3.402823e38;
+  int best_label = 0;
   for (int l = 0; l < p.labels; ++l) {
-    uint b = p.in_base + uint(l) * plane;
-    float v = p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
-    best = max(best, v);
+    float v = value_at(l, i00, i01, i10, i11, w00, w01, w10, w11, plane);
+    if (v > best) {
+      best = v;
+      best_label = l;
+    }
   }
   float total = 0.0, weighted = 0.0;
   for (int l = 0; l < p.labels; ++l) {
@@ -54,17 +67,22 @@ void main() {
     weighted += float(l) * e;
   }
   float expected = weighted / total;
+  if (p.peak != 0) {
+    expected = float(best_label);
+    if (best_label > 0 && best_label < p.labels - 1) {
+      float below = value_at(best_label - 1, i00, i01, i10, i11, w00, w01, w10, w11, plane);
+      float above = value_at(best_label + 1, i00, i01, i10, i11, w00, w01, w10, w11, plane);
+      float curvature = below - 2.0 * best + above;
+      if (curvature < 0.0) expected += clamp(0.5 * (below - above) / curvature, -0.5, 0.5);
+    }
+  }
   uint out_index = uint(oy * p.out_w + ox);
   depth[p.out_base + out_index] = float(p.labels) * p.min_depth / (expected + 1e-16);
   if (p.write_confidence != 0) {
     int centre = int(floor(expected));
     float mass = 0.0;
-    for (int l = max(centre - 1, 0); l <= min(centre + 2, p.labels - 1); ++l) {
-      uint b = p.in_base + uint(l) * plane;
-      float v =
-          p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
-      mass += exp(v - best);
-    }
+    for (int l = max(centre - 1, 0); l <= min(centre + 2, p.labels - 1); ++l)
+      mass += exp(value_at(l, i00, i01, i10, i11, w00, w01, w10, w11, plane) - best);
     confidence[p.confidence_base + out_index] = mass / total;
   }
 }

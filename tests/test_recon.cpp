@@ -110,16 +110,19 @@ TEST(ViewSelection, FromPosesPrefersUsefulBaselinesAndDropsViewsFacingAway) {
   ViewSelectionOptions options;
   options.min_depth = 0.5;
   options.max_depth = 32;
-  const PairList pairs = select_neighbours(scene, sizes, {}, {0, 2, 5}, options);
+  const PairList pairs = select_neighbours(scene, sizes, {}, {0, 1, 5}, options);
   ASSERT_EQ(pairs.size(), 3u);
   // View 0: every other forward camera is usable, the one facing away is not.
   ASSERT_EQ(pairs[0].neighbours.size(), 4u);
   for (const auto& n : pairs[0].neighbours) EXPECT_NE(n.view, 5u);
   // The triangulation-angle score prefers wider baselines up to ~5 degrees (at
-  // the swept depths, mostly 0.5-3 m): from view 2, views 0 and 4 (6 cm) over 1 and 3 (3 cm).
-  EXPECT_TRUE(pairs[1].neighbours[0].view == 0 || pairs[1].neighbours[0].view == 4) << pairs[1].neighbours[0].view;
-  for (size_t k = 1; k < pairs[1].neighbours.size(); ++k)
-    EXPECT_GE(pairs[1].neighbours[k - 1].score, pairs[1].neighbours[k].score);
+  // the swept depths, mostly 0.5-3 m): from view 1, view 3 or 4 (6 or 9 cm to
+  // the right) first; then view 0 (3 cm to the left), on the other side,
+  // before the remaining one on the right.
+  ASSERT_EQ(pairs[1].neighbours.size(), 4u);
+  const size_t first = pairs[1].neighbours[0].view, second = pairs[1].neighbours[1].view;
+  EXPECT_TRUE(first == 3 || first == 4) << first;
+  EXPECT_EQ(second, 0u) << "after " << first;
   // View 5 has nobody looking its way.
   EXPECT_TRUE(pairs[2].neighbours.empty());
 }
@@ -204,7 +207,7 @@ TEST(Fusion, ExactDepthIsKeptWhereTheNeighboursSeeIt) {
 
 TEST(Fusion, InconsistentOrUnconfidentPixelsAreDropped) {
   auto views = three_plane_views();
-  // View a is 3% too far on its left half (beyond the 1% relative depth error),
+  // View a is 3% too far on its left half (beyond the 2% relative depth error),
   // and unconfident on its bottom rows.
   for (int y = 0; y < kH; ++y)
     for (int x = 0; x < kW / 2; ++x) views[0].depth[y * kW + x] *= 1.03f;
@@ -219,11 +222,11 @@ TEST(Fusion, InconsistentOrUnconfidentPixelsAreDropped) {
       }
     }
   EXPECT_GT(kept_count(result.kept[0]), size_t(0.3 * kW * kH));
-  // With one consistent neighbour required instead of two, the right half of
-  // b and c still agree with each other where a disagrees.
-  FusionOptions lenient;
-  lenient.min_consistent = 1;
-  EXPECT_GT(kept_count(fuse(views, lenient).kept[1]), kept_count(result.kept[1]));
+  // With two consistent neighbours required instead of one, b and c lose the
+  // pixels where they agree with each other but not with a.
+  FusionOptions strict;
+  strict.min_consistent = 2;
+  EXPECT_LT(kept_count(fuse(views, strict).kept[1]), kept_count(result.kept[1]));
 }
 
 TEST(Fusion, RejectsMismatchedArrays) {

@@ -161,6 +161,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
       span(filtered, L * plane), span(depth, static_cast<size_t>(H) * W), L, h, w, H, W, input.min_depth,
       -options_.sharpness};
   regression.confidence = span(confidence, static_cast<size_t>(H) * W);
+  regression.peak = true;
   ops::record_depth_regression(ctx, regression);
   recorder.submit_and_wait();
   report("cost volume, filtering and regression");

@@ -68,6 +68,11 @@ void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
 
 void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes, int h,
                        int w, int radius, const DeviceSpan* multiply_by_guide) {
+  if (radius < 0 || radius > kMaxBoxRadius)
+    throw Error(ErrorCode::LimitExceeded, "box filter: the radius must be 0.." + std::to_string(kMaxBoxRadius) +
+                                              ", is " + std::to_string(radius));
+  // Each invocation computes a run of this many outputs along its pass (box_filter.comp).
+  constexpr int kRun = 8;
   const size_t n = static_cast<size_t>(planes) * h * w;
   const uint32_t guided = multiply_by_guide ? 1u : 0u;
   BoundSpan in = bind_span(ctx.device, input.sub(0, n), false);
@@ -77,14 +82,14 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
                         : in;  // unused by the shader
   BoxPush pc{in.base, guide.base, tmp_out.base, h, w, planes, radius};
   const vk::BufferBinding pass0[] = {in.binding, guide.binding, tmp_out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kBox, {0u, guided}), pass0, &pc, sizeof(pc), div_up(w, 8), div_up(h, 8),
-                        static_cast<uint32_t>(planes));
+  ctx.recorder.dispatch(ctx.pipelines.get(kBox, {0u, guided}), pass0, &pc, sizeof(pc), div_up(div_up(w, kRun), 8),
+                        div_up(h, 8), static_cast<uint32_t>(planes));
   BoundSpan tmp_in = bind_span(ctx.device, scratch.sub(0, n), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, n), true);
   pc = {tmp_in.base, tmp_in.base, out.base, h, w, planes, radius};
   const vk::BufferBinding pass1[] = {tmp_in.binding, tmp_in.binding, out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kBox, {1u, 0u}), pass1, &pc, sizeof(pc), div_up(w, 8), div_up(h, 8),
-                        static_cast<uint32_t>(planes));
+  ctx.recorder.dispatch(ctx.pipelines.get(kBox, {1u, 0u}), pass1, &pc, sizeof(pc), div_up(w, 8),
+                        div_up(div_up(h, kRun), 8), static_cast<uint32_t>(planes));
 }
 
 void record_guided_coefficients(OpContext& ctx, DeviceSpan mean_p, DeviceSpan mean_ip, DeviceSpan stats, DeviceSpan a,

@@ -21,6 +21,10 @@ inline constexpr int kMaxZnccRadius = 8;
 
 void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args);
 
+// The largest radius the box filter's shader holds prefix sums for (MAX_RADIUS
+// in box_filter.comp); record_box_filter throws LimitExceeded beyond it.
+inline constexpr int kMaxBoxRadius = 16;
+
 // Box mean of radius r over `planes` planes of h x w (normalised by the
 // in-image window area), optionally of input * guide. `scratch` holds one
 // intermediate of the same size as input.

@@ -29,7 +29,7 @@ struct RegressionPush {
   uint32_t in_base, out_base, confidence_base;
   int32_t labels, in_h, in_w, out_h, out_w;
   float scale_y, scale_x, min_depth, value_scale;
-  int32_t write_confidence;
+  int32_t write_confidence, peak;
 };
 static_assert(sizeof(RegressionPush) <= 128);
 
@@ -120,7 +120,8 @@ void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
                     static_cast<float>(args.in_w) / args.out_w,
                     args.min_depth,
                     args.value_scale,
-                    confidence ? 1 : 0};
+                    confidence ? 1 : 0,
+                    args.peak ? 1 : 0};
   const vk::BufferBinding bindings[] = {in.binding, out.binding, conf.binding};
   ctx.recorder.dispatch(ctx.pipelines.get(kRegression, {}), bindings, &pc, sizeof(pc), div_up(args.out_w, 8),
                         div_up(args.out_h, 8), 1);

@@ -47,6 +47,9 @@ struct DepthRegressionArgs {
   // Optional out_h x out_w: the softmax mass of the four labels around the
   // expected one (MVSNet's probability map), see depth_regression.comp.
   DeviceSpan confidence{};
+  // The best label refined by a parabola through it and its neighbours instead
+  // of the soft-argmin (sub-label precision for a nearly one-hot softmax).
+  bool peak = false;
 };
 
 void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);

@@ -23,10 +23,14 @@
 
 namespace vkdps::recon {
 
+// Defaults chosen on hololens_seq_100 with the classic method (README, "Whole
+// scenes"): one agreeing neighbour out of up to ten, within 2% in depth and a
+// pixel, kept 62% of the ground-truth pixels at a1 0.967; two agreeing kept
+// 37% at 0.976 (COLMAP's stereo_fusion, with many more views, asks for more).
 struct FusionOptions {
   float min_confidence = 0.3f;
-  int min_consistent = 2;
-  double max_relative_depth_error = 0.01;
+  int min_consistent = 1;
+  double max_relative_depth_error = 0.02;
   double max_reprojection_error = 1.0;  // pixels
 };
 

@@ -158,14 +158,37 @@ PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& 
         if (s != references[e]) scores[e][s] = pose_score(cameras[references[e]], cameras[s], options);
   }
   for (size_t e = 0; e < references.size(); ++e) {
-    auto& list = pairs[e].neighbours;
+    const size_t r = references[e];
+    std::vector<Neighbour> usable;
     for (size_t s = 0; s < n; ++s)
-      if (s != references[e] && scores[e][s] >= options.min_score) list.push_back({s, scores[e][s]});
-    // Ties broken by index, so the choice is deterministic.
-    std::sort(list.begin(), list.end(), [](const Neighbour& a, const Neighbour& b) {
-      return a.score != b.score ? a.score > b.score : a.view < b.view;
-    });
-    if (list.size() > options.candidates) list.resize(options.candidates);
+      if (s != r && scores[e][s] >= options.min_score) usable.push_back({s, scores[e][s]});
+    // Greedy, with sides: a candidate whose baseline points within 60 degrees
+    // of an already chosen one's waits until no other is left, so that the
+    // sources surround the reference (what one view cannot see for occlusion,
+    // one on the other side usually can); among equals, the best score first.
+    auto& list = pairs[e].neighbours;
+    std::vector<Eigen::Vector3d> chosen_directions;
+    auto same_side = [&](const Neighbour& c) {
+      const Eigen::Vector3d direction = (cameras[c.view].centre - cameras[r].centre).normalized();
+      for (const auto& d : chosen_directions)
+        if (direction.dot(d) > options.same_side_cosine) return true;
+      return false;
+    };
+    while (!usable.empty() && list.size() < options.candidates) {
+      size_t best = 0;
+      bool best_same_side = same_side(usable[0]);
+      for (size_t k = 1; k < usable.size(); ++k) {
+        const bool k_same_side = same_side(usable[k]);
+        // usable is in index order: ties keep the lower index, so the choice is deterministic.
+        if (k_same_side < best_same_side || (k_same_side == best_same_side && usable[k].score > usable[best].score)) {
+          best = k;
+          best_same_side = k_same_side;
+        }
+      }
+      chosen_directions.push_back((cameras[usable[best].view].centre - cameras[r].centre).normalized());
+      list.push_back(usable[best]);
+      usable.erase(usable.begin() + static_cast<std::ptrdiff_t>(best));
+    }
   }
   return pairs;
 }

@@ -33,6 +33,10 @@ struct ViewSelectionOptions {
   // Pairs scoring below this are not usable (a triangulation angle under
   // ~1 deg everywhere: the depth would be noise).
   double min_score = 1e-3;
+  // Neighbours are picked greedily; a candidate whose baseline (from the
+  // reference's centre) makes a cosine above this with an already picked
+  // one's comes after all others: sources on all sides of the reference.
+  double same_side_cosine = 0.5;
 };
 
 // The image size of every view, as the depth maps will have it (for the
@@ -54,7 +58,8 @@ struct SparsePoint {
 std::vector<SparsePoint> read_sparse_points(const io::Scene& scene);
 
 // For each of `references` (indices into scene.views), its usable neighbours
-// among all the scene's views, best first, at most options.candidates. A
+// among all the scene's views, at most options.candidates, in the greedy
+// order described at same_side_cosine (listed with their undiscounted scores). A
 // reference with none gets an empty list (the caller skips it with a reason).
 PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes,
                            const std::vector<SparsePoint>& points, const std::vector<size_t>& references,

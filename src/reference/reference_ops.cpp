@@ -190,7 +190,7 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 }
 
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
-                                    float value_scale, std::vector<float>* confidence) {
+                                    float value_scale, std::vector<float>* confidence, bool peak) {
   std::vector<float> up = upsample_bilinear(cost, labels, h, w, oh, ow);
   for (auto& v : up) v *= value_scale;
   const size_t plane = static_cast<size_t>(oh) * ow;
@@ -198,14 +198,27 @@ std::vector<float> depth_regression(const float* cost, int labels, int h, int w,
   if (confidence) confidence->assign(plane, 0.0f);
   for (size_t i = 0; i < plane; ++i) {
     double best = -INFINITY;
-    for (int l = 0; l < labels; ++l) best = std::max(best, static_cast<double>(up[l * plane + i]));
+    int best_label = 0;
+    for (int l = 0; l < labels; ++l)
+      if (up[l * plane + i] > best) {
+        best = up[l * plane + i];
+        best_label = l;
+      }
     double total = 0, weighted = 0;
     for (int l = 0; l < labels; ++l) {
       double e = std::exp(up[l * plane + i] - best);
       total += e;
       weighted += l * e;
     }
-    const double expected = weighted / total;
+    double expected = weighted / total;
+    if (peak) {
+      expected = best_label;
+      if (best_label > 0 && best_label < labels - 1) {
+        const double below = up[(best_label - 1) * plane + i], above = up[(best_label + 1) * plane + i];
+        const double curvature = below - 2 * best + above;
+        if (curvature < 0) expected += std::clamp(0.5 * (below - above) / curvature, -0.5, 0.5);
+      }
+    }
     depth[i] = static_cast<float>(labels * static_cast<double>(min_depth) / (expected + 1e-16));
     if (confidence) {
       const int centre = static_cast<int>(std::floor(expected));

@@ -45,9 +45,11 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 // Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
 // With `confidence`, also the softmax mass of labels floor(e) - 1 .. floor(e) + 2
-// per output pixel (MVSNet's probability map).
+// per output pixel (MVSNet's probability map). With `peak`, the best label
+// refined by a parabola through it and its neighbours replaces e.
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
-                                    float value_scale = 1.0f, std::vector<float>* confidence = nullptr);
+                                    float value_scale = 1.0f, std::vector<float>* confidence = nullptr,
+                                    bool peak = false);
 
 // 1 - ZNCC of reference and warped [labels][h][w] over a (2r+1)^2 window, as
 // zncc_cost.comp defines it (intensities offset by +1; warped 0 = invalid).
