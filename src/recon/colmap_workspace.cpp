@@ -21,6 +21,23 @@ void write_text(const fs::path& path, const std::string& text) {
   io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
+// Every kSparseGrid-th kept pixel in x and y becomes a sparse point.
+constexpr int kSparseGrid = 16;
+
+Eigen::Matrix3d rotation(const FusionView& v) {
+  Eigen::Matrix3d R;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = v.pose[4 * r + c];
+  return R;
+}
+
+Eigen::Matrix3d intrinsics(const FusionView& v) {
+  Eigen::Matrix3d K;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) K(r, c) = v.K[3 * r + c];
+  return K;
+}
+
 std::string number(double v) {
   char text[32];
   std::snprintf(text, sizeof text, "%.17g", v);
@@ -44,8 +61,52 @@ std::vector<uint8_t> colmap_mat_bytes(int width, int height, int channels, const
 
 void write_colmap_workspace(const std::string& dir, const std::vector<FusionView>& views, const FusionResult& fused) {
   const fs::path root(dir);
+  // Sparse points tell COLMAP's fusion which images overlap (it traverses a
+  // pixel's consistent pixels in those): kept pixels on a grid, each with a
+  // track of its view and the neighbours it projects into.
+  struct Observation {
+    double u, v;
+    size_t point;
+  };
+  std::vector<std::vector<Observation>> observations(views.size());
+  std::string points = "# POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n";
+  size_t next_point = 1;
+  for (size_t i = 0; i < views.size(); ++i) {
+    const FusionView& v = views[i];
+    const Eigen::Matrix3d R = rotation(v), K = intrinsics(v);
+    const Eigen::Vector3d t(v.pose[3], v.pose[7], v.pose[11]);
+    for (int y = kSparseGrid / 2; y < v.height; y += kSparseGrid)
+      for (int x = kSparseGrid / 2; x < v.width; x += kSparseGrid) {
+        const size_t p = static_cast<size_t>(y) * v.width + x;
+        if (!fused.kept[i][p]) continue;
+        const Eigen::Vector3d world = R.transpose() * (v.depth[p] * (K.inverse() * Eigen::Vector3d(x, y, 1)) - t);
+        std::vector<std::pair<size_t, Eigen::Vector2d>> track = {{i, {x, y}}};
+        for (size_t s : v.neighbours) {
+          const FusionView& n = views[s];
+          const Eigen::Vector3d in_n = rotation(n) * world + Eigen::Vector3d(n.pose[3], n.pose[7], n.pose[11]);
+          if (!(in_n.z() > 0)) continue;
+          const Eigen::Vector3d q = intrinsics(n) * in_n;
+          const double u = q.x() / q.z(), w = q.y() / q.z();
+          if (u >= -0.5 && w >= -0.5 && u < n.width - 0.5 && w < n.height - 0.5) track.push_back({s, {u, w}});
+        }
+        if (track.size() < 2) continue;
+        const size_t id = next_point++;
+        char text[160];
+        std::snprintf(text, sizeof text, "%zu %.17g %.17g %.17g %d %d %d 0", id, world.x(), world.y(), world.z(),
+                      v.rgb[3 * p], v.rgb[3 * p + 1], v.rgb[3 * p + 2]);
+        points += text;
+        for (const auto& [view, uv] : track) {
+          std::snprintf(text, sizeof text, " %zu %zu", view + 1, observations[view].size());
+          points += text;
+          observations[view].push_back({uv.x(), uv.y(), id});
+        }
+        points += '\n';
+      }
+  }
+
   std::string cameras = "# CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[] (one camera per image, at the depth maps' size)\n";
-  std::string images = "# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] (none)\n";
+  std::string images =
+      "# IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] as (X, Y, POINT3D_ID)\n";
   std::string names;
   for (size_t i = 0; i < views.size(); ++i) {
     const FusionView& v = views[i];
@@ -54,12 +115,17 @@ void write_colmap_workspace(const std::string& dir, const std::vector<FusionView
     cameras += id + " PINHOLE " + std::to_string(v.width) + " " + std::to_string(v.height) + " " + number(v.K[0]) +
                " " + number(v.K[4]) + " " + number(v.K[2] + io::kColmapPixelCentre) + " " +
                number(v.K[5] + io::kColmapPixelCentre) + "\n";
-    Eigen::Matrix3d R;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) R(r, c) = v.pose[4 * r + c];
-    const Eigen::Quaterniond q(R);
+    const Eigen::Quaterniond q(rotation(v));
     images += id + " " + number(q.w()) + " " + number(q.x()) + " " + number(q.y()) + " " + number(q.z()) + " " +
-              number(v.pose[3]) + " " + number(v.pose[7]) + " " + number(v.pose[11]) + " " + id + " " + v.name + "\n\n";
+              number(v.pose[3]) + " " + number(v.pose[7]) + " " + number(v.pose[11]) + " " + id + " " + v.name + "\n";
+    for (size_t k = 0; k < observations[i].size(); ++k) {
+      const Observation& o = observations[i][k];
+      char text[96];
+      std::snprintf(text, sizeof text, "%s%.9g %.9g %zu", k ? " " : "", o.u + io::kColmapPixelCentre,
+                    o.v + io::kColmapPixelCentre, o.point);
+      images += text;
+    }
+    images += '\n';
     names += v.name + "\n";
 
     const fs::path image_path = root / "images" / v.name;
@@ -84,7 +150,7 @@ void write_colmap_workspace(const std::string& dir, const std::vector<FusionView
   }
   write_text(root / "sparse" / "cameras.txt", cameras);
   write_text(root / "sparse" / "images.txt", images);
-  write_text(root / "sparse" / "points3D.txt", "# POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] (none)\n");
+  write_text(root / "sparse" / "points3D.txt", points);
   write_text(root / "stereo" / "fusion.cfg", names);
 }
 

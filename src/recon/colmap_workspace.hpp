@@ -3,7 +3,10 @@
 // from vkdps's depth maps:
 //
 //   DIR/images/NAME                       the image at the depth maps' size
-//   DIR/sparse/{cameras,images,points3D}.txt   PINHOLE cameras for that size, the poses, no points
+//   DIR/sparse/{cameras,images,points3D}.txt   PINHOLE cameras for that size, the poses, and
+//                                         sparse points (kept pixels on a grid, tracked into
+//                                         the neighbours): COLMAP's fusion finds overlapping
+//                                         images by their shared points
 //   DIR/stereo/depth_maps/NAME.geometric.bin   filtered depth (0 = dropped)
 //   DIR/stereo/normal_maps/NAME.geometric.bin  unit normals, camera frame
 //   DIR/stereo/fusion.cfg                  the image names, one a line
