@@ -11,15 +11,28 @@ set(VKDPS_TEST_DEVICE "llvmpipe" CACHE STRING "Device selector the tests use")
 # environment the layer also validates synchronization (scripts/ci_reliability.sh).
 set(VKDPS_TEST_FAIL_REGEX "\\[validation (error|warning)\\]|Validation (Error|Warning)|VUID-")
 
+# What every test process gets. gtest_discover_tests(PROPERTIES ENVIRONMENT ...)
+# cannot carry it: CMake 3.25 splits a list-valued ENVIRONMENT into separate
+# properties, so only the first variable arrived. The environment is set instead
+# by a script ctest runs after each binary's discovered tests are added, from
+# the TEST_LIST it fills; tests/test_environment_guard.cpp fails any test
+# process that runs without it.
+set(VKDPS_TEST_ENVIRONMENT
+    "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+
 function(vkdps_add_test name)
-  add_executable(${name} ${ARGN})
+  add_executable(${name} ${ARGN} test_environment_guard.cpp)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
   target_link_libraries(${name} PRIVATE vkdps_core GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
   gtest_discover_tests(${name}
-    PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}"
-               FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}"
+    TEST_LIST ${name}_TESTS
+    PROPERTIES FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}"
     DISCOVERY_TIMEOUT 60)
+  set(script ${CMAKE_CURRENT_BINARY_DIR}/${name}_environment.cmake)
+  file(GENERATE OUTPUT ${script} CONTENT
+       "foreach(test \${${name}_TESTS})\n  set_tests_properties(\${test} PROPERTIES ENVIRONMENT [==[${VKDPS_TEST_ENVIRONMENT}]==])\nendforeach()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${script})
 endfunction()
 
 include(GoogleTest)
@@ -36,12 +49,12 @@ add_dependencies(test_cli vkdps)
 # The benchmark harness on a tiny configuration, so it cannot rot: it checks
 # every op against the CPU reference before timing it and exits non-zero if not.
 add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
-set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                            FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
 # `cmake --install` + a consumer project using find_package(vkdps) and pkg-config.
 add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
-set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                                  FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
 # A random-weights file for the tests and examples that need one without PyTorch.
@@ -56,7 +69,7 @@ if(VKDPS_BUILD_EXAMPLES)
   add_test(NAME example_embed COMMAND embed ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw)
   set_tests_properties(example_embed PROPERTIES
     FIXTURES_REQUIRED random_weights
-    ENVIRONMENT "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1"
+    ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
     FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 endif()
 vkdps_add_test(test_api test_api.cpp)

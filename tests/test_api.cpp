@@ -53,6 +53,13 @@ class ApiTest : public ::testing::Test {
 };
 std::string ApiTest::path_;
 
+// The suite's environment (VKDPS_VALIDATION=1) reaches contexts made with default options,
+// so every test here runs under the Khronos validation layer and a message would fail it.
+TEST_F(ApiTest, DefaultContextRunsUnderTheValidationLayer) {
+  Context context;
+  EXPECT_TRUE(context.validation_enabled());
+}
+
 TEST_F(ApiTest, TwoThreadsShareContextAndWeights) {
   auto context = std::make_shared<Context>();
   auto weights = Weights::load(path_);

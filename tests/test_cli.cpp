@@ -138,6 +138,15 @@ TEST_F(CliTest, DevicesListsLavapipe) {
   EXPECT_NE(r.output.find("llvmpipe"), std::string::npos);
 }
 
+// The CLI inherits the suite's environment, so every run here is validated and
+// a validation message would fail the test (the CLI also exits 1 on one).
+TEST_F(CliTest, RunsUnderTheValidationLayer) {
+  auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") +
+                 " --method classic --size 160x128 --labels 8 --quiet");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("Khronos validation layer on"), std::string::npos);
+}
+
 TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
   auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic");
   ASSERT_EQ(r.code, 0);

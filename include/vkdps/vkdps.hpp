@@ -82,6 +82,9 @@ class Context {
 
   static std::vector<DeviceInfo> list_devices();
   const DeviceInfo& device() const;
+  // Whether the Khronos validation layer is on for this context (an adopted
+  // device's own validation setup is the application's and is not reported).
+  bool validation_enabled() const;
   // Validation messages reported so far (0 unless validation is on).
   size_t validation_message_count() const;
   GpuContext& gpu();  // internal

@@ -83,6 +83,7 @@ std::vector<DeviceInfo> Context::list_devices() {
 }
 
 const DeviceInfo& Context::device() const { return info_; }
+bool Context::validation_enabled() const { return gpu_->validation_enabled(); }
 size_t Context::validation_message_count() const { return gpu_->validation_message_count(); }
 GpuContext& Context::gpu() { return *gpu_; }
 

@@ -237,9 +237,11 @@ int cmd_run(const RunArgs& a) {
     write_outputs(a.outdir, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
                   images[0], progress);
   std::fprintf(stderr,
-               "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory %s\n",
+               "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory "
+               "%s%s\n",
                estimator.method(), context->device().name.c_str(), width, height, a.labels, request.sources.size(),
-               progress.elapsed(), progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str());
+               progress.elapsed(), progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str(),
+               context->validation_enabled() ? ", Khronos validation layer on" : "");
   if (size_t messages = context->validation_message_count()) {
     std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
     return 1;

@@ -53,6 +53,7 @@ class GpuContext {
   void upload(const vk::Buffer& buffer, const void* data, size_t bytes, size_t offset = 0);
   void download(const vk::Buffer& buffer, void* data, size_t bytes, size_t offset = 0);
 
+  bool validation_enabled() const { return instance_->validation_enabled(); }
   // Validation messages reported so far (0 when validation is off).
   size_t validation_message_count() const { return instance_->validation_message_count(); }
 
