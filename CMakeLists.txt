@@ -68,6 +68,7 @@ add_library(vkdps_objects OBJECT
   src/ops/image_input.cpp
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
+  src/reference/comparison.cpp
   src/weights/weights_file.cpp
   src/io/npy.cpp
   src/io/atomic_file.cpp

@@ -5,28 +5,15 @@
 #include "gpu_test.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "random_weights.hpp"
+#include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
 
-// Relative error as the DPSNet parity criteria use it.
-struct DepthError {
-  double median = 0, max = 0;
-};
-
-DepthError relative_depth_error(const std::vector<float>& actual, const std::vector<float>& expected) {
-  std::vector<double> rel(actual.size());
-  for (size_t i = 0; i < actual.size(); ++i)
-    rel[i] = std::fabs(static_cast<double>(actual[i]) - expected[i]) / std::fabs(static_cast<double>(expected[i]));
-  std::vector<double> sorted = rel;
-  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-  DepthError e;
-  e.median = sorted[sorted.size() / 2];
-  e.max = *std::max_element(rel.begin(), rel.end());
-  return e;
-}
+using reference::relative_depth_error;
+using reference::relative_max_abs_error;
 
 struct Scene {
   std::vector<std::vector<uint8_t>> pixels;
@@ -34,7 +21,7 @@ struct Scene {
 };
 
 // Smooth random textures; source views see the reference scene from poses a
-// few degrees and centimetres away.
+// few degrees and centimetres away, through cameras of their own.
 Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(0, 1);
@@ -49,13 +36,15 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
               127.5 + 100 * std::sin(f[c] * x + c) * std::cos(f[(c + 1) % 3] * y) + 20 * (u(rng) - 0.5));
     s.pixels.push_back(std::move(px));
   }
-  std::array<double, 9> K = {0.9 * w, 0, w / 2.0 - 0.5, 0, 0.9 * w, h / 2.0 + 0.5, 0, 0, 1};
   for (int v = 0; v <= sources; ++v) {
     net::ViewInput view;
     view.width = w;
     view.height = h;
     view.rgb = s.pixels[v].data();
-    view.K = K;
+    // Every view its own camera (focal length and principal point), so that a
+    // forward using the reference's intrinsics for a source (or the reverse) fails.
+    const double f = 0.9 * w * (1 + 0.12 * v);
+    view.K = {f, 0, w / 2.0 - 0.5 + 3 * v, 0, f * (1 - 0.02 * v), h / 2.0 + 0.5 - 2 * v, 0, 0, 1};
     double a = 0.03 * v, b = -0.02 * v;
     // Rotation about y then x, translation along x and z.
     double ca = std::cos(a), sa = std::sin(a), cb = std::cos(b), sb = std::sin(b);
@@ -70,15 +59,6 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
   return s;
 }
 
-double relative_max_abs(const std::vector<float>& a, const std::vector<float>& b) {
-  double err = 0, ref = 0;
-  for (size_t i = 0; i < a.size(); ++i) {
-    err = std::max(err, std::fabs(static_cast<double>(a[i]) - b[i]));
-    ref = std::max(ref, std::fabs(static_cast<double>(b[i])));
-  }
-  return err / ref;
-}
-
 TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   WeightsFile weights = random_dpsnet_weights(42);
   net::DeviceWeights device_weights(gpu(), weights);
@@ -90,8 +70,8 @@ TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   auto got = vulkan.run(scene.input, options);
   auto want = reference::dpsnet_forward(weights, scene.input);
 
-  double cost_err = relative_max_abs(got.cost, want.cost);
-  double refined_err = relative_max_abs(got.refined, want.refined);
+  double cost_err = relative_max_abs_error(got.cost, want.cost);
+  double refined_err = relative_max_abs_error(got.refined, want.refined);
   auto depth = relative_depth_error(got.depth, want.depth);
   auto initial = relative_depth_error(got.initial_depth, want.initial_depth);
   std::printf(
@@ -107,6 +87,32 @@ TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   // The check is only meaningful if the random network produces a varied depth map.
   auto [lo, hi] = std::minmax_element(want.depth.begin(), want.depth.end());
   EXPECT_GT(*hi / *lo, 1.2) << "random weights gave a nearly constant depth map";
+}
+
+// The parity measures cannot be fooled by NaN, infinity, a size mismatch or a
+// non-positive expected depth: each gives +infinity, which fails every bound.
+TEST(ParityMeasureTest, NonFiniteValuesAndSizeMismatchFail) {
+  const float nan = std::nanf(""), inf = INFINITY;
+  const std::vector<float> good = {1.0f, 2.0f, 3.0f, 4.0f};
+  EXPECT_EQ(relative_max_abs_error(good, good), 0.0);
+  EXPECT_NEAR(relative_max_abs_error({1.0f, 2.0f, 3.0f, 4.4f}, good), 0.1, 1e-6);
+  auto all_nan = std::vector<float>(4, nan);
+  auto one_inf = good;
+  one_inf[2] = inf;
+  for (const auto& bad : {all_nan, one_inf, std::vector<float>{1.0f, 2.0f, 3.0f}, std::vector<float>{}}) {
+    EXPECT_EQ(relative_max_abs_error(bad, good), INFINITY);
+    EXPECT_EQ(relative_max_abs_error(good, bad), INFINITY);
+    EXPECT_EQ(relative_depth_error(bad, good).median, INFINITY);
+    EXPECT_EQ(relative_depth_error(bad, good).max, INFINITY);
+    EXPECT_EQ(relative_depth_error(good, bad).median, INFINITY);
+  }
+  auto half_nan = good;
+  half_nan[0] = half_nan[1] = nan;
+  EXPECT_EQ(relative_depth_error(half_nan, good).median, INFINITY);
+  EXPECT_EQ(relative_depth_error(good, {1.0f, 0.0f, 3.0f, 4.0f}).median, INFINITY) << "an expected depth of 0";
+  auto e = relative_depth_error({1.0f, 2.0f, 3.3f, 4.0f}, good);
+  EXPECT_EQ(e.median, 0.0);
+  EXPECT_NEAR(e.max, 0.1, 1e-6);
 }
 
 // Bad input is rejected before any device work, with a message naming the fault.

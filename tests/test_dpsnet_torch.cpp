@@ -11,6 +11,7 @@
 #include "gpu_test.hpp"
 #include "io/npy.hpp"
 #include "net/dpsnet_vulkan.hpp"
+#include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 
 namespace vkdps::testing {
@@ -45,23 +46,12 @@ struct Comparison {
 Comparison compare(const std::vector<float>& cost, const std::vector<float>& refined, const std::vector<float>& depth,
                    const std::vector<float>& want_cost, const std::vector<float>& want_refined,
                    const std::vector<float>& want_depth) {
-  auto rel_max_abs = [](const std::vector<float>& a, const std::vector<float>& b) {
-    double err = 0, ref = 0;
-    for (size_t i = 0; i < b.size(); ++i) {
-      err = std::max(err, std::fabs(static_cast<double>(a[i]) - b[i]));
-      ref = std::max(ref, std::fabs(static_cast<double>(b[i])));
-    }
-    return err / ref;
-  };
   Comparison c;
-  c.cost = rel_max_abs(cost, want_cost);
-  c.refined = rel_max_abs(refined, want_refined);
-  std::vector<double> rel(depth.size());
-  for (size_t i = 0; i < depth.size(); ++i)
-    rel[i] = std::fabs(static_cast<double>(depth[i]) - want_depth[i]) / want_depth[i];
-  c.depth_max = *std::max_element(rel.begin(), rel.end());
-  std::nth_element(rel.begin(), rel.begin() + rel.size() / 2, rel.end());
-  c.depth_median = rel[rel.size() / 2];
+  c.cost = reference::relative_max_abs_error(cost, want_cost);
+  c.refined = reference::relative_max_abs_error(refined, want_refined);
+  const auto e = reference::relative_depth_error(depth, want_depth);
+  c.depth_median = e.median;
+  c.depth_max = e.max;
   return c;
 }
 
@@ -99,9 +89,9 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
   std::vector<std::vector<uint8_t>> pixels;
   pixels.push_back(load_u8("ref.npy"));
   for (int j = 0; j < c.views; ++j) pixels.push_back(load_u8("src" + std::to_string(j) + ".npy"));
-  auto K = npy_as_double(read_npy((dir / "K.npy").string()));
+  auto Ks = npy_as_double(read_npy((dir / "Ks.npy").string()));
   auto poses = npy_as_double(read_npy((dir / "poses.npy").string()));
-  ASSERT_EQ(K.size(), 9u);
+  ASSERT_EQ(Ks.size(), 9u * (c.views + 1));
   ASSERT_EQ(poses.size(), 12u * (c.views + 1));
   net::DpsnetInput input;
   input.labels = c.labels;
@@ -111,7 +101,7 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
     view.width = c.width;
     view.height = c.height;
     view.rgb = pixels[v].data();
-    std::copy(K.begin(), K.end(), view.K.begin());
+    std::copy(Ks.begin() + 9 * v, Ks.begin() + 9 * (v + 1), view.K.begin());
     std::copy(poses.begin() + 12 * v, poses.begin() + 12 * (v + 1), view.pose.begin());
     if (v == 0)
       input.reference = view;
@@ -143,8 +133,11 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(
         // The released checkpoint's own flavour: legacy (pre-1.6) format, DataParallel's module. prefix.
         TorchCase{"128x160_L16_1view_legacy", 128, 160, 16, 1, 0.5f, 0, "--module-prefix"},
-        // Zip format, bare keys, no num_batches_tracked (PyTorch 0.4.0 checkpoints).
-        TorchCase{"144x192_L24_2views_zip", 144, 192, 24, 2, 0.5f, 1, "--zip --drop-num-batches-tracked"}),
+        // Zip format, bare keys, no num_batches_tracked (PyTorch 0.4.0 checkpoints); every
+        // view with its own camera (focal length and principal point), so K_ref and K_src
+        // must each be used where they belong.
+        TorchCase{"144x192_L24_2views_zip_per_view_K", 144, 192, 24, 2, 0.5f, 1,
+                  "--zip --drop-num-batches-tracked --per-view-intrinsics"}),
     [](const auto& info) { return std::string(info.param.name); });
 
 }  // namespace

@@ -565,6 +565,12 @@ std::array<double, 9> intrinsics(int h, int w) {
   return {0.9 * w, 0, (w - 1) / 2.0 + 0.3, 0, 0.9 * w, (h - 1) / 2.0 - 0.2, 0, 0, 1};
 }
 
+// A source camera other than the reference's: longer focal lengths (unequal in
+// x and y) and a principal point some pixels away.
+std::array<double, 9> source_intrinsics(int h, int w) {
+  return {1.1 * w, 0, (w - 1) / 2.0 - 2.5, 0, 1.07 * w, (h - 1) / 2.0 + 1.5, 0, 0, 1};
+}
+
 // Smooth random map: a sum of low-frequency sinusoids, so bilinear sampling is well conditioned.
 std::vector<float> smooth_map(int c, int h, int w, std::mt19937& rng) {
   std::uniform_real_distribution<float> dist(0.0f, 1.0f);
@@ -585,6 +591,7 @@ struct SweepCase {
   float min_depth;
   double ax, ay, az, tx, ty, tz;
   int max_labels_per_dispatch;
+  bool same_camera;  // the source shares the reference's intrinsics
 };
 
 class PlaneSweepTest : public GpuTest, public ::testing::WithParamInterface<SweepCase> {};
@@ -594,10 +601,11 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   std::mt19937 rng(11);
   auto ref = random_values(static_cast<size_t>(c.c) * c.h * c.w, rng);
   auto src = smooth_map(c.c, c.h, c.w, rng);
-  auto K = intrinsics(c.h, c.w);
+  auto K_ref = intrinsics(c.h, c.w);
+  auto K_src = c.same_camera ? K_ref : source_intrinsics(c.h, c.w);
   Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
-  auto expected =
-      reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K, K, pose.R, pose.t);
+  auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K_ref,
+                                         K_src, pose.R, pose.t);
   DeviceArray r = upload(ref), s = upload(src), out = poisoned(expected.size());
   ops::PlaneSweepArgs args;
   args.reference = r.span();
@@ -610,7 +618,7 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   args.min_depth = c.min_depth;
   args.first_label = 0;
   args.label_count = c.labels;
-  args.geometry = ops::plane_sweep_geometry(K, K, pose.R, pose.t);
+  args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
   args.max_labels_per_dispatch = c.max_labels_per_dispatch;
   run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
   EXPECT_TRUE(matches_reference(download(out), expected, std::string("plane sweep ") + c.name));
@@ -618,23 +626,27 @@ TEST_P(PlaneSweepTest, MatchesReference) {
 
 INSTANTIATE_TEST_SUITE_P(
     Shapes, PlaneSweepTest,
-    ::testing::Values(SweepCase{"32ch_31x41_L16", 32, 31, 41, 16, 0.5f, 0.03, -0.05, 0.02, 0.2, -0.05, 0.03, 0},
-                      SweepCase{"8ch_60x80_L64_chunked", 8, 60, 80, 64, 0.5f, -0.02, 0.04, 0.01, -0.15, 0.1, -0.1, 5},
-                      SweepCase{"3ch_17x23_L7_behind_camera", 3, 17, 23, 7, 0.2f, 0.4, 0.6, 0.1, 0.8, 0.5, -1.5, 0}),
+    ::testing::Values(
+        SweepCase{"32ch_31x41_L16", 32, 31, 41, 16, 0.5f, 0.03, -0.05, 0.02, 0.2, -0.05, 0.03, 0, false},
+        SweepCase{"32ch_31x41_L16_same_camera", 32, 31, 41, 16, 0.5f, 0.03, -0.05, 0.02, 0.2, -0.05, 0.03, 0, true},
+        SweepCase{"8ch_60x80_L64_chunked", 8, 60, 80, 64, 0.5f, -0.02, 0.04, 0.01, -0.15, 0.1, -0.1, 5, false},
+        SweepCase{"3ch_17x23_L7_behind_camera", 3, 17, 23, 7, 0.2f, 0.4, 0.6, 0.1, 0.8, 0.5, -1.5, 0, false}),
     [](const auto& info) { return std::string(info.param.name); });
 
 // The warp against OpenCV: for one label, the warped source channel must equal
-// cv::warpPerspective with the plane's homography (WARP_INVERSE_MAP) wherever
-// both sample inside the map. OpenCV interpolates with 5-bit fixed-point
-// weights, hence the looser tolerance.
+// cv::warpPerspective with that plane's homography (WARP_INVERSE_MAP) wherever
+// both sample inside the map. The homography is built here from the cameras
+// alone, not from ops::plane_sweep_geometry: for the plane z = d of the
+// reference camera, H = K_src (R + t n^T / d) K_ref^-1 with n = (0, 0, 1). The
+// two views have different intrinsics. OpenCV interpolates with 5-bit
+// fixed-point weights, hence the looser tolerance.
 TEST_F(GpuTest, PlaneSweepMatchesOpenCvWarpPerspective) {
   std::mt19937 rng(21);
   const int h = 45, w = 61, labels = 12, label = 5;
   const float min_depth = 0.5f;
   auto src = smooth_map(1, h, w, rng);
-  auto K = intrinsics(h, w);
+  const auto K_ref = intrinsics(h, w), K_src = source_intrinsics(h, w);
   Pose pose = rotation_xyz(0.02, -0.03, 0.015, {0.12, -0.04, 0.05});
-  auto g = ops::plane_sweep_geometry(K, K, pose.R, pose.t);
   DeviceArray s = upload(src), out = poisoned(static_cast<size_t>(labels) * h * w);
   ops::PlaneSweepArgs args;
   args.reference = s.span();
@@ -647,16 +659,14 @@ TEST_F(GpuTest, PlaneSweepMatchesOpenCvWarpPerspective) {
   args.labels = labels;
   args.min_depth = min_depth;
   args.label_count = labels;
-  args.geometry = g;
+  args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
   run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
   auto volume = download(out);
 
   const double depth = labels * static_cast<double>(min_depth) / (label + 1e-16);
-  cv::Matx33d H;
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) H(i, j) = depth * g.m[i * 3 + j];
-    H(i, 2) += g.k[i];
-  }
+  const cv::Matx33d k_ref(K_ref.data()), k_src(K_src.data()), R(pose.R.data());
+  const cv::Vec3d t(pose.t[0], pose.t[1], pose.t[2]), n(0, 0, 1);
+  const cv::Matx33d H = k_src * (R + t * n.t() * (1.0 / depth)) * k_ref.inv();
   cv::Mat source(h, w, CV_32F, src.data()), warped;
   cv::warpPerspective(source, warped, cv::Mat(H), source.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
                       cv::BORDER_CONSTANT, 0);

@@ -198,11 +198,12 @@ def plane_depths(nlabel, mindepth):
     return [nlabel * mindepth / (i + 1e-16) for i in range(nlabel)]
 
 
-def plane_sweep_warp(src_feat, depths, K4, R, t):
+def plane_sweep_warp(src_feat, depths, K4, R, t, K4_src=None):
     """Warp src_feat (C,H4,W4) onto the reference view for each plane depth.
 
-    For each integer reference pixel (x,y):
-        X = d * inv(K4) [x,y,1]^T ; p = K4 (R X + t) ; z = max(p.z, 1e-3)
+    K4 is the reference view's intrinsics at feature scale, K4_src the source
+    view's (default: the same camera). For each integer reference pixel (x,y):
+        X = d * inv(K4) [x,y,1]^T ; p = K4_src (R X + t) ; z = max(p.z, 1e-3)
         (u',v') = (p.x/z, p.y/z)
     bilinear sample, align_corners=True, zero padding; if u' not in
     [0,W4-1] or v' not in [0,H4-1] the whole sample is zero.
@@ -211,6 +212,7 @@ def plane_sweep_warp(src_feat, depths, K4, R, t):
     C, H4, W4 = src_feat.shape
     dt, dev = src_feat.dtype, src_feat.device
     K4 = K4.to(dt)
+    K4_src = K4 if K4_src is None else K4_src.to(dt)
     R = R.to(dt)
     t = t.to(dt)
     ys, xs = torch.meshgrid(torch.arange(H4, dtype=dt, device=dev),
@@ -219,7 +221,7 @@ def plane_sweep_warp(src_feat, depths, K4, R, t):
     rays = torch.inverse(K4) @ pix                                        # 3 x HW
     d = torch.tensor(depths, dtype=dt, device=dev).view(-1, 1, 1)         # L x 1 x 1
     X = d * rays.unsqueeze(0)                                             # L x 3 x HW
-    p = K4 @ (R @ X + t.view(1, 3, 1))                                    # L x 3 x HW
+    p = K4_src @ (R @ X + t.view(1, 3, 1))                                # L x 3 x HW
     z = p[:, 2].clamp(min=1e-3)
     u = p[:, 0] / z
     v = p[:, 1] / z
@@ -304,14 +306,18 @@ class DPSNet(nn.Module):
         ref_feat = feats[0]                      # 32 x H4 x W4
         C, H4, W4 = ref_feat.shape
         assert (H4, W4) == (feature_size(H), feature_size(W))
-        K4 = scale_intrinsics(K)
+        # one K for every view, or one per view (reference first)
+        Ks = K.unsqueeze(0).expand(N + 1, 3, 3) if K.dim() == 2 else K
+        if Ks.shape != (N + 1, 3, 3):
+            raise ValueError('K must be 3 x 3 or (N+1) x 3 x 3, got %s' % (tuple(K.shape),))
+        K4s = [scale_intrinsics(k) for k in Ks]
         depths = plane_depths(L, self.mindepth)
 
         cost = torch.zeros(L, H4, W4, dtype=dt, device=dev)
         warped_all = []
         for j in range(N):
             R, t = relative_pose(poses[j + 1], poses[0])
-            warped, _, _ = plane_sweep_warp(feats[j + 1], depths, K4, R, t)
+            warped, _, _ = plane_sweep_warp(feats[j + 1], depths, K4s[0], R, t, K4s[j + 1])
             vol = torch.cat((ref_feat.unsqueeze(1).expand(C, L, H4, W4), warped), 0)
             cj = self.cost_net(vol.unsqueeze(0))[0, 0]     # L x H4 x W4
             cost = cost + cj

@@ -4,13 +4,15 @@
     /usr/bin/python3 tests/reference/make_case.py --height 128 --width 160 \
         --labels 16 --views 1 --min-depth 0.5 --seed 0 --out /tmp/case \
         [--module-prefix] [--zip] [--drop-num-batches-tracked] [--float32] \
-        [--intermediates] [--threads 2]
+        [--per-view-intrinsics] [--intermediates] [--threads 2]
 
 Files written to --out:
   checkpoint.pth.tar  {'state_dict', 'epoch': 0}; official key names; float32 weights;
                       legacy (pre-1.6, non-zip) torch.save format unless --zip
   ref.npy, src{j}.npy uint8 H x W x 3 RGB (j = 0..N-1)
-  K.npy               float64 3x3 full-resolution intrinsics
+  K.npy               float64 3x3 full-resolution intrinsics of the reference
+  Ks.npy              float64 (N+1) x 3 x 3 intrinsics per view, reference first
+                      (all equal to K unless --per-view-intrinsics)
   poses.npy           float64 (N+1) x 3 x 4 world-to-camera, reference first
   depth.npy           float32 H x W   depth from the refined cost (model output)
   cost.npy            float32 L x H4 x W4 initial cost (mean over views)
@@ -57,11 +59,23 @@ def rotation(axis, angle):
                      [z * x * C - y * s, z * y * C + x * s, c + z * z * C]])
 
 
-def make_scene(rng, H, W, L, dmin, views):
+def make_scene(rng, H, W, L, dmin, views, per_view_intrinsics=False):
     f = 0.8 * W * rng.uniform(0.95, 1.05)
     K = np.array([[f, 0, (W - 1) / 2 + rng.uniform(-2, 2)],
                   [0, f * rng.uniform(0.98, 1.02), (H - 1) / 2 + rng.uniform(-2, 2)],
                   [0, 0, 1]], np.float64)
+    Ks = [K]
+    for j in range(views):
+        Kj = K.copy()
+        if per_view_intrinsics:
+            # another camera per source: focal lengths 10-20% apart, principal point moved by pixels
+            zoom = rng.uniform(1.1, 1.2) * (1 if j % 2 == 0 else 1 / 1.3)
+            Kj[0, 0] *= zoom
+            Kj[1, 1] *= zoom * rng.uniform(0.98, 1.02)
+            Kj[0, 2] += rng.uniform(-6, 6)
+            Kj[1, 2] += rng.uniform(-6, 6)
+        Ks.append(Kj)
+    Ks = np.stack(Ks)
     s = dmin / 0.5          # scene scale follows dmin (dmin=0.5: depths ~1.2-4 m)
     dmax = L * dmin
     # reference pose: small random rotation and translation
@@ -105,12 +119,11 @@ def make_scene(rng, H, W, L, dmin, views):
 
     ys, xs = np.mgrid[0:H, 0:W].astype(np.float64)
     pix = np.stack([xs.ravel(), ys.ravel(), np.ones(H * W)])
-    Kinv = np.linalg.inv(K)
     images, gt = [], None
     for c, P in enumerate(poses):
         R, t = P[:, :3], P[:, 3]
         C = -R.T @ t
-        d = R.T @ (Kinv @ pix)                     # 3 x HW, world ray directions (z_cam = 1)
+        d = R.T @ (np.linalg.inv(Ks[c]) @ pix)                     # 3 x HW, world ray directions (z_cam = 1)
         # plane
         s_pl = (h_w - n_w @ C) / (n_w @ d)
         s_pl = np.where(s_pl > 0, s_pl, np.inf)
@@ -138,7 +151,7 @@ def make_scene(rng, H, W, L, dmin, views):
             gt = s_hit.reshape(H, W)               # z-depth since the ray has z_cam = 1
     scene = {'plane_depth_at_centre': zb, 'sphere_centre_ref_cam': sph_c.tolist(),
              'sphere_radius': sph_r, 'texture_wavelength_px': [8, 60]}
-    return K, poses, images, gt.astype(np.float32), scene
+    return Ks, poses, images, gt.astype(np.float32), scene
 
 
 def main(argv=None):
@@ -153,6 +166,8 @@ def main(argv=None):
     ap.add_argument('--module-prefix', action='store_true', help="prefix keys with 'module.'")
     ap.add_argument('--zip', action='store_true', help='zip (>=1.6) torch.save format')
     ap.add_argument('--drop-num-batches-tracked', action='store_true')
+    ap.add_argument('--per-view-intrinsics', action='store_true',
+                    help='give every source view its own camera (focal length and principal point)')
     ap.add_argument('--float32', action='store_true', help='compute the reference in float32')
     ap.add_argument('--intermediates', action='store_true', help='also write features')
     ap.add_argument('--threads', type=int, default=2)
@@ -167,8 +182,9 @@ def main(argv=None):
     H, W, L, N = a.height, a.width, a.labels, a.views
 
     rng = np.random.default_rng(a.seed)
-    K, poses, images, gt, scene = make_scene(rng, H, W, L, a.min_depth, N)
-    np.save(os.path.join(a.out, 'K.npy'), K)
+    Ks, poses, images, gt, scene = make_scene(rng, H, W, L, a.min_depth, N, a.per_view_intrinsics)
+    np.save(os.path.join(a.out, 'K.npy'), Ks[0])
+    np.save(os.path.join(a.out, 'Ks.npy'), Ks)
     np.save(os.path.join(a.out, 'poses.npy'), poses)
     np.save(os.path.join(a.out, 'ref.npy'), images[0])
     for j in range(N):
@@ -189,7 +205,7 @@ def main(argv=None):
     stats = {}
     t0 = time.time()
     with torch.no_grad():
-        depth, cost, refined = model(ref, srcs, torch.from_numpy(K), torch.from_numpy(poses),
+        depth, cost, refined = model(ref, srcs, torch.from_numpy(Ks), torch.from_numpy(poses),
                                      stats=stats)
     t_fwd = time.time() - t0
     np.save(os.path.join(a.out, 'depth.npy'), depth.numpy().astype(np.float32))
@@ -211,6 +227,7 @@ def main(argv=None):
         'seed': a.seed, 'feature_height': H4, 'feature_width': W4,
         'module_prefix': a.module_prefix, 'zip': a.zip,
         'num_batches_tracked': not a.drop_num_batches_tracked,
+        'per_view_intrinsics': a.per_view_intrinsics,
         'reference_dtype': 'float32' if a.float32 else 'float64',
         'normalisation': '(v/255-0.5)/0.5, RGB',
         'poses': 'world-to-camera 3x4, index 0 = reference; relative T_j = P_j inv(P_ref)',
