@@ -11,6 +11,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -96,6 +97,8 @@ void check_outputs(const std::string& out, const std::string& prefix, int width,
     }
     valid += d > 0;
   }
+  std::printf("[valid] %s: %zu of %zu pixels (%.4f)\n", prefix.c_str(), valid, npy.values.size(),
+              static_cast<double>(valid) / npy.values.size());
   EXPECT_GE(valid, min_valid_fraction * npy.values.size()) << "too few pixels have a depth";
   cv::Mat colour = cv::imread(out + "/" + prefix + "_color.png", cv::IMREAD_COLOR);
   ASSERT_FALSE(colour.empty());
@@ -156,9 +159,11 @@ TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
   auto e = vkdps("eval " + path("out/depth.npy") + " " + sample("mvs_test_00000/0000.npy") + " --json");
   ASSERT_EQ(e.code, 0);
   auto m = parse_metrics(e.output);
-  // The bar: COLMAP's figures on the MVS test set in the DPSNet paper.
-  EXPECT_LE(m.abs_rel, 0.38);
-  EXPECT_GE(m.a1, 0.48);
+  // The figures the README states (abs_rel 0.1666, a1 0.7705, measured identical to
+  // the last bit over repeated runs and LP_NUM_THREADS 1 and 2), with a margin for
+  // other devices' rounding only.
+  EXPECT_LE(m.abs_rel, 0.170);
+  EXPECT_GE(m.a1, 0.765);
 }
 
 TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
@@ -169,7 +174,61 @@ TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
   check_outputs(path("out"), "depth", 540, 360);
   auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
   ASSERT_EQ(e.code, 0);
-  EXPECT_GT(parse_metrics(e.output).a1, 0.4);
+  // Measured abs_rel 1.3187, a1 0.5540 (identical over repeated runs and thread
+  // counts): sources two and four frames back give the classical sweep little
+  // baseline, and the outliers beyond the true depth dominate abs_rel.
+  auto m = parse_metrics(e.output);
+  EXPECT_LE(m.abs_rel, 1.33);
+  EXPECT_GE(m.a1, 0.549);
+}
+
+// A COLMAP model with two cameras: the sources are re-rendered through a second,
+// zoomed camera (longer focal lengths, principal point moved), exactly as that
+// camera would have seen the scene from the same pose, and given that camera in
+// cameras.txt. The depth must be as good as with the original camera; using the
+// reference's intrinsics for the sources would misalign every plane.
+TEST_F(CliTest, ColmapSceneWithAZoomedSourceCamera) {
+  const std::string scene = copy_scene("hololens_00142");
+  const double f = 495.567757, fy = 495.481963, cx = 269.502897, cy = 169.194112;
+  const double f2 = 1.12 * f, fy2 = 1.12 * fy, cx2 = cx - 9.5, cy2 = cy + 6.25;
+  // New pixel = K2 K1^-1 old pixel (same centre and orientation, another camera).
+  const cv::Matx33d K1(f, 0, cx, 0, fy, cy, 0, 0, 1), K2(f2, 0, cx2, 0, fy2, cy2, 0, 0, 1);
+  for (const char* name : {"00140.png", "00138.png"}) {
+    const std::string file = scene + "/images/" + name;
+    cv::Mat original = cv::imread(file, cv::IMREAD_COLOR), zoomed;
+    ASSERT_FALSE(original.empty()) << file;
+    cv::warpPerspective(original, zoomed, cv::Mat(K2 * K1.inv()), original.size(), cv::INTER_CUBIC,
+                        cv::BORDER_REPLICATE);
+    ASSERT_TRUE(cv::imwrite(file, zoomed));
+  }
+  char camera2[160];
+  std::snprintf(camera2, sizeof(camera2), "2 PINHOLE 540 360 %.6f %.6f %.6f %.6f\n", f2, fy2, cx2, cy2);
+  std::ifstream cameras_in(scene + "/sparse/cameras.txt");
+  std::string cameras((std::istreambuf_iterator<char>(cameras_in)), std::istreambuf_iterator<char>());
+  write_text(scene + "/sparse/cameras.txt", cameras + camera2);
+  std::ifstream images_in(scene + "/sparse/images.txt");
+  std::string images, line;
+  while (std::getline(images_in, line)) {
+    // IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME: the sources switch to camera 2.
+    for (const char* name : {"00140.png", "00138.png"}) {
+      const std::string tail = std::string(" 1 ") + name;
+      if (line.size() > tail.size() && line.compare(line.size() - tail.size(), tail.size(), tail) == 0)
+        line = line.substr(0, line.size() - tail.size()) + " 2 " + name;
+    }
+    images += line + "\n";
+  }
+  write_text(scene + "/sparse/images.txt", images);
+
+  auto r = vkdps("run " + scene + " -o " + path("out") +
+                 " --method classic --ref 00142.png --src 00140.png --src 00138.png --labels 48 --quiet");
+  ASSERT_EQ(r.code, 0);
+  auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
+  ASSERT_EQ(e.code, 0);
+  // The original camera gives abs_rel 1.3187, a1 0.5540 (previous test); the
+  // zoomed sources see a little less of the scene and were resampled once.
+  auto m = parse_metrics(e.output);
+  EXPECT_LE(m.abs_rel, 1.40);
+  EXPECT_GE(m.a1, 0.55);
 }
 
 TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
@@ -180,8 +239,9 @@ TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
   EXPECT_NE(r.output.find("dpsnet on"), std::string::npos);
   for (const char* stage : {"features:", "cost volume:", "3d network:", "aggregation:", "regression:", "write:"})
     EXPECT_NE(r.output.find(stage), std::string::npos) << "no progress line for " << stage;
-  check_outputs(path("out"), "depth", 160, 128);
-  check_outputs(path("out"), "initial_depth", 160, 128);
+  // These inputs give 20415 and 20418 of 20480 valid pixels on lavapipe.
+  check_outputs(path("out"), "depth", 160, 128, 0.99);
+  check_outputs(path("out"), "initial_depth", 160, 128, 0.99);
 }
 
 TEST_F(CliTest, ConvertThenRun) {
@@ -198,8 +258,9 @@ TEST_F(CliTest, ConvertThenRun) {
   auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + path("converted.vkdpsw") +
                  " --size 128x128 --labels 4 -q");
   ASSERT_EQ(r.code, 0);
-  // Untrained random weights: the depth is arbitrary, many pixels may fall beyond the farthest plane.
-  check_outputs(path("out"), "depth", 128, 128, 0.0);
+  // Untrained random weights put many pixels beyond the farthest plane; these
+  // inputs give 6975 of 16384 valid pixels (0.4257) on lavapipe.
+  check_outputs(path("out"), "depth", 128, 128, 0.42);
 }
 
 TEST_F(CliTest, EvalReportsKnownMetrics) {
