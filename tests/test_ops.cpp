@@ -5,12 +5,15 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <limits>
 
 #include "gpu_test.hpp"
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
+#include "ops/image_input.hpp"
 #include "ops/plane_sweep.hpp"
 #include "ops/pooling.hpp"
+#include "net/dpsnet_input.hpp"
 #include "reference/reference_ops.hpp"
 #include "vkdps/error.hpp"
 
@@ -717,22 +720,64 @@ INSTANTIATE_TEST_SUITE_P(Shapes, DepthRegressionTest,
 
 // ---------------------------------------------------------------- copy
 
-TEST_F(GpuTest, CopyStridedBroadcastsAndInterleaves) {
+struct CopyCase {
+  const char* name;
+  size_t count, batches, src_stride, dst_stride;
+};
+
+class CopyStridedTest : public GpuTest, public ::testing::WithParamInterface<CopyCase> {};
+
+// Against the reference, into a NaN-poisoned destination, so a missed element,
+// a write past a block or into the gaps between blocks all fail.
+TEST_P(CopyStridedTest, MatchesReference) {
+  const auto& c = GetParam();
   std::mt19937 rng(2);
-  const size_t block = 1000, batches = 5, dst_stride = 1300;
-  auto src = random_values(block, rng);
-  DeviceArray s = upload(src), d = poisoned(batches * dst_stride);
-  run_ops(
-      [&](ops::OpContext& ctx) { ops::record_copy_strided(ctx, s.span(), d.span(), block, batches, 0, dst_stride); });
-  auto out = download(d);
-  std::vector<float> got, expected;
-  for (size_t n = 0; n < batches; ++n)
-    for (size_t i = 0; i < block; ++i) {
-      got.push_back(out[n * dst_stride + i]);
-      expected.push_back(src[i]);
-    }
-  EXPECT_TRUE(matches_reference(got, expected, "copy_strided broadcast", 0.0));
-  EXPECT_TRUE(std::isnan(out[block])) << "copy wrote past its block";
+  auto src = random_values(c.src_stride * (c.batches - 1) + c.count, rng);
+  const size_t dst_size = c.dst_stride * (c.batches - 1) + c.count + 300;
+  const std::vector<float> nan_filled(dst_size, std::numeric_limits<float>::quiet_NaN());
+  DeviceArray s = upload(src), d = upload(nan_filled);
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_copy_strided(ctx, s.span(), d.span(), c.count, c.batches, c.src_stride, c.dst_stride);
+  });
+  auto got = download(d);
+  auto want = reference::copy_strided(src.data(), nan_filled, c.count, c.batches, c.src_stride, c.dst_stride);
+  size_t mismatches = 0;
+  for (size_t i = 0; i < dst_size; ++i) mismatches += std::isnan(want[i]) ? !std::isnan(got[i]) : got[i] != want[i];
+  EXPECT_EQ(mismatches, 0u) << c.name;
+}
+
+INSTANTIATE_TEST_SUITE_P(Layouts, CopyStridedTest,
+                         ::testing::Values(CopyCase{"broadcast", 1000, 5, 0, 1300},
+                                           CopyCase{"interleave", 777, 4, 800, 2000},
+                                           CopyCase{"gather_packed", 64, 9, 100, 64}),
+                         [](const auto& info) { return std::string(info.param.name); });
+
+// ---------------------------------------------------------------- image input
+
+// Every image reaches the network through unpack_rgba8: each byte value in each
+// channel, random alphas, against the reference and against the host path's
+// normalisation (net::normalize_image), bit for bit.
+TEST_F(GpuTest, UnpackRgba8MatchesReferenceAndHostNormalisation) {
+  const size_t count = 256 * 3 + 1001;
+  std::mt19937 rng(17);
+  std::uniform_int_distribution<int> byte(0, 255);
+  std::vector<uint8_t> rgb(3 * count);
+  for (size_t i = 0; i < rgb.size(); ++i) rgb[i] = static_cast<uint8_t>(i < 256 * 3 ? i / 3 : byte(rng));
+  std::vector<uint32_t> words = ops::pack_rgba8(rgb.data(), count);
+  for (auto& word : words) word = (word & 0x00ffffffu) | (static_cast<uint32_t>(byte(rng)) << 24);
+  vk::Buffer pixels = gpu().create_buffer(words.size() * 4);
+  gpu().upload(pixels, words.data(), words.size() * 4);
+  DeviceArray planes = poisoned(3 * count);
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_unpack_rgba8(ctx, {pixels.handle(), 0, words.size()}, planes.span(), count);
+  });
+  auto got = download(planes);
+  EXPECT_TRUE(matches_reference(got, reference::unpack_rgba8(words.data(), count), "unpack_rgba8", 0.0));
+  net::ViewInput view;
+  view.width = static_cast<int>(count);
+  view.height = 1;
+  view.rgb = rgb.data();
+  EXPECT_EQ(got, net::normalize_image(view)) << "the device and host paths must give the network identical input";
 }
 
 // More workgroups along x than maxComputeWorkGroupCount[0]: the recorder must

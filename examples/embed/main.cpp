@@ -8,9 +8,11 @@
 // vkdps record DPSNet into its command buffer with the depth written to its
 // own R32_SFLOAT VkImage, submits that command buffer itself, reads the image
 // back, and checks the result equals vkdps's host-memory path bit for bit
-// (and the asynchronous submit() path too).
+// (and the asynchronous submit() path, and inputs and depth in the
+// application's VkBuffers, too).
 #include <vkdps/vkdps.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -216,12 +218,14 @@ int main(int argc, char** argv) {
                        make_image(app, VK_FORMAT_R8G8B8A8_UNORM, w, h)};
     Image depth_image = make_image(app, VK_FORMAT_R32_SFLOAT, w, h);
     HostBuffer staging = make_host_buffer(app, static_cast<VkDeviceSize>(w) * h * 4 * 2);
-    auto* words = static_cast<uint8_t*>(staging.mapped);
+    // Both views as packed RGBA8 (R first), as the images and buffers below hold them.
+    std::vector<uint8_t> staging_pixels(static_cast<size_t>(w) * h * 4 * 2);
     for (int v = 0; v < 2; ++v)
       for (int i = 0; i < w * h; ++i) {
-        std::memcpy(words + (static_cast<size_t>(v) * w * h + i) * 4, &rgb[v][i * 3], 3);
-        words[(static_cast<size_t>(v) * w * h + i) * 4 + 3] = 255;
+        std::memcpy(&staging_pixels[(static_cast<size_t>(v) * w * h + i) * 4], &rgb[v][i * 3], 3);
+        staging_pixels[(static_cast<size_t>(v) * w * h + i) * 4 + 3] = 255;
       }
+    std::memcpy(staging.mapped, staging_pixels.data(), staging_pixels.size());
     VkCommandBuffer upload = app.begin_commands();
     for (int v = 0; v < 2; ++v) {
       transition(upload, inputs[v].image, VK_IMAGE_LAYOUT_UNDEFINED, VK_IMAGE_LAYOUT_TRANSFER_DST_OPTIMAL, 0,
@@ -288,16 +292,40 @@ int main(int argc, char** argv) {
     vkdps::Submission pending = dpsnet->submit(gpu_request);
     vkdps::DepthResult async = pending.wait();
 
-    size_t differ_image = 0, differ_async = 0, differ_collect = 0;
+    // 4. Inputs from the application's VkBuffers of packed RGBA8 pixels, the depth
+    // into its VkBuffer, all at offsets inside one buffer; the depth range starts as NaN.
+    const VkDeviceSize image_bytes = static_cast<VkDeviceSize>(w) * h * 4, first_offset = 64,
+                       depth_offset = first_offset + 2 * image_bytes + 128;
+    HostBuffer app_buffer = make_host_buffer(app, depth_offset + image_bytes);
+    std::memcpy(static_cast<uint8_t*>(app_buffer.mapped) + first_offset, staging_pixels.data(), 2 * image_bytes);
+    float* depth_in_buffer = reinterpret_cast<float*>(static_cast<uint8_t*>(app_buffer.mapped) + depth_offset);
+    std::fill(depth_in_buffer, depth_in_buffer + static_cast<size_t>(w) * h, std::nanf(""));
+    vkdps::DepthRequest buffer_request = host_request;
+    for (int v = 0; v < 2; ++v) {
+      vkdps::ImageRGB8& image = v == 0 ? buffer_request.reference.image : buffer_request.sources[0].image;
+      image = {w, h};
+      image.vk_buffer = app_buffer.buffer;
+      image.vk_buffer_offset = first_offset + v * image_bytes;
+    }
+    buffer_request.depth_buffer = app_buffer.buffer;
+    buffer_request.depth_buffer_offset = depth_offset;
+    vkdps::DepthResult buffers = dpsnet->run(buffer_request);
+
+    size_t differ_image = 0, differ_async = 0, differ_collect = 0, differ_buffers = 0;
     for (size_t i = 0; i < from_image.size(); ++i) {
       differ_image += from_image[i] != host.depth.values[i];
       differ_async += async.depth.values[i] != host.depth.values[i];
       differ_collect += recorded.depth.values[i] != host.depth.values[i];
+      // A NaN left in the application's buffer counts as different too.
+      differ_buffers += depth_in_buffer[i] != host.depth.values[i] || buffers.depth.values[i] != host.depth.values[i];
     }
     std::printf(
-        "embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ; submit(): %zu; collect(): %zu\n", w, h,
-        context->device().name.c_str(), differ_image, from_image.size(), differ_async, differ_collect);
+        "embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ; submit(): %zu; collect(): %zu; "
+        "VkBuffer inputs and depth_buffer: %zu\n",
+        w, h, context->device().name.c_str(), differ_image, from_image.size(), differ_async, differ_collect,
+        differ_buffers);
 
+    destroy(app, app_buffer);
     destroy(app, staging);
     for (Image* img : {&inputs[0], &inputs[1], &depth_image}) {
       vkDestroyImage(app.device, img->image, nullptr);
@@ -309,7 +337,7 @@ int main(int argc, char** argv) {
     vkDestroyCommandPool(app.device, app.pool, nullptr);
     vkDestroyDevice(app.device, nullptr);
     vkDestroyInstance(app.instance, nullptr);
-    return differ_image == 0 && differ_async == 0 && differ_collect == 0 ? 0 : 1;
+    return differ_image == 0 && differ_async == 0 && differ_collect == 0 && differ_buffers == 0 ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "embed: %s\n", e.what());
     return 1;

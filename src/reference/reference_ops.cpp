@@ -209,6 +209,23 @@ std::vector<float> depth_regression(const float* cost, int labels, int h, int w,
   return depth;
 }
 
+std::vector<float> unpack_rgba8(const uint32_t* pixels, size_t count) {
+  std::vector<float> planes(3 * count);
+  for (size_t i = 0; i < count; ++i)
+    for (size_t c = 0; c < 3; ++c) {
+      const float v = static_cast<float>((pixels[i] >> (8 * c)) & 0xffu);
+      planes[c * count + i] = (v / 255.0f - 0.5f) / 0.5f;
+    }
+  return planes;
+}
+
+std::vector<float> copy_strided(const float* src, std::vector<float> dst, size_t count, size_t batches,
+                                size_t src_stride, size_t dst_stride) {
+  for (size_t n = 0; n < batches; ++n)
+    for (size_t i = 0; i < count; ++i) dst[n * dst_stride + i] = src[n * src_stride + i];
+  return dst;
+}
+
 std::vector<float> zncc_cost(const float* reference, const float* warped, int labels, int h, int w, int radius) {
   const size_t plane = static_cast<size_t>(h) * w;
   std::vector<float> cost(labels * plane);

@@ -5,6 +5,8 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
+#include <cstdint>
 #include <vector>
 
 namespace vkdps::reference {
@@ -46,6 +48,15 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
                                     float value_scale = 1.0f);
+
+// RGBA8 words (R in the low byte, as VK_FORMAT_R8G8B8A8 stores them) -> planar
+// RGB [3][count] normalised as DPSNet's input, (v / 255 - 0.5) / 0.5; alpha ignored.
+std::vector<float> unpack_rgba8(const uint32_t* pixels, size_t count);
+
+// dst[n * dst_stride + i] = src[n * src_stride + i] for i < count, n < batches,
+// applied to a copy of `dst` (elements it does not reach keep their values).
+std::vector<float> copy_strided(const float* src, std::vector<float> dst, size_t count, size_t batches,
+                                size_t src_stride, size_t dst_stride);
 
 // 1 - ZNCC of reference and warped [labels][h][w] over a (2r+1)^2 window, as
 // zncc_cost.comp defines it (intensities offset by +1; warped 0 = invalid).
