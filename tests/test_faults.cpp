@@ -3,10 +3,14 @@
 // failures and VK_ERROR_DEVICE_LOST surface as vkdps::Error at every point of a
 // forward, leak no device memory, and leave the context (and a second engine
 // on it) working.
+#include <cctype>
 #include <cmath>
+#include <set>
+#include <string>
 
 #include "gpu_test.hpp"
 #include "net/dpsnet_vulkan.hpp"
+#include "ops/plane_sweep.hpp"
 #include "random_weights.hpp"
 #include "vk/fault_injection.hpp"
 #include "vkdps/error.hpp"
@@ -71,45 +75,112 @@ TEST_F(FaultTest, OversizedForwardIsRefusedBeforeAllocating) {
   EXPECT_EQ(gpu().allocator().allocated_bytes(), before) << "nothing may be allocated for a refused forward";
 }
 
+// The Vulkan call named in a failure's message ("vkCreateFence failed: ..."),
+// or "" when it names none (device allocations name their size instead).
+std::string failed_call(const std::string& message) {
+  const auto start = message.find("vk");
+  if (start == std::string::npos) return "";
+  auto end = start;
+  while (end < message.size() && std::isalnum(static_cast<unsigned char>(message[end]))) ++end;
+  return message.substr(start, end - start);
+}
+
 // Arms `fault` at its 1st, 2nd, ... occurrence until a forward gets through
-// unharmed; every failing forward must throw `code` and release its memory,
-// and the next unarmed forward must give the reference result.
-void fail_everywhere(vk::Fault fault, ErrorCode code) {
+// unharmed; every failing forward must throw `code` and release its memory, the
+// first forward the fault does not reach must give the reference depth, and so
+// must the next one. Each forward runs on a fresh engine with stage timings, so
+// that its command pool, command buffer, fence, descriptor pools and query pool
+// are created inside the armed forward. Returns the Vulkan calls that failed.
+std::set<std::string> fail_everywhere(vk::Fault fault, ErrorCode code) {
   static WeightsFile weights = random_dpsnet_weights(2);
   net::DeviceWeights device_weights(gpu(), weights);
-  net::DpsnetVulkan net(gpu(), device_weights), second(gpu(), device_weights);
+  net::DpsnetOptions options;
+  options.stage_timings = true;
   SmallScene s = small_scene(128, 128, 4);
-  const auto want = net.run(s.input).depth;
+  const auto want = net::DpsnetVulkan(gpu(), device_weights).run(s.input, options).depth;
+  net::DpsnetVulkan second(gpu(), device_weights);
   const size_t baseline = gpu().allocator().allocated_bytes();
+  std::set<std::string> calls;
   int failures = 0;
-  for (int k = 1; k < 200; ++k) {
+  bool got_through = false;
+  for (int k = 1; k < 2000 && !got_through; ++k) {
+    net::DpsnetVulkan engine(gpu(), device_weights);
     vk::arm_fault(fault, k);
-    bool failed = false;
     try {
-      net.run(s.input);
+      const auto depth = engine.run(s.input, options).depth;
+      got_through = true;
+      EXPECT_EQ(depth, want) << "the first forward past every injection point (" << k - 1 << ")";
     } catch (const Error& e) {
-      failed = true;
       EXPECT_EQ(e.code(), code) << e.what();
+      if (!failed_call(e.what()).empty()) calls.insert(failed_call(e.what()));
+      ++failures;
     }
     vk::disarm_faults();
-    if (!failed) break;
-    ++failures;
+    if (got_through) break;
     EXPECT_LE(gpu().allocator().allocated_bytes(), baseline) << "device memory leaked by failure " << k;
     // A second engine on the same device is unaffected.
     if (k == 1) {
-      EXPECT_EQ(second.run(s.input).depth, want) << "after failure " << k;
+      EXPECT_EQ(second.run(s.input, options).depth, want) << "after failure " << k;
     }
   }
+  EXPECT_TRUE(got_through) << "no forward got through after " << failures << " injected failures";
   EXPECT_GT(failures, 0) << "the fault never fired";
-  std::printf("[faults] %d injection points, each failed cleanly\n", failures);
-  EXPECT_EQ(net.run(s.input).depth, want);
+  std::string names;
+  for (const auto& call : calls) names += " " + call;
+  std::printf("[faults] %d injection points, each failed cleanly; calls failed:%s\n", failures, names.c_str());
+  EXPECT_EQ(net::DpsnetVulkan(gpu(), device_weights).run(s.input, options).depth, want);
+  return calls;
+}
+
+void expect_calls(const std::set<std::string>& failed, std::initializer_list<const char*> expected) {
+  for (const char* call : expected) EXPECT_TRUE(failed.count(call)) << call << " was never made to fail";
 }
 
 TEST_F(FaultTest, DeviceAllocationFailures) { fail_everywhere(vk::Fault::DeviceAllocation, ErrorCode::OutOfMemory); }
 
-TEST_F(FaultTest, HostAllocationFailures) { fail_everywhere(vk::Fault::HostAllocation, ErrorCode::OutOfMemory); }
+TEST_F(FaultTest, HostAllocationFailures) {
+  expect_calls(fail_everywhere(vk::Fault::HostAllocation, ErrorCode::OutOfMemory),
+               {"vkCreateBuffer", "vkCreateBufferView", "vkCreateDescriptorPool", "vkAllocateDescriptorSets",
+                "vkCreateCommandPool", "vkAllocateCommandBuffers", "vkCreateFence", "vkCreateQueryPool"});
+}
 
 TEST_F(FaultTest, DeviceLost) { fail_everywhere(vk::Fault::DeviceLost, ErrorCode::DeviceLost); }
+
+// Pipelines are created once per context and then cached, so a forward on the
+// suite's context never creates one: here a fresh pipeline cache records one
+// op, with host-object failures injected at every point until it gets through.
+TEST_F(FaultTest, PipelineCreationFailures) {
+  std::mt19937 rng(4);
+  const auto src = random_values(500, rng);
+  DeviceArray s = upload(src);
+  std::set<std::string> calls;
+  int failures = 0;
+  bool got_through = false;
+  for (int k = 1; k < 100 && !got_through; ++k) {
+    DeviceArray d = poisoned(src.size());
+    vk::arm_fault(vk::Fault::HostAllocation, k);
+    try {
+      vk::PipelineCache pipelines(gpu().device());
+      vk::CommandRecorder recorder(gpu().device());
+      ops::OpContext ctx{gpu().device(), pipelines, recorder};
+      recorder.begin();
+      ops::record_copy_strided(ctx, s.span(), d.span(), src.size(), 1, 0, 0);
+      recorder.submit_and_wait();
+      got_through = true;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::OutOfMemory) << e.what();
+      calls.insert(failed_call(e.what()));
+      ++failures;
+    }
+    vk::disarm_faults();
+    if (got_through) {
+      EXPECT_EQ(download(d), src) << "the first recording past every injection point";
+    }
+  }
+  EXPECT_TRUE(got_through);
+  expect_calls(calls, {"vkCreatePipelineCache", "vkCreateDescriptorSetLayout", "vkCreatePipelineLayout",
+                       "vkCreateShaderModule", "vkCreateComputePipelines"});
+}
 
 }  // namespace
 }  // namespace vkdps::testing

@@ -16,8 +16,7 @@ Buffer::Buffer(const Device& device, MemoryAllocator& allocator, VkDeviceSize si
   info.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_TEXEL_BUFFER_BIT |
                VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
   info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
-  if (fault_fires(Fault::HostAllocation)) throw_vk_error(VK_ERROR_OUT_OF_HOST_MEMORY, "vkCreateBuffer");
-  check(vkCreateBuffer(device_, &info, nullptr, &buffer_), "vkCreateBuffer");
+  check(create_unless_host_fault([&] { return vkCreateBuffer(device_, &info, nullptr, &buffer_); }), "vkCreateBuffer");
   VkMemoryRequirements requirements;
   vkGetBufferMemoryRequirements(device_, buffer_, &requirements);
   try {

@@ -31,17 +31,24 @@ CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
   VkCommandPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_COMMAND_POOL_CREATE_INFO};
   pool_info.flags = VK_COMMAND_POOL_CREATE_RESET_COMMAND_BUFFER_BIT;
   pool_info.queueFamilyIndex = device.queue_family();
-  check(vkCreateCommandPool(device.handle(), &pool_info, nullptr, &pool_), "vkCreateCommandPool");
+  check(create_unless_host_fault([&] { return vkCreateCommandPool(device.handle(), &pool_info, nullptr, &pool_); }),
+        "vkCreateCommandPool");
   VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
   alloc.commandPool = pool_;
   alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
   alloc.commandBufferCount = 1;
   VkFenceCreateInfo fence_info{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
-  VkResult result = vkAllocateCommandBuffers(device.handle(), &alloc, &command_buffer_);
-  if (result == VK_SUCCESS) result = vkCreateFence(device.handle(), &fence_info, nullptr, &fence_);
+  const char* failed = "vkAllocateCommandBuffers";
+  VkResult result =
+      create_unless_host_fault([&] { return vkAllocateCommandBuffers(device.handle(), &alloc, &command_buffer_); });
+  if (result == VK_SUCCESS) {
+    failed = "vkCreateFence";
+    result = create_unless_host_fault([&] { return vkCreateFence(device.handle(), &fence_info, nullptr, &fence_); });
+  }
   if (result != VK_SUCCESS) {
+    // Destroying the pool frees its command buffer too.
     vkDestroyCommandPool(device.handle(), pool_, nullptr);
-    throw_vk_error(result, "creating a command buffer");
+    throw_vk_error(result, failed);
   }
 }
 
@@ -137,7 +144,8 @@ VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
       info.poolSizeCount = 2;
       info.pPoolSizes = sizes;
       VkDescriptorPool pool;
-      check(vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool), "vkCreateDescriptorPool");
+      check(create_unless_host_fault([&] { return vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool); }),
+            "vkCreateDescriptorPool");
       descriptor_pools_.push_back(pool);
     }
     VkDescriptorSetAllocateInfo info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
@@ -145,7 +153,7 @@ VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
     info.descriptorSetCount = 1;
     info.pSetLayouts = &layout;
     VkDescriptorSet set;
-    VkResult result = vkAllocateDescriptorSets(device_.handle(), &info, &set);
+    VkResult result = create_unless_host_fault([&] { return vkAllocateDescriptorSets(device_.handle(), &info, &set); });
     if (result == VK_SUCCESS) return set;
     if (result != VK_ERROR_OUT_OF_POOL_MEMORY && result != VK_ERROR_FRAGMENTED_POOL)
       throw_vk_error(result, "vkAllocateDescriptorSets");
@@ -163,7 +171,8 @@ VkBufferView CommandRecorder::view_of(const BufferBinding& b) {
   info.offset = b.offset;
   info.range = b.range;
   VkBufferView view;
-  check(vkCreateBufferView(device_.handle(), &info, nullptr, &view), "vkCreateBufferView");
+  check(create_unless_host_fault([&] { return vkCreateBufferView(device_.handle(), &info, nullptr, &view); }),
+        "vkCreateBufferView");
   views_.emplace(key, view);
   return view;
 }

@@ -4,6 +4,7 @@
 
 #include "vk/check.hpp"
 #include "vk/device.hpp"
+#include "vk/fault_injection.hpp"
 
 namespace vkdps::vk {
 
@@ -26,7 +27,9 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
   VkDescriptorSetLayoutCreateInfo set_info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
   set_info.bindingCount = binding_count_;
   set_info.pBindings = bindings.data();
-  check(vkCreateDescriptorSetLayout(device_, &set_info, nullptr, &set_layout_), "vkCreateDescriptorSetLayout");
+  check(
+      create_unless_host_fault([&] { return vkCreateDescriptorSetLayout(device_, &set_info, nullptr, &set_layout_); }),
+      "vkCreateDescriptorSetLayout");
 
   VkPushConstantRange push{VK_SHADER_STAGE_COMPUTE_BIT, 0, kPushConstantBytes};
   VkPipelineLayoutCreateInfo layout_info{VK_STRUCTURE_TYPE_PIPELINE_LAYOUT_CREATE_INFO};
@@ -34,7 +37,8 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
   layout_info.pSetLayouts = &set_layout_;
   layout_info.pushConstantRangeCount = 1;
   layout_info.pPushConstantRanges = &push;
-  VkResult result = vkCreatePipelineLayout(device_, &layout_info, nullptr, &layout_);
+  VkResult result =
+      create_unless_host_fault([&] { return vkCreatePipelineLayout(device_, &layout_info, nullptr, &layout_); });
   if (result != VK_SUCCESS) {
     vkDestroyDescriptorSetLayout(device_, set_layout_, nullptr);
     throw_vk_error(result, "vkCreatePipelineLayout");
@@ -44,7 +48,8 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
   module_info.codeSize = shader.size_bytes;
   module_info.pCode = shader.words;
   VkShaderModule module = VK_NULL_HANDLE;
-  result = vkCreateShaderModule(device_, &module_info, nullptr, &module);
+  result = create_unless_host_fault([&] { return vkCreateShaderModule(device_, &module_info, nullptr, &module); });
+  const char* failed = "vkCreateShaderModule";
   if (result == VK_SUCCESS) {
     std::vector<VkSpecializationMapEntry> entries(specialization.size());
     for (uint32_t i = 0; i < entries.size(); ++i)
@@ -65,13 +70,15 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
     info.stage.pName = "main";
     info.stage.pSpecializationInfo = specialization.empty() ? nullptr : &spec;
     info.layout = layout_;
-    result = vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline_);
+    result = create_unless_host_fault(
+        [&] { return vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline_); });
+    failed = "vkCreateComputePipelines";
     vkDestroyShaderModule(device_, module, nullptr);
   }
   if (result != VK_SUCCESS) {
     vkDestroyPipelineLayout(device_, layout_, nullptr);
     vkDestroyDescriptorSetLayout(device_, set_layout_, nullptr);
-    throw_vk_error(result, ("creating the pipeline for shader " + name_).c_str());
+    throw_vk_error(result, (std::string(failed) + " for shader " + name_).c_str());
   }
 }
 
@@ -83,7 +90,8 @@ ComputePipeline::~ComputePipeline() {
 
 PipelineCache::PipelineCache(const Device& device) : device_(device) {
   VkPipelineCacheCreateInfo info{VK_STRUCTURE_TYPE_PIPELINE_CACHE_CREATE_INFO};
-  check(vkCreatePipelineCache(device_.handle(), &info, nullptr, &cache_), "vkCreatePipelineCache");
+  check(create_unless_host_fault([&] { return vkCreatePipelineCache(device_.handle(), &info, nullptr, &cache_); }),
+        "vkCreatePipelineCache");
 }
 
 PipelineCache::~PipelineCache() {

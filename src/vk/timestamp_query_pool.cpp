@@ -2,6 +2,7 @@
 
 #include "vk/check.hpp"
 #include "vk/device.hpp"
+#include "vk/fault_injection.hpp"
 
 namespace vkdps::vk {
 
@@ -11,7 +12,8 @@ TimestampQueryPool::TimestampQueryPool(const Device& device, uint32_t count) : d
   VkQueryPoolCreateInfo info{VK_STRUCTURE_TYPE_QUERY_POOL_CREATE_INFO};
   info.queryType = VK_QUERY_TYPE_TIMESTAMP;
   info.queryCount = count;
-  check(vkCreateQueryPool(device.handle(), &info, nullptr, &pool_), "vkCreateQueryPool");
+  check(create_unless_host_fault([&] { return vkCreateQueryPool(device.handle(), &info, nullptr, &pool_); }),
+        "vkCreateQueryPool");
 }
 
 TimestampQueryPool::~TimestampQueryPool() { vkDestroyQueryPool(device_.handle(), pool_, nullptr); }
