@@ -6,8 +6,8 @@
 // and residual are read through uniform texel buffers (texelFetch is one gather there, while a
 // storage-buffer load with per-invocation addresses is a per-lane scalar loop), and each
 // invocation holds a register tile of PX = 16 output pixels along x by 8 output channels, so
-// every input value fetched feeds up to 24 multiply-adds and every weight 16 (16 pixels measured
-// faster than 8 or 32). Stride and dilation are specialization constants: the input columns a
+// every input value fetched feeds up to 24 multiply-adds and every weight 16 (16 pixels ran
+// faster than 8 or 32 on lavapipe). Stride and dilation are specialization constants: the input columns a
 // tile row touches are then compile-time offsets, each fetched once per input row and shared by
 // the kernel's columns (columns no tap uses, as between strided or widely dilated taps, are
 // dropped by the compiler). Pixels are numbered flat (tile, row), so that rows whose width is
@@ -46,9 +46,8 @@ layout(push_constant) uniform Params {
 } p;
 
 // Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), and arithmetic on denormal inputs took 2x the
-// time of a conv3d measured here; a deep ReLU network's activations can decay into that
-// range. The values lost are below 1.2e-38.
+// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
+// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
 float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
 
 void main() {

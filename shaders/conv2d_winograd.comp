@@ -26,8 +26,8 @@ layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along
 // Channel layouts: planar NCHW, or packed [n][c / 4][h][w][4 channels] (c a multiple of 4), whose
 // input texels (RGBA32F) carry four channels: a gather costs lavapipe about the same for a float4
 // as for a float, so packing cuts the input gathers 4x, and each accumulator is loaded and
-// stored once per four channels. Measured on lavapipe: 1.7x faster per conv than planar
-// (context1 258 against 440 ms). The residual has the output's layout.
+// stored once per four channels (bench/README.md has the planar and packed timings). The
+// residual has the output's layout.
 layout(constant_id = 4) const int PACKED_IN = 0;
 layout(constant_id = 5) const int PACKED_OUT = 0;
 layout(constant_id = 6) const int OC_BLOCKS = 1;    // blocks of 8 output channels per invocation
@@ -60,9 +60,8 @@ int out_index(int oc, int oy, int ox) {
 }
 
 // Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), and arithmetic on denormal inputs took 2x the
-// time of a conv3d measured here; a deep ReLU network's activations can decay into that
-// range. The values lost are below 1.2e-38.
+// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
+// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
 float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
 
 void main() {

@@ -52,6 +52,11 @@ add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --j
 set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                            FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
+# The PyTorch reference model that the parity tests trust, checked on its own:
+# the warp, the conv3d, the checkpoint formats, the feature-size rule.
+add_test(NAME reference_selftest COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reference/test_reference_selftest.py)
+set_tests_properties(reference_selftest PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}")
+
 # `cmake --install` + a consumer project using find_package(vkdps) and pkg-config.
 add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_consumer.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"

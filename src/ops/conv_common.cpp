@@ -56,7 +56,7 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // 1/4 scale, large enough for the Winograd kernel's strips (see conv2d.cpp for how it covers
 // dilated maps). Dilation 8 (context3 128 -> 96) was direct while strips held at most 4 tiles
 // (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
-// strips it is Winograd too, measured 0.55x the direct kernel's time on lavapipe.
+// strips it is Winograd too, and faster than the direct kernel on lavapipe (bench/README.md).
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation) {
   (void)in_channels;
   (void)dilation;
@@ -64,8 +64,8 @@ ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stri
   return ConvLayout::Direct;
 }
 
-// 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds;
-// measured 1.15-1.27x faster on dres0 64 -> 32 and dres 32 -> 32 at 60 x 80); as for conv2d,
+// 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds, and
+// faster than direct on dres0 and dres at 60 x 80: bench/README.md); as for conv2d,
 // convs of at most 4 output channels (classify's 32 -> 1) stay direct.
 ConvLayout conv3d_layout(int in_channels, int out_channels) {
   (void)in_channels;
@@ -75,11 +75,11 @@ ConvLayout conv3d_layout(int in_channels, int out_channels) {
 // A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs
 // takes ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an
 // 80-pixel row: 5 outputs per class). A strip costs about 2 + T tiles' time (its weight fetches
-// are shared by its tiles): measured on lavapipe at 60 x 80, 5-tile strips ran 0.8-0.9x the
-// time of 4-tile ones at dilations 2 and 4, where both fit the rows exactly, T = 1 ran 2x
-// slower per tile than T = 4, and T = 6, 7 or 8 were slower than 5 (their accumulators
-// overflow what LLVM keeps close). Take the T with the least strips * (2 + T), the larger on
-// ties. 80-wide rows: T = 5 at d = 1, 2, 4, 8; T = 3 at d = 16.
+// are shared by its tiles). On lavapipe at 60 x 80, 5-tile strips beat 4-tile ones where both
+// fit the rows exactly, 1-tile strips were far slower per tile, and T = 6, 7 or 8 were slower
+// than 5, their accumulators overflowing what LLVM keeps close (bench/README.md). Take the T
+// with the least strips * (2 + T), the larger on ties. 80-wide rows: T = 5 at d = 1, 2, 4, 8;
+// T = 3 at d = 16.
 int winograd_strip_tiles(int out_w, int dilation) {
   const int per_class = (out_w + dilation - 1) / dilation;
   int best = 0, best_cost = 0;

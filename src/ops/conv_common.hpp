@@ -34,7 +34,8 @@ enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1 };
 // How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
 // [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
 // channels per float4 texel (4x fewer input gathers, and one accumulator update per four
-// channels: 1.5-1.7x faster per conv on lavapipe). Both hold the same number of floats.
+// channels; bench/README.md has the planar and packed timings). Both hold the same number of
+// floats.
 enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
 
 // Host copy of `items` x channels x plane floats from Planar to Packed4 (channels a multiple of 4).
@@ -67,10 +68,9 @@ int winograd_strip_tiles(int out_w, int dilation);
 
 // Blocks of 8 output channels per invocation of the Winograd shaders (OC_BLOCKS): 2 for convs
 // of at least 96 input channels whose blocks pair up, so that each input fetch and transform
-// serves 16 output channels, else 1. Measured on lavapipe, 320 x 240, 2 views: the context
-// network (128 / 96 channels) 0.9x the time with 1, the 3D network (32 channels) 0.96x and the
-// feature network no change, while 2 blocks double LLVM's compile time of a variant (a 3D
-// 32 -> 32 conv: 5.0 s against 2.1 s without the shader cache); 4 blocks were slower.
+// serves 16 output channels, else 1. On lavapipe two blocks sped up the wide context network
+// but barely the 32-channel 3D and feature networks, while doubling LLVM's compile time of a
+// variant; 4 blocks were slower (bench/README.md).
 int winograd_blocks_per_invocation(int in_channels, int oc_blocks);
 
 // Device copies of a PackedConv. `layout` tells record_conv2d / record_conv3d which
