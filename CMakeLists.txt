@@ -69,6 +69,7 @@ add_library(vkdps_objects OBJECT
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/reference/comparison.cpp
+  src/reference/classic_reference.cpp
   src/weights/weights_file.cpp
   src/io/npy.cpp
   src/io/atomic_file.cpp

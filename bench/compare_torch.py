@@ -13,6 +13,12 @@ machine are noise, a ratio taken in one run is not). It also measures this
 CPU's ceiling, PyTorch's (oneDNN) conv3d 32->32 GFLOP/s, and, with --ops, shows
 each vkdps op as a fraction of it.
 
+Before any ratio is printed, vkdps's depth (vkdps-bench --depth-out, itself
+checked against the CPU reference network) must match PyTorch's on the same
+inputs and weights: median relative depth error <= 1e-4 on every device. A
+configuration that fails prints the error instead of a time and the script
+exits 1.
+
     bench/compare_torch.py [--bench build/vkdps-bench] [--configs 320x240x2] [--runs 3]
                            [--labels 64] [--device llvmpipe] [--ops] [--json out.json]
 """
@@ -68,11 +74,21 @@ def time_torch(model, K, poses, images, runs, device):
     with torch.no_grad():
         for _ in range(runs):
             t0 = time.perf_counter()
-            model(ref, srcs, Kt, Pt)
+            depth, _, _ = model(ref, srcs, Kt, Pt)
             if device != 'cpu':
                 torch.cuda.synchronize()
             times.append(time.perf_counter() - t0)
-    return times
+    return times, depth.cpu().numpy()
+
+
+def relative_depth_error(actual, expected):
+    """(median, max) of |a - e| / e; infinite unless both are finite, positive where expected, same shape."""
+    a = np.asarray(actual, np.float64)
+    e = np.asarray(expected, np.float64)
+    if a.shape != e.shape or a.size == 0 or not (np.isfinite(a).all() and np.isfinite(e).all() and (e > 0).all()):
+        return float('inf'), float('inf')
+    rel = np.abs(a - e) / e
+    return float(np.median(rel)), float(rel.max())
 
 
 def conv3d_ceiling(device, repeats=5):
@@ -142,19 +158,32 @@ def main():
         if V < 2:
             ap.error('config %s: VIEWS counts the reference and must be at least 2' % config)
         rng = np.random.default_rng(1)
-        K, poses, images, _, _ = make_case.make_scene(rng, H, W, a.labels, 0.5, V - 1)
+        # One camera for every view: the DeMoN scene folder that vkdps-bench reads has one cam.txt.
+        Ks, poses, images, _, _ = make_case.make_scene(rng, H, W, a.labels, 0.5, V - 1)
         scene = os.path.join(work, config)
-        write_scene(scene, K, poses, images)
+        write_scene(scene, Ks[0], poses, images)
         out_json = os.path.join(work, config + '.json')
+        out_depth = os.path.join(work, config + '_depth.npy')
         subprocess.run([a.bench, '--no-ops', '--e2e', config, '--e2e-runs', str(a.runs), '--labels', str(a.labels),
-                        '--scene', scene, '--weights', weights, '--json', out_json] + device_args, check=True)
+                        '--scene', scene, '--weights', weights, '--json', out_json, '--depth-out', out_depth]
+                       + device_args, check=True)
+        vk_depth = np.load(out_depth)
         with open(out_json) as f:
             bench = json.load(f)
         vk = bench['end_to_end'][0]
         row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_median_s': vk['median_s'],
                'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s']}
         for d in devices:
-            times = time_torch(model, K, poses, images, a.runs, d)
+            times, torch_depth = time_torch(model, Ks, poses, images, a.runs, d)
+            median_err, max_err = relative_depth_error(vk_depth, torch_depth)
+            row['depth_median_rel_error_%s' % d] = median_err
+            row['depth_max_rel_error_%s' % d] = max_err
+            print('check: %s, vkdps vs PyTorch on %s: depth median relative error %.3g, max %.3g'
+                  % (config, d, median_err, max_err))
+            if not median_err <= 1e-4:
+                print('compare_torch: %s: vkdps and PyTorch (%s) disagree on the depth (median relative error %.3g '
+                      '> 1e-4): no ratio is reported' % (config, d, median_err), file=sys.stderr)
+                sys.exit(1)
             row['torch_%s_median_s' % d] = float(np.median(times[1:]))
             row['torch_%s_runs_s' % d] = times
             row['ratio_%s' % d] = vk['median_s'] / row['torch_%s_median_s' % d]

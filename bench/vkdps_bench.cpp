@@ -5,7 +5,10 @@
 // `repeats` back-to-back runs in one submission, after a warm-up submission
 // that absorbs pipeline compilation (lavapipe JIT-compiles at first dispatch).
 // End-to-end cases time whole forwards (wall clock): the first (cold) run apart
-// from the steady-state median, with a per-stage device-time breakdown.
+// from the steady-state median, with a per-stage device-time breakdown. The
+// cold run's depth is first compared with the CPU reference network on the same
+// inputs and weights (median relative depth error <= 1e-4); a configuration
+// that fails it prints no time and the benchmark exits 1.
 #include <CLI/CLI.hpp>
 #include <sys/resource.h>
 
@@ -25,6 +28,10 @@
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
 #include "ops/plane_sweep.hpp"
+#include "io/npy.hpp"
+#include "reference/classic_reference.hpp"
+#include "reference/comparison.hpp"
+#include "reference/dpsnet_reference.hpp"
 #include "reference/reference_ops.hpp"
 #include "runtime/gpu_context.hpp"
 #include "vk/timestamp_query_pool.hpp"
@@ -319,7 +326,7 @@ std::vector<Config> parse_configs(const std::string& text) {
 
 int main(int argc, char** argv) {
   CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
-  std::string device, json_path, filter, weights_path, scene_dir;
+  std::string device, json_path, filter, weights_path, scene_dir, depth_out;
   std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x2";
   int repeats = 5, labels = 64, e2e_runs = 3;
   bool tiny = false, no_ops = false, no_e2e = false;
@@ -335,6 +342,8 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(2, 100));
   app.add_option("--weights", weights_path, "DPSNet weights file (default: random weights of the right shape)");
   app.add_option("--scene", scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
+  app.add_option("--depth-out", depth_out,
+                 "write the checked depth of the last end-to-end configuration here (.npy, float32 H x W)");
   app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
   app.add_flag("--no-ops", no_ops, "skip the per-op cases");
   app.add_flag("--no-e2e", no_e2e, "skip the end-to-end cases");
@@ -504,6 +513,7 @@ int main(int argc, char** argv) {
         auto scene = make_input(c.width, c.height, c.views, e2e_labels, scene_dir);
         std::vector<double> times;
         net::DpsnetOutputs last;
+        std::vector<float> cold_depth;
         size_t peak = 0;
         const double pipelines_before = gpu.pipelines().creation_seconds();
         for (int r = 0; r < e2e_runs; ++r) {
@@ -513,14 +523,32 @@ int main(int argc, char** argv) {
             o.stage_timings = true;
             last = dpsnet.run(scene.input, o);
             peak = last.peak_device_bytes;
+            if (r == 0) cold_depth = last.depth;
           } else {
-            peak = classic.run(scene.input).peak_device_bytes;
+            auto out = classic.run(scene.input);
+            peak = out.peak_device_bytes;
+            if (r == 0) cold_depth = std::move(out.depth);
           }
           times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
         }
         std::vector<double> warm(times.begin() + 1, times.end());
         std::string label = c.method + " " + std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
                             std::to_string(c.views) + " views";
+        // Checked before any time of this configuration is printed.
+        const auto cpu_start = std::chrono::steady_clock::now();
+        const auto want = c.method == "dpsnet" ? reference::dpsnet_forward(*weights, scene.input).depth
+                                               : reference::classic_forward(scene.input);
+        const auto error = reference::relative_depth_error(cold_depth, want);
+        const double cpu_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - cpu_start).count();
+        if (!(error.median <= 1e-4)) {
+          std::fprintf(stderr,
+                       "vkdps-bench: %s: the depth differs from the CPU reference (median relative error %.3g, max "
+                       "%.3g; the bound is 1e-4); no time is reported\n",
+                       label.c_str(), error.median, error.max);
+          return 1;
+        }
+        if (!depth_out.empty())
+          write_npy_f32(depth_out, {static_cast<size_t>(c.height), static_cast<size_t>(c.width)}, cold_depth.data());
         std::string stages;
         json stage_json = json::object();
         for (const auto& s : last.stage_seconds) {
@@ -535,8 +563,9 @@ int main(int argc, char** argv) {
           stages += text;
           stage_json["transfers"] = last.transfer_seconds;
         }
-        std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s\n", label.c_str(), times[0], median(warm),
-                    *std::min_element(warm.begin(), warm.end()), peak / 1048576.0, stages.c_str());
+        std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s%svs CPU reference (%.0f s): depth median %.2g, max %.2g\n",
+                    label.c_str(), times[0], median(warm), *std::min_element(warm.begin(), warm.end()),
+                    peak / 1048576.0, stages.c_str(), stages.empty() ? "" : "; ", cpu_s, error.median, error.max);
         std::fflush(stdout);
         rows.push_back({{"config", label},
                         {"method", c.method},
@@ -551,6 +580,8 @@ int main(int argc, char** argv) {
                         {"pipeline_creation_s", gpu.pipelines().creation_seconds() - pipelines_before},
                         {"first_run_overhead_s", times[0] - median(warm)},
                         {"peak_device_mib", peak / 1048576.0},
+                        {"depth_median_rel_error_vs_cpu", error.median},
+                        {"depth_max_rel_error_vs_cpu", error.max},
                         {"stages_s", stage_json}});
       }
       report["end_to_end"] = rows;

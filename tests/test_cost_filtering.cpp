@@ -4,6 +4,9 @@
 
 #include "gpu_test.hpp"
 #include "ops/cost_filtering.hpp"
+#include "net/classic_stereo.hpp"
+#include "reference/classic_reference.hpp"
+#include "reference/comparison.hpp"
 #include "reference/reference_ops.hpp"
 
 namespace vkdps::testing {
@@ -119,6 +122,48 @@ TEST_P(GuidedFilterTest, MatchesReference) {
 INSTANTIATE_TEST_SUITE_P(Shapes, GuidedFilterTest,
                          ::testing::Values(FilterCase{2, 29, 37, 3}, FilterCase{4, 48, 64, 9},
                                            FilterCase{1, 20, 90, 15}));
+
+// The whole classic forward against its CPU reference: a textured slanted plane
+// seen by the reference and two sources, each through its own camera.
+TEST_F(GpuTest, ClassicStereoMatchesCpuReference) {
+  const int w = 160, h = 128, views = 3;
+  std::vector<std::vector<uint8_t>> pixels(views, std::vector<uint8_t>(static_cast<size_t>(w) * h * 3));
+  net::DpsnetInput input;
+  input.labels = 16;
+  for (int v = 0; v < views; ++v) {
+    const double f = 0.9 * w * (1 + 0.1 * v), cx = w / 2.0 + 2 * v, cy = h / 2.0 - v;
+    const double tx = -0.08 * v;
+    // The texture is painted on the world plane z = 2 + 0.2 x, so each view sees it from its own pose.
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const double rx = (x - cx) / f, ry = (y - cy) / f;
+        const double z = (2.0 + 0.2 * tx) / (1.0 - 0.2 * rx);  // camera at (-tx, 0, 0) looking down +z
+        const double wx = rx * z - tx, wy = ry * z;
+        for (int c = 0; c < 3; ++c)
+          pixels[v][(static_cast<size_t>(y) * w + x) * 3 + c] = static_cast<uint8_t>(
+              127.5 + 60 * std::sin(9.0 * wx + c) * std::cos(7.0 * wy) + 40 * std::sin(23.0 * wx - 17.0 * wy));
+      }
+    net::ViewInput view;
+    view.width = w;
+    view.height = h;
+    view.rgb = pixels[v].data();
+    view.K = {f, 0, cx, 0, f, cy, 0, 0, 1};
+    view.pose = {1, 0, 0, tx, 0, 1, 0, 0, 0, 0, 1, 0};
+    if (v == 0)
+      input.reference = view;
+    else
+      input.sources.push_back(view);
+  }
+  net::ClassicStereo classic(gpu());
+  const auto got = classic.run(input).depth;
+  const auto want = reference::classic_forward(input);
+  const auto e = reference::relative_depth_error(got, want);
+  std::printf("[error] classic vulkan vs cpu: depth median %.3g max %.3g\n", e.median, e.max);
+  EXPECT_LE(e.median, 1e-4);
+  EXPECT_LE(e.max, 1e-2);
+  auto [lo, hi] = std::minmax_element(want.begin(), want.end());
+  EXPECT_GT(*hi / *lo, 1.1) << "the slanted plane should give a varied depth map";
+}
 
 }  // namespace
 }  // namespace vkdps::testing

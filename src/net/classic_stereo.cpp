@@ -26,18 +26,6 @@ cv::Mat grey_image(const ViewInput& view, int w, int h) {
   return resized;
 }
 
-// Intrinsics for an image resampled by 1/downscale, with pixel centres at integers:
-// x' = (x + 0.5) / s - 0.5.
-std::array<double, 9> downscaled_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
-  std::array<double, 9> k = K;
-  k[0] *= sx;
-  k[1] *= sx;
-  k[2] = (K[2] + 0.5) * sx - 0.5;
-  k[4] *= sy;
-  k[5] = (K[5] + 0.5) * sy - 0.5;
-  return k;
-}
-
 // Box mean of radius r, normalised by the in-image window area, via a summed-area table.
 cv::Mat box_mean(const cv::Mat& image, int r) {
   cv::Mat sum;
@@ -59,6 +47,20 @@ std::vector<float> to_vector(const cv::Mat& m) {
 }
 
 }  // namespace
+
+std::vector<float> classic_grey_levels(const ViewInput& view, int w, int h) {
+  return to_vector(grey_image(view, w, h));
+}
+
+std::array<double, 9> downscaled_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
+  std::array<double, 9> k = K;
+  k[0] *= sx;
+  k[1] *= sx;
+  k[2] = (K[2] + 0.5) * sx - 0.5;
+  k[4] *= sy;
+  k[5] = (K[5] + 0.5) * sy - 0.5;
+  return k;
+}
 
 ClassicStereo::ClassicStereo(GpuContext& gpu, const ClassicOptions& options) : gpu_(gpu), options_(options) {
   if (options.downscale < 1 || options.zncc_radius < 1 || options.filter_radius < 1 || !(options.filter_eps > 0))

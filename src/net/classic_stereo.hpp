@@ -6,6 +6,7 @@
 // over DPSNet's inverse-depth labels.
 #pragma once
 
+#include <array>
 #include <functional>
 #include <string>
 #include <vector>
@@ -30,6 +31,13 @@ struct ClassicOutputs {
   std::vector<float> depth;  // height x width
   size_t peak_device_bytes = 0;
 };
+
+// Grey levels in [0, 1] of a view's image, resized to w x h (area averaging).
+std::vector<float> classic_grey_levels(const ViewInput& view, int w, int h);
+
+// Intrinsics for an image resampled by 1/downscale, with pixel centres at integers:
+// x' = (x + 0.5) / s - 0.5.
+std::array<double, 9> downscaled_intrinsics(const std::array<double, 9>& K, double sx, double sy);
 
 class ClassicStereo {
  public:
