@@ -19,8 +19,16 @@ inputs and weights: median relative depth error <= 1e-4 on every device. A
 configuration that fails prints the error instead of a time and the script
 exits 1.
 
+With --official DIR it also times the official DPSNet code (github.com/sunghoonim/DPSNet,
+cloned by the user into DIR: its models/ and inverse_warp.py are imported at run
+time, never copied here) on the same weights and inputs, with two shims for a
+current PyTorch: .cuda() is a no-op (it runs on the CPU, or on CUDA when the
+model is moved there), and grid_sample gets align_corners=True, the behaviour of
+the PyTorch 0.4 it was trained with. The headline ratio is then against the
+official code; without it, against our reference model, and labelled so.
+
     bench/compare_torch.py [--bench build/vkdps-bench] [--configs 320x240x2] [--runs 3]
-                           [--labels 64] [--device llvmpipe] [--ops] [--json out.json]
+                           [--labels 64] [--device llvmpipe] [--official DIR] [--ops] [--json out.json]
 """
 
 import argparse
@@ -81,6 +89,46 @@ def time_torch(model, K, poses, images, runs, device):
     return times, depth.cpu().numpy()
 
 
+class OfficialDPSNet:
+    """The official PSNet from a user's checkout, callable like D.DPSNet (ref, srcs, Ks, poses)."""
+
+    def __init__(self, directory, nlabel, mindepth, state_dict):
+        if not os.path.isfile(os.path.join(directory, 'inverse_warp.py')) or \
+                not os.path.isfile(os.path.join(directory, 'models', 'PSNet.py')):
+            raise SystemExit('compare_torch: %s is not a checkout of the official DPSNet code '
+                             '(it needs models/PSNet.py and inverse_warp.py)' % directory)
+        torch.Tensor.cuda = lambda self, *args, **kwargs: self  # it runs on the CPU here
+        grid_sample = F.grid_sample
+
+        def grid_sample_04(input, grid, mode='bilinear', padding_mode='zeros', align_corners=None):
+            return grid_sample(input, grid, mode=mode, padding_mode=padding_mode, align_corners=True)
+        F.grid_sample = grid_sample_04
+        sys.path.insert(0, os.path.abspath(directory))
+        from models import PSNet  # noqa: E402  (the official code)
+        self.model = PSNet(nlabel, mindepth)
+        self.model.load_state_dict(state_dict)
+        self.model.eval()
+
+    def to(self, device):
+        if device != 'cpu':
+            raise SystemExit('compare_torch: the official code is timed on the CPU only here')
+        return self
+
+    def __call__(self, ref, srcs, Ks, poses):
+        K = Ks[0].float().unsqueeze(0)
+        P = poses.float()
+
+        def to4(M):
+            out = torch.eye(4)
+            out[:3, :4] = M
+            return out
+        # The official pose input: target-to-source [R | t] per source, P_j inv(P_ref).
+        rel = torch.stack([(to4(P[j]) @ torch.inverse(to4(P[0])))[:3, :] for j in range(1, P.shape[0])])
+        targets = [srcs[j].float().unsqueeze(0) for j in range(srcs.shape[0])]
+        depth = self.model(ref.float().unsqueeze(0), targets, rel.unsqueeze(0), K, torch.inverse(K))
+        return depth[0, 0], None, None
+
+
 def relative_depth_error(actual, expected):
     """(median, max) of |a - e| / e; infinite unless both are finite, positive where expected, same shape."""
     a = np.asarray(actual, np.float64)
@@ -115,6 +163,8 @@ def main():
     ap.add_argument('--labels', type=int, default=64)
     ap.add_argument('--device', default='', help='vkdps device (index or name)')
     ap.add_argument('--threads', type=int, default=os.cpu_count())
+    ap.add_argument('--official', default='', metavar='DIR',
+                    help='a checkout of github.com/sunghoonim/DPSNet to time as the peer users run')
     ap.add_argument('--ops', action='store_true', help='also run the per-op cases and show them against the ceiling')
     ap.add_argument('--json', default='')
     a = ap.parse_args()
@@ -139,6 +189,12 @@ def main():
     subprocess.run([sys.executable, os.path.join(ROOT, 'weights', 'convert_checkpoint.py'), ckpt, '-o', weights],
                    check=True, stdout=subprocess.DEVNULL)
     model = D.load_checkpoint(ckpt, a.labels, 0.5).float().eval()
+    # (name, model, devices): the headline peer last, so its ratio closes the table.
+    peers = [('reference model', model, devices)]
+    if a.official:
+        official = OfficialDPSNet(a.official, a.labels, 0.5, D.make_state_dict(model))
+        peers.append(('official DPSNet', official, ['cpu']))
+    report['peers'] = [name for name, _, _ in peers]
     device_args = ['--device', a.device] if a.device else []
 
     if a.ops:
@@ -173,29 +229,31 @@ def main():
         vk = bench['end_to_end'][0]
         row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_median_s': vk['median_s'],
                'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s']}
-        for d in devices:
-            times, torch_depth = time_torch(model, Ks, poses, images, a.runs, d)
-            median_err, max_err = relative_depth_error(vk_depth, torch_depth)
-            row['depth_median_rel_error_%s' % d] = median_err
-            row['depth_max_rel_error_%s' % d] = max_err
-            print('check: %s, vkdps vs PyTorch on %s: depth median relative error %.3g, max %.3g'
-                  % (config, d, median_err, max_err))
-            if not median_err <= 1e-4:
-                print('compare_torch: %s: vkdps and PyTorch (%s) disagree on the depth (median relative error %.3g '
-                      '> 1e-4): no ratio is reported' % (config, d, median_err), file=sys.stderr)
-                sys.exit(1)
-            row['torch_%s_median_s' % d] = float(np.median(times[1:]))
-            row['torch_%s_runs_s' % d] = times
-            row['ratio_%s' % d] = vk['median_s'] / row['torch_%s_median_s' % d]
+        row['peers'] = []
+        for name, peer, peer_devices in peers:
+            for d in peer_devices:
+                times, torch_depth = time_torch(peer, Ks, poses, images, a.runs, d)
+                median_err, max_err = relative_depth_error(vk_depth, torch_depth)
+                print('check: %s, vkdps vs %s (PyTorch on %s): depth median relative error %.3g, max %.3g'
+                      % (config, name, d, median_err, max_err))
+                if not median_err <= 1e-4:
+                    print('compare_torch: %s: vkdps and the %s (%s) disagree on the depth (median relative error '
+                          '%.3g > 1e-4): no ratio is reported' % (config, name, d, median_err), file=sys.stderr)
+                    sys.exit(1)
+                median_s = float(np.median(times[1:]))
+                row['peers'].append({'peer': name, 'device': d, 'median_s': median_s, 'runs_s': times,
+                                     'depth_median_rel_error': median_err, 'depth_max_rel_error': max_err,
+                                     'ratio': vk['median_s'] / median_s})
         rows.append(row)
         report['configs'].append(row)
 
-    print('\n%-12s %-34s %10s %12s %12s' % ('config', 'vkdps device', 'vkdps s', 'PyTorch s', 'vkdps/PyTorch'))
+    print('\n%-12s %-34s %10s  %-28s %9s %10s' % ('config', 'vkdps device', 'vkdps s', 'peer (PyTorch %s)'
+                                                   % torch.__version__, 'peer s', 'vkdps/peer'))
     for r in rows:
-        for d in devices:
-            print('%-12s %-34s %10.2f %12.2f %12.2fx  (PyTorch on %s, %d threads)'
-                  % (r['config'], r['vkdps_device'][:34], r['vkdps_median_s'], r['torch_%s_median_s' % d],
-                     r['ratio_%s' % d], d, a.threads))
+        for p in r['peers']:
+            print('%-12s %-34s %10.2f  %-28s %9.2f %9.2fx' % (r['config'], r['vkdps_device'][:34], r['vkdps_median_s'],
+                                                         '%s, %s, %d threads' % (p['peer'], p['device'], a.threads),
+                                                         p['median_s'], p['ratio']))
     if a.json:
         with open(a.json, 'w') as f:
             json.dump(report, f, indent=1)
