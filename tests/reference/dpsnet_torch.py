@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""PyTorch reference of DPSNet, as specified in shared/docs/dpsnet.md.
+"""PyTorch reference of DPSNet, as specified in docs/dpsnet.md.
 
 Used only by tests and benchmarks (never by the Vulkan runtime).  Run with
 Debian's /usr/bin/python3 (torch 1.13 + numpy); the pyenv `python3` on PATH
