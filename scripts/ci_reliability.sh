@@ -37,7 +37,7 @@ export UBSAN_OPTIONS=print_stacktrace=1
 # vkDestroyInstance), so those tests run with detect_leaks=0; leaks on the
 # device paths are checked by valgrind on the CLI below (leak_check.sh) and
 # undestroyed Vulkan objects by the validation layer.
-host_only='^(Scene|Image|DepthIo|Metrics|AtomicFile|WeightsFile|WeightsFileParse|DpsnetSchema|Npy|ConvertCheckpoint|FuzzRegressions|DpsnetInputTest)\.'
+host_only='^(Scene|Image|DepthIo|Metrics|AtomicFile|WeightsFile|WeightsFileParse|DpsnetSchema|Npy|ConvertCheckpoint|FuzzRegressions|DpsnetInputTest|ParityMeasureTest)\.'
 ASAN_OPTIONS=$asan_options:detect_leaks=1 \
   ctest --test-dir build-asan --output-on-failure -j "$(nproc)" -R "$host_only"
 step_done "sanitizer test suite, host-only tests with LeakSanitizer"
