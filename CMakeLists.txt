@@ -43,6 +43,10 @@ vkdps_embed_shaders(vkdps_shaders ${VKDPS_GENERATED} ${VKDPS_SHADERS})
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
+# PyTorch's zip checkpoints are read with libzip (Debian: libzip-dev). Through
+# pkg-config: Debian's libzip CMake package also wants the zip tools installed.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
 # The library's objects are compiled once and linked into both the static
 # library (which the CLI, the benchmark and the tests use) and the shared one.
@@ -69,6 +73,12 @@ add_library(vkdps_objects OBJECT
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/weights/weights_file.cpp
+  src/weights/half_float.cpp
+  src/weights/pickle_reader.cpp
+  src/weights/zip_archive.cpp
+  src/weights/torch_checkpoint.cpp
+  src/weights/dpsnet_checkpoint.cpp
+  src/io/bounded_file.cpp
   src/io/npy.cpp
   src/io/atomic_file.cpp
   src/net/dpsnet_architecture.cpp
@@ -88,7 +98,7 @@ target_include_directories(vkdps_objects
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED})
 target_link_libraries(vkdps_objects
   PUBLIC Vulkan::Vulkan
-  PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+  PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json PkgConfig::LIBZIP)
 target_compile_options(vkdps_objects PRIVATE ${VKDPS_WARNINGS})
 
 add_library(vkdps_core STATIC $<TARGET_OBJECTS:vkdps_objects>)
@@ -98,9 +108,9 @@ foreach(lib vkdps_core vkdps_shared)
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   set_target_properties(${lib} PROPERTIES OUTPUT_NAME vkdps)
 endforeach()
-target_link_libraries(vkdps_shared PUBLIC Vulkan::Vulkan PRIVATE Eigen3::Eigen ${OpenCV_LIBS})
+target_link_libraries(vkdps_shared PUBLIC Vulkan::Vulkan PRIVATE Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
 # A static library carries its dependencies to the final link.
-target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS})
+target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
 set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
                                               EXPORT_NAME vkdps)
 set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
@@ -109,7 +119,6 @@ add_executable(vkdps src/cli/main.cpp)
 target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vkdps PRIVATE vkdps_core CLI11::CLI11)
 target_compile_options(vkdps PRIVATE ${VKDPS_WARNINGS})
-target_compile_definitions(vkdps PRIVATE VKDPS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 
 add_executable(vkdps-bench bench/vkdps_bench.cpp)
 target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

@@ -1,5 +1,5 @@
 # `cmake --install`: the shared and static libraries, the public headers, the
-# CLI and the checkpoint converter, a CMake package (find_package(vkdps) then
+# CLI, the weights format's description, a CMake package (find_package(vkdps) then
 # vkdps::vkdps or vkdps::vkdps_static) and a pkg-config file.
 include(CMakePackageConfigHelpers)
 
@@ -8,7 +8,6 @@ install(TARGETS vkdps_shared vkdps_core EXPORT vkdpsTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS vkdps RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/vkdps DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(PROGRAMS weights/convert_checkpoint.py DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps)
 install(FILES weights/FORMAT.md DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps)
 
 set(VKDPS_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/vkdps)

@@ -14,5 +14,5 @@ LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-build/consumer"
 PKG_CONFIG_PATH="$prefix/lib/pkgconfig" g++ -std=c++20 "$source_dir/tests/consumer/consumer.cpp" -o "$prefix/consumer-pc" \
   $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps)
 LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-pc"
-test -x "$prefix/bin/vkdps" && test -f "$prefix/share/vkdps/convert_checkpoint.py"
+test -x "$prefix/bin/vkdps" && test -f "$prefix/share/vkdps/FORMAT.md"
 echo "install_consumer: find_package (shared, static) and pkg-config consumers passed"

@@ -91,9 +91,12 @@ class Context {
   DeviceInfo info_;
 };
 
-// DPSNet weights in vkdps's flat format (weights/FORMAT.md; make one from the
-// official checkpoint with `vkdps convert`). Validated completely on load.
-// Uploaded to a device once per Context, however many estimators use them.
+// DPSNet weights. load() takes vkdps's flat format (weights/FORMAT.md; make
+// one from the official checkpoint with `vkdps convert`; it loads fastest) or
+// the PyTorch checkpoint itself (zip or legacy format, told apart by content),
+// converted in memory without Python and without running anything in it.
+// Validated completely on load. Uploaded to a device once per Context,
+// however many estimators use them.
 class Weights {
  public:
   static std::shared_ptr<const Weights> load(const std::string& path);

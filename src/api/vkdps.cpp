@@ -8,11 +8,14 @@
 #include <map>
 #include <mutex>
 
+#include "io/bounded_file.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "runtime/gpu_context.hpp"
 #include "vk/command_recorder.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
+#include "weights/torch_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -109,7 +112,15 @@ Weights::~Weights() = default;
 
 std::shared_ptr<const Weights> Weights::load(const std::string& path) {
   auto data = std::make_unique<Data>();
-  data->file = WeightsFile::load(path);
+  const std::vector<uint8_t> bytes = io::read_file_bounded(path, kMaxCheckpointBytes, "a weights file or checkpoint");
+  if (looks_like_torch_checkpoint(bytes)) {
+    // Converted in memory through the very bytes `vkdps convert` would
+    // write, so both routes give the same weights.
+    const std::vector<WeightTensor> tensors = convert_dpsnet_checkpoint(bytes, false, path);
+    data->file = WeightsFile::parse(WeightsFile::serialize(WeightsHeader{}, tensors, false), path);
+  } else {
+    data->file = WeightsFile::parse(bytes, path);
+  }
   validate_dpsnet_weights(data->file, path);
   return std::shared_ptr<const Weights>(new Weights(std::move(data)));
 }

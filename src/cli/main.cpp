@@ -1,5 +1,5 @@
 // vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp) and the
-// file-format library (src/io).
+// file-format libraries (src/io, src/weights).
 //
 // Exit codes: 0 success, 2 bad input or arguments, 1 runtime failure (no
 // device, out of memory, device lost, I/O).
@@ -11,13 +11,15 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
-#include <sys/wait.h>
-
+#include "io/atomic_file.hpp"
+#include "io/bounded_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/scene.hpp"
 #include "vkdps/vkdps.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
+#include "weights/weights_file.hpp"
 
 namespace fs = std::filesystem;
 
@@ -47,6 +49,17 @@ class Progress {
   std::chrono::steady_clock::time_point start_;
 };
 
+// 4185760 -> "4,185,760", as the Python converter printed counts.
+std::string with_commas(uint64_t value) {
+  const std::string digits = std::to_string(value);
+  std::string out;
+  for (size_t i = 0; i < digits.size(); ++i) {
+    if (i > 0 && (digits.size() - i) % 3 == 0) out += ',';
+    out += digits[i];
+  }
+  return out;
+}
+
 std::string mib(uint64_t bytes) {
   char text[32];
   std::snprintf(text, sizeof(text), "%.0f MiB", bytes / 1048576.0);
@@ -70,36 +83,19 @@ int cmd_devices() {
 
 // ---------------------------------------------------------------- convert
 
-std::string converter_script() {
-  if (const char* env = std::getenv("VKDPS_CONVERTER")) return env;
-  // Installed layout first (bin/../share/vkdps), then the source tree.
-  std::error_code ec;
-  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec) {
-    fs::path installed = exe.parent_path().parent_path() / "share" / "vkdps" / "convert_checkpoint.py";
-    if (fs::exists(installed)) return installed.string();
-  }
-  return std::string(VKDPS_SOURCE_DIR) + "/weights/convert_checkpoint.py";
-}
-
-std::string shell_quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
+// The checkpoint is read and converted here, in C++: no Python starts and
+// nothing in the file runs (src/weights/dpsnet_checkpoint.hpp).
 int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
-  const char* python_env = std::getenv("VKDPS_PYTHON");
-  // Debian's interpreter is the one python3-torch installs into.
-  std::string python = python_env ? python_env : (fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3");
-  std::string command = shell_quote(python) + " " + shell_quote(converter_script()) + " " + shell_quote(checkpoint) +
-                        " -o " + shell_quote(output) + (fp16 ? " --fp16" : "");
-  int status = std::system(command.c_str());
-  if (status == -1 || !WIFEXITED(status)) {
-    std::fprintf(stderr, "vkdps convert: could not run %s\n", python.c_str());
-    return 1;
-  }
-  return WEXITSTATUS(status);
+  const std::vector<uint8_t> bytes =
+      vkdps::io::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
+  const std::vector<vkdps::WeightTensor> tensors = vkdps::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
+  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
+  vkdps::io::write_file_atomically(output, file);
+  size_t parameters = 0;
+  for (const auto& tensor : tensors) parameters += tensor.values.size();
+  std::printf("wrote %s: %zu tensors, %s parameters, %s bytes (%s)\n", output.c_str(), tensors.size(),
+              with_commas(parameters).c_str(), with_commas(file.size()).c_str(), fp16 ? "float16" : "float32");
+  return 0;
 }
 
 // ---------------------------------------------------------------- run
@@ -277,7 +273,7 @@ int main(int argc, char** argv) {
   run->add_option("SCENE", run_args.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")
       ->required();
   run->add_option("-o,--output", run_args.outdir, "output folder (created if needed)")->required();
-  run->add_option("--weights", run_args.weights, "DPSNet weights file (from vkdps convert)");
+  run->add_option("--weights", run_args.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself");
   run->add_option("--method", run_args.method, "dpsnet (needs --weights) or classic (no weights)")
       ->check(CLI::IsMember({"dpsnet", "classic"}));
   run->add_option("--ref", run_args.ref, "reference image name (default: the first view)");

@@ -18,6 +18,8 @@
 #include <unordered_set>
 
 #include "io/atomic_file.hpp"
+#include "io/bounded_file.hpp"
+#include "weights/half_float.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
@@ -101,51 +103,6 @@ void append_u16(std::vector<uint8_t>& out, uint16_t v) {
 
 void append_u64(std::vector<uint8_t>& out, uint64_t v) {
   for (int i = 0; i < 8; ++i) out.push_back(static_cast<uint8_t>(v >> (8 * i)));
-}
-
-// --- IEEE binary16 <-> binary32 -------------------------------------------
-
-float half_to_float(uint16_t h) {
-  const uint32_t sign = uint32_t{h & 0x8000u} << 16;
-  const uint32_t exponent = (h >> 10) & 0x1Fu;
-  const uint32_t mantissa = h & 0x3FFu;
-  if (exponent == 0) {
-    // Zero or subnormal: mantissa * 2^-24, exact in binary32.
-    const float magnitude = std::ldexp(static_cast<float>(mantissa), -24);
-    return sign ? -magnitude : magnitude;
-  }
-  if (exponent == 0x1F) return std::bit_cast<float>(sign | 0x7F800000u | (mantissa << 13));
-  return std::bit_cast<float>(sign | ((exponent + 112) << 23) | (mantissa << 13));
-}
-
-// Rounds to nearest, ties to even (what numpy's astype(float16) does), so the
-// C++ and Python writers produce identical files.
-uint16_t float_to_half(float value) {
-  const uint32_t bits = std::bit_cast<uint32_t>(value);
-  const auto sign = static_cast<uint16_t>((bits >> 16) & 0x8000u);
-  const uint32_t magnitude = bits & 0x7FFFFFFFu;
-  if (magnitude >= 0x7F800000u) {  // inf stays inf, NaN stays a (quiet) NaN
-    return static_cast<uint16_t>(sign | 0x7C00u | (magnitude > 0x7F800000u ? 0x200u : 0u));
-  }
-  if (magnitude >= 0x477FF000u) return static_cast<uint16_t>(sign | 0x7C00u);  // >= 65520: inf
-  const uint32_t exponent = magnitude >> 23;
-  if (exponent >= 113) {  // normal in binary16 (>= 2^-14)
-    const uint32_t mantissa = magnitude & 0x7FFFFFu;
-    uint32_t half = ((exponent - 112) << 10) | (mantissa >> 13);
-    const uint32_t dropped = mantissa & 0x1FFFu;
-    // A carry out of the mantissa correctly bumps the exponent.
-    if (dropped > 0x1000u || (dropped == 0x1000u && (half & 1u))) ++half;
-    return static_cast<uint16_t>(sign | half);
-  }
-  // Subnormal (or zero) in binary16: count units of 2^-24.
-  const uint32_t shift = 126 - exponent;  // >= 14
-  if (shift >= 25) return sign;           // below half of the smallest subnormal
-  const uint32_t mantissa = (magnitude & 0x7FFFFFu) | 0x800000u;
-  uint32_t half = mantissa >> shift;
-  const uint32_t dropped = mantissa & ((1u << shift) - 1);
-  const uint32_t halfway = 1u << (shift - 1);
-  if (dropped > halfway || (dropped == halfway && (half & 1u))) ++half;
-  return static_cast<uint16_t>(sign | half);
 }
 
 // --- Checked arithmetic ---------------------------------------------------
@@ -248,33 +205,6 @@ std::string first_few(const std::vector<std::string>& items) {
   return out;
 }
 
-// --- File access ----------------------------------------------------------
-
-std::vector<uint8_t> read_file_bounded(const std::string& path) {
-  std::error_code error;
-  const auto status = std::filesystem::status(path, error);
-  if (error) fail(path, "cannot open: " + error.message());
-  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
-  const uint64_t size = std::filesystem::file_size(path, error);
-  if (error) fail(path, "cannot determine the size: " + error.message());
-  if (size > kMaxFileBytes) {
-    fail(path, std::to_string(size) + " bytes is more than the 1 GiB a weights file may have");
-  }
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
-  std::vector<uint8_t> bytes(static_cast<size_t>(size));
-  constexpr size_t kChunk = size_t{1} << 20;
-  for (size_t done = 0; done < bytes.size();) {
-    const size_t chunk = std::min(kChunk, bytes.size() - done);
-    in.read(reinterpret_cast<char*>(bytes.data() + done), static_cast<std::streamsize>(chunk));
-    if (static_cast<size_t>(in.gcount()) != chunk) {
-      fail(path, "read failed after " + std::to_string(done + in.gcount()) + " of " + std::to_string(size) + " bytes");
-    }
-    done += chunk;
-  }
-  return bytes;
-}
-
 // --- Parsing --------------------------------------------------------------
 
 struct TableEntry {
@@ -365,7 +295,7 @@ const WeightTensor& WeightsFile::tensor(const std::string& name) const {
   return tensors_[it->second];
 }
 
-WeightsFile WeightsFile::load(const std::string& path) { return parse(read_file_bounded(path), path); }
+WeightsFile WeightsFile::load(const std::string& path) { return parse(io::read_file_bounded(path, kMaxFileBytes, "a weights file"), path); }
 
 WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::string& file) {
   const uint8_t* base = bytes.data();
@@ -378,8 +308,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   }
   if (!std::equal(kMagic.begin(), kMagic.end(), base)) {
     fail(file,
-         "not a vkdps weights file (wrong magic); convert checkpoints with "
-         "weights/convert_checkpoint.py");
+         "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
   }
   const uint32_t version = read_u32(base + 8);
   if (version != kVersion) {
@@ -435,7 +364,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   if (!(flags & kFlagBnFolded)) {
     fail(file,
          "BatchNorm is not folded into the weights; convert the checkpoint with "
-         "weights/convert_checkpoint.py");
+         "vkdps convert");
   }
   WeightsFile result;
   const auto* architecture = reinterpret_cast<const char*>(base + kArchitectureOffset);

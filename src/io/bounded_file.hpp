@@ -1,0 +1,16 @@
+// Whole-file reads with a size cap checked before anything is allocated, so a
+// bogus path (a device, a huge file) cannot exhaust memory.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace vkdps::io {
+
+// The bytes of the regular file at `path`. Throws vkdps::Error(InvalidInput,
+// "<path>: ...") when it cannot be read or has more than `max_bytes` bytes;
+// `what` names the kind of file in that message ("a weights file").
+std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what);
+
+}  // namespace vkdps::io

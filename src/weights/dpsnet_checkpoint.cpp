@@ -1,0 +1,212 @@
+// Mirrors weights/convert_checkpoint.py step for step (load_state_dict,
+// check_state_dict, fold), including the order in which problems are found
+// and the words of every message, so both converters fail alike too.
+#include "weights/dpsnet_checkpoint.hpp"
+
+#include <cfloat>
+#include <cmath>
+#include <map>
+#include <optional>
+#include <unordered_map>
+#include <utility>
+
+#include "vkdps/error.hpp"
+#include "weights/half_float.hpp"
+#include "weights/torch_checkpoint.hpp"
+
+namespace vkdps {
+namespace {
+
+using pickle::Kind;
+using pickle::Value;
+
+constexpr double kBnEps = 1e-5;
+constexpr const char* kBnEntries[] = {"weight", "bias", "running_mean", "running_var"};
+
+[[noreturn]] void fail(const std::string& name, const std::string& what) {
+  throw Error(ErrorCode::InvalidInput, name + ": " + what);
+}
+
+struct Convolution {
+  std::string conv;               // "X" of "X.weight"
+  std::optional<std::string> bn;  // "B" of "B.weight", "B.bias", ...
+  std::vector<int64_t> shape;
+};
+
+// dpsnet_convolutions() of the Python converter, derived from the weights
+// schema: a convolution with a bias is followed by a BatchNorm whose key is
+// the convolution's with its final "0" replaced by "1".
+std::vector<Convolution> dpsnet_convolutions() {
+  std::vector<Convolution> convs;
+  const auto schema = dpsnet_weight_schema();
+  for (size_t i = 0; i < schema.size(); ++i) {
+    const std::string& name = schema[i].first;
+    if (!name.ends_with(".weight")) continue;
+    Convolution c{name.substr(0, name.size() - 7), std::nullopt, schema[i].second};
+    if (i + 1 < schema.size() && schema[i + 1].first == c.conv + ".bias") {
+      c.bn = c.conv.substr(0, c.conv.size() - 1) + "1";
+    }
+    convs.push_back(std::move(c));
+  }
+  return convs;
+}
+
+std::string plural(size_t count, const std::string& noun) {
+  return std::to_string(count) + " " + noun + (count == 1 ? "" : "s");
+}
+
+std::string first_few(const std::vector<std::string>& items) {
+  std::string out;
+  for (size_t i = 0; i < std::min<size_t>(items.size(), 3); ++i) out += (i ? ", " : "") + items[i];
+  return items.size() > 3 ? out + ", ..." : out;
+}
+
+std::string shape_text(const std::vector<int64_t>& shape) {
+  std::string out = "[";
+  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
+  return out + "]";
+}
+
+// load_state_dict(): the entries in checkpoint order, `module.` stripped,
+// num_batches_tracked dropped.
+std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& root, const std::string& file) {
+  const Value* checkpoint = &root;
+  if (root.kind == Kind::Dict) {
+    const Value* inner = root.get("state_dict");
+    if (inner && inner->kind == Kind::Dict) checkpoint = inner;
+  }
+  bool string_keys = checkpoint->kind == Kind::Dict;
+  for (size_t i = 0; string_keys && i < checkpoint->items.size(); i += 2) {
+    string_keys = checkpoint->items[i]->kind == Kind::String;
+  }
+  if (!string_keys) {
+    fail(file, "not a DPSNet checkpoint: expected a state dict or a dict with 'state_dict'");
+  }
+  std::vector<std::pair<std::string, const Value*>> state;
+  std::unordered_map<std::string, size_t> seen;
+  for (size_t i = 0; i < checkpoint->items.size(); i += 2) {
+    const std::string& key = checkpoint->items[i]->text;
+    std::string name = key.starts_with("module.") ? key.substr(7) : key;
+    if (name.ends_with(".num_batches_tracked")) continue;
+    if (!seen.emplace(name, state.size()).second) fail(file, "not a DPSNet checkpoint: key " + name + " appears twice");
+    state.emplace_back(std::move(name), checkpoint->items[i + 1]);
+  }
+  return state;
+}
+
+// The float32 nearest to `value` as numpy's astype rounds it, or nullopt when
+// that is not finite (static_cast would be undefined beyond FLT_MAX).
+std::optional<float> to_float32(double value) {
+  // Halfway between FLT_MAX and 2^128: from here on, round to nearest gives inf.
+  constexpr double kOverflow = static_cast<double>(FLT_MAX) + 0x1p103;
+  if (!std::isfinite(value) || std::fabs(value) >= kOverflow) return std::nullopt;
+  return static_cast<float>(value);
+}
+
+}  // namespace
+
+std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> bytes, bool fp16,
+                                                    const std::string& file) {
+  const TorchCheckpoint checkpoint(bytes, file);
+  const auto state = load_state_dict(checkpoint.root(), file);
+  std::unordered_map<std::string, const Value*> by_name;
+  for (const auto& [name, value] : state) by_name.emplace(name, value);
+
+  // check_state_dict(): expected keys in network order.
+  const std::vector<Convolution> convs = dpsnet_convolutions();
+  std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
+  for (const Convolution& c : convs) {
+    expected.emplace_back(c.conv + ".weight", c.shape);
+    if (c.bn) {
+      for (const char* entry : kBnEntries) expected.emplace_back(*c.bn + "." + entry, std::vector<int64_t>{c.shape[0]});
+    }
+  }
+  std::map<std::string, size_t> expected_index;
+  for (size_t i = 0; i < expected.size(); ++i) expected_index.emplace(expected[i].first, i);
+  std::vector<std::string> missing, unexpected, misshapen;
+  for (const auto& [key, shape] : expected) {
+    const auto it = by_name.find(key);
+    if (it == by_name.end()) {
+      missing.push_back(key);
+      continue;
+    }
+    const Value* value = it->second;
+    if (value->kind != Kind::Tensor || !pickle::is_floating_point(value->tensor.storage->storage.type)) {
+      misshapen.push_back(key + " is not a floating-point tensor");
+    } else if (value->tensor.shape != shape) {
+      misshapen.push_back(key + " is " + shape_text(value->tensor.shape) + ", expected " + shape_text(shape));
+    }
+  }
+  for (const auto& [name, value] : state) {
+    if (!expected_index.count(name)) unexpected.push_back(name);
+  }
+  std::vector<std::string> problems;
+  if (!missing.empty()) problems.push_back("missing " + plural(missing.size(), "key") + " (first: " + first_few(missing) + ")");
+  if (!unexpected.empty()) {
+    problems.push_back(plural(unexpected.size(), "unexpected key") + " (first: " + first_few(unexpected) + ")");
+  }
+  if (!misshapen.empty()) {
+    problems.push_back(plural(misshapen.size(), "misshapen key") + " (first: " + first_few(misshapen) + ")");
+  }
+  if (!problems.empty()) {
+    std::string message = "not a DPSNet checkpoint: ";
+    for (size_t i = 0; i < problems.size(); ++i) message += (i ? "; " : "") + problems[i];
+    fail(file, message);
+  }
+  std::unordered_map<std::string, std::vector<double>> values;
+  for (const auto& [key, shape] : expected) {
+    std::vector<double> v = checkpoint.values(by_name.at(key)->tensor, key);
+    for (const double x : v) {
+      if (!std::isfinite(x)) fail(file, key + " holds non-finite values");
+    }
+    values.emplace(key, std::move(v));
+  }
+
+  // fold(): in float64, then rounded to the stored type.
+  const char* dtype_name = fp16 ? "float16" : "float32";
+  std::vector<WeightTensor> tensors;
+  for (const Convolution& c : convs) {
+    std::vector<std::pair<std::string, std::vector<double>>> folded;
+    std::vector<double> weight = std::move(values.at(c.conv + ".weight"));
+    if (c.bn) {
+      const auto& gamma = values.at(*c.bn + ".weight");
+      const auto& beta = values.at(*c.bn + ".bias");
+      const auto& mean = values.at(*c.bn + ".running_mean");
+      const auto& var = values.at(*c.bn + ".running_var");
+      const size_t per_channel = weight.size() / gamma.size();
+      std::vector<double> bias(gamma.size());
+      for (size_t o = 0; o < gamma.size(); ++o) {
+        const double scale = gamma[o] / std::sqrt(var[o] + kBnEps);
+        for (size_t i = 0; i < per_channel; ++i) weight[o * per_channel + i] *= scale;
+        const double shifted = mean[o] * scale;
+        bias[o] = beta[o] - shifted;
+      }
+      folded.emplace_back(c.conv + ".weight", std::move(weight));
+      folded.emplace_back(c.conv + ".bias", std::move(bias));
+    } else {
+      folded.emplace_back(c.conv + ".weight", std::move(weight));
+    }
+    for (auto& [name, data] : folded) {
+      WeightTensor tensor{name, name.ends_with(".bias") ? std::vector<int64_t>{c.shape[0]} : c.shape, {}};
+      tensor.values.reserve(data.size());
+      for (const double x : data) {
+        std::optional<float> stored;
+        if (fp16) {
+          const float half = half_to_float(double_to_half(x));
+          if (std::isfinite(half)) stored = half;
+        } else {
+          stored = to_float32(x);
+        }
+        if (!stored) {
+          fail(file, "folded " + name + " is not finite in " + dtype_name +
+                         " (negative running_var, or too large for --fp16)");
+        }
+        tensor.values.push_back(*stored);
+      }
+      tensors.push_back(std::move(tensor));
+    }
+  }
+  return tensors;
+}
+
+}  // namespace vkdps
