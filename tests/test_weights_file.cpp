@@ -1,5 +1,6 @@
 // Tests for the weights format (weights/FORMAT.md), its C++ reader/writer,
-// the checkpoint converter and the .npy helpers.
+// the checkpoint converter (against weights/convert_checkpoint.py) and the
+// .npy helpers.
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
@@ -11,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <iterator>
 #include <limits>
 #include <map>
 #include <random>
@@ -20,6 +22,7 @@
 
 #include "io/npy.hpp"
 #include "vkdps/error.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -740,7 +743,7 @@ TEST(Npy, RejectsBadFiles) {
   }
 }
 
-// --- The Python converter, end to end ----------------------------------------
+// --- The checkpoint converter, with the Python one as its oracle -------------
 
 // CTest sets VKDPS_SOURCE_DIR; a hand-built test binary falls back to this file's location.
 fs::path source_dir() {
@@ -819,7 +822,42 @@ void expect_folded(const WeightsFile& file, const std::string& dir, double relat
   }
 }
 
-TEST(ConvertCheckpoint, LegacyAndZipCheckpointsConvertAndLoad) {
+std::vector<uint8_t> file_bytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+// The message convert_dpsnet_checkpoint() throws, or "" if it converts.
+std::string cpp_conversion_error(const std::string& path) {
+  try {
+    convert_dpsnet_checkpoint(file_bytes(path), false, path);
+  } catch (const Error& error) {
+    return error.what();
+  }
+  return "";
+}
+
+// Tensor for tensor, bit for bit, naming the first difference.
+void expect_identical_tensors(const WeightsFile& cpp, const WeightsFile& python, const std::string& what) {
+  ASSERT_EQ(cpp.tensors().size(), python.tensors().size()) << what;
+  for (size_t t = 0; t < cpp.tensors().size(); ++t) {
+    const WeightTensor& a = cpp.tensors()[t];
+    const WeightTensor& b = python.tensors()[t];
+    ASSERT_EQ(a.name, b.name) << what;
+    ASSERT_EQ(a.shape, b.shape) << what << " " << a.name;
+    ASSERT_EQ(a.values.size(), b.values.size()) << what << " " << a.name;
+    for (size_t i = 0; i < a.values.size(); ++i) {
+      ASSERT_EQ(std::bit_cast<uint32_t>(a.values[i]), std::bit_cast<uint32_t>(b.values[i]))
+          << what << " " << a.name << "[" << i << "]: C++ " << a.values[i] << ", Python " << b.values[i];
+    }
+  }
+}
+
+// weights/convert_checkpoint.py (torch.load) is the oracle for the C++
+// converter, on every flavour of checkpoint: legacy format with module. and
+// num_batches_tracked, zip without num_batches_tracked, float16 storages, and
+// non-contiguous views (strides, storage offsets, one shared storage, float64).
+TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   if (!python_has_torch()) GTEST_SKIP() << "/usr/bin/python3 with torch and numpy is not available";
   TempDir dir;
   const std::string work = dir.file("");
@@ -831,54 +869,65 @@ TEST(ConvertCheckpoint, LegacyAndZipCheckpointsConvertAndLoad) {
       run_command(python + quoted(weights + "/tests_make_random_checkpoint.py") + " " + quoted(work));
   ASSERT_EQ(made.exit_code, 0) << made.output;
 
-  // Each conversion starts its own Python with torch; run them side by side.
-  const std::string legacy_out = dir.file("legacy.vkw");
-  const std::string zip_out = dir.file("zip_fp16.vkw");
-  auto legacy_run = std::async(std::launch::async, run_command,
-                               convert + quoted(dir.file("legacy.pth.tar")) + " -o " + quoted(legacy_out));
-  auto zip_run = std::async(std::launch::async, run_command,
-                            convert + quoted(dir.file("zip.pth")) + " -o " + quoted(zip_out) + " --fp16");
-  auto bad_run = std::async(std::launch::async, run_command,
-                            convert + quoted(dir.file("bad.pth")) + " -o " + quoted(dir.file("bad.vkw")));
-  const CommandResult legacy = legacy_run.get();
-  const CommandResult zip = zip_run.get();
-  const CommandResult bad = bad_run.get();
-  ASSERT_EQ(legacy.exit_code, 0) << legacy.output;
-  EXPECT_NE(legacy.output.find("151 tensors, 4,185,760 parameters, 16,754,880 bytes"), std::string::npos)
-      << legacy.output;
-  ASSERT_EQ(zip.exit_code, 0) << zip.output;
+  struct Case {
+    std::string checkpoint;
+    bool fp16;
+    std::string python_out;
+    std::future<CommandResult> python_run;
+  };
+  std::vector<Case> cases;
+  for (const char* checkpoint : {"legacy.pth.tar", "zip.pth", "fp16.pth", "strided.pth"}) {
+    for (const bool fp16 : {false, true}) {
+      const std::string out = dir.file(std::string(checkpoint) + (fp16 ? ".f16" : ".f32") + ".vkw");
+      cases.push_back({checkpoint, fp16, out,
+                       std::async(std::launch::async, run_command,
+                                  convert + quoted(dir.file(checkpoint)) + " -o " + quoted(out) +
+                                      (fp16 ? " --fp16" : ""))});
+    }
+  }
+  for (Case& c : cases) {
+    const std::string what = c.checkpoint + (c.fp16 ? " --fp16" : "");
+    const CommandResult oracle = c.python_run.get();
+    ASSERT_EQ(oracle.exit_code, 0) << what << ": " << oracle.output;
+    const std::string path = dir.file(c.checkpoint);
+    const std::vector<uint8_t> cpp_bytes =
+        WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(file_bytes(path), c.fp16, path), c.fp16);
+    const std::vector<uint8_t> python_bytes = file_bytes(c.python_out);
+    const WeightsFile cpp_file = WeightsFile::parse(cpp_bytes, what + " (C++)");
+    const WeightsFile python_file = WeightsFile::parse(python_bytes, what + " (Python)");
+    expect_identical_tensors(cpp_file, python_file, what);
+    EXPECT_TRUE(cpp_bytes == python_bytes) << what << ": the files differ outside the tensors";
+    validate_dpsnet_weights(cpp_file, what);
+  }
 
-  const WeightsFile f32 = WeightsFile::load(legacy_out);
-  validate_dpsnet_weights(f32, legacy_out);
+  // Independently of both converters: the fold of the raw entries.
+  const std::vector<uint8_t> legacy = file_bytes(dir.file("legacy.pth.tar"));
+  const WeightsFile f32 = WeightsFile::parse(
+      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(legacy, false, "legacy"), false), "legacy");
   EXPECT_EQ(f32.header().architecture, "dpsnet");
   EXPECT_EQ(f32.header().default_labels, 64);
   EXPECT_EQ(f32.header().default_min_depth, 0.5f);
   EXPECT_EQ(f32.header().feature_channels, 32);
   expect_folded(f32, work, 1e-6);
-
-  const WeightsFile f16 = WeightsFile::load(zip_out);
-  validate_dpsnet_weights(f16, zip_out);
+  const std::vector<uint8_t> zip = file_bytes(dir.file("zip.pth"));
+  const WeightsFile f16 = WeightsFile::parse(
+      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(zip, true, "zip"), true), "zip");
   expect_folded(f16, work, 1.0 / 2048);
 
-  // The Python and C++ writers agree byte for byte (fp16 values re-encode
-  // exactly because they are already binary16).
-  std::vector<uint8_t> python_bytes(fs::file_size(legacy_out));
-  std::ifstream(legacy_out, std::ios::binary)
-      .read(reinterpret_cast<char*>(python_bytes.data()), static_cast<std::streamsize>(python_bytes.size()));
-  EXPECT_TRUE(WeightsFile::serialize(f32.header(), f32.tensors(), false) == python_bytes);
-  python_bytes.resize(fs::file_size(zip_out));
-  std::ifstream(zip_out, std::ios::binary)
-      .read(reinterpret_cast<char*>(python_bytes.data()), static_cast<std::streamsize>(python_bytes.size()));
-  EXPECT_TRUE(WeightsFile::serialize(f16.header(), f16.tensors(), true) == python_bytes);
-
-  EXPECT_EQ(bad.exit_code, 2) << bad.output;
-  EXPECT_NE(bad.output.find("bad.pth: not a DPSNet checkpoint: missing 5 keys (first: "
-                            "dres0.0.0.weight"),
-            std::string::npos)
-      << bad.output;
-  EXPECT_NE(bad.output.find("1 unexpected key (first: extra.weight)"), std::string::npos);
-  EXPECT_NE(bad.output.find("classify.2.weight is [2, 32, 3, 3, 3], expected [1, 32, 3, 3, 3]"), std::string::npos);
-  EXPECT_FALSE(fs::exists(dir.file("bad.vkw")));
+  // Both refuse the same checkpoints with the same words (Python's last line;
+  // numpy may warn before it).
+  for (const char* checkpoint : {"bad.pth", "nonfinite.pth", "negvar.pth"}) {
+    const std::string path = dir.file(checkpoint);
+    const CommandResult oracle = run_command(convert + quoted(path) + " -o " + quoted(dir.file("refused.vkw")));
+    EXPECT_EQ(oracle.exit_code, 2) << oracle.output;
+    std::string last_line = oracle.output.substr(0, oracle.output.find_last_not_of('\n') + 1);
+    last_line = last_line.substr(last_line.find_last_of('\n') + 1);
+    EXPECT_EQ(cpp_conversion_error(path), last_line) << checkpoint;
+  }
+  EXPECT_NE(cpp_conversion_error(dir.file("bad.pth"))
+                .find("bad.pth: not a DPSNet checkpoint: missing 5 keys (first: dres0.0.0.weight"),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(dir.file("refused.vkw")));
 }
 
 }  // namespace

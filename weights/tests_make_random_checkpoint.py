@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Write random DPSNet-shaped checkpoints for tests/test_weights_file.cpp.
+"""Write random DPSNet-shaped checkpoints for the converter tests.
 
     tests_make_random_checkpoint.py OUTDIR [--seed N]
 
@@ -10,6 +10,13 @@ OUTDIR receives, all holding the same random values:
   zip.pth         zip format, a bare state dict, no prefix, no num_batches_tracked;
   bad.pth         legacy format with dres0's first convolution missing, one
                   unexpected key and one misshapen weight;
+  fp16.pth        legacy format, module. prefix, every tensor in a HalfStorage
+                  (values rounded to float16), optimizer-like plain values;
+  strided.pth     zip format, every tensor a non-contiguous view: conv weights
+                  permuted views of float64 storages, BatchNorm vectors strided
+                  slices at storage offsets of one shared float32 storage;
+  nonfinite.pth   zip format, a NaN in one convolution weight;
+  negvar.pth      zip format, a negative running_var (folds to NaN);
   raw/KEY.npy     every checkpoint entry as float32, so the test can fold the
                   BatchNorms itself and compare.
 """
@@ -42,6 +49,32 @@ def random_state_dict(seed):
     return state
 
 
+def strided_state_dict(state):
+    """The same values, none of them stored contiguously."""
+    vectors = [k for k, v in state.items() if v.dim() == 1]
+    # All vectors interleaved, stride 3, in one storage that starts with 5
+    # unused elements, so each has a storage offset and a stride.
+    total = sum(state[k].numel() for k in vectors)
+    shared = torch.full((5 + 3 * total,), -7.0)
+    strided = {}
+    at = 5
+    for key in vectors:
+        n = state[key].numel()
+        view = shared[at:at + 3 * n:3]
+        view.copy_(state[key])
+        strided[key] = view
+        at += 3 * n
+    for key, value in state.items():
+        if value.dim() == 1:
+            continue
+        # A float64 buffer with the dimensions reversed, viewed back in order.
+        reversed_dims = list(range(value.dim()))[::-1]
+        base = value.to(torch.float64).permute(*reversed_dims).contiguous()
+        strided[key] = base.permute(*reversed_dims)
+        assert not strided[key].is_contiguous() or value.numel() == value.shape[0]
+    return strided
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("outdir")
@@ -63,6 +96,23 @@ def main():
     bad["extra.weight"] = torch.zeros(3)
     bad["classify.2.weight"] = torch.zeros(2, 32, 3, 3, 3)
     torch.save(bad, os.path.join(args.outdir, "bad.pth"), _use_new_zipfile_serialization=False)
+
+    half = {"module." + k: v.half() for k, v in state.items()}
+    torch.save({"state_dict": half, "epoch": 3,
+                "optimizer": {"param_groups": [{"lr": 1e-4, "betas": (0.9, 0.999), "params": [0, 1]}],
+                              "state": {}, "note": "plain values are skipped", "big": 2 ** 70}},
+               os.path.join(args.outdir, "fp16.pth"), _use_new_zipfile_serialization=False)
+
+    torch.save(strided_state_dict(state), os.path.join(args.outdir, "strided.pth"))
+
+    nonfinite = dict(state)
+    nonfinite["convs.3.0.weight"] = state["convs.3.0.weight"].clone()
+    nonfinite["convs.3.0.weight"][1, 2, 0, 1] = float("nan")
+    torch.save(nonfinite, os.path.join(args.outdir, "nonfinite.pth"))
+    negvar = dict(state)
+    negvar["dres2.0.1.running_var"] = state["dres2.0.1.running_var"].clone()
+    negvar["dres2.0.1.running_var"][5] = -2.0
+    torch.save(negvar, os.path.join(args.outdir, "negvar.pth"))
 
     for key, value in state.items():
         np.save(os.path.join(args.outdir, "raw", key + ".npy"), value.numpy().astype(np.float32))

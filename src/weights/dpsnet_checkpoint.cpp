@@ -3,6 +3,7 @@
 // and the words of every message, so both converters fail alike too.
 #include "weights/dpsnet_checkpoint.hpp"
 
+#include <algorithm>
 #include <cfloat>
 #include <cmath>
 #include <map>
@@ -153,58 +154,59 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
     for (size_t i = 0; i < problems.size(); ++i) message += (i ? "; " : "") + problems[i];
     fail(file, message);
   }
-  std::unordered_map<std::string, std::vector<double>> values;
+  // Every tensor is finite before anything is folded, as in the Python
+  // converter, so the first problem reported is the same. Tensors are decoded
+  // again for folding rather than kept: holding all of them in double costs
+  // more in page faults than decoding twice.
+  auto decode = [&](const std::string& key) { return checkpoint.values(by_name.at(key)->tensor, key); };
   for (const auto& [key, shape] : expected) {
-    std::vector<double> v = checkpoint.values(by_name.at(key)->tensor, key);
-    for (const double x : v) {
-      if (!std::isfinite(x)) fail(file, key + " holds non-finite values");
+    const std::vector<double> v = decode(key);
+    if (!std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); })) {
+      fail(file, key + " holds non-finite values");
     }
-    values.emplace(key, std::move(v));
   }
 
   // fold(): in float64, then rounded to the stored type.
   const char* dtype_name = fp16 ? "float16" : "float32";
+  auto store = [&](const std::string& name, std::vector<int64_t> shape, const std::vector<double>& data) {
+    WeightTensor tensor{name, std::move(shape), {}};
+    tensor.values.reserve(data.size());
+    for (const double x : data) {
+      std::optional<float> stored;
+      if (fp16) {
+        const float half = half_to_float(double_to_half(x));
+        if (std::isfinite(half)) stored = half;
+      } else {
+        stored = to_float32(x);
+      }
+      if (!stored) {
+        fail(file, "folded " + name + " is not finite in " + dtype_name +
+                       " (negative running_var, or too large for --fp16)");
+      }
+      tensor.values.push_back(*stored);
+    }
+    return tensor;
+  };
   std::vector<WeightTensor> tensors;
   for (const Convolution& c : convs) {
-    std::vector<std::pair<std::string, std::vector<double>>> folded;
-    std::vector<double> weight = std::move(values.at(c.conv + ".weight"));
-    if (c.bn) {
-      const auto& gamma = values.at(*c.bn + ".weight");
-      const auto& beta = values.at(*c.bn + ".bias");
-      const auto& mean = values.at(*c.bn + ".running_mean");
-      const auto& var = values.at(*c.bn + ".running_var");
-      const size_t per_channel = weight.size() / gamma.size();
-      std::vector<double> bias(gamma.size());
-      for (size_t o = 0; o < gamma.size(); ++o) {
-        const double scale = gamma[o] / std::sqrt(var[o] + kBnEps);
-        for (size_t i = 0; i < per_channel; ++i) weight[o * per_channel + i] *= scale;
-        const double shifted = mean[o] * scale;
-        bias[o] = beta[o] - shifted;
-      }
-      folded.emplace_back(c.conv + ".weight", std::move(weight));
-      folded.emplace_back(c.conv + ".bias", std::move(bias));
-    } else {
-      folded.emplace_back(c.conv + ".weight", std::move(weight));
+    std::vector<double> weight = decode(c.conv + ".weight");
+    if (!c.bn) {
+      tensors.push_back(store(c.conv + ".weight", c.shape, weight));
+      continue;
     }
-    for (auto& [name, data] : folded) {
-      WeightTensor tensor{name, name.ends_with(".bias") ? std::vector<int64_t>{c.shape[0]} : c.shape, {}};
-      tensor.values.reserve(data.size());
-      for (const double x : data) {
-        std::optional<float> stored;
-        if (fp16) {
-          const float half = half_to_float(double_to_half(x));
-          if (std::isfinite(half)) stored = half;
-        } else {
-          stored = to_float32(x);
-        }
-        if (!stored) {
-          fail(file, "folded " + name + " is not finite in " + dtype_name +
-                         " (negative running_var, or too large for --fp16)");
-        }
-        tensor.values.push_back(*stored);
-      }
-      tensors.push_back(std::move(tensor));
+    const std::vector<double> gamma = decode(*c.bn + ".weight");
+    const std::vector<double> beta = decode(*c.bn + ".bias");
+    const std::vector<double> mean = decode(*c.bn + ".running_mean");
+    const std::vector<double> var = decode(*c.bn + ".running_var");
+    const size_t per_channel = weight.size() / gamma.size();
+    std::vector<double> bias(gamma.size());
+    for (size_t o = 0; o < gamma.size(); ++o) {
+      const double scale = gamma[o] / std::sqrt(var[o] + kBnEps);
+      for (size_t i = 0; i < per_channel; ++i) weight[o * per_channel + i] *= scale;
+      bias[o] = beta[o] - mean[o] * scale;
     }
+    tensors.push_back(store(c.conv + ".weight", c.shape, weight));
+    tensors.push_back(store(c.conv + ".bias", {c.shape[0]}, bias));
   }
   return tensors;
 }
