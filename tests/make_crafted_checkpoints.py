@@ -16,12 +16,15 @@ the legacy and in the zip torch.save format:
   inst.{legacy,zip}.pth     INST os.system (the protocol 0 way to call)
 
 The pickles are assembled opcode by opcode with the standard library only, so
-making them needs no torch. NEVER open these files with torch.load or
-pickle.load: that runs the payload.
+making them needs no torch. Each is then checked to reach its payload with an
+unpickler whose globals are all stand-ins that only record their calls.
+NEVER open these files with torch.load or a plain pickle.load: that runs the
+payload.
 """
 
 import io
 import os
+import pickle
 import struct
 import sys
 import zipfile
@@ -101,14 +104,52 @@ def zip_file(path, body, protocol):
         archive.writestr("archive/version", "3\n")
 
 
+class Recorder(pickle.Unpickler):
+    """Resolves every global to a stand-in that only records its call, so the
+    payload can be shown to be reached without running it."""
+
+    def __init__(self, stream, calls):
+        super().__init__(stream)
+        self.calls = calls
+
+    def find_class(self, module, name):
+        def stand_in(*args):
+            self.calls.append((module, name, args))
+            return {}
+        return stand_in
+
+    def persistent_load(self, pid):
+        return pid
+
+
+def payload_calls(path):
+    """(module, name, args) of every call in the file's object pickle."""
+    calls = []
+    if zipfile.is_zipfile(path):
+        Recorder(io.BytesIO(zipfile.ZipFile(path).read("archive/data.pkl")), calls).load()
+    else:
+        with open(path, "rb") as stream:
+            for _ in range(4):  # magic, protocol, sys_info, then the object
+                Recorder(stream, calls).load()
+    return calls
+
+
 def main():
     outdir, marker = sys.argv[1], sys.argv[2]
     os.makedirs(outdir, exist_ok=True)
     for name, make in payloads(marker):
         protocol = 4 if name == "stack_global" else 2
-        with open(os.path.join(outdir, name + ".legacy.pth"), "wb") as out:
+        legacy = os.path.join(outdir, name + ".legacy.pth")
+        with open(legacy, "wb") as out:
             out.write(legacy_file(make(True), protocol))
-        zip_file(os.path.join(outdir, name + ".zip.pth"), make(False), protocol)
+        archive = os.path.join(outdir, name + ".zip.pth")
+        zip_file(archive, make(False), protocol)
+        # A test of a refusal is only as good as its payload: make sure an
+        # ordinary unpickler would reach the call with the marker.
+        for path in (legacy, archive):
+            reached = [c for c in payload_calls(path) if marker in repr(c[2])]
+            if not reached:
+                sys.exit(f"{path}: the payload is never called")
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <sys/wait.h>
@@ -175,22 +176,90 @@ TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
   check_outputs(path("out"), "initial_depth", 160, 128);
 }
 
+std::string file_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+bool python_has_torch() { return std::system("/usr/bin/python3 -c 'import torch, numpy' >/dev/null 2>&1") == 0; }
+
+// The released checkpoint's flavour (legacy format, module. keys,
+// num_batches_tracked) converted by vkdps, with no Python reachable, gives
+// the file the Python converter gave, and DPSNet's depth from it, from that
+// file and from the checkpoint itself is the same to the last bit.
 TEST_F(CliTest, ConvertThenRun) {
+  if (!python_has_torch()) GTEST_SKIP() << "/usr/bin/python3 with torch is needed to make the checkpoints";
   ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " +
                          path("ckpt") + " > /dev/null")
                             .c_str()),
             0);
-  auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"));
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/convert_checkpoint.py " +
+                         path("ckpt/legacy.pth.tar") + " -o " + path("python.vkdpsw") + " > /dev/null")
+                            .c_str()),
+            0);
+  // The converter used to start /usr/bin/python3, or VKDPS_PYTHON: neither may be needed now.
+  auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"),
+                 "PATH=/nonexistent VKDPS_PYTHON=/nonexistent");
   ASSERT_EQ(c.code, 0);
+  EXPECT_NE(c.output.find("wrote " + path("converted.vkdpsw") +
+                          ": 151 tensors, 4,185,760 parameters, 16,754,880 bytes (float32)"),
+            std::string::npos);
+  EXPECT_TRUE(file_text(path("converted.vkdpsw")) == file_text(path("python.vkdpsw")));
   auto bad = vkdps("convert " + path("ckpt/bad.pth") + " -o " + path("bad.vkdpsw"));
   EXPECT_EQ(bad.code, 2);
-  EXPECT_NE(bad.output.find("not a DPSNet checkpoint"), std::string::npos);
+  EXPECT_NE(bad.output.find("bad.pth: not a DPSNet checkpoint: missing 5 keys"), std::string::npos);
   EXPECT_FALSE(fs::exists(path("bad.vkdpsw")));
-  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + path("converted.vkdpsw") +
-                 " --size 128x128 --labels 4 -q");
-  ASSERT_EQ(r.code, 0);
-  // Untrained random weights: the depth is arbitrary, many pixels may fall beyond the farthest plane.
-  check_outputs(path("out"), "depth", 128, 128, 0.0);
+
+  std::string depth;
+  for (const char* weights : {"python.vkdpsw", "converted.vkdpsw", "ckpt/legacy.pth.tar"}) {
+    const std::string out = path(std::string("out_") + fs::path(weights).filename().string());
+    auto r = vkdps("run " + sample("hololens_00142") + " -o " + out + " --weights " + path(weights) +
+                   " --size 128x128 --labels 4 -q");
+    ASSERT_EQ(r.code, 0) << weights;
+    // Untrained random weights: the depth is arbitrary, many pixels may fall beyond the farthest plane.
+    check_outputs(out, "depth", 128, 128, 0.0);
+    const std::string this_depth = file_text(out + "/depth.npy");
+    if (depth.empty()) depth = this_depth;
+    EXPECT_TRUE(this_depth == depth) << "the depth from " << weights << " differs from the Python-converted weights'";
+  }
+}
+
+// Checkpoints whose pickles call eval, system or Popen when torch.load opens
+// them (tests/make_crafted_checkpoints.py): vkdps refuses each, naming the
+// global, and nothing runs, whether converting or running on them directly.
+TEST_F(CliTest, CraftedCheckpointsAreRefusedWithoutRunningAnything) {
+  const std::string marker = path("pwned");
+  const int made = std::system(("/usr/bin/python3 " + source_dir() + "/tests/make_crafted_checkpoints.py " +
+                                path("crafted") + " " + marker)
+                                   .c_str());
+  if (made != 0 && !fs::exists("/usr/bin/python3")) GTEST_SKIP() << "/usr/bin/python3 assembles the files";
+  ASSERT_EQ(made, 0);
+  const std::pair<const char*, const char*> kPayloads[] = {
+      {"eval", "builtins.eval"}, {"system", "posix.system"},   {"popen", "subprocess.Popen"},
+      {"nested", "posix.system"}, {"stack_global", "os.system"}, {"inst", "os.system"}};
+  int checked = 0;
+  for (const auto& [payload, global] : kPayloads) {
+    for (const char* format : {"legacy", "zip"}) {
+      const std::string file = path("crafted/" + std::string(payload) + "." + format + ".pth");
+      ASSERT_TRUE(fs::exists(file)) << file;
+      const std::string refusal = file + (std::string(format) == "zip" ? ": archive/data.pkl" : "") +
+                                  ": byte ";
+      auto c = vkdps("convert " + file + " -o " + path("crafted.vkdpsw"));
+      EXPECT_EQ(c.code, 2) << file;
+      EXPECT_NE(c.output.find(refusal), std::string::npos) << c.output;
+      EXPECT_NE(c.output.find("the pickle references the global " + std::string(global) + ","), std::string::npos)
+          << c.output;
+      EXPECT_FALSE(fs::exists(path("crafted.vkdpsw")));
+      auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + file + " -q");
+      EXPECT_EQ(r.code, 2) << file;
+      EXPECT_NE(r.output.find("the pickle references the global " + std::string(global) + ","), std::string::npos)
+          << r.output;
+      EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+      EXPECT_FALSE(fs::exists(marker)) << "the payload of " << file << " ran";
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, 12);
 }
 
 TEST_F(CliTest, EvalReportsKnownMetrics) {
