@@ -128,6 +128,15 @@ target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
 include(Install)
 
 option(VKDPS_BUILD_TESTS "Build the test suite" ON)
+# GoogleTest is a test-only package (scripts/install_deps.sh --test); a
+# machine set up to build and run vkdps builds it without the suite.
+if(VKDPS_BUILD_TESTS)
+  find_package(GTest QUIET)
+  if(NOT GTest_FOUND)
+    message(STATUS "GoogleTest not found: the test suite is not built (scripts/install_deps.sh --test installs it)")
+    set(VKDPS_BUILD_TESTS OFF)
+  endif()
+endif()
 option(VKDPS_BUILD_EXAMPLES "Build the examples" ON)
 if(VKDPS_BUILD_EXAMPLES)
   add_subdirectory(examples/embed)

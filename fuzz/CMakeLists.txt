@@ -1,6 +1,6 @@
-# libFuzzer targets for the readers of hostile files: weights, scenes, depth
-# maps, .npy arrays and images. A project of its own, because it needs clang
-# and none of Vulkan:
+# libFuzzer targets for the readers of hostile files: weights, PyTorch
+# checkpoints, scenes, depth maps, .npy arrays and images. A project of its
+# own, because it needs clang and none of Vulkan:
 #   cmake -S fuzz -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz
 # scripts/fuzz.sh builds and runs them all.
 cmake_minimum_required(VERSION 3.22)
@@ -16,6 +16,8 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
 # The same instrumentation for the readers and the targets: coverage feedback
 # for libFuzzer plus ASan and UBSan, aborting on the first report; -g so that
@@ -36,10 +38,16 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/io/image.cpp
   ${VKDPS_ROOT}/src/io/npy.cpp
   ${VKDPS_ROOT}/src/io/scene.cpp
+  ${VKDPS_ROOT}/src/io/bounded_file.cpp
   ${VKDPS_ROOT}/src/weights/weights_file.cpp
+  ${VKDPS_ROOT}/src/weights/half_float.cpp
+  ${VKDPS_ROOT}/src/weights/pickle_reader.cpp
+  ${VKDPS_ROOT}/src/weights/zip_archive.cpp
+  ${VKDPS_ROOT}/src/weights/torch_checkpoint.cpp
+  ${VKDPS_ROOT}/src/weights/dpsnet_checkpoint.cpp
 )
 target_include_directories(vkdps_fuzz_readers PUBLIC ${VKDPS_ROOT}/include ${VKDPS_ROOT}/src)
-target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS})
+target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
 
 # One executable per fuzz_*.cpp; scripts/fuzz.sh finds them the same way.
 file(GLOB VKDPS_FUZZ_TARGETS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_*.cpp)

@@ -11,7 +11,7 @@
 # Each step prints its time; see docs/reliability.md for the figures measured.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/install_deps.sh
+bash scripts/install_deps.sh --test
 
 step_start=$SECONDS
 step_done() {

@@ -1,17 +1,36 @@
 #!/usr/bin/env bash
-# Installs what vkdps needs to build, run and test, from Debian 12's packages.
-# Idempotent: installs only what is missing, so repeated runs are quick.
+# Installs what vkdps needs from Debian 12's packages. Idempotent: installs
+# only what is missing, so repeated runs are quick.
+#
+#   scripts/install_deps.sh          to build and run vkdps (no Python)
+#   scripts/install_deps.sh --test   also what the test suite, fuzzing and
+#                                    the sanitizer runs need
 set -euo pipefail
 
+# Building and running, including `vkdps convert` of PyTorch checkpoints.
 packages=(
   build-essential cmake pkg-config
-  libvulkan-dev mesa-vulkan-drivers vulkan-validationlayers vulkan-tools
+  libvulkan-dev mesa-vulkan-drivers vulkan-tools
   glslang-tools spirv-tools
-  libeigen3-dev libopencv-dev libstb-dev libcli11-dev nlohmann-json3-dev
+  libeigen3-dev libopencv-dev libstb-dev libcli11-dev nlohmann-json3-dev libzip-dev
+)
+# Tests only: GoogleTest, the validation layer, PyTorch as the reference the
+# network and the checkpoint converter are compared with, clang for libFuzzer,
+# valgrind.
+test_packages=(
+  vulkan-validationlayers
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-numpy python3-torch
   clang libclang-rt-14-dev valgrind
 )
+case "${1:-}" in
+  --test) packages+=("${test_packages[@]}") ;;
+  "") ;;
+  *)
+    echo "usage: $0 [--test]" >&2
+    exit 2
+    ;;
+esac
 
 missing=()
 for p in "${packages[@]}"; do

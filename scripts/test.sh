@@ -3,6 +3,6 @@
 # the Khronos validation layer on. Extra arguments go to ctest (e.g. -R conv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/install_deps.sh
+bash scripts/install_deps.sh --test
 bash scripts/build.sh
-ctest --test-dir build --output-on-failure "$@"
+ctest --test-dir build --no-tests=error --output-on-failure "$@"

@@ -2,16 +2,18 @@
 // weights and non-trivial BN statistics from docs/dpsnet.md, saves it as an
 // official-layout checkpoint, renders views of a synthetic scene and computes
 // the reference outputs in float64. Here the checkpoint goes through the real
-// converter and loader, and both the Vulkan network and the CPU reference
+// (C++) converter and loader, and both the Vulkan network and the CPU reference
 // network must reproduce PyTorch's cost volumes and depth.
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 
 #include "gpu_test.hpp"
+#include "io/bounded_file.hpp"
 #include "io/npy.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "reference/dpsnet_reference.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -87,9 +89,12 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
               std::to_string(c.views) + " --min-depth " + std::to_string(c.min_depth) + " --seed " +
               std::to_string(c.seed) + " " + c.checkpoint_flags + " --out " + dir.string() + " > " +
               (dir / "make_case.log").string() + " 2>&1");
-  run_command("/usr/bin/python3 " + src + "/weights/convert_checkpoint.py " + (dir / "checkpoint.pth.tar").string() +
-              " -o " + (dir / "weights.vkdpsw").string());
-  WeightsFile weights = WeightsFile::load((dir / "weights.vkdpsw").string());
+  // Through the C++ converter, as `vkdps convert` and Weights::load use it.
+  const std::string checkpoint = (dir / "checkpoint.pth.tar").string();
+  const std::vector<uint8_t> checkpoint_bytes = io::read_file_bounded(checkpoint, kMaxCheckpointBytes, "a checkpoint");
+  WeightsFile weights = WeightsFile::parse(
+      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(checkpoint_bytes, false, checkpoint), false),
+      checkpoint);
 
   auto load_u8 = [&](const std::string& name) {
     NpyArray a = read_npy((dir / name).string());

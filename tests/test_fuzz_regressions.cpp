@@ -23,6 +23,7 @@
 #include "io/npy.hpp"
 #include "io/scene.hpp"
 #include "vkdps/error.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -87,6 +88,12 @@ const std::map<std::string, Check>& checks() {
       {"fuzz_weights_file",
        [](const fs::path& input, const fs::path&) {
          EXPECT_THROW(validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
+       }},
+      {"fuzz_torch_checkpoint",
+       [](const fs::path& input, const fs::path&) {
+         const std::string bytes = read_bytes(input);
+         const std::vector<uint8_t> data(bytes.begin(), bytes.end());
+         EXPECT_THROW(convert_dpsnet_checkpoint(data, false, input.string()), Error);
        }},
       {"fuzz_npy",
        [](const fs::path& input, const fs::path&) { EXPECT_THROW(npy_as_float(read_npy(input.string())), Error); }},
