@@ -27,6 +27,9 @@ vkdps_add_test(test_ops test_ops.cpp gpu_test.cpp)
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
 vkdps_add_test(test_weights_file test_weights_file.cpp)
 vkdps_add_test(test_checkpoint test_checkpoint.cpp)
+# GCC 12 reports `"literal" + std::string` as overlapping memcpy (a known false
+# positive of -Wrestrict, GCC bug 105329); this file builds pickles that way.
+target_compile_options(test_checkpoint PRIVATE -Wno-restrict)
 vkdps_add_test(test_dpsnet_torch test_dpsnet_torch.cpp gpu_test.cpp)
 target_compile_definitions(test_dpsnet_torch PRIVATE VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
 vkdps_add_test(test_cost_filtering test_cost_filtering.cpp gpu_test.cpp)

@@ -34,7 +34,7 @@ std::string le(uint64_t value, int bytes) {
   return out;
 }
 
-// Appending, not `"X" + string`: GCC 12 warns falsely (-Wrestrict) on that.
+// An opcode byte and its operand.
 std::string opcode(char op, const std::string& operand) {
   std::string out(1, op);
   out += operand;
@@ -82,7 +82,7 @@ std::string load_error(const std::string& pickle_bytes) {
 
 // ('storage', torch.<type>, key, 'cpu', numel, None) as the legacy format writes it.
 std::string storage_pid(const std::string& type, const std::string& key, int numel) {
-  return "(" + unicode("storage") + global("torch", type) + unicode(key) + unicode("cpu") + int32(numel) + "NtQ";
+  return opcode('(', unicode("storage") + global("torch", type) + unicode(key) + unicode("cpu") + int32(numel) + "NtQ");
 }
 
 std::string int_tuple(const std::vector<int>& values) {
@@ -135,8 +135,8 @@ TEST(Unpickler, ReadsPlainValues) {
   const std::string body = std::string("}q\x00(", 4) + unicode("epoch") + "K\x09" + unicode("lr") + "G" +
                            std::string("\x3f\xb9\x99\x99\x99\x99\x99\x9a", 8) + unicode("big") + "\x8a\x09" +
                            std::string(8, '\0') + "\x01" + unicode("neg") + "\x8a\x01\xff" + unicode("list") +
-                           std::string("](K\x01M\x00\x01J\xff\xff\xff\xff", 12) + "e" + unicode("tuple") + "N\x88\x89\x87" +
-                           unicode("bytes") + "C\x02hi" + unicode("again") + std::string("h\x00u", 3);
+                           std::string("](K\x01M\x00\x01J\xff\xff\xff\xff", 12) + "e" + unicode("tuple") +
+                           "N\x88\x89\x87" + unicode("bytes") + "C\x02hi" + unicode("again") + std::string("h\x00u", 3);
   const auto loaded = load(pickled(body));
   const Value& dict = *loaded->value;
   ASSERT_EQ(dict.kind, Kind::Dict);
@@ -164,15 +164,16 @@ TEST(Unpickler, RepeatedKeyReplacesTheValueInPlace) {
 }
 
 TEST(Unpickler, RefusesGlobalsOutsideTheAllowListNamingThemAndTheOffset) {
-  for (const auto& [module, name] : std::vector<std::pair<std::string, std::string>>{{"posix", "system"},
-                                                                                     {"builtins", "eval"},
-                                                                                     {"builtins", "exec"},
-                                                                                     {"subprocess", "Popen"},
-                                                                                     {"os", "system"},
-                                                                                     {"torch", "load"},
-                                                                                     {"torch.storage", "_load_from_bytes"},
-                                                                                     {"collections", "defaultdict"},
-                                                                                     {"collections", "OrderedDict "}}) {
+  for (const auto& [module, name] :
+       std::vector<std::pair<std::string, std::string>>{{"posix", "system"},
+                                                        {"builtins", "eval"},
+                                                        {"builtins", "exec"},
+                                                        {"subprocess", "Popen"},
+                                                        {"os", "system"},
+                                                        {"torch", "load"},
+                                                        {"torch.storage", "_load_from_bytes"},
+                                                        {"collections", "defaultdict"},
+                                                        {"collections", "OrderedDict "}}) {
     const std::string message = load_error(pickled("K\x01\x30" + call(module, name, unicode("touch x"))));
     EXPECT_NE(message.find("test.pkl: byte 5: the pickle references the global " + module + "." + name + ","),
               std::string::npos)
@@ -182,7 +183,8 @@ TEST(Unpickler, RefusesGlobalsOutsideTheAllowListNamingThemAndTheOffset) {
   EXPECT_NE(load_error(pickled("\x8c\x02os\x8c\x06system\x93(" + unicode("touch x") + "tR", 4))
                 .find("byte 14: the pickle references the global os.system"),
             std::string::npos);
-  EXPECT_NE(load_error(pickled("(" + unicode("touch x") + "ios\nsystem\n")).find("byte 15: the pickle references the global os.system"),
+  EXPECT_NE(load_error(pickled("(" + unicode("touch x") + "ios\nsystem\n"))
+                .find("byte 15: the pickle references the global os.system"),
             std::string::npos);
   // Deep inside an otherwise fine state dict.
   const std::string nested = "}(" + unicode("state_dict") + call("collections", "OrderedDict", "") + "(" +
@@ -198,18 +200,21 @@ TEST(Unpickler, RefusesCallsOnAnythingButAnAllowedCallable) {
   EXPECT_NE(load_error(pickled(call("torch", "FloatStorage", int32(3))))
                 .find("REDUCE on torch.FloatStorage, which is not callable"),
             std::string::npos);
-  EXPECT_NE(load_error(pickled("](K\x01" "e}b")).find("BUILD on a list"), std::string::npos);
+  EXPECT_NE(load_error(pickled("](K\x01"
+                               "e}b"))
+                .find("BUILD on a list"),
+            std::string::npos);
   EXPECT_NE(load_error(pickled("(" + global("collections", "OrderedDict") + "o"))
                 .find("OBJ on collections.OrderedDict: instantiating classes is not allowed"),
             std::string::npos);
-  EXPECT_NE(load_error(pickled(global("collections", "OrderedDict") + ")\x81"))
-                .find("NEWOBJ on collections.OrderedDict"),
-            std::string::npos);
+  EXPECT_NE(
+      load_error(pickled(global("collections", "OrderedDict") + ")\x81")).find("NEWOBJ on collections.OrderedDict"),
+      std::string::npos);
   EXPECT_NE(load_error(pickled(call("collections", "OrderedDict", "K\x01"))).find("expected no arguments"),
             std::string::npos);
-  EXPECT_NE(load_error(pickled(call("torch._utils", "_rebuild_tensor_v2", "K\x01K\x02")))
-                .find("expected 6 or 7 arguments"),
-            std::string::npos);
+  EXPECT_NE(
+      load_error(pickled(call("torch._utils", "_rebuild_tensor_v2", "K\x01K\x02"))).find("expected 6 or 7 arguments"),
+      std::string::npos);
   EXPECT_NE(load_error(pickled(tensor(unicode("not a storage"), 0, {1}, {1}))).find("not a storage"),
             std::string::npos);
   // A state dict's OrderedDict may carry _metadata through BUILD.
@@ -234,7 +239,8 @@ TEST(Unpickler, RefusesMalformedPicklesWithoutCrashing) {
   EXPECT_NE(load_error("\x80\x02\x8e" + std::string(8, '\xff')).find("truncated pickle (bytes)"), std::string::npos);
   EXPECT_NE(load_error("\x80\x02\x8b\xff\xff\xff\x7f").find("truncated pickle (long)"), std::string::npos);
   // Every truncation of a real state dict is an error, never a crash.
-  const std::string whole = pickled("}(" + unicode("w") + tensor(storage_pid("HalfStorage", "7", 4), 1, {3}, {1}) + "u");
+  const std::string whole =
+      pickled("}(" + unicode("w") + tensor(storage_pid("HalfStorage", "7", 4), 1, {3}, {1}) + "u");
   EXPECT_EQ(load_error(whole), "");
   for (size_t cut = 0; cut < whole.size(); ++cut) {
     EXPECT_NE(load_error(whole.substr(0, cut)), "") << "cut at " << cut;
@@ -258,8 +264,7 @@ TEST(Unpickler, ChecksTensorViewsAgainstTheirStorage) {
             std::string::npos);
   EXPECT_NE(load_error(pickled(tensor(storage_pid("FloatStorage", "k", 10), 0, {2}, {-1}))).find("negative"),
             std::string::npos);
-  EXPECT_NE(load_error(pickled(tensor(storage_pid("FloatStorage", "k", 10), 0, {2, 2}, {1})))
-                .find("same length"),
+  EXPECT_NE(load_error(pickled(tensor(storage_pid("FloatStorage", "k", 10), 0, {2, 2}, {1}))).find("same length"),
             std::string::npos);
   EXPECT_NE(load_error(pickled("(" + storage_pid("FloatStorage", "k", 10) + storage_pid("HalfStorage", "k", 10) + "t"))
                 .find("storage k is declared twice"),
@@ -270,10 +275,9 @@ TEST(Unpickler, ChecksTensorViewsAgainstTheirStorage) {
 
 TEST(TorchCheckpoint, LegacyViewsHonourStridesAndStorageOffsets) {
   // "a" and "b" are two views of one storage.
-  const std::string object =
-      "}(" + unicode("a") + tensor(storage_pid("DoubleStorage", "s", 7), 1, {2, 3}, {1, 2}) + unicode("b") +
-      tensor(storage_pid("DoubleStorage", "s", 7), 0, {2}, {3}) + unicode("c") +
-      tensor(storage_pid("HalfStorage", "h", 2), 0, {2}, {1}) + "u";
+  const std::string object = "}(" + unicode("a") + tensor(storage_pid("DoubleStorage", "s", 7), 1, {2, 3}, {1, 2}) +
+                             unicode("b") + tensor(storage_pid("DoubleStorage", "s", 7), 0, {2}, {3}) + unicode("c") +
+                             tensor(storage_pid("HalfStorage", "h", 2), 0, {2}, {1}) + "u";
   const std::vector<uint8_t> bytes = legacy_checkpoint(
       object, {{"h", std::string("\x00\x3c\x00\xc0", 4)}, {"s", doubles({10, 11, 12, 13, 14, 15, 16})}}, {2, 7});
   const TorchCheckpoint checkpoint(bytes, "test.pth");
@@ -291,8 +295,9 @@ TEST(TorchCheckpoint, LegacyStoragesMustMatchTheirDeclarations) {
             std::string::npos);
   EXPECT_NE(checkpoint_error(legacy_checkpoint(object, {{"0", data.substr(0, 7)}}, {2})).find("truncated"),
             std::string::npos);
-  EXPECT_NE(checkpoint_error(legacy_checkpoint(object, {}, {})).find("storage 0 is used by a tensor but not in the file"),
-            std::string::npos);
+  EXPECT_NE(
+      checkpoint_error(legacy_checkpoint(object, {}, {})).find("storage 0 is used by a tensor but not in the file"),
+      std::string::npos);
   EXPECT_NE(checkpoint_error(legacy_checkpoint(object, {{"0", data}, {"1", data}}, {2, 2}))
                 .find("storage 1 is in the key list but no tensor uses it"),
             std::string::npos);
@@ -329,8 +334,8 @@ TEST(HalfFloat, DoubleRoundsOnceToNearestEven) {
   EXPECT_EQ(double_to_half(-2.0), 0xC000);
   EXPECT_EQ(double_to_half(65504.0), 0x7BFF);
   EXPECT_EQ(double_to_half(65519.99), 0x7BFF);
-  EXPECT_EQ(double_to_half(65520.0), 0x7C00);  // the tie rounds to even: inf
-  EXPECT_EQ(double_to_half(1.0 + 0x1p-11), 0x3C00);  // tie, to even
+  EXPECT_EQ(double_to_half(65520.0), 0x7C00);            // the tie rounds to even: inf
+  EXPECT_EQ(double_to_half(1.0 + 0x1p-11), 0x3C00);      // tie, to even
   EXPECT_EQ(double_to_half(1.0 + 3 * 0x1p-11), 0x3C02);  // tie, to even (up)
   // Just above a tie: float would round it onto the tie, then to even (0x3C00).
   EXPECT_EQ(double_to_half(1.0 + 0x1p-11 + 0x1p-40), 0x3C01);

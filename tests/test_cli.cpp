@@ -229,21 +229,20 @@ TEST_F(CliTest, ConvertThenRun) {
 // global, and nothing runs, whether converting or running on them directly.
 TEST_F(CliTest, CraftedCheckpointsAreRefusedWithoutRunningAnything) {
   const std::string marker = path("pwned");
-  const int made = std::system(("/usr/bin/python3 " + source_dir() + "/tests/make_crafted_checkpoints.py " +
-                                path("crafted") + " " + marker)
-                                   .c_str());
+  const int made = std::system(
+      ("/usr/bin/python3 " + source_dir() + "/tests/make_crafted_checkpoints.py " + path("crafted") + " " + marker)
+          .c_str());
   if (made != 0 && !fs::exists("/usr/bin/python3")) GTEST_SKIP() << "/usr/bin/python3 assembles the files";
   ASSERT_EQ(made, 0);
-  const std::pair<const char*, const char*> kPayloads[] = {
-      {"eval", "builtins.eval"}, {"system", "posix.system"},   {"popen", "subprocess.Popen"},
-      {"nested", "posix.system"}, {"stack_global", "os.system"}, {"inst", "os.system"}};
+  const std::pair<const char*, const char*> kPayloads[] = {{"eval", "builtins.eval"},     {"system", "posix.system"},
+                                                           {"popen", "subprocess.Popen"}, {"nested", "posix.system"},
+                                                           {"stack_global", "os.system"}, {"inst", "os.system"}};
   int checked = 0;
   for (const auto& [payload, global] : kPayloads) {
     for (const char* format : {"legacy", "zip"}) {
       const std::string file = path("crafted/" + std::string(payload) + "." + format + ".pth");
       ASSERT_TRUE(fs::exists(file)) << file;
-      const std::string refusal = file + (std::string(format) == "zip" ? ": archive/data.pkl" : "") +
-                                  ": byte ";
+      const std::string refusal = file + (std::string(format) == "zip" ? ": archive/data.pkl" : "") + ": byte ";
       auto c = vkdps("convert " + file + " -o " + path("crafted.vkdpsw"));
       EXPECT_EQ(c.code, 2) << file;
       EXPECT_NE(c.output.find(refusal), std::string::npos) << c.output;

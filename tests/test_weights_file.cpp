@@ -879,10 +879,10 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   for (const char* checkpoint : {"legacy.pth.tar", "zip.pth", "fp16.pth", "strided.pth"}) {
     for (const bool fp16 : {false, true}) {
       const std::string out = dir.file(std::string(checkpoint) + (fp16 ? ".f16" : ".f32") + ".vkw");
-      cases.push_back({checkpoint, fp16, out,
-                       std::async(std::launch::async, run_command,
-                                  convert + quoted(dir.file(checkpoint)) + " -o " + quoted(out) +
-                                      (fp16 ? " --fp16" : ""))});
+      cases.push_back(
+          {checkpoint, fp16, out,
+           std::async(std::launch::async, run_command,
+                      convert + quoted(dir.file(checkpoint)) + " -o " + quoted(out) + (fp16 ? " --fp16" : ""))});
     }
   }
   for (Case& c : cases) {

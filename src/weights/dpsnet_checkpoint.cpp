@@ -142,7 +142,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
     if (!expected_index.count(name)) unexpected.push_back(name);
   }
   std::vector<std::string> problems;
-  if (!missing.empty()) problems.push_back("missing " + plural(missing.size(), "key") + " (first: " + first_few(missing) + ")");
+  if (!missing.empty())
+    problems.push_back("missing " + plural(missing.size(), "key") + " (first: " + first_few(missing) + ")");
   if (!unexpected.empty()) {
     problems.push_back(plural(unexpected.size(), "unexpected key") + " (first: " + first_few(unexpected) + ")");
   }
@@ -180,8 +181,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
         stored = to_float32(x);
       }
       if (!stored) {
-        fail(file, "folded " + name + " is not finite in " + dtype_name +
-                       " (negative running_var, or too large for --fp16)");
+        fail(file,
+             "folded " + name + " is not finite in " + dtype_name + " (negative running_var, or too large for --fp16)");
       }
       tensor.values.push_back(*stored);
     }

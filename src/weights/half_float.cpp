@@ -64,7 +64,7 @@ uint16_t double_to_half(double value) {
     return static_cast<uint16_t>(sign | half);
   }
   // Subnormal (or zero) in binary16: units of 2^-24 are mantissa >> (28 - exponent).
-  if (magnitude >> 52 == 0) return sign;  // double subnormals are far below 2^-25
+  if (magnitude >> 52 == 0) return sign;                    // double subnormals are far below 2^-25
   const auto shift = static_cast<unsigned>(28 - exponent);  // >= 43
   if (shift >= 54) return sign;                             // below half of the smallest subnormal
   const uint64_t full = mantissa | (uint64_t{1} << 52);

@@ -28,11 +28,11 @@ enum class Callable : uint8_t {
   OrderedDict,
   Set,
   FrozenSet,
-  RebuildTensor,         // torch._utils._rebuild_tensor(storage, offset, size, stride)
-  RebuildTensorV2,       // ... (storage, offset, size, stride, requires_grad, hooks[, metadata])
-  RebuildParameter,      // torch._utils._rebuild_parameter(data, requires_grad, hooks)
-  RebuildParameterState, // ... _rebuild_parameter_with_state(data, requires_grad, hooks, state)
-  StorageTypeGlobal,     // torch.FloatStorage, ...: named in persistent ids, never called
+  RebuildTensor,          // torch._utils._rebuild_tensor(storage, offset, size, stride)
+  RebuildTensorV2,        // ... (storage, offset, size, stride, requires_grad, hooks[, metadata])
+  RebuildParameter,       // torch._utils._rebuild_parameter(data, requires_grad, hooks)
+  RebuildParameterState,  // ... _rebuild_parameter_with_state(data, requires_grad, hooks, state)
+  StorageTypeGlobal,      // torch.FloatStorage, ...: named in persistent ids, never called
 };
 
 struct AllowedGlobal {
@@ -180,8 +180,7 @@ class Unpickler::Machine {
 
  private:
   [[noreturn]] void fail(const std::string& what) const {
-    throw Error(ErrorCode::InvalidInput,
-                owner_.name_ + ": byte " + std::to_string(at_) + ": " + what);
+    throw Error(ErrorCode::InvalidInput, owner_.name_ + ": byte " + std::to_string(at_) + ": " + what);
   }
 
   // --- Reading operands, never past the end -------------------------------
@@ -415,7 +414,8 @@ class Unpickler::Machine {
            " fields as the " + format + " format writes");
     }
     const std::vector<const Value*>& f = pid->items;
-    if (f[1]->kind != Kind::Global || kAllowed[static_cast<size_t>(f[1]->global)].callable != Callable::StorageTypeGlobal) {
+    if (f[1]->kind != Kind::Global ||
+        kAllowed[static_cast<size_t>(f[1]->global)].callable != Callable::StorageTypeGlobal) {
       fail("persistent id names a " + std::string(kind_name(f[1]->kind)) + ", not a torch storage type");
     }
     if (f[2]->kind != Kind::String || f[4]->kind != Kind::Int || f[4]->integer < 0) {
@@ -425,7 +425,8 @@ class Unpickler::Machine {
     ref.key = f[2]->text;
     ref.type = kAllowed[static_cast<size_t>(f[1]->global)].storage;
     ref.root_numel = static_cast<uint64_t>(f[4]->integer);
-    if (ref.root_numel > (uint64_t{1} << 62) / element_size(ref.type)) fail("storage " + printable(ref.key) + " is too large");
+    if (ref.root_numel > (uint64_t{1} << 62) / element_size(ref.type))
+      fail("storage " + printable(ref.key) + " is too large");
     ref.numel = ref.root_numel;
     if (fields == 6 && f[5]->kind != Kind::None) {
       // (view_key, offset, view_size): a slice of the root storage.
@@ -452,9 +453,7 @@ class Unpickler::Machine {
 
   // --- The opcodes ----------------------------------------------------------
 
-  void memo_put(uint64_t index) {
-    memo_[index] = top();
-  }
+  void memo_put(uint64_t index) { memo_[index] = top(); }
   void memo_get(uint64_t index) {
     const auto it = memo_.find(index);
     if (it == memo_.end()) fail("memo entry " + std::to_string(index) + " was never stored");
@@ -659,7 +658,7 @@ class Unpickler::Machine {
         return;
       }
       case 'b': {  // BUILD
-        pop();  // the state
+        pop();     // the state
         const Value* target = top();
         // An OrderedDict state dict carries `_metadata` as an attribute;
         // setting attributes on a plain value changes nothing here.
@@ -694,9 +693,13 @@ class Unpickler::Machine {
         break;
     }
     static constexpr std::pair<uint8_t, const char*> kRefused[] = {
-        {'P', "PERSID"},         {'I', "INT"},          {'L', "LONG"},  {'F', "FLOAT"}, {'S', "STRING"},
-        {'V', "UNICODE"},        {'g', "GET"},          {'p', "PUT"},   {0x82, "EXT1"}, {0x83, "EXT2"},
-        {0x84, "EXT4"},          {0x96, "BYTEARRAY8"},  {0x97, "NEXT_BUFFER"}, {0x98, "READONLY_BUFFER"},
+        {'P', "PERSID"},       {'I', "INT"},
+        {'L', "LONG"},         {'F', "FLOAT"},
+        {'S', "STRING"},       {'V', "UNICODE"},
+        {'g', "GET"},          {'p', "PUT"},
+        {0x82, "EXT1"},        {0x83, "EXT2"},
+        {0x84, "EXT4"},        {0x96, "BYTEARRAY8"},
+        {0x97, "NEXT_BUFFER"}, {0x98, "READONLY_BUFFER"},
     };
     for (const auto& [code, name] : kRefused) {
       if (code == op) fail(std::string("opcode ") + name + " is not allowed in a checkpoint");

@@ -101,7 +101,8 @@ void TorchCheckpoint::read_legacy() {
     const auto it = declared.find(key->text);
     if (it == declared.end()) fail(name_, "storage " + key->text + " is in the key list but no tensor uses it");
     if (legacy_storages_.count(key->text)) fail(name_, "storage " + key->text + " appears twice in the key list");
-    if (bytes_.size() - pos < 8) fail(name_, "truncated at byte " + std::to_string(pos) + " (storage " + key->text + ")");
+    if (bytes_.size() - pos < 8)
+      fail(name_, "truncated at byte " + std::to_string(pos) + " (storage " + key->text + ")");
     const uint64_t count = read_u64(bytes_.data() + pos);
     if (count != it->second.root_numel) {
       fail(name_, "byte " + std::to_string(pos) + ": storage " + key->text + " holds " + std::to_string(count) +

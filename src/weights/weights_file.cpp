@@ -295,7 +295,9 @@ const WeightTensor& WeightsFile::tensor(const std::string& name) const {
   return tensors_[it->second];
 }
 
-WeightsFile WeightsFile::load(const std::string& path) { return parse(io::read_file_bounded(path, kMaxFileBytes, "a weights file"), path); }
+WeightsFile WeightsFile::load(const std::string& path) {
+  return parse(io::read_file_bounded(path, kMaxFileBytes, "a weights file"), path);
+}
 
 WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::string& file) {
   const uint8_t* base = bytes.data();
@@ -307,8 +309,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
                    "-byte header");
   }
   if (!std::equal(kMagic.begin(), kMagic.end(), base)) {
-    fail(file,
-         "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
+    fail(file, "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
   }
   const uint32_t version = read_u32(base + 8);
   if (version != kVersion) {

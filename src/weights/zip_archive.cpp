@@ -81,18 +81,18 @@ std::optional<std::vector<uint8_t>> ZipArchive::read(const std::string& name, ui
   if (index < 0) return std::nullopt;
   zip_stat_t stat;
   zip_stat_init(&stat);
-  if (zip_stat_index(archive_, static_cast<zip_uint64_t>(index), 0, &stat) != 0 ||
-      !(stat.valid & ZIP_STAT_SIZE) || !(stat.valid & ZIP_STAT_COMP_SIZE)) {
+  if (zip_stat_index(archive_, static_cast<zip_uint64_t>(index), 0, &stat) != 0 || !(stat.valid & ZIP_STAT_SIZE) ||
+      !(stat.valid & ZIP_STAT_COMP_SIZE)) {
     fail(name_, name + ": cannot read the zip entry's sizes: " + zip_strerror(archive_));
   }
   const uint64_t size = stat.size;
   if (size > max_bytes) {
-    fail(name_, name + ": zip entry of " + std::to_string(size) + " bytes, more than the " +
-                    std::to_string(max_bytes) + " expected");
+    fail(name_, name + ": zip entry of " + std::to_string(size) + " bytes, more than the " + std::to_string(max_bytes) +
+                    " expected");
   }
   if (size / kMaxDeflateRatio > stat.comp_size) {
-    fail(name_, name + ": zip entry claims " + std::to_string(size) + " bytes from " +
-                    std::to_string(stat.comp_size) + " compressed ones, more than deflate can produce");
+    fail(name_, name + ": zip entry claims " + std::to_string(size) + " bytes from " + std::to_string(stat.comp_size) +
+                    " compressed ones, more than deflate can produce");
   }
   zip_file_t* file = zip_fopen_index(archive_, static_cast<zip_uint64_t>(index), 0);
   if (!file) fail(name_, name + ": cannot open the zip entry: " + zip_strerror(archive_));
