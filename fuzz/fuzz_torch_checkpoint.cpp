@@ -17,13 +17,14 @@ namespace {
 void decode_every_tensor(const vkdps::TorchCheckpoint& checkpoint) {
   std::vector<const vkdps::pickle::Value*> pending{&checkpoint.root()};
   std::unordered_set<const vkdps::pickle::Value*> seen;
+  std::vector<double> values;
   while (!pending.empty()) {
     const vkdps::pickle::Value* value = pending.back();
     pending.pop_back();
     if (!seen.insert(value).second) continue;
     if (value->kind == vkdps::pickle::Kind::Tensor) {
       try {
-        checkpoint.values(value->tensor, "tensor");
+        checkpoint.values(value->tensor, "tensor", values);
       } catch (const vkdps::Error&) {
       }
     }

@@ -282,9 +282,13 @@ TEST(TorchCheckpoint, LegacyViewsHonourStridesAndStorageOffsets) {
       object, {{"h", std::string("\x00\x3c\x00\xc0", 4)}, {"s", doubles({10, 11, 12, 13, 14, 15, 16})}}, {2, 7});
   const TorchCheckpoint checkpoint(bytes, "test.pth");
   const Value& root = checkpoint.root();
-  EXPECT_EQ(checkpoint.values(root.get("a")->tensor, "a"), (std::vector<double>{11, 13, 15, 12, 14, 16}));
-  EXPECT_EQ(checkpoint.values(root.get("b")->tensor, "b"), (std::vector<double>{10, 13}));
-  EXPECT_EQ(checkpoint.values(root.get("c")->tensor, "c"), (std::vector<double>{1.0, -2.0}));
+  std::vector<double> values{99, 99, 99, 99, 99, 99, 99, 99};  // replaced, not appended to
+  checkpoint.values(root.get("a")->tensor, "a", values);
+  EXPECT_EQ(values, (std::vector<double>{11, 13, 15, 12, 14, 16}));
+  checkpoint.values(root.get("b")->tensor, "b", values);
+  EXPECT_EQ(values, (std::vector<double>{10, 13}));
+  checkpoint.values(root.get("c")->tensor, "c", values);
+  EXPECT_EQ(values, (std::vector<double>{1.0, -2.0}));
 }
 
 TEST(TorchCheckpoint, LegacyStoragesMustMatchTheirDeclarations) {

@@ -159,9 +159,12 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
   // converter, so the first problem reported is the same. Tensors are decoded
   // again for folding rather than kept: holding all of them in double costs
   // more in page faults than decoding twice.
-  auto decode = [&](const std::string& key) { return checkpoint.values(by_name.at(key)->tensor, key); };
+  auto decode = [&](const std::string& key, std::vector<double>& out) {
+    checkpoint.values(by_name.at(key)->tensor, key, out);
+  };
+  std::vector<double> v;
   for (const auto& [key, shape] : expected) {
-    const std::vector<double> v = decode(key);
+    decode(key, v);
     if (!std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); })) {
       fail(file, key + " holds non-finite values");
     }
@@ -189,16 +192,18 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
     return tensor;
   };
   std::vector<WeightTensor> tensors;
+  std::vector<double>& weight = v;
+  std::vector<double> gamma, beta, mean, var;
   for (const Convolution& c : convs) {
-    std::vector<double> weight = decode(c.conv + ".weight");
+    decode(c.conv + ".weight", weight);
     if (!c.bn) {
       tensors.push_back(store(c.conv + ".weight", c.shape, weight));
       continue;
     }
-    const std::vector<double> gamma = decode(*c.bn + ".weight");
-    const std::vector<double> beta = decode(*c.bn + ".bias");
-    const std::vector<double> mean = decode(*c.bn + ".running_mean");
-    const std::vector<double> var = decode(*c.bn + ".running_var");
+    decode(*c.bn + ".weight", gamma);
+    decode(*c.bn + ".bias", beta);
+    decode(*c.bn + ".running_mean", mean);
+    decode(*c.bn + ".running_var", var);
     const size_t per_channel = weight.size() / gamma.size();
     std::vector<double> bias(gamma.size());
     for (size_t o = 0; o < gamma.size(); ++o) {

@@ -176,7 +176,8 @@ std::span<const uint8_t> TorchCheckpoint::storage_bytes(const pickle::StorageRef
   return root.subspan(static_cast<size_t>(storage.view_offset * element), static_cast<size_t>(storage.numel * element));
 }
 
-std::vector<double> TorchCheckpoint::values(const pickle::TensorRef& tensor, const std::string& key_for_errors) const {
+void TorchCheckpoint::values(const pickle::TensorRef& tensor, const std::string& key_for_errors,
+                             std::vector<double>& out) const {
   const pickle::StorageRef& storage = tensor.storage->storage;
   if (!pickle::is_floating_point(storage.type)) {
     fail(name_, key_for_errors + " is a " + pickle::storage_name(storage.type) + " tensor, not floating point");
@@ -193,16 +194,15 @@ std::vector<double> TorchCheckpoint::values(const pickle::TensorRef& tensor, con
     }
     count *= static_cast<uint64_t>(dim);
   }
-  std::vector<double> out;
-  out.reserve(static_cast<size_t>(count));
-  if (count == 0) return out;
+  out.resize(static_cast<size_t>(count));
+  if (count == 0) return;
   // Walk the view in C order with an odometer over the dimensions; the
   // unpickler checked that every index it reaches lies inside the storage.
   const size_t rank = tensor.shape.size();
   std::vector<int64_t> index(rank, 0);
   uint64_t at = tensor.offset;
   for (uint64_t n = 0; n < count; ++n) {
-    out.push_back(element_as_double(storage.type, data.data() + at * element));
+    out[n] = element_as_double(storage.type, data.data() + at * element);
     for (size_t d = rank; d-- > 0;) {
       if (++index[d] < tensor.shape[d]) {
         at += static_cast<uint64_t>(tensor.strides[d]);
@@ -212,7 +212,6 @@ std::vector<double> TorchCheckpoint::values(const pickle::TensorRef& tensor, con
       index[d] = 0;
     }
   }
-  return out;
 }
 
 }  // namespace vkdps

@@ -30,10 +30,12 @@ class TorchCheckpoint {
   // What torch.load would return, as plain values.
   const pickle::Value& root() const { return *root_; }
 
-  // A floating-point tensor's values in C order, converted exactly to double;
-  // strides and the storage offset are honoured. Throws InvalidInput when its
-  // storage is not floating point or cannot be read.
-  std::vector<double> values(const pickle::TensorRef& tensor, const std::string& key_for_errors) const;
+  // A floating-point tensor's values in C order, converted exactly to double,
+  // into `out` (replacing its contents; its capacity is reused, which spares
+  // the page faults of a fresh buffer per tensor). Strides and the storage
+  // offset are honoured. Throws InvalidInput when its storage is not floating
+  // point or cannot be read.
+  void values(const pickle::TensorRef& tensor, const std::string& key_for_errors, std::vector<double>& out) const;
 
  private:
   void read_legacy();
