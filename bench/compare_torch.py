@@ -4,7 +4,7 @@
 For each configuration WIDTHxHEIGHTxVIEWS (VIEWS counts the
 reference, as the DPSNet spec does: 320x240x2 is a reference and one source) this writes one scene (the ray-cast
 scene of tests/reference/make_case.py) and one random-weights DPSNet checkpoint,
-converts the checkpoint with weights/convert_checkpoint.py, times vkdps with
+converts the checkpoint with `vkdps convert` (next to --bench), times vkdps with
 `vkdps-bench --scene ... --weights ...`, then times the PyTorch reference model
 of tests/reference/dpsnet_torch.py (float32, eval, no_grad, all cores; CUDA too
 when present) on the same inputs, right after, in the same invocation. It prints
@@ -120,7 +120,7 @@ def main():
     ckpt = os.path.join(work, 'checkpoint.pth.tar')
     D.save_checkpoint(model, ckpt)
     weights = os.path.join(work, 'weights.vkdpsw')
-    subprocess.run([sys.executable, os.path.join(ROOT, 'weights', 'convert_checkpoint.py'), ckpt, '-o', weights],
+    subprocess.run([os.path.join(os.path.dirname(a.bench), 'vkdps'), 'convert', ckpt, '-o', weights],
                    check=True, stdout=subprocess.DEVNULL)
     model = D.load_checkpoint(ckpt, a.labels, 0.5).float().eval()
     device_args = ['--device', a.device] if a.device else []
