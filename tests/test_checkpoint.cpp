@@ -329,6 +329,12 @@ TEST(TorchCheckpoint, DetectsFormatsByContent) {
   EXPECT_FALSE(looks_like_torch_checkpoint(bytes_of("")));
   EXPECT_NE(checkpoint_error(bytes_of("PK\x03\x04 not really a zip")).find("test.pth: not a readable zip archive"),
             std::string::npos);
+  EXPECT_NE(checkpoint_error(bytes_of("VKDPSWT"))
+                .find("test.pth: not a PyTorch checkpoint (neither a zip archive nor "
+                      "a pickle of protocol 2 or later): it is already a vkdps weights "
+                      "file"),
+            std::string::npos);
+  EXPECT_NE(checkpoint_error(bytes_of("\x80\x01K\x01.")).find("not a PyTorch checkpoint"), std::string::npos);
 }
 
 // --- float64 -> float16 --------------------------------------------------------

@@ -67,7 +67,12 @@ bool looks_like_torch_checkpoint(std::span<const uint8_t> bytes) {
 
 TorchCheckpoint::TorchCheckpoint(std::span<const uint8_t> bytes, std::string name_for_errors)
     : bytes_(bytes), name_(std::move(name_for_errors)) {
-  if (bytes.size() >= 2 && bytes[0] == 'P' && bytes[1] == 'K') {
+  if (!looks_like_torch_checkpoint(bytes)) {
+    const bool flat = bytes.size() >= 7 && std::memcmp(bytes.data(), "VKDPSWT", 7) == 0;
+    fail(name_, std::string("not a PyTorch checkpoint (neither a zip archive nor a pickle of protocol 2 or later)") +
+                    (flat ? ": it is already a vkdps weights file" : ""));
+  }
+  if (bytes[0] == 'P') {
     read_zip();
   } else {
     read_legacy();
