@@ -3,19 +3,23 @@
 // code and malformed input), the legacy container with strided views, and
 // the float64 -> float16 rounding the converter relies on. The Python
 // converter as an oracle is in test_weights_file.cpp, crafted code-execution
-// checkpoints through the CLI in test_cli.cpp.
+// checkpoints through the CLI in test_cli.cpp; one through Weights::load here.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "vkdps/error.hpp"
+#include "vkdps/vkdps.hpp"
 #include "weights/half_float.hpp"
 #include "weights/pickle_reader.hpp"
 #include "weights/torch_checkpoint.hpp"
@@ -335,6 +339,27 @@ TEST(TorchCheckpoint, DetectsFormatsByContent) {
                       "file"),
             std::string::npos);
   EXPECT_NE(checkpoint_error(bytes_of("\x80\x01K\x01.")).find("not a PyTorch checkpoint"), std::string::npos);
+}
+
+// --- Through the public API ---------------------------------------------------
+
+TEST(WeightsLoad, RefusesACheckpointThatWouldRunCode) {
+  const std::string path =
+      (std::filesystem::temp_directory_path() / ("vkdps_crafted_" + std::to_string(::getpid()) + ".pth")).string();
+  const std::string marker = path + ".ran";
+  const std::vector<uint8_t> bytes = legacy_checkpoint(call("posix", "system", unicode("touch " + marker)), {}, {});
+  std::ofstream(path, std::ios::binary)
+      .write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  try {
+    Weights::load(path);
+    ADD_FAILURE() << "loaded";
+  } catch (const Error& error) {
+    EXPECT_EQ(error.code(), ErrorCode::InvalidInput);
+    EXPECT_NE(std::string(error.what()).find(path + ": byte "), std::string::npos) << error.what();
+    EXPECT_NE(std::string(error.what()).find("the global posix.system"), std::string::npos) << error.what();
+  }
+  EXPECT_FALSE(std::filesystem::exists(marker));
+  std::filesystem::remove(path);
 }
 
 // --- float64 -> float16 --------------------------------------------------------
