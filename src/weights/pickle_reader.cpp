@@ -707,9 +707,16 @@ class Unpickler::Machine {
     fail("unknown opcode 0x" + std::string(1, "0123456789abcdef"[op >> 4]) + "0123456789abcdef"[op & 0xF]);
   }
 
-  static inline const Value kNone{Kind::None};
-  static inline const Value kTrue{Kind::Bool, true};
-  static inline const Value kFalse{Kind::Bool, false};
+  // None, True and False are shared: a pickle of a million Nones costs no values.
+  static Value constant(Kind kind, bool boolean) {
+    Value value;
+    value.kind = kind;
+    value.boolean = boolean;
+    return value;
+  }
+  static inline const Value kNone = constant(Kind::None, false);
+  static inline const Value kTrue = constant(Kind::Bool, true);
+  static inline const Value kFalse = constant(Kind::Bool, false);
 
   Unpickler& owner_;
   std::span<const uint8_t> bytes_;
