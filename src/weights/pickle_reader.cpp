@@ -10,8 +10,7 @@
 #include <bit>
 #include <cstring>
 #include <limits>
-#include <optional>
-#include <unordered_set>
+#include <unordered_map>
 #include <utility>
 
 #include "vkdps/error.hpp"

@@ -13,7 +13,6 @@
 #include <array>
 #include <bit>
 #include <cstring>
-#include <limits>
 
 #include "vkdps/error.hpp"
 #include "weights/half_float.hpp"
