@@ -4,8 +4,10 @@
 #   devices; run --method classic (DeMoN sample, 160x128, 8 labels); eval of
 #   that run's outputs against each other (the sample's ground truth is
 #   640x480), through all three depth readers and both output formats;
-#   and three bad-input paths (missing scene, corrupt weights file, malformed
-#   poses.txt), which must exit 2 after unwinding cleanly.
+#   and the bad-input paths (missing scene, corrupt weights file, malformed
+#   poses.txt, a code-execution checkpoint through convert and run --weights,
+#   a tiny checkpoint that is not DPSNet's), which must exit 2 after
+#   unwinding cleanly.
 #
 #   scripts/leak_check.sh [BUILD_DIR]     default build/ (scripts/build.sh)
 #
@@ -52,6 +54,9 @@ check eval_pfm_npy 0 eval "$work/out/depth.pfm" "$work/out/depth.npy" --json
 check missing_scene 2 run "$work/no_such_scene" -o "$work/x" --method classic
 printf 'VKDPSWT\0 not really a weights file' >"$work/corrupt.vkdpsw"
 check corrupt_weights 2 run "$sample" -o "$work/x" --weights "$work/corrupt.vkdpsw"
+check crafted_checkpoint 2 convert fuzz/regressions/fuzz_torch_checkpoint/code_execution_nested.zip.pth -o "$work/x.vkdpsw"
+check crafted_checkpoint_run 2 run "$sample" -o "$work/x" --weights fuzz/regressions/fuzz_torch_checkpoint/code_execution_nested.legacy.pth
+check tiny_checkpoint 2 convert fuzz/corpus/fuzz_torch_checkpoint/tiny_legacy.pth -o "$work/x.vkdpsw"
 mkdir "$work/bad_scene"
 cp "$sample"/*.jpg "$sample/cam.txt" "$work/bad_scene/"
 echo "1 0 0 0 0 1 0 0 0 0 1" >"$work/bad_scene/poses.txt"
