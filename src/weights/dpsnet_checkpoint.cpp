@@ -6,9 +6,9 @@
 #include <algorithm>
 #include <cfloat>
 #include <cmath>
-#include <map>
 #include <optional>
 #include <unordered_map>
+#include <unordered_set>
 #include <utility>
 
 #include "vkdps/error.hpp"
@@ -96,11 +96,13 @@ std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& r
 }
 
 // The float32 nearest to `value` as numpy's astype rounds it, or nullopt when
-// that is not finite (static_cast would be undefined beyond FLT_MAX).
+// that is not finite (static_cast is undefined beyond FLT_MAX, so that range
+// is rounded here).
 std::optional<float> to_float32(double value) {
   // Halfway between FLT_MAX and 2^128: from here on, round to nearest gives inf.
   constexpr double kOverflow = static_cast<double>(FLT_MAX) + 0x1p103;
   if (!std::isfinite(value) || std::fabs(value) >= kOverflow) return std::nullopt;
+  if (std::fabs(value) > FLT_MAX) return value > 0 ? FLT_MAX : -FLT_MAX;
   return static_cast<float>(value);
 }
 
@@ -122,8 +124,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
       for (const char* entry : kBnEntries) expected.emplace_back(*c.bn + "." + entry, std::vector<int64_t>{c.shape[0]});
     }
   }
-  std::map<std::string, size_t> expected_index;
-  for (size_t i = 0; i < expected.size(); ++i) expected_index.emplace(expected[i].first, i);
+  std::unordered_set<std::string> expected_names;
+  for (const auto& [key, shape] : expected) expected_names.insert(key);
   std::vector<std::string> missing, unexpected, misshapen;
   for (const auto& [key, shape] : expected) {
     const auto it = by_name.find(key);
@@ -139,11 +141,12 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
     }
   }
   for (const auto& [name, value] : state) {
-    if (!expected_index.count(name)) unexpected.push_back(name);
+    if (!expected_names.count(name)) unexpected.push_back(name);
   }
   std::vector<std::string> problems;
-  if (!missing.empty())
+  if (!missing.empty()) {
     problems.push_back("missing " + plural(missing.size(), "key") + " (first: " + first_few(missing) + ")");
+  }
   if (!unexpected.empty()) {
     problems.push_back(plural(unexpected.size(), "unexpected key") + " (first: " + first_few(unexpected) + ")");
   }
@@ -157,8 +160,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
   }
   // Every tensor is finite before anything is folded, as in the Python
   // converter, so the first problem reported is the same. Tensors are decoded
-  // again for folding rather than kept: holding all of them in double costs
-  // more in page faults than decoding twice.
+  // again for folding rather than kept, so that at most a few are held in
+  // double at a time.
   auto decode = [&](const std::string& key, std::vector<double>& out) {
     checkpoint.values(by_name.at(key)->tensor, key, out);
   };
