@@ -924,6 +924,18 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
     last_line = last_line.substr(last_line.find_last_of('\n') + 1);
     EXPECT_EQ(cpp_conversion_error(path), last_line) << checkpoint;
   }
+  // What only the zip reader sees: deflated entries convert to the same
+  // weights; a missing or short storage record and a CRC mismatch are refused.
+  EXPECT_TRUE(WeightsFile::serialize(
+                  WeightsHeader{},
+                  convert_dpsnet_checkpoint(file_bytes(dir.file("zip_deflated.pth")), false, "deflated"), false) ==
+              WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(zip, false, "zip"), false));
+  EXPECT_NE(cpp_conversion_error(dir.file("zip_missing_storage.pth"))
+                .find("zip_missing_storage.pth: storage 3 is used by a tensor but there is no zip/data/3"),
+            std::string::npos);
+  EXPECT_NE(cpp_conversion_error(dir.file("zip_short_storage.pth")).find("data/3 has "), std::string::npos);
+  EXPECT_NE(cpp_conversion_error(dir.file("zip_bad_crc.pth")).find("cannot read the zip entry"), std::string::npos);
+
   EXPECT_NE(cpp_conversion_error(dir.file("bad.pth"))
                 .find("bad.pth: not a DPSNet checkpoint: missing 5 keys (first: dres0.0.0.weight"),
             std::string::npos);

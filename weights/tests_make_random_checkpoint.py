@@ -17,6 +17,10 @@ OUTDIR receives, all holding the same random values:
                   slices at storage offsets of one shared float32 storage;
   nonfinite.pth   zip format, a NaN in one convolution weight;
   negvar.pth      zip format, a negative running_var (folds to NaN);
+  zip_deflated.pth, zip_missing_storage.pth, zip_short_storage.pth,
+  zip_bad_crc.pth zip.pth re-packed: every entry deflated; without the
+                  record of storage 3; with it 4 bytes short; with one byte
+                  of a storage flipped (its CRC-32 no longer matches);
   raw/KEY.npy     every checkpoint entry as float32, so the test can fold the
                   BatchNorms itself and compare.
 """
@@ -24,6 +28,7 @@ OUTDIR receives, all holding the same random values:
 import argparse
 import os
 import sys
+import zipfile
 
 import numpy as np
 import torch
@@ -47,6 +52,28 @@ def random_state_dict(seed):
             value = 0.1 * torch.randn(shape, generator=generator)
         state[key] = value
     return state
+
+
+def repack_zip(outdir):
+    """Variants of zip.pth that only a zip reader can tell apart."""
+    source = zipfile.ZipFile(os.path.join(outdir, "zip.pth"))
+    records = [(info.filename, source.read(info.filename)) for info in source.infolist()]
+    storage = next(name for name, _ in records if name.endswith("/data/3"))
+    variants = {
+        "zip_deflated.pth": (zipfile.ZIP_DEFLATED, lambda name, data: data),
+        "zip_missing_storage.pth": (zipfile.ZIP_STORED, lambda name, data: None if name == storage else data),
+        "zip_short_storage.pth": (zipfile.ZIP_STORED, lambda name, data: data[:-4] if name == storage else data),
+    }
+    for file, (method, change) in variants.items():
+        with zipfile.ZipFile(os.path.join(outdir, file), "w", method) as out:
+            for name, data in records:
+                if change(name, data) is not None:
+                    out.writestr(name, change(name, data))
+    with open(os.path.join(outdir, "zip.pth"), "rb") as f:
+        flipped = bytearray(f.read())
+    flipped[len(flipped) // 2] ^= 0xFF  # inside a storage: the archive is mostly storages
+    with open(os.path.join(outdir, "zip_bad_crc.pth"), "wb") as f:
+        f.write(flipped)
 
 
 def strided_state_dict(state):
@@ -91,6 +118,7 @@ def main():
     torch.save({"state_dict": legacy, "epoch": 9}, os.path.join(args.outdir, "legacy.pth.tar"),
                _use_new_zipfile_serialization=False)
     torch.save(state, os.path.join(args.outdir, "zip.pth"))
+    repack_zip(args.outdir)
 
     bad = {k: v for k, v in state.items() if not k.startswith("dres0.0.")}
     bad["extra.weight"] = torch.zeros(3)
