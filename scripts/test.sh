@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh --test
 bash scripts/build.sh
-ctest --test-dir build --output-on-failure "$@"
+ctest --test-dir build --no-tests=error --output-on-failure "$@"

@@ -9,8 +9,10 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -98,6 +100,8 @@ void check_outputs(const std::string& out, const std::string& prefix, int width,
     }
     valid += d > 0;
   }
+  std::printf("[valid] %s: %zu of %zu pixels (%.4f)\n", prefix.c_str(), valid, npy.values.size(),
+              static_cast<double>(valid) / npy.values.size());
   EXPECT_GE(valid, min_valid_fraction * npy.values.size()) << "too few pixels have a depth";
   cv::Mat colour = cv::imread(out + "/" + prefix + "_color.png", cv::IMREAD_COLOR);
   ASSERT_FALSE(colour.empty());
@@ -165,6 +169,15 @@ TEST_F(CliTest, DevicesListsLavapipe) {
   EXPECT_NE(r.output.find("llvmpipe"), std::string::npos);
 }
 
+// The CLI inherits the suite's environment, so every run here is validated and
+// a validation message would fail the test (the CLI also exits 1 on one).
+TEST_F(CliTest, RunsUnderTheValidationLayer) {
+  auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") +
+                 " --method classic --size 160x128 --labels 8 --quiet");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("Khronos validation layer on"), std::string::npos);
+}
+
 TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
   auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic");
   ASSERT_EQ(r.code, 0);
@@ -174,9 +187,11 @@ TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
   auto e = vkdps("eval " + path("out/depth.npy") + " " + sample("mvs_test_00000/0000.npy") + " --json");
   ASSERT_EQ(e.code, 0);
   auto m = parse_metrics(e.output);
-  // The bar: COLMAP's figures on the MVS test set in the DPSNet paper.
-  EXPECT_LE(m.abs_rel, 0.38);
-  EXPECT_GE(m.a1, 0.48);
+  // The figures the README states (abs_rel 0.1426, a1 0.7987 since the depth is
+  // the parabola-refined peak label; 0.1666 / 0.7705 with the soft-argmin), with a
+  // margin for other devices' rounding only.
+  EXPECT_LE(m.abs_rel, 0.146);
+  EXPECT_GE(m.a1, 0.794);
 }
 
 TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
@@ -188,7 +203,63 @@ TEST_F(CliTest, ClassicOnColmapSceneWithViewSelection) {
   check_confidence(path("out/confidence"), path("out/depth.npy"));
   auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
   ASSERT_EQ(e.code, 0);
-  EXPECT_GT(parse_metrics(e.output).a1, 0.4);
+  // Measured abs_rel 0.6620, a1 0.5293 with the parabola-refined peak label
+  // (1.3187 / 0.5540 with the soft-argmin): sources two and four frames back give
+  // the classical sweep little baseline, and the outliers beyond the true depth
+  // dominate abs_rel.
+  auto m = parse_metrics(e.output);
+  EXPECT_LE(m.abs_rel, 0.67);
+  EXPECT_GE(m.a1, 0.524);
+}
+
+// A COLMAP model with two cameras: the sources are re-rendered through a second,
+// zoomed camera (longer focal lengths, principal point moved), exactly as that
+// camera would have seen the scene from the same pose, and given that camera in
+// cameras.txt. The depth must be as good as with the original camera; using the
+// reference's intrinsics for the sources would misalign every plane.
+TEST_F(CliTest, ColmapSceneWithAZoomedSourceCamera) {
+  const std::string scene = copy_scene("hololens_00142");
+  const double f = 495.567757, fy = 495.481963, cx = 269.502897, cy = 169.194112;
+  const double f2 = 1.12 * f, fy2 = 1.12 * fy, cx2 = cx - 9.5, cy2 = cy + 6.25;
+  // New pixel = K2 K1^-1 old pixel (same centre and orientation, another camera).
+  const cv::Matx33d K1(f, 0, cx, 0, fy, cy, 0, 0, 1), K2(f2, 0, cx2, 0, fy2, cy2, 0, 0, 1);
+  for (const char* name : {"00140.png", "00138.png"}) {
+    const std::string file = scene + "/images/" + name;
+    cv::Mat original = cv::imread(file, cv::IMREAD_COLOR), zoomed;
+    ASSERT_FALSE(original.empty()) << file;
+    cv::warpPerspective(original, zoomed, cv::Mat(K2 * K1.inv()), original.size(), cv::INTER_CUBIC,
+                        cv::BORDER_REPLICATE);
+    ASSERT_TRUE(cv::imwrite(file, zoomed));
+  }
+  char camera2[160];
+  std::snprintf(camera2, sizeof(camera2), "2 PINHOLE 540 360 %.6f %.6f %.6f %.6f\n", f2, fy2, cx2, cy2);
+  std::ifstream cameras_in(scene + "/sparse/cameras.txt");
+  std::string cameras((std::istreambuf_iterator<char>(cameras_in)), std::istreambuf_iterator<char>());
+  write_text(scene + "/sparse/cameras.txt", cameras + camera2);
+  std::ifstream images_in(scene + "/sparse/images.txt");
+  std::string images, line;
+  while (std::getline(images_in, line)) {
+    // IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME: the sources switch to camera 2.
+    for (const char* name : {"00140.png", "00138.png"}) {
+      const std::string tail = std::string(" 1 ") + name;
+      if (line.size() > tail.size() && line.compare(line.size() - tail.size(), tail.size(), tail) == 0)
+        line = line.substr(0, line.size() - tail.size()) + " 2 " + name;
+    }
+    images += line + "\n";
+  }
+  write_text(scene + "/sparse/images.txt", images);
+
+  auto r = vkdps("run " + scene + " -o " + path("out") +
+                 " --method classic --ref 00142.png --src 00140.png --src 00138.png --labels 48 --quiet");
+  ASSERT_EQ(r.code, 0);
+  auto e = vkdps("eval " + path("out/depth.png") + " " + sample("hololens_00142/depth/00142.png") + " --json");
+  ASSERT_EQ(e.code, 0);
+  // The original camera gives abs_rel 0.6620, a1 0.5293 (previous test); the
+  // zoomed sources see a little less of the scene and were resampled once
+  // (measured 0.8957 / 0.5146).
+  auto m = parse_metrics(e.output);
+  EXPECT_LE(m.abs_rel, 0.93);
+  EXPECT_GE(m.a1, 0.51);
 }
 
 TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
@@ -199,26 +270,95 @@ TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
   EXPECT_NE(r.output.find("dpsnet on"), std::string::npos);
   for (const char* stage : {"features:", "cost volume:", "3d network:", "aggregation:", "regression:", "write:"})
     EXPECT_NE(r.output.find(stage), std::string::npos) << "no progress line for " << stage;
-  check_outputs(path("out"), "depth", 160, 128);
-  check_outputs(path("out"), "initial_depth", 160, 128);
+  // These inputs give 20415 and 20418 of 20480 valid pixels on lavapipe.
+  check_outputs(path("out"), "depth", 160, 128, 0.99);
+  check_outputs(path("out"), "initial_depth", 160, 128, 0.99);
 }
 
+std::string file_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+bool python_has_torch() { return std::system("/usr/bin/python3 -c 'import torch, numpy' >/dev/null 2>&1") == 0; }
+
+// The released checkpoint's flavour (legacy format, module. keys,
+// num_batches_tracked) converted by vkdps, with no Python reachable, gives
+// the file the Python converter gave, and DPSNet's depth from it, from that
+// file and from the checkpoint itself is the same to the last bit.
 TEST_F(CliTest, ConvertThenRun) {
+  if (!python_has_torch()) GTEST_SKIP() << "/usr/bin/python3 with torch is needed to make the checkpoints";
   ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " +
                          path("ckpt") + " > /dev/null")
                             .c_str()),
             0);
-  auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"));
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/convert_checkpoint.py " +
+                         path("ckpt/legacy.pth.tar") + " -o " + path("python.vkdpsw") + " > /dev/null")
+                            .c_str()),
+            0);
+  // The converter used to start /usr/bin/python3, or VKDPS_PYTHON: neither may be needed now.
+  auto c = vkdps("convert " + path("ckpt/legacy.pth.tar") + " -o " + path("converted.vkdpsw"),
+                 "PATH=/nonexistent VKDPS_PYTHON=/nonexistent");
   ASSERT_EQ(c.code, 0);
+  EXPECT_NE(c.output.find("wrote " + path("converted.vkdpsw") +
+                          ": 151 tensors, 4,185,760 parameters, 16,754,880 bytes (float32)"),
+            std::string::npos);
+  EXPECT_TRUE(file_text(path("converted.vkdpsw")) == file_text(path("python.vkdpsw")));
   auto bad = vkdps("convert " + path("ckpt/bad.pth") + " -o " + path("bad.vkdpsw"));
   EXPECT_EQ(bad.code, 2);
-  EXPECT_NE(bad.output.find("not a DPSNet checkpoint"), std::string::npos);
+  EXPECT_NE(bad.output.find("bad.pth: not a DPSNet checkpoint: missing 5 keys"), std::string::npos);
   EXPECT_FALSE(fs::exists(path("bad.vkdpsw")));
-  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + path("converted.vkdpsw") +
-                 " --size 128x128 --labels 4 -q");
-  ASSERT_EQ(r.code, 0);
-  // Untrained random weights: the depth is arbitrary, many pixels may fall beyond the farthest plane.
-  check_outputs(path("out"), "depth", 128, 128, 0.0);
+
+  std::string depth;
+  for (const char* weights : {"python.vkdpsw", "converted.vkdpsw", "ckpt/legacy.pth.tar"}) {
+    const std::string out = path(std::string("out_") + fs::path(weights).filename().string());
+    auto r = vkdps("run " + sample("hololens_00142") + " -o " + out + " --weights " + path(weights) +
+                   " --size 128x128 --labels 4 -q");
+    ASSERT_EQ(r.code, 0) << weights;
+    // Untrained random weights put many pixels beyond the farthest plane; these
+    // inputs give 6975 of 16384 valid pixels (0.4257) on lavapipe.
+    check_outputs(out, "depth", 128, 128, 0.42);
+    const std::string this_depth = file_text(out + "/depth.npy");
+    if (depth.empty()) depth = this_depth;
+    EXPECT_TRUE(this_depth == depth) << "the depth from " << weights << " differs from the Python-converted weights'";
+  }
+}
+
+// Checkpoints whose pickles call eval, system or Popen when torch.load opens
+// them (tests/make_crafted_checkpoints.py): vkdps refuses each, naming the
+// global, and nothing runs, whether converting or running on them directly.
+TEST_F(CliTest, CraftedCheckpointsAreRefusedWithoutRunningAnything) {
+  const std::string marker = path("pwned");
+  const int made = std::system(
+      ("/usr/bin/python3 " + source_dir() + "/tests/make_crafted_checkpoints.py " + path("crafted") + " " + marker)
+          .c_str());
+  if (made != 0 && !fs::exists("/usr/bin/python3")) GTEST_SKIP() << "/usr/bin/python3 assembles the files";
+  ASSERT_EQ(made, 0);
+  const std::pair<const char*, const char*> kPayloads[] = {{"eval", "builtins.eval"},     {"system", "posix.system"},
+                                                           {"popen", "subprocess.Popen"}, {"nested", "posix.system"},
+                                                           {"stack_global", "os.system"}, {"inst", "os.system"}};
+  int checked = 0;
+  for (const auto& [payload, global] : kPayloads) {
+    for (const char* format : {"legacy", "zip"}) {
+      const std::string file = path("crafted/" + std::string(payload) + "." + format + ".pth");
+      ASSERT_TRUE(fs::exists(file)) << file;
+      const std::string refusal = file + (std::string(format) == "zip" ? ": archive/data.pkl" : "") + ": byte ";
+      auto c = vkdps("convert " + file + " -o " + path("crafted.vkdpsw"));
+      EXPECT_EQ(c.code, 2) << file;
+      EXPECT_NE(c.output.find(refusal), std::string::npos) << c.output;
+      EXPECT_NE(c.output.find("the pickle references the global " + std::string(global) + ","), std::string::npos)
+          << c.output;
+      EXPECT_FALSE(fs::exists(path("crafted.vkdpsw")));
+      auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + file + " -q");
+      EXPECT_EQ(r.code, 2) << file;
+      EXPECT_NE(r.output.find("the pickle references the global " + std::string(global) + ","), std::string::npos)
+          << r.output;
+      EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+      EXPECT_FALSE(fs::exists(marker)) << "the payload of " << file << " ran";
+      ++checked;
+    }
+  }
+  EXPECT_EQ(checked, 12);
 }
 
 TEST_F(CliTest, EvalReportsKnownMetrics) {
