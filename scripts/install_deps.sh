@@ -16,12 +16,14 @@ packages=(
 )
 # Tests only: GoogleTest, the validation layer, PyTorch as the reference the
 # network and the checkpoint converter are compared with, clang for libFuzzer,
-# valgrind.
+# valgrind, and Debian's colmap, to check that it reads the dense workspace
+# `vkdps reconstruct` writes (that test skips without it).
 test_packages=(
   vulkan-validationlayers
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-numpy python3-torch
   clang libclang-rt-14-dev valgrind
+  colmap
 )
 case "${1:-}" in
   --test) packages+=("${test_packages[@]}") ;;

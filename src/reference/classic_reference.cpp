@@ -32,7 +32,8 @@ std::vector<float> classic_forward(const net::DpsnetInput& input, const net::Cla
     for (size_t i = 0; i < cost.size(); ++i) cost[i] += view_cost[i] / views;
   }
   const auto filtered = guided_filter(cost.data(), L, guide.data(), h, w, options.filter_radius, options.filter_eps);
-  return depth_regression(filtered.data(), L, h, w, H, W, input.min_depth, -options.sharpness);
+  // The classic method's depth is the parabola-refined peak label (ClassicStereo).
+  return depth_regression(filtered.data(), L, h, w, H, W, input.min_depth, -options.sharpness, nullptr, true);
 }
 
 }  // namespace vkdps::reference

@@ -46,8 +46,12 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 
 // Cost [labels][h][w] -> depth [oh][ow]: bilinear upsampling per label
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
+// With `confidence`, also the softmax mass of labels floor(e) - 1 .. floor(e) + 2
+// per output pixel (MVSNet's probability map). With `peak`, the best label
+// refined by a parabola through it and its neighbours replaces e.
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
-                                    float value_scale = 1.0f);
+                                    float value_scale = 1.0f, std::vector<float>* confidence = nullptr,
+                                    bool peak = false);
 
 // RGBA8 words (R in the low byte, as VK_FORMAT_R8G8B8A8 stores them) -> planar
 // RGB [3][count] normalised as DPSNet's input, (v / 255 - 0.5) / 0.5; alpha ignored.
