@@ -1,5 +1,6 @@
 # libFuzzer targets for the readers of hostile files: weights, PyTorch
-# checkpoints, scenes, depth maps, .npy arrays and images. A project of its
+# checkpoints, scenes, depth maps, .npy arrays, images, pair files and
+# sparse points. A project of its
 # own, because it needs clang and none of Vulkan:
 #   cmake -S fuzz -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz
 # scripts/fuzz.sh builds and runs them all.
@@ -45,6 +46,8 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/weights/zip_archive.cpp
   ${VKDPS_ROOT}/src/weights/torch_checkpoint.cpp
   ${VKDPS_ROOT}/src/weights/dpsnet_checkpoint.cpp
+  ${VKDPS_ROOT}/src/recon/pairs.cpp
+  ${VKDPS_ROOT}/src/recon/view_selection.cpp
 )
 target_include_directories(vkdps_fuzz_readers PUBLIC ${VKDPS_ROOT}/include ${VKDPS_ROOT}/src)
 target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
