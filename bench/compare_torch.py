@@ -32,6 +32,7 @@ official code; without it, against our reference model, and labelled so.
 """
 
 import argparse
+import hashlib
 import json
 import os
 import struct
@@ -49,6 +50,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'tests', 'reference'))
 import dpsnet_torch as D  # noqa: E402
 import make_case  # noqa: E402
+from official_dpsnet import OfficialDPSNet  # noqa: E402
 
 
 def write_png(path, rgb):
@@ -89,46 +91,6 @@ def time_torch(model, K, poses, images, runs, device):
     return times, depth.cpu().numpy()
 
 
-class OfficialDPSNet:
-    """The official PSNet from a user's checkout, callable like D.DPSNet (ref, srcs, Ks, poses)."""
-
-    def __init__(self, directory, nlabel, mindepth, state_dict):
-        if not os.path.isfile(os.path.join(directory, 'inverse_warp.py')) or \
-                not os.path.isfile(os.path.join(directory, 'models', 'PSNet.py')):
-            raise SystemExit('compare_torch: %s is not a checkout of the official DPSNet code '
-                             '(it needs models/PSNet.py and inverse_warp.py)' % directory)
-        torch.Tensor.cuda = lambda self, *args, **kwargs: self  # it runs on the CPU here
-        grid_sample = F.grid_sample
-
-        def grid_sample_04(input, grid, mode='bilinear', padding_mode='zeros', align_corners=None):
-            return grid_sample(input, grid, mode=mode, padding_mode=padding_mode, align_corners=True)
-        F.grid_sample = grid_sample_04
-        sys.path.insert(0, os.path.abspath(directory))
-        from models import PSNet  # noqa: E402  (the official code)
-        self.model = PSNet(nlabel, mindepth)
-        self.model.load_state_dict(state_dict)
-        self.model.eval()
-
-    def to(self, device):
-        if device != 'cpu':
-            raise SystemExit('compare_torch: the official code is timed on the CPU only here')
-        return self
-
-    def __call__(self, ref, srcs, Ks, poses):
-        K = Ks[0].float().unsqueeze(0)
-        P = poses.float()
-
-        def to4(M):
-            out = torch.eye(4)
-            out[:3, :4] = M
-            return out
-        # The official pose input: target-to-source [R | t] per source, P_j inv(P_ref).
-        rel = torch.stack([(to4(P[j]) @ torch.inverse(to4(P[0])))[:3, :] for j in range(1, P.shape[0])])
-        targets = [srcs[j].float().unsqueeze(0) for j in range(srcs.shape[0])]
-        depth = self.model(ref.float().unsqueeze(0), targets, rel.unsqueeze(0), K, torch.inverse(K))
-        return depth[0, 0], None, None
-
-
 def relative_depth_error(actual, expected):
     """(median, max) of |a - e| / e; infinite unless both are finite, positive where expected, same shape."""
     a = np.asarray(actual, np.float64)
@@ -155,6 +117,68 @@ def conv3d_ceiling(device, repeats=5):
     return flop / float(np.median(times)) * 1e-9
 
 
+def check_depth(config, name, device, vk_depth, peer_depth):
+    """The peer's depth against vkdps's; exits 1 (no ratio) unless the median relative error <= 1e-4."""
+    median_err, max_err = relative_depth_error(vk_depth, peer_depth)
+    print('check: %s, vkdps vs %s (%s): depth median relative error %.3g, max %.3g'
+          % (config, name, device, median_err, max_err))
+    if not median_err <= 1e-4:
+        print('compare_torch: %s: vkdps and the %s (%s) disagree on the depth (median relative error '
+              '%.3g > 1e-4): no ratio is reported' % (config, name, device, median_err), file=sys.stderr)
+        sys.exit(1)
+    return median_err, max_err
+
+
+def time_process(command, env=None):
+    """Wall seconds of one whole process, which must succeed."""
+    t0 = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env=env)
+    return time.perf_counter() - t0
+
+
+def state_dict_digest(state_dict):
+    h = hashlib.sha256()
+    for k in sorted(state_dict):
+        h.update(k.encode())
+        h.update(state_dict[k].detach().contiguous().float().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def time_onnxruntime(a, official, digest, config, work, Ks, poses, images, runs):
+    """Exports the official model for this configuration (cached: tracing unrolls the label
+    loops and takes minutes at 64 labels) and times it on ONNX Runtime's CPU provider through
+    bench/time_onnxruntime.js. Returns the timing dict and the depth."""
+    os.makedirs(a.onnx_cache, exist_ok=True)
+    model_path = os.path.join(a.onnx_cache, 'official_%s_L%d_%s.onnx' % (config, a.labels, digest))
+    ref = D.normalise_image(images[0]).float()
+    srcs = torch.stack([D.normalise_image(im) for im in images[1:]]).float()
+    if not os.path.isfile(model_path):
+        print('onnx: exporting the official model for %s to %s (once; minutes at 64 labels)' % (config, model_path),
+              flush=True)
+        t0 = time.perf_counter()
+        partial = model_path + '.partial'
+        feeds = official.export_onnx(ref, srcs, torch.from_numpy(Ks), torch.from_numpy(poses), partial)
+        os.replace(partial, model_path)
+        print('onnx: exported in %.0f s' % (time.perf_counter() - t0))
+    else:
+        feeds = official.export_onnx_inputs(ref, srcs, torch.from_numpy(Ks), torch.from_numpy(poses))
+    spec = {'model': model_path, 'threads': a.threads, 'runs': runs, 'output': 'depth',
+            'output_file': os.path.join(work, config + '_onnx_depth.bin'), 'inputs': []}
+    for name, tensor in feeds:
+        path = os.path.join(work, '%s_onnx_%s.bin' % (config, name))
+        tensor.detach().numpy().astype('<f4').tofile(path)
+        spec['inputs'].append({'name': name, 'dims': list(tensor.shape), 'file': path})
+    spec_path = os.path.join(work, config + '_onnx.json')
+    with open(spec_path, 'w') as f:
+        json.dump(spec, f)
+    out = subprocess.run(['node', os.path.join(ROOT, 'bench', 'time_onnxruntime.js'), a.onnxruntime, spec_path],
+                         check=True, stdout=subprocess.PIPE, text=True).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    H, W = images[0].shape[:2]
+    depth = np.fromfile(spec['output_file'], '<f4').reshape(H, W)
+    return result, depth
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--bench', default=os.path.join(ROOT, 'build', 'vkdps-bench'))
@@ -165,6 +189,15 @@ def main():
     ap.add_argument('--threads', type=int, default=os.cpu_count())
     ap.add_argument('--official', default='', metavar='DIR',
                     help='a checkout of github.com/sunghoonim/DPSNet to time as the peer users run')
+    ap.add_argument('--process-runs', type=int, default=2, metavar='N',
+                    help='with --official: also time N whole processes a side, `vkdps run` against a script '
+                         'around the official code (0: skip)')
+    ap.add_argument('--onnxruntime', default=os.path.join(ROOT, 'peers', 'onnxruntime', 'node_modules',
+                                                          'onnxruntime-node'), metavar='DIR',
+                    help='with --official: the onnxruntime-node package to time the exported official model on '
+                         '(skipped with a message when absent)')
+    ap.add_argument('--onnx-cache', default=os.path.join(ROOT, 'peers', 'onnx_cache'), metavar='DIR',
+                    help='where exported ONNX models are kept between runs')
     ap.add_argument('--ops', action='store_true', help='also run the per-op cases and show them against the ceiling')
     ap.add_argument('--json', default='')
     a = ap.parse_args()
@@ -182,18 +215,27 @@ def main():
         print('ceiling: PyTorch %s conv3d 32->32 on 16x60x80: %.1f GFLOP/s (%s)'
               % (torch.__version__, ceiling[d], d if d == 'cpu' else torch.cuda.get_device_name()))
 
+    vkdps_cli = os.path.join(os.path.dirname(a.bench), 'vkdps')
     model = D.randomize_weights(D.DPSNet(a.labels, 0.5), seed=0)
     ckpt = os.path.join(work, 'checkpoint.pth.tar')
     D.save_checkpoint(model, ckpt)
     weights = os.path.join(work, 'weights.vkdpsw')
-    subprocess.run([os.path.join(os.path.dirname(a.bench), 'vkdps'), 'convert', ckpt, '-o', weights],
-                   check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([vkdps_cli, 'convert', ckpt, '-o', weights], check=True, stdout=subprocess.DEVNULL)
     model = D.load_checkpoint(ckpt, a.labels, 0.5).float().eval()
     # (name, model, devices): the headline peer last, so its ratio closes the table.
     peers = [('reference model', model, devices)]
+    official = None
+    onnx_ok = False
     if a.official:
-        official = OfficialDPSNet(a.official, a.labels, 0.5, D.make_state_dict(model))
+        state_dict = D.make_state_dict(model)
+        official = OfficialDPSNet(a.official, a.labels, 0.5, state_dict)
         peers.append(('official DPSNet', official, ['cpu']))
+        onnx_ok = os.path.isfile(os.path.join(a.onnxruntime, 'package.json'))
+        if not onnx_ok:
+            print('onnx: skipped: no onnxruntime-node at %s (npm install --ignore-scripts onnxruntime-node '
+                  'in peers/onnxruntime, or pass --onnxruntime DIR)' % a.onnxruntime)
+    elif a.process_runs:
+        print('process: skipped: the whole-process comparison needs --official')
     report['peers'] = [name for name, _, _ in peers]
     device_args = ['--device', a.device] if a.device else []
 
@@ -228,32 +270,66 @@ def main():
             bench = json.load(f)
         vk = bench['end_to_end'][0]
         row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_median_s': vk['median_s'],
-               'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s']}
-        row['peers'] = []
+               'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'], 'peers': []}
         for name, peer, peer_devices in peers:
             for d in peer_devices:
                 times, torch_depth = time_torch(peer, Ks, poses, images, a.runs, d)
-                median_err, max_err = relative_depth_error(vk_depth, torch_depth)
-                print('check: %s, vkdps vs %s (PyTorch on %s): depth median relative error %.3g, max %.3g'
-                      % (config, name, d, median_err, max_err))
-                if not median_err <= 1e-4:
-                    print('compare_torch: %s: vkdps and the %s (%s) disagree on the depth (median relative error '
-                          '%.3g > 1e-4): no ratio is reported' % (config, name, d, median_err), file=sys.stderr)
-                    sys.exit(1)
+                median_err, max_err = check_depth(config, name, 'PyTorch on ' + d, vk_depth, torch_depth)
                 median_s = float(np.median(times[1:]))
-                row['peers'].append({'peer': name, 'device': d, 'median_s': median_s, 'runs_s': times,
-                                     'depth_median_rel_error': median_err, 'depth_max_rel_error': max_err,
-                                     'ratio': vk['median_s'] / median_s})
+                row['peers'].append({'peer': name, 'device': d, 'label': '%s, PyTorch %s %s, %d threads'
+                                     % (name, torch.__version__, d, a.threads), 'median_s': median_s,
+                                     'cold_s': times[0], 'runs_s': times, 'depth_median_rel_error': median_err,
+                                     'depth_max_rel_error': max_err, 'ratio': vk['median_s'] / median_s})
+        if onnx_ok:
+            result, onnx_depth = time_onnxruntime(a, official, state_dict_digest(state_dict), config, work,
+                                                  Ks, poses, images, a.runs)
+            median_err, max_err = check_depth(config, 'official DPSNet on ONNX Runtime', 'cpu', vk_depth, onnx_depth)
+            median_s = float(np.median(result['runs_s'][1:]))
+            row['peers'].append({'peer': 'official DPSNet, ONNX Runtime', 'device': 'cpu',
+                                 'label': 'official, ONNX Runtime %s cpu, %d threads' % (result['version'], a.threads),
+                                 'median_s': median_s, 'cold_s': result['runs_s'][0], 'runs_s': result['runs_s'],
+                                 'session_s': result['session_s'], 'depth_median_rel_error': median_err,
+                                 'depth_max_rel_error': max_err, 'ratio': vk['median_s'] / median_s})
+        if official is not None and a.process_runs > 0:
+            # Whole processes, alternating the two sides so that drift in the machine's speed hits both.
+            vk_out = os.path.join(work, config + '_run')
+            official_out = os.path.join(work, config + '_official.npy')
+            vk_cmd = [vkdps_cli, 'run', scene, '-o', vk_out, '--weights', weights, '--labels', str(a.labels),
+                      '--min-depth', '0.5', '--quiet'] + (['--device', a.device] if a.device else [])
+            official_cmd = [sys.executable, os.path.join(ROOT, 'bench', 'official_process.py'), a.official, scene,
+                            ckpt, official_out, '--labels', str(a.labels), '--threads', str(a.threads)]
+            vk_times, official_times = [], []
+            for _ in range(a.process_runs):
+                vk_times.append(time_process(vk_cmd))
+                official_times.append(time_process(official_cmd))
+            # `vkdps run` writes 0 where no source view sees the pixel (docs/dpsnet.md); the rest must agree.
+            run_depth = np.load(os.path.join(vk_out, 'depth.npy'))
+            seen = run_depth > 0
+            print('check: %s, `vkdps run` gave depth to %.1f%% of the pixels' % (config, 100 * seen.mean()))
+            check_depth(config, '`vkdps run`', 'whole process', vk_depth[seen] if seen.any() else vk_depth,
+                        run_depth[seen])
+            check_depth(config, 'official script', 'whole process', vk_depth, np.load(official_out))
+            row['process'] = {'vkdps_run_s': vk_times, 'official_s': official_times,
+                              'ratio': float(np.median(vk_times)) / float(np.median(official_times))}
         rows.append(row)
         report['configs'].append(row)
 
-    print('\n%-12s %-34s %10s  %-28s %9s %10s' % ('config', 'vkdps device', 'vkdps s', 'peer (PyTorch %s)'
-                                                   % torch.__version__, 'peer s', 'vkdps/peer'))
+    print('\n%-12s %-34s %9s %7s  %-44s %7s %7s %10s' % ('config', 'vkdps device', 'vkdps s', 'cold s', 'peer',
+                                                         'peer s', 'cold s', 'vkdps/peer'))
     for r in rows:
         for p in r['peers']:
-            print('%-12s %-34s %10.2f  %-28s %9.2f %9.2fx' % (r['config'], r['vkdps_device'][:34], r['vkdps_median_s'],
-                                                         '%s, %s, %d threads' % (p['peer'], p['device'], a.threads),
-                                                         p['median_s'], p['ratio']))
+            print('%-12s %-34s %9.2f %7.2f  %-44s %7.2f %7.2f %9.2fx%s'
+                  % (r['config'], r['vkdps_device'][:34], r['vkdps_median_s'], r['vkdps_cold_s'], p['label'],
+                     p['median_s'], p['cold_s'], p['ratio'],
+                     '  (session creation %.2f s)' % p['session_s'] if 'session_s' in p else ''))
+    if any('process' in r for r in rows):
+        print('\n%-12s %-28s %-28s %10s' % ('config', '`vkdps run` process s', 'official script process s',
+                                           'vkdps/peer'))
+        for r in rows:
+            if 'process' in r:
+                q = r['process']
+                print('%-12s %-28s %-28s %9.2fx' % (r['config'], ' '.join('%.2f' % t for t in q['vkdps_run_s']),
+                                                   ' '.join('%.2f' % t for t in q['official_s']), q['ratio']))
     if a.json:
         with open(a.json, 'w') as f:
             json.dump(report, f, indent=1)
