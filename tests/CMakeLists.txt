@@ -84,6 +84,9 @@ endif()
 vkdps_add_test(test_api test_api.cpp)
 vkdps_add_test(test_io test_io.cpp)
 vkdps_add_test(test_faults test_faults.cpp gpu_test.cpp)
+# Binds an embedded shader directly (a pipeline whose compilation fails).
+target_include_directories(test_faults PRIVATE ${VKDPS_GENERATED})
+add_dependencies(test_faults vkdps_shaders)
 # Every input under fuzz/regressions/ (found by fuzz/), rejected with vkdps::Error.
 vkdps_add_test(test_fuzz_regressions test_fuzz_regressions.cpp)
 # Synchronization validation sees a missing barrier, and the recorder's barriers keep it silent.

@@ -10,8 +10,10 @@
 
 #include "gpu_test.hpp"
 #include "net/dpsnet_vulkan.hpp"
+#include "ops/op_context.hpp"
 #include "ops/plane_sweep.hpp"
 #include "random_weights.hpp"
+#include "shaders/copy_strided.spv.h"
 #include "vk/fault_injection.hpp"
 #include "vkdps/error.hpp"
 
@@ -180,6 +182,54 @@ TEST_F(FaultTest, PipelineCreationFailures) {
   EXPECT_TRUE(got_through);
   expect_calls(calls, {"vkCreatePipelineCache", "vkCreateDescriptorSetLayout", "vkCreatePipelineLayout",
                        "vkCreateShaderModule", "vkCreateComputePipelines"});
+}
+
+// Pipelines compile on the cache's worker threads while recording goes on, so a
+// compilation's failure reaches the caller at submit: the recording that binds
+// the pipeline throws there, with the failed call named, and submits nothing;
+// the next get() of that pipeline compiles it anew.
+TEST_F(FaultTest, PipelineCompileFailureSurfacesAtSubmitAndIsRetried) {
+  const vk::ShaderCode copy_shader{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
+  std::mt19937 rng(5);
+  const auto src = random_values(300, rng);
+  DeviceArray s = upload(src), d = poisoned(src.size());
+  vk::PipelineCache pipelines(gpu().device());
+  vk::CommandRecorder recorder(gpu().device());
+  ops::OpContext ctx{gpu().device(), pipelines, recorder};
+
+  // Host objects made from here on: the set layout and the pipeline layout (in get()), then
+  // the shader module, on a worker thread; handle() waits for it.
+  vk::arm_fault(vk::Fault::HostAllocation, 3);
+  const vk::ComputePipeline& failing = pipelines.get(copy_shader, {});
+  try {
+    failing.handle();
+    ADD_FAILURE() << "the shader module's creation was to fail";
+  } catch (const Error& e) {
+    EXPECT_EQ(failed_call(e.what()), "vkCreateShaderModule") << e.what();
+  }
+  vk::disarm_faults();
+  recorder.begin();
+  const vk::BufferBinding bindings[] = {ops::bind_span(gpu().device(), s.span(), false).binding,
+                                        ops::bind_span(gpu().device(), d.span(), true).binding};
+  recorder.dispatch(failing, bindings, nullptr, 0, 1, 1, 1);  // recording goes on
+  try {
+    recorder.submit_and_wait();
+    ADD_FAILURE() << "a recording binding a pipeline that failed to compile was submitted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::OutOfMemory) << e.what();
+    EXPECT_EQ(failed_call(e.what()), "vkCreateShaderModule") << e.what();
+    EXPECT_NE(std::string(e.what()).find("copy_strided"), std::string::npos) << e.what();
+  }
+  EXPECT_TRUE(recorder.finished());
+  bool untouched = true;
+  for (float v : download(d)) untouched &= std::isnan(v);  // poisoned() fills with NaN
+  EXPECT_TRUE(untouched) << "nothing may have run";
+
+  recorder.begin();
+  ops::record_copy_strided(ctx, s.span(), d.span(), src.size(), 1, 0, 0);
+  recorder.submit_and_wait();
+  EXPECT_EQ(download(d), src) << "the pipeline is compiled anew after its failure";
+  EXPECT_EQ(pipelines.size(), 1u);
 }
 
 }  // namespace

@@ -1,6 +1,8 @@
 #include "vk/command_recorder.hpp"
 
 #include <algorithm>
+#include <array>
+#include <cstring>
 #include <string>
 
 #include "vk/check.hpp"
@@ -70,11 +72,31 @@ void CommandRecorder::begin() {
   info.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
   check(vkBeginCommandBuffer(command_buffer_, &info), "vkBeginCommandBuffer");
   active_ = command_buffer_;
+  reset_recording_state();
+}
+
+void CommandRecorder::reset_recording_state() {
+  commands_.clear();
+  pipelines_used_.clear();
   written_since_barrier_.clear();
   read_since_barrier_.clear();
   dispatch_count_ = 0;
   barrier_count_ = 0;
   recording_ = true;
+}
+
+void CommandRecorder::flush() {
+  try {
+    for (const ComputePipeline* pipeline : pipelines_used_) pipeline->handle();  // waits; throws a failure
+    for (const auto& command : commands_) command(active_);
+  } catch (...) {
+    commands_.clear();
+    pipelines_used_.clear();
+    recording_ = false;
+    throw;
+  }
+  commands_.clear();
+  pipelines_used_.clear();
 }
 
 void CommandRecorder::begin_external(VkCommandBuffer command_buffer) {
@@ -83,20 +105,18 @@ void CommandRecorder::begin_external(VkCommandBuffer command_buffer) {
   for (auto pool : descriptor_pools_) vkResetDescriptorPool(device_.handle(), pool, 0);
   current_pool_ = 0;
   active_ = command_buffer;
-  written_since_barrier_.clear();
-  read_since_barrier_.clear();
-  dispatch_count_ = 0;
-  barrier_count_ = 0;
-  recording_ = true;
+  reset_recording_state();
   // Whatever the application recorded or submitted before (e.g. writing the
   // input images) completes and is visible before vkdps reads it.
   VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   memory.srcAccessMask = VK_ACCESS_MEMORY_WRITE_BIT;
   memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_READ_BIT |
                          VK_ACCESS_TRANSFER_WRITE_BIT;
-  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT,
-                       VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &memory, 0, nullptr,
-                       0, nullptr);
+  emit([memory](VkCommandBuffer cb) {
+    vkCmdPipelineBarrier(cb, VK_PIPELINE_STAGE_ALL_COMMANDS_BIT,
+                         VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT, 0, 1, &memory, 0,
+                         nullptr, 0, nullptr);
+  });
 }
 
 void CommandRecorder::end_external() {
@@ -107,9 +127,12 @@ void CommandRecorder::end_external() {
   VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   memory.dstAccessMask = VK_ACCESS_MEMORY_READ_BIT | VK_ACCESS_MEMORY_WRITE_BIT | VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
-                       VK_PIPELINE_STAGE_ALL_COMMANDS_BIT | VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0,
-                       nullptr);
+  emit([memory](VkCommandBuffer cb) {
+    vkCmdPipelineBarrier(cb, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
+                         VK_PIPELINE_STAGE_ALL_COMMANDS_BIT | VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0,
+                         nullptr);
+  });
+  flush();
   recording_ = false;
 }
 
@@ -120,7 +143,7 @@ void CommandRecorder::copy_image_to_buffer(VkImage image, VkImageLayout layout, 
   region.bufferOffset = offset;
   region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
   region.imageExtent = {width, height, 1};
-  vkCmdCopyImageToBuffer(active_, image, layout, buffer, 1, &region);
+  emit([=](VkCommandBuffer cb) { vkCmdCopyImageToBuffer(cb, image, layout, buffer, 1, &region); });
 }
 
 void CommandRecorder::copy_buffer_to_image(VkBuffer buffer, VkDeviceSize offset, VkImage image, VkImageLayout layout,
@@ -130,7 +153,7 @@ void CommandRecorder::copy_buffer_to_image(VkBuffer buffer, VkDeviceSize offset,
   region.bufferOffset = offset;
   region.imageSubresource = {VK_IMAGE_ASPECT_COLOR_BIT, 0, 0, 1};
   region.imageExtent = {width, height, 1};
-  vkCmdCopyBufferToImage(active_, buffer, image, layout, 1, &region);
+  emit([=](VkCommandBuffer cb) { vkCmdCopyBufferToImage(cb, buffer, image, layout, 1, &region); });
 }
 
 VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
@@ -189,8 +212,10 @@ void CommandRecorder::barrier() {
   // same buffer must not overtake the earlier one (write-after-write).
   memory.dstAccessMask = VK_ACCESS_SHADER_READ_BIT | VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_READ_BIT |
                          VK_ACCESS_TRANSFER_WRITE_BIT;
-  VkPipelineStageFlags stages = VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT;
-  vkCmdPipelineBarrier(active_, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  emit([memory](VkCommandBuffer cb) {
+    const VkPipelineStageFlags stages = VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT;
+    vkCmdPipelineBarrier(cb, stages, stages, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  });
   written_since_barrier_.clear();
   read_since_barrier_.clear();
   ++barrier_count_;
@@ -258,48 +283,57 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
   }
   vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0, nullptr);
   before_access(reads, written);
-  vkCmdBindPipeline(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.handle());
-  vkCmdBindDescriptorSets(active_, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1, &set, 0, nullptr);
-  if (push_size > 0)
-    vkCmdPushConstants(active_, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, push_size, push_constants);
+  if (push_size > kPushConstantBytes)
+    throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + ": " + std::to_string(push_size) +
+                                                " bytes of push constants, more than " +
+                                                std::to_string(kPushConstantBytes));
+  std::array<uint8_t, kPushConstantBytes> push{};
+  if (push_size > 0) std::memcpy(push.data(), push_constants, push_size);
   const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
   const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
   const uint32_t max_z = limits.maxComputeWorkGroupCount[2];
-  for (uint32_t z = 0; z < groups_z; z += max_z)
-    for (uint32_t y = 0; y < groups_y; y += max_y)
-      for (uint32_t x = 0; x < groups_x; x += max_x) {
-        const uint32_t count_x = std::min(max_x, groups_x - x), count_y = std::min(max_y, groups_y - y),
-                       count_z = std::min(max_z, groups_z - z);
-        // vkCmdDispatch where the base is 0 (every dispatch within the limits):
-        // the same work, and the Khronos layer's synchronization validation
-        // (1.3.239, Debian 12) checks vkCmdDispatch but not vkCmdDispatchBase,
-        // so only this way does VKDPS_SYNC_VALIDATION see the dispatches.
-        if (x == 0 && y == 0 && z == 0)
-          vkCmdDispatch(active_, count_x, count_y, count_z);
-        else
-          vkCmdDispatchBase(active_, x, y, z, count_x, count_y, count_z);
-        ++dispatch_count_;
-      }
+  dispatch_count_ += ((groups_x - 1) / max_x + 1) * ((groups_y - 1) / max_y + 1) * ((groups_z - 1) / max_z + 1);
+  pipelines_used_.push_back(&pipeline);
+  const ComputePipeline* bound = &pipeline;
+  emit([=](VkCommandBuffer cb) {
+    vkCmdBindPipeline(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->handle());
+    vkCmdBindDescriptorSets(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->layout(), 0, 1, &set, 0, nullptr);
+    if (push_size > 0) vkCmdPushConstants(cb, bound->layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, push_size, push.data());
+    for (uint32_t z = 0; z < groups_z; z += max_z)
+      for (uint32_t y = 0; y < groups_y; y += max_y)
+        for (uint32_t x = 0; x < groups_x; x += max_x) {
+          const uint32_t count_x = std::min(max_x, groups_x - x), count_y = std::min(max_y, groups_y - y),
+                         count_z = std::min(max_z, groups_z - z);
+          // vkCmdDispatch where the base is 0 (every dispatch within the limits):
+          // the same work, and the Khronos layer's synchronization validation
+          // (1.3.239, Debian 12) checks vkCmdDispatch but not vkCmdDispatchBase,
+          // so only this way does VKDPS_SYNC_VALIDATION see the dispatches.
+          if (x == 0 && y == 0 && z == 0)
+            vkCmdDispatch(cb, count_x, count_y, count_z);
+          else
+            vkCmdDispatchBase(cb, x, y, z, count_x, count_y, count_z);
+        }
+  });
 }
 
 void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset,
                            VkDeviceSize size) {
   before_access({src}, {dst});
-  VkBufferCopy region{src_offset, dst_offset, size};
-  vkCmdCopyBuffer(active_, src, dst, 1, &region);
+  const VkBufferCopy region{src_offset, dst_offset, size};
+  emit([=](VkCommandBuffer cb) { vkCmdCopyBuffer(cb, src, dst, 1, &region); });
 }
 
 void CommandRecorder::fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern) {
   before_access({}, {buffer});
-  vkCmdFillBuffer(active_, buffer, offset, size, pattern);
+  emit([=](VkCommandBuffer cb) { vkCmdFillBuffer(cb, buffer, offset, size, pattern); });
 }
 
 void CommandRecorder::write_timestamp(VkQueryPool pool, uint32_t query) {
-  vkCmdWriteTimestamp(active_, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, pool, query);
+  emit([=](VkCommandBuffer cb) { vkCmdWriteTimestamp(cb, VK_PIPELINE_STAGE_BOTTOM_OF_PIPE_BIT, pool, query); });
 }
 
 void CommandRecorder::reset_queries(VkQueryPool pool, uint32_t first, uint32_t count) {
-  vkCmdResetQueryPool(active_, pool, first, count);
+  emit([=](VkCommandBuffer cb) { vkCmdResetQueryPool(cb, pool, first, count); });
 }
 
 void CommandRecorder::submit() {
@@ -308,8 +342,11 @@ void CommandRecorder::submit() {
   VkMemoryBarrier memory{VK_STRUCTURE_TYPE_MEMORY_BARRIER};
   memory.srcAccessMask = VK_ACCESS_SHADER_WRITE_BIT | VK_ACCESS_TRANSFER_WRITE_BIT;
   memory.dstAccessMask = VK_ACCESS_HOST_READ_BIT;
-  vkCmdPipelineBarrier(active_, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
-                       VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  emit([memory](VkCommandBuffer cb) {
+    vkCmdPipelineBarrier(cb, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
+                         VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
+  });
+  flush();
   recording_ = false;
   check(vkEndCommandBuffer(command_buffer_), "vkEndCommandBuffer");
   check(vkResetFences(device_.handle(), 1, &fence_), "vkResetFences");

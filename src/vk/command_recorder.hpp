@@ -2,11 +2,18 @@
 // buffer and submits it once. Barriers are derived from each buffer's use:
 // a dispatch that reads or writes a buffer written since the last barrier
 // (or writes one read since then) gets a barrier before it, nothing else does.
+//
+// Each call checks its arguments and allocates its descriptor set at once, but
+// the commands reach the command buffer only at submit() (or end_external()),
+// in the order they were recorded: the pipelines a recording binds compile on
+// PipelineCache's worker threads meanwhile, and submit() waits for them (and
+// throws a compilation's error before anything is submitted).
 #pragma once
 
 #include <vulkan/vulkan.h>
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <set>
 #include <tuple>
@@ -81,6 +88,11 @@ class CommandRecorder {
 
  private:
   void before_access(const std::vector<VkBuffer>& reads, const std::vector<VkBuffer>& writes);
+  // Queues a command for the command buffer being recorded.
+  void emit(std::function<void(VkCommandBuffer)> command) { commands_.push_back(std::move(command)); }
+  // Waits for the recording's pipelines, then records its queued commands into active_.
+  void flush();
+  void reset_recording_state();
   void barrier();
   VkDescriptorSet allocate_set(VkDescriptorSetLayout layout);
   VkBufferView view_of(const BufferBinding& binding);
@@ -98,6 +110,8 @@ class CommandRecorder {
   size_t current_pool_ = 0;
   bool recording_ = false;
   bool pending_ = false;
+  std::vector<std::function<void(VkCommandBuffer)>> commands_;
+  std::vector<const ComputePipeline*> pipelines_used_;
   std::set<VkBuffer> written_since_barrier_;
   std::set<VkBuffer> read_since_barrier_;
   uint32_t dispatch_count_ = 0;

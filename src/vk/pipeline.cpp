@@ -1,19 +1,21 @@
 #include "vk/pipeline.hpp"
 
+#include <algorithm>
 #include <chrono>
 
 #include "vk/check.hpp"
 #include "vk/device.hpp"
 #include "vk/fault_injection.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::vk {
 
-constexpr uint32_t kPushConstantBytes = 128;
-
-ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
-                                 const std::vector<uint32_t>& specialization, VkPipelineCache cache)
+ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader, std::vector<uint32_t> specialization)
     : device_(device.handle()),
       name_(shader.name),
+      words_(shader.words),
+      size_bytes_(shader.size_bytes),
+      specialization_(std::move(specialization)),
       binding_count_(shader.binding_count),
       texel_buffer_mask_(shader.texel_buffer_mask) {
   std::vector<VkDescriptorSetLayoutBinding> bindings(binding_count_);
@@ -43,22 +45,26 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
     vkDestroyDescriptorSetLayout(device_, set_layout_, nullptr);
     throw_vk_error(result, "vkCreatePipelineLayout");
   }
+}
 
+void ComputePipeline::compile(VkPipelineCache cache) {
   VkShaderModuleCreateInfo module_info{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
-  module_info.codeSize = shader.size_bytes;
-  module_info.pCode = shader.words;
+  module_info.codeSize = size_bytes_;
+  module_info.pCode = words_;
   VkShaderModule module = VK_NULL_HANDLE;
-  result = create_unless_host_fault([&] { return vkCreateShaderModule(device_, &module_info, nullptr, &module); });
+  VkResult result =
+      create_unless_host_fault([&] { return vkCreateShaderModule(device_, &module_info, nullptr, &module); });
   const char* failed = "vkCreateShaderModule";
+  VkPipeline pipeline = VK_NULL_HANDLE;
   if (result == VK_SUCCESS) {
-    std::vector<VkSpecializationMapEntry> entries(specialization.size());
+    std::vector<VkSpecializationMapEntry> entries(specialization_.size());
     for (uint32_t i = 0; i < entries.size(); ++i)
       entries[i] = {i, static_cast<uint32_t>(i * sizeof(uint32_t)), sizeof(uint32_t)};
     VkSpecializationInfo spec{};
     spec.mapEntryCount = static_cast<uint32_t>(entries.size());
     spec.pMapEntries = entries.data();
-    spec.dataSize = specialization.size() * sizeof(uint32_t);
-    spec.pData = specialization.data();
+    spec.dataSize = specialization_.size() * sizeof(uint32_t);
+    spec.pData = specialization_.data();
 
     VkComputePipelineCreateInfo info{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
     // DISPATCH_BASE lets the recorder split a dispatch that exceeds
@@ -68,18 +74,51 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
     info.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
     info.stage.module = module;
     info.stage.pName = "main";
-    info.stage.pSpecializationInfo = specialization.empty() ? nullptr : &spec;
+    info.stage.pSpecializationInfo = specialization_.empty() ? nullptr : &spec;
     info.layout = layout_;
     result = create_unless_host_fault(
-        [&] { return vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline_); });
+        [&] { return vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline); });
     failed = "vkCreateComputePipelines";
     vkDestroyShaderModule(device_, module, nullptr);
   }
+  std::exception_ptr error;
   if (result != VK_SUCCESS) {
-    vkDestroyPipelineLayout(device_, layout_, nullptr);
-    vkDestroyDescriptorSetLayout(device_, set_layout_, nullptr);
-    throw_vk_error(result, (std::string(failed) + " for shader " + name_).c_str());
+    try {
+      throw_vk_error(result, (std::string(failed) + " for shader " + name_).c_str());
+    } catch (...) {
+      error = std::current_exception();
+    }
   }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    pipeline_ = pipeline;
+    error_ = error;
+    done_ = true;
+  }
+  compiled_.notify_all();
+}
+
+void ComputePipeline::cancel() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (done_) return;
+    error_ = std::make_exception_ptr(Error(
+        ErrorCode::InvalidArgument, "pipeline for shader " + name_ + " was not compiled: its cache was destroyed"));
+    done_ = true;
+  }
+  compiled_.notify_all();
+}
+
+VkPipeline ComputePipeline::handle() const {
+  std::unique_lock<std::mutex> lock(mutex_);
+  compiled_.wait(lock, [&] { return done_; });
+  if (error_) std::rethrow_exception(error_);
+  return pipeline_;
+}
+
+bool ComputePipeline::failed() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return done_ && error_ != nullptr;
 }
 
 ComputePipeline::~ComputePipeline() {
@@ -95,21 +134,54 @@ PipelineCache::PipelineCache(const Device& device) : device_(device) {
 }
 
 PipelineCache::~PipelineCache() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stopping_ = true;
+    for (ComputePipeline* pipeline : queue_) pipeline->cancel();
+    queue_.clear();
+  }
+  queued_.notify_all();
+  for (auto& worker : workers_) worker.join();  // each finishes the compile it is running
   pipelines_.clear();
+  replaced_.clear();
   vkDestroyPipelineCache(device_.handle(), cache_, nullptr);
+}
+
+void PipelineCache::work() {
+  std::unique_lock<std::mutex> lock(mutex_);
+  while (true) {
+    queued_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+    if (stopping_) return;
+    ComputePipeline* pipeline = queue_.front();
+    queue_.pop_front();
+    lock.unlock();
+    const auto start = std::chrono::steady_clock::now();
+    pipeline->compile(cache_);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    lock.lock();
+    creation_seconds_ += seconds;
+  }
 }
 
 const ComputePipeline& PipelineCache::get(const ShaderCode& shader, const std::vector<uint32_t>& specialization) {
   std::lock_guard<std::mutex> lock(mutex_);
   auto key = std::make_pair(std::string(shader.name), specialization);
   auto it = pipelines_.find(key);
-  if (it != pipelines_.end()) return *it->second;
-  auto start = std::chrono::steady_clock::now();
-  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, specialization, cache_);
-  creation_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  return *pipelines_.emplace(key, std::move(pipeline)).first->second;
+  if (it != pipelines_.end()) {
+    if (!it->second->failed()) return *it->second;
+    replaced_.push_back(std::move(it->second));
+    pipelines_.erase(it);
+  }
+  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, specialization);
+  ComputePipeline* queued = pipeline.get();
+  const auto& entry = *pipelines_.emplace(key, std::move(pipeline)).first->second;
+  queue_.push_back(queued);
+  // Workers start with the first pipelines queued, one per pipeline up to the core count.
+  const unsigned cores = std::max(1u, std::min(std::thread::hardware_concurrency(), kMaxCompileThreads));
+  if (workers_.size() < cores) workers_.emplace_back([this] { work(); });
+  queued_.notify_one();
+  return entry;
 }
-
 size_t PipelineCache::size() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return pipelines_.size();

@@ -6,16 +6,23 @@
 
 #include <vulkan/vulkan.h>
 
+#include <condition_variable>
 #include <cstdint>
+#include <deque>
+#include <exception>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 namespace vkdps::vk {
 
 class Device;
+
+// The push-constant range every pipeline layout declares (Vulkan's guaranteed minimum).
+inline constexpr uint32_t kPushConstantBytes = 128;
 
 struct ShaderCode {
   const char* name;
@@ -26,15 +33,26 @@ struct ShaderCode {
   uint32_t texel_buffer_mask = 0;
 };
 
+// A compute pipeline. Its set and pipeline layouts are made at construction;
+// the VkPipeline itself (the driver's shader compilation, the slow part) is made
+// by compile(), which PipelineCache runs on its worker threads, so that a
+// recording can go on while the pipelines it uses compile. handle() waits for
+// compile() and rethrows its error.
 class ComputePipeline {
  public:
-  ComputePipeline(const Device& device, const ShaderCode& shader, const std::vector<uint32_t>& specialization,
-                  VkPipelineCache cache);
+  ComputePipeline(const Device& device, const ShaderCode& shader, std::vector<uint32_t> specialization);
   ~ComputePipeline();
   ComputePipeline(const ComputePipeline&) = delete;
   ComputePipeline& operator=(const ComputePipeline&) = delete;
 
-  VkPipeline handle() const { return pipeline_; }
+  // Creates the VkPipeline (once); any failure is kept for handle() to throw.
+  void compile(VkPipelineCache cache);
+  // Marks a pipeline whose compile() will never run (its cache is being destroyed).
+  void cancel();
+  // The VkPipeline, waiting for compile() if it is still running; throws its error.
+  VkPipeline handle() const;
+  // True once compile() has ended in an error (the cache then makes the pipeline anew).
+  bool failed() const;
   VkPipelineLayout layout() const { return layout_; }
   VkDescriptorSetLayout set_layout() const { return set_layout_; }
   uint32_t binding_count() const { return binding_count_; }
@@ -44,17 +62,30 @@ class ComputePipeline {
  private:
   VkDevice device_;
   std::string name_;
+  const uint32_t* words_;
+  size_t size_bytes_;
+  std::vector<uint32_t> specialization_;
   uint32_t binding_count_;
   uint32_t texel_buffer_mask_;
   VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
   VkPipelineLayout layout_ = VK_NULL_HANDLE;
+  mutable std::mutex mutex_;
+  mutable std::condition_variable compiled_;
+  bool done_ = false;
   VkPipeline pipeline_ = VK_NULL_HANDLE;
+  std::exception_ptr error_;
 };
 
 // Builds each (shader, specialization) pair once and hands out the same
-// pipeline afterwards. Thread-safe.
+// pipeline afterwards. get() returns at once and queues the compilation for a
+// pool of worker threads (one per core, at most kMaxCompileThreads): the driver
+// compiles the pipelines of a recording in parallel while the recording goes on,
+// and CommandRecorder waits for them only when it emits its commands. A pipeline
+// whose compilation failed is made anew by the next get(). Thread-safe.
 class PipelineCache {
  public:
+  static constexpr unsigned kMaxCompileThreads = 8;
+
   explicit PipelineCache(const Device& device);
   ~PipelineCache();
   PipelineCache(const PipelineCache&) = delete;
@@ -62,14 +93,24 @@ class PipelineCache {
 
   const ComputePipeline& get(const ShaderCode& shader, const std::vector<uint32_t>& specialization);
   size_t size() const;
-  // Total wall time spent creating pipelines, in seconds (reported apart from run time).
+  // Seconds the worker threads spent creating pipelines, summed over threads
+  // (reported apart from run time).
   double creation_seconds() const;
 
  private:
+  void work();
+
   const Device& device_;
   VkPipelineCache cache_ = VK_NULL_HANDLE;
   mutable std::mutex mutex_;
+  std::condition_variable queued_;
   std::map<std::pair<std::string, std::vector<uint32_t>>, std::unique_ptr<ComputePipeline>> pipelines_;
+  // Failed pipelines replaced by get(): kept until the cache goes, since a
+  // recording may still refer to them (its submit then throws their error).
+  std::vector<std::unique_ptr<ComputePipeline>> replaced_;
+  std::deque<ComputePipeline*> queue_;
+  std::vector<std::thread> workers_;
+  bool stopping_ = false;
   double creation_seconds_ = 0;
 };
 
