@@ -314,11 +314,11 @@ def main():
         rows.append(row)
         report['configs'].append(row)
 
-    print('\n%-12s %-34s %9s %7s  %-44s %7s %7s %10s' % ('config', 'vkdps device', 'vkdps s', 'cold s', 'peer',
+    print('\n%-12s %-34s %9s %7s  %-50s %7s %7s %10s' % ('config', 'vkdps device', 'vkdps s', 'cold s', 'peer',
                                                          'peer s', 'cold s', 'vkdps/peer'))
     for r in rows:
         for p in r['peers']:
-            print('%-12s %-34s %9.2f %7.2f  %-44s %7.2f %7.2f %9.2fx%s'
+            print('%-12s %-34s %9.2f %7.2f  %-50s %7.2f %7.2f %9.2fx%s'
                   % (r['config'], r['vkdps_device'][:34], r['vkdps_median_s'], r['vkdps_cold_s'], p['label'],
                      p['median_s'], p['cold_s'], p['ratio'],
                      '  (session creation %.2f s)' % p['session_s'] if 'session_s' in p else ''))
