@@ -551,7 +551,11 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   const std::string args = " --weights " + path("random.vkdpsw") +
                            " --size 192x128 --labels 16 --views 00150.png "
                            "00152.png 00154.png --quiet";
-  ASSERT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("one") + args).code, 0);
+  auto one = vkdps("reconstruct " + sample(kSequence) + " -o " + path("one") + args);
+  ASSERT_EQ(one.code, 0);
+  // Three views with two sources each: 9 images' features, of which the images
+  // that serve twice come from the cache.
+  EXPECT_NE(one.output.find("DPSNet features: 4 computed, 5 reused from the cache"), std::string::npos) << one.output;
   auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("sharded") + args + " --shard 1/2");
   ASSERT_EQ(r.code, 0);
   EXPECT_NE(r.output.find("run: vkdps fuse"), std::string::npos);
@@ -564,6 +568,13 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   EXPECT_EQ(files, files_under(path("sharded")));
   EXPECT_GT(files.size(), 15u);
   for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("sharded/" + f))) << f;
+  // Without the feature cache every image's features are computed for every
+  // view that uses it: the same bytes.
+  r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("uncached") + args + " --no-feature-cache");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("DPSNet features: 9 computed, 0 reused"), std::string::npos) << r.output;
+  EXPECT_EQ(files, files_under(path("uncached")));
+  for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("uncached/" + f))) << f;
   // Random weights: any confidence in [0, 1] will do.
   check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"), 0.0f);
 }

@@ -131,7 +131,12 @@ struct ImageRGB8 {
   VkImageLayout vk_image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
   // Device: tightly packed RGBA8 pixels (4 bytes each, R first), usage TRANSFER_SRC.
   VkBuffer vk_buffer = VK_NULL_HANDLE;
-  VkDeviceSize vk_buffer_offset = 0;
+  VkDeviceSize vk_buffer_offset = 0;  // DPSNet, optional: a nonzero id promises that every image passed with this
+  // id (to this estimator) has the same pixels and size. The estimator then
+  // computes the image's features once and reuses them while the image stays
+  // among the 16 most recently used (a bounded cache of device buffers), with a
+  // bit-identical result. 0: no reuse.
+  uint64_t feature_id = 0;
 };
 
 struct View {
@@ -169,6 +174,7 @@ struct DepthResult {
   DepthMap confidence;
   double seconds = 0;  // wall time of run()
   uint64_t peak_device_bytes = 0;
+  int features_reused = 0;  // DPSNet: images whose features came from the cache (ImageRGB8::feature_id)
   // DPSNet via run() with a progress callback: device seconds per stage
   // ("features", "cost volume", "3d network", "aggregation", "regression"),
   // measured with timestamp queries inside the one submission of the forward.

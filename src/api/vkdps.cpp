@@ -37,6 +37,7 @@ net::ViewInput to_view(const View& v) {
   in.buffer_offset = v.image.vk_buffer_offset;
   in.K = v.camera.K;
   in.pose = v.camera.world_to_camera;
+  in.feature_key = v.image.feature_id;
   return in;
 }
 
@@ -159,6 +160,7 @@ struct DepthEstimator::Impl {
     result.confidence = {width, height, std::move(out.confidence)};
     if (initial_depth) result.initial_depth = {width, height, std::move(out.initial_depth)};
     result.peak_device_bytes = out.peak_device_bytes;
+    result.features_reused = out.features_reused;
     for (const auto& stage : out.stage_seconds) result.stage_seconds.emplace_back(stage.stage, stage.seconds);
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

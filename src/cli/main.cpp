@@ -326,6 +326,8 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
   add_fusion_options(reconstruct, rec.fusion);
+  reconstruct->add_flag("--no-feature-cache", rec.no_feature_cache,
+                        "DPSNet: compute every image's features for every view that uses it (same result, slower)");
   reconstruct->add_flag("-q,--quiet", rec.quiet, "no progress lines");
 
   std::string fuse_dir;

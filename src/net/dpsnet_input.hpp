@@ -22,6 +22,10 @@ struct ViewInput {
   VkDeviceSize buffer_offset = 0;
   std::array<double, 9> K{};      // intrinsics at the image's resolution, row-major
   std::array<double, 12> pose{};  // world-to-camera [R | t], row-major 3x4
+  // Nonzero: every view given with this key has the same pixels, so the
+  // Vulkan forward may reuse its features from an earlier forward
+  // (DpsnetVulkan's feature cache). 0: computed every time.
+  uint64_t feature_key = 0;
 };
 
 struct DpsnetInput {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <list>
 
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
@@ -220,10 +221,45 @@ struct DpsnetVulkan::Workspace {
   std::unique_ptr<vk::TimestampQueryPool> timestamps;
   std::vector<std::string> marks;
   double transfer_seconds = 0;
+  int features_reused = 0;
   std::chrono::steady_clock::time_point start;
 };
 
-DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights) : gpu_(gpu), weights_(weights) {}
+// Features of images given with a nonzero ViewInput::feature_key, kept across
+// forwards: one device buffer per image, most recently used first. An entry
+// made by a forward is complete (usable by later ones) once that forward has
+// been collected; entries of a forward that failed or was never collected
+// are dropped by the next record().
+struct DpsnetVulkan::FeatureCache {
+  struct Entry {
+    uint64_t key = 0;
+    int H = 0, W = 0;
+    vk::Buffer buffer;
+    uint64_t forward = 0;  // the forward that last used it
+    bool complete = false;
+  };
+  std::list<Entry> entries;
+  uint64_t forward = 0;
+
+  Entry* find(uint64_t key, int H, int W) {
+    for (auto it = entries.begin(); it != entries.end(); ++it)
+      if (it->key == key && it->H == H && it->W == W) {
+        entries.splice(entries.begin(), entries, it);
+        return &entries.front();
+      }
+    return nullptr;
+  }
+  void drop_incomplete() {
+    entries.remove_if([](const Entry& e) { return !e.complete; });
+  }
+  // Least recently used first, never one the current forward uses.
+  void trim() {
+    while (entries.size() > kFeatureCacheImages && entries.back().forward != forward) entries.pop_back();
+  }
+};
+
+DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights)
+    : gpu_(gpu), weights_(weights), feature_cache_(std::make_unique<FeatureCache>()) {}
 DpsnetVulkan::~DpsnetVulkan() = default;
 
 DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& options) {
@@ -240,6 +276,7 @@ void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options
     record_into_workspace(input, options, command, target);
   } catch (...) {
     workspace_.reset();  // a failed forward keeps no device memory
+    feature_cache_->drop_incomplete();
     throw;
   }
 }
@@ -248,6 +285,8 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
                                          vk::CommandRecorder& command, const DepthTarget* target) {
   validate_input(input);
   workspace_.reset();  // the previous forward's buffers: the caller has waited for it
+  feature_cache_->drop_incomplete();
+  ++feature_cache_->forward;
   workspace_ = std::make_unique<Workspace>();
   Workspace& ws = *workspace_;
   ws.options = options;
@@ -332,9 +371,30 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     command.write_timestamp(ws.timestamps->handle(), static_cast<uint32_t>(ws.marks.size()));
   };
 
+  // ---- the feature cache: which views' features are copied from it (and need
+  // no pixels), which are computed and copied into it --------------------------
+  FeatureCache& cache = *feature_cache_;
+  std::vector<FeatureCache::Entry*> cached(views + 1, nullptr), fill(views + 1, nullptr);
+  for (int v = 0; v <= views; ++v) {
+    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
+    if (view.feature_key == 0) continue;
+    FeatureCache::Entry* entry = cache.find(view.feature_key, H, W);
+    if (entry && (entry->complete || entry->forward == cache.forward)) {
+      // Complete, or filled earlier in this forward (the same image twice).
+      if (entry->complete) command.written_before(entry->buffer.handle());
+      cached[v] = entry;
+    } else {
+      cache.entries.push_front({view.feature_key, H, W, gpu_.create_buffer(kF * plane4 * 4), cache.forward, false});
+      fill[v] = &cache.entries.front();
+    }
+    (cached[v] ? cached[v] : fill[v])->forward = cache.forward;
+  }
+  cache.trim();
+
   // ---- inputs: RGBA8 pixels -> normalised planar RGB -----------------------
   const auto upload_start = std::chrono::steady_clock::now();
   for (int v = 0; v <= views; ++v) {
+    if (cached[v]) continue;  // its features come from the cache
     const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
     const VkDeviceSize offset = v * image_plane * 4;
     if (view.rgb) {
@@ -353,7 +413,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   ws.transfer_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
   for (int v = 0; v <= views; ++v) {
     const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
-    if (view.rgb_f32) continue;  // normalised on the host above
+    if (view.rgb_f32 || cached[v]) continue;  // normalised on the host above, or not needed
     ops::record_unpack_rgba8(rec.ctx(), ws.pixels.span().sub(v * image_plane, image_plane),
                              images.span().sub(v * 3 * image_plane, 3 * image_plane), image_plane);
   }
@@ -379,6 +439,12 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     }
   };
   for (int v = 0; v <= views; ++v) {
+    const VkDeviceSize slot_bytes = kF * plane4 * 4;
+    if (cached[v]) {
+      command.copy(cached[v]->buffer.handle(), 0, features.buffer.handle(), v * slot_bytes, slot_bytes);
+      ++ws.features_reused;
+      continue;
+    }
     DeviceSpan image = images.span().sub(v * 3 * image_plane, 3 * image_plane);
     rec.conv2d(arch.firstconv[0], Activation::ReLU, image, H, W, scratch[0].span());
     rec.conv2d(arch.firstconv[1], Activation::ReLU, scratch[0].span(), h2, w2, scratch[1].span());
@@ -405,6 +471,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     rec.conv2d(arch.lastconv0, Activation::ReLU, concat.span(), h4, w4, scratch[0].span());
     rec.conv2d(arch.lastconv2, Activation::None, scratch[0].span(), h4, w4,
                features.span().sub(v * kF * plane4, kF * plane4));
+    if (fill[v]) command.copy(features.buffer.handle(), v * slot_bytes, fill[v]->buffer.handle(), 0, slot_bytes);
   }
   mark("features");
 
@@ -529,6 +596,10 @@ DpsnetOutputs DpsnetVulkan::collect() {
     gpu_.download(ws.refined.buffer, out.refined.data(), out.refined.size() * 4);
   }
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
+  out.features_reused = ws.features_reused;
+  // The forward has completed: the features it put in the cache are there.
+  for (auto& e : feature_cache_->entries)
+    if (e.forward == feature_cache_->forward) e.complete = true;
   out.transfer_seconds =
       ws.transfer_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - download_start).count();
   if (ws.options.progress)

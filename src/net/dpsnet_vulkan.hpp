@@ -37,6 +37,7 @@ struct DpsnetOutputs {
   std::vector<float> cost;                    // labels x fh x fw, when volumes requested
   std::vector<float> refined;                 // labels x fh x fw, when volumes requested
   size_t peak_device_bytes = 0;               // allocator peak during the run
+  int features_reused = 0;                    // views whose features came from the feature cache
   std::vector<StageTime> stage_seconds;       // when stage_timings was set
   double transfer_seconds = 0;                // host wall time of uploads and downloads
 };
@@ -66,13 +67,19 @@ class DpsnetVulkan {
   // record + submit + wait + collect.
   DpsnetOutputs run(const DpsnetInput& input, const DpsnetOptions& options = {});
 
+  // Images whose features the cache keeps (ViewInput::feature_key): the most
+  // recently used, each 32 x H/4 x W/4 floats of device memory.
+  static constexpr size_t kFeatureCacheImages = 16;
+
  private:
   struct Workspace;
   void record_into_workspace(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
                              const DepthTarget* target);
   GpuContext& gpu_;
   const DeviceWeights& weights_;
+  struct FeatureCache;
   std::unique_ptr<Workspace> workspace_;
+  std::unique_ptr<FeatureCache> feature_cache_;
   std::unique_ptr<vk::CommandRecorder> recorder_;  // for run()
 };
 

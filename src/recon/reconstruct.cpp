@@ -283,7 +283,7 @@ int reconstruct(const ReconstructOptions& o) {
         std::to_string(todo.size() + already + skipped.size()) + " of " + std::to_string(pairs.size()) + " views");
   if (already) say(std::to_string(already) + " view(s) already complete in " + o.out + ", skipped");
 
-  size_t done = 0;
+  size_t done = 0, features_computed = 0, features_reused = 0;
   if (!todo.empty()) {
     std::shared_ptr<const Weights> weights;
     if (!o.classic) weights = Weights::load(o.weights);
@@ -310,6 +310,8 @@ int reconstruct(const ReconstructOptions& o) {
         const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
         View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
                   {held[k].K, scene.views[v].pose}};
+        // Every image of the scene at one size: its index names its pixels.
+        if (!o.no_feature_cache) view.image.feature_id = v + 1;
         if (k == 0) {
           request.reference = view;
         } else {
@@ -318,6 +320,8 @@ int reconstruct(const ReconstructOptions& o) {
         }
       }
       const auto result = estimator.run(request);
+      features_reused += result.features_reused;
+      features_computed += held.size() - result.features_reused;
       const std::string& name = scene.views[entry.reference].name;
       write_view_outputs(out, output_stem(name), result, far_limit);
       ++done;
@@ -344,9 +348,14 @@ int reconstruct(const ReconstructOptions& o) {
   summary += fuses ? "\n  fused " + std::to_string(fused) + " points into " + (out / "fused.ply").string()
                    : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
                          " done; once every shard is, run: vkdps fuse " + o.out;
-  char time[64];
+  char time[160];
   std::snprintf(time, sizeof time, "\n  %.1f s (%zu image(s) decoded)", seconds_since(start), images.decoded());
   summary += time;
+  if (!o.classic && done > 0) {
+    std::snprintf(time, sizeof time, "\n  DPSNet features: %zu computed, %zu reused from the cache", features_computed,
+                  features_reused);
+    summary += time;
+  }
   std::fprintf(stderr, "%s\n", summary.c_str());
   return 0;
 }

@@ -36,6 +36,10 @@ struct ReconstructOptions {
   std::string size;  // WIDTHxHEIGHT, empty for native
   int shard_index = 1, shard_count = 1;
   bool quiet = false;
+  // DPSNet computes each image's features once and reuses them for every view
+  // that takes the image as a source (or reference), in a bounded cache; this
+  // turns the reuse off (the result is bit-identical either way).
+  bool no_feature_cache = false;
   FusionOptions fusion;
 };
 

@@ -71,6 +71,11 @@ class CommandRecorder {
     wait();
   }
 
+  // `buffer` was written by an earlier submission (e.g. a cache kept across
+  // forwards): its first access in this recording comes after a barrier, as
+  // if it had been written in it.
+  void written_before(VkBuffer buffer) { written_since_barrier_.insert(buffer); }
+
   uint32_t dispatch_count() const { return dispatch_count_; }
   uint32_t barrier_count() const { return barrier_count_; }
 
