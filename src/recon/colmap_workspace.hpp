@@ -28,6 +28,28 @@ namespace vkdps::recon {
 // kept[i], else 0) and normals from `fused`. Every file is written atomically.
 void write_colmap_workspace(const std::string& dir, const std::vector<FusionView>& views, const FusionResult& fused);
 
+// The same, a view at a time, so that only one view's maps need be in memory:
+// construct with every view's geometry (name, size, K, pose, neighbours; the
+// maps may be empty), add() each view once with its maps and its fusion, in
+// any order, then finish() writes the sparse model and fusion.cfg.
+class ColmapWorkspaceWriter {
+ public:
+  ColmapWorkspaceWriter(std::string dir, std::vector<FusionView> geometry);
+  void add(size_t index, const FusionView& view, const std::vector<uint8_t>& kept, const std::vector<float>& normals);
+  void finish();
+
+ private:
+  struct Observation {
+    double u, v;
+    size_t point;
+  };
+  std::string dir_;
+  std::vector<FusionView> geometry_;
+  std::vector<std::vector<Observation>> observations_;
+  std::vector<std::string> point_lines_;  // per view, in the order of the views
+  size_t next_point_ = 1;
+};
+
 // COLMAP's mvs::Mat<float> file for a width x height x channels array.
 std::vector<uint8_t> colmap_mat_bytes(int width, int height, int channels, const float* planar);
 

@@ -2,10 +2,13 @@
 
 #include <Eigen/Dense>
 #include <bit>
+#include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <random>
 #include <thread>
 
 #include "io/atomic_file.hpp"
@@ -64,14 +67,23 @@ std::vector<float> normal_map(const FusionView& v, const Camera& c) {
   return normals;
 }
 
-void fuse_view(const std::vector<FusionView>& views, const std::vector<Camera>& cameras, size_t r,
-               const FusionOptions& options, FusionResult& result, std::vector<FusedPoint>& points) {
-  const FusionView& v = views[r];
-  const Camera& c = cameras[r];
+void check_view(const FusionView& v) {
+  const size_t plane = static_cast<size_t>(v.width) * v.height;
+  if (v.width <= 0 || v.height <= 0 || v.depth.size() != plane || v.confidence.size() != plane ||
+      v.rgb.size() != 3 * plane)
+    throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
+}
+
+void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbours, const FusionOptions& options,
+              ViewFusion& out) {
+  const Camera c = camera_of(v);
+  std::vector<Camera> neighbour_cameras;
+  for (const FusionView* n : neighbours) neighbour_cameras.push_back(camera_of(*n));
   const int W = v.width, H = v.height;
   const size_t plane = static_cast<size_t>(W) * H;
-  result.normals[r] = normal_map(v, c);
-  auto& kept = result.kept[r];
+  out.normals = normal_map(v, c);
+  auto& kept = out.kept;
+  auto& points = out.points;
   kept.assign(plane, 0);
   const Eigen::Matrix3d R_t = c.R.transpose();
   for (int y = 0; y < H; ++y)
@@ -82,9 +94,9 @@ void fuse_view(const std::vector<FusionView>& views, const std::vector<Camera>& 
       const Eigen::Vector3d world = R_t * (d * (c.K_inv * Eigen::Vector3d(x, y, 1)) - c.t);
       Eigen::Vector3d sum = world;
       int consistent = 0;
-      for (size_t s : v.neighbours) {
-        const FusionView& n = views[s];
-        const Camera& cn = cameras[s];
+      for (size_t s = 0; s < neighbours.size(); ++s) {
+        const FusionView& n = *neighbours[s];
+        const Camera& cn = neighbour_cameras[s];
         const Eigen::Vector3d in_n = cn.R * world + cn.t;
         if (!(in_n.z() > 0)) continue;
         const Eigen::Vector3d q = cn.K * in_n;
@@ -107,7 +119,7 @@ void fuse_view(const std::vector<FusionView>& views, const std::vector<Camera>& 
       kept[i] = 1;
       const Eigen::Vector3d mean = sum / (consistent + 1);
       const Eigen::Vector3d normal =
-          R_t * Eigen::Vector3d(result.normals[r][i], result.normals[r][plane + i], result.normals[r][2 * plane + i]);
+          R_t * Eigen::Vector3d(out.normals[i], out.normals[plane + i], out.normals[2 * plane + i]);
       points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()),
                         static_cast<float>(normal.x()), static_cast<float>(normal.y()), static_cast<float>(normal.z()),
                         v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
@@ -133,52 +145,115 @@ constexpr size_t kPlyVertexBytes = 27;
 
 }  // namespace
 
+ViewFusion fuse_view(const FusionView& view, const std::vector<const FusionView*>& neighbours,
+                     const FusionOptions& options) {
+  check_view(view);
+  for (const FusionView* n : neighbours) check_view(*n);
+  ViewFusion out;
+  fuse_one(view, neighbours, options, out);
+  return out;
+}
+
 FusionResult fuse(const std::vector<FusionView>& views, const FusionOptions& options) {
-  std::vector<Camera> cameras;
-  for (const auto& v : views) {
-    const size_t plane = static_cast<size_t>(v.width) * v.height;
-    if (v.width <= 0 || v.height <= 0 || v.depth.size() != plane || v.confidence.size() != plane ||
-        v.rgb.size() != 3 * plane)
-      throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
-    for (size_t s : v.neighbours)
+  std::vector<std::vector<const FusionView*>> neighbours(views.size());
+  for (size_t r = 0; r < views.size(); ++r) {
+    check_view(views[r]);
+    for (size_t s : views[r].neighbours) {
       if (s >= views.size()) throw Error(ErrorCode::InvalidArgument, "fusion: neighbour index out of range");
-    cameras.push_back(camera_of(v));
+      neighbours[r].push_back(&views[s]);
+    }
   }
-  FusionResult result;
-  result.kept.resize(views.size());
-  result.normals.resize(views.size());
   // Views are independent: two workers take alternate views, and the points
   // are concatenated in view order, so the output does not depend on timing.
-  std::vector<std::vector<FusedPoint>> per_view(views.size());
+  std::vector<ViewFusion> per_view(views.size());
   const size_t workers = std::max(1u, std::min(2u, std::thread::hardware_concurrency()));
   std::vector<std::thread> threads;
   std::exception_ptr failure;
   for (size_t w = 0; w < workers; ++w)
     threads.emplace_back([&, w] {
       try {
-        for (size_t r = w; r < views.size(); r += workers) fuse_view(views, cameras, r, options, result, per_view[r]);
+        for (size_t r = w; r < views.size(); r += workers) fuse_one(views[r], neighbours[r], options, per_view[r]);
       } catch (...) {
         failure = std::current_exception();
       }
     });
   for (auto& t : threads) t.join();
   if (failure) std::rethrow_exception(failure);
-  for (auto& p : per_view) result.points.insert(result.points.end(), p.begin(), p.end());
+  FusionResult result;
+  for (auto& v : per_view) {
+    result.points.insert(result.points.end(), v.points.begin(), v.points.end());
+    result.kept.push_back(std::move(v.kept));
+    result.normals.push_back(std::move(v.normals));
+  }
   return result;
 }
 
-void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points) {
-  const std::string header =
-      "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(points.size()) + "\n" + kPlyProperties;
-  std::vector<uint8_t> bytes(header.begin(), header.end());
-  bytes.reserve(bytes.size() + points.size() * kPlyVertexBytes);
+FusedPlyWriter::FusedPlyWriter(std::string path)
+    : path_(std::move(path)), body_(path_ + ".points-" + std::to_string(std::random_device{}())) {
+  file_ = std::fopen(body_.c_str(), "wb");
+  if (!file_) throw Error(ErrorCode::Io, path_ + ": cannot create " + body_ + ": " + std::strerror(errno));
+}
+
+FusedPlyWriter::~FusedPlyWriter() {
+  if (file_) std::fclose(file_);
+  std::error_code ignored;
+  std::filesystem::remove(body_, ignored);
+}
+
+void FusedPlyWriter::add(const std::vector<FusedPoint>& points) {
+  if (!file_) throw Error(ErrorCode::InvalidArgument, path_ + ": points added after finish()");
+  std::vector<uint8_t> bytes;
+  bytes.reserve(points.size() * kPlyVertexBytes);
   for (const auto& p : points) {
     for (float v : {p.x, p.y, p.z, p.nx, p.ny, p.nz}) append_f32(bytes, v);
     bytes.push_back(p.r);
     bytes.push_back(p.g);
     bytes.push_back(p.b);
   }
-  io::write_file_atomically(path, bytes);
+  if (std::fwrite(bytes.data(), 1, bytes.size(), file_) != bytes.size())
+    throw Error(ErrorCode::Io, path_ + ": writing " + body_ + " failed");
+  count_ += points.size();
+}
+
+void FusedPlyWriter::finish() {
+  if (!file_) throw Error(ErrorCode::InvalidArgument, path_ + ": finish() twice");
+  const bool flushed = std::fclose(file_) == 0;
+  file_ = nullptr;
+  if (!flushed) throw Error(ErrorCode::Io, path_ + ": writing " + body_ + " failed");
+  const std::string header =
+      "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(count_) + "\n" + kPlyProperties;
+  // The header, then the points copied over in blocks, to a temporary renamed over path.
+  const std::string temp = path_ + ".tmp-" + std::to_string(std::random_device{}());
+  std::error_code ignored;
+  {
+    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
+    std::ifstream in(body_, std::ios::binary);
+    if (!out || !in) throw Error(ErrorCode::Io, path_ + ": cannot create " + temp);
+    out.write(header.data(), static_cast<std::streamsize>(header.size()));
+    std::vector<char> block(1 << 20);
+    while (in) {
+      in.read(block.data(), static_cast<std::streamsize>(block.size()));
+      out.write(block.data(), in.gcount());
+    }
+    out.close();
+    if (!out) {
+      std::filesystem::remove(temp, ignored);
+      throw Error(ErrorCode::Io, path_ + ": writing " + temp + " failed");
+    }
+  }
+  std::error_code error;
+  std::filesystem::rename(temp, path_, error);
+  if (error) {
+    std::filesystem::remove(temp, ignored);
+    throw Error(ErrorCode::Io, path_ + ": cannot rename " + temp + " to it: " + error.message());
+  }
+  std::filesystem::remove(body_, ignored);
+}
+
+void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points) {
+  FusedPlyWriter writer(path);
+  writer.add(points);
+  writer.finish();
 }
 
 std::vector<FusedPoint> read_fused_ply(const std::string& path) {

@@ -18,6 +18,7 @@
 
 #include <array>
 #include <cstdint>
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -62,9 +63,38 @@ struct FusionResult {
 // neighbour index out of range.
 FusionResult fuse(const std::vector<FusionView>& views, const FusionOptions& options);
 
+// One reference view's part of fuse(): `view` filtered against `neighbours`
+// (view.neighbours is ignored), so a caller can hold only the maps one view
+// needs (vkdps fuse loads them on demand). Same checks as fuse().
+struct ViewFusion {
+  std::vector<FusedPoint> points;  // pixels row-major
+  std::vector<uint8_t> kept;
+  std::vector<float> normals;  // as FusionResult::normals
+};
+ViewFusion fuse_view(const FusionView& view, const std::vector<const FusionView*>& neighbours,
+                     const FusionOptions& options);
+
 // Binary little-endian PLY: float x y z, float nx ny nz, uchar red green blue
 // (the layout Open3D, MeshLab and COLMAP read). Written atomically.
 void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points);
+// The same file written piece by piece, so the points need not all be in
+// memory: they go to a temporary file next to `path`, and finish() writes the
+// header and them to `path` atomically. Without finish() nothing is left behind.
+class FusedPlyWriter {
+ public:
+  explicit FusedPlyWriter(std::string path);
+  ~FusedPlyWriter();
+  FusedPlyWriter(const FusedPlyWriter&) = delete;
+  FusedPlyWriter& operator=(const FusedPlyWriter&) = delete;
+  void add(const std::vector<FusedPoint>& points);
+  void finish();
+  size_t count() const { return count_; }
+
+ private:
+  std::string path_, body_;
+  std::FILE* file_ = nullptr;
+  size_t count_ = 0;
+};
 // Reads exactly that layout back; throws InvalidInput naming the file otherwise.
 std::vector<FusedPoint> read_fused_ply(const std::string& path);
 

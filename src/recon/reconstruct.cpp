@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
+#include <thread>
 
 #include "io/atomic_file.hpp"
 #include "io/depth_io.hpp"
@@ -375,55 +376,115 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const int width = manifest.at("width").get<int>(), height = manifest.at("height").get<int>();
   ImageCache images(scene, width, height);
 
-  std::vector<FusionView> views;
-  std::map<size_t, size_t> slot;  // scene view -> index in views
+  // Every view's geometry first (names, sizes, cameras, neighbours); the maps
+  // are read when a view is fused, so memory holds a bounded number of them.
+  std::vector<FusionView> geometry;
+  std::vector<size_t> scene_view;  // index in geometry -> scene view
+  std::map<size_t, size_t> slot;   // scene view -> index in geometry
   for (const auto& entry : pairs) {
     if (entry.neighbours.empty()) continue;
     const io::SceneView& sv = scene.views[entry.reference];
-    const std::string stem = output_stem(sv.name);
-    if (!complete(out, stem))
+    if (!complete(out, output_stem(sv.name)))
       bad_input(out_dir + ": view " + sv.name +
                 " has no complete depth and confidence maps yet (a shard still "
                 "running or failed?); run its shard again");
     const Loaded& loaded = images.get(entry.reference);
     FusionView v;
     v.name = sv.name;
-    const auto depth = io::read_depth(view_outputs(out, stem)[0]);
-    const auto confidence = io::read_depth(view_outputs(out, stem)[3]);
-    if (depth.width != loaded.image.width || depth.height != loaded.image.height || confidence.width != depth.width ||
-        confidence.height != depth.height)
-      bad_input(view_outputs(out, stem)[0] + ": its size does not match the image at the reconstruction's size");
-    v.width = depth.width;
-    v.height = depth.height;
+    v.width = loaded.image.width;
+    v.height = loaded.image.height;
     v.K = loaded.K;
     v.pose = sv.pose;
-    v.depth = depth.values;
-    v.confidence = confidence.values;
-    v.rgb = loaded.image.rgb;
-    slot[entry.reference] = views.size();
-    views.push_back(std::move(v));
+    slot[entry.reference] = geometry.size();
+    scene_view.push_back(entry.reference);
+    geometry.push_back(std::move(v));
   }
   for (const auto& entry : pairs) {
     auto it = slot.find(entry.reference);
     if (it == slot.end()) continue;
     for (const auto& n : entry.neighbours)
-      if (auto s = slot.find(n.view); s != slot.end()) views[it->second].neighbours.push_back(s->second);
+      if (auto s = slot.find(n.view); s != slot.end()) geometry[it->second].neighbours.push_back(s->second);
   }
-  const FusionResult result = fuse(views, options);
+
+  // The maps of a view, read on first use and kept in a least-recently-used
+  // cache of kMapCacheViews (a view's maps: 2 floats + 3 bytes a pixel).
+  constexpr size_t kMapCacheViews = 24;
+  std::list<std::pair<size_t, std::shared_ptr<const FusionView>>> maps;
+  auto view_maps = [&](size_t g) -> std::shared_ptr<const FusionView> {
+    for (auto it = maps.begin(); it != maps.end(); ++it)
+      if (it->first == g) {
+        maps.splice(maps.begin(), maps, it);
+        return it->second;
+      }
+    auto v = std::make_shared<FusionView>(geometry[g]);
+    const std::string stem = output_stem(v->name);
+    const auto depth = io::read_depth(view_outputs(out, stem)[0]);
+    const auto confidence = io::read_depth(view_outputs(out, stem)[3]);
+    if (depth.width != v->width || depth.height != v->height || confidence.width != depth.width ||
+        confidence.height != depth.height)
+      bad_input(view_outputs(out, stem)[0] + ": its size does not match the image at the reconstruction's size");
+    v->depth = depth.values;
+    v->confidence = confidence.values;
+    v->rgb = images.get(scene_view[g]).image.rgb;
+    maps.emplace_front(g, std::move(v));
+    if (maps.size() > kMapCacheViews) maps.pop_back();
+    return maps.front().second;
+  };
+
   fs::create_directories(out / "masks");
-  for (size_t i = 0; i < views.size(); ++i) {
-    cv::Mat mask(views[i].height, views[i].width, CV_8UC1);
-    for (size_t p = 0; p < result.kept[i].size(); ++p) mask.data[p] = result.kept[i][p] ? 255 : 0;
-    const fs::path path = out / "masks" / (output_stem(views[i].name) + ".png");
-    fs::create_directories(path.parent_path());
-    write_png(path, mask);
+  FusedPlyWriter ply((out / "fused.ply").string());
+  ColmapWorkspaceWriter colmap((out / "colmap").string(), geometry);
+  // Two views at a time, one per worker; their outputs are written in view
+  // order, so the files do not depend on timing.
+  constexpr size_t kWorkers = 2;
+  for (size_t first = 0; first < geometry.size(); first += kWorkers) {
+    const size_t count = std::min(kWorkers, geometry.size() - first);
+    std::vector<std::shared_ptr<const FusionView>> held;  // alive while fused, whatever the cache evicts
+    std::vector<std::pair<const FusionView*, std::vector<const FusionView*>>> work;
+    for (size_t k = 0; k < count; ++k) {
+      held.push_back(view_maps(first + k));
+      work.push_back({held.back().get(), {}});
+    }
+    for (size_t k = 0; k < count; ++k)
+      for (size_t n : geometry[first + k].neighbours) {
+        held.push_back(view_maps(n));
+        work[k].second.push_back(held.back().get());
+      }
+    std::vector<ViewFusion> fused(count);
+    std::exception_ptr failure;
+    std::vector<std::thread> threads;
+    for (size_t k = 1; k < count; ++k)
+      threads.emplace_back([&, k] {
+        try {
+          fused[k] = fuse_view(*work[k].first, work[k].second, options);
+        } catch (...) {
+          failure = std::current_exception();
+        }
+      });
+    try {
+      fused[0] = fuse_view(*work[0].first, work[0].second, options);
+    } catch (...) {
+      failure = std::current_exception();
+    }
+    for (auto& t : threads) t.join();
+    if (failure) std::rethrow_exception(failure);
+    for (size_t k = 0; k < count; ++k) {
+      const FusionView& v = *work[k].first;
+      cv::Mat mask(v.height, v.width, CV_8UC1);
+      for (size_t p = 0; p < fused[k].kept.size(); ++p) mask.data[p] = fused[k].kept[p] ? 255 : 0;
+      const fs::path path = out / "masks" / (output_stem(v.name) + ".png");
+      fs::create_directories(path.parent_path());
+      write_png(path, mask);
+      ply.add(fused[k].points);
+      colmap.add(first + k, v, fused[k].kept, fused[k].normals);
+    }
   }
-  write_fused_ply((out / "fused.ply").string(), result.points);
-  write_colmap_workspace((out / "colmap").string(), views, result);
+  ply.finish();
+  colmap.finish();
   if (!quiet)
-    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", views.size(),
-                 result.points.size(), (out / "fused.ply").string().c_str(), seconds_since(start));
-  return result.points.size();
+    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.size(), ply.count(),
+                 (out / "fused.ply").string().c_str(), seconds_since(start));
+  return ply.count();
 }
 
 }  // namespace vkdps::recon
