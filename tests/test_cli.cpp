@@ -596,7 +596,11 @@ TEST_F(CliTest, ColmapStereoFusionReadsTheWorkspace) {
   size_t vertices = 0;
   while (std::getline(in, line) && line != "end_header")
     if (line.rfind("element vertex ", 0) == 0) vertices = std::stoul(line.substr(15));
-  EXPECT_GT(vertices, 500u) << "colmap fused (almost) no points from the workspace";
+  // COLMAP's defaults (5 pixels agreeing within 1% in depth) are strict for
+  // 270 x 180 with 32 labels: 1301 points with the sources the 5-deg view
+  // selection chose, 266 with the 3-deg one's (the adjacent views). The floor
+  // catches a workspace COLMAP reads but finds no overlap in (no sparse points).
+  EXPECT_GT(vertices, 200u) << "colmap fused (almost) no points from the workspace";
 }
 
 TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {

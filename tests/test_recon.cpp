@@ -127,6 +127,23 @@ TEST(ViewSelection, FromPosesPrefersUsefulBaselinesAndDropsViewsFacingAway) {
   EXPECT_TRUE(pairs[2].neighbours.empty());
 }
 
+TEST(ViewSelection, FromPosesPeaksAtThreeDegrees) {
+  // Cameras 2 cm apart on a line, all looking along +z; from view 0 the best
+  // is the one whose triangulation angles over the swept depths (0.5-32 m)
+  // sit nearest theta0: 3 deg by default for the pose-based choice
+  // (view_selection.hpp), a wider baseline with MVSNet's 5 deg.
+  std::vector<std::array<double, 12>> poses;
+  for (int i = 0; i < 12; ++i) poses.push_back(pose_at({0.02 * i, 0, 0}));
+  const io::Scene scene = line_of_cameras(poses);
+  const std::vector<ViewSize> sizes(scene.views.size(), ViewSize{kW, kH, kK});
+  ViewSelectionOptions options;
+  const size_t by_default = select_neighbours(scene, sizes, {}, {0}, options)[0].neighbours.at(0).view;
+  options.pose_angle_deg = 5;
+  const size_t at_five = select_neighbours(scene, sizes, {}, {0}, options)[0].neighbours.at(0).view;
+  EXPECT_EQ(by_default, 4u);  // 8 cm
+  EXPECT_EQ(at_five, 7u);     // 14 cm
+}
+
 TEST(ViewSelection, FromSparsePointsCountsSharedPointsWeightedByAngle) {
   std::vector<std::array<double, 12>> poses;
   for (int i = 0; i < 4; ++i) poses.push_back(pose_at({0.1 * i, 0, 0}));

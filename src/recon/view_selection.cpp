@@ -14,12 +14,12 @@
 namespace vkdps::recon {
 namespace {
 
-constexpr double kTheta0 = 5.0, kSigma1 = 1.0, kSigma2 = 10.0;  // degrees, MVSNet's view selection
-constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;       // pose-based frustum samples
+constexpr double kSigma1 = 1.0, kSigma2 = 10.0;            // degrees, MVSNet's view selection
+constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;  // pose-based frustum samples
 
-double angle_weight(double theta_deg) {
-  const double sigma = theta_deg <= kTheta0 ? kSigma1 : kSigma2;
-  const double d = theta_deg - kTheta0;
+double angle_weight(double theta_deg, double theta0) {
+  const double sigma = theta_deg <= theta0 ? kSigma1 : kSigma2;
+  const double d = theta_deg - theta0;
   return std::exp(-d * d / (2 * sigma * sigma));
 }
 
@@ -71,7 +71,7 @@ double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptio
         const double u = p.x() / p.z(), v = p.y() / p.z();
         if (!(u >= -0.5 && u < src.width - 0.5 && v >= -0.5 && v < src.height - 0.5)) continue;
         ++inside;
-        sum += angle_weight(degrees_between(ref.centre - world, src.centre - world));
+        sum += angle_weight(degrees_between(ref.centre - world, src.centre - world), options.pose_angle_deg);
       }
   }
   if (inside < options.min_overlap * total) return 0;
@@ -148,7 +148,7 @@ PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& 
         for (size_t b : point.views) {
           if (b == a) continue;
           const double theta = degrees_between(cameras[a].centre - x, cameras[b].centre - x);
-          scores[it->second][b] += angle_weight(theta);
+          scores[it->second][b] += angle_weight(theta, options.points_angle_deg);
         }
       }
     }

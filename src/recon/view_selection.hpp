@@ -13,7 +13,14 @@
 // candidate is usable when its viewing direction is within
 // max_view_angle_deg of the reference's and at least min_overlap of the
 // samples project into its image in front of it; it scores the same G(theta)
-// summed over those samples, divided by their count.
+// summed over those samples, divided by their count, with theta0 = 3 deg
+// (pose_angle_deg): the samples are no surface, and a plane sweep's depth
+// resolution comes from its labels more than from the angle. With 64 labels
+// from 0.5 m, one label moves a pixel by f * b / 32 m, about a pixel per label
+// already at b = 6.5 cm (f = 495 px), i.e. 1.9 deg at 2 m; a wider angle adds
+// little resolution and costs overlap and appearance change (views turned
+// further from the reference). Measured on hololens_seq_100 (classic, 60
+// views, README): mean a1 0.877 with 5 deg, 0.885 with 3 deg.
 #pragma once
 
 #include <string>
@@ -29,6 +36,8 @@ struct ViewSelectionOptions {
   // The swept depth range, for the pose-based frustum samples.
   double min_depth = 0.5, max_depth = 32;
   double max_view_angle_deg = 60;
+  // theta0 of the angle weight G: with sparse points (MVSNet's), and from the poses.
+  double points_angle_deg = 5, pose_angle_deg = 3;
   double min_overlap = 0.2;
   // Pairs scoring below this are not usable (a triangulation angle under
   // ~1 deg everywhere: the depth would be noise).
