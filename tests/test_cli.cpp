@@ -525,12 +525,16 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   ASSERT_EQ(e.code, 0);
   const auto j = nlohmann::json::parse(e.output.substr(e.output.find('{')));
   EXPECT_EQ(j.at("views"), 5);
-  EXPECT_GT(j.at("mean_a1").get<double>(), 0.7);
+  // Pinned near what lavapipe measures (2026-12-15): mean a1 0.8296, kept a1
+  // 0.8737 of 61% of the pixels, accuracy 0.328, F-score 0.246. With the view
+  // selection's 5 deg peak instead of 3 deg: a1 0.8167, F-score 0.220.
+  EXPECT_GT(j.at("mean_a1").get<double>(), 0.825);
   EXPECT_GT(j.at("kept_a1").get<double>(), j.at("mean_a1").get<double>());
-  EXPECT_GT(j.at("kept_share").get<double>(), 0.2);
+  EXPECT_GT(j.at("kept_a1").get<double>(), 0.865);
+  EXPECT_GT(j.at("kept_share").get<double>(), 0.55);
   // 270 x 180 with 32 labels is coarse: hololens_seq_100 at full size does much better (README).
-  EXPECT_GT(j.at("accuracy").get<double>(), 0.25);
-  EXPECT_GT(j.at("f_score").get<double>(), 0.15);
+  EXPECT_GT(j.at("accuracy").get<double>(), 0.30);
+  EXPECT_GT(j.at("f_score").get<double>(), 0.235);
 
   // A rerun finds every view complete and computes nothing.
   const auto before = fs::last_write_time(out + "/depth/00154.npy");
