@@ -17,6 +17,8 @@
 #include <unistd.h>
 
 #include "io/depth_io.hpp"
+#include "io/image.hpp"
+#include "io/scene.hpp"
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "random_weights.hpp"
@@ -535,6 +537,34 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   // 270 x 180 with 32 labels is coarse: hololens_seq_100 at full size does much better (README).
   EXPECT_GT(j.at("accuracy").get<double>(), 0.30);
   EXPECT_GT(j.at("f_score").get<double>(), 0.235);
+
+  // vkdps fuse reads the maps view by view and streams the cloud: the same
+  // points, in the same order, as fusing all maps held in memory at once.
+  {
+    const io::Scene scene = io::load_scene(sample(kSequence));
+    const auto pairs_list = recon::read_pairs(out + "/pairs.txt", 5);
+    std::vector<recon::FusionView> views(5);
+    for (size_t i = 0; i < 5; ++i) {
+      const auto& sv = scene.views[i];
+      auto& v = views[i];
+      v.name = sv.name;
+      const auto depth = io::read_depth(out + "/depth/" + kSequenceStems[i] + ".npy");
+      v.width = depth.width;
+      v.height = depth.height;
+      v.depth = depth.values;
+      v.confidence = io::read_depth(out + "/confidence/" + kSequenceStems[i] + ".npy").values;
+      v.rgb.assign(3 * v.depth.size(), 0);
+      v.K = io::scale_intrinsics(sv.K, 270.0 / sv.width, 180.0 / sv.height);
+      v.pose = sv.pose;
+      for (const auto& n : pairs_list[i].neighbours) v.neighbours.push_back(n.view);
+    }
+    const auto in_memory = recon::fuse(views, {});
+    ASSERT_EQ(in_memory.points.size(), points.size());
+    for (size_t i = 0; i < points.size(); ++i) {
+      const auto &a = points[i], &b = in_memory.points[i];
+      ASSERT_TRUE(a.x == b.x && a.y == b.y && a.z == b.z && a.nx == b.nx && a.ny == b.ny && a.nz == b.nz) << i;
+    }
+  }
 
   // A rerun finds every view complete and computes nothing.
   const auto before = fs::last_write_time(out + "/depth/00154.npy");
