@@ -17,6 +17,8 @@
 #include <unistd.h>
 
 #include "io/depth_io.hpp"
+#include "io/image.hpp"
+#include "io/scene.hpp"
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "random_weights.hpp"
@@ -525,12 +527,44 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   ASSERT_EQ(e.code, 0);
   const auto j = nlohmann::json::parse(e.output.substr(e.output.find('{')));
   EXPECT_EQ(j.at("views"), 5);
-  EXPECT_GT(j.at("mean_a1").get<double>(), 0.7);
+  // Pinned near what lavapipe measures (2026-12-15): mean a1 0.8296, kept a1
+  // 0.8737 of 61% of the pixels, accuracy 0.328, F-score 0.246. With the view
+  // selection's 5 deg peak instead of 3 deg: a1 0.8167, F-score 0.220.
+  EXPECT_GT(j.at("mean_a1").get<double>(), 0.825);
   EXPECT_GT(j.at("kept_a1").get<double>(), j.at("mean_a1").get<double>());
-  EXPECT_GT(j.at("kept_share").get<double>(), 0.2);
+  EXPECT_GT(j.at("kept_a1").get<double>(), 0.865);
+  EXPECT_GT(j.at("kept_share").get<double>(), 0.55);
   // 270 x 180 with 32 labels is coarse: hololens_seq_100 at full size does much better (README).
-  EXPECT_GT(j.at("accuracy").get<double>(), 0.25);
-  EXPECT_GT(j.at("f_score").get<double>(), 0.15);
+  EXPECT_GT(j.at("accuracy").get<double>(), 0.30);
+  EXPECT_GT(j.at("f_score").get<double>(), 0.235);
+
+  // vkdps fuse reads the maps view by view and streams the cloud: the same
+  // points, in the same order, as fusing all maps held in memory at once.
+  {
+    const io::Scene scene = io::load_scene(sample(kSequence));
+    const auto pairs_list = recon::read_pairs(out + "/pairs.txt", 5);
+    std::vector<recon::FusionView> views(5);
+    for (size_t i = 0; i < 5; ++i) {
+      const auto& sv = scene.views[i];
+      auto& v = views[i];
+      v.name = sv.name;
+      const auto depth = io::read_depth(out + "/depth/" + kSequenceStems[i] + ".npy");
+      v.width = depth.width;
+      v.height = depth.height;
+      v.depth = depth.values;
+      v.confidence = io::read_depth(out + "/confidence/" + kSequenceStems[i] + ".npy").values;
+      v.rgb.assign(3 * v.depth.size(), 0);
+      v.K = io::scale_intrinsics(sv.K, 270.0 / sv.width, 180.0 / sv.height);
+      v.pose = sv.pose;
+      for (const auto& n : pairs_list[i].neighbours) v.neighbours.push_back(n.view);
+    }
+    const auto in_memory = recon::fuse(views, {});
+    ASSERT_EQ(in_memory.points.size(), points.size());
+    for (size_t i = 0; i < points.size(); ++i) {
+      const auto &a = points[i], &b = in_memory.points[i];
+      ASSERT_TRUE(a.x == b.x && a.y == b.y && a.z == b.z && a.nx == b.nx && a.ny == b.ny && a.nz == b.nz) << i;
+    }
+  }
 
   // A rerun finds every view complete and computes nothing.
   const auto before = fs::last_write_time(out + "/depth/00154.npy");
@@ -551,7 +585,11 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   const std::string args = " --weights " + path("random.vkdpsw") +
                            " --size 192x128 --labels 16 --views 00150.png "
                            "00152.png 00154.png --quiet";
-  ASSERT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("one") + args).code, 0);
+  auto one = vkdps("reconstruct " + sample(kSequence) + " -o " + path("one") + args);
+  ASSERT_EQ(one.code, 0);
+  // Three views with two sources each: 9 images' features, of which the images
+  // that serve twice come from the cache.
+  EXPECT_NE(one.output.find("DPSNet features: 4 computed, 5 reused from the cache"), std::string::npos) << one.output;
   auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("sharded") + args + " --shard 1/2");
   ASSERT_EQ(r.code, 0);
   EXPECT_NE(r.output.find("run: vkdps fuse"), std::string::npos);
@@ -564,6 +602,13 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   EXPECT_EQ(files, files_under(path("sharded")));
   EXPECT_GT(files.size(), 15u);
   for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("sharded/" + f))) << f;
+  // Without the feature cache every image's features are computed for every
+  // view that uses it: the same bytes.
+  r = vkdps("reconstruct " + sample(kSequence) + " -o " + path("uncached") + args + " --no-feature-cache");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("DPSNet features: 9 computed, 0 reused"), std::string::npos) << r.output;
+  EXPECT_EQ(files, files_under(path("uncached")));
+  for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("uncached/" + f))) << f;
   // Random weights: any confidence in [0, 1] will do.
   check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"), 0.0f);
 }
@@ -585,7 +630,11 @@ TEST_F(CliTest, ColmapStereoFusionReadsTheWorkspace) {
   size_t vertices = 0;
   while (std::getline(in, line) && line != "end_header")
     if (line.rfind("element vertex ", 0) == 0) vertices = std::stoul(line.substr(15));
-  EXPECT_GT(vertices, 500u) << "colmap fused (almost) no points from the workspace";
+  // COLMAP's defaults (5 pixels agreeing within 1% in depth) are strict for
+  // 270 x 180 with 32 labels: 1301 points with the sources the 5-deg view
+  // selection chose, 266 with the 3-deg one's (the adjacent views). The floor
+  // catches a workspace COLMAP reads but finds no overlap in (no sparse points).
+  EXPECT_GT(vertices, 200u) << "colmap fused (almost) no points from the workspace";
 }
 
 TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {
