@@ -52,6 +52,7 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 # library (which the CLI, the benchmark and the tests use) and the shared one.
 add_library(vkdps_objects OBJECT
   src/error.cpp
+  src/util/printable.cpp
   src/vk/check.cpp
   src/vk/instance.cpp
   src/vk/device.cpp

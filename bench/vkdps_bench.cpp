@@ -24,6 +24,7 @@
 #include "io/scene.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
+#include "net/dpsnet_input.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
@@ -125,9 +126,7 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   c.keep = {in, pw, pe, out};
   reference::Epilogue e;
   e.bias = bias.data();
-  e.activation = act == ops::Activation::ReLU        ? reference::Activation::ReLU
-                 : act == ops::Activation::LeakyReLU ? reference::Activation::LeakyReLU
-                                                     : reference::Activation::None;
+  e.activation = act;
   c.expected =
       reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
   if (packed_layout) c.expected = ops::pack_channels4(c.expected, batch, out_c, static_cast<size_t>(oh) * ow);
@@ -261,8 +260,8 @@ SceneImages make_input(int w, int h, int images, int labels, const std::string& 
       throw Error(ErrorCode::InvalidArgument, scene_dir + " has fewer than " + std::to_string(images) + " images");
     for (int v = 0; v <= views; ++v) {
       auto image = io::read_image(scene.views[v].image_path);
-      Ks.push_back(io::scale_intrinsics(scene.views[v].K, static_cast<double>(w) / image.width,
-                                        static_cast<double>(h) / image.height));
+      Ks.push_back(net::scale_intrinsics(scene.views[v].K, static_cast<double>(w) / image.width,
+                                         static_cast<double>(h) / image.height));
       s.pixels.push_back(io::resize_image(image, w, h).rgb);
       poses.push_back(scene.views[v].pose);
     }

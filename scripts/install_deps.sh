@@ -10,9 +10,9 @@ set -euo pipefail
 # Building and running, including `vkdps convert` of PyTorch checkpoints.
 packages=(
   build-essential cmake pkg-config
-  libvulkan-dev mesa-vulkan-drivers vulkan-tools
-  glslang-tools spirv-tools
-  libeigen3-dev libopencv-dev libstb-dev libcli11-dev nlohmann-json3-dev libzip-dev
+  libvulkan-dev mesa-vulkan-drivers
+  glslang-tools
+  libeigen3-dev libopencv-dev libcli11-dev nlohmann-json3-dev libzip-dev
 )
 # Tests only: GoogleTest, the validation layer, PyTorch as the reference the
 # network and the checkpoint converter are compared with, clang for libFuzzer,
@@ -20,7 +20,7 @@ packages=(
 # `vkdps reconstruct` writes (that test skips without it).
 test_packages=(
   vulkan-validationlayers
-  libgtest-dev libgmock-dev googletest libbenchmark-dev
+  libgtest-dev
   python3 python3-numpy python3-torch
   clang libclang-rt-14-dev valgrind
   colmap

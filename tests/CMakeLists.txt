@@ -44,10 +44,9 @@ vkdps_add_test(test_checkpoint test_checkpoint.cpp)
 # positive of -Wrestrict, GCC bug 105329); this file builds pickles that way.
 target_compile_options(test_checkpoint PRIVATE -Wno-restrict)
 vkdps_add_test(test_dpsnet_torch test_dpsnet_torch.cpp gpu_test.cpp)
-target_compile_definitions(test_dpsnet_torch PRIVATE VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
 vkdps_add_test(test_cost_filtering test_cost_filtering.cpp gpu_test.cpp)
 vkdps_add_test(test_cli test_cli.cpp)
-target_compile_definitions(test_cli PRIVATE VKDPS_CLI="$<TARGET_FILE:vkdps>" VKDPS_SOURCE_DIR_FALLBACK="${PROJECT_SOURCE_DIR}")
+target_compile_definitions(test_cli PRIVATE VKDPS_CLI="$<TARGET_FILE:vkdps>")
 add_dependencies(test_cli vkdps)
 
 # The benchmark harness on a tiny configuration, so it cannot rot: it checks

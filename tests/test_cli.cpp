@@ -22,16 +22,12 @@
 #include "random_weights.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"
+#include "source_dir.hpp"
 
 namespace vkdps::testing {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string source_dir() {
-  const char* env = std::getenv("VKDPS_SOURCE_DIR");
-  return env ? env : VKDPS_SOURCE_DIR_FALLBACK;
-}
 
 struct Result {
   int code = -1;
@@ -62,7 +58,7 @@ class CliTest : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
   std::string path(const std::string& name) const { return (dir_ / name).string(); }
-  std::string sample(const std::string& name) const { return source_dir() + "/samples/" + name; }
+  std::string sample(const std::string& name) const { return source_dir().string() + "/samples/" + name; }
 
   // Copies a bundled scene so a test can break one of its files.
   std::string copy_scene(const std::string& name) {
@@ -288,11 +284,11 @@ bool python_has_torch() { return std::system("/usr/bin/python3 -c 'import torch,
 // file and from the checkpoint itself is the same to the last bit.
 TEST_F(CliTest, ConvertThenRun) {
   if (!python_has_torch()) GTEST_SKIP() << "/usr/bin/python3 with torch is needed to make the checkpoints";
-  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/tests_make_random_checkpoint.py " +
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir().string() + "/weights/tests_make_random_checkpoint.py " +
                          path("ckpt") + " > /dev/null")
                             .c_str()),
             0);
-  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir() + "/weights/convert_checkpoint.py " +
+  ASSERT_EQ(std::system(("/usr/bin/python3 " + source_dir().string() + "/weights/convert_checkpoint.py " +
                          path("ckpt/legacy.pth.tar") + " -o " + path("python.vkdpsw") + " > /dev/null")
                             .c_str()),
             0);
@@ -329,9 +325,9 @@ TEST_F(CliTest, ConvertThenRun) {
 // global, and nothing runs, whether converting or running on them directly.
 TEST_F(CliTest, CraftedCheckpointsAreRefusedWithoutRunningAnything) {
   const std::string marker = path("pwned");
-  const int made = std::system(
-      ("/usr/bin/python3 " + source_dir() + "/tests/make_crafted_checkpoints.py " + path("crafted") + " " + marker)
-          .c_str());
+  const int made = std::system(("/usr/bin/python3 " + source_dir().string() + "/tests/make_crafted_checkpoints.py " +
+                                path("crafted") + " " + marker)
+                                   .c_str());
   if (made != 0 && !fs::exists("/usr/bin/python3")) GTEST_SKIP() << "/usr/bin/python3 assembles the files";
   ASSERT_EQ(made, 0);
   const std::pair<const char*, const char*> kPayloads[] = {{"eval", "builtins.eval"},     {"system", "posix.system"},
@@ -460,6 +456,8 @@ TEST_F(CliTest, DeviceLostAndOutOfMemoryAreRuntimeFailures) {
   expect_error(vkdps(run, "VKDPS_FAULT=device_lost"), 1, "DEVICE_LOST");
   EXPECT_FALSE(fs::exists(path("out/depth.npy")));
   expect_error(vkdps(run, "VKDPS_FAULT=device_alloc:3"), 1, "device memory exhausted");
+  // The CLI, not the library, knows which of its flags make a forward smaller.
+  expect_error(vkdps(run, "VKDPS_FAULT=device_alloc:3"), 1, "--size WIDTHxHEIGHT");
   expect_error(vkdps(run, "VKDPS_FAULT=host_alloc:2"), 1, "host memory exhausted");
   EXPECT_FALSE(fs::exists(path("out/depth.npy")));
 }

@@ -14,17 +14,13 @@
 #include "net/dpsnet_vulkan.hpp"
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
+#include "source_dir.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
 
 namespace vkdps::testing {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string source_dir() {
-  const char* env = std::getenv("VKDPS_SOURCE_DIR");
-  return env ? env : VKDPS_SOURCE_DIR_FALLBACK;
-}
 
 void run_command(const std::string& command) {
   std::printf("[run] %s\n", command.c_str());
@@ -73,7 +69,7 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
   const fs::path dir =
       fs::temp_directory_path() / ("vkdps_torch_" + std::string(c.name) + "_" + std::to_string(::getpid()));
   fs::create_directories(dir);
-  const std::string src = source_dir();
+  const std::string src = source_dir().string();
   run_command("/usr/bin/python3 " + src + "/tests/reference/make_case.py --height " + std::to_string(c.height) +
               " --width " + std::to_string(c.width) + " --labels " + std::to_string(c.labels) + " --views " +
               std::to_string(c.views) + " --min-depth " + std::to_string(c.min_depth) + " --seed " +

@@ -69,8 +69,9 @@ TEST_F(FaultTest, OversizedForwardIsRefusedBeforeAllocating) {
     EXPECT_EQ(e.code(), ErrorCode::LimitExceeded);
     const std::string message = e.what();
     std::printf("[refused] %s\n", message.c_str());
-    for (const char* part : {"needs", "MiB", "heap", "at most", "labels fit", "--size"})
+    for (const char* part : {"needs", "MiB", "heap", "at most", "labels fit", "about", " does"})
       EXPECT_NE(message.find(part), std::string::npos) << part;
+    EXPECT_EQ(message.find("--"), std::string::npos) << "the library does not know the CLI's flags";
   }
   EXPECT_EQ(gpu().allocator().allocated_bytes(), before) << "nothing may be allocated for a refused forward";
 }

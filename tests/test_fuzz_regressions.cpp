@@ -24,18 +24,13 @@
 #include "io/scene.hpp"
 #include "vkdps/error.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
+#include "source_dir.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
 namespace {
 
 namespace fs = std::filesystem;
-
-// CTest sets VKDPS_SOURCE_DIR; a hand-built test binary falls back to this file's location.
-fs::path source_dir() {
-  if (const char* dir = std::getenv("VKDPS_SOURCE_DIR")) return dir;
-  return fs::absolute(fs::path(__FILE__)).parent_path().parent_path();
-}
 
 class TempDir {
  public:

@@ -31,6 +31,8 @@
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_input.hpp"
+#include "source_dir.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {
@@ -42,12 +44,6 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 constexpr float kInf = std::numeric_limits<float>::infinity();
 
 // --- Helpers -----------------------------------------------------------------
-
-// CTest sets VKDPS_SOURCE_DIR; a hand-built test binary falls back to this file's location.
-fs::path source_dir() {
-  if (const char* dir = std::getenv("VKDPS_SOURCE_DIR")) return dir;
-  return fs::absolute(fs::path(__FILE__)).parent_path().parent_path();
-}
 
 fs::path sample(const std::string& name) { return source_dir() / "samples" / name; }
 
@@ -659,17 +655,17 @@ TEST(Image, ResizeAndScaledIntrinsicsAgree) {
     ASSERT_EQ(resized.width, width);
     ASSERT_EQ(resized.height, height);
     ASSERT_EQ(resized.rgb.size(), size_t(width) * height * 3);
-    const auto Ks = scale_intrinsics(K, width / 64.0, height / 48.0);
+    const auto Ks = net::scale_intrinsics(K, width / 64.0, height / 48.0);
     const auto found = centroid(resized);
     // The naive cx * sx is off by 0.5 (1 - sx): 0.25 pixel at half size.
     EXPECT_NEAR(found[0], Ks[0] * X / Z + Ks[2], 0.05);
     EXPECT_NEAR(found[1], Ks[4] * Y / Z + Ks[5], 0.05);
   }
 
-  const auto scaled = scale_intrinsics({100, 2, 50, 0, 90, 40, 0, 0, 1}, 0.5, 0.25);
+  const auto scaled = net::scale_intrinsics({100, 2, 50, 0, 90, 40, 0, 0, 1}, 0.5, 0.25);
   EXPECT_EQ(scaled, (std::array<double, 9>{50, 1, 24.75, 0, 22.5, 9.625, 0, 0, 1}));
-  EXPECT_VKDPS_ERROR(scale_intrinsics(K, 0, 1), ErrorCode::InvalidArgument, "positive");
-  EXPECT_VKDPS_ERROR(scale_intrinsics(K, 1, std::nan("")), ErrorCode::InvalidArgument, "positive");
+  EXPECT_VKDPS_ERROR(net::scale_intrinsics(K, 0, 1), ErrorCode::InvalidArgument, "positive");
+  EXPECT_VKDPS_ERROR(net::scale_intrinsics(K, 1, std::nan("")), ErrorCode::InvalidArgument, "positive");
   EXPECT_VKDPS_ERROR(resize_image(image, 0, 10), ErrorCode::InvalidArgument, "0x10");
   EXPECT_VKDPS_ERROR(resize_image(image, 20000, 10), ErrorCode::InvalidArgument, "20000x10");
   EXPECT_VKDPS_ERROR(resize_image(RgbImage{4, 4, std::vector<uint8_t>(5)}, 2, 2), ErrorCode::InvalidArgument,

@@ -20,17 +20,6 @@
 namespace vkdps::testing {
 namespace {
 
-reference::Activation to_reference(ops::Activation a) {
-  switch (a) {
-    case ops::Activation::ReLU:
-      return reference::Activation::ReLU;
-    case ops::Activation::LeakyReLU:
-      return reference::Activation::LeakyReLU;
-    default:
-      return reference::Activation::None;
-  }
-}
-
 // Random conv parameters of one layer, uploaded in the shaders' packed layout.
 struct ConvLayer {
   std::vector<float> weights, bias, scale, shift;
@@ -75,7 +64,7 @@ reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation a
   e.bias = layer.bias.empty() ? nullptr : layer.bias.data();
   e.scale = layer.scale.empty() ? nullptr : layer.scale.data();
   e.shift = layer.shift.empty() ? nullptr : layer.shift.data();
-  e.activation = to_reference(act);
+  e.activation = act;
   e.residual = residual;
   return e;
 }

@@ -23,6 +23,7 @@
 #include "io/npy.hpp"
 #include "vkdps/error.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
+#include "source_dir.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -744,12 +745,6 @@ TEST(Npy, RejectsBadFiles) {
 }
 
 // --- The checkpoint converter, with the Python one as its oracle -------------
-
-// CTest sets VKDPS_SOURCE_DIR; a hand-built test binary falls back to this file's location.
-fs::path source_dir() {
-  if (const char* dir = std::getenv("VKDPS_SOURCE_DIR")) return dir;
-  return fs::absolute(fs::path(__FILE__)).parent_path().parent_path();
-}
 
 bool python_has_torch() { return std::system("/usr/bin/python3 -c 'import torch, numpy' >/dev/null 2>&1") == 0; }
 

@@ -182,7 +182,7 @@ def fold(state, dtype):
             stored = value.astype(dtype)
             if not np.isfinite(stored).all():
                 raise InputError(f"folded {name} is not finite in {np.dtype(dtype).name} "
-                                 "(negative running_var, or too large for --fp16)")
+                                 f"(a negative running_var, or too large for {np.dtype(dtype).name})")
             tensors.append((name, stored))
     return tensors
 

@@ -157,7 +157,7 @@ struct DepthRequest {
 
 struct DepthMap {
   int width = 0, height = 0;
-  std::vector<float> values;  // row-major metres
+  std::vector<float> values;  // height x width, row-major, metres; 0 or non-finite = invalid
 };
 
 struct DepthResult {

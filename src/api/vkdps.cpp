@@ -49,6 +49,17 @@ net::DpsnetInput to_input(const DepthRequest& r) {
   return in;
 }
 
+net::DepthTarget to_target(const DepthRequest& r) {
+  return {r.depth_buffer, r.depth_buffer_offset, r.depth_image, r.depth_image_layout};
+}
+
+bool has_device_images(const DepthRequest& r) {
+  if (r.reference.image.vk_image || r.reference.image.vk_buffer) return true;
+  for (const auto& s : r.sources)
+    if (s.image.vk_image || s.image.vk_buffer) return true;
+  return false;
+}
+
 }  // namespace
 
 Context::Context(const ContextOptions& options) {
@@ -151,6 +162,24 @@ struct DepthEstimator::Impl {
     start = std::chrono::steady_clock::now();
     in_flight = true;
   }
+  // Records the DPSNet forward of `request` into the recorder between
+  // `open(recorder)` and `close(recorder)` (begin and submit, or the
+  // application's command buffer), in flight from then until finish().
+  template <typename Open, typename Close>
+  void record_forward(const DepthRequest& request, const net::DpsnetOptions& options, Open&& open, Close&& close) {
+    const net::DpsnetInput input = to_input(request);
+    if (!recorder) recorder = std::make_unique<vk::CommandRecorder>(context->gpu().device());
+    begin(request);
+    try {
+      open(*recorder);
+      const net::DepthTarget target = to_target(request);
+      dpsnet->record(input, options, *recorder, &target);
+      close(*recorder);
+    } catch (...) {
+      in_flight = false;
+      throw;
+    }
+  }
   DepthResult finish() {
     in_flight = false;
     auto out = dpsnet->collect();
@@ -164,21 +193,6 @@ struct DepthEstimator::Impl {
     return result;
   }
 };
-
-namespace {
-
-net::DepthTarget to_target(const DepthRequest& r) {
-  return {r.depth_buffer, r.depth_buffer_offset, r.depth_image, r.depth_image_layout};
-}
-
-bool has_device_images(const DepthRequest& r) {
-  if (r.reference.image.vk_image || r.reference.image.vk_buffer) return true;
-  for (const auto& s : r.sources)
-    if (s.image.vk_image || s.image.vk_buffer) return true;
-  return false;
-}
-
-}  // namespace
 
 DepthEstimator::DepthEstimator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
@@ -225,23 +239,14 @@ DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallb
 
 DepthResult DepthEstimator::run_locked(const DepthRequest& request, const ProgressCallback& progress) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
-  const net::DpsnetInput input = to_input(request);
   if (impl_->dpsnet) {
     net::DpsnetOptions options;
     options.initial_depth = request.initial_depth;
     options.progress = progress;
     options.stage_timings = static_cast<bool>(progress) && impl_->context->gpu().device().timestamps_supported();
-    if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
-    impl_->begin(request);
-    try {
-      impl_->recorder->begin();
-      const net::DepthTarget target = to_target(request);
-      impl_->dpsnet->record(input, options, *impl_->recorder, &target);
-      impl_->recorder->submit_and_wait();
-    } catch (...) {
-      impl_->in_flight = false;
-      throw;
-    }
+    impl_->record_forward(
+        request, options, [](vk::CommandRecorder& r) { r.begin(); },
+        [](vk::CommandRecorder& r) { r.submit_and_wait(); });
     return impl_->finish();
   }
   if (request.initial_depth)
@@ -249,7 +254,7 @@ DepthResult DepthEstimator::run_locked(const DepthRequest& request, const Progre
   if (has_device_images(request) || request.depth_buffer || request.depth_image)
     throw Error(ErrorCode::InvalidArgument, "the classic method reads and writes host memory only");
   const auto start = std::chrono::steady_clock::now();
-  auto out = impl_->classic->run(input, progress);
+  auto out = impl_->classic->run(to_input(request), progress);
   DepthResult result;
   result.depth = {request.reference.image.width, request.reference.image.height, std::move(out.depth)};
   result.confidence = {request.reference.image.width, request.reference.image.height, std::move(out.confidence)};
@@ -261,20 +266,10 @@ DepthResult DepthEstimator::run_locked(const DepthRequest& request, const Progre
 Submission DepthEstimator::submit(const DepthRequest& request) {
   std::lock_guard<std::mutex> lock(impl_->mutex);
   impl_->check_dpsnet("submit()");
-  const net::DpsnetInput input = to_input(request);
   net::DpsnetOptions options;
   options.initial_depth = request.initial_depth;
-  if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
-  impl_->begin(request);
-  try {
-    impl_->recorder->begin();
-    const net::DepthTarget target = to_target(request);
-    impl_->dpsnet->record(input, options, *impl_->recorder, &target);
-    impl_->recorder->submit();
-  } catch (...) {
-    impl_->in_flight = false;
-    throw;
-  }
+  impl_->record_forward(
+      request, options, [](vk::CommandRecorder& r) { r.begin(); }, [](vk::CommandRecorder& r) { r.submit(); });
   return Submission(this);
 }
 
@@ -299,20 +294,11 @@ void DepthEstimator::record(VkCommandBuffer command_buffer, const DepthRequest& 
   std::lock_guard<std::mutex> lock(impl_->mutex);
   impl_->check_dpsnet("record()");
   if (command_buffer == VK_NULL_HANDLE) throw Error(ErrorCode::InvalidArgument, "record() needs a command buffer");
-  const net::DpsnetInput input = to_input(request);
   net::DpsnetOptions options;
   options.initial_depth = request.initial_depth;
-  if (!impl_->recorder) impl_->recorder = std::make_unique<vk::CommandRecorder>(impl_->context->gpu().device());
-  impl_->begin(request);
-  try {
-    impl_->recorder->begin_external(command_buffer);
-    const net::DepthTarget target = to_target(request);
-    impl_->dpsnet->record(input, options, *impl_->recorder, &target);
-    impl_->recorder->end_external();
-  } catch (...) {
-    impl_->in_flight = false;
-    throw;
-  }
+  impl_->record_forward(
+      request, options, [command_buffer](vk::CommandRecorder& r) { r.begin_external(command_buffer); },
+      [](vk::CommandRecorder& r) { r.end_external(); });
 }
 
 DepthResult DepthEstimator::collect() {

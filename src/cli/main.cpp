@@ -1,5 +1,6 @@
-// vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp) and the
-// file-format libraries (src/io, src/weights).
+// vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp), the
+// file-format libraries (src/io, src/weights) and the camera geometry of
+// net/dpsnet_input.hpp (scale_intrinsics).
 //
 // Exit codes: 0 success, 2 bad input or arguments, 1 runtime failure (no
 // device, out of memory, device lost, I/O).
@@ -17,6 +18,7 @@
 #include "io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
 #include "recon/scene_eval.hpp"
 #include "vkdps/vkdps.hpp"
@@ -112,14 +114,13 @@ struct RunArgs {
 
 // Pixels beyond the farthest finite plane (label 1, at labels * min_depth)
 // regress towards the plane at infinity: they are marked invalid (0).
-vkdps::io::DepthMap to_output(const vkdps::DepthMap& d, float far_limit) {
-  vkdps::io::DepthMap out{d.width, d.height, d.values};
+vkdps::DepthMap to_output(vkdps::DepthMap out, float far_limit) {
   for (auto& v : out.values)
     if (!std::isfinite(v) || v <= 0 || v > far_limit) v = 0;
   return out;
 }
 
-void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::io::DepthMap& depth,
+void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::DepthMap& depth,
                    const vkdps::io::SceneView& view, const std::array<double, 9>& K, const vkdps::io::RgbImage& colour,
                    const Progress& progress) {
   const std::string base = (fs::path(dir) / prefix).string();
@@ -156,8 +157,8 @@ int cmd_run(const RunArgs& a) {
     vkdps::io::check_image_size(view, image.width, image.height);
     auto K = view.K;
     if (target_w > 0 && (image.width != target_w || image.height != target_h)) {
-      K = vkdps::io::scale_intrinsics(K, static_cast<double>(target_w) / image.width,
-                                      static_cast<double>(target_h) / image.height);
+      K = vkdps::net::scale_intrinsics(K, static_cast<double>(target_w) / image.width,
+                                       static_cast<double>(target_h) / image.height);
       image = vkdps::io::resize_image(image, target_w, target_h);
     }
     images.push_back(std::move(image));
@@ -212,7 +213,7 @@ int cmd_run(const RunArgs& a) {
   const float far_limit = a.labels * a.min_depth;
   const auto& ref_view = scene.views[order[0]];
   write_outputs(a.outdir, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
-  vkdps::io::DepthMap confidence{result.confidence.width, result.confidence.height, result.confidence.values};
+  vkdps::DepthMap confidence = result.confidence;
   const auto written = to_output(result.depth, far_limit);
   for (size_t i = 0; i < confidence.values.size(); ++i)
     if (written.values[i] == 0) confidence.values[i] = 0;
@@ -385,7 +386,11 @@ int main(int argc, char** argv) {
       return 0;
     }
   } catch (const vkdps::Error& e) {
-    std::fprintf(stderr, "vkdps: %s\n", e.what());
+    // The library's messages name no flags; the forwards' two size flags are the CLI's to suggest.
+    const bool memory = e.code() == vkdps::ErrorCode::OutOfMemory || e.code() == vkdps::ErrorCode::LimitExceeded;
+    const bool forward = app.got_subcommand("run") || app.got_subcommand("reconstruct");
+    std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
+                 memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
     return exit_code_for(e.code());
   } catch (const std::exception& e) {
     std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());

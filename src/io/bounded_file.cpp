@@ -23,13 +23,19 @@ std::string size_text(uint64_t bytes) {
 
 }  // namespace
 
-std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what) {
+uint64_t regular_file_size(const std::string& path) {
   std::error_code error;
   const auto status = std::filesystem::status(path, error);
+  if (status.type() == std::filesystem::file_type::not_found) fail(path, "cannot open: no such file");
   if (error) fail(path, "cannot open: " + error.message());
   if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
   const uint64_t size = std::filesystem::file_size(path, error);
   if (error) fail(path, "cannot determine the size: " + error.message());
+  return size;
+}
+
+std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what) {
+  const uint64_t size = regular_file_size(path);
   if (size > max_bytes) {
     fail(path, std::to_string(size) + " bytes is more than the " + size_text(max_bytes) + " " + what + " may have");
   }

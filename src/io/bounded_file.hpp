@@ -8,9 +8,15 @@
 
 namespace vkdps::io {
 
+// The size of the regular file at `path`. Throws vkdps::Error(InvalidInput,
+// "<path>: ...") when there is none ("cannot open: no such file", "not a
+// regular file") or its size cannot be determined.
+uint64_t regular_file_size(const std::string& path);
+
 // The bytes of the regular file at `path`. Throws vkdps::Error(InvalidInput,
-// "<path>: ...") when it cannot be read or has more than `max_bytes` bytes;
-// `what` names the kind of file in that message ("a weights file").
+// "<path>: ...") as regular_file_size() does, when it cannot be read, or when
+// it has more than `max_bytes` bytes; `what` names the kind of file in that
+// message ("a weights file").
 std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what);
 
 }  // namespace vkdps::io

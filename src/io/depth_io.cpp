@@ -17,6 +17,7 @@
 #include <string_view>
 
 #include "io/atomic_file.hpp"
+#include "io/bounded_file.hpp"
 #include "io/npy.hpp"
 #include "vkdps/error.hpp"
 
@@ -89,10 +90,7 @@ DepthMap read_depth_npy(const std::string& path) {
 }
 
 DepthMap read_depth_pfm(const std::string& path) {
-  std::error_code error;
-  if (!std::filesystem::is_regular_file(path, error)) fail(path, "no such file");
-  const uintmax_t file_size = std::filesystem::file_size(path, error);
-  if (error) fail(path, "cannot determine the size: " + error.message());
+  const uint64_t file_size = regular_file_size(path);
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
 

@@ -10,13 +10,11 @@
 #include <vector>
 
 #include "io/image.hpp"
+#include "vkdps/vkdps.hpp"
 
+// Depth maps are the public vkdps::DepthMap (height x width, row-major,
+// metres; 0 or non-finite = invalid).
 namespace vkdps::io {
-
-struct DepthMap {
-  int width = 0, height = 0;
-  std::vector<float> values;  // height x width, row-major, metres; 0 or non-finite = invalid
-};
 
 // NumPy float32 array of shape (height, width).
 void write_depth_npy(const std::string& path, const DepthMap& depth);

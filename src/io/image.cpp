@@ -1,14 +1,11 @@
 #include "io/image.hpp"
 
-#include <cerrno>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
-#include <filesystem>
-#include <fstream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "io/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {
@@ -16,29 +13,10 @@ namespace {
 
 // Far above any real JPEG or PNG within the pixel bounds; keeps a huge file
 // from being read into memory whole.
-constexpr uintmax_t kMaxImageFileBytes = uintmax_t{1} << 30;
+constexpr uint64_t kMaxImageFileBytes = uint64_t{1} << 30;
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
   throw Error(ErrorCode::InvalidInput, path + ": " + what);
-}
-
-std::vector<uint8_t> read_file(const std::string& path) {
-  std::error_code error;
-  const auto status = std::filesystem::status(path, error);
-  if (status.type() == std::filesystem::file_type::not_found) fail(path, "no such file");
-  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
-  const uintmax_t size = std::filesystem::file_size(path, error);
-  if (error) fail(path, "cannot determine the size: " + error.message());
-  if (size > kMaxImageFileBytes) {
-    fail(path, std::to_string(size) + " bytes is too large for an image file (at most " +
-                   std::to_string(kMaxImageFileBytes) + ")");
-  }
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
-  std::vector<uint8_t> bytes(static_cast<size_t>(size));
-  in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-  if (static_cast<size_t>(in.gcount()) != bytes.size()) fail(path, "read failed");
-  return bytes;
 }
 
 uint32_t big_endian(const uint8_t* p, int bytes) {
@@ -156,7 +134,7 @@ cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flag
 }  // namespace
 
 RgbImage read_image(const std::string& path) {
-  const std::vector<uint8_t> bytes = read_file(path);
+  const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxImageFileBytes, "an image file");
   const Header header = checked_header(bytes, path);
   if (!header.png) require_jpeg_end(bytes, header, path);
   const cv::Mat bgr = decode(bytes, header, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, path);
@@ -167,7 +145,7 @@ RgbImage read_image(const std::string& path) {
 }
 
 Gray16Image read_gray16_image(const std::string& path) {
-  const std::vector<uint8_t> bytes = read_file(path);
+  const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxImageFileBytes, "an image file");
   const Header header = checked_header(bytes, path);
   constexpr const char* kNeed = "a depth PNG must be 16-bit single-channel (millimetres)";
   if (!header.png) fail(path, std::string("is a JPEG image; ") + kNeed);
@@ -208,20 +186,6 @@ RgbImage resize_image(const RgbImage& image, int width, int height) {
   const bool shrinking = width <= image.width && height <= image.height;
   cv::resize(source, target, target.size(), 0, 0, shrinking ? cv::INTER_AREA : cv::INTER_LINEAR);
   return out;
-}
-
-std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
-  if (!(std::isfinite(sx) && sx > 0 && std::isfinite(sy) && sy > 0)) {
-    throw Error(ErrorCode::InvalidArgument, "scale_intrinsics: scale factors must be finite and positive, got " +
-                                                std::to_string(sx) + " and " + std::to_string(sy));
-  }
-  std::array<double, 9> scaled = K;
-  scaled[0] = K[0] * sx;
-  scaled[1] = K[1] * sx;
-  scaled[2] = (K[2] + 0.5) * sx - 0.5;
-  scaled[4] = K[4] * sy;
-  scaled[5] = (K[5] + 0.5) * sy - 0.5;
-  return scaled;
 }
 
 void parse_size_argument(const std::string& text, int* width, int* height) {

@@ -46,20 +46,9 @@ Gray16Image read_gray16_image(const std::string& path);
 
 // Resamples with OpenCV: cv::INTER_AREA when neither side grows (it averages
 // every source pixel, avoiding aliasing), cv::INTER_LINEAR otherwise. Both
-// align pixel centres as scale_intrinsics() assumes. Throws InvalidArgument
+// align pixel centres as net::scale_intrinsics() assumes. Throws InvalidArgument
 // for a malformed image or a target size outside 1..kMaxImageSide.
 RgbImage resize_image(const RgbImage& image, int width, int height);
-
-// K for an image resized by sx = new_width / old_width, sy = new_height /
-// old_height (K row-major [fx s cx; 0 fy cy; 0 0 1]):
-//   fx' = fx sx, s' = s sx, fy' = fy sy,
-//   cx' = (cx + 0.5) sx - 0.5, cy' = (cy + 0.5) sy - 0.5.
-// Resizing scales the continuous image plane whose edge is at -0.5 (see the
-// pixel convention above), so a point at x maps to (x + 0.5) sx - 0.5; this
-// is also what cv::resize samples. DPSNet's own loader scales cx by sx alone,
-// which shifts the image by 0.5 (1 - sx) pixels, a quarter pixel at half size.
-// Throws InvalidArgument unless sx and sy are finite and positive.
-std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy);
 
 // Parses a --size argument "WIDTHxHEIGHT" (or "WIDTHXHEIGHT"). Throws
 // InvalidArgument naming the text otherwise.

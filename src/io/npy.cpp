@@ -9,13 +9,13 @@
 #include <bit>
 #include <cerrno>
 #include <cstring>
-#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <optional>
 #include <string_view>
 
 #include "io/atomic_file.hpp"
+#include "io/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
@@ -213,12 +213,7 @@ std::vector<T> convert(const NpyArray& array) {
 }  // namespace
 
 NpyArray read_npy(const std::string& path) {
-  std::error_code error;
-  const auto status = std::filesystem::status(path, error);
-  if (error) fail(path, "cannot open: " + error.message());
-  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
-  const uintmax_t file_size = std::filesystem::file_size(path, error);
-  if (error) fail(path, "cannot determine the size: " + error.message());
+  const uint64_t file_size = io::regular_file_size(path);
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
 

@@ -14,6 +14,7 @@
 #include <map>
 #include <string_view>
 
+#include "util/printable.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {
@@ -32,26 +33,10 @@ constexpr double kRotationTolerance = 1e-3;
 // matrix product may leave a rounding error away from exact.
 constexpr double kIntrinsicsTolerance = 1e-9;
 constexpr size_t kMaxListedNames = 20;
+// How much of a token from a possibly binary file a message shows.
+constexpr size_t kShownChars = 40;
 
 [[noreturn]] void fail(const std::string& what) { throw Error(ErrorCode::InvalidInput, what); }
-
-// A token from a possibly binary file, made safe to put into a one-line message.
-std::string printable(std::string_view token) {
-  constexpr size_t kMaxChars = 40;
-  std::string out;
-  for (size_t i = 0; i < token.size() && i < kMaxChars; ++i) {
-    const auto c = static_cast<unsigned char>(token[i]);
-    if (c >= 0x20 && c < 0x7f) {
-      out += static_cast<char>(c);
-    } else {
-      char escaped[5];
-      std::snprintf(escaped, sizeof escaped, "\\x%02x", c);
-      out += escaped;
-    }
-  }
-  if (token.size() > kMaxChars) out += "...";
-  return out;
-}
 
 std::string format_number(double value) {
   char text[32];
@@ -115,12 +100,12 @@ double parse_number(const TextFile& file, std::string_view token, const std::str
   double value = 0;
   const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), value);
   if (status == std::errc::result_out_of_range) {
-    file.error(what + " '" + printable(token) + "' is out of the range of a double");
+    file.error(what + " '" + printable(token, kShownChars) + "' is out of the range of a double");
   }
   if (status != std::errc() || end != text.data() + text.size()) {
-    file.error("expected a number for " + what + ", found '" + printable(token) + "'");
+    file.error("expected a number for " + what + ", found '" + printable(token, kShownChars) + "'");
   }
-  if (!std::isfinite(value)) file.error(what + " is not finite ('" + printable(token) + "')");
+  if (!std::isfinite(value)) file.error(what + " is not finite ('" + printable(token, kShownChars) + "')");
   return value;
 }
 
@@ -128,7 +113,7 @@ uint64_t parse_unsigned(const TextFile& file, std::string_view token, const std:
   uint64_t value = 0;
   const auto [end, status] = std::from_chars(token.data(), token.data() + token.size(), value);
   if (status != std::errc() || end != token.data() + token.size()) {
-    file.error("expected a non-negative integer for " + what + ", found '" + printable(token) + "'");
+    file.error("expected a non-negative integer for " + what + ", found '" + printable(token, kShownChars) + "'");
   }
   return value;
 }
@@ -274,7 +259,7 @@ struct ColmapCamera {
 int parse_size(const TextFile& file, std::string_view token, const char* what) {
   const uint64_t value = parse_unsigned(file, token, what);
   if (value == 0 || value > static_cast<uint64_t>(std::numeric_limits<int>::max())) {
-    file.error(std::string(what) + " " + printable(token) + " is not a plausible image size");
+    file.error(std::string(what) + " " + printable(token, kShownChars) + " is not a plausible image size");
   }
   return static_cast<int>(value);
 }
@@ -297,7 +282,7 @@ std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
     } else if (model == "SIMPLE_PINHOLE") {
       param_count = 3;  // f cx cy
     } else {
-      file.error("camera model '" + printable(model) +
+      file.error("camera model '" + printable(model, kShownChars) +
                  "' is not supported: vkdps needs distortion-free PINHOLE or SIMPLE_PINHOLE "
                  "cameras; undistort the images first with `colmap image_undistorter` and load "
                  "its output folder");
@@ -391,14 +376,15 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
                  " defines: " + list_camera_ids(cameras) + ")");
     }
     if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
-      file.error("image " + printable(image_name) + " listed twice (first on line " + std::to_string(it->second) + ")");
+      file.error("image " + printable(image_name, kShownChars) + " listed twice (first on line " +
+                 std::to_string(it->second) + ")");
     }
     // NAME is relative to the images folder (COLMAP's image_path): an absolute
     // path or a ".." would let a hostile model make vkdps read any file.
     const fs::path relative_name(image_name);
     if (relative_name.is_absolute() ||
         std::find(relative_name.begin(), relative_name.end(), fs::path("..")) != relative_name.end()) {
-      file.error("image name " + printable(image_name) + " is not a path inside the images folder");
+      file.error("image name " + printable(image_name, kShownChars) + " is not a path inside the images folder");
     }
     const fs::path image_path = root / "images" / image_name;
     if (!is_file(image_path)) file.error("image file " + image_path.string() + " does not exist");

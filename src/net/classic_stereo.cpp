@@ -52,16 +52,6 @@ std::vector<float> classic_grey_levels(const ViewInput& view, int w, int h) {
   return to_vector(grey_image(view, w, h));
 }
 
-std::array<double, 9> downscaled_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
-  std::array<double, 9> k = K;
-  k[0] *= sx;
-  k[1] *= sx;
-  k[2] = (K[2] + 0.5) * sx - 0.5;
-  k[4] *= sy;
-  k[5] = (K[5] + 0.5) * sy - 0.5;
-  return k;
-}
-
 ClassicStereo::ClassicStereo(GpuContext& gpu, const ClassicOptions& options) : gpu_(gpu), options_(options) {
   if (options.downscale < 1 || options.zncc_radius < 1 || options.filter_radius < 1 || !(options.filter_eps > 0))
     throw Error(ErrorCode::InvalidArgument, "classic stereo: downscale, radii and eps must be positive");
@@ -116,7 +106,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   vk::CommandRecorder recorder(gpu_.device());
   ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
   recorder.begin();
-  const auto K_ref = downscaled_intrinsics(input.reference.K, sx, sy);
+  const auto K_ref = scale_intrinsics(input.reference.K, sx, sy);
   for (int l0 = 0; l0 < L; l0 += chunk) {
     const int n = std::min(chunk, L - l0);
     const size_t count = n * plane;
@@ -134,8 +124,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
       sweep.min_depth = input.min_depth;
       sweep.first_label = l0;
       sweep.label_count = n;
-      sweep.geometry =
-          ops::plane_sweep_geometry(K_ref, downscaled_intrinsics(input.sources[j].K, sx, sy), rel.R, rel.t);
+      sweep.geometry = ops::plane_sweep_geometry(K_ref, scale_intrinsics(input.sources[j].K, sx, sy), rel.R, rel.t);
       ops::record_plane_sweep(ctx, sweep);
       ops::ZnccCostArgs zncc{greys_span.sub(0, plane),
                              span(warped, count),

@@ -36,10 +36,6 @@ struct ClassicOutputs {
 // Grey levels in [0, 1] of a view's image, resized to w x h (area averaging).
 std::vector<float> classic_grey_levels(const ViewInput& view, int w, int h);
 
-// Intrinsics for an image resampled by 1/downscale, with pixel centres at integers:
-// x' = (x + 0.5) / s - 0.5.
-std::array<double, 9> downscaled_intrinsics(const std::array<double, 9>& K, double sx, double sy);
-
 class ClassicStereo {
  public:
   ClassicStereo(GpuContext& gpu, const ClassicOptions& options = {});

@@ -36,7 +36,6 @@ class DeviceWeights {
   const ops::ConvWeights& conv(const ConvSpec& spec) const;
   // dres0[0] or context[0].
   const SplitConv& split(const ConvSpec& spec) const;
-  size_t bytes() const { return buffer_.size(); }
 
  private:
   vk::Buffer buffer_;

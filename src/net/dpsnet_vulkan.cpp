@@ -205,7 +205,7 @@ void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, in
                   (labels > 2 ? "At this size at most " + std::to_string(labels) + " labels fit"
                               : std::string("No label count fits at this size")) +
                   "; with " + std::to_string(L) + " labels about " + std::to_string(static_cast<int>(W * scale)) + "x" +
-                  std::to_string(static_cast<int>(H * scale)) + " does (--size)");
+                  std::to_string(static_cast<int>(H * scale)) + " does");
 }
 
 }  // namespace

@@ -91,11 +91,6 @@ int winograd_strip_tiles(int out_w, int dilation) {
 }
 
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
-                     const float* scale, const float* shift) {
-  return pack_conv(in_channels, out_channels, taps, weights, bias, scale, shift, ConvLayout::Direct);
-}
-
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout) {
   if (layout == ConvLayout::Winograd2x2 && taps != 9 && taps != 27)
     throw Error(ErrorCode::InvalidArgument,

@@ -1,16 +1,14 @@
-// Pieces shared by conv2d and conv3d: the activation enum, the fused
-// epilogue, and the host-side weight packing both shaders read.
+// Pieces shared by conv2d and conv3d: the fused epilogue and the host-side weight packing both shaders read.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
 #include <vector>
 
+#include "ops/activation.hpp"
 #include "ops/op_context.hpp"
 
 namespace vkdps::ops {
-
-enum class Activation : uint32_t { None = 0, ReLU = 1, LeakyReLU = 2 };  // LeakyReLU slope 0.1
 
 // Output channels are packed in blocks of this many (see conv_tiling for how
 // the shaders split them over invocations).
@@ -50,10 +48,7 @@ struct PackedConv {
 
 // `weights` is PyTorch's [out][in][taps] layout with `taps` = kh*kw or kd*kh*kw.
 // `bias`, `scale`, `shift` are per output channel and may be null.
-// This overload packs the Direct layout.
-PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
-                     const float* scale, const float* shift);
-// The same in a chosen layout; Winograd2x2 needs taps = 9 (3x3) or 27 (3x3x3).
+// Packed in `layout`; Winograd2x2 needs taps = 9 (3x3) or 27 (3x3x3).
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout);
 

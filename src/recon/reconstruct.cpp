@@ -17,6 +17,7 @@
 #include "io/image.hpp"
 #include "io/npy.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_input.hpp"
 #include "recon/colmap_workspace.hpp"
 #include "recon/pairs.hpp"
 #include "recon/view_selection.hpp"
@@ -68,8 +69,8 @@ class ImageCache {
     Loaded loaded{io::read_image(v.image_path), v.K};
     io::check_image_size(v, loaded.image.width, loaded.image.height);
     if (width_ > 0 && (loaded.image.width != width_ || loaded.image.height != height_)) {
-      loaded.K = io::scale_intrinsics(v.K, static_cast<double>(width_) / loaded.image.width,
-                                      static_cast<double>(height_) / loaded.image.height);
+      loaded.K = net::scale_intrinsics(v.K, static_cast<double>(width_) / loaded.image.width,
+                                       static_cast<double>(height_) / loaded.image.height);
       loaded.image = io::resize_image(loaded.image, width_, height_);
     }
     ++decoded_;
@@ -166,8 +167,8 @@ void write_png(const fs::path& path, const cv::Mat& image) {
 }
 
 void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit) {
-  io::DepthMap depth{result.depth.width, result.depth.height, result.depth.values};
-  io::DepthMap confidence{result.confidence.width, result.confidence.height, result.confidence.values};
+  DepthMap depth = result.depth;
+  DepthMap confidence = result.confidence;
   // Beyond the farthest finite plane is the plane at infinity: invalid, as in `vkdps run`.
   for (size_t i = 0; i < depth.values.size(); ++i) {
     float& d = depth.values[i];

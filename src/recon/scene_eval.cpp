@@ -14,6 +14,7 @@
 #include "io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_input.hpp"
 #include "recon/fusion.hpp"
 #include "vkdps/error.hpp"
 
@@ -92,13 +93,13 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     const std::string stem = fs::path(view.name).replace_extension("").string();
     const fs::path depth_path = out / "depth" / (stem + ".npy");
     if (!fs::is_regular_file(depth_path)) continue;
-    const io::DepthMap pred = io::read_depth(depth_path.string());
-    io::DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
+    const DepthMap pred = io::read_depth(depth_path.string());
+    DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
     // Ground-truth points at the ground truth's own size, with K scaled to it from the calibrated size.
     const int calibrated_w = view.width > 0 ? view.width : gt.width,
               calibrated_h = view.height > 0 ? view.height : gt.height;
-    const auto K_gt = io::scale_intrinsics(view.K, static_cast<double>(gt.width) / calibrated_w,
-                                           static_cast<double>(gt.height) / calibrated_h);
+    const auto K_gt = net::scale_intrinsics(view.K, static_cast<double>(gt.width) / calibrated_w,
+                                            static_cast<double>(gt.height) / calibrated_h);
     Eigen::Matrix3d K, R;
     Eigen::Vector3d t;
     for (int r = 0; r < 3; ++r) {

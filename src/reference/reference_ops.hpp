@@ -9,9 +9,11 @@
 #include <cstdint>
 #include <vector>
 
+#include "ops/activation.hpp"
+
 namespace vkdps::reference {
 
-enum class Activation { None, ReLU, LeakyReLU };  // LeakyReLU slope 0.1
+using ops::Activation;
 
 struct Epilogue {
   const float* bias = nullptr;   // per output channel, or null

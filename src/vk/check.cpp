@@ -47,7 +47,8 @@ void throw_vk_error(VkResult result, const char* what) {
     case VK_ERROR_OUT_OF_HOST_MEMORY:
       throw Error(ErrorCode::OutOfMemory, message + " (host memory exhausted)");
     case VK_ERROR_OUT_OF_DEVICE_MEMORY:
-      throw Error(ErrorCode::OutOfMemory, message + " (device memory exhausted; try a smaller --size or fewer labels)");
+      throw Error(ErrorCode::OutOfMemory,
+                  message + " (device memory exhausted; a smaller image or fewer labels need less)");
     case VK_ERROR_DEVICE_LOST:
       throw Error(ErrorCode::DeviceLost, message + " (the driver lost the device; the context must be recreated)");
     case VK_ERROR_INCOMPATIBLE_DRIVER:

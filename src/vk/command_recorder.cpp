@@ -72,7 +72,6 @@ void CommandRecorder::begin() {
   active_ = command_buffer_;
   written_since_barrier_.clear();
   read_since_barrier_.clear();
-  dispatch_count_ = 0;
   barrier_count_ = 0;
   recording_ = true;
 }
@@ -85,7 +84,6 @@ void CommandRecorder::begin_external(VkCommandBuffer command_buffer) {
   active_ = command_buffer;
   written_since_barrier_.clear();
   read_since_barrier_.clear();
-  dispatch_count_ = 0;
   barrier_count_ = 0;
   recording_ = true;
   // Whatever the application recorded or submitted before (e.g. writing the
@@ -278,7 +276,6 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
           vkCmdDispatch(active_, count_x, count_y, count_z);
         else
           vkCmdDispatchBase(active_, x, y, z, count_x, count_y, count_z);
-        ++dispatch_count_;
       }
 }
 

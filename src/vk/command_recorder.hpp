@@ -71,7 +71,6 @@ class CommandRecorder {
     wait();
   }
 
-  uint32_t dispatch_count() const { return dispatch_count_; }
   uint32_t barrier_count() const { return barrier_count_; }
 
   // Test only: records no barrier between dispatches and copies, however they
@@ -100,7 +99,6 @@ class CommandRecorder {
   bool pending_ = false;
   std::set<VkBuffer> written_since_barrier_;
   std::set<VkBuffer> read_since_barrier_;
-  uint32_t dispatch_count_ = 0;
   uint32_t barrier_count_ = 0;
   bool skip_barriers_for_testing_ = false;
 };

@@ -122,13 +122,10 @@ void check_device_requirements(VkPhysicalDevice physical) {
 void Device::query_properties() {
   vkGetPhysicalDeviceProperties(physical_.handle, &properties_);
   vkGetPhysicalDeviceMemoryProperties(physical_.handle, &memory_);
-  VkPhysicalDeviceSubgroupProperties subgroup{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
   VkPhysicalDeviceMaintenance3Properties maintenance3{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
-  subgroup.pNext = &maintenance3;
   VkPhysicalDeviceProperties2 props2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
-  props2.pNext = &subgroup;
+  props2.pNext = &maintenance3;
   vkGetPhysicalDeviceProperties2(physical_.handle, &props2);
-  subgroup_size_ = subgroup.subgroupSize;
   max_allocation_size_ = maintenance3.maxMemoryAllocationSize;
 }
 

@@ -53,11 +53,9 @@ class Device {
   // vkQueueSubmit under a lock: a VkQueue must be externally synchronised, and
   // several engines (threads) may share this device's queue.
   void submit(const VkSubmitInfo& info, VkFence fence) const;
-  bool adopted() const { return !owns_device_; }
   uint32_t queue_family() const { return queue_family_; }
   const VkPhysicalDeviceLimits& limits() const { return properties_.limits; }
   const VkPhysicalDeviceMemoryProperties& memory_properties() const { return memory_; }
-  uint32_t subgroup_size() const { return subgroup_size_; }
   bool timestamps_supported() const { return timestamp_valid_bits_ > 0; }
   float timestamp_period_ns() const { return properties_.limits.timestampPeriod; }
   // Largest single allocation the driver accepts (maxMemoryAllocationSize).
@@ -70,7 +68,6 @@ class Device {
   VkDevice device_ = VK_NULL_HANDLE;
   VkQueue queue_ = VK_NULL_HANDLE;
   uint32_t queue_family_ = 0;
-  uint32_t subgroup_size_ = 0;
   uint32_t timestamp_valid_bits_ = 0;
   VkDeviceSize max_allocation_size_ = 0;
   bool owns_device_ = true;

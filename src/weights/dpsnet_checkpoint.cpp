@@ -187,8 +187,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
         stored = to_float32(x);
       }
       if (!stored) {
-        fail(file,
-             "folded " + name + " is not finite in " + dtype_name + " (negative running_var, or too large for --fp16)");
+        fail(file, "folded " + name + " is not finite in " + dtype_name +
+                       " (a negative running_var, or too large for " + dtype_name + ")");
       }
       tensor.values.push_back(*stored);
     }

@@ -13,6 +13,7 @@
 #include <unordered_map>
 #include <utility>
 
+#include "util/printable.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::pickle {
@@ -63,22 +64,8 @@ constexpr std::array kAllowed = {
     AllowedGlobal{"torch", "BoolStorage", Callable::StorageTypeGlobal, StorageType::Bool},
 };
 
-// Module and name as a message shows them; hostile bytes are escaped.
-std::string printable(std::string_view text) {
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string out;
-  for (const char c : text.substr(0, 200)) {
-    const auto byte = static_cast<unsigned char>(c);
-    if (byte >= 0x20 && byte < 0x7F) {
-      out += c;
-    } else {
-      out += "\\x";
-      out += kHex[byte >> 4];
-      out += kHex[byte & 0xFu];
-    }
-  }
-  return text.size() > 200 ? out + "..." : out;
-}
+// How much of a module, name or storage key a message shows.
+constexpr size_t kShownChars = 200;
 
 }  // namespace
 
@@ -313,7 +300,7 @@ class Unpickler::Machine {
         return v;
       }
     }
-    fail("the pickle references the global " + printable(module) + "." + printable(name) +
+    fail("the pickle references the global " + printable(module, kShownChars) + "." + printable(name, kShownChars) +
          ", which a checkpoint may not use (only tensors, storages and plain containers are allowed); refused "
          "without running anything");
   }
@@ -425,7 +412,7 @@ class Unpickler::Machine {
     ref.type = kAllowed[static_cast<size_t>(f[1]->global)].storage;
     ref.root_numel = static_cast<uint64_t>(f[4]->integer);
     if (ref.root_numel > (uint64_t{1} << 62) / element_size(ref.type))
-      fail("storage " + printable(ref.key) + " is too large");
+      fail("storage " + printable(ref.key, kShownChars) + " is too large");
     ref.numel = ref.root_numel;
     if (fields == 6 && f[5]->kind != Kind::None) {
       // (view_key, offset, view_size): a slice of the root storage.
@@ -438,12 +425,13 @@ class Unpickler::Machine {
       ref.view_offset = static_cast<uint64_t>(view->items[1]->integer);
       ref.numel = static_cast<uint64_t>(view->items[2]->integer);
       if (ref.view_offset > ref.root_numel || ref.numel > ref.root_numel - ref.view_offset) {
-        fail("storage view " + printable(view->items[0]->text) + " lies outside storage " + printable(ref.key));
+        fail("storage view " + printable(view->items[0]->text, kShownChars) + " lies outside storage " +
+             printable(ref.key, kShownChars));
       }
     }
     const auto [it, inserted] = owner_.storages_.emplace(ref.key, ref);
     if (!inserted && (it->second.type != ref.type || it->second.root_numel != ref.root_numel)) {
-      fail("storage " + printable(ref.key) + " is declared twice with different types or sizes");
+      fail("storage " + printable(ref.key, kShownChars) + " is declared twice with different types or sizes");
     }
     Value* storage = make(Kind::Storage);
     storage->storage = std::move(ref);

@@ -15,6 +15,7 @@
 
 #include "io/atomic_file.hpp"
 #include "io/bounded_file.hpp"
+#include "util/printable.hpp"
 #include "weights/half_float.hpp"
 #include "vkdps/error.hpp"
 
@@ -148,23 +149,6 @@ bool is_valid_name(std::string_view name) {
     i += length;
   }
   return true;
-}
-
-// Names from a corrupt file may hold any bytes; show them safely.
-std::string printable(std::string_view text) {
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string out;
-  for (const char c : text) {
-    const auto byte = static_cast<unsigned char>(c);
-    if (byte >= 0x20 && byte < 0x7F) {
-      out += c;
-    } else {
-      out += "\\x";
-      out += kHex[byte >> 4];
-      out += kHex[byte & 0xFu];
-    }
-  }
-  return out;
 }
 
 std::string hex32(uint32_t value) {
