@@ -52,7 +52,7 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 # library (which the CLI, the benchmark and the tests use) and the shared one.
 add_library(vkdps_objects OBJECT
   src/error.cpp
-  src/util/printable.cpp
+  src/util/text.cpp
   src/vk/check.cpp
   src/vk/instance.cpp
   src/vk/device.cpp
@@ -85,6 +85,7 @@ add_library(vkdps_objects OBJECT
   src/io/npy.cpp
   src/io/atomic_file.cpp
   src/net/dpsnet_architecture.cpp
+  src/net/dpsnet_weights.cpp
   src/net/dpsnet_input.cpp
   src/net/device_weights.cpp
   src/net/dpsnet_vulkan.cpp

@@ -21,15 +21,16 @@
 #include <random>
 
 #include "io/image.hpp"
+#include "io/npy.hpp"
 #include "io/scene.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_input.hpp"
 #include "net/dpsnet_vulkan.hpp"
+#include "net/dpsnet_weights.hpp"
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
 #include "ops/plane_sweep.hpp"
-#include "io/npy.hpp"
 #include "reference/classic_reference.hpp"
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
@@ -211,7 +212,7 @@ OpCase warp_case(GpuContext& gpu, int labels, int c_feat, int h, int w, std::mt1
     a.h = h;
     a.w = w;
     a.labels = a.label_count = labels;
-    a.min_depth = 0.5f;
+    a.min_depth = kDefaultMinDepth;
     a.geometry = geometry;
     ops::record_plane_sweep(ctx, a);
   };
@@ -232,7 +233,7 @@ OpCase regression_case(GpuContext& gpu, int labels, int h, int w, int oh, int ow
   c.flop = 0;
   c.bytes = 4.0 * (2.0 * 4 * labels * oh * ow + oh * ow);  // two passes of four taps per label per pixel
   c.record = [=](ops::OpContext& ctx) {
-    ops::record_depth_regression(ctx, {in->span(), out->span(), labels, h, w, oh, ow, 0.5f});
+    ops::record_depth_regression(ctx, {in->span(), out->span(), labels, h, w, oh, ow, kDefaultMinDepth});
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
@@ -327,7 +328,7 @@ int main(int argc, char** argv) {
   CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
   std::string device, json_path, filter, weights_path, scene_dir, depth_out;
   std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x2";
-  int repeats = 5, labels = 64, e2e_runs = 3;
+  int repeats = 5, labels = kDefaultLabels, e2e_runs = 3;
   bool tiny = false, no_ops = false, no_e2e = false;
   app.add_option("--device", device, "device index or name substring");
   app.add_option("--json", json_path, "write every figure to this JSON file");
@@ -494,7 +495,7 @@ int main(int argc, char** argv) {
         // Random weights of DPSNet's shapes: the timing does not depend on their values.
         std::vector<WeightTensor> tensors;
         std::mt19937 rng(3);
-        for (const auto& [name, shape] : dpsnet_weight_schema()) {
+        for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
           size_t n = 1;
           for (auto d : shape) n *= static_cast<size_t>(d);
           tensors.push_back({name, shape, random_values(n, rng, -0.05f, 0.05f)});

@@ -34,6 +34,9 @@ add_link_options(-fsanitize=fuzzer,address,undefined)
 set(VKDPS_ROOT ${CMAKE_CURRENT_SOURCE_DIR}/..)
 add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/error.cpp
+  ${VKDPS_ROOT}/src/util/text.cpp
+  ${VKDPS_ROOT}/src/net/dpsnet_architecture.cpp
+  ${VKDPS_ROOT}/src/net/dpsnet_weights.cpp
   ${VKDPS_ROOT}/src/io/atomic_file.cpp
   ${VKDPS_ROOT}/src/io/depth_io.cpp
   ${VKDPS_ROOT}/src/io/image.cpp

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "net/dpsnet_weights.hpp"
 #include "vkdps/error.hpp"
 #include "weights/weights_file.hpp"
 
@@ -61,7 +62,7 @@ bool fix_checksums(std::vector<uint8_t>& bytes) {
 void parse_and_validate(const std::vector<uint8_t>& bytes) {
   try {
     const vkdps::WeightsFile file = vkdps::WeightsFile::parse(bytes, "fuzz input");
-    vkdps::validate_dpsnet_weights(file, "fuzz input");
+    vkdps::net::validate_dpsnet_weights(file, "fuzz input");
   } catch (const vkdps::Error&) {
   }
 }

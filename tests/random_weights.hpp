@@ -6,6 +6,7 @@
 #include <cmath>
 #include <random>
 
+#include "net/dpsnet_weights.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps::testing {
@@ -13,7 +14,7 @@ namespace vkdps::testing {
 inline WeightsFile random_dpsnet_weights(uint32_t seed) {
   std::mt19937 rng(seed);
   std::vector<WeightTensor> tensors;
-  for (const auto& [name, shape] : dpsnet_weight_schema()) {
+  for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
     WeightTensor t{name, shape, {}};
     size_t count = 1, fan_in = 1;
     for (size_t d = 0; d < shape.size(); ++d) {

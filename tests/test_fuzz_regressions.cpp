@@ -22,9 +22,10 @@
 #include "io/image.hpp"
 #include "io/npy.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_weights.hpp"
+#include "source_dir.hpp"
 #include "vkdps/error.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
-#include "source_dir.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -82,7 +83,7 @@ const std::map<std::string, Check>& checks() {
   static const std::map<std::string, Check> kChecks = {
       {"fuzz_weights_file",
        [](const fs::path& input, const fs::path&) {
-         EXPECT_THROW(validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
+         EXPECT_THROW(net::validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
        }},
       {"fuzz_torch_checkpoint",
        [](const fs::path& input, const fs::path&) {

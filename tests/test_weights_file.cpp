@@ -21,9 +21,12 @@
 #include <vector>
 
 #include "io/npy.hpp"
-#include "vkdps/error.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
+#include "net/dpsnet_weights.hpp"
 #include "source_dir.hpp"
+#include "vkdps/error.hpp"
+#include "vkdps/vkdps.hpp"
+#include "weights/bytes.hpp"
+#include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -80,7 +83,7 @@ void reseal_data(std::vector<uint8_t>& bytes) {
 // The message parse() throws, or "" if it accepts the bytes.
 std::string parse_error(const std::vector<uint8_t>& bytes) {
   try {
-    WeightsFile::parse(bytes, "crafted.vkw");
+    WeightsFile::parse(bytes, "crafted.vkdpsw");
   } catch (const Error& error) {
     EXPECT_EQ(error.code(), ErrorCode::InvalidInput);
     return error.what();
@@ -90,7 +93,7 @@ std::string parse_error(const std::vector<uint8_t>& bytes) {
 
 std::string validate_error(const WeightsFile& file) {
   try {
-    validate_dpsnet_weights(file, "model.vkw");
+    net::validate_dpsnet_weights(file, "model.vkdpsw");
   } catch (const Error& error) {
     EXPECT_EQ(error.code(), ErrorCode::InvalidInput);
     return error.what();
@@ -119,7 +122,7 @@ std::vector<WeightTensor> random_dpsnet_tensors(unsigned seed) {
   std::mt19937 rng(seed);
   std::normal_distribution<float> normal(0.0f, 0.1f);
   std::vector<WeightTensor> tensors;
-  for (const auto& [name, shape] : dpsnet_weight_schema()) {
+  for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
     size_t count = 1;
     for (const int64_t dim : shape) count *= static_cast<size_t>(dim);
     WeightTensor tensor{name, shape, std::vector<float>(count)};
@@ -130,7 +133,7 @@ std::vector<WeightTensor> random_dpsnet_tensors(unsigned seed) {
 }
 
 WeightsFile parse_tensors(const std::vector<WeightTensor>& tensors, bool fp16 = false) {
-  return WeightsFile::parse(WeightsFile::serialize({}, tensors, fp16), "model.vkw");
+  return WeightsFile::parse(WeightsFile::serialize({}, tensors, fp16), "model.vkdpsw");
 }
 
 class TempDir {
@@ -152,13 +155,15 @@ class TempDir {
 // --- Round trips -----------------------------------------------------------
 
 TEST(WeightsFile, RoundTripF32IsExact) {
-  const WeightsHeader header{"dpsnet", 48, 0.25f, 32};
+  const WeightsHeader header{"dpsnet", 32};
   const auto tensors = small_tensors();
-  const WeightsFile file = WeightsFile::parse(WeightsFile::serialize(header, tensors, false), "x");
+  const std::vector<uint8_t> bytes = WeightsFile::serialize(header, tensors, false);
+  const WeightsFile file = WeightsFile::parse(bytes, "x");
   EXPECT_EQ(file.header().architecture, "dpsnet");
-  EXPECT_EQ(file.header().default_labels, 48);
-  EXPECT_EQ(file.header().default_min_depth, 0.25f);
   EXPECT_EQ(file.header().feature_channels, 32);
+  // The format's default label count and minimum depth (bytes 32 and 36) hold the one set of defaults.
+  EXPECT_EQ(bytes::read_u32(bytes.data() + 32), static_cast<uint32_t>(kDefaultLabels));
+  EXPECT_EQ(std::bit_cast<float>(bytes::read_u32(bytes.data() + 36)), kDefaultMinDepth);
   ASSERT_EQ(file.tensors().size(), 2u);
   for (size_t i = 0; i < tensors.size(); ++i) {
     EXPECT_EQ(file.tensors()[i].name, tensors[i].name);  // table order is kept
@@ -207,7 +212,7 @@ TEST(WeightsFile, RandomF16IsWithinHalfAnUlp) {
 
 TEST(WeightsFile, SaveAndLoadThroughTheFileSystem) {
   TempDir dir;
-  const std::string path = dir.file("model.vkw");
+  const std::string path = dir.file("model.vkdpsw");
   WeightsFile::save(path, {}, small_tensors(), false);
   WeightsFile::save(path, {}, small_tensors(), true);  // replaces the first one
   const WeightsFile file = WeightsFile::load(path);
@@ -220,11 +225,12 @@ TEST(WeightsFile, SaveAndLoadThroughTheFileSystem) {
   EXPECT_EQ(entries, 1u) << "the temporary file must be renamed away";
 
   try {
-    WeightsFile::save(dir.file("no/such/dir.vkw"), {}, small_tensors(), false);
+    WeightsFile::save(dir.file("no/such/dir.vkdpsw"), {}, small_tensors(), false);
     FAIL() << "saving into a missing directory must throw";
   } catch (const Error& error) {
     EXPECT_EQ(error.code(), ErrorCode::Io);
-    EXPECT_EQ(std::string(error.what()).rfind(dir.file("no/such/dir.vkw") + ": cannot create", 0), 0u) << error.what();
+    EXPECT_EQ(std::string(error.what()).rfind(dir.file("no/such/dir.vkdpsw") + ": cannot create", 0), 0u)
+        << error.what();
   }
 }
 
@@ -260,7 +266,7 @@ TEST(WeightsFile, LayoutMatchesFormatDocument) {
 // --- DPSNet schema ---------------------------------------------------------
 
 TEST(DpsnetSchema, HasEveryConvolutionAndFoldedBias) {
-  const auto schema = dpsnet_weight_schema();
+  const auto schema = net::dpsnet_weight_schema();
   // 80 convolutions, 71 of them followed by a BatchNorm and so given a bias.
   ASSERT_EQ(schema.size(), 151u);
   std::set<std::string> names;
@@ -329,7 +335,7 @@ TEST(DpsnetSchema, RejectsMissingTensor) {
   auto tensors = random_dpsnet_tensors(2);
   std::erase_if(tensors, [](const WeightTensor& t) { return t.name == "feature_extraction.layer1.0.conv1.0.0.bias"; });
   const std::string message = validate_error(parse_tensors(tensors));
-  EXPECT_NE(message.find("model.vkw: not DPSNet weights"), std::string::npos) << message;
+  EXPECT_NE(message.find("model.vkdpsw: not DPSNet weights"), std::string::npos) << message;
   EXPECT_NE(message.find("missing 1 tensor (first: feature_extraction.layer1.0.conv1.0.0.bias)"), std::string::npos)
       << message;
 }
@@ -393,7 +399,7 @@ TEST(WeightsFileParse, RejectsWrongMagic) {
   auto bytes = small_file();
   bytes[3] = 'X';
   const std::string message = parse_error(bytes);
-  EXPECT_EQ(message.rfind("crafted.vkw: not a vkdps weights file (wrong magic)", 0), 0u) << message;
+  EXPECT_EQ(message.rfind("crafted.vkdpsw: not a vkdps weights file (wrong magic)", 0), 0u) << message;
 }
 
 TEST(WeightsFileParse, RejectsUnsupportedVersion) {
@@ -408,7 +414,7 @@ TEST(WeightsFileParse, RejectsTruncationAnywhere) {
                             kDataOffset + 30, kFileSize - 1}) {
     const std::vector<uint8_t> cut(bytes.begin(), bytes.begin() + size);
     const std::string message = parse_error(cut);
-    EXPECT_NE(message.find("crafted.vkw: truncated"), std::string::npos) << "at " << size << ": " << message;
+    EXPECT_NE(message.find("crafted.vkdpsw: truncated"), std::string::npos) << "at " << size << ": " << message;
   }
 }
 
@@ -574,7 +580,7 @@ TEST(WeightsFileParse, RejectsBadHeaderFields) {
 
 TEST(WeightsFile, LoadNamesThePath) {
   TempDir dir;
-  const std::string missing = dir.file("absent.vkw");
+  const std::string missing = dir.file("absent.vkdpsw");
   try {
     WeightsFile::load(missing);
     FAIL() << "loading a missing file must throw";
@@ -582,7 +588,7 @@ TEST(WeightsFile, LoadNamesThePath) {
     EXPECT_EQ(error.code(), ErrorCode::InvalidInput);
     EXPECT_EQ(std::string(error.what()).rfind(missing + ": cannot open", 0), 0u) << error.what();
   }
-  const std::string cut = dir.file("cut.vkw");
+  const std::string cut = dir.file("cut.vkdpsw");
   const auto bytes = small_file();
   std::ofstream(cut, std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), 150);
   try {
@@ -781,7 +787,7 @@ std::vector<double> raw(const std::string& dir, const std::string& key) {
 // Folds the raw checkpoint entries in double, independently of the converter,
 // and compares with what `file` holds.
 void expect_folded(const WeightsFile& file, const std::string& dir, double relative_tolerance) {
-  const auto schema = dpsnet_weight_schema();
+  const auto schema = net::dpsnet_weight_schema();
   std::set<std::string> with_bias;
   for (const auto& [name, shape] : schema) {
     if (name.ends_with(".bias")) with_bias.insert(name.substr(0, name.size() - 5) + ".weight");
@@ -873,7 +879,7 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   std::vector<Case> cases;
   for (const char* checkpoint : {"legacy.pth.tar", "zip.pth", "fp16.pth", "strided.pth"}) {
     for (const bool fp16 : {false, true}) {
-      const std::string out = dir.file(std::string(checkpoint) + (fp16 ? ".f16" : ".f32") + ".vkw");
+      const std::string out = dir.file(std::string(checkpoint) + (fp16 ? ".f16" : ".f32") + ".vkdpsw");
       cases.push_back(
           {checkpoint, fp16, out,
            std::async(std::launch::async, run_command,
@@ -892,7 +898,7 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
     const WeightsFile python_file = WeightsFile::parse(python_bytes, what + " (Python)");
     expect_identical_tensors(cpp_file, python_file, what);
     EXPECT_TRUE(cpp_bytes == python_bytes) << what << ": the files differ outside the tensors";
-    validate_dpsnet_weights(cpp_file, what);
+    net::validate_dpsnet_weights(cpp_file, what);
   }
 
   // Independently of both converters: the fold of the raw entries.
@@ -900,8 +906,6 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   const WeightsFile f32 = WeightsFile::parse(
       WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(legacy, false, "legacy"), false), "legacy");
   EXPECT_EQ(f32.header().architecture, "dpsnet");
-  EXPECT_EQ(f32.header().default_labels, 64);
-  EXPECT_EQ(f32.header().default_min_depth, 0.5f);
   EXPECT_EQ(f32.header().feature_channels, 32);
   expect_folded(f32, work, 1e-6);
   const std::vector<uint8_t> zip = file_bytes(dir.file("zip.pth"));
@@ -913,7 +917,7 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   // numpy may warn before it).
   for (const char* checkpoint : {"bad.pth", "nonfinite.pth", "negvar.pth"}) {
     const std::string path = dir.file(checkpoint);
-    const CommandResult oracle = run_command(convert + quoted(path) + " -o " + quoted(dir.file("refused.vkw")));
+    const CommandResult oracle = run_command(convert + quoted(path) + " -o " + quoted(dir.file("refused.vkdpsw")));
     EXPECT_EQ(oracle.exit_code, 2) << oracle.output;
     std::string last_line = oracle.output.substr(0, oracle.output.find_last_not_of('\n') + 1);
     last_line = last_line.substr(last_line.find_last_of('\n') + 1);
@@ -934,7 +938,7 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   EXPECT_NE(cpp_conversion_error(dir.file("bad.pth"))
                 .find("bad.pth: not a DPSNet checkpoint: missing 5 keys (first: dres0.0.0.weight"),
             std::string::npos);
-  EXPECT_FALSE(fs::exists(dir.file("refused.vkw")));
+  EXPECT_FALSE(fs::exists(dir.file("refused.vkdpsw")));
 }
 
 }  // namespace

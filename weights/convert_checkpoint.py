@@ -53,8 +53,8 @@ def dpsnet_convolutions():
 
     Keys are the checkpoint's without the `module.` prefix; "X" stands for
     "X.weight" and the BatchNorm's "B.weight", "B.bias", "B.running_mean",
-    "B.running_var". Must match dpsnet_weight_schema() in
-    src/weights/weights_file.cpp.
+    "B.running_var". Must match net::dpsnet_weight_schema() in
+    src/net/dpsnet_weights.cpp (the C++ converter's test compares the bytes).
     """
     convs = []
     fe = "feature_extraction."
@@ -233,7 +233,7 @@ def write_atomically(path, payload):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint", help="dpsnet.pth.tar or any torch.save'd DPSNet state dict")
-    parser.add_argument("-o", "--output", required=True, help="weights file to write (.vkw)")
+    parser.add_argument("-o", "--output", required=True, help="weights file to write (.vkdpsw)")
     parser.add_argument("--fp16", action="store_true", help="store IEEE half floats")
     args = parser.parse_args(argv)
     try:

@@ -35,6 +35,11 @@ namespace vkdps {
 
 class GpuContext;
 
+// The released DPSNet model was trained with 64 depth labels and a minimum
+// depth of 0.5 m: the defaults of a request (and of the CLI).
+constexpr int kDefaultLabels = 64;
+constexpr float kDefaultMinDepth = 0.5f;
+
 struct DeviceInfo {
   uint32_t index = 0;
   std::string name;           // e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
@@ -141,10 +146,10 @@ struct View {
 
 struct DepthRequest {
   View reference;
-  std::vector<View> sources;   // at least one, all the reference's size
-  int labels = 64;             // the released model was trained with 64
-  float min_depth = 0.5f;      // metres; the released model was trained with 0.5
-  bool initial_depth = false;  // DPSNet: also return the depth before cost aggregation
+  std::vector<View> sources;  // at least one, all the reference's size
+  int labels = kDefaultLabels;
+  float min_depth = kDefaultMinDepth;  // metres
+  bool initial_depth = false;          // DPSNet: also return the depth before cost aggregation
   // DPSNet: also copy the depth (float32 metres, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in

@@ -12,6 +12,7 @@
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
+#include "net/dpsnet_weights.hpp"
 #include "runtime/gpu_context.hpp"
 #include "vk/command_recorder.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
@@ -133,7 +134,7 @@ std::shared_ptr<const Weights> Weights::load(const std::string& path) {
   } else {
     data->file = WeightsFile::parse(bytes, path);
   }
-  validate_dpsnet_weights(data->file, path);
+  net::validate_dpsnet_weights(data->file, path);
   return std::shared_ptr<const Weights>(new Weights(std::move(data)));
 }
 

@@ -107,8 +107,8 @@ int cmd_convert(const std::string& checkpoint, const std::string& output, bool f
 struct RunArgs {
   std::string scene, outdir, weights, method = "dpsnet", ref, size, device;
   std::vector<std::string> sources;
-  int labels = 64;
-  float min_depth = 0.5f;
+  int labels = vkdps::kDefaultLabels;
+  float min_depth = vkdps::kDefaultMinDepth;
   bool quiet = false, also_initial = false;
 };
 

@@ -14,7 +14,7 @@
 #include <map>
 #include <string_view>
 
-#include "util/printable.hpp"
+#include "util/text.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {

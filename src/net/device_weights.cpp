@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "net/dpsnet_weights.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::net {

@@ -1,7 +1,8 @@
 // DPSNet's layers as data: every convolution with its weight name, channels,
-// kernel, stride, dilation and padding, exactly as the released model has them
-// (see docs/dpsnet.md). The Vulkan network and the CPU reference network both
-// walk this one description, so they cannot disagree about the architecture.
+// kernel, stride, dilation, padding and activation, exactly as the released
+// model has them (see docs/dpsnet.md). The Vulkan network, the CPU reference
+// network and the weights schema all walk this one description, so they
+// cannot disagree about the architecture.
 #pragma once
 
 #include <array>
@@ -9,12 +10,20 @@
 #include <string>
 #include <vector>
 
+#include "ops/activation.hpp"
+
 namespace vkdps::net {
+
+using ops::Activation;
 
 struct ConvSpec {
   std::string name;  // weight tensor prefix: "<name>.weight" and, when has_bias, "<name>.bias"
   int in = 0, out = 0, kernel = 3, stride = 1, dilation = 1, padding = 1;
   bool has_bias = true;  // true where a folded batch norm follows the conv
+  // Applied to conv + bias; a residual the forward adds to a conv's output
+  // comes after it (see BlockSpec, Architecture::dres and context).
+  Activation activation = Activation::None;
+  int spatial_dims = 2;  // 2: weights [out][in][k][k]; 3: [out][in][k][k][k] over labels, h, w
 };
 
 // PSMNet-style BasicBlock: out = conv2(ReLU(conv1(x))) + (downsample(x) or x), no ReLU after the add.
@@ -40,12 +49,15 @@ struct Architecture {
   std::array<std::array<ConvSpec, 2>, 4> dres;  // dres1..4: c = conv_b(ReLU(conv_a(c))) + c
   ConvSpec classify0;                           // 32 -> 32, ReLU
   ConvSpec classify2;                           // 32 -> 1, no BN
-  std::array<ConvSpec, 7> context;              // each followed by LeakyReLU(0.1)
+  // Each followed by LeakyReLU(0.1); the cost slice is added after the last one's.
+  std::array<ConvSpec, 7> context;
 };
 
 const Architecture& dpsnet_architecture();
 
-// Every ConvSpec of the architecture, in forward order.
+// Every ConvSpec of the architecture in the order DPSNet's modules register
+// their parameters, which is the checkpoint's and the weights file's order:
+// feature extraction, the context network, then the 3D network.
 std::vector<const ConvSpec*> all_convs(const Architecture& arch);
 
 }  // namespace vkdps::net

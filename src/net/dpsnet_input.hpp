@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "vkdps/vkdps.hpp"
+
 namespace vkdps::net {
 
 struct ViewInput {
@@ -27,8 +29,8 @@ struct ViewInput {
 struct DpsnetInput {
   ViewInput reference;
   std::vector<ViewInput> sources;
-  int labels = 64;
-  float min_depth = 0.5f;
+  int labels = kDefaultLabels;
+  float min_depth = kDefaultMinDepth;
 };
 
 // Throws vkdps::Error(InvalidArgument) naming the view and value at fault:

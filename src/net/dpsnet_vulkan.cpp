@@ -14,7 +14,6 @@
 namespace vkdps::net {
 namespace {
 
-using ops::Activation;
 using ops::DeviceSpan;
 
 constexpr int kF = Architecture::kFeatureChannels;
@@ -39,11 +38,10 @@ class Recorder {
       : ctx_{gpu.device(), gpu.pipelines(), recorder}, weights_(weights) {}
 
   // conv2d with the spec's own stride/dilation/padding, on `batch` items.
-  void conv2d(const ConvSpec& spec, Activation act, DeviceSpan in, int h, int w, DeviceSpan out,
-              const DeviceSpan* residual = nullptr, int batch = 1, size_t in_stride = 0, size_t out_stride = 0,
-              size_t res_stride = 0) {
-    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel, spec.stride,
-                           spec.dilation, spec.padding, act,         residual != nullptr};
+  void conv2d(const ConvSpec& spec, DeviceSpan in, int h, int w, DeviceSpan out, const DeviceSpan* residual = nullptr,
+              int batch = 1, size_t in_stride = 0, size_t out_stride = 0, size_t res_stride = 0) {
+    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,     spec.stride,
+                           spec.dilation, spec.padding, spec.activation, residual != nullptr};
     ops::Conv2dArgs args;
     args.input = in;
     args.output = out;
@@ -57,7 +55,7 @@ class Recorder {
     ops::record_conv2d(ctx_, shape, weights_.conv(spec), args);
   }
 
-  void conv3d(const ConvSpec& spec, Activation act, DeviceSpan in, int depth, int h, int w, DeviceSpan out,
+  void conv3d(const ConvSpec& spec, DeviceSpan in, int depth, int h, int w, DeviceSpan out,
               const DeviceSpan* residual = nullptr, const ops::ConvWeights* override_weights = nullptr,
               ops::ChannelLayout in_layout = ops::ChannelLayout::Planar,
               ops::ChannelLayout out_layout = ops::ChannelLayout::Planar) {
@@ -70,7 +68,7 @@ class Recorder {
     args.depth = depth;
     args.h = h;
     args.w = w;
-    ops::record_conv3d(ctx_, {spec.in, spec.out, act, residual != nullptr},
+    ops::record_conv3d(ctx_, {spec.in, spec.out, spec.activation, residual != nullptr},
                        override_weights ? *override_weights : weights_.conv(spec), args);
   }
 
@@ -93,8 +91,8 @@ class Recorder {
   // convolved and added to the shared reference part before the LeakyReLU.
   void context0_per_label(const ConvSpec& spec, DeviceSpan slices, int batch, int h, int w, DeviceSpan reference,
                           DeviceSpan out) {
-    ops::Conv2dShape shape{spec.in - kF,          spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding,
-                           Activation::LeakyReLU, true,     true};
+    ops::Conv2dShape shape{spec.in - kF, spec.out,        spec.kernel, spec.stride, spec.dilation,
+                           spec.padding, spec.activation, true,        true};
     ops::Conv2dArgs args;
     args.input = slices;
     args.output = out;
@@ -110,8 +108,8 @@ class Recorder {
   // A context layer on `batch` labels with LeakyReLU, in and out in the given layouts.
   void context_layer(const ConvSpec& spec, DeviceSpan in, int batch, int h, int w, DeviceSpan out,
                      ops::ChannelLayout in_layout, ops::ChannelLayout out_layout) {
-    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,           spec.stride,
-                           spec.dilation, spec.padding, Activation::LeakyReLU, false};
+    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,     spec.stride,
+                           spec.dilation, spec.padding, spec.activation, false};
     ops::Conv2dArgs args;
     args.input = in;
     args.output = out;
@@ -135,7 +133,7 @@ class Recorder {
     args.h = h;
     args.w = w;
     args.output_layout = ops::ChannelLayout::Packed4;
-    ops::record_conv3d(ctx_, {spec.in - kF, spec.out, Activation::ReLU, true, true}, weights_.split(spec).per_label,
+    ops::record_conv3d(ctx_, {spec.in - kF, spec.out, spec.activation, true, true}, weights_.split(spec).per_label,
                        args);
   }
 
@@ -369,20 +367,20 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
       int tmp = (cur + 1) % 4, out = (cur + 2) % 4, ds = (cur + 3) % 4;
       DeviceSpan shortcut = scratch[cur].span();
       if (block.downsample) {
-        rec.conv2d(*block.downsample, Activation::None, scratch[cur].span(), in_h, in_w, scratch[ds].span());
+        rec.conv2d(*block.downsample, scratch[cur].span(), in_h, in_w, scratch[ds].span());
         shortcut = scratch[ds].span();
       }
-      rec.conv2d(block.conv1, Activation::ReLU, scratch[cur].span(), in_h, in_w, scratch[tmp].span());
+      rec.conv2d(block.conv1, scratch[cur].span(), in_h, in_w, scratch[tmp].span());
       DeviceSpan target = b + 1 == blocks.size() && final_out.buffer ? final_out : scratch[out].span();
-      rec.conv2d(block.conv2, Activation::None, scratch[tmp].span(), h, w, target, &shortcut);
+      rec.conv2d(block.conv2, scratch[tmp].span(), h, w, target, &shortcut);
       cur = out;
     }
   };
   for (int v = 0; v <= views; ++v) {
     DeviceSpan image = images.span().sub(v * 3 * image_plane, 3 * image_plane);
-    rec.conv2d(arch.firstconv[0], Activation::ReLU, image, H, W, scratch[0].span());
-    rec.conv2d(arch.firstconv[1], Activation::ReLU, scratch[0].span(), h2, w2, scratch[1].span());
-    rec.conv2d(arch.firstconv[2], Activation::ReLU, scratch[1].span(), h2, w2, scratch[0].span());
+    rec.conv2d(arch.firstconv[0], image, H, W, scratch[0].span());
+    rec.conv2d(arch.firstconv[1], scratch[0].span(), h2, w2, scratch[1].span());
+    rec.conv2d(arch.firstconv[2], scratch[1].span(), h2, w2, scratch[0].span());
     int cur = 0, h = h2, w = w2;
     run_layer(arch.layer1, cur, h, w, {});
     // layer2's and layer4's outputs are written straight into their slots of the
@@ -398,13 +396,12 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
       const auto& br = arch.branches[b];
       const int ph = h4 / br.pool, pw = w4 / br.pool;
       ops::record_avgpool2d(rec.ctx(), layer4_out, pooled.span(), 128, h4, w4, br.pool);
-      rec.conv2d(br.conv, Activation::ReLU, pooled.span(), ph, pw, branch.span());
+      rec.conv2d(br.conv, pooled.span(), ph, pw, branch.span());
       ops::record_upsample_bilinear(rec.ctx(), branch.span(),
                                     concat.span().sub((192 + kF * (3 - b)) * plane4, kF * plane4), kF, ph, pw, h4, w4);
     }
-    rec.conv2d(arch.lastconv0, Activation::ReLU, concat.span(), h4, w4, scratch[0].span());
-    rec.conv2d(arch.lastconv2, Activation::None, scratch[0].span(), h4, w4,
-               features.span().sub(v * kF * plane4, kF * plane4));
+    rec.conv2d(arch.lastconv0, concat.span(), h4, w4, scratch[0].span());
+    rec.conv2d(arch.lastconv2, scratch[0].span(), h4, w4, features.span().sub(v * kF * plane4, kF * plane4));
   }
   mark("features");
 
@@ -444,15 +441,14 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     // per texel (cheaper input loads, see ops::ChannelLayout); classify0 writes
     // planar for classify's last, direct, conv.
     constexpr auto kPacked = ops::ChannelLayout::Packed4, kPlanar = ops::ChannelLayout::Planar;
-    rec.conv3d(arch.dres0[1], Activation::ReLU, next, L, h4, w4, c, nullptr, nullptr, kPacked, kPacked);
+    rec.conv3d(arch.dres0[1], next, L, h4, w4, c, nullptr, nullptr, kPacked, kPacked);
     for (const auto& pair : arch.dres) {
-      rec.conv3d(pair[0], Activation::ReLU, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPacked);
-      rec.conv3d(pair[1], Activation::None, tmp, L, h4, w4, next, &c, nullptr, kPacked, kPacked);
+      rec.conv3d(pair[0], c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPacked);
+      rec.conv3d(pair[1], tmp, L, h4, w4, next, &c, nullptr, kPacked, kPacked);
       std::swap(c, next);
     }
-    rec.conv3d(arch.classify0, Activation::ReLU, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPlanar);
-    rec.conv3d(arch.classify2, Activation::None, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr,
-               &classify_mean);
+    rec.conv3d(arch.classify0, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPlanar);
+    rec.conv3d(arch.classify2, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr, &classify_mean);
     mark("3d network");
   }
 
@@ -472,7 +468,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     }
     // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.
     DeviceSpan out = refined.span().sub(l0 * plane4, n * plane4);
-    rec.conv2d(arch.context[6], Activation::LeakyReLU, a, h4, w4, out, &slices, n, 0, plane4, plane4);
+    rec.conv2d(arch.context[6], a, h4, w4, out, &slices, n, 0, plane4, plane4);
   }
   mark("aggregation");
 

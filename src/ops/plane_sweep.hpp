@@ -6,6 +6,7 @@
 #include <array>
 
 #include "ops/op_context.hpp"
+#include "vkdps/vkdps.hpp"
 
 namespace vkdps::ops {
 
@@ -27,7 +28,7 @@ struct PlaneSweepArgs {
   DeviceSpan output;     // labels x (c_ref + c_src) x h x w, label-major
   int c_ref = 0, c_src = 0, h = 0, w = 0;
   int labels = 0;
-  float min_depth = 0.5f;
+  float min_depth = kDefaultMinDepth;
   // Only labels [first_label, first_label + label_count) are written; output
   // holds labels starting at first_label (so a caller can keep a chunk only).
   int first_label = 0, label_count = 0;
@@ -42,7 +43,7 @@ struct DepthRegressionArgs {
   DeviceSpan cost;   // labels x in_h x in_w
   DeviceSpan depth;  // out_h x out_w
   int labels = 0, in_h = 0, in_w = 0, out_h = 0, out_w = 0;
-  float min_depth = 0.5f;
+  float min_depth = kDefaultMinDepth;
   float value_scale = 1.0f;  // softmax of value_scale * cost; negative for costs where low is good
   // Optional out_h x out_w: the softmax mass of the four labels around the
   // expected one (MVSNet's probability map), see depth_regression.comp.

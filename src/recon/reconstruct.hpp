@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "recon/fusion.hpp"
+#include "vkdps/vkdps.hpp"
 
 namespace vkdps::recon {
 
@@ -31,8 +32,8 @@ struct ReconstructOptions {
   int every = 0;
   int neighbours = 2;      // source views per depth map (the best of the pair list)
   std::string pairs_file;  // --pairs: the neighbours instead of choosing them
-  int labels = 64;
-  float min_depth = 0.5f;
+  int labels = kDefaultLabels;
+  float min_depth = kDefaultMinDepth;
   std::string size;  // WIDTHxHEIGHT, empty for native
   int shard_index = 1, shard_count = 1;
   bool quiet = false;

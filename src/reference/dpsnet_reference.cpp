@@ -14,21 +14,21 @@ class Convs {
  public:
   explicit Convs(const WeightsFile& w) : w_(w) {}
 
-  std::vector<float> conv2d(const ConvSpec& s, Activation act, const std::vector<float>& x, int n, int h, int w,
+  std::vector<float> conv2d(const ConvSpec& s, const std::vector<float>& x, int n, int h, int w,
                             const float* residual = nullptr) const {
     Epilogue e;
     e.bias = s.has_bias ? w_.tensor(s.name + ".bias").values.data() : nullptr;
-    e.activation = act;
+    e.activation = s.activation;
     e.residual = residual;
     return reference::conv2d(x.data(), n, s.in, h, w, w_.tensor(s.name + ".weight").values.data(), s.out, s.kernel,
                              s.stride, s.dilation, s.padding, e);
   }
 
-  std::vector<float> conv3d(const ConvSpec& s, Activation act, const std::vector<float>& x, int d, int h, int w,
+  std::vector<float> conv3d(const ConvSpec& s, const std::vector<float>& x, int d, int h, int w,
                             const float* residual = nullptr) const {
     Epilogue e;
     e.bias = s.has_bias ? w_.tensor(s.name + ".bias").values.data() : nullptr;
-    e.activation = act;
+    e.activation = s.activation;
     e.residual = residual;
     return reference::conv3d(x.data(), d, s.in, h, w, w_.tensor(s.name + ".weight").values.data(), s.out, e);
   }
@@ -43,10 +43,9 @@ std::vector<float> run_layer(const Convs& convs, const std::vector<net::BlockSpe
     const int in_h = h, in_w = w;
     h = (in_h + 2 * block.conv1.padding - block.conv1.dilation * 2 - 1) / block.conv1.stride + 1;
     w = (in_w + 2 * block.conv1.padding - block.conv1.dilation * 2 - 1) / block.conv1.stride + 1;
-    std::vector<float> shortcut =
-        block.downsample ? convs.conv2d(*block.downsample, Activation::None, x, 1, in_h, in_w) : x;
-    auto tmp = convs.conv2d(block.conv1, Activation::ReLU, x, 1, in_h, in_w);
-    x = convs.conv2d(block.conv2, Activation::None, tmp, 1, h, w, shortcut.data());
+    std::vector<float> shortcut = block.downsample ? convs.conv2d(*block.downsample, x, 1, in_h, in_w) : x;
+    auto tmp = convs.conv2d(block.conv1, x, 1, in_h, in_w);
+    x = convs.conv2d(block.conv2, tmp, 1, h, w, shortcut.data());
   }
   return x;
 }
@@ -55,11 +54,11 @@ std::vector<float> extract_features(const Convs& convs, const net::ViewInput& vi
   const auto& arch = net::dpsnet_architecture();
   auto x = net::normalize_image(view);
   int h = view.height, w = view.width;
-  x = convs.conv2d(arch.firstconv[0], Activation::ReLU, x, 1, h, w);
+  x = convs.conv2d(arch.firstconv[0], x, 1, h, w);
   h = net::half_size(h);
   w = net::half_size(w);
-  x = convs.conv2d(arch.firstconv[1], Activation::ReLU, x, 1, h, w);
-  x = convs.conv2d(arch.firstconv[2], Activation::ReLU, x, 1, h, w);
+  x = convs.conv2d(arch.firstconv[1], x, 1, h, w);
+  x = convs.conv2d(arch.firstconv[2], x, 1, h, w);
   x = run_layer(convs, arch.layer1, x, h, w);
   auto layer2 = run_layer(convs, arch.layer2, x, h, w);
   auto layer3 = run_layer(convs, arch.layer3, layer2, h, w);
@@ -72,12 +71,12 @@ std::vector<float> extract_features(const Convs& convs, const net::ViewInput& vi
   for (int b = 3; b >= 0; --b) {  // branch4, branch3, branch2, branch1
     const auto& br = arch.branches[b];
     auto pooled = avgpool2d(layer4.data(), 128, h, w, br.pool);
-    auto y = convs.conv2d(br.conv, Activation::ReLU, pooled, 1, h / br.pool, w / br.pool);
+    auto y = convs.conv2d(br.conv, pooled, 1, h / br.pool, w / br.pool);
     auto up = upsample_bilinear(y.data(), 32, h / br.pool, w / br.pool, h, w);
     cat.insert(cat.end(), up.begin(), up.end());
   }
-  auto last = convs.conv2d(arch.lastconv0, Activation::ReLU, cat, 1, h, w);
-  return convs.conv2d(arch.lastconv2, Activation::None, last, 1, h, w);
+  auto last = convs.conv2d(arch.lastconv0, cat, 1, h, w);
+  return convs.conv2d(arch.lastconv2, last, 1, h, w);
 }
 
 }  // namespace
@@ -102,14 +101,14 @@ DpsnetReferenceOutputs dpsnet_forward(const WeightsFile& weights, const net::Dps
     const auto rel = net::relative_pose(input.reference.pose, input.sources[j].pose);
     auto volume = plane_sweep(out.features[0].data(), 32, out.features[j + 1].data(), 32, h, w, L, input.min_depth,
                               K_ref, net::feature_intrinsics(input.sources[j].K), rel.R, rel.t);
-    auto a = convs.conv3d(arch.dres0[0], Activation::ReLU, volume, L, h, w);
-    auto c = convs.conv3d(arch.dres0[1], Activation::ReLU, a, L, h, w);
+    auto a = convs.conv3d(arch.dres0[0], volume, L, h, w);
+    auto c = convs.conv3d(arch.dres0[1], a, L, h, w);
     for (const auto& pair : arch.dres) {
-      auto tmp = convs.conv3d(pair[0], Activation::ReLU, c, L, h, w);
-      c = convs.conv3d(pair[1], Activation::None, tmp, L, h, w, c.data());
+      auto tmp = convs.conv3d(pair[0], c, L, h, w);
+      c = convs.conv3d(pair[1], tmp, L, h, w, c.data());
     }
-    auto tmp = convs.conv3d(arch.classify0, Activation::ReLU, c, L, h, w);
-    auto cost_j = convs.conv3d(arch.classify2, Activation::None, tmp, L, h, w);
+    auto tmp = convs.conv3d(arch.classify0, c, L, h, w);
+    auto cost_j = convs.conv3d(arch.classify2, tmp, L, h, w);
     for (size_t i = 0; i < cost_j.size(); ++i) out.cost[i] += cost_j[i] / static_cast<float>(input.sources.size());
   }
 
@@ -118,8 +117,8 @@ DpsnetReferenceOutputs dpsnet_forward(const WeightsFile& weights, const net::Dps
     std::vector<float> x(33 * plane);
     std::copy(out.features[0].begin(), out.features[0].end(), x.begin());
     std::copy(out.cost.begin() + l * plane, out.cost.begin() + (l + 1) * plane, x.begin() + 32 * plane);
-    for (int i = 0; i < 6; ++i) x = convs.conv2d(arch.context[i], Activation::LeakyReLU, x, 1, h, w);
-    auto r = convs.conv2d(arch.context[6], Activation::LeakyReLU, x, 1, h, w, out.cost.data() + l * plane);
+    for (int i = 0; i < 6; ++i) x = convs.conv2d(arch.context[i], x, 1, h, w);
+    auto r = convs.conv2d(arch.context[6], x, 1, h, w, out.cost.data() + l * plane);
     std::copy(r.begin(), r.end(), out.refined.begin() + l * plane);
   }
   out.depth = depth_regression(out.refined.data(), L, h, w, H, W, input.min_depth);

@@ -11,6 +11,8 @@
 #include <unordered_set>
 #include <utility>
 
+#include "net/dpsnet_weights.hpp"
+#include "util/text.hpp"
 #include "vkdps/error.hpp"
 #include "weights/half_float.hpp"
 #include "weights/torch_checkpoint.hpp"
@@ -39,7 +41,7 @@ struct Convolution {
 // the convolution's with its final "0" replaced by "1".
 std::vector<Convolution> dpsnet_convolutions() {
   std::vector<Convolution> convs;
-  const auto schema = dpsnet_weight_schema();
+  const auto schema = net::dpsnet_weight_schema();
   for (size_t i = 0; i < schema.size(); ++i) {
     const std::string& name = schema[i].first;
     if (!name.ends_with(".weight")) continue;
@@ -50,22 +52,6 @@ std::vector<Convolution> dpsnet_convolutions() {
     convs.push_back(std::move(c));
   }
   return convs;
-}
-
-std::string plural(size_t count, const std::string& noun) {
-  return std::to_string(count) + " " + noun + (count == 1 ? "" : "s");
-}
-
-std::string first_few(const std::vector<std::string>& items) {
-  std::string out;
-  for (size_t i = 0; i < std::min<size_t>(items.size(), 3); ++i) out += (i ? ", " : "") + items[i];
-  return items.size() > 3 ? out + ", ..." : out;
-}
-
-std::string shape_text(const std::vector<int64_t>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) out += (i ? ", " : "") + std::to_string(shape[i]);
-  return out + "]";
 }
 
 // load_state_dict(): the entries in checkpoint order, `module.` stripped,
@@ -143,21 +129,8 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
   for (const auto& [name, value] : state) {
     if (!expected_names.count(name)) unexpected.push_back(name);
   }
-  std::vector<std::string> problems;
-  if (!missing.empty()) {
-    problems.push_back("missing " + plural(missing.size(), "key") + " (first: " + first_few(missing) + ")");
-  }
-  if (!unexpected.empty()) {
-    problems.push_back(plural(unexpected.size(), "unexpected key") + " (first: " + first_few(unexpected) + ")");
-  }
-  if (!misshapen.empty()) {
-    problems.push_back(plural(misshapen.size(), "misshapen key") + " (first: " + first_few(misshapen) + ")");
-  }
-  if (!problems.empty()) {
-    std::string message = "not a DPSNet checkpoint: ";
-    for (size_t i = 0; i < problems.size(); ++i) message += (i ? "; " : "") + problems[i];
-    fail(file, message);
-  }
+  const std::string problems = mismatch_text(missing, unexpected, misshapen, "key");
+  if (!problems.empty()) fail(file, "not a DPSNet checkpoint: " + problems);
   // Every tensor is finite before anything is folded, as in the Python
   // converter, so the first problem reported is the same. Tensors are decoded
   // again for folding rather than kept, so that at most a few are held in

@@ -17,7 +17,7 @@ namespace vkdps {
 // DPSNet's checkpoint is 17 MB; the cap only keeps a bogus path from exhausting memory.
 inline constexpr uint64_t kMaxCheckpointBytes = uint64_t{1} << 30;
 
-// The folded tensors in dpsnet_weight_schema() order, values rounded to
+// The folded tensors in net::dpsnet_weight_schema() order, values rounded to
 // float32, or to float16 when `fp16` (held in floats, exactly). Accepts a
 // state dict or a dict with a 'state_dict' entry, keys with or without
 // `module.`, with or without num_batches_tracked. Throws

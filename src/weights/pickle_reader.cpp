@@ -13,7 +13,7 @@
 #include <unordered_map>
 #include <utility>
 
-#include "util/printable.hpp"
+#include "util/text.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::pickle {

@@ -15,6 +15,7 @@
 #include <cstring>
 
 #include "vkdps/error.hpp"
+#include "weights/bytes.hpp"
 #include "weights/half_float.hpp"
 
 namespace vkdps {
@@ -33,25 +34,20 @@ constexpr uint64_t kMaxPickleBytes = uint64_t{64} << 20;
   throw Error(ErrorCode::InvalidInput, name + ": " + what);
 }
 
-uint64_t read_u64(const uint8_t* p) {
-  uint64_t value = 0;
-  for (int i = 0; i < 8; ++i) value |= uint64_t{p[i]} << (8 * i);
-  return value;
-}
+using bytes::read_u16;
+using bytes::read_u32;
+using bytes::read_u64;
 
 double element_as_double(StorageType type, const uint8_t* p) {
   switch (type) {
-    case StorageType::Float: {
-      uint32_t bits = 0;
-      for (int i = 0; i < 4; ++i) bits |= uint32_t{p[i]} << (8 * i);
-      return std::bit_cast<float>(bits);
-    }
+    case StorageType::Float:
+      return std::bit_cast<float>(read_u32(p));
     case StorageType::Double:
       return std::bit_cast<double>(read_u64(p));
     case StorageType::Half:
-      return half_to_float(static_cast<uint16_t>(p[0] | (p[1] << 8)));
+      return half_to_float(read_u16(p));
     case StorageType::BFloat16:
-      return std::bit_cast<float>(static_cast<uint32_t>(p[0] | (p[1] << 8)) << 16);
+      return std::bit_cast<float>(uint32_t{read_u16(p)} << 16);
     default:
       return 0;  // not reached: callers check is_floating_point
   }

@@ -15,9 +15,11 @@
 
 #include "io/atomic_file.hpp"
 #include "io/bounded_file.hpp"
-#include "util/printable.hpp"
-#include "weights/half_float.hpp"
+#include "util/text.hpp"
 #include "vkdps/error.hpp"
+#include "vkdps/vkdps.hpp"
+#include "weights/bytes.hpp"
+#include "weights/half_float.hpp"
 
 namespace vkdps {
 namespace {
@@ -25,10 +27,25 @@ namespace {
 constexpr std::array<uint8_t, 8> kMagic = {'V', 'K', 'D', 'P', 'S', 'W', 'T', '\0'};
 constexpr uint32_t kVersion = 1;
 constexpr uint32_t kFlagBnFolded = 1u << 0;
+// The fixed header's fields (weights/FORMAT.md, "Header"): byte offsets, read
+// by parse() and written by serialize().
+namespace field {
+constexpr size_t kMagic = 0;
+constexpr size_t kVersion = 8;
+constexpr size_t kFlags = 12;
+constexpr size_t kArchitecture = 16;  // kArchitectureBytes of NUL-padded ASCII
+constexpr size_t kDefaultLabels = 32;
+constexpr size_t kDefaultMinDepth = 36;
+constexpr size_t kFeatureChannels = 40;
+constexpr size_t kTensorCount = 44;
+constexpr size_t kTableSize = 48;
+constexpr size_t kDataOffset = 56;
+constexpr size_t kDataSize = 64;
+constexpr size_t kDataCrc = 72;
+constexpr size_t kHeaderCrc = 76;
+}  // namespace field
 constexpr size_t kHeaderSize = 80;
-constexpr size_t kArchitectureOffset = 16;
 constexpr size_t kArchitectureBytes = 16;
-constexpr size_t kHeaderCrcOffset = 76;
 constexpr uint64_t kAlignment = 64;
 constexpr uint32_t kMaxTensors = 65536;
 constexpr uint64_t kMaxTableSize = uint64_t{16} << 20;
@@ -40,66 +57,23 @@ constexpr uint64_t kMaxFileBytes = uint64_t{1} << 30;
 
 enum DType : uint8_t { kDTypeF32 = 0, kDTypeF16 = 1 };
 
+using bytes::append_u16;
+using bytes::append_u64;
+using bytes::append_u8;
+using bytes::Crc32;
+using bytes::read_u16;
+using bytes::read_u32;
+using bytes::read_u64;
+using bytes::store_u16;
+using bytes::store_u32;
+using bytes::store_u64;
+
 [[noreturn]] void fail(const std::string& file, const std::string& what) {
   throw Error(ErrorCode::InvalidInput, file + ": " + what);
 }
 
 [[noreturn]] void fail_argument(const std::string& what) {
   throw Error(ErrorCode::InvalidArgument, "cannot serialize weights: " + what);
-}
-
-// --- CRC-32 (zlib / ISO-HDLC), table driven -------------------------------
-
-constexpr std::array<uint32_t, 256> make_crc_table() {
-  std::array<uint32_t, 256> table{};
-  for (uint32_t i = 0; i < 256; ++i) {
-    uint32_t crc = i;
-    for (int bit = 0; bit < 8; ++bit) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
-    table[i] = crc;
-  }
-  return table;
-}
-
-constexpr std::array<uint32_t, 256> kCrcTable = make_crc_table();
-
-class Crc32 {
- public:
-  void update(const uint8_t* data, size_t size) {
-    for (size_t i = 0; i < size; ++i) state_ = (state_ >> 8) ^ kCrcTable[(state_ ^ data[i]) & 0xFFu];
-  }
-  uint32_t value() const { return state_ ^ 0xFFFFFFFFu; }
-
- private:
-  uint32_t state_ = 0xFFFFFFFFu;
-};
-
-// --- Little-endian encoding, independent of the host's byte order ---------
-
-uint16_t read_u16(const uint8_t* p) { return static_cast<uint16_t>(p[0] | (p[1] << 8)); }
-
-uint32_t read_u32(const uint8_t* p) {
-  return uint32_t{p[0]} | (uint32_t{p[1]} << 8) | (uint32_t{p[2]} << 16) | (uint32_t{p[3]} << 24);
-}
-
-uint64_t read_u64(const uint8_t* p) { return uint64_t{read_u32(p)} | (uint64_t{read_u32(p + 4)} << 32); }
-
-void store_u32(uint8_t* p, uint32_t v) {
-  for (int i = 0; i < 4; ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
-}
-
-void store_u64(uint8_t* p, uint64_t v) {
-  for (int i = 0; i < 8; ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
-}
-
-void append_u8(std::vector<uint8_t>& out, uint8_t v) { out.push_back(v); }
-
-void append_u16(std::vector<uint8_t>& out, uint16_t v) {
-  out.push_back(static_cast<uint8_t>(v));
-  out.push_back(static_cast<uint8_t>(v >> 8));
-}
-
-void append_u64(std::vector<uint8_t>& out, uint64_t v) {
-  for (int i = 0; i < 8; ++i) out.push_back(static_cast<uint8_t>(v >> (8 * i)));
 }
 
 // --- Checked arithmetic ---------------------------------------------------
@@ -158,33 +132,6 @@ std::string hex32(uint32_t value) {
   return out;
 }
 
-template <typename Int>
-std::string shape_string(const std::vector<Int>& shape) {
-  std::string out = "[";
-  for (size_t i = 0; i < shape.size(); ++i) {
-    if (i) out += ", ";
-    out += std::to_string(shape[i]);
-  }
-  return out + "]";
-}
-
-std::string count_of(size_t count, const std::string& noun) {
-  return std::to_string(count) + " " + noun + (count == 1 ? "" : "s");
-}
-
-// "a, b, c" for the first few items, so a message stays readable when a
-// file is entirely wrong.
-std::string first_few(const std::vector<std::string>& items) {
-  constexpr size_t kShown = 3;
-  std::string out;
-  for (size_t i = 0; i < std::min(items.size(), kShown); ++i) {
-    if (i) out += ", ";
-    out += items[i];
-  }
-  if (items.size() > kShown) out += ", ...";
-  return out;
-}
-
 // --- Parsing --------------------------------------------------------------
 
 struct TableEntry {
@@ -240,7 +187,7 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
     }
     entry.shape.push_back(static_cast<int64_t>(dim));
     if (!checked_mul(entry.element_count, dim, entry.element_count)) {
-      fail(file, tensor + ": shape " + shape_string(entry.shape) + " overflows the element count");
+      fail(file, tensor + ": shape " + shape_text(entry.shape) + " overflows the element count");
     }
   }
   entry.offset = read_u64(base + pos);
@@ -250,7 +197,7 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   uint64_t expected_bytes = 0;
   if (!checked_mul(entry.element_count, element_bytes, expected_bytes) || entry.byte_size != expected_bytes) {
     fail(file, tensor + ": byte size " + std::to_string(entry.byte_size) + " does not match shape " +
-                   shape_string(entry.shape) + " of " + (entry.dtype == kDTypeF32 ? "f32" : "f16"));
+                   shape_text(entry.shape) + " of " + (entry.dtype == kDTypeF32 ? "f32" : "f16"));
   }
   if (entry.offset % kAlignment != 0) {
     fail(file, tensor + ": data offset " + std::to_string(entry.offset) + " is not a multiple of 64");
@@ -262,8 +209,6 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   }
   return entry;
 }
-
-using Schema = std::vector<std::pair<std::string, std::vector<int64_t>>>;
 
 }  // namespace
 
@@ -288,24 +233,24 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
     fail(file, "truncated: " + std::to_string(file_size) + " bytes is shorter than the " + std::to_string(kHeaderSize) +
                    "-byte header");
   }
-  if (!std::equal(kMagic.begin(), kMagic.end(), base)) {
+  if (!std::equal(kMagic.begin(), kMagic.end(), base + field::kMagic)) {
     fail(file, "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
   }
-  const uint32_t version = read_u32(base + 8);
+  const uint32_t version = read_u32(base + field::kVersion);
   if (version != kVersion) {
     fail(file, "unsupported format version " + std::to_string(version) + " (this build reads " +
                    std::to_string(kVersion) + ")");
   }
-  const uint32_t flags = read_u32(base + 12);
-  const uint32_t labels = read_u32(base + 32);
-  const float min_depth = std::bit_cast<float>(read_u32(base + 36));
-  const uint32_t feature_channels = read_u32(base + 40);
-  const uint32_t tensor_count = read_u32(base + 44);
-  const uint64_t table_size = read_u64(base + 48);
-  const uint64_t data_offset = read_u64(base + 56);
-  const uint64_t data_size = read_u64(base + 64);
-  const uint32_t data_crc = read_u32(base + 72);
-  const uint32_t header_crc = read_u32(base + kHeaderCrcOffset);
+  const uint32_t flags = read_u32(base + field::kFlags);
+  const uint32_t labels = read_u32(base + field::kDefaultLabels);
+  const float min_depth = std::bit_cast<float>(read_u32(base + field::kDefaultMinDepth));
+  const uint32_t feature_channels = read_u32(base + field::kFeatureChannels);
+  const uint32_t tensor_count = read_u32(base + field::kTensorCount);
+  const uint64_t table_size = read_u64(base + field::kTableSize);
+  const uint64_t data_offset = read_u64(base + field::kDataOffset);
+  const uint64_t data_size = read_u64(base + field::kDataSize);
+  const uint32_t data_crc = read_u32(base + field::kDataCrc);
+  const uint32_t header_crc = read_u32(base + field::kHeaderCrc);
 
   // 2. The region the header checksum covers exists.
   if (table_size > kMaxTableSize) {
@@ -323,7 +268,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
 
   // 3. Header and table are intact.
   Crc32 header_check;
-  header_check.update(base, kHeaderCrcOffset);
+  header_check.update(base, field::kHeaderCrc);
   header_check.update(base + kHeaderSize, data_offset - kHeaderSize);
   if (header_check.value() != header_crc) {
     fail(file, "header checksum mismatch (stored " + hex32(header_crc) + ", computed " + hex32(header_check.value()) +
@@ -348,7 +293,7 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
          "vkdps convert");
   }
   WeightsFile result;
-  const auto* architecture = reinterpret_cast<const char*>(base + kArchitectureOffset);
+  const auto* architecture = reinterpret_cast<const char*>(base + field::kArchitecture);
   const size_t architecture_length = std::find(architecture, architecture + kArchitectureBytes, '\0') - architecture;
   const bool padded =
       architecture_length < kArchitectureBytes &&
@@ -369,8 +314,6 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
   if (feature_channels == 0 || feature_channels > kMaxInt) {
     fail(file, "feature channel count " + std::to_string(feature_channels) + " is out of range");
   }
-  result.header_.default_labels = static_cast<int>(labels);
-  result.header_.default_min_depth = min_depth;
   result.header_.feature_channels = static_cast<int>(feature_channels);
   if (tensor_count > kMaxTensors) {
     fail(file, "tensor count " + std::to_string(tensor_count) + " exceeds the limit of " + std::to_string(kMaxTensors));
@@ -438,10 +381,7 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
       !std::all_of(architecture.begin(), architecture.end(), [](char c) { return c >= 0x20 && c < 0x7F; })) {
     fail_argument("architecture must be 1 to 15 printable ASCII characters");
   }
-  if (header.default_labels < 1 || header.feature_channels < 1 || !std::isfinite(header.default_min_depth) ||
-      header.default_min_depth <= 0) {
-    fail_argument("header hyper-parameters must be positive");
-  }
+  if (header.feature_channels < 1) fail_argument("the feature channel count must be positive");
   if (tensors.size() > kMaxTensors) fail_argument("more than 65536 tensors");
 
   const uint64_t element_bytes = fp16 ? 2 : 4;
@@ -462,8 +402,8 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
       if (!checked_mul(count, static_cast<uint64_t>(dim), count)) fail_argument(what + ": shape too large");
     }
     if (count != tensor.values.size()) {
-      fail_argument(what + ": shape " + shape_string(tensor.shape) + " needs " + std::to_string(count) +
-                    " values, got " + std::to_string(tensor.values.size()));
+      fail_argument(what + ": shape " + shape_text(tensor.shape) + " needs " + std::to_string(count) + " values, got " +
+                    std::to_string(tensor.values.size()));
     }
     append_u16(table, static_cast<uint16_t>(tensor.name.size()));
     table.insert(table.end(), tensor.name.begin(), tensor.name.end());
@@ -481,17 +421,17 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
   const uint64_t data_offset = align_up(kHeaderSize + table.size());
   const uint64_t data_size = align_up(data_end);
   std::vector<uint8_t> out(static_cast<size_t>(data_offset + data_size), 0);
-  std::copy(kMagic.begin(), kMagic.end(), out.begin());
-  store_u32(&out[8], kVersion);
-  store_u32(&out[12], kFlagBnFolded);
-  std::copy(architecture.begin(), architecture.end(), out.begin() + kArchitectureOffset);
-  store_u32(&out[32], static_cast<uint32_t>(header.default_labels));
-  store_u32(&out[36], std::bit_cast<uint32_t>(header.default_min_depth));
-  store_u32(&out[40], static_cast<uint32_t>(header.feature_channels));
-  store_u32(&out[44], static_cast<uint32_t>(tensors.size()));
-  store_u64(&out[48], table.size());
-  store_u64(&out[56], data_offset);
-  store_u64(&out[64], data_size);
+  std::copy(kMagic.begin(), kMagic.end(), out.begin() + field::kMagic);
+  store_u32(&out[field::kVersion], kVersion);
+  store_u32(&out[field::kFlags], kFlagBnFolded);
+  std::copy(architecture.begin(), architecture.end(), out.begin() + field::kArchitecture);
+  store_u32(&out[field::kDefaultLabels], static_cast<uint32_t>(kDefaultLabels));
+  store_u32(&out[field::kDefaultMinDepth], std::bit_cast<uint32_t>(kDefaultMinDepth));
+  store_u32(&out[field::kFeatureChannels], static_cast<uint32_t>(header.feature_channels));
+  store_u32(&out[field::kTensorCount], static_cast<uint32_t>(tensors.size()));
+  store_u64(&out[field::kTableSize], table.size());
+  store_u64(&out[field::kDataOffset], data_offset);
+  store_u64(&out[field::kDataSize], data_size);
   std::copy(table.begin(), table.end(), out.begin() + kHeaderSize);
 
   uint8_t* data = out.data() + data_offset;
@@ -499,9 +439,7 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
     uint8_t* target = data + offsets[t];
     for (const float value : tensors[t].values) {
       if (fp16) {
-        const uint16_t half = float_to_half(value);
-        target[0] = static_cast<uint8_t>(half);
-        target[1] = static_cast<uint8_t>(half >> 8);
+        store_u16(target, float_to_half(value));
         target += 2;
       } else {
         store_u32(target, std::bit_cast<uint32_t>(value));
@@ -511,125 +449,17 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
   }
   Crc32 data_check;
   data_check.update(data, static_cast<size_t>(data_size));
-  store_u32(&out[72], data_check.value());
+  store_u32(&out[field::kDataCrc], data_check.value());
   Crc32 header_check;
-  header_check.update(out.data(), kHeaderCrcOffset);
+  header_check.update(out.data(), field::kHeaderCrc);
   header_check.update(out.data() + kHeaderSize, static_cast<size_t>(data_offset - kHeaderSize));
-  store_u32(&out[kHeaderCrcOffset], header_check.value());
+  store_u32(&out[field::kHeaderCrc], header_check.value());
   return out;
 }
 
 void WeightsFile::save(const std::string& path, const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
                        bool fp16) {
   io::write_file_atomically(path, serialize(header, tensors, fp16));
-}
-
-std::vector<std::pair<std::string, std::vector<int64_t>>> dpsnet_weight_schema() {
-  Schema schema;
-  // Convolution followed by BatchNorm: the folded weight and the bias BN leaves.
-  auto conv_bn = [&schema](const std::string& key, const std::vector<int64_t>& shape) {
-    schema.emplace_back(key + ".weight", shape);
-    schema.emplace_back(key + ".bias", std::vector<int64_t>{shape[0]});
-  };
-  auto conv = [&schema](const std::string& key, const std::vector<int64_t>& shape) {
-    schema.emplace_back(key + ".weight", shape);
-  };
-
-  const std::string fe = "feature_extraction.";
-  conv_bn(fe + "firstconv.0.0", {32, 3, 3, 3});
-  conv_bn(fe + "firstconv.2.0", {32, 32, 3, 3});
-  conv_bn(fe + "firstconv.4.0", {32, 32, 3, 3});
-  // PSMNet BasicBlocks. Block 0 of layer2 and layer3 changes the channel count
-  // and so carries a 1x1 downsample on its shortcut.
-  struct Layer {
-    int index;
-    int blocks;
-    int64_t in_channels;
-    int64_t out_channels;
-    bool downsample;
-  };
-  constexpr Layer kLayers[] = {
-      {1, 3, 32, 32, false}, {2, 16, 32, 64, true}, {3, 3, 64, 128, true}, {4, 3, 128, 128, false}};
-  for (const Layer& layer : kLayers) {
-    for (int b = 0; b < layer.blocks; ++b) {
-      const std::string block = fe + "layer" + std::to_string(layer.index) + "." + std::to_string(b) + ".";
-      const int64_t in = b == 0 ? layer.in_channels : layer.out_channels;
-      const int64_t out = layer.out_channels;
-      conv_bn(block + "conv1.0.0", {out, in, 3, 3});
-      conv_bn(block + "conv2.0", {out, out, 3, 3});
-      if (b == 0 && layer.downsample) conv_bn(block + "downsample.0", {out, in, 1, 1});
-    }
-  }
-  for (int branch = 1; branch <= 4; ++branch) {
-    conv_bn(fe + "branch" + std::to_string(branch) + ".1.0", {32, 128, 1, 1});
-  }
-  conv_bn(fe + "lastconv.0.0", {128, 320, 3, 3});
-  conv(fe + "lastconv.2", {32, 128, 1, 1});
-
-  // Context network; its input is 32 reference feature channels + 1 cost slice.
-  constexpr int64_t kContextChannels[] = {33, 128, 128, 128, 96, 64, 32, 1};
-  for (int i = 0; i < 7; ++i) {
-    conv("convs." + std::to_string(i) + ".0", {kContextChannels[i + 1], kContextChannels[i], 3, 3});
-  }
-
-  conv_bn("dres0.0.0", {32, 64, 3, 3, 3});
-  conv_bn("dres0.2.0", {32, 32, 3, 3, 3});
-  for (int k = 1; k <= 4; ++k) {
-    conv_bn("dres" + std::to_string(k) + ".0.0", {32, 32, 3, 3, 3});
-    conv_bn("dres" + std::to_string(k) + ".2.0", {32, 32, 3, 3, 3});
-  }
-  conv_bn("classify.0.0", {32, 32, 3, 3, 3});
-  conv("classify.2", {1, 32, 3, 3, 3});
-  return schema;
-}
-
-void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_for_errors) {
-  const WeightsHeader& header = file.header();
-  if (header.architecture != "dpsnet") {
-    fail(name_for_errors, "architecture is '" + header.architecture + "', expected 'dpsnet'");
-  }
-  if (header.feature_channels != 32) {
-    fail(name_for_errors, "feature channel count is " + std::to_string(header.feature_channels) + ", DPSNet's is 32");
-  }
-  const Schema schema = dpsnet_weight_schema();
-  std::vector<std::string> missing;
-  std::vector<std::string> misshapen;
-  std::unordered_set<std::string> expected;
-  for (const auto& [name, shape] : schema) {
-    expected.insert(name);
-    if (!file.has(name)) {
-      missing.push_back(name);
-    } else if (file.tensor(name).shape != shape) {
-      misshapen.push_back(name + " is " + shape_string(file.tensor(name).shape) + ", expected " + shape_string(shape));
-    }
-  }
-  std::vector<std::string> unexpected;
-  for (const WeightTensor& tensor : file.tensors()) {
-    if (!expected.count(tensor.name)) unexpected.push_back(tensor.name);
-  }
-  std::vector<std::string> problems;
-  if (!missing.empty()) {
-    problems.push_back("missing " + count_of(missing.size(), "tensor") + " (first: " + first_few(missing) + ")");
-  }
-  if (!unexpected.empty()) {
-    problems.push_back(count_of(unexpected.size(), "unexpected tensor") + " (first: " + first_few(unexpected) + ")");
-  }
-  if (!misshapen.empty()) {
-    problems.push_back(count_of(misshapen.size(), "misshapen tensor") + " (first: " + first_few(misshapen) + ")");
-  }
-  if (!problems.empty()) {
-    std::string message = "not DPSNet weights: ";
-    for (size_t i = 0; i < problems.size(); ++i) message += (i ? "; " : "") + problems[i];
-    fail(name_for_errors, message);
-  }
-  for (const auto& [name, shape] : schema) {
-    const std::vector<float>& values = file.tensor(name).values;
-    const auto bad = std::find_if(values.begin(), values.end(), [](float v) { return !std::isfinite(v); });
-    if (bad != values.end()) {
-      fail(name_for_errors, "tensor '" + name + "' has a non-finite value (" + std::to_string(*bad) + ") at index " +
-                                std::to_string(bad - values.begin()));
-    }
-  }
 }
 
 }  // namespace vkdps

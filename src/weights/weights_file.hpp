@@ -6,7 +6,6 @@
 #include <cstdint>
 #include <string>
 #include <unordered_map>
-#include <utility>
 #include <vector>
 
 namespace vkdps {
@@ -17,10 +16,12 @@ struct WeightTensor {
   std::vector<float> values;   // C order; fp16 data is decoded to float on load
 };
 
+// The header fields a reader uses. The format also records the model's
+// default label count and minimum depth; the reader checks them, the writer
+// stores vkdps::kDefaultLabels and kDefaultMinDepth, and nothing else reads
+// them: a request's own values (DepthRequest) are what a forward uses.
 struct WeightsHeader {
   std::string architecture = "dpsnet";
-  int default_labels = 64;
-  float default_min_depth = 0.5f;
   int feature_channels = 32;
 };
 
@@ -56,16 +57,5 @@ class WeightsFile {
   std::vector<WeightTensor> tensors_;
   std::unordered_map<std::string, size_t> index_;  // name -> position in tensors_
 };
-
-// The exact set of tensors DPSNet needs (name -> shape) in network order:
-// every convolution's folded weight, plus a bias for each one followed by a
-// BatchNorm in the checkpoint (weights/FORMAT.md, "DPSNet tensor names").
-std::vector<std::pair<std::string, std::vector<int64_t>>> dpsnet_weight_schema();
-
-// Throws InvalidInput unless `file` holds exactly the DPSNet tensors with the
-// right shapes and finite values. The message names the first few missing,
-// unexpected and misshapen tensors with counts, or the tensor and index of the
-// first non-finite value.
-void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_for_errors);
 
 }  // namespace vkdps

@@ -1,0 +1,61 @@
+#include "net/dpsnet_weights.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_set>
+
+#include "net/dpsnet_architecture.hpp"
+#include "util/text.hpp"
+#include "vkdps/error.hpp"
+
+namespace vkdps::net {
+
+WeightSchema dpsnet_weight_schema() {
+  WeightSchema schema;
+  for (const ConvSpec* spec : all_convs(dpsnet_architecture())) {
+    std::vector<int64_t> shape{spec->out, spec->in};
+    shape.insert(shape.end(), spec->spatial_dims, spec->kernel);
+    schema.emplace_back(spec->name + ".weight", std::move(shape));
+    // A convolution followed by BatchNorm: the bias the folded BN leaves.
+    if (spec->has_bias) schema.emplace_back(spec->name + ".bias", std::vector<int64_t>{spec->out});
+  }
+  return schema;
+}
+
+void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_for_errors) {
+  auto fail = [&](const std::string& what) { throw Error(ErrorCode::InvalidInput, name_for_errors + ": " + what); };
+  const WeightsHeader& header = file.header();
+  if (header.architecture != "dpsnet") fail("architecture is '" + header.architecture + "', expected 'dpsnet'");
+  if (header.feature_channels != Architecture::kFeatureChannels) {
+    fail("feature channel count is " + std::to_string(header.feature_channels) + ", DPSNet's is " +
+         std::to_string(Architecture::kFeatureChannels));
+  }
+  const WeightSchema schema = dpsnet_weight_schema();
+  std::vector<std::string> missing;
+  std::vector<std::string> misshapen;
+  std::unordered_set<std::string> expected;
+  for (const auto& [name, shape] : schema) {
+    expected.insert(name);
+    if (!file.has(name)) {
+      missing.push_back(name);
+    } else if (file.tensor(name).shape != shape) {
+      misshapen.push_back(name + " is " + shape_text(file.tensor(name).shape) + ", expected " + shape_text(shape));
+    }
+  }
+  std::vector<std::string> unexpected;
+  for (const WeightTensor& tensor : file.tensors()) {
+    if (!expected.count(tensor.name)) unexpected.push_back(tensor.name);
+  }
+  const std::string problems = mismatch_text(missing, unexpected, misshapen, "tensor");
+  if (!problems.empty()) fail("not DPSNet weights: " + problems);
+  for (const auto& [name, shape] : schema) {
+    const std::vector<float>& values = file.tensor(name).values;
+    const auto bad = std::find_if(values.begin(), values.end(), [](float v) { return !std::isfinite(v); });
+    if (bad != values.end()) {
+      fail("tensor '" + name + "' has a non-finite value (" + std::to_string(*bad) + ") at index " +
+           std::to_string(bad - values.begin()));
+    }
+  }
+}
+
+}  // namespace vkdps::net
