@@ -1,5 +1,6 @@
 #version 450
 #extension GL_EXT_control_flow_attributes : require
+#extension GL_GOOGLE_include_directive : require
 // 2D convolution, NCHW, with the epilogue fused: y = act(conv(x) * scale + shift) + residual.
 //
 // Written for lavapipe, where loads, not arithmetic, set the speed: the input, weights, epilogue
@@ -45,10 +46,7 @@ layout(push_constant) uniform Params {
   int oc_blocks;                    // blocks of 4 * OC_VECS output channels
 } p;
 
-// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
-// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
-float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+#include "flush_denormal.glsl"
 
 void main() {
   const int tiles_x = (p.out_w + PX - 1) / PX;

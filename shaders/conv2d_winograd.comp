@@ -1,5 +1,6 @@
 #version 450
 #extension GL_EXT_control_flow_attributes : require
+#extension GL_GOOGLE_include_directive : require
 // 3x3 stride-1 2D convolution (any dilation d, any padding), NCHW, by Winograd F(2x2, 3x3), with
 // the epilogue fused: y = act(conv(x) * scale + shift) + residual. Same epilogue and bindings as
 // conv2d.comp.
@@ -59,10 +60,7 @@ int out_index(int oc, int oy, int ox) {
   return PACKED_OUT != 0 ? ((oc >> 2) * p.out_h * p.out_w + pix) * 4 + (oc & 3) : oc * p.out_h * p.out_w + pix;
 }
 
-// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
-// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
-float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+#include "flush_denormal.glsl"
 
 void main() {
   const int inv = int(gl_GlobalInvocationID.x);

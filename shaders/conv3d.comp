@@ -1,5 +1,6 @@
 #version 450
 #extension GL_EXT_control_flow_attributes : require
+#extension GL_GOOGLE_include_directive : require
 // 3D convolution 3x3x3, padding 1, on label-major volumes [D][C][H][W] with the epilogue fused:
 // y = act(conv(x) * scale + shift) + residual. Label-major layout keeps a run of labels
 // contiguous, so a volume larger than one binding is processed in label chunks: the input is
@@ -36,10 +37,7 @@ layout(push_constant) uniform Params {
   int oc_blocks;        // blocks of 4 * OC_VECS output channels
 } p;
 
-// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
-// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
-float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+#include "flush_denormal.glsl"
 
 void main() {
   const int tiles_x = (p.w + PX - 1) / PX;

@@ -1,5 +1,6 @@
 #version 450
 #extension GL_EXT_control_flow_attributes : require
+#extension GL_GOOGLE_include_directive : require
 // 3x3x3 convolution, padding 1, on label-major volumes [D][C][H][W], with the epilogue fused:
 // y = act(conv(x) * scale + shift) + residual; label chunks as in conv3d.comp (the input is
 // bound from label in_label_first, the output and residual from out_label_first).
@@ -54,10 +55,7 @@ int out_index(int oc, int oy, int ox) {
   return PACKED_OUT != 0 ? ((oc >> 2) * p.h * p.w + pix) * 4 + (oc & 3) : oc * p.h * p.w + pix;
 }
 
-// Stores denormal results as zero. lavapipe runs shaders with the CPU's denormal handling on
-// (it offers no flush-to-zero float controls), where arithmetic on denormal inputs is much
-// slower (bench/README.md); a deep ReLU network's activations can decay into that range. The values lost are below 1.2e-38.
-float flush_denormal(float v) { return abs(v) < 1.17549435e-38 ? 0.0 : v; }
+#include "flush_denormal.glsl"
 
 void main() {
   const int inv = int(gl_GlobalInvocationID.x);
