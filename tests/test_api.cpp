@@ -101,6 +101,23 @@ TEST_F(ApiTest, SubmitThenWaitEqualsRun) {
   EXPECT_THROW(s.wait(), Error) << "a submission is waited for once";
 }
 
+// A Submission follows its estimator when that is moved, and reports the
+// estimator's destruction (which waits for the device) as an Error.
+TEST_F(ApiTest, SubmissionFollowsAMovedEstimator) {
+  auto context = std::make_shared<Context>();
+  DepthEstimator first(context, Weights::load(path_));
+  Views v = make_views(5.0);
+  const auto want = first.run(v.request).depth.values;
+  Submission s = first.submit(v.request);
+  DepthEstimator moved = std::move(first);
+  EXPECT_EQ(s.wait().depth.values, want);
+  EXPECT_TRUE(s.ready());
+  Submission orphan = moved.submit(v.request);
+  { DepthEstimator destroyed = std::move(moved); }
+  EXPECT_THROW(orphan.ready(), Error);
+  EXPECT_THROW(orphan.wait(), Error);
+}
+
 // Float host pixels holding the same values as the 8-bit ones give DPSNet's depth bit for bit;
 // the classic method converts 8-bit images to integer grey levels, float ones exactly, so it
 // agrees closely rather than exactly.

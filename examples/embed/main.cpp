@@ -302,7 +302,7 @@ int main(int argc, char** argv) {
     std::fill(depth_in_buffer, depth_in_buffer + static_cast<size_t>(w) * h, std::nanf(""));
     vkdps::DepthRequest buffer_request = host_request;
     for (int v = 0; v < 2; ++v) {
-      vkdps::ImageRGB8& image = v == 0 ? buffer_request.reference.image : buffer_request.sources[0].image;
+      vkdps::Image& image = v == 0 ? buffer_request.reference.image : buffer_request.sources[0].image;
       image = {w, h};
       image.vk_buffer = app_buffer.buffer;
       image.vk_buffer_offset = first_offset + v * image_bytes;

@@ -16,7 +16,8 @@
 // use one estimator per thread to run concurrently on one device.
 //
 // Every failure throws vkdps::Error (vkdps/error.hpp) with an ErrorCode and a
-// message naming the value at fault.
+// message naming the value at fault, exhausted host memory included
+// (ErrorCode::OutOfMemory): no other exception leaves a vkdps call.
 #pragma once
 
 #include <vulkan/vulkan.h>
@@ -60,8 +61,9 @@ struct ContextOptions {
 // The application's own Vulkan objects, for a Context that runs inside them
 // (docs/embedding.md). vkdps never destroys them. Requirements, checked with a
 // message naming what is missing: Vulkan 1.1 (the device's API version),
-// uniform texel buffers of R32_SFLOAT and R32G32B32A32_SFLOAT, and a queue
-// family with compute. No device feature or extension needs to be enabled.
+// uniform texel buffers of R32_SFLOAT and R32G32B32A32_SFLOAT, storage buffers
+// of at least 16 MiB per binding (maxStorageBufferRange), and a queue family
+// with compute. No device feature or extension needs to be enabled.
 // The queue must not be used by the application while vkdps submits to it from
 // run()/submit(), or hand vkdps a queue of its own (VkQueue access must be
 // externally synchronised); vkdps serialises its own submissions.
@@ -92,9 +94,9 @@ class Context {
   bool validation_enabled() const;
   // Validation messages reported so far (0 unless validation is on).
   size_t validation_message_count() const;
-  GpuContext& gpu();  // internal
 
  private:
+  friend class DepthEstimator;
   std::unique_ptr<GpuContext> gpu_;
   DeviceInfo info_;
 };
@@ -109,10 +111,10 @@ class Weights {
  public:
   static std::shared_ptr<const Weights> load(const std::string& path);
   ~Weights();
-  struct Data;
-  Data& data() const { return *data_; }  // internal
 
  private:
+  friend class DepthEstimator;
+  struct Data;
   explicit Weights(std::unique_ptr<Data> data);
   std::unique_ptr<Data> data_;
 };
@@ -122,10 +124,11 @@ struct Camera {
   std::array<double, 12> world_to_camera{};  // [R | t], row-major 3x4
 };
 
-// One image: exactly one of host pixels (8-bit or float), an application VkImage or VkBuffer.
-// Device images need a Context on the application's device (ExternalVulkan)
-// and are supported by DPSNet; the classic method reads host pixels only.
-struct ImageRGB8 {
+// One RGB image from exactly one source: host pixels (8-bit or float), or an
+// application VkImage or VkBuffer of RGBA8 pixels. Device images need a
+// Context on the application's device (ExternalVulkan) and are supported by
+// DPSNet; the classic method reads host pixels only.
+struct Image {
   int width = 0, height = 0;
   const uint8_t* pixels = nullptr;    // host: height x width x 3 RGB, row-major; must outlive run()
   const float* pixels_f32 = nullptr;  // or host float RGB, same layout, on the same 0..255 scale
@@ -140,7 +143,7 @@ struct ImageRGB8 {
 };
 
 struct View {
-  ImageRGB8 image;
+  Image image;
   Camera camera;
 };
 
@@ -183,19 +186,7 @@ struct DepthResult {
 // Called from run() with a stage name and the seconds since run() started.
 using ProgressCallback = std::function<void(const std::string& stage, double seconds)>;
 
-class DepthEstimator;
-
-// A forward submitted with DepthEstimator::submit(), running on the device.
-class Submission {
- public:
-  bool ready() const;  // has the device finished?
-  DepthResult wait();  // blocks until finished, then returns the result (once)
-
- private:
-  friend class DepthEstimator;
-  explicit Submission(DepthEstimator* owner) : owner_(owner) {}
-  DepthEstimator* owner_;
-};
+class Submission;
 
 // Three ways to execute, all with the same result:
 //  - run(): synchronous;
@@ -229,9 +220,24 @@ class DepthEstimator {
  private:
   friend class Submission;
   struct Impl;
-  DepthResult run_locked(const DepthRequest& request, const ProgressCallback& progress);
-  explicit DepthEstimator(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+  explicit DepthEstimator(std::shared_ptr<Impl> impl);
+  // Submissions refer to it weakly: they follow the estimator when it is
+  // moved, and report its destruction (which waits for the device) as an Error.
+  std::shared_ptr<Impl> impl_;
+};
+
+// A forward submitted with DepthEstimator::submit(), running on the device.
+// It stays valid when its estimator is moved; once the estimator is destroyed,
+// ready() and wait() throw InvalidArgument.
+class Submission {
+ public:
+  bool ready() const;  // has the device finished?
+  DepthResult wait();  // blocks until finished, then returns the result (once)
+
+ private:
+  friend class DepthEstimator;
+  explicit Submission(std::weak_ptr<DepthEstimator::Impl> estimator) : estimator_(std::move(estimator)) {}
+  std::weak_ptr<DepthEstimator::Impl> estimator_;
 };
 
 }  // namespace vkdps

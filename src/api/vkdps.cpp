@@ -22,6 +22,19 @@
 namespace vkdps {
 namespace {
 
+[[noreturn]] void throw_host_memory_exhausted() { throw Error(ErrorCode::OutOfMemory, "host memory exhausted"); }
+
+// Host allocation failures inside the library surface as vkdps::Error like
+// every other failure (the constructors do the same with a function-try-block).
+template <typename F>
+auto host_memory_guard(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    throw_host_memory_exhausted();
+  }
+}
+
 DeviceInfo to_info(const vk::PhysicalDeviceInfo& d) {
   return {d.index, d.name, d.type, d.driver, d.device_local_bytes};
 }
@@ -63,7 +76,7 @@ bool has_device_images(const DepthRequest& r) {
 
 }  // namespace
 
-Context::Context(const ContextOptions& options) {
+Context::Context(const ContextOptions& options) try {
   GpuContextOptions gpu_options;
   gpu_options.device = options.device;
   // VKDPS_VALIDATION=1 turns the layer on for programs that do not expose the option (the tests set it).
@@ -75,9 +88,11 @@ Context::Context(const ContextOptions& options) {
   gpu_options.validation = gpu_options.validation || gpu_options.sync_validation;
   gpu_ = std::make_unique<GpuContext>(gpu_options);
   info_ = to_info(gpu_->device().info());
+} catch (const std::bad_alloc&) {
+  throw_host_memory_exhausted();
 }
 
-Context::Context(const ExternalVulkan& external) {
+Context::Context(const ExternalVulkan& external) try {
   if (external.get_instance_proc_addr != nullptr && external.get_instance_proc_addr != &vkGetInstanceProcAddr)
     throw Error(ErrorCode::InvalidArgument,
                 "vkdps calls Vulkan through the system loader (libvulkan.so.1); the given vkGetInstanceProcAddr "
@@ -86,21 +101,24 @@ Context::Context(const ExternalVulkan& external) {
                         external.queue_family_index};
   gpu_ = std::make_unique<GpuContext>(adopted);
   info_ = to_info(gpu_->device().info());
+} catch (const std::bad_alloc&) {
+  throw_host_memory_exhausted();
 }
 
 Context::~Context() = default;
 
 std::vector<DeviceInfo> Context::list_devices() {
-  vk::Instance instance(vk::InstanceOptions{});
-  std::vector<DeviceInfo> result;
-  for (const auto& d : vk::list_physical_devices(instance)) result.push_back(to_info(d));
-  return result;
+  return host_memory_guard([] {
+    vk::Instance instance(vk::InstanceOptions{});
+    std::vector<DeviceInfo> result;
+    for (const auto& d : vk::list_physical_devices(instance)) result.push_back(to_info(d));
+    return result;
+  });
 }
 
 const DeviceInfo& Context::device() const { return info_; }
 bool Context::validation_enabled() const { return gpu_->validation_enabled(); }
 size_t Context::validation_message_count() const { return gpu_->validation_message_count(); }
-GpuContext& Context::gpu() { return *gpu_; }
 
 struct Weights::Data {
   WeightsFile file;
@@ -124,18 +142,21 @@ Weights::Weights(std::unique_ptr<Data> data) : data_(std::move(data)) {}
 Weights::~Weights() = default;
 
 std::shared_ptr<const Weights> Weights::load(const std::string& path) {
-  auto data = std::make_unique<Data>();
-  const std::vector<uint8_t> bytes = io::read_file_bounded(path, kMaxCheckpointBytes, "a weights file or checkpoint");
-  if (looks_like_torch_checkpoint(bytes)) {
-    // Converted in memory through the very bytes `vkdps convert` would
-    // write, so both routes give the same weights.
-    const std::vector<WeightTensor> tensors = convert_dpsnet_checkpoint(bytes, false, path);
-    data->file = WeightsFile::parse(WeightsFile::serialize(WeightsHeader{}, tensors, false), path);
-  } else {
-    data->file = WeightsFile::parse(bytes, path);
-  }
-  net::validate_dpsnet_weights(data->file, path);
-  return std::shared_ptr<const Weights>(new Weights(std::move(data)));
+  return host_memory_guard([&] {
+    auto data = std::make_unique<Data>();
+    const std::vector<uint8_t> bytes = io::read_file_bounded(path, kMaxCheckpointBytes, "a weights file or checkpoint");
+    if (looks_like_torch_checkpoint(bytes)) {
+      // Converted in memory through the very bytes `vkdps convert` would
+      // write, so both routes give the same weights.
+      const std::vector<WeightTensor> tensors = convert_dpsnet_checkpoint(bytes, false, path);
+      data->file = WeightsFile::parse(WeightsFile::serialize(WeightsHeader{}, tensors, false), path);
+    } else {
+      data->file = WeightsFile::parse(bytes, path);
+    }
+    net::validate_dpsnet_weights(data->file, path);
+
+    return std::shared_ptr<const Weights>(new Weights(std::move(data)));
+  });
 }
 
 struct DepthEstimator::Impl {
@@ -163,13 +184,14 @@ struct DepthEstimator::Impl {
     start = std::chrono::steady_clock::now();
     in_flight = true;
   }
+  DepthResult run(const DepthRequest& request, const ProgressCallback& progress);
   // Records the DPSNet forward of `request` into the recorder between
   // `open(recorder)` and `close(recorder)` (begin and submit, or the
   // application's command buffer), in flight from then until finish().
   template <typename Open, typename Close>
   void record_forward(const DepthRequest& request, const net::DpsnetOptions& options, Open&& open, Close&& close) {
     const net::DpsnetInput input = to_input(request);
-    if (!recorder) recorder = std::make_unique<vk::CommandRecorder>(context->gpu().device());
+    if (!recorder) recorder = std::make_unique<vk::CommandRecorder>(context->gpu_->device());
     begin(request);
     try {
       open(*recorder);
@@ -195,23 +217,28 @@ struct DepthEstimator::Impl {
   }
 };
 
-DepthEstimator::DepthEstimator(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+DepthEstimator::DepthEstimator(std::shared_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
-DepthEstimator::DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr<const Weights> weights)
-    : impl_(std::make_unique<Impl>()) {
+DepthEstimator::DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr<const Weights> weights) try
+    : impl_(std::make_shared<Impl>()) {
   if (!context || !weights) throw Error(ErrorCode::InvalidArgument, "DepthEstimator needs a context and weights");
   impl_->context = std::move(context);
   impl_->weights = std::move(weights);
-  impl_->device_weights = impl_->weights->data().device_copy(impl_->context->gpu());
-  impl_->dpsnet = std::make_unique<net::DpsnetVulkan>(impl_->context->gpu(), *impl_->device_weights);
+  GpuContext& gpu = *impl_->context->gpu_;
+  impl_->device_weights = impl_->weights->data_->device_copy(gpu);
+  impl_->dpsnet = std::make_unique<net::DpsnetVulkan>(gpu, *impl_->device_weights);
+} catch (const std::bad_alloc&) {
+  throw_host_memory_exhausted();
 }
 
 DepthEstimator DepthEstimator::classic(std::shared_ptr<Context> context) {
   if (!context) throw Error(ErrorCode::InvalidArgument, "DepthEstimator::classic needs a context");
-  auto impl = std::make_unique<Impl>();
-  impl->context = std::move(context);
-  impl->classic = std::make_unique<net::ClassicStereo>(impl->context->gpu());
-  return DepthEstimator(std::move(impl));
+  return host_memory_guard([&] {
+    auto impl = std::make_shared<Impl>();
+    impl->context = std::move(context);
+    impl->classic = std::make_unique<net::ClassicStereo>(*impl->context->gpu_);
+    return DepthEstimator(std::move(impl));
+  });
 }
 
 DepthEstimator::~DepthEstimator() = default;
@@ -220,93 +247,97 @@ DepthEstimator& DepthEstimator::operator=(DepthEstimator&&) noexcept = default;
 
 const char* DepthEstimator::method() const { return impl_->dpsnet ? "dpsnet" : "classic"; }
 
-namespace {
-
-// Host allocation failures inside the library surface as vkdps::Error like every other failure.
-template <typename F>
-auto host_memory_guard(F&& f) -> decltype(f()) {
-  try {
-    return f();
-  } catch (const std::bad_alloc&) {
-    throw Error(ErrorCode::OutOfMemory, "host memory exhausted");
-  }
-}
-
-}  // namespace
-
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {
-  return host_memory_guard([&] { return run_locked(request, progress); });
+  return host_memory_guard([&] { return impl_->run(request, progress); });
 }
 
-DepthResult DepthEstimator::run_locked(const DepthRequest& request, const ProgressCallback& progress) {
-  std::lock_guard<std::mutex> lock(impl_->mutex);
-  if (impl_->dpsnet) {
+DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const ProgressCallback& progress) {
+  std::lock_guard<std::mutex> lock(mutex);
+  if (dpsnet) {
     net::DpsnetOptions options;
     options.initial_depth = request.initial_depth;
     options.progress = progress;
-    options.stage_timings = static_cast<bool>(progress) && impl_->context->gpu().device().timestamps_supported();
-    impl_->record_forward(
+    options.stage_timings = static_cast<bool>(progress) && context->gpu_->device().timestamps_supported();
+    record_forward(
         request, options, [](vk::CommandRecorder& r) { r.begin(); },
         [](vk::CommandRecorder& r) { r.submit_and_wait(); });
-    return impl_->finish();
+    return finish();
   }
   if (request.initial_depth)
     throw Error(ErrorCode::InvalidArgument, "the initial (pre-aggregation) depth exists only for DPSNet");
   if (has_device_images(request) || request.depth_buffer || request.depth_image)
     throw Error(ErrorCode::InvalidArgument, "the classic method reads and writes host memory only");
-  const auto start = std::chrono::steady_clock::now();
-  auto out = impl_->classic->run(to_input(request), progress);
+  const auto classic_start = std::chrono::steady_clock::now();
+  auto out = classic->run(to_input(request), progress);
   DepthResult result;
   result.depth = {request.reference.image.width, request.reference.image.height, std::move(out.depth)};
   result.confidence = {request.reference.image.width, request.reference.image.height, std::move(out.confidence)};
   result.peak_device_bytes = out.peak_device_bytes;
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - classic_start).count();
   return result;
 }
 
 Submission DepthEstimator::submit(const DepthRequest& request) {
-  std::lock_guard<std::mutex> lock(impl_->mutex);
-  impl_->check_dpsnet("submit()");
-  net::DpsnetOptions options;
-  options.initial_depth = request.initial_depth;
-  impl_->record_forward(
-      request, options, [](vk::CommandRecorder& r) { r.begin(); }, [](vk::CommandRecorder& r) { r.submit(); });
-  return Submission(this);
+  return host_memory_guard([&] {
+    std::lock_guard<std::mutex> lock(impl_->mutex);
+    impl_->check_dpsnet("submit()");
+    net::DpsnetOptions options;
+    options.initial_depth = request.initial_depth;
+    impl_->record_forward(
+        request, options, [](vk::CommandRecorder& r) { r.begin(); }, [](vk::CommandRecorder& r) { r.submit(); });
+    return Submission(impl_);
+  });
 }
 
+namespace {
+
+constexpr const char* kEstimatorDestroyed = "the estimator of this submission was destroyed";
+
+}  // namespace
+
 bool Submission::ready() const {
-  std::lock_guard<std::mutex> lock(owner_->impl_->mutex);
-  return owner_->impl_->recorder->finished();
+  const auto impl = estimator_.lock();
+  if (!impl) throw Error(ErrorCode::InvalidArgument, kEstimatorDestroyed);
+  std::lock_guard<std::mutex> lock(impl->mutex);
+  return impl->recorder->finished();
 }
 
 DepthResult Submission::wait() {
-  std::lock_guard<std::mutex> lock(owner_->impl_->mutex);
-  if (!owner_->impl_->in_flight) throw Error(ErrorCode::InvalidArgument, "this submission was already waited for");
-  try {
-    owner_->impl_->recorder->wait();
-  } catch (...) {
-    owner_->impl_->in_flight = false;
-    throw;
-  }
-  return owner_->impl_->finish();
+  return host_memory_guard([&] {
+    const auto impl = estimator_.lock();
+    if (!impl) throw Error(ErrorCode::InvalidArgument, kEstimatorDestroyed);
+    std::lock_guard<std::mutex> lock(impl->mutex);
+    if (!impl->in_flight) throw Error(ErrorCode::InvalidArgument, "this submission was already waited for");
+    try {
+      impl->recorder->wait();
+    } catch (...) {
+      impl->in_flight = false;
+      throw;
+    }
+    return impl->finish();
+  });
 }
 
 void DepthEstimator::record(VkCommandBuffer command_buffer, const DepthRequest& request) {
-  std::lock_guard<std::mutex> lock(impl_->mutex);
-  impl_->check_dpsnet("record()");
-  if (command_buffer == VK_NULL_HANDLE) throw Error(ErrorCode::InvalidArgument, "record() needs a command buffer");
-  net::DpsnetOptions options;
-  options.initial_depth = request.initial_depth;
-  impl_->record_forward(
-      request, options, [command_buffer](vk::CommandRecorder& r) { r.begin_external(command_buffer); },
-      [](vk::CommandRecorder& r) { r.end_external(); });
+  host_memory_guard([&] {
+    std::lock_guard<std::mutex> lock(impl_->mutex);
+    impl_->check_dpsnet("record()");
+    if (command_buffer == VK_NULL_HANDLE) throw Error(ErrorCode::InvalidArgument, "record() needs a command buffer");
+    net::DpsnetOptions options;
+    options.initial_depth = request.initial_depth;
+    impl_->record_forward(
+        request, options, [command_buffer](vk::CommandRecorder& r) { r.begin_external(command_buffer); },
+        [](vk::CommandRecorder& r) { r.end_external(); });
+  });
 }
 
 DepthResult DepthEstimator::collect() {
-  std::lock_guard<std::mutex> lock(impl_->mutex);
-  impl_->check_dpsnet("collect()");
-  if (!impl_->in_flight) throw Error(ErrorCode::InvalidArgument, "collect() without a recorded forward");
-  return impl_->finish();
+  return host_memory_guard([&] {
+    std::lock_guard<std::mutex> lock(impl_->mutex);
+    impl_->check_dpsnet("collect()");
+    if (!impl_->in_flight) throw Error(ErrorCode::InvalidArgument, "collect() without a recorded forward");
+    return impl_->finish();
+  });
 }
 
 }  // namespace vkdps
