@@ -22,6 +22,8 @@
 #include "io/image.hpp"
 #include "io/npy.hpp"
 #include "io/scene.hpp"
+#include "net/dpsnet_weights.hpp"
+#include "source_dir.hpp"
 #include "vkdps/error.hpp"
 #include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
@@ -30,12 +32,6 @@ namespace vkdps {
 namespace {
 
 namespace fs = std::filesystem;
-
-// CTest sets VKDPS_SOURCE_DIR; a hand-built test binary falls back to this file's location.
-fs::path source_dir() {
-  if (const char* dir = std::getenv("VKDPS_SOURCE_DIR")) return dir;
-  return fs::absolute(fs::path(__FILE__)).parent_path().parent_path();
-}
 
 class TempDir {
  public:
@@ -87,7 +83,7 @@ const std::map<std::string, Check>& checks() {
   static const std::map<std::string, Check> kChecks = {
       {"fuzz_weights_file",
        [](const fs::path& input, const fs::path&) {
-         EXPECT_THROW(validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
+         EXPECT_THROW(net::validate_dpsnet_weights(WeightsFile::load(input.string()), input.string()), Error);
        }},
       {"fuzz_torch_checkpoint",
        [](const fs::path& input, const fs::path&) {

@@ -16,7 +16,8 @@
 // use one estimator per thread to run concurrently on one device.
 //
 // Every failure throws vkdps::Error (vkdps/error.hpp) with an ErrorCode and a
-// message naming the value at fault.
+// message naming the value at fault, exhausted host memory included
+// (ErrorCode::OutOfMemory): no other exception leaves a vkdps call.
 #pragma once
 
 #include <vulkan/vulkan.h>
@@ -34,6 +35,11 @@
 namespace vkdps {
 
 class GpuContext;
+
+// The released DPSNet model was trained with 64 depth labels and a minimum
+// depth of 0.5 m: the defaults of a request (and of the CLI).
+constexpr int kDefaultLabels = 64;
+constexpr float kDefaultMinDepth = 0.5f;
 
 struct DeviceInfo {
   uint32_t index = 0;
@@ -55,8 +61,9 @@ struct ContextOptions {
 // The application's own Vulkan objects, for a Context that runs inside them
 // (docs/embedding.md). vkdps never destroys them. Requirements, checked with a
 // message naming what is missing: Vulkan 1.1 (the device's API version),
-// uniform texel buffers of R32_SFLOAT and R32G32B32A32_SFLOAT, and a queue
-// family with compute. No device feature or extension needs to be enabled.
+// uniform texel buffers of R32_SFLOAT and R32G32B32A32_SFLOAT, storage buffers
+// of at least 16 MiB per binding (maxStorageBufferRange), and a queue family
+// with compute. No device feature or extension needs to be enabled.
 // The queue must not be used by the application while vkdps submits to it from
 // run()/submit(), or hand vkdps a queue of its own (VkQueue access must be
 // externally synchronised); vkdps serialises its own submissions.
@@ -87,9 +94,9 @@ class Context {
   bool validation_enabled() const;
   // Validation messages reported so far (0 unless validation is on).
   size_t validation_message_count() const;
-  GpuContext& gpu();  // internal
 
  private:
+  friend class DepthEstimator;
   std::unique_ptr<GpuContext> gpu_;
   DeviceInfo info_;
 };
@@ -104,10 +111,10 @@ class Weights {
  public:
   static std::shared_ptr<const Weights> load(const std::string& path);
   ~Weights();
-  struct Data;
-  Data& data() const { return *data_; }  // internal
 
  private:
+  friend class DepthEstimator;
+  struct Data;
   explicit Weights(std::unique_ptr<Data> data);
   std::unique_ptr<Data> data_;
 };
@@ -117,10 +124,11 @@ struct Camera {
   std::array<double, 12> world_to_camera{};  // [R | t], row-major 3x4
 };
 
-// One image: exactly one of host pixels (8-bit or float), an application VkImage or VkBuffer.
-// Device images need a Context on the application's device (ExternalVulkan)
-// and are supported by DPSNet; the classic method reads host pixels only.
-struct ImageRGB8 {
+// One RGB image from exactly one source: host pixels (8-bit or float), or an
+// application VkImage or VkBuffer of RGBA8 pixels. Device images need a
+// Context on the application's device (ExternalVulkan) and are supported by
+// DPSNet; the classic method reads host pixels only.
+struct Image {
   int width = 0, height = 0;
   const uint8_t* pixels = nullptr;    // host: height x width x 3 RGB, row-major; must outlive run()
   const float* pixels_f32 = nullptr;  // or host float RGB, same layout, on the same 0..255 scale
@@ -140,16 +148,16 @@ struct ImageRGB8 {
 };
 
 struct View {
-  ImageRGB8 image;
+  Image image;
   Camera camera;
 };
 
 struct DepthRequest {
   View reference;
-  std::vector<View> sources;   // at least one, all the reference's size
-  int labels = 64;             // the released model was trained with 64
-  float min_depth = 0.5f;      // metres; the released model was trained with 0.5
-  bool initial_depth = false;  // DPSNet: also return the depth before cost aggregation
+  std::vector<View> sources;  // at least one, all the reference's size
+  int labels = kDefaultLabels;
+  float min_depth = kDefaultMinDepth;  // metres
+  bool initial_depth = false;          // DPSNet: also return the depth before cost aggregation
   // DPSNet: also copy the depth (float32 metres, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
@@ -162,7 +170,7 @@ struct DepthRequest {
 
 struct DepthMap {
   int width = 0, height = 0;
-  std::vector<float> values;  // row-major metres
+  std::vector<float> values;  // height x width, row-major, metres; 0 or non-finite = invalid
 };
 
 struct DepthResult {
@@ -174,7 +182,7 @@ struct DepthResult {
   DepthMap confidence;
   double seconds = 0;  // wall time of run()
   uint64_t peak_device_bytes = 0;
-  int features_reused = 0;  // DPSNet: images whose features came from the cache (ImageRGB8::feature_id)
+  int features_reused = 0;  // DPSNet: images whose features came from the cache (Image::feature_id)
   // DPSNet via run() with a progress callback: device seconds per stage
   // ("features", "cost volume", "3d network", "aggregation", "regression"),
   // measured with timestamp queries inside the one submission of the forward.
@@ -184,19 +192,7 @@ struct DepthResult {
 // Called from run() with a stage name and the seconds since run() started.
 using ProgressCallback = std::function<void(const std::string& stage, double seconds)>;
 
-class DepthEstimator;
-
-// A forward submitted with DepthEstimator::submit(), running on the device.
-class Submission {
- public:
-  bool ready() const;  // has the device finished?
-  DepthResult wait();  // blocks until finished, then returns the result (once)
-
- private:
-  friend class DepthEstimator;
-  explicit Submission(DepthEstimator* owner) : owner_(owner) {}
-  DepthEstimator* owner_;
-};
+class Submission;
 
 // Three ways to execute, all with the same result:
 //  - run(): synchronous;
@@ -230,9 +226,24 @@ class DepthEstimator {
  private:
   friend class Submission;
   struct Impl;
-  DepthResult run_locked(const DepthRequest& request, const ProgressCallback& progress);
-  explicit DepthEstimator(std::unique_ptr<Impl> impl);
-  std::unique_ptr<Impl> impl_;
+  explicit DepthEstimator(std::shared_ptr<Impl> impl);
+  // Submissions refer to it weakly: they follow the estimator when it is
+  // moved, and report its destruction (which waits for the device) as an Error.
+  std::shared_ptr<Impl> impl_;
+};
+
+// A forward submitted with DepthEstimator::submit(), running on the device.
+// It stays valid when its estimator is moved; once the estimator is destroyed,
+// ready() and wait() throw InvalidArgument.
+class Submission {
+ public:
+  bool ready() const;  // has the device finished?
+  DepthResult wait();  // blocks until finished, then returns the result (once)
+
+ private:
+  friend class DepthEstimator;
+  explicit Submission(std::weak_ptr<DepthEstimator::Impl> estimator) : estimator_(std::move(estimator)) {}
+  std::weak_ptr<DepthEstimator::Impl> estimator_;
 };
 
 }  // namespace vkdps

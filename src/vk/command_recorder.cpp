@@ -80,7 +80,6 @@ void CommandRecorder::reset_recording_state() {
   pipelines_used_.clear();
   written_since_barrier_.clear();
   read_since_barrier_.clear();
-  dispatch_count_ = 0;
   barrier_count_ = 0;
   recording_ = true;
 }
@@ -292,7 +291,6 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
   const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
   const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
   const uint32_t max_z = limits.maxComputeWorkGroupCount[2];
-  dispatch_count_ += ((groups_x - 1) / max_x + 1) * ((groups_y - 1) / max_y + 1) * ((groups_z - 1) / max_z + 1);
   pipelines_used_.push_back(&pipeline);
   const ComputePipeline* bound = &pipeline;
   emit([=](VkCommandBuffer cb) {

@@ -83,7 +83,6 @@ class CommandRecorder {
   // if it had been written in it.
   void written_before(VkBuffer buffer) { written_since_barrier_.insert(buffer); }
 
-  uint32_t dispatch_count() const { return dispatch_count_; }
   uint32_t barrier_count() const { return barrier_count_; }
 
   // Test only: records no barrier between dispatches and copies, however they
@@ -119,7 +118,6 @@ class CommandRecorder {
   std::vector<const ComputePipeline*> pipelines_used_;
   std::set<VkBuffer> written_since_barrier_;
   std::set<VkBuffer> read_since_barrier_;
-  uint32_t dispatch_count_ = 0;
   uint32_t barrier_count_ = 0;
   bool skip_barriers_for_testing_ = false;
 };
