@@ -202,6 +202,7 @@ FusedPlyWriter::~FusedPlyWriter() {
 
 void FusedPlyWriter::add(const std::vector<FusedPoint>& points) {
   if (!file_) throw Error(ErrorCode::InvalidArgument, path_ + ": points added after finish()");
+  if (points.empty()) return;  // fwrite of an empty vector's data() would pass it a null pointer
   std::vector<uint8_t> bytes;
   bytes.reserve(points.size() * kPlyVertexBytes);
   for (const auto& p : points) {
