@@ -152,7 +152,13 @@ TEST_F(FaultTest, DeviceLost) { fail_everywhere(vk::Fault::DeviceLost, ErrorCode
 // Pipelines are created once per context and then cached, so a forward on the
 // suite's context never creates one: here a fresh pipeline cache records one
 // op, with host-object failures injected at every point until it gets through.
+// The pipeline is made and waited for before the op records: the shader module
+// and the pipeline are created on a worker thread, and while the op's recording
+// ran beside them the host allocations of the two threads interleaved, so which
+// call the k-th allocation hit changed from run to run (under the sanitizers,
+// vkCreateShaderModule was at times never the one).
 TEST_F(FaultTest, PipelineCreationFailures) {
+  const vk::ShaderCode copy_shader{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
   std::mt19937 rng(4);
   const auto src = random_values(500, rng);
   DeviceArray s = upload(src);
@@ -164,6 +170,7 @@ TEST_F(FaultTest, PipelineCreationFailures) {
     vk::arm_fault(vk::Fault::HostAllocation, k);
     try {
       vk::PipelineCache pipelines(gpu().device());
+      pipelines.get(copy_shader, {}).handle();  // the one record_copy_strided gets
       vk::CommandRecorder recorder(gpu().device());
       ops::OpContext ctx{gpu().device(), pipelines, recorder};
       recorder.begin();
