@@ -35,6 +35,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -50,7 +51,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'tests', 'reference'))
 import dpsnet_torch as D  # noqa: E402
 import make_case  # noqa: E402
-from official_dpsnet import OfficialDPSNet  # noqa: E402
+from official_dpsnet import OFFICIAL_STAGES, STAGES, OfficialDPSNet  # noqa: E402
+
+# vkdps-bench's stage names in the stages compared with the official code's modules.
+VKDPS_STAGES = {'features': 'features', '3d network': '3d network', 'aggregation': 'context network',
+                'cost volume': 'other', 'regression': 'other', 'transfers': 'other'}
 
 
 def write_png(path, rgb):
@@ -80,7 +85,7 @@ def time_torch(model, K, poses, images, runs, device):
     ref = D.normalise_image(images[0]).to(device)
     srcs = torch.stack([D.normalise_image(im) for im in images[1:]]).to(device)
     Kt, Pt = torch.from_numpy(K), torch.from_numpy(poses)
-    times = []
+    times, stages = [], []
     with torch.no_grad():
         for _ in range(runs):
             t0 = time.perf_counter()
@@ -88,7 +93,39 @@ def time_torch(model, K, poses, images, runs, device):
             if device != 'cpu':
                 torch.cuda.synchronize()
             times.append(time.perf_counter() - t0)
-    return times, depth.cpu().numpy()
+            stages.append(getattr(model, 'last_stages', None))
+    return times, depth.cpu().numpy(), stages
+
+
+def median_stages(runs):
+    """{stage: {'s': median seconds, 'gflop': ...}} over the steady runs (all but the first)."""
+    steady = [r for r in runs[1:] if r]
+    if not steady:
+        return None
+    return {k: {'s': float(np.median([r.get(k, {'s': 0.0})['s'] for r in steady])),
+                'gflop': steady[-1].get(k, {'gflop': 0.0})['gflop']} for k in STAGES}
+
+
+def onnx_profile_stages(profile_path):
+    """Seconds per stage of the last run in an ONNX Runtime profile: each node's kernel time,
+    by the official module that scopes its name (/m/dres0/..., /m/convs_12/...)."""
+    with open(profile_path) as f:
+        events = json.load(f)
+    runs = [e for e in events if e.get('cat') == 'Session' and e.get('name') == 'model_run']
+    if not runs:
+        raise SystemExit('%s: no model_run in the ONNX Runtime profile' % profile_path)
+    last = runs[-1]
+    seconds = {k: 0.0 for k in STAGES}
+    for e in events:
+        if e.get('cat') != 'Node' or not e.get('name', '').endswith('_kernel_time'):
+            continue
+        if not last['ts'] <= e['ts'] <= last['ts'] + last['dur']:
+            continue
+        parts = e['name'].split('/')
+        # The export numbers a module's later calls: /m/convs_12/..., /m/feature_extraction_1/...
+        scope = re.sub(r'_\d+$', '', parts[2]) if len(parts) > 3 and parts[1] == 'm' else ''
+        seconds[OFFICIAL_STAGES.get(scope.rstrip('0123456789'), 'other')] += e['dur'] * 1e-6
+    return seconds
 
 
 def relative_depth_error(actual, expected):
@@ -163,7 +200,8 @@ def time_onnxruntime(a, official, digest, config, work, Ks, poses, images, runs)
     else:
         feeds = official.export_onnx_inputs(ref, srcs, torch.from_numpy(Ks), torch.from_numpy(poses))
     spec = {'model': model_path, 'threads': a.threads, 'runs': runs, 'output': 'depth',
-            'output_file': os.path.join(work, config + '_onnx_depth.bin'), 'inputs': []}
+            'output_file': os.path.join(work, config + '_onnx_depth.bin'), 'inputs': [],
+            'profile_prefix': os.path.join(work, config + '_onnx_profile'), 'profile_runs': 2}
     for name, tensor in feeds:
         path = os.path.join(work, '%s_onnx_%s.bin' % (config, name))
         tensor.detach().numpy().astype('<f4').tofile(path)
@@ -174,9 +212,42 @@ def time_onnxruntime(a, official, digest, config, work, Ks, poses, images, runs)
     out = subprocess.run(['node', os.path.join(ROOT, 'bench', 'time_onnxruntime.js'), a.onnxruntime, spec_path],
                          check=True, stdout=subprocess.PIPE, text=True).stdout
     result = json.loads(out.strip().splitlines()[-1])
+    result['stages_s'] = onnx_profile_stages(result['profile'])
     H, W = images[0].shape[:2]
     depth = np.fromfile(spec['output_file'], '<f4').reshape(H, W)
     return result, depth
+
+
+def print_stages(row):
+    """Where each side spends its steady forward, stage by stage, against the official code's
+    conv work (GFLOP counted in its modules): vkdps's device time per stage, the official code's
+    wall time in its modules and ONNX Runtime's kernel time in the nodes those modules became."""
+    official = next((p for p in row['peers'] if p['peer'] == 'official DPSNet' and p.get('stages')), None)
+    if official is None:
+        return
+    onnx = next((p for p in row['peers'] if 'stages_s' in p), None)
+    vk = {k: 0.0 for k in STAGES}
+    for name, seconds in row['vkdps_stages_s'].items():
+        vk[VKDPS_STAGES.get(name, 'other')] += seconds
+    print('\n%s, steady forward by stage (vkdps: device time; official: wall time in its modules; '
+          'ONNX Runtime: kernel time of their nodes)' % row['config'])
+    print('%-16s %9s %9s %8s %11s %8s %9s%s' % ('stage', 'conv GFLOP', 'vkdps s', 'GFLOP/s', 'official s',
+                                               'GFLOP/s', 'vk/offic', '   ONNX RT s  GFLOP/s  vk/ORT' if onnx else ''))
+    for k in STAGES + ('total',):
+        if k == 'total':
+            gflop = sum(official['stages'][s]['gflop'] for s in STAGES)
+            v, o = sum(vk.values()), sum(official['stages'][s]['s'] for s in STAGES)
+            x = sum(onnx['stages_s'].values()) if onnx else 0.0
+        else:
+            gflop, v, o = official['stages'][k]['gflop'], vk[k], official['stages'][k]['s']
+            x = onnx['stages_s'][k] if onnx else 0.0
+
+        def rate(seconds):
+            return gflop / seconds if seconds > 0 and gflop > 0 else float('nan')
+        line = '%-16s %9.1f %9.2f %8.1f %11.2f %8.1f %8.2fx' % (k, gflop, v, rate(v), o, rate(o), v / o if o else 0)
+        if onnx:
+            line += '   %9.2f %8.1f %6.2fx' % (x, rate(x), v / x if x else 0)
+        print(line)
 
 
 def main():
@@ -229,6 +300,7 @@ def main():
     if a.official:
         state_dict = D.make_state_dict(model)
         official = OfficialDPSNet(a.official, a.labels, 0.5, state_dict)
+        official.enable_stage_timing()
         peers.append(('official DPSNet', official, ['cpu']))
         onnx_ok = os.path.isfile(os.path.join(a.onnxruntime, 'package.json'))
         if not onnx_ok:
@@ -273,13 +345,14 @@ def main():
                'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'], 'peers': []}
         for name, peer, peer_devices in peers:
             for d in peer_devices:
-                times, torch_depth = time_torch(peer, Ks, poses, images, a.runs, d)
+                times, torch_depth, stage_runs = time_torch(peer, Ks, poses, images, a.runs, d)
                 median_err, max_err = check_depth(config, name, 'PyTorch on ' + d, vk_depth, torch_depth)
                 median_s = float(np.median(times[1:]))
                 row['peers'].append({'peer': name, 'device': d, 'label': '%s, PyTorch %s %s, %d threads'
                                      % (name, torch.__version__, d, a.threads), 'median_s': median_s,
                                      'cold_s': times[0], 'runs_s': times, 'depth_median_rel_error': median_err,
-                                     'depth_max_rel_error': max_err, 'ratio': vk['median_s'] / median_s})
+                                     'depth_max_rel_error': max_err, 'ratio': vk['median_s'] / median_s,
+                                     'stages': median_stages(stage_runs)})
         if onnx_ok:
             result, onnx_depth = time_onnxruntime(a, official, state_dict_digest(state_dict), config, work,
                                                   Ks, poses, images, a.runs)
@@ -288,7 +361,8 @@ def main():
             row['peers'].append({'peer': 'official DPSNet, ONNX Runtime', 'device': 'cpu',
                                  'label': 'official, ONNX Runtime %s cpu, %d threads' % (result['version'], a.threads),
                                  'median_s': median_s, 'cold_s': result['runs_s'][0], 'runs_s': result['runs_s'],
-                                 'session_s': result['session_s'], 'depth_median_rel_error': median_err,
+                                 'session_s': result['session_s'], 'stages_s': result['stages_s'],
+                                 'depth_median_rel_error': median_err,
                                  'depth_max_rel_error': max_err, 'ratio': vk['median_s'] / median_s})
         if official is not None and a.process_runs > 0:
             # Whole processes, alternating the two sides so that drift in the machine's speed hits both.
@@ -330,6 +404,8 @@ def main():
                 q = r['process']
                 print('%-12s %-28s %-28s %9.2fx' % (r['config'], ' '.join('%.2f' % t for t in q['vkdps_run_s']),
                                                    ' '.join('%.2f' % t for t in q['official_s']), q['ratio']))
+    for r in rows:
+        print_stages(r)
     if a.json:
         with open(a.json, 'w') as f:
             json.dump(report, f, indent=1)

@@ -10,6 +10,7 @@ bool tensors and masked assignment, which ONNX rejects; it computes the same coo
 
 import os
 import sys
+import time
 
 import torch
 import torch.nn.functional as F
@@ -60,6 +61,13 @@ def official_inputs(ref, srcs, Ks, poses):
     return ref.float().unsqueeze(0), targets, rel.unsqueeze(0), K, torch.inverse(K)
 
 
+# The official modules (named children of PSNet, trailing digits dropped) in each stage that
+# bench/compare_torch.py compares; the same names scope the nodes of the ONNX export.
+OFFICIAL_STAGES = {'feature_extraction': 'features', 'dres': '3d network', 'classify': '3d network',
+                   'convs': 'context network'}
+STAGES = ('features', '3d network', 'context network', 'other')
+
+
 class OfficialDPSNet:
     """The official PSNet from a user's checkout, callable like dpsnet_torch.DPSNet (ref, srcs, Ks, poses)."""
 
@@ -69,13 +77,62 @@ class OfficialDPSNet:
         self.model.load_state_dict(state_dict)
         self.model.eval()
 
+    def enable_stage_timing(self):
+        """After this, each call leaves in self.last_stages the seconds and the conv GFLOP of the
+        stages bench/compare_torch.py compares (STAGES, keyed by the official module that runs
+        them); 'other' is the rest of the forward: the warps and the cost volume's copies, the
+        upsampling, softmax and regression."""
+        self._stage = None
+        self._acc = {}
+
+        def enter(stage):
+            def hook(module, inputs):
+                self._stage = stage
+                self._t0 = time.perf_counter()
+            return hook
+
+        def leave(stage):
+            def hook(module, inputs, output):
+                seconds, gflop = self._acc.get(stage, (0.0, 0.0))
+                self._acc[stage] = (seconds + time.perf_counter() - self._t0, gflop)
+                self._stage = None
+            return hook
+
+        def count_flop(module, inputs, output):
+            # 2 x (multiply-adds) per output element: in-channels x kernel taps.
+            taps = module.in_channels // module.groups
+            for k in module.kernel_size:
+                taps *= k
+            stage = self._stage or 'other'
+            seconds, gflop = self._acc.get(stage, (0.0, 0.0))
+            self._acc[stage] = (seconds, gflop + 2e-9 * output.numel() * taps)
+
+        for name, module in self.model.named_children():
+            stage = OFFICIAL_STAGES.get(name.rstrip('0123456789'))
+            if stage:
+                module.register_forward_pre_hook(enter(stage))
+                module.register_forward_hook(leave(stage))
+        for module in self.model.modules():
+            if isinstance(module, (torch.nn.Conv2d, torch.nn.Conv3d)):
+                module.register_forward_hook(count_flop)
+        self.last_stages = None
+
     def to(self, device):
         if device != 'cpu':
             raise SystemExit('the official code is timed on the CPU only here')
         return self
 
     def __call__(self, ref, srcs, Ks, poses):
+        timing = hasattr(self, '_acc')
+        if timing:
+            self._acc = {}
+            t0 = time.perf_counter()
         depth = self.model(*official_inputs(ref, srcs, Ks, poses))
+        if timing:
+            total = time.perf_counter() - t0
+            seconds, gflop = self._acc.get('other', (0.0, 0.0))
+            self._acc['other'] = (total - sum(s for k, (s, _) in self._acc.items() if k != 'other'), gflop)
+            self.last_stages = {k: {'s': s, 'gflop': g} for k, (s, g) in self._acc.items()}
         return depth[0, 0], None, None
 
     @staticmethod

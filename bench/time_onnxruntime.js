@@ -3,9 +3,12 @@
 //   node bench/time_onnxruntime.js ONNXRUNTIME_NODE_DIR SPEC.json
 //
 // SPEC.json: {"model": path, "threads": n, "runs": n, "output": name, "output_file": path,
-//             "inputs": [{"name", "dims", "file"}]}, each input file raw little-endian float32.
-// Prints one JSON line: {"session_s", "runs_s": [...], "provider": "cpu", "version"}; writes the
-// last run's output as raw float32 to output_file. The first run is the cold one.
+//             "inputs": [{"name", "dims", "file"}], optionally "profile_prefix": path and
+//             "profile_runs": n}, each input file raw little-endian float32.
+// Prints one JSON line: {"session_s", "runs_s": [...], "provider": "cpu", "version", "profile"};
+// writes the last run's output as raw float32 to output_file. The first run is the cold one.
+// With profile_prefix, profile_runs more runs go through ORT's profiler and "profile" names
+// the Chrome-trace JSON it wrote.
 'use strict';
 const fs = require('fs');
 const path = require('path');
@@ -43,7 +46,27 @@ async function main() {
   }
   fs.writeFileSync(spec.output_file, Buffer.from(out.data.buffer, out.data.byteOffset, out.data.byteLength));
   const version = require(path.join(path.resolve(process.argv[2]), 'package.json')).version;
-  console.log(JSON.stringify({session_s, runs_s, provider: 'cpu', version, dims: out.dims}));
+  // Per-node times come from a second session with ORT's profiler on, so that the
+  // profiler's own cost never enters runs_s; its file holds every run's node events.
+  let profile = null;
+  if (spec.profile_prefix) {
+    const profiled = await ort.InferenceSession.create(spec.model, {
+      executionProviders: ['cpu'],
+      intraOpNumThreads: spec.threads,
+      interOpNumThreads: 1,
+      graphOptimizationLevel: 'all',
+      enableProfiling: true,
+      profileFilePrefix: spec.profile_prefix,
+    });
+    for (let i = 0; i < spec.profile_runs; ++i) await profiled.run(feeds);
+    profiled.endProfiling();
+    const dir = path.dirname(spec.profile_prefix);
+    const base = path.basename(spec.profile_prefix);
+    const files = fs.readdirSync(dir).filter((f) => f.startsWith(base) && f.endsWith('.json'));
+    if (files.length !== 1) throw new Error(`ONNX Runtime's profile: ${files.length} files ${spec.profile_prefix}*.json`);
+    profile = path.join(dir, files[0]);
+  }
+  console.log(JSON.stringify({session_s, runs_s, provider: 'cpu', version, dims: out.dims, profile}));
 }
 
 main().catch((e) => {
