@@ -4,6 +4,7 @@
 // and each bad-input case with its exit code and message.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdio>
@@ -536,6 +537,64 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   // 270 x 180 with 32 labels is coarse: hololens_seq_100 at full size does much better (README).
   EXPECT_GT(j.at("accuracy").get<double>(), 0.30);
   EXPECT_GT(j.at("f_score").get<double>(), 0.235);
+
+  // The kept pixels by ground-truth depth range, and the error maps, recomputed
+  // here from the files eval-scene reads (ground truth resized to the depth
+  // map's size by nearest neighbour).
+  {
+    auto m = vkdps("eval-scene " + out + " " + sample(kSequence) + " --json --error-maps " + path("errors"));
+    ASSERT_EQ(m.code, 0);
+    const auto ranges = nlohmann::json::parse(m.output.substr(m.output.find('{'))).at("kept_by_depth");
+    const std::vector<double> edges = {0.5, 1, 1.5, 2, 3, 5, 10};
+    std::vector<std::vector<float>> relative(edges.size() - 1);
+    std::vector<size_t> within(edges.size() - 1);
+    size_t too_far = 0, too_near = 0, no_truth = 0;
+    for (const char* stem : kSequenceStems) {
+      const auto pred = io::read_depth(out + "/depth/" + stem + ".npy");
+      auto truth = io::read_depth(sample(kSequence) + "/depth/" + stem + ".png");
+      cv::Mat g(truth.height, truth.width, CV_32F, truth.values.data()), g_small;
+      cv::resize(g, g_small, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
+      const cv::Mat mask = cv::imread(out + "/masks/" + stem + ".png", cv::IMREAD_UNCHANGED);
+      const cv::Mat map = cv::imread(path("errors/") + stem + ".png", cv::IMREAD_UNCHANGED);
+      ASSERT_EQ(map.type(), CV_8UC3) << stem;
+      ASSERT_EQ(map.size(), mask.size()) << stem;
+      for (int i = 0; i < pred.width * pred.height; ++i) {
+        const double gt = g_small.at<float>(i / pred.width, i % pred.width), p = pred.values[i];
+        const cv::Vec3b bgr = map.at<cv::Vec3b>(i / pred.width, i % pred.width);
+        if (!(gt >= 0.5 && gt <= 10)) {
+          no_truth += bgr == cv::Vec3b(80, 80, 80);
+          continue;
+        }
+        const bool kept = mask.data[i] != 0;
+        if (kept && p > 1.1 * gt) too_far += bgr == cv::Vec3b(0, 0, 255);
+        if (kept && p > 0 && p < 0.9 * gt) too_near += bgr == cv::Vec3b(255, 0, 0);
+        if (!kept) {
+          EXPECT_LE(std::max(bgr[0], bgr[2]), 128) << stem << " pixel " << i << ": dropped, so dim";
+          continue;
+        }
+        const size_t r = std::min<size_t>(std::upper_bound(edges.begin(), edges.end(), gt) - edges.begin() - 1, 5);
+        relative[r].push_back(static_cast<float>((p - gt) / gt));
+        within[r] += std::abs(p - gt) < 0.05;
+      }
+    }
+    EXPECT_GT(too_far, 100u);
+    EXPECT_GT(too_near, 100u);
+    EXPECT_GT(no_truth, 1000u);
+    size_t listed = 0;
+    for (size_t r = 0; r < relative.size(); ++r) {
+      if (relative[r].empty()) continue;
+      ASSERT_LT(listed, ranges.size());
+      const auto& range = ranges[listed++];
+      EXPECT_EQ(range.at("min_depth").get<double>(), edges[r]);
+      EXPECT_EQ(range.at("pixels").get<size_t>(), relative[r].size());
+      EXPECT_DOUBLE_EQ(range.at("within_threshold").get<double>(), static_cast<double>(within[r]) / relative[r].size());
+      auto& v = relative[r];
+      std::sort(v.begin(), v.end());
+      EXPECT_EQ(range.at("median_relative_error").get<double>(), v[(v.size() - 1) / 2]) << edges[r];
+    }
+    EXPECT_EQ(listed, ranges.size());
+    EXPECT_GE(listed, 2u);
+  }
 
   // vkdps fuse reads the maps view by view and streams the cloud: the same
   // points, in the same order, as fusing all maps held in memory at once.

@@ -347,6 +347,9 @@ int main(int argc, char** argv) {
   eval_scene_cmd->add_option("OUT", eval_out, "the reconstruct output folder")->required();
   eval_scene_cmd->add_option("SCENE", eval_scene, "the scene, with depth/NAME.png ground truth")->required();
   eval_scene_cmd->add_option("--threshold", scene_eval_options.threshold, "distance for accuracy and completeness (m)");
+  eval_scene_cmd->add_option("--error-maps", scene_eval_options.error_maps,
+                             "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
+                             "the filter dropped the pixel, grey without ground truth");
   eval_scene_cmd->add_flag("--json", scene_json, "print JSON instead of a table");
 
   auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");

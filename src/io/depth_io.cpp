@@ -50,12 +50,6 @@ void append_text(std::vector<uint8_t>& bytes, std::string_view text) {
   bytes.insert(bytes.end(), text.begin(), text.end());
 }
 
-void write_png(const std::string& path, const cv::Mat& image) {
-  std::vector<uint8_t> bytes;
-  if (!cv::imencode(".png", image, bytes)) throw Error(ErrorCode::Io, path + ": PNG encoding failed");
-  write_file_atomically(path, bytes);
-}
-
 std::string lowercase_extension(const std::string& path) {
   std::string extension = std::filesystem::path(path).extension().string();
   std::transform(extension.begin(), extension.end(), extension.begin(),
@@ -197,6 +191,12 @@ void write_depth_pfm(const std::string& path, const DepthMap& depth) {
   for (int y = depth.height - 1; y >= 0; --y) {
     for (int x = 0; x < depth.width; ++x) append_f32(bytes, depth.values[size_t(y) * depth.width + x]);
   }
+  write_file_atomically(path, bytes);
+}
+
+void write_png(const std::string& path, const cv::Mat& image) {
+  std::vector<uint8_t> bytes;
+  if (!cv::imencode(".png", image, bytes)) throw Error(ErrorCode::Io, path + ": PNG encoding failed");
   write_file_atomically(path, bytes);
 }
 

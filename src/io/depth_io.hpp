@@ -12,6 +12,10 @@
 #include "io/image.hpp"
 #include "vkdps/vkdps.hpp"
 
+namespace cv {
+class Mat;
+}
+
 // Depth maps are the public vkdps::DepthMap (height x width, row-major,
 // metres; 0 or non-finite = invalid).
 namespace vkdps::io {
@@ -41,6 +45,9 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
 // The colour range write_depth_color_png() is given by the CLI: the 2nd to
 // 98th percentile of the valid depths (the fallback with fewer than two).
 std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max);
+
+// Any image OpenCV encodes as PNG (8- or 16-bit, 1, 3 or 4 channels in BGR order).
+void write_png(const std::string& path, const cv::Mat& image);
 
 // An 8-bit greyscale PNG of a map of values in [0, 1] (confidence): value *
 // 255 rounded, clamped, non-finite values 0.

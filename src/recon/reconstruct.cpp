@@ -161,12 +161,6 @@ void write_text(const fs::path& path, const std::string& text) {
   io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
-void write_png(const fs::path& path, const cv::Mat& image) {
-  std::vector<uint8_t> bytes;
-  if (!cv::imencode(".png", image, bytes)) throw Error(ErrorCode::Io, path.string() + ": PNG encoding failed");
-  io::write_file_atomically(path.string(), bytes);
-}
-
 void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit) {
   DepthMap depth = result.depth;
   DepthMap confidence = result.confidence;
@@ -475,7 +469,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
       for (size_t p = 0; p < fused[k].kept.size(); ++p) mask.data[p] = fused[k].kept[p] ? 255 : 0;
       const fs::path path = out / "masks" / (output_stem(v.name) + ".png");
       fs::create_directories(path.parent_path());
-      write_png(path, mask);
+      io::write_png(path.string(), mask);
       ply.add(fused[k].points);
       colmap.add(first + k, v, fused[k].kept, fused[k].normals);
     }

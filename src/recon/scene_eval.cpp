@@ -1,6 +1,7 @@
 #include "recon/scene_eval.hpp"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -83,6 +84,19 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     int count = 0;
   };
   std::unordered_map<uint64_t, Voxel> voxels;
+  constexpr size_t kRanges = std::size(kDepthRangeEdges) - 1;
+  std::vector<float> relative_errors[kRanges];
+  size_t within_threshold[kRanges] = {};
+  auto range_of = [](double g) {  // kRanges outside every range; the last range is closed
+    if (g < kDepthRangeEdges[0] || g > kDepthRangeEdges[kRanges]) return kRanges;
+    const auto upper = std::upper_bound(std::begin(kDepthRangeEdges), std::end(kDepthRangeEdges), g);
+    return std::min<size_t>(upper - std::begin(kDepthRangeEdges) - 1, kRanges - 1);
+  };
+  if (!options.error_maps.empty()) {
+    std::error_code ec;
+    fs::create_directories(options.error_maps, ec);
+    if (ec) throw Error(ErrorCode::Io, options.error_maps + ": cannot create the folder (" + ec.message() + ")");
+  }
   auto voxel_key = [&](const Eigen::Vector3d& p) {
     const auto c = [&](double v) {
       return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / options.voxel_size)) & 0x1fffff);
@@ -133,16 +147,31 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     const cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
     if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
       bad_input(mask_path.string() + ": missing or not an 8-bit mask of the depth map's size (run vkdps fuse)");
+    cv::Mat error_map;
+    if (!options.error_maps.empty()) error_map = cv::Mat(pred.height, pred.width, CV_8UC3, cv::Scalar(80, 80, 80));
     for (size_t i = 0; i < gt.values.size(); ++i) {
       const double g = gt.values[i];
       if (!(g >= options.min_depth && g <= options.max_depth)) continue;
       ++gt_pixels;
-      if (!mask.data[i]) continue;
       const double p = pred.values[i];
+      if (!error_map.empty()) {
+        // A pixel without a depth (0, non-finite) counts as too near by the whole range.
+        const double relative = std::isfinite(p) && p > 0 ? (p - g) / g : -1;
+        const double level = std::clamp(relative / 0.1, -1.0, 1.0) * (mask.data[i] ? 255 : 128);
+        auto& bgr = error_map.at<cv::Vec3b>(static_cast<int>(i / pred.width), static_cast<int>(i % pred.width));
+        bgr = cv::Vec3b(static_cast<uint8_t>(std::max(-level, 0.0)), 0, static_cast<uint8_t>(std::max(level, 0.0)));
+      }
+      if (!mask.data[i]) continue;
       ++kept_pixels;
       kept_abs_rel += std::abs(g - p) / g;
       if (std::max(g / p, p / g) < 1.25) ++kept_a1;
+      const size_t r = range_of(g);
+      if (r < kRanges) {
+        relative_errors[r].push_back(static_cast<float>((p - g) / g));
+        within_threshold[r] += std::abs(p - g) < options.threshold;
+      }
     }
+    if (!error_map.empty()) io::write_png((fs::path(options.error_maps) / (stem + ".png")).string(), error_map);
   }
   if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
   eval.mean_abs_rel /= eval.views;
@@ -150,6 +179,19 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
   eval.kept_share = gt_pixels ? static_cast<double>(kept_pixels) / gt_pixels : 0;
   eval.kept_a1 = kept_pixels ? static_cast<double>(kept_a1) / kept_pixels : 0;
   eval.kept_abs_rel = kept_pixels ? kept_abs_rel / kept_pixels : 0;
+  for (size_t r = 0; r < kRanges; ++r) {
+    auto& errors = relative_errors[r];
+    if (errors.empty()) continue;
+    DepthRangeEval range;
+    range.min_depth = kDepthRangeEdges[r];
+    range.max_depth = kDepthRangeEdges[r + 1];
+    range.pixels = errors.size();
+    range.within_threshold = static_cast<double>(within_threshold[r]) / errors.size();
+    // The lower median for an even count, as the table shows one value.
+    std::nth_element(errors.begin(), errors.begin() + (errors.size() - 1) / 2, errors.end());
+    range.median_relative_error = errors[(errors.size() - 1) / 2];
+    eval.kept_by_depth.push_back(range);
+  }
 
   const auto fused = read_fused_ply((out / "fused.ply").string());
   Grid gt_grid(options.threshold), fused_grid(options.threshold);
@@ -171,18 +213,25 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
 }
 
 std::string scene_eval_json(const SceneEval& e, const SceneEvalOptions& o) {
-  const nlohmann::ordered_json json = {{"views", e.views},
-                                       {"mean_abs_rel", e.mean_abs_rel},
-                                       {"mean_a1", e.mean_a1},
-                                       {"kept_a1", e.kept_a1},
-                                       {"kept_abs_rel", e.kept_abs_rel},
-                                       {"kept_share", e.kept_share},
-                                       {"fused_points", e.fused_points},
-                                       {"gt_points", e.gt_points},
-                                       {"threshold", o.threshold},
-                                       {"accuracy", e.accuracy},
-                                       {"completeness", e.completeness},
-                                       {"f_score", e.f_score}};
+  nlohmann::ordered_json json = {{"views", e.views},
+                                 {"mean_abs_rel", e.mean_abs_rel},
+                                 {"mean_a1", e.mean_a1},
+                                 {"kept_a1", e.kept_a1},
+                                 {"kept_abs_rel", e.kept_abs_rel},
+                                 {"kept_share", e.kept_share},
+                                 {"fused_points", e.fused_points},
+                                 {"gt_points", e.gt_points},
+                                 {"threshold", o.threshold},
+                                 {"accuracy", e.accuracy},
+                                 {"completeness", e.completeness},
+                                 {"f_score", e.f_score},
+                                 {"kept_by_depth", nlohmann::ordered_json::array()}};
+  for (const auto& r : e.kept_by_depth)
+    json["kept_by_depth"].push_back({{"min_depth", r.min_depth},
+                                     {"max_depth", r.max_depth},
+                                     {"pixels", r.pixels},
+                                     {"within_threshold", r.within_threshold},
+                                     {"median_relative_error", r.median_relative_error}});
   return json.dump(2);
 }
 
@@ -203,7 +252,15 @@ std::string scene_eval_table(const SceneEval& e, const SceneEvalOptions& o) {
                 e.views, e.mean_abs_rel, e.mean_a1, e.kept_a1, e.kept_abs_rel, e.kept_share, e.fused_points,
                 o.voxel_size * 100, e.gt_points, o.threshold * 100, e.accuracy, o.threshold * 100, e.completeness,
                 o.threshold * 100, e.f_score);
-  return text;
+  std::string table = text;
+  table += "\nkept pixels by ground-truth depth:\n  depth m     pixels   within " +
+           std::to_string(static_cast<int>(std::lround(o.threshold * 100))) + " cm   median (p - g) / g";
+  for (const auto& r : e.kept_by_depth) {
+    std::snprintf(text, sizeof text, "\n  %4.1f-%-4.1f %9zu   %12.4f   %+18.4f", r.min_depth, r.max_depth, r.pixels,
+                  r.within_threshold, r.median_relative_error);
+    table += text;
+  }
+  return table;
 }
 
 }  // namespace vkdps::recon

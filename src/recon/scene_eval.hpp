@@ -11,11 +11,16 @@
 //    voxel_size voxel, the mean of those in it): accuracy = share of fused
 //    points within `threshold` of a ground-truth point, completeness = share of
 //    ground-truth points within `threshold` of a fused point, F-score their
-//    harmonic mean.
+//    harmonic mean;
+//  * the kept pixels by ground-truth depth range: how many, the share within
+//    `threshold` of the ground truth, and the median signed relative error
+//    (p - g) / g, which shows a bias that the absolute metrics hide;
+//  * with error_maps, one PNG per view of that signed error (see evaluate_scene).
 #pragma once
 
 #include <cstddef>
 #include <string>
+#include <vector>
 
 namespace vkdps::recon {
 
@@ -23,6 +28,14 @@ struct SceneEvalOptions {
   double min_depth = 0.5, max_depth = 10;  // ground-truth range evaluated, as `vkdps eval`
   double threshold = 0.05;                 // metres
   double voxel_size = 0.01;                // metres
+  std::string error_maps;                  // folder for the per-view error maps; "" writes none
+};
+
+struct DepthRangeEval {
+  double min_depth = 0, max_depth = 0;  // ground truth in [min_depth, max_depth)
+  size_t pixels = 0;                    // kept pixels with ground truth in the range
+  double within_threshold = 0;          // share of them with |p - g| < threshold
+  double median_relative_error = 0;     // median of (p - g) / g: > 0 is too far
 };
 
 struct SceneEval {
@@ -32,9 +45,17 @@ struct SceneEval {
   double kept_share = 0;                 // kept ground-truth pixels / ground-truth pixels
   size_t fused_points = 0, gt_points = 0;
   double accuracy = 0, completeness = 0, f_score = 0;
+  std::vector<DepthRangeEval> kept_by_depth;  // the ranges of kDepthRangeEdges that hold kept pixels
 };
 
+// Edges of the depth ranges of SceneEval::kept_by_depth, in metres (the last range is closed).
+inline constexpr double kDepthRangeEdges[] = {0.5, 1, 1.5, 2, 3, 5, 10};
+
 // Throws InvalidInput naming the file for a missing output or ground truth.
+// With options.error_maps, writes there STEM.png for each view: red where the
+// depth is too far, blue where too near, saturated at 10% relative error,
+// full brightness where the filter kept the pixel and half where it dropped
+// it; grey where there is no ground truth.
 SceneEval evaluate_scene(const std::string& out, const std::string& scene, const SceneEvalOptions& options);
 
 std::string scene_eval_json(const SceneEval& eval, const SceneEvalOptions& options);
