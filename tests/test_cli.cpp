@@ -544,7 +544,8 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   {
     auto m = vkdps("eval-scene " + out + " " + sample(kSequence) + " --json --error-maps " + path("errors"));
     ASSERT_EQ(m.code, 0);
-    const auto ranges = nlohmann::json::parse(m.output.substr(m.output.find('{'))).at("kept_by_depth");
+    const auto report = nlohmann::json::parse(m.output.substr(m.output.find('{')));
+    const auto ranges = report.at("kept_by_depth");
     const std::vector<double> edges = {0.5, 1, 1.5, 2, 3, 5, 10};
     std::vector<std::vector<float>> relative(edges.size() - 1);
     std::vector<size_t> within(edges.size() - 1);
@@ -558,6 +559,7 @@ TEST_F(CliTest, ReconstructClassicSequence) {
       const cv::Mat map = cv::imread(path("errors/") + stem + ".png", cv::IMREAD_UNCHANGED);
       ASSERT_EQ(map.type(), CV_8UC3) << stem;
       ASSERT_EQ(map.size(), mask.size()) << stem;
+      std::vector<float> view_errors;
       for (int i = 0; i < pred.width * pred.height; ++i) {
         const double gt = g_small.at<float>(i / pred.width, i % pred.width), p = pred.values[i];
         const cv::Vec3b bgr = map.at<cv::Vec3b>(i / pred.width, i % pred.width);
@@ -574,8 +576,14 @@ TEST_F(CliTest, ReconstructClassicSequence) {
         }
         const size_t r = std::min<size_t>(std::upper_bound(edges.begin(), edges.end(), gt) - edges.begin() - 1, 5);
         relative[r].push_back(static_cast<float>((p - gt) / gt));
+        view_errors.push_back(relative[r].back());
         within[r] += std::abs(p - gt) < 0.05;
       }
+      std::sort(view_errors.begin(), view_errors.end());
+      ASSERT_FALSE(view_errors.empty());
+      EXPECT_EQ(report.at("view_median_relative_error").at(std::string(stem) + ".png").get<double>(),
+                view_errors[(view_errors.size() - 1) / 2])
+          << stem;
     }
     EXPECT_GT(too_far, 100u);
     EXPECT_GT(too_near, 100u);

@@ -71,6 +71,12 @@ class Grid {
   std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
 };
 
+// The lower median for an even count (one of the values, as the tables show them).
+double lower_median(std::vector<float>& values) {
+  std::nth_element(values.begin(), values.begin() + (values.size() - 1) / 2, values.end());
+  return values[(values.size() - 1) / 2];
+}
+
 }  // namespace
 
 SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
@@ -147,6 +153,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     const cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
     if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
       bad_input(mask_path.string() + ": missing or not an 8-bit mask of the depth map's size (run vkdps fuse)");
+    std::vector<float> view_errors;
     cv::Mat error_map;
     if (!options.error_maps.empty()) error_map = cv::Mat(pred.height, pred.width, CV_8UC3, cv::Scalar(80, 80, 80));
     for (size_t i = 0; i < gt.values.size(); ++i) {
@@ -165,12 +172,14 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
       ++kept_pixels;
       kept_abs_rel += std::abs(g - p) / g;
       if (std::max(g / p, p / g) < 1.25) ++kept_a1;
+      view_errors.push_back(static_cast<float>((p - g) / g));
       const size_t r = range_of(g);
       if (r < kRanges) {
         relative_errors[r].push_back(static_cast<float>((p - g) / g));
         within_threshold[r] += std::abs(p - g) < options.threshold;
       }
     }
+    if (!view_errors.empty()) eval.view_median_relative_error.emplace_back(view.name, lower_median(view_errors));
     if (!error_map.empty()) io::write_png((fs::path(options.error_maps) / (stem + ".png")).string(), error_map);
   }
   if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
@@ -187,9 +196,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     range.max_depth = kDepthRangeEdges[r + 1];
     range.pixels = errors.size();
     range.within_threshold = static_cast<double>(within_threshold[r]) / errors.size();
-    // The lower median for an even count, as the table shows one value.
-    std::nth_element(errors.begin(), errors.begin() + (errors.size() - 1) / 2, errors.end());
-    range.median_relative_error = errors[(errors.size() - 1) / 2];
+    range.median_relative_error = lower_median(errors);
     eval.kept_by_depth.push_back(range);
   }
 
@@ -232,6 +239,8 @@ std::string scene_eval_json(const SceneEval& e, const SceneEvalOptions& o) {
                                      {"pixels", r.pixels},
                                      {"within_threshold", r.within_threshold},
                                      {"median_relative_error", r.median_relative_error}});
+  json["view_median_relative_error"] = nlohmann::ordered_json::object();
+  for (const auto& [name, median] : e.view_median_relative_error) json["view_median_relative_error"][name] = median;
   return json.dump(2);
 }
 
@@ -258,6 +267,19 @@ std::string scene_eval_table(const SceneEval& e, const SceneEvalOptions& o) {
   for (const auto& r : e.kept_by_depth) {
     std::snprintf(text, sizeof text, "\n  %4.1f-%-4.1f %9zu   %12.4f   %+18.4f", r.min_depth, r.max_depth, r.pixels,
                   r.within_threshold, r.median_relative_error);
+    table += text;
+  }
+  if (!e.view_median_relative_error.empty()) {
+    std::vector<double> medians;
+    for (const auto& [name, median] : e.view_median_relative_error) medians.push_back(median);
+    std::sort(medians.begin(), medians.end());
+    auto at = [&](double q) { return medians[static_cast<size_t>(q * (medians.size() - 1) + 0.5)]; };
+    const auto above = std::count_if(medians.begin(), medians.end(), [](double m) { return m > 0.02; });
+    const auto below = std::count_if(medians.begin(), medians.end(), [](double m) { return m < -0.02; });
+    std::snprintf(text, sizeof text,
+                  "\nper-view median (p - g) / g of the kept pixels: min %+.4f, 10%% %+.4f, 50%% %+.4f, 90%% %+.4f, "
+                  "max %+.4f; %td views above +0.02, %td below -0.02",
+                  medians.front(), at(0.1), at(0.5), at(0.9), medians.back(), above, below);
     table += text;
   }
   return table;

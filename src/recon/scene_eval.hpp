@@ -14,12 +14,14 @@
 //    harmonic mean;
 //  * the kept pixels by ground-truth depth range: how many, the share within
 //    `threshold` of the ground truth, and the median signed relative error
-//    (p - g) / g, which shows a bias that the absolute metrics hide;
+//    (p - g) / g, which shows a bias that the absolute metrics hide, and that
+//    median per view;
 //  * with error_maps, one PNG per view of that signed error (see evaluate_scene).
 #pragma once
 
 #include <cstddef>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace vkdps::recon {
@@ -46,6 +48,9 @@ struct SceneEval {
   size_t fused_points = 0, gt_points = 0;
   double accuracy = 0, completeness = 0, f_score = 0;
   std::vector<DepthRangeEval> kept_by_depth;  // the ranges of kDepthRangeEdges that hold kept pixels
+  // Per view with kept pixels, in scene order: (name, median of (p - g) / g over them). A bias that
+  // changes sign from view to view points at the poses rather than at the matcher.
+  std::vector<std::pair<std::string, double>> view_median_relative_error;
 };
 
 // Edges of the depth ranges of SceneEval::kept_by_depth, in metres (the last range is closed).
