@@ -68,6 +68,8 @@ const Architecture& dpsnet_architecture() {
   return arch;
 }
 
+int output_channels(const std::vector<BlockSpec>& layer) { return layer.back().conv2.out; }
+
 std::vector<const ConvSpec*> all_convs(const Architecture& a) {
   std::vector<const ConvSpec*> convs;
   for (const auto& c : a.firstconv) convs.push_back(&c);

@@ -55,6 +55,9 @@ struct Architecture {
 
 const Architecture& dpsnet_architecture();
 
+// A layer's output channels: its last block's.
+int output_channels(const std::vector<BlockSpec>& layer);
+
 // Every ConvSpec of the architecture in the order DPSNet's modules register
 // their parameters, which is the checkpoint's and the weights file's order:
 // feature extraction, the context network, then the 3D network.

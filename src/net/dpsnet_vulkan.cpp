@@ -1,8 +1,10 @@
 #include "net/dpsnet_vulkan.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <list>
+#include <numeric>
 
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
@@ -15,159 +17,121 @@
 namespace vkdps::net {
 namespace {
 
+using ops::ChannelLayout;
 using ops::DeviceSpan;
 
 constexpr int kF = Architecture::kFeatureChannels;
-// Channels of the split convs' reference parts: dres0's three 32-channel maps
-// and context layer 0's 128 channels (see SplitConv).
+// dres0's reference part is three maps, one for interior labels and one for
+// each end label (see SplitConv).
 constexpr int kDres0ReferenceMaps = 3;
-constexpr size_t kReferenceMaps = kDres0ReferenceMaps * kF + 128;
 
-// One device buffer per planned tensor; the planner below decides which
-// tensors share a buffer because their lifetimes do not overlap.
-struct Slab {
-  vk::Buffer buffer;
-  size_t count = 0;
-  DeviceSpan span() const { return {buffer.handle(), 0, count}; }
+// The channel counts the forward's buffers are sized and sliced by, read off
+// the architecture so that a changed layer resizes them.
+struct Channels {
+  int half = 0;     // the widest map at 1/2 resolution (firstconv, layer1)
+  int quarter = 0;  // the widest feature-extraction map at 1/4 (layer2-4, lastconv0)
+  // The lastconv concatenation [layer2 | layer4 | branch4 | branch3 | branch2 | branch1].
+  int layer2 = 0, layer4 = 0, branch = 0, concat = 0;
+  int min_pool = 0;        // the branches' smallest pooling, so their largest maps
+  int volume = 0;          // the widest 3D volume: the warped source features, the 3D network's
+  int context = 0;         // the widest context-network activation
+  int reference_maps = 0;  // the split convs' reference parts: dres0's maps, then context layer 0's
 };
 
-Slab make_slab(GpuContext& gpu, size_t count) { return {gpu.create_buffer(count * 4), count}; }
+Channels channels_of(const Architecture& a) {
+  Channels c;
+  c.half = output_channels(a.layer1);
+  for (const auto& s : a.firstconv) c.half = std::max(c.half, s.out);
+  c.layer2 = output_channels(a.layer2);
+  c.layer4 = output_channels(a.layer4);
+  c.quarter = std::max({c.layer2, output_channels(a.layer3), c.layer4, a.lastconv0.out});
+  c.branch = a.branches[0].conv.out;
+  c.concat = a.lastconv0.in;
+  c.min_pool = a.branches[0].pool;
+  for (const auto& br : a.branches) c.min_pool = std::min(c.min_pool, br.pool);
+  c.volume = std::max({a.dres0[0].in - kF, a.dres0[0].out, a.dres0[1].out, a.classify0.out});
+  for (const auto& pair : a.dres) c.volume = std::max({c.volume, pair[0].out, pair[1].out});
+  for (const auto& s : a.context) c.context = std::max(c.context, s.out);
+  c.reference_maps = kDres0ReferenceMaps * a.dres0[0].out + a.context[0].out;
+  return c;
+}
 
-class Recorder {
- public:
-  Recorder(GpuContext& gpu, const DeviceWeights& weights, vk::CommandRecorder& recorder)
-      : ctx_{gpu.device(), gpu.pipelines(), recorder}, weights_(weights) {}
+const Channels& channels() {
+  static const Channels c = channels_of(dpsnet_architecture());
+  return c;
+}
 
-  // conv2d with the spec's own stride/dilation/padding, on `batch` items.
-  void conv2d(const ConvSpec& spec, DeviceSpan in, int h, int w, DeviceSpan out, const DeviceSpan* residual = nullptr,
-              int batch = 1, size_t in_stride = 0, size_t out_stride = 0, size_t res_stride = 0) {
-    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,     spec.stride,
-                           spec.dilation, spec.padding, spec.activation, residual != nullptr};
-    ops::Conv2dArgs args;
-    args.input = in;
-    args.output = out;
-    if (residual) args.residual = *residual;
-    args.batch = batch;
-    args.in_h = h;
-    args.in_w = w;
-    args.in_batch_stride = in_stride;
-    args.out_batch_stride = out_stride;
-    args.res_batch_stride = res_stride;
-    ops::record_conv2d(ctx_, shape, weights_.conv(spec), args);
-  }
-
-  void conv3d(const ConvSpec& spec, DeviceSpan in, int depth, int h, int w, DeviceSpan out,
-              const DeviceSpan* residual = nullptr, const ops::ConvWeights* override_weights = nullptr,
-              ops::ChannelLayout in_layout = ops::ChannelLayout::Planar,
-              ops::ChannelLayout out_layout = ops::ChannelLayout::Planar) {
-    ops::Conv3dArgs args;
-    args.input = in;
-    args.output = out;
-    args.input_layout = in_layout;
-    args.output_layout = out_layout;
-    if (residual) args.residual = *residual;
-    args.depth = depth;
-    args.h = h;
-    args.w = w;
-    ops::record_conv3d(ctx_, {spec.in, spec.out, spec.activation, residual != nullptr},
-                       override_weights ? *override_weights : weights_.conv(spec), args);
-  }
-
-  // The reference-feature part of a split conv (see SplitConv): one 2D conv of the
-  // reference features, with `maps` x spec.out output channels in `layout` (the
-  // per-label part's output layout).
-  void split_reference(const ConvSpec& spec, int maps, DeviceSpan ref_features, int h, int w, DeviceSpan out,
-                       ops::ChannelLayout layout) {
-    ops::Conv2dShape shape{kF, maps * spec.out, 3, 1, 1, 1, Activation::None, false};
-    ops::Conv2dArgs args;
-    args.input = ref_features;
-    args.output = out;
-    args.in_h = h;
-    args.in_w = w;
-    args.output_layout = layout;
-    ops::record_conv2d(ctx_, shape, weights_.split(spec).reference, args);
-  }
-
-  // context[0]'s per-label part: the cost slices (1 channel each, `batch` of them)
-  // convolved and added to the shared reference part before the LeakyReLU.
-  void context0_per_label(const ConvSpec& spec, DeviceSpan slices, int batch, int h, int w, DeviceSpan reference,
-                          DeviceSpan out) {
-    ops::Conv2dShape shape{spec.in - kF, spec.out,        spec.kernel, spec.stride, spec.dilation,
-                           spec.padding, spec.activation, true,        true};
-    ops::Conv2dArgs args;
-    args.input = slices;
-    args.output = out;
-    args.residual = reference;
-    args.residual_shared = true;
-    args.batch = batch;
-    args.in_h = h;
-    args.in_w = w;
-    args.output_layout = ops::ChannelLayout::Packed4;
-    ops::record_conv2d(ctx_, shape, weights_.split(spec).per_label, args);
-  }
-
-  // A context layer on `batch` labels with LeakyReLU, in and out in the given layouts.
-  void context_layer(const ConvSpec& spec, DeviceSpan in, int batch, int h, int w, DeviceSpan out,
-                     ops::ChannelLayout in_layout, ops::ChannelLayout out_layout) {
-    ops::Conv2dShape shape{spec.in,       spec.out,     spec.kernel,     spec.stride,
-                           spec.dilation, spec.padding, spec.activation, false};
-    ops::Conv2dArgs args;
-    args.input = in;
-    args.output = out;
-    args.batch = batch;
-    args.in_h = h;
-    args.in_w = w;
-    args.input_layout = in_layout;
-    args.output_layout = out_layout;
-    ops::record_conv2d(ctx_, shape, weights_.conv(spec), args);
-  }
-
-  // dres0[0]'s per-label part: the warped source features (32 channels) convolved
-  // and added to the reference part's three maps before the ReLU, written packed.
-  void dres0_per_label(const ConvSpec& spec, DeviceSpan warped, int depth, int h, int w, DeviceSpan reference_maps,
-                       DeviceSpan out) {
-    ops::Conv3dArgs args;
-    args.input = warped;
-    args.output = out;
-    args.residual = reference_maps;
-    args.depth = depth;
-    args.h = h;
-    args.w = w;
-    args.output_layout = ops::ChannelLayout::Packed4;
-    ops::record_conv3d(ctx_, {spec.in - kF, spec.out, spec.activation, true, true}, weights_.split(spec).per_label,
-                       args);
-  }
-
-  ops::OpContext& ctx() { return ctx_; }
-
- private:
-  ops::OpContext ctx_;
-  const DeviceWeights& weights_;
+// The forward's buffers, in the order they are allocated. Tensors whose
+// lifetimes do not overlap share one (see the comments at their uses):
+//  - the four scratch maps of feature extraction (block input, block temp,
+//    block output, downsample) hold the larger of the 1/2- and 1/4-resolution maps;
+//  - the reference features' contributions to dres0's first conv and to context
+//    layer 0 do not depend on the label: kReferenceMaps holds them, computed once
+//    per forward (see SplitConv). So the cost volume is only the warped source
+//    features: kVolume holds it, then (dead after dres0's first conv) serves as
+//    the temporary of every 3D block; kPing/kPong alternate as the running volume;
+//  - the context network reads the cost slices in place and keeps its
+//    activations in kPing/kPong, a chunk of labels at a time.
+enum Tensor : size_t {
+  kPixels,  // RGBA8 words, one a pixel, per view: from the host or the application's VkImage/VkBuffer
+  kImages,  // normalised planar RGB per view
+  kFeatures,
+  kScratch0,
+  kScratch1,
+  kScratch2,
+  kScratch3,
+  kConcat,  // lastconv0's input
+  kPooled,
+  kBranch,
+  kReferenceMaps,
+  kVolume,
+  kPing,
+  kPong,
+  kCost,
+  kRefined,
+  kDepth,  // the depth map, then the initial depth when requested
+  kConfidence,
+  kMeanEpilogue,  // classify2's epilogue scaled by 1 / views (see network_3d)
+  kTensorCount
 };
 
-// Element counts of the forward's buffers, derived from the input size alone,
-// so the need can be checked against the device before anything is allocated.
+// The element count (4 bytes each) of every buffer of a forward, from the
+// input size alone: check_fits sums it before anything is allocated, and the
+// workspace allocates exactly it.
 struct MemoryPlan {
-  int context_chunk = 1;
-  size_t scratch = 0, volume = 0, pingpong = 0;
-  size_t total_bytes = 0;
+  int context_chunk = 1;  // labels per batched context-network conv
+  std::array<size_t, kTensorCount> count{};
+  size_t total_bytes() const { return std::accumulate(count.begin(), count.end(), size_t{0}) * 4; }
 };
 
 MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views, bool initial_depth) {
+  const Channels& c = channels();
   const size_t plane2 = static_cast<size_t>(half_size(H)) * half_size(W);
   const size_t plane4 = static_cast<size_t>(feature_size(H)) * feature_size(W);
+  const size_t pooled_plane = plane4 / (c.min_pool * c.min_pool);
   const size_t image_plane = static_cast<size_t>(H) * W;
+  const size_t images = views + 1;
   const size_t limit = ops::max_binding_elements(device);
   MemoryPlan p;
-  p.context_chunk =
-      static_cast<int>(std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (128 * plane4))));
-  p.scratch = std::max(kF * plane2, 128 * plane4);
-  p.volume = kF * L * plane4;
-  p.pingpong = std::max(kF * L * plane4, 128 * p.context_chunk * plane4);
-  const size_t floats = image_plane * (views + 1) * 4 + kF * plane4 * (views + 1) + 4 * p.scratch + 320 * plane4 +
-                        160 * (plane4 / 16) + p.volume + 2 * p.pingpong + 2 * L * plane4 + kReferenceMaps * plane4 +
-                        image_plane * (initial_depth ? 3 : 2);  // depth(s) and confidence
-  p.total_bytes = floats * 4;
+  p.context_chunk = static_cast<int>(
+      std::clamp<size_t>(static_cast<size_t>(L / 4), 1, std::max<size_t>(1, limit / (c.context * plane4))));
+  const size_t scratch = std::max(c.half * plane2, c.quarter * plane4);
+  const size_t pingpong = std::max(c.volume * L * plane4, c.context * p.context_chunk * plane4);
+  auto& n = p.count;
+  n[kPixels] = image_plane * images;
+  n[kImages] = 3 * image_plane * images;
+  n[kFeatures] = kF * plane4 * images;
+  n[kScratch0] = n[kScratch1] = n[kScratch2] = n[kScratch3] = scratch;
+  n[kConcat] = c.concat * plane4;
+  n[kPooled] = c.layer4 * pooled_plane;
+  n[kBranch] = c.branch * pooled_plane;
+  n[kReferenceMaps] = c.reference_maps * plane4;
+  n[kVolume] = c.volume * L * plane4;
+  n[kPing] = n[kPong] = pingpong;
+  n[kCost] = n[kRefined] = L * plane4;
+  n[kDepth] = image_plane * (initial_depth ? 2 : 1);
+  n[kConfidence] = image_plane;
+  n[kMeanEpilogue] = ops::kOutChannelBlock * 2;
   return p;
 }
 
@@ -185,21 +149,21 @@ uint64_t device_local_heap_bytes(const vk::Device& device) {
 void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, int views, bool initial_depth) {
   const uint64_t heap = device_local_heap_bytes(gpu.device());
   const uint64_t in_use = gpu.allocator().allocated_bytes();
-  if (heap == 0 || plan.total_bytes + in_use <= heap) return;
+  if (heap == 0 || plan.total_bytes() + in_use <= heap) return;
   auto mib = [](uint64_t b) { return std::to_string(b >> 20) + " MiB"; };
   int labels = L;
-  while (labels >= 2 && plan_memory(gpu.device(), H, W, labels, views, initial_depth).total_bytes + in_use > heap)
+  while (labels >= 2 && plan_memory(gpu.device(), H, W, labels, views, initial_depth).total_bytes() + in_use > heap)
     --labels;
   double scale = 1.0;
   while (scale > 0.05 &&
          plan_memory(gpu.device(), static_cast<int>(H * scale), static_cast<int>(W * scale), L, views, initial_depth)
-                     .total_bytes +
+                     .total_bytes() +
                  in_use >
              heap)
     scale *= 0.95;
   throw Error(ErrorCode::LimitExceeded,
               "a " + std::to_string(W) + "x" + std::to_string(H) + " forward with " + std::to_string(L) +
-                  " labels and " + std::to_string(views) + " source view(s) needs " + mib(plan.total_bytes) +
+                  " labels and " + std::to_string(views) + " source view(s) needs " + mib(plan.total_bytes()) +
                   " of device memory; the " + "device's heap is " + mib(heap) + " with " + mib(in_use) + " in use. " +
                   (labels > 2 ? "At this size at most " + std::to_string(labels) + " labels fit"
                               : std::string("No label count fits at this size")) +
@@ -207,20 +171,30 @@ void check_fits(GpuContext& gpu, const MemoryPlan& plan, int H, int W, int L, in
                   std::to_string(static_cast<int>(H * scale)) + " does");
 }
 
+bool has(const DeviceSpan& span) { return span.buffer != VK_NULL_HANDLE; }
+
 }  // namespace
 
 // Every buffer of one forward, alive until the next one is recorded (the
 // application may still be executing a command buffer that reads them).
 struct DpsnetVulkan::Workspace {
   DpsnetOptions options;
-  int H = 0, W = 0, h4 = 0, w4 = 0, labels = 0;
-  Slab pixels, images, features, scratch[4], concat, pooled, branch, reference_maps, volume, ping, pong, cost, refined,
-      depth, confidence, mean;
+  int H = 0, W = 0, h4 = 0, w4 = 0, labels = 0, context_chunk = 1;
+  std::array<vk::Buffer, kTensorCount> buffers;
+  std::array<size_t, kTensorCount> counts{};
   std::unique_ptr<vk::TimestampQueryPool> timestamps;
   std::vector<std::string> marks;
   double transfer_seconds = 0;
   int features_reused = 0;
   std::chrono::steady_clock::time_point start;
+
+  void allocate(GpuContext& gpu, const MemoryPlan& plan) {
+    context_chunk = plan.context_chunk;
+    counts = plan.count;
+    for (size_t t = 0; t < kTensorCount; ++t) buffers[t] = gpu.create_buffer(counts[t] * 4);
+  }
+  VkBuffer buffer(Tensor t) const { return buffers[t].handle(); }
+  DeviceSpan span(Tensor t) const { return {buffers[t].handle(), 0, counts[t]}; }
 };
 
 // Features of images given with a nonzero ViewInput::feature_key, kept across
@@ -254,6 +228,348 @@ struct DpsnetVulkan::FeatureCache {
   void trim() {
     while (entries.size() > kFeatureCacheImages && entries.back().forward != forward) entries.pop_back();
   }
+};
+
+// One forward being recorded into the workspace. Its stages are functions
+// named as their counterparts in reference/dpsnet_reference.cpp, which
+// computes the same forward on the CPU without the Vulkan one's economies
+// (split convs, packed layouts, shared buffers).
+class DpsnetVulkan::Forward {
+ public:
+  Forward(DpsnetVulkan& net, const DpsnetInput& input, vk::CommandRecorder& command)
+      : gpu_(net.gpu_),
+        weights_(net.weights_),
+        cache_(*net.feature_cache_),
+        ws_(*net.workspace_),
+        input_(input),
+        command_(command),
+        ctx_{gpu_.device(), gpu_.pipelines(), command},
+        H_(ws_.H),
+        W_(ws_.W),
+        h4_(ws_.h4),
+        w4_(ws_.w4),
+        L_(ws_.labels),
+        views_(static_cast<int>(input.sources.size())),
+        plane4_(static_cast<size_t>(h4_) * w4_),
+        image_plane_(static_cast<size_t>(H_) * W_) {
+    // classify's last conv with its output scaled by 1/N: accumulating it into
+    // the cost volume view by view yields the mean over source views with no extra pass.
+    std::vector<float> mean_epilogue(ws_.counts[kMeanEpilogue], 0.0f);
+    mean_epilogue[0] = 1.0f / views_;
+    gpu_.upload(ws_.buffers[kMeanEpilogue], mean_epilogue.data(), mean_epilogue.size() * 4);
+    const auto& classify = weights_.conv(arch_.classify2);
+    classify_mean_ = {classify.weights, ws_.span(kMeanEpilogue), classify.layout};
+  }
+
+  // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.
+  void start_timestamps() {
+    const uint32_t max_marks = 4 + 2 * views_;
+    ws_.timestamps = std::make_unique<vk::TimestampQueryPool>(gpu_.device(), max_marks + 1);
+    command_.reset_queries(ws_.timestamps->handle(), 0, max_marks + 1);
+    command_.write_timestamp(ws_.timestamps->handle(), 0);
+  }
+  void mark(const char* stage) {
+    if (!ws_.timestamps) return;
+    ws_.marks.push_back(stage);
+    command_.write_timestamp(ws_.timestamps->handle(), static_cast<uint32_t>(ws_.marks.size()));
+  }
+
+  // Which views' features are copied from the feature cache (and need no
+  // pixels), which are computed and copied into it.
+  void look_up_feature_cache() {
+    cached_.assign(views_ + 1, nullptr);
+    fill_.assign(views_ + 1, nullptr);
+    for (int v = 0; v <= views_; ++v) {
+      const ViewInput& in = view(v);
+      if (in.feature_key == 0) continue;
+      FeatureCache::Entry* entry = cache_.find(in.feature_key, H_, W_);
+      if (entry && (entry->complete || entry->forward == cache_.forward)) {
+        // Complete, or filled earlier in this forward (the same image twice).
+        if (entry->complete) command_.written_before(entry->buffer.handle());
+        cached_[v] = entry;
+      } else {
+        cache_.entries.push_front(
+            {in.feature_key, H_, W_, gpu_.create_buffer(kF * plane4_ * 4), cache_.forward, false});
+        fill_[v] = &cache_.entries.front();
+      }
+      (cached_[v] ? cached_[v] : fill_[v])->forward = cache_.forward;
+    }
+    cache_.trim();
+  }
+
+  // RGBA8 pixels -> normalised planar RGB, for the views whose features are computed.
+  void upload_inputs() {
+    const auto upload_start = std::chrono::steady_clock::now();
+    for (int v = 0; v <= views_; ++v) {
+      if (cached_[v]) continue;
+      const ViewInput& in = view(v);
+      const VkDeviceSize offset = v * image_plane_ * 4;
+      if (in.rgb) {
+        auto words = ops::pack_rgba8(in.rgb, image_plane_);
+        gpu_.upload(ws_.buffers[kPixels], words.data(), words.size() * 4, offset);
+      } else if (in.rgb_f32) {
+        // Float pixels skip the RGBA8 unpack: normalised here with the same operations.
+        auto chw = normalize_image(in);
+        gpu_.upload(ws_.buffers[kImages], chw.data(), chw.size() * 4, v * 3 * image_plane_ * 4);
+      } else if (in.image != VK_NULL_HANDLE) {
+        command_.copy_image_to_buffer(in.image, in.image_layout, W_, H_, ws_.buffer(kPixels), offset);
+      } else {
+        command_.copy(in.buffer, in.buffer_offset, ws_.buffer(kPixels), offset, image_plane_ * 4);
+      }
+    }
+    ws_.transfer_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
+    for (int v = 0; v <= views_; ++v) {
+      if (view(v).rgb_f32 || cached_[v]) continue;  // normalised on the host above, or not needed
+      ops::record_unpack_rgba8(ctx_, ws_.span(kPixels).sub(v * image_plane_, image_plane_), image(v), image_plane_);
+    }
+  }
+
+  // View v's features (the same weights for every image) into its slot of
+  // kFeatures, from the feature cache where it has them.
+  void extract_features(int v) {
+    const VkDeviceSize slot_bytes = kF * plane4_ * 4;
+    if (cached_[v]) {
+      command_.copy(cached_[v]->buffer.handle(), 0, ws_.buffer(kFeatures), v * slot_bytes, slot_bytes);
+      ++ws_.features_reused;
+      return;
+    }
+    const Channels& c = channels();
+    const int h2 = half_size(H_), w2 = half_size(W_);
+    conv2d(arch_.firstconv[0], {.input = image(v), .output = scratch(0), .in_h = H_, .in_w = W_});
+    conv2d(arch_.firstconv[1], {.input = scratch(0), .output = scratch(1), .in_h = h2, .in_w = w2});
+    conv2d(arch_.firstconv[2], {.input = scratch(1), .output = scratch(0), .in_h = h2, .in_w = w2});
+    int cur = 0, h = h2, w = w2;
+    run_layer(arch_.layer1, cur, h, w, {});
+    // layer2's and layer4's outputs are written straight into their slots of the
+    // lastconv concatenation.
+    const DeviceSpan concat = ws_.span(kConcat);
+    const DeviceSpan layer2 = concat.sub(0, c.layer2 * plane4_), layer4 = concat.sub(layer2.count, c.layer4 * plane4_);
+    run_layer(arch_.layer2, cur, h, w, layer2);
+    // layer3 reads layer2's output from the concatenation: copy it into a scratch slot.
+    ops::record_copy_strided(ctx_, layer2, scratch(cur), layer2.count, 1, 0, 0);
+    run_layer(arch_.layer3, cur, h, w, {});
+    run_layer(arch_.layer4, cur, h, w, layer4);
+    const size_t branches = arch_.branches.size();
+    // The concatenation holds the branches after layer4 in reverse: branch4 first, branch1 last.
+    for (size_t b = 0; b < branches; ++b) {
+      const auto& br = arch_.branches[b];
+      const int ph = h4_ / br.pool, pw = w4_ / br.pool;
+      const DeviceSpan pooled = ws_.span(kPooled), branch = ws_.span(kBranch);
+      ops::record_avgpool2d(ctx_, layer4, pooled, br.conv.in, h4_, w4_, br.pool);
+      conv2d(br.conv, {.input = pooled, .output = branch, .in_h = ph, .in_w = pw});
+      const size_t slot = c.layer2 + c.layer4 + br.conv.out * (branches - 1 - b);
+      ops::record_upsample_bilinear(ctx_, branch, concat.sub(slot * plane4_, br.conv.out * plane4_), br.conv.out, ph,
+                                    pw, h4_, w4_);
+    }
+    conv2d(arch_.lastconv0, {.input = concat, .output = scratch(0), .in_h = h4_, .in_w = w4_});
+    conv2d(arch_.lastconv2, {.input = scratch(0), .output = features(v), .in_h = h4_, .in_w = w4_});
+    if (fill_[v]) command_.copy(ws_.buffer(kFeatures), v * slot_bytes, fill_[v]->buffer.handle(), 0, slot_bytes);
+  }
+
+  // The reference features' parts of dres0's first conv and of context layer 0,
+  // which do not depend on the label (see SplitConv), into kReferenceMaps.
+  void split_reference_parts() {
+    split_reference(arch_.dres0[0], kDres0ReferenceMaps, dres0_reference());
+    split_reference(arch_.context[0], 1, context_reference());
+  }
+
+  // Source view j's features warped onto the planes of every label: kVolume.
+  void cost_volume(int j) {
+    const auto rel = relative_pose(input_.reference.pose, input_.sources[j].pose);
+    ops::record_plane_sweep(
+        ctx_, {.source = features(j + 1),
+               .output = ws_.span(kVolume),
+               .c_ref = 0,  // the reference half of the volume is in dres0_reference()
+               .c_src = kF,
+               .h = h4_,
+               .w = w4_,
+               .labels = L_,
+               .min_depth = input_.min_depth,
+               .first_label = 0,
+               .label_count = L_,
+               .geometry = ops::plane_sweep_geometry(feature_intrinsics(input_.reference.K),
+                                                     feature_intrinsics(input_.sources[j].K), rel.R, rel.t)});
+  }
+
+  // dres0 .. classify on source view j's volume, its mean share accumulated into kCost.
+  void network_3d(int j) {
+    // The volumes between dres0 and classify0 are packed four channels per texel
+    // (cheaper input loads, see ops::ChannelLayout); classify0 writes planar for
+    // classify's last, direct, conv.
+    constexpr auto kPacked = ChannelLayout::Packed4, kPlanar = ChannelLayout::Planar;
+    const DeviceSpan tmp = ws_.span(kVolume), cost = ws_.span(kCost);
+    DeviceSpan c = ws_.span(kPing), next = ws_.span(kPong);
+    const ConvSpec& dres0 = arch_.dres0[0];
+    // dres0[0]'s per-label part: the warped source features convolved and added
+    // to the reference part's maps before the ReLU.
+    ops::record_conv3d(ctx_, {dres0.in - kF, dres0.out, dres0.activation, true, true}, weights_.split(dres0).per_label,
+                       {.input = ws_.span(kVolume),
+                        .output = next,
+                        .residual = dres0_reference(),
+                        .depth = L_,
+                        .h = h4_,
+                        .w = w4_,
+                        .output_layout = kPacked});
+    conv3d(arch_.dres0[1], next, c, kPacked, kPacked);
+    for (const auto& pair : arch_.dres) {
+      conv3d(pair[0], c, tmp, kPacked, kPacked);
+      conv3d(pair[1], tmp, next, kPacked, kPacked, c);
+      std::swap(c, next);
+    }
+    conv3d(arch_.classify0, c, tmp, kPacked, kPlanar);
+    conv3d(arch_.classify2, tmp, cost, kPlanar, kPlanar, j > 0 ? cost : DeviceSpan{}, &classify_mean_);
+  }
+
+  // The context network on the cost slices, a chunk of labels per batched conv: kRefined.
+  void context_network() {
+    const ConvSpec& first = arch_.context[0];
+    const size_t last = arch_.context.size() - 1;
+    for (int l0 = 0; l0 < L_; l0 += ws_.context_chunk) {
+      const int n = std::min(ws_.context_chunk, L_ - l0);
+      const DeviceSpan slices = ws_.span(kCost).sub(l0 * plane4_, n * plane4_);
+      DeviceSpan a = ws_.span(kPing), b = ws_.span(kPong);
+      // Layer 0's per-label part: the cost slices (1 channel each) convolved and
+      // added to the shared reference part before the LeakyReLU.
+      ops::record_conv2d(ctx_,
+                         {first.in - kF, first.out, first.kernel, first.stride, first.dilation, first.padding,
+                          first.activation, true, true},
+                         weights_.split(first).per_label,
+                         {.input = slices,
+                          .output = a,
+                          .residual = context_reference(),
+                          .batch = n,
+                          .in_h = h4_,
+                          .in_w = w4_,
+                          .residual_shared = true,
+                          .output_layout = ChannelLayout::Packed4});
+      // The layers before the last keep their activations packed four channels
+      // per texel (cheaper input loads, see ops::ChannelLayout); the one before
+      // the last writes planar for the last one's direct kernel.
+      for (size_t i = 1; i < last; ++i) {
+        conv2d(arch_.context[i], {.input = a,
+                                  .output = b,
+                                  .batch = n,
+                                  .in_h = h4_,
+                                  .in_w = w4_,
+                                  .input_layout = ChannelLayout::Packed4,
+                                  .output_layout = i + 1 < last ? ChannelLayout::Packed4 : ChannelLayout::Planar});
+        std::swap(a, b);
+      }
+      // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.
+      conv2d(arch_.context[last], {.input = a,
+                                   .output = ws_.span(kRefined).sub(l0 * plane4_, n * plane4_),
+                                   .residual = slices,
+                                   .batch = n,
+                                   .in_h = h4_,
+                                   .in_w = w4_,
+                                   .out_batch_stride = plane4_,
+                                   .res_batch_stride = plane4_});
+    }
+  }
+
+  // Depth (and confidence) from the refined volume; the initial depth from the
+  // cost volume when requested.
+  void regression() {
+    const DeviceSpan depth = ws_.span(kDepth);
+    ops::DepthRegressionArgs args{ws_.span(kRefined), depth.sub(0, image_plane_), L_, h4_, w4_, H_, W_,
+                                  input_.min_depth};
+    args.confidence = ws_.span(kConfidence);
+    ops::record_depth_regression(ctx_, args);
+    if (ws_.options.initial_depth) {
+      args.confidence = {};
+      args.cost = ws_.span(kCost);
+      args.depth = depth.sub(image_plane_, image_plane_);
+      ops::record_depth_regression(ctx_, args);
+    }
+  }
+
+  void copy_depth_to(const DepthTarget& target) {
+    if (target.buffer != VK_NULL_HANDLE)
+      command_.copy(ws_.buffer(kDepth), 0, target.buffer, target.buffer_offset, image_plane_ * 4);
+    if (target.image != VK_NULL_HANDLE)
+      command_.copy_buffer_to_image(ws_.buffer(kDepth), 0, target.image, target.image_layout, W_, H_);
+  }
+
+ private:
+  const ViewInput& view(int v) const { return v == 0 ? input_.reference : input_.sources[v - 1]; }
+  DeviceSpan image(int v) const { return ws_.span(kImages).sub(v * 3 * image_plane_, 3 * image_plane_); }
+  DeviceSpan features(int v) const { return ws_.span(kFeatures).sub(v * kF * plane4_, kF * plane4_); }
+  DeviceSpan scratch(int i) const { return ws_.span(static_cast<Tensor>(kScratch0 + i)); }
+  DeviceSpan dres0_reference() const {
+    return ws_.span(kReferenceMaps).sub(0, kDres0ReferenceMaps * arch_.dres0[0].out * plane4_);
+  }
+  DeviceSpan context_reference() const {
+    return ws_.span(kReferenceMaps).sub(dres0_reference().count, arch_.context[0].out * plane4_);
+  }
+
+  // `spec`'s conv2d with its own weights; a residual in `args` is added after the activation.
+  void conv2d(const ConvSpec& spec, const ops::Conv2dArgs& args) {
+    ops::record_conv2d(
+        ctx_,
+        {spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, spec.activation, has(args.residual)},
+        weights_.conv(spec), args);
+  }
+
+  // `spec`'s conv3d over the labels x h4 x w4 volume, plus `residual` when given.
+  void conv3d(const ConvSpec& spec, DeviceSpan in, DeviceSpan out, ChannelLayout in_layout, ChannelLayout out_layout,
+              DeviceSpan residual = {}, const ops::ConvWeights* weights = nullptr) {
+    ops::record_conv3d(ctx_, {spec.in, spec.out, spec.activation, has(residual)},
+                       weights ? *weights : weights_.conv(spec),
+                       {.input = in,
+                        .output = out,
+                        .residual = residual,
+                        .depth = L_,
+                        .h = h4_,
+                        .w = w4_,
+                        .input_layout = in_layout,
+                        .output_layout = out_layout});
+  }
+
+  // The reference-feature part of a split conv (see SplitConv): one 2D conv of
+  // the reference features into `maps` x spec.out channels, packed as the
+  // per-label part's output is.
+  void split_reference(const ConvSpec& spec, int maps, DeviceSpan out) {
+    ops::record_conv2d(
+        ctx_, {kF, maps * spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, Activation::None, false},
+        weights_.split(spec).reference,
+        {.input = features(0), .output = out, .in_h = h4_, .in_w = w4_, .output_layout = ChannelLayout::Packed4});
+  }
+
+  // A layer of residual blocks through the scratch maps, from scratch(cur) and
+  // into `final_out` when given; cur, h and w follow it.
+  void run_layer(const std::vector<BlockSpec>& blocks, int& cur, int& h, int& w, DeviceSpan final_out) {
+    for (size_t b = 0; b < blocks.size(); ++b) {
+      const auto& block = blocks[b];
+      const int in_h = h, in_w = w;
+      h = ops::conv_output_size(in_h, block.conv1.kernel, block.conv1.stride, block.conv1.dilation,
+                                block.conv1.padding);
+      w = ops::conv_output_size(in_w, block.conv1.kernel, block.conv1.stride, block.conv1.dilation,
+                                block.conv1.padding);
+      const int tmp = (cur + 1) % 4, out = (cur + 2) % 4, ds = (cur + 3) % 4;
+      DeviceSpan shortcut = scratch(cur);
+      if (block.downsample) {
+        conv2d(*block.downsample, {.input = scratch(cur), .output = scratch(ds), .in_h = in_h, .in_w = in_w});
+        shortcut = scratch(ds);
+      }
+      conv2d(block.conv1, {.input = scratch(cur), .output = scratch(tmp), .in_h = in_h, .in_w = in_w});
+      const DeviceSpan target = b + 1 == blocks.size() && has(final_out) ? final_out : scratch(out);
+      conv2d(block.conv2, {.input = scratch(tmp), .output = target, .residual = shortcut, .in_h = h, .in_w = w});
+      cur = out;
+    }
+  }
+
+  GpuContext& gpu_;
+  const DeviceWeights& weights_;
+  FeatureCache& cache_;
+  Workspace& ws_;
+  const DpsnetInput& input_;
+  vk::CommandRecorder& command_;
+  ops::OpContext ctx_;
+  const Architecture& arch_ = dpsnet_architecture();
+  const int H_, W_, h4_, w4_, L_, views_;
+  const size_t plane4_, image_plane_;
+  ops::ConvWeights classify_mean_;
+  std::vector<FeatureCache::Entry*> cached_, fill_;  // per view: its cache entry to read, or to fill
 };
 
 DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights)
@@ -293,268 +609,36 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
     if (options.progress)
       options.progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
   };
-  const auto& arch = dpsnet_architecture();
-  const int H = input.reference.height, W = input.reference.width;
-  const int h2 = half_size(H), w2 = half_size(W);
-  const int h4 = feature_size(H), w4 = feature_size(W);
-  const int L = input.labels;
+  ws.H = input.reference.height;
+  ws.W = input.reference.width;
+  ws.h4 = feature_size(ws.H);
+  ws.w4 = feature_size(ws.W);
+  ws.labels = input.labels;
   const int views = static_cast<int>(input.sources.size());
-  const size_t plane4 = static_cast<size_t>(h4) * w4;
-  const size_t image_plane = static_cast<size_t>(H) * W;
-  ws.H = H;
-  ws.W = W;
-  ws.h4 = h4;
-  ws.w4 = w4;
-  ws.labels = L;
   gpu_.allocator().reset_peak();
+  const MemoryPlan plan = plan_memory(gpu_.device(), ws.H, ws.W, ws.labels, views, options.initial_depth);
+  check_fits(gpu_, plan, ws.H, ws.W, ws.labels, views, options.initial_depth);
+  ws.allocate(gpu_, plan);
 
-  // ---- memory plan -------------------------------------------------------
-  // Feature extraction: four scratch maps (block input, block temp, block
-  // output, downsample) sized for the larger of 32 ch at 1/2 and 128 ch at 1/4,
-  // the 320-channel lastconv concatenation, and the pyramid branches.
-  // The reference features' contributions to dres0's first conv and to context
-  // layer 0 do not depend on the label: `reference_maps` holds them, computed
-  // once per forward (see SplitConv). So the cost volume is only the warped
-  // source features, 32 channels: `volume` holds it, then (dead after dres0's
-  // first conv) serves as the 32-channel temporary of every block; `ping`/`pong`
-  // alternate as the running 32-channel volume. The context network reads the
-  // cost slices in place and keeps its 128-channel activations in `ping`/`pong`,
-  // a chunk of labels at a time.
-  const MemoryPlan plan = plan_memory(gpu_.device(), H, W, L, views, options.initial_depth);
-  check_fits(gpu_, plan, H, W, L, views, options.initial_depth);
-  const int context_chunk = plan.context_chunk;
-  const size_t scratch_count = plan.scratch, volume_count = plan.volume, pingpong_count = plan.pingpong;
-
-  // Images arrive as RGBA8 words (one per pixel), from the host or the application's VkImage/VkBuffer.
-  ws.pixels = make_slab(gpu_, image_plane * (views + 1));
-  ws.images = make_slab(gpu_, 3 * image_plane * (views + 1));
-  ws.features = make_slab(gpu_, kF * plane4 * (views + 1));
-  for (auto& s : ws.scratch) s = make_slab(gpu_, scratch_count);
-  ws.concat = make_slab(gpu_, 320 * plane4);
-  ws.pooled = make_slab(gpu_, 128 * (plane4 / 16));
-  ws.branch = make_slab(gpu_, kF * (plane4 / 16));
-  ws.reference_maps = make_slab(gpu_, kReferenceMaps * plane4);
-  ws.volume = make_slab(gpu_, volume_count);
-  ws.ping = make_slab(gpu_, pingpong_count);
-  ws.pong = make_slab(gpu_, pingpong_count);
-  ws.cost = make_slab(gpu_, L * plane4);
-  ws.refined = make_slab(gpu_, L * plane4);
-  ws.depth = make_slab(gpu_, image_plane * (options.initial_depth ? 2 : 1));
-  ws.confidence = make_slab(gpu_, image_plane);
-  Slab* scratch = ws.scratch;
-  const Slab &images = ws.images, &features = ws.features, &concat = ws.concat, &pooled = ws.pooled,
-             &branch = ws.branch, &reference_maps = ws.reference_maps, &volume = ws.volume, &ping = ws.ping,
-             &pong = ws.pong, &cost = ws.cost, &refined = ws.refined, &depth = ws.depth;
-
-  // classify's last conv with its output scaled by 1/N: accumulating it into
-  // `cost` view by view yields the mean over source views with no extra pass.
-  const auto& classify_w = weights_.conv(arch.classify2);
-  std::vector<float> mean_epilogue(ops::kOutChannelBlock * 2, 0.0f);
-  mean_epilogue[0] = 1.0f / views;
-  ws.mean = make_slab(gpu_, mean_epilogue.size());
-  gpu_.upload(ws.mean.buffer, mean_epilogue.data(), mean_epilogue.size() * 4);
-  const ops::ConvWeights classify_mean{classify_w.weights, ws.mean.span(), classify_w.layout};
-
-  Recorder rec(gpu_, weights_, command);
-  // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.
-  const uint32_t max_marks = 4 + 2 * views;
-  if (options.stage_timings) {
-    ws.timestamps = std::make_unique<vk::TimestampQueryPool>(gpu_.device(), max_marks + 1);
-    command.reset_queries(ws.timestamps->handle(), 0, max_marks + 1);
-    command.write_timestamp(ws.timestamps->handle(), 0);
-  }
-  auto mark = [&](const char* stage) {
-    if (!ws.timestamps) return;
-    ws.marks.push_back(stage);
-    command.write_timestamp(ws.timestamps->handle(), static_cast<uint32_t>(ws.marks.size()));
-  };
-
-  // ---- the feature cache: which views' features are copied from it (and need
-  // no pixels), which are computed and copied into it --------------------------
-  FeatureCache& cache = *feature_cache_;
-  std::vector<FeatureCache::Entry*> cached(views + 1, nullptr), fill(views + 1, nullptr);
-  for (int v = 0; v <= views; ++v) {
-    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
-    if (view.feature_key == 0) continue;
-    FeatureCache::Entry* entry = cache.find(view.feature_key, H, W);
-    if (entry && (entry->complete || entry->forward == cache.forward)) {
-      // Complete, or filled earlier in this forward (the same image twice).
-      if (entry->complete) command.written_before(entry->buffer.handle());
-      cached[v] = entry;
-    } else {
-      cache.entries.push_front({view.feature_key, H, W, gpu_.create_buffer(kF * plane4 * 4), cache.forward, false});
-      fill[v] = &cache.entries.front();
-    }
-    (cached[v] ? cached[v] : fill[v])->forward = cache.forward;
-  }
-  cache.trim();
-
-  // ---- inputs: RGBA8 pixels -> normalised planar RGB -----------------------
-  const auto upload_start = std::chrono::steady_clock::now();
-  for (int v = 0; v <= views; ++v) {
-    if (cached[v]) continue;  // its features come from the cache
-    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
-    const VkDeviceSize offset = v * image_plane * 4;
-    if (view.rgb) {
-      auto words = ops::pack_rgba8(view.rgb, image_plane);
-      gpu_.upload(ws.pixels.buffer, words.data(), words.size() * 4, offset);
-    } else if (view.rgb_f32) {
-      // Float pixels skip the RGBA8 unpack: normalised here with the same operations.
-      auto chw = normalize_image(view);
-      gpu_.upload(ws.images.buffer, chw.data(), chw.size() * 4, v * 3 * image_plane * 4);
-    } else if (view.image != VK_NULL_HANDLE) {
-      command.copy_image_to_buffer(view.image, view.image_layout, W, H, ws.pixels.buffer.handle(), offset);
-    } else {
-      command.copy(view.buffer, view.buffer_offset, ws.pixels.buffer.handle(), offset, image_plane * 4);
-    }
-  }
-  ws.transfer_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
-  for (int v = 0; v <= views; ++v) {
-    const ViewInput& view = v == 0 ? input.reference : input.sources[v - 1];
-    if (view.rgb_f32 || cached[v]) continue;  // normalised on the host above, or not needed
-    ops::record_unpack_rgba8(rec.ctx(), ws.pixels.span().sub(v * image_plane, image_plane),
-                             images.span().sub(v * 3 * image_plane, 3 * image_plane), image_plane);
-  }
+  Forward forward(*this, input, command);
+  if (options.stage_timings) forward.start_timestamps();
+  forward.look_up_feature_cache();
+  forward.upload_inputs();
   progress("upload");
-
-  // ---- feature extraction, the same weights for every image ---------------
-  auto run_layer = [&](const std::vector<BlockSpec>& blocks, int& cur, int& h, int& w, DeviceSpan final_out) {
-    for (size_t b = 0; b < blocks.size(); ++b) {
-      const auto& block = blocks[b];
-      const int in_h = h, in_w = w;
-      h = ops::conv_output_size(in_h, 3, block.conv1.stride, block.conv1.dilation, block.conv1.padding);
-      w = ops::conv_output_size(in_w, 3, block.conv1.stride, block.conv1.dilation, block.conv1.padding);
-      int tmp = (cur + 1) % 4, out = (cur + 2) % 4, ds = (cur + 3) % 4;
-      DeviceSpan shortcut = scratch[cur].span();
-      if (block.downsample) {
-        rec.conv2d(*block.downsample, scratch[cur].span(), in_h, in_w, scratch[ds].span());
-        shortcut = scratch[ds].span();
-      }
-      rec.conv2d(block.conv1, scratch[cur].span(), in_h, in_w, scratch[tmp].span());
-      DeviceSpan target = b + 1 == blocks.size() && final_out.buffer ? final_out : scratch[out].span();
-      rec.conv2d(block.conv2, scratch[tmp].span(), h, w, target, &shortcut);
-      cur = out;
-    }
-  };
-  for (int v = 0; v <= views; ++v) {
-    const VkDeviceSize slot_bytes = kF * plane4 * 4;
-    if (cached[v]) {
-      command.copy(cached[v]->buffer.handle(), 0, features.buffer.handle(), v * slot_bytes, slot_bytes);
-      ++ws.features_reused;
-      continue;
-    }
-    DeviceSpan image = images.span().sub(v * 3 * image_plane, 3 * image_plane);
-    rec.conv2d(arch.firstconv[0], image, H, W, scratch[0].span());
-    rec.conv2d(arch.firstconv[1], scratch[0].span(), h2, w2, scratch[1].span());
-    rec.conv2d(arch.firstconv[2], scratch[1].span(), h2, w2, scratch[0].span());
-    int cur = 0, h = h2, w = w2;
-    run_layer(arch.layer1, cur, h, w, {});
-    // layer2's and layer4's outputs are written straight into their slots of the
-    // lastconv concatenation [layer2 64 | layer4 128 | branch4 | branch3 | branch2 | branch1].
-    DeviceSpan layer2_out = concat.span().sub(0, 64 * plane4);
-    DeviceSpan layer4_out = concat.span().sub(64 * plane4, 128 * plane4);
-    run_layer(arch.layer2, cur, h, w, layer2_out);
-    // layer3 reads layer2's output from the concatenation: copy it into a scratch slot.
-    ops::record_copy_strided(rec.ctx(), layer2_out, scratch[cur].span(), 64 * plane4, 1, 0, 0);
-    run_layer(arch.layer3, cur, h, w, {});
-    run_layer(arch.layer4, cur, h, w, layer4_out);
-    for (int b = 0; b < 4; ++b) {
-      const auto& br = arch.branches[b];
-      const int ph = h4 / br.pool, pw = w4 / br.pool;
-      ops::record_avgpool2d(rec.ctx(), layer4_out, pooled.span(), 128, h4, w4, br.pool);
-      rec.conv2d(br.conv, pooled.span(), ph, pw, branch.span());
-      ops::record_upsample_bilinear(rec.ctx(), branch.span(),
-                                    concat.span().sub((192 + kF * (3 - b)) * plane4, kF * plane4), kF, ph, pw, h4, w4);
-    }
-    rec.conv2d(arch.lastconv0, concat.span(), h4, w4, scratch[0].span());
-    rec.conv2d(arch.lastconv2, scratch[0].span(), h4, w4, features.span().sub(v * kF * plane4, kF * plane4));
-    if (fill[v]) command.copy(features.buffer.handle(), v * slot_bytes, fill[v]->buffer.handle(), 0, slot_bytes);
-  }
-  mark("features");
-
-  // ---- the label-independent parts of dres0 and context layer 0 -------------
-  const DeviceSpan ref_features = features.span().sub(0, kF * plane4);
-  const DeviceSpan dres0_reference = reference_maps.span().sub(0, kDres0ReferenceMaps * kF * plane4);
-  const DeviceSpan context_reference = reference_maps.span().sub(kDres0ReferenceMaps * kF * plane4,
-                                                                 (kReferenceMaps - kDres0ReferenceMaps * kF) * plane4);
-  rec.split_reference(arch.dres0[0], kDres0ReferenceMaps, ref_features, h4, w4, dres0_reference,
-                      ops::ChannelLayout::Packed4);
-  rec.split_reference(arch.context[0], 1, ref_features, h4, w4, context_reference, ops::ChannelLayout::Packed4);
-
-  // ---- cost volume and 3D network, per source view -------------------------
-  const auto K_ref = feature_intrinsics(input.reference.K);
-  DeviceSpan cost_span = cost.span();
+  for (int v = 0; v <= views; ++v) forward.extract_features(v);
+  forward.mark("features");
+  forward.split_reference_parts();
   for (int j = 0; j < views; ++j) {
-    const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
-    ops::PlaneSweepArgs sweep;
-    sweep.source = features.span().sub((j + 1) * kF * plane4, kF * plane4);
-    sweep.output = volume.span();
-    sweep.c_ref = 0;  // the reference half of the volume is in dres0_reference
-    sweep.c_src = kF;
-    sweep.h = h4;
-    sweep.w = w4;
-    sweep.labels = L;
-    sweep.min_depth = input.min_depth;
-    sweep.first_label = 0;
-    sweep.label_count = L;
-    sweep.geometry = ops::plane_sweep_geometry(K_ref, feature_intrinsics(input.sources[j].K), rel.R, rel.t);
-    ops::record_plane_sweep(rec.ctx(), sweep);
-    mark("cost volume");
-
-    DeviceSpan tmp = volume.span();
-    DeviceSpan c = ping.span(), next = pong.span();
-    rec.dres0_per_label(arch.dres0[0], volume.span(), L, h4, w4, dres0_reference, next);
-    // The 32-channel volumes between dres0 and classify0 are packed four channels
-    // per texel (cheaper input loads, see ops::ChannelLayout); classify0 writes
-    // planar for classify's last, direct, conv.
-    constexpr auto kPacked = ops::ChannelLayout::Packed4, kPlanar = ops::ChannelLayout::Planar;
-    rec.conv3d(arch.dres0[1], next, L, h4, w4, c, nullptr, nullptr, kPacked, kPacked);
-    for (const auto& pair : arch.dres) {
-      rec.conv3d(pair[0], c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPacked);
-      rec.conv3d(pair[1], tmp, L, h4, w4, next, &c, nullptr, kPacked, kPacked);
-      std::swap(c, next);
-    }
-    rec.conv3d(arch.classify0, c, L, h4, w4, tmp, nullptr, nullptr, kPacked, kPlanar);
-    rec.conv3d(arch.classify2, tmp, L, h4, w4, cost_span, j > 0 ? &cost_span : nullptr, &classify_mean);
-    mark("3d network");
+    forward.cost_volume(j);
+    forward.mark("cost volume");
+    forward.network_3d(j);
+    forward.mark("3d network");
   }
-
-  // ---- context-aware aggregation, a chunk of labels per batched conv -------
-  for (int l0 = 0; l0 < L; l0 += context_chunk) {
-    const int n = std::min(context_chunk, L - l0);
-    DeviceSpan slices = cost_span.sub(l0 * plane4, n * plane4);
-    DeviceSpan a = ping.span(), b = pong.span();
-    rec.context0_per_label(arch.context[0], slices, n, h4, w4, context_reference, a);
-    // Layers 0-5 keep their activations packed four channels per texel (cheaper
-    // input loads, see ops::ChannelLayout); layer 5 writes planar for layer 6's
-    // direct kernel.
-    for (int i = 1; i < 6; ++i) {
-      rec.context_layer(arch.context[i], a, n, h4, w4, b, ops::ChannelLayout::Packed4,
-                        i < 5 ? ops::ChannelLayout::Packed4 : ops::ChannelLayout::Planar);
-      std::swap(a, b);
-    }
-    // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.
-    DeviceSpan out = refined.span().sub(l0 * plane4, n * plane4);
-    rec.conv2d(arch.context[6], a, h4, w4, out, &slices, n, 0, plane4, plane4);
-  }
-  mark("aggregation");
-
-  // ---- depth regression ----------------------------------------------------
-  ops::DepthRegressionArgs regression{refined.span(), depth.span().sub(0, image_plane), L, h4, w4, H, W,
-                                      input.min_depth};
-  regression.confidence = ws.confidence.span();
-  ops::record_depth_regression(rec.ctx(), regression);
-  if (options.initial_depth) {
-    regression.confidence = {};
-    regression.cost = cost.span();
-    regression.depth = depth.span().sub(image_plane, image_plane);
-    ops::record_depth_regression(rec.ctx(), regression);
-  }
-  mark("regression");
-  if (target && target->buffer != VK_NULL_HANDLE)
-    command.copy(depth.buffer.handle(), 0, target->buffer, target->buffer_offset, image_plane * 4);
-  if (target && target->image != VK_NULL_HANDLE)
-    command.copy_buffer_to_image(depth.buffer.handle(), 0, target->image, target->image_layout, W, H);
+  forward.context_network();
+  forward.mark("aggregation");
+  forward.regression();
+  forward.mark("regression");
+  if (target) forward.copy_depth_to(*target);
   progress("recorded");
 }
 
@@ -578,18 +662,18 @@ DpsnetOutputs DpsnetVulkan::collect() {
   out.feature_height = ws.h4;
   out.feature_width = ws.w4;
   out.depth.resize(image_plane);
-  gpu_.download(ws.depth.buffer, out.depth.data(), image_plane * 4);
+  gpu_.download(ws.buffers[kDepth], out.depth.data(), image_plane * 4);
   out.confidence.resize(image_plane);
-  gpu_.download(ws.confidence.buffer, out.confidence.data(), image_plane * 4);
+  gpu_.download(ws.buffers[kConfidence], out.confidence.data(), image_plane * 4);
   if (ws.options.initial_depth) {
     out.initial_depth.resize(image_plane);
-    gpu_.download(ws.depth.buffer, out.initial_depth.data(), image_plane * 4, image_plane * 4);
+    gpu_.download(ws.buffers[kDepth], out.initial_depth.data(), image_plane * 4, image_plane * 4);
   }
   if (ws.options.volumes) {
     out.cost.resize(ws.labels * plane4);
     out.refined.resize(ws.labels * plane4);
-    gpu_.download(ws.cost.buffer, out.cost.data(), out.cost.size() * 4);
-    gpu_.download(ws.refined.buffer, out.refined.data(), out.refined.size() * 4);
+    gpu_.download(ws.buffers[kCost], out.cost.data(), out.cost.size() * 4);
+    gpu_.download(ws.buffers[kRefined], out.refined.data(), out.refined.size() * 4);
   }
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
   out.features_reused = ws.features_reused;

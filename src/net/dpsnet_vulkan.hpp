@@ -73,11 +73,12 @@ class DpsnetVulkan {
 
  private:
   struct Workspace;
+  struct FeatureCache;
+  class Forward;  // the stages of one forward, as in reference/dpsnet_reference.cpp
   void record_into_workspace(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
                              const DepthTarget* target);
   GpuContext& gpu_;
   const DeviceWeights& weights_;
-  struct FeatureCache;
   std::unique_ptr<Workspace> workspace_;
   std::unique_ptr<FeatureCache> feature_cache_;
   std::unique_ptr<vk::CommandRecorder> recorder_;  // for run()
