@@ -48,11 +48,35 @@ find_package(nlohmann_json REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
-# The library's objects are compiled once and linked into both the static
-# library (which the CLI, the benchmark and the tests use) and the shared one.
-add_library(vkdps_objects OBJECT
+# The build's layers, each a target that links only those below it:
+#   vkdps_util       errors, text, bounded file reads and atomic file writes
+#   vkdps_vk         the Vulkan wrappers and the GPU context
+#   vkdps_ops        the host side of the compute shaders
+#   vkdps_net        DPSNet and the classic method on the ops, their weights
+#                    files and checkpoints, and the public API (src/api)
+# which together are the shipped library libvkdps, static (vkdps_core) and
+# shared (vkdps_shared); and above it, for the CLI, the benchmark and the tests
+# only, never installed:
+#   vkdps_io         scene, image and depth-map files, the depth metrics
+#   vkdps_recon      scene reconstruction and fusion (the CLI's reconstruct)
+#   vkdps_reference  the CPU reference and its comparison measures (tests, bench)
+function(vkdps_layer name type)
+  add_library(${name} ${type} ${ARGN})
+  target_include_directories(${name}
+    PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
+endfunction()
+
+# The library's layers are object libraries: compiled once, linked into both
+# the static and the shared library.
+vkdps_layer(vkdps_util OBJECT
   src/error.cpp
   src/util/text.cpp
+  src/util/bounded_file.cpp
+  src/util/atomic_file.cpp
+)
+vkdps_layer(vkdps_vk OBJECT
   src/vk/check.cpp
   src/vk/instance.cpp
   src/vk/device.cpp
@@ -63,6 +87,9 @@ add_library(vkdps_objects OBJECT
   src/vk/timestamp_query_pool.cpp
   src/vk/fault_injection.cpp
   src/runtime/gpu_context.cpp
+)
+target_link_libraries(vkdps_vk PUBLIC vkdps_util Vulkan::Vulkan)
+vkdps_layer(vkdps_ops OBJECT
   src/ops/op_context.cpp
   src/ops/conv_common.cpp
   src/ops/conv2d.cpp
@@ -71,19 +98,20 @@ add_library(vkdps_objects OBJECT
   src/ops/plane_sweep.cpp
   src/ops/cost_filtering.cpp
   src/ops/image_input.cpp
-  src/reference/reference_ops.cpp
-  src/reference/dpsnet_reference.cpp
-  src/reference/comparison.cpp
-  src/reference/classic_reference.cpp
+)
+add_dependencies(vkdps_ops vkdps_shaders)
+target_include_directories(vkdps_ops PRIVATE ${VKDPS_GENERATED})
+target_link_libraries(vkdps_ops PUBLIC vkdps_vk PRIVATE Eigen3::Eigen)
+# The classic method resizes and converts its images with OpenCV's core and
+# imgproc; reading image files (imgcodecs) is io's, not the library's.
+set(VKDPS_LIBRARY_OPENCV opencv_core opencv_imgproc)
+vkdps_layer(vkdps_net OBJECT
   src/weights/weights_file.cpp
   src/weights/half_float.cpp
   src/weights/pickle_reader.cpp
   src/weights/zip_archive.cpp
   src/weights/torch_checkpoint.cpp
   src/weights/dpsnet_checkpoint.cpp
-  src/io/bounded_file.cpp
-  src/io/npy.cpp
-  src/io/atomic_file.cpp
   src/net/dpsnet_architecture.cpp
   src/net/dpsnet_weights.cpp
   src/net/dpsnet_input.cpp
@@ -91,10 +119,43 @@ add_library(vkdps_objects OBJECT
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
   src/api/vkdps.cpp
+)
+target_link_libraries(vkdps_net PUBLIC vkdps_ops PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP)
+set(VKDPS_LIBRARY_LAYERS vkdps_util vkdps_vk vkdps_ops vkdps_net)
+
+add_library(vkdps_core STATIC)
+add_library(vkdps_shared SHARED)
+foreach(lib vkdps_core vkdps_shared)
+  foreach(layer ${VKDPS_LIBRARY_LAYERS})
+    target_sources(${lib} PRIVATE $<TARGET_OBJECTS:${layer}>)
+  endforeach()
+  target_include_directories(${lib} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  set_target_properties(${lib} PROPERTIES OUTPUT_NAME vkdps)
+endforeach()
+target_link_libraries(vkdps_shared PUBLIC Vulkan::Vulkan PRIVATE ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP)
+# A static library carries its dependencies to the final link.
+target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP)
+# A call from the library into a layer above it (io, recon, reference) fails
+# its link instead of being left for the application to resolve. Clang's
+# sanitizer runtimes are not linked into shared libraries, hence not there.
+if(NOT VKDPS_SANITIZE)
+  target_link_options(vkdps_shared PRIVATE LINKER:--no-undefined)
+endif()
+set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+                                              EXPORT_NAME vkdps)
+set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
+
+# The layers above the library link it (static), each what it includes.
+vkdps_layer(vkdps_io STATIC
   src/io/scene.cpp
   src/io/image.cpp
   src/io/depth_io.cpp
+  src/io/npy.cpp
   src/io/metrics.cpp
+)
+target_link_libraries(vkdps_io PUBLIC vkdps_core PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+vkdps_layer(vkdps_recon STATIC
   src/recon/pairs.cpp
   src/recon/view_selection.cpp
   src/recon/fusion.cpp
@@ -102,37 +163,23 @@ add_library(vkdps_objects OBJECT
   src/recon/reconstruct.cpp
   src/recon/scene_eval.cpp
 )
-add_dependencies(vkdps_objects vkdps_shaders)
-target_include_directories(vkdps_objects
-  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED})
-target_link_libraries(vkdps_objects
-  PUBLIC Vulkan::Vulkan
-  PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json PkgConfig::LIBZIP)
-target_compile_options(vkdps_objects PRIVATE ${VKDPS_WARNINGS})
-
-add_library(vkdps_core STATIC $<TARGET_OBJECTS:vkdps_objects>)
-add_library(vkdps_shared SHARED $<TARGET_OBJECTS:vkdps_objects>)
-foreach(lib vkdps_core vkdps_shared)
-  target_include_directories(${lib} PUBLIC
-    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-  set_target_properties(${lib} PROPERTIES OUTPUT_NAME vkdps)
-endforeach()
-target_link_libraries(vkdps_shared PUBLIC Vulkan::Vulkan PRIVATE Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
-# A static library carries its dependencies to the final link.
-target_link_libraries(vkdps_core PUBLIC Vulkan::Vulkan Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
-set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
-                                              EXPORT_NAME vkdps)
-set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
+target_link_libraries(vkdps_recon PUBLIC vkdps_io PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+vkdps_layer(vkdps_reference STATIC
+  src/reference/reference_ops.cpp
+  src/reference/dpsnet_reference.cpp
+  src/reference/comparison.cpp
+  src/reference/classic_reference.cpp
+)
+target_link_libraries(vkdps_reference PUBLIC vkdps_core PRIVATE Eigen3::Eigen)
 
 add_executable(vkdps src/cli/main.cpp)
 target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(vkdps PRIVATE vkdps_core CLI11::CLI11)
+target_link_libraries(vkdps PRIVATE vkdps_io vkdps_recon CLI11::CLI11)
 target_compile_options(vkdps PRIVATE ${VKDPS_WARNINGS})
 
 add_executable(vkdps-bench bench/vkdps_bench.cpp)
 target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(vkdps-bench PRIVATE vkdps_core CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(vkdps-bench PRIVATE vkdps_io vkdps_reference CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
 
 include(Install)

@@ -37,12 +37,12 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/util/text.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_architecture.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_weights.cpp
-  ${VKDPS_ROOT}/src/io/atomic_file.cpp
+  ${VKDPS_ROOT}/src/util/atomic_file.cpp
   ${VKDPS_ROOT}/src/io/depth_io.cpp
   ${VKDPS_ROOT}/src/io/image.cpp
   ${VKDPS_ROOT}/src/io/npy.cpp
   ${VKDPS_ROOT}/src/io/scene.cpp
-  ${VKDPS_ROOT}/src/io/bounded_file.cpp
+  ${VKDPS_ROOT}/src/util/bounded_file.cpp
   ${VKDPS_ROOT}/src/weights/weights_file.cpp
   ${VKDPS_ROOT}/src/weights/half_float.cpp
   ${VKDPS_ROOT}/src/weights/pickle_reader.cpp

@@ -23,7 +23,8 @@ set(VKDPS_TEST_ENVIRONMENT
 function(vkdps_add_test name)
   add_executable(${name} ${ARGN} test_environment_guard.cpp)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
-  target_link_libraries(${name} PRIVATE vkdps_core GTest::gtest GTest::gtest_main ${OpenCV_LIBS})
+  target_link_libraries(${name} PRIVATE vkdps_io vkdps_recon vkdps_reference GTest::gtest GTest::gtest_main ${OpenCV_LIBS}
+                                        Eigen3::Eigen nlohmann_json::nlohmann_json)
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
   gtest_discover_tests(${name}
     TEST_LIST ${name}_TESTS

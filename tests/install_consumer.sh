@@ -15,4 +15,14 @@ PKG_CONFIG_PATH="$prefix/lib/pkgconfig" g++ -std=c++20 "$source_dir/tests/consum
   $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps)
 LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-pc"
 test -x "$prefix/bin/vkdps" && test -f "$prefix/share/vkdps/FORMAT.md"
+# The installed library is the layers the public API needs: none of the CLI's
+# and tests' io, recon or CPU reference, and not OpenCV's image codecs.
+if nm -DC --defined-only "$prefix/lib/libvkdps.so" | grep -E 'vkdps::(io|recon|reference)::'; then
+  echo "install_consumer: libvkdps.so holds the layers above it (above)" >&2
+  exit 1
+fi
+if ldd "$prefix/lib/libvkdps.so" | grep imgcodecs; then
+  echo "install_consumer: libvkdps.so links OpenCV's image codecs" >&2
+  exit 1
+fi
 echo "install_consumer: find_package (shared, static) and pkg-config consumers passed"

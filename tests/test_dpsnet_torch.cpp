@@ -9,7 +9,7 @@
 #include <filesystem>
 
 #include "gpu_test.hpp"
-#include "io/bounded_file.hpp"
+#include "util/bounded_file.hpp"
 #include "io/npy.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "reference/comparison.hpp"
@@ -77,7 +77,7 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
               (dir / "make_case.log").string() + " 2>&1");
   // Through the C++ converter, as `vkdps convert` and Weights::load use it.
   const std::string checkpoint = (dir / "checkpoint.pth.tar").string();
-  const std::vector<uint8_t> checkpoint_bytes = io::read_file_bounded(checkpoint, kMaxCheckpointBytes, "a checkpoint");
+  const std::vector<uint8_t> checkpoint_bytes = read_file_bounded(checkpoint, kMaxCheckpointBytes, "a checkpoint");
   WeightsFile weights = WeightsFile::parse(
       WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(checkpoint_bytes, false, checkpoint), false),
       checkpoint);

@@ -25,7 +25,7 @@
 #include <utility>
 #include <vector>
 
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
 #include "io/metrics.hpp"

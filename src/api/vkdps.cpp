@@ -8,7 +8,7 @@
 #include <map>
 #include <mutex>
 
-#include "io/bounded_file.hpp"
+#include "util/bounded_file.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
@@ -145,7 +145,7 @@ Weights::~Weights() = default;
 std::shared_ptr<const Weights> Weights::load(const std::string& path) {
   return host_memory_guard([&] {
     auto data = std::make_unique<Data>();
-    const std::vector<uint8_t> bytes = io::read_file_bounded(path, kMaxCheckpointBytes, "a weights file or checkpoint");
+    const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxCheckpointBytes, "a weights file or checkpoint");
     if (looks_like_torch_checkpoint(bytes)) {
       // Converted in memory through the very bytes `vkdps convert` would
       // write, so both routes give the same weights.

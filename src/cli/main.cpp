@@ -12,8 +12,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
-#include "io/atomic_file.hpp"
-#include "io/bounded_file.hpp"
+#include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
 #include "io/metrics.hpp"
@@ -90,11 +90,10 @@ int cmd_devices() {
 // The checkpoint is read and converted here, in C++: no Python starts and
 // nothing in the file runs (src/weights/dpsnet_checkpoint.hpp).
 int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
-  const std::vector<uint8_t> bytes =
-      vkdps::io::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
+  const std::vector<uint8_t> bytes = vkdps::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
   const std::vector<vkdps::WeightTensor> tensors = vkdps::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
   const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
-  vkdps::io::write_file_atomically(output, file);
+  vkdps::write_file_atomically(output, file);
   size_t parameters = 0;
   for (const auto& tensor : tensors) parameters += tensor.values.size();
   std::printf("wrote %s: %zu tensors, %s parameters, %s bytes (%s)\n", output.c_str(), tensors.size(),

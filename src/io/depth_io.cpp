@@ -16,8 +16,8 @@
 #include <opencv2/imgproc.hpp>
 #include <string_view>
 
-#include "io/atomic_file.hpp"
-#include "io/bounded_file.hpp"
+#include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "io/npy.hpp"
 #include "vkdps/error.hpp"
 

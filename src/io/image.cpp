@@ -5,7 +5,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "io/bounded_file.hpp"
+#include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {

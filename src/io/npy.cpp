@@ -14,8 +14,8 @@
 #include <optional>
 #include <string_view>
 
-#include "io/atomic_file.hpp"
-#include "io/bounded_file.hpp"
+#include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
@@ -213,7 +213,7 @@ std::vector<T> convert(const NpyArray& array) {
 }  // namespace
 
 NpyArray read_npy(const std::string& path) {
-  const uint64_t file_size = io::regular_file_size(path);
+  const uint64_t file_size = regular_file_size(path);
   std::ifstream in(path, std::ios::binary);
   if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
 
@@ -311,7 +311,7 @@ void write_npy_f32(const std::string& path, const std::vector<size_t>& shape, co
     for (int b = 0; b < 4; ++b) bytes.push_back(static_cast<uint8_t>(bits >> (8 * b)));
   }
 
-  io::write_file_atomically(path, bytes);
+  write_file_atomically(path, bytes);
 }
 
 }  // namespace vkdps

@@ -7,7 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "io/scene.hpp"
 #include "vkdps/error.hpp"
 
@@ -18,7 +18,7 @@ namespace fs = std::filesystem;
 
 void write_text(const fs::path& path, const std::string& text) {
   fs::create_directories(path.parent_path());
-  io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
+  write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
 // Every kSparseGrid-th kept pixel in x and y becomes a sparse point.
@@ -113,7 +113,7 @@ void ColmapWorkspaceWriter::add(size_t i, const FusionView& v, const std::vector
   const std::string extension = fs::path(v.name).extension().string();
   if (!cv::imencode(extension.empty() ? ".png" : extension, bgr, encoded))
     throw Error(ErrorCode::Io, image_path.string() + ": cannot encode the image");
-  io::write_file_atomically(image_path.string(), encoded);
+  write_file_atomically(image_path.string(), encoded);
 
   const size_t plane = static_cast<size_t>(v.width) * v.height;
   std::vector<float> depth(plane);
@@ -122,8 +122,8 @@ void ColmapWorkspaceWriter::add(size_t i, const FusionView& v, const std::vector
   const fs::path normal_path = root / "stereo" / "normal_maps" / (v.name + ".geometric.bin");
   fs::create_directories(depth_path.parent_path());
   fs::create_directories(normal_path.parent_path());
-  io::write_file_atomically(depth_path.string(), colmap_mat_bytes(v.width, v.height, 1, depth.data()));
-  io::write_file_atomically(normal_path.string(), colmap_mat_bytes(v.width, v.height, 3, normals.data()));
+  write_file_atomically(depth_path.string(), colmap_mat_bytes(v.width, v.height, 1, depth.data()));
+  write_file_atomically(normal_path.string(), colmap_mat_bytes(v.width, v.height, 3, normals.data()));
 }
 
 void ColmapWorkspaceWriter::finish() {

@@ -11,7 +11,7 @@
 #include <random>
 #include <thread>
 
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {

@@ -9,7 +9,7 @@
 #include <set>
 #include <sstream>
 
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -131,7 +131,7 @@ PairList read_pairs(const std::string& path, size_t view_count) {
 
 void write_pairs(const std::string& path, const PairList& pairs) {
   const std::string text = format_pairs(pairs);
-  io::write_file_atomically(path, std::vector<uint8_t>(text.begin(), text.end()));
+  write_file_atomically(path, std::vector<uint8_t>(text.begin(), text.end()));
 }
 
 }  // namespace vkdps::recon

@@ -39,7 +39,7 @@ std::string format_pairs(const PairList& pairs);
 // fewer or more entries than announced.
 PairList read_pairs(const std::string& path, size_t view_count);
 
-// Writes the file atomically (io/atomic_file.hpp).
+// Writes the file atomically (util/atomic_file.hpp).
 void write_pairs(const std::string& path, const PairList& pairs);
 
 }  // namespace vkdps::recon

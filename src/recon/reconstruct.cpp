@@ -13,7 +13,7 @@
 #include <set>
 #include <thread>
 
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
 #include "io/npy.hpp"
@@ -158,7 +158,7 @@ std::string read_text(const fs::path& path) {
 }
 
 void write_text(const fs::path& path, const std::string& text) {
-  io::write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
+  write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
 void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit) {

@@ -13,8 +13,8 @@
 #include <string_view>
 #include <unordered_set>
 
-#include "io/atomic_file.hpp"
-#include "io/bounded_file.hpp"
+#include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "util/text.hpp"
 #include "vkdps/error.hpp"
 #include "vkdps/vkdps.hpp"
@@ -221,7 +221,7 @@ const WeightTensor& WeightsFile::tensor(const std::string& name) const {
 }
 
 WeightsFile WeightsFile::load(const std::string& path) {
-  return parse(io::read_file_bounded(path, kMaxFileBytes, "a weights file"), path);
+  return parse(read_file_bounded(path, kMaxFileBytes, "a weights file"), path);
 }
 
 WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::string& file) {
@@ -459,7 +459,7 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
 
 void WeightsFile::save(const std::string& path, const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
                        bool fp16) {
-  io::write_file_atomically(path, serialize(header, tensors, fp16));
+  write_file_atomically(path, serialize(header, tensors, fp16));
 }
 
 }  // namespace vkdps

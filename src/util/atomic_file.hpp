@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-namespace vkdps::io {
+namespace vkdps {
 
 // Writes `bytes` to a temporary file in the directory of `path`, then renames
 // it over `path` (rename is atomic within one file system, which is why the
@@ -15,4 +15,4 @@ namespace vkdps::io {
 // Throws vkdps::Error(Io, "<path>: ...") when anything fails.
 void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes);
 
-}  // namespace vkdps::io
+}  // namespace vkdps

@@ -1,4 +1,4 @@
-#include "io/atomic_file.hpp"
+#include "util/atomic_file.hpp"
 
 #include <cerrno>
 #include <cstring>
@@ -8,7 +8,7 @@
 
 #include "vkdps/error.hpp"
 
-namespace vkdps::io {
+namespace vkdps {
 
 void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes) {
   // A random suffix keeps concurrent writers of the same path apart.
@@ -34,4 +34,4 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
   }
 }
 
-}  // namespace vkdps::io
+}  // namespace vkdps

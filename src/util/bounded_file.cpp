@@ -1,4 +1,4 @@
-#include "io/bounded_file.hpp"
+#include "util/bounded_file.hpp"
 
 #include <algorithm>
 #include <cerrno>
@@ -8,7 +8,7 @@
 
 #include "vkdps/error.hpp"
 
-namespace vkdps::io {
+namespace vkdps {
 namespace {
 
 [[noreturn]] void fail(const std::string& path, const std::string& what) {
@@ -54,4 +54,4 @@ std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_byt
   return bytes;
 }
 
-}  // namespace vkdps::io
+}  // namespace vkdps

@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-namespace vkdps::io {
+namespace vkdps {
 
 // The size of the regular file at `path`. Throws vkdps::Error(InvalidInput,
 // "<path>: ...") when there is none ("cannot open: no such file", "not a
@@ -19,4 +19,4 @@ uint64_t regular_file_size(const std::string& path);
 // message ("a weights file").
 std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what);
 
-}  // namespace vkdps::io
+}  // namespace vkdps
