@@ -32,8 +32,8 @@ struct Channels {
   int quarter = 0;  // the widest feature-extraction map at 1/4 (layer2-4, lastconv0)
   // The lastconv concatenation [layer2 | layer4 | branch4 | branch3 | branch2 | branch1].
   int layer2 = 0, layer4 = 0, branch = 0, concat = 0;
-  int min_pool = 0;        // the branches' smallest pooling, so their largest maps
-  int volume = 0;          // the widest 3D volume: the warped source features, the 3D network's
+  int min_pool = 0;        // the branches' smallest pooling, which gives their largest maps
+  int volume = 0;          // the widest 3D volume: the warped source features or a 3D conv's output
   int context = 0;         // the widest context-network activation
   int reference_maps = 0;  // the split convs' reference parts: dres0's maps, then context layer 0's
 };
