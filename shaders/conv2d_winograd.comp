@@ -33,15 +33,9 @@ layout(constant_id = 4) const int PACKED_IN = 0;
 layout(constant_id = 5) const int PACKED_OUT = 0;
 layout(constant_id = 6) const int OC_BLOCKS = 1;    // blocks of 8 output channels per invocation
 
-const int COLS = 2 * TILES + 2;
-const int IC_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
-const int OC_VECS = 2 * OC_BLOCKS;                     // float4 groups of output channels
-
-layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
-layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
-layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
-layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+// Texels of one input channel's weights in a block: 16 points x 2 halves.
+const int W_CHANNEL_TEXELS = 32;
+#include "winograd_interface.glsl"
 
 layout(push_constant) uniform Params {
   int in_base, out_base, res_base;  // in texels / floats of each binding
@@ -61,6 +55,12 @@ int out_index(int oc, int oy, int ox) {
 }
 
 #include "flush_denormal.glsl"
+
+// Where winograd_store.glsl puts point (ry, rx) of tile t.
+#define WINOGRAD_OY(ry) (y0 + (ry) * DILATION)
+#define WINOGRAD_OX(t, rx) (x0 + (2 * (t) + (rx)) * DILATION)
+#define WINOGRAD_OUT_H p.out_h
+#define WINOGRAD_OUT_W p.out_w
 
 void main() {
   const int inv = int(gl_GlobalInvocationID.x);
@@ -95,98 +95,15 @@ void main() {
 
   const int plane = p.in_h * p.in_w;
   int in_plane = p.in_base + n * p.in_batch_stride;
-  // Texel of (block ocb + b, channel g + c, point q, half h) is wbase[b] + c * 32 + q * 2 + h.
+  // The weights of block ocb + b start at texel wbase[b] (see winograd_accumulate.glsl).
   int wbase[OC_BLOCKS];
-  [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) wbase[b] = p.w_base + (ocb + b) * p.in_c * 32;
+  [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) wbase[b] = p.w_base + (ocb + b) * p.in_c * W_CHANNEL_TEXELS;
   for (int g = 0; g < p.in_c; g += IC_PER_TEXEL, in_plane += plane) {
-    vec4 v[4][COLS];
-    [[unroll]] for (int j = 0; j < 4; ++j)
-      [[unroll]] for (int k = 0; k < COLS; ++k) {
-        vec4 t = texelFetch(x, in_plane + row[j] + col[k]);
-        v[j][k] = (row_in[j] && col_in[k]) ? t : vec4(0.0);
-      }
-    // B^T along y, once per column (shared by the strip's tiles) ...
-    vec4 b[4][COLS];
-    [[unroll]] for (int k = 0; k < COLS; ++k) {
-      b[0][k] = v[0][k] - v[2][k];
-      b[1][k] = v[1][k] + v[2][k];
-      b[2][k] = v[2][k] - v[1][k];
-      b[3][k] = v[1][k] - v[3][k];
-    }
-    // ... then B along x per tile, for each channel of the texel.
-    float V[IC_PER_TEXEL][TILES][16];
-    [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c)
-      [[unroll]] for (int t = 0; t < TILES; ++t)
-        [[unroll]] for (int i = 0; i < 4; ++i) {
-          V[c][t][i * 4 + 0] = b[i][2 * t][c] - b[i][2 * t + 2][c];
-          V[c][t][i * 4 + 1] = b[i][2 * t + 1][c] + b[i][2 * t + 2][c];
-          V[c][t][i * 4 + 2] = b[i][2 * t + 2][c] - b[i][2 * t + 1][c];
-          V[c][t][i * 4 + 3] = b[i][2 * t + 1][c] - b[i][2 * t + 3][c];
-        }
-    // Each accumulator takes the texel's channels in a row: lavapipe keeps a loop-carried value
-    // in memory and stores it under the loop's execution mask once per iteration, so this loads
-    // and stores it once per texel instead of once per channel. fma() keeps lavapipe from
-    // splitting each multiply-add in two.
-    [[unroll]] for (int q = 0; q < 16; ++q) {
-      vec4 wq[IC_PER_TEXEL][OC_VECS];
-      [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c)
-        [[unroll]] for (int h = 0; h < OC_VECS; ++h)
-          wq[c][h] = texelFetch(w, wbase[h / 2] + (g + c) * 32 + q * 2 + h % 2);
-      [[unroll]] for (int t = 0; t < TILES; ++t)
-        [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
-          vec4 a = acc[t][q][h];
-          [[unroll]] for (int c = 0; c < IC_PER_TEXEL; ++c) a = fma(vec4(V[c][t][q]), wq[c][h], a);
-          acc[t][q][h] = a;
-        }
-    }
+    #include "winograd_accumulate.glsl"
   }
 
-  const int ebase = p.e_base + ocb * 4;
-  vec4 scale[OC_VECS], shift[OC_VECS];
-  [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
-    scale[h] = texelFetch(e, ebase + (h / 2) * 4 + h % 2);
-    shift[h] = texelFetch(e, ebase + (h / 2) * 4 + 2 + h % 2);
-  }
-  const int oc0 = ocb * 8;
+  #include "winograd_scale_shift.glsl"
   const int out_n = p.out_base + n * p.out_batch_stride;
   const int res_n = p.res_base + n * p.res_batch_stride;
-  [[unroll]] for (int t = 0; t < TILES; ++t) {
-    [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
-      // A^T M A: rows first, then columns.
-      vec4 m0[4], m1[4];
-      [[unroll]] for (int c = 0; c < 4; ++c) {
-        m0[c] = acc[t][c][h] + acc[t][4 + c][h] + acc[t][8 + c][h];
-        m1[c] = acc[t][4 + c][h] - acc[t][8 + c][h] - acc[t][12 + c][h];
-      }
-      vec4 yt[2][2];
-      yt[0][0] = m0[0] + m0[1] + m0[2];
-      yt[0][1] = m0[1] - m0[2] - m0[3];
-      yt[1][0] = m1[0] + m1[1] + m1[2];
-      yt[1][1] = m1[1] - m1[2] - m1[3];
-      [[unroll]] for (int ry = 0; ry < 2; ++ry) {
-        int oy = y0 + ry * DILATION;
-        if (oy >= p.out_h) break;
-        [[unroll]] for (int rx = 0; rx < 2; ++rx) {
-          int ox = x0 + (2 * t + rx) * DILATION;
-          if (ox >= p.out_w) break;
-          vec4 val = yt[ry][rx] * scale[h] + shift[h];
-          if (HAS_RESIDUAL == 2)
-            [[unroll]] for (int j = 0; j < 4; ++j) {
-              int oc = min(oc0 + h * 4 + j, p.out_c - 1);  // padding channels are not stored
-              val[j] += texelFetch(r, res_n + out_index(oc, oy, ox)).r;
-            }
-          if (ACTIVATION == 1) val = max(val, vec4(0.0));
-          if (ACTIVATION == 2) val = mix(val * 0.1, val, greaterThanEqual(val, vec4(0.0)));
-          [[unroll]] for (int j = 0; j < 4; ++j) {
-            int oc = oc0 + h * 4 + j;
-            if (oc >= p.out_c) break;
-            int pix = out_index(oc, oy, ox);
-            float value = val[j];
-            if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + pix).r;
-            y[out_n + pix] = flush_denormal(value);
-          }
-        }
-      }
-    }
-  }
+  #include "winograd_store.glsl"
 }

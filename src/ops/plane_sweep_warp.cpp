@@ -1,11 +1,9 @@
-#include "ops/plane_sweep.hpp"
+#include "ops/plane_sweep_warp.hpp"
 
 #include <Eigen/Dense>
 #include <algorithm>
 #include <string>
 
-#include "shaders/copy_strided.spv.h"
-#include "shaders/depth_regression.spv.h"
 #include "shaders/plane_sweep_warp.spv.h"
 #include "vkdps/error.hpp"
 
@@ -13,8 +11,6 @@ namespace vkdps::ops {
 namespace {
 
 const vk::ShaderCode kWarp{"plane_sweep_warp", plane_sweep_warp_spv, sizeof(plane_sweep_warp_spv), 3};
-const vk::ShaderCode kRegression{"depth_regression", depth_regression_spv, sizeof(depth_regression_spv), 3};
-const vk::ShaderCode kCopy{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
 
 struct WarpPush {
   float m0[4], m1[4], m2[4];
@@ -24,20 +20,6 @@ struct WarpPush {
   float min_depth;
 };
 static_assert(sizeof(WarpPush) <= 128);
-
-struct RegressionPush {
-  uint32_t in_base, out_base, confidence_base;
-  int32_t labels, in_h, in_w, out_h, out_w;
-  float scale_y, scale_x, min_depth, value_scale;
-  int32_t write_confidence, peak;
-};
-static_assert(sizeof(RegressionPush) <= 128);
-
-struct CopyPush {
-  uint32_t src_base, dst_base;
-  uint32_t count, src_stride, dst_stride;
-};
-static_assert(sizeof(CopyPush) <= 128);
 
 }  // namespace
 
@@ -98,44 +80,6 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
     ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), div_up(args.w, 8), div_up(args.h, 8),
                           static_cast<uint32_t>(count));
   }
-}
-
-void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
-  const size_t in_count = static_cast<size_t>(args.labels) * args.in_h * args.in_w;
-  const size_t out_count = static_cast<size_t>(args.out_h) * args.out_w;
-  BoundSpan in = bind_span(ctx.device, args.cost.sub(0, in_count), false);
-  BoundSpan out = bind_span(ctx.device, args.depth.sub(0, out_count), true);
-  const bool confidence = args.confidence.buffer != VK_NULL_HANDLE;
-  // Without a confidence output the shader never writes its binding: the depth stands in.
-  BoundSpan conf = confidence ? bind_span(ctx.device, args.confidence.sub(0, out_count), true) : out;
-  RegressionPush pc{in.base,
-                    out.base,
-                    conf.base,
-                    args.labels,
-                    args.in_h,
-                    args.in_w,
-                    args.out_h,
-                    args.out_w,
-                    static_cast<float>(args.in_h) / args.out_h,
-                    static_cast<float>(args.in_w) / args.out_w,
-                    args.min_depth,
-                    args.value_scale,
-                    confidence ? 1 : 0,
-                    args.peak ? 1 : 0};
-  const vk::BufferBinding bindings[] = {in.binding, out.binding, conf.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kRegression, {}), bindings, &pc, sizeof(pc), div_up(args.out_w, 8),
-                        div_up(args.out_h, 8), 1);
-}
-
-void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count, size_t batches,
-                         size_t src_stride, size_t dst_stride) {
-  BoundSpan s = bind_span(ctx.device, src.sub(0, (batches - 1) * src_stride + count), false);
-  BoundSpan d = bind_span(ctx.device, dst.sub(0, (batches - 1) * dst_stride + count), true);
-  CopyPush pc{s.base, d.base, static_cast<uint32_t>(count), static_cast<uint32_t>(src_stride),
-              static_cast<uint32_t>(dst_stride)};
-  const vk::BufferBinding bindings[] = {s.binding, d.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(kCopy, {}), bindings, &pc, sizeof(pc), div_up(count, 64),
-                        static_cast<uint32_t>(batches), 1);
 }
 
 }  // namespace vkdps::ops
