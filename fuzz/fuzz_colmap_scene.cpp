@@ -9,15 +9,7 @@
 namespace {
 
 const vkdps::fuzz::fs::path& scene_dir() {
-  static const vkdps::fuzz::fs::path dir = [] {
-    const auto path = vkdps::fuzz::scratch() / "colmap";
-    vkdps::fuzz::fs::create_directories(path / "sparse");
-    vkdps::fuzz::fs::create_directories(path / "images");
-    for (const char* name : {"00138.png", "00140.png", "00142.png"}) {
-      vkdps::fuzz::write_tiny_image(path / "images" / name);
-    }
-    return path;
-  }();
+  static const vkdps::fuzz::fs::path dir = vkdps::fuzz::colmap_workspace("colmap");
   return dir;
 }
 
