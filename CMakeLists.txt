@@ -58,6 +58,7 @@ add_library(vkdps_objects OBJECT
   src/vk/device.cpp
   src/vk/memory_allocator.cpp
   src/vk/buffer.cpp
+  src/vk/shader_interface.cpp
   src/vk/pipeline.cpp
   src/vk/command_recorder.cpp
   src/vk/timestamp_query_pool.cpp
@@ -67,10 +68,15 @@ add_library(vkdps_objects OBJECT
   src/ops/conv_common.cpp
   src/ops/conv2d.cpp
   src/ops/conv3d.cpp
-  src/ops/pooling.cpp
-  src/ops/plane_sweep.cpp
-  src/ops/cost_filtering.cpp
-  src/ops/image_input.cpp
+  src/ops/avgpool2d.cpp
+  src/ops/upsample_bilinear.cpp
+  src/ops/plane_sweep_warp.cpp
+  src/ops/depth_regression.cpp
+  src/ops/copy_strided.cpp
+  src/ops/zncc_cost.cpp
+  src/ops/box_filter.cpp
+  src/ops/guided_filter.cpp
+  src/ops/unpack_rgba8.cpp
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/reference/comparison.cpp

@@ -43,7 +43,7 @@ layout(push_constant) uniform Params {
   int out_c, out_h, out_w;
   int pad;
   int in_batch_stride, out_batch_stride, res_batch_stride;
-  int oc_blocks;                    // blocks of 4 * OC_VECS output channels
+  int oc_groups;                    // groups of 4 * OC_VECS output channels
 } p;
 
 #include "flush_denormal.glsl"
@@ -53,8 +53,8 @@ void main() {
   const int tile = int(gl_GlobalInvocationID.x);
   const int oy = tile / tiles_x;
   const int ox0 = (tile - oy * tiles_x) * PX;
-  const int n = int(gl_GlobalInvocationID.z) / p.oc_blocks;
-  const int ocb = int(gl_GlobalInvocationID.z) - n * p.oc_blocks;
+  const int n = int(gl_GlobalInvocationID.z) / p.oc_groups;
+  const int ocb = int(gl_GlobalInvocationID.z) - n * p.oc_groups;
   if (oy >= p.out_h) return;
 
   // Clamp every fetch into the image so it stays in bounds on any device, and zero the padding.

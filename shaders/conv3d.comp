@@ -34,7 +34,7 @@ layout(push_constant) uniform Params {
   int first_label;      // absolute output label of this dispatch's z = 0
   int in_label_first;   // absolute label stored at in_base
   int out_label_first;  // absolute label stored at out_base / res_base
-  int oc_blocks;        // blocks of 4 * OC_VECS output channels
+  int oc_groups;        // groups of 4 * OC_VECS output channels
 } p;
 
 #include "flush_denormal.glsl"
@@ -44,8 +44,8 @@ void main() {
   const int tile = int(gl_GlobalInvocationID.x);
   const int oy = tile / tiles_x;
   const int ox0 = (tile - oy * tiles_x) * PX;
-  const int zl = int(gl_GlobalInvocationID.z) / p.oc_blocks;
-  const int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_blocks;
+  const int zl = int(gl_GlobalInvocationID.z) / p.oc_groups;
+  const int ocb = int(gl_GlobalInvocationID.z) - zl * p.oc_groups;
   const int od = p.first_label + zl;
   if (oy >= p.h) return;
 

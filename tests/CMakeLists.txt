@@ -36,7 +36,13 @@ function(vkdps_add_test name)
 endfunction()
 
 include(GoogleTest)
-vkdps_add_test(test_ops test_ops.cpp gpu_test.cpp)
+# The op tests, one file per op (its shaders), and the shaders' interfaces, in one binary.
+vkdps_add_test(test_ops test_conv2d.cpp test_conv3d.cpp test_avgpool2d.cpp test_upsample_bilinear.cpp
+               test_plane_sweep_warp.cpp test_depth_regression.cpp test_copy_strided.cpp test_unpack_rgba8.cpp
+               test_shader_interface.cpp conv_test_util.cpp gpu_test.cpp)
+# The interface and workgroup-count tests bind embedded shaders directly.
+target_include_directories(test_ops PRIVATE ${VKDPS_GENERATED})
+add_dependencies(test_ops vkdps_shaders)
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
 vkdps_add_test(test_weights_file test_weights_file.cpp)
 vkdps_add_test(test_checkpoint test_checkpoint.cpp)

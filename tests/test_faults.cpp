@@ -11,9 +11,9 @@
 #include "gpu_test.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "ops/op_context.hpp"
-#include "ops/plane_sweep.hpp"
+#include "ops/copy_strided.hpp"
 #include "random_weights.hpp"
-#include "shaders/copy_strided.spv.h"
+#include "shaders/copy_strided.hpp"
 #include "vk/fault_injection.hpp"
 #include "vkdps/error.hpp"
 
@@ -158,7 +158,6 @@ TEST_F(FaultTest, DeviceLost) { fail_everywhere(vk::Fault::DeviceLost, ErrorCode
 // call the k-th allocation hit changed from run to run (under the sanitizers,
 // vkCreateShaderModule was at times never the one).
 TEST_F(FaultTest, PipelineCreationFailures) {
-  const vk::ShaderCode copy_shader{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
   std::mt19937 rng(4);
   const auto src = random_values(500, rng);
   DeviceArray s = upload(src);
@@ -170,7 +169,7 @@ TEST_F(FaultTest, PipelineCreationFailures) {
     vk::arm_fault(vk::Fault::HostAllocation, k);
     try {
       vk::PipelineCache pipelines(gpu().device());
-      pipelines.get(copy_shader, {}).handle();  // the one record_copy_strided gets
+      pipelines.get(shaders::copy_strided, {}).handle();  // the one record_copy_strided gets
       vk::CommandRecorder recorder(gpu().device());
       ops::OpContext ctx{gpu().device(), pipelines, recorder};
       recorder.begin();
@@ -197,7 +196,6 @@ TEST_F(FaultTest, PipelineCreationFailures) {
 // the pipeline throws there, with the failed call named, and submits nothing;
 // the next get() of that pipeline compiles it anew.
 TEST_F(FaultTest, PipelineCompileFailureSurfacesAtSubmitAndIsRetried) {
-  const vk::ShaderCode copy_shader{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
   std::mt19937 rng(5);
   const auto src = random_values(300, rng);
   DeviceArray s = upload(src), d = poisoned(src.size());
@@ -208,7 +206,7 @@ TEST_F(FaultTest, PipelineCompileFailureSurfacesAtSubmitAndIsRetried) {
   // Host objects made from here on: the set layout and the pipeline layout (in get()), then
   // the shader module, on a worker thread; handle() waits for it.
   vk::arm_fault(vk::Fault::HostAllocation, 3);
-  const vk::ComputePipeline& failing = pipelines.get(copy_shader, {});
+  const vk::ComputePipeline& failing = pipelines.get(shaders::copy_strided, {});
   try {
     failing.handle();
     ADD_FAILURE() << "the shader module's creation was to fail";
@@ -219,7 +217,8 @@ TEST_F(FaultTest, PipelineCompileFailureSurfacesAtSubmitAndIsRetried) {
   recorder.begin();
   const vk::BufferBinding bindings[] = {ops::bind_span(gpu().device(), s.span(), false).binding,
                                         ops::bind_span(gpu().device(), d.span(), true).binding};
-  recorder.dispatch(failing, bindings, nullptr, 0, 1, 1, 1);  // recording goes on
+  const std::vector<uint8_t> push(failing.push_constant_bytes());
+  recorder.dispatch(failing, bindings, push.data(), static_cast<uint32_t>(push.size()), 1, 1, 1);  // recording goes on
   try {
     recorder.submit_and_wait();
     ADD_FAILURE() << "a recording binding a pipeline that failed to compile was submitted";

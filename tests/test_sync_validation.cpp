@@ -10,13 +10,11 @@
 #include <vector>
 
 #include "runtime/gpu_context.hpp"
-#include "shaders/copy_strided.spv.h"
+#include "shaders/copy_strided.hpp"
 #include "vk/check.hpp"
 
 namespace vkdps {
 namespace {
-
-const vk::ShaderCode kCopy{"copy_strided", copy_strided_spv, sizeof(copy_strided_spv), 2};
 
 // copy_strided's push constants: dst[dst_base + i] = src[src_base + i], i < count.
 struct CopyPush {
@@ -57,7 +55,7 @@ class SyncValidation : public ::testing::Test {
   // then copy b -> c (a read after write of b), and submits them.
   void record_unsynchronized_dispatches() {
     const VkDevice device = gpu_->device().handle();
-    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(kCopy, {});
+    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(shaders::copy_strided, {});
 
     VkDescriptorPoolSize size{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 4};
     VkDescriptorPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
@@ -106,7 +104,7 @@ class SyncValidation : public ::testing::Test {
     vkCmdPushConstants(cmd, pipeline.layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, sizeof(push), &push);
     for (VkDescriptorSet set : sets) {
       vkCmdBindDescriptorSets(cmd, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline.layout(), 0, 1, &set, 0, nullptr);
-      vkCmdDispatch(cmd, kCount / 64, 1, 1);
+      vkCmdDispatch(cmd, kCount / pipeline.local_size()[0], 1, 1);
     }
     vk::check(vkEndCommandBuffer(cmd), "vkEndCommandBuffer");
     VkSubmitInfo submit{VK_STRUCTURE_TYPE_SUBMIT_INFO};
@@ -120,13 +118,13 @@ class SyncValidation : public ::testing::Test {
 
   // Copy a -> b, then b -> c, through `recorder`, submitted and waited for.
   void record_through(vk::CommandRecorder& recorder) {
-    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(kCopy, {});
+    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(shaders::copy_strided, {});
     const CopyPush push{0, 0, kCount, 0, 0};
     const vk::BufferBinding first[] = {{a_.handle(), 0, kCount * 4, false}, {b_.handle(), 0, kCount * 4, true}};
     const vk::BufferBinding second[] = {{b_.handle(), 0, kCount * 4, false}, {c_.handle(), 0, kCount * 4, true}};
     recorder.begin();
-    recorder.dispatch(pipeline, first, &push, sizeof(push), kCount / 64, 1, 1);
-    recorder.dispatch(pipeline, second, &push, sizeof(push), kCount / 64, 1, 1);
+    recorder.dispatch(pipeline, first, &push, sizeof(push), kCount, 1, 1);
+    recorder.dispatch(pipeline, second, &push, sizeof(push), kCount, 1, 1);
     recorder.submit_and_wait();
   }
 

@@ -3,37 +3,24 @@
 #include <algorithm>
 #include <string>
 
-#include "shaders/conv2d.spv.h"
-#include "shaders/conv2d_winograd.spv.h"
+#include "shaders/conv2d.hpp"
+#include "shaders/conv2d_winograd.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
 namespace {
 
-// Bindings: input, weights, epilogue and residual are uniform texel buffers, the output a storage buffer.
-const vk::ShaderCode kShader{"conv2d", conv2d_spv, sizeof(conv2d_spv), 5, 0b10111};
-
-struct PushConstants {
+// conv2d.comp's push-constant block, field for field; conv2d_winograd.comp's is
+// WinogradParams<Params>.
+struct Params {
   int32_t in_base, out_base, res_base;
   int32_t w_base, e_base;
   int32_t in_c, in_h, in_w;
   int32_t out_c, out_h, out_w;
   int32_t pad;
   int32_t in_batch_stride, out_batch_stride, res_batch_stride;
-  int32_t oc_blocks;  // Winograd: groups of OC_BLOCKS blocks of 8 output channels
+  int32_t oc_groups;  // the z dimension's groups of output channels per batch item (label)
 };
-static_assert(sizeof(PushConstants) <= 128);
-
-const vk::ShaderCode kWinogradShader{"conv2d_winograd", conv2d_winograd_spv, sizeof(conv2d_winograd_spv), 5, 0b10111};
-
-struct WinogradPushConstants {
-  PushConstants base;
-  int32_t strips_x;
-};
-static_assert(sizeof(WinogradPushConstants) <= 128);
-
-constexpr int kPixelsPerInvocation = 16;
-constexpr int kGroupSize = 64;
 
 }  // namespace
 
@@ -93,19 +80,19 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const auto& pipeline =
-      winograd
-          ? ctx.pipelines.get(kWinogradShader,
-                              {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(d),
-                               static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
-                               static_cast<uint32_t>(blocks_per_invocation)})
-          : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
-                                        shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
-                                        static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
+      winograd ? ctx.pipelines.get(shaders::conv2d_winograd,
+                                   {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(d),
+                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
+                                    static_cast<uint32_t>(blocks_per_invocation)})
+               : ctx.pipelines.get(shaders::conv2d,
+                                   {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
+                                    shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
+                                    static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
-  const uint32_t groups_x = winograd
-                                ? div_up(static_cast<size_t>(strips_x) * tile_rows, kGroupSize)
-                                : div_up(static_cast<size_t>(div_up(out_w, kPixelsPerInvocation)) * out_h, kGroupSize);
+  // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
+  const size_t invocations_x = winograd ? static_cast<size_t>(strips_x) * tile_rows
+                                        : static_cast<size_t>(div_up(out_w, kDirectPixelsPerInvocation)) * out_h;
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
@@ -117,13 +104,13 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                           VK_FORMAT_R32_SFLOAT)
             : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
-                              args.in_h, args.in_w, shape.out_channels, out_h, out_w, shape.padding,
-                              i32(packed_in ? in_stride / 4 : in_stride), i32(out_stride), i32(res_stride), oc_groups},
-                             strips_x};
+    WinogradParams<Params> pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
+                               args.in_h, args.in_w, shape.out_channels, out_h, out_w, shape.padding,
+                               i32(packed_in ? in_stride / 4 : in_stride), i32(out_stride), i32(res_stride), oc_groups},
+                              strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,
-                          static_cast<uint32_t>(count * oc_groups));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), invocations_x, 1,
+                          static_cast<size_t>(count) * oc_groups);
   }
 }
 

@@ -3,35 +3,22 @@
 #include <algorithm>
 #include <string>
 
-#include "shaders/conv3d.spv.h"
-#include "shaders/conv3d_winograd.spv.h"
+#include "shaders/conv3d.hpp"
+#include "shaders/conv3d_winograd.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
 namespace {
 
-// Bindings: input, weights, epilogue and residual are uniform texel buffers, the output a storage buffer.
-const vk::ShaderCode kShader{"conv3d", conv3d_spv, sizeof(conv3d_spv), 5, 0b10111};
-
-struct PushConstants {
+// conv3d.comp's push-constant block, field for field; conv3d_winograd.comp's is
+// WinogradParams<Params>.
+struct Params {
   int32_t in_base, out_base, res_base;
   int32_t w_base, e_base;
   int32_t in_c, out_c, depth, h, w;
   int32_t first_label, in_label_first, out_label_first;
-  int32_t oc_blocks;  // Winograd: groups of OC_BLOCKS blocks of 8 output channels
+  int32_t oc_groups;  // the z dimension's groups of output channels per batch item (label)
 };
-static_assert(sizeof(PushConstants) <= 128);
-
-const vk::ShaderCode kWinogradShader{"conv3d_winograd", conv3d_winograd_spv, sizeof(conv3d_winograd_spv), 5, 0b10111};
-
-struct WinogradPushConstants {
-  PushConstants base;
-  int32_t strips_x;
-};
-static_assert(sizeof(WinogradPushConstants) <= 128);
-
-constexpr int kPixelsPerInvocation = 16;
-constexpr int kGroupSize = 64;
 
 }  // namespace
 
@@ -74,16 +61,16 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
 
   const auto& pipeline =
       winograd
-          ? ctx.pipelines.get(kWinogradShader,
+          ? ctx.pipelines.get(shaders::conv3d_winograd,
                               {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(tiles),
                                packed_in ? 1u : 0u, packed_out ? 1u : 0u, static_cast<uint32_t>(blocks_per_invocation)})
-          : ctx.pipelines.get(kShader, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
-                                        static_cast<uint32_t>(tiling.oc_vecs)});
+          : ctx.pipelines.get(shaders::conv3d, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
+                                                static_cast<uint32_t>(tiling.oc_vecs)});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
-  const uint32_t groups_x =
-      winograd ? div_up(static_cast<size_t>(strips_x) * div_up(args.h, 2), kGroupSize)
-               : div_up(static_cast<size_t>(div_up(args.w, kPixelsPerInvocation)) * args.h, kGroupSize);
+  // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
+  const size_t invocations_x = winograd ? static_cast<size_t>(strips_x) * div_up(args.h, 2)
+                                        : static_cast<size_t>(div_up(args.w, kDirectPixelsPerInvocation)) * args.h;
   for (int d0 = 0; d0 < args.depth; d0 += chunk) {
     const int d1 = std::min(args.depth, d0 + chunk);
     const int in_first = std::max(0, d0 - 1), in_last = std::min(args.depth, d1 + 1);
@@ -96,12 +83,12 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                                    VK_FORMAT_R32_SFLOAT)
                                      : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradPushConstants pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
-                              shape.out_channels, args.depth, args.h, args.w, d0, in_first, d0, oc_groups},
-                             strips_x};
+    WinogradParams<Params> pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
+                               shape.out_channels, args.depth, args.h, args.w, d0, in_first, d0, oc_groups},
+                              strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), groups_x, 1,
-                          static_cast<uint32_t>((d1 - d0) * oc_groups));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), invocations_x, 1,
+                          static_cast<size_t>(d1 - d0) * oc_groups);
   }
 }
 

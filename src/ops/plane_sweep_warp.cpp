@@ -4,22 +4,20 @@
 #include <algorithm>
 #include <string>
 
-#include "shaders/plane_sweep_warp.spv.h"
+#include "shaders/plane_sweep_warp.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
 namespace {
 
-const vk::ShaderCode kWarp{"plane_sweep_warp", plane_sweep_warp_spv, sizeof(plane_sweep_warp_spv), 3};
-
-struct WarpPush {
+// The shader's push-constant block, field for field.
+struct Params {
   float m0[4], m1[4], m2[4];
   uint32_t ref_base, src_base, out_base;
   int32_t c_ref, c_src, h, w;
   int32_t labels, first_label, out_label_first;
   float min_depth;
 };
-static_assert(sizeof(WarpPush) <= 128);
 
 }  // namespace
 
@@ -51,12 +49,12 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
   DeviceSpan ref_span = args.c_ref > 0 ? args.reference.sub(0, args.c_ref * plane) : args.source.sub(0, plane);
   BoundSpan ref = bind_span(ctx.device, ref_span, false);
   BoundSpan src = bind_span(ctx.device, args.source.sub(0, args.c_src * plane), false);
-  const auto& pipeline = ctx.pipelines.get(kWarp, {});
+  const auto& pipeline = ctx.pipelines.get(shaders::plane_sweep_warp, {});
   for (int l0 = args.first_label; l0 < args.first_label + args.label_count; l0 += chunk) {
     const int count = std::min(chunk, args.first_label + args.label_count - l0);
     BoundSpan out =
         bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
-    WarpPush pc{};
+    Params pc{};
     for (int c = 0; c < 3; ++c) {
       pc.m0[c] = static_cast<float>(g.m[c]);
       pc.m1[c] = static_cast<float>(g.m[3 + c]);
@@ -77,8 +75,7 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
     pc.out_label_first = l0;
     pc.min_depth = args.min_depth;
     const vk::BufferBinding bindings[] = {ref.binding, src.binding, out.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), div_up(args.w, 8), div_up(args.h, 8),
-                          static_cast<uint32_t>(count));
+    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), args.w, args.h, static_cast<uint32_t>(count));
   }
 }
 

@@ -230,13 +230,28 @@ void CommandRecorder::before_access(const std::vector<VkBuffer>& reads, const st
 }
 
 void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings,
-                               const void* push_constants, uint32_t push_size, uint32_t groups_x, uint32_t groups_y,
-                               uint32_t groups_z) {
+                               const void* push_constants, uint32_t push_size, size_t invocations_x,
+                               size_t invocations_y, size_t invocations_z) {
   if (!recording_) throw Error(ErrorCode::InvalidArgument, "dispatch outside begin()/submit()");
   if (bindings.size() != pipeline.binding_count())
     throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + " takes " +
                                                 std::to_string(pipeline.binding_count()) + " buffers, " +
                                                 std::to_string(bindings.size()) + " were bound");
+  if (push_size != pipeline.push_constant_bytes())
+    throw Error(ErrorCode::InvalidArgument,
+                "shader " + pipeline.name() + " takes " + std::to_string(pipeline.push_constant_bytes()) +
+                    " bytes of push constants, " + std::to_string(push_size) + " were given");
+  const auto& local_size = pipeline.local_size();
+  const size_t invocations[3] = {invocations_x, invocations_y, invocations_z};
+  uint32_t groups[3];
+  for (int d = 0; d < 3; ++d) {
+    const size_t count = (invocations[d] + local_size[d] - 1) / local_size[d];
+    if (count > UINT32_MAX)
+      throw Error(ErrorCode::LimitExceeded, "shader " + pipeline.name() + ": " + std::to_string(invocations[d]) +
+                                                " invocations are more than 2^32 workgroups");
+    groups[d] = static_cast<uint32_t>(count);
+  }
+  const uint32_t groups_x = groups[0], groups_y = groups[1], groups_z = groups[2];
   if (groups_x == 0 || groups_y == 0 || groups_z == 0) return;
   const auto& limits = device_.limits();
   std::vector<VkDescriptorBufferInfo> infos(bindings.size());
@@ -282,10 +297,6 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
   }
   vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0, nullptr);
   before_access(reads, written);
-  if (push_size > kPushConstantBytes)
-    throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + ": " + std::to_string(push_size) +
-                                                " bytes of push constants, more than " +
-                                                std::to_string(kPushConstantBytes));
   std::array<uint8_t, kPushConstantBytes> push{};
   if (push_size > 0) std::memcpy(push.data(), push_constants, push_size);
   const uint32_t max_x = limits.maxComputeWorkGroupCount[0];

@@ -52,10 +52,13 @@ class CommandRecorder {
   // after. Descriptor sets and views stay alive until the next begin.
   void begin_external(VkCommandBuffer command_buffer);
   void end_external();
-  // Records one dispatch of `groups` workgroups: one vkCmdDispatch, or several
-  // vkCmdDispatchBase calls when a count exceeds maxComputeWorkGroupCount.
+  // Records one dispatch of at least `invocations` invocations in each dimension,
+  // in workgroups of the shader's own size (the shader bounds-checks the rest):
+  // one vkCmdDispatch, or several vkCmdDispatchBase calls when a workgroup count
+  // exceeds maxComputeWorkGroupCount. `push_size` must be the size of the shader's
+  // push-constant block.
   void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings, const void* push_constants,
-                uint32_t push_size, uint32_t groups_x, uint32_t groups_y, uint32_t groups_z);
+                uint32_t push_size, size_t invocations_x, size_t invocations_y, size_t invocations_z);
   void copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset, VkDeviceSize size);
   // Fills `size` bytes (a multiple of 4) with a 32-bit pattern.
   void fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern);

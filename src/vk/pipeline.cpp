@@ -16,10 +16,17 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
       words_(shader.words),
       size_bytes_(shader.size_bytes),
       specialization_(std::move(specialization)),
-      binding_count_(shader.binding_count),
-      texel_buffer_mask_(shader.texel_buffer_mask) {
-  std::vector<VkDescriptorSetLayoutBinding> bindings(binding_count_);
-  for (uint32_t i = 0; i < binding_count_; ++i) {
+      interface_(reflect_shader(name_, words_, size_bytes_)) {
+  if (specialization_.size() != interface_.specialization_count)
+    throw Error(ErrorCode::InvalidArgument,
+                "shader " + name_ + " takes " + std::to_string(interface_.specialization_count) +
+                    " specialization constants, " + std::to_string(specialization_.size()) + " were given");
+  if (interface_.push_constant_bytes > kPushConstantBytes)
+    throw Error(ErrorCode::InvalidArgument,
+                "shader " + name_ + " has " + std::to_string(interface_.push_constant_bytes) +
+                    " bytes of push constants, more than " + std::to_string(kPushConstantBytes));
+  std::vector<VkDescriptorSetLayoutBinding> bindings(binding_count());
+  for (uint32_t i = 0; i < binding_count(); ++i) {
     bindings[i].binding = i;
     bindings[i].descriptorType =
         is_texel_binding(i) ? VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
@@ -27,7 +34,7 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
     bindings[i].stageFlags = VK_SHADER_STAGE_COMPUTE_BIT;
   }
   VkDescriptorSetLayoutCreateInfo set_info{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
-  set_info.bindingCount = binding_count_;
+  set_info.bindingCount = binding_count();
   set_info.pBindings = bindings.data();
   check(
       create_unless_host_fault([&] { return vkCreateDescriptorSetLayout(device_, &set_info, nullptr, &set_layout_); }),

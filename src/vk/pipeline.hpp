@@ -1,11 +1,13 @@
 // Compute pipelines. Every vkdps shader binds N buffers at set 0, bindings
 // 0..N-1 (storage buffers, or uniform texel buffers where the shader says so),
 // and takes one push-constant block of at most 128 bytes; specialization
-// constants are 32-bit values with ids 0..K-1.
+// constants are 32-bit values with ids 0..K-1. The pipeline reads all of that
+// from the shader's SPIR-V (shader_interface.hpp).
 #pragma once
 
 #include <vulkan/vulkan.h>
 
+#include <array>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -17,6 +19,8 @@
 #include <thread>
 #include <vector>
 
+#include "vk/shader_interface.hpp"
+
 namespace vkdps::vk {
 
 class Device;
@@ -24,13 +28,11 @@ class Device;
 // The push-constant range every pipeline layout declares (Vulkan's guaranteed minimum).
 inline constexpr uint32_t kPushConstantBytes = 128;
 
+// A shader's SPIR-V, as cmake/EmbedShaders.cmake embeds it.
 struct ShaderCode {
   const char* name;
   const uint32_t* words;
   size_t size_bytes;
-  uint32_t binding_count;
-  // Bit i set: binding i is a uniform texel buffer (samplerBuffer), else a storage buffer.
-  uint32_t texel_buffer_mask = 0;
 };
 
 // A compute pipeline. Its set and pipeline layouts are made at construction;
@@ -55,8 +57,10 @@ class ComputePipeline {
   bool failed() const;
   VkPipelineLayout layout() const { return layout_; }
   VkDescriptorSetLayout set_layout() const { return set_layout_; }
-  uint32_t binding_count() const { return binding_count_; }
-  bool is_texel_binding(uint32_t binding) const { return (texel_buffer_mask_ >> binding) & 1u; }
+  uint32_t binding_count() const { return interface_.binding_count; }
+  bool is_texel_binding(uint32_t binding) const { return (interface_.texel_buffer_mask >> binding) & 1u; }
+  const std::array<uint32_t, 3>& local_size() const { return interface_.local_size; }
+  uint32_t push_constant_bytes() const { return interface_.push_constant_bytes; }
   const std::string& name() const { return name_; }
 
  private:
@@ -65,8 +69,7 @@ class ComputePipeline {
   const uint32_t* words_;
   size_t size_bytes_;
   std::vector<uint32_t> specialization_;
-  uint32_t binding_count_;
-  uint32_t texel_buffer_mask_;
+  ShaderInterface interface_;
   VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
   VkPipelineLayout layout_ = VK_NULL_HANDLE;
   mutable std::mutex mutex_;
