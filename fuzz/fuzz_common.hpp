@@ -87,14 +87,16 @@ inline void write_tiny_image(const fs::path& path) {
   if (!cv::imwrite(path.string(), grey)) harness_failure("cannot write " + path.string());
 }
 
-// A COLMAP workspace `name` in the scratch folder: an empty sparse/ and, in
-// images/, tiny images named as in the bundled samples/hololens_00142 (which
-// the COLMAP seeds describe).
-inline fs::path colmap_workspace(const char* name) {
+// A COLMAP workspace `name` in the scratch folder: in images/, tiny images named
+// as in the bundled samples/hololens_00142 (which the COLMAP seeds describe); in
+// sparse/, the model's cameras.txt and images.txt where the target fixes them.
+inline fs::path colmap_workspace(const char* name, std::string_view cameras = {}, std::string_view images = {}) {
   const fs::path path = scratch() / name;
   fs::create_directories(path / "sparse");
   fs::create_directories(path / "images");
   for (const char* image : {"00138.png", "00140.png", "00142.png"}) write_tiny_image(path / "images" / image);
+  if (!cameras.empty()) write_file(path / "sparse" / "cameras.txt", cameras);
+  if (!images.empty()) write_file(path / "sparse" / "images.txt", images);
   return path;
 }
 

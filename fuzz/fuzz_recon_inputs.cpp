@@ -11,14 +11,10 @@
 namespace {
 
 const vkdps::fuzz::fs::path& scene_dir() {
-  static const vkdps::fuzz::fs::path dir = [] {
-    const auto path = vkdps::fuzz::colmap_workspace("colmap_points");
-    vkdps::fuzz::write_file(path / "sparse" / "cameras.txt", "1 PINHOLE 4 4 4 4 2 2\n");
-    vkdps::fuzz::write_file(path / "sparse" / "images.txt",
-                            "1 1 0 0 0 0 0 0 1 00142.png\n\n2 1 0 0 0 -0.1 0 0 1 00140.png\n\n"
-                            "3 1 0 0 0 -0.2 0 0 1 00138.png\n\n");
-    return path;
-  }();
+  static const vkdps::fuzz::fs::path dir =
+      vkdps::fuzz::colmap_workspace("colmap_points", "1 PINHOLE 4 4 4 4 2 2\n",
+                                    "1 1 0 0 0 0 0 0 1 00142.png\n\n2 1 0 0 0 -0.1 0 0 1 00140.png\n\n"
+                                    "3 1 0 0 0 -0.2 0 0 1 00138.png\n\n");
   return dir;
 }
 
