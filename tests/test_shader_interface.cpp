@@ -6,6 +6,7 @@
 #include "ops/op_context.hpp"
 #include "shaders/conv2d_winograd.hpp"
 #include "shaders/copy_strided.hpp"
+#include "shaders/guided_filter.hpp"
 #include "shaders/plane_sweep_warp.hpp"
 #include "vk/shader_interface.hpp"
 #include "vkdps/error.hpp"
@@ -20,14 +21,15 @@ TEST(ShaderInterface, ReadsWhatTheGlslDeclares) {
   EXPECT_EQ(conv.binding_count, 5u);
   EXPECT_EQ(conv.texel_buffer_mask, 0b10111u);
   EXPECT_EQ(conv.local_size, (std::array<uint32_t, 3>{64, 1, 1}));
-  EXPECT_EQ(conv.specialization_count, 7u);
+  EXPECT_EQ(conv.specialization_names, (std::vector<std::string>{"ACTIVATION", "HAS_RESIDUAL", "DILATION", "TILES",
+                                                                 "PACKED_IN", "PACKED_OUT", "OC_BLOCKS"}));
   EXPECT_EQ(conv.push_constant_bytes, 17u * 4);
 
   const auto warp = vk::reflect_shader("plane_sweep_warp", plane_sweep_warp_spv, sizeof(plane_sweep_warp_spv));
   EXPECT_EQ(warp.binding_count, 3u);
   EXPECT_EQ(warp.texel_buffer_mask, 0u);
   EXPECT_EQ(warp.local_size, (std::array<uint32_t, 3>{8, 8, 1}));
-  EXPECT_EQ(warp.specialization_count, 0u);
+  EXPECT_TRUE(warp.specialization_names.empty());
   EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 11 * 4);
 }
 
@@ -49,8 +51,11 @@ TEST(ShaderInterface, RejectsBindingsWithAGap) {
 
 // What the host hands a shader must match what the shader declares.
 TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
-  EXPECT_THROW(gpu().pipelines().get(shaders::copy_strided, {1u}), Error)
-      << "copy_strided takes no specialization constants";
+  EXPECT_THROW(gpu().pipelines().get(shaders::copy_strided, {{"SIZE", 1u}}), Error)
+      << "copy_strided has no specialization constant SIZE";
+  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter, {}), Error) << "guided_filter's STAGE left out";
+  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter, {{"STAGE", 0u}, {"STAGE", 1u}}), Error)
+      << "guided_filter's STAGE given twice";
   const vk::ComputePipeline& pipeline = gpu().pipelines().get(shaders::copy_strided, {});
   DeviceArray a = poisoned(64), b = poisoned(64);
   const vk::BufferBinding bindings[] = {ops::bind_span(gpu().device(), a.span(), false).binding,

@@ -32,14 +32,14 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
                         : in;  // unused by the shader
   Params pc{in.base, guide.base, tmp_out.base, h, w, planes, radius};
   const vk::BufferBinding pass0[] = {in.binding, guide.binding, tmp_out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::box_filter, {0u, guided}), pass0, &pc, sizeof(pc), div_up(w, kRun),
-                        h, static_cast<uint32_t>(planes));
+  ctx.recorder.dispatch(ctx.pipelines.get(shaders::box_filter, {{"VERTICAL", 0u}, {"MULTIPLY_BY_GUIDE", guided}}),
+                        pass0, &pc, sizeof(pc), div_up(w, kRun), h, static_cast<uint32_t>(planes));
   BoundSpan tmp_in = bind_span(ctx.device, scratch.sub(0, n), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, n), true);
   pc = {tmp_in.base, tmp_in.base, out.base, h, w, planes, radius};
   const vk::BufferBinding pass1[] = {tmp_in.binding, tmp_in.binding, out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::box_filter, {1u, 0u}), pass1, &pc, sizeof(pc), w, div_up(h, kRun),
-                        static_cast<uint32_t>(planes));
+  ctx.recorder.dispatch(ctx.pipelines.get(shaders::box_filter, {{"VERTICAL", 1u}, {"MULTIPLY_BY_GUIDE", 0u}}), pass1,
+                        &pc, sizeof(pc), w, div_up(h, kRun), static_cast<uint32_t>(planes));
 }
 
 }  // namespace vkdps::ops

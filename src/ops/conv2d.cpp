@@ -80,14 +80,20 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const auto& pipeline =
-      winograd ? ctx.pipelines.get(shaders::conv2d_winograd,
-                                   {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(d),
-                                    static_cast<uint32_t>(tiles), packed_in ? 1u : 0u, packed_out ? 1u : 0u,
-                                    static_cast<uint32_t>(blocks_per_invocation)})
-               : ctx.pipelines.get(shaders::conv2d,
-                                   {static_cast<uint32_t>(shape.kernel), static_cast<uint32_t>(shape.activation),
-                                    shape.residual ? 1u : 0u, static_cast<uint32_t>(shape.stride),
-                                    static_cast<uint32_t>(shape.dilation), static_cast<uint32_t>(tiling.oc_vecs)});
+      winograd
+          ? ctx.pipelines.get(shaders::conv2d_winograd, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
+                                                         {"HAS_RESIDUAL", residual_mode},
+                                                         {"DILATION", static_cast<uint32_t>(d)},
+                                                         {"TILES", static_cast<uint32_t>(tiles)},
+                                                         {"PACKED_IN", packed_in ? 1u : 0u},
+                                                         {"PACKED_OUT", packed_out ? 1u : 0u},
+                                                         {"OC_BLOCKS", static_cast<uint32_t>(blocks_per_invocation)}})
+          : ctx.pipelines.get(shaders::conv2d, {{"KERNEL", static_cast<uint32_t>(shape.kernel)},
+                                                {"ACTIVATION", static_cast<uint32_t>(shape.activation)},
+                                                {"HAS_RESIDUAL", shape.residual ? 1u : 0u},
+                                                {"STRIDE", static_cast<uint32_t>(shape.stride)},
+                                                {"DILATION", static_cast<uint32_t>(shape.dilation)},
+                                                {"OC_VECS", static_cast<uint32_t>(tiling.oc_vecs)}});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).

@@ -61,11 +61,15 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
 
   const auto& pipeline =
       winograd
-          ? ctx.pipelines.get(shaders::conv3d_winograd,
-                              {static_cast<uint32_t>(shape.activation), residual_mode, static_cast<uint32_t>(tiles),
-                               packed_in ? 1u : 0u, packed_out ? 1u : 0u, static_cast<uint32_t>(blocks_per_invocation)})
-          : ctx.pipelines.get(shaders::conv3d, {static_cast<uint32_t>(shape.activation), shape.residual ? 1u : 0u,
-                                                static_cast<uint32_t>(tiling.oc_vecs)});
+          ? ctx.pipelines.get(shaders::conv3d_winograd, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
+                                                         {"HAS_RESIDUAL", residual_mode},
+                                                         {"TILES", static_cast<uint32_t>(tiles)},
+                                                         {"PACKED_IN", packed_in ? 1u : 0u},
+                                                         {"PACKED_OUT", packed_out ? 1u : 0u},
+                                                         {"OC_BLOCKS", static_cast<uint32_t>(blocks_per_invocation)}})
+          : ctx.pipelines.get(shaders::conv3d, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
+                                                {"HAS_RESIDUAL", shape.residual ? 1u : 0u},
+                                                {"OC_VECS", static_cast<uint32_t>(tiling.oc_vecs)}});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).

@@ -19,7 +19,7 @@ void guided_stage(OpContext& ctx, uint32_t stage, DeviceSpan in1, DeviceSpan in2
   BoundSpan o1 = bind_span(ctx.device, out1.sub(0, n), true), o2 = bind_span(ctx.device, out2.sub(0, n), true);
   Params pc{i1.base, i2.base, s.base, o1.base, o2.base, h, w, planes, eps};
   const vk::BufferBinding bindings[] = {i1.binding, i2.binding, s.binding, o1.binding, o2.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::guided_filter, {stage}), bindings, &pc, sizeof(pc), w, h,
+  ctx.recorder.dispatch(ctx.pipelines.get(shaders::guided_filter, {{"STAGE", stage}}), bindings, &pc, sizeof(pc), w, h,
                         static_cast<uint32_t>(planes));
 }
 

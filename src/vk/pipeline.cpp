@@ -10,17 +10,14 @@
 
 namespace vkdps::vk {
 
-ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader, std::vector<uint32_t> specialization)
+ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader, ShaderInterface interface,
+                                 std::vector<uint32_t> specialization)
     : device_(device.handle()),
       name_(shader.name),
       words_(shader.words),
       size_bytes_(shader.size_bytes),
       specialization_(std::move(specialization)),
-      interface_(reflect_shader(name_, words_, size_bytes_)) {
-  if (specialization_.size() != interface_.specialization_count)
-    throw Error(ErrorCode::InvalidArgument,
-                "shader " + name_ + " takes " + std::to_string(interface_.specialization_count) +
-                    " specialization constants, " + std::to_string(specialization_.size()) + " were given");
+      interface_(std::move(interface)) {
   if (interface_.push_constant_bytes > kPushConstantBytes)
     throw Error(ErrorCode::InvalidArgument,
                 "shader " + name_ + " has " + std::to_string(interface_.push_constant_bytes) +
@@ -170,8 +167,29 @@ void PipelineCache::work() {
   }
 }
 
-const ComputePipeline& PipelineCache::get(const ShaderCode& shader, const std::vector<uint32_t>& specialization) {
+const ComputePipeline& PipelineCache::get(const ShaderCode& shader, std::initializer_list<Specialization> constants) {
   std::lock_guard<std::mutex> lock(mutex_);
+  auto known = interfaces_.find(shader.name);
+  if (known == interfaces_.end())
+    known = interfaces_.emplace(shader.name, reflect_shader(shader.name, shader.words, shader.size_bytes)).first;
+  const auto& names = known->second.specialization_names;
+  std::vector<uint32_t> specialization(names.size());
+  std::vector<bool> given(names.size(), false);
+  for (const Specialization& constant : constants) {
+    const size_t id = std::find(names.begin(), names.end(), constant.name) - names.begin();
+    if (id == names.size())
+      throw Error(ErrorCode::InvalidArgument,
+                  "shader " + std::string(shader.name) + " has no specialization constant " + constant.name);
+    if (given[id])
+      throw Error(ErrorCode::InvalidArgument,
+                  "shader " + std::string(shader.name) + ": specialization constant " + constant.name + " given twice");
+    specialization[id] = constant.value;
+    given[id] = true;
+  }
+  for (size_t id = 0; id < names.size(); ++id)
+    if (!given[id])
+      throw Error(ErrorCode::InvalidArgument,
+                  "shader " + std::string(shader.name) + ": specialization constant " + names[id] + " was not given");
   auto key = std::make_pair(std::string(shader.name), specialization);
   auto it = pipelines_.find(key);
   if (it != pipelines_.end()) {
@@ -179,7 +197,7 @@ const ComputePipeline& PipelineCache::get(const ShaderCode& shader, const std::v
     replaced_.push_back(std::move(it->second));
     pipelines_.erase(it);
   }
-  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, specialization);
+  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, known->second, specialization);
   ComputePipeline* queued = pipeline.get();
   const auto& entry = *pipelines_.emplace(key, std::move(pipeline)).first->second;
   queue_.push_back(queued);

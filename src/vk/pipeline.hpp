@@ -1,8 +1,9 @@
 // Compute pipelines. Every vkdps shader binds N buffers at set 0, bindings
 // 0..N-1 (storage buffers, or uniform texel buffers where the shader says so),
 // and takes one push-constant block of at most 128 bytes; specialization
-// constants are 32-bit values with ids 0..K-1. The pipeline reads all of that
-// from the shader's SPIR-V (shader_interface.hpp).
+// constants are 32-bit values with ids 0..K-1, which the host names as the
+// GLSL does. The pipeline reads all of that from the shader's SPIR-V
+// (shader_interface.hpp).
 #pragma once
 
 #include <vulkan/vulkan.h>
@@ -12,6 +13,7 @@
 #include <cstdint>
 #include <deque>
 #include <exception>
+#include <initializer_list>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -35,6 +37,13 @@ struct ShaderCode {
   size_t size_bytes;
 };
 
+// The value of the specialization constant the shader declares as `name`
+// (layout(constant_id = ...) const int name).
+struct Specialization {
+  const char* name;
+  uint32_t value;
+};
+
 // A compute pipeline. Its set and pipeline layouts are made at construction;
 // the VkPipeline itself (the driver's shader compilation, the slow part) is made
 // by compile(), which PipelineCache runs on its worker threads, so that a
@@ -42,7 +51,9 @@ struct ShaderCode {
 // compile() and rethrows its error.
 class ComputePipeline {
  public:
-  ComputePipeline(const Device& device, const ShaderCode& shader, std::vector<uint32_t> specialization);
+  // `specialization`: the values of the shader's specialization constants, by id.
+  ComputePipeline(const Device& device, const ShaderCode& shader, ShaderInterface interface,
+                  std::vector<uint32_t> specialization);
   ~ComputePipeline();
   ComputePipeline(const ComputePipeline&) = delete;
   ComputePipeline& operator=(const ComputePipeline&) = delete;
@@ -94,7 +105,8 @@ class PipelineCache {
   PipelineCache(const PipelineCache&) = delete;
   PipelineCache& operator=(const PipelineCache&) = delete;
 
-  const ComputePipeline& get(const ShaderCode& shader, const std::vector<uint32_t>& specialization);
+  // Every specialization constant of the shader must be given, by name, once.
+  const ComputePipeline& get(const ShaderCode& shader, std::initializer_list<Specialization> constants = {});
   size_t size() const;
   // Seconds the worker threads spent creating pipelines, summed over threads
   // (reported apart from run time).
@@ -107,6 +119,7 @@ class PipelineCache {
   VkPipelineCache cache_ = VK_NULL_HANDLE;
   mutable std::mutex mutex_;
   std::condition_variable queued_;
+  std::map<std::string, ShaderInterface> interfaces_;  // by shader name, read once
   std::map<std::pair<std::string, std::vector<uint32_t>>, std::unique_ptr<ComputePipeline>> pipelines_;
   // Failed pipelines replaced by get(): kept until the cache goes, since a
   // recording may still refer to them (its submit then throws their error).

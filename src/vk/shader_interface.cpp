@@ -1,6 +1,7 @@
 #include "vk/shader_interface.hpp"
 
 #include <algorithm>
+#include <cstring>
 #include <map>
 #include <set>
 #include <vector>
@@ -12,9 +13,9 @@ namespace {
 
 // The few SPIR-V opcodes, decorations and enumerants the interface is read from
 // (SPIR-V specification, section 3).
-constexpr uint32_t kOpExecutionMode = 16, kOpTypeInt = 21, kOpTypeFloat = 22, kOpTypeVector = 23, kOpTypeImage = 25,
-                   kOpTypeSampledImage = 27, kOpTypeStruct = 30, kOpTypePointer = 32, kOpVariable = 59,
-                   kOpDecorate = 71, kOpMemberDecorate = 72, kOpExecutionModeId = 331;
+constexpr uint32_t kOpName = 5, kOpExecutionMode = 16, kOpTypeInt = 21, kOpTypeFloat = 22, kOpTypeVector = 23,
+                   kOpTypeImage = 25, kOpTypeSampledImage = 27, kOpTypeStruct = 30, kOpTypePointer = 32,
+                   kOpVariable = 59, kOpDecorate = 71, kOpMemberDecorate = 72, kOpExecutionModeId = 331;
 constexpr uint32_t kMagic = 0x07230203;
 constexpr uint32_t kModeLocalSize = 17;
 constexpr uint32_t kDecorationSpecId = 1, kDecorationBinding = 33, kDecorationDescriptorSet = 34,
@@ -36,6 +37,7 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
 
   std::map<uint32_t, std::vector<uint32_t>> types;  // result id -> the instruction's words
   std::map<uint32_t, uint32_t> binding, set, spec_id;
+  std::map<uint32_t, std::string> names;
   std::map<uint32_t, std::map<uint32_t, uint32_t>> member_offsets;  // struct -> member -> offset
   std::vector<std::pair<uint32_t, uint32_t>> variables;             // (pointer type, result id)
   ShaderInterface shader;
@@ -45,6 +47,11 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     if (length == 0 || i + length > count) fail(name, "truncated instruction");
     const uint32_t* w = words + i;
     switch (op) {
+      case kOpName:
+        // A nul-terminated string packed into the words after the target.
+        names[w[1]] = std::string(reinterpret_cast<const char*>(w + 2),
+                                  strnlen(reinterpret_cast<const char*>(w + 2), (length - 2) * 4));
+        break;
       case kOpExecutionMode:
         if (w[2] == kModeLocalSize && length == 6) {
           shader.local_size = {w[3], w[4], w[5]};
@@ -123,11 +130,18 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
   if (!bindings.empty() && *bindings.rbegin() != shader.binding_count - 1)
     fail(name, "its bindings are not 0.." + std::to_string(shader.binding_count - 1));
 
-  std::set<uint32_t> ids;
-  for (const auto& entry : spec_id) ids.insert(entry.second);
-  shader.specialization_count = static_cast<uint32_t>(ids.size());
-  if (!ids.empty() && *ids.rbegin() != shader.specialization_count - 1)
-    fail(name, "its specialization constant ids are not 0.." + std::to_string(shader.specialization_count - 1));
+  shader.specialization_names.resize(spec_id.size());
+  for (auto [id, constant_id] : spec_id) {
+    if (constant_id >= spec_id.size())
+      fail(name, "its specialization constant ids are not 0.." + std::to_string(spec_id.size() - 1));
+    auto constant_name = names.find(id);
+    if (constant_name == names.end() || constant_name->second.empty())
+      fail(name, "specialization constant " + std::to_string(constant_id) + " has no name");
+    shader.specialization_names[constant_id] = constant_name->second;
+  }
+  for (const std::string& constant : shader.specialization_names)
+    if (constant.empty())  // two constants share an id, and one id is left out
+      fail(name, "its specialization constant ids are not 0.." + std::to_string(spec_id.size() - 1));
   return shader;
 }
 

@@ -1,6 +1,6 @@
 // A compute shader's interface as its SPIR-V states it, so that the host never
 // restates it: how many buffers it binds and which of them are uniform texel
-// buffers, its workgroup size, how many specialization constants it takes and
+// buffers, its workgroup size, the names of its specialization constants and
 // how large its push-constant block is.
 #pragma once
 
@@ -8,6 +8,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 namespace vkdps::vk {
 
@@ -17,16 +18,16 @@ struct ShaderInterface {
   uint32_t binding_count = 0;
   uint32_t texel_buffer_mask = 0;
   std::array<uint32_t, 3> local_size{};
-  // Specialization constants with ids 0..specialization_count-1.
-  uint32_t specialization_count = 0;
+  // The GLSL names of the specialization constants, by constant_id (0..K-1).
+  std::vector<std::string> specialization_names;
   // Bytes of the push-constant block (0 without one).
   uint32_t push_constant_bytes = 0;
 };
 
 // Reads the interface of the SPIR-V compute shader `name`; throws InvalidArgument
 // for SPIR-V outside what ComputePipeline supports (other descriptor types or sets,
-// bindings with gaps, specialization ids with gaps, a workgroup size set by
-// specialization constants).
+// bindings with gaps, specialization ids with gaps or without names, a
+// workgroup size set by specialization constants).
 ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, size_t size_bytes);
 
 }  // namespace vkdps::vk
