@@ -46,13 +46,19 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     const uint32_t length = words[i] >> 16, op = words[i] & 0xffffu;
     if (length == 0 || i + length > count) fail(name, "truncated instruction");
     const uint32_t* w = words + i;
+    // The words each instruction read here must have, so that no read runs past it.
+    auto need = [&](uint32_t words_needed) {
+      if (length < words_needed) fail(name, "malformed instruction " + std::to_string(op));
+    };
     switch (op) {
       case kOpName:
+        need(3);
         // A nul-terminated string packed into the words after the target.
         names[w[1]] = std::string(reinterpret_cast<const char*>(w + 2),
                                   strnlen(reinterpret_cast<const char*>(w + 2), (length - 2) * 4));
         break;
       case kOpExecutionMode:
+        need(3);
         if (w[2] == kModeLocalSize && length == 6) {
           shader.local_size = {w[3], w[4], w[5]};
           local_size = true;
@@ -62,17 +68,21 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
         fail(name, "the workgroup size is set by specialization constants");
       case kOpTypeInt:
       case kOpTypeFloat:
+      case kOpTypeSampledImage:
       case kOpTypeVector:
       case kOpTypeImage:
-      case kOpTypeSampledImage:
-      case kOpTypeStruct:
       case kOpTypePointer:
+      case kOpTypeStruct:
+        // Up to the operand read below: width, image type; component count, Dim, pointee type.
+        need(op == kOpTypeStruct ? 2 : op == kOpTypeVector || op == kOpTypeImage || op == kOpTypePointer ? 4 : 3);
         types[w[1]] = std::vector<uint32_t>(w, w + length);
         break;
       case kOpVariable:
+        need(4);
         variables.emplace_back(w[1], w[2]);
         break;
       case kOpDecorate:
+        need(3);
         if (length == 4 && w[2] == kDecorationBinding) binding[w[1]] = w[3];
         if (length == 4 && w[2] == kDecorationDescriptorSet) set[w[1]] = w[3];
         if (length == 4 && w[2] == kDecorationSpecId) spec_id[w[1]] = w[3];
