@@ -3,7 +3,9 @@
 #include <opencv2/imgproc.hpp>
 
 #include "gpu_test.hpp"
-#include "ops/cost_filtering.hpp"
+#include "ops/box_filter.hpp"
+#include "ops/guided_filter.hpp"
+#include "ops/zncc_cost.hpp"
 #include "net/classic_stereo.hpp"
 #include "reference/classic_reference.hpp"
 #include "reference/comparison.hpp"

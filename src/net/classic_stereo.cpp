@@ -4,8 +4,12 @@
 #include <chrono>
 #include <opencv2/imgproc.hpp>
 
-#include "ops/cost_filtering.hpp"
-#include "ops/plane_sweep.hpp"
+#include "ops/box_filter.hpp"
+#include "ops/guided_filter.hpp"
+#include "ops/zncc_cost.hpp"
+#include "ops/copy_strided.hpp"
+#include "ops/depth_regression.hpp"
+#include "ops/plane_sweep_warp.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::net {

@@ -8,9 +8,12 @@
 
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
-#include "ops/image_input.hpp"
-#include "ops/plane_sweep.hpp"
-#include "ops/pooling.hpp"
+#include "ops/unpack_rgba8.hpp"
+#include "ops/copy_strided.hpp"
+#include "ops/depth_regression.hpp"
+#include "ops/plane_sweep_warp.hpp"
+#include "ops/avgpool2d.hpp"
+#include "ops/upsample_bilinear.hpp"
 #include "vk/timestamp_query_pool.hpp"
 #include "vkdps/error.hpp"
 

@@ -1,6 +1,4 @@
-// The plane-sweep warp that builds DPSNet's cost volume, and the softmax /
-// soft-argmin depth regression (with the bilinear upsampling of the cost
-// volume fused in) that turns a cost volume into depth.
+// The plane-sweep warp that builds DPSNet's cost volume (plane_sweep_warp.comp).
 #pragma once
 
 #include <array>
@@ -38,26 +36,5 @@ struct PlaneSweepArgs {
 };
 
 void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args);
-
-struct DepthRegressionArgs {
-  DeviceSpan cost;   // labels x in_h x in_w
-  DeviceSpan depth;  // out_h x out_w
-  int labels = 0, in_h = 0, in_w = 0, out_h = 0, out_w = 0;
-  float min_depth = kDefaultMinDepth;
-  float value_scale = 1.0f;  // softmax of value_scale * cost; negative for costs where low is good
-  // Optional out_h x out_w: the softmax mass of the four labels around the
-  // expected one (MVSNet's probability map), see depth_regression.comp.
-  DeviceSpan confidence{};
-  // The best label refined by a parabola through it and its neighbours instead
-  // of the soft-argmin (sub-label precision for a nearly one-hot softmax).
-  bool peak = false;
-};
-
-void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);
-
-// dst[n * dst_stride + i] = src[n * src_stride + i] for i < count, n < batches.
-// A src_stride of 0 broadcasts one block into every batch item.
-void record_copy_strided(OpContext& ctx, DeviceSpan src, DeviceSpan dst, size_t count, size_t batches,
-                         size_t src_stride, size_t dst_stride);
 
 }  // namespace vkdps::ops

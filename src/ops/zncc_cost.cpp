@@ -1,0 +1,38 @@
+#include "ops/zncc_cost.hpp"
+
+#include "shaders/zncc_cost.hpp"
+#include "vkdps/error.hpp"
+
+#include <string>
+
+namespace vkdps::ops {
+namespace {
+
+// The shader's push-constant block, field for field.
+struct Params {
+  uint32_t ref_base, warped_base, cost_base;
+  int32_t h, w, labels, radius, accumulate;
+  float weight;
+};
+
+}  // namespace
+
+void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
+  if (args.radius < 1 || args.radius > kMaxZnccRadius)
+    throw Error(ErrorCode::LimitExceeded, "zncc cost: the window radius must be 1.." + std::to_string(kMaxZnccRadius) +
+                                              ", is " + std::to_string(args.radius));
+  // Each invocation computes a run of this many pixels of a row (zncc_cost.comp).
+  constexpr int kRun = 8;
+  const size_t plane = static_cast<size_t>(args.h) * args.w;
+  BoundSpan ref = bind_span(ctx.device, args.reference.sub(0, plane), false);
+  BoundSpan warped = bind_span(ctx.device, args.warped.sub(0, args.labels * plane), false);
+  // Read-modify-write when accumulating.
+  BoundSpan cost = bind_span(ctx.device, args.cost.sub(0, args.labels * plane), true);
+  Params pc{ref.base,   warped.base, cost.base, args.h, args.w, args.labels, args.radius, args.accumulate ? 1 : 0,
+            args.weight};
+  const vk::BufferBinding bindings[] = {ref.binding, warped.binding, cost.binding};
+  ctx.recorder.dispatch(ctx.pipelines.get(shaders::zncc_cost, {}), bindings, &pc, sizeof(pc), div_up(args.w, kRun),
+                        args.h, static_cast<uint32_t>(args.labels));
+}
+
+}  // namespace vkdps::ops
