@@ -38,6 +38,10 @@ set(VKDPS_SHADERS
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
+# The build step that turns each shader's SPIR-V into its C++ interface.
+add_executable(vkdps_shader_header src/tools/shader_header.cpp src/vk/shader_interface.cpp)
+target_include_directories(vkdps_shader_header PRIVATE include src)
+target_compile_options(vkdps_shader_header PRIVATE ${VKDPS_WARNINGS})
 vkdps_embed_shaders(vkdps_shaders ${VKDPS_GENERATED} ${VKDPS_SHADERS})
 
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
@@ -106,6 +110,9 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/unpack_rgba8.cpp
 )
 add_dependencies(vkdps_ops vkdps_shaders)
+# The ops fill each shader's generated Params with designated initializers: a
+# push constant the GLSL adds and the host leaves out fails the build.
+target_compile_options(vkdps_ops PRIVATE -Werror=missing-field-initializers)
 target_include_directories(vkdps_ops PRIVATE ${VKDPS_GENERATED})
 target_link_libraries(vkdps_ops PUBLIC vkdps_vk PRIVATE Eigen3::Eigen)
 # The classic method resizes and converts its images with OpenCV's core and

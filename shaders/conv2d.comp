@@ -36,15 +36,7 @@ layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
 layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
-layout(push_constant) uniform Params {
-  int in_base, out_base, res_base;  // in texels / floats of each binding
-  int w_base, e_base;               // in float4 texels
-  int in_c, in_h, in_w;
-  int out_c, out_h, out_w;
-  int pad;
-  int in_batch_stride, out_batch_stride, res_batch_stride;
-  int oc_groups;                    // groups of 4 * OC_VECS output channels
-} p;
+#include "conv2d_params.glsl"
 
 #include "flush_denormal.glsl"
 

@@ -37,16 +37,7 @@ layout(constant_id = 6) const int OC_BLOCKS = 1;    // blocks of 8 output channe
 const int W_CHANNEL_TEXELS = 32;
 #include "winograd_interface.glsl"
 
-layout(push_constant) uniform Params {
-  int in_base, out_base, res_base;  // in texels / floats of each binding
-  int w_base, e_base;               // in float4 texels
-  int in_c, in_h, in_w;
-  int out_c, out_h, out_w;
-  int pad;
-  int in_batch_stride, out_batch_stride, res_batch_stride;
-  int oc_groups;                    // groups of OC_BLOCKS blocks of 8 output channels
-  int strips_x;                     // strips per tile row
-} p;
+#include "conv2d_params.glsl"
 
 // Index of (channel, y, x) of one item of the output (and residual) in its layout.
 int out_index(int oc, int oy, int ox) {

@@ -27,15 +27,7 @@ layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
 layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
-layout(push_constant) uniform Params {
-  int in_base, out_base, res_base;  // in texels / floats of each binding
-  int w_base, e_base;               // in float4 texels
-  int in_c, out_c, depth, h, w;
-  int first_label;      // absolute output label of this dispatch's z = 0
-  int in_label_first;   // absolute label stored at in_base
-  int out_label_first;  // absolute label stored at out_base / res_base
-  int oc_groups;        // groups of 4 * OC_VECS output channels
-} p;
+#include "conv3d_params.glsl"
 
 #include "flush_denormal.glsl"
 

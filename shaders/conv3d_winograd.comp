@@ -33,16 +33,7 @@ layout(constant_id = 5) const int OC_BLOCKS = 1;  // blocks of 8 output channels
 const int W_CHANNEL_TEXELS = 96;
 #include "winograd_interface.glsl"
 
-layout(push_constant) uniform Params {
-  int in_base, out_base, res_base;  // in texels / floats of each binding
-  int w_base, e_base;               // in float4 texels
-  int in_c, out_c, depth, h, w;
-  int first_label;      // absolute output label of this dispatch's z = 0
-  int in_label_first;   // absolute label stored at in_base
-  int out_label_first;  // absolute label stored at out_base / res_base
-  int oc_groups;        // groups of OC_BLOCKS blocks of 8 output channels
-  int strips_x;         // strips per tile row
-} p;
+#include "conv3d_params.glsl"
 
 // Index of (channel, y, x) within one label of the output (and residual) in its layout.
 int out_index(int oc, int oy, int ox) {

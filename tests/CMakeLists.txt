@@ -41,8 +41,12 @@ include(GoogleTest)
 vkdps_add_test(test_ops test_conv2d.cpp test_conv3d.cpp test_avgpool2d.cpp test_upsample_bilinear.cpp
                test_plane_sweep_warp.cpp test_depth_regression.cpp test_copy_strided.cpp test_unpack_rgba8.cpp
                test_shader_interface.cpp conv_test_util.cpp gpu_test.cpp)
-# The interface and workgroup-count tests bind embedded shaders directly.
-target_include_directories(test_ops PRIVATE ${VKDPS_GENERATED})
+# The interface and workgroup-count tests bind embedded shaders directly, and a
+# test shader that exercises every kind of interface the generated headers support.
+vkdps_embed_shaders(vkdps_test_shaders ${CMAKE_CURRENT_BINARY_DIR}/generated
+                    ${CMAKE_CURRENT_SOURCE_DIR}/shaders/interface_probe.comp)
+add_dependencies(test_ops vkdps_test_shaders)
+target_include_directories(test_ops PRIVATE ${VKDPS_GENERATED} ${CMAKE_CURRENT_BINARY_DIR}/generated)
 add_dependencies(test_ops vkdps_shaders)
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
 vkdps_add_test(test_weights_file test_weights_file.cpp)

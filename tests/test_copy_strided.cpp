@@ -46,7 +46,7 @@ INSTANTIATE_TEST_SUITE_P(Layouts, CopyStridedTest,
 // More workgroups along x than maxComputeWorkGroupCount[0]: the recorder must
 // split the dispatch (vkCmdDispatchBase) and cover every element.
 TEST_F(GpuTest, DispatchAboveWorkgroupCountLimitIsSplit) {
-  const size_t group = gpu().pipelines().get(shaders::copy_strided, {}).local_size()[0];
+  const size_t group = gpu().pipelines().get<shaders::copy_strided>().local_size()[0];
   const size_t count = (static_cast<size_t>(gpu().device().limits().maxComputeWorkGroupCount[0]) + 100) * group;
   std::vector<float> src(count);
   for (size_t i = 0; i < count; ++i) src[i] = static_cast<float>(i % 1000003);

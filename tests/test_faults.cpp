@@ -169,7 +169,7 @@ TEST_F(FaultTest, PipelineCreationFailures) {
     vk::arm_fault(vk::Fault::HostAllocation, k);
     try {
       vk::PipelineCache pipelines(gpu().device());
-      pipelines.get(shaders::copy_strided, {}).handle();  // the one record_copy_strided gets
+      pipelines.get<shaders::copy_strided>().handle();  // the one record_copy_strided gets
       vk::CommandRecorder recorder(gpu().device());
       ops::OpContext ctx{gpu().device(), pipelines, recorder};
       recorder.begin();
@@ -206,7 +206,7 @@ TEST_F(FaultTest, PipelineCompileFailureSurfacesAtSubmitAndIsRetried) {
   // Host objects made from here on: the set layout and the pipeline layout (in get()), then
   // the shader module, on a worker thread; handle() waits for it.
   vk::arm_fault(vk::Fault::HostAllocation, 3);
-  const vk::ComputePipeline& failing = pipelines.get(shaders::copy_strided, {});
+  const vk::ComputePipeline& failing = pipelines.get<shaders::copy_strided>();
   try {
     failing.handle();
     ADD_FAILURE() << "the shader module's creation was to fail";

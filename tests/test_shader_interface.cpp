@@ -1,41 +1,141 @@
 // The shaders' interfaces as read from their SPIR-V (vk/shader_interface.hpp),
+// the C++ types the build generates from them (src/tools/shader_header.cpp),
 // and the checks ComputePipeline and CommandRecorder::dispatch make with them.
+#include <cmath>
+#include <cstring>
+#include <tuple>
 #include <vector>
 
 #include "gpu_test.hpp"
 #include "ops/op_context.hpp"
+#include "shaders/avgpool2d.hpp"
+#include "shaders/box_filter.hpp"
+#include "shaders/conv2d.hpp"
 #include "shaders/conv2d_winograd.hpp"
+#include "shaders/conv3d.hpp"
+#include "shaders/conv3d_winograd.hpp"
 #include "shaders/copy_strided.hpp"
+#include "shaders/depth_regression.hpp"
 #include "shaders/guided_filter.hpp"
+#include "shaders/interface_probe.hpp"
 #include "shaders/plane_sweep_warp.hpp"
+#include "shaders/unpack_rgba8.hpp"
+#include "shaders/upsample_bilinear.hpp"
+#include "shaders/zncc_cost.hpp"
 #include "vk/shader_interface.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
 
+vk::ShaderInterface reflect(const vk::ShaderCode& code) {
+  return vk::reflect_shader(code.name, code.words, code.size_bytes);
+}
+
 // The interfaces as the GLSL declares them: texel and storage bindings, 1D and
 // 2D workgroups, specialization constants, vec4 and scalar push constants.
 TEST(ShaderInterface, ReadsWhatTheGlslDeclares) {
-  const auto conv = vk::reflect_shader("conv2d_winograd", conv2d_winograd_spv, sizeof(conv2d_winograd_spv));
+  const auto conv = reflect(shaders::conv2d_winograd::code);
   EXPECT_EQ(conv.binding_count, 5u);
   EXPECT_EQ(conv.texel_buffer_mask, 0b10111u);
   EXPECT_EQ(conv.local_size, (std::array<uint32_t, 3>{64, 1, 1}));
-  EXPECT_EQ(conv.specialization_names, (std::vector<std::string>{"ACTIVATION", "HAS_RESIDUAL", "DILATION", "TILES",
-                                                                 "PACKED_IN", "PACKED_OUT", "OC_BLOCKS"}));
+  std::vector<std::tuple<std::string, vk::ScalarType, uint32_t>> constants;
+  for (const auto& c : conv.specialization_constants) constants.emplace_back(c.name, c.type, c.default_bits);
+  const auto i32 = vk::ScalarType::Int32;
+  EXPECT_EQ(constants, (decltype(constants){{"ACTIVATION", i32, 0},
+                                            {"HAS_RESIDUAL", i32, 0},
+                                            {"DILATION", i32, 1},
+                                            {"TILES", i32, 4},
+                                            {"PACKED_IN", i32, 0},
+                                            {"PACKED_OUT", i32, 0},
+                                            {"OC_BLOCKS", i32, 1}}));
+  EXPECT_EQ(conv.push_block_name, "Params");
   EXPECT_EQ(conv.push_constant_bytes, 17u * 4);
 
-  const auto warp = vk::reflect_shader("plane_sweep_warp", plane_sweep_warp_spv, sizeof(plane_sweep_warp_spv));
+  const auto warp = reflect(shaders::plane_sweep_warp::code);
   EXPECT_EQ(warp.binding_count, 3u);
   EXPECT_EQ(warp.texel_buffer_mask, 0u);
   EXPECT_EQ(warp.local_size, (std::array<uint32_t, 3>{8, 8, 1}));
-  EXPECT_TRUE(warp.specialization_names.empty());
+  EXPECT_TRUE(warp.specialization_constants.empty());
   EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 11 * 4);
+  ASSERT_EQ(warp.push_constants.size(), 14u);
+  const auto& m2 = warp.push_constants[2];
+  EXPECT_EQ(std::tie(m2.name, m2.offset, m2.type, m2.components),
+            std::make_tuple(std::string("m2"), 32u, vk::ScalarType::Float32, 4u));
+  const auto& labels = warp.push_constants[10];
+  EXPECT_EQ(std::tie(labels.name, labels.offset, labels.type, labels.components),
+            std::make_tuple(std::string("labels"), 76u, vk::ScalarType::Int32, 1u));
+  EXPECT_EQ(warp.push_constants[3].type, vk::ScalarType::Uint32);  // ref_base
+}
+
+// Every shader's generated header against its SPIR-V: Params holds the
+// block's bytes (the offsets are static_asserts in the header), and
+// Constants{} gives each constant's default, in constant_id order.
+template <typename Shader>
+void expect_generated_interface_matches_spirv() {
+  SCOPED_TRACE(Shader::code.name);
+  const auto shader = reflect(Shader::code);
+  EXPECT_EQ(Shader::Params::size_bytes, shader.push_constant_bytes);
+  EXPECT_LE(Shader::Params::size_bytes, sizeof(typename Shader::Params));
+  const auto values = typename Shader::Constants{}.values();
+  ASSERT_EQ(values.size(), shader.specialization_constants.size());
+  for (size_t id = 0; id < values.size(); ++id)
+    EXPECT_EQ(values[id], shader.specialization_constants[id].default_bits) << shader.specialization_constants[id].name;
+}
+
+TEST(ShaderInterface, GeneratedTypesMatchTheSpirv) {
+  expect_generated_interface_matches_spirv<shaders::avgpool2d>();
+  expect_generated_interface_matches_spirv<shaders::box_filter>();
+  expect_generated_interface_matches_spirv<shaders::conv2d>();
+  expect_generated_interface_matches_spirv<shaders::conv2d_winograd>();
+  expect_generated_interface_matches_spirv<shaders::conv3d>();
+  expect_generated_interface_matches_spirv<shaders::conv3d_winograd>();
+  expect_generated_interface_matches_spirv<shaders::copy_strided>();
+  expect_generated_interface_matches_spirv<shaders::depth_regression>();
+  expect_generated_interface_matches_spirv<shaders::guided_filter>();
+  expect_generated_interface_matches_spirv<shaders::interface_probe>();
+  expect_generated_interface_matches_spirv<shaders::plane_sweep_warp>();
+  expect_generated_interface_matches_spirv<shaders::unpack_rgba8>();
+  expect_generated_interface_matches_spirv<shaders::upsample_bilinear>();
+  expect_generated_interface_matches_spirv<shaders::zncc_cost>();
+  // The probe's defaults as its GLSL writes them, one of each type.
+  const shaders::interface_probe::Constants probe{};
+  EXPECT_EQ(probe.SIGNED, -3);
+  EXPECT_EQ(probe.UNSIGNED, 7u);
+  EXPECT_EQ(probe.SCALE, 0.1f);
+  EXPECT_TRUE(probe.FLAG);
+  EXPECT_EQ(shaders::interface_probe::Params::size_bytes, 40u);
+  EXPECT_EQ(sizeof(shaders::interface_probe::Params), 48u);  // tail padding after a vec4 member
+}
+
+// The probe shader run with non-default constants and every push constant set:
+// each value reaches the shader at the offset the GLSL reads it from.
+TEST_F(GpuTest, GeneratedTypesCarryEachValueToTheShader) {
+  const shaders::interface_probe::Constants constants{.SIGNED = -11, .UNSIGNED = 5u, .SCALE = 0.25f, .FLAG = false};
+  const int count = 13, base = 3;
+  const shaders::interface_probe::Params params{
+      .base = base, .offset = {0.5f, -1.5f}, .weights = {1.0f, 2.0f, -0.5f, 0.125f}, .count = count, .bias = 7.0f};
+  const vk::ComputePipeline& pipeline = gpu().pipelines().get<shaders::interface_probe>(constants);
+  DeviceArray out = poisoned(base + count);
+  const vk::BufferBinding bindings[] = {ops::bind_span(gpu().device(), out.span(), true).binding};
+  vk::CommandRecorder recorder(gpu().device());
+  recorder.begin();
+  recorder.dispatch(pipeline, bindings, params, 4, ops::div_up(count, 4), 1);
+  recorder.submit_and_wait();
+  const std::vector<float> y = download(out);
+  for (int i = 0; i < count; ++i) {
+    const float f = static_cast<float>(i);
+    const float expected = -11.0f + 5.0f * 0.25f + 0.0f + 0.5f + 2.0f * -1.5f +
+                           (1.0f + 2.0f * f - 0.5f * f * f + 0.125f * f * f * f) + 7.0f;
+    EXPECT_NEAR(y[base + i], expected, 1e-4f * std::max(1.0f, std::fabs(expected))) << "invocation " << i;
+  }
+  for (int i = 0; i < base; ++i) EXPECT_TRUE(std::isnan(y[i])) << "element " << i << " is before base";
 }
 
 // A binding moved from 1 to 2 leaves a gap the pipeline layout cannot have.
 TEST(ShaderInterface, RejectsBindingsWithAGap) {
-  std::vector<uint32_t> words(copy_strided_spv, copy_strided_spv + sizeof(copy_strided_spv) / 4);
+  const vk::ShaderCode& code = shaders::copy_strided::code;
+  std::vector<uint32_t> words(code.words, code.words + code.size_bytes / 4);
   bool moved = false;
   for (size_t i = 5; i < words.size() && !moved; i += words[i] >> 16) {
     const bool binding_decoration = (words[i] & 0xffffu) == 71 && (words[i] >> 16) == 4 && words[i + 2] == 33;
@@ -51,12 +151,12 @@ TEST(ShaderInterface, RejectsBindingsWithAGap) {
 
 // What the host hands a shader must match what the shader declares.
 TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
-  EXPECT_THROW(gpu().pipelines().get(shaders::copy_strided, {{"SIZE", 1u}}), Error)
-      << "copy_strided has no specialization constant SIZE";
-  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter, {}), Error) << "guided_filter's STAGE left out";
-  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter, {{"STAGE", 0u}, {"STAGE", 1u}}), Error)
-      << "guided_filter's STAGE given twice";
-  const vk::ComputePipeline& pipeline = gpu().pipelines().get(shaders::copy_strided, {});
+  const uint32_t one = 1, two[] = {0, 1};
+  EXPECT_THROW(gpu().pipelines().get(shaders::copy_strided::code, std::span(&one, 1)), Error)
+      << "copy_strided has no specialization constant";
+  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter::code, {}), Error) << "guided_filter's STAGE left out";
+  EXPECT_THROW(gpu().pipelines().get(shaders::guided_filter::code, two), Error) << "guided_filter has one constant";
+  const vk::ComputePipeline& pipeline = gpu().pipelines().get<shaders::copy_strided>();
   DeviceArray a = poisoned(64), b = poisoned(64);
   const vk::BufferBinding bindings[] = {ops::bind_span(gpu().device(), a.span(), false).binding,
                                         ops::bind_span(gpu().device(), b.span(), true).binding};
@@ -70,6 +170,8 @@ TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
       << "push constants larger than the shader's block";
   EXPECT_THROW(recorder.dispatch(pipeline, bindings, push.data(), 8, 64, 1, 1), Error)
       << "push constants smaller than the shader's block";
+  const shaders::avgpool2d::Params other{};
+  EXPECT_THROW(recorder.dispatch(pipeline, bindings, other, 64, 1, 1), Error) << "another shader's Params";
   recorder.submit_and_wait();
 }
 

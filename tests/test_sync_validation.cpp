@@ -55,7 +55,7 @@ class SyncValidation : public ::testing::Test {
   // then copy b -> c (a read after write of b), and submits them.
   void record_unsynchronized_dispatches() {
     const VkDevice device = gpu_->device().handle();
-    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(shaders::copy_strided, {});
+    const vk::ComputePipeline& pipeline = gpu_->pipelines().get<shaders::copy_strided>();
 
     VkDescriptorPoolSize size{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 4};
     VkDescriptorPoolCreateInfo pool_info{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
@@ -118,7 +118,7 @@ class SyncValidation : public ::testing::Test {
 
   // Copy a -> b, then b -> c, through `recorder`, submitted and waited for.
   void record_through(vk::CommandRecorder& recorder) {
-    const vk::ComputePipeline& pipeline = gpu_->pipelines().get(shaders::copy_strided, {});
+    const vk::ComputePipeline& pipeline = gpu_->pipelines().get<shaders::copy_strided>();
     const CopyPush push{0, 0, kCount, 0, 0};
     const vk::BufferBinding first[] = {{a_.handle(), 0, kCount * 4, false}, {b_.handle(), 0, kCount * 4, true}};
     const vk::BufferBinding second[] = {{b_.handle(), 0, kCount * 4, false}, {c_.handle(), 0, kCount * 4, true}};

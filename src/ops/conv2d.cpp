@@ -8,21 +8,9 @@
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
-namespace {
 
-// conv2d.comp's push-constant block, field for field; conv2d_winograd.comp's is
-// WinogradParams<Params>.
-struct Params {
-  int32_t in_base, out_base, res_base;
-  int32_t w_base, e_base;
-  int32_t in_c, in_h, in_w;
-  int32_t out_c, out_h, out_w;
-  int32_t pad;
-  int32_t in_batch_stride, out_batch_stride, res_batch_stride;
-  int32_t oc_groups;  // the z dimension's groups of output channels per batch item (label)
-};
-
-}  // namespace
+// Both shaders include conv2d_params.glsl: one Params fills either.
+static_assert(shaders::conv2d::params_layout == shaders::conv2d_winograd::params_layout);
 
 void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& weights, const Conv2dArgs& args) {
   if (shape.kernel != 1 && shape.kernel != 3)
@@ -41,7 +29,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   if (shape.residual_before_activation && (!shape.residual || !winograd))
     throw Error(ErrorCode::InvalidArgument,
                 "conv2d: a residual before the activation needs a residual and Winograd weights");
-  const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
+  const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
   if (winograd && (shape.kernel != 3 || shape.stride != 1))
     throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
   if (weights.weights.count !=
@@ -80,20 +68,19 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
   const auto& pipeline =
-      winograd
-          ? ctx.pipelines.get(shaders::conv2d_winograd, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
-                                                         {"HAS_RESIDUAL", residual_mode},
-                                                         {"DILATION", static_cast<uint32_t>(d)},
-                                                         {"TILES", static_cast<uint32_t>(tiles)},
-                                                         {"PACKED_IN", packed_in ? 1u : 0u},
-                                                         {"PACKED_OUT", packed_out ? 1u : 0u},
-                                                         {"OC_BLOCKS", static_cast<uint32_t>(blocks_per_invocation)}})
-          : ctx.pipelines.get(shaders::conv2d, {{"KERNEL", static_cast<uint32_t>(shape.kernel)},
-                                                {"ACTIVATION", static_cast<uint32_t>(shape.activation)},
-                                                {"HAS_RESIDUAL", shape.residual ? 1u : 0u},
-                                                {"STRIDE", static_cast<uint32_t>(shape.stride)},
-                                                {"DILATION", static_cast<uint32_t>(shape.dilation)},
-                                                {"OC_VECS", static_cast<uint32_t>(tiling.oc_vecs)}});
+      winograd ? ctx.pipelines.get<shaders::conv2d_winograd>({.ACTIVATION = static_cast<int32_t>(shape.activation),
+                                                              .HAS_RESIDUAL = residual_mode,
+                                                              .DILATION = d,
+                                                              .TILES = tiles,
+                                                              .PACKED_IN = packed_in ? 1 : 0,
+                                                              .PACKED_OUT = packed_out ? 1 : 0,
+                                                              .OC_BLOCKS = blocks_per_invocation})
+               : ctx.pipelines.get<shaders::conv2d>({.KERNEL = shape.kernel,
+                                                     .ACTIVATION = static_cast<int32_t>(shape.activation),
+                                                     .HAS_RESIDUAL = shape.residual ? 1 : 0,
+                                                     .STRIDE = shape.stride,
+                                                     .DILATION = shape.dilation,
+                                                     .OC_VECS = tiling.oc_vecs});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
@@ -110,13 +97,25 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                           VK_FORMAT_R32_SFLOAT)
             : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradParams<Params> pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
-                               args.in_h, args.in_w, shape.out_channels, out_h, out_w, shape.padding,
-                               i32(packed_in ? in_stride / 4 : in_stride), i32(out_stride), i32(res_stride), oc_groups},
-                              strips_x};
+    const shaders::conv2d::Params pc{.in_base = i32(in.base),
+                                     .out_base = i32(out.base),
+                                     .res_base = i32(res.base),
+                                     .w_base = i32(w.base),
+                                     .e_base = i32(e.base),
+                                     .in_c = shape.in_channels,
+                                     .in_h = args.in_h,
+                                     .in_w = args.in_w,
+                                     .out_c = shape.out_channels,
+                                     .out_h = out_h,
+                                     .out_w = out_w,
+                                     .pad = shape.padding,
+                                     .in_batch_stride = i32(packed_in ? in_stride / 4 : in_stride),
+                                     .out_batch_stride = i32(out_stride),
+                                     .res_batch_stride = i32(res_stride),
+                                     .oc_groups = oc_groups,
+                                     .strips_x = strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), invocations_x, 1,
-                          static_cast<size_t>(count) * oc_groups);
+    ctx.recorder.dispatch(pipeline, bindings, pc, invocations_x, 1, static_cast<size_t>(count) * oc_groups);
   }
 }
 

@@ -8,19 +8,9 @@
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
-namespace {
 
-// conv3d.comp's push-constant block, field for field; conv3d_winograd.comp's is
-// WinogradParams<Params>.
-struct Params {
-  int32_t in_base, out_base, res_base;
-  int32_t w_base, e_base;
-  int32_t in_c, out_c, depth, h, w;
-  int32_t first_label, in_label_first, out_label_first;
-  int32_t oc_groups;  // the z dimension's groups of output channels per batch item (label)
-};
-
-}  // namespace
+// Both shaders include conv3d_params.glsl: one Params fills either.
+static_assert(shaders::conv3d::params_layout == shaders::conv3d_winograd::params_layout);
 
 void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& weights, const Conv3dArgs& args) {
   if (shape.activation == Activation::LeakyReLU)
@@ -45,7 +35,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   if (shape.residual_before_activation && (!shape.residual || !winograd))
     throw Error(ErrorCode::InvalidArgument,
                 "conv3d: a residual before the activation needs a residual and Winograd weights");
-  const uint32_t residual_mode = !shape.residual ? 0u : shape.residual_before_activation ? 2u : 1u;
+  const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
   if ((packed_in || packed_out) && !winograd)
     throw Error(ErrorCode::InvalidArgument, "conv3d: packed channel layouts need Winograd weights");
   if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
@@ -60,16 +50,15 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 
   const auto& pipeline =
-      winograd
-          ? ctx.pipelines.get(shaders::conv3d_winograd, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
-                                                         {"HAS_RESIDUAL", residual_mode},
-                                                         {"TILES", static_cast<uint32_t>(tiles)},
-                                                         {"PACKED_IN", packed_in ? 1u : 0u},
-                                                         {"PACKED_OUT", packed_out ? 1u : 0u},
-                                                         {"OC_BLOCKS", static_cast<uint32_t>(blocks_per_invocation)}})
-          : ctx.pipelines.get(shaders::conv3d, {{"ACTIVATION", static_cast<uint32_t>(shape.activation)},
-                                                {"HAS_RESIDUAL", shape.residual ? 1u : 0u},
-                                                {"OC_VECS", static_cast<uint32_t>(tiling.oc_vecs)}});
+      winograd ? ctx.pipelines.get<shaders::conv3d_winograd>({.ACTIVATION = static_cast<int32_t>(shape.activation),
+                                                              .HAS_RESIDUAL = residual_mode,
+                                                              .TILES = tiles,
+                                                              .PACKED_IN = packed_in ? 1 : 0,
+                                                              .PACKED_OUT = packed_out ? 1 : 0,
+                                                              .OC_BLOCKS = blocks_per_invocation})
+               : ctx.pipelines.get<shaders::conv3d>({.ACTIVATION = static_cast<int32_t>(shape.activation),
+                                                     .HAS_RESIDUAL = shape.residual ? 1 : 0,
+                                                     .OC_VECS = tiling.oc_vecs});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
@@ -87,12 +76,23 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                                    VK_FORMAT_R32_SFLOAT)
                                      : in;  // unused by the shader; any texel binding will do
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
-    WinogradParams<Params> pc{{i32(in.base), i32(out.base), i32(res.base), i32(w.base), i32(e.base), shape.in_channels,
-                               shape.out_channels, args.depth, args.h, args.w, d0, in_first, d0, oc_groups},
-                              strips_x};
+    const shaders::conv3d::Params pc{.in_base = i32(in.base),
+                                     .out_base = i32(out.base),
+                                     .res_base = i32(res.base),
+                                     .w_base = i32(w.base),
+                                     .e_base = i32(e.base),
+                                     .in_c = shape.in_channels,
+                                     .out_c = shape.out_channels,
+                                     .depth = args.depth,
+                                     .h = args.h,
+                                     .w = args.w,
+                                     .first_label = d0,
+                                     .in_label_first = in_first,
+                                     .out_label_first = d0,
+                                     .oc_groups = oc_groups,
+                                     .strips_x = strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, winograd ? sizeof(pc) : sizeof(pc.base), invocations_x, 1,
-                          static_cast<size_t>(d1 - d0) * oc_groups);
+    ctx.recorder.dispatch(pipeline, bindings, pc, invocations_x, 1, static_cast<size_t>(d1 - d0) * oc_groups);
   }
 }
 

@@ -95,14 +95,6 @@ ConvTiling conv_tiling(int out_channels);
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding);
 
-// The Winograd shaders' push constants: the direct shader's block, then the
-// number of strips per tile row.
-template <typename DirectParams>
-struct WinogradParams {
-  DirectParams base;
-  int32_t strips_x;
-};
-
 // Pixels of a row each invocation of the direct conv2d / conv3d shaders computes.
 constexpr int kDirectPixelsPerInvocation = 16;
 

@@ -5,21 +5,23 @@
 namespace vkdps::ops {
 namespace {
 
-// The shader's push-constant block, field for field.
-struct Params {
-  uint32_t in1_base, in2_base, stats_base, out1_base, out2_base;
-  int32_t h, w, planes;
-  float eps;
-};
-void guided_stage(OpContext& ctx, uint32_t stage, DeviceSpan in1, DeviceSpan in2, DeviceSpan stats, DeviceSpan out1,
+void guided_stage(OpContext& ctx, int32_t stage, DeviceSpan in1, DeviceSpan in2, DeviceSpan stats, DeviceSpan out1,
                   DeviceSpan out2, int planes, int h, int w, float eps) {
   const size_t n = static_cast<size_t>(planes) * h * w, plane = static_cast<size_t>(h) * w;
   BoundSpan i1 = bind_span(ctx.device, in1.sub(0, n), false), i2 = bind_span(ctx.device, in2.sub(0, n), false);
   BoundSpan s = bind_span(ctx.device, stats.sub(0, 3 * plane), false);
   BoundSpan o1 = bind_span(ctx.device, out1.sub(0, n), true), o2 = bind_span(ctx.device, out2.sub(0, n), true);
-  Params pc{i1.base, i2.base, s.base, o1.base, o2.base, h, w, planes, eps};
+  const shaders::guided_filter::Params pc{.in1_base = i1.base,
+                                          .in2_base = i2.base,
+                                          .stats_base = s.base,
+                                          .out1_base = o1.base,
+                                          .out2_base = o2.base,
+                                          .h = h,
+                                          .w = w,
+                                          .planes = planes,
+                                          .eps = eps};
   const vk::BufferBinding bindings[] = {i1.binding, i2.binding, s.binding, o1.binding, o2.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::guided_filter, {{"STAGE", stage}}), bindings, &pc, sizeof(pc), w, h,
+  ctx.recorder.dispatch(ctx.pipelines.get<shaders::guided_filter>({.STAGE = stage}), bindings, pc, w, h,
                         static_cast<uint32_t>(planes));
 }
 

@@ -8,19 +8,6 @@
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
-namespace {
-
-// The shader's push-constant block, field for field.
-struct Params {
-  float m0[4], m1[4], m2[4];
-  uint32_t ref_base, src_base, out_base;
-  int32_t c_ref, c_src, h, w;
-  int32_t labels, first_label, out_label_first;
-  float min_depth;
-};
-
-}  // namespace
-
 PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref, const std::array<double, 9>& K_src,
                                         const std::array<double, 9>& R, const std::array<double, 3>& t) {
   using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
@@ -49,33 +36,32 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
   DeviceSpan ref_span = args.c_ref > 0 ? args.reference.sub(0, args.c_ref * plane) : args.source.sub(0, plane);
   BoundSpan ref = bind_span(ctx.device, ref_span, false);
   BoundSpan src = bind_span(ctx.device, args.source.sub(0, args.c_src * plane), false);
-  const auto& pipeline = ctx.pipelines.get(shaders::plane_sweep_warp, {});
+  const auto& pipeline = ctx.pipelines.get<shaders::plane_sweep_warp>();
+  // The rows of M in xyz and k in w.
+  auto row = [&](int r) {
+    return std::array<float, 4>{static_cast<float>(g.m[3 * r]), static_cast<float>(g.m[3 * r + 1]),
+                                static_cast<float>(g.m[3 * r + 2]), static_cast<float>(g.k[r])};
+  };
   for (int l0 = args.first_label; l0 < args.first_label + args.label_count; l0 += chunk) {
     const int count = std::min(chunk, args.first_label + args.label_count - l0);
     BoundSpan out =
         bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
-    Params pc{};
-    for (int c = 0; c < 3; ++c) {
-      pc.m0[c] = static_cast<float>(g.m[c]);
-      pc.m1[c] = static_cast<float>(g.m[3 + c]);
-      pc.m2[c] = static_cast<float>(g.m[6 + c]);
-    }
-    pc.m0[3] = static_cast<float>(g.k[0]);
-    pc.m1[3] = static_cast<float>(g.k[1]);
-    pc.m2[3] = static_cast<float>(g.k[2]);
-    pc.ref_base = ref.base;
-    pc.src_base = src.base;
-    pc.out_base = out.base;
-    pc.c_ref = args.c_ref;
-    pc.c_src = args.c_src;
-    pc.h = args.h;
-    pc.w = args.w;
-    pc.labels = args.labels;
-    pc.first_label = l0;
-    pc.out_label_first = l0;
-    pc.min_depth = args.min_depth;
+    const shaders::plane_sweep_warp::Params pc{.m0 = row(0),
+                                               .m1 = row(1),
+                                               .m2 = row(2),
+                                               .ref_base = ref.base,
+                                               .src_base = src.base,
+                                               .out_base = out.base,
+                                               .c_ref = args.c_ref,
+                                               .c_src = args.c_src,
+                                               .h = args.h,
+                                               .w = args.w,
+                                               .labels = args.labels,
+                                               .first_label = l0,
+                                               .out_label_first = l0,
+                                               .min_depth = args.min_depth};
     const vk::BufferBinding bindings[] = {ref.binding, src.binding, out.binding};
-    ctx.recorder.dispatch(pipeline, bindings, &pc, sizeof(pc), args.w, args.h, static_cast<uint32_t>(count));
+    ctx.recorder.dispatch(pipeline, bindings, pc, args.w, args.h, static_cast<uint32_t>(count));
   }
 }
 

@@ -3,21 +3,13 @@
 #include "shaders/unpack_rgba8.hpp"
 
 namespace vkdps::ops {
-namespace {
-
-// The shader's push-constant block, field for field.
-struct Params {
-  uint32_t in_base, out_base, count;
-};
-
-}  // namespace
-
 void record_unpack_rgba8(OpContext& ctx, DeviceSpan pixels, DeviceSpan planes, size_t count) {
   BoundSpan in = bind_span(ctx.device, pixels.sub(0, count), false);
   BoundSpan out = bind_span(ctx.device, planes.sub(0, 3 * count), true);
-  Params pc{in.base, out.base, static_cast<uint32_t>(count)};
+  const shaders::unpack_rgba8::Params pc{
+      .in_base = in.base, .out_base = out.base, .count = static_cast<uint32_t>(count)};
   const vk::BufferBinding bindings[] = {in.binding, out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::unpack_rgba8, {}), bindings, &pc, sizeof(pc), count, 1, 1);
+  ctx.recorder.dispatch(ctx.pipelines.get<shaders::unpack_rgba8>(), bindings, pc, count, 1, 1);
 }
 
 std::vector<uint32_t> pack_rgba8(const uint8_t* rgb, size_t count) {

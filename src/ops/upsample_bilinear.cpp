@@ -3,32 +3,21 @@
 #include "shaders/upsample_bilinear.hpp"
 
 namespace vkdps::ops {
-namespace {
-
-// The shader's push-constant block, field for field.
-struct Params {
-  uint32_t in_base, out_base;
-  int32_t channels, in_h, in_w, out_h, out_w;
-  float scale_y, scale_x;
-};
-
-}  // namespace
-
 void record_upsample_bilinear(OpContext& ctx, DeviceSpan input, DeviceSpan output, int channels, int in_h, int in_w,
                               int out_h, int out_w) {
   BoundSpan in = bind_span(ctx.device, input.sub(0, static_cast<size_t>(channels) * in_h * in_w), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, static_cast<size_t>(channels) * out_h * out_w), true);
-  Params pc{in.base,
-            out.base,
-            channels,
-            in_h,
-            in_w,
-            out_h,
-            out_w,
-            static_cast<float>(in_h) / out_h,
-            static_cast<float>(in_w) / out_w};
+  const shaders::upsample_bilinear::Params pc{.in_base = in.base,
+                                              .out_base = out.base,
+                                              .channels = channels,
+                                              .in_h = in_h,
+                                              .in_w = in_w,
+                                              .out_h = out_h,
+                                              .out_w = out_w,
+                                              .scale_y = static_cast<float>(in_h) / out_h,
+                                              .scale_x = static_cast<float>(in_w) / out_w};
   const vk::BufferBinding bindings[] = {in.binding, out.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::upsample_bilinear, {}), bindings, &pc, sizeof(pc), out_w, out_h,
+  ctx.recorder.dispatch(ctx.pipelines.get<shaders::upsample_bilinear>(), bindings, pc, out_w, out_h,
                         static_cast<uint32_t>(channels));
 }
 

@@ -6,17 +6,6 @@
 #include <string>
 
 namespace vkdps::ops {
-namespace {
-
-// The shader's push-constant block, field for field.
-struct Params {
-  uint32_t ref_base, warped_base, cost_base;
-  int32_t h, w, labels, radius, accumulate;
-  float weight;
-};
-
-}  // namespace
-
 void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
   if (args.radius < 1 || args.radius > kMaxZnccRadius)
     throw Error(ErrorCode::LimitExceeded, "zncc cost: the window radius must be 1.." + std::to_string(kMaxZnccRadius) +
@@ -28,11 +17,18 @@ void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args) {
   BoundSpan warped = bind_span(ctx.device, args.warped.sub(0, args.labels * plane), false);
   // Read-modify-write when accumulating.
   BoundSpan cost = bind_span(ctx.device, args.cost.sub(0, args.labels * plane), true);
-  Params pc{ref.base,   warped.base, cost.base, args.h, args.w, args.labels, args.radius, args.accumulate ? 1 : 0,
-            args.weight};
+  const shaders::zncc_cost::Params pc{.ref_base = ref.base,
+                                      .warped_base = warped.base,
+                                      .cost_base = cost.base,
+                                      .h = args.h,
+                                      .w = args.w,
+                                      .labels = args.labels,
+                                      .radius = args.radius,
+                                      .accumulate = args.accumulate ? 1 : 0,
+                                      .weight = args.weight};
   const vk::BufferBinding bindings[] = {ref.binding, warped.binding, cost.binding};
-  ctx.recorder.dispatch(ctx.pipelines.get(shaders::zncc_cost, {}), bindings, &pc, sizeof(pc), div_up(args.w, kRun),
-                        args.h, static_cast<uint32_t>(args.labels));
+  ctx.recorder.dispatch(ctx.pipelines.get<shaders::zncc_cost>(), bindings, pc, div_up(args.w, kRun), args.h,
+                        static_cast<uint32_t>(args.labels));
 }
 
 }  // namespace vkdps::ops

@@ -16,14 +16,16 @@
 #include <functional>
 #include <map>
 #include <set>
-#include <tuple>
 #include <span>
+#include <tuple>
+#include <type_traits>
 #include <vector>
+
+#include "vk/pipeline.hpp"
 
 namespace vkdps::vk {
 
 class Device;
-class ComputePipeline;
 
 // A range of a buffer bound to one of a shader's bindings. A storage-buffer
 // binding leaves texel_format undefined; a uniform-texel-buffer binding names
@@ -59,6 +61,13 @@ class CommandRecorder {
   // push-constant block.
   void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings, const void* push_constants,
                 uint32_t push_size, size_t invocations_x, size_t invocations_y, size_t invocations_z);
+  // The same with the shader's generated push-constant struct (shaders::<name>::Params).
+  template <typename Params>
+  void dispatch(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings, const Params& params,
+                size_t invocations_x, size_t invocations_y, size_t invocations_z) {
+    static_assert(std::is_trivially_copyable_v<Params> && Params::size_bytes <= kPushConstantBytes);
+    dispatch(pipeline, bindings, &params, Params::size_bytes, invocations_x, invocations_y, invocations_z);
+  }
   void copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset, VkDeviceSize size);
   // Fills `size` bytes (a multiple of 4) with a 32-bit pattern.
   void fill(VkBuffer buffer, VkDeviceSize offset, VkDeviceSize size, uint32_t pattern);

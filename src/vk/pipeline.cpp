@@ -167,29 +167,17 @@ void PipelineCache::work() {
   }
 }
 
-const ComputePipeline& PipelineCache::get(const ShaderCode& shader, std::initializer_list<Specialization> constants) {
+const ComputePipeline& PipelineCache::get(const ShaderCode& shader, std::span<const uint32_t> values) {
   std::lock_guard<std::mutex> lock(mutex_);
   auto known = interfaces_.find(shader.name);
   if (known == interfaces_.end())
     known = interfaces_.emplace(shader.name, reflect_shader(shader.name, shader.words, shader.size_bytes)).first;
-  const auto& names = known->second.specialization_names;
-  std::vector<uint32_t> specialization(names.size());
-  std::vector<bool> given(names.size(), false);
-  for (const Specialization& constant : constants) {
-    const size_t id = std::find(names.begin(), names.end(), constant.name) - names.begin();
-    if (id == names.size())
-      throw Error(ErrorCode::InvalidArgument,
-                  "shader " + std::string(shader.name) + " has no specialization constant " + constant.name);
-    if (given[id])
-      throw Error(ErrorCode::InvalidArgument,
-                  "shader " + std::string(shader.name) + ": specialization constant " + constant.name + " given twice");
-    specialization[id] = constant.value;
-    given[id] = true;
-  }
-  for (size_t id = 0; id < names.size(); ++id)
-    if (!given[id])
-      throw Error(ErrorCode::InvalidArgument,
-                  "shader " + std::string(shader.name) + ": specialization constant " + names[id] + " was not given");
+  const size_t declared = known->second.specialization_constants.size();
+  if (values.size() != declared)
+    throw Error(ErrorCode::InvalidArgument, "shader " + std::string(shader.name) + " has " + std::to_string(declared) +
+                                                " specialization constants, " + std::to_string(values.size()) +
+                                                " were given");
+  std::vector<uint32_t> specialization(values.begin(), values.end());
   auto key = std::make_pair(std::string(shader.name), specialization);
   auto it = pipelines_.find(key);
   if (it != pipelines_.end()) {

@@ -1,9 +1,9 @@
 // Compute pipelines. Every vkdps shader binds N buffers at set 0, bindings
 // 0..N-1 (storage buffers, or uniform texel buffers where the shader says so),
 // and takes one push-constant block of at most 128 bytes; specialization
-// constants are 32-bit values with ids 0..K-1, which the host names as the
-// GLSL does. The pipeline reads all of that from the shader's SPIR-V
-// (shader_interface.hpp).
+// constants are 32-bit values with ids 0..K-1. The pipeline reads all of that
+// from the shader's SPIR-V (shader_interface.hpp); the host passes the
+// constants as the shader's generated Constants struct (cmake/EmbedShaders.cmake).
 #pragma once
 
 #include <vulkan/vulkan.h>
@@ -13,7 +13,7 @@
 #include <cstdint>
 #include <deque>
 #include <exception>
-#include <initializer_list>
+#include <span>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -30,18 +30,11 @@ class Device;
 // The push-constant range every pipeline layout declares (Vulkan's guaranteed minimum).
 inline constexpr uint32_t kPushConstantBytes = 128;
 
-// A shader's SPIR-V, as cmake/EmbedShaders.cmake embeds it.
+// A shader's SPIR-V, as cmake/EmbedShaders.cmake embeds it (shaders::<name>::code).
 struct ShaderCode {
   const char* name;
   const uint32_t* words;
   size_t size_bytes;
-};
-
-// The value of the specialization constant the shader declares as `name`
-// (layout(constant_id = ...) const int name).
-struct Specialization {
-  const char* name;
-  uint32_t value;
 };
 
 // A compute pipeline. Its set and pipeline layouts are made at construction;
@@ -105,8 +98,16 @@ class PipelineCache {
   PipelineCache(const PipelineCache&) = delete;
   PipelineCache& operator=(const PipelineCache&) = delete;
 
-  // Every specialization constant of the shader must be given, by name, once.
-  const ComputePipeline& get(const ShaderCode& shader, std::initializer_list<Specialization> constants = {});
+  // The pipeline of `Shader`, a generated shaders::<name>, with these values of its
+  // specialization constants (the shader's defaults where not given).
+  template <typename Shader>
+  const ComputePipeline& get(const typename Shader::Constants& constants = {}) {
+    const auto values = constants.values();
+    return get(Shader::code, std::span<const uint32_t>(values));
+  }
+  // The same from the SPIR-V and the constants' values by constant_id, which must
+  // be as many as the shader declares.
+  const ComputePipeline& get(const ShaderCode& shader, std::span<const uint32_t> specialization);
   size_t size() const;
   // Seconds the worker threads spent creating pipelines, summed over threads
   // (reported apart from run time).

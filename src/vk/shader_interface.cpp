@@ -13,9 +13,11 @@ namespace {
 
 // The few SPIR-V opcodes, decorations and enumerants the interface is read from
 // (SPIR-V specification, section 3).
-constexpr uint32_t kOpName = 5, kOpExecutionMode = 16, kOpTypeInt = 21, kOpTypeFloat = 22, kOpTypeVector = 23,
-                   kOpTypeImage = 25, kOpTypeSampledImage = 27, kOpTypeStruct = 30, kOpTypePointer = 32,
-                   kOpVariable = 59, kOpDecorate = 71, kOpMemberDecorate = 72, kOpExecutionModeId = 331;
+constexpr uint32_t kOpName = 5, kOpMemberName = 6, kOpExecutionMode = 16, kOpTypeBool = 20, kOpTypeInt = 21,
+                   kOpTypeFloat = 22, kOpTypeVector = 23, kOpTypeImage = 25, kOpTypeSampledImage = 27,
+                   kOpTypeStruct = 30, kOpTypePointer = 32, kOpSpecConstantTrue = 48, kOpSpecConstantFalse = 49,
+                   kOpSpecConstant = 50, kOpVariable = 59, kOpDecorate = 71, kOpMemberDecorate = 72,
+                   kOpExecutionModeId = 331;
 constexpr uint32_t kMagic = 0x07230203;
 constexpr uint32_t kModeLocalSize = 17;
 constexpr uint32_t kDecorationSpecId = 1, kDecorationBinding = 33, kDecorationDescriptorSet = 34,
@@ -24,6 +26,11 @@ constexpr uint32_t kStorageUniformConstant = 0, kStoragePushConstant = 9, kStora
 constexpr uint32_t kDimBuffer = 5;
 
 uint32_t opcode(const std::vector<uint32_t>& instruction) { return instruction[0] & 0xffffu; }
+
+// A nul-terminated string packed into the words from `w` on, `words` of them.
+std::string literal_string(const uint32_t* w, uint32_t words) {
+  return std::string(reinterpret_cast<const char*>(w), strnlen(reinterpret_cast<const char*>(w), words * 4));
+}
 
 [[noreturn]] void fail(const std::string& shader, const std::string& what) {
   throw Error(ErrorCode::InvalidArgument, "shader " + shader + ": " + what);
@@ -38,6 +45,9 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
   std::map<uint32_t, std::vector<uint32_t>> types;  // result id -> the instruction's words
   std::map<uint32_t, uint32_t> binding, set, spec_id;
   std::map<uint32_t, std::string> names;
+  std::map<uint32_t, std::map<uint32_t, std::string>> member_names;  // struct -> member -> name
+  // Specialization constants by result id: (type id, default value's bits).
+  std::map<uint32_t, std::pair<uint32_t, uint32_t>> spec_constants;
   std::map<uint32_t, std::map<uint32_t, uint32_t>> member_offsets;  // struct -> member -> offset
   std::vector<std::pair<uint32_t, uint32_t>> variables;             // (pointer type, result id)
   ShaderInterface shader;
@@ -53,9 +63,20 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     switch (op) {
       case kOpName:
         need(3);
-        // A nul-terminated string packed into the words after the target.
-        names[w[1]] = std::string(reinterpret_cast<const char*>(w + 2),
-                                  strnlen(reinterpret_cast<const char*>(w + 2), (length - 2) * 4));
+        names[w[1]] = literal_string(w + 2, length - 2);
+        break;
+      case kOpMemberName:
+        need(4);
+        member_names[w[1]][w[2]] = literal_string(w + 3, length - 3);
+        break;
+      case kOpSpecConstant:
+        need(4);  // 32-bit constants have one value word
+        spec_constants[w[2]] = {w[1], w[3]};
+        break;
+      case kOpSpecConstantTrue:
+      case kOpSpecConstantFalse:
+        need(3);
+        spec_constants[w[2]] = {w[1], op == kOpSpecConstantTrue ? 1u : 0u};
         break;
       case kOpExecutionMode:
         need(3);
@@ -66,6 +87,7 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
         break;
       case kOpExecutionModeId:
         fail(name, "the workgroup size is set by specialization constants");
+      case kOpTypeBool:
       case kOpTypeInt:
       case kOpTypeFloat:
       case kOpTypeSampledImage:
@@ -73,8 +95,11 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
       case kOpTypeImage:
       case kOpTypePointer:
       case kOpTypeStruct:
-        // Up to the operand read below: width, image type; component count, Dim, pointee type.
-        need(op == kOpTypeStruct ? 2 : op == kOpTypeVector || op == kOpTypeImage || op == kOpTypePointer ? 4 : 3);
+        // Up to the operand read below: width, image type; signedness, component count, Dim,
+        // pointee type.
+        need(op == kOpTypeStruct || op == kOpTypeBool                                                ? 2
+             : op == kOpTypeVector || op == kOpTypeImage || op == kOpTypePointer || op == kOpTypeInt ? 4
+                                                                                                     : 3);
         types[w[1]] = std::vector<uint32_t>(w, w + length);
         break;
       case kOpVariable:
@@ -101,15 +126,13 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     if (it == types.end()) fail(name, "a variable of an unsupported type");
     return it->second;
   };
-  // Bytes of a scalar or vector type (all that push-constant blocks hold here).
-  auto scalar_or_vector_bytes = [&](uint32_t id) -> uint32_t {
+  // The 32-bit scalar type `id` (all that shader interfaces hold here).
+  auto scalar_type = [&](uint32_t id, const char* what) {
     const auto& t = type(id);
-    if (opcode(t) == kOpTypeVector) {
-      const auto& component = type(t[2]);
-      return t[3] * component[2] / 8;
-    }
-    if (opcode(t) == kOpTypeInt || opcode(t) == kOpTypeFloat) return t[2] / 8;
-    fail(name, "a push constant that is no scalar or vector");
+    if (opcode(t) == kOpTypeBool) return ScalarType::Bool;
+    if (opcode(t) == kOpTypeInt && t[2] == 32) return t[3] != 0 ? ScalarType::Int32 : ScalarType::Uint32;
+    if (opcode(t) == kOpTypeFloat && t[2] == 32) return ScalarType::Float32;
+    fail(name, std::string(what) + " that is no 32-bit scalar");
   };
 
   std::set<uint32_t> bindings;
@@ -117,10 +140,23 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     const auto& pointer = type(pointer_id);
     const uint32_t storage = pointer[2];
     if (storage == kStoragePushConstant) {
-      const auto& block = type(pointer[3]);
-      for (uint32_t m = 0; m + 2 < block.size(); ++m)
-        shader.push_constant_bytes =
-            std::max(shader.push_constant_bytes, member_offsets[pointer[3]][m] + scalar_or_vector_bytes(block[m + 2]));
+      const uint32_t block_id = pointer[3];
+      const auto& block = type(block_id);
+      if (opcode(block) != kOpTypeStruct) fail(name, "a push constant that is no block");
+      shader.push_block_name = names[block_id];
+      for (uint32_t m = 0; m + 2 < block.size(); ++m) {
+        PushConstantMember member;
+        member.name = member_names[block_id][m];
+        member.offset = member_offsets[block_id][m];
+        const auto& t = type(block[m + 2]);
+        const bool vector = opcode(t) == kOpTypeVector;
+        member.components = vector ? t[3] : 1;
+        member.type = scalar_type(vector ? t[2] : block[m + 2], "a push constant");
+        if (member.type == ScalarType::Bool) fail(name, "a bool push constant (it has no host layout)");
+        if (member.name.empty()) fail(name, "push constant " + std::to_string(m) + " has no name");
+        shader.push_constant_bytes = std::max(shader.push_constant_bytes, member.offset + 4 * member.components);
+        shader.push_constants.push_back(member);
+      }
       continue;
     }
     auto b = binding.find(id);
@@ -140,17 +176,22 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
   if (!bindings.empty() && *bindings.rbegin() != shader.binding_count - 1)
     fail(name, "its bindings are not 0.." + std::to_string(shader.binding_count - 1));
 
-  shader.specialization_names.resize(spec_id.size());
+  shader.specialization_constants.resize(spec_id.size());
   for (auto [id, constant_id] : spec_id) {
     if (constant_id >= spec_id.size())
       fail(name, "its specialization constant ids are not 0.." + std::to_string(spec_id.size() - 1));
     auto constant_name = names.find(id);
     if (constant_name == names.end() || constant_name->second.empty())
       fail(name, "specialization constant " + std::to_string(constant_id) + " has no name");
-    shader.specialization_names[constant_id] = constant_name->second;
+    auto constant = spec_constants.find(id);
+    if (constant == spec_constants.end())
+      fail(name, "specialization constant " + constant_name->second + " is no scalar constant");
+    shader.specialization_constants[constant_id] = {constant_name->second,
+                                                    scalar_type(constant->second.first, "a specialization constant"),
+                                                    constant->second.second};
   }
-  for (const std::string& constant : shader.specialization_names)
-    if (constant.empty())  // two constants share an id, and one id is left out
+  for (const SpecializationConstant& constant : shader.specialization_constants)
+    if (constant.name.empty())  // two constants share an id, and one id is left out
       fail(name, "its specialization constant ids are not 0.." + std::to_string(spec_id.size() - 1));
   return shader;
 }
