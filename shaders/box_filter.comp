@@ -13,8 +13,10 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = 0) const int VERTICAL = 0;
 layout(constant_id = 1) const int MULTIPLY_BY_GUIDE = 0;
 
-const int RUN = 8;
-const int MAX_RADIUS = 16;  // ops::kMaxBoxRadius
+// Constants the host reads from the generated header and never sets (the shader's
+// geometry, stated here once): specialization constants only so that they have names.
+layout(constant_id = 2) const int RUN = 8;
+layout(constant_id = 3) const int MAX_RADIUS = 16;  // the largest radius
 const int MAX_SPAN = RUN + 2 * MAX_RADIUS;
 
 layout(std430, binding = 0) readonly buffer Input { float x[]; };

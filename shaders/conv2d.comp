@@ -25,7 +25,9 @@ layout(constant_id = 4) const int DILATION = 1;
 // Output channels per invocation, in float4s: 2, or 1 for convs of at most 4 output channels.
 layout(constant_id = 5) const int OC_VECS = 2;
 
-const int PX = 16;
+// Constants the host reads from the generated header and never sets (the shader's
+// geometry, stated here once): specialization constants only so that they have names.
+layout(constant_id = 6) const int PX = 16;  // output pixels of a row per invocation
 const int TAPS = KERNEL * KERNEL;
 // Input columns one tile row spans, from the first one its taps read.
 const int SPAN = (PX - 1) * STRIDE + (KERNEL - 1) * DILATION + 1;

@@ -18,7 +18,9 @@ layout(constant_id = 1) const int HAS_RESIDUAL = 0;
 // Output channels per invocation, in float4s: 2, or 1 for convs of at most 4 output channels.
 layout(constant_id = 2) const int OC_VECS = 2;
 
-const int PX = 16;
+// Constants the host reads from the generated header and never sets (the shader's
+// geometry, stated here once): specialization constants only so that they have names.
+layout(constant_id = 3) const int PX = 16;  // output pixels of a row per invocation
 const int SPAN = PX + 2;
 
 layout(binding = 0) uniform samplerBuffer x;  // R32F

@@ -11,8 +11,10 @@
 // adding sums only, keeps the precision of the direct window sum.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
-const int RUN = 8;
-const int MAX_RADIUS = 8;  // ops::kMaxZnccRadius
+// Constants the host reads from the generated header and never sets (the shader's
+// geometry, stated here once): specialization constants only so that they have names.
+layout(constant_id = 0) const int RUN = 8;
+layout(constant_id = 1) const int MAX_RADIUS = 8;  // the largest window radius
 const int MAX_COLUMNS = RUN + 2 * MAX_RADIUS;
 
 layout(std430, binding = 0) readonly buffer Reference { float ref_img[]; };

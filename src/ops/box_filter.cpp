@@ -8,11 +8,11 @@
 namespace vkdps::ops {
 void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, DeviceSpan scratch, int planes, int h,
                        int w, int radius, const DeviceSpan* multiply_by_guide) {
-  if (radius < 0 || radius > kMaxBoxRadius)
-    throw Error(ErrorCode::LimitExceeded, "box filter: the radius must be 0.." + std::to_string(kMaxBoxRadius) +
+  // The largest radius, and the outputs each invocation computes along its pass, as the shader states them.
+  constexpr shaders::box_filter::Constants kShader{};
+  if (radius < 0 || radius > kShader.MAX_RADIUS)
+    throw Error(ErrorCode::LimitExceeded, "box filter: the radius must be 0.." + std::to_string(kShader.MAX_RADIUS) +
                                               ", is " + std::to_string(radius));
-  // Each invocation computes a run of this many outputs along its pass (box_filter.comp).
-  constexpr int kRun = 8;
   const size_t n = static_cast<size_t>(planes) * h * w;
   const int32_t guided = multiply_by_guide ? 1 : 0;
   BoundSpan in = bind_span(ctx.device, input.sub(0, n), false);
@@ -29,7 +29,7 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
                                                .radius = radius};
   const vk::BufferBinding pass0[] = {in.binding, guide.binding, tmp_out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get<shaders::box_filter>({.VERTICAL = 0, .MULTIPLY_BY_GUIDE = guided}), pass0,
-                        horizontal, div_up(w, kRun), h, static_cast<uint32_t>(planes));
+                        horizontal, div_up(w, kShader.RUN), h, static_cast<uint32_t>(planes));
   BoundSpan tmp_in = bind_span(ctx.device, scratch.sub(0, n), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, n), true);
   const shaders::box_filter::Params vertical{.in_base = tmp_in.base,
@@ -41,7 +41,7 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
                                              .radius = radius};
   const vk::BufferBinding pass1[] = {tmp_in.binding, tmp_in.binding, out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get<shaders::box_filter>({.VERTICAL = 1, .MULTIPLY_BY_GUIDE = 0}), pass1,
-                        vertical, w, div_up(h, kRun), static_cast<uint32_t>(planes));
+                        vertical, w, div_up(h, kShader.RUN), static_cast<uint32_t>(planes));
 }
 
 }  // namespace vkdps::ops

@@ -85,7 +85,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
   const size_t invocations_x = winograd ? static_cast<size_t>(strips_x) * tile_rows
-                                        : static_cast<size_t>(div_up(out_w, kDirectPixelsPerInvocation)) * out_h;
+                                        : static_cast<size_t>(div_up(out_w, shaders::conv2d::Constants{}.PX)) * out_h;
   for (int n0 = 0; n0 < args.batch; n0 += per_dispatch) {
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),

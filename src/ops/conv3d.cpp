@@ -63,7 +63,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
   const size_t invocations_x = winograd ? static_cast<size_t>(strips_x) * div_up(args.h, 2)
-                                        : static_cast<size_t>(div_up(args.w, kDirectPixelsPerInvocation)) * args.h;
+                                        : static_cast<size_t>(div_up(args.w, shaders::conv3d::Constants{}.PX)) * args.h;
   for (int d0 = 0; d0 < args.depth; d0 += chunk) {
     const int d1 = std::min(args.depth, d0 + chunk);
     const int in_first = std::max(0, d0 - 1), in_last = std::min(args.depth, d1 + 1);

@@ -95,7 +95,4 @@ ConvTiling conv_tiling(int out_channels);
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding);
 
-// Pixels of a row each invocation of the direct conv2d / conv3d shaders computes.
-constexpr int kDirectPixelsPerInvocation = 16;
-
 }  // namespace vkdps::ops

@@ -14,10 +14,8 @@ struct ZnccCostArgs {
   float weight = 1.0f;      // e.g. 1 / number of source views
 };
 
-// The largest window radius the shader holds column sums for (MAX_RADIUS in
-// zncc_cost.comp); record_zncc_cost throws LimitExceeded beyond it.
-inline constexpr int kMaxZnccRadius = 8;
-
+// Throws LimitExceeded for a radius beyond the largest the shader holds column
+// sums for (MAX_RADIUS in zncc_cost.comp).
 void record_zncc_cost(OpContext& ctx, const ZnccCostArgs& args);
 
 }  // namespace vkdps::ops
