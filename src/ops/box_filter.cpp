@@ -20,28 +20,24 @@ void record_box_filter(OpContext& ctx, DeviceSpan input, DeviceSpan output, Devi
   BoundSpan guide = multiply_by_guide
                         ? bind_span(ctx.device, multiply_by_guide->sub(0, static_cast<size_t>(h) * w), false)
                         : in;  // unused by the shader
-  const shaders::box_filter::Params horizontal{.in_base = in.base,
-                                               .guide_base = guide.base,
-                                               .out_base = tmp_out.base,
-                                               .h = h,
-                                               .w = w,
-                                               .planes = planes,
-                                               .radius = radius};
+  // The two passes differ in their buffers only.
+  auto params = [&](const BoundSpan& from, const BoundSpan& guide_span, const BoundSpan& to) {
+    return shaders::box_filter::Params{.in_base = from.base,
+                                       .guide_base = guide_span.base,
+                                       .out_base = to.base,
+                                       .h = h,
+                                       .w = w,
+                                       .planes = planes,
+                                       .radius = radius};
+  };
   const vk::BufferBinding pass0[] = {in.binding, guide.binding, tmp_out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get<shaders::box_filter>({.VERTICAL = 0, .MULTIPLY_BY_GUIDE = guided}), pass0,
-                        horizontal, div_up(w, kShader.RUN), h, static_cast<uint32_t>(planes));
+                        params(in, guide, tmp_out), div_up(w, kShader.RUN), h, static_cast<uint32_t>(planes));
   BoundSpan tmp_in = bind_span(ctx.device, scratch.sub(0, n), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, n), true);
-  const shaders::box_filter::Params vertical{.in_base = tmp_in.base,
-                                             .guide_base = tmp_in.base,
-                                             .out_base = out.base,
-                                             .h = h,
-                                             .w = w,
-                                             .planes = planes,
-                                             .radius = radius};
   const vk::BufferBinding pass1[] = {tmp_in.binding, tmp_in.binding, out.binding};
   ctx.recorder.dispatch(ctx.pipelines.get<shaders::box_filter>({.VERTICAL = 1, .MULTIPLY_BY_GUIDE = 0}), pass1,
-                        vertical, w, div_up(h, kShader.RUN), static_cast<uint32_t>(planes));
+                        params(tmp_in, tmp_in, out), w, div_up(h, kShader.RUN), static_cast<uint32_t>(planes));
 }
 
 }  // namespace vkdps::ops
