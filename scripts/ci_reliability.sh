@@ -30,14 +30,15 @@ asan_options=check_initialization_order=1:strict_init_order=1:detect_stack_use_a
 export UBSAN_OPTIONS=print_stacktrace=1
 # LeakSanitizer runs on the tests that need no Vulkan device (host code: scene,
 # image, depth, .npy and weights readers and writers, the fuzz regressions,
-# input validation, the checkpoint reader and converter). In a process that
+# input validation, the checkpoint reader and converter, the weights reader
+# with each of its allocations failing in turn). In a process that
 # compiles pipelines on lavapipe, LLVM 15 inside Mesa leaves 7-11 KB in 19-31
 # blocks that it never frees (indirect leaks only, allocated by libLLVM, whose
 # stacks read "<unknown module>" once the loader has unloaded lavapipe at
 # vkDestroyInstance), so those tests run with detect_leaks=0; leaks on the
 # device paths are checked by valgrind on the CLI below (leak_check.sh) and
 # undestroyed Vulkan objects by the validation layer.
-host_only='^(Scene|Image|DepthIo|Metrics|AtomicFile|WeightsFile|WeightsFileParse|DpsnetSchema|Npy|ConvertCheckpoint|Unpickler|TorchCheckpoint|WeightsLoad|HalfFloat|FuzzRegressions|DpsnetInputTest|ParityMeasureTest)\.'
+host_only='^((Scene|Image|DepthIo|Metrics|AtomicFile|WeightsFile|WeightsFileParse|DpsnetSchema|Npy|ConvertCheckpoint|Unpickler|TorchCheckpoint|WeightsLoad|HalfFloat|FuzzRegressions|DpsnetInputTest|ParityMeasureTest)\.|HostAllocation\.WeightsLoad$)'
 ASAN_OPTIONS=$asan_options:detect_leaks=1 \
   ctest --test-dir build-asan --output-on-failure -j "$(nproc)" -R "$host_only"
 step_done "sanitizer test suite, host-only tests with LeakSanitizer"

@@ -101,3 +101,7 @@ target_include_directories(test_sync_validation PRIVATE ${VKDPS_GENERATED})
 add_dependencies(test_sync_validation vkdps_shaders)
 # Scene reconstruction without a device: pairs, view selection, fusion, the COLMAP workspace.
 vkdps_add_test(test_recon test_recon.cpp)
+# Every API entry point with its k-th host allocation failing, k = 1, 2, ...:
+# vkdps::Error(OutOfMemory) or success, never another exception (this binary
+# replaces the global operator new).
+vkdps_add_test(test_host_allocation test_host_allocation.cpp)

@@ -165,6 +165,8 @@ VkDescriptorSet CommandRecorder::allocate_set(VkDescriptorSetLayout layout) {
       info.maxSets = kSetsPerPool;
       info.poolSizeCount = 2;
       info.pPoolSizes = sizes;
+      // Room for the pool first, so that exhausted host memory cannot leak it.
+      descriptor_pools_.reserve(descriptor_pools_.size() + 1);
       VkDescriptorPool pool;
       check(create_unless_host_fault([&] { return vkCreateDescriptorPool(device_.handle(), &info, nullptr, &pool); }),
             "vkCreateDescriptorPool");
@@ -192,10 +194,16 @@ VkBufferView CommandRecorder::view_of(const BufferBinding& b) {
   info.format = b.texel_format;
   info.offset = b.offset;
   info.range = b.range;
-  VkBufferView view;
-  check(create_unless_host_fault([&] { return vkCreateBufferView(device_.handle(), &info, nullptr, &view); }),
-        "vkCreateBufferView");
-  views_.emplace(key, view);
+  // The entry first, so that exhausted host memory cannot leak the view.
+  it = views_.emplace(key, VK_NULL_HANDLE).first;
+  VkBufferView view = VK_NULL_HANDLE;
+  const VkResult result =
+      create_unless_host_fault([&] { return vkCreateBufferView(device_.handle(), &info, nullptr, &view); });
+  if (result != VK_SUCCESS) {
+    views_.erase(it);
+    throw_vk_error(result, "vkCreateBufferView");
+  }
+  it->second = view;
   return view;
 }
 

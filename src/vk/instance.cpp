@@ -2,6 +2,8 @@
 
 #include <cstdio>
 #include <cstring>
+#include <new>
+#include <utility>
 
 #include "vk/check.hpp"
 
@@ -109,14 +111,17 @@ VKAPI_ATTR VkBool32 VKAPI_CALL Instance::on_message(VkDebugUtilsMessageSeverityF
                                                     const VkDebugUtilsMessengerCallbackDataEXT* data, void* user) {
   auto* self = static_cast<Instance*>(user);
   const char* level = (severity & VK_DEBUG_UTILS_MESSAGE_SEVERITY_ERROR_BIT_EXT) ? "error" : "warning";
-  std::string text =
-      std::string("[validation ") + level + "] " + (data && data->pMessage ? data->pMessage : "(no message)");
+  const char* message = data && data->pMessage ? data->pMessage : "(no message)";
   self->message_count_.fetch_add(1);
-  {
+  // Called by the layer, through which no exception may pass: with host memory
+  // exhausted the message is printed (and counted) but not kept.
+  try {
+    std::string text = std::string("[validation ") + level + "] " + message;
     std::lock_guard<std::mutex> lock(self->messages_mutex_);
-    self->messages_.push_back(text);
+    self->messages_.push_back(std::move(text));
+  } catch (const std::bad_alloc&) {
   }
-  if (self->print_messages_) std::fprintf(stderr, "%s\n", text.c_str());
+  if (self->print_messages_) std::fprintf(stderr, "[validation %s] %s\n", level, message);
   return VK_FALSE;
 }
 

@@ -1,6 +1,7 @@
 #include "vk/memory_allocator.hpp"
 
 #include <algorithm>
+#include <new>
 #include <string>
 
 #include "vk/check.hpp"
@@ -53,10 +54,13 @@ bool MemoryAllocator::try_place(Block& block, VkDeviceSize size, VkDeviceSize al
     VkDeviceSize start = align_up(it->first, alignment);
     VkDeviceSize end = it->first + it->second;
     if (start + size > end) continue;
-    VkDeviceSize range_start = it->first;
-    block.free_ranges.erase(it);
-    if (start > range_start) block.free_ranges[range_start] = start - range_start;
-    if (start + size < end) block.free_ranges[start + size] = end - (start + size);
+    // The rest of the range is inserted before the range shrinks or goes, so
+    // that a failed insertion (host memory exhausted) leaves the block as it was.
+    if (start + size < end) block.free_ranges.emplace(start + size, end - (start + size));
+    if (start > it->first)
+      it->second = start - it->first;
+    else
+      block.free_ranges.erase(it);
     block.used += size;
     *offset = start;
     return true;
@@ -104,7 +108,14 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   VkMemoryAllocateInfo info{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
   info.allocationSize = new_size;
   info.memoryTypeIndex = type;
+  // The host memory the new block needs is allocated before its device memory,
+  // so that exhausted host memory cannot leak the VkDeviceMemory: the block, its
+  // free range (sized below) and its slot in blocks_ (a null one is a free slot).
   auto block = std::make_unique<Block>();
+  block->free_ranges[0] = 0;
+  uint32_t index = 0;
+  while (index < blocks_.size() && blocks_[index]) ++index;
+  if (index == blocks_.size()) blocks_.emplace_back();
   VkResult result = vkAllocateMemory(device_.handle(), &info, nullptr, &block->memory);
   if (result != VK_SUCCESS && new_size > size) {
     // Fragmented or nearly full heap: retry with exactly what is needed.
@@ -115,7 +126,7 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
     throw_vk_error(result, ("vkAllocateMemory(" + std::to_string(new_size) + " bytes)").c_str());
   block->size = new_size;
   block->memory_type = type;
-  block->free_ranges[0] = new_size;
+  block->free_ranges.begin()->second = new_size;
   const auto flags = device_.memory_properties().memoryTypes[type].propertyFlags;
   // Map only coherent memory: the host paths then need no flush or invalidate.
   const VkMemoryPropertyFlags mappable = VK_MEMORY_PROPERTY_HOST_VISIBLE_BIT | VK_MEMORY_PROPERTY_HOST_COHERENT_BIT;
@@ -129,35 +140,45 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   allocated_ += new_size;
   peak_ = std::max(peak_, allocated_);
 
-  uint32_t index = 0;
-  while (index < blocks_.size() && blocks_[index]) ++index;
-  if (index == blocks_.size()) blocks_.emplace_back();
   blocks_[index] = std::move(block);
   VkDeviceSize offset = 0;
   try_place(*blocks_[index], size, alignment, &offset);
   return make_allocation(index, offset);
 }
 
-void MemoryAllocator::free(const Allocation& allocation) {
+void MemoryAllocator::free(const Allocation& allocation) noexcept {
   if (allocation.memory == VK_NULL_HANDLE) return;
   std::lock_guard<std::mutex> lock(mutex_);
   Block& block = *blocks_[allocation.block];
   auto& ranges = block.free_ranges;
-  VkDeviceSize start = allocation.offset, size = allocation.size;
+  // Buffers are freed by destructors, so this must not throw: the range joins a
+  // free neighbour in place, or reuses the node of the one after it, and only a
+  // range with no free neighbour needs a new node. Should that allocation fail
+  // (host memory exhausted), the range stays unusable until the block is empty
+  // and released whole; `used` is right either way.
+  const VkDeviceSize start = allocation.offset;
+  VkDeviceSize size = allocation.size;
+  std::map<VkDeviceSize, VkDeviceSize>::node_type node;
   auto next = ranges.lower_bound(start);
   if (next != ranges.end() && start + size == next->first) {
     size += next->second;
-    next = ranges.erase(next);
+    const auto after = std::next(next);
+    node = ranges.extract(next);
+    next = after;
   }
-  if (next != ranges.begin()) {
-    auto prev = std::prev(next);
-    if (prev->first + prev->second == start) {
-      start = prev->first;
-      size += prev->second;
-      ranges.erase(prev);
+  const auto prev = next == ranges.begin() ? ranges.end() : std::prev(next);
+  if (prev != ranges.end() && prev->first + prev->second == start) {
+    prev->second += size;
+  } else if (node) {
+    node.key() = start;
+    node.mapped() = size;
+    ranges.insert(std::move(node));
+  } else {
+    try {
+      ranges.emplace(start, size);
+    } catch (const std::bad_alloc&) {
     }
   }
-  ranges[start] = size;
   block.used -= allocation.size;
   if (block.used == 0) {
     // Give empty blocks back so the reported footprint follows the live set.

@@ -36,7 +36,7 @@ class MemoryAllocator {
   MemoryAllocator& operator=(const MemoryAllocator&) = delete;
 
   Allocation allocate(const VkMemoryRequirements& requirements, MemoryKind kind);
-  void free(const Allocation& allocation);
+  void free(const Allocation& allocation) noexcept;  // from destructors: never throws
 
   // Bytes of VkDeviceMemory currently allocated, and the most ever at once.
   VkDeviceSize allocated_bytes() const;

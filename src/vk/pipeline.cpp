@@ -51,47 +51,52 @@ ComputePipeline::ComputePipeline(const Device& device, const ShaderCode& shader,
   }
 }
 
-void ComputePipeline::compile(VkPipelineCache cache) {
+VkPipeline ComputePipeline::create(VkPipelineCache cache) const {
+  // The host memory first, so that running out of it cannot leak the module.
+  std::vector<VkSpecializationMapEntry> entries(specialization_.size());
+  for (uint32_t i = 0; i < entries.size(); ++i)
+    entries[i] = {i, static_cast<uint32_t>(i * sizeof(uint32_t)), sizeof(uint32_t)};
+  const std::string failure = " for shader " + name_;
   VkShaderModuleCreateInfo module_info{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
   module_info.codeSize = size_bytes_;
   module_info.pCode = words_;
   VkShaderModule module = VK_NULL_HANDLE;
   VkResult result =
       create_unless_host_fault([&] { return vkCreateShaderModule(device_, &module_info, nullptr, &module); });
-  const char* failed = "vkCreateShaderModule";
-  VkPipeline pipeline = VK_NULL_HANDLE;
-  if (result == VK_SUCCESS) {
-    std::vector<VkSpecializationMapEntry> entries(specialization_.size());
-    for (uint32_t i = 0; i < entries.size(); ++i)
-      entries[i] = {i, static_cast<uint32_t>(i * sizeof(uint32_t)), sizeof(uint32_t)};
-    VkSpecializationInfo spec{};
-    spec.mapEntryCount = static_cast<uint32_t>(entries.size());
-    spec.pMapEntries = entries.data();
-    spec.dataSize = specialization_.size() * sizeof(uint32_t);
-    spec.pData = specialization_.data();
+  if (result != VK_SUCCESS) throw_vk_error(result, ("vkCreateShaderModule" + failure).c_str());
+  VkSpecializationInfo spec{};
+  spec.mapEntryCount = static_cast<uint32_t>(entries.size());
+  spec.pMapEntries = entries.data();
+  spec.dataSize = specialization_.size() * sizeof(uint32_t);
+  spec.pData = specialization_.data();
 
-    VkComputePipelineCreateInfo info{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
-    // DISPATCH_BASE lets the recorder split a dispatch that exceeds
-    // maxComputeWorkGroupCount into several vkCmdDispatchBase calls.
-    info.flags = VK_PIPELINE_CREATE_DISPATCH_BASE_BIT;
-    info.stage.sType = VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO;
-    info.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
-    info.stage.module = module;
-    info.stage.pName = "main";
-    info.stage.pSpecializationInfo = specialization_.empty() ? nullptr : &spec;
-    info.layout = layout_;
-    result = create_unless_host_fault(
-        [&] { return vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline); });
-    failed = "vkCreateComputePipelines";
-    vkDestroyShaderModule(device_, module, nullptr);
-  }
+  VkComputePipelineCreateInfo info{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
+  // DISPATCH_BASE lets the recorder split a dispatch that exceeds
+  // maxComputeWorkGroupCount into several vkCmdDispatchBase calls.
+  info.flags = VK_PIPELINE_CREATE_DISPATCH_BASE_BIT;
+  info.stage.sType = VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO;
+  info.stage.stage = VK_SHADER_STAGE_COMPUTE_BIT;
+  info.stage.module = module;
+  info.stage.pName = "main";
+  info.stage.pSpecializationInfo = specialization_.empty() ? nullptr : &spec;
+  info.layout = layout_;
+  VkPipeline pipeline = VK_NULL_HANDLE;
+  result =
+      create_unless_host_fault([&] { return vkCreateComputePipelines(device_, cache, 1, &info, nullptr, &pipeline); });
+  vkDestroyShaderModule(device_, module, nullptr);
+  if (result != VK_SUCCESS) throw_vk_error(result, ("vkCreateComputePipelines" + failure).c_str());
+  return pipeline;
+}
+
+void ComputePipeline::compile(VkPipelineCache cache) {
+  // On a worker thread, where an exception would end the process: every
+  // failure, exhausted host memory included, is kept for handle() to rethrow.
+  VkPipeline pipeline = VK_NULL_HANDLE;
   std::exception_ptr error;
-  if (result != VK_SUCCESS) {
-    try {
-      throw_vk_error(result, (std::string(failed) + " for shader " + name_).c_str());
-    } catch (...) {
-      error = std::current_exception();
-    }
+  try {
+    pipeline = create(cache);
+  } catch (...) {
+    error = std::current_exception();
   }
   {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -197,15 +202,24 @@ const ComputePipeline& PipelineCache::get(const ShaderCode& shader, std::initial
     replaced_.push_back(std::move(it->second));
     pipelines_.erase(it);
   }
-  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, known->second, specialization);
-  ComputePipeline* queued = pipeline.get();
-  const auto& entry = *pipelines_.emplace(key, std::move(pipeline)).first->second;
-  queue_.push_back(queued);
-  // Workers start with the first pipelines queued, one per pipeline up to the core count.
+  // Workers start with the first pipelines queued, one per pipeline up to the
+  // core count; before the pipeline is queued, so that a failure to start one
+  // (host memory, threads) cannot leave a queued pipeline no worker compiles.
   const unsigned cores = std::max(1u, std::min(std::thread::hardware_concurrency(), kMaxCompileThreads));
   if (workers_.size() < cores) workers_.emplace_back([this] { work(); });
+  auto pipeline = std::make_unique<ComputePipeline>(device_, shader, known->second, specialization);
+  ComputePipeline* queued = pipeline.get();
+  const auto slot = pipelines_.emplace(key, std::move(pipeline)).first;
+  // A pipeline in the map is one that will be compiled: a later get() would
+  // hand it out and its handle() wait for it forever.
+  try {
+    queue_.push_back(queued);
+  } catch (...) {
+    pipelines_.erase(slot);
+    throw;
+  }
   queued_.notify_one();
-  return entry;
+  return *slot->second;
 }
 size_t PipelineCache::size() const {
   std::lock_guard<std::mutex> lock(mutex_);

@@ -75,6 +75,9 @@ class ComputePipeline {
   const std::string& name() const { return name_; }
 
  private:
+  // The VkPipeline, or an exception.
+  VkPipeline create(VkPipelineCache cache) const;
+
   VkDevice device_;
   std::string name_;
   const uint32_t* words_;
