@@ -22,7 +22,7 @@ function(vkdps_embed_shaders target out_dir)
     add_custom_command(
       OUTPUT ${spirv}
       COMMAND ${CMAKE_COMMAND} -E make_directory ${out_dir}/shaders
-      COMMAND ${GLSLANG_VALIDATOR} -V --target-env vulkan1.2 --quiet -I${shader_dir}
+      COMMAND ${GLSLANG_VALIDATOR} -V --target-env vulkan1.1 --quiet -I${shader_dir}
               --depfile ${spirv}.d -o ${spirv} ${shader}
       DEPENDS ${shader}
       DEPFILE ${spirv}.d

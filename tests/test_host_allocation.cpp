@@ -394,7 +394,7 @@ class Application {
  public:
   Application() {
     VkApplicationInfo app_info{VK_STRUCTURE_TYPE_APPLICATION_INFO};
-    app_info.apiVersion = VK_API_VERSION_1_2;  // as vkdps's own instance: its shaders are SPIR-V 1.5
+    app_info.apiVersion = VK_API_VERSION_1_1;  // the least vkdps needs (ExternalVulkan); its shaders are SPIR-V 1.3
     VkInstanceCreateInfo info{VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
     info.pApplicationInfo = &app_info;
     const char* validation = "VK_LAYER_KHRONOS_validation";

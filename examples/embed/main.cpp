@@ -145,7 +145,7 @@ void transition(VkCommandBuffer cmd, VkImage image, VkImageLayout from, VkImageL
 App create_app() {
   App app;
   VkApplicationInfo app_info{VK_STRUCTURE_TYPE_APPLICATION_INFO};
-  app_info.apiVersion = VK_API_VERSION_1_2;
+  app_info.apiVersion = VK_API_VERSION_1_1;  // the least vkdps needs (vkdps.hpp, ExternalVulkan)
   VkInstanceCreateInfo info{VK_STRUCTURE_TYPE_INSTANCE_CREATE_INFO};
   info.pApplicationInfo = &app_info;
   const char* validation = "VK_LAYER_KHRONOS_validation";
