@@ -35,6 +35,7 @@ set(VKDPS_SHADERS
   shaders/box_filter.comp
   shaders/guided_filter.comp
   shaders/unpack_rgba8.comp
+  shaders/winograd_oc_lanes.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -99,6 +100,7 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/conv_common.cpp
   src/ops/conv2d.cpp
   src/ops/conv3d.cpp
+  src/ops/winograd_oc_lanes.cpp
   src/ops/avgpool2d.cpp
   src/ops/upsample_bilinear.cpp
   src/ops/plane_sweep_warp.cpp
@@ -190,8 +192,13 @@ target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vkdps PRIVATE vkdps_io vkdps_recon CLI11::CLI11)
 target_compile_options(vkdps PRIVATE ${VKDPS_WARNINGS})
 
-add_executable(vkdps-bench bench/vkdps_bench.cpp)
-target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+add_executable(vkdps-bench bench/vkdps_bench.cpp bench/cpu_peak.cpp)
+# The bench's own shaders (the device's arithmetic ceiling), embedded like the library's.
+vkdps_embed_shaders(vkdps_bench_shaders ${CMAKE_CURRENT_BINARY_DIR}/bench_generated
+                    ${CMAKE_CURRENT_SOURCE_DIR}/bench/shaders/mul_add_peak.comp)
+add_dependencies(vkdps-bench vkdps_bench_shaders vkdps_shaders)
+target_include_directories(vkdps-bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src ${VKDPS_GENERATED}
+                                               ${CMAKE_CURRENT_BINARY_DIR}/bench_generated)
 target_link_libraries(vkdps-bench PRIVATE vkdps_io vkdps_reference CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_options(vkdps-bench PRIVATE ${VKDPS_WARNINGS})
 

@@ -18,7 +18,11 @@
 #include <cstdio>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
+#include <thread>
+
+#include "cpu_peak.hpp"
 
 #include "io/image.hpp"
 #include "io/npy.hpp"
@@ -32,11 +36,13 @@
 #include "ops/conv3d.hpp"
 #include "ops/depth_regression.hpp"
 #include "ops/plane_sweep_warp.hpp"
+#include "ops/winograd_oc_lanes.hpp"
 #include "reference/classic_reference.hpp"
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 #include "reference/reference_ops.hpp"
 #include "runtime/gpu_context.hpp"
+#include "shaders/mul_add_peak.hpp"
 #include "vk/timestamp_query_pool.hpp"
 #include "vkdps/error.hpp"
 #include "weights/weights_file.hpp"
@@ -100,6 +106,7 @@ double max_relative_error(const std::vector<float>& got, const std::vector<float
 struct OpCase {
   std::string name, shape;
   double flop = 0, bytes = 0;
+  double algorithm_flop = 0;  // what the kernel chosen computes (the conv recorders count it), 0 = not a conv
   std::function<void(ops::OpContext&)> record;
   std::function<std::vector<float>()> result;  // downloads the output
   std::vector<float> expected;
@@ -109,7 +116,8 @@ struct OpCase {
 // `packed`: input and output in the Packed4 channel layout, as the network runs its
 // context layers and 3D volumes (see ops::ChannelLayout).
 OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
-                   int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false) {
+                   int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false,
+                   std::optional<ops::ConvLayout> force_layout = {}) {
   OpCase c;
   const int pad = kernel == 1 ? 0 : dilation;
   const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad),
@@ -117,8 +125,9 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * kernel * kernel, rng, -0.1f, 0.1f);
   auto bias = random_values(out_c, rng);
   auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
-                               ops::conv2d_layout(in_c, out_c, kernel, stride, dilation));
+  auto packed = ops::pack_conv(
+      in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
+      force_layout.value_or(ops::conv2d_layout(in_c, out_c, kernel, stride, dilation, ops::conv_target(gpu.device()))));
   auto in = std::make_shared<Array>(
            upload(gpu, packed_layout ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
        pw = std::make_shared<Array>(upload(gpu, packed.weights)),
@@ -155,12 +164,12 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
 }
 
 OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c, int h, int w, int out_c,
-                   std::mt19937& rng, bool packed_layout = false) {
+                   std::mt19937& rng, bool packed_layout = false, std::optional<ops::ConvLayout> force_layout = {}) {
   OpCase c;
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-  auto packed =
-      ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, ops::conv3d_layout(in_c, out_c));
+  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr,
+                               force_layout.value_or(ops::conv3d_layout(in_c, out_c, ops::conv_target(gpu.device()))));
   const ops::ConvLayout layout = packed.layout;
   const size_t plane = static_cast<size_t>(h) * w;
   auto in =
@@ -238,6 +247,76 @@ OpCase regression_case(GpuContext& gpu, int labels, int h, int w, int oh, int ow
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
+}
+
+// ---------------------------------------------------------------- ceilings
+
+// The device's mul+add ceiling: shaders/mul_add_peak.comp's independent multiply-add
+// chains, each shape checked against the same chains on the CPU, then timed (best of
+// three dispatches). On lavapipe the rate depends on the shape far more than the arithmetic
+// says (how many values stay in registers, how often the loop's own work comes round:
+// bench/README.md), so several are tried and the fastest is the ceiling.
+struct MulAddCeiling {
+  double gflops = 0;
+  int chains = 0, unroll = 0;
+};
+
+MulAddCeiling measure_mul_add_ceiling(GpuContext& gpu) {
+  constexpr int kInvocations = 64 * 512, kSteps = 4096;  // steps of each pair
+  constexpr float kC = 0.1f;
+  MulAddCeiling best;
+  for (auto [chains, unroll] : {std::pair{2, 16}, {3, 16}, {4, 8}, {4, 16}, {6, 8}, {8, 8}}) {
+    const shaders::mul_add_peak::Constants constants{.CHAINS = chains, .UNROLL = unroll};
+    const auto& pipeline = gpu.pipelines().get<shaders::mul_add_peak>(constants);
+    Array out = upload(gpu, std::vector<float>(kInvocations, NAN));
+    const ops::DeviceSpan span = out.span();
+    const vk::BufferBinding bindings[] = {{span.buffer, 0, span.count * 4, true}};
+    const shaders::mul_add_peak::Params params{.iterations = kSteps / unroll, .c = kC};
+    vk::CommandRecorder recorder(gpu.device());
+    recorder.begin();
+    recorder.dispatch(pipeline, bindings, params, kInvocations, 1, 1);
+    recorder.submit_and_wait();
+    const auto got = download(gpu, out);
+    // The values repeat every 64 invocations: those 64 against the CPU, the rest against them.
+    for (int i = 0; i < kInvocations; ++i) {
+      if (i >= 64) {
+        if (got[i] != got[i % 64]) throw std::runtime_error("the mul+add ceiling shader's results differ");
+        continue;
+      }
+      double sum = 0;
+      for (int k = 0; k < chains; ++k) {
+        const float a0[4] = {0.001f * static_cast<float>(i), 0.01f, 0.02f, 0.03f};
+        const float b0[4] = {0.05f, 0.04f, 0.03f, 0.02f};
+        for (int j = 0; j < 4; ++j) {
+          float a = a0[j] + 0.001f * static_cast<float>(k), b = b0[j] - 0.001f * static_cast<float>(k);
+          for (int s = 0; s < kSteps; ++s) {
+            a = a * b + kC;
+            b = b * a + kC;
+          }
+          sum += a + b;
+        }
+      }
+      if (!(std::fabs(got[i] - sum) <= 1e-5 * std::fabs(sum)))
+        throw std::runtime_error("the mul+add ceiling shader computed " + std::to_string(got[i]) + " instead of " +
+                                 std::to_string(sum));
+    }
+    vk::TimestampQueryPool pool(gpu.device(), 2);
+    double seconds = INFINITY;
+    for (int r = 0; r < 3; ++r) {
+      recorder.begin();
+      recorder.reset_queries(pool.handle(), 0, 2);
+      recorder.write_timestamp(pool.handle(), 0);
+      recorder.dispatch(pipeline, bindings, params, kInvocations, 1, 1);
+      recorder.write_timestamp(pool.handle(), 1);
+      recorder.submit_and_wait();
+      auto t = pool.read_seconds(2);
+      seconds = std::min(seconds, t[1] - t[0]);
+    }
+    // Two multiply-adds (4 FLOP) per pair, step and component.
+    const double gflops = 4.0 * 4 * chains * static_cast<double>(kSteps) * kInvocations / seconds * 1e-9;
+    if (gflops > best.gflops) best = {gflops, chains, unroll};
+  }
+  return best;
 }
 
 // ---------------------------------------------------------------- end to end
@@ -330,7 +409,7 @@ int main(int argc, char** argv) {
   std::string device, json_path, filter, weights_path, scene_dir, depth_out;
   std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x2";
   int repeats = 5, labels = kDefaultLabels, e2e_runs = 3;
-  bool tiny = false, no_ops = false, no_e2e = false;
+  bool tiny = false, no_ops = false, no_e2e = false, variants = false;
   app.add_option("--device", device, "device index or name substring");
   app.add_option("--json", json_path, "write every figure to this JSON file");
   app.add_option("--filter", filter, "only op cases whose name contains this");
@@ -346,6 +425,7 @@ int main(int argc, char** argv) {
   app.add_option("--depth-out", depth_out,
                  "write the checked depth of the last end-to-end configuration here (.npy, float32 H x W)");
   app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
+  app.add_flag("--variants", variants, "also time each Winograd-capable conv in both Winograd kernels");
   app.add_flag("--no-ops", no_ops, "skip the per-op cases");
   app.add_flag("--no-e2e", no_e2e, "skip the end-to-end cases");
   CLI11_PARSE(app, argc, argv);
@@ -362,89 +442,94 @@ int main(int argc, char** argv) {
                    {"repeats", repeats},  {"labels", labels},      {"tiny", tiny}};
     std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(),
                 threads ? threads : "unset");
+    // The limits every rate below is set against: the device's mul+add ceiling (what a
+    // conv shader can reach there; on lavapipe no multiply-add is fused) and, on a CPU
+    // device, the CPU's FMA peak from a C loop on all cores (what oneDNN approaches).
+    const MulAddCeiling ceiling = measure_mul_add_ceiling(gpu);
+    const double mul_add_ceiling = ceiling.gflops;
+    std::printf("ceiling: mul+add shader %.1f GFLOP/s (%d pairs of vec4 chains, unrolled %d)", mul_add_ceiling,
+                ceiling.chains, ceiling.unroll);
+    report["mul_add_ceiling"] = {{"gflops", mul_add_ceiling}, {"chains", ceiling.chains}, {"unroll", ceiling.unroll}};
+    if (info.type == "cpu") {
+      const auto peak = bench::measure_cpu_fma_peak(static_cast<int>(std::thread::hardware_concurrency()), 1.0);
+      std::printf("; CPU FMA peak %.1f GFLOP/s (%s, %d threads)", peak.gflops, peak.isa.c_str(), peak.threads);
+      report["cpu_fma_peak"] = {{"gflops", peak.gflops}, {"isa", peak.isa}, {"threads", peak.threads}};
+    }
+    std::printf("\n");
 
     if (!no_ops) {
       std::mt19937 rng(1);
       // DPSNet's shapes at 320 x 240 (1/2 scale 120 x 160, 1/4 scale 60 x 80), or small ones.
       const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
       const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
-      std::vector<std::function<OpCase()>> makers = {
-          [&] {
-            return conv2d_case(gpu, "conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1,
-                               ops::Activation::ReLU, rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, ops::Activation::ReLU,
-                               rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, ops::Activation::ReLU,
-                               rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, ops::Activation::ReLU,
-                               rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, ops::Activation::ReLU,
-                               rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, ops::Activation::None,
-                               rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1,
-                               ops::Activation::LeakyReLU, rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2,
-                               ops::Activation::LeakyReLU, rng, true);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2,
-                               ops::Activation::LeakyReLU, rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4,
-                               ops::Activation::LeakyReLU, rng, true);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8,
-                               ops::Activation::LeakyReLU, rng, true);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16,
-                               ops::Activation::LeakyReLU, rng, true);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1,
-                               ops::Activation::LeakyReLU, rng);
-          },
-          [&] {
-            return conv2d_case(gpu, "conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1,
-                               ops::Activation::LeakyReLU, rng);
-          },
-          [&] { return conv3d_case(gpu, "conv3d dres0 64->32", L, 64, H4, W4, 32, rng); },
-          [&] { return conv3d_case(gpu, "conv3d dres 32->32", L, 32, H4, W4, 32, rng, true); },
-          [&] { return conv3d_case(gpu, "conv3d dres planar", L, 32, H4, W4, 32, rng); },
-          [&] { return conv3d_case(gpu, "conv3d classify 32->1", L, 32, H4, W4, 1, rng); },
-          [&] { return warp_case(gpu, L, 32, H4, W4, rng); },
-          [&] { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); },
+      using Layout = std::optional<ops::ConvLayout>;
+      using A = ops::Activation;
+      struct Maker {
+        std::function<OpCase(Layout)> make;
+        bool winograd = false;  // a 3x3 stride-1 conv that either Winograd kernel can run
       };
-      std::printf("\n%-32s %-34s %10s %10s %9s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
-                  "GB/s", "max err", "first ms", "cpu ms");
+      auto conv2d = [&](std::string name, int batch, int in_c, int h, int w, int out_c, int k, int s, int d, A act,
+                        bool packed = false) {
+        return Maker{[=, &gpu, &rng](Layout layout) {
+                       return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed, layout);
+                     },
+                     k == 3 && s == 1 && out_c > 4};
+      };
+      auto conv3d = [&](std::string name, int depth, int in_c, int h, int w, int out_c, bool packed = false) {
+        return Maker{[=, &gpu, &rng](Layout layout) {
+                       return conv3d_case(gpu, name, depth, in_c, h, w, out_c, rng, packed, layout);
+                     },
+                     out_c > 4};
+      };
+      const std::vector<Maker> makers = {
+          conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU),
+          conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU),
+          conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU),
+          conv2d("conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, A::ReLU),
+          conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU),
+          conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None),
+          conv2d("conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU, true),
+          conv2d("conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU),
+          conv2d("conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, A::LeakyReLU, true),
+          conv2d("conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, A::LeakyReLU, true),
+          conv2d("conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, A::LeakyReLU, true),
+          conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU),
+          conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32),
+          conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
+          conv3d("conv3d dres planar", L, 32, H4, W4, 32),
+          conv3d("conv3d classify 32->1", L, 32, H4, W4, 1),
+          {[&](Layout) { return warp_case(gpu, L, 32, H4, W4, rng); }},
+          {[&](Layout) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
+      };
+      // Each case in the layout the device gets (ops::conv_target), and with --variants each
+      // Winograd-capable conv in both Winograd layouts, named by kernel.
+      std::vector<std::pair<const Maker*, Layout>> cases;
+      for (const auto& m : makers) {
+        cases.push_back({&m, Layout{}});
+        if (variants && m.winograd)
+          for (auto layout : {ops::ConvLayout::Winograd2x2, ops::ConvLayout::WinogradOcLanes})
+            if (layout != ops::ConvLayout::WinogradOcLanes || ops::winograd_oc_lanes_supported(gpu.device()))
+              cases.push_back({&m, layout});
+      }
+      std::printf("\n%-32s %-34s %10s %10s %9s %7s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
+                  "ceil %", "GB/s", "max err", "first ms", "cpu ms");
       json op_rows = json::array();
-      for (auto& make : makers) {
-        OpCase c = make();
+      for (const auto& [maker, layout] : cases) {
+        OpCase c = maker->make(layout);
+        if (layout) c.name += *layout == ops::ConvLayout::Winograd2x2 ? " [2x2]" : " [oc lanes]";
         if (!filter.empty() && c.name.find(filter) == std::string::npos) continue;
         // Check first (this submission also JIT-compiles the pipeline).
         vk::CommandRecorder recorder(gpu.device());
-        ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder};
+        ops::ConvWork work;
+        ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder, &work};
         auto first_start = std::chrono::steady_clock::now();
         recorder.begin();
         c.record(ctx);
         recorder.submit_and_wait();
+        ctx.work = nullptr;
+        c.algorithm_flop = 2 * work.algorithm_macs;
         double first_ms =
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
         double error = max_relative_error(c.result(), c.expected);
@@ -469,8 +554,13 @@ int main(int argc, char** argv) {
         for (int r = 0; r < repeats; ++r) times.push_back(t[r + 1] - t[r]);
         double med = median(times), best = *std::min_element(times.begin(), times.end());
         double gflops = c.flop / med * 1e-9, gbps = c.bytes / med * 1e-9;
-        std::printf("%-32s %-34s %10.2f %10.2f %9.1f %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
-                    med * 1e3, best * 1e3, gflops, gbps, error, first_ms, cpu_ms);
+        // The rate of the arithmetic the kernel does, as a share of the mul+add ceiling.
+        const double ceiling_share = c.algorithm_flop / med * 1e-9 / mul_add_ceiling;
+        std::printf(
+            "%-32s %-34s %10.2f %10.2f %9.1f %7s %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
+            med * 1e3, best * 1e3, gflops,
+            c.algorithm_flop > 0 ? std::to_string(static_cast<int>(std::lround(100 * ceiling_share))).c_str() : "",
+            gbps, error, first_ms, cpu_ms);
         std::fflush(stdout);
         op_rows.push_back({{"op", c.name},
                            {"shape", c.shape},
@@ -478,6 +568,8 @@ int main(int argc, char** argv) {
                            {"min_ms", best * 1e3},
                            {"gflop", c.flop * 1e-9},
                            {"gflops", gflops},
+                           {"algorithm_gflop", c.algorithm_flop * 1e-9},
+                           {"ceiling_share", ceiling_share},
                            {"gbps", gbps},
                            {"max_rel_error", error},
                            {"first_run_ms", first_ms},
@@ -551,12 +643,24 @@ int main(int argc, char** argv) {
         if (!depth_out.empty())
           write_npy_f32(depth_out, {static_cast<size_t>(c.height), static_cast<size_t>(c.width)}, cold_depth.data());
         std::string stages;
-        json stage_json = json::object();
+        json stage_json = json::object(), stage_rows = json::object();
         for (const auto& s : last.stage_seconds) {
-          char text[64];
-          std::snprintf(text, sizeof(text), "%s %.2f, ", s.stage.c_str(), s.seconds);
+          char text[96];
+          // A conv stage's rate: direct-convolution GFLOP/s, and its kernels' arithmetic
+          // as a share of the mul+add ceiling.
+          const double share = 2 * s.work.algorithm_macs / s.seconds * 1e-9 / mul_add_ceiling;
+          if (s.work.direct_macs > 0)
+            std::snprintf(text, sizeof(text), "%s %.2f (%.0f GFLOP/s, %.0f%% ceil), ", s.stage.c_str(), s.seconds,
+                          2 * s.work.direct_macs / s.seconds * 1e-9, 100 * share);
+          else
+            std::snprintf(text, sizeof(text), "%s %.2f, ", s.stage.c_str(), s.seconds);
           stages += text;
           stage_json[s.stage] = s.seconds;
+          if (s.work.direct_macs > 0)
+            stage_rows[s.stage] = {{"seconds", s.seconds},
+                                   {"direct_gflop", 2 * s.work.direct_macs * 1e-9},
+                                   {"algorithm_gflop", 2 * s.work.algorithm_macs * 1e-9},
+                                   {"ceiling_share", share}};
         }
         if (c.method == "dpsnet") {
           char text[48];
@@ -583,7 +687,8 @@ int main(int argc, char** argv) {
                         {"peak_device_mib", peak / 1048576.0},
                         {"depth_median_rel_error_vs_cpu", error.median},
                         {"depth_max_rel_error_vs_cpu", error.max},
-                        {"stages_s", stage_json}});
+                        {"stages_s", stage_json},
+                        {"stage_work", stage_rows}});
       }
       report["end_to_end"] = rows;
     }
@@ -599,6 +704,9 @@ int main(int argc, char** argv) {
   } catch (const Error& e) {
     std::fprintf(stderr, "vkdps-bench: %s\n", e.what());
     return e.code() == ErrorCode::InvalidArgument || e.code() == ErrorCode::InvalidInput ? 2 : 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vkdps-bench: %s\n", e.what());
+    return 1;
   }
   return 0;
 }

@@ -48,6 +48,19 @@ vkdps_embed_shaders(vkdps_test_shaders ${CMAKE_CURRENT_BINARY_DIR}/generated
 add_dependencies(test_ops vkdps_test_shaders)
 target_include_directories(test_ops PRIVATE ${VKDPS_GENERATED} ${CMAKE_CURRENT_BINARY_DIR}/generated)
 add_dependencies(test_ops vkdps_shaders)
+# Every shader must work at both of lavapipe's subgroup sizes: the op tests run once more, at
+# the vector width this machine's default does not use (vkdps asks for 512-bit vectors on a
+# CPU with AVX-512, see src/vk/instance.cpp), as one process to keep the suite short.
+file(READ /proc/cpuinfo VKDPS_CPUINFO LIMIT 65536)
+if(VKDPS_CPUINFO MATCHES " avx512f")
+  set(VKDPS_OTHER_VECTOR_WIDTH 256)
+else()
+  set(VKDPS_OTHER_VECTOR_WIDTH 512)
+endif()
+add_test(NAME test_ops_at_vector_width_${VKDPS_OTHER_VECTOR_WIDTH} COMMAND test_ops)
+set_tests_properties(test_ops_at_vector_width_${VKDPS_OTHER_VECTOR_WIDTH} PROPERTIES
+  ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT};LP_NATIVE_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH};VKDPS_TEST_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH}"
+  FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
 vkdps_add_test(test_weights_file test_weights_file.cpp)
 vkdps_add_test(test_checkpoint test_checkpoint.cpp)
@@ -62,7 +75,7 @@ add_dependencies(test_cli vkdps)
 
 # The benchmark harness on a tiny configuration, so it cannot rot: it checks
 # every op against the CPU reference before timing it and exits non-zero if not.
-add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
+add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --variants --repeats 2 --e2e-runs 2 --json ${CMAKE_CURRENT_BINARY_DIR}/bench_tiny.json)
 set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                            FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 

@@ -1,5 +1,7 @@
 #include "conv_test_util.hpp"
 
+#include "ops/winograd_oc_lanes.hpp"
+
 #include <cmath>
 
 namespace vkdps::testing {
@@ -33,12 +35,27 @@ reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation a
 }
 
 const char* layout_name(ops::ConvLayout layout) {
-  return layout == ops::ConvLayout::Winograd2x2 ? " [winograd]" : " [direct]";
+  switch (layout) {
+    case ops::ConvLayout::Winograd2x2:
+      return " [winograd]";
+    case ops::ConvLayout::WinogradOcLanes:
+      return " [winograd oc lanes]";
+    case ops::ConvLayout::Direct:
+      break;
+  }
+  return " [direct]";
 }
 
-std::vector<ops::ConvLayout> layouts_to_test(ops::ConvLayout chosen, bool winograd_possible) {
+std::vector<ops::ConvLayout> winograd_layouts() {
+  std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Winograd2x2};
+  if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes);
+  return layouts;
+}
+
+std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible) {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Direct};
-  if (chosen != ops::ConvLayout::Direct || winograd_possible) layouts.push_back(ops::ConvLayout::Winograd2x2);
+  if (winograd_possible)
+    for (auto layout : winograd_layouts()) layouts.push_back(layout);
   return layouts;
 }
 

@@ -25,13 +25,18 @@ ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn
 
 reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation act, const float* residual);
 
-// " [winograd]" or " [direct]", for a check's description.
+// " [winograd]", " [winograd oc lanes]" or " [direct]", for a check's description.
 const char* layout_name(ops::ConvLayout layout);
 
-// The layouts a conv test runs with: always Direct, and the one the recorders would pick
-// for the shape; `winograd_possible` adds Winograd where the shape allows it but the choice
-// is Direct (few output channels), so its masking is tested too.
-std::vector<ops::ConvLayout> layouts_to_test(ops::ConvLayout chosen, bool winograd_possible);
+// The Winograd layouts the test device runs: Winograd2x2 (the kernels chosen for GPUs) and,
+// where the device has the subgroups it needs, WinogradOcLanes (the kernel chosen for CPU
+// devices), so that both are tested on lavapipe whichever the device would pick.
+std::vector<ops::ConvLayout> winograd_layouts();
+
+// The layouts a conv test runs with: always Direct, and every Winograd layout where the
+// shape allows one (also where the choice is Direct for few output channels, so that their
+// masking is tested too).
+std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible);
 
 // Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].
 std::vector<float> pack4(const std::vector<float>& planar, int batch, int c, int h, int w);

@@ -24,8 +24,7 @@ class Conv2dTest : public GpuTest, public ::testing::WithParamInterface<Conv2dCa
 TEST_P(Conv2dTest, MatchesReference) {
   const auto& c = GetParam();
   const bool winograd_possible = c.kernel == 3 && c.stride == 1;
-  for (ops::ConvLayout layout :
-       layouts_to_test(ops::conv2d_layout(c.in_c, c.out_c, c.kernel, c.stride, c.dilation), winograd_possible)) {
+  for (ops::ConvLayout layout : layouts_to_test(winograd_possible)) {
     std::mt19937 rng(1234);
     ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, layout);
     const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
@@ -88,8 +87,8 @@ INSTANTIATE_TEST_SUITE_P(
 TEST_F(GpuTest, ChainedConvsInOneSubmission) {
   std::mt19937 rng(7);
   const int c = 16, h = 23, w = 29;
-  // In the layout the network packs such convs in (Winograd).
-  const ops::ConvLayout layout = ops::conv2d_layout(c, c, 3, 1, 1);
+  // In the layout the network packs such convs in on this device (Winograd).
+  const ops::ConvLayout layout = ops::conv2d_layout(c, c, 3, 1, 1, ops::conv_target(gpu().device()));
   ConvLayer a = make_layer(c, c, 9, false, true, rng, layout), b = make_layer(c, c, 9, false, true, rng, layout);
   auto input = random_values(static_cast<size_t>(c) * h * w, rng);
   auto mid = reference::conv2d(input.data(), 1, c, h, w, a.weights.data(), c, 3, 1, 1, 1,
@@ -111,7 +110,7 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
 // split over several dispatches, with the residual aliasing the output as the
 // network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
 TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
-  for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
+  for (ops::ConvLayout layout : layouts_to_test(true)) {
     std::mt19937 rng(31);
     const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
     const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
@@ -164,26 +163,29 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   };
   for (const Case& c :
        {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
-        Case{2, 3, 29, 43, 9, 8, ops::Activation::None}}) {
-    std::mt19937 rng(77);
-    ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, ops::ConvLayout::Winograd2x2);
-    const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
-    auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
-    auto map = random_values(item, rng);
-    auto expected = add_then_activate(
-        reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c, 3, 1, c.dilation,
-                          c.dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
-        map.data(), item, c.act);
-    DeviceArray in = upload(input), res = upload(map), out = poisoned(expected.size());
-    ops::Conv2dArgs args{in.span(), out.span(), res.span(), c.batch, c.h, c.w};
-    args.residual_shared = true;
-    args.max_batch_per_dispatch = 2;
-    run_ops([&](ops::OpContext& ctx) {
-      ops::record_conv2d(ctx, {c.in_c, c.out_c, 3, 1, c.dilation, c.dilation, c.act, true, true}, layer.device(), args);
-    });
-    EXPECT_TRUE(matches_reference(download(out), expected,
-                                  "conv2d shared residual before activation, w " + std::to_string(c.w)));
-  }
+        Case{2, 3, 29, 43, 9, 8, ops::Activation::None}})
+    for (ops::ConvLayout layout : winograd_layouts()) {
+      std::mt19937 rng(77);
+      ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, layout);
+      const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
+      auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
+      auto map = random_values(item, rng);
+      auto expected = add_then_activate(
+          reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c, 3, 1, c.dilation,
+                            c.dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
+          map.data(), item, c.act);
+      DeviceArray in = upload(input), res = upload(map), out = poisoned(expected.size());
+      ops::Conv2dArgs args{in.span(), out.span(), res.span(), c.batch, c.h, c.w};
+      args.residual_shared = true;
+      args.max_batch_per_dispatch = 2;
+      run_ops([&](ops::OpContext& ctx) {
+        ops::record_conv2d(ctx, {c.in_c, c.out_c, 3, 1, c.dilation, c.dilation, c.act, true, true}, layer.device(),
+                           args);
+      });
+      EXPECT_TRUE(matches_reference(
+          download(out), expected,
+          "conv2d shared residual before activation, w " + std::to_string(c.w) + layout_name(layout)));
+    }
 }
 
 // Every combination of planar and packed input and output, with a residual after the
@@ -195,41 +197,42 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
   for (auto [in_c, out_c] : {std::pair{12, 20}, std::pair{96, 12}})
     for (L in_layout : {L::Planar, L::Packed4})
       for (L out_layout : {L::Planar, L::Packed4})
-        for (bool before : {false, true}) {
-          std::mt19937 rng(41);
-          ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, ops::ConvLayout::Winograd2x2);
-          const size_t item = static_cast<size_t>(out_c) * h * w;
-          auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-          auto residual = random_values(before ? item : batch * item, rng);
-          std::vector<float> expected;
-          if (before) {
-            expected = add_then_activate(
-                reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
-                                  dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
-                residual.data(), item, ops::Activation::ReLU);
-          } else {
-            expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
-                                         dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+        for (bool before : {false, true})
+          for (ops::ConvLayout layout : winograd_layouts()) {
+            std::mt19937 rng(41);
+            ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
+            const size_t item = static_cast<size_t>(out_c) * h * w;
+            auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
+            auto residual = random_values(before ? item : batch * item, rng);
+            std::vector<float> expected;
+            if (before) {
+              expected = add_then_activate(
+                  reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                    dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
+                  residual.data(), item, ops::Activation::ReLU);
+            } else {
+              expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
+                                           dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+            }
+            const bool packed_out = out_layout == L::Packed4;
+            DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
+            DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
+            DeviceArray out = poisoned(expected.size());
+            ops::Conv2dArgs args{in.span(), out.span(), res.span(), batch, h, w};
+            args.residual_shared = before;
+            args.max_batch_per_dispatch = 2;
+            args.input_layout = in_layout;
+            args.output_layout = out_layout;
+            run_ops([&](ops::OpContext& ctx) {
+              ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
+                                 layer.device(), args);
+            });
+            EXPECT_TRUE(matches_reference(
+                download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
+                std::string("conv2d ") + std::to_string(in_c) + "->" + std::to_string(out_c) + " in " +
+                    (in_layout == L::Packed4 ? "packed" : "planar") + ", out " + (packed_out ? "packed" : "planar") +
+                    (before ? ", residual before" : ", residual after") + layout_name(layout)));
           }
-          const bool packed_out = out_layout == L::Packed4;
-          DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
-          DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
-          DeviceArray out = poisoned(expected.size());
-          ops::Conv2dArgs args{in.span(), out.span(), res.span(), batch, h, w};
-          args.residual_shared = before;
-          args.max_batch_per_dispatch = 2;
-          args.input_layout = in_layout;
-          args.output_layout = out_layout;
-          run_ops([&](ops::OpContext& ctx) {
-            ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
-                               layer.device(), args);
-          });
-          EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
-                                        std::string("conv2d ") + std::to_string(in_c) + "->" + std::to_string(out_c) +
-                                            " in " + (in_layout == L::Packed4 ? "packed" : "planar") + ", out " +
-                                            (packed_out ? "packed" : "planar") +
-                                            (before ? ", residual before" : ", residual after")));
-        }
 }
 
 TEST_F(GpuTest, ResidualBeforeActivationNeedsWinogradWeights) {

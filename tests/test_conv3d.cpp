@@ -3,7 +3,9 @@
 // poisoned with NaN first so an unwritten element fails.
 #include "conv_test_util.hpp"
 #include "ops/conv3d.hpp"
+#include "ops/winograd_oc_lanes.hpp"
 #include "reference/reference_ops.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -20,7 +22,7 @@ class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCa
 
 TEST_P(Conv3dTest, MatchesReference) {
   const auto& c = GetParam();
-  for (ops::ConvLayout layout : layouts_to_test(ops::conv3d_layout(c.in_c, c.out_c), true)) {
+  for (ops::ConvLayout layout : layouts_to_test(true)) {
     std::mt19937 rng(99);
     ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, layout);
     auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
@@ -55,7 +57,7 @@ INSTANTIATE_TEST_SUITE_P(
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel
 // tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
 TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
-  for (ops::ConvLayout layout : {ops::ConvLayout::Direct, ops::ConvLayout::Winograd2x2}) {
+  for (ops::ConvLayout layout : layouts_to_test(true)) {
     std::mt19937 rng(17);
     const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
     ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
@@ -79,27 +81,28 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
   using L = ops::ChannelLayout;
   const int depth = 5, in_c = 8, h = 7, w = 19, out_c = 12;
   for (L in_layout : {L::Planar, L::Packed4})
-    for (L out_layout : {L::Planar, L::Packed4}) {
-      std::mt19937 rng(17);
-      ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, ops::ConvLayout::Winograd2x2);
-      auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-      auto residual = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
-      auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
-                                        reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
-      const bool packed_out = out_layout == L::Packed4;
-      DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, depth, in_c, h, w) : input);
-      DeviceArray res = upload(packed_out ? pack4(residual, depth, out_c, h, w) : residual);
-      DeviceArray out = poisoned(expected.size());
-      ops::Conv3dArgs args{in.span(), out.span(), res.span(), depth, h, w, 2};
-      args.input_layout = in_layout;
-      args.output_layout = out_layout;
-      run_ops([&](ops::OpContext& ctx) {
-        ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, true}, layer.device(), args);
-      });
-      EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, depth, out_c, h, w) : expected,
-                                    std::string("conv3d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
-                                        ", out " + (packed_out ? "packed" : "planar")));
-    }
+    for (L out_layout : {L::Planar, L::Packed4})
+      for (ops::ConvLayout layout : winograd_layouts()) {
+        std::mt19937 rng(17);
+        ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
+        auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+        auto residual = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
+        auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
+                                          reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+        const bool packed_out = out_layout == L::Packed4;
+        DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, depth, in_c, h, w) : input);
+        DeviceArray res = upload(packed_out ? pack4(residual, depth, out_c, h, w) : residual);
+        DeviceArray out = poisoned(expected.size());
+        ops::Conv3dArgs args{in.span(), out.span(), res.span(), depth, h, w, 2};
+        args.input_layout = in_layout;
+        args.output_layout = out_layout;
+        run_ops([&](ops::OpContext& ctx) {
+          ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, true}, layer.device(), args);
+        });
+        EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, depth, out_c, h, w) : expected,
+                                      std::string("conv3d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
+                                          ", out " + (packed_out ? "packed" : "planar") + layout_name(layout)));
+      }
 }
 
 // A split conv's per-label part (DPSNet's dres0): three maps added before the ReLU, for
@@ -131,6 +134,21 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
   }
 }
 
+// The label maps added before the activation (dres0's split) need the Winograd2x2 kernel:
+// the kernel with lanes over output channels refuses them instead of adding one map to all.
+TEST_F(GpuTest, Conv3dLabelMapsNeedWinograd2x2) {
+  if (!ops::winograd_oc_lanes_supported(gpu().device())) GTEST_SKIP() << "no subgroup shuffles of 8 or 16 lanes";
+  std::mt19937 rng(3);
+  ConvLayer layer = make_layer(4, 8, 27, false, false, rng, ops::ConvLayout::WinogradOcLanes);
+  DeviceArray in = upload(random_values(3 * 4 * 5 * 5, rng)), out = poisoned(3 * 8 * 5 * 5);
+  DeviceArray maps = upload(random_values(3 * 8 * 5 * 5, rng));
+  ops::Conv3dArgs args{in.span(), out.span(), maps.span(), 3, 5, 5};
+  EXPECT_THROW(run_ops([&](ops::OpContext& ctx) {
+                 ops::record_conv3d(ctx, {4, 8, ops::Activation::ReLU, true, true}, layer.device(), args);
+               }),
+               Error);
+}
+
 // A volume above lavapipe's 128 MiB binding limit: record_conv3d must split
 // it into label chunks whose bindings fit.
 TEST_F(GpuTest, Conv3dAboveBindingLimit) {
@@ -141,11 +159,14 @@ TEST_F(GpuTest, Conv3dAboveBindingLimit) {
   ConvLayer layer = make_layer(c, c, 27, false, true, rng);
   std::mt19937 rng_copy(5);
   ConvLayer winograd = make_layer(c, c, 27, false, true, rng_copy, ops::ConvLayout::Winograd2x2);
+  std::mt19937 rng_copy2(5);
+  ConvLayer oc_lanes = make_layer(c, c, 27, false, true, rng_copy2, ops::ConvLayout::WinogradOcLanes);
   auto input = random_values(count, rng);
   auto expected = reference::conv3d(input.data(), depth, c, h, w, layer.weights.data(), c,
                                     reference_epilogue(layer, ops::Activation::ReLU, input.data()));
   DeviceArray in = upload(input);
-  for (const ConvLayer* l : {&layer, &winograd}) {
+  for (const ConvLayer* l : {&layer, &winograd, &oc_lanes}) {
+    if (!ops::winograd_oc_lanes_supported(gpu().device()) && l == &oc_lanes) continue;
     DeviceArray out = poisoned(count);
     ops::Conv3dArgs args{in.span(), out.span(), in.span(), depth, h, w};
     run_ops([&](ops::OpContext& ctx) {

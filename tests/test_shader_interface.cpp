@@ -2,6 +2,7 @@
 // the C++ types the build generates from them (src/tools/shader_header.cpp),
 // and the checks ComputePipeline and CommandRecorder::dispatch make with them.
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <tuple>
 #include <vector>
@@ -21,6 +22,7 @@
 #include "shaders/plane_sweep_warp.hpp"
 #include "shaders/unpack_rgba8.hpp"
 #include "shaders/upsample_bilinear.hpp"
+#include "shaders/winograd_oc_lanes.hpp"
 #include "shaders/zncc_cost.hpp"
 #include "vk/shader_interface.hpp"
 #include "vkdps/error.hpp"
@@ -97,6 +99,7 @@ TEST(ShaderInterface, GeneratedTypesMatchTheSpirv) {
   expect_generated_interface_matches_spirv<shaders::plane_sweep_warp>();
   expect_generated_interface_matches_spirv<shaders::unpack_rgba8>();
   expect_generated_interface_matches_spirv<shaders::upsample_bilinear>();
+  expect_generated_interface_matches_spirv<shaders::winograd_oc_lanes>();
   expect_generated_interface_matches_spirv<shaders::zncc_cost>();
   // The probe's defaults as its GLSL writes them, one of each type.
   const shaders::interface_probe::Constants probe{};
@@ -173,6 +176,28 @@ TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
   const shaders::avgpool2d::Params other{};
   EXPECT_THROW(recorder.dispatch(pipeline, bindings, other, 64, 1, 1), Error) << "another shader's Params";
   recorder.submit_and_wait();
+}
+
+// On lavapipe the subgroup size is the vector width: 16 lanes where vkdps asked for 512-bit
+// vectors (a CPU with AVX-512 and no LP_NATIVE_VECTOR_WIDTH of the user's, see
+// vk/instance.cpp), else what LP_NATIVE_VECTOR_WIDTH says, 8 by default. The op tests run at
+// both sizes (tests/CMakeLists.txt), so this also checks that each run got the size it meant.
+TEST_F(GpuTest, LavapipeSubgroupFollowsVectorWidth) {
+  if (gpu().device().info().driver.find("llvmpipe") == std::string::npos) GTEST_SKIP() << "not lavapipe";
+  const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");
+  ASSERT_NE(width, nullptr) << "vkdps sets it when it creates the instance";
+  const uint32_t expected = std::string(width) == "512" ? 16 : 8;
+  EXPECT_EQ(gpu().device().subgroup_size(), expected) << "LP_NATIVE_VECTOR_WIDTH=" << width;
+  EXPECT_TRUE(gpu().device().subgroup_shuffle());
+  if (const char* asked = std::getenv("VKDPS_TEST_VECTOR_WIDTH")) {
+    EXPECT_STREQ(width, asked);
+  } else {
+#if defined(__x86_64__)
+    if (__builtin_cpu_supports("avx512f")) {
+      EXPECT_STREQ(width, "512") << "an AVX-512 CPU gets 16-wide vectors by default";
+    }
+#endif
+  }
 }
 
 }  // namespace

@@ -62,10 +62,11 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     p.layout = packed.layout;
     return p;
   };
-  // Each conv is packed for the kernel the recorders will run it with (Winograd for 3x3
-  // stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
-  auto layout_2d = [](int in, int out, const ConvSpec& spec) {
-    return ops::conv2d_layout(in, out, spec.kernel, spec.stride, spec.dilation);
+  // Each conv is packed for the kernel the recorders will run it with on this device (Winograd
+  // for 3x3 stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
+  const ops::ConvTarget target = ops::conv_target(gpu.device());
+  auto layout_2d = [target](int in, int out, const ConvSpec& spec) {
+    return ops::conv2d_layout(in, out, spec.kernel, spec.stride, spec.dilation, target);
   };
   std::map<std::string, Placement> placements;
   std::map<std::string, std::pair<Placement, Placement>> split_placements;
@@ -80,10 +81,13 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
       const int rest = spec->in - kRef;
       const auto sums = reference_depth_sums(w.values, spec->out, spec->in, kRef);
       const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      split_placements[spec->name] = {place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr,
-                                                           nullptr, layout_2d(kRef, 3 * spec->out, *spec))),
-                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
-                                                           nullptr, ops::conv3d_layout(rest, spec->out)))};
+      // The per-label part adds the reference part's three maps before its activation, which
+      // only the kernel with lanes over pixels does (conv3d_winograd.comp).
+      split_placements[spec->name] = {
+          place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr, nullptr,
+                               layout_2d(kRef, 3 * spec->out, *spec))),
+          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
+                               ops::conv3d_layout(rest, spec->out, ops::ConvTarget::Gpu)))};
     } else if (spec == &arch.context[0]) {
       const int rest = spec->in - kRef;
       const auto reference = input_channels(w.values, spec->out, spec->in, taps, 0, kRef);
@@ -94,7 +98,7 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
                                                            nullptr, layout_2d(rest, spec->out, *spec)))};
     } else {
       const ops::ConvLayout layout =
-          is_3d ? ops::conv3d_layout(spec->in, spec->out) : layout_2d(spec->in, spec->out, *spec);
+          is_3d ? ops::conv3d_layout(spec->in, spec->out, target) : layout_2d(spec->in, spec->out, *spec);
       placements[spec->name] =
           place(ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout));
     }

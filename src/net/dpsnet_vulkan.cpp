@@ -187,6 +187,7 @@ struct DpsnetVulkan::Workspace {
   std::array<size_t, kTensorCount> counts{};
   std::unique_ptr<vk::TimestampQueryPool> timestamps;
   std::vector<std::string> marks;
+  std::vector<ops::ConvWork> mark_work;  // the conv work recorded between a mark and the one before
   double transfer_seconds = 0;
   int features_reused = 0;
   std::chrono::steady_clock::time_point start;
@@ -246,7 +247,7 @@ class DpsnetVulkan::Forward {
         ws_(*net.workspace_),
         input_(input),
         command_(command),
-        ctx_{gpu_.device(), gpu_.pipelines(), command},
+        ctx_{gpu_.device(), gpu_.pipelines(), command, &work_},
         H_(ws_.H),
         W_(ws_.W),
         h4_(ws_.h4),
@@ -274,6 +275,8 @@ class DpsnetVulkan::Forward {
   void mark(const char* stage) {
     if (!ws_.timestamps) return;
     ws_.marks.push_back(stage);
+    ws_.mark_work.push_back(work_);
+    work_ = {};
     command_.write_timestamp(ws_.timestamps->handle(), static_cast<uint32_t>(ws_.marks.size()));
   }
 
@@ -567,6 +570,7 @@ class DpsnetVulkan::Forward {
   Workspace& ws_;
   const DpsnetInput& input_;
   vk::CommandRecorder& command_;
+  ops::ConvWork work_;  // since the last mark
   ops::OpContext ctx_;
   const Architecture& arch_ = dpsnet_architecture();
   const int H_, W_, h4_, w4_, L_, views_;
@@ -656,8 +660,10 @@ DpsnetOutputs DpsnetVulkan::collect() {
     for (size_t i = 0; i < ws.marks.size(); ++i) {
       auto it = std::find_if(out.stage_seconds.begin(), out.stage_seconds.end(),
                              [&](const StageTime& s) { return s.stage == ws.marks[i]; });
-      if (it == out.stage_seconds.end()) it = out.stage_seconds.insert(out.stage_seconds.end(), {ws.marks[i], 0.0});
+      if (it == out.stage_seconds.end()) it = out.stage_seconds.insert(out.stage_seconds.end(), {ws.marks[i]});
       it->seconds += t[i + 1] - t[i];
+      it->work.direct_macs += ws.mark_work[i].direct_macs;
+      it->work.algorithm_macs += ws.mark_work[i].algorithm_macs;
     }
   }
   out.height = ws.H;

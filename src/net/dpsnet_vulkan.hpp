@@ -9,6 +9,7 @@
 
 #include "net/device_weights.hpp"
 #include "net/dpsnet_input.hpp"
+#include "ops/op_context.hpp"
 #include "runtime/gpu_context.hpp"
 
 namespace vkdps::net {
@@ -26,6 +27,7 @@ struct DpsnetOptions {
 struct StageTime {
   std::string stage;  // "features", "cost volume", "3d network", "aggregation", "regression"
   double seconds = 0;
+  ops::ConvWork work;  // the stage's conv multiply-adds
 };
 
 struct DpsnetOutputs {

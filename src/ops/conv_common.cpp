@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <string>
 
+#include "ops/winograd_oc_lanes.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::ops {
@@ -41,6 +42,9 @@ std::vector<float> pack_channels4(const std::vector<float>& planar, int items, i
 }
 
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout) {
+  if (layout == ConvLayout::WinogradOcLanes)
+    return static_cast<size_t>(16) * (taps / 9) * ((in_channels + 3) / 4) *
+           winograd_oc_lanes_padded_channels(out_channels) * 4;
   const size_t padded =
       static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock;
   const size_t packed_taps = layout == ConvLayout::Winograd2x2 ? static_cast<size_t>(taps / 9) * 16 : taps;
@@ -57,19 +61,24 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // dilated maps). Dilation 8 (context3 128 -> 96) was direct while strips held at most 4 tiles
 // (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
 // strips it is Winograd too, and faster than the direct kernel on lavapipe (bench/README.md).
-ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation) {
+ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target) {
   (void)in_channels;
   (void)dilation;
-  if (kernel == 3 && stride == 1 && out_channels > 4) return ConvLayout::Winograd2x2;
-  return ConvLayout::Direct;
+  if (kernel != 3 || stride != 1 || out_channels <= 4) return ConvLayout::Direct;
+  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes : ConvLayout::Winograd2x2;
+}
+
+ConvTarget conv_target(const vk::Device& device) {
+  return device.info().type == "cpu" && winograd_oc_lanes_supported(device) ? ConvTarget::CpuLanes : ConvTarget::Gpu;
 }
 
 // 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds, and
 // faster than direct on dres0 and dres at 60 x 80: bench/README.md); as for conv2d,
 // convs of at most 4 output channels (classify's 32 -> 1) stay direct.
-ConvLayout conv3d_layout(int in_channels, int out_channels) {
+ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target) {
   (void)in_channels;
-  return out_channels > 4 ? ConvLayout::Winograd2x2 : ConvLayout::Direct;
+  if (out_channels <= 4) return ConvLayout::Direct;
+  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes : ConvLayout::Winograd2x2;
 }
 
 // A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs
@@ -92,7 +101,8 @@ int winograd_strip_tiles(int out_w, int dilation) {
 
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout) {
-  if (layout == ConvLayout::Winograd2x2 && taps != 9 && taps != 27)
+  const bool winograd = layout == ConvLayout::Winograd2x2 || layout == ConvLayout::WinogradOcLanes;
+  if (winograd && taps != 9 && taps != 27)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd weights need a 3x3 or 3x3x3 kernel, got " + std::to_string(taps) + " taps");
   PackedConv packed;
@@ -100,19 +110,26 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
   packed.oc_blocks = (out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
   const int padded = packed.oc_blocks * kOutChannelBlock;
   // Per (oc, ic): `taps` weights (Direct) or taps / 9 transformed 4x4 kernels (Winograd).
-  const int out_taps = layout == ConvLayout::Winograd2x2 ? taps / 9 * 16 : taps;
-  packed.weights.assign(static_cast<size_t>(padded) * in_channels * out_taps, 0.0f);
+  const int depth_taps = taps / 9;
+  const int out_taps = winograd ? depth_taps * 16 : taps;
+  packed.weights.assign(packed_weights_count(in_channels, out_channels, taps, layout), 0.0f);
+  const size_t in_texels = (in_channels + 3) / 4, oc_pad = winograd_oc_lanes_padded_channels(out_channels);
   std::vector<float> kernel(out_taps);
   for (int oc = 0; oc < out_channels; ++oc) {
     const int block = oc / kOutChannelBlock, lane = oc % kOutChannelBlock;
     for (int ic = 0; ic < in_channels; ++ic) {
       const float* src = weights + (static_cast<size_t>(oc) * in_channels + ic) * taps;
-      if (layout == ConvLayout::Winograd2x2)
-        for (int kd = 0; kd < taps / 9; ++kd) winograd_transform(src + kd * 9, kernel.data() + kd * 16);
+      if (winograd)
+        for (int kd = 0; kd < depth_taps; ++kd) winograd_transform(src + kd * 9, kernel.data() + kd * 16);
       else
         std::copy(src, src + taps, kernel.begin());
       for (int t = 0; t < out_taps; ++t) {
         size_t dst = ((static_cast<size_t>(block) * in_channels + ic) * out_taps + t) * kOutChannelBlock + lane;
+        if (layout == ConvLayout::WinogradOcLanes) {
+          // Point q of depth tap kd: [q][kd][ic / 4][oc][ic % 4].
+          const size_t q = t % 16, kd = t / 16;
+          dst = (((q * depth_taps + kd) * in_texels + ic / 4) * oc_pad + oc) * 4 + ic % 4;
+        }
         packed.weights[dst] = kernel[t];
       }
     }

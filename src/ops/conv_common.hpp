@@ -26,8 +26,11 @@ constexpr int kOutChannelBlock = 8;
 //   3x3x3 convs with Winograd over h, w and a direct sum over the 3 depth taps). The
 //   weights are transformed on the host, U = G g G^T per (oc, ic[, kd]), and packed as
 //   [oc_block][ic][kd (3D only)][16 Winograd points, row-major 4x4][8 oc].
-// The epilogue layout is the same for both.
-enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1 };
+// - WinogradOcLanes: the same transform in a kernel whose lanes are output channels
+//   (ops/winograd_oc_lanes.hpp, for CPU devices); the weights are packed as
+//   [16 points][kd (3D only)][ic / 4][oc, padded to 32][4 ic], zero-padded.
+// The epilogue layout is the same for all.
+enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1, WinogradOcLanes = 2 };
 
 // How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
 // [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
@@ -52,10 +55,16 @@ struct PackedConv {
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout);
 
-// The layout (and kernel) the conv recorders should run a conv with; pack its weights
-// in this layout. See conv_common.cpp for the reasons.
-ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation);
-ConvLayout conv3d_layout(int in_channels, int out_channels);
+// The kind of device the conv kernels are chosen for: GPUs (and CPU devices without
+// subgroup shuffles) run the kernels with lanes over pixels (conv2d_winograd.comp, ...);
+// CPU devices (lavapipe) the Winograd kernel with lanes over output channels.
+enum class ConvTarget : uint32_t { Gpu = 0, CpuLanes = 1 };
+ConvTarget conv_target(const vk::Device& device);
+
+// The layout (and kernel) the conv recorders should run a conv with on a target; pack its
+// weights in this layout. See conv_common.cpp for the reasons, measured per shape.
+ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target);
+ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target);
 
 // 2x2 Winograd tiles per invocation along x (2 to 5) for a map `out_w` wide at a dilation:
 // the strip length of conv2d_winograd.comp and conv3d_winograd.comp.

@@ -23,10 +23,21 @@ struct DeviceSpan {
   DeviceSpan sub(size_t first, size_t n) const { return {buffer, offset + first * 4, n}; }
 };
 
+// Multiply-adds of the convs recorded, counted by the conv recorders when an
+// OpContext points to one: those of direct convolution (the GFLOP/s convention of
+// vkdps-bench) and those the kernel chosen performs (Winograd F(2x2, 3x3): 16 per
+// 2x2 output tile and input channel instead of 36), so that a rate can be set
+// against the device's arithmetic ceiling for the algorithm that ran.
+struct ConvWork {
+  double direct_macs = 0;
+  double algorithm_macs = 0;
+};
+
 struct OpContext {
   const vk::Device& device;
   vk::PipelineCache& pipelines;
   vk::CommandRecorder& recorder;
+  ConvWork* work = nullptr;
 };
 
 // A binding plus the element index, inside the bound range, where the span starts:

@@ -123,10 +123,15 @@ void Device::query_properties() {
   vkGetPhysicalDeviceProperties(physical_.handle, &properties_);
   vkGetPhysicalDeviceMemoryProperties(physical_.handle, &memory_);
   VkPhysicalDeviceMaintenance3Properties maintenance3{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_MAINTENANCE_3_PROPERTIES};
+  VkPhysicalDeviceSubgroupProperties subgroup{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_SUBGROUP_PROPERTIES};
+  maintenance3.pNext = &subgroup;
   VkPhysicalDeviceProperties2 props2{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
   props2.pNext = &maintenance3;
   vkGetPhysicalDeviceProperties2(physical_.handle, &props2);
   max_allocation_size_ = maintenance3.maxMemoryAllocationSize;
+  subgroup_size_ = subgroup.subgroupSize;
+  subgroup_shuffle_ = (subgroup.supportedStages & VK_SHADER_STAGE_COMPUTE_BIT) &&
+                      (subgroup.supportedOperations & VK_SUBGROUP_FEATURE_SHUFFLE_BIT);
 }
 
 Device::Device(const PhysicalDeviceInfo& physical, VkDevice device, VkQueue queue, uint32_t queue_family)

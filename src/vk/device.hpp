@@ -60,6 +60,9 @@ class Device {
   float timestamp_period_ns() const { return properties_.limits.timestampPeriod; }
   // Largest single allocation the driver accepts (maxMemoryAllocationSize).
   VkDeviceSize max_allocation_size() const { return max_allocation_size_; }
+  // The subgroup size, and whether compute shaders may shuffle within a subgroup.
+  uint32_t subgroup_size() const { return subgroup_size_; }
+  bool subgroup_shuffle() const { return subgroup_shuffle_; }
 
  private:
   PhysicalDeviceInfo physical_;
@@ -70,6 +73,8 @@ class Device {
   uint32_t queue_family_ = 0;
   uint32_t timestamp_valid_bits_ = 0;
   VkDeviceSize max_allocation_size_ = 0;
+  uint32_t subgroup_size_ = 0;
+  bool subgroup_shuffle_ = false;
   bool owns_device_ = true;
   mutable std::mutex queue_mutex_;
 
