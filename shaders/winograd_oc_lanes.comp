@@ -8,7 +8,10 @@
 // (../shared/docs/performance.md, bench/README.md). 2D (DEPTH_TAPS 1: each item a map) or
 // 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1
 // along the items), with the epilogue fused: y = act(conv * scale + shift), a residual added
-// before the activation (HAS_RESIDUAL 2) or after it (1).
+// before the activation (HAS_RESIDUAL 2) or after it (1). HAS_RESIDUAL 3 (3x3x3 only) adds one of
+// three label-independent maps before the activation, the reference-feature part of DPSNet's
+// dres0, whose input channels were split: the residual holds the maps for interior labels,
+// for label 0 and for the last label (whose zero padding along the labels drops a depth tap).
 //
 // A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S 2x2 output tiles for
 // S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane fetches the 4x4 input
@@ -32,7 +35,7 @@ layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int SUBGROUP = 8;
 layout(constant_id = 1) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
-layout(constant_id = 2) const int HAS_RESIDUAL = 0;
+layout(constant_id = 2) const int HAS_RESIDUAL = 0;  // 0 none, 1 after, 2 before, 3 label maps
 layout(constant_id = 3) const int DILATION = 1;
 layout(constant_id = 4) const int DEPTH_TAPS = 1;
 layout(constant_id = 5) const int PACKED_IN = 1;
@@ -55,6 +58,7 @@ layout(push_constant) uniform Params {
   // Output item o (of this dispatch) reads input item o + in_item_shift + tap - DEPTH_TAPS / 2
   // when that lies in [0, in_items).
   int in_item_shift, in_items;
+  int first_item, items;  // this dispatch's first output item among all, and their number (label maps)
 } p;
 
 #include "flush_denormal.glsl"
@@ -152,7 +156,9 @@ void main() {
   const vec4 shift4 = texelFetch(e, p.e_base + (oc >> 3) * 4 + 2 + ((oc >> 2) & 1));
   const float scale = scale4[oc & 3], shift = shift4[oc & 3];
   const int out_n = p.out_base + o * p.out_item_stride;
-  const int res_n = p.res_base + o * p.res_item_stride;
+  const int label = p.first_item + o;
+  const int map = label == 0 ? 1 : label == p.items - 1 ? 2 : 0;
+  const int res_n = p.res_base + (HAS_RESIDUAL == 3 ? map * p.res_item_stride : o * p.res_item_stride);
   [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
     const int ts = t0 + s;
     if (ts >= p.tiles) break;
@@ -178,7 +184,7 @@ void main() {
         if (ox >= p.out_w) break;
         const int at = out_index(oc, oy, ox);
         float value = out_tile[ry][rx] * scale + shift;
-        if (HAS_RESIDUAL == 2) value += texelFetch(r, res_n + at).r;
+        if (HAS_RESIDUAL >= 2) value += texelFetch(r, res_n + at).r;
         if (ACTIVATION == 1) value = max(value, 0.0);
         if (ACTIVATION == 2) value = value >= 0.0 ? value : value * 0.1;
         if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + at).r;

@@ -112,41 +112,28 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
   struct Case {
     int depth, in_c, h, w, out_c, chunk;
   };
-  for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}}) {
-    std::mt19937 rng(123);
-    ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, ops::ConvLayout::Winograd2x2);
-    const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
-    auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
-    auto maps = random_values(3 * label, rng);
-    auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
-                                      reference_epilogue(layer, ops::Activation::None, nullptr));
-    for (int d = 0; d < c.depth; ++d) {
-      const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
-      for (size_t i = 0; i < label; ++i)
-        expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+  for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}})
+    for (ops::ConvLayout layout : winograd_layouts()) {
+      std::mt19937 rng(123);
+      ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, layout);
+      const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
+      auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
+      auto maps = random_values(3 * label, rng);
+      auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                        reference_epilogue(layer, ops::Activation::None, nullptr));
+      for (int d = 0; d < c.depth; ++d) {
+        const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
+        for (size_t i = 0; i < label; ++i)
+          expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+      }
+      DeviceArray in = upload(input), res = upload(maps), out = poisoned(expected.size());
+      ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
+      run_ops([&](ops::OpContext& ctx) {
+        ops::record_conv3d(ctx, {c.in_c, c.out_c, ops::Activation::ReLU, true, true}, layer.device(), args);
+      });
+      EXPECT_TRUE(matches_reference(download(out), expected,
+                                    "conv3d label maps, depth " + std::to_string(c.depth) + layout_name(layout)));
     }
-    DeviceArray in = upload(input), res = upload(maps), out = poisoned(expected.size());
-    ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
-    run_ops([&](ops::OpContext& ctx) {
-      ops::record_conv3d(ctx, {c.in_c, c.out_c, ops::Activation::ReLU, true, true}, layer.device(), args);
-    });
-    EXPECT_TRUE(matches_reference(download(out), expected, "conv3d label maps, depth " + std::to_string(c.depth)));
-  }
-}
-
-// The label maps added before the activation (dres0's split) need the Winograd2x2 kernel:
-// the kernel with lanes over output channels refuses them instead of adding one map to all.
-TEST_F(GpuTest, Conv3dLabelMapsNeedWinograd2x2) {
-  if (!ops::winograd_oc_lanes_supported(gpu().device())) GTEST_SKIP() << "no subgroup shuffles of 8 or 16 lanes";
-  std::mt19937 rng(3);
-  ConvLayer layer = make_layer(4, 8, 27, false, false, rng, ops::ConvLayout::WinogradOcLanes);
-  DeviceArray in = upload(random_values(3 * 4 * 5 * 5, rng)), out = poisoned(3 * 8 * 5 * 5);
-  DeviceArray maps = upload(random_values(3 * 8 * 5 * 5, rng));
-  ops::Conv3dArgs args{in.span(), out.span(), maps.span(), 3, 5, 5};
-  EXPECT_THROW(run_ops([&](ops::OpContext& ctx) {
-                 ops::record_conv3d(ctx, {4, 8, ops::Activation::ReLU, true, true}, layer.device(), args);
-               }),
-               Error);
 }
 
 // A volume above lavapipe's 128 MiB binding limit: record_conv3d must split

@@ -81,13 +81,10 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
       const int rest = spec->in - kRef;
       const auto sums = reference_depth_sums(w.values, spec->out, spec->in, kRef);
       const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      // The per-label part adds the reference part's three maps before its activation, which
-      // only the kernel with lanes over pixels does (conv3d_winograd.comp).
-      split_placements[spec->name] = {
-          place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr, nullptr,
-                               layout_2d(kRef, 3 * spec->out, *spec))),
-          place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr, nullptr,
-                               ops::conv3d_layout(rest, spec->out, ops::ConvTarget::Gpu)))};
+      split_placements[spec->name] = {place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr,
+                                                           nullptr, layout_2d(kRef, 3 * spec->out, *spec))),
+                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
+                                                           nullptr, ops::conv3d_layout(rest, spec->out, target)))};
     } else if (spec == &arch.context[0]) {
       const int rest = spec->in - kRef;
       const auto reference = input_channels(w.values, spec->out, spec->in, taps, 0, kRef);

@@ -33,27 +33,31 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   if (weights.layout == ConvLayout::WinogradOcLanes) {
-    if (shape.residual_before_activation)
-      throw Error(ErrorCode::InvalidArgument, "conv3d: a residual map before the activation needs Winograd2x2 weights");
+    if (shape.residual_before_activation && !shape.residual)
+      throw Error(ErrorCode::InvalidArgument, "conv3d: label maps before the activation need a residual");
     if (ctx.work) {
       const double macs = static_cast<double>(args.depth) * out_label * shape.in_channels * 27;
       ctx.work->direct_macs += macs;
       ctx.work->algorithm_macs += macs * 16 / 36;
     }
-    record_winograd_oc_lanes(
-        ctx, {shape.in_channels, shape.out_channels, 1, 1, 3, shape.activation, shape.residual ? 1 : 0}, weights,
-        {.input = args.input,
-         .output = args.output,
-         .residual = args.residual,
-         .items = args.depth,
-         .in_h = args.h,
-         .in_w = args.w,
-         .in_item_stride = in_label,
-         .out_item_stride = out_label,
-         .res_item_stride = out_label,
-         .packed_in = packed_in,
-         .packed_out = packed_out,
-         .max_items_per_dispatch = args.max_labels_per_dispatch});
+    record_winograd_oc_lanes(ctx,
+                             {shape.in_channels, shape.out_channels, 1, 1, 3, shape.activation,
+                              !shape.residual                    ? 0
+                              : shape.residual_before_activation ? 3
+                                                                 : 1},
+                             weights,
+                             {.input = args.input,
+                              .output = args.output,
+                              .residual = args.residual,
+                              .items = args.depth,
+                              .in_h = args.h,
+                              .in_w = args.w,
+                              .in_item_stride = in_label,
+                              .out_item_stride = out_label,
+                              .res_item_stride = out_label,
+                              .packed_in = packed_in,
+                              .packed_out = packed_out,
+                              .max_items_per_dispatch = args.max_labels_per_dispatch});
     return;
   }
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;

@@ -21,6 +21,9 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                 "Winograd convs with lanes over output channels need subgroups of 8 or 16 lanes with shuffles");
   if (shape.depth_taps != 1 && shape.depth_taps != 3)
     throw Error(ErrorCode::InvalidArgument, "Winograd convs have 1 or 3 depth taps");
+  const bool label_maps = shape.residual_mode == 3;
+  if (label_maps && shape.depth_taps != 3)
+    throw Error(ErrorCode::InvalidArgument, "Winograd conv: label maps are for 3x3x3 convs");
   const int d = shape.dilation;
   const int out_h = conv_output_size(args.in_h, 3, 1, d, shape.padding);
   const int out_w = conv_output_size(args.in_w, 3, 1, d, shape.padding);
@@ -65,7 +68,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
     const int reach = std::min(args.items, n + 2 * halo);
     return span_of(reach, in_stride, in_item) <= (args.packed_in ? 4 * texel_limit : texel_limit) &&
            span_of(n, out_stride, out_item) <= storage_limit &&
-           (shape.residual_mode == 0 || span_of(n, res_stride, out_item) <= texel_limit);
+           (shape.residual_mode == 0 || span_of(label_maps ? 3 : n, res_stride, out_item) <= texel_limit);
   };
   int per_dispatch = args.max_items_per_dispatch > 0 ? std::min(args.max_items_per_dispatch, args.items) : args.items;
   while (per_dispatch > 1 && !fits(per_dispatch)) per_dispatch = (per_dispatch + 1) / 2;
@@ -84,8 +87,11 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                args.packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out =
         bind_span(ctx.device, args.output.sub(o0 * out_stride, span_of(o1 - o0, out_stride, out_item)), true);
+    // Label maps: all three, whichever labels this dispatch has.
     BoundSpan res =
-        shape.residual_mode != 0
+        label_maps
+            ? bind_texels(ctx.device, args.residual.sub(0, span_of(3, res_stride, out_item)), VK_FORMAT_R32_SFLOAT)
+        : shape.residual_mode != 0
             ? bind_texels(ctx.device, args.residual.sub(o0 * res_stride, span_of(o1 - o0, res_stride, out_item)),
                           VK_FORMAT_R32_SFLOAT)
             : in;  // unused by the shader; any texel binding will do
@@ -108,7 +114,9 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                                     .tiles = tiles,
                                                     .oc_pad = oc_pad,
                                                     .in_item_shift = o0 - i0,
-                                                    .in_items = i1 - i0};
+                                                    .in_items = i1 - i0,
+                                                    .first_item = o0,
+                                                    .items = args.items};
     const vk::BufferBinding bindings[] = {in.binding, u.binding, e.binding, out.binding, res.binding};
     // Workgroups of 16 invocations: x over blocks of subgroup x oc_blocks output channels,
     // y over groups of 16 tiles, z over items.

@@ -14,7 +14,9 @@ struct WinogradOcLanesShape {
   // 1: a 2D conv of each item; 3: 3x3x3 over items (labels) x h x w, padding 1 along the items.
   int depth_taps = 1;
   Activation activation = Activation::None;
-  int residual_mode = 0;  // 0 none, 1 added after the activation, 2 before it
+  // 0 none, 1 added after the activation, 2 before it, 3 (3x3x3 only) one of three maps before
+  // it: for interior items, item 0 and the last item, out_channels x h x w each.
+  int residual_mode = 0;
 };
 
 struct WinogradOcLanesArgs {
