@@ -229,10 +229,21 @@ def print_stages(row):
     vk = {k: 0.0 for k in STAGES}
     for name, seconds in row['vkdps_stages_s'].items():
         vk[VKDPS_STAGES.get(name, 'other')] += seconds
+    # vkdps's conv work per stage in the kernels it ran (Winograd counts its own multiplies),
+    # as a share of the device's mul+add ceiling that vkdps-bench measured.
+    algorithm_gflop = {k: 0.0 for k in STAGES}
+    for name, work in row.get('vkdps_stage_work', {}).items():
+        algorithm_gflop[VKDPS_STAGES.get(name, 'other')] += work['algorithm_gflop']
+    ceiling = row.get('mul_add_ceiling_gflops', 0.0)
+
+    def ceiling_share(stage, seconds):
+        work = sum(algorithm_gflop.values()) if stage == 'total' else algorithm_gflop[stage]
+        return '%7.0f%%' % (100 * work / seconds / ceiling) if ceiling and seconds and work else '%8s' % ''
     print('\n%s, steady forward by stage (vkdps: device time; official: wall time in its modules; '
           'ONNX Runtime: kernel time of their nodes)' % row['config'])
-    print('%-16s %9s %9s %8s %11s %8s %9s%s' % ('stage', 'conv GFLOP', 'vkdps s', 'GFLOP/s', 'official s',
-                                               'GFLOP/s', 'vk/offic', '   ONNX RT s  GFLOP/s  vk/ORT' if onnx else ''))
+    print('%-16s %9s %9s %8s %8s %11s %8s %9s%s' % ('stage', 'conv GFLOP', 'vkdps s', 'GFLOP/s', 'vk ceil', 'official s',
+                                                    'GFLOP/s', 'vk/offic',
+                                                    '   ONNX RT s  GFLOP/s  vk/ORT' if onnx else ''))
     for k in STAGES + ('total',):
         if k == 'total':
             gflop = sum(official['stages'][s]['gflop'] for s in STAGES)
@@ -244,7 +255,8 @@ def print_stages(row):
 
         def rate(seconds):
             return gflop / seconds if seconds > 0 and gflop > 0 else float('nan')
-        line = '%-16s %9.1f %9.2f %8.1f %11.2f %8.1f %8.2fx' % (k, gflop, v, rate(v), o, rate(o), v / o if o else 0)
+        line = '%-16s %9.1f %9.2f %8.1f %s %11.2f %8.1f %8.2fx' % (k, gflop, v, rate(v), ceiling_share(k, v), o, rate(o),
+                                                                 v / o if o else 0)
         if onnx:
             line += '   %9.2f %8.1f %6.2fx' % (x, rate(x), v / x if x else 0)
         print(line)
@@ -342,7 +354,9 @@ def main():
             bench = json.load(f)
         vk = bench['end_to_end'][0]
         row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_median_s': vk['median_s'],
-               'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'], 'peers': []}
+               'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'],
+               'vkdps_stage_work': vk.get('stage_work', {}),
+               'mul_add_ceiling_gflops': bench.get('mul_add_ceiling', {}).get('gflops', 0.0), 'peers': []}
         for name, peer, peer_devices in peers:
             for d in peer_devices:
                 times, torch_depth, stage_runs = time_torch(peer, Ks, poses, images, a.runs, d)
