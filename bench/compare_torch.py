@@ -22,13 +22,21 @@ exits 1.
 With --official DIR it also times the official DPSNet code (github.com/sunghoonim/DPSNet,
 cloned by the user into DIR: its models/ and inverse_warp.py are imported at run
 time, never copied here) on the same weights and inputs, with two shims for a
-current PyTorch: .cuda() is a no-op (it runs on the CPU, or on CUDA when the
-model is moved there), and grid_sample gets align_corners=True, the behaviour of
-the PyTorch 0.4 it was trained with. The headline ratio is then against the
-official code; without it, against our reference model, and labelled so.
+current PyTorch: .cuda() moves a tensor to the model's device (the CPU, or CUDA
+when the model is moved there), and grid_sample gets align_corners=True, the
+behaviour of the PyTorch 0.4 it was trained with. The headline ratio is then
+against the official code; without it, against our reference model, and labelled so.
+
+--torch-devices picks where the PyTorch peers run: cpu, cuda (float32 throughout:
+TF32 is switched off, so the depth check holds), and cuda-tf32, PyTorch's default
+on an NVIDIA GPU (cuDNN convolutions in TF32), whose depth error is reported but
+not checked, for its time only. --checkpoint takes a DPSNet checkpoint (.pth.tar,
+as the official code saves it) instead of random weights. If a check or a step
+fails, the JSON still gets everything measured up to it, with the error.
 
     bench/compare_torch.py [--bench build/vkdps-bench] [--configs 320x240x2] [--runs 3]
                            [--labels 64] [--device llvmpipe] [--official DIR] [--ops] [--json out.json]
+                           [--checkpoint FILE] [--torch-devices cpu,cuda,cuda-tf32] [--no-reference-model]
 """
 
 import argparse
@@ -80,7 +88,28 @@ def write_scene(directory, K, poses, images):
     np.savetxt(os.path.join(directory, 'poses.txt'), np.asarray(poses).reshape(len(poses), 12))
 
 
+class CheckFailed(Exception):
+    """A depth that disagrees with vkdps's: no ratio is reported."""
+
+
+def torch_device(device):
+    """The torch device of a --torch-devices entry, and whether its depth is checked (not in TF32)."""
+    return ('cuda', False) if device == 'cuda-tf32' else (device, True)
+
+
+def set_tf32(enabled):
+    """TF32 in cuDNN convolutions (PyTorch's default: on) and matrix products (default: off)."""
+    torch.backends.cudnn.allow_tf32 = enabled
+    torch.backends.cuda.matmul.allow_tf32 = enabled
+
+
 def time_torch(model, K, poses, images, runs, device):
+    if device == 'cuda-tf32':
+        set_tf32(True)
+        try:
+            return time_torch(model, K, poses, images, runs, 'cuda')
+        finally:
+            set_tf32(False)
     model = model.to(device)
     ref = D.normalise_image(images[0]).to(device)
     srcs = torch.stack([D.normalise_image(im) for im in images[1:]]).to(device)
@@ -154,15 +183,15 @@ def conv3d_ceiling(device, repeats=5):
     return flop / float(np.median(times)) * 1e-9
 
 
-def check_depth(config, name, device, vk_depth, peer_depth):
-    """The peer's depth against vkdps's; exits 1 (no ratio) unless the median relative error <= 1e-4."""
+def check_depth(config, name, device, vk_depth, peer_depth, checked=True):
+    """The peer's depth against vkdps's; raises CheckFailed (no ratio) unless the median relative
+    error <= 1e-4. Unchecked (time only): the error is printed and returned, nothing more."""
     median_err, max_err = relative_depth_error(vk_depth, peer_depth)
-    print('check: %s, vkdps vs %s (%s): depth median relative error %.3g, max %.3g'
-          % (config, name, device, median_err, max_err))
-    if not median_err <= 1e-4:
-        print('compare_torch: %s: vkdps and the %s (%s) disagree on the depth (median relative error '
-              '%.3g > 1e-4): no ratio is reported' % (config, name, device, median_err), file=sys.stderr)
-        sys.exit(1)
+    print('check: %s, vkdps vs %s (%s): depth median relative error %.3g, max %.3g%s'
+          % (config, name, device, median_err, max_err, '' if checked else ' (not checked: time only)'))
+    if checked and not median_err <= 1e-4:
+        raise CheckFailed('%s: vkdps and the %s (%s) disagree on the depth (median relative error %.3g > 1e-4): '
+                          'no ratio is reported' % (config, name, device, median_err))
     return median_err, max_err
 
 
@@ -270,38 +299,65 @@ def main():
     ap.add_argument('--onnx-cache', default=os.path.join(ROOT, 'peers', 'onnx_cache'), metavar='DIR',
                     help='where exported ONNX models are kept between runs')
     ap.add_argument('--ops', action='store_true', help='also run the per-op cases and show them against the ceiling')
+    ap.add_argument('--checkpoint', default='', metavar='FILE',
+                    help='a DPSNet checkpoint (.pth.tar, legacy or zip) for both sides, instead of random weights')
+    ap.add_argument('--torch-devices', default='', metavar='LIST',
+                    help='where the PyTorch peers run: cpu, cuda, cuda-tf32 (PyTorch\'s default TF32 convolutions, '
+                         'time only), comma-separated (default: cpu, and cuda when available)')
+    ap.add_argument('--no-reference-model', action='store_true',
+                    help='skip our spec-written PyTorch model (the tests\' oracle, no speed peer)')
     ap.add_argument('--json', default='')
     a = ap.parse_args()
     if a.runs < 2:
         ap.error('--runs must be at least 2 (one cold run, then steady state)')
+    if a.no_reference_model and not a.official:
+        ap.error('--no-reference-model leaves no peer without --official')
+    for config in a.configs.split(','):
+        parts = config.split('x')
+        if len(parts) != 3 or not all(p.isdigit() for p in parts) or int(parts[2]) < 2:
+            ap.error('config %s: expected WIDTHxHEIGHTxVIEWS, VIEWS counting the reference (at least 2)' % config)
     torch.set_num_threads(a.threads)
     work = tempfile.mkdtemp(prefix='vkdps_compare_')
-    devices = ['cpu'] + (['cuda'] if torch.cuda.is_available() else [])
-    report = {'torch': torch.__version__, 'threads': a.threads, 'labels': a.labels,
-              'LP_NUM_THREADS': os.environ.get('LP_NUM_THREADS', ''), 'configs': []}
-
-    ceiling = {d: conv3d_ceiling(d) for d in devices}
-    report['conv3d_ceiling_gflops'] = ceiling
+    devices = a.torch_devices.split(',') if a.torch_devices else ['cpu'] + (['cuda'] if torch.cuda.is_available()
+                                                                           else [])
     for d in devices:
+        if d not in ('cpu', 'cuda', 'cuda-tf32'):
+            ap.error('--torch-devices: unknown device %r (cpu, cuda, cuda-tf32)' % d)
+        if d != 'cpu' and not torch.cuda.is_available():
+            ap.error('--torch-devices %s: PyTorch %s sees no CUDA device' % (d, torch.__version__))
+    if any(d != 'cpu' for d in devices):
+        set_tf32(False)  # float32 like vkdps; cuda-tf32 switches it on for its own runs
+    report = {'torch': torch.__version__, 'threads': a.threads, 'labels': a.labels,
+              'LP_NUM_THREADS': os.environ.get('LP_NUM_THREADS', ''), 'torch_devices': devices, 'configs': []}
+    if torch.cuda.is_available():
+        report['cuda_device'] = torch.cuda.get_device_name()
+        report['torch_cuda'] = torch.version.cuda
+
+    ceiling = {d: conv3d_ceiling(torch_device(d)[0]) for d in devices if d != 'cuda-tf32'}
+    report['conv3d_ceiling_gflops'] = ceiling
+    for d in ceiling:
         print('ceiling: PyTorch %s conv3d 32->32 on 16x60x80: %.1f GFLOP/s (%s)'
               % (torch.__version__, ceiling[d], d if d == 'cpu' else torch.cuda.get_device_name()))
 
     vkdps_cli = os.path.join(os.path.dirname(a.bench), 'vkdps')
-    model = D.randomize_weights(D.DPSNet(a.labels, 0.5), seed=0)
-    ckpt = os.path.join(work, 'checkpoint.pth.tar')
-    D.save_checkpoint(model, ckpt)
+    if a.checkpoint:
+        ckpt = a.checkpoint
+    else:
+        ckpt = os.path.join(work, 'checkpoint.pth.tar')
+        D.save_checkpoint(D.randomize_weights(D.DPSNet(a.labels, 0.5), seed=0), ckpt)
+    report['checkpoint'] = ckpt
     weights = os.path.join(work, 'weights.vkdpsw')
     subprocess.run([vkdps_cli, 'convert', ckpt, '-o', weights], check=True, stdout=subprocess.DEVNULL)
     model = D.load_checkpoint(ckpt, a.labels, 0.5).float().eval()
     # (name, model, devices): the headline peer last, so its ratio closes the table.
-    peers = [('reference model', model, devices)]
+    peers = [] if a.no_reference_model else [('reference model', model, devices)]
     official = None
     onnx_ok = False
     if a.official:
         state_dict = D.make_state_dict(model)
         official = OfficialDPSNet(a.official, a.labels, 0.5, state_dict)
         official.enable_stage_timing()
-        peers.append(('official DPSNet', official, ['cpu']))
+        peers.append(('official DPSNet', official, devices))
         onnx_ok = os.path.isfile(os.path.join(a.onnxruntime, 'package.json'))
         if not onnx_ok:
             print('onnx: skipped: no onnxruntime-node at %s (npm install --ignore-scripts onnxruntime-node '
@@ -316,17 +372,34 @@ def main():
         subprocess.run([a.bench, '--no-e2e', '--labels', str(a.labels), '--json', ops_json] + device_args, check=True)
         with open(ops_json) as f:
             ops = json.load(f)['ops']
-        print('\n%-32s %9s %12s' % ('op', 'GFLOP/s', 'of ceiling'))
+        base = next(iter(ceiling))
+        print('\n%-32s %9s %12s' % ('op', 'GFLOP/s', 'of ' + base + ' ceiling'))
         for op in ops:
             if op['gflop'] > 0:
-                print('%-32s %9.1f %11.1f%%' % (op['op'], op['gflops'], 100 * op['gflops'] / ceiling['cpu']))
+                print('%-32s %9.1f %11.1f%%' % (op['op'], op['gflops'], 100 * op['gflops'] / ceiling[base]))
         report['ops'] = ops
 
     rows = []
+    try:
+        run_configs(a, report, rows, peers, official, onnx_ok, work, weights, ckpt, vkdps_cli, device_args,
+                    state_dict if official is not None else None)
+    except (CheckFailed, subprocess.CalledProcessError) as e:
+        report['error'] = str(e)
+        print('compare_torch: %s' % e, file=sys.stderr)
+        if a.json:
+            with open(a.json, 'w') as f:
+                json.dump(report, f, indent=1)
+            print('wrote', a.json, '(with the error)')
+        sys.exit(1)
+    print_report(a, report, rows)
+
+
+def run_configs(a, report, rows, peers, official, onnx_ok, work, weights, ckpt, vkdps_cli, device_args,
+                state_dict):
+    """Each configuration: vkdps-bench, then every peer on the same inputs, each checked; appends to rows
+    and report['configs'] as it goes, so that a failure keeps what came before it."""
     for config in a.configs.split(','):
         W, H, V = (int(x) for x in config.split('x'))
-        if V < 2:
-            ap.error('config %s: VIEWS counts the reference and must be at least 2' % config)
         rng = np.random.default_rng(1)
         # One camera for every view: the DeMoN scene folder that vkdps-bench reads has one cam.txt.
         Ks, poses, images, _, _ = make_case.make_scene(rng, H, W, a.labels, 0.5, V - 1)
@@ -341,12 +414,17 @@ def main():
         with open(out_json) as f:
             bench = json.load(f)
         vk = bench['end_to_end'][0]
-        row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_median_s': vk['median_s'],
-               'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'], 'peers': []}
+        row = {'config': config, 'vkdps_device': bench['device'], 'vkdps_driver': bench['driver'],
+               'vkdps_median_s': vk['median_s'], 'vkdps_cold_s': vk['cold_s'], 'vkdps_stages_s': vk['stages_s'],
+               'vkdps_bench': vk, 'peers': []}
+        # In the report as soon as vkdps has run: a peer that fails then leaves the rows before it.
+        rows.append(row)
+        report['configs'].append(row)
         for name, peer, peer_devices in peers:
             for d in peer_devices:
                 times, torch_depth, stage_runs = time_torch(peer, Ks, poses, images, a.runs, d)
-                median_err, max_err = check_depth(config, name, 'PyTorch on ' + d, vk_depth, torch_depth)
+                median_err, max_err = check_depth(config, name, 'PyTorch on ' + d, vk_depth, torch_depth,
+                                                  checked=torch_device(d)[1])
                 median_s = float(np.median(times[1:]))
                 row['peers'].append({'peer': name, 'device': d, 'label': '%s, PyTorch %s %s, %d threads'
                                      % (name, torch.__version__, d, a.threads), 'median_s': median_s,
@@ -385,9 +463,9 @@ def main():
             check_depth(config, 'official script', 'whole process', vk_depth, np.load(official_out))
             row['process'] = {'vkdps_run_s': vk_times, 'official_s': official_times,
                               'ratio': float(np.median(vk_times)) / float(np.median(official_times))}
-        rows.append(row)
-        report['configs'].append(row)
 
+
+def print_report(a, report, rows):
     print('\n%-12s %-34s %9s %7s  %-50s %7s %7s %10s' % ('config', 'vkdps device', 'vkdps s', 'cold s', 'peer',
                                                          'peer s', 'cold s', 'vkdps/peer'))
     for r in rows:

@@ -2,8 +2,9 @@
 
 The user clones it into a folder; its models/ and inverse_warp.py are imported from there at
 run time and never copied into this repository. Two shims let the 2019 code run on a current
-PyTorch: .cuda() is a no-op (it runs where the tensors are), and grid_sample gets
-align_corners=True, the behaviour of the PyTorch 0.4 it was trained with. For the ONNX export
+PyTorch: .cuda() moves a tensor to the device the model was put on with .to() (the CPU unless
+it was moved: the code calls .cuda() on the tensors it makes inside its forward), and
+grid_sample gets align_corners=True, the behaviour of the PyTorch 0.4 it was trained with. For the ONNX export
 only, cam2pixel's out-of-image test is written with logical_or and where instead of adding two
 bool tensors and masked assignment, which ONNX rejects; it computes the same coordinates.
 """
@@ -16,12 +17,17 @@ import torch
 import torch.nn.functional as F
 
 
+# Where the official code's .cuda() calls put their tensors: the device of the last
+# OfficialDPSNet.to() (one model at a time runs in a process here).
+_DEVICE = [torch.device('cpu')]
+
+
 def _load_official_modules(directory):
     if not os.path.isfile(os.path.join(directory, 'inverse_warp.py')) or \
             not os.path.isfile(os.path.join(directory, 'models', 'PSNet.py')):
         raise SystemExit('%s is not a checkout of the official DPSNet code '
                          '(it needs models/PSNet.py and inverse_warp.py)' % directory)
-    torch.Tensor.cuda = lambda self, *args, **kwargs: self
+    torch.Tensor.cuda = lambda self, *args, **kwargs: self.to(_DEVICE[0])
     grid_sample = F.grid_sample
 
     def grid_sample_04(input, grid, mode='bilinear', padding_mode='zeros', align_corners=None):
@@ -76,6 +82,7 @@ class OfficialDPSNet:
         self.model = PSNet(nlabel, mindepth)
         self.model.load_state_dict(state_dict)
         self.model.eval()
+        self.device = torch.device('cpu')
 
     def enable_stage_timing(self):
         """After this, each call leaves in self.last_stages the seconds and the conv GFLOP of the
@@ -118,21 +125,28 @@ class OfficialDPSNet:
         self.last_stages = None
 
     def to(self, device):
-        if device != 'cpu':
-            raise SystemExit('the official code is timed on the CPU only here')
+        """Moves the model, and where its .cuda() calls put tensors, to device ('cpu', 'cuda')."""
+        self.device = torch.device(device)
+        _DEVICE[0] = self.device
+        self.model.to(self.device)
         return self
 
     def __call__(self, ref, srcs, Ks, poses):
-        timing = hasattr(self, '_acc')
+        # The stage hooks read the host clock: on a GPU they would time kernel launches.
+        timing = hasattr(self, '_acc') and self.device.type == 'cpu'
         if timing:
             self._acc = {}
             t0 = time.perf_counter()
-        depth = self.model(*official_inputs(ref, srcs, Ks, poses))
+        ref4, targets, rel, K, Kinv = official_inputs(ref, srcs, Ks, poses)
+        depth = self.model(ref4.to(self.device), [t.to(self.device) for t in targets], rel.to(self.device),
+                           K.to(self.device), Kinv.to(self.device))
         if timing:
             total = time.perf_counter() - t0
             seconds, gflop = self._acc.get('other', (0.0, 0.0))
             self._acc['other'] = (total - sum(s for k, (s, _) in self._acc.items() if k != 'other'), gflop)
             self.last_stages = {k: {'s': s, 'gflop': g} for k, (s, g) in self._acc.items()}
+        else:
+            self.last_stages = None
         return depth[0, 0], None, None
 
     @staticmethod
