@@ -33,6 +33,8 @@ def _load_official_modules(directory):
     def grid_sample_04(input, grid, mode='bilinear', padding_mode='zeros', align_corners=None):
         return grid_sample(input, grid, mode=mode, padding_mode=padding_mode, align_corners=True)
     F.grid_sample = grid_sample_04
+    if not hasattr(F, 'upsample'):  # deprecated since PyTorch 0.4.1; the code upsamples with it
+        F.upsample = F.interpolate
     sys.path.insert(0, os.path.abspath(directory))
     from models import PSNet  # noqa: E402  (the official code)
     import inverse_warp  # noqa: E402
