@@ -28,14 +28,11 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t res_stride = args.residual_shared ? 0 : args.res_batch_stride ? args.res_batch_stride : out_item;
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
+  count_conv_work(ctx, static_cast<double>(args.batch) * out_item * shape.in_channels * shape.kernel * shape.kernel,
+                  weights.layout);
   if (weights.layout == ConvLayout::WinogradOcLanes) {
     if (shape.kernel != 3 || shape.stride != 1)
       throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
-    if (ctx.work) {
-      const double macs = static_cast<double>(args.batch) * out_item * shape.in_channels * 9;
-      ctx.work->direct_macs += macs;
-      ctx.work->algorithm_macs += macs * 16 / 36;
-    }
     const int residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
     record_winograd_oc_lanes(
         ctx, {shape.in_channels, shape.out_channels, shape.dilation, shape.padding, 1, shape.activation, residual_mode},
@@ -94,11 +91,6 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
   const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
-  if (ctx.work) {
-    const double macs = static_cast<double>(args.batch) * out_item * shape.in_channels * shape.kernel * shape.kernel;
-    ctx.work->direct_macs += macs;
-    ctx.work->algorithm_macs += winograd ? macs * 16 / 36 : macs;
-  }
   const auto& pipeline =
       winograd ? ctx.pipelines.get<shaders::conv2d_winograd>({.ACTIVATION = static_cast<int32_t>(shape.activation),
                                                               .HAS_RESIDUAL = residual_mode,

@@ -32,14 +32,10 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                               " floats does not fit the device's binding limits");
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
+  count_conv_work(ctx, static_cast<double>(args.depth) * out_label * shape.in_channels * 27, weights.layout);
   if (weights.layout == ConvLayout::WinogradOcLanes) {
     if (shape.residual_before_activation && !shape.residual)
       throw Error(ErrorCode::InvalidArgument, "conv3d: label maps before the activation need a residual");
-    if (ctx.work) {
-      const double macs = static_cast<double>(args.depth) * out_label * shape.in_channels * 27;
-      ctx.work->direct_macs += macs;
-      ctx.work->algorithm_macs += macs * 16 / 36;
-    }
     record_winograd_oc_lanes(ctx,
                              {shape.in_channels, shape.out_channels, 1, 1, 3, shape.activation,
                               !shape.residual                    ? 0
@@ -75,11 +71,6 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
   const int blocks_per_invocation = winograd_blocks_per_invocation(shape.in_channels, oc_blocks);
   const int oc_groups = winograd ? oc_blocks / blocks_per_invocation : tiling.oc_blocks;
-  if (ctx.work) {
-    const double macs = static_cast<double>(args.depth) * out_label * shape.in_channels * 27;
-    ctx.work->direct_macs += macs;
-    ctx.work->algorithm_macs += winograd ? macs * 16 / 36 : macs;  // Winograd over h and w, direct over depth
-  }
   const int tiles = winograd_strip_tiles(args.w, 1);
   const int strips_x = static_cast<int>(div_up(args.w, 2 * tiles));
 

@@ -162,6 +162,12 @@ ConvTiling conv_tiling(int out_channels) {
   return tiling;
 }
 
+void count_conv_work(OpContext& ctx, double direct_macs, ConvLayout layout) {
+  if (!ctx.work) return;
+  ctx.work->direct_macs += direct_macs;
+  ctx.work->algorithm_macs += layout == ConvLayout::Direct ? direct_macs : direct_macs * 16 / 36;
+}
+
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding) {
   return (input + 2 * padding - dilation * (kernel - 1) - 1) / stride + 1;
 }

@@ -104,4 +104,9 @@ ConvTiling conv_tiling(int out_channels);
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding);
 
+// Adds a conv of `direct_macs` direct multiply-adds to ctx.work (when set), with the
+// multiply-adds its kernel performs: Winograd F(2x2, 3x3) does 16 per 2x2 tile where direct
+// convolution does 36 (3x3x3 convs: Winograd over h and w, direct over the depth taps).
+void count_conv_work(OpContext& ctx, double direct_macs, ConvLayout layout);
+
 }  // namespace vkdps::ops
