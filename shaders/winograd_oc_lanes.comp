@@ -4,8 +4,8 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_shuffle : require
 // Winograd F(2x2, 3x3) convolution with the lanes of a subgroup over output channels, for CPU
-// devices (lavapipe), where it runs closest to the device's mul+add ceiling
-// (../shared/docs/performance.md, bench/README.md). 2D (DEPTH_TAPS 1: each item a map) or
+// devices (lavapipe), where it runs 1.5-2.6x faster than the pixel-lane kernels at 16 lanes
+// (conv2d_winograd.comp, conv3d_winograd.comp; bench/README.md, "Issue 22"). 2D (DEPTH_TAPS 1: each item a map) or
 // 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1
 // along the items), with the epilogue fused: y = act(conv * scale + shift), a residual added
 // before the activation (HAS_RESIDUAL 2) or after it (1). HAS_RESIDUAL 3 (3x3x3 only) adds one of
@@ -14,9 +14,9 @@
 // for label 0 and for the last label (whose zero padding along the labels drops a depth tap).
 //
 // A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S 2x2 output tiles for
-// S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane fetches the 4x4 input
-// patch of its own tile and transforms it (V = B^T x B): the transform is done once per tile,
-// not once per lane. Each lane also fetches the transformed weights of its own output
+// S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane
+// fetches the 4x4 input patch of its own tile and transforms it (V = B^T x B): the transform
+// is done once per tile, not once per lane. Each lane also fetches the transformed weights of its own output
 // channel for the 16 Winograd points (a float4 of 4 input channels each); all fetches come
 // before the arithmetic (lavapipe's texelFetch is a call, around which every live vector
 // register is spilled). Then for each point q and tile t, subgroupShuffle with a constant lane
@@ -29,7 +29,7 @@
 // item at (r, c) = (t / tiles_x, t % tiles_x). A workgroup is 16 invocations: 16 / S subgroups,
 // each with its own S tiles. Activations are planar [item][c][h][w] (R32F) or packed
 // [item][c / 4][h][w][4] (RGBA32F); the residual has the output's layout. Weights are packed as
-// [16 q][depth tap][in texels][oc_pad][4 ic] (ConvLayout::WinogradGemm), the epilogue as
+// [16 q][depth tap][in texels][oc_pad][4 ic] (ConvLayout::WinogradOcLanes), the epilogue as
 // conv_common's [oc_block][scale 8][shift 8].
 layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
