@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <string>
 
-#include "shaders/conv2d.hpp"
 #include "ops/winograd_oc_lanes.hpp"
+#include "shaders/conv2d.hpp"
 #include "shaders/conv2d_winograd.hpp"
 #include "vkdps/error.hpp"
 
@@ -33,6 +33,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   if (weights.layout == ConvLayout::WinogradOcLanes) {
     if (shape.kernel != 3 || shape.stride != 1)
       throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
+    if (shape.residual_before_activation && !shape.residual)
+      throw Error(ErrorCode::InvalidArgument, "conv2d: a residual before the activation needs a residual");
     const int residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
     record_winograd_oc_lanes(
         ctx, {shape.in_channels, shape.out_channels, shape.dilation, shape.padding, 1, shape.activation, residual_mode},

@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <string>
 
-#include "shaders/conv3d.hpp"
 #include "ops/winograd_oc_lanes.hpp"
+#include "shaders/conv3d.hpp"
 #include "shaders/conv3d_winograd.hpp"
 #include "vkdps/error.hpp"
 
