@@ -18,20 +18,8 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument, "conv3d supports no LeakyReLU");
   const size_t plane = static_cast<size_t>(args.h) * args.w;
   const size_t in_label = shape.in_channels * plane, out_label = shape.out_channels * plane;
-  // The input and residual are texel buffers, the output a storage buffer: each has its own limit.
-  const size_t texel_limit = max_texel_binding_elements(ctx.device);
-  const size_t storage_limit = max_binding_elements(ctx.device);
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
-  // A chunk of n output labels reads n + 2 input labels (one halo label each side).
-  const size_t by_input = (packed_in ? 4 * texel_limit : texel_limit) / in_label;
-  const size_t by_output = std::min(storage_limit, texel_limit) / out_label;
-  if (by_input < 3 || by_output < 1)
-    throw Error(ErrorCode::LimitExceeded, "conv3d: one label of " + std::to_string(shape.in_channels) + "x" +
-                                              std::to_string(args.h) + "x" + std::to_string(args.w) +
-                                              " floats does not fit the device's binding limits");
-  int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
-  if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   count_conv_work(ctx, static_cast<double>(args.depth) * out_label * shape.in_channels * 27, weights.layout);
   if (weights.layout == ConvLayout::WinogradOcLanes) {
     if (shape.residual_before_activation && !shape.residual)
@@ -56,6 +44,18 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                               .max_items_per_dispatch = args.max_labels_per_dispatch});
     return;
   }
+  // The input and residual are texel buffers, the output a storage buffer: each has its own limit.
+  const size_t texel_limit = max_texel_binding_elements(ctx.device);
+  const size_t storage_limit = max_binding_elements(ctx.device);
+  // A chunk of n output labels reads n + 2 input labels (one halo label each side).
+  const size_t by_input = (packed_in ? 4 * texel_limit : texel_limit) / in_label;
+  const size_t by_output = std::min(storage_limit, texel_limit) / out_label;
+  if (by_input < 3 || by_output < 1)
+    throw Error(ErrorCode::LimitExceeded, "conv3d: one label of " + std::to_string(shape.in_channels) + "x" +
+                                              std::to_string(args.h) + "x" + std::to_string(args.w) +
+                                              " floats does not fit the device's binding limits");
+  int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
+  if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;
   if (shape.residual_before_activation && (!shape.residual || !winograd))
     throw Error(ErrorCode::InvalidArgument,
