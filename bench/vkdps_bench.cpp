@@ -425,7 +425,7 @@ int main(int argc, char** argv) {
   app.add_option("--depth-out", depth_out,
                  "write the checked depth of the last end-to-end configuration here (.npy, float32 H x W)");
   app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
-  app.add_flag("--variants", variants, "also time each Winograd-capable conv in both Winograd kernels");
+  app.add_flag("--variants", variants, "also time each Winograd-capable conv in every Winograd kernel");
   app.add_flag("--no-ops", no_ops, "skip the per-op cases");
   app.add_flag("--no-e2e", no_e2e, "skip the end-to-end cases");
   CLI11_PARSE(app, argc, argv);
@@ -504,13 +504,14 @@ int main(int argc, char** argv) {
           {[&](Layout) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
       };
       // Each case in the layout the device gets (ops::conv_target), and with --variants each
-      // Winograd-capable conv in both Winograd layouts, named by kernel.
+      // Winograd-capable conv in every Winograd layout, named by kernel.
       std::vector<std::pair<const Maker*, Layout>> cases;
       for (const auto& m : makers) {
         cases.push_back({&m, Layout{}});
         if (variants && m.winograd)
-          for (auto layout : {ops::ConvLayout::Winograd2x2, ops::ConvLayout::WinogradOcLanes})
-            if (layout != ops::ConvLayout::WinogradOcLanes || ops::winograd_oc_lanes_supported(gpu.device()))
+          for (auto layout :
+               {ops::ConvLayout::Winograd2x2, ops::ConvLayout::WinogradOcLanes, ops::ConvLayout::WinogradOcLanes4x4})
+            if (layout == ops::ConvLayout::Winograd2x2 || ops::winograd_oc_lanes_supported(gpu.device()))
               cases.push_back({&m, layout});
       }
       std::printf("\n%-32s %-34s %10s %10s %9s %7s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
@@ -518,7 +519,10 @@ int main(int argc, char** argv) {
       json op_rows = json::array();
       for (const auto& [maker, layout] : cases) {
         OpCase c = maker->make(layout);
-        if (layout) c.name += *layout == ops::ConvLayout::Winograd2x2 ? " [2x2]" : " [oc lanes]";
+        if (layout)
+          c.name += *layout == ops::ConvLayout::Winograd2x2       ? " [2x2]"
+                    : *layout == ops::ConvLayout::WinogradOcLanes ? " [oc lanes]"
+                                                                  : " [4x4 oc lanes]";
         if (!filter.empty() && c.name.find(filter) == std::string::npos) continue;
         // Check first (this submission also JIT-compiles the pipeline).
         vk::CommandRecorder recorder(gpu.device());

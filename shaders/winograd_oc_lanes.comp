@@ -3,46 +3,53 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_shuffle : require
-// Winograd F(2x2, 3x3) convolution with the lanes of a subgroup over output channels, for CPU
-// devices (lavapipe), where it runs 1.5-2.6x faster than the pixel-lane kernels at 16 lanes
-// (conv2d_winograd.comp, conv3d_winograd.comp; bench/README.md, "Issue 22"). 2D (DEPTH_TAPS 1: each item a map) or
-// 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1
-// along the items), with the epilogue fused: y = act(conv * scale + shift), a residual added
-// before the activation (HAS_RESIDUAL 2) or after it (1). HAS_RESIDUAL 3 (3x3x3 only) adds one of
+// Winograd F(2x2, 3x3) or F(4x4, 3x3) convolution (TILE 2 or 4) with the lanes of a subgroup
+// over output channels, for CPU devices (lavapipe), where at 16 lanes F(2x2) runs 1.5-2.6x and
+// F(4x4) 1.6-2.2x (the context convs) faster than the pixel-lane kernels (conv2d_winograd.comp,
+// conv3d_winograd.comp; bench/README.md, "Issue 22" and "Issue 22, F(4x4)"). CPU devices use
+// F(2x2): F(4x4) pipelines take lavapipe far longer to compile (ops::conv2d_layout says why). 2D (DEPTH_TAPS 1: each item a map) or
+// 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1 along
+// the items), with the epilogue fused: y = act(conv * scale + shift), a residual added before
+// the activation (has_residual 2) or after it (1). has_residual 3 (3x3x3 only) adds one of
 // three label-independent maps before the activation, the reference-feature part of DPSNet's
-// dres0, whose input channels were split: the residual holds the maps for interior labels,
-// for label 0 and for the last label (whose zero padding along the labels drops a depth tap).
+// dres0, whose input channels were split: the residual holds the maps for interior labels, for
+// label 0 and for the last label (whose zero padding along the labels drops a depth tap).
 //
-// A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S 2x2 output tiles for
+// A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S output tiles of TILE x TILE for
 // S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane
-// fetches the 4x4 input patch of its own tile and transforms it (V = B^T x B): the transform
-// is done once per tile, not once per lane. Each lane also fetches the transformed weights of its own output
-// channel for the 16 Winograd points (a float4 of 4 input channels each); all fetches come
-// before the arithmetic (lavapipe's texelFetch is a call, around which every live vector
-// register is spilled). Then for each point q and tile t, subgroupShuffle with a constant lane
-// (one permute) broadcasts tile t's V_q to every lane, which multiply-accumulates it with its
-// weights: 16 x S x OC_BLOCKS accumulators per lane, transformed back (A^T M A) in the
-// epilogue.
+// fetches the N x N input patch (N = TILE + 2) of its own tile and transforms it
+// (V = B^T x B): the transform is done once per tile, not once per lane. Each lane also fetches
+// the transformed weights of its own output channel for the N^2 Winograd points (a float4 of 4
+// input channels each); all fetches come before the arithmetic (lavapipe's texelFetch is a
+// call, around which every live vector register is spilled). Then for each point q and tile
+// t, subgroupShuffle with a constant lane (one permute) broadcasts tile t's V_q to every lane,
+// which multiply-accumulates it with its weights: N^2 x S x OC_BLOCKS accumulators per lane,
+// transformed back (A^T M A) in the epilogue.
 //
 // Tiles lie in a d-strided pattern for dilation d (as in conv2d_winograd.comp): tile column c
-// starts at x0 = (c / d) * 2d + c % d, tile row r at y0 = (r / d) * 2d + r % d, tile t of an
-// item at (r, c) = (t / tiles_x, t % tiles_x). A workgroup is 16 invocations: 16 / S subgroups,
-// each with its own S tiles. Activations are planar [item][c][h][w] (R32F) or packed
+// starts at x0 = (c / d) * TILE d + c % d, tile row r at y0 = (r / d) * TILE d + r % d, tile t
+// of an item at (r, c) = (t / tiles_x, t % tiles_x). A workgroup is 16 invocations: 16 / S
+// subgroups, each with its own S tiles. Activations are planar [item][c][h][w] (R32F) or packed
 // [item][c / 4][h][w][4] (RGBA32F); the residual has the output's layout. Weights are packed as
-// [16 q][depth tap][in texels][oc_pad][4 ic] (ConvLayout::WinogradOcLanes), the epilogue as
-// conv_common's [oc_block][scale 8][shift 8].
+// [N^2 q][depth tap][in texels][oc_pad][4 ic] (ConvLayout::WinogradOcLanes and
+// WinogradOcLanes4x4), the epilogue as conv_common's [oc_block][scale 8][shift 8].
 layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
+// Specialization constants shape the inner loop; the epilogue's choices (activation,
+// residual, output layout) and the dilation are push constants, so that one pipeline serves
+// every conv of a network with the same loop: lavapipe takes 0.6-0.8 s of NIR passes per F(4x4)
+// pipeline in every process, and 6-10 s of LLVM the first time (then kept in Mesa's disk cache).
 layout(constant_id = 0) const int SUBGROUP = 8;
-layout(constant_id = 1) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
-layout(constant_id = 2) const int HAS_RESIDUAL = 0;  // 0 none, 1 after, 2 before, 3 label maps
-layout(constant_id = 3) const int DILATION = 1;
-layout(constant_id = 4) const int DEPTH_TAPS = 1;
-layout(constant_id = 5) const int PACKED_IN = 1;
-layout(constant_id = 6) const int PACKED_OUT = 1;
+layout(constant_id = 1) const int DEPTH_TAPS = 1;
+layout(constant_id = 2) const int PACKED_IN = 1;
 // Blocks of SUBGROUP output channels per lane: 2 feeds each broadcast input value to two
 // multiply-adds (bench/README.md has the measurements).
-layout(constant_id = 7) const int OC_BLOCKS = 2;
+layout(constant_id = 3) const int OC_BLOCKS = 2;
+// Outputs per tile side: F(2x2, 3x3) or F(4x4, 3x3). F(4x4) does 36 multiply-adds per 16
+// outputs where F(2x2) does 16 per 4 (4x and 2.25x fewer than direct convolution).
+layout(constant_id = 4) const int TILE = 2;
+const int N = TILE + 2;  // input tile side
+const int POINTS = N * N;
 
 layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer u;  // RGBA32F
@@ -59,13 +66,42 @@ layout(push_constant) uniform Params {
   // when that lies in [0, in_items).
   int in_item_shift, in_items;
   int first_item, items;  // this dispatch's first output item among all, and their number (label maps)
+  int activation;    // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
+  int has_residual;  // 0 none, 1 after the activation, 2 before it, 3 label maps before it
+  int dilation;
+  int packed_out;    // 1: the output (and residual) packed, 0: planar
 } p;
 
 #include "flush_denormal.glsl"
 
 int out_index(int oc, int oy, int ox) {
   const int pix = oy * p.out_w + ox;
-  return PACKED_OUT != 0 ? ((oc >> 2) * p.out_h * p.out_w + pix) * 4 + (oc & 3) : oc * p.out_h * p.out_w + pix;
+  return p.packed_out != 0 ? ((oc >> 2) * p.out_h * p.out_w + pix) * 4 + (oc & 3) : oc * p.out_h * p.out_w + pix;
+}
+
+// Input transform of one line of N = TILE + 2 values: B^T d.
+void input_transform(inout vec4 l[6]) {
+  if (TILE == 2) {
+    const vec4 v0 = l[0] - l[2], v1 = l[1] + l[2], v2 = l[2] - l[1], v3 = l[1] - l[3];
+    l[0] = v0, l[1] = v1, l[2] = v2, l[3] = v3;
+  } else {
+    const vec4 a = l[4] - 4.0 * l[2], b = l[3] - 4.0 * l[1];  // F(4x4, 3x3) (Lavin and Gray)
+    const vec4 c = l[4] - l[2], e = 2.0 * (l[3] - l[1]);
+    const vec4 v0 = 4.0 * l[0] - 5.0 * l[2] + l[4], v5 = 4.0 * l[1] - 5.0 * l[3] + l[5];
+    l[1] = a + b, l[2] = a - b, l[3] = c + e, l[4] = c - e;
+    l[0] = v0, l[5] = v5;
+  }
+}
+
+// Output transform of one line of N values: A^T m, TILE outputs.
+void output_transform(inout float l[6]) {
+  if (TILE == 2) {
+    const float o0 = l[0] + l[1] + l[2], o1 = l[1] - l[2] - l[3];
+    l[0] = o0, l[1] = o1;
+  } else {
+    const float s = l[1] + l[2], t = l[1] - l[2], u = l[3] + l[4], v = l[3] - l[4];
+    l[0] = l[0] + s + u, l[1] = t + 2.0 * v, l[2] = s + 4.0 * u, l[3] = t + 8.0 * v + l[5];
+  }
 }
 
 void main() {
@@ -79,19 +115,20 @@ void main() {
   // This lane's tile, for the transform (past the last tile: clamped, never stored).
   const int t = min(t0 + lane, p.tiles - 1);
   const int tr = t / p.tiles_x, tc = t - tr * p.tiles_x;
-  const int y0 = (tr / DILATION) * 2 * DILATION + tr % DILATION;
-  const int x0 = (tc / DILATION) * 2 * DILATION + tc % DILATION;
-  int pix[4][4];
-  bool inside[4][4];
-  [[unroll]] for (int j = 0; j < 4; ++j)
-    [[unroll]] for (int k = 0; k < 4; ++k) {
-      const int iy = y0 - p.pad + j * DILATION, ix = x0 - p.pad + k * DILATION;
+  const int dilation = p.dilation;
+  const int y0 = (tr / dilation) * TILE * dilation + tr % dilation;
+  const int x0 = (tc / dilation) * TILE * dilation + tc % dilation;
+  int pix[6][6];
+  bool inside[6][6];
+  [[unroll]] for (int j = 0; j < N; ++j)
+    [[unroll]] for (int k = 0; k < N; ++k) {
+      const int iy = y0 - p.pad + j * dilation, ix = x0 - p.pad + k * dilation;
       inside[j][k] = iy >= 0 && iy < p.in_h && ix >= 0 && ix < p.in_w;
       pix[j][k] = clamp(iy, 0, p.in_h - 1) * p.in_w + clamp(ix, 0, p.in_w - 1);
     }
 
-  float acc[16][SUBGROUP][OC_BLOCKS];
-  [[unroll]] for (int q = 0; q < 16; ++q)
+  float acc[36][SUBGROUP][OC_BLOCKS];
+  [[unroll]] for (int q = 0; q < POINTS; ++q)
     [[unroll]] for (int s = 0; s < SUBGROUP; ++s)
       [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) acc[q][s][b] = 0.0;
 
@@ -102,44 +139,44 @@ void main() {
     const int item_base = p.in_base + item * p.in_item_stride;
     const int urow = p.u_base + tap * in_texels * p.oc_pad + ocs[0];
     for (int c4 = 0; c4 < in_texels; ++c4) {
-      vec4 d[4][4], w[16][OC_BLOCKS];
+      vec4 d[6][6], w[36][OC_BLOCKS];
       if (PACKED_IN != 0) {
         const int base = item_base + c4 * plane;
-        [[unroll]] for (int j = 0; j < 4; ++j)
-          [[unroll]] for (int k = 0; k < 4; ++k) d[j][k] = texelFetch(x, base + pix[j][k]);
+        [[unroll]] for (int j = 0; j < N; ++j)
+          [[unroll]] for (int k = 0; k < N; ++k) d[j][k] = texelFetch(x, base + pix[j][k]);
       } else {
         [[unroll]] for (int ch = 0; ch < 4; ++ch) {
           const int base = item_base + min(c4 * 4 + ch, p.in_c - 1) * plane;
-          [[unroll]] for (int j = 0; j < 4; ++j)
-            [[unroll]] for (int k = 0; k < 4; ++k) d[j][k][ch] = texelFetch(x, base + pix[j][k]).r;
+          [[unroll]] for (int j = 0; j < N; ++j)
+            [[unroll]] for (int k = 0; k < N; ++k) d[j][k][ch] = texelFetch(x, base + pix[j][k]).r;
         }
       }
-      [[unroll]] for (int q = 0; q < 16; ++q)
+      [[unroll]] for (int q = 0; q < POINTS; ++q)
         [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
           w[q][b] = texelFetch(u, urow + c4 * p.oc_pad + q * DEPTH_TAPS * in_texels * p.oc_pad + b * SUBGROUP);
-      [[unroll]] for (int j = 0; j < 4; ++j)
-        [[unroll]] for (int k = 0; k < 4; ++k) {
+      [[unroll]] for (int j = 0; j < N; ++j)
+        [[unroll]] for (int k = 0; k < N; ++k) {
           if (!inside[j][k]) d[j][k] = vec4(0.0);
           // Channels past in_c of a planar input (its weights are zero, but its fetch is not).
           if (PACKED_IN == 0 && c4 * 4 + 3 >= p.in_c)
             [[unroll]] for (int ch = 1; ch < 4; ++ch)
               if (c4 * 4 + ch >= p.in_c) d[j][k][ch] = 0.0;
         }
-      // V = B^T d B: along y, then along x.
-      vec4 b[4][4], v[16];
-      [[unroll]] for (int k = 0; k < 4; ++k) {
-        b[0][k] = d[0][k] - d[2][k];
-        b[1][k] = d[1][k] + d[2][k];
-        b[2][k] = d[2][k] - d[1][k];
-        b[3][k] = d[1][k] - d[3][k];
+      // V = B^T d B: along y (each column), then along x (each row).
+      vec4 v[36];
+      [[unroll]] for (int k = 0; k < N; ++k) {
+        vec4 l[6];
+        [[unroll]] for (int j = 0; j < N; ++j) l[j] = d[j][k];
+        input_transform(l);
+        [[unroll]] for (int j = 0; j < N; ++j) d[j][k] = l[j];
       }
-      [[unroll]] for (int i = 0; i < 4; ++i) {
-        v[i * 4 + 0] = b[i][0] - b[i][2];
-        v[i * 4 + 1] = b[i][1] + b[i][2];
-        v[i * 4 + 2] = b[i][2] - b[i][1];
-        v[i * 4 + 3] = b[i][1] - b[i][3];
+      [[unroll]] for (int j = 0; j < N; ++j) {
+        vec4 l[6];
+        [[unroll]] for (int k = 0; k < N; ++k) l[k] = d[j][k];
+        input_transform(l);
+        [[unroll]] for (int k = 0; k < N; ++k) v[j * N + k] = l[k];
       }
-      [[unroll]] for (int q = 0; q < 16; ++q)
+      [[unroll]] for (int q = 0; q < POINTS; ++q)
         [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
           const vec4 vs = subgroupShuffle(v[q], s);
           [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
@@ -158,36 +195,36 @@ void main() {
   const int out_n = p.out_base + o * p.out_item_stride;
   const int label = p.first_item + o;
   const int map = label == 0 ? 1 : label == p.items - 1 ? 2 : 0;
-  const int res_n = p.res_base + (HAS_RESIDUAL == 3 ? map * p.res_item_stride : o * p.res_item_stride);
+  const int res_n = p.res_base + (p.has_residual == 3 ? map * p.res_item_stride : o * p.res_item_stride);
   [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
     const int ts = t0 + s;
     if (ts >= p.tiles) break;
     const int sr = ts / p.tiles_x, sc = ts - sr * p.tiles_x;
-    const int sy = (sr / DILATION) * 2 * DILATION + sr % DILATION;
-    const int sx = (sc / DILATION) * 2 * DILATION + sc % DILATION;
-    // A^T M A: rows first, then columns.
-    float m0[4], m1[4];
-    [[unroll]] for (int c = 0; c < 4; ++c) {
-      m0[c] = acc[c][s][b] + acc[4 + c][s][b] + acc[8 + c][s][b];
-      m1[c] = acc[4 + c][s][b] - acc[8 + c][s][b] - acc[12 + c][s][b];
+    const int sy = (sr / dilation) * TILE * dilation + sr % dilation;
+    const int sx = (sc / dilation) * TILE * dilation + sc % dilation;
+    // A^T M A: along y (each column), then along x (each output row).
+    float m[6][6];
+    [[unroll]] for (int k = 0; k < N; ++k) {
+      float l[6];
+      [[unroll]] for (int j = 0; j < N; ++j) l[j] = acc[j * N + k][s][b];
+      output_transform(l);
+      [[unroll]] for (int j = 0; j < TILE; ++j) m[j][k] = l[j];
     }
-    float out_tile[2][2];
-    out_tile[0][0] = m0[0] + m0[1] + m0[2];
-    out_tile[0][1] = m0[1] - m0[2] - m0[3];
-    out_tile[1][0] = m1[0] + m1[1] + m1[2];
-    out_tile[1][1] = m1[1] - m1[2] - m1[3];
-    [[unroll]] for (int ry = 0; ry < 2; ++ry) {
-      const int oy = sy + ry * DILATION;
+    [[unroll]] for (int ry = 0; ry < TILE; ++ry) {
+      const int oy = sy + ry * dilation;
       if (oy >= p.out_h) break;
-      [[unroll]] for (int rx = 0; rx < 2; ++rx) {
-        const int ox = sx + rx * DILATION;
+      float l[6];
+      [[unroll]] for (int k = 0; k < N; ++k) l[k] = m[ry][k];
+      output_transform(l);
+      [[unroll]] for (int rx = 0; rx < TILE; ++rx) {
+        const int ox = sx + rx * dilation;
         if (ox >= p.out_w) break;
         const int at = out_index(oc, oy, ox);
-        float value = out_tile[ry][rx] * scale + shift;
-        if (HAS_RESIDUAL >= 2) value += texelFetch(r, res_n + at).r;
-        if (ACTIVATION == 1) value = max(value, 0.0);
-        if (ACTIVATION == 2) value = value >= 0.0 ? value : value * 0.1;
-        if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + at).r;
+        float value = l[rx] * scale + shift;
+        if (p.has_residual >= 2) value += texelFetch(r, res_n + at).r;
+        if (p.activation == 1) value = max(value, 0.0);
+        if (p.activation == 2) value = value >= 0.0 ? value : value * 0.1;
+        if (p.has_residual == 1) value += texelFetch(r, res_n + at).r;
         y[out_n + at] = flush_denormal(value);
       }
     }

@@ -40,6 +40,8 @@ const char* layout_name(ops::ConvLayout layout) {
       return " [winograd]";
     case ops::ConvLayout::WinogradOcLanes:
       return " [winograd oc lanes]";
+    case ops::ConvLayout::WinogradOcLanes4x4:
+      return " [winograd 4x4 oc lanes]";
     case ops::ConvLayout::Direct:
       break;
   }
@@ -48,7 +50,9 @@ const char* layout_name(ops::ConvLayout layout) {
 
 std::vector<ops::ConvLayout> winograd_layouts() {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Winograd2x2};
-  if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes);
+  if (ops::winograd_oc_lanes_supported(gpu().device()))
+    for (auto layout : {ops::ConvLayout::WinogradOcLanes, ops::ConvLayout::WinogradOcLanes4x4})
+      layouts.push_back(layout);
   return layouts;
 }
 

@@ -25,12 +25,12 @@ ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn
 
 reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation act, const float* residual);
 
-// " [winograd]", " [winograd oc lanes]" or " [direct]", for a check's description.
+// " [winograd]", " [winograd oc lanes]", " [winograd 4x4 oc lanes]" or " [direct]", for a check's description.
 const char* layout_name(ops::ConvLayout layout);
 
 // The Winograd layouts the test device runs: Winograd2x2 (the kernels chosen for GPUs) and,
-// where the device has the subgroups it needs, WinogradOcLanes (the kernel chosen for CPU
-// devices), so that both are tested on lavapipe whichever the device would pick.
+// where the device has the subgroups it needs, WinogradOcLanes and WinogradOcLanes4x4 (the kernels for CPU
+// devices), so that all are tested on lavapipe whichever the device would pick.
 std::vector<ops::ConvLayout> winograd_layouts();
 
 // The layouts a conv test runs with: always Direct, and every Winograd layout where the

@@ -587,7 +587,14 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   if (!recorder_) recorder_ = std::make_unique<vk::CommandRecorder>(gpu_.device());
   recorder_->begin();
   record(input, options, *recorder_, nullptr);
-  recorder_->submit_and_wait();
+  try {
+    recorder_->submit_and_wait();
+  } catch (...) {
+    // A failed submission or wait (device lost) keeps no device memory either.
+    workspace_.reset();
+    feature_cache_->drop_incomplete();
+    throw;
+  }
   return collect();
 }
 

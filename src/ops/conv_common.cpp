@@ -9,22 +9,31 @@
 namespace vkdps::ops {
 namespace {
 
-// Winograd F(2x2, 3x3) weight transform of one 3x3 kernel g[ky][kx]: U = G g G^T in
-// float64, rounded once to float32; U[i][j] with i along y, j along x.
-void winograd_transform(const float* g, float* u) {
-  static const double G[4][3] = {{1, 0, 0}, {0.5, 0.5, 0.5}, {0.5, -0.5, 0.5}, {0, 0, 1}};
-  double gt[4][3];  // G g
-  for (int i = 0; i < 4; ++i)
+// Winograd F(2x2, 3x3) or F(4x4, 3x3) weight transform of one 3x3 kernel g[ky][kx]:
+// U = G g G^T in float64, rounded once to float32; U[i][j] (n x n, n = tile + 2) with i along
+// y, j along x.
+void winograd_transform(int tile, const float* g, float* u) {
+  static const double G2[4][3] = {{1, 0, 0}, {0.5, 0.5, 0.5}, {0.5, -0.5, 0.5}, {0, 0, 1}};
+  static const double G4[6][3] = {{1.0 / 4, 0, 0},
+                                  {-1.0 / 6, -1.0 / 6, -1.0 / 6},
+                                  {-1.0 / 6, 1.0 / 6, -1.0 / 6},
+                                  {1.0 / 24, 1.0 / 12, 1.0 / 6},
+                                  {1.0 / 24, -1.0 / 12, 1.0 / 6},
+                                  {0, 0, 1}};
+  const int n = tile + 2;
+  auto G = [&](int i, int k) { return tile == 2 ? G2[i][k] : G4[i][k]; };
+  double gt[6][3];  // G g
+  for (int i = 0; i < n; ++i)
     for (int k = 0; k < 3; ++k) {
       double sum = 0;
-      for (int m = 0; m < 3; ++m) sum += G[i][m] * g[m * 3 + k];
+      for (int m = 0; m < 3; ++m) sum += G(i, m) * g[m * 3 + k];
       gt[i][k] = sum;
     }
-  for (int i = 0; i < 4; ++i)
-    for (int j = 0; j < 4; ++j) {
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
       double sum = 0;
-      for (int k = 0; k < 3; ++k) sum += gt[i][k] * G[j][k];
-      u[i * 4 + j] = static_cast<float>(sum);
+      for (int k = 0; k < 3; ++k) sum += gt[i][k] * G(j, k);
+      u[i * n + j] = static_cast<float>(sum);
     }
 }
 
@@ -41,10 +50,23 @@ std::vector<float> pack_channels4(const std::vector<float>& planar, int items, i
   return packed;
 }
 
+int winograd_tile(ConvLayout layout) {
+  switch (layout) {
+    case ConvLayout::Winograd2x2:
+    case ConvLayout::WinogradOcLanes:
+      return 2;
+    case ConvLayout::WinogradOcLanes4x4:
+      return 4;
+    case ConvLayout::Direct:
+      break;
+  }
+  return 0;
+}
+
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout) {
-  if (layout == ConvLayout::WinogradOcLanes)
-    return static_cast<size_t>(16) * (taps / 9) * ((in_channels + 3) / 4) *
-           winograd_oc_lanes_padded_channels(out_channels) * 4;
+  if (layout == ConvLayout::WinogradOcLanes || layout == ConvLayout::WinogradOcLanes4x4)
+    return static_cast<size_t>((winograd_tile(layout) + 2) * (winograd_tile(layout) + 2)) * (taps / 9) *
+           ((in_channels + 3) / 4) * winograd_oc_lanes_padded_channels(out_channels) * 4;
   const size_t padded =
       static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock;
   const size_t packed_taps = layout == ConvLayout::Winograd2x2 ? static_cast<size_t>(taps / 9) * 16 : taps;
@@ -61,6 +83,14 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // dilated maps). Dilation 8 (context3 128 -> 96) was direct while strips held at most 4 tiles
 // (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
 // strips it is Winograd too, and faster than the direct kernel on lavapipe (bench/README.md).
+//
+// CPU devices take F(2x2, 3x3) in the oc-lanes kernel. F(4x4, 3x3) in the same kernel
+// (WinogradOcLanes4x4) runs the context and 3D convs in 0.63-0.78x the time at 512-bit lanes,
+// but each of its pipelines costs lavapipe 0.8-1 s of NIR passes in every process and 8-12 s
+// of LLVM the first time on a machine (F(2x2): 0.2 s and 1-2 s): measured end to end, the
+// first forward took 66 s, `vkdps run` 2.5x the official script's time on a cold cache, and the
+// test suite 28 min instead of 9.5 (bench/README.md, "Issue 22, F(4x4)"). It stays a measured
+// variant (vkdps-bench --variants), tested with the others.
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target) {
   (void)in_channels;
   (void)dilation;
@@ -74,7 +104,8 @@ ConvTarget conv_target(const vk::Device& device) {
 
 // 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds, and
 // faster than direct on dres0 and dres at 60 x 80: bench/README.md); as for conv2d,
-// convs of at most 4 output channels (classify's 32 -> 1) stay direct.
+// convs of at most 4 output channels (classify's 32 -> 1) stay direct; CPU devices take the
+// oc-lanes kernel with F(2x2) over h and w, for the reason conv2d_layout gives.
 ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target) {
   (void)in_channels;
   if (out_channels <= 4) return ConvLayout::Direct;
@@ -101,7 +132,9 @@ int winograd_strip_tiles(int out_w, int dilation) {
 
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout) {
-  const bool winograd = layout == ConvLayout::Winograd2x2 || layout == ConvLayout::WinogradOcLanes;
+  const int tile = winograd_tile(layout);
+  const bool winograd = tile != 0;
+  const bool oc_lanes = layout == ConvLayout::WinogradOcLanes || layout == ConvLayout::WinogradOcLanes4x4;
   if (winograd && taps != 9 && taps != 27)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd weights need a 3x3 or 3x3x3 kernel, got " + std::to_string(taps) + " taps");
@@ -109,9 +142,11 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
   packed.layout = layout;
   packed.oc_blocks = (out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
   const int padded = packed.oc_blocks * kOutChannelBlock;
-  // Per (oc, ic): `taps` weights (Direct) or taps / 9 transformed 4x4 kernels (Winograd).
+  // Per (oc, ic): `taps` weights (Direct) or taps / 9 transformed kernels of n x n points
+  // (Winograd, n = tile + 2).
   const int depth_taps = taps / 9;
-  const int out_taps = winograd ? depth_taps * 16 : taps;
+  const int points = (tile + 2) * (tile + 2);
+  const int out_taps = winograd ? depth_taps * points : taps;
   packed.weights.assign(packed_weights_count(in_channels, out_channels, taps, layout), 0.0f);
   const size_t in_texels = (in_channels + 3) / 4, oc_pad = winograd_oc_lanes_padded_channels(out_channels);
   std::vector<float> kernel(out_taps);
@@ -120,14 +155,14 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
     for (int ic = 0; ic < in_channels; ++ic) {
       const float* src = weights + (static_cast<size_t>(oc) * in_channels + ic) * taps;
       if (winograd)
-        for (int kd = 0; kd < depth_taps; ++kd) winograd_transform(src + kd * 9, kernel.data() + kd * 16);
+        for (int kd = 0; kd < depth_taps; ++kd) winograd_transform(tile, src + kd * 9, kernel.data() + kd * points);
       else
         std::copy(src, src + taps, kernel.begin());
       for (int t = 0; t < out_taps; ++t) {
         size_t dst = ((static_cast<size_t>(block) * in_channels + ic) * out_taps + t) * kOutChannelBlock + lane;
-        if (layout == ConvLayout::WinogradOcLanes) {
+        if (oc_lanes) {
           // Point q of depth tap kd: [q][kd][ic / 4][oc][ic % 4].
-          const size_t q = t % 16, kd = t / 16;
+          const size_t q = t % points, kd = t / points;
           dst = (((q * depth_taps + kd) * in_texels + ic / 4) * oc_pad + oc) * 4 + ic % 4;
         }
         packed.weights[dst] = kernel[t];
@@ -165,7 +200,9 @@ ConvTiling conv_tiling(int out_channels) {
 void count_conv_work(OpContext& ctx, double direct_macs, ConvLayout layout) {
   if (!ctx.work) return;
   ctx.work->direct_macs += direct_macs;
-  ctx.work->algorithm_macs += layout == ConvLayout::Direct ? direct_macs : direct_macs * 16 / 36;
+  const int tile = winograd_tile(layout);
+  // Per tile: (tile + 2)^2 multiply-adds against 9 tile^2.
+  ctx.work->algorithm_macs += tile == 0 ? direct_macs : direct_macs * (tile + 2) * (tile + 2) / (9.0 * tile * tile);
 }
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding) {

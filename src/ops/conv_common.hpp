@@ -29,8 +29,13 @@ constexpr int kOutChannelBlock = 8;
 // - WinogradOcLanes: the same transform in a kernel whose lanes are output channels
 //   (ops/winograd_oc_lanes.hpp, for CPU devices); the weights are packed as
 //   [16 points][kd (3D only)][ic / 4][oc, padded to 32][4 ic], zero-padded.
+// - WinogradOcLanes4x4: Winograd F(4x4, 3x3) in that kernel, U = G g G^T with Lavin and
+//   Gray's 6x3 G, packed as WinogradOcLanes with 36 points.
 // The epilogue layout is the same for all.
-enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1, WinogradOcLanes = 2 };
+enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1, WinogradOcLanes = 2, WinogradOcLanes4x4 = 3 };
+
+// Winograd tile side (outputs per tile along y and x) of a layout: 2, 4, or 0 (direct).
+int winograd_tile(ConvLayout layout);
 
 // How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
 // [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
@@ -106,7 +111,8 @@ int conv_output_size(int input, int kernel, int stride, int dilation, int paddin
 
 // Adds a conv of `direct_macs` direct multiply-adds to ctx.work (when set), with the
 // multiply-adds its kernel performs: Winograd F(2x2, 3x3) does 16 per 2x2 tile where direct
-// convolution does 36 (3x3x3 convs: Winograd over h and w, direct over the depth taps).
+// convolution does 36, F(4x4, 3x3) 36 per 4x4 tile against 144 (3x3x3 convs: Winograd over
+// h and w, direct over the depth taps).
 void count_conv_work(OpContext& ctx, double direct_macs, ConvLayout layout);
 
 }  // namespace vkdps::ops

@@ -30,8 +30,11 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   if (out_h <= 0 || out_w <= 0)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd conv input " + std::to_string(args.in_h) + "x" + std::to_string(args.in_w) + " is too small");
+  if (weights.layout != ConvLayout::WinogradOcLanes && weights.layout != ConvLayout::WinogradOcLanes4x4)
+    throw Error(ErrorCode::InvalidArgument, "Winograd conv: the weights are not in an oc-lanes layout");
+  const int tile = winograd_tile(weights.layout);
   if (weights.weights.count !=
-      packed_weights_count(shape.in_channels, shape.out_channels, 9 * shape.depth_taps, ConvLayout::WinogradOcLanes))
+      packed_weights_count(shape.in_channels, shape.out_channels, 9 * shape.depth_taps, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: the packed weights do not match the shape and layout");
   if ((args.packed_in && shape.in_channels % 4 != 0) || (args.packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed channel layout needs a multiple of 4 channels");
@@ -39,21 +42,17 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed input needs an item stride of whole texels");
 
   // Tiles in the d-strided pattern of the shader: a residue class of n outputs along x (or
-  // y) takes ceil(n / 2) tiles.
-  const int tiles_x = d * static_cast<int>(div_up(div_up(out_w, d), 2));
-  const int tiles = tiles_x * d * static_cast<int>(div_up(div_up(out_h, d), 2));
+  // y) takes ceil(n / tile) tiles.
+  const int tiles_x = d * static_cast<int>(div_up(div_up(out_w, d), tile));
+  const int tiles = tiles_x * d * static_cast<int>(div_up(div_up(out_h, d), tile));
   const uint32_t subgroup = ctx.device.subgroup_size();
   const int oc_pad = winograd_oc_lanes_padded_channels(shape.out_channels);
   const int oc_blocks = (oc_pad / static_cast<int>(subgroup)) % 2 == 0 ? 2 : 1;
-  const auto& pipeline =
-      ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
-                                                     .ACTIVATION = static_cast<int32_t>(shape.activation),
-                                                     .HAS_RESIDUAL = shape.residual_mode,
-                                                     .DILATION = d,
-                                                     .DEPTH_TAPS = shape.depth_taps,
-                                                     .PACKED_IN = args.packed_in ? 1 : 0,
-                                                     .PACKED_OUT = args.packed_out ? 1 : 0,
-                                                     .OC_BLOCKS = oc_blocks});
+  const auto& pipeline = ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
+                                                                        .DEPTH_TAPS = shape.depth_taps,
+                                                                        .PACKED_IN = args.packed_in ? 1 : 0,
+                                                                        .OC_BLOCKS = oc_blocks,
+                                                                        .TILE = tile});
 
   // Items per dispatch: as many as every binding holds (a 3x3x3 conv's input also holds
   // the neighbouring item on each side).
@@ -116,7 +115,11 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                                     .in_item_shift = o0 - i0,
                                                     .in_items = i1 - i0,
                                                     .first_item = o0,
-                                                    .items = args.items};
+                                                    .items = args.items,
+                                                    .activation = static_cast<int32_t>(shape.activation),
+                                                    .has_residual = shape.residual_mode,
+                                                    .dilation = d,
+                                                    .packed_out = args.packed_out ? 1 : 0};
     const vk::BufferBinding bindings[] = {in.binding, u.binding, e.binding, out.binding, res.binding};
     // Workgroups of 16 invocations: x over blocks of subgroup x oc_blocks output channels,
     // y over groups of 16 tiles, z over items.

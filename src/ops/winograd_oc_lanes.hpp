@@ -1,7 +1,8 @@
-// Winograd F(2x2, 3x3) convolution with the lanes of a subgroup over output channels
-// (shaders/winograd_oc_lanes.comp): the kernel for CPU devices, where it runs closer to the
-// mul+add ceiling than conv2d_winograd.comp / conv3d_winograd.comp (bench/README.md).
-// record_conv2d and record_conv3d call it for weights in ConvLayout::WinogradOcLanes.
+// Winograd F(2x2, 3x3) or F(4x4, 3x3) convolution with the lanes of a subgroup over output
+// channels (shaders/winograd_oc_lanes.comp): the kernel for CPU devices, where it runs closer
+// to the mul+add ceiling than conv2d_winograd.comp / conv3d_winograd.comp (bench/README.md).
+// record_conv2d and record_conv3d call it for weights in ConvLayout::WinogradOcLanes (F(2x2))
+// and WinogradOcLanes4x4 (F(4x4)).
 #pragma once
 
 #include "ops/conv_common.hpp"
