@@ -14,6 +14,8 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -440,6 +442,67 @@ TEST_F(CliTest, CorruptImage) {
   std::string scene = copy_scene("mvs_test_00000");
   write_text(scene + "/0001.jpg", "this is not a jpeg");
   expect_error(vkdps("run " + scene + " -o " + path("out") + " --method classic"), 2, "0001.jpg");
+}
+
+// An output path that exists as anything but a regular file (or, for a folder, a directory)
+// is refused before any work, and left as it was: writing a temporary file and renaming it
+// over the path would turn a device, a FIFO or a symbolic link into a regular file.
+TEST_F(CliTest, OutputsNeverReplaceWhatIsNotARegularFile) {
+  const std::string fifo = path("fifo"), link = path("link"), target = path("target"), file = path("file");
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  std::ofstream(target) << "kept";
+  fs::create_symlink(target, link);
+  std::ofstream(file) << "kept";
+  auto unchanged = [](const std::string& p) {
+    std::ifstream in(p);
+    return std::string(std::istreambuf_iterator<char>(in), {}) == "kept";
+  };
+  // The checkpoint does not exist: the output is checked first.
+  expect_error(vkdps("convert " + path("none.pth") + " -o " + fifo), 2, fifo + ": exists and is a FIFO");
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(fifo)));
+  expect_error(vkdps("convert " + path("none.pth") + " -o " + link), 2, link + ": exists and is a symbolic link");
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(link)));
+  EXPECT_TRUE(unchanged(target));
+  expect_error(vkdps("convert " + path("none.pth") + " -o " + path(".")), 2, "is a directory");
+  // A character device like /dev/null, where the file system lets this process make one.
+  const std::string device = path("null");
+  if (::mknod(device.c_str(), S_IFCHR | 0600, makedev(1, 3)) == 0) {
+    expect_error(vkdps("convert " + path("none.pth") + " -o " + device), 2, "is a character device");
+    EXPECT_TRUE(fs::is_character_file(fs::symlink_status(device)));
+  }
+  // Output folders: a regular file (or a FIFO) is refused before the scene is read.
+  expect_error(vkdps("run " + sample("mvs_test_00000") + " -o " + file + " --method classic"), 2,
+               file + ": exists and is a regular file, not a folder");
+  expect_error(vkdps("reconstruct " + sample("mvs_test_00000") + " -o " + fifo + " --method classic"), 2,
+               fifo + ": exists and is a FIFO, not a folder");
+  EXPECT_TRUE(unchanged(file));
+}
+
+// A result that never reaches standard output (a full disk; /dev/full) is a failure naming
+// the reason, not exit 0 with an empty file.
+TEST_F(CliTest, ResultsThatCannotBeWrittenFail) {
+  const size_t w = 8, h = 4;
+  std::vector<float> depth(w * h, 2.0f);
+  write_npy_f32(path("d.npy"), {h, w}, depth.data());
+  auto to_full = [&](const std::string& args) {
+    // stderr to the pipe, stdout to /dev/full.
+    Result r;
+    FILE* pipe = popen((std::string(VKDPS_CLI) + " " + args + " 2>&1 >/dev/full").c_str(), "r");
+    if (!pipe) return r;
+    char buffer[4096];
+    size_t n;
+    while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) r.output.append(buffer, n);
+    const int status = pclose(pipe);
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    std::printf("$ vkdps %s >/dev/full\n%s(exit %d)\n", args.c_str(), r.output.c_str(), r.code);
+    return r;
+  };
+  const std::string reason = "writing to standard output failed: No space left on device";
+  expect_error(to_full("eval " + path("d.npy") + " " + path("d.npy") + " --json"), 1, reason);
+  expect_error(to_full("eval " + path("d.npy") + " " + path("d.npy")), 1, reason);
+  expect_error(to_full("devices"), 1, reason);
+  // The same commands to a file that can take the result succeed.
+  EXPECT_EQ(vkdps("eval " + path("d.npy") + " " + path("d.npy") + " --json").code, 0);
 }
 
 TEST_F(CliTest, BadArguments) {

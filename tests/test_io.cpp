@@ -2,6 +2,7 @@
 // cloud files, and the evaluation metrics. No GPU involved.
 #include <gtest/gtest.h>
 #include <stdlib.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <array>
@@ -192,6 +193,26 @@ TEST(AtomicFile, WritesReplacesAndLeavesNoTemporary) {
   EXPECT_VKDPS_ERROR(write_file_atomically(dir.file("missing/out.bin"), {1}), ErrorCode::Io,
                      dir.file("missing/out.bin"));
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+}
+
+// A FIFO, a symbolic link or a folder at the path would be replaced by the rename: refused,
+// and left as it was (the link's target too), with no temporary left behind.
+TEST(AtomicFile, NeverReplacesWhatIsNotARegularFile) {
+  TempDir dir;
+  const std::string fifo = dir.file("fifo"), link = dir.file("link"), target = dir.file("target");
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  write_file_atomically(target, {7});
+  fs::create_symlink(target, link);
+  EXPECT_VKDPS_ERROR(write_file_atomically(fifo, {1}), ErrorCode::InvalidArgument, "is a FIFO");
+  EXPECT_VKDPS_ERROR(write_file_atomically(link, {1}), ErrorCode::InvalidArgument, "is a symbolic link");
+  EXPECT_VKDPS_ERROR(write_file_atomically(dir.path().string(), {1}), ErrorCode::InvalidArgument, "is a directory");
+  EXPECT_TRUE(fs::is_fifo(fs::symlink_status(fifo)));
+  EXPECT_TRUE(fs::is_symlink(fs::symlink_status(link)));
+  EXPECT_EQ(read_bytes(target), (std::vector<uint8_t>{7}));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 3);
+  EXPECT_VKDPS_ERROR(check_output_directory(target), ErrorCode::InvalidArgument, "is a regular file, not a folder");
+  check_output_directory(dir.path().string());
+  check_output_directory(dir.file("new"));
 }
 
 // --- Scenes ------------------------------------------------------------------

@@ -7,9 +7,11 @@
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include "util/atomic_file.hpp"
@@ -70,6 +72,19 @@ std::string mib(uint64_t bytes) {
   return text;
 }
 
+// A command's exit code, or 1 when anything it printed did not reach standard output (a
+// full disk, /dev/full): a result that was never written is no success. Results are short
+// and stdout is fully buffered when it is not a terminal, so the write that fails is usually
+// this flush, and its errno the reason.
+int finish_stdout(int code) {
+  errno = 0;
+  const bool flushed = static_cast<bool>(std::cout.flush()) && std::fflush(stdout) == 0 && !std::ferror(stdout);
+  if (flushed) return code;
+  std::fprintf(stderr, "vkdps: writing to standard output failed%s%s\n", errno ? ": " : "",
+               errno ? std::strerror(errno) : "");
+  return code == 0 ? 1 : code;
+}
+
 // ---------------------------------------------------------------- devices
 
 int cmd_devices() {
@@ -90,6 +105,7 @@ int cmd_devices() {
 // The checkpoint is read and converted here, in C++: no Python starts and
 // nothing in the file runs (src/weights/dpsnet_checkpoint.hpp).
 int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
+  vkdps::check_output_file(output);  // before the work, as well as at the write
   const std::vector<uint8_t> bytes = vkdps::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
   const std::vector<vkdps::WeightTensor> tensors = vkdps::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
   const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
@@ -135,6 +151,7 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
 
 int cmd_run(const RunArgs& a) {
   Progress progress(a.quiet);
+  vkdps::check_output_directory(a.outdir);  // before the work
   if (a.weights.empty() && a.method != "classic")
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "give --weights FILE for DPSNet, or --method classic");
   if (!a.weights.empty() && a.method == "classic")
@@ -242,7 +259,8 @@ int cmd_eval(const std::string& pred_path, const std::string& gt_path, double mi
   auto pred = vkdps::io::read_depth(pred_path);
   auto gt = vkdps::io::read_depth(gt_path);
   auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
-  std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << std::endl;
+  // No std::endl: the result stays in the buffer until finish_stdout writes and checks it.
+  std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << '\n';
   return 0;
 }
 
@@ -367,38 +385,41 @@ int main(int argc, char** argv) {
     int code = app.exit(e);
     return code == 0 ? 0 : 2;
   }
-  try {
-    if (app.got_subcommand("devices")) return cmd_devices();
-    if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
-    if (app.got_subcommand("run")) return cmd_run(run_args);
-    if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
-    if (app.got_subcommand("reconstruct")) {
-      rec.classic = rec_method == "classic";
-      if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
-      return vkdps::recon::reconstruct(rec);
+  return finish_stdout([&]() -> int {
+    try {
+      if (app.got_subcommand("devices")) return cmd_devices();
+      if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
+      if (app.got_subcommand("run")) return cmd_run(run_args);
+      if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
+      if (app.got_subcommand("reconstruct")) {
+        rec.classic = rec_method == "classic";
+        if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
+        vkdps::check_output_directory(rec.out);  // before the work
+        return vkdps::recon::reconstruct(rec);
+      }
+      if (app.got_subcommand("fuse")) {
+        const size_t points = vkdps::recon::fuse_output(fuse_dir, fuse_options, fuse_quiet);
+        std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
+        return 0;
+      }
+      if (app.got_subcommand("eval-scene")) {
+        const auto result = vkdps::recon::evaluate_scene(eval_out, eval_scene, scene_eval_options);
+        std::cout << (scene_json ? vkdps::recon::scene_eval_json(result, scene_eval_options)
+                                 : vkdps::recon::scene_eval_table(result, scene_eval_options))
+                  << '\n';
+        return 0;
+      }
+    } catch (const vkdps::Error& e) {
+      // The library's messages name no flags; the forwards' two size flags are the CLI's to suggest.
+      const bool memory = e.code() == vkdps::ErrorCode::OutOfMemory || e.code() == vkdps::ErrorCode::LimitExceeded;
+      const bool forward = app.got_subcommand("run") || app.got_subcommand("reconstruct");
+      std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
+                   memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
+      return exit_code_for(e.code());
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
+      return 1;
     }
-    if (app.got_subcommand("fuse")) {
-      const size_t points = vkdps::recon::fuse_output(fuse_dir, fuse_options, fuse_quiet);
-      std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
-      return 0;
-    }
-    if (app.got_subcommand("eval-scene")) {
-      const auto result = vkdps::recon::evaluate_scene(eval_out, eval_scene, scene_eval_options);
-      std::cout << (scene_json ? vkdps::recon::scene_eval_json(result, scene_eval_options)
-                               : vkdps::recon::scene_eval_table(result, scene_eval_options))
-                << std::endl;
-      return 0;
-    }
-  } catch (const vkdps::Error& e) {
-    // The library's messages name no flags; the forwards' two size flags are the CLI's to suggest.
-    const bool memory = e.code() == vkdps::ErrorCode::OutOfMemory || e.code() == vkdps::ErrorCode::LimitExceeded;
-    const bool forward = app.got_subcommand("run") || app.got_subcommand("reconstruct");
-    std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
-                 memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
-    return exit_code_for(e.code());
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
-    return 1;
-  }
-  return 2;
+    return 2;
+  }());
 }

@@ -5,12 +5,51 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <sys/stat.h>
 
 #include "vkdps/error.hpp"
 
 namespace vkdps {
+namespace {
+
+const char* kind_of(mode_t mode) {
+  if (S_ISLNK(mode)) return "a symbolic link";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISSOCK(mode)) return "a socket";
+  if (S_ISDIR(mode)) return "a directory";
+  return "not a regular file";
+}
+
+}  // namespace
+
+void check_output_file(const std::string& path) {
+  struct stat st {};
+  if (::lstat(path.c_str(), &st) != 0) {
+    if (errno == ENOENT) return;
+    throw Error(ErrorCode::Io, path + ": cannot inspect the output path: " + std::strerror(errno));
+  }
+  if (!S_ISREG(st.st_mode))
+    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + kind_of(st.st_mode) +
+                                                ", not a regular file; vkdps writes a new file and renames it "
+                                                "over the old, which would replace it");
+}
+
+void check_output_directory(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) {
+    if (errno == ENOENT) return;
+    throw Error(ErrorCode::Io, path + ": cannot inspect the output folder: " + std::strerror(errno));
+  }
+  if (!S_ISDIR(st.st_mode))
+    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " +
+                                                (S_ISREG(st.st_mode) ? "a regular file" : kind_of(st.st_mode)) +
+                                                ", not a folder; give a new or existing folder as the output");
+}
 
 void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes) {
+  check_output_file(path);
   // A random suffix keeps concurrent writers of the same path apart.
   const std::string temp = path + ".tmp-" + std::to_string(std::random_device{}());
   std::error_code ignored;
