@@ -50,16 +50,16 @@ const char* layout_name(ops::ConvLayout layout) {
 
 std::vector<ops::ConvLayout> winograd_layouts() {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Winograd2x2};
-  if (ops::winograd_oc_lanes_supported(gpu().device()))
-    for (auto layout : {ops::ConvLayout::WinogradOcLanes, ops::ConvLayout::WinogradOcLanes4x4})
-      layouts.push_back(layout);
+  if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes);
   return layouts;
 }
 
 std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible) {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Direct};
-  if (winograd_possible)
+  if (winograd_possible) {
     for (auto layout : winograd_layouts()) layouts.push_back(layout);
+    if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes4x4);
+  }
   return layouts;
 }
 

@@ -22,15 +22,18 @@ const char* kind_of(mode_t mode) {
   return "not a regular file";
 }
 
+// stat (following links) or lstat of an output path; false when nothing is there.
+bool inspect(const std::string& path, bool follow_links, struct stat* st) {
+  if ((follow_links ? ::stat(path.c_str(), st) : ::lstat(path.c_str(), st)) == 0) return true;
+  if (errno == ENOENT) return false;
+  throw Error(ErrorCode::Io, path + ": cannot inspect the output path: " + std::strerror(errno));
+}
+
 }  // namespace
 
 void check_output_file(const std::string& path) {
   struct stat st {};
-  if (::lstat(path.c_str(), &st) != 0) {
-    if (errno == ENOENT) return;
-    throw Error(ErrorCode::Io, path + ": cannot inspect the output path: " + std::strerror(errno));
-  }
-  if (!S_ISREG(st.st_mode))
+  if (inspect(path, false, &st) && !S_ISREG(st.st_mode))
     throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + kind_of(st.st_mode) +
                                                 ", not a regular file; vkdps writes a new file and renames it "
                                                 "over the old, which would replace it");
@@ -38,11 +41,7 @@ void check_output_file(const std::string& path) {
 
 void check_output_directory(const std::string& path) {
   struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) {
-    if (errno == ENOENT) return;
-    throw Error(ErrorCode::Io, path + ": cannot inspect the output folder: " + std::strerror(errno));
-  }
-  if (!S_ISDIR(st.st_mode))
+  if (inspect(path, true, &st) && !S_ISDIR(st.st_mode))
     throw Error(ErrorCode::InvalidArgument, path + ": exists and is " +
                                                 (S_ISREG(st.st_mode) ? "a regular file" : kind_of(st.st_mode)) +
                                                 ", not a folder; give a new or existing folder as the output");
