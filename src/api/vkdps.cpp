@@ -198,9 +198,15 @@ struct DepthEstimator::Impl {
       open(*recorder);
       const net::DepthTarget target = to_target(request);
       dpsnet->record(input, options, *recorder, &target);
+    } catch (...) {
+      in_flight = false;
+      throw;
+    }
+    try {
       close(*recorder);
     } catch (...) {
       in_flight = false;
+      dpsnet->discard();
       throw;
     }
   }
@@ -314,6 +320,7 @@ DepthResult Submission::wait() {
       impl->recorder->wait();
     } catch (...) {
       impl->in_flight = false;
+      impl->dpsnet->discard();
       throw;
     }
     return impl->finish();

@@ -590,12 +590,15 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   try {
     recorder_->submit_and_wait();
   } catch (...) {
-    // A failed submission or wait (device lost) keeps no device memory either.
-    workspace_.reset();
-    feature_cache_->drop_incomplete();
+    discard();
     throw;
   }
   return collect();
+}
+
+void DpsnetVulkan::discard() {
+  workspace_.reset();  // a failed forward keeps no device memory
+  feature_cache_->drop_incomplete();
 }
 
 void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& command,
@@ -603,8 +606,7 @@ void DpsnetVulkan::record(const DpsnetInput& input, const DpsnetOptions& options
   try {
     record_into_workspace(input, options, command, target);
   } catch (...) {
-    workspace_.reset();  // a failed forward keeps no device memory
-    feature_cache_->drop_incomplete();
+    discard();
     throw;
   }
 }

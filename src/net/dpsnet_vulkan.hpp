@@ -66,6 +66,9 @@ class DpsnetVulkan {
   // After the recorded work has completed: downloads the host outputs and
   // releases the forward's buffers.
   DpsnetOutputs collect();
+  // After the recorded work failed to run (its submission or wait threw, e.g. device lost):
+  // releases the forward's buffers, and the feature cache keeps nothing it computed.
+  void discard();
   // record + submit + wait + collect.
   DpsnetOutputs run(const DpsnetInput& input, const DpsnetOptions& options = {});
 

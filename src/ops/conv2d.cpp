@@ -30,7 +30,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
   count_conv_work(ctx, static_cast<double>(args.batch) * out_item * shape.in_channels * shape.kernel * shape.kernel,
                   weights.layout);
-  if (weights.layout == ConvLayout::WinogradOcLanes || weights.layout == ConvLayout::WinogradOcLanes4x4) {
+  if (is_oc_lanes_layout(weights.layout)) {
     if (shape.kernel != 3 || shape.stride != 1)
       throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
     if (shape.residual_before_activation && !shape.residual)

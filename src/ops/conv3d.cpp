@@ -21,7 +21,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
   count_conv_work(ctx, static_cast<double>(args.depth) * out_label * shape.in_channels * 27, weights.layout);
-  if (weights.layout == ConvLayout::WinogradOcLanes || weights.layout == ConvLayout::WinogradOcLanes4x4) {
+  if (is_oc_lanes_layout(weights.layout)) {
     if (shape.residual_before_activation && !shape.residual)
       throw Error(ErrorCode::InvalidArgument, "conv3d: label maps before the activation need a residual");
     record_winograd_oc_lanes(ctx,

@@ -63,8 +63,12 @@ int winograd_tile(ConvLayout layout) {
   return 0;
 }
 
+bool is_oc_lanes_layout(ConvLayout layout) {
+  return layout == ConvLayout::WinogradOcLanes || layout == ConvLayout::WinogradOcLanes4x4;
+}
+
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout) {
-  if (layout == ConvLayout::WinogradOcLanes || layout == ConvLayout::WinogradOcLanes4x4)
+  if (is_oc_lanes_layout(layout))
     return static_cast<size_t>((winograd_tile(layout) + 2) * (winograd_tile(layout) + 2)) * (taps / 9) *
            ((in_channels + 3) / 4) * winograd_oc_lanes_padded_channels(out_channels) * 4;
   const size_t padded =
@@ -134,7 +138,7 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
                      const float* scale, const float* shift, ConvLayout layout) {
   const int tile = winograd_tile(layout);
   const bool winograd = tile != 0;
-  const bool oc_lanes = layout == ConvLayout::WinogradOcLanes || layout == ConvLayout::WinogradOcLanes4x4;
+  const bool oc_lanes = is_oc_lanes_layout(layout);
   if (winograd && taps != 9 && taps != 27)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd weights need a 3x3 or 3x3x3 kernel, got " + std::to_string(taps) + " taps");

@@ -37,6 +37,9 @@ enum class ConvLayout : uint32_t { Direct = 0, Winograd2x2 = 1, WinogradOcLanes 
 // Winograd tile side (outputs per tile along y and x) of a layout: 2, 4, or 0 (direct).
 int winograd_tile(ConvLayout layout);
 
+// The layouts of the kernel with lanes over output channels (ops/winograd_oc_lanes.hpp).
+bool is_oc_lanes_layout(ConvLayout layout);
+
 // How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
 // [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
 // channels per float4 texel (4x fewer input gathers, and one accumulator update per four

@@ -30,7 +30,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   if (out_h <= 0 || out_w <= 0)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd conv input " + std::to_string(args.in_h) + "x" + std::to_string(args.in_w) + " is too small");
-  if (weights.layout != ConvLayout::WinogradOcLanes && weights.layout != ConvLayout::WinogradOcLanes4x4)
+  if (!is_oc_lanes_layout(weights.layout))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: the weights are not in an oc-lanes layout");
   const int tile = winograd_tile(weights.layout);
   if (weights.weights.count !=
