@@ -126,7 +126,7 @@ vkdps_layer(vkdps_net OBJECT
   src/weights/pickle_reader.cpp
   src/weights/zip_archive.cpp
   src/weights/torch_checkpoint.cpp
-  src/weights/dpsnet_checkpoint.cpp
+  src/weights/checkpoint_conversion.cpp
   src/net/dpsnet_architecture.cpp
   src/net/dpsnet_weights.cpp
   src/net/dpsnet_input.cpp

@@ -48,7 +48,7 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/weights/pickle_reader.cpp
   ${VKDPS_ROOT}/src/weights/zip_archive.cpp
   ${VKDPS_ROOT}/src/weights/torch_checkpoint.cpp
-  ${VKDPS_ROOT}/src/weights/dpsnet_checkpoint.cpp
+  ${VKDPS_ROOT}/src/weights/checkpoint_conversion.cpp
   ${VKDPS_ROOT}/src/recon/pairs.cpp
   ${VKDPS_ROOT}/src/recon/view_selection.cpp
 )

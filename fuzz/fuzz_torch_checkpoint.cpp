@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "vkdps/error.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
+#include "net/dpsnet_weights.hpp"
 #include "weights/torch_checkpoint.hpp"
 
 namespace {
@@ -43,7 +43,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   for (const bool fp16 : {false, true}) {
     try {
-      vkdps::convert_dpsnet_checkpoint(bytes, fp16, "fuzz input");
+      vkdps::net::convert_dpsnet_checkpoint(bytes, fp16, "fuzz input");
     } catch (const vkdps::Error&) {
     }
   }

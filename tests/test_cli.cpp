@@ -14,6 +14,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
 #include <sys/wait.h>
@@ -52,6 +53,39 @@ Result vkdps(const std::string& args, const std::string& environment = "") {
   r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   std::printf("$ vkdps %s\n%s(exit %d)\n", args.c_str(), r.output.c_str(), r.code);
   return r;
+}
+
+// `vkdps args` as its own process, with the most memory it held.
+struct Measured {
+  Result result;
+  long peak_rss_mib = -1;
+};
+
+Measured vkdps_measured(const std::string& args) {
+  Measured m;
+  int out[2];
+  if (::pipe(out) != 0) return m;
+  const std::string command = "exec " + std::string(VKDPS_CLI) + " " + args;
+  const pid_t child = ::fork();
+  if (child == 0) {
+    ::dup2(out[1], 1);
+    ::dup2(out[1], 2);
+    ::close(out[0]);
+    ::execl("/bin/sh", "sh", "-c", command.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  ::close(out[1]);
+  char buffer[4096];
+  for (ssize_t n; (n = ::read(out[0], buffer, sizeof buffer)) > 0;) m.result.output.append(buffer, n);
+  ::close(out[0]);
+  int status = 0;
+  rusage usage{};
+  ::wait4(child, &status, 0, &usage);
+  m.result.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  m.peak_rss_mib = usage.ru_maxrss / 1024;
+  std::printf("$ vkdps %s\n%s(exit %d, peak RSS %ld MiB)\n", args.c_str(), m.result.output.c_str(), m.result.code,
+              m.peak_rss_mib);
+  return m;
 }
 
 class CliTest : public ::testing::Test {
@@ -361,6 +395,40 @@ TEST_F(CliTest, CraftedCheckpointsAreRefusedWithoutRunningAnything) {
     }
   }
   EXPECT_EQ(checked, 12);
+}
+
+// Small checkpoints that re-use memoised values or name huge deflated
+// storages (tests/make_hostile_checkpoints.py; unbounded, each takes 1-6 GB):
+// refused with exit 2 naming the file and the budget, within a stated peak
+// RSS, whether converted or run on directly.
+TEST_F(CliTest, HostileCheckpointsStayInTheirMemoryBudget) {
+  if (!fs::exists("/usr/bin/python3")) GTEST_SKIP() << "/usr/bin/python3 assembles the files";
+  ASSERT_EQ(std::system(
+                ("/usr/bin/python3 " + source_dir().string() + "/tests/make_hostile_checkpoints.py " + path("hostile"))
+                    .c_str()),
+            0);
+  constexpr long kPeakRssMib = 400;  // the 64 MiB pickle budget or 256 MiB storage budget, plus the process
+  const std::pair<const char*, const char*> kCases[] = {
+      {"memo_sets", "MiB of memory after"},
+      {"memo_dict_keys", "MiB of memory after"},
+      {"memo_persid", "MiB of memory after"},
+      {"zip_unviewed", "a storage more than 4 times larger than its views is refused"},
+      {"zip_over_budget", "the storages add up to more than"},
+  };
+  for (const auto& [name, message] : kCases) {
+    const std::string file = path("hostile/" + std::string(name) + ".pth");
+    for (const std::string& command :
+         {"convert " + file + " -o " + path("w.vkdpsw"),
+          "run " + sample("hololens_00142") + " -o " + path("out") + " --weights " + file + " -q"}) {
+      const Measured m = vkdps_measured(command);
+      EXPECT_EQ(m.result.code, 2) << command;
+      EXPECT_NE(m.result.output.find(file + ": "), std::string::npos) << m.result.output;
+      EXPECT_NE(m.result.output.find(message), std::string::npos) << m.result.output;
+      EXPECT_LT(m.peak_rss_mib, kPeakRssMib) << command;
+      EXPECT_FALSE(fs::exists(path("w.vkdpsw")));
+      EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+    }
+  }
 }
 
 TEST_F(CliTest, EvalReportsKnownMetrics) {

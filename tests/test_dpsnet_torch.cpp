@@ -15,7 +15,8 @@
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 #include "source_dir.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
+#include "net/dpsnet_weights.hpp"
+#include "weights/checkpoint_conversion.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -79,7 +80,8 @@ TEST_P(TorchParityTest, VulkanAndCpuMatchPyTorch) {
   const std::string checkpoint = (dir / "checkpoint.pth.tar").string();
   const std::vector<uint8_t> checkpoint_bytes = read_file_bounded(checkpoint, kMaxCheckpointBytes, "a checkpoint");
   WeightsFile weights = WeightsFile::parse(
-      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(checkpoint_bytes, false, checkpoint), false),
+      WeightsFile::serialize(WeightsHeader{}, net::convert_dpsnet_checkpoint(checkpoint_bytes, false, checkpoint),
+                             false),
       checkpoint);
 
   auto load_u8 = [&](const std::string& name) {

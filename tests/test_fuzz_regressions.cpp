@@ -25,7 +25,6 @@
 #include "net/dpsnet_weights.hpp"
 #include "source_dir.hpp"
 #include "vkdps/error.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -89,7 +88,7 @@ const std::map<std::string, Check>& checks() {
        [](const fs::path& input, const fs::path&) {
          const std::string bytes = read_bytes(input);
          const std::vector<uint8_t> data(bytes.begin(), bytes.end());
-         EXPECT_THROW(convert_dpsnet_checkpoint(data, false, input.string()), Error);
+         EXPECT_THROW(net::convert_dpsnet_checkpoint(data, false, input.string()), Error);
        }},
       {"fuzz_npy",
        [](const fs::path& input, const fs::path&) { EXPECT_THROW(npy_as_float(read_npy(input.string())), Error); }},

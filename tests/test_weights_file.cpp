@@ -26,7 +26,6 @@
 #include "vkdps/error.hpp"
 #include "vkdps/vkdps.hpp"
 #include "weights/bytes.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
 namespace vkdps {
@@ -828,10 +827,10 @@ std::vector<uint8_t> file_bytes(const std::string& path) {
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
-// The message convert_dpsnet_checkpoint() throws, or "" if it converts.
+// The message net::convert_dpsnet_checkpoint() throws, or "" if it converts.
 std::string cpp_conversion_error(const std::string& path) {
   try {
-    convert_dpsnet_checkpoint(file_bytes(path), false, path);
+    net::convert_dpsnet_checkpoint(file_bytes(path), false, path);
   } catch (const Error& error) {
     return error.what();
   }
@@ -892,7 +891,7 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
     ASSERT_EQ(oracle.exit_code, 0) << what << ": " << oracle.output;
     const std::string path = dir.file(c.checkpoint);
     const std::vector<uint8_t> cpp_bytes =
-        WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(file_bytes(path), c.fp16, path), c.fp16);
+        WeightsFile::serialize(WeightsHeader{}, net::convert_dpsnet_checkpoint(file_bytes(path), c.fp16, path), c.fp16);
     const std::vector<uint8_t> python_bytes = file_bytes(c.python_out);
     const WeightsFile cpp_file = WeightsFile::parse(cpp_bytes, what + " (C++)");
     const WeightsFile python_file = WeightsFile::parse(python_bytes, what + " (Python)");
@@ -904,13 +903,14 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   // Independently of both converters: the fold of the raw entries.
   const std::vector<uint8_t> legacy = file_bytes(dir.file("legacy.pth.tar"));
   const WeightsFile f32 = WeightsFile::parse(
-      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(legacy, false, "legacy"), false), "legacy");
+      WeightsFile::serialize(WeightsHeader{}, net::convert_dpsnet_checkpoint(legacy, false, "legacy"), false),
+      "legacy");
   EXPECT_EQ(f32.header().architecture, "dpsnet");
   EXPECT_EQ(f32.header().feature_channels, 32);
   expect_folded(f32, work, 1e-6);
   const std::vector<uint8_t> zip = file_bytes(dir.file("zip.pth"));
   const WeightsFile f16 = WeightsFile::parse(
-      WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(zip, true, "zip"), true), "zip");
+      WeightsFile::serialize(WeightsHeader{}, net::convert_dpsnet_checkpoint(zip, true, "zip"), true), "zip");
   expect_folded(f16, work, 1.0 / 2048);
 
   // Both refuse the same checkpoints with the same words (Python's last line;
@@ -927,8 +927,8 @@ TEST(ConvertCheckpoint, CppAndPythonConvertersAgreeBitForBit) {
   // weights; a missing or short storage record and a CRC mismatch are refused.
   EXPECT_TRUE(WeightsFile::serialize(
                   WeightsHeader{},
-                  convert_dpsnet_checkpoint(file_bytes(dir.file("zip_deflated.pth")), false, "deflated"), false) ==
-              WeightsFile::serialize(WeightsHeader{}, convert_dpsnet_checkpoint(zip, false, "zip"), false));
+                  net::convert_dpsnet_checkpoint(file_bytes(dir.file("zip_deflated.pth")), false, "deflated"), false) ==
+              WeightsFile::serialize(WeightsHeader{}, net::convert_dpsnet_checkpoint(zip, false, "zip"), false));
   EXPECT_NE(cpp_conversion_error(dir.file("zip_missing_storage.pth"))
                 .find("zip_missing_storage.pth: storage 3 is used by a tensor but there is no zip/data/3"),
             std::string::npos);

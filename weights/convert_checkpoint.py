@@ -10,7 +10,7 @@ convolution before it (in float64) and writes weights/FORMAT.md, version 1.
 Exit codes: 0 success, 1 the output could not be written, 2 the checkpoint is
 unreadable or not DPSNet's.
 
-Users convert with `vkdps convert` (src/weights/dpsnet_checkpoint.cpp), which
+Users convert with `vkdps convert` (src/weights/checkpoint_conversion.cpp), which
 needs no Python and never runs code from the checkpoint; this script calls
 torch.load(weights_only=False), which does, and is kept only as the oracle the
 tests compare the C++ converter with (on checkpoints they make themselves).

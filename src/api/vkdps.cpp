@@ -15,7 +15,7 @@
 #include "net/dpsnet_weights.hpp"
 #include "runtime/gpu_context.hpp"
 #include "vk/command_recorder.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
+#include "weights/checkpoint_conversion.hpp"
 #include "weights/torch_checkpoint.hpp"
 #include "weights/weights_file.hpp"
 
@@ -149,7 +149,7 @@ std::shared_ptr<const Weights> Weights::load(const std::string& path) {
     if (looks_like_torch_checkpoint(bytes)) {
       // Converted in memory through the very bytes `vkdps convert` would
       // write, so both routes give the same weights.
-      const std::vector<WeightTensor> tensors = convert_dpsnet_checkpoint(bytes, false, path);
+      const std::vector<WeightTensor> tensors = net::convert_dpsnet_checkpoint(bytes, false, path);
       data->file = WeightsFile::parse(WeightsFile::serialize(WeightsHeader{}, tensors, false), path);
     } else {
       data->file = WeightsFile::parse(bytes, path);

@@ -24,7 +24,8 @@
 #include "recon/reconstruct.hpp"
 #include "recon/scene_eval.hpp"
 #include "vkdps/vkdps.hpp"
-#include "weights/dpsnet_checkpoint.hpp"
+#include "net/dpsnet_weights.hpp"
+#include "weights/checkpoint_conversion.hpp"
 #include "weights/weights_file.hpp"
 
 namespace fs = std::filesystem;
@@ -103,11 +104,11 @@ int cmd_devices() {
 // ---------------------------------------------------------------- convert
 
 // The checkpoint is read and converted here, in C++: no Python starts and
-// nothing in the file runs (src/weights/dpsnet_checkpoint.hpp).
+// nothing in the file runs (src/weights/checkpoint_conversion.hpp).
 int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
   vkdps::check_output_file(output);  // before the work, as well as at the write
   const std::vector<uint8_t> bytes = vkdps::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
-  const std::vector<vkdps::WeightTensor> tensors = vkdps::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
+  const std::vector<vkdps::WeightTensor> tensors = vkdps::net::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
   const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
   vkdps::write_file_atomically(output, file);
   size_t parameters = 0;

@@ -7,6 +7,7 @@
 #include "net/dpsnet_architecture.hpp"
 #include "util/text.hpp"
 #include "vkdps/error.hpp"
+#include "weights/checkpoint_conversion.hpp"
 
 namespace vkdps::net {
 
@@ -56,6 +57,11 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
            std::to_string(bad - values.begin()));
     }
   }
+}
+
+std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> bytes, bool fp16,
+                                                    const std::string& name_for_errors) {
+  return convert_checkpoint(bytes, dpsnet_weight_schema(), "DPSNet", fp16, name_for_errors);
 }
 
 }  // namespace vkdps::net

@@ -23,6 +23,13 @@ namespace {
 // inputs from turning each input byte into much more memory than it costs.
 constexpr size_t kMaxValues = size_t{1} << 21;
 constexpr size_t kMaxPushes = size_t{1} << 24;
+// The memory budget: a floor, plus what a pickle byte can honestly cost (a
+// one-byte opcode such as EMPTY_LIST makes one Value); only values re-used
+// through the memo can cost more, and those are what the budget stops.
+constexpr uint64_t kBudgetFloor = uint64_t{64} << 20;
+constexpr uint64_t kBudgetPerPickleByte = 2 * sizeof(Value);
+// What a hash-map entry costs beyond its key: node, bucket and value.
+constexpr uint64_t kMapEntryBytes = 64;
 
 enum class Callable : uint8_t {
   OrderedDict,
@@ -143,9 +150,15 @@ const Value* Value::get(const std::string& key) const {
 }
 
 // One run of the machine over one pickle: its stack, marks and memo.
+//
+// Memory: every byte the machine materialises (values, their text, their item
+// lists, memo and dict-index entries) is charged against a budget that grows
+// with the pickle bytes read, so no sequence of opcodes, however it re-uses
+// memoised values, turns a small file into much more memory than it costs.
 class Unpickler::Machine {
  public:
-  Machine(Unpickler& owner, std::span<const uint8_t> bytes, size_t pos) : owner_(owner), bytes_(bytes), pos_(pos) {}
+  Machine(Unpickler& owner, std::span<const uint8_t> bytes, size_t pos)
+      : owner_(owner), bytes_(bytes), pos_(pos), start_(pos) {}
 
   const Value& run(size_t& end) {
     if (pos_ >= bytes_.size() || bytes_[pos_] != 0x80) {
@@ -158,15 +171,32 @@ class Unpickler::Machine {
       if (op == '.') {  // STOP
         if (stack_.size() != 1 || !marks_.empty()) fail("STOP with " + std::to_string(stack_.size()) + " values left");
         end = pos_;
+        owner_.bytes_read_ += pos_ - start_;
         return *stack_.back();
       }
-      step(op);
+      if (!(framing(op) || stack_op(op) || scalar(op) || text(op) || container(op) || memo(op) || call_op(op))) {
+        refuse(op);
+      }
     }
   }
 
  private:
   [[noreturn]] void fail(const std::string& what) const {
     throw Error(ErrorCode::InvalidInput, owner_.name_ + ": byte " + std::to_string(at_) + ": " + what);
+  }
+
+  // --- The byte budget -----------------------------------------------------
+
+  void charge(uint64_t bytes) {
+    owner_.bytes_charged_ += bytes;
+    const uint64_t read = owner_.bytes_read_ + (pos_ - start_);
+    const uint64_t budget = kBudgetFloor + kBudgetPerPickleByte * read;
+    if (owner_.bytes_charged_ > budget) {
+      fail("the pickle's values need more than " + std::to_string(budget >> 20) + " MiB of memory after " +
+           std::to_string(read) + " pickle bytes (the budget is " + std::to_string(kBudgetFloor >> 20) + " MiB + " +
+           std::to_string(kBudgetPerPickleByte) +
+           " bytes per pickle byte; a checkpoint needs far less, so re-used memoised values are the likely cause)");
+    }
   }
 
   // --- Reading operands, never past the end -------------------------------
@@ -200,16 +230,55 @@ class Unpickler::Machine {
     return out;
   }
 
-  // --- Values and the stack ------------------------------------------------
+  // --- Values, the only places memory is charged ---------------------------
 
   Value* make(Kind kind) {
     if (owner_.arena_.size() >= kMaxValues) fail("more than " + std::to_string(kMaxValues) + " values");
+    charge(sizeof(Value));
     Value& value = owner_.arena_.emplace_back();
     value.kind = kind;
     return &value;
   }
+  Value* make_text(Kind kind, std::string text) {
+    charge(text.size());
+    Value* v = make(kind);
+    v->text = std::move(text);
+    return v;
+  }
+  Value* make_container(Kind kind, std::vector<const Value*> items) {
+    charge(items.size() * sizeof(const Value*));
+    Value* v = make(kind);
+    v->items = std::move(items);
+    return v;
+  }
+  void append(Value* container, std::span<const Value* const> items) {
+    charge(items.size() * sizeof(const Value*));
+    container->items.insert(container->items.end(), items.begin(), items.end());
+  }
+  void set_item(Value* dict, const Value* key, const Value* value) {
+    // A repeated key replaces the value in place, as a Python dict does.
+    if (key->kind == Kind::String) {
+      auto [index, new_index] = dict_index_.try_emplace(dict);
+      if (new_index) charge(kMapEntryBytes);
+      const auto [it, inserted] = index->second.emplace(key->text, dict->items.size());
+      if (!inserted) {
+        dict->items[it->second + 1] = value;
+        return;
+      }
+      charge(kMapEntryBytes + key->text.size());
+    }
+    const Value* pair[] = {key, value};
+    append(dict, pair);
+  }
+
+  // --- The stack -----------------------------------------------------------
+
   void push(const Value* value) {
     if (++owner_.pushes_ > kMaxPushes) fail("more than " + std::to_string(kMaxPushes) + " stack operations");
+    if (stack_.size() == stack_high_) {
+      charge(sizeof(const Value*));
+      ++stack_high_;
+    }
     stack_.push_back(value);
   }
   const Value* pop() {
@@ -235,20 +304,17 @@ class Unpickler::Machine {
   // Containers are only ever mutated while their opcodes build them; values
   // handed out stay const.
   Value* mutable_value(const Value* value) { return const_cast<Value*>(value); }
+  Value* on_stack(Kind kind, const char* op) {
+    const Value* target = top();
+    if (target->kind != kind) {
+      fail(std::string(op) + " on a " + kind_name(target->kind) + ", not a " + kind_name(kind));
+    }
+    return mutable_value(target);
+  }
 
   void push_int(int64_t value) {
     Value* v = make(Kind::Int);
     v->integer = value;
-    push(v);
-  }
-  void push_text(Kind kind, std::string text) {
-    Value* v = make(kind);
-    v->text = std::move(text);
-    push(v);
-  }
-  void push_tuple(std::vector<const Value*> items) {
-    Value* v = make(Kind::Tuple);
-    v->items = std::move(items);
     push(v);
   }
 
@@ -256,7 +322,7 @@ class Unpickler::Machine {
   void push_long(uint64_t count) {
     std::string raw = take_bytes(count, "long");
     if (count > 8) {
-      push_text(Kind::BigInt, std::move(raw));
+      push(make_text(Kind::BigInt, std::move(raw)));
       return;
     }
     uint64_t value = 0;
@@ -265,37 +331,12 @@ class Unpickler::Machine {
     push_int(static_cast<int64_t>(value));
   }
 
-  void set_item(Value* dict, const Value* key, const Value* value) {
-    // A repeated key replaces the value in place, as a Python dict does.
-    if (key->kind == Kind::String) {
-      auto& index = dict_index_[dict];
-      const auto [it, inserted] = index.emplace(key->text, dict->items.size());
-      if (!inserted) {
-        dict->items[it->second + 1] = value;
-        return;
-      }
-    }
-    dict->items.push_back(key);
-    dict->items.push_back(value);
-  }
-  Value* dict_on_stack(const char* op) {
-    const Value* target = top();
-    if (target->kind != Kind::Dict) fail(std::string(op) + " on a " + kind_name(target->kind) + ", not a dict");
-    return mutable_value(target);
-  }
-  Value* list_on_stack(const char* op) {
-    const Value* target = top();
-    if (target->kind != Kind::List) fail(std::string(op) + " on a " + kind_name(target->kind) + ", not a list");
-    return mutable_value(target);
-  }
-
   // --- Globals and calls ---------------------------------------------------
 
   const Value* resolve_global(const std::string& module, const std::string& name) {
     for (size_t i = 0; i < kAllowed.size(); ++i) {
       if (module == kAllowed[i].module && name == kAllowed[i].name) {
-        Value* v = make(Kind::Global);
-        v->text = module + "." + name;
+        Value* v = make_text(Kind::Global, module + "." + name);
         v->global = static_cast<int>(i);
         return v;
       }
@@ -328,13 +369,15 @@ class Unpickler::Machine {
     if (!is_int_tuple(args[2]) || !is_int_tuple(args[3]) || args[2]->items.size() != args[3]->items.size()) {
       fail(who + ": size and stride are not tuples of ints of the same length");
     }
+    const size_t rank = args[2]->items.size();
+    charge(2 * rank * sizeof(int64_t));
     Value* tensor = make(Kind::Tensor);
     TensorRef& ref = tensor->tensor;
     ref.storage = storage;
     ref.offset = static_cast<uint64_t>(args[1]->integer);
     uint64_t last = ref.offset;  // highest element index the view touches
     bool empty = false;
-    for (size_t d = 0; d < args[2]->items.size(); ++d) {
+    for (size_t d = 0; d < rank; ++d) {
       const int64_t size = args[2]->items[d]->integer;
       const int64_t stride = args[3]->items[d]->integer;
       if (size < 0 || stride < 0) fail(who + ": negative size or stride in dimension " + std::to_string(d));
@@ -346,10 +389,14 @@ class Unpickler::Machine {
       if (extent > std::numeric_limits<uint64_t>::max() - last) fail(who + ": the view's extent overflows");
       last += static_cast<uint64_t>(extent);
     }
-    if (!empty && last >= storage->storage.numel) {
+    if (empty) return tensor;
+    const StorageRef& view = storage->storage;
+    if (last >= view.numel) {
       fail(who + ": the view (offset " + std::to_string(ref.offset) + ") reaches element " + std::to_string(last) +
-           " of a storage of " + std::to_string(storage->storage.numel) + " elements");
+           " of a storage of " + std::to_string(view.numel) + " elements");
     }
+    uint64_t& used = owner_.storages_.at(view.key).used_numel;
+    used = std::max(used, view.view_offset + last + 1);
     return tensor;
   }
 
@@ -363,13 +410,10 @@ class Unpickler::Machine {
         if (!a.empty()) fail(who + ": expected no arguments");
         return make(Kind::Dict);
       case Callable::Set:
-      case Callable::FrozenSet: {
+      case Callable::FrozenSet:
         // How protocols 2 and 3 pickle a set: set([items]).
-        Value* set = make(Kind::Set);
         if (a.size() > 1 || (a.size() == 1 && a[0]->kind != Kind::List)) fail(who + ": expected one list");
-        if (a.size() == 1) set->items = a[0]->items;
-        return set;
-      }
+        return make_container(Kind::Set, a.empty() ? std::vector<const Value*>{} : a[0]->items);
       case Callable::RebuildTensor:
         if (a.size() != 4) fail(who + ": expected 4 arguments, got " + std::to_string(a.size()));
         return rebuild_tensor(a, who);
@@ -430,71 +474,85 @@ class Unpickler::Machine {
       }
     }
     const auto [it, inserted] = owner_.storages_.emplace(ref.key, ref);
+    if (inserted) charge(kMapEntryBytes + ref.key.size());
     if (!inserted && (it->second.type != ref.type || it->second.root_numel != ref.root_numel)) {
       fail("storage " + printable(ref.key, kShownChars) + " is declared twice with different types or sizes");
     }
+    charge(ref.key.size());
     Value* storage = make(Kind::Storage);
     storage->storage = std::move(ref);
     return storage;
   }
 
-  // --- The opcodes ----------------------------------------------------------
+  // --- The opcodes, one handler per family; each returns false for an opcode
+  // that is not of its family.
 
-  void memo_put(uint64_t index) { memo_[index] = top(); }
-  void memo_get(uint64_t index) {
-    const auto it = memo_.find(index);
-    if (it == memo_.end()) fail("memo entry " + std::to_string(index) + " was never stored");
-    push(it->second);
-  }
-
-  void step(uint8_t op) {
+  bool framing(uint8_t op) {
     switch (op) {
       case 0x80: {  // PROTO
         const uint8_t protocol = take_u8("protocol");
         if (protocol < 2 || protocol > 5) fail("unsupported pickle protocol " + std::to_string(protocol));
-        return;
+        return true;
       }
       case 0x95:  // FRAME: only a read-ahead hint
         take_le(8, "frame length");
-        return;
+        return true;
+      default:
+        return false;
+    }
+  }
+
+  bool stack_op(uint8_t op) {
+    switch (op) {
       case '(':  // MARK
+        if (marks_.size() == marks_high_) {
+          charge(sizeof(size_t));
+          ++marks_high_;
+        }
         marks_.push_back(stack_.size());
-        return;
+        return true;
       case '0':  // POP
         pop();
-        return;
+        return true;
       case '1':  // POP_MARK
         pop_mark();
-        return;
+        return true;
       case '2':  // DUP
         push(top());
-        return;
+        return true;
+      default:
+        return false;
+    }
+  }
+
+  bool scalar(uint8_t op) {
+    switch (op) {
       case 'N':
         push(&kNone);
-        return;
+        return true;
       case 0x88:
         push(&kTrue);
-        return;
+        return true;
       case 0x89:
         push(&kFalse);
-        return;
+        return true;
       case 'J':  // BININT
         push_int(static_cast<int32_t>(static_cast<uint32_t>(take_le(4, "int"))));
-        return;
+        return true;
       case 'K':  // BININT1
         push_int(take_u8("int"));
-        return;
+        return true;
       case 'M':  // BININT2
         push_int(static_cast<int64_t>(take_le(2, "int")));
-        return;
+        return true;
       case 0x8a:  // LONG1
         push_long(take_u8("long length"));
-        return;
+        return true;
       case 0x8b: {  // LONG4
         const auto length = static_cast<int32_t>(static_cast<uint32_t>(take_le(4, "long length")));
         if (length < 0) fail("negative long length");
         push_long(static_cast<uint64_t>(length));
-        return;
+        return true;
       }
       case 'G': {  // BINFLOAT, big-endian
         need(8, "float");
@@ -504,41 +562,60 @@ class Unpickler::Machine {
         Value* v = make(Kind::Float);
         v->real = std::bit_cast<double>(bits);
         push(v);
-        return;
+        return true;
       }
+      default:
+        return false;
+    }
+  }
+
+  bool text(uint8_t op) {
+    Kind kind = Kind::String;
+    uint64_t length = 0;
+    switch (op) {
       case 'X':  // BINUNICODE
-        push_text(Kind::String, take_bytes(take_le(4, "string length"), "string"));
-        return;
+        length = take_le(4, "string length");
+        break;
       case 0x8c:  // SHORT_BINUNICODE
-        push_text(Kind::String, take_bytes(take_u8("string length"), "string"));
-        return;
+      case 'U':   // SHORT_BINSTRING
+        length = take_u8("string length");
+        break;
       case 0x8d:  // BINUNICODE8
-        push_text(Kind::String, take_bytes(take_le(8, "string length"), "string"));
-        return;
+        length = take_le(8, "string length");
+        break;
       case 'T': {  // BINSTRING (Python 2 str; torch.load decodes it as text)
-        const auto length = static_cast<int32_t>(static_cast<uint32_t>(take_le(4, "string length")));
-        if (length < 0) fail("negative string length");
-        push_text(Kind::String, take_bytes(static_cast<uint64_t>(length), "string"));
-        return;
+        const auto signed_length = static_cast<int32_t>(static_cast<uint32_t>(take_le(4, "string length")));
+        if (signed_length < 0) fail("negative string length");
+        length = static_cast<uint64_t>(signed_length);
+        break;
       }
-      case 'U':  // SHORT_BINSTRING
-        push_text(Kind::String, take_bytes(take_u8("string length"), "string"));
-        return;
       case 'B':  // BINBYTES
-        push_text(Kind::Bytes, take_bytes(take_le(4, "bytes length"), "bytes"));
-        return;
+        kind = Kind::Bytes;
+        length = take_le(4, "bytes length");
+        break;
       case 'C':  // SHORT_BINBYTES
-        push_text(Kind::Bytes, take_bytes(take_u8("bytes length"), "bytes"));
-        return;
+        kind = Kind::Bytes;
+        length = take_u8("bytes length");
+        break;
       case 0x8e:  // BINBYTES8
-        push_text(Kind::Bytes, take_bytes(take_le(8, "bytes length"), "bytes"));
-        return;
+        kind = Kind::Bytes;
+        length = take_le(8, "bytes length");
+        break;
+      default:
+        return false;
+    }
+    push(make_text(kind, take_bytes(length, kind == Kind::String ? "string" : "bytes")));
+    return true;
+  }
+
+  bool container(uint8_t op) {
+    switch (op) {
       case ')':
-        push_tuple({});
-        return;
+        push(make_container(Kind::Tuple, {}));
+        return true;
       case 't':
-        push_tuple(pop_mark());
-        return;
+        push(make_container(Kind::Tuple, pop_mark()));
+        return true;
       case 0x85:
       case 0x86:
       case 0x87: {  // TUPLE1..3
@@ -546,120 +623,144 @@ class Unpickler::Machine {
         if (stack_.size() < stack_floor() + count) fail("stack underflow");
         std::vector<const Value*> items(stack_.end() - static_cast<std::ptrdiff_t>(count), stack_.end());
         stack_.resize(stack_.size() - count);
-        push_tuple(std::move(items));
-        return;
+        push(make_container(Kind::Tuple, std::move(items)));
+        return true;
       }
       case ']':
         push(make(Kind::List));
-        return;
-      case 'l': {  // LIST
-        Value* list = make(Kind::List);
-        list->items = pop_mark();
-        push(list);
-        return;
-      }
+        return true;
+      case 'l':  // LIST
+        push(make_container(Kind::List, pop_mark()));
+        return true;
       case 'a': {  // APPEND
         const Value* item = pop();
-        list_on_stack("APPEND")->items.push_back(item);
-        return;
+        append(on_stack(Kind::List, "APPEND"), std::span(&item, 1));
+        return true;
       }
       case 'e': {  // APPENDS
-        std::vector<const Value*> items = pop_mark();
-        Value* list = list_on_stack("APPENDS");
-        list->items.insert(list->items.end(), items.begin(), items.end());
-        return;
+        const std::vector<const Value*> items = pop_mark();
+        append(on_stack(Kind::List, "APPENDS"), items);
+        return true;
       }
       case '}':
         push(make(Kind::Dict));
-        return;
+        return true;
       case 'd': {  // DICT
-        std::vector<const Value*> items = pop_mark();
+        const std::vector<const Value*> items = pop_mark();
         if (items.size() % 2) fail("DICT with an odd number of items");
         Value* dict = make(Kind::Dict);
         for (size_t i = 0; i < items.size(); i += 2) set_item(dict, items[i], items[i + 1]);
         push(dict);
-        return;
+        return true;
       }
       case 's': {  // SETITEM
         const Value* value = pop();
         const Value* key = pop();
-        set_item(dict_on_stack("SETITEM"), key, value);
-        return;
+        set_item(on_stack(Kind::Dict, "SETITEM"), key, value);
+        return true;
       }
       case 'u': {  // SETITEMS
-        std::vector<const Value*> items = pop_mark();
+        const std::vector<const Value*> items = pop_mark();
         if (items.size() % 2) fail("SETITEMS with an odd number of items");
-        Value* dict = dict_on_stack("SETITEMS");
+        Value* dict = on_stack(Kind::Dict, "SETITEMS");
         for (size_t i = 0; i < items.size(); i += 2) set_item(dict, items[i], items[i + 1]);
-        return;
+        return true;
       }
       case 0x8f:  // EMPTY_SET
         push(make(Kind::Set));
-        return;
+        return true;
       case 0x90: {  // ADDITEMS
-        std::vector<const Value*> items = pop_mark();
-        const Value* target = top();
-        if (target->kind != Kind::Set) fail(std::string("ADDITEMS on a ") + kind_name(target->kind) + ", not a set");
-        Value* set = mutable_value(target);
-        set->items.insert(set->items.end(), items.begin(), items.end());
-        return;
+        const std::vector<const Value*> items = pop_mark();
+        append(on_stack(Kind::Set, "ADDITEMS"), items);
+        return true;
       }
-      case 0x91: {  // FROZENSET
-        Value* set = make(Kind::Set);
-        set->items = pop_mark();
-        push(set);
-        return;
-      }
+      case 0x91:  // FROZENSET
+        push(make_container(Kind::Set, pop_mark()));
+        return true;
+      default:
+        return false;
+    }
+  }
+
+  bool memo(uint8_t op) {
+    switch (op) {
       case 'q':  // BINPUT
         memo_put(take_u8("memo index"));
-        return;
+        return true;
       case 'r':  // LONG_BINPUT
         memo_put(take_le(4, "memo index"));
-        return;
+        return true;
       case 0x94:  // MEMOIZE
         memo_put(memo_.size());
-        return;
+        return true;
       case 'h':  // BINGET
         memo_get(take_u8("memo index"));
-        return;
+        return true;
       case 'j':  // LONG_BINGET
         memo_get(take_le(4, "memo index"));
-        return;
+        return true;
+      default:
+        return false;
+    }
+  }
+  void memo_put(uint64_t index) {
+    const auto [it, inserted] = memo_.insert_or_assign(index, top());
+    if (inserted) charge(kMapEntryBytes);
+  }
+  void memo_get(uint64_t index) {
+    const auto it = memo_.find(index);
+    if (it == memo_.end()) fail("memo entry " + std::to_string(index) + " was never stored");
+    push(it->second);
+  }
+
+  // Globals, calls and persistent ids: where a pickle could reach code.
+  bool call_op(uint8_t op) {
+    switch (op) {
       case 'c': {  // GLOBAL "module\nname\n"
-        std::string module = take_line("global module");
-        std::string name = take_line("global name");
+        const std::string module = take_line("global module");
+        const std::string name = take_line("global name");
         push(resolve_global(module, name));
-        return;
+        return true;
       }
       case 0x93: {  // STACK_GLOBAL
         const Value* name = pop();
         const Value* module = pop();
         if (module->kind != Kind::String || name->kind != Kind::String) fail("STACK_GLOBAL without two strings");
         push(resolve_global(module->text, name->text));
-        return;
+        return true;
       }
       case 'R': {  // REDUCE
         const Value* args = pop();
         const Value* callee = pop();
         push(call(callee, args, "REDUCE"));
-        return;
+        return true;
       }
-      case 'b': {  // BUILD
-        pop();     // the state
-        const Value* target = top();
+      case 'b':  // BUILD
+        pop();   // the state
         // An OrderedDict state dict carries `_metadata` as an attribute;
         // setting attributes on a plain value changes nothing here.
-        if (target->kind != Kind::Dict) fail(std::string("BUILD on a ") + kind_name(target->kind) + ", not a dict");
-        return;
-      }
+        on_stack(Kind::Dict, "BUILD");
+        return true;
+      case 'Q':  // BINPERSID
+        push(persistent_load(pop()));
+        return true;
+      default:
+        return false;
+    }
+  }
+
+  // Everything that would instantiate or mutate arbitrary objects, and the
+  // opcodes torch.save never writes.
+  [[noreturn]] void refuse(uint8_t op) {
+    switch (op) {
       case 'i': {  // INST "module\nname\n"
-        std::string module = take_line("INST module");
-        std::string name = take_line("INST name");
+        const std::string module = take_line("INST module");
+        const std::string name = take_line("INST name");
         const Value* callee = resolve_global(module, name);
         fail("INST on " + callee->text + ": instantiating classes is not allowed in a checkpoint");
       }
       case 'o': {  // OBJ
-        std::vector<const Value*> items = pop_mark();
+        const std::vector<const Value*> items = pop_mark();
         if (items.empty()) fail("OBJ without a class");
         if (items[0]->kind != Kind::Global) fail(std::string("OBJ on a ") + kind_name(items[0]->kind));
         fail("OBJ on " + items[0]->text + ": instantiating classes is not allowed in a checkpoint");
@@ -673,9 +774,6 @@ class Unpickler::Machine {
         if (cls->kind != Kind::Global) fail(std::string(name) + " on a " + kind_name(cls->kind));
         fail(std::string(name) + " on " + cls->text + ": instantiating classes is not allowed in a checkpoint");
       }
-      case 'Q':  // BINPERSID
-        push(persistent_load(pop()));
-        return;
       default:
         break;
     }
@@ -708,9 +806,12 @@ class Unpickler::Machine {
   Unpickler& owner_;
   std::span<const uint8_t> bytes_;
   size_t pos_;
+  size_t start_;   // where this pickle began, for the budget
   size_t at_ = 0;  // offset of the opcode being executed
   std::vector<const Value*> stack_;
+  size_t stack_high_ = 0;  // the most values the stack has held, as charged
   std::vector<size_t> marks_;
+  size_t marks_high_ = 0;
   std::unordered_map<uint64_t, const Value*> memo_;
   std::unordered_map<const Value*, std::unordered_map<std::string, size_t>> dict_index_;
 };

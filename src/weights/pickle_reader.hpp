@@ -54,6 +54,8 @@ struct StorageRef {
   uint64_t root_numel = 0;
   uint64_t view_offset = 0;
   uint64_t numel = 0;
+  // One past the highest root element any tensor's view reaches.
+  uint64_t used_numel = 0;
 };
 
 struct TensorRef {
@@ -103,7 +105,9 @@ class Unpickler {
   std::string name_;
   PidFormat pid_format_;
   std::deque<Value> arena_;
-  size_t pushes_ = 0;  // across all pickles, for the memory bound
+  size_t pushes_ = 0;           // across all pickles, for the memory bound
+  uint64_t bytes_read_ = 0;     // pickle bytes of the loads finished so far
+  uint64_t bytes_charged_ = 0;  // memory materialised, against the budget
   std::map<std::string, StorageRef> storages_;
 };
 

@@ -29,6 +29,14 @@ constexpr std::array<uint8_t, 10> kLegacyMagic = {0x6c, 0xfc, 0x9c, 0x46, 0xf9, 
 constexpr int64_t kLegacyProtocol = 1001;
 // The object pickle of a state dict is a few hundred kilobytes at most.
 constexpr uint64_t kMaxPickleBytes = uint64_t{64} << 20;
+// torch.save stores a zip checkpoint's storages uncompressed, so their bytes
+// add up to less than the archive; deflated ones (a user re-zipping) expand a
+// few times at most. A storage may exceed what its tensors' views reach by
+// this factor plus a slack (a state dict holding a slice of a tensor).
+constexpr uint64_t kStorageBudgetFloor = uint64_t{256} << 20;
+constexpr uint64_t kStorageBudgetPerArchiveByte = 4;
+constexpr uint64_t kMaxUnviewedFactor = 4;
+constexpr uint64_t kUnviewedSlackBytes = uint64_t{1} << 20;
 
 [[noreturn]] void fail(const std::string& name, const std::string& what) {
   throw Error(ErrorCode::InvalidInput, name + ": " + what);
@@ -145,13 +153,33 @@ void TorchCheckpoint::read_zip() {
   if (pos != pickle_bytes_.size()) fail(name_, pickle_name + " has bytes after the pickle's STOP");
   // torch.load reads every storage the object uses, so a missing or short
   // one fails the whole file there too, not only when a tensor is needed.
+  // All of this is checked against the sizes the archive declares, before
+  // any storage is decompressed.
+  const uint64_t budget = kStorageBudgetFloor + kStorageBudgetPerArchiveByte * bytes_.size();
+  uint64_t total = 0;
   for (const auto& [key, storage] : unpickler_->storages()) {
     const std::string entry = prefix_ + "data/" + key;
     const std::optional<uint64_t> size = archive_->size(entry);
-    const uint64_t needed = storage.root_numel * pickle::element_size(storage.type);
+    const uint64_t element = pickle::element_size(storage.type);
+    const uint64_t needed = storage.root_numel * element;
     if (!size) fail(name_, "storage " + key + " is used by a tensor but there is no " + entry);
     if (*size != needed) {
       fail(name_, entry + " has " + std::to_string(*size) + " bytes, its tensors need " + std::to_string(needed));
+    }
+    const uint64_t viewed = storage.used_numel * element;
+    if (needed > kUnviewedSlackBytes && needed / kMaxUnviewedFactor > viewed) {
+      fail(name_, entry + " holds " + std::to_string(needed) + " bytes but its tensors view only " +
+                      std::to_string(viewed) + " of them; a storage more than " + std::to_string(kMaxUnviewedFactor) +
+                      " times larger than its views is refused");
+    }
+    total += needed;
+    if (total > budget) {
+      fail(name_, "the storages add up to more than " + std::to_string(budget >> 20) + " MiB (" +
+                      std::to_string(kStorageBudgetFloor >> 20) + " MiB + " +
+                      std::to_string(kStorageBudgetPerArchiveByte) +
+                      " bytes per archive byte), more than a checkpoint of this size can hold; refused before "
+                      "decompressing " +
+                      entry);
     }
   }
 }

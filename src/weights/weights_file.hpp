@@ -6,9 +6,15 @@
 #include <cstdint>
 #include <string>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 namespace vkdps {
+
+// The tensors a network's weights file holds (name -> shape), in file order.
+// The network layer owns its schema (net/dpsnet_weights.hpp) and hands it to
+// the readers here.
+using WeightSchema = std::vector<std::pair<std::string, std::vector<int64_t>>>;
 
 struct WeightTensor {
   std::string name;

@@ -1,7 +1,7 @@
 // Mirrors weights/convert_checkpoint.py step for step (load_state_dict,
 // check_state_dict, fold), including the order in which problems are found
 // and the words of every message, so both converters fail alike too.
-#include "weights/dpsnet_checkpoint.hpp"
+#include "weights/checkpoint_conversion.hpp"
 
 #include <algorithm>
 #include <cfloat>
@@ -11,7 +11,6 @@
 #include <unordered_set>
 #include <utility>
 
-#include "net/dpsnet_weights.hpp"
 #include "util/text.hpp"
 #include "vkdps/error.hpp"
 #include "weights/half_float.hpp"
@@ -39,9 +38,8 @@ struct Convolution {
 // dpsnet_convolutions() of the Python converter, derived from the weights
 // schema: a convolution with a bias is followed by a BatchNorm whose key is
 // the convolution's with its final "0" replaced by "1".
-std::vector<Convolution> dpsnet_convolutions() {
+std::vector<Convolution> convolutions_of(const WeightSchema& schema) {
   std::vector<Convolution> convs;
-  const auto schema = net::dpsnet_weight_schema();
   for (size_t i = 0; i < schema.size(); ++i) {
     const std::string& name = schema[i].first;
     if (!name.ends_with(".weight")) continue;
@@ -56,7 +54,8 @@ std::vector<Convolution> dpsnet_convolutions() {
 
 // load_state_dict(): the entries in checkpoint order, `module.` stripped,
 // num_batches_tracked dropped.
-std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& root, const std::string& file) {
+std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& root, const std::string& not_a,
+                                                                  const std::string& file) {
   const Value* checkpoint = &root;
   if (root.kind == Kind::Dict) {
     const Value* inner = root.get("state_dict");
@@ -67,7 +66,7 @@ std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& r
     string_keys = checkpoint->items[i]->kind == Kind::String;
   }
   if (!string_keys) {
-    fail(file, "not a DPSNet checkpoint: expected a state dict or a dict with 'state_dict'");
+    fail(file, not_a + "expected a state dict or a dict with 'state_dict'");
   }
   std::vector<std::pair<std::string, const Value*>> state;
   std::unordered_map<std::string, size_t> seen;
@@ -75,7 +74,7 @@ std::vector<std::pair<std::string, const Value*>> load_state_dict(const Value& r
     const std::string& key = checkpoint->items[i]->text;
     std::string name = key.starts_with("module.") ? key.substr(7) : key;
     if (name.ends_with(".num_batches_tracked")) continue;
-    if (!seen.emplace(name, state.size()).second) fail(file, "not a DPSNet checkpoint: key " + name + " appears twice");
+    if (!seen.emplace(name, state.size()).second) fail(file, not_a + "key " + name + " appears twice");
     state.emplace_back(std::move(name), checkpoint->items[i + 1]);
   }
   return state;
@@ -94,15 +93,16 @@ std::optional<float> to_float32(double value) {
 
 }  // namespace
 
-std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> bytes, bool fp16,
-                                                    const std::string& file) {
+std::vector<WeightTensor> convert_checkpoint(std::span<const uint8_t> bytes, const WeightSchema& schema,
+                                             const std::string& model, bool fp16, const std::string& file) {
+  const std::string not_a = "not a " + model + " checkpoint: ";
   const TorchCheckpoint checkpoint(bytes, file);
-  const auto state = load_state_dict(checkpoint.root(), file);
+  const auto state = load_state_dict(checkpoint.root(), not_a, file);
   std::unordered_map<std::string, const Value*> by_name;
   for (const auto& [name, value] : state) by_name.emplace(name, value);
 
   // check_state_dict(): expected keys in network order.
-  const std::vector<Convolution> convs = dpsnet_convolutions();
+  const std::vector<Convolution> convs = convolutions_of(schema);
   std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
   for (const Convolution& c : convs) {
     expected.emplace_back(c.conv + ".weight", c.shape);
@@ -130,7 +130,7 @@ std::vector<WeightTensor> convert_dpsnet_checkpoint(std::span<const uint8_t> byt
     if (!expected_names.count(name)) unexpected.push_back(name);
   }
   const std::string problems = mismatch_text(missing, unexpected, misshapen, "key");
-  if (!problems.empty()) fail(file, "not a DPSNet checkpoint: " + problems);
+  if (!problems.empty()) fail(file, not_a + problems);
   // Every tensor is finite before anything is folded, as in the Python
   // converter, so the first problem reported is the same. Tensors are decoded
   // again for folding rather than kept, so that at most a few are held in
