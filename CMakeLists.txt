@@ -79,6 +79,7 @@ vkdps_layer(vkdps_util OBJECT
   src/error.cpp
   src/util/text.cpp
   src/util/bounded_file.cpp
+  src/util/text_file.cpp
   src/util/atomic_file.cpp
 )
 vkdps_layer(vkdps_vk OBJECT

@@ -43,6 +43,7 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/io/npy.cpp
   ${VKDPS_ROOT}/src/io/scene.cpp
   ${VKDPS_ROOT}/src/util/bounded_file.cpp
+  ${VKDPS_ROOT}/src/util/text_file.cpp
   ${VKDPS_ROOT}/src/weights/weights_file.cpp
   ${VKDPS_ROOT}/src/weights/half_float.cpp
   ${VKDPS_ROOT}/src/weights/pickle_reader.cpp

@@ -656,6 +656,9 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   // The filter keeps the better pixels, and the fused cloud lies near the ground truth.
   auto e = vkdps("eval-scene " + out + " " + sample(kSequence) + " --json");
   ASSERT_EQ(e.code, 0);
+  // Another scene with the same image names is not the one reconstructed.
+  expect_error(vkdps("eval-scene " + out + " " + copy_scene(kSequence)), 2,
+               "was reconstructed from " + fs::absolute(sample(kSequence)).lexically_normal().string());
   const auto j = nlohmann::json::parse(e.output.substr(e.output.find('{')));
   EXPECT_EQ(j.at("views"), 5);
   // Pinned near what lavapipe measures (2026-12-15): mean a1 0.8296, kept a1
@@ -845,6 +848,121 @@ TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {
   EXPECT_FALSE(fs::exists(path("out/depth/00150.npy")));
   EXPECT_EQ(recon::format_pairs(recon::read_pairs(path("out/pairs.txt"), 5)),
             recon::format_pairs(recon::read_pairs(path("pairs.txt"), 5)));
+}
+
+// A PNG that is only its signature, an IHDR declaring `width` x `height` and IEND:
+// enough for the header check, never decoded.
+std::string png_header_only(uint32_t width, uint32_t height) {
+  auto be32 = [](uint32_t v) {
+    return std::string{static_cast<char>(v >> 24), static_cast<char>(v >> 16), static_cast<char>(v >> 8),
+                       static_cast<char>(v)};
+  };
+  std::string png = "\x89PNG\r\n\x1a\n";
+  png += be32(13) + "IHDR" + be32(width) + be32(height) + std::string("\x08\x02\x00\x00\x00", 5) + be32(0);
+  return png + be32(0) + "IEND" + be32(0);
+}
+
+// Sizes that cannot run are refused from the image headers and the device's
+// limits, before any image is decoded and before anything is written: in
+// about a second and a few hundred MiB, not after decoding every view
+// (7.5-9.5 GB and bad_alloc before).
+TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
+  constexpr long kPeakRssMib = 400;
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  Measured m = vkdps_measured("reconstruct " + sample(kSequence) + " -o " + path("out") + " --weights " +
+                              path("random.vkdpsw") +
+                              " --size 8192x8192 -q");
+  EXPECT_EQ(m.result.code, 1);
+  EXPECT_NE(m.result.output.find("view 00150.png: a 8192x8192 forward with 64 labels"), std::string::npos)
+      << m.result.output;
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  EXPECT_FALSE(fs::exists(path("out"))) << "nothing is written for a run that cannot start";
+
+  // Images declaring 16384 x 4096 (and a camera to match), at their own size.
+  const std::string scene = copy_scene(kSequence);
+  write_text(scene + "/sparse/cameras.txt", "1 PINHOLE 16384 4096 15000 15000 8191.5 2047.5\n");
+  for (const auto& entry : fs::directory_iterator(scene + "/images"))
+    std::ofstream(entry.path(), std::ios::binary) << png_header_only(16384, 4096);
+  m = vkdps_measured("reconstruct " + scene + " -o " + path("out") + " --method classic -q");
+  EXPECT_EQ(m.result.code, 1);
+  EXPECT_NE(m.result.output.find("16384x4096 image is too large"), std::string::npos) << m.result.output;
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  EXPECT_FALSE(fs::exists(path("out")));
+}
+
+// Text inputs are regular files within a size and line cap: a FIFO is refused
+// by name rather than blocking forever, a device rather than read to
+// bad_alloc, and a points3D.txt without newlines at its line cap.
+TEST_F(CliTest, TextInputsAreBoundedAndRegular) {
+  constexpr long kPeakRssMib = 400;
+  const std::string base = " -o " + path("out") + " --method classic" + kSmall;
+  ASSERT_EQ(::mkfifo(path("fifo").c_str(), 0600), 0);
+  expect_error(vkdps("reconstruct " + sample(kSequence) + base + " --pairs " + path("fifo")), 2,
+               path("fifo") + ": is a FIFO, not a regular file");
+  expect_error(vkdps("reconstruct " + sample(kSequence) + base + " --pairs /dev/zero"), 2,
+               "/dev/zero: is a character device, not a regular file");
+
+  // fuse: reconstruct.json and pairs.txt a FIFO, a link to /dev/zero, damaged.
+  fs::create_directories(path("fused"));
+  fs::create_symlink(path("fifo"), path("fused/reconstruct.json"));
+  expect_error(vkdps("fuse " + path("fused")), 2, "reconstruct.json: is a FIFO, not a regular file");
+  fs::remove(path("fused/reconstruct.json"));
+  fs::create_symlink("/dev/zero", path("fused/reconstruct.json"));
+  expect_error(vkdps("fuse " + path("fused")), 2, "reconstruct.json: is a character device");
+  fs::remove(path("fused/reconstruct.json"));
+  write_text(path("fused/reconstruct.json"), "{\"scene\": 3}");
+  expect_error(vkdps("fuse " + path("fused")), 2, "reconstruct.json: not a reconstruct.json written by vkdps");
+  write_text(path("fused/reconstruct.json"), "{\"scene\": \"" + fs::absolute(sample(kSequence)).string() +
+                                                 "\", \"width\": 0, \"height\": 0, \"views\": []}");
+  fs::create_symlink(path("fifo"), path("fused/pairs.txt"));
+  expect_error(vkdps("fuse " + path("fused")), 2, "pairs.txt: is a FIFO, not a regular file");
+
+  // points3D.txt: 64 MiB without a newline, and one track line of 5 MiB.
+  const std::string scene = copy_scene(kSequence);
+  {
+    std::ofstream points(scene + "/sparse/points3D.txt", std::ios::binary);
+    const std::string chunk(1 << 20, '7');
+    for (int i = 0; i < 64; ++i) points << chunk;
+  }
+  Measured m = vkdps_measured("reconstruct " + scene + base);
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("points3D.txt:1: line longer than 4194304 bytes"), std::string::npos)
+      << m.result.output;
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  {
+    std::ofstream points(scene + "/sparse/points3D.txt", std::ios::binary);
+    points << "1 0 0 1 0 0 0 0.5";
+    for (int i = 0; i < 700000; ++i) points << " 1 " << i;
+    points << "\n";
+  }
+  m = vkdps_measured("reconstruct " + scene + base);
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("points3D.txt:1: line longer than"), std::string::npos) << m.result.output;
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  EXPECT_FALSE(fs::exists(path("out/depth")));
+}
+
+// Numbers outside an option's meaning, NaN included, are exit 2 naming the option.
+TEST_F(CliTest, NumericOptionsRefuseNanAndOutOfRangeValues) {
+  const std::pair<std::string, std::string> kCases[] = {
+      {"fuse " + path("out") + " --max-depth-error nan", "--max-depth-error: 'nan' is not a number in (0, "},
+      {"fuse " + path("out") + " --max-reprojection-error -1", "--max-reprojection-error: '-1' is not a number"},
+      {"fuse " + path("out") + " --min-confidence 1.5", "--min-confidence: '1.5' is not a number in [0, 1]"},
+      {"eval-scene " + path("out") + " " + sample(kSequence) + " --threshold -1", "--threshold: '-1' is not"},
+      {"eval-scene " + path("out") + " " + sample(kSequence) + " --threshold nan", "--threshold: 'nan' is not"},
+      {"run " + sample("hololens_00142") + " -o " + path("out") + " --method classic --min-depth 1e37",
+       "--min-depth: '1e37' is not a number in (0, 10000]"},
+      {"reconstruct " + sample(kSequence) + " -o " + path("out") + " --method classic --min-depth inf",
+       "--min-depth: 'inf' is not"},
+      {"eval a.npy b.npy --min-depth 5 --max-depth 1", "--min-depth 5 must be less than --max-depth 1"},
+      {"eval a.npy b.npy --max-depth nan", "--max-depth: 'nan' is not"},
+  };
+  for (const auto& [args, message] : kCases) {
+    const Result r = vkdps(args);
+    EXPECT_EQ(r.code, 2) << args;
+    EXPECT_NE(r.output.find(message), std::string::npos) << r.output;
+  }
+  EXPECT_FALSE(fs::exists(path("out")));
 }
 
 // Bad input stops the run with exit 2, naming the culprit, before the device is opened.

@@ -220,6 +220,11 @@ class DepthEstimator {
   Submission submit(const DepthRequest& request);
   void record(VkCommandBuffer command_buffer, const DepthRequest& request);  // DPSNet only
   DepthResult collect();
+  // Throws Error(LimitExceeded), saying what would fit, when a request of this
+  // size could not run on the device (its buffers exceed the heap next to what
+  // is allocated, or a binding); allocates nothing. For checking a batch of
+  // views before decoding any of their images.
+  void check_fits(int width, int height, int labels, int source_views) const;
   // "dpsnet" or "classic".
   const char* method() const;
 

@@ -253,6 +253,19 @@ DepthEstimator::~DepthEstimator() = default;
 DepthEstimator::DepthEstimator(DepthEstimator&&) noexcept = default;
 DepthEstimator& DepthEstimator::operator=(DepthEstimator&&) noexcept = default;
 
+void DepthEstimator::check_fits(int width, int height, int labels, int source_views) const {
+  if (width <= 0 || height <= 0 || labels < 2 || source_views < 1) {
+    throw Error(ErrorCode::InvalidArgument, "check_fits: expected a positive size, 2 or more labels and a source view");
+  }
+  host_memory_guard([&] {
+    if (impl_->dpsnet) {
+      impl_->dpsnet->check_fits(height, width, labels, source_views, false);
+    } else {
+      impl_->classic->check_fits(height, width);
+    }
+  });
+}
+
 const char* DepthEstimator::method() const { return impl_->dpsnet ? "dpsnet" : "classic"; }
 
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {

@@ -257,6 +257,11 @@ int cmd_run(const RunArgs& a) {
 // ---------------------------------------------------------------- eval
 
 int cmd_eval(const std::string& pred_path, const std::string& gt_path, double min_depth, double max_depth, bool json) {
+  if (!(min_depth < max_depth)) {
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--min-depth " + CLI::detail::to_string(min_depth) +
+                                                              " must be less than --max-depth " +
+                                                              CLI::detail::to_string(max_depth));
+  }
   auto pred = vkdps::io::read_depth(pred_path);
   auto gt = vkdps::io::read_depth(gt_path);
   auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
@@ -265,20 +270,43 @@ int cmd_eval(const std::string& pred_path, const std::string& gt_path, double mi
   return 0;
 }
 
+// A number within [lowest, highest], or (lowest, highest] when `open_below`.
+// CLI11's own checks let NaN through: every comparison with it is false.
+CLI::Validator number_in(double lowest, double highest, bool open_below) {
+  const std::string range =
+      (open_below ? "(" : "[") + CLI::detail::to_string(lowest) + ", " + CLI::detail::to_string(highest) + "]";
+  return CLI::Validator(
+      [=](std::string& text) -> std::string {
+        double value = 0;
+        if (!CLI::detail::lexical_cast(text, value) || !std::isfinite(value) || value > highest ||
+            (open_below ? value <= lowest : value < lowest)) {
+          return "'" + text + "' is not a number in " + range;
+        }
+        return "";
+      },
+      "NUMBER in " + range);
+}
+const CLI::Validator kPositive = number_in(0, 1e30, true);
+const CLI::Validator kNonNegative = number_in(0, 1e30, false);
+const CLI::Validator kProbability = number_in(0, 1, false);
+// The nearest plane: the farthest finite plane is labels times it, so this
+// keeps every plane finite and the scene within planet scale.
+const CLI::Validator kMinDepth = number_in(0, 1e4, true);
+
 // The filter's thresholds (recon/fusion.hpp), shared by reconstruct and fuse.
 void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
   app->add_option("--min-confidence", o.min_confidence, "fusion: least confidence a pixel needs")
-      ->check(CLI::Range(0.0, 1.0))
+      ->check(kProbability)
       ->capture_default_str();
   app->add_option("--min-consistent", o.min_consistent, "fusion: neighbours that must agree with a pixel")
       ->check(CLI::Range(0, 64))
       ->capture_default_str();
   app->add_option("--max-depth-error", o.max_relative_depth_error,
                   "fusion: largest relative depth difference after reprojection")
-      ->check(CLI::PositiveNumber)
+      ->check(kPositive)
       ->capture_default_str();
   app->add_option("--max-reprojection-error", o.max_reprojection_error, "fusion: largest reprojection error in pixels")
-      ->check(CLI::PositiveNumber)
+      ->check(kPositive)
       ->capture_default_str();
 }
 
@@ -317,7 +345,7 @@ int main(int argc, char** argv) {
   run->add_option("--labels", run_args.labels, "number of depth labels (the released model used 64)")
       ->check(CLI::Range(2, 1024));
   run->add_option("--min-depth", run_args.min_depth, "nearest depth plane in metres (the released model used 0.5)")
-      ->check(CLI::PositiveNumber);
+      ->check(kMinDepth);
   run->add_option("--size", run_args.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
   run->add_option("--device", run_args.device, "device index or name substring (see vkdps devices)");
   run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
@@ -340,7 +368,7 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
-  reconstruct->add_option("--min-depth", rec.min_depth, "nearest depth plane in metres")->check(CLI::PositiveNumber);
+  reconstruct->add_option("--min-depth", rec.min_depth, "nearest depth plane in metres")->check(kMinDepth);
   reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
   reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
@@ -364,7 +392,8 @@ int main(int argc, char** argv) {
       app.add_subcommand("eval-scene", "Compare a reconstruction (depth maps, filter, fused cloud) with ground truth");
   eval_scene_cmd->add_option("OUT", eval_out, "the reconstruct output folder")->required();
   eval_scene_cmd->add_option("SCENE", eval_scene, "the scene, with depth/NAME.png ground truth")->required();
-  eval_scene_cmd->add_option("--threshold", scene_eval_options.threshold, "distance for accuracy and completeness (m)");
+  eval_scene_cmd->add_option("--threshold", scene_eval_options.threshold, "distance for accuracy and completeness (m)")
+      ->check(kPositive);
   eval_scene_cmd->add_option("--error-maps", scene_eval_options.error_maps,
                              "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
                              "the filter dropped the pixel, grey without ground truth");
@@ -376,8 +405,8 @@ int main(int argc, char** argv) {
   bool json = false;
   eval->add_option("PRED", pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")->required();
   eval->add_option("GT", gt, "ground-truth depth (same formats; 0 = invalid)")->required();
-  eval->add_option("--min-depth", eval_min, "smallest ground-truth depth evaluated (metres)");
-  eval->add_option("--max-depth", eval_max, "largest ground-truth depth evaluated (metres)");
+  eval->add_option("--min-depth", eval_min, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
+  eval->add_option("--max-depth", eval_max, "largest ground-truth depth evaluated (metres)")->check(kPositive);
   eval->add_flag("--json", json, "print JSON instead of a table");
 
   try {

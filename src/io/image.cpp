@@ -133,6 +133,11 @@ cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flag
 
 }  // namespace
 
+ImageSize read_image_size(const std::string& path) {
+  const Header header = checked_header(read_file_bounded(path, kMaxImageFileBytes, "an image file"), path);
+  return {static_cast<int>(header.width), static_cast<int>(header.height)};
+}
+
 RgbImage read_image(const std::string& path) {
   const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxImageFileBytes, "an image file");
   const Header header = checked_header(bytes, path);

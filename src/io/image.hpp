@@ -40,6 +40,13 @@ struct Gray16Image {
 // oversized (see the bounds above) files.
 RgbImage read_image(const std::string& path);
 
+// The size a JPEG or PNG declares, checked against the bounds above, without
+// decoding its pixels. Throws InvalidInput as read_image does.
+struct ImageSize {
+  int width = 0, height = 0;
+};
+ImageSize read_image_size(const std::string& path);
+
 // Decodes a single-channel 16-bit PNG (depth maps) without loss. Throws
 // InvalidInput as read_image does, and for 8-bit or multi-channel images.
 Gray16Image read_gray16_image(const std::string& path);

@@ -15,6 +15,7 @@
 #include <string_view>
 
 #include "util/text.hpp"
+#include "util/text_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::io {
@@ -44,54 +45,11 @@ std::string format_number(double value) {
   return text;
 }
 
-// Reads a text file line by line and prefixes errors with "path:line: ".
-class TextFile {
- public:
-  explicit TextFile(const fs::path& path) : path_(path.string()), in_(path, std::ios::binary) {
-    if (!in_) fail(path_ + ": cannot open: " + std::strerror(errno));
-  }
+// Scene files of any real size fit (a COLMAP images.txt of 10,000 images with
+// 100k features each is ~30 GB, far beyond what a run can hold anyway).
+constexpr TextLimits kSceneText{kMaxLineBytes, uint64_t{64} << 30};
 
-  // The next line without its "\n" or "\r\n"; false at the end of the file.
-  bool next(std::string& line) {
-    using Traits = std::char_traits<char>;
-    line.clear();
-    std::streambuf& buffer = *in_.rdbuf();
-    Traits::int_type c = buffer.sbumpc();
-    if (Traits::eq_int_type(c, Traits::eof())) return false;
-    ++line_number_;
-    for (; !Traits::eq_int_type(c, Traits::eof()) && c != '\n'; c = buffer.sbumpc()) {
-      if (line.size() == kMaxLineBytes) {
-        error("line longer than " + std::to_string(kMaxLineBytes) + " bytes (not a text file?)");
-      }
-      line.push_back(Traits::to_char_type(c));
-    }
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    return true;
-  }
-
-  [[noreturn]] void error(const std::string& what) const {
-    fail(path_ + ":" + std::to_string(line_number_) + ": " + what);
-  }
-
-  const std::string& path() const { return path_; }
-  size_t line_number() const { return line_number_; }
-
- private:
-  std::string path_;
-  std::ifstream in_;
-  size_t line_number_ = 0;
-};
-
-std::vector<std::string_view> split(std::string_view line) {
-  std::vector<std::string_view> tokens;
-  constexpr std::string_view kSpace = " \t\v\f\r";
-  for (size_t pos = line.find_first_not_of(kSpace); pos != std::string_view::npos;) {
-    const size_t end = std::min(line.find_first_of(kSpace, pos), line.size());
-    tokens.push_back(line.substr(pos, end - pos));
-    pos = line.find_first_not_of(kSpace, end);
-  }
-  return tokens;
-}
+TextFile open_text(const fs::path& path) { return TextFile(path.string(), kSceneText, "a scene file"); }
 
 double parse_number(const TextFile& file, std::string_view token, const std::string& what) {
   std::string_view text = token;
@@ -156,10 +114,10 @@ std::string list_names(const std::vector<SceneView>& views) {
 
 // The numbers of a data line, or nothing for a blank or comment line; '#'
 // starts a comment anywhere, as in np.genfromtxt.
-std::vector<std::string_view> data_tokens(std::string_view line) { return split(line.substr(0, line.find('#'))); }
+std::vector<std::string_view> data_tokens(std::string_view line) { return split_fields(line.substr(0, line.find('#'))); }
 
 std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
-  TextFile file(path);
+  TextFile file = open_text(path);
   std::array<double, 9> K{};
   int rows = 0;
   std::string line;
@@ -201,7 +159,7 @@ std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
 }
 
 std::vector<std::array<double, 12>> read_demon_poses(const fs::path& path) {
-  TextFile file(path);
+  TextFile file = open_text(path);
   std::vector<std::array<double, 12>> poses;
   std::string line;
   while (file.next(line)) {
@@ -265,11 +223,11 @@ int parse_size(const TextFile& file, std::string_view token, const char* what) {
 }
 
 std::map<uint64_t, ColmapCamera> read_colmap_cameras(const fs::path& path) {
-  TextFile file(path);
+  TextFile file = open_text(path);
   std::map<uint64_t, ColmapCamera> cameras;
   std::string line;
   while (file.next(line)) {
-    const auto tokens = split(line);
+    const auto tokens = split_fields(line);
     if (tokens.empty() || tokens[0].front() == '#') continue;
     if (tokens.size() < 4) {
       file.error("expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS..., found " + std::to_string(tokens.size()) + " fields");
@@ -331,14 +289,14 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
     fail(images_txt.string() + ": missing; a COLMAP text model needs sparse/cameras.txt and sparse/images.txt");
   }
   const auto cameras = read_colmap_cameras(root / "sparse" / "cameras.txt");
-  TextFile file(images_txt);
+  TextFile file = open_text(images_txt);
   Scene scene{name, "colmap", {}};
   std::map<uint64_t, size_t> image_ids;      // IMAGE_ID -> line
   std::map<std::string, size_t> name_lines;  // NAME -> line
   size_t points_of_line = 0;                 // the image line whose POINTS2D line comes next, or 0
   std::string line;
   while (file.next(line)) {
-    const auto tokens = split(line);
+    const auto tokens = split_fields(line);
     if (points_of_line != 0) {
       // The points are not needed, but a line that is not triples means the
       // two-lines-per-image layout is off and later images would be misread.

@@ -61,6 +61,20 @@ ClassicStereo::ClassicStereo(GpuContext& gpu, const ClassicOptions& options) : g
     throw Error(ErrorCode::InvalidArgument, "classic stereo: downscale, radii and eps must be positive");
 }
 
+size_t ClassicStereo::binding_limit() const {
+  return std::min<size_t>(ops::max_binding_elements(gpu_.device()), 8u << 20);
+}
+
+void ClassicStereo::check_fits(int height, int width) const {
+  const size_t plane = static_cast<size_t>(std::max(1, height / options_.downscale)) *
+                       static_cast<size_t>(std::max(1, width / options_.downscale));
+  // A chunk of labels at a time keeps each volume within one binding and ~32 MiB.
+  if (plane > binding_limit()) {
+    throw Error(ErrorCode::LimitExceeded, "classic stereo: a " + std::to_string(width) + "x" + std::to_string(height) +
+                                              " image is too large for one binding of the device");
+  }
+}
+
 ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
                                   const std::function<void(const std::string&, double)>& progress) {
   validate_input(input);
@@ -90,9 +104,8 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
     greys.insert(greys.end(), g.begin(), g.end());
   }
 
-  // A chunk of labels at a time keeps each volume within one binding and ~32 MiB.
-  const size_t limit = std::min<size_t>(ops::max_binding_elements(gpu_.device()), 8u << 20);
-  if (plane > limit) throw Error(ErrorCode::LimitExceeded, "classic stereo: the image is too large for one binding");
+  check_fits(H, W);
+  const size_t limit = binding_limit();
   const int chunk = static_cast<int>(std::min<size_t>(L, limit / plane));
   const size_t volume = chunk * plane;
   auto buffer = [&](size_t count) { return gpu_.create_buffer(count * 4); };

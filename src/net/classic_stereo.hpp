@@ -40,8 +40,11 @@ class ClassicStereo {
  public:
   ClassicStereo(GpuContext& gpu, const ClassicOptions& options = {});
   ClassicOutputs run(const DpsnetInput& input, const std::function<void(const std::string&, double)>& progress = {});
+  // Throws LimitExceeded when a reference of this size cannot run on the device.
+  void check_fits(int height, int width) const;
 
  private:
+  size_t binding_limit() const;  // elements of one label chunk's volume
   GpuContext& gpu_;
   ClassicOptions options_;
 };

@@ -583,6 +583,11 @@ DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights)
     : gpu_(gpu), weights_(weights), feature_cache_(std::make_unique<FeatureCache>()) {}
 DpsnetVulkan::~DpsnetVulkan() = default;
 
+void DpsnetVulkan::check_fits(int height, int width, int labels, int source_views, bool initial_depth) const {
+  net::check_fits(gpu_, plan_memory(gpu_.device(), height, width, labels, source_views, initial_depth), height, width,
+                  labels, source_views, initial_depth);
+}
+
 DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& options) {
   if (!recorder_) recorder_ = std::make_unique<vk::CommandRecorder>(gpu_.device());
   recorder_->begin();
@@ -633,7 +638,7 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   const int views = static_cast<int>(input.sources.size());
   gpu_.allocator().reset_peak();
   const MemoryPlan plan = plan_memory(gpu_.device(), ws.H, ws.W, ws.labels, views, options.initial_depth);
-  check_fits(gpu_, plan, ws.H, ws.W, ws.labels, views, options.initial_depth);
+  net::check_fits(gpu_, plan, ws.H, ws.W, ws.labels, views, options.initial_depth);
   ws.allocate(gpu_, plan);
 
   Forward forward(*this, input, command);

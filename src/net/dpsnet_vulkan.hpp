@@ -71,6 +71,9 @@ class DpsnetVulkan {
   void discard();
   // record + submit + wait + collect.
   DpsnetOutputs run(const DpsnetInput& input, const DpsnetOptions& options = {});
+  // Throws LimitExceeded, saying what would fit, when a forward of this size
+  // cannot fit the device's heap next to what is allocated already.
+  void check_fits(int height, int width, int labels, int source_views, bool initial_depth) const;
 
   // Images whose features the cache keeps (ViewInput::feature_key): the most
   // recently used, each 32 x H/4 x W/4 floats of device memory.

@@ -10,26 +10,26 @@
 #include <sstream>
 
 #include "util/atomic_file.hpp"
+#include "util/text_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
 namespace {
 
+// A pair file lists each reference with its neighbours: ~150 bytes a view,
+// so 64 MiB is ~400,000 views; each token costs ~40 bytes of memory.
+constexpr TextLimits kPairText{size_t{1} << 20, uint64_t{64} << 20};
+
 // Tokens of a pair file with the line each came from, for messages.
 class Tokens {
  public:
   Tokens(const std::string& path) : path_(path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) throw Error(ErrorCode::InvalidInput, path + ": cannot open: " + std::strerror(errno));
+    TextFile file(path, kPairText, "a pair file");
     std::string line;
-    size_t number = 0;
-    while (std::getline(in, line)) {
-      ++number;
-      std::istringstream words(line);
-      std::string word;
-      while (words >> word) tokens_.push_back({word, number});
+    while (file.next(line)) {
+      for (const std::string_view word : split_fields(line)) tokens_.push_back({std::string(word), file.line_number()});
     }
-    last_line_ = number;
+    last_line_ = file.line_number();
   }
 
   bool done() const { return next_ == tokens_.size(); }

@@ -1,6 +1,7 @@
 #include "recon/reconstruct.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -8,12 +9,14 @@
 #include <fstream>
 #include <list>
 #include <map>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
 #include <thread>
 
 #include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
 #include "io/npy.hpp"
@@ -30,9 +33,11 @@ namespace {
 namespace fs = std::filesystem;
 
 // Decoded images kept for reuse as sources: a sequence's neighbours are near
-// each other, so with this many each image is decoded once, and memory stays
-// bounded for scenes of any size (540 x 360 RGB: ~0.6 MB an image).
+// each other, so with this many each image is decoded once (540 x 360 RGB:
+// ~0.6 MB an image); the byte cap keeps memory bounded at any --size (an
+// 8192 x 8192 image is 192 MiB).
 constexpr size_t kImageCacheViews = 64;
+constexpr size_t kImageCacheBytes = size_t{1} << 30;
 
 [[noreturn]] void bad_input(const std::string& what) { throw Error(ErrorCode::InvalidInput, what); }
 [[noreturn]] void bad_argument(const std::string& what) { throw Error(ErrorCode::InvalidArgument, what); }
@@ -56,7 +61,8 @@ struct Loaded {
 };
 
 // An image at the depth maps' size with its intrinsics, decoded on first use
-// and kept in a least-recently-used cache of kImageCacheViews.
+// and kept in a least-recently-used cache of kImageCacheViews and
+// kImageCacheBytes (the most recent one is always kept).
 class ImageCache {
  public:
   ImageCache(const io::Scene& scene, int width, int height) : scene_(scene), width_(width), height_(height) {}
@@ -75,9 +81,11 @@ class ImageCache {
       loaded.image = io::resize_image(loaded.image, width_, height_);
     }
     ++decoded_;
+    bytes_ += loaded.image.rgb.size();
     entries_.emplace_front(view, std::move(loaded));
     index_[view] = entries_.begin();
-    if (entries_.size() > kImageCacheViews) {
+    while (entries_.size() > 1 && (entries_.size() > kImageCacheViews || bytes_ > kImageCacheBytes)) {
+      bytes_ -= entries_.back().second.image.rgb.size();
       index_.erase(entries_.back().first);
       entries_.pop_back();
     }
@@ -91,7 +99,27 @@ class ImageCache {
   std::list<std::pair<size_t, Loaded>> entries_;
   std::map<size_t, std::list<std::pair<size_t, Loaded>>::iterator> index_;
   size_t decoded_ = 0;
+  size_t bytes_ = 0;
 };
+
+// Each view's size and intrinsics at the depth maps' size (`width` x `height`,
+// or its own when 0), from the image headers alone: nothing is decoded, so a
+// scene whose images or --size cannot run is refused in seconds.
+std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height) {
+  std::vector<ViewSize> sizes;
+  for (const io::SceneView& v : scene.views) {
+    const io::ImageSize own = io::read_image_size(v.image_path);
+    io::check_image_size(v, own.width, own.height);
+    if (width > 0 && (own.width != width || own.height != height)) {
+      sizes.push_back({width, height,
+                       net::scale_intrinsics(v.K, static_cast<double>(width) / own.width,
+                                             static_cast<double>(height) / own.height)});
+    } else {
+      sizes.push_back({own.width, own.height, v.K});
+    }
+  }
+  return sizes;
+}
 
 std::string output_stem(const std::string& name) { return fs::path(name).replace_extension("").string(); }
 
@@ -151,10 +179,12 @@ nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions
           {"views", views}};
 }
 
+// reconstruct.json lists the settings and the views (~20 bytes a view).
+constexpr uint64_t kMaxManifestBytes = uint64_t{64} << 20;
+
 std::string read_text(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) bad_input(path.string() + ": cannot open");
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::vector<uint8_t> bytes = read_file_bounded(path.string(), kMaxManifestBytes, "a reconstruct.json");
+  return std::string(bytes.begin(), bytes.end());
 }
 
 void write_text(const fs::path& path, const std::string& text) {
@@ -209,14 +239,11 @@ int reconstruct(const ReconstructOptions& o) {
     if (auto [it, fresh] = stems.try_emplace(output_stem(scene.views[r].name), r); !fresh)
       bad_input("images " + scene.views[it->second].name + " and " + scene.views[r].name +
                 " would share the output name " + it->first + " (names differing only in the extension)");
-  // Every image is decoded here: a missing or corrupt one stops the run now,
-  // naming it, rather than after an hour of GPU work.
+  // Every image's header is read here: a missing one, one that is not a PNG
+  // or JPEG, or one too large stops the run now, naming it, rather than after
+  // an hour of GPU work. Pixels are decoded when a view needs them.
+  const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
   ImageCache images(scene, width, height);
-  std::vector<ViewSize> sizes(scene.views.size());
-  for (size_t i = 0; i < scene.views.size(); ++i) {
-    const Loaded& l = images.get(i);
-    sizes[i] = {l.image.width, l.image.height, l.K};
-  }
   say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
       std::to_string(refs.size()) + " to reconstruct");
 
@@ -236,12 +263,55 @@ int reconstruct(const ReconstructOptions& o) {
   }
 
   const fs::path out(o.out);
-  fs::create_directories(out);
   const std::string manifest_text = manifest(scene, o, width, height, refs).dump(2) + "\n";
   const fs::path manifest_path = out / "reconstruct.json";
   if (fs::exists(manifest_path) && read_text(manifest_path) != manifest_text)
     bad_argument(o.out + " holds a reconstruction with other settings or views (" + manifest_path.string() +
                  "); use another -o folder or remove it");
+
+  // ---- the shard's views ------------------------------------------------------
+  std::vector<size_t> todo;  // indices into pairs
+  std::vector<std::string> skipped;
+  size_t already = 0;
+  for (size_t p = 0; p < pairs.size(); ++p) {
+    if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
+    const auto& name = scene.views[pairs[p].reference].name;
+    if (pairs[p].neighbours.empty())
+      skipped.push_back(name + ": no usable neighbour");
+    else if (complete(out, output_stem(name)))
+      ++already;
+    else
+      todo.push_back(p);
+  }
+
+  // The device, and every view of the shard checked to fit it, before anything
+  // is written or decoded: a --size that cannot run leaves the folder as it was.
+  std::shared_ptr<Context> context;
+  std::optional<DepthEstimator> estimator;
+  if (!todo.empty()) {
+    std::shared_ptr<const Weights> weights;
+    if (!o.classic) weights = Weights::load(o.weights);
+    ContextOptions context_options;
+    context_options.device = o.device;
+    context = std::make_shared<Context>(context_options);
+    say("device " + context->device().name + " (" + context->device().driver + ")");
+    estimator.emplace(weights ? DepthEstimator(context, weights) : DepthEstimator::classic(context));
+    std::set<std::array<int, 3>> checked;
+    for (size_t p : todo) {
+      const ViewSize& size = sizes[pairs[p].reference];
+      const int count = static_cast<int>(std::min<size_t>(o.neighbours, pairs[p].neighbours.size()));
+      if (checked.insert({size.width, size.height, count}).second) {
+        try {
+          estimator->check_fits(size.width, size.height, o.labels, count);
+        } catch (const Error& e) {
+          if (e.code() != ErrorCode::LimitExceeded) throw;
+          throw Error(ErrorCode::LimitExceeded, "view " + scene.views[pairs[p].reference].name + ": " + e.what());
+        }
+      }
+    }
+  }
+
+  fs::create_directories(out);
   write_text(manifest_path, manifest_text);
   write_pairs((out / "pairs.txt").string(), pairs);
   if (!o.quiet) {
@@ -259,35 +329,13 @@ int reconstruct(const ReconstructOptions& o) {
     std::fputs(listing.c_str(), stdout);
     std::fflush(stdout);
   }
-
-  // ---- the shard's views ------------------------------------------------------
-  std::vector<size_t> todo;  // indices into pairs
-  std::vector<std::string> skipped;
-  size_t already = 0;
-  for (size_t p = 0; p < pairs.size(); ++p) {
-    if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
-    const auto& name = scene.views[pairs[p].reference].name;
-    if (pairs[p].neighbours.empty())
-      skipped.push_back(name + ": no usable neighbour");
-    else if (complete(out, output_stem(name)))
-      ++already;
-    else
-      todo.push_back(p);
-  }
   if (o.shard_count > 1)
     say("shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) + ": " +
         std::to_string(todo.size() + already + skipped.size()) + " of " + std::to_string(pairs.size()) + " views");
   if (already) say(std::to_string(already) + " view(s) already complete in " + o.out + ", skipped");
 
   size_t done = 0, features_computed = 0, features_reused = 0;
-  if (!todo.empty()) {
-    std::shared_ptr<const Weights> weights;
-    if (!o.classic) weights = Weights::load(o.weights);
-    ContextOptions context_options;
-    context_options.device = o.device;
-    auto context = std::make_shared<Context>(context_options);
-    say("device " + context->device().name + " (" + context->device().driver + ")");
-    auto estimator = weights ? DepthEstimator(context, weights) : DepthEstimator::classic(context);
+  if (estimator) {
     const float far_limit = o.labels * o.min_depth;
     const auto loop_start = std::chrono::steady_clock::now();
     for (size_t p : todo) {
@@ -315,7 +363,7 @@ int reconstruct(const ReconstructOptions& o) {
           sources += (k > 1 ? " " : "") + scene.views[v].name;
         }
       }
-      const auto result = estimator.run(request);
+      const auto result = estimator->run(request);
       features_reused += result.features_reused;
       features_computed += held.size() - result.features_reused;
       const std::string& name = scene.views[entry.reference].name;
@@ -360,15 +408,10 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const auto start = std::chrono::steady_clock::now();
   const fs::path out(out_dir);
   const fs::path manifest_path = out / "reconstruct.json";
-  nlohmann::json manifest;
-  try {
-    manifest = nlohmann::json::parse(read_text(manifest_path));
-  } catch (const nlohmann::json::exception& e) {
-    bad_input(manifest_path.string() + ": " + e.what());
-  }
-  const io::Scene scene = io::load_scene(manifest.at("scene").get<std::string>());
+  const ReconstructionRecord manifest = read_reconstruction_record(manifest_path.string());
+  const io::Scene scene = io::load_scene(manifest.scene);
   const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
-  const int width = manifest.at("width").get<int>(), height = manifest.at("height").get<int>();
+  const int width = manifest.width, height = manifest.height;
   ImageCache images(scene, width, height);
 
   // Every view's geometry first (names, sizes, cameras, neighbours); the maps
@@ -480,6 +523,19 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
     std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.size(), ply.count(),
                  (out / "fused.ply").string().c_str(), seconds_since(start));
   return ply.count();
+}
+
+ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
+  try {
+    const nlohmann::json manifest = nlohmann::json::parse(read_text(manifest_path));
+    ReconstructionRecord record{manifest.at("scene").get<std::string>(), manifest.at("width").get<int>(),
+                                manifest.at("height").get<int>(), {}};
+    for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());
+    if (record.width < 0 || record.height < 0) bad_input(manifest_path + ": negative width or height");
+    return record;
+  } catch (const nlohmann::json::exception& e) {
+    bad_input(manifest_path + ": not a reconstruct.json written by vkdps reconstruct (" + e.what() + ")");
+  }
 }
 
 }  // namespace vkdps::recon

@@ -57,4 +57,14 @@ int reconstruct(const ReconstructOptions& options);
 // Returns the number of points fused.
 size_t fuse_output(const std::string& out, const FusionOptions& options, bool quiet);
 
+// What OUT/reconstruct.json records of a reconstruction, each field checked
+// for its type. Throws InvalidInput naming the file when it is not one that
+// reconstruct wrote (unreadable, not JSON, a field missing or mistyped).
+struct ReconstructionRecord {
+  std::string scene;               // absolute path of the scene folder
+  int width = 0, height = 0;       // the depth maps' size; 0 for each view's own
+  std::vector<std::string> views;  // the references' image names
+};
+ReconstructionRecord read_reconstruction_record(const std::string& manifest_path);
+
 }  // namespace vkdps::recon

@@ -17,6 +17,7 @@
 #include "io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/fusion.hpp"
+#include "recon/reconstruct.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -82,6 +83,18 @@ double lower_median(std::vector<float>& values) {
 SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
   const fs::path out(out_dir);
   const io::Scene scene = io::load_scene(scene_dir);
+  // Depth maps are found by image name, which another scene may share: the
+  // scene must be the one the reconstruction records.
+  const fs::path manifest_path = out / "reconstruct.json";
+  std::error_code absent;
+  if (fs::exists(manifest_path, absent)) {
+    const ReconstructionRecord record = read_reconstruction_record(manifest_path.string());
+    std::error_code unresolved;
+    if (fs::weakly_canonical(record.scene, unresolved) != fs::weakly_canonical(scene.root, unresolved)) {
+      bad_input(out_dir + " was reconstructed from " + record.scene + " (" + manifest_path.string() + "), not from " +
+                scene_dir + "; evaluate it against the scene it was made from");
+    }
+  }
   SceneEval eval;
   size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;
   double kept_abs_rel = 0;

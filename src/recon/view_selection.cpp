@@ -5,10 +5,11 @@
 #include <charconv>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <map>
-#include <sstream>
+#include <string_view>
 
+#include "util/text.hpp"
+#include "util/text_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -16,6 +17,10 @@ namespace {
 
 constexpr double kSigma1 = 1.0, kSigma2 = 10.0;            // degrees, MVSNet's view selection
 constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;  // pose-based frustum samples
+// A track line lists each image that sees the point: 4 MiB is ~300,000
+// observations. 1 GiB holds a model of several million points (COLMAP writes
+// ~100-200 bytes a point), which hold ~4 bytes of memory per file byte.
+constexpr TextLimits kPointsText{size_t{4} << 20, uint64_t{1} << 30};
 
 double angle_weight(double theta_deg, double theta0) {
   const double sigma = theta_deg <= theta0 ? kSigma1 : kSigma2;
@@ -83,40 +88,33 @@ double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptio
 std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
   const std::filesystem::path path = std::filesystem::path(scene.root) / "sparse" / "points3D.txt";
   std::vector<SparsePoint> points;
-  if (scene.format != "colmap" || !std::filesystem::is_regular_file(path)) return points;
+  std::error_code absent;
+  if (scene.format != "colmap" || !std::filesystem::exists(path, absent)) return points;
   std::map<uint64_t, size_t> index_of;
   for (size_t i = 0; i < scene.views.size(); ++i) index_of[scene.views[i].colmap_id] = i;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorCode::InvalidInput, path.string() + ": cannot open");
+  TextFile file(path.string(), kPointsText, "a points3D.txt");
   std::string line;
-  size_t number = 0;
-  auto fail = [&](const std::string& what) {
-    throw Error(ErrorCode::InvalidInput, path.string() + ":" + std::to_string(number) + ": " + what);
-  };
-  while (std::getline(in, line)) {
-    ++number;
-    std::istringstream fields(line);
-    std::vector<std::string> tokens;
-    for (std::string token; fields >> token;) tokens.push_back(token);
+  while (file.next(line)) {
+    const std::vector<std::string_view> tokens = split_fields(line);
     if (tokens.empty() || tokens[0].front() == '#') continue;
     if (tokens.size() < 8 || (tokens.size() - 8) % 2 != 0)
-      fail("expected POINT3D_ID X Y Z R G B ERROR then IMAGE_ID POINT2D_IDX pairs, found " +
-           std::to_string(tokens.size()) + " fields");
+      file.error("expected POINT3D_ID X Y Z R G B ERROR then IMAGE_ID POINT2D_IDX pairs, found " +
+                 std::to_string(tokens.size()) + " fields");
     SparsePoint point;
     for (int k = 0; k < 3; ++k) {
-      const std::string& text = tokens[1 + k];
+      const std::string_view text = tokens[1 + k];
       const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), point.xyz[k]);
       if (status != std::errc() || end != text.data() + text.size() || !std::isfinite(point.xyz[k]))
-        fail("coordinate '" + text.substr(0, 40) + "' is not a finite number");
+        file.error("coordinate '" + printable(text, 40) + "' is not a finite number");
     }
     for (size_t k = 8; k < tokens.size(); k += 2) {
       uint64_t id = 0;
-      const std::string& text = tokens[k];
+      const std::string_view text = tokens[k];
       const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), id);
       if (status != std::errc() || end != text.data() + text.size())
-        fail("IMAGE_ID '" + text.substr(0, 40) + "' is not a non-negative integer");
+        file.error("IMAGE_ID '" + printable(text, 40) + "' is not a non-negative integer");
       const auto it = index_of.find(id);
-      if (it == index_of.end()) fail("IMAGE_ID " + text + " is not in images.txt");
+      if (it == index_of.end()) file.error("IMAGE_ID " + std::string(text) + " is not in images.txt");
       if (std::find(point.views.begin(), point.views.end(), it->second) == point.views.end())
         point.views.push_back(it->second);
     }

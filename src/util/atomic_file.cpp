@@ -7,21 +7,11 @@
 #include <random>
 #include <sys/stat.h>
 
+#include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
 namespace {
-
-const char* kind_of(mode_t mode) {
-  if (S_ISREG(mode)) return "a regular file";
-  if (S_ISLNK(mode)) return "a symbolic link";
-  if (S_ISCHR(mode)) return "a character device";
-  if (S_ISBLK(mode)) return "a block device";
-  if (S_ISFIFO(mode)) return "a FIFO";
-  if (S_ISSOCK(mode)) return "a socket";
-  if (S_ISDIR(mode)) return "a directory";
-  return "a file of unknown type";
-}
 
 // stat (following links) or lstat of an output path; false when nothing is there.
 bool inspect(const std::string& path, bool follow_links, struct stat* st) {
@@ -35,7 +25,7 @@ bool inspect(const std::string& path, bool follow_links, struct stat* st) {
 void check_output_file(const std::string& path) {
   struct stat st {};
   if (inspect(path, false, &st) && !S_ISREG(st.st_mode))
-    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + kind_of(st.st_mode) +
+    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + file_kind(st.st_mode) +
                                                 ", not a regular file; vkdps writes a new file and renames it "
                                                 "over the old, which would replace it");
 }
@@ -43,7 +33,7 @@ void check_output_file(const std::string& path) {
 void check_output_directory(const std::string& path) {
   struct stat st {};
   if (inspect(path, true, &st) && !S_ISDIR(st.st_mode))
-    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + kind_of(st.st_mode) +
+    throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + file_kind(st.st_mode) +
                                                 ", not a folder; give a new or existing folder as the output");
 }
 

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <sys/stat.h>
 
 #include "vkdps/error.hpp"
 
@@ -23,15 +24,25 @@ std::string size_text(uint64_t bytes) {
 
 }  // namespace
 
+const char* file_kind(mode_t mode) {
+  if (S_ISREG(mode)) return "a regular file";
+  if (S_ISLNK(mode)) return "a symbolic link";
+  if (S_ISCHR(mode)) return "a character device";
+  if (S_ISBLK(mode)) return "a block device";
+  if (S_ISFIFO(mode)) return "a FIFO";
+  if (S_ISSOCK(mode)) return "a socket";
+  if (S_ISDIR(mode)) return "a directory";
+  return "a file of unknown type";
+}
+
 uint64_t regular_file_size(const std::string& path) {
-  std::error_code error;
-  const auto status = std::filesystem::status(path, error);
-  if (status.type() == std::filesystem::file_type::not_found) fail(path, "cannot open: no such file");
-  if (error) fail(path, "cannot open: " + error.message());
-  if (!std::filesystem::is_regular_file(status)) fail(path, "not a regular file");
-  const uint64_t size = std::filesystem::file_size(path, error);
-  if (error) fail(path, "cannot determine the size: " + error.message());
-  return size;
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) {
+    if (errno == ENOENT) fail(path, "cannot open: no such file");
+    fail(path, std::string("cannot open: ") + std::strerror(errno));
+  }
+  if (!S_ISREG(st.st_mode)) fail(path, std::string("is ") + file_kind(st.st_mode) + ", not a regular file");
+  return static_cast<uint64_t>(st.st_size);
 }
 
 std::vector<uint8_t> read_file_bounded(const std::string& path, uint64_t max_bytes, const std::string& what) {

@@ -4,13 +4,19 @@
 
 #include <cstdint>
 #include <string>
+#include <sys/types.h>
 #include <vector>
 
 namespace vkdps {
 
-// The size of the regular file at `path`. Throws vkdps::Error(InvalidInput,
-// "<path>: ...") when there is none ("cannot open: no such file", "not a
-// regular file") or its size cannot be determined.
+// "a regular file", "a FIFO", "a symbolic link", ... for a stat mode.
+const char* file_kind(mode_t mode);
+
+// The size of the regular file at `path` (a symbolic link is followed). Throws
+// vkdps::Error(InvalidInput, "<path>: ...") when there is none ("cannot open:
+// no such file", "is a FIFO, not a regular file") or its size cannot be
+// determined. Checked before opening, so a FIFO is never opened (which would
+// block until something writes to it).
 uint64_t regular_file_size(const std::string& path);
 
 // The bytes of the regular file at `path`. Throws vkdps::Error(InvalidInput,
