@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -428,6 +429,64 @@ TEST_F(CliTest, HostileCheckpointsStayInTheirMemoryBudget) {
       EXPECT_FALSE(fs::exists(path("w.vkdpsw")));
       EXPECT_FALSE(fs::exists(path("out/depth.npy")));
     }
+  }
+}
+
+// The width and height of each depth-like output of `vkdps run` in `out`.
+std::vector<std::pair<int, int>> output_sizes(const std::string& out) {
+  std::vector<std::pair<int, int>> sizes;
+  for (const char* name : {"depth.npy", "depth.pfm", "confidence.npy"}) {
+    const auto map = io::read_depth(out + "/" + name);
+    sizes.emplace_back(map.width, map.height);
+  }
+  for (const char* name : {"depth.png", "confidence.png"}) {
+    const auto size = io::read_image_size(out + "/" + name);
+    sizes.emplace_back(size.width, size.height);
+  }
+  return sizes;
+}
+
+// `run` writes its outputs as one set: a full disk fails naming the errno and
+// leaves the folder's previous set as it was; a kill -9 at any moment leaves
+// either the old set or the new one, never a mix.
+TEST_F(CliTest, RunReplacesItsOutputsAsOneSet) {
+  const std::string out = path("small");
+  fs::create_directories(out);
+  if (std::system(("mount -t tmpfs -o size=3m tmpfs " + out + " 2>/dev/null").c_str()) != 0) {
+    GTEST_SKIP() << "cannot mount a small tmpfs here (not root?)";
+  }
+  struct Unmount {
+    std::string folder;
+    ~Unmount() { std::system(("umount " + folder).c_str()); }
+  } unmount{out};
+  const std::string run = "run " + sample("hololens_00142") + " --method classic -q -o " + out;
+  ASSERT_EQ(vkdps(run + " --size 128x128").code, 0);
+  const std::string old_depth = file_text(out + "/depth.npy");
+  auto full = vkdps(run);  // 4.7 MB of outputs in 3 MB
+  EXPECT_EQ(full.code, 1);
+  EXPECT_NE(full.output.find("No space left on device"), std::string::npos) << full.output;
+  EXPECT_EQ(file_text(out + "/depth.npy"), old_depth);
+  EXPECT_EQ(output_sizes(out), (std::vector<std::pair<int, int>>(5, {128, 128})));
+  size_t entries = 0;
+  for ([[maybe_unused]] const auto& entry : fs::directory_iterator(out)) ++entries;
+  EXPECT_EQ(entries, 7u) << "no staging folder or temporary is left";
+
+  // kill -9 while the new set is computed and written.
+  const std::string folder = path("killed");
+  ASSERT_EQ(vkdps("run " + sample("hololens_00142") + " --method classic -q --size 128x128 -o " + folder).code, 0);
+  for (const int milliseconds : {300, 900, 1300, 1500, 1600, 1700}) {
+    const pid_t child = ::fork();
+    if (child == 0) {
+      ::execl(VKDPS_CLI, VKDPS_CLI, "run", sample("hololens_00142").c_str(), "--method", "classic", "-q", "-o",
+              folder.c_str(), static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+    ::usleep(milliseconds * 1000);
+    ::kill(child, SIGKILL);
+    ::waitpid(child, nullptr, 0);
+    const auto sizes = output_sizes(folder);
+    EXPECT_TRUE(std::all_of(sizes.begin(), sizes.end(), [&](const auto& s) { return s == sizes.front(); }))
+        << "a mix of old and new outputs after a kill at " << milliseconds << " ms";
   }
 }
 

@@ -147,7 +147,7 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
   vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi);
   std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
   vkdps::io::write_point_cloud_ply(ply, depth, K, view.pose, colour, true);
-  progress.line("write", base + ".{npy,pfm,png}, " + base + "_color.png, " + ply);
+  progress.line("write", prefix + ".{npy,pfm,png}, " + prefix + "_color.png, " + fs::path(ply).filename().string());
 }
 
 int cmd_run(const RunArgs& a) {
@@ -226,21 +226,26 @@ int cmd_run(const RunArgs& a) {
     progress.line(stage, detail);
   }
 
-  fs::create_directories(a.outdir);
+  // The whole set is written first, then moved in: a failure (a full disk)
+  // leaves the folder's previous outputs as they were.
+  vkdps::StagedOutputs outputs(a.outdir);
+  const std::string& staging = outputs.staging();
   const float far_limit = a.labels * a.min_depth;
   const auto& ref_view = scene.views[order[0]];
-  write_outputs(a.outdir, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
+  write_outputs(staging, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
   vkdps::DepthMap confidence = result.confidence;
   const auto written = to_output(result.depth, far_limit);
   for (size_t i = 0; i < confidence.values.size(); ++i)
     if (written.values[i] == 0) confidence.values[i] = 0;
-  const std::string confidence_base = (fs::path(a.outdir) / "confidence").string();
+  const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
-  progress.line("write", confidence_base + ".{npy,png}");
+  progress.line("write", "confidence.{npy,png}");
   if (a.also_initial)
-    write_outputs(a.outdir, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
+    write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
                   images[0], progress);
+  outputs.commit();
+  progress.line("write", "the set moved into " + a.outdir);
   std::fprintf(stderr,
                "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory "
                "%s%s\n",
@@ -446,6 +451,13 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
                    memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
       return exit_code_for(e.code());
+    } catch (const std::filesystem::filesystem_error& e) {
+      // A folder that cannot be created or listed: the machine's file system, named.
+      std::fprintf(stderr, "vkdps: %s: %s\n", e.path1().c_str(), e.code().message().c_str());
+      return 1;
+    } catch (const std::bad_alloc&) {
+      std::fprintf(stderr, "vkdps: host memory exhausted\n");
+      return 1;
     } catch (const std::exception& e) {
       std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
       return 1;

@@ -1,11 +1,13 @@
 #include "util/atomic_file.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <random>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
@@ -35,6 +37,17 @@ void check_output_directory(const std::string& path) {
   if (inspect(path, true, &st) && !S_ISDIR(st.st_mode))
     throw Error(ErrorCode::InvalidArgument, path + ": exists and is " + file_kind(st.st_mode) +
                                                 ", not a folder; give a new or existing folder as the output");
+  // The folder, or the nearest ancestor that exists (where it will be
+  // created), must be writable: a read-only mount is refused now, not after
+  // the computation. access() sees EROFS even for root.
+  std::filesystem::path existing = std::filesystem::absolute(path);
+  while (!existing.empty() && ::access(existing.c_str(), F_OK) != 0 && existing != existing.parent_path()) {
+    existing = existing.parent_path();
+  }
+  if (::access(existing.c_str(), W_OK | X_OK) != 0) {
+    throw Error(ErrorCode::InvalidArgument, path + ": cannot write there (" + existing.string() +
+                                                ": " + std::strerror(errno) + ")");
+  }
 }
 
 void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes) {
@@ -50,8 +63,9 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
     out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
     out.close();
     if (!out) {
+      const std::string reason = std::strerror(errno);
       std::filesystem::remove(temp, ignored);
-      throw Error(ErrorCode::Io, path + ": writing " + temp + " failed");
+      throw Error(ErrorCode::Io, path + ": writing " + temp + " failed: " + reason);
     }
   }
   std::error_code error;
@@ -60,6 +74,36 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
     std::filesystem::remove(temp, ignored);
     throw Error(ErrorCode::Io, path + ": cannot rename " + temp + " to it: " + error.message());
   }
+}
+
+StagedOutputs::StagedOutputs(const std::string& folder) : folder_(folder) {
+  std::error_code error;
+  std::filesystem::create_directories(folder, error);
+  if (error) throw Error(ErrorCode::Io, folder + ": cannot create the folder: " + error.message());
+  staging_ = (std::filesystem::path(folder) / (".vkdps-staging-" + std::to_string(std::random_device{}()))).string();
+  std::filesystem::create_directory(staging_, error);
+  if (error) throw Error(ErrorCode::Io, staging_ + ": cannot create the staging folder: " + error.message());
+}
+
+StagedOutputs::~StagedOutputs() {
+  std::error_code ignored;
+  if (!committed_) std::filesystem::remove_all(staging_, ignored);
+}
+
+void StagedOutputs::commit() {
+  std::vector<std::filesystem::path> files;
+  std::error_code error;
+  for (const auto& entry : std::filesystem::directory_iterator(staging_, error)) files.push_back(entry.path());
+  if (error) throw Error(ErrorCode::Io, staging_ + ": cannot list the staging folder: " + error.message());
+  std::sort(files.begin(), files.end());
+  for (const auto& file : files) check_output_file((std::filesystem::path(folder_) / file.filename()).string());
+  for (const auto& file : files) {
+    const std::filesystem::path target = std::filesystem::path(folder_) / file.filename();
+    std::filesystem::rename(file, target, error);
+    if (error) throw Error(ErrorCode::Io, target.string() + ": cannot move the new file in: " + error.message());
+  }
+  committed_ = true;
+  std::filesystem::remove(staging_, error);
 }
 
 }  // namespace vkdps

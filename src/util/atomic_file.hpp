@@ -22,6 +22,33 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
 // is a ..., not a regular file ...").
 void check_output_file(const std::string& path);
 
+// A set of output files that replaces the previous set in `folder` only once
+// every file of it is written: they are written into a staging folder inside
+// `folder` (the same file system, so moving them in is a rename each), and
+// commit() moves them in, in name order. Until then nothing in `folder` has
+// changed, and a set never committed (an exception, a full disk) is removed
+// by the destructor. A kill -9 before commit() leaves the old set and the
+// staging folder (".vkdps-staging-*"); only one during the renames themselves
+// (microseconds) can leave a mix of old and new files.
+class StagedOutputs {
+ public:
+  // Creates `folder` if needed and the staging folder in it. Throws Error(Io).
+  explicit StagedOutputs(const std::string& folder);
+  ~StagedOutputs();
+  StagedOutputs(const StagedOutputs&) = delete;
+  StagedOutputs& operator=(const StagedOutputs&) = delete;
+
+  // The folder to write the set into.
+  const std::string& staging() const { return staging_; }
+  // Moves every file of the staging folder into `folder`, each checked with
+  // check_output_file first, then removes the staging folder. Throws Error(Io).
+  void commit();
+
+ private:
+  std::string folder_, staging_;
+  bool committed_ = false;
+};
+
 // An output folder may be new or a directory (or a symbolic link to one); anything else is
 // refused with Error(InvalidArgument), before any work is done.
 void check_output_directory(const std::string& path);
