@@ -832,6 +832,21 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   EXPECT_NE(r.output.find("5 view(s) already complete"), std::string::npos);
   EXPECT_EQ(r.output.find("device "), std::string::npos) << "no view to compute: no device needed";
   EXPECT_EQ(fs::last_write_time(out + "/depth/00154.npy"), before);
+
+  // A damaged view (a depth map cut short, a PNG without its end) is not
+  // complete: fuse names it, and a rerun recomputes only it.
+  const std::string depth = file_text(out + "/depth/00154.npy");
+  fs::resize_file(out + "/depth/00154.npy", 1000);
+  const std::string colour = out + "/depth/00156_color.png";
+  fs::resize_file(colour, fs::file_size(colour) - 100);
+  expect_error(vkdps("fuse " + out), 2, "view 00154.png has no complete depth and confidence maps");
+  r = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic" + kSmall);
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("view 00154.png: " + out + "/depth/00154.npy: truncated"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("00156_color.png is cut short (no IEND chunk); recomputing it"), std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find("3 view(s) already complete"), std::string::npos) << r.output;
+  EXPECT_EQ(file_text(out + "/depth/00154.npy"), depth);
   // Other settings into the same folder are refused rather than mixed in.
   expect_error(vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method classic --size 270x180"), 2,
                "other settings");

@@ -129,10 +129,53 @@ std::vector<std::string> view_outputs(const fs::path& out, const std::string& st
           (out / "confidence" / (stem + ".png")).string()};
 }
 
-bool complete(const fs::path& out, const std::string& stem) {
-  for (const auto& path : view_outputs(out, stem)) {
+// Whether a PNG ends with its IEND chunk, as every complete one does.
+bool png_has_end(const std::string& path) {
+  constexpr uint8_t kEnd[12] = {0, 0, 0, 0, 'I', 'E', 'N', 'D', 0xAE, 0x42, 0x60, 0x82};
+  if (regular_file_size(path) < sizeof kEnd) return false;
+  std::ifstream in(path, std::ios::binary);
+  in.seekg(-static_cast<std::streamoff>(sizeof kEnd), std::ios::end);
+  uint8_t tail[sizeof kEnd] = {};
+  in.read(reinterpret_cast<char*>(tail), sizeof tail);
+  return in && std::equal(std::begin(tail), std::end(tail), std::begin(kEnd));
+}
+
+// What is wrong with a view's five outputs, "" when they are complete: each
+// present, readable, of the view's size, the PNGs not cut short. Files are
+// written atomically, so only something outside vkdps (a copy cut short, a
+// full disk during a copy, an editor) damages one; a rerun then recomputes it.
+std::string view_damage(const fs::path& out, const std::string& stem, const ViewSize& size) {
+  const std::vector<std::string> paths = view_outputs(out, stem);
+  for (const std::string& path : paths) {
     std::error_code ignored;
-    if (!fs::is_regular_file(path, ignored)) return false;
+    if (!fs::exists(fs::symlink_status(path, ignored))) return path + " is missing";
+  }
+  try {
+    for (const size_t map : {size_t{0}, size_t{3}}) {
+      const DepthMap values = io::read_depth(paths[map]);
+      if (values.width != size.width || values.height != size.height) {
+        return paths[map] + " is " + std::to_string(values.width) + "x" + std::to_string(values.height) +
+               ", the view " + std::to_string(size.width) + "x" + std::to_string(size.height);
+      }
+    }
+    for (const size_t png : {size_t{1}, size_t{2}, size_t{4}}) {
+      const io::ImageSize image = io::read_image_size(paths[png]);
+      if (image.height != size.height || (png != 2 && image.width != size.width)) {
+        return paths[png] + " is not of the view's size";
+      }
+      if (!png_has_end(paths[png])) return paths[png] + " is cut short (no IEND chunk)";
+    }
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// None of the view's outputs exists (a view not started yet).
+bool untouched(const fs::path& out, const std::string& stem) {
+  for (const std::string& path : view_outputs(out, stem)) {
+    std::error_code ignored;
+    if (fs::exists(fs::symlink_status(path, ignored))) return false;
   }
   return true;
 }
@@ -276,12 +319,17 @@ int reconstruct(const ReconstructOptions& o) {
   for (size_t p = 0; p < pairs.size(); ++p) {
     if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
     const auto& name = scene.views[pairs[p].reference].name;
-    if (pairs[p].neighbours.empty())
+    const std::string stem = output_stem(name);
+    if (pairs[p].neighbours.empty()) {
       skipped.push_back(name + ": no usable neighbour");
-    else if (complete(out, output_stem(name)))
-      ++already;
-    else
+    } else if (untouched(out, stem)) {
       todo.push_back(p);
+    } else if (const std::string damage = view_damage(out, stem, sizes[pairs[p].reference]); damage.empty()) {
+      ++already;
+    } else {
+      say("view " + name + ": " + damage + "; recomputing it");
+      todo.push_back(p);
+    }
   }
 
   // The device, and every view of the shard checked to fit it, before anything
@@ -412,6 +460,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const io::Scene scene = io::load_scene(manifest.scene);
   const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
   const int width = manifest.width, height = manifest.height;
+  const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
   ImageCache images(scene, width, height);
 
   // Every view's geometry first (names, sizes, cameras, neighbours); the maps
@@ -422,16 +471,15 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   for (const auto& entry : pairs) {
     if (entry.neighbours.empty()) continue;
     const io::SceneView& sv = scene.views[entry.reference];
-    if (!complete(out, output_stem(sv.name)))
-      bad_input(out_dir + ": view " + sv.name +
-                " has no complete depth and confidence maps yet (a shard still "
-                "running or failed?); run its shard again");
-    const Loaded& loaded = images.get(entry.reference);
+    const ViewSize& size = sizes[entry.reference];
+    if (const std::string damage = view_damage(out, output_stem(sv.name), size); !damage.empty())
+      bad_input(out_dir + ": view " + sv.name + " has no complete depth and confidence maps (" + damage +
+                "; a shard still running or failed?); run its shard again");
     FusionView v;
     v.name = sv.name;
-    v.width = loaded.image.width;
-    v.height = loaded.image.height;
-    v.K = loaded.K;
+    v.width = size.width;
+    v.height = size.height;
+    v.K = size.K;
     v.pose = sv.pose;
     slot[entry.reference] = geometry.size();
     scene_view.push_back(entry.reference);
