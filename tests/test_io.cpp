@@ -418,6 +418,17 @@ TEST(Scene, ColmapPerImageIntrinsics) {
   EXPECT_VKDPS_ERROR(check_image_size(scene.views[0], 4, 6), ErrorCode::InvalidInput, "4x6", "6x4");
 }
 
+// DeMoN names come from the folder's listing: one with a space or a newline
+// is refused by name (the COLMAP workspace vkdps writes could not hold it).
+TEST(Scene, DemonRefusesNamesColmapCannotHold) {
+  for (const std::string name : {"with space.png", "new\nline.png"}) {
+    TempDir dir;
+    const fs::path root = make_demon_scene(dir, 1, kCam, kIdentityPose + kIdentityPose);
+    write_tiny_image(root / name);
+    EXPECT_VKDPS_ERROR(load_scene(root.string()), ErrorCode::InvalidInput, "which a COLMAP model cannot hold");
+  }
+}
+
 TEST(Scene, ColmapErrorsNameFileAndLine) {
   const std::string cam = "# c\n1 PINHOLE 6 4 5 5 3 2\n";
   struct Case {
@@ -447,6 +458,11 @@ TEST(Scene, ColmapErrorsNameFileAndLine) {
       {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 sub/../../sparse/images.txt\n\n",
        "images.txt:3:", "is not a path inside the images folder"},
       {cam, "1 1 0 0 0 0 0 0 1 /etc/hostname\n\n", "images.txt:1:", "is not a path inside the images folder"},
+      // Aliases of one file are one image; a name COLMAP's format cannot hold is refused.
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 ./a.png\n\n", "images.txt:3:",
+       "image ./a.png listed twice (first on line 1, as a.png)"},
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 .//a.png\n\n", "images.txt:3:", "listed twice"},
+      {cam, "1 1 0 0 0 0 0 0 1 a\x01.png\n\n", "images.txt:1:", "image name a\\x01.png holds a control character"},
   };
   int index = 0;
   for (const Case& c : cases) {

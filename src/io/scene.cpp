@@ -179,6 +179,18 @@ std::vector<std::array<double, 12>> read_demon_poses(const fs::path& path) {
   return poses;
 }
 
+// An image name the COLMAP text format can hold (vkdps writes a COLMAP
+// workspace from any scene): no whitespace, no control characters; "" when
+// it is fine, else why not.
+std::string unsafe_name_reason(std::string_view name) {
+  for (const char c : name) {
+    const auto byte = static_cast<unsigned char>(c);
+    if (byte < 0x20 || byte == 0x7f) return "holds a control character";
+    if (std::isspace(byte)) return "holds whitespace";
+  }
+  return "";
+}
+
 Scene load_demon(const fs::path& root, const std::string& name) {
   std::vector<std::string> images;
   std::error_code error;
@@ -190,6 +202,12 @@ Scene load_demon(const fs::path& root, const std::string& name) {
   }
   if (error) fail(name + ": cannot list the folder: " + error.message());
   if (images.empty()) fail(name + ": no images (*.jpg, *.jpeg, *.png) next to cam.txt");
+  for (const std::string& image : images) {
+    if (const std::string reason = unsafe_name_reason(image); !reason.empty()) {
+      fail((root / printable(image, kShownChars)).string() + ": the image name " + reason +
+           ", which a COLMAP model cannot hold; rename the file");
+    }
+  }
   std::sort(images.begin(), images.end());
 
   const std::array<double, 9> K = read_demon_intrinsics(root / "cam.txt");
@@ -321,7 +339,7 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
     double v[7];
     for (size_t i = 0; i < 7; ++i) v[i] = parse_number(file, tokens[1 + i], fields[i]);
     const uint64_t camera_id = parse_unsigned(file, tokens[8], "CAMERA_ID");
-    const std::string image_name(tokens[9]);
+    const std::string listed_name(tokens[9]);
 
     const double norm = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]);
     if (!(norm > 1e-6) || !std::isfinite(norm)) {
@@ -333,16 +351,21 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
       file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" + (root / "sparse" / "cameras.txt").string() +
                  " defines: " + list_camera_ids(cameras) + ")");
     }
-    if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
-      file.error("image " + printable(image_name, kShownChars) + " listed twice (first on line " +
-                 std::to_string(it->second) + ")");
-    }
     // NAME is relative to the images folder (COLMAP's image_path): an absolute
     // path or a ".." would let a hostile model make vkdps read any file.
-    const fs::path relative_name(image_name);
+    const fs::path relative_name(listed_name);
     if (relative_name.is_absolute() ||
         std::find(relative_name.begin(), relative_name.end(), fs::path("..")) != relative_name.end()) {
-      file.error("image name " + printable(image_name, kShownChars) + " is not a path inside the images folder");
+      file.error("image name " + printable(listed_name, kShownChars) + " is not a path inside the images folder");
+    }
+    if (const std::string reason = unsafe_name_reason(listed_name); !reason.empty()) {
+      file.error("image name " + printable(listed_name, kShownChars) + " " + reason);
+    }
+    // "./a.png" and ".//a.png" are a.png: one image, one set of outputs.
+    const std::string image_name = relative_name.lexically_normal().generic_string();
+    if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
+      file.error("image " + printable(listed_name, kShownChars) + " listed twice (first on line " +
+                 std::to_string(it->second) + (listed_name == image_name ? "" : ", as " + image_name) + ")");
     }
     const fs::path image_path = root / "images" / image_name;
     if (!is_file(image_path)) file.error("image file " + image_path.string() + " does not exist");
