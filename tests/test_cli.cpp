@@ -522,6 +522,28 @@ void expect_error(const Result& r, int code, const std::string& fragment) {
   EXPECT_NE(last.find(fragment), std::string::npos) << "message should mention '" << fragment << "': " << last;
 }
 
+// Weights that are finite but no trained network's are not reported as a
+// depth map with 100% valid pixels and nothing said: all-zero weights give
+// one depth everywhere (a warning); weights scaled by 1e12, which would
+// overflow inside the forward and give one depth too, are refused by name.
+TEST_F(CliTest, WeightsThatGiveNoDepthAreReported) {
+  const std::string run = "run " + sample("hololens_00142") + " --size 128x128 --labels 16 -o " + path("out") + " -q";
+  std::vector<WeightTensor> zero = random_dpsnet_weights(5).tensors();
+  for (auto& tensor : zero) std::fill(tensor.values.begin(), tensor.values.end(), 0.0f);
+  WeightsFile::save(path("zero.vkdpsw"), WeightsHeader{}, zero, false);
+  const Result r = vkdps(run + " --weights " + path("zero.vkdpsw"));
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("vkdps: warning: every valid pixel has the same depth"), std::string::npos) << r.output;
+
+  std::vector<WeightTensor> scaled = random_dpsnet_weights(5).tensors();
+  for (auto& tensor : scaled)
+    for (float& value : tensor.values) value *= 1e12f;
+  WeightsFile::save(path("scaled.vkdpsw"), WeightsHeader{}, scaled, false);
+  fs::remove_all(path("out"));
+  expect_error(vkdps(run + " --weights " + path("scaled.vkdpsw")), 2, "a trained network's folded weights stay within");
+  EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+}
+
 TEST_F(CliTest, MissingSceneFolder) {
   expect_error(vkdps("run " + path("nowhere") + " -o " + path("out") + " --method classic"), 2, "nowhere");
   EXPECT_FALSE(fs::exists(path("out")));

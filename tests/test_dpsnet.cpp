@@ -158,6 +158,26 @@ TEST(DpsnetInputTest, RejectsBadInput) {
   auto depth = bad();
   depth.min_depth = -1;
   expect_rejected(depth, "min depth");
+  // Geometry that is no camera, or a source that shows no parallax.
+  auto huge_focal = bad();
+  huge_focal.sources[0].K[0] = 1e300;
+  expect_rejected(huge_focal, "source view 1: focal length");
+  auto tiny_focal = bad();
+  tiny_focal.reference.K[4] = 1e-300;
+  expect_rejected(tiny_focal, "the reference view: focal length");
+  auto far_centre = bad();
+  far_centre.sources[0].K[2] = 1e6;
+  expect_rejected(far_centre, "principal point");
+  auto far_away = bad();
+  far_away.sources[1].pose[3] = 1e30;
+  expect_rejected(far_away, "source view 2: pose translation");
+  auto same_centre = bad();
+  same_centre.sources[0].pose = same_centre.reference.pose;
+  expect_rejected(same_centre, "source view 1: its centre is 0.000000 m from the reference's");
+  auto near_centre = bad();
+  near_centre.sources[1].pose = near_centre.reference.pose;
+  near_centre.sources[1].pose[3] += 1e-5;  // 10 um: a fraction of a pixel over the whole sweep
+  expect_rejected(near_centre, "no depth can be told apart");
 }
 
 }  // namespace

@@ -218,6 +218,8 @@ int cmd_run(const RunArgs& a) {
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
   auto result = estimator.run(request, [&](const std::string& stage, double) { progress.line(stage); });
+  for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, a.labels, a.min_depth))
+    std::fprintf(stderr, "vkdps: warning: %s\n", warning.c_str());
   // The forward is one submission, so its stages are reported with their
   // device time once it has completed.
   for (const auto& [stage, seconds] : result.stage_seconds) {

@@ -1,5 +1,6 @@
 #include "io/metrics.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -109,6 +110,41 @@ std::string metrics_table(const DepthMetrics& m) {
   std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
                 "pixels", m.valid_pixels, m.invalid_predictions);
   return table + line;
+}
+
+std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, double min_depth) {
+  size_t nan = 0, valid = 0, nearest = 0, farthest = 0;
+  float lowest = INFINITY, highest = -INFINITY;
+  for (const float d : depth.values) {
+    if (std::isnan(d)) {
+      ++nan;
+      continue;
+    }
+    if (!(d > 0) || !std::isfinite(d)) continue;
+    ++valid;
+    lowest = std::min(lowest, d);
+    highest = std::max(highest, d);
+    // The plane index in inverse depth: labels - 1 at the nearest plane, 1 at the farthest.
+    const double index = labels * min_depth / d;
+    nearest += index > labels - 1.5;
+    farthest += index < 1.5;
+  }
+  if (nan > 0) {
+    throw Error(ErrorCode::InvalidInput, "the forward gave NaN depth at " + std::to_string(nan) + " of " +
+                                             std::to_string(depth.values.size()) +
+                                             " pixels: a value inside it was not finite (weights or input out of range)");
+  }
+  std::vector<std::string> warnings;
+  if (valid > 1 && lowest == highest) {
+    warnings.push_back("every valid pixel has the same depth (" + std::to_string(lowest) +
+                       " m): the weights are probably not a trained DPSNet's");
+  } else if (valid > 0 && 2 * std::max(nearest, farthest) > valid) {
+    const bool near = nearest >= farthest;
+    warnings.push_back(std::to_string(100 * std::max(nearest, farthest) / valid) + "% of the valid pixels lie on the " +
+                       (near ? "nearest" : "farthest") + " plane: the depth range is probably wrong (try a " +
+                       (near ? "smaller" : "larger") + " --min-depth)");
+  }
+  return warnings;
 }
 
 }  // namespace vkdps::io

@@ -3,6 +3,7 @@
 
 #include <cstddef>
 #include <string>
+#include <vector>
 
 #include "io/depth_io.hpp"
 
@@ -34,6 +35,16 @@ struct DepthMetrics {
 // range other than 0 <= min_depth <= max_depth (max_depth may be infinite) or
 // no pixel to evaluate.
 DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth);
+
+// Checks a forward's depth against its sweep (`labels` planes from
+// labels * min_depth / (labels - 1) to labels * min_depth, then infinity).
+// Throws InvalidInput when a pixel's depth is NaN: something in the forward
+// was not finite (weights far out of range, say), which masking the pixel
+// would hide. Returns warnings for maps that are finite but implausible:
+// every valid pixel at one depth (the weights are not a trained network's),
+// or more than half of them on the nearest or farthest plane (the depth
+// range is probably wrong).
+std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, double min_depth);
 
 // A JSON object with the fields of DepthMetrics, in declaration order.
 std::string metrics_json(const DepthMetrics& metrics);

@@ -1,6 +1,7 @@
 #include "net/dpsnet_input.hpp"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -10,6 +11,25 @@ namespace vkdps::net {
 namespace {
 
 using RowMajor3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+
+// Focal lengths from a 179.9-degree fisheye's to a 0.06-degree telephoto's,
+// per pixel of the image's larger side.
+constexpr double kMinFocalPerPixel = 1e-3, kMaxFocalPerPixel = 1e3;
+// Earth's diameter: poses farther out are a unit error, not a scene.
+constexpr double kMaxTranslation = 1.3e7;
+// Least parallax, in pixels, between the nearest plane and infinity that a
+// source must show for the sweep to tell any planes apart.
+constexpr double kMinSweepParallax = 0.5;
+
+Eigen::Vector3d camera_centre(const ViewInput& v) {
+  Eigen::Matrix3d r;
+  Eigen::Vector3d t;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) r(i, j) = v.pose[i * 4 + j];
+    t(i) = v.pose[i * 4 + 3];
+  }
+  return -r.transpose() * t;
+}
 
 std::string view_name(size_t index) {
   return index == 0 ? "the reference view" : "source view " + std::to_string(index);
@@ -38,9 +58,31 @@ void validate_view(const ViewInput& v, size_t index) {
   if (!(k(0, 0) > 0) || !(k(1, 1) > 0))
     throw Error(ErrorCode::InvalidArgument, name + ": focal lengths must be positive (fx = " + std::to_string(k(0, 0)) +
                                                 ", fy = " + std::to_string(k(1, 1)) + ")");
+  // Beyond these a camera is no camera (a focal length of 1e300 or 1e-300
+  // pixels, a principal point far outside the image), and the sweep's
+  // arithmetic in float32 gives every pixel the same plane.
+  const double size = std::max(v.width, v.height);
+  for (const double f : {k(0, 0), k(1, 1)}) {
+    if (f < kMinFocalPerPixel * size || f > kMaxFocalPerPixel * size) {
+      throw Error(ErrorCode::InvalidArgument, name + ": focal length " + std::to_string(f) + " px is outside " +
+                                                  std::to_string(kMinFocalPerPixel * size) + ".." +
+                                                  std::to_string(kMaxFocalPerPixel * size) + " for a " +
+                                                  std::to_string(v.width) + "x" + std::to_string(v.height) + " image");
+    }
+  }
+  if (std::fabs(k(0, 2) - v.width / 2.0) > v.width || std::fabs(k(1, 2) - v.height / 2.0) > v.height) {
+    throw Error(ErrorCode::InvalidArgument, name + ": the principal point (" + std::to_string(k(0, 2)) + ", " +
+                                                std::to_string(k(1, 2)) + ") lies more than an image away from its centre");
+  }
   for (int i = 0; i < 12; ++i)
     if (!std::isfinite(v.pose[i]))
       throw Error(ErrorCode::InvalidArgument, name + ": pose entry " + std::to_string(i) + " is not finite");
+  for (const int i : {3, 7, 11}) {
+    if (std::fabs(v.pose[i]) > kMaxTranslation) {
+      throw Error(ErrorCode::InvalidArgument, name + ": pose translation " + std::to_string(v.pose[i]) +
+                                                  " is beyond " + std::to_string(kMaxTranslation) + " (metres)");
+    }
+  }
   Eigen::Matrix3d r;
   for (int i = 0; i < 3; ++i)
     for (int j = 0; j < 3; ++j) r(i, j) = v.pose[i * 4 + j];
@@ -69,6 +111,18 @@ void validate_input(const DpsnetInput& input) {
                   view_name(i + 1) + " is " + std::to_string(s.width) + "x" + std::to_string(s.height) +
                       " but the reference is " + std::to_string(input.reference.width) + "x" +
                       std::to_string(input.reference.height) + "; all views must have one size");
+    // A source at the reference's centre (or too near it) sees every plane
+    // alike: the cost volume is flat and any depth would be a guess.
+    const double baseline = (camera_centre(s) - camera_centre(input.reference)).norm();
+    const double focal = std::max(input.reference.K[0], input.reference.K[4]);
+    const double parallax = focal * baseline / input.min_depth;
+    if (!(parallax >= kMinSweepParallax)) {
+      throw Error(ErrorCode::InvalidArgument,
+                  view_name(i + 1) + ": its centre is " + std::to_string(baseline) +
+                      " m from the reference's, so from the nearest plane (" + std::to_string(input.min_depth) +
+                      " m) to infinity it moves " + std::to_string(parallax) + " px, less than " +
+                      std::to_string(kMinSweepParallax) + ": no depth can be told apart (choose a source farther away)");
+    }
   }
 }
 

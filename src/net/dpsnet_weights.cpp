@@ -10,6 +10,15 @@
 #include "weights/checkpoint_conversion.hpp"
 
 namespace vkdps::net {
+namespace {
+
+// Folding BatchNorm (eps 1e-5) multiplies a weight by gamma / sqrt(var + eps),
+// at most 316 gamma: trained weights of magnitude ~1 stay far below this.
+// Weights beyond it overflow float32 within a few layers, and the forward
+// then gives one depth everywhere.
+constexpr float kMaxWeight = 1e6f;
+
+}  // namespace
 
 WeightSchema dpsnet_weight_schema() {
   WeightSchema schema;
@@ -55,6 +64,12 @@ void validate_dpsnet_weights(const WeightsFile& file, const std::string& name_fo
     if (bad != values.end()) {
       fail("tensor '" + name + "' has a non-finite value (" + std::to_string(*bad) + ") at index " +
            std::to_string(bad - values.begin()));
+    }
+    const auto huge = std::find_if(values.begin(), values.end(), [](float v) { return std::fabs(v) > kMaxWeight; });
+    if (huge != values.end()) {
+      fail("tensor '" + name + "' has the value " + std::to_string(*huge) + " at index " +
+           std::to_string(huge - values.begin()) + ", beyond the " + std::to_string(kMaxWeight) +
+           " a trained network's folded weights stay within (its activations would overflow float32)");
     }
   }
 }

@@ -19,6 +19,7 @@
 #include "util/bounded_file.hpp"
 #include "io/depth_io.hpp"
 #include "io/image.hpp"
+#include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "io/scene.hpp"
 #include "net/dpsnet_input.hpp"
@@ -412,6 +413,8 @@ int reconstruct(const ReconstructOptions& o) {
         }
       }
       const auto result = estimator->run(request);
+      for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, o.min_depth))
+        std::fprintf(stderr, "vkdps: warning: %s: %s\n", scene.views[entry.reference].name.c_str(), warning.c_str());
       features_reused += result.features_reused;
       features_computed += held.size() - result.features_reused;
       const std::string& name = scene.views[entry.reference].name;
