@@ -7,7 +7,8 @@
 #  1. replays each input under fuzz/regressions/<target>/ (once-found crashes
 #     that must stay fixed);
 #  2. fuzzes for SECONDS on a fresh copy of the seed corpus fuzz/corpus/<target>/
-#     (-timeout=10 s per input, -rss_limit_mb=2048).
+#     (-timeout=10 s per input, -rss_limit_mb=2048; 512 for the checkpoint
+#     target, whose unpickler must keep within its byte budget).
 # Targets run one per CPU core at a time, so the wall time is about
 # SECONDS x targets / cores. Exits non-zero if any target finds a crash,
 # uncaught exception, sanitizer report, leak, timeout or out-of-memory;
@@ -32,7 +33,11 @@ scratch=$(mktemp -d "$scratch_root/vkdps_fuzz.XXXXXX")
 trap 'rm -rf "$scratch"' EXIT
 export TMPDIR=$scratch
 export UBSAN_OPTIONS=print_stacktrace=1:${UBSAN_OPTIONS:-}
-fuzz_options=(-timeout=10 -rss_limit_mb=2048)
+fuzz_options=(-timeout=10)
+# The unpickler charges everything it materialises against 64 MiB plus 448
+# bytes a pickle byte, so a checkpoint input that needs more than this (with
+# ASan's own overhead) is a budget that leaks.
+rss_limit() { if [ "$1" = fuzz_torch_checkpoint ]; then echo 512; else echo 2048; fi; }
 
 # Runs one libFuzzer command with its chatty log in a file; on failure shows
 # the end of the log, which holds the report.
@@ -54,14 +59,16 @@ fuzz_target() {
   local regressions=(fuzz/regressions/"$target"/*)
   if [ -e "${regressions[0]}" ]; then
     run_logged "$work/$target/regressions.log" \
-      "$binary" "${fuzz_options[@]}" -artifact_prefix="$findings/" "${regressions[@]}" || return 1
+      "$binary" "${fuzz_options[@]}" -rss_limit_mb="$(rss_limit "$target")" -artifact_prefix="$findings/" \
+      "${regressions[@]}" || return 1
     echo "fuzz: $target: ${#regressions[@]} regression input(s) rejected cleanly"
   fi
 
   local corpus=$work/$target/corpus
   cp -r "fuzz/corpus/$target" "$corpus"
   run_logged "$work/$target/fuzz.log" \
-    "$binary" "${fuzz_options[@]}" -max_total_time="$seconds" -print_final_stats=1 \
+    "$binary" "${fuzz_options[@]}" -rss_limit_mb="$(rss_limit "$target")" -max_total_time="$seconds" \
+    -print_final_stats=1 \
     -artifact_prefix="$findings/" "$corpus" || return 1
   local runs
   runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/$target/fuzz.log")

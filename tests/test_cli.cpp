@@ -490,6 +490,17 @@ TEST_F(CliTest, RunReplacesItsOutputsAsOneSet) {
   }
 }
 
+// A folder the file system will not create is named with the errno's text,
+// exit 1, before the work, and never reported as an internal error.
+TEST_F(CliTest, AnUncreatableOutputFolderIsNamed) {
+  if (!fs::is_directory("/proc/self")) GTEST_SKIP() << "no /proc";
+  const Result r = vkdps("run " + sample("hololens_00142") + " --method classic -o /proc/vkdps_out");
+  EXPECT_EQ(r.code, 1);
+  EXPECT_NE(r.output.find("vkdps: /proc/vkdps_out: cannot create the output folder: "), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("internal error"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("device "), std::string::npos) << "refused before the device is opened";
+}
+
 TEST_F(CliTest, EvalReportsKnownMetrics) {
   // gt 2 m everywhere except an invalid row; pred 10% too far on the left half, exact on the right.
   const size_t w = 20, h = 10;
@@ -966,8 +977,7 @@ TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
   constexpr long kPeakRssMib = 400;
   WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
   Measured m = vkdps_measured("reconstruct " + sample(kSequence) + " -o " + path("out") + " --weights " +
-                              path("random.vkdpsw") +
-                              " --size 8192x8192 -q");
+                              path("random.vkdpsw") + " --size 8192x8192 -q");
   EXPECT_EQ(m.result.code, 1);
   EXPECT_NE(m.result.output.find("view 00150.png: a 8192x8192 forward with 64 labels"), std::string::npos)
       << m.result.output;

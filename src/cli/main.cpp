@@ -206,6 +206,12 @@ int cmd_run(const RunArgs& a) {
     weights = vkdps::Weights::load(a.weights);
     progress.line("weights", a.weights);
   }
+  // Created now, so a folder that cannot be made fails before the work, not after it.
+  std::error_code mkdir_error;
+  fs::create_directories(a.outdir, mkdir_error);
+  if (mkdir_error) {
+    throw vkdps::Error(vkdps::ErrorCode::Io, a.outdir + ": cannot create the output folder: " + mkdir_error.message());
+  }
   vkdps::ContextOptions context_options;
   context_options.device = a.device;
   auto context = std::make_shared<vkdps::Context>(context_options);

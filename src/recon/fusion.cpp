@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "util/atomic_file.hpp"
+#include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -257,10 +258,11 @@ void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& poi
   writer.finish();
 }
 
+// 16 GiB is ~600 million points of 27 bytes.
+constexpr uint64_t kMaxFusedPlyBytes = uint64_t{16} << 30;
+
 std::vector<FusedPoint> read_fused_ply(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(ErrorCode::InvalidInput, path + ": cannot open");
-  const std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxFusedPlyBytes, "a fused point cloud");
   const std::string prefix = "ply\nformat binary_little_endian 1.0\nelement vertex ";
   auto fail = [&](const std::string& what) -> std::vector<FusedPoint> {
     throw Error(ErrorCode::InvalidInput, path + ": " + what);
