@@ -195,6 +195,36 @@ TEST(AtomicFile, WritesReplacesAndLeavesNoTemporary) {
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
 }
 
+// A staged set replaces the old files and folders only when committed; one
+// never committed leaves the folder as it was, with nothing staged left over.
+TEST(StagedOutputs, ReplacesTheOldSetOnlyWhenCommitted) {
+  TempDir dir;
+  const std::string out = dir.file("out");
+  auto write_set = [&](uint8_t value, bool commit) {
+    StagedOutputs staged(out);
+    write_file_atomically(staged.staging() + "/fused.ply", {value});
+    fs::create_directories(staged.staging() + "/masks");
+    write_file_atomically(staged.staging() + "/masks/a.png", {value});
+    if (commit) staged.commit();
+  };
+  write_set(1, true);
+  write_file_atomically(out + "/masks/stale.png", {9});  // of the old set only
+  write_set(2, false);
+  EXPECT_EQ(read_bytes(out + "/fused.ply"), (std::vector<uint8_t>{1}));
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{1}));
+  EXPECT_EQ(std::distance(fs::directory_iterator(out), fs::directory_iterator()), 2) << "nothing staged is left";
+  write_set(3, true);
+  EXPECT_EQ(read_bytes(out + "/fused.ply"), (std::vector<uint8_t>{3}));
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{3}));
+  EXPECT_FALSE(fs::exists(out + "/masks/stale.png")) << "the folder is replaced, not merged";
+  EXPECT_EQ(std::distance(fs::directory_iterator(out), fs::directory_iterator()), 2);
+  // A folder where the set has a file is refused, and nothing moves.
+  fs::remove(out + "/fused.ply");
+  fs::create_directories(out + "/fused.ply");
+  EXPECT_VKDPS_ERROR(write_set(4, true), ErrorCode::InvalidArgument, "is a directory");
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{3}));
+}
+
 // A FIFO, a symbolic link or a folder at the path would be replaced by the rename: refused,
 // and left as it was (the link's target too), with no temporary left behind.
 TEST(AtomicFile, NeverReplacesWhatIsNotARegularFile) {
@@ -459,8 +489,8 @@ TEST(Scene, ColmapErrorsNameFileAndLine) {
        "images.txt:3:", "is not a path inside the images folder"},
       {cam, "1 1 0 0 0 0 0 0 1 /etc/hostname\n\n", "images.txt:1:", "is not a path inside the images folder"},
       // Aliases of one file are one image; a name COLMAP's format cannot hold is refused.
-      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 ./a.png\n\n", "images.txt:3:",
-       "image ./a.png listed twice (first on line 1, as a.png)"},
+      {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 ./a.png\n\n",
+       "images.txt:3:", "image ./a.png listed twice (first on line 1, as a.png)"},
       {cam, "1 1 0 0 0 0 0 0 1 a.png\n\n2 1 0 0 0 0 0 0 1 .//a.png\n\n", "images.txt:3:", "listed twice"},
       {cam, "1 1 0 0 0 0 0 0 1 a\x01.png\n\n", "images.txt:1:", "image name a\\x01.png holds a control character"},
   };

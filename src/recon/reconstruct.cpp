@@ -520,9 +520,12 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
     return maps.front().second;
   };
 
-  fs::create_directories(out / "masks");
-  FusedPlyWriter ply((out / "fused.ply").string());
-  ColmapWorkspaceWriter colmap((out / "colmap").string(), geometry);
+  // fused.ply, masks/ and colmap/ replace the previous ones as one set.
+  StagedOutputs outputs(out.string());
+  const fs::path staging(outputs.staging());
+  fs::create_directories(staging / "masks");
+  FusedPlyWriter ply((staging / "fused.ply").string());
+  ColmapWorkspaceWriter colmap((staging / "colmap").string(), geometry);
   // Two views at a time, one per worker; their outputs are written in view
   // order, so the files do not depend on timing.
   constexpr size_t kWorkers = 2;
@@ -561,7 +564,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
       const FusionView& v = *work[k].first;
       cv::Mat mask(v.height, v.width, CV_8UC1);
       for (size_t p = 0; p < fused[k].kept.size(); ++p) mask.data[p] = fused[k].kept[p] ? 255 : 0;
-      const fs::path path = out / "masks" / (output_stem(v.name) + ".png");
+      const fs::path path = staging / "masks" / (output_stem(v.name) + ".png");
       fs::create_directories(path.parent_path());
       io::write_png(path.string(), mask);
       ply.add(fused[k].points);
@@ -570,6 +573,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   }
   ply.finish();
   colmap.finish();
+  outputs.commit();
   if (!quiet)
     std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.size(), ply.count(),
                  (out / "fused.ply").string().c_str(), seconds_since(start));
@@ -579,8 +583,8 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
   try {
     const nlohmann::json manifest = nlohmann::json::parse(read_text(manifest_path));
-    ReconstructionRecord record{manifest.at("scene").get<std::string>(), manifest.at("width").get<int>(),
-                                manifest.at("height").get<int>(), {}};
+    ReconstructionRecord record{
+        manifest.at("scene").get<std::string>(), manifest.at("width").get<int>(), manifest.at("height").get<int>(), {}};
     for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());
     if (record.width < 0 || record.height < 0) bad_input(manifest_path + ": negative width or height");
     return record;

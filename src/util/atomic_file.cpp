@@ -45,8 +45,8 @@ void check_output_directory(const std::string& path) {
     existing = existing.parent_path();
   }
   if (::access(existing.c_str(), W_OK | X_OK) != 0) {
-    throw Error(ErrorCode::InvalidArgument, path + ": cannot write there (" + existing.string() +
-                                                ": " + std::strerror(errno) + ")");
+    throw Error(ErrorCode::InvalidArgument,
+                path + ": cannot write there (" + existing.string() + ": " + std::strerror(errno) + ")");
   }
 }
 
@@ -91,19 +91,37 @@ StagedOutputs::~StagedOutputs() {
 }
 
 void StagedOutputs::commit() {
-  std::vector<std::filesystem::path> files;
+  namespace fs = std::filesystem;
+  std::vector<fs::path> entries;
   std::error_code error;
-  for (const auto& entry : std::filesystem::directory_iterator(staging_, error)) files.push_back(entry.path());
+  for (const auto& entry : fs::directory_iterator(staging_, error)) entries.push_back(entry.path());
   if (error) throw Error(ErrorCode::Io, staging_ + ": cannot list the staging folder: " + error.message());
-  std::sort(files.begin(), files.end());
-  for (const auto& file : files) check_output_file((std::filesystem::path(folder_) / file.filename()).string());
-  for (const auto& file : files) {
-    const std::filesystem::path target = std::filesystem::path(folder_) / file.filename();
-    std::filesystem::rename(file, target, error);
-    if (error) throw Error(ErrorCode::Io, target.string() + ": cannot move the new file in: " + error.message());
+  std::sort(entries.begin(), entries.end());
+  for (const auto& entry : entries) {
+    const std::string target = (fs::path(folder_) / entry.filename()).string();
+    if (fs::is_directory(fs::symlink_status(entry, error))) {
+      check_output_directory(target);
+    } else {
+      check_output_file(target);
+    }
+  }
+  auto fail = [](const std::string& path, const std::error_code& code) {
+    throw Error(ErrorCode::Io, path + ": cannot move the new output in: " + code.message());
+  };
+  for (const auto& entry : entries) {
+    const fs::path target = fs::path(folder_) / entry.filename();
+    if (fs::is_directory(fs::symlink_status(entry, error)) && fs::exists(fs::symlink_status(target, error))) {
+      // rename() cannot replace a folder that has files: the old one goes
+      // aside into the staging folder, which is removed once all is in.
+      const fs::path aside = fs::path(staging_) / (".old-" + entry.filename().string());
+      fs::rename(target, aside, error);
+      if (error) fail(target.string(), error);
+    }
+    fs::rename(entry, target, error);
+    if (error) fail(target.string(), error);
   }
   committed_ = true;
-  std::filesystem::remove(staging_, error);
+  fs::remove_all(staging_, error);
 }
 
 }  // namespace vkdps

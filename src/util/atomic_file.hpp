@@ -22,10 +22,11 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
 // is a ..., not a regular file ...").
 void check_output_file(const std::string& path);
 
-// A set of output files that replaces the previous set in `folder` only once
-// every file of it is written: they are written into a staging folder inside
-// `folder` (the same file system, so moving them in is a rename each), and
-// commit() moves them in, in name order. Until then nothing in `folder` has
+// A set of output files and folders that replaces the previous set in
+// `folder` only once every file of it is written: they are written into a
+// staging folder inside `folder` (the same file system, so moving them in is
+// a rename each), and commit() moves them in, in name order (a folder of the
+// old set is renamed aside, the new one renamed in, the old one removed). Until then nothing in `folder` has
 // changed, and a set never committed (an exception, a full disk) is removed
 // by the destructor. A kill -9 before commit() leaves the old set and the
 // staging folder (".vkdps-staging-*"); only one during the renames themselves
@@ -40,8 +41,9 @@ class StagedOutputs {
 
   // The folder to write the set into.
   const std::string& staging() const { return staging_; }
-  // Moves every file of the staging folder into `folder`, each checked with
-  // check_output_file first, then removes the staging folder. Throws Error(Io).
+  // Moves every entry of the staging folder into `folder`, files checked with
+  // check_output_file and folders with check_output_directory first, then
+  // removes the staging folder. Throws Error(Io) or the checks' errors.
   void commit();
 
  private:
