@@ -553,6 +553,18 @@ TEST_F(CliTest, WeightsThatGiveNoDepthAreReported) {
   fs::remove_all(path("out"));
   expect_error(vkdps(run + " --weights " + path("scaled.vkdpsw")), 2, "a trained network's folded weights stay within");
   EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+
+  // Scaled by 1e5 the weights pass that bound but still overflow float32 in
+  // the forward; the activations' max(x, 0) turns the overflow into zeros, so
+  // the map is one depth again: said, not silent.
+  std::vector<WeightTensor> overflowing = random_dpsnet_weights(5).tensors();
+  for (auto& tensor : overflowing)
+    for (float& value : tensor.values) value *= 1e5f;
+  WeightsFile::save(path("overflowing.vkdpsw"), WeightsHeader{}, overflowing, false);
+  const Result overflowed = vkdps(run + " --weights " + path("overflowing.vkdpsw"));
+  EXPECT_EQ(overflowed.code, 0);
+  EXPECT_NE(overflowed.output.find("vkdps: warning: every valid pixel has the same depth"), std::string::npos)
+      << overflowed.output;
 }
 
 TEST_F(CliTest, MissingSceneFolder) {
