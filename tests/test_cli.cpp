@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <sstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -1081,6 +1082,121 @@ TEST_F(CliTest, NumericOptionsRefuseNanAndOutOfRangeValues) {
     EXPECT_NE(r.output.find(message), std::string::npos) << r.output;
   }
   EXPECT_FALSE(fs::exists(path("out")));
+}
+
+// A copy of the sequence sample with sparse points (from 00150.png's ground
+// truth, seen by it and 00152.png), the translations and the points
+// multiplied by `scale`.
+std::string scaled_sequence(const fs::path& to, double scale) {
+  fs::copy(source_dir() / "samples" / kSequence, to, fs::copy_options::recursive);
+  const io::Scene scene = io::load_scene(to.string());
+  const DepthMap truth = io::read_depth((to / "depth" / "00150.png").string());
+  const io::SceneView& view = scene.views[0];
+  const double sx = static_cast<double>(truth.width) / view.width, sy = static_cast<double>(truth.height) / view.height;
+  std::string points = "# 3D point list\n";
+  size_t id = 1;
+  for (int y = 5; y < truth.height; y += 12)
+    for (int x = 5; x < truth.width; x += 12) {
+      const double z = truth.values[static_cast<size_t>(y) * truth.width + x];
+      if (!(z > 0)) continue;
+      // Camera to world: X = R^T (z K^-1 p - t).
+      const double u = (x + 0.5) / sx - 0.5, v = (y + 0.5) / sy - 0.5;
+      const double c[3] = {(u - view.K[2]) / view.K[0] * z, (v - view.K[5]) / view.K[4] * z, z};
+      double w[3];
+      for (int r = 0; r < 3; ++r) {
+        w[r] = 0;
+        for (int k = 0; k < 3; ++k) w[r] += view.pose[4 * k + r] * (c[k] - view.pose[4 * k + 3]);
+      }
+      char line[160];
+      std::snprintf(line, sizeof line, "%zu %.17g %.17g %.17g 0 0 0 0.5 %llu 0 %llu 0\n", id++, w[0] * scale,
+                    w[1] * scale, w[2] * scale, static_cast<unsigned long long>(scene.views[0].colmap_id),
+                    static_cast<unsigned long long>(scene.views[1].colmap_id));
+      points += line;
+    }
+  write_text((to / "sparse" / "points3D.txt").string(), points);
+  // images.txt: TX TY TZ are fields 6-8 of every image line.
+  std::ifstream in(to / "sparse" / "images.txt");
+  std::string images, line;
+  size_t data_lines = 0;  // an image line, then its POINTS2D line (empty or not)
+  while (std::getline(in, line)) {
+    if (!line.empty() && line[0] == '#') {
+      images += line + "\n";
+      continue;
+    }
+    if (data_lines++ % 2 == 0) {
+      std::istringstream fields(line);
+      std::vector<std::string> f{std::istream_iterator<std::string>(fields), std::istream_iterator<std::string>()};
+      for (int k = 5; k < 8; ++k) {
+        char value[40];
+        std::snprintf(value, sizeof value, "%.17g", std::stod(f[k]) * scale);
+        f[k] = value;
+      }
+      line.clear();
+      for (const auto& field : f) line += (line.empty() ? "" : " ") + field;
+    }
+    images += line + "\n";
+  }
+  write_text((to / "sparse" / "images.txt").string(), images);
+  return to.string();
+}
+
+// The sweep of a COLMAP model comes from its sparse points, so a model in any
+// units gets the same depth map in its units: 0.05 and 20 times the sequence
+// give 0.05 and 20 times its depth, classic and DPSNet, with no option.
+TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  for (const std::string& method : {std::string(" --method classic"), " --weights " + path("random.vkdpsw")}) {
+    std::vector<float> metric;
+    for (const double scale : {1.0, 0.05, 20.0}) {
+      const std::string scene = scaled_sequence(dir_ / ("scene_" + std::to_string(scale)), scale);
+      const std::string out = path("out_" + std::to_string(scale));
+      const Result r = vkdps("run " + scene + " -o " + out + method + " --size 192x128 --labels 32");
+      ASSERT_EQ(r.code, 0) << r.output;
+      EXPECT_NE(r.output.find("(model units) plus infinity, from 833 sparse points of 00150.png"), std::string::npos)
+          << r.output;
+      EXPECT_EQ(r.output.find("warning"), std::string::npos) << r.output;
+      fs::remove_all(scene);
+      const DepthMap depth = io::read_depth(out + "/depth.npy");
+      if (scale == 1.0) {
+        metric = depth.values;
+        continue;
+      }
+      // Float rounding differs with the scale; where it tips a plane choice
+      // the depth moves by less than a plane's spacing.
+      size_t close = 0, within_5 = 0, valid = 0;
+      for (size_t i = 0; i < metric.size(); ++i) {
+        if (metric[i] <= 0) continue;
+        ++valid;
+        const double error = std::fabs(depth.values[i] / (scale * metric[i]) - 1);
+        close += error < 1e-3;
+        within_5 += error < 0.05;
+      }
+      std::printf(
+          "[scale %g%s] of %zu valid pixels, %zu within 0.1%% and %zu within 5%% of the metric depth times "
+          "the scale\n",
+          scale, method.c_str(), valid, close, within_5);
+      EXPECT_GT(valid, metric.size() / 3);
+      EXPECT_GE(close, 0.9 * valid);
+      EXPECT_GE(within_5, 0.999 * valid);
+    }
+  }
+  // reconstruct takes one sweep for the scene from its references' points.
+  const std::string scene = scaled_sequence(dir_ / "recon_scene", 0.05);
+  const Result r = vkdps("reconstruct " + scene + " -o " + path("recon") +
+                         " --method classic --size 192x128 --labels 32 --views 00150.png");
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("depth planes 0.04136 to 1.282 (model units) plus infinity, from the sparse points of 1 of 1 "
+                          "views"),
+            std::string::npos)
+      << r.output;
+  // A --min-depth far beyond the scene (planes from 5.2 m; it lies at 1-2 m) is warned about.
+  const Result wrong = vkdps("run " + sample(kSequence) + " -o " + path("wrong") +
+                             " --method classic --size 192x128 --labels 32 --min-depth 5 -q");
+  EXPECT_EQ(wrong.code, 0);
+  EXPECT_NE(wrong.output.find("of the valid pixels lie on the nearest plane: the depth range is probably wrong (try a "
+                              "smaller --min-depth)"),
+            std::string::npos)
+      << wrong.output;
 }
 
 // Bad input stops the run with exit 2, naming the culprit, before the device is opened.

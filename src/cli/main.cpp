@@ -23,6 +23,7 @@
 #include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
 #include "recon/scene_eval.hpp"
+#include "recon/view_selection.hpp"
 #include "vkdps/vkdps.hpp"
 #include "net/dpsnet_weights.hpp"
 #include "weights/checkpoint_conversion.hpp"
@@ -125,8 +126,32 @@ struct RunArgs {
   std::vector<std::string> sources;
   int labels = vkdps::kDefaultLabels;
   float min_depth = vkdps::kDefaultMinDepth;
+  bool min_depth_given = false;  // else a COLMAP model's sparse points set it
   bool quiet = false, also_initial = false;
 };
+
+// The nearest-plane parameter of a run and where it came from: --min-depth,
+// the reference's sparse points (a COLMAP model's units, whatever they are),
+// or the released model's metric default.
+struct Sweep {
+  float min_depth = 0;
+  std::string origin;
+};
+
+Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference) {
+  if (a.min_depth_given) return {a.min_depth, "--min-depth"};
+  const auto points = vkdps::recon::read_sparse_points(scene);
+  if (const auto range = vkdps::recon::sparse_depth_range(scene, reference, points)) {
+    char origin[200];
+    std::snprintf(origin, sizeof origin, "%zu sparse points of %s (2nd-98th percentile %.4g to %.4g)", range->points,
+                  scene.views[reference].name.c_str(), range->near, range->far);
+    return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};
+  }
+  return {a.min_depth, scene.format == "colmap"
+                           ? "the metric default (fewer than " + std::to_string(vkdps::recon::kMinRangePoints) +
+                                 " sparse points of the reference)"
+                           : "the metric default"};
+}
 
 // Pixels beyond the farthest finite plane (label 1, at labels * min_depth)
 // regress towards the plane at infinity: they are marked invalid (0).
@@ -187,9 +212,11 @@ int cmd_run(const RunArgs& a) {
   progress.line("load", scene.format + " scene " + a.scene + ", reference " + scene.views[order[0]].name +
                             ", sources " + source_names + ", " + std::to_string(width) + "x" + std::to_string(height));
 
+  const Sweep sweep = choose_sweep(a, scene, order[0]);
+  const float min_depth = sweep.min_depth;
   vkdps::DepthRequest request;
   request.labels = a.labels;
-  request.min_depth = a.min_depth;
+  request.min_depth = min_depth;
   request.initial_depth = a.also_initial;
   for (size_t i = 0; i < order.size(); ++i) {
     vkdps::View view{{images[i].width, images[i].height, images[i].rgb.data()},
@@ -216,15 +243,17 @@ int cmd_run(const RunArgs& a) {
   context_options.device = a.device;
   auto context = std::make_shared<vkdps::Context>(context_options);
   progress.line("device", context->device().name + " (" + context->device().driver + ")");
-  char sweep[160];
-  std::snprintf(sweep, sizeof(sweep), "%d labels, depth planes %.3g m to %.3g m plus infinity", a.labels,
-                a.labels * a.min_depth / (a.labels - 1), a.labels * a.min_depth);
-  progress.line("sweep", sweep);
+  // A COLMAP model's units are its own: metres only if its poses are.
+  const char* unit = scene.format == "colmap" ? " (model units)" : " m";
+  char planes[200];
+  std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
+                a.labels * min_depth / (a.labels - 1), a.labels * min_depth, unit, sweep.origin.c_str());
+  progress.line("sweep", planes);
 
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
   auto result = estimator.run(request, [&](const std::string& stage, double) { progress.line(stage); });
-  for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, a.labels, a.min_depth))
+  for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, a.labels, min_depth))
     std::fprintf(stderr, "vkdps: warning: %s\n", warning.c_str());
   // The forward is one submission, so its stages are reported with their
   // device time once it has completed.
@@ -238,7 +267,7 @@ int cmd_run(const RunArgs& a) {
   // leaves the folder's previous outputs as they were.
   vkdps::StagedOutputs outputs(a.outdir);
   const std::string& staging = outputs.staging();
-  const float far_limit = a.labels * a.min_depth;
+  const float far_limit = a.labels * min_depth;
   const auto& ref_view = scene.views[order[0]];
   write_outputs(staging, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
   vkdps::DepthMap confidence = result.confidence;
@@ -357,8 +386,11 @@ int main(int argc, char** argv) {
   run->add_option("--src", run_args.sources, "source image name (repeatable; default: all other views)");
   run->add_option("--labels", run_args.labels, "number of depth labels (the released model used 64)")
       ->check(CLI::Range(2, 1024));
-  run->add_option("--min-depth", run_args.min_depth, "nearest depth plane in metres (the released model used 0.5)")
-      ->check(kMinDepth);
+  auto* run_min_depth =
+      run->add_option("--min-depth", run_args.min_depth,
+                      "nearest-plane parameter in the scene's units (default: from a COLMAP model's sparse points "
+                      "seen by the reference, else 0.5 m as the released model)")
+          ->check(kMinDepth);
   run->add_option("--size", run_args.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
   run->add_option("--device", run_args.device, "device index or name substring (see vkdps devices)");
   run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
@@ -381,7 +413,11 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
-  reconstruct->add_option("--min-depth", rec.min_depth, "nearest depth plane in metres")->check(kMinDepth);
+  auto* rec_min_depth = reconstruct
+                            ->add_option("--min-depth", rec.min_depth,
+                                         "nearest-plane parameter in the scene's units (default: from a COLMAP "
+                                         "model's sparse points, else 0.5 m)")
+                            ->check(kMinDepth);
   reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
   reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
@@ -432,10 +468,14 @@ int main(int argc, char** argv) {
     try {
       if (app.got_subcommand("devices")) return cmd_devices();
       if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
-      if (app.got_subcommand("run")) return cmd_run(run_args);
+      if (app.got_subcommand("run")) {
+        run_args.min_depth_given = run_min_depth->count() > 0;
+        return cmd_run(run_args);
+      }
       if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
       if (app.got_subcommand("reconstruct")) {
         rec.classic = rec_method == "classic";
+        rec.min_depth_given = rec_min_depth->count() > 0;
         if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
         vkdps::check_output_directory(rec.out);  // before the work
         return vkdps::recon::reconstruct(rec);

@@ -256,7 +256,8 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
 
 }  // namespace
 
-int reconstruct(const ReconstructOptions& o) {
+int reconstruct(const ReconstructOptions& options) {
+  ReconstructOptions o = options;  // min_depth may come from the sparse points
   const auto start = std::chrono::steady_clock::now();
   auto say = [&](const std::string& line) {
     if (!o.quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
@@ -291,6 +292,31 @@ int reconstruct(const ReconstructOptions& o) {
   say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
       std::to_string(refs.size()) + " to reconstruct");
 
+  // One sweep for the scene, so every shard computes the same one.
+  const std::vector<SparsePoint> points = read_sparse_points(scene);
+  if (!o.min_depth_given) {
+    double nearest = INFINITY;
+    size_t ranged = 0;
+    for (size_t r : refs) {
+      if (const auto range = sparse_depth_range(scene, r, points)) {
+        nearest = std::min(nearest, range->near);
+        ++ranged;
+      }
+    }
+    char line[240];
+    if (ranged > 0) {
+      o.min_depth = static_cast<float>(min_depth_for({nearest, 0, 0}, o.labels));
+      std::snprintf(line, sizeof line,
+                    "depth planes %.4g to %.4g (model units) plus infinity, from the sparse points of %zu of %zu "
+                    "views (nearest 2nd percentile %.4g)",
+                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth, ranged, refs.size(), nearest);
+    } else {
+      std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (no sparse points)",
+                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth);
+    }
+    say(line);
+  }
+
   PairList pairs;
   if (given_pairs) {
     std::map<size_t, const PairEntry*> by_ref;
@@ -300,7 +326,6 @@ int reconstruct(const ReconstructOptions& o) {
     ViewSelectionOptions selection;
     selection.min_depth = o.labels * static_cast<double>(o.min_depth) / (o.labels - 1);
     selection.max_depth = o.labels * static_cast<double>(o.min_depth);
-    const auto points = read_sparse_points(scene);
     say(points.empty() ? std::string("neighbours from the poses (no sparse points)")
                        : "neighbours from " + std::to_string(points.size()) + " sparse points");
     pairs = select_neighbours(scene, sizes, points, refs, selection);

@@ -34,6 +34,9 @@ struct ReconstructOptions {
   std::string pairs_file;  // --pairs: the neighbours instead of choosing them
   int labels = kDefaultLabels;
   float min_depth = kDefaultMinDepth;
+  // Else a COLMAP model's sparse points set min_depth: the nearest 2nd
+  // percentile of the references' point depths (recon::min_depth_for).
+  bool min_depth_given = false;
   std::string size;  // WIDTHxHEIGHT, empty for native
   int shard_index = 1, shard_count = 1;
   bool quiet = false;

@@ -123,6 +123,28 @@ std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
   return points;
 }
 
+std::optional<SparseDepthRange> sparse_depth_range(const io::Scene& scene, size_t view,
+                                                   const std::vector<SparsePoint>& points) {
+  const io::SceneView& v = scene.views[view];
+  std::vector<double> depths;
+  for (const SparsePoint& point : points) {
+    if (std::find(point.views.begin(), point.views.end(), view) == point.views.end()) continue;
+    const double z = v.pose[8] * point.xyz[0] + v.pose[9] * point.xyz[1] + v.pose[10] * point.xyz[2] + v.pose[11];
+    if (z > 0) depths.push_back(z);
+  }
+  if (depths.size() < kMinRangePoints) return std::nullopt;
+  std::sort(depths.begin(), depths.end());
+  const auto at = [&](double q) { return depths[static_cast<size_t>(q * (depths.size() - 1) + 0.5)]; };
+  return SparseDepthRange{at(0.02), at(0.98), depths.size()};
+}
+
+double min_depth_for(const SparseDepthRange& range, int labels) {
+  // The nearest plane at 80% of the 2nd percentile: surfaces a little nearer
+  // than any triangulated point still fall inside the sweep.
+  constexpr double kNearMargin = 0.8;
+  return kNearMargin * range.near * (labels - 1) / labels;
+}
+
 PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes,
                            const std::vector<SparsePoint>& points, const std::vector<size_t>& references,
                            const ViewSelectionOptions& options) {

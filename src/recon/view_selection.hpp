@@ -24,6 +24,7 @@
 #pragma once
 
 #include <string>
+#include <optional>
 #include <vector>
 
 #include "io/scene.hpp"
@@ -65,6 +66,25 @@ struct SparsePoint {
   std::vector<size_t> views;
 };
 std::vector<SparsePoint> read_sparse_points(const io::Scene& scene);
+
+// The depths (along the optical axis, in the model's units) of the sparse
+// points whose track lists `view`: their 2nd and 98th percentiles, as COLMAP's
+// PatchMatch and MVSNet's data preparation bound a view's sweep by its
+// points. std::nullopt with fewer than kMinRangePoints such points in front
+// of the camera.
+struct SparseDepthRange {
+  double near = 0, far = 0;
+  size_t points = 0;
+};
+inline constexpr size_t kMinRangePoints = 20;
+std::optional<SparseDepthRange> sparse_depth_range(const io::Scene& scene, size_t view,
+                                                   const std::vector<SparsePoint>& points);
+
+// The nearest-plane parameter (DpsnetInput::min_depth) whose sweep of `labels`
+// planes (labels * min_depth / (labels - 1) out to labels * min_depth, then
+// infinity) starts a margin in front of range.near: the planes scale with the
+// scene, so a model in any units gets the sweep a metric one would.
+double min_depth_for(const SparseDepthRange& range, int labels);
 
 // For each of `references` (indices into scene.views), its usable neighbours
 // among all the scene's views, at most options.candidates, in the greedy
