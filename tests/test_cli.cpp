@@ -520,6 +520,18 @@ TEST_F(CliTest, EvalReportsKnownMetrics) {
   EXPECT_NEAR(m.a1, 1.0, 1e-12);
   auto table = vkdps("eval " + path("pred.npy") + " " + path("gt.npy") + " --max-depth 1.5");
   EXPECT_EQ(table.code, 2) << "no ground-truth pixel inside the range must be an error";
+
+  // A prediction in a model's units (here 1/3 of metres) scored after median alignment.
+  std::vector<float> model_units(w * h);
+  for (size_t i = 0; i < model_units.size(); ++i) model_units[i] = 2.0f / 3;
+  write_npy_f32(path("units.npy"), {h, w}, model_units.data());
+  r = vkdps("eval " + path("units.npy") + " " + path("gt.npy") + " --align median --json");
+  ASSERT_EQ(r.code, 0);
+  const auto aligned = nlohmann::json::parse(r.output);
+  EXPECT_NEAR(aligned.at("abs_rel").get<double>(), 0, 1e-6);
+  EXPECT_NEAR(aligned.at("scale").get<double>(), 3, 1e-5);
+  r = vkdps("eval " + path("units.npy") + " " + path("gt.npy") + " --json");
+  EXPECT_NEAR(nlohmann::json::parse(r.output).at("abs_rel").get<double>(), 2.0 / 3, 1e-6) << "no alignment by default";
 }
 
 // ---------------------------------------------------------------- bad input: exit 2 with a message naming the fault

@@ -1115,7 +1115,8 @@ TEST(Metrics, JsonAndTable) {
   EXPECT_DOUBLE_EQ(json.at("a1").get<double>(), m.a1);
   EXPECT_EQ(json.at("valid_pixels").get<size_t>(), 4u);
   EXPECT_EQ(json.at("invalid_predictions").get<size_t>(), 1u);
-  EXPECT_EQ(json.size(), 10u);
+  EXPECT_EQ(json.size(), 11u);
+  EXPECT_EQ(json.at("scale").get<double>(), 1.0);
 
   const std::string table = metrics_table(m);
   std::istringstream lines(table);

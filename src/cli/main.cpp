@@ -298,7 +298,8 @@ int cmd_run(const RunArgs& a) {
 
 // ---------------------------------------------------------------- eval
 
-int cmd_eval(const std::string& pred_path, const std::string& gt_path, double min_depth, double max_depth, bool json) {
+int cmd_eval(const std::string& pred_path, const std::string& gt_path, double min_depth, double max_depth,
+             const std::string& align, bool json) {
   if (!(min_depth < max_depth)) {
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--min-depth " + CLI::detail::to_string(min_depth) +
                                                               " must be less than --max-depth " +
@@ -306,7 +307,14 @@ int cmd_eval(const std::string& pred_path, const std::string& gt_path, double mi
   }
   auto pred = vkdps::io::read_depth(pred_path);
   auto gt = vkdps::io::read_depth(gt_path);
+  double scale = 1;
+  if (align == "median") {
+    // A depth in a model's units, compared with metric ground truth.
+    scale = vkdps::io::median_ratio(pred, gt, min_depth, max_depth);
+    for (float& value : pred.values) value = static_cast<float>(value * scale);
+  }
   auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
+  metrics.scale = scale;
   // No std::endl: the result stays in the buffer until finish_stdout writes and checks it.
   std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << '\n';
   return 0;
@@ -456,6 +464,10 @@ int main(int argc, char** argv) {
   eval->add_option("GT", gt, "ground-truth depth (same formats; 0 = invalid)")->required();
   eval->add_option("--min-depth", eval_min, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
   eval->add_option("--max-depth", eval_max, "largest ground-truth depth evaluated (metres)")->check(kPositive);
+  std::string eval_align = "none";
+  eval->add_option("--align", eval_align,
+                   "none, or median: first multiply the prediction by median(gt / pred), for depth in a model's units")
+      ->check(CLI::IsMember({"none", "median"}));
   eval->add_flag("--json", json, "print JSON instead of a table");
 
   try {
@@ -472,7 +484,7 @@ int main(int argc, char** argv) {
         run_args.min_depth_given = run_min_depth->count() > 0;
         return cmd_run(run_args);
       }
-      if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, json);
+      if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, eval_align, json);
       if (app.got_subcommand("reconstruct")) {
         rec.classic = rec_method == "classic";
         rec.min_depth_given = rec_min_depth->count() > 0;

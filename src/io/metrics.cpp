@@ -70,6 +70,20 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
   return m;
 }
 
+double median_ratio(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth) {
+  std::vector<double> ratios;
+  for (size_t i = 0; i < gt.values.size() && i < pred.values.size(); ++i) {
+    const double g = gt.values[i], p = pred.values[i];
+    if (std::isfinite(g) && g > 0 && g >= min_depth && g <= max_depth && std::isfinite(p) && p > 0) {
+      ratios.push_back(g / p);
+    }
+  }
+  if (ratios.empty()) throw Error(ErrorCode::InvalidArgument, "no pixel has both a valid prediction and ground truth");
+  const auto middle = ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2);
+  std::nth_element(ratios.begin(), middle, ratios.end());
+  return *middle;
+}
+
 std::string metrics_json(const DepthMetrics& m) {
   const nlohmann::ordered_json json = {
       {"abs_rel", m.abs_rel},
@@ -82,6 +96,7 @@ std::string metrics_json(const DepthMetrics& m) {
       {"a3", m.a3},
       {"valid_pixels", m.valid_pixels},
       {"invalid_predictions", m.invalid_predictions},
+      {"scale", m.scale},
   };
   return json.dump(2);
 }
@@ -109,7 +124,13 @@ std::string metrics_table(const DepthMetrics& m) {
   }
   std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
                 "pixels", m.valid_pixels, m.invalid_predictions);
-  return table + line;
+  table += line;
+  if (m.scale != 1) {
+    std::snprintf(line, sizeof line, "%-9s %10.6g  the prediction was multiplied by this first (median gt/pred)\n",
+                  "scale", m.scale);
+    table += line;
+  }
+  return table;
 }
 
 std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, double min_depth) {

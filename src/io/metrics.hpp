@@ -28,6 +28,7 @@ struct DepthMetrics {
   double a3 = 0;                   // ... < 1.25^3
   size_t valid_pixels = 0;         // pixels evaluated: finite gt > 0 with min_depth <= gt <= max_depth
   size_t invalid_predictions = 0;  // of those, pixels whose prediction was invalid
+  double scale = 1;                // what the prediction was multiplied by first (median_ratio), else 1
 };
 
 // Evaluates `pred` against `gt` over the pixels counted in valid_pixels (the
@@ -45,6 +46,12 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
 // or more than half of them on the nearest or farthest plane (the depth
 // range is probably wrong).
 std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, double min_depth);
+
+// The median of gt / pred over the pixels where both are valid (gt within
+// [min_depth, max_depth]): the factor that aligns the scale of a prediction in
+// a model's units to the ground truth's, as the DeMoN and DPSNet evaluations
+// align scale-ambiguous methods. Throws InvalidArgument when no pixel has both.
+double median_ratio(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth);
 
 // A JSON object with the fields of DepthMetrics, in declaration order.
 std::string metrics_json(const DepthMetrics& metrics);
