@@ -1154,7 +1154,9 @@ std::string scaled_sequence(const fs::path& to, double scale) {
 
 // The sweep of a COLMAP model comes from its sparse points, so a model in any
 // units gets the same depth map in its units: 0.05 and 20 times the sequence
-// give 0.05 and 20 times its depth, classic and DPSNet, with no option.
+// give 0.05 and 20 times its depth, classic and DPSNet, with no option. The
+// default reference is the view that sees the most points, not the first
+// registered, and its sources its best neighbours.
 TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
   WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
   for (const std::string& method : {std::string(" --method classic"), " --weights " + path("random.vkdpsw")}) {
@@ -1165,6 +1167,12 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
       const Result r = vkdps("run " + scene + " -o " + out + method + " --size 192x128 --labels 32");
       ASSERT_EQ(r.code, 0) << r.output;
       EXPECT_NE(r.output.find("(model units) plus infinity, from 833 sparse points of 00150.png"), std::string::npos)
+          << r.output;
+      // 00150.png and 00152.png see all 833 points: the first by name is the
+      // reference, and the only view sharing points with it its source.
+      EXPECT_NE(r.output.find("reference 00150.png (the view that sees the most sparse points, 833), its best "
+                              "neighbour as the source, sources 00152.png, 192x128"),
+                std::string::npos)
           << r.output;
       EXPECT_EQ(r.output.find("warning"), std::string::npos) << r.output;
       fs::remove_all(scene);

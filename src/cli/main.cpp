@@ -130,6 +130,10 @@ struct RunArgs {
   bool quiet = false, also_initial = false;
 };
 
+// Sources a COLMAP model's default reference gets: as many as reconstruct's
+// default --neighbours.
+constexpr size_t kDefaultSources = 2;
+
 // The nearest-plane parameter of a run and where it came from: --min-depth,
 // the reference's sparse points (a COLMAP model's units, whatever they are),
 // or the released model's metric default.
@@ -138,9 +142,9 @@ struct Sweep {
   std::string origin;
 };
 
-Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference) {
+Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference,
+                   const std::vector<vkdps::recon::SparsePoint>& points) {
   if (a.min_depth_given) return {a.min_depth, "--min-depth"};
-  const auto points = vkdps::recon::read_sparse_points(scene);
   if (const auto range = vkdps::recon::sparse_depth_range(scene, reference, points)) {
     char origin[200];
     std::snprintf(origin, sizeof origin, "%zu sparse points of %s (2nd-98th percentile %.4g to %.4g)", range->points,
@@ -188,7 +192,44 @@ int cmd_run(const RunArgs& a) {
   if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target_w, &target_h);
 
   const auto scene = vkdps::io::load_scene(a.scene);
-  const auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
+  const auto points = vkdps::recon::read_sparse_points(scene);
+  auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
+  // A COLMAP model lists its images in registration order, which says nothing
+  // about which view to use: with sparse points, the default reference is the
+  // view that sees the most of them (the first by name on a tie), and the
+  // default sources its best neighbours, chosen as reconstruct chooses them.
+  std::string chosen;
+  if (a.ref.empty() && points.size() >= vkdps::recon::kMinRangePoints) {
+    std::vector<size_t> seen(scene.views.size(), 0);
+    for (const auto& point : points)
+      for (size_t view : point.views) ++seen[view];
+    size_t best = 0;
+    for (size_t i = 1; i < scene.views.size(); ++i) {
+      if (seen[i] > seen[best] || (seen[i] == seen[best] && scene.views[i].name < scene.views[best].name)) best = i;
+    }
+    selection = vkdps::io::select_views(scene, scene.views[best].name, a.sources);
+    chosen = " (the view that sees the most sparse points, " + std::to_string(seen[best]) + ")";
+  }
+  const Sweep sweep = choose_sweep(a, scene, selection.reference, points);
+  if (!chosen.empty() && a.sources.empty()) {
+    std::vector<vkdps::recon::ViewSize> sizes;
+    for (const auto& view : scene.views) {
+      const vkdps::io::ImageSize size = vkdps::io::read_image_size(view.image_path);
+      sizes.push_back({size.width, size.height, view.K});
+    }
+    vkdps::recon::ViewSelectionOptions options;
+    options.min_depth = a.labels * static_cast<double>(sweep.min_depth) / (a.labels - 1);
+    options.max_depth = a.labels * static_cast<double>(sweep.min_depth);
+    const auto pairs = vkdps::recon::select_neighbours(scene, sizes, points, {selection.reference}, options);
+    if (pairs.front().neighbours.size() >= 1) {
+      selection.sources.clear();
+      for (size_t k = 0; k < pairs.front().neighbours.size() && k < kDefaultSources; ++k)
+        selection.sources.push_back(pairs.front().neighbours[k].view);
+      chosen += selection.sources.size() == 1
+                    ? std::string(", its best neighbour as the source")
+                    : ", its " + std::to_string(selection.sources.size()) + " best neighbours as sources";
+    }
+  }
   std::vector<size_t> order = {selection.reference};
   order.insert(order.end(), selection.sources.begin(), selection.sources.end());
   std::vector<vkdps::io::RgbImage> images;
@@ -209,10 +250,9 @@ int cmd_run(const RunArgs& a) {
   const int width = images[0].width, height = images[0].height;
   std::string source_names;
   for (size_t i = 1; i < order.size(); ++i) source_names += (i > 1 ? ", " : "") + scene.views[order[i]].name;
-  progress.line("load", scene.format + " scene " + a.scene + ", reference " + scene.views[order[0]].name +
+  progress.line("load", scene.format + " scene " + a.scene + ", reference " + scene.views[order[0]].name + chosen +
                             ", sources " + source_names + ", " + std::to_string(width) + "x" + std::to_string(height));
 
-  const Sweep sweep = choose_sweep(a, scene, order[0]);
   const float min_depth = sweep.min_depth;
   vkdps::DepthRequest request;
   request.labels = a.labels;
