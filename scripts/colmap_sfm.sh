@@ -14,10 +14,12 @@
 # The model's scale is arbitrary; vkdps takes its sweep from the sparse points
 # (README, "Scenes"), so no option is needed.
 #
-# The mapper settings are not COLMAP's defaults: with those, the mapper
-# registered 18 of the 60 images of a hand-held HoloLens sequence (small
-# baselines between neighbours); these registered 60 of 60 (issue 24's
-# measurements; bench/photos_to_depth.sh re-measures them).
+# The matching and mapper settings are not COLMAP's defaults: with those, the
+# mapper registered 18 of the 60 images of a hand-held HoloLens sequence
+# (small baselines between neighbours; issue 24), and with the mapper settings
+# of that issue but default matching it split the sequence into three models
+# (31, 23 and 27 images); these registered 60 of 60 in one model
+# (bench/photos_to_depth.py measures it).
 set -euo pipefail
 
 if [ $# -ne 2 ]; then
@@ -56,11 +58,13 @@ threads=$(nproc)
 step "features (SIFT, CPU, 4000 per image)" feature_extractor --database_path "$out/sfm/database.db" \
   --image_path "$images" --ImageReader.single_camera 1 --ImageReader.camera_model SIMPLE_RADIAL \
   --SiftExtraction.use_gpu 0 --SiftExtraction.max_num_features 4000 --SiftExtraction.num_threads "$threads"
-step "matching (sequential)" sequential_matcher --database_path "$out/sfm/database.db" \
-  --SiftMatching.use_gpu 0 --SiftMatching.num_threads "$threads"
+step "matching (sequential, 20 neighbours and quadratic, guided)" sequential_matcher \
+  --database_path "$out/sfm/database.db" --SiftMatching.use_gpu 0 --SiftMatching.num_threads "$threads" \
+  --SequentialMatching.overlap 20 --SequentialMatching.quadratic_overlap 1 --SiftMatching.guided_matching 1
 step "mapping" mapper --database_path "$out/sfm/database.db" --image_path "$images" \
   --output_path "$out/sfm/sparse" --Mapper.num_threads "$threads" \
-  --Mapper.init_min_tri_angle 4 --Mapper.abs_pose_min_num_inliers 15 --Mapper.abs_pose_min_inlier_ratio 0.15 \
+  --Mapper.init_min_tri_angle 4 --Mapper.init_min_num_inliers 50 --Mapper.min_num_matches 10 \
+  --Mapper.abs_pose_min_num_inliers 10 --Mapper.abs_pose_min_inlier_ratio 0.1 \
   --Mapper.filter_min_tri_angle 1 --Mapper.tri_min_angle 1
 # The mapper may make several models; the first (0) is the largest.
 [ -d "$out/sfm/sparse/0" ] || {
