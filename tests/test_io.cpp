@@ -899,7 +899,7 @@ TEST(DepthIo, WritersRejectBadArgumentsAndReportIo) {
       write_depth_npy,
       write_depth_pfm,
       write_depth_png_mm,
-      [](const std::string& path, const DepthMap& d) { write_depth_color_png(path, d, 0.5f, 5.0f); },
+      [](const std::string& path, const DepthMap& d) { write_depth_color_png(path, d, 0.5f, 5.0f, "m"); },
       [&](const std::string& path, const DepthMap& d) { write_point_cloud_ply(path, d, K, pose, colour, false); },
   };
   const DepthMap malformed{7, 5, std::vector<float>(34)};
@@ -911,9 +911,9 @@ TEST(DepthIo, WritersRejectBadArgumentsAndReportIo) {
   }
   EXPECT_FALSE(fs::exists(dir.path() / "missing"));
   EXPECT_FALSE(fs::exists(dir.path() / "out"));
-  EXPECT_VKDPS_ERROR(write_depth_color_png(dir.file("c.png"), depth, 5.0f, 5.0f), ErrorCode::InvalidArgument,
+  EXPECT_VKDPS_ERROR(write_depth_color_png(dir.file("c.png"), depth, 5.0f, 5.0f, "m"), ErrorCode::InvalidArgument,
                      "min_depth < max_depth");
-  EXPECT_VKDPS_ERROR(write_depth_color_png(dir.file("c.png"), depth, 0.0f, 5.0f), ErrorCode::InvalidArgument,
+  EXPECT_VKDPS_ERROR(write_depth_color_png(dir.file("c.png"), depth, 0.0f, 5.0f, "m"), ErrorCode::InvalidArgument,
                      "0 < min_depth");
   EXPECT_VKDPS_ERROR(write_point_cloud_ply(dir.file("p.ply"), depth, K, pose, RgbImage{5, 7, colour.rgb}, false),
                      ErrorCode::InvalidArgument, "5x7", "7x5");
@@ -929,11 +929,14 @@ TEST(DepthIo, ColourPngIsSelfDescribing) {
   }
   depth.values[10 * 64 + 10] = 0;     // invalid
   depth.values[10 * 64 + 11] = kNaN;  // invalid
-  write_depth_color_png(dir.file("c.png"), depth, 0.5f, 10.0f);
+  write_depth_color_png(dir.file("c.png"), depth, 0.5f, 10.0f, "m");
   const cv::Mat image = cv::imread(dir.file("c.png"), cv::IMREAD_COLOR);
   ASSERT_FALSE(image.empty());
   EXPECT_EQ(image.rows, 48);
   EXPECT_GT(image.cols, 64);
+  // The labels carry the unit: "units" (a model not known to be metric) is wider than "m".
+  write_depth_color_png(dir.file("units.png"), depth, 0.5f, 10.0f, "units");
+  EXPECT_GT(cv::imread(dir.file("units.png"), cv::IMREAD_COLOR).cols, image.cols);
   auto brightness = [&](int x, int y) {
     const cv::Vec3b p = image.at<cv::Vec3b>(y, x);
     return p[0] + p[1] + p[2];

@@ -167,13 +167,13 @@ vkdps::DepthMap to_output(vkdps::DepthMap out, float far_limit) {
 
 void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::DepthMap& depth,
                    const vkdps::io::SceneView& view, const std::array<double, 9>& K, const vkdps::io::RgbImage& colour,
-                   const Progress& progress) {
+                   const std::string& unit, const Progress& progress) {
   const std::string base = (fs::path(dir) / prefix).string();
   vkdps::io::write_depth_npy(base + ".npy", depth);
   vkdps::io::write_depth_pfm(base + ".pfm", depth);
   vkdps::io::write_depth_png_mm(base + ".png", depth);
   auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f);
-  vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi);
+  vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi, unit);
   std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
   vkdps::io::write_point_cloud_ply(ply, depth, K, view.pose, colour, true);
   progress.line("write", prefix + ".{npy,pfm,png}, " + prefix + "_color.png, " + fs::path(ply).filename().string());
@@ -284,10 +284,11 @@ int cmd_run(const RunArgs& a) {
   auto context = std::make_shared<vkdps::Context>(context_options);
   progress.line("device", context->device().name + " (" + context->device().driver + ")");
   // A COLMAP model's units are its own: metres only if its poses are.
-  const char* unit = scene.format == "colmap" ? " (model units)" : " m";
+  const std::string unit = scene.format == "colmap" ? "units" : "m";
   char planes[200];
   std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
-                a.labels * min_depth / (a.labels - 1), a.labels * min_depth, unit, sweep.origin.c_str());
+                a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
+                scene.format == "colmap" ? " (model units)" : " m", sweep.origin.c_str());
   progress.line("sweep", planes);
 
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
@@ -309,7 +310,8 @@ int cmd_run(const RunArgs& a) {
   const std::string& staging = outputs.staging();
   const float far_limit = a.labels * min_depth;
   const auto& ref_view = scene.views[order[0]];
-  write_outputs(staging, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], progress);
+  write_outputs(staging, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], unit,
+                progress);
   vkdps::DepthMap confidence = result.confidence;
   const auto written = to_output(result.depth, far_limit);
   for (size_t i = 0; i < confidence.values.size(); ++i)
@@ -320,7 +322,7 @@ int cmd_run(const RunArgs& a) {
   progress.line("write", "confidence.{npy,png}");
   if (a.also_initial)
     write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
-                  images[0], progress);
+                  images[0], unit, progress);
   outputs.commit();
   progress.line("write", "the set moved into " + a.outdir);
   std::fprintf(stderr,

@@ -170,10 +170,10 @@ uint8_t colour_index(double t) {
   return static_cast<uint8_t>(std::lround(kFirstIndex + std::clamp(t, 0.0, 1.0) * (255 - kFirstIndex)));
 }
 
-std::string depth_label(double depth) {
+std::string depth_label(double depth, const std::string& unit) {
   char text[32];
-  std::snprintf(text, sizeof text, "%.3g m", depth);
-  return text;
+  std::snprintf(text, sizeof text, "%.3g ", depth);
+  return text + unit;
 }
 
 }  // namespace
@@ -232,7 +232,8 @@ void write_unit_png(const std::string& path, const DepthMap& values) {
   write_png(path, image);
 }
 
-void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth) {
+void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth,
+                           const std::string& unit) {
   check_depth(depth, path);
   if (!(std::isfinite(min_depth) && std::isfinite(max_depth) && min_depth > 0 && min_depth < max_depth)) {
     invalid_argument(path + ": the colour range needs 0 < min_depth < max_depth, got " + std::to_string(min_depth) +
@@ -256,8 +257,8 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
   // like the image, so its midpoint is the harmonic mean of the two ends.
   const double font_scale = std::clamp(height / 800.0, 0.35, 1.2);
   constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
-  const std::string labels[3] = {depth_label(min_depth), depth_label(2.0 / (near_inverse + far_inverse)),
-                                 depth_label(max_depth)};
+  const std::string labels[3] = {depth_label(min_depth, unit), depth_label(2.0 / (near_inverse + far_inverse), unit),
+                                 depth_label(max_depth, unit)};
   int label_width = 0, baseline = 0, text_height = 0;
   for (const std::string& label : labels) {
     const cv::Size size = cv::getTextSize(label, kFont, font_scale, 1, &baseline);

@@ -39,8 +39,11 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth);
 // the range clamped to its ends, invalid pixels black. A colour bar on the
 // right, labelled with min_depth, max_depth and the depth half-way up, makes
 // the image self-describing; the image is wider than the depth map by it.
-// Throws InvalidArgument unless 0 < min_depth < max_depth, both finite.
-void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth);
+// `unit` follows each label: "m", or "units" for a model whose scale is not
+// known to be metric (a COLMAP model). Throws InvalidArgument unless
+// 0 < min_depth < max_depth, both finite.
+void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth,
+                           const std::string& unit);
 
 // The colour range write_depth_color_png() is given by the CLI: the 2nd to
 // 98th percentile of the valid depths (the fallback with fewer than two).

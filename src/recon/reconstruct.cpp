@@ -235,7 +235,9 @@ void write_text(const fs::path& path, const std::string& text) {
   write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
-void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit) {
+// `unit` labels the colour bar (io::write_depth_color_png).
+void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit,
+                        const std::string& unit) {
   DepthMap depth = result.depth;
   DepthMap confidence = result.confidence;
   // Beyond the farthest finite plane is the plane at infinity: invalid, as in `vkdps run`.
@@ -248,7 +250,7 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
   auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);
   io::write_depth_png_mm(paths[1], depth);
-  io::write_depth_color_png(paths[2], depth, lo, hi);
+  io::write_depth_color_png(paths[2], depth, lo, hi, unit);
   io::write_depth_npy(paths[3], confidence);
   io::write_unit_png(paths[4], confidence);
   io::write_depth_npy(paths[0], depth);
@@ -443,7 +445,7 @@ int reconstruct(const ReconstructOptions& options) {
       features_reused += result.features_reused;
       features_computed += held.size() - result.features_reused;
       const std::string& name = scene.views[entry.reference].name;
-      write_view_outputs(out, output_stem(name), result, far_limit);
+      write_view_outputs(out, output_stem(name), result, far_limit, scene.format == "colmap" ? "units" : "m");
       ++done;
       const double elapsed = seconds_since(loop_start);
       const double eta = elapsed / done * (todo.size() - done);
