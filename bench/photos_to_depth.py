@@ -16,7 +16,9 @@ at the photos' size. WORK: a new folder for everything made.
    scale is unknown): the mean a1 and abs_rel.
 4. The share of COLMAP's sparse points whose vkdps depth (at their pixel in a
    view that sees them) is within 5% of their depth in that view.
-5. `colmap stereo_fusion` with its default options on vkdps's COLMAP
+5. `vkdps eval-scene --align global`: depth maps, filter and fused cloud
+   against the ground truth, after one scale for the whole model.
+6. `colmap stereo_fusion` with its default options on vkdps's COLMAP
    workspace, its point count against `vkdps fuse`'s.
 
 Prints one JSON object with every figure and the commands' wall times.
@@ -152,6 +154,13 @@ def main():
             within += abs(depth[y, x] / camera[2] - 1) < 0.05
     report["sparse_observations_checked"] = checked
     report["sparse_within_5_percent"] = within / checked if checked else None
+
+    # The whole reconstruction against the ground truth in the model's frame,
+    # scaled by the median of the views' median(gt / depth).
+    os.symlink(os.path.abspath(a.ground_truth), os.path.join(scene, "depth"))
+    scene_eval = json.loads(run([a.vkdps, "eval-scene", out, scene, "--align", "global", "--json"])[0].stdout)
+    for field in ("scale", "mean_a1", "kept_a1", "kept_share", "accuracy", "completeness", "f_score"):
+        report["eval_scene_global_" + field] = scene_eval[field]
 
     report["vkdps_fused_points"] = ply_vertices(os.path.join(out, "fused.ply"))
     colmap_ply = os.path.join(a.work, "colmap_fused.ply")

@@ -1200,15 +1200,32 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
       EXPECT_GE(within_5, 0.999 * valid);
     }
   }
-  // reconstruct takes one sweep for the scene from its references' points.
+  // reconstruct takes one sweep for the scene from its references' points;
+  // eval-scene --align global scores the 0.05x reconstruction against the
+  // metric ground truth as it scores the metric one with the same alignment.
+  const std::string views = " --method classic --size 192x128 --labels 32 --views 00150.png 00152.png";
   const std::string scene = scaled_sequence(dir_ / "recon_scene", 0.05);
-  const Result r = vkdps("reconstruct " + scene + " -o " + path("recon") +
-                         " --method classic --size 192x128 --labels 32 --views 00150.png");
+  const Result r = vkdps("reconstruct " + scene + " -o " + path("recon") + views);
   EXPECT_EQ(r.code, 0);
-  EXPECT_NE(r.output.find("depth planes 0.04136 to 1.282 (model units) plus infinity, from the sparse points of 1 of 1 "
+  EXPECT_NE(r.output.find("depth planes 0.04136 to 1.282 (model units) plus infinity, from the sparse points of 2 of 2 "
                           "views"),
             std::string::npos)
       << r.output;
+  const std::string metric_scene = scaled_sequence(dir_ / "metric_scene", 1.0);
+  ASSERT_EQ(vkdps("reconstruct " + metric_scene + " -o " + path("metric") + views + " -q").code, 0);
+  auto score = [&](const std::string& args) {
+    const Result e = vkdps("eval-scene " + args + " --json");
+    EXPECT_EQ(e.code, 0) << e.output;
+    return nlohmann::json::parse(e.output.substr(e.output.find('{')));
+  };
+  const auto metric = score(path("metric") + " " + metric_scene + " --align global");
+  const auto scaled = score(path("recon") + " " + scene + " --align global");
+  const auto unaligned = score(path("recon") + " " + scene);
+  EXPECT_NEAR(scaled.at("scale").get<double>() / metric.at("scale").get<double>(), 20, 0.02);
+  for (const char* field : {"mean_a1", "kept_a1", "accuracy", "completeness", "f_score"})
+    EXPECT_NEAR(scaled.at(field).get<double>(), metric.at(field).get<double>(), 0.01) << field;
+  EXPECT_GT(metric.at("f_score").get<double>(), 0.05);
+  EXPECT_LT(unaligned.at("mean_a1").get<double>(), 0.05) << "0.05x depth against metres fails every threshold";
   // A --min-depth far beyond the scene (planes from 5.2 m; it lies at 1-2 m) is warned about.
   const Result wrong = vkdps("run " + sample(kSequence) + " -o " + path("wrong") +
                              " --method classic --size 192x128 --labels 32 --min-depth 5 -q");

@@ -496,6 +496,12 @@ int main(int argc, char** argv) {
   eval_scene_cmd->add_option("--error-maps", scene_eval_options.error_maps,
                              "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
                              "the filter dropped the pixel, grey without ground truth");
+  eval_scene_cmd
+      ->add_option("--align", scene_eval_options.align,
+                   "none; global: scale the reconstruction by the median over views of median(gt / depth) (a model "
+                   "in its own units against metric ground truth); median: each view's depth by its own, the cloud "
+                   "by the global one")
+      ->check(CLI::IsMember({"none", "median", "global"}));
   eval_scene_cmd->add_flag("--json", scene_json, "print JSON instead of a table");
 
   auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");

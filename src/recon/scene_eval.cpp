@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -122,11 +123,40 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     };
     return (c(p.x()) << 42) | (c(p.y()) << 21) | c(p.z());
   };
+  // The ground truth at the prediction's size (nearest neighbour).
+  auto at_size_of = [](const DepthMap& pred, DepthMap gt) {
+    if (gt.width == pred.width && gt.height == pred.height) return gt;
+    cv::Mat g(gt.height, gt.width, CV_32F, gt.values.data()), resized;
+    cv::resize(g, resized, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
+    return DepthMap{pred.width, pred.height,
+                    std::vector<float>(resized.ptr<float>(), resized.ptr<float>() + resized.total())};
+  };
+  auto depth_path_of = [&](const io::SceneView& view) {
+    return out / "depth" / (fs::path(view.name).replace_extension("").string() + ".npy");
+  };
+  if (options.align != "none" && options.align != "median" && options.align != "global")
+    throw Error(ErrorCode::InvalidArgument, "align must be none, median or global, not '" + options.align + "'");
+  std::map<std::string, double> view_scale;
+  if (options.align != "none") {
+    std::vector<double> scales;
+    for (const auto& view : scene.views) {
+      if (!fs::is_regular_file(depth_path_of(view))) continue;
+      const DepthMap pred = io::read_depth(depth_path_of(view).string());
+      const DepthMap gt = at_size_of(pred, io::read_depth(ground_truth_path(scene, view.name)));
+      view_scale[view.name] = io::median_ratio(pred, gt, options.min_depth, options.max_depth);
+      scales.push_back(view_scale[view.name]);
+    }
+    if (scales.empty()) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
+    std::nth_element(scales.begin(), scales.begin() + static_cast<std::ptrdiff_t>(scales.size() / 2), scales.end());
+    eval.scale = scales[scales.size() / 2];
+  }
   for (const auto& view : scene.views) {
     const std::string stem = fs::path(view.name).replace_extension("").string();
-    const fs::path depth_path = out / "depth" / (stem + ".npy");
+    const fs::path depth_path = depth_path_of(view);
     if (!fs::is_regular_file(depth_path)) continue;
-    const DepthMap pred = io::read_depth(depth_path.string());
+    DepthMap pred = io::read_depth(depth_path.string());
+    const double scale = options.align == "median" ? view_scale[view.name] : eval.scale;
+    for (float& d : pred.values) d = static_cast<float>(d * scale);
     DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
     // Ground-truth points at the ground truth's own size, with K scaled to it from the calibrated size.
     const int calibrated_w = view.width > 0 ? view.width : gt.width,
@@ -140,7 +170,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
         K(r, c) = K_gt[3 * r + c];
         R(r, c) = view.pose[4 * r + c];
       }
-      t[r] = view.pose[4 * r + 3];
+      t[r] = view.pose[4 * r + 3] * eval.scale;  // the model's world in the ground truth's units
     }
     const Eigen::Matrix3d K_inv = K.inverse();
     for (int y = 0; y < gt.height; ++y)
@@ -152,12 +182,8 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
         v.sum += world;
         ++v.count;
       }
-    // The per-pixel metrics at the prediction's size (nearest-neighbour ground truth).
-    if (gt.width != pred.width || gt.height != pred.height) {
-      cv::Mat g(gt.height, gt.width, CV_32F, gt.values.data()), resized;
-      cv::resize(g, resized, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
-      gt = {pred.width, pred.height, std::vector<float>(resized.ptr<float>(), resized.ptr<float>() + resized.total())};
-    }
+    // The per-pixel metrics at the prediction's size.
+    gt = at_size_of(pred, std::move(gt));
     const auto metrics = io::evaluate_depth(pred, gt, options.min_depth, options.max_depth);
     ++eval.views;
     eval.mean_abs_rel += metrics.abs_rel;
@@ -213,7 +239,12 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     eval.kept_by_depth.push_back(range);
   }
 
-  const auto fused = read_fused_ply((out / "fused.ply").string());
+  std::vector<FusedPoint> fused = read_fused_ply((out / "fused.ply").string());
+  for (FusedPoint& p : fused) {
+    p.x = static_cast<float>(p.x * eval.scale);
+    p.y = static_cast<float>(p.y * eval.scale);
+    p.z = static_cast<float>(p.z * eval.scale);
+  }
   Grid gt_grid(options.threshold), fused_grid(options.threshold);
   std::vector<Eigen::Vector3f> gt_points;
   for (const auto& [key, v] : voxels) gt_points.push_back((v.sum / v.count).cast<float>());
@@ -234,6 +265,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
 
 std::string scene_eval_json(const SceneEval& e, const SceneEvalOptions& o) {
   nlohmann::ordered_json json = {{"views", e.views},
+                                 {"scale", e.scale},
                                  {"mean_abs_rel", e.mean_abs_rel},
                                  {"mean_a1", e.mean_a1},
                                  {"kept_a1", e.kept_a1},
@@ -293,6 +325,10 @@ std::string scene_eval_table(const SceneEval& e, const SceneEvalOptions& o) {
                   "\nper-view median (p - g) / g of the kept pixels: min %+.4f, 10%% %+.4f, 50%% %+.4f, 90%% %+.4f, "
                   "max %+.4f; %td views above +0.02, %td below -0.02",
                   medians.front(), at(0.1), at(0.5), at(0.9), medians.back(), above, below);
+    table += text;
+  }
+  if (e.scale != 1) {
+    std::snprintf(text, sizeof text, "\nthe reconstruction was scaled by %.6g first (--align)", e.scale);
     table += text;
   }
   return table;

@@ -31,6 +31,11 @@ struct SceneEvalOptions {
   double threshold = 0.05;                 // metres
   double voxel_size = 0.01;                // metres
   std::string error_maps;                  // folder for the per-view error maps; "" writes none
+  // For a reconstruction in a model's units against metric ground truth:
+  // "none"; "global", every depth, pose translation and fused point scaled by
+  // the median over the views of median(gt / depth); "median", each view's
+  // depth metrics with its own median(gt / depth), the cloud with the global one.
+  std::string align = "none";
 };
 
 struct DepthRangeEval {
@@ -41,6 +46,7 @@ struct DepthRangeEval {
 };
 
 struct SceneEval {
+  double scale = 1;  // the global scale applied (SceneEvalOptions::align), else 1
   size_t views = 0;
   double mean_abs_rel = 0, mean_a1 = 0;  // unfiltered, mean over views
   double kept_a1 = 0, kept_abs_rel = 0;  // filtered, over all kept pixels with ground truth
