@@ -1226,6 +1226,19 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
     EXPECT_NEAR(scaled.at(field).get<double>(), metric.at(field).get<double>(), 0.01) << field;
   EXPECT_GT(metric.at("f_score").get<double>(), 0.05);
   EXPECT_LT(unaligned.at("mean_a1").get<double>(), 0.05) << "0.05x depth against metres fails every threshold";
+  // --scale 20 (the 0.05x model's metres per unit) makes it metric: it scores
+  // as the metric model does without any alignment, in metres.
+  const Result rescaled = vkdps("reconstruct " + scene + " -o " + path("rescaled") + views + " --scale 20");
+  EXPECT_EQ(rescaled.code, 0);
+  EXPECT_NE(rescaled.output.find("depth planes 0.8272 to 25.64 m plus infinity"), std::string::npos) << rescaled.output;
+  const Result run_rescaled =
+      vkdps("run " + scene + " -o " + path("run_rescaled") + " --method classic --size 192x128 --labels 32 --scale 20");
+  EXPECT_NE(run_rescaled.output.find("depth planes 0.8272 to 25.64 m plus infinity"), std::string::npos)
+      << run_rescaled.output;
+  const auto metric_unaligned = score(path("metric") + " " + metric_scene);
+  const auto rescaled_score = score(path("rescaled") + " " + scene);
+  for (const char* field : {"mean_a1", "kept_a1", "accuracy", "completeness", "f_score"})
+    EXPECT_NEAR(rescaled_score.at(field).get<double>(), metric_unaligned.at(field).get<double>(), 0.01) << field;
   // A --min-depth far beyond the scene (planes from 5.2 m; it lies at 1-2 m) is warned about.
   const Result wrong = vkdps("run " + sample(kSequence) + " -o " + path("wrong") +
                              " --method classic --size 192x128 --labels 32 --min-depth 5 -q");

@@ -127,6 +127,7 @@ struct RunArgs {
   int labels = vkdps::kDefaultLabels;
   float min_depth = vkdps::kDefaultMinDepth;
   bool min_depth_given = false;  // else a COLMAP model's sparse points set it
+  double scale = 0;              // --scale: the model's metres per unit; 0 when not given
   bool quiet = false, also_initial = false;
 };
 
@@ -191,7 +192,8 @@ int cmd_run(const RunArgs& a) {
   int target_w = 0, target_h = 0;
   if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target_w, &target_h);
 
-  const auto scene = vkdps::io::load_scene(a.scene);
+  auto scene = vkdps::io::load_scene(a.scene);
+  if (a.scale > 0) vkdps::io::rescale(scene, a.scale);
   const auto points = vkdps::recon::read_sparse_points(scene);
   auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
   // A COLMAP model lists its images in registration order, which says nothing
@@ -284,11 +286,11 @@ int cmd_run(const RunArgs& a) {
   auto context = std::make_shared<vkdps::Context>(context_options);
   progress.line("device", context->device().name + " (" + context->device().driver + ")");
   // A COLMAP model's units are its own: metres only if its poses are.
-  const std::string unit = scene.format == "colmap" ? "units" : "m";
+  const std::string unit = vkdps::io::depth_unit(scene);
   char planes[200];
   std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
-                a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
-                scene.format == "colmap" ? " (model units)" : " m", sweep.origin.c_str());
+                a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
+                sweep.origin.c_str());
   progress.line("sweep", planes);
 
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
@@ -442,6 +444,10 @@ int main(int argc, char** argv) {
                       "seen by the reference, else 0.5 m as the released model)")
           ->check(kMinDepth);
   run->add_option("--size", run_args.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
+  run->add_option("--scale", run_args.scale,
+                  "metres per unit of a COLMAP model's poses and points: depth comes out in metres (default: in "
+                  "the model's units)")
+      ->check(kPositive);
   run->add_option("--device", run_args.device, "device index or name substring (see vkdps devices)");
   run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
   run->add_flag("-q,--quiet", run_args.quiet, "no progress lines");
@@ -469,6 +475,8 @@ int main(int argc, char** argv) {
                                          "model's sparse points, else 0.5 m)")
                             ->check(kMinDepth);
   reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
+  reconstruct->add_option("--scale", rec.scale, "metres per unit of a COLMAP model (depth and cloud in metres)")
+      ->check(kPositive);
   reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
   add_fusion_options(reconstruct, rec.fusion);

@@ -114,7 +114,9 @@ std::string list_names(const std::vector<SceneView>& views) {
 
 // The numbers of a data line, or nothing for a blank or comment line; '#'
 // starts a comment anywhere, as in np.genfromtxt.
-std::vector<std::string_view> data_tokens(std::string_view line) { return split_fields(line.substr(0, line.find('#'))); }
+std::vector<std::string_view> data_tokens(std::string_view line) {
+  return split_fields(line.substr(0, line.find('#')));
+}
 
 std::array<double, 9> read_demon_intrinsics(const fs::path& path) {
   TextFile file = open_text(path);
@@ -408,6 +410,17 @@ Scene load_scene(const std::string& path) {
          "; a DeMoN scene folder needs both");
   }
   fail(path + ": not a scene folder (expected cam.txt + poses.txt, or sparse/cameras.txt + sparse/images.txt)");
+}
+
+void rescale(Scene& scene, double metres_per_unit) {
+  if (!(std::isfinite(metres_per_unit) && metres_per_unit > 0)) {
+    throw Error(ErrorCode::InvalidArgument,
+                "the scale must be a finite positive number of metres per unit, got " + format_number(metres_per_unit));
+  }
+  for (SceneView& view : scene.views) {
+    for (const int i : {3, 7, 11}) view.pose[i] *= metres_per_unit;
+  }
+  scene.metres_per_unit *= metres_per_unit;
 }
 
 ViewSelection select_views(const Scene& scene, const std::string& ref_name, const std::vector<std::string>& src_names) {

@@ -44,7 +44,20 @@ struct Scene {
   std::string root;
   std::string format;  // "demon" or "colmap"
   std::vector<SceneView> views;
+  // What the file's lengths (translations, sparse points) are multiplied by
+  // (rescale()); a COLMAP model is in metres only once rescaled, a DeMoN
+  // folder always is.
+  double metres_per_unit = 1;
+  bool metric() const { return format == "demon" || metres_per_unit != 1; }
 };
+
+// A scene whose file is in units of `metres_per_unit` metres, made metric: the
+// translations scaled now, sparse points when they are read. Throws
+// InvalidArgument unless it is finite and positive.
+void rescale(Scene& scene, double metres_per_unit);
+
+// "m" for a metric scene, "units" for a model in its own units.
+inline const char* depth_unit(const Scene& scene) { return scene.metric() ? "m" : "units"; }
 
 // Detects the layout of the folder at `path` and loads it. Throws
 // vkdps::Error(InvalidInput) for a missing or unrecognised folder and for

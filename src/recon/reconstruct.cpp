@@ -217,6 +217,7 @@ nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions
           {"method", o.classic ? "classic" : "dpsnet"},
           {"labels", o.labels},
           {"min_depth", o.min_depth},
+          {"scale", o.scale},
           {"width", width},
           {"height", height},
           {"neighbours", o.neighbours},
@@ -275,7 +276,8 @@ int reconstruct(const ReconstructOptions& options) {
   if (!o.size.empty()) io::parse_size_argument(o.size, &width, &height);
 
   // ---- every check of the input, before the device is opened ----------------
-  const io::Scene scene = io::load_scene(o.scene);
+  io::Scene scene = io::load_scene(o.scene);
+  if (o.scale > 0) io::rescale(scene, o.scale);
   if (scene.views.size() < 2) bad_input("scene " + scene.root + " has fewer than two images");
   std::unique_ptr<PairList> given_pairs;
   if (!o.pairs_file.empty()) given_pairs = std::make_unique<PairList>(read_pairs(o.pairs_file, scene.views.size()));
@@ -309,9 +311,10 @@ int reconstruct(const ReconstructOptions& options) {
     if (ranged > 0) {
       o.min_depth = static_cast<float>(min_depth_for({nearest, 0, 0}, o.labels));
       std::snprintf(line, sizeof line,
-                    "depth planes %.4g to %.4g (model units) plus infinity, from the sparse points of %zu of %zu "
+                    "depth planes %.4g to %.4g %s plus infinity, from the sparse points of %zu of %zu "
                     "views (nearest 2nd percentile %.4g)",
-                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth, ranged, refs.size(), nearest);
+                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth,
+                    scene.metric() ? "m" : "(model units)", ranged, refs.size(), nearest);
     } else {
       std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (no sparse points)",
                     o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth);
@@ -445,7 +448,7 @@ int reconstruct(const ReconstructOptions& options) {
       features_reused += result.features_reused;
       features_computed += held.size() - result.features_reused;
       const std::string& name = scene.views[entry.reference].name;
-      write_view_outputs(out, output_stem(name), result, far_limit, scene.format == "colmap" ? "units" : "m");
+      write_view_outputs(out, output_stem(name), result, far_limit, io::depth_unit(scene));
       ++done;
       const double elapsed = seconds_since(loop_start);
       const double eta = elapsed / done * (todo.size() - done);
@@ -487,7 +490,8 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const fs::path out(out_dir);
   const fs::path manifest_path = out / "reconstruct.json";
   const ReconstructionRecord manifest = read_reconstruction_record(manifest_path.string());
-  const io::Scene scene = io::load_scene(manifest.scene);
+  io::Scene scene = io::load_scene(manifest.scene);
+  if (manifest.scale > 0) io::rescale(scene, manifest.scale);
   const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
   const int width = manifest.width, height = manifest.height;
   const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
@@ -610,8 +614,12 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
   try {
     const nlohmann::json manifest = nlohmann::json::parse(read_text(manifest_path));
-    ReconstructionRecord record{
-        manifest.at("scene").get<std::string>(), manifest.at("width").get<int>(), manifest.at("height").get<int>(), {}};
+    ReconstructionRecord record{manifest.at("scene").get<std::string>(),
+                                manifest.at("width").get<int>(),
+                                manifest.at("height").get<int>(),
+                                manifest.value("scale", 0.0),
+                                {}};
+    if (!(record.scale >= 0)) bad_input(manifest_path + ": a negative or NaN scale");
     for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());
     if (record.width < 0 || record.height < 0) bad_input(manifest_path + ": negative width or height");
     return record;

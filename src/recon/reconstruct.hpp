@@ -37,6 +37,10 @@ struct ReconstructOptions {
   // Else a COLMAP model's sparse points set min_depth: the nearest 2nd
   // percentile of the references' point depths (recon::min_depth_for).
   bool min_depth_given = false;
+  // The model's metres per unit (io::rescale): depth maps, cloud and COLMAP
+  // workspace in metres; 0 keeps the model's units. fuse and eval-scene take
+  // it from reconstruct.json.
+  double scale = 0;
   std::string size;  // WIDTHxHEIGHT, empty for native
   int shard_index = 1, shard_count = 1;
   bool quiet = false;
@@ -66,6 +70,7 @@ size_t fuse_output(const std::string& out, const FusionOptions& options, bool qu
 struct ReconstructionRecord {
   std::string scene;               // absolute path of the scene folder
   int width = 0, height = 0;       // the depth maps' size; 0 for each view's own
+  double scale = 0;                // the --scale the scene was read with; 0 for none
   std::vector<std::string> views;  // the references' image names
 };
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path);

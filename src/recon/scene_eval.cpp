@@ -83,7 +83,7 @@ double lower_median(std::vector<float>& values) {
 
 SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
   const fs::path out(out_dir);
-  const io::Scene scene = io::load_scene(scene_dir);
+  io::Scene scene = io::load_scene(scene_dir);
   // Depth maps are found by image name, which another scene may share: the
   // scene must be the one the reconstruction records.
   const fs::path manifest_path = out / "reconstruct.json";
@@ -95,6 +95,8 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
       bad_input(out_dir + " was reconstructed from " + record.scene + " (" + manifest_path.string() + "), not from " +
                 scene_dir + "; evaluate it against the scene it was made from");
     }
+    // In the frame the reconstruction was made in.
+    if (record.scale > 0) io::rescale(scene, record.scale);
   }
   SceneEval eval;
   size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;

@@ -106,6 +106,7 @@ std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
       const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), point.xyz[k]);
       if (status != std::errc() || end != text.data() + text.size() || !std::isfinite(point.xyz[k]))
         file.error("coordinate '" + printable(text, 40) + "' is not a finite number");
+      point.xyz[k] *= scene.metres_per_unit;  // as the scene's translations (io::rescale)
     }
     for (size_t k = 8; k < tokens.size(); k += 2) {
       uint64_t id = 0;
