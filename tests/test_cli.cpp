@@ -1207,8 +1207,7 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
   const std::string scene = scaled_sequence(dir_ / "recon_scene", 0.05);
   const Result r = vkdps("reconstruct " + scene + " -o " + path("recon") + views);
   EXPECT_EQ(r.code, 0);
-  EXPECT_NE(r.output.find("depth planes 0.04136 to 1.282 (model units) plus infinity, from the sparse points of 2 of 2 "
-                          "views"),
+  EXPECT_NE(r.output.find("depth planes per view from the sparse points of 2 of 2 views: nearest planes 0.04136 to "),
             std::string::npos)
       << r.output;
   const std::string metric_scene = scaled_sequence(dir_ / "metric_scene", 1.0);
@@ -1230,7 +1229,9 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
   // as the metric model does without any alignment, in metres.
   const Result rescaled = vkdps("reconstruct " + scene + " -o " + path("rescaled") + views + " --scale 20");
   EXPECT_EQ(rescaled.code, 0);
-  EXPECT_NE(rescaled.output.find("depth planes 0.8272 to 25.64 m plus infinity"), std::string::npos) << rescaled.output;
+  EXPECT_NE(rescaled.output.find("from the sparse points of 2 of 2 views: nearest planes 0.8272 to 0.8324 m"),
+            std::string::npos)
+      << rescaled.output;
   const Result run_rescaled =
       vkdps("run " + scene + " -o " + path("run_rescaled") + " --method classic --size 192x128 --labels 32 --scale 20");
   EXPECT_NE(run_rescaled.output.find("depth planes 0.8272 to 25.64 m plus infinity"), std::string::npos)

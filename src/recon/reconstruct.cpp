@@ -208,11 +208,16 @@ std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructO
   return refs;
 }
 
+// `min_depth_of`: each reference's nearest-plane parameter.
+template <typename MinDepthOf>
 nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions& o, int width, int height,
-                                const std::vector<size_t>& refs) {
+                                const std::vector<size_t>& refs, const MinDepthOf& min_depth_of) {
   nlohmann::ordered_json views = nlohmann::ordered_json::array();
   for (size_t r : refs)
-    views.push_back({{"index", r}, {"name", scene.views[r].name}, {"stem", output_stem(scene.views[r].name)}});
+    views.push_back({{"index", r},
+                     {"name", scene.views[r].name},
+                     {"stem", output_stem(scene.views[r].name)},
+                     {"min_depth", min_depth_of(r)}});
   return {{"scene", fs::absolute(scene.root).lexically_normal().string()},
           {"method", o.classic ? "classic" : "dpsnet"},
           {"labels", o.labels},
@@ -296,31 +301,39 @@ int reconstruct(const ReconstructOptions& options) {
   say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
       std::to_string(refs.size()) + " to reconstruct");
 
-  // One sweep for the scene, so every shard computes the same one.
+  // Each reference's sweep from the points it sees (a reference seeing too
+  // few gets the nearest of the others'); deterministic, so every shard of a
+  // reconstruction computes the same ones.
   const std::vector<SparsePoint> points = read_sparse_points(scene);
+  std::map<size_t, float> view_min_depth;  // references with their own sweep
   if (!o.min_depth_given) {
-    double nearest = INFINITY;
-    size_t ranged = 0;
+    double nearest = INFINITY, farthest = 0;
     for (size_t r : refs) {
       if (const auto range = sparse_depth_range(scene, r, points)) {
-        nearest = std::min(nearest, range->near);
-        ++ranged;
+        view_min_depth[r] = static_cast<float>(min_depth_for(*range, o.labels));
+        nearest = std::min<double>(nearest, view_min_depth[r]);
+        farthest = std::max<double>(farthest, view_min_depth[r]);
       }
     }
-    char line[240];
-    if (ranged > 0) {
-      o.min_depth = static_cast<float>(min_depth_for({nearest, 0, 0}, o.labels));
+    char line[300];
+    const char* unit = scene.metric() ? "m" : "(model units)";
+    if (!view_min_depth.empty()) {
+      o.min_depth = static_cast<float>(nearest);
       std::snprintf(line, sizeof line,
-                    "depth planes %.4g to %.4g %s plus infinity, from the sparse points of %zu of %zu "
-                    "views (nearest 2nd percentile %.4g)",
-                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth,
-                    scene.metric() ? "m" : "(model units)", ranged, refs.size(), nearest);
+                    "depth planes per view from the sparse points of %zu of %zu views: nearest planes %.4g to %.4g %s "
+                    "(farthest finite planes %.4g to %.4g)",
+                    view_min_depth.size(), refs.size(), o.labels * nearest / (o.labels - 1),
+                    o.labels * farthest / (o.labels - 1), unit, o.labels * nearest, o.labels * farthest);
     } else {
       std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (no sparse points)",
                     o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth);
     }
     say(line);
   }
+  auto min_depth_of = [&](size_t view) {
+    const auto it = view_min_depth.find(view);
+    return it == view_min_depth.end() ? o.min_depth : it->second;
+  };
 
   PairList pairs;
   if (given_pairs) {
@@ -337,7 +350,7 @@ int reconstruct(const ReconstructOptions& options) {
   }
 
   const fs::path out(o.out);
-  const std::string manifest_text = manifest(scene, o, width, height, refs).dump(2) + "\n";
+  const std::string manifest_text = manifest(scene, o, width, height, refs, min_depth_of).dump(2) + "\n";
   const fs::path manifest_path = out / "reconstruct.json";
   if (fs::exists(manifest_path) && read_text(manifest_path) != manifest_text)
     bad_argument(o.out + " holds a reconstruction with other settings or views (" + manifest_path.string() +
@@ -415,7 +428,6 @@ int reconstruct(const ReconstructOptions& options) {
 
   size_t done = 0, features_computed = 0, features_reused = 0;
   if (estimator) {
-    const float far_limit = o.labels * o.min_depth;
     const auto loop_start = std::chrono::steady_clock::now();
     for (size_t p : todo) {
       const auto view_start = std::chrono::steady_clock::now();
@@ -423,7 +435,8 @@ int reconstruct(const ReconstructOptions& options) {
       const size_t count = std::min<size_t>(o.neighbours, entry.neighbours.size());
       DepthRequest request;
       request.labels = o.labels;
-      request.min_depth = o.min_depth;
+      request.min_depth = min_depth_of(entry.reference);
+      const float far_limit = o.labels * request.min_depth;
       // The cache may evict while sources are fetched: keep copies of what this request reads.
       std::vector<Loaded> held;
       held.push_back(images.get(entry.reference));
@@ -443,7 +456,7 @@ int reconstruct(const ReconstructOptions& options) {
         }
       }
       const auto result = estimator->run(request);
-      for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, o.min_depth))
+      for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, request.min_depth))
         std::fprintf(stderr, "vkdps: warning: %s: %s\n", scene.views[entry.reference].name.c_str(), warning.c_str());
       features_reused += result.features_reused;
       features_computed += held.size() - result.features_reused;

@@ -34,8 +34,9 @@ struct ReconstructOptions {
   std::string pairs_file;  // --pairs: the neighbours instead of choosing them
   int labels = kDefaultLabels;
   float min_depth = kDefaultMinDepth;
-  // Else a COLMAP model's sparse points set min_depth: the nearest 2nd
-  // percentile of the references' point depths (recon::min_depth_for).
+  // Else a COLMAP model's sparse points set each reference's min_depth from
+  // the depths of the points it sees (recon::min_depth_for); a reference that
+  // sees too few gets the nearest of the others'.
   bool min_depth_given = false;
   // The model's metres per unit (io::rescale): depth maps, cloud and COLMAP
   // workspace in metres; 0 keeps the model's units. fuse and eval-scene take
