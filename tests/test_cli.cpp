@@ -489,6 +489,10 @@ TEST_F(CliTest, RunReplacesItsOutputsAsOneSet) {
     EXPECT_TRUE(std::all_of(sizes.begin(), sizes.end(), [&](const auto& s) { return s == sizes.front(); }))
         << "a mix of old and new outputs after a kill at " << milliseconds << " ms";
   }
+  // The next run removes the staging folders the killed ones left.
+  ASSERT_EQ(vkdps("run " + sample("hololens_00142") + " --method classic -q --size 128x128 -o " + folder).code, 0);
+  for (const auto& entry : fs::directory_iterator(folder))
+    EXPECT_NE(entry.path().filename().string().rfind(".vkdps-staging-", 0), 0u) << entry.path();
 }
 
 // A folder the file system will not create is named with the errno's text,

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 #include <stdlib.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
@@ -218,11 +220,28 @@ TEST(StagedOutputs, ReplacesTheOldSetOnlyWhenCommitted) {
   EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{3}));
   EXPECT_FALSE(fs::exists(out + "/masks/stale.png")) << "the folder is replaced, not merged";
   EXPECT_EQ(std::distance(fs::directory_iterator(out), fs::directory_iterator()), 2);
+  // A staging folder of a process of this host that is gone is removed by the
+  // next set; another host's, which cannot be asked, is left.
+  const pid_t gone = ::fork();
+  if (gone == 0) ::_exit(0);
+  ::waitpid(gone, nullptr, 0);
+  char host[256] = {};
+  ::gethostname(host, sizeof host - 1);
+  std::string here = host;
+  std::replace(here.begin(), here.end(), '-', '_');
+  const std::string abandoned = out + "/.vkdps-staging-" + here + "-" + std::to_string(gone) + "-1";
+  const std::string elsewhere = out + "/.vkdps-staging-otherhost-" + std::to_string(gone) + "-1";
+  fs::create_directories(abandoned);
+  fs::create_directories(elsewhere);
+  write_set(5, true);
+  EXPECT_FALSE(fs::exists(abandoned));
+  EXPECT_TRUE(fs::exists(elsewhere));
+  fs::remove_all(elsewhere);
   // A folder where the set has a file is refused, and nothing moves.
   fs::remove(out + "/fused.ply");
   fs::create_directories(out + "/fused.ply");
   EXPECT_VKDPS_ERROR(write_set(4, true), ErrorCode::InvalidArgument, "is a directory");
-  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{3}));
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{5}));
 }
 
 // A FIFO, a symbolic link or a folder at the path would be replaced by the rename: refused,

@@ -6,6 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <csignal>
+#include <cstdlib>
+#include <string_view>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -76,11 +79,46 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
   }
 }
 
+namespace {
+
+constexpr std::string_view kStagingPrefix = ".vkdps-staging-";
+
+std::string host_name() {
+  char name[256] = {};
+  if (::gethostname(name, sizeof name - 1) != 0) return "host";
+  std::string text = name;
+  std::replace(text.begin(), text.end(), '-', '_');  // '-' separates the fields of the folder's name
+  return text;
+}
+
+// Staging folders of this host whose process is gone (a kill -9 before
+// commit): "<prefix><host>-<pid>-<random>". Another host's (an output folder
+// on a shared file system) are left alone: their processes cannot be asked.
+void remove_abandoned_staging(const std::filesystem::path& folder, const std::string& host) {
+  std::error_code error;
+  for (const auto& entry : std::filesystem::directory_iterator(folder, error)) {
+    const std::string name = entry.path().filename().string();
+    const std::string mine = std::string(kStagingPrefix) + host + "-";
+    if (name.rfind(mine, 0) != 0) continue;
+    const long pid = std::strtol(name.c_str() + mine.size(), nullptr, 10);
+    if (pid > 0 && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) {
+      std::error_code ignored;
+      std::filesystem::remove_all(entry.path(), ignored);
+    }
+  }
+}
+
+}  // namespace
+
 StagedOutputs::StagedOutputs(const std::string& folder) : folder_(folder) {
   std::error_code error;
   std::filesystem::create_directories(folder, error);
   if (error) throw Error(ErrorCode::Io, folder + ": cannot create the folder: " + error.message());
-  staging_ = (std::filesystem::path(folder) / (".vkdps-staging-" + std::to_string(std::random_device{}()))).string();
+  const std::string host = host_name();
+  remove_abandoned_staging(folder, host);
+  staging_ = (std::filesystem::path(folder) / (std::string(kStagingPrefix) + host + "-" + std::to_string(::getpid()) +
+                                               "-" + std::to_string(std::random_device{}())))
+                 .string();
   std::filesystem::create_directory(staging_, error);
   if (error) throw Error(ErrorCode::Io, staging_ + ": cannot create the staging folder: " + error.message());
 }

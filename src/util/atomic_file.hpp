@@ -29,8 +29,9 @@ void check_output_file(const std::string& path);
 // old set is renamed aside, the new one renamed in, the old one removed). Until then nothing in `folder` has
 // changed, and a set never committed (an exception, a full disk) is removed
 // by the destructor. A kill -9 before commit() leaves the old set and the
-// staging folder (".vkdps-staging-*"); only one during the renames themselves
-// (microseconds) can leave a mix of old and new files.
+// staging folder (".vkdps-staging-HOST-PID-N"), which the next StagedOutputs
+// on the same host removes once that process is gone; only a kill during the
+// renames themselves (microseconds) can leave a mix of old and new files.
 class StagedOutputs {
  public:
   // Creates `folder` if needed and the staging folder in it. Throws Error(Io).
