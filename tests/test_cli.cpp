@@ -57,6 +57,12 @@ Result vkdps(const std::string& args, const std::string& environment = "") {
   return r;
 }
 
+// The peak RSS a bounded input may cost the process: the readers' budgets
+// (64 MiB for a pickle, 256 MiB for zip storages) plus the process itself. The
+// same runs peak at 52-339 MiB in the normal build and up to 432 MiB under
+// ASan + UBSan; unbounded, they took 1.3-1.5 GB and more.
+constexpr long kPeakRssMib = 512;
+
 // `vkdps args` as its own process, with the most memory it held.
 struct Measured {
   Result result;
@@ -409,7 +415,6 @@ TEST_F(CliTest, HostileCheckpointsStayInTheirMemoryBudget) {
                 ("/usr/bin/python3 " + source_dir().string() + "/tests/make_hostile_checkpoints.py " + path("hostile"))
                     .c_str()),
             0);
-  constexpr long kPeakRssMib = 400;  // the 64 MiB pickle budget or 256 MiB storage budget, plus the process
   const std::pair<const char*, const char*> kCases[] = {
       {"memo_sets", "MiB of memory after"},
       {"memo_dict_keys", "MiB of memory after"},
@@ -1003,7 +1008,6 @@ std::string png_header_only(uint32_t width, uint32_t height) {
 // about a second and a few hundred MiB, not after decoding every view
 // (7.5-9.5 GB and bad_alloc before).
 TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
-  constexpr long kPeakRssMib = 400;
   WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
   Measured m = vkdps_measured("reconstruct " + sample(kSequence) + " -o " + path("out") + " --weights " +
                               path("random.vkdpsw") + " --size 8192x8192 -q");
@@ -1029,7 +1033,6 @@ TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
 // by name rather than blocking forever, a device rather than read to
 // bad_alloc, and a points3D.txt without newlines at its line cap.
 TEST_F(CliTest, TextInputsAreBoundedAndRegular) {
-  constexpr long kPeakRssMib = 400;
   const std::string base = " -o " + path("out") + " --method classic" + kSmall;
   ASSERT_EQ(::mkfifo(path("fifo").c_str(), 0600), 0);
   expect_error(vkdps("reconstruct " + sample(kSequence) + base + " --pairs " + path("fifo")), 2,
