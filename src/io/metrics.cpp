@@ -151,9 +151,9 @@ std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, do
     farthest += index < 1.5;
   }
   if (nan > 0) {
-    throw Error(ErrorCode::InvalidInput, "the forward gave NaN depth at " + std::to_string(nan) + " of " +
-                                             std::to_string(depth.values.size()) +
-                                             " pixels: a value inside it was not finite (weights or input out of range)");
+    throw Error(ErrorCode::InvalidInput,
+                "the forward gave NaN depth at " + std::to_string(nan) + " of " + std::to_string(depth.values.size()) +
+                    " pixels: a value inside it was not finite (weights or input out of range)");
   }
   std::vector<std::string> warnings;
   if (valid > 1 && lowest == highest) {

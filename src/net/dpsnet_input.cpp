@@ -72,15 +72,16 @@ void validate_view(const ViewInput& v, size_t index) {
   }
   if (std::fabs(k(0, 2) - v.width / 2.0) > v.width || std::fabs(k(1, 2) - v.height / 2.0) > v.height) {
     throw Error(ErrorCode::InvalidArgument, name + ": the principal point (" + std::to_string(k(0, 2)) + ", " +
-                                                std::to_string(k(1, 2)) + ") lies more than an image away from its centre");
+                                                std::to_string(k(1, 2)) +
+                                                ") lies more than an image away from its centre");
   }
   for (int i = 0; i < 12; ++i)
     if (!std::isfinite(v.pose[i]))
       throw Error(ErrorCode::InvalidArgument, name + ": pose entry " + std::to_string(i) + " is not finite");
   for (const int i : {3, 7, 11}) {
     if (std::fabs(v.pose[i]) > kMaxTranslation) {
-      throw Error(ErrorCode::InvalidArgument, name + ": pose translation " + std::to_string(v.pose[i]) +
-                                                  " is beyond " + std::to_string(kMaxTranslation) + " (metres)");
+      throw Error(ErrorCode::InvalidArgument, name + ": pose translation " + std::to_string(v.pose[i]) + " is beyond " +
+                                                  std::to_string(kMaxTranslation) + " (metres)");
     }
   }
   Eigen::Matrix3d r;
@@ -117,11 +118,12 @@ void validate_input(const DpsnetInput& input) {
     const double focal = std::max(input.reference.K[0], input.reference.K[4]);
     const double parallax = focal * baseline / input.min_depth;
     if (!(parallax >= kMinSweepParallax)) {
-      throw Error(ErrorCode::InvalidArgument,
-                  view_name(i + 1) + ": its centre is " + std::to_string(baseline) +
-                      " m from the reference's, so from the nearest plane (" + std::to_string(input.min_depth) +
-                      " m) to infinity it moves " + std::to_string(parallax) + " px, less than " +
-                      std::to_string(kMinSweepParallax) + ": no depth can be told apart (choose a source farther away)");
+      throw Error(ErrorCode::InvalidArgument, view_name(i + 1) + ": its centre is " + std::to_string(baseline) +
+                                                  " m from the reference's, so from the nearest plane (" +
+                                                  std::to_string(input.min_depth) + " m) to infinity it moves " +
+                                                  std::to_string(parallax) + " px, less than " +
+                                                  std::to_string(kMinSweepParallax) +
+                                                  ": no depth can be told apart (choose a source farther away)");
     }
   }
 }

@@ -9,12 +9,12 @@
 
 namespace vkdps {
 
-TextFile::TextFile(const std::string& path, TextLimits limits, const std::string& what)
-    : path_(path), limits_(limits) {
+TextFile::TextFile(const std::string& path, TextLimits limits, const std::string& what) : path_(path), limits_(limits) {
   const uint64_t size = regular_file_size(path);
   if (size > limits.max_file_bytes) {
     throw Error(ErrorCode::InvalidInput, path + ": " + std::to_string(size) + " bytes is more than the " +
-                                             std::to_string(limits.max_file_bytes >> 20) + " MiB " + what + " may have");
+                                             std::to_string(limits.max_file_bytes >> 20) + " MiB " + what +
+                                             " may have");
   }
   in_.open(path, std::ios::binary);
   if (!in_) throw Error(ErrorCode::InvalidInput, path + ": cannot open: " + std::strerror(errno));
