@@ -214,11 +214,7 @@ int cmd_run(const RunArgs& a) {
   }
   const Sweep sweep = choose_sweep(a, scene, selection.reference, points);
   if (!chosen.empty() && a.sources.empty()) {
-    std::vector<vkdps::recon::ViewSize> sizes;
-    for (const auto& view : scene.views) {
-      const vkdps::io::ImageSize size = vkdps::io::read_image_size(view.image_path);
-      sizes.push_back({size.width, size.height, view.K});
-    }
+    const auto sizes = vkdps::recon::view_sizes(scene, target_w, target_h);
     vkdps::recon::ViewSelectionOptions options;
     options.min_depth = a.labels * static_cast<double>(sweep.min_depth) / (a.labels - 1);
     options.max_depth = a.labels * static_cast<double>(sweep.min_depth);
@@ -312,12 +308,11 @@ int cmd_run(const RunArgs& a) {
   const std::string& staging = outputs.staging();
   const float far_limit = a.labels * min_depth;
   const auto& ref_view = scene.views[order[0]];
-  write_outputs(staging, "depth", to_output(result.depth, far_limit), ref_view, intrinsics[0], images[0], unit,
-                progress);
+  const vkdps::DepthMap depth = to_output(result.depth, far_limit);
+  write_outputs(staging, "depth", depth, ref_view, intrinsics[0], images[0], unit, progress);
   vkdps::DepthMap confidence = result.confidence;
-  const auto written = to_output(result.depth, far_limit);
   for (size_t i = 0; i < confidence.values.size(); ++i)
-    if (written.values[i] == 0) confidence.values[i] = 0;
+    if (depth.values[i] == 0) confidence.values[i] = 0;
   const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);

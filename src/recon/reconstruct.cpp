@@ -103,25 +103,6 @@ class ImageCache {
   size_t bytes_ = 0;
 };
 
-// Each view's size and intrinsics at the depth maps' size (`width` x `height`,
-// or its own when 0), from the image headers alone: nothing is decoded, so a
-// scene whose images or --size cannot run is refused in seconds.
-std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height) {
-  std::vector<ViewSize> sizes;
-  for (const io::SceneView& v : scene.views) {
-    const io::ImageSize own = io::read_image_size(v.image_path);
-    io::check_image_size(v, own.width, own.height);
-    if (width > 0 && (own.width != width || own.height != height)) {
-      sizes.push_back({width, height,
-                       net::scale_intrinsics(v.K, static_cast<double>(width) / own.width,
-                                             static_cast<double>(height) / own.height)});
-    } else {
-      sizes.push_back({own.width, own.height, v.K});
-    }
-  }
-  return sizes;
-}
-
 std::string output_stem(const std::string& name) { return fs::path(name).replace_extension("").string(); }
 
 std::vector<std::string> view_outputs(const fs::path& out, const std::string& stem) {

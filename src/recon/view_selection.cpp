@@ -8,6 +8,8 @@
 #include <map>
 #include <string_view>
 
+#include "io/image.hpp"
+#include "net/dpsnet_input.hpp"
 #include "util/text.hpp"
 #include "util/text_file.hpp"
 #include "vkdps/error.hpp"
@@ -84,6 +86,22 @@ double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptio
 }
 
 }  // namespace
+
+std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height) {
+  std::vector<ViewSize> sizes;
+  for (const io::SceneView& v : scene.views) {
+    const io::ImageSize own = io::read_image_size(v.image_path);
+    io::check_image_size(v, own.width, own.height);
+    if (width > 0 && (own.width != width || own.height != height)) {
+      sizes.push_back({width, height,
+                       net::scale_intrinsics(v.K, static_cast<double>(width) / own.width,
+                                             static_cast<double>(height) / own.height)});
+    } else {
+      sizes.push_back({own.width, own.height, v.K});
+    }
+  }
+  return sizes;
+}
 
 std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
   const std::filesystem::path path = std::filesystem::path(scene.root) / "sparse" / "points3D.txt";

@@ -57,6 +57,13 @@ struct ViewSize {
   std::array<double, 9> K{};
 };
 
+// Each view's size and intrinsics at the depth maps' size (`width` x `height`,
+// or its own when 0), from the image headers alone: nothing is decoded, so a
+// scene whose images or --size cannot run is refused in seconds. Throws
+// InvalidInput naming an image that is missing, not a JPEG or PNG, too large,
+// or not of its camera's size.
+std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height);
+
 // Sparse points of a COLMAP model: per point, the indices (into scene.views)
 // of the images that see it, and its position. Empty when sparse/points3D.txt
 // is absent or lists no point. Throws InvalidInput naming the file and line for
