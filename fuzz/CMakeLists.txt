@@ -37,6 +37,7 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/util/text.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_architecture.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_weights.cpp
+  ${VKDPS_ROOT}/src/net/dpsnet_input.cpp
   ${VKDPS_ROOT}/src/util/atomic_file.cpp
   ${VKDPS_ROOT}/src/io/depth_io.cpp
   ${VKDPS_ROOT}/src/io/image.cpp
