@@ -131,6 +131,7 @@ vkdps_layer(vkdps_net OBJECT
   src/net/dpsnet_architecture.cpp
   src/net/dpsnet_weights.cpp
   src/net/dpsnet_input.cpp
+  src/net/random_weights.cpp
   src/net/device_weights.cpp
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
@@ -214,6 +215,10 @@ if(VKDPS_BUILD_TESTS)
     message(STATUS "GoogleTest not found: the test suite is not built (scripts/install_deps.sh --test installs it)")
     set(VKDPS_BUILD_TESTS OFF)
   endif()
+endif()
+option(VKDPS_BUILD_PYTHON "Build the Python module (needs pybind11-dev)" ON)
+if(VKDPS_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()
 option(VKDPS_BUILD_EXAMPLES "Build the examples" ON)
 if(VKDPS_BUILD_EXAMPLES)

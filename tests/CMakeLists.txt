@@ -89,11 +89,9 @@ add_test(NAME install_consumer COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install_
 set_tests_properties(install_consumer PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                                  FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
-# A random-weights file for the tests and examples that need one without PyTorch.
-add_executable(make_random_weights make_random_weights.cpp)
-target_include_directories(make_random_weights PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_SOURCE_DIR}/tests)
-target_link_libraries(make_random_weights PRIVATE vkdps_core)
-add_test(NAME make_random_weights COMMAND make_random_weights ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw)
+# A random-weights file for the tests and examples that need one without PyTorch,
+# made as a user makes one.
+add_test(NAME make_random_weights COMMAND vkdps make-weights --random ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw)
 set_tests_properties(make_random_weights PROPERTIES FIXTURES_SETUP random_weights)
 
 if(VKDPS_BUILD_EXAMPLES)
@@ -122,3 +120,12 @@ vkdps_add_test(test_recon test_recon.cpp)
 # vkdps::Error(OutOfMemory) or success, never another exception (this binary
 # replaces the global operator new).
 vkdps_add_test(test_host_allocation test_host_allocation.cpp)
+
+# The Python module (python/), with pytest, under the validation layer.
+if(TARGET vkdps_python)
+  add_test(NAME python_module COMMAND ${VKDPS_PYTHON} -m pytest -q -p no:cacheprovider
+                                      ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python_module PROPERTIES
+    ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT};PYTHONPATH=${VKDPS_PYTHON_DIR};VKDPS_CLI=$<TARGET_FILE:vkdps>"
+    FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
+endif()

@@ -8,7 +8,7 @@
 #include <thread>
 #include <unistd.h>
 
-#include "random_weights.hpp"
+#include "net/random_weights.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace vkdps::testing {
@@ -46,7 +46,7 @@ class ApiTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     path_ = (std::filesystem::temp_directory_path() / ("vkdps_api_" + std::to_string(::getpid()) + ".vkdpsw")).string();
-    WeightsFile::save(path_, WeightsHeader{}, random_dpsnet_weights(9).tensors(), false);
+    WeightsFile::save(path_, WeightsHeader{}, net::random_dpsnet_weights(9).tensors(), false);
   }
   static void TearDownTestSuite() { std::filesystem::remove(path_); }
   static std::string path_;

@@ -28,7 +28,7 @@
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "net/dpsnet_input.hpp"
-#include "random_weights.hpp"
+#include "net/random_weights.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"
 #include "source_dir.hpp"
@@ -231,7 +231,7 @@ TEST_F(CliTest, ClassicOnDemonSceneMeetsQualityTarget) {
   auto e = vkdps("eval " + path("out/depth.npy") + " " + sample("mvs_test_00000/0000.npy") + " --json");
   ASSERT_EQ(e.code, 0);
   auto m = parse_metrics(e.output);
-  // The figures the README states (abs_rel 0.1426, a1 0.7987 since the depth is
+  // The figures the README states (abs_rel 0.1429, a1 0.7984 since the depth is
   // the parabola-refined peak label; 0.1666 / 0.7705 with the soft-argmin), with a
   // margin for other devices' rounding only.
   EXPECT_LE(m.abs_rel, 0.146);
@@ -307,7 +307,7 @@ TEST_F(CliTest, ColmapSceneWithAZoomedSourceCamera) {
 }
 
 TEST_F(CliTest, DpsnetWithRandomWeightsAndInitialDepth) {
-  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   auto r = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --weights " + path("random.vkdpsw") +
                  " --size 160x128 --labels 8 --also-initial");
   ASSERT_EQ(r.code, 0);
@@ -561,14 +561,14 @@ void expect_error(const Result& r, int code, const std::string& fragment) {
 // overflow inside the forward and give one depth too, are refused by name.
 TEST_F(CliTest, WeightsThatGiveNoDepthAreReported) {
   const std::string run = "run " + sample("hololens_00142") + " --size 128x128 --labels 16 -o " + path("out") + " -q";
-  std::vector<WeightTensor> zero = random_dpsnet_weights(5).tensors();
+  std::vector<WeightTensor> zero = net::random_dpsnet_weights(5).tensors();
   for (auto& tensor : zero) std::fill(tensor.values.begin(), tensor.values.end(), 0.0f);
   WeightsFile::save(path("zero.vkdpsw"), WeightsHeader{}, zero, false);
   const Result r = vkdps(run + " --weights " + path("zero.vkdpsw"));
   EXPECT_EQ(r.code, 0);
   EXPECT_NE(r.output.find("vkdps: warning: every valid pixel has the same depth"), std::string::npos) << r.output;
 
-  std::vector<WeightTensor> scaled = random_dpsnet_weights(5).tensors();
+  std::vector<WeightTensor> scaled = net::random_dpsnet_weights(5).tensors();
   for (auto& tensor : scaled)
     for (float& value : tensor.values) value *= 1e12f;
   WeightsFile::save(path("scaled.vkdpsw"), WeightsHeader{}, scaled, false);
@@ -579,7 +579,7 @@ TEST_F(CliTest, WeightsThatGiveNoDepthAreReported) {
   // Scaled by 1e5 the weights pass that bound but still overflow float32 in
   // the forward; the activations' max(x, 0) turns the overflow into zeros, so
   // the map is one depth again: said, not silent.
-  std::vector<WeightTensor> overflowing = random_dpsnet_weights(5).tensors();
+  std::vector<WeightTensor> overflowing = net::random_dpsnet_weights(5).tensors();
   for (auto& tensor : overflowing)
     for (float& value : tensor.values) value *= 1e5f;
   WeightsFile::save(path("overflowing.vkdpsw"), WeightsHeader{}, overflowing, false);
@@ -922,7 +922,7 @@ TEST_F(CliTest, ReconstructClassicSequence) {
 // Shards 1/2 and 2/2 then `vkdps fuse` write what one run writes, byte for
 // byte, with DPSNet (random weights).
 TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
-  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   const std::string args = " --weights " + path("random.vkdpsw") +
                            " --size 192x128 --labels 16 --views 00150.png "
                            "00152.png 00154.png --quiet";
@@ -1008,7 +1008,7 @@ std::string png_header_only(uint32_t width, uint32_t height) {
 // about a second and a few hundred MiB, not after decoding every view
 // (7.5-9.5 GB and bad_alloc before).
 TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
-  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   Measured m = vkdps_measured("reconstruct " + sample(kSequence) + " -o " + path("out") + " --weights " +
                               path("random.vkdpsw") + " --size 8192x8192 -q");
   EXPECT_EQ(m.result.code, 1);
@@ -1165,7 +1165,7 @@ std::string scaled_sequence(const fs::path& to, double scale) {
 // default reference is the view that sees the most points, not the first
 // registered, and its sources its best neighbours.
 TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
-  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+  WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   for (const std::string& method : {std::string(" --method classic"), " --weights " + path("random.vkdpsw")}) {
     std::vector<float> metric;
     for (const double scale : {1.0, 0.05, 20.0}) {

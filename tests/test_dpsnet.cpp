@@ -4,7 +4,7 @@
 
 #include "gpu_test.hpp"
 #include "net/dpsnet_vulkan.hpp"
-#include "random_weights.hpp"
+#include "net/random_weights.hpp"
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 #include "vkdps/error.hpp"
@@ -60,7 +60,7 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
 }
 
 TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
-  WeightsFile weights = random_dpsnet_weights(42);
+  WeightsFile weights = net::random_dpsnet_weights(42);
   net::DeviceWeights device_weights(gpu(), weights);
   net::DpsnetVulkan vulkan(gpu(), device_weights);
   Scene scene = make_scene(130, 150, 2, 10, 3);

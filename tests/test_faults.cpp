@@ -12,7 +12,7 @@
 #include "net/dpsnet_vulkan.hpp"
 #include "ops/op_context.hpp"
 #include "ops/copy_strided.hpp"
-#include "random_weights.hpp"
+#include "net/random_weights.hpp"
 #include "shaders/copy_strided.hpp"
 #include "vk/fault_injection.hpp"
 #include "vkdps/error.hpp"
@@ -57,7 +57,7 @@ class FaultTest : public GpuTest {
 };
 
 TEST_F(FaultTest, OversizedForwardIsRefusedBeforeAllocating) {
-  static WeightsFile weights = random_dpsnet_weights(1);
+  static WeightsFile weights = net::random_dpsnet_weights(1);
   net::DeviceWeights device_weights(gpu(), weights);
   net::DpsnetVulkan net(gpu(), device_weights);
   const size_t before = gpu().allocator().allocated_bytes();
@@ -95,7 +95,7 @@ std::string failed_call(const std::string& message) {
 // that its command pool, command buffer, fence, descriptor pools and query pool
 // are created inside the armed forward. Returns the Vulkan calls that failed.
 std::set<std::string> fail_everywhere(vk::Fault fault, ErrorCode code) {
-  static WeightsFile weights = random_dpsnet_weights(2);
+  static WeightsFile weights = net::random_dpsnet_weights(2);
   net::DeviceWeights device_weights(gpu(), weights);
   net::DpsnetOptions options;
   options.stage_timings = true;

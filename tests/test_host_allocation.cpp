@@ -23,7 +23,7 @@
 #include <typeinfo>
 #include <vector>
 
-#include "random_weights.hpp"
+#include "net/random_weights.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace {
@@ -254,7 +254,7 @@ class HostAllocation : public ::testing::Test {
   static void SetUpTestSuite() {
     path_ =
         (std::filesystem::temp_directory_path() / ("vkdps_alloc_" + std::to_string(::getpid()) + ".vkdpsw")).string();
-    WeightsFile::save(path_, WeightsHeader{}, random_dpsnet_weights(5).tensors(), false);
+    WeightsFile::save(path_, WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   }
   static void TearDownTestSuite() { std::filesystem::remove(path_); }
   static std::string path_;

@@ -204,9 +204,13 @@ std::vector<uint8_t> synthetic_rgb(int w, int h, double shift) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc != 2) {
-    std::fprintf(stderr, "usage: embed WEIGHTS.vkdpsw\n");
-    return 2;
+  const bool help = argc == 2 && (std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0);
+  if (argc != 2 || help) {
+    std::fprintf(help ? stdout : stderr,
+                 "usage: embed WEIGHTS.vkdpsw\n"
+                 "Runs DPSNet inside an application's own Vulkan device on synthetic RGBA8 images\n"
+                 "(make weights with `vkdps make-weights --random FILE`).\n");
+    return help ? 0 : 2;
   }
   try {
     const int w = 160, h = 128;

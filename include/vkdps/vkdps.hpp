@@ -189,8 +189,13 @@ struct DepthResult {
   std::vector<std::pair<std::string, double>> stage_seconds;
 };
 
-// Called from run() with a stage name and the seconds since run() started.
-using ProgressCallback = std::function<void(const std::string& stage, double seconds)>;
+// Called from run() as each stage of the forward completes on the device, with
+// the stage's name and the fraction of the forward done by then (its share of
+// the multiply-adds), increasing to 1 at the last call. DPSNet's stages are
+// those of DepthResult::stage_seconds, "cost volume" and "3d network" once per
+// source view (a device without timestamp queries reports only the last);
+// the classic method's "prepare" (host) and "sweep and filtering".
+using ProgressCallback = std::function<void(const std::string& stage, double fraction)>;
 
 class Submission;
 

@@ -281,7 +281,10 @@ DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const Progres
     options.stage_timings = static_cast<bool>(progress) && context->gpu_->device().timestamps_supported();
     record_forward(
         request, options, [](vk::CommandRecorder& r) { r.begin(); },
-        [](vk::CommandRecorder& r) { r.submit_and_wait(); });
+        [this](vk::CommandRecorder& r) {
+          r.submit();
+          dpsnet->wait(r);
+        });
     return finish();
   }
   if (request.initial_depth)

@@ -1,6 +1,7 @@
 // vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp), the
 // file-format libraries (src/io, src/weights) and the camera geometry of
-// net/dpsnet_input.hpp (scale_intrinsics).
+// net/dpsnet_input.hpp (scale_intrinsics), and net/random_weights.hpp for
+// make-weights.
 //
 // Exit codes: 0 success, 2 bad input or arguments, 1 runtime failure (no
 // device, out of memory, device lost, I/O).
@@ -26,6 +27,7 @@
 #include "recon/view_selection.hpp"
 #include "vkdps/vkdps.hpp"
 #include "net/dpsnet_weights.hpp"
+#include "net/random_weights.hpp"
 #include "weights/checkpoint_conversion.hpp"
 #include "weights/weights_file.hpp"
 
@@ -119,6 +121,18 @@ int cmd_convert(const std::string& checkpoint, const std::string& output, bool f
   return 0;
 }
 
+// ---------------------------------------------------------------- make-weights
+
+int cmd_make_random_weights(const std::string& output, uint32_t seed, bool fp16) {
+  vkdps::check_output_file(output);
+  const auto tensors = vkdps::net::random_dpsnet_weights(seed).tensors();
+  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
+  vkdps::write_file_atomically(output, file);
+  std::printf("wrote %s: random DPSNet weights (seed %u), %s bytes (%s); useless for depth\n", output.c_str(), seed,
+              with_commas(file.size()).c_str(), fp16 ? "float16" : "float32");
+  return 0;
+}
+
 // ---------------------------------------------------------------- run
 
 struct RunArgs {
@@ -158,11 +172,8 @@ Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t refer
                            : "the metric default"};
 }
 
-// Pixels beyond the farthest finite plane (label 1, at labels * min_depth)
-// regress towards the plane at infinity: they are marked invalid (0).
 vkdps::DepthMap to_output(vkdps::DepthMap out, float far_limit) {
-  for (auto& v : out.values)
-    if (!std::isfinite(v) || v <= 0 || v > far_limit) v = 0;
+  vkdps::io::mask_invalid_depth(out, nullptr, far_limit);
   return out;
 }
 
@@ -291,7 +302,9 @@ int cmd_run(const RunArgs& a) {
 
   auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
-  auto result = estimator.run(request, [&](const std::string& stage, double) { progress.line(stage); });
+  auto result = estimator.run(request, [&](const std::string& stage, double fraction) {
+    progress.line(stage, std::to_string(static_cast<int>(std::lround(100 * fraction))) + "% of the forward done");
+  });
   for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, a.labels, min_depth))
     std::fprintf(stderr, "vkdps: warning: %s\n", warning.c_str());
   // The forward is one submission, so its stages are reported with their
@@ -308,11 +321,10 @@ int cmd_run(const RunArgs& a) {
   const std::string& staging = outputs.staging();
   const float far_limit = a.labels * min_depth;
   const auto& ref_view = scene.views[order[0]];
-  const vkdps::DepthMap depth = to_output(result.depth, far_limit);
-  write_outputs(staging, "depth", depth, ref_view, intrinsics[0], images[0], unit, progress);
+  vkdps::DepthMap depth = result.depth;
   vkdps::DepthMap confidence = result.confidence;
-  for (size_t i = 0; i < confidence.values.size(); ++i)
-    if (depth.values[i] == 0) confidence.values[i] = 0;
+  vkdps::io::mask_invalid_depth(depth, &confidence, far_limit);
+  write_outputs(staging, "depth", depth, ref_view, intrinsics[0], images[0], unit, progress);
   const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
@@ -420,6 +432,15 @@ int main(int argc, char** argv) {
   convert->add_option("CHECKPOINT", checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")->required();
   convert->add_option("-o,--output", converted, "output weights file")->required();
   convert->add_flag("--fp16", fp16, "store weights as float16");
+
+  auto* make_weights = app.add_subcommand(
+      "make-weights", "Write DPSNet weights with random values: useless for depth, for plumbing and benchmarks");
+  std::string random_output;
+  uint32_t seed = 11;
+  bool random_fp16 = false;
+  make_weights->add_option("--random", random_output, "the weights file to write (random values)")->required();
+  make_weights->add_option("--seed", seed, "the random generator's seed (the same seed, the same file)");
+  make_weights->add_flag("--fp16", random_fp16, "store weights as float16");
 
   RunArgs run_args;
   auto* run = app.add_subcommand("run", "Estimate the reference view's depth for a scene");
@@ -531,6 +552,7 @@ int main(int argc, char** argv) {
     try {
       if (app.got_subcommand("devices")) return cmd_devices();
       if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
+      if (app.got_subcommand("make-weights")) return cmd_make_random_weights(random_output, seed, random_fp16);
       if (app.got_subcommand("run")) {
         run_args.min_depth_given = run_min_depth->count() > 0;
         return cmd_run(run_args);

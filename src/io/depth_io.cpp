@@ -178,6 +178,14 @@ std::string depth_label(double depth, const std::string& unit) {
 
 }  // namespace
 
+void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit) {
+  for (size_t i = 0; i < depth.values.size(); ++i) {
+    float& d = depth.values[i];
+    if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
+    if (confidence && d == 0) confidence->values[i] = 0;
+  }
+}
+
 void write_depth_npy(const std::string& path, const DepthMap& depth) {
   check_depth(depth, path);
   write_npy_f32(path, {size_t(depth.height), size_t(depth.width)}, depth.values.data());

@@ -17,16 +17,16 @@ namespace {
 
 // Grey levels in [0, 1] of an RGB8 image, resized to w x h (area averaging).
 cv::Mat grey_image(const ViewInput& view, int w, int h) {
-  cv::Mat grey, grey_f, resized;
-  if (view.rgb) {
-    cv::cvtColor(cv::Mat(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb)), grey, cv::COLOR_RGB2GRAY);
-    grey.convertTo(grey_f, CV_32F, 1.0 / 255.0);
-  } else {
-    cv::cvtColor(cv::Mat(view.height, view.width, CV_32FC3, const_cast<float*>(view.rgb_f32)), grey,
-                 cv::COLOR_RGB2GRAY);
-    grey_f = grey / 255.0f;
-  }
-  cv::resize(grey_f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+  // 8-bit pixels become float before the grey conversion, so that they give
+  // the grey levels (and the depth) that the same values as float pixels give.
+  cv::Mat rgb_f, grey, resized;
+  if (view.rgb)
+    cv::Mat(view.height, view.width, CV_8UC3, const_cast<uint8_t*>(view.rgb)).convertTo(rgb_f, CV_32FC3);
+  else
+    rgb_f = cv::Mat(view.height, view.width, CV_32FC3, const_cast<float*>(view.rgb_f32));
+  cv::cvtColor(rgb_f, grey, cv::COLOR_RGB2GRAY);
+  grey /= 255.0f;
+  cv::resize(grey, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
   return resized;
 }
 
@@ -78,9 +78,8 @@ void ClassicStereo::check_fits(int height, int width) const {
 ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
                                   const std::function<void(const std::string&, double)>& progress) {
   validate_input(input);
-  const auto start = std::chrono::steady_clock::now();
-  auto report = [&](const char* stage) {
-    if (progress) progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  auto report = [&](const char* stage, double fraction) {
+    if (progress) progress(stage, fraction);
   };
   const int H = input.reference.height, W = input.reference.width;
   const int h = std::max(1, H / options_.downscale), w = std::max(1, W / options_.downscale);
@@ -118,7 +117,9 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   auto span = [](const vk::Buffer& buf, size_t count) { return ops::DeviceSpan{buf.handle(), 0, count}; };
   const ops::DeviceSpan greys_span = span(grey_buf, greys.size()), stats_span = span(stats_buf, stats.size());
   const ops::DeviceSpan guide_span = stats_span.sub(0, plane);
-  report("prepare");
+  // The host's part before the one submission: a small share of the time
+  // (0.03 of 3.0 s at 640 x 480 on lavapipe, AMD EPYC, 2026-12-20).
+  report("prepare", 0.01);
 
   vk::CommandRecorder recorder(gpu_.device());
   ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
@@ -172,7 +173,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   regression.peak = true;
   ops::record_depth_regression(ctx, regression);
   recorder.submit_and_wait();
-  report("cost volume, filtering and regression");
+  report("sweep and filtering", 1.0);
 
   ClassicOutputs out;
   out.height = H;

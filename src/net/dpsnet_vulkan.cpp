@@ -190,7 +190,6 @@ struct DpsnetVulkan::Workspace {
   std::vector<ops::ConvWork> mark_work;  // the conv work recorded between a mark and the one before
   double transfer_seconds = 0;
   int features_reused = 0;
-  std::chrono::steady_clock::time_point start;
 
   void allocate(GpuContext& gpu, const MemoryPlan& plan) {
     context_chunk = plan.context_chunk;
@@ -593,12 +592,40 @@ DpsnetOutputs DpsnetVulkan::run(const DpsnetInput& input, const DpsnetOptions& o
   recorder_->begin();
   record(input, options, *recorder_, nullptr);
   try {
-    recorder_->submit_and_wait();
+    recorder_->submit();
+    wait(*recorder_);
   } catch (...) {
     discard();
     throw;
   }
   return collect();
+}
+
+void DpsnetVulkan::wait(vk::CommandRecorder& recorder) {
+  if (!workspace_) throw Error(ErrorCode::InvalidArgument, "wait() before any forward was recorded");
+  const Workspace& ws = *workspace_;
+  const auto& progress = ws.options.progress;
+  if (!progress) {
+    recorder.wait();
+    return;
+  }
+  // Each stage's share: its multiply-adds, and one more so that stages
+  // without convolutions count too.
+  std::vector<double> done_after(ws.marks.size());
+  double total = 0;
+  for (size_t i = 0; i < ws.marks.size(); ++i) done_after[i] = total += ws.mark_work[i].algorithm_macs + 1;
+  size_t reported = 0;
+  auto report_until = [&](size_t completed) {
+    for (; reported < completed; ++reported) progress(ws.marks[reported], done_after[reported] / total);
+  };
+  constexpr uint64_t kPollNs = 50'000'000;
+  if (ws.timestamps) {
+    const auto written = static_cast<uint32_t>(ws.marks.size() + 1);  // the start, then one a stage
+    while (!recorder.wait_for(kPollNs)) report_until(std::max<uint32_t>(ws.timestamps->available(written), 1) - 1);
+  } else {
+    recorder.wait();
+  }
+  report_until(ws.marks.size());
 }
 
 void DpsnetVulkan::discard() {
@@ -625,11 +652,6 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   workspace_ = std::make_unique<Workspace>();
   Workspace& ws = *workspace_;
   ws.options = options;
-  ws.start = std::chrono::steady_clock::now();
-  auto progress = [&](const char* stage) {
-    if (options.progress)
-      options.progress(stage, std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
-  };
   ws.H = input.reference.height;
   ws.W = input.reference.width;
   ws.h4 = feature_size(ws.H);
@@ -645,7 +667,6 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   if (options.stage_timings) forward.start_timestamps();
   forward.look_up_feature_cache();
   forward.upload_inputs();
-  progress("upload");
   for (int v = 0; v <= views; ++v) forward.extract_features(v);
   forward.mark("features");
   forward.split_reference_parts();
@@ -660,7 +681,6 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   forward.regression();
   forward.mark("regression");
   if (target) forward.copy_depth_to(*target);
-  progress("recorded");
 }
 
 DpsnetOutputs DpsnetVulkan::collect() {
@@ -705,8 +725,6 @@ DpsnetOutputs DpsnetVulkan::collect() {
     if (e.forward == feature_cache_->forward) e.complete = true;
   out.transfer_seconds =
       ws.transfer_seconds + std::chrono::duration<double>(std::chrono::steady_clock::now() - download_start).count();
-  if (ws.options.progress)
-    ws.options.progress("download", std::chrono::duration<double>(std::chrono::steady_clock::now() - ws.start).count());
   workspace_.reset();  // the forward is complete: give its device memory back
   return out;
 }

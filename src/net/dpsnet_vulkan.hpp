@@ -17,8 +17,10 @@ namespace vkdps::net {
 struct DpsnetOptions {
   bool initial_depth = false;  // also regress depth from the cost volume before aggregation
   bool volumes = false;        // also return the initial and refined cost volumes
-  // Called with a stage name and the seconds since run() started.
-  std::function<void(const std::string& stage, double seconds)> progress;
+  // run(): called as the device completes each stage (with stage_timings, from
+  // its timestamp), with the stage's name and the share of the forward's
+  // multiply-adds done by then; without stage_timings once, at the end.
+  std::function<void(const std::string& stage, double fraction)> progress;
   // Measure each stage's device time with timestamp queries (see stage_seconds).
   bool stage_timings = false;
 };
@@ -63,6 +65,10 @@ class DpsnetVulkan {
   // until the caller submits. The buffers live until the next record().
   void record(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
               const DepthTarget* target);
+  // Waits for `recorder`'s submission of the recorded forward, calling the
+  // options' progress as the device completes each stage; throws as
+  // CommandRecorder::wait does.
+  void wait(vk::CommandRecorder& recorder);
   // After the recorded work has completed: downloads the host outputs and
   // releases the forward's buffers.
   DpsnetOutputs collect();

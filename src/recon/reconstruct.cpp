@@ -227,12 +227,7 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
                         const std::string& unit) {
   DepthMap depth = result.depth;
   DepthMap confidence = result.confidence;
-  // Beyond the farthest finite plane is the plane at infinity: invalid, as in `vkdps run`.
-  for (size_t i = 0; i < depth.values.size(); ++i) {
-    float& d = depth.values[i];
-    if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
-    if (d == 0) confidence.values[i] = 0;
-  }
+  io::mask_invalid_depth(depth, &confidence, far_limit);
   const auto paths = view_outputs(out, stem);
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
   auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);

@@ -376,12 +376,16 @@ void CommandRecorder::submit() {
 
 bool CommandRecorder::finished() const { return !pending_ || vkGetFenceStatus(device_.handle(), fence_) == VK_SUCCESS; }
 
-void CommandRecorder::wait() {
-  if (!pending_) return;
-  VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
+void CommandRecorder::wait() { wait_for(UINT64_MAX); }
+
+bool CommandRecorder::wait_for(uint64_t timeout_ns) {
+  if (!pending_) return true;
+  VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, timeout_ns);
+  if (result == VK_TIMEOUT) return false;
   pending_ = false;
   if (result == VK_SUCCESS && fault_fires(Fault::DeviceLost)) result = VK_ERROR_DEVICE_LOST;
   check(result, "vkWaitForFences");
+  return true;
 }
 
 }  // namespace vkdps::vk

@@ -83,6 +83,9 @@ class CommandRecorder {
   void submit();
   // Waits for the last submission; throws DeviceLost and friends.
   void wait();
+  // Waits at most `timeout_ns` for the last submission: true once it has
+  // completed (or nothing is pending), false if it is still running.
+  bool wait_for(uint64_t timeout_ns);
   // True when nothing is pending or the last submission has completed.
   bool finished() const;
   void submit_and_wait() {

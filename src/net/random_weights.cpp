@@ -1,20 +1,18 @@
-// A DPSNet weights file with random values, scaled so activations stay O(1)
-// through the 25 residual blocks and the softmax over labels is neither
-// saturated nor uniform: a stand-in for the trained checkpoint in tests.
-#pragma once
+#include "net/random_weights.hpp"
 
 #include <cmath>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "net/dpsnet_weights.hpp"
-#include "weights/weights_file.hpp"
 
-namespace vkdps::testing {
+namespace vkdps::net {
 
-inline WeightsFile random_dpsnet_weights(uint32_t seed) {
+WeightsFile random_dpsnet_weights(uint32_t seed) {
   std::mt19937 rng(seed);
   std::vector<WeightTensor> tensors;
-  for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
+  for (const auto& [name, shape] : dpsnet_weight_schema()) {
     WeightTensor t{name, shape, {}};
     size_t count = 1, fan_in = 1;
     for (size_t d = 0; d < shape.size(); ++d) {
@@ -33,4 +31,4 @@ inline WeightsFile random_dpsnet_weights(uint32_t seed) {
   return WeightsFile::parse(WeightsFile::serialize(WeightsHeader{}, tensors, false), "random weights");
 }
 
-}  // namespace vkdps::testing
+}  // namespace vkdps::net

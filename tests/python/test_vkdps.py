@@ -1,0 +1,268 @@
+"""The Python module against the command line, and its contract: errors, threads, the GIL, leaks.
+
+Run by ctest (tests/CMakeLists.txt) with PYTHONPATH at the built package, VKDPS_CLI at the built
+`vkdps`, VKDPS_SOURCE_DIR at the checkout and the Khronos validation layer on (VKDPS_VALIDATION=1).
+"""
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import vkdps
+
+SOURCE = os.environ["VKDPS_SOURCE_DIR"]
+CLI = os.environ["VKDPS_CLI"]
+SAMPLE = os.path.join(SOURCE, "samples", "mvs_test_00000")
+
+
+@pytest.fixture(scope="module")
+def context():
+    return vkdps.Context()
+
+
+@pytest.fixture(scope="module")
+def weights_path(tmp_path_factory):
+    path = str(tmp_path_factory.mktemp("weights") / "random.vkdpsw")
+    subprocess.run([CLI, "make-weights", "--random", path], check=True, capture_output=True)
+    return path
+
+
+def sample_inputs():
+    scene = vkdps.load_scene(SAMPLE)
+    images = [vkdps.read_image(v.image_path) for v in scene.views]
+    return images, [v.K for v in scene.views], [v.pose for v in scene.views]
+
+
+def small_inputs():
+    """128 x 160 pixels of the sample: the same cameras, whose principal point moves with the crop."""
+    images, K, poses = sample_inputs()
+    y0, x0 = 100, 200
+    crops = [np.ascontiguousarray(image[y0 : y0 + 128, x0 : x0 + 160]) for image in images]
+    ks = []
+    for k in K:
+        k = k.copy()
+        k[0, 2] -= x0
+        k[1, 2] -= y0
+        ks.append(k)
+    return crops, ks, poses
+
+
+def cli_run(out, *args):
+    subprocess.run([CLI, "run", SAMPLE, "-o", str(out), "--quiet", *args], check=True, capture_output=True)
+    return np.load(os.path.join(out, "depth.npy")), np.load(os.path.join(out, "confidence.npy"))
+
+
+def test_devices_lists_the_test_device():
+    devices = vkdps.devices()
+    assert devices, "no Vulkan device"
+    assert all(d.name and d.type in ("discrete", "integrated", "virtual", "cpu", "other") for d in devices)
+
+
+def test_context_runs_under_validation(context):
+    assert context.validation_enabled, "the suite sets VKDPS_VALIDATION=1"
+    assert context.device.name
+
+
+def test_classic_depth_equals_the_clis_bit_for_bit(context, tmp_path):
+    cli_depth, cli_confidence = cli_run(tmp_path, "--method", "classic")
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    assert estimator.method == "classic"
+    result = estimator.run(*sample_inputs())
+    assert result.depth.dtype == np.float32 and result.depth.shape == (480, 640)
+    assert np.count_nonzero(result.depth) > 0.5 * result.depth.size
+    assert np.array_equal(result.depth, cli_depth)
+    assert np.array_equal(result.confidence, cli_confidence)
+    assert context.validation_message_count == 0
+
+
+def test_dpsnet_depth_equals_the_clis_bit_for_bit(context, weights_path, tmp_path):
+    cli_depth, cli_confidence = cli_run(tmp_path, "--weights", weights_path, "--labels", "8")
+    estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path))
+    assert estimator.method == "dpsnet"
+    result = estimator.run(*sample_inputs(), labels=8, initial_depth=True)
+    assert np.count_nonzero(result.depth) > 0.5 * result.depth.size
+    assert np.array_equal(result.depth, cli_depth)
+    assert np.array_equal(result.confidence, cli_confidence)
+    assert result.initial_depth.shape == result.depth.shape
+    assert result.peak_device_bytes > 0
+
+
+def test_progress_reports_the_stages_with_their_fraction(context, weights_path):
+    estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path))
+    calls = []
+    result = estimator.run(*small_inputs(), labels=8, progress=lambda stage, fraction: calls.append((stage, fraction)))
+    stages = [stage for stage, _ in calls]
+    fractions = [fraction for _, fraction in calls]
+    assert stages == ["features", "cost volume", "3d network", "aggregation", "regression"]
+    assert all(0 < a <= b for a, b in zip(fractions, fractions[1:])) and fractions[-1] == 1.0
+    assert set(result.stage_seconds) == set(stages)
+
+
+def test_an_exception_in_the_progress_callback_reaches_the_caller(context):
+    estimator = vkdps.DepthEstimator(context, method="classic")
+
+    def fail(stage, fraction):
+        raise KeyError("from the callback")
+
+    with pytest.raises(KeyError, match="from the callback"):
+        estimator.run(*small_inputs(), progress=fail)
+
+
+def test_errors_carry_the_code_and_the_message(context, tmp_path):
+    with pytest.raises(vkdps.Error) as error:
+        vkdps.load_scene(str(tmp_path / "missing"))
+    assert error.value.code == vkdps.ErrorCode.InvalidInput
+    assert "missing" in str(error.value)
+
+    garbage = tmp_path / "garbage.vkdpsw"
+    garbage.write_bytes(b"not weights at all")
+    with pytest.raises(vkdps.Error) as error:
+        vkdps.Weights.load(str(garbage))
+    assert error.value.code == vkdps.ErrorCode.InvalidInput
+    assert "garbage.vkdpsw" in str(error.value)
+
+    images, K, poses = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    with pytest.raises(vkdps.Error) as error:
+        estimator.run(images, K, poses[:1])
+    assert error.value.code == vkdps.ErrorCode.InvalidArgument and "poses" in str(error.value)
+    with pytest.raises(vkdps.Error) as error:
+        estimator.run([images[0], images[1][:50]], K, poses)
+    assert error.value.code == vkdps.ErrorCode.InvalidArgument
+    with pytest.raises(vkdps.Error) as error:
+        estimator.run([images[0].astype(np.int32), images[1]], K, poses)
+    assert "dtype" in str(error.value)
+    with pytest.raises(vkdps.Error) as error:
+        estimator.run(images, K, poses, min_depth=float("nan"))
+    assert error.value.code == vkdps.ErrorCode.InvalidArgument
+    with pytest.raises(vkdps.Error) as error:
+        vkdps.DepthEstimator(context)
+    assert "weights" in str(error.value)
+
+
+def test_float_pixels_and_one_K_for_all_give_the_same_depth(context):
+    images, K, poses = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    expected = estimator.run(images, K, poses).depth
+    floats = [image.astype(np.float32) for image in images]
+    assert np.array_equal(estimator.run(floats, K[0], poses).depth, expected)  # the sample's views share one K
+
+
+def test_two_threads_run_two_estimators_on_one_context(context):
+    inputs = small_inputs()
+    expected = vkdps.DepthEstimator(context, method="classic").run(*inputs).depth
+    results, errors = [None, None], []
+
+    def work(slot):
+        try:
+            estimator = vkdps.DepthEstimator(context, method="classic")
+            for _ in range(3):
+                results[slot] = estimator.run(*inputs).depth
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(slot,)) for slot in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert not errors, errors
+    assert all(np.array_equal(r, expected) for r in results)
+
+
+def test_the_gil_is_released_while_the_device_works(context, weights_path):
+    estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path))
+    inputs = small_inputs()
+    estimator.run(*inputs, labels=8)  # pipelines compiled
+    ticks, stop = [0], threading.Event()
+
+    def count():
+        while not stop.is_set():
+            ticks[0] += 1
+            time.sleep(0.001)
+
+    thread = threading.Thread(target=count)
+    thread.start()
+    start = time.monotonic()
+    result = estimator.run(*inputs, labels=8)
+    elapsed = time.monotonic() - start
+    stop.set()
+    thread.join()
+    # A thread sleeping 1 ms a tick gets through at least a tenth of the ticks it could: with the
+    # GIL held for the whole run it would get through none until the run returned.
+    assert result.seconds > 0.05
+    assert ticks[0] >= 0.1 * elapsed / 0.001, (ticks[0], elapsed)
+
+
+def rss_bytes():
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def test_fifty_runs_leak_neither_references_nor_memory(context):
+    images, K, poses = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    for _ in range(10):
+        estimator.run(images, K, poses)
+    references = [sys.getrefcount(a) for a in images + K + poses]
+    before = rss_bytes()
+    for _ in range(50):
+        result = estimator.run(images, K, poses)
+        del result
+    grown = rss_bytes() - before
+    assert [sys.getrefcount(a) for a in images + K + poses] == references
+    # Each run returns two 80 KB maps; 50 leaked runs would keep 8 MB and their device buffers.
+    assert grown < 4 * 2**20, f"RSS grew by {grown / 2**20:.1f} MiB over 50 runs"
+
+
+def test_depth_arrays_own_their_memory_without_a_copy(context):
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    result = estimator.run(*small_inputs())
+    depth = result.depth
+    assert depth.flags["C_CONTIGUOUS"] and not depth.flags["OWNDATA"]  # a view of the result's vector
+    assert depth.base is not None
+    del result
+    assert np.isfinite(depth).all()  # still readable once the result is gone
+
+
+def test_scenes_load_in_both_layouts():
+    demon = vkdps.load_scene(SAMPLE)
+    assert demon.format == "demon" and demon.metric and len(demon) == 2
+    assert demon.views[0].K.shape == (3, 3) and demon.views[0].pose.shape == (3, 4)
+    assert demon.index("0001.jpg") == 1
+    with pytest.raises(vkdps.Error) as error:
+        demon.index("nope.jpg")
+    assert "0000.jpg" in str(error.value)  # the message lists the views there are
+    colmap = vkdps.load_scene(os.path.join(SOURCE, "samples", "hololens_seq_5"))
+    assert colmap.format == "colmap" and not colmap.metric
+    scaled = vkdps.load_scene(os.path.join(SOURCE, "samples", "hololens_seq_5"), scale=2.0)
+    assert scaled.metric
+    assert np.allclose(scaled.views[0].pose[:, 3], 2 * colmap.views[0].pose[:, 3])
+    image = vkdps.read_image(colmap.views[0].image_path)
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+
+
+def test_reconstruct_writes_a_whole_scene(tmp_path):
+    out = tmp_path / "out"
+    vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out), method="classic", size="160x128")
+    assert (out / "fused.ply").stat().st_size > 1000
+    depth_maps = sorted(p.name for p in (out / "depth").glob("*.npy"))
+    assert len(depth_maps) == 5
+    depth = np.load(out / "depth" / depth_maps[0])
+    assert depth.shape == (128, 160) and np.count_nonzero(depth) > 0.3 * depth.size
+    with pytest.raises(vkdps.Error) as error:
+        vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out))
+    assert "weights" in str(error.value)
+
+
+def test_every_public_name_has_a_stub_and_a_docstring():
+    stub = open(os.path.join(os.path.dirname(vkdps.__file__), "__init__.pyi")).read()
+    for name in vkdps.__all__:
+        assert f"class {name}" in stub or f"def {name}(" in stub, f"{name} has no type stub"
+    for function in (vkdps.devices, vkdps.load_scene, vkdps.read_image, vkdps.reconstruct, vkdps.Weights.load):
+        assert function.__doc__ and len(function.__doc__) > 40
+    assert vkdps.DepthEstimator.run.__doc__ and "poses" in vkdps.DepthEstimator.run.__doc__
