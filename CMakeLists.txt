@@ -60,9 +60,11 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 #   vkdps_net        DPSNet and the classic method on the ops, their weights
 #                    files and checkpoints, and the public API (src/api)
 # which together are the shipped library libvkdps, static (vkdps_core) and
-# shared (vkdps_shared); and above it, for the CLI, the benchmark and the tests
-# only, never installed:
-#   vkdps_io         scene, image and depth-map files, the depth metrics
+# shared (vkdps_shared); above it the scene, image and depth-map files
+# (include/vkdps/io), installed as the optional io component (libvkdps_io,
+# vkdps_io_shared) and, with the depth metrics, the in-tree static vkdps_io;
+# and, for the CLI, the benchmark, the Python module and the tests only, never
+# installed:
 #   vkdps_recon      scene reconstruction and fusion (the CLI's reconstruct)
 #   vkdps_reference  the CPU reference and its comparison measures (tests, bench)
 function(vkdps_layer name type)
@@ -163,14 +165,27 @@ set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSI
                                               EXPORT_NAME vkdps)
 set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
 
-# The layers above the library link it (static), each what it includes.
-vkdps_layer(vkdps_io STATIC
+# The io component's files, compiled once for both io libraries.
+vkdps_layer(vkdps_io_files OBJECT
   src/io/scene.cpp
   src/io/image.cpp
   src/io/depth_io.cpp
   src/io/npy.cpp
-  src/io/metrics.cpp
 )
+target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS})
+add_library(vkdps_io_shared SHARED $<TARGET_OBJECTS:vkdps_io_files>)
+target_include_directories(vkdps_io_shared PUBLIC $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+# OpenCV decodes and encodes the images: a private dependency of the shared
+# library, so a consumer of vkdps::io needs no OpenCV package.
+target_link_libraries(vkdps_io_shared PUBLIC vkdps_shared PRIVATE ${OpenCV_LIBS})
+set_target_properties(vkdps_io_shared PROPERTIES OUTPUT_NAME vkdps_io VERSION ${PROJECT_VERSION}
+                                                 SOVERSION ${PROJECT_VERSION_MAJOR} EXPORT_NAME io)
+if(NOT VKDPS_SANITIZE)
+  target_link_options(vkdps_io_shared PRIVATE LINKER:--no-undefined)
+endif()
+
+# The layers above the library link it (static), each what it includes.
+vkdps_layer(vkdps_io STATIC $<TARGET_OBJECTS:vkdps_io_files> src/io/metrics.cpp)
 target_link_libraries(vkdps_io PUBLIC vkdps_core PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 vkdps_layer(vkdps_recon STATIC
   src/recon/pairs.cpp

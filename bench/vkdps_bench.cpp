@@ -24,9 +24,9 @@
 
 #include "cpu_peak.hpp"
 
-#include "io/image.hpp"
+#include "vkdps/io/image.hpp"
 #include "io/npy.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_input.hpp"

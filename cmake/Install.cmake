@@ -1,17 +1,25 @@
-# `cmake --install`: the shared and static libraries, the public headers, the
-# CLI, the weights format's description, a CMake package (find_package(vkdps) then
-# vkdps::vkdps or vkdps::vkdps_static) and a pkg-config file.
+# `cmake --install`: the shared and static libraries, the io component's
+# library, the public headers, the CLI, the weights format's description and
+# the embedding guide, the host-pixels example's source, a CMake package and a
+# pkg-config file. The package: find_package(vkdps) gives vkdps::vkdps (needs
+# only Vulkan); COMPONENTS io adds vkdps::io (scenes, images, depth files; also
+# only Vulkan to the consumer), COMPONENTS static vkdps::vkdps_static (which
+# carries OpenCV and libzip to the final link).
 include(CMakePackageConfigHelpers)
 
-install(TARGETS vkdps_shared vkdps_core EXPORT vkdpsTargets
-  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
-  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS vkdps_shared EXPORT vkdpsTargets LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS vkdps_io_shared EXPORT vkdpsIoTargets LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS vkdps_core EXPORT vkdpsStaticTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS vkdps RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/vkdps DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(FILES weights/FORMAT.md DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps)
+install(FILES weights/FORMAT.md docs/embedding.md DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps)
+install(FILES examples/host_pixels/CMakeLists.txt examples/host_pixels/main.cpp
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps/examples/host_pixels)
 
 set(VKDPS_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/vkdps)
-install(EXPORT vkdpsTargets NAMESPACE vkdps:: DESTINATION ${VKDPS_CMAKE_DIR})
+foreach(set vkdpsTargets vkdpsIoTargets vkdpsStaticTargets)
+  install(EXPORT ${set} NAMESPACE vkdps:: DESTINATION ${VKDPS_CMAKE_DIR})
+endforeach()
 configure_package_config_file(${CMAKE_CURRENT_LIST_DIR}/vkdpsConfig.cmake.in
   ${CMAKE_CURRENT_BINARY_DIR}/vkdpsConfig.cmake INSTALL_DESTINATION ${VKDPS_CMAKE_DIR})
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/vkdpsConfigVersion.cmake

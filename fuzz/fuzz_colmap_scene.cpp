@@ -3,7 +3,7 @@
 // samples/hololens_00142 (the seed), then the views are selected and each
 // camera's size is checked against the images, as `vkdps run` does.
 #include "fuzz_common.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "vkdps/error.hpp"
 
 namespace {

@@ -2,7 +2,7 @@
 // NUL, loaded next to two tiny images, then the views are selected as
 // `vkdps run` does by default and with explicit names.
 #include "fuzz_common.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "vkdps/error.hpp"
 
 namespace {

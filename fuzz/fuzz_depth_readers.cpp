@@ -1,7 +1,7 @@
 // io::read_depth on the input written as a .npy, a .pfm and a .png file: the
 // three formats `vkdps eval` accepts, dispatched by extension.
 #include "fuzz_common.hpp"
-#include "io/depth_io.hpp"
+#include "vkdps/io/depth_io.hpp"
 #include "vkdps/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -2,7 +2,7 @@
 // parsing and bounds, then OpenCV's decoders. Every scene image is hostile
 // input; the 16-bit depth PNG path is fuzz_depth_readers' job.
 #include "fuzz_common.hpp"
-#include "io/image.hpp"
+#include "vkdps/io/image.hpp"
 #include "vkdps/error.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -3,7 +3,7 @@
 // a scene of three views; the points against the bundled hololens_00142 model
 // (three images with IDs 1-3), whose cameras.txt and images.txt are fixed here.
 #include "fuzz_common.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "recon/pairs.hpp"
 #include "recon/view_selection.hpp"
 #include "vkdps/error.hpp"

@@ -20,9 +20,9 @@
 #include <string>
 #include <vector>
 
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
+#include "vkdps/io/scene.hpp"
 #include "recon/reconstruct.hpp"
 #include "vkdps/vkdps.hpp"
 
@@ -141,13 +141,15 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     intrinsics.assign(n, to_matrix<9>(K, 3, 3, "K"));
   } else {
     const py::sequence ks = K.cast<py::sequence>();
-    if (py::len(ks) != n) invalid("K: " + std::to_string(py::len(ks)) + " matrices for " + std::to_string(n) + " images");
+    if (py::len(ks) != n)
+      invalid("K: " + std::to_string(py::len(ks)) + " matrices for " + std::to_string(n) + " images");
     for (size_t i = 0; i < n; ++i) intrinsics.push_back(to_matrix<9>(ks[i], 3, 3, "K[" + std::to_string(i) + "]"));
   }
   std::vector<uint64_t> ids(n, 0);
   if (!feature_ids.is_none()) {
     ids = feature_ids.cast<std::vector<uint64_t>>();
-    if (ids.size() != n) invalid("feature_ids: " + std::to_string(ids.size()) + " for " + std::to_string(n) + " images");
+    if (ids.size() != n)
+      invalid("feature_ids: " + std::to_string(ids.size()) + " for " + std::to_string(n) + " images");
   }
   std::vector<BorrowedImage> borrowed;
   vkdps::DepthRequest request;
@@ -325,8 +327,8 @@ PYBIND11_MODULE(_vkdps, m) {
       .def_readonly("name", &vkdps::io::SceneView::name)
       .def_readonly("image_path", &vkdps::io::SceneView::image_path)
       .def_property_readonly("K", [](const vkdps::io::SceneView& v) { return matrix(v.K, 3, 3); })
-      .def_property_readonly("pose", [](const vkdps::io::SceneView& v) { return matrix(v.pose, 3, 4); },
-                             "world-to-camera [R | t], 3x4")
+      .def_property_readonly(
+          "pose", [](const vkdps::io::SceneView& v) { return matrix(v.pose, 3, 4); }, "world-to-camera [R | t], 3x4")
       .def_readonly("width", &vkdps::io::SceneView::width, "the size the camera was calibrated for; 0: unknown")
       .def_readonly("height", &vkdps::io::SceneView::height)
       .def("__repr__", [](const vkdps::io::SceneView& v) { return "SceneView('" + v.name + "')"; });
@@ -360,8 +362,8 @@ PYBIND11_MODULE(_vkdps, m) {
   m.def(
       "reconstruct",
       [](const std::string& scene, const std::string& out, const std::string& weights, const std::string& method,
-         const std::string& device, std::optional<float> min_depth, int labels, int neighbours,
-         const std::string& size, std::optional<double> scale, const std::vector<std::string>& views, bool quiet) {
+         const std::string& device, std::optional<float> min_depth, int labels, int neighbours, const std::string& size,
+         std::optional<double> scale, const std::vector<std::string>& views, bool quiet) {
         vkdps::recon::ReconstructOptions o;
         o.scene = scene;
         o.out = out;
@@ -387,7 +389,8 @@ PYBIND11_MODULE(_vkdps, m) {
         o.quiet = quiet;
         py::gil_scoped_release released;
         if (vkdps::recon::reconstruct(o) != 0)
-          throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");
+          throw vkdps::Error(vkdps::ErrorCode::Validation,
+                             "reconstruct: the Vulkan validation layer reported messages");
       },
       py::arg("scene"), py::arg("out"), py::arg("weights") = "", py::arg("method") = "dpsnet", py::arg("device") = "",
       py::arg("min_depth") = py::none(), py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 2,

@@ -7,7 +7,9 @@
 #  2. every fuzz target for 60 s (scripts/fuzz.sh), regressions replayed first;
 #  3. install_consumer (left out of step 1) with synchronization validation,
 #     and the command line's main paths under valgrind (scripts/leak_check.sh),
-#     both on the normal build in build/ (built here if scripts/test.sh has not).
+#     both on the normal build in build/ (built here if scripts/test.sh has not);
+#  4. the Python package installed with pip, offline, into a fresh virtual
+#     environment (tests/pip_install.sh).
 # Each step prints its time; see docs/reliability.md for the figures measured.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,7 +22,9 @@ step_done() {
 }
 
 # Release: the CPU references in the tests are far too slow unoptimised.
-cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Release -DVKDPS_SANITIZE=address,undefined >/dev/null
+# Without the Python module: an instrumented extension cannot load into the
+# uninstrumented python3 (the ASan runtime must come first in the process).
+cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=Release -DVKDPS_SANITIZE=address,undefined -DVKDPS_BUILD_PYTHON=OFF >/dev/null
 cmake --build build-asan -j "$(nproc)"
 step_done "sanitizer build"
 
@@ -60,4 +64,7 @@ step_done "install_consumer with synchronization validation"
 
 bash scripts/leak_check.sh build
 step_done "leak check"
+
+bash tests/pip_install.sh
+step_done "pip install"
 echo "ci_reliability: all passed in $SECONDS s"

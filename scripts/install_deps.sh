@@ -2,9 +2,12 @@
 # Installs what vkdps needs from Debian 12's packages. Idempotent: installs
 # only what is missing, so repeated runs are quick.
 #
-#   scripts/install_deps.sh          to build and run vkdps (no Python)
-#   scripts/install_deps.sh --test   also what the test suite, fuzzing and
-#                                    the sanitizer runs need
+#   scripts/install_deps.sh            to build and run vkdps (no Python)
+#   scripts/install_deps.sh --python   also the Python module's build needs
+#                                      (pybind11, Python's headers, numpy, and
+#                                      pip, venv and wheel for `pip install .`)
+#   scripts/install_deps.sh --test     the above, and what the test suite,
+#                                      fuzzing and the sanitizer runs need
 set -euo pipefail
 
 # Building and running, including `vkdps convert` of PyTorch checkpoints.
@@ -14,6 +17,12 @@ packages=(
   glslang-tools
   libeigen3-dev libopencv-dev libcli11-dev nlohmann-json3-dev libzip-dev
 )
+# The Python module (python/): pybind11 and Python's headers to build it,
+# numpy to use it, pip, venv, setuptools and wheel for `pip install .`.
+python_packages=(
+  pybind11-dev python3-dev python3-numpy
+  python3-pip python3-venv python3-setuptools python3-wheel
+)
 # Tests only: GoogleTest, the validation layer, PyTorch as the reference the
 # network and the checkpoint converter are compared with, clang for libFuzzer,
 # valgrind, and Debian's colmap, to check that it reads the dense workspace
@@ -21,15 +30,16 @@ packages=(
 test_packages=(
   vulkan-validationlayers
   libgtest-dev
-  python3 python3-numpy python3-torch
+  python3 python3-numpy python3-torch python3-pytest
   clang libclang-rt-14-dev valgrind
   colmap
 )
 case "${1:-}" in
-  --test) packages+=("${test_packages[@]}") ;;
+  --python) packages+=("${python_packages[@]}") ;;
+  --test) packages+=("${python_packages[@]}" "${test_packages[@]}") ;;
   "") ;;
   *)
-    echo "usage: $0 [--test]" >&2
+    echo "usage: $0 [--python | --test]" >&2
     exit 2
     ;;
 esac

@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include "net/random_weights.hpp"
+#include "vk/fault_injection.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace vkdps::testing {
@@ -161,6 +162,63 @@ TEST_F(ApiTest, MisuseIsReportedNotCrashed) {
   }
   ExternalVulkan bad{};
   EXPECT_THROW(Context{bad}, Error);
+}
+
+// The device memory in use next to an estimator's forwards, as check_fits()
+// reports it when refusing a request far beyond the heap ("... with N MiB in use").
+int mib_in_use(const DepthEstimator& estimator) {
+  try {
+    estimator.check_fits(16384, 16384, 64, 1);
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    const auto end = message.find(" MiB in use");
+    const auto start = message.rfind(' ', end - 1);
+    if (end != std::string::npos && start != std::string::npos)
+      return std::stoi(message.substr(start + 1, end - start));
+  }
+  ADD_FAILURE() << "check_fits did not report the memory in use";
+  return -1;
+}
+
+// A submission whose wait fails (the device lost, injected at the fence wait)
+// is discarded at once: Submission::wait() throws DeviceLost, the forward's
+// device memory is released before the next forward, the features it was
+// computing are not kept for reuse, and the next forward gives the depth it
+// gave before.
+TEST_F(ApiTest, AFailedSubmissionIsDiscarded) {
+  auto context = std::make_shared<Context>();
+  DepthEstimator dpsnet(context, Weights::load(path_));
+  const int w = 512, h = 384;  // a workspace of tens of MiB, visible in whole MiB
+  std::vector<uint8_t> ref(w * h * 3), src(w * h * 3);
+  for (size_t i = 0; i < ref.size(); ++i) {
+    ref[i] = static_cast<uint8_t>((i * 2654435761u) >> 24);
+    src[i] = static_cast<uint8_t>((i * 2246822519u) >> 24);
+  }
+  DepthRequest request;
+  request.reference = {{w, h, ref.data()}, {{300, 0, 256, 0, 300, 192, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
+  request.sources.push_back(
+      {{w, h, src.data()}, {request.reference.camera.K, {1, 0, 0, -0.1, 0, 1, 0, 0, 0, 0, 1, 0}}});
+  request.labels = 4;
+  const DepthResult want = dpsnet.run(request);
+  const int idle = mib_in_use(dpsnet);
+  request.reference.image.feature_id = 1;
+  request.sources[0].image.feature_id = 2;
+  vk::arm_fault(vk::Fault::DeviceLost, 1);
+  Submission failing = dpsnet.submit(request);
+  EXPECT_GT(mib_in_use(dpsnet), idle + 8) << "the forward in flight holds its workspace";
+  try {
+    failing.wait();
+    ADD_FAILURE() << "the injected device loss did not reach wait()";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::DeviceLost) << e.what();
+  }
+  vk::disarm_faults();
+  EXPECT_EQ(mib_in_use(dpsnet), idle) << "the failed forward still holds device memory";
+  EXPECT_THROW(failing.wait(), Error) << "a failed submission cannot be waited for again";
+  const DepthResult rerun = dpsnet.submit(request).wait();
+  EXPECT_EQ(rerun.features_reused, 0) << "features of the failed forward were kept";
+  EXPECT_EQ(rerun.depth.values, want.depth.values);
+  EXPECT_EQ(dpsnet.submit(request).wait().features_reused, 2);
 }
 
 }  // namespace

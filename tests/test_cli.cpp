@@ -22,9 +22,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
+#include "vkdps/io/scene.hpp"
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "net/dpsnet_input.hpp"

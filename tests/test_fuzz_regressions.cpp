@@ -18,10 +18,10 @@
 #include <string>
 #include <vector>
 
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
 #include "io/npy.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "net/dpsnet_weights.hpp"
 #include "source_dir.hpp"
 #include "vkdps/error.hpp"

@@ -29,11 +29,11 @@
 #include <vector>
 
 #include "util/atomic_file.hpp"
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "source_dir.hpp"
 #include "vkdps/error.hpp"

@@ -10,7 +10,7 @@
 #include <fstream>
 #include <unistd.h>
 
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "recon/colmap_workspace.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"

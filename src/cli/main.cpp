@@ -17,10 +17,10 @@
 #include <iostream>
 #include "util/atomic_file.hpp"
 #include "util/bounded_file.hpp"
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
 #include "recon/scene_eval.hpp"

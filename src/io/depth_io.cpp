@@ -1,4 +1,5 @@
-#include "io/depth_io.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "io/png.hpp"
 
 #include <Eigen/Core>
 #include <algorithm>

@@ -1,4 +1,4 @@
-#include "io/image.hpp"
+#include "vkdps/io/image.hpp"
 
 #include <cmath>
 #include <cstring>

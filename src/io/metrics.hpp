@@ -5,7 +5,7 @@
 #include <string>
 #include <vector>
 
-#include "io/depth_io.hpp"
+#include "vkdps/io/depth_io.hpp"
 
 namespace vkdps::io {
 

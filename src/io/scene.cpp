@@ -1,4 +1,4 @@
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 
 #include <Eigen/Geometry>
 #include <algorithm>

@@ -8,7 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "util/atomic_file.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {

@@ -12,10 +12,11 @@
 #include <opencv2/imgproc.hpp>
 #include <unordered_map>
 
-#include "io/depth_io.hpp"
-#include "io/image.hpp"
+#include "vkdps/io/depth_io.hpp"
+#include "io/png.hpp"
+#include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/fusion.hpp"
 #include "recon/reconstruct.hpp"

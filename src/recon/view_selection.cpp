@@ -8,7 +8,7 @@
 #include <map>
 #include <string_view>
 
-#include "io/image.hpp"
+#include "vkdps/io/image.hpp"
 #include "net/dpsnet_input.hpp"
 #include "util/text.hpp"
 #include "util/text_file.hpp"

@@ -27,7 +27,7 @@
 #include <optional>
 #include <vector>
 
-#include "io/scene.hpp"
+#include "vkdps/io/scene.hpp"
 #include "recon/pairs.hpp"
 
 namespace vkdps::recon {

@@ -1,3 +1,4 @@
+// The io component (find_package(vkdps COMPONENTS io), target vkdps::io; libvkdps_io).
 // Image files in and out of memory, and the intrinsics that go with resizing.
 //
 // Decoding goes through OpenCV (libjpeg-turbo and libpng), not stb_image: the
@@ -53,7 +54,7 @@ Gray16Image read_gray16_image(const std::string& path);
 
 // Resamples with OpenCV: cv::INTER_AREA when neither side grows (it averages
 // every source pixel, avoiding aliasing), cv::INTER_LINEAR otherwise. Both
-// align pixel centres as net::scale_intrinsics() assumes. Throws InvalidArgument
+// align pixel centres, so the intrinsics scale as fx * s, cx' = (cx + 0.5) * s - 0.5. Throws InvalidArgument
 // for a malformed image or a target size outside 1..kMaxImageSide.
 RgbImage resize_image(const RgbImage& image, int width, int height);
 

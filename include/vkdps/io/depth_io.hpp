@@ -1,5 +1,6 @@
+// The io component (find_package(vkdps COMPONENTS io), target vkdps::io; libvkdps_io).
 // Depth maps and point clouds to and from files. Every writer encodes the whole
-// file in memory, then hands it to write_file_atomically(), so an interrupted
+// file in memory, then writes it to a temporary file renamed over the target, so an interrupted
 // run never leaves a half-written file; writers throw vkdps::Error(Io) when the
 // file cannot be written and InvalidArgument for malformed arguments.
 #pragma once
@@ -9,12 +10,8 @@
 #include <utility>
 #include <vector>
 
-#include "io/image.hpp"
+#include "vkdps/io/image.hpp"
 #include "vkdps/vkdps.hpp"
-
-namespace cv {
-class Mat;
-}
 
 // Depth maps are the public vkdps::DepthMap (height x width, row-major,
 // metres; 0 or non-finite = invalid).
@@ -55,9 +52,6 @@ void write_depth_color_png(const std::string& path, const DepthMap& depth, float
 // The colour range write_depth_color_png() is given by the CLI: the 2nd to
 // 98th percentile of the valid depths (the fallback with fewer than two).
 std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max);
-
-// Any image OpenCV encodes as PNG (8- or 16-bit, 1, 3 or 4 channels in BGR order).
-void write_png(const std::string& path, const cv::Mat& image);
 
 // An 8-bit greyscale PNG of a map of values in [0, 1] (confidence): value *
 // 255 rounded, clamped, non-finite values 0.

@@ -1,3 +1,4 @@
+// The io component (find_package(vkdps COMPONENTS io), target vkdps::io; libvkdps_io).
 // Scene folders: a set of images with known intrinsics and world-to-camera
 // poses, in either of the two layouts vkdps reads.
 //

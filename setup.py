@@ -1,0 +1,34 @@
+"""Builds vkdps._vkdps with the project's CMake (pyproject.toml has the rest).
+
+The extension has no sources of its own for setuptools: CMake compiles the
+library and the module, and the module is copied to where setuptools wants it.
+"""
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+ROOT = pathlib.Path(__file__).resolve().parent
+
+
+class CMakeBuild(build_ext):
+    def build_extension(self, ext):
+        build = pathlib.Path(self.build_temp).resolve() / "cmake"
+        configure = [
+            "cmake", "-S", str(ROOT), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
+            "-DVKDPS_BUILD_TESTS=OFF", "-DVKDPS_BUILD_EXAMPLES=OFF", f"-DPython3_EXECUTABLE={sys.executable}",
+        ]
+        subprocess.run(configure, check=True)
+        subprocess.run(["cmake", "--build", str(build), "--target", "vkdps_python", "-j", str(os.cpu_count() or 1)],
+                       check=True)
+        built = build / "python" / "vkdps" / pathlib.Path(self.get_ext_filename(ext.name)).name
+        target = pathlib.Path(self.get_ext_fullpath(ext.name))
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(built, target)
+
+
+setup(ext_modules=[Extension("vkdps._vkdps", sources=[])], cmdclass={"build_ext": CMakeBuild})
