@@ -31,6 +31,7 @@ set(VKDPS_SHADERS
   shaders/plane_sweep_warp.comp
   shaders/depth_regression.comp
   shaders/copy_strided.comp
+  shaders/count_nonfinite.comp
   shaders/zncc_cost.comp
   shaders/box_filter.comp
   shaders/guided_filter.comp
@@ -109,6 +110,7 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/plane_sweep_warp.cpp
   src/ops/depth_regression.cpp
   src/ops/copy_strided.cpp
+  src/ops/count_nonfinite.cpp
   src/ops/zncc_cost.cpp
   src/ops/box_filter.cpp
   src/ops/guided_filter.cpp

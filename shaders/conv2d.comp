@@ -40,6 +40,7 @@ layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
 #include "conv2d_params.glsl"
 
+#include "activation.glsl"
 #include "flush_denormal.glsl"
 
 void main() {
@@ -106,8 +107,8 @@ void main() {
     if (ox >= p.out_w) break;
     [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
       vec4 v = acc[i][h] * scale[h] + shift[h];
-      if (ACTIVATION == 1) v = max(v, vec4(0.0));
-      if (ACTIVATION == 2) v = mix(v * 0.1, v, greaterThanEqual(v, vec4(0.0)));
+      if (ACTIVATION == 1) v = relu(v);
+      if (ACTIVATION == 2) v = leaky_relu(v);
       [[unroll]] for (int j = 0; j < 4; ++j) {
         int oc = oc0 + h * 4 + j;
         if (oc >= p.out_c) break;

@@ -45,6 +45,7 @@ int out_index(int oc, int oy, int ox) {
   return PACKED_OUT != 0 ? ((oc >> 2) * p.out_h * p.out_w + pix) * 4 + (oc & 3) : oc * p.out_h * p.out_w + pix;
 }
 
+#include "activation.glsl"
 #include "flush_denormal.glsl"
 
 // Where winograd_store.glsl puts point (ry, rx) of tile t.

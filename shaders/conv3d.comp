@@ -31,6 +31,7 @@ layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
 
 #include "conv3d_params.glsl"
 
+#include "activation.glsl"
 #include "flush_denormal.glsl"
 
 void main() {
@@ -100,7 +101,7 @@ void main() {
     if (ox >= p.w) break;
     [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) {
       vec4 v = acc[i][hv] * scale[hv] + shift[hv];
-      if (ACTIVATION == 1) v = max(v, vec4(0.0));
+      if (ACTIVATION == 1) v = relu(v);
       [[unroll]] for (int j = 0; j < 4; ++j) {
         int oc = oc0 + hv * 4 + j;
         if (oc >= p.out_c) break;

@@ -41,6 +41,7 @@ int out_index(int oc, int oy, int ox) {
   return PACKED_OUT != 0 ? ((oc >> 2) * p.h * p.w + pix) * 4 + (oc & 3) : oc * p.h * p.w + pix;
 }
 
+#include "activation.glsl"
 #include "flush_denormal.glsl"
 
 // Where winograd_store.glsl puts point (ry, rx) of tile t.

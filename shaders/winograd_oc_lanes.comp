@@ -72,6 +72,7 @@ layout(push_constant) uniform Params {
   int packed_out;    // 1: the output (and residual) packed, 0: planar
 } p;
 
+#include "activation.glsl"
 #include "flush_denormal.glsl"
 
 int out_index(int oc, int oy, int ox) {
@@ -222,8 +223,8 @@ void main() {
         const int at = out_index(oc, oy, ox);
         float value = l[rx] * scale + shift;
         if (p.has_residual >= 2) value += texelFetch(r, res_n + at).r;
-        if (p.activation == 1) value = max(value, 0.0);
-        if (p.activation == 2) value = value >= 0.0 ? value : value * 0.1;
+        if (p.activation == 1) value = relu(value);
+        if (p.activation == 2) value = leaky_relu(value);
         if (p.has_residual == 1) value += texelFetch(r, res_n + at).r;
         y[out_n + at] = flush_denormal(value);
       }

@@ -32,8 +32,8 @@
             int oc = min(oc0 + h * 4 + j, p.out_c - 1);  // padding channels are not stored
             val[j] += texelFetch(r, res_n + out_index(oc, oy, ox)).r;
           }
-        if (ACTIVATION == 1) val = max(val, vec4(0.0));
-        if (ACTIVATION == 2) val = mix(val * 0.1, val, greaterThanEqual(val, vec4(0.0)));
+        if (ACTIVATION == 1) val = relu(val);
+        if (ACTIVATION == 2) val = leaky_relu(val);
         [[unroll]] for (int j = 0; j < 4; ++j) {
           int oc = oc0 + h * 4 + j;
           if (oc >= p.out_c) break;

@@ -577,16 +577,25 @@ TEST_F(CliTest, WeightsThatGiveNoDepthAreReported) {
   EXPECT_FALSE(fs::exists(path("out/depth.npy")));
 
   // Scaled by 1e5 the weights pass that bound but still overflow float32 in
-  // the forward; the activations' max(x, 0) turns the overflow into zeros, so
-  // the map is one depth again: said, not silent.
+  // the forward: the ReLUs keep the NaNs (as PyTorch's do), and the forward's
+  // finiteness checks refuse it, naming the stage where it happened.
   std::vector<WeightTensor> overflowing = net::random_dpsnet_weights(5).tensors();
   for (auto& tensor : overflowing)
     for (float& value : tensor.values) value *= 1e5f;
   WeightsFile::save(path("overflowing.vkdpsw"), WeightsHeader{}, overflowing, false);
-  const Result overflowed = vkdps(run + " --weights " + path("overflowing.vkdpsw"));
-  EXPECT_EQ(overflowed.code, 0);
-  EXPECT_NE(overflowed.output.find("vkdps: warning: every valid pixel has the same depth"), std::string::npos)
-      << overflowed.output;
+  expect_error(vkdps(run + " --weights " + path("overflowing.vkdpsw")), 2,
+               "the forward's values went non-finite in its features stage");
+  EXPECT_FALSE(fs::exists(path("out/depth.npy")));
+  // Only the context network's weights scaled (by 3e6, still under the bound
+  // for these): the features and the 3D network stay finite, and the
+  // aggregation stage is named.
+  std::vector<WeightTensor> late = net::random_dpsnet_weights(5).tensors();
+  for (auto& tensor : late)
+    if (tensor.name.rfind("convs.", 0) == 0)
+      for (float& value : tensor.values) value *= 3e6f;
+  WeightsFile::save(path("late.vkdpsw"), WeightsHeader{}, late, false);
+  expect_error(vkdps(run + " --weights " + path("late.vkdpsw")), 2,
+               "the forward's values went non-finite in its aggregation stage");
 }
 
 TEST_F(CliTest, MissingSceneFolder) {

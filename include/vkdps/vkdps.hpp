@@ -193,8 +193,9 @@ struct DepthResult {
 // the stage's name and the fraction of the forward done by then (its share of
 // the multiply-adds), increasing to 1 at the last call. DPSNet's stages are
 // those of DepthResult::stage_seconds, "cost volume" and "3d network" once per
-// source view (a device without timestamp queries reports only the last);
-// the classic method's "prepare" (host) and "sweep and filtering".
+// source view; the classic method's are "prepare" (host) and "sweep and
+// filtering". With a callback, DPSNet's forward is submitted as one command
+// buffer a stage, each with its own fence (docs/embedding.md, "Progress").
 using ProgressCallback = std::function<void(const std::string& stage, double fraction)>;
 
 class Submission;

@@ -10,6 +10,7 @@
 #include "ops/conv3d.hpp"
 #include "ops/unpack_rgba8.hpp"
 #include "ops/copy_strided.hpp"
+#include "ops/count_nonfinite.hpp"
 #include "ops/depth_regression.hpp"
 #include "ops/plane_sweep_warp.hpp"
 #include "ops/avgpool2d.hpp"
@@ -95,8 +96,15 @@ enum Tensor : size_t {
   kDepth,  // the depth map, then the initial depth when requested
   kConfidence,
   kMeanEpilogue,  // classify2's epilogue scaled by 1 / views (see network_3d)
+  kNonFinite,     // uint32 counts of the NaNs and infinities in each checked stage's output
   kTensorCount
 };
+
+// The stages whose output the forward checks for NaNs and infinities, in
+// order (kNonFinite's slots): the first with any is named when collect()
+// refuses the forward. The cost volume only warps the (checked) features with
+// validated geometry, so its check is the 3D network's.
+constexpr std::array<const char*, 4> kCheckedStages = {"features", "3d network", "aggregation", "regression"};
 
 // The element count (4 bytes each) of every buffer of a forward, from the
 // input size alone: check_fits sums it before anything is allocated, and the
@@ -135,6 +143,7 @@ MemoryPlan plan_memory(const vk::Device& device, int H, int W, int L, int views,
   n[kDepth] = image_plane * (initial_depth ? 2 : 1);
   n[kConfidence] = image_plane;
   n[kMeanEpilogue] = ops::kOutChannelBlock * 2;
+  n[kNonFinite] = kCheckedStages.size();
   return p;
 }
 
@@ -271,12 +280,15 @@ class DpsnetVulkan::Forward {
     command_.reset_queries(ws_.timestamps->handle(), 0, max_marks + 1);
     command_.write_timestamp(ws_.timestamps->handle(), 0);
   }
+  // The end of a stage: its timestamp (with stage timings), and with a
+  // progress callback the end of a segment of the submission, whose fence
+  // tells DpsnetVulkan::wait that the stage has completed.
   void mark(const char* stage) {
-    if (!ws_.timestamps) return;
     ws_.marks.push_back(stage);
     ws_.mark_work.push_back(work_);
     work_ = {};
-    command_.write_timestamp(ws_.timestamps->handle(), static_cast<uint32_t>(ws_.marks.size()));
+    if (ws_.timestamps) command_.write_timestamp(ws_.timestamps->handle(), static_cast<uint32_t>(ws_.marks.size()));
+    if (ws_.options.progress) command_.end_segment();
   }
 
   // Which views' features are copied from the feature cache (and need no
@@ -303,7 +315,13 @@ class DpsnetVulkan::Forward {
   }
 
   // RGBA8 pixels -> normalised planar RGB, for the views whose features are computed.
+  // Counts the NaNs and infinities of `t` into the check slot of `stage` (kCheckedStages).
+  void check_finite(Tensor t, size_t stage) {
+    ops::record_count_nonfinite(ctx_, ws_.span(t), ws_.span(kNonFinite), stage);
+  }
+
   void upload_inputs() {
+    command_.fill(ws_.buffer(kNonFinite), 0, kCheckedStages.size() * 4, 0);
     const auto upload_start = std::chrono::steady_clock::now();
     for (int v = 0; v <= views_; ++v) {
       if (cached_[v]) continue;
@@ -618,13 +636,9 @@ void DpsnetVulkan::wait(vk::CommandRecorder& recorder) {
   auto report_until = [&](size_t completed) {
     for (; reported < completed; ++reported) progress(ws.marks[reported], done_after[reported] / total);
   };
-  constexpr uint64_t kPollNs = 50'000'000;
-  if (ws.timestamps) {
-    const auto written = static_cast<uint32_t>(ws.marks.size() + 1);  // the start, then one a stage
-    while (!recorder.wait_for(kPollNs)) report_until(std::max<uint32_t>(ws.timestamps->available(written), 1) - 1);
-  } else {
-    recorder.wait();
-  }
+  // Segment k of the submission ends with stage k (Forward::mark).
+  constexpr uint64_t kPollNs = 20'000'000;
+  while (!recorder.wait_for(kPollNs)) report_until(std::min(recorder.segments_completed(), ws.marks.size()));
   report_until(ws.marks.size());
 }
 
@@ -668,17 +682,21 @@ void DpsnetVulkan::record_into_workspace(const DpsnetInput& input, const DpsnetO
   forward.look_up_feature_cache();
   forward.upload_inputs();
   for (int v = 0; v <= views; ++v) forward.extract_features(v);
+  forward.check_finite(kFeatures, 0);
   forward.mark("features");
   forward.split_reference_parts();
   for (int j = 0; j < views; ++j) {
     forward.cost_volume(j);
     forward.mark("cost volume");
     forward.network_3d(j);
+    if (j + 1 == views) forward.check_finite(kCost, 1);  // the mean over the views
     forward.mark("3d network");
   }
   forward.context_network();
+  forward.check_finite(kRefined, 2);
   forward.mark("aggregation");
   forward.regression();
+  forward.check_finite(kDepth, 3);
   forward.mark("regression");
   if (target) forward.copy_depth_to(*target);
 }
@@ -688,6 +706,17 @@ DpsnetOutputs DpsnetVulkan::collect() {
   Workspace& ws = *workspace_;
   const auto download_start = std::chrono::steady_clock::now();
   const size_t image_plane = static_cast<size_t>(ws.H) * ws.W, plane4 = static_cast<size_t>(ws.h4) * ws.w4;
+  std::array<uint32_t, kCheckedStages.size()> nonfinite{};
+  gpu_.download(ws.buffers[kNonFinite], nonfinite.data(), sizeof(nonfinite));
+  for (size_t stage = 0; stage < nonfinite.size(); ++stage) {
+    if (nonfinite[stage] == 0) continue;
+    const std::string message = "the forward's values went non-finite in its " + std::string(kCheckedStages[stage]) +
+                                " stage (" + std::to_string(nonfinite[stage]) +
+                                " NaN or infinite values at its end): float32 overflowed with these weights, which a "
+                                "trained DPSNet's keep within range";
+    discard();
+    throw Error(ErrorCode::InvalidInput, message);
+  }
   DpsnetOutputs out;
   if (ws.timestamps) {
     auto t = ws.timestamps->read_seconds(static_cast<uint32_t>(ws.marks.size() + 1));

@@ -17,9 +17,9 @@ namespace vkdps::net {
 struct DpsnetOptions {
   bool initial_depth = false;  // also regress depth from the cost volume before aggregation
   bool volumes = false;        // also return the initial and refined cost volumes
-  // run(): called as the device completes each stage (with stage_timings, from
-  // its timestamp), with the stage's name and the share of the forward's
-  // multiply-adds done by then; without stage_timings once, at the end.
+  // run(): called as the device completes each stage (each ends a segment of
+  // the submission, with a fence of its own), with the stage's name and the
+  // share of the forward's multiply-adds done by then.
   std::function<void(const std::string& stage, double fraction)> progress;
   // Measure each stage's device time with timestamp queries (see stage_seconds).
   bool stage_timings = false;

@@ -248,6 +248,10 @@ std::vector<float> copy_strided(const float* src, std::vector<float> dst, size_t
   return dst;
 }
 
+size_t count_nonfinite(const float* x, size_t n) {
+  return static_cast<size_t>(std::count_if(x, x + n, [](float v) { return !std::isfinite(v); }));
+}
+
 std::vector<float> zncc_cost(const float* reference, const float* warped, int labels, int h, int w, int radius) {
   const size_t plane = static_cast<size_t>(h) * w;
   std::vector<float> cost(labels * plane);

@@ -64,6 +64,9 @@ std::vector<float> unpack_rgba8(const uint32_t* pixels, size_t count);
 std::vector<float> copy_strided(const float* src, std::vector<float> dst, size_t count, size_t batches,
                                 size_t src_stride, size_t dst_stride);
 
+// The NaNs and infinities among x[0 .. n).
+size_t count_nonfinite(const float* x, size_t n);
+
 // 1 - ZNCC of reference and warped [labels][h][w] over a (2r+1)^2 window, as
 // zncc_cost.comp defines it (intensities offset by +1; warped 0 = invalid).
 std::vector<float> zncc_cost(const float* reference, const float* warped, int labels, int h, int w, int radius);

@@ -55,10 +55,13 @@ CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
 }
 
 CommandRecorder::~CommandRecorder() {
-  if (pending_) vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, UINT64_MAX);
+  if (pending_)
+    vkWaitForFences(device_.handle(), static_cast<uint32_t>(submitted_fences_.size()), submitted_fences_.data(),
+                    VK_TRUE, UINT64_MAX);
   destroy_views();
   for (auto pool : descriptor_pools_) vkDestroyDescriptorPool(device_.handle(), pool, nullptr);
   vkDestroyFence(device_.handle(), fence_, nullptr);
+  for (const Segment& s : extra_segments_) vkDestroyFence(device_.handle(), s.fence, nullptr);
   vkDestroyCommandPool(device_.handle(), pool_, nullptr);
 }
 
@@ -75,7 +78,32 @@ void CommandRecorder::begin() {
   reset_recording_state();
 }
 
+void CommandRecorder::add_segment() {
+  VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
+  alloc.commandPool = pool_;
+  alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
+  alloc.commandBufferCount = 1;
+  Segment s;
+  check(create_unless_host_fault([&] { return vkAllocateCommandBuffers(device_.handle(), &alloc, &s.command_buffer); }),
+        "vkAllocateCommandBuffers");
+  VkFenceCreateInfo fence_info{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
+  const VkResult result =
+      create_unless_host_fault([&] { return vkCreateFence(device_.handle(), &fence_info, nullptr, &s.fence); });
+  if (result != VK_SUCCESS) {
+    vkFreeCommandBuffers(device_.handle(), pool_, 1, &s.command_buffer);
+    throw_vk_error(result, "vkCreateFence");
+  }
+  extra_segments_.push_back(s);
+}
+
+void CommandRecorder::end_segment() {
+  if (!recording_ || active_ != command_buffer_) return;
+  if (!segment_ends_.empty() && segment_ends_.back() == commands_.size()) return;  // nothing since the last
+  segment_ends_.push_back(commands_.size());
+}
+
 void CommandRecorder::reset_recording_state() {
+  segment_ends_.clear();
   commands_.clear();
   pipelines_used_.clear();
   written_since_barrier_.clear();
@@ -363,24 +391,65 @@ void CommandRecorder::submit() {
     vkCmdPipelineBarrier(cb, VK_PIPELINE_STAGE_COMPUTE_SHADER_BIT | VK_PIPELINE_STAGE_TRANSFER_BIT,
                          VK_PIPELINE_STAGE_HOST_BIT, 0, 1, &memory, 0, nullptr, 0, nullptr);
   });
-  flush();
+  // Segment k holds commands_[ends[k - 1], ends[k]); the first is command_buffer_, begun by begin().
+  std::vector<size_t> ends = segment_ends_;
+  if (ends.empty() || ends.back() != commands_.size()) ends.push_back(commands_.size());
+  while (extra_segments_.size() + 1 < ends.size()) add_segment();
+  std::vector<VkCommandBuffer> buffers = {command_buffer_};
+  for (size_t k = 1; k < ends.size(); ++k) buffers.push_back(extra_segments_[k - 1].command_buffer);
+  std::vector<std::function<void(VkCommandBuffer)>> commands = std::move(commands_);
+  commands_.clear();
+  for (size_t k = 0, start = 0; k < ends.size(); start = ends[k++]) {
+    if (k > 0) {
+      VkCommandBufferBeginInfo info{VK_STRUCTURE_TYPE_COMMAND_BUFFER_BEGIN_INFO};
+      info.flags = VK_COMMAND_BUFFER_USAGE_ONE_TIME_SUBMIT_BIT;
+      check(vkBeginCommandBuffer(buffers[k], &info), "vkBeginCommandBuffer");
+    }
+    active_ = buffers[k];
+    commands_.assign(commands.begin() + start, commands.begin() + ends[k]);
+    flush();  // waits for the pipelines once, at the first segment
+    check(vkEndCommandBuffer(buffers[k]), "vkEndCommandBuffer");
+  }
+  active_ = command_buffer_;
   recording_ = false;
-  check(vkEndCommandBuffer(command_buffer_), "vkEndCommandBuffer");
-  check(vkResetFences(device_.handle(), 1, &fence_), "vkResetFences");
-  VkSubmitInfo info{VK_STRUCTURE_TYPE_SUBMIT_INFO};
-  info.commandBufferCount = 1;
-  info.pCommandBuffers = &command_buffer_;
-  device_.submit(info, fence_);
-  pending_ = true;
+  submitted_fences_.clear();
+  submitted_fences_.reserve(ends.size());  // nothing below allocates on the host
+  try {
+    for (size_t k = 0; k < ends.size(); ++k) {
+      const VkFence fence = k == 0 ? fence_ : extra_segments_[k - 1].fence;
+      check(vkResetFences(device_.handle(), 1, &fence), "vkResetFences");
+      VkSubmitInfo info{VK_STRUCTURE_TYPE_SUBMIT_INFO};
+      info.commandBufferCount = 1;
+      info.pCommandBuffers = &buffers[k];
+      device_.submit(info, fence);
+      submitted_fences_.push_back(fence);
+      pending_ = true;
+    }
+  } catch (...) {
+    // The segments already submitted use the caller's buffers, which the
+    // caller frees once the error reaches it: they complete first.
+    if (pending_)
+      vkWaitForFences(device_.handle(), static_cast<uint32_t>(submitted_fences_.size()), submitted_fences_.data(),
+                      VK_TRUE, UINT64_MAX);
+    pending_ = false;
+    throw;
+  }
 }
 
-bool CommandRecorder::finished() const { return !pending_ || vkGetFenceStatus(device_.handle(), fence_) == VK_SUCCESS; }
+bool CommandRecorder::finished() const { return !pending_ || segments_completed() == submitted_fences_.size(); }
+
+size_t CommandRecorder::segments_completed() const {
+  size_t k = 0;
+  while (k < submitted_fences_.size() && vkGetFenceStatus(device_.handle(), submitted_fences_[k]) == VK_SUCCESS) ++k;
+  return k;
+}
 
 void CommandRecorder::wait() { wait_for(UINT64_MAX); }
 
 bool CommandRecorder::wait_for(uint64_t timeout_ns) {
   if (!pending_) return true;
-  VkResult result = vkWaitForFences(device_.handle(), 1, &fence_, VK_TRUE, timeout_ns);
+  VkResult result = vkWaitForFences(device_.handle(), static_cast<uint32_t>(submitted_fences_.size()),
+                                    submitted_fences_.data(), VK_TRUE, timeout_ns);
   if (result == VK_TIMEOUT) return false;
   pending_ = false;
   if (result == VK_SUCCESS && fault_fires(Fault::DeviceLost)) result = VK_ERROR_DEVICE_LOST;

@@ -79,7 +79,14 @@ class CommandRecorder {
   void write_timestamp(VkQueryPool pool, uint32_t query);
   void reset_queries(VkQueryPool pool, uint32_t first, uint32_t count);
 
-  // Ends recording and submits; returns at once.
+  // Ends the current segment of our own recording: the commands since begin()
+  // or the previous end_segment() go into a command buffer of their own,
+  // submitted by submit() in order with a fence of its own, so that
+  // segments_completed() can tell how far the device has got. Barriers keep
+  // working across segments (a barrier's scope is every earlier command in
+  // submission order). Ignored when recording into the application's buffer.
+  void end_segment();
+  // Ends recording and submits (each segment in turn); returns at once.
   void submit();
   // Waits for the last submission; throws DeviceLost and friends.
   void wait();
@@ -88,6 +95,8 @@ class CommandRecorder {
   bool wait_for(uint64_t timeout_ns);
   // True when nothing is pending or the last submission has completed.
   bool finished() const;
+  // How many of the last submission's segments, in order, have completed.
+  size_t segments_completed() const;
   void submit_and_wait() {
     submit();
     wait();
@@ -122,6 +131,16 @@ class CommandRecorder {
   VkCommandBuffer command_buffer_ = VK_NULL_HANDLE;  // ours
   VkCommandBuffer active_ = VK_NULL_HANDLE;          // being recorded: ours or the application's
   VkFence fence_ = VK_NULL_HANDLE;
+  // The segments after the first (whose are command_buffer_ and fence_): made
+  // when a recording first needs them, kept for the next ones.
+  struct Segment {
+    VkCommandBuffer command_buffer = VK_NULL_HANDLE;
+    VkFence fence = VK_NULL_HANDLE;
+  };
+  std::vector<Segment> extra_segments_;
+  std::vector<size_t> segment_ends_;       // positions in commands_ where end_segment() was called
+  std::vector<VkFence> submitted_fences_;  // of the last submit()'s segments, in order
+  void add_segment();
   std::vector<VkDescriptorPool> descriptor_pools_;
   // Texel-buffer views of the current recording, shared by dispatches that bind the
   // same range; destroyed once the recording has completed (at the next begin()).

@@ -30,16 +30,4 @@ std::vector<double> TimestampQueryPool::read_seconds(uint32_t written) const {
   return seconds;
 }
 
-uint32_t TimestampQueryPool::available(uint32_t written) const {
-  std::vector<uint64_t> results(2 * written);  // value, availability
-  if (written == 0) return 0;
-  const VkResult result =
-      vkGetQueryPoolResults(device_.handle(), pool_, 0, written, results.size() * sizeof(uint64_t), results.data(),
-                            2 * sizeof(uint64_t), VK_QUERY_RESULT_64_BIT | VK_QUERY_RESULT_WITH_AVAILABILITY_BIT);
-  if (result != VK_NOT_READY) check(result, "vkGetQueryPoolResults");
-  uint32_t count = 0;
-  while (count < written && results[2 * count + 1] != 0) ++count;
-  return count;
-}
-
 }  // namespace vkdps::vk

@@ -21,9 +21,6 @@ class TimestampQueryPool {
   uint32_t count() const { return count_; }
   // Seconds of every written query relative to query 0; waits for the results.
   std::vector<double> read_seconds(uint32_t written) const;
-  // How many of the first `written` queries have their results already (the
-  // submission writing them may still be running); does not wait.
-  uint32_t available(uint32_t written) const;
 
  private:
   const Device& device_;

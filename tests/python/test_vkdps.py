@@ -91,15 +91,25 @@ def test_dpsnet_depth_equals_the_clis_bit_for_bit(context, weights_path, tmp_pat
     assert result.peak_device_bytes > 0
 
 
-def test_progress_reports_the_stages_with_their_fraction(context, weights_path):
+def test_progress_reports_each_stage_as_the_device_completes_it(context, weights_path):
     estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path))
+    inputs = small_inputs()
+    estimator.run(*inputs, labels=8)  # pipelines compiled
     calls = []
-    result = estimator.run(*small_inputs(), labels=8, progress=lambda stage, fraction: calls.append((stage, fraction)))
-    stages = [stage for stage, _ in calls]
-    fractions = [fraction for _, fraction in calls]
+    start = time.monotonic()
+    result = estimator.run(
+        *inputs, labels=8, progress=lambda stage, fraction: calls.append((stage, fraction, time.monotonic()))
+    )
+    end = time.monotonic()
+    stages = [stage for stage, _, _ in calls]
+    fractions = [fraction for _, fraction, _ in calls]
     assert stages == ["features", "cost volume", "3d network", "aggregation", "regression"]
     assert all(0 < a <= b for a, b in zip(fractions, fractions[1:])) and fractions[-1] == 1.0
     assert set(result.stage_seconds) == set(stages)
+    # While the forward runs, not all at its end: the features stage (about a third of this
+    # forward's device time) is reported well before the run returns.
+    features_at = calls[0][2]
+    assert features_at < end - 0.3 * sum(result.stage_seconds.values()), (features_at - start, end - start)
 
 
 def test_an_exception_in_the_progress_callback_reaches_the_caller(context):
