@@ -7,6 +7,10 @@
 #   scripts/install.sh [PREFIX]
 set -euo pipefail
 cd "$(dirname "$0")/.."
+if [ "${1:-}" = "-h" ] || [ "${1:-}" = "--help" ]; then
+  sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'
+  exit 0
+fi
 prefix=${1:-/usr/local}
 bash scripts/install_deps.sh --python
 bash scripts/build.sh

@@ -35,6 +35,10 @@ test_packages=(
   colmap
 )
 case "${1:-}" in
+  -h | --help)
+    sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'
+    exit 0
+    ;;
   --python) packages+=("${python_packages[@]}") ;;
   --test) packages+=("${python_packages[@]}" "${test_packages[@]}") ;;
   "") ;;

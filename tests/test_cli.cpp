@@ -750,6 +750,23 @@ std::string read_bytes(const fs::path& path) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
+// make-weights: the same seed gives the same file (the suite's random weights
+// are made this way), another seed another; the file loads as DPSNet weights;
+// --help is help, and an output that is a folder is refused.
+TEST_F(CliTest, MakeWeightsWritesRandomWeightsThatLoad) {
+  const Result help = vkdps("make-weights --help");
+  EXPECT_EQ(help.code, 0);
+  EXPECT_NE(help.output.find("useless for depth"), std::string::npos) << help.output;
+  ASSERT_EQ(vkdps("make-weights --random " + path("a.vkdpsw")).code, 0);
+  ASSERT_EQ(vkdps("make-weights --random " + path("b.vkdpsw")).code, 0);
+  ASSERT_EQ(vkdps("make-weights --random " + path("c.vkdpsw") + " --seed 12").code, 0);
+  EXPECT_EQ(read_bytes(path("a.vkdpsw")), read_bytes(path("b.vkdpsw")));
+  EXPECT_NE(read_bytes(path("a.vkdpsw")), read_bytes(path("c.vkdpsw")));
+  EXPECT_NO_THROW(Weights::load(path("c.vkdpsw")));
+  fs::create_directories(path("folder"));
+  expect_error(vkdps("make-weights --random " + path("folder")), 2, "folder");
+}
+
 // Every regular file under `dir`, relative.
 std::vector<std::string> files_under(const fs::path& dir) {
   std::vector<std::string> files;

@@ -10,21 +10,21 @@
 
 int main(int argc, char** argv) {
   if (argc < 3 || argc > 4) {
-    std::fprintf(stderr, "usage: host_pixels SCENE OUT.npy [WEIGHTS]\n");
-    return argc == 2 && argv[1][0] == '-' ? 0 : 2;  // --help
+    const bool help = argc == 2 && argv[1][0] == '-';  // -h, --help
+    std::fprintf(help ? stdout : stderr, "usage: host_pixels SCENE OUT.npy [WEIGHTS]\n");
+    return help ? 0 : 2;
   }
   try {
     const vkdps::io::Scene scene = vkdps::io::load_scene(argv[1]);
     auto context = std::make_shared<vkdps::Context>();
     auto estimator = argc == 4 ? vkdps::DepthEstimator(context, vkdps::Weights::load(argv[3]))
                                : vkdps::DepthEstimator::classic(context);
-    std::vector<vkdps::io::RgbImage> images;  // the reference, then up to two sources
-    for (size_t i = 0; i < scene.views.size() && i < 3; ++i)
-      images.push_back(vkdps::io::read_image(scene.views[i].image_path));
+    // The reference, then up to two sources; each one's pixels stay put as the vector grows.
+    std::vector<vkdps::io::RgbImage> images;
     vkdps::DepthRequest request;
-    for (size_t i = 0; i < images.size(); ++i) {
-      const vkdps::View view{{images[i].width, images[i].height, images[i].rgb.data()},
-                             {scene.views[i].K, scene.views[i].pose}};
+    for (size_t i = 0; i < scene.views.size() && i < 3; ++i) {
+      const auto& image = images.emplace_back(vkdps::io::read_image(scene.views[i].image_path));
+      const vkdps::View view{{image.width, image.height, image.rgb.data()}, {scene.views[i].K, scene.views[i].pose}};
       (i == 0 ? request.reference : request.sources.emplace_back()) = view;
     }
     vkdps::DepthResult result = estimator.run(request);
