@@ -77,5 +77,6 @@ mv "$out/sfm/undistorted/images" "$out/scene/images"
 mkdir -p "$out/scene/sparse"
 step "writing the text model" model_converter --input_path "$out/sfm/undistorted/sparse" \
   --output_path "$out/scene/sparse" --output_type TXT
-registered=$(grep -v '^#' "$out/scene/sparse/images.txt" | awk 'NF >= 10' | wc -l)
+# Two lines an image (the second, its 2D points, may be empty): the first of each pair.
+registered=$(grep -v '^#' "$out/scene/sparse/images.txt" | awk 'NR % 2 == 1' | wc -l)
 echo "colmap_sfm: $registered of $(find "$images" -maxdepth 1 -type f | wc -l) images registered; scene in $out/scene" >&2
