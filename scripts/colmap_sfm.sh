@@ -2,8 +2,16 @@
 # Photos to a COLMAP text model that vkdps reads, with COLMAP's CPU
 # structure from motion (Debian's colmap 3.8).
 #
-#   scripts/colmap_sfm.sh IMAGES OUT
+#   scripts/colmap_sfm.sh [--camera-model MODEL] [--camera-params P] IMAGES OUT
 #
+# MODEL: the camera model COLMAP fits, SIMPLE_RADIAL unless given (PINHOLE
+# for photos that are undistorted already: the scene's images then keep
+# their size and pixels, so depth maps line up with the photos). P: the
+# camera's known intrinsics in COLMAP's order for MODEL ("fx,fy,cx,cy" for
+# PINHOLE), kept fixed; give them when known, above all for a few photos
+# (from 5 HoloLens frames COLMAP's own estimate of the focal length was 15-18%
+# too long, and the depth accordingly poor; tests/test_cli.cpp,
+# PhotosToDepthThroughColmap).
 # IMAGES: a folder of photos from one camera (a hand-held sequence, say).
 # OUT (created, must not exist): OUT/sfm (COLMAP's database and sparse model),
 # and the scene for vkdps: OUT/scene/images (undistorted) and
@@ -22,9 +30,22 @@
 # (bench/photos_to_depth.py measures it).
 set -euo pipefail
 
+camera_model=SIMPLE_RADIAL
+camera_params=""
+while [ $# -ge 2 ] && case $1 in --camera-model | --camera-params) true ;; *) false ;; esac do
+  [ "$1" = --camera-model ] && camera_model=$2 || camera_params=$2
+  shift 2
+done
 if [ $# -ne 2 ]; then
-  echo "usage: $0 IMAGES OUT" >&2
+  echo "usage: $0 [--camera-model MODEL] [--camera-params P] IMAGES OUT" >&2
   exit 2
+fi
+# Known intrinsics: given to the reader, and not refined by bundle adjustment.
+known=()
+fixed=()
+if [ -n "$camera_params" ]; then
+  known=(--ImageReader.camera_params "$camera_params")
+  fixed=(--Mapper.ba_refine_focal_length 0 --Mapper.ba_refine_principal_point 0 --Mapper.ba_refine_extra_params 0)
 fi
 images=$(realpath "$1")
 out=$2
@@ -56,7 +77,7 @@ step() {
 export QT_QPA_PLATFORM=offscreen # colmap 3.8 starts Qt even without a GUI
 threads=$(nproc)
 step "features (SIFT, CPU, 4000 per image)" feature_extractor --database_path "$out/sfm/database.db" \
-  --image_path "$images" --ImageReader.single_camera 1 --ImageReader.camera_model SIMPLE_RADIAL \
+  --image_path "$images" --ImageReader.single_camera 1 --ImageReader.camera_model "$camera_model" "${known[@]}" \
   --SiftExtraction.use_gpu 0 --SiftExtraction.max_num_features 4000 --SiftExtraction.num_threads "$threads"
 step "matching (sequential, 20 neighbours and quadratic, guided)" sequential_matcher \
   --database_path "$out/sfm/database.db" --SiftMatching.use_gpu 0 --SiftMatching.num_threads "$threads" \
@@ -65,7 +86,7 @@ step "mapping" mapper --database_path "$out/sfm/database.db" --image_path "$imag
   --output_path "$out/sfm/sparse" --Mapper.num_threads "$threads" \
   --Mapper.init_min_tri_angle 4 --Mapper.init_min_num_inliers 50 --Mapper.min_num_matches 10 \
   --Mapper.abs_pose_min_num_inliers 10 --Mapper.abs_pose_min_inlier_ratio 0.1 \
-  --Mapper.filter_min_tri_angle 1 --Mapper.tri_min_angle 1
+  --Mapper.filter_min_tri_angle 1 --Mapper.tri_min_angle 1 "${fixed[@]}"
 # The mapper may make several models; the first (0) is the largest.
 [ -d "$out/sfm/sparse/0" ] || {
   echo "colmap_sfm: the mapper registered no model (log: $log)" >&2

@@ -204,6 +204,7 @@ io::DepthMetrics parse_metrics(const std::string& json_text) {
   m.a1 = j.at("a1");
   m.rmse = j.at("rmse");
   m.valid_pixels = j.at("valid_pixels");
+  m.scale = j.at("scale");
   return m;
 }
 
@@ -978,6 +979,44 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("uncached/" + f))) << f;
   // Random weights: any confidence in [0, 1] will do.
   check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"), 0.0f);
+}
+
+// Photos to depth the way users have them (issue 24): COLMAP's structure from
+// motion (scripts/colmap_sfm.sh, the camera's intrinsics known) on the five
+// sample photos, their poses ignored; then reconstruct with no depth option,
+// so the sweep comes from the model's sparse points in its arbitrary units.
+// Against the ground truth after one median scale a view: measured a1 0.55,
+// 0.84, 0.87, 0.63, 0.87 (three runs alike), against 0.63, 0.87, 0.88, 0.90,
+// 0.82 with the sample's own poses; and one scale for the whole model (the
+// views' scales within 8% of each other).
+TEST_F(CliTest, PhotosToDepthThroughColmap) {
+  if (std::system("command -v colmap > /dev/null 2>&1") != 0) GTEST_SKIP() << "colmap is not installed";
+  const std::string sfm = path("sfm");
+  const std::string command = "bash " + source_dir().string() +
+                              "/scripts/colmap_sfm.sh --camera-model PINHOLE --camera-params "
+                              "495.567757,495.481963,269.502897,169.194112 " +
+                              sample(kSequence) + "/images " + sfm + " > " + path("sfm.log") + " 2>&1";
+  const int status = std::system(command.c_str());
+  const std::string log = read_bytes(path("sfm.log"));
+  std::printf("%s", log.c_str());
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_NE(log.find("5 of 5 images registered"), std::string::npos);
+  const Result r = vkdps("reconstruct " + sfm + "/scene -o " + path("out") + " --method classic");
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("depth planes per view from the sparse points of 5 of 5 views"), std::string::npos);
+  EXPECT_NE(r.output.find("(model units)"), std::string::npos);
+  double a1 = 0, lowest_scale = 1e30, highest_scale = 0;
+  for (const char* stem : kSequenceStems) {
+    const Result e = vkdps("eval " + path("out/depth/") + stem + ".npy " + sample(kSequence) + "/depth/" + stem +
+                           ".png --align median --json");
+    ASSERT_EQ(e.code, 0);
+    const io::DepthMetrics m = parse_metrics(e.output);
+    a1 += m.a1 / 5;
+    lowest_scale = std::min(lowest_scale, m.scale);
+    highest_scale = std::max(highest_scale, m.scale);
+  }
+  EXPECT_GT(a1, 0.70);
+  EXPECT_LT(highest_scale / lowest_scale, 1.15);
 }
 
 // Debian's colmap (3.8) reads the dense workspace and fuses it.
