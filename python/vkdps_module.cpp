@@ -48,6 +48,17 @@ py::array_t<double> matrix(const std::array<double, N>& values, int rows, int co
   throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, message);
 }
 
+// method='classic' (true) or 'dpsnet' (false), checked against whether weights were given.
+bool is_classic(const std::string& method, bool has_weights) {
+  if (method == "classic") {
+    if (has_weights) invalid("method='classic' takes no weights");
+    return true;
+  }
+  if (method != "dpsnet") invalid("method: 'dpsnet' or 'classic', got '" + method + "'");
+  if (!has_weights) invalid("DPSNet needs weights, or pass method='classic'");
+  return false;
+}
+
 // A rows x cols float64 matrix from any array-like, checked for shape and finiteness.
 template <size_t N>
 std::array<double, N> to_matrix(const py::handle& object, int rows, int cols, const std::string& what) {
@@ -297,14 +308,9 @@ PYBIND11_MODULE(_vkdps, m) {
   py::class_<vkdps::DepthEstimator>(m, "DepthEstimator", "DPSNet or the classic plane sweep on one context")
       .def(py::init([](std::shared_ptr<vkdps::Context> context, std::shared_ptr<vkdps::Weights> weights,
                        const std::string& method) {
-             if (method == "classic") {
-               if (weights) invalid("method='classic' takes no weights");
-               py::gil_scoped_release released;
-               return vkdps::DepthEstimator::classic(std::move(context));
-             }
-             if (method != "dpsnet") invalid("method: 'dpsnet' or 'classic', got '" + method + "'");
-             if (!weights) invalid("DPSNet needs weights (Weights.load), or pass method='classic'");
+             const bool classic = is_classic(method, weights != nullptr);
              py::gil_scoped_release released;
+             if (classic) return vkdps::DepthEstimator::classic(std::move(context));
              return vkdps::DepthEstimator(std::move(context), std::move(weights));
            }),
            py::arg("context"), py::arg("weights") = nullptr, py::arg("method") = "dpsnet")
@@ -367,14 +373,7 @@ PYBIND11_MODULE(_vkdps, m) {
         vkdps::recon::ReconstructOptions o;
         o.scene = scene;
         o.out = out;
-        if (method == "classic") {
-          if (!weights.empty()) invalid("method='classic' takes no weights");
-          o.classic = true;
-        } else if (method != "dpsnet") {
-          invalid("method: 'dpsnet' or 'classic', got '" + method + "'");
-        } else if (weights.empty()) {
-          invalid("DPSNet needs weights=PATH, or pass method='classic'");
-        }
+        o.classic = is_classic(method, !weights.empty());
         o.weights = weights;
         o.device = device;
         if (min_depth) {

@@ -314,12 +314,13 @@ class DpsnetVulkan::Forward {
     cache_.trim();
   }
 
-  // RGBA8 pixels -> normalised planar RGB, for the views whose features are computed.
   // Counts the NaNs and infinities of `t` into the check slot of `stage` (kCheckedStages).
   void check_finite(Tensor t, size_t stage) {
     ops::record_count_nonfinite(ctx_, ws_.span(t), ws_.span(kNonFinite), stage);
   }
 
+  // RGBA8 pixels -> normalised planar RGB, for the views whose features are computed
+  // (and the finiteness counters zeroed).
   void upload_inputs() {
     command_.fill(ws_.buffer(kNonFinite), 0, kCheckedStages.size() * 4, 0);
     const auto upload_start = std::chrono::steady_clock::now();

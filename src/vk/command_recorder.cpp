@@ -35,22 +35,13 @@ CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
   pool_info.queueFamilyIndex = device.queue_family();
   check(create_unless_host_fault([&] { return vkCreateCommandPool(device.handle(), &pool_info, nullptr, &pool_); }),
         "vkCreateCommandPool");
-  VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
-  alloc.commandPool = pool_;
-  alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
-  alloc.commandBufferCount = 1;
-  VkFenceCreateInfo fence_info{VK_STRUCTURE_TYPE_FENCE_CREATE_INFO};
-  const char* failed = "vkAllocateCommandBuffers";
-  VkResult result =
-      create_unless_host_fault([&] { return vkAllocateCommandBuffers(device.handle(), &alloc, &command_buffer_); });
-  if (result == VK_SUCCESS) {
-    failed = "vkCreateFence";
-    result = create_unless_host_fault([&] { return vkCreateFence(device.handle(), &fence_info, nullptr, &fence_); });
-  }
-  if (result != VK_SUCCESS) {
-    // Destroying the pool frees its command buffer too.
+  try {
+    const Segment first = make_segment();
+    command_buffer_ = first.command_buffer;
+    fence_ = first.fence;
+  } catch (...) {
     vkDestroyCommandPool(device.handle(), pool_, nullptr);
-    throw_vk_error(result, failed);
+    throw;
   }
 }
 
@@ -78,7 +69,7 @@ void CommandRecorder::begin() {
   reset_recording_state();
 }
 
-void CommandRecorder::add_segment() {
+CommandRecorder::Segment CommandRecorder::make_segment() {
   VkCommandBufferAllocateInfo alloc{VK_STRUCTURE_TYPE_COMMAND_BUFFER_ALLOCATE_INFO};
   alloc.commandPool = pool_;
   alloc.level = VK_COMMAND_BUFFER_LEVEL_PRIMARY;
@@ -93,7 +84,7 @@ void CommandRecorder::add_segment() {
     vkFreeCommandBuffers(device_.handle(), pool_, 1, &s.command_buffer);
     throw_vk_error(result, "vkCreateFence");
   }
-  extra_segments_.push_back(s);
+  return s;
 }
 
 void CommandRecorder::end_segment() {
@@ -394,7 +385,7 @@ void CommandRecorder::submit() {
   // Segment k holds commands_[ends[k - 1], ends[k]); the first is command_buffer_, begun by begin().
   std::vector<size_t> ends = segment_ends_;
   if (ends.empty() || ends.back() != commands_.size()) ends.push_back(commands_.size());
-  while (extra_segments_.size() + 1 < ends.size()) add_segment();
+  while (extra_segments_.size() + 1 < ends.size()) extra_segments_.push_back(make_segment());
   std::vector<VkCommandBuffer> buffers = {command_buffer_};
   for (size_t k = 1; k < ends.size(); ++k) buffers.push_back(extra_segments_[k - 1].command_buffer);
   std::vector<std::function<void(VkCommandBuffer)>> commands = std::move(commands_);

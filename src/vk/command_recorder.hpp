@@ -140,7 +140,8 @@ class CommandRecorder {
   std::vector<Segment> extra_segments_;
   std::vector<size_t> segment_ends_;       // positions in commands_ where end_segment() was called
   std::vector<VkFence> submitted_fences_;  // of the last submit()'s segments, in order
-  void add_segment();
+  // A command buffer of pool_ and a fence; throws as their creation fails.
+  Segment make_segment();
   std::vector<VkDescriptorPool> descriptor_pools_;
   // Texel-buffer views of the current recording, shared by dispatches that bind the
   // same range; destroyed once the recording has completed (at the next begin()).
