@@ -37,6 +37,7 @@ set(VKDPS_SHADERS
   shaders/guided_filter.comp
   shaders/unpack_rgba8.comp
   shaders/winograd_oc_lanes.comp
+  shaders/patchmatch.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -115,6 +116,7 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/box_filter.cpp
   src/ops/guided_filter.cpp
   src/ops/unpack_rgba8.cpp
+  src/ops/patchmatch.cpp
 )
 add_dependencies(vkdps_ops vkdps_shaders)
 # The ops fill each shader's generated Params with designated initializers: a
@@ -139,6 +141,7 @@ vkdps_layer(vkdps_net OBJECT
   src/net/device_weights.cpp
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
+  src/net/patchmatch_stereo.cpp
   src/api/vkdps.cpp
 )
 target_link_libraries(vkdps_net PUBLIC vkdps_ops PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP)
@@ -203,8 +206,11 @@ vkdps_layer(vkdps_reference STATIC
   src/reference/dpsnet_reference.cpp
   src/reference/comparison.cpp
   src/reference/classic_reference.cpp
+  src/reference/patchmatch_reference.cpp
 )
 target_link_libraries(vkdps_reference PUBLIC vkdps_core PRIVATE Eigen3::Eigen)
+add_dependencies(vkdps_reference vkdps_shaders)
+target_include_directories(vkdps_reference PRIVATE ${VKDPS_GENERATED})
 
 add_executable(vkdps src/cli/main.cpp)
 target_include_directories(vkdps PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

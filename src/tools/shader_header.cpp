@@ -66,8 +66,11 @@ std::string default_value(const SpecializationConstant& constant) {
       const float value = std::bit_cast<float>(constant.default_bits);
       if (!std::isfinite(value)) return "std::bit_cast<float>(" + std::to_string(constant.default_bits) + "u)";
       char text[32];
-      std::snprintf(text, sizeof(text), "%.9gf", value);  // 9 digits: the float exactly
-      return text;
+      std::snprintf(text, sizeof(text), "%.9g", value);  // 9 digits: the float exactly
+      std::string literal = text;
+      // "5" would make the invalid literal 5f.
+      if (literal.find_first_of(".e") == std::string::npos) literal += ".0";
+      return literal + "f";
     }
   }
   return "";

@@ -1,0 +1,97 @@
+// A weights-free PatchMatch multi-view stereo (Gipuma / ACMH / ACMM; see
+// shaders/patchmatch.comp): per-pixel slanted planes, random initialisation,
+// checkerboard propagation and refinement, a bilateral NCC cost over the best
+// of several source views and, given the sources' depth maps, a geometric-
+// consistency term. Depth is continuous: no label grid.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "net/dpsnet_input.hpp"
+#include "ops/patchmatch.hpp"
+#include "runtime/gpu_context.hpp"
+
+namespace vkdps::net {
+
+struct PatchMatchOptions {
+  int iterations = 6;            // both colours once each, from random planes
+  int geometric_iterations = 3;  // from given planes, with the sources' depth maps
+  int best_views = 0;            // sources averaged per pixel; 0: half of them, rounded up
+  uint32_t seed = 1;
+  // The refinement's relative perturbation: halved every iteration from the
+  // first value, never below the second.
+  float perturbation = 0.1f, min_perturbation = 0.005f;
+  // Pixels whose final cost is above this (1 - NCC, plus the geometric term)
+  // are returned invalid (depth 0).
+  float max_cost = 0.8f;
+};
+
+// The depth range is that of DPSNet's labels for input.labels and
+// input.min_depth: [labels min_depth / (labels - 1), labels min_depth].
+struct PatchMatchInput {
+  DpsnetInput views;
+  // Empty, or one per source: its depth map (the reference's size, 0 =
+  // invalid), which turns on the geometric term.
+  std::vector<const float*> source_depth;
+  // Both or neither: planes to start from (a previous pass's output) instead
+  // of random ones; depth h x w, normals 3 x h x w planar.
+  const float* initial_depth = nullptr;
+  const float* initial_normals = nullptr;
+};
+
+struct PatchMatchOutputs {
+  int height = 0, width = 0;
+  std::vector<float> depth;       // h x w, 0 = invalid
+  std::vector<float> normals;     // 3 x h x w planar, unit, camera frame, facing the camera (COLMAP's convention)
+  std::vector<float> cost;        // h x w, the multi-view cost of the final plane
+  std::vector<float> confidence;  // h x w, 1 - cost clamped to [0, 1]
+  size_t peak_device_bytes = 0;
+};
+
+// What the shader's bindings hold, as host arrays (ops::PatchMatchArgs).
+struct PatchMatchProblem {
+  int h = 0, w = 0, sources = 0, best = 1;
+  bool geometric = false;
+  uint32_t seed = 0;
+  float min_depth = 0, max_depth = 0;
+  std::array<float, 8> inverse_intrinsics{};
+  std::vector<float> ref_grey, source_quads, source_depth, geometry;
+};
+// Validates the input (validate_input, the source count, the optional maps'
+// finiteness) and prepares the problem.
+PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options);
+
+struct PatchMatchStep {
+  ops::PatchMatchMode mode;
+  int parity, iteration;
+  float perturbation;
+};
+// The passes of one run: a random or scoring pass, then each iteration's two colours.
+std::vector<PatchMatchStep> patchmatch_schedule(const PatchMatchOptions& options, bool from_given_planes,
+                                                bool geometric);
+
+// h x w x 4 (nx, ny, nz, depth) from the input's initial planes.
+std::vector<float> initial_hypotheses(const PatchMatchInput& input);
+// The outputs from the final hypotheses and costs.
+PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
+                                     const std::vector<float>& costs, const PatchMatchOptions& options);
+
+class PatchMatchStereo {
+ public:
+  PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options = {});
+  PatchMatchOutputs run(const PatchMatchInput& input,
+                        const std::function<void(const std::string&, double)>& progress = {});
+  // Throws LimitExceeded when a reference of this size with this many sources cannot run on the device.
+  void check_fits(int height, int width, int sources) const;
+  const PatchMatchOptions& options() const { return options_; }
+
+ private:
+  GpuContext& gpu_;
+  PatchMatchOptions options_;
+};
+
+}  // namespace vkdps::net

@@ -1,0 +1,261 @@
+#include "reference/patchmatch_reference.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "shaders/patchmatch.hpp"
+
+namespace vkdps::reference {
+namespace {
+
+constexpr shaders::patchmatch::Constants kShader{};
+constexpr int kSide = 2 * kShader.RADIUS / kShader.STEP + 1;
+constexpr int kSamples = kSide * kSide;
+
+using Vec3 = std::array<float, 3>;
+float dot(const Vec3& a, const Vec3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+
+uint32_t pcg(uint32_t v) {
+  const uint32_t state = v * 747796405u + 2891336453u;
+  const uint32_t word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+  return (word >> 22u) ^ word;
+}
+
+struct Pass {
+  const net::PatchMatchProblem& pb;
+  uint32_t iteration;
+
+  Vec3 ray_of(float x, float y) const {
+    const auto& k = pb.inverse_intrinsics;
+    return {k[0] * x + k[1] * y + k[2], k[4] * x + k[5] * y + k[6], 1.0f};
+  }
+  float random01(uint32_t pixel, uint32_t draw) const {
+    return static_cast<float>(pcg(pcg(pb.seed ^ pcg(pixel)) + iteration * 16u + draw) >> 8u) * (1.0f / 16777216.0f);
+  }
+  static Vec3 facing(const Vec3& n, const Vec3& ray) { return dot(n, ray) > 0.0f ? Vec3{-n[0], -n[1], -n[2]} : n; }
+  Vec3 random_normal(uint32_t pixel, uint32_t draw, const Vec3& ray) const {
+    const float z = 2.0f * random01(pixel, draw) - 1.0f, phi = 6.28318531f * random01(pixel, draw + 1u);
+    const float r = std::sqrt(std::max(0.0f, 1.0f - z * z));
+    return facing({r * std::cos(phi), r * std::sin(phi), z}, ray);
+  }
+  float random_depth(uint32_t pixel, uint32_t draw) const {
+    const float u = random01(pixel, draw);
+    return 1.0f / (1.0f / pb.max_depth + u * (1.0f / pb.min_depth - 1.0f / pb.max_depth));
+  }
+};
+
+struct Window {
+  float value[kSamples], weight[kSamples];
+  float centre, sum_weight, mean, var;
+};
+
+Window reference_window(const net::PatchMatchProblem& pb, int x, int y) {
+  Window win;
+  const float centre = pb.ref_grey[y * pb.w + x];
+  float sw = 0, swr = 0, swrr = 0;
+  for (int i = 0; i < kSamples; ++i) {
+    const int dx = -kShader.RADIUS + kShader.STEP * (i % kSide), dy = -kShader.RADIUS + kShader.STEP * (i / kSide);
+    const int qx = std::clamp(x + dx, 0, pb.w - 1), qy = std::clamp(y + dy, 0, pb.h - 1);
+    const float v = pb.ref_grey[qy * pb.w + qx];
+    const float dc = v - centre;
+    const float wt =
+        std::exp(-static_cast<float>(dx * dx + dy * dy) / (2.0f * kShader.SIGMA_SPATIAL * kShader.SIGMA_SPATIAL) -
+                 dc * dc / (2.0f * kShader.SIGMA_COLOR * kShader.SIGMA_COLOR));
+    win.value[i] = dc;
+    win.weight[i] = wt;
+    sw += wt;
+    swr += wt * dc;
+    swrr += wt * dc * dc;
+  }
+  win.centre = centre;
+  win.sum_weight = sw;
+  win.mean = swr / sw;
+  win.var = swrr / sw - win.mean * win.mean;
+  return win;
+}
+
+float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int y, const Vec3& n, float depth) {
+  const auto& k = pb.inverse_intrinsics;
+  const float qx0 = static_cast<float>(x), qy0 = static_cast<float>(y);
+  const Vec3 ray{k[0] * qx0 + k[1] * qy0 + k[2], k[4] * qx0 + k[5] * qy0 + k[6], 1.0f};
+  const float offset = dot(n, {depth * ray[0], depth * ray[1], depth * ray[2]});
+  if (!(offset < 0.0f) || depth < pb.min_depth || depth > pb.max_depth) return kShader.MAX_COST;
+  const Vec3 m{(k[0] * n[0] + k[4] * n[1]) / offset, (k[1] * n[0] + k[5] * n[1]) / offset,
+               (k[2] * n[0] + k[6] * n[1] + n[2]) / offset};
+  std::vector<float> costs(pb.sources);
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  for (int j = 0; j < pb.sources; ++j) {
+    const float* g = &pb.geometry[24 * j];
+    float h[3][3];
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) h[r][c] = g[4 * r + c] + g[4 * r + 3] * m[c];
+    const float cx = h[0][0] * qx0 + h[0][1] * qy0 + h[0][2], cy = h[1][0] * qx0 + h[1][1] * qy0 + h[1][2],
+                cz = h[2][0] * qx0 + h[2][1] * qy0 + h[2][2];
+    float cost = kShader.MAX_COST;
+    if (cz > 0.0f) {
+      const float cu = cx / cz, cv = cy / cz;
+      if (cu >= 0.0f && cu <= static_cast<float>(pb.w - 1) && cv >= 0.0f && cv <= static_cast<float>(pb.h - 1)) {
+        float sws = 0, swss = 0, swrs = 0;
+        const float* quads = &pb.source_quads[4 * j * plane];
+        for (int i = 0; i < kSamples; ++i) {
+          const float qx = qx0 + static_cast<float>(-kShader.RADIUS + kShader.STEP * (i % kSide));
+          const float qy = qy0 + static_cast<float>(-kShader.RADIUS + kShader.STEP * (i / kSide));
+          const float sz = h[2][0] * qx + h[2][1] * qy + h[2][2];
+          float u = cu, v = cv;
+          if (sz > 0.0f) {
+            u = std::clamp((h[0][0] * qx + h[0][1] * qy + h[0][2]) / sz, 0.0f, static_cast<float>(pb.w - 1));
+            v = std::clamp((h[1][0] * qx + h[1][1] * qy + h[1][2]) / sz, 0.0f, static_cast<float>(pb.h - 1));
+          }
+          const int ix = static_cast<int>(u), iy = static_cast<int>(v);
+          const float fx = u - ix, fy = v - iy;
+          const float* t = &quads[4 * (static_cast<size_t>(iy) * pb.w + ix)];
+          const float top = t[0] * (1 - fx) + t[1] * fx, bottom = t[2] * (1 - fx) + t[3] * fx;
+          const float s = top * (1 - fy) + bottom * fy - win.centre;
+          const float wt = win.weight[i];
+          sws += wt * s;
+          swss += wt * s * s;
+          swrs += wt * win.value[i] * s;
+        }
+        const float sw = win.sum_weight, src_mean = sws / sw, src_var = swss / sw - src_mean * src_mean;
+        const float cov = swrs / sw - win.mean * src_mean;
+        if (win.var > kShader.MIN_VARIANCE && src_var > kShader.MIN_VARIANCE)
+          cost = std::clamp(1.0f - cov / std::sqrt(win.var * src_var), 0.0f, kShader.MAX_COST);
+        if (pb.geometric) {
+          const int px = std::clamp(static_cast<int>(cu + 0.5f), 0, pb.w - 1);
+          const int py = std::clamp(static_cast<int>(cv + 0.5f), 0, pb.h - 1);
+          const float d = pb.source_depth[j * plane + static_cast<size_t>(py) * pb.w + px];
+          float error = kShader.GEO_LIMIT;
+          if (d > 0.0f) {
+            const float* b = g + 12;
+            const float sx = static_cast<float>(px), sy = static_cast<float>(py);
+            const float bx = d * (b[0] * sx + b[1] * sy + b[2]) + b[3];
+            const float by = d * (b[4] * sx + b[5] * sy + b[6]) + b[7];
+            const float bz = d * (b[8] * sx + b[9] * sy + b[10]) + b[11];
+            if (bz > 0.0f) error = std::min(kShader.GEO_LIMIT, std::hypot(bx / bz - qx0, by / bz - qy0));
+          }
+          cost += kShader.GEO_WEIGHT * error;
+        }
+      }
+    }
+    costs[j] =
+        pb.geometric && cost == kShader.MAX_COST ? kShader.MAX_COST + kShader.GEO_WEIGHT * kShader.GEO_LIMIT : cost;
+  }
+  std::sort(costs.begin(), costs.end());
+  float total = 0;
+  for (int a = 0; a < pb.best; ++a) total += costs[a];
+  return total / static_cast<float>(pb.best);
+}
+
+struct Offset {
+  int x, y;
+};
+constexpr Offset kNearUp[] = {{0, -1}, {-1, -2}, {1, -2}, {-2, -3}, {2, -3}, {-3, -4}, {3, -4}};
+constexpr int kFarCount = 11;
+Offset rotated(Offset o, int quarter) {
+  switch (quarter) {
+    case 0:
+      return o;
+    case 1:
+      return {-o.y, o.x};
+    case 2:
+      return {-o.x, -o.y};
+    default:
+      return {o.y, -o.x};
+  }
+}
+
+Vec3 normalized(const Vec3& v) {
+  const float l = std::sqrt(dot(v, v));
+  return {v[0] / l, v[1] / l, v[2] / l};
+}
+
+}  // namespace
+
+float patchmatch_plane_cost(const net::PatchMatchProblem& problem, int x, int y, const std::array<float, 3>& n,
+                            float depth) {
+  return plane_cost(problem, reference_window(problem, x, y), x, y, n, depth);
+}
+
+void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode, int parity, int iteration,
+                     float perturbation, PatchMatchState& state) {
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  state.hypotheses.resize(4 * plane);
+  state.costs.resize(plane);
+  const Pass pass{pb, static_cast<uint32_t>(iteration)};
+  float* hyp = state.hypotheses.data();
+  float* cost = state.costs.data();
+  for (int y = 0; y < pb.h; ++y) {
+    for (int x = 0; x < pb.w; ++x) {
+      if (mode == ops::PatchMatchMode::Update && ((x + y) & 1) != parity) continue;
+      const uint32_t pixel = static_cast<uint32_t>(y * pb.w + x);
+      const Vec3 ray = pass.ray_of(static_cast<float>(x), static_cast<float>(y));
+      const Window win = reference_window(pb, x, y);
+      float* h = &hyp[4 * pixel];
+      if (mode != ops::PatchMatchMode::Update) {
+        if (mode == ops::PatchMatchMode::RandomInit) {
+          const Vec3 n = pass.random_normal(pixel, 0u, ray);
+          h[0] = n[0], h[1] = n[1], h[2] = n[2], h[3] = pass.random_depth(pixel, 2u);
+        }
+        cost[pixel] = plane_cost(pb, win, x, y, {h[0], h[1], h[2]}, h[3]);
+        continue;
+      }
+      Vec3 best_n{h[0], h[1], h[2]};
+      float best_d = h[3], best_c = cost[pixel];
+      for (int region = 0; region < 8; ++region) {
+        const int quarter = region & 3;
+        const bool near = region < 4;
+        float region_c = 1e30f;
+        int found = -1;
+        for (int k = 0; k < (near ? 7 : kFarCount); ++k) {
+          const Offset o = rotated(near ? kNearUp[k] : Offset{0, -3 - 2 * k}, quarter);
+          const int nx = x + o.x, ny = y + o.y;
+          if (nx < 0 || ny < 0 || nx >= pb.w || ny >= pb.h) continue;
+          const float c = cost[ny * pb.w + nx];
+          if (c < region_c) region_c = c, found = ny * pb.w + nx;
+        }
+        if (found < 0) continue;
+        const float* nb = &hyp[4 * found];
+        const Vec3 nb_n{nb[0], nb[1], nb[2]};
+        const Vec3 nb_ray = pass.ray_of(static_cast<float>(found % pb.w), static_cast<float>(found / pb.w));
+        const Vec3 nb_point{nb[3] * nb_ray[0], nb[3] * nb_ray[1], nb[3] * nb_ray[2]};
+        const float along = dot(nb_n, ray);
+        if (!(along < 0.0f)) continue;
+        const float depth = dot(nb_n, nb_point) / along;
+        const float c = plane_cost(pb, win, x, y, nb_n, depth);
+        if (c < best_c) best_c = c, best_n = nb_n, best_d = depth;
+      }
+      const float d_random = pass.random_depth(pixel, 3u);
+      const Vec3 n_random = pass.random_normal(pixel, 4u, ray);
+      const float d_perturbed = std::clamp(best_d * (1.0f + perturbation * (2.0f * pass.random01(pixel, 6u) - 1.0f)),
+                                           pb.min_depth, pb.max_depth);
+      const Vec3 jitter{pass.random01(pixel, 7u) * 2.0f - 1.0f, pass.random01(pixel, 8u) * 2.0f - 1.0f,
+                        pass.random01(pixel, 9u) * 2.0f - 1.0f};
+      const Vec3 n_perturbed =
+          Pass::facing(normalized({best_n[0] + perturbation * jitter[0], best_n[1] + perturbation * jitter[1],
+                                   best_n[2] + perturbation * jitter[2]}),
+                       ray);
+      const Vec3 n_now = best_n;
+      const float d_now = best_d;
+      const std::pair<Vec3, float> trials[6] = {{n_now, d_random},    {n_random, d_now},    {n_random, d_random},
+                                                {n_now, d_perturbed}, {n_perturbed, d_now}, {n_perturbed, d_perturbed}};
+      for (const auto& [n, d] : trials) {
+        const float c = plane_cost(pb, win, x, y, n, d);
+        if (c < best_c) best_c = c, best_n = n, best_d = d;
+      }
+      h[0] = best_n[0], h[1] = best_n[1], h[2] = best_n[2], h[3] = best_d;
+      cost[pixel] = best_c;
+    }
+  }
+}
+
+net::PatchMatchOutputs patchmatch_forward(const net::PatchMatchInput& input, const net::PatchMatchOptions& options) {
+  const net::PatchMatchProblem pb = net::make_patchmatch_problem(input, options);
+  PatchMatchState state;
+  const bool given = input.initial_depth != nullptr;
+  if (given) state.hypotheses = net::initial_hypotheses(input);
+  for (const auto& step : net::patchmatch_schedule(options, given, pb.geometric))
+    patchmatch_pass(pb, step.mode, step.parity, step.iteration, step.perturbation, state);
+  return net::patchmatch_outputs(pb, state.hypotheses, state.costs, options);
+}
+
+}  // namespace vkdps::reference

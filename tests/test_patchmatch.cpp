@@ -1,0 +1,278 @@
+// PatchMatch multi-view stereo: its pass against the CPU reference, and the
+// whole method on exactly rendered planar scenes (a slanted plane, an
+// occluder), against the scenes' true depth and normals.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "gpu_test.hpp"
+#include "net/patchmatch_stereo.hpp"
+#include "reference/patchmatch_reference.hpp"
+#include "rendered_planes.hpp"
+
+namespace vkdps::testing {
+namespace {
+
+// A plane through (0, 0, 3) tilted 35 degrees about the vertical axis, textured.
+PlanarPatch slanted_plane() {
+  const double a = 35 * M_PI / 180;
+  return {{0, 0, 3}, {std::cos(a), 0, std::sin(a)}, {0, 1, 0}, 1e9, 1e9, 3};
+}
+
+struct Scene {
+  std::vector<RenderedView> views;  // [0] is the reference
+  net::PatchMatchInput input(int labels = 32, float min_depth = 1.0f) const {
+    net::PatchMatchInput in;
+    in.views.reference = views[0].input();
+    for (size_t k = 1; k < views.size(); ++k) in.views.sources.push_back(views[k].input());
+    in.views.labels = labels;
+    in.views.min_depth = min_depth;
+    return in;
+  }
+};
+
+// The reference at the origin, sources on a ring around it, all looking at `target`.
+Scene render(const std::vector<PlanarPatch>& patches, int w, int h, int sources, double baseline,
+             std::array<double, 3> target = {0, 0, 3}) {
+  Scene s;
+  s.views.push_back(render_view(patches, w, h, 0.9 * w, {0, 0, 0}, target));
+  for (int k = 0; k < sources; ++k) {
+    const double a = 2 * M_PI * k / sources + 0.3;
+    s.views.push_back(
+        render_view(patches, w, h, 0.9 * w, {baseline * std::cos(a), 0.6 * baseline * std::sin(a), 0}, target));
+  }
+  return s;
+}
+
+struct DepthAccuracy {
+  double median = 0;         // median |d - d_true| / d_true over the pixels checked
+  double within_1 = 0;       // share of the pixels checked within 1%
+  double normal_median = 0;  // degrees
+};
+
+// Over the pixels `mask` selects (all with true depth when empty), inside a border of `margin`.
+DepthAccuracy accuracy(const net::PatchMatchOutputs& got, const RenderedView& truth, int margin,
+                       const std::vector<uint8_t>& mask = {}) {
+  std::vector<double> errors, angles;
+  const size_t plane = static_cast<size_t>(truth.width) * truth.height;
+  for (int y = margin; y < truth.height - margin; ++y)
+    for (int x = margin; x < truth.width - margin; ++x) {
+      const size_t i = static_cast<size_t>(y) * truth.width + x;
+      if (truth.depth[i] <= 0 || (!mask.empty() && !mask[i])) continue;
+      errors.push_back(got.depth[i] > 0 ? std::abs(got.depth[i] - truth.depth[i]) / truth.depth[i] : 1.0);
+      double dot = 0;
+      for (int c = 0; c < 3; ++c) dot += got.normals[c * plane + i] * truth.normals[c * plane + i];
+      angles.push_back(std::acos(std::clamp(dot, -1.0, 1.0)) * 180 / M_PI);
+    }
+  DepthAccuracy a;
+  if (errors.empty()) return a;
+  std::nth_element(errors.begin(), errors.begin() + errors.size() / 2, errors.end());
+  a.median = errors[errors.size() / 2];
+  a.within_1 = std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 0.01; }) /
+               static_cast<double>(errors.size());
+  std::nth_element(angles.begin(), angles.begin() + angles.size() / 2, angles.end());
+  a.normal_median = angles[angles.size() / 2];
+  return a;
+}
+
+net::PatchMatchOutputs run_gpu(const net::PatchMatchInput& input, const net::PatchMatchOptions& options = {}) {
+  net::PatchMatchStereo pm(gpu(), options);
+  return pm.run(input);
+}
+
+// ---------------------------------------------------------------- the pass against its reference
+
+// Costs agree to rounding: lavapipe's division and square root are not the host's, and a window
+// with little texture amplifies that, so all within `worst` and 99% within 1e-4.
+::testing::AssertionResult costs_agree(const std::vector<float>& got, const std::vector<float>& want, double worst) {
+  size_t close = 0;
+  double max_error = 0;
+  for (size_t i = 0; i < want.size(); ++i) {
+    const double e = std::abs(static_cast<double>(got[i]) - want[i]);
+    if (!std::isfinite(got[i])) return ::testing::AssertionFailure() << "cost " << i << " is not finite";
+    max_error = std::max(max_error, e);
+    close += e <= 1e-4;
+  }
+  std::printf("[error] costs: max %.3g, %.4f within 1e-4\n", max_error, close / static_cast<double>(want.size()));
+  if (max_error <= worst && close >= want.size() * 99 / 100) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "max error " << max_error << ", " << close << " of " << want.size()
+                                       << " within 1e-4";
+}
+
+void upload_state(const reference::PatchMatchState& s, DeviceArray& hyp, DeviceArray& cost) {
+  hyp = upload(s.hypotheses);
+  cost = upload(s.costs);
+}
+
+TEST_F(GpuTest, PatchMatchPassMatchesReference) {
+  const Scene scene = render({slanted_plane()}, 128, 128, 3, 0.3);
+  for (const bool geometric : {false, true}) {
+    net::PatchMatchInput input = scene.input();
+    std::vector<const float*> depths;
+    if (geometric)
+      for (size_t k = 1; k < scene.views.size(); ++k) input.source_depth.push_back(scene.views[k].depth.data());
+    const net::PatchMatchProblem pb = net::make_patchmatch_problem(input, {});
+    const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+    DeviceArray grey = upload(pb.ref_grey), quads = upload(pb.source_quads), geo = upload(pb.geometry);
+    DeviceArray depth = upload(geometric ? pb.source_depth : std::vector<float>(1, 0.0f));
+    DeviceArray hyp = poisoned(4 * plane), cost = poisoned(plane);
+    ops::PatchMatchArgs args{grey.span(), quads.span(), depth.span(), geo.span(), hyp.span(), cost.span()};
+    args.inverse_intrinsics = pb.inverse_intrinsics;
+    args.h = pb.h, args.w = pb.w, args.sources = pb.sources, args.best = pb.best, args.geometric = geometric;
+    args.seed = 7, args.min_depth = pb.min_depth, args.max_depth = pb.max_depth;
+    net::PatchMatchProblem cpu_pb = pb;
+    cpu_pb.seed = 7;
+
+    // Random initialisation: the same planes (integer hashing) and costs.
+    reference::PatchMatchState state;
+    reference::patchmatch_pass(cpu_pb, ops::PatchMatchMode::RandomInit, 0, 0, 0, state);
+    run_ops([&](ops::OpContext& ctx) { ops::record_patchmatch(ctx, args); });
+    EXPECT_TRUE(matches_reference(download(hyp), state.hypotheses, "random planes", 1e-5));
+    EXPECT_TRUE(costs_agree(download(cost), state.costs, 5e-3));
+
+    // Two updates (both colours) from the same state. Where two candidates' costs tie to rounding
+    // the two may keep different planes, so the check is on the costs reached, which do not flip.
+    for (int parity = 0; parity < 2; ++parity) {
+      upload_state(state, hyp, cost);
+      args.hypotheses = hyp.span(), args.costs = cost.span();
+      args.mode = ops::PatchMatchMode::Update, args.parity = parity, args.iteration = 1 + parity;
+      args.perturbation = 0.05f;
+      run_ops([&](ops::OpContext& ctx) { ops::record_patchmatch(ctx, args); });
+      reference::patchmatch_pass(cpu_pb, args.mode, parity, args.iteration, args.perturbation, state);
+      const std::vector<float> got_cost = download(cost), got_hyp = download(hyp);
+      EXPECT_TRUE(costs_agree(got_cost, state.costs, 5e-3)) << "geometric " << geometric;
+      size_t same = 0;
+      for (size_t i = 0; i < plane; ++i)
+        same += std::abs(got_hyp[4 * i + 3] - state.hypotheses[4 * i + 3]) <= 1e-4f * state.hypotheses[4 * i + 3];
+      EXPECT_GE(same, plane * 99 / 100) << "geometric " << geometric;
+      // Each kept plane's cost, recomputed by the reference, is the cost the shader stored.
+      for (size_t i = 0; i < plane; i += 97) {
+        const int x = static_cast<int>(i % pb.w), y = static_cast<int>(i / pb.w);
+        const float c = reference::patchmatch_plane_cost(
+            cpu_pb, x, y, {got_hyp[4 * i], got_hyp[4 * i + 1], got_hyp[4 * i + 2]}, got_hyp[4 * i + 3]);
+        EXPECT_NEAR(c, got_cost[i], 5e-3) << "pixel " << i;
+      }
+      state.costs = got_cost;  // continue from the device's state
+      state.hypotheses = got_hyp;
+    }
+  }
+}
+
+// ---------------------------------------------------------------- the method on rendered scenes
+
+TEST_F(GpuTest, PatchMatchRecoversASlantedPlaneAndItsNormal) {
+  const Scene scene = render({slanted_plane()}, 160, 128, 4, 0.35);
+  const auto out = run_gpu(scene.input());
+  const DepthAccuracy a = accuracy(out, scene.views[0], 6);
+  std::printf("[accuracy] slanted plane: median relative error %.2e, within 1%% %.3f, normal median %.2f deg\n",
+              a.median, a.within_1, a.normal_median);
+  EXPECT_LE(a.median, 2e-3);
+  EXPECT_GE(a.within_1, 0.95);
+  EXPECT_LE(a.normal_median, 3.0);
+}
+
+// A box-like occluder in front of the plane: around it, the background is hidden from some
+// sources. The mean of the best half of the sources keeps that band right.
+TEST_F(GpuTest, PatchMatchHandlesOcclusion) {
+  const PlanarPatch background{{0, 0, 4}, {1, 0, 0}, {0, 1, 0}, 1e9, 1e9, 5};
+  const PlanarPatch occluder{{0.1, 0.05, 2.2}, {1, 0, 0.2}, {0, 1, 0}, 0.35, 0.3, 9};
+  const Scene scene = render({background, occluder}, 160, 128, 6, 0.45, {0, 0, 4});
+  const auto out = run_gpu(scene.input(32, 1.0f));
+  // The background pixels hidden from at least one source: within 12 pixels of the occluder.
+  const RenderedView& ref = scene.views[0];
+  std::vector<uint8_t> band(ref.depth.size(), 0), occluder_mask(ref.depth.size(), 0);
+  for (int y = 0; y < ref.height; ++y)
+    for (int x = 0; x < ref.width; ++x) {
+      const size_t i = static_cast<size_t>(y) * ref.width + x;
+      occluder_mask[i] = ref.depth[i] < 3;
+      if (ref.depth[i] < 3) continue;
+      for (int dy = -12; dy <= 12 && !band[i]; ++dy)
+        for (int dx = -12; dx <= 12; ++dx) {
+          const int xx = x + dx, yy = y + dy;
+          if (xx >= 0 && yy >= 0 && xx < ref.width && yy < ref.height && ref.depth[yy * ref.width + xx] < 3) {
+            band[i] = 1;
+            break;
+          }
+        }
+    }
+  const DepthAccuracy near_edge = accuracy(out, ref, 6, band), on_occluder = accuracy(out, ref, 6, occluder_mask);
+  // The same with every source counted: occluded sources then spoil the band.
+  net::PatchMatchOptions all_views;
+  all_views.best_views = 6;
+  const DepthAccuracy near_edge_all = accuracy(run_gpu(scene.input(32, 1.0f), all_views), ref, 6, band);
+  std::printf(
+      "[accuracy] occlusion band: median %.2e, within 1%% %.3f (every source counted: %.2e, %.3f); "
+      "occluder: median %.2e, within 1%% %.3f\n",
+      near_edge.median, near_edge.within_1, near_edge_all.median, near_edge_all.within_1, on_occluder.median,
+      on_occluder.within_1);
+  EXPECT_GE(std::count(band.begin(), band.end(), 1), 1000);
+  EXPECT_LE(near_edge.median, 2.5e-3);
+  EXPECT_GE(near_edge.within_1, 0.80);
+  EXPECT_LE(near_edge.median, 0.7 * near_edge_all.median);
+  EXPECT_GE(near_edge.within_1, near_edge_all.within_1 + 0.02);
+  EXPECT_LE(on_occluder.median, 2.5e-3);
+  EXPECT_GE(on_occluder.within_1, 0.75);
+}
+
+TEST_F(GpuTest, PatchMatchIsDeterministicAndMatchesTheCpuMethod) {
+  const Scene scene = render({slanted_plane()}, 128, 128, 2, 0.3);
+  net::PatchMatchOptions options;
+  options.iterations = 3;
+  const auto a = run_gpu(scene.input(), options), b = run_gpu(scene.input(), options);
+  EXPECT_EQ(0, std::memcmp(a.depth.data(), b.depth.data(), a.depth.size() * 4)) << "two runs differ";
+  EXPECT_EQ(0, std::memcmp(a.normals.data(), b.normals.data(), a.normals.size() * 4));
+  options.seed = 2;
+  const auto c = run_gpu(scene.input(), options);
+  EXPECT_NE(0, std::memcmp(a.depth.data(), c.depth.data(), a.depth.size() * 4)) << "the seed changes nothing";
+  options.seed = 1;
+  const auto cpu = reference::patchmatch_forward(scene.input(), options);
+  size_t close = 0, valid = 0;
+  for (size_t i = 0; i < a.depth.size(); ++i) {
+    if (cpu.depth[i] <= 0) continue;
+    ++valid;
+    close += std::abs(a.depth[i] - cpu.depth[i]) <= 1e-3f * cpu.depth[i];
+  }
+  std::printf("[parity] whole method: %zu of %zu valid pixels within 0.1%% of the CPU reference\n", close, valid);
+  EXPECT_GE(close, valid * 95 / 100);
+}
+
+TEST_F(GpuTest, PatchMatchGeometricPassKeepsAndSharpensTheDepth) {
+  const Scene scene = render({slanted_plane()}, 160, 128, 4, 0.35);
+  // The photometric depth of every view, then the reference's geometric pass from its own.
+  std::vector<net::PatchMatchOutputs> photometric;
+  for (size_t v = 0; v < scene.views.size(); ++v) {
+    Scene around{{scene.views[v]}};
+    for (size_t k = 0; k < scene.views.size(); ++k)
+      if (k != v) around.views.push_back(scene.views[k]);
+    photometric.push_back(run_gpu(around.input()));
+  }
+  net::PatchMatchInput input = scene.input();
+  for (size_t k = 1; k < scene.views.size(); ++k) input.source_depth.push_back(photometric[k].depth.data());
+  input.initial_depth = photometric[0].depth.data();
+  input.initial_normals = photometric[0].normals.data();
+  const auto geometric = run_gpu(input);
+  const DepthAccuracy before = accuracy(photometric[0], scene.views[0], 6),
+                      after = accuracy(geometric, scene.views[0], 6);
+  std::printf("[accuracy] photometric median %.2e within 1%% %.3f; geometric median %.2e within 1%% %.3f\n",
+              before.median, before.within_1, after.median, after.within_1);
+  EXPECT_LE(after.median, before.median * 1.1);
+  EXPECT_GE(after.within_1, before.within_1 - 0.005);
+}
+
+TEST_F(GpuTest, PatchMatchRefusesBadInput) {
+  const Scene scene = render({slanted_plane()}, 128, 128, 2, 0.3);
+  net::PatchMatchInput input = scene.input();
+  input.source_depth = {scene.views[1].depth.data()};  // one map for two sources
+  EXPECT_THROW(run_gpu(input), Error);
+  input = scene.input();
+  input.initial_depth = scene.views[0].depth.data();  // depth without normals
+  EXPECT_THROW(run_gpu(input), Error);
+  net::PatchMatchOptions options;
+  options.best_views = 3;
+  EXPECT_THROW(run_gpu(scene.input(), options), Error);
+}
+
+}  // namespace
+}  // namespace vkdps::testing
