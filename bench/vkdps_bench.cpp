@@ -28,6 +28,7 @@
 #include "io/npy.hpp"
 #include "vkdps/io/scene.hpp"
 #include "net/classic_stereo.hpp"
+#include "net/patchmatch_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_input.hpp"
 #include "net/dpsnet_vulkan.hpp"
@@ -38,6 +39,7 @@
 #include "ops/plane_sweep_warp.hpp"
 #include "ops/winograd_oc_lanes.hpp"
 #include "reference/classic_reference.hpp"
+#include "reference/patchmatch_reference.hpp"
 #include "reference/comparison.hpp"
 #include "reference/dpsnet_reference.hpp"
 #include "reference/reference_ops.hpp"
@@ -377,6 +379,50 @@ SceneImages make_input(int w, int h, int images, int labels, const std::string& 
   return s;
 }
 
+// Arithmetic of one window sample of patchmatch.comp's plane_cost, counted from its source
+// (each multiply, add and divide one operation): the homography (3 rows of 2 multiply-adds, a
+// reciprocal and 2 multiplies: 15), the bilinear tap (3 mixes of 3, minus the centre: 10), the
+// weighted sums (8).
+constexpr double kPatchMatchSampleFlop = 33;
+
+// PatchMatch's scoring pass (mode Score: one plane per pixel against every source), the
+// kernel every pass runs per hypothesis, checked against the CPU reference's costs.
+OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources) {
+  OpCase c;
+  auto scene = std::make_shared<SceneImages>(make_input(w, h, sources + 1, 64, ""));
+  net::PatchMatchInput input;
+  input.views = scene->input;
+  const auto pb = std::make_shared<net::PatchMatchProblem>(net::make_patchmatch_problem(input, {}));
+  reference::PatchMatchState state;
+  reference::patchmatch_pass(*pb, ops::PatchMatchMode::RandomInit, 0, 0, 0, state);
+  // Fronto-parallel planes at the random depths: a plane every source sees, so no lane skips its windows.
+  for (size_t i = 0; i < state.costs.size(); ++i)
+    state.hypotheses[4 * i] = state.hypotheses[4 * i + 1] = 0, state.hypotheses[4 * i + 2] = -1;
+  const std::vector<float> planes = state.hypotheses;
+  reference::patchmatch_pass(*pb, ops::PatchMatchMode::Score, 0, 0, 0, state);
+  c.expected = state.costs;
+  auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)), quads = std::make_shared<Array>(upload(gpu, pb->source_quads)),
+       geo = std::make_shared<Array>(upload(gpu, pb->geometry)), hyp = std::make_shared<Array>(upload(gpu, planes)),
+       cost = std::make_shared<Array>(upload(gpu, std::vector<float>(state.costs.size(), NAN)));
+  c.keep = {scene, pb, grey, quads, geo, hyp, cost};
+  c.name = "patchmatch score";
+  c.shape = std::to_string(sources) + " sources x " + std::to_string(h) + "x" + std::to_string(w);
+  const int side = 2 * 5 / 2 + 1;
+  c.flop = kPatchMatchSampleFlop * side * side * sources * static_cast<double>(h) * w;
+  c.algorithm_flop = c.flop;
+  c.bytes = 4.0 * (4.0 * side * side * sources + 5) * h * w;
+  c.record = [=](ops::OpContext& ctx) {
+    ops::PatchMatchArgs a{grey->span(), quads->span(), grey->span(), geo->span(), hyp->span(), cost->span()};
+    a.inverse_intrinsics = pb->inverse_intrinsics;
+    a.h = h, a.w = w, a.sources = sources, a.best = pb->best;
+    a.min_depth = pb->min_depth, a.max_depth = pb->max_depth;
+    a.mode = ops::PatchMatchMode::Score;
+    ops::record_patchmatch(ctx, a);
+  };
+  c.result = [&gpu, cost] { return download(gpu, *cost); };
+  return c;
+}
+
 struct Config {
   std::string method;  // "dpsnet" or "classic"
   int width, height, views;
@@ -502,6 +548,7 @@ int main(int argc, char** argv) {
           conv3d("conv3d classify 32->1", L, 32, H4, W4, 1),
           {[&](Layout) { return warp_case(gpu, L, 32, H4, W4, rng); }},
           {[&](Layout) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
+          {[&](Layout) { return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8); }},
       };
       // Each case in the layout the device gets (ops::conv_target), and with --variants each
       // Winograd-capable conv in every Winograd layout, named by kernel.

@@ -48,15 +48,15 @@ py::array_t<double> matrix(const std::array<double, N>& values, int rows, int co
   throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, message);
 }
 
-// method='classic' (true) or 'dpsnet' (false), checked against whether weights were given.
-bool is_classic(const std::string& method, bool has_weights) {
-  if (method == "classic") {
-    if (has_weights) invalid("method='classic' takes no weights");
-    return true;
+// The method, checked against whether weights were given.
+std::string checked_method(const std::string& method, bool has_weights) {
+  if (method == "classic" || method == "patchmatch") {
+    if (has_weights) invalid("method='" + method + "' takes no weights");
+    return method;
   }
-  if (method != "dpsnet") invalid("method: 'dpsnet' or 'classic', got '" + method + "'");
-  if (!has_weights) invalid("DPSNet needs weights, or pass method='classic'");
-  return false;
+  if (method != "dpsnet") invalid("method: 'dpsnet', 'classic' or 'patchmatch', got '" + method + "'");
+  if (!has_weights) invalid("DPSNet needs weights, or pass method='classic' or 'patchmatch'");
+  return method;
 }
 
 // A rows x cols float64 matrix from any array-like, checked for shape and finiteness.
@@ -131,6 +131,7 @@ BorrowedImage borrow_image(const py::handle& object, const std::string& what) {
 struct PyDepthResult {
   py::array_t<float> depth, confidence;
   py::object initial_depth = py::none();
+  py::object normals = py::none();
   double seconds = 0;
   uint64_t peak_device_bytes = 0;
   int features_reused = 0;
@@ -209,6 +210,13 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     vkdps::io::mask_invalid_depth(result.initial_depth, nullptr, far_limit);
     out.initial_depth =
         to_array(std::move(result.initial_depth.values), result.initial_depth.height, result.initial_depth.width);
+  }
+  if (!result.normals.values.empty()) {
+    const size_t plane = result.depth.values.size();
+    for (size_t i = 0; i < plane; ++i)
+      if (!(out.depth.data()[i] > 0)) result.normals.values[i] = result.normals.values[plane + i] = result.normals.values[2 * plane + i] = 0;
+    py::array_t<float> n = to_array(std::move(result.normals.values), 3 * result.depth.height, result.depth.width);
+    out.normals = n.reshape({3, result.depth.height, result.depth.width});
   }
   out.seconds = result.seconds;
   out.peak_device_bytes = result.peak_device_bytes;
@@ -299,18 +307,21 @@ PYBIND11_MODULE(_vkdps, m) {
                     "float32 (H, W), the scene's units (metres for metric poses); 0 = invalid, as in depth.npy")
       .def_readonly("confidence", &PyDepthResult::confidence, "float32 (H, W) in [0, 1]; 0 where depth is invalid")
       .def_readonly("initial_depth", &PyDepthResult::initial_depth, "DPSNet's depth before aggregation, or None")
+      .def_readonly("normals", &PyDepthResult::normals,
+                    "PatchMatch: float32 (3, H, W) unit normals in the camera frame, facing it; else None")
       .def_readonly("seconds", &PyDepthResult::seconds)
       .def_readonly("peak_device_bytes", &PyDepthResult::peak_device_bytes)
       .def_readonly("features_reused", &PyDepthResult::features_reused)
       .def_readonly("stage_seconds", &PyDepthResult::stage_seconds,
                     "device seconds per stage (DPSNet, when run with a progress callback)");
 
-  py::class_<vkdps::DepthEstimator>(m, "DepthEstimator", "DPSNet or the classic plane sweep on one context")
+  py::class_<vkdps::DepthEstimator>(m, "DepthEstimator", "DPSNet, the classic plane sweep or PatchMatch on one context")
       .def(py::init([](std::shared_ptr<vkdps::Context> context, std::shared_ptr<vkdps::Weights> weights,
                        const std::string& method) {
-             const bool classic = is_classic(method, weights != nullptr);
+             const std::string checked = checked_method(method, weights != nullptr);
              py::gil_scoped_release released;
-             if (classic) return vkdps::DepthEstimator::classic(std::move(context));
+             if (checked == "classic") return vkdps::DepthEstimator::classic(std::move(context));
+             if (checked == "patchmatch") return vkdps::DepthEstimator::patchmatch(std::move(context));
              return vkdps::DepthEstimator(std::move(context), std::move(weights));
            }),
            py::arg("context"), py::arg("weights") = nullptr, py::arg("method") = "dpsnet")
@@ -373,7 +384,7 @@ PYBIND11_MODULE(_vkdps, m) {
         vkdps::recon::ReconstructOptions o;
         o.scene = scene;
         o.out = out;
-        o.classic = is_classic(method, !weights.empty());
+        o.method = checked_method(method, !weights.empty());
         o.weights = weights;
         o.device = device;
         if (min_depth) {
@@ -392,7 +403,7 @@ PYBIND11_MODULE(_vkdps, m) {
                              "reconstruct: the Vulkan validation layer reported messages");
       },
       py::arg("scene"), py::arg("out"), py::arg("weights") = "", py::arg("method") = "dpsnet", py::arg("device") = "",
-      py::arg("min_depth") = py::none(), py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 2,
+      py::arg("min_depth") = py::none(), py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 0,
       py::arg("size") = "", py::arg("scale") = py::none(), py::arg("views") = std::vector<std::string>{},
       py::arg("quiet") = true,
       "vkdps reconstruct: every view's depth and confidence under out/, then the fused cloud fused.ply and "

@@ -11,7 +11,8 @@
 // it adds GEO_WEIGHT * min(reprojection error, GEO_LIMIT): the pixel's point is projected into
 // source j, that pixel's depth back-projected and projected into the reference. The multi-view
 // cost is the mean of the `best` lowest source costs, so that sources which do not see the point
-// (occlusion, leaving the frame) do not count.
+// (occlusion) do not count; where fewer sources than that see the pixel at all, of those (at
+// least two).
 //
 // Modes: 0 draws a random hypothesis for every pixel and scores it; 1 scores the hypotheses as
 // they are (a pass starting from given ones); 2 updates the pixels of one checkerboard colour
@@ -109,6 +110,7 @@ float plane_cost(int x, int y, vec3 n, float depth) {
   vec3 m = vec3(p.kinv0.x * n.x + p.kinv1.x * n.y, p.kinv0.y * n.x + p.kinv1.y * n.y,
                 p.kinv0.z * n.x + p.kinv1.z * n.y + n.z) / offset;
   float costs[MAX_SOURCES];
+  int seen = 0;  // sources the pixel projects into
   for (int j = 0; j < p.sources; ++j) {
     uint g = p.geo_base + uint(6 * j);
     vec4 r0 = geo[g], r1 = geo[g + 1u], r2 = geo[g + 2u];
@@ -119,6 +121,7 @@ float plane_cost(int x, int y, vec3 n, float depth) {
     if (c.z > 0.0) {
       float cu = c.x / c.z, cv = c.y / c.z;
       if (cu >= 0.0 && cu <= float(p.w - 1) && cv >= 0.0 && cv <= float(p.h - 1)) {
+        ++seen;
         float sws = 0.0, swss = 0.0, swrs = 0.0;
         int src_base = int(p.quad_base) + j * p.h * p.w;
         for (int i = 0; i < SAMPLES; ++i) {
@@ -128,8 +131,9 @@ float plane_cost(int x, int y, vec3 n, float depth) {
           // takes the centre's position.
           float u = cu, v = cv;
           if (sz > 0.0) {
-            u = clamp((dot(h0.xy, q) + h0.z) / sz, 0.0, float(p.w - 1));
-            v = clamp((dot(h1.xy, q) + h1.z) / sz, 0.0, float(p.h - 1));
+            float rz = 1.0 / sz;  // one divide, not two
+            u = clamp((dot(h0.xy, q) + h0.z) * rz, 0.0, float(p.w - 1));
+            v = clamp((dot(h1.xy, q) + h1.z) * rz, 0.0, float(p.h - 1));
           }
           int ix = int(u), iy = int(v);
           float fx = u - float(ix), fy = v - float(iy);
@@ -171,9 +175,12 @@ float plane_cost(int x, int y, vec3 n, float depth) {
     }
     costs[b + 1] = v;
   }
+  // Where fewer than `best` sources see the pixel (near the image border), the ones that do,
+  // but at least two: a single source would match anything somewhere.
+  int used = clamp(seen, min(2, p.best), p.best);
   float total = 0.0;
-  for (int a = 0; a < p.best; ++a) total += costs[a];
-  return total / float(p.best);
+  for (int a = 0; a < used; ++a) total += costs[a];
+  return total / float(used);
 }
 
 // Offsets of ACMH's 8 sampling regions for the pixel's colour: all of the other colour.

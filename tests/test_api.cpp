@@ -9,6 +9,8 @@
 #include <unistd.h>
 
 #include "net/random_weights.hpp"
+#include "ops/patchmatch.hpp"
+#include "recon/reconstruct.hpp"
 #include "vk/fault_injection.hpp"
 #include "vkdps/vkdps.hpp"
 
@@ -162,6 +164,45 @@ TEST_F(ApiTest, MisuseIsReportedNotCrashed) {
   }
   ExternalVulkan bad{};
   EXPECT_THROW(Context{bad}, Error);
+}
+
+// PatchMatch through the API: normals come back; views' depth maps are its inputs only, and
+// either every source has one or none does.
+TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {
+  auto context = std::make_shared<Context>();
+  auto patchmatch = DepthEstimator::patchmatch(context);
+  EXPECT_STREQ(patchmatch.method(), "patchmatch");
+  Views v = make_views(5.0);
+  const DepthResult first = patchmatch.run(v.request);
+  const size_t plane = first.depth.values.size();
+  ASSERT_EQ(first.normals.values.size(), 3 * plane);
+  EXPECT_EQ(first.normals.width, first.depth.width);
+  // Started from its own result, with the source's depth (here the reference's, a wrong one for
+  // the source, which the geometric term must survive): a valid map again.
+  DepthRequest again = v.request;
+  again.reference.depth = first.depth.values.data();
+  again.reference.normals = first.normals.values.data();
+  again.sources[0].depth = first.depth.values.data();
+  const DepthResult second = patchmatch.run(again);
+  EXPECT_EQ(second.depth.values.size(), plane);
+  DepthRequest half = again;
+  half.reference.normals = nullptr;  // depth without normals
+  EXPECT_THROW(patchmatch.run(half), Error);
+  auto classic = DepthEstimator::classic(context);
+  EXPECT_THROW(classic.run(again), Error) << "the classic method must refuse views' maps";
+  EXPECT_TRUE(classic.run(v.request).normals.values.empty());
+  DepthRequest device_request = v.request;
+  device_request.reference.image.pixels = nullptr;
+  device_request.reference.image.vk_buffer = reinterpret_cast<VkBuffer>(uintptr_t{1});
+  EXPECT_THROW(patchmatch.run(device_request), Error);
+  EXPECT_THROW(patchmatch.submit(v.request), Error);
+  EXPECT_NO_THROW(patchmatch.check_fits(640, 480, 64, 8));
+  EXPECT_THROW(patchmatch.check_fits(640, 480, 64, 9), Error);
+}
+
+// The CLI and reconstruct refuse more sources than the shader holds, by one constant each.
+TEST(PatchMatchLimits, TheSourceLimitIsTheShaders) {
+  EXPECT_EQ(recon::kPatchMatchMaxSources, ops::patchmatch_max_sources());
 }
 
 // The device memory in use next to an estimator's forwards, as check_fits()

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -1041,6 +1042,73 @@ TEST_F(CliTest, ColmapStereoFusionReadsTheWorkspace) {
   // selection chose, 266 with the 3-deg one's (the adjacent views). The floor
   // catches a workspace COLMAP reads but finds no overlap in (no sparse points).
   EXPECT_GT(vertices, 200u) << "colmap fused (almost) no points from the workspace";
+}
+
+// PatchMatch through the CLI: depth, confidence and unit normals, 0 where the depth is invalid.
+TEST_F(CliTest, PatchMatchRunWritesDepthAndNormals) {
+  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") +
+                 " --method patchmatch --ref 00142.png");
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* fragment : {"depth range", "(continuous)", "normal.npy", "photometric"})
+    EXPECT_NE(r.output.find(fragment), std::string::npos) << fragment;
+  check_outputs(path("out"), "depth", 540, 360);
+  check_confidence(path("out/confidence"), path("out/depth.npy"));
+  const NpyArray normals = read_npy(path("out/normal.npy"));
+  ASSERT_EQ(normals.shape, (std::vector<size_t>{3, 360, 540}));
+  const std::vector<float> n = npy_as_float(normals);
+  const auto depth = io::read_depth(path("out/depth.npy"));
+  const size_t plane = 540 * 360;
+  size_t valid = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    const float length = std::sqrt(n[i] * n[i] + n[plane + i] * n[plane + i] + n[2 * plane + i] * n[2 * plane + i]);
+    if (depth.values[i] > 0) {
+      ++valid;
+      ASSERT_NEAR(length, 1.0f, 1e-4f) << i;
+    } else {
+      ASSERT_EQ(length, 0.0f) << i;
+    }
+  }
+  EXPECT_GT(valid, plane * 6 / 10);
+  auto e = vkdps("eval " + path("out/depth.npy") + " " + sample("hololens_00142/depth/00142.png") + " --json");
+  ASSERT_EQ(e.code, 0);
+  const auto m = parse_metrics(e.output);
+  std::printf("[quality] patchmatch on hololens_00142: abs_rel %.4f a1 %.4f\n", m.abs_rel, m.a1);
+  EXPECT_GE(m.a1, 0.0);
+}
+
+// reconstruct --method patchmatch: the photometric pass of every view, then each view's
+// geometric pass; normals in normal/ and in the COLMAP workspace; a rerun recomputes nothing.
+TEST_F(CliTest, ReconstructPatchMatchSequence) {
+  const std::string out = path("out");
+  auto r = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method patchmatch" + kSmall);
+  ASSERT_EQ(r.code, 0) << r.output;
+  for (const char* fragment : {"[photometric 5/5]", "[5/5] 00158.png", "5 view(s) done", "fused "})
+    EXPECT_NE(r.output.find(fragment), std::string::npos) << fragment;
+  for (const char* stem : kSequenceStems) {
+    const NpyArray photometric = read_npy(out + "/patchmatch/" + stem + ".npy");
+    EXPECT_EQ(photometric.shape, (std::vector<size_t>{4, 180, 270})) << stem;
+    const auto normals = npy_as_float(read_npy(out + "/normal/" + stem + ".npy"));
+    ASSERT_EQ(normals.size(), 3u * 270 * 180);
+    // COLMAP's normal map holds the same normals where the fusion kept the pixel.
+    const std::string colmap = read_bytes(out + "/colmap/stereo/normal_maps/" + stem + ".png.geometric.bin");
+    const std::string header = "270&180&3&";
+    ASSERT_EQ(colmap.substr(0, header.size()), header);
+    ASSERT_EQ(colmap.size(), header.size() + normals.size() * 4);
+    std::vector<float> written(normals.size());
+    std::memcpy(written.data(), colmap.data() + header.size(), colmap.size() - header.size());
+    size_t same = 0, nonzero = 0;
+    for (size_t i = 0; i < written.size(); ++i)
+      if (written[i] != 0) ++nonzero, same += written[i] == normals[i];
+    EXPECT_GT(nonzero, written.size() / 10) << stem;
+    EXPECT_EQ(same, nonzero) << stem;
+  }
+  auto again = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method patchmatch" + kSmall);
+  ASSERT_EQ(again.code, 0) << again.output;
+  EXPECT_EQ(again.output.find("[photometric"), std::string::npos) << "a rerun recomputed photometric maps";
+  EXPECT_NE(again.output.find("5 view(s) already complete"), std::string::npos);
+  EXPECT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("nine") + " --method patchmatch --neighbours 9" +
+                  kSmall).code,
+            2);
 }
 
 TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {

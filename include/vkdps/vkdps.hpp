@@ -150,6 +150,13 @@ struct Image {
 struct View {
   Image image;
   Camera camera;
+  // PatchMatch only, optional, host memory at the image's size: depth
+  // (height x width, metres, 0 = invalid) and unit normals (3 x height x width
+  // planar, camera frame). The reference's pair (both or neither) gives the
+  // planes to start from instead of random ones; the sources' depth maps (all
+  // or none) add the geometric-consistency term of a second pass.
+  const float* depth = nullptr;
+  const float* normals = nullptr;
 };
 
 struct DepthRequest {
@@ -178,8 +185,13 @@ struct DepthResult {
   DepthMap initial_depth;  // when requested (DPSNet only)
   // Per pixel, in [0, 1]: the softmax probability mass of the four depth labels
   // around the regressed one (MVSNet's probability map). Near 1 where the
-  // matching is unambiguous; a filter for fusion (both methods).
+  // matching is unambiguous; a filter for fusion. PatchMatch: 1 - its
+  // matching cost (1 - NCC over the best half of the sources), clamped to [0, 1].
   DepthMap confidence;
+  // PatchMatch: unit normals, 3 x height x width planar (values holds all
+  // three), in the camera frame and facing the camera (COLMAP's convention);
+  // 0 where the depth is invalid.
+  DepthMap normals;
   double seconds = 0;  // wall time of run()
   uint64_t peak_device_bytes = 0;
   int features_reused = 0;  // DPSNet: images whose features came from the cache (Image::feature_id)
@@ -194,7 +206,8 @@ struct DepthResult {
 // the multiply-adds), increasing to 1 at the last call. DPSNet's stages are
 // those of DepthResult::stage_seconds, "cost volume" and "3d network" once per
 // source view; the classic method's are "prepare" (host) and "sweep and
-// filtering". With a callback, DPSNet's forward is submitted as one command
+// filtering"; PatchMatch's "prepare", then "photometric" or "geometric" after
+// each iteration. With a callback, DPSNet's forward is submitted as one command
 // buffer a stage, each with its own fence (docs/embedding.md, "Progress").
 using ProgressCallback = std::function<void(const std::string& stage, double fraction)>;
 
@@ -218,6 +231,10 @@ class DepthEstimator {
   DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr<const Weights> weights);
   // The weights-free classical plane sweep (ZNCC + guided-filter aggregation).
   static DepthEstimator classic(std::shared_ptr<Context> context);
+  // Weights-free PatchMatch multi-view stereo: per-pixel slanted planes,
+  // continuous depth in [labels min_depth / (labels - 1), labels min_depth],
+  // up to 8 sources (the best half of them per pixel), normals returned.
+  static DepthEstimator patchmatch(std::shared_ptr<Context> context);
   ~DepthEstimator();
   DepthEstimator(DepthEstimator&&) noexcept;
   DepthEstimator& operator=(DepthEstimator&&) noexcept;
@@ -231,7 +248,7 @@ class DepthEstimator {
   // is allocated, or a binding); allocates nothing. For checking a batch of
   // views before decoding any of their images.
   void check_fits(int width, int height, int labels, int source_views) const;
-  // "dpsnet" or "classic".
+  // "dpsnet", "classic" or "patchmatch".
   const char* method() const;
 
  private:

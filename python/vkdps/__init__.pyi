@@ -49,6 +49,7 @@ class DepthResult:
     depth: npt.NDArray[np.float32]  # (H, W); 0 = invalid
     confidence: npt.NDArray[np.float32]  # (H, W) in [0, 1]
     initial_depth: Optional[npt.NDArray[np.float32]]
+    normals: Optional[npt.NDArray[np.float32]]  # PatchMatch: (3, H, W)
     seconds: float
     peak_device_bytes: int
     features_reused: int
@@ -101,7 +102,7 @@ def reconstruct(
     device: str = "",
     min_depth: Optional[float] = None,
     labels: int = 64,
-    neighbours: int = 2,
+    neighbours: int = 0,
     size: str = "",
     scale: Optional[float] = None,
     views: Sequence[str] = (),

@@ -10,6 +10,7 @@
 
 #include "util/bounded_file.hpp"
 #include "net/classic_stereo.hpp"
+#include "net/patchmatch_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
 #include "net/dpsnet_weights.hpp"
@@ -66,6 +67,13 @@ net::DpsnetInput to_input(const DepthRequest& r) {
 
 net::DepthTarget to_target(const DepthRequest& r) {
   return {r.depth_buffer, r.depth_buffer_offset, r.depth_image, r.depth_image_layout};
+}
+
+// Views' depth and normal maps are PatchMatch's inputs; the other methods refuse them.
+void check_no_view_maps(const DepthRequest& r) {
+  bool any = r.reference.depth || r.reference.normals;
+  for (const auto& s : r.sources) any = any || s.depth || s.normals;
+  if (any) throw Error(ErrorCode::InvalidArgument, "views' depth and normal maps are inputs of patchmatch only");
 }
 
 bool has_device_images(const DepthRequest& r) {
@@ -166,6 +174,7 @@ struct DepthEstimator::Impl {
   std::shared_ptr<net::DeviceWeights> device_weights;  // DPSNet only, shared per context
   std::unique_ptr<net::DpsnetVulkan> dpsnet;
   std::unique_ptr<net::ClassicStereo> classic;
+  std::unique_ptr<net::PatchMatchStereo> patchmatch;
   std::mutex mutex;                               // one request at a time per estimator
   std::unique_ptr<vk::CommandRecorder> recorder;  // submit()
   // The request being executed by submit() or record(), for collect().
@@ -192,6 +201,7 @@ struct DepthEstimator::Impl {
   template <typename Open, typename Close>
   void record_forward(const DepthRequest& request, const net::DpsnetOptions& options, Open&& open, Close&& close) {
     const net::DpsnetInput input = to_input(request);
+    check_no_view_maps(request);
     if (!recorder) recorder = std::make_unique<vk::CommandRecorder>(context->gpu_->device());
     begin(request);
     try {
@@ -249,6 +259,16 @@ DepthEstimator DepthEstimator::classic(std::shared_ptr<Context> context) {
   });
 }
 
+DepthEstimator DepthEstimator::patchmatch(std::shared_ptr<Context> context) {
+  if (!context) throw Error(ErrorCode::InvalidArgument, "DepthEstimator::patchmatch needs a context");
+  return host_memory_guard([&] {
+    auto impl = std::make_shared<Impl>();
+    impl->context = std::move(context);
+    impl->patchmatch = std::make_unique<net::PatchMatchStereo>(*impl->context->gpu_);
+    return DepthEstimator(std::move(impl));
+  });
+}
+
 DepthEstimator::~DepthEstimator() = default;
 DepthEstimator::DepthEstimator(DepthEstimator&&) noexcept = default;
 DepthEstimator& DepthEstimator::operator=(DepthEstimator&&) noexcept = default;
@@ -260,13 +280,17 @@ void DepthEstimator::check_fits(int width, int height, int labels, int source_vi
   host_memory_guard([&] {
     if (impl_->dpsnet) {
       impl_->dpsnet->check_fits(height, width, labels, source_views, false);
+    } else if (impl_->patchmatch) {
+      impl_->patchmatch->check_fits(height, width, source_views);
     } else {
       impl_->classic->check_fits(height, width);
     }
   });
 }
 
-const char* DepthEstimator::method() const { return impl_->dpsnet ? "dpsnet" : "classic"; }
+const char* DepthEstimator::method() const {
+  return impl_->dpsnet ? "dpsnet" : impl_->patchmatch ? "patchmatch" : "classic";
+}
 
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {
   return host_memory_guard([&] { return impl_->run(request, progress); });
@@ -290,14 +314,37 @@ DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const Progres
   if (request.initial_depth)
     throw Error(ErrorCode::InvalidArgument, "the initial (pre-aggregation) depth exists only for DPSNet");
   if (has_device_images(request) || request.depth_buffer || request.depth_image)
-    throw Error(ErrorCode::InvalidArgument, "the classic method reads and writes host memory only");
-  const auto classic_start = std::chrono::steady_clock::now();
-  auto out = classic->run(to_input(request), progress);
+    throw Error(ErrorCode::InvalidArgument, std::string("the ") + (patchmatch ? "patchmatch" : "classic") +
+                                                " method reads and writes host memory only");
+  const auto host_start = std::chrono::steady_clock::now();
+  const int w = request.reference.image.width, h = request.reference.image.height;
   DepthResult result;
-  result.depth = {request.reference.image.width, request.reference.image.height, std::move(out.depth)};
-  result.confidence = {request.reference.image.width, request.reference.image.height, std::move(out.confidence)};
-  result.peak_device_bytes = out.peak_device_bytes;
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - classic_start).count();
+  if (patchmatch) {
+    net::PatchMatchInput input;
+    input.views = to_input(request);
+    input.initial_depth = request.reference.depth;
+    input.initial_normals = request.reference.normals;
+    size_t with_depth = 0;
+    for (const auto& s : request.sources) with_depth += s.depth != nullptr;
+    if (with_depth != 0 && with_depth != request.sources.size())
+      throw Error(ErrorCode::InvalidArgument, "patchmatch: give every source's depth map or none (" +
+                                                  std::to_string(with_depth) + " of " +
+                                                  std::to_string(request.sources.size()) + " given)");
+    if (with_depth)
+      for (const auto& s : request.sources) input.source_depth.push_back(s.depth);
+    auto out = patchmatch->run(input, progress);
+    result.depth = {w, h, std::move(out.depth)};
+    result.confidence = {w, h, std::move(out.confidence)};
+    result.normals = {w, h, std::move(out.normals)};
+    result.peak_device_bytes = out.peak_device_bytes;
+  } else {
+    check_no_view_maps(request);
+    auto out = classic->run(to_input(request), progress);
+    result.depth = {w, h, std::move(out.depth)};
+    result.confidence = {w, h, std::move(out.confidence)};
+    result.peak_device_bytes = out.peak_device_bytes;
+  }
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - host_start).count();
   return result;
 }
 

@@ -20,6 +20,7 @@
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
+#include "io/npy.hpp"
 #include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
@@ -146,8 +147,10 @@ struct RunArgs {
 };
 
 // Sources a COLMAP model's default reference gets: as many as reconstruct's
-// default --neighbours.
-constexpr size_t kDefaultSources = 2;
+// default --neighbours for the method.
+size_t default_sources(const std::string& method) {
+  return method == "patchmatch" ? vkdps::recon::kPatchMatchNeighbours : vkdps::recon::kDefaultNeighbours;
+}
 
 // The nearest-plane parameter of a run and where it came from: --min-depth,
 // the reference's sparse points (a COLMAP model's units, whatever they are),
@@ -194,11 +197,13 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
 int cmd_run(const RunArgs& a) {
   Progress progress(a.quiet);
   vkdps::check_output_directory(a.outdir);  // before the work
-  if (a.weights.empty() && a.method != "classic")
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "give --weights FILE for DPSNet, or --method classic");
-  if (!a.weights.empty() && a.method == "classic")
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--weights and --method classic exclude each other");
-  if (a.also_initial && a.method == "classic")
+  const bool weights_free = a.method == "classic" || a.method == "patchmatch";
+  if (a.weights.empty() && !weights_free)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                       "give --weights FILE for DPSNet, or --method classic or patchmatch");
+  if (!a.weights.empty() && weights_free)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--weights and --method " + a.method + " exclude each other");
+  if (a.also_initial && weights_free)
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--also-initial needs DPSNet (--weights)");
   int target_w = 0, target_h = 0;
   if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target_w, &target_h);
@@ -224,7 +229,11 @@ int cmd_run(const RunArgs& a) {
     chosen = " (the view that sees the most sparse points, " + std::to_string(seen[best]) + ")";
   }
   const Sweep sweep = choose_sweep(a, scene, selection.reference, points);
-  if (!chosen.empty() && a.sources.empty()) {
+  // PatchMatch takes at most 8 sources: without --src, the best neighbours of
+  // the reference rather than every other view.
+  const bool too_many = a.method == "patchmatch" &&
+                        selection.sources.size() > static_cast<size_t>(vkdps::recon::kPatchMatchMaxSources);
+  if ((!chosen.empty() || too_many) && a.sources.empty()) {
     const auto sizes = vkdps::recon::view_sizes(scene, target_w, target_h);
     vkdps::recon::ViewSelectionOptions options;
     options.min_depth = a.labels * static_cast<double>(sweep.min_depth) / (a.labels - 1);
@@ -232,7 +241,7 @@ int cmd_run(const RunArgs& a) {
     const auto pairs = vkdps::recon::select_neighbours(scene, sizes, points, {selection.reference}, options);
     if (pairs.front().neighbours.size() >= 1) {
       selection.sources.clear();
-      for (size_t k = 0; k < pairs.front().neighbours.size() && k < kDefaultSources; ++k)
+      for (size_t k = 0; k < pairs.front().neighbours.size() && k < default_sources(a.method); ++k)
         selection.sources.push_back(pairs.front().neighbours[k].view);
       chosen += selection.sources.size() == 1
                     ? std::string(", its best neighbour as the source")
@@ -295,12 +304,19 @@ int cmd_run(const RunArgs& a) {
   // A COLMAP model's units are its own: metres only if its poses are.
   const std::string unit = vkdps::io::depth_unit(scene);
   char planes[200];
-  std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
-                a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
-                sweep.origin.c_str());
+  if (a.method == "patchmatch")
+    std::snprintf(planes, sizeof(planes), "depth range %.4g to %.4g%s (continuous), from %s",
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
+                  scene.metric() ? " m" : " (model units)", sweep.origin.c_str());
+  else
+    std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
+                  scene.metric() ? " m" : " (model units)", sweep.origin.c_str());
   progress.line("sweep", planes);
 
-  auto estimator = weights ? vkdps::DepthEstimator(context, weights) : vkdps::DepthEstimator::classic(context);
+  auto estimator = weights                     ? vkdps::DepthEstimator(context, weights)
+                   : a.method == "patchmatch" ? vkdps::DepthEstimator::patchmatch(context)
+                                              : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
   auto result = estimator.run(request, [&](const std::string& stage, double fraction) {
     progress.line(stage, std::to_string(static_cast<int>(std::lround(100 * fraction))) + "% of the forward done");
@@ -329,6 +345,17 @@ int cmd_run(const RunArgs& a) {
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
   progress.line("write", "confidence.{npy,png}");
+  if (!result.normals.values.empty()) {
+    std::vector<float> normals = result.normals.values;
+    const size_t plane = static_cast<size_t>(width) * height;
+    for (size_t i = 0; i < plane; ++i)
+      if (!(depth.values[i] > 0))
+        for (int c = 0; c < 3; ++c) normals[c * plane + i] = 0;
+    vkdps::write_npy_f32((fs::path(staging) / "normal.npy").string(), {3, static_cast<size_t>(height),
+                                                                        static_cast<size_t>(width)},
+                         normals.data());
+    progress.line("write", "normal.npy (3 x height x width, camera frame)");
+  }
   if (a.also_initial)
     write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
                   images[0], unit, progress);
@@ -448,8 +475,9 @@ int main(int argc, char** argv) {
       ->required();
   run->add_option("-o,--output", run_args.outdir, "output folder (created if needed)")->required();
   run->add_option("--weights", run_args.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself");
-  run->add_option("--method", run_args.method, "dpsnet (needs --weights) or classic (no weights)")
-      ->check(CLI::IsMember({"dpsnet", "classic"}));
+  run->add_option("--method", run_args.method,
+                  "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted planes)")
+      ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
   run->add_option("--ref", run_args.ref, "reference image name (default: the first view)");
   run->add_option("--src", run_args.sources, "source image name (repeatable; default: all other views)");
   run->add_option("--labels", run_args.labels, "number of depth labels (the released model used 64)")
@@ -476,12 +504,14 @@ int main(int argc, char** argv) {
   reconstruct->add_option("-o,--output", rec.out, "output folder (created if needed; reruns skip complete views)")
       ->required();
   reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)");
-  reconstruct->add_option("--method", rec_method, "dpsnet (needs --weights) or classic (no weights)")
-      ->check(CLI::IsMember({"dpsnet", "classic"}));
+  reconstruct->add_option("--method", rec_method,
+                          "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted "
+                          "planes, a photometric and a geometric pass)")
+      ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
   reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)");
   reconstruct->add_option("--every", rec.every, "reconstruct every K-th view (scene order)")
       ->check(CLI::PositiveNumber);
-  reconstruct->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2)")
+  reconstruct->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2; patchmatch 8, at most 8)")
       ->check(CLI::Range(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
@@ -559,7 +589,7 @@ int main(int argc, char** argv) {
       }
       if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, eval_align, json);
       if (app.got_subcommand("reconstruct")) {
-        rec.classic = rec_method == "classic";
+        rec.method = rec_method;
         rec.min_depth_given = rec_min_depth->count() > 0;
         if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
         vkdps::check_output_directory(rec.out);  // before the work

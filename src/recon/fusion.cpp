@@ -71,7 +71,7 @@ std::vector<float> normal_map(const FusionView& v, const Camera& c) {
 void check_view(const FusionView& v) {
   const size_t plane = static_cast<size_t>(v.width) * v.height;
   if (v.width <= 0 || v.height <= 0 || v.depth.size() != plane || v.confidence.size() != plane ||
-      v.rgb.size() != 3 * plane)
+      v.rgb.size() != 3 * plane || (!v.normals.empty() && v.normals.size() != 3 * plane))
     throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
 }
 
@@ -82,7 +82,7 @@ void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbo
   for (const FusionView* n : neighbours) neighbour_cameras.push_back(camera_of(*n));
   const int W = v.width, H = v.height;
   const size_t plane = static_cast<size_t>(W) * H;
-  out.normals = normal_map(v, c);
+  out.normals = v.normals.empty() ? normal_map(v, c) : v.normals;
   auto& kept = out.kept;
   auto& points = out.points;
   kept.assign(plane, 0);

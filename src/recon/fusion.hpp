@@ -11,7 +11,8 @@
 //     with a depth within max_relative_depth_error * d of d.
 // The fused point is the mean of X and the consistent neighbours' points (it
 // averages the views' independent errors), coloured from r's image, with
-// r's normal (from the depth map's neighbouring pixels) rotated to the world.
+// r's normal (its own, or from the depth map's neighbouring pixels) rotated to
+// the world.
 // Every view contributes its own kept pixels, so a surface seen by several
 // views has several nearby points, as MVSNet's clouds do.
 #pragma once
@@ -44,6 +45,9 @@ struct FusionView {
   std::vector<float> confidence;   // in [0, 1]
   std::vector<uint8_t> rgb;        // height x width x 3
   std::vector<size_t> neighbours;  // indices into the views given to fuse()
+  // Optional unit normals, camera frame, 3 x height x width planar (a
+  // method's own, PatchMatch's); empty: from the depth map's neighbouring pixels.
+  std::vector<float> normals;
 };
 
 struct FusedPoint {

@@ -106,10 +106,34 @@ class ImageCache {
 
 std::string output_stem(const std::string& name) { return fs::path(name).replace_extension("").string(); }
 
-std::vector<std::string> view_outputs(const fs::path& out, const std::string& stem) {
-  return {(out / "depth" / (stem + ".npy")).string(), (out / "depth" / (stem + ".png")).string(),
-          (out / "depth" / (stem + "_color.png")).string(), (out / "confidence" / (stem + ".npy")).string(),
-          (out / "confidence" / (stem + ".png")).string()};
+// Depth npy, png and colour png, confidence npy and png, and for PatchMatch the normals.
+std::vector<std::string> view_outputs(const fs::path& out, const std::string& stem, bool normals) {
+  std::vector<std::string> paths = {(out / "depth" / (stem + ".npy")).string(),
+                                    (out / "depth" / (stem + ".png")).string(),
+                                    (out / "depth" / (stem + "_color.png")).string(),
+                                    (out / "confidence" / (stem + ".npy")).string(),
+                                    (out / "confidence" / (stem + ".png")).string()};
+  if (normals) paths.push_back((out / "normal" / (stem + ".npy")).string());
+  return paths;
+}
+
+fs::path photometric_path(const fs::path& out, const std::string& stem) {
+  return out / "patchmatch" / (stem + ".npy");
+}
+
+// A planar float32 npy of `planes` x height x width, or nothing when the file
+// is missing or not that (a rerun then recomputes it).
+std::optional<std::vector<float>> read_planes(const std::string& path, size_t planes, const ViewSize& size) {
+  std::error_code ignored;
+  if (!fs::exists(path, ignored)) return std::nullopt;
+  try {
+    const NpyArray a = read_npy(path);
+    const std::vector<size_t> shape = {planes, static_cast<size_t>(size.height), static_cast<size_t>(size.width)};
+    if (a.dtype != "<f4" || a.shape != shape) return std::nullopt;
+    return npy_as_float(a);
+  } catch (const Error&) {
+    return std::nullopt;
+  }
 }
 
 // Whether a PNG ends with its IEND chunk, as every complete one does.
@@ -127,8 +151,8 @@ bool png_has_end(const std::string& path) {
 // present, readable, of the view's size, the PNGs not cut short. Files are
 // written atomically, so only something outside vkdps (a copy cut short, a
 // full disk during a copy, an editor) damages one; a rerun then recomputes it.
-std::string view_damage(const fs::path& out, const std::string& stem, const ViewSize& size) {
-  const std::vector<std::string> paths = view_outputs(out, stem);
+std::string view_damage(const fs::path& out, const std::string& stem, const ViewSize& size, bool normals) {
+  const std::vector<std::string> paths = view_outputs(out, stem, normals);
   for (const std::string& path : paths) {
     std::error_code ignored;
     if (!fs::exists(fs::symlink_status(path, ignored))) return path + " is missing";
@@ -148,6 +172,7 @@ std::string view_damage(const fs::path& out, const std::string& stem, const View
       }
       if (!png_has_end(paths[png])) return paths[png] + " is cut short (no IEND chunk)";
     }
+    if (normals && !read_planes(paths[5], 3, size)) return paths[5] + " is not a 3 x height x width float32 array";
   } catch (const Error& e) {
     return e.what();
   }
@@ -155,8 +180,8 @@ std::string view_damage(const fs::path& out, const std::string& stem, const View
 }
 
 // None of the view's outputs exists (a view not started yet).
-bool untouched(const fs::path& out, const std::string& stem) {
-  for (const std::string& path : view_outputs(out, stem)) {
+bool untouched(const fs::path& out, const std::string& stem, bool normals) {
+  for (const std::string& path : view_outputs(out, stem, normals)) {
     std::error_code ignored;
     if (fs::exists(fs::symlink_status(path, ignored))) return false;
   }
@@ -201,7 +226,7 @@ nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions
                      {"stem", output_stem(scene.views[r].name)},
                      {"min_depth", min_depth_of(r)}});
   return {{"scene", fs::absolute(scene.root).lexically_normal().string()},
-          {"method", o.classic ? "classic" : "dpsnet"},
+          {"method", o.method},
           {"labels", o.labels},
           {"min_depth", o.min_depth},
           {"scale", o.scale},
@@ -229,7 +254,16 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
   DepthMap depth = result.depth;
   DepthMap confidence = result.confidence;
   io::mask_invalid_depth(depth, &confidence, far_limit);
-  const auto paths = view_outputs(out, stem);
+  const bool normals = !result.normals.values.empty();
+  const auto paths = view_outputs(out, stem, normals);
+  if (normals) {
+    std::vector<float> n = result.normals.values;
+    const size_t plane = depth.values.size();
+    for (size_t i = 0; i < plane; ++i)
+      if (!(depth.values[i] > 0)) n[i] = n[plane + i] = n[2 * plane + i] = 0;
+    fs::create_directories(fs::path(paths[5]).parent_path());
+    write_npy_f32(paths[5], {3, static_cast<size_t>(depth.height), static_cast<size_t>(depth.width)}, n.data());
+  }
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
   auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);
   io::write_depth_png_mm(paths[1], depth);
@@ -247,12 +281,21 @@ int reconstruct(const ReconstructOptions& options) {
   auto say = [&](const std::string& line) {
     if (!o.quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
   };
-  if (o.weights.empty() && !o.classic) bad_argument("give --weights FILE for DPSNet, or --method classic");
-  if (!o.weights.empty() && o.classic) bad_argument("--weights and --method classic exclude each other");
+  const bool patchmatch = o.method == "patchmatch";
+  if (o.method != "dpsnet" && o.method != "classic" && !patchmatch)
+    bad_argument("method '" + o.method + "': dpsnet, classic or patchmatch");
+  if (o.weights.empty() && o.method == "dpsnet")
+    bad_argument("give --weights FILE for DPSNet, or --method classic or patchmatch");
+  if (!o.weights.empty() && o.method != "dpsnet")
+    bad_argument("--weights and --method " + o.method + " exclude each other");
+  if (o.neighbours == 0) o.neighbours = patchmatch ? kPatchMatchNeighbours : kDefaultNeighbours;
   if (o.shard_count < 1 || o.shard_index < 1 || o.shard_index > o.shard_count)
     bad_argument("--shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
                  ": expected I/N with 1 <= I <= N");
   if (o.neighbours < 1) bad_argument("--neighbours must be at least 1");
+  if (patchmatch && o.neighbours > kPatchMatchMaxSources)
+    bad_argument("--neighbours " + std::to_string(o.neighbours) + ": PatchMatch takes at most " +
+                 std::to_string(kPatchMatchMaxSources));
   if (!o.views.empty() && o.every > 1) bad_argument("--views and --every exclude each other");
   int width = 0, height = 0;
   if (!o.size.empty()) io::parse_size_argument(o.size, &width, &height);
@@ -312,15 +355,19 @@ int reconstruct(const ReconstructOptions& options) {
     return it == view_min_depth.end() ? o.min_depth : it->second;
   };
 
+  ViewSelectionOptions selection;
+  selection.min_depth = o.labels * static_cast<double>(o.min_depth) / (o.labels - 1);
+  selection.max_depth = o.labels * static_cast<double>(o.min_depth);
+  if (patchmatch) {
+    selection.pose_angle_deg = kPatchMatchPoseAngleDeg;
+    selection.points_angle_deg = kPatchMatchPointsAngleDeg;
+  }
   PairList pairs;
   if (given_pairs) {
     std::map<size_t, const PairEntry*> by_ref;
     for (const auto& e : *given_pairs) by_ref[e.reference] = &e;
     for (size_t r : refs) pairs.push_back(by_ref.count(r) ? *by_ref[r] : PairEntry{r, {}});
   } else {
-    ViewSelectionOptions selection;
-    selection.min_depth = o.labels * static_cast<double>(o.min_depth) / (o.labels - 1);
-    selection.max_depth = o.labels * static_cast<double>(o.min_depth);
     say(points.empty() ? std::string("neighbours from the poses (no sparse points)")
                        : "neighbours from " + std::to_string(points.size()) + " sparse points");
     pairs = select_neighbours(scene, sizes, points, refs, selection);
@@ -343,9 +390,10 @@ int reconstruct(const ReconstructOptions& options) {
     const std::string stem = output_stem(name);
     if (pairs[p].neighbours.empty()) {
       skipped.push_back(name + ": no usable neighbour");
-    } else if (untouched(out, stem)) {
+    } else if (untouched(out, stem, patchmatch)) {
       todo.push_back(p);
-    } else if (const std::string damage = view_damage(out, stem, sizes[pairs[p].reference]); damage.empty()) {
+    } else if (const std::string damage = view_damage(out, stem, sizes[pairs[p].reference], patchmatch);
+               damage.empty()) {
       ++already;
     } else {
       say("view " + name + ": " + damage + "; recomputing it");
@@ -359,12 +407,14 @@ int reconstruct(const ReconstructOptions& options) {
   std::optional<DepthEstimator> estimator;
   if (!todo.empty()) {
     std::shared_ptr<const Weights> weights;
-    if (!o.classic) weights = Weights::load(o.weights);
+    if (o.method == "dpsnet") weights = Weights::load(o.weights);
     ContextOptions context_options;
     context_options.device = o.device;
     context = std::make_shared<Context>(context_options);
     say("device " + context->device().name + " (" + context->device().driver + ")");
-    estimator.emplace(weights ? DepthEstimator(context, weights) : DepthEstimator::classic(context));
+    estimator.emplace(weights      ? DepthEstimator(context, weights)
+                      : patchmatch ? DepthEstimator::patchmatch(context)
+                                   : DepthEstimator::classic(context));
     std::set<std::array<int, 3>> checked;
     for (size_t p : todo) {
       const ViewSize& size = sizes[pairs[p].reference];
@@ -404,33 +454,96 @@ int reconstruct(const ReconstructOptions& options) {
   if (already) say(std::to_string(already) + " view(s) already complete in " + o.out + ", skipped");
 
   size_t done = 0, features_computed = 0, features_reused = 0;
+  // The request of a reference with its first `count` neighbours; `held`
+  // keeps the images it points to (the cache may evict while sources are fetched).
+  auto make_request = [&](const PairEntry& entry, std::vector<Loaded>& held, std::string& sources) {
+    const size_t count = std::min<size_t>(o.neighbours, entry.neighbours.size());
+    DepthRequest request;
+    request.labels = o.labels;
+    request.min_depth = min_depth_of(entry.reference);
+    held.clear();
+    held.push_back(images.get(entry.reference));
+    for (size_t k = 0; k < count; ++k) held.push_back(images.get(entry.neighbours[k].view));
+    for (size_t k = 0; k < held.size(); ++k) {
+      const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
+      View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
+                {held[k].K, scene.views[v].pose}};
+      // Every image of the scene at one size: its index names its pixels.
+      if (!o.no_feature_cache && o.method == "dpsnet") view.image.feature_id = v + 1;
+      if (k == 0) {
+        request.reference = view;
+      } else {
+        request.sources.push_back(view);
+        sources += (k > 1 ? " " : "") + scene.views[v].name;
+      }
+    }
+    return request;
+  };
+  // PatchMatch's photometric pass, for every reference of the shard and every
+  // neighbour its geometric pass reads: written to patchmatch/STEM.npy (so
+  // reruns and other shards reuse it) and read back when needed.
+  std::map<size_t, PairEntry> photometric_pairs;
+  if (estimator && patchmatch) {
+    std::set<size_t> needed;
+    for (size_t p : todo) {
+      needed.insert(pairs[p].reference);
+      for (size_t k = 0; k < std::min<size_t>(o.neighbours, pairs[p].neighbours.size()); ++k)
+        needed.insert(pairs[p].neighbours[k].view);
+    }
+    for (size_t p = 0; p < pairs.size(); ++p) photometric_pairs[pairs[p].reference] = pairs[p];
+    std::vector<size_t> others;
+    for (size_t v : needed)
+      if (!photometric_pairs.count(v)) others.push_back(v);
+    if (!others.empty())
+      for (const auto& e : select_neighbours(scene, sizes, points, others, selection)) photometric_pairs[e.reference] = e;
+    const auto loop_start = std::chrono::steady_clock::now();
+    size_t computed = 0;
+    for (size_t v : needed) {
+      const std::string stem = output_stem(scene.views[v].name);
+      const fs::path path = photometric_path(out, stem);
+      if (read_planes(path.string(), 4, sizes[v]) || photometric_pairs[v].neighbours.empty()) continue;
+      const auto view_start = std::chrono::steady_clock::now();
+      std::vector<Loaded> held;
+      std::string sources;
+      const auto result = estimator->run(make_request(photometric_pairs[v], held, sources));
+      const size_t plane = result.depth.values.size();
+      std::vector<float> planes(4 * plane);
+      std::copy(result.depth.values.begin(), result.depth.values.end(), planes.begin());
+      std::copy(result.normals.values.begin(), result.normals.values.end(), planes.begin() + plane);
+      fs::create_directories(path.parent_path());
+      write_npy_f32(path.string(), {4, static_cast<size_t>(sizes[v].height), static_cast<size_t>(sizes[v].width)},
+                    planes.data());
+      ++computed;
+      char line[256];
+      std::snprintf(line, sizeof line, "[photometric %zu/%zu] %s: %.2f s (sources %s), ETA %s", computed,
+                    needed.size(), scene.views[v].name.c_str(), seconds_since(view_start), sources.c_str(),
+                    duration_text(seconds_since(loop_start) / computed * (needed.size() - computed)).c_str());
+      say(line);
+    }
+  }
   if (estimator) {
     const auto loop_start = std::chrono::steady_clock::now();
     for (size_t p : todo) {
       const auto view_start = std::chrono::steady_clock::now();
       const PairEntry& entry = pairs[p];
-      const size_t count = std::min<size_t>(o.neighbours, entry.neighbours.size());
-      DepthRequest request;
-      request.labels = o.labels;
-      request.min_depth = min_depth_of(entry.reference);
-      const float far_limit = o.labels * request.min_depth;
-      // The cache may evict while sources are fetched: keep copies of what this request reads.
       std::vector<Loaded> held;
-      held.push_back(images.get(entry.reference));
-      for (size_t k = 0; k < count; ++k) held.push_back(images.get(entry.neighbours[k].view));
       std::string sources;
-      for (size_t k = 0; k < held.size(); ++k) {
-        const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
-        View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
-                  {held[k].K, scene.views[v].pose}};
-        // Every image of the scene at one size: its index names its pixels.
-        if (!o.no_feature_cache) view.image.feature_id = v + 1;
-        if (k == 0) {
-          request.reference = view;
-        } else {
-          request.sources.push_back(view);
-          sources += (k > 1 ? " " : "") + scene.views[v].name;
+      DepthRequest request = make_request(entry, held, sources);
+      const float far_limit = o.labels * request.min_depth;
+      // PatchMatch's geometric pass: from the view's photometric planes, with its sources' depth.
+      std::vector<std::vector<float>> maps;
+      if (patchmatch) {
+        const size_t count = request.sources.size();
+        for (size_t k = 0; k <= count; ++k) {
+          const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
+          auto planes = read_planes(photometric_path(out, output_stem(scene.views[v].name)).string(), 4, sizes[v]);
+          // A neighbour without neighbours of its own has no depth: it adds the full geometric penalty.
+          maps.push_back(planes ? std::move(*planes) : std::vector<float>(4 * sizes[v].width * sizes[v].height, 0.f));
         }
+        const size_t plane = maps[0].size() / 4;
+        request.reference.depth = maps[0].data();
+        request.reference.normals = maps[0].data() + plane;
+        for (size_t k = 0; k < count; ++k) request.sources[k].depth = maps[k + 1].data();
       }
       const auto result = estimator->run(request);
       for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, request.min_depth))
@@ -466,7 +579,7 @@ int reconstruct(const ReconstructOptions& options) {
   char time[160];
   std::snprintf(time, sizeof time, "\n  %.1f s (%zu image(s) decoded)", seconds_since(start), images.decoded());
   summary += time;
-  if (!o.classic && done > 0) {
+  if (o.method == "dpsnet" && done > 0) {
     std::snprintf(time, sizeof time, "\n  DPSNet features: %zu computed, %zu reused from the cache", features_computed,
                   features_reused);
     summary += time;
@@ -486,6 +599,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const int width = manifest.width, height = manifest.height;
   const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
   ImageCache images(scene, width, height);
+  const bool normals = manifest.method == "patchmatch";  // estimated normals, else from the depth maps
 
   // Every view's geometry first (names, sizes, cameras, neighbours); the maps
   // are read when a view is fused, so memory holds a bounded number of them.
@@ -496,7 +610,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
     if (entry.neighbours.empty()) continue;
     const io::SceneView& sv = scene.views[entry.reference];
     const ViewSize& size = sizes[entry.reference];
-    if (const std::string damage = view_damage(out, output_stem(sv.name), size); !damage.empty())
+    if (const std::string damage = view_damage(out, output_stem(sv.name), size, normals); !damage.empty())
       bad_input(out_dir + ": view " + sv.name + " has no complete depth and confidence maps (" + damage +
                 "; a shard still running or failed?); run its shard again");
     FusionView v;
@@ -528,13 +642,19 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
       }
     auto v = std::make_shared<FusionView>(geometry[g]);
     const std::string stem = output_stem(v->name);
-    const auto depth = io::read_depth(view_outputs(out, stem)[0]);
-    const auto confidence = io::read_depth(view_outputs(out, stem)[3]);
+    const auto paths = view_outputs(out, stem, normals);
+    const auto depth = io::read_depth(paths[0]);
+    const auto confidence = io::read_depth(paths[3]);
     if (depth.width != v->width || depth.height != v->height || confidence.width != depth.width ||
         confidence.height != depth.height)
-      bad_input(view_outputs(out, stem)[0] + ": its size does not match the image at the reconstruction's size");
+      bad_input(paths[0] + ": its size does not match the image at the reconstruction's size");
     v->depth = depth.values;
     v->confidence = confidence.values;
+    if (normals) {
+      auto n = read_planes(paths[5], 3, {v->width, v->height, v->K});
+      if (!n) bad_input(paths[5] + ": not a 3 x height x width float32 array");
+      v->normals = std::move(*n);
+    }
     v->rgb = images.get(scene_view[g]).image.rgb;
     maps.emplace_front(g, std::move(v));
     if (maps.size() > kMapCacheViews) maps.pop_back();
@@ -608,6 +728,7 @@ ReconstructionRecord read_reconstruction_record(const std::string& manifest_path
                                 manifest.at("width").get<int>(),
                                 manifest.at("height").get<int>(),
                                 manifest.value("scale", 0.0),
+                                manifest.value("method", std::string("dpsnet")),
                                 {}};
     if (!(record.scale >= 0)) bad_input(manifest_path + ": a negative or NaN scale");
     for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());

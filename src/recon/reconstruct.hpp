@@ -9,8 +9,13 @@
 //   depth/STEM.npy, .png      float32 metres; uint16 millimetres (0 = invalid)
 //   depth/STEM_color.png      colour preview
 //   confidence/STEM.npy, .png float32 in [0, 1]; 8-bit
+//   normal/STEM.npy           PatchMatch: float32 3 x height x width, camera frame
+//   patchmatch/STEM.npy       PatchMatch: the photometric pass's depth and
+//                             normals (4 x height x width), which the geometric
+//                             pass of the view and of its neighbours reads
 // STEM is the image name without its extension. A view is complete when all
-// five exist (each is written atomically), and a rerun skips complete views.
+// its outputs exist (each is written atomically), and a rerun skips complete
+// views (and photometric maps already written).
 // --shard I/N takes the views at positions I-1, I-1+N, ... of the view list,
 // so shards on any number of machines cover every view once.
 #pragma once
@@ -23,14 +28,25 @@
 
 namespace vkdps::recon {
 
+// Source views per depth map unless --neighbours says otherwise: DPSNet and
+// classic were measured best with two; PatchMatch counts the best half of its
+// sources per pixel, so it takes more.
+constexpr int kDefaultNeighbours = 2;
+constexpr int kPatchMatchNeighbours = 8;
+constexpr int kPatchMatchMaxSources = 8;
+// PatchMatch's continuous depth gains precision from wider triangulation
+// angles than a label sweep does (ViewSelectionOptions: 3 and 5 degrees);
+// with 8 sources at 6 degrees the nearest views still cover the image borders.
+constexpr double kPatchMatchPoseAngleDeg = 6, kPatchMatchPointsAngleDeg = 6;  // MAX_SOURCES of shaders/patchmatch.comp; a test checks they agree
+
 struct ReconstructOptions {
   std::string scene, out;
-  std::string weights;  // DPSNet; empty with classic
-  bool classic = false;
+  std::string weights;              // DPSNet; empty for the weights-free methods
+  std::string method = "dpsnet";    // "dpsnet", "classic" or "patchmatch"
   std::string device;
   std::vector<std::string> views;  // reference names; empty: all (or every `every`-th)
   int every = 0;
-  int neighbours = 2;      // source views per depth map (the best of the pair list)
+  int neighbours = 0;      // source views per depth map (the best of the pair list); 0: the method's default
   std::string pairs_file;  // --pairs: the neighbours instead of choosing them
   int labels = kDefaultLabels;
   float min_depth = kDefaultMinDepth;
@@ -72,6 +88,7 @@ struct ReconstructionRecord {
   std::string scene;               // absolute path of the scene folder
   int width = 0, height = 0;       // the depth maps' size; 0 for each view's own
   double scale = 0;                // the --scale the scene was read with; 0 for none
+  std::string method = "dpsnet";
   std::vector<std::string> views;  // the references' image names
 };
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path);

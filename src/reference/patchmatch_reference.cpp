@@ -84,6 +84,7 @@ float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int
                (k[2] * n[0] + k[6] * n[1] + n[2]) / offset};
   std::vector<float> costs(pb.sources);
   const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  int seen = 0;
   for (int j = 0; j < pb.sources; ++j) {
     const float* g = &pb.geometry[24 * j];
     float h[3][3];
@@ -95,6 +96,7 @@ float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int
     if (cz > 0.0f) {
       const float cu = cx / cz, cv = cy / cz;
       if (cu >= 0.0f && cu <= static_cast<float>(pb.w - 1) && cv >= 0.0f && cv <= static_cast<float>(pb.h - 1)) {
+        ++seen;
         float sws = 0, swss = 0, swrs = 0;
         const float* quads = &pb.source_quads[4 * j * plane];
         for (int i = 0; i < kSamples; ++i) {
@@ -103,8 +105,9 @@ float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int
           const float sz = h[2][0] * qx + h[2][1] * qy + h[2][2];
           float u = cu, v = cv;
           if (sz > 0.0f) {
-            u = std::clamp((h[0][0] * qx + h[0][1] * qy + h[0][2]) / sz, 0.0f, static_cast<float>(pb.w - 1));
-            v = std::clamp((h[1][0] * qx + h[1][1] * qy + h[1][2]) / sz, 0.0f, static_cast<float>(pb.h - 1));
+            const float rz = 1.0f / sz;
+            u = std::clamp((h[0][0] * qx + h[0][1] * qy + h[0][2]) * rz, 0.0f, static_cast<float>(pb.w - 1));
+            v = std::clamp((h[1][0] * qx + h[1][1] * qy + h[1][2]) * rz, 0.0f, static_cast<float>(pb.h - 1));
           }
           const int ix = static_cast<int>(u), iy = static_cast<int>(v);
           const float fx = u - ix, fy = v - iy;
@@ -141,9 +144,10 @@ float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int
         pb.geometric && cost == kShader.MAX_COST ? kShader.MAX_COST + kShader.GEO_WEIGHT * kShader.GEO_LIMIT : cost;
   }
   std::sort(costs.begin(), costs.end());
+  const int used = std::clamp(seen, std::min(2, pb.best), pb.best);
   float total = 0;
-  for (int a = 0; a < pb.best; ++a) total += costs[a];
-  return total / static_cast<float>(pb.best);
+  for (int a = 0; a < used; ++a) total += costs[a];
+  return total / static_cast<float>(used);
 }
 
 struct Offset {

@@ -79,6 +79,23 @@ def test_classic_depth_equals_the_clis_bit_for_bit(context, tmp_path):
     assert context.validation_message_count == 0
 
 
+def test_patchmatch_returns_unit_normals_deterministically(context, weights_path):
+    inputs = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="patchmatch")
+    assert estimator.method == "patchmatch"
+    result = estimator.run(*inputs)
+    assert result.normals.dtype == np.float32 and result.normals.shape == (3, 128, 160)
+    valid = result.depth > 0
+    assert np.count_nonzero(valid) > 0.5 * valid.size
+    assert np.allclose(np.linalg.norm(result.normals[:, valid], axis=0), 1, atol=1e-4)
+    assert not result.normals[:, ~valid].any()
+    again = estimator.run(*inputs)
+    assert np.array_equal(result.depth, again.depth) and np.array_equal(result.normals, again.normals)
+    assert vkdps.DepthEstimator(context, method="classic").run(*inputs).normals is None
+    with pytest.raises(vkdps.Error, match="takes no weights"):
+        vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path), method="patchmatch")
+
+
 def test_dpsnet_depth_equals_the_clis_bit_for_bit(context, weights_path, tmp_path):
     cli_depth, cli_confidence = cli_run(tmp_path, "--weights", weights_path, "--labels", "8")
     estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(weights_path))
