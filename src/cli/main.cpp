@@ -238,6 +238,10 @@ int cmd_run(const RunArgs& a) {
     vkdps::recon::ViewSelectionOptions options;
     options.min_depth = a.labels * static_cast<double>(sweep.min_depth) / (a.labels - 1);
     options.max_depth = a.labels * static_cast<double>(sweep.min_depth);
+    if (a.method == "patchmatch") {
+      options.pose_angle_deg = vkdps::recon::kPatchMatchPoseAngleDeg;
+      options.points_angle_deg = vkdps::recon::kPatchMatchPointsAngleDeg;
+    }
     const auto pairs = vkdps::recon::select_neighbours(scene, sizes, points, {selection.reference}, options);
     if (pairs.front().neighbours.size() >= 1) {
       selection.sources.clear();

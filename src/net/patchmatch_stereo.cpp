@@ -17,14 +17,16 @@ bool all_finite(const float* values, size_t count) {
 
 }  // namespace
 
-PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options) {
+PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options,
+                                          int downscale) {
   const DpsnetInput& views = input.views;
   validate_input(views);
   const int sources = static_cast<int>(views.sources.size());
   if (sources > ops::patchmatch_max_sources())
     invalid("at most " + std::to_string(ops::patchmatch_max_sources()) + " source views, got " +
             std::to_string(sources));
-  if (options.iterations < 1 || options.geometric_iterations < 1) invalid("iterations must be at least 1");
+  if (options.iterations < 1 || options.geometric_iterations < 1 || options.coarse_iterations < 0)
+    invalid("iterations must be at least 1 (coarse ones at least 0)");
   if (options.best_views < 0 || options.best_views > sources)
     invalid("best_views must be 0..sources (" + std::to_string(sources) + "), is " +
             std::to_string(options.best_views));
@@ -37,16 +39,19 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
     invalid("initial planes need both a depth and a normal map");
 
   PatchMatchProblem pb;
-  pb.h = views.reference.height;
-  pb.w = views.reference.width;
+  const int H = views.reference.height, W = views.reference.width;
+  pb.h = std::max(1, H / downscale);
+  pb.w = std::max(1, W / downscale);
+  const double sx = static_cast<double>(pb.w) / W, sy = static_cast<double>(pb.h) / H;
   const size_t plane = static_cast<size_t>(pb.h) * pb.w;
   pb.sources = sources;
   pb.best = options.best_views > 0 ? options.best_views : (sources + 1) / 2;
-  pb.geometric = !input.source_depth.empty();
+  pb.geometric = !input.source_depth.empty() && downscale == 1;
   pb.seed = options.seed;
   pb.min_depth = static_cast<float>(views.labels * static_cast<double>(views.min_depth) / (views.labels - 1));
   pb.max_depth = views.labels * views.min_depth;
-  pb.inverse_intrinsics = ops::patchmatch_inverse_intrinsics(views.reference.K);
+  const std::array<double, 9> K_ref = scale_intrinsics(views.reference.K, sx, sy);
+  pb.inverse_intrinsics = ops::patchmatch_inverse_intrinsics(K_ref);
   pb.ref_grey = classic_grey_levels(views.reference, pb.w, pb.h);
   for (int j = 0; j < sources; ++j) {
     const ViewInput& s = views.sources[j];
@@ -54,32 +59,60 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
     const std::vector<float> quads = ops::patchmatch_quads(grey.data(), pb.h, pb.w);
     pb.source_quads.insert(pb.source_quads.end(), quads.begin(), quads.end());
     const RelativePose rel = relative_pose(views.reference.pose, s.pose);
-    const auto g = ops::patchmatch_source_geometry(views.reference.K, s.K, rel.R, rel.t);
+    const auto g = ops::patchmatch_source_geometry(K_ref, scale_intrinsics(s.K, sx, sy), rel.R, rel.t);
     pb.geometry.insert(pb.geometry.end(), g.begin(), g.end());
-    if (pb.geometric) {
+    if (!input.source_depth.empty()) {
       const float* d = input.source_depth[j];
-      if (d == nullptr || !all_finite(d, plane)) invalid("source " + std::to_string(j) + "'s depth map is not finite");
-      pb.source_depth.insert(pb.source_depth.end(), d, d + plane);
+      if (d == nullptr || !all_finite(d, static_cast<size_t>(H) * W))
+        invalid("source " + std::to_string(j) + "'s depth map is not finite");
+      if (pb.geometric) pb.source_depth.insert(pb.source_depth.end(), d, d + plane);
     }
   }
-  if (input.initial_depth && (!all_finite(input.initial_depth, plane) || !all_finite(input.initial_normals, 3 * plane)))
+  const size_t full = static_cast<size_t>(H) * W;
+  if (input.initial_depth &&
+      (!all_finite(input.initial_depth, full) || !all_finite(input.initial_normals, 3 * full)))
     invalid("the initial planes are not finite");
   return pb;
 }
 
-std::vector<PatchMatchStep> patchmatch_schedule(const PatchMatchOptions& options, bool from_given_planes,
-                                                bool geometric) {
+namespace {
+
+// A scoring or random pass, then `iterations` of both colours, the perturbation halved each
+// iteration from `perturbation` down to options.min_perturbation.
+std::vector<PatchMatchStep> schedule(int iterations, bool from_planes, float perturbation,
+                                     const PatchMatchOptions& options) {
   std::vector<PatchMatchStep> steps;
-  steps.push_back({from_given_planes ? ops::PatchMatchMode::Score : ops::PatchMatchMode::RandomInit, 0, 0, 0.0f});
-  const int iterations = geometric ? options.geometric_iterations : options.iterations;
-  // A pass from given planes refines them: it starts where a full schedule ends.
-  float perturbation = from_given_planes ? options.min_perturbation : options.perturbation;
+  steps.push_back({from_planes ? ops::PatchMatchMode::Score : ops::PatchMatchMode::RandomInit, 0, 0, 0.0f});
   for (int i = 0; i < iterations; ++i) {
     for (int parity = 0; parity < 2; ++parity)
       steps.push_back({ops::PatchMatchMode::Update, parity, 2 * i + parity + 1, perturbation});
     perturbation = std::max(options.min_perturbation, perturbation * 0.5f);
   }
   return steps;
+}
+
+}  // namespace
+
+std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options) {
+  std::vector<PatchMatchLevel> levels;
+  if (input.initial_depth != nullptr) {
+    // A pass from given planes refines them: it starts where a full schedule ends.
+    PatchMatchProblem pb = make_patchmatch_problem(input, options);
+    const int iterations = pb.geometric ? options.geometric_iterations : options.iterations;
+    levels.push_back({std::move(pb), schedule(iterations, true, options.min_perturbation, options)});
+    return levels;
+  }
+  float perturbation = options.perturbation;
+  if (options.coarse_iterations > 0) {
+    levels.push_back({make_patchmatch_problem(input, options, 2),
+                      schedule(options.coarse_iterations, false, perturbation, options)});
+    for (int i = 0; i < options.coarse_iterations; ++i)
+      perturbation = std::max(options.min_perturbation, perturbation * 0.5f);
+  }
+  PatchMatchProblem pb = make_patchmatch_problem(input, options);
+  const int iterations = pb.geometric ? options.geometric_iterations : options.iterations;
+  levels.push_back({std::move(pb), schedule(iterations, !levels.empty(), perturbation, options)});
+  return levels;
 }
 
 std::vector<float> initial_hypotheses(const PatchMatchInput& input) {
@@ -95,6 +128,31 @@ std::vector<float> initial_hypotheses(const PatchMatchInput& input) {
     hyp[4 * i + 3] = valid ? input.initial_depth[i] : input.views.labels * input.views.min_depth;
   }
   return hyp;
+}
+
+std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std::vector<float>& hypotheses,
+                                       const PatchMatchProblem& to) {
+  std::vector<float> out(4 * static_cast<size_t>(to.h) * to.w);
+  const auto& kc = from.inverse_intrinsics;
+  const auto& kf = to.inverse_intrinsics;
+  const double sx = static_cast<double>(from.w) / to.w, sy = static_cast<double>(from.h) / to.h;
+  for (int y = 0; y < to.h; ++y) {
+    const int cy = std::clamp(static_cast<int>(std::lround((y + 0.5) * sy - 0.5)), 0, from.h - 1);
+    for (int x = 0; x < to.w; ++x) {
+      const int cx = std::clamp(static_cast<int>(std::lround((x + 0.5) * sx - 0.5)), 0, from.w - 1);
+      const float* h = &hypotheses[4 * (static_cast<size_t>(cy) * from.w + cx)];
+      // The coarse pixel's point, and where this pixel's ray meets its plane.
+      const float px = h[3] * (kc[0] * cx + kc[1] * cy + kc[2]), py = h[3] * (kc[4] * cx + kc[5] * cy + kc[6]);
+      const float offset = h[0] * px + h[1] * py + h[2] * h[3];
+      const float rx = kf[0] * x + kf[1] * y + kf[2], ry = kf[4] * x + kf[5] * y + kf[6];
+      const float along = h[0] * rx + h[1] * ry + h[2];
+      float depth = along < 0 ? offset / along : h[3];
+      if (!(depth >= to.min_depth && depth <= to.max_depth)) depth = std::clamp(h[3], to.min_depth, to.max_depth);
+      float* o = &out[4 * (static_cast<size_t>(y) * to.w + x)];
+      o[0] = h[0], o[1] = h[1], o[2] = h[2], o[3] = depth;
+    }
+  }
+  return out;
 }
 
 PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
@@ -132,60 +190,71 @@ void PatchMatchStereo::check_fits(int height, int width, int sources) const {
 
 PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
                                         const std::function<void(const std::string&, double)>& progress) {
-  const PatchMatchProblem pb = make_patchmatch_problem(input, options_);
-  check_fits(pb.h, pb.w, pb.sources);
-  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  const std::vector<PatchMatchLevel> levels = patchmatch_levels(input, options_);
+  const PatchMatchProblem& last = levels.back().problem;
+  check_fits(last.h, last.w, last.sources);
   gpu_.allocator().reset_peak();
+  if (progress) progress("prepare", 0.01);
+  // Progress by passes, each weighted by its level's pixel count.
+  const double full_plane = static_cast<double>(last.h) * last.w;
+  double total = 0, done = 0;
+  for (const auto& level : levels) total += level.steps.size() * level.problem.h * level.problem.w / full_plane;
+  std::vector<float> hyp = input.initial_depth ? initial_hypotheses(input) : std::vector<float>{};
+  std::vector<float> costs;
   auto upload = [&](const std::vector<float>& data) {
     vk::Buffer buffer = gpu_.create_buffer(std::max<size_t>(data.size(), 4) * 4);
     if (!data.empty()) gpu_.upload(buffer, data.data(), data.size() * 4);
     return buffer;
   };
-  vk::Buffer grey = upload(pb.ref_grey), quads = upload(pb.source_quads), geometry = upload(pb.geometry);
-  vk::Buffer depth = upload(pb.source_depth);
-  const bool given = input.initial_depth != nullptr;
-  vk::Buffer hyp = given ? upload(initial_hypotheses(input)) : gpu_.create_buffer(4 * plane * 4);
-  vk::Buffer costs = gpu_.create_buffer(plane * 4);
   auto span = [](const vk::Buffer& b, size_t count) { return ops::DeviceSpan{b.handle(), 0, count}; };
-  if (progress) progress("prepare", 0.01);
-
-  ops::PatchMatchArgs args;
-  args.ref_grey = span(grey, plane);
-  args.source_quads = span(quads, pb.source_quads.size());
-  args.source_depth = span(depth, std::max<size_t>(pb.source_depth.size(), 1));
-  args.geometry = span(geometry, pb.geometry.size());
-  args.hypotheses = span(hyp, 4 * plane);
-  args.costs = span(costs, plane);
-  args.inverse_intrinsics = pb.inverse_intrinsics;
-  args.h = pb.h;
-  args.w = pb.w;
-  args.sources = pb.sources;
-  args.best = pb.best;
-  args.geometric = pb.geometric;
-  args.seed = pb.seed;
-  args.min_depth = pb.min_depth;
-  args.max_depth = pb.max_depth;
-  const auto steps = patchmatch_schedule(options_, given, pb.geometric);
-  // One submission per iteration, so that progress is reported as the device goes.
-  for (size_t s = 0; s < steps.size();) {
-    vk::CommandRecorder recorder(gpu_.device());
-    ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
-    recorder.begin();
-    const size_t end = s == 0 ? 1 : std::min(steps.size(), s + 2);
-    for (; s < end; ++s) {
-      args.mode = steps[s].mode;
-      args.parity = steps[s].parity;
-      args.iteration = steps[s].iteration;
-      args.perturbation = steps[s].perturbation;
-      ops::record_patchmatch(ctx, args);
+  for (size_t l = 0; l < levels.size(); ++l) {
+    const PatchMatchProblem& pb = levels[l].problem;
+    if (l > 0) hyp = upsample_hypotheses(levels[l - 1].problem, hyp, pb);
+    const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+    vk::Buffer grey = upload(pb.ref_grey), quads = upload(pb.source_quads), geometry = upload(pb.geometry);
+    vk::Buffer depth = upload(pb.source_depth);
+    vk::Buffer hyp_buffer = hyp.empty() ? gpu_.create_buffer(4 * plane * 4) : upload(hyp);
+    vk::Buffer cost_buffer = gpu_.create_buffer(plane * 4);
+    ops::PatchMatchArgs args;
+    args.ref_grey = span(grey, plane);
+    args.source_quads = span(quads, pb.source_quads.size());
+    args.source_depth = span(depth, std::max<size_t>(pb.source_depth.size(), 1));
+    args.geometry = span(geometry, pb.geometry.size());
+    args.hypotheses = span(hyp_buffer, 4 * plane);
+    args.costs = span(cost_buffer, plane);
+    args.inverse_intrinsics = pb.inverse_intrinsics;
+    args.h = pb.h;
+    args.w = pb.w;
+    args.sources = pb.sources;
+    args.best = pb.best;
+    args.geometric = pb.geometric;
+    args.seed = pb.seed;
+    args.min_depth = pb.min_depth;
+    args.max_depth = pb.max_depth;
+    const auto& steps = levels[l].steps;
+    // One submission per iteration, so that progress is reported as the device goes.
+    for (size_t s = 0; s < steps.size();) {
+      vk::CommandRecorder recorder(gpu_.device());
+      ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
+      recorder.begin();
+      const size_t end = s == 0 ? 1 : std::min(steps.size(), s + 2);
+      for (; s < end; ++s) {
+        args.mode = steps[s].mode;
+        args.parity = steps[s].parity;
+        args.iteration = steps[s].iteration;
+        args.perturbation = steps[s].perturbation;
+        ops::record_patchmatch(ctx, args);
+        done += plane / full_plane;
+      }
+      recorder.submit_and_wait();
+      if (progress) progress(pb.geometric ? "geometric" : "photometric", done / total);
     }
-    recorder.submit_and_wait();
-    if (progress) progress(pb.geometric ? "geometric" : "photometric", static_cast<double>(s) / steps.size());
+    hyp.resize(4 * plane);
+    costs.resize(plane);
+    gpu_.download(hyp_buffer, hyp.data(), hyp.size() * 4);
+    gpu_.download(cost_buffer, costs.data(), costs.size() * 4);
   }
-  std::vector<float> hyp_host(4 * plane), cost_host(plane);
-  gpu_.download(hyp, hyp_host.data(), hyp_host.size() * 4);
-  gpu_.download(costs, cost_host.data(), cost_host.size() * 4);
-  PatchMatchOutputs out = patchmatch_outputs(pb, hyp_host, cost_host, options_);
+  PatchMatchOutputs out = patchmatch_outputs(last, hyp, costs, options_);
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
   return out;
 }

@@ -18,7 +18,11 @@
 namespace vkdps::net {
 
 struct PatchMatchOptions {
-  int iterations = 6;            // both colours once each, from random planes
+  // Coarse to fine (ACMM): from random planes, this many iterations at half
+  // the resolution, whose planes start the full-resolution iterations; 0
+  // starts those from random planes. Not used from given planes.
+  int coarse_iterations = 4;
+  int iterations = 3;            // full resolution, both colours once each
   int geometric_iterations = 3;  // from given planes, with the sources' depth maps
   int best_views = 0;            // sources averaged per pixel; 0: half of them, rounded up
   uint32_t seed = 1;
@@ -62,20 +66,34 @@ struct PatchMatchProblem {
   std::vector<float> ref_grey, source_quads, source_depth, geometry;
 };
 // Validates the input (validate_input, the source count, the optional maps'
-// finiteness) and prepares the problem.
-PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options);
+// finiteness) and prepares the problem, its images and intrinsics at
+// 1/downscale of the input's size (the source depth maps at full size only).
+PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options,
+                                          int downscale = 1);
 
 struct PatchMatchStep {
   ops::PatchMatchMode mode;
   int parity, iteration;
   float perturbation;
 };
-// The passes of one run: a random or scoring pass, then each iteration's two colours.
-std::vector<PatchMatchStep> patchmatch_schedule(const PatchMatchOptions& options, bool from_given_planes,
-                                                bool geometric);
+
+// One resolution of a run: its problem and its passes (a random or scoring
+// pass, then each iteration's two colours). A run is its levels in order,
+// each after the first starting from the previous one's planes
+// (upsample_hypotheses); both the device and the CPU reference run them so.
+struct PatchMatchLevel {
+  PatchMatchProblem problem;
+  std::vector<PatchMatchStep> steps;
+};
+std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options);
 
 // h x w x 4 (nx, ny, nz, depth) from the input's initial planes.
 std::vector<float> initial_hypotheses(const PatchMatchInput& input);
+// The planes of `from`'s pixels carried to `to`'s (a finer level of one
+// view): each pixel takes its nearest coarse pixel's plane, its depth where
+// its own ray meets that plane.
+std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std::vector<float>& hypotheses,
+                                       const PatchMatchProblem& to);
 // The outputs from the final hypotheses and costs.
 PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
                                      const std::vector<float>& costs, const PatchMatchOptions& options);

@@ -253,13 +253,15 @@ void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode,
 }
 
 net::PatchMatchOutputs patchmatch_forward(const net::PatchMatchInput& input, const net::PatchMatchOptions& options) {
-  const net::PatchMatchProblem pb = net::make_patchmatch_problem(input, options);
+  const std::vector<net::PatchMatchLevel> levels = net::patchmatch_levels(input, options);
   PatchMatchState state;
-  const bool given = input.initial_depth != nullptr;
-  if (given) state.hypotheses = net::initial_hypotheses(input);
-  for (const auto& step : net::patchmatch_schedule(options, given, pb.geometric))
-    patchmatch_pass(pb, step.mode, step.parity, step.iteration, step.perturbation, state);
-  return net::patchmatch_outputs(pb, state.hypotheses, state.costs, options);
+  if (input.initial_depth != nullptr) state.hypotheses = net::initial_hypotheses(input);
+  for (size_t l = 0; l < levels.size(); ++l) {
+    if (l > 0) state.hypotheses = net::upsample_hypotheses(levels[l - 1].problem, state.hypotheses, levels[l].problem);
+    for (const auto& step : levels[l].steps)
+      patchmatch_pass(levels[l].problem, step.mode, step.parity, step.iteration, step.perturbation, state);
+  }
+  return net::patchmatch_outputs(levels.back().problem, state.hypotheses, state.costs, options);
 }
 
 }  // namespace vkdps::reference
