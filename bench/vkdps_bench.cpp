@@ -401,7 +401,8 @@ OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources) {
   const std::vector<float> planes = state.hypotheses;
   reference::patchmatch_pass(*pb, ops::PatchMatchMode::Score, 0, 0, 0, state);
   c.expected = state.costs;
-  auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)), quads = std::make_shared<Array>(upload(gpu, pb->source_quads)),
+  auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)),
+       quads = std::make_shared<Array>(upload(gpu, pb->source_quads)),
        geo = std::make_shared<Array>(upload(gpu, pb->geometry)), hyp = std::make_shared<Array>(upload(gpu, planes)),
        cost = std::make_shared<Array>(upload(gpu, std::vector<float>(state.costs.size(), NAN)));
   c.keep = {scene, pb, grey, quads, geo, hyp, cost};

@@ -214,7 +214,8 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
   if (!result.normals.values.empty()) {
     const size_t plane = result.depth.values.size();
     for (size_t i = 0; i < plane; ++i)
-      if (!(out.depth.data()[i] > 0)) result.normals.values[i] = result.normals.values[plane + i] = result.normals.values[2 * plane + i] = 0;
+      if (!(out.depth.data()[i] > 0))
+        result.normals.values[i] = result.normals.values[plane + i] = result.normals.values[2 * plane + i] = 0;
     py::array_t<float> n = to_array(std::move(result.normals.values), 3 * result.depth.height, result.depth.width);
     out.normals = n.reshape({3, result.depth.height, result.depth.width});
   }

@@ -1046,8 +1046,7 @@ TEST_F(CliTest, ColmapStereoFusionReadsTheWorkspace) {
 
 // PatchMatch through the CLI: depth, confidence and unit normals, 0 where the depth is invalid.
 TEST_F(CliTest, PatchMatchRunWritesDepthAndNormals) {
-  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") +
-                 " --method patchmatch --ref 00142.png");
+  auto r = vkdps("run " + sample("hololens_00142") + " -o " + path("out") + " --method patchmatch --ref 00142.png");
   ASSERT_EQ(r.code, 0) << r.output;
   for (const char* fragment : {"depth range", "(continuous)", "normal.npy", "photometric"})
     EXPECT_NE(r.output.find(fragment), std::string::npos) << fragment;
@@ -1106,9 +1105,10 @@ TEST_F(CliTest, ReconstructPatchMatchSequence) {
   ASSERT_EQ(again.code, 0) << again.output;
   EXPECT_EQ(again.output.find("[photometric"), std::string::npos) << "a rerun recomputed photometric maps";
   EXPECT_NE(again.output.find("5 view(s) already complete"), std::string::npos);
-  EXPECT_EQ(vkdps("reconstruct " + sample(kSequence) + " -o " + path("nine") + " --method patchmatch --neighbours 9" +
-                  kSmall).code,
-            2);
+  EXPECT_EQ(
+      vkdps("reconstruct " + sample(kSequence) + " -o " + path("nine") + " --method patchmatch --neighbours 9" + kSmall)
+          .code,
+      2);
 }
 
 TEST_F(CliTest, ReconstructSkipsAViewWithoutUsableNeighbour) {

@@ -231,8 +231,8 @@ int cmd_run(const RunArgs& a) {
   const Sweep sweep = choose_sweep(a, scene, selection.reference, points);
   // PatchMatch takes at most 8 sources: without --src, the best neighbours of
   // the reference rather than every other view.
-  const bool too_many = a.method == "patchmatch" &&
-                        selection.sources.size() > static_cast<size_t>(vkdps::recon::kPatchMatchMaxSources);
+  const bool too_many =
+      a.method == "patchmatch" && selection.sources.size() > static_cast<size_t>(vkdps::recon::kPatchMatchMaxSources);
   if ((!chosen.empty() || too_many) && a.sources.empty()) {
     const auto sizes = vkdps::recon::view_sizes(scene, target_w, target_h);
     vkdps::recon::ViewSelectionOptions options;
@@ -310,15 +310,15 @@ int cmd_run(const RunArgs& a) {
   char planes[200];
   if (a.method == "patchmatch")
     std::snprintf(planes, sizeof(planes), "depth range %.4g to %.4g%s (continuous), from %s",
-                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
-                  scene.metric() ? " m" : " (model units)", sweep.origin.c_str());
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
+                  sweep.origin.c_str());
   else
     std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
-                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth,
-                  scene.metric() ? " m" : " (model units)", sweep.origin.c_str());
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
+                  sweep.origin.c_str());
   progress.line("sweep", planes);
 
-  auto estimator = weights                     ? vkdps::DepthEstimator(context, weights)
+  auto estimator = weights                    ? vkdps::DepthEstimator(context, weights)
                    : a.method == "patchmatch" ? vkdps::DepthEstimator::patchmatch(context)
                                               : vkdps::DepthEstimator::classic(context);
   const double before_run = progress.elapsed();
@@ -355,9 +355,8 @@ int cmd_run(const RunArgs& a) {
     for (size_t i = 0; i < plane; ++i)
       if (!(depth.values[i] > 0))
         for (int c = 0; c < 3; ++c) normals[c * plane + i] = 0;
-    vkdps::write_npy_f32((fs::path(staging) / "normal.npy").string(), {3, static_cast<size_t>(height),
-                                                                        static_cast<size_t>(width)},
-                         normals.data());
+    vkdps::write_npy_f32((fs::path(staging) / "normal.npy").string(),
+                         {3, static_cast<size_t>(height), static_cast<size_t>(width)}, normals.data());
     progress.line("write", "normal.npy (3 x height x width, camera frame)");
   }
   if (a.also_initial)
@@ -508,14 +507,16 @@ int main(int argc, char** argv) {
   reconstruct->add_option("-o,--output", rec.out, "output folder (created if needed; reruns skip complete views)")
       ->required();
   reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)");
-  reconstruct->add_option("--method", rec_method,
-                          "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted "
-                          "planes, a photometric and a geometric pass)")
+  reconstruct
+      ->add_option("--method", rec_method,
+                   "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted "
+                   "planes, a photometric and a geometric pass)")
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
   reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)");
   reconstruct->add_option("--every", rec.every, "reconstruct every K-th view (scene order)")
       ->check(CLI::PositiveNumber);
-  reconstruct->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2; patchmatch 8, at most 8)")
+  reconstruct
+      ->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2; patchmatch 8, at most 8)")
       ->check(CLI::Range(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));

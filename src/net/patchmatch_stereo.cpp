@@ -69,8 +69,7 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
     }
   }
   const size_t full = static_cast<size_t>(H) * W;
-  if (input.initial_depth &&
-      (!all_finite(input.initial_depth, full) || !all_finite(input.initial_normals, 3 * full)))
+  if (input.initial_depth && (!all_finite(input.initial_depth, full) || !all_finite(input.initial_normals, 3 * full)))
     invalid("the initial planes are not finite");
   return pb;
 }

@@ -108,18 +108,15 @@ std::string output_stem(const std::string& name) { return fs::path(name).replace
 
 // Depth npy, png and colour png, confidence npy and png, and for PatchMatch the normals.
 std::vector<std::string> view_outputs(const fs::path& out, const std::string& stem, bool normals) {
-  std::vector<std::string> paths = {(out / "depth" / (stem + ".npy")).string(),
-                                    (out / "depth" / (stem + ".png")).string(),
-                                    (out / "depth" / (stem + "_color.png")).string(),
-                                    (out / "confidence" / (stem + ".npy")).string(),
-                                    (out / "confidence" / (stem + ".png")).string()};
+  std::vector<std::string> paths = {
+      (out / "depth" / (stem + ".npy")).string(), (out / "depth" / (stem + ".png")).string(),
+      (out / "depth" / (stem + "_color.png")).string(), (out / "confidence" / (stem + ".npy")).string(),
+      (out / "confidence" / (stem + ".png")).string()};
   if (normals) paths.push_back((out / "normal" / (stem + ".npy")).string());
   return paths;
 }
 
-fs::path photometric_path(const fs::path& out, const std::string& stem) {
-  return out / "patchmatch" / (stem + ".npy");
-}
+fs::path photometric_path(const fs::path& out, const std::string& stem) { return out / "patchmatch" / (stem + ".npy"); }
 
 // A planar float32 npy of `planes` x height x width, or nothing when the file
 // is missing or not that (a rerun then recomputes it).
@@ -495,7 +492,8 @@ int reconstruct(const ReconstructOptions& options) {
     for (size_t v : needed)
       if (!photometric_pairs.count(v)) others.push_back(v);
     if (!others.empty())
-      for (const auto& e : select_neighbours(scene, sizes, points, others, selection)) photometric_pairs[e.reference] = e;
+      for (const auto& e : select_neighbours(scene, sizes, points, others, selection))
+        photometric_pairs[e.reference] = e;
     const auto loop_start = std::chrono::steady_clock::now();
     size_t computed = 0;
     for (size_t v : needed) {
@@ -515,8 +513,8 @@ int reconstruct(const ReconstructOptions& options) {
                     planes.data());
       ++computed;
       char line[256];
-      std::snprintf(line, sizeof line, "[photometric %zu/%zu] %s: %.2f s (sources %s), ETA %s", computed,
-                    needed.size(), scene.views[v].name.c_str(), seconds_since(view_start), sources.c_str(),
+      std::snprintf(line, sizeof line, "[photometric %zu/%zu] %s: %.2f s (sources %s), ETA %s", computed, needed.size(),
+                    scene.views[v].name.c_str(), seconds_since(view_start), sources.c_str(),
                     duration_text(seconds_since(loop_start) / computed * (needed.size() - computed)).c_str());
       say(line);
     }

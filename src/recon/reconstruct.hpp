@@ -37,12 +37,13 @@ constexpr int kPatchMatchMaxSources = 8;
 // PatchMatch's continuous depth gains precision from wider triangulation
 // angles than a label sweep does (ViewSelectionOptions: 3 and 5 degrees);
 // with 8 sources at 6 degrees the nearest views still cover the image borders.
-constexpr double kPatchMatchPoseAngleDeg = 6, kPatchMatchPointsAngleDeg = 6;  // MAX_SOURCES of shaders/patchmatch.comp; a test checks they agree
+constexpr double kPatchMatchPoseAngleDeg = 6,
+                 kPatchMatchPointsAngleDeg = 6;  // MAX_SOURCES of shaders/patchmatch.comp; a test checks they agree
 
 struct ReconstructOptions {
   std::string scene, out;
-  std::string weights;              // DPSNet; empty for the weights-free methods
-  std::string method = "dpsnet";    // "dpsnet", "classic" or "patchmatch"
+  std::string weights;            // DPSNet; empty for the weights-free methods
+  std::string method = "dpsnet";  // "dpsnet", "classic" or "patchmatch"
   std::string device;
   std::vector<std::string> views;  // reference names; empty: all (or every `every`-th)
   int every = 0;
@@ -85,9 +86,9 @@ size_t fuse_output(const std::string& out, const FusionOptions& options, bool qu
 // for its type. Throws InvalidInput naming the file when it is not one that
 // reconstruct wrote (unreadable, not JSON, a field missing or mistyped).
 struct ReconstructionRecord {
-  std::string scene;               // absolute path of the scene folder
-  int width = 0, height = 0;       // the depth maps' size; 0 for each view's own
-  double scale = 0;                // the --scale the scene was read with; 0 for none
+  std::string scene;          // absolute path of the scene folder
+  int width = 0, height = 0;  // the depth maps' size; 0 for each view's own
+  double scale = 0;           // the --scale the scene was read with; 0 for none
   std::string method = "dpsnet";
   std::vector<std::string> views;  // the references' image names
 };
