@@ -581,7 +581,7 @@ int main(int argc, char** argv) {
         c.record(ctx);
         recorder.submit_and_wait();
         ctx.work = nullptr;
-        c.algorithm_flop = 2 * work.algorithm_macs;
+        if (work.algorithm_macs > 0) c.algorithm_flop = 2 * work.algorithm_macs;  // a conv counts its own
         double first_ms =
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
         double error = max_relative_error(c.result(), c.expected);

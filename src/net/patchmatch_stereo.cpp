@@ -165,7 +165,7 @@ PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std
   out.cost = costs;
   out.confidence.resize(plane);
   for (size_t i = 0; i < plane; ++i) {
-    const bool valid = costs[i] <= options.max_cost;
+    const bool valid = costs[i] < options.max_cost;
     out.depth[i] = valid ? hypotheses[4 * i + 3] : 0.0f;
     for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = valid ? hypotheses[4 * i + c] : 0.0f;
     out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);

@@ -29,9 +29,13 @@ struct PatchMatchOptions {
   // The refinement's relative perturbation: halved every iteration from the
   // first value, never below the second.
   float perturbation = 0.1f, min_perturbation = 0.005f;
-  // Pixels whose final cost is above this (1 - NCC, plus the geometric term)
-  // are returned invalid (depth 0).
-  float max_cost = 0.8f;
+  // Pixels whose final cost is at least this are returned invalid (depth 0):
+  // by default those no source sees (or whose windows are flat), so that the
+  // depth is dense and the confidence (1 - cost) is the filter, as DPSNet's
+  // and the classic method's are. Measured on rendered_room_30 and
+  // hololens_seq_100 (README): masking at 0.8 lost more per-view accuracy in
+  // the pixels it dropped than it removed in outliers.
+  float max_cost = 2.0f;
 };
 
 // The depth range is that of DPSNet's labels for input.labels and
