@@ -112,6 +112,7 @@ struct OpCase {
   std::function<void(ops::OpContext&)> record;
   std::function<std::vector<float>()> result;  // downloads the output
   std::vector<float> expected;
+  double tolerance = 1e-4;                  // on the max relative error against `expected`
   std::vector<std::shared_ptr<void>> keep;  // device arrays the case owns
 };
 
@@ -401,6 +402,10 @@ OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources) {
   const std::vector<float> planes = state.hypotheses;
   reference::patchmatch_pass(*pb, ops::PatchMatchMode::Score, 0, 0, 0, state);
   c.expected = state.costs;
+  // 1 - NCC divides by the windows' deviations, so a window with little texture magnifies the
+  // difference between lavapipe's divide and square root and the host's (1.4e-4 measured at
+  // 128 x 128 with 2 sources; tests/test_patchmatch.cpp bounds the same at 5e-3).
+  c.tolerance = 1e-3;
   auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)),
        quads = std::make_shared<Array>(upload(gpu, pb->source_quads)),
        geo = std::make_shared<Array>(upload(gpu, pb->geometry)), hyp = std::make_shared<Array>(upload(gpu, planes)),
@@ -585,9 +590,10 @@ int main(int argc, char** argv) {
         double first_ms =
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
         double error = max_relative_error(c.result(), c.expected);
-        if (!(error <= 1e-4)) {
-          std::fprintf(stderr, "vkdps-bench: %s failed its check (max relative error %.3g); not timing it\n",
-                       c.name.c_str(), error);
+        if (!(error <= c.tolerance)) {
+          std::fprintf(stderr,
+                       "vkdps-bench: %s failed its check (max relative error %.3g, bound %.3g); not timing it\n",
+                       c.name.c_str(), error, c.tolerance);
           return 1;
         }
         vk::TimestampQueryPool pool(gpu.device(), repeats + 1);
