@@ -33,6 +33,11 @@ layout(constant_id = 5) const float MAX_COST = 2.0;
 layout(constant_id = 6) const float GEO_WEIGHT = 0.2;
 layout(constant_id = 7) const float GEO_LIMIT = 3.0;        // pixels
 layout(constant_id = 8) const float MIN_VARIANCE = 1e-6;    // of a window's grey levels
+layout(constant_id = 9) const float GOOD_COST = 0.8;        // view selection (ACMH): a good match
+layout(constant_id = 10) const float BAD_COST = 1.2;        // and a bad one
+layout(constant_id = 11) const int SELECT_MIN_GOOD = 2;
+layout(constant_id = 12) const int SELECT_MAX_BAD = 3;
+layout(constant_id = 13) const float SELECT_SIGMA = 0.3;    // of a good match's weight exp(-c^2 / 2 sigma^2)
 const int SIDE = 2 * RADIUS / STEP + 1;                     // samples per window row (-R, -R+STEP, ..., R)
 const int SAMPLES = SIDE * SIDE;
 
@@ -46,7 +51,7 @@ layout(std430, binding = 5) buffer Costs { float cost[]; };            // [h][w]
 layout(push_constant) uniform Params {
   vec4 kinv0, kinv1;  // the first two rows of K_r^-1 (the third is 0 0 1)
   uint ref_base, quad_base, depth_base, geo_base, hyp_base, cost_base;
-  int h, w, sources, best, mode, parity, iteration, geometric;
+  int h, w, sources, best, mode, parity, iteration, geometric, view_selection;
   uint seed;
   float min_depth, max_depth, perturbation;
 } p;
@@ -101,15 +106,17 @@ void load_reference_window(int x, int y) {
   ref_var = swrr / sw - ref_mean * ref_mean;
 }
 
-// The multi-view cost of plane (n, depth) at pixel (x, y).
-float plane_cost(int x, int y, vec3 n, float depth) {
+// The cost of plane (n, depth) at pixel (x, y) against each source, in costs; returns the number
+// of sources the pixel projects into.
+int source_costs(int x, int y, vec3 n, float depth, out float costs[MAX_SOURCES]) {
   vec2 q0 = vec2(float(x), float(y));
   vec3 ray = ray_of(q0);
   float offset = dot(n, depth * ray);  // n . X, negative for a plane facing the camera
-  if (!(offset < 0.0) || depth < p.min_depth || depth > p.max_depth) return MAX_COST;
+  float unseen = p.geometric != 0 ? MAX_COST + GEO_WEIGHT * GEO_LIMIT : MAX_COST;
+  for (int j = 0; j < MAX_SOURCES; ++j) costs[j] = unseen;
+  if (!(offset < 0.0) || depth < p.min_depth || depth > p.max_depth) return 0;
   vec3 m = vec3(p.kinv0.x * n.x + p.kinv1.x * n.y, p.kinv0.y * n.x + p.kinv1.y * n.y,
                 p.kinv0.z * n.x + p.kinv1.z * n.y + n.z) / offset;
-  float costs[MAX_SOURCES];
   int seen = 0;  // sources the pixel projects into
   for (int j = 0; j < p.sources; ++j) {
     uint g = p.geo_base + uint(6 * j);
@@ -163,9 +170,14 @@ float plane_cost(int x, int y, vec3 n, float depth) {
         }
       }
     }
-    costs[j] = p.geometric != 0 && c_cost == MAX_COST ? MAX_COST + GEO_WEIGHT * GEO_LIMIT : c_cost;
+    costs[j] = p.geometric != 0 && c_cost == MAX_COST ? unseen : c_cost;
   }
-  // The mean of the `best` lowest: insertion sort of at most MAX_SOURCES values.
+  return seen;
+}
+
+// The multi-view cost without a view selection: the mean of the `best` lowest source costs.
+float best_mean(float costs[MAX_SOURCES], int seen) {
+  // Insertion sort of at most MAX_SOURCES values.
   for (int a = 1; a < p.sources; ++a) {
     float v = costs[a];
     int b = a - 1;
@@ -181,6 +193,19 @@ float plane_cost(int x, int y, vec3 n, float depth) {
   float total = 0.0;
   for (int a = 0; a < used; ++a) total += costs[a];
   return total / float(used);
+}
+
+// The multi-view cost with a view selection (weights, zero for views not selected).
+float weighted_mean(float costs[MAX_SOURCES], float weight[MAX_SOURCES], float weight_sum) {
+  float total = 0.0;
+  for (int j = 0; j < p.sources; ++j) total += weight[j] * costs[j];
+  return total / weight_sum;
+}
+
+float plane_cost(int x, int y, vec3 n, float depth) {
+  float costs[MAX_SOURCES];
+  int seen = source_costs(x, y, n, depth, costs);
+  return best_mean(costs, seen);
 }
 
 // Offsets of ACMH's 8 sampling regions for the pixel's colour: all of the other colour.
@@ -206,8 +231,13 @@ void main() {
     return;
   }
 
-  vec4 best_h = hyp[p.hyp_base + pixel];
-  float best_c = cost[p.cost_base + pixel];
+  // The current plane and the 8 regions' best carried to this pixel, each scored per source.
+  const int CANDIDATES = 9;
+  vec4 candidate[CANDIDATES];
+  float matrix[CANDIDATES][MAX_SOURCES];
+  int seen_of[CANDIDATES];
+  candidate[0] = hyp[p.hyp_base + pixel];
+  int count = 1;
   for (int region = 0; region < 8; ++region) {
     int quarter = region & 3;
     bool near = region < 4;
@@ -226,9 +256,37 @@ void main() {
     vec3 nb_point = nb.w * ray_of(vec2(float(found % p.w), float(found / p.w)));
     float along = dot(nb.xyz, ray);
     if (!(along < 0.0)) continue;
-    float depth = dot(nb.xyz, nb_point) / along;
-    float c = plane_cost(x, y, nb.xyz, depth);
-    if (c < best_c) best_c = c, best_h = vec4(nb.xyz, depth);
+    candidate[count++] = vec4(nb.xyz, dot(nb.xyz, nb_point) / along);
+  }
+  for (int i = 0; i < count; ++i) {
+    float c[MAX_SOURCES];
+    seen_of[i] = source_costs(x, y, candidate[i].xyz, candidate[i].w, c);
+    for (int j = 0; j < MAX_SOURCES; ++j) matrix[i][j] = c[j];
+  }
+  // ACMH's view selection: a source counts, weighted by how well it matches, where at least
+  // SELECT_MIN_GOOD candidates match it well and fewer than SELECT_MAX_BAD badly; those are
+  // the sources that see the pixel, whichever plane is right.
+  float weight[MAX_SOURCES];
+  float weight_sum = 0.0;
+  for (int j = 0; j < MAX_SOURCES; ++j) {
+    int good = 0, bad = 0;
+    float confidence = 0.0;
+    for (int i = 0; i < count; ++i) {
+      float c = matrix[i][j];
+      if (c < GOOD_COST) ++good, confidence += exp(-c * c / (2.0 * SELECT_SIGMA * SELECT_SIGMA));
+      else if (c > BAD_COST) ++bad;
+    }
+    weight[j] = j < p.sources && good >= SELECT_MIN_GOOD && bad < SELECT_MAX_BAD ? confidence / float(good) : 0.0;
+    weight_sum += weight[j];
+  }
+  bool selected = p.view_selection != 0 && weight_sum > 0.0;
+  vec4 best_h = candidate[0];
+  float best_c = 1e30;
+  for (int i = 0; i < count; ++i) {
+    float c[MAX_SOURCES];
+    for (int j = 0; j < MAX_SOURCES; ++j) c[j] = matrix[i][j];
+    float total = selected ? weighted_mean(c, weight, weight_sum) : best_mean(c, seen_of[i]);
+    if (total < best_c) best_c = total, best_h = candidate[i];
   }
 
   // Refinement: random and perturbed depth and normal, alone and together.
@@ -243,8 +301,10 @@ void main() {
   vec4 trials[6] = vec4[](vec4(n_now, d_random), vec4(n_random, d_now), vec4(n_random, d_random),
                           vec4(n_now, d_perturbed), vec4(n_perturbed, d_now), vec4(n_perturbed, d_perturbed));
   for (int k = 0; k < 6; ++k) {
-    float c = plane_cost(x, y, trials[k].xyz, trials[k].w);
-    if (c < best_c) best_c = c, best_h = trials[k];
+    float c[MAX_SOURCES];
+    int seen = source_costs(x, y, trials[k].xyz, trials[k].w, c);
+    float total = selected ? weighted_mean(c, weight, weight_sum) : best_mean(c, seen);
+    if (total < best_c) best_c = total, best_h = trials[k];
   }
   hyp[p.hyp_base + pixel] = best_h;
   cost[p.cost_base + pixel] = best_c;

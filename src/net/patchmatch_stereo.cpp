@@ -47,6 +47,7 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
   pb.sources = sources;
   pb.best = options.best_views > 0 ? options.best_views : (sources + 1) / 2;
   pb.geometric = !input.source_depth.empty() && downscale == 1;
+  pb.view_selection = options.view_selection;
   pb.seed = options.seed;
   pb.min_depth = static_cast<float>(views.labels * static_cast<double>(views.min_depth) / (views.labels - 1));
   pb.max_depth = views.labels * views.min_depth;
@@ -227,6 +228,7 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
     args.sources = pb.sources;
     args.best = pb.best;
     args.geometric = pb.geometric;
+    args.view_selection = pb.view_selection;
     args.seed = pb.seed;
     args.min_depth = pb.min_depth;
     args.max_depth = pb.max_depth;

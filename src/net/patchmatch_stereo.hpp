@@ -24,7 +24,12 @@ struct PatchMatchOptions {
   int coarse_iterations = 4;
   int iterations = 3;            // full resolution, both colours once each
   int geometric_iterations = 3;  // from given planes, with the sources' depth maps
-  int best_views = 0;            // sources averaged per pixel; 0: half of them, rounded up
+  // Updates weigh the sources each pixel's candidate planes show to see it
+  // (ACMH's view selection); where none qualifies, and without the selection,
+  // the cost is the mean of the best_views lowest source costs (0: half of
+  // the sources, rounded up).
+  bool view_selection = true;
+  int best_views = 0;
   uint32_t seed = 1;
   // The refinement's relative perturbation: halved every iteration from the
   // first value, never below the second.
@@ -63,7 +68,7 @@ struct PatchMatchOutputs {
 // What the shader's bindings hold, as host arrays (ops::PatchMatchArgs).
 struct PatchMatchProblem {
   int h = 0, w = 0, sources = 0, best = 1;
-  bool geometric = false;
+  bool geometric = false, view_selection = true;
   uint32_t seed = 0;
   float min_depth = 0, max_depth = 0;
   std::array<float, 8> inverse_intrinsics{};

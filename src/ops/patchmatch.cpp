@@ -96,6 +96,7 @@ void record_patchmatch(OpContext& ctx, const PatchMatchArgs& args) {
                                        .parity = args.parity,
                                        .iteration = args.iteration,
                                        .geometric = args.geometric ? 1 : 0,
+                                       .view_selection = args.view_selection ? 1 : 0,
                                        .seed = args.seed,
                                        .min_depth = args.min_depth,
                                        .max_depth = args.max_depth,

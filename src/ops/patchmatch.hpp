@@ -33,7 +33,8 @@ struct PatchMatchArgs {
   DeviceSpan costs;         // h x w
   std::array<float, 8> inverse_intrinsics{};
   int h = 0, w = 0, sources = 0;
-  int best = 1;  // the multi-view cost averages the `best` lowest source costs
+  int best = 1;  // without a view selection, the multi-view cost averages the `best` lowest source costs
+  bool view_selection = true;  // Update: ACMH's per-pixel view selection (patchmatch.comp)
   bool geometric = false;
   uint32_t seed = 0;
   float min_depth = 0, max_depth = 0;

@@ -74,15 +74,20 @@ Window reference_window(const net::PatchMatchProblem& pb, int x, int y) {
   return win;
 }
 
-float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int y, const Vec3& n, float depth) {
+using SourceCosts = std::array<float, kShader.MAX_SOURCES>;
+
+// The plane's cost against each source; returns the number of sources the pixel projects into.
+int source_costs(const net::PatchMatchProblem& pb, const Window& win, int x, int y, const Vec3& n, float depth,
+                 SourceCosts& costs) {
   const auto& k = pb.inverse_intrinsics;
   const float qx0 = static_cast<float>(x), qy0 = static_cast<float>(y);
   const Vec3 ray{k[0] * qx0 + k[1] * qy0 + k[2], k[4] * qx0 + k[5] * qy0 + k[6], 1.0f};
   const float offset = dot(n, {depth * ray[0], depth * ray[1], depth * ray[2]});
-  if (!(offset < 0.0f) || depth < pb.min_depth || depth > pb.max_depth) return kShader.MAX_COST;
+  const float unseen = pb.geometric ? kShader.MAX_COST + kShader.GEO_WEIGHT * kShader.GEO_LIMIT : kShader.MAX_COST;
+  costs.fill(unseen);
+  if (!(offset < 0.0f) || depth < pb.min_depth || depth > pb.max_depth) return 0;
   const Vec3 m{(k[0] * n[0] + k[4] * n[1]) / offset, (k[1] * n[0] + k[5] * n[1]) / offset,
                (k[2] * n[0] + k[6] * n[1] + n[2]) / offset};
-  std::vector<float> costs(pb.sources);
   const size_t plane = static_cast<size_t>(pb.h) * pb.w;
   int seen = 0;
   for (int j = 0; j < pb.sources; ++j) {
@@ -140,14 +145,35 @@ float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int
         }
       }
     }
-    costs[j] =
-        pb.geometric && cost == kShader.MAX_COST ? kShader.MAX_COST + kShader.GEO_WEIGHT * kShader.GEO_LIMIT : cost;
+    costs[j] = pb.geometric && cost == kShader.MAX_COST ? unseen : cost;
   }
-  std::sort(costs.begin(), costs.end());
+  return seen;
+}
+
+float best_mean(const net::PatchMatchProblem& pb, SourceCosts costs, int seen) {
+  for (int a = 1; a < pb.sources; ++a) {  // the shader's insertion sort
+    const float v = costs[a];
+    int b = a - 1;
+    for (; b >= 0 && costs[b] > v; --b) costs[b + 1] = costs[b];
+    costs[b + 1] = v;
+  }
   const int used = std::clamp(seen, std::min(2, pb.best), pb.best);
   float total = 0;
   for (int a = 0; a < used; ++a) total += costs[a];
   return total / static_cast<float>(used);
+}
+
+float weighted_mean(const net::PatchMatchProblem& pb, const SourceCosts& costs, const SourceCosts& weight,
+                    float weight_sum) {
+  float total = 0;
+  for (int j = 0; j < pb.sources; ++j) total += weight[j] * costs[j];
+  return total / weight_sum;
+}
+
+float plane_cost(const net::PatchMatchProblem& pb, const Window& win, int x, int y, const Vec3& n, float depth) {
+  SourceCosts costs;
+  const int seen = source_costs(pb, win, x, y, n, depth, costs);
+  return best_mean(pb, costs, seen);
 }
 
 struct Offset {
@@ -175,11 +201,6 @@ Vec3 normalized(const Vec3& v) {
 
 }  // namespace
 
-float patchmatch_plane_cost(const net::PatchMatchProblem& problem, int x, int y, const std::array<float, 3>& n,
-                            float depth) {
-  return plane_cost(problem, reference_window(problem, x, y), x, y, n, depth);
-}
-
 void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode, int parity, int iteration,
                      float perturbation, PatchMatchState& state) {
   const size_t plane = static_cast<size_t>(pb.h) * pb.w;
@@ -203,8 +224,13 @@ void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode,
         cost[pixel] = plane_cost(pb, win, x, y, {h[0], h[1], h[2]}, h[3]);
         continue;
       }
-      Vec3 best_n{h[0], h[1], h[2]};
-      float best_d = h[3], best_c = cost[pixel];
+      struct Candidate {
+        Vec3 n;
+        float depth;
+        SourceCosts costs;
+        int seen;
+      };
+      std::vector<Candidate> candidates{{{h[0], h[1], h[2]}, h[3], {}, 0}};
       for (int region = 0; region < 8; ++region) {
         const int quarter = region & 3;
         const bool near = region < 4;
@@ -224,9 +250,33 @@ void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode,
         const Vec3 nb_point{nb[3] * nb_ray[0], nb[3] * nb_ray[1], nb[3] * nb_ray[2]};
         const float along = dot(nb_n, ray);
         if (!(along < 0.0f)) continue;
-        const float depth = dot(nb_n, nb_point) / along;
-        const float c = plane_cost(pb, win, x, y, nb_n, depth);
-        if (c < best_c) best_c = c, best_n = nb_n, best_d = depth;
+        candidates.push_back({nb_n, dot(nb_n, nb_point) / along, {}, 0});
+      }
+      for (Candidate& c : candidates) c.seen = source_costs(pb, win, x, y, c.n, c.depth, c.costs);
+      SourceCosts weight{};
+      float weight_sum = 0;
+      for (int j = 0; j < pb.sources; ++j) {
+        int good = 0, bad = 0;
+        float confidence = 0;
+        for (const Candidate& c : candidates) {
+          const float v = c.costs[j];
+          if (v < kShader.GOOD_COST)
+            ++good, confidence += std::exp(-v * v / (2.0f * kShader.SELECT_SIGMA * kShader.SELECT_SIGMA));
+          else if (v > kShader.BAD_COST)
+            ++bad;
+        }
+        weight[j] = good >= kShader.SELECT_MIN_GOOD && bad < kShader.SELECT_MAX_BAD ? confidence / good : 0.0f;
+        weight_sum += weight[j];
+      }
+      const bool selected = pb.view_selection && weight_sum > 0;
+      auto combined = [&](const SourceCosts& costs, int seen) {
+        return selected ? weighted_mean(pb, costs, weight, weight_sum) : best_mean(pb, costs, seen);
+      };
+      Vec3 best_n = candidates[0].n;
+      float best_d = candidates[0].depth, best_c = 1e30f;
+      for (const Candidate& c : candidates) {
+        const float v = combined(c.costs, c.seen);
+        if (v < best_c) best_c = v, best_n = c.n, best_d = c.depth;
       }
       const float d_random = pass.random_depth(pixel, 3u);
       const Vec3 n_random = pass.random_normal(pixel, 4u, ray);
@@ -243,7 +293,9 @@ void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode,
       const std::pair<Vec3, float> trials[6] = {{n_now, d_random},    {n_random, d_now},    {n_random, d_random},
                                                 {n_now, d_perturbed}, {n_perturbed, d_now}, {n_perturbed, d_perturbed}};
       for (const auto& [n, d] : trials) {
-        const float c = plane_cost(pb, win, x, y, n, d);
+        SourceCosts costs;
+        const int seen = source_costs(pb, win, x, y, n, d, costs);
+        const float c = combined(costs, seen);
         if (c < best_c) best_c = c, best_n = n, best_d = d;
       }
       h[0] = best_n[0], h[1] = best_n[1], h[2] = best_n[2], h[3] = best_d;

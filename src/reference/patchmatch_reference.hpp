@@ -20,9 +20,6 @@ struct PatchMatchState {
 // One pass, as record_patchmatch records it (state is updated in place).
 void patchmatch_pass(const net::PatchMatchProblem& problem, ops::PatchMatchMode mode, int parity, int iteration,
                      float perturbation, PatchMatchState& state);
-// The multi-view cost of plane (n, depth) at pixel (x, y).
-float patchmatch_plane_cost(const net::PatchMatchProblem& problem, int x, int y, const std::array<float, 3>& n,
-                            float depth);
 
 // The whole method (net::PatchMatchStereo::run) on the CPU.
 net::PatchMatchOutputs patchmatch_forward(const net::PatchMatchInput& input, const net::PatchMatchOptions& options);
