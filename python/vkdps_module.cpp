@@ -202,7 +202,8 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
   if (callback_error) std::rethrow_exception(callback_error);
 
   const float far_limit = static_cast<float>(labels) * min_depth;
-  vkdps::io::mask_invalid_depth(result.depth, &result.confidence, far_limit);
+  const bool with_normals = !result.normals.values.empty();
+  vkdps::io::mask_invalid_depth(result.depth, &result.confidence, far_limit, with_normals ? &result.normals : nullptr);
   PyDepthResult out;
   out.depth = to_array(std::move(result.depth.values), result.depth.height, result.depth.width);
   out.confidence = to_array(std::move(result.confidence.values), result.confidence.height, result.confidence.width);
@@ -211,11 +212,7 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     out.initial_depth =
         to_array(std::move(result.initial_depth.values), result.initial_depth.height, result.initial_depth.width);
   }
-  if (!result.normals.values.empty()) {
-    const size_t plane = result.depth.values.size();
-    for (size_t i = 0; i < plane; ++i)
-      if (!(out.depth.data()[i] > 0))
-        result.normals.values[i] = result.normals.values[plane + i] = result.normals.values[2 * plane + i] = 0;
+  if (with_normals) {
     py::array_t<float> n = to_array(std::move(result.normals.values), 3 * result.depth.height, result.depth.width);
     out.normals = n.reshape({3, result.depth.height, result.depth.width});
   }

@@ -825,6 +825,20 @@ TEST_F(CliTest, ReconstructClassicSequence) {
   // 270 x 180 with 32 labels is coarse: hololens_seq_100 at full size does much better (README).
   EXPECT_GT(j.at("accuracy").get<double>(), 0.30);
   EXPECT_GT(j.at("f_score").get<double>(), 0.235);
+  // The per-view abs_rel split by how many of a view's sources see each pixel: the parts add up,
+  // and the fewer sources see a pixel, the worse its depth. Measured here (2026-12-21): 22% of
+  // the pixels seen by none at abs_rel 0.317, 42% by one at 0.123, 36% by both at 0.106 (the
+  // sample's poses and sensor depth disagree by centimetres, which the 1% test sees).
+  const auto groups = j.at("by_visibility");
+  ASSERT_EQ(groups.size(), 3u);
+  double share = 0, contribution = 0;
+  for (const auto& g : groups) share += g.at("share").get<double>(), contribution += g.at("contribution").get<double>();
+  EXPECT_NEAR(share, 1.0, 1e-9);
+  EXPECT_NEAR(contribution, j.at("mean_abs_rel").get<double>(), 1e-9);
+  EXPECT_GT(groups[2].at("share").get<double>(), 0.25);
+  EXPECT_LT(groups[0].at("share").get<double>(), 0.35);
+  EXPECT_GT(groups[0].at("abs_rel").get<double>(), 2 * groups[1].at("abs_rel").get<double>());
+  EXPECT_GT(groups[1].at("abs_rel").get<double>(), groups[2].at("abs_rel").get<double>());
 
   // The kept pixels by ground-truth depth range, and the error maps, recomputed
   // here from the files eval-scene reads (ground truth resized to the depth

@@ -343,20 +343,16 @@ int cmd_run(const RunArgs& a) {
   const auto& ref_view = scene.views[order[0]];
   vkdps::DepthMap depth = result.depth;
   vkdps::DepthMap confidence = result.confidence;
-  vkdps::io::mask_invalid_depth(depth, &confidence, far_limit);
+  vkdps::DepthMap normals = result.normals;
+  vkdps::io::mask_invalid_depth(depth, &confidence, far_limit, normals.values.empty() ? nullptr : &normals);
   write_outputs(staging, "depth", depth, ref_view, intrinsics[0], images[0], unit, progress);
   const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
   progress.line("write", "confidence.{npy,png}");
-  if (!result.normals.values.empty()) {
-    std::vector<float> normals = result.normals.values;
-    const size_t plane = static_cast<size_t>(width) * height;
-    for (size_t i = 0; i < plane; ++i)
-      if (!(depth.values[i] > 0))
-        for (int c = 0; c < 3; ++c) normals[c * plane + i] = 0;
+  if (!normals.values.empty()) {
     vkdps::write_npy_f32((fs::path(staging) / "normal.npy").string(),
-                         {3, static_cast<size_t>(height), static_cast<size_t>(width)}, normals.data());
+                         {3, static_cast<size_t>(height), static_cast<size_t>(width)}, normals.values.data());
     progress.line("write", "normal.npy (3 x height x width, camera frame)");
   }
   if (a.also_initial)

@@ -179,11 +179,17 @@ std::string depth_label(double depth, const std::string& unit) {
 
 }  // namespace
 
-void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit) {
-  for (size_t i = 0; i < depth.values.size(); ++i) {
+void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, DepthMap* normals) {
+  const size_t plane = depth.values.size();
+  if (normals && normals->values.size() != 3 * plane)
+    throw Error(ErrorCode::InvalidArgument, "normals: " + std::to_string(normals->values.size()) +
+                                                " values for a depth map of " + std::to_string(plane) + " pixels");
+  for (size_t i = 0; i < plane; ++i) {
     float& d = depth.values[i];
     if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
-    if (confidence && d == 0) confidence->values[i] = 0;
+    if (d != 0) continue;
+    if (confidence) confidence->values[i] = 0;
+    if (normals) normals->values[i] = normals->values[plane + i] = normals->values[2 * plane + i] = 0;
   }
 }
 

@@ -250,16 +250,14 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
                         const std::string& unit) {
   DepthMap depth = result.depth;
   DepthMap confidence = result.confidence;
-  io::mask_invalid_depth(depth, &confidence, far_limit);
-  const bool normals = !result.normals.values.empty();
-  const auto paths = view_outputs(out, stem, normals);
-  if (normals) {
-    std::vector<float> n = result.normals.values;
-    const size_t plane = depth.values.size();
-    for (size_t i = 0; i < plane; ++i)
-      if (!(depth.values[i] > 0)) n[i] = n[plane + i] = n[2 * plane + i] = 0;
+  DepthMap normals = result.normals;
+  const bool with_normals = !normals.values.empty();
+  io::mask_invalid_depth(depth, &confidence, far_limit, with_normals ? &normals : nullptr);
+  const auto paths = view_outputs(out, stem, with_normals);
+  if (with_normals) {
     fs::create_directories(fs::path(paths[5]).parent_path());
-    write_npy_f32(paths[5], {3, static_cast<size_t>(depth.height), static_cast<size_t>(depth.width)}, n.data());
+    write_npy_f32(paths[5], {3, static_cast<size_t>(depth.height), static_cast<size_t>(depth.width)},
+                  normals.values.data());
   }
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
   auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);
@@ -727,6 +725,7 @@ ReconstructionRecord read_reconstruction_record(const std::string& manifest_path
                                 manifest.at("height").get<int>(),
                                 manifest.value("scale", 0.0),
                                 manifest.value("method", std::string("dpsnet")),
+                                manifest.value("neighbours", 0),
                                 {}};
     if (!(record.scale >= 0)) bad_input(manifest_path + ": a negative or NaN scale");
     for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());

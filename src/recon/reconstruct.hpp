@@ -90,6 +90,7 @@ struct ReconstructionRecord {
   int width = 0, height = 0;  // the depth maps' size; 0 for each view's own
   double scale = 0;           // the --scale the scene was read with; 0 for none
   std::string method = "dpsnet";
+  int neighbours = 0;              // sources per view (the first of each OUT/pairs.txt entry)
   std::vector<std::string> views;  // the references' image names
 };
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path);

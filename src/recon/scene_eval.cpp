@@ -19,6 +19,7 @@
 #include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/fusion.hpp"
+#include "recon/pairs.hpp"
 #include "recon/reconstruct.hpp"
 #include "vkdps/error.hpp"
 
@@ -74,6 +75,47 @@ class Grid {
   std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
 };
 
+// Per pixel of `gt` (a view's ground truth, intrinsics K, pose [R|t]), how
+// many of `sources` see its point: it projects into the source, onto ground
+// truth within 1% of the point's depth there. Sources' ground truth in their
+// own size, with their intrinsics scaled to it.
+std::vector<uint8_t> seen_by(const io::Scene& scene, const DepthMap& gt, const Eigen::Matrix3d& K,
+                             const Eigen::Matrix3d& R, const Eigen::Vector3d& t, const std::vector<size_t>& sources,
+                             double scale) {
+  std::vector<uint8_t> seen(gt.values.size(), 0);
+  const Eigen::Matrix3d K_inv = K.inverse();
+  for (size_t s : sources) {
+    const io::SceneView& source = scene.views[s];
+    const DepthMap sgt = io::read_depth(ground_truth_path(scene, source.name));
+    const int calibrated_w = source.width > 0 ? source.width : sgt.width,
+              calibrated_h = source.height > 0 ? source.height : sgt.height;
+    const auto Ks = net::scale_intrinsics(source.K, static_cast<double>(sgt.width) / calibrated_w,
+                                          static_cast<double>(sgt.height) / calibrated_h);
+    Eigen::Matrix3d Ksm, Rs;
+    Eigen::Vector3d ts;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) Ksm(r, c) = Ks[3 * r + c], Rs(r, c) = source.pose[4 * r + c];
+      ts[r] = source.pose[4 * r + 3] * scale;
+    }
+    // Reference camera to source pixels.
+    const Eigen::Matrix3d A = Ksm * Rs * R.transpose();
+    const Eigen::Vector3d b = Ksm * (ts - Rs * R.transpose() * t);
+    for (int y = 0; y < gt.height; ++y)
+      for (int x = 0; x < gt.width; ++x) {
+        const size_t i = static_cast<size_t>(y) * gt.width + x;
+        const double d = gt.values[i];
+        if (!(d > 0) || !std::isfinite(d)) continue;
+        const Eigen::Vector3d c = A * (d * (K_inv * Eigen::Vector3d(x, y, 1))) + b;
+        if (!(c.z() > 0)) continue;
+        const long u = std::lround(c.x() / c.z()), v = std::lround(c.y() / c.z());
+        if (u < 0 || v < 0 || u >= sgt.width || v >= sgt.height) continue;
+        const double ds = sgt.values[static_cast<size_t>(v) * sgt.width + u];
+        seen[i] += std::abs(ds - c.z()) <= 0.01 * c.z();
+      }
+  }
+  return seen;
+}
+
 // The lower median for an even count (one of the values, as the tables show them).
 double lower_median(std::vector<float>& values) {
   std::nth_element(values.begin(), values.begin() + (values.size() - 1) / 2, values.end());
@@ -99,6 +141,18 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     // In the frame the reconstruction was made in.
     if (record.scale > 0) io::rescale(scene, record.scale);
   }
+  // Each view's sources, for the visibility breakdown.
+  std::map<size_t, std::vector<size_t>> sources_of;
+  const fs::path pairs_path = out / "pairs.txt";
+  if (fs::exists(manifest_path, absent) && fs::is_regular_file(pairs_path)) {
+    const int neighbours = read_reconstruction_record(manifest_path.string()).neighbours;
+    for (const PairEntry& e : read_pairs(pairs_path.string(), scene.views.size()))
+      for (size_t k = 0; k < e.neighbours.size() && static_cast<int>(k) < neighbours; ++k)
+        sources_of[e.reference].push_back(e.neighbours[k].view);
+  }
+  constexpr int kVisibilityGroups = 3;  // seen by none, one, two or more
+  double group_error[kVisibilityGroups] = {}, group_pixels[kVisibilityGroups] = {};
+  std::vector<SceneEval::Visibility> by_visibility(sources_of.empty() ? 0 : kVisibilityGroups);
   SceneEval eval;
   size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;
   double kept_abs_rel = 0;
@@ -153,7 +207,8 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     std::nth_element(scales.begin(), scales.begin() + static_cast<std::ptrdiff_t>(scales.size() / 2), scales.end());
     eval.scale = scales[scales.size() / 2];
   }
-  for (const auto& view : scene.views) {
+  for (size_t view_index = 0; view_index < scene.views.size(); ++view_index) {
+    const io::SceneView& view = scene.views[view_index];
     const std::string stem = fs::path(view.name).replace_extension("").string();
     const fs::path depth_path = depth_path_of(view);
     if (!fs::is_regular_file(depth_path)) continue;
@@ -191,6 +246,31 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     ++eval.views;
     eval.mean_abs_rel += metrics.abs_rel;
     eval.mean_a1 += metrics.a1;
+    if (!by_visibility.empty()) {
+      const auto K_pred = net::scale_intrinsics(view.K, static_cast<double>(pred.width) / calibrated_w,
+                                                static_cast<double>(pred.height) / calibrated_h);
+      Eigen::Matrix3d Kp;
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) Kp(r, c) = K_pred[3 * r + c];
+      const std::vector<uint8_t> seen = seen_by(scene, gt, Kp, R, t, sources_of[view_index], eval.scale);
+      double error[kVisibilityGroups] = {}, pixels[kVisibilityGroups] = {};
+      for (size_t i = 0; i < gt.values.size(); ++i) {
+        const double g = gt.values[i];
+        if (!(std::isfinite(g) && g > 0 && g >= options.min_depth && g <= options.max_depth)) continue;
+        const double p =
+            std::isfinite(pred.values[i]) && pred.values[i] > 0 ? pred.values[i] : io::kInvalidPredictionDepth;
+        const int group = std::min<int>(seen[i], kVisibilityGroups - 1);
+        error[group] += std::abs(g - p) / g;
+        ++pixels[group];
+      }
+      const double n = static_cast<double>(metrics.valid_pixels);
+      for (int k = 0; k < kVisibilityGroups; ++k) {
+        by_visibility[k].share += pixels[k] / n;
+        by_visibility[k].contribution += error[k] / n;
+        group_error[k] += error[k];
+        group_pixels[k] += pixels[k];
+      }
+    }
     const fs::path mask_path = out / "masks" / (stem + ".png");
     const cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
     if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
@@ -227,6 +307,12 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
   if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
   eval.mean_abs_rel /= eval.views;
   eval.mean_a1 /= eval.views;
+  for (int k = 0; k < static_cast<int>(by_visibility.size()); ++k) {
+    by_visibility[k].share /= eval.views;
+    by_visibility[k].contribution /= eval.views;
+    by_visibility[k].abs_rel = group_pixels[k] > 0 ? group_error[k] / group_pixels[k] : 0;
+  }
+  eval.by_visibility = by_visibility;
   eval.kept_share = gt_pixels ? static_cast<double>(kept_pixels) / gt_pixels : 0;
   eval.kept_a1 = kept_pixels ? static_cast<double>(kept_a1) / kept_pixels : 0;
   eval.kept_abs_rel = kept_pixels ? kept_abs_rel / kept_pixels : 0;
@@ -287,6 +373,15 @@ std::string scene_eval_json(const SceneEval& e, const SceneEvalOptions& o) {
                                      {"pixels", r.pixels},
                                      {"within_threshold", r.within_threshold},
                                      {"median_relative_error", r.median_relative_error}});
+  if (!e.by_visibility.empty()) {
+    json["by_visibility"] = nlohmann::ordered_json::array();
+    const char* seen_by[] = {"none", "one", "two or more"};
+    for (size_t k = 0; k < e.by_visibility.size(); ++k)
+      json["by_visibility"].push_back({{"seen_by", seen_by[k]},
+                                       {"share", e.by_visibility[k].share},
+                                       {"contribution", e.by_visibility[k].contribution},
+                                       {"abs_rel", e.by_visibility[k].abs_rel}});
+  }
   json["view_median_relative_error"] = nlohmann::ordered_json::object();
   for (const auto& [name, median] : e.view_median_relative_error) json["view_median_relative_error"][name] = median;
   return json.dump(2);
@@ -329,6 +424,16 @@ std::string scene_eval_table(const SceneEval& e, const SceneEvalOptions& o) {
                   "max %+.4f; %td views above +0.02, %td below -0.02",
                   medians.front(), at(0.1), at(0.5), at(0.9), medians.back(), above, below);
     table += text;
+  }
+  if (!e.by_visibility.empty()) {
+    table += "\nper-view abs_rel by the view's sources that see the pixel (ground truth):";
+    const char* seen_by[] = {"none", "one", "two or more"};
+    for (size_t k = 0; k < e.by_visibility.size(); ++k) {
+      const auto& v = e.by_visibility[k];
+      std::snprintf(text, sizeof text, "\n  %-12s %6.2f%% of the pixels, %.4f of the mean (their abs_rel %.4f)",
+                    seen_by[k], 100 * v.share, v.contribution, v.abs_rel);
+      table += text;
+    }
   }
   if (e.scale != 1) {
     std::snprintf(text, sizeof text, "\nthe reconstruction was scaled by %.6g first (--align)", e.scale);

@@ -16,7 +16,11 @@
 //    `threshold` of the ground truth, and the median signed relative error
 //    (p - g) / g, which shows a bias that the absolute metrics hide, and that
 //    median per view;
-//  * with error_maps, one PNG per view of that signed error (see evaluate_scene).
+//  * with error_maps, one PNG per view of that signed error (see evaluate_scene);
+//  * where OUT/pairs.txt names each view's sources, the per-view abs_rel split
+//    by how many of them see the pixel in the ground truth: its point projects
+//    into the source onto ground truth within 1% of its depth there. Pixels
+//    no source sees cannot be matched, only filled.
 #pragma once
 
 #include <cstddef>
@@ -57,6 +61,15 @@ struct SceneEval {
   // Per view with kept pixels, in scene order: (name, median of (p - g) / g over them). A bias that
   // changes sign from view to view points at the poses rather than at the matcher.
   std::vector<std::pair<std::string, double>> view_median_relative_error;
+  // Seen by none, one, or two or more of the view's sources; empty without
+  // OUT/pairs.txt. Shares and contributions are means over views, so the
+  // contributions add up to mean_abs_rel.
+  struct Visibility {
+    double share = 0;         // of the pixels evaluated
+    double contribution = 0;  // to mean_abs_rel
+    double abs_rel = 0;       // over these pixels of all views
+  };
+  std::vector<Visibility> by_visibility;
 };
 
 // Edges of the depth ranges of SceneEval::kept_by_depth, in metres (the last range is closed).
