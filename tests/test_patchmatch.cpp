@@ -210,6 +210,44 @@ TEST_F(GpuTest, PatchMatchHandlesOcclusion) {
   EXPECT_GE(on_occluder.within_1, 0.75);
 }
 
+// A reference with a wider field of view than its sources: its left and right bands are seen by
+// no source. They cannot be matched, only filled: with the plane of the nearest matched pixel
+// they are nearly right (the scene is one plane), with low confidence; without the fill, empty.
+TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
+  const int w = 160, h = 128;
+  Scene scene;
+  scene.views.push_back(render_view({slanted_plane()}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
+  for (int k = 0; k < 4; ++k) {
+    const double a = 2 * M_PI * k / 4 + 0.3;
+    scene.views.push_back(
+        render_view({slanted_plane()}, w, h, 0.9 * w, {0.3 * std::cos(a), 0.2 * std::sin(a), 0}, {0, 0, 3}));
+  }
+  std::vector<uint8_t> band(static_cast<size_t>(w) * h, 0);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) band[static_cast<size_t>(y) * w + x] = x < 14 || x >= w - 14;
+  net::PatchMatchOptions unfilled;
+  unfilled.fill_below_confidence = 0;
+  const auto raw = run_gpu(scene.input(), unfilled), filled = run_gpu(scene.input());
+  const DepthAccuracy before = accuracy(raw, scene.views[0], 0, band),
+                      after = accuracy(filled, scene.views[0], 0, band);
+  double confidence = 0;
+  size_t count = 0;
+  for (size_t i = 0; i < band.size(); ++i)
+    if (band[i]) confidence += filled.confidence[i], ++count;
+  std::printf("[accuracy] unseen bands: median %.2e within 1%% %.3f, unfilled %.2e %.3f; mean confidence %.3f\n",
+              after.median, after.within_1, before.median, before.within_1, confidence / count);
+  // Measured: median 2.7e-2 (extrapolated over about 25 pixels from planes whose normals are a
+  // degree or two off); unfilled, most of the bands have no depth.
+  EXPECT_GE(before.median, 0.5);
+  EXPECT_LE(after.median, 0.05);
+  EXPECT_LE(confidence / count, 0.5);
+  // Where the sources see the plane, the fill changes nothing.
+  std::vector<uint8_t> seen(band.size());
+  for (size_t i = 0; i < band.size(); ++i) seen[i] = !band[i] && (i % w) > 40 && (i % w) < w - 40;
+  const DepthAccuracy centre = accuracy(filled, scene.views[0], 6, seen);
+  EXPECT_LE(centre.median, 2e-3);
+}
+
 TEST_F(GpuTest, PatchMatchIsDeterministicAndMatchesTheCpuMethod) {
   const Scene scene = render({slanted_plane()}, 128, 128, 2, 0.3);
   net::PatchMatchOptions options;

@@ -32,6 +32,8 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
             std::to_string(options.best_views));
   if (!(options.perturbation > 0) || !(options.min_perturbation > 0) || !(options.max_cost > 0))
     invalid("perturbation and max_cost must be positive");
+  if (!(options.fill_below_confidence >= 0 && options.fill_below_confidence <= 1) || options.fill_distance < 1)
+    invalid("fill_below_confidence must be in [0, 1] and fill_distance at least 1");
   if (!input.source_depth.empty() && input.source_depth.size() != views.sources.size())
     invalid("source depth maps: one per source (" + std::to_string(sources) + "), got " +
             std::to_string(input.source_depth.size()));
@@ -155,6 +157,74 @@ std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std:
   return out;
 }
 
+void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& options, PatchMatchOutputs& out) {
+  const int h = problem.h, w = problem.w;
+  const size_t plane = static_cast<size_t>(h) * w;
+  std::vector<uint8_t> matched(plane);
+  for (size_t i = 0; i < plane; ++i)
+    matched[i] = out.depth[i] > 0 && out.confidence[i] >= options.fill_below_confidence;
+  // For each direction (left, right, up, down), the nearest matched pixel along it that is
+  // kFillInset pixels inside a run of matched ones, -1 for none: the first pixels of a run border
+  // what nothing matches, and are matched worst.
+  constexpr int kFillInset = 3;
+  std::array<std::vector<int>, 4> nearest;
+  for (auto& n : nearest) n.assign(plane, -1);
+  // Scans a line of `count` pixels from `first`, `stride` apart, writing into `into`.
+  auto scan = [&](int first, int stride, int count, std::vector<int>& into) {
+    int candidate = -1, run = 0;
+    for (int s = 0; s < count; ++s) {
+      const int i = first + s * stride;
+      run = matched[i] ? run + 1 : 0;
+      if (run > kFillInset) candidate = i - kFillInset * stride;
+      into[i] = candidate;
+    }
+  };
+  for (int y = 0; y < h; ++y) {
+    scan(y * w, 1, w, nearest[0]);
+    scan(y * w + w - 1, -1, w, nearest[1]);
+  }
+  for (int x = 0; x < w; ++x) {
+    scan(x, w, h, nearest[2]);
+    scan((h - 1) * w + x, -w, h, nearest[3]);
+  }
+  const auto& k = problem.inverse_intrinsics;
+  auto ray_of = [&](int x, int y) {
+    return std::array<float, 3>{k[0] * x + k[1] * y + k[2], k[4] * x + k[5] * y + k[6], 1.0f};
+  };
+  std::vector<float> depth = out.depth, normals = out.normals;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const size_t i = static_cast<size_t>(y) * w + x;
+      if (matched[i]) continue;
+      const auto ray = ray_of(x, y);
+      int chosen = -1, chosen_distance = options.fill_distance + 1;
+      float chosen_depth = 0;
+      for (const auto& n : nearest) {
+        const int from = n[i];
+        if (from < 0) continue;
+        const int distance = std::abs(from % w - x) + std::abs(from / w - y);
+        if (distance >= chosen_distance) continue;
+        // Where this pixel's ray meets the matched pixel's plane.
+        const auto from_ray = ray_of(from % w, from / w);
+        float offset = 0, along = 0;
+        for (int c = 0; c < 3; ++c) {
+          const float normal = out.normals[c * plane + from];
+          offset += normal * out.depth[from] * from_ray[c];
+          along += normal * ray[c];
+        }
+        if (!(along < 0)) continue;
+        const float d = offset / along;
+        if (!(d >= problem.min_depth && d <= problem.max_depth)) continue;
+        chosen = from, chosen_distance = distance, chosen_depth = d;
+      }
+      if (chosen < 0) continue;
+      depth[i] = chosen_depth;
+      for (int c = 0; c < 3; ++c) normals[c * plane + i] = out.normals[c * plane + chosen];
+    }
+  out.depth = std::move(depth);
+  out.normals = std::move(normals);
+}
+
 PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
                                      const std::vector<float>& costs, const PatchMatchOptions& options) {
   PatchMatchOutputs out;
@@ -171,6 +241,7 @@ PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std
     for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = valid ? hypotheses[4 * i + c] : 0.0f;
     out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);
   }
+  if (options.fill_below_confidence > 0) fill_unmatched(problem, options, out);
   return out;
 }
 

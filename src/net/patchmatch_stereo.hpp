@@ -41,6 +41,14 @@ struct PatchMatchOptions {
   // hololens_seq_100 (README): masking at 0.8 lost more per-view accuracy in
   // the pixels it dropped than it removed in outliers.
   float max_cost = 2.0f;
+  // Pixels whose confidence is below this (those no source sees, and the
+  // worst matched) take the plane of the nearest pixel at or above it, left,
+  // right, up or down within fill_distance pixels: their depth is where their
+  // ray meets that plane, their normal its normal, their confidence stays
+  // their own, so that fusion drops them. Measured on rendered_room_30
+  // (README): per-view abs_rel 0.014 -> 0.0056. 0 turns it off.
+  float fill_below_confidence = 0.5f;
+  int fill_distance = 64;
 };
 
 // The depth range is that of DPSNet's labels for input.labels and
@@ -103,7 +111,9 @@ std::vector<float> initial_hypotheses(const PatchMatchInput& input);
 // its own ray meets that plane.
 std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std::vector<float>& hypotheses,
                                        const PatchMatchProblem& to);
-// The outputs from the final hypotheses and costs.
+// Fills out's unmatched pixels (PatchMatchOptions::fill_below_confidence).
+void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& options, PatchMatchOutputs& out);
+// The outputs from the final hypotheses and costs, unmatched pixels filled.
 PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
                                      const std::vector<float>& costs, const PatchMatchOptions& options);
 
