@@ -215,12 +215,15 @@ TEST_F(GpuTest, PatchMatchHandlesOcclusion) {
 // they are nearly right (the scene is one plane), with low confidence; without the fill, empty.
 TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
   const int w = 160, h = 128;
+  // Tilted 20 degrees, so that the depth changes less than the fill's 25% across a band.
+  const double a = 20 * M_PI / 180;
+  const PlanarPatch tilted{{0, 0, 3}, {std::cos(a), 0, std::sin(a)}, {0, 1, 0}, 1e9, 1e9, 3};
   Scene scene;
-  scene.views.push_back(render_view({slanted_plane()}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
+  scene.views.push_back(render_view({tilted}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
   for (int k = 0; k < 4; ++k) {
-    const double a = 2 * M_PI * k / 4 + 0.3;
+    const double turn = 2 * M_PI * k / 4 + 0.3;
     scene.views.push_back(
-        render_view({slanted_plane()}, w, h, 0.9 * w, {0.3 * std::cos(a), 0.2 * std::sin(a), 0}, {0, 0, 3}));
+        render_view({tilted}, w, h, 0.9 * w, {0.3 * std::cos(turn), 0.2 * std::sin(turn), 0}, {0, 0, 3}));
   }
   std::vector<uint8_t> band(static_cast<size_t>(w) * h, 0);
   for (int y = 0; y < h; ++y)
@@ -236,7 +239,7 @@ TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
     if (band[i]) confidence += filled.confidence[i], ++count;
   std::printf("[accuracy] unseen bands: median %.2e within 1%% %.3f, unfilled %.2e %.3f; mean confidence %.3f\n",
               after.median, after.within_1, before.median, before.within_1, confidence / count);
-  // Measured: median 2.7e-2 (extrapolated over about 25 pixels from planes whose normals are a
+  // Measured: median 2.4e-2 (extrapolated over about 25 pixels from planes whose normals are a
   // degree or two off); unfilled, most of the bands have no depth.
   EXPECT_GE(before.median, 0.5);
   EXPECT_LE(after.median, 0.05);

@@ -32,8 +32,9 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
             std::to_string(options.best_views));
   if (!(options.perturbation > 0) || !(options.min_perturbation > 0) || !(options.max_cost > 0))
     invalid("perturbation and max_cost must be positive");
-  if (!(options.fill_below_confidence >= 0 && options.fill_below_confidence <= 1) || options.fill_distance < 1)
-    invalid("fill_below_confidence must be in [0, 1] and fill_distance at least 1");
+  if (!(options.fill_below_confidence >= 0 && options.fill_below_confidence <= 1) || options.fill_distance < 1 ||
+      !(options.fill_max_change > 0))
+    invalid("fill_below_confidence must be in [0, 1], fill_distance at least 1 and fill_max_change positive");
   if (!input.source_depth.empty() && input.source_depth.size() != views.sources.size())
     invalid("source depth maps: one per source (" + std::to_string(sources) + "), got " +
             std::to_string(input.source_depth.size()));
@@ -214,7 +215,10 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
         }
         if (!(along < 0)) continue;
         const float d = offset / along;
-        if (!(d >= problem.min_depth && d <= problem.max_depth)) continue;
+        // A plane seen at a grazing angle carries far: beyond the ratio, not at all.
+        if (!(d >= problem.min_depth && d <= problem.max_depth) ||
+            !(std::abs(d - out.depth[from]) <= options.fill_max_change * out.depth[from]))
+          continue;
         chosen = from, chosen_distance = distance, chosen_depth = d;
       }
       if (chosen < 0) continue;

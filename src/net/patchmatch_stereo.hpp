@@ -43,12 +43,15 @@ struct PatchMatchOptions {
   float max_cost = 2.0f;
   // Pixels whose confidence is below this (those no source sees, and the
   // worst matched) take the plane of the nearest pixel at or above it, left,
-  // right, up or down within fill_distance pixels: their depth is where their
-  // ray meets that plane, their normal its normal, their confidence stays
-  // their own, so that fusion drops them. Measured on rendered_room_30
-  // (README): per-view abs_rel 0.014 -> 0.0056. 0 turns it off.
+  // right, up or down within fill_distance pixels, unless the plane puts
+  // them more than fill_max_change (relative) from that pixel's depth: their
+  // depth is where their ray meets that plane, their normal its normal, their
+  // confidence stays their own, so that fusion drops them. Measured (README):
+  // per-view abs_rel 0.014 -> 0.005 on rendered_room_30, 0.217 -> 0.156 on
+  // hololens_seq_100. 0 turns it off.
   float fill_below_confidence = 0.5f;
   int fill_distance = 64;
+  float fill_max_change = 0.25f;
 };
 
 // The depth range is that of DPSNet's labels for input.labels and
