@@ -186,7 +186,9 @@ struct DepthResult {
   // Per pixel, in [0, 1]: the softmax probability mass of the four depth labels
   // around the regressed one (MVSNet's probability map). Near 1 where the
   // matching is unambiguous; a filter for fusion. PatchMatch: 1 - its
-  // matching cost (1 - NCC over the best half of the sources), clamped to [0, 1].
+  // matching cost (1 - NCC, weighted over the sources that see the pixel),
+  // clamped to [0, 1]; below 0.5 its depth and normal are the nearest
+  // matched pixel's plane carried over (what no source sees gets a depth too).
   DepthMap confidence;
   // PatchMatch: unit normals, 3 x height x width planar (values holds all
   // three), in the camera frame and facing the camera (COLMAP's convention);
@@ -233,7 +235,7 @@ class DepthEstimator {
   static DepthEstimator classic(std::shared_ptr<Context> context);
   // Weights-free PatchMatch multi-view stereo: per-pixel slanted planes,
   // continuous depth in [labels min_depth / (labels - 1), labels min_depth],
-  // up to 8 sources (the best half of them per pixel), normals returned.
+  // up to 8 sources (weighted per pixel by how well they match), normals returned.
   static DepthEstimator patchmatch(std::shared_ptr<Context> context);
   ~DepthEstimator();
   DepthEstimator(DepthEstimator&&) noexcept;

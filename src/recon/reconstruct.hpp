@@ -29,8 +29,8 @@
 namespace vkdps::recon {
 
 // Source views per depth map unless --neighbours says otherwise: DPSNet and
-// classic were measured best with two; PatchMatch counts the best half of its
-// sources per pixel, so it takes more.
+// classic were measured best with two; PatchMatch weighs its sources per
+// pixel by how well they match, so it takes more.
 constexpr int kDefaultNeighbours = 2;
 constexpr int kPatchMatchNeighbours = 8;
 constexpr int kPatchMatchMaxSources = 8;

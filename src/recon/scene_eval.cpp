@@ -75,31 +75,42 @@ class Grid {
   std::unordered_map<uint64_t, std::vector<Eigen::Vector3f>> cells_;
 };
 
-// Per pixel of `gt` (a view's ground truth, intrinsics K, pose [R|t]), how
+struct Camera {
+  Eigen::Matrix3d K, R;  // K for the image size asked for; world to camera
+  Eigen::Vector3d t;
+};
+
+// The view's camera for an image of width x height, its translation scaled
+// by `scale`. K is calibrated for the view's size, or where the scene does not
+// say (DeMoN), for native_width x native_height (its ground truth's).
+Camera camera_of(const io::SceneView& view, int native_width, int native_height, int width, int height, double scale) {
+  const int calibrated_w = view.width > 0 ? view.width : native_width,
+            calibrated_h = view.height > 0 ? view.height : native_height;
+  const auto K = net::scale_intrinsics(view.K, static_cast<double>(width) / calibrated_w,
+                                       static_cast<double>(height) / calibrated_h);
+  Camera camera;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) camera.K(r, c) = K[3 * r + c], camera.R(r, c) = view.pose[4 * r + c];
+    camera.t[r] = view.pose[4 * r + 3] * scale;
+  }
+  return camera;
+}
+
+// Per pixel of `gt` (a view's ground truth, for camera `camera`), how
 // many of `sources` see its point: it projects into the source, onto ground
 // truth within 1% of the point's depth there. Sources' ground truth in their
 // own size, with their intrinsics scaled to it.
-std::vector<uint8_t> seen_by(const io::Scene& scene, const DepthMap& gt, const Eigen::Matrix3d& K,
-                             const Eigen::Matrix3d& R, const Eigen::Vector3d& t, const std::vector<size_t>& sources,
-                             double scale) {
+std::vector<uint8_t> seen_by(const io::Scene& scene, const DepthMap& gt, const Camera& camera,
+                             const std::vector<size_t>& sources, double scale) {
   std::vector<uint8_t> seen(gt.values.size(), 0);
-  const Eigen::Matrix3d K_inv = K.inverse();
+  const Eigen::Matrix3d K_inv = camera.K.inverse();
   for (size_t s : sources) {
     const io::SceneView& source = scene.views[s];
     const DepthMap sgt = io::read_depth(ground_truth_path(scene, source.name));
-    const int calibrated_w = source.width > 0 ? source.width : sgt.width,
-              calibrated_h = source.height > 0 ? source.height : sgt.height;
-    const auto Ks = net::scale_intrinsics(source.K, static_cast<double>(sgt.width) / calibrated_w,
-                                          static_cast<double>(sgt.height) / calibrated_h);
-    Eigen::Matrix3d Ksm, Rs;
-    Eigen::Vector3d ts;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) Ksm(r, c) = Ks[3 * r + c], Rs(r, c) = source.pose[4 * r + c];
-      ts[r] = source.pose[4 * r + 3] * scale;
-    }
+    const Camera sc = camera_of(source, sgt.width, sgt.height, sgt.width, sgt.height, scale);
     // Reference camera to source pixels.
-    const Eigen::Matrix3d A = Ksm * Rs * R.transpose();
-    const Eigen::Vector3d b = Ksm * (ts - Rs * R.transpose() * t);
+    const Eigen::Matrix3d A = sc.K * sc.R * camera.R.transpose();
+    const Eigen::Vector3d b = sc.K * (sc.t - sc.R * camera.R.transpose() * camera.t);
     for (int y = 0; y < gt.height; ++y)
       for (int x = 0; x < gt.width; ++x) {
         const size_t i = static_cast<size_t>(y) * gt.width + x;
@@ -216,21 +227,13 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     const double scale = options.align == "median" ? view_scale[view.name] : eval.scale;
     for (float& d : pred.values) d = static_cast<float>(d * scale);
     DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
-    // Ground-truth points at the ground truth's own size, with K scaled to it from the calibrated size.
-    const int calibrated_w = view.width > 0 ? view.width : gt.width,
-              calibrated_h = view.height > 0 ? view.height : gt.height;
-    const auto K_gt = net::scale_intrinsics(view.K, static_cast<double>(gt.width) / calibrated_w,
-                                            static_cast<double>(gt.height) / calibrated_h);
-    Eigen::Matrix3d K, R;
-    Eigen::Vector3d t;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) {
-        K(r, c) = K_gt[3 * r + c];
-        R(r, c) = view.pose[4 * r + c];
-      }
-      t[r] = view.pose[4 * r + 3] * eval.scale;  // the model's world in the ground truth's units
-    }
-    const Eigen::Matrix3d K_inv = K.inverse();
+    // Ground-truth points at the ground truth's own size (the model's world in the ground
+    // truth's units); the camera at the prediction's size for the visibility of its pixels.
+    const Camera camera = camera_of(view, gt.width, gt.height, gt.width, gt.height, eval.scale);
+    const Camera pred_camera = camera_of(view, gt.width, gt.height, pred.width, pred.height, eval.scale);
+    const Eigen::Matrix3d& R = camera.R;
+    const Eigen::Vector3d& t = camera.t;
+    const Eigen::Matrix3d K_inv = camera.K.inverse();
     for (int y = 0; y < gt.height; ++y)
       for (int x = 0; x < gt.width; ++x) {
         const double d = gt.values[static_cast<size_t>(y) * gt.width + x];
@@ -247,12 +250,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
     eval.mean_abs_rel += metrics.abs_rel;
     eval.mean_a1 += metrics.a1;
     if (!by_visibility.empty()) {
-      const auto K_pred = net::scale_intrinsics(view.K, static_cast<double>(pred.width) / calibrated_w,
-                                                static_cast<double>(pred.height) / calibrated_h);
-      Eigen::Matrix3d Kp;
-      for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) Kp(r, c) = K_pred[3 * r + c];
-      const std::vector<uint8_t> seen = seen_by(scene, gt, Kp, R, t, sources_of[view_index], eval.scale);
+      const std::vector<uint8_t> seen = seen_by(scene, gt, pred_camera, sources_of[view_index], eval.scale);
       double error[kVisibilityGroups] = {}, pixels[kVisibilityGroups] = {};
       for (size_t i = 0; i < gt.values.size(); ++i) {
         const double g = gt.values[i];
