@@ -142,8 +142,10 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
   // scene must be the one the reconstruction records.
   const fs::path manifest_path = out / "reconstruct.json";
   std::error_code absent;
+  int neighbours = 0;  // each view's sources, first of its pairs.txt entry
   if (fs::exists(manifest_path, absent)) {
     const ReconstructionRecord record = read_reconstruction_record(manifest_path.string());
+    neighbours = record.neighbours;
     std::error_code unresolved;
     if (fs::weakly_canonical(record.scene, unresolved) != fs::weakly_canonical(scene.root, unresolved)) {
       bad_input(out_dir + " was reconstructed from " + record.scene + " (" + manifest_path.string() + "), not from " +
@@ -155,8 +157,7 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
   // Each view's sources, for the visibility breakdown.
   std::map<size_t, std::vector<size_t>> sources_of;
   const fs::path pairs_path = out / "pairs.txt";
-  if (fs::exists(manifest_path, absent) && fs::is_regular_file(pairs_path)) {
-    const int neighbours = read_reconstruction_record(manifest_path.string()).neighbours;
+  if (neighbours > 0 && fs::is_regular_file(pairs_path)) {
     for (const PairEntry& e : read_pairs(pairs_path.string(), scene.views.size()))
       for (size_t k = 0; k < e.neighbours.size() && static_cast<int>(k) < neighbours; ++k)
         sources_of[e.reference].push_back(e.neighbours[k].view);
