@@ -258,11 +258,7 @@ void main() {
     if (!(along < 0.0)) continue;
     candidate[count++] = vec4(nb.xyz, dot(nb.xyz, nb_point) / along);
   }
-  for (int i = 0; i < count; ++i) {
-    float c[MAX_SOURCES];
-    seen_of[i] = source_costs(x, y, candidate[i].xyz, candidate[i].w, c);
-    for (int j = 0; j < MAX_SOURCES; ++j) matrix[i][j] = c[j];
-  }
+  for (int i = 0; i < count; ++i) seen_of[i] = source_costs(x, y, candidate[i].xyz, candidate[i].w, matrix[i]);
   // ACMH's view selection: a source counts, weighted by how well it matches, where at least
   // SELECT_MIN_GOOD candidates match it well and fewer than SELECT_MAX_BAD badly; those are
   // the sources that see the pixel, whichever plane is right.
@@ -283,9 +279,7 @@ void main() {
   vec4 best_h = candidate[0];
   float best_c = 1e30;
   for (int i = 0; i < count; ++i) {
-    float c[MAX_SOURCES];
-    for (int j = 0; j < MAX_SOURCES; ++j) c[j] = matrix[i][j];
-    float total = selected ? weighted_mean(c, weight, weight_sum) : best_mean(c, seen_of[i]);
+    float total = selected ? weighted_mean(matrix[i], weight, weight_sum) : best_mean(matrix[i], seen_of[i]);
     if (total < best_c) best_c = total, best_h = candidate[i];
   }
 
