@@ -1404,6 +1404,37 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
       << wrong.output;
 }
 
+// A view the model has no points for (00154: the points are 00150's and
+// 00152's) shares none with any view: it gets neighbours from the poses and
+// its sweep from the points its neighbours see in its image, where before it
+// was skipped (and run used the metric default). Its nearest plane falls a
+// margin in front of the near end of its true depth.
+TEST_F(CliTest, ViewWithoutPointsTakesItsNeighboursPoints) {
+  const std::string scene = scaled_sequence(dir_ / "scene", 1.0);
+  const Result r = vkdps("reconstruct " + scene + " -o " + path("out") +
+                         " --method classic --size 192x128 --labels 32 --views 00154.png");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("from the sparse points of 0 of 1 views, of 1 from their neighbours' points in them: "),
+            std::string::npos)
+      << r.output;
+  EXPECT_NE(r.output.find("1 view(s) done"), std::string::npos) << r.output;
+  const auto manifest = nlohmann::json::parse(read_bytes(path("out/reconstruct.json")));
+  const double nearest_plane = manifest.at("views").at(0).at("min_depth").get<double>() * 32 / 31;
+  std::vector<float> truth = io::read_depth(scene + "/depth/00154.png").values;
+  truth.erase(std::remove(truth.begin(), truth.end(), 0.0f), truth.end());
+  std::sort(truth.begin(), truth.end());
+  const double near = truth[truth.size() / 50], median = truth[truth.size() / 2];
+  std::printf("[range] 00154: nearest plane %.4f m; its true depth: 2nd percentile %.4f, median %.4f m\n",
+              nearest_plane, near, median);
+  EXPECT_GE(nearest_plane, 0.6 * near);
+  EXPECT_LE(nearest_plane, near);
+  // run does the same with its sources.
+  const Result run = vkdps("run " + scene + " -o " + path("run") +
+                           " --method classic --size 192x128 --labels 32 --ref 00154.png --src 00152.png");
+  ASSERT_EQ(run.code, 0) << run.output;
+  EXPECT_NE(run.output.find("from 424 sparse points of the sources in 00154.png"), std::string::npos) << run.output;
+}
+
 // Bad input stops the run with exit 2, naming the culprit, before the device is opened.
 TEST_F(CliTest, ReconstructBadInputStopsBeforeTheDevice) {
   const std::string base = " -o " + path("out") + " --method classic" + kSmall;

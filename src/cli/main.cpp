@@ -154,24 +154,35 @@ size_t default_sources(const std::string& method) {
 
 // The nearest-plane parameter of a run and where it came from: --min-depth,
 // the reference's sparse points (a COLMAP model's units, whatever they are),
-// or the released model's metric default.
+// those of its sources that it sees when it has too few of its own, or the
+// released model's metric default.
 struct Sweep {
   float min_depth = 0;
   std::string origin;
 };
 
 Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference,
+                   const std::vector<size_t>& sources, int width, int height,
                    const std::vector<vkdps::recon::SparsePoint>& points) {
   if (a.min_depth_given) return {a.min_depth, "--min-depth"};
+  char origin[240];
+  const std::string& name = scene.views[reference].name;
   if (const auto range = vkdps::recon::sparse_depth_range(scene, reference, points)) {
-    char origin[200];
     std::snprintf(origin, sizeof origin, "%zu sparse points of %s (2nd-98th percentile %.4g to %.4g)", range->points,
-                  scene.views[reference].name.c_str(), range->near, range->far);
+                  name.c_str(), range->near, range->far);
     return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};
+  }
+  if (!points.empty() && !sources.empty()) {
+    const auto sizes = vkdps::recon::view_sizes(scene, width, height);
+    if (const auto range = vkdps::recon::neighbour_depth_range(scene, reference, sizes[reference], sources, points)) {
+      std::snprintf(origin, sizeof origin, "%zu sparse points of the sources in %s (2nd-98th percentile %.4g to %.4g)",
+                    range->points, name.c_str(), range->near, range->far);
+      return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};
+    }
   }
   return {a.min_depth, scene.format == "colmap"
                            ? "the metric default (fewer than " + std::to_string(vkdps::recon::kMinRangePoints) +
-                                 " sparse points of the reference)"
+                                 " sparse points of the reference and its sources)"
                            : "the metric default"};
 }
 
@@ -228,7 +239,6 @@ int cmd_run(const RunArgs& a) {
     selection = vkdps::io::select_views(scene, scene.views[best].name, a.sources);
     chosen = " (the view that sees the most sparse points, " + std::to_string(seen[best]) + ")";
   }
-  const Sweep sweep = choose_sweep(a, scene, selection.reference, points);
   // PatchMatch takes at most 8 sources: without --src, the best neighbours of
   // the reference rather than every other view.
   const bool too_many =
@@ -236,8 +246,9 @@ int cmd_run(const RunArgs& a) {
   if ((!chosen.empty() || too_many) && a.sources.empty()) {
     const auto sizes = vkdps::recon::view_sizes(scene, target_w, target_h);
     vkdps::recon::ViewSelectionOptions options;
-    options.min_depth = a.labels * static_cast<double>(sweep.min_depth) / (a.labels - 1);
-    options.max_depth = a.labels * static_cast<double>(sweep.min_depth);
+    const float min_depth = choose_sweep(a, scene, selection.reference, {}, target_w, target_h, points).min_depth;
+    options.min_depth = a.labels * static_cast<double>(min_depth) / (a.labels - 1);
+    options.max_depth = a.labels * static_cast<double>(min_depth);
     if (a.method == "patchmatch") {
       options.pose_angle_deg = vkdps::recon::kPatchMatchPoseAngleDeg;
       options.points_angle_deg = vkdps::recon::kPatchMatchPointsAngleDeg;
@@ -252,6 +263,7 @@ int cmd_run(const RunArgs& a) {
                     : ", its " + std::to_string(selection.sources.size()) + " best neighbours as sources";
     }
   }
+  const Sweep sweep = choose_sweep(a, scene, selection.reference, selection.sources, target_w, target_h, points);
   std::vector<size_t> order = {selection.reference};
   order.insert(order.end(), selection.sources.begin(), selection.sources.end());
   std::vector<vkdps::io::RgbImage> images;

@@ -316,34 +316,20 @@ int reconstruct(const ReconstructOptions& options) {
   say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
       std::to_string(refs.size()) + " to reconstruct");
 
-  // Each reference's sweep from the points it sees (a reference seeing too
-  // few gets the nearest of the others'); deterministic, so every shard of a
+  // Each reference's sweep from the points it sees; a reference seeing too
+  // few gets one from the points its neighbours see in its image (below),
+  // else the nearest of the others'; deterministic, so every shard of a
   // reconstruction computes the same ones.
   const std::vector<SparsePoint> points = read_sparse_points(scene);
   std::map<size_t, float> view_min_depth;  // references with their own sweep
   if (!o.min_depth_given) {
-    double nearest = INFINITY, farthest = 0;
-    for (size_t r : refs) {
+    double nearest = INFINITY;
+    for (size_t r : refs)
       if (const auto range = sparse_depth_range(scene, r, points)) {
         view_min_depth[r] = static_cast<float>(min_depth_for(*range, o.labels));
         nearest = std::min<double>(nearest, view_min_depth[r]);
-        farthest = std::max<double>(farthest, view_min_depth[r]);
       }
-    }
-    char line[300];
-    const char* unit = scene.metric() ? "m" : "(model units)";
-    if (!view_min_depth.empty()) {
-      o.min_depth = static_cast<float>(nearest);
-      std::snprintf(line, sizeof line,
-                    "depth planes per view from the sparse points of %zu of %zu views: nearest planes %.4g to %.4g %s "
-                    "(farthest finite planes %.4g to %.4g)",
-                    view_min_depth.size(), refs.size(), o.labels * nearest / (o.labels - 1),
-                    o.labels * farthest / (o.labels - 1), unit, o.labels * nearest, o.labels * farthest);
-    } else {
-      std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (no sparse points)",
-                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth);
-    }
-    say(line);
+    if (!view_min_depth.empty()) o.min_depth = static_cast<float>(nearest);
   }
   auto min_depth_of = [&](size_t view) {
     const auto it = view_min_depth.find(view);
@@ -366,6 +352,42 @@ int reconstruct(const ReconstructOptions& options) {
     say(points.empty() ? std::string("neighbours from the poses (no sparse points)")
                        : "neighbours from " + std::to_string(points.size()) + " sparse points");
     pairs = select_neighbours(scene, sizes, points, refs, selection);
+  }
+  if (!o.min_depth_given) {
+    const size_t own = view_min_depth.size();
+    for (const PairEntry& e : pairs) {
+      if (view_min_depth.count(e.reference)) continue;
+      std::vector<size_t> neighbours;
+      for (size_t k = 0; k < std::min<size_t>(o.neighbours, e.neighbours.size()); ++k)
+        neighbours.push_back(e.neighbours[k].view);
+      if (const auto range = neighbour_depth_range(scene, e.reference, sizes[e.reference], neighbours, points))
+        view_min_depth[e.reference] = static_cast<float>(min_depth_for(*range, o.labels));
+    }
+    char line[400];
+    if (!view_min_depth.empty()) {
+      double nearest = INFINITY, farthest = 0;
+      for (const auto& [view, min_depth] : view_min_depth) {
+        nearest = std::min<double>(nearest, min_depth);
+        farthest = std::max<double>(farthest, min_depth);
+      }
+      std::string others;
+      if (view_min_depth.size() > own)
+        others = ", of " + std::to_string(view_min_depth.size() - own) + " from their neighbours' points in them";
+      if (view_min_depth.size() < refs.size())
+        others += ", of " + std::to_string(refs.size() - view_min_depth.size()) + " the nearest of those";
+      std::snprintf(line, sizeof line,
+                    "depth planes per view from the sparse points of %zu of %zu views%s: nearest planes %.4g to %.4g "
+                    "%s (farthest finite planes %.4g to %.4g)",
+                    own, refs.size(), others.c_str(), o.labels * nearest / (o.labels - 1),
+                    o.labels * farthest / (o.labels - 1), scene.metric() ? "m" : "(model units)", o.labels * nearest,
+                    o.labels * farthest);
+      o.min_depth = static_cast<float>(nearest);
+    } else {
+      std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (%s)",
+                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth,
+                    points.empty() ? "no sparse points" : "too few sparse points in these views");
+    }
+    say(line);
   }
 
   const fs::path out(o.out);

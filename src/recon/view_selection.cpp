@@ -142,19 +142,47 @@ std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
   return points;
 }
 
+namespace {
+
+std::optional<SparseDepthRange> percentile_range(std::vector<double> depths) {
+  if (depths.size() < kMinRangePoints) return std::nullopt;
+  std::sort(depths.begin(), depths.end());
+  const auto at = [&](double q) { return depths[static_cast<size_t>(q * (depths.size() - 1) + 0.5)]; };
+  return SparseDepthRange{at(0.02), at(0.98), depths.size()};
+}
+
+bool sees(const SparsePoint& point, size_t view) {
+  return std::find(point.views.begin(), point.views.end(), view) != point.views.end();
+}
+
+}  // namespace
+
 std::optional<SparseDepthRange> sparse_depth_range(const io::Scene& scene, size_t view,
                                                    const std::vector<SparsePoint>& points) {
   const io::SceneView& v = scene.views[view];
   std::vector<double> depths;
   for (const SparsePoint& point : points) {
-    if (std::find(point.views.begin(), point.views.end(), view) == point.views.end()) continue;
+    if (!sees(point, view)) continue;
     const double z = v.pose[8] * point.xyz[0] + v.pose[9] * point.xyz[1] + v.pose[10] * point.xyz[2] + v.pose[11];
     if (z > 0) depths.push_back(z);
   }
-  if (depths.size() < kMinRangePoints) return std::nullopt;
-  std::sort(depths.begin(), depths.end());
-  const auto at = [&](double q) { return depths[static_cast<size_t>(q * (depths.size() - 1) + 0.5)]; };
-  return SparseDepthRange{at(0.02), at(0.98), depths.size()};
+  return percentile_range(std::move(depths));
+}
+
+std::optional<SparseDepthRange> neighbour_depth_range(const io::Scene& scene, size_t view, const ViewSize& size,
+                                                      const std::vector<size_t>& neighbours,
+                                                      const std::vector<SparsePoint>& points) {
+  const Camera camera = camera_of(scene.views[view], size);
+  std::vector<double> depths;
+  for (const SparsePoint& point : points) {
+    if (std::none_of(neighbours.begin(), neighbours.end(), [&](size_t n) { return sees(point, n); })) continue;
+    const Eigen::Vector3d in_view = camera.R * Eigen::Vector3d(point.xyz[0], point.xyz[1], point.xyz[2]) + camera.t;
+    if (!(in_view.z() > 0)) continue;
+    const Eigen::Vector3d p = camera.K * in_view;
+    const double u = p.x() / p.z(), v = p.y() / p.z();
+    if (u >= -0.5 && u < camera.width - 0.5 && v >= -0.5 && v < camera.height - 0.5) depths.push_back(in_view.z());
+  }
+  return percentile_range(std::move(depths));
 }
 
 double min_depth_for(const SparseDepthRange& range, int labels) {
@@ -191,11 +219,12 @@ PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& 
         }
       }
     }
-  } else {
-    for (size_t e = 0; e < references.size(); ++e)
+  }
+  // From the poses without points, and for a reference that shares none with any view.
+  for (size_t e = 0; e < references.size(); ++e)
+    if (std::none_of(scores[e].begin(), scores[e].end(), [&](double v) { return v >= options.min_score; }))
       for (size_t s = 0; s < n; ++s)
         if (s != references[e]) scores[e][s] = pose_score(cameras[references[e]], cameras[s], options);
-  }
   for (size_t e = 0; e < references.size(); ++e) {
     const size_t r = references[e];
     std::vector<Neighbour> usable;

@@ -7,7 +7,9 @@
 // theta0 = 5 deg, sigma1 = 1 deg, sigma2 = 10 deg (MVSNet's colmap2mvsnet.py):
 // too small an angle gives no depth resolution, a large one little overlap.
 //
-// Without points (DeMoN folders, sequences, an empty points3D.txt): from the
+// Without points (DeMoN folders, sequences, an empty points3D.txt), and for a
+// reference that shares no point with any view (its observations missing
+// from the model): from the
 // poses. Sample points fill the reference frustum (a pixel grid times depths
 // spaced evenly in inverse depth over the swept range, as the labels are); a
 // candidate is usable when its viewing direction is within
@@ -86,6 +88,12 @@ struct SparseDepthRange {
 inline constexpr size_t kMinRangePoints = 20;
 std::optional<SparseDepthRange> sparse_depth_range(const io::Scene& scene, size_t view,
                                                    const std::vector<SparsePoint>& points);
+// The same for a view that sees too few points itself, from the points its
+// `neighbours` see that project into its image (of `size`) in front of it:
+// their depths in its frame.
+std::optional<SparseDepthRange> neighbour_depth_range(const io::Scene& scene, size_t view, const ViewSize& size,
+                                                      const std::vector<size_t>& neighbours,
+                                                      const std::vector<SparsePoint>& points);
 
 // The nearest-plane parameter (DpsnetInput::min_depth) whose sweep of `labels`
 // planes (labels * min_depth / (labels - 1) out to labels * min_depth, then
