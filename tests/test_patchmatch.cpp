@@ -296,6 +296,68 @@ TEST_F(GpuTest, PatchMatchGeometricPassKeepsAndSharpensTheDepth) {
   EXPECT_GE(after.within_1, before.within_1 - 0.005);
 }
 
+// The median after the fill, on two slanted planes meeting in a step, a tenth of the pixels
+// outliers (depth 0.6 or 1.6 times, normal turned), a twentieth invalid: every pixel ends on its
+// own plane with its normal, however asymmetric its window (borders, invalid and outlying
+// neighbours), but for a few beside the step; invalid pixels stay so.
+TEST(PatchMatchMedian, RemovesOutliersAndKeepsPlanesAndEdges) {
+  const int w = 64, h = 48;
+  net::PatchMatchProblem problem;
+  problem.h = h, problem.w = w;
+  problem.min_depth = 0.5f, problem.max_depth = 20.0f;
+  const float f = 60, cx = 31.5f, cy = 23.5f;
+  problem.inverse_intrinsics = {1 / f, 0, -cx / f, 0, 0, 1 / f, -cy / f, 0};
+  // Unit normals facing the camera, and the planes n . X = offset.
+  const std::array<std::array<float, 3>, 2> normal = {{{0.5f, 0.1f, -0.86f}, {-0.4f, 0.3f, -0.866f}}};
+  const std::array<float, 2> offset = {-2.5f, -4.0f};
+  auto depth_on = [&](size_t i, int p) {
+    const float ray[3] = {(static_cast<float>(i % w) - cx) / f, (static_cast<float>(i / w) - cy) / f, 1};
+    const auto& n = normal[p];
+    return offset[p] / (n[0] * ray[0] + n[1] * ray[1] + n[2] * ray[2]);
+  };
+  net::PatchMatchOutputs out;
+  out.height = h, out.width = w;
+  const size_t plane = static_cast<size_t>(w) * h;
+  out.depth.resize(plane);
+  out.normals.resize(3 * plane);
+  std::vector<uint8_t> outlier(plane, 0), side(plane);
+  uint32_t state = 12345;
+  auto next = [&] { return (state = state * 1664525u + 1013904223u) >> 8; };
+  for (size_t i = 0; i < plane; ++i) {
+    const int p = side[i] = i % w >= 32;
+    const float truth = depth_on(i, p);
+    outlier[i] = next() % 10 == 0;
+    const bool invalid = next() % 20 == 0;
+    out.depth[i] = invalid ? 0.0f : outlier[i] ? truth * (next() % 2 ? 1.6f : 0.6f) : truth;
+    for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = outlier[i] ? (c == 2 ? -1.0f : 0.0f) : normal[p][c];
+  }
+  const std::vector<float> before = out.depth;
+  net::median_filter(problem, 3, out);
+  auto on_plane = [&](size_t i, int p) {
+    const float d = depth_on(i, p);
+    return std::abs(out.depth[i] - d) <= 1e-5f * d && out.normals[2 * plane + i] == normal[p][2];
+  };
+  size_t checked = 0, off = 0, outliers = 0, at_step = 0, off_at_step = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    if (before[i] == 0) {
+      EXPECT_EQ(out.depth[i], 0.0f) << "an invalid pixel got a depth";
+      continue;
+    }
+    ++checked;
+    outliers += outlier[i];
+    // Beside the step (x = 31, 32) a window is half the other plane's, and the two planes'
+    // outliers interleave: its median may come from either plane or from an outlier.
+    const bool step = i % w == 31 || i % w == 32;
+    at_step += step;
+    (step ? off_at_step : off) += !on_plane(i, side[i]);
+  }
+  std::printf("[median] %zu pixels (%zu outliers): %zu off their plane; beside the step %zu of %zu\n", checked,
+              outliers, off, off_at_step, at_step);
+  EXPECT_GE(outliers, checked / 15);
+  EXPECT_EQ(off, 0u);
+  EXPECT_LE(off_at_step, at_step / 20);
+}
+
 TEST_F(GpuTest, PatchMatchRefusesBadInput) {
   const Scene scene = render({slanted_plane()}, 128, 128, 2, 0.3);
   net::PatchMatchInput input = scene.input();
@@ -306,6 +368,9 @@ TEST_F(GpuTest, PatchMatchRefusesBadInput) {
   EXPECT_THROW(run_gpu(input), Error);
   net::PatchMatchOptions options;
   options.best_views = 3;
+  EXPECT_THROW(run_gpu(scene.input(), options), Error);
+  options = {};
+  options.median_radius = -1;
   EXPECT_THROW(run_gpu(scene.input(), options), Error);
 }
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include "net/classic_stereo.hpp"
 #include "vkdps/error.hpp"
@@ -35,6 +36,8 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
   if (!(options.fill_below_confidence >= 0 && options.fill_below_confidence <= 1) || options.fill_distance < 1 ||
       !(options.fill_max_change > 0))
     invalid("fill_below_confidence must be in [0, 1], fill_distance at least 1 and fill_max_change positive");
+  if (options.median_radius < 0 || options.median_radius > 32)
+    invalid("median_radius must be 0..32, is " + std::to_string(options.median_radius));
   if (!input.source_depth.empty() && input.source_depth.size() != views.sources.size())
     invalid("source depth maps: one per source (" + std::to_string(sources) + "), got " +
             std::to_string(input.source_depth.size()));
@@ -158,6 +161,27 @@ std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std:
   return out;
 }
 
+namespace {
+
+// Where pixel (x, y)'s ray meets the plane of out's pixel `from` (its depth and normal); 0 where
+// it does not, in front of the camera.
+float depth_on_plane(const PatchMatchProblem& problem, const PatchMatchOutputs& out, size_t from, int x, int y) {
+  const auto& k = problem.inverse_intrinsics;
+  const size_t plane = static_cast<size_t>(problem.h) * problem.w;
+  const int fx = static_cast<int>(from % problem.w), fy = static_cast<int>(from / problem.w);
+  const float ray[3] = {k[0] * x + k[1] * y + k[2], k[4] * x + k[5] * y + k[6], 1.0f};
+  const float from_ray[3] = {k[0] * fx + k[1] * fy + k[2], k[4] * fx + k[5] * fy + k[6], 1.0f};
+  float offset = 0, along = 0;
+  for (int c = 0; c < 3; ++c) {
+    const float normal = out.normals[c * plane + from];
+    offset += normal * out.depth[from] * from_ray[c];
+    along += normal * ray[c];
+  }
+  return along < 0 ? offset / along : 0.0f;
+}
+
+}  // namespace
+
 void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& options, PatchMatchOutputs& out) {
   const int h = problem.h, w = problem.w;
   const size_t plane = static_cast<size_t>(h) * w;
@@ -188,16 +212,11 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
     scan(x, w, h, nearest[2]);
     scan((h - 1) * w + x, -w, h, nearest[3]);
   }
-  const auto& k = problem.inverse_intrinsics;
-  auto ray_of = [&](int x, int y) {
-    return std::array<float, 3>{k[0] * x + k[1] * y + k[2], k[4] * x + k[5] * y + k[6], 1.0f};
-  };
   std::vector<float> depth = out.depth, normals = out.normals;
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) {
       const size_t i = static_cast<size_t>(y) * w + x;
       if (matched[i]) continue;
-      const auto ray = ray_of(x, y);
       int chosen = -1, chosen_distance = options.fill_distance + 1;
       float chosen_depth = 0;
       for (const auto& n : nearest) {
@@ -205,16 +224,7 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
         if (from < 0) continue;
         const int distance = std::abs(from % w - x) + std::abs(from / w - y);
         if (distance >= chosen_distance) continue;
-        // Where this pixel's ray meets the matched pixel's plane.
-        const auto from_ray = ray_of(from % w, from / w);
-        float offset = 0, along = 0;
-        for (int c = 0; c < 3; ++c) {
-          const float normal = out.normals[c * plane + from];
-          offset += normal * out.depth[from] * from_ray[c];
-          along += normal * ray[c];
-        }
-        if (!(along < 0)) continue;
-        const float d = offset / along;
+        const float d = depth_on_plane(problem, out, from, x, y);
         // A plane seen at a grazing angle carries far: beyond the ratio, not at all.
         if (!(d >= problem.min_depth && d <= problem.max_depth) ||
             !(std::abs(d - out.depth[from]) <= options.fill_max_change * out.depth[from]))
@@ -224,6 +234,35 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
       if (chosen < 0) continue;
       depth[i] = chosen_depth;
       for (int c = 0; c < 3; ++c) normals[c * plane + i] = out.normals[c * plane + chosen];
+    }
+  out.depth = std::move(depth);
+  out.normals = std::move(normals);
+}
+
+void median_filter(const PatchMatchProblem& problem, int radius, PatchMatchOutputs& out) {
+  const int h = out.height, w = out.width;
+  const size_t plane = static_cast<size_t>(h) * w;
+  std::vector<float> depth = out.depth, normals = out.normals;
+  // (depth, pixel): ties broken by the pixel, so that the result does not depend on the sort.
+  std::vector<std::pair<float, size_t>> window;
+  window.reserve(static_cast<size_t>(2 * radius + 1) * (2 * radius + 1));
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const size_t i = static_cast<size_t>(y) * w + x;
+      if (!(out.depth[i] > 0)) continue;
+      window.clear();
+      for (int qy = std::max(0, y - radius); qy <= std::min(h - 1, y + radius); ++qy)
+        for (int qx = std::max(0, x - radius); qx <= std::min(w - 1, x + radius); ++qx) {
+          const size_t j = static_cast<size_t>(qy) * w + qx;
+          if (out.depth[j] > 0) window.emplace_back(out.depth[j], j);
+        }
+      const auto median = window.begin() + (window.size() - 1) / 2;
+      std::nth_element(window.begin(), median, window.end());
+      // On the median pixel's plane, so that a slanted plane stays exact where the window is not
+      // symmetric about the pixel (at borders, beside invalid pixels).
+      const float d = depth_on_plane(problem, out, median->second, x, y);
+      depth[i] = d >= problem.min_depth && d <= problem.max_depth ? d : median->first;
+      for (int c = 0; c < 3; ++c) normals[c * plane + i] = out.normals[c * plane + median->second];
     }
   out.depth = std::move(depth);
   out.normals = std::move(normals);
@@ -246,6 +285,7 @@ PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std
     out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);
   }
   if (options.fill_below_confidence > 0) fill_unmatched(problem, options, out);
+  if (options.median_radius > 0) median_filter(problem, options.median_radius, out);
   return out;
 }
 
