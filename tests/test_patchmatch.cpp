@@ -239,7 +239,7 @@ TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
     if (band[i]) confidence += filled.confidence[i], ++count;
   std::printf("[accuracy] unseen bands: median %.2e within 1%% %.3f, unfilled %.2e %.3f; mean confidence %.3f\n",
               after.median, after.within_1, before.median, before.within_1, confidence / count);
-  // Measured: median 2.4e-2 (extrapolated over about 25 pixels from planes whose normals are a
+  // Measured: median 1.4e-2 (extrapolated over about 25 pixels from planes whose normals are a
   // degree or two off); unfilled, most of the bands have no depth.
   EXPECT_GE(before.median, 0.5);
   EXPECT_LE(after.median, 0.05);
