@@ -251,6 +251,41 @@ TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
   EXPECT_LE(centre.median, 2e-3);
 }
 
+// A reference whose left band one source alone sees (it turns left; the other three look
+// ahead with a narrower field): the view selection matches the band in that source, where the
+// mean of the best two sources does worse (where a wrong depth lands in a second source, it
+// beats the right one, seen in one only). Fill and median off, so that the band's depth is its
+// own match.
+TEST_F(GpuTest, PatchMatchMatchesWhatOneSourceSees) {
+  const int w = 160, h = 128;
+  const double a = 20 * M_PI / 180;
+  const PlanarPatch tilted{{0, 0, 3}, {std::cos(a), 0, std::sin(a)}, {0, 1, 0}, 1e9, 1e9, 3};
+  Scene scene;
+  scene.views.push_back(render_view({tilted}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
+  for (int k = 0; k < 4; ++k) {
+    const double turn = 2 * M_PI * k / 4 + 0.3;
+    const std::array<double, 3> target = k == 0 ? std::array<double, 3>{-1.2, 0, 3} : std::array<double, 3>{0, 0, 3};
+    scene.views.push_back(
+        render_view({tilted}, w, h, 0.9 * w, {0.3 * std::cos(turn), 0.2 * std::sin(turn), 0}, target));
+  }
+  std::vector<uint8_t> band(static_cast<size_t>(w) * h, 0);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < 14; ++x) band[static_cast<size_t>(y) * w + x] = 1;
+  net::PatchMatchOptions selected;
+  selected.fill_below_confidence = 0;
+  selected.median_radius = 0;
+  net::PatchMatchOptions best_two = selected;
+  best_two.view_selection = false;
+  const DepthAccuracy with = accuracy(run_gpu(scene.input(), selected), scene.views[0], 6, band),
+                      without = accuracy(run_gpu(scene.input(), best_two), scene.views[0], 6, band);
+  std::printf("[accuracy] band one source sees: median %.2e within 1%% %.3f (best two sources: %.2e, %.3f)\n",
+              with.median, with.within_1, without.median, without.within_1);
+  // Measured: median 3.9e-3, 85% within 1% (best two: 4.6e-3, 77%).
+  EXPECT_LE(with.median, 5e-3);
+  EXPECT_LE(with.median, without.median);
+  EXPECT_GE(with.within_1, without.within_1 + 0.05);
+}
+
 TEST_F(GpuTest, PatchMatchIsDeterministicAndMatchesTheCpuMethod) {
   const Scene scene = render({slanted_plane()}, 128, 128, 2, 0.3);
   net::PatchMatchOptions options;
