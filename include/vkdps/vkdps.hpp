@@ -235,7 +235,9 @@ class DepthEstimator {
   static DepthEstimator classic(std::shared_ptr<Context> context);
   // Weights-free PatchMatch multi-view stereo: per-pixel slanted planes,
   // continuous depth in [labels min_depth / (labels - 1), labels min_depth],
-  // up to 8 sources (weighted per pixel by how well they match), normals returned.
+  // up to 8 sources (weighted per pixel by how well they match), normals
+  // returned; each pixel ends with the plane of its 9 x 9 window's median
+  // depth (which removes structures narrower than about 4 pixels).
   static DepthEstimator patchmatch(std::shared_ptr<Context> context);
   ~DepthEstimator();
   DepthEstimator(DepthEstimator&&) noexcept;
