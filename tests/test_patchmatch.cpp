@@ -210,21 +210,29 @@ TEST_F(GpuTest, PatchMatchHandlesOcclusion) {
   EXPECT_GE(on_occluder.within_1, 0.75);
 }
 
-// A reference with a wider field of view than its sources: its left and right bands are seen by
-// no source. They cannot be matched, only filled: with the plane of the nearest matched pixel
-// they are nearly right (the scene is one plane), with low confidence; without the fill, empty.
-TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
-  const int w = 160, h = 128;
-  // Tilted 20 degrees, so that the depth changes less than the fill's 25% across a band.
+// A plane tilted 20 degrees (so that the depth changes less than the fill's 25% across a
+// band), seen by a reference with a wider field of view (f = 0.6 w) than its 4 sources
+// (0.9 w), from which its left and right bands are hidden; the first source looks at
+// `first_target`, the others ahead.
+Scene wide_reference(int w, int h, std::array<double, 3> first_target) {
   const double a = 20 * M_PI / 180;
   const PlanarPatch tilted{{0, 0, 3}, {std::cos(a), 0, std::sin(a)}, {0, 1, 0}, 1e9, 1e9, 3};
   Scene scene;
   scene.views.push_back(render_view({tilted}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
   for (int k = 0; k < 4; ++k) {
     const double turn = 2 * M_PI * k / 4 + 0.3;
-    scene.views.push_back(
-        render_view({tilted}, w, h, 0.9 * w, {0.3 * std::cos(turn), 0.2 * std::sin(turn), 0}, {0, 0, 3}));
+    scene.views.push_back(render_view({tilted}, w, h, 0.9 * w, {0.3 * std::cos(turn), 0.2 * std::sin(turn), 0},
+                                      k == 0 ? first_target : std::array<double, 3>{0, 0, 3}));
   }
+  return scene;
+}
+
+// A reference with a wider field of view than its sources: its left and right bands are seen by
+// no source. They cannot be matched, only filled: with the plane of the nearest matched pixel
+// they are nearly right (the scene is one plane), with low confidence; without the fill, empty.
+TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
+  const int w = 160, h = 128;
+  const Scene scene = wide_reference(w, h, {0, 0, 3});
   std::vector<uint8_t> band(static_cast<size_t>(w) * h, 0);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) band[static_cast<size_t>(y) * w + x] = x < 14 || x >= w - 14;
@@ -258,16 +266,7 @@ TEST_F(GpuTest, PatchMatchFillsWhatNoSourceSees) {
 // own match.
 TEST_F(GpuTest, PatchMatchMatchesWhatOneSourceSees) {
   const int w = 160, h = 128;
-  const double a = 20 * M_PI / 180;
-  const PlanarPatch tilted{{0, 0, 3}, {std::cos(a), 0, std::sin(a)}, {0, 1, 0}, 1e9, 1e9, 3};
-  Scene scene;
-  scene.views.push_back(render_view({tilted}, w, h, 0.6 * w, {0, 0, 0}, {0, 0, 3}));
-  for (int k = 0; k < 4; ++k) {
-    const double turn = 2 * M_PI * k / 4 + 0.3;
-    const std::array<double, 3> target = k == 0 ? std::array<double, 3>{-1.2, 0, 3} : std::array<double, 3>{0, 0, 3};
-    scene.views.push_back(
-        render_view({tilted}, w, h, 0.9 * w, {0.3 * std::cos(turn), 0.2 * std::sin(turn), 0}, target));
-  }
+  const Scene scene = wide_reference(w, h, {-1.2, 0, 3});
   std::vector<uint8_t> band(static_cast<size_t>(w) * h, 0);
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < 14; ++x) band[static_cast<size_t>(y) * w + x] = 1;
