@@ -321,7 +321,7 @@ int reconstruct(const ReconstructOptions& options) {
   // else the nearest of the others'; deterministic, so every shard of a
   // reconstruction computes the same ones.
   const std::vector<SparsePoint> points = read_sparse_points(scene);
-  std::map<size_t, float> view_min_depth;  // references with their own sweep
+  std::map<size_t, float> view_min_depth;  // references with a sweep from their own or their neighbours' points
   if (!o.min_depth_given) {
     double nearest = INFINITY;
     for (size_t r : refs)
