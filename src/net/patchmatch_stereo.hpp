@@ -56,11 +56,11 @@ struct PatchMatchOptions {
   // median of the valid depths in its (2 median_radius + 1)^2 window: its
   // depth where its ray meets that plane, that plane's normal; its
   // confidence stays its own. A median keeps edges and slanted planes, and
-  // removes what a
-  // per-pixel winner-take-all leaves on weakly textured walls: measured on
-  // hololens_seq_100 (README), per-view a1 0.868 -> 0.892; on
-  // rendered_room_30 abs_rel 0.0050 -> 0.0034. It also removes structures
-  // narrower than about median_radius pixels. 0 turns it off.
+  // removes what a per-pixel winner-take-all leaves on weakly textured
+  // walls: measured (README) on hololens_seq_100, per-view a1 0.868 ->
+  // 0.890; on rendered_room_30, per-view abs_rel 0.0050 -> 0.0042. It also
+  // removes structures narrower than about median_radius pixels. 0 turns it
+  // off.
   int median_radius = 4;
 };
 

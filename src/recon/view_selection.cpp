@@ -52,6 +52,15 @@ Camera camera_of(const io::SceneView& view, const ViewSize& size) {
   return c;
 }
 
+// The depth of `world` in camera c where it projects into c's image in front of it, else 0.
+double depth_in_image(const Camera& c, const Eigen::Vector3d& world) {
+  const Eigen::Vector3d in_camera = c.R * world + c.t;
+  if (!(in_camera.z() > 0)) return 0;
+  const Eigen::Vector3d p = c.K * in_camera;
+  const double u = p.x() / p.z(), v = p.y() / p.z();
+  return u >= -0.5 && u < c.width - 0.5 && v >= -0.5 && v < c.height - 0.5 ? in_camera.z() : 0;
+}
+
 double degrees_between(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
   const double cosine = std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0);
   return std::acos(cosine) * 180.0 / M_PI;
@@ -72,11 +81,7 @@ double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptio
         ++total;
         const Eigen::Vector3d pixel((gx + 0.5) * ref.width / kGridX - 0.5, (gy + 0.5) * ref.height / kGridY - 0.5, 1);
         const Eigen::Vector3d world = ref.R.transpose() * (depth * (K_inv * pixel) - ref.t);
-        const Eigen::Vector3d in_src = src.R * world + src.t;
-        if (!(in_src.z() > 0)) continue;
-        const Eigen::Vector3d p = src.K * in_src;
-        const double u = p.x() / p.z(), v = p.y() / p.z();
-        if (!(u >= -0.5 && u < src.width - 0.5 && v >= -0.5 && v < src.height - 0.5)) continue;
+        if (!(depth_in_image(src, world) > 0)) continue;
         ++inside;
         sum += angle_weight(degrees_between(ref.centre - world, src.centre - world), options.pose_angle_deg);
       }
@@ -176,11 +181,8 @@ std::optional<SparseDepthRange> neighbour_depth_range(const io::Scene& scene, si
   std::vector<double> depths;
   for (const SparsePoint& point : points) {
     if (std::none_of(neighbours.begin(), neighbours.end(), [&](size_t n) { return sees(point, n); })) continue;
-    const Eigen::Vector3d in_view = camera.R * Eigen::Vector3d(point.xyz[0], point.xyz[1], point.xyz[2]) + camera.t;
-    if (!(in_view.z() > 0)) continue;
-    const Eigen::Vector3d p = camera.K * in_view;
-    const double u = p.x() / p.z(), v = p.y() / p.z();
-    if (u >= -0.5 && u < camera.width - 0.5 && v >= -0.5 && v < camera.height - 0.5) depths.push_back(in_view.z());
+    const double z = depth_in_image(camera, Eigen::Vector3d(point.xyz[0], point.xyz[1], point.xyz[2]));
+    if (z > 0) depths.push_back(z);
   }
   return percentile_range(std::move(depths));
 }
