@@ -249,24 +249,33 @@ DepthEstimator::DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr
   throw_host_memory_exhausted();
 }
 
-DepthEstimator DepthEstimator::classic(std::shared_ptr<Context> context) {
-  if (!context) throw Error(ErrorCode::InvalidArgument, "DepthEstimator::classic needs a context");
+namespace {
+
+// A weights-free estimator's state (classic, PatchMatch): the context, and the method that
+// `make` builds in it.
+template <typename Impl, typename Make>
+std::shared_ptr<Impl> weights_free_impl(std::shared_ptr<Context> context, const char* factory, Make make) {
+  if (!context) throw Error(ErrorCode::InvalidArgument, std::string(factory) + " needs a context");
   return host_memory_guard([&] {
     auto impl = std::make_shared<Impl>();
     impl->context = std::move(context);
-    impl->classic = std::make_unique<net::ClassicStereo>(*impl->context->gpu_);
-    return DepthEstimator(std::move(impl));
+    make(*impl);
+    return impl;
   });
 }
 
+}  // namespace
+
+DepthEstimator DepthEstimator::classic(std::shared_ptr<Context> context) {
+  return DepthEstimator(weights_free_impl<Impl>(std::move(context), "DepthEstimator::classic", [](Impl& impl) {
+    impl.classic = std::make_unique<net::ClassicStereo>(*impl.context->gpu_);
+  }));
+}
+
 DepthEstimator DepthEstimator::patchmatch(std::shared_ptr<Context> context) {
-  if (!context) throw Error(ErrorCode::InvalidArgument, "DepthEstimator::patchmatch needs a context");
-  return host_memory_guard([&] {
-    auto impl = std::make_shared<Impl>();
-    impl->context = std::move(context);
-    impl->patchmatch = std::make_unique<net::PatchMatchStereo>(*impl->context->gpu_);
-    return DepthEstimator(std::move(impl));
-  });
+  return DepthEstimator(weights_free_impl<Impl>(std::move(context), "DepthEstimator::patchmatch", [](Impl& impl) {
+    impl.patchmatch = std::make_unique<net::PatchMatchStereo>(*impl.context->gpu_);
+  }));
 }
 
 DepthEstimator::~DepthEstimator() = default;

@@ -173,8 +173,8 @@ Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t refer
     return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};
   }
   if (!points.empty() && !sources.empty()) {
-    const auto sizes = vkdps::recon::view_sizes(scene, width, height);
-    if (const auto range = vkdps::recon::neighbour_depth_range(scene, reference, sizes[reference], sources, points)) {
+    const auto size = vkdps::recon::view_size(scene.views[reference], width, height);
+    if (const auto range = vkdps::recon::neighbour_depth_range(scene, reference, size, sources, points)) {
       std::snprintf(origin, sizeof origin, "%zu sparse points of the sources in %s (2nd-98th percentile %.4g to %.4g)",
                     range->points, name.c_str(), range->near, range->far);
       return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};

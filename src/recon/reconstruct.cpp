@@ -57,6 +57,18 @@ std::string duration_text(double seconds) {
   return text;
 }
 
+// A view loop's progress line, "[STAGE DONE/TOTAL] NAME: S s (sources ...), ETA T", the ETA
+// from the loop's mean time per view so far.
+std::string view_progress(const std::string& stage, size_t done, size_t total, const std::string& name,
+                          std::chrono::steady_clock::time_point view_start,
+                          std::chrono::steady_clock::time_point loop_start, const std::string& sources) {
+  char line[256];
+  std::snprintf(line, sizeof line, "[%s%zu/%zu] %s: %.2f s (sources %s), ETA %s", stage.c_str(), done, total,
+                name.c_str(), seconds_since(view_start), sources.c_str(),
+                duration_text(seconds_since(loop_start) / done * (total - done)).c_str());
+  return line;
+}
+
 struct Loaded {
   io::RgbImage image;
   std::array<double, 9> K;
@@ -532,11 +544,7 @@ int reconstruct(const ReconstructOptions& options) {
       write_npy_f32(path.string(), {4, static_cast<size_t>(sizes[v].height), static_cast<size_t>(sizes[v].width)},
                     planes.data());
       ++computed;
-      char line[256];
-      std::snprintf(line, sizeof line, "[photometric %zu/%zu] %s: %.2f s (sources %s), ETA %s", computed, needed.size(),
-                    scene.views[v].name.c_str(), seconds_since(view_start), sources.c_str(),
-                    duration_text(seconds_since(loop_start) / computed * (needed.size() - computed)).c_str());
-      say(line);
+      say(view_progress("photometric ", computed, needed.size(), scene.views[v].name, view_start, loop_start, sources));
     }
   }
   if (estimator) {
@@ -571,12 +579,7 @@ int reconstruct(const ReconstructOptions& options) {
       const std::string& name = scene.views[entry.reference].name;
       write_view_outputs(out, output_stem(name), result, far_limit, io::depth_unit(scene));
       ++done;
-      const double elapsed = seconds_since(loop_start);
-      const double eta = elapsed / done * (todo.size() - done);
-      char line[256];
-      std::snprintf(line, sizeof line, "[%zu/%zu] %s: %.2f s (sources %s), ETA %s", done, todo.size(), name.c_str(),
-                    seconds_since(view_start), sources.c_str(), duration_text(eta).c_str());
-      say(line);
+      say(view_progress("", done, todo.size(), name, view_start, loop_start, sources));
     }
     if (size_t messages = context->validation_message_count()) {
       std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);

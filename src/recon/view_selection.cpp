@@ -92,19 +92,19 @@ double pose_score(const Camera& ref, const Camera& src, const ViewSelectionOptio
 
 }  // namespace
 
+ViewSize view_size(const io::SceneView& view, int width, int height) {
+  const io::ImageSize own = io::read_image_size(view.image_path);
+  io::check_image_size(view, own.width, own.height);
+  if (width > 0 && (own.width != width || own.height != height))
+    return {width, height,
+            net::scale_intrinsics(view.K, static_cast<double>(width) / own.width,
+                                  static_cast<double>(height) / own.height)};
+  return {own.width, own.height, view.K};
+}
+
 std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height) {
   std::vector<ViewSize> sizes;
-  for (const io::SceneView& v : scene.views) {
-    const io::ImageSize own = io::read_image_size(v.image_path);
-    io::check_image_size(v, own.width, own.height);
-    if (width > 0 && (own.width != width || own.height != height)) {
-      sizes.push_back({width, height,
-                       net::scale_intrinsics(v.K, static_cast<double>(width) / own.width,
-                                             static_cast<double>(height) / own.height)});
-    } else {
-      sizes.push_back({own.width, own.height, v.K});
-    }
-  }
+  for (const io::SceneView& v : scene.views) sizes.push_back(view_size(v, width, height));
   return sizes;
 }
 

@@ -65,6 +65,8 @@ struct ViewSize {
 // InvalidInput naming an image that is missing, not a JPEG or PNG, too large,
 // or not of its camera's size.
 std::vector<ViewSize> view_sizes(const io::Scene& scene, int width, int height);
+// The same for one view.
+ViewSize view_size(const io::SceneView& view, int width, int height);
 
 // Sparse points of a COLMAP model: per point, the indices (into scene.views)
 // of the images that see it, and its position. Empty when sparse/points3D.txt
