@@ -1102,18 +1102,24 @@ TEST_F(CliTest, ReconstructPatchMatchSequence) {
     EXPECT_EQ(photometric.shape, (std::vector<size_t>{4, 180, 270})) << stem;
     const auto normals = npy_as_float(read_npy(out + "/normal/" + stem + ".npy"));
     ASSERT_EQ(normals.size(), 3u * 270 * 180);
-    // COLMAP's normal map holds the same normals where the fusion kept the pixel.
+    // COLMAP's normal map holds unit normals where the fusion kept the pixel
+    // (fitted to the kept depth around it: Fusion.NormalsFitTheSurfaceThroughNoiseAndKeepEdges).
     const std::string colmap = read_bytes(out + "/colmap/stereo/normal_maps/" + stem + ".png.geometric.bin");
     const std::string header = "270&180&3&";
     ASSERT_EQ(colmap.substr(0, header.size()), header);
     ASSERT_EQ(colmap.size(), header.size() + normals.size() * 4);
     std::vector<float> written(normals.size());
     std::memcpy(written.data(), colmap.data() + header.size(), colmap.size() - header.size());
-    size_t same = 0, nonzero = 0;
-    for (size_t i = 0; i < written.size(); ++i)
-      if (written[i] != 0) ++nonzero, same += written[i] == normals[i];
-    EXPECT_GT(nonzero, written.size() / 10) << stem;
-    EXPECT_EQ(same, nonzero) << stem;
+    const size_t plane = normals.size() / 3;
+    size_t nonzero = 0;
+    for (size_t i = 0; i < plane; ++i) {
+      const float n[3] = {written[i], written[plane + i], written[2 * plane + i]};
+      const float norm = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+      if (norm == 0) continue;
+      ++nonzero;
+      ASSERT_NEAR(norm, 1.0f, 1e-4f) << stem << " pixel " << i;
+    }
+    EXPECT_GT(nonzero, plane / 10) << stem;
   }
   auto again = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method patchmatch" + kSmall);
   ASSERT_EQ(again.code, 0) << again.output;

@@ -8,6 +8,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <random>
 #include <unistd.h>
 
 #include "vkdps/io/scene.hpp"
@@ -244,6 +245,45 @@ TEST(Fusion, InconsistentOrUnconfidentPixelsAreDropped) {
   FusionOptions strict;
   strict.min_consistent = 2;
   EXPECT_LT(kept_count(fuse(views, strict).kept[1]), kept_count(result.kept[1]));
+}
+
+// Normals on noisy depth, as real methods give it: two slanted planes meeting in a step at
+// x = 32 (the right one 30% farther), depth with 1% noise, every pixel kept (no neighbour
+// needed). The fitted normals stay within 5 degrees of each pixel's own plane, beside the step
+// too; one-pixel differences of the same depth are tens of degrees off.
+TEST(Fusion, NormalsFitTheSurfaceThroughNoiseAndKeepEdges) {
+  FusionView v = plane_view("a", pose_at({0, 0, 0}));
+  const Eigen::Vector3d left = Eigen::Vector3d(0.5, 0.2, -1).normalized();
+  const Eigen::Vector3d right = Eigen::Vector3d(-0.4, 0.3, -1).normalized();
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.01);
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      // Plane n . X = n . (0, 0, distance) through the ray (x, y): X = s (ray), s its depth.
+      const Eigen::Vector3d ray((x - kK[2]) / kK[0], (y - kK[5]) / kK[4], 1);
+      const Eigen::Vector3d& n = x < kW / 2 ? left : right;
+      const double distance = x < kW / 2 ? 2.0 : 2.6;
+      v.depth[y * kW + x] = static_cast<float>(n.z() * distance / n.dot(ray) * (1 + noise(rng)));
+    }
+  FusionOptions all;
+  all.min_consistent = 0;
+  const ViewFusion fused = fuse_view(v, {}, all);
+  const size_t plane = kW * kH;
+  int near = 0, total = 0, step_near = 0, step_total = 0;
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      const size_t i = y * kW + x;
+      ASSERT_TRUE(fused.kept[i]);
+      const Eigen::Vector3d n(fused.normals[i], fused.normals[plane + i], fused.normals[2 * plane + i]);
+      ASSERT_NEAR(n.norm(), 1.0, 1e-5);
+      const double angle = std::acos(std::min(1.0, n.dot(x < kW / 2 ? left : right))) * 180 / M_PI;
+      ++total;
+      near += angle < 5;
+      if (std::abs(x - kW / 2) <= 2) ++step_total, step_near += angle < 5;  // the step's 3 columns each side
+    }
+  EXPECT_GT(near, 0.95 * total);
+  EXPECT_GT(step_near, 0.9 * step_total);
+  std::printf("normals within 5 degrees: %d of %d, beside the step %d of %d\n", near, total, step_near, step_total);
 }
 
 TEST(Fusion, RejectsMismatchedArrays) {

@@ -36,34 +36,58 @@ Camera camera_of(const FusionView& v) {
   return c;
 }
 
-// Normals in the camera frame from the cross product of the back-projected
-// depth map's differences to the next pixel right and down (to the previous
-// one at edges and next to invalid pixels), turned to face the camera.
-std::vector<float> normal_map(const FusionView& v, const Camera& c) {
+// Normals in the camera frame of the kept pixels, each a least-squares plane fitted to the
+// back-projected kept pixels of its 15 x 15 window (every other pixel of it) whose
+// depth is within 10% of its own (so a window across an edge fits its own side's surface),
+// turned to face the camera: the normal of the points' covariance's smallest eigenvalue.
+// COLMAP's stereo_fusion refuses a view's pixel whose normal is more than 10 degrees from the
+// cluster's first one, and one-pixel differences of depth with 1% noise are tens of degrees
+// off: on hololens_seq_100's photos through COLMAP with PatchMatch depth, its default fusion
+// kept 43,409 points with PatchMatch's own normals and 141,231 with these (230k with
+// the normal check off); on rendered_room_30, 104,585 against 119,863 (README, "From photos").
+// Pixels with fewer than 6 points in their window face the camera.
+std::vector<float> fitted_normals(const FusionView& v, const Camera& c, const std::vector<uint8_t>& kept) {
+  constexpr int radius = 7;
+  constexpr double kDepthTolerance = 0.10;
+  constexpr int kMinPoints = 6;
   const int W = v.width, H = v.height;
   const size_t plane = static_cast<size_t>(W) * H;
-  std::vector<float> normals(3 * plane, 0.0f);
-  auto point = [&](int x, int y) -> Eigen::Vector3d {
-    return v.depth[static_cast<size_t>(y) * W + x] * (c.K_inv * Eigen::Vector3d(x, y, 1));
-  };
-  auto valid = [&](int x, int y) { return x >= 0 && y >= 0 && x < W && y < H && v.depth[size_t(y) * W + x] > 0; };
+  std::vector<Eigen::Vector3d> points(plane);
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
-      if (!valid(x, y)) continue;
-      const Eigen::Vector3d p = point(x, y);
-      auto difference = [&](int ax, int ay) -> Eigen::Vector3d {
-        if (valid(x + ax, y + ay)) return point(x + ax, y + ay) - p;
-        if (valid(x - ax, y - ay)) return p - point(x - ax, y - ay);
-        return Eigen::Vector3d::Zero();
-      };
-      const Eigen::Vector3d dx = difference(1, 0), dy = difference(0, 1);
-      Eigen::Vector3d n = dx.cross(dy);
-      // An isolated pixel has no surface around it: it faces the camera.
-      if (!(n.norm() > 0)) n = -p;
-      n.normalize();
-      if (n.dot(p) > 0) n = -n;
       const size_t i = static_cast<size_t>(y) * W + x;
-      for (int k = 0; k < 3; ++k) normals[k * plane + i] = static_cast<float>(n[k]);
+      points[i] = v.depth[i] * (c.K_inv * Eigen::Vector3d(x, y, 1));
+    }
+  std::vector<float> normals(3 * plane, 0.0f);
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      const size_t i = static_cast<size_t>(y) * W + x;
+      const double d = v.depth[i];
+      if (!kept[i]) continue;
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      Eigen::Matrix3d products = Eigen::Matrix3d::Zero();
+      int n = 0;
+      for (int wy = std::max(0, y - radius); wy <= std::min(H - 1, y + radius); wy += 2)
+        for (int wx = std::max(0, x - radius); wx <= std::min(W - 1, x + radius); wx += 2) {
+          const size_t j = static_cast<size_t>(wy) * W + wx;
+          const double dj = v.depth[j];
+          if (!kept[j] || std::abs(dj - d) > kDepthTolerance * d) continue;
+          const Eigen::Vector3d q = points[j] - points[i];  // centred on the pixel: no cancellation
+          sum += q;
+          products += q * q.transpose();
+          ++n;
+        }
+      Eigen::Vector3d normal = -points[i];
+      if (n >= kMinPoints) {
+        const Eigen::Vector3d mean = sum / n;
+        const Eigen::Matrix3d covariance = products / n - mean * mean.transpose();
+        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver(covariance);
+        if (solver.info() == Eigen::Success) normal = solver.eigenvectors().col(0);
+      }
+      if (!(normal.norm() > 0)) normal = Eigen::Vector3d(0, 0, -1);
+      normal.normalize();
+      if (normal.dot(points[i]) > 0) normal = -normal;
+      for (int k = 0; k < 3; ++k) normals[k * plane + i] = static_cast<float>(normal[k]);
     }
   return normals;
 }
@@ -71,7 +95,7 @@ std::vector<float> normal_map(const FusionView& v, const Camera& c) {
 void check_view(const FusionView& v) {
   const size_t plane = static_cast<size_t>(v.width) * v.height;
   if (v.width <= 0 || v.height <= 0 || v.depth.size() != plane || v.confidence.size() != plane ||
-      v.rgb.size() != 3 * plane || (!v.normals.empty() && v.normals.size() != 3 * plane))
+      v.rgb.size() != 3 * plane)
     throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
 }
 
@@ -82,7 +106,6 @@ void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbo
   for (const FusionView* n : neighbours) neighbour_cameras.push_back(camera_of(*n));
   const int W = v.width, H = v.height;
   const size_t plane = static_cast<size_t>(W) * H;
-  out.normals = v.normals.empty() ? normal_map(v, c) : v.normals;
   auto& kept = out.kept;
   auto& points = out.points;
   kept.assign(plane, 0);
@@ -119,12 +142,20 @@ void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbo
       if (consistent < options.min_consistent) continue;
       kept[i] = 1;
       const Eigen::Vector3d mean = sum / (consistent + 1);
-      const Eigen::Vector3d normal =
-          R_t * Eigen::Vector3d(out.normals[i], out.normals[plane + i], out.normals[2 * plane + i]);
-      points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()),
-                        static_cast<float>(normal.x()), static_cast<float>(normal.y()), static_cast<float>(normal.z()),
-                        v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
+      points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()), 0, 0,
+                        0, v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
     }
+  // The normals, fitted to the kept pixels only (outliers would tilt them), once all are known.
+  out.normals = fitted_normals(v, c, kept);
+  size_t k = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    if (!kept[i]) continue;
+    const Eigen::Vector3d normal =
+        R_t * Eigen::Vector3d(out.normals[i], out.normals[plane + i], out.normals[2 * plane + i]);
+    points[k].nx = static_cast<float>(normal.x());
+    points[k].ny = static_cast<float>(normal.y());
+    points[k++].nz = static_cast<float>(normal.z());
+  }
 }
 
 void append_f32(std::vector<uint8_t>& bytes, float value) {

@@ -11,7 +11,7 @@
 //     with a depth within max_relative_depth_error * d of d.
 // The fused point is the mean of X and the consistent neighbours' points (it
 // averages the views' independent errors), coloured from r's image, with
-// r's normal (its own, or from the depth map's neighbouring pixels) rotated to
+// r's normal (a plane fitted to the depth map around the pixel) rotated to
 // the world.
 // Every view contributes its own kept pixels, so a surface seen by several
 // views has several nearby points, as MVSNet's clouds do.
@@ -45,9 +45,6 @@ struct FusionView {
   std::vector<float> confidence;   // in [0, 1]
   std::vector<uint8_t> rgb;        // height x width x 3
   std::vector<size_t> neighbours;  // indices into the views given to fuse()
-  // Optional unit normals, camera frame, 3 x height x width planar (a
-  // method's own, PatchMatch's); empty: from the depth map's neighbouring pixels.
-  std::vector<float> normals;
 };
 
 struct FusedPoint {
@@ -59,7 +56,7 @@ struct FusionResult {
   std::vector<FusedPoint> points;          // view by view, pixels row-major
   std::vector<std::vector<uint8_t>> kept;  // per view: 1 where the pixel was kept
   // Per view: unit normals in the camera frame, 3 x height x width planar
-  // (COLMAP's normal-map layout), 0 where the depth is invalid.
+  // (COLMAP's normal-map layout), 0 where the pixel was not kept.
   std::vector<std::vector<float>> normals;
 };
 

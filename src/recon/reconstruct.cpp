@@ -620,7 +620,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const int width = manifest.width, height = manifest.height;
   const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
   ImageCache images(scene, width, height);
-  const bool normals = manifest.method == "patchmatch";  // estimated normals, else from the depth maps
+  const bool normals = manifest.method == "patchmatch";  // its outputs include normal maps
 
   // Every view's geometry first (names, sizes, cameras, neighbours); the maps
   // are read when a view is fused, so memory holds a bounded number of them.
@@ -671,11 +671,6 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
       bad_input(paths[0] + ": its size does not match the image at the reconstruction's size");
     v->depth = depth.values;
     v->confidence = confidence.values;
-    if (normals) {
-      auto n = read_planes(paths[5], 3, {v->width, v->height, v->K});
-      if (!n) bad_input(paths[5] + ": not a 3 x height x width float32 array");
-      v->normals = std::move(*n);
-    }
     v->rgb = images.get(scene_view[g]).image.rgb;
     maps.emplace_front(g, std::move(v));
     if (maps.size() > kMapCacheViews) maps.pop_back();
