@@ -42,10 +42,11 @@ Camera camera_of(const FusionView& v) {
 // turned to face the camera: the normal of the points' covariance's smallest eigenvalue.
 // COLMAP's stereo_fusion refuses a view's pixel whose normal is more than 10 degrees from the
 // cluster's first one, and one-pixel differences of depth with 1% noise are tens of degrees
-// off: on hololens_seq_100's photos through COLMAP with PatchMatch depth, its default fusion
-// kept 43,409 points with PatchMatch's own normals and 141,231 with these (230k with
-// the normal check off); on rendered_room_30, 104,585 against 119,863 (README, "From photos").
-// Pixels with fewer than 6 points in their window face the camera.
+// off: on hololens_seq_100's photos through COLMAP's SfM, its default fusion kept 43,543
+// points of the PatchMatch workspace with PatchMatch's own normals and 139,411 with these
+// (227,178 with the normal check off), 61,910 against 74,723 of the classic one; on
+// rendered_room_30's PatchMatch workspace 104,585 against 118,538 (bench/README.md,
+// "photos_to_depth.py"). Pixels with fewer than 6 points in their window face the camera.
 std::vector<float> fitted_normals(const FusionView& v, const Camera& c, const std::vector<uint8_t>& kept) {
   constexpr int radius = 7;
   constexpr double kDepthTolerance = 0.10;
@@ -62,8 +63,8 @@ std::vector<float> fitted_normals(const FusionView& v, const Camera& c, const st
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
       const size_t i = static_cast<size_t>(y) * W + x;
-      const double d = v.depth[i];
       if (!kept[i]) continue;
+      const double d = v.depth[i];
       Eigen::Vector3d sum = Eigen::Vector3d::Zero();
       Eigen::Matrix3d products = Eigen::Matrix3d::Zero();
       int n = 0;

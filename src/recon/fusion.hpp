@@ -11,7 +11,7 @@
 //     with a depth within max_relative_depth_error * d of d.
 // The fused point is the mean of X and the consistent neighbours' points (it
 // averages the views' independent errors), coloured from r's image, with
-// r's normal (a plane fitted to the depth map around the pixel) rotated to
+// r's normal (a plane fitted to the kept depth around the pixel) rotated to
 // the world.
 // Every view contributes its own kept pixels, so a surface seen by several
 // views has several nearby points, as MVSNet's clouds do.
