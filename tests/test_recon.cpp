@@ -279,7 +279,7 @@ TEST(Fusion, NormalsFitTheSurfaceThroughNoiseAndKeepEdges) {
       const double angle = std::acos(std::min(1.0, n.dot(x < kW / 2 ? left : right))) * 180 / M_PI;
       ++total;
       near += angle < 5;
-      if (std::abs(x - kW / 2) <= 2) ++step_total, step_near += angle < 5;  // the step's 3 columns each side
+      if (std::abs(x - kW / 2) <= 2) ++step_total, step_near += angle < 5;  // the 5 columns around the step
     }
   EXPECT_GT(near, 0.95 * total);
   EXPECT_GT(step_near, 0.9 * step_total);
