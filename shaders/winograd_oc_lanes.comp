@@ -7,7 +7,7 @@
 // over output channels, for CPU devices (lavapipe), where at 16 lanes F(2x2) runs 1.5-2.6x and
 // F(4x4) 1.6-2.2x (the context convs) faster than the pixel-lane kernels (conv2d_winograd.comp,
 // conv3d_winograd.comp; bench/README.md, "Issue 22" and "Issue 22, F(4x4)"). CPU devices use
-// F(2x2): F(4x4) pipelines take lavapipe far longer to compile (ops::conv2d_layout says why). 2D (DEPTH_TAPS 1: each item a map) or
+// F(4x4) (ops::conv2d_layout says why). 2D (DEPTH_TAPS 1: each item a map) or
 // 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1 along
 // the items), with the epilogue fused: y = act(conv * scale + shift), a residual added before
 // the activation (has_residual 2) or after it (1). has_residual 3 (3x3x3 only) adds one of
@@ -37,7 +37,7 @@ layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
 // Specialization constants shape the inner loop; the epilogue's choices (activation,
 // residual, output layout) and the dilation are push constants, so that one pipeline serves
-// every conv of a network with the same loop: lavapipe takes 0.6-0.8 s of NIR passes per F(4x4)
+// every conv of a network with the same loop: lavapipe takes about 1 s of NIR passes per F(4x4)
 // pipeline in every process, and 6-10 s of LLVM the first time (then kept in Mesa's disk cache).
 layout(constant_id = 0) const int SUBGROUP = 8;
 layout(constant_id = 1) const int DEPTH_TAPS = 1;

@@ -40,7 +40,7 @@ include(GoogleTest)
 # The op tests, one file per op (its shaders), and the shaders' interfaces, in one binary.
 vkdps_add_test(test_ops test_conv2d.cpp test_conv3d.cpp test_avgpool2d.cpp test_upsample_bilinear.cpp
                test_plane_sweep_warp.cpp test_depth_regression.cpp test_copy_strided.cpp test_count_nonfinite.cpp test_unpack_rgba8.cpp
-               test_shader_interface.cpp conv_test_util.cpp gpu_test.cpp)
+               test_shader_interface.cpp test_texel_views.cpp conv_test_util.cpp gpu_test.cpp)
 # The interface and workgroup-count tests bind embedded shaders directly, and a
 # test shader that exercises every kind of interface the generated headers support.
 vkdps_embed_shaders(vkdps_test_shaders ${CMAKE_CURRENT_BINARY_DIR}/generated

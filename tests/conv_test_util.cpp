@@ -50,7 +50,7 @@ const char* layout_name(ops::ConvLayout layout) {
 
 std::vector<ops::ConvLayout> winograd_layouts() {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Winograd2x2};
-  if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes);
+  if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes4x4);
   return layouts;
 }
 
@@ -58,7 +58,7 @@ std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible) {
   std::vector<ops::ConvLayout> layouts{ops::ConvLayout::Direct};
   if (winograd_possible) {
     for (auto layout : winograd_layouts()) layouts.push_back(layout);
-    if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes4x4);
+    if (ops::winograd_oc_lanes_supported(gpu().device())) layouts.push_back(ops::ConvLayout::WinogradOcLanes);
   }
   return layouts;
 }

@@ -29,14 +29,14 @@ reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation a
 const char* layout_name(ops::ConvLayout layout);
 
 // The Winograd layouts devices are given: Winograd2x2 (the kernels chosen for GPUs) and,
-// where the device has the subgroups it needs, WinogradOcLanes (the kernel chosen for CPU
+// where the device has the subgroups it needs, WinogradOcLanes4x4 (the kernel chosen for CPU
 // devices), so that both are tested on lavapipe whichever the device would pick.
 std::vector<ops::ConvLayout> winograd_layouts();
 
 // The layouts a conv test runs with: always Direct, and where the shape allows Winograd,
-// winograd_layouts() and WinogradOcLanes4x4 (measured, not chosen: each of its pipelines takes
-// lavapipe about 1 s to create, so only the shape tests run it); also where the choice is
-// Direct for few output channels, so that their masking is tested too.
+// winograd_layouts() and WinogradOcLanes (F(2x2) in the oc-lanes kernel: measured, not
+// chosen, so only the shape tests run it); also where the choice is Direct for few output
+// channels, so that their masking is tested too.
 std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible);
 
 // Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].

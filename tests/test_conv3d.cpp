@@ -147,7 +147,7 @@ TEST_F(GpuTest, Conv3dAboveBindingLimit) {
   std::mt19937 rng_copy(5);
   ConvLayer winograd = make_layer(c, c, 27, false, true, rng_copy, ops::ConvLayout::Winograd2x2);
   std::mt19937 rng_copy2(5);
-  ConvLayer oc_lanes = make_layer(c, c, 27, false, true, rng_copy2, ops::ConvLayout::WinogradOcLanes);
+  ConvLayer oc_lanes = make_layer(c, c, 27, false, true, rng_copy2, ops::ConvLayout::WinogradOcLanes4x4);
   auto input = random_values(count, rng);
   auto expected = reference::conv3d(input.data(), depth, c, h, w, layer.weights.data(), c,
                                     reference_epilogue(layer, ops::Activation::ReLU, input.data()));

@@ -121,7 +121,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
         shape.residual
             ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
                           VK_FORMAT_R32_SFLOAT)
-            : in;  // unused by the shader; any texel binding will do
+            : unused_texels(ctx.device, args.input);
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
     const shaders::conv2d::Params pc{.in_base = i32(in.base),
                                      .out_base = i32(out.base),

@@ -88,18 +88,16 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
 // strips it is Winograd too, and faster than the direct kernel on lavapipe (bench/README.md).
 //
-// CPU devices take F(2x2, 3x3) in the oc-lanes kernel. F(4x4, 3x3) in the same kernel
-// (WinogradOcLanes4x4) runs the context and 3D convs in 0.63-0.78x the time at 512-bit lanes,
-// but each of its pipelines costs lavapipe 0.8-1 s of NIR passes in every process and 8-12 s
-// of LLVM the first time on a machine (F(2x2): 0.2 s and 1-2 s): measured end to end, the
-// first forward took 66 s, `vkdps run` 2.5x the official script's time on a cold cache, and the
-// test suite 28 min instead of 9.5 (bench/README.md, "Issue 22, F(4x4)"). It stays a measured
-// variant (vkdps-bench --variants), tested with the others.
+// CPU devices take F(4x4, 3x3) in the oc-lanes kernel (WinogradOcLanes4x4): 4x fewer
+// multiply-adds than direct convolution, and faster than F(2x2) in the same kernel on every
+// DPSNet conv, in 0.61-0.93x its time at 512-bit lanes (bench/README.md, "Issue 22, F(4x4) as
+// the CPU default"). Each of its pipelines costs lavapipe about 1 s to create in every
+// process; F(2x2) stays a measured variant (vkdps-bench --variants), tested with the others.
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target) {
   (void)in_channels;
   (void)dilation;
   if (kernel != 3 || stride != 1 || out_channels <= 4) return ConvLayout::Direct;
-  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes : ConvLayout::Winograd2x2;
+  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Winograd2x2;
 }
 
 ConvTarget conv_target(const vk::Device& device) {
@@ -109,11 +107,11 @@ ConvTarget conv_target(const vk::Device& device) {
 // 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds, and
 // faster than direct on dres0 and dres at 60 x 80: bench/README.md); as for conv2d,
 // convs of at most 4 output channels (classify's 32 -> 1) stay direct; CPU devices take the
-// oc-lanes kernel with F(2x2) over h and w, for the reason conv2d_layout gives.
+// oc-lanes kernel with F(4x4) over h and w, for the reason conv2d_layout gives.
 ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target) {
   (void)in_channels;
   if (out_channels <= 4) return ConvLayout::Direct;
-  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes : ConvLayout::Winograd2x2;
+  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Winograd2x2;
 }
 
 // A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs

@@ -53,4 +53,8 @@ BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat
   return bound;
 }
 
+BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span) {
+  return bind_texels(device, span.sub(0, 1), VK_FORMAT_R32_SFLOAT);
+}
+
 }  // namespace vkdps::ops

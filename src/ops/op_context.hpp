@@ -56,6 +56,11 @@ BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool writt
 // the span to start and end on whole float4s.
 BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format);
 
+// A texel binding the shader does not read this time (an absent residual): the first float
+// of `span`, as R32F like a residual, so that the pipeline keeps one lavapipe
+// variant (vk/buffer.hpp says why).
+BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span);
+
 // Largest number of float elements one binding may cover, keeping room for the
 // alignment remainder.
 size_t max_binding_elements(const vk::Device& device);

@@ -93,7 +93,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
         : shape.residual_mode != 0
             ? bind_texels(ctx.device, args.residual.sub(o0 * res_stride, span_of(o1 - o0, res_stride, out_item)),
                           VK_FORMAT_R32_SFLOAT)
-            : in;  // unused by the shader; any texel binding will do
+            : unused_texels(ctx.device, args.input);
     const shaders::winograd_oc_lanes::Params params{.in_base = i32(in.base),
                                                     .out_base = i32(out.base),
                                                     .res_base = i32(res.base),

@@ -8,11 +8,22 @@
 
 namespace vkdps::vk {
 
+namespace {
+
+// The VkBuffer's size: size plus kTexelViewSlack, and never a power of two (buffer.hpp says why).
+VkDeviceSize created_size(VkDeviceSize size) {
+  VkDeviceSize created = size + kTexelViewSlack;
+  if ((created & (created - 1)) == 0) created += kTexelViewSlack;
+  return created;
+}
+
+}  // namespace
+
 Buffer::Buffer(const Device& device, MemoryAllocator& allocator, VkDeviceSize size, MemoryKind kind)
     : device_(device.handle()), allocator_(&allocator), size_(size) {
   if (size == 0) throw Error(ErrorCode::InvalidArgument, "a buffer of 0 bytes was requested");
   VkBufferCreateInfo info{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
-  info.size = size;
+  info.size = created_size(size);
   info.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_TEXEL_BUFFER_BIT |
                VK_BUFFER_USAGE_TRANSFER_SRC_BIT | VK_BUFFER_USAGE_TRANSFER_DST_BIT;
   info.sharingMode = VK_SHARING_MODE_EXCLUSIVE;

@@ -10,6 +10,18 @@
 
 namespace vkdps::vk {
 
+// lavapipe (Mesa 22.3) compiles a variant of a compute pipeline for each combination of the
+// static state of the texel buffers bound to it: each view's format, whether its VkBuffer's
+// size is a power of two, and bits 8-15 of the view's byte range, which llvmpipe reads as a
+// mip level count (pipe_sampler_view's union). Left alone, a pipeline bound to tensors of new
+// sizes compiled again (for the F(4x4) Winograd kernel, 9 s of LLVM at 512-bit lanes the
+// first time: bench/README.md). So every binding keeps that state fixed: a Buffer's
+// VkBuffer size is never a power of two, CommandRecorder widens a view whose range has those
+// bits zero by kTexelViewSlack, into the slack every Buffer has past size() (holding no data),
+// and a texel binding a shader does not read takes the format it has when read
+// (ops::unused_texels).
+inline constexpr VkDeviceSize kTexelViewSlack = 256;
+
 class Buffer {
  public:
   Buffer() = default;

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <string>
 
+#include "vk/buffer.hpp"
 #include "vk/check.hpp"
 #include "vk/device.hpp"
 #include "vk/fault_injection.hpp"
@@ -213,6 +214,11 @@ VkBufferView CommandRecorder::view_of(const BufferBinding& b) {
   info.format = b.texel_format;
   info.offset = b.offset;
   info.range = b.range;
+  // One lavapipe variant key for every range (vk/buffer.hpp): bits 8-15 never zero. The
+  // texels past the span are never read.
+  if ((info.range >> 8 & 0xff) == 0 &&
+      (info.range + kTexelViewSlack) / texel_bytes(b.texel_format) <= device_.limits().maxTexelBufferElements)
+    info.range += kTexelViewSlack;
   // The entry first, so that exhausted host memory cannot leak the view.
   it = views_.emplace(key, VK_NULL_HANDLE).first;
   VkBufferView view = VK_NULL_HANDLE;
