@@ -44,22 +44,35 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
   // bytes, for the shaders' float4 texels), so its binding has base index 0.
   const size_t alignment = ops::conv_weights_alignment_bytes(gpu.device()) / 4;
   auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
-  std::vector<float> packed_all;
   struct Placement {
     size_t weights, epilogue, weights_count, epilogue_count;
     ops::ConvLayout layout;
   };
-  auto place = [&](const ops::PackedConv& packed) {
+  // One conv to pack: its shape, its PyTorch-layout weights (`part` when they are a split
+  // conv's share, else the file's), bias and layout, and where it goes.
+  struct Job {
+    int in, out, taps;
+    std::vector<float> part;
+    const float* weights;
+    const float* bias;
+    ops::ConvLayout layout;
+    Placement placement;
+  };
+  std::vector<Job> jobs;
+  size_t total = 0;
+  // The placement comes from the packed sizes alone, so that the device buffer is made first
+  // and each conv is packed straight into it: the host never holds all packed weights at once
+  // (F(4x4)'s are 4x the file's 3x3 weights).
+  auto place = [&](int in, int out, int taps, std::vector<float> part, const float* weights, const float* bias,
+                   ops::ConvLayout layout) {
     Placement p;
-    p.weights = align(packed_all.size());
-    packed_all.resize(p.weights, 0.0f);
-    packed_all.insert(packed_all.end(), packed.weights.begin(), packed.weights.end());
-    p.epilogue = align(packed_all.size());
-    packed_all.resize(p.epilogue, 0.0f);
-    packed_all.insert(packed_all.end(), packed.epilogue.begin(), packed.epilogue.end());
-    p.weights_count = packed.weights.size();
-    p.epilogue_count = packed.epilogue.size();
-    p.layout = packed.layout;
+    p.weights_count = ops::packed_weights_count(in, out, taps, layout);
+    p.epilogue_count = ops::packed_epilogue_count(out);
+    p.weights = align(total);
+    p.epilogue = align(p.weights + p.weights_count);
+    total = p.epilogue + p.epilogue_count;
+    p.layout = layout;
+    jobs.push_back({in, out, taps, std::move(part), weights, bias, layout, p});
     return p;
   };
   // Each conv is packed for the kernel the recorders will run it with on this device (Winograd
@@ -79,30 +92,34 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     const bool is_3d = w.shape.size() == 5;
     if (spec == &arch.dres0[0]) {
       const int rest = spec->in - kRef;
-      const auto sums = reference_depth_sums(w.values, spec->out, spec->in, kRef);
-      const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      split_placements[spec->name] = {place(ops::pack_conv(kRef, 3 * spec->out, 9, sums.data(), nullptr, nullptr,
-                                                           nullptr, layout_2d(kRef, 3 * spec->out, *spec))),
-                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
-                                                           nullptr, ops::conv3d_layout(rest, spec->out, target)))};
+      split_placements[spec->name] = {
+          place(kRef, 3 * spec->out, 9, reference_depth_sums(w.values, spec->out, spec->in, kRef), nullptr, nullptr,
+                layout_2d(kRef, 3 * spec->out, *spec)),
+          place(rest, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, kRef, rest), nullptr, bias,
+                ops::conv3d_layout(rest, spec->out, target))};
     } else if (spec == &arch.context[0]) {
       const int rest = spec->in - kRef;
-      const auto reference = input_channels(w.values, spec->out, spec->in, taps, 0, kRef);
-      const auto per_label = input_channels(w.values, spec->out, spec->in, taps, kRef, rest);
-      split_placements[spec->name] = {place(ops::pack_conv(kRef, spec->out, taps, reference.data(), nullptr, nullptr,
-                                                           nullptr, layout_2d(kRef, spec->out, *spec))),
-                                      place(ops::pack_conv(rest, spec->out, taps, per_label.data(), bias, nullptr,
-                                                           nullptr, layout_2d(rest, spec->out, *spec)))};
+      split_placements[spec->name] = {
+          place(kRef, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, 0, kRef), nullptr, nullptr,
+                layout_2d(kRef, spec->out, *spec)),
+          place(rest, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, kRef, rest), nullptr, bias,
+                layout_2d(rest, spec->out, *spec))};
     } else {
       const ops::ConvLayout layout =
           is_3d ? ops::conv3d_layout(spec->in, spec->out, target) : layout_2d(spec->in, spec->out, *spec);
-      placements[spec->name] =
-          place(ops::pack_conv(spec->in, spec->out, taps, w.values.data(), bias, nullptr, nullptr, layout));
+      placements[spec->name] = place(spec->in, spec->out, taps, {}, w.values.data(), bias, layout);
     }
   }
-  buffer_ = gpu.create_buffer(packed_all.size() * 4);
-  gpu.upload(buffer_, packed_all.data(), packed_all.size() * 4);
-  ops::DeviceSpan all{buffer_.handle(), 0, packed_all.size()};
+  buffer_ = gpu.create_buffer(total * 4);
+  for (Job& job : jobs) {
+    const auto packed = ops::pack_conv(job.in, job.out, job.taps, job.part.empty() ? job.weights : job.part.data(),
+                                       job.bias, nullptr, nullptr, job.layout);
+    const Placement& p = job.placement;
+    gpu.upload(buffer_, packed.weights.data(), packed.weights.size() * 4, p.weights * 4);
+    gpu.upload(buffer_, packed.epilogue.data(), packed.epilogue.size() * 4, p.epilogue * 4);
+    job.part = {};
+  }
+  ops::DeviceSpan all{buffer_.handle(), 0, total};
   auto weights = [&](const Placement& p) -> ops::ConvWeights {
     return {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.layout};
   };

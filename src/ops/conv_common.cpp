@@ -132,6 +132,10 @@ int winograd_strip_tiles(int out_w, int dilation) {
   return best;
 }
 
+size_t packed_epilogue_count(int out_channels) {
+  return static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock * 2;
+}
+
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout) {
   const int tile = winograd_tile(layout);
@@ -143,7 +147,6 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
   PackedConv packed;
   packed.layout = layout;
   packed.oc_blocks = (out_channels + kOutChannelBlock - 1) / kOutChannelBlock;
-  const int padded = packed.oc_blocks * kOutChannelBlock;
   // Per (oc, ic): `taps` weights (Direct) or taps / 9 transformed kernels of n x n points
   // (Winograd, n = tile + 2).
   const int depth_taps = taps / 9;
@@ -171,7 +174,7 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
       }
     }
   }
-  packed.epilogue.assign(static_cast<size_t>(padded) * 2, 0.0f);
+  packed.epilogue.assign(packed_epilogue_count(out_channels), 0.0f);
   for (int oc = 0; oc < out_channels; ++oc) {
     const int block = oc / kOutChannelBlock, lane = oc % kOutChannelBlock;
     float s = scale ? scale[oc] : 1.0f;

@@ -95,6 +95,8 @@ struct ConvWeights {
 
 // Number of floats of PackedConv::weights for a layout (the recorders check it).
 size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLayout layout);
+// The same for PackedConv::epilogue (any layout).
+size_t packed_epilogue_count(int out_channels);
 
 // Byte alignment the device copies of PackedConv::weights and ::epilogue need:
 // they are bound as float4 uniform texel buffers (and may be bound as storage buffers).
