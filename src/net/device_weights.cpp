@@ -49,13 +49,12 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     ops::ConvLayout layout;
   };
   // One conv to pack: its shape, its PyTorch-layout weights (`part` when they are a split
-  // conv's share, else the file's), bias and layout, and where it goes.
+  // conv's share, else the file's), bias, and where it goes in which layout.
   struct Job {
     int in, out, taps;
     std::vector<float> part;
     const float* weights;
     const float* bias;
-    ops::ConvLayout layout;
     Placement placement;
   };
   std::vector<Job> jobs;
@@ -72,7 +71,7 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
     p.epilogue = align(p.weights + p.weights_count);
     total = p.epilogue + p.epilogue_count;
     p.layout = layout;
-    jobs.push_back({in, out, taps, std::move(part), weights, bias, layout, p});
+    jobs.push_back({in, out, taps, std::move(part), weights, bias, p});
     return p;
   };
   // Each conv is packed for the kernel the recorders will run it with on this device (Winograd
@@ -112,9 +111,9 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
   }
   buffer_ = gpu.create_buffer(total * 4);
   for (Job& job : jobs) {
-    const auto packed = ops::pack_conv(job.in, job.out, job.taps, job.part.empty() ? job.weights : job.part.data(),
-                                       job.bias, nullptr, nullptr, job.layout);
     const Placement& p = job.placement;
+    const auto packed = ops::pack_conv(job.in, job.out, job.taps, job.part.empty() ? job.weights : job.part.data(),
+                                       job.bias, nullptr, nullptr, p.layout);
     gpu.upload(buffer_, packed.weights.data(), packed.weights.size() * 4, p.weights * 4);
     gpu.upload(buffer_, packed.epilogue.data(), packed.epilogue.size() * 4, p.epilogue * 4);
     job.part = {};
