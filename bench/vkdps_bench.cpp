@@ -117,7 +117,7 @@ struct OpCase {
 };
 
 // `packed`: input and output in the Packed4 channel layout, as the network runs its
-// context layers and 3D volumes (see ops::ChannelLayout).
+// activations from the first conv on (see ops::ChannelLayout).
 OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
                    int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false,
                    std::optional<ops::ConvLayout> force_layout = {}) {
@@ -535,20 +535,24 @@ int main(int argc, char** argv) {
       };
       const std::vector<Maker> makers = {
           conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU),
-          conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU),
-          conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU),
-          conv2d("conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, A::ReLU),
-          conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU),
-          conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None),
-          conv2d("conv2d context0 33->128 d1", batch, 33, H4, W4, 128, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU, true),
+          conv2d("conv2d layer2 s2 32->64", 1, 32, H2, W2, 64, 3, 2, 1, A::ReLU, true),
+          conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU, true),
+          conv2d("conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, A::ReLU, true),
+          conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU, true),
+          conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None, true),
+          // Context layer 0 as the network splits it: the reference features' part once, the
+          // cost slices' part (1 channel, planar) per label.
+          conv2d("conv2d context0 ref 32->128", 1, 32, H4, W4, 128, 3, 1, 1, A::None, true),
+          conv2d("conv2d context0 label 1->128", batch, 1, H4, W4, 128, 3, 1, 1, A::LeakyReLU),
           conv2d("conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU, true),
           conv2d("conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU),
           conv2d("conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, A::LeakyReLU, true),
           conv2d("conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, A::LeakyReLU, true),
           conv2d("conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, A::LeakyReLU, true),
-          conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU, true),
           conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU),
-          conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32),
+          conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32, true),
           conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
           conv3d("conv3d dres planar", L, 32, H4, W4, 32),
           conv3d("conv3d classify 32->1", L, 32, H4, W4, 1),

@@ -1,7 +1,9 @@
 #version 450
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
-// 2D convolution, NCHW, with the epilogue fused: y = act(conv(x) * scale + shift) + residual.
+// 2D convolution with the epilogue fused: y = act(conv(x) * scale + shift) + residual, or with
+// the residual added before the activation (HAS_RESIDUAL 2, the other part of a conv whose
+// input channels were split).
 //
 // Written for lavapipe, where loads, not arithmetic, set the speed: the input, weights, epilogue
 // and residual are read through uniform texel buffers (texelFetch is one gather there, while a
@@ -13,26 +15,32 @@
 // the kernel's columns (columns no tap uses, as between strided or widely dilated taps, are
 // dropped by the compiler). Pixels are numbered flat (tile, row), so that rows whose width is
 // not a multiple of a workgroup's 64 tiles leave no lanes idle.
+// Activations are planar [n][c][h][w] (the input R32F) or packed [n][c / 4][h][w][4] (the
+// input RGBA32F: one fetch brings four input channels), as ops::ChannelLayout; the residual has
+// the output's layout.
 // Weights are pre-packed as [oc_block][ic][ky][kx][8 oc] (zero-padded oc) and read as float4
 // texels; the epilogue as [oc_block][scale 8][shift 8].
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int KERNEL = 3;
 layout(constant_id = 1) const int ACTIVATION = 0;  // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
-layout(constant_id = 2) const int HAS_RESIDUAL = 0;
+layout(constant_id = 2) const int HAS_RESIDUAL = 0;  // 0 none, 1 after the activation, 2 before it
 layout(constant_id = 3) const int STRIDE = 1;
 layout(constant_id = 4) const int DILATION = 1;
 // Output channels per invocation, in float4s: 2, or 1 for convs of at most 4 output channels.
 layout(constant_id = 5) const int OC_VECS = 2;
+layout(constant_id = 6) const int PACKED_IN = 0;
+layout(constant_id = 7) const int PACKED_OUT = 0;
 
 // Constants the host reads from the generated header and never sets (the shader's
 // geometry, stated here once): specialization constants only so that they have names.
-layout(constant_id = 6) const int PX = 16;  // output pixels of a row per invocation
+layout(constant_id = 8) const int PX = 16;  // output pixels of a row per invocation
 const int TAPS = KERNEL * KERNEL;
 // Input columns one tile row spans, from the first one its taps read.
 const int SPAN = (PX - 1) * STRIDE + (KERNEL - 1) * DILATION + 1;
+const int CHANNELS_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
 layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
@@ -70,24 +78,29 @@ void main() {
   [[unroll]] for (int i = 0; i < PX; ++i)
     [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] = vec4(0.0);
 
+  // Per step, CHANNELS_PER_TEXEL input channels: one texel of each input column.
   const int plane = p.in_h * p.in_w;
-  int in_plane = p.in_base + n * p.in_batch_stride;
-  int widx = p.w_base + block8 * p.in_c * TAPS * 2 + half0;
-  for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane) {
-    [[unroll]] for (int ky = 0; ky < KERNEL; ++ky, widx += KERNEL * 2) {
+  const int in_item = p.in_base + n * p.in_batch_stride;
+  const int wrow = p.w_base + block8 * p.in_c * TAPS * 2 + half0;
+  for (int ic0 = 0; ic0 < p.in_c; ic0 += CHANNELS_PER_TEXEL) {
+    const int in_plane = in_item + (ic0 / CHANNELS_PER_TEXEL) * plane;
+    [[unroll]] for (int ky = 0; ky < KERNEL; ++ky) {
       int iy = oy * STRIDE - p.pad + ky * DILATION;
       bool row_in = iy >= 0 && iy < p.in_h;
       int row = in_plane + clamp(iy, 0, p.in_h - 1) * p.in_w;
-      float v[SPAN];
+      vec4 v[SPAN];
       [[unroll]] for (int j = 0; j < SPAN; ++j) {
-        float t = texelFetch(x, row + col[j]).r;
-        v[j] = (row_in && col_in[j]) ? t : 0.0;
+        vec4 t = texelFetch(x, row + col[j]);
+        v[j] = (row_in && col_in[j]) ? t : vec4(0.0);
       }
-      [[unroll]] for (int kx = 0; kx < KERNEL; ++kx) {
-        vec4 wv[OC_VECS];
-        [[unroll]] for (int h = 0; h < OC_VECS; ++h) wv[h] = texelFetch(w, widx + kx * 2 + h);
-        [[unroll]] for (int i = 0; i < PX; ++i)
-          [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] += v[i * STRIDE + kx * DILATION] * wv[h];
+      [[unroll]] for (int c = 0; c < CHANNELS_PER_TEXEL; ++c) {
+        const int widx = wrow + ((ic0 + c) * TAPS + ky * KERNEL) * 2;
+        [[unroll]] for (int kx = 0; kx < KERNEL; ++kx) {
+          vec4 wv[OC_VECS];
+          [[unroll]] for (int h = 0; h < OC_VECS; ++h) wv[h] = texelFetch(w, widx + kx * 2 + h);
+          [[unroll]] for (int i = 0; i < PX; ++i)
+            [[unroll]] for (int h = 0; h < OC_VECS; ++h) acc[i][h] += v[i * STRIDE + kx * DILATION][c] * wv[h];
+        }
       }
     }
   }
@@ -106,16 +119,18 @@ void main() {
     int ox = ox0 + i;
     if (ox >= p.out_w) break;
     [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
-      vec4 v = acc[i][h] * scale[h] + shift[h];
-      if (ACTIVATION == 1) v = relu(v);
-      if (ACTIVATION == 2) v = leaky_relu(v);
+      const vec4 v = acc[i][h] * scale[h] + shift[h];
       [[unroll]] for (int j = 0; j < 4; ++j) {
         int oc = oc0 + h * 4 + j;
         if (oc >= p.out_c) break;
-        int pix = oc * out_plane + oy * p.out_w + ox;
+        int pix = oy * p.out_w + ox;
+        int at = PACKED_OUT != 0 ? ((oc >> 2) * out_plane + pix) * 4 + (oc & 3) : oc * out_plane + pix;
         float value = v[j];
-        if (HAS_RESIDUAL != 0) value += texelFetch(r, res_n + pix).r;
-        y[out_n + pix] = flush_denormal(value);
+        if (HAS_RESIDUAL == 2) value += texelFetch(r, res_n + at).r;
+        if (ACTIVATION == 1) value = relu(value);
+        if (ACTIVATION == 2) value = leaky_relu(value);
+        if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + at).r;
+        y[out_n + at] = flush_denormal(value);
       }
     }
   }

@@ -153,9 +153,10 @@ std::vector<float> add_then_activate(std::vector<float> v, const float* map, siz
   return v;
 }
 
-// A split conv's per-label part (DPSNet's context layer 0): every batch item adds the
-// same map before the activation. Maps of widths that take Winograd strips of 5, 4 and 3
-// tiles, a partial 8-channel block, batches split over dispatches.
+// A split conv's per-label part (DPSNet's context layer 0, 1 input channel, which CPU devices
+// run direct): every batch item adds the same map before the activation. Maps of widths that
+// take Winograd strips of 5, 4 and 3 tiles, a partial 8-channel block, batches split over
+// dispatches; in the direct kernel and the Winograd ones.
 TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   struct Case {
     int batch, in_c, h, w, out_c, dilation;
@@ -164,7 +165,7 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   for (const Case& c :
        {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
         Case{2, 3, 29, 43, 9, 8, ops::Activation::None}})
-    for (ops::ConvLayout layout : winograd_layouts()) {
+    for (ops::ConvLayout layout : layouts_to_test(true)) {
       std::mt19937 rng(77);
       ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, layout);
       const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
@@ -189,59 +190,73 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
 }
 
 // Every combination of planar and packed input and output, with a residual after the
-// activation, and a shared one before it; batches split over dispatches.
+// activation, and a shared one before it; batches split over dispatches. In every kernel: a
+// 3x3 dilated conv in each layout, and the direct kernel's strided 3x3 and 1x1 convs.
 TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
   using L = ops::ChannelLayout;
-  const int batch = 3, h = 11, w = 37, dilation = 2;
-  // One 8-channel output block per invocation (12 -> 20), and two (96 -> 12, the second partial).
-  for (auto [in_c, out_c] : {std::pair{12, 20}, std::pair{96, 12}})
-    for (L in_layout : {L::Planar, L::Packed4})
-      for (L out_layout : {L::Planar, L::Packed4})
-        for (bool before : {false, true})
-          for (ops::ConvLayout layout : winograd_layouts()) {
-            std::mt19937 rng(41);
-            ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
-            const size_t item = static_cast<size_t>(out_c) * h * w;
-            auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-            auto residual = random_values(before ? item : batch * item, rng);
-            std::vector<float> expected;
-            if (before) {
-              expected = add_then_activate(
-                  reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
-                                    dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
-                  residual.data(), item, ops::Activation::ReLU);
-            } else {
-              expected = reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, 3, 1, dilation,
-                                           dilation, reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+  struct Geometry {
+    int kernel, stride, dilation, padding;
+  };
+  const int batch = 3, h = 11, w = 37;
+  for (Geometry g : {Geometry{3, 1, 2, 2}, Geometry{3, 2, 1, 1}, Geometry{1, 2, 1, 0}, Geometry{1, 1, 1, 0}}) {
+    const bool winograd = g.kernel == 3 && g.stride == 1;
+    std::vector<ops::ConvLayout> layouts = {ops::ConvLayout::Direct};
+    if (winograd)
+      for (ops::ConvLayout layout : winograd_layouts()) layouts.push_back(layout);
+    // One 8-channel output block per invocation (12 -> 20), and two (96 -> 12, the second
+    // partial), which only the Winograd kernels treat apart.
+    std::vector<std::pair<int, int>> channels = {{12, 20}};
+    if (winograd) channels.push_back({96, 12});
+    for (auto [in_c, out_c] : channels)
+      for (L in_layout : {L::Planar, L::Packed4})
+        for (L out_layout : {L::Planar, L::Packed4})
+          for (bool before : {false, true})
+            for (ops::ConvLayout layout : layouts) {
+              std::mt19937 rng(41);
+              ConvLayer layer = make_layer(in_c, out_c, g.kernel * g.kernel, true, true, rng, layout);
+              const int oh = ops::conv_output_size(h, g.kernel, g.stride, g.dilation, g.padding);
+              const int ow = ops::conv_output_size(w, g.kernel, g.stride, g.dilation, g.padding);
+              const size_t item = static_cast<size_t>(out_c) * oh * ow;
+              auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
+              auto residual = random_values(before ? item : batch * item, rng);
+              auto conv = [&](const float* res, ops::Activation act) {
+                return reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, g.kernel,
+                                         g.stride, g.dilation, g.padding, reference_epilogue(layer, act, res));
+              };
+              auto expected = before ? add_then_activate(conv(nullptr, ops::Activation::None), residual.data(), item,
+                                                         ops::Activation::ReLU)
+                                     : conv(residual.data(), ops::Activation::ReLU);
+              const bool packed_out = out_layout == L::Packed4;
+              DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
+              DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, oh, ow) : residual);
+              DeviceArray out = poisoned(expected.size());
+              ops::Conv2dArgs args{in.span(), out.span(), res.span(), batch, h, w};
+              args.residual_shared = before;
+              args.max_batch_per_dispatch = 2;
+              args.input_layout = in_layout;
+              args.output_layout = out_layout;
+              run_ops([&](ops::OpContext& ctx) {
+                ops::record_conv2d(
+                    ctx, {in_c, out_c, g.kernel, g.stride, g.dilation, g.padding, ops::Activation::ReLU, true, before},
+                    layer.device(), args);
+              });
+              EXPECT_TRUE(matches_reference(
+                  download(out), packed_out ? pack4(expected, batch, out_c, oh, ow) : expected,
+                  std::string("conv2d k") + std::to_string(g.kernel) + " s" + std::to_string(g.stride) + " " +
+                      std::to_string(in_c) + "->" + std::to_string(out_c) + " in " +
+                      (in_layout == L::Packed4 ? "packed" : "planar") + ", out " + (packed_out ? "packed" : "planar") +
+                      (before ? ", residual before" : ", residual after") + layout_name(layout)));
             }
-            const bool packed_out = out_layout == L::Packed4;
-            DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);
-            DeviceArray res = upload(packed_out ? pack4(residual, before ? 1 : batch, out_c, h, w) : residual);
-            DeviceArray out = poisoned(expected.size());
-            ops::Conv2dArgs args{in.span(), out.span(), res.span(), batch, h, w};
-            args.residual_shared = before;
-            args.max_batch_per_dispatch = 2;
-            args.input_layout = in_layout;
-            args.output_layout = out_layout;
-            run_ops([&](ops::OpContext& ctx) {
-              ops::record_conv2d(ctx, {in_c, out_c, 3, 1, dilation, dilation, ops::Activation::ReLU, true, before},
-                                 layer.device(), args);
-            });
-            EXPECT_TRUE(matches_reference(
-                download(out), packed_out ? pack4(expected, batch, out_c, h, w) : expected,
-                std::string("conv2d ") + std::to_string(in_c) + "->" + std::to_string(out_c) + " in " +
-                    (in_layout == L::Packed4 ? "packed" : "planar") + ", out " + (packed_out ? "packed" : "planar") +
-                    (before ? ", residual before" : ", residual after") + layout_name(layout)));
-          }
+  }
 }
 
-TEST_F(GpuTest, ResidualBeforeActivationNeedsWinogradWeights) {
+TEST_F(GpuTest, ResidualBeforeActivationNeedsAResidual) {
   std::mt19937 rng(5);
   ConvLayer layer = make_layer(4, 8, 9, false, false, rng, ops::ConvLayout::Direct);
   DeviceArray in = upload(random_values(4 * 6 * 6, rng)), out = poisoned(8 * 6 * 6);
-  ops::Conv2dArgs args{in.span(), out.span(), in.span(), 1, 6, 6};
+  ops::Conv2dArgs args{in.span(), out.span(), {}, 1, 6, 6};
   EXPECT_THROW(run_ops([&](ops::OpContext& ctx) {
-                 ops::record_conv2d(ctx, {4, 8, 3, 1, 1, 1, ops::Activation::ReLU, true, true}, layer.device(), args);
+                 ops::record_conv2d(ctx, {4, 8, 3, 1, 1, 1, ops::Activation::ReLU, false, true}, layer.device(), args);
                }),
                Error);
 }

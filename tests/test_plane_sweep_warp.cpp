@@ -1,15 +1,17 @@
 // Parity of plane_sweep_warp.comp with its CPU reference, on random inputs and
 // shapes that are odd or not multiples of the workgroup tile; outputs are
-// poisoned with NaN first so an unwritten element fails.
-// and with OpenCV's warpPerspective.
+// poisoned with NaN first so an unwritten element fails (planar, and packed where the
+// channels allow it), and with OpenCV's warpPerspective.
 #include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
 
 #include "gpu_test.hpp"
+#include "ops/conv_common.hpp"
 #include "ops/plane_sweep_warp.hpp"
 #include "reference/reference_ops.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -76,22 +78,36 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
   auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K_ref,
                                          K_src, pose.R, pose.t);
-  DeviceArray r = upload(ref), s = upload(src), out = poisoned(expected.size());
-  ops::PlaneSweepArgs args;
-  args.reference = r.span();
-  args.source = s.span();
-  args.output = out.span();
-  args.c_ref = args.c_src = c.c;
-  args.h = c.h;
-  args.w = c.w;
-  args.labels = c.labels;
-  args.min_depth = c.min_depth;
-  args.first_label = 0;
-  args.label_count = c.labels;
-  args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
-  args.max_labels_per_dispatch = c.max_labels_per_dispatch;
-  run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
-  EXPECT_TRUE(matches_reference(download(out), expected, std::string("plane sweep ") + c.name));
+  const size_t plane = static_cast<size_t>(c.h) * c.w;
+  for (auto layout : {ops::ChannelLayout::Planar, ops::ChannelLayout::Packed4}) {
+    const bool packed = layout == ops::ChannelLayout::Packed4;
+    const bool whole_texels = c.c % 4 == 0;
+    auto in_layout = [&](const std::vector<float>& v, int items, int channels) {
+      return packed && whole_texels ? ops::pack_channels4(v, items, channels, plane) : v;
+    };
+    DeviceArray r = upload(in_layout(ref, 1, c.c)), s = upload(in_layout(src, 1, c.c)), out = poisoned(expected.size());
+    ops::PlaneSweepArgs args;
+    args.reference = r.span();
+    args.source = s.span();
+    args.output = out.span();
+    args.layout = layout;
+    args.c_ref = args.c_src = c.c;
+    args.h = c.h;
+    args.w = c.w;
+    args.labels = c.labels;
+    args.min_depth = c.min_depth;
+    args.first_label = 0;
+    args.label_count = c.labels;
+    args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
+    args.max_labels_per_dispatch = c.max_labels_per_dispatch;
+    if (packed && !whole_texels) {
+      EXPECT_THROW(run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); }), Error);
+      continue;
+    }
+    run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
+    EXPECT_TRUE(matches_reference(download(out), in_layout(expected, c.labels, 2 * c.c),
+                                  std::string("plane sweep ") + c.name + (packed ? " packed" : " planar")));
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(

@@ -59,8 +59,8 @@ TEST(ShaderInterface, ReadsWhatTheGlslDeclares) {
   EXPECT_EQ(warp.texel_buffer_mask, 0u);
   EXPECT_EQ(warp.local_size, (std::array<uint32_t, 3>{8, 8, 1}));
   EXPECT_TRUE(warp.specialization_constants.empty());
-  EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 11 * 4);
-  ASSERT_EQ(warp.push_constants.size(), 14u);
+  EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 12 * 4);
+  ASSERT_EQ(warp.push_constants.size(), 15u);
   const auto& m2 = warp.push_constants[2];
   EXPECT_EQ(std::tie(m2.name, m2.offset, m2.type, m2.components),
             std::make_tuple(std::string("m2"), 32u, vk::ScalarType::Float32, 4u));

@@ -1,10 +1,12 @@
 // Parity of upsample_bilinear.comp with its CPU reference, on random inputs and
 // shapes that are odd or not multiples of the workgroup tile; outputs are
-// poisoned with NaN first so an unwritten element fails.
+// poisoned with NaN first so an unwritten element fails. Planar, and packed where the
+// channels allow it.
 #include "gpu_test.hpp"
-#include "ops/avgpool2d.hpp"
+#include "ops/conv_common.hpp"
 #include "ops/upsample_bilinear.hpp"
 #include "reference/reference_ops.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
@@ -20,13 +22,27 @@ TEST_P(UpsampleTest, MatchesReference) {
   std::mt19937 rng(4);
   auto input = random_values(static_cast<size_t>(c.c) * c.h * c.w, rng);
   auto expected = reference::upsample_bilinear(input.data(), c.c, c.h, c.w, c.oh, c.ow);
-  DeviceArray in = upload(input), out = poisoned(expected.size());
-  run_ops([&](ops::OpContext& ctx) {
-    ops::record_upsample_bilinear(ctx, in.span(), out.span(), c.c, c.h, c.w, c.oh, c.ow);
-  });
-  EXPECT_TRUE(matches_reference(download(out), expected,
-                                "upsample " + std::to_string(c.h) + "x" + std::to_string(c.w) + " -> " +
-                                    std::to_string(c.oh) + "x" + std::to_string(c.ow)));
+  for (auto layout : {ops::ChannelLayout::Planar, ops::ChannelLayout::Packed4}) {
+    const bool packed = layout == ops::ChannelLayout::Packed4;
+    if (packed && c.c % 4 != 0) continue;
+    DeviceArray in = upload(packed ? ops::pack_channels4(input, 1, c.c, static_cast<size_t>(c.h) * c.w) : input);
+    DeviceArray out = poisoned(expected.size());
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_upsample_bilinear(ctx, in.span(), out.span(), c.c, c.h, c.w, c.oh, c.ow, layout);
+    });
+    EXPECT_TRUE(matches_reference(
+        download(out), packed ? ops::pack_channels4(expected, 1, c.c, static_cast<size_t>(c.oh) * c.ow) : expected,
+        "upsample " + std::to_string(c.h) + "x" + std::to_string(c.w) + " -> " + std::to_string(c.oh) + "x" +
+            std::to_string(c.ow) + (packed ? " packed" : " planar")));
+  }
+}
+
+TEST_F(GpuTest, UpsamplePackedNeedsWholeTexels) {
+  DeviceArray in = upload(std::vector<float>(6 * 4 * 4, 1.0f)), out = poisoned(6 * 8 * 8);
+  EXPECT_THROW(run_ops([&](ops::OpContext& ctx) {
+                 ops::record_upsample_bilinear(ctx, in.span(), out.span(), 6, 4, 4, 8, 8, ops::ChannelLayout::Packed4);
+               }),
+               Error);
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, UpsampleTest,

@@ -357,9 +357,12 @@ class DpsnetVulkan::Forward {
       ++ws_.features_reused;
       return;
     }
+    // From the planar image on, every activation is packed four channels a texel (see
+    // ops::ChannelLayout), the features too.
     const Channels& c = channels();
     const int h2 = half_size(H_), w2 = half_size(W_);
-    conv2d(arch_.firstconv[0], {.input = image(v), .output = scratch(0), .in_h = H_, .in_w = W_});
+    conv2d(arch_.firstconv[0], {.input = image(v), .output = scratch(0), .in_h = H_, .in_w = W_},
+           ChannelLayout::Planar);
     conv2d(arch_.firstconv[1], {.input = scratch(0), .output = scratch(1), .in_h = h2, .in_w = w2});
     conv2d(arch_.firstconv[2], {.input = scratch(1), .output = scratch(0), .in_h = h2, .in_w = w2});
     int cur = 0, h = h2, w = w2;
@@ -379,11 +382,11 @@ class DpsnetVulkan::Forward {
       const auto& br = arch_.branches[b];
       const int ph = h4_ / br.pool, pw = w4_ / br.pool;
       const DeviceSpan pooled = ws_.span(kPooled), branch = ws_.span(kBranch);
-      ops::record_avgpool2d(ctx_, layer4, pooled, br.conv.in, h4_, w4_, br.pool);
+      ops::record_avgpool2d(ctx_, layer4, pooled, br.conv.in, h4_, w4_, br.pool, ChannelLayout::Packed4);
       conv2d(br.conv, {.input = pooled, .output = branch, .in_h = ph, .in_w = pw});
       const size_t slot = c.layer2 + c.layer4 + br.conv.out * (branches - 1 - b);
       ops::record_upsample_bilinear(ctx_, branch, concat.sub(slot * plane4_, br.conv.out * plane4_), br.conv.out, ph,
-                                    pw, h4_, w4_);
+                                    pw, h4_, w4_, ChannelLayout::Packed4);
     }
     conv2d(arch_.lastconv0, {.input = concat, .output = scratch(0), .in_h = h4_, .in_w = w4_});
     conv2d(arch_.lastconv2, {.input = scratch(0), .output = features(v), .in_h = h4_, .in_w = w4_});
@@ -403,6 +406,7 @@ class DpsnetVulkan::Forward {
     ops::record_plane_sweep(
         ctx_, {.source = features(j + 1),
                .output = ws_.span(kVolume),
+               .layout = ChannelLayout::Packed4,
                .c_ref = 0,  // the reference half of the volume is in dres0_reference()
                .c_src = kF,
                .h = h4_,
@@ -417,7 +421,7 @@ class DpsnetVulkan::Forward {
 
   // dres0 .. classify on source view j's volume, its mean share accumulated into kCost.
   void network_3d(int j) {
-    // The volumes between dres0 and classify0 are packed four channels per texel
+    // The volumes from the warp to classify0 are packed four channels per texel
     // (cheaper input loads, see ops::ChannelLayout); classify0 writes planar for
     // classify's last, direct, conv.
     constexpr auto kPacked = ChannelLayout::Packed4, kPlanar = ChannelLayout::Planar;
@@ -433,6 +437,7 @@ class DpsnetVulkan::Forward {
                         .depth = L_,
                         .h = h4_,
                         .w = w4_,
+                        .input_layout = kPacked,
                         .output_layout = kPacked});
     conv3d(arch_.dres0[1], next, c, kPacked, kPacked);
     for (const auto& pair : arch_.dres) {
@@ -466,28 +471,23 @@ class DpsnetVulkan::Forward {
                           .in_w = w4_,
                           .residual_shared = true,
                           .output_layout = ChannelLayout::Packed4});
-      // The layers before the last keep their activations packed four channels
-      // per texel (cheaper input loads, see ops::ChannelLayout); the one before
-      // the last writes planar for the last one's direct kernel.
+      // The layers keep their activations packed four channels per texel (cheaper
+      // input loads, see ops::ChannelLayout) up to the last one's 1-channel output.
       for (size_t i = 1; i < last; ++i) {
-        conv2d(arch_.context[i], {.input = a,
-                                  .output = b,
-                                  .batch = n,
-                                  .in_h = h4_,
-                                  .in_w = w4_,
-                                  .input_layout = ChannelLayout::Packed4,
-                                  .output_layout = i + 1 < last ? ChannelLayout::Packed4 : ChannelLayout::Planar});
+        conv2d(arch_.context[i], {.input = a, .output = b, .batch = n, .in_h = h4_, .in_w = w4_});
         std::swap(a, b);
       }
       // refined_i = convs(...) + s_i, the last conv's LeakyReLU before the add.
-      conv2d(arch_.context[last], {.input = a,
-                                   .output = ws_.span(kRefined).sub(l0 * plane4_, n * plane4_),
-                                   .residual = slices,
-                                   .batch = n,
-                                   .in_h = h4_,
-                                   .in_w = w4_,
-                                   .out_batch_stride = plane4_,
-                                   .res_batch_stride = plane4_});
+      conv2d(arch_.context[last],
+             {.input = a,
+              .output = ws_.span(kRefined).sub(l0 * plane4_, n * plane4_),
+              .residual = slices,
+              .batch = n,
+              .in_h = h4_,
+              .in_w = w4_,
+              .out_batch_stride = plane4_,
+              .res_batch_stride = plane4_},
+             ChannelLayout::Packed4, ChannelLayout::Planar);
     }
   }
 
@@ -526,8 +526,12 @@ class DpsnetVulkan::Forward {
     return ws_.span(kReferenceMaps).sub(dres0_reference().count, arch_.context[0].out * plane4_);
   }
 
-  // `spec`'s conv2d with its own weights; a residual in `args` is added after the activation.
-  void conv2d(const ConvSpec& spec, const ops::Conv2dArgs& args) {
+  // `spec`'s conv2d with its own weights, by default from packed activations to packed ones;
+  // a residual in `args` (in the output's layout) is added after the activation.
+  void conv2d(const ConvSpec& spec, ops::Conv2dArgs args, ChannelLayout input_layout = ChannelLayout::Packed4,
+              ChannelLayout output_layout = ChannelLayout::Packed4) {
+    args.input_layout = input_layout;
+    args.output_layout = output_layout;
     ops::record_conv2d(
         ctx_,
         {spec.in, spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, spec.activation, has(args.residual)},
@@ -556,7 +560,12 @@ class DpsnetVulkan::Forward {
     ops::record_conv2d(
         ctx_, {kF, maps * spec.out, spec.kernel, spec.stride, spec.dilation, spec.padding, Activation::None, false},
         weights_.split(spec).reference,
-        {.input = features(0), .output = out, .in_h = h4_, .in_w = w4_, .output_layout = ChannelLayout::Packed4});
+        {.input = features(0),
+         .output = out,
+         .in_h = h4_,
+         .in_w = w4_,
+         .input_layout = ChannelLayout::Packed4,
+         .output_layout = ChannelLayout::Packed4});
   }
 
   // A layer of residual blocks through the scratch maps, from scratch(cur) and

@@ -28,14 +28,14 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
   const size_t res_stride = args.residual_shared ? 0 : args.res_batch_stride ? args.res_batch_stride : out_item;
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
+  if (shape.residual_before_activation && !shape.residual)
+    throw Error(ErrorCode::InvalidArgument, "conv2d: a residual before the activation needs a residual");
+  const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
   count_conv_work(ctx, static_cast<double>(args.batch) * out_item * shape.in_channels * shape.kernel * shape.kernel,
                   weights.layout);
   if (is_oc_lanes_layout(weights.layout)) {
     if (shape.kernel != 3 || shape.stride != 1)
       throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
-    if (shape.residual_before_activation && !shape.residual)
-      throw Error(ErrorCode::InvalidArgument, "conv2d: a residual before the activation needs a residual");
-    const int residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
     record_winograd_oc_lanes(
         ctx, {shape.in_channels, shape.out_channels, shape.dilation, shape.padding, 1, shape.activation, residual_mode},
         weights,
@@ -54,17 +54,11 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     return;
   }
   const bool winograd = weights.layout == ConvLayout::Winograd2x2;
-  if (shape.residual_before_activation && (!shape.residual || !winograd))
-    throw Error(ErrorCode::InvalidArgument,
-                "conv2d: a residual before the activation needs a residual and Winograd weights");
-  const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
   if (winograd && (shape.kernel != 3 || shape.stride != 1))
     throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
   if (weights.weights.count !=
       packed_weights_count(shape.in_channels, shape.out_channels, shape.kernel * shape.kernel, weights.layout))
     throw Error(ErrorCode::InvalidArgument, "conv2d: the packed weights do not match the shape and layout");
-  if ((packed_in || packed_out) && !winograd)
-    throw Error(ErrorCode::InvalidArgument, "conv2d: packed channel layouts need Winograd weights");
   if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "conv2d: a packed channel layout needs a multiple of 4 channels");
   if (packed_in && (in_stride % 4 != 0))
@@ -103,10 +97,12 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                                                               .OC_BLOCKS = blocks_per_invocation})
                : ctx.pipelines.get<shaders::conv2d>({.KERNEL = shape.kernel,
                                                      .ACTIVATION = static_cast<int32_t>(shape.activation),
-                                                     .HAS_RESIDUAL = shape.residual ? 1 : 0,
+                                                     .HAS_RESIDUAL = residual_mode,
                                                      .STRIDE = shape.stride,
                                                      .DILATION = shape.dilation,
-                                                     .OC_VECS = tiling.oc_vecs});
+                                                     .OC_VECS = tiling.oc_vecs,
+                                                     .PACKED_IN = packed_in ? 1 : 0,
+                                                     .PACKED_OUT = packed_out ? 1 : 0});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).

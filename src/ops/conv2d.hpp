@@ -16,7 +16,7 @@ struct Conv2dShape {
   Activation activation = Activation::None;
   bool residual = false;
   // With `residual`: add it before the activation, y = act(conv(x) * scale + shift + residual),
-  // as the other part of a conv whose input channels were split. Winograd layout only.
+  // as the other part of a conv whose input channels were split.
   bool residual_before_activation = false;
 };
 
@@ -31,7 +31,7 @@ struct Conv2dArgs {
   // Every batch item adds the same residual (one item's worth); res_batch_stride is ignored.
   bool residual_shared = false;
   // Layouts of the input and of the output (the residual has the output's); Packed4 needs
-  // Winograd weights and channel counts that are multiples of 4.
+  // channel counts that are multiples of 4.
   ChannelLayout input_layout = ChannelLayout::Planar, output_layout = ChannelLayout::Planar;
   // Test hook: at most this many batch items per dispatch (0 = as many as fit a binding).
   int max_batch_per_dispatch = 0;

@@ -93,11 +93,16 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
 // DPSNet conv, in 0.61-0.93x its time at 512-bit lanes (bench/README.md, "Issue 22, F(4x4) as
 // the CPU default"). Each of its pipelines costs lavapipe about 1 s to create in every
 // process; F(2x2) stays a measured variant (vkdps-bench --variants), tested with the others.
+//
+// On CPU devices, convs whose input channels are no multiple of 4 (DPSNet's context layer 0's
+// per-label part, 1 channel) run direct: they cannot take the packed input the network's other
+// convs read, and a planar input in the oc-lanes kernel is a pipeline of its own, about 1 s of
+// lavapipe's time in every process for a conv that does 1/33 of that layer's work.
 ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target) {
-  (void)in_channels;
   (void)dilation;
   if (kernel != 3 || stride != 1 || out_channels <= 4) return ConvLayout::Direct;
-  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Winograd2x2;
+  if (target == ConvTarget::CpuLanes) return in_channels % 4 == 0 ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Direct;
+  return ConvLayout::Winograd2x2;
 }
 
 ConvTarget conv_target(const vk::Device& device) {

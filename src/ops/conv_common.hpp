@@ -40,13 +40,6 @@ int winograd_tile(ConvLayout layout);
 // The layouts of the kernel with lanes over output channels (ops/winograd_oc_lanes.hpp).
 bool is_oc_lanes_layout(ConvLayout layout);
 
-// How a conv's input or output activations are laid out: Planar [n][c][h][w], or Packed4
-// [n][c / 4][h][w][4 channels] (c a multiple of 4), which the Winograd kernels read four
-// channels per float4 texel (4x fewer input gathers, and one accumulator update per four
-// channels; bench/README.md has the planar and packed timings). Both hold the same number of
-// floats.
-enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
-
 // Host copy of `items` x channels x plane floats from Planar to Packed4 (channels a multiple of 4).
 std::vector<float> pack_channels4(const std::vector<float>& planar, int items, int channels, size_t plane);
 

@@ -33,6 +33,13 @@ struct ConvWork {
   double algorithm_macs = 0;
 };
 
+// How an op's activations are laid out: Planar [n][c][h][w], or Packed4
+// [n][c / 4][h][w][4 channels] (c a multiple of 4), which the conv kernels read four channels
+// per float4 texel (4x fewer input gathers, and one accumulator update per four channels;
+// bench/README.md has the planar and packed timings). Both hold the same number of floats;
+// shaders/channel_layout.glsl indexes both.
+enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
+
 struct OpContext {
   const vk::Device& device;
   vk::PipelineCache& pipelines;

@@ -24,6 +24,10 @@ PlaneSweepGeometry plane_sweep_geometry(const std::array<double, 9>& K_ref, cons
 }
 
 void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
+  const bool packed = args.layout == ChannelLayout::Packed4;
+  if (packed && (args.c_ref % 4 != 0 || args.c_src % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "plane sweep: a packed layout needs multiples of 4 channels, got " +
+                                                std::to_string(args.c_ref) + " + " + std::to_string(args.c_src));
   const size_t plane = static_cast<size_t>(args.h) * args.w;
   const size_t label_size = (args.c_ref + args.c_src) * plane;
   const size_t limit = max_binding_elements(ctx.device);
@@ -59,7 +63,8 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
                                                .labels = args.labels,
                                                .first_label = l0,
                                                .out_label_first = l0,
-                                               .min_depth = args.min_depth};
+                                               .min_depth = args.min_depth,
+                                               .packed = packed ? 1 : 0};
     const vk::BufferBinding bindings[] = {ref.binding, src.binding, out.binding};
     ctx.recorder.dispatch(pipeline, bindings, pc, args.w, args.h, static_cast<uint32_t>(count));
   }

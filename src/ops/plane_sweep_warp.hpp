@@ -24,6 +24,9 @@ struct PlaneSweepArgs {
   DeviceSpan reference;  // c_ref x h x w (unused when c_ref = 0)
   DeviceSpan source;     // c_src x h x w
   DeviceSpan output;     // labels x (c_ref + c_src) x h x w, label-major
+  // The layout of the features and of each label of the output (Packed4: c_ref and c_src
+  // multiples of 4).
+  ChannelLayout layout = ChannelLayout::Planar;
   int c_ref = 0, c_src = 0, h = 0, w = 0;
   int labels = 0;
   float min_depth = kDefaultMinDepth;
