@@ -132,7 +132,7 @@ struct PyDepthResult {
   py::array_t<float> depth, confidence;
   py::object initial_depth = py::none();
   py::object normals = py::none();
-  double seconds = 0;
+  double seconds = 0, pipeline_seconds = 0;
   uint64_t peak_device_bytes = 0;
   int features_reused = 0;
   py::dict stage_seconds;
@@ -217,6 +217,7 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     out.normals = n.reshape({3, result.depth.height, result.depth.width});
   }
   out.seconds = result.seconds;
+  out.pipeline_seconds = result.pipeline_seconds;
   out.peak_device_bytes = result.peak_device_bytes;
   out.features_reused = result.features_reused;
   for (const auto& [stage, seconds] : result.stage_seconds) out.stage_seconds[py::str(stage)] = seconds;
@@ -308,6 +309,8 @@ PYBIND11_MODULE(_vkdps, m) {
       .def_readonly("normals", &PyDepthResult::normals,
                     "PatchMatch: float32 (3, H, W) unit normals in the camera frame, facing it; else None")
       .def_readonly("seconds", &PyDepthResult::seconds)
+      .def_readonly("pipeline_seconds", &PyDepthResult::pipeline_seconds,
+                    "seconds spent creating pipelines while the forward ran (0 after warm_up of its size)")
       .def_readonly("peak_device_bytes", &PyDepthResult::peak_device_bytes)
       .def_readonly("features_reused", &PyDepthResult::features_reused)
       .def_readonly("stage_seconds", &PyDepthResult::stage_seconds,
@@ -336,7 +339,15 @@ PYBIND11_MODULE(_vkdps, m) {
             e.check_fits(width, height, labels, sources);
           },
           py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
-          "Raises vkdps.Error (LimitExceeded) when a request of this size could not run on the device");
+          "Raises vkdps.Error (LimitExceeded) when a request of this size could not run on the device")
+      .def(
+          "warm_up",
+          [](vkdps::DepthEstimator& e, int width, int height, int labels, int sources) {
+            py::gil_scoped_release released;
+            e.warm_up(width, height, labels, sources);
+          },
+          py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
+          "Runs one forward of this size on blank views, so that the first real one runs at the steady speed");
 
   py::class_<vkdps::io::SceneView>(m, "SceneView", "One view of a scene")
       .def_readonly("name", &vkdps::io::SceneView::name)

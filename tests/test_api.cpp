@@ -23,8 +23,10 @@ struct Views {
   DepthRequest request;
 };
 
-Views make_views(double shift) {
+Views make_views(double shift, int w = 128, int h = 128) {
   Views v;
+  v.w = w;
+  v.h = h;
   v.ref.resize(v.w * v.h * 3);
   v.src.resize(v.w * v.h * 3);
   for (int y = 0; y < v.h; ++y)
@@ -89,6 +91,32 @@ TEST_F(ApiTest, TwoThreadsShareContextAndWeights) {
     EXPECT_EQ(got_b[i], want_b) << "thread 2, run " << i;
   }
   EXPECT_EQ(context->validation_message_count(), 0u);
+}
+
+// warm_up() leaves the first forward of its size no pipeline to create, where the first
+// forward on a fresh context creates them; the result is the same.
+TEST_F(ApiTest, WarmUpLeavesTheFirstForwardNoPipelineToCreate) {
+  Views v = make_views(5.0);
+  DepthEstimator cold(std::make_shared<Context>(), Weights::load(path_));
+  const DepthResult want = cold.run(v.request);
+  EXPECT_GT(want.pipeline_seconds, 0.0);
+  EXPECT_EQ(cold.run(v.request).pipeline_seconds, 0.0);
+  for (bool dpsnet : {true, false}) {
+    auto context = std::make_shared<Context>();
+    DepthEstimator warm = dpsnet ? DepthEstimator(context, Weights::load(path_)) : DepthEstimator::classic(context);
+    warm.warm_up(v.w, v.h, v.request.labels, 1);
+    const DepthResult got = warm.run(v.request);
+    EXPECT_EQ(got.pipeline_seconds, 0.0) << warm.method();
+    if (dpsnet) {
+      EXPECT_EQ(got.depth.values, want.depth.values);
+    }
+    // On lavapipe no pipeline depends on the size (vk/buffer.hpp says what its variants do).
+    if (context->device().type == "cpu") {
+      EXPECT_EQ(warm.run(make_views(5.0, 160, 144).request).pipeline_seconds, 0.0) << warm.method();
+    }
+    EXPECT_THROW(warm.warm_up(0, v.h, v.request.labels, 1), Error);
+    EXPECT_EQ(context->validation_message_count(), 0u);
+  }
 }
 
 TEST_F(ApiTest, SubmitThenWaitEqualsRun) {

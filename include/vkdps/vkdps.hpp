@@ -195,6 +195,10 @@ struct DepthResult {
   // 0 where the depth is invalid.
   DepthMap normals;
   double seconds = 0;  // wall time of run()
+  // Seconds the driver spent creating pipelines (compiling shaders) while this forward ran,
+  // summed over the context's compile threads: what the first forward of a kind carries, and
+  // nothing after DepthEstimator::warm_up().
+  double pipeline_seconds = 0;
   uint64_t peak_device_bytes = 0;
   int features_reused = 0;  // DPSNet: images whose features came from the cache (Image::feature_id)
   // DPSNet via run() with a progress callback: device seconds per stage
@@ -252,6 +256,11 @@ class DepthEstimator {
   // is allocated, or a binding); allocates nothing. For checking a batch of
   // views before decoding any of their images.
   void check_fits(int width, int height, int labels, int source_views) const;
+  // Runs one forward of this size on blank views and discards it, so that the pipelines and
+  // buffers it needs exist before the first real request, which then runs at the steady
+  // speed (on lavapipe it would otherwise carry about 1 s of shader compilation). For
+  // applications that start the estimator ahead of their first frame. Throws as check_fits().
+  void warm_up(int width, int height, int labels, int source_views);
   // "dpsnet", "classic" or "patchmatch".
   const char* method() const;
 

@@ -51,6 +51,7 @@ class DepthResult:
     initial_depth: Optional[npt.NDArray[np.float32]]
     normals: Optional[npt.NDArray[np.float32]]  # PatchMatch: (3, H, W)
     seconds: float
+    pipeline_seconds: float
     peak_device_bytes: int
     features_reused: int
     stage_seconds: dict[str, float]
@@ -71,6 +72,7 @@ class DepthEstimator:
         feature_ids: Optional[Sequence[int]] = None,
     ) -> DepthResult: ...
     def check_fits(self, width: int, height: int, labels: int = 64, sources: int = 1) -> None: ...
+    def warm_up(self, width: int, height: int, labels: int = 64, sources: int = 1) -> None: ...
 
 class SceneView:
     name: str

@@ -3,6 +3,7 @@
 // classical plane sweep.
 #include "vkdps/vkdps.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <map>
@@ -181,6 +182,9 @@ struct DepthEstimator::Impl {
   int width = 0, height = 0;
   bool initial_depth = false, in_flight = false;
   std::chrono::steady_clock::time_point start;
+  double pipeline_seconds_before = 0;  // the context's pipeline creation seconds at begin()
+
+  double pipeline_seconds() const { return context->gpu_->pipelines().creation_seconds(); }
 
   void check_dpsnet(const char* what) const {
     if (!dpsnet) throw Error(ErrorCode::InvalidArgument, std::string(what) + " is available for DPSNet only");
@@ -192,6 +196,7 @@ struct DepthEstimator::Impl {
     height = request.reference.image.height;
     initial_depth = request.initial_depth;
     start = std::chrono::steady_clock::now();
+    pipeline_seconds_before = pipeline_seconds();
     in_flight = true;
   }
   DepthResult run(const DepthRequest& request, const ProgressCallback& progress);
@@ -231,6 +236,7 @@ struct DepthEstimator::Impl {
     result.features_reused = out.features_reused;
     for (const auto& stage : out.stage_seconds) result.stage_seconds.emplace_back(stage.stage, stage.seconds);
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.pipeline_seconds = pipeline_seconds() - pipeline_seconds_before;
     return result;
   }
 };
@@ -297,6 +303,27 @@ void DepthEstimator::check_fits(int width, int height, int labels, int source_vi
   });
 }
 
+void DepthEstimator::warm_up(int width, int height, int labels, int source_views) {
+  check_fits(width, height, labels, source_views);
+  host_memory_guard([&] {
+    // Grey views from cameras a sideways step apart: every request of a size binds the same
+    // pipelines, whatever its pixels and poses.
+    const std::vector<uint8_t> grey(static_cast<size_t>(width) * height * 3, 128);
+    const double f = std::max(width, height);
+    DepthRequest request;
+    request.reference = {.image = {.width = width, .height = height, .pixels = grey.data()},
+                         .camera = {.K = {f, 0, width / 2.0, 0, f, height / 2.0, 0, 0, 1},
+                                    .world_to_camera = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}}};
+    request.labels = labels;
+    for (int s = 0; s < source_views; ++s) {
+      View source = request.reference;
+      source.camera.world_to_camera[3] = -0.1 * (s + 1);
+      request.sources.push_back(source);
+    }
+    impl_->run(request, {});
+  });
+}
+
 const char* DepthEstimator::method() const {
   return impl_->dpsnet ? "dpsnet" : impl_->patchmatch ? "patchmatch" : "classic";
 }
@@ -326,6 +353,7 @@ DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const Progres
     throw Error(ErrorCode::InvalidArgument, std::string("the ") + (patchmatch ? "patchmatch" : "classic") +
                                                 " method reads and writes host memory only");
   const auto host_start = std::chrono::steady_clock::now();
+  const double pipeline_seconds_start = pipeline_seconds();
   const int w = request.reference.image.width, h = request.reference.image.height;
   DepthResult result;
   if (patchmatch) {
@@ -354,6 +382,7 @@ DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const Progres
     result.peak_device_bytes = out.peak_device_bytes;
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - host_start).count();
+  result.pipeline_seconds = pipeline_seconds() - pipeline_seconds_start;
   return result;
 }
 
