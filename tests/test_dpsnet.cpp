@@ -59,9 +59,13 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
   return s;
 }
 
-TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
+// With the kernels the device gets, and with the GPUs' kernels (pixel lanes, Winograd F(2x2))
+// whatever the device, so that lavapipe checks both.
+class VulkanForwardTest : public GpuTest, public ::testing::WithParamInterface<std::optional<ops::ConvTarget>> {};
+
+TEST_P(VulkanForwardTest, MatchesCpuReference) {
   WeightsFile weights = net::random_dpsnet_weights(42);
-  net::DeviceWeights device_weights(gpu(), weights);
+  net::DeviceWeights device_weights(gpu(), weights, GetParam());
   net::DpsnetVulkan vulkan(gpu(), device_weights);
   Scene scene = make_scene(130, 150, 2, 10, 3);
   net::DpsnetOptions options;
@@ -88,6 +92,10 @@ TEST_F(GpuTest, VulkanForwardMatchesCpuReference) {
   auto [lo, hi] = std::minmax_element(want.depth.begin(), want.depth.end());
   EXPECT_GT(*hi / *lo, 1.2) << "random weights gave a nearly constant depth map";
 }
+
+INSTANTIATE_TEST_SUITE_P(Kernels, VulkanForwardTest,
+                         ::testing::Values(std::optional<ops::ConvTarget>{}, ops::ConvTarget::Gpu),
+                         [](const auto& info) { return info.param ? "gpu_kernels" : "device_kernels"; });
 
 // The parity measures cannot be fooled by NaN, infinity, a size mismatch or a
 // non-positive expected depth: each gives +infinity, which fails every bound.

@@ -37,7 +37,7 @@ std::vector<float> reference_depth_sums(const std::vector<float>& w, int out, in
 
 }  // namespace
 
-DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
+DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, std::optional<ops::ConvTarget> target_override) {
   validate_dpsnet_weights(file, "weights");
   const auto& arch = dpsnet_architecture();
   // Each packed array starts at a multiple of the binding alignments (and of 16
@@ -76,7 +76,7 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file) {
   };
   // Each conv is packed for the kernel the recorders will run it with on this device (Winograd
   // for 3x3 stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
-  const ops::ConvTarget target = ops::conv_target(gpu.device());
+  const ops::ConvTarget target = target_override.value_or(ops::conv_target(gpu.device()));
   auto layout_2d = [target](int in, int out, const ConvSpec& spec) {
     return ops::conv2d_layout(in, out, spec.kernel, spec.stride, spec.dilation, target);
   };

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <map>
+#include <optional>
 #include <string>
 
 #include "net/dpsnet_architecture.hpp"
@@ -29,8 +30,10 @@ struct SplitConv {
 
 class DeviceWeights {
  public:
-  // Validates `file` against DPSNet's schema first; throws InvalidInput on mismatch.
-  DeviceWeights(GpuContext& gpu, const WeightsFile& file);
+  // Validates `file` against DPSNet's schema first; throws InvalidInput on mismatch. Each
+  // conv is packed for the kernels of `target`, by default the device's (ops::conv_target);
+  // the network tests run the GPU kernels on lavapipe with it.
+  DeviceWeights(GpuContext& gpu, const WeightsFile& file, std::optional<ops::ConvTarget> target = {});
 
   // Any conv but the two split ones.
   const ops::ConvWeights& conv(const ConvSpec& spec) const;
