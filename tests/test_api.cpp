@@ -114,7 +114,14 @@ TEST_F(ApiTest, WarmUpLeavesTheFirstForwardNoPipelineToCreate) {
     if (context->device().type == "cpu") {
       EXPECT_EQ(warm.run(make_views(5.0, 160, 144).request).pipeline_seconds, 0.0) << warm.method();
     }
-    EXPECT_THROW(warm.warm_up(0, v.h, v.request.labels, 1), Error);
+    try {
+      warm.warm_up(0, v.h, v.request.labels, 1);
+      ADD_FAILURE() << "warm_up of a 0-wide view was accepted";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::InvalidArgument);
+      EXPECT_NE(std::string(e.what()).find("warm_up"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("0x128"), std::string::npos) << e.what();
+    }
     EXPECT_EQ(context->validation_message_count(), 0u);
   }
 }

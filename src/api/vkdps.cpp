@@ -288,10 +288,23 @@ DepthEstimator::~DepthEstimator() = default;
 DepthEstimator::DepthEstimator(DepthEstimator&&) noexcept = default;
 DepthEstimator& DepthEstimator::operator=(DepthEstimator&&) noexcept = default;
 
+namespace {
+
+// The arguments of check_fits() and warm_up(), checked for the one named `what`.
+void check_request_size(const char* what, int width, int height, int labels, int source_views) {
+  if (width <= 0 || height <= 0 || labels < 2 || source_views < 1)
+    throw Error(ErrorCode::InvalidArgument, std::string(what) +
+                                                ": expected a positive size, 2 or more labels and a "
+                                                "source view, got " +
+                                                std::to_string(width) + "x" + std::to_string(height) + ", " +
+                                                std::to_string(labels) + " labels, " + std::to_string(source_views) +
+                                                " source views");
+}
+
+}  // namespace
+
 void DepthEstimator::check_fits(int width, int height, int labels, int source_views) const {
-  if (width <= 0 || height <= 0 || labels < 2 || source_views < 1) {
-    throw Error(ErrorCode::InvalidArgument, "check_fits: expected a positive size, 2 or more labels and a source view");
-  }
+  check_request_size("check_fits", width, height, labels, source_views);
   host_memory_guard([&] {
     if (impl_->dpsnet) {
       impl_->dpsnet->check_fits(height, width, labels, source_views, false);
@@ -304,6 +317,7 @@ void DepthEstimator::check_fits(int width, int height, int labels, int source_vi
 }
 
 void DepthEstimator::warm_up(int width, int height, int labels, int source_views) {
+  check_request_size("warm_up", width, height, labels, source_views);
   check_fits(width, height, labels, source_views);
   host_memory_guard([&] {
     // Grey views from cameras a sideways step apart: every request of a size binds the same
