@@ -186,6 +186,16 @@ struct DepthEstimator::Impl {
 
   double pipeline_seconds() const { return context->gpu_->pipelines().creation_seconds(); }
 
+  // Throws LimitExceeded when a request of this size could not run (DepthEstimator::check_fits).
+  void check_fits(int width, int height, int labels, int source_views) const {
+    if (dpsnet) {
+      dpsnet->check_fits(height, width, labels, source_views, false);
+    } else if (patchmatch) {
+      patchmatch->check_fits(height, width, source_views);
+    } else {
+      classic->check_fits(height, width);
+    }
+  }
   void check_dpsnet(const char* what) const {
     if (!dpsnet) throw Error(ErrorCode::InvalidArgument, std::string(what) + " is available for DPSNet only");
   }
@@ -305,21 +315,13 @@ void check_request_size(const char* what, int width, int height, int labels, int
 
 void DepthEstimator::check_fits(int width, int height, int labels, int source_views) const {
   check_request_size("check_fits", width, height, labels, source_views);
-  host_memory_guard([&] {
-    if (impl_->dpsnet) {
-      impl_->dpsnet->check_fits(height, width, labels, source_views, false);
-    } else if (impl_->patchmatch) {
-      impl_->patchmatch->check_fits(height, width, source_views);
-    } else {
-      impl_->classic->check_fits(height, width);
-    }
-  });
+  host_memory_guard([&] { impl_->check_fits(width, height, labels, source_views); });
 }
 
 void DepthEstimator::warm_up(int width, int height, int labels, int source_views) {
   check_request_size("warm_up", width, height, labels, source_views);
-  check_fits(width, height, labels, source_views);
   host_memory_guard([&] {
+    impl_->check_fits(width, height, labels, source_views);
     // Grey views from cameras a sideways step apart: every request of a size binds the same
     // pipelines, whatever its pixels and poses.
     const std::vector<uint8_t> grey(static_cast<size_t>(width) * height * 3, 128);
