@@ -7,8 +7,8 @@
 // over output channels, for CPU devices (lavapipe), where at 16 lanes F(2x2) runs 1.5-2.6x and
 // F(4x4) 1.6-2.2x (the context convs) faster than the pixel-lane kernels (conv2d_winograd.comp,
 // conv3d_winograd.comp; bench/README.md, "Issue 22" and "Issue 22, F(4x4)"). CPU devices use
-// F(4x4) (ops::conv2d_layout says why). 2D (DEPTH_TAPS 1: each item a map) or
-// 3x3x3 (DEPTH_TAPS 3: Winograd over h and w, a direct sum over the depth taps, padding 1 along
+// F(4x4) (ops::conv2d_layout says why). 2D (depth_taps 1: each item a map) or
+// 3x3x3 (depth_taps 3: Winograd over h and w, a direct sum over the depth taps, padding 1 along
 // the items), with the epilogue fused: y = act(conv * scale + shift), a residual added before
 // the activation (has_residual 2) or after it (1). has_residual 3 (3x3x3 only) adds one of
 // three label-independent maps before the activation, the reference-feature part of DPSNet's
@@ -35,19 +35,19 @@
 // WinogradOcLanes4x4), the epilogue as conv_common's [oc_block][scale 8][shift 8].
 layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
-// Specialization constants shape the inner loop; the epilogue's choices (activation,
-// residual, output layout) and the dilation are push constants, so that one pipeline serves
-// every conv of a network with the same loop: lavapipe takes about 1 s of NIR passes per F(4x4)
-// pipeline in every process, and 6-10 s of LLVM the first time (then kept in Mesa's disk cache).
+// Specialization constants shape the inner loop; the depth taps (2D or 3x3x3), the epilogue's
+// choices (activation, residual, output layout) and the dilation are push constants, so that
+// one pipeline serves every conv of a network, 2D and 3D: lavapipe takes about 0.7 s of NIR
+// passes per F(4x4) pipeline in every process, and 6-10 s of LLVM the first time (then kept in
+// Mesa's disk cache).
 layout(constant_id = 0) const int SUBGROUP = 8;
-layout(constant_id = 1) const int DEPTH_TAPS = 1;
-layout(constant_id = 2) const int PACKED_IN = 1;
+layout(constant_id = 1) const int PACKED_IN = 1;
 // Blocks of SUBGROUP output channels per lane: 2 feeds each broadcast input value to two
 // multiply-adds (bench/README.md has the measurements).
-layout(constant_id = 3) const int OC_BLOCKS = 2;
+layout(constant_id = 2) const int OC_BLOCKS = 2;
 // Outputs per tile side: F(2x2, 3x3) or F(4x4, 3x3). F(4x4) does 36 multiply-adds per 16
 // outputs where F(2x2) does 16 per 4 (4x and 2.25x fewer than direct convolution).
-layout(constant_id = 4) const int TILE = 2;
+layout(constant_id = 3) const int TILE = 2;
 const int N = TILE + 2;  // input tile side
 const int POINTS = N * N;
 
@@ -62,8 +62,9 @@ layout(push_constant) uniform Params {
   int in_c, in_h, in_w, out_c, out_h, out_w, pad;
   int in_item_stride, out_item_stride, res_item_stride;  // in texels of x, floats of y and r
   int tiles_x, tiles, oc_pad;
-  // Output item o (of this dispatch) reads input item o + in_item_shift + tap - DEPTH_TAPS / 2
+  // Output item o (of this dispatch) reads input item o + in_item_shift + tap - depth_taps / 2
   // when that lies in [0, in_items).
+  int depth_taps;  // 1 (2D) or 3 (3x3x3)
   int in_item_shift, in_items;
   int first_item, items;  // this dispatch's first output item among all, and their number (label maps)
   int activation;    // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
@@ -134,9 +135,11 @@ void main() {
       [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) acc[q][s][b] = 0.0;
 
   const int in_texels = (p.in_c + 3) / 4;
-  [[unroll]] for (int tap = 0; tap < DEPTH_TAPS; ++tap) {
-    const int item = o + p.in_item_shift + tap - DEPTH_TAPS / 2;
-    if (item < 0 || item >= p.in_items) continue;
+  // The depth taps whose input item lies in [0, in_items).
+  const int first_input = o + p.in_item_shift - p.depth_taps / 2;
+  const int tap_end = min(p.depth_taps, p.in_items - first_input);
+  for (int tap = max(0, -first_input); tap < tap_end; ++tap) {
+    const int item = first_input + tap;
     const int item_base = p.in_base + item * p.in_item_stride;
     const int urow = p.u_base + tap * in_texels * p.oc_pad + ocs[0];
     for (int c4 = 0; c4 < in_texels; ++c4) {
@@ -154,7 +157,7 @@ void main() {
       }
       [[unroll]] for (int q = 0; q < POINTS; ++q)
         [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
-          w[q][b] = texelFetch(u, urow + c4 * p.oc_pad + q * DEPTH_TAPS * in_texels * p.oc_pad + b * SUBGROUP);
+          w[q][b] = texelFetch(u, urow + c4 * p.oc_pad + q * p.depth_taps * in_texels * p.oc_pad + b * SUBGROUP);
       [[unroll]] for (int j = 0; j < N; ++j)
         [[unroll]] for (int k = 0; k < N; ++k) {
           if (!inside[j][k]) d[j][k] = vec4(0.0);

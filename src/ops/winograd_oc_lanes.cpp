@@ -49,7 +49,6 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   const int oc_pad = winograd_oc_lanes_padded_channels(shape.out_channels);
   const int oc_blocks = (oc_pad / static_cast<int>(subgroup)) % 2 == 0 ? 2 : 1;
   const auto& pipeline = ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
-                                                                        .DEPTH_TAPS = shape.depth_taps,
                                                                         .PACKED_IN = args.packed_in ? 1 : 0,
                                                                         .OC_BLOCKS = oc_blocks,
                                                                         .TILE = tile});
@@ -112,6 +111,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                                     .tiles_x = tiles_x,
                                                     .tiles = tiles,
                                                     .oc_pad = oc_pad,
+                                                    .depth_taps = shape.depth_taps,
                                                     .in_item_shift = o0 - i0,
                                                     .in_items = i1 - i0,
                                                     .first_item = o0,
