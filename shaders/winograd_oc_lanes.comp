@@ -18,13 +18,16 @@
 // A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S output tiles of TILE x TILE for
 // S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane
 // fetches the N x N input patch (N = TILE + 2) of its own tile and transforms it
-// (V = B^T x B): the transform is done once per tile, not once per lane. Each lane also fetches
-// the transformed weights of its own output channel for the N^2 Winograd points (a float4 of 4
-// input channels each); all fetches come before the arithmetic (lavapipe's texelFetch is a
-// call, around which every live vector register is spilled). Then for each point q and tile
-// t, subgroupShuffle with a constant lane (one permute) broadcasts tile t's V_q to every lane,
-// which multiply-accumulates it with its weights: N^2 x S x OC_BLOCKS accumulators per lane,
-// transformed back (A^T M A) in the epilogue.
+// (V = B^T x B): the transform is done once per tile, not once per lane. Then for each point q
+// the lane fetches the transformed weights of its own output channels (a float4 of 4 input
+// channels per block), and for each tile t, subgroupShuffle with a constant lane (one permute)
+// broadcasts tile t's V_q to every lane, which multiply-accumulates it with those weights:
+// N^2 x S x OC_BLOCKS accumulators per lane, transformed back (A^T M A) in the epilogue. The
+// accumulators (1152 vectors at F(4x4), 16 lanes) live in memory whatever the loop order, so
+// lavapipe's texelFetch, a call around which live vector registers are spilled, costs little
+// inside the loop: fetching each point's weights next to its multiplies ran the convs 15-21%
+// faster than fetching all 36 points' weights first (bench/README.md, "Issue 22, weights per
+// point"; why is not measured: these machines expose no performance counters).
 //
 // Tiles lie in a d-strided pattern for dilation d (as in conv2d_winograd.comp): tile column c
 // starts at x0 = (c / d) * TILE d + c % d, tile row r at y0 = (r / d) * TILE d + r % d, tile t
@@ -143,7 +146,7 @@ void main() {
     const int item_base = p.in_base + item * p.in_item_stride;
     const int urow = p.u_base + tap * in_texels * p.oc_pad + ocs[0];
     for (int c4 = 0; c4 < in_texels; ++c4) {
-      vec4 d[6][6], w[36][OC_BLOCKS];
+      vec4 d[6][6];
       if (PACKED_IN != 0) {
         const int base = item_base + c4 * plane;
         [[unroll]] for (int j = 0; j < N; ++j)
@@ -155,9 +158,6 @@ void main() {
             [[unroll]] for (int k = 0; k < N; ++k) d[j][k][ch] = texelFetch(x, base + pix[j][k]).r;
         }
       }
-      [[unroll]] for (int q = 0; q < POINTS; ++q)
-        [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
-          w[q][b] = texelFetch(u, urow + c4 * p.oc_pad + q * p.depth_taps * in_texels * p.oc_pad + b * SUBGROUP);
       [[unroll]] for (int j = 0; j < N; ++j)
         [[unroll]] for (int k = 0; k < N; ++k) {
           if (!inside[j][k]) d[j][k] = vec4(0.0);
@@ -180,13 +180,16 @@ void main() {
         input_transform(l);
         [[unroll]] for (int k = 0; k < N; ++k) v[j * N + k] = l[k];
       }
-      [[unroll]] for (int q = 0; q < POINTS; ++q)
+      [[unroll]] for (int q = 0; q < POINTS; ++q) {
+        vec4 w[OC_BLOCKS];
+        [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
+          w[b] = texelFetch(u, urow + c4 * p.oc_pad + q * p.depth_taps * in_texels * p.oc_pad + b * SUBGROUP);
         [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
           const vec4 vs = subgroupShuffle(v[q], s);
           [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
-            acc[q][s][b] =
-                fma(vs.w, w[q][b].w, fma(vs.z, w[q][b].z, fma(vs.y, w[q][b].y, fma(vs.x, w[q][b].x, acc[q][s][b]))));
+            acc[q][s][b] = fma(vs.w, w[b].w, fma(vs.z, w[b].z, fma(vs.y, w[b].y, fma(vs.x, w[b].x, acc[q][s][b]))));
         }
+      }
     }
   }
 
