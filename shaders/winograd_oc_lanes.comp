@@ -202,6 +202,7 @@ void main() {
   const int out_n = p.out_base + o * p.out_item_stride;
   const int label = p.first_item + o;
   const int map = label == 0 ? 1 : label == p.items - 1 ? 2 : 0;
+  const bool reads_residual = p.has_residual != 0;  // else texel 0 of whatever r is bound to
   const int res_n = p.res_base + (p.has_residual == 3 ? map * p.res_item_stride : o * p.res_item_stride);
   [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
     const int ts = t0 + s;
@@ -228,10 +229,15 @@ void main() {
         if (ox >= p.out_w) break;
         const int at = out_index(oc, oy, ox);
         float value = l[rx] * scale + shift;
-        if (p.has_residual >= 2) value += texelFetch(r, res_n + at).r;
+        // One fetch whatever the mode: lavapipe runs both sides of a branch, so a texelFetch
+        // under an if is a call for every output anyway (about 10 ms of context1's 105: with
+        // none, 92); one call makes less code to compile than two (context1's first dispatch,
+        // pipeline creation included, 0.62-0.65 s against 0.69-0.71).
+        const float residual = texelFetch(r, reads_residual ? res_n + at : 0).r;
+        if (p.has_residual >= 2) value += residual;
         if (p.activation == 1) value = relu(value);
         if (p.activation == 2) value = leaky_relu(value);
-        if (p.has_residual == 1) value += texelFetch(r, res_n + at).r;
+        if (p.has_residual == 1) value += residual;
         y[out_n + at] = flush_denormal(value);
       }
     }
