@@ -184,7 +184,9 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   reference::Epilogue e;
   e.activation = reference::Activation::ReLU;
   c.expected = reference::conv3d(input.data(), depth, in_c, h, w, weights.data(), out_c, e);
-  if (packed_layout) c.expected = ops::pack_channels4(c.expected, depth, out_c, plane);
+  // A packed case packs its output too where it can (as the network does): classify's 1 channel stays planar.
+  const bool packed_out = packed_layout && out_c % 4 == 0;
+  if (packed_out) c.expected = ops::pack_channels4(c.expected, depth, out_c, plane);
   c.name = name;
   c.shape = std::to_string(depth) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
             " -> " + std::to_string(out_c);
@@ -192,7 +194,8 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
   c.record = [=](ops::OpContext& ctx) {
     ops::Conv3dArgs args{in->span(), out->span(), {}, depth, h, w};
-    if (packed_layout) args.input_layout = args.output_layout = ops::ChannelLayout::Packed4;
+    if (packed_layout) args.input_layout = ops::ChannelLayout::Packed4;
+    if (packed_out) args.output_layout = ops::ChannelLayout::Packed4;
     ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), layout}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
@@ -555,7 +558,7 @@ int main(int argc, char** argv) {
           conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32, true),
           conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
           conv3d("conv3d dres planar", L, 32, H4, W4, 32),
-          conv3d("conv3d classify 32->1", L, 32, H4, W4, 1),
+          conv3d("conv3d classify 32->1", L, 32, H4, W4, 1, true),
           {[&](Layout) { return warp_case(gpu, L, 32, H4, W4, rng); }},
           {[&](Layout) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
           {[&](Layout) { return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8); }},

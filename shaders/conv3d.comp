@@ -20,10 +20,14 @@ layout(constant_id = 2) const int OC_VECS = 2;
 
 // Constants the host reads from the generated header and never sets (the shader's
 // geometry, stated here once): specialization constants only so that they have names.
-layout(constant_id = 3) const int PX = 16;  // output pixels of a row per invocation
+// 1: the input packed [label][c / 4][h][w][4] (RGBA32F, one fetch brings four input
+// channels, ops::ChannelLayout::Packed4), 0: planar [label][c][h][w] (R32F).
+layout(constant_id = 3) const int PACKED_IN = 0;
+layout(constant_id = 4) const int PX = 16;  // output pixels of a row per invocation
 const int SPAN = PX + 2;
+const int CHANNELS_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F
+layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
 layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
@@ -66,23 +70,26 @@ void main() {
   for (int kd = 0; kd < 3; ++kd) {
     int id = od - 1 + kd;
     if (id < 0 || id >= p.depth) continue;  // the same for the whole workgroup
-    int in_plane = p.in_base + (id - p.in_label_first) * p.in_c * plane;
-    int widx = wblock + kd * 9 * 2;
-    for (int ic = 0; ic < p.in_c; ++ic, in_plane += plane, widx += 27 * 2) {
+    // Per step, CHANNELS_PER_TEXEL input channels: one texel of each input column.
+    int in_plane = p.in_base + (id - p.in_label_first) * (p.in_c / CHANNELS_PER_TEXEL) * plane;
+    for (int ic0 = 0; ic0 < p.in_c; ic0 += CHANNELS_PER_TEXEL, in_plane += plane) {
       [[unroll]] for (int ky = 0; ky < 3; ++ky) {
         int iy = oy - 1 + ky;
         bool row_in = iy >= 0 && iy < p.h;
         int row = in_plane + clamp(iy, 0, p.h - 1) * p.w;
-        float v[SPAN];
+        vec4 v[SPAN];
         [[unroll]] for (int j = 0; j < SPAN; ++j) {
-          float t = texelFetch(x, row + col[j]).r;
-          v[j] = (row_in && col_in[j]) ? t : 0.0;
+          vec4 t = texelFetch(x, row + col[j]);
+          v[j] = (row_in && col_in[j]) ? t : vec4(0.0);
         }
-        [[unroll]] for (int kx = 0; kx < 3; ++kx) {
-          vec4 wv[OC_VECS];
-          [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) wv[hv] = texelFetch(w, widx + (ky * 3 + kx) * 2 + hv);
-          [[unroll]] for (int i = 0; i < PX; ++i)
-            [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) acc[i][hv] += v[i + kx] * wv[hv];
+        [[unroll]] for (int c = 0; c < CHANNELS_PER_TEXEL; ++c) {
+          const int widx = wblock + kd * 9 * 2 + (ic0 + c) * 27 * 2;
+          [[unroll]] for (int kx = 0; kx < 3; ++kx) {
+            vec4 wv[OC_VECS];
+            [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) wv[hv] = texelFetch(w, widx + (ky * 3 + kx) * 2 + hv);
+            [[unroll]] for (int i = 0; i < PX; ++i)
+              [[unroll]] for (int hv = 0; hv < OC_VECS; ++hv) acc[i][hv] += v[i + kx][c] * wv[hv];
+          }
         }
       }
     }

@@ -38,11 +38,13 @@
 // WinogradOcLanes4x4), the epilogue as conv_common's [oc_block][scale 8][shift 8].
 layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 
-// Specialization constants shape the inner loop; the depth taps (2D or 3x3x3), the epilogue's
-// choices (activation, residual, output layout) and the dilation are push constants, so that
-// one pipeline serves every conv of a network, 2D and 3D: lavapipe takes about 0.7 s of NIR
-// passes per F(4x4) pipeline in every process, and 6-10 s of LLVM the first time (then kept in
-// Mesa's disk cache).
+// Specialization constants shape the inner loop and the stores; the depth taps (2D or 3x3x3),
+// the epilogue's choices (activation, residual) and the dilation are push constants, so that
+// one pipeline serves every conv of a network, 2D and 3D, all of whose activations are packed:
+// lavapipe takes about 0.6 s of NIR passes per F(4x4) pipeline in every process, and 6-10 s of
+// LLVM the first time (then kept in Mesa's disk cache). The output layout is a specialization
+// constant because lavapipe runs both sides of a branch: with it a push constant, a packed
+// output would also pay for the planar path's per-float stores.
 layout(constant_id = 0) const int SUBGROUP = 8;
 layout(constant_id = 1) const int PACKED_IN = 1;
 // Blocks of SUBGROUP output channels per lane: 2 feeds each broadcast input value to two
@@ -51,14 +53,18 @@ layout(constant_id = 2) const int OC_BLOCKS = 2;
 // Outputs per tile side: F(2x2, 3x3) or F(4x4, 3x3). F(4x4) does 36 multiply-adds per 16
 // outputs where F(2x2) does 16 per 4 (4x and 2.25x fewer than direct convolution).
 layout(constant_id = 3) const int TILE = 2;
+// 1: the output (and residual) packed [item][c / 4][h][w][4], 0: planar [item][c][h][w].
+layout(constant_id = 4) const int PACKED_OUT = 1;
 const int N = TILE + 2;  // input tile side
 const int POINTS = N * N;
 
 layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer u;  // RGBA32F
 layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
-layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+// vec4s so that a packed F(4x4) output is stored a texel at a time (see the epilogue);
+// out_base, in floats, is then a multiple of 4.
+layout(std430, binding = 3) writeonly buffer Output { vec4 y4[]; };
+layout(binding = 4) uniform samplerBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
 
 layout(push_constant) uniform Params {
   int in_base, out_base, res_base, u_base, e_base;  // in texels / floats of each binding
@@ -73,16 +79,11 @@ layout(push_constant) uniform Params {
   int activation;    // 0 none, 1 ReLU, 2 LeakyReLU(0.1)
   int has_residual;  // 0 none, 1 after the activation, 2 before it, 3 label maps before it
   int dilation;
-  int packed_out;    // 1: the output (and residual) packed, 0: planar
 } p;
 
 #include "activation.glsl"
 #include "flush_denormal.glsl"
 
-int out_index(int oc, int oy, int ox) {
-  const int pix = oy * p.out_w + ox;
-  return p.packed_out != 0 ? ((oc >> 2) * p.out_h * p.out_w + pix) * 4 + (oc & 3) : oc * p.out_h * p.out_w + pix;
-}
 
 // Input transform of one line of N = TILE + 2 values: B^T d.
 void input_transform(inout vec4 l[6]) {
@@ -193,9 +194,18 @@ void main() {
     }
   }
 
+  const int out_plane = p.out_h * p.out_w;
+  // A packed F(4x4) output is stored a texel (four channels at one pixel) per lane: lavapipe
+  // stores per lane in a loop, each component of a vec4 in the same iteration, so a vec4
+  // store costs little more than a float store (about 10 cycles a float before; the packed
+  // F(4x4) convs ran 5-15% faster, bench/README.md, "Issue 22, texel stores"), and the
+  // residual is fetched a texel at a time too. Lane c of each group of four (channels
+  // 4g .. 4g + 3) takes output c of a tile row from the group's lanes.
+  const bool texel_stores = PACKED_OUT != 0 && TILE == 4;
+  const int group_lane = lane & ~3, column = lane & 3;
   [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b) {
   const int oc = ocs[b];
-  if (oc >= p.out_c) break;
+  const bool oc_valid = oc < p.out_c;  // the same for a group of four lanes
   const vec4 scale4 = texelFetch(e, p.e_base + (oc >> 3) * 4 + ((oc >> 2) & 1));
   const vec4 shift4 = texelFetch(e, p.e_base + (oc >> 3) * 4 + 2 + ((oc >> 2) & 1));
   const float scale = scale4[oc & 3], shift = shift4[oc & 3];
@@ -203,7 +213,9 @@ void main() {
   const int label = p.first_item + o;
   const int map = label == 0 ? 1 : label == p.items - 1 ? 2 : 0;
   const bool reads_residual = p.has_residual != 0;  // else texel 0 of whatever r is bound to
-  const int res_n = p.res_base + (p.has_residual == 3 ? map * p.res_item_stride : o * p.res_item_stride);
+  // In r's texels: RGBA32F when the output is packed, R32F when planar.
+  const int res_n = p.res_base + (p.has_residual == 3 ? map * p.res_item_stride : o * p.res_item_stride) /
+                                     (PACKED_OUT != 0 ? 4 : 1);
   [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
     const int ts = t0 + s;
     if (ts >= p.tiles) break;
@@ -224,21 +236,39 @@ void main() {
       float l[6];
       [[unroll]] for (int k = 0; k < N; ++k) l[k] = m[ry][k];
       output_transform(l);
-      [[unroll]] for (int rx = 0; rx < TILE; ++rx) {
-        const int ox = sx + rx * dilation;
-        if (ox >= p.out_w) break;
-        const int at = out_index(oc, oy, ox);
-        float value = l[rx] * scale + shift;
+      if (texel_stores) {
+        vec4 t;
+        [[unroll]] for (int j = 0; j < 4; ++j) {
+          const float c0 = subgroupShuffle(l[0], group_lane + j), c1 = subgroupShuffle(l[1], group_lane + j);
+          const float c2 = subgroupShuffle(l[2], group_lane + j), c3 = subgroupShuffle(l[3], group_lane + j);
+          t[j] = column == 0 ? c0 : column == 1 ? c1 : column == 2 ? c2 : c3;
+        }
+        const int ox = sx + column * dilation;
+        const int texel = (oc >> 2) * out_plane + oy * p.out_w + ox;
+        vec4 value = t * scale4 + shift4;
         // One fetch whatever the mode: lavapipe runs both sides of a branch, so a texelFetch
-        // under an if is a call for every output anyway (about 10 ms of context1's 105: with
-        // none, 92); one call makes less code to compile than two (context1's first dispatch,
-        // pipeline creation included, 0.62-0.65 s against 0.69-0.71).
-        const float residual = texelFetch(r, reads_residual ? res_n + at : 0).r;
+        // under an if is a call for every output anyway.
+        const vec4 residual = texelFetch(r, reads_residual ? res_n + texel : 0);
         if (p.has_residual >= 2) value += residual;
         if (p.activation == 1) value = relu(value);
         if (p.activation == 2) value = leaky_relu(value);
         if (p.has_residual == 1) value += residual;
-        y[out_n + at] = flush_denormal(value);
+        if (oc_valid && ox < p.out_w) y4[(out_n >> 2) + texel] = flush_denormal(value);
+      } else {
+        [[unroll]] for (int rx = 0; rx < TILE; ++rx) {
+          const int ox = sx + rx * dilation;
+          if (ox >= p.out_w) break;
+          const int pix = oy * p.out_w + ox;
+          const int at = PACKED_OUT != 0 ? ((oc >> 2) * out_plane + pix) * 4 + (oc & 3) : oc * out_plane + pix;
+          float value = l[rx] * scale + shift;
+          const float residual = texelFetch(r, reads_residual ? res_n + (PACKED_OUT != 0 ? at >> 2 : at) : 0)
+                                     [PACKED_OUT != 0 ? oc & 3 : 0];
+          if (p.has_residual >= 2) value += residual;
+          if (p.activation == 1) value = relu(value);
+          if (p.activation == 2) value = leaky_relu(value);
+          if (p.has_residual == 1) value += residual;
+          if (oc_valid) y4[(out_n + at) >> 2][(out_n + at) & 3] = flush_denormal(value);
+        }
       }
     }
   }

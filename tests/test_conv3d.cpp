@@ -105,6 +105,29 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
       }
 }
 
+// The direct kernel reads a packed input (DPSNet's classify2, 32 -> 1, does) and writes
+// planar, with a residual, over label chunks: 1, 4 and 12 output channels (one and two
+// float4s an invocation).
+TEST_F(GpuTest, Conv3dDirectReadsPackedInput) {
+  const int depth = 5, in_c = 8, h = 7, w = 19;
+  for (int out_c : {1, 4, 12}) {
+    std::mt19937 rng(29);
+    ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, ops::ConvLayout::Direct);
+    auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
+    auto residual = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
+    auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
+                                      reference_epilogue(layer, ops::Activation::ReLU, residual.data()));
+    DeviceArray in = upload(pack4(input, depth, in_c, h, w)), res = upload(residual), out = poisoned(expected.size());
+    ops::Conv3dArgs args{in.span(), out.span(), res.span(), depth, h, w, 2};
+    args.input_layout = ops::ChannelLayout::Packed4;
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, true}, layer.device(), args);
+    });
+    EXPECT_TRUE(matches_reference(download(out), expected,
+                                  "direct conv3d, packed input, " + std::to_string(out_c) + " output channels"));
+  }
+}
+
 // A split conv's per-label part (DPSNet's dres0): three maps added before the ReLU, for
 // interior labels, label 0 and the last label, also when the labels are chunked over
 // dispatches and when there are only two labels (no interior one).
@@ -113,27 +136,33 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
     int depth, in_c, h, w, out_c, chunk;
   };
   for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}})
-    for (ops::ConvLayout layout : winograd_layouts()) {
-      std::mt19937 rng(123);
-      ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, layout);
-      const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
-      auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
-      auto maps = random_values(3 * label, rng);
-      auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
-                                        reference_epilogue(layer, ops::Activation::None, nullptr));
-      for (int d = 0; d < c.depth; ++d) {
-        const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
-        for (size_t i = 0; i < label; ++i)
-          expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+    for (ops::ConvLayout layout : winograd_layouts())
+      for (bool packed_out : {false, true}) {
+        std::mt19937 rng(123);
+        ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, layout);
+        const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
+        auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
+        auto maps = random_values(3 * label, rng);
+        auto expected = reference::conv3d(input.data(), c.depth, c.in_c, c.h, c.w, layer.weights.data(), c.out_c,
+                                          reference_epilogue(layer, ops::Activation::None, nullptr));
+        for (int d = 0; d < c.depth; ++d) {
+          const int m = d == 0 ? 1 : d == c.depth - 1 ? 2 : 0;
+          for (size_t i = 0; i < label; ++i)
+            expected[d * label + i] = std::max(expected[d * label + i] + maps[m * label + i], 0.0f);
+        }
+        // The maps have the output's layout (DPSNet's dres0 packs both).
+        DeviceArray in = upload(input), res = upload(packed_out ? pack4(maps, 3, c.out_c, c.h, c.w) : maps),
+                    out = poisoned(expected.size());
+        ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
+        if (packed_out) args.output_layout = ops::ChannelLayout::Packed4;
+        run_ops([&](ops::OpContext& ctx) {
+          ops::record_conv3d(ctx, {c.in_c, c.out_c, ops::Activation::ReLU, true, true}, layer.device(), args);
+        });
+        EXPECT_TRUE(matches_reference(download(out),
+                                      packed_out ? pack4(expected, c.depth, c.out_c, c.h, c.w) : expected,
+                                      "conv3d label maps, depth " + std::to_string(c.depth) +
+                                          (packed_out ? ", packed" : ", planar") + layout_name(layout)));
       }
-      DeviceArray in = upload(input), res = upload(maps), out = poisoned(expected.size());
-      ops::Conv3dArgs args{in.span(), out.span(), res.span(), c.depth, c.h, c.w, c.chunk};
-      run_ops([&](ops::OpContext& ctx) {
-        ops::record_conv3d(ctx, {c.in_c, c.out_c, ops::Activation::ReLU, true, true}, layer.device(), args);
-      });
-      EXPECT_TRUE(matches_reference(download(out), expected,
-                                    "conv3d label maps, depth " + std::to_string(c.depth) + layout_name(layout)));
-    }
 }
 
 // A volume above lavapipe's 128 MiB binding limit: record_conv3d must split

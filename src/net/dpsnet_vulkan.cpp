@@ -421,9 +421,9 @@ class DpsnetVulkan::Forward {
 
   // dres0 .. classify on source view j's volume, its mean share accumulated into kCost.
   void network_3d(int j) {
-    // The volumes from the warp to classify0 are packed four channels per texel
-    // (cheaper input loads, see ops::ChannelLayout); classify0 writes planar for
-    // classify's last, direct, conv.
+    // The volumes from the warp to classify0's output are packed four channels per
+    // texel (cheaper input loads, see ops::ChannelLayout); classify's last, direct,
+    // conv reads them packed and writes the planar 1-channel cost.
     constexpr auto kPacked = ChannelLayout::Packed4, kPlanar = ChannelLayout::Planar;
     const DeviceSpan tmp = ws_.span(kVolume), cost = ws_.span(kCost);
     DeviceSpan c = ws_.span(kPing), next = ws_.span(kPong);
@@ -445,8 +445,8 @@ class DpsnetVulkan::Forward {
       conv3d(pair[1], tmp, next, kPacked, kPacked, c);
       std::swap(c, next);
     }
-    conv3d(arch_.classify0, c, tmp, kPacked, kPlanar);
-    conv3d(arch_.classify2, tmp, cost, kPlanar, kPlanar, j > 0 ? cost : DeviceSpan{}, &classify_mean_);
+    conv3d(arch_.classify0, c, tmp, kPacked, kPacked);
+    conv3d(arch_.classify2, tmp, cost, kPacked, kPlanar, j > 0 ? cost : DeviceSpan{}, &classify_mean_);
   }
 
   // The context network on the cost slices, a chunk of labels per batched conv: kRefined.

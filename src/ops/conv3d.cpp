@@ -61,8 +61,8 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument,
                 "conv3d: a residual before the activation needs a residual and Winograd weights");
   const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
-  if ((packed_in || packed_out) && !winograd)
-    throw Error(ErrorCode::InvalidArgument, "conv3d: packed channel layouts need Winograd weights");
+  if (packed_out && !winograd)
+    throw Error(ErrorCode::InvalidArgument, "conv3d: a packed output needs Winograd weights");
   if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "conv3d: a packed channel layout needs a multiple of 4 channels");
   if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
@@ -83,7 +83,8 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                                               .OC_BLOCKS = blocks_per_invocation})
                : ctx.pipelines.get<shaders::conv3d>({.ACTIVATION = static_cast<int32_t>(shape.activation),
                                                      .HAS_RESIDUAL = shape.residual ? 1 : 0,
-                                                     .OC_VECS = tiling.oc_vecs});
+                                                     .OC_VECS = tiling.oc_vecs,
+                                                     .PACKED_IN = packed_in ? 1 : 0});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).

@@ -27,7 +27,8 @@ struct Conv3dArgs {
   // Test hook: at most this many output labels per dispatch (0 = as many as fit a binding).
   int max_labels_per_dispatch = 0;
   // Layouts of each label of the input and of the output (the residual has the output's);
-  // Packed4 needs Winograd weights and channel counts that are multiples of 4.
+  // Packed4 needs channel counts that are multiples of 4, and an output in Packed4 Winograd
+  // weights (the direct kernel reads either layout and writes planar).
   ChannelLayout input_layout = ChannelLayout::Planar, output_layout = ChannelLayout::Planar;
 };
 

@@ -40,6 +40,8 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed channel layout needs a multiple of 4 channels");
   if (args.packed_in && args.in_item_stride % 4 != 0)
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed input needs an item stride of whole texels");
+  if (args.packed_out && (args.out_item_stride % 4 != 0 || args.res_item_stride % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed output needs item strides of whole texels");
 
   // Tiles in the d-strided pattern of the shader: a residue class of n outputs along x (or
   // y) takes ceil(n / tile) tiles.
@@ -51,7 +53,8 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   const auto& pipeline = ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
                                                                         .PACKED_IN = args.packed_in ? 1 : 0,
                                                                         .OC_BLOCKS = oc_blocks,
-                                                                        .TILE = tile});
+                                                                        .TILE = tile,
+                                                                        .PACKED_OUT = args.packed_out ? 1 : 0});
 
   // Items per dispatch: as many as every binding holds (a 3x3x3 conv's input also holds
   // the neighbouring item on each side).
@@ -85,13 +88,16 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                args.packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out =
         bind_span(ctx.device, args.output.sub(o0 * out_stride, span_of(o1 - o0, out_stride, out_item)), true);
+    // The shader stores a packed output a texel at a time.
+    if (args.packed_out && out.base % 4 != 0)
+      throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed output must start at a whole texel");
+    const VkFormat res_format = args.packed_out ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT;
     // Label maps: all three, whichever labels this dispatch has.
     BoundSpan res =
-        label_maps
-            ? bind_texels(ctx.device, args.residual.sub(0, span_of(3, res_stride, out_item)), VK_FORMAT_R32_SFLOAT)
+        label_maps ? bind_texels(ctx.device, args.residual.sub(0, span_of(3, res_stride, out_item)), res_format)
         : shape.residual_mode != 0
             ? bind_texels(ctx.device, args.residual.sub(o0 * res_stride, span_of(o1 - o0, res_stride, out_item)),
-                          VK_FORMAT_R32_SFLOAT)
+                          res_format)
             : unused_texels(ctx.device, args.input);
     const shaders::winograd_oc_lanes::Params params{.in_base = i32(in.base),
                                                     .out_base = i32(out.base),
@@ -118,8 +124,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
                                                     .items = args.items,
                                                     .activation = static_cast<int32_t>(shape.activation),
                                                     .has_residual = shape.residual_mode,
-                                                    .dilation = d,
-                                                    .packed_out = args.packed_out ? 1 : 0};
+                                                    .dilation = d};
     const vk::BufferBinding bindings[] = {in.binding, u.binding, e.binding, out.binding, res.binding};
     // Workgroups of 16 invocations: x over blocks of subgroup x oc_blocks output channels,
     // y over groups of 16 tiles, z over items.
