@@ -85,6 +85,16 @@ layout(push_constant) uniform Params {
 #include "flush_denormal.glsl"
 
 
+// The epilogue after scale and shift: the residual before the activation (has_residual 2, 3)
+// or after it (1).
+vec4 finish(vec4 value, vec4 residual) {
+  if (p.has_residual >= 2) value += residual;
+  if (p.activation == 1) value = relu(value);
+  if (p.activation == 2) value = leaky_relu(value);
+  if (p.has_residual == 1) value += residual;
+  return value;
+}
+
 // Input transform of one line of N = TILE + 2 values: B^T d.
 void input_transform(inout vec4 l[6]) {
   if (TILE == 2) {
@@ -245,14 +255,10 @@ void main() {
         }
         const int ox = sx + column * dilation;
         const int texel = (oc >> 2) * out_plane + oy * p.out_w + ox;
-        vec4 value = t * scale4 + shift4;
         // One fetch whatever the mode: lavapipe runs both sides of a branch, so a texelFetch
         // under an if is a call for every output anyway.
         const vec4 residual = texelFetch(r, reads_residual ? res_n + texel : 0);
-        if (p.has_residual >= 2) value += residual;
-        if (p.activation == 1) value = relu(value);
-        if (p.activation == 2) value = leaky_relu(value);
-        if (p.has_residual == 1) value += residual;
+        const vec4 value = finish(t * scale4 + shift4, residual);
         if (oc_valid && ox < p.out_w) y4[(out_n >> 2) + texel] = flush_denormal(value);
       } else {
         [[unroll]] for (int rx = 0; rx < TILE; ++rx) {
@@ -260,13 +266,9 @@ void main() {
           if (ox >= p.out_w) break;
           const int pix = oy * p.out_w + ox;
           const int at = PACKED_OUT != 0 ? ((oc >> 2) * out_plane + pix) * 4 + (oc & 3) : oc * out_plane + pix;
-          float value = l[rx] * scale + shift;
           const float residual = texelFetch(r, reads_residual ? res_n + (PACKED_OUT != 0 ? at >> 2 : at) : 0)
                                      [PACKED_OUT != 0 ? oc & 3 : 0];
-          if (p.has_residual >= 2) value += residual;
-          if (p.activation == 1) value = relu(value);
-          if (p.activation == 2) value = leaky_relu(value);
-          if (p.has_residual == 1) value += residual;
+          const float value = finish(vec4(l[rx] * scale + shift), vec4(residual)).x;
           if (oc_valid) y4[(out_n + at) >> 2][(out_n + at) & 3] = flush_denormal(value);
         }
       }
