@@ -118,9 +118,12 @@ struct OpCase {
 
 // `packed`: input and output in the Packed4 channel layout, as the network runs its
 // activations from the first conv on (see ops::ChannelLayout).
+// packed_layout: the input packed four channels per texel where it has a multiple of 4 channels,
+// the output too where it has (as the network runs them). shared_residual: a residual of one
+// item, shared by the batch, added before the activation (context layer 0's reference part).
 OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
                    int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false,
-                   std::optional<ops::ConvLayout> force_layout = {}) {
+                   bool shared_residual = false, std::optional<ops::ConvLayout> force_layout = {}) {
   OpCase c;
   const int pad = kernel == 1 ? 0 : dilation;
   const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad),
@@ -131,26 +134,40 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   auto packed = ops::pack_conv(
       in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
       force_layout.value_or(ops::conv2d_layout(in_c, out_c, kernel, stride, dilation, ops::conv_target(gpu.device()))));
+  const bool packed_in = packed_layout && in_c % 4 == 0, packed_out = packed_layout && out_c % 4 == 0;
+  const size_t out_plane = static_cast<size_t>(oh) * ow;
+  auto residual = random_values(shared_residual ? out_c * out_plane : 0, rng);
   auto in = std::make_shared<Array>(
-           upload(gpu, packed_layout ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
+           upload(gpu, packed_in ? ops::pack_channels4(input, batch, in_c, static_cast<size_t>(h) * w) : input)),
        pw = std::make_shared<Array>(upload(gpu, packed.weights)),
-       pe = std::make_shared<Array>(upload(gpu, packed.epilogue));
+       pe = std::make_shared<Array>(upload(gpu, packed.epilogue)),
+       res = shared_residual ? std::make_shared<Array>(upload(
+                                   gpu, packed_out ? ops::pack_channels4(residual, 1, out_c, out_plane) : residual))
+                             : nullptr;
   auto out =
-      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * oh * ow, NAN)));
+      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(batch) * out_c * out_plane, NAN)));
   c.keep = {in, pw, pe, out};
+  if (res) c.keep.push_back(res);
   reference::Epilogue e;
   e.bias = bias.data();
-  e.activation = act;
+  e.activation = shared_residual ? ops::Activation::None : act;
   c.expected =
       reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
-  if (packed_layout) c.expected = ops::pack_channels4(c.expected, batch, out_c, static_cast<size_t>(oh) * ow);
+  if (shared_residual)  // act(conv + residual)
+    for (size_t i = 0; i < c.expected.size(); ++i) {
+      const float v = c.expected[i] + residual[i % residual.size()];
+      c.expected[i] = act == ops::Activation::ReLU        ? std::max(v, 0.0f)
+                      : act == ops::Activation::LeakyReLU ? (v > 0 ? v : 0.1f * v)
+                                                          : v;
+    }
+  if (packed_out) c.expected = ops::pack_channels4(c.expected, batch, out_c, out_plane);
   c.name = name;
   c.shape = std::to_string(batch) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +
             " -> " + std::to_string(out_c) + " k" + std::to_string(kernel) + " s" + std::to_string(stride) + " d" +
             std::to_string(dilation);
   c.flop = 2.0 * batch * out_c * oh * ow * in_c * kernel * kernel;
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
-  ops::Conv2dShape shape{in_c, out_c, kernel, stride, dilation, pad, act, false};
+  ops::Conv2dShape shape{in_c, out_c, kernel, stride, dilation, pad, act, shared_residual, shared_residual};
   const ops::ConvLayout layout = packed.layout;
   c.record = [=](ops::OpContext& ctx) {
     ops::Conv2dArgs args;
@@ -159,7 +176,12 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
     args.batch = batch;
     args.in_h = h;
     args.in_w = w;
-    if (packed_layout) args.input_layout = args.output_layout = ops::ChannelLayout::Packed4;
+    if (shared_residual) {
+      args.residual = res->span();
+      args.residual_shared = true;
+    }
+    if (packed_in) args.input_layout = ops::ChannelLayout::Packed4;
+    if (packed_out) args.output_layout = ops::ChannelLayout::Packed4;
     ops::record_conv2d(ctx, shape, {pw->span(), pe->span(), layout}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
@@ -524,9 +546,10 @@ int main(int argc, char** argv) {
         bool winograd = false;  // a 3x3 stride-1 conv that either Winograd kernel can run
       };
       auto conv2d = [&](std::string name, int batch, int in_c, int h, int w, int out_c, int k, int s, int d, A act,
-                        bool packed = false) {
+                        bool packed = false, bool shared_residual = false) {
         return Maker{[=, &gpu, &rng](Layout layout) {
-                       return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed, layout);
+                       return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed,
+                                          shared_residual, layout);
                      },
                      k == 3 && s == 1 && out_c > 4};
       };
@@ -545,16 +568,16 @@ int main(int argc, char** argv) {
           conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU, true),
           conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None, true),
           // Context layer 0 as the network splits it: the reference features' part once, the
-          // cost slices' part (1 channel, planar) per label.
+          // cost slices' part (1 channel, planar) per label, adding the first before its activation.
           conv2d("conv2d context0 ref 32->128", 1, 32, H4, W4, 128, 3, 1, 1, A::None, true),
-          conv2d("conv2d context0 label 1->128", batch, 1, H4, W4, 128, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d context0 label 1->128", batch, 1, H4, W4, 128, 3, 1, 1, A::LeakyReLU, true, true),
           conv2d("conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU, true),
           conv2d("conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU),
           conv2d("conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, A::LeakyReLU, true),
           conv2d("conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, A::LeakyReLU, true),
           conv2d("conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, A::LeakyReLU, true),
           conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU, true),
-          conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU),
+          conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU, true),
           conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32, true),
           conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
           conv3d("conv3d dres planar", L, 32, H4, W4, 32),

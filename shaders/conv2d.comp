@@ -43,8 +43,10 @@ const int CHANNELS_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
 layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
 layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
 layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
-layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+// vec4s so that a packed output is stored a texel at a time; out_base, in floats, is then a
+// multiple of 4.
+layout(std430, binding = 3) writeonly buffer Output { vec4 y4[]; };
+layout(binding = 4) uniform samplerBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
 
 #include "conv2d_params.glsl"
 
@@ -118,19 +120,35 @@ void main() {
   [[unroll]] for (int i = 0; i < PX; ++i) {
     int ox = ox0 + i;
     if (ox >= p.out_w) break;
+    const int pix = oy * p.out_w + ox;
     [[unroll]] for (int h = 0; h < OC_VECS; ++h) {
       const vec4 v = acc[i][h] * scale[h] + shift[h];
-      [[unroll]] for (int j = 0; j < 4; ++j) {
-        int oc = oc0 + h * 4 + j;
-        if (oc >= p.out_c) break;
-        int pix = oy * p.out_w + ox;
-        int at = PACKED_OUT != 0 ? ((oc >> 2) * out_plane + pix) * 4 + (oc & 3) : oc * out_plane + pix;
-        float value = v[j];
-        if (HAS_RESIDUAL == 2) value += texelFetch(r, res_n + at).r;
+      if (PACKED_OUT != 0) {
+        // A packed output is stored and its residual read a texel (four channels) at a time:
+        // lavapipe stores per lane in a loop, each component of a vec4 in the same iteration,
+        // so this takes about a quarter of the per-float stores' time (bench/README.md,
+        // "Issue 22, texel stores in the direct conv"). out_base, res_base and the strides are
+        // then in texels' multiples of floats (out) and in texels (res).
+        if (oc0 + h * 4 >= p.out_c) break;
+        const int texel = ((oc0 >> 2) + h) * out_plane + pix;
+        vec4 value = v;
+        if (HAS_RESIDUAL == 2) value += texelFetch(r, res_n + texel);
         if (ACTIVATION == 1) value = relu(value);
         if (ACTIVATION == 2) value = leaky_relu(value);
-        if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + at).r;
-        y[out_n + at] = flush_denormal(value);
+        if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + texel);
+        y4[(out_n >> 2) + texel] = flush_denormal(value);
+      } else {
+        [[unroll]] for (int j = 0; j < 4; ++j) {
+          int oc = oc0 + h * 4 + j;
+          if (oc >= p.out_c) break;
+          int at = oc * out_plane + pix;
+          float value = v[j];
+          if (HAS_RESIDUAL == 2) value += texelFetch(r, res_n + at).r;
+          if (ACTIVATION == 1) value = relu(value);
+          if (ACTIVATION == 2) value = leaky_relu(value);
+          if (HAS_RESIDUAL == 1) value += texelFetch(r, res_n + at).r;
+          y4[(out_n + at) >> 2][(out_n + at) & 3] = flush_denormal(value);
+        }
       }
     }
   }

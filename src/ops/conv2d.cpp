@@ -63,6 +63,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument, "conv2d: a packed channel layout needs a multiple of 4 channels");
   if (packed_in && (in_stride % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "conv2d: a packed input needs a batch stride of whole texels");
+  if (packed_out && (out_stride % 4 != 0 || res_stride % 4 != 0))
+    throw Error(ErrorCode::InvalidArgument, "conv2d: a packed output needs batch strides of whole texels");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
 
   // Split the batch so that no binding exceeds its limit: the output is a storage buffer,
@@ -113,10 +115,14 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
                                packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
     BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
+    // conv2d.comp stores a packed output, and reads its residual, a texel at a time.
+    const bool texel_epilogue = packed_out && !winograd;
+    if (texel_epilogue && out.base % 4 != 0)
+      throw Error(ErrorCode::InvalidArgument, "conv2d: a packed output must start at a whole texel");
     BoundSpan res =
         shape.residual
             ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
-                          VK_FORMAT_R32_SFLOAT)
+                          texel_epilogue ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT)
             : unused_texels(ctx.device, args.input);
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
     const shaders::conv2d::Params pc{.in_base = i32(in.base),
@@ -133,7 +139,7 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                                      .pad = shape.padding,
                                      .in_batch_stride = i32(packed_in ? in_stride / 4 : in_stride),
                                      .out_batch_stride = i32(out_stride),
-                                     .res_batch_stride = i32(res_stride),
+                                     .res_batch_stride = i32(texel_epilogue ? res_stride / 4 : res_stride),
                                      .oc_groups = oc_groups,
                                      .strips_x = strips_x};
     const vk::BufferBinding bindings[] = {in.binding, w.binding, e.binding, out.binding, res.binding};
