@@ -224,29 +224,33 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
   return c;
 }
 
+// As the network runs it: only the source view's features warped (the reference half of the
+// volume is in dres0's reference maps), packed four channels per texel.
 OpCase warp_case(GpuContext& gpu, int labels, int c_feat, int h, int w, std::mt19937& rng) {
   OpCase c;
-  auto ref = random_values(static_cast<size_t>(c_feat) * h * w, rng), src = random_values(ref.size(), rng);
+  const size_t plane = static_cast<size_t>(h) * w;
+  auto src = random_values(static_cast<size_t>(c_feat) * plane, rng);
   std::array<double, 9> K = {0.9 * w, 0, w / 2.0, 0, 0.9 * w, h / 2.0, 0, 0, 1};
   std::array<double, 9> R = {0.9998, -0.0175, 0.0087, 0.0174, 0.9998, 0.0087, -0.0088, -0.0085, 0.9999};
   std::array<double, 3> t = {0.2, -0.05, 0.03};
-  auto r = std::make_shared<Array>(upload(gpu, ref)), s = std::make_shared<Array>(upload(gpu, src));
+  auto s = std::make_shared<Array>(upload(gpu, ops::pack_channels4(src, 1, c_feat, plane)));
   auto out =
-      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(labels) * 2 * c_feat * h * w, NAN)));
-  c.keep = {r, s, out};
-  c.expected = reference::plane_sweep(ref.data(), c_feat, src.data(), c_feat, h, w, labels, 0.5f, K, K, R, t);
+      std::make_shared<Array>(upload(gpu, std::vector<float>(static_cast<size_t>(labels) * c_feat * plane, NAN)));
+  c.keep = {s, out};
+  c.expected = ops::pack_channels4(
+      reference::plane_sweep(nullptr, 0, src.data(), c_feat, h, w, labels, 0.5f, K, K, R, t), labels, c_feat, plane);
   c.name = "plane_sweep_warp";
-  c.shape = std::to_string(labels) + " labels x " + std::to_string(2 * c_feat) + "ch x " + std::to_string(h) + "x" +
+  c.shape = std::to_string(labels) + " labels x " + std::to_string(c_feat) + "ch x " + std::to_string(h) + "x" +
             std::to_string(w);
   c.flop = 0;
-  c.bytes = 4.0 * (ref.size() + 4.0 * src.size() * labels + c.expected.size());
+  c.bytes = 4.0 * (4.0 * src.size() * labels + c.expected.size());
   auto geometry = ops::plane_sweep_geometry(K, K, R, t);
   c.record = [=](ops::OpContext& ctx) {
     ops::PlaneSweepArgs a;
-    a.reference = r->span();
     a.source = s->span();
     a.output = out->span();
-    a.c_ref = a.c_src = c_feat;
+    a.layout = ops::ChannelLayout::Packed4;
+    a.c_src = c_feat;
     a.h = h;
     a.w = w;
     a.labels = a.label_count = labels;

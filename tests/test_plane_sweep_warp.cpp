@@ -76,38 +76,45 @@ TEST_P(PlaneSweepTest, MatchesReference) {
   auto K_ref = intrinsics(c.h, c.w);
   auto K_src = c.same_camera ? K_ref : source_intrinsics(c.h, c.w);
   Pose pose = rotation_xyz(c.ax, c.ay, c.az, {c.tx, c.ty, c.tz});
-  auto expected = reference::plane_sweep(ref.data(), c.c, src.data(), c.c, c.h, c.w, c.labels, c.min_depth, K_ref,
-                                         K_src, pose.R, pose.t);
   const size_t plane = static_cast<size_t>(c.h) * c.w;
-  for (auto layout : {ops::ChannelLayout::Planar, ops::ChannelLayout::Packed4}) {
-    const bool packed = layout == ops::ChannelLayout::Packed4;
-    const bool whole_texels = c.c % 4 == 0;
-    auto in_layout = [&](const std::vector<float>& v, int items, int channels) {
-      return packed && whole_texels ? ops::pack_channels4(v, items, channels, plane) : v;
-    };
-    DeviceArray r = upload(in_layout(ref, 1, c.c)), s = upload(in_layout(src, 1, c.c)), out = poisoned(expected.size());
-    ops::PlaneSweepArgs args;
-    args.reference = r.span();
-    args.source = s.span();
-    args.output = out.span();
-    args.layout = layout;
-    args.c_ref = args.c_src = c.c;
-    args.h = c.h;
-    args.w = c.w;
-    args.labels = c.labels;
-    args.min_depth = c.min_depth;
-    args.first_label = 0;
-    args.label_count = c.labels;
-    args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
-    args.max_labels_per_dispatch = c.max_labels_per_dispatch;
-    if (packed && !whole_texels) {
-      EXPECT_THROW(run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); }), Error);
-      continue;
+  // With the reference features copied into each label, and without them (the source half
+  // only, as the network builds its volume), in both layouts.
+  for (bool with_reference : {true, false})
+    for (auto layout : {ops::ChannelLayout::Planar, ops::ChannelLayout::Packed4}) {
+      const int c_ref = with_reference ? c.c : 0;
+      auto expected = reference::plane_sweep(with_reference ? ref.data() : nullptr, c_ref, src.data(), c.c, c.h, c.w,
+                                             c.labels, c.min_depth, K_ref, K_src, pose.R, pose.t);
+      const bool packed = layout == ops::ChannelLayout::Packed4;
+      const bool whole_texels = c.c % 4 == 0;
+      auto in_layout = [&](const std::vector<float>& v, int items, int channels) {
+        return packed && whole_texels ? ops::pack_channels4(v, items, channels, plane) : v;
+      };
+      DeviceArray r = upload(in_layout(ref, 1, c.c)), s = upload(in_layout(src, 1, c.c)),
+                  out = poisoned(expected.size());
+      ops::PlaneSweepArgs args;
+      if (with_reference) args.reference = r.span();
+      args.source = s.span();
+      args.output = out.span();
+      args.layout = layout;
+      args.c_ref = c_ref;
+      args.c_src = c.c;
+      args.h = c.h;
+      args.w = c.w;
+      args.labels = c.labels;
+      args.min_depth = c.min_depth;
+      args.first_label = 0;
+      args.label_count = c.labels;
+      args.geometry = ops::plane_sweep_geometry(K_ref, K_src, pose.R, pose.t);
+      args.max_labels_per_dispatch = c.max_labels_per_dispatch;
+      if (packed && !whole_texels) {
+        EXPECT_THROW(run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); }), Error);
+        continue;
+      }
+      run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
+      EXPECT_TRUE(matches_reference(download(out), in_layout(expected, c.labels, c_ref + c.c),
+                                    std::string("plane sweep ") + c.name + (packed ? " packed" : " planar") +
+                                        (with_reference ? "" : ", source only")));
     }
-    run_ops([&](ops::OpContext& ctx) { ops::record_plane_sweep(ctx, args); });
-    EXPECT_TRUE(matches_reference(download(out), in_layout(expected, c.labels, 2 * c.c),
-                                  std::string("plane sweep ") + c.name + (packed ? " packed" : " planar")));
-  }
 }
 
 INSTANTIATE_TEST_SUITE_P(

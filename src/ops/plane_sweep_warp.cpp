@@ -36,11 +36,13 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
   int chunk = static_cast<int>(std::min<size_t>(limit / label_size, static_cast<size_t>(args.label_count)));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
   const auto& g = args.geometry;
+  const VkFormat format = packed ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT;
   // The reference binding is unused when c_ref = 0: bind the source in its place.
-  DeviceSpan ref_span = args.c_ref > 0 ? args.reference.sub(0, args.c_ref * plane) : args.source.sub(0, plane);
-  BoundSpan ref = bind_span(ctx.device, ref_span, false);
-  BoundSpan src = bind_span(ctx.device, args.source.sub(0, args.c_src * plane), false);
-  const auto& pipeline = ctx.pipelines.get<shaders::plane_sweep_warp>();
+  DeviceSpan ref_span =
+      args.c_ref > 0 ? args.reference.sub(0, args.c_ref * plane) : args.source.sub(0, args.c_src * plane);
+  BoundSpan ref = bind_texels(ctx.device, ref_span, format);
+  BoundSpan src = bind_texels(ctx.device, args.source.sub(0, args.c_src * plane), format);
+  const auto& pipeline = ctx.pipelines.get<shaders::plane_sweep_warp>({.PACKED = packed ? 1 : 0});
   // The rows of M in xyz and k in w.
   auto row = [&](int r) {
     return std::array<float, 4>{static_cast<float>(g.m[3 * r]), static_cast<float>(g.m[3 * r + 1]),
@@ -50,12 +52,15 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
     const int count = std::min(chunk, args.first_label + args.label_count - l0);
     BoundSpan out =
         bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
+    // The shader stores a packed output a texel at a time.
+    if (packed && out.base % 4 != 0)
+      throw Error(ErrorCode::InvalidArgument, "plane sweep: a packed output must start at a whole texel");
     const shaders::plane_sweep_warp::Params pc{.m0 = row(0),
                                                .m1 = row(1),
                                                .m2 = row(2),
-                                               .ref_base = ref.base,
-                                               .src_base = src.base,
-                                               .out_base = out.base,
+                                               .ref_base = static_cast<int32_t>(ref.base),
+                                               .src_base = static_cast<int32_t>(src.base),
+                                               .out_base = static_cast<int32_t>(out.base),
                                                .c_ref = args.c_ref,
                                                .c_src = args.c_src,
                                                .h = args.h,
@@ -63,8 +68,7 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
                                                .labels = args.labels,
                                                .first_label = l0,
                                                .out_label_first = l0,
-                                               .min_depth = args.min_depth,
-                                               .packed = packed ? 1 : 0};
+                                               .min_depth = args.min_depth};
     const vk::BufferBinding bindings[] = {ref.binding, src.binding, out.binding};
     ctx.recorder.dispatch(pipeline, bindings, pc, args.w, args.h, static_cast<uint32_t>(count));
   }
