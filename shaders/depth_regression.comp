@@ -15,7 +15,9 @@
 // multi-modal one, where the soft-argmin averages unrelated depths, gives little.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
-layout(std430, binding = 0) readonly buffer Cost { float cost[]; };
+// A texel buffer: one gather a fetch on lavapipe, where a storage buffer is read lane by lane
+// (bench/README.md, "Issue 22, the plane-sweep warp").
+layout(binding = 0) uniform samplerBuffer cost;  // R32F
 layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
 // Bound to the depth buffer itself when write_confidence is 0 (never written then).
 layout(std430, binding = 2) writeonly buffer Confidence { float confidence[]; };
@@ -32,7 +34,8 @@ layout(push_constant) uniform Params {
 
 float value_at(int l, uint i00, uint i01, uint i10, uint i11, float w00, float w01, float w10, float w11, uint plane) {
   uint b = p.in_base + uint(l) * plane;
-  return p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
+  return p.value_scale * (w00 * texelFetch(cost, int(b + i00)).r + w01 * texelFetch(cost, int(b + i01)).r +
+                          w10 * texelFetch(cost, int(b + i10)).r + w11 * texelFetch(cost, int(b + i11)).r);
 }
 
 void main() {
@@ -60,8 +63,7 @@ void main() {
   }
   float total = 0.0, weighted = 0.0;
   for (int l = 0; l < p.labels; ++l) {
-    uint b = p.in_base + uint(l) * plane;
-    float v = p.value_scale * (w00 * cost[b + i00] + w01 * cost[b + i01] + w10 * cost[b + i10] + w11 * cost[b + i11]);
+    float v = value_at(l, i00, i01, i10, i11, w00, w01, w10, w11, plane);
     float e = exp(v - best);
     total += e;
     weighted += float(l) * e;

@@ -6,7 +6,7 @@ namespace vkdps::ops {
 void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
   const size_t in_count = static_cast<size_t>(args.labels) * args.in_h * args.in_w;
   const size_t out_count = static_cast<size_t>(args.out_h) * args.out_w;
-  BoundSpan in = bind_span(ctx.device, args.cost.sub(0, in_count), false);
+  BoundSpan in = bind_texels(ctx.device, args.cost.sub(0, in_count), VK_FORMAT_R32_SFLOAT);
   BoundSpan out = bind_span(ctx.device, args.depth.sub(0, out_count), true);
   const bool confidence = args.confidence.buffer != VK_NULL_HANDLE;
   // Without a confidence output the shader never writes its binding: the depth stands in.
