@@ -125,10 +125,10 @@ void main() {
       const vec4 v = acc[i][h] * scale[h] + shift[h];
       if (PACKED_OUT != 0) {
         // A packed output is stored and its residual read a texel (four channels) at a time:
-        // lavapipe stores per lane in a loop, each component of a vec4 in the same iteration,
-        // so this takes about a quarter of the per-float stores' time (bench/README.md,
-        // "Issue 22, texel stores in the direct conv"). out_base, res_base and the strides are
-        // then in texels' multiples of floats (out) and in texels (res).
+        // lavapipe stores per lane in a loop, each component of a vec4 in the same iteration
+        // (context layer 0's per-label part ran 13.1 ms against 19.4-20.4 with float stores,
+        // bench/README.md, "Issue 22, texel stores in the direct conv and the warp"). The
+        // output's base and stride are then multiples of 4 floats; the residual's are in texels.
         if (oc0 + h * 4 >= p.out_c) break;
         const int texel = ((oc0 >> 2) + h) * out_plane + pix;
         vec4 value = v;

@@ -16,7 +16,7 @@
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 // A texel buffer: one gather a fetch on lavapipe, where a storage buffer is read lane by lane
-// (bench/README.md, "Issue 22, the plane-sweep warp").
+// (bench/README.md, "Issue 22, texel stores in the direct conv and the warp").
 layout(binding = 0) uniform samplerBuffer cost;  // R32F
 layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
 // Bound to the depth buffer itself when write_confidence is 0 (never written then).
