@@ -59,7 +59,8 @@ void main() {
   const int pix = yy * p.w + x;
   const int out_label = p.out_base + (label - p.out_label_first) * (p.c_ref + p.c_src) * plane;
   const int ref_texels = p.c_ref / CHANNELS_PER_TEXEL, src_texels = p.c_src / CHANNELS_PER_TEXEL;
-  for (int t = 0; t < ref_texels; ++t) store(out_label, t, pix, plane, texelFetch(ref_feat, p.ref_base + t * plane + pix));
+  for (int t = 0; t < ref_texels; ++t)
+    store(out_label, t, pix, plane, texelFetch(ref_feat, p.ref_base + t * plane + pix));
 
   const float depth = float(p.labels) * p.min_depth / (float(label) + 1e-16);
   const vec3 ray = vec3(float(x), float(yy), 1.0);
