@@ -167,5 +167,36 @@ TEST_F(GpuTest, ClassicStereoMatchesCpuReference) {
   EXPECT_GT(*hi / *lo, 1.1) << "the slanted plane should give a varied depth map";
 }
 
+// A volume of more labels x pixels than one texel binding holds (the regression reads it
+// through one) is refused before anything is allocated, naming the sizes.
+TEST_F(GpuTest, ClassicStereoRefusesAVolumeBeyondOneTexelBinding) {
+  const size_t texel_limit = ops::max_texel_binding_elements(gpu().device());
+  // The widest map one storage binding of the classic path takes, and labels just past the limit.
+  const int w = 4096, h = static_cast<int>(std::min<size_t>(8u << 20, ops::max_binding_elements(gpu().device())) / w);
+  const int labels = static_cast<int>(texel_limit / (static_cast<size_t>(w) * h)) + 1;
+  std::vector<uint8_t> pixels(static_cast<size_t>(w) * h * 3, 100);
+  net::DpsnetInput input;
+  input.labels = labels;
+  net::ViewInput view;
+  view.width = w;
+  view.height = h;
+  view.rgb = pixels.data();
+  view.K = {0.9 * w, 0, w / 2.0, 0, 0.9 * w, h / 2.0, 0, 0, 1};
+  view.pose = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0};
+  input.reference = view;
+  view.pose[3] = -0.1;
+  input.sources.push_back(view);
+  net::ClassicOptions options;
+  options.downscale = 1;
+  net::ClassicStereo classic(gpu(), options);
+  try {
+    classic.run(input);
+    ADD_FAILURE() << labels << " labels of " << w << "x" << h << " ran";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::LimitExceeded);
+    EXPECT_NE(std::string(e.what()).find(std::to_string(labels) + " labels of 4096x"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace vkdps::testing

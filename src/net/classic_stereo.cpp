@@ -104,6 +104,13 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   }
 
   check_fits(H, W);
+  // The regression reads the whole filtered volume through one texel binding.
+  const size_t texel_limit = ops::max_texel_binding_elements(gpu_.device());
+  if (static_cast<size_t>(L) * plane > texel_limit)
+    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(L) + " labels of " + std::to_string(w) +
+                                              "x" + std::to_string(h) + " floats exceed the device's " +
+                                              std::to_string(texel_limit) +
+                                              " per texel binding; use fewer labels or a larger downscale");
   const size_t limit = binding_limit();
   const int chunk = static_cast<int>(std::min<size_t>(L, limit / plane));
   const size_t volume = chunk * plane;
