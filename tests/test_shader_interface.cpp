@@ -56,18 +56,26 @@ TEST(ShaderInterface, ReadsWhatTheGlslDeclares) {
 
   const auto warp = reflect(shaders::plane_sweep_warp::code);
   EXPECT_EQ(warp.binding_count, 3u);
-  EXPECT_EQ(warp.texel_buffer_mask, 0u);
+  EXPECT_EQ(warp.texel_buffer_mask, 0b011u);
   EXPECT_EQ(warp.local_size, (std::array<uint32_t, 3>{8, 8, 1}));
-  EXPECT_TRUE(warp.specialization_constants.empty());
-  EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 12 * 4);
-  ASSERT_EQ(warp.push_constants.size(), 15u);
+  constants.clear();
+  for (const auto& c : warp.specialization_constants) constants.emplace_back(c.name, c.type, c.default_bits);
+  EXPECT_EQ(constants, (decltype(constants){{"PACKED", i32, 0}}));
+  EXPECT_EQ(warp.push_constant_bytes, 3u * 16 + 11 * 4);
+  ASSERT_EQ(warp.push_constants.size(), 14u);
   const auto& m2 = warp.push_constants[2];
   EXPECT_EQ(std::tie(m2.name, m2.offset, m2.type, m2.components),
             std::make_tuple(std::string("m2"), 32u, vk::ScalarType::Float32, 4u));
   const auto& labels = warp.push_constants[10];
   EXPECT_EQ(std::tie(labels.name, labels.offset, labels.type, labels.components),
             std::make_tuple(std::string("labels"), 76u, vk::ScalarType::Int32, 1u));
-  EXPECT_EQ(warp.push_constants[3].type, vk::ScalarType::Uint32);  // ref_base
+  EXPECT_EQ(warp.push_constants[13].type, vk::ScalarType::Float32);  // min_depth
+
+  const auto regression = reflect(shaders::depth_regression::code);
+  EXPECT_EQ(regression.texel_buffer_mask, 0b001u);
+  ASSERT_FALSE(regression.push_constants.empty());
+  EXPECT_EQ(regression.push_constants[0].name, "in_base");
+  EXPECT_EQ(regression.push_constants[0].type, vk::ScalarType::Uint32);
 }
 
 // Every shader's generated header against its SPIR-V: Params holds the
