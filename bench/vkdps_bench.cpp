@@ -564,7 +564,7 @@ int main(int argc, char** argv) {
                      out_c > 4};
       };
       const std::vector<Maker> makers = {
-          conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU),
+          conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU, true),
           conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU, true),
           conv2d("conv2d layer2 s2 32->64", 1, 32, H2, W2, 64, 3, 2, 1, A::ReLU, true),
           conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU, true),
