@@ -153,13 +153,8 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   e.activation = shared_residual ? ops::Activation::None : act;
   c.expected =
       reference::conv2d(input.data(), batch, in_c, h, w, weights.data(), out_c, kernel, stride, dilation, pad, e);
-  if (shared_residual)  // act(conv + residual)
-    for (size_t i = 0; i < c.expected.size(); ++i) {
-      const float v = c.expected[i] + residual[i % residual.size()];
-      c.expected[i] = act == ops::Activation::ReLU        ? std::max(v, 0.0f)
-                      : act == ops::Activation::LeakyReLU ? (v > 0 ? v : 0.1f * v)
-                                                          : v;
-    }
+  if (shared_residual)
+    c.expected = reference::add_then_activate(std::move(c.expected), residual.data(), residual.size(), act);
   if (packed_out) c.expected = ops::pack_channels4(c.expected, batch, out_c, out_plane);
   c.name = name;
   c.shape = std::to_string(batch) + "x" + std::to_string(in_c) + "x" + std::to_string(h) + "x" + std::to_string(w) +

@@ -141,18 +141,6 @@ TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
   }
 }
 
-// y = act(v + map) per element, the reference of a residual added before the activation;
-// `v` is the conv's output with its epilogue but without the activation.
-std::vector<float> add_then_activate(std::vector<float> v, const float* map, size_t map_count, ops::Activation act) {
-  for (size_t i = 0; i < v.size(); ++i) {
-    float x = v[i] + map[i % map_count];
-    if (act == ops::Activation::ReLU) x = std::max(x, 0.0f);
-    if (act == ops::Activation::LeakyReLU) x = x >= 0 ? x : 0.1f * x;
-    v[i] = x;
-  }
-  return v;
-}
-
 // A split conv's per-label part (DPSNet's context layer 0, 1 input channel, which CPU devices
 // run direct): every batch item adds the same map before the activation. Maps of widths that
 // take Winograd strips of 5, 4 and 3 tiles, a partial 8-channel block, batches split over
@@ -171,7 +159,7 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
       const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
       auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
       auto map = random_values(item, rng);
-      auto expected = add_then_activate(
+      auto expected = reference::add_then_activate(
           reference::conv2d(input.data(), c.batch, c.in_c, c.h, c.w, layer.weights.data(), c.out_c, 3, 1, c.dilation,
                             c.dilation, reference_epilogue(layer, ops::Activation::None, nullptr)),
           map.data(), item, c.act);
@@ -223,8 +211,8 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
                 return reference::conv2d(input.data(), batch, in_c, h, w, layer.weights.data(), out_c, g.kernel,
                                          g.stride, g.dilation, g.padding, reference_epilogue(layer, act, res));
               };
-              auto expected = before ? add_then_activate(conv(nullptr, ops::Activation::None), residual.data(), item,
-                                                         ops::Activation::ReLU)
+              auto expected = before ? reference::add_then_activate(conv(nullptr, ops::Activation::None),
+                                                                    residual.data(), item, ops::Activation::ReLU)
                                      : conv(residual.data(), ops::Activation::ReLU);
               const bool packed_out = out_layout == L::Packed4;
               DeviceArray in = upload(in_layout == L::Packed4 ? pack4(input, batch, in_c, h, w) : input);

@@ -107,6 +107,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
                                                      .PACKED_OUT = packed_out ? 1 : 0});
   BoundSpan w = bind_texels(ctx.device, weights.weights, VK_FORMAT_R32G32B32A32_SFLOAT);
   BoundSpan e = bind_texels(ctx.device, weights.epilogue, VK_FORMAT_R32G32B32A32_SFLOAT);
+  // conv2d.comp stores a packed output, and reads its residual, a texel at a time.
+  const bool texel_epilogue = packed_out && !winograd;
   // One invocation per strip of a tile row (Winograd) or per run of a row (direct).
   const size_t invocations_x = winograd ? static_cast<size_t>(strips_x) * tile_rows
                                         : static_cast<size_t>(div_up(out_w, shaders::conv2d::Constants{}.PX)) * out_h;
@@ -114,16 +116,13 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     const int count = std::min(per_dispatch, args.batch - n0);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(n0 * in_stride, span_of(count, in_stride, in_item)),
                                packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
-    BoundSpan out = bind_span(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)), true);
-    // conv2d.comp stores a packed output, and reads its residual, a texel at a time.
-    const bool texel_epilogue = packed_out && !winograd;
-    if (texel_epilogue && out.base % 4 != 0)
-      throw Error(ErrorCode::InvalidArgument, "conv2d: a packed output must start at a whole texel");
+    BoundSpan out = bind_output(ctx.device, args.output.sub(n0 * out_stride, span_of(count, out_stride, out_item)),
+                                texel_epilogue, "conv2d");
     BoundSpan res =
         shape.residual
             ? bind_texels(ctx.device, args.residual.sub(n0 * res_stride, span_of(count, res_stride, out_item)),
                           texel_epilogue ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT)
-            : unused_texels(ctx.device, args.input);
+            : unused_texels(ctx.device, args.input, VK_FORMAT_R32_SFLOAT);
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
     const shaders::conv2d::Params pc{.in_base = i32(in.base),
                                      .out_base = i32(out.base),

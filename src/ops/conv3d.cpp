@@ -100,7 +100,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                         ? bind_texels(ctx.device, args.residual.sub(0, 3 * out_label), VK_FORMAT_R32_SFLOAT)
                     : shape.residual ? bind_texels(ctx.device, args.residual.sub(d0 * out_label, (d1 - d0) * out_label),
                                                    VK_FORMAT_R32_SFLOAT)
-                                     : unused_texels(ctx.device, args.input);
+                                     : unused_texels(ctx.device, args.input, VK_FORMAT_R32_SFLOAT);
     auto i32 = [](size_t v) { return static_cast<int32_t>(v); };
     const shaders::conv3d::Params pc{.in_base = i32(in.base),
                                      .out_base = i32(out.base),

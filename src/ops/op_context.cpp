@@ -33,6 +33,13 @@ BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool writt
   return bound;
 }
 
+BoundSpan bind_output(const vk::Device& device, const DeviceSpan& span, bool float4_stores, const char* op) {
+  BoundSpan bound = bind_span(device, span, true);
+  if (float4_stores && bound.base % 4 != 0)
+    throw Error(ErrorCode::InvalidArgument, std::string(op) + ": a packed output must start at a whole texel");
+  return bound;
+}
+
 BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format) {
   if (span.buffer == VK_NULL_HANDLE || span.count == 0)
     throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");
@@ -53,8 +60,8 @@ BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat
   return bound;
 }
 
-BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span) {
-  return bind_texels(device, span.sub(0, 1), VK_FORMAT_R32_SFLOAT);
+BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format) {
+  return bind_texels(device, span.sub(0, format == VK_FORMAT_R32G32B32A32_SFLOAT ? 4 : 1), format);
 }
 
 }  // namespace vkdps::ops

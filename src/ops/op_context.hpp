@@ -57,16 +57,21 @@ struct BoundSpan {
 
 BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written);
 
+// bind_span for an output the shader of `op` writes, a float4 at a time where `float4_stores`
+// (`vec4 y4[]`, for packed layouts: lavapipe stores a vec4 in one per-lane loop): its base
+// must then be a whole float4 of the binding, else InvalidArgument naming `op`.
+BoundSpan bind_output(const vk::Device& device, const DeviceSpan& span, bool float4_stores, const char* op);
+
 // The same for a read-only uniform texel buffer of `format` (VK_FORMAT_R32_SFLOAT,
 // or VK_FORMAT_R32G32B32A32_SFLOAT for float4 texels): the offset is rounded down
 // to minTexelBufferOffsetAlignment and `base` counts texels. A float4 view needs
 // the span to start and end on whole float4s.
 BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format);
 
-// A texel binding the shader does not read this time (an absent residual): the first float
-// of `span`, as R32F like a residual, so that the pipeline keeps one lavapipe
-// variant (vk/buffer.hpp says why).
-BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span);
+// A texel binding the shader does not read this time (an absent residual): the first texel
+// of `span` in `format`, the format the binding has when it is read, so that the pipeline
+// keeps one lavapipe variant (vk/buffer.hpp says why).
+BoundSpan unused_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format);
 
 // Largest number of float elements one binding may cover, keeping room for the
 // alignment remainder.

@@ -50,11 +50,8 @@ void record_plane_sweep(OpContext& ctx, const PlaneSweepArgs& args) {
   };
   for (int l0 = args.first_label; l0 < args.first_label + args.label_count; l0 += chunk) {
     const int count = std::min(chunk, args.first_label + args.label_count - l0);
-    BoundSpan out =
-        bind_span(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size), true);
-    // The shader stores a packed output a texel at a time.
-    if (packed && out.base % 4 != 0)
-      throw Error(ErrorCode::InvalidArgument, "plane sweep: a packed output must start at a whole texel");
+    BoundSpan out = bind_output(ctx.device, args.output.sub((l0 - args.first_label) * label_size, count * label_size),
+                                packed, "plane sweep");
     const shaders::plane_sweep_warp::Params pc{.m0 = row(0),
                                                .m1 = row(1),
                                                .m2 = row(2),

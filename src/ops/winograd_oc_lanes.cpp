@@ -86,11 +86,8 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
     const int i0 = std::max(0, o0 - halo), i1 = std::min(args.items, o1 + halo);
     BoundSpan in = bind_texels(ctx.device, args.input.sub(i0 * in_stride, span_of(i1 - i0, in_stride, in_item)),
                                args.packed_in ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT);
-    BoundSpan out =
-        bind_span(ctx.device, args.output.sub(o0 * out_stride, span_of(o1 - o0, out_stride, out_item)), true);
-    // The shader stores a packed output a texel at a time.
-    if (args.packed_out && out.base % 4 != 0)
-      throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed output must start at a whole texel");
+    BoundSpan out = bind_output(ctx.device, args.output.sub(o0 * out_stride, span_of(o1 - o0, out_stride, out_item)),
+                                args.packed_out, "Winograd conv");
     const VkFormat res_format = args.packed_out ? VK_FORMAT_R32G32B32A32_SFLOAT : VK_FORMAT_R32_SFLOAT;
     // Label maps: all three, whichever labels this dispatch has.
     BoundSpan res =
@@ -98,7 +95,7 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
         : shape.residual_mode != 0
             ? bind_texels(ctx.device, args.residual.sub(o0 * res_stride, span_of(o1 - o0, res_stride, out_item)),
                           res_format)
-            : unused_texels(ctx.device, args.input);
+            : unused_texels(ctx.device, weights.weights, res_format);  // the weights: whole texels
     const shaders::winograd_oc_lanes::Params params{.in_base = i32(in.base),
                                                     .out_base = i32(out.base),
                                                     .res_base = i32(res.base),

@@ -5,6 +5,18 @@
 #include <cmath>
 
 namespace vkdps::reference {
+
+float activate(float v, Activation activation) {
+  if (activation == Activation::ReLU) return std::max(v, 0.0f);
+  if (activation == Activation::LeakyReLU) return v >= 0 ? v : 0.1f * v;
+  return v;
+}
+
+std::vector<float> add_then_activate(std::vector<float> v, const float* map, size_t map_count, Activation activation) {
+  for (size_t i = 0; i < v.size(); ++i) v[i] = activate(v[i] + map[i % map_count], activation);
+  return v;
+}
+
 namespace {
 
 using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
@@ -17,9 +29,7 @@ void apply_epilogue(float* out, int oc, size_t plane, const Epilogue& e) {
       if (e.bias) v += e.bias[o];
       if (e.scale) v *= e.scale[o];
       if (e.shift) v += e.shift[o];
-      if (e.activation == Activation::ReLU) v = std::max(v, 0.0f);
-      if (e.activation == Activation::LeakyReLU) v = v >= 0 ? v : 0.1f * v;
-      row[i] = v;
+      row[i] = activate(v, e.activation);
     }
   }
 }

@@ -23,6 +23,14 @@ struct Epilogue {
   const float* residual = nullptr;  // added after the activation, same layout as the output
 };
 
+// The activation the conv shaders apply (LeakyReLU's slope 0.1).
+float activate(float v, Activation activation);
+
+// y = act(v + map) per element, map repeating every map_count values: a residual added before
+// the activation (the other part of a conv whose input channels were split); `v` is the conv's
+// output with its epilogue but without the activation.
+std::vector<float> add_then_activate(std::vector<float> v, const float* map, size_t map_count, Activation activation);
+
 // input [n][c][h][w], weights [oc][c][k][k]; returns [n][oc][oh][ow].
 std::vector<float> conv2d(const float* input, int n, int c, int h, int w, const float* weights, int oc, int kernel,
                           int stride, int dilation, int padding, const Epilogue& epilogue);
