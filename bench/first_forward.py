@@ -7,9 +7,11 @@
 WEIGHTS: a vkdps weights file (`vkdps make-weights` or `vkdps convert`). Each round
 starts two processes in turn on the same synthetic textured views: one runs a fresh
 DPSNet estimator's first three forwards, the other calls warm_up() of their size
-first. Each line gives warm_up()'s seconds, the three forwards' seconds, the first
-forward's pipeline_seconds and the first over the median of the other two. The
-last line is the whole result as JSON.
+first. Each line gives the estimator's construction (which creates DPSNet's
+pipelines: the weights are loaded before), warm_up()'s seconds, the three forwards'
+seconds, the first forward's pipeline_seconds, the first over the median of the
+other two, and construction plus first forward over that median. The last line is
+the whole result as JSON.
 """
 
 import argparse
@@ -36,8 +38,11 @@ def child(args):
         pose[0, 3] = -0.05 * i
         poses.append(pose)
     context = vkdps.Context()
-    estimator = vkdps.DepthEstimator(context, vkdps.Weights.load(args.weights))
-    out = {'warm_up': args.child == 'warm', 'device': context.device.name}
+    weights = vkdps.Weights.load(args.weights)
+    start = time.perf_counter()
+    estimator = vkdps.DepthEstimator(context, weights)
+    out = {'warm_up': args.child == 'warm', 'device': context.device.name,
+           'construct_s': time.perf_counter() - start}
     if args.child == 'warm':
         start = time.perf_counter()
         estimator.warm_up(w, h, args.labels, args.sources)
@@ -63,8 +68,9 @@ def main():
     if args.child:
         return child(args)
     rows = []
-    print('%-8s %10s %9s %9s %9s %12s %14s' % ('process', 'warm_up s', 'first s', 'second s', 'third s',
-                                               'pipelines s', 'first/steady'))
+    print('%-8s %11s %10s %9s %9s %9s %12s %13s %17s' %
+          ('process', 'construct s', 'warm_up s', 'first s', 'second s', 'third s', 'pipelines s', 'first/steady',
+           '(construct+first)/steady'))
     for _ in range(args.rounds):
         for mode in ('cold', 'warm'):
             command = [sys.executable, __file__, args.weights, '--size', args.size, '--labels', str(args.labels),
@@ -75,10 +81,12 @@ def main():
             row = json.loads(done.stdout.strip().splitlines()[-1])
             first, rest = row['forwards_s'][0], row['forwards_s'][1:]
             row['first_over_steady'] = first / statistics.median(rest)
+            row['construct_and_first_over_steady'] = (row['construct_s'] + first) / statistics.median(rest)
             rows.append(row)
             warm_up = '%.2f' % row['warm_up_s'] if 'warm_up_s' in row else '-'
-            print('%-8s %10s %9.2f %9.2f %9.2f %12.2f %13.2fx' % (mode, warm_up, first, rest[0], rest[1],
-                                                                   row['pipeline_s'][0], row['first_over_steady']))
+            print('%-8s %11.2f %10s %9.2f %9.2f %9.2f %12.2f %12.2fx %16.2fx' %
+                  (mode, row['construct_s'], warm_up, first, rest[0], rest[1], row['pipeline_s'][0],
+                   row['first_over_steady'], row['construct_and_first_over_steady']))
     print(json.dumps({'size': args.size, 'labels': args.labels, 'sources': args.sources, 'runs': rows}))
 
 

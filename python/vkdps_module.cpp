@@ -309,8 +309,10 @@ PYBIND11_MODULE(_vkdps, m) {
       .def_readonly("normals", &PyDepthResult::normals,
                     "PatchMatch: float32 (3, H, W) unit normals in the camera frame, facing it; else None")
       .def_readonly("seconds", &PyDepthResult::seconds)
-      .def_readonly("pipeline_seconds", &PyDepthResult::pipeline_seconds,
-                    "seconds spent creating pipelines while the forward ran (0 after warm_up of its size)")
+      .def_readonly(
+          "pipeline_seconds", &PyDepthResult::pipeline_seconds,
+          "seconds spent creating pipelines while the forward ran (0 for DPSNet, whose constructor creates them; "
+          "0 for the other methods after warm_up of its size)")
       .def_readonly("peak_device_bytes", &PyDepthResult::peak_device_bytes)
       .def_readonly("features_reused", &PyDepthResult::features_reused)
       .def_readonly("stage_seconds", &PyDepthResult::stage_seconds,
@@ -347,7 +349,8 @@ PYBIND11_MODULE(_vkdps, m) {
             e.warm_up(width, height, labels, sources);
           },
           py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
-          "Runs one forward of this size on blank views, so that the first real one runs at the steady speed");
+          "Runs one forward of this size on blank views, so that the first real one finds its buffers (and the "
+          "classic methods' pipelines) made and runs at the steady speed");
 
   py::class_<vkdps::io::SceneView>(m, "SceneView", "One view of a scene")
       .def_readonly("name", &vkdps::io::SceneView::name)

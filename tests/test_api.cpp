@@ -93,22 +93,39 @@ TEST_F(ApiTest, TwoThreadsShareContextAndWeights) {
   EXPECT_EQ(context->validation_message_count(), 0u);
 }
 
-// warm_up() leaves the first forward of its size no pipeline to create, where the first
-// forward on a fresh context creates them; the result is the same.
-TEST_F(ApiTest, WarmUpLeavesTheFirstForwardNoPipelineToCreate) {
+// A DPSNet estimator creates its pipelines when it is constructed: its first forward, of any
+// size, label count or view count, with or without the initial depth, creates none. The
+// classic method creates its pipelines in its first forward, or in warm_up(), after which
+// the first forward creates none; the result is the same either way.
+TEST_F(ApiTest, PipelinesExistBeforeTheFirstForward) {
   Views v = make_views(5.0);
-  DepthEstimator cold(std::make_shared<Context>(), Weights::load(path_));
-  const DepthResult want = cold.run(v.request);
-  EXPECT_GT(want.pipeline_seconds, 0.0);
-  EXPECT_EQ(cold.run(v.request).pipeline_seconds, 0.0);
+  DepthResult want;
+  {
+    DepthEstimator fresh(std::make_shared<Context>(), Weights::load(path_));
+    want = fresh.run(v.request);
+    EXPECT_EQ(want.pipeline_seconds, 0.0) << "DPSNet's first forward";
+  }
   for (bool dpsnet : {true, false}) {
     auto context = std::make_shared<Context>();
+    if (!dpsnet) {
+      DepthEstimator cold = DepthEstimator::classic(context);
+      EXPECT_GT(cold.run(v.request).pipeline_seconds, 0.0) << "the classic method's first forward";
+      context = std::make_shared<Context>();
+    }
     DepthEstimator warm = dpsnet ? DepthEstimator(context, Weights::load(path_)) : DepthEstimator::classic(context);
     warm.warm_up(v.w, v.h, v.request.labels, 1);
     const DepthResult got = warm.run(v.request);
     EXPECT_EQ(got.pipeline_seconds, 0.0) << warm.method();
     if (dpsnet) {
       EXPECT_EQ(got.depth.values, want.depth.values);
+      Views larger = make_views(5.0, 160, 144);
+      DepthRequest& other = larger.request;
+      other.labels = 24;
+      other.initial_depth = true;
+      other.sources.push_back(other.sources[0]);
+      other.sources[1].camera.world_to_camera[3] *= 2;
+      EXPECT_EQ(DepthEstimator(std::make_shared<Context>(), Weights::load(path_)).run(other).pipeline_seconds, 0.0)
+          << "a first forward of another size, label and view count, with the initial depth";
     }
     // On lavapipe no pipeline depends on the size (vk/buffer.hpp says what its variants do).
     if (context->device().type == "cpu") {

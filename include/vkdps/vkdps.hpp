@@ -196,8 +196,9 @@ struct DepthResult {
   DepthMap normals;
   double seconds = 0;  // wall time of run()
   // Seconds the driver spent creating pipelines (compiling shaders) while this forward ran,
-  // summed over the context's compile threads: what the first forward of a kind carries, and
-  // nothing after DepthEstimator::warm_up().
+  // summed over the context's compile threads. DPSNet's estimator creates its pipelines when
+  // it is constructed, so its forwards report 0; the classic and PatchMatch methods create
+  // theirs in their first forward of a kind, and nothing after DepthEstimator::warm_up().
   double pipeline_seconds = 0;
   uint64_t peak_device_bytes = 0;
   int features_reused = 0;  // DPSNet: images whose features came from the cache (Image::feature_id)
@@ -233,7 +234,11 @@ class Submission;
 // run/submit/record must wait until the previous one has completed.
 class DepthEstimator {
  public:
-  // DPSNet with `weights`, uploaded once to the context's device.
+  // DPSNet with `weights`, uploaded once to the context's device. Also creates every
+  // pipeline a DPSNet forward binds, whatever its size (on lavapipe about 0.4 s on two
+  // cores with Mesa's shader cache warm, several seconds the first time on a machine), so
+  // that the first forward runs at the steady speed; a second estimator on the context
+  // finds them made.
   DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr<const Weights> weights);
   // The weights-free classical plane sweep (ZNCC + guided-filter aggregation).
   static DepthEstimator classic(std::shared_ptr<Context> context);
@@ -256,9 +261,9 @@ class DepthEstimator {
   // is allocated, or a binding); allocates nothing. For checking a batch of
   // views before decoding any of their images.
   void check_fits(int width, int height, int labels, int source_views) const;
-  // Runs one forward of this size on blank views and discards it, so that the pipelines and
-  // buffers it needs exist before the first real request, which then runs at the steady
-  // speed (on lavapipe it would otherwise carry about 1 s of shader compilation). For
+  // Runs one forward of this size on blank views and discards it, so that the buffers it
+  // needs (and the classic and PatchMatch methods' pipelines, which DPSNet's constructor
+  // makes) exist before the first real request, which then runs at the steady speed. For
   // applications that start the estimator ahead of their first frame. Throws as check_fits().
   void warm_up(int width, int height, int labels, int source_views);
   // "dpsnet", "classic" or "patchmatch".

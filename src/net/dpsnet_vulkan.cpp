@@ -607,7 +607,48 @@ class DpsnetVulkan::Forward {
 };
 
 DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights)
-    : gpu_(gpu), weights_(weights), feature_cache_(std::make_unique<FeatureCache>()) {}
+    : gpu_(gpu), weights_(weights), feature_cache_(std::make_unique<FeatureCache>()) {
+  create_pipelines();
+}
+
+// Records a forward of the smallest size DPSNet takes (128 x 128, host pixels, the initial
+// depth too, two sources: a later source's cost is added to the earlier ones' in its last
+// conv) into a recorder of its own, waits for the pipelines it binds and discards it
+// unsubmitted. The pipelines a forward binds depend on the device and the weights' layouts,
+// not on the size, labels, views, poses or where the pixels come from (device images are
+// copied, then unpacked as host pixels are; float pixels skip the unpack), so later forwards
+// create none (ApiTest.PipelinesExistBeforeTheFirstForward). On lavapipe that is about 0.7 s of the driver's shader
+// compilation in every process (bench/README.md), which the first forward would otherwise wait for: compiling here, on
+// the pipeline cache's threads with no forward running beside them, costs no more, and the
+// first request runs at the steady speed, as ncnn's load_model and ONNX Runtime's session
+// creation do their preparation up front.
+void DpsnetVulkan::create_pipelines() {
+  constexpr int kSize = 128;
+  const std::vector<uint8_t> grey(static_cast<size_t>(kSize) * kSize * 3, 128);
+  DpsnetInput input;
+  input.reference = {.width = kSize,
+                     .height = kSize,
+                     .rgb = grey.data(),
+                     .K = {kSize, 0, kSize / 2.0, 0, kSize, kSize / 2.0, 0, 0, 1},
+                     .pose = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}};
+  for (double shift : {-0.1, 0.1}) {
+    ViewInput source = input.reference;
+    source.pose[3] = shift;
+    input.sources.push_back(source);
+  }
+  DpsnetOptions options;
+  options.initial_depth = true;
+  try {
+    vk::CommandRecorder recorder(gpu_.device());  // destroyed before the buffers it refers to
+    recorder.begin();
+    record(input, options, recorder, nullptr);
+    recorder.wait_for_pipelines();
+  } catch (...) {
+    discard();
+    throw;
+  }
+  discard();
+}
 DpsnetVulkan::~DpsnetVulkan() = default;
 
 void DpsnetVulkan::check_fits(int height, int width, int labels, int source_views, bool initial_depth) const {

@@ -57,6 +57,8 @@ struct DepthTarget {
 
 class DpsnetVulkan {
  public:
+  // Creates every pipeline a forward binds (see create_pipelines in the .cpp), so that the
+  // first forward runs at the speed of the next ones.
   DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights);
   ~DpsnetVulkan();
 
@@ -89,6 +91,7 @@ class DpsnetVulkan {
   struct Workspace;
   struct FeatureCache;
   class Forward;  // the stages of one forward, as in reference/dpsnet_reference.cpp
+  void create_pipelines();
   void record_into_workspace(const DpsnetInput& input, const DpsnetOptions& options, vk::CommandRecorder& recorder,
                              const DepthTarget* target);
   GpuContext& gpu_;

@@ -86,6 +86,11 @@ class CommandRecorder {
   // working across segments (a barrier's scope is every earlier command in
   // submission order). Ignored when recording into the application's buffer.
   void end_segment();
+  // Waits for the pipelines this recording binds so far to be created, throwing a
+  // compilation's error; records and submits nothing.
+  void wait_for_pipelines() const {
+    for (const ComputePipeline* pipeline : pipelines_used_) pipeline->handle();
+  }
   // Ends recording and submits (each segment in turn); returns at once.
   void submit();
   // Waits for the last submission; throws DeviceLost and friends.

@@ -88,16 +88,18 @@ VkPipeline ComputePipeline::create(VkPipelineCache cache) const {
   return pipeline;
 }
 
-void ComputePipeline::compile(VkPipelineCache cache) {
+void ComputePipeline::compile(VkPipelineCache cache, const std::function<void(double)>& account) {
   // On a worker thread, where an exception would end the process: every
   // failure, exhausted host memory included, is kept for handle() to rethrow.
   VkPipeline pipeline = VK_NULL_HANDLE;
   std::exception_ptr error;
+  const auto start = std::chrono::steady_clock::now();
   try {
     pipeline = create(cache);
   } catch (...) {
     error = std::current_exception();
   }
+  account(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   {
     std::lock_guard<std::mutex> lock(mutex_);
     pipeline_ = pipeline;
@@ -164,11 +166,11 @@ void PipelineCache::work() {
     ComputePipeline* pipeline = queue_.front();
     queue_.pop_front();
     lock.unlock();
-    const auto start = std::chrono::steady_clock::now();
-    pipeline->compile(cache_);
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    pipeline->compile(cache_, [this](double seconds) {
+      std::lock_guard<std::mutex> counting(mutex_);
+      creation_seconds_ += seconds;
+    });
     lock.lock();
-    creation_seconds_ += seconds;
   }
 }
 

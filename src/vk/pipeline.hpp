@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <span>
 #include <map>
 #include <memory>
@@ -51,8 +52,10 @@ class ComputePipeline {
   ComputePipeline(const ComputePipeline&) = delete;
   ComputePipeline& operator=(const ComputePipeline&) = delete;
 
-  // Creates the VkPipeline (once); any failure is kept for handle() to throw.
-  void compile(VkPipelineCache cache);
+  // Creates the VkPipeline (once); any failure is kept for handle() to throw. `account` is
+  // given the creation's seconds before handle() can return, so that whoever waited for the
+  // pipeline finds them counted.
+  void compile(VkPipelineCache cache, const std::function<void(double)>& account);
   // Marks a pipeline whose compile() will never run (its cache is being destroyed).
   void cancel();
   // The VkPipeline, waiting for compile() if it is still running; throws its error.

@@ -179,14 +179,16 @@ def test_float_pixels_and_one_K_for_all_give_the_same_depth(context):
     assert np.array_equal(estimator.run(floats, K[0], poses).depth, expected)  # the sample's views share one K
 
 
-def test_warm_up_leaves_the_first_forward_no_pipeline_to_create(weights_path):
+def test_pipelines_exist_before_the_first_forward(weights_path):
     images, K, poses = small_inputs()
     height, width = images[0].shape[:2]
-    estimator = vkdps.DepthEstimator(vkdps.Context(), vkdps.Weights.load(weights_path))
-    estimator.warm_up(width, height, labels=16, sources=len(images) - 1)
-    assert estimator.run(images, K, poses, labels=16).pipeline_seconds == 0
-    cold = vkdps.DepthEstimator(vkdps.Context(), vkdps.Weights.load(weights_path))
+    fresh = vkdps.DepthEstimator(vkdps.Context(), vkdps.Weights.load(weights_path))
+    assert fresh.run(images, K, poses, labels=16).pipeline_seconds == 0  # created by the constructor
+    cold = vkdps.DepthEstimator(vkdps.Context(), method="classic")
     assert cold.run(images, K, poses, labels=16).pipeline_seconds > 0
+    warm = vkdps.DepthEstimator(vkdps.Context(), method="classic")
+    warm.warm_up(width, height, labels=16, sources=len(images) - 1)
+    assert warm.run(images, K, poses, labels=16).pipeline_seconds == 0
 
 
 def test_two_threads_run_two_estimators_on_one_context(context):
