@@ -173,10 +173,12 @@ struct Stride {
   long step = 1;
   long next(long k) const { return k < dense ? k + 1 : k + step; }
 };
-// Weights::load and DepthEstimator(): about 2000 allocations, 30 ms a call.
+// Weights::load: about 2000 allocations, 30 ms a call.
 constexpr Stride kSampled{128, 31};
 // run(), submit() and record(): about 4000 allocations, 30-40 ms a call; densely
-// the first forward's setup (workspace, pipelines, feature cache).
+// the first forward's setup (workspace, pipelines, feature cache). DPSNet's
+// DepthEstimator(), which records a forward to create its pipelines: about 8400,
+// 190 ms a call.
 constexpr Stride kForwardStride{128, 61};
 
 template <typename Call, typename After>
@@ -308,7 +310,7 @@ TEST_F(HostAllocation, EstimatorConstruction) {
         EXPECT_EQ(estimator.has_value(), !threw);
         estimator.reset();
       },
-      kSampled);
+      kForwardStride);
   // The context and the weights (their device copy, the pipeline cache) still work.
   Views v = make_views();
   EXPECT_EQ(DepthEstimator(context, weights).run(v.request).depth.values, untouched_depth(weights, v.request));
