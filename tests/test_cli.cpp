@@ -63,6 +63,16 @@ Result vkdps(const std::string& args, const std::string& environment = "") {
 // same runs peak at 52-339 MiB in the normal build and up to 432 MiB under
 // ASan + UBSan; unbounded, they took 1.3-1.5 GB and more.
 constexpr long kPeakRssMib = 512;
+// A process that constructed a DPSNet estimator, which creates the network's pipelines before
+// anything can check a size: `reconstruct --size 8192x8192` peaked at 284 MiB in the normal
+// build and 788 MiB under ASan + UBSan with synchronization validation (2026-12-24; 527 MiB
+// with ASan's quarantine at 32 MiB), where every block lavapipe frees while compiling is held
+// in quarantine. A fixed cost, not one that grows with what the input declares.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr long kPeakRssWithPipelinesMib = 1024;
+#else
+constexpr long kPeakRssWithPipelinesMib = kPeakRssMib;
+#endif
 
 // `vkdps args` as its own process, with the most memory it held.
 struct Measured {
@@ -1167,7 +1177,7 @@ TEST_F(CliTest, ReconstructChecksSizesBeforeDecoding) {
   EXPECT_EQ(m.result.code, 1);
   EXPECT_NE(m.result.output.find("view 00150.png: a 8192x8192 forward with 64 labels"), std::string::npos)
       << m.result.output;
-  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  EXPECT_LT(m.peak_rss_mib, kPeakRssWithPipelinesMib);
   EXPECT_FALSE(fs::exists(path("out"))) << "nothing is written for a run that cannot start";
 
   // Images declaring 16384 x 4096 (and a camera to match), at their own size.
