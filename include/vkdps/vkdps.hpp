@@ -236,9 +236,9 @@ class DepthEstimator {
  public:
   // DPSNet with `weights`, uploaded once to the context's device. Also creates every
   // pipeline a DPSNet forward binds, whatever its size (on lavapipe about 0.4 s on two
-  // cores with Mesa's shader cache warm, several seconds the first time on a machine), so
-  // that the first forward runs at the steady speed; a second estimator on the context
-  // finds them made.
+  // cores), so that the first forward runs at the steady speed; a second estimator on the
+  // context finds them made. lavapipe's LLVM compilation, several seconds on a machine whose
+  // Mesa shader cache lacks it, still happens at the first forward's dispatches.
   DepthEstimator(std::shared_ptr<Context> context, std::shared_ptr<const Weights> weights);
   // The weights-free classical plane sweep (ZNCC + guided-filter aggregation).
   static DepthEstimator classic(std::shared_ptr<Context> context);
