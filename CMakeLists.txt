@@ -89,6 +89,7 @@ vkdps_layer(vkdps_util OBJECT
 vkdps_layer(vkdps_vk OBJECT
   src/vk/check.cpp
   src/vk/instance.cpp
+  src/vk/lavapipe_settings.cpp
   src/vk/device.cpp
   src/vk/memory_allocator.cpp
   src/vk/buffer.cpp
@@ -103,6 +104,7 @@ target_link_libraries(vkdps_vk PUBLIC vkdps_util Vulkan::Vulkan)
 vkdps_layer(vkdps_ops OBJECT
   src/ops/op_context.cpp
   src/ops/conv_common.cpp
+  src/ops/conv_kernels.cpp
   src/ops/conv2d.cpp
   src/ops/conv3d.cpp
   src/ops/winograd_oc_lanes.cpp
@@ -139,12 +141,14 @@ vkdps_layer(vkdps_net OBJECT
   src/net/dpsnet_input.cpp
   src/net/random_weights.cpp
   src/net/device_weights.cpp
+  src/net/conv_tuning.cpp
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
   src/net/patchmatch_stereo.cpp
   src/api/vkdps.cpp
 )
-target_link_libraries(vkdps_net PUBLIC vkdps_ops PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP)
+target_link_libraries(vkdps_net PUBLIC vkdps_ops PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP
+                                       nlohmann_json::nlohmann_json)
 set(VKDPS_LIBRARY_LAYERS vkdps_util vkdps_vk vkdps_ops vkdps_net)
 
 add_library(vkdps_core STATIC)

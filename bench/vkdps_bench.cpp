@@ -27,6 +27,7 @@
 #include "vkdps/io/image.hpp"
 #include "io/npy.hpp"
 #include "vkdps/io/scene.hpp"
+#include "net/conv_tuning.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/patchmatch_stereo.hpp"
 #include "net/device_weights.hpp"
@@ -123,7 +124,7 @@ struct OpCase {
 // item, shared by the batch, added before the activation (context layer 0's reference part).
 OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c, int h, int w, int out_c, int kernel,
                    int stride, int dilation, ops::Activation act, std::mt19937& rng, bool packed_layout = false,
-                   bool shared_residual = false, std::optional<ops::ConvLayout> force_layout = {}) {
+                   bool shared_residual = false, std::optional<ops::ConvKernel> force_kernel = {}) {
   OpCase c;
   const int pad = kernel == 1 ? 0 : dilation;
   const int oh = ops::conv_output_size(h, kernel, stride, dilation, pad),
@@ -131,9 +132,10 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * kernel * kernel, rng, -0.1f, 0.1f);
   auto bias = random_values(out_c, rng);
   auto input = random_values(static_cast<size_t>(batch) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(
-      in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr,
-      force_layout.value_or(ops::conv2d_layout(in_c, out_c, kernel, stride, dilation, ops::conv_target(gpu.device()))));
+  const ops::ConvKernel conv_kernel =
+      force_kernel.value_or(net::ConvKernelChoice(gpu.device()).kernel({in_c, out_c, kernel, stride, dilation, false}));
+  auto packed =
+      ops::pack_conv(in_c, out_c, kernel * kernel, weights.data(), bias.data(), nullptr, nullptr, conv_kernel.layout);
   const bool packed_in = packed_layout && in_c % 4 == 0, packed_out = packed_layout && out_c % 4 == 0;
   const size_t out_plane = static_cast<size_t>(oh) * ow;
   auto residual = random_values(shared_residual ? out_c * out_plane : 0, rng);
@@ -163,7 +165,6 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
   c.flop = 2.0 * batch * out_c * oh * ow * in_c * kernel * kernel;
   c.bytes = 4.0 * (input.size() + weights.size() + c.expected.size());
   ops::Conv2dShape shape{in_c, out_c, kernel, stride, dilation, pad, act, shared_residual, shared_residual};
-  const ops::ConvLayout layout = packed.layout;
   c.record = [=](ops::OpContext& ctx) {
     ops::Conv2dArgs args;
     args.input = in->span();
@@ -177,20 +178,20 @@ OpCase conv2d_case(GpuContext& gpu, const std::string& name, int batch, int in_c
     }
     if (packed_in) args.input_layout = ops::ChannelLayout::Packed4;
     if (packed_out) args.output_layout = ops::ChannelLayout::Packed4;
-    ops::record_conv2d(ctx, shape, {pw->span(), pe->span(), layout}, args);
+    ops::record_conv2d(ctx, shape, {pw->span(), pe->span(), conv_kernel}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
 }
 
 OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c, int h, int w, int out_c,
-                   std::mt19937& rng, bool packed_layout = false, std::optional<ops::ConvLayout> force_layout = {}) {
+                   std::mt19937& rng, bool packed_layout = false, std::optional<ops::ConvKernel> force_kernel = {}) {
   OpCase c;
   auto weights = random_values(static_cast<size_t>(out_c) * in_c * 27, rng, -0.05f, 0.05f);
   auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
-  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr,
-                               force_layout.value_or(ops::conv3d_layout(in_c, out_c, ops::conv_target(gpu.device()))));
-  const ops::ConvLayout layout = packed.layout;
+  const ops::ConvKernel conv_kernel =
+      force_kernel.value_or(net::ConvKernelChoice(gpu.device()).kernel({in_c, out_c, 3, 1, 1, true}));
+  auto packed = ops::pack_conv(in_c, out_c, 27, weights.data(), nullptr, nullptr, nullptr, conv_kernel.layout);
   const size_t plane = static_cast<size_t>(h) * w;
   auto in =
            std::make_shared<Array>(upload(gpu, packed_layout ? ops::pack_channels4(input, depth, in_c, plane) : input)),
@@ -213,7 +214,7 @@ OpCase conv3d_case(GpuContext& gpu, const std::string& name, int depth, int in_c
     ops::Conv3dArgs args{in->span(), out->span(), {}, depth, h, w};
     if (packed_layout) args.input_layout = ops::ChannelLayout::Packed4;
     if (packed_out) args.output_layout = ops::ChannelLayout::Packed4;
-    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), layout}, args);
+    ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::ReLU, false}, {pw->span(), pe->span(), conv_kernel}, args);
   };
   c.result = [&gpu, out] { return download(gpu, *out); };
   return c;
@@ -538,25 +539,25 @@ int main(int argc, char** argv) {
       // DPSNet's shapes at 320 x 240 (1/2 scale 120 x 160, 1/4 scale 60 x 80), or small ones.
       const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
       const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
-      using Layout = std::optional<ops::ConvLayout>;
+      using Kernel = std::optional<ops::ConvKernel>;
       using A = ops::Activation;
       struct Maker {
-        std::function<OpCase(Layout)> make;
-        bool winograd = false;  // a 3x3 stride-1 conv that either Winograd kernel can run
+        std::function<OpCase(Kernel)> make;
+        std::optional<ops::ConvProblem> problem;  // a conv: its row of the kernel table
       };
       auto conv2d = [&](std::string name, int batch, int in_c, int h, int w, int out_c, int k, int s, int d, A act,
                         bool packed = false, bool shared_residual = false) {
-        return Maker{[=, &gpu, &rng](Layout layout) {
+        return Maker{[=, &gpu, &rng](Kernel kernel) {
                        return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed,
-                                          shared_residual, layout);
+                                          shared_residual, kernel);
                      },
-                     k == 3 && s == 1 && out_c > 4};
+                     ops::ConvProblem{in_c, out_c, k, s, d, false}};
       };
       auto conv3d = [&](std::string name, int depth, int in_c, int h, int w, int out_c, bool packed = false) {
-        return Maker{[=, &gpu, &rng](Layout layout) {
-                       return conv3d_case(gpu, name, depth, in_c, h, w, out_c, rng, packed, layout);
+        return Maker{[=, &gpu, &rng](Kernel kernel) {
+                       return conv3d_case(gpu, name, depth, in_c, h, w, out_c, rng, packed, kernel);
                      },
-                     out_c > 4};
+                     ops::ConvProblem{in_c, out_c, 3, 1, 1, true}};
       };
       const std::vector<Maker> makers = {
           conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU, true),
@@ -581,30 +582,26 @@ int main(int argc, char** argv) {
           conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
           conv3d("conv3d dres planar", L, 32, H4, W4, 32),
           conv3d("conv3d classify 32->1", L, 32, H4, W4, 1, true),
-          {[&](Layout) { return warp_case(gpu, L, 32, H4, W4, rng); }},
-          {[&](Layout) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
-          {[&](Layout) { return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8); }},
+          {[&](Kernel) { return warp_case(gpu, L, 32, H4, W4, rng); }},
+          {[&](Kernel) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
+          {[&](Kernel) { return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8); }},
       };
-      // Each case in the layout the device gets (ops::conv_target), and with --variants each
-      // Winograd-capable conv in every Winograd layout, named by kernel.
-      std::vector<std::pair<const Maker*, Layout>> cases;
+      // Each case in the kernel the device gets (net::ConvKernelChoice), and with --variants each
+      // conv in every other candidate of its row of the kernel table, named by kernel.
+      const net::ConvKernelChoice choice(gpu.device());
+      std::vector<std::pair<const Maker*, Kernel>> cases;
       for (const auto& m : makers) {
-        cases.push_back({&m, Layout{}});
-        if (variants && m.winograd)
-          for (auto layout :
-               {ops::ConvLayout::Winograd2x2, ops::ConvLayout::WinogradOcLanes, ops::ConvLayout::WinogradOcLanes4x4})
-            if (layout == ops::ConvLayout::Winograd2x2 || ops::winograd_oc_lanes_supported(gpu.device()))
-              cases.push_back({&m, layout});
+        cases.push_back({&m, Kernel{}});
+        if (variants && m.problem)
+          for (const ops::ConvKernel& kernel : ops::conv_candidates(*m.problem, choice.device()))
+            if (!(kernel == choice.kernel(*m.problem))) cases.push_back({&m, kernel});
       }
       std::printf("\n%-32s %-34s %10s %10s %9s %7s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
                   "ceil %", "GB/s", "max err", "first ms", "cpu ms");
       json op_rows = json::array();
-      for (const auto& [maker, layout] : cases) {
-        OpCase c = maker->make(layout);
-        if (layout)
-          c.name += *layout == ops::ConvLayout::Winograd2x2       ? " [2x2]"
-                    : *layout == ops::ConvLayout::WinogradOcLanes ? " [oc lanes]"
-                                                                  : " [4x4 oc lanes]";
+      for (const auto& [maker, kernel] : cases) {
+        OpCase c = maker->make(kernel);
+        if (maker->problem) c.name += " [" + ops::kernel_name(kernel.value_or(choice.kernel(*maker->problem))) + "]";
         if (!filter.empty() && c.name.find(filter) == std::string::npos) continue;
         // Check first (this submission also JIT-compiles the pipeline).
         vk::CommandRecorder recorder(gpu.device());

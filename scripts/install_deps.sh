@@ -6,8 +6,10 @@
 #   scripts/install_deps.sh --python   also the Python module's build needs
 #                                      (pybind11, Python's headers, numpy, and
 #                                      pip, venv and wheel for `pip install .`)
-#   scripts/install_deps.sh --test     the above, and what the test suite,
-#                                      fuzzing and the sanitizer runs need
+#   scripts/install_deps.sh --test     the above, what the test suite, fuzzing
+#                                      and the sanitizer runs need, and Mesa 25's
+#                                      lavapipe beside the system's, for the
+#                                      driver matrix (scripts/install_mesa_backport.sh)
 set -euo pipefail
 
 # Building and running, including `vkdps convert` of PyTorch checkpoints.
@@ -36,11 +38,14 @@ test_packages=(
 )
 case "${1:-}" in
   -h | --help)
-    sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'
     exit 0
     ;;
   --python) packages+=("${python_packages[@]}") ;;
-  --test) packages+=("${python_packages[@]}" "${test_packages[@]}") ;;
+  --test)
+    packages+=("${python_packages[@]}" "${test_packages[@]}")
+    backport=1
+    ;;
   "") ;;
   *)
     echo "usage: $0 [--python | --test]" >&2
@@ -48,15 +53,18 @@ case "${1:-}" in
     ;;
 esac
 
+backport=${backport:-0}
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
-if [ ${#missing[@]} -eq 0 ]; then
-  exit 0
+if [ ${#missing[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo=sudo
+  echo "vkdps: installing ${missing[*]}" >&2
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 fi
-sudo=""
-[ "$(id -u)" -eq 0 ] || sudo=sudo
-echo "vkdps: installing ${missing[*]}" >&2
-$sudo apt-get update -qq
-DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+if [ "$backport" -eq 1 ]; then
+  bash "$(dirname "$0")/install_mesa_backport.sh"
+fi

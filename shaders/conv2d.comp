@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
 // 2D convolution with the epilogue fused: y = act(conv(x) * scale + shift) + residual, or with
@@ -40,13 +41,13 @@ const int TAPS = KERNEL * KERNEL;
 const int SPAN = (PX - 1) * STRIDE + (KERNEL - 1) * DILATION + 1;
 const int CHANNELS_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
-layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
-layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
+layout(binding = 0) uniform textureBuffer x;  // R32F, or RGBA32F when PACKED_IN
+layout(binding = 1) uniform textureBuffer w;  // RGBA32F
+layout(binding = 2) uniform textureBuffer e;  // RGBA32F
 // vec4s so that a packed output is stored a texel at a time; out_base, in floats, is then a
 // multiple of 4.
 layout(std430, binding = 3) writeonly buffer Output { vec4 y4[]; };
-layout(binding = 4) uniform samplerBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
+layout(binding = 4) uniform textureBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
 
 #include "conv2d_params.glsl"
 

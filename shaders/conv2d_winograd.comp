@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
 // 3x3 stride-1 2D convolution (any dilation d, any padding), NCHW, by Winograd F(2x2, 3x3), with

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
 // 3D convolution 3x3x3, padding 1, on label-major volumes [D][C][H][W] with the epilogue fused:
@@ -27,11 +28,11 @@ layout(constant_id = 4) const int PX = 16;  // output pixels of a row per invoca
 const int SPAN = PX + 2;
 const int CHANNELS_PER_TEXEL = PACKED_IN != 0 ? 4 : 1;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
-layout(binding = 1) uniform samplerBuffer w;  // RGBA32F
-layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
+layout(binding = 0) uniform textureBuffer x;  // R32F, or RGBA32F when PACKED_IN
+layout(binding = 1) uniform textureBuffer w;  // RGBA32F
+layout(binding = 2) uniform textureBuffer e;  // RGBA32F
 layout(std430, binding = 3) writeonly buffer Output { float y[]; };
-layout(binding = 4) uniform samplerBuffer r;  // R32F; may alias the output
+layout(binding = 4) uniform textureBuffer r;  // R32F; may alias the output
 
 #include "conv3d_params.glsl"
 

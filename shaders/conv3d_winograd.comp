@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
 // 3x3x3 convolution, padding 1, on label-major volumes [D][C][H][W], with the epilogue fused:

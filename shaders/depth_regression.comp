@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 // Depth from a label-major cost volume [L][h][w]: bilinear upsampling of every label slice to
 // H x W (align_corners = false), softmax over labels (max subtracted first), expected label
 // e = sum_i i * p_i, depth = L * min_depth / (e + 1e-16). With h = H and w = W the resize is
@@ -17,7 +18,7 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 // A texel buffer: one gather a fetch on lavapipe, where a storage buffer is read lane by lane
 // (bench/README.md, "Issue 22, texel stores in the direct conv and the warp").
-layout(binding = 0) uniform samplerBuffer cost;  // R32F
+layout(binding = 0) uniform textureBuffer cost;  // R32F
 layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
 // Bound to the depth buffer itself when write_confidence is 0 (never written then).
 layout(std430, binding = 2) writeonly buffer Confidence { float confidence[]; };

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 // PatchMatch multi-view stereo (Gipuma, Galliani et al. 2015; ACMH/ACMM, Xu and Tao 2019): one
 // pass over the reference's pixels. Each pixel holds a slanted-plane hypothesis (unit normal n in
 // the reference camera's frame, facing the camera, and the depth z at the pixel) and its cost.
@@ -41,9 +42,9 @@ layout(constant_id = 13) const float SELECT_SIGMA = 0.3;    // of a good match's
 const int SIDE = 2 * RADIUS / STEP + 1;                     // samples per window row (-R, -R+STEP, ..., R)
 const int SAMPLES = SIDE * SIDE;
 
-layout(binding = 0) uniform samplerBuffer ref_grey;      // [h][w] grey levels
-layout(binding = 1) uniform samplerBuffer source_quads;  // [source][h][w]: (I(x,y), I(x+1,y), I(x,y+1), I(x+1,y+1))
-layout(binding = 2) uniform samplerBuffer source_depth;  // [source][h][w], 0 = invalid; read when geometric != 0
+layout(binding = 0) uniform textureBuffer ref_grey;      // [h][w] grey levels
+layout(binding = 1) uniform textureBuffer source_quads;  // [source][h][w]: (I(x,y), I(x+1,y), I(x,y+1), I(x+1,y+1))
+layout(binding = 2) uniform textureBuffer source_depth;  // [source][h][w], 0 = invalid; read when geometric != 0
 layout(std430, binding = 3) readonly buffer Geometry { vec4 geo[]; };  // per source: M|k rows, then B|b rows
 layout(std430, binding = 4) buffer Hypotheses { vec4 hyp[]; };         // [h][w] (nx, ny, nz, depth)
 layout(std430, binding = 5) buffer Costs { float cost[]; };            // [h][w]

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_GOOGLE_include_directive : require
 // Builds a chunk of DPSNet's cost volume for one source view, label-major:
 // out[label][0 .. c_ref)         = reference features (copied, the same for every label)
@@ -21,8 +22,8 @@ layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 layout(constant_id = 0) const int PACKED = 0;
 const int CHANNELS_PER_TEXEL = PACKED != 0 ? 4 : 1;
 
-layout(binding = 0) uniform samplerBuffer ref_feat;  // R32F, or RGBA32F when PACKED
-layout(binding = 1) uniform samplerBuffer src_feat;  // the same
+layout(binding = 0) uniform textureBuffer ref_feat;  // R32F, or RGBA32F when PACKED
+layout(binding = 1) uniform textureBuffer src_feat;  // the same
 // vec4s so that a packed output is stored a texel at a time; out_base, in floats, is then a
 // multiple of 4.
 layout(std430, binding = 2) writeonly buffer Output { vec4 y4[]; };

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_samplerless_texture_functions : require
 #extension GL_EXT_control_flow_attributes : require
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : require
@@ -55,16 +56,20 @@ layout(constant_id = 2) const int OC_BLOCKS = 2;
 layout(constant_id = 3) const int TILE = 2;
 // 1: the output (and residual) packed [item][c / 4][h][w][4], 0: planar [item][c][h][w].
 layout(constant_id = 4) const int PACKED_OUT = 1;
+// 1: each step of 4 input channels fetches the weights of all its points before the first
+// multiply-add, 0: each point's next to its multiply-adds. Which is faster depends on the
+// driver's code generation (ops/conv_kernels.cpp has the measurements' conclusions).
+layout(constant_id = 5) const int WEIGHTS_FIRST = 0;
 const int N = TILE + 2;  // input tile side
 const int POINTS = N * N;
 
-layout(binding = 0) uniform samplerBuffer x;  // R32F, or RGBA32F when PACKED_IN
-layout(binding = 1) uniform samplerBuffer u;  // RGBA32F
-layout(binding = 2) uniform samplerBuffer e;  // RGBA32F
+layout(binding = 0) uniform textureBuffer x;  // R32F, or RGBA32F when PACKED_IN
+layout(binding = 1) uniform textureBuffer u;  // RGBA32F
+layout(binding = 2) uniform textureBuffer e;  // RGBA32F
 // vec4s so that a packed F(4x4) output is stored a texel at a time (see the epilogue);
 // out_base, in floats, is then a multiple of 4.
 layout(std430, binding = 3) writeonly buffer Output { vec4 y4[]; };
-layout(binding = 4) uniform samplerBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
+layout(binding = 4) uniform textureBuffer r;  // the output's layout: R32F, or RGBA32F when packed; may alias the output
 
 layout(push_constant) uniform Params {
   int in_base, out_base, res_base, u_base, e_base;  // in texels / floats of each binding
@@ -191,10 +196,16 @@ void main() {
         input_transform(l);
         [[unroll]] for (int k = 0; k < N; ++k) v[j * N + k] = l[k];
       }
+      const int ustep = p.depth_taps * in_texels * p.oc_pad;  // from one point's weights to the next
+      vec4 all_w[WEIGHTS_FIRST != 0 ? 36 : 1][OC_BLOCKS];
+      if (WEIGHTS_FIRST != 0)
+        [[unroll]] for (int q = 0; q < POINTS; ++q)
+          [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
+            all_w[q][b] = texelFetch(u, urow + c4 * p.oc_pad + q * ustep + b * SUBGROUP);
       [[unroll]] for (int q = 0; q < POINTS; ++q) {
         vec4 w[OC_BLOCKS];
         [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)
-          w[b] = texelFetch(u, urow + c4 * p.oc_pad + q * p.depth_taps * in_texels * p.oc_pad + b * SUBGROUP);
+          w[b] = WEIGHTS_FIRST != 0 ? all_w[q][b] : texelFetch(u, urow + c4 * p.oc_pad + q * ustep + b * SUBGROUP);
         [[unroll]] for (int s = 0; s < SUBGROUP; ++s) {
           const vec4 vs = subgroupShuffle(v[q], s);
           [[unroll]] for (int b = 0; b < OC_BLOCKS; ++b)

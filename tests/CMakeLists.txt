@@ -17,8 +17,10 @@ set(VKDPS_TEST_FAIL_REGEX "\\[validation (error|warning)\\]|Validation (Error|Wa
 # by a script ctest runs after each binary's discovered tests are added, from
 # the TEST_LIST it fills; tests/test_environment_guard.cpp fails any test
 # process that runs without it.
+# VKDPS_CACHE_DIR: the tests run the kernel table's defaults whatever `vkdps tune` kept in the
+# user's own cache (net/conv_tuning.hpp); a test of the tuning gives it a folder of its own.
 set(VKDPS_TEST_ENVIRONMENT
-    "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+    "VKDPS_DEVICE=${VKDPS_TEST_DEVICE};VKDPS_VALIDATION=1;VKDPS_SOURCE_DIR=${PROJECT_SOURCE_DIR};VKDPS_CACHE_DIR=${CMAKE_CURRENT_BINARY_DIR}/no_tuning_cache")
 
 function(vkdps_add_test name)
   add_executable(${name} ${ARGN} test_environment_guard.cpp)
@@ -62,6 +64,53 @@ set_tests_properties(test_ops_at_vector_width_${VKDPS_OTHER_VECTOR_WIDTH} PROPER
   ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT};LP_NATIVE_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH};VKDPS_TEST_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH}"
   FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
+# The kernel table, the tuning cache and the tuning pass (on the default driver only).
+vkdps_add_test(test_conv_tuning test_conv_tuning.cpp gpu_test.cpp)
+
+# The driver matrix. The op tests, the network tests and a command-line smoke test of each
+# method (tests/driver_smoke.sh) also run at the system's other vector width and on every
+# lavapipe unpacked into drivers/ (scripts/install_mesa_backport.sh, which
+# `scripts/install_deps.sh --test` runs: Mesa 25's) at 256 and at 512 bits, each a process
+# of its own. On those other drivers the conv tests run the kernels the table gives the
+# device (VKDPS_TEST_CONV_KERNELS=defaults: LLVM under Mesa 25 compiles every candidate at 512
+# bits for minutes), and the network tests leave out the GPUs' kernels on lavapipe.
+set(VKDPS_SMOKE_SCENE ${PROJECT_SOURCE_DIR}/samples/mvs_test_00000)
+function(vkdps_driver_tests driver width environment conv_kernels)
+  set(env "${VKDPS_TEST_ENVIRONMENT};${environment};LP_NATIVE_VECTOR_WIDTH=${width};VKDPS_TEST_VECTOR_WIDTH=${width}")
+  set(prefix driver_${driver}_${width})
+  set(tests)
+  if(NOT conv_kernels STREQUAL "")
+    add_test(NAME ${prefix}_ops COMMAND test_ops)
+    set_tests_properties(${prefix}_ops PROPERTIES ENVIRONMENT "${env};VKDPS_TEST_CONV_KERNELS=${conv_kernels}")
+    list(APPEND tests ${prefix}_ops)
+  endif()
+  add_test(NAME ${prefix}_network COMMAND test_dpsnet --gtest_filter=-*gpu_kernels*)
+  add_test(NAME ${prefix}_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/driver_smoke.sh $<TARGET_FILE:vkdps>
+                                  ${VKDPS_SMOKE_SCENE} ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw
+                                  ${CMAKE_CURRENT_BINARY_DIR}/${prefix}_cli)
+  set_tests_properties(${prefix}_network ${prefix}_cli PROPERTIES ENVIRONMENT "${env}")
+  set_tests_properties(${prefix}_cli PROPERTIES FIXTURES_REQUIRED random_weights)
+  set_tests_properties(${tests} ${prefix}_network ${prefix}_cli PROPERTIES
+                       FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
+endfunction()
+# The system's driver at its other width: the op tests with every kernel, as one process
+# (test_ops_at_vector_width_* above).
+vkdps_driver_tests(system ${VKDPS_OTHER_VECTOR_WIDTH} "" "")
+file(GLOB VKDPS_EXTRA_DRIVERS ${PROJECT_SOURCE_DIR}/drivers/*/lvp_icd.json)
+foreach(icd ${VKDPS_EXTRA_DRIVERS})
+  get_filename_component(folder ${icd} DIRECTORY)
+  get_filename_component(driver ${folder} NAME)
+  file(GLOB lib_dirs LIST_DIRECTORIES true ${folder}/root/usr/lib/*-linux-gnu)
+  set(environment "VK_DRIVER_FILES=${icd};VK_ICD_FILENAMES=${icd};LD_LIBRARY_PATH=${lib_dirs}")
+  foreach(width 256 512)
+    vkdps_driver_tests(${driver} ${width} "${environment}" defaults)
+  endforeach()
+  # Mesa 25's cache key without the vector width, reproduced (tests/lavapipe_cache_widths.sh).
+  add_test(NAME driver_${driver}_cache_widths
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/lavapipe_cache_widths.sh $<TARGET_FILE:test_ops>)
+  set_tests_properties(driver_${driver}_cache_widths PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT};${environment}"
+                                                               FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
+endforeach()
 vkdps_add_test(test_weights_file test_weights_file.cpp)
 vkdps_add_test(test_checkpoint test_checkpoint.cpp)
 # GCC 12 reports `"literal" + std::string` as overlapping memcpy (a known false

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <random>
+#include <string>
 #include <vector>
 
 #include "gpu_test.hpp"
@@ -16,28 +17,32 @@ namespace vkdps::testing {
 struct ConvLayer {
   std::vector<float> weights, bias, scale, shift;
   DeviceArray packed_weights, packed_epilogue;
-  ops::ConvLayout layout = ops::ConvLayout::Direct;
-  ops::ConvWeights device() const { return {packed_weights.span(), packed_epilogue.span(), layout}; }
+  ops::ConvKernel kernel;
+  ops::ConvWeights device() const { return {packed_weights.span(), packed_epilogue.span(), kernel}; }
 };
 
 ConvLayer make_layer(int in_c, int out_c, int taps, bool with_bias, bool with_bn, std::mt19937& rng,
-                     ops::ConvLayout layout = ops::ConvLayout::Direct);
+                     ops::ConvKernel kernel = {});
 
 reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation act, const float* residual);
 
-// " [winograd]", " [winograd oc lanes]", " [winograd 4x4 oc lanes]" or " [direct]", for a check's description.
-const char* layout_name(ops::ConvLayout layout);
+// " [winograd-2x2]", " [oc-lanes-4x4 weights-first]", ...: a kernel, for a check's description.
+std::string kernel_label(const ops::ConvKernel& kernel);
 
-// The Winograd layouts devices are given: Winograd2x2 (the kernels chosen for GPUs) and,
-// where the device has the subgroups it needs, WinogradOcLanes4x4 (the kernel chosen for CPU
-// devices), so that both are tested on lavapipe whichever the device would pick.
-std::vector<ops::ConvLayout> winograd_layouts();
+// The Winograd kernels devices are given: Winograd2x2 (the kernels chosen for GPUs) and,
+// where the device has the subgroups they need, F(4x4) in the oc-lanes kernel with each
+// point's weights fetched next to its multiply-adds and with all fetched first (the two chosen
+// for lavapipe, by driver), so that all are tested on lavapipe whichever the device would pick.
+// With VKDPS_TEST_CONV_KERNELS=defaults, only those the kernel table gives this device; with
+// VKDPS_TEST_CONV_KERNELS=direct, none.
+std::vector<ops::ConvKernel> winograd_kernels();
 
-// The layouts a conv test runs with: always Direct, and where the shape allows Winograd,
-// winograd_layouts() and WinogradOcLanes (F(2x2) in the oc-lanes kernel: measured, not
-// chosen, so only the shape tests run it); also where the choice is Direct for few output
-// channels, so that their masking is tested too.
-std::vector<ops::ConvLayout> layouts_to_test(bool winograd_possible);
+// The kernels a conv test runs with: always Direct, and where the shape allows Winograd,
+// winograd_kernels() and F(2x2) in the oc-lanes kernel (a candidate, not a default, so only
+// the shape tests run it); also where the choice is Direct for few output channels, so that
+// their masking is tested too. With VKDPS_TEST_CONV_KERNELS=defaults, Direct and the kernels
+// the table gives this device.
+std::vector<ops::ConvKernel> kernels_to_test(bool winograd_possible);
 
 // Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].
 std::vector<float> pack4(const std::vector<float>& planar, int batch, int c, int h, int w);

@@ -4,6 +4,7 @@
 #include <algorithm>
 
 #include "conv_test_util.hpp"
+#include "ops/conv_kernels.hpp"
 #include "ops/conv2d.hpp"
 #include "reference/reference_ops.hpp"
 #include "vkdps/error.hpp"
@@ -24,9 +25,9 @@ class Conv2dTest : public GpuTest, public ::testing::WithParamInterface<Conv2dCa
 TEST_P(Conv2dTest, MatchesReference) {
   const auto& c = GetParam();
   const bool winograd_possible = c.kernel == 3 && c.stride == 1;
-  for (ops::ConvLayout layout : layouts_to_test(winograd_possible)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(winograd_possible)) {
     std::mt19937 rng(1234);
-    ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, layout);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, kernel);
     const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
     const int ow = ops::conv_output_size(c.w, c.kernel, c.stride, c.dilation, c.padding);
     auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
@@ -41,7 +42,7 @@ TEST_P(Conv2dTest, MatchesReference) {
     ops::Conv2dArgs args{in.span(), out.span(), res.span(), c.batch, c.h, c.w};
     args.max_batch_per_dispatch = c.max_batch_per_dispatch;
     run_ops([&](ops::OpContext& ctx) { ops::record_conv2d(ctx, shape, layer.device(), args); });
-    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name + layout_name(layout)));
+    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv2d ") + c.name + kernel_label(kernel)));
   }
 }
 
@@ -87,9 +88,9 @@ INSTANTIATE_TEST_SUITE_P(
 TEST_F(GpuTest, ChainedConvsInOneSubmission) {
   std::mt19937 rng(7);
   const int c = 16, h = 23, w = 29;
-  // In the layout the network packs such convs in on this device (Winograd).
-  const ops::ConvLayout layout = ops::conv2d_layout(c, c, 3, 1, 1, ops::conv_target(gpu().device()));
-  ConvLayer a = make_layer(c, c, 9, false, true, rng, layout), b = make_layer(c, c, 9, false, true, rng, layout);
+  // In the kernel the network runs such convs with on this device (Winograd).
+  const ops::ConvKernel kernel = ops::default_conv_kernel({c, c, 3, 1, 1, false}, ops::conv_device(gpu().device()));
+  ConvLayer a = make_layer(c, c, 9, false, true, rng, kernel), b = make_layer(c, c, 9, false, true, rng, kernel);
   auto input = random_values(static_cast<size_t>(c) * h * w, rng);
   auto mid = reference::conv2d(input.data(), 1, c, h, w, a.weights.data(), c, 3, 1, 1, 1,
                                reference_epilogue(a, ops::Activation::ReLU, nullptr));
@@ -103,19 +104,19 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
     ops::record_conv2d(ctx, {c, c, 3, 1, 1, 1, ops::Activation::None, true}, b.device(), second);
   });
   EXPECT_TRUE(
-      matches_reference(download(out), expected, std::string("conv2d chain (basic block)") + layout_name(layout)));
+      matches_reference(download(out), expected, std::string("conv2d chain (basic block)") + kernel_label(kernel)));
 }
 
 // Batch items at strides that leave gaps (so most items start off a 16-byte boundary),
 // split over several dispatches, with the residual aliasing the output as the
 // network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
 TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
-  for (ops::ConvLayout layout : layouts_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
     std::mt19937 rng(31);
     const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
     const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
     const size_t in_stride = in_item + 7, out_stride = out_item + 5;
-    ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, layout);
+    ConvLayer layer = make_layer(in_c, out_c, 9, true, true, rng, kernel);
     auto input = random_values((batch - 1) * in_stride + in_item, rng);
     auto initial = random_values((batch - 1) * out_stride + out_item, rng);
     std::vector<float> dense_in, dense_res;
@@ -137,7 +138,7 @@ TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
                          args);
     });
     EXPECT_TRUE(matches_reference(download(out), expected,
-                                  std::string("conv2d batch strides, residual = output") + layout_name(layout)));
+                                  std::string("conv2d batch strides, residual = output") + kernel_label(kernel)));
   }
 }
 
@@ -153,9 +154,9 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   for (const Case& c :
        {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
         Case{2, 3, 29, 43, 9, 8, ops::Activation::None}})
-    for (ops::ConvLayout layout : layouts_to_test(true)) {
+    for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
       std::mt19937 rng(77);
-      ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, layout);
+      ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, kernel);
       const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
       auto input = random_values(static_cast<size_t>(c.batch) * c.in_c * c.h * c.w, rng);
       auto map = random_values(item, rng);
@@ -173,13 +174,13 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
       });
       EXPECT_TRUE(matches_reference(
           download(out), expected,
-          "conv2d shared residual before activation, w " + std::to_string(c.w) + layout_name(layout)));
+          "conv2d shared residual before activation, w " + std::to_string(c.w) + kernel_label(kernel)));
     }
 }
 
 // Every combination of planar and packed input and output, with a residual after the
 // activation, and a shared one before it; batches split over dispatches. In every kernel: a
-// 3x3 dilated conv in each layout, and the direct kernel's strided 3x3 and 1x1 convs.
+// 3x3 dilated conv in each kernel, and the direct kernel's strided 3x3 and 1x1 convs.
 TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
   using L = ops::ChannelLayout;
   struct Geometry {
@@ -188,9 +189,9 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
   const int batch = 3, h = 11, w = 37;
   for (Geometry g : {Geometry{3, 1, 2, 2}, Geometry{3, 2, 1, 1}, Geometry{1, 2, 1, 0}, Geometry{1, 1, 1, 0}}) {
     const bool winograd = g.kernel == 3 && g.stride == 1;
-    std::vector<ops::ConvLayout> layouts = {ops::ConvLayout::Direct};
+    std::vector<ops::ConvKernel> kernels = {ops::ConvLayout::Direct};
     if (winograd)
-      for (ops::ConvLayout layout : winograd_layouts()) layouts.push_back(layout);
+      for (const ops::ConvKernel& kernel : winograd_kernels()) kernels.push_back(kernel);
     // One 8-channel output block per invocation (12 -> 20), and two (96 -> 12, the second
     // partial), which only the Winograd kernels treat apart.
     std::vector<std::pair<int, int>> channels = {{12, 20}};
@@ -199,9 +200,9 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
       for (L in_layout : {L::Planar, L::Packed4})
         for (L out_layout : {L::Planar, L::Packed4})
           for (bool before : {false, true})
-            for (ops::ConvLayout layout : layouts) {
+            for (const ops::ConvKernel& kernel : kernels) {
               std::mt19937 rng(41);
-              ConvLayer layer = make_layer(in_c, out_c, g.kernel * g.kernel, true, true, rng, layout);
+              ConvLayer layer = make_layer(in_c, out_c, g.kernel * g.kernel, true, true, rng, kernel);
               const int oh = ops::conv_output_size(h, g.kernel, g.stride, g.dilation, g.padding);
               const int ow = ops::conv_output_size(w, g.kernel, g.stride, g.dilation, g.padding);
               const size_t item = static_cast<size_t>(out_c) * oh * ow;
@@ -233,7 +234,7 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
                   std::string("conv2d k") + std::to_string(g.kernel) + " s" + std::to_string(g.stride) + " " +
                       std::to_string(in_c) + "->" + std::to_string(out_c) + " in " +
                       (in_layout == L::Packed4 ? "packed" : "planar") + ", out " + (packed_out ? "packed" : "planar") +
-                      (before ? ", residual before" : ", residual after") + layout_name(layout)));
+                      (before ? ", residual before" : ", residual after") + kernel_label(kernel)));
             }
   }
 }

@@ -22,9 +22,9 @@ class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCa
 
 TEST_P(Conv3dTest, MatchesReference) {
   const auto& c = GetParam();
-  for (ops::ConvLayout layout : layouts_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
     std::mt19937 rng(99);
-    ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, layout);
+    ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, kernel);
     auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
     const size_t out_count = static_cast<size_t>(c.depth) * c.out_c * c.h * c.w;
     auto residual = random_values(out_count, rng);
@@ -35,7 +35,7 @@ TEST_P(Conv3dTest, MatchesReference) {
     run_ops([&](ops::OpContext& ctx) {
       ops::record_conv3d(ctx, {c.in_c, c.out_c, c.activation, c.residual}, layer.device(), args);
     });
-    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name + layout_name(layout)));
+    EXPECT_TRUE(matches_reference(download(out), expected, std::string("conv3d ") + c.name + kernel_label(kernel)));
   }
 }
 
@@ -57,10 +57,10 @@ INSTANTIATE_TEST_SUITE_P(
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel
 // tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
 TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
-  for (ops::ConvLayout layout : layouts_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
     std::mt19937 rng(17);
     const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
-    ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
+    ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, kernel);
     auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
     auto initial = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
     auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
@@ -71,7 +71,7 @@ TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
       ops::record_conv3d(ctx, {in_c, out_c, ops::Activation::None, true}, layer.device(), args);
     });
     EXPECT_TRUE(
-        matches_reference(download(out), expected, std::string("conv3d residual = output") + layout_name(layout)));
+        matches_reference(download(out), expected, std::string("conv3d residual = output") + kernel_label(kernel)));
   }
 }
 
@@ -82,9 +82,9 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
   const int depth = 5, in_c = 8, h = 7, w = 19, out_c = 12;
   for (L in_layout : {L::Planar, L::Packed4})
     for (L out_layout : {L::Planar, L::Packed4})
-      for (ops::ConvLayout layout : winograd_layouts()) {
+      for (const ops::ConvKernel& kernel : winograd_kernels()) {
         std::mt19937 rng(17);
-        ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, layout);
+        ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, kernel);
         auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
         auto residual = random_values(static_cast<size_t>(depth) * out_c * h * w, rng);
         auto expected = reference::conv3d(input.data(), depth, in_c, h, w, layer.weights.data(), out_c,
@@ -101,7 +101,7 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
         });
         EXPECT_TRUE(matches_reference(download(out), packed_out ? pack4(expected, depth, out_c, h, w) : expected,
                                       std::string("conv3d in ") + (in_layout == L::Packed4 ? "packed" : "planar") +
-                                          ", out " + (packed_out ? "packed" : "planar") + layout_name(layout)));
+                                          ", out " + (packed_out ? "packed" : "planar") + kernel_label(kernel)));
       }
 }
 
@@ -136,10 +136,10 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
     int depth, in_c, h, w, out_c, chunk;
   };
   for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}})
-    for (ops::ConvLayout layout : winograd_layouts())
+    for (const ops::ConvKernel& kernel : winograd_kernels())
       for (bool packed_out : {false, true}) {
         std::mt19937 rng(123);
-        ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, layout);
+        ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, kernel);
         const size_t label = static_cast<size_t>(c.out_c) * c.h * c.w;
         auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
         auto maps = random_values(3 * label, rng);
@@ -161,7 +161,7 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
         EXPECT_TRUE(matches_reference(download(out),
                                       packed_out ? pack4(expected, c.depth, c.out_c, c.h, c.w) : expected,
                                       "conv3d label maps, depth " + std::to_string(c.depth) +
-                                          (packed_out ? ", packed" : ", planar") + layout_name(layout)));
+                                          (packed_out ? ", packed" : ", planar") + kernel_label(kernel)));
       }
 }
 
@@ -189,7 +189,7 @@ TEST_F(GpuTest, Conv3dAboveBindingLimit) {
       ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, l->device(), args);
     });
     EXPECT_TRUE(matches_reference(download(out), expected,
-                                  std::string("conv3d 2x100x360x480 (138 MB)") + layout_name(l->layout)));
+                                  std::string("conv3d 2x100x360x480 (138 MB)") + kernel_label(l->kernel)));
   }
 }
 

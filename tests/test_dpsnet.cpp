@@ -61,11 +61,13 @@ Scene make_scene(int h, int w, int sources, int labels, uint32_t seed) {
 
 // With the kernels the device gets, and with the GPUs' kernels (pixel lanes, Winograd F(2x2))
 // whatever the device, so that lavapipe checks both.
-class VulkanForwardTest : public GpuTest, public ::testing::WithParamInterface<std::optional<ops::ConvTarget>> {};
+class VulkanForwardTest : public GpuTest, public ::testing::WithParamInterface<bool> {};
 
 TEST_P(VulkanForwardTest, MatchesCpuReference) {
   WeightsFile weights = net::random_dpsnet_weights(42);
-  net::DeviceWeights device_weights(gpu(), weights, GetParam());
+  const net::ConvKernelChoice choice = GetParam() ? net::ConvKernelChoice(ops::ConvDevice{ops::ConvDeviceClass::Gpu})
+                                                  : net::ConvKernelChoice(gpu().device());
+  net::DeviceWeights device_weights(gpu(), weights, choice);
   net::DpsnetVulkan vulkan(gpu(), device_weights);
   Scene scene = make_scene(130, 150, 2, 10, 3);
   net::DpsnetOptions options;
@@ -93,8 +95,7 @@ TEST_P(VulkanForwardTest, MatchesCpuReference) {
   EXPECT_GT(*hi / *lo, 1.2) << "random weights gave a nearly constant depth map";
 }
 
-INSTANTIATE_TEST_SUITE_P(Kernels, VulkanForwardTest,
-                         ::testing::Values(std::optional<ops::ConvTarget>{}, ops::ConvTarget::Gpu),
+INSTANTIATE_TEST_SUITE_P(Kernels, VulkanForwardTest, ::testing::Values(false, true),
                          [](const auto& info) { return info.param ? "gpu_kernels" : "device_kernels"; });
 
 // The parity measures cannot be fooled by NaN, infinity, a size mismatch or a

@@ -24,6 +24,7 @@
 #include "shaders/upsample_bilinear.hpp"
 #include "shaders/winograd_oc_lanes.hpp"
 #include "shaders/zncc_cost.hpp"
+#include "vk/lavapipe_settings.hpp"
 #include "vk/shader_interface.hpp"
 #include "vkdps/error.hpp"
 
@@ -186,26 +187,35 @@ TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
   recorder.submit_and_wait();
 }
 
-// On lavapipe the subgroup size is the vector width: 16 lanes where vkdps asked for 512-bit
-// vectors (a CPU with AVX-512 and no LP_NATIVE_VECTOR_WIDTH of the user's, see
-// vk/instance.cpp), else what LP_NATIVE_VECTOR_WIDTH says, 8 by default. The op tests run at
-// both sizes (tests/CMakeLists.txt), so this also checks that each run got the size it meant.
+// On lavapipe the subgroup size is the vector width: what LP_NATIVE_VECTOR_WIDTH says, which
+// vkdps sets before the driver loads unless the user did: on a CPU with AVX-512, 512 bits under
+// Mesa 22 and 256 under later releases (vk/lavapipe_settings.hpp). The op tests run at both
+// widths (tests/CMakeLists.txt), so this also checks that each run got the size it meant.
 TEST_F(GpuTest, LavapipeSubgroupFollowsVectorWidth) {
-  if (gpu().device().info().driver.find("llvmpipe") == std::string::npos) GTEST_SKIP() << "not lavapipe";
+  const vk::PhysicalDeviceInfo& info = gpu().device().info();
+  const int mesa_major = vk::lavapipe_mesa_major(info.driver_id, info.driver_info);
+  if (mesa_major == 0) GTEST_SKIP() << "not lavapipe";
   const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");
   ASSERT_NE(width, nullptr) << "vkdps sets it when it creates the instance";
-  const uint32_t expected = std::string(width) == "512" ? 16 : 8;
-  EXPECT_EQ(gpu().device().subgroup_size(), expected) << "LP_NATIVE_VECTOR_WIDTH=" << width;
+  EXPECT_EQ(gpu().device().subgroup_size(), static_cast<uint32_t>(std::atoi(width) / 32))
+      << "LP_NATIVE_VECTOR_WIDTH=" << width;
   EXPECT_TRUE(gpu().device().subgroup_shuffle());
   if (const char* asked = std::getenv("VKDPS_TEST_VECTOR_WIDTH")) {
     EXPECT_STREQ(width, asked);
   } else {
 #if defined(__x86_64__)
     if (__builtin_cpu_supports("avx512f")) {
-      EXPECT_STREQ(width, "512") << "an AVX-512 CPU gets 16-wide vectors by default";
+      EXPECT_EQ(std::atoi(width), vk::preferred_lavapipe_width(mesa_major))
+          << "Mesa " << mesa_major << " on an AVX-512 CPU";
+      EXPECT_EQ(vk::preferred_lavapipe_width(22), 512);
+      EXPECT_EQ(vk::preferred_lavapipe_width(25), 256);
     }
 #endif
   }
+  // Each width keeps its own lavapipe shader cache (Mesa 25 keys the cache without it).
+  const char* cache = std::getenv("MESA_SHADER_CACHE_DIR");
+  ASSERT_NE(cache, nullptr);
+  EXPECT_TRUE(std::string(cache).ends_with("/vkdps-lavapipe-" + std::string(width))) << cache;
 }
 
 }  // namespace

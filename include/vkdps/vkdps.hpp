@@ -35,6 +35,7 @@
 namespace vkdps {
 
 class GpuContext;
+struct TuneResult;
 
 // The released DPSNet model was trained with 64 depth labels and a minimum
 // depth of 0.5 m: the defaults of a request (and of the CLI).
@@ -97,6 +98,7 @@ class Context {
 
  private:
   friend class DepthEstimator;
+  friend TuneResult tune_kernels(Context&, int, int);
   std::unique_ptr<GpuContext> gpu_;
   DeviceInfo info_;
 };
@@ -118,6 +120,30 @@ class Weights {
   explicit Weights(std::unique_ptr<Data> data);
   std::unique_ptr<Data> data_;
 };
+
+// Kernel tuning, as `vkdps tune` runs it. Times every candidate kernel of each distinct DPSNet
+// conv on the context's device (on the feature maps of a width x height image), checks each
+// against the default kernel's output, and keeps the fastest in the tuning cache
+// ($VKDPS_CACHE_DIR, else $XDG_CACHE_HOME/vkdps, else ~/.cache/vkdps: conv_kernels.json). DPSNet
+// weights uploaded afterwards to a device of the same UUID, driver version and (lavapipe) vector
+// width run the winners; anything else runs the kernel table's defaults (docs/embedding.md,
+// "Kernels", has what it costs and gains).
+struct KernelTiming {
+  std::string conv;           // e.g. "2d 128->128 k3 s1 d2", "3d 32->32"
+  std::string kernel;         // e.g. "oc-lanes-4x4 weights-first"
+  double first_seconds = 0;   // its first run: pipeline creation and the driver's compilation
+  double steady_ms = 0;       // the median of its timed runs
+  bool agrees = true;         // computed what the default kernel computed (to 1e-4 relative)
+  bool chosen = false;        // the fastest that agrees: kept in the cache
+};
+
+struct TuneResult {
+  std::vector<KernelTiming> timings;  // per conv, the default kernel first
+  std::string cache_path;
+  double seconds = 0;
+};
+
+TuneResult tune_kernels(Context& context, int width = 320, int height = 240);
 
 struct Camera {
   std::array<double, 9> K{};                 // intrinsics in pixels, row-major

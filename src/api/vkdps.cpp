@@ -11,6 +11,7 @@
 
 #include "util/bounded_file.hpp"
 #include "net/classic_stereo.hpp"
+#include "net/conv_tuning.hpp"
 #include "net/patchmatch_stereo.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_vulkan.hpp"
@@ -122,6 +123,23 @@ std::vector<DeviceInfo> Context::list_devices() {
     vk::Instance instance(vk::InstanceOptions{});
     std::vector<DeviceInfo> result;
     for (const auto& d : vk::list_physical_devices(instance)) result.push_back(to_info(d));
+    return result;
+  });
+}
+
+TuneResult tune_kernels(Context& context, int width, int height) {
+  return host_memory_guard([&] {
+    net::TuningOptions options;
+    options.width = width;
+    options.height = height;
+    const net::TuningReport report = net::tune_conv_kernels(*context.gpu_, options);
+    TuneResult result;
+    result.cache_path = report.cache_path;
+    result.seconds = report.seconds;
+    for (const net::ProblemTiming& problem : report.problems)
+      for (const net::CandidateTiming& c : problem.candidates)
+        result.timings.push_back({ops::problem_name(problem.problem), ops::kernel_name(c.kernel), c.first_seconds,
+                                  c.steady_ms, c.agrees, c.kernel == problem.winner});
     return result;
   });
 }

@@ -105,6 +105,30 @@ int cmd_devices() {
   return 0;
 }
 
+// ---------------------------------------------------------------- tune
+
+// Exit 1 when a candidate computed something else than the default kernel: the driver
+// miscompiles it (the cache is written all the same, without it).
+int cmd_tune(const std::string& device, const std::string& size) {
+  int width = 320, height = 240;
+  if (!size.empty()) vkdps::io::parse_size_argument(size, &width, &height);
+  vkdps::ContextOptions options;
+  options.device = device;
+  vkdps::Context context(options);
+  std::fprintf(stderr, "vkdps tune: %s (%s), the convs of a %dx%d DPSNet forward\n", context.device().name.c_str(),
+               context.device().driver.c_str(), width, height);
+  const vkdps::TuneResult result = vkdps::tune_kernels(context, width, height);
+  std::printf("%-24s %-28s %9s %11s  %s\n", "conv", "kernel", "first s", "steady ms", "");
+  bool all_agree = true;
+  for (const auto& t : result.timings) {
+    std::printf("%-24s %-28s %9.2f %11.2f  %s\n", t.conv.c_str(), t.kernel.c_str(), t.first_seconds, t.steady_ms,
+                t.chosen ? "chosen" : t.agrees ? "" : "DISAGREES with the default kernel");
+    all_agree = all_agree && t.agrees;
+  }
+  std::fprintf(stderr, "vkdps tune: %.1f s; the winners are in %s\n", result.seconds, result.cache_path.c_str());
+  return all_agree ? 0 : 1;
+}
+
 // ---------------------------------------------------------------- convert
 
 // The checkpoint is read and converted here, in C++: no Python starts and
@@ -464,6 +488,12 @@ int main(int argc, char** argv) {
 
   app.add_subcommand("devices", "List Vulkan devices with index, type, memory and driver");
 
+  std::string tune_device, tune_size;
+  auto* tune = app.add_subcommand(
+      "tune", "Time each conv kernel candidate on this device and keep the fastest for DPSNet runs (a few minutes)");
+  tune->add_option("--size", tune_size, "the image size WIDTHxHEIGHT whose feature maps are timed (default 320x240)");
+  tune->add_option("--device", tune_device, "device index or name substring (see vkdps devices)");
+
   auto* convert = app.add_subcommand("convert", "Convert the official DPSNet checkpoint to a vkdps weights file");
   std::string checkpoint, converted;
   bool fp16 = false;
@@ -594,6 +624,7 @@ int main(int argc, char** argv) {
   return finish_stdout([&]() -> int {
     try {
       if (app.got_subcommand("devices")) return cmd_devices();
+      if (app.got_subcommand("tune")) return cmd_tune(tune_device, tune_size);
       if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
       if (app.got_subcommand("make-weights")) return cmd_make_random_weights(random_output, seed, random_fp16);
       if (app.got_subcommand("run")) {

@@ -37,19 +37,51 @@ std::vector<float> reference_depth_sums(const std::vector<float>& w, int out, in
 
 }  // namespace
 
-DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, std::optional<ops::ConvTarget> target_override) {
-  validate_dpsnet_weights(file, "weights");
+std::vector<PlannedConv> dpsnet_conv_plan() {
   const auto& arch = dpsnet_architecture();
+  constexpr int kRef = Architecture::kFeatureChannels;
+  // The first convs and layer1 run at half the image's size, all others at a quarter.
+  auto scale_of = [](const ConvSpec& spec) {
+    return spec.name.starts_with("feature_extraction.firstconv") || spec.name.starts_with("feature_extraction.layer1")
+               ? 2
+               : 4;
+  };
+  std::vector<PlannedConv> plan;
+  for (const ConvSpec* spec : all_convs(arch)) {
+    const bool is_3d = spec->spatial_dims == 3;
+    const ops::ConvProblem whole{spec->in, spec->out, spec->kernel, spec->stride, spec->dilation, is_3d};
+    const bool context = spec->name.starts_with("convs.");
+    if (spec == &arch.dres0[0]) {
+      plan.push_back({spec, PlannedConv::Part::Reference, {kRef, 3 * spec->out, 3, 1, 1, false}, 4, false});
+      plan.push_back({spec, PlannedConv::Part::PerLabel, {spec->in - kRef, spec->out, 3, 1, 1, true}, 4, true});
+    } else if (spec == &arch.context[0]) {
+      ops::ConvProblem part = whole;
+      part.in_channels = kRef;
+      plan.push_back({spec, PlannedConv::Part::Reference, part, 4, false});
+      part.in_channels = spec->in - kRef;
+      plan.push_back({spec, PlannedConv::Part::PerLabel, part, 4, true});
+    } else {
+      plan.push_back({spec, PlannedConv::Part::Whole, whole, scale_of(*spec), is_3d || context});
+    }
+  }
+  return plan;
+}
+
+DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file)
+    : DeviceWeights(gpu, file, ConvKernelChoice(gpu.device())) {}
+
+DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, const ConvKernelChoice& choice) {
+  validate_dpsnet_weights(file, "weights");
   // Each packed array starts at a multiple of the binding alignments (and of 16
   // bytes, for the shaders' float4 texels), so its binding has base index 0.
   const size_t alignment = ops::conv_weights_alignment_bytes(gpu.device()) / 4;
   auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
   struct Placement {
     size_t weights, epilogue, weights_count, epilogue_count;
-    ops::ConvLayout layout;
+    ops::ConvKernel kernel;
   };
   // One conv to pack: its shape, its PyTorch-layout weights (`part` when they are a split
-  // conv's share, else the file's), bias, and where it goes in which layout.
+  // conv's share, else the file's), bias, and where it goes for which kernel.
   struct Job {
     int in, out, taps;
     std::vector<float> part;
@@ -62,65 +94,57 @@ DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, std::opti
   // The placement comes from the packed sizes alone, so that the device buffer is made first
   // and each conv is packed straight into it: the host never holds all packed weights at once
   // (F(4x4)'s are 4x the file's 3x3 weights).
-  auto place = [&](int in, int out, int taps, std::vector<float> part, const float* weights, const float* bias,
-                   ops::ConvLayout layout) {
-    Placement p;
-    p.weights_count = ops::packed_weights_count(in, out, taps, layout);
-    p.epilogue_count = ops::packed_epilogue_count(out);
-    p.weights = align(total);
-    p.epilogue = align(p.weights + p.weights_count);
-    total = p.epilogue + p.epilogue_count;
-    p.layout = layout;
-    jobs.push_back({in, out, taps, std::move(part), weights, bias, p});
-    return p;
-  };
-  // Each conv is packed for the kernel the recorders will run it with on this device (Winograd
-  // for 3x3 stride-1 convs of more than 4 output channels, see ops::conv2d_layout / conv3d_layout).
-  const ops::ConvTarget target = target_override.value_or(ops::conv_target(gpu.device()));
-  auto layout_2d = [target](int in, int out, const ConvSpec& spec) {
-    return ops::conv2d_layout(in, out, spec.kernel, spec.stride, spec.dilation, target);
-  };
   std::map<std::string, Placement> placements;
   std::map<std::string, std::pair<Placement, Placement>> split_placements;
   constexpr int kRef = Architecture::kFeatureChannels;
-  for (const ConvSpec* spec : all_convs(arch)) {
-    const auto& w = file.tensor(spec->name + ".weight");
-    const float* bias = spec->has_bias ? file.tensor(spec->name + ".bias").values.data() : nullptr;
-    int taps = 1;
-    for (size_t d = 2; d < w.shape.size(); ++d) taps *= static_cast<int>(w.shape[d]);
-    const bool is_3d = w.shape.size() == 5;
-    if (spec == &arch.dres0[0]) {
-      const int rest = spec->in - kRef;
-      split_placements[spec->name] = {
-          place(kRef, 3 * spec->out, 9, reference_depth_sums(w.values, spec->out, spec->in, kRef), nullptr, nullptr,
-                layout_2d(kRef, 3 * spec->out, *spec)),
-          place(rest, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, kRef, rest), nullptr, bias,
-                ops::conv3d_layout(rest, spec->out, target))};
-    } else if (spec == &arch.context[0]) {
-      const int rest = spec->in - kRef;
-      split_placements[spec->name] = {
-          place(kRef, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, 0, kRef), nullptr, nullptr,
-                layout_2d(kRef, spec->out, *spec)),
-          place(rest, spec->out, taps, input_channels(w.values, spec->out, spec->in, taps, kRef, rest), nullptr, bias,
-                layout_2d(rest, spec->out, *spec))};
-    } else {
-      const ops::ConvLayout layout =
-          is_3d ? ops::conv3d_layout(spec->in, spec->out, target) : layout_2d(spec->in, spec->out, *spec);
-      placements[spec->name] = place(spec->in, spec->out, taps, {}, w.values.data(), bias, layout);
+  for (const PlannedConv& planned : dpsnet_conv_plan()) {
+    const ConvSpec& spec = *planned.spec;
+    const auto& w = file.tensor(spec.name + ".weight");
+    const int taps = static_cast<int>(w.values.size() / (static_cast<size_t>(spec.out) * spec.in));
+    const ops::ConvProblem& problem = planned.problem;
+    // Each conv is packed for the kernel the recorders will run it with on this device.
+    Placement p;
+    p.kernel = choice.kernel(problem);
+    const int part_taps = problem.is_3d == (spec.spatial_dims == 3) ? taps : 9;
+    p.weights_count = ops::packed_weights_count(problem.in_channels, problem.out_channels, part_taps, p.kernel.layout);
+    p.epilogue_count = ops::packed_epilogue_count(problem.out_channels);
+    p.weights = align(total);
+    p.epilogue = align(p.weights + p.weights_count);
+    total = p.epilogue + p.epilogue_count;
+    Job job{problem.in_channels, problem.out_channels, part_taps, {}, w.values.data(), nullptr, p};
+    const float* bias = spec.has_bias ? file.tensor(spec.name + ".bias").values.data() : nullptr;
+    switch (planned.part) {
+      case PlannedConv::Part::Whole:
+        job.bias = bias;
+        placements[spec.name] = p;
+        break;
+      case PlannedConv::Part::Reference:
+        // dres0.0's reference part sums its depth taps; context0's is its first 32 channels.
+        job.part = spec.spatial_dims == 3 ? reference_depth_sums(w.values, spec.out, spec.in, kRef)
+                                          : input_channels(w.values, spec.out, spec.in, taps, 0, kRef);
+        split_placements[spec.name].first = p;
+        break;
+      case PlannedConv::Part::PerLabel:
+        // The (batch-norm folded) bias stays with the per-label part.
+        job.part = input_channels(w.values, spec.out, spec.in, taps, kRef, spec.in - kRef);
+        job.bias = bias;
+        split_placements[spec.name].second = p;
+        break;
     }
+    jobs.push_back(std::move(job));
   }
   buffer_ = gpu.create_buffer(total * 4);
   for (Job& job : jobs) {
     const Placement& p = job.placement;
     const auto packed = ops::pack_conv(job.in, job.out, job.taps, job.part.empty() ? job.weights : job.part.data(),
-                                       job.bias, nullptr, nullptr, p.layout);
+                                       job.bias, nullptr, nullptr, p.kernel.layout);
     gpu.upload(buffer_, packed.weights.data(), packed.weights.size() * 4, p.weights * 4);
     gpu.upload(buffer_, packed.epilogue.data(), packed.epilogue.size() * 4, p.epilogue * 4);
     job.part = {};
   }
   ops::DeviceSpan all{buffer_.handle(), 0, total};
   auto weights = [&](const Placement& p) -> ops::ConvWeights {
-    return {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.layout};
+    return {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.kernel};
   };
   for (const auto& [name, p] : placements) convs_[name] = weights(p);
   for (const auto& [name, p] : split_placements) splits_[name] = {weights(p.first), weights(p.second)};

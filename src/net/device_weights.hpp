@@ -4,11 +4,12 @@
 #pragma once
 
 #include <map>
-#include <optional>
 #include <string>
+#include <vector>
 
+#include "net/conv_tuning.hpp"
 #include "net/dpsnet_architecture.hpp"
-#include "ops/conv_common.hpp"
+#include "ops/conv_kernels.hpp"
 #include "runtime/gpu_context.hpp"
 #include "weights/weights_file.hpp"
 
@@ -28,12 +29,28 @@ struct SplitConv {
   ops::ConvWeights per_label;
 };
 
+// One conv the device weights hold, as the kernel table and the tuner see it: the weights'
+// name, which part of a split conv it is, the problem, and its input map's scale (1/2 or 1/4
+// of the image) and items per forward (images or labels) for timing it.
+struct PlannedConv {
+  enum class Part { Whole, Reference, PerLabel };
+  const ConvSpec* spec = nullptr;
+  Part part = Part::Whole;
+  ops::ConvProblem problem;
+  int scale = 4;
+  bool per_label = false;  // runs once per label (else once per image)
+};
+
+// Every conv of DPSNet's device weights, split convs as their two parts.
+std::vector<PlannedConv> dpsnet_conv_plan();
+
 class DeviceWeights {
  public:
   // Validates `file` against DPSNet's schema first; throws InvalidInput on mismatch. Each
-  // conv is packed for the kernels of `target`, by default the device's (ops::conv_target);
-  // the network tests run the GPU kernels on lavapipe with it.
-  DeviceWeights(GpuContext& gpu, const WeightsFile& file, std::optional<ops::ConvTarget> target = {});
+  // conv is packed for the kernel `choice` gives it (the tuned or default kernel of the
+  // device, net/conv_tuning.hpp); the network tests also run lavapipe with the GPUs' choice.
+  DeviceWeights(GpuContext& gpu, const WeightsFile& file);
+  DeviceWeights(GpuContext& gpu, const WeightsFile& file, const ConvKernelChoice& choice);
 
   // Any conv but the two split ones.
   const ops::ConvWeights& conv(const ConvSpec& spec) const;

@@ -270,7 +270,7 @@ class DpsnetVulkan::Forward {
     mean_epilogue[0] = 1.0f / views_;
     gpu_.upload(ws_.buffers[kMeanEpilogue], mean_epilogue.data(), mean_epilogue.size() * 4);
     const auto& classify = weights_.conv(arch_.classify2);
-    classify_mean_ = {classify.weights, ws_.span(kMeanEpilogue), classify.layout};
+    classify_mean_ = {classify.weights, ws_.span(kMeanEpilogue), classify.kernel};
   }
 
   // Stage boundaries: a timestamp after each stage; stage i spans marks i-1..i.

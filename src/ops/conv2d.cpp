@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <string>
 
+#include "ops/conv_kernels.hpp"
 #include "ops/winograd_oc_lanes.hpp"
 #include "shaders/conv2d.hpp"
 #include "shaders/conv2d_winograd.hpp"
@@ -32,8 +33,8 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument, "conv2d: a residual before the activation needs a residual");
   const int32_t residual_mode = !shape.residual ? 0 : shape.residual_before_activation ? 2 : 1;
   count_conv_work(ctx, static_cast<double>(args.batch) * out_item * shape.in_channels * shape.kernel * shape.kernel,
-                  weights.layout);
-  if (is_oc_lanes_layout(weights.layout)) {
+                  weights.kernel.layout);
+  if (is_oc_lanes_layout(weights.kernel.layout)) {
     if (shape.kernel != 3 || shape.stride != 1)
       throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
     record_winograd_oc_lanes(
@@ -53,11 +54,11 @@ void record_conv2d(OpContext& ctx, const Conv2dShape& shape, const ConvWeights& 
          .max_items_per_dispatch = args.max_batch_per_dispatch});
     return;
   }
-  const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  const bool winograd = weights.kernel.layout == ConvLayout::Winograd2x2;
   if (winograd && (shape.kernel != 3 || shape.stride != 1))
     throw Error(ErrorCode::InvalidArgument, "conv2d: Winograd weights need a 3x3 stride-1 conv");
   if (weights.weights.count !=
-      packed_weights_count(shape.in_channels, shape.out_channels, shape.kernel * shape.kernel, weights.layout))
+      packed_weights_count(shape.in_channels, shape.out_channels, shape.kernel * shape.kernel, weights.kernel.layout))
     throw Error(ErrorCode::InvalidArgument, "conv2d: the packed weights do not match the shape and layout");
   if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "conv2d: a packed channel layout needs a multiple of 4 channels");

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <string>
 
+#include "ops/conv_kernels.hpp"
 #include "ops/winograd_oc_lanes.hpp"
 #include "shaders/conv3d.hpp"
 #include "shaders/conv3d_winograd.hpp"
@@ -20,8 +21,8 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
   const size_t in_label = shape.in_channels * plane, out_label = shape.out_channels * plane;
   const bool packed_in = args.input_layout == ChannelLayout::Packed4;
   const bool packed_out = args.output_layout == ChannelLayout::Packed4;
-  count_conv_work(ctx, static_cast<double>(args.depth) * out_label * shape.in_channels * 27, weights.layout);
-  if (is_oc_lanes_layout(weights.layout)) {
+  count_conv_work(ctx, static_cast<double>(args.depth) * out_label * shape.in_channels * 27, weights.kernel.layout);
+  if (is_oc_lanes_layout(weights.kernel.layout)) {
     if (shape.residual_before_activation && !shape.residual)
       throw Error(ErrorCode::InvalidArgument, "conv3d: label maps before the activation need a residual");
     record_winograd_oc_lanes(ctx,
@@ -56,7 +57,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
                                               " floats does not fit the device's binding limits");
   int chunk = static_cast<int>(std::min<size_t>({by_input - 2, by_output, static_cast<size_t>(args.depth)}));
   if (args.max_labels_per_dispatch > 0) chunk = std::min(chunk, args.max_labels_per_dispatch);
-  const bool winograd = weights.layout == ConvLayout::Winograd2x2;
+  const bool winograd = weights.kernel.layout == ConvLayout::Winograd2x2;
   if (shape.residual_before_activation && (!shape.residual || !winograd))
     throw Error(ErrorCode::InvalidArgument,
                 "conv3d: a residual before the activation needs a residual and Winograd weights");
@@ -65,7 +66,7 @@ void record_conv3d(OpContext& ctx, const Conv3dShape& shape, const ConvWeights& 
     throw Error(ErrorCode::InvalidArgument, "conv3d: a packed output needs Winograd weights");
   if ((packed_in && shape.in_channels % 4 != 0) || (packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "conv3d: a packed channel layout needs a multiple of 4 channels");
-  if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.layout))
+  if (weights.weights.count != packed_weights_count(shape.in_channels, shape.out_channels, 27, weights.kernel.layout))
     throw Error(ErrorCode::InvalidArgument, "conv3d: the packed weights do not match the shape and layout");
   const ConvTiling tiling = conv_tiling(shape.out_channels);
   const int oc_blocks = (shape.out_channels + kOutChannelBlock - 1) / kOutChannelBlock;

@@ -77,66 +77,6 @@ size_t packed_weights_count(int in_channels, int out_channels, int taps, ConvLay
   return padded * in_channels * packed_taps;
 }
 
-// Winograd F(2x2, 3x3) runs 2.25x fewer multiply-adds than direct convolution, at the cost of
-// transforms and of 16 weight float4 pairs per input channel (against 9). It is used for 3x3
-// stride-1 convs (any dilation) with more than 4 output channels. Convs of at most 4 output
-// channels (context6 32 -> 1) stay direct: the direct kernel's 4-channel tile wastes no
-// lanes, while the Winograd kernel's 8-channel block would compute mostly padding. 1x1 and
-// stride-2 convs have no Winograd form here. DPSNet's smallest 3x3 stride-1 map is 60 x 80 at
-// 1/4 scale, large enough for the Winograd kernel's strips (see conv2d.cpp for how it covers
-// dilated maps). Dilation 8 (context3 128 -> 96) was direct while strips held at most 4 tiles
-// (10 outputs per residue class of an 80-pixel row fit 8-output strips badly); with 5-tile
-// strips it is Winograd too, and faster than the direct kernel on lavapipe (bench/README.md).
-//
-// CPU devices take F(4x4, 3x3) in the oc-lanes kernel (WinogradOcLanes4x4): 4x fewer
-// multiply-adds than direct convolution, and faster than F(2x2) in the same kernel on every
-// DPSNet conv, in 0.61-0.93x its time at 512-bit lanes (bench/README.md, "Issue 22, F(4x4) as
-// the CPU default"). Each of its pipelines costs lavapipe about 1 s to create in every
-// process; F(2x2) stays a measured variant (vkdps-bench --variants), tested with the others.
-//
-// On CPU devices, convs whose input channels are no multiple of 4 (DPSNet's context layer 0's
-// per-label part, 1 channel) run direct: they cannot take the packed input the network's other
-// convs read, and a planar input in the oc-lanes kernel is a pipeline of its own, about 1 s of
-// lavapipe's time in every process for a conv that does 1/33 of that layer's work.
-ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target) {
-  (void)dilation;
-  if (kernel != 3 || stride != 1 || out_channels <= 4) return ConvLayout::Direct;
-  if (target == ConvTarget::CpuLanes) return in_channels % 4 == 0 ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Direct;
-  return ConvLayout::Winograd2x2;
-}
-
-ConvTarget conv_target(const vk::Device& device) {
-  return device.info().type == "cpu" && winograd_oc_lanes_supported(device) ? ConvTarget::CpuLanes : ConvTarget::Gpu;
-}
-
-// 3x3x3: Winograd over h and w, direct over the 3 depth taps (2.25x fewer multiply-adds, and
-// faster than direct on dres0 and dres at 60 x 80: bench/README.md); as for conv2d,
-// convs of at most 4 output channels (classify's 32 -> 1) stay direct; CPU devices take the
-// oc-lanes kernel with F(4x4) over h and w, for the reason conv2d_layout gives.
-ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target) {
-  (void)in_channels;
-  if (out_channels <= 4) return ConvLayout::Direct;
-  return target == ConvTarget::CpuLanes ? ConvLayout::WinogradOcLanes4x4 : ConvLayout::Winograd2x2;
-}
-
-// A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs
-// takes ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an
-// 80-pixel row: 5 outputs per class). A strip costs about 2 + T tiles' time (its weight fetches
-// are shared by its tiles). On lavapipe at 60 x 80, 5-tile strips beat 4-tile ones where both
-// fit the rows exactly, 1-tile strips were far slower per tile, and T = 6, 7 or 8 were slower
-// than 5, their accumulators overflowing what LLVM keeps close (bench/README.md). Take the T
-// with the least strips * (2 + T), the larger on ties. 80-wide rows: T = 5 at d = 1, 2, 4, 8;
-// T = 3 at d = 16.
-int winograd_strip_tiles(int out_w, int dilation) {
-  const int per_class = (out_w + dilation - 1) / dilation;
-  int best = 0, best_cost = 0;
-  for (int t = 5; t >= 2; --t) {
-    const int cost = (per_class + 2 * t - 1) / (2 * t) * (2 + t);
-    if (best == 0 || cost < best_cost) best = t, best_cost = cost;
-  }
-  return best;
-}
-
 size_t packed_epilogue_count(int out_channels) {
   return static_cast<size_t>((out_channels + kOutChannelBlock - 1) / kOutChannelBlock) * kOutChannelBlock * 2;
 }
@@ -194,10 +134,6 @@ PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* w
 size_t conv_weights_alignment_bytes(const vk::Device& device) {
   const auto& limits = device.limits();
   return std::max<size_t>({16, limits.minTexelBufferOffsetAlignment, limits.minStorageBufferOffsetAlignment});
-}
-
-int winograd_blocks_per_invocation(int in_channels, int oc_blocks) {
-  return in_channels >= 96 && oc_blocks % 2 == 0 ? 2 : 1;
 }
 
 ConvTiling conv_tiling(int out_channels) {

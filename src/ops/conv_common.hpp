@@ -56,34 +56,28 @@ struct PackedConv {
 PackedConv pack_conv(int in_channels, int out_channels, int taps, const float* weights, const float* bias,
                      const float* scale, const float* shift, ConvLayout layout);
 
-// The kind of device the conv kernels are chosen for: GPUs (and CPU devices without
-// subgroup shuffles) run the kernels with lanes over pixels (conv2d_winograd.comp, ...);
-// CPU devices (lavapipe) the Winograd kernel with lanes over output channels.
-enum class ConvTarget : uint32_t { Gpu = 0, CpuLanes = 1 };
-ConvTarget conv_target(const vk::Device& device);
+// A conv kernel: its algorithm, which fixes how its weights are packed, and its variant
+// (ops/conv_kernels.hpp lists which kernels each conv may run with on each device).
+struct ConvKernel {
+  ConvLayout layout = ConvLayout::Direct;
+  // oc-lanes layouts: each step of 4 input channels fetches the weights of all its Winograd
+  // points before its multiply-adds (winograd_oc_lanes.comp's WEIGHTS_FIRST).
+  bool weights_first = false;
 
-// The layout (and kernel) the conv recorders should run a conv with on a target; pack its
-// weights in this layout. See conv_common.cpp for the reasons, measured per shape.
-ConvLayout conv2d_layout(int in_channels, int out_channels, int kernel, int stride, int dilation, ConvTarget target);
-ConvLayout conv3d_layout(int in_channels, int out_channels, ConvTarget target);
+  constexpr ConvKernel() = default;
+  // A layout's kernel (implicit: where only the layout matters, a layout is the kernel).
+  constexpr ConvKernel(ConvLayout kernel_layout,
+                       bool fetch_weights_first = false)  // NOLINT(google-explicit-constructor)
+      : layout(kernel_layout), weights_first(fetch_weights_first) {}
+  bool operator==(const ConvKernel&) const = default;
+};
 
-// 2x2 Winograd tiles per invocation along x (2 to 5) for a map `out_w` wide at a dilation:
-// the strip length of conv2d_winograd.comp and conv3d_winograd.comp.
-int winograd_strip_tiles(int out_w, int dilation);
-
-// Blocks of 8 output channels per invocation of the Winograd shaders (OC_BLOCKS): 2 for convs
-// of at least 96 input channels whose blocks pair up, so that each input fetch and transform
-// serves 16 output channels, else 1. On lavapipe two blocks sped up the wide context network
-// but barely the 32-channel 3D and feature networks, while doubling LLVM's compile time of a
-// variant; 4 blocks were slower (bench/README.md).
-int winograd_blocks_per_invocation(int in_channels, int oc_blocks);
-
-// Device copies of a PackedConv. `layout` tells record_conv2d / record_conv3d which
-// kernel the weights are for; it must be the PackedConv's layout.
+// Device copies of a PackedConv, and the kernel record_conv2d / record_conv3d run them with;
+// its layout must be the PackedConv's.
 struct ConvWeights {
   DeviceSpan weights;
   DeviceSpan epilogue;
-  ConvLayout layout = ConvLayout::Direct;
+  ConvKernel kernel;
 };
 
 // Number of floats of PackedConv::weights for a layout (the recorders check it).

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <string>
 
+#include "ops/conv_kernels.hpp"
 #include "shaders/winograd_oc_lanes.hpp"
 #include "vkdps/error.hpp"
 
@@ -30,11 +31,11 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   if (out_h <= 0 || out_w <= 0)
     throw Error(ErrorCode::InvalidArgument,
                 "Winograd conv input " + std::to_string(args.in_h) + "x" + std::to_string(args.in_w) + " is too small");
-  if (!is_oc_lanes_layout(weights.layout))
+  if (!is_oc_lanes_layout(weights.kernel.layout))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: the weights are not in an oc-lanes layout");
-  const int tile = winograd_tile(weights.layout);
+  const int tile = winograd_tile(weights.kernel.layout);
   if (weights.weights.count !=
-      packed_weights_count(shape.in_channels, shape.out_channels, 9 * shape.depth_taps, weights.layout))
+      packed_weights_count(shape.in_channels, shape.out_channels, 9 * shape.depth_taps, weights.kernel.layout))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: the packed weights do not match the shape and layout");
   if ((args.packed_in && shape.in_channels % 4 != 0) || (args.packed_out && shape.out_channels % 4 != 0))
     throw Error(ErrorCode::InvalidArgument, "Winograd conv: a packed channel layout needs a multiple of 4 channels");
@@ -49,12 +50,14 @@ void record_winograd_oc_lanes(OpContext& ctx, const WinogradOcLanesShape& shape,
   const int tiles = tiles_x * d * static_cast<int>(div_up(div_up(out_h, d), tile));
   const uint32_t subgroup = ctx.device.subgroup_size();
   const int oc_pad = winograd_oc_lanes_padded_channels(shape.out_channels);
-  const int oc_blocks = (oc_pad / static_cast<int>(subgroup)) % 2 == 0 ? 2 : 1;
-  const auto& pipeline = ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
-                                                                        .PACKED_IN = args.packed_in ? 1 : 0,
-                                                                        .OC_BLOCKS = oc_blocks,
-                                                                        .TILE = tile,
-                                                                        .PACKED_OUT = args.packed_out ? 1 : 0});
+  const int oc_blocks = oc_lanes_blocks_per_lane(oc_pad, subgroup);
+  const auto& pipeline =
+      ctx.pipelines.get<shaders::winograd_oc_lanes>({.SUBGROUP = static_cast<int32_t>(subgroup),
+                                                     .PACKED_IN = args.packed_in ? 1 : 0,
+                                                     .OC_BLOCKS = oc_blocks,
+                                                     .TILE = tile,
+                                                     .PACKED_OUT = args.packed_out ? 1 : 0,
+                                                     .WEIGHTS_FIRST = weights.kernel.weights_first ? 1 : 0});
 
   // Items per dispatch: as many as every binding holds (a 3x3x3 conv's input also holds
   // the neighbouring item on each side).

@@ -52,6 +52,8 @@ std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance) 
   auto handles = instance.physical_devices();
   for (uint32_t i = 0; i < handles.size(); ++i) {
     VkPhysicalDeviceDriverProperties driver{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_DRIVER_PROPERTIES};
+    VkPhysicalDeviceIDProperties ids{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_ID_PROPERTIES};
+    driver.pNext = &ids;
     VkPhysicalDeviceProperties2 props{VK_STRUCTURE_TYPE_PHYSICAL_DEVICE_PROPERTIES_2};
     props.pNext = &driver;
     vkGetPhysicalDeviceProperties2(handles[i], &props);
@@ -64,6 +66,10 @@ std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance) 
     info.type = type_name(props.properties.deviceType);
     info.driver = std::string(driver.driverName) + " " + driver.driverInfo;
     info.api_version = props.properties.apiVersion;
+    info.driver_id = driver.driverID;
+    info.driver_info = driver.driverInfo;
+    info.driver_version = props.properties.driverVersion;
+    std::copy(std::begin(ids.deviceUUID), std::end(ids.deviceUUID), info.device_uuid.begin());
     for (uint32_t h = 0; h < memory.memoryHeapCount; ++h)
       if (memory.memoryHeaps[h].flags & VK_MEMORY_HEAP_DEVICE_LOCAL_BIT)
         info.device_local_bytes += memory.memoryHeaps[h].size;

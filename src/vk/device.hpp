@@ -4,6 +4,7 @@
 
 #include <vulkan/vulkan.h>
 
+#include <array>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -20,6 +21,10 @@ struct PhysicalDeviceInfo {
   std::string driver;  // driver name and info, e.g. "llvmpipe Mesa 22.3.6 (LLVM 15.0.6)"
   uint64_t device_local_bytes = 0;
   uint32_t api_version = 0;
+  VkDriverId driver_id = VkDriverId(0);
+  std::string driver_info;      // the driver's version string (lavapipe: "Mesa 22.3.6 (LLVM 15.0.6)")
+  uint32_t driver_version = 0;  // the driver's own encoding (lavapipe: always 1)
+  std::array<uint8_t, VK_UUID_SIZE> device_uuid{};
 };
 
 std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance);

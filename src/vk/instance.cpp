@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "vk/check.hpp"
+#include "vk/lavapipe_settings.hpp"
 
 namespace vkdps::vk {
 namespace {
@@ -23,23 +24,10 @@ bool layer_available(const char* name) {
   return false;
 }
 
-// lavapipe compiles shaders to 8-wide (256-bit) vectors unless LP_NATIVE_VECTOR_WIDTH says
-// otherwise, read once, when the driver is first initialised in the process. On a CPU with
-// AVX-512 vkdps's conv kernels run faster 16 wide (subgroups of 16; bench/README.md), so an
-// instance vkdps creates asks for that before the driver loads, unless the user chose a
-// width. An application that creates its own instance chooses for itself
-// (docs/embedding.md). No other driver reads the variable.
-void prefer_wide_cpu_vectors() {
-#if defined(__x86_64__) || defined(__i386__)
-  if (std::getenv("LP_NATIVE_VECTOR_WIDTH") == nullptr && __builtin_cpu_supports("avx512f"))
-    setenv("LP_NATIVE_VECTOR_WIDTH", "512", 0);
-#endif
-}
-
 }  // namespace
 
 Instance::Instance(const InstanceOptions& options) : print_messages_(options.print_messages) {
-  prefer_wide_cpu_vectors();
+  configure_lavapipe_environment();
   VkApplicationInfo app{VK_STRUCTURE_TYPE_APPLICATION_INFO};
   app.pApplicationName = "vkdps";
   app.pEngineName = "vkdps";

@@ -23,7 +23,8 @@ constexpr uint32_t kModeLocalSize = 17;
 constexpr uint32_t kDecorationSpecId = 1, kDecorationBinding = 33, kDecorationDescriptorSet = 34,
                    kDecorationOffset = 35;
 constexpr uint32_t kStorageUniformConstant = 0, kStoragePushConstant = 9, kStorageStorageBuffer = 12;
-constexpr uint32_t kDimBuffer = 5;
+// OpTypeImage: Dim (word 3) Buffer, and Sampled (word 7) 1, an image read without a sampler.
+constexpr uint32_t kDimBuffer = 5, kImageSampled = 1;
 
 uint32_t opcode(const std::vector<uint32_t>& instruction) { return instruction[0] & 0xffffu; }
 
@@ -165,12 +166,19 @@ ShaderInterface reflect_shader(const std::string& name, const uint32_t* words, s
     if (!bindings.insert(b->second).second) fail(name, "binding " + std::to_string(b->second) + " is declared twice");
     if (b->second >= 32) fail(name, "binding " + std::to_string(b->second) + " is beyond the 32 supported");
     const auto& pointee = type(pointer[3]);
-    const bool texel = storage == kStorageUniformConstant && opcode(pointee) == kOpTypeSampledImage &&
-                       type(pointee[2])[3] == kDimBuffer;
+    const std::string binding_name = "binding " + std::to_string(b->second);
+    // A uniform texel buffer is a textureBuffer: an image of Dim Buffer, Sampled 1, read with
+    // texelFetch and no sampler. SPIR-V 1.6 forbids the sampled-image form glslang gives a
+    // samplerBuffer, and Mesa 25 warns about it through the validation messenger.
+    if (storage == kStorageUniformConstant && opcode(pointee) == kOpTypeSampledImage &&
+        type(pointee[2])[3] == kDimBuffer)
+      fail(name, binding_name + " is a samplerBuffer; declare it a textureBuffer");
+    const bool texel = storage == kStorageUniformConstant && opcode(pointee) == kOpTypeImage &&
+                       pointee[3] == kDimBuffer && pointee.size() > 7 && pointee[7] == kImageSampled;
     if (texel)
       shader.texel_buffer_mask |= 1u << b->second;
     else if (storage != kStorageStorageBuffer)
-      fail(name, "binding " + std::to_string(b->second) + " is neither a storage nor a uniform texel buffer");
+      fail(name, binding_name + " is neither a storage buffer nor a textureBuffer");
   }
   shader.binding_count = static_cast<uint32_t>(bindings.size());
   if (!bindings.empty() && *bindings.rbegin() != shader.binding_count - 1)
