@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The prepared GPU check (issue 22): in one call on a bare NVIDIA machine, the op and network
-# tests on the NVIDIA Vulkan driver, vkdps-bench's op cases and end-to-end forwards at 320x240
+# The prepared GPU check (issues 22 and 40): in one call on a bare NVIDIA machine, the op,
+# network and kernel-table tests on the NVIDIA Vulkan driver, the tuning pass (vkdps tune),
+# vkdps-bench's op cases and end-to-end forwards at 320x240
 # and 640x480, the official DPSNet code on PyTorch CUDA on the same checkpoint and inputs (its
 # depth checked against vkdps's), and `vkdps run` on a sample scene against lavapipe's depth,
 # all into one JSON.
@@ -231,9 +232,14 @@ run_test() {
   return "$rc"
 }
 export -f run_test
-for t in test_ops test_dpsnet test_cost_filtering; do
+for t in test_ops test_dpsnet test_cost_filtering test_conv_tuning; do
   step "$t" "$test_limit" run_test "$t"
 done
+
+# ---------------------------------------------------------------- the tuning pass
+# `vkdps tune` on the GPU: every candidate kernel of every DPSNet conv timed and checked
+# against the default's output (exit 1 if one disagrees), into a cache of the work folder.
+step tune 120 env VKDPS_CACHE_DIR="$work/tuning" "$bin/vkdps" tune --device "$selector" --size 320x240
 
 # ---------------------------------------------------------------- end to end, vkdps vs the official code
 # compare_torch.py writes one scene per configuration, converts the checkpoint with `vkdps

@@ -5,7 +5,7 @@
 #   bash bench/gpu_check_prepare.sh [DIR]        (on the Debian 12 development machine)
 #
 #   DIR/payload.tar.xz     bin/ (wrappers) and libexec/ (stripped): vkdps, vkdps-bench, test_ops,
-#                          test_dpsnet, test_cost_filtering; lib/: the shared libraries they
+#                          test_dpsnet, test_cost_filtering, test_conv_tuning; lib/: the shared libraries they
 #                          need beyond glibc and the Vulkan loader; lib-fallback/: libstdc++ and
 #                          libgcc_s, used only if the machine's own are too old; layers/: the
 #                          Khronos validation layer (the tests run with it, as ctest runs them);
@@ -39,7 +39,7 @@ ocv_build=$portable/opencv-build
 ocv_inst=$portable/opencv
 vk_build=$portable/vkdps
 stage=$portable/stage
-targets=(vkdps vkdps-bench test_ops test_dpsnet test_cost_filtering)
+targets=(vkdps vkdps-bench test_ops test_dpsnet test_cost_filtering test_conv_tuning)
 official=$root/peers/DPSNet
 n() { nice -n 19 "$@"; }
 

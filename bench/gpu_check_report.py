@@ -113,7 +113,7 @@ def main():
 
     results = {}
     tests = {}
-    for name in ('test_ops', 'test_dpsnet', 'test_cost_filtering'):
+    for name in ('test_ops', 'test_dpsnet', 'test_cost_filtering', 'test_conv_tuning'):
         if name in by_name:
             tests[name] = gtest_result(os.path.join(w, name + '.json'))
             log = read(os.path.join(w, 'logs', name + '.log')) or ''
@@ -131,6 +131,8 @@ def main():
             doc = load_json(os.path.join(w, s['name'] + '.json'))
             e2e[s['name'][4:]] = doc
     results['end_to_end'] = e2e
+    if 'tune' in by_name:
+        results['tuning'] = read(os.path.join(w, 'logs', 'tune.log'), 20000)
     runs = {}
     for method in ('dpsnet', 'classic'):
         name = 'run_' + method

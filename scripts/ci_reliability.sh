@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # Reliability checks that .ci/run runs after the normal test suite:
+#  0. the driver matrix's slow-compile tests (Mesa 25 at 512 bits, tests/CMakeLists.txt);
 #  1. the whole project built with ASan + UBSan (build-asan/, Release + -g1)
 #     and its test suite run: the host-only tests with LeakSanitizer, the rest
 #     with the Khronos synchronization validation on (VKDPS_SYNC_VALIDATION=1);
@@ -20,6 +21,12 @@ step_done() {
   echo "ci_reliability: $1 done in $((SECONDS - step_start)) s"
   step_start=$SECONDS
 }
+
+# The driver matrix's tests that scripts/test.sh leaves out (Mesa 25 at 512 bits: LLVM's
+# compiles there take minutes), on the normal build.
+[ -x build/vkdps ] || bash scripts/build.sh
+ctest --test-dir build --output-on-failure -j "$(nproc)" -L slow-compile
+step_done "driver matrix, Mesa 25 at 512 bits"
 
 # Release: the CPU references in the tests are far too slow unoptimised.
 # Without the Python module: an instrumented extension cannot load into the
@@ -50,9 +57,10 @@ step_done "sanitizer test suite, host-only tests with LeakSanitizer"
 # adds it to every context the tests, the CLI and the benchmark make with
 # validation on. Left out: install_consumer, whose consumer projects link the
 # installed, instrumented library without the sanitizer runtimes, which cannot
-# work; it runs with synchronization validation on the normal build below.
+# work; it runs with synchronization validation on the normal build below. And Mesa 25 at 512
+# bits, run on the normal build above.
 VKDPS_SYNC_VALIDATION=1 ASAN_OPTIONS=$asan_options:detect_leaks=0 \
-  ctest --test-dir build-asan --output-on-failure -j "$(nproc)" -E "$host_only|^install_consumer\$"
+  ctest --test-dir build-asan --output-on-failure -j "$(nproc)" -LE slow-compile -E "$host_only|^install_consumer\$"
 step_done "sanitizer test suite"
 
 bash scripts/fuzz.sh 60

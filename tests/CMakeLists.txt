@@ -50,52 +50,52 @@ vkdps_embed_shaders(vkdps_test_shaders ${CMAKE_CURRENT_BINARY_DIR}/generated
 add_dependencies(test_ops vkdps_test_shaders)
 target_include_directories(test_ops PRIVATE ${VKDPS_GENERATED} ${CMAKE_CURRENT_BINARY_DIR}/generated)
 add_dependencies(test_ops vkdps_shaders)
-# Every shader must work at both of lavapipe's subgroup sizes: the op tests run once more, at
-# the vector width this machine's default does not use (vkdps asks for 512-bit vectors on a
-# CPU with AVX-512, see src/vk/instance.cpp), as one process to keep the suite short.
+# Every shader must work at both of lavapipe's subgroup sizes: the driver matrix below also
+# runs the op tests at the vector width the system driver's default run does not use (vkdps
+# asks for 512-bit vectors under Mesa 22 on a CPU with AVX-512, see vk/lavapipe_settings.hpp).
 file(READ /proc/cpuinfo VKDPS_CPUINFO LIMIT 65536)
 if(VKDPS_CPUINFO MATCHES " avx512f")
   set(VKDPS_OTHER_VECTOR_WIDTH 256)
 else()
   set(VKDPS_OTHER_VECTOR_WIDTH 512)
 endif()
-add_test(NAME test_ops_at_vector_width_${VKDPS_OTHER_VECTOR_WIDTH} COMMAND test_ops)
-set_tests_properties(test_ops_at_vector_width_${VKDPS_OTHER_VECTOR_WIDTH} PROPERTIES
-  ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT};LP_NATIVE_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH};VKDPS_TEST_VECTOR_WIDTH=${VKDPS_OTHER_VECTOR_WIDTH}"
-  FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 vkdps_add_test(test_dpsnet test_dpsnet.cpp gpu_test.cpp)
 # The kernel table, the tuning cache and the tuning pass (on the default driver only).
 vkdps_add_test(test_conv_tuning test_conv_tuning.cpp gpu_test.cpp)
 
 # The driver matrix. The op tests, the network tests and a command-line smoke test of each
-# method (tests/driver_smoke.sh) also run at the system's other vector width and on every
-# lavapipe unpacked into drivers/ (scripts/install_mesa_backport.sh, which
+# method (tests/driver_smoke.sh) also run at the system driver's other vector width and on
+# every lavapipe unpacked into drivers/ (scripts/install_mesa_backport.sh, which
 # `scripts/install_deps.sh --test` runs: Mesa 25's) at 256 and at 512 bits, each a process
-# of its own. On those other drivers the conv tests run the kernels the table gives the
-# device (VKDPS_TEST_CONV_KERNELS=defaults: LLVM under Mesa 25 compiles every candidate at 512
-# bits for minutes), and the network tests leave out the GPUs' kernels on lavapipe.
+# of its own. There the conv tests run the kernels the table gives the device
+# (VKDPS_TEST_CONV_KERNELS=defaults; the default run tests every candidate, and LLVM under
+# Mesa 25 compiles some for minutes at 512 bits); the op tests leave out the two that run
+# every product of channel layouts and residual modes (64 pipelines of the direct kernel
+# alone, 2 of the 7 minutes of the op tests under Mesa 25 at 512 bits on an empty cache) and
+# the counts of lavapipe's compiled variants, all of them host logic that the default run
+# covers; the network tests leave out the GPUs' kernels on lavapipe.
 set(VKDPS_SMOKE_SCENE ${PROJECT_SOURCE_DIR}/samples/mvs_test_00000)
-function(vkdps_driver_tests driver width environment conv_kernels)
+function(vkdps_driver_tests driver width environment)
   set(env "${VKDPS_TEST_ENVIRONMENT};${environment};LP_NATIVE_VECTOR_WIDTH=${width};VKDPS_TEST_VECTOR_WIDTH=${width}")
   set(prefix driver_${driver}_${width})
-  set(tests)
-  if(NOT conv_kernels STREQUAL "")
-    add_test(NAME ${prefix}_ops COMMAND test_ops)
-    set_tests_properties(${prefix}_ops PROPERTIES ENVIRONMENT "${env};VKDPS_TEST_CONV_KERNELS=${conv_kernels}")
-    list(APPEND tests ${prefix}_ops)
-  endif()
+  add_test(NAME ${prefix}_ops COMMAND test_ops
+           --gtest_filter=-GpuTest.Conv2dPackedChannelLayouts:GpuTest.Conv3dPackedChannelLayouts:TexelViews.*)
   add_test(NAME ${prefix}_network COMMAND test_dpsnet --gtest_filter=-*gpu_kernels*)
   add_test(NAME ${prefix}_cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/driver_smoke.sh $<TARGET_FILE:vkdps>
                                   ${VKDPS_SMOKE_SCENE} ${CMAKE_CURRENT_BINARY_DIR}/random.vkdpsw
                                   ${CMAKE_CURRENT_BINARY_DIR}/${prefix}_cli)
+  set_tests_properties(${prefix}_ops PROPERTIES ENVIRONMENT "${env};VKDPS_TEST_CONV_KERNELS=defaults")
   set_tests_properties(${prefix}_network ${prefix}_cli PROPERTIES ENVIRONMENT "${env}")
   set_tests_properties(${prefix}_cli PROPERTIES FIXTURES_REQUIRED random_weights)
-  set_tests_properties(${tests} ${prefix}_network ${prefix}_cli PROPERTIES
+  # One after another, so that each finds the pipelines the one before compiled in the
+  # driver's shader cache (the network's and the CLI's forwards bind the same ones).
+  set_tests_properties(${prefix}_network PROPERTIES DEPENDS ${prefix}_ops)
+  set_tests_properties(${prefix}_cli PROPERTIES DEPENDS ${prefix}_network)
+  set_tests_properties(${prefix}_ops ${prefix}_network ${prefix}_cli PROPERTIES
                        FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 endfunction()
-# The system's driver at its other width: the op tests with every kernel, as one process
-# (test_ops_at_vector_width_* above).
-vkdps_driver_tests(system ${VKDPS_OTHER_VECTOR_WIDTH} "" "")
+# The system's driver at its other width.
+vkdps_driver_tests(system ${VKDPS_OTHER_VECTOR_WIDTH} "")
 file(GLOB VKDPS_EXTRA_DRIVERS ${PROJECT_SOURCE_DIR}/drivers/*/lvp_icd.json)
 foreach(icd ${VKDPS_EXTRA_DRIVERS})
   get_filename_component(folder ${icd} DIRECTORY)
@@ -103,8 +103,16 @@ foreach(icd ${VKDPS_EXTRA_DRIVERS})
   file(GLOB lib_dirs LIST_DIRECTORIES true ${folder}/root/usr/lib/*-linux-gnu)
   set(environment "VK_DRIVER_FILES=${icd};VK_ICD_FILENAMES=${icd};LD_LIBRARY_PATH=${lib_dirs}")
   foreach(width 256 512)
-    vkdps_driver_tests(${driver} ${width} "${environment}" defaults)
+    vkdps_driver_tests(${driver} ${width} "${environment}")
   endforeach()
+  # Mesa 23 and later at 512 bits, a width vkdps never picks there itself: LLVM takes 10-30x
+  # as long over the kernels as at 256 bits, 5 of the matrix's 8.5 minutes of two cores on an
+  # empty shader cache. scripts/test.sh leaves them to .ci/run (scripts/ci_reliability.sh),
+  # to keep within its 15 minutes on a fresh machine.
+  if(NOT driver MATCHES "^mesa-2[0-2][.]")
+    set_tests_properties(driver_${driver}_512_ops driver_${driver}_512_network driver_${driver}_512_cli
+                         PROPERTIES LABELS slow-compile)
+  endif()
   # Mesa 25's cache key without the vector width, reproduced (tests/lavapipe_cache_widths.sh).
   add_test(NAME driver_${driver}_cache_widths
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/lavapipe_cache_widths.sh $<TARGET_FILE:test_ops>)

@@ -50,24 +50,19 @@ std::string kernels_asked() {
 }
 bool defaults_only() { return kernels_asked() == "defaults"; }
 
-// The Winograd kernels the table gives this device for DPSNet's 3x3 convs, 2D and 3D.
-std::vector<ops::ConvKernel> default_winograd_kernels() {
-  const ops::ConvDevice device = ops::conv_device(gpu().device());
-  std::vector<ops::ConvKernel> kernels;
-  for (const ops::ConvProblem& p :
-       {ops::ConvProblem{32, 32, 3, 1, 1, false}, ops::ConvProblem{32, 32, 3, 1, 1, true}}) {
-    const ops::ConvKernel k = ops::default_conv_kernel(p, device);
-    if (k.layout != ops::ConvLayout::Direct && std::find(kernels.begin(), kernels.end(), k) == kernels.end())
-      kernels.push_back(k);
-  }
-  return kernels;
+// The Winograd kernel the table gives this device for DPSNet's 3x3 2D or 3D convs, if any.
+std::vector<ops::ConvKernel> default_winograd_kernels(bool is_3d) {
+  const ops::ConvKernel k =
+      ops::default_conv_kernel({32, 32, 3, 1, 1, is_3d}, ops::conv_device(gpu().device()));
+  if (k.layout == ops::ConvLayout::Direct) return {};
+  return {k};
 }
 
 }  // namespace
 
-std::vector<ops::ConvKernel> winograd_kernels() {
+std::vector<ops::ConvKernel> winograd_kernels(bool is_3d) {
   if (kernels_asked() == "direct") return {};
-  if (defaults_only()) return default_winograd_kernels();
+  if (defaults_only()) return default_winograd_kernels(is_3d);
   std::vector<ops::ConvKernel> kernels{ops::ConvLayout::Winograd2x2};
   if (ops::winograd_oc_lanes_supported(gpu().device())) {
     kernels.push_back(ops::ConvLayout::WinogradOcLanes4x4);
@@ -76,10 +71,10 @@ std::vector<ops::ConvKernel> winograd_kernels() {
   return kernels;
 }
 
-std::vector<ops::ConvKernel> kernels_to_test(bool winograd_possible) {
+std::vector<ops::ConvKernel> kernels_to_test(bool winograd_possible, bool is_3d) {
   std::vector<ops::ConvKernel> kernels{ops::ConvLayout::Direct};
   if (winograd_possible) {
-    for (const ops::ConvKernel& kernel : winograd_kernels()) kernels.push_back(kernel);
+    for (const ops::ConvKernel& kernel : winograd_kernels(is_3d)) kernels.push_back(kernel);
     if (ops::winograd_oc_lanes_supported(gpu().device()) && kernels_asked() == "all")
       kernels.push_back(ops::ConvLayout::WinogradOcLanes);
   }

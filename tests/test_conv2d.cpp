@@ -25,7 +25,7 @@ class Conv2dTest : public GpuTest, public ::testing::WithParamInterface<Conv2dCa
 TEST_P(Conv2dTest, MatchesReference) {
   const auto& c = GetParam();
   const bool winograd_possible = c.kernel == 3 && c.stride == 1;
-  for (const ops::ConvKernel& kernel : kernels_to_test(winograd_possible)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(winograd_possible, false)) {
     std::mt19937 rng(1234);
     ConvLayer layer = make_layer(c.in_c, c.out_c, c.kernel * c.kernel, c.bias, c.bn, rng, kernel);
     const int oh = ops::conv_output_size(c.h, c.kernel, c.stride, c.dilation, c.padding);
@@ -111,7 +111,7 @@ TEST_F(GpuTest, ChainedConvsInOneSubmission) {
 // split over several dispatches, with the residual aliasing the output as the
 // network's in-place accumulation does: out = conv(x) + out. The gaps must stay untouched.
 TEST_F(GpuTest, Conv2dBatchStridesAndResidualAliasingOutput) {
-  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true, false)) {
     std::mt19937 rng(31);
     const int batch = 3, in_c = 13, h = 11, w = 37, out_c = 20, dilation = 2;
     const size_t in_item = static_cast<size_t>(in_c) * h * w, out_item = static_cast<size_t>(out_c) * h * w;
@@ -154,7 +154,7 @@ TEST_F(GpuTest, Conv2dSharedResidualBeforeActivation) {
   for (const Case& c :
        {Case{4, 1, 13, 83, 20, 1, ops::Activation::LeakyReLU}, Case{3, 2, 17, 13, 12, 1, ops::Activation::ReLU},
         Case{2, 3, 29, 43, 9, 8, ops::Activation::None}})
-    for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
+    for (const ops::ConvKernel& kernel : kernels_to_test(true, false)) {
       std::mt19937 rng(77);
       ConvLayer layer = make_layer(c.in_c, c.out_c, 9, true, false, rng, kernel);
       const size_t item = static_cast<size_t>(c.out_c) * c.h * c.w;
@@ -191,7 +191,7 @@ TEST_F(GpuTest, Conv2dPackedChannelLayouts) {
     const bool winograd = g.kernel == 3 && g.stride == 1;
     std::vector<ops::ConvKernel> kernels = {ops::ConvLayout::Direct};
     if (winograd)
-      for (const ops::ConvKernel& kernel : winograd_kernels()) kernels.push_back(kernel);
+      for (const ops::ConvKernel& kernel : winograd_kernels(false)) kernels.push_back(kernel);
     // One 8-channel output block per invocation (12 -> 20), and two (96 -> 12, the second
     // partial), which only the Winograd kernels treat apart.
     std::vector<std::pair<int, int>> channels = {{12, 20}};

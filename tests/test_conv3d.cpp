@@ -22,7 +22,7 @@ class Conv3dTest : public GpuTest, public ::testing::WithParamInterface<Conv3dCa
 
 TEST_P(Conv3dTest, MatchesReference) {
   const auto& c = GetParam();
-  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true, true)) {
     std::mt19937 rng(99);
     ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, c.bn, rng, kernel);
     auto input = random_values(static_cast<size_t>(c.depth) * c.in_c * c.h * c.w, rng);
@@ -57,7 +57,7 @@ INSTANTIATE_TEST_SUITE_P(
 // Few output channels (a 4-channel tile), a width that is no multiple of the pixel
 // tile, label chunks, and the residual aliasing the output (out = conv(x) + out).
 TEST_F(GpuTest, Conv3dResidualAliasingOutput) {
-  for (const ops::ConvKernel& kernel : kernels_to_test(true)) {
+  for (const ops::ConvKernel& kernel : kernels_to_test(true, true)) {
     std::mt19937 rng(17);
     const int depth = 5, in_c = 6, out_c = 4, h = 7, w = 19;
     ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, kernel);
@@ -82,7 +82,7 @@ TEST_F(GpuTest, Conv3dPackedChannelLayouts) {
   const int depth = 5, in_c = 8, h = 7, w = 19, out_c = 12;
   for (L in_layout : {L::Planar, L::Packed4})
     for (L out_layout : {L::Planar, L::Packed4})
-      for (const ops::ConvKernel& kernel : winograd_kernels()) {
+      for (const ops::ConvKernel& kernel : winograd_kernels(true)) {
         std::mt19937 rng(17);
         ConvLayer layer = make_layer(in_c, out_c, 27, false, true, rng, kernel);
         auto input = random_values(static_cast<size_t>(depth) * in_c * h * w, rng);
@@ -136,7 +136,7 @@ TEST_F(GpuTest, Conv3dLabelMapsBeforeActivation) {
     int depth, in_c, h, w, out_c, chunk;
   };
   for (const Case& c : {Case{6, 5, 7, 21, 12, 2}, Case{2, 8, 9, 11, 8, 0}, Case{5, 3, 4, 13, 20, 0}})
-    for (const ops::ConvKernel& kernel : winograd_kernels())
+    for (const ops::ConvKernel& kernel : winograd_kernels(true))
       for (bool packed_out : {false, true}) {
         std::mt19937 rng(123);
         ConvLayer layer = make_layer(c.in_c, c.out_c, 27, false, true, rng, kernel);
@@ -173,23 +173,20 @@ TEST_F(GpuTest, Conv3dAboveBindingLimit) {
   const size_t count = static_cast<size_t>(depth) * c * h * w;
   ASSERT_GT(count * 4, gpu().device().limits().maxStorageBufferRange);
   ConvLayer layer = make_layer(c, c, 27, false, true, rng);
-  std::mt19937 rng_copy(5);
-  ConvLayer winograd = make_layer(c, c, 27, false, true, rng_copy, ops::ConvLayout::Winograd2x2);
-  std::mt19937 rng_copy2(5);
-  ConvLayer oc_lanes = make_layer(c, c, 27, false, true, rng_copy2, ops::ConvLayout::WinogradOcLanes4x4);
   auto input = random_values(count, rng);
   auto expected = reference::conv3d(input.data(), depth, c, h, w, layer.weights.data(), c,
                                     reference_epilogue(layer, ops::Activation::ReLU, input.data()));
   DeviceArray in = upload(input);
-  for (const ConvLayer* l : {&layer, &winograd, &oc_lanes}) {
-    if (!ops::winograd_oc_lanes_supported(gpu().device()) && l == &oc_lanes) continue;
+  for (const ops::ConvKernel& kernel : kernels_to_test(true, true)) {
+    std::mt19937 same_weights(5);
+    const ConvLayer packed = make_layer(c, c, 27, false, true, same_weights, kernel);
     DeviceArray out = poisoned(count);
     ops::Conv3dArgs args{in.span(), out.span(), in.span(), depth, h, w};
     run_ops([&](ops::OpContext& ctx) {
-      ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, l->device(), args);
+      ops::record_conv3d(ctx, {c, c, ops::Activation::ReLU, true}, packed.device(), args);
     });
     EXPECT_TRUE(matches_reference(download(out), expected,
-                                  std::string("conv3d 2x100x360x480 (138 MB)") + kernel_label(l->kernel)));
+                                  std::string("conv3d 2x100x360x480 (138 MB)") + kernel_label(kernel)));
   }
 }
 

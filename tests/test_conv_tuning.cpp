@@ -79,15 +79,22 @@ TEST(ConvKernelTable, EveryRowStartsWithItsDefaultAndHoldsOnlyKernelsThatRunTheP
                                            {ConvDeviceClass::LavapipeLater, 8},
                                            {ConvDeviceClass::LavapipeLater, 16}};
   for (const ConvDevice& device : devices)
-    for (const ConvProblem& p : {kContext1, kDres, ConvProblem{1, 128, 3, 1, 1, false}, ConvProblem{32, 1, 3, 1, 1, true},
-                                 ConvProblem{32, 64, 3, 2, 1, false}, ConvProblem{128, 32, 1, 1, 1, false}}) {
+    for (const ConvProblem& p :
+         {kContext1, kDres, ConvProblem{1, 128, 3, 1, 1, false}, ConvProblem{32, 1, 3, 1, 1, true},
+          ConvProblem{32, 64, 3, 2, 1, false}, ConvProblem{128, 32, 1, 1, 1, false}}) {
       const auto row = ops::conv_candidates(p, device);
       ASSERT_FALSE(row.empty());
       EXPECT_EQ(ops::default_conv_kernel(p, device), row.front());
       for (const ConvKernel& k : row) {
-        if (p.kernel != 3 || p.stride != 1 || p.out_channels <= 4) EXPECT_EQ(k.layout, ConvLayout::Direct);
-        if (ops::is_oc_lanes_layout(k.layout)) EXPECT_EQ(p.in_channels % 4, 0) << ops::problem_name(p);
-        if (p.is_3d && p.out_channels > 4) EXPECT_NE(k.layout, ConvLayout::Direct) << "packed 3D outputs";
+        if (p.kernel != 3 || p.stride != 1 || p.out_channels <= 4) {
+          EXPECT_EQ(k.layout, ConvLayout::Direct);
+        }
+        if (ops::is_oc_lanes_layout(k.layout)) {
+          EXPECT_EQ(p.in_channels % 4, 0) << ops::problem_name(p);
+        }
+        if (p.is_3d && p.out_channels > 4) {
+          EXPECT_NE(k.layout, ConvLayout::Direct) << "packed 3D outputs";
+        }
         EXPECT_EQ(ops::parse_kernel_name(ops::kernel_name(k)), k);
       }
     }
@@ -202,7 +209,8 @@ TEST_F(GpuTest, TuningTimesEveryCandidateAndKeepsTheWinners) {
   size_t expected = 0;
   std::set<std::string> seen;
   for (const net::PlannedConv& planned : net::dpsnet_conv_plan())
-    if (ops::conv_candidates(planned.problem, device).size() > 1 && seen.insert(ops::problem_name(planned.problem)).second)
+    if (ops::conv_candidates(planned.problem, device).size() > 1 &&
+        seen.insert(ops::problem_name(planned.problem)).second)
       ++expected;
   ASSERT_EQ(report.problems.size(), expected);
   const net::ConvKernelChoice choice(gpu().device(), cache.path());

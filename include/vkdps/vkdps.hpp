@@ -129,12 +129,12 @@ class Weights {
 // width run the winners; anything else runs the kernel table's defaults (docs/embedding.md,
 // "Kernels", has what it costs and gains).
 struct KernelTiming {
-  std::string conv;           // e.g. "2d 128->128 k3 s1 d2", "3d 32->32"
-  std::string kernel;         // e.g. "oc-lanes-4x4 weights-first"
-  double first_seconds = 0;   // its first run: pipeline creation and the driver's compilation
-  double steady_ms = 0;       // the median of its timed runs
-  bool agrees = true;         // computed what the default kernel computed (to 1e-4 relative)
-  bool chosen = false;        // the fastest that agrees: kept in the cache
+  std::string conv;          // e.g. "2d 128->128 k3 s1 d2", "3d 32->32"
+  std::string kernel;        // e.g. "oc-lanes-4x4 weights-first"
+  double first_seconds = 0;  // its first run: pipeline creation and the driver's compilation
+  double steady_ms = 0;      // the median of its timed runs
+  bool agrees = true;        // computed what the default kernel computed (to 1e-4 relative)
+  bool chosen = false;       // the fastest that agrees: kept in the cache
 };
 
 struct TuneResult {

@@ -122,7 +122,9 @@ int cmd_tune(const std::string& device, const std::string& size) {
   bool all_agree = true;
   for (const auto& t : result.timings) {
     std::printf("%-24s %-28s %9.2f %11.2f  %s\n", t.conv.c_str(), t.kernel.c_str(), t.first_seconds, t.steady_ms,
-                t.chosen ? "chosen" : t.agrees ? "" : "DISAGREES with the default kernel");
+                t.chosen   ? "chosen"
+                : t.agrees ? ""
+                           : "DISAGREES with the default kernel");
     all_agree = all_agree && t.agrees;
   }
   std::fprintf(stderr, "vkdps tune: %.1f s; the winners are in %s\n", result.seconds, result.cache_path.c_str());
