@@ -225,6 +225,30 @@ TEST_F(CliTest, DevicesListsLavapipe) {
   EXPECT_NE(r.output.find("llvmpipe"), std::string::npos);
 }
 
+// `vkdps tune` at DPSNet's smallest size: a table of every candidate with the winners marked, the cache
+// written where VKDPS_CACHE_DIR says, and then a DPSNet run that reads it; a bad size is
+// refused with exit 2 before any device work.
+TEST_F(CliTest, TuneTimesTheCandidatesAndKeepsTheWinners) {
+  const std::string cache = "VKDPS_CACHE_DIR=" + path("cache");
+  auto r = vkdps("tune --size 128x128", cache);
+  ASSERT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("3d 32->32"), std::string::npos);
+  EXPECT_NE(r.output.find("chosen"), std::string::npos);
+  EXPECT_EQ(r.output.find("DISAGREES"), std::string::npos);
+  EXPECT_TRUE(fs::exists(path("cache") + "/conv_kernels.json"));
+  ASSERT_EQ(vkdps("make-weights --random " + path("w.vkdpsw")).code, 0);
+  auto run = vkdps("run " + sample("mvs_test_00000") + " -o " + path("out") + " --weights " + path("w.vkdpsw") +
+                       " --size 128x128 --labels 8 --quiet",
+                   cache);
+  EXPECT_EQ(run.code, 0);
+  EXPECT_EQ(run.output.find("ignoring the conv kernel cache"), std::string::npos);
+  for (const char* size : {"0x64", "96x64"}) {
+    auto bad = vkdps(std::string("tune --size ") + size, cache);
+    EXPECT_EQ(bad.code, 2);
+    EXPECT_NE(bad.output.find(size), std::string::npos);
+  }
+}
+
 // The CLI inherits the suite's environment, so every run here is validated and
 // a validation message would fail the test (the CLI also exits 1 on one).
 TEST_F(CliTest, RunsUnderTheValidationLayer) {

@@ -198,8 +198,8 @@ TEST_F(GpuTest, TuningTimesEveryCandidateAndKeepsTheWinners) {
   foreign["device_uuid"] = std::string(32, 'f');
   cache.write(cache_text({foreign}));
   net::TuningOptions options;
-  options.width = 96;
-  options.height = 64;
+  options.width = 128;
+  options.height = 128;
   options.items = 2;
   options.repeats = 1;
   options.cache_path = cache.path();

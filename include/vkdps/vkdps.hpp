@@ -134,7 +134,7 @@ struct KernelTiming {
   double first_seconds = 0;  // its first run: pipeline creation and the driver's compilation
   double steady_ms = 0;      // the median of its timed runs
   bool agrees = true;        // computed what the default kernel computed (to 1e-4 relative)
-  bool chosen = false;       // the fastest that agrees: kept in the cache
+  bool chosen = false;       // kept in the cache: the fastest that agrees, if 5% faster than the default
 };
 
 struct TuneResult {

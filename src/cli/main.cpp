@@ -127,6 +127,7 @@ int cmd_tune(const std::string& device, const std::string& size) {
                            : "DISAGREES with the default kernel");
     all_agree = all_agree && t.agrees;
   }
+  std::fflush(stdout);
   std::fprintf(stderr, "vkdps tune: %.1f s; the winners are in %s\n", result.seconds, result.cache_path.c_str());
   return all_agree ? 0 : 1;
 }

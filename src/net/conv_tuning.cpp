@@ -12,6 +12,7 @@
 #include <set>
 
 #include "net/device_weights.hpp"
+#include "net/dpsnet_input.hpp"
 #include "ops/conv2d.hpp"
 #include "ops/conv3d.hpp"
 #include "util/atomic_file.hpp"
@@ -27,6 +28,7 @@ constexpr const char* kFormat = "vkdps conv kernels";
 constexpr int kFormatVersion = 1;
 constexpr uint64_t kMaxCacheBytes = 4 << 20;  // far above any real cache; a bigger file is not one
 constexpr double kAgreement = 1e-4;
+constexpr double kMargin = 0.05;  // a candidate replaces the default only when 5% faster
 
 // What an entry must match to be used: the device, its driver and version, and the width.
 struct DeviceKey {
@@ -120,8 +122,8 @@ class ProblemBench {
     output_ = gpu.create_buffer(output_count_ * 4);
   }
 
-  // The kernel's first run (it creates and compiles the pipelines) and then `repeats` runs in
-  // one submission, timed on the host; its output.
+  // The kernel's first run (it creates and compiles the pipelines), then `repeats` runs of a
+  // submission each, timed on the host; its output.
   CandidateTiming time(const ops::ConvKernel& kernel, int repeats, std::vector<float>& output) {
     const auto packed = ops::pack_conv(problem_.in_channels, problem_.out_channels,
                                        problem_.is_3d ? 27 : problem_.kernel * problem_.kernel, weights_.data(),
@@ -134,8 +136,11 @@ class ProblemBench {
         {weights.handle(), 0, packed.weights.size()}, {epilogue.handle(), 0, packed.epilogue.size()}, kernel};
     CandidateTiming timing;
     timing.kernel = kernel;
-    timing.first_seconds = run(device, 1);
-    timing.steady_ms = run(device, repeats) * 1e3 / repeats;
+    timing.first_seconds = run(device);
+    std::vector<double> runs;
+    for (int r = 0; r < repeats; ++r) runs.push_back(run(device));
+    std::sort(runs.begin(), runs.end());
+    timing.steady_ms = runs[runs.size() / 2] * 1e3;
     output.resize(output_count_);
     gpu_.download(output_, output.data(), output_count_ * 4);
     return timing;
@@ -153,13 +158,13 @@ class ProblemBench {
     return channels % 4 == 0 ? ops::ChannelLayout::Packed4 : ops::ChannelLayout::Planar;
   }
 
-  // Seconds of one submission of `count` runs.
-  double run(const ops::ConvWeights& weights, int count) {
+  // Seconds of one submission of one run.
+  double run(const ops::ConvWeights& weights) {
     vk::CommandRecorder recorder(gpu_.device());
     ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
     const auto start = std::chrono::steady_clock::now();
     recorder.begin();
-    for (int i = 0; i < count; ++i) record(ctx, weights);
+    record(ctx, weights);
     recorder.submit_and_wait();
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   }
@@ -280,8 +285,12 @@ ops::ConvKernel ConvKernelChoice::kernel(const ops::ConvProblem& problem) const 
 
 TuningReport tune_conv_kernels(GpuContext& gpu, const TuningOptions& options,
                                const std::function<void(const std::string&)>& progress) {
-  if (options.width < 16 || options.height < 16 || options.items < 1 || options.repeats < 1)
-    throw Error(ErrorCode::InvalidArgument, "tune: the size must be at least 16 x 16, items and repeats at least 1");
+  if (options.width < kMinImageSide || options.height < kMinImageSide)
+    throw Error(ErrorCode::InvalidArgument, "tune: " + std::to_string(options.width) + "x" +
+                                                std::to_string(options.height) + " is smaller than DPSNet's " +
+                                                std::to_string(kMinImageSide) + "x" + std::to_string(kMinImageSide));
+  if (options.items < 1 || options.repeats < 1)
+    throw Error(ErrorCode::InvalidArgument, "tune: items and repeats must be at least 1");
   const auto start = std::chrono::steady_clock::now();
   const ops::ConvDevice device = ops::conv_device(gpu.device());
   TuningReport report;
@@ -307,8 +316,10 @@ TuningReport tune_conv_kernels(GpuContext& gpu, const TuningOptions& options,
       report.all_agree = report.all_agree && c.agrees;
       timing.candidates.push_back(c);
     }
+    // The default stays unless a candidate that agrees beats it by more than the noise of a
+    // few runs on a shared machine.
     timing.winner = candidates.front();
-    double best = INFINITY;
+    double best = timing.candidates.front().steady_ms * (1.0 - kMargin);
     for (const CandidateTiming& c : timing.candidates)
       if (c.agrees && c.steady_ms < best) best = c.steady_ms, timing.winner = c.kernel;
     report.problems.push_back(timing);

@@ -45,7 +45,7 @@ class ConvKernelChoice {
 struct TuningOptions {
   int width = 320, height = 240;  // the image size whose feature maps the convs run on
   int items = 4;                  // labels per timing of a per-label conv (images: 1)
-  int repeats = 3;                // timed runs per candidate, after the first
+  int repeats = 5;                // timed runs per candidate, after the first (the median counts)
   std::string cache_path;         // empty: default_tuning_cache_path()
 };
 
@@ -61,7 +61,8 @@ struct ProblemTiming {
   ops::ConvProblem problem;
   int map_h = 0, map_w = 0, items = 0;
   std::vector<CandidateTiming> candidates;  // the table's order: the default first
-  ops::ConvKernel winner;                   // the fastest candidate that agrees
+  // The fastest candidate that agrees, where more than 5% faster than the default; else the default.
+  ops::ConvKernel winner;
 };
 
 struct TuningReport {

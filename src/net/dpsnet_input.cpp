@@ -42,10 +42,11 @@ void validate_view(const ViewInput& v, size_t index) {
   if (sources != 1)
     throw Error(ErrorCode::InvalidArgument,
                 name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
-  if (v.width < 128 || v.height < 128)
-    throw Error(ErrorCode::InvalidArgument,
-                name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
-                    "; DPSNet needs at least 128x128 (its 32x32 pooling runs on the 1/4-scale features)");
+  if (v.width < kMinImageSide || v.height < kMinImageSide)
+    throw Error(ErrorCode::InvalidArgument, name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
+                                                "; DPSNet needs at least " + std::to_string(kMinImageSide) + "x" +
+                                                std::to_string(kMinImageSide) +
+                                                " (its 32x32 pooling runs on the 1/4-scale features)");
   for (int i = 0; i < 9; ++i)
     if (!std::isfinite(v.K[i]))
       throw Error(ErrorCode::InvalidArgument,

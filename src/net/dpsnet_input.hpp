@@ -12,6 +12,9 @@
 
 namespace vkdps::net {
 
+// DPSNet's smallest image side: its 32x32 average pooling runs on the 1/4-scale features.
+constexpr int kMinImageSide = 128;
+
 struct ViewInput {
   int width = 0, height = 0;
   // Exactly one pixel source: host RGB8, or (Vulkan path only) the
