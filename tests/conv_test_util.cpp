@@ -58,16 +58,20 @@ std::vector<ops::ConvKernel> default_winograd_kernels(bool is_3d) {
   return {k};
 }
 
+// F(4x4) in the oc-lanes kernel, in the variant the table gives this device's lavapipe (the
+// other variant on any other device).
+ops::ConvKernel default_oc_lanes_4x4() {
+  const ops::ConvKernel k = ops::default_conv_kernel({32, 32, 3, 1, 1, false}, ops::conv_device(gpu().device()));
+  return {ops::ConvLayout::WinogradOcLanes4x4, k.layout == ops::ConvLayout::WinogradOcLanes4x4 && k.weights_first};
+}
+
 }  // namespace
 
 std::vector<ops::ConvKernel> winograd_kernels(bool is_3d) {
   if (kernels_asked() == "direct") return {};
   if (defaults_only()) return default_winograd_kernels(is_3d);
   std::vector<ops::ConvKernel> kernels{ops::ConvLayout::Winograd2x2};
-  if (ops::winograd_oc_lanes_supported(gpu().device())) {
-    kernels.push_back(ops::ConvLayout::WinogradOcLanes4x4);
-    kernels.push_back({ops::ConvLayout::WinogradOcLanes4x4, true});
-  }
+  if (ops::winograd_oc_lanes_supported(gpu().device())) kernels.push_back(default_oc_lanes_4x4());
   return kernels;
 }
 
@@ -75,8 +79,12 @@ std::vector<ops::ConvKernel> kernels_to_test(bool winograd_possible, bool is_3d)
   std::vector<ops::ConvKernel> kernels{ops::ConvLayout::Direct};
   if (winograd_possible) {
     for (const ops::ConvKernel& kernel : winograd_kernels(is_3d)) kernels.push_back(kernel);
-    if (ops::winograd_oc_lanes_supported(gpu().device()) && kernels_asked() == "all")
+    if (ops::winograd_oc_lanes_supported(gpu().device()) && kernels_asked() == "all") {
+      ops::ConvKernel other = default_oc_lanes_4x4();
+      other.weights_first = !other.weights_first;
+      kernels.push_back(other);
       kernels.push_back(ops::ConvLayout::WinogradOcLanes);
+    }
   }
   return kernels;
 }

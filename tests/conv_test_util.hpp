@@ -30,18 +30,19 @@ reference::Epilogue reference_epilogue(const ConvLayer& layer, ops::Activation a
 std::string kernel_label(const ops::ConvKernel& kernel);
 
 // The Winograd kernels devices are given: Winograd2x2 (the kernels chosen for GPUs) and,
-// where the device has the subgroups they need, F(4x4) in the oc-lanes kernel with each
-// point's weights fetched next to its multiply-adds and with all fetched first (the two chosen
-// for lavapipe, by driver), so that all are tested on lavapipe whichever the device would pick.
-// With VKDPS_TEST_CONV_KERNELS=defaults, only the one the kernel table gives this device's 2D
-// (or 3D) convs; with VKDPS_TEST_CONV_KERNELS=direct, none.
+// where the device has the subgroups it needs, F(4x4) in the oc-lanes kernel in the variant the
+// table gives this lavapipe (its weight fetches: next to each point's multiply-adds, or all
+// first), so that both kernels are tested on lavapipe whichever the device would pick. With
+// VKDPS_TEST_CONV_KERNELS=defaults, only the one the kernel table gives this device's 2D (or
+// 3D) convs; with VKDPS_TEST_CONV_KERNELS=direct, none.
 std::vector<ops::ConvKernel> winograd_kernels(bool is_3d);
 
 // The kernels a conv test runs with: always Direct, and where the shape allows Winograd,
-// winograd_kernels() and F(2x2) in the oc-lanes kernel (a candidate, not a default, so only
-// the shape tests run it); also where the choice is Direct for few output channels, so that
-// their masking is tested too. With VKDPS_TEST_CONV_KERNELS=defaults, Direct and the kernels
-// the table gives this device.
+// winograd_kernels(), the other F(4x4) variant, and F(2x2) in the oc-lanes kernel (candidates,
+// not this device's defaults: the tests of layout and residual combinations leave them out, as
+// their weight fetches and tiles do not depend on those); also where the choice is Direct for
+// few output channels, so that their masking is tested too. With VKDPS_TEST_CONV_KERNELS set,
+// Direct and winograd_kernels() alone.
 std::vector<ops::ConvKernel> kernels_to_test(bool winograd_possible, bool is_3d);
 
 // Planar [n][c][h][w] to Packed4 [n][c / 4][h][w][4].
