@@ -95,16 +95,6 @@ std::vector<float> download(GpuContext& gpu, const Array& a) {
   return v;
 }
 
-double max_relative_error(const std::vector<float>& got, const std::vector<float>& want) {
-  double err = 0, ref = 1;
-  for (size_t i = 0; i < want.size(); ++i) {
-    if (!std::isfinite(got[i])) return INFINITY;
-    err = std::max(err, std::fabs(static_cast<double>(got[i]) - want[i]));
-    ref = std::max(ref, std::fabs(static_cast<double>(want[i])));
-  }
-  return err / ref;
-}
-
 // One op case: how to record it, its reference output, and its work counts.
 struct OpCase {
   std::string name, shape;
@@ -615,7 +605,7 @@ int main(int argc, char** argv) {
         if (work.algorithm_macs > 0) c.algorithm_flop = 2 * work.algorithm_macs;  // a conv counts its own
         double first_ms =
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
-        double error = max_relative_error(c.result(), c.expected);
+        double error = net::max_relative_difference(c.result(), c.expected);
         if (!(error <= c.tolerance)) {
           std::fprintf(stderr,
                        "vkdps-bench: %s failed its check (max relative error %.3g, bound %.3g); not timing it\n",

@@ -200,16 +200,6 @@ class ProblemBench {
   size_t output_count_ = 0;
 };
 
-double max_difference(const std::vector<float>& got, const std::vector<float>& want) {
-  double err = 0, ref = 1;
-  for (size_t i = 0; i < want.size(); ++i) {
-    if (!std::isfinite(got[i])) return INFINITY;
-    err = std::max(err, std::fabs(static_cast<double>(got[i]) - want[i]));
-    ref = std::max(ref, std::fabs(static_cast<double>(want[i])));
-  }
-  return err / ref;
-}
-
 // Writes this device's winners into the cache at `path`, keeping the other devices' entries
 // of a valid file (an invalid one is replaced whole).
 void write_winners(const std::string& path, const DeviceKey& key, const std::string& device_name,
@@ -240,6 +230,16 @@ void write_winners(const std::string& path, const DeviceKey& key, const std::str
 }
 
 }  // namespace
+
+double max_relative_difference(const std::vector<float>& got, const std::vector<float>& want) {
+  double err = 0, ref = 1;
+  for (size_t i = 0; i < want.size(); ++i) {
+    if (!std::isfinite(got[i])) return INFINITY;
+    err = std::max(err, std::fabs(static_cast<double>(got[i]) - want[i]));
+    ref = std::max(ref, std::fabs(static_cast<double>(want[i])));
+  }
+  return err / ref;
+}
 
 std::string default_tuning_cache_path() {
   std::string folder;
@@ -310,7 +310,7 @@ TuningReport tune_conv_kernels(GpuContext& gpu, const TuningOptions& options,
     for (const ops::ConvKernel& kernel : candidates) {
       CandidateTiming c = bench.time(kernel, options.repeats, reference.empty() ? reference : output);
       if (&kernel != &candidates.front()) {
-        c.max_difference = max_difference(output, reference);
+        c.max_difference = max_relative_difference(output, reference);
         c.agrees = c.max_difference <= kAgreement;
       }
       report.all_agree = report.all_agree && c.agrees;

@@ -23,6 +23,10 @@ namespace vkdps::net {
 
 std::string default_tuning_cache_path();
 
+// max |got - want| / max(1, max |want|), infinite where `got` holds a non-finite value: how far
+// a candidate's output is from the default's (and vkdps-bench's check of every op case).
+double max_relative_difference(const std::vector<float>& got, const std::vector<float>& want);
+
 // Which kernel each conv runs with on one device: a tuned winner where the cache has one for
 // this device, driver and width (and the table still lists it), else the table's default.
 class ConvKernelChoice {
