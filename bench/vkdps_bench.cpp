@@ -103,7 +103,8 @@ struct OpCase {
   std::function<void(ops::OpContext&)> record;
   std::function<std::vector<float>()> result;  // downloads the output
   std::vector<float> expected;
-  double tolerance = 1e-4;                  // on the max relative error against `expected`
+  double tolerance = 1e-4;  // on `error` against `expected`
+  std::function<double(const std::vector<float>&, const std::vector<float>&)> error = net::max_relative_difference;
   std::vector<std::shared_ptr<void>> keep;  // device arrays the case owns
 };
 
@@ -401,9 +402,22 @@ SceneImages make_input(int w, int h, int images, int labels, const std::string& 
 // weighted sums (8).
 constexpr double kPatchMatchSampleFlop = 33;
 
-// PatchMatch's scoring pass (mode Score: one plane per pixel against every source), the
-// kernel every pass runs per hypothesis, checked against the CPU reference's costs.
-OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources) {
+double percentile99_error(const std::vector<float>& got, const std::vector<float>& want) {
+  std::vector<double> errors(want.size());
+  for (size_t i = 0; i < want.size(); ++i)
+    errors[i] = std::isfinite(got[i]) ? std::fabs(static_cast<double>(got[i]) - want[i]) : INFINITY;
+  const auto at = errors.begin() + static_cast<std::ptrdiff_t>(errors.size() * 99 / 100);
+  std::nth_element(errors.begin(), at, errors.end());
+  return *at;
+}
+
+// A PatchMatch pass over random planes, checked against the CPU reference's costs. Score: one
+// plane per pixel against every source (fronto-parallel, so that every source sees it and no lane
+// skips its windows), the kernel every pass runs per hypothesis. Update: one colour's
+// propagation and refinement, the pass a run spends its time in, up to 15 planes a pixel (the
+// work counted at 15: an upper bound). An update keeps the lowest cost, so the costs it reaches
+// do not flip where two planes tie to rounding; the planes may.
+OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources, ops::PatchMatchMode mode) {
   OpCase c;
   auto scene = std::make_shared<SceneImages>(make_input(w, h, sources + 1, 64, ""));
   net::PatchMatchInput input;
@@ -411,33 +425,40 @@ OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources) {
   const auto pb = std::make_shared<net::PatchMatchProblem>(net::make_patchmatch_problem(input, {}));
   reference::PatchMatchState state;
   reference::patchmatch_pass(*pb, ops::PatchMatchMode::RandomInit, 0, 0, 0, state);
-  // Fronto-parallel planes at the random depths: a plane every source sees, so no lane skips its windows.
-  for (size_t i = 0; i < state.costs.size(); ++i)
-    state.hypotheses[4 * i] = state.hypotheses[4 * i + 1] = 0, state.hypotheses[4 * i + 2] = -1;
-  const std::vector<float> planes = state.hypotheses;
-  reference::patchmatch_pass(*pb, ops::PatchMatchMode::Score, 0, 0, 0, state);
+  const bool update = mode == ops::PatchMatchMode::Update;
+  if (!update)
+    for (size_t i = 0; i < state.costs.size(); ++i)
+      state.hypotheses[4 * i] = state.hypotheses[4 * i + 1] = 0, state.hypotheses[4 * i + 2] = -1;
+  const std::vector<float> planes = state.hypotheses, start_costs = state.costs;
+  constexpr int kIteration = 1;
+  constexpr float kPerturbation = 0.05f;
+  reference::patchmatch_pass(*pb, mode, 0, kIteration, kPerturbation, state);
   c.expected = state.costs;
   // 1 - NCC divides by the windows' deviations, so a window with little texture magnifies the
   // difference between lavapipe's divide and square root and the host's (1.4e-4 measured at
-  // 128 x 128 with 2 sources; tests/test_patchmatch.cpp bounds the same at 5e-3).
+  // 128 x 128 with 2 sources; tests/test_patchmatch.cpp bounds the same at 5e-3). An update's
+  // view selection turns on thresholds that rounding can cross, so there the bound is on the
+  // 99th percentile of the absolute error, as the tests bound it.
   c.tolerance = 1e-3;
+  if (update) c.error = percentile99_error;
   auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)),
        quads = std::make_shared<Array>(upload(gpu, pb->source_quads)),
        geo = std::make_shared<Array>(upload(gpu, pb->geometry)), hyp = std::make_shared<Array>(upload(gpu, planes)),
-       cost = std::make_shared<Array>(upload(gpu, std::vector<float>(state.costs.size(), NAN)));
+       cost = std::make_shared<Array>(upload(gpu, update ? start_costs : std::vector<float>(start_costs.size(), NAN)));
   c.keep = {scene, pb, grey, quads, geo, hyp, cost};
-  c.name = "patchmatch score";
+  c.name = update ? "patchmatch update" : "patchmatch score";
   c.shape = std::to_string(sources) + " sources x " + std::to_string(h) + "x" + std::to_string(w);
   const int side = 2 * 5 / 2 + 1;
-  c.flop = kPatchMatchSampleFlop * side * side * sources * static_cast<double>(h) * w;
+  const double planes_scored = update ? 15.0 / 2 : 1.0;  // a pixel's; an update visits half the pixels
+  c.flop = kPatchMatchSampleFlop * side * side * sources * planes_scored * h * w;
   c.algorithm_flop = c.flop;
-  c.bytes = 4.0 * (4.0 * side * side * sources + 5) * h * w;
+  c.bytes = 4.0 * (4.0 * side * side * sources * planes_scored + 5) * h * w;
   c.record = [=](ops::OpContext& ctx) {
     ops::PatchMatchArgs a{grey->span(), quads->span(), grey->span(), geo->span(), hyp->span(), cost->span()};
     a.inverse_intrinsics = pb->inverse_intrinsics;
     a.h = h, a.w = w, a.sources = sources, a.best = pb->best;
-    a.min_depth = pb->min_depth, a.max_depth = pb->max_depth;
-    a.mode = ops::PatchMatchMode::Score;
+    a.min_depth = pb->min_depth, a.max_depth = pb->max_depth, a.seed = pb->seed;
+    a.mode = mode, a.iteration = kIteration, a.perturbation = kPerturbation;
     ops::record_patchmatch(ctx, a);
   };
   c.result = [&gpu, cost] { return download(gpu, *cost); };
@@ -574,7 +595,12 @@ int main(int argc, char** argv) {
           conv3d("conv3d classify 32->1", L, 32, H4, W4, 1, true),
           {[&](Kernel) { return warp_case(gpu, L, 32, H4, W4, rng); }},
           {[&](Kernel) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
-          {[&](Kernel) { return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8); }},
+          {[&](Kernel) {
+            return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8, ops::PatchMatchMode::Score);
+          }},
+          {[&](Kernel) {
+            return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8, ops::PatchMatchMode::Update);
+          }},
       };
       // Each case in the kernel the device gets (net::ConvKernelChoice), and with --variants each
       // conv in every other candidate of its row of the kernel table, named by kernel.
@@ -605,7 +631,7 @@ int main(int argc, char** argv) {
         if (work.algorithm_macs > 0) c.algorithm_flop = 2 * work.algorithm_macs;  // a conv counts its own
         double first_ms =
             std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
-        double error = net::max_relative_difference(c.result(), c.expected);
+        double error = c.error(c.result(), c.expected);
         if (!(error <= c.tolerance)) {
           std::fprintf(stderr,
                        "vkdps-bench: %s failed its check (max relative error %.3g, bound %.3g); not timing it\n",

@@ -1,4 +1,5 @@
 #version 450
+#extension GL_EXT_control_flow_attributes : require
 #extension GL_EXT_samplerless_texture_functions : require
 // PatchMatch multi-view stereo (Gipuma, Galliani et al. 2015; ACMH/ACMM, Xu and Tao 2019): one
 // pass over the reference's pixels. Each pixel holds a slanted-plane hypothesis (unit normal n in
@@ -26,24 +27,27 @@
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 layout(constant_id = 0) const int MAX_SOURCES = 8;
-layout(constant_id = 1) const int RADIUS = 5;               // window half-size in pixels
-layout(constant_id = 2) const int STEP = 2;                 // window sampling step
-layout(constant_id = 3) const float SIGMA_SPATIAL = 5.0;    // bilateral weight, pixels
+layout(constant_id = 1) const int RADIUS = 5;             // window half-size in pixels
+layout(constant_id = 2) const int STEP = 2;               // window sampling step
+layout(constant_id = 3) const float SIGMA_SPATIAL = 5.0;  // bilateral weight, pixels
 layout(constant_id = 4) const float SIGMA_COLOR = 0.04;   // bilateral weight, grey levels in [0, 1] (3 / 255)
 layout(constant_id = 5) const float MAX_COST = 2.0;
 layout(constant_id = 6) const float GEO_WEIGHT = 0.2;
-layout(constant_id = 7) const float GEO_LIMIT = 3.0;        // pixels
-layout(constant_id = 8) const float MIN_VARIANCE = 1e-6;    // of a window's grey levels
-layout(constant_id = 9) const float GOOD_COST = 0.8;        // view selection (ACMH): a good match
-layout(constant_id = 10) const float BAD_COST = 1.2;        // and a bad one
+layout(constant_id = 7) const float GEO_LIMIT = 3.0;      // pixels
+layout(constant_id = 8) const float MIN_VARIANCE = 1e-6;  // of a window's grey levels
+layout(constant_id = 9) const float GOOD_COST = 0.8;      // view selection (ACMH): a good match
+layout(constant_id = 10) const float BAD_COST = 1.2;      // and a bad one
 layout(constant_id = 11) const int SELECT_MIN_GOOD = 2;
 layout(constant_id = 12) const int SELECT_MAX_BAD = 3;
-layout(constant_id = 13) const float SELECT_SIGMA = 0.3;    // of a good match's weight exp(-c^2 / 2 sigma^2)
-const int SIDE = 2 * RADIUS / STEP + 1;                     // samples per window row (-R, -R+STEP, ..., R)
+layout(constant_id = 13) const float SELECT_SIGMA = 0.3;  // of a good match's weight exp(-c^2 / 2 sigma^2)
+// The pass (ops::PatchMatchMode): a pipeline each, because lavapipe runs a scoring pass 1.5 times
+// slower with the update's code in the shader, unreached (bench/README.md, issue 41).
+layout(constant_id = 14) const int MODE = 2;
+const int SIDE = 2 * RADIUS / STEP + 1;  // samples per window row (-R, -R+STEP, ..., R)
 const int SAMPLES = SIDE * SIDE;
 
-layout(binding = 0) uniform textureBuffer ref_grey;      // [h][w] grey levels
-layout(binding = 1) uniform textureBuffer source_quads;  // [source][h][w]: (I(x,y), I(x+1,y), I(x,y+1), I(x+1,y+1))
+layout(binding = 0) uniform textureBuffer ref_grey;  // [h][w] grey levels
+layout(binding = 1) uniform textureBuffer source_quads;  // [source][h][w]: ops::patchmatch_quads
 layout(binding = 2) uniform textureBuffer source_depth;  // [source][h][w], 0 = invalid; read when geometric != 0
 layout(std430, binding = 3) readonly buffer Geometry { vec4 geo[]; };  // per source: M|k rows, then B|b rows
 layout(std430, binding = 4) buffer Hypotheses { vec4 hyp[]; };         // [h][w] (nx, ny, nz, depth)
@@ -52,10 +56,11 @@ layout(std430, binding = 5) buffer Costs { float cost[]; };            // [h][w]
 layout(push_constant) uniform Params {
   vec4 kinv0, kinv1;  // the first two rows of K_r^-1 (the third is 0 0 1)
   uint ref_base, quad_base, depth_base, geo_base, hyp_base, cost_base;
-  int h, w, sources, best, mode, parity, iteration, geometric, view_selection;
+  int h, w, sources, best, parity, iteration, geometric, view_selection;
   uint seed;
   float min_depth, max_depth, perturbation;
-} p;
+}
+p;
 
 vec3 ray_of(vec2 q) { return vec3(dot(p.kinv0.xy, q) + p.kinv0.z, dot(p.kinv1.xy, q) + p.kinv1.z, 1.0); }
 
@@ -81,13 +86,13 @@ float random_depth(uint pixel, uint draw) {
   return 1.0 / (1.0 / p.max_depth + u * (1.0 / p.min_depth - 1.0 / p.max_depth));
 }
 
-float ref_value[SAMPLES], ref_weight[SAMPLES];
+float ref_value_weight[SAMPLES], ref_weight[SAMPLES];  // w (I - centre), w
 float ref_centre, ref_sum_weight, ref_mean, ref_var;
 
 void load_reference_window(int x, int y) {
   float centre = texelFetch(ref_grey, int(p.ref_base) + y * p.w + x).x;
   float sw = 0.0, swr = 0.0, swrr = 0.0;
-  for (int i = 0; i < SAMPLES; ++i) {
+  [[unroll]] for (int i = 0; i < SAMPLES; ++i) {
     int dx = -RADIUS + STEP * (i % SIDE), dy = -RADIUS + STEP * (i / SIDE);
     int qx = clamp(x + dx, 0, p.w - 1), qy = clamp(y + dy, 0, p.h - 1);
     float v = texelFetch(ref_grey, int(p.ref_base) + qy * p.w + qx).x;
@@ -95,7 +100,7 @@ void load_reference_window(int x, int y) {
     float wt = exp(-float(dx * dx + dy * dy) / (2.0 * SIGMA_SPATIAL * SIGMA_SPATIAL) -
                    dc * dc / (2.0 * SIGMA_COLOR * SIGMA_COLOR));
     // Values about the centre's, so that the variances below do not cancel.
-    ref_value[i] = dc;
+    ref_value_weight[i] = wt * dc;
     ref_weight[i] = wt;
     sw += wt;
     swr += wt * dc;
@@ -117,7 +122,8 @@ int source_costs(int x, int y, vec3 n, float depth, out float costs[MAX_SOURCES]
   for (int j = 0; j < MAX_SOURCES; ++j) costs[j] = unseen;
   if (!(offset < 0.0) || depth < p.min_depth || depth > p.max_depth) return 0;
   vec3 m = vec3(p.kinv0.x * n.x + p.kinv1.x * n.y, p.kinv0.y * n.x + p.kinv1.y * n.y,
-                p.kinv0.z * n.x + p.kinv1.z * n.y + n.z) / offset;
+                p.kinv0.z * n.x + p.kinv1.z * n.y + n.z) /
+           offset;
   int seen = 0;  // sources the pixel projects into
   for (int j = 0; j < p.sources; ++j) {
     uint g = p.geo_base + uint(6 * j);
@@ -132,30 +138,41 @@ int source_costs(int x, int y, vec3 n, float depth, out float costs[MAX_SOURCES]
         ++seen;
         float sws = 0.0, swss = 0.0, swrs = 0.0;
         int src_base = int(p.quad_base) + j * p.h * p.w;
-        for (int i = 0; i < SAMPLES; ++i) {
-          vec2 q = q0 + vec2(float(-RADIUS + STEP * (i % SIDE)), float(-RADIUS + STEP * (i / SIDE)));
-          float sz = dot(h2.xy, q) + h2.z;
-          // Samples are clamped to the image (its border texels repeat); one behind the camera
-          // takes the centre's position.
-          float u = cu, v = cv;
-          if (sz > 0.0) {
-            float rz = 1.0 / sz;  // one divide, not two
-            u = clamp((dot(h0.xy, q) + h0.z) * rz, 0.0, float(p.w - 1));
-            v = clamp((dot(h1.xy, q) + h1.z) * rz, 0.0, float(p.h - 1));
+        // The homography's rows at the window's first sample, and their steps along a row and
+        // down a column: one add per row a sample instead of a 3 x 3 product.
+        vec3 first = vec3(dot(h0.xy, q0 - float(RADIUS)) + h0.z, dot(h1.xy, q0 - float(RADIUS)) + h1.z,
+                          dot(h2.xy, q0 - float(RADIUS)) + h2.z);
+        vec3 step_x = float(STEP) * vec3(h0.x, h1.x, h2.x), step_y = float(STEP) * vec3(h0.y, h1.y, h2.y);
+        vec2 last = vec2(float(p.w - 1), float(p.h - 1));
+        [[unroll]] for (int sy = 0; sy < SIDE; ++sy) {
+          // A row's fetches first, then its arithmetic: each fetch is a call that clobbers the
+          // vector registers, so the sums stay out of registers across fewer of them.
+          vec4 t[SIDE];
+          vec2 frac[SIDE];
+          vec3 c = first + float(sy) * step_y;
+          [[unroll]] for (int sx = 0; sx < SIDE; ++sx) {
+            // Samples are clamped to the image (its border texels repeat); one behind the camera
+            // takes the centre's position.
+            vec2 uv = c.z > 0.0 ? clamp(c.xy * (1.0 / c.z), vec2(0.0), last) : vec2(cu, cv);
+            ivec2 iuv = ivec2(uv);
+            frac[sx] = uv - vec2(iuv);
+            t[sx] = texelFetch(source_quads, src_base + iuv.y * p.w + iuv.x);
+            c += step_x;
           }
-          int ix = int(u), iy = int(v);
-          float fx = u - float(ix), fy = v - float(iy);
-          vec4 t = texelFetch(source_quads, src_base + iy * p.w + ix);
-          float s = mix(mix(t.x, t.y, fx), mix(t.z, t.w, fx), fy) - ref_centre;
-          float wt = ref_weight[i];
-          sws += wt * s;
-          swss += wt * s * s;
-          swrs += wt * ref_value[i] * s;
+          [[unroll]] for (int sx = 0; sx < SIDE; ++sx) {
+            vec2 f = frac[sx];
+            float s = t[sx].x + t[sx].y * f.x + (t[sx].z + t[sx].w * f.x) * f.y - ref_centre;
+            float ws = ref_weight[sy * SIDE + sx] * s;
+            sws += ws;
+            swss += ws * s;
+            swrs += ref_value_weight[sy * SIDE + sx] * s;
+          }
         }
         float sw = ref_sum_weight, src_mean = sws / sw, src_var = swss / sw - src_mean * src_mean;
         float cov = swrs / sw - ref_mean * src_mean;
         // A flat window (under about a quarter grey level of texture) scores the worst cost.
-        if (ref_var > MIN_VARIANCE && src_var > MIN_VARIANCE) c_cost = clamp(1.0 - cov / sqrt(ref_var * src_var), 0.0, MAX_COST);
+        if (ref_var > MIN_VARIANCE && src_var > MIN_VARIANCE)
+          c_cost = clamp(1.0 - cov / sqrt(ref_var * src_var), 0.0, MAX_COST);
         if (p.geometric != 0) {
           int px = clamp(int(cu + 0.5), 0, p.w - 1), py = clamp(int(cv + 0.5), 0, p.h - 1);
           float d = texelFetch(source_depth, int(p.depth_base) + j * p.h * p.w + py * p.w + px).x;
@@ -163,8 +180,8 @@ int source_costs(int x, int y, vec3 n, float depth, out float costs[MAX_SOURCES]
           if (d > 0.0) {
             vec4 b0 = geo[g + 3u], b1 = geo[g + 4u], b2 = geo[g + 5u];
             vec2 s = vec2(float(px), float(py));
-            vec3 back = d * vec3(dot(b0.xy, s) + b0.z, dot(b1.xy, s) + b1.z, dot(b2.xy, s) + b2.z) +
-                        vec3(b0.w, b1.w, b2.w);
+            vec3 back =
+                d * vec3(dot(b0.xy, s) + b0.z, dot(b1.xy, s) + b1.z, dot(b2.xy, s) + b2.z) + vec3(b0.w, b1.w, b2.w);
             if (back.z > 0.0) error = min(GEO_LIMIT, length(back.xy / back.z - q0));
           }
           c_cost += GEO_WEIGHT * error;
@@ -211,23 +228,23 @@ float plane_cost(int x, int y, vec3 n, float depth) {
 
 // Offsets of ACMH's 8 sampling regions for the pixel's colour: all of the other colour.
 const int NEAR_COUNT = 7, FAR_COUNT = 11;
-const ivec2 NEAR_UP[NEAR_COUNT] = ivec2[](ivec2(0, -1), ivec2(-1, -2), ivec2(1, -2), ivec2(-2, -3), ivec2(2, -3),
-                                          ivec2(-3, -4), ivec2(3, -4));
+const ivec2 NEAR_UP[NEAR_COUNT] =
+    ivec2[](ivec2(0, -1), ivec2(-1, -2), ivec2(1, -2), ivec2(-2, -3), ivec2(2, -3), ivec2(-3, -4), ivec2(3, -4));
 ivec2 rotated(ivec2 o, int quarter) {  // the up region turned by quarter * 90 degrees
   return quarter == 0 ? o : quarter == 1 ? ivec2(-o.y, o.x) : quarter == 2 ? -o : ivec2(o.y, -o.x);
 }
 
 void main() {
   int y = int(gl_GlobalInvocationID.y);
-  int x = p.mode == 2 ? 2 * int(gl_GlobalInvocationID.x) + ((y + p.parity) & 1) : int(gl_GlobalInvocationID.x);
+  int x = MODE == 2 ? 2 * int(gl_GlobalInvocationID.x) + ((y + p.parity) & 1) : int(gl_GlobalInvocationID.x);
   if (x >= p.w || y >= p.h) return;
   uint pixel = uint(y * p.w + x);
   vec3 ray = ray_of(vec2(float(x), float(y)));
   load_reference_window(x, y);
 
-  if (p.mode != 2) {
-    vec4 h = p.mode == 0 ? vec4(random_normal(pixel, 0u, ray), random_depth(pixel, 2u)) : hyp[p.hyp_base + pixel];
-    if (p.mode == 0) hyp[p.hyp_base + pixel] = h;
+  if (MODE != 2) {
+    vec4 h = MODE == 0 ? vec4(random_normal(pixel, 0u, ray), random_depth(pixel, 2u)) : hyp[p.hyp_base + pixel];
+    if (MODE == 0) hyp[p.hyp_base + pixel] = h;
     cost[p.cost_base + pixel] = plane_cost(x, y, h.xyz, h.w);
     return;
   }
@@ -259,7 +276,8 @@ void main() {
     if (!(along < 0.0)) continue;
     candidate[count++] = vec4(nb.xyz, dot(nb.xyz, nb_point) / along);
   }
-  for (int i = 0; i < count; ++i) seen_of[i] = source_costs(x, y, candidate[i].xyz, candidate[i].w, matrix[i]);
+  for (int i = 0; i < count; ++i)
+    seen_of[i] = source_costs(x, y, candidate[i].xyz, candidate[i].w, matrix[i]);
   // ACMH's view selection: a source counts, weighted by how well it matches, where at least
   // SELECT_MIN_GOOD candidates match it well and fewer than SELECT_MAX_BAD badly; those are
   // the sources that see the pixel, whichever plane is right.
@@ -270,8 +288,10 @@ void main() {
     float confidence = 0.0;
     for (int i = 0; i < count; ++i) {
       float c = matrix[i][j];
-      if (c < GOOD_COST) ++good, confidence += exp(-c * c / (2.0 * SELECT_SIGMA * SELECT_SIGMA));
-      else if (c > BAD_COST) ++bad;
+      if (c < GOOD_COST)
+        ++good, confidence += exp(-c * c / (2.0 * SELECT_SIGMA * SELECT_SIGMA));
+      else if (c > BAD_COST)
+        ++bad;
     }
     weight[j] = j < p.sources && good >= SELECT_MIN_GOOD && bad < SELECT_MAX_BAD ? confidence / float(good) : 0.0;
     weight_sum += weight[j];
@@ -287,8 +307,8 @@ void main() {
   // Refinement: random and perturbed depth and normal, alone and together.
   float d_random = random_depth(pixel, 3u);
   vec3 n_random = random_normal(pixel, 4u, ray);
-  float d_perturbed = clamp(best_h.w * (1.0 + p.perturbation * (2.0 * random01(pixel, 6u) - 1.0)), p.min_depth,
-                            p.max_depth);
+  float d_perturbed =
+      clamp(best_h.w * (1.0 + p.perturbation * (2.0 * random01(pixel, 6u) - 1.0)), p.min_depth, p.max_depth);
   vec3 jitter = vec3(random01(pixel, 7u), random01(pixel, 8u), random01(pixel, 9u)) * 2.0 - 1.0;
   vec3 n_perturbed = facing(normalize(best_h.xyz + p.perturbation * jitter), ray);
   vec3 n_now = best_h.xyz;

@@ -45,10 +45,11 @@ std::vector<float> patchmatch_quads(const float* grey, int h, int w) {
     for (int x = 0; x < w; ++x) {
       const int x1 = std::min(x + 1, w - 1);
       float* q = &quads[(static_cast<size_t>(y) * w + x) * 4];
-      q[0] = grey[y * w + x];
-      q[1] = grey[y * w + x1];
-      q[2] = grey[y1 * w + x];
-      q[3] = grey[y1 * w + x1];
+      const float i00 = grey[y * w + x], i10 = grey[y * w + x1], i01 = grey[y1 * w + x], i11 = grey[y1 * w + x1];
+      q[0] = i00;
+      q[1] = i10 - i00;
+      q[2] = i01 - i00;
+      q[3] = i11 - i10 - i01 + i00;
     }
   }
   return quads;
@@ -92,7 +93,6 @@ void record_patchmatch(OpContext& ctx, const PatchMatchArgs& args) {
                                        .w = args.w,
                                        .sources = args.sources,
                                        .best = args.best,
-                                       .mode = static_cast<int>(args.mode),
                                        .parity = args.parity,
                                        .iteration = args.iteration,
                                        .geometric = args.geometric ? 1 : 0,
@@ -104,7 +104,8 @@ void record_patchmatch(OpContext& ctx, const PatchMatchArgs& args) {
   const vk::BufferBinding bindings[] = {grey.binding,     quads.binding, depth.binding,
                                         geometry.binding, hyp.binding,   costs.binding};
   const uint32_t columns = args.mode == PatchMatchMode::Update ? div_up(args.w, 2) : static_cast<uint32_t>(args.w);
-  ctx.recorder.dispatch(ctx.pipelines.get<shaders::patchmatch>(), bindings, pc, columns, args.h, 1);
+  ctx.recorder.dispatch(ctx.pipelines.get<shaders::patchmatch>({.MODE = static_cast<int32_t>(args.mode)}), bindings, pc,
+                        columns, args.h, 1);
 }
 
 }  // namespace vkdps::ops

@@ -18,8 +18,10 @@ std::array<float, 24> patchmatch_source_geometry(const std::array<double, 9>& K_
                                                  const std::array<double, 9>& R, const std::array<double, 3>& t);
 // The first two rows of K_r^-1, each padded to 4 floats.
 std::array<float, 8> patchmatch_inverse_intrinsics(const std::array<double, 9>& K_ref);
-// A source image as the shader samples it: per pixel (I(x,y), I(x+1,y),
-// I(x,y+1), I(x+1,y+1)), the last row and column repeated: 4 h w floats.
+// A source image as the shader samples it: per pixel the bilinear coefficients
+// (a, b, c, d) of I(x + fx, y + fy) = a + b fx + (c + d fx) fy over the pixel's
+// 2 x 2 neighbourhood (the last row and column repeated): 4 h w floats, one
+// fetch and three multiply-adds a sample.
 std::vector<float> patchmatch_quads(const float* grey, int h, int w);
 
 enum class PatchMatchMode : int { RandomInit = 0, Score = 1, Update = 2 };

@@ -45,7 +45,7 @@ struct Pass {
 };
 
 struct Window {
-  float value[kSamples], weight[kSamples];
+  float value_weight[kSamples], weight[kSamples];  // w (I - centre), w
   float centre, sum_weight, mean, var;
 };
 
@@ -61,7 +61,7 @@ Window reference_window(const net::PatchMatchProblem& pb, int x, int y) {
     const float wt =
         std::exp(-static_cast<float>(dx * dx + dy * dy) / (2.0f * kShader.SIGMA_SPATIAL * kShader.SIGMA_SPATIAL) -
                  dc * dc / (2.0f * kShader.SIGMA_COLOR * kShader.SIGMA_COLOR));
-    win.value[i] = dc;
+    win.value_weight[i] = wt * dc;
     win.weight[i] = wt;
     sw += wt;
     swr += wt * dc;
@@ -104,25 +104,35 @@ int source_costs(const net::PatchMatchProblem& pb, const Window& win, int x, int
         ++seen;
         float sws = 0, swss = 0, swrs = 0;
         const float* quads = &pb.source_quads[4 * j * plane];
-        for (int i = 0; i < kSamples; ++i) {
-          const float qx = qx0 + static_cast<float>(-kShader.RADIUS + kShader.STEP * (i % kSide));
-          const float qy = qy0 + static_cast<float>(-kShader.RADIUS + kShader.STEP * (i / kSide));
-          const float sz = h[2][0] * qx + h[2][1] * qy + h[2][2];
-          float u = cu, v = cv;
-          if (sz > 0.0f) {
-            const float rz = 1.0f / sz;
-            u = std::clamp((h[0][0] * qx + h[0][1] * qy + h[0][2]) * rz, 0.0f, static_cast<float>(pb.w - 1));
-            v = std::clamp((h[1][0] * qx + h[1][1] * qy + h[1][2]) * rz, 0.0f, static_cast<float>(pb.h - 1));
+        // The shader's incremental homography: the rows at the window's first sample, a step
+        // added per sample along a row.
+        const float x0 = qx0 - static_cast<float>(kShader.RADIUS), y0 = qy0 - static_cast<float>(kShader.RADIUS);
+        const float step = static_cast<float>(kShader.STEP);
+        const Vec3 first{h[0][0] * x0 + h[0][1] * y0 + h[0][2], h[1][0] * x0 + h[1][1] * y0 + h[1][2],
+                         h[2][0] * x0 + h[2][1] * y0 + h[2][2]};
+        const Vec3 step_x{step * h[0][0], step * h[1][0], step * h[2][0]};
+        const Vec3 step_y{step * h[0][1], step * h[1][1], step * h[2][1]};
+        for (int sy = 0; sy < kSide; ++sy) {
+          Vec3 c{first[0] + static_cast<float>(sy) * step_y[0], first[1] + static_cast<float>(sy) * step_y[1],
+                 first[2] + static_cast<float>(sy) * step_y[2]};
+          for (int sx = 0; sx < kSide; ++sx) {
+            float u = cu, v = cv;
+            if (c[2] > 0.0f) {
+              const float rz = 1.0f / c[2];
+              u = std::clamp(c[0] * rz, 0.0f, static_cast<float>(pb.w - 1));
+              v = std::clamp(c[1] * rz, 0.0f, static_cast<float>(pb.h - 1));
+            }
+            for (int r = 0; r < 3; ++r) c[r] += step_x[r];
+            const int ix = static_cast<int>(u), iy = static_cast<int>(v);
+            const float fx = u - static_cast<float>(ix), fy = v - static_cast<float>(iy);
+            const float* t = &quads[4 * (static_cast<size_t>(iy) * pb.w + ix)];
+            const float s = t[0] + t[1] * fx + (t[2] + t[3] * fx) * fy - win.centre;
+            const int i = sy * kSide + sx;
+            const float ws = win.weight[i] * s;
+            sws += ws;
+            swss += ws * s;
+            swrs += win.value_weight[i] * s;
           }
-          const int ix = static_cast<int>(u), iy = static_cast<int>(v);
-          const float fx = u - ix, fy = v - iy;
-          const float* t = &quads[4 * (static_cast<size_t>(iy) * pb.w + ix)];
-          const float top = t[0] * (1 - fx) + t[1] * fx, bottom = t[2] * (1 - fx) + t[3] * fx;
-          const float s = top * (1 - fy) + bottom * fy - win.centre;
-          const float wt = win.weight[i];
-          sws += wt * s;
-          swss += wt * s * s;
-          swrs += wt * win.value[i] * s;
         }
         const float sw = win.sum_weight, src_mean = sws / sw, src_var = swss / sw - src_mean * src_mean;
         const float cov = swrs / sw - win.mean * src_mean;
