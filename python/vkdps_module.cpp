@@ -276,16 +276,20 @@ PYBIND11_MODULE(_vkdps, m) {
 
   py::class_<vkdps::Context, std::shared_ptr<vkdps::Context>>(m, "Context",
                                                               "A Vulkan instance and device that estimators run on")
-      .def(py::init([](const std::string& device, bool validation) {
+      .def(py::init([](const std::string& device, bool validation, const std::string& method) {
              vkdps::ContextOptions options;
              options.device = device;
              options.validation = validation;
+             options.method = vkdps::parse_method(method);
              py::gil_scoped_release released;
              return std::make_shared<vkdps::Context>(options);
            }),
-           py::arg("device") = "", py::arg("validation") = false,
+           py::arg("device") = "", py::arg("validation") = false, py::arg("method") = "dpsnet",
            "device: an index ('0') or a case-insensitive name substring ('llvmpipe'); empty: VKDPS_DEVICE, else the "
-           "first discrete GPU, then integrated, virtual, CPU. validation: the Khronos validation layer.")
+           "first discrete GPU, then integrated, virtual, CPU. validation: the Khronos validation layer. method: "
+           "'dpsnet', 'classic' or 'patchmatch', the method the context will run, for drivers whose best code "
+           "generation depends on it (lavapipe takes its vector width from the process's first context); every "
+           "method runs on any context.")
       .def_property_readonly("device", &vkdps::Context::device)
       .def_property_readonly("validation_enabled", &vkdps::Context::validation_enabled)
       .def_property_readonly("validation_message_count", &vkdps::Context::validation_message_count);

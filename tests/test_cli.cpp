@@ -1098,6 +1098,14 @@ TEST_F(CliTest, PatchMatchRunWritesDepthAndNormals) {
   ASSERT_EQ(r.code, 0) << r.output;
   for (const char* fragment : {"depth range", "(continuous)", "normal.npy", "photometric"})
     EXPECT_NE(r.output.find(fragment), std::string::npos) << fragment;
+#if defined(__x86_64__)
+  // lavapipe runs the weights-free methods at 256 bits, where they are fastest (vk/lavapipe_settings.hpp).
+  const char* width = std::getenv("LP_NATIVE_VECTOR_WIDTH");
+  if (r.output.find("llvmpipe") != std::string::npos && __builtin_cpu_supports("avx512f") &&
+      (width == nullptr || width[0] == '\0')) {
+    EXPECT_NE(r.output.find("256 bits"), std::string::npos) << r.output;
+  }
+#endif
   check_outputs(path("out"), "depth", 540, 360);
   check_confidence(path("out/confidence"), path("out/depth.npy"));
   const NpyArray normals = read_npy(path("out/normal.npy"));

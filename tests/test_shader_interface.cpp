@@ -188,8 +188,9 @@ TEST_F(GpuTest, PipelinesAndDispatchesCheckTheShadersInterface) {
 }
 
 // On lavapipe the subgroup size is the vector width: what LP_NATIVE_VECTOR_WIDTH says, which
-// vkdps sets before the driver loads unless the user did: on a CPU with AVX-512, 512 bits under
-// Mesa 22 and 256 under later releases (vk/lavapipe_settings.hpp). The op tests run at both
+// vkdps sets before the driver loads unless the user did: on a CPU with AVX-512, for DPSNet (the
+// tests' contexts) 512 bits under Mesa 22 and 256 under later releases, for the classic and
+// PatchMatch methods 256 (vk/lavapipe_settings.hpp; CliTest checks what `vkdps run` picks). The op tests run at both
 // widths (tests/CMakeLists.txt), so this also checks that each run got the size it meant.
 TEST_F(GpuTest, LavapipeSubgroupFollowsVectorWidth) {
   const vk::PhysicalDeviceInfo& info = gpu().device().info();
@@ -205,10 +206,12 @@ TEST_F(GpuTest, LavapipeSubgroupFollowsVectorWidth) {
   } else {
 #if defined(__x86_64__)
     if (__builtin_cpu_supports("avx512f")) {
-      EXPECT_EQ(std::atoi(width), vk::preferred_lavapipe_width(mesa_major))
+      EXPECT_EQ(std::atoi(width), vk::preferred_lavapipe_width(mesa_major, vk::LavapipeWorkload::Convolutions))
           << "Mesa " << mesa_major << " on an AVX-512 CPU";
-      EXPECT_EQ(vk::preferred_lavapipe_width(22), 512);
-      EXPECT_EQ(vk::preferred_lavapipe_width(25), 256);
+      EXPECT_EQ(vk::preferred_lavapipe_width(22, vk::LavapipeWorkload::Convolutions), 512);
+      EXPECT_EQ(vk::preferred_lavapipe_width(25, vk::LavapipeWorkload::Convolutions), 256);
+      EXPECT_EQ(vk::preferred_lavapipe_width(22, vk::LavapipeWorkload::Gathers), 256);
+      EXPECT_EQ(vk::preferred_lavapipe_width(25, vk::LavapipeWorkload::Gathers), 256);
     }
 #endif
   }

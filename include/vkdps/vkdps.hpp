@@ -50,6 +50,11 @@ struct DeviceInfo {
   uint64_t memory_bytes = 0;  // device-local heap size
 };
 
+// The depth methods (DepthEstimator's constructors).
+enum class Method { Dpsnet, Classic, PatchMatch };
+// "dpsnet", "classic" or "patchmatch"; throws Error(InvalidArgument) naming any other.
+Method parse_method(const std::string& name);
+
 struct ContextOptions {
   // Device index ("0") or case-insensitive name substring ("nvidia", "llvmpipe").
   // Empty: the VKDPS_DEVICE environment variable, else the first discrete GPU,
@@ -57,6 +62,11 @@ struct ContextOptions {
   std::string device;
   // Enable the Khronos validation layer (messages go to stderr); VKDPS_VALIDATION=1 does too.
   bool validation = false;
+  // The method the context will run, for drivers whose best code generation depends on it:
+  // lavapipe (Mesa's CPU driver) takes its vector width from the process's first context, 512
+  // bits for DPSNet under Mesa 22 and 256 for the classic and PatchMatch methods
+  // (bench/README.md); LP_NATIVE_VECTOR_WIDTH, where set, wins. Every method runs on any context.
+  Method method = Method::Dpsnet;
 };
 
 // The application's own Vulkan objects, for a Context that runs inside them

@@ -97,6 +97,8 @@ Context::Context(const ContextOptions& options) try {
   const char* sync = std::getenv("VKDPS_SYNC_VALIDATION");
   gpu_options.sync_validation = sync != nullptr && std::string(sync) == "1";
   gpu_options.validation = gpu_options.validation || gpu_options.sync_validation;
+  gpu_options.lavapipe_workload =
+      options.method == Method::Dpsnet ? vk::LavapipeWorkload::Convolutions : vk::LavapipeWorkload::Gathers;
   gpu_ = std::make_unique<GpuContext>(gpu_options);
   info_ = to_info(gpu_->device().info());
 } catch (const std::bad_alloc&) {
@@ -356,6 +358,13 @@ void DepthEstimator::warm_up(int width, int height, int labels, int source_views
     }
     impl_->run(request, {});
   });
+}
+
+Method parse_method(const std::string& name) {
+  if (name == "dpsnet") return Method::Dpsnet;
+  if (name == "classic") return Method::Classic;
+  if (name == "patchmatch") return Method::PatchMatch;
+  throw Error(ErrorCode::InvalidArgument, "unknown method '" + name + "': dpsnet, classic or patchmatch");
 }
 
 const char* DepthEstimator::method() const {

@@ -342,6 +342,7 @@ int cmd_run(const RunArgs& a) {
   }
   vkdps::ContextOptions context_options;
   context_options.device = a.device;
+  context_options.method = vkdps::parse_method(a.method);
   auto context = std::make_shared<vkdps::Context>(context_options);
   progress.line("device", context->device().name + " (" + context->device().driver + ")");
   // A COLMAP model's units are its own: metres only if its poses are.

@@ -439,6 +439,7 @@ int reconstruct(const ReconstructOptions& options) {
     if (o.method == "dpsnet") weights = Weights::load(o.weights);
     ContextOptions context_options;
     context_options.device = o.device;
+    context_options.method = parse_method(o.method);
     context = std::make_shared<Context>(context_options);
     say("device " + context->device().name + " (" + context->device().driver + ")");
     estimator.emplace(weights      ? DepthEstimator(context, weights)

@@ -15,6 +15,7 @@ GpuContext::GpuContext(const GpuContextOptions& options) {
   instance_options.sync_validation = options.sync_validation || (options.validation && sync_from_env);
   instance_options.validation = options.validation || instance_options.sync_validation;
   instance_options.print_messages = options.print_messages;
+  instance_options.lavapipe_workload = options.lavapipe_workload;
   instance_ = std::make_unique<vk::Instance>(instance_options);
   auto physical = vk::select_physical_device(*instance_, options.device);
   device_ = std::make_unique<vk::Device>(*instance_, physical);

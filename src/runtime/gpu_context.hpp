@@ -33,6 +33,7 @@ struct GpuContextOptions {
   // covers the tests, the CLI and the benchmark alike.
   bool sync_validation = false;
   bool print_messages = true;  // echo validation messages to stderr as they arrive
+  vk::LavapipeWorkload lavapipe_workload = vk::LavapipeWorkload::Convolutions;
 };
 
 class GpuContext {

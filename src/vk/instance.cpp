@@ -27,7 +27,7 @@ bool layer_available(const char* name) {
 }  // namespace
 
 Instance::Instance(const InstanceOptions& options) : print_messages_(options.print_messages) {
-  configure_lavapipe_environment();
+  configure_lavapipe_environment(options.lavapipe_workload);
   VkApplicationInfo app{VK_STRUCTURE_TYPE_APPLICATION_INFO};
   app.pApplicationName = "vkdps";
   app.pEngineName = "vkdps";

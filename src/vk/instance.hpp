@@ -9,12 +9,16 @@
 #include <string>
 #include <vector>
 
+#include "vk/lavapipe_settings.hpp"
+
 namespace vkdps::vk {
 
 struct InstanceOptions {
   bool validation = false;       // enable VK_LAYER_KHRONOS_validation + messenger
   bool sync_validation = false;  // also enable synchronization validation
   bool print_messages = true;    // echo validation messages to stderr as they arrive
+  // lavapipe's vector width follows the first instance's (configure_lavapipe_environment).
+  LavapipeWorkload lavapipe_workload = LavapipeWorkload::Convolutions;
 };
 
 class Instance {

@@ -60,14 +60,15 @@ std::string default_cache_root() {
   return {};
 }
 
-void configure_once() {
+void configure_once(LavapipeWorkload workload) {
   int width = 0;
   if (const char* set = std::getenv("LP_NATIVE_VECTOR_WIDTH"); set != nullptr && set[0] != '\0') {
     width = std::atoi(set);
   } else {
     // The probe compiles nothing, so it may open whichever shader cache Mesa picks.
     if (cpu_has_avx512()) setenv("LP_NATIVE_VECTOR_WIDTH", "512", 1);
-    width = cpu_has_avx512() ? preferred_lavapipe_width(probe_lavapipe_mesa_major()) : lavapipe_default_width();
+    width =
+        cpu_has_avx512() ? preferred_lavapipe_width(probe_lavapipe_mesa_major(), workload) : lavapipe_default_width();
     // Stated even where it is lavapipe's own default, so that the width is known to all.
     setenv("LP_NATIVE_VECTOR_WIDTH", std::to_string(width).c_str(), 1);
   }
@@ -83,7 +84,9 @@ std::string lavapipe_cache_folder(const std::string& root, int width_bits) {
   return root + "/vkdps-lavapipe-" + std::to_string(width_bits);
 }
 
-int preferred_lavapipe_width(int mesa_major) { return mesa_major <= 22 ? 512 : 256; }
+int preferred_lavapipe_width(int mesa_major, LavapipeWorkload workload) {
+  return workload == LavapipeWorkload::Convolutions && mesa_major <= 22 ? 512 : 256;
+}
 
 int lavapipe_mesa_major(VkDriverId driver, const std::string& driver_info) {
   const size_t at = driver_info.find("Mesa ");
@@ -91,9 +94,9 @@ int lavapipe_mesa_major(VkDriverId driver, const std::string& driver_info) {
   return std::atoi(driver_info.c_str() + at + 5);
 }
 
-void configure_lavapipe_environment() {
+void configure_lavapipe_environment(LavapipeWorkload workload) {
   static std::once_flag once;
-  std::call_once(once, configure_once);
+  std::call_once(once, configure_once, workload);
 }
 
 }  // namespace vkdps::vk
