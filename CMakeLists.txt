@@ -38,6 +38,7 @@ set(VKDPS_SHADERS
   shaders/unpack_rgba8.comp
   shaders/winograd_oc_lanes.comp
   shaders/patchmatch.comp
+  shaders/patchmatch_upsample.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -119,6 +120,7 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/guided_filter.cpp
   src/ops/unpack_rgba8.cpp
   src/ops/patchmatch.cpp
+  src/ops/patchmatch_upsample.cpp
 )
 add_dependencies(vkdps_ops vkdps_shaders)
 # The ops fill each shader's generated Params with designated initializers: a

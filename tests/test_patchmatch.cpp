@@ -9,6 +9,7 @@
 
 #include "gpu_test.hpp"
 #include "net/patchmatch_stereo.hpp"
+#include "ops/patchmatch_upsample.hpp"
 #include "reference/patchmatch_reference.hpp"
 #include "rendered_planes.hpp"
 
@@ -150,6 +151,35 @@ TEST_F(GpuTest, PatchMatchPassMatchesReference) {
       state.costs = got_cost;  // continue from the device's state
       state.hypotheses = got_hyp;
     }
+  }
+}
+
+// The device's upsampling of planes between levels against net::upsample_hypotheses: random
+// planes (some edge-on to the rays, so that both fallbacks run) at even and odd sizes.
+TEST_F(GpuTest, PatchMatchUpsampleMatchesReference) {
+  const Scene scene = render({slanted_plane()}, 163, 131, 2, 0.3);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> unit(-1.0f, 1.0f), depth(0.3f, 12.0f);
+  for (const int downscale : {2, 3}) {
+    const net::PatchMatchProblem fine = net::make_patchmatch_problem(scene.input(), {});
+    const net::PatchMatchProblem coarse = net::make_patchmatch_problem(scene.input(), {}, downscale);
+    std::vector<float> planes(4 * static_cast<size_t>(coarse.h) * coarse.w);
+    for (size_t i = 0; i < planes.size(); i += 4) {
+      float n[3] = {unit(rng), unit(rng), -std::abs(unit(rng))};
+      const float length = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+      for (int c = 0; c < 3; ++c) planes[i + c] = n[c] / length;
+      planes[i + 3] = depth(rng);
+    }
+    const std::vector<float> want = net::upsample_hypotheses(coarse, planes, fine);
+    DeviceArray from = upload(planes), to = poisoned(want.size());
+    ops::PatchMatchUpsampleArgs args;
+    args.coarse = from.span(), args.fine = to.span();
+    args.coarse_inverse_intrinsics = coarse.inverse_intrinsics, args.fine_inverse_intrinsics = fine.inverse_intrinsics;
+    args.coarse_h = coarse.h, args.coarse_w = coarse.w, args.fine_h = fine.h, args.fine_w = fine.w;
+    args.min_depth = fine.min_depth, args.max_depth = fine.max_depth;
+    run_ops([&](ops::OpContext& ctx) { ops::record_patchmatch_upsample(ctx, args); });
+    // A plane nearly edge-on to a ray divides by nearly 0, magnifying the last bit of either side.
+    EXPECT_TRUE(matches_reference(download(to), want, "upsampled planes", 1e-4)) << "downscale " << downscale;
   }
 }
 

@@ -5,12 +5,26 @@
 #include <utility>
 
 #include "net/classic_stereo.hpp"
+#include "ops/patchmatch_upsample.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::net {
 namespace {
 
 void invalid(const std::string& what) { throw Error(ErrorCode::InvalidArgument, "patchmatch: " + what); }
+
+// upsample_hypotheses on the device: from's planes in `coarse` into to's in `fine`.
+void record_upsample(ops::OpContext& ctx, const PatchMatchProblem& from, const vk::Buffer& coarse,
+                     const PatchMatchProblem& to, const vk::Buffer& fine) {
+  ops::PatchMatchUpsampleArgs args;
+  args.coarse = {coarse.handle(), 0, 4 * static_cast<size_t>(from.h) * from.w};
+  args.fine = {fine.handle(), 0, 4 * static_cast<size_t>(to.h) * to.w};
+  args.coarse_inverse_intrinsics = from.inverse_intrinsics;
+  args.fine_inverse_intrinsics = to.inverse_intrinsics;
+  args.coarse_h = from.h, args.coarse_w = from.w, args.fine_h = to.h, args.fine_w = to.w;
+  args.min_depth = to.min_depth, args.max_depth = to.max_depth;
+  ops::record_patchmatch_upsample(ctx, args);
+}
 
 bool all_finite(const float* values, size_t count) {
   return std::all_of(values, values + count, [](float v) { return std::isfinite(v); });
@@ -141,11 +155,11 @@ std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std:
   std::vector<float> out(4 * static_cast<size_t>(to.h) * to.w);
   const auto& kc = from.inverse_intrinsics;
   const auto& kf = to.inverse_intrinsics;
-  const double sx = static_cast<double>(from.w) / to.w, sy = static_cast<double>(from.h) / to.h;
   for (int y = 0; y < to.h; ++y) {
-    const int cy = std::clamp(static_cast<int>(std::lround((y + 0.5) * sy - 0.5)), 0, from.h - 1);
+    // The coarse pixel nearest (y + 1/2) from.h / to.h - 1/2, in integers (as the shader has it).
+    const int cy = std::min((2 * y + 1) * from.h / (2 * to.h), from.h - 1);
     for (int x = 0; x < to.w; ++x) {
-      const int cx = std::clamp(static_cast<int>(std::lround((x + 0.5) * sx - 0.5)), 0, from.w - 1);
+      const int cx = std::min((2 * x + 1) * from.w / (2 * to.w), from.w - 1);
       const float* h = &hypotheses[4 * (static_cast<size_t>(cy) * from.w + cx)];
       // The coarse pixel's point, and where this pixel's ray meets its plane.
       const float px = h[3] * (kc[0] * cx + kc[1] * cy + kc[2]), py = h[3] * (kc[4] * cx + kc[5] * cy + kc[6]);
@@ -316,6 +330,7 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
   for (const auto& level : levels) total += level.steps.size() * level.problem.h * level.problem.w / full_plane;
   std::vector<float> hyp = input.initial_depth ? initial_hypotheses(input) : std::vector<float>{};
   std::vector<float> costs;
+  vk::Buffer coarse_hyp;  // the previous level's planes, upsampled on the device into the next's
   auto upload = [&](const std::vector<float>& data) {
     vk::Buffer buffer = gpu_.create_buffer(std::max<size_t>(data.size(), 4) * 4);
     if (!data.empty()) gpu_.upload(buffer, data.data(), data.size() * 4);
@@ -324,11 +339,10 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
   auto span = [](const vk::Buffer& b, size_t count) { return ops::DeviceSpan{b.handle(), 0, count}; };
   for (size_t l = 0; l < levels.size(); ++l) {
     const PatchMatchProblem& pb = levels[l].problem;
-    if (l > 0) hyp = upsample_hypotheses(levels[l - 1].problem, hyp, pb);
     const size_t plane = static_cast<size_t>(pb.h) * pb.w;
     vk::Buffer grey = upload(pb.ref_grey), quads = upload(pb.source_quads), geometry = upload(pb.geometry);
     vk::Buffer depth = upload(pb.source_depth);
-    vk::Buffer hyp_buffer = hyp.empty() ? gpu_.create_buffer(4 * plane * 4) : upload(hyp);
+    vk::Buffer hyp_buffer = hyp.empty() || l > 0 ? gpu_.create_buffer(4 * plane * 4) : upload(hyp);
     vk::Buffer cost_buffer = gpu_.create_buffer(plane * 4);
     ops::PatchMatchArgs args;
     args.ref_grey = span(grey, plane);
@@ -353,6 +367,7 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
       vk::CommandRecorder recorder(gpu_.device());
       ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
       recorder.begin();
+      if (s == 0 && l > 0) record_upsample(ctx, levels[l - 1].problem, coarse_hyp, pb, hyp_buffer);
       const size_t end = s == 0 ? 1 : std::min(steps.size(), s + 2);
       for (; s < end; ++s) {
         args.mode = steps[s].mode;
@@ -364,6 +379,10 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
       }
       recorder.submit_and_wait();
       if (progress) progress(pb.geometric ? "geometric" : "photometric", done / total);
+    }
+    if (l + 1 < levels.size()) {
+      coarse_hyp = std::move(hyp_buffer);
+      continue;
     }
     hyp.resize(4 * plane);
     costs.resize(plane);
