@@ -39,6 +39,9 @@ set(VKDPS_SHADERS
   shaders/winograd_oc_lanes.comp
   shaders/patchmatch.comp
   shaders/patchmatch_upsample.comp
+  shaders/patchmatch_fill_scan.comp
+  shaders/patchmatch_fill.comp
+  shaders/patchmatch_median.comp
 )
 list(TRANSFORM VKDPS_SHADERS PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 set(VKDPS_GENERATED ${CMAKE_CURRENT_BINARY_DIR}/generated)
@@ -121,6 +124,8 @@ vkdps_layer(vkdps_ops OBJECT
   src/ops/unpack_rgba8.cpp
   src/ops/patchmatch.cpp
   src/ops/patchmatch_upsample.cpp
+  src/ops/patchmatch_fill.cpp
+  src/ops/patchmatch_median.cpp
 )
 add_dependencies(vkdps_ops vkdps_shaders)
 # The ops fill each shader's generated Params with designated initializers: a

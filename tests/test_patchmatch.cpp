@@ -9,6 +9,8 @@
 
 #include "gpu_test.hpp"
 #include "net/patchmatch_stereo.hpp"
+#include "ops/patchmatch_fill.hpp"
+#include "ops/patchmatch_median.hpp"
 #include "ops/patchmatch_upsample.hpp"
 #include "reference/patchmatch_reference.hpp"
 #include "rendered_planes.hpp"
@@ -183,6 +185,64 @@ TEST_F(GpuTest, PatchMatchUpsampleMatchesReference) {
   }
 }
 
+// The device's fill and median against net::fill_unmatched and net::median_filter, on the
+// planes of two slanted surfaces meeting at a step, with noise, pixels whose cost is too high or
+// whose confidence is low (lines of them, so that the fill carries planes far and the inset
+// matters), and depths clamped to the range's ends (ties for the median's order).
+TEST_F(GpuTest, PatchMatchFillAndMedianMatchReference) {
+  const Scene scene = render({slanted_plane()}, 173, 131, 2, 0.3);
+  const net::PatchMatchProblem pb = net::make_patchmatch_problem(scene.input(), {});
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+  std::vector<float> hyp(4 * plane), costs(plane);
+  for (int y = 0; y < pb.h; ++y)
+    for (int x = 0; x < pb.w; ++x) {
+      const size_t i = static_cast<size_t>(y) * pb.w + x;
+      const bool right = x > pb.w / 2;
+      float n[3] = {right ? 0.4f : -0.2f, 0.1f * (unit(rng) - 0.5f), -1.0f};
+      const float length = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+      for (int c = 0; c < 3; ++c) hyp[4 * i + c] = n[c] / length;
+      const float depth = (right ? 6.0f : 3.0f) + 0.02f * x + 0.3f * (unit(rng) - 0.5f);
+      hyp[4 * i + 3] = unit(rng) < 0.05f ? pb.max_depth : unit(rng) < 0.05f ? pb.min_depth : depth;
+      const float r = unit(rng);
+      costs[i] = r < 0.1f ? 2.0f : r < 0.3f ? 0.6f + 0.4f * unit(rng) : 0.4f * unit(rng);
+      if (y % 23 < 2 || x % 31 == 0) costs[i] = 0.8f;  // lines the fill must cross
+    }
+  net::PatchMatchOptions options;
+  DeviceArray hyp_in = upload(hyp), cost_in = upload(costs);
+  DeviceArray nearest = poisoned(ops::patchmatch_fill_nearest_elements(pb.h, pb.w));
+  DeviceArray filled = poisoned(4 * plane), filtered = poisoned(4 * plane);
+  ops::PatchMatchFillArgs fill{hyp_in.span(), cost_in.span(), nearest.span(), filled.span()};
+  fill.inverse_intrinsics = pb.inverse_intrinsics, fill.h = pb.h, fill.w = pb.w;
+  fill.max_cost = options.max_cost, fill.below_confidence = options.fill_below_confidence;
+  fill.max_change = options.fill_max_change, fill.distance = options.fill_distance;
+  fill.min_depth = pb.min_depth, fill.max_depth = pb.max_depth;
+  ops::PatchMatchMedianArgs median{filled.span(), filtered.span()};
+  median.inverse_intrinsics = pb.inverse_intrinsics, median.h = pb.h, median.w = pb.w;
+  median.radius = options.median_radius, median.min_depth = pb.min_depth, median.max_depth = pb.max_depth;
+  run_ops([&](ops::OpContext& ctx) {
+    ops::record_patchmatch_fill(ctx, fill);
+    ops::record_patchmatch_median(ctx, median);
+  });
+  net::PatchMatchOptions fill_only = options;
+  fill_only.median_radius = 0;
+  net::PatchMatchOutputs want = net::patchmatch_outputs(pb, hyp, costs, fill_only);
+  const net::PatchMatchOutputs got_filled = net::outputs_from_planes(pb, download(filled), costs);
+  size_t unmatched = 0, carried = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    unmatched += costs[i] > 1.0f - options.fill_below_confidence;
+    carried += want.depth[i] != (costs[i] < options.max_cost ? hyp[4 * i + 3] : 0.0f);
+  }
+  EXPECT_GE(carried, unmatched / 2) << "the fill has too little to do";
+  EXPECT_TRUE(matches_reference(got_filled.depth, want.depth, "filled depth", 1e-5));
+  EXPECT_TRUE(matches_reference(got_filled.normals, want.normals, "filled normals", 1e-5));
+  net::median_filter(pb, options.median_radius, want);
+  const net::PatchMatchOutputs got = net::outputs_from_planes(pb, download(filtered), costs);
+  EXPECT_TRUE(matches_reference(got.depth, want.depth, "median depth", 1e-5));
+  EXPECT_TRUE(matches_reference(got.normals, want.normals, "median normals", 1e-5));
+}
+
 // ---------------------------------------------------------------- the method on rendered scenes
 
 TEST_F(GpuTest, PatchMatchRecoversASlantedPlaneAndItsNormal) {
@@ -335,6 +395,19 @@ TEST_F(GpuTest, PatchMatchIsDeterministicAndMatchesTheCpuMethod) {
   }
   std::printf("[parity] whole method: %zu of %zu valid pixels within 0.1%% of the CPU reference\n", close, valid);
   EXPECT_GE(close, valid * 95 / 100);
+}
+
+// The whole method with the fill and the median on the device and on the host: the same maps.
+TEST_F(GpuTest, PatchMatchFinishesAlikeOnDeviceAndHost) {
+  const Scene scene = render({slanted_plane()}, 160, 128, 3, 0.3);
+  net::PatchMatchOptions options;
+  options.finish = net::PatchMatchOptions::Finish::Device;
+  const auto device = run_gpu(scene.input(), options);
+  options.finish = net::PatchMatchOptions::Finish::Host;
+  const auto host = run_gpu(scene.input(), options);
+  EXPECT_TRUE(matches_reference(device.depth, host.depth, "depth", 1e-5));
+  EXPECT_TRUE(matches_reference(device.normals, host.normals, "normals", 1e-5));
+  EXPECT_EQ(device.confidence, host.confidence);
 }
 
 TEST_F(GpuTest, PatchMatchGeometricPassKeepsAndSharpensTheDepth) {

@@ -5,6 +5,8 @@
 #include <utility>
 
 #include "net/classic_stereo.hpp"
+#include "ops/patchmatch_fill.hpp"
+#include "ops/patchmatch_median.hpp"
 #include "ops/patchmatch_upsample.hpp"
 #include "vkdps/error.hpp"
 
@@ -203,9 +205,9 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
   for (size_t i = 0; i < plane; ++i)
     matched[i] = out.depth[i] > 0 && out.confidence[i] >= options.fill_below_confidence;
   // For each direction (left, right, up, down), the nearest matched pixel along it that is
-  // kFillInset pixels inside a run of matched ones, -1 for none: the first pixels of a run border
+  // `inset` pixels inside a run of matched ones, -1 for none: the first pixels of a run border
   // what nothing matches, and are matched worst.
-  constexpr int kFillInset = 3;
+  const int inset = ops::patchmatch_fill_inset();
   std::array<std::vector<int>, 4> nearest;
   for (auto& n : nearest) n.assign(plane, -1);
   // Scans a line of `count` pixels from `first`, `stride` apart, writing into `into`.
@@ -214,7 +216,7 @@ void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& o
     for (int s = 0; s < count; ++s) {
       const int i = first + s * stride;
       run = matched[i] ? run + 1 : 0;
-      if (run > kFillInset) candidate = i - kFillInset * stride;
+      if (run > inset) candidate = i - inset * stride;
       into[i] = candidate;
     }
   };
@@ -303,6 +305,24 @@ PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std
   return out;
 }
 
+PatchMatchOutputs outputs_from_planes(const PatchMatchProblem& problem, const std::vector<float>& planes,
+                                      const std::vector<float>& costs) {
+  PatchMatchOutputs out;
+  out.height = problem.h;
+  out.width = problem.w;
+  const size_t plane = static_cast<size_t>(problem.h) * problem.w;
+  out.depth.resize(plane);
+  out.normals.resize(3 * plane);
+  out.cost = costs;
+  out.confidence.resize(plane);
+  for (size_t i = 0; i < plane; ++i) {
+    out.depth[i] = planes[4 * i + 3];
+    for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = planes[4 * i + c];
+    out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);
+  }
+  return out;
+}
+
 PatchMatchStereo::PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options) : gpu_(gpu), options_(options) {}
 
 void PatchMatchStereo::check_fits(int height, int width, int sources) const {
@@ -386,12 +406,52 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
     }
     hyp.resize(4 * plane);
     costs.resize(plane);
-    gpu_.download(hyp_buffer, hyp.data(), hyp.size() * 4);
+    if (finish_on_device())
+      gpu_.download(record_finish(pb, hyp_buffer, cost_buffer), hyp.data(), hyp.size() * 4);
+    else
+      gpu_.download(hyp_buffer, hyp.data(), hyp.size() * 4);
     gpu_.download(cost_buffer, costs.data(), costs.size() * 4);
   }
-  PatchMatchOutputs out = patchmatch_outputs(last, hyp, costs, options_);
+  PatchMatchOutputs out =
+      finish_on_device() ? outputs_from_planes(last, hyp, costs) : patchmatch_outputs(last, hyp, costs, options_);
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
   return out;
+}
+
+bool PatchMatchStereo::finish_on_device() const {
+  if (options_.finish != PatchMatchOptions::Finish::Auto) return options_.finish == PatchMatchOptions::Finish::Device;
+  return gpu_.device().info().type != "cpu";
+}
+
+vk::Buffer PatchMatchStereo::record_finish(const PatchMatchProblem& pb, const vk::Buffer& hypotheses,
+                                           const vk::Buffer& costs) {
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  vk::Buffer nearest = gpu_.create_buffer(ops::patchmatch_fill_nearest_elements(pb.h, pb.w) * 4);
+  vk::Buffer filled = gpu_.create_buffer(4 * plane * 4), filtered = gpu_.create_buffer(4 * plane * 4);
+  auto span = [](const vk::Buffer& b, size_t count) { return ops::DeviceSpan{b.handle(), 0, count}; };
+  vk::CommandRecorder recorder(gpu_.device());
+  ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
+  recorder.begin();
+  ops::PatchMatchFillArgs fill;
+  fill.planes = span(hypotheses, 4 * plane), fill.costs = span(costs, plane);
+  fill.nearest = span(nearest, ops::patchmatch_fill_nearest_elements(pb.h, pb.w));
+  fill.filled = span(filled, 4 * plane);
+  fill.inverse_intrinsics = pb.inverse_intrinsics;
+  fill.h = pb.h, fill.w = pb.w;
+  fill.max_cost = options_.max_cost, fill.below_confidence = options_.fill_below_confidence;
+  fill.max_change = options_.fill_max_change, fill.distance = options_.fill_distance;
+  fill.min_depth = pb.min_depth, fill.max_depth = pb.max_depth;
+  ops::record_patchmatch_fill(ctx, fill);
+  if (options_.median_radius > 0) {
+    ops::PatchMatchMedianArgs median;
+    median.planes = span(filled, 4 * plane), median.filtered = span(filtered, 4 * plane);
+    median.inverse_intrinsics = pb.inverse_intrinsics;
+    median.h = pb.h, median.w = pb.w, median.radius = options_.median_radius;
+    median.min_depth = pb.min_depth, median.max_depth = pb.max_depth;
+    ops::record_patchmatch_median(ctx, median);
+  }
+  recorder.submit_and_wait();
+  return options_.median_radius > 0 ? std::move(filtered) : std::move(filled);
 }
 
 }  // namespace vkdps::net

@@ -62,6 +62,11 @@ struct PatchMatchOptions {
   // removes structures narrower than about median_radius pixels. 0 turns it
   // off.
   int median_radius = 4;
+  // Where the fill and the median run: on the device (the planes go to the host once, final),
+  // or in C++ on the host. Auto: the host where the device is the CPU itself (lavapipe), which
+  // runs them there in half the time of its compiled shaders (bench/README.md, issue 41), the
+  // device elsewhere. Both give the same planes (tests/test_patchmatch.cpp).
+  enum class Finish { Auto, Device, Host } finish = Finish::Auto;
 };
 
 // The depth range is that of DPSNet's labels for input.labels and
@@ -128,7 +133,11 @@ std::vector<float> upsample_hypotheses(const PatchMatchProblem& from, const std:
 void fill_unmatched(const PatchMatchProblem& problem, const PatchMatchOptions& options, PatchMatchOutputs& out);
 // The median of out's valid depths (PatchMatchOptions::median_radius).
 void median_filter(const PatchMatchProblem& problem, int radius, PatchMatchOutputs& out);
-// The outputs from the final hypotheses and costs, unmatched pixels filled, then median filtered.
+// The outputs of final planes (h x w x 4: normal, depth; 0 = invalid) and costs, as they are.
+PatchMatchOutputs outputs_from_planes(const PatchMatchProblem& problem, const std::vector<float>& planes,
+                                      const std::vector<float>& costs);
+// The outputs from the final hypotheses and costs, unmatched pixels filled, then median filtered
+// (what PatchMatchStereo::run does on the device).
 PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
                                      const std::vector<float>& costs, const PatchMatchOptions& options);
 
@@ -142,6 +151,10 @@ class PatchMatchStereo {
   const PatchMatchOptions& options() const { return options_; }
 
  private:
+  bool finish_on_device() const;
+  // The fill and the median of the last level's planes on the device: the final planes.
+  vk::Buffer record_finish(const PatchMatchProblem& pb, const vk::Buffer& hypotheses, const vk::Buffer& costs);
+
   GpuContext& gpu_;
   PatchMatchOptions options_;
 };
