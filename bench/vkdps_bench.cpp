@@ -30,6 +30,8 @@
 #include "net/conv_tuning.hpp"
 #include "net/classic_stereo.hpp"
 #include "net/patchmatch_stereo.hpp"
+#include "ops/patchmatch_fill.hpp"
+#include "ops/patchmatch_median.hpp"
 #include "net/device_weights.hpp"
 #include "net/dpsnet_input.hpp"
 #include "net/dpsnet_vulkan.hpp"
@@ -465,6 +467,62 @@ OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources, ops::PatchMat
   return c;
 }
 
+// PatchMatch's outputs as the device's planes: h x w x (nx, ny, nz, depth).
+std::vector<float> as_planes(const net::PatchMatchOutputs& out) {
+  const size_t plane = out.depth.size();
+  std::vector<float> planes(4 * plane);
+  for (size_t i = 0; i < plane; ++i) {
+    for (int c = 0; c < 3; ++c) planes[4 * i + c] = out.normals[c * plane + i];
+    planes[4 * i + 3] = out.depth[i];
+  }
+  return planes;
+}
+
+// PatchMatch's last steps on random planes and their costs (most of them unmatched, so the fill
+// has the most to do), each checked against the host's: the fill (its two passes) or the median
+// of the filled planes. No arithmetic is counted: they compare and select.
+OpCase patchmatch_finish_case(GpuContext& gpu, int h, int w, bool median) {
+  OpCase c;
+  auto scene = std::make_shared<SceneImages>(make_input(w, h, 2, 64, ""));
+  net::PatchMatchInput input;
+  input.views = scene->input;
+  const net::PatchMatchOptions options;
+  const auto pb = std::make_shared<net::PatchMatchProblem>(net::make_patchmatch_problem(input, options));
+  reference::PatchMatchState state;
+  reference::patchmatch_pass(*pb, ops::PatchMatchMode::RandomInit, 0, 0, 0, state);
+  net::PatchMatchOptions fill_only = options;
+  fill_only.median_radius = 0;
+  net::PatchMatchOutputs filled = net::patchmatch_outputs(*pb, state.hypotheses, state.costs, fill_only);
+  const size_t plane = static_cast<size_t>(h) * w;
+  auto in = std::make_shared<Array>(upload(gpu, median ? as_planes(filled) : state.hypotheses));
+  auto costs = std::make_shared<Array>(upload(gpu, state.costs));
+  auto nearest = std::make_shared<Array>(upload(gpu, std::vector<float>(ops::patchmatch_fill_nearest_elements(h, w))));
+  auto out = std::make_shared<Array>(upload(gpu, std::vector<float>(4 * plane, NAN)));
+  if (median) net::median_filter(*pb, options.median_radius, filled);
+  c.expected = as_planes(filled);
+  c.keep = {scene, pb, in, costs, nearest, out};
+  c.name = median ? "patchmatch median" : "patchmatch fill";
+  c.shape = std::to_string(h) + "x" + std::to_string(w) + (median ? ", 9x9" : "");
+  c.bytes = 4.0 * (median ? 2 * 81 + 8 : 4 * 4 + 1 + 4) * plane;
+  c.record = [=](ops::OpContext& ctx) {
+    if (median) {
+      ops::PatchMatchMedianArgs a{in->span(), out->span()};
+      a.inverse_intrinsics = pb->inverse_intrinsics, a.h = h, a.w = w, a.radius = options.median_radius;
+      a.min_depth = pb->min_depth, a.max_depth = pb->max_depth;
+      ops::record_patchmatch_median(ctx, a);
+      return;
+    }
+    ops::PatchMatchFillArgs a{in->span(), costs->span(), nearest->span(), out->span()};
+    a.inverse_intrinsics = pb->inverse_intrinsics, a.h = h, a.w = w;
+    a.max_cost = options.max_cost, a.below_confidence = options.fill_below_confidence;
+    a.max_change = options.fill_max_change, a.distance = options.fill_distance;
+    a.min_depth = pb->min_depth, a.max_depth = pb->max_depth;
+    ops::record_patchmatch_fill(ctx, a);
+  };
+  c.result = [&gpu, out] { return download(gpu, *out); };
+  return c;
+}
+
 struct Config {
   std::string method;  // "dpsnet" or "classic"
   int width, height, views;
@@ -601,6 +659,8 @@ int main(int argc, char** argv) {
           {[&](Kernel) {
             return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8, ops::PatchMatchMode::Update);
           }},
+          {[&](Kernel) { return patchmatch_finish_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, false); }},
+          {[&](Kernel) { return patchmatch_finish_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, true); }},
       };
       // Each case in the kernel the device gets (net::ConvKernelChoice), and with --variants each
       // conv in every other candidate of its row of the kernel table, named by kernel.

@@ -7,7 +7,8 @@
 // (depth, pixel index). Its depth is where its own ray meets that plane, or the median depth
 // where that leaves the range. The median is found without storing the window: a radix select
 // over the depths' bits (positive floats order as their bit patterns), a pass over the window
-// per bit, then the pass that finds the tie's pixel in index order.
+// per bit below those all its depths share, then the pass that finds the tie's pixel in index
+// order.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 layout(binding = 0) uniform textureBuffer plane_depth;              // [h][w][4] read as R32F: the depth of pixel i at 4 i + 3
@@ -36,12 +37,23 @@ void main() {
   }
   ivec2 lo = max(ivec2(x, y) - p.radius, ivec2(0)), hi = min(ivec2(x, y) + p.radius, ivec2(p.w - 1, p.h - 1));
   int valid = 0;
+  uint low_key = ~0u, high_key = 0u;
   for (int qy = lo.y; qy <= hi.y; ++qy)
-    for (int qx = lo.x; qx <= hi.x; ++qx) valid += depth_at(qx, qy) > 0.0 ? 1 : 0;
-  // The rank still to find among the depths whose bits above `bit` equal the prefix's.
-  uint rank = uint(valid - 1) / 2u, prefix = 0u;
-  for (int bit = 31; bit >= 0; --bit) {
-    uint above = bit == 31 ? 0u : ~0u << uint(bit + 1);
+    for (int qx = lo.x; qx <= hi.x; ++qx) {
+      float d = depth_at(qx, qy);
+      if (!(d > 0.0)) continue;
+      ++valid;
+      low_key = min(low_key, floatBitsToUint(d));
+      high_key = max(high_key, floatBitsToUint(d));
+    }
+  // Every depth of the window shares the bits above the highest one where its least and greatest
+  // differ (at most bit 30: positive floats): the select starts there, a window of similar depths
+  // in a few passes. The rank still to find among the depths whose bits above `bit` equal the
+  // prefix's.
+  int top = findMSB(low_key ^ high_key);
+  uint rank = uint(valid - 1) / 2u, prefix = low_key & (~0u << uint(top + 1));
+  for (int bit = top; bit >= 0; --bit) {
+    uint above = ~0u << uint(bit + 1);
     uint zeros = 0u;
     for (int qy = lo.y; qy <= hi.y; ++qy)
       for (int qx = lo.x; qx <= hi.x; ++qx) {
