@@ -220,6 +220,27 @@ TEST_F(ApiTest, MisuseIsReportedNotCrashed) {
 
 // PatchMatch through the API: normals come back; views' depth maps are its inputs only, and
 // either every source has one or none does.
+// PatchMatch keeps sources' texels by Image::feature_id: a second request that names the same
+// images reuses them at both levels (coarse and full), with the result of a request without ids.
+TEST_F(ApiTest, PatchMatchReusesSourceImagesById) {
+  auto context = std::make_shared<Context>();
+  auto patchmatch = DepthEstimator::patchmatch(context);
+  Views v = make_views(5.0);
+  DepthRequest two_sources = v.request;
+  two_sources.sources.push_back(v.request.sources[0]);
+  const DepthResult without = patchmatch.run(two_sources);
+  EXPECT_EQ(without.features_reused, 0);
+  two_sources.sources[0].image.feature_id = 7;
+  two_sources.sources[1].image.feature_id = 7;  // the same image twice: prepared once per level
+  const DepthResult first = patchmatch.run(two_sources);
+  EXPECT_EQ(first.features_reused, 2);
+  const DepthResult second = patchmatch.run(two_sources);
+  EXPECT_EQ(second.features_reused, 4);
+  EXPECT_EQ(second.depth.values, without.depth.values);
+  EXPECT_EQ(second.normals.values, without.normals.values);
+  EXPECT_EQ(second.confidence.values, without.confidence.values);
+}
+
 TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {
   auto context = std::make_shared<Context>();
   auto patchmatch = DepthEstimator::patchmatch(context);

@@ -175,11 +175,13 @@ struct Image {
   VkImageLayout vk_image_layout = VK_IMAGE_LAYOUT_TRANSFER_SRC_OPTIMAL;
   // Device: tightly packed RGBA8 pixels (4 bytes each, R first), usage TRANSFER_SRC.
   VkBuffer vk_buffer = VK_NULL_HANDLE;
-  VkDeviceSize vk_buffer_offset = 0;  // DPSNet, optional: a nonzero id promises that every image passed with this
-  // id (to this estimator) has the same pixels and size. The estimator then
-  // computes the image's features once and reuses them while the image stays
-  // among the 16 most recently used (a bounded cache of device buffers), with a
-  // bit-identical result. 0: no reuse.
+  VkDeviceSize vk_buffer_offset = 0;
+  // DPSNet and PatchMatch, optional: a nonzero id promises that every image
+  // passed with this id (to this estimator) has the same pixels and size. The
+  // estimator then prepares the image once and reuses it while it stays among
+  // the most recently used (a bounded cache of device buffers), with a
+  // bit-identical result: DPSNet its features (16 images), PatchMatch a
+  // source's texels per level (32). 0: no reuse.
   uint64_t feature_id = 0;
 };
 
@@ -237,7 +239,9 @@ struct DepthResult {
   // theirs in their first forward of a kind, and nothing after DepthEstimator::warm_up().
   double pipeline_seconds = 0;
   uint64_t peak_device_bytes = 0;
-  int features_reused = 0;  // DPSNet: images whose features came from the cache (Image::feature_id)
+  // Images whose preparation came from the cache (Image::feature_id): DPSNet's features;
+  // PatchMatch's source texels, counted once per level of the run.
+  int features_reused = 0;
   // DPSNet via run() with a progress callback: device seconds per stage
   // ("features", "cost volume", "3d network", "aggregation", "regression"),
   // measured with timestamp queries inside the one submission of the forward.

@@ -417,6 +417,7 @@ DepthResult DepthEstimator::Impl::run(const DepthRequest& request, const Progres
     result.confidence = {w, h, std::move(out.confidence)};
     result.normals = {w, h, std::move(out.normals)};
     result.peak_device_bytes = out.peak_device_bytes;
+    result.features_reused = out.sources_reused;
   } else {
     check_no_view_maps(request);
     auto out = classic->run(to_input(request), progress);

@@ -574,7 +574,7 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--device", rec.device, "device index or name substring");
   add_fusion_options(reconstruct, rec.fusion);
   reconstruct->add_flag("--no-feature-cache", rec.no_feature_cache,
-                        "DPSNet: compute every image's features for every view that uses it (same result, slower)");
+                        "DPSNet and PatchMatch: prepare every image for every view that uses it (same result, slower)");
   reconstruct->add_flag("-q,--quiet", rec.quiet, "no progress lines");
 
   std::string fuse_dir;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <list>
 #include <utility>
 
 #include "net/classic_stereo.hpp"
@@ -34,8 +35,13 @@ bool all_finite(const float* values, size_t count) {
 
 }  // namespace
 
-PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options,
-                                          int downscale) {
+std::vector<float> patchmatch_source_quads(const ViewInput& source, int w, int h) {
+  const std::vector<float> grey = classic_grey_levels(source, w, h);
+  return ops::patchmatch_quads(grey.data(), h, w);
+}
+
+PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options, int downscale,
+                                          bool source_images) {
   const DpsnetInput& views = input.views;
   validate_input(views);
   const int sources = static_cast<int>(views.sources.size());
@@ -78,9 +84,10 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
   pb.ref_grey = classic_grey_levels(views.reference, pb.w, pb.h);
   for (int j = 0; j < sources; ++j) {
     const ViewInput& s = views.sources[j];
-    const std::vector<float> grey = classic_grey_levels(s, pb.w, pb.h);
-    const std::vector<float> quads = ops::patchmatch_quads(grey.data(), pb.h, pb.w);
-    pb.source_quads.insert(pb.source_quads.end(), quads.begin(), quads.end());
+    if (source_images) {
+      const std::vector<float> quads = patchmatch_source_quads(s, pb.w, pb.h);
+      pb.source_quads.insert(pb.source_quads.end(), quads.begin(), quads.end());
+    }
     const RelativePose rel = relative_pose(views.reference.pose, s.pose);
     const auto g = ops::patchmatch_source_geometry(K_ref, scale_intrinsics(s.K, sx, sy), rel.R, rel.t);
     pb.geometry.insert(pb.geometry.end(), g.begin(), g.end());
@@ -115,23 +122,24 @@ std::vector<PatchMatchStep> schedule(int iterations, bool from_planes, float per
 
 }  // namespace
 
-std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options) {
+std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options,
+                                               bool source_images) {
   std::vector<PatchMatchLevel> levels;
   if (input.initial_depth != nullptr) {
     // A pass from given planes refines them: it starts where a full schedule ends.
-    PatchMatchProblem pb = make_patchmatch_problem(input, options);
+    PatchMatchProblem pb = make_patchmatch_problem(input, options, 1, source_images);
     const int iterations = pb.geometric ? options.geometric_iterations : options.iterations;
     levels.push_back({std::move(pb), schedule(iterations, true, options.min_perturbation, options)});
     return levels;
   }
   float perturbation = options.perturbation;
   if (options.coarse_iterations > 0) {
-    levels.push_back({make_patchmatch_problem(input, options, 2),
+    levels.push_back({make_patchmatch_problem(input, options, 2, source_images),
                       schedule(options.coarse_iterations, false, perturbation, options)});
     for (int i = 0; i < options.coarse_iterations; ++i)
       perturbation = std::max(options.min_perturbation, perturbation * 0.5f);
   }
-  PatchMatchProblem pb = make_patchmatch_problem(input, options);
+  PatchMatchProblem pb = make_patchmatch_problem(input, options, 1, source_images);
   const int iterations = pb.geometric ? options.geometric_iterations : options.iterations;
   levels.push_back({std::move(pb), schedule(iterations, !levels.empty(), perturbation, options)});
   return levels;
@@ -323,7 +331,60 @@ PatchMatchOutputs outputs_from_planes(const PatchMatchProblem& problem, const st
   return out;
 }
 
-PatchMatchStereo::PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options) : gpu_(gpu), options_(options) {}
+struct PatchMatchStereo::SourceCache {
+  struct Entry {
+    uint64_t key = 0;
+    int h = 0, w = 0;
+    vk::Buffer quads;
+  };
+  std::list<Entry> entries;  // the most recently used first; a list, so that entries stay put
+
+  const Entry* find(uint64_t key, int h, int w) {
+    for (auto it = entries.begin(); it != entries.end(); ++it)
+      if (it->key == key && it->h == h && it->w == w) {
+        entries.splice(entries.begin(), entries, it);
+        return &entries.front();
+      }
+    return nullptr;
+  }
+};
+
+PatchMatchStereo::PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options)
+    : gpu_(gpu), options_(options), source_cache_(std::make_unique<SourceCache>()) {}
+
+PatchMatchStereo::~PatchMatchStereo() = default;
+
+vk::Buffer PatchMatchStereo::source_texels(const PatchMatchInput& input, const PatchMatchProblem& pb, int& reused) {
+  const size_t bytes = 4 * static_cast<size_t>(pb.h) * pb.w * 4;
+  vk::Buffer all = gpu_.create_buffer(bytes * pb.sources);
+  // Uncached sources go straight into their place; cached ones are copied there on the device.
+  std::vector<std::pair<const vk::Buffer*, size_t>> copies;
+  for (int j = 0; j < pb.sources; ++j) {
+    const ViewInput& source = input.views.sources[j];
+    const SourceCache::Entry* entry =
+        source.feature_key != 0 ? source_cache_->find(source.feature_key, pb.h, pb.w) : nullptr;
+    if (entry != nullptr) {
+      ++reused;
+      copies.push_back({&entry->quads, j * bytes});
+      continue;
+    }
+    const std::vector<float> quads = patchmatch_source_quads(source, pb.w, pb.h);
+    gpu_.upload(all, quads.data(), bytes, j * bytes);
+    if (source.feature_key == 0) continue;
+    vk::Buffer kept = gpu_.create_buffer(bytes);
+    gpu_.upload(kept, quads.data(), bytes);
+    source_cache_->entries.push_front({source.feature_key, pb.h, pb.w, std::move(kept)});
+  }
+  if (!copies.empty()) {
+    vk::CommandRecorder recorder(gpu_.device());
+    recorder.begin();
+    for (const auto& [from, offset] : copies) recorder.copy(from->handle(), 0, all.handle(), offset, bytes);
+    recorder.submit_and_wait();
+  }
+  // Trimmed once the copies are made: the least recently used, never one this call used.
+  while (source_cache_->entries.size() > kSourceCacheImages) source_cache_->entries.pop_back();
+  return all;
+}
 
 void PatchMatchStereo::check_fits(int height, int width, int sources) const {
   const size_t plane = static_cast<size_t>(height) * width;
@@ -339,7 +400,7 @@ void PatchMatchStereo::check_fits(int height, int width, int sources) const {
 
 PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
                                         const std::function<void(const std::string&, double)>& progress) {
-  const std::vector<PatchMatchLevel> levels = patchmatch_levels(input, options_);
+  const std::vector<PatchMatchLevel> levels = patchmatch_levels(input, options_, false);
   const PatchMatchProblem& last = levels.back().problem;
   check_fits(last.h, last.w, last.sources);
   gpu_.allocator().reset_peak();
@@ -350,6 +411,7 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
   for (const auto& level : levels) total += level.steps.size() * level.problem.h * level.problem.w / full_plane;
   std::vector<float> hyp = input.initial_depth ? initial_hypotheses(input) : std::vector<float>{};
   std::vector<float> costs;
+  int reused = 0;
   vk::Buffer coarse_hyp;  // the previous level's planes, upsampled on the device into the next's
   auto upload = [&](const std::vector<float>& data) {
     vk::Buffer buffer = gpu_.create_buffer(std::max<size_t>(data.size(), 4) * 4);
@@ -360,13 +422,14 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
   for (size_t l = 0; l < levels.size(); ++l) {
     const PatchMatchProblem& pb = levels[l].problem;
     const size_t plane = static_cast<size_t>(pb.h) * pb.w;
-    vk::Buffer grey = upload(pb.ref_grey), quads = upload(pb.source_quads), geometry = upload(pb.geometry);
+    vk::Buffer grey = upload(pb.ref_grey), geometry = upload(pb.geometry);
+    vk::Buffer quads = source_texels(input, pb, reused);
     vk::Buffer depth = upload(pb.source_depth);
     vk::Buffer hyp_buffer = hyp.empty() || l > 0 ? gpu_.create_buffer(4 * plane * 4) : upload(hyp);
     vk::Buffer cost_buffer = gpu_.create_buffer(plane * 4);
     ops::PatchMatchArgs args;
     args.ref_grey = span(grey, plane);
-    args.source_quads = span(quads, pb.source_quads.size());
+    args.source_quads = span(quads, 4 * plane * pb.sources);
     args.source_depth = span(depth, std::max<size_t>(pb.source_depth.size(), 1));
     args.geometry = span(geometry, pb.geometry.size());
     args.hypotheses = span(hyp_buffer, 4 * plane);
@@ -415,6 +478,7 @@ PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
   PatchMatchOutputs out =
       finish_on_device() ? outputs_from_planes(last, hyp, costs) : patchmatch_outputs(last, hyp, costs, options_);
   out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
+  out.sources_reused = reused;
   return out;
 }
 

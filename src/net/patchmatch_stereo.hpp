@@ -8,6 +8,7 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -89,6 +90,7 @@ struct PatchMatchOutputs {
   std::vector<float> cost;        // h x w, the multi-view cost of the final plane
   std::vector<float> confidence;  // h x w, 1 - cost clamped to [0, 1]
   size_t peak_device_bytes = 0;
+  int sources_reused = 0;  // source images whose texels came from the cache (ViewInput::feature_key), per level
 };
 
 // What the shader's bindings hold, as host arrays (ops::PatchMatchArgs).
@@ -103,8 +105,11 @@ struct PatchMatchProblem {
 // Validates the input (validate_input, the source count, the optional maps'
 // finiteness) and prepares the problem, its images and intrinsics at
 // 1/downscale of the input's size (the source depth maps at full size only).
+// Without source_images, source_quads stays empty (the caller has them).
 PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options,
-                                          int downscale = 1);
+                                          int downscale = 1, bool source_images = true);
+// A source's texels as the shader samples them at w x h (ops::patchmatch_quads of its grey levels).
+std::vector<float> patchmatch_source_quads(const ViewInput& source, int w, int h);
 
 struct PatchMatchStep {
   ops::PatchMatchMode mode;
@@ -120,7 +125,8 @@ struct PatchMatchLevel {
   PatchMatchProblem problem;
   std::vector<PatchMatchStep> steps;
 };
-std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options);
+std::vector<PatchMatchLevel> patchmatch_levels(const PatchMatchInput& input, const PatchMatchOptions& options,
+                                               bool source_images = true);
 
 // h x w x 4 (nx, ny, nz, depth) from the input's initial planes.
 std::vector<float> initial_hypotheses(const PatchMatchInput& input);
@@ -143,7 +149,13 @@ PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std
 
 class PatchMatchStereo {
  public:
+  // Source images given with a nonzero ViewInput::feature_key keep their texels on the device,
+  // per size, the most recently used first: a view that is a source of several references (or
+  // of both passes of one) is prepared and uploaded once.
+  static constexpr size_t kSourceCacheImages = 32;
+
   PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options = {});
+  ~PatchMatchStereo();
   PatchMatchOutputs run(const PatchMatchInput& input,
                         const std::function<void(const std::string&, double)>& progress = {});
   // Throws LimitExceeded when a reference of this size with this many sources cannot run on the device.
@@ -155,8 +167,14 @@ class PatchMatchStereo {
   // The fill and the median of the last level's planes on the device: the final planes.
   vk::Buffer record_finish(const PatchMatchProblem& pb, const vk::Buffer& hypotheses, const vk::Buffer& costs);
 
+  struct SourceCache;
+  // One buffer of the sources' texels for the shader ([source][h][w] quads), from the cache
+  // where it holds them, copied on the device; counts the reuses in `reused`.
+  vk::Buffer source_texels(const PatchMatchInput& input, const PatchMatchProblem& pb, int& reused);
+
   GpuContext& gpu_;
   PatchMatchOptions options_;
+  std::unique_ptr<SourceCache> source_cache_;
 };
 
 }  // namespace vkdps::net

@@ -499,7 +499,7 @@ int reconstruct(const ReconstructOptions& options) {
       View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
                 {held[k].K, scene.views[v].pose}};
       // Every image of the scene at one size: its index names its pixels.
-      if (!o.no_feature_cache && o.method == "dpsnet") view.image.feature_id = v + 1;
+      if (!o.no_feature_cache && o.method != "classic") view.image.feature_id = v + 1;
       if (k == 0) {
         request.reference = view;
       } else {

@@ -63,8 +63,9 @@ struct ReconstructOptions {
   int shard_index = 1, shard_count = 1;
   bool quiet = false;
   // DPSNet computes each image's features once and reuses them for every view
-  // that takes the image as a source (or reference), in a bounded cache; this
-  // turns the reuse off (the result is bit-identical either way).
+  // that takes the image as a source (or reference), and PatchMatch each
+  // source's texels, in a bounded cache; this turns the reuse off (the result
+  // is bit-identical either way).
   bool no_feature_cache = false;
   FusionOptions fusion;
 };
