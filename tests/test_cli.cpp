@@ -1163,6 +1163,18 @@ TEST_F(CliTest, ReconstructPatchMatchSequence) {
     }
     EXPECT_GT(nonzero, plane / 10) << stem;
   }
+  // Each view is a source of its neighbours in both passes: its texels come from the cache, and
+  // without the cache every output is the same bytes.
+  const size_t at = r.output.find("PatchMatch source images: ");
+  ASSERT_NE(at, std::string::npos) << r.output;
+  EXPECT_GT(std::stoul(r.output.substr(at + 26)), 0u) << r.output.substr(at);
+  auto uncached = vkdps("reconstruct " + sample(kSequence) + " -o " + path("uncached") + " --method patchmatch" +
+                        kSmall + " --no-feature-cache");
+  ASSERT_EQ(uncached.code, 0) << uncached.output;
+  EXPECT_NE(uncached.output.find("PatchMatch source images: 0 reused"), std::string::npos) << uncached.output;
+  const auto files = files_under(out);
+  EXPECT_EQ(files, files_under(path("uncached")));
+  for (const auto& f : files) EXPECT_EQ(read_bytes(out + "/" + f), read_bytes(path("uncached/" + f))) << f;
   auto again = vkdps("reconstruct " + sample(kSequence) + " -o " + out + " --method patchmatch" + kSmall);
   ASSERT_EQ(again.code, 0) << again.output;
   EXPECT_EQ(again.output.find("[photometric"), std::string::npos) << "a rerun recomputed photometric maps";

@@ -537,6 +537,7 @@ int reconstruct(const ReconstructOptions& options) {
       std::vector<Loaded> held;
       std::string sources;
       const auto result = estimator->run(make_request(photometric_pairs[v], held, sources));
+      features_reused += result.features_reused;
       const size_t plane = result.depth.values.size();
       std::vector<float> planes(4 * plane);
       std::copy(result.depth.values.begin(), result.depth.values.end(), planes.begin());
@@ -603,6 +604,11 @@ int reconstruct(const ReconstructOptions& options) {
   summary += time;
   if (o.method == "dpsnet" && done > 0) {
     std::snprintf(time, sizeof time, "\n  DPSNet features: %zu computed, %zu reused from the cache", features_computed,
+                  features_reused);
+    summary += time;
+  }
+  if (o.method == "patchmatch" && done > 0) {
+    std::snprintf(time, sizeof time, "\n  PatchMatch source images: %zu reused from the cache (each level counted)",
                   features_reused);
     summary += time;
   }
