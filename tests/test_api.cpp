@@ -239,6 +239,15 @@ TEST_F(ApiTest, PatchMatchReusesSourceImagesById) {
   EXPECT_EQ(second.depth.values, without.depth.values);
   EXPECT_EQ(second.normals.values, without.normals.values);
   EXPECT_EQ(second.confidence.values, without.confidence.values);
+  // The cache keeps the 32 most recently used texels (16 images at two levels): after 16 other
+  // ids, id 7 is gone.
+  DepthRequest other = two_sources;
+  for (uint64_t id = 100; id < 116; id += 2) {
+    other.sources[0].image.feature_id = id;
+    other.sources[1].image.feature_id = id + 1;
+    EXPECT_EQ(patchmatch.run(other).features_reused, 0);
+  }
+  EXPECT_EQ(patchmatch.run(two_sources).features_reused, 2);
 }
 
 TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {

@@ -181,7 +181,7 @@ struct Image {
   // estimator then prepares the image once and reuses it while it stays among
   // the most recently used (a bounded cache of device buffers), with a
   // bit-identical result: DPSNet its features (16 images), PatchMatch a
-  // source's texels per level (32). 0: no reuse.
+  // source's texels per level (32 images, fewer where they are large). 0: no reuse.
   uint64_t feature_id = 0;
 };
 

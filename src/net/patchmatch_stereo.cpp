@@ -347,6 +347,11 @@ struct PatchMatchStereo::SourceCache {
       }
     return nullptr;
   }
+  size_t bytes() const {
+    size_t total = 0;
+    for (const Entry& e : entries) total += 16 * static_cast<size_t>(e.h) * e.w;
+    return total;
+  }
 };
 
 PatchMatchStereo::PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options)
@@ -381,8 +386,9 @@ vk::Buffer PatchMatchStereo::source_texels(const PatchMatchInput& input, const P
     for (const auto& [from, offset] : copies) recorder.copy(from->handle(), 0, all.handle(), offset, bytes);
     recorder.submit_and_wait();
   }
-  // Trimmed once the copies are made: the least recently used, never one this call used.
-  while (source_cache_->entries.size() > kSourceCacheImages) source_cache_->entries.pop_back();
+  // Trimmed once the copies are made, the least recently used first.
+  while (source_cache_->entries.size() > kSourceCacheImages || source_cache_->bytes() > kSourceCacheBytes)
+    source_cache_->entries.pop_back();
   return all;
 }
 

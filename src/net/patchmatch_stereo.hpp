@@ -151,8 +151,10 @@ class PatchMatchStereo {
  public:
   // Source images given with a nonzero ViewInput::feature_key keep their texels on the device,
   // per size, the most recently used first: a view that is a source of several references (or
-  // of both passes of one) is prepared and uploaded once.
+  // of both passes of one) is prepared and uploaded once. At most this many images and bytes,
+  // so that large images keep the device's memory for the passes.
   static constexpr size_t kSourceCacheImages = 32;
+  static constexpr size_t kSourceCacheBytes = size_t{256} << 20;
 
   PatchMatchStereo(GpuContext& gpu, const PatchMatchOptions& options = {});
   ~PatchMatchStereo();
