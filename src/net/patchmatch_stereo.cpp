@@ -292,27 +292,6 @@ void median_filter(const PatchMatchProblem& problem, int radius, PatchMatchOutpu
   out.normals = std::move(normals);
 }
 
-PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
-                                     const std::vector<float>& costs, const PatchMatchOptions& options) {
-  PatchMatchOutputs out;
-  out.height = problem.h;
-  out.width = problem.w;
-  const size_t plane = static_cast<size_t>(problem.h) * problem.w;
-  out.depth.resize(plane);
-  out.normals.resize(3 * plane);
-  out.cost = costs;
-  out.confidence.resize(plane);
-  for (size_t i = 0; i < plane; ++i) {
-    const bool valid = costs[i] < options.max_cost;
-    out.depth[i] = valid ? hypotheses[4 * i + 3] : 0.0f;
-    for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = valid ? hypotheses[4 * i + c] : 0.0f;
-    out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);
-  }
-  if (options.fill_below_confidence > 0) fill_unmatched(problem, options, out);
-  if (options.median_radius > 0) median_filter(problem, options.median_radius, out);
-  return out;
-}
-
 PatchMatchOutputs outputs_from_planes(const PatchMatchProblem& problem, const std::vector<float>& planes,
                                       const std::vector<float>& costs) {
   PatchMatchOutputs out;
@@ -328,6 +307,17 @@ PatchMatchOutputs outputs_from_planes(const PatchMatchProblem& problem, const st
     for (int c = 0; c < 3; ++c) out.normals[c * plane + i] = planes[4 * i + c];
     out.confidence[i] = std::clamp(1.0f - costs[i], 0.0f, 1.0f);
   }
+  return out;
+}
+
+PatchMatchOutputs patchmatch_outputs(const PatchMatchProblem& problem, const std::vector<float>& hypotheses,
+                                     const std::vector<float>& costs, const PatchMatchOptions& options) {
+  std::vector<float> planes = hypotheses;
+  for (size_t i = 0; i < costs.size(); ++i)
+    if (!(costs[i] < options.max_cost)) std::fill_n(planes.begin() + 4 * i, 4, 0.0f);
+  PatchMatchOutputs out = outputs_from_planes(problem, planes, costs);
+  if (options.fill_below_confidence > 0) fill_unmatched(problem, options, out);
+  if (options.median_radius > 0) median_filter(problem, options.median_radius, out);
   return out;
 }
 

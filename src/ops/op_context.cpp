@@ -40,6 +40,14 @@ BoundSpan bind_output(const vk::Device& device, const DeviceSpan& span, bool flo
   return bound;
 }
 
+BoundSpan bind_float4s(const vk::Device& device, const DeviceSpan& span, bool written, const char* op) {
+  BoundSpan bound = bind_span(device, span, written);
+  if (bound.base % 4 != 0)
+    throw Error(ErrorCode::InvalidArgument, std::string(op) + ": a float4 array must start on a 16-byte boundary");
+  bound.base /= 4;
+  return bound;
+}
+
 BoundSpan bind_texels(const vk::Device& device, const DeviceSpan& span, VkFormat format) {
   if (span.buffer == VK_NULL_HANDLE || span.count == 0)
     throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");

@@ -62,6 +62,10 @@ BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool writt
 // must then be a whole float4 of the binding, else InvalidArgument naming `op`.
 BoundSpan bind_output(const vk::Device& device, const DeviceSpan& span, bool float4_stores, const char* op);
 
+// bind_span for a shader's float4 array (`vec4 x[]`): the span must start on a whole float4 of
+// the binding, else InvalidArgument naming `op`; `base` then counts float4s.
+BoundSpan bind_float4s(const vk::Device& device, const DeviceSpan& span, bool written, const char* op);
+
 // The same for a read-only uniform texel buffer of `format` (VK_FORMAT_R32_SFLOAT,
 // or VK_FORMAT_R32G32B32A32_SFLOAT for float4 texels): the offset is rounded down
 // to minTexelBufferOffsetAlignment and `base` counts texels. A float4 view needs

@@ -74,20 +74,19 @@ void record_patchmatch(OpContext& ctx, const PatchMatchArgs& args) {
   // Unread unless geometric: any R32F texel binding will do.
   BoundSpan depth =
       args.geometric ? bind_texels(ctx.device, args.source_depth.sub(0, src_plane), VK_FORMAT_R32_SFLOAT) : grey;
-  BoundSpan geometry = bind_span(ctx.device, args.geometry.sub(0, 24 * static_cast<size_t>(args.sources)), false);
-  BoundSpan hyp = bind_span(ctx.device, args.hypotheses.sub(0, 4 * plane), args.mode != PatchMatchMode::Score);
+  BoundSpan geometry =
+      bind_float4s(ctx.device, args.geometry.sub(0, 24 * static_cast<size_t>(args.sources)), false, "patchmatch");
+  BoundSpan hyp =
+      bind_float4s(ctx.device, args.hypotheses.sub(0, 4 * plane), args.mode != PatchMatchMode::Score, "patchmatch");
   BoundSpan costs = bind_span(ctx.device, args.costs.sub(0, plane), true);
   const auto& k = args.inverse_intrinsics;
-  // Storage-buffer bases count vec4s for the vec4 arrays: the spans start on whole vec4s.
-  if (geometry.base % 4 || hyp.base % 4)
-    throw Error(ErrorCode::InvalidArgument, "patchmatch: hypotheses and geometry must start on a 16-byte boundary");
   const shaders::patchmatch::Params pc{.kinv0 = {k[0], k[1], k[2], k[3]},
                                        .kinv1 = {k[4], k[5], k[6], k[7]},
                                        .ref_base = grey.base,
                                        .quad_base = quads.base,
                                        .depth_base = depth.base,
-                                       .geo_base = geometry.base / 4,
-                                       .hyp_base = hyp.base / 4,
+                                       .geo_base = geometry.base,
+                                       .hyp_base = hyp.base,
                                        .cost_base = costs.base,
                                        .h = args.h,
                                        .w = args.w,

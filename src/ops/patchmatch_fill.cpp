@@ -2,7 +2,6 @@
 
 #include "shaders/patchmatch_fill.hpp"
 #include "shaders/patchmatch_fill_scan.hpp"
-#include "vkdps/error.hpp"
 
 namespace vkdps::ops {
 
@@ -12,17 +11,14 @@ int patchmatch_fill_inset() { return shaders::patchmatch_fill_scan::Constants{}.
 
 void record_patchmatch_fill(OpContext& ctx, const PatchMatchFillArgs& args) {
   const size_t plane = static_cast<size_t>(args.h) * args.w;
-  BoundSpan planes = bind_span(ctx.device, args.planes.sub(0, 4 * plane), false);
+  BoundSpan planes = bind_float4s(ctx.device, args.planes.sub(0, 4 * plane), false, "patchmatch fill");
   BoundSpan costs = bind_span(ctx.device, args.costs.sub(0, plane), false);
-  BoundSpan filled = bind_span(ctx.device, args.filled.sub(0, 4 * plane), true);
-  // The plane bases count vec4s.
-  if (planes.base % 4 || filled.base % 4)
-    throw Error(ErrorCode::InvalidArgument, "patchmatch fill: the planes must start on a 16-byte boundary");
+  BoundSpan filled = bind_float4s(ctx.device, args.filled.sub(0, 4 * plane), true, "patchmatch fill");
   const bool fill = args.below_confidence > 0;
   BoundSpan nearest =
       bind_span(ctx.device, args.nearest.sub(0, patchmatch_fill_nearest_elements(args.h, args.w)), fill);
   if (fill) {
-    const shaders::patchmatch_fill_scan::Params pc{.plane_base = planes.base / 4,
+    const shaders::patchmatch_fill_scan::Params pc{.plane_base = planes.base,
                                                    .cost_base = costs.base,
                                                    .nearest_base = nearest.base,
                                                    .h = args.h,
@@ -36,10 +32,10 @@ void record_patchmatch_fill(OpContext& ctx, const PatchMatchFillArgs& args) {
   const auto& k = args.inverse_intrinsics;
   const shaders::patchmatch_fill::Params pc{.kinv0 = {k[0], k[1], k[2], k[3]},
                                             .kinv1 = {k[4], k[5], k[6], k[7]},
-                                            .plane_base = planes.base / 4,
+                                            .plane_base = planes.base,
                                             .cost_base = costs.base,
                                             .nearest_base = nearest.base,
-                                            .filled_base = filled.base / 4,
+                                            .filled_base = filled.base,
                                             .h = args.h,
                                             .w = args.w,
                                             .max_cost = args.max_cost,
