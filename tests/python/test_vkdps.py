@@ -169,6 +169,9 @@ def test_errors_carry_the_code_and_the_message(context, tmp_path):
     with pytest.raises(vkdps.Error) as error:
         vkdps.DepthEstimator(context)
     assert "weights" in str(error.value)
+    with pytest.raises(vkdps.Error) as error:
+        vkdps.Context(method="sgm")
+    assert error.value.code == vkdps.ErrorCode.InvalidArgument and "sgm" in str(error.value)
 
 
 def test_float_pixels_and_one_K_for_all_give_the_same_depth(context):
