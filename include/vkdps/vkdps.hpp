@@ -30,17 +30,13 @@
 #include <utility>
 #include <vector>
 
+#include "vkdps/defaults.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps {
 
 class GpuContext;
 struct TuneResult;
-
-// The released DPSNet model was trained with 64 depth labels and a minimum
-// depth of 0.5 m: the defaults of a request (and of the CLI).
-constexpr int kDefaultLabels = 64;
-constexpr float kDefaultMinDepth = 0.5f;
 
 struct DeviceInfo {
   uint32_t index = 0;
@@ -54,6 +50,8 @@ struct DeviceInfo {
 enum class Method { Dpsnet, Classic, PatchMatch };
 // "dpsnet", "classic" or "patchmatch"; throws Error(InvalidArgument) naming any other.
 Method parse_method(const std::string& name);
+// parse_method's inverse: the method's name in the CLI, Python and reconstruct.json.
+const char* method_name(Method method);
 
 struct ContextOptions {
   // Device index ("0") or case-insensitive name substring ("nvidia", "llvmpipe").
@@ -288,6 +286,9 @@ class DepthEstimator {
   // returned; each pixel ends with the plane of its 9 x 9 window's median
   // depth (which removes structures narrower than about 4 pixels).
   static DepthEstimator patchmatch(std::shared_ptr<Context> context);
+  // The estimator of `method`: DPSNet needs `weights`, the weights-free methods refuse them.
+  static DepthEstimator create(std::shared_ptr<Context> context, Method method,
+                               std::shared_ptr<const Weights> weights = nullptr);
   ~DepthEstimator();
   DepthEstimator(DepthEstimator&&) noexcept;
   DepthEstimator& operator=(DepthEstimator&&) noexcept;
@@ -306,8 +307,9 @@ class DepthEstimator {
   // makes) exist before the first real request, which then runs at the steady speed. For
   // applications that start the estimator ahead of their first frame. Throws as check_fits().
   void warm_up(int width, int height, int labels, int source_views);
-  // "dpsnet", "classic" or "patchmatch".
+  // "dpsnet", "classic" or "patchmatch" (method_name(kind())).
   const char* method() const;
+  Method kind() const;
 
  private:
   friend class Submission;

@@ -367,9 +367,31 @@ Method parse_method(const std::string& name) {
   throw Error(ErrorCode::InvalidArgument, "unknown method '" + name + "': dpsnet, classic or patchmatch");
 }
 
-const char* DepthEstimator::method() const {
-  return impl_->dpsnet ? "dpsnet" : impl_->patchmatch ? "patchmatch" : "classic";
+const char* method_name(Method method) {
+  switch (method) {
+    case Method::Dpsnet:
+      return "dpsnet";
+    case Method::Classic:
+      return "classic";
+    case Method::PatchMatch:
+      return "patchmatch";
+  }
+  throw Error(ErrorCode::InvalidArgument, "method_name: not a vkdps::Method");
 }
+
+DepthEstimator DepthEstimator::create(std::shared_ptr<Context> context, Method method,
+                                      std::shared_ptr<const Weights> weights) {
+  if (method == Method::Dpsnet) return DepthEstimator(std::move(context), std::move(weights));
+  if (weights)
+    throw Error(ErrorCode::InvalidArgument, std::string("the ") + method_name(method) + " method takes no weights");
+  return method == Method::Classic ? classic(std::move(context)) : patchmatch(std::move(context));
+}
+
+Method DepthEstimator::kind() const {
+  return impl_->dpsnet ? Method::Dpsnet : impl_->patchmatch ? Method::PatchMatch : Method::Classic;
+}
+
+const char* DepthEstimator::method() const { return method_name(kind()); }
 
 DepthResult DepthEstimator::run(const DepthRequest& request, const ProgressCallback& progress) {
   return host_memory_guard([&] { return impl_->run(request, progress); });

@@ -8,7 +8,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "vkdps/vkdps.hpp"
+#include "vkdps/defaults.hpp"
 
 namespace vkdps::net {
 

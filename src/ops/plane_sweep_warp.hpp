@@ -4,7 +4,7 @@
 #include <array>
 
 #include "ops/op_context.hpp"
-#include "vkdps/vkdps.hpp"
+#include "vkdps/defaults.hpp"
 
 namespace vkdps::ops {
 

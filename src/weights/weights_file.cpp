@@ -17,7 +17,7 @@
 #include "util/bounded_file.hpp"
 #include "util/text.hpp"
 #include "vkdps/error.hpp"
-#include "vkdps/vkdps.hpp"
+#include "vkdps/defaults.hpp"
 #include "weights/bytes.hpp"
 #include "weights/half_float.hpp"
 
@@ -34,8 +34,8 @@ constexpr size_t kMagic = 0;
 constexpr size_t kVersion = 8;
 constexpr size_t kFlags = 12;
 constexpr size_t kArchitecture = 16;  // kArchitectureBytes of NUL-padded ASCII
-constexpr size_t kDefaultLabels = 32;
-constexpr size_t kDefaultMinDepth = 36;
+constexpr size_t kLabels = 32;
+constexpr size_t kMinDepth = 36;
 constexpr size_t kFeatureChannels = 40;
 constexpr size_t kTensorCount = 44;
 constexpr size_t kTableSize = 48;
@@ -242,8 +242,8 @@ WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::str
                    std::to_string(kVersion) + ")");
   }
   const uint32_t flags = read_u32(base + field::kFlags);
-  const uint32_t labels = read_u32(base + field::kDefaultLabels);
-  const float min_depth = std::bit_cast<float>(read_u32(base + field::kDefaultMinDepth));
+  const uint32_t labels = read_u32(base + field::kLabels);
+  const float min_depth = std::bit_cast<float>(read_u32(base + field::kMinDepth));
   const uint32_t feature_channels = read_u32(base + field::kFeatureChannels);
   const uint32_t tensor_count = read_u32(base + field::kTensorCount);
   const uint64_t table_size = read_u64(base + field::kTableSize);
@@ -425,8 +425,8 @@ std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const s
   store_u32(&out[field::kVersion], kVersion);
   store_u32(&out[field::kFlags], kFlagBnFolded);
   std::copy(architecture.begin(), architecture.end(), out.begin() + field::kArchitecture);
-  store_u32(&out[field::kDefaultLabels], static_cast<uint32_t>(kDefaultLabels));
-  store_u32(&out[field::kDefaultMinDepth], std::bit_cast<uint32_t>(kDefaultMinDepth));
+  store_u32(&out[field::kLabels], static_cast<uint32_t>(vkdps::kDefaultLabels));
+  store_u32(&out[field::kMinDepth], std::bit_cast<uint32_t>(vkdps::kDefaultMinDepth));
   store_u32(&out[field::kFeatureChannels], static_cast<uint32_t>(header.feature_channels));
   store_u32(&out[field::kTensorCount], static_cast<uint32_t>(tensors.size()));
   store_u64(&out[field::kTableSize], table.size());
