@@ -400,7 +400,7 @@ PYBIND11_MODULE(_vkdps, m) {
         vkdps::recon::ReconstructOptions o;
         o.scene = scene;
         o.out = out;
-        o.method = checked_method(method, !weights.empty());
+        o.method = vkdps::parse_method(checked_method(method, !weights.empty()));
         o.weights = weights;
         o.device = device;
         if (min_depth) {

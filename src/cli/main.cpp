@@ -637,7 +637,7 @@ int main(int argc, char** argv) {
       }
       if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, eval_align, json);
       if (app.got_subcommand("reconstruct")) {
-        rec.method = rec_method;
+        rec.method = vkdps::parse_method(rec_method);
         rec.min_depth_given = rec_min_depth->count() > 0;
         if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
         vkdps::check_output_directory(rec.out);  // before the work

@@ -235,7 +235,7 @@ nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions
                      {"stem", output_stem(scene.views[r].name)},
                      {"min_depth", min_depth_of(r)}});
   return {{"scene", fs::absolute(scene.root).lexically_normal().string()},
-          {"method", o.method},
+          {"method", method_name(o.method)},
           {"labels", o.labels},
           {"min_depth", o.min_depth},
           {"scale", o.scale},
@@ -288,14 +288,12 @@ int reconstruct(const ReconstructOptions& options) {
   auto say = [&](const std::string& line) {
     if (!o.quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
   };
-  const bool patchmatch = o.method == "patchmatch";
-  if (o.method != "dpsnet" && o.method != "classic" && !patchmatch)
-    bad_argument("method '" + o.method + "': dpsnet, classic or patchmatch");
-  if (o.weights.empty() && o.method == "dpsnet")
+  const bool patchmatch = o.method == Method::PatchMatch;
+  if (o.weights.empty() && o.method == Method::Dpsnet)
     bad_argument("give --weights FILE for DPSNet, or --method classic or patchmatch");
-  if (!o.weights.empty() && o.method != "dpsnet")
-    bad_argument("--weights and --method " + o.method + " exclude each other");
-  if (o.neighbours == 0) o.neighbours = patchmatch ? kPatchMatchNeighbours : kDefaultNeighbours;
+  if (!o.weights.empty() && o.method != Method::Dpsnet)
+    bad_argument(std::string("--weights and --method ") + method_name(o.method) + " exclude each other");
+  if (o.neighbours == 0) o.neighbours = default_neighbours(o.method);
   if (o.shard_count < 1 || o.shard_index < 1 || o.shard_index > o.shard_count)
     bad_argument("--shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
                  ": expected I/N with 1 <= I <= N");
@@ -436,10 +434,10 @@ int reconstruct(const ReconstructOptions& options) {
   std::optional<DepthEstimator> estimator;
   if (!todo.empty()) {
     std::shared_ptr<const Weights> weights;
-    if (o.method == "dpsnet") weights = Weights::load(o.weights);
+    if (o.method == Method::Dpsnet) weights = Weights::load(o.weights);
     ContextOptions context_options;
     context_options.device = o.device;
-    context_options.method = parse_method(o.method);
+    context_options.method = o.method;
     context = std::make_shared<Context>(context_options);
     say("device " + context->device().name + " (" + context->device().driver + ")");
     estimator.emplace(weights      ? DepthEstimator(context, weights)
@@ -499,7 +497,7 @@ int reconstruct(const ReconstructOptions& options) {
       View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
                 {held[k].K, scene.views[v].pose}};
       // Every image of the scene at one size: its index names its pixels.
-      if (!o.no_feature_cache && o.method != "classic") view.image.feature_id = v + 1;
+      if (!o.no_feature_cache && o.method != Method::Classic) view.image.feature_id = v + 1;
       if (k == 0) {
         request.reference = view;
       } else {
@@ -602,12 +600,12 @@ int reconstruct(const ReconstructOptions& options) {
   char time[160];
   std::snprintf(time, sizeof time, "\n  %.1f s (%zu image(s) decoded)", seconds_since(start), images.decoded());
   summary += time;
-  if (o.method == "dpsnet" && done > 0) {
+  if (o.method == Method::Dpsnet && done > 0) {
     std::snprintf(time, sizeof time, "\n  DPSNet features: %zu computed, %zu reused from the cache", features_computed,
                   features_reused);
     summary += time;
   }
-  if (o.method == "patchmatch" && done > 0) {
+  if (o.method == Method::PatchMatch && done > 0) {
     std::snprintf(time, sizeof time, "\n  PatchMatch source images: %zu reused from the cache (each level counted)",
                   features_reused);
     summary += time;
@@ -627,7 +625,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const int width = manifest.width, height = manifest.height;
   const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
   ImageCache images(scene, width, height);
-  const bool normals = manifest.method == "patchmatch";  // its outputs include normal maps
+  const bool normals = manifest.method == Method::PatchMatch;  // its outputs include normal maps
 
   // Every view's geometry first (names, sizes, cameras, neighbours); the maps
   // are read when a view is fused, so memory holds a bounded number of them.
@@ -744,6 +742,18 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   return ply.count();
 }
 
+namespace {
+
+Method method_of_record(const std::string& manifest_path, const std::string& name) {
+  try {
+    return parse_method(name);
+  } catch (const Error& e) {
+    bad_input(manifest_path + ": " + e.what());
+  }
+}
+
+}  // namespace
+
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
   try {
     const nlohmann::json manifest = nlohmann::json::parse(read_text(manifest_path));
@@ -751,7 +761,7 @@ ReconstructionRecord read_reconstruction_record(const std::string& manifest_path
                                 manifest.at("width").get<int>(),
                                 manifest.at("height").get<int>(),
                                 manifest.value("scale", 0.0),
-                                manifest.value("method", std::string("dpsnet")),
+                                method_of_record(manifest_path, manifest.value("method", std::string("dpsnet"))),
                                 manifest.value("neighbours", 0),
                                 {}};
     if (!(record.scale >= 0)) bad_input(manifest_path + ": a negative or NaN scale");

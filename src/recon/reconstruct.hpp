@@ -34,6 +34,9 @@ namespace vkdps::recon {
 constexpr int kDefaultNeighbours = 2;
 constexpr int kPatchMatchNeighbours = 8;
 constexpr int kPatchMatchMaxSources = 8;
+inline int default_neighbours(Method method) {
+  return method == Method::PatchMatch ? kPatchMatchNeighbours : kDefaultNeighbours;
+}
 // PatchMatch's continuous depth gains precision from wider triangulation
 // angles than a label sweep does (ViewSelectionOptions: 3 and 5 degrees);
 // with 8 sources at 6 degrees the nearest views still cover the image borders.
@@ -42,8 +45,8 @@ constexpr double kPatchMatchPoseAngleDeg = 6,
 
 struct ReconstructOptions {
   std::string scene, out;
-  std::string weights;            // DPSNet; empty for the weights-free methods
-  std::string method = "dpsnet";  // "dpsnet", "classic" or "patchmatch"
+  std::string weights;  // DPSNet; empty for the weights-free methods
+  Method method = Method::Dpsnet;
   std::string device;
   std::vector<std::string> views;  // reference names; empty: all (or every `every`-th)
   int every = 0;
@@ -90,7 +93,7 @@ struct ReconstructionRecord {
   std::string scene;          // absolute path of the scene folder
   int width = 0, height = 0;  // the depth maps' size; 0 for each view's own
   double scale = 0;           // the --scale the scene was read with; 0 for none
-  std::string method = "dpsnet";
+  Method method = Method::Dpsnet;
   int neighbours = 0;              // sources per view (the first of each OUT/pairs.txt entry)
   std::vector<std::string> views;  // the references' image names
 };
