@@ -10,6 +10,7 @@
 #include "reference/classic_reference.hpp"
 #include "reference/comparison.hpp"
 #include "reference/reference_ops.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {

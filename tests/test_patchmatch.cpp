@@ -14,6 +14,7 @@
 #include "ops/patchmatch_upsample.hpp"
 #include "reference/patchmatch_reference.hpp"
 #include "rendered_planes.hpp"
+#include "vkdps/error.hpp"
 
 namespace vkdps::testing {
 namespace {
