@@ -59,12 +59,17 @@ find_package(nlohmann_json REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
-# The build's layers, each a target that links only those below it:
+# The build's layers, lowest first (docs/architecture.md draws them). Each is a
+# target that sees only its own folders of src/ and those of the layers below
+# it: its include path is a folder of links made here (build/layers/NAME),
+# SEES naming the folders of src/ and HEADERS the public headers it may
+# include, so an include that runs up the layers fails to compile.
 #   vkdps_util       errors, text, bounded file reads and atomic file writes
 #   vkdps_vk         the Vulkan wrappers and the GPU context
 #   vkdps_ops        the host side of the compute shaders
-#   vkdps_net        DPSNet and the classic method on the ops, their weights
-#                    files and checkpoints, and the public API (src/api)
+#   vkdps_weights    the weights file, the restricted unpickler, the checkpoint reader
+#   vkdps_net        DPSNet, the classic method and PatchMatch on the ops
+#   vkdps_api        the public API (include/vkdps/vkdps.hpp) over the methods
 # which together are the shipped library libvkdps, static (vkdps_core) and
 # shared (vkdps_shared); above it the scene, image and depth-map files
 # (include/vkdps/io), installed as the optional io component (libvkdps_io,
@@ -73,24 +78,36 @@ pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 # installed:
 #   vkdps_recon      scene reconstruction and fusion (the CLI's reconstruct)
 #   vkdps_reference  the CPU reference and its comparison measures (tests, bench)
+# The CLI, the benchmark, the Python module and the tests sit on top and see all of src/.
+set(VKDPS_LAYER_VIEWS ${CMAKE_CURRENT_BINARY_DIR}/layers)
 function(vkdps_layer name type)
-  add_library(${name} ${type} ${ARGN})
-  target_include_directories(${name}
-    PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-    PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  cmake_parse_arguments(LAYER "" "" "SOURCES;SEES;HEADERS" ${ARGN})
+  add_library(${name} ${type} ${LAYER_SOURCES})
+  set(view ${VKDPS_LAYER_VIEWS}/${name})
+  file(REMOVE_RECURSE ${view})
+  file(MAKE_DIRECTORY ${view}/vkdps)
+  foreach(folder ${LAYER_SEES})
+    file(CREATE_LINK ${CMAKE_CURRENT_SOURCE_DIR}/src/${folder} ${view}/${folder} SYMBOLIC)
+  endforeach()
+  foreach(header ${LAYER_HEADERS})
+    file(CREATE_LINK ${CMAKE_CURRENT_SOURCE_DIR}/include/vkdps/${header} ${view}/vkdps/${header} SYMBOLIC)
+  endforeach()
+  target_include_directories(${name} PRIVATE ${view})
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
 endfunction()
+set(VKDPS_BASE_HEADERS error.hpp defaults.hpp)
+set(VKDPS_LIBRARY_FOLDERS util vk runtime ops weights net api)
 
 # The library's layers are object libraries: compiled once, linked into both
 # the static and the shared library.
-vkdps_layer(vkdps_util OBJECT
+vkdps_layer(vkdps_util OBJECT SEES util HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/error.cpp
   src/util/text.cpp
   src/util/bounded_file.cpp
   src/util/text_file.cpp
   src/util/atomic_file.cpp
 )
-vkdps_layer(vkdps_vk OBJECT
+vkdps_layer(vkdps_vk OBJECT SEES util vk runtime HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/vk/check.cpp
   src/vk/instance.cpp
   src/vk/lavapipe_settings.cpp
@@ -105,7 +122,7 @@ vkdps_layer(vkdps_vk OBJECT
   src/runtime/gpu_context.cpp
 )
 target_link_libraries(vkdps_vk PUBLIC vkdps_util Vulkan::Vulkan)
-vkdps_layer(vkdps_ops OBJECT
+vkdps_layer(vkdps_ops OBJECT SEES util vk runtime ops HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/ops/op_context.cpp
   src/ops/conv_common.cpp
   src/ops/conv_kernels.cpp
@@ -133,16 +150,19 @@ add_dependencies(vkdps_ops vkdps_shaders)
 target_compile_options(vkdps_ops PRIVATE -Werror=missing-field-initializers)
 target_include_directories(vkdps_ops PRIVATE ${VKDPS_GENERATED})
 target_link_libraries(vkdps_ops PUBLIC vkdps_vk PRIVATE Eigen3::Eigen)
-# The classic method resizes and converts its images with OpenCV's core and
-# imgproc; reading image files (imgcodecs) is io's, not the library's.
-set(VKDPS_LIBRARY_OPENCV opencv_core opencv_imgproc)
-vkdps_layer(vkdps_net OBJECT
+vkdps_layer(vkdps_weights OBJECT SEES util weights HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/weights/weights_file.cpp
   src/weights/half_float.cpp
   src/weights/pickle_reader.cpp
   src/weights/zip_archive.cpp
   src/weights/torch_checkpoint.cpp
   src/weights/checkpoint_conversion.cpp
+)
+target_link_libraries(vkdps_weights PUBLIC vkdps_util PRIVATE PkgConfig::LIBZIP)
+# The classic method resizes and converts its images with OpenCV's core and
+# imgproc; reading image files (imgcodecs) is io's, not the library's.
+set(VKDPS_LIBRARY_OPENCV opencv_core opencv_imgproc)
+vkdps_layer(vkdps_net OBJECT SEES util vk runtime ops weights net HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/net/dpsnet_architecture.cpp
   src/net/dpsnet_weights.cpp
   src/net/dpsnet_input.cpp
@@ -152,11 +172,17 @@ vkdps_layer(vkdps_net OBJECT
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
   src/net/patchmatch_stereo.cpp
+)
+target_link_libraries(vkdps_net PUBLIC vkdps_ops vkdps_weights PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV}
+                                       nlohmann_json::nlohmann_json)
+vkdps_layer(vkdps_api OBJECT SEES ${VKDPS_LIBRARY_FOLDERS} HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp SOURCES
+  src/api/depth_method.cpp
+  src/api/dpsnet_method.cpp
+  src/api/host_methods.cpp
   src/api/vkdps.cpp
 )
-target_link_libraries(vkdps_net PUBLIC vkdps_ops PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV} PkgConfig::LIBZIP
-                                       nlohmann_json::nlohmann_json)
-set(VKDPS_LIBRARY_LAYERS vkdps_util vkdps_vk vkdps_ops vkdps_net)
+target_link_libraries(vkdps_api PUBLIC vkdps_net)
+set(VKDPS_LIBRARY_LAYERS vkdps_util vkdps_vk vkdps_ops vkdps_weights vkdps_net vkdps_api)
 
 add_library(vkdps_core STATIC)
 add_library(vkdps_shared SHARED)
@@ -182,7 +208,7 @@ set_target_properties(vkdps_shared PROPERTIES VERSION ${PROJECT_VERSION} SOVERSI
 set_target_properties(vkdps_core PROPERTIES EXPORT_NAME vkdps_static)
 
 # The io component's files, compiled once for both io libraries.
-vkdps_layer(vkdps_io_files OBJECT
+vkdps_layer(vkdps_io_files OBJECT SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp io SOURCES
   src/io/scene.cpp
   src/io/image.cpp
   src/io/depth_io.cpp
@@ -201,9 +227,11 @@ if(NOT VKDPS_SANITIZE)
 endif()
 
 # The layers above the library link it (static), each what it includes.
-vkdps_layer(vkdps_io STATIC $<TARGET_OBJECTS:vkdps_io_files> src/io/metrics.cpp)
+vkdps_layer(vkdps_io STATIC SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp io SOURCES
+  $<TARGET_OBJECTS:vkdps_io_files> src/io/metrics.cpp)
 target_link_libraries(vkdps_io PUBLIC vkdps_core PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
-vkdps_layer(vkdps_recon STATIC
+vkdps_layer(vkdps_recon STATIC SEES ${VKDPS_LIBRARY_FOLDERS} io recon HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp io
+  SOURCES
   src/recon/pairs.cpp
   src/recon/view_selection.cpp
   src/recon/fusion.cpp
@@ -212,7 +240,9 @@ vkdps_layer(vkdps_recon STATIC
   src/recon/scene_eval.cpp
 )
 target_link_libraries(vkdps_recon PUBLIC vkdps_io PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
-vkdps_layer(vkdps_reference STATIC
+vkdps_layer(vkdps_reference STATIC SEES util vk runtime ops weights net reference HEADERS ${VKDPS_BASE_HEADERS}
+  vkdps.hpp io
+  SOURCES
   src/reference/reference_ops.cpp
   src/reference/dpsnet_reference.cpp
   src/reference/comparison.cpp

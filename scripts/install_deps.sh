@@ -27,14 +27,15 @@ python_packages=(
 )
 # Tests only: GoogleTest, the validation layer, PyTorch as the reference the
 # network and the checkpoint converter are compared with, clang for libFuzzer,
-# valgrind, and Debian's colmap, to check that it reads the dense workspace
-# `vkdps reconstruct` writes (that test skips without it).
+# valgrind, Debian's colmap, to check that it reads the dense workspace
+# `vkdps reconstruct` writes (that test skips without it), and universal-ctags,
+# which measures the functions' lengths (scripts/function_lengths.py).
 test_packages=(
   vulkan-validationlayers
   libgtest-dev
   python3 python3-numpy python3-torch python3-pytest
   clang libclang-rt-14-dev valgrind
-  colmap
+  colmap universal-ctags
 )
 case "${1:-}" in
   -h | --help)

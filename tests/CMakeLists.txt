@@ -137,6 +137,12 @@ add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --variants --repeats 2 --e2e
 set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                            FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
+# The code's shape: no function over its limit (scripts/function_lengths.py), and
+# each layer sees only the layers below it, as docs/architecture.md draws them.
+add_test(NAME function_lengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function_lengths.py)
+add_test(NAME layer_includes COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/layer_includes.sh ${PROJECT_BINARY_DIR}
+                                     ${PROJECT_SOURCE_DIR} ${CMAKE_CXX_COMPILER})
+
 # The PyTorch reference model that the parity tests trust, checked on its own:
 # the warp, the conv3d, the checkpoint formats, the feature-size rule.
 add_test(NAME reference_selftest COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/reference/test_reference_selftest.py)

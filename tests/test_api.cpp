@@ -250,6 +250,21 @@ TEST_F(ApiTest, PatchMatchReusesSourceImagesById) {
   EXPECT_EQ(patchmatch.run(two_sources).features_reused, 2);
 }
 
+TEST_F(ApiTest, CreateMakesEachMethodFromItsEnum) {
+  auto context = std::make_shared<Context>();
+  auto weights = Weights::load(path_);
+  for (const Method method : {Method::Dpsnet, Method::Classic, Method::PatchMatch}) {
+    const bool dpsnet = method == Method::Dpsnet;
+    DepthEstimator estimator = DepthEstimator::create(context, method, dpsnet ? weights : nullptr);
+    EXPECT_EQ(estimator.kind(), method);
+    EXPECT_STREQ(estimator.method(), method_name(method));
+    EXPECT_EQ(parse_method(method_name(method)), method);
+    // DPSNet needs weights; the weights-free methods refuse them.
+    EXPECT_THROW(DepthEstimator::create(context, method, dpsnet ? nullptr : weights), Error);
+  }
+  EXPECT_THROW(parse_method("PatchMatch"), Error);
+}
+
 TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {
   auto context = std::make_shared<Context>();
   auto patchmatch = DepthEstimator::patchmatch(context);
