@@ -2,6 +2,8 @@
 // cloud files, and the evaluation metrics. No GPU involved.
 #include <gtest/gtest.h>
 #include <stdlib.h>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -10,6 +12,7 @@
 #include <array>
 #include <bit>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -197,6 +200,57 @@ TEST(AtomicFile, WritesReplacesAndLeavesNoTemporary) {
   EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
 }
 
+// Forks a process that holds an flock on `path` until it is killed; returns once it does.
+pid_t hold_lock_until_killed(const std::string& path) {
+  int ready[2];
+  EXPECT_EQ(::pipe(ready), 0);
+  const pid_t child = ::fork();
+  if (child == 0) {
+    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT, 0644);
+    if (fd < 0 || ::flock(fd, LOCK_EX) != 0) ::_exit(1);
+    [[maybe_unused]] const ssize_t written = ::write(ready[1], "x", 1);
+    for (;;) ::pause();
+  }
+  char byte = 0;
+  EXPECT_EQ(::read(ready[0], &byte, 1), 1);
+  ::close(ready[0]);
+  ::close(ready[1]);
+  return child;
+}
+
+// The temporary a killed writer left is taken over by the next write of the path; a live
+// writer of the same path (its temporary locked) is waited for, not written over.
+TEST(AtomicFile, TakesOverAKilledWritersTemporaryAndWaitsForALiveOne) {
+  TempDir dir;
+  const std::string path = dir.file("out.bin"), temp = dir.file(".out.bin.vkdps-tmp");
+  { std::ofstream(temp) << "left by a kill -9"; }
+  write_file_atomically(path, {1});
+  EXPECT_EQ(read_bytes(path), (std::vector<uint8_t>{1}));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1) << "no temporary left";
+
+  int ready[2];
+  ASSERT_EQ(::pipe(ready), 0);
+  const pid_t other = ::fork();
+  if (other == 0) {  // another writer of the same path, slow between its lock and its rename
+    const int fd = ::open(temp.c_str(), O_RDWR | O_CREAT, 0644);
+    if (fd < 0 || ::flock(fd, LOCK_EX) != 0) ::_exit(1);
+    [[maybe_unused]] const ssize_t signalled = ::write(ready[1], "x", 1);
+    ::usleep(300 * 1000);
+    [[maybe_unused]] const ssize_t written = ::write(fd, "\7", 1);
+    ::_exit(::rename(temp.c_str(), path.c_str()) == 0 ? 0 : 1);
+  }
+  char byte = 0;
+  ASSERT_EQ(::read(ready[0], &byte, 1), 1);
+  write_file_atomically(path, {2});  // after the other's rename, whose inode it must not reuse
+  int status = 0;
+  ::waitpid(other, &status, 0);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  EXPECT_EQ(read_bytes(path), (std::vector<uint8_t>{2}));
+  EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1) << "no temporary left";
+  ::close(ready[0]);
+  ::close(ready[1]);
+}
+
 // A staged set replaces the old files and folders only when committed; one
 // never committed leaves the folder as it was, with nothing staged left over.
 TEST(StagedOutputs, ReplacesTheOldSetOnlyWhenCommitted) {
@@ -220,23 +274,21 @@ TEST(StagedOutputs, ReplacesTheOldSetOnlyWhenCommitted) {
   EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{3}));
   EXPECT_FALSE(fs::exists(out + "/masks/stale.png")) << "the folder is replaced, not merged";
   EXPECT_EQ(std::distance(fs::directory_iterator(out), fs::directory_iterator()), 2);
-  // A staging folder of a process of this host that is gone is removed by the
-  // next set; another host's, which cannot be asked, is left.
-  const pid_t gone = ::fork();
-  if (gone == 0) ::_exit(0);
-  ::waitpid(gone, nullptr, 0);
-  char host[256] = {};
-  ::gethostname(host, sizeof host - 1);
-  std::string here = host;
-  std::replace(here.begin(), here.end(), '-', '_');
-  const std::string abandoned = out + "/.vkdps-staging-" + here + "-" + std::to_string(gone) + "-1";
-  const std::string elsewhere = out + "/.vkdps-staging-otherhost-" + std::to_string(gone) + "-1";
+  // A staging folder whose writer is gone (nobody holds its lock) is removed by the next
+  // set; one whose lock is held, by a live writer in whatever PID namespace, is left.
+  const std::string abandoned = out + "/.vkdps-staging-00000000000000a1";
+  const std::string live = out + "/.vkdps-staging-00000000000000a2";
   fs::create_directories(abandoned);
-  fs::create_directories(elsewhere);
+  fs::create_directories(live);
+  write_file_atomically(abandoned + "/.lock", {});
+  const pid_t writer = hold_lock_until_killed(live + "/.lock");
   write_set(5, true);
   EXPECT_FALSE(fs::exists(abandoned));
-  EXPECT_TRUE(fs::exists(elsewhere));
-  fs::remove_all(elsewhere);
+  EXPECT_TRUE(fs::exists(live));
+  ::kill(writer, SIGKILL);
+  ::waitpid(writer, nullptr, 0);
+  write_set(5, true);
+  EXPECT_FALSE(fs::exists(live)) << "its writer is gone";
   // A folder where the set has a file is refused, and nothing moves.
   fs::remove(out + "/fused.ply");
   fs::create_directories(out + "/fused.ply");

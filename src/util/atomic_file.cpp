@@ -1,16 +1,18 @@
 #include "util/atomic_file.hpp"
 
-#include <algorithm>
-#include <cerrno>
-#include <cstring>
-#include <filesystem>
-#include <fstream>
-#include <random>
-#include <csignal>
-#include <cstdlib>
-#include <string_view>
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <random>
+#include <string_view>
+#include <utility>
 
 #include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
@@ -53,23 +55,82 @@ void check_output_directory(const std::string& path) {
   }
 }
 
+namespace {
+
+// An open file with an exclusive flock on it, released (with the descriptor) on destruction.
+// flock works across PID namespaces and, on NFS, across machines, which PIDs do not.
+class LockedFile {
+ public:
+  LockedFile() = default;
+  LockedFile(const LockedFile&) = delete;
+  LockedFile& operator=(const LockedFile&) = delete;
+  LockedFile(LockedFile&& other) noexcept : fd_(std::exchange(other.fd_, -1)) {}
+  ~LockedFile() {
+    if (fd_ >= 0) ::close(fd_);
+  }
+  int fd() const { return fd_; }
+
+  // Opens (creating) `path` and takes its lock, waiting for it when `wait`. The lock held
+  // is `path`'s own only while `path` still names the file that was opened: a writer
+  // that renamed it away between our open and our lock leaves us an inode under another
+  // name, so we open again. Returns an empty LockedFile when not waiting and another
+  // holds it; throws Error(Io) naming `what`.
+  static LockedFile acquire(const std::string& path, bool wait, const std::string& what) {
+    for (;;) {
+      LockedFile file;
+      file.fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+      if (file.fd_ < 0) throw Error(ErrorCode::Io, what + ": cannot create " + path + ": " + std::strerror(errno));
+      while (::flock(file.fd_, LOCK_EX | (wait ? 0 : LOCK_NB)) != 0) {
+        if (errno == EINTR) continue;
+        if (errno == EWOULDBLOCK) return {};
+        throw Error(ErrorCode::Io, what + ": cannot lock " + path + ": " + std::strerror(errno));
+      }
+      struct stat opened {
+      }, named{};
+      if (::fstat(file.fd_, &opened) == 0 && ::stat(path.c_str(), &named) == 0 && opened.st_ino == named.st_ino &&
+          opened.st_dev == named.st_dev)
+        return file;
+    }
+  }
+
+ private:
+  int fd_ = -1;
+};
+
+// The temporary of `path`, beside it: one name per target, so that a rerun takes over
+// (truncates, then renames) what a killed run left; its lock keeps two writers of one
+// path from writing it at once.
+std::string temporary_of(const std::string& path) {
+  const std::filesystem::path target(path);
+  std::string name = ".";
+  name.append(target.filename().string()).append(".vkdps-tmp");
+  return (target.parent_path() / name).string();
+}
+
+void write_all(int fd, const std::vector<uint8_t>& bytes, const std::string& path, const std::string& temp) {
+  if (::ftruncate(fd, 0) != 0)
+    throw Error(ErrorCode::Io, path + ": writing " + temp + " failed: " + std::strerror(errno));
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) throw Error(ErrorCode::Io, path + ": writing " + temp + " failed: " + std::strerror(errno));
+    done += static_cast<size_t>(n);
+  }
+}
+
+}  // namespace
+
 void write_file_atomically(const std::string& path, const std::vector<uint8_t>& bytes) {
   check_output_file(path);
-  // A random suffix keeps concurrent writers of the same path apart.
-  const std::string temp = path + ".tmp-" + std::to_string(std::random_device{}());
+  const std::string temp = temporary_of(path);
+  const LockedFile file = LockedFile::acquire(temp, true, path);
   std::error_code ignored;
-  {
-    std::ofstream out(temp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      throw Error(ErrorCode::Io, path + ": cannot create " + temp + ": " + std::strerror(errno));
-    }
-    out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      const std::string reason = std::strerror(errno);
-      std::filesystem::remove(temp, ignored);
-      throw Error(ErrorCode::Io, path + ": writing " + temp + " failed: " + reason);
-    }
+  try {
+    write_all(file.fd(), bytes, path, temp);
+  } catch (const Error&) {
+    std::filesystem::remove(temp, ignored);
+    throw;
   }
   std::error_code error;
   std::filesystem::rename(temp, path, error);
@@ -82,45 +143,62 @@ void write_file_atomically(const std::string& path, const std::vector<uint8_t>& 
 namespace {
 
 constexpr std::string_view kStagingPrefix = ".vkdps-staging-";
+constexpr std::string_view kStagingMadePrefix = ".vkdps-staging-new-";
+// Inside a staging folder: the file its writer holds locked while it lives.
+constexpr std::string_view kStagingLock = ".lock";
 
-std::string host_name() {
-  char name[256] = {};
-  if (::gethostname(name, sizeof name - 1) != 0) return "host";
-  std::string text = name;
-  std::replace(text.begin(), text.end(), '-', '_');  // '-' separates the fields of the folder's name
+std::string random_hex() {
+  std::random_device random;
+  const uint64_t value = (static_cast<uint64_t>(random()) << 32) ^ random();
+  char text[17];
+  std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(value));
   return text;
 }
 
-// Staging folders of this host whose process is gone (a kill -9 before
-// commit): "<prefix><host>-<pid>-<random>". Another host's (an output folder
-// on a shared file system) are left alone: their processes cannot be asked.
-void remove_abandoned_staging(const std::filesystem::path& folder, const std::string& host) {
+// Staging folders whose writer is gone (a kill -9 before commit), found by taking their
+// lock: one held is a live writer's, in whatever process, PID namespace or (on a shared
+// file system) machine. A folder without its lock file is being created, or is not ours.
+void remove_abandoned_staging(const std::filesystem::path& folder) {
   std::error_code error;
   for (const auto& entry : std::filesystem::directory_iterator(folder, error)) {
     const std::string name = entry.path().filename().string();
-    const std::string mine = std::string(kStagingPrefix) + host + "-";
-    if (name.rfind(mine, 0) != 0) continue;
-    const long pid = std::strtol(name.c_str() + mine.size(), nullptr, 10);
-    if (pid > 0 && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) {
+    if (name.rfind(kStagingPrefix, 0) != 0 || name.rfind(kStagingMadePrefix, 0) == 0) continue;
+    const std::string lock = (entry.path() / kStagingLock).string();
+    if (::access(lock.c_str(), F_OK) != 0) continue;
+    try {
+      const LockedFile held = LockedFile::acquire(lock, false, entry.path().string());
       std::error_code ignored;
-      std::filesystem::remove_all(entry.path(), ignored);
+      if (held.fd() >= 0) std::filesystem::remove_all(entry.path(), ignored);
+    } catch (const Error&) {
+      // A lock this file system cannot take: the folder is left, as its writer cannot be asked.
     }
   }
 }
 
 }  // namespace
 
+struct StagedOutputs::Lock {
+  LockedFile file;
+};
+
 StagedOutputs::StagedOutputs(const std::string& folder) : folder_(folder) {
+  namespace fs = std::filesystem;
   std::error_code error;
-  std::filesystem::create_directories(folder, error);
+  fs::create_directories(folder, error);
   if (error) throw Error(ErrorCode::Io, folder + ": cannot create the folder: " + error.message());
-  const std::string host = host_name();
-  remove_abandoned_staging(folder, host);
-  staging_ = (std::filesystem::path(folder) / (std::string(kStagingPrefix) + host + "-" + std::to_string(::getpid()) +
-                                               "-" + std::to_string(std::random_device{}())))
-                 .string();
-  std::filesystem::create_directory(staging_, error);
-  if (error) throw Error(ErrorCode::Io, staging_ + ": cannot create the staging folder: " + error.message());
+  remove_abandoned_staging(folder);
+  // Made under another prefix and renamed once locked, so that no other writer sees it unlocked.
+  const std::string name = random_hex();
+  const std::string made = (fs::path(folder) / (std::string(kStagingMadePrefix) + name)).string();
+  fs::create_directory(made, error);
+  if (error) throw Error(ErrorCode::Io, made + ": cannot create the staging folder: " + error.message());
+  lock_ = std::make_unique<Lock>(Lock{LockedFile::acquire((fs::path(made) / kStagingLock).string(), true, made)});
+  staging_ = (fs::path(folder) / (std::string(kStagingPrefix) + name)).string();
+  fs::rename(made, staging_, error);
+  if (error) {
+    fs::remove_all(made, error);
+    throw Error(ErrorCode::Io, staging_ + ": cannot create the staging folder: " + error.message());
+  }
 }
 
 StagedOutputs::~StagedOutputs() {
@@ -132,7 +210,8 @@ void StagedOutputs::commit() {
   namespace fs = std::filesystem;
   std::vector<fs::path> entries;
   std::error_code error;
-  for (const auto& entry : fs::directory_iterator(staging_, error)) entries.push_back(entry.path());
+  for (const auto& entry : fs::directory_iterator(staging_, error))
+    if (entry.path().filename() != kStagingLock) entries.push_back(entry.path());
   if (error) throw Error(ErrorCode::Io, staging_ + ": cannot list the staging folder: " + error.message());
   std::sort(entries.begin(), entries.end());
   for (const auto& entry : entries) {

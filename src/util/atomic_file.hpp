@@ -3,14 +3,17 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace vkdps {
 
-// Writes `bytes` to a temporary file in the directory of `path`, then renames
-// it over `path` (rename is atomic within one file system, which is why the
-// temporary lives next to the target). The temporary is removed on failure.
+// Writes `bytes` to a temporary file in the directory of `path` (".NAME.vkdps-tmp",
+// locked while written), then renames it over `path` (rename is atomic within one file
+// system, which is why the temporary lives next to the target). The temporary is removed
+// on failure, and one that a killed run left is taken over by the next write of `path`;
+// two writers of one path take turns.
 // No fsync: this guards against interrupted runs, not against power loss.
 // Throws vkdps::Error(Io, "<path>: ...") when anything fails, and check_output_file's
 // error when `path` is something other than a regular file.
@@ -29,9 +32,11 @@ void check_output_file(const std::string& path);
 // old set is renamed aside, the new one renamed in, the old one removed). Until then nothing in `folder` has
 // changed, and a set never committed (an exception, a full disk) is removed
 // by the destructor. A kill -9 before commit() leaves the old set and the
-// staging folder (".vkdps-staging-HOST-PID-N"), which the next StagedOutputs
-// on the same host removes once that process is gone; only a kill during the
-// renames themselves (microseconds) can leave a mix of old and new files.
+// staging folder (".vkdps-staging-RANDOM", whose ".lock" its writer holds with
+// flock while it lives), which the next StagedOutputs in `folder` removes once
+// nobody holds that lock: a live writer's is kept whatever its process, PID
+// namespace or machine. Only a kill during the renames themselves
+// (microseconds) can leave a mix of old and new files.
 class StagedOutputs {
  public:
   // Creates `folder` if needed and the staging folder in it. Throws Error(Io).
@@ -48,7 +53,9 @@ class StagedOutputs {
   void commit();
 
  private:
+  struct Lock;
   std::string folder_, staging_;
+  std::unique_ptr<Lock> lock_;  // the staging folder's, held until destruction
   bool committed_ = false;
 };
 
