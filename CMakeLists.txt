@@ -52,6 +52,9 @@ target_compile_options(vkdps_shader_header PRIVATE ${VKDPS_WARNINGS})
 vkdps_embed_shaders(vkdps_shaders ${VKDPS_GENERATED} ${VKDPS_SHADERS})
 
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+# libjpeg (Debian: libjpeg-dev, libjpeg-turbo) checks each JPEG before OpenCV decodes it:
+# its warnings about corrupt data refuse the image (src/io/image.cpp).
+find_package(JPEG REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json REQUIRED)
 # PyTorch's zip checkpoints are read with libzip (Debian: libzip-dev). Through
@@ -214,12 +217,12 @@ vkdps_layer(vkdps_io_files OBJECT SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkd
   src/io/depth_io.cpp
   src/io/npy.cpp
 )
-target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS})
+target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG)
 add_library(vkdps_io_shared SHARED $<TARGET_OBJECTS:vkdps_io_files>)
 target_include_directories(vkdps_io_shared PUBLIC $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 # OpenCV decodes and encodes the images: a private dependency of the shared
 # library, so a consumer of vkdps::io needs no OpenCV package.
-target_link_libraries(vkdps_io_shared PUBLIC vkdps_shared PRIVATE ${OpenCV_LIBS})
+target_link_libraries(vkdps_io_shared PUBLIC vkdps_shared PRIVATE ${OpenCV_LIBS} JPEG::JPEG)
 set_target_properties(vkdps_io_shared PROPERTIES OUTPUT_NAME vkdps_io VERSION ${PROJECT_VERSION}
                                                  SOVERSION ${PROJECT_VERSION_MAJOR} EXPORT_NAME io)
 if(NOT VKDPS_SANITIZE)
@@ -229,7 +232,7 @@ endif()
 # The layers above the library link it (static), each what it includes.
 vkdps_layer(vkdps_io STATIC SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp io SOURCES
   $<TARGET_OBJECTS:vkdps_io_files> src/io/metrics.cpp)
-target_link_libraries(vkdps_io PUBLIC vkdps_core PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_link_libraries(vkdps_io PUBLIC vkdps_core PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG nlohmann_json::nlohmann_json)
 vkdps_layer(vkdps_recon STATIC SEES ${VKDPS_LIBRARY_FOLDERS} io recon HEADERS ${VKDPS_BASE_HEADERS} vkdps.hpp io
   SOURCES
   src/recon/pairs.cpp

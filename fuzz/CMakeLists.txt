@@ -17,6 +17,7 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(JPEG REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
@@ -55,7 +56,7 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/recon/view_selection.cpp
 )
 target_include_directories(vkdps_fuzz_readers PUBLIC ${VKDPS_ROOT}/include ${VKDPS_ROOT}/src)
-target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::LIBZIP)
+target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG PkgConfig::LIBZIP)
 
 # One executable per fuzz_*.cpp; scripts/fuzz.sh finds them the same way.
 file(GLOB VKDPS_FUZZ_TARGETS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_*.cpp)

@@ -732,6 +732,14 @@ TEST(Image, RejectsATruncatedJpeg) {
               std::vector<uint8_t>(commented.begin(), commented.begin() + commented.size() / 2));
   EXPECT_VKDPS_ERROR(read_image(dir.file("commented_half.jpg")), ErrorCode::InvalidInput, "truncated JPEG");
 
+  // Cut in half and given a new end-of-image marker: libjpeg only warns, and OpenCV would
+  // decode the missing half grey.
+  std::vector<uint8_t> patched(jpg.begin(), jpg.begin() + jpg.size() / 2);
+  patched.insert(patched.end(), {0xFF, 0xD9});
+  write_bytes(dir.path() / "patched.jpg", patched);
+  EXPECT_VKDPS_ERROR(read_image(dir.file("patched.jpg")), ErrorCode::InvalidInput, "patched.jpg",
+                     "corrupt JPEG, refused (libjpeg: Corrupt JPEG data: premature end of data segment)");
+
   // Bytes after the end-of-image marker (some cameras append data) are fine.
   std::vector<uint8_t> trailing = jpg;
   trailing.insert(trailing.end(), 100, 0x00);
@@ -753,7 +761,7 @@ TEST(Image, SurvivesAHostileJpegHuffmanTable) {
   hostile.insert(hostile.end(), jpg.begin() + 2, jpg.end());
   write_bytes(dir.path() / "hostile.jpg", hostile);
   EXPECT_VKDPS_ERROR(read_image(dir.file("hostile.jpg")), ErrorCode::InvalidInput, "hostile.jpg",
-                     "cannot decode the JPEG");
+                     "corrupt JPEG, refused (libjpeg: Bogus Huffman table definition)");
   // Depth readers name what is wrong with an image that is no depth PNG.
   write_bytes(dir.path() / "photo.png", jpg);
   EXPECT_VKDPS_ERROR(read_depth(dir.file("photo.png")), ErrorCode::InvalidInput, "is a JPEG image");

@@ -1,6 +1,10 @@
 #include "vkdps/io/image.hpp"
 
+#include <jpeglib.h>
+
+#include <csetjmp>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -119,6 +123,57 @@ void require_jpeg_end(const std::vector<uint8_t>& bytes, const Header& header, c
   fail(path, "truncated JPEG: the file ends before its end-of-image marker");
 }
 
+// libjpeg reports corrupt entropy-coded data (a file cut short and given a new end
+// marker, bytes overwritten) only as warnings, and OpenCV decodes through them with the
+// rest of the image grey. So the file is first decoded by libjpeg with every warning an
+// error, at 1/8 scale: the entropy decoding, where the damage shows, is the whole of it.
+struct StrictJpegErrors {
+  jpeg_error_mgr manager;
+  std::jmp_buf jump;
+  char message[JMSG_LENGTH_MAX];
+};
+
+[[noreturn]] void stop_on_jpeg_error(j_common_ptr info) {
+  auto* errors = reinterpret_cast<StrictJpegErrors*>(info->err);
+  (*info->err->format_message)(info, errors->message);
+  std::longjmp(errors->jump, 1);
+}
+
+void stop_on_jpeg_warning(j_common_ptr info, int level) {
+  if (level < 0) stop_on_jpeg_error(info);  // 0 and above are trace messages
+}
+
+// True when libjpeg decodes `bytes` without an error or warning; else its message is in
+// `errors`. No C++ object lives across the setjmp: the row is libjpeg's own memory.
+bool jpeg_decodes_cleanly(const std::vector<uint8_t>& bytes, StrictJpegErrors& errors) {
+  jpeg_decompress_struct info;
+  info.err = jpeg_std_error(&errors.manager);
+  errors.manager.error_exit = stop_on_jpeg_error;
+  errors.manager.emit_message = stop_on_jpeg_warning;
+  if (setjmp(errors.jump) != 0) {
+    jpeg_destroy_decompress(&info);
+    return false;
+  }
+  jpeg_create_decompress(&info);
+  jpeg_mem_src(&info, bytes.data(), static_cast<unsigned long>(bytes.size()));
+  jpeg_read_header(&info, TRUE);
+  info.scale_num = 1;
+  info.scale_denom = 8;
+  jpeg_start_decompress(&info);
+  JSAMPARRAY row = (*info.mem->alloc_sarray)(reinterpret_cast<j_common_ptr>(&info), JPOOL_IMAGE,
+                                             info.output_width * info.output_components, 1);
+  while (info.output_scanline < info.output_height) jpeg_read_scanlines(&info, row, 1);
+  jpeg_finish_decompress(&info);
+  jpeg_destroy_decompress(&info);
+  return true;
+}
+
+void require_clean_jpeg(const std::vector<uint8_t>& bytes, const std::string& path) {
+  StrictJpegErrors errors{};
+  if (!jpeg_decodes_cleanly(bytes, errors))
+    fail(path, std::string("corrupt JPEG, refused (libjpeg: ") + errors.message + ")");
+}
+
 cv::Mat decode(const std::vector<uint8_t>& bytes, const Header& header, int flags, const std::string& path) {
   const cv::Mat image =
       cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<uint8_t*>(bytes.data())), flags);
@@ -141,7 +196,10 @@ ImageSize read_image_size(const std::string& path) {
 RgbImage read_image(const std::string& path) {
   const std::vector<uint8_t> bytes = read_file_bounded(path, kMaxImageFileBytes, "an image file");
   const Header header = checked_header(bytes, path);
-  if (!header.png) require_jpeg_end(bytes, header, path);
+  if (!header.png) {
+    require_jpeg_end(bytes, header, path);
+    require_clean_jpeg(bytes, path);
+  }
   const cv::Mat bgr = decode(bytes, header, cv::IMREAD_COLOR | cv::IMREAD_IGNORE_ORIENTATION, path);
   RgbImage image{bgr.cols, bgr.rows, std::vector<uint8_t>(bgr.total() * 3)};
   cv::Mat rgb(bgr.rows, bgr.cols, CV_8UC3, image.rgb.data());
