@@ -60,7 +60,7 @@ class Progress {
   std::chrono::steady_clock::time_point start_;
 };
 
-// 4185760 -> "4,185,760", as the Python converter printed counts.
+// A count with thousands separators: 4185760 -> "4,185,760".
 std::string with_commas(uint64_t value) {
   const std::string digits = std::to_string(value);
   std::string out;
@@ -107,13 +107,17 @@ int cmd_devices() {
 
 // ---------------------------------------------------------------- tune
 
+struct TuneArgs {
+  std::string device, size;
+};
+
 // Exit 1 when a candidate computed something else than the default kernel: the driver
 // miscompiles it (the cache is written all the same, without it).
-int cmd_tune(const std::string& device, const std::string& size) {
+int cmd_tune(const TuneArgs& a) {
   int width = 320, height = 240;
-  if (!size.empty()) vkdps::io::parse_size_argument(size, &width, &height);
+  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &width, &height);
   vkdps::ContextOptions options;
-  options.device = device;
+  options.device = a.device;
   vkdps::Context context(options);
   std::fprintf(stderr, "vkdps tune: %s (%s), the convs of a %dx%d DPSNet forward\n", context.device().name.c_str(),
                context.device().driver.c_str(), width, height);
@@ -134,37 +138,49 @@ int cmd_tune(const std::string& device, const std::string& size) {
 
 // ---------------------------------------------------------------- convert
 
+struct ConvertArgs {
+  std::string checkpoint, output;
+  bool fp16 = false;
+};
+
 // The checkpoint is read and converted here, in C++: no Python starts and
 // nothing in the file runs (src/weights/checkpoint_conversion.hpp).
-int cmd_convert(const std::string& checkpoint, const std::string& output, bool fp16) {
-  vkdps::check_output_file(output);  // before the work, as well as at the write
-  const std::vector<uint8_t> bytes = vkdps::read_file_bounded(checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
-  const std::vector<vkdps::WeightTensor> tensors = vkdps::net::convert_dpsnet_checkpoint(bytes, fp16, checkpoint);
-  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
-  vkdps::write_file_atomically(output, file);
+int cmd_convert(const ConvertArgs& a) {
+  vkdps::check_output_file(a.output);  // before the work, as well as at the write
+  const std::vector<uint8_t> bytes = vkdps::read_file_bounded(a.checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
+  const std::vector<vkdps::WeightTensor> tensors = vkdps::net::convert_dpsnet_checkpoint(bytes, a.fp16, a.checkpoint);
+  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, a.fp16);
+  vkdps::write_file_atomically(a.output, file);
   size_t parameters = 0;
   for (const auto& tensor : tensors) parameters += tensor.values.size();
-  std::printf("wrote %s: %zu tensors, %s parameters, %s bytes (%s)\n", output.c_str(), tensors.size(),
-              with_commas(parameters).c_str(), with_commas(file.size()).c_str(), fp16 ? "float16" : "float32");
+  std::printf("wrote %s: %zu tensors, %s parameters, %s bytes (%s)\n", a.output.c_str(), tensors.size(),
+              with_commas(parameters).c_str(), with_commas(file.size()).c_str(), a.fp16 ? "float16" : "float32");
   return 0;
 }
 
 // ---------------------------------------------------------------- make-weights
 
-int cmd_make_random_weights(const std::string& output, uint32_t seed, bool fp16) {
-  vkdps::check_output_file(output);
-  const auto tensors = vkdps::net::random_dpsnet_weights(seed).tensors();
-  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, fp16);
-  vkdps::write_file_atomically(output, file);
-  std::printf("wrote %s: random DPSNet weights (seed %u), %s bytes (%s); useless for depth\n", output.c_str(), seed,
-              with_commas(file.size()).c_str(), fp16 ? "float16" : "float32");
+struct MakeWeightsArgs {
+  std::string output;
+  uint32_t seed = 11;
+  bool fp16 = false;
+};
+
+int cmd_make_random_weights(const MakeWeightsArgs& a) {
+  vkdps::check_output_file(a.output);
+  const auto tensors = vkdps::net::random_dpsnet_weights(a.seed).tensors();
+  const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, a.fp16);
+  vkdps::write_file_atomically(a.output, file);
+  std::printf("wrote %s: random DPSNet weights (seed %u), %s bytes (%s); useless for depth\n", a.output.c_str(), a.seed,
+              with_commas(file.size()).c_str(), a.fp16 ? "float16" : "float32");
   return 0;
 }
 
 // ---------------------------------------------------------------- run
 
 struct RunArgs {
-  std::string scene, outdir, weights, method = "dpsnet", ref, size, device;
+  std::string scene, outdir, weights, ref, size, device;
+  vkdps::Method method = vkdps::Method::Dpsnet;
   std::vector<std::string> sources;
   int labels = vkdps::kDefaultLabels;
   float min_depth = vkdps::kDefaultMinDepth;
@@ -173,10 +189,22 @@ struct RunArgs {
   bool quiet = false, also_initial = false;
 };
 
-// Sources a COLMAP model's default reference gets: as many as reconstruct's
-// default --neighbours for the method.
-size_t default_sources(const std::string& method) {
-  return method == "patchmatch" ? vkdps::recon::kPatchMatchNeighbours : vkdps::recon::kDefaultNeighbours;
+// --size: every image is resized to it; 0 x 0 when not given (each image keeps its size).
+struct ResizeTarget {
+  int width = 0, height = 0;
+};
+
+// DPSNet needs weights and the weights-free methods refuse them, before anything is read.
+void check_method_arguments(const RunArgs& a) {
+  const bool weights_free = a.method != vkdps::Method::Dpsnet;
+  if (a.weights.empty() && !weights_free)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                       "give --weights FILE for DPSNet, or --method classic or patchmatch");
+  if (!a.weights.empty() && weights_free)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                       "--weights and --method " + std::string(vkdps::method_name(a.method)) + " exclude each other");
+  if (a.also_initial && weights_free)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--also-initial needs DPSNet (--weights)");
 }
 
 // The nearest-plane parameter of a run and where it came from: --min-depth,
@@ -189,7 +217,7 @@ struct Sweep {
 };
 
 Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference,
-                   const std::vector<size_t>& sources, int width, int height,
+                   const std::vector<size_t>& sources, ResizeTarget target,
                    const std::vector<vkdps::recon::SparsePoint>& points) {
   if (a.min_depth_given) return {a.min_depth, "--min-depth"};
   char origin[240];
@@ -200,7 +228,7 @@ Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t refer
     return {static_cast<float>(vkdps::recon::min_depth_for(*range, a.labels)), origin};
   }
   if (!points.empty() && !sources.empty()) {
-    const auto size = vkdps::recon::view_size(scene.views[reference], width, height);
+    const auto size = vkdps::recon::view_size(scene.views[reference], target.width, target.height);
     if (const auto range = vkdps::recon::neighbour_depth_range(scene, reference, size, sources, points)) {
       std::snprintf(origin, sizeof origin, "%zu sparse points of the sources in %s (2nd-98th percentile %.4g to %.4g)",
                     range->points, name.c_str(), range->near, range->far);
@@ -211,6 +239,188 @@ Sweep choose_sweep(const RunArgs& a, const vkdps::io::Scene& scene, size_t refer
                            ? "the metric default (fewer than " + std::to_string(vkdps::recon::kMinRangePoints) +
                                  " sparse points of the reference and its sources)"
                            : "the metric default"};
+}
+
+// The views a run uses, and how the defaults among them were chosen (for the load line;
+// empty when the views are the given or the first ones).
+struct ViewChoice {
+  vkdps::io::ViewSelection selection;
+  std::string chosen;
+};
+
+// A COLMAP model lists its images in registration order, which says nothing
+// about which view to use: with sparse points, the default reference is the
+// view that sees the most of them (the first by name on a tie).
+ViewChoice choose_reference(const RunArgs& a, const vkdps::io::Scene& scene,
+                            const std::vector<vkdps::recon::SparsePoint>& points) {
+  ViewChoice choice{vkdps::io::select_views(scene, a.ref, a.sources), ""};
+  if (!a.ref.empty() || points.size() < vkdps::recon::kMinRangePoints) return choice;
+  std::vector<size_t> seen(scene.views.size(), 0);
+  for (const auto& point : points)
+    for (size_t view : point.views) ++seen[view];
+  size_t best = 0;
+  for (size_t i = 1; i < scene.views.size(); ++i) {
+    if (seen[i] > seen[best] || (seen[i] == seen[best] && scene.views[i].name < scene.views[best].name)) best = i;
+  }
+  choice.selection = vkdps::io::select_views(scene, scene.views[best].name, a.sources);
+  choice.chosen = " (the view that sees the most sparse points, " + std::to_string(seen[best]) + ")";
+  return choice;
+}
+
+// The reference's best neighbours, chosen as reconstruct chooses them: at most as many as
+// reconstruct's default --neighbours for the method, none when it finds none.
+std::vector<size_t> best_neighbours(const RunArgs& a, const vkdps::io::Scene& scene, size_t reference,
+                                    ResizeTarget target, const std::vector<vkdps::recon::SparsePoint>& points) {
+  const auto sizes = vkdps::recon::view_sizes(scene, target.width, target.height);
+  vkdps::recon::ViewSelectionOptions options;
+  const float min_depth = choose_sweep(a, scene, reference, {}, target, points).min_depth;
+  options.min_depth = a.labels * static_cast<double>(min_depth) / (a.labels - 1);
+  options.max_depth = a.labels * static_cast<double>(min_depth);
+  if (a.method == vkdps::Method::PatchMatch) {
+    options.pose_angle_deg = vkdps::recon::kPatchMatchPoseAngleDeg;
+    options.points_angle_deg = vkdps::recon::kPatchMatchPointsAngleDeg;
+  }
+  const auto pairs = vkdps::recon::select_neighbours(scene, sizes, points, {reference}, options);
+  const size_t most = static_cast<size_t>(vkdps::recon::default_neighbours(a.method));
+  std::vector<size_t> neighbours;
+  for (size_t k = 0; k < pairs.front().neighbours.size() && k < most; ++k)
+    neighbours.push_back(pairs.front().neighbours[k].view);
+  return neighbours;
+}
+
+// The reference and its sources: the given ones, else the defaults. With a chosen reference the
+// sources are its best neighbours, and so they are for PatchMatch, which takes at most
+// kPatchMatchMaxSources of them, rather than every other view.
+ViewChoice choose_views(const RunArgs& a, const vkdps::io::Scene& scene,
+                        const std::vector<vkdps::recon::SparsePoint>& points, ResizeTarget target) {
+  ViewChoice choice = choose_reference(a, scene, points);
+  const bool too_many = a.method == vkdps::Method::PatchMatch &&
+                        choice.selection.sources.size() > static_cast<size_t>(vkdps::recon::kPatchMatchMaxSources);
+  if ((choice.chosen.empty() && !too_many) || !a.sources.empty()) return choice;
+  const std::vector<size_t> neighbours = best_neighbours(a, scene, choice.selection.reference, target, points);
+  if (neighbours.empty()) return choice;
+  choice.selection.sources = neighbours;
+  choice.chosen += neighbours.size() == 1
+                       ? std::string(", its best neighbour as the source")
+                       : ", its " + std::to_string(neighbours.size()) + " best neighbours as sources";
+  return choice;
+}
+
+// The decoded images of a run's views, resized to --size, with their intrinsics scaled to match.
+struct LoadedViews {
+  std::vector<size_t> order;  // indices into the scene's views: the reference, then the sources
+  std::vector<vkdps::io::RgbImage> images;
+  std::vector<std::array<double, 9>> intrinsics;
+};
+
+LoadedViews load_views(const vkdps::io::Scene& scene, const vkdps::io::ViewSelection& selection, ResizeTarget target) {
+  LoadedViews loaded;
+  loaded.order = {selection.reference};
+  loaded.order.insert(loaded.order.end(), selection.sources.begin(), selection.sources.end());
+  for (size_t index : loaded.order) {
+    const auto& view = scene.views[index];
+    auto image = vkdps::io::read_image(view.image_path);
+    vkdps::io::check_image_size(view, image.width, image.height);
+    auto K = view.K;
+    if (target.width > 0 && (image.width != target.width || image.height != target.height)) {
+      K = vkdps::net::scale_intrinsics(K, static_cast<double>(target.width) / image.width,
+                                       static_cast<double>(target.height) / image.height);
+      image = vkdps::io::resize_image(image, target.width, target.height);
+    }
+    loaded.images.push_back(std::move(image));
+    loaded.intrinsics.push_back(K);
+  }
+  return loaded;
+}
+
+// The progress line that names the scene, the views and their size.
+std::string describe_views(const RunArgs& a, const vkdps::io::Scene& scene, const LoadedViews& views,
+                           const std::string& chosen) {
+  std::string source_names;
+  for (size_t i = 1; i < views.order.size(); ++i)
+    source_names += (i > 1 ? ", " : "") + scene.views[views.order[i]].name;
+  return scene.format + " scene " + a.scene + ", reference " + scene.views[views.order[0]].name + chosen +
+         ", sources " + source_names + ", " + std::to_string(views.images[0].width) + "x" +
+         std::to_string(views.images[0].height);
+}
+
+// The request borrows the loaded images' pixels: `views` outlives it.
+vkdps::DepthRequest make_request(const RunArgs& a, float min_depth, const vkdps::io::Scene& scene,
+                                 const LoadedViews& views) {
+  vkdps::DepthRequest request;
+  request.labels = a.labels;
+  request.min_depth = min_depth;
+  request.initial_depth = a.also_initial;
+  for (size_t i = 0; i < views.order.size(); ++i) {
+    const auto& image = views.images[i];
+    vkdps::View view{{image.width, image.height, image.rgb.data()},
+                     {views.intrinsics[i], scene.views[views.order[i]].pose}};
+    if (i == 0)
+      request.reference = view;
+    else
+      request.sources.push_back(view);
+  }
+  return request;
+}
+
+// None for the weights-free methods.
+std::shared_ptr<const vkdps::Weights> load_weights(const std::string& path, const Progress& progress) {
+  if (path.empty()) return nullptr;
+  auto weights = vkdps::Weights::load(path);
+  progress.line("weights", path);
+  return weights;
+}
+
+// Created before the work, so a folder that cannot be made fails before it, not after it.
+void create_output_folder(const std::string& dir) {
+  std::error_code mkdir_error;
+  fs::create_directories(dir, mkdir_error);
+  if (mkdir_error) {
+    throw vkdps::Error(vkdps::ErrorCode::Io, dir + ": cannot create the output folder: " + mkdir_error.message());
+  }
+}
+
+std::shared_ptr<vkdps::Context> open_context(const RunArgs& a, const Progress& progress) {
+  vkdps::ContextOptions options;
+  options.device = a.device;
+  options.method = a.method;
+  auto context = std::make_shared<vkdps::Context>(options);
+  progress.line("device", context->device().name + " (" + context->device().driver + ")");
+  return context;
+}
+
+// The progress line with the depth range searched: PatchMatch's is continuous, the plane
+// sweeps' is `labels` planes and infinity.
+std::string describe_sweep(const RunArgs& a, const vkdps::io::Scene& scene, const Sweep& sweep) {
+  const float min_depth = sweep.min_depth;
+  char planes[200];
+  if (a.method == vkdps::Method::PatchMatch)
+    std::snprintf(planes, sizeof(planes), "depth range %.4g to %.4g%s (continuous), from %s",
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
+                  sweep.origin.c_str());
+  else
+    std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
+                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
+                  sweep.origin.c_str());
+  return planes;
+}
+
+// The forward, with its progress, the warnings about its depth, and its stages' device time.
+vkdps::DepthResult run_forward(vkdps::DepthEstimator& estimator, const vkdps::DepthRequest& request,
+                               const Progress& progress) {
+  auto result = estimator.run(request, [&](const std::string& stage, double fraction) {
+    progress.line(stage, std::to_string(static_cast<int>(std::lround(100 * fraction))) + "% of the forward done");
+  });
+  for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, request.labels, request.min_depth))
+    std::fprintf(stderr, "vkdps: warning: %s\n", warning.c_str());
+  // The forward is one submission, so its stages are reported with their
+  // device time once it has completed.
+  for (const auto& [stage, seconds] : result.stage_seconds) {
+    char detail[64];
+    std::snprintf(detail, sizeof(detail), "%.2f s on the device", seconds);
+    progress.line(stage, detail);
+  }
+  return result;
 }
 
 vkdps::DepthMap to_output(vkdps::DepthMap out, float far_limit) {
@@ -232,210 +442,148 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
   progress.line("write", prefix + ".{npy,pfm,png}, " + prefix + "_color.png, " + fs::path(ply).filename().string());
 }
 
-int cmd_run(const RunArgs& a) {
-  Progress progress(a.quiet);
-  vkdps::check_output_directory(a.outdir);  // before the work
-  const bool weights_free = a.method == "classic" || a.method == "patchmatch";
-  if (a.weights.empty() && !weights_free)
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
-                       "give --weights FILE for DPSNet, or --method classic or patchmatch");
-  if (!a.weights.empty() && weights_free)
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--weights and --method " + a.method + " exclude each other");
-  if (a.also_initial && weights_free)
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--also-initial needs DPSNet (--weights)");
-  int target_w = 0, target_h = 0;
-  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target_w, &target_h);
-
-  auto scene = vkdps::io::load_scene(a.scene);
-  if (a.scale > 0) vkdps::io::rescale(scene, a.scale);
-  const auto points = vkdps::recon::read_sparse_points(scene);
-  auto selection = vkdps::io::select_views(scene, a.ref, a.sources);
-  // A COLMAP model lists its images in registration order, which says nothing
-  // about which view to use: with sparse points, the default reference is the
-  // view that sees the most of them (the first by name on a tie), and the
-  // default sources its best neighbours, chosen as reconstruct chooses them.
-  std::string chosen;
-  if (a.ref.empty() && points.size() >= vkdps::recon::kMinRangePoints) {
-    std::vector<size_t> seen(scene.views.size(), 0);
-    for (const auto& point : points)
-      for (size_t view : point.views) ++seen[view];
-    size_t best = 0;
-    for (size_t i = 1; i < scene.views.size(); ++i) {
-      if (seen[i] > seen[best] || (seen[i] == seen[best] && scene.views[i].name < scene.views[best].name)) best = i;
-    }
-    selection = vkdps::io::select_views(scene, scene.views[best].name, a.sources);
-    chosen = " (the view that sees the most sparse points, " + std::to_string(seen[best]) + ")";
-  }
-  // PatchMatch takes at most 8 sources: without --src, the best neighbours of
-  // the reference rather than every other view.
-  const bool too_many =
-      a.method == "patchmatch" && selection.sources.size() > static_cast<size_t>(vkdps::recon::kPatchMatchMaxSources);
-  if ((!chosen.empty() || too_many) && a.sources.empty()) {
-    const auto sizes = vkdps::recon::view_sizes(scene, target_w, target_h);
-    vkdps::recon::ViewSelectionOptions options;
-    const float min_depth = choose_sweep(a, scene, selection.reference, {}, target_w, target_h, points).min_depth;
-    options.min_depth = a.labels * static_cast<double>(min_depth) / (a.labels - 1);
-    options.max_depth = a.labels * static_cast<double>(min_depth);
-    if (a.method == "patchmatch") {
-      options.pose_angle_deg = vkdps::recon::kPatchMatchPoseAngleDeg;
-      options.points_angle_deg = vkdps::recon::kPatchMatchPointsAngleDeg;
-    }
-    const auto pairs = vkdps::recon::select_neighbours(scene, sizes, points, {selection.reference}, options);
-    if (pairs.front().neighbours.size() >= 1) {
-      selection.sources.clear();
-      for (size_t k = 0; k < pairs.front().neighbours.size() && k < default_sources(a.method); ++k)
-        selection.sources.push_back(pairs.front().neighbours[k].view);
-      chosen += selection.sources.size() == 1
-                    ? std::string(", its best neighbour as the source")
-                    : ", its " + std::to_string(selection.sources.size()) + " best neighbours as sources";
-    }
-  }
-  const Sweep sweep = choose_sweep(a, scene, selection.reference, selection.sources, target_w, target_h, points);
-  std::vector<size_t> order = {selection.reference};
-  order.insert(order.end(), selection.sources.begin(), selection.sources.end());
-  std::vector<vkdps::io::RgbImage> images;
-  std::vector<std::array<double, 9>> intrinsics;
-  for (size_t index : order) {
-    const auto& view = scene.views[index];
-    auto image = vkdps::io::read_image(view.image_path);
-    vkdps::io::check_image_size(view, image.width, image.height);
-    auto K = view.K;
-    if (target_w > 0 && (image.width != target_w || image.height != target_h)) {
-      K = vkdps::net::scale_intrinsics(K, static_cast<double>(target_w) / image.width,
-                                       static_cast<double>(target_h) / image.height);
-      image = vkdps::io::resize_image(image, target_w, target_h);
-    }
-    images.push_back(std::move(image));
-    intrinsics.push_back(K);
-  }
-  const int width = images[0].width, height = images[0].height;
-  std::string source_names;
-  for (size_t i = 1; i < order.size(); ++i) source_names += (i > 1 ? ", " : "") + scene.views[order[i]].name;
-  progress.line("load", scene.format + " scene " + a.scene + ", reference " + scene.views[order[0]].name + chosen +
-                            ", sources " + source_names + ", " + std::to_string(width) + "x" + std::to_string(height));
-
-  const float min_depth = sweep.min_depth;
-  vkdps::DepthRequest request;
-  request.labels = a.labels;
-  request.min_depth = min_depth;
-  request.initial_depth = a.also_initial;
-  for (size_t i = 0; i < order.size(); ++i) {
-    vkdps::View view{{images[i].width, images[i].height, images[i].rgb.data()},
-                     {intrinsics[i], scene.views[order[i]].pose}};
-    if (i == 0)
-      request.reference = view;
-    else
-      request.sources.push_back(view);
-  }
-
-  // Weights are checked before the device is opened, so a bad file fails fast.
-  std::shared_ptr<const vkdps::Weights> weights;
-  if (!a.weights.empty()) {
-    weights = vkdps::Weights::load(a.weights);
-    progress.line("weights", a.weights);
-  }
-  // Created now, so a folder that cannot be made fails before the work, not after it.
-  std::error_code mkdir_error;
-  fs::create_directories(a.outdir, mkdir_error);
-  if (mkdir_error) {
-    throw vkdps::Error(vkdps::ErrorCode::Io, a.outdir + ": cannot create the output folder: " + mkdir_error.message());
-  }
-  vkdps::ContextOptions context_options;
-  context_options.device = a.device;
-  context_options.method = vkdps::parse_method(a.method);
-  auto context = std::make_shared<vkdps::Context>(context_options);
-  progress.line("device", context->device().name + " (" + context->device().driver + ")");
+// The whole set is written first, then moved in: a failure (a full disk)
+// leaves the folder's previous outputs as they were.
+void write_run_outputs(const RunArgs& a, float min_depth, const vkdps::io::Scene& scene, const LoadedViews& views,
+                       const vkdps::DepthResult& result, const Progress& progress) {
   // A COLMAP model's units are its own: metres only if its poses are.
   const std::string unit = vkdps::io::depth_unit(scene);
-  char planes[200];
-  if (a.method == "patchmatch")
-    std::snprintf(planes, sizeof(planes), "depth range %.4g to %.4g%s (continuous), from %s",
-                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
-                  sweep.origin.c_str());
-  else
-    std::snprintf(planes, sizeof(planes), "%d labels, depth planes %.4g to %.4g%s plus infinity, from %s", a.labels,
-                  a.labels * min_depth / (a.labels - 1), a.labels * min_depth, scene.metric() ? " m" : " (model units)",
-                  sweep.origin.c_str());
-  progress.line("sweep", planes);
-
-  auto estimator = weights                    ? vkdps::DepthEstimator(context, weights)
-                   : a.method == "patchmatch" ? vkdps::DepthEstimator::patchmatch(context)
-                                              : vkdps::DepthEstimator::classic(context);
-  const double before_run = progress.elapsed();
-  auto result = estimator.run(request, [&](const std::string& stage, double fraction) {
-    progress.line(stage, std::to_string(static_cast<int>(std::lround(100 * fraction))) + "% of the forward done");
-  });
-  for (const std::string& warning : vkdps::io::check_sweep_depth(result.depth, a.labels, min_depth))
-    std::fprintf(stderr, "vkdps: warning: %s\n", warning.c_str());
-  // The forward is one submission, so its stages are reported with their
-  // device time once it has completed.
-  for (const auto& [stage, seconds] : result.stage_seconds) {
-    char detail[64];
-    std::snprintf(detail, sizeof(detail), "%.2f s on the device", seconds);
-    progress.line(stage, detail);
-  }
-
-  // The whole set is written first, then moved in: a failure (a full disk)
-  // leaves the folder's previous outputs as they were.
   vkdps::StagedOutputs outputs(a.outdir);
   const std::string& staging = outputs.staging();
   const float far_limit = a.labels * min_depth;
-  const auto& ref_view = scene.views[order[0]];
+  const auto& ref_view = scene.views[views.order[0]];
   vkdps::DepthMap depth = result.depth;
   vkdps::DepthMap confidence = result.confidence;
   vkdps::DepthMap normals = result.normals;
   vkdps::io::mask_invalid_depth(depth, &confidence, far_limit, normals.values.empty() ? nullptr : &normals);
-  write_outputs(staging, "depth", depth, ref_view, intrinsics[0], images[0], unit, progress);
+  write_outputs(staging, "depth", depth, ref_view, views.intrinsics[0], views.images[0], unit, progress);
   const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
   progress.line("write", "confidence.{npy,png}");
   if (!normals.values.empty()) {
+    const int width = views.images[0].width, height = views.images[0].height;
     vkdps::write_npy_f32((fs::path(staging) / "normal.npy").string(),
                          {3, static_cast<size_t>(height), static_cast<size_t>(width)}, normals.values.data());
     progress.line("write", "normal.npy (3 x height x width, camera frame)");
   }
   if (a.also_initial)
-    write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, intrinsics[0],
-                  images[0], unit, progress);
+    write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, views.intrinsics[0],
+                  views.images[0], unit, progress);
   outputs.commit();
   progress.line("write", "the set moved into " + a.outdir);
+}
+
+// The run's summary line; exit 1 when the validation layer reported anything.
+int report_run(const vkdps::DepthEstimator& estimator, const vkdps::Context& context,
+               const vkdps::DepthRequest& request, const vkdps::DepthResult& result, const Progress& progress,
+               double before_run) {
   std::fprintf(stderr,
                "vkdps: %s on %s, %dx%d, %d labels, %zu source view(s): %.2f s (depth %.2f s), peak device memory "
                "%s%s\n",
-               estimator.method(), context->device().name.c_str(), width, height, a.labels, request.sources.size(),
-               progress.elapsed(), progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str(),
-               context->validation_enabled() ? ", Khronos validation layer on" : "");
-  if (size_t messages = context->validation_message_count()) {
+               estimator.method(), context.device().name.c_str(), request.reference.image.width,
+               request.reference.image.height, request.labels, request.sources.size(), progress.elapsed(),
+               progress.elapsed() - before_run, mib(result.peak_device_bytes).c_str(),
+               context.validation_enabled() ? ", Khronos validation layer on" : "");
+  if (size_t messages = context.validation_message_count()) {
     std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
     return 1;
   }
   return 0;
 }
 
-// ---------------------------------------------------------------- eval
+int cmd_run(const RunArgs& a) {
+  Progress progress(a.quiet);
+  vkdps::check_output_directory(a.outdir);  // before the work
+  check_method_arguments(a);
+  ResizeTarget target;
+  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target.width, &target.height);
 
-int cmd_eval(const std::string& pred_path, const std::string& gt_path, double min_depth, double max_depth,
-             const std::string& align, bool json) {
-  if (!(min_depth < max_depth)) {
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--min-depth " + CLI::detail::to_string(min_depth) +
-                                                              " must be less than --max-depth " +
-                                                              CLI::detail::to_string(max_depth));
-  }
-  auto pred = vkdps::io::read_depth(pred_path);
-  auto gt = vkdps::io::read_depth(gt_path);
-  double scale = 1;
-  if (align == "median") {
-    // A depth in a model's units, compared with metric ground truth.
-    scale = vkdps::io::median_ratio(pred, gt, min_depth, max_depth);
-    for (float& value : pred.values) value = static_cast<float>(value * scale);
-  }
-  auto metrics = vkdps::io::evaluate_depth(pred, gt, min_depth, max_depth);
-  metrics.scale = scale;
-  // No std::endl: the result stays in the buffer until finish_stdout writes and checks it.
-  std::cout << (json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << '\n';
+  auto scene = vkdps::io::load_scene(a.scene);
+  if (a.scale > 0) vkdps::io::rescale(scene, a.scale);
+  const auto points = vkdps::recon::read_sparse_points(scene);
+  const ViewChoice choice = choose_views(a, scene, points, target);
+  const Sweep sweep = choose_sweep(a, scene, choice.selection.reference, choice.selection.sources, target, points);
+  const LoadedViews views = load_views(scene, choice.selection, target);
+  progress.line("load", describe_views(a, scene, views, choice.chosen));
+  const vkdps::DepthRequest request = make_request(a, sweep.min_depth, scene, views);
+
+  // Weights are checked before the device is opened, so a bad file fails fast.
+  const auto weights = load_weights(a.weights, progress);
+  create_output_folder(a.outdir);
+  const auto context = open_context(a, progress);
+  progress.line("sweep", describe_sweep(a, scene, sweep));
+  auto estimator = vkdps::DepthEstimator::create(context, a.method, weights);
+  const double before_run = progress.elapsed();
+  const vkdps::DepthResult result = run_forward(estimator, request, progress);
+  write_run_outputs(a, sweep.min_depth, scene, views, result, progress);
+  return report_run(estimator, *context, request, result, progress, before_run);
+}
+
+// ---------------------------------------------------------------- reconstruct, fuse, eval-scene
+
+int cmd_reconstruct(const vkdps::recon::ReconstructOptions& options) {
+  vkdps::check_output_directory(options.out);  // before the work
+  return vkdps::recon::reconstruct(options);
+}
+
+struct FuseArgs {
+  std::string dir;
+  vkdps::recon::FusionOptions options;
+  bool quiet = false;
+};
+
+int cmd_fuse(const FuseArgs& a) {
+  const size_t points = vkdps::recon::fuse_output(a.dir, a.options, a.quiet);
+  std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
   return 0;
 }
+
+struct EvalSceneArgs {
+  std::string out, scene;
+  vkdps::recon::SceneEvalOptions options;
+  bool json = false;
+};
+
+int cmd_eval_scene(const EvalSceneArgs& a) {
+  const auto result = vkdps::recon::evaluate_scene(a.out, a.scene, a.options);
+  std::cout << (a.json ? vkdps::recon::scene_eval_json(result, a.options)
+                       : vkdps::recon::scene_eval_table(result, a.options))
+            << '\n';
+  return 0;
+}
+
+// ---------------------------------------------------------------- eval
+
+struct EvalArgs {
+  std::string pred, gt;
+  double min_depth = 0.5, max_depth = 10.0;
+  std::string align = "none";
+  bool json = false;
+};
+
+int cmd_eval(const EvalArgs& a) {
+  if (!(a.min_depth < a.max_depth)) {
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--min-depth " + CLI::detail::to_string(a.min_depth) +
+                                                              " must be less than --max-depth " +
+                                                              CLI::detail::to_string(a.max_depth));
+  }
+  auto pred = vkdps::io::read_depth(a.pred);
+  auto gt = vkdps::io::read_depth(a.gt);
+  double scale = 1;
+  if (a.align == "median") {
+    // A depth in a model's units, compared with metric ground truth.
+    scale = vkdps::io::median_ratio(pred, gt, a.min_depth, a.max_depth);
+    for (float& value : pred.values) value = static_cast<float>(value * scale);
+  }
+  auto metrics = vkdps::io::evaluate_depth(pred, gt, a.min_depth, a.max_depth);
+  metrics.scale = scale;
+  // No std::endl: the result stays in the buffer until finish_stdout writes and checks it.
+  std::cout << (a.json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << '\n';
+  return 0;
+}
+
+// ---------------------------------------------------------------- options
 
 // A number within [lowest, highest], or (lowest, highest] when `open_below`.
 // CLI11's own checks let NaN through: every comparison with it is false.
@@ -484,65 +632,99 @@ void parse_shard(const std::string& text, int* index, int* count) {
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--shard " + text + ": expected I/N with 1 <= I <= N");
 }
 
-}  // namespace
+// run's options as parsed: the method is checked by name here and becomes a vkdps::Method
+// in run_args().
+struct RunCommand {
+  RunArgs args;
+  std::string method = "dpsnet";
+  CLI::Option* min_depth = nullptr;
+};
 
-int main(int argc, char** argv) {
-  CLI::App app{"vkdps: DPSNet multi-view stereo on any Vulkan device"};
-  app.require_subcommand(1);
+RunArgs run_args(const RunCommand& command) {
+  RunArgs a = command.args;
+  a.method = vkdps::parse_method(command.method);
+  a.min_depth_given = command.min_depth->count() > 0;
+  return a;
+}
 
-  app.add_subcommand("devices", "List Vulkan devices with index, type, memory and driver");
+// reconstruct's options as parsed, completed by reconstruct_options().
+struct ReconstructCommand {
+  vkdps::recon::ReconstructOptions options;
+  std::string method = "dpsnet", shard;
+  CLI::Option* min_depth = nullptr;
+};
 
-  std::string tune_device, tune_size;
+vkdps::recon::ReconstructOptions reconstruct_options(const ReconstructCommand& command) {
+  vkdps::recon::ReconstructOptions o = command.options;
+  o.method = vkdps::parse_method(command.method);
+  o.min_depth_given = command.min_depth->count() > 0;
+  if (!command.shard.empty()) parse_shard(command.shard, &o.shard_index, &o.shard_count);
+  return o;
+}
+
+// Every subcommand's options, which CLI11 fills as it parses.
+struct Commands {
+  TuneArgs tune;
+  ConvertArgs convert;
+  MakeWeightsArgs make_weights;
+  RunCommand run;
+  ReconstructCommand reconstruct;
+  FuseArgs fuse;
+  EvalSceneArgs eval_scene;
+  EvalArgs eval;
+};
+
+void add_tune(CLI::App& app, TuneArgs& a) {
   auto* tune = app.add_subcommand(
       "tune", "Time each conv kernel candidate on this device and keep the fastest for DPSNet runs (a few minutes)");
-  tune->add_option("--size", tune_size, "the image size WIDTHxHEIGHT whose feature maps are timed (default 320x240)");
-  tune->add_option("--device", tune_device, "device index or name substring (see vkdps devices)");
+  tune->add_option("--size", a.size, "the image size WIDTHxHEIGHT whose feature maps are timed (default 320x240)");
+  tune->add_option("--device", a.device, "device index or name substring (see vkdps devices)");
+}
 
+void add_convert(CLI::App& app, ConvertArgs& a) {
   auto* convert = app.add_subcommand("convert", "Convert the official DPSNet checkpoint to a vkdps weights file");
-  std::string checkpoint, converted;
-  bool fp16 = false;
-  convert->add_option("CHECKPOINT", checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")->required();
-  convert->add_option("-o,--output", converted, "output weights file")->required();
-  convert->add_flag("--fp16", fp16, "store weights as float16");
+  convert->add_option("CHECKPOINT", a.checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")->required();
+  convert->add_option("-o,--output", a.output, "output weights file")->required();
+  convert->add_flag("--fp16", a.fp16, "store weights as float16");
+}
 
+void add_make_weights(CLI::App& app, MakeWeightsArgs& a) {
   auto* make_weights = app.add_subcommand(
       "make-weights", "Write DPSNet weights with random values: useless for depth, for plumbing and benchmarks");
-  std::string random_output;
-  uint32_t seed = 11;
-  bool random_fp16 = false;
-  make_weights->add_option("--random", random_output, "the weights file to write (random values)")->required();
-  make_weights->add_option("--seed", seed, "the random generator's seed (the same seed, the same file)");
-  make_weights->add_flag("--fp16", random_fp16, "store weights as float16");
+  make_weights->add_option("--random", a.output, "the weights file to write (random values)")->required();
+  make_weights->add_option("--seed", a.seed, "the random generator's seed (the same seed, the same file)");
+  make_weights->add_flag("--fp16", a.fp16, "store weights as float16");
+}
 
-  RunArgs run_args;
+void add_run(CLI::App& app, RunCommand& command) {
+  RunArgs& a = command.args;
   auto* run = app.add_subcommand("run", "Estimate the reference view's depth for a scene");
-  run->add_option("SCENE", run_args.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")
-      ->required();
-  run->add_option("-o,--output", run_args.outdir, "output folder (created if needed)")->required();
-  run->add_option("--weights", run_args.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself");
-  run->add_option("--method", run_args.method,
+  run->add_option("SCENE", a.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")->required();
+  run->add_option("-o,--output", a.outdir, "output folder (created if needed)")->required();
+  run->add_option("--weights", a.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself");
+  run->add_option("--method", command.method,
                   "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted planes)")
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
-  run->add_option("--ref", run_args.ref, "reference image name (default: the first view)");
-  run->add_option("--src", run_args.sources, "source image name (repeatable; default: all other views)");
-  run->add_option("--labels", run_args.labels, "number of depth labels (the released model used 64)")
+  run->add_option("--ref", a.ref, "reference image name (default: the first view)");
+  run->add_option("--src", a.sources, "source image name (repeatable; default: all other views)");
+  run->add_option("--labels", a.labels, "number of depth labels (the released model used 64)")
       ->check(CLI::Range(2, 1024));
-  auto* run_min_depth =
-      run->add_option("--min-depth", run_args.min_depth,
-                      "nearest-plane parameter in the scene's units (default: from a COLMAP model's sparse points "
-                      "seen by the reference, else 0.5 m as the released model)")
-          ->check(kMinDepth);
-  run->add_option("--size", run_args.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
-  run->add_option("--scale", run_args.scale,
+  command.min_depth = run->add_option("--min-depth", a.min_depth,
+                                      "nearest-plane parameter in the scene's units (default: from a COLMAP model's "
+                                      "sparse points seen by the reference, else 0.5 m as the released model)")
+                          ->check(kMinDepth);
+  run->add_option("--size", a.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
+  run->add_option("--scale", a.scale,
                   "metres per unit of a COLMAP model's poses and points: depth comes out in metres (default: in "
                   "the model's units)")
       ->check(kPositive);
-  run->add_option("--device", run_args.device, "device index or name substring (see vkdps devices)");
-  run->add_flag("--also-initial", run_args.also_initial, "also write the depth before cost aggregation (DPSNet)");
-  run->add_flag("-q,--quiet", run_args.quiet, "no progress lines");
+  run->add_option("--device", a.device, "device index or name substring (see vkdps devices)");
+  run->add_flag("--also-initial", a.also_initial, "also write the depth before cost aggregation (DPSNet)");
+  run->add_flag("-q,--quiet", a.quiet, "no progress lines");
+}
 
-  vkdps::recon::ReconstructOptions rec;
-  std::string rec_method = "dpsnet", shard;
+void add_reconstruct(CLI::App& app, ReconstructCommand& command) {
+  vkdps::recon::ReconstructOptions& rec = command.options;
   auto* reconstruct =
       app.add_subcommand("reconstruct", "Depth for every view of a scene, neighbours chosen per view, then fused");
   reconstruct->add_option("SCENE", rec.scene, "DeMoN folder or COLMAP text model")->required();
@@ -550,7 +732,7 @@ int main(int argc, char** argv) {
       ->required();
   reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)");
   reconstruct
-      ->add_option("--method", rec_method,
+      ->add_option("--method", command.method,
                    "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted "
                    "planes, a photometric and a geometric pass)")
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
@@ -562,117 +744,122 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
-  auto* rec_min_depth = reconstruct
-                            ->add_option("--min-depth", rec.min_depth,
-                                         "nearest-plane parameter in the scene's units (default: from a COLMAP "
-                                         "model's sparse points, else 0.5 m)")
-                            ->check(kMinDepth);
+  command.min_depth = reconstruct
+                          ->add_option("--min-depth", rec.min_depth,
+                                       "nearest-plane parameter in the scene's units (default: from a COLMAP "
+                                       "model's sparse points, else 0.5 m)")
+                          ->check(kMinDepth);
   reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
   reconstruct->add_option("--scale", rec.scale, "metres per unit of a COLMAP model (depth and cloud in metres)")
       ->check(kPositive);
-  reconstruct->add_option("--shard", shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
+  reconstruct->add_option("--shard", command.shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
   add_fusion_options(reconstruct, rec.fusion);
   reconstruct->add_flag("--no-feature-cache", rec.no_feature_cache,
                         "DPSNet and PatchMatch: prepare every image for every view that uses it (same result, slower)");
   reconstruct->add_flag("-q,--quiet", rec.quiet, "no progress lines");
+}
 
-  std::string fuse_dir;
-  vkdps::recon::FusionOptions fuse_options;
-  bool fuse_quiet = false;
+void add_fuse(CLI::App& app, FuseArgs& a) {
   auto* fuse = app.add_subcommand("fuse", "Filter and fuse the depth maps of a reconstruction (after its shards)");
-  fuse->add_option("OUT", fuse_dir, "the reconstruct output folder")->required();
-  add_fusion_options(fuse, fuse_options);
-  fuse->add_flag("-q,--quiet", fuse_quiet, "no progress lines");
+  fuse->add_option("OUT", a.dir, "the reconstruct output folder")->required();
+  add_fusion_options(fuse, a.options);
+  fuse->add_flag("-q,--quiet", a.quiet, "no progress lines");
+}
 
-  std::string eval_out, eval_scene;
-  vkdps::recon::SceneEvalOptions scene_eval_options;
-  bool scene_json = false;
-  auto* eval_scene_cmd =
+void add_eval_scene(CLI::App& app, EvalSceneArgs& a) {
+  auto* eval_scene =
       app.add_subcommand("eval-scene", "Compare a reconstruction (depth maps, filter, fused cloud) with ground truth");
-  eval_scene_cmd->add_option("OUT", eval_out, "the reconstruct output folder")->required();
-  eval_scene_cmd->add_option("SCENE", eval_scene, "the scene, with depth/NAME.png ground truth")->required();
-  eval_scene_cmd->add_option("--threshold", scene_eval_options.threshold, "distance for accuracy and completeness (m)")
+  eval_scene->add_option("OUT", a.out, "the reconstruct output folder")->required();
+  eval_scene->add_option("SCENE", a.scene, "the scene, with depth/NAME.png ground truth")->required();
+  eval_scene->add_option("--threshold", a.options.threshold, "distance for accuracy and completeness (m)")
       ->check(kPositive);
-  eval_scene_cmd->add_option("--error-maps", scene_eval_options.error_maps,
-                             "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
-                             "the filter dropped the pixel, grey without ground truth");
-  eval_scene_cmd
-      ->add_option("--align", scene_eval_options.align,
+  eval_scene->add_option("--error-maps", a.options.error_maps,
+                         "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
+                         "the filter dropped the pixel, grey without ground truth");
+  eval_scene
+      ->add_option("--align", a.options.align,
                    "none; global: scale the reconstruction by the median over views of median(gt / depth) (a model "
                    "in its own units against metric ground truth); median: each view's depth by its own, the cloud "
                    "by the global one")
       ->check(CLI::IsMember({"none", "median", "global"}));
-  eval_scene_cmd->add_flag("--json", scene_json, "print JSON instead of a table");
+  eval_scene->add_flag("--json", a.json, "print JSON instead of a table");
+}
 
+void add_eval(CLI::App& app, EvalArgs& a) {
   auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");
-  std::string pred, gt;
-  double eval_min = 0.5, eval_max = 10.0;
-  bool json = false;
-  eval->add_option("PRED", pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")->required();
-  eval->add_option("GT", gt, "ground-truth depth (same formats; 0 = invalid)")->required();
-  eval->add_option("--min-depth", eval_min, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
-  eval->add_option("--max-depth", eval_max, "largest ground-truth depth evaluated (metres)")->check(kPositive);
-  std::string eval_align = "none";
-  eval->add_option("--align", eval_align,
+  eval->add_option("PRED", a.pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")->required();
+  eval->add_option("GT", a.gt, "ground-truth depth (same formats; 0 = invalid)")->required();
+  eval->add_option("--min-depth", a.min_depth, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
+  eval->add_option("--max-depth", a.max_depth, "largest ground-truth depth evaluated (metres)")->check(kPositive);
+  eval->add_option("--align", a.align,
                    "none, or median: first multiply the prediction by median(gt / pred), for depth in a model's units")
       ->check(CLI::IsMember({"none", "median"}));
-  eval->add_flag("--json", json, "print JSON instead of a table");
+  eval->add_flag("--json", a.json, "print JSON instead of a table");
+}
 
+// In the order `vkdps --help` lists them.
+void add_commands(CLI::App& app, Commands& commands) {
+  app.add_subcommand("devices", "List Vulkan devices with index, type, memory and driver");
+  add_tune(app, commands.tune);
+  add_convert(app, commands.convert);
+  add_make_weights(app, commands.make_weights);
+  add_run(app, commands.run);
+  add_reconstruct(app, commands.reconstruct);
+  add_fuse(app, commands.fuse);
+  add_eval_scene(app, commands.eval_scene);
+  add_eval(app, commands.eval);
+}
+
+int run_command(const CLI::App& app, const Commands& commands) {
+  if (app.got_subcommand("devices")) return cmd_devices();
+  if (app.got_subcommand("tune")) return cmd_tune(commands.tune);
+  if (app.got_subcommand("convert")) return cmd_convert(commands.convert);
+  if (app.got_subcommand("make-weights")) return cmd_make_random_weights(commands.make_weights);
+  if (app.got_subcommand("run")) return cmd_run(run_args(commands.run));
+  if (app.got_subcommand("eval")) return cmd_eval(commands.eval);
+  if (app.got_subcommand("reconstruct")) return cmd_reconstruct(reconstruct_options(commands.reconstruct));
+  if (app.got_subcommand("fuse")) return cmd_fuse(commands.fuse);
+  if (app.got_subcommand("eval-scene")) return cmd_eval_scene(commands.eval_scene);
+  return 2;
+}
+
+// The command's exit code, its failure reported on standard error.
+int run_reporting_failure(const CLI::App& app, const Commands& commands) {
+  try {
+    return run_command(app, commands);
+  } catch (const vkdps::Error& e) {
+    // The library's messages name no flags; the forwards' two size flags are the CLI's to suggest.
+    const bool memory = e.code() == vkdps::ErrorCode::OutOfMemory || e.code() == vkdps::ErrorCode::LimitExceeded;
+    const bool forward = app.got_subcommand("run") || app.got_subcommand("reconstruct");
+    std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
+                 memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
+    return exit_code_for(e.code());
+  } catch (const std::filesystem::filesystem_error& e) {
+    // A folder that cannot be created or listed: the machine's file system, named.
+    std::fprintf(stderr, "vkdps: %s: %s\n", e.path1().c_str(), e.code().message().c_str());
+    return 1;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "vkdps: host memory exhausted\n");
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
+    return 1;
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"vkdps: DPSNet multi-view stereo on any Vulkan device"};
+  app.require_subcommand(1);
+  Commands commands;
+  add_commands(app, commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     int code = app.exit(e);
     return code == 0 ? 0 : 2;
   }
-  return finish_stdout([&]() -> int {
-    try {
-      if (app.got_subcommand("devices")) return cmd_devices();
-      if (app.got_subcommand("tune")) return cmd_tune(tune_device, tune_size);
-      if (app.got_subcommand("convert")) return cmd_convert(checkpoint, converted, fp16);
-      if (app.got_subcommand("make-weights")) return cmd_make_random_weights(random_output, seed, random_fp16);
-      if (app.got_subcommand("run")) {
-        run_args.min_depth_given = run_min_depth->count() > 0;
-        return cmd_run(run_args);
-      }
-      if (app.got_subcommand("eval")) return cmd_eval(pred, gt, eval_min, eval_max, eval_align, json);
-      if (app.got_subcommand("reconstruct")) {
-        rec.method = vkdps::parse_method(rec_method);
-        rec.min_depth_given = rec_min_depth->count() > 0;
-        if (!shard.empty()) parse_shard(shard, &rec.shard_index, &rec.shard_count);
-        vkdps::check_output_directory(rec.out);  // before the work
-        return vkdps::recon::reconstruct(rec);
-      }
-      if (app.got_subcommand("fuse")) {
-        const size_t points = vkdps::recon::fuse_output(fuse_dir, fuse_options, fuse_quiet);
-        std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
-        return 0;
-      }
-      if (app.got_subcommand("eval-scene")) {
-        const auto result = vkdps::recon::evaluate_scene(eval_out, eval_scene, scene_eval_options);
-        std::cout << (scene_json ? vkdps::recon::scene_eval_json(result, scene_eval_options)
-                                 : vkdps::recon::scene_eval_table(result, scene_eval_options))
-                  << '\n';
-        return 0;
-      }
-    } catch (const vkdps::Error& e) {
-      // The library's messages name no flags; the forwards' two size flags are the CLI's to suggest.
-      const bool memory = e.code() == vkdps::ErrorCode::OutOfMemory || e.code() == vkdps::ErrorCode::LimitExceeded;
-      const bool forward = app.got_subcommand("run") || app.got_subcommand("reconstruct");
-      std::fprintf(stderr, "vkdps: %s%s\n", e.what(),
-                   memory && forward ? " (a smaller --size WIDTHxHEIGHT or fewer --labels need less memory)" : "");
-      return exit_code_for(e.code());
-    } catch (const std::filesystem::filesystem_error& e) {
-      // A folder that cannot be created or listed: the machine's file system, named.
-      std::fprintf(stderr, "vkdps: %s: %s\n", e.path1().c_str(), e.code().message().c_str());
-      return 1;
-    } catch (const std::bad_alloc&) {
-      std::fprintf(stderr, "vkdps: host memory exhausted\n");
-      return 1;
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "vkdps: internal error: %s\n", e.what());
-      return 1;
-    }
-    return 2;
-  }());
+  return finish_stdout(run_reporting_failure(app, commands));
 }
