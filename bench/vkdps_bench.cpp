@@ -50,6 +50,7 @@
 #include "shaders/mul_add_peak.hpp"
 #include "vk/timestamp_query_pool.hpp"
 #include "vkdps/error.hpp"
+#include "vkdps/vkdps.hpp"
 #include "weights/weights_file.hpp"
 
 using namespace vkdps;
@@ -437,10 +438,9 @@ OpCase patchmatch_case(GpuContext& gpu, int h, int w, int sources, ops::PatchMat
   reference::patchmatch_pass(*pb, mode, 0, kIteration, kPerturbation, state);
   c.expected = state.costs;
   // 1 - NCC divides by the windows' deviations, so a window with little texture magnifies the
-  // difference between lavapipe's divide and square root and the host's (1.4e-4 measured at
-  // 128 x 128 with 2 sources; tests/test_patchmatch.cpp bounds the same at 5e-3). An update's
-  // view selection turns on thresholds that rounding can cross, so there the bound is on the
-  // 99th percentile of the absolute error, as the tests bound it.
+  // difference between lavapipe's divide and square root and the host's (tests/test_patchmatch.cpp
+  // bounds the same difference). An update's view selection turns on thresholds that rounding can
+  // cross, so there the bound is on the 99th percentile of the absolute error, as the tests bound it.
   c.tolerance = 1e-3;
   if (update) c.error = percentile99_error;
   auto grey = std::make_shared<Array>(upload(gpu, pb->ref_grey)),
@@ -524,7 +524,7 @@ OpCase patchmatch_finish_case(GpuContext& gpu, int h, int w, bool median) {
 }
 
 struct Config {
-  std::string method;  // "dpsnet" or "classic"
+  Method method;  // Method::Dpsnet or Method::Classic
   int width, height, views;
 };
 
@@ -533,10 +533,10 @@ std::vector<Config> parse_configs(const std::string& text) {
   std::stringstream ss(text);
   std::string item;
   while (std::getline(ss, item, ',')) {
-    Config c{"dpsnet", 0, 0, 0};
+    Config c{Method::Dpsnet, 0, 0, 0};
     std::string body = item;
     if (body.rfind("classic:", 0) == 0) {
-      c.method = "classic";
+      c.method = Method::Classic;
       body = body.substr(8);
     }
     if (std::sscanf(body.c_str(), "%dx%dx%d", &c.width, &c.height, &c.views) != 3 || c.width <= 0 || c.views < 2)
@@ -548,319 +548,440 @@ std::vector<Config> parse_configs(const std::string& text) {
   return configs;
 }
 
-}  // namespace
+// ---------------------------------------------------------------- the command line
 
-int main(int argc, char** argv) {
-  CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
+struct BenchOptions {
   std::string device, json_path, filter, weights_path, scene_dir, depth_out;
   std::string e2e = "320x240x2,640x480x2,320x240x3,640x480x3,classic:640x480x2";
   int repeats = 5, labels = kDefaultLabels, e2e_runs = 3;
   bool tiny = false, no_ops = false, no_e2e = false, variants = false;
-  app.add_option("--device", device, "device index or name substring");
-  app.add_option("--json", json_path, "write every figure to this JSON file");
-  app.add_option("--filter", filter, "only op cases whose name contains this");
-  app.add_option("--repeats", repeats, "timed repetitions per op case")->check(CLI::Range(1, 1000));
-  app.add_option("--labels", labels, "labels for the DPSNet-shaped cases")->check(CLI::Range(2, 512));
-  app.add_option("--e2e", e2e,
+};
+
+void add_options(CLI::App& app, BenchOptions& o) {
+  app.add_option("--device", o.device, "device index or name substring");
+  app.add_option("--json", o.json_path, "write every figure to this JSON file");
+  app.add_option("--filter", o.filter, "only op cases whose name contains this");
+  app.add_option("--repeats", o.repeats, "timed repetitions per op case")->check(CLI::Range(1, 1000));
+  app.add_option("--labels", o.labels, "labels for the DPSNet-shaped cases")->check(CLI::Range(2, 512));
+  app.add_option("--e2e", o.e2e,
                  "end-to-end configurations WIDTHxHEIGHTxVIEWS, VIEWS counting the reference: 320x240x2 is a reference "
                  "and one source");
-  app.add_option("--e2e-runs", e2e_runs, "forwards per configuration (the first is the cold run)")
+  app.add_option("--e2e-runs", o.e2e_runs, "forwards per configuration (the first is the cold run)")
       ->check(CLI::Range(2, 100));
-  app.add_option("--weights", weights_path, "DPSNet weights file (default: random weights of the right shape)");
-  app.add_option("--scene", scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
-  app.add_option("--depth-out", depth_out,
+  app.add_option("--weights", o.weights_path, "DPSNet weights file (default: random weights of the right shape)");
+  app.add_option("--scene", o.scene_dir, "take end-to-end inputs from this scene folder instead of synthetic views");
+  app.add_option("--depth-out", o.depth_out,
                  "write the checked depth of the last end-to-end configuration here (.npy, float32 H x W)");
-  app.add_flag("--tiny", tiny, "small shapes, for a smoke test of the harness");
-  app.add_flag("--variants", variants, "also time each Winograd-capable conv in every Winograd kernel");
-  app.add_flag("--no-ops", no_ops, "skip the per-op cases");
-  app.add_flag("--no-e2e", no_e2e, "skip the end-to-end cases");
+  app.add_flag("--tiny", o.tiny, "small shapes, for a smoke test of the harness");
+  app.add_flag("--variants", o.variants, "also time each Winograd-capable conv in every Winograd kernel");
+  app.add_flag("--no-ops", o.no_ops, "skip the per-op cases");
+  app.add_flag("--no-e2e", o.no_e2e, "skip the end-to-end cases");
+}
+
+// ---------------------------------------------------------------- the ceilings
+
+// The limits every rate below is set against: the device's mul+add ceiling (what a
+// conv shader can reach there; on lavapipe no multiply-add is fused) and, on a CPU
+// device, the CPU's FMA peak from a C loop on all cores (what oneDNN approaches).
+// Printed, added to the report; returns the mul+add ceiling in GFLOP/s.
+double report_ceilings(GpuContext& gpu, json& report) {
+  const MulAddCeiling ceiling = measure_mul_add_ceiling(gpu);
+  std::printf("ceiling: mul+add shader %.1f GFLOP/s (%d pairs of vec4 chains, unrolled %d)", ceiling.gflops,
+              ceiling.chains, ceiling.unroll);
+  report["mul_add_ceiling"] = {{"gflops", ceiling.gflops}, {"chains", ceiling.chains}, {"unroll", ceiling.unroll}};
+  if (gpu.device().info().type == "cpu") {
+    const auto peak = bench::measure_cpu_fma_peak(static_cast<int>(std::thread::hardware_concurrency()), 1.0);
+    std::printf("; CPU FMA peak %.1f GFLOP/s (%s, %d threads)", peak.gflops, peak.isa.c_str(), peak.threads);
+    report["cpu_fma_peak"] = {{"gflops", peak.gflops}, {"isa", peak.isa}, {"threads", peak.threads}};
+  }
+  std::printf("\n");
+  return ceiling.gflops;
+}
+
+// ---------------------------------------------------------------- op cases
+
+using Kernel = std::optional<ops::ConvKernel>;
+
+// Makes one op case, in the given kernel or (none given) the one the device gets.
+struct Maker {
+  std::function<OpCase(Kernel)> make;
+  std::optional<ops::ConvProblem> problem;  // a conv: its row of the kernel table
+};
+
+Maker conv2d_maker(GpuContext& gpu, std::mt19937& rng, const std::string& name, int batch, int in_c, int h, int w,
+                   int out_c, int k, int s, int d, ops::Activation act, bool packed = false,
+                   bool shared_residual = false) {
+  return Maker{[=, &gpu, &rng](Kernel kernel) {
+                 return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed, shared_residual,
+                                    kernel);
+               },
+               ops::ConvProblem{in_c, out_c, k, s, d, false}};
+}
+
+Maker conv3d_maker(GpuContext& gpu, std::mt19937& rng, const std::string& name, int depth, int in_c, int h, int w,
+                   int out_c, bool packed = false) {
+  return Maker{
+      [=, &gpu, &rng](Kernel kernel) { return conv3d_case(gpu, name, depth, in_c, h, w, out_c, rng, packed, kernel); },
+      ops::ConvProblem{in_c, out_c, 3, 1, 1, true}};
+}
+
+// Every op case, in the order they run; they draw their values from `rng` as they are made.
+std::vector<Maker> op_makers(GpuContext& gpu, std::mt19937& rng, bool tiny, int labels) {
+  // DPSNet's shapes for a 320 x 240 input at 1/2 and 1/4 scale, or small ones.
+  const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
+  const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
+  const int pm_h = tiny ? 128 : 360, pm_w = tiny ? 128 : 540, pm_sources = tiny ? 2 : 8;
+  using A = ops::Activation;
+  auto conv2d = [&](auto... args) { return conv2d_maker(gpu, rng, args...); };
+  auto conv3d = [&](auto... args) { return conv3d_maker(gpu, rng, args...); };
+  return {
+      conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU, true),
+      conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU, true),
+      conv2d("conv2d layer2 s2 32->64", 1, 32, H2, W2, 64, 3, 2, 1, A::ReLU, true),
+      conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU, true),
+      conv2d("conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, A::ReLU, true),
+      conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU, true),
+      conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None, true),
+      // Context layer 0 as the network splits it: the reference features' part once, the
+      // cost slices' part (1 channel, planar) per label, adding the first before its activation.
+      conv2d("conv2d context0 ref 32->128", 1, 32, H4, W4, 128, 3, 1, 1, A::None, true),
+      conv2d("conv2d context0 label 1->128", batch, 1, H4, W4, 128, 3, 1, 1, A::LeakyReLU, true, true),
+      conv2d("conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU, true),
+      conv2d("conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU),
+      conv2d("conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, A::LeakyReLU, true),
+      conv2d("conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, A::LeakyReLU, true),
+      conv2d("conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, A::LeakyReLU, true),
+      conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU, true),
+      conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU, true),
+      conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32, true),
+      conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
+      conv3d("conv3d dres planar", L, 32, H4, W4, 32),
+      conv3d("conv3d classify 32->1", L, 32, H4, W4, 1, true),
+      {[=, &gpu, &rng](Kernel) { return warp_case(gpu, L, 32, H4, W4, rng); }},
+      {[=, &gpu, &rng](Kernel) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
+      {[=, &gpu](Kernel) { return patchmatch_case(gpu, pm_h, pm_w, pm_sources, ops::PatchMatchMode::Score); }},
+      {[=, &gpu](Kernel) { return patchmatch_case(gpu, pm_h, pm_w, pm_sources, ops::PatchMatchMode::Update); }},
+      {[=, &gpu](Kernel) { return patchmatch_finish_case(gpu, pm_h, pm_w, false); }},
+      {[=, &gpu](Kernel) { return patchmatch_finish_case(gpu, pm_h, pm_w, true); }},
+  };
+}
+
+// Each case in the kernel the device gets (net::ConvKernelChoice), and with --variants each
+// conv in every other candidate of its row of the kernel table, named by kernel.
+std::vector<std::pair<const Maker*, Kernel>> op_cases(const std::vector<Maker>& makers,
+                                                      const net::ConvKernelChoice& choice, bool variants) {
+  std::vector<std::pair<const Maker*, Kernel>> cases;
+  for (const auto& m : makers) {
+    cases.push_back({&m, Kernel{}});
+    if (variants && m.problem)
+      for (const ops::ConvKernel& kernel : ops::conv_candidates(*m.problem, choice.device()))
+        if (!(kernel == choice.kernel(*m.problem))) cases.push_back({&m, kernel});
+  }
+  return cases;
+}
+
+struct OpTiming {
+  double first_ms = 0, error = 0, cpu_ms = 0;
+  std::vector<double> seconds;  // device time of each repetition
+};
+
+// Checks the case first (that submission also JIT-compiles its pipeline), then times
+// `repeats` runs of it in one submission. std::nullopt, with the failure printed, when
+// the check fails: the case is not timed.
+std::optional<OpTiming> check_and_time(GpuContext& gpu, OpCase& c, int repeats) {
+  OpTiming timing;
+  vk::CommandRecorder recorder(gpu.device());
+  ops::ConvWork work;
+  ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder, &work};
+  auto first_start = std::chrono::steady_clock::now();
+  recorder.begin();
+  c.record(ctx);
+  recorder.submit_and_wait();
+  ctx.work = nullptr;
+  if (work.algorithm_macs > 0) c.algorithm_flop = 2 * work.algorithm_macs;  // a conv counts its own
+  timing.first_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
+  timing.error = c.error(c.result(), c.expected);
+  if (!(timing.error <= c.tolerance)) {
+    std::fprintf(stderr, "vkdps-bench: %s failed its check (max relative error %.3g, bound %.3g); not timing it\n",
+                 c.name.c_str(), timing.error, c.tolerance);
+    return std::nullopt;
+  }
+  vk::TimestampQueryPool pool(gpu.device(), repeats + 1);
+  recorder.begin();
+  recorder.reset_queries(pool.handle(), 0, repeats + 1);
+  recorder.write_timestamp(pool.handle(), 0);
+  for (int r = 0; r < repeats; ++r) {
+    c.record(ctx);
+    recorder.write_timestamp(pool.handle(), r + 1);
+  }
+  const double cpu_start = process_cpu_seconds();
+  recorder.submit_and_wait();
+  timing.cpu_ms = (process_cpu_seconds() - cpu_start) * 1e3 / repeats;
+  auto t = pool.read_seconds(repeats + 1);
+  for (int r = 0; r < repeats; ++r) timing.seconds.push_back(t[r + 1] - t[r]);
+  return timing;
+}
+
+// Prints the case's row of the table and returns its row of the report.
+json report_op_case(const OpCase& c, const OpTiming& timing, double mul_add_ceiling) {
+  const std::vector<double>& times = timing.seconds;
+  double med = median(times), best = *std::min_element(times.begin(), times.end());
+  double gflops = c.flop / med * 1e-9, gbps = c.bytes / med * 1e-9;
+  // The rate of the arithmetic the kernel does, as a share of the mul+add ceiling.
+  const double ceiling_share = c.algorithm_flop / med * 1e-9 / mul_add_ceiling;
+  std::printf("%-32s %-34s %10.2f %10.2f %9.1f %7s %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
+              med * 1e3, best * 1e3, gflops,
+              c.algorithm_flop > 0 ? std::to_string(static_cast<int>(std::lround(100 * ceiling_share))).c_str() : "",
+              gbps, timing.error, timing.first_ms, timing.cpu_ms);
+  std::fflush(stdout);
+  return {{"op", c.name},
+          {"shape", c.shape},
+          {"median_ms", med * 1e3},
+          {"min_ms", best * 1e3},
+          {"gflop", c.flop * 1e-9},
+          {"gflops", gflops},
+          {"algorithm_gflop", c.algorithm_flop * 1e-9},
+          {"ceiling_share", ceiling_share},
+          {"gbps", gbps},
+          {"max_rel_error", timing.error},
+          {"first_run_ms", timing.first_ms},
+          {"cpu_ms", timing.cpu_ms}};
+}
+
+// The op table, each row also in report["ops"]; false when a case failed its check.
+bool run_op_cases(GpuContext& gpu, const BenchOptions& o, double mul_add_ceiling, json& report) {
+  std::mt19937 rng(1);
+  const std::vector<Maker> makers = op_makers(gpu, rng, o.tiny, o.labels);
+  const net::ConvKernelChoice choice(gpu.device());
+  std::printf("\n%-32s %-34s %10s %10s %9s %7s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
+              "ceil %", "GB/s", "max err", "first ms", "cpu ms");
+  json op_rows = json::array();
+  for (const auto& [maker, kernel] : op_cases(makers, choice, o.variants)) {
+    OpCase c = maker->make(kernel);
+    if (maker->problem) c.name += " [" + ops::kernel_name(kernel.value_or(choice.kernel(*maker->problem))) + "]";
+    if (!o.filter.empty() && c.name.find(o.filter) == std::string::npos) continue;
+    const std::optional<OpTiming> timing = check_and_time(gpu, c, o.repeats);
+    if (!timing) return false;
+    op_rows.push_back(report_op_case(c, *timing, mul_add_ceiling));
+  }
+  report["ops"] = op_rows;
+  return true;
+}
+
+// ---------------------------------------------------------------- end-to-end configurations
+
+// The weights file, or random weights of DPSNet's shapes: the timing does not depend on their values.
+std::unique_ptr<WeightsFile> bench_weights(const std::string& path) {
+  if (!path.empty()) return std::make_unique<WeightsFile>(WeightsFile::load(path));
+  std::vector<WeightTensor> tensors;
+  std::mt19937 rng(3);
+  for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
+    size_t n = 1;
+    for (auto d : shape) n *= static_cast<size_t>(d);
+    tensors.push_back({name, shape, random_values(n, rng, -0.05f, 0.05f)});
+  }
+  return std::make_unique<WeightsFile>(WeightsFile::parse(WeightsFile::serialize({}, tensors, false), "random"));
+}
+
+// The estimators the configurations run, and the weights DPSNet's reference forward uses.
+struct Estimators {
+  const WeightsFile& weights;
+  net::DpsnetVulkan& dpsnet;
+  net::ClassicStereo& classic;
+};
+
+// A configuration's forwards: the wall-clock seconds of each (the first is the cold run), the
+// cold run's depth, and the last DPSNet run's outputs (its stage times; empty for the classic).
+struct ForwardRuns {
+  std::vector<double> seconds;
+  std::vector<float> cold_depth;
+  net::DpsnetOutputs last;
+  size_t peak = 0;
+};
+
+ForwardRuns run_forwards(const Config& c, const net::DpsnetInput& input, const Estimators& estimators, int runs) {
+  ForwardRuns out;
+  for (int r = 0; r < runs; ++r) {
+    auto start = std::chrono::steady_clock::now();
+    if (c.method == Method::Dpsnet) {
+      net::DpsnetOptions o;
+      o.stage_timings = true;
+      out.last = estimators.dpsnet.run(input, o);
+      out.peak = out.last.peak_device_bytes;
+      if (r == 0) out.cold_depth = out.last.depth;
+    } else {
+      auto classic = estimators.classic.run(input);
+      out.peak = classic.peak_device_bytes;
+      if (r == 0) out.cold_depth = std::move(classic.depth);
+    }
+    out.seconds.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  }
+  return out;
+}
+
+// The cold run's depth against the CPU reference network's, and how long the reference took.
+struct ReferenceCheck {
+  reference::RelativeDepthError error;
+  double cpu_seconds = 0;
+};
+
+ReferenceCheck check_against_reference(const Config& c, const net::DpsnetInput& input, const WeightsFile& weights,
+                                       const std::vector<float>& cold_depth) {
+  const auto cpu_start = std::chrono::steady_clock::now();
+  const auto want =
+      c.method == Method::Dpsnet ? reference::dpsnet_forward(weights, input).depth : reference::classic_forward(input);
+  const auto error = reference::relative_depth_error(cold_depth, want);
+  const double cpu_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - cpu_start).count();
+  return {error, cpu_s};
+}
+
+// The per-stage breakdown: the table's text and the report's two objects.
+struct StageReport {
+  std::string text;
+  json seconds = json::object(), work = json::object();
+};
+
+StageReport stage_report(const Config& c, const net::DpsnetOutputs& last, double mul_add_ceiling) {
+  StageReport out;
+  for (const auto& s : last.stage_seconds) {
+    char text[96];
+    // A conv stage's rate: direct-convolution GFLOP/s, and its kernels' arithmetic
+    // as a share of the mul+add ceiling.
+    const double share = 2 * s.work.algorithm_macs / s.seconds * 1e-9 / mul_add_ceiling;
+    if (s.work.direct_macs > 0)
+      std::snprintf(text, sizeof(text), "%s %.2f (%.0f GFLOP/s, %.0f%% ceil), ", s.stage.c_str(), s.seconds,
+                    2 * s.work.direct_macs / s.seconds * 1e-9, 100 * share);
+    else
+      std::snprintf(text, sizeof(text), "%s %.2f, ", s.stage.c_str(), s.seconds);
+    out.text += text;
+    out.seconds[s.stage] = s.seconds;
+    if (s.work.direct_macs > 0)
+      out.work[s.stage] = {{"seconds", s.seconds},
+                           {"direct_gflop", 2 * s.work.direct_macs * 1e-9},
+                           {"algorithm_gflop", 2 * s.work.algorithm_macs * 1e-9},
+                           {"ceiling_share", share}};
+  }
+  if (c.method == Method::Dpsnet) {
+    char text[48];
+    std::snprintf(text, sizeof(text), "transfers %.3f", last.transfer_seconds);
+    out.text += text;
+    out.seconds["transfers"] = last.transfer_seconds;
+  }
+  return out;
+}
+
+std::string config_label(const Config& c) {
+  return std::string(method_name(c.method)) + " " + std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
+         std::to_string(c.views) + " views";
+}
+
+// Prints the configuration's row of the table and returns its row of the report.
+json report_config(const Config& c, int labels, const ForwardRuns& runs, const ReferenceCheck& check,
+                   const StageReport& stages, double pipeline_seconds) {
+  const std::vector<double>& times = runs.seconds;
+  std::vector<double> warm(times.begin() + 1, times.end());
+  const std::string label = config_label(c);
+  std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s%svs CPU reference (%.0f s): depth median %.2g, max %.2g\n",
+              label.c_str(), times[0], median(warm), *std::min_element(warm.begin(), warm.end()), runs.peak / 1048576.0,
+              stages.text.c_str(), stages.text.empty() ? "" : "; ", check.cpu_seconds, check.error.median,
+              check.error.max);
+  std::fflush(stdout);
+  return {{"config", label},
+          {"method", method_name(c.method)},
+          {"width", c.width},
+          {"height", c.height},
+          {"views", c.views},
+          {"labels", labels},
+          {"cold_s", times[0]},
+          {"median_s", median(warm)},
+          {"min_s", *std::min_element(warm.begin(), warm.end())},
+          {"runs_s", times},
+          {"pipeline_creation_s", pipeline_seconds},
+          {"first_run_overhead_s", times[0] - median(warm)},
+          {"peak_device_mib", runs.peak / 1048576.0},
+          {"depth_median_rel_error_vs_cpu", check.error.median},
+          {"depth_max_rel_error_vs_cpu", check.error.max},
+          {"stages_s", stages.seconds},
+          {"stage_work", stages.work}};
+}
+
+// The end-to-end table, each row also in report["end_to_end"]; false when a configuration's
+// depth differs from the CPU reference's (checked before any of its times is printed).
+bool run_end_to_end(GpuContext& gpu, const BenchOptions& o, double mul_add_ceiling, json& report) {
+  const auto configs = parse_configs(o.tiny ? "128x128x2,classic:128x128x2" : o.e2e);
+  const int e2e_labels = o.tiny ? 4 : o.labels;
+  const std::unique_ptr<WeightsFile> weights = bench_weights(o.weights_path);
+  net::DeviceWeights device_weights(gpu, *weights);
+  net::DpsnetVulkan dpsnet(gpu, device_weights);
+  net::ClassicStereo classic(gpu);
+  const Estimators estimators{*weights, dpsnet, classic};
+  std::printf("\n%-28s %9s %9s %9s %10s  %s\n", "end to end", "cold s", "median s", "min s", "peak MiB",
+              "device seconds per stage (steady state)");
+  json rows = json::array();
+  for (const auto& c : configs) {
+    auto scene = make_input(c.width, c.height, c.views, e2e_labels, o.scene_dir);
+    const double pipelines_before = gpu.pipelines().creation_seconds();
+    const ForwardRuns runs = run_forwards(c, scene.input, estimators, o.e2e_runs);
+    const ReferenceCheck check = check_against_reference(c, scene.input, *weights, runs.cold_depth);
+    if (!(check.error.median <= 1e-4)) {
+      std::fprintf(stderr,
+                   "vkdps-bench: %s: the depth differs from the CPU reference (median relative error %.3g, max "
+                   "%.3g; the bound is 1e-4); no time is reported\n",
+                   config_label(c).c_str(), check.error.median, check.error.max);
+      return false;
+    }
+    if (!o.depth_out.empty())
+      write_npy_f32(o.depth_out, {static_cast<size_t>(c.height), static_cast<size_t>(c.width)}, runs.cold_depth.data());
+    const StageReport stages = stage_report(c, runs.last, mul_add_ceiling);
+    rows.push_back(
+        report_config(c, e2e_labels, runs, check, stages, gpu.pipelines().creation_seconds() - pipelines_before));
+  }
+  report["end_to_end"] = rows;
+  return true;
+}
+
+// ---------------------------------------------------------------- the benchmark
+
+GpuContextOptions context_options(const std::string& device) {
+  GpuContextOptions options;
+  options.device = device;
+  const char* validation = std::getenv("VKDPS_VALIDATION");
+  options.validation = validation && std::string(validation) == "1";
+  return options;
+}
+
+// The exit code: 1 when a check failed or the validation layer reported anything.
+int run_benchmark(const BenchOptions& o) {
+  GpuContext gpu(context_options(o.device));
+  const auto& info = gpu.device().info();
+  const char* threads = std::getenv("LP_NUM_THREADS");
+  json report = {{"device", info.name},  {"driver", info.driver}, {"LP_NUM_THREADS", threads ? threads : ""},
+                 {"repeats", o.repeats}, {"labels", o.labels},    {"tiny", o.tiny}};
+  std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(),
+              threads ? threads : "unset");
+  const double mul_add_ceiling = report_ceilings(gpu, report);
+  if (!o.no_ops && !run_op_cases(gpu, o, mul_add_ceiling, report)) return 1;
+  if (!o.no_e2e && !run_end_to_end(gpu, o, mul_add_ceiling, report)) return 1;
+  if (gpu.validation_message_count() > 0) {
+    std::fprintf(stderr, "vkdps-bench: the validation layer reported %zu message(s)\n", gpu.validation_message_count());
+    return 1;
+  }
+  if (!o.json_path.empty()) {
+    std::ofstream(o.json_path) << report.dump(1) << "\n";
+    std::printf("\nwrote %s\n", o.json_path.c_str());
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"vkdps-bench: per-op and end-to-end timings"};
+  BenchOptions options;
+  add_options(app, options);
   CLI11_PARSE(app, argc, argv);
-
   try {
-    GpuContextOptions options;
-    options.device = device;
-    const char* validation = std::getenv("VKDPS_VALIDATION");
-    options.validation = validation && std::string(validation) == "1";
-    GpuContext gpu(options);
-    const auto& info = gpu.device().info();
-    const char* threads = std::getenv("LP_NUM_THREADS");
-    json report = {{"device", info.name}, {"driver", info.driver}, {"LP_NUM_THREADS", threads ? threads : ""},
-                   {"repeats", repeats},  {"labels", labels},      {"tiny", tiny}};
-    std::printf("device: %s (%s), LP_NUM_THREADS=%s\n", info.name.c_str(), info.driver.c_str(),
-                threads ? threads : "unset");
-    // The limits every rate below is set against: the device's mul+add ceiling (what a
-    // conv shader can reach there; on lavapipe no multiply-add is fused) and, on a CPU
-    // device, the CPU's FMA peak from a C loop on all cores (what oneDNN approaches).
-    const MulAddCeiling ceiling = measure_mul_add_ceiling(gpu);
-    const double mul_add_ceiling = ceiling.gflops;
-    std::printf("ceiling: mul+add shader %.1f GFLOP/s (%d pairs of vec4 chains, unrolled %d)", mul_add_ceiling,
-                ceiling.chains, ceiling.unroll);
-    report["mul_add_ceiling"] = {{"gflops", mul_add_ceiling}, {"chains", ceiling.chains}, {"unroll", ceiling.unroll}};
-    if (info.type == "cpu") {
-      const auto peak = bench::measure_cpu_fma_peak(static_cast<int>(std::thread::hardware_concurrency()), 1.0);
-      std::printf("; CPU FMA peak %.1f GFLOP/s (%s, %d threads)", peak.gflops, peak.isa.c_str(), peak.threads);
-      report["cpu_fma_peak"] = {{"gflops", peak.gflops}, {"isa", peak.isa}, {"threads", peak.threads}};
-    }
-    std::printf("\n");
-
-    if (!no_ops) {
-      std::mt19937 rng(1);
-      // DPSNet's shapes at 320 x 240 (1/2 scale 120 x 160, 1/4 scale 60 x 80), or small ones.
-      const int H2 = tiny ? 20 : 120, W2 = tiny ? 24 : 160, H4 = tiny ? 10 : 60, W4 = tiny ? 12 : 80;
-      const int L = tiny ? 4 : labels, batch = tiny ? 2 : 16;
-      using Kernel = std::optional<ops::ConvKernel>;
-      using A = ops::Activation;
-      struct Maker {
-        std::function<OpCase(Kernel)> make;
-        std::optional<ops::ConvProblem> problem;  // a conv: its row of the kernel table
-      };
-      auto conv2d = [&](std::string name, int batch, int in_c, int h, int w, int out_c, int k, int s, int d, A act,
-                        bool packed = false, bool shared_residual = false) {
-        return Maker{[=, &gpu, &rng](Kernel kernel) {
-                       return conv2d_case(gpu, name, batch, in_c, h, w, out_c, k, s, d, act, rng, packed,
-                                          shared_residual, kernel);
-                     },
-                     ops::ConvProblem{in_c, out_c, k, s, d, false}};
-      };
-      auto conv3d = [&](std::string name, int depth, int in_c, int h, int w, int out_c, bool packed = false) {
-        return Maker{[=, &gpu, &rng](Kernel kernel) {
-                       return conv3d_case(gpu, name, depth, in_c, h, w, out_c, rng, packed, kernel);
-                     },
-                     ops::ConvProblem{in_c, out_c, 3, 1, 1, true}};
-      };
-      const std::vector<Maker> makers = {
-          conv2d("conv2d firstconv 3->32 s2", 1, 3, 2 * H2, 2 * W2, 32, 3, 2, 1, A::ReLU, true),
-          conv2d("conv2d layer1 32->32 (1/2)", 1, 32, H2, W2, 32, 3, 1, 1, A::ReLU, true),
-          conv2d("conv2d layer2 s2 32->64", 1, 32, H2, W2, 64, 3, 2, 1, A::ReLU, true),
-          conv2d("conv2d layer2 64->64 (1/4)", 1, 64, H4, W4, 64, 3, 1, 1, A::ReLU, true),
-          conv2d("conv2d layer4 128->128 d2", 1, 128, H4, W4, 128, 3, 1, 2, A::ReLU, true),
-          conv2d("conv2d lastconv 320->128", 1, 320, H4, W4, 128, 3, 1, 1, A::ReLU, true),
-          conv2d("conv2d lastconv 1x1 128->32", 1, 128, H4, W4, 32, 1, 1, 1, A::None, true),
-          // Context layer 0 as the network splits it: the reference features' part once, the
-          // cost slices' part (1 channel, planar) per label, adding the first before its activation.
-          conv2d("conv2d context0 ref 32->128", 1, 32, H4, W4, 128, 3, 1, 1, A::None, true),
-          conv2d("conv2d context0 label 1->128", batch, 1, H4, W4, 128, 3, 1, 1, A::LeakyReLU, true, true),
-          conv2d("conv2d context1 128->128 d2", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU, true),
-          conv2d("conv2d context1 planar", batch, 128, H4, W4, 128, 3, 1, 2, A::LeakyReLU),
-          conv2d("conv2d context2 128->128 d4", batch, 128, H4, W4, 128, 3, 1, 4, A::LeakyReLU, true),
-          conv2d("conv2d context3 128->96 d8", batch, 128, H4, W4, 96, 3, 1, 8, A::LeakyReLU, true),
-          conv2d("conv2d context4 96->64 d16", batch, 96, H4, W4, 64, 3, 1, 16, A::LeakyReLU, true),
-          conv2d("conv2d context5 64->32 d1", batch, 64, H4, W4, 32, 3, 1, 1, A::LeakyReLU, true),
-          conv2d("conv2d context6 32->1 d1", batch, 32, H4, W4, 1, 3, 1, 1, A::LeakyReLU, true),
-          conv3d("conv3d dres0 64->32", L, 64, H4, W4, 32, true),
-          conv3d("conv3d dres 32->32", L, 32, H4, W4, 32, true),
-          conv3d("conv3d dres planar", L, 32, H4, W4, 32),
-          conv3d("conv3d classify 32->1", L, 32, H4, W4, 1, true),
-          {[&](Kernel) { return warp_case(gpu, L, 32, H4, W4, rng); }},
-          {[&](Kernel) { return regression_case(gpu, L, H4, W4, 4 * H4, 4 * W4, rng); }},
-          {[&](Kernel) {
-            return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8, ops::PatchMatchMode::Score);
-          }},
-          {[&](Kernel) {
-            return patchmatch_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, tiny ? 2 : 8, ops::PatchMatchMode::Update);
-          }},
-          {[&](Kernel) { return patchmatch_finish_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, false); }},
-          {[&](Kernel) { return patchmatch_finish_case(gpu, tiny ? 128 : 360, tiny ? 128 : 540, true); }},
-      };
-      // Each case in the kernel the device gets (net::ConvKernelChoice), and with --variants each
-      // conv in every other candidate of its row of the kernel table, named by kernel.
-      const net::ConvKernelChoice choice(gpu.device());
-      std::vector<std::pair<const Maker*, Kernel>> cases;
-      for (const auto& m : makers) {
-        cases.push_back({&m, Kernel{}});
-        if (variants && m.problem)
-          for (const ops::ConvKernel& kernel : ops::conv_candidates(*m.problem, choice.device()))
-            if (!(kernel == choice.kernel(*m.problem))) cases.push_back({&m, kernel});
-      }
-      std::printf("\n%-32s %-34s %10s %10s %9s %7s %8s %9s %10s %9s\n", "op", "shape", "median ms", "min ms", "GFLOP/s",
-                  "ceil %", "GB/s", "max err", "first ms", "cpu ms");
-      json op_rows = json::array();
-      for (const auto& [maker, kernel] : cases) {
-        OpCase c = maker->make(kernel);
-        if (maker->problem) c.name += " [" + ops::kernel_name(kernel.value_or(choice.kernel(*maker->problem))) + "]";
-        if (!filter.empty() && c.name.find(filter) == std::string::npos) continue;
-        // Check first (this submission also JIT-compiles the pipeline).
-        vk::CommandRecorder recorder(gpu.device());
-        ops::ConvWork work;
-        ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder, &work};
-        auto first_start = std::chrono::steady_clock::now();
-        recorder.begin();
-        c.record(ctx);
-        recorder.submit_and_wait();
-        ctx.work = nullptr;
-        if (work.algorithm_macs > 0) c.algorithm_flop = 2 * work.algorithm_macs;  // a conv counts its own
-        double first_ms =
-            std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - first_start).count();
-        double error = c.error(c.result(), c.expected);
-        if (!(error <= c.tolerance)) {
-          std::fprintf(stderr,
-                       "vkdps-bench: %s failed its check (max relative error %.3g, bound %.3g); not timing it\n",
-                       c.name.c_str(), error, c.tolerance);
-          return 1;
-        }
-        vk::TimestampQueryPool pool(gpu.device(), repeats + 1);
-        recorder.begin();
-        recorder.reset_queries(pool.handle(), 0, repeats + 1);
-        recorder.write_timestamp(pool.handle(), 0);
-        for (int r = 0; r < repeats; ++r) {
-          c.record(ctx);
-          recorder.write_timestamp(pool.handle(), r + 1);
-        }
-        const double cpu_start = process_cpu_seconds();
-        recorder.submit_and_wait();
-        const double cpu_ms = (process_cpu_seconds() - cpu_start) * 1e3 / repeats;
-        auto t = pool.read_seconds(repeats + 1);
-        std::vector<double> times;
-        for (int r = 0; r < repeats; ++r) times.push_back(t[r + 1] - t[r]);
-        double med = median(times), best = *std::min_element(times.begin(), times.end());
-        double gflops = c.flop / med * 1e-9, gbps = c.bytes / med * 1e-9;
-        // The rate of the arithmetic the kernel does, as a share of the mul+add ceiling.
-        const double ceiling_share = c.algorithm_flop / med * 1e-9 / mul_add_ceiling;
-        std::printf(
-            "%-32s %-34s %10.2f %10.2f %9.1f %7s %8.1f %9.2g %10.1f %9.1f\n", c.name.c_str(), c.shape.c_str(),
-            med * 1e3, best * 1e3, gflops,
-            c.algorithm_flop > 0 ? std::to_string(static_cast<int>(std::lround(100 * ceiling_share))).c_str() : "",
-            gbps, error, first_ms, cpu_ms);
-        std::fflush(stdout);
-        op_rows.push_back({{"op", c.name},
-                           {"shape", c.shape},
-                           {"median_ms", med * 1e3},
-                           {"min_ms", best * 1e3},
-                           {"gflop", c.flop * 1e-9},
-                           {"gflops", gflops},
-                           {"algorithm_gflop", c.algorithm_flop * 1e-9},
-                           {"ceiling_share", ceiling_share},
-                           {"gbps", gbps},
-                           {"max_rel_error", error},
-                           {"first_run_ms", first_ms},
-                           {"cpu_ms", cpu_ms}});
-      }
-      report["ops"] = op_rows;
-    }
-
-    if (!no_e2e) {
-      auto configs = parse_configs(tiny ? "128x128x2,classic:128x128x2" : e2e);
-      const int e2e_labels = tiny ? 4 : labels;
-      std::unique_ptr<WeightsFile> weights;
-      if (!weights_path.empty()) {
-        weights = std::make_unique<WeightsFile>(WeightsFile::load(weights_path));
-      } else {
-        // Random weights of DPSNet's shapes: the timing does not depend on their values.
-        std::vector<WeightTensor> tensors;
-        std::mt19937 rng(3);
-        for (const auto& [name, shape] : net::dpsnet_weight_schema()) {
-          size_t n = 1;
-          for (auto d : shape) n *= static_cast<size_t>(d);
-          tensors.push_back({name, shape, random_values(n, rng, -0.05f, 0.05f)});
-        }
-        weights =
-            std::make_unique<WeightsFile>(WeightsFile::parse(WeightsFile::serialize({}, tensors, false), "random"));
-      }
-      net::DeviceWeights device_weights(gpu, *weights);
-      net::DpsnetVulkan dpsnet(gpu, device_weights);
-      net::ClassicStereo classic(gpu);
-      std::printf("\n%-28s %9s %9s %9s %10s  %s\n", "end to end", "cold s", "median s", "min s", "peak MiB",
-                  "device seconds per stage (steady state)");
-      json rows = json::array();
-      for (const auto& c : configs) {
-        auto scene = make_input(c.width, c.height, c.views, e2e_labels, scene_dir);
-        std::vector<double> times;
-        net::DpsnetOutputs last;
-        std::vector<float> cold_depth;
-        size_t peak = 0;
-        const double pipelines_before = gpu.pipelines().creation_seconds();
-        for (int r = 0; r < e2e_runs; ++r) {
-          auto start = std::chrono::steady_clock::now();
-          if (c.method == "dpsnet") {
-            net::DpsnetOptions o;
-            o.stage_timings = true;
-            last = dpsnet.run(scene.input, o);
-            peak = last.peak_device_bytes;
-            if (r == 0) cold_depth = last.depth;
-          } else {
-            auto out = classic.run(scene.input);
-            peak = out.peak_device_bytes;
-            if (r == 0) cold_depth = std::move(out.depth);
-          }
-          times.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-        }
-        std::vector<double> warm(times.begin() + 1, times.end());
-        std::string label = c.method + " " + std::to_string(c.width) + "x" + std::to_string(c.height) + " " +
-                            std::to_string(c.views) + " views";
-        // Checked before any time of this configuration is printed.
-        const auto cpu_start = std::chrono::steady_clock::now();
-        const auto want = c.method == "dpsnet" ? reference::dpsnet_forward(*weights, scene.input).depth
-                                               : reference::classic_forward(scene.input);
-        const auto error = reference::relative_depth_error(cold_depth, want);
-        const double cpu_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - cpu_start).count();
-        if (!(error.median <= 1e-4)) {
-          std::fprintf(stderr,
-                       "vkdps-bench: %s: the depth differs from the CPU reference (median relative error %.3g, max "
-                       "%.3g; the bound is 1e-4); no time is reported\n",
-                       label.c_str(), error.median, error.max);
-          return 1;
-        }
-        if (!depth_out.empty())
-          write_npy_f32(depth_out, {static_cast<size_t>(c.height), static_cast<size_t>(c.width)}, cold_depth.data());
-        std::string stages;
-        json stage_json = json::object(), stage_rows = json::object();
-        for (const auto& s : last.stage_seconds) {
-          char text[96];
-          // A conv stage's rate: direct-convolution GFLOP/s, and its kernels' arithmetic
-          // as a share of the mul+add ceiling.
-          const double share = 2 * s.work.algorithm_macs / s.seconds * 1e-9 / mul_add_ceiling;
-          if (s.work.direct_macs > 0)
-            std::snprintf(text, sizeof(text), "%s %.2f (%.0f GFLOP/s, %.0f%% ceil), ", s.stage.c_str(), s.seconds,
-                          2 * s.work.direct_macs / s.seconds * 1e-9, 100 * share);
-          else
-            std::snprintf(text, sizeof(text), "%s %.2f, ", s.stage.c_str(), s.seconds);
-          stages += text;
-          stage_json[s.stage] = s.seconds;
-          if (s.work.direct_macs > 0)
-            stage_rows[s.stage] = {{"seconds", s.seconds},
-                                   {"direct_gflop", 2 * s.work.direct_macs * 1e-9},
-                                   {"algorithm_gflop", 2 * s.work.algorithm_macs * 1e-9},
-                                   {"ceiling_share", share}};
-        }
-        if (c.method == "dpsnet") {
-          char text[48];
-          std::snprintf(text, sizeof(text), "transfers %.3f", last.transfer_seconds);
-          stages += text;
-          stage_json["transfers"] = last.transfer_seconds;
-        }
-        std::printf("%-28s %9.2f %9.2f %9.2f %10.0f  %s%svs CPU reference (%.0f s): depth median %.2g, max %.2g\n",
-                    label.c_str(), times[0], median(warm), *std::min_element(warm.begin(), warm.end()),
-                    peak / 1048576.0, stages.c_str(), stages.empty() ? "" : "; ", cpu_s, error.median, error.max);
-        std::fflush(stdout);
-        rows.push_back({{"config", label},
-                        {"method", c.method},
-                        {"width", c.width},
-                        {"height", c.height},
-                        {"views", c.views},
-                        {"labels", e2e_labels},
-                        {"cold_s", times[0]},
-                        {"median_s", median(warm)},
-                        {"min_s", *std::min_element(warm.begin(), warm.end())},
-                        {"runs_s", times},
-                        {"pipeline_creation_s", gpu.pipelines().creation_seconds() - pipelines_before},
-                        {"first_run_overhead_s", times[0] - median(warm)},
-                        {"peak_device_mib", peak / 1048576.0},
-                        {"depth_median_rel_error_vs_cpu", error.median},
-                        {"depth_max_rel_error_vs_cpu", error.max},
-                        {"stages_s", stage_json},
-                        {"stage_work", stage_rows}});
-      }
-      report["end_to_end"] = rows;
-    }
-    if (gpu.validation_message_count() > 0) {
-      std::fprintf(stderr, "vkdps-bench: the validation layer reported %zu message(s)\n",
-                   gpu.validation_message_count());
-      return 1;
-    }
-    if (!json_path.empty()) {
-      std::ofstream(json_path) << report.dump(1) << "\n";
-      std::printf("\nwrote %s\n", json_path.c_str());
-    }
+    return run_benchmark(options);
   } catch (const Error& e) {
     std::fprintf(stderr, "vkdps-bench: %s\n", e.what());
     return e.code() == ErrorCode::InvalidArgument || e.code() == ErrorCode::InvalidInput ? 2 : 1;
@@ -868,5 +989,4 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "vkdps-bench: %s\n", e.what());
     return 1;
   }
-  return 0;
 }
