@@ -1,7 +1,7 @@
 """The official DPSNet code (github.com/sunghoonim/DPSNet) as a benchmark peer.
 
 The user clones it into a folder; its models/ and inverse_warp.py are imported from there at
-run time and never copied into this repository. Two shims let the 2019 code run on a current
+run time and never copied into this repository. Two shims let the official code run on a current
 PyTorch: .cuda() moves a tensor to the device the model was put on with .to() (the CPU unless
 it was moved: the code calls .cuda() on the tensors it makes inside its forward), and
 grid_sample gets align_corners=True, the behaviour of the PyTorch 0.4 it was trained with. For the ONNX export

@@ -48,15 +48,21 @@ py::array_t<double> matrix(const std::array<double, N>& values, int rows, int co
   throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, message);
 }
 
+// The method called `name`, or none when no method is.
+std::optional<vkdps::Method> method_named(const std::string& name) {
+  for (const vkdps::Method method : {vkdps::Method::Dpsnet, vkdps::Method::Classic, vkdps::Method::PatchMatch})
+    if (name == vkdps::method_name(method)) return method;
+  return std::nullopt;
+}
+
 // The method, checked against whether weights were given.
-std::string checked_method(const std::string& method, bool has_weights) {
-  if (method == "classic" || method == "patchmatch") {
-    if (has_weights) invalid("method='" + method + "' takes no weights");
-    return method;
-  }
-  if (method != "dpsnet") invalid("method: 'dpsnet', 'classic' or 'patchmatch', got '" + method + "'");
-  if (!has_weights) invalid("DPSNet needs weights, or pass method='classic' or 'patchmatch'");
-  return method;
+vkdps::Method checked_method(const std::string& name, bool has_weights) {
+  const std::optional<vkdps::Method> method = method_named(name);
+  if (!method) invalid("method: 'dpsnet', 'classic' or 'patchmatch', got '" + name + "'");
+  if (*method != vkdps::Method::Dpsnet && has_weights) invalid("method='" + name + "' takes no weights");
+  if (*method == vkdps::Method::Dpsnet && !has_weights)
+    invalid("DPSNet needs weights, or pass method='classic' or 'patchmatch'");
+  return *method;
 }
 
 // A rows x cols float64 matrix from any array-like, checked for shape and finiteness.
@@ -138,37 +144,35 @@ struct PyDepthResult {
   py::dict stage_seconds;
 };
 
-PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence& images, const py::object& K,
-                            const py::sequence& poses, int labels, float min_depth, bool initial_depth,
-                            const py::object& progress, const py::object& feature_ids) {
-  const size_t n = py::len(images);
-  if (n < 2) invalid("images: give the reference and at least one source, got " + std::to_string(n) + " image(s)");
-  if (py::len(poses) != n) {
-    invalid("poses: " + std::to_string(py::len(poses)) + " pose(s) for " + std::to_string(n) + " images");
-  }
-  // One K for every image, or one per image.
+// One K for every image, or one per image.
+std::vector<std::array<double, 9>> intrinsics_for(const py::object& K, size_t n) {
   std::vector<std::array<double, 9>> intrinsics;
   const auto k_array = py::array::ensure(K);
   if (k_array && k_array.ndim() == 2) {
     intrinsics.assign(n, to_matrix<9>(K, 3, 3, "K"));
-  } else {
-    const py::sequence ks = K.cast<py::sequence>();
-    if (py::len(ks) != n)
-      invalid("K: " + std::to_string(py::len(ks)) + " matrices for " + std::to_string(n) + " images");
-    for (size_t i = 0; i < n; ++i) intrinsics.push_back(to_matrix<9>(ks[i], 3, 3, "K[" + std::to_string(i) + "]"));
+    return intrinsics;
   }
+  const py::sequence ks = K.cast<py::sequence>();
+  if (py::len(ks) != n) invalid("K: " + std::to_string(py::len(ks)) + " matrices for " + std::to_string(n) + " images");
+  for (size_t i = 0; i < n; ++i) intrinsics.push_back(to_matrix<9>(ks[i], 3, 3, "K[" + std::to_string(i) + "]"));
+  return intrinsics;
+}
+
+// One feature id per image; all 0 (no reuse) when none are given.
+std::vector<uint64_t> feature_ids_for(const py::object& feature_ids, size_t n) {
   std::vector<uint64_t> ids(n, 0);
-  if (!feature_ids.is_none()) {
-    ids = feature_ids.cast<std::vector<uint64_t>>();
-    if (ids.size() != n)
-      invalid("feature_ids: " + std::to_string(ids.size()) + " for " + std::to_string(n) + " images");
-  }
-  std::vector<BorrowedImage> borrowed;
-  vkdps::DepthRequest request;
-  request.labels = labels;
-  request.min_depth = min_depth;
-  request.initial_depth = initial_depth;
-  for (size_t i = 0; i < n; ++i) {
+  if (feature_ids.is_none()) return ids;
+  ids = feature_ids.cast<std::vector<uint64_t>>();
+  if (ids.size() != n) invalid("feature_ids: " + std::to_string(ids.size()) + " for " + std::to_string(n) + " images");
+  return ids;
+}
+
+// The request's views, the reference first. They view the images' pixels, which `borrowed` keeps
+// alive for the run.
+void add_views(const py::sequence& images, const std::vector<std::array<double, 9>>& intrinsics,
+               const py::sequence& poses, const std::vector<uint64_t>& ids, std::vector<BorrowedImage>& borrowed,
+               vkdps::DepthRequest& request) {
+  for (size_t i = 0; i < intrinsics.size(); ++i) {
     const std::string name = "images[" + std::to_string(i) + "]";
     borrowed.push_back(borrow_image(images[i], name));
     vkdps::View view{borrowed.back().image, {intrinsics[i], to_pose(poses[i], "poses[" + std::to_string(i) + "]")}};
@@ -178,9 +182,13 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     else
       request.sources.push_back(view);
   }
+}
 
-  // A Python callable is called with the GIL held; an exception it raises is
-  // kept and raised once the run has returned, not thrown through vkdps.
+// The run, with the GIL released while the device works. A Python callable is called with
+// the GIL held; an exception it raises is kept and raised once the run has returned, not
+// thrown through vkdps.
+vkdps::DepthResult run_without_gil(vkdps::DepthEstimator& estimator, const vkdps::DepthRequest& request,
+                                   const py::object& progress) {
   std::exception_ptr callback_error;
   vkdps::ProgressCallback callback;
   if (!progress.is_none()) {
@@ -200,8 +208,11 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
     result = estimator.run(request, callback);
   }
   if (callback_error) std::rethrow_exception(callback_error);
+  return result;
+}
 
-  const float far_limit = static_cast<float>(labels) * min_depth;
+// The result as numpy arrays, invalid depth masked as the CLI writes it.
+PyDepthResult to_python(vkdps::DepthResult&& result, float far_limit, bool initial_depth) {
   const bool with_normals = !result.normals.values.empty();
   vkdps::io::mask_invalid_depth(result.depth, &result.confidence, far_limit, with_normals ? &result.normals : nullptr);
   PyDepthResult out;
@@ -224,6 +235,26 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
   return out;
 }
 
+PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence& images, const py::object& K,
+                            const py::sequence& poses, int labels, float min_depth, bool initial_depth,
+                            const py::object& progress, const py::object& feature_ids) {
+  const size_t n = py::len(images);
+  if (n < 2) invalid("images: give the reference and at least one source, got " + std::to_string(n) + " image(s)");
+  if (py::len(poses) != n) {
+    invalid("poses: " + std::to_string(py::len(poses)) + " pose(s) for " + std::to_string(n) + " images");
+  }
+  const std::vector<std::array<double, 9>> intrinsics = intrinsics_for(K, n);
+  const std::vector<uint64_t> ids = feature_ids_for(feature_ids, n);
+  std::vector<BorrowedImage> borrowed;
+  vkdps::DepthRequest request;
+  request.labels = labels;
+  request.min_depth = min_depth;
+  request.initial_depth = initial_depth;
+  add_views(images, intrinsics, poses, ids, borrowed, request);
+  vkdps::DepthResult result = run_without_gil(estimator, request, progress);
+  return to_python(std::move(result), static_cast<float>(labels) * min_depth, initial_depth);
+}
+
 py::array_t<uint8_t> read_image(const std::string& path) {
   vkdps::io::RgbImage image;
   {
@@ -235,11 +266,8 @@ py::array_t<uint8_t> read_image(const std::string& path) {
   return py::array_t<uint8_t>({image.height, image.width, 3}, owned->data(), free_when_done);
 }
 
-}  // namespace
-
-PYBIND11_MODULE(_vkdps, m) {
-  m.doc() = "DPSNet multi-view stereo on any Vulkan device (the compiled part of the vkdps package)";
-
+// vkdps.ErrorCode, and vkdps.Error(Exception) with .code; the message is str(error).
+void bind_errors(py::module_& m) {
   py::enum_<vkdps::ErrorCode>(m, "ErrorCode", "What kind of failure a vkdps.Error is")
       .value("InvalidArgument", vkdps::ErrorCode::InvalidArgument)
       .value("InvalidInput", vkdps::ErrorCode::InvalidInput)
@@ -251,7 +279,6 @@ PYBIND11_MODULE(_vkdps, m) {
       .value("Validation", vkdps::ErrorCode::Validation)
       .value("Io", vkdps::ErrorCode::Io);
 
-  // vkdps.Error(Exception) with .code; the message is str(error).
   static py::exception<vkdps::Error> error_type(m, "Error");
   py::register_exception_translator([](std::exception_ptr p) {
     try {
@@ -262,7 +289,10 @@ PYBIND11_MODULE(_vkdps, m) {
       PyErr_SetObject(error_type.ptr(), error.ptr());
     }
   });
+}
 
+// vkdps.DeviceInfo, vkdps.devices() and vkdps.Context.
+void bind_context(py::module_& m) {
   py::class_<vkdps::DeviceInfo>(m, "DeviceInfo", "A Vulkan device")
       .def_readonly("index", &vkdps::DeviceInfo::index)
       .def_readonly("name", &vkdps::DeviceInfo::name)
@@ -293,7 +323,9 @@ PYBIND11_MODULE(_vkdps, m) {
       .def_property_readonly("device", &vkdps::Context::device)
       .def_property_readonly("validation_enabled", &vkdps::Context::validation_enabled)
       .def_property_readonly("validation_message_count", &vkdps::Context::validation_message_count);
+}
 
+void bind_weights(py::module_& m) {
   py::class_<vkdps::Weights, std::shared_ptr<vkdps::Weights>>(m, "Weights", "DPSNet weights")
       .def_static(
           "load",
@@ -304,7 +336,9 @@ PYBIND11_MODULE(_vkdps, m) {
           py::arg("path"),
           "A vkdps weights file (vkdps convert) or the PyTorch checkpoint itself (zip or legacy), validated "
           "completely; nothing in a checkpoint is run.");
+}
 
+void bind_depth_result(py::module_& m) {
   py::class_<PyDepthResult>(m, "DepthResult", "What DepthEstimator.run returns")
       .def_readonly("depth", &PyDepthResult::depth,
                     "float32 (H, W), the scene's units (metres for metric poses); 0 = invalid, as in depth.npy")
@@ -321,17 +355,19 @@ PYBIND11_MODULE(_vkdps, m) {
       .def_readonly("features_reused", &PyDepthResult::features_reused)
       .def_readonly("stage_seconds", &PyDepthResult::stage_seconds,
                     "device seconds per stage (DPSNet, when run with a progress callback)");
+}
 
+// DepthEstimator(context, weights=None, method='dpsnet').
+vkdps::DepthEstimator make_estimator(std::shared_ptr<vkdps::Context> context, std::shared_ptr<vkdps::Weights> weights,
+                                     const std::string& method) {
+  const vkdps::Method checked = checked_method(method, weights != nullptr);
+  py::gil_scoped_release released;
+  return vkdps::DepthEstimator::create(std::move(context), checked, std::move(weights));
+}
+
+void bind_estimator(py::module_& m) {
   py::class_<vkdps::DepthEstimator>(m, "DepthEstimator", "DPSNet, the classic plane sweep or PatchMatch on one context")
-      .def(py::init([](std::shared_ptr<vkdps::Context> context, std::shared_ptr<vkdps::Weights> weights,
-                       const std::string& method) {
-             const std::string checked = checked_method(method, weights != nullptr);
-             py::gil_scoped_release released;
-             if (checked == "classic") return vkdps::DepthEstimator::classic(std::move(context));
-             if (checked == "patchmatch") return vkdps::DepthEstimator::patchmatch(std::move(context));
-             return vkdps::DepthEstimator(std::move(context), std::move(weights));
-           }),
-           py::arg("context"), py::arg("weights") = nullptr, py::arg("method") = "dpsnet")
+      .def(py::init(&make_estimator), py::arg("context"), py::arg("weights") = nullptr, py::arg("method") = "dpsnet")
       .def_property_readonly("method", &vkdps::DepthEstimator::method)
       .def("run", &run_estimator, py::arg("images"), py::arg("K"), py::arg("poses"),
            py::arg("labels") = vkdps::kDefaultLabels, py::arg("min_depth") = vkdps::kDefaultMinDepth,
@@ -355,7 +391,10 @@ PYBIND11_MODULE(_vkdps, m) {
           py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
           "Runs one forward of this size on blank views, so that the first real one finds its buffers (and the "
           "classic methods' pipelines) made and runs at the steady speed");
+}
 
+// vkdps.SceneView, vkdps.Scene, vkdps.load_scene() and vkdps.read_image(): the CLI's readers.
+void bind_scene(py::module_& m) {
   py::class_<vkdps::io::SceneView>(m, "SceneView", "One view of a scene")
       .def_readonly("name", &vkdps::io::SceneView::name)
       .def_readonly("image_path", &vkdps::io::SceneView::image_path)
@@ -391,37 +430,53 @@ PYBIND11_MODULE(_vkdps, m) {
       "model's metres per unit, applied to its translations");
   m.def("read_image", &read_image, py::arg("path"),
         "A JPEG or PNG decoded to (H, W, 3) uint8 RGB, as the command line decodes it");
+}
 
-  m.def(
-      "reconstruct",
-      [](const std::string& scene, const std::string& out, const std::string& weights, const std::string& method,
-         const std::string& device, std::optional<float> min_depth, int labels, int neighbours, const std::string& size,
-         std::optional<double> scale, const std::vector<std::string>& views, bool quiet) {
-        vkdps::recon::ReconstructOptions o;
-        o.scene = scene;
-        o.out = out;
-        o.method = vkdps::parse_method(checked_method(method, !weights.empty()));
-        o.weights = weights;
-        o.device = device;
-        if (min_depth) {
-          o.min_depth = *min_depth;
-          o.min_depth_given = true;
-        }
-        o.labels = labels;
-        o.neighbours = neighbours;
-        o.size = size;
-        o.scale = scale.value_or(0);
-        o.views = views;
-        o.quiet = quiet;
-        py::gil_scoped_release released;
-        if (vkdps::recon::reconstruct(o) != 0)
-          throw vkdps::Error(vkdps::ErrorCode::Validation,
-                             "reconstruct: the Vulkan validation layer reported messages");
-      },
-      py::arg("scene"), py::arg("out"), py::arg("weights") = "", py::arg("method") = "dpsnet", py::arg("device") = "",
-      py::arg("min_depth") = py::none(), py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 0,
-      py::arg("size") = "", py::arg("scale") = py::none(), py::arg("views") = std::vector<std::string>{},
-      py::arg("quiet") = true,
-      "vkdps reconstruct: every view's depth and confidence under out/, then the fused cloud fused.ply and "
-      "COLMAP's dense workspace out/colmap; a rerun skips complete views");
+// vkdps.reconstruct(): `vkdps reconstruct` for a whole scene.
+void reconstruct_scene(const std::string& scene, const std::string& out, const std::string& weights,
+                       const std::string& method, const std::string& device, std::optional<float> min_depth, int labels,
+                       int neighbours, const std::string& size, std::optional<double> scale,
+                       const std::vector<std::string>& views, bool quiet) {
+  vkdps::recon::ReconstructOptions o;
+  o.scene = scene;
+  o.out = out;
+  o.method = checked_method(method, !weights.empty());
+  o.weights = weights;
+  o.device = device;
+  if (min_depth) {
+    o.min_depth = *min_depth;
+    o.min_depth_given = true;
+  }
+  o.labels = labels;
+  o.neighbours = neighbours;
+  o.size = size;
+  o.scale = scale.value_or(0);
+  o.views = views;
+  o.quiet = quiet;
+  py::gil_scoped_release released;
+  if (vkdps::recon::reconstruct(o) != 0)
+    throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");
+}
+
+void bind_reconstruct(py::module_& m) {
+  m.def("reconstruct", &reconstruct_scene, py::arg("scene"), py::arg("out"), py::arg("weights") = "",
+        py::arg("method") = "dpsnet", py::arg("device") = "", py::arg("min_depth") = py::none(),
+        py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 0, py::arg("size") = "",
+        py::arg("scale") = py::none(), py::arg("views") = std::vector<std::string>{}, py::arg("quiet") = true,
+        "vkdps reconstruct: every view's depth and confidence under out/, then the fused cloud fused.ply and "
+        "COLMAP's dense workspace out/colmap; a rerun skips complete views");
+}
+
+}  // namespace
+
+// Types are bound before the signatures that name them, so that pybind11 names them there.
+PYBIND11_MODULE(_vkdps, m) {
+  m.doc() = "DPSNet multi-view stereo on any Vulkan device (the compiled part of the vkdps package)";
+  bind_errors(m);
+  bind_context(m);
+  bind_weights(m);
+  bind_depth_result(m);
+  bind_estimator(m);
+  bind_scene(m);
+  bind_reconstruct(m);
 }
