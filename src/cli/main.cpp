@@ -632,8 +632,8 @@ void parse_shard(const std::string& text, int* index, int* count) {
     throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--shard " + text + ": expected I/N with 1 <= I <= N");
 }
 
-// run's options as parsed: the method is checked by name here and becomes a vkdps::Method
-// in run_args().
+// run's options as CLI11 fills them: --method is a name, which CLI11 checks and run_args()
+// makes a vkdps::Method.
 struct RunCommand {
   RunArgs args;
   std::string method = "dpsnet";
@@ -647,7 +647,7 @@ RunArgs run_args(const RunCommand& command) {
   return a;
 }
 
-// reconstruct's options as parsed, completed by reconstruct_options().
+// reconstruct's options as CLI11 fills them, completed by reconstruct_options() as run's by run_args().
 struct ReconstructCommand {
   vkdps::recon::ReconstructOptions options;
   std::string method = "dpsnet", shard;
