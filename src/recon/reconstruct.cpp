@@ -224,27 +224,6 @@ std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructO
   return refs;
 }
 
-// `min_depth_of`: each reference's nearest-plane parameter.
-template <typename MinDepthOf>
-nlohmann::ordered_json manifest(const io::Scene& scene, const ReconstructOptions& o, int width, int height,
-                                const std::vector<size_t>& refs, const MinDepthOf& min_depth_of) {
-  nlohmann::ordered_json views = nlohmann::ordered_json::array();
-  for (size_t r : refs)
-    views.push_back({{"index", r},
-                     {"name", scene.views[r].name},
-                     {"stem", output_stem(scene.views[r].name)},
-                     {"min_depth", min_depth_of(r)}});
-  return {{"scene", fs::absolute(scene.root).lexically_normal().string()},
-          {"method", method_name(o.method)},
-          {"labels", o.labels},
-          {"min_depth", o.min_depth},
-          {"scale", o.scale},
-          {"width", width},
-          {"height", height},
-          {"neighbours", o.neighbours},
-          {"views", views}};
-}
-
 // reconstruct.json lists the settings and the views (~20 bytes a view).
 constexpr uint64_t kMaxManifestBytes = uint64_t{64} << 20;
 
@@ -280,15 +259,24 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
   io::write_depth_npy(paths[0], depth);
 }
 
-}  // namespace
+// Progress lines on stderr, "[SECONDS] LINE" with the time since `start`; none when quiet.
+struct Log {
+  bool quiet;
+  std::chrono::steady_clock::time_point start;
+  void operator()(const std::string& line) const {
+    if (!quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
+  }
+};
 
-int reconstruct(const ReconstructOptions& options) {
-  ReconstructOptions o = options;  // min_depth may come from the sparse points
-  const auto start = std::chrono::steady_clock::now();
-  auto say = [&](const std::string& line) {
-    if (!o.quiet) std::fprintf(stderr, "[%7.2fs] %s\n", seconds_since(start), line.c_str());
-  };
-  const bool patchmatch = o.method == Method::PatchMatch;
+// The sources a depth map of `entry` takes: its best `neighbours`, or all it has.
+size_t source_count(const PairEntry& entry, int neighbours) {
+  return std::min<size_t>(neighbours, entry.neighbours.size());
+}
+
+// The options with the method's default neighbours, after every check of the
+// arguments alone.
+ReconstructOptions checked_options(const ReconstructOptions& options) {
+  ReconstructOptions o = options;
   if (o.weights.empty() && o.method == Method::Dpsnet)
     bad_argument("give --weights FILE for DPSNet, or --method classic or patchmatch");
   if (!o.weights.empty() && o.method != Method::Dpsnet)
@@ -298,345 +286,501 @@ int reconstruct(const ReconstructOptions& options) {
     bad_argument("--shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
                  ": expected I/N with 1 <= I <= N");
   if (o.neighbours < 1) bad_argument("--neighbours must be at least 1");
-  if (patchmatch && o.neighbours > kPatchMatchMaxSources)
+  if (o.method == Method::PatchMatch && o.neighbours > kPatchMatchMaxSources)
     bad_argument("--neighbours " + std::to_string(o.neighbours) + ": PatchMatch takes at most " +
                  std::to_string(kPatchMatchMaxSources));
   if (!o.views.empty() && o.every > 1) bad_argument("--views and --every exclude each other");
-  int width = 0, height = 0;
-  if (!o.size.empty()) io::parse_size_argument(o.size, &width, &height);
+  return o;
+}
 
-  // ---- every check of the input, before the device is opened ----------------
-  io::Scene scene = io::load_scene(o.scene);
-  if (o.scale > 0) io::rescale(scene, o.scale);
+// Each reference's nearest-plane parameter (DepthRequest::min_depth): from the
+// sparse points where they give one, else `fallback`.
+struct MinDepths {
+  std::map<size_t, float> from_points;
+  float fallback = kDefaultMinDepth;
+  float of(size_t view) const {
+    const auto it = from_points.find(view);
+    return it == from_points.end() ? fallback : it->second;
+  }
+};
+
+// The nearest of the parameters the points give; `otherwise` when they give none.
+float nearest_min_depth(const std::map<size_t, float>& from_points, float otherwise) {
+  if (from_points.empty()) return otherwise;
+  double nearest = INFINITY;
+  for (const auto& [view, min_depth] : from_points) nearest = std::min<double>(nearest, min_depth);
+  return static_cast<float>(nearest);
+}
+
+// The parameter of each reference that sees enough sparse points, from their
+// depths in it. Deterministic, so every shard of a reconstruction computes the
+// same ones.
+std::map<size_t, float> min_depths_from_own_points(const io::Scene& scene, const std::vector<size_t>& references,
+                                                   const std::vector<SparsePoint>& points, int labels) {
+  std::map<size_t, float> from_points;
+  for (size_t r : references)
+    if (const auto range = sparse_depth_range(scene, r, points))
+      from_points[r] = static_cast<float>(min_depth_for(*range, labels));
+  return from_points;
+}
+
+// Adds the parameter of each reference without one from the points its first
+// `neighbours` sources see, where those fall in its image.
+void add_min_depths_from_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes, const PairList& pairs,
+                                    const std::vector<SparsePoint>& points, int neighbours, int labels,
+                                    std::map<size_t, float>& from_points) {
+  for (const PairEntry& e : pairs) {
+    if (from_points.count(e.reference)) continue;
+    std::vector<size_t> sources;
+    for (size_t k = 0; k < source_count(e, neighbours); ++k) sources.push_back(e.neighbours[k].view);
+    if (const auto range = neighbour_depth_range(scene, e.reference, sizes[e.reference], sources, points))
+      from_points[e.reference] = static_cast<float>(min_depth_for(*range, labels));
+  }
+}
+
+// The log line of the depth planes the references sweep; `own` of them have a
+// parameter from their own points.
+std::string depth_planes_line(const MinDepths& min_depths, size_t own, size_t references, int labels, bool metric,
+                              bool has_points) {
+  char line[400];
+  const std::map<size_t, float>& from_points = min_depths.from_points;
+  if (from_points.empty()) {
+    std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (%s)",
+                  labels * min_depths.fallback / (labels - 1), labels * min_depths.fallback,
+                  has_points ? "too few sparse points in these views" : "no sparse points");
+    return line;
+  }
+  double nearest = INFINITY, farthest = 0;
+  for (const auto& [view, min_depth] : from_points) {
+    nearest = std::min<double>(nearest, min_depth);
+    farthest = std::max<double>(farthest, min_depth);
+  }
+  std::string others;
+  if (from_points.size() > own)
+    others = ", of " + std::to_string(from_points.size() - own) + " from their neighbours' points in them";
+  if (from_points.size() < references)
+    others += ", of " + std::to_string(references - from_points.size()) + " the nearest of those";
+  std::snprintf(line, sizeof line,
+                "depth planes per view from the sparse points of %zu of %zu views%s: nearest planes %.4g to %.4g "
+                "%s (farthest finite planes %.4g to %.4g)",
+                own, references, others.c_str(), labels * nearest / (labels - 1), labels * farthest / (labels - 1),
+                metric ? "m" : "(model units)", labels * nearest, labels * farthest);
+  return line;
+}
+
+// The scene and what every shard of its reconstruction computes alike from it:
+// the references, their sizes, neighbours and depth planes.
+struct Plan {
+  io::Scene scene;
+  int width = 0, height = 0;  // --size; 0 for each view's own
+  std::vector<size_t> references;
+  std::vector<ViewSize> sizes;  // of every scene view
+  std::vector<SparsePoint> points;
+  ViewSelectionOptions selection;
+  PairList pairs;  // an entry per reference, in reference order
+  MinDepths min_depths;
+};
+
+io::Scene load_checked_scene(const std::string& folder, double scale) {
+  io::Scene scene = io::load_scene(folder);
+  if (scale > 0) io::rescale(scene, scale);
   if (scene.views.size() < 2) bad_input("scene " + scene.root + " has fewer than two images");
-  std::unique_ptr<PairList> given_pairs;
-  if (!o.pairs_file.empty()) given_pairs = std::make_unique<PairList>(read_pairs(o.pairs_file, scene.views.size()));
-  const std::vector<size_t> refs = choose_references(scene, o, given_pairs.get());
-  if (refs.empty()) bad_argument("no view to reconstruct (--every " + std::to_string(o.every) + ")");
+  return scene;
+}
+
+// Refuses references whose outputs would share a name.
+void check_output_stems(const io::Scene& scene, const std::vector<size_t>& references) {
   std::map<std::string, size_t> stems;
-  for (size_t r : refs)
+  for (size_t r : references)
     if (auto [it, fresh] = stems.try_emplace(output_stem(scene.views[r].name), r); !fresh)
       bad_input("images " + scene.views[it->second].name + " and " + scene.views[r].name +
                 " would share the output name " + it->first + " (names differing only in the extension)");
-  // Every image's header is read here: a missing one, one that is not a PNG
-  // or JPEG, or one too large stops the run now, naming it, rather than after
-  // an hour of GPU work. Pixels are decoded when a view needs them.
-  const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
-  ImageCache images(scene, width, height);
-  say("scene " + scene.root + ": " + std::to_string(scene.views.size()) + " views (" + scene.format + "), " +
-      std::to_string(refs.size()) + " to reconstruct");
+}
 
-  // Each reference's sweep from the points it sees; a reference seeing too
-  // few gets one from the points its neighbours see in its image (below),
-  // else the nearest of the others'; deterministic, so every shard of a
-  // reconstruction computes the same ones.
-  const std::vector<SparsePoint> points = read_sparse_points(scene);
-  std::map<size_t, float> view_min_depth;  // references with a sweep from their own or their neighbours' points
-  if (!o.min_depth_given) {
-    double nearest = INFINITY;
-    for (size_t r : refs)
-      if (const auto range = sparse_depth_range(scene, r, points)) {
-        view_min_depth[r] = static_cast<float>(min_depth_for(*range, o.labels));
-        nearest = std::min<double>(nearest, view_min_depth[r]);
-      }
-    if (!view_min_depth.empty()) o.min_depth = static_cast<float>(nearest);
-  }
-  auto min_depth_of = [&](size_t view) {
-    const auto it = view_min_depth.find(view);
-    return it == view_min_depth.end() ? o.min_depth : it->second;
-  };
-
+// The view selection's depth range is the sweep's; PatchMatch wants wider angles.
+ViewSelectionOptions view_selection_options(Method method, int labels, float min_depth) {
   ViewSelectionOptions selection;
-  selection.min_depth = o.labels * static_cast<double>(o.min_depth) / (o.labels - 1);
-  selection.max_depth = o.labels * static_cast<double>(o.min_depth);
-  if (patchmatch) {
+  selection.min_depth = labels * static_cast<double>(min_depth) / (labels - 1);
+  selection.max_depth = labels * static_cast<double>(min_depth);
+  if (method == Method::PatchMatch) {
     selection.pose_angle_deg = kPatchMatchPoseAngleDeg;
     selection.points_angle_deg = kPatchMatchPointsAngleDeg;
   }
-  PairList pairs;
-  if (given_pairs) {
-    std::map<size_t, const PairEntry*> by_ref;
-    for (const auto& e : *given_pairs) by_ref[e.reference] = &e;
-    for (size_t r : refs) pairs.push_back(by_ref.count(r) ? *by_ref[r] : PairEntry{r, {}});
-  } else {
-    say(points.empty() ? std::string("neighbours from the poses (no sparse points)")
-                       : "neighbours from " + std::to_string(points.size()) + " sparse points");
-    pairs = select_neighbours(scene, sizes, points, refs, selection);
-  }
-  if (!o.min_depth_given) {
-    const size_t own = view_min_depth.size();
-    for (const PairEntry& e : pairs) {
-      if (view_min_depth.count(e.reference)) continue;
-      std::vector<size_t> neighbours;
-      for (size_t k = 0; k < std::min<size_t>(o.neighbours, e.neighbours.size()); ++k)
-        neighbours.push_back(e.neighbours[k].view);
-      if (const auto range = neighbour_depth_range(scene, e.reference, sizes[e.reference], neighbours, points))
-        view_min_depth[e.reference] = static_cast<float>(min_depth_for(*range, o.labels));
-    }
-    char line[400];
-    if (!view_min_depth.empty()) {
-      double nearest = INFINITY, farthest = 0;
-      for (const auto& [view, min_depth] : view_min_depth) {
-        nearest = std::min<double>(nearest, min_depth);
-        farthest = std::max<double>(farthest, min_depth);
-      }
-      std::string others;
-      if (view_min_depth.size() > own)
-        others = ", of " + std::to_string(view_min_depth.size() - own) + " from their neighbours' points in them";
-      if (view_min_depth.size() < refs.size())
-        others += ", of " + std::to_string(refs.size() - view_min_depth.size()) + " the nearest of those";
-      std::snprintf(line, sizeof line,
-                    "depth planes per view from the sparse points of %zu of %zu views%s: nearest planes %.4g to %.4g "
-                    "%s (farthest finite planes %.4g to %.4g)",
-                    own, refs.size(), others.c_str(), o.labels * nearest / (o.labels - 1),
-                    o.labels * farthest / (o.labels - 1), scene.metric() ? "m" : "(model units)", o.labels * nearest,
-                    o.labels * farthest);
-      o.min_depth = static_cast<float>(nearest);
-    } else {
-      std::snprintf(line, sizeof line, "depth planes %.4g to %.4g plus infinity, the metric default (%s)",
-                    o.labels * o.min_depth / (o.labels - 1), o.labels * o.min_depth,
-                    points.empty() ? "no sparse points" : "too few sparse points in these views");
-    }
-    say(line);
-  }
-
-  const fs::path out(o.out);
-  const std::string manifest_text = manifest(scene, o, width, height, refs, min_depth_of).dump(2) + "\n";
-  const fs::path manifest_path = out / "reconstruct.json";
-  if (fs::exists(manifest_path) && read_text(manifest_path) != manifest_text)
-    bad_argument(o.out + " holds a reconstruction with other settings or views (" + manifest_path.string() +
-                 "); use another -o folder or remove it");
-
-  // ---- the shard's views ------------------------------------------------------
-  std::vector<size_t> todo;  // indices into pairs
-  std::vector<std::string> skipped;
-  size_t already = 0;
-  for (size_t p = 0; p < pairs.size(); ++p) {
-    if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
-    const auto& name = scene.views[pairs[p].reference].name;
-    const std::string stem = output_stem(name);
-    if (pairs[p].neighbours.empty()) {
-      skipped.push_back(name + ": no usable neighbour");
-    } else if (untouched(out, stem, patchmatch)) {
-      todo.push_back(p);
-    } else if (const std::string damage = view_damage(out, stem, sizes[pairs[p].reference], patchmatch);
-               damage.empty()) {
-      ++already;
-    } else {
-      say("view " + name + ": " + damage + "; recomputing it");
-      todo.push_back(p);
-    }
-  }
-
-  // The device, and every view of the shard checked to fit it, before anything
-  // is written or decoded: a --size that cannot run leaves the folder as it was.
-  std::shared_ptr<Context> context;
-  std::optional<DepthEstimator> estimator;
-  if (!todo.empty()) {
-    std::shared_ptr<const Weights> weights;
-    if (o.method == Method::Dpsnet) weights = Weights::load(o.weights);
-    ContextOptions context_options;
-    context_options.device = o.device;
-    context_options.method = o.method;
-    context = std::make_shared<Context>(context_options);
-    say("device " + context->device().name + " (" + context->device().driver + ")");
-    estimator.emplace(weights      ? DepthEstimator(context, weights)
-                      : patchmatch ? DepthEstimator::patchmatch(context)
-                                   : DepthEstimator::classic(context));
-    std::set<std::array<int, 3>> checked;
-    for (size_t p : todo) {
-      const ViewSize& size = sizes[pairs[p].reference];
-      const int count = static_cast<int>(std::min<size_t>(o.neighbours, pairs[p].neighbours.size()));
-      if (checked.insert({size.width, size.height, count}).second) {
-        try {
-          estimator->check_fits(size.width, size.height, o.labels, count);
-        } catch (const Error& e) {
-          if (e.code() != ErrorCode::LimitExceeded) throw;
-          throw Error(ErrorCode::LimitExceeded, "view " + scene.views[pairs[p].reference].name + ": " + e.what());
-        }
-      }
-    }
-  }
-
-  fs::create_directories(out);
-  write_text(manifest_path, manifest_text);
-  write_pairs((out / "pairs.txt").string(), pairs);
-  if (!o.quiet) {
-    std::string listing = "pairs (" + (out / "pairs.txt").string() + "):\n";
-    for (const auto& e : pairs) {
-      listing += "  " + std::to_string(e.reference) + " " + scene.views[e.reference].name + ":";
-      if (e.neighbours.empty()) listing += " none usable";
-      for (const auto& n : e.neighbours) {
-        char score[32];
-        std::snprintf(score, sizeof score, " %.3g", n.score);
-        listing += " " + scene.views[n.view].name + score;
-      }
-      listing += "\n";
-    }
-    std::fputs(listing.c_str(), stdout);
-    std::fflush(stdout);
-  }
-  if (o.shard_count > 1)
-    say("shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) + ": " +
-        std::to_string(todo.size() + already + skipped.size()) + " of " + std::to_string(pairs.size()) + " views");
-  if (already) say(std::to_string(already) + " view(s) already complete in " + o.out + ", skipped");
-
-  size_t done = 0, features_computed = 0, features_reused = 0;
-  // The request of a reference with its first `count` neighbours; `held`
-  // keeps the images it points to (the cache may evict while sources are fetched).
-  auto make_request = [&](const PairEntry& entry, std::vector<Loaded>& held, std::string& sources) {
-    const size_t count = std::min<size_t>(o.neighbours, entry.neighbours.size());
-    DepthRequest request;
-    request.labels = o.labels;
-    request.min_depth = min_depth_of(entry.reference);
-    held.clear();
-    held.push_back(images.get(entry.reference));
-    for (size_t k = 0; k < count; ++k) held.push_back(images.get(entry.neighbours[k].view));
-    for (size_t k = 0; k < held.size(); ++k) {
-      const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
-      View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
-                {held[k].K, scene.views[v].pose}};
-      // Every image of the scene at one size: its index names its pixels.
-      if (!o.no_feature_cache && o.method != Method::Classic) view.image.feature_id = v + 1;
-      if (k == 0) {
-        request.reference = view;
-      } else {
-        request.sources.push_back(view);
-        sources += (k > 1 ? " " : "") + scene.views[v].name;
-      }
-    }
-    return request;
-  };
-  // PatchMatch's photometric pass, for every reference of the shard and every
-  // neighbour its geometric pass reads: written to patchmatch/STEM.npy (so
-  // reruns and other shards reuse it) and read back when needed.
-  std::map<size_t, PairEntry> photometric_pairs;
-  if (estimator && patchmatch) {
-    std::set<size_t> needed;
-    for (size_t p : todo) {
-      needed.insert(pairs[p].reference);
-      for (size_t k = 0; k < std::min<size_t>(o.neighbours, pairs[p].neighbours.size()); ++k)
-        needed.insert(pairs[p].neighbours[k].view);
-    }
-    for (size_t p = 0; p < pairs.size(); ++p) photometric_pairs[pairs[p].reference] = pairs[p];
-    std::vector<size_t> others;
-    for (size_t v : needed)
-      if (!photometric_pairs.count(v)) others.push_back(v);
-    if (!others.empty())
-      for (const auto& e : select_neighbours(scene, sizes, points, others, selection))
-        photometric_pairs[e.reference] = e;
-    const auto loop_start = std::chrono::steady_clock::now();
-    size_t computed = 0;
-    for (size_t v : needed) {
-      const std::string stem = output_stem(scene.views[v].name);
-      const fs::path path = photometric_path(out, stem);
-      if (read_planes(path.string(), 4, sizes[v]) || photometric_pairs[v].neighbours.empty()) continue;
-      const auto view_start = std::chrono::steady_clock::now();
-      std::vector<Loaded> held;
-      std::string sources;
-      const auto result = estimator->run(make_request(photometric_pairs[v], held, sources));
-      features_reused += result.features_reused;
-      const size_t plane = result.depth.values.size();
-      std::vector<float> planes(4 * plane);
-      std::copy(result.depth.values.begin(), result.depth.values.end(), planes.begin());
-      std::copy(result.normals.values.begin(), result.normals.values.end(), planes.begin() + plane);
-      fs::create_directories(path.parent_path());
-      write_npy_f32(path.string(), {4, static_cast<size_t>(sizes[v].height), static_cast<size_t>(sizes[v].width)},
-                    planes.data());
-      ++computed;
-      say(view_progress("photometric ", computed, needed.size(), scene.views[v].name, view_start, loop_start, sources));
-    }
-  }
-  if (estimator) {
-    const auto loop_start = std::chrono::steady_clock::now();
-    for (size_t p : todo) {
-      const auto view_start = std::chrono::steady_clock::now();
-      const PairEntry& entry = pairs[p];
-      std::vector<Loaded> held;
-      std::string sources;
-      DepthRequest request = make_request(entry, held, sources);
-      const float far_limit = o.labels * request.min_depth;
-      // PatchMatch's geometric pass: from the view's photometric planes, with its sources' depth.
-      std::vector<std::vector<float>> maps;
-      if (patchmatch) {
-        const size_t count = request.sources.size();
-        for (size_t k = 0; k <= count; ++k) {
-          const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
-          auto planes = read_planes(photometric_path(out, output_stem(scene.views[v].name)).string(), 4, sizes[v]);
-          // A neighbour without neighbours of its own has no depth: it adds the full geometric penalty.
-          maps.push_back(planes ? std::move(*planes) : std::vector<float>(4 * sizes[v].width * sizes[v].height, 0.f));
-        }
-        const size_t plane = maps[0].size() / 4;
-        request.reference.depth = maps[0].data();
-        request.reference.normals = maps[0].data() + plane;
-        for (size_t k = 0; k < count; ++k) request.sources[k].depth = maps[k + 1].data();
-      }
-      const auto result = estimator->run(request);
-      for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, request.min_depth))
-        std::fprintf(stderr, "vkdps: warning: %s: %s\n", scene.views[entry.reference].name.c_str(), warning.c_str());
-      features_reused += result.features_reused;
-      features_computed += held.size() - result.features_reused;
-      const std::string& name = scene.views[entry.reference].name;
-      write_view_outputs(out, output_stem(name), result, far_limit, io::depth_unit(scene));
-      ++done;
-      say(view_progress("", done, todo.size(), name, view_start, loop_start, sources));
-    }
-    if (size_t messages = context->validation_message_count()) {
-      std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
-      return 1;
-    }
-  }
-
-  size_t fused = 0;
-  const bool fuses = o.shard_count == 1;
-  if (fuses) fused = fuse_output(o.out, o.fusion, o.quiet);
-  std::string summary = "vkdps reconstruct: " + std::to_string(done) + " view(s) done";
-  if (already) summary += ", " + std::to_string(already) + " already complete";
-  summary += ", " + std::to_string(skipped.size()) + " skipped";
-  for (const auto& s : skipped) summary += "\n  skipped " + s;
-  summary += fuses ? "\n  fused " + std::to_string(fused) + " points into " + (out / "fused.ply").string()
-                   : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
-                         " done; once every shard is, run: vkdps fuse " + o.out;
-  char time[160];
-  std::snprintf(time, sizeof time, "\n  %.1f s (%zu image(s) decoded)", seconds_since(start), images.decoded());
-  summary += time;
-  if (o.method == Method::Dpsnet && done > 0) {
-    std::snprintf(time, sizeof time, "\n  DPSNet features: %zu computed, %zu reused from the cache", features_computed,
-                  features_reused);
-    summary += time;
-  }
-  if (o.method == Method::PatchMatch && done > 0) {
-    std::snprintf(time, sizeof time, "\n  PatchMatch source images: %zu reused from the cache (each level counted)",
-                  features_reused);
-    summary += time;
-  }
-  std::fprintf(stderr, "%s\n", summary.c_str());
-  return 0;
+  return selection;
 }
 
-size_t fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
-  const auto start = std::chrono::steady_clock::now();
-  const fs::path out(out_dir);
-  const fs::path manifest_path = out / "reconstruct.json";
-  const ReconstructionRecord manifest = read_reconstruction_record(manifest_path.string());
-  io::Scene scene = io::load_scene(manifest.scene);
-  if (manifest.scale > 0) io::rescale(scene, manifest.scale);
-  const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
-  const int width = manifest.width, height = manifest.height;
-  const std::vector<ViewSize> sizes = view_sizes(scene, width, height);
-  ImageCache images(scene, width, height);
-  const bool normals = manifest.method == Method::PatchMatch;  // its outputs include normal maps
+// The --pairs entries of the references; a reference the file omits has no neighbours.
+PairList pairs_of_references(const PairList& given, const std::vector<size_t>& references) {
+  std::map<size_t, const PairEntry*> by_reference;
+  for (const auto& e : given) by_reference[e.reference] = &e;
+  PairList pairs;
+  for (size_t r : references) pairs.push_back(by_reference.count(r) ? *by_reference[r] : PairEntry{r, {}});
+  return pairs;
+}
 
-  // Every view's geometry first (names, sizes, cameras, neighbours); the maps
-  // are read when a view is fused, so memory holds a bounded number of them.
-  std::vector<FusionView> geometry;
-  std::vector<size_t> scene_view;  // index in geometry -> scene view
-  std::map<size_t, size_t> slot;   // scene view -> index in geometry
+// The references' neighbours, from --pairs or chosen.
+PairList plan_pairs(const Plan& plan, const std::optional<PairList>& given_pairs, const Log& log) {
+  if (given_pairs) return pairs_of_references(*given_pairs, plan.references);
+  log(plan.points.empty() ? std::string("neighbours from the poses (no sparse points)")
+                          : "neighbours from " + std::to_string(plan.points.size()) + " sparse points");
+  return select_neighbours(plan.scene, plan.sizes, plan.points, plan.references, plan.selection);
+}
+
+// Loads the scene and plans its views; every check of the input happens here,
+// before the device is opened. Each reference sweeps from the points it sees;
+// one seeing too few, from the points its neighbours see in its image; else
+// from the nearest of the others'.
+Plan plan_views(const ReconstructOptions& o, const Log& log) {
+  Plan plan;
+  if (!o.size.empty()) io::parse_size_argument(o.size, &plan.width, &plan.height);
+  plan.scene = load_checked_scene(o.scene, o.scale);
+  std::optional<PairList> given_pairs;
+  if (!o.pairs_file.empty()) given_pairs = read_pairs(o.pairs_file, plan.scene.views.size());
+  plan.references = choose_references(plan.scene, o, given_pairs ? &*given_pairs : nullptr);
+  if (plan.references.empty()) bad_argument("no view to reconstruct (--every " + std::to_string(o.every) + ")");
+  check_output_stems(plan.scene, plan.references);
+  // Every image's header is read here: a missing one, one that is not a PNG
+  // or JPEG, or one too large stops the run now, naming it, rather than after
+  // an hour of GPU work. Pixels are decoded when a view needs them.
+  plan.sizes = view_sizes(plan.scene, plan.width, plan.height);
+  log("scene " + plan.scene.root + ": " + std::to_string(plan.scene.views.size()) + " views (" + plan.scene.format +
+      "), " + std::to_string(plan.references.size()) + " to reconstruct");
+  plan.points = read_sparse_points(plan.scene);
+  MinDepths& min_depths = plan.min_depths;
+  min_depths.fallback = o.min_depth;
+  if (!o.min_depth_given) {
+    min_depths.from_points = min_depths_from_own_points(plan.scene, plan.references, plan.points, o.labels);
+    min_depths.fallback = nearest_min_depth(min_depths.from_points, min_depths.fallback);
+  }
+  plan.selection = view_selection_options(o.method, o.labels, min_depths.fallback);
+  plan.pairs = plan_pairs(plan, given_pairs, log);
+  if (!o.min_depth_given) {
+    const size_t own = min_depths.from_points.size();
+    add_min_depths_from_neighbours(plan.scene, plan.sizes, plan.pairs, plan.points, o.neighbours, o.labels,
+                                   min_depths.from_points);
+    log(depth_planes_line(min_depths, own, plan.references.size(), o.labels, plan.scene.metric(),
+                          !plan.points.empty()));
+    min_depths.fallback = nearest_min_depth(min_depths.from_points, min_depths.fallback);
+  }
+  return plan;
+}
+
+nlohmann::ordered_json manifest(const Plan& plan, const ReconstructOptions& o) {
+  nlohmann::ordered_json views = nlohmann::ordered_json::array();
+  for (size_t r : plan.references)
+    views.push_back({{"index", r},
+                     {"name", plan.scene.views[r].name},
+                     {"stem", output_stem(plan.scene.views[r].name)},
+                     {"min_depth", plan.min_depths.of(r)}});
+  return {{"scene", fs::absolute(plan.scene.root).lexically_normal().string()},
+          {"method", method_name(o.method)},
+          {"labels", o.labels},
+          {"min_depth", plan.min_depths.fallback},
+          {"scale", o.scale},
+          {"width", plan.width},
+          {"height", plan.height},
+          {"neighbours", o.neighbours},
+          {"views", views}};
+}
+
+// Refuses an OUT that holds a reconstruction with other settings or views.
+void check_same_reconstruction(const fs::path& manifest_path, const std::string& manifest_text,
+                               const std::string& out) {
+  if (fs::exists(manifest_path) && read_text(manifest_path) != manifest_text)
+    bad_argument(out + " holds a reconstruction with other settings or views (" + manifest_path.string() +
+                 "); use another -o folder or remove it");
+}
+
+// The shard's views (--shard), as the outputs already in OUT leave them.
+struct ShardViews {
+  std::vector<size_t> todo;          // to compute, as indices into Plan::pairs
+  std::vector<std::string> skipped;  // "NAME: why"
+  size_t already = 0;                // complete from an earlier run
+};
+
+ShardViews shard_views(const Plan& plan, const ReconstructOptions& o, const Log& log) {
+  const fs::path out(o.out);
+  const bool normals = o.method == Method::PatchMatch;
+  ShardViews shard;
+  for (size_t p = 0; p < plan.pairs.size(); ++p) {
+    if (p % o.shard_count != static_cast<size_t>(o.shard_index - 1)) continue;
+    const size_t reference = plan.pairs[p].reference;
+    const auto& name = plan.scene.views[reference].name;
+    const std::string stem = output_stem(name);
+    if (plan.pairs[p].neighbours.empty()) {
+      shard.skipped.push_back(name + ": no usable neighbour");
+    } else if (untouched(out, stem, normals)) {
+      shard.todo.push_back(p);
+    } else if (const std::string damage = view_damage(out, stem, plan.sizes[reference], normals); damage.empty()) {
+      ++shard.already;
+    } else {
+      log("view " + name + ": " + damage + "; recomputing it");
+      shard.todo.push_back(p);
+    }
+  }
+  return shard;
+}
+
+struct Estimation {
+  std::shared_ptr<Context> context;
+  DepthEstimator estimator;
+};
+
+// The device and the estimator of the method (DPSNet's weights loaded).
+Estimation open_estimator(const ReconstructOptions& o, const Log& log) {
+  std::shared_ptr<const Weights> weights;
+  if (o.method == Method::Dpsnet) weights = Weights::load(o.weights);
+  ContextOptions context_options;
+  context_options.device = o.device;
+  context_options.method = o.method;
+  auto context = std::make_shared<Context>(context_options);
+  log("device " + context->device().name + " (" + context->device().driver + ")");
+  DepthEstimator estimator = DepthEstimator::create(context, o.method, weights);
+  return {std::move(context), std::move(estimator)};
+}
+
+// Throws LimitExceeded naming the first of the views to compute that cannot
+// run on the device; each size and source count is checked once.
+void check_views_fit(const DepthEstimator& estimator, const Plan& plan, const std::vector<size_t>& todo,
+                     const ReconstructOptions& o) {
+  std::set<std::array<int, 3>> checked;
+  for (size_t p : todo) {
+    const ViewSize& size = plan.sizes[plan.pairs[p].reference];
+    const int count = static_cast<int>(source_count(plan.pairs[p], o.neighbours));
+    if (!checked.insert({size.width, size.height, count}).second) continue;
+    try {
+      estimator.check_fits(size.width, size.height, o.labels, count);
+    } catch (const Error& e) {
+      if (e.code() != ErrorCode::LimitExceeded) throw;
+      throw Error(ErrorCode::LimitExceeded, "view " + plan.scene.views[plan.pairs[p].reference].name + ": " + e.what());
+    }
+  }
+}
+
+// "pairs (PATH):" then a line per reference: its index, name and neighbours with their scores.
+std::string pairs_listing(const fs::path& pairs_path, const io::Scene& scene, const PairList& pairs) {
+  std::string listing = "pairs (" + pairs_path.string() + "):\n";
+  for (const auto& e : pairs) {
+    listing += "  " + std::to_string(e.reference) + " " + scene.views[e.reference].name + ":";
+    if (e.neighbours.empty()) listing += " none usable";
+    for (const auto& n : e.neighbours) {
+      char score[32];
+      std::snprintf(score, sizeof score, " %.3g", n.score);
+      listing += " " + scene.views[n.view].name + score;
+    }
+    listing += "\n";
+  }
+  return listing;
+}
+
+// Writes OUT/reconstruct.json and OUT/pairs.txt, and lists the pairs on stdout unless quiet.
+void write_plan(const fs::path& out, const std::string& manifest_text, const Plan& plan, bool quiet) {
+  fs::create_directories(out);
+  write_text(out / "reconstruct.json", manifest_text);
+  write_pairs((out / "pairs.txt").string(), plan.pairs);
+  if (quiet) return;
+  std::fputs(pairs_listing(out / "pairs.txt", plan.scene, plan.pairs).c_str(), stdout);
+  std::fflush(stdout);
+}
+
+void log_shard(const ShardViews& shard, const ReconstructOptions& o, size_t views, const Log& log) {
+  if (o.shard_count > 1)
+    log("shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) + ": " +
+        std::to_string(shard.todo.size() + shard.already + shard.skipped.size()) + " of " + std::to_string(views) +
+        " views");
+  if (shard.already) log(std::to_string(shard.already) + " view(s) already complete in " + o.out + ", skipped");
+}
+
+// A reference's request with its first sources. `held` keeps the images the
+// request points to while the cache evicts; moving a ViewRequest keeps those
+// pointers valid, as a moved vector keeps its elements.
+struct ViewRequest {
+  DepthRequest request;
+  std::vector<Loaded> held;  // the reference's image, then its sources'
+  std::string sources;       // the sources' names, for the progress line
+};
+
+ViewRequest view_request(const PairEntry& entry, const ReconstructOptions& o, const Plan& plan, ImageCache& images) {
+  ViewRequest view_request;
+  DepthRequest& request = view_request.request;
+  std::vector<Loaded>& held = view_request.held;
+  request.labels = o.labels;
+  request.min_depth = plan.min_depths.of(entry.reference);
+  held.push_back(images.get(entry.reference));
+  for (size_t k = 0; k < source_count(entry, o.neighbours); ++k) held.push_back(images.get(entry.neighbours[k].view));
+  for (size_t k = 0; k < held.size(); ++k) {
+    const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
+    View view{{held[k].image.width, held[k].image.height, held[k].image.rgb.data()},
+              {held[k].K, plan.scene.views[v].pose}};
+    // Every image of the scene at one size: its index names its pixels.
+    if (!o.no_feature_cache && o.method != Method::Classic) view.image.feature_id = v + 1;
+    if (k == 0) {
+      request.reference = view;
+    } else {
+      request.sources.push_back(view);
+      view_request.sources += (k > 1 ? " " : "") + plan.scene.views[v].name;
+    }
+  }
+  return view_request;
+}
+
+// What the shard's estimation counts, for the summary.
+struct EstimateCounts {
+  size_t done = 0;  // views whose outputs were written
+  size_t features_computed = 0, features_reused = 0;
+};
+
+// The views whose photometric planes the shard's geometric passes read: each
+// reference of the shard and its sources.
+std::set<size_t> photometric_views(const PairList& pairs, const std::vector<size_t>& todo, int neighbours) {
+  std::set<size_t> views;
+  for (size_t p : todo) {
+    views.insert(pairs[p].reference);
+    for (size_t k = 0; k < source_count(pairs[p], neighbours); ++k) views.insert(pairs[p].neighbours[k].view);
+  }
+  return views;
+}
+
+// The neighbours of those views: the plan's for references, chosen alike for the others.
+std::map<size_t, PairEntry> photometric_pairs(const Plan& plan, const std::set<size_t>& views) {
+  std::map<size_t, PairEntry> pairs;
+  for (const PairEntry& e : plan.pairs) pairs[e.reference] = e;
+  std::vector<size_t> others;
+  for (size_t v : views)
+    if (!pairs.count(v)) others.push_back(v);
+  if (!others.empty())
+    for (const auto& e : select_neighbours(plan.scene, plan.sizes, plan.points, others, plan.selection))
+      pairs[e.reference] = e;
+  return pairs;
+}
+
+// Depth, then the normals' three planes: 4 x height x width float32.
+void write_photometric_planes(const fs::path& path, const DepthResult& result, const ViewSize& size) {
+  const size_t plane = result.depth.values.size();
+  std::vector<float> planes(4 * plane);
+  std::copy(result.depth.values.begin(), result.depth.values.end(), planes.begin());
+  std::copy(result.normals.values.begin(), result.normals.values.end(), planes.begin() + plane);
+  fs::create_directories(path.parent_path());
+  write_npy_f32(path.string(), {4, static_cast<size_t>(size.height), static_cast<size_t>(size.width)}, planes.data());
+}
+
+// PatchMatch's photometric pass, for every view photometric_views names that
+// has neighbours: written to patchmatch/STEM.npy (so reruns and other shards
+// reuse it) unless a valid one is there.
+void run_photometric_pass(DepthEstimator& estimator, ImageCache& images, const Plan& plan,
+                          const std::vector<size_t>& todo, const ReconstructOptions& o, const Log& log,
+                          EstimateCounts& counts) {
+  const fs::path out(o.out);
+  const std::set<size_t> views = photometric_views(plan.pairs, todo, o.neighbours);
+  const std::map<size_t, PairEntry> pairs = photometric_pairs(plan, views);
+  const auto loop_start = std::chrono::steady_clock::now();
+  size_t computed = 0;
+  for (size_t v : views) {
+    const fs::path path = photometric_path(out, output_stem(plan.scene.views[v].name));
+    const PairEntry& entry = pairs.at(v);
+    if (read_planes(path.string(), 4, plan.sizes[v]) || entry.neighbours.empty()) continue;
+    const auto view_start = std::chrono::steady_clock::now();
+    const ViewRequest view = view_request(entry, o, plan, images);
+    const DepthResult result = estimator.run(view.request);
+    counts.features_reused += result.features_reused;
+    write_photometric_planes(path, result, plan.sizes[v]);
+    ++computed;
+    log(view_progress("photometric ", computed, views.size(), plan.scene.views[v].name, view_start, loop_start,
+                      view.sources));
+  }
+}
+
+// PatchMatch's geometric pass starts from the reference's photometric planes
+// and reads its sources' depth: the planes, which the request now points into.
+// A source without neighbours of its own has no depth: it adds the full
+// geometric penalty.
+std::vector<std::vector<float>> attach_photometric_planes(DepthRequest& request, const PairEntry& entry,
+                                                          const Plan& plan, const fs::path& out) {
+  std::vector<std::vector<float>> maps;
+  const size_t count = request.sources.size();
+  for (size_t k = 0; k <= count; ++k) {
+    const size_t v = k == 0 ? entry.reference : entry.neighbours[k - 1].view;
+    const ViewSize& size = plan.sizes[v];
+    auto planes = read_planes(photometric_path(out, output_stem(plan.scene.views[v].name)).string(), 4, size);
+    maps.push_back(planes ? std::move(*planes) : std::vector<float>(4 * size.width * size.height, 0.f));
+  }
+  const size_t plane = maps[0].size() / 4;
+  request.reference.depth = maps[0].data();
+  request.reference.normals = maps[0].data() + plane;
+  for (size_t k = 0; k < count; ++k) request.sources[k].depth = maps[k + 1].data();
+  return maps;
+}
+
+// Estimates the depth of each view to compute and writes its outputs, with a
+// progress line each.
+void estimate_views(DepthEstimator& estimator, ImageCache& images, const Plan& plan, const std::vector<size_t>& todo,
+                    const ReconstructOptions& o, const Log& log, EstimateCounts& counts) {
+  const fs::path out(o.out);
+  const auto loop_start = std::chrono::steady_clock::now();
+  for (size_t p : todo) {
+    const auto view_start = std::chrono::steady_clock::now();
+    const PairEntry& entry = plan.pairs[p];
+    ViewRequest view = view_request(entry, o, plan, images);
+    std::vector<std::vector<float>> photometric_planes;
+    if (o.method == Method::PatchMatch) photometric_planes = attach_photometric_planes(view.request, entry, plan, out);
+    const DepthResult result = estimator.run(view.request);
+    const std::string& name = plan.scene.views[entry.reference].name;
+    for (const std::string& warning : io::check_sweep_depth(result.depth, o.labels, view.request.min_depth))
+      std::fprintf(stderr, "vkdps: warning: %s: %s\n", name.c_str(), warning.c_str());
+    counts.features_reused += result.features_reused;
+    counts.features_computed += view.held.size() - result.features_reused;
+    const float far_limit = o.labels * view.request.min_depth;
+    write_view_outputs(out, output_stem(name), result, far_limit, io::depth_unit(plan.scene));
+    ++counts.done;
+    log(view_progress("", counts.done, todo.size(), name, view_start, loop_start, view.sources));
+  }
+}
+
+// The closing lines on stderr: views done, already complete and skipped, the
+// fusion (`fused`: its points, none for a shard of several), time and cache use.
+std::string summary(const ReconstructOptions& o, const ShardViews& shard, const EstimateCounts& counts,
+                    std::optional<size_t> fused, double seconds, size_t decoded) {
+  std::string summary = "vkdps reconstruct: " + std::to_string(counts.done) + " view(s) done";
+  if (shard.already) summary += ", " + std::to_string(shard.already) + " already complete";
+  summary += ", " + std::to_string(shard.skipped.size()) + " skipped";
+  for (const auto& s : shard.skipped) summary += "\n  skipped " + s;
+  summary += fused ? "\n  fused " + std::to_string(*fused) + " points into " + (fs::path(o.out) / "fused.ply").string()
+                   : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
+                         " done; once every shard is, run: vkdps fuse " + o.out;
+  char line[160];
+  std::snprintf(line, sizeof line, "\n  %.1f s (%zu image(s) decoded)", seconds, decoded);
+  summary += line;
+  if (o.method == Method::Dpsnet && counts.done > 0) {
+    std::snprintf(line, sizeof line, "\n  DPSNet features: %zu computed, %zu reused from the cache",
+                  counts.features_computed, counts.features_reused);
+    summary += line;
+  }
+  if (o.method == Method::PatchMatch && counts.done > 0) {
+    std::snprintf(line, sizeof line, "\n  PatchMatch source images: %zu reused from the cache (each level counted)",
+                  counts.features_reused);
+    summary += line;
+  }
+  return summary;
+}
+
+// The fused views' geometry (names, sizes, cameras, neighbours as indices into
+// `views`) without their maps, and the scene view of each.
+struct FusionGeometry {
+  std::vector<FusionView> views;
+  std::vector<size_t> scene_view;
+};
+
+// Every view with neighbours in `pairs`; throws InvalidInput for one whose
+// outputs are not complete.
+FusionGeometry fusion_geometry(const io::Scene& scene, const PairList& pairs, const std::vector<ViewSize>& sizes,
+                               const std::string& out_dir, bool normals) {
+  FusionGeometry geometry;
+  std::map<size_t, size_t> slot;  // scene view -> index in geometry.views
   for (const auto& entry : pairs) {
     if (entry.neighbours.empty()) continue;
     const io::SceneView& sv = scene.views[entry.reference];
     const ViewSize& size = sizes[entry.reference];
-    if (const std::string damage = view_damage(out, output_stem(sv.name), size, normals); !damage.empty())
+    if (const std::string damage = view_damage(out_dir, output_stem(sv.name), size, normals); !damage.empty())
       bad_input(out_dir + ": view " + sv.name + " has no complete depth and confidence maps (" + damage +
                 "; a shard still running or failed?); run its shard again");
     FusionView v;
@@ -645,30 +789,36 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
     v.height = size.height;
     v.K = size.K;
     v.pose = sv.pose;
-    slot[entry.reference] = geometry.size();
-    scene_view.push_back(entry.reference);
-    geometry.push_back(std::move(v));
+    slot[entry.reference] = geometry.views.size();
+    geometry.scene_view.push_back(entry.reference);
+    geometry.views.push_back(std::move(v));
   }
   for (const auto& entry : pairs) {
     auto it = slot.find(entry.reference);
     if (it == slot.end()) continue;
     for (const auto& n : entry.neighbours)
-      if (auto s = slot.find(n.view); s != slot.end()) geometry[it->second].neighbours.push_back(s->second);
+      if (auto s = slot.find(n.view); s != slot.end()) geometry.views[it->second].neighbours.push_back(s->second);
   }
+  return geometry;
+}
 
-  // The maps of a view, read on first use and kept in a least-recently-used
-  // cache of kMapCacheViews (a view's maps: 2 floats + 3 bytes a pixel).
-  constexpr size_t kMapCacheViews = 24;
-  std::list<std::pair<size_t, std::shared_ptr<const FusionView>>> maps;
-  auto view_maps = [&](size_t g) -> std::shared_ptr<const FusionView> {
-    for (auto it = maps.begin(); it != maps.end(); ++it)
+// The maps of a fused view (depth, confidence, colours), read on first use and
+// kept in a least-recently-used cache of kViews (a view's maps: 2 floats + 3
+// bytes a pixel).
+class FusionMapCache {
+ public:
+  FusionMapCache(const FusionGeometry& geometry, ImageCache& images, fs::path out, bool normals)
+      : geometry_(geometry), images_(images), out_(std::move(out)), normals_(normals) {}
+
+  // The view at index `g` of the geometry.
+  std::shared_ptr<const FusionView> get(size_t g) {
+    for (auto it = maps_.begin(); it != maps_.end(); ++it)
       if (it->first == g) {
-        maps.splice(maps.begin(), maps, it);
+        maps_.splice(maps_.begin(), maps_, it);
         return it->second;
       }
-    auto v = std::make_shared<FusionView>(geometry[g]);
-    const std::string stem = output_stem(v->name);
-    const auto paths = view_outputs(out, stem, normals);
+    auto v = std::make_shared<FusionView>(geometry_.views[g]);
+    const auto paths = view_outputs(out_, output_stem(v->name), normals_);
     const auto depth = io::read_depth(paths[0]);
     const auto confidence = io::read_depth(paths[3]);
     if (depth.width != v->width || depth.height != v->height || confidence.width != depth.width ||
@@ -676,70 +826,159 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
       bad_input(paths[0] + ": its size does not match the image at the reconstruction's size");
     v->depth = depth.values;
     v->confidence = confidence.values;
-    v->rgb = images.get(scene_view[g]).image.rgb;
-    maps.emplace_front(g, std::move(v));
-    if (maps.size() > kMapCacheViews) maps.pop_back();
-    return maps.front().second;
-  };
+    v->rgb = images_.get(geometry_.scene_view[g]).image.rgb;
+    maps_.emplace_front(g, std::move(v));
+    if (maps_.size() > kViews) maps_.pop_back();
+    return maps_.front().second;
+  }
 
-  // fused.ply, masks/ and colmap/ replace the previous ones as one set.
+ private:
+  static constexpr size_t kViews = 24;
+  const FusionGeometry& geometry_;
+  ImageCache& images_;
+  fs::path out_;
+  bool normals_;
+  std::list<std::pair<size_t, std::shared_ptr<const FusionView>>> maps_;
+};
+
+// Views are fused a batch at a time, one per worker; their outputs are written
+// in view order, so the files do not depend on timing.
+constexpr size_t kFusionWorkers = 2;
+
+// Views to fuse together, each with its neighbours; `held` keeps their maps
+// alive while they are fused, whatever the cache evicts.
+struct FusionBatch {
+  std::vector<std::shared_ptr<const FusionView>> held;
+  std::vector<std::pair<const FusionView*, std::vector<const FusionView*>>> work;
+};
+
+FusionBatch fusion_batch(FusionMapCache& maps, const std::vector<FusionView>& geometry, size_t first, size_t count) {
+  FusionBatch batch;
+  for (size_t k = 0; k < count; ++k) {
+    batch.held.push_back(maps.get(first + k));
+    batch.work.push_back({batch.held.back().get(), {}});
+  }
+  for (size_t k = 0; k < count; ++k)
+    for (size_t n : geometry[first + k].neighbours) {
+      batch.held.push_back(maps.get(n));
+      batch.work[k].second.push_back(batch.held.back().get());
+    }
+  return batch;
+}
+
+// The batch's views fused, the first on this thread and each other on its own.
+std::vector<ViewFusion> fuse_batch(const FusionBatch& batch, const FusionOptions& options) {
+  const size_t count = batch.work.size();
+  std::vector<ViewFusion> fused(count);
+  std::exception_ptr failure;
+  std::vector<std::thread> threads;
+  for (size_t k = 1; k < count; ++k)
+    threads.emplace_back([&, k] {
+      try {
+        fused[k] = fuse_view(*batch.work[k].first, batch.work[k].second, options);
+      } catch (...) {
+        failure = std::current_exception();
+      }
+    });
+  try {
+    fused[0] = fuse_view(*batch.work[0].first, batch.work[0].second, options);
+  } catch (...) {
+    failure = std::current_exception();
+  }
+  for (auto& t : threads) t.join();
+  if (failure) std::rethrow_exception(failure);
+  return fused;
+}
+
+// A fused view's mask (STAGING/masks/STEM.png, 255 = kept), points and COLMAP workspace files.
+void write_fused_view(const fs::path& staging, size_t index, const FusionView& v, const ViewFusion& fused,
+                      FusedPlyWriter& ply, ColmapWorkspaceWriter& colmap) {
+  cv::Mat mask(v.height, v.width, CV_8UC1);
+  for (size_t p = 0; p < fused.kept.size(); ++p) mask.data[p] = fused.kept[p] ? 255 : 0;
+  const fs::path path = staging / "masks" / (output_stem(v.name) + ".png");
+  fs::create_directories(path.parent_path());
+  io::write_png(path.string(), mask);
+  ply.add(fused.points);
+  colmap.add(index, v, fused.kept, fused.normals);
+}
+
+// Fuses every view, writing fused.ply, masks/ and colmap/ to replace the
+// previous ones in OUT as one set; returns the points fused.
+size_t write_fusion(const fs::path& out, const std::vector<FusionView>& geometry, FusionMapCache& maps,
+                    const FusionOptions& options) {
   StagedOutputs outputs(out.string());
   const fs::path staging(outputs.staging());
   fs::create_directories(staging / "masks");
   FusedPlyWriter ply((staging / "fused.ply").string());
   ColmapWorkspaceWriter colmap((staging / "colmap").string(), geometry);
-  // Two views at a time, one per worker; their outputs are written in view
-  // order, so the files do not depend on timing.
-  constexpr size_t kWorkers = 2;
-  for (size_t first = 0; first < geometry.size(); first += kWorkers) {
-    const size_t count = std::min(kWorkers, geometry.size() - first);
-    std::vector<std::shared_ptr<const FusionView>> held;  // alive while fused, whatever the cache evicts
-    std::vector<std::pair<const FusionView*, std::vector<const FusionView*>>> work;
-    for (size_t k = 0; k < count; ++k) {
-      held.push_back(view_maps(first + k));
-      work.push_back({held.back().get(), {}});
-    }
-    for (size_t k = 0; k < count; ++k)
-      for (size_t n : geometry[first + k].neighbours) {
-        held.push_back(view_maps(n));
-        work[k].second.push_back(held.back().get());
-      }
-    std::vector<ViewFusion> fused(count);
-    std::exception_ptr failure;
-    std::vector<std::thread> threads;
-    for (size_t k = 1; k < count; ++k)
-      threads.emplace_back([&, k] {
-        try {
-          fused[k] = fuse_view(*work[k].first, work[k].second, options);
-        } catch (...) {
-          failure = std::current_exception();
-        }
-      });
-    try {
-      fused[0] = fuse_view(*work[0].first, work[0].second, options);
-    } catch (...) {
-      failure = std::current_exception();
-    }
-    for (auto& t : threads) t.join();
-    if (failure) std::rethrow_exception(failure);
-    for (size_t k = 0; k < count; ++k) {
-      const FusionView& v = *work[k].first;
-      cv::Mat mask(v.height, v.width, CV_8UC1);
-      for (size_t p = 0; p < fused[k].kept.size(); ++p) mask.data[p] = fused[k].kept[p] ? 255 : 0;
-      const fs::path path = staging / "masks" / (output_stem(v.name) + ".png");
-      fs::create_directories(path.parent_path());
-      io::write_png(path.string(), mask);
-      ply.add(fused[k].points);
-      colmap.add(first + k, v, fused[k].kept, fused[k].normals);
-    }
+  for (size_t first = 0; first < geometry.size(); first += kFusionWorkers) {
+    const FusionBatch batch = fusion_batch(maps, geometry, first, std::min(kFusionWorkers, geometry.size() - first));
+    const std::vector<ViewFusion> fused = fuse_batch(batch, options);
+    for (size_t k = 0; k < fused.size(); ++k)
+      write_fused_view(staging, first + k, *batch.work[k].first, fused[k], ply, colmap);
   }
   ply.finish();
   colmap.finish();
   outputs.commit();
-  if (!quiet)
-    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.size(), ply.count(),
-                 (out / "fused.ply").string().c_str(), seconds_since(start));
   return ply.count();
+}
+
+}  // namespace
+
+int reconstruct(const ReconstructOptions& options) {
+  const Log log{options.quiet, std::chrono::steady_clock::now()};
+  const ReconstructOptions o = checked_options(options);
+  const Plan plan = plan_views(o, log);
+  const fs::path out(o.out);
+  const std::string manifest_text = manifest(plan, o).dump(2) + "\n";
+  check_same_reconstruction(out / "reconstruct.json", manifest_text, o.out);
+  const ShardViews shard = shard_views(plan, o, log);
+  // The device, and every view of the shard checked to fit it, before anything
+  // is written or decoded: a --size that cannot run leaves the folder as it was.
+  std::optional<Estimation> estimation;
+  if (!shard.todo.empty()) {
+    estimation.emplace(open_estimator(o, log));
+    check_views_fit(estimation->estimator, plan, shard.todo, o);
+  }
+  write_plan(out, manifest_text, plan, o.quiet);
+  log_shard(shard, o, plan.pairs.size(), log);
+  ImageCache images(plan.scene, plan.width, plan.height);
+  EstimateCounts counts;
+  if (estimation) {
+    if (o.method == Method::PatchMatch)
+      run_photometric_pass(estimation->estimator, images, plan, shard.todo, o, log, counts);
+    estimate_views(estimation->estimator, images, plan, shard.todo, o, log, counts);
+    if (size_t messages = estimation->context->validation_message_count()) {
+      std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
+      return 1;
+    }
+  }
+  std::optional<size_t> fused;
+  if (o.shard_count == 1) fused = fuse_output(o.out, o.fusion, o.quiet);
+  const std::string text = summary(o, shard, counts, fused, seconds_since(log.start), images.decoded());
+  std::fprintf(stderr, "%s\n", text.c_str());
+  return 0;
+}
+
+size_t fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
+  const auto start = std::chrono::steady_clock::now();
+  const fs::path out(out_dir);
+  const ReconstructionRecord record = read_reconstruction_record((out / "reconstruct.json").string());
+  io::Scene scene = io::load_scene(record.scene);
+  if (record.scale > 0) io::rescale(scene, record.scale);
+  const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
+  const std::vector<ViewSize> sizes = view_sizes(scene, record.width, record.height);
+  const bool normals = record.method == Method::PatchMatch;  // its outputs include normal maps
+  // Every view's geometry first; the maps are read when a view is fused, so
+  // memory holds a bounded number of them.
+  const FusionGeometry geometry = fusion_geometry(scene, pairs, sizes, out_dir, normals);
+  ImageCache images(scene, record.width, record.height);
+  FusionMapCache maps(geometry, images, out, normals);
+  const size_t points = write_fusion(out, geometry.views, maps, options);
+  if (!quiet)
+    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.views.size(),
+                 points, (out / "fused.ply").string().c_str(), seconds_since(start));
+  return points;
 }
 
 namespace {

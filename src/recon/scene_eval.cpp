@@ -133,28 +133,67 @@ double lower_median(std::vector<float>& values) {
   return values[(values.size() - 1) / 2];
 }
 
-}  // namespace
+// The scene's views are sorted into these groups by how many of their sources see a pixel.
+constexpr int kVisibilityGroups = 3;  // seen by none, one, two or more
+constexpr size_t kRanges = std::size(kDepthRangeEdges) - 1;
 
-SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
-  const fs::path out(out_dir);
-  io::Scene scene = io::load_scene(scene_dir);
+// The range of kDepthRangeEdges that holds `g`, kRanges outside every range; the last range is closed.
+size_t depth_range_of(double g) {
+  if (g < kDepthRangeEdges[0] || g > kDepthRangeEdges[kRanges]) return kRanges;
+  const auto upper = std::upper_bound(std::begin(kDepthRangeEdges), std::end(kDepthRangeEdges), g);
+  return std::min<size_t>(upper - std::begin(kDepthRangeEdges) - 1, kRanges - 1);
+}
+
+// The ground truth at the prediction's size (nearest neighbour).
+DepthMap at_size_of(const DepthMap& pred, DepthMap gt) {
+  if (gt.width == pred.width && gt.height == pred.height) return gt;
+  cv::Mat g(gt.height, gt.width, CV_32F, gt.values.data()), resized;
+  cv::resize(g, resized, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
+  return DepthMap{pred.width, pred.height,
+                  std::vector<float>(resized.ptr<float>(), resized.ptr<float>() + resized.total())};
+}
+
+fs::path depth_path_of(const fs::path& out, const io::SceneView& view) {
+  return out / "depth" / (fs::path(view.name).replace_extension("").string() + ".npy");
+}
+
+// The ground-truth points, one per voxel: the mean of those in it.
+struct Voxel {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  int count = 0;
+};
+using Voxels = std::unordered_map<uint64_t, Voxel>;
+
+uint64_t voxel_key(const Eigen::Vector3d& p, double voxel_size) {
+  const auto c = [&](double v) {
+    return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / voxel_size)) & 0x1fffff);
+  };
+  return (c(p.x()) << 42) | (c(p.y()) << 21) | c(p.z());
+}
+
+// Checks that OUT was reconstructed from `scene` where it records its scene,
+// and puts the scene in the frame the reconstruction was made in. Returns the
+// sources each view took (0 without a record).
+int check_recorded_scene(const fs::path& out, const std::string& out_dir, const std::string& scene_dir,
+                         io::Scene& scene) {
   // Depth maps are found by image name, which another scene may share: the
   // scene must be the one the reconstruction records.
   const fs::path manifest_path = out / "reconstruct.json";
   std::error_code absent;
-  int neighbours = 0;  // each view's sources, first of its pairs.txt entry
-  if (fs::exists(manifest_path, absent)) {
-    const ReconstructionRecord record = read_reconstruction_record(manifest_path.string());
-    neighbours = record.neighbours;
-    std::error_code unresolved;
-    if (fs::weakly_canonical(record.scene, unresolved) != fs::weakly_canonical(scene.root, unresolved)) {
-      bad_input(out_dir + " was reconstructed from " + record.scene + " (" + manifest_path.string() + "), not from " +
-                scene_dir + "; evaluate it against the scene it was made from");
-    }
-    // In the frame the reconstruction was made in.
-    if (record.scale > 0) io::rescale(scene, record.scale);
+  if (!fs::exists(manifest_path, absent)) return 0;
+  const ReconstructionRecord record = read_reconstruction_record(manifest_path.string());
+  std::error_code unresolved;
+  if (fs::weakly_canonical(record.scene, unresolved) != fs::weakly_canonical(scene.root, unresolved)) {
+    bad_input(out_dir + " was reconstructed from " + record.scene + " (" + manifest_path.string() + "), not from " +
+              scene_dir + "; evaluate it against the scene it was made from");
   }
-  // Each view's sources, for the visibility breakdown.
+  if (record.scale > 0) io::rescale(scene, record.scale);
+  return record.neighbours;
+}
+
+// Each view's first `neighbours` sources in OUT/pairs.txt, for the visibility
+// breakdown; none without the file.
+std::map<size_t, std::vector<size_t>> view_sources(const fs::path& out, const io::Scene& scene, int neighbours) {
   std::map<size_t, std::vector<size_t>> sources_of;
   const fs::path pairs_path = out / "pairs.txt";
   if (neighbours > 0 && fs::is_regular_file(pairs_path)) {
@@ -162,171 +201,198 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
       for (size_t k = 0; k < e.neighbours.size() && static_cast<int>(k) < neighbours; ++k)
         sources_of[e.reference].push_back(e.neighbours[k].view);
   }
-  constexpr int kVisibilityGroups = 3;  // seen by none, one, two or more
-  double group_error[kVisibilityGroups] = {}, group_pixels[kVisibilityGroups] = {};
-  std::vector<SceneEval::Visibility> by_visibility(sources_of.empty() ? 0 : kVisibilityGroups);
-  SceneEval eval;
-  size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;
-  double kept_abs_rel = 0;
-  struct Voxel {
-    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-    int count = 0;
-  };
-  std::unordered_map<uint64_t, Voxel> voxels;
-  constexpr size_t kRanges = std::size(kDepthRangeEdges) - 1;
-  std::vector<float> relative_errors[kRanges];
-  size_t within_threshold[kRanges] = {};
-  auto range_of = [](double g) {  // kRanges outside every range; the last range is closed
-    if (g < kDepthRangeEdges[0] || g > kDepthRangeEdges[kRanges]) return kRanges;
-    const auto upper = std::upper_bound(std::begin(kDepthRangeEdges), std::end(kDepthRangeEdges), g);
-    return std::min<size_t>(upper - std::begin(kDepthRangeEdges) - 1, kRanges - 1);
-  };
-  if (!options.error_maps.empty()) {
-    std::error_code ec;
-    fs::create_directories(options.error_maps, ec);
-    if (ec) throw Error(ErrorCode::Io, options.error_maps + ": cannot create the folder (" + ec.message() + ")");
-  }
-  auto voxel_key = [&](const Eigen::Vector3d& p) {
-    const auto c = [&](double v) {
-      return static_cast<uint64_t>(static_cast<int64_t>(std::floor(v / options.voxel_size)) & 0x1fffff);
-    };
-    return (c(p.x()) << 42) | (c(p.y()) << 21) | c(p.z());
-  };
-  // The ground truth at the prediction's size (nearest neighbour).
-  auto at_size_of = [](const DepthMap& pred, DepthMap gt) {
-    if (gt.width == pred.width && gt.height == pred.height) return gt;
-    cv::Mat g(gt.height, gt.width, CV_32F, gt.values.data()), resized;
-    cv::resize(g, resized, cv::Size(pred.width, pred.height), 0, 0, cv::INTER_NEAREST);
-    return DepthMap{pred.width, pred.height,
-                    std::vector<float>(resized.ptr<float>(), resized.ptr<float>() + resized.total())};
-  };
-  auto depth_path_of = [&](const io::SceneView& view) {
-    return out / "depth" / (fs::path(view.name).replace_extension("").string() + ".npy");
-  };
+  return sources_of;
+}
+
+void create_error_map_folder(const std::string& folder) {
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  if (ec) throw Error(ErrorCode::Io, folder + ": cannot create the folder (" + ec.message() + ")");
+}
+
+// The scales of SceneEvalOptions::align: each view's median(gt / depth), and
+// the median over the views (1 for "none").
+struct Alignment {
+  double global = 1;
+  std::map<std::string, double> of_view;
+};
+
+Alignment alignment(const fs::path& out, const std::string& out_dir, const io::Scene& scene,
+                    const std::string& scene_dir, const SceneEvalOptions& options) {
   if (options.align != "none" && options.align != "median" && options.align != "global")
     throw Error(ErrorCode::InvalidArgument, "align must be none, median or global, not '" + options.align + "'");
-  std::map<std::string, double> view_scale;
-  if (options.align != "none") {
-    std::vector<double> scales;
-    for (const auto& view : scene.views) {
-      if (!fs::is_regular_file(depth_path_of(view))) continue;
-      const DepthMap pred = io::read_depth(depth_path_of(view).string());
-      const DepthMap gt = at_size_of(pred, io::read_depth(ground_truth_path(scene, view.name)));
-      view_scale[view.name] = io::median_ratio(pred, gt, options.min_depth, options.max_depth);
-      scales.push_back(view_scale[view.name]);
-    }
-    if (scales.empty()) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
-    std::nth_element(scales.begin(), scales.begin() + static_cast<std::ptrdiff_t>(scales.size() / 2), scales.end());
-    eval.scale = scales[scales.size() / 2];
+  Alignment alignment;
+  if (options.align == "none") return alignment;
+  std::vector<double> scales;
+  for (const auto& view : scene.views) {
+    if (!fs::is_regular_file(depth_path_of(out, view))) continue;
+    const DepthMap pred = io::read_depth(depth_path_of(out, view).string());
+    const DepthMap gt = at_size_of(pred, io::read_depth(ground_truth_path(scene, view.name)));
+    alignment.of_view[view.name] = io::median_ratio(pred, gt, options.min_depth, options.max_depth);
+    scales.push_back(alignment.of_view[view.name]);
   }
-  for (size_t view_index = 0; view_index < scene.views.size(); ++view_index) {
-    const io::SceneView& view = scene.views[view_index];
-    const std::string stem = fs::path(view.name).replace_extension("").string();
-    const fs::path depth_path = depth_path_of(view);
-    if (!fs::is_regular_file(depth_path)) continue;
-    DepthMap pred = io::read_depth(depth_path.string());
-    const double scale = options.align == "median" ? view_scale[view.name] : eval.scale;
-    for (float& d : pred.values) d = static_cast<float>(d * scale);
-    DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
-    // Ground-truth points at the ground truth's own size (the model's world in the ground
-    // truth's units); the camera at the prediction's size for the visibility of its pixels.
-    const Camera camera = camera_of(view, gt.width, gt.height, gt.width, gt.height, eval.scale);
-    const Camera pred_camera = camera_of(view, gt.width, gt.height, pred.width, pred.height, eval.scale);
-    const Eigen::Matrix3d& R = camera.R;
-    const Eigen::Vector3d& t = camera.t;
-    const Eigen::Matrix3d K_inv = camera.K.inverse();
-    for (int y = 0; y < gt.height; ++y)
-      for (int x = 0; x < gt.width; ++x) {
-        const double d = gt.values[static_cast<size_t>(y) * gt.width + x];
-        if (!(d >= options.min_depth && d <= options.max_depth)) continue;
-        const Eigen::Vector3d world = R.transpose() * (d * (K_inv * Eigen::Vector3d(x, y, 1)) - t);
-        Voxel& v = voxels[voxel_key(world)];
-        v.sum += world;
-        ++v.count;
-      }
-    // The per-pixel metrics at the prediction's size.
-    gt = at_size_of(pred, std::move(gt));
-    const auto metrics = io::evaluate_depth(pred, gt, options.min_depth, options.max_depth);
-    ++eval.views;
-    eval.mean_abs_rel += metrics.abs_rel;
-    eval.mean_a1 += metrics.a1;
-    if (!by_visibility.empty()) {
-      const std::vector<uint8_t> seen = seen_by(scene, gt, pred_camera, sources_of[view_index], eval.scale);
-      double error[kVisibilityGroups] = {}, pixels[kVisibilityGroups] = {};
-      for (size_t i = 0; i < gt.values.size(); ++i) {
-        const double g = gt.values[i];
-        if (!(std::isfinite(g) && g > 0 && g >= options.min_depth && g <= options.max_depth)) continue;
-        const double p =
-            std::isfinite(pred.values[i]) && pred.values[i] > 0 ? pred.values[i] : io::kInvalidPredictionDepth;
-        const int group = std::min<int>(seen[i], kVisibilityGroups - 1);
-        error[group] += std::abs(g - p) / g;
-        ++pixels[group];
-      }
-      const double n = static_cast<double>(metrics.valid_pixels);
-      for (int k = 0; k < kVisibilityGroups; ++k) {
-        by_visibility[k].share += pixels[k] / n;
-        by_visibility[k].contribution += error[k] / n;
-        group_error[k] += error[k];
-        group_pixels[k] += pixels[k];
-      }
+  if (scales.empty()) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
+  std::nth_element(scales.begin(), scales.begin() + static_cast<std::ptrdiff_t>(scales.size() / 2), scales.end());
+  alignment.global = scales[scales.size() / 2];
+  return alignment;
+}
+
+// What the views add up to, for the scene's filtered metrics and cloud.
+struct Totals {
+  size_t gt_pixels = 0, kept_pixels = 0, kept_a1 = 0;
+  double kept_abs_rel = 0;
+  double group_error[kVisibilityGroups] = {}, group_pixels[kVisibilityGroups] = {};
+  std::vector<float> relative_errors[kRanges];  // (p - g) / g of the kept pixels per depth range
+  size_t within_threshold[kRanges] = {};
+  Voxels voxels;  // of every view's ground truth
+};
+
+// Adds the ground truth's points in range (at its own size, in the world of
+// the ground truth's units) to their voxels.
+void add_ground_truth_points(const DepthMap& gt, const Camera& camera, const SceneEvalOptions& options,
+                             Voxels& voxels) {
+  const Eigen::Matrix3d K_inv = camera.K.inverse();
+  for (int y = 0; y < gt.height; ++y)
+    for (int x = 0; x < gt.width; ++x) {
+      const double d = gt.values[static_cast<size_t>(y) * gt.width + x];
+      if (!(d >= options.min_depth && d <= options.max_depth)) continue;
+      const Eigen::Vector3d world = camera.R.transpose() * (d * (K_inv * Eigen::Vector3d(x, y, 1)) - camera.t);
+      Voxel& v = voxels[voxel_key(world, options.voxel_size)];
+      v.sum += world;
+      ++v.count;
     }
-    const fs::path mask_path = out / "masks" / (stem + ".png");
-    const cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
-    if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
-      bad_input(mask_path.string() + ": missing or not an 8-bit mask of the depth map's size (run vkdps fuse)");
-    std::vector<float> view_errors;
-    cv::Mat error_map;
-    if (!options.error_maps.empty()) error_map = cv::Mat(pred.height, pred.width, CV_8UC3, cv::Scalar(80, 80, 80));
-    for (size_t i = 0; i < gt.values.size(); ++i) {
-      const double g = gt.values[i];
-      if (!(g >= options.min_depth && g <= options.max_depth)) continue;
-      ++gt_pixels;
-      const double p = pred.values[i];
-      if (!error_map.empty()) {
-        // A pixel without a depth (0, non-finite) counts as too near by the whole range.
-        const double relative = std::isfinite(p) && p > 0 ? (p - g) / g : -1;
-        const double level = std::clamp(relative / 0.1, -1.0, 1.0) * (mask.data[i] ? 255 : 128);
-        auto& bgr = error_map.at<cv::Vec3b>(static_cast<int>(i / pred.width), static_cast<int>(i % pred.width));
-        bgr = cv::Vec3b(static_cast<uint8_t>(std::max(-level, 0.0)), 0, static_cast<uint8_t>(std::max(level, 0.0)));
-      }
-      if (!mask.data[i]) continue;
-      ++kept_pixels;
-      kept_abs_rel += std::abs(g - p) / g;
-      if (std::max(g / p, p / g) < 1.25) ++kept_a1;
-      view_errors.push_back(static_cast<float>((p - g) / g));
-      const size_t r = range_of(g);
-      if (r < kRanges) {
-        relative_errors[r].push_back(static_cast<float>((p - g) / g));
-        within_threshold[r] += std::abs(p - g) < options.threshold;
-      }
-    }
-    if (!view_errors.empty()) eval.view_median_relative_error.emplace_back(view.name, lower_median(view_errors));
-    if (!error_map.empty()) io::write_png((fs::path(options.error_maps) / (stem + ".png")).string(), error_map);
+}
+
+// Adds a view's unfiltered abs_rel split by how many of its sources see each
+// pixel: to the scene's shares and contributions (means over views), and to
+// the groups' totals.
+void add_visibility(const DepthMap& pred, const DepthMap& gt, const std::vector<uint8_t>& seen, size_t valid_pixels,
+                    const SceneEvalOptions& options, std::vector<SceneEval::Visibility>& by_visibility,
+                    Totals& totals) {
+  double error[kVisibilityGroups] = {}, pixels[kVisibilityGroups] = {};
+  for (size_t i = 0; i < gt.values.size(); ++i) {
+    const double g = gt.values[i];
+    if (!(std::isfinite(g) && g > 0 && g >= options.min_depth && g <= options.max_depth)) continue;
+    const double p = std::isfinite(pred.values[i]) && pred.values[i] > 0 ? pred.values[i] : io::kInvalidPredictionDepth;
+    const int group = std::min<int>(seen[i], kVisibilityGroups - 1);
+    error[group] += std::abs(g - p) / g;
+    ++pixels[group];
   }
-  if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
+  const double n = static_cast<double>(valid_pixels);
+  for (int k = 0; k < kVisibilityGroups; ++k) {
+    by_visibility[k].share += pixels[k] / n;
+    by_visibility[k].contribution += error[k] / n;
+    totals.group_error[k] += error[k];
+    totals.group_pixels[k] += pixels[k];
+  }
+}
+
+// OUT/masks/STEM.png, checked to be an 8-bit mask of the depth map's size.
+cv::Mat read_mask(const fs::path& out, const std::string& stem, const DepthMap& pred) {
+  const fs::path mask_path = out / "masks" / (stem + ".png");
+  cv::Mat mask = cv::imread(mask_path.string(), cv::IMREAD_UNCHANGED);
+  if (mask.empty() || mask.type() != CV_8UC1 || mask.cols != pred.width || mask.rows != pred.height)
+    bad_input(mask_path.string() + ": missing or not an 8-bit mask of the depth map's size (run vkdps fuse)");
+  return mask;
+}
+
+// The colour of a pixel with ground truth in the error map (evaluate_scene):
+// red too far, blue too near, saturated at 10%; dimmed where the filter
+// dropped it. A pixel without a depth (0, non-finite) counts as too near by
+// the whole range.
+cv::Vec3b error_colour(double p, double g, bool kept) {
+  const double relative = std::isfinite(p) && p > 0 ? (p - g) / g : -1;
+  const double level = std::clamp(relative / 0.1, -1.0, 1.0) * (kept ? 255 : 128);
+  return cv::Vec3b(static_cast<uint8_t>(std::max(-level, 0.0)), 0, static_cast<uint8_t>(std::max(level, 0.0)));
+}
+
+// Adds a view's pixels with ground truth in range to the totals: all of them,
+// and the filtered metrics of the kept ones. Paints `error_map` unless it is
+// empty; returns (p - g) / g of the kept pixels.
+std::vector<float> add_kept_pixels(const DepthMap& pred, const DepthMap& gt, const cv::Mat& mask,
+                                   const SceneEvalOptions& options, cv::Mat& error_map, Totals& totals) {
+  std::vector<float> view_errors;
+  for (size_t i = 0; i < gt.values.size(); ++i) {
+    const double g = gt.values[i];
+    if (!(g >= options.min_depth && g <= options.max_depth)) continue;
+    ++totals.gt_pixels;
+    const double p = pred.values[i];
+    if (!error_map.empty())
+      error_map.at<cv::Vec3b>(static_cast<int>(i / pred.width), static_cast<int>(i % pred.width)) =
+          error_colour(p, g, mask.data[i]);
+    if (!mask.data[i]) continue;
+    ++totals.kept_pixels;
+    totals.kept_abs_rel += std::abs(g - p) / g;
+    if (std::max(g / p, p / g) < 1.25) ++totals.kept_a1;
+    view_errors.push_back(static_cast<float>((p - g) / g));
+    const size_t r = depth_range_of(g);
+    if (r < kRanges) {
+      totals.relative_errors[r].push_back(static_cast<float>((p - g) / g));
+      totals.within_threshold[r] += std::abs(p - g) < options.threshold;
+    }
+  }
+  return view_errors;
+}
+
+// Evaluates a view with a depth map in OUT: adds its metrics to `eval` and
+// `totals`, and writes its error map where options.error_maps says.
+void evaluate_view(const io::Scene& scene, size_t view_index, const fs::path& out, const SceneEvalOptions& options,
+                   double scale, const std::vector<size_t>& sources, SceneEval& eval, Totals& totals) {
+  const io::SceneView& view = scene.views[view_index];
+  const std::string stem = fs::path(view.name).replace_extension("").string();
+  DepthMap pred = io::read_depth(depth_path_of(out, view).string());
+  for (float& d : pred.values) d = static_cast<float>(d * scale);
+  DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
+  // Ground-truth points at the ground truth's own size; the camera at the
+  // prediction's size for the visibility of its pixels.
+  const Camera camera = camera_of(view, gt.width, gt.height, gt.width, gt.height, eval.scale);
+  const Camera pred_camera = camera_of(view, gt.width, gt.height, pred.width, pred.height, eval.scale);
+  add_ground_truth_points(gt, camera, options, totals.voxels);
+  // The per-pixel metrics at the prediction's size.
+  gt = at_size_of(pred, std::move(gt));
+  const auto metrics = io::evaluate_depth(pred, gt, options.min_depth, options.max_depth);
+  ++eval.views;
+  eval.mean_abs_rel += metrics.abs_rel;
+  eval.mean_a1 += metrics.a1;
+  if (!eval.by_visibility.empty())
+    add_visibility(pred, gt, seen_by(scene, gt, pred_camera, sources, eval.scale), metrics.valid_pixels, options,
+                   eval.by_visibility, totals);
+  const cv::Mat mask = read_mask(out, stem, pred);
+  cv::Mat error_map;
+  if (!options.error_maps.empty()) error_map = cv::Mat(pred.height, pred.width, CV_8UC3, cv::Scalar(80, 80, 80));
+  std::vector<float> view_errors = add_kept_pixels(pred, gt, mask, options, error_map, totals);
+  if (!view_errors.empty()) eval.view_median_relative_error.emplace_back(view.name, lower_median(view_errors));
+  if (!error_map.empty()) io::write_png((fs::path(options.error_maps) / (stem + ".png")).string(), error_map);
+}
+
+// The means over views and the kept pixels' metrics, from the totals.
+void finish_depth_metrics(Totals& totals, SceneEval& eval) {
   eval.mean_abs_rel /= eval.views;
   eval.mean_a1 /= eval.views;
-  for (int k = 0; k < static_cast<int>(by_visibility.size()); ++k) {
-    by_visibility[k].share /= eval.views;
-    by_visibility[k].contribution /= eval.views;
-    by_visibility[k].abs_rel = group_pixels[k] > 0 ? group_error[k] / group_pixels[k] : 0;
+  for (int k = 0; k < static_cast<int>(eval.by_visibility.size()); ++k) {
+    SceneEval::Visibility& group = eval.by_visibility[k];
+    group.share /= eval.views;
+    group.contribution /= eval.views;
+    group.abs_rel = totals.group_pixels[k] > 0 ? totals.group_error[k] / totals.group_pixels[k] : 0;
   }
-  eval.by_visibility = by_visibility;
-  eval.kept_share = gt_pixels ? static_cast<double>(kept_pixels) / gt_pixels : 0;
-  eval.kept_a1 = kept_pixels ? static_cast<double>(kept_a1) / kept_pixels : 0;
-  eval.kept_abs_rel = kept_pixels ? kept_abs_rel / kept_pixels : 0;
+  eval.kept_share = totals.gt_pixels ? static_cast<double>(totals.kept_pixels) / totals.gt_pixels : 0;
+  eval.kept_a1 = totals.kept_pixels ? static_cast<double>(totals.kept_a1) / totals.kept_pixels : 0;
+  eval.kept_abs_rel = totals.kept_pixels ? totals.kept_abs_rel / totals.kept_pixels : 0;
   for (size_t r = 0; r < kRanges; ++r) {
-    auto& errors = relative_errors[r];
+    auto& errors = totals.relative_errors[r];
     if (errors.empty()) continue;
     DepthRangeEval range;
     range.min_depth = kDepthRangeEdges[r];
     range.max_depth = kDepthRangeEdges[r + 1];
     range.pixels = errors.size();
-    range.within_threshold = static_cast<double>(within_threshold[r]) / errors.size();
+    range.within_threshold = static_cast<double>(totals.within_threshold[r]) / errors.size();
     range.median_relative_error = lower_median(errors);
     eval.kept_by_depth.push_back(range);
   }
+}
 
+// The fused cloud (scaled by eval.scale) against the ground-truth points.
+void evaluate_cloud(const fs::path& out, const Voxels& voxels, const SceneEvalOptions& options, SceneEval& eval) {
   std::vector<FusedPoint> fused = read_fused_ply((out / "fused.ply").string());
   for (FusedPoint& p : fused) {
     p.x = static_cast<float>(p.x * eval.scale);
@@ -348,6 +414,32 @@ SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_di
   eval.f_score = eval.accuracy + eval.completeness > 0
                      ? 2 * eval.accuracy * eval.completeness / (eval.accuracy + eval.completeness)
                      : 0;
+}
+
+}  // namespace
+
+SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
+  const fs::path out(out_dir);
+  io::Scene scene = io::load_scene(scene_dir);
+  const int neighbours = check_recorded_scene(out, out_dir, scene_dir, scene);
+  const std::map<size_t, std::vector<size_t>> sources_of = view_sources(out, scene, neighbours);
+  if (!options.error_maps.empty()) create_error_map_folder(options.error_maps);
+  const Alignment scales = alignment(out, out_dir, scene, scene_dir, options);
+  SceneEval eval;
+  eval.scale = scales.global;
+  eval.by_visibility.resize(sources_of.empty() ? 0 : kVisibilityGroups);
+  Totals totals;
+  const std::vector<size_t> no_sources;
+  for (size_t v = 0; v < scene.views.size(); ++v) {
+    if (!fs::is_regular_file(depth_path_of(out, scene.views[v]))) continue;
+    const double scale = options.align == "median" ? scales.of_view.at(scene.views[v].name) : eval.scale;
+    const auto sources = sources_of.find(v);
+    evaluate_view(scene, v, out, options, scale, sources == sources_of.end() ? no_sources : sources->second, eval,
+                  totals);
+  }
+  if (eval.views == 0) bad_input(out_dir + ": no depth maps of scene " + scene_dir);
+  finish_depth_metrics(totals, eval);
+  evaluate_cloud(out, totals.voxels, options, eval);
   return eval;
 }
 
