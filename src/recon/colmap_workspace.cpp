@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "recon/camera_matrices.hpp"
 #include "util/atomic_file.hpp"
 #include "vkdps/io/scene.hpp"
 #include "vkdps/error.hpp"
@@ -24,18 +25,32 @@ void write_text(const fs::path& path, const std::string& text) {
 // Every kSparseGrid-th kept pixel in x and y becomes a sparse point.
 constexpr int kSparseGrid = 16;
 
-Eigen::Matrix3d rotation(const FusionView& v) {
-  Eigen::Matrix3d R;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) R(r, c) = v.pose[4 * r + c];
-  return R;
+// The view's image as images/NAME, in the format its extension names (PNG without one).
+void write_workspace_image(const fs::path& root, const FusionView& v) {
+  const fs::path image_path = root / "images" / v.name;
+  fs::create_directories(image_path.parent_path());
+  cv::Mat rgb(v.height, v.width, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uint8_t> encoded;
+  const std::string extension = fs::path(v.name).extension().string();
+  if (!cv::imencode(extension.empty() ? ".png" : extension, bgr, encoded))
+    throw Error(ErrorCode::Io, image_path.string() + ": cannot encode the image");
+  write_file_atomically(image_path.string(), encoded);
 }
 
-Eigen::Matrix3d intrinsics(const FusionView& v) {
-  Eigen::Matrix3d K;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) K(r, c) = v.K[3 * r + c];
-  return K;
+// The view's filtered depth (0 where not kept) and normals as stereo/depth_maps
+// and stereo/normal_maps NAME.geometric.bin.
+void write_workspace_maps(const fs::path& root, const FusionView& v, const std::vector<uint8_t>& kept,
+                          const std::vector<float>& normals) {
+  const size_t plane = static_cast<size_t>(v.width) * v.height;
+  std::vector<float> depth(plane);
+  for (size_t p = 0; p < plane; ++p) depth[p] = kept[p] ? v.depth[p] : 0.0f;
+  const fs::path depth_path = root / "stereo" / "depth_maps" / (v.name + ".geometric.bin");
+  const fs::path normal_path = root / "stereo" / "normal_maps" / (v.name + ".geometric.bin");
+  fs::create_directories(depth_path.parent_path());
+  fs::create_directories(normal_path.parent_path());
+  write_file_atomically(depth_path.string(), colmap_mat_bytes(v.width, v.height, 1, depth.data()));
+  write_file_atomically(normal_path.string(), colmap_mat_bytes(v.width, v.height, 3, normals.data()));
 }
 
 std::string number(double v) {
@@ -67,13 +82,18 @@ ColmapWorkspaceWriter::ColmapWorkspaceWriter(std::string dir, std::vector<Fusion
 
 void ColmapWorkspaceWriter::add(size_t i, const FusionView& v, const std::vector<uint8_t>& kept,
                                 const std::vector<float>& normals) {
-  const fs::path root(dir_);
+  add_sparse_points(i, v, kept);
+  write_workspace_image(dir_, v);
+  write_workspace_maps(dir_, v, kept, normals);
+}
+
+void ColmapWorkspaceWriter::add_sparse_points(size_t i, const FusionView& v, const std::vector<uint8_t>& kept) {
   // Sparse points tell COLMAP's fusion which images overlap (it traverses a
   // pixel's consistent pixels in those): kept pixels on a grid, each with a
   // track of its view and the neighbours it projects into. Point ids are
   // numbered in view order by finish(); here they are local to the view.
-  const Eigen::Matrix3d R = rotation(v), K = intrinsics(v);
-  const Eigen::Vector3d t(v.pose[3], v.pose[7], v.pose[11]);
+  const Eigen::Matrix3d R = rotation_of(v.pose), K = intrinsics_of(v.K);
+  const Eigen::Vector3d t = translation_of(v.pose);
   std::string& points = point_lines_[i];
   points.clear();
   size_t local = 0;
@@ -85,9 +105,9 @@ void ColmapWorkspaceWriter::add(size_t i, const FusionView& v, const std::vector
       std::vector<std::pair<size_t, Eigen::Vector2d>> track = {{i, {x, y}}};
       for (size_t s : geometry_[i].neighbours) {
         const FusionView& n = geometry_[s];
-        const Eigen::Vector3d in_n = rotation(n) * world + Eigen::Vector3d(n.pose[3], n.pose[7], n.pose[11]);
+        const Eigen::Vector3d in_n = rotation_of(n.pose) * world + translation_of(n.pose);
         if (!(in_n.z() > 0)) continue;
-        const Eigen::Vector3d q = intrinsics(n) * in_n;
+        const Eigen::Vector3d q = intrinsics_of(n.K) * in_n;
         const double u = q.x() / q.z(), w = q.y() / q.z();
         if (u >= -0.5 && w >= -0.5 && u < n.width - 0.5 && w < n.height - 0.5) track.push_back({s, {u, w}});
       }
@@ -104,26 +124,6 @@ void ColmapWorkspaceWriter::add(size_t i, const FusionView& v, const std::vector
       points += '\n';
       ++local;
     }
-
-  const fs::path image_path = root / "images" / v.name;
-  fs::create_directories(image_path.parent_path());
-  cv::Mat rgb(v.height, v.width, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
-  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uint8_t> encoded;
-  const std::string extension = fs::path(v.name).extension().string();
-  if (!cv::imencode(extension.empty() ? ".png" : extension, bgr, encoded))
-    throw Error(ErrorCode::Io, image_path.string() + ": cannot encode the image");
-  write_file_atomically(image_path.string(), encoded);
-
-  const size_t plane = static_cast<size_t>(v.width) * v.height;
-  std::vector<float> depth(plane);
-  for (size_t p = 0; p < plane; ++p) depth[p] = kept[p] ? v.depth[p] : 0.0f;
-  const fs::path depth_path = root / "stereo" / "depth_maps" / (v.name + ".geometric.bin");
-  const fs::path normal_path = root / "stereo" / "normal_maps" / (v.name + ".geometric.bin");
-  fs::create_directories(depth_path.parent_path());
-  fs::create_directories(normal_path.parent_path());
-  write_file_atomically(depth_path.string(), colmap_mat_bytes(v.width, v.height, 1, depth.data()));
-  write_file_atomically(normal_path.string(), colmap_mat_bytes(v.width, v.height, 3, normals.data()));
 }
 
 void ColmapWorkspaceWriter::finish() {
@@ -152,7 +152,7 @@ void ColmapWorkspaceWriter::finish() {
     cameras += id + " PINHOLE " + std::to_string(v.width) + " " + std::to_string(v.height) + " " + number(v.K[0]) +
                " " + number(v.K[4]) + " " + number(v.K[2] + io::kColmapPixelCentre) + " " +
                number(v.K[5] + io::kColmapPixelCentre) + "\n";
-    const Eigen::Quaterniond q(rotation(v));
+    const Eigen::Quaterniond q(rotation_of(v.pose));
     images += id + " " + number(q.w()) + " " + number(q.x()) + " " + number(q.y()) + " " + number(q.z()) + " " +
               number(v.pose[3]) + " " + number(v.pose[7]) + " " + number(v.pose[11]) + " " + id + " " + v.name + "\n";
     for (size_t k = 0; k < observations_[i].size(); ++k) {

@@ -39,6 +39,8 @@ class ColmapWorkspaceWriter {
   void finish();
 
  private:
+  // The view's kept pixels on a grid as sparse points, each with its track.
+  void add_sparse_points(size_t index, const FusionView& view, const std::vector<uint8_t>& kept);
   struct Observation {
     double u, v;
     size_t point;

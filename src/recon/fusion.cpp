@@ -11,6 +11,7 @@
 #include <random>
 #include <thread>
 
+#include "recon/camera_matrices.hpp"
 #include "util/atomic_file.hpp"
 #include "util/bounded_file.hpp"
 #include "vkdps/error.hpp"
@@ -25,13 +26,9 @@ struct Camera {
 
 Camera camera_of(const FusionView& v) {
   Camera c;
-  for (int r = 0; r < 3; ++r) {
-    for (int k = 0; k < 3; ++k) {
-      c.R(r, k) = v.pose[4 * r + k];
-      c.K(r, k) = v.K[3 * r + k];
-    }
-    c.t[r] = v.pose[4 * r + 3];
-  }
+  c.R = rotation_of(v.pose);
+  c.K = intrinsics_of(v.K);
+  c.t = translation_of(v.pose);
   c.K_inv = c.K.inverse();
   return c;
 }
@@ -40,13 +37,11 @@ Camera camera_of(const FusionView& v) {
 // back-projected kept pixels of its 15 x 15 window (every other pixel of it) whose
 // depth is within 10% of its own (so a window across an edge fits its own side's surface),
 // turned to face the camera: the normal of the points' covariance's smallest eigenvalue.
-// COLMAP's stereo_fusion refuses a view's pixel whose normal is more than 10 degrees from the
-// cluster's first one, and one-pixel differences of depth with 1% noise are tens of degrees
-// off: on hololens_seq_100's photos through COLMAP's SfM, its default fusion kept 43,543
-// points of the PatchMatch workspace with PatchMatch's own normals and 139,411 with these
-// (227,178 with the normal check off), 61,910 against 74,723 of the classic one; on
-// rendered_room_30's PatchMatch workspace 104,585 against 118,538 (bench/README.md,
-// "photos_to_depth.py"). Pixels with fewer than 6 points in their window face the camera.
+// COLMAP's stereo_fusion refuses a view's pixel whose normal is too far from the cluster's
+// first one, and normals from one-pixel depth differences are too noisy for that check;
+// these keep more of a workspace's points through COLMAP's fusion than the methods' own
+// normals do (bench/README.md, "photos_to_depth.py"). Pixels with fewer than 6 points in
+// their window face the camera.
 std::vector<float> fitted_normals(const FusionView& v, const Camera& c, const std::vector<uint8_t>& kept) {
   constexpr int radius = 7;
   constexpr double kDepthTolerance = 0.10;
@@ -100,16 +95,65 @@ void check_view(const FusionView& v) {
     throw Error(ErrorCode::InvalidArgument, "fusion: view " + v.name + " has arrays that do not match its size");
 }
 
+// The neighbours that confirm the point `world` of reference pixel (x, y) at
+// depth d: each whose depth there, back-projected, reprojects within the
+// tolerances of the pixel and its depth; `sum` is the point plus those
+// back-projections.
+struct Confirmation {
+  int consistent = 0;
+  Eigen::Vector3d sum;
+};
+
+Confirmation confirm(const Eigen::Vector3d& world, int x, int y, double d, const Camera& c,
+                     const std::vector<const FusionView*>& neighbours, const std::vector<Camera>& neighbour_cameras,
+                     const FusionOptions& options) {
+  Confirmation confirmation{0, world};
+  for (size_t s = 0; s < neighbours.size(); ++s) {
+    const FusionView& n = *neighbours[s];
+    const Camera& cn = neighbour_cameras[s];
+    const Eigen::Vector3d in_n = cn.R * world + cn.t;
+    if (!(in_n.z() > 0)) continue;
+    const Eigen::Vector3d q = cn.K * in_n;
+    const double u = q.x() / q.z(), w = q.y() / q.z();
+    const long qx = std::lround(u), qy = std::lround(w);
+    if (qx < 0 || qy < 0 || qx >= n.width || qy >= n.height) continue;
+    const double dn = n.depth[static_cast<size_t>(qy) * n.width + qx];
+    if (!(dn > 0)) continue;
+    const Eigen::Vector3d back = cn.R.transpose() * (dn * (cn.K_inv * Eigen::Vector3d(u, w, 1)) - cn.t);
+    const Eigen::Vector3d in_r = c.R * back + c.t;
+    if (!(in_r.z() > 0)) continue;
+    const Eigen::Vector3d p = c.K * in_r;
+    const double ex = p.x() / p.z() - x, ey = p.y() / p.z() - y;
+    if (ex * ex + ey * ey > options.max_reprojection_error * options.max_reprojection_error) continue;
+    if (std::abs(in_r.z() - d) > options.max_relative_depth_error * d) continue;
+    ++confirmation.consistent;
+    confirmation.sum += back;
+  }
+  return confirmation;
+}
+
+// Gives the points of the kept pixels (in pixel order) their normals, turned
+// from the camera frame (planar `normals`) to the world's.
+void set_world_normals(const std::vector<uint8_t>& kept, const std::vector<float>& normals, const Eigen::Matrix3d& R_t,
+                       std::vector<FusedPoint>& points) {
+  const size_t plane = kept.size();
+  size_t k = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    if (!kept[i]) continue;
+    const Eigen::Vector3d normal = R_t * Eigen::Vector3d(normals[i], normals[plane + i], normals[2 * plane + i]);
+    points[k].nx = static_cast<float>(normal.x());
+    points[k].ny = static_cast<float>(normal.y());
+    points[k++].nz = static_cast<float>(normal.z());
+  }
+}
+
 void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbours, const FusionOptions& options,
               ViewFusion& out) {
   const Camera c = camera_of(v);
   std::vector<Camera> neighbour_cameras;
   for (const FusionView* n : neighbours) neighbour_cameras.push_back(camera_of(*n));
   const int W = v.width, H = v.height;
-  const size_t plane = static_cast<size_t>(W) * H;
-  auto& kept = out.kept;
-  auto& points = out.points;
-  kept.assign(plane, 0);
+  out.kept.assign(static_cast<size_t>(W) * H, 0);
   const Eigen::Matrix3d R_t = c.R.transpose();
   for (int y = 0; y < H; ++y)
     for (int x = 0; x < W; ++x) {
@@ -117,46 +161,16 @@ void fuse_one(const FusionView& v, const std::vector<const FusionView*>& neighbo
       const double d = v.depth[i];
       if (!(d > 0) || !(v.confidence[i] >= options.min_confidence)) continue;
       const Eigen::Vector3d world = R_t * (d * (c.K_inv * Eigen::Vector3d(x, y, 1)) - c.t);
-      Eigen::Vector3d sum = world;
-      int consistent = 0;
-      for (size_t s = 0; s < neighbours.size(); ++s) {
-        const FusionView& n = *neighbours[s];
-        const Camera& cn = neighbour_cameras[s];
-        const Eigen::Vector3d in_n = cn.R * world + cn.t;
-        if (!(in_n.z() > 0)) continue;
-        const Eigen::Vector3d q = cn.K * in_n;
-        const double u = q.x() / q.z(), w = q.y() / q.z();
-        const long qx = std::lround(u), qy = std::lround(w);
-        if (qx < 0 || qy < 0 || qx >= n.width || qy >= n.height) continue;
-        const double dn = n.depth[static_cast<size_t>(qy) * n.width + qx];
-        if (!(dn > 0)) continue;
-        const Eigen::Vector3d back = cn.R.transpose() * (dn * (cn.K_inv * Eigen::Vector3d(u, w, 1)) - cn.t);
-        const Eigen::Vector3d in_r = c.R * back + c.t;
-        if (!(in_r.z() > 0)) continue;
-        const Eigen::Vector3d p = c.K * in_r;
-        const double ex = p.x() / p.z() - x, ey = p.y() / p.z() - y;
-        if (ex * ex + ey * ey > options.max_reprojection_error * options.max_reprojection_error) continue;
-        if (std::abs(in_r.z() - d) > options.max_relative_depth_error * d) continue;
-        ++consistent;
-        sum += back;
-      }
-      if (consistent < options.min_consistent) continue;
-      kept[i] = 1;
-      const Eigen::Vector3d mean = sum / (consistent + 1);
-      points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()), 0, 0,
-                        0, v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
+      const Confirmation confirmation = confirm(world, x, y, d, c, neighbours, neighbour_cameras, options);
+      if (confirmation.consistent < options.min_consistent) continue;
+      out.kept[i] = 1;
+      const Eigen::Vector3d mean = confirmation.sum / (confirmation.consistent + 1);
+      out.points.push_back({static_cast<float>(mean.x()), static_cast<float>(mean.y()), static_cast<float>(mean.z()), 0,
+                            0, 0, v.rgb[3 * i], v.rgb[3 * i + 1], v.rgb[3 * i + 2]});
     }
   // The normals, fitted to the kept pixels only (outliers would tilt them), once all are known.
-  out.normals = fitted_normals(v, c, kept);
-  size_t k = 0;
-  for (size_t i = 0; i < plane; ++i) {
-    if (!kept[i]) continue;
-    const Eigen::Vector3d normal =
-        R_t * Eigen::Vector3d(out.normals[i], out.normals[plane + i], out.normals[2 * plane + i]);
-    points[k].nx = static_cast<float>(normal.x());
-    points[k].ny = static_cast<float>(normal.y());
-    points[k++].nz = static_cast<float>(normal.z());
-  }
+  out.normals = fitted_normals(v, c, out.kept);
+  set_world_normals(out.kept, out.normals, R_t, out.points);
 }
 
 void append_f32(std::vector<uint8_t>& bytes, float value) {
@@ -290,7 +304,8 @@ void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& poi
   writer.finish();
 }
 
-// 16 GiB is ~600 million points of 27 bytes.
+// The largest cloud read: far above what fuse writes for a scene, and small
+// enough to hold in memory.
 constexpr uint64_t kMaxFusedPlyBytes = uint64_t{16} << 30;
 
 std::vector<FusedPoint> read_fused_ply(const std::string& path) {

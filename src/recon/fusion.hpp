@@ -25,10 +25,10 @@
 
 namespace vkdps::recon {
 
-// Defaults chosen on hololens_seq_100 with the classic method (README, "Whole
-// scenes"): one agreeing neighbour out of up to ten, within 2% in depth and a
-// pixel, kept 62% of the ground-truth pixels at a1 0.967; two agreeing kept
-// 37% at 0.976 (COLMAP's stereo_fusion, with many more views, asks for more).
+// Defaults chosen with the classic method (README, "Whole scenes"): one
+// agreeing neighbour out of up to ten, within 2% in depth and a pixel, keeps
+// far more of the ground truth than two do at nearly the same accuracy
+// (COLMAP's stereo_fusion, with many more views, asks for more).
 struct FusionOptions {
   float min_confidence = 0.3f;
   int min_consistent = 1;

@@ -16,8 +16,8 @@
 namespace vkdps::recon {
 namespace {
 
-// A pair file lists each reference with its neighbours: ~150 bytes a view,
-// so 64 MiB is ~400,000 views; each token costs ~40 bytes of memory.
+// A pair file lists each reference with its neighbours, a short line each: the
+// caps hold far more views than a scene has, in bounded memory.
 constexpr TextLimits kPairText{size_t{1} << 20, uint64_t{64} << 20};
 
 // Tokens of a pair file with the line each came from, for messages.

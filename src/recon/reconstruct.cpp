@@ -35,9 +35,8 @@ namespace {
 namespace fs = std::filesystem;
 
 // Decoded images kept for reuse as sources: a sequence's neighbours are near
-// each other, so with this many each image is decoded once (540 x 360 RGB:
-// ~0.6 MB an image); the byte cap keeps memory bounded at any --size (an
-// 8192 x 8192 image is 192 MiB).
+// each other, so with this many each image is decoded once; the byte cap keeps
+// memory bounded at any --size.
 constexpr size_t kImageCacheViews = 64;
 constexpr size_t kImageCacheBytes = size_t{1} << 30;
 
@@ -224,7 +223,8 @@ std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructO
   return refs;
 }
 
-// reconstruct.json lists the settings and the views (~20 bytes a view).
+// reconstruct.json lists the settings and a short record per view: the cap is
+// far above any scene's.
 constexpr uint64_t kMaxManifestBytes = uint64_t{64} << 20;
 
 std::string read_text(const fs::path& path) {
@@ -441,7 +441,7 @@ Plan plan_views(const ReconstructOptions& o, const Log& log) {
   check_output_stems(plan.scene, plan.references);
   // Every image's header is read here: a missing one, one that is not a PNG
   // or JPEG, or one too large stops the run now, naming it, rather than after
-  // an hour of GPU work. Pixels are decoded when a view needs them.
+  // the GPU work. Pixels are decoded when a view needs them.
   plan.sizes = view_sizes(plan.scene, plan.width, plan.height);
   log("scene " + plan.scene.root + ": " + std::to_string(plan.scene.views.size()) + " views (" + plan.scene.format +
       "), " + std::to_string(plan.references.size()) + " to reconstruct");
@@ -691,7 +691,7 @@ void run_photometric_pass(DepthEstimator& estimator, ImageCache& images, const P
 }
 
 // PatchMatch's geometric pass starts from the reference's photometric planes
-// and reads its sources' depth: the planes, which the request now points into.
+// and reads its sources' depth: returns the planes, which the request points into.
 // A source without neighbours of its own has no depth: it adds the full
 // geometric penalty.
 std::vector<std::vector<float>> attach_photometric_planes(DepthRequest& request, const PairEntry& entry,

@@ -29,19 +29,18 @@
 namespace vkdps::recon {
 
 // Source views per depth map unless --neighbours says otherwise: DPSNet and
-// classic were measured best with two; PatchMatch weighs its sources per
-// pixel by how well they match, so it takes more.
+// classic do best with two (README); PatchMatch weighs its sources per pixel
+// by how well they match, so it takes more.
 constexpr int kDefaultNeighbours = 2;
 constexpr int kPatchMatchNeighbours = 8;
-constexpr int kPatchMatchMaxSources = 8;
+constexpr int kPatchMatchMaxSources = 8;  // MAX_SOURCES of shaders/patchmatch.comp; a test checks they agree
 inline int default_neighbours(Method method) {
   return method == Method::PatchMatch ? kPatchMatchNeighbours : kDefaultNeighbours;
 }
 // PatchMatch's continuous depth gains precision from wider triangulation
 // angles than a label sweep does (ViewSelectionOptions: 3 and 5 degrees);
 // with 8 sources at 6 degrees the nearest views still cover the image borders.
-constexpr double kPatchMatchPoseAngleDeg = 6,
-                 kPatchMatchPointsAngleDeg = 6;  // MAX_SOURCES of shaders/patchmatch.comp; a test checks they agree
+constexpr double kPatchMatchPoseAngleDeg = 6, kPatchMatchPointsAngleDeg = 6;
 
 struct ReconstructOptions {
   std::string scene, out;

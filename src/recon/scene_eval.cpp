@@ -18,6 +18,7 @@
 #include "io/metrics.hpp"
 #include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
+#include "recon/camera_matrices.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"
 #include "recon/reconstruct.hpp"
@@ -88,12 +89,7 @@ Camera camera_of(const io::SceneView& view, int native_width, int native_height,
             calibrated_h = view.height > 0 ? view.height : native_height;
   const auto K = net::scale_intrinsics(view.K, static_cast<double>(width) / calibrated_w,
                                        static_cast<double>(height) / calibrated_h);
-  Camera camera;
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) camera.K(r, c) = K[3 * r + c], camera.R(r, c) = view.pose[4 * r + c];
-    camera.t[r] = view.pose[4 * r + 3] * scale;
-  }
-  return camera;
+  return {intrinsics_of(K), rotation_of(view.pose), translation_of(view.pose) * scale};
 }
 
 // Per pixel of `gt` (a view's ground truth, for camera `camera`), how

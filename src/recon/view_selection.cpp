@@ -10,6 +10,7 @@
 
 #include "vkdps/io/image.hpp"
 #include "net/dpsnet_input.hpp"
+#include "recon/camera_matrices.hpp"
 #include "util/text.hpp"
 #include "util/text_file.hpp"
 #include "vkdps/error.hpp"
@@ -19,9 +20,8 @@ namespace {
 
 constexpr double kSigma1 = 1.0, kSigma2 = 10.0;            // degrees, MVSNet's view selection
 constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;  // pose-based frustum samples
-// A track line lists each image that sees the point: 4 MiB is ~300,000
-// observations. 1 GiB holds a model of several million points (COLMAP writes
-// ~100-200 bytes a point), which hold ~4 bytes of memory per file byte.
+// A track line lists each image that sees the point: the caps hold the longest
+// tracks and a model of millions of points, in bounded memory.
 constexpr TextLimits kPointsText{size_t{4} << 20, uint64_t{1} << 30};
 
 double angle_weight(double theta_deg, double theta0) {
@@ -38,13 +38,9 @@ struct Camera {
 
 Camera camera_of(const io::SceneView& view, const ViewSize& size) {
   Camera c;
-  for (int r = 0; r < 3; ++r) {
-    for (int k = 0; k < 3; ++k) {
-      c.R(r, k) = view.pose[4 * r + k];
-      c.K(r, k) = size.K[3 * r + k];
-    }
-    c.t[r] = view.pose[4 * r + 3];
-  }
+  c.R = rotation_of(view.pose);
+  c.K = intrinsics_of(size.K);
+  c.t = translation_of(view.pose);
   c.centre = -c.R.transpose() * c.t;
   c.axis = c.R.row(2).transpose();
   c.width = size.width;
@@ -194,71 +190,85 @@ double min_depth_for(const SparseDepthRange& range, int labels) {
   return kNearMargin * range.near * (labels - 1) / labels;
 }
 
+namespace {
+
+// Scores for every (reference, candidate) pair from the sparse points they
+// both see, a row per reference.
+std::vector<std::vector<double>> point_scores(const std::vector<Camera>& cameras,
+                                              const std::vector<SparsePoint>& points,
+                                              const std::vector<size_t>& references,
+                                              const ViewSelectionOptions& options) {
+  std::map<size_t, size_t> row_of;  // reference view -> its row
+  for (size_t e = 0; e < references.size(); ++e) row_of[references[e]] = e;
+  std::vector<std::vector<double>> scores(references.size(), std::vector<double>(cameras.size(), 0.0));
+  for (const auto& point : points) {
+    const Eigen::Vector3d x(point.xyz[0], point.xyz[1], point.xyz[2]);
+    for (size_t a : point.views) {
+      const auto it = row_of.find(a);
+      if (it == row_of.end()) continue;
+      for (size_t b : point.views) {
+        if (b == a) continue;
+        const double theta = degrees_between(cameras[a].centre - x, cameras[b].centre - x);
+        scores[it->second][b] += angle_weight(theta, options.points_angle_deg);
+      }
+    }
+  }
+  return scores;
+}
+
+// Greedy, with sides: a candidate whose baseline points within 60 degrees of
+// an already chosen one's waits until no other is left, so that the sources
+// surround the reference (what one view cannot see for occlusion, one on the
+// other side usually can); among equals, the best score first. `usable` is in
+// index order: ties keep the lower index, so the choice is deterministic.
+std::vector<Neighbour> surrounding_neighbours(const std::vector<Camera>& cameras, size_t reference,
+                                              std::vector<Neighbour> usable, const ViewSelectionOptions& options) {
+  std::vector<Neighbour> list;
+  std::vector<Eigen::Vector3d> chosen_directions;
+  auto same_side = [&](const Neighbour& c) {
+    const Eigen::Vector3d direction = (cameras[c.view].centre - cameras[reference].centre).normalized();
+    for (const auto& d : chosen_directions)
+      if (direction.dot(d) > options.same_side_cosine) return true;
+    return false;
+  };
+  while (!usable.empty() && list.size() < options.candidates) {
+    size_t best = 0;
+    bool best_same_side = same_side(usable[0]);
+    for (size_t k = 1; k < usable.size(); ++k) {
+      const bool k_same_side = same_side(usable[k]);
+      if (k_same_side < best_same_side || (k_same_side == best_same_side && usable[k].score > usable[best].score)) {
+        best = k;
+        best_same_side = k_same_side;
+      }
+    }
+    chosen_directions.push_back((cameras[usable[best].view].centre - cameras[reference].centre).normalized());
+    list.push_back(usable[best]);
+    usable.erase(usable.begin() + static_cast<std::ptrdiff_t>(best));
+  }
+  return list;
+}
+
+}  // namespace
+
 PairList select_neighbours(const io::Scene& scene, const std::vector<ViewSize>& sizes,
                            const std::vector<SparsePoint>& points, const std::vector<size_t>& references,
                            const ViewSelectionOptions& options) {
   const size_t n = scene.views.size();
   std::vector<Camera> cameras;
   for (size_t i = 0; i < n; ++i) cameras.push_back(camera_of(scene.views[i], sizes[i]));
-  PairList pairs;
-  std::map<size_t, size_t> entry_of;  // reference view -> index in pairs
-  for (size_t r : references) {
-    entry_of[r] = pairs.size();
-    pairs.push_back({r, {}});
-  }
-  // Scores for every (reference, candidate) pair.
-  std::vector<std::vector<double>> scores(references.size(), std::vector<double>(n, 0.0));
-  if (!points.empty()) {
-    for (const auto& point : points) {
-      const Eigen::Vector3d x(point.xyz[0], point.xyz[1], point.xyz[2]);
-      for (size_t a : point.views) {
-        const auto it = entry_of.find(a);
-        if (it == entry_of.end()) continue;
-        for (size_t b : point.views) {
-          if (b == a) continue;
-          const double theta = degrees_between(cameras[a].centre - x, cameras[b].centre - x);
-          scores[it->second][b] += angle_weight(theta, options.points_angle_deg);
-        }
-      }
-    }
-  }
+  std::vector<std::vector<double>> scores = point_scores(cameras, points, references, options);
   // From the poses without points, and for a reference that shares none with any view.
   for (size_t e = 0; e < references.size(); ++e)
     if (std::none_of(scores[e].begin(), scores[e].end(), [&](double v) { return v >= options.min_score; }))
       for (size_t s = 0; s < n; ++s)
         if (s != references[e]) scores[e][s] = pose_score(cameras[references[e]], cameras[s], options);
+  PairList pairs;
   for (size_t e = 0; e < references.size(); ++e) {
     const size_t r = references[e];
     std::vector<Neighbour> usable;
     for (size_t s = 0; s < n; ++s)
       if (s != r && scores[e][s] >= options.min_score) usable.push_back({s, scores[e][s]});
-    // Greedy, with sides: a candidate whose baseline points within 60 degrees
-    // of an already chosen one's waits until no other is left, so that the
-    // sources surround the reference (what one view cannot see for occlusion,
-    // one on the other side usually can); among equals, the best score first.
-    auto& list = pairs[e].neighbours;
-    std::vector<Eigen::Vector3d> chosen_directions;
-    auto same_side = [&](const Neighbour& c) {
-      const Eigen::Vector3d direction = (cameras[c.view].centre - cameras[r].centre).normalized();
-      for (const auto& d : chosen_directions)
-        if (direction.dot(d) > options.same_side_cosine) return true;
-      return false;
-    };
-    while (!usable.empty() && list.size() < options.candidates) {
-      size_t best = 0;
-      bool best_same_side = same_side(usable[0]);
-      for (size_t k = 1; k < usable.size(); ++k) {
-        const bool k_same_side = same_side(usable[k]);
-        // usable is in index order: ties keep the lower index, so the choice is deterministic.
-        if (k_same_side < best_same_side || (k_same_side == best_same_side && usable[k].score > usable[best].score)) {
-          best = k;
-          best_same_side = k_same_side;
-        }
-      }
-      chosen_directions.push_back((cameras[usable[best].view].centre - cameras[r].centre).normalized());
-      list.push_back(usable[best]);
-      usable.erase(usable.begin() + static_cast<std::ptrdiff_t>(best));
-    }
+    pairs.push_back({r, surrounding_neighbours(cameras, r, std::move(usable), options)});
   }
   return pairs;
 }

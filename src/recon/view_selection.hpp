@@ -17,12 +17,11 @@
 // samples project into its image in front of it; it scores the same G(theta)
 // summed over those samples, divided by their count, with theta0 = 3 deg
 // (pose_angle_deg): the samples are no surface, and a plane sweep's depth
-// resolution comes from its labels more than from the angle. With 64 labels
-// from 0.5 m, one label moves a pixel by f * b / 32 m, about a pixel per label
-// already at b = 6.5 cm (f = 495 px), i.e. 1.9 deg at 2 m; a wider angle adds
-// little resolution and costs overlap and appearance change (views turned
-// further from the reference). Measured on hololens_seq_100 (classic, 60
-// views, README): mean a1 0.877 with 5 deg, 0.885 with 3 deg.
+// resolution comes from its labels more than from the angle: at the baselines
+// of a sequence one label already shifts a pixel's match by about a pixel, so
+// a wider angle adds little resolution and costs overlap and appearance change
+// (views turned further from the reference); the smaller angle does better
+// (README).
 #pragma once
 
 #include <string>
