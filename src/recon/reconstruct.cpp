@@ -465,6 +465,8 @@ Plan plan_views(const ReconstructOptions& o, const Log& log) {
   return plan;
 }
 
+// reconstruct.json: the settings, and each reference's index, name, output
+// stem and nearest plane; a rerun or another shard must find the same.
 nlohmann::ordered_json manifest(const Plan& plan, const ReconstructOptions& o) {
   nlohmann::ordered_json views = nlohmann::ordered_json::array();
   for (size_t r : plan.references)
@@ -521,6 +523,7 @@ ShardViews shard_views(const Plan& plan, const ReconstructOptions& o, const Log&
   return shard;
 }
 
+// The device the shard runs on and the method's estimator on it.
 struct Estimation {
   std::shared_ptr<Context> context;
   DepthEstimator estimator;
