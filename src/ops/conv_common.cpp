@@ -151,6 +151,10 @@ void count_conv_work(OpContext& ctx, double direct_macs, ConvLayout layout) {
   ctx.work->algorithm_macs += tile == 0 ? direct_macs : direct_macs * (tile + 2) * (tile + 2) / (9.0 * tile * tile);
 }
 
+ConvBindingLimits conv_binding_limits(const vk::Device& device) {
+  return {max_binding_elements(device), max_texel_binding_elements(device)};
+}
+
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding) {
   return (input + 2 * padding - dilation * (kernel - 1) - 1) / stride + 1;
 }

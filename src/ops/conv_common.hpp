@@ -101,6 +101,31 @@ ConvTiling conv_tiling(int out_channels);
 
 int conv_output_size(int input, int kernel, int stride, int dilation, int padding);
 
+// The binding limits a conv's dispatches keep to, in floats: its output is a storage buffer,
+// its input and residual are uniform texel buffers (of float4 texels for a packed input).
+struct ConvBindingLimits {
+  size_t storage = 0;
+  size_t texel = 0;
+  size_t input(bool packed_in) const { return packed_in ? 4 * texel : texel; }
+};
+
+ConvBindingLimits conv_binding_limits(const vk::Device& device);
+
+// Floats from the start of the first of `items` items, `stride` apart, to the end of the
+// last, each `item` floats long.
+inline size_t items_span(size_t items, size_t stride, size_t item) { return (items - 1) * stride + item; }
+
+// Items per dispatch for a conv whose bindings may not hold all its items: `items`, halved
+// (rounding up) while more than one and `fits(n)` says n items overflow a binding.
+template <typename Fits>
+int halve_until_fits(int items, Fits fits) {
+  while (items > 1 && !fits(items)) items = (items + 1) / 2;
+  return items;
+}
+
+// A host size or offset as the 32-bit int of a conv shader's push constants.
+inline int32_t push_int(size_t value) { return static_cast<int32_t>(value); }
+
 // Adds a conv of `direct_macs` direct multiply-adds to ctx.work (when set), with the
 // multiply-adds its kernel performs: Winograd F(2x2, 3x3) does 16 per 2x2 tile where direct
 // convolution does 36, F(4x4, 3x3) 36 per 4x4 tile against 144 (3x3x3 convs: Winograd over
