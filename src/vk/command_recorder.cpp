@@ -28,6 +28,75 @@ VkDeviceSize texel_bytes(VkFormat format) {
   }
 }
 
+// Throws InvalidArgument where the bindings or the push constants are not as many as the
+// shader takes.
+void check_dispatch_interface(const ComputePipeline& pipeline, size_t binding_count, uint32_t push_size) {
+  if (binding_count != pipeline.binding_count())
+    throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + " takes " +
+                                                std::to_string(pipeline.binding_count()) + " buffers, " +
+                                                std::to_string(binding_count) + " were bound");
+  if (push_size != pipeline.push_constant_bytes())
+    throw Error(ErrorCode::InvalidArgument,
+                "shader " + pipeline.name() + " takes " + std::to_string(pipeline.push_constant_bytes()) +
+                    " bytes of push constants, " + std::to_string(push_size) + " were given");
+}
+
+// Workgroups of the shader's size along each dimension for at least `invocations`; throws
+// LimitExceeded where a count does not fit 32 bits.
+std::array<uint32_t, 3> workgroup_counts(const ComputePipeline& pipeline, const std::array<size_t, 3>& invocations) {
+  const auto& local_size = pipeline.local_size();
+  std::array<uint32_t, 3> groups{};
+  for (int d = 0; d < 3; ++d) {
+    const size_t count = (invocations[d] + local_size[d] - 1) / local_size[d];
+    if (count > UINT32_MAX)
+      throw Error(ErrorCode::LimitExceeded, "shader " + pipeline.name() + ": " + std::to_string(invocations[d]) +
+                                                " invocations are more than 2^32 workgroups");
+    groups[d] = static_cast<uint32_t>(count);
+  }
+  return groups;
+}
+
+// Throws where uniform-texel-buffer binding `what` breaks the device's texel-buffer limits.
+void check_texel_binding(const BufferBinding& b, const VkPhysicalDeviceLimits& limits, const std::string& what) {
+  const VkDeviceSize texel_size = texel_bytes(b.texel_format);
+  if (b.range % texel_size != 0 || b.range / texel_size > limits.maxTexelBufferElements)
+    throw Error(ErrorCode::LimitExceeded,
+                what + " spans " + std::to_string(b.range) + " bytes, not a whole number of at most " +
+                    std::to_string(limits.maxTexelBufferElements) + " texels (maxTexelBufferElements)");
+  if (b.offset % limits.minTexelBufferOffsetAlignment != 0)
+    throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minTexelBufferOffsetAlignment");
+}
+
+// Throws where storage-buffer binding `what` breaks the device's storage-buffer limits.
+void check_storage_binding(const BufferBinding& b, const VkPhysicalDeviceLimits& limits, const std::string& what) {
+  if (b.range > limits.maxStorageBufferRange)
+    throw Error(ErrorCode::LimitExceeded, what + " spans " + std::to_string(b.range) +
+                                              " bytes, above the device's maxStorageBufferRange of " +
+                                              std::to_string(limits.maxStorageBufferRange));
+  if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
+    throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minStorageBufferOffsetAlignment");
+}
+
+// Records `groups` workgroups, in vkCmdDispatchBase calls of at most `max` per dimension where
+// a count exceeds it.
+void cmd_dispatch_groups(VkCommandBuffer cb, const std::array<uint32_t, 3>& groups,
+                         const std::array<uint32_t, 3>& max) {
+  for (uint32_t z = 0; z < groups[2]; z += max[2])
+    for (uint32_t y = 0; y < groups[1]; y += max[1])
+      for (uint32_t x = 0; x < groups[0]; x += max[0]) {
+        const uint32_t count_x = std::min(max[0], groups[0] - x), count_y = std::min(max[1], groups[1] - y),
+                       count_z = std::min(max[2], groups[2] - z);
+        // vkCmdDispatch where the base is 0 (every dispatch within the limits):
+        // the same work, and the Khronos layer's synchronization validation
+        // (1.3.239, Debian 12) checks vkCmdDispatch but not vkCmdDispatchBase,
+        // so only this way does VKDPS_SYNC_VALIDATION see the dispatches.
+        if (x == 0 && y == 0 && z == 0)
+          vkCmdDispatch(cb, count_x, count_y, count_z);
+        else
+          vkCmdDispatchBase(cb, x, y, z, count_x, count_y, count_z);
+      }
+}
+
 }  // namespace
 
 CommandRecorder::CommandRecorder(const Device& device) : device_(device) {
@@ -266,30 +335,32 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
                                const void* push_constants, uint32_t push_size, size_t invocations_x,
                                size_t invocations_y, size_t invocations_z) {
   if (!recording_) throw Error(ErrorCode::InvalidArgument, "dispatch outside begin()/submit()");
-  if (bindings.size() != pipeline.binding_count())
-    throw Error(ErrorCode::InvalidArgument, "shader " + pipeline.name() + " takes " +
-                                                std::to_string(pipeline.binding_count()) + " buffers, " +
-                                                std::to_string(bindings.size()) + " were bound");
-  if (push_size != pipeline.push_constant_bytes())
-    throw Error(ErrorCode::InvalidArgument,
-                "shader " + pipeline.name() + " takes " + std::to_string(pipeline.push_constant_bytes()) +
-                    " bytes of push constants, " + std::to_string(push_size) + " were given");
-  const auto& local_size = pipeline.local_size();
-  const size_t invocations[3] = {invocations_x, invocations_y, invocations_z};
-  uint32_t groups[3];
-  for (int d = 0; d < 3; ++d) {
-    const size_t count = (invocations[d] + local_size[d] - 1) / local_size[d];
-    if (count > UINT32_MAX)
-      throw Error(ErrorCode::LimitExceeded, "shader " + pipeline.name() + ": " + std::to_string(invocations[d]) +
-                                                " invocations are more than 2^32 workgroups");
-    groups[d] = static_cast<uint32_t>(count);
-  }
-  const uint32_t groups_x = groups[0], groups_y = groups[1], groups_z = groups[2];
-  if (groups_x == 0 || groups_y == 0 || groups_z == 0) return;
+  check_dispatch_interface(pipeline, bindings.size(), push_size);
+  const std::array<uint32_t, 3> groups = workgroup_counts(pipeline, {invocations_x, invocations_y, invocations_z});
+  if (groups[0] == 0 || groups[1] == 0 || groups[2] == 0) return;
+  const VkDescriptorSet set = write_descriptor_set(pipeline, bindings);
+  std::vector<VkBuffer> reads, written;
+  for (const BufferBinding& b : bindings) (b.written ? written : reads).push_back(b.buffer);
+  before_access(reads, written);
+  std::array<uint8_t, kPushConstantBytes> push{};
+  if (push_size > 0) std::memcpy(push.data(), push_constants, push_size);
+  const auto& max_groups = device_.limits().maxComputeWorkGroupCount;
+  const std::array<uint32_t, 3> max = {max_groups[0], max_groups[1], max_groups[2]};
+  pipelines_used_.push_back(&pipeline);
+  const ComputePipeline* bound = &pipeline;
+  emit([=](VkCommandBuffer cb) {
+    vkCmdBindPipeline(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->handle());
+    vkCmdBindDescriptorSets(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->layout(), 0, 1, &set, 0, nullptr);
+    if (push_size > 0) vkCmdPushConstants(cb, bound->layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, push_size, push.data());
+    cmd_dispatch_groups(cb, groups, max);
+  });
+}
+
+VkDescriptorSet CommandRecorder::write_descriptor_set(const ComputePipeline& pipeline,
+                                                      std::span<const BufferBinding> bindings) {
   const auto& limits = device_.limits();
   std::vector<VkDescriptorBufferInfo> infos(bindings.size());
   std::vector<VkWriteDescriptorSet> writes(bindings.size());
-  std::vector<VkBuffer> reads, written;
   VkDescriptorSet set = allocate_set(pipeline.set_layout());
   std::vector<VkBufferView> views(bindings.size(), VK_NULL_HANDLE);
   for (size_t i = 0; i < bindings.size(); ++i) {
@@ -305,57 +376,19 @@ void CommandRecorder::dispatch(const ComputePipeline& pipeline, std::span<const 
     writes[i].dstBinding = static_cast<uint32_t>(i);
     writes[i].descriptorCount = 1;
     if (texel) {
-      const VkDeviceSize texel_size = texel_bytes(b.texel_format);
-      if (b.range % texel_size != 0 || b.range / texel_size > limits.maxTexelBufferElements)
-        throw Error(ErrorCode::LimitExceeded,
-                    what + " spans " + std::to_string(b.range) + " bytes, not a whole number of at most " +
-                        std::to_string(limits.maxTexelBufferElements) + " texels (maxTexelBufferElements)");
-      if (b.offset % limits.minTexelBufferOffsetAlignment != 0)
-        throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minTexelBufferOffsetAlignment");
+      check_texel_binding(b, limits, what);
       views[i] = view_of(b);
       writes[i].descriptorType = VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER;
       writes[i].pTexelBufferView = &views[i];
     } else {
-      if (b.range > limits.maxStorageBufferRange)
-        throw Error(ErrorCode::LimitExceeded, what + " spans " + std::to_string(b.range) +
-                                                  " bytes, above the device's maxStorageBufferRange of " +
-                                                  std::to_string(limits.maxStorageBufferRange));
-      if (b.offset % limits.minStorageBufferOffsetAlignment != 0)
-        throw Error(ErrorCode::InvalidArgument, what + " offset is not aligned to minStorageBufferOffsetAlignment");
+      check_storage_binding(b, limits, what);
       infos[i] = {b.buffer, b.offset, b.range};
       writes[i].descriptorType = VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
       writes[i].pBufferInfo = &infos[i];
     }
-    (b.written ? written : reads).push_back(b.buffer);
   }
   vkUpdateDescriptorSets(device_.handle(), static_cast<uint32_t>(writes.size()), writes.data(), 0, nullptr);
-  before_access(reads, written);
-  std::array<uint8_t, kPushConstantBytes> push{};
-  if (push_size > 0) std::memcpy(push.data(), push_constants, push_size);
-  const uint32_t max_x = limits.maxComputeWorkGroupCount[0];
-  const uint32_t max_y = limits.maxComputeWorkGroupCount[1];
-  const uint32_t max_z = limits.maxComputeWorkGroupCount[2];
-  pipelines_used_.push_back(&pipeline);
-  const ComputePipeline* bound = &pipeline;
-  emit([=](VkCommandBuffer cb) {
-    vkCmdBindPipeline(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->handle());
-    vkCmdBindDescriptorSets(cb, VK_PIPELINE_BIND_POINT_COMPUTE, bound->layout(), 0, 1, &set, 0, nullptr);
-    if (push_size > 0) vkCmdPushConstants(cb, bound->layout(), VK_SHADER_STAGE_COMPUTE_BIT, 0, push_size, push.data());
-    for (uint32_t z = 0; z < groups_z; z += max_z)
-      for (uint32_t y = 0; y < groups_y; y += max_y)
-        for (uint32_t x = 0; x < groups_x; x += max_x) {
-          const uint32_t count_x = std::min(max_x, groups_x - x), count_y = std::min(max_y, groups_y - y),
-                         count_z = std::min(max_z, groups_z - z);
-          // vkCmdDispatch where the base is 0 (every dispatch within the limits):
-          // the same work, and the Khronos layer's synchronization validation
-          // (1.3.239, Debian 12) checks vkCmdDispatch but not vkCmdDispatchBase,
-          // so only this way does VKDPS_SYNC_VALIDATION see the dispatches.
-          if (x == 0 && y == 0 && z == 0)
-            vkCmdDispatch(cb, count_x, count_y, count_z);
-          else
-            vkCmdDispatchBase(cb, x, y, z, count_x, count_y, count_z);
-        }
-  });
+  return set;
 }
 
 void CommandRecorder::copy(VkBuffer src, VkDeviceSize src_offset, VkBuffer dst, VkDeviceSize dst_offset,

@@ -128,6 +128,9 @@ class CommandRecorder {
   void reset_recording_state();
   void barrier();
   VkDescriptorSet allocate_set(VkDescriptorSetLayout layout);
+  // A descriptor set of `pipeline`'s layout holding `bindings`, each checked against the shader's
+  // binding kinds and the device's limits.
+  VkDescriptorSet write_descriptor_set(const ComputePipeline& pipeline, std::span<const BufferBinding> bindings);
   VkBufferView view_of(const BufferBinding& binding);
   void destroy_views();
 

@@ -45,6 +45,26 @@ std::string describe(const std::vector<PhysicalDeviceInfo>& devices) {
   return text;
 }
 
+std::vector<VkQueueFamilyProperties> queue_families(VkPhysicalDevice physical) {
+  uint32_t family_count = 0;
+  vkGetPhysicalDeviceQueueFamilyProperties(physical, &family_count, nullptr);
+  std::vector<VkQueueFamilyProperties> families(family_count);
+  vkGetPhysicalDeviceQueueFamilyProperties(physical, &family_count, families.data());
+  return families;
+}
+
+// A compute-only family (async compute on discrete GPUs), else any with compute; -1 if none.
+int choose_compute_family(const std::vector<VkQueueFamilyProperties>& families) {
+  for (size_t f = 0; f < families.size(); ++f) {
+    bool compute = families[f].queueFlags & VK_QUEUE_COMPUTE_BIT;
+    bool graphics = families[f].queueFlags & VK_QUEUE_GRAPHICS_BIT;
+    if (compute && !graphics) return static_cast<int>(f);
+  }
+  for (size_t f = 0; f < families.size(); ++f)
+    if (families[f].queueFlags & VK_QUEUE_COMPUTE_BIT) return static_cast<int>(f);
+  return -1;
+}
+
 }  // namespace
 
 std::vector<PhysicalDeviceInfo> list_physical_devices(const Instance& instance) {
@@ -146,11 +166,8 @@ Device::Device(const PhysicalDeviceInfo& physical, VkDevice device, VkQueue queu
     throw Error(ErrorCode::InvalidArgument, "an adopted device needs a VkDevice and a VkQueue");
   check_device_requirements(physical.handle);
   query_properties();
-  uint32_t family_count = 0;
-  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, nullptr);
-  std::vector<VkQueueFamilyProperties> families(family_count);
-  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, families.data());
-  if (queue_family >= family_count || !(families[queue_family].queueFlags & VK_QUEUE_COMPUTE_BIT))
+  const std::vector<VkQueueFamilyProperties> families = queue_families(physical_.handle);
+  if (queue_family >= families.size() || !(families[queue_family].queueFlags & VK_QUEUE_COMPUTE_BIT))
     throw Error(ErrorCode::InvalidArgument,
                 "queue family " + std::to_string(queue_family) + " of the adopted device does not support compute");
   timestamp_valid_bits_ = families[queue_family].timestampValidBits;
@@ -160,26 +177,8 @@ Device::Device(const Instance&, const PhysicalDeviceInfo& physical) : physical_(
   check_device_requirements(physical.handle);
   query_properties();
 
-  uint32_t family_count = 0;
-  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, nullptr);
-  std::vector<VkQueueFamilyProperties> families(family_count);
-  vkGetPhysicalDeviceQueueFamilyProperties(physical_.handle, &family_count, families.data());
-  // Prefer a compute-only family (async compute on discrete GPUs), else any with compute.
-  int chosen = -1;
-  for (uint32_t f = 0; f < family_count; ++f) {
-    bool compute = families[f].queueFlags & VK_QUEUE_COMPUTE_BIT;
-    bool graphics = families[f].queueFlags & VK_QUEUE_GRAPHICS_BIT;
-    if (compute && !graphics) {
-      chosen = static_cast<int>(f);
-      break;
-    }
-  }
-  if (chosen < 0)
-    for (uint32_t f = 0; f < family_count; ++f)
-      if (families[f].queueFlags & VK_QUEUE_COMPUTE_BIT) {
-        chosen = static_cast<int>(f);
-        break;
-      }
+  const std::vector<VkQueueFamilyProperties> families = queue_families(physical_.handle);
+  const int chosen = choose_compute_family(families);
   if (chosen < 0) throw Error(ErrorCode::NoDevice, "device '" + physical_.name + "' has no compute queue");
   queue_family_ = static_cast<uint32_t>(chosen);
   timestamp_valid_bits_ = families[queue_family_].timestampValidBits;

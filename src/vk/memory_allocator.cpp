@@ -77,34 +77,45 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   uint32_t type = find_memory_type(requirements.memoryTypeBits, kind);
   VkDeviceSize alignment = std::max<VkDeviceSize>(requirements.alignment, 64);
   VkDeviceSize size = align_up(requirements.size, alignment);
-
-  auto make_allocation = [&](uint32_t index, VkDeviceSize offset) {
-    Block& block = *blocks_[index];
-    Allocation a;
-    a.memory = block.memory;
-    a.offset = offset;
-    a.size = size;
-    a.block = index;
-    a.memory_type = type;
-    a.mapped = block.mapped ? static_cast<char*>(block.mapped) + offset : nullptr;
-    return a;
-  };
-
   for (uint32_t i = 0; i < blocks_.size(); ++i) {
     if (!blocks_[i] || blocks_[i]->memory_type != type) continue;
     VkDeviceSize offset = 0;
-    if (try_place(*blocks_[i], size, alignment, &offset)) return make_allocation(i, offset);
+    if (try_place(*blocks_[i], size, alignment, &offset)) return allocation_in(i, offset, size);
   }
+  const uint32_t index = add_block(type, size);
+  VkDeviceSize offset = 0;
+  try_place(*blocks_[index], size, alignment, &offset);
+  return allocation_in(index, offset, size);
+}
 
+Allocation MemoryAllocator::allocation_in(uint32_t index, VkDeviceSize offset, VkDeviceSize size) const {
+  const Block& block = *blocks_[index];
+  Allocation a;
+  a.memory = block.memory;
+  a.offset = offset;
+  a.size = size;
+  a.block = index;
+  a.memory_type = block.memory_type;
+  a.mapped = block.mapped ? static_cast<char*>(block.mapped) + offset : nullptr;
+  return a;
+}
+
+VkDeviceSize MemoryAllocator::new_block_size(VkDeviceSize size) const {
+  const VkDeviceSize max_size = device_.max_allocation_size();
   VkDeviceSize new_size = std::max(block_size_, size);
-  if (new_size > device_.max_allocation_size() && device_.max_allocation_size() > 0) {
-    if (size > device_.max_allocation_size())
+  if (new_size > max_size && max_size > 0) {
+    if (size > max_size)
       throw Error(ErrorCode::LimitExceeded, "a buffer of " + std::to_string(size) +
                                                 " bytes exceeds the device's maximum "
                                                 "allocation size of " +
-                                                std::to_string(device_.max_allocation_size()) + " bytes");
-    new_size = device_.max_allocation_size();
+                                                std::to_string(max_size) + " bytes");
+    new_size = max_size;
   }
+  return new_size;
+}
+
+uint32_t MemoryAllocator::add_block(uint32_t type, VkDeviceSize size) {
+  VkDeviceSize new_size = new_block_size(size);
   VkMemoryAllocateInfo info{VK_STRUCTURE_TYPE_MEMORY_ALLOCATE_INFO};
   info.allocationSize = new_size;
   info.memoryTypeIndex = type;
@@ -139,11 +150,8 @@ Allocation MemoryAllocator::allocate(const VkMemoryRequirements& requirements, M
   }
   allocated_ += new_size;
   peak_ = std::max(peak_, allocated_);
-
   blocks_[index] = std::move(block);
-  VkDeviceSize offset = 0;
-  try_place(*blocks_[index], size, alignment, &offset);
-  return make_allocation(index, offset);
+  return index;
 }
 
 void MemoryAllocator::free(const Allocation& allocation) noexcept {

@@ -55,6 +55,13 @@ class MemoryAllocator {
 
   uint32_t find_memory_type(uint32_t type_bits, MemoryKind kind) const;
   bool try_place(Block& block, VkDeviceSize size, VkDeviceSize alignment, VkDeviceSize* offset);
+  // The allocation of `size` bytes at `offset` in block `index`.
+  Allocation allocation_in(uint32_t index, VkDeviceSize offset, VkDeviceSize size) const;
+  // The size of a new block that holds `size` bytes: block_size_, within the device's maximum
+  // allocation size; throws LimitExceeded for a `size` above that maximum.
+  VkDeviceSize new_block_size(VkDeviceSize size) const;
+  // A new block of memory type `type` with room for `size` bytes, mapped where coherent; its index.
+  uint32_t add_block(uint32_t type, VkDeviceSize size);
 
   const Device& device_;
   VkDeviceSize block_size_;
