@@ -13,9 +13,7 @@ void record_avgpool2d(OpContext& ctx, DeviceSpan input, DeviceSpan output, int c
     throw Error(ErrorCode::InvalidArgument, "avgpool2d: a " + std::to_string(in_h) + "x" + std::to_string(in_w) +
                                                 " map is smaller than the " + std::to_string(kernel) + "x" +
                                                 std::to_string(kernel) + " window");
-  if (layout == ChannelLayout::Packed4 && channels % 4 != 0)
-    throw Error(ErrorCode::InvalidArgument,
-                "avgpool2d: a packed layout needs a multiple of 4 channels, got " + std::to_string(channels));
+  check_packed_channels(layout, channels, "avgpool2d");
   BoundSpan in = bind_span(ctx.device, input.sub(0, static_cast<size_t>(channels) * in_h * in_w), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, static_cast<size_t>(channels) * out_h * out_w), true);
   const shaders::avgpool2d::Params pc{.in_base = in.base,

@@ -16,6 +16,12 @@ size_t max_texel_binding_elements(const vk::Device& device) {
   return limits.maxTexelBufferElements - limits.minTexelBufferOffsetAlignment / 4;
 }
 
+void check_packed_channels(ChannelLayout layout, int channels, const char* op) {
+  if (layout == ChannelLayout::Packed4 && channels % 4 != 0)
+    throw Error(ErrorCode::InvalidArgument,
+                std::string(op) + ": a packed layout needs a multiple of 4 channels, got " + std::to_string(channels));
+}
+
 BoundSpan bind_span(const vk::Device& device, const DeviceSpan& span, bool written) {
   if (span.buffer == VK_NULL_HANDLE || span.count == 0)
     throw Error(ErrorCode::InvalidArgument, "an op was given an empty buffer span");

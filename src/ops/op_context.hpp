@@ -35,10 +35,14 @@ struct ConvWork {
 
 // How an op's activations are laid out: Planar [n][c][h][w], or Packed4
 // [n][c / 4][h][w][4 channels] (c a multiple of 4), which the conv kernels read four channels
-// per float4 texel (4x fewer input gathers, and one accumulator update per four channels;
-// bench/README.md has the planar and packed timings). Both hold the same number of floats;
+// per float4 texel (4x fewer input gathers, and one accumulator update per four channels, so
+// packed convs run faster: bench/README.md). Both hold the same number of floats;
 // shaders/channel_layout.glsl indexes both.
 enum class ChannelLayout : uint32_t { Planar = 0, Packed4 = 1 };
+
+// Throws InvalidArgument naming `op` where a Packed4 `layout` has a channel count that is no
+// multiple of 4.
+void check_packed_channels(ChannelLayout layout, int channels, const char* op);
 
 struct OpContext {
   const vk::Device& device;

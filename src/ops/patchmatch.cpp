@@ -80,8 +80,8 @@ void record_patchmatch(OpContext& ctx, const PatchMatchArgs& args) {
       bind_float4s(ctx.device, args.hypotheses.sub(0, 4 * plane), args.mode != PatchMatchMode::Score, "patchmatch");
   BoundSpan costs = bind_span(ctx.device, args.costs.sub(0, plane), true);
   const auto& k = args.inverse_intrinsics;
-  const shaders::patchmatch::Params pc{.kinv0 = {k[0], k[1], k[2], k[3]},
-                                       .kinv1 = {k[4], k[5], k[6], k[7]},
+  const shaders::patchmatch::Params pc{.kinv0 = inverse_intrinsics_row(k, 0),
+                                       .kinv1 = inverse_intrinsics_row(k, 1),
                                        .ref_base = grey.base,
                                        .quad_base = quads.base,
                                        .depth_base = depth.base,

@@ -18,6 +18,11 @@ std::array<float, 24> patchmatch_source_geometry(const std::array<double, 9>& K_
                                                  const std::array<double, 9>& R, const std::array<double, 3>& t);
 // The first two rows of K_r^-1, each padded to 4 floats.
 std::array<float, 8> patchmatch_inverse_intrinsics(const std::array<double, 9>& K_ref);
+// Row 0 or 1 of patchmatch_inverse_intrinsics, the vec4 of the PatchMatch shaders' push constants.
+inline std::array<float, 4> inverse_intrinsics_row(const std::array<float, 8>& inverse_intrinsics, int row) {
+  const float* r = inverse_intrinsics.data() + 4 * row;
+  return {r[0], r[1], r[2], r[3]};
+}
 // A source image as the shader samples it: per pixel the bilinear coefficients
 // (a, b, c, d) of I(x + fx, y + fy) = a + b fx + (c + d fx) fy over the pixel's
 // 2 x 2 neighbourhood (the last row and column repeated): 4 h w floats, one
@@ -35,7 +40,7 @@ struct PatchMatchArgs {
   DeviceSpan costs;         // h x w
   std::array<float, 8> inverse_intrinsics{};
   int h = 0, w = 0, sources = 0;
-  int best = 1;  // without a view selection, the multi-view cost averages the `best` lowest source costs
+  int best = 1;                // without a view selection, the multi-view cost averages the `best` lowest source costs
   bool view_selection = true;  // Update: ACMH's per-pixel view selection (patchmatch.comp)
   bool geometric = false;
   uint32_t seed = 0;

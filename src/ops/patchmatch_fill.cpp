@@ -1,5 +1,6 @@
 #include "ops/patchmatch_fill.hpp"
 
+#include "ops/patchmatch.hpp"
 #include "shaders/patchmatch_fill.hpp"
 #include "shaders/patchmatch_fill_scan.hpp"
 
@@ -30,8 +31,8 @@ void record_patchmatch_fill(OpContext& ctx, const PatchMatchFillArgs& args) {
                           static_cast<uint32_t>(std::max(args.h, args.w)), 4, 1);
   }
   const auto& k = args.inverse_intrinsics;
-  const shaders::patchmatch_fill::Params pc{.kinv0 = {k[0], k[1], k[2], k[3]},
-                                            .kinv1 = {k[4], k[5], k[6], k[7]},
+  const shaders::patchmatch_fill::Params pc{.kinv0 = inverse_intrinsics_row(k, 0),
+                                            .kinv1 = inverse_intrinsics_row(k, 1),
                                             .plane_base = planes.base,
                                             .cost_base = costs.base,
                                             .nearest_base = nearest.base,

@@ -1,5 +1,6 @@
 #include "ops/patchmatch_median.hpp"
 
+#include "ops/patchmatch.hpp"
 #include "shaders/patchmatch_median.hpp"
 
 namespace vkdps::ops {
@@ -10,8 +11,8 @@ void record_patchmatch_median(OpContext& ctx, const PatchMatchMedianArgs& args) 
   BoundSpan planes = bind_float4s(ctx.device, args.planes.sub(0, elements), false, "patchmatch median");
   BoundSpan filtered = bind_float4s(ctx.device, args.filtered.sub(0, elements), true, "patchmatch median");
   const auto& k = args.inverse_intrinsics;
-  const shaders::patchmatch_median::Params pc{.kinv0 = {k[0], k[1], k[2], k[3]},
-                                              .kinv1 = {k[4], k[5], k[6], k[7]},
+  const shaders::patchmatch_median::Params pc{.kinv0 = inverse_intrinsics_row(k, 0),
+                                              .kinv1 = inverse_intrinsics_row(k, 1),
                                               .depth_base = depth.base,
                                               .plane_base = planes.base,
                                               .filtered_base = filtered.base,

@@ -1,5 +1,6 @@
 #include "ops/patchmatch_upsample.hpp"
 
+#include "ops/patchmatch.hpp"
 #include "shaders/patchmatch_upsample.hpp"
 
 namespace vkdps::ops {
@@ -12,10 +13,10 @@ void record_patchmatch_upsample(OpContext& ctx, const PatchMatchUpsampleArgs& ar
       bind_float4s(ctx.device, args.fine.sub(0, 4 * static_cast<size_t>(args.fine_h) * args.fine_w), true, op);
   const auto& c = args.coarse_inverse_intrinsics;
   const auto& f = args.fine_inverse_intrinsics;
-  const shaders::patchmatch_upsample::Params pc{.coarse_kinv0 = {c[0], c[1], c[2], c[3]},
-                                                .coarse_kinv1 = {c[4], c[5], c[6], c[7]},
-                                                .fine_kinv0 = {f[0], f[1], f[2], f[3]},
-                                                .fine_kinv1 = {f[4], f[5], f[6], f[7]},
+  const shaders::patchmatch_upsample::Params pc{.coarse_kinv0 = inverse_intrinsics_row(c, 0),
+                                                .coarse_kinv1 = inverse_intrinsics_row(c, 1),
+                                                .fine_kinv0 = inverse_intrinsics_row(f, 0),
+                                                .fine_kinv1 = inverse_intrinsics_row(f, 1),
                                                 .coarse_base = coarse.base,
                                                 .fine_base = fine.base,
                                                 .coarse_h = args.coarse_h,

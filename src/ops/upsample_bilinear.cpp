@@ -1,16 +1,11 @@
 #include "ops/upsample_bilinear.hpp"
 
-#include <string>
-
 #include "shaders/upsample_bilinear.hpp"
-#include "vkdps/error.hpp"
 
 namespace vkdps::ops {
 void record_upsample_bilinear(OpContext& ctx, DeviceSpan input, DeviceSpan output, int channels, int in_h, int in_w,
                               int out_h, int out_w, ChannelLayout layout) {
-  if (layout == ChannelLayout::Packed4 && channels % 4 != 0)
-    throw Error(ErrorCode::InvalidArgument,
-                "upsample_bilinear: a packed layout needs a multiple of 4 channels, got " + std::to_string(channels));
+  check_packed_channels(layout, channels, "upsample_bilinear");
   BoundSpan in = bind_span(ctx.device, input.sub(0, static_cast<size_t>(channels) * in_h * in_w), false);
   BoundSpan out = bind_span(ctx.device, output.sub(0, static_cast<size_t>(channels) * out_h * out_w), true);
   const shaders::upsample_bilinear::Params pc{.in_base = in.base,
