@@ -10,12 +10,12 @@
 // and residual are read through uniform texel buffers (texelFetch is one gather there, while a
 // storage-buffer load with per-invocation addresses is a per-lane scalar loop), and each
 // invocation holds a register tile of PX = 16 output pixels along x by 8 output channels, so
-// every input value fetched feeds up to 24 multiply-adds and every weight 16 (16 pixels ran
-// faster than 8 or 32 on lavapipe). Stride and dilation are specialization constants: the input columns a
-// tile row touches are then compile-time offsets, each fetched once per input row and shared by
-// the kernel's columns (columns no tap uses, as between strided or widely dilated taps, are
-// dropped by the compiler). Pixels are numbered flat (tile, row), so that rows whose width is
-// not a multiple of a workgroup's 64 tiles leave no lanes idle.
+// every input value fetched feeds up to 24 multiply-adds and every weight 16 (on lavapipe 16
+// pixels run faster than 8 or 32: bench/README.md). Stride and dilation are specialization
+// constants: the input columns a tile row touches are then compile-time offsets, each fetched
+// once per input row and shared by the kernel's columns (columns no tap uses, as between
+// strided or widely dilated taps, are dropped by the compiler). Pixels are numbered flat (tile,
+// row), so that rows whose width is not a multiple of a workgroup's 64 tiles leave no lanes idle.
 // Activations are planar [n][c][h][w] (the input R32F) or packed [n][c / 4][h][w][4] (the
 // input RGBA32F: one fetch brings four input channels), as ops::ChannelLayout; the residual has
 // the output's layout.
@@ -126,9 +126,8 @@ void main() {
       const vec4 v = acc[i][h] * scale[h] + shift[h];
       if (PACKED_OUT != 0) {
         // A packed output is stored and its residual read a texel (four channels) at a time:
-        // lavapipe stores per lane in a loop, each component of a vec4 in the same iteration
-        // (context layer 0's per-label part ran 13.1 ms against 19.4-20.4 with float stores,
-        // bench/README.md, "Issue 22, texel stores in the direct conv and the warp"). The
+        // lavapipe stores per lane in a loop, each component of a vec4 in the same iteration, so
+        // a texel store costs little more than a float store (bench/README.md). The
         // output's base and stride are then multiples of 4 floats; the residual's are in texels.
         if (oc0 + h * 4 >= p.out_c) break;
         const int texel = ((oc0 >> 2) + h) * out_plane + pix;

@@ -28,7 +28,7 @@ layout(constant_id = 3) const int TILES = 4;  // 2x2 tiles per invocation, along
 // Channel layouts: planar NCHW, or packed [n][c / 4][h][w][4 channels] (c a multiple of 4), whose
 // input texels (RGBA32F) carry four channels: a gather costs lavapipe about the same for a float4
 // as for a float, so packing cuts the input gathers 4x, and each accumulator is loaded and
-// stored once per four channels (bench/README.md has the planar and packed timings). The
+// stored once per four channels, so packed convs run faster (bench/README.md). The
 // residual has the output's layout.
 layout(constant_id = 4) const int PACKED_IN = 0;
 layout(constant_id = 5) const int PACKED_OUT = 0;

@@ -8,7 +8,7 @@
 //
 // With peak, the expected label is replaced by the best label refined by a parabola through its
 // value and its two neighbours' (the classic method: its softmax is nearly one-hot, so the
-// soft-argmin would be stuck on the labels, 6% apart at 2 m with 64 labels).
+// soft-argmin would be stuck on the labels, which lie a few percent of the depth apart).
 //
 // With write_confidence, also the confidence of that depth as MVSNet defines its probability
 // map: the softmax mass of the four labels floor(e) - 1 .. floor(e) + 2 around the expected
@@ -17,7 +17,7 @@
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 // A texel buffer: one gather a fetch on lavapipe, where a storage buffer is read lane by lane
-// (bench/README.md, "Issue 22, texel stores in the direct conv and the warp").
+// (bench/README.md).
 layout(binding = 0) uniform textureBuffer cost;  // R32F
 layout(std430, binding = 1) writeonly buffer Depth { float depth[]; };
 // Bound to the depth buffer itself when write_confidence is 0 (never written then).

@@ -40,8 +40,8 @@ layout(constant_id = 10) const float BAD_COST = 1.2;      // and a bad one
 layout(constant_id = 11) const int SELECT_MIN_GOOD = 2;
 layout(constant_id = 12) const int SELECT_MAX_BAD = 3;
 layout(constant_id = 13) const float SELECT_SIGMA = 0.3;  // of a good match's weight exp(-c^2 / 2 sigma^2)
-// The pass (ops::PatchMatchMode): a pipeline each, because lavapipe runs a scoring pass 1.5 times
-// slower with the update's code in the shader, unreached (bench/README.md, issue 41).
+// The pass (ops::PatchMatchMode): a pipeline each, because lavapipe runs a scoring pass slower
+// with the update's code in the shader, even unreached (bench/README.md).
 layout(constant_id = 14) const int MODE = 2;
 const int SIDE = 2 * RADIUS / STEP + 1;  // samples per window row (-R, -R+STEP, ..., R)
 const int SAMPLES = SIDE * SIDE;

@@ -14,8 +14,7 @@
 // Written for lavapipe, which runs both sides of every branch and loads a storage buffer lane
 // by lane: the features are read through texel buffers (one gather a fetch, four channels when
 // packed), a packed output is stored a texel at a time, and a sample outside the map is
-// computed at clamped coordinates and then replaced by zero, with no branch (bench/README.md,
-// "Issue 22, texel stores in the direct conv and the warp").
+// computed at clamped coordinates and then replaced by zero, with no branch (bench/README.md).
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 // 1: ChannelLayout::Packed4 (texels of four channels), 0: planar.

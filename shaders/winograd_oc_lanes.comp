@@ -5,16 +5,16 @@
 #extension GL_KHR_shader_subgroup_basic : require
 #extension GL_KHR_shader_subgroup_shuffle : require
 // Winograd F(2x2, 3x3) or F(4x4, 3x3) convolution (TILE 2 or 4) with the lanes of a subgroup
-// over output channels, for CPU devices (lavapipe), where at 16 lanes F(2x2) runs 1.5-2.6x and
-// F(4x4) 1.6-2.2x (the context convs) faster than the pixel-lane kernels (conv2d_winograd.comp,
-// conv3d_winograd.comp; bench/README.md, "Issue 22" and "Issue 22, F(4x4)"). CPU devices use
-// F(4x4) (ops::conv2d_layout says why). 2D (depth_taps 1: each item a map) or
-// 3x3x3 (depth_taps 3: Winograd over h and w, a direct sum over the depth taps, padding 1 along
-// the items), with the epilogue fused: y = act(conv * scale + shift), a residual added before
-// the activation (has_residual 2) or after it (1). has_residual 3 (3x3x3 only) adds one of
-// three label-independent maps before the activation, the reference-feature part of DPSNet's
-// dres0, whose input channels were split: the residual holds the maps for interior labels, for
-// label 0 and for the last label (whose zero padding along the labels drops a depth tap).
+// over output channels, for CPU devices (lavapipe), where it runs faster than the pixel-lane
+// kernels (conv2d_winograd.comp, conv3d_winograd.comp; bench/README.md). Which tile and weight
+// order each CPU device takes, if any, is ops/conv_kernels.cpp's table. 2D (depth_taps 1: each
+// item a map) or 3x3x3 (depth_taps 3: Winograd over h and w, a direct sum over the depth taps,
+// padding 1 along the items), with the epilogue fused: y = act(conv * scale + shift), a
+// residual added before the activation (has_residual 2) or after it (1). has_residual 3 (3x3x3
+// only) adds one of three label-independent maps before the activation, the reference-feature
+// part of DPSNet's dres0, whose input channels were split: the residual holds the maps for
+// interior labels, for label 0 and for the last label (whose zero padding along the labels
+// drops a depth tap).
 //
 // A subgroup of S lanes (S = SUBGROUP, 8 or 16) computes S output tiles of TILE x TILE for
 // S x OC_BLOCKS output channels. Per step of 4 input channels (one RGBA32F texel) each lane
@@ -26,9 +26,8 @@
 // N^2 x S x OC_BLOCKS accumulators per lane, transformed back (A^T M A) in the epilogue. The
 // accumulators (1152 vectors at F(4x4), 16 lanes) live in memory whatever the loop order, so
 // lavapipe's texelFetch, a call around which live vector registers are spilled, costs little
-// inside the loop: fetching each point's weights next to its multiplies ran the convs 15-21%
-// faster than fetching all 36 points' weights first (bench/README.md, "Issue 22, weights per
-// point"; why is not measured: these machines expose no performance counters).
+// inside the loop, and fetching each point's weights next to its multiplies can beat fetching
+// all points' weights first: WEIGHTS_FIRST picks the order (bench/README.md).
 //
 // Tiles lie in a d-strided pattern for dilation d (as in conv2d_winograd.comp): tile column c
 // starts at x0 = (c / d) * TILE d + c % d, tile row r at y0 = (r / d) * TILE d + r % d, tile t
@@ -42,14 +41,14 @@ layout(local_size_x = 16, local_size_y = 1, local_size_z = 1) in;
 // Specialization constants shape the inner loop and the stores; the depth taps (2D or 3x3x3),
 // the epilogue's choices (activation, residual) and the dilation are push constants, so that
 // one pipeline serves every conv of a network, 2D and 3D, all of whose activations are packed:
-// lavapipe takes about 0.6 s of NIR passes per F(4x4) pipeline in every process, and 6-10 s of
-// LLVM the first time (then kept in Mesa's disk cache). The output layout is a specialization
-// constant because lavapipe runs both sides of a branch: with it a push constant, a packed
-// output would also pay for the planar path's per-float stores.
+// lavapipe spends a long time in NIR passes on each F(4x4) pipeline in every process, and far
+// longer in LLVM the first time (then kept in Mesa's disk cache). The output layout is a
+// specialization constant because lavapipe runs both sides of a branch: with it a push
+// constant, a packed output would also pay for the planar path's per-float stores.
 layout(constant_id = 0) const int SUBGROUP = 8;
 layout(constant_id = 1) const int PACKED_IN = 1;
 // Blocks of SUBGROUP output channels per lane: 2 feeds each broadcast input value to two
-// multiply-adds (bench/README.md has the measurements).
+// multiply-adds (bench/README.md).
 layout(constant_id = 2) const int OC_BLOCKS = 2;
 // Outputs per tile side: F(2x2, 3x3) or F(4x4, 3x3). F(4x4) does 36 multiply-adds per 16
 // outputs where F(2x2) does 16 per 4 (4x and 2.25x fewer than direct convolution).
@@ -58,7 +57,7 @@ layout(constant_id = 3) const int TILE = 2;
 layout(constant_id = 4) const int PACKED_OUT = 1;
 // 1: each step of 4 input channels fetches the weights of all its points before the first
 // multiply-add, 0: each point's next to its multiply-adds. Which is faster depends on the
-// driver's code generation (ops/conv_kernels.cpp has the measurements' conclusions).
+// driver's code generation, so ops/conv_kernels.cpp's table picks it per driver.
 layout(constant_id = 5) const int WEIGHTS_FIRST = 0;
 const int N = TILE + 2;  // input tile side
 const int POINTS = N * N;
@@ -218,8 +217,7 @@ void main() {
   const int out_plane = p.out_h * p.out_w;
   // A packed F(4x4) output is stored a texel (four channels at one pixel) per lane: lavapipe
   // stores per lane in a loop, each component of a vec4 in the same iteration, so a vec4
-  // store costs little more than a float store (about 10 cycles a float before; the packed
-  // F(4x4) convs ran 5-15% faster, bench/README.md, "Issue 22, texel stores"), and the
+  // store costs little more than a float store (bench/README.md), and the
   // residual is fetched a texel at a time too. Lane c of each group of four (channels
   // 4g .. 4g + 3) takes output c of a tile row from the group's lanes.
   const bool texel_stores = PACKED_OUT != 0 && TILE == 4;

@@ -7,8 +7,8 @@
 //
 // CHAINS independent pairs of vec4s, each step x = x * y + c, y = y * x + c: every operand
 // is a loop-carried value, so no compiler can fold steps together (lavapipe's LLVM reassociates
-// float arithmetic: a chain a = a * m + c of constants m, c ran faster than the CPU can
-// multiply, bench/README.md). From small starts the pairs converge to r = r * r + c.
+// float arithmetic, so a chain a = a * m + c of constants m, c would run faster than the CPU
+// can multiply: bench/README.md). From small starts the pairs converge to r = r * r + c.
 layout(local_size_x = 64, local_size_y = 1, local_size_z = 1) in;
 
 layout(constant_id = 0) const int CHAINS = 4;

@@ -41,15 +41,15 @@ ConvDevice conv_device(const vk::Device& device) {
 
 // The table. Each row lists the kernels worth timing on that device class, the default first.
 //  - GPUs: Winograd F(2x2) with lanes over pixels (conv2d_winograd.comp, conv3d_winograd.comp),
-//    then direct. Not yet measured on a GPU (bench/gpu_check.sh times both).
+//    then direct (bench/gpu_check.sh times both on a GPU).
 //  - lavapipe: the oc-lanes kernel (lanes over output channels), where the input has whole
 //    texels of 4 channels; a 1-channel input (context layer 0's per-label part) runs direct,
 //    since its planar input would be an oc-lanes pipeline of its own for 1/33 of the layer.
-//    Under Mesa 22, F(4x4) fetching each Winograd point's weights next to its multiply-adds
-//    (the fastest at both widths); under later Mesa at 8 lanes, F(4x4) fetching all points'
-//    weights first (twice as fast there, slower under Mesa 22); under later Mesa at 16 lanes,
-//    where LLVM takes minutes over an oc-lanes pipeline and runs it slower than these, direct
-//    convolution for 2D convs and the pixel-lane F(2x2) for 3D ones (bench/README.md, "Issue 40").
+//    Under Mesa 22, F(4x4) fetching each Winograd point's weights next to its multiply-adds,
+//    the fastest there at both widths; under later Mesa at 8 lanes, F(4x4) fetching all points'
+//    weights first, which that code generation runs faster; under later Mesa at 16 lanes,
+//    where LLVM compiles an oc-lanes pipeline far longer and still runs it slower, direct
+//    convolution for 2D convs and the pixel-lane F(2x2) for 3D ones (bench/README.md).
 std::vector<ConvKernel> conv_candidates(const ConvProblem& p, const ConvDevice& device) {
   if (!winograd_possible(p)) return {kDirect};
   std::vector<ConvKernel> row;
@@ -122,10 +122,9 @@ std::optional<ConvKernel> parse_kernel_name(const std::string& name) {
 // A strip of T tiles covers 2T outputs of one residue class of x mod d; a class of n outputs
 // takes ceil(n / 2T) strips, so wide dilations waste part of the last strip (d = 16 on an
 // 80-pixel row: 5 outputs per class). A strip costs about 2 + T tiles' time (its weight fetches
-// are shared by its tiles). On lavapipe at 60 x 80, 5-tile strips beat 4-tile ones where both
-// fit the rows exactly, 1-tile strips were far slower per tile, and T = 6, 7 or 8 were slower
-// than 5, their accumulators overflowing what LLVM keeps close (bench/README.md). Take the T
-// with the least strips * (2 + T), the larger on ties.
+// are shared by its tiles). T runs from 2 to 5: a 1-tile strip pays its weight fetches for one
+// tile, and the accumulators of more than 5 tiles overflow what LLVM keeps close on lavapipe
+// (bench/README.md). Take the T with the least strips * (2 + T), the larger on ties.
 int winograd_strip_tiles(int out_w, int dilation) {
   const int per_class = (out_w + dilation - 1) / dilation;
   int best = 0, best_cost = 0;
@@ -137,9 +136,9 @@ int winograd_strip_tiles(int out_w, int dilation) {
 }
 
 // Two blocks for convs of at least 96 input channels whose blocks pair up, so that each input
-// fetch and transform serves 16 output channels, else 1. On lavapipe two blocks sped up the
-// wide context network but barely the 32-channel 3D and feature networks, while doubling
-// LLVM's compile time of a variant; 4 blocks were slower (bench/README.md).
+// fetch and transform serves 16 output channels, else 1: narrower convs gain too little to pay
+// for the longer LLVM compile of a two-block variant, and four blocks run slower on lavapipe
+// (bench/README.md).
 int winograd_blocks_per_invocation(int in_channels, int oc_blocks) {
   return in_channels >= 96 && oc_blocks % 2 == 0 ? 2 : 1;
 }

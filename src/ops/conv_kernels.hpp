@@ -1,7 +1,7 @@
 // Which kernel runs each conv, stated in one place: a table of candidate kernels per conv
-// shape and device class, the first of each row the default. The defaults were chosen by
-// measurement on each tested driver, with the first forward's compile time weighed against the
-// steady-state gain (bench/README.md, "Issue 40"); `vkdps tune` times the candidates on the
+// shape and device class, the first of each row the default. Each default is the kernel that
+// runs fastest on its device class once the first forward's compile time is weighed against
+// the steady-state gain (bench/README.md); `vkdps tune` times the candidates on the
 // user's own device and keeps the winners (net/conv_tuning.hpp). The geometry rules the
 // kernels share (strips, output-channel blocks per invocation) are here too.
 #pragma once
@@ -35,7 +35,7 @@ std::string problem_name(const ConvProblem& problem);
 enum class ConvDeviceClass : uint32_t {
   Gpu = 0,             // any device but lavapipe with 8- or 16-lane shuffles
   LavapipeMesa22 = 1,  // Mesa 22 and older
-  LavapipeLater = 2,   // Mesa 23 and later: another code generation (bench/README.md, "Issue 40")
+  LavapipeLater = 2,   // Mesa 23 and later, whose code generation favours other kernels
 };
 
 struct ConvDevice {

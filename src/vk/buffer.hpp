@@ -14,8 +14,8 @@ namespace vkdps::vk {
 // static state of the texel buffers bound to it: each view's format, whether its VkBuffer's
 // size is a power of two, and bits 8-15 of the view's byte range, which llvmpipe reads as a
 // mip level count (pipe_sampler_view's union). Left alone, a pipeline bound to tensors of new
-// sizes compiled again (for the F(4x4) Winograd kernel, 9 s of LLVM at 512-bit lanes the
-// first time: bench/README.md). So every binding keeps that state fixed: a Buffer's
+// sizes compiles again, which for the F(4x4) Winograd kernel costs seconds of LLVM
+// (bench/README.md). So every binding keeps that state fixed: a Buffer's
 // VkBuffer size is never a power of two, CommandRecorder widens a view whose range has those
 // bits zero by kTexelViewSlack, into the slack every Buffer has past size() (holding no data),
 // and a texel binding a shader does not read takes the format it has when read

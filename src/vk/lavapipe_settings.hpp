@@ -3,10 +3,9 @@
 //  - LP_NATIVE_VECTOR_WIDTH, the width lavapipe compiles shaders to, where the user has not
 //    set it, on a CPU with AVX-512: for DPSNet's convolutions 512 bits under Mesa 22.x and 256
 //    under later Mesa, whose code generation runs them slower and compiles them far slower at
-//    512 (bench/README.md, "Issue 40"); for the classic and PatchMatch methods, whose kernels
-//    are bound by per-pixel gathers and divergent branches, 256 under every Mesa (1.4-1.7 times
-//    faster than 512 under 22.3, "Issue 41"). Telling the releases apart takes a throwaway
-//    instance.
+//    512; for the classic and PatchMatch methods, whose kernels are bound by per-pixel gathers
+//    and divergent branches, 256 under every Mesa, where they run faster than at 512
+//    (bench/README.md). Telling the releases apart takes a throwaway instance.
 //  - MESA_SHADER_CACHE_DIR, a folder per vector width under the user's cache root: Mesa 25's
 //    lavapipe keys its on-disk cache without the width, and a process at one width then runs
 //    code compiled at the other (wrong results, or a crash inside the compiled code).
