@@ -91,25 +91,25 @@ std::optional<float> to_float32(double value) {
   return static_cast<float>(value);
 }
 
-}  // namespace
+using StateByName = std::unordered_map<std::string, const Value*>;
+using ExpectedKeys = std::vector<std::pair<std::string, std::vector<int64_t>>>;
 
-std::vector<WeightTensor> convert_checkpoint(std::span<const uint8_t> bytes, const WeightSchema& schema,
-                                             const std::string& model, bool fp16, const std::string& file) {
-  const std::string not_a = "not a " + model + " checkpoint: ";
-  const TorchCheckpoint checkpoint(bytes, file);
-  const auto state = load_state_dict(checkpoint.root(), not_a, file);
-  std::unordered_map<std::string, const Value*> by_name;
-  for (const auto& [name, value] : state) by_name.emplace(name, value);
-
-  // check_state_dict(): expected keys in network order.
-  const std::vector<Convolution> convs = convolutions_of(schema);
-  std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
+// The keys check_state_dict() expects, in network order, with their shapes.
+ExpectedKeys expected_keys(const std::vector<Convolution>& convs) {
+  ExpectedKeys expected;
   for (const Convolution& c : convs) {
     expected.emplace_back(c.conv + ".weight", c.shape);
     if (c.bn) {
       for (const char* entry : kBnEntries) expected.emplace_back(*c.bn + "." + entry, std::vector<int64_t>{c.shape[0]});
     }
   }
+  return expected;
+}
+
+// check_state_dict(): every expected key present as a floating-point tensor of
+// its shape, and no other key.
+void check_state_dict(const std::vector<std::pair<std::string, const Value*>>& state, const StateByName& by_name,
+                      const ExpectedKeys& expected, const std::string& not_a, const std::string& file) {
   std::unordered_set<std::string> expected_names;
   for (const auto& [key, shape] : expected) expected_names.insert(key);
   std::vector<std::string> missing, unexpected, misshapen;
@@ -131,64 +131,96 @@ std::vector<WeightTensor> convert_checkpoint(std::span<const uint8_t> bytes, con
   }
   const std::string problems = mismatch_text(missing, unexpected, misshapen, "key");
   if (!problems.empty()) fail(file, not_a + problems);
-  // Every tensor is finite before anything is folded, as in the Python
-  // converter, so the first problem reported is the same. Tensors are decoded
-  // again for folding rather than kept, so that at most a few are held in
-  // double at a time.
-  auto decode = [&](const std::string& key, std::vector<double>& out) {
-    checkpoint.values(by_name.at(key)->tensor, key, out);
-  };
-  std::vector<double> v;
+}
+
+void decode(const TorchCheckpoint& checkpoint, const StateByName& by_name, const std::string& key,
+            std::vector<double>& out) {
+  checkpoint.values(by_name.at(key)->tensor, key, out);
+}
+
+// Every tensor is finite before anything is folded, as in the Python
+// converter, so the first problem reported is the same. Tensors are decoded
+// again for folding rather than kept, so that at most a few are held in
+// double at a time.
+void check_finite(const TorchCheckpoint& checkpoint, const StateByName& by_name, const ExpectedKeys& expected,
+                  const std::string& file) {
+  std::vector<double> values;
   for (const auto& [key, shape] : expected) {
-    decode(key, v);
-    if (!std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); })) {
+    decode(checkpoint, by_name, key, values);
+    if (!std::all_of(values.begin(), values.end(), [](double x) { return std::isfinite(x); })) {
       fail(file, key + " holds non-finite values");
     }
   }
+}
 
-  // fold(): in float64, then rounded to the stored type.
+// A folded tensor rounded from float64 to the stored type; a value that is not
+// finite there is an error.
+WeightTensor rounded_tensor(const std::string& name, std::vector<int64_t> shape, const std::vector<double>& data,
+                            bool fp16, const std::string& file) {
   const char* dtype_name = fp16 ? "float16" : "float32";
-  auto store = [&](const std::string& name, std::vector<int64_t> shape, const std::vector<double>& data) {
-    WeightTensor tensor{name, std::move(shape), {}};
-    tensor.values.reserve(data.size());
-    for (const double x : data) {
-      std::optional<float> stored;
-      if (fp16) {
-        const float half = half_to_float(double_to_half(x));
-        if (std::isfinite(half)) stored = half;
-      } else {
-        stored = to_float32(x);
-      }
-      if (!stored) {
-        fail(file, "folded " + name + " is not finite in " + dtype_name +
-                       " (a negative running_var, or too large for " + dtype_name + ")");
-      }
-      tensor.values.push_back(*stored);
+  WeightTensor tensor{name, std::move(shape), {}};
+  tensor.values.reserve(data.size());
+  for (const double x : data) {
+    std::optional<float> stored;
+    if (fp16) {
+      const float half = half_to_float(double_to_half(x));
+      if (std::isfinite(half)) stored = half;
+    } else {
+      stored = to_float32(x);
     }
-    return tensor;
-  };
-  std::vector<WeightTensor> tensors;
-  std::vector<double>& weight = v;
+    if (!stored) {
+      fail(file, "folded " + name + " is not finite in " + dtype_name + " (a negative running_var, or too large for " +
+                     dtype_name + ")");
+    }
+    tensor.values.push_back(*stored);
+  }
+  return tensor;
+}
+
+// fold(): each BatchNorm folded into the convolution before it, in float64;
+// returns the folded bias and scales `weight` in place.
+std::vector<double> fold_batch_norm(const TorchCheckpoint& checkpoint, const StateByName& by_name,
+                                    const std::string& bn, std::vector<double>& weight) {
   std::vector<double> gamma, beta, mean, var;
+  decode(checkpoint, by_name, bn + ".weight", gamma);
+  decode(checkpoint, by_name, bn + ".bias", beta);
+  decode(checkpoint, by_name, bn + ".running_mean", mean);
+  decode(checkpoint, by_name, bn + ".running_var", var);
+  const size_t per_channel = weight.size() / gamma.size();
+  std::vector<double> bias(gamma.size());
+  for (size_t o = 0; o < gamma.size(); ++o) {
+    const double scale = gamma[o] / std::sqrt(var[o] + kBnEps);
+    for (size_t i = 0; i < per_channel; ++i) weight[o * per_channel + i] *= scale;
+    bias[o] = beta[o] - mean[o] * scale;
+  }
+  return bias;
+}
+
+}  // namespace
+
+std::vector<WeightTensor> convert_checkpoint(std::span<const uint8_t> bytes, const WeightSchema& schema,
+                                             const std::string& model, bool fp16, const std::string& file) {
+  const std::string not_a = "not a " + model + " checkpoint: ";
+  const TorchCheckpoint checkpoint(bytes, file);
+  const auto state = load_state_dict(checkpoint.root(), not_a, file);
+  StateByName by_name;
+  for (const auto& [name, value] : state) by_name.emplace(name, value);
+  const std::vector<Convolution> convs = convolutions_of(schema);
+  const ExpectedKeys expected = expected_keys(convs);
+  check_state_dict(state, by_name, expected, not_a, file);
+  check_finite(checkpoint, by_name, expected, file);
+
+  std::vector<WeightTensor> tensors;
+  std::vector<double> weight;
   for (const Convolution& c : convs) {
-    decode(c.conv + ".weight", weight);
+    decode(checkpoint, by_name, c.conv + ".weight", weight);
     if (!c.bn) {
-      tensors.push_back(store(c.conv + ".weight", c.shape, weight));
+      tensors.push_back(rounded_tensor(c.conv + ".weight", c.shape, weight, fp16, file));
       continue;
     }
-    decode(*c.bn + ".weight", gamma);
-    decode(*c.bn + ".bias", beta);
-    decode(*c.bn + ".running_mean", mean);
-    decode(*c.bn + ".running_var", var);
-    const size_t per_channel = weight.size() / gamma.size();
-    std::vector<double> bias(gamma.size());
-    for (size_t o = 0; o < gamma.size(); ++o) {
-      const double scale = gamma[o] / std::sqrt(var[o] + kBnEps);
-      for (size_t i = 0; i < per_channel; ++i) weight[o * per_channel + i] *= scale;
-      bias[o] = beta[o] - mean[o] * scale;
-    }
-    tensors.push_back(store(c.conv + ".weight", c.shape, weight));
-    tensors.push_back(store(c.conv + ".bias", {c.shape[0]}, bias));
+    const std::vector<double> bias = fold_batch_norm(checkpoint, by_name, *c.bn, weight);
+    tensors.push_back(rounded_tensor(c.conv + ".weight", c.shape, weight, fp16, file));
+    tensors.push_back(rounded_tensor(c.conv + ".bias", {c.shape[0]}, bias, fp16, file));
   }
   return tensors;
 }

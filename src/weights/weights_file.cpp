@@ -210,6 +210,303 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
   return entry;
 }
 
+// The fixed header's fields as stored, before any of them is trusted.
+struct StoredHeader {
+  uint32_t flags;
+  uint32_t labels;
+  float min_depth;
+  uint32_t feature_channels;
+  uint32_t tensor_count;
+  uint64_t table_size;
+  uint64_t data_offset;
+  uint64_t data_size;
+  uint32_t data_crc;
+  uint32_t header_crc;
+};
+
+// Reading order 1: the fixed header is present, with the right magic and version.
+StoredHeader read_fixed_header(const uint8_t* base, uint64_t file_size, const std::string& file) {
+  if (file_size < kHeaderSize) {
+    fail(file, "truncated: " + std::to_string(file_size) + " bytes is shorter than the " + std::to_string(kHeaderSize) +
+                   "-byte header");
+  }
+  if (!std::equal(kMagic.begin(), kMagic.end(), base + field::kMagic)) {
+    fail(file, "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
+  }
+  const uint32_t version = read_u32(base + field::kVersion);
+  if (version != kVersion) {
+    fail(file, "unsupported format version " + std::to_string(version) + " (this build reads " +
+                   std::to_string(kVersion) + ")");
+  }
+  StoredHeader header;
+  header.flags = read_u32(base + field::kFlags);
+  header.labels = read_u32(base + field::kLabels);
+  header.min_depth = std::bit_cast<float>(read_u32(base + field::kMinDepth));
+  header.feature_channels = read_u32(base + field::kFeatureChannels);
+  header.tensor_count = read_u32(base + field::kTensorCount);
+  header.table_size = read_u64(base + field::kTableSize);
+  header.data_offset = read_u64(base + field::kDataOffset);
+  header.data_size = read_u64(base + field::kDataSize);
+  header.data_crc = read_u32(base + field::kDataCrc);
+  header.header_crc = read_u32(base + field::kHeaderCrc);
+  return header;
+}
+
+// Reading order 2 to 4: the region the header checksum covers exists, header
+// and table match that checksum, and the data region is exactly the rest of
+// the file.
+void check_regions(const uint8_t* base, uint64_t file_size, const StoredHeader& header, const std::string& file) {
+  if (header.table_size > kMaxTableSize) {
+    fail(file, "tensor table size " + std::to_string(header.table_size) + " exceeds the 16 MiB limit");
+  }
+  if (header.data_offset % kAlignment != 0 || header.data_offset < kHeaderSize + header.table_size) {
+    fail(file, "data offset " + std::to_string(header.data_offset) +
+                   " is not a multiple of 64 at or after the end of the tensor table (byte " +
+                   std::to_string(kHeaderSize + header.table_size) + ")");
+  }
+  if (file_size < header.data_offset) {
+    fail(file, "truncated: " + std::to_string(file_size) + " bytes, but the tensor table runs to byte " +
+                   std::to_string(header.data_offset));
+  }
+  Crc32 header_check;
+  header_check.update(base, field::kHeaderCrc);
+  header_check.update(base + kHeaderSize, header.data_offset - kHeaderSize);
+  if (header_check.value() != header.header_crc) {
+    fail(file, "header checksum mismatch (stored " + hex32(header.header_crc) + ", computed " +
+                   hex32(header_check.value()) + "): the header or tensor table is corrupt");
+  }
+  const uint64_t available = file_size - header.data_offset;
+  if (header.data_size > available) {
+    fail(file, "truncated: the data region needs " + std::to_string(header.data_size) + " bytes at offset " +
+                   std::to_string(header.data_offset) + " but the file has only " + std::to_string(available) +
+                   " after it");
+  }
+  if (header.data_size < available) {
+    fail(file, std::to_string(available - header.data_size) + " unexpected bytes after the data region");
+  }
+}
+
+// The architecture field: a name of printable ASCII, NUL-padded to its full width.
+std::string read_architecture(const uint8_t* base, const std::string& file) {
+  const auto* architecture = reinterpret_cast<const char*>(base + field::kArchitecture);
+  const size_t architecture_length = std::find(architecture, architecture + kArchitectureBytes, '\0') - architecture;
+  const bool padded =
+      architecture_length < kArchitectureBytes &&
+      std::all_of(architecture + architecture_length, architecture + kArchitectureBytes, [](char c) { return c == 0; });
+  const bool printable_ascii =
+      std::all_of(architecture, architecture + architecture_length, [](char c) { return c >= 0x20 && c < 0x7F; });
+  if (architecture_length == 0 || !padded || !printable_ascii) {
+    fail(file, "architecture field is not a NUL-padded ASCII name");
+  }
+  return std::string(architecture, architecture_length);
+}
+
+// Reading order 5: the header's own fields, now that the checksum has matched.
+WeightsHeader check_header_fields(const uint8_t* base, const StoredHeader& header, const std::string& file) {
+  if (header.flags & ~kFlagBnFolded) fail(file, "unknown header flags " + hex32(header.flags & ~kFlagBnFolded));
+  if (!(header.flags & kFlagBnFolded)) {
+    fail(file,
+         "BatchNorm is not folded into the weights; convert the checkpoint with "
+         "vkdps convert");
+  }
+  WeightsHeader result;
+  result.architecture = read_architecture(base, file);
+  constexpr uint32_t kMaxInt = std::numeric_limits<int>::max();
+  if (header.labels == 0 || header.labels > kMaxInt) {
+    fail(file, "default label count " + std::to_string(header.labels) + " is out of range");
+  }
+  if (!std::isfinite(header.min_depth) || header.min_depth <= 0) {
+    fail(file, "default minimum depth " + std::to_string(header.min_depth) + " is not a positive number");
+  }
+  if (header.feature_channels == 0 || header.feature_channels > kMaxInt) {
+    fail(file, "feature channel count " + std::to_string(header.feature_channels) + " is out of range");
+  }
+  result.feature_channels = static_cast<int>(header.feature_channels);
+  if (header.tensor_count > kMaxTensors) {
+    fail(file, "tensor count " + std::to_string(header.tensor_count) + " exceeds the limit of " +
+                   std::to_string(kMaxTensors));
+  }
+  return result;
+}
+
+struct TensorTable {
+  std::vector<TableEntry> entries;
+  std::unordered_map<std::string, size_t> index;  // name -> position in entries
+};
+
+// No two tensors share bytes of the data region.
+void check_no_overlap(const std::vector<TableEntry>& entries, const std::string& file) {
+  std::vector<size_t> by_offset(entries.size());
+  std::iota(by_offset.begin(), by_offset.end(), size_t{0});
+  std::sort(by_offset.begin(), by_offset.end(),
+            [&](size_t a, size_t b) { return entries[a].offset < entries[b].offset; });
+  for (size_t i = 1; i < by_offset.size(); ++i) {
+    const TableEntry& previous = entries[by_offset[i - 1]];
+    const TableEntry& current = entries[by_offset[i]];
+    // Both lie inside the data region, so the sum cannot overflow.
+    if (previous.offset + previous.byte_size > current.offset) {
+      fail(file, "tensors '" + previous.name + "' and '" + current.name + "' overlap in the data region");
+    }
+  }
+}
+
+// Reading order 6: the tensor table, its entries filling it exactly, names
+// unique and data ranges disjoint.
+TensorTable read_tensor_table(const uint8_t* base, const StoredHeader& header, const std::string& file) {
+  TensorTable table;
+  table.entries.reserve(header.tensor_count);
+  size_t pos = kHeaderSize;
+  const size_t table_end = kHeaderSize + static_cast<size_t>(header.table_size);
+  for (uint32_t i = 0; i < header.tensor_count; ++i) {
+    table.entries.push_back(parse_entry(base, pos, table_end, i, header.data_size, file));
+    const bool inserted = table.index.emplace(table.entries.back().name, i).second;
+    if (!inserted) fail(file, "duplicate tensor name '" + table.entries.back().name + "'");
+  }
+  if (pos != table_end) {
+    fail(file, "tensor table has " + std::to_string(table_end - pos) + " unused bytes after its last entry");
+  }
+  check_no_overlap(table.entries, file);
+  return table;
+}
+
+// Reading order 7: the data region matches its checksum, then each tensor is
+// decoded to float. Moves the names and shapes out of `entries`.
+std::vector<WeightTensor> decode_tensors(const uint8_t* data, const StoredHeader& header,
+                                         std::vector<TableEntry>& entries, const std::string& file) {
+  Crc32 data_check;
+  data_check.update(data, static_cast<size_t>(header.data_size));
+  if (data_check.value() != header.data_crc) {
+    fail(file, "data checksum mismatch (stored " + hex32(header.data_crc) + ", computed " + hex32(data_check.value()) +
+                   "): the tensor data is corrupt");
+  }
+  std::vector<WeightTensor> tensors;
+  tensors.reserve(entries.size());
+  for (TableEntry& entry : entries) {
+    WeightTensor tensor{std::move(entry.name), std::move(entry.shape), {}};
+    tensor.values.resize(static_cast<size_t>(entry.element_count));
+    const uint8_t* source = data + entry.offset;
+    if (entry.dtype == kDTypeF32) {
+      for (float& value : tensor.values) {
+        value = std::bit_cast<float>(read_u32(source));
+        source += 4;
+      }
+    } else {
+      for (float& value : tensor.values) {
+        value = half_to_float(read_u16(source));
+        source += 2;
+      }
+    }
+    tensors.push_back(std::move(tensor));
+  }
+  return tensors;
+}
+
+// --- Writing --------------------------------------------------------------
+
+void check_serializable_header(const WeightsHeader& header, size_t tensor_count) {
+  const std::string& architecture = header.architecture;
+  if (architecture.empty() || architecture.size() >= kArchitectureBytes ||
+      !std::all_of(architecture.begin(), architecture.end(), [](char c) { return c >= 0x20 && c < 0x7F; })) {
+    fail_argument("architecture must be 1 to 15 printable ASCII characters");
+  }
+  if (header.feature_channels < 1) fail_argument("the feature channel count must be positive");
+  if (tensor_count > kMaxTensors) fail_argument("more than 65536 tensors");
+}
+
+// The number of values `tensor`'s shape holds, after checking that the format
+// can store the shape and that the tensor has that many values.
+uint64_t checked_value_count(const WeightTensor& tensor, const std::string& what) {
+  if (tensor.shape.empty() || tensor.shape.size() > kMaxRank) fail_argument(what + ": rank not in 1..8");
+  uint64_t count = 1;
+  for (const int64_t dim : tensor.shape) {
+    if (dim < 1 || static_cast<uint64_t>(dim) > kMaxDim) fail_argument(what + ": dimension out of range");
+    if (!checked_mul(count, static_cast<uint64_t>(dim), count)) fail_argument(what + ": shape too large");
+  }
+  if (count != tensor.values.size()) {
+    fail_argument(what + ": shape " + shape_text(tensor.shape) + " needs " + std::to_string(count) + " values, got " +
+                  std::to_string(tensor.values.size()));
+  }
+  return count;
+}
+
+struct EncodedTable {
+  std::vector<uint8_t> bytes;
+  std::vector<uint64_t> offsets;  // each tensor's, relative to the data region
+  uint64_t data_end = 0;          // end of the last tensor's values
+};
+
+// The tensor table, each tensor's values placed at the next 64-byte boundary
+// of the data region.
+EncodedTable encode_table(const std::vector<WeightTensor>& tensors, bool fp16) {
+  const uint64_t element_bytes = fp16 ? 2 : 4;
+  EncodedTable table;
+  std::unordered_set<std::string> names;
+  for (const WeightTensor& tensor : tensors) {
+    const std::string what = "tensor '" + printable(tensor.name) + "'";
+    if (tensor.name.empty() || tensor.name.size() > kMaxNameBytes || !is_valid_name(tensor.name)) {
+      fail_argument(what + ": name must be 1 to 256 bytes of UTF-8 without control characters");
+    }
+    if (!names.insert(tensor.name).second) fail_argument(what + " appears twice");
+    const uint64_t count = checked_value_count(tensor, what);
+    append_u16(table.bytes, static_cast<uint16_t>(tensor.name.size()));
+    table.bytes.insert(table.bytes.end(), tensor.name.begin(), tensor.name.end());
+    append_u8(table.bytes, fp16 ? kDTypeF16 : kDTypeF32);
+    append_u8(table.bytes, static_cast<uint8_t>(tensor.shape.size()));
+    for (const int64_t dim : tensor.shape) append_u64(table.bytes, static_cast<uint64_t>(dim));
+    const uint64_t offset = align_up(table.data_end);
+    append_u64(table.bytes, offset);
+    append_u64(table.bytes, count * element_bytes);
+    table.offsets.push_back(offset);
+    table.data_end = offset + count * element_bytes;
+  }
+  if (table.bytes.size() > kMaxTableSize) fail_argument("tensor table exceeds 16 MiB");
+  return table;
+}
+
+// Every header field except the two checksums.
+void store_header_fields(std::vector<uint8_t>& out, const WeightsHeader& header, size_t tensor_count,
+                         uint64_t table_size, uint64_t data_offset, uint64_t data_size) {
+  std::copy(kMagic.begin(), kMagic.end(), out.begin() + field::kMagic);
+  store_u32(&out[field::kVersion], kVersion);
+  store_u32(&out[field::kFlags], kFlagBnFolded);
+  std::copy(header.architecture.begin(), header.architecture.end(), out.begin() + field::kArchitecture);
+  store_u32(&out[field::kLabels], static_cast<uint32_t>(vkdps::kDefaultLabels));
+  store_u32(&out[field::kMinDepth], std::bit_cast<uint32_t>(vkdps::kDefaultMinDepth));
+  store_u32(&out[field::kFeatureChannels], static_cast<uint32_t>(header.feature_channels));
+  store_u32(&out[field::kTensorCount], static_cast<uint32_t>(tensor_count));
+  store_u64(&out[field::kTableSize], table_size);
+  store_u64(&out[field::kDataOffset], data_offset);
+  store_u64(&out[field::kDataSize], data_size);
+}
+
+void store_values(uint8_t* data, const std::vector<WeightTensor>& tensors, const std::vector<uint64_t>& offsets,
+                  bool fp16) {
+  for (size_t t = 0; t < tensors.size(); ++t) {
+    uint8_t* target = data + offsets[t];
+    for (const float value : tensors[t].values) {
+      if (fp16) {
+        store_u16(target, float_to_half(value));
+        target += 2;
+      } else {
+        store_u32(target, std::bit_cast<uint32_t>(value));
+        target += 4;
+      }
+    }
+  }
+}
+
+// The data checksum, then the header checksum, which covers the header before
+// its own field and the whole tensor table.
+void store_checksums(std::vector<uint8_t>& out, uint64_t data_offset, uint64_t data_size) {
+  Crc32 data_check;
+  data_check.update(out.data() + data_offset, static_cast<size_t>(data_size));
+  store_u32(&out[field::kDataCrc], data_check.value());
+  Crc32 header_check;
+  header_check.update(out.data(), field::kHeaderCrc);
+  header_check.update(out.data() + kHeaderSize, static_cast<size_t>(data_offset - kHeaderSize));
+  store_u32(&out[field::kHeaderCrc], header_check.value());
+}
+
 }  // namespace
 
 const WeightTensor& WeightsFile::tensor(const std::string& name) const {
@@ -226,234 +523,27 @@ WeightsFile WeightsFile::load(const std::string& path) {
 
 WeightsFile WeightsFile::parse(const std::vector<uint8_t>& bytes, const std::string& file) {
   const uint8_t* base = bytes.data();
-  const uint64_t file_size = bytes.size();
-
-  // 1. Fixed header present, right magic and version.
-  if (file_size < kHeaderSize) {
-    fail(file, "truncated: " + std::to_string(file_size) + " bytes is shorter than the " + std::to_string(kHeaderSize) +
-                   "-byte header");
-  }
-  if (!std::equal(kMagic.begin(), kMagic.end(), base + field::kMagic)) {
-    fail(file, "not a vkdps weights file (wrong magic) nor a PyTorch checkpoint");
-  }
-  const uint32_t version = read_u32(base + field::kVersion);
-  if (version != kVersion) {
-    fail(file, "unsupported format version " + std::to_string(version) + " (this build reads " +
-                   std::to_string(kVersion) + ")");
-  }
-  const uint32_t flags = read_u32(base + field::kFlags);
-  const uint32_t labels = read_u32(base + field::kLabels);
-  const float min_depth = std::bit_cast<float>(read_u32(base + field::kMinDepth));
-  const uint32_t feature_channels = read_u32(base + field::kFeatureChannels);
-  const uint32_t tensor_count = read_u32(base + field::kTensorCount);
-  const uint64_t table_size = read_u64(base + field::kTableSize);
-  const uint64_t data_offset = read_u64(base + field::kDataOffset);
-  const uint64_t data_size = read_u64(base + field::kDataSize);
-  const uint32_t data_crc = read_u32(base + field::kDataCrc);
-  const uint32_t header_crc = read_u32(base + field::kHeaderCrc);
-
-  // 2. The region the header checksum covers exists.
-  if (table_size > kMaxTableSize) {
-    fail(file, "tensor table size " + std::to_string(table_size) + " exceeds the 16 MiB limit");
-  }
-  if (data_offset % kAlignment != 0 || data_offset < kHeaderSize + table_size) {
-    fail(file, "data offset " + std::to_string(data_offset) +
-                   " is not a multiple of 64 at or after the end of the tensor table (byte " +
-                   std::to_string(kHeaderSize + table_size) + ")");
-  }
-  if (file_size < data_offset) {
-    fail(file, "truncated: " + std::to_string(file_size) + " bytes, but the tensor table runs to byte " +
-                   std::to_string(data_offset));
-  }
-
-  // 3. Header and table are intact.
-  Crc32 header_check;
-  header_check.update(base, field::kHeaderCrc);
-  header_check.update(base + kHeaderSize, data_offset - kHeaderSize);
-  if (header_check.value() != header_crc) {
-    fail(file, "header checksum mismatch (stored " + hex32(header_crc) + ", computed " + hex32(header_check.value()) +
-                   "): the header or tensor table is corrupt");
-  }
-
-  // 4. The data region is exactly the rest of the file.
-  const uint64_t available = file_size - data_offset;
-  if (data_size > available) {
-    fail(file, "truncated: the data region needs " + std::to_string(data_size) + " bytes at offset " +
-                   std::to_string(data_offset) + " but the file has only " + std::to_string(available) + " after it");
-  }
-  if (data_size < available) {
-    fail(file, std::to_string(available - data_size) + " unexpected bytes after the data region");
-  }
-
-  // 5. Header fields.
-  if (flags & ~kFlagBnFolded) fail(file, "unknown header flags " + hex32(flags & ~kFlagBnFolded));
-  if (!(flags & kFlagBnFolded)) {
-    fail(file,
-         "BatchNorm is not folded into the weights; convert the checkpoint with "
-         "vkdps convert");
-  }
+  const StoredHeader stored = read_fixed_header(base, bytes.size(), file);
+  check_regions(base, bytes.size(), stored, file);
   WeightsFile result;
-  const auto* architecture = reinterpret_cast<const char*>(base + field::kArchitecture);
-  const size_t architecture_length = std::find(architecture, architecture + kArchitectureBytes, '\0') - architecture;
-  const bool padded =
-      architecture_length < kArchitectureBytes &&
-      std::all_of(architecture + architecture_length, architecture + kArchitectureBytes, [](char c) { return c == 0; });
-  const bool printable_ascii =
-      std::all_of(architecture, architecture + architecture_length, [](char c) { return c >= 0x20 && c < 0x7F; });
-  if (architecture_length == 0 || !padded || !printable_ascii) {
-    fail(file, "architecture field is not a NUL-padded ASCII name");
-  }
-  result.header_.architecture.assign(architecture, architecture_length);
-  constexpr uint32_t kMaxInt = std::numeric_limits<int>::max();
-  if (labels == 0 || labels > kMaxInt) {
-    fail(file, "default label count " + std::to_string(labels) + " is out of range");
-  }
-  if (!std::isfinite(min_depth) || min_depth <= 0) {
-    fail(file, "default minimum depth " + std::to_string(min_depth) + " is not a positive number");
-  }
-  if (feature_channels == 0 || feature_channels > kMaxInt) {
-    fail(file, "feature channel count " + std::to_string(feature_channels) + " is out of range");
-  }
-  result.header_.feature_channels = static_cast<int>(feature_channels);
-  if (tensor_count > kMaxTensors) {
-    fail(file, "tensor count " + std::to_string(tensor_count) + " exceeds the limit of " + std::to_string(kMaxTensors));
-  }
-
-  // 6. Tensor table.
-  std::vector<TableEntry> entries;
-  entries.reserve(tensor_count);
-  size_t pos = kHeaderSize;
-  const size_t table_end = kHeaderSize + static_cast<size_t>(table_size);
-  for (uint32_t i = 0; i < tensor_count; ++i) {
-    entries.push_back(parse_entry(base, pos, table_end, i, data_size, file));
-    const bool inserted = result.index_.emplace(entries.back().name, i).second;
-    if (!inserted) fail(file, "duplicate tensor name '" + entries.back().name + "'");
-  }
-  if (pos != table_end) {
-    fail(file, "tensor table has " + std::to_string(table_end - pos) + " unused bytes after its last entry");
-  }
-  std::vector<size_t> by_offset(entries.size());
-  std::iota(by_offset.begin(), by_offset.end(), size_t{0});
-  std::sort(by_offset.begin(), by_offset.end(),
-            [&](size_t a, size_t b) { return entries[a].offset < entries[b].offset; });
-  for (size_t i = 1; i < by_offset.size(); ++i) {
-    const TableEntry& previous = entries[by_offset[i - 1]];
-    const TableEntry& current = entries[by_offset[i]];
-    // Both lie inside the data region, so the sum cannot overflow.
-    if (previous.offset + previous.byte_size > current.offset) {
-      fail(file, "tensors '" + previous.name + "' and '" + current.name + "' overlap in the data region");
-    }
-  }
-
-  // 7. Data intact, then decode.
-  const uint8_t* data = base + data_offset;
-  Crc32 data_check;
-  data_check.update(data, static_cast<size_t>(data_size));
-  if (data_check.value() != data_crc) {
-    fail(file, "data checksum mismatch (stored " + hex32(data_crc) + ", computed " + hex32(data_check.value()) +
-                   "): the tensor data is corrupt");
-  }
-  result.tensors_.reserve(entries.size());
-  for (TableEntry& entry : entries) {
-    WeightTensor tensor{std::move(entry.name), std::move(entry.shape), {}};
-    tensor.values.resize(static_cast<size_t>(entry.element_count));
-    const uint8_t* source = data + entry.offset;
-    if (entry.dtype == kDTypeF32) {
-      for (float& value : tensor.values) {
-        value = std::bit_cast<float>(read_u32(source));
-        source += 4;
-      }
-    } else {
-      for (float& value : tensor.values) {
-        value = half_to_float(read_u16(source));
-        source += 2;
-      }
-    }
-    result.tensors_.push_back(std::move(tensor));
-  }
+  result.header_ = check_header_fields(base, stored, file);
+  TensorTable table = read_tensor_table(base, stored, file);
+  result.tensors_ = decode_tensors(base + stored.data_offset, stored, table.entries, file);
+  result.index_ = std::move(table.index);
   return result;
 }
 
 std::vector<uint8_t> WeightsFile::serialize(const WeightsHeader& header, const std::vector<WeightTensor>& tensors,
                                             bool fp16) {
-  const std::string& architecture = header.architecture;
-  if (architecture.empty() || architecture.size() >= kArchitectureBytes ||
-      !std::all_of(architecture.begin(), architecture.end(), [](char c) { return c >= 0x20 && c < 0x7F; })) {
-    fail_argument("architecture must be 1 to 15 printable ASCII characters");
-  }
-  if (header.feature_channels < 1) fail_argument("the feature channel count must be positive");
-  if (tensors.size() > kMaxTensors) fail_argument("more than 65536 tensors");
-
-  const uint64_t element_bytes = fp16 ? 2 : 4;
-  std::vector<uint8_t> table;
-  std::vector<uint64_t> offsets;
-  std::unordered_set<std::string> names;
-  uint64_t data_end = 0;
-  for (const WeightTensor& tensor : tensors) {
-    const std::string what = "tensor '" + printable(tensor.name) + "'";
-    if (tensor.name.empty() || tensor.name.size() > kMaxNameBytes || !is_valid_name(tensor.name)) {
-      fail_argument(what + ": name must be 1 to 256 bytes of UTF-8 without control characters");
-    }
-    if (!names.insert(tensor.name).second) fail_argument(what + " appears twice");
-    if (tensor.shape.empty() || tensor.shape.size() > kMaxRank) fail_argument(what + ": rank not in 1..8");
-    uint64_t count = 1;
-    for (const int64_t dim : tensor.shape) {
-      if (dim < 1 || static_cast<uint64_t>(dim) > kMaxDim) fail_argument(what + ": dimension out of range");
-      if (!checked_mul(count, static_cast<uint64_t>(dim), count)) fail_argument(what + ": shape too large");
-    }
-    if (count != tensor.values.size()) {
-      fail_argument(what + ": shape " + shape_text(tensor.shape) + " needs " + std::to_string(count) + " values, got " +
-                    std::to_string(tensor.values.size()));
-    }
-    append_u16(table, static_cast<uint16_t>(tensor.name.size()));
-    table.insert(table.end(), tensor.name.begin(), tensor.name.end());
-    append_u8(table, fp16 ? kDTypeF16 : kDTypeF32);
-    append_u8(table, static_cast<uint8_t>(tensor.shape.size()));
-    for (const int64_t dim : tensor.shape) append_u64(table, static_cast<uint64_t>(dim));
-    const uint64_t offset = align_up(data_end);
-    append_u64(table, offset);
-    append_u64(table, count * element_bytes);
-    offsets.push_back(offset);
-    data_end = offset + count * element_bytes;
-  }
-  if (table.size() > kMaxTableSize) fail_argument("tensor table exceeds 16 MiB");
-
-  const uint64_t data_offset = align_up(kHeaderSize + table.size());
-  const uint64_t data_size = align_up(data_end);
+  check_serializable_header(header, tensors.size());
+  const EncodedTable table = encode_table(tensors, fp16);
+  const uint64_t data_offset = align_up(kHeaderSize + table.bytes.size());
+  const uint64_t data_size = align_up(table.data_end);
   std::vector<uint8_t> out(static_cast<size_t>(data_offset + data_size), 0);
-  std::copy(kMagic.begin(), kMagic.end(), out.begin() + field::kMagic);
-  store_u32(&out[field::kVersion], kVersion);
-  store_u32(&out[field::kFlags], kFlagBnFolded);
-  std::copy(architecture.begin(), architecture.end(), out.begin() + field::kArchitecture);
-  store_u32(&out[field::kLabels], static_cast<uint32_t>(vkdps::kDefaultLabels));
-  store_u32(&out[field::kMinDepth], std::bit_cast<uint32_t>(vkdps::kDefaultMinDepth));
-  store_u32(&out[field::kFeatureChannels], static_cast<uint32_t>(header.feature_channels));
-  store_u32(&out[field::kTensorCount], static_cast<uint32_t>(tensors.size()));
-  store_u64(&out[field::kTableSize], table.size());
-  store_u64(&out[field::kDataOffset], data_offset);
-  store_u64(&out[field::kDataSize], data_size);
-  std::copy(table.begin(), table.end(), out.begin() + kHeaderSize);
-
-  uint8_t* data = out.data() + data_offset;
-  for (size_t t = 0; t < tensors.size(); ++t) {
-    uint8_t* target = data + offsets[t];
-    for (const float value : tensors[t].values) {
-      if (fp16) {
-        store_u16(target, float_to_half(value));
-        target += 2;
-      } else {
-        store_u32(target, std::bit_cast<uint32_t>(value));
-        target += 4;
-      }
-    }
-  }
-  Crc32 data_check;
-  data_check.update(data, static_cast<size_t>(data_size));
-  store_u32(&out[field::kDataCrc], data_check.value());
-  Crc32 header_check;
-  header_check.update(out.data(), field::kHeaderCrc);
-  header_check.update(out.data() + kHeaderSize, static_cast<size_t>(data_offset - kHeaderSize));
-  store_u32(&out[field::kHeaderCrc], header_check.value());
+  store_header_fields(out, header, tensors.size(), table.bytes.size(), data_offset, data_size);
+  std::copy(table.bytes.begin(), table.bytes.end(), out.begin() + kHeaderSize);
+  store_values(out.data() + data_offset, tensors, table.offsets, fp16);
+  store_checksums(out, data_offset, data_size);
   return out;
 }
 
