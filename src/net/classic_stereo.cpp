@@ -50,6 +50,184 @@ std::vector<float> to_vector(const cv::Mat& m) {
   return std::vector<float>(c.ptr<float>(), c.ptr<float>() + c.total());
 }
 
+// The input and cost-volume sizes of one run.
+struct SweepSizes {
+  int H, W;       // the input, and the depth map
+  int h, w;       // the cost volume
+  double sx, sy;  // w / W and h / H
+  int labels, views;
+  size_t plane;  // h * w
+};
+
+SweepSizes sweep_sizes(const DpsnetInput& input, int downscale) {
+  SweepSizes s;
+  s.H = input.reference.height;
+  s.W = input.reference.width;
+  s.h = std::max(1, s.H / downscale);
+  s.w = std::max(1, s.W / downscale);
+  s.sx = static_cast<double>(s.w) / s.W;
+  s.sy = static_cast<double>(s.h) / s.H;
+  s.labels = input.labels;
+  s.views = static_cast<int>(input.sources.size());
+  s.plane = static_cast<size_t>(s.h) * s.w;
+  return s;
+}
+
+struct HostImages {
+  std::vector<float> greys;  // the reference's, then each source's, grey levels + 1
+  std::vector<float> stats;  // the guide (the reference's grey levels), its box mean and variance
+};
+
+// Grey images (+1 offset for the ZNCC validity test) and the guide's
+// statistics, which do not depend on the label.
+HostImages prepare_host_images(const DpsnetInput& input, const SweepSizes& s, int filter_radius) {
+  cv::Mat guide = grey_image(input.reference, s.w, s.h);
+  cv::Mat mean_i = box_mean(guide, filter_radius);
+  cv::Mat mean_ii = box_mean(guide.mul(guide), filter_radius);
+  cv::Mat var_i = mean_ii - mean_i.mul(mean_i);
+  HostImages host;
+  host.stats = to_vector(guide);
+  std::vector<float> mean_v = to_vector(mean_i), var_v = to_vector(var_i);
+  host.stats.insert(host.stats.end(), mean_v.begin(), mean_v.end());
+  host.stats.insert(host.stats.end(), var_v.begin(), var_v.end());
+  host.greys = to_vector(guide + 1.0f);
+  for (const auto& source : input.sources) {
+    auto g = to_vector(grey_image(source, s.w, s.h) + 1.0f);
+    host.greys.insert(host.greys.end(), g.begin(), g.end());
+  }
+  return host;
+}
+
+// The regression reads the whole filtered volume through one texel binding.
+void check_texel_limit(const SweepSizes& s, size_t texel_limit) {
+  if (static_cast<size_t>(s.labels) * s.plane > texel_limit)
+    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(s.labels) + " labels of " +
+                                              std::to_string(s.w) + "x" + std::to_string(s.h) +
+                                              " floats exceed the device's " + std::to_string(texel_limit) +
+                                              " per texel binding; use fewer labels or a larger downscale");
+}
+
+struct ClassicBuffers {
+  vk::Buffer greys, stats;                                  // HostImages
+  vk::Buffer warped, cost, mean_p, mean_ip, a, b, scratch;  // one label chunk each
+  vk::Buffer filtered;                                      // every label's filtered cost
+  vk::Buffer depth, confidence;                             // the input's size
+};
+
+// Allocates the buffers of a run whose label chunks hold `volume` floats and
+// uploads the host images.
+ClassicBuffers create_buffers(GpuContext& gpu, const HostImages& host, const SweepSizes& s, size_t volume) {
+  auto buffer = [&](size_t count) { return gpu.create_buffer(count * 4); };
+  const size_t pixels = static_cast<size_t>(s.H) * s.W;
+  ClassicBuffers buffers{buffer(host.greys.size()),
+                         buffer(host.stats.size()),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(volume),
+                         buffer(s.labels * s.plane),
+                         buffer(pixels),
+                         buffer(pixels)};
+  gpu.upload(buffers.greys, host.greys.data(), host.greys.size() * 4);
+  gpu.upload(buffers.stats, host.stats.data(), host.stats.size() * 4);
+  return buffers;
+}
+
+ops::DeviceSpan span(const vk::Buffer& buffer, size_t count) { return ops::DeviceSpan{buffer.handle(), 0, count}; }
+
+ops::DeviceSpan greys_span(const ClassicBuffers& buffers, const SweepSizes& s) {
+  return span(buffers.greys, (static_cast<size_t>(s.views) + 1) * s.plane);
+}
+
+// For labels [first_label, first_label + n): each source warped onto the
+// reference's planes and its ZNCC cost averaged into `cost`.
+void record_matching_costs(ops::OpContext& ctx, const DpsnetInput& input, const ClassicOptions& options,
+                           const SweepSizes& s, const ClassicBuffers& buffers, int first_label, int n) {
+  const size_t count = n * s.plane;
+  const ops::DeviceSpan greys = greys_span(buffers, s);
+  const auto K_ref = scale_intrinsics(input.reference.K, s.sx, s.sy);
+  for (int j = 0; j < s.views; ++j) {
+    const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
+    ops::PlaneSweepArgs sweep;
+    sweep.reference = greys.sub(0, s.plane);
+    sweep.source = greys.sub((j + 1) * s.plane, s.plane);
+    sweep.output = span(buffers.warped, count);
+    sweep.c_ref = 0;
+    sweep.c_src = 1;
+    sweep.h = s.h;
+    sweep.w = s.w;
+    sweep.labels = s.labels;
+    sweep.min_depth = input.min_depth;
+    sweep.first_label = first_label;
+    sweep.label_count = n;
+    sweep.geometry = ops::plane_sweep_geometry(K_ref, scale_intrinsics(input.sources[j].K, s.sx, s.sy), rel.R, rel.t);
+    ops::record_plane_sweep(ctx, sweep);
+    ops::ZnccCostArgs zncc{greys.sub(0, s.plane),
+                           span(buffers.warped, count),
+                           span(buffers.cost, count),
+                           s.h,
+                           s.w,
+                           n,
+                           options.zncc_radius,
+                           j > 0,
+                           1.0f / s.views};
+    ops::record_zncc_cost(ctx, zncc);
+  }
+}
+
+// The guided filter of the chunk's cost, written to its labels of `filtered`.
+void record_guided_filter(ops::OpContext& ctx, const ClassicOptions& options, const SweepSizes& s,
+                          const ClassicBuffers& buffers, int first_label, int n) {
+  const size_t count = n * s.plane;
+  const ops::DeviceSpan stats = span(buffers.stats, 3 * s.plane);
+  const ops::DeviceSpan guide = stats.sub(0, s.plane);
+  const ops::DeviceSpan cost = span(buffers.cost, count), mean_p = span(buffers.mean_p, count),
+                        mean_ip = span(buffers.mean_ip, count), a = span(buffers.a, count), b = span(buffers.b, count),
+                        scratch = span(buffers.scratch, count);
+  const int h = s.h, w = s.w, r = options.filter_radius;
+  ops::record_box_filter(ctx, cost, mean_p, scratch, n, h, w, r);
+  ops::record_box_filter(ctx, cost, mean_ip, scratch, n, h, w, r, &guide);
+  ops::record_guided_coefficients(ctx, mean_p, mean_ip, stats, a, b, n, h, w, options.filter_eps);
+  // mean(a) and mean(b) overwrite mean(p) and mean(Ip), which are dead by now.
+  ops::record_box_filter(ctx, a, mean_p, scratch, n, h, w, r);
+  ops::record_box_filter(ctx, b, mean_ip, scratch, n, h, w, r);
+  ops::record_guided_output(ctx, mean_p, mean_ip, stats,
+                            span(buffers.filtered, s.labels * s.plane).sub(first_label * s.plane, count), n, h, w);
+}
+
+// Softmax regression over every label's filtered cost, to the input's size.
+void record_regression(ops::OpContext& ctx, const DpsnetInput& input, const ClassicOptions& options,
+                       const SweepSizes& s, const ClassicBuffers& buffers) {
+  const size_t pixels = static_cast<size_t>(s.H) * s.W;
+  ops::DepthRegressionArgs regression{span(buffers.filtered, s.labels * s.plane),
+                                      span(buffers.depth, pixels),
+                                      s.labels,
+                                      s.h,
+                                      s.w,
+                                      s.H,
+                                      s.W,
+                                      input.min_depth,
+                                      -options.sharpness};
+  regression.confidence = span(buffers.confidence, pixels);
+  regression.peak = true;
+  ops::record_depth_regression(ctx, regression);
+}
+
+ClassicOutputs download_outputs(GpuContext& gpu, const SweepSizes& s, const ClassicBuffers& buffers) {
+  ClassicOutputs out;
+  out.height = s.H;
+  out.width = s.W;
+  out.depth.resize(static_cast<size_t>(s.H) * s.W);
+  gpu.download(buffers.depth, out.depth.data(), out.depth.size() * 4);
+  out.confidence.resize(out.depth.size());
+  gpu.download(buffers.confidence, out.confidence.data(), out.confidence.size() * 4);
+  out.peak_device_bytes = gpu.allocator().peak_allocated_bytes();
+  return out;
+}
+
 }  // namespace
 
 std::vector<float> classic_grey_levels(const ViewInput& view, int w, int h) {
@@ -81,116 +259,28 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   auto report = [&](const char* stage, double fraction) {
     if (progress) progress(stage, fraction);
   };
-  const int H = input.reference.height, W = input.reference.width;
-  const int h = std::max(1, H / options_.downscale), w = std::max(1, W / options_.downscale);
-  const double sx = static_cast<double>(w) / W, sy = static_cast<double>(h) / H;
-  const int L = input.labels, views = static_cast<int>(input.sources.size());
-  const size_t plane = static_cast<size_t>(h) * w;
+  const SweepSizes s = sweep_sizes(input, options_.downscale);
   gpu_.allocator().reset_peak();
-
-  // Host preparation: grey images (+1 offset for the ZNCC validity test) and
-  // the guide's statistics, which do not depend on the label.
-  cv::Mat guide = grey_image(input.reference, w, h);
-  cv::Mat mean_i = box_mean(guide, options_.filter_radius);
-  cv::Mat mean_ii = box_mean(guide.mul(guide), options_.filter_radius);
-  cv::Mat var_i = mean_ii - mean_i.mul(mean_i);
-  std::vector<float> stats = to_vector(guide), mean_v = to_vector(mean_i), var_v = to_vector(var_i);
-  stats.insert(stats.end(), mean_v.begin(), mean_v.end());
-  stats.insert(stats.end(), var_v.begin(), var_v.end());
-  std::vector<float> greys = to_vector(guide + 1.0f);
-  for (const auto& s : input.sources) {
-    auto g = to_vector(grey_image(s, w, h) + 1.0f);
-    greys.insert(greys.end(), g.begin(), g.end());
-  }
-
-  check_fits(H, W);
-  // The regression reads the whole filtered volume through one texel binding.
-  const size_t texel_limit = ops::max_texel_binding_elements(gpu_.device());
-  if (static_cast<size_t>(L) * plane > texel_limit)
-    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(L) + " labels of " + std::to_string(w) +
-                                              "x" + std::to_string(h) + " floats exceed the device's " +
-                                              std::to_string(texel_limit) +
-                                              " per texel binding; use fewer labels or a larger downscale");
-  const size_t limit = binding_limit();
-  const int chunk = static_cast<int>(std::min<size_t>(L, limit / plane));
-  const size_t volume = chunk * plane;
-  auto buffer = [&](size_t count) { return gpu_.create_buffer(count * 4); };
-  vk::Buffer grey_buf = buffer(greys.size()), stats_buf = buffer(stats.size());
-  vk::Buffer warped = buffer(volume), cost = buffer(volume), mean_p = buffer(volume), mean_ip = buffer(volume),
-             a = buffer(volume), b = buffer(volume), scratch = buffer(volume), filtered = buffer(L * plane),
-             depth = buffer(static_cast<size_t>(H) * W), confidence = buffer(static_cast<size_t>(H) * W);
-  gpu_.upload(grey_buf, greys.data(), greys.size() * 4);
-  gpu_.upload(stats_buf, stats.data(), stats.size() * 4);
-  auto span = [](const vk::Buffer& buf, size_t count) { return ops::DeviceSpan{buf.handle(), 0, count}; };
-  const ops::DeviceSpan greys_span = span(grey_buf, greys.size()), stats_span = span(stats_buf, stats.size());
-  const ops::DeviceSpan guide_span = stats_span.sub(0, plane);
-  // The host's part before the one submission: a small share of the time
-  // (0.03 of 3.0 s at 640 x 480 on lavapipe, AMD EPYC, 2026-12-20).
+  const HostImages host = prepare_host_images(input, s, options_.filter_radius);
+  check_fits(s.H, s.W);
+  check_texel_limit(s, ops::max_texel_binding_elements(gpu_.device()));
+  const int chunk = static_cast<int>(std::min<size_t>(s.labels, binding_limit() / s.plane));
+  const ClassicBuffers buffers = create_buffers(gpu_, host, s, chunk * s.plane);
+  // The host's preparation is a small share of a run's time (bench/README.md).
   report("prepare", 0.01);
 
   vk::CommandRecorder recorder(gpu_.device());
   ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
   recorder.begin();
-  const auto K_ref = scale_intrinsics(input.reference.K, sx, sy);
-  for (int l0 = 0; l0 < L; l0 += chunk) {
-    const int n = std::min(chunk, L - l0);
-    const size_t count = n * plane;
-    for (int j = 0; j < views; ++j) {
-      const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
-      ops::PlaneSweepArgs sweep;
-      sweep.reference = greys_span.sub(0, plane);
-      sweep.source = greys_span.sub((j + 1) * plane, plane);
-      sweep.output = span(warped, count);
-      sweep.c_ref = 0;
-      sweep.c_src = 1;
-      sweep.h = h;
-      sweep.w = w;
-      sweep.labels = L;
-      sweep.min_depth = input.min_depth;
-      sweep.first_label = l0;
-      sweep.label_count = n;
-      sweep.geometry = ops::plane_sweep_geometry(K_ref, scale_intrinsics(input.sources[j].K, sx, sy), rel.R, rel.t);
-      ops::record_plane_sweep(ctx, sweep);
-      ops::ZnccCostArgs zncc{greys_span.sub(0, plane),
-                             span(warped, count),
-                             span(cost, count),
-                             h,
-                             w,
-                             n,
-                             options_.zncc_radius,
-                             j > 0,
-                             1.0f / views};
-      ops::record_zncc_cost(ctx, zncc);
-    }
-    const int r = options_.filter_radius;
-    ops::record_box_filter(ctx, span(cost, count), span(mean_p, count), span(scratch, count), n, h, w, r);
-    ops::record_box_filter(ctx, span(cost, count), span(mean_ip, count), span(scratch, count), n, h, w, r, &guide_span);
-    ops::record_guided_coefficients(ctx, span(mean_p, count), span(mean_ip, count), stats_span, span(a, count),
-                                    span(b, count), n, h, w, options_.filter_eps);
-    // mean(a) and mean(b) overwrite mean(p) and mean(Ip), which are dead by now.
-    ops::record_box_filter(ctx, span(a, count), span(mean_p, count), span(scratch, count), n, h, w, r);
-    ops::record_box_filter(ctx, span(b, count), span(mean_ip, count), span(scratch, count), n, h, w, r);
-    ops::record_guided_output(ctx, span(mean_p, count), span(mean_ip, count), stats_span,
-                              span(filtered, L * plane).sub(l0 * plane, count), n, h, w);
+  for (int l0 = 0; l0 < s.labels; l0 += chunk) {
+    const int n = std::min(chunk, s.labels - l0);
+    record_matching_costs(ctx, input, options_, s, buffers, l0, n);
+    record_guided_filter(ctx, options_, s, buffers, l0, n);
   }
-  ops::DepthRegressionArgs regression{
-      span(filtered, L * plane), span(depth, static_cast<size_t>(H) * W), L, h, w, H, W, input.min_depth,
-      -options_.sharpness};
-  regression.confidence = span(confidence, static_cast<size_t>(H) * W);
-  regression.peak = true;
-  ops::record_depth_regression(ctx, regression);
+  record_regression(ctx, input, options_, s, buffers);
   recorder.submit_and_wait();
   report("sweep and filtering", 1.0);
-
-  ClassicOutputs out;
-  out.height = H;
-  out.width = W;
-  out.depth.resize(static_cast<size_t>(H) * W);
-  gpu_.download(depth, out.depth.data(), out.depth.size() * 4);
-  out.confidence.resize(out.depth.size());
-  gpu_.download(confidence, out.confidence.data(), out.confidence.size() * 4);
-  out.peak_device_bytes = gpu_.allocator().peak_allocated_bytes();
-  return out;
+  return download_outputs(gpu_, s, buffers);
 }
 
 }  // namespace vkdps::net

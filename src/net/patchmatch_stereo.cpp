@@ -394,82 +394,143 @@ void PatchMatchStereo::check_fits(int height, int width, int sources) const {
                                               " sources is too large for one binding of the device");
 }
 
-PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input,
-                                        const std::function<void(const std::string&, double)>& progress) {
-  const std::vector<PatchMatchLevel> levels = patchmatch_levels(input, options_, false);
+namespace {
+
+using Progress = std::function<void(const std::string&, double)>;
+
+ops::DeviceSpan span(const vk::Buffer& buffer, size_t count) { return ops::DeviceSpan{buffer.handle(), 0, count}; }
+
+// Progress by passes, each weighted by its level's pixel count.
+struct PassProgress {
+  double full_plane;  // the last level's pixel count
+  double total;       // every level's passes, weighted
+  double done = 0;
+};
+
+PassProgress pass_progress(const std::vector<PatchMatchLevel>& levels) {
   const PatchMatchProblem& last = levels.back().problem;
-  check_fits(last.h, last.w, last.sources);
-  gpu_.allocator().reset_peak();
-  if (progress) progress("prepare", 0.01);
-  // Progress by passes, each weighted by its level's pixel count.
   const double full_plane = static_cast<double>(last.h) * last.w;
-  double total = 0, done = 0;
+  double total = 0;
   for (const auto& level : levels) total += level.steps.size() * level.problem.h * level.problem.w / full_plane;
-  std::vector<float> hyp = input.initial_depth ? initial_hypotheses(input) : std::vector<float>{};
-  std::vector<float> costs;
-  int reused = 0;
-  vk::Buffer coarse_hyp;  // the previous level's planes, upsampled on the device into the next's
+  return {full_plane, total};
+}
+
+}  // namespace
+
+struct PatchMatchStereo::LevelBuffers {
+  vk::Buffer grey, geometry, quads, depth, hypotheses, costs;
+};
+
+PatchMatchStereo::LevelBuffers PatchMatchStereo::create_level_buffers(const PatchMatchInput& input,
+                                                                      const PatchMatchProblem& pb,
+                                                                      const std::vector<float>* initial, int& reused) {
   auto upload = [&](const std::vector<float>& data) {
     vk::Buffer buffer = gpu_.create_buffer(std::max<size_t>(data.size(), 4) * 4);
     if (!data.empty()) gpu_.upload(buffer, data.data(), data.size() * 4);
     return buffer;
   };
-  auto span = [](const vk::Buffer& b, size_t count) { return ops::DeviceSpan{b.handle(), 0, count}; };
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  LevelBuffers buffers;
+  buffers.grey = upload(pb.ref_grey);
+  buffers.geometry = upload(pb.geometry);
+  buffers.quads = source_texels(input, pb, reused);
+  buffers.depth = upload(pb.source_depth);
+  buffers.hypotheses = initial == nullptr ? gpu_.create_buffer(4 * plane * 4) : upload(*initial);
+  buffers.costs = gpu_.create_buffer(plane * 4);
+  return buffers;
+}
+
+namespace {
+
+// The arguments of a level's passes, all but the step's own.
+ops::PatchMatchArgs patchmatch_args(const PatchMatchProblem& pb, const vk::Buffer& grey, const vk::Buffer& quads,
+                                    const vk::Buffer& depth, const vk::Buffer& geometry, const vk::Buffer& hypotheses,
+                                    const vk::Buffer& costs) {
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  ops::PatchMatchArgs args;
+  args.ref_grey = span(grey, plane);
+  args.source_quads = span(quads, 4 * plane * pb.sources);
+  args.source_depth = span(depth, std::max<size_t>(pb.source_depth.size(), 1));
+  args.geometry = span(geometry, pb.geometry.size());
+  args.hypotheses = span(hypotheses, 4 * plane);
+  args.costs = span(costs, plane);
+  args.inverse_intrinsics = pb.inverse_intrinsics;
+  args.h = pb.h;
+  args.w = pb.w;
+  args.sources = pb.sources;
+  args.best = pb.best;
+  args.geometric = pb.geometric;
+  args.view_selection = pb.view_selection;
+  args.seed = pb.seed;
+  args.min_depth = pb.min_depth;
+  args.max_depth = pb.max_depth;
+  return args;
+}
+
+// A level's passes, one submission per iteration so that progress is reported
+// as the device goes; a level after the first starts from `previous`'s planes
+// in `coarse`, upsampled into `args.hypotheses`.
+void run_level_passes(GpuContext& gpu, const PatchMatchLevel& level, const PatchMatchProblem* previous,
+                      const vk::Buffer& coarse, const vk::Buffer& hypotheses, ops::PatchMatchArgs args,
+                      const Progress& progress, PassProgress& passes) {
+  const PatchMatchProblem& pb = level.problem;
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  const auto& steps = level.steps;
+  for (size_t s = 0; s < steps.size();) {
+    vk::CommandRecorder recorder(gpu.device());
+    ops::OpContext ctx{gpu.device(), gpu.pipelines(), recorder};
+    recorder.begin();
+    if (s == 0 && previous != nullptr) record_upsample(ctx, *previous, coarse, pb, hypotheses);
+    const size_t end = s == 0 ? 1 : std::min(steps.size(), s + 2);
+    for (; s < end; ++s) {
+      args.mode = steps[s].mode;
+      args.parity = steps[s].parity;
+      args.iteration = steps[s].iteration;
+      args.perturbation = steps[s].perturbation;
+      ops::record_patchmatch(ctx, args);
+      passes.done += plane / passes.full_plane;
+    }
+    recorder.submit_and_wait();
+    if (progress) progress(pb.geometric ? "geometric" : "photometric", passes.done / passes.total);
+  }
+}
+
+}  // namespace
+
+void PatchMatchStereo::download_planes(const PatchMatchProblem& pb, const LevelBuffers& buffers,
+                                       std::vector<float>& hypotheses, std::vector<float>& costs) {
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  hypotheses.resize(4 * plane);
+  costs.resize(plane);
+  if (finish_on_device())
+    gpu_.download(record_finish(pb, buffers.hypotheses, buffers.costs), hypotheses.data(), hypotheses.size() * 4);
+  else
+    gpu_.download(buffers.hypotheses, hypotheses.data(), hypotheses.size() * 4);
+  gpu_.download(buffers.costs, costs.data(), costs.size() * 4);
+}
+
+PatchMatchOutputs PatchMatchStereo::run(const PatchMatchInput& input, const Progress& progress) {
+  const std::vector<PatchMatchLevel> levels = patchmatch_levels(input, options_, false);
+  const PatchMatchProblem& last = levels.back().problem;
+  check_fits(last.h, last.w, last.sources);
+  gpu_.allocator().reset_peak();
+  if (progress) progress("prepare", 0.01);
+  PassProgress passes = pass_progress(levels);
+  std::vector<float> hyp = input.initial_depth ? initial_hypotheses(input) : std::vector<float>{};
+  std::vector<float> costs;
+  int reused = 0;
+  vk::Buffer coarse_hyp;  // the previous level's planes, upsampled on the device into the next's
   for (size_t l = 0; l < levels.size(); ++l) {
     const PatchMatchProblem& pb = levels[l].problem;
-    const size_t plane = static_cast<size_t>(pb.h) * pb.w;
-    vk::Buffer grey = upload(pb.ref_grey), geometry = upload(pb.geometry);
-    vk::Buffer quads = source_texels(input, pb, reused);
-    vk::Buffer depth = upload(pb.source_depth);
-    vk::Buffer hyp_buffer = hyp.empty() || l > 0 ? gpu_.create_buffer(4 * plane * 4) : upload(hyp);
-    vk::Buffer cost_buffer = gpu_.create_buffer(plane * 4);
-    ops::PatchMatchArgs args;
-    args.ref_grey = span(grey, plane);
-    args.source_quads = span(quads, 4 * plane * pb.sources);
-    args.source_depth = span(depth, std::max<size_t>(pb.source_depth.size(), 1));
-    args.geometry = span(geometry, pb.geometry.size());
-    args.hypotheses = span(hyp_buffer, 4 * plane);
-    args.costs = span(cost_buffer, plane);
-    args.inverse_intrinsics = pb.inverse_intrinsics;
-    args.h = pb.h;
-    args.w = pb.w;
-    args.sources = pb.sources;
-    args.best = pb.best;
-    args.geometric = pb.geometric;
-    args.view_selection = pb.view_selection;
-    args.seed = pb.seed;
-    args.min_depth = pb.min_depth;
-    args.max_depth = pb.max_depth;
-    const auto& steps = levels[l].steps;
-    // One submission per iteration, so that progress is reported as the device goes.
-    for (size_t s = 0; s < steps.size();) {
-      vk::CommandRecorder recorder(gpu_.device());
-      ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
-      recorder.begin();
-      if (s == 0 && l > 0) record_upsample(ctx, levels[l - 1].problem, coarse_hyp, pb, hyp_buffer);
-      const size_t end = s == 0 ? 1 : std::min(steps.size(), s + 2);
-      for (; s < end; ++s) {
-        args.mode = steps[s].mode;
-        args.parity = steps[s].parity;
-        args.iteration = steps[s].iteration;
-        args.perturbation = steps[s].perturbation;
-        ops::record_patchmatch(ctx, args);
-        done += plane / full_plane;
-      }
-      recorder.submit_and_wait();
-      if (progress) progress(pb.geometric ? "geometric" : "photometric", done / total);
-    }
-    if (l + 1 < levels.size()) {
-      coarse_hyp = std::move(hyp_buffer);
-      continue;
-    }
-    hyp.resize(4 * plane);
-    costs.resize(plane);
-    if (finish_on_device())
-      gpu_.download(record_finish(pb, hyp_buffer, cost_buffer), hyp.data(), hyp.size() * 4);
+    const std::vector<float>* initial = hyp.empty() || l > 0 ? nullptr : &hyp;
+    LevelBuffers b = create_level_buffers(input, pb, initial, reused);
+    const ops::PatchMatchArgs args = patchmatch_args(pb, b.grey, b.quads, b.depth, b.geometry, b.hypotheses, b.costs);
+    const PatchMatchProblem* previous = l > 0 ? &levels[l - 1].problem : nullptr;
+    run_level_passes(gpu_, levels[l], previous, coarse_hyp, b.hypotheses, args, progress, passes);
+    if (l + 1 < levels.size())
+      coarse_hyp = std::move(b.hypotheses);
     else
-      gpu_.download(hyp_buffer, hyp.data(), hyp.size() * 4);
-    gpu_.download(cost_buffer, costs.data(), costs.size() * 4);
+      download_planes(pb, b, hyp, costs);
   }
   PatchMatchOutputs out =
       finish_on_device() ? outputs_from_planes(last, hyp, costs) : patchmatch_outputs(last, hyp, costs, options_);

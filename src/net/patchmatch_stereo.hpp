@@ -174,6 +174,15 @@ class PatchMatchStereo {
   // where it holds them, copied on the device; counts the reuses in `reused`.
   vk::Buffer source_texels(const PatchMatchInput& input, const PatchMatchProblem& pb, int& reused);
 
+  struct LevelBuffers;
+  // One level's buffers, its inputs uploaded; the hypotheses from `initial`
+  // where given, else left for the level's first pass to write.
+  LevelBuffers create_level_buffers(const PatchMatchInput& input, const PatchMatchProblem& pb,
+                                    const std::vector<float>* initial, int& reused);
+  // The last level's final planes and costs, to the host.
+  void download_planes(const PatchMatchProblem& pb, const LevelBuffers& buffers, std::vector<float>& hypotheses,
+                       std::vector<float>& costs);
+
   GpuContext& gpu_;
   PatchMatchOptions options_;
   std::unique_ptr<SourceCache> source_cache_;
