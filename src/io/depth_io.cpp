@@ -84,17 +84,17 @@ DepthMap read_depth_npy(const std::string& path) {
   return depth;
 }
 
-DepthMap read_depth_pfm(const std::string& path) {
-  const uint64_t file_size = regular_file_size(path);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
+namespace {
 
-  // The header is three short text fields; a valid one fits easily.
-  constexpr size_t kMaxHeaderBytes = 256;
-  std::string header(static_cast<size_t>(std::min<uintmax_t>(file_size, kMaxHeaderBytes)), '\0');
-  in.read(header.data(), static_cast<std::streamsize>(header.size()));
-  if (static_cast<size_t>(in.gcount()) != header.size()) fail(path, "read failed");
+struct PfmHeader {
+  int channels;  // 1 (Pf) or 3 (PF)
+  int width, height;
+  bool little_endian;
+  size_t data_start;  // the byte after the header
+};
 
+// The three header fields (type, size, scale) from the file's first bytes.
+PfmHeader parse_pfm_header(const std::string& header, const std::string& path) {
   size_t pos = 0;
   auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; };
   auto next_token = [&](const char* what) {
@@ -106,7 +106,8 @@ DepthMap read_depth_pfm(const std::string& path) {
   };
   const std::string_view type = next_token("type");
   if (type != "Pf" && type != "PF") fail(path, "not a PFM file (it does not start with Pf or PF)");
-  const int channels = type == "PF" ? 3 : 1;
+  PfmHeader result;
+  result.channels = type == "PF" ? 3 : 1;
   auto parse_size = [&](std::string_view token, const char* what) {
     int value = 0;
     const auto [end, status] = std::from_chars(token.data(), token.data() + token.size(), value);
@@ -115,8 +116,8 @@ DepthMap read_depth_pfm(const std::string& path) {
     }
     return value;
   };
-  const int width = parse_size(next_token("width"), "width");
-  const int height = parse_size(next_token("height"), "height");
+  result.width = parse_size(next_token("width"), "width");
+  result.height = parse_size(next_token("height"), "height");
   const std::string_view scale_token = next_token("scale");
   double scale = 0;
   const auto [end, status] = std::from_chars(scale_token.data(), scale_token.data() + scale_token.size(), scale);
@@ -124,34 +125,56 @@ DepthMap read_depth_pfm(const std::string& path) {
     fail(path, "malformed PFM header: the scale must be a non-zero number");
   }
   // Exactly one whitespace byte ends the header (next_token() saw it).
-  const size_t data_start = pos + 1;
+  result.data_start = pos + 1;
   // The sign of the scale gives the byte order; its magnitude is a brightness
   // hint for radiance images that depth writers leave at 1, so it is ignored.
-  const bool little_endian = scale < 0;
+  result.little_endian = scale < 0;
+  return result;
+}
 
-  const uint64_t pixels = uint64_t(width) * uint64_t(height);
-  const uintmax_t available = file_size - data_start;
-  if (pixels > available / (4 * channels) || pixels * 4 * channels != available) {
-    fail(path, "a " + size_string(width, height) + " PFM needs " + std::to_string(4 * channels) +
-                   " data bytes per pixel, the file has " + std::to_string(available) + " after the header");
-  }
-  std::vector<uint8_t> data(static_cast<size_t>(available));
-  in.seekg(static_cast<std::streamoff>(data_start));
-  in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(data.size()));
-  if (static_cast<size_t>(in.gcount()) != data.size()) fail(path, "read failed");
-
-  DepthMap depth{width, height, std::vector<float>(static_cast<size_t>(pixels))};
+// The first channel of each pixel; PFM stores the rows bottom to top.
+DepthMap decode_pfm(const std::vector<uint8_t>& data, const PfmHeader& header) {
+  const int width = header.width, height = header.height, channels = header.channels;
+  DepthMap depth{width, height, std::vector<float>(size_t(width) * size_t(height))};
   for (int file_row = 0; file_row < height; ++file_row) {
     float* row = &depth.values[size_t(height - 1 - file_row) * size_t(width)];
     for (int x = 0; x < width; ++x) {
       const uint8_t* p = &data[(size_t(file_row) * size_t(width) + size_t(x)) * channels * 4];
-      const uint32_t bits = little_endian
+      const uint32_t bits = header.little_endian
                                 ? uint32_t{p[0]} | uint32_t{p[1]} << 8 | uint32_t{p[2]} << 16 | uint32_t{p[3]} << 24
                                 : uint32_t{p[3]} | uint32_t{p[2]} << 8 | uint32_t{p[1]} << 16 | uint32_t{p[0]} << 24;
       row[x] = std::bit_cast<float>(bits);
     }
   }
   return depth;
+}
+
+}  // namespace
+
+DepthMap read_depth_pfm(const std::string& path) {
+  const uint64_t file_size = regular_file_size(path);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
+
+  // The header is three short text fields; a valid one fits easily.
+  constexpr size_t kMaxHeaderBytes = 256;
+  std::string header_bytes(static_cast<size_t>(std::min<uintmax_t>(file_size, kMaxHeaderBytes)), '\0');
+  in.read(header_bytes.data(), static_cast<std::streamsize>(header_bytes.size()));
+  if (static_cast<size_t>(in.gcount()) != header_bytes.size()) fail(path, "read failed");
+  const PfmHeader header = parse_pfm_header(header_bytes, path);
+
+  const int channels = header.channels;
+  const uint64_t pixels = uint64_t(header.width) * uint64_t(header.height);
+  const uintmax_t available = file_size - header.data_start;
+  if (pixels > available / (4 * channels) || pixels * 4 * channels != available) {
+    fail(path, "a " + size_string(header.width, header.height) + " PFM needs " + std::to_string(4 * channels) +
+                   " data bytes per pixel, the file has " + std::to_string(available) + " after the header");
+  }
+  std::vector<uint8_t> data(static_cast<size_t>(available));
+  in.seekg(static_cast<std::streamoff>(header.data_start));
+  in.read(reinterpret_cast<char*>(data.data()), static_cast<std::streamsize>(data.size()));
+  if (static_cast<size_t>(in.gcount()) != data.size()) fail(path, "read failed");
+  return decode_pfm(data, header);
 }
 
 DepthMap read_depth_png(const std::string& path) {

@@ -210,51 +210,50 @@ std::vector<T> convert(const NpyArray& array) {
   return values;
 }
 
-}  // namespace
+void read_exactly(std::ifstream& in, const std::string& path, uint8_t* target, size_t count, const char* what) {
+  in.read(reinterpret_cast<char*>(target), static_cast<std::streamsize>(count));
+  if (static_cast<size_t>(in.gcount()) != count) fail(path, std::string("truncated ") + what);
+}
 
-NpyArray read_npy(const std::string& path) {
-  const uint64_t file_size = regular_file_size(path);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
+struct HeaderPlace {
+  size_t start;   // the header's first byte
+  size_t length;  // in bytes
+};
 
-  auto read_exactly = [&](uint8_t* target, size_t count, const char* what) {
-    in.read(reinterpret_cast<char*>(target), static_cast<std::streamsize>(count));
-    if (static_cast<size_t>(in.gcount()) != count) fail(path, std::string("truncated ") + what);
-  };
-
+// The magic, the format version and the header length it is stored in.
+HeaderPlace read_preamble(std::ifstream& in, const std::string& path, uint64_t file_size) {
   std::array<uint8_t, 12> preamble{};
   if (file_size < 10) fail(path, "truncated: " + std::to_string(file_size) + " bytes is no .npy file");
-  read_exactly(preamble.data(), 8, "preamble");
+  read_exactly(in, path, preamble.data(), 8, "preamble");
   if (!std::equal(kMagic, kMagic + kMagicBytes, reinterpret_cast<const char*>(preamble.data()))) {
     fail(path, "not a .npy file (wrong magic)");
   }
   const uint8_t major = preamble[6];
   const uint8_t minor = preamble[7];
-  size_t header_length = 0;
-  size_t header_start = 0;
+  HeaderPlace place{0, 0};
   if (major == 1 && minor == 0) {
-    read_exactly(preamble.data() + 8, 2, "header length");
-    header_length = preamble[8] | (size_t{preamble[9]} << 8);
-    header_start = 10;
+    read_exactly(in, path, preamble.data() + 8, 2, "header length");
+    place.length = preamble[8] | (size_t{preamble[9]} << 8);
+    place.start = 10;
   } else if (major == 2 && minor == 0) {
-    read_exactly(preamble.data() + 8, 4, "header length");
-    header_length =
+    read_exactly(in, path, preamble.data() + 8, 4, "header length");
+    place.length =
         preamble[8] | (size_t{preamble[9]} << 8) | (size_t{preamble[10]} << 16) | (size_t{preamble[11]} << 24);
-    header_start = 12;
+    place.start = 12;
   } else {
     fail(path, "unsupported .npy format version " + std::to_string(major) + "." + std::to_string(minor) +
                    " (supported: 1.0, 2.0)");
   }
-  if (header_length > kMaxHeaderBytes) {
-    fail(path, ".npy header of " + std::to_string(header_length) + " bytes is implausibly long");
+  if (place.length > kMaxHeaderBytes) {
+    fail(path, ".npy header of " + std::to_string(place.length) + " bytes is implausibly long");
   }
-  if (file_size < header_start + header_length) fail(path, "truncated .npy header");
-  std::string header(header_length, '\0');
-  read_exactly(reinterpret_cast<uint8_t*>(header.data()), header_length, "header");
+  if (file_size < place.start + place.length) fail(path, "truncated .npy header");
+  return place;
+}
 
-  NpyArray array;
-  bool fortran_order = false;
-  HeaderParser(header, path).parse(array.dtype, fortran_order, array.shape);
+// The bytes of `array`'s data, after checking its order, dtype and shape, and
+// that exactly that many are `available` after the header.
+size_t checked_data_bytes(const NpyArray& array, bool fortran_order, uintmax_t available, const std::string& path) {
   if (fortran_order) {
     fail(path, "Fortran-order arrays are not supported; save np.ascontiguousarray(a) instead");
   }
@@ -267,7 +266,6 @@ NpyArray read_npy(const std::string& path) {
     fail(path, "shape " + shape_string(array.shape) + " is too large");
   }
   const size_t data_bytes = count * size;
-  const uintmax_t available = file_size - header_start - header_length;
   if (available < data_bytes) {
     fail(path, "truncated: shape " + shape_string(array.shape) + " of " + array.dtype + " needs " +
                    std::to_string(data_bytes) + " data bytes, the file has " + std::to_string(available));
@@ -276,8 +274,26 @@ NpyArray read_npy(const std::string& path) {
     fail(path, std::to_string(available - data_bytes) + " unexpected bytes after the data of shape " +
                    shape_string(array.shape));
   }
+  return data_bytes;
+}
+
+}  // namespace
+
+NpyArray read_npy(const std::string& path) {
+  const uint64_t file_size = regular_file_size(path);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, std::string("cannot open: ") + std::strerror(errno));
+  const HeaderPlace place = read_preamble(in, path, file_size);
+  std::string header(place.length, '\0');
+  read_exactly(in, path, reinterpret_cast<uint8_t*>(header.data()), place.length, "header");
+
+  NpyArray array;
+  bool fortran_order = false;
+  HeaderParser(header, path).parse(array.dtype, fortran_order, array.shape);
+  const uintmax_t available = file_size - place.start - place.length;
+  const size_t data_bytes = checked_data_bytes(array, fortran_order, available, path);
   array.bytes.resize(data_bytes);
-  read_exactly(array.bytes.data(), data_bytes, "data");
+  read_exactly(in, path, array.bytes.data(), data_bytes, "data");
   return array;
 }
 

@@ -303,6 +303,82 @@ std::string list_camera_ids(const std::map<uint64_t, ColmapCamera>& cameras) {
   return out;
 }
 
+// The image lines read so far, by IMAGE_ID and by normalised NAME, each with
+// its line number, so that a second listing names the first.
+struct ColmapListed {
+  std::map<uint64_t, size_t> image_ids;
+  std::map<std::string, size_t> names;
+};
+
+// A quaternion that normalises to a rotation: non-zero and finite.
+void check_quaternion(const TextFile& file, const double (&v)[7]) {
+  const double norm = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]);
+  if (!(norm > 1e-6) || !std::isfinite(norm)) {
+    file.error("quaternion (" + format_number(v[0]) + ", " + format_number(v[1]) + ", " + format_number(v[2]) + ", " +
+               format_number(v[3]) + ") has a zero or non-finite norm and is no rotation");
+  }
+}
+
+// NAME as a path inside the images folder, normalised, and listed once.
+std::string colmap_image_name(const TextFile& file, const std::string& listed_name, ColmapListed& listed) {
+  // NAME is relative to the images folder (COLMAP's image_path): an absolute
+  // path or a ".." would let a hostile model make vkdps read any file.
+  const fs::path relative_name(listed_name);
+  if (relative_name.is_absolute() ||
+      std::find(relative_name.begin(), relative_name.end(), fs::path("..")) != relative_name.end()) {
+    file.error("image name " + printable(listed_name, kShownChars) + " is not a path inside the images folder");
+  }
+  if (const std::string reason = unsafe_name_reason(listed_name); !reason.empty()) {
+    file.error("image name " + printable(listed_name, kShownChars) + " " + reason);
+  }
+  // "./a.png" and ".//a.png" are a.png: one image, one set of outputs.
+  const std::string image_name = relative_name.lexically_normal().generic_string();
+  if (const auto [it, inserted] = listed.names.try_emplace(image_name, file.line_number()); !inserted) {
+    file.error("image " + printable(listed_name, kShownChars) + " listed twice (first on line " +
+               std::to_string(it->second) + (listed_name == image_name ? "" : ", as " + image_name) + ")");
+  }
+  return image_name;
+}
+
+// One image line of images.txt (IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME)
+// as a view.
+SceneView read_colmap_image(const TextFile& file, const std::vector<std::string_view>& tokens, const fs::path& root,
+                            const std::map<uint64_t, ColmapCamera>& cameras, ColmapListed& listed) {
+  if (tokens.size() != 10) {
+    file.error("expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, found " + std::to_string(tokens.size()) +
+               " fields" + (tokens.size() > 10 ? " (image names with spaces are not supported)" : ""));
+  }
+  const uint64_t image_id = parse_unsigned(file, tokens[0], "IMAGE_ID");
+  if (const auto [it, inserted] = listed.image_ids.try_emplace(image_id, file.line_number()); !inserted) {
+    file.error("IMAGE_ID " + std::to_string(image_id) + " listed twice (first on line " + std::to_string(it->second) +
+               ")");
+  }
+  const char* const fields[] = {"QW", "QX", "QY", "QZ", "TX", "TY", "TZ"};
+  double v[7];
+  for (size_t i = 0; i < 7; ++i) v[i] = parse_number(file, tokens[1 + i], fields[i]);
+  const uint64_t camera_id = parse_unsigned(file, tokens[8], "CAMERA_ID");
+  const std::string listed_name(tokens[9]);
+  check_quaternion(file, v);
+  const auto camera = cameras.find(camera_id);
+  if (camera == cameras.end()) {
+    file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" + (root / "sparse" / "cameras.txt").string() +
+               " defines: " + list_camera_ids(cameras) + ")");
+  }
+  const std::string image_name = colmap_image_name(file, listed_name, listed);
+  const fs::path image_path = root / "images" / image_name;
+  if (!is_file(image_path)) file.error("image file " + image_path.string() + " does not exist");
+
+  // COLMAP stores Hamilton quaternions, QW first, rotating world into camera.
+  const Eigen::Matrix3d R = Eigen::Quaterniond(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
+  const ColmapCamera& intrinsics = camera->second;
+  SceneView view{image_name, image_path.string(), intrinsics.K, {}, intrinsics.width, intrinsics.height, image_id};
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) view.pose[4 * r + c] = R(r, c);
+    view.pose[4 * r + 3] = v[4 + r];
+  }
+  return view;
+}
+
 Scene load_colmap(const fs::path& root, const std::string& name) {
   const fs::path images_txt = root / "sparse" / "images.txt";
   if (!is_file(images_txt)) {
@@ -311,9 +387,8 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
   const auto cameras = read_colmap_cameras(root / "sparse" / "cameras.txt");
   TextFile file = open_text(images_txt);
   Scene scene{name, "colmap", {}};
-  std::map<uint64_t, size_t> image_ids;      // IMAGE_ID -> line
-  std::map<std::string, size_t> name_lines;  // NAME -> line
-  size_t points_of_line = 0;                 // the image line whose POINTS2D line comes next, or 0
+  ColmapListed listed;
+  size_t points_of_line = 0;  // the image line whose POINTS2D line comes next, or 0
   std::string line;
   while (file.next(line)) {
     const auto tokens = split_fields(line);
@@ -328,59 +403,7 @@ Scene load_colmap(const fs::path& root, const std::string& name) {
       continue;
     }
     if (tokens.empty() || tokens[0].front() == '#') continue;
-    if (tokens.size() != 10) {
-      file.error("expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, found " + std::to_string(tokens.size()) +
-                 " fields" + (tokens.size() > 10 ? " (image names with spaces are not supported)" : ""));
-    }
-    const uint64_t image_id = parse_unsigned(file, tokens[0], "IMAGE_ID");
-    if (const auto [it, inserted] = image_ids.try_emplace(image_id, file.line_number()); !inserted) {
-      file.error("IMAGE_ID " + std::to_string(image_id) + " listed twice (first on line " + std::to_string(it->second) +
-                 ")");
-    }
-    const char* const fields[] = {"QW", "QX", "QY", "QZ", "TX", "TY", "TZ"};
-    double v[7];
-    for (size_t i = 0; i < 7; ++i) v[i] = parse_number(file, tokens[1 + i], fields[i]);
-    const uint64_t camera_id = parse_unsigned(file, tokens[8], "CAMERA_ID");
-    const std::string listed_name(tokens[9]);
-
-    const double norm = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]);
-    if (!(norm > 1e-6) || !std::isfinite(norm)) {
-      file.error("quaternion (" + format_number(v[0]) + ", " + format_number(v[1]) + ", " + format_number(v[2]) + ", " +
-                 format_number(v[3]) + ") has a zero or non-finite norm and is no rotation");
-    }
-    const auto camera = cameras.find(camera_id);
-    if (camera == cameras.end()) {
-      file.error("unknown CAMERA_ID " + std::to_string(camera_id) + " (" + (root / "sparse" / "cameras.txt").string() +
-                 " defines: " + list_camera_ids(cameras) + ")");
-    }
-    // NAME is relative to the images folder (COLMAP's image_path): an absolute
-    // path or a ".." would let a hostile model make vkdps read any file.
-    const fs::path relative_name(listed_name);
-    if (relative_name.is_absolute() ||
-        std::find(relative_name.begin(), relative_name.end(), fs::path("..")) != relative_name.end()) {
-      file.error("image name " + printable(listed_name, kShownChars) + " is not a path inside the images folder");
-    }
-    if (const std::string reason = unsafe_name_reason(listed_name); !reason.empty()) {
-      file.error("image name " + printable(listed_name, kShownChars) + " " + reason);
-    }
-    // "./a.png" and ".//a.png" are a.png: one image, one set of outputs.
-    const std::string image_name = relative_name.lexically_normal().generic_string();
-    if (const auto [it, inserted] = name_lines.try_emplace(image_name, file.line_number()); !inserted) {
-      file.error("image " + printable(listed_name, kShownChars) + " listed twice (first on line " +
-                 std::to_string(it->second) + (listed_name == image_name ? "" : ", as " + image_name) + ")");
-    }
-    const fs::path image_path = root / "images" / image_name;
-    if (!is_file(image_path)) file.error("image file " + image_path.string() + " does not exist");
-
-    // COLMAP stores Hamilton quaternions, QW first, rotating world into camera.
-    const Eigen::Matrix3d R = Eigen::Quaterniond(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
-    const ColmapCamera& intrinsics = camera->second;
-    SceneView view{image_name, image_path.string(), intrinsics.K, {}, intrinsics.width, intrinsics.height, image_id};
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) view.pose[4 * r + c] = R(r, c);
-      view.pose[4 * r + 3] = v[4 + r];
-    }
-    scene.views.push_back(std::move(view));
+    scene.views.push_back(read_colmap_image(file, tokens, root, cameras, listed));
     points_of_line = file.line_number();
   }
   if (scene.views.empty()) fail(images_txt.string() + ": lists no images");

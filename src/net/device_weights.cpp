@@ -70,84 +70,114 @@ std::vector<PlannedConv> dpsnet_conv_plan() {
 DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file)
     : DeviceWeights(gpu, file, ConvKernelChoice(gpu.device())) {}
 
-DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, const ConvKernelChoice& choice) {
-  validate_dpsnet_weights(file, "weights");
-  // Each packed array starts at a multiple of the binding alignments (and of 16
-  // bytes, for the shaders' float4 texels), so its binding has base index 0.
-  const size_t alignment = ops::conv_weights_alignment_bytes(gpu.device()) / 4;
-  auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
-  struct Placement {
-    size_t weights, epilogue, weights_count, epilogue_count;
-    ops::ConvKernel kernel;
-  };
-  // One conv to pack: its shape, its PyTorch-layout weights (`part` when they are a split
-  // conv's share, else the file's), bias, and where it goes for which kernel.
-  struct Job {
-    int in, out, taps;
-    std::vector<float> part;
-    const float* weights;
-    const float* bias;
-    Placement placement;
-  };
+namespace {
+
+// Where one conv's packed weights and epilogue lie in the device buffer, in
+// floats, and the kernel they are packed for.
+struct Placement {
+  size_t weights, epilogue, weights_count, epilogue_count;
+  ops::ConvKernel kernel;
+};
+
+// One conv to pack: its shape, its PyTorch-layout weights (`part` when they are a split
+// conv's share, else the file's), bias, and where it goes for which kernel.
+struct Job {
+  int in, out, taps;
+  std::vector<float> part;
+  const float* weights;
+  const float* bias;
+  Placement placement;
+};
+
+// The placement comes from the packed sizes alone, so that the device buffer is made first
+// and each conv is packed straight into it: the host never holds all packed weights at once
+// (F(4x4)'s are 4x the file's 3x3 weights).
+struct PackingPlan {
   std::vector<Job> jobs;
-  size_t total = 0;
-  // The placement comes from the packed sizes alone, so that the device buffer is made first
-  // and each conv is packed straight into it: the host never holds all packed weights at once
-  // (F(4x4)'s are 4x the file's 3x3 weights).
   std::map<std::string, Placement> placements;
-  std::map<std::string, std::pair<Placement, Placement>> split_placements;
+  std::map<std::string, std::pair<Placement, Placement>> split_placements;  // reference, per-label
+  size_t total = 0;                                                         // floats
+};
+
+// Places `problem`'s packed weights, then its epilogue, after `total`, each at
+// a multiple of `alignment` floats; advances `total` past them.
+Placement place(const ops::ConvProblem& problem, int taps, const ops::ConvKernel& kernel, size_t alignment,
+                size_t& total) {
+  auto align = [&](size_t n) { return (n + alignment - 1) / alignment * alignment; };
+  Placement p;
+  p.kernel = kernel;
+  p.weights_count = ops::packed_weights_count(problem.in_channels, problem.out_channels, taps, p.kernel.layout);
+  p.epilogue_count = ops::packed_epilogue_count(problem.out_channels);
+  p.weights = align(total);
+  p.epilogue = align(p.weights + p.weights_count);
+  total = p.epilogue + p.epilogue_count;
+  return p;
+}
+
+PackingPlan plan_packing(const WeightsFile& file, const ConvKernelChoice& choice, size_t alignment) {
+  PackingPlan plan;
   constexpr int kRef = Architecture::kFeatureChannels;
   for (const PlannedConv& planned : dpsnet_conv_plan()) {
     const ConvSpec& spec = *planned.spec;
     const auto& w = file.tensor(spec.name + ".weight");
     const int taps = static_cast<int>(w.values.size() / (static_cast<size_t>(spec.out) * spec.in));
     const ops::ConvProblem& problem = planned.problem;
-    // Each conv is packed for the kernel the recorders will run it with on this device.
-    Placement p;
-    p.kernel = choice.kernel(problem);
     const int part_taps = problem.is_3d == (spec.spatial_dims == 3) ? taps : 9;
-    p.weights_count = ops::packed_weights_count(problem.in_channels, problem.out_channels, part_taps, p.kernel.layout);
-    p.epilogue_count = ops::packed_epilogue_count(problem.out_channels);
-    p.weights = align(total);
-    p.epilogue = align(p.weights + p.weights_count);
-    total = p.epilogue + p.epilogue_count;
+    // Each conv is packed for the kernel the recorders will run it with on this device.
+    const Placement p = place(problem, part_taps, choice.kernel(problem), alignment, plan.total);
     Job job{problem.in_channels, problem.out_channels, part_taps, {}, w.values.data(), nullptr, p};
     const float* bias = spec.has_bias ? file.tensor(spec.name + ".bias").values.data() : nullptr;
     switch (planned.part) {
       case PlannedConv::Part::Whole:
         job.bias = bias;
-        placements[spec.name] = p;
+        plan.placements[spec.name] = p;
         break;
       case PlannedConv::Part::Reference:
         // dres0.0's reference part sums its depth taps; context0's is its first 32 channels.
         job.part = spec.spatial_dims == 3 ? reference_depth_sums(w.values, spec.out, spec.in, kRef)
                                           : input_channels(w.values, spec.out, spec.in, taps, 0, kRef);
-        split_placements[spec.name].first = p;
+        plan.split_placements[spec.name].first = p;
         break;
       case PlannedConv::Part::PerLabel:
         // The (batch-norm folded) bias stays with the per-label part.
         job.part = input_channels(w.values, spec.out, spec.in, taps, kRef, spec.in - kRef);
         job.bias = bias;
-        split_placements[spec.name].second = p;
+        plan.split_placements[spec.name].second = p;
         break;
     }
-    jobs.push_back(std::move(job));
+    plan.jobs.push_back(std::move(job));
   }
-  buffer_ = gpu.create_buffer(total * 4);
+  return plan;
+}
+
+// Packs each job into its place in `buffer`, dropping its host share once uploaded.
+void upload_packed(GpuContext& gpu, vk::Buffer& buffer, std::vector<Job>& jobs) {
   for (Job& job : jobs) {
     const Placement& p = job.placement;
     const auto packed = ops::pack_conv(job.in, job.out, job.taps, job.part.empty() ? job.weights : job.part.data(),
                                        job.bias, nullptr, nullptr, p.kernel.layout);
-    gpu.upload(buffer_, packed.weights.data(), packed.weights.size() * 4, p.weights * 4);
-    gpu.upload(buffer_, packed.epilogue.data(), packed.epilogue.size() * 4, p.epilogue * 4);
+    gpu.upload(buffer, packed.weights.data(), packed.weights.size() * 4, p.weights * 4);
+    gpu.upload(buffer, packed.epilogue.data(), packed.epilogue.size() * 4, p.epilogue * 4);
     job.part = {};
   }
-  ops::DeviceSpan all{buffer_.handle(), 0, total};
+}
+
+}  // namespace
+
+DeviceWeights::DeviceWeights(GpuContext& gpu, const WeightsFile& file, const ConvKernelChoice& choice) {
+  validate_dpsnet_weights(file, "weights");
+  // Each packed array starts at a multiple of the binding alignments (and of 16
+  // bytes, for the shaders' float4 texels), so its binding has base index 0.
+  const size_t alignment = ops::conv_weights_alignment_bytes(gpu.device()) / 4;
+  PackingPlan plan = plan_packing(file, choice, alignment);
+  buffer_ = gpu.create_buffer(plan.total * 4);
+  upload_packed(gpu, buffer_, plan.jobs);
+  ops::DeviceSpan all{buffer_.handle(), 0, plan.total};
   auto weights = [&](const Placement& p) -> ops::ConvWeights {
     return {all.sub(p.weights, p.weights_count), all.sub(p.epilogue, p.epilogue_count), p.kernel};
   };
-  for (const auto& [name, p] : placements) convs_[name] = weights(p);
-  for (const auto& [name, p] : split_placements) splits_[name] = {weights(p.first), weights(p.second)};
+  for (const auto& [name, p] : plan.placements) convs_[name] = weights(p);
+  for (const auto& [name, p] : plan.split_placements) splits_[name] = {weights(p.first), weights(p.second)};
 }
 
 const ops::ConvWeights& DeviceWeights::conv(const ConvSpec& spec) const {

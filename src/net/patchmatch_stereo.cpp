@@ -33,15 +33,8 @@ bool all_finite(const float* values, size_t count) {
   return std::all_of(values, values + count, [](float v) { return std::isfinite(v); });
 }
 
-}  // namespace
-
-std::vector<float> patchmatch_source_quads(const ViewInput& source, int w, int h) {
-  const std::vector<float> grey = classic_grey_levels(source, w, h);
-  return ops::patchmatch_quads(grey.data(), h, w);
-}
-
-PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options, int downscale,
-                                          bool source_images) {
+// The input's views (validate_input) and the options a run can use.
+void check_patchmatch_request(const PatchMatchInput& input, const PatchMatchOptions& options) {
   const DpsnetInput& views = input.views;
   validate_input(views);
   const int sources = static_cast<int>(views.sources.size());
@@ -65,6 +58,20 @@ PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const Pa
             std::to_string(input.source_depth.size()));
   if ((input.initial_depth == nullptr) != (input.initial_normals == nullptr))
     invalid("initial planes need both a depth and a normal map");
+}
+
+}  // namespace
+
+std::vector<float> patchmatch_source_quads(const ViewInput& source, int w, int h) {
+  const std::vector<float> grey = classic_grey_levels(source, w, h);
+  return ops::patchmatch_quads(grey.data(), h, w);
+}
+
+PatchMatchProblem make_patchmatch_problem(const PatchMatchInput& input, const PatchMatchOptions& options, int downscale,
+                                          bool source_images) {
+  check_patchmatch_request(input, options);
+  const DpsnetInput& views = input.views;
+  const int sources = static_cast<int>(views.sources.size());
 
   PatchMatchProblem pb;
   const int H = views.reference.height, W = views.reference.width;

@@ -75,6 +75,71 @@ Window reference_window(const net::PatchMatchProblem& pb, int x, int y) {
 }
 
 using SourceCosts = std::array<float, kShader.MAX_SOURCES>;
+using Homography = std::array<Vec3, 3>;
+
+// 1 - ZNCC of the reference window against source quads `quads` under the
+// homography `h`, whose centre maps to (cu, cv); kShader.MAX_COST where either
+// window is flat.
+float window_cost(const net::PatchMatchProblem& pb, const Window& win, const float* quads, const Homography& h,
+                  float qx0, float qy0, float cu, float cv) {
+  float sws = 0, swss = 0, swrs = 0;
+  // The shader's incremental homography: the rows at the window's first sample, a step
+  // added per sample along a row.
+  const float x0 = qx0 - static_cast<float>(kShader.RADIUS), y0 = qy0 - static_cast<float>(kShader.RADIUS);
+  const float step = static_cast<float>(kShader.STEP);
+  const Vec3 first{h[0][0] * x0 + h[0][1] * y0 + h[0][2], h[1][0] * x0 + h[1][1] * y0 + h[1][2],
+                   h[2][0] * x0 + h[2][1] * y0 + h[2][2]};
+  const Vec3 step_x{step * h[0][0], step * h[1][0], step * h[2][0]};
+  const Vec3 step_y{step * h[0][1], step * h[1][1], step * h[2][1]};
+  for (int sy = 0; sy < kSide; ++sy) {
+    Vec3 c{first[0] + static_cast<float>(sy) * step_y[0], first[1] + static_cast<float>(sy) * step_y[1],
+           first[2] + static_cast<float>(sy) * step_y[2]};
+    for (int sx = 0; sx < kSide; ++sx) {
+      float u = cu, v = cv;
+      if (c[2] > 0.0f) {
+        const float rz = 1.0f / c[2];
+        u = std::clamp(c[0] * rz, 0.0f, static_cast<float>(pb.w - 1));
+        v = std::clamp(c[1] * rz, 0.0f, static_cast<float>(pb.h - 1));
+      }
+      for (int r = 0; r < 3; ++r) c[r] += step_x[r];
+      const int ix = static_cast<int>(u), iy = static_cast<int>(v);
+      const float fx = u - static_cast<float>(ix), fy = v - static_cast<float>(iy);
+      const float* t = &quads[4 * (static_cast<size_t>(iy) * pb.w + ix)];
+      const float s = t[0] + t[1] * fx + (t[2] + t[3] * fx) * fy - win.centre;
+      const int i = sy * kSide + sx;
+      const float ws = win.weight[i] * s;
+      sws += ws;
+      swss += ws * s;
+      swrs += win.value_weight[i] * s;
+    }
+  }
+  const float sw = win.sum_weight, src_mean = sws / sw, src_var = swss / sw - src_mean * src_mean;
+  const float cov = swrs / sw - win.mean * src_mean;
+  if (win.var > kShader.MIN_VARIANCE && src_var > kShader.MIN_VARIANCE)
+    return std::clamp(1.0f - cov / std::sqrt(win.var * src_var), 0.0f, kShader.MAX_COST);
+  return kShader.MAX_COST;
+}
+
+// The reprojection error, capped at kShader.GEO_LIMIT, of source j's depth at
+// (cu, cv) mapped back into the reference against pixel (qx0, qy0); `g` is the
+// source's geometry.
+float geometric_error(const net::PatchMatchProblem& pb, const float* g, int j, float qx0, float qy0, float cu,
+                      float cv) {
+  const size_t plane = static_cast<size_t>(pb.h) * pb.w;
+  const int px = std::clamp(static_cast<int>(cu + 0.5f), 0, pb.w - 1);
+  const int py = std::clamp(static_cast<int>(cv + 0.5f), 0, pb.h - 1);
+  const float d = pb.source_depth[j * plane + static_cast<size_t>(py) * pb.w + px];
+  float error = kShader.GEO_LIMIT;
+  if (d > 0.0f) {
+    const float* b = g + 12;
+    const float sx = static_cast<float>(px), sy = static_cast<float>(py);
+    const float bx = d * (b[0] * sx + b[1] * sy + b[2]) + b[3];
+    const float by = d * (b[4] * sx + b[5] * sy + b[6]) + b[7];
+    const float bz = d * (b[8] * sx + b[9] * sy + b[10]) + b[11];
+    if (bz > 0.0f) error = std::min(kShader.GEO_LIMIT, std::hypot(bx / bz - qx0, by / bz - qy0));
+  }
+  return error;
+}
 
 // The plane's cost against each source; returns the number of sources the pixel projects into.
 int source_costs(const net::PatchMatchProblem& pb, const Window& win, int x, int y, const Vec3& n, float depth,
@@ -92,7 +157,7 @@ int source_costs(const net::PatchMatchProblem& pb, const Window& win, int x, int
   int seen = 0;
   for (int j = 0; j < pb.sources; ++j) {
     const float* g = &pb.geometry[24 * j];
-    float h[3][3];
+    Homography h;
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) h[r][c] = g[4 * r + c] + g[4 * r + 3] * m[c];
     const float cx = h[0][0] * qx0 + h[0][1] * qy0 + h[0][2], cy = h[1][0] * qx0 + h[1][1] * qy0 + h[1][2],
@@ -102,57 +167,8 @@ int source_costs(const net::PatchMatchProblem& pb, const Window& win, int x, int
       const float cu = cx / cz, cv = cy / cz;
       if (cu >= 0.0f && cu <= static_cast<float>(pb.w - 1) && cv >= 0.0f && cv <= static_cast<float>(pb.h - 1)) {
         ++seen;
-        float sws = 0, swss = 0, swrs = 0;
-        const float* quads = &pb.source_quads[4 * j * plane];
-        // The shader's incremental homography: the rows at the window's first sample, a step
-        // added per sample along a row.
-        const float x0 = qx0 - static_cast<float>(kShader.RADIUS), y0 = qy0 - static_cast<float>(kShader.RADIUS);
-        const float step = static_cast<float>(kShader.STEP);
-        const Vec3 first{h[0][0] * x0 + h[0][1] * y0 + h[0][2], h[1][0] * x0 + h[1][1] * y0 + h[1][2],
-                         h[2][0] * x0 + h[2][1] * y0 + h[2][2]};
-        const Vec3 step_x{step * h[0][0], step * h[1][0], step * h[2][0]};
-        const Vec3 step_y{step * h[0][1], step * h[1][1], step * h[2][1]};
-        for (int sy = 0; sy < kSide; ++sy) {
-          Vec3 c{first[0] + static_cast<float>(sy) * step_y[0], first[1] + static_cast<float>(sy) * step_y[1],
-                 first[2] + static_cast<float>(sy) * step_y[2]};
-          for (int sx = 0; sx < kSide; ++sx) {
-            float u = cu, v = cv;
-            if (c[2] > 0.0f) {
-              const float rz = 1.0f / c[2];
-              u = std::clamp(c[0] * rz, 0.0f, static_cast<float>(pb.w - 1));
-              v = std::clamp(c[1] * rz, 0.0f, static_cast<float>(pb.h - 1));
-            }
-            for (int r = 0; r < 3; ++r) c[r] += step_x[r];
-            const int ix = static_cast<int>(u), iy = static_cast<int>(v);
-            const float fx = u - static_cast<float>(ix), fy = v - static_cast<float>(iy);
-            const float* t = &quads[4 * (static_cast<size_t>(iy) * pb.w + ix)];
-            const float s = t[0] + t[1] * fx + (t[2] + t[3] * fx) * fy - win.centre;
-            const int i = sy * kSide + sx;
-            const float ws = win.weight[i] * s;
-            sws += ws;
-            swss += ws * s;
-            swrs += win.value_weight[i] * s;
-          }
-        }
-        const float sw = win.sum_weight, src_mean = sws / sw, src_var = swss / sw - src_mean * src_mean;
-        const float cov = swrs / sw - win.mean * src_mean;
-        if (win.var > kShader.MIN_VARIANCE && src_var > kShader.MIN_VARIANCE)
-          cost = std::clamp(1.0f - cov / std::sqrt(win.var * src_var), 0.0f, kShader.MAX_COST);
-        if (pb.geometric) {
-          const int px = std::clamp(static_cast<int>(cu + 0.5f), 0, pb.w - 1);
-          const int py = std::clamp(static_cast<int>(cv + 0.5f), 0, pb.h - 1);
-          const float d = pb.source_depth[j * plane + static_cast<size_t>(py) * pb.w + px];
-          float error = kShader.GEO_LIMIT;
-          if (d > 0.0f) {
-            const float* b = g + 12;
-            const float sx = static_cast<float>(px), sy = static_cast<float>(py);
-            const float bx = d * (b[0] * sx + b[1] * sy + b[2]) + b[3];
-            const float by = d * (b[4] * sx + b[5] * sy + b[6]) + b[7];
-            const float bz = d * (b[8] * sx + b[9] * sy + b[10]) + b[11];
-            if (bz > 0.0f) error = std::min(kShader.GEO_LIMIT, std::hypot(bx / bz - qx0, by / bz - qy0));
-          }
-          cost += kShader.GEO_WEIGHT * error;
-        }
+        cost = window_cost(pb, win, &pb.source_quads[4 * j * plane], h, qx0, qy0, cu, cv);
+        if (pb.geometric) cost += kShader.GEO_WEIGHT * geometric_error(pb, g, j, qx0, qy0, cu, cv);
       }
     }
     costs[j] = pb.geometric && cost == kShader.MAX_COST ? unseen : cost;
@@ -209,6 +225,150 @@ Vec3 normalized(const Vec3& v) {
   return {v[0] / l, v[1] / l, v[2] / l};
 }
 
+struct Candidate {
+  Vec3 n;
+  float depth;
+  SourceCosts costs;
+  int seen;
+};
+
+// The pixel's own plane `h`, then for each of the 8 regions (4 near, 4 far, in
+// each direction) the plane of its cheapest neighbour there, where this
+// pixel's ray meets it in front of the camera.
+std::vector<Candidate> propagation_candidates(const Pass& pass, const float* hyp, const float* cost, int x, int y,
+                                              const Vec3& ray) {
+  const net::PatchMatchProblem& pb = pass.pb;
+  const float* h = &hyp[4 * (y * pb.w + x)];
+  std::vector<Candidate> candidates{{{h[0], h[1], h[2]}, h[3], {}, 0}};
+  for (int region = 0; region < 8; ++region) {
+    const int quarter = region & 3;
+    const bool near = region < 4;
+    float region_c = 1e30f;
+    int found = -1;
+    for (int k = 0; k < (near ? 7 : kFarCount); ++k) {
+      const Offset o = rotated(near ? kNearUp[k] : Offset{0, -3 - 2 * k}, quarter);
+      const int nx = x + o.x, ny = y + o.y;
+      if (nx < 0 || ny < 0 || nx >= pb.w || ny >= pb.h) continue;
+      const float c = cost[ny * pb.w + nx];
+      if (c < region_c) region_c = c, found = ny * pb.w + nx;
+    }
+    if (found < 0) continue;
+    const float* nb = &hyp[4 * found];
+    const Vec3 nb_n{nb[0], nb[1], nb[2]};
+    const Vec3 nb_ray = pass.ray_of(static_cast<float>(found % pb.w), static_cast<float>(found / pb.w));
+    const Vec3 nb_point{nb[3] * nb_ray[0], nb[3] * nb_ray[1], nb[3] * nb_ray[2]};
+    const float along = dot(nb_n, ray);
+    if (!(along < 0.0f)) continue;
+    candidates.push_back({nb_n, dot(nb_n, nb_point) / along, {}, 0});
+  }
+  return candidates;
+}
+
+// View selection: each source weighted by how confidently the candidates match
+// in it, 0 for a source where too few match well or too many badly.
+struct ViewWeights {
+  SourceCosts weight{};
+  float sum = 0;
+  bool selected = false;  // the weights are used: view selection is on and some source has weight
+};
+
+ViewWeights view_weights(const net::PatchMatchProblem& pb, const std::vector<Candidate>& candidates) {
+  ViewWeights views;
+  for (int j = 0; j < pb.sources; ++j) {
+    int good = 0, bad = 0;
+    float confidence = 0;
+    for (const Candidate& c : candidates) {
+      const float v = c.costs[j];
+      if (v < kShader.GOOD_COST)
+        ++good, confidence += std::exp(-v * v / (2.0f * kShader.SELECT_SIGMA * kShader.SELECT_SIGMA));
+      else if (v > kShader.BAD_COST)
+        ++bad;
+    }
+    views.weight[j] = good >= kShader.SELECT_MIN_GOOD && bad < kShader.SELECT_MAX_BAD ? confidence / good : 0.0f;
+    views.sum += views.weight[j];
+  }
+  views.selected = pb.view_selection && views.sum > 0;
+  return views;
+}
+
+float combined_cost(const net::PatchMatchProblem& pb, const ViewWeights& views, const SourceCosts& costs, int seen) {
+  return views.selected ? weighted_mean(pb, costs, views.weight, views.sum) : best_mean(pb, costs, seen);
+}
+
+struct ScoredPlane {
+  Vec3 n;
+  float depth;
+  float cost;
+};
+
+ScoredPlane best_candidate(const net::PatchMatchProblem& pb, const std::vector<Candidate>& candidates,
+                           const ViewWeights& views) {
+  ScoredPlane best{candidates[0].n, candidates[0].depth, 1e30f};
+  for (const Candidate& c : candidates) {
+    const float v = combined_cost(pb, views, c.costs, c.seen);
+    if (v < best.cost) best = {c.n, c.depth, v};
+  }
+  return best;
+}
+
+// The refinement: the best plane's normal and depth each kept, drawn at random
+// or perturbed, in six combinations; returns the cheapest of them and `best`.
+ScoredPlane refine(const Pass& pass, const Window& win, int x, int y, const Vec3& ray, float perturbation,
+                   const ViewWeights& views, ScoredPlane best) {
+  const net::PatchMatchProblem& pb = pass.pb;
+  const uint32_t pixel = static_cast<uint32_t>(y * pb.w + x);
+  const float d_random = pass.random_depth(pixel, 3u);
+  const Vec3 n_random = pass.random_normal(pixel, 4u, ray);
+  const float d_perturbed = std::clamp(best.depth * (1.0f + perturbation * (2.0f * pass.random01(pixel, 6u) - 1.0f)),
+                                       pb.min_depth, pb.max_depth);
+  const Vec3 jitter{pass.random01(pixel, 7u) * 2.0f - 1.0f, pass.random01(pixel, 8u) * 2.0f - 1.0f,
+                    pass.random01(pixel, 9u) * 2.0f - 1.0f};
+  const Vec3 n_perturbed =
+      Pass::facing(normalized({best.n[0] + perturbation * jitter[0], best.n[1] + perturbation * jitter[1],
+                               best.n[2] + perturbation * jitter[2]}),
+                   ray);
+  const Vec3 n_now = best.n;
+  const float d_now = best.depth;
+  const std::pair<Vec3, float> trials[6] = {{n_now, d_random},    {n_random, d_now},    {n_random, d_random},
+                                            {n_now, d_perturbed}, {n_perturbed, d_now}, {n_perturbed, d_perturbed}};
+  for (const auto& [n, d] : trials) {
+    SourceCosts costs;
+    const int seen = source_costs(pb, win, x, y, n, d, costs);
+    const float c = combined_cost(pb, views, costs, seen);
+    if (c < best.cost) best = {n, d, c};
+  }
+  return best;
+}
+
+// An update of pixel (x, y): propagation from its neighbours, then refinement.
+void update_pixel(const Pass& pass, int x, int y, float perturbation, float* hyp, float* cost) {
+  const net::PatchMatchProblem& pb = pass.pb;
+  const uint32_t pixel = static_cast<uint32_t>(y * pb.w + x);
+  const Vec3 ray = pass.ray_of(static_cast<float>(x), static_cast<float>(y));
+  const Window win = reference_window(pb, x, y);
+  std::vector<Candidate> candidates = propagation_candidates(pass, hyp, cost, x, y, ray);
+  for (Candidate& c : candidates) c.seen = source_costs(pb, win, x, y, c.n, c.depth, c.costs);
+  const ViewWeights views = view_weights(pb, candidates);
+  const ScoredPlane best = refine(pass, win, x, y, ray, perturbation, views, best_candidate(pb, candidates, views));
+  float* h = &hyp[4 * pixel];
+  h[0] = best.n[0], h[1] = best.n[1], h[2] = best.n[2], h[3] = best.depth;
+  cost[pixel] = best.cost;
+}
+
+// A random-init or scoring pass at pixel (x, y): the plane drawn at random
+// (RandomInit) or kept (Score), and its cost.
+void score_pixel(const Pass& pass, ops::PatchMatchMode mode, int x, int y, float* hyp, float* cost) {
+  const net::PatchMatchProblem& pb = pass.pb;
+  const uint32_t pixel = static_cast<uint32_t>(y * pb.w + x);
+  float* h = &hyp[4 * pixel];
+  if (mode == ops::PatchMatchMode::RandomInit) {
+    const Vec3 ray = pass.ray_of(static_cast<float>(x), static_cast<float>(y));
+    const Vec3 n = pass.random_normal(pixel, 0u, ray);
+    h[0] = n[0], h[1] = n[1], h[2] = n[2], h[3] = pass.random_depth(pixel, 2u);
+  }
+  cost[pixel] = plane_cost(pb, reference_window(pb, x, y), x, y, {h[0], h[1], h[2]}, h[3]);
+}
+
 }  // namespace
 
 void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode, int parity, int iteration,
@@ -221,95 +381,10 @@ void patchmatch_pass(const net::PatchMatchProblem& pb, ops::PatchMatchMode mode,
   float* cost = state.costs.data();
   for (int y = 0; y < pb.h; ++y) {
     for (int x = 0; x < pb.w; ++x) {
-      if (mode == ops::PatchMatchMode::Update && ((x + y) & 1) != parity) continue;
-      const uint32_t pixel = static_cast<uint32_t>(y * pb.w + x);
-      const Vec3 ray = pass.ray_of(static_cast<float>(x), static_cast<float>(y));
-      const Window win = reference_window(pb, x, y);
-      float* h = &hyp[4 * pixel];
-      if (mode != ops::PatchMatchMode::Update) {
-        if (mode == ops::PatchMatchMode::RandomInit) {
-          const Vec3 n = pass.random_normal(pixel, 0u, ray);
-          h[0] = n[0], h[1] = n[1], h[2] = n[2], h[3] = pass.random_depth(pixel, 2u);
-        }
-        cost[pixel] = plane_cost(pb, win, x, y, {h[0], h[1], h[2]}, h[3]);
-        continue;
-      }
-      struct Candidate {
-        Vec3 n;
-        float depth;
-        SourceCosts costs;
-        int seen;
-      };
-      std::vector<Candidate> candidates{{{h[0], h[1], h[2]}, h[3], {}, 0}};
-      for (int region = 0; region < 8; ++region) {
-        const int quarter = region & 3;
-        const bool near = region < 4;
-        float region_c = 1e30f;
-        int found = -1;
-        for (int k = 0; k < (near ? 7 : kFarCount); ++k) {
-          const Offset o = rotated(near ? kNearUp[k] : Offset{0, -3 - 2 * k}, quarter);
-          const int nx = x + o.x, ny = y + o.y;
-          if (nx < 0 || ny < 0 || nx >= pb.w || ny >= pb.h) continue;
-          const float c = cost[ny * pb.w + nx];
-          if (c < region_c) region_c = c, found = ny * pb.w + nx;
-        }
-        if (found < 0) continue;
-        const float* nb = &hyp[4 * found];
-        const Vec3 nb_n{nb[0], nb[1], nb[2]};
-        const Vec3 nb_ray = pass.ray_of(static_cast<float>(found % pb.w), static_cast<float>(found / pb.w));
-        const Vec3 nb_point{nb[3] * nb_ray[0], nb[3] * nb_ray[1], nb[3] * nb_ray[2]};
-        const float along = dot(nb_n, ray);
-        if (!(along < 0.0f)) continue;
-        candidates.push_back({nb_n, dot(nb_n, nb_point) / along, {}, 0});
-      }
-      for (Candidate& c : candidates) c.seen = source_costs(pb, win, x, y, c.n, c.depth, c.costs);
-      SourceCosts weight{};
-      float weight_sum = 0;
-      for (int j = 0; j < pb.sources; ++j) {
-        int good = 0, bad = 0;
-        float confidence = 0;
-        for (const Candidate& c : candidates) {
-          const float v = c.costs[j];
-          if (v < kShader.GOOD_COST)
-            ++good, confidence += std::exp(-v * v / (2.0f * kShader.SELECT_SIGMA * kShader.SELECT_SIGMA));
-          else if (v > kShader.BAD_COST)
-            ++bad;
-        }
-        weight[j] = good >= kShader.SELECT_MIN_GOOD && bad < kShader.SELECT_MAX_BAD ? confidence / good : 0.0f;
-        weight_sum += weight[j];
-      }
-      const bool selected = pb.view_selection && weight_sum > 0;
-      auto combined = [&](const SourceCosts& costs, int seen) {
-        return selected ? weighted_mean(pb, costs, weight, weight_sum) : best_mean(pb, costs, seen);
-      };
-      Vec3 best_n = candidates[0].n;
-      float best_d = candidates[0].depth, best_c = 1e30f;
-      for (const Candidate& c : candidates) {
-        const float v = combined(c.costs, c.seen);
-        if (v < best_c) best_c = v, best_n = c.n, best_d = c.depth;
-      }
-      const float d_random = pass.random_depth(pixel, 3u);
-      const Vec3 n_random = pass.random_normal(pixel, 4u, ray);
-      const float d_perturbed = std::clamp(best_d * (1.0f + perturbation * (2.0f * pass.random01(pixel, 6u) - 1.0f)),
-                                           pb.min_depth, pb.max_depth);
-      const Vec3 jitter{pass.random01(pixel, 7u) * 2.0f - 1.0f, pass.random01(pixel, 8u) * 2.0f - 1.0f,
-                        pass.random01(pixel, 9u) * 2.0f - 1.0f};
-      const Vec3 n_perturbed =
-          Pass::facing(normalized({best_n[0] + perturbation * jitter[0], best_n[1] + perturbation * jitter[1],
-                                   best_n[2] + perturbation * jitter[2]}),
-                       ray);
-      const Vec3 n_now = best_n;
-      const float d_now = best_d;
-      const std::pair<Vec3, float> trials[6] = {{n_now, d_random},    {n_random, d_now},    {n_random, d_random},
-                                                {n_now, d_perturbed}, {n_perturbed, d_now}, {n_perturbed, d_perturbed}};
-      for (const auto& [n, d] : trials) {
-        SourceCosts costs;
-        const int seen = source_costs(pb, win, x, y, n, d, costs);
-        const float c = combined(costs, seen);
-        if (c < best_c) best_c = c, best_n = n, best_d = d;
-      }
-      h[0] = best_n[0], h[1] = best_n[1], h[2] = best_n[2], h[3] = best_d;
-      cost[pixel] = best_c;
+      if (mode != ops::PatchMatchMode::Update)
+        score_pixel(pass, mode, x, y, hyp, cost);
+      else if (((x + y) & 1) == parity)
+        update_pixel(pass, x, y, perturbation, hyp, cost);
     }
   }
 }

@@ -608,7 +608,9 @@ class Unpickler::Machine {
     return true;
   }
 
-  bool container(uint8_t op) {
+  bool container(uint8_t op) { return tuple_op(op) || list_op(op) || dict_op(op) || set_op(op); }
+
+  bool tuple_op(uint8_t op) {
     switch (op) {
       case ')':
         push(make_container(Kind::Tuple, {}));
@@ -626,6 +628,13 @@ class Unpickler::Machine {
         push(make_container(Kind::Tuple, std::move(items)));
         return true;
       }
+      default:
+        return false;
+    }
+  }
+
+  bool list_op(uint8_t op) {
+    switch (op) {
       case ']':
         push(make(Kind::List));
         return true;
@@ -642,6 +651,13 @@ class Unpickler::Machine {
         append(on_stack(Kind::List, "APPENDS"), items);
         return true;
       }
+      default:
+        return false;
+    }
+  }
+
+  bool dict_op(uint8_t op) {
+    switch (op) {
       case '}':
         push(make(Kind::Dict));
         return true;
@@ -666,6 +682,13 @@ class Unpickler::Machine {
         for (size_t i = 0; i < items.size(); i += 2) set_item(dict, items[i], items[i + 1]);
         return true;
       }
+      default:
+        return false;
+    }
+  }
+
+  bool set_op(uint8_t op) {
+    switch (op) {
       case 0x8f:  // EMPTY_SET
         push(make(Kind::Set));
         return true;

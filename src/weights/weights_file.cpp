@@ -143,6 +143,44 @@ struct TableEntry {
   uint64_t byte_size;
 };
 
+// The `rank` dimensions at `pos`, each in 1..kMaxDim, into entry.shape and
+// their product into entry.element_count; advances `pos` past them.
+void read_shape(const uint8_t* base, size_t& pos, uint8_t rank, const std::string& tensor, const std::string& file,
+                TableEntry& entry) {
+  entry.element_count = 1;
+  for (uint8_t d = 0; d < rank; ++d) {
+    const uint64_t dim = read_u64(base + pos);
+    pos += 8;
+    if (dim == 0 || dim > kMaxDim) {
+      fail(file, tensor + ": dimension " + std::to_string(d) + " is " + std::to_string(dim) + ", not in 1.." +
+                     std::to_string(kMaxDim));
+    }
+    entry.shape.push_back(static_cast<int64_t>(dim));
+    if (!checked_mul(entry.element_count, dim, entry.element_count)) {
+      fail(file, tensor + ": shape " + shape_text(entry.shape) + " overflows the element count");
+    }
+  }
+}
+
+// The entry's byte size matches its shape and dtype, and its data lies
+// aligned inside the data region.
+void check_data_range(const TableEntry& entry, const std::string& tensor, uint64_t data_size, const std::string& file) {
+  const uint64_t element_bytes = entry.dtype == kDTypeF32 ? 4 : 2;
+  uint64_t expected_bytes = 0;
+  if (!checked_mul(entry.element_count, element_bytes, expected_bytes) || entry.byte_size != expected_bytes) {
+    fail(file, tensor + ": byte size " + std::to_string(entry.byte_size) + " does not match shape " +
+                   shape_text(entry.shape) + " of " + (entry.dtype == kDTypeF32 ? "f32" : "f16"));
+  }
+  if (entry.offset % kAlignment != 0) {
+    fail(file, tensor + ": data offset " + std::to_string(entry.offset) + " is not a multiple of 64");
+  }
+  if (entry.byte_size > data_size || entry.offset > data_size - entry.byte_size) {
+    fail(file, tensor + ": " + std::to_string(entry.byte_size) + " bytes at data offset " +
+                   std::to_string(entry.offset) + " lie outside the " + std::to_string(data_size) +
+                   "-byte data region");
+  }
+}
+
 // Reads one table entry at `pos`, never past `table_end`; checks everything
 // that can be checked without looking at other entries.
 TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint32_t index, uint64_t data_size,
@@ -177,36 +215,11 @@ TableEntry parse_entry(const uint8_t* base, size_t& pos, size_t table_end, uint3
     fail(file, tensor + ": rank " + std::to_string(rank) + " is not in 1.." + std::to_string(kMaxRank));
   }
   need(size_t{8} * rank + 16, "shape, offset and size");
-  entry.element_count = 1;
-  for (uint8_t d = 0; d < rank; ++d) {
-    const uint64_t dim = read_u64(base + pos);
-    pos += 8;
-    if (dim == 0 || dim > kMaxDim) {
-      fail(file, tensor + ": dimension " + std::to_string(d) + " is " + std::to_string(dim) + ", not in 1.." +
-                     std::to_string(kMaxDim));
-    }
-    entry.shape.push_back(static_cast<int64_t>(dim));
-    if (!checked_mul(entry.element_count, dim, entry.element_count)) {
-      fail(file, tensor + ": shape " + shape_text(entry.shape) + " overflows the element count");
-    }
-  }
+  read_shape(base, pos, rank, tensor, file, entry);
   entry.offset = read_u64(base + pos);
   entry.byte_size = read_u64(base + pos + 8);
   pos += 16;
-  const uint64_t element_bytes = entry.dtype == kDTypeF32 ? 4 : 2;
-  uint64_t expected_bytes = 0;
-  if (!checked_mul(entry.element_count, element_bytes, expected_bytes) || entry.byte_size != expected_bytes) {
-    fail(file, tensor + ": byte size " + std::to_string(entry.byte_size) + " does not match shape " +
-                   shape_text(entry.shape) + " of " + (entry.dtype == kDTypeF32 ? "f32" : "f16"));
-  }
-  if (entry.offset % kAlignment != 0) {
-    fail(file, tensor + ": data offset " + std::to_string(entry.offset) + " is not a multiple of 64");
-  }
-  if (entry.byte_size > data_size || entry.offset > data_size - entry.byte_size) {
-    fail(file, tensor + ": " + std::to_string(entry.byte_size) + " bytes at data offset " +
-                   std::to_string(entry.offset) + " lie outside the " + std::to_string(data_size) +
-                   "-byte data region");
-  }
+  check_data_range(entry, tensor, data_size, file);
   return entry;
 }
 
