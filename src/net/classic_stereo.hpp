@@ -16,8 +16,8 @@
 
 namespace vkdps::net {
 
-// Defaults chosen on mvs_test_00000 (640 x 480, 64 labels) against its ground truth;
-// see the README's classic-mode section for the figures.
+// Defaults chosen on mvs_test_00000 against its ground truth (README.md, which has the
+// figures).
 struct ClassicOptions {
   int downscale = 2;         // the cost volume is built at 1/downscale of the input size
   int zncc_radius = 5;       // matching window (2r+1)^2, at the cost-volume scale

@@ -617,13 +617,12 @@ DpsnetVulkan::DpsnetVulkan(GpuContext& gpu, const DeviceWeights& weights)
 // unsubmitted. The pipelines a forward binds depend on the device and the weights' layouts,
 // not on the size, labels, views, poses or where the pixels come from (device images are
 // copied, then unpacked as host pixels are; float pixels skip the unpack), so later forwards
-// create none (ApiTest.PipelinesExistBeforeTheFirstForward). On lavapipe that is about 0.7 s
-// of the driver's shader compilation in every process (bench/README.md), which the first
-// forward would otherwise wait for: compiling here, on the pipeline cache's threads with no
-// forward running beside them, costs no more, and the first request runs at the steady
-// speed, as ncnn's load_model and ONNX Runtime's session creation do their preparation up
-// front. (LLVM's part, on a machine whose Mesa cache lacks it, still comes at the first
-// dispatch.)
+// create none (ApiTest.PipelinesExistBeforeTheFirstForward). On lavapipe that is the driver's
+// shader compilation, paid once in every process (bench/README.md), which the first forward
+// would otherwise wait for: compiling here, on the pipeline cache's threads with no forward
+// running beside them, costs no more, and the first request runs at the steady speed, as
+// ncnn's load_model and ONNX Runtime's session creation do their preparation up front.
+// (LLVM's part, on a machine whose Mesa cache lacks it, still comes at the first dispatch.)
 void DpsnetVulkan::create_pipelines() {
   constexpr int kSize = 128;
   const std::vector<uint8_t> grey(static_cast<size_t>(kSize) * kSize * 3, 128);

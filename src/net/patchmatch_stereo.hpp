@@ -38,18 +38,17 @@ struct PatchMatchOptions {
   // Pixels whose final cost is at least this are returned invalid (depth 0):
   // by default those no source sees (or whose windows are flat), so that the
   // depth is dense and the confidence (1 - cost) is the filter, as DPSNet's
-  // and the classic method's are. Measured on rendered_room_30 and
-  // hololens_seq_100 (README): masking at 0.8 lost more per-view accuracy in
-  // the pixels it dropped than it removed in outliers.
+  // and the classic method's are: masking at a lower cost loses more
+  // per-view accuracy in the pixels it drops than it removes in outliers
+  // (README.md).
   float max_cost = 2.0f;
   // Pixels whose confidence is below this (those no source sees, and the
   // worst matched) take the plane of the nearest pixel at or above it, left,
   // right, up or down within fill_distance pixels, unless the plane puts
   // them more than fill_max_change (relative) from that pixel's depth: their
   // depth is where their ray meets that plane, their normal its normal, their
-  // confidence stays their own, so that fusion drops them. Measured (README):
-  // per-view abs_rel 0.014 -> 0.005 on rendered_room_30, 0.217 -> 0.156 on
-  // hololens_seq_100. 0 turns it off.
+  // confidence stays their own, so that fusion drops them. It lowers the
+  // per-view error (README.md). 0 turns it off.
   float fill_below_confidence = 0.5f;
   int fill_distance = 64;
   float fill_max_change = 0.25f;
@@ -58,15 +57,13 @@ struct PatchMatchOptions {
   // depth where its ray meets that plane, that plane's normal; its
   // confidence stays its own. A median keeps edges and slanted planes, and
   // removes what a per-pixel winner-take-all leaves on weakly textured
-  // walls: measured (README) on hololens_seq_100, per-view a1 0.868 ->
-  // 0.890; on rendered_room_30, per-view abs_rel 0.0050 -> 0.0042. It also
-  // removes structures narrower than about median_radius pixels. 0 turns it
-  // off.
+  // walls, which raises the per-view accuracy (README.md). It also removes
+  // structures narrower than about median_radius pixels. 0 turns it off.
   int median_radius = 4;
   // Where the fill and the median run: on the device (the planes go to the host once, final),
   // or in C++ on the host. Auto: the host where the device is the CPU itself (lavapipe), which
-  // runs them there in half the time of its compiled shaders (bench/README.md, issue 41), the
-  // device elsewhere. Both give the same planes (tests/test_patchmatch.cpp).
+  // runs them faster there than as its compiled shaders (bench/README.md), the device
+  // elsewhere. Both give the same planes (tests/test_patchmatch.cpp).
   enum class Finish { Auto, Device, Host } finish = Finish::Auto;
 };
 
