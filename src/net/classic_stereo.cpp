@@ -266,7 +266,7 @@ ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
   check_texel_limit(s, ops::max_texel_binding_elements(gpu_.device()));
   const int chunk = static_cast<int>(std::min<size_t>(s.labels, binding_limit() / s.plane));
   const ClassicBuffers buffers = create_buffers(gpu_, host, s, chunk * s.plane);
-  // The host's preparation is a small share of a run's time (bench/README.md).
+  // The host's part before the one submission is a small share of a run's time.
   report("prepare", 0.01);
 
   vk::CommandRecorder recorder(gpu_.device());
