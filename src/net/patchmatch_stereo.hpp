@@ -173,7 +173,7 @@ class PatchMatchStereo {
 
   struct LevelBuffers;
   // One level's buffers, its inputs uploaded; the hypotheses from `initial`
-  // where given, else left for the level's first pass to write.
+  // where given, else left for the upsampling or the first pass to write.
   LevelBuffers create_level_buffers(const PatchMatchInput& input, const PatchMatchProblem& pb,
                                     const std::vector<float>* initial, int& reused);
   // The last level's final planes and costs, to the host.
