@@ -29,13 +29,14 @@ python_packages=(
 # network and the checkpoint converter are compared with, clang for libFuzzer,
 # valgrind, Debian's colmap, to check that it reads the dense workspace
 # `vkdps reconstruct` writes (that test skips without it), and universal-ctags,
-# which measures the functions' lengths (scripts/function_lengths.py).
+# which measures the functions' lengths (scripts/function_lengths.py); Slurm
+# and munge, for the scale-out test on a one-node cluster it starts itself.
 test_packages=(
   vulkan-validationlayers
   libgtest-dev
   python3 python3-numpy python3-torch python3-pytest
   clang libclang-rt-14-dev valgrind
-  colmap universal-ctags
+  colmap universal-ctags slurm-wlm munge
 )
 case "${1:-}" in
   -h | --help)

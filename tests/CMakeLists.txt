@@ -137,6 +137,13 @@ add_test(NAME bench_tiny COMMAND vkdps-bench --tiny --variants --repeats 2 --e2e
 set_tests_properties(bench_tiny PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}"
                                            FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
+# Scale-out on a real one-node Slurm that the test starts: the documented array job and
+# the fusion after it write what one run writes (docs/scale-out.md).
+add_test(NAME slurm_scale_out COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_scale_out.sh $<TARGET_FILE:vkdps>
+                                      ${PROJECT_SOURCE_DIR})
+set_tests_properties(slurm_scale_out PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}" SKIP_RETURN_CODE 77
+                                                FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
+
 # The code's shape: no function over its limit (scripts/function_lengths.py), and
 # each layer sees only the layers below it, as docs/architecture.md draws them.
 add_test(NAME function_lengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function_lengths.py)
