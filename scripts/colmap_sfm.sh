@@ -14,8 +14,9 @@
 # PhotosToDepthThroughColmap).
 # IMAGES: a folder of photos from one camera (a hand-held sequence, say).
 # OUT (created, must not exist): OUT/sfm (COLMAP's database and sparse model),
-# and the scene for vkdps: OUT/scene/images (undistorted) and
-# OUT/scene/sparse/{cameras,images,points3D}.txt (PINHOLE cameras). Then:
+# and the scene for vkdps: OUT/scene/images (undistorted, at the photos' size)
+# and OUT/scene/sparse/{cameras,images,points3D}.txt (PINHOLE cameras, printed
+# at the end). Then:
 #
 #   vkdps reconstruct OUT/scene -o OUT/vkdps --method classic   (or --weights W)
 #
@@ -92,8 +93,11 @@ step "mapping" mapper --database_path "$out/sfm/database.db" --image_path "$imag
   echo "colmap_sfm: the mapper registered no model (log: $log)" >&2
   exit 1
 }
-step "undistorting to PINHOLE" image_undistorter --image_path "$images" --input_path "$out/sfm/sparse/0" \
-  --output_path "$out/sfm/undistorted" --output_type COLMAP
+# The undistorted images keep the photos' size (scale 1): COLMAP's default crops
+# them to the pixels with image content, a size that matches nothing the user has.
+step "undistorting to PINHOLE at the photos' size" image_undistorter --image_path "$images" \
+  --input_path "$out/sfm/sparse/0" --output_path "$out/sfm/undistorted" --output_type COLMAP \
+  --min_scale 1 --max_scale 1
 mv "$out/sfm/undistorted/images" "$out/scene/images"
 mkdir -p "$out/scene/sparse"
 step "writing the text model" model_converter --input_path "$out/sfm/undistorted/sparse" \
@@ -101,3 +105,12 @@ step "writing the text model" model_converter --input_path "$out/sfm/undistorted
 # Two lines an image (the second, its 2D points, may be empty): the first of each pair.
 registered=$(grep -v '^#' "$out/scene/sparse/images.txt" | awk 'NR % 2 == 1' | wc -l)
 echo "colmap_sfm: $registered of $(find "$images" -maxdepth 1 -type f | wc -l) images registered; scene in $out/scene" >&2
+# The camera the depth maps are in: PINHOLE, the photos' size, COLMAP's fitted focal
+# length and principal point; where the lens model was not PINHOLE, the images in
+# OUT/scene/images are the photos undistorted, and the depth lines up with them.
+read -r _ model width height fx fy cx cy < <(grep -v '^#' "$out/scene/sparse/cameras.txt" | head -1)
+echo "colmap_sfm: scene camera $model ${width}x${height}, fx $fx fy $fy cx $cx cy $cy" >&2
+if [ "$camera_model" != PINHOLE ]; then
+  echo "colmap_sfm: NOTE the $camera_model lens was undistorted: depth lines up with $out/scene/images," >&2
+  echo "colmap_sfm:      the photos' size with the distortion removed, not with the original photos" >&2
+fi

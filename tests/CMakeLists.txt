@@ -144,6 +144,10 @@ add_test(NAME slurm_scale_out COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm_sca
 set_tests_properties(slurm_scale_out PROPERTIES ENVIRONMENT "${VKDPS_TEST_ENVIRONMENT}" SKIP_RETURN_CODE 77
                                                 FAIL_REGULAR_EXPRESSION "${VKDPS_TEST_FAIL_REGEX}")
 
+# Photos through COLMAP keep their size in the scene vkdps reads.
+add_test(NAME colmap_sfm_keeps_size COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/colmap_sfm_keeps_size.sh ${PROJECT_SOURCE_DIR})
+set_tests_properties(colmap_sfm_keeps_size PROPERTIES SKIP_RETURN_CODE 77)
+
 # The code's shape: no function over its limit (scripts/function_lengths.py), and
 # each layer sees only the layers below it, as docs/architecture.md draws them.
 add_test(NAME function_lengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function_lengths.py)
