@@ -100,7 +100,7 @@ TEST(ConvKernelTable, EveryRowStartsWithItsDefaultAndHoldsOnlyKernelsThatRunTheP
     }
 }
 
-// The defaults measured on each driver (bench/README.md, "Issue 40").
+// The defaults measured on each driver (bench/README.md, "Conv kernels by driver (Issue 40)").
 TEST(ConvKernelTable, DefaultsFollowTheDriversMeasurements) {
   const ConvKernel f44{ConvLayout::WinogradOcLanes4x4}, f44_first{ConvLayout::WinogradOcLanes4x4, true};
   EXPECT_EQ(ops::default_conv_kernel(kContext1, {ConvDeviceClass::LavapipeMesa22, 16}), f44);

@@ -40,7 +40,7 @@ Camera camera_of(const FusionView& v) {
 // COLMAP's stereo_fusion refuses a view's pixel whose normal is too far from the cluster's
 // first one, and normals from one-pixel depth differences are too noisy for that check;
 // these keep more of a workspace's points through COLMAP's fusion than the methods' own
-// normals do (bench/README.md, "photos_to_depth.py"). Pixels with fewer than 6 points in
+// normals do (bench/README.md, "The measured rules"). Pixels with fewer than 6 points in
 // their window face the camera.
 std::vector<float> fitted_normals(const FusionView& v, const Camera& c, const std::vector<uint8_t>& kept) {
   constexpr int radius = 7;
