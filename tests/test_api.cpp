@@ -265,6 +265,51 @@ TEST_F(ApiTest, CreateMakesEachMethodFromItsEnum) {
   EXPECT_THROW(parse_method("PatchMatch"), Error);
 }
 
+// Runs `f`, expects a vkdps::Error with `code` whose message contains `part`.
+template <typename F>
+void expect_error(F&& f, ErrorCode code, const std::string& part = "") {
+  try {
+    f();
+    ADD_FAILURE() << "no vkdps::Error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(part), std::string::npos) << e.what();
+  }
+}
+
+// check_fits refuses what run() refuses for its size, labels or sources, and passes what
+// run() takes, for every method; warm_up refuses an absurd source count before it builds
+// the views.
+TEST_F(ApiTest, CheckFitsAgreesWithRunForEveryMethod) {
+  auto context = std::make_shared<Context>();
+  auto weights = Weights::load(path_);
+  for (const Method method : {Method::Dpsnet, Method::Classic, Method::PatchMatch}) {
+    DepthEstimator estimator = DepthEstimator::create(context, method, method == Method::Dpsnet ? weights : nullptr);
+    SCOPED_TRACE(estimator.method());
+    Views small = make_views(5.0, 96, 128);
+    // The message names the method refusing, not always DPSNet.
+    const char* name = method == Method::Dpsnet    ? "DPSNet"
+                       : method == Method::Classic ? "the classic method"
+                                                   : "PatchMatch";
+    expect_error([&] { estimator.run(small.request); }, ErrorCode::InvalidArgument,
+                 std::string(name) + " needs at least 128x128");
+    expect_error([&] { estimator.check_fits(96, 128, small.request.labels, 1); }, ErrorCode::InvalidArgument,
+                 "needs at least 128x128");
+    Views fits = make_views(5.0, 160, 128);
+    fits.request.labels = 8;
+    EXPECT_NO_THROW(estimator.check_fits(160, 128, 8, 1));
+    EXPECT_NO_THROW(estimator.run(fits.request));
+    expect_error([&] { estimator.warm_up(160, 128, 8, 1000000); }, ErrorCode::LimitExceeded);
+  }
+  // The classic method's filtered volume is one texel binding: labels beyond it are
+  // refused by both.
+  DepthEstimator classic = DepthEstimator::classic(context);
+  expect_error([&] { classic.check_fits(1024, 1024, 1 << 20, 1); }, ErrorCode::LimitExceeded, "per texel binding");
+  // PatchMatch takes at most 8 sources.
+  DepthEstimator patchmatch = DepthEstimator::patchmatch(context);
+  expect_error([&] { patchmatch.check_fits(160, 128, 8, 9); }, ErrorCode::LimitExceeded, "at most 8 source views");
+}
+
 TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {
   auto context = std::make_shared<Context>();
   auto patchmatch = DepthEstimator::patchmatch(context);

@@ -299,8 +299,10 @@ class DepthEstimator {
   DepthResult collect();
   // Throws Error(LimitExceeded), saying what would fit, when a request of this
   // size could not run on the device (its buffers exceed the heap next to what
-  // is allocated, or a binding); allocates nothing. For checking a batch of
-  // views before decoding any of their images.
+  // is allocated, or a binding), and Error(InvalidArgument) when the image is
+  // below 128 x 128 (every method's least side); allocates nothing. A size it
+  // passes, run() does not refuse for its size, labels or source count. For
+  // checking a batch of views before decoding any of their images.
   void check_fits(int width, int height, int labels, int source_views) const;
   // Runs one forward of this size on blank views and discards it, so that the buffers it
   // needs (and the classic and PatchMatch methods' pipelines, which DPSNet's constructor

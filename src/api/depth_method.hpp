@@ -20,7 +20,9 @@ class DepthMethod {
  public:
   virtual ~DepthMethod() = default;
   virtual Method kind() const = 0;
-  // Throws Error(LimitExceeded) when a request of this size could not run.
+  // Throws Error(LimitExceeded) when a request of this size could not run on the device,
+  // and Error(InvalidArgument) for an image below every method's least side: whatever
+  // run() refuses for its size, labels or source count alone.
   virtual void check_fits(int width, int height, int labels, int source_views) const = 0;
   // Runs `request` to its result.
   virtual DepthResult run(const DepthRequest& request, const ProgressCallback& progress) = 0;

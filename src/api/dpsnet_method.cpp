@@ -22,6 +22,7 @@ class DpsnetMethod final : public DepthMethod {
 
   Method kind() const override { return Method::Dpsnet; }
   void check_fits(int width, int height, int labels, int source_views) const override {
+    net::check_image_side(width, height, "DPSNet", "the reference view");
     dpsnet_.check_fits(height, width, labels, source_views, false);
   }
   DepthResult run(const DepthRequest& request, const ProgressCallback& progress) override;

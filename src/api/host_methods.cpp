@@ -14,7 +14,10 @@ class ClassicMethod final : public DepthMethod {
   explicit ClassicMethod(GpuContext& gpu) : gpu_(gpu), classic_(gpu) {}
 
   Method kind() const override { return Method::Classic; }
-  void check_fits(int width, int height, int, int) const override { classic_.check_fits(height, width); }
+  void check_fits(int width, int height, int labels, int source_views) const override {
+    net::check_image_side(width, height, "the classic method", "the reference view");
+    classic_.check_fits(height, width, labels, source_views);
+  }
   DepthResult run(const DepthRequest& request, const ProgressCallback& progress) override {
     check_host_request(request, kind());
     const RequestClock clock(gpu_);
@@ -57,6 +60,7 @@ class PatchMatchMethod final : public DepthMethod {
 
   Method kind() const override { return Method::PatchMatch; }
   void check_fits(int width, int height, int, int source_views) const override {
+    net::check_image_side(width, height, "PatchMatch", "the reference view");
     patchmatch_.check_fits(height, width, source_views);
   }
   DepthResult run(const DepthRequest& request, const ProgressCallback& progress) override {

@@ -98,15 +98,6 @@ HostImages prepare_host_images(const DpsnetInput& input, const SweepSizes& s, in
   return host;
 }
 
-// The regression reads the whole filtered volume through one texel binding.
-void check_texel_limit(const SweepSizes& s, size_t texel_limit) {
-  if (static_cast<size_t>(s.labels) * s.plane > texel_limit)
-    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(s.labels) + " labels of " +
-                                              std::to_string(s.w) + "x" + std::to_string(s.h) +
-                                              " floats exceed the device's " + std::to_string(texel_limit) +
-                                              " per texel binding; use fewer labels or a larger downscale");
-}
-
 struct ClassicBuffers {
   vk::Buffer greys, stats;                                  // HostImages
   vk::Buffer warped, cost, mean_p, mean_ip, a, b, scratch;  // one label chunk each
@@ -243,27 +234,38 @@ size_t ClassicStereo::binding_limit() const {
   return std::min<size_t>(ops::max_binding_elements(gpu_.device()), 8u << 20);
 }
 
-void ClassicStereo::check_fits(int height, int width) const {
-  const size_t plane = static_cast<size_t>(std::max(1, height / options_.downscale)) *
-                       static_cast<size_t>(std::max(1, width / options_.downscale));
+void ClassicStereo::check_fits(int height, int width, int labels, int sources) const {
+  const int h = std::max(1, height / options_.downscale), w = std::max(1, width / options_.downscale);
+  const size_t plane = static_cast<size_t>(h) * w;
   // A chunk of labels at a time keeps each volume within one binding and ~32 MiB.
   if (plane > binding_limit()) {
     throw Error(ErrorCode::LimitExceeded, "classic stereo: a " + std::to_string(width) + "x" + std::to_string(height) +
                                               " image is too large for one binding of the device");
   }
+  // The regression reads the whole filtered volume through one texel binding.
+  const size_t texel_limit = ops::max_texel_binding_elements(gpu_.device());
+  if (static_cast<size_t>(labels) * plane > texel_limit)
+    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(labels) + " labels of " +
+                                              std::to_string(w) + "x" + std::to_string(h) +
+                                              " floats exceed the device's " + std::to_string(texel_limit) +
+                                              " per texel binding; use fewer labels or a larger downscale");
+  // Every view's grey levels are one storage binding.
+  if ((static_cast<size_t>(sources) + 1) * plane > ops::max_binding_elements(gpu_.device()))
+    throw Error(ErrorCode::LimitExceeded, "classic stereo: " + std::to_string(sources) + " source views of " +
+                                              std::to_string(w) + "x" + std::to_string(h) +
+                                              " grey levels exceed one binding of the device");
 }
 
 ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
                                   const std::function<void(const std::string&, double)>& progress) {
-  validate_input(input);
+  validate_input(input, "the classic method");
   auto report = [&](const char* stage, double fraction) {
     if (progress) progress(stage, fraction);
   };
   const SweepSizes s = sweep_sizes(input, options_.downscale);
+  check_fits(s.H, s.W, s.labels, s.views);
   gpu_.allocator().reset_peak();
   const HostImages host = prepare_host_images(input, s, options_.filter_radius);
-  check_fits(s.H, s.W);
-  check_texel_limit(s, ops::max_texel_binding_elements(gpu_.device()));
   const int chunk = static_cast<int>(std::min<size_t>(s.labels, binding_limit() / s.plane));
   const ClassicBuffers buffers = create_buffers(gpu_, host, s, chunk * s.plane);
   // The host's part before the one submission is a small share of a run's time.

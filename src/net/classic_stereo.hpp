@@ -40,8 +40,10 @@ class ClassicStereo {
  public:
   ClassicStereo(GpuContext& gpu, const ClassicOptions& options = {});
   ClassicOutputs run(const DpsnetInput& input, const std::function<void(const std::string&, double)>& progress = {});
-  // Throws LimitExceeded when a reference of this size cannot run on the device.
-  void check_fits(int height, int width) const;
+  // Throws LimitExceeded when a request of this size cannot run on the device: its
+  // image, its labels' filtered volume (one texel binding) or its views' grey levels
+  // (one storage binding) too large. run() checks it before any host work.
+  void check_fits(int height, int width, int labels, int sources) const;
 
  private:
   size_t binding_limit() const;  // elements of one label chunk's volume

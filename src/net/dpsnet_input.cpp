@@ -35,18 +35,14 @@ std::string view_name(size_t index) {
   return index == 0 ? "the reference view" : "source view " + std::to_string(index);
 }
 
-void validate_view(const ViewInput& v, size_t index) {
+void validate_view(const ViewInput& v, size_t index, const char* method) {
   const std::string name = view_name(index);
   const int sources =
       (v.rgb != nullptr) + (v.rgb_f32 != nullptr) + (v.image != VK_NULL_HANDLE) + (v.buffer != VK_NULL_HANDLE);
   if (sources != 1)
     throw Error(ErrorCode::InvalidArgument,
                 name + (sources == 0 ? " has no pixels" : " has more than one pixel source"));
-  if (v.width < kMinImageSide || v.height < kMinImageSide)
-    throw Error(ErrorCode::InvalidArgument, name + " is " + std::to_string(v.width) + "x" + std::to_string(v.height) +
-                                                "; DPSNet needs at least " + std::to_string(kMinImageSide) + "x" +
-                                                std::to_string(kMinImageSide) +
-                                                " (its 32x32 pooling runs on the 1/4-scale features)");
+  check_image_side(v.width, v.height, method, name);
   for (int i = 0; i < 9; ++i)
     if (!std::isfinite(v.K[i]))
       throw Error(ErrorCode::InvalidArgument,
@@ -97,17 +93,27 @@ void validate_view(const ViewInput& v, size_t index) {
 
 }  // namespace
 
-void validate_input(const DpsnetInput& input) {
-  if (input.sources.empty()) throw Error(ErrorCode::InvalidArgument, "DPSNet needs at least one source view, got none");
+void check_image_side(int width, int height, const char* method, const std::string& view) {
+  if (width >= kMinImageSide && height >= kMinImageSide) return;
+  throw Error(ErrorCode::InvalidArgument, view + " is " + std::to_string(width) + "x" + std::to_string(height) + "; " +
+                                              method + " needs at least " + std::to_string(kMinImageSide) + "x" +
+                                              std::to_string(kMinImageSide) +
+                                              " (the least side of every vkdps method, which DPSNet's 32x32 "
+                                              "pooling on its 1/4-scale features sets)");
+}
+
+void validate_input(const DpsnetInput& input, const char* method) {
+  if (input.sources.empty())
+    throw Error(ErrorCode::InvalidArgument, std::string(method) + " needs at least one source view, got none");
   if (input.labels < 2)
     throw Error(ErrorCode::InvalidArgument, "the label count must be at least 2, got " + std::to_string(input.labels));
   if (!std::isfinite(input.min_depth) || input.min_depth <= 0)
     throw Error(ErrorCode::InvalidArgument,
                 "min depth must be positive and finite, got " + std::to_string(input.min_depth));
-  validate_view(input.reference, 0);
+  validate_view(input.reference, 0, method);
   for (size_t i = 0; i < input.sources.size(); ++i) {
     const auto& s = input.sources[i];
-    validate_view(s, i + 1);
+    validate_view(s, i + 1, method);
     if (s.width != input.reference.width || s.height != input.reference.height)
       throw Error(ErrorCode::InvalidArgument,
                   view_name(i + 1) + " is " + std::to_string(s.width) + "x" + std::to_string(s.height) +

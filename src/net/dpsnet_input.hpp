@@ -6,13 +6,15 @@
 
 #include <array>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 #include "vkdps/defaults.hpp"
 
 namespace vkdps::net {
 
-// DPSNet's smallest image side: its 32x32 average pooling runs on the 1/4-scale features.
+// The smallest image side of every method: DPSNet's 32x32 average pooling runs on the
+// 1/4-scale features; the classic method and PatchMatch take the same bound.
 constexpr int kMinImageSide = 128;
 
 struct ViewInput {
@@ -43,8 +45,11 @@ struct DpsnetInput {
 // Throws vkdps::Error(InvalidArgument) naming the view and value at fault:
 // images below 128 x 128 or of different sizes, no source view, non-finite or
 // singular intrinsics, non-finite poses or a non-rotation R, labels < 2,
-// min_depth not positive and finite.
-void validate_input(const DpsnetInput& input);
+// min_depth not positive and finite. `method` names the method in the messages.
+void validate_input(const DpsnetInput& input, const char* method = "DPSNet");
+// Throws Error(InvalidArgument) when an image of this size is below kMinImageSide
+// for `method`; `view` names the image ("the reference view").
+void check_image_side(int width, int height, const char* method, const std::string& view);
 
 // Feature-map size for an image dimension: two stride-2 3x3 convs with padding 1.
 int feature_size(int image_size);

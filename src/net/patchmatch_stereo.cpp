@@ -36,7 +36,7 @@ bool all_finite(const float* values, size_t count) {
 // The input's views (validate_input) and the options a run can use.
 void check_patchmatch_request(const PatchMatchInput& input, const PatchMatchOptions& options) {
   const DpsnetInput& views = input.views;
-  validate_input(views);
+  validate_input(views, "PatchMatch");
   const int sources = static_cast<int>(views.sources.size());
   if (sources > ops::patchmatch_max_sources())
     invalid("at most " + std::to_string(ops::patchmatch_max_sources()) + " source views, got " +
