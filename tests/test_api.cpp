@@ -310,6 +310,32 @@ TEST_F(ApiTest, CheckFitsAgreesWithRunForEveryMethod) {
   expect_error([&] { patchmatch.check_fits(160, 128, 8, 9); }, ErrorCode::LimitExceeded, "at most 8 source views");
 }
 
+// Every method's result is masked as the CLI and Python return it (0 where invalid,
+// confidence 0 there too); raw_depth gives the depth as computed.
+TEST_F(ApiTest, ResultsAreMaskedUnlessRawDepthIsAsked) {
+  auto context = std::make_shared<Context>();
+  auto weights = Weights::load(path_);
+  size_t masked_pixels = 0;
+  for (const Method method : {Method::Dpsnet, Method::Classic, Method::PatchMatch}) {
+    DepthEstimator estimator = DepthEstimator::create(context, method, method == Method::Dpsnet ? weights : nullptr);
+    SCOPED_TRACE(estimator.method());
+    Views v = make_views(5.0, 160, 128);
+    v.request.labels = 8;
+    v.request.raw_depth = true;
+    DepthResult expected = estimator.run(v.request);
+    const float far_limit = v.request.labels * v.request.min_depth;
+    for (float d : expected.depth.values) masked_pixels += !(d > 0 && d <= far_limit);
+    mask_invalid_depth(expected.depth, &expected.confidence, far_limit,
+                       expected.normals.values.empty() ? nullptr : &expected.normals);
+    v.request.raw_depth = false;
+    const DepthResult masked = estimator.run(v.request);
+    EXPECT_EQ(masked.depth.values, expected.depth.values);
+    EXPECT_EQ(masked.confidence.values, expected.confidence.values);
+    EXPECT_EQ(masked.normals.values, expected.normals.values);
+  }
+  EXPECT_GT(masked_pixels, 0u) << "no pixel to mask: the test would pass without the mask";
+}
+
 TEST_F(ApiTest, PatchMatchTakesViewMapsAndReturnsNormals) {
   auto context = std::make_shared<Context>();
   auto patchmatch = DepthEstimator::patchmatch(context);

@@ -268,6 +268,8 @@ int main(int argc, char** argv) {
     src_view.image.vk_image = inputs[1].image;
     gpu_request.sources.push_back(src_view);
     gpu_request.depth_image = depth_image.image;
+    // The device copies hold the raw depth; the host results are compared raw too.
+    gpu_request.raw_depth = true;
 
     // 1. Recorded into the application's command buffer, submitted by it.
     VkCommandBuffer cmd = app.begin_commands();

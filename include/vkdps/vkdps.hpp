@@ -201,10 +201,16 @@ struct DepthRequest {
   int labels = kDefaultLabels;
   float min_depth = kDefaultMinDepth;  // metres
   bool initial_depth = false;          // DPSNet: also return the depth before cost aggregation
+  // The result's maps are masked (mask_invalid_depth, far limit labels * min_depth): 0
+  // where a pixel has no valid depth, in the CLI, Python and C++ alike. true: the depth
+  // as the method computed it, beyond the far limit included.
+  bool raw_depth = false;
   // DPSNet: also copy the depth (float32 metres, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
-  // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL).
+  // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL). These device copies are
+  // the raw depth, whatever raw_depth says: values beyond labels * min_depth are
+  // invalid there.
   VkBuffer depth_buffer = VK_NULL_HANDLE;
   VkDeviceSize depth_buffer_offset = 0;
   VkImage depth_image = VK_NULL_HANDLE;
@@ -245,6 +251,13 @@ struct DepthResult {
   // measured with timestamp queries inside the one submission of the forward.
   std::vector<std::pair<std::string, double>> stage_seconds;
 };
+
+// Depth as vkdps returns it: a pixel is invalid (0) where its depth is not finite and
+// positive or lies beyond the farthest finite plane, `far_limit` = labels * min_depth
+// (there the soft-argmin regresses towards the plane at infinity); `confidence` and
+// `normals` (3 x height x width planar), when given, are 0 wherever the depth is.
+// DepthEstimator applies it to every result unless DepthRequest::raw_depth.
+void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, DepthMap* normals = nullptr);
 
 // Called from run() as each stage of the forward completes on the device, with
 // the stage's name and the fraction of the forward done by then (its share of

@@ -1,5 +1,6 @@
 #include "api/depth_method.hpp"
 
+#include <cmath>
 #include <string>
 
 #include "runtime/gpu_context.hpp"
@@ -75,4 +76,33 @@ void RequestClock::stamp(DepthResult& result) const {
   result.pipeline_seconds = gpu_.pipelines().creation_seconds() - pipeline_seconds_start_;
 }
 
+float mask_limit(const DepthRequest& request) {
+  return request.raw_depth ? 0.0f : static_cast<float>(request.labels) * request.min_depth;
+}
+
+void mask_result(DepthResult& result, float far_limit) {
+  if (far_limit == 0) return;
+  mask_invalid_depth(result.depth, &result.confidence, far_limit,
+                     result.normals.values.empty() ? nullptr : &result.normals);
+  if (!result.initial_depth.values.empty()) mask_invalid_depth(result.initial_depth, nullptr, far_limit);
+}
+
 }  // namespace vkdps::api
+
+namespace vkdps {
+
+void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, DepthMap* normals) {
+  const size_t plane = depth.values.size();
+  if (normals && normals->values.size() != 3 * plane)
+    throw Error(ErrorCode::InvalidArgument, "normals: " + std::to_string(normals->values.size()) +
+                                                " values for a depth map of " + std::to_string(plane) + " pixels");
+  for (size_t i = 0; i < plane; ++i) {
+    float& d = depth.values[i];
+    if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
+    if (d != 0) continue;
+    if (confidence) confidence->values[i] = 0;
+    if (normals) normals->values[i] = normals->values[plane + i] = normals->values[2 * plane + i] = 0;
+  }
+}
+
+}  // namespace vkdps

@@ -49,6 +49,11 @@ void check_no_view_maps(const DepthRequest& request);
 // The weights-free methods read host pixels and return host maps only.
 void check_host_request(const DepthRequest& request, Method method);
 
+// The far limit a request's result is masked with (mask_invalid_depth): labels *
+// min_depth, or 0 when it asks for raw depth; mask_result with 0 leaves the maps as they are.
+float mask_limit(const DepthRequest& request);
+void mask_result(DepthResult& result, float far_limit);
+
 // A request's wall-clock seconds and the pipeline creation seconds it caused,
 // from construction to stamp().
 class RequestClock {

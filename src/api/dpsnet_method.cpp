@@ -37,6 +37,7 @@ class DpsnetMethod final : public DepthMethod {
   struct InFlight {
     int width = 0, height = 0;
     bool initial_depth = false;
+    float mask_limit = 0;
     RequestClock clock;
   };
 
@@ -69,7 +70,7 @@ void DpsnetMethod::record_forward(const DepthRequest& request, const net::Dpsnet
   if (in_flight_)
     throw Error(ErrorCode::InvalidArgument, "the previous forward of this estimator is not collected yet");
   in_flight_.emplace(InFlight{request.reference.image.width, request.reference.image.height, request.initial_depth,
-                              RequestClock(gpu_)});
+                              mask_limit(request), RequestClock(gpu_)});
   try {
     open(*recorder_);
     const net::DepthTarget target = to_target(request);
@@ -99,6 +100,7 @@ DepthResult DpsnetMethod::finish() {
   result.peak_device_bytes = out.peak_device_bytes;
   result.features_reused = out.features_reused;
   for (const auto& stage : out.stage_seconds) result.stage_seconds.emplace_back(stage.stage, stage.seconds);
+  mask_result(result, request.mask_limit);
   request.clock.stamp(result);
   return result;
 }

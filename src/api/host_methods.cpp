@@ -28,6 +28,7 @@ class ClassicMethod final : public DepthMethod {
     result.depth = {w, h, std::move(out.depth)};
     result.confidence = {w, h, std::move(out.confidence)};
     result.peak_device_bytes = out.peak_device_bytes;
+    mask_result(result, mask_limit(request));
     clock.stamp(result);
     return result;
   }
@@ -74,6 +75,7 @@ class PatchMatchMethod final : public DepthMethod {
     result.normals = {w, h, std::move(out.normals)};
     result.peak_device_bytes = out.peak_device_bytes;
     result.features_reused = out.sources_reused;
+    mask_result(result, mask_limit(request));
     clock.stamp(result);
     return result;
   }

@@ -202,20 +202,6 @@ std::string depth_label(double depth, const std::string& unit) {
 
 }  // namespace
 
-void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, DepthMap* normals) {
-  const size_t plane = depth.values.size();
-  if (normals && normals->values.size() != 3 * plane)
-    throw Error(ErrorCode::InvalidArgument, "normals: " + std::to_string(normals->values.size()) +
-                                                " values for a depth map of " + std::to_string(plane) + " pixels");
-  for (size_t i = 0; i < plane; ++i) {
-    float& d = depth.values[i];
-    if (!std::isfinite(d) || d <= 0 || d > far_limit) d = 0;
-    if (d != 0) continue;
-    if (confidence) confidence->values[i] = 0;
-    if (normals) normals->values[i] = normals->values[plane + i] = normals->values[2 * plane + i] = 0;
-  }
-}
-
 void write_depth_npy(const std::string& path, const DepthMap& depth) {
   check_depth(depth, path);
   write_npy_f32(path, {size_t(depth.height), size_t(depth.width)}, depth.values.data());

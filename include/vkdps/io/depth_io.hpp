@@ -17,13 +17,9 @@
 // metres; 0 or non-finite = invalid).
 namespace vkdps::io {
 
-// Depth as vkdps writes it: a pixel is invalid (0) where its depth is not finite
-// and positive or lies beyond the farthest finite plane, `far_limit` = labels *
-// min_depth (there the soft-argmin regresses towards the plane at infinity);
-// `confidence` and `normals` (3 x height x width planar), when given, are 0
-// wherever the depth is. The CLI, reconstruct and the Python module all pass
-// their results through this.
-void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, DepthMap* normals = nullptr);
+// The library's mask (vkdps.hpp), which every DepthEstimator result has been through
+// unless it asked for raw depth.
+using vkdps::mask_invalid_depth;
 
 // NumPy float32 array of shape (height, width).
 void write_depth_npy(const std::string& path, const DepthMap& depth);
