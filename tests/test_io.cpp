@@ -1197,15 +1197,20 @@ TEST(Metrics, JsonAndTable) {
   EXPECT_DOUBLE_EQ(json.at("a1").get<double>(), m.a1);
   EXPECT_EQ(json.at("valid_pixels").get<size_t>(), 4u);
   EXPECT_EQ(json.at("invalid_predictions").get<size_t>(), 1u);
-  EXPECT_EQ(json.size(), 11u);
+  EXPECT_EQ(json.size(), 13u);
   EXPECT_EQ(json.at("scale").get<double>(), 1.0);
+  // The range scored is part of every result.
+  EXPECT_EQ(json.at("min_depth").get<double>(), 0.0);
+  EXPECT_EQ(json.at("max_depth").get<double>(), 10.0);
 
   const std::string table = metrics_table(m);
   std::istringstream lines(table);
   std::vector<std::string> rows;
   for (std::string line; std::getline(lines, line);) rows.push_back(line);
-  ASSERT_EQ(rows.size(), 9u);
+  ASSERT_EQ(rows.size(), 10u);
   EXPECT_EQ(rows[0].rfind("abs_rel", 0), 0u);
+  EXPECT_EQ(rows[9].rfind("range", 0), 0u);
+  EXPECT_NE(rows[9].find("0-10"), std::string::npos) << rows[9];
   EXPECT_EQ(rows[5].rfind("a1", 0), 0u);
   // Values are right-aligned in one column.
   for (const std::string& row : rows) EXPECT_EQ(row.find("  ", 20), 20u) << row;

@@ -59,6 +59,8 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
                                                 ", " + std::to_string(max_depth) + "] m; nothing to evaluate");
   }
   const double n = static_cast<double>(m.valid_pixels);
+  m.min_depth = min_depth;
+  m.max_depth = max_depth;
   m.abs_rel = abs_rel / n;
   m.abs_diff = abs_diff / n;
   m.sq_rel = sq_rel / n;
@@ -97,6 +99,8 @@ std::string metrics_json(const DepthMetrics& m) {
       {"valid_pixels", m.valid_pixels},
       {"invalid_predictions", m.invalid_predictions},
       {"scale", m.scale},
+      {"min_depth", m.min_depth},
+      {"max_depth", m.max_depth},
   };
   return json.dump(2);
 }
@@ -124,6 +128,11 @@ std::string metrics_table(const DepthMetrics& m) {
   }
   std::snprintf(line, sizeof line, "%-9s %10zu  ground-truth pixels evaluated, %zu without a valid prediction\n",
                 "pixels", m.valid_pixels, m.invalid_predictions);
+  table += line;
+  char range[48];
+  std::snprintf(range, sizeof range, "%g-%g", m.min_depth, m.max_depth);
+  std::snprintf(line, sizeof line, "%-9s %10s  ground-truth depths scored; pixels outside are left out\n", "range",
+                range);
   table += line;
   if (m.scale != 1) {
     std::snprintf(line, sizeof line, "%-9s %10.6g  the prediction was multiplied by this first (median gt/pred)\n",

@@ -29,6 +29,8 @@ struct DepthMetrics {
   size_t valid_pixels = 0;         // pixels evaluated: finite gt > 0 with min_depth <= gt <= max_depth
   size_t invalid_predictions = 0;  // of those, pixels whose prediction was invalid
   double scale = 1;                // what the prediction was multiplied by first (median_ratio), else 1
+  // The ground-truth depth range scored (the protocol's; the JSON and the table print it).
+  double min_depth = 0, max_depth = 0;
 };
 
 // Evaluates `pred` against `gt` over the pixels counted in valid_pixels (the
