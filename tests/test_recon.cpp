@@ -320,6 +320,30 @@ TEST_F(FusedPlyTest, RoundTripAndRejectsOtherFiles) {
   EXPECT_THROW(read_fused_ply((dir_ / "ascii.ply").string()), Error);
 }
 
+// Issue 43: a read of the writer's own point file that comes back short (EIO,
+// the file cut short) must fail, not give a PLY whose header announces points
+// its body lacks.
+TEST_F(FusedPlyTest, APointFileThatReadsBackShortFailsTheCloud) {
+  const std::string path = (dir_ / "fused.ply").string();
+  FusedPlyWriter writer(path);
+  writer.add(std::vector<FusedPoint>(1000, {1, 2, 3, 0, 0, -1, 10, 20, 30}));
+  std::vector<fs::path> bodies;
+  for (const auto& entry : fs::directory_iterator(dir_))
+    if (entry.path().filename().string().rfind("fused.ply.points-", 0) == 0) bodies.push_back(entry.path());
+  ASSERT_EQ(bodies.size(), 1u);
+  // finish() reads the file back by its name: a shorter file put in its place
+  // reads back as one cut short would (the writer's stream still holds the old one).
+  write("short", std::string(100, 'x'));
+  fs::rename(dir_ / "short", bodies[0]);
+  try {
+    writer.finish();
+    ADD_FAILURE() << "finish() accepted a point file that read back short";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("reading back"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(path));
+}
+
 // ---------------------------------------------------------------- COLMAP workspace
 
 using ColmapWorkspaceTest = TempDir;

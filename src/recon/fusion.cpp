@@ -278,15 +278,24 @@ void FusedPlyWriter::finish() {
     std::ifstream in(body_, std::ios::binary);
     if (!out || !in) throw Error(ErrorCode::Io, path_ + ": cannot create " + temp);
     out.write(header.data(), static_cast<std::streamsize>(header.size()));
+    // Every point's bytes must come back: a read that fails or ends early (EIO,
+    // a file cut short under us) would leave a header announcing points the
+    // body does not hold.
+    const uint64_t expected = static_cast<uint64_t>(count_) * kPlyVertexBytes;
+    uint64_t copied = 0;
     std::vector<char> block(1 << 20);
     while (in) {
       in.read(block.data(), static_cast<std::streamsize>(block.size()));
       out.write(block.data(), in.gcount());
+      copied += static_cast<uint64_t>(in.gcount());
     }
+    const bool read_whole = !in.bad() && in.eof() && copied == expected;
     out.close();
-    if (!out) {
+    if (!read_whole || !out) {
       std::filesystem::remove(temp, ignored);
-      throw Error(ErrorCode::Io, path_ + ": writing " + temp + " failed");
+      throw Error(ErrorCode::Io, read_whole ? path_ + ": writing " + temp + " failed"
+                                            : path_ + ": reading back " + body_ + " gave " + std::to_string(copied) +
+                                                  " of the " + std::to_string(expected) + " bytes written");
     }
   }
   std::error_code error;
