@@ -76,6 +76,14 @@ TEST_F(PairsTest, MalformedFilesNameTheLine) {
   expect_rejected((dir_ / "missing").string(), 3, "missing: cannot open");
 }
 
+// Issue 43: a pair file is bounded by its scene (at most every other view a
+// neighbour of each, a few bytes a number) and refused by its size before it is read.
+TEST_F(PairsTest, AFileBeyondItsScenesBudgetIsRefusedBySize) {
+  const std::string valid = "1\n0\n2 1 5 2 4\n";
+  EXPECT_EQ(read_pairs(write("valid", valid + std::string(1000, ' ')), 3).size(), 1u);
+  expect_rejected(write("padded", valid + std::string(size_t{1} << 20, ' ')), 3, "a pair file of a scene of 3 views may have");
+}
+
 // ---------------------------------------------------------------- synthetic cameras
 
 // A camera at `centre` looking along +z rotated by `yaw` degrees about y.

@@ -1,5 +1,6 @@
 #include "recon/pairs.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
@@ -10,69 +11,88 @@
 #include <sstream>
 
 #include "util/atomic_file.hpp"
-#include "util/text_file.hpp"
+#include "util/bounded_file.hpp"
+#include "util/text.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
 namespace {
 
-// A pair file lists each reference with its neighbours, a short line each: the
-// caps hold far more views than a scene has, in bounded memory.
-constexpr TextLimits kPairText{size_t{1} << 20, uint64_t{64} << 20};
+// The most bytes a pair file of a scene of `view_count` views needs: each of
+// its at most 1 + V * (2 + 2 (V - 1)) numbers (the count, then per reference
+// its index, its neighbour count and every other view with a score) in
+// kNumberBytes with its separator, plus room for stray spaces; and never more
+// than kMaxPairFileBytes. A larger file is refused by its size, before
+// anything of it is read or parsed, so a huge file costs nothing.
+constexpr uint64_t kNumberBytes = 48, kSlackBytes = 4096;
+constexpr uint64_t kMaxPairFileBytes = uint64_t{64} << 20;
 
-// Tokens of a pair file with the line each came from, for messages.
+uint64_t pair_file_budget(size_t view_count) {
+  const double numbers = 1 + 2.0 * view_count * static_cast<double>(view_count);
+  const double bytes = kSlackBytes + kNumberBytes * numbers;
+  return bytes >= static_cast<double>(kMaxPairFileBytes) ? kMaxPairFileBytes : static_cast<uint64_t>(bytes);
+}
+
+// Tokens of a pair file with the line each came from, for messages. The file
+// is read whole (its budget is small) and checked to read back whole, then
+// tokenised as the parser asks: nothing but the pair list grows with it.
 class Tokens {
  public:
-  Tokens(const std::string& path) : path_(path) {
-    TextFile file(path, kPairText, "a pair file");
-    std::string line;
-    while (file.next(line)) {
-      for (const std::string_view word : split_fields(line)) tokens_.push_back({std::string(word), file.line_number()});
-    }
-    last_line_ = file.line_number();
+  Tokens(const std::string& path, size_t view_count) : path_(path) {
+    const std::vector<uint8_t> bytes = read_file_bounded(
+        path, pair_file_budget(view_count), "a pair file of a scene of " + std::to_string(view_count) + " views");
+    text_.assign(bytes.begin(), bytes.end());
+    advance();
   }
 
-  bool done() const { return next_ == tokens_.size(); }
+  bool done() const { return token_.empty(); }
 
   // At the next token (or the file's end): what is there is wrong or missing.
-  [[noreturn]] void fail(const std::string& what) const {
-    raise(next_ < tokens_.size() ? tokens_[next_].line : last_line_, what);
-  }
+  [[noreturn]] void fail(const std::string& what) const { raise(line_, what); }
   // At the token just read: it is well formed but contradicts the rest.
-  [[noreturn]] void fail_last(const std::string& what) const { raise(tokens_[next_ - 1].line, what); }
+  [[noreturn]] void fail_last(const std::string& what) const { raise(last_line_, what); }
 
   size_t integer(const std::string& what, size_t limit) {
     if (done()) fail("expected " + what + ", found the end of the file");
-    const std::string& text = tokens_[next_].text;
     size_t value = 0;
-    const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), value);
-    if (status != std::errc() || end != text.data() + text.size())
-      fail("expected a non-negative integer for " + what + ", found '" + text.substr(0, 40) + "'");
+    const auto [end, status] = std::from_chars(token_.data(), token_.data() + token_.size(), value);
+    if (status != std::errc() || end != token_.data() + token_.size())
+      fail("expected a non-negative integer for " + what + ", found '" + printable(token_, 40) + "'");
     if (value >= limit)
-      fail(what + " " + text + " is out of range (the scene has " + std::to_string(limit) + " views)");
-    ++next_;
+      fail(what + " " + printable(token_, 40) + " is out of range (the scene has " + std::to_string(limit) + " views)");
+    advance();
     return value;
   }
 
   double number(const std::string& what) {
     if (done()) fail("expected " + what + ", found the end of the file");
-    const std::string& text = tokens_[next_].text;
     double value = 0;
-    const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), value);
-    if (status != std::errc() || end != text.data() + text.size() || !std::isfinite(value))
-      fail("expected a finite number for " + what + ", found '" + text.substr(0, 40) + "'");
-    ++next_;
+    const auto [end, status] = std::from_chars(token_.data(), token_.data() + token_.size(), value);
+    if (status != std::errc() || end != token_.data() + token_.size() || !std::isfinite(value))
+      fail("expected a finite number for " + what + ", found '" + printable(token_, 40) + "'");
+    advance();
     return value;
   }
 
  private:
-  struct Token {
-    std::string text;
-    size_t line;
-  };
-  std::string path_;
-  std::vector<Token> tokens_;
-  size_t next_ = 0, last_line_ = 0;
+  std::string path_, text_;
+  size_t pos_ = 0, line_ = 1, last_line_ = 1;
+  std::string_view token_;  // the next token, empty at the end
+
+  // Moves to the token after the current one, counting lines on the way.
+  void advance() {
+    last_line_ = line_;
+    const auto space = [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\v' || c == '\f'; };
+    while (pos_ < text_.size() && space(text_[pos_])) line_ += text_[pos_++] == '\n';
+    const size_t start = pos_;
+    while (pos_ < text_.size() && !space(text_[pos_])) ++pos_;
+    token_ = std::string_view(text_).substr(start, pos_ - start);
+    // At the end, the last line, as a line reader counts them (a final
+    // newline starts none).
+    if (token_.empty())
+      line_ =
+          static_cast<size_t>(std::count(text_.begin(), text_.end(), '\n')) + (!text_.empty() && text_.back() != '\n');
+  }
 
   [[noreturn]] void raise(size_t line, const std::string& what) const {
     throw Error(ErrorCode::InvalidInput, path_ + ":" + std::to_string(line) + ": " + what);
@@ -100,7 +120,7 @@ std::string format_pairs(const PairList& pairs) {
 }
 
 PairList read_pairs(const std::string& path, size_t view_count) {
-  Tokens tokens(path);
+  Tokens tokens(path, view_count);
   constexpr size_t kMaxCount = size_t{1} << 30;
   const size_t count = tokens.integer("the number of entries", kMaxCount);
   PairList pairs;

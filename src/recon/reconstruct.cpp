@@ -227,9 +227,43 @@ std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructO
 // far above any scene's.
 constexpr uint64_t kMaxManifestBytes = uint64_t{64} << 20;
 
+// reconstruct.json nests three deep (the record, its views, a view); the
+// parser recurses once per level and costs memory per open bracket, so text
+// nested deeper than this is refused by a scan before it is parsed.
+constexpr size_t kMaxManifestDepth = 8;
+// The most parse events (a key, a value, an array's or object's start and end)
+// it may hold: about ten a view, for far more views than a scene has. Each
+// parsed value costs tens of bytes, so this bounds what a file of small values
+// costs once parsed, which its byte cap alone would not.
+constexpr size_t kMaxManifestEvents = size_t{1} << 22;
+
 std::string read_text(const fs::path& path) {
   const std::vector<uint8_t> bytes = read_file_bounded(path.string(), kMaxManifestBytes, "a reconstruct.json");
   return std::string(bytes.begin(), bytes.end());
+}
+
+// Throws InvalidInput naming `path` when `text` nests arrays or objects deeper
+// than kMaxManifestDepth (brackets inside strings are skipped).
+void check_json_depth(const std::string& path, const std::string& text) {
+  size_t depth = 0;
+  bool in_string = false;
+  for (size_t i = 0; i < text.size(); ++i) {
+    const char c = text[i];
+    if (in_string) {
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        in_string = false;
+    } else if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      if (++depth > kMaxManifestDepth)
+        bad_input(path + ": nested deeper than " + std::to_string(kMaxManifestDepth) + " levels at byte " +
+                  std::to_string(i) + "; not a reconstruct.json written by vkdps reconstruct");
+    } else if ((c == ']' || c == '}') && depth > 0) {
+      --depth;
+    }
+  }
 }
 
 void write_text(const fs::path& path, const std::string& text) {
@@ -998,7 +1032,16 @@ Method method_of_record(const std::string& manifest_path, const std::string& nam
 
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
   try {
-    const nlohmann::json manifest = nlohmann::json::parse(read_text(manifest_path));
+    const std::string text = read_text(manifest_path);
+    check_json_depth(manifest_path, text);
+    size_t events = 0;
+    const auto count = [&](int, nlohmann::json::parse_event_t, nlohmann::json&) {
+      if (++events > kMaxManifestEvents)
+        bad_input(manifest_path + ": more than " + std::to_string(kMaxManifestEvents) +
+                  " JSON values; not a reconstruct.json written by vkdps reconstruct");
+      return true;
+    };
+    const nlohmann::json manifest = nlohmann::json::parse(text, count);
     ReconstructionRecord record{manifest.at("scene").get<std::string>(),
                                 manifest.at("width").get<int>(),
                                 manifest.at("height").get<int>(),
