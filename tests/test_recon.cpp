@@ -381,5 +381,25 @@ TEST_F(ColmapWorkspaceTest, MatFormatAndLayout) {
   for (int k = 0; k < 12; ++k) EXPECT_NEAR(scene.views[1].pose[k], views[1].pose[k], 1e-9);
 }
 
+// Issue 43: a COLMAP image name with an extension OpenCV cannot write (its
+// data PNG or JPEG) is written under its name as PNG, not refused after every
+// view was computed; a JPEG name stays JPEG.
+TEST_F(ColmapWorkspaceTest, ImagesWithExtensionsOpenCvCannotWriteAreWrittenAsPng) {
+  auto views = three_plane_views();
+  views[0].name = "a.weird";
+  views[1].name = "b.JPG";
+  views[2].name = "c.png.v2";
+  write_colmap_workspace(dir_.string(), views, fuse(views, {}));
+  const auto head = [&](const char* name) {
+    std::ifstream in(dir_ / "images" / name, std::ios::binary);
+    std::string bytes(4, '\0');
+    in.read(bytes.data(), 4);
+    return bytes;
+  };
+  EXPECT_EQ(head("a.weird"), "\x89PNG");
+  EXPECT_EQ(head("c.png.v2"), "\x89PNG");
+  EXPECT_EQ(head("b.JPG").substr(0, 2), "\xff\xd8");
+}
+
 }  // namespace
 }  // namespace vkdps::recon

@@ -25,15 +25,28 @@ void write_text(const fs::path& path, const std::string& text) {
 // Every kSparseGrid-th kept pixel in x and y becomes a sparse point.
 constexpr int kSparseGrid = 16;
 
-// The view's image as images/NAME, in the format its extension names (PNG without one).
+// The image encoded in the format `extension` names, or empty when OpenCV
+// has no encoder for it (or refuses this image).
+std::vector<uint8_t> encoded_as(const std::string& extension, const cv::Mat& bgr) {
+  std::vector<uint8_t> encoded;
+  try {
+    if (!extension.empty() && cv::haveImageWriter(extension) && cv::imencode(extension, bgr, encoded)) return encoded;
+  } catch (const cv::Exception&) {
+  }
+  return {};
+}
+
+// The view's image as images/NAME, in the format its extension names, or PNG
+// where OpenCV cannot write that one (no extension, or an unusual one that the
+// scene's image, PNG or JPEG data, had): COLMAP finds the image by NAME and
+// reads it by its content, and PNG keeps every pixel.
 void write_workspace_image(const fs::path& root, const FusionView& v) {
   const fs::path image_path = root / "images" / v.name;
   fs::create_directories(image_path.parent_path());
   cv::Mat rgb(v.height, v.width, CV_8UC3, const_cast<uint8_t*>(v.rgb.data())), bgr;
   cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-  std::vector<uint8_t> encoded;
-  const std::string extension = fs::path(v.name).extension().string();
-  if (!cv::imencode(extension.empty() ? ".png" : extension, bgr, encoded))
+  std::vector<uint8_t> encoded = encoded_as(fs::path(v.name).extension().string(), bgr);
+  if (encoded.empty() && !cv::imencode(".png", bgr, encoded))
     throw Error(ErrorCode::Io, image_path.string() + ": cannot encode the image");
   write_file_atomically(image_path.string(), encoded);
 }

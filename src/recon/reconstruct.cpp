@@ -13,10 +13,14 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
+#include <string_view>
 #include <thread>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "util/atomic_file.hpp"
 #include "util/bounded_file.hpp"
+#include "util/text.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "io/png.hpp"
 #include "vkdps/io/image.hpp"
@@ -307,9 +311,29 @@ size_t source_count(const PairEntry& entry, int neighbours) {
   return std::min<size_t>(neighbours, entry.neighbours.size());
 }
 
+// Refuses, naming the option, a number of ReconstructOptions outside what the
+// CLI accepts (the Python module and the API pass them unchecked): labels < 2
+// give no sweep and a division by zero in the depth planes.
+void check_option_ranges(const ReconstructOptions& o) {
+  const auto refuse = [](const std::string& option, double value, const std::string& range) {
+    char text[64];
+    std::snprintf(text, sizeof text, "%g", value);
+    bad_argument(option + " " + text + ": expected " + range);
+  };
+  if (o.labels < 2 || o.labels > kMaxLabels) refuse("labels", o.labels, "2 to " + std::to_string(kMaxLabels));
+  if (o.neighbours < 0 || o.neighbours > kMaxNeighbours)
+    refuse("neighbours", o.neighbours, "1 to " + std::to_string(kMaxNeighbours) + " (0 for the method's default)");
+  if (o.every < 0) refuse("every", o.every, "a positive number (0 for every view)");
+  if (!(o.min_depth > 0 && o.min_depth <= kMaxMinDepth))
+    refuse("min_depth", o.min_depth, "a number above 0 and at most " + std::to_string(static_cast<int>(kMaxMinDepth)));
+  if (!(o.scale >= 0 && o.scale <= kMaxScale)) refuse("scale", o.scale, "a positive number (0 for the model's units)");
+  check_fusion_options(o.fusion);
+}
+
 // The options with the method's default neighbours, after every check of the
 // arguments alone.
 ReconstructOptions checked_options(const ReconstructOptions& options) {
+  check_option_ranges(options);
   ReconstructOptions o = options;
   if (o.weights.empty() && o.method == Method::Dpsnet)
     bad_argument("give --weights FILE for DPSNet, or --method classic or patchmatch");
@@ -422,13 +446,106 @@ io::Scene load_checked_scene(const std::string& folder, double scale) {
   return scene;
 }
 
-// Refuses references whose outputs would share a name.
-void check_output_stems(const io::Scene& scene, const std::vector<size_t>& references) {
-  std::map<std::string, size_t> stems;
-  for (size_t r : references)
-    if (auto [it, fresh] = stems.try_emplace(output_stem(scene.views[r].name), r); !fresh)
-      bad_input("images " + scene.views[it->second].name + " and " + scene.views[r].name +
-                " would share the output name " + it->first + " (names differing only in the extension)");
+// Whether `text` is valid UTF-8 (no overlong forms, surrogates or values past
+// U+10FFFF): what reconstruct.json, a JSON file, can hold.
+bool valid_utf8(std::string_view text) {
+  for (size_t i = 0; i < text.size();) {
+    const auto byte = [&](size_t k) { return static_cast<unsigned char>(text[k]); };
+    const unsigned char c = byte(i);
+    const size_t length = c < 0x80 ? 1 : (c >> 5) == 0x6 ? 2 : (c >> 4) == 0xe ? 3 : (c >> 3) == 0x1e ? 4 : 0;
+    if (length == 0 || i + length > text.size()) return false;
+    uint32_t code = length == 1 ? c : c & (0x7f >> length);
+    for (size_t k = 1; k < length; ++k) {
+      if ((byte(i + k) & 0xc0) != 0x80) return false;
+      code = (code << 6) | (byte(i + k) & 0x3f);
+    }
+    constexpr uint32_t kLeast[5] = {0, 0, 0x80, 0x800, 0x10000};
+    if (code < kLeast[length] || code > 0x10ffff || (code >= 0xd800 && code <= 0xdfff)) return false;
+    i += length;
+  }
+  return true;
+}
+
+// The longest file name the file system of `folder` (or of its nearest
+// existing ancestor, when it does not exist yet) takes.
+size_t name_max_of(const fs::path& folder) {
+  fs::path existing = fs::absolute(folder);
+  std::error_code ignored;
+  while (!fs::is_directory(existing, ignored) && existing.has_relative_path()) existing = existing.parent_path();
+  const long limit = ::pathconf(existing.c_str(), _PC_NAME_MAX);
+  return limit > 0 ? static_cast<size_t>(limit) : 255;
+}
+
+// The files under OUT that a view's name gives: for a reference its maps, mask
+// and COLMAP workspace files; for every view PatchMatch's photometric planes.
+std::vector<fs::path> output_names(const std::string& name, bool reference, bool patchmatch) {
+  const std::string stem = output_stem(name);
+  std::vector<fs::path> names;
+  if (reference) {
+    for (const std::string& path : view_outputs("", stem, patchmatch)) names.push_back(path);
+    names.push_back(fs::path("masks") / (stem + ".png"));
+    names.push_back(fs::path("colmap") / "images" / name);
+    for (const char* maps : {"depth_maps", "normal_maps"})
+      names.push_back(fs::path("colmap") / "stereo" / maps / (name + ".geometric.bin"));
+  }
+  if (patchmatch) names.push_back(photometric_path("", stem));
+  return names;
+}
+
+// A temporary file is named ".NAME.vkdps-tmp" (util/atomic_file.hpp): every
+// component of an output's name needs this many bytes more.
+constexpr size_t kTemporaryNameBytes = std::string_view(".").size() + std::string_view(".vkdps-tmp").size();
+
+// Refuses, naming the image, a name that reconstruct.json cannot hold or whose
+// output names the file system of OUT cannot take.
+void check_name_fits(const io::Scene& scene, const io::SceneView& view, const std::vector<fs::path>& names,
+                     size_t name_max) {
+  if (!valid_utf8(view.name))
+    bad_input(scene.root + ": the image name " + printable(view.name, 80) +
+              " is not valid UTF-8, which reconstruct.json cannot hold; rename the image (and its entry in "
+              "images.txt for a COLMAP model)");
+  for (const fs::path& name : names)
+    for (const fs::path& component : name)
+      if (component.string().size() + kTemporaryNameBytes > name_max)
+        bad_input(scene.root + ": the image name " + printable(view.name, 80) + " gives the output file name " +
+                  printable(component.string(), 80) + " of " + std::to_string(component.string().size()) +
+                  " bytes, and with the " + std::to_string(kTemporaryNameBytes) +
+                  " bytes its temporary adds longer than the " + std::to_string(name_max) +
+                  " bytes a file name may have in the output folder; rename the image to a shorter name");
+}
+
+// Refuses, before anything is computed, names the outputs cannot carry
+// (check_name_fits) and views whose outputs would share a file, or one's file
+// be the folder of another's (v.png and v_color.png: the colour preview of v
+// is depth/v_color.png, the depth PNG of v_color too), naming both.
+void check_output_names(const io::Scene& scene, const std::vector<size_t>& references, Method method,
+                        const fs::path& out) {
+  const bool patchmatch = method == Method::PatchMatch;
+  const size_t name_max = name_max_of(out);
+  const std::set<size_t> is_reference(references.begin(), references.end());
+  std::map<fs::path, size_t> files, folders;  // output name -> the view that writes it (or a file under it)
+  for (size_t v = 0; v < scene.views.size(); ++v) {
+    const std::vector<fs::path> names = output_names(scene.views[v].name, is_reference.count(v) > 0, patchmatch);
+    if (names.empty()) continue;
+    check_name_fits(scene, scene.views[v], names, name_max);
+    for (const fs::path& raw : names) {
+      const fs::path name = raw.lexically_normal();
+      std::optional<size_t> other;
+      const auto clash = [&](const std::map<fs::path, size_t>& names, const fs::path& key) {
+        if (const auto it = names.find(key); it != names.end() && it->second != v && !other) other = it->second;
+      };
+      clash(files, name);
+      clash(folders, name);
+      for (fs::path up = name.parent_path(); !up.empty(); up = up.parent_path()) clash(files, up);
+      if (other)
+        bad_input("images " + printable(scene.views[*other].name, 80) + " and " + printable(scene.views[v].name, 80) +
+                  " of " + scene.root + " would both write " + (out / name).string() +
+                  "; rename one of them, or reconstruct them into separate -o folders "
+                  "with --views");
+      files.try_emplace(name, v);
+      for (fs::path up = name.parent_path(); !up.empty(); up = up.parent_path()) folders.try_emplace(up, v);
+    }
+  }
 }
 
 // The view selection's depth range is the sweep's; PatchMatch wants wider angles.
@@ -472,7 +589,7 @@ Plan plan_views(const ReconstructOptions& o, const Log& log) {
   if (!o.pairs_file.empty()) given_pairs = read_pairs(o.pairs_file, plan.scene.views.size());
   plan.references = choose_references(plan.scene, o, given_pairs ? &*given_pairs : nullptr);
   if (plan.references.empty()) bad_argument("no view to reconstruct (--every " + std::to_string(o.every) + ")");
-  check_output_stems(plan.scene, plan.references);
+  check_output_names(plan.scene, plan.references, o.method, o.out);
   // Every image's header is read here: a missing one, one that is not a PNG
   // or JPEG, or one too large stops the run now, naming it, rather than after
   // the GPU work. Pixels are decoded when a view needs them.
@@ -960,11 +1077,59 @@ size_t write_fusion(const fs::path& out, const std::vector<FusionView>& geometry
   return ply.count();
 }
 
+// The folder as the file system resolves it: absolute, with every symbolic
+// link of the part that exists resolved and "." and ".." removed.
+fs::path resolved(const fs::path& folder) {
+  std::error_code error;
+  fs::path path = fs::weakly_canonical(fs::absolute(folder), error);
+  return error ? fs::absolute(folder).lexically_normal() : path;
+}
+
 }  // namespace
+
+// By resolved names, and for the folders of `inner` (and above) that exist, by
+// device and inode, which also sees through bind mounts and names that
+// resolve differently.
+bool folder_within(const std::string& inner, const std::string& outer) {
+  const fs::path in = resolved(inner), out = resolved(outer);
+  const auto [mismatch, unused] = std::mismatch(out.begin(), out.end(), in.begin(), in.end());
+  if (mismatch == out.end()) return true;
+  struct stat outer_stat {};
+  if (::stat(out.c_str(), &outer_stat) != 0) return false;
+  for (fs::path up = in; up.has_relative_path(); up = up.parent_path()) {
+    struct stat st {};
+    if (::stat(up.c_str(), &st) == 0 && st.st_dev == outer_stat.st_dev && st.st_ino == outer_stat.st_ino) return true;
+  }
+  return false;
+}
+
+void check_output_apart(const std::string& output, const std::string& output_what, const std::string& input,
+                        const std::string& input_what, bool or_containing) {
+  const bool inside = folder_within(output, input);
+  if (!inside && !(or_containing && folder_within(input, output))) return;
+  bad_argument(output_what + " " + output + (inside ? " is or lies inside " : " holds ") + input_what + " " + input +
+               ", whose files its outputs could replace; choose a folder outside it");
+}
+
+void check_fusion_options(const FusionOptions& o) {
+  const auto refuse = [](const std::string& option, double value, const std::string& range) {
+    char text[64];
+    std::snprintf(text, sizeof text, "%g", value);
+    bad_argument(option + " " + text + ": expected " + range);
+  };
+  if (!(o.min_confidence >= 0 && o.min_confidence <= 1)) refuse("min_confidence", o.min_confidence, "0 to 1");
+  if (o.min_consistent < 0 || o.min_consistent > kMaxNeighbours)
+    refuse("min_consistent", o.min_consistent, "0 to " + std::to_string(kMaxNeighbours));
+  if (!(o.max_relative_depth_error > 0 && o.max_relative_depth_error <= kMaxScale))
+    refuse("max_relative_depth_error", o.max_relative_depth_error, "a positive number");
+  if (!(o.max_reprojection_error > 0 && o.max_reprojection_error <= kMaxScale))
+    refuse("max_reprojection_error", o.max_reprojection_error, "a positive number");
+}
 
 int reconstruct(const ReconstructOptions& options) {
   const Log log{options.quiet, std::chrono::steady_clock::now()};
   const ReconstructOptions o = checked_options(options);
+  check_output_apart(o.out, "the output folder", o.scene, "the scene", true);
   const Plan plan = plan_views(o, log);
   const fs::path out(o.out);
   const std::string manifest_text = manifest(plan, o).dump(2) + "\n";
@@ -1000,7 +1165,9 @@ int reconstruct(const ReconstructOptions& options) {
 size_t fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
   const auto start = std::chrono::steady_clock::now();
   const fs::path out(out_dir);
+  check_fusion_options(options);
   const ReconstructionRecord record = read_reconstruction_record((out / "reconstruct.json").string());
+  check_output_apart(out_dir, "the reconstruction folder", record.scene, "its scene", true);
   io::Scene scene = io::load_scene(record.scene);
   if (record.scale > 0) io::rescale(scene, record.scale);
   const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());

@@ -42,6 +42,14 @@ inline int default_neighbours(Method method) {
 // with 8 sources at 6 degrees the nearest views still cover the image borders.
 constexpr double kPatchMatchPoseAngleDeg = 6, kPatchMatchPointsAngleDeg = 6;
 
+// The ranges ReconstructOptions and FusionOptions are checked against (the
+// CLI's): the farthest finite plane is labels times min_depth, so these keep
+// every plane finite.
+constexpr int kMaxLabels = 1024;
+constexpr int kMaxNeighbours = 64;
+constexpr float kMaxMinDepth = 1e4f;
+constexpr double kMaxScale = 1e30;
+
 struct ReconstructOptions {
   std::string scene, out;
   std::string weights;  // DPSNet; empty for the weights-free methods
@@ -75,8 +83,26 @@ struct ReconstructOptions {
 // Runs the reconstruction; fuses when it is not a shard of several. Every
 // check of the input (scene, images, poses, --pairs, arguments) happens before
 // the device is opened and throws vkdps::Error(InvalidInput/InvalidArgument)
-// naming the file, line or value. Returns the process exit code.
+// naming the file, line or value; so do options out of range (labels < 2, ...)
+// and an output folder that is, lies inside or holds the scene folder. Returns
+// the process exit code.
 int reconstruct(const ReconstructOptions& options);
+
+// Whether the folder `inner` is the folder `outer` or lies inside it, as the
+// file system resolves them (symbolic links, "..", device and inode).
+bool folder_within(const std::string& inner, const std::string& outer);
+
+// Throws vkdps::Error(InvalidArgument) naming both folders when the folder
+// `output` is the folder `input` or lies inside it, or, with `or_containing`,
+// holds it: compared as the file system resolves them (symbolic links, "..",
+// and device and inode for folders that exist). `output_what` and
+// `input_what` name them in the message ("the output folder", "the scene").
+void check_output_apart(const std::string& output, const std::string& output_what, const std::string& input,
+                        const std::string& input_what, bool or_containing);
+
+// Throws vkdps::Error(InvalidArgument) naming the field when one of `options`
+// is outside the range the CLI accepts.
+void check_fusion_options(const FusionOptions& options);
 
 // Fuses the depth maps in `out` (written by reconstruct, possibly by several
 // shards): writes out/fused.ply, out/masks/STEM.png (255 = kept) and COLMAP's

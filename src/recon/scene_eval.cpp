@@ -200,6 +200,19 @@ std::map<size_t, std::vector<size_t>> view_sources(const fs::path& out, const io
   return sources_of;
 }
 
+// Error maps are DIR/STEM.png: inside the scene they could replace its images
+// or ground truth, in OUT's map folders (or a folder holding OUT) the
+// reconstruction's own files. Refused before anything is written.
+void check_error_map_folder(const std::string& folder, const std::string& out_dir, const std::string& scene_dir) {
+  check_output_apart(folder, "--error-maps", scene_dir, "the scene", false);
+  if (folder_within(out_dir, folder))
+    throw Error(ErrorCode::InvalidArgument, "--error-maps " + folder + " holds the reconstruction " + out_dir +
+                                                ", whose files its maps could replace; choose a folder outside it");
+  for (const char* maps : {"depth", "confidence", "normal", "patchmatch", "masks", "colmap"})
+    check_output_apart(folder, "--error-maps", (fs::path(out_dir) / maps).string(), "the reconstruction's folder",
+                       false);
+}
+
 void create_error_map_folder(const std::string& folder) {
   std::error_code ec;
   fs::create_directories(folder, ec);
@@ -416,6 +429,7 @@ void evaluate_cloud(const fs::path& out, const Voxels& voxels, const SceneEvalOp
 
 SceneEval evaluate_scene(const std::string& out_dir, const std::string& scene_dir, const SceneEvalOptions& options) {
   const fs::path out(out_dir);
+  if (!options.error_maps.empty()) check_error_map_folder(options.error_maps, out_dir, scene_dir);
   io::Scene scene = io::load_scene(scene_dir);
   const int neighbours = check_recorded_scene(out, out_dir, scene_dir, scene);
   const std::map<size_t, std::vector<size_t>> sources_of = view_sources(out, scene, neighbours);

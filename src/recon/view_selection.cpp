@@ -23,6 +23,11 @@ constexpr int kGridX = 12, kGridY = 9, kDepthSamples = 8;  // pose-based frustum
 // A track line lists each image that sees the point: the caps hold the longest
 // tracks and a model of millions of points, in bounded memory.
 constexpr TextLimits kPointsText{size_t{4} << 20, uint64_t{1} << 30};
+// The largest coordinate of a sparse point (after --scale): a billion units,
+// far beyond any scene's extent, while a point farther than that would set a
+// sweep whose planes (up to labels times the nearest depth) leave a float's
+// range, and every view would then find no usable neighbour.
+constexpr double kMaxCoordinate = 1e9;
 
 double angle_weight(double theta_deg, double theta0) {
   const double sigma = theta_deg <= theta0 ? kSigma1 : kSigma2;
@@ -126,6 +131,9 @@ std::vector<SparsePoint> read_sparse_points(const io::Scene& scene) {
       if (status != std::errc() || end != text.data() + text.size() || !std::isfinite(point.xyz[k]))
         file.error("coordinate '" + printable(text, 40) + "' is not a finite number");
       point.xyz[k] *= scene.metres_per_unit;  // as the scene's translations (io::rescale)
+      if (!(std::abs(point.xyz[k]) <= kMaxCoordinate))
+        file.error("coordinate '" + printable(text, 40) + "' is beyond 1e9" +
+                   " (the sweep's depth planes would not be finite)");
     }
     for (size_t k = 8; k < tokens.size(); k += 2) {
       uint64_t id = 0;
