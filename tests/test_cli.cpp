@@ -1030,6 +1030,137 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"), 0.0f);
 }
 
+// ---- Issue 43, hostile input third round: reconstruct, fuse and eval-scene.
+
+// A copy of the two-view DeMoN sample with its second image renamed to `name`
+// (the first is 0000.jpg; file name order keeps the poses' order for names after it).
+std::string demon_pair_named(const fs::path& dir, const std::string& name) {
+  const fs::path to = dir / ("pair_" + std::to_string(std::hash<std::string>{}(name)));
+  fs::copy(source_dir() / "samples" / "mvs_test_00000", to, fs::copy_options::recursive);
+  for (auto& entry : fs::recursive_directory_iterator(to))
+    fs::permissions(entry.path(), fs::perms::owner_write, fs::perm_options::add);
+  fs::rename(to / "0001.jpg", to / name);
+  return to.string();
+}
+
+constexpr const char* kTiny = " --method classic --size 160x128 --labels 8";
+
+// v.png's colour preview is depth/v_color.png, v_color.png's depth PNG too; a.jpg
+// and a.png share every map: refused before the device, naming both and the fix.
+TEST_F(CliTest, ReconstructRefusesViewsWhoseOutputsCollide) {
+  for (const std::string name : {"0000_color.jpg", "0000.png"}) {
+    const Result r = vkdps("reconstruct " + demon_pair_named(dir_, name) + " -o " + path("out") + kTiny);
+    expect_error(r, 2, "images 0000.jpg and " + name);
+    EXPECT_NE(r.output.find("rename one of them"), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("device "), std::string::npos);
+    EXPECT_FALSE(fs::exists(path("out")));
+  }
+}
+
+// Names that reconstruct.json (JSON: UTF-8) or the file system (NAME_MAX, with
+// the ".NAME.vkdps-tmp" of a temporary) cannot carry: refused before the device.
+TEST_F(CliTest, ReconstructRefusesNamesItsOutputsCannotCarry) {
+  Result r = vkdps("reconstruct " + demon_pair_named(dir_, "caf\xe9.jpg") + " -o " + path("out") + kTiny);
+  expect_error(r, 2, "the image name caf\\xe9.jpg is not valid UTF-8");
+  EXPECT_EQ(r.output.find("device "), std::string::npos);
+  const std::string long_name = "1" + std::string(236, 'x') + ".jpg";  // 241 bytes: its _color.png is 247
+  r = vkdps("reconstruct " + demon_pair_named(dir_, long_name) + " -o " + path("out") + kTiny);
+  expect_error(r, 2, "of 247 bytes, and with the 11 bytes its temporary adds longer than the 255 bytes");
+  EXPECT_EQ(r.output.find("device "), std::string::npos);
+  EXPECT_FALSE(fs::exists(path("out")));
+}
+
+// The output folder is the scene, inside it or holds it (also through a
+// symbolic link and ".."): refused before any work, the scene untouched.
+TEST_F(CliTest, ReconstructOutputFolderStaysApartFromTheScene) {
+  const std::string scene = copy_scene(kSequence);
+  const auto before = files_under(scene);
+  fs::create_symlink(scene, path("link"));
+  for (const std::string& out : {scene, scene + "/depth", scene + "/sub/out", path("link") + "/x",
+                                 scene + "/../" + fs::path(scene).filename().string(), dir_.string()}) {
+    const Result r = vkdps("reconstruct " + scene + " -o " + out + kTiny);
+    expect_error(r, 2, "the output folder " + out);
+    EXPECT_NE(r.output.find("choose a folder outside it"), std::string::npos) << r.output;
+    EXPECT_EQ(r.output.find("device "), std::string::npos);
+  }
+  EXPECT_EQ(files_under(scene), before);
+}
+
+// A COLMAP image named with an extension OpenCV cannot write (PNG data) is
+// written into the workspace as PNG under its name (it failed in imencode
+// after every view); --error-maps into the scene or the reconstruction's
+// folders is refused before anything is written.
+TEST_F(CliTest, UnusualImageExtensionsAndErrorMapsBesideTheirInputs) {
+  const std::string scene = copy_scene(kSequence);
+  fs::rename(scene + "/images/00154.png", scene + "/images/00154.image");
+  std::string images = read_bytes(scene + "/sparse/images.txt");
+  images.replace(images.find("00154.png"), 9, "00154.image");
+  write_text(scene + "/sparse/images.txt", images);
+  const std::string out = path("out");
+  ASSERT_EQ(vkdps("reconstruct " + scene + " -o " + out + kTiny + " --quiet").code, 0);
+  EXPECT_EQ(read_bytes(out + "/colmap/images/00154.image").substr(0, 4), "\x89PNG");
+
+  const std::string truth = read_bytes(scene + "/depth/00154.png");
+  for (const std::string& maps : {scene + "/depth", scene, out + "/depth", out, dir_.string()}) {
+    const Result r = vkdps("eval-scene " + out + " " + scene + " --error-maps " + maps);
+    expect_error(r, 2, "--error-maps " + maps);
+  }
+  EXPECT_EQ(read_bytes(scene + "/depth/00154.png"), truth);
+  ASSERT_EQ(vkdps("eval-scene " + out + " " + scene + " --error-maps " + out + "/errors").code, 0);
+  EXPECT_TRUE(fs::is_regular_file(out + "/errors/00154.png"));
+}
+
+// Sparse points with absurd coordinates are named (file and line), not a run
+// whose every view finds no usable neighbour.
+TEST_F(CliTest, AbsurdSparsePointsAreNamed) {
+  const std::string scene = copy_scene(kSequence);
+  std::string points = "# points\n";
+  for (int i = 1; i <= 40; ++i)
+    points += std::to_string(i) + " " + (i == 7 ? "1e39" : "0.1") + " 0.2 " + std::to_string(1 + i * 0.01) +
+              " 0 0 0 0.5 26 0 27 0\n";
+  write_text(scene + "/sparse/points3D.txt", points);
+  const Result r = vkdps("reconstruct " + scene + " -o " + path("out") + kTiny);
+  expect_error(r, 2, "points3D.txt:8: coordinate '1e39' is beyond 1e9");
+  EXPECT_EQ(r.output.find("device "), std::string::npos);
+}
+
+// JSON nested 32 Mi deep or 32 Mi values wide as OUT/reconstruct.json, and a
+// 63 MiB --pairs for a five-view scene, are refused within the memory budget
+// (they took 2.5, 1.1 and 1.3 GiB).
+TEST_F(CliTest, HostileManifestsAndPairFilesStayBounded) {
+  fs::create_directories(path("deep"));
+  fs::create_directories(path("wide"));
+  {
+    std::ofstream deep(path("deep/reconstruct.json"), std::ios::binary);
+    deep << std::string(size_t{32} << 20, '[');
+    std::ofstream wide(path("wide/reconstruct.json"), std::ios::binary);
+    wide << '[';
+    const std::string zeros = [] {
+      std::string text;
+      for (int i = 0; i < (1 << 19); ++i) text += "0,";
+      return text;
+    }();
+    for (int i = 0; i < 63; ++i) wide << zeros;
+    wide << "0]";
+    std::ofstream pairs(path("pairs.txt"), std::ios::binary);
+    const std::string line = "0 1 0.5 2 0.5 3 0.5\n";
+    for (int i = 0; i < (63 << 20) / 20; ++i) pairs << line;
+  }
+  Measured m = vkdps_measured("fuse " + path("deep"));
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("reconstruct.json: nested deeper than 8 levels"), std::string::npos);
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  m = vkdps_measured("fuse " + path("wide"));
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("reconstruct.json: more than 4194304 JSON values"), std::string::npos);
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  m = vkdps_measured("reconstruct " + sample(kSequence) + " -o " + path("out") + kTiny + " --pairs " +
+                     path("pairs.txt"));
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("bytes a pair file of a scene of 5 views may have"), std::string::npos);
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+}
+
 // Photos to depth the way users have them (issue 24): COLMAP's structure from
 // motion (scripts/colmap_sfm.sh, the camera's intrinsics known) on the five
 // sample photos, their poses ignored; then reconstruct with no depth option,

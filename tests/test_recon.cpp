@@ -8,6 +8,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <random>
 #include <unistd.h>
 
@@ -15,7 +16,9 @@
 #include "recon/colmap_workspace.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"
+#include "recon/reconstruct.hpp"
 #include "recon/view_selection.hpp"
+#include "source_dir.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -81,7 +84,43 @@ TEST_F(PairsTest, MalformedFilesNameTheLine) {
 TEST_F(PairsTest, AFileBeyondItsScenesBudgetIsRefusedBySize) {
   const std::string valid = "1\n0\n2 1 5 2 4\n";
   EXPECT_EQ(read_pairs(write("valid", valid + std::string(1000, ' ')), 3).size(), 1u);
-  expect_rejected(write("padded", valid + std::string(size_t{1} << 20, ' ')), 3, "a pair file of a scene of 3 views may have");
+  expect_rejected(write("padded", valid + std::string(size_t{1} << 20, ' ')), 3,
+                  "a pair file of a scene of 3 views may have");
+}
+
+// Issue 43: the library (which the Python module calls) checks the options'
+// ranges itself, naming the option, before reading anything or writing OUT.
+using ReconstructOptionsTest = TempDir;
+
+TEST_F(ReconstructOptionsTest, OutOfRangeOptionsAreNamedBeforeAnything) {
+  const auto expect_refused = [&](const std::function<void(ReconstructOptions&)>& change, const std::string& what) {
+    ReconstructOptions o;
+    o.scene = (source_dir() / "samples" / "hololens_seq_5").string();
+    o.out = (dir_ / "out").string();
+    o.method = Method::Classic;
+    o.quiet = true;
+    change(o);
+    try {
+      reconstruct(o);
+      ADD_FAILURE() << "accepted " << what;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::InvalidArgument) << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(fs::exists(dir_ / "out")) << what;
+  };
+  expect_refused([](ReconstructOptions& o) { o.labels = 0; }, "labels 0: expected 2 to 1024");
+  expect_refused([](ReconstructOptions& o) { o.labels = 1; }, "labels 1");
+  expect_refused([](ReconstructOptions& o) { o.neighbours = -1; }, "neighbours -1");
+  expect_refused([](ReconstructOptions& o) { o.every = -2; }, "every -2");
+  expect_refused([](ReconstructOptions& o) { o.min_depth = NAN; }, "min_depth nan");
+  expect_refused([](ReconstructOptions& o) { o.min_depth = 0; }, "min_depth 0");
+  expect_refused([](ReconstructOptions& o) { o.scale = -1; }, "scale -1");
+  expect_refused([](ReconstructOptions& o) { o.fusion.min_confidence = 2; }, "min_confidence 2");
+  expect_refused([](ReconstructOptions& o) { o.fusion.max_reprojection_error = 0; }, "max_reprojection_error 0");
+  FusionOptions fusion;
+  fusion.min_consistent = -1;
+  EXPECT_THROW(fuse_output((dir_ / "out").string(), fusion, true), Error);
 }
 
 // ---------------------------------------------------------------- synthetic cameras
