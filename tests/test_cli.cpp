@@ -1108,6 +1108,23 @@ TEST_F(CliTest, UnusualImageExtensionsAndErrorMapsBesideTheirInputs) {
   EXPECT_EQ(read_bytes(scene + "/depth/00154.png"), truth);
   ASSERT_EQ(vkdps("eval-scene " + out + " " + scene + " --error-maps " + out + "/errors").code, 0);
   EXPECT_TRUE(fs::is_regular_file(out + "/errors/00154.png"));
+
+  // A depth map that declares a huge shape (a sparse file of 80 GB) is refused
+  // by its size, not allocated; a recorded scale past 1e30 is refused.
+  {
+    std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': (128, 160000000), }";
+    header += std::string(117 - header.size(), ' ') + "\n";
+    std::ofstream npy(out + "/depth/00152.npy", std::ios::binary | std::ios::trunc);
+    npy << "\x93NUMPY\x01" << '\0' << static_cast<char>(header.size()) << '\0' << header;
+  }
+  fs::resize_file(out + "/depth/00152.npy", 128 + uint64_t{4} * 128 * 160000000);
+  expect_error(vkdps("fuse " + out), 2, "00152.npy is larger than a 160x128 float32 map");
+  expect_error(vkdps("eval-scene " + out + " " + scene), 2, "00152.npy: 81920000128 bytes, more than a float32 map");
+  fs::remove(out + "/depth/00152.npy");
+  std::string manifest = read_bytes(out + "/reconstruct.json");
+  manifest.replace(manifest.find("\"scale\": 0.0"), 12, "\"scale\": 1e308");
+  write_text(out + "/reconstruct.json", manifest);
+  expect_error(vkdps("fuse " + out), 2, "reconstruct.json: scale 1e+308 is not a number from 0 to 1e30");
 }
 
 // Sparse points with absurd coordinates are named (file and line), not a run

@@ -133,12 +133,24 @@ std::vector<std::string> view_outputs(const fs::path& out, const std::string& st
 
 fs::path photometric_path(const fs::path& out, const std::string& stem) { return out / "patchmatch" / (stem + ".npy"); }
 
+// An npy's header takes at most this many bytes (a shape of a few numbers, padded).
+constexpr uint64_t kMaxNpyHeaderBytes = 64 << 10;
+
+// Whether the file at `path` is too large to be a float32 npy of `planes` x
+// height x width: checked before it is read, so a file that declares a huge
+// shape (a sparse file) is damage, not an allocation of what it declares.
+bool too_large_for(const std::string& path, size_t planes, const ViewSize& size) {
+  const uint64_t data = uint64_t{4} * planes * static_cast<uint64_t>(size.width) * static_cast<uint64_t>(size.height);
+  return regular_file_size(path) > data + kMaxNpyHeaderBytes;
+}
+
 // A planar float32 npy of `planes` x height x width, or nothing when the file
 // is missing or not that (a rerun then recomputes it).
 std::optional<std::vector<float>> read_planes(const std::string& path, size_t planes, const ViewSize& size) {
   std::error_code ignored;
   if (!fs::exists(path, ignored)) return std::nullopt;
   try {
+    if (too_large_for(path, planes, size)) return std::nullopt;
     const NpyArray a = read_npy(path);
     const std::vector<size_t> shape = {planes, static_cast<size_t>(size.height), static_cast<size_t>(size.width)};
     if (a.dtype != "<f4" || a.shape != shape) return std::nullopt;
@@ -171,6 +183,9 @@ std::string view_damage(const fs::path& out, const std::string& stem, const View
   }
   try {
     for (const size_t map : {size_t{0}, size_t{3}}) {
+      if (too_large_for(paths[map], 1, size))
+        return paths[map] + " is larger than a " + std::to_string(size.width) + "x" + std::to_string(size.height) +
+               " float32 map";
       const DepthMap values = io::read_depth(paths[map]);
       if (values.width != size.width || values.height != size.height) {
         return paths[map] + " is " + std::to_string(values.width) + "x" + std::to_string(values.height) +
@@ -1187,6 +1202,12 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
 
 namespace {
 
+std::string number_text(double value) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", value);
+  return text;
+}
+
 Method method_of_record(const std::string& manifest_path, const std::string& name) {
   try {
     return parse_method(name);
@@ -1216,7 +1237,8 @@ ReconstructionRecord read_reconstruction_record(const std::string& manifest_path
                                 method_of_record(manifest_path, manifest.value("method", std::string("dpsnet"))),
                                 manifest.value("neighbours", 0),
                                 {}};
-    if (!(record.scale >= 0)) bad_input(manifest_path + ": a negative or NaN scale");
+    if (!(record.scale >= 0 && record.scale <= kMaxScale))
+      bad_input(manifest_path + ": scale " + number_text(record.scale) + " is not a number from 0 to 1e30");
     for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());
     if (record.width < 0 || record.height < 0) bad_input(manifest_path + ": negative width or height");
     return record;

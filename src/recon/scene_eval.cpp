@@ -12,6 +12,7 @@
 #include <opencv2/imgproc.hpp>
 #include <unordered_map>
 
+#include "util/bounded_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "io/png.hpp"
 #include "vkdps/io/image.hpp"
@@ -37,6 +38,18 @@ std::string ground_truth_path(const io::Scene& scene, const std::string& name) {
   for (const fs::path& p : {root / "depth" / (stem + ".png"), root / "depth" / (stem + ".npy"), root / (stem + ".npy")})
     if (fs::is_regular_file(p)) return p.string();
   bad_input("no ground truth for " + name + " (looked for " + (root / "depth" / (stem + ".png")).string() + ", .npy)");
+}
+
+// A depth map (predicted or ground truth), refused by its size before it is read when it is
+// larger than any float32 map of an image vkdps reads (io::kMaxImagePixels):
+// a sparse file declaring a huge shape would otherwise be allocated whole.
+DepthMap read_map_bounded(const fs::path& path) {
+  constexpr uint64_t kMaxHeaderBytes = 64 << 10;
+  const uint64_t bytes = regular_file_size(path.string());
+  if (bytes > 4 * static_cast<uint64_t>(io::kMaxImagePixels) + kMaxHeaderBytes)
+    bad_input(path.string() + ": " + std::to_string(bytes) + " bytes, more than a float32 map of " +
+              std::to_string(io::kMaxImagePixels) + " pixels (the largest image) needs");
+  return io::read_depth(path.string());
 }
 
 // Points hashed by the cell of side `cell` they fall in.
@@ -102,7 +115,7 @@ std::vector<uint8_t> seen_by(const io::Scene& scene, const DepthMap& gt, const C
   const Eigen::Matrix3d K_inv = camera.K.inverse();
   for (size_t s : sources) {
     const io::SceneView& source = scene.views[s];
-    const DepthMap sgt = io::read_depth(ground_truth_path(scene, source.name));
+    const DepthMap sgt = read_map_bounded(ground_truth_path(scene, source.name));
     const Camera sc = camera_of(source, sgt.width, sgt.height, sgt.width, sgt.height, scale);
     // Reference camera to source pixels.
     const Eigen::Matrix3d A = sc.K * sc.R * camera.R.transpose();
@@ -235,8 +248,8 @@ Alignment alignment(const fs::path& out, const std::string& out_dir, const io::S
   std::vector<double> scales;
   for (const auto& view : scene.views) {
     if (!fs::is_regular_file(depth_path_of(out, view))) continue;
-    const DepthMap pred = io::read_depth(depth_path_of(out, view).string());
-    const DepthMap gt = at_size_of(pred, io::read_depth(ground_truth_path(scene, view.name)));
+    const DepthMap pred = read_map_bounded(depth_path_of(out, view));
+    const DepthMap gt = at_size_of(pred, read_map_bounded(ground_truth_path(scene, view.name)));
     alignment.of_view[view.name] = io::median_ratio(pred, gt, options.min_depth, options.max_depth);
     scales.push_back(alignment.of_view[view.name]);
   }
@@ -349,9 +362,9 @@ void evaluate_view(const io::Scene& scene, size_t view_index, const fs::path& ou
                    double scale, const std::vector<size_t>& sources, SceneEval& eval, Totals& totals) {
   const io::SceneView& view = scene.views[view_index];
   const std::string stem = fs::path(view.name).replace_extension("").string();
-  DepthMap pred = io::read_depth(depth_path_of(out, view).string());
+  DepthMap pred = read_map_bounded(depth_path_of(out, view));
   for (float& d : pred.values) d = static_cast<float>(d * scale);
-  DepthMap gt = io::read_depth(ground_truth_path(scene, view.name));
+  DepthMap gt = read_map_bounded(ground_truth_path(scene, view.name));
   // Ground-truth points at the ground truth's own size; the camera at the
   // prediction's size for the visibility of its pixels.
   const Camera camera = camera_of(view, gt.width, gt.height, gt.width, gt.height, eval.scale);
