@@ -1083,6 +1083,11 @@ TEST_F(CliTest, ReconstructOutputFolderStaysApartFromTheScene) {
     EXPECT_NE(r.output.find("choose a folder outside it"), std::string::npos) << r.output;
     EXPECT_EQ(r.output.find("device "), std::string::npos);
   }
+  // An output's folder that is a symbolic link into the scene.
+  fs::create_directories(path("linked"));
+  fs::create_symlink(scene + "/depth", path("linked/depth"));
+  expect_error(vkdps("reconstruct " + scene + " -o " + path("linked") + kTiny), 2,
+               "the output folder " + path("linked") + "/depth is or lies inside the scene");
   EXPECT_EQ(files_under(scene), before);
 }
 

@@ -1126,6 +1126,20 @@ void check_output_apart(const std::string& output, const std::string& output_wha
                ", whose files its outputs could replace; choose a folder outside it");
 }
 
+namespace {
+
+// OUT apart from the scene, and so is each folder of OUT that outputs go to: one
+// that is a symbolic link into the scene (OUT/depth to SCENE/depth) would have
+// the outputs replace the scene's files through it.
+void check_out_apart(const std::string& out, const std::string& out_what, const std::string& scene,
+                     const std::string& scene_what) {
+  check_output_apart(out, out_what, scene, scene_what, true);
+  for (const char* folder : {"depth", "confidence", "normal", "patchmatch", "masks", "colmap"})
+    check_output_apart((fs::path(out) / folder).string(), "the output folder", scene, scene_what, false);
+}
+
+}  // namespace
+
 void check_fusion_options(const FusionOptions& o) {
   const auto refuse = [](const std::string& option, double value, const std::string& range) {
     char text[64];
@@ -1144,7 +1158,7 @@ void check_fusion_options(const FusionOptions& o) {
 int reconstruct(const ReconstructOptions& options) {
   const Log log{options.quiet, std::chrono::steady_clock::now()};
   const ReconstructOptions o = checked_options(options);
-  check_output_apart(o.out, "the output folder", o.scene, "the scene", true);
+  check_out_apart(o.out, "the output folder", o.scene, "the scene");
   const Plan plan = plan_views(o, log);
   const fs::path out(o.out);
   const std::string manifest_text = manifest(plan, o).dump(2) + "\n";
@@ -1182,7 +1196,7 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const fs::path out(out_dir);
   check_fusion_options(options);
   const ReconstructionRecord record = read_reconstruction_record((out / "reconstruct.json").string());
-  check_output_apart(out_dir, "the reconstruction folder", record.scene, "its scene", true);
+  check_out_apart(out_dir, "the reconstruction folder", record.scene, "its scene");
   io::Scene scene = io::load_scene(record.scene);
   if (record.scale > 0) io::rescale(scene, record.scale);
   const PairList pairs = read_pairs((out / "pairs.txt").string(), scene.views.size());
