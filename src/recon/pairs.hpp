@@ -36,7 +36,9 @@ std::string format_pairs(const PairList& pairs);
 // vkdps::Error(InvalidInput, "<path>:<line>: ...") for anything malformed: a
 // missing or non-integer field, an index outside the scene, a view that is its
 // own neighbour, a neighbour or a reference listed twice, a non-finite score,
-// fewer or more entries than announced.
+// fewer or more entries than announced; and, by its size before anything is
+// read, a file larger than a scene of `view_count` views needs (every other
+// view a neighbour of each, a few bytes a number).
 PairList read_pairs(const std::string& path, size_t view_count);
 
 // Writes the file atomically (util/atomic_file.hpp).
