@@ -8,6 +8,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <random>
 #include <unistd.h>
 
@@ -15,7 +16,9 @@
 #include "recon/colmap_workspace.hpp"
 #include "recon/fusion.hpp"
 #include "recon/pairs.hpp"
+#include "recon/reconstruct.hpp"
 #include "recon/view_selection.hpp"
+#include "source_dir.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::recon {
@@ -74,6 +77,50 @@ TEST_F(PairsTest, MalformedFilesNameTheLine) {
   expect_rejected(write("g", "1\n0\n1 1 nan\n"), 3, "g:3: expected a finite number");
   expect_rejected(write("h", "2\n0\n1 1 5\n0\n1 2 5\n"), 3, "h:4: reference view 0 has a second entry");
   expect_rejected((dir_ / "missing").string(), 3, "missing: cannot open");
+}
+
+// Issue 43: a pair file is bounded by its scene (at most every other view a
+// neighbour of each, a few bytes a number) and refused by its size before it is read.
+TEST_F(PairsTest, AFileBeyondItsScenesBudgetIsRefusedBySize) {
+  const std::string valid = "1\n0\n2 1 5 2 4\n";
+  EXPECT_EQ(read_pairs(write("valid", valid + std::string(1000, ' ')), 3).size(), 1u);
+  expect_rejected(write("padded", valid + std::string(size_t{1} << 20, ' ')), 3,
+                  "a pair file of a scene of 3 views may have");
+}
+
+// Issue 43: the library (which the Python module calls) checks the options'
+// ranges itself, naming the option, before reading anything or writing OUT.
+using ReconstructOptionsTest = TempDir;
+
+TEST_F(ReconstructOptionsTest, OutOfRangeOptionsAreNamedBeforeAnything) {
+  const auto expect_refused = [&](const std::function<void(ReconstructOptions&)>& change, const std::string& what) {
+    ReconstructOptions o;
+    o.scene = (source_dir() / "samples" / "hololens_seq_5").string();
+    o.out = (dir_ / "out").string();
+    o.method = Method::Classic;
+    o.quiet = true;
+    change(o);
+    try {
+      reconstruct(o);
+      ADD_FAILURE() << "accepted " << what;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::InvalidArgument) << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(fs::exists(dir_ / "out")) << what;
+  };
+  expect_refused([](ReconstructOptions& o) { o.labels = 0; }, "labels 0: expected 2 to 1024");
+  expect_refused([](ReconstructOptions& o) { o.labels = 1; }, "labels 1");
+  expect_refused([](ReconstructOptions& o) { o.neighbours = -1; }, "neighbours -1");
+  expect_refused([](ReconstructOptions& o) { o.every = -2; }, "every -2");
+  expect_refused([](ReconstructOptions& o) { o.min_depth = NAN; }, "min_depth nan");
+  expect_refused([](ReconstructOptions& o) { o.min_depth = 0; }, "min_depth 0");
+  expect_refused([](ReconstructOptions& o) { o.scale = -1; }, "scale -1");
+  expect_refused([](ReconstructOptions& o) { o.fusion.min_confidence = 2; }, "min_confidence 2");
+  expect_refused([](ReconstructOptions& o) { o.fusion.max_reprojection_error = 0; }, "max_reprojection_error 0");
+  FusionOptions fusion;
+  fusion.min_consistent = -1;
+  EXPECT_THROW(fuse_output((dir_ / "out").string(), fusion, true), Error);
 }
 
 // ---------------------------------------------------------------- synthetic cameras
@@ -320,6 +367,30 @@ TEST_F(FusedPlyTest, RoundTripAndRejectsOtherFiles) {
   EXPECT_THROW(read_fused_ply((dir_ / "ascii.ply").string()), Error);
 }
 
+// Issue 43: a read of the writer's own point file that comes back short (EIO,
+// the file cut short) must fail, not give a PLY whose header announces points
+// its body lacks.
+TEST_F(FusedPlyTest, APointFileThatReadsBackShortFailsTheCloud) {
+  const std::string path = (dir_ / "fused.ply").string();
+  FusedPlyWriter writer(path);
+  writer.add(std::vector<FusedPoint>(1000, {1, 2, 3, 0, 0, -1, 10, 20, 30}));
+  std::vector<fs::path> bodies;
+  for (const auto& entry : fs::directory_iterator(dir_))
+    if (entry.path().filename().string().rfind("fused.ply.points-", 0) == 0) bodies.push_back(entry.path());
+  ASSERT_EQ(bodies.size(), 1u);
+  // finish() reads the file back by its name: a shorter file put in its place
+  // reads back as one cut short would (the writer's stream still holds the old one).
+  write("short", std::string(100, 'x'));
+  fs::rename(dir_ / "short", bodies[0]);
+  try {
+    writer.finish();
+    ADD_FAILURE() << "finish() accepted a point file that read back short";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("reading back"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(path));
+}
+
 // ---------------------------------------------------------------- COLMAP workspace
 
 using ColmapWorkspaceTest = TempDir;
@@ -347,6 +418,26 @@ TEST_F(ColmapWorkspaceTest, MatFormatAndLayout) {
   ASSERT_EQ(scene.views.size(), 3u);
   for (int k = 0; k < 9; ++k) EXPECT_NEAR(scene.views[1].K[k], kK[k], 1e-12);
   for (int k = 0; k < 12; ++k) EXPECT_NEAR(scene.views[1].pose[k], views[1].pose[k], 1e-9);
+}
+
+// Issue 43: a COLMAP image name with an extension OpenCV cannot write (its
+// data PNG or JPEG) is written under its name as PNG, not refused after every
+// view was computed; a JPEG name stays JPEG.
+TEST_F(ColmapWorkspaceTest, ImagesWithExtensionsOpenCvCannotWriteAreWrittenAsPng) {
+  auto views = three_plane_views();
+  views[0].name = "a.weird";
+  views[1].name = "b.JPG";
+  views[2].name = "c.png.v2";
+  write_colmap_workspace(dir_.string(), views, fuse(views, {}));
+  const auto head = [&](const char* name) {
+    std::ifstream in(dir_ / "images" / name, std::ios::binary);
+    std::string bytes(4, '\0');
+    in.read(bytes.data(), 4);
+    return bytes;
+  };
+  EXPECT_EQ(head("a.weird"), "\x89PNG");
+  EXPECT_EQ(head("c.png.v2"), "\x89PNG");
+  EXPECT_EQ(head("b.JPG").substr(0, 2), "\xff\xd8");
 }
 
 }  // namespace
