@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "util/atomic_file.hpp"
+#include "util/text_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
@@ -186,6 +187,22 @@ DepthMap test_depth(int width = 7, int height = 5) {
 }
 
 // --- write_file_atomically ---------------------------------------------------
+
+// A text file that ends before the size it had when opened (a read error reads as an early
+// end, as does a file cut short meanwhile) is an error, not a shorter file.
+TEST(TextFileReader, AnEarlyEndIsAnErrorNotFewerLines) {
+  TempDir dir;
+  const std::string path = dir.file("points3D.txt");
+  { std::ofstream(path) << std::string(4000, 'x') << "\n" << std::string(4000, 'y') << "\n"; }
+  TextFile whole(path, {10000, 1 << 20}, "a test file");
+  std::string line;
+  size_t lines = 0;
+  while (whole.next(line)) ++lines;
+  EXPECT_EQ(lines, 2u);
+  TextFile cut(path, {10000, 1 << 20}, "a test file");
+  fs::resize_file(path, 1000);
+  EXPECT_VKDPS_ERROR(while (cut.next(line)){}, ErrorCode::Io, path, "reading failed after 1000 of its 8002 bytes");
+}
 
 TEST(AtomicFile, WritesReplacesAndLeavesNoTemporary) {
   TempDir dir;
@@ -851,6 +868,27 @@ std::vector<uint8_t> npy_file(const std::string& dtype, const std::string& shape
   std::vector<uint8_t> bytes(text.begin(), text.end());
   bytes.insert(bytes.end(), data.begin(), data.end());
   return bytes;
+}
+
+// A .npy whose header claims more data than vkdps reads is refused before it allocates,
+// even when the (sparse) file is that large.
+TEST(DepthIo, NpyBeyondItsBudgetIsRefusedBeforeAllocating) {
+  TempDir dir;
+  const std::string path = dir.file("huge.npy");
+  const std::vector<float> one = {1.0f};
+  write_npy_f32(path, {1}, one.data());
+  std::vector<uint8_t> bytes = read_bytes(path);
+  const std::string header(bytes.begin() + 10, bytes.end() - 4);
+  std::string huge = header;
+  const size_t shape = huge.find("(1,)");
+  ASSERT_NE(shape, std::string::npos) << huge;
+  huge.replace(shape, 4, "(300000000,)");  // 1.2 GB of <f4, in a header of the same length
+  huge.erase(huge.size() - 1 - 8, 8);
+  std::copy(huge.begin(), huge.end(), bytes.begin() + 10);
+  bytes.resize(10 + huge.size());
+  write_bytes(dir.path() / "huge.npy", bytes);
+  fs::resize_file(path, bytes.size() + uint64_t{300000000} * 4);
+  EXPECT_VKDPS_ERROR(read_npy(path), ErrorCode::InvalidInput, "huge.npy", "more than the 1024 MiB vkdps reads");
 }
 
 TEST(DepthIo, NpyDtypes) {

@@ -292,6 +292,9 @@ NpyArray read_npy(const std::string& path) {
   HeaderParser(header, path).parse(array.dtype, fortran_order, array.shape);
   const uintmax_t available = file_size - place.start - place.length;
   const size_t data_bytes = checked_data_bytes(array, fortran_order, available, path);
+  if (data_bytes > kMaxNpyDataBytes)
+    fail(path, "shape " + shape_string(array.shape) + " holds " + std::to_string(data_bytes) +
+                   " data bytes, more than the " + std::to_string(kMaxNpyDataBytes >> 20) + " MiB vkdps reads");
   array.bytes.resize(data_bytes);
   read_exactly(in, path, array.bytes.data(), data_bytes, "data");
   return array;

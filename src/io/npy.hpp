@@ -18,7 +18,9 @@ struct NpyArray {
 
 // Throws vkdps::Error(InvalidInput, "<path>: <what is wrong>") for unreadable
 // files, bad magic or header, Fortran order, unsupported dtypes and data that
-// is shorter or longer than the shape says.
+// is shorter or longer than the shape says, and for data beyond kMaxNpyDataBytes (a
+// sparse file can claim any size), before it allocates.
+inline constexpr uint64_t kMaxNpyDataBytes = uint64_t{1} << 30;
 NpyArray read_npy(const std::string& path);
 
 // Element values converted from any supported dtype. Throw InvalidArgument for

@@ -18,6 +18,7 @@ TextFile::TextFile(const std::string& path, TextLimits limits, const std::string
   }
   in_.open(path, std::ios::binary);
   if (!in_) throw Error(ErrorCode::InvalidInput, path + ": cannot open: " + std::strerror(errno));
+  size_ = size;
 }
 
 bool TextFile::next(std::string& line) {
@@ -25,16 +26,31 @@ bool TextFile::next(std::string& line) {
   line.clear();
   std::streambuf& buffer = *in_.rdbuf();
   Traits::int_type c = buffer.sbumpc();
-  if (Traits::eq_int_type(c, Traits::eof())) return false;
+  if (Traits::eq_int_type(c, Traits::eof())) {
+    check_whole();
+    return false;
+  }
   ++line_number_;
   for (; !Traits::eq_int_type(c, Traits::eof()) && c != '\n'; c = buffer.sbumpc()) {
+    ++consumed_;
     if (line.size() == limits_.max_line_bytes) {
       error("line longer than " + std::to_string(limits_.max_line_bytes) + " bytes (not a text file?)");
     }
     line.push_back(Traits::to_char_type(c));
   }
+  if (Traits::eq_int_type(c, Traits::eof())) {
+    check_whole();
+  } else {
+    ++consumed_;  // the newline
+  }
   if (!line.empty() && line.back() == '\r') line.pop_back();
   return true;
+}
+
+void TextFile::check_whole() const {
+  if (consumed_ < size_)
+    throw Error(ErrorCode::Io, path_ + ": reading failed after " + std::to_string(consumed_) + " of its " +
+                                   std::to_string(size_) + " bytes (a read error, or the file shrank while read)");
 }
 
 void TextFile::error(const std::string& what) const { error_at(line_number_, what); }

@@ -24,7 +24,9 @@ class TextFile {
   // Throws vkdps::Error(InvalidInput, "<path>: ...").
   TextFile(const std::string& path, TextLimits limits, const std::string& what);
 
-  // The next line without its "\n" or "\r\n"; false at the end of the file.
+  // The next line without its "\n" or "\r\n"; false at the end of the file. Throws
+  // Error(Io) when the file ends before the size it had when opened: a read error (EIO)
+  // or a file cut short while read reads as an early end, which would drop lines silently.
   bool next(std::string& line);
 
   // Throws InvalidInput "<path>:<line>: <what>" at the line last read.
@@ -35,9 +37,11 @@ class TextFile {
   size_t line_number() const { return line_number_; }
 
  private:
+  void check_whole() const;  // at the end: every byte of the file's size was read
   std::string path_;
   TextLimits limits_;
   std::ifstream in_;
+  uint64_t size_ = 0, consumed_ = 0;  // bytes at opening, and read since
   size_t line_number_ = 0;
 };
 
