@@ -891,6 +891,33 @@ TEST(DepthIo, NpyBeyondItsBudgetIsRefusedBeforeAllocating) {
   EXPECT_VKDPS_ERROR(read_npy(path), ErrorCode::InvalidInput, "huge.npy", "more than the 1024 MiB vkdps reads");
 }
 
+// The colour range spans the bulk of a map, not the outliers at its ends (15% of its
+// pixels here, blobs far nearer than the scene), and leaves out pixels of low confidence.
+TEST(DepthIo, ColourRangeIsRobustToOutliers) {
+  DepthMap depth{100, 100, {}}, confidence{100, 100, {}};
+  std::mt19937 random(3);
+  std::uniform_real_distribution<float> scene(4.0f, 6.0f);
+  for (int i = 0; i < 10000; ++i) {
+    const bool outlier = i % 100 < 15;
+    depth.values.push_back(outlier ? 1.0f : scene(random));
+    confidence.values.push_back(outlier ? 0.9f : 1.0f);
+  }
+  const auto [lo, hi] = depth_colour_range(depth, 0.5f, 10.0f);
+  EXPECT_GT(lo, 2.5f);
+  EXPECT_LT(lo, 4.2f);
+  EXPECT_GT(hi, 5.8f);
+  EXPECT_LT(hi, 12.0f);
+  // Outliers of low confidence do not count at all.
+  for (int i = 0; i < 10000; ++i)
+    if (i % 100 < 15) depth.values[i] = 0.3f, confidence.values[i] = 0.1f;
+  const auto [confident_lo, confident_hi] = depth_colour_range(depth, 0.5f, 10.0f, &confidence);
+  EXPECT_GT(confident_lo, 3.0f);
+  EXPECT_LT(confident_hi, 9.0f);
+  // Fewer than two valid pixels: the fallback.
+  const DepthMap empty{2, 1, {0.0f, 0.0f}};
+  EXPECT_EQ(depth_colour_range(empty, 0.5f, 10.0f), std::make_pair(0.5f, 10.0f));
+}
+
 TEST(DepthIo, NpyDtypes) {
   TempDir dir;
   write_bytes(dir.path() / "mm.npy", npy_file("<u2", "(1, 3)", {0, 0, 0xD2, 0x04, 0xFF, 0xFF}));

@@ -235,13 +235,39 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
   write_png(path, image);
 }
 
-std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max) {
-  std::vector<float> valid;
-  for (float v : depth.values)
-    if (valid_depth(v)) valid.push_back(v);
-  if (valid.size() < 2) return {fallback_min, fallback_max};
-  std::sort(valid.begin(), valid.end());
-  float lo = valid[valid.size() * 2 / 100], hi = valid[valid.size() * 98 / 100];
+namespace {
+
+// The inverse depths the colour range is taken from (depth_colour_range).
+std::vector<double> colour_range_samples(const DepthMap& depth, const DepthMap* confidence) {
+  std::vector<double> all, confident;
+  const bool weighed = confidence && confidence->values.size() == depth.values.size();
+  for (size_t i = 0; i < depth.values.size(); ++i) {
+    const float d = depth.values[i];
+    if (!valid_depth(d)) continue;
+    all.push_back(1.0 / d);
+    if (weighed && confidence->values[i] >= 0.5f) confident.push_back(1.0 / d);
+  }
+  return confident.size() >= std::max<size_t>(2, all.size() / 100) ? confident : all;
+}
+
+double quantile(std::vector<double>& values, double q) {
+  const size_t k = std::min(values.size() - 1, static_cast<size_t>(q * (values.size() - 1) + 0.5));
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(k), values.end());
+  return values[k];
+}
+
+}  // namespace
+
+std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max,
+                                           const DepthMap* confidence) {
+  std::vector<double> inverse = colour_range_samples(depth, confidence);
+  if (inverse.size() < 2) return {fallback_min, fallback_max};
+  const double median = quantile(inverse, 0.5), low = quantile(inverse, 0.01), high = quantile(inverse, 0.99);
+  std::vector<double> deviation(inverse.size());
+  std::transform(inverse.begin(), inverse.end(), deviation.begin(), [&](double v) { return std::abs(v - median); });
+  const double spread = 3 * 1.4826 * quantile(deviation, 0.5);
+  const double near = std::min(high, median + spread), far = std::max(low, median - spread);
+  float lo = static_cast<float>(1.0 / near), hi = far > 0 ? static_cast<float>(1.0 / far) : fallback_max;
   if (!(hi > lo)) hi = lo * 1.01f + 1e-3f;
   return {lo, hi};
 }

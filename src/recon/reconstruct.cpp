@@ -289,14 +289,14 @@ void write_text(const fs::path& path, const std::string& text) {
   write_file_atomically(path.string(), std::vector<uint8_t>(text.begin(), text.end()));
 }
 
-// `unit` labels the colour bar (io::write_depth_color_png).
-void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result, float far_limit,
+// A result's maps, masked as every DepthEstimator result is; `unit` labels the colour
+// bar (io::write_depth_color_png).
+void write_view_outputs(const fs::path& out, const std::string& stem, const DepthResult& result,
                         const std::string& unit) {
-  DepthMap depth = result.depth;
-  DepthMap confidence = result.confidence;
-  DepthMap normals = result.normals;
+  const DepthMap& depth = result.depth;
+  const DepthMap& confidence = result.confidence;
+  const DepthMap& normals = result.normals;
   const bool with_normals = !normals.values.empty();
-  io::mask_invalid_depth(depth, &confidence, far_limit, with_normals ? &normals : nullptr);
   const auto paths = view_outputs(out, stem, with_normals);
   if (with_normals) {
     fs::create_directories(fs::path(paths[5]).parent_path());
@@ -304,7 +304,7 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
                   normals.values.data());
   }
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
-  auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f);
+  auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f, &confidence);
   io::write_depth_png_mm(paths[1], depth);
   io::write_depth_color_png(paths[2], depth, lo, hi, unit);
   io::write_depth_npy(paths[3], confidence);
@@ -898,8 +898,7 @@ void estimate_views(DepthEstimator& estimator, ImageCache& images, const Plan& p
       std::fprintf(stderr, "vkdps: warning: %s: %s\n", name.c_str(), warning.c_str());
     counts.features_reused += result.features_reused;
     counts.features_computed += view.held.size() - result.features_reused;
-    const float far_limit = o.labels * view.request.min_depth;
-    write_view_outputs(out, output_stem(name), result, far_limit, io::depth_unit(plan.scene));
+    write_view_outputs(out, output_stem(name), result, io::depth_unit(plan.scene));
     ++counts.done;
     log(view_progress("", counts.done, todo.size(), name, view_start, loop_start, view.sources));
   }

@@ -46,9 +46,15 @@ void write_depth_png_mm(const std::string& path, const DepthMap& depth);
 void write_depth_color_png(const std::string& path, const DepthMap& depth, float min_depth, float max_depth,
                            const std::string& unit);
 
-// The colour range write_depth_color_png() is given by the CLI: the 2nd to
-// 98th percentile of the valid depths (the fallback with fewer than two).
-std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max);
+// The colour range write_depth_color_png() is given by the CLI and reconstruct: robust
+// to the outliers a depth map has (blobs nearer than anything in the scene), it spans
+// the bulk of the depth in the colour map's own scale, inverse depth: the median of
+// 1 / depth +- 3 scaled median absolute deviations, within the 1st to 99th percentile.
+// Over the confident pixels (confidence >= 0.5) where `confidence` is given and holds
+// at least 1% of the valid ones, else over every valid pixel; the fallback with fewer
+// than two.
+std::pair<float, float> depth_colour_range(const DepthMap& depth, float fallback_min, float fallback_max,
+                                           const DepthMap* confidence = nullptr);
 
 // An 8-bit greyscale PNG of a map of values in [0, 1] (confidence): value *
 // 255 rounded, clamped, non-finite values 0.
