@@ -17,7 +17,7 @@ packages=(
   build-essential cmake pkg-config
   libvulkan-dev mesa-vulkan-drivers
   glslang-tools
-  libeigen3-dev libopencv-dev libjpeg-dev libcli11-dev nlohmann-json3-dev libzip-dev
+  libeigen3-dev libopencv-dev libjpeg-dev libnanoflann-dev libcli11-dev nlohmann-json3-dev libzip-dev
 )
 # The Python module (python/): pybind11 and Python's headers to build it,
 # numpy to use it, pip, venv, setuptools and wheel for `pip install .`.

@@ -344,6 +344,35 @@ TEST(Fusion, RejectsMismatchedArrays) {
 
 using FusedPlyTest = TempDir;
 
+// Statistical outlier removal keeps a surface's points and drops the few far from
+// everything, the same ones every time; the writer leaves them out of the file.
+TEST_F(FusedPlyTest, OutliersFarFromTheSurfaceAreRemoved) {
+  std::vector<FusedPoint> points;
+  std::mt19937 random(7);
+  std::uniform_real_distribution<float> jitter(-0.01f, 0.01f);
+  for (int y = 0; y < 40; ++y)
+    for (int x = 0; x < 40; ++x)
+      points.push_back({0.05f * x + jitter(random), 0.05f * y, 5 + jitter(random), 0, 0, -1, 1, 2, 3});
+  for (int i = 0; i < 6; ++i) points.push_back({10.0f * i - 20, 40, 160, 0, 0, -1, 9, 9, 9});
+  std::vector<float> xyz;
+  for (const auto& p : points) xyz.insert(xyz.end(), {p.x, p.y, p.z});
+  const std::vector<uint8_t> kept = statistical_inliers(xyz, 8, 6.0);
+  ASSERT_EQ(kept.size(), points.size());
+  for (size_t i = 0; i < 1600; ++i) EXPECT_EQ(kept[i], 1) << "surface point " << i;
+  for (size_t i = 1600; i < points.size(); ++i) EXPECT_EQ(kept[i], 0) << "outlier " << i;
+  EXPECT_EQ(statistical_inliers(xyz, 8, 6.0), kept);
+  EXPECT_EQ(statistical_inliers(xyz, 0, 6.0), std::vector<uint8_t>(points.size(), 1)) << "0 neighbours: off";
+
+  FusedPlyWriter writer((dir_ / "fused.ply").string());
+  writer.add(points);
+  writer.finish(8, 6.0);
+  EXPECT_EQ(writer.count(), 1600u);
+  EXPECT_EQ(writer.removed(), 6u);
+  const auto back = read_fused_ply((dir_ / "fused.ply").string());
+  ASSERT_EQ(back.size(), 1600u);
+  EXPECT_EQ(back.back().x, points[1599].x);
+}
+
 TEST_F(FusedPlyTest, RoundTripAndRejectsOtherFiles) {
   const std::vector<FusedPoint> points = {{1, 2, 3, 0, 0, -1, 10, 20, 30}, {-1.5f, 0, 7, 1, 0, 0, 255, 0, 1}};
   const std::string path = (dir_ / "fused.ply").string();
@@ -367,7 +396,7 @@ TEST_F(FusedPlyTest, RoundTripAndRejectsOtherFiles) {
   EXPECT_THROW(read_fused_ply((dir_ / "ascii.ply").string()), Error);
 }
 
-// Issue 43: a read of the writer's own point file that comes back short (EIO,
+// A read of the writer's own point file that comes back short (EIO,
 // the file cut short) must fail, not give a PLY whose header announces points
 // its body lacks.
 TEST_F(FusedPlyTest, APointFileThatReadsBackShortFailsTheCloud) {

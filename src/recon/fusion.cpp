@@ -1,5 +1,8 @@
 #include "recon/fusion.hpp"
 
+#include <nanoflann.hpp>
+#include <algorithm>
+
 #include <Eigen/Dense>
 #include <bit>
 #include <cerrno>
@@ -263,14 +266,85 @@ void FusedPlyWriter::add(const std::vector<FusedPoint>& points) {
   count_ += points.size();
 }
 
-void FusedPlyWriter::finish() {
+namespace {
+
+// x, y, z of every point as nanoflann's dataset.
+struct PointCloudAdaptor {
+  const std::vector<float>& xyz;
+  size_t kdtree_get_point_count() const { return xyz.size() / 3; }
+  float kdtree_get_pt(size_t index, size_t dim) const { return xyz[3 * index + dim]; }
+  template <class Box>
+  bool kdtree_get_bbox(Box&) const {
+    return false;
+  }
+};
+using PointTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, PointCloudAdaptor>,
+                                                      PointCloudAdaptor, 3, size_t>;
+
+// Each point's mean distance to its `neighbours` nearest others, over two threads.
+std::vector<double> mean_neighbour_distances(const std::vector<float>& xyz, int neighbours) {
+  const PointCloudAdaptor cloud{xyz};
+  PointTree tree(3, cloud, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+  tree.buildIndex();
+  const size_t count = xyz.size() / 3, k = static_cast<size_t>(neighbours) + 1;  // the point itself first
+  std::vector<double> means(count);
+  auto search = [&](size_t begin, size_t end) {
+    std::vector<size_t> index(k);
+    std::vector<float> squared(k);
+    for (size_t i = begin; i < end; ++i) {
+      const size_t found = tree.knnSearch(&xyz[3 * i], k, index.data(), squared.data());
+      double sum = 0;
+      for (size_t j = 1; j < found; ++j) sum += std::sqrt(static_cast<double>(squared[j]));
+      means[i] = found > 1 ? sum / static_cast<double>(found - 1) : 0;
+    }
+  };
+  std::thread other(search, count / 2, count);
+  search(0, count / 2);
+  other.join();
+  return means;
+}
+
+}  // namespace
+
+std::vector<uint8_t> statistical_inliers(const std::vector<float>& xyz, int neighbours, double std_ratio) {
+  const size_t count = xyz.size() / 3;
+  std::vector<uint8_t> kept(count, 1);
+  if (neighbours <= 0 || count <= static_cast<size_t>(neighbours)) return kept;
+  const std::vector<double> means = mean_neighbour_distances(xyz, neighbours);
+  double sum = 0, squares = 0;
+  for (double m : means) sum += m, squares += m * m;
+  const double mean = sum / static_cast<double>(count);
+  const double deviation = std::sqrt(std::max(0.0, squares / static_cast<double>(count) - mean * mean));
+  const double limit = mean + std_ratio * deviation;
+  for (size_t i = 0; i < count; ++i) kept[i] = means[i] <= limit;
+  return kept;
+}
+
+// The points the file keeps, reading the positions back from the body.
+std::vector<uint8_t> FusedPlyWriter::kept_points(int neighbours, double std_ratio) const {
+  if (neighbours <= 0) return std::vector<uint8_t>(count_, 1);
+  std::vector<float> xyz(3 * count_);
+  std::ifstream in(body_, std::ios::binary);
+  char vertex[kPlyVertexBytes];
+  for (size_t i = 0; i < count_; ++i) {
+    if (!in.read(vertex, sizeof vertex))
+      throw Error(ErrorCode::Io, path_ + ": reading back " + body_ + " failed at point " + std::to_string(i) + " of " +
+                                     std::to_string(count_));
+    std::memcpy(&xyz[3 * i], vertex, 12);
+  }
+  return statistical_inliers(xyz, neighbours, std_ratio);
+}
+
+void FusedPlyWriter::finish(int outlier_neighbours, double outlier_std_ratio) {
   if (!file_) throw Error(ErrorCode::InvalidArgument, path_ + ": finish() twice");
   const bool flushed = std::fclose(file_) == 0;
   file_ = nullptr;
   if (!flushed) throw Error(ErrorCode::Io, path_ + ": writing " + body_ + " failed");
+  const std::vector<uint8_t> kept = kept_points(outlier_neighbours, outlier_std_ratio);
+  const size_t written = static_cast<size_t>(std::count(kept.begin(), kept.end(), 1));
   const std::string header =
-      "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(count_) + "\n" + kPlyProperties;
-  // The header, then the points copied over in blocks, to a temporary renamed over path.
+      "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(written) + "\n" + kPlyProperties;
+  // The header, then the kept points copied over, to a temporary renamed over path.
   const std::string temp = path_ + ".tmp-" + std::to_string(std::random_device{}());
   std::error_code ignored;
   {
@@ -283,11 +357,14 @@ void FusedPlyWriter::finish() {
     // body does not hold.
     const uint64_t expected = static_cast<uint64_t>(count_) * kPlyVertexBytes;
     uint64_t copied = 0;
-    std::vector<char> block(1 << 20);
+    std::vector<char> block(kPlyVertexBytes * 40000);
+    size_t point = 0;
     while (in) {
       in.read(block.data(), static_cast<std::streamsize>(block.size()));
-      out.write(block.data(), in.gcount());
-      copied += static_cast<uint64_t>(in.gcount());
+      const size_t got = static_cast<size_t>(in.gcount());
+      copied += got;
+      for (size_t offset = 0; offset + kPlyVertexBytes <= got && point < kept.size(); offset += kPlyVertexBytes)
+        if (kept[point++]) out.write(block.data() + offset, kPlyVertexBytes);
     }
     const bool read_whole = !in.bad() && in.eof() && copied == expected;
     out.close();
@@ -305,6 +382,8 @@ void FusedPlyWriter::finish() {
     throw Error(ErrorCode::Io, path_ + ": cannot rename " + temp + " to it: " + error.message());
   }
   std::filesystem::remove(body_, ignored);
+  removed_ = count_ - written;
+  count_ = written;
 }
 
 void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& points) {

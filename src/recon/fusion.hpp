@@ -34,6 +34,12 @@ struct FusionOptions {
   int min_consistent = 1;
   double max_relative_depth_error = 0.02;
   double max_reprojection_error = 1.0;  // pixels
+  // Statistical outlier removal from the fused cloud (fused.ply only; masks/ and colmap/
+  // keep the consistency filter's pixels): a point goes when its mean distance to its
+  // `outlier_neighbours` nearest points exceeds the cloud's mean of those by
+  // `outlier_std_ratio` standard deviations. 0 neighbours keeps every point.
+  int outlier_neighbours = 8;
+  double outlier_std_ratio = 6.0;
 };
 
 struct FusionView {
@@ -81,6 +87,11 @@ void write_fused_ply(const std::string& path, const std::vector<FusedPoint>& poi
 // The same file written piece by piece, so the points need not all be in
 // memory: they go to a temporary file next to `path`, and finish() writes the
 // header and them to `path` atomically. Without finish() nothing is left behind.
+// 1 for each point of `xyz` (x, y, z per point) that statistical outlier removal keeps
+// (FusionOptions::outlier_neighbours, outlier_std_ratio): exact nearest neighbours
+// (nanoflann), so the same cloud always keeps the same points.
+std::vector<uint8_t> statistical_inliers(const std::vector<float>& xyz, int neighbours, double std_ratio);
+
 class FusedPlyWriter {
  public:
   explicit FusedPlyWriter(std::string path);
@@ -88,13 +99,16 @@ class FusedPlyWriter {
   FusedPlyWriter(const FusedPlyWriter&) = delete;
   FusedPlyWriter& operator=(const FusedPlyWriter&) = delete;
   void add(const std::vector<FusedPoint>& points);
-  void finish();
-  size_t count() const { return count_; }
+  // Writes the file: the points added, less the outliers when `outlier_neighbours` > 0.
+  void finish(int outlier_neighbours = 0, double outlier_std_ratio = 0);
+  size_t count() const { return count_; }      // points in the file
+  size_t removed() const { return removed_; }  // outliers left out of it
 
  private:
+  std::vector<uint8_t> kept_points(int neighbours, double std_ratio) const;
   std::string path_, body_;
   std::FILE* file_ = nullptr;
-  size_t count_ = 0;
+  size_t count_ = 0, removed_ = 0;
 };
 // Reads exactly that layout back; throws InvalidInput naming the file otherwise.
 std::vector<FusedPoint> read_fused_ply(const std::string& path);

@@ -1072,8 +1072,13 @@ void write_fused_view(const fs::path& staging, size_t index, const FusionView& v
 
 // Fuses every view, writing fused.ply, masks/ and colmap/ to replace the
 // previous ones in OUT as one set; returns the points fused.
-size_t write_fusion(const fs::path& out, const std::vector<FusionView>& geometry, FusionMapCache& maps,
-                    const FusionOptions& options) {
+// The points fused.ply holds, and the outliers left out of it.
+struct FusedCount {
+  size_t points = 0, outliers = 0;
+};
+
+FusedCount write_fusion(const fs::path& out, const std::vector<FusionView>& geometry, FusionMapCache& maps,
+                        const FusionOptions& options) {
   StagedOutputs outputs(out.string());
   const fs::path staging(outputs.staging());
   fs::create_directories(staging / "masks");
@@ -1085,10 +1090,10 @@ size_t write_fusion(const fs::path& out, const std::vector<FusionView>& geometry
     for (size_t k = 0; k < fused.size(); ++k)
       write_fused_view(staging, first + k, *batch.work[k].first, fused[k], ply, colmap);
   }
-  ply.finish();
+  ply.finish(options.outlier_neighbours, options.outlier_std_ratio);
   colmap.finish();
   outputs.commit();
-  return ply.count();
+  return {ply.count(), ply.removed()};
 }
 
 // The folder as the file system resolves it: absolute, with every symbolic
@@ -1152,6 +1157,10 @@ void check_fusion_options(const FusionOptions& o) {
     refuse("max_relative_depth_error", o.max_relative_depth_error, "a positive number");
   if (!(o.max_reprojection_error > 0 && o.max_reprojection_error <= kMaxScale))
     refuse("max_reprojection_error", o.max_reprojection_error, "a positive number");
+  if (o.outlier_neighbours < 0 || o.outlier_neighbours > kMaxNeighbours)
+    refuse("outlier_neighbours", o.outlier_neighbours, "0 to " + std::to_string(kMaxNeighbours));
+  if (!(o.outlier_std_ratio > 0 && o.outlier_std_ratio <= kMaxScale))
+    refuse("outlier_std_ratio", o.outlier_std_ratio, "a positive number");
 }
 
 int reconstruct(const ReconstructOptions& options) {
@@ -1206,11 +1215,12 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const FusionGeometry geometry = fusion_geometry(scene, pairs, sizes, out_dir, normals);
   ImageCache images(scene, record.width, record.height);
   FusionMapCache maps(geometry, images, out, normals);
-  const size_t points = write_fusion(out, geometry.views, maps, options);
+  const FusedCount fused = write_fusion(out, geometry.views, maps, options);
   if (!quiet)
-    std::fprintf(stderr, "[fuse] %zu views, %zu points -> %s, masks/, colmap/ (%.1f s)\n", geometry.views.size(),
-                 points, (out / "fused.ply").string().c_str(), seconds_since(start));
-  return points;
+    std::fprintf(stderr, "[fuse] %zu views, %zu points (%zu outliers removed) -> %s, masks/, colmap/ (%.1f s)\n",
+                 geometry.views.size(), fused.points, fused.outliers, (out / "fused.ply").string().c_str(),
+                 seconds_since(start));
+  return fused.points;
 }
 
 namespace {
