@@ -1,7 +1,8 @@
 # `cmake --install`: the shared and static libraries, the io component's
 # library, the public headers, the CLI, the weights format's description and
-# the embedding guide, the host-pixels example's source, a CMake package and a
-# pkg-config file. The package: find_package(vkdps) gives vkdps::vkdps (needs
+# the embedding guide, the host-pixels and embedding examples' sources, a CMake
+# package and pkg-config files (vkdps, vkdps_io; both put the library folder on
+# the consumer's rpath). The package: find_package(vkdps) gives vkdps::vkdps (needs
 # only Vulkan); COMPONENTS io adds vkdps::io (scenes, images, depth files; also
 # only Vulkan to the consumer), COMPONENTS static vkdps::vkdps_static (which
 # carries OpenCV and libzip to the final link).
@@ -13,8 +14,10 @@ install(TARGETS vkdps_core EXPORT vkdpsStaticTargets ARCHIVE DESTINATION ${CMAKE
 install(TARGETS vkdps RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY include/vkdps DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(FILES weights/FORMAT.md docs/embedding.md DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps)
-install(FILES examples/host_pixels/CMakeLists.txt examples/host_pixels/main.cpp
-        DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps/examples/host_pixels)
+foreach(example host_pixels embed)
+  install(FILES examples/${example}/CMakeLists.txt examples/${example}/main.cpp
+          DESTINATION ${CMAKE_INSTALL_DATADIR}/vkdps/examples/${example})
+endforeach()
 
 set(VKDPS_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/vkdps)
 foreach(set vkdpsTargets vkdpsIoTargets vkdpsStaticTargets)
@@ -28,5 +31,7 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/vkdpsConfig.cmake ${CMAKE_CURRENT_BINA
   DESTINATION ${VKDPS_CMAKE_DIR})
 
 file(RELATIVE_PATH VKDPS_PC_TO_PREFIX ${CMAKE_INSTALL_FULL_LIBDIR}/pkgconfig ${CMAKE_INSTALL_PREFIX})
-configure_file(${CMAKE_CURRENT_LIST_DIR}/vkdps.pc.in ${CMAKE_CURRENT_BINARY_DIR}/vkdps.pc @ONLY)
-install(FILES ${CMAKE_CURRENT_BINARY_DIR}/vkdps.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+foreach(pc vkdps vkdps_io)
+  configure_file(${CMAKE_CURRENT_LIST_DIR}/${pc}.pc.in ${CMAKE_CURRENT_BINARY_DIR}/${pc}.pc @ONLY)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/${pc}.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+endforeach()

@@ -22,7 +22,17 @@ cmake --build "$prefix/consumer-static" -j 2 > /dev/null
 "$prefix/consumer-static/consumer_static"
 PKG_CONFIG_PATH="$prefix/lib/pkgconfig" g++ -std=c++20 "$source_dir/tests/consumer/consumer.cpp" -o "$prefix/consumer-pc" \
   $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps)
-LD_LIBRARY_PATH="$prefix/lib" "$prefix/consumer-pc"
+# pkg-config puts the library on the rpath: no LD_LIBRARY_PATH needed.
+"$prefix/consumer-pc"
+# The host-pixels example through pkg-config's vkdps_io (which brings vkdps).
+g++ -std=c++20 "$prefix/share/vkdps/examples/host_pixels/main.cpp" -o "$prefix/host-pixels-pc" \
+  $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps_io)
+"$prefix/host-pixels-pc" "$source_dir/samples/mvs_test_00000" "$prefix/depth-pc.npy"
+# The embedding example, installed, builds on its own and runs with random weights.
+cmake -S "$prefix/share/vkdps/examples/embed" -B "$prefix/embed-build" -DCMAKE_PREFIX_PATH="$prefix" > /dev/null
+cmake --build "$prefix/embed-build" -j 2 > /dev/null
+LD_LIBRARY_PATH="$prefix/lib" "$prefix/bin/vkdps" make-weights --random "$prefix/random.vkdpsw" > /dev/null
+LD_LIBRARY_PATH="$prefix/lib" "$prefix/embed-build/embed" "$prefix/random.vkdpsw"
 
 example=$prefix/share/vkdps/examples/host_pixels
 cmake -S "$example" -B "$prefix/host-pixels-build" -DCMAKE_PREFIX_PATH="$prefix" "${hidden[@]}" > /dev/null
@@ -56,4 +66,4 @@ if nm -DC --defined-only "$prefix/lib/libvkdps_io.so" | grep -E 'vkdps::(recon|r
   echo "install_consumer: libvkdps_io.so holds more than the io layer (above)" >&2
   exit 1
 fi
-echo "install_consumer: find_package (shared without OpenCV and libzip, static), pkg-config, host_pixels and Python passed"
+echo "install_consumer: find_package (shared without OpenCV and libzip, static), pkg-config (vkdps, vkdps_io, rpath), host_pixels, embed and Python passed"
