@@ -13,13 +13,20 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <exception>
+#include <filesystem>
+#include <limits>
 #include <memory>
+#include <new>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "cli/numbers.hpp"
+#include "cli/paths.hpp"
+#include "util/atomic_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
 #include "vkdps/io/scene.hpp"
@@ -65,17 +72,101 @@ vkdps::Method checked_method(const std::string& name, bool has_weights) {
   return *method;
 }
 
-// A rows x cols float64 matrix from any array-like, checked for shape and finiteness.
+// Arguments arrive as Python objects and are converted here, so that a wrong type or a number
+// out of its C++ type's range is a vkdps.Error naming the argument, not pybind11's TypeError.
+
+// repr(value), cut short: a message stays readable whatever was passed.
+std::string short_repr(const py::handle& value) {
+  std::string text = py::repr(value).cast<std::string>();
+  return text.size() > 60 ? text.substr(0, 57) + "..." : text;
+}
+
+// An integer within [lowest, highest]: a Python int or anything with __index__ (numpy's
+// integers), never a float, which would be truncated.
+long long integer_argument(const py::handle& value, const std::string& what, long long lowest, long long highest) {
+  PyObject* index = PyNumber_Index(value.ptr());
+  if (!index) {
+    PyErr_Clear();
+    invalid(what + ": expected an integer, got " + short_repr(value));
+  }
+  int overflow = 0;
+  const long long number = PyLong_AsLongLongAndOverflow(index, &overflow);
+  Py_DECREF(index);
+  if (overflow != 0 || number < lowest || number > highest)
+    invalid(what + ": " + short_repr(value) + " is not an integer in [" + std::to_string(lowest) + ", " +
+            std::to_string(highest) + "]");
+  return number;
+}
+
+int int_argument(const py::handle& value, const std::string& what, int lowest = std::numeric_limits<int>::min()) {
+  return static_cast<int>(integer_argument(value, what, lowest, std::numeric_limits<int>::max()));
+}
+
+// A real number (int, float or anything with __float__; not a string).
+double number_argument(const py::handle& value, const std::string& what) {
+  if (PyUnicode_Check(value.ptr()) || PyBytes_Check(value.ptr())) invalid(what + ": expected a number, got a string");
+  const double number = PyFloat_AsDouble(value.ptr());
+  if (number == -1.0 && PyErr_Occurred()) {
+    PyErr_Clear();
+    invalid(what + ": expected a number, got " + short_repr(value));
+  }
+  return number;
+}
+
+// A list, tuple or other sequence, not a string (whose characters would pass for items).
+py::sequence sequence_argument(const py::handle& value, const std::string& what) {
+  if (!PySequence_Check(value.ptr()) || PyUnicode_Check(value.ptr()) || PyBytes_Check(value.ptr()))
+    invalid(what + ": expected a list or sequence, got " + short_repr(value));
+  return py::reinterpret_borrow<py::sequence>(value);
+}
+
+// An array conversion (or copy) of `what`, whose failure is a vkdps.Error: OutOfMemory when it
+// needs more memory than the process can have, as the C++ API's own allocations are, and
+// InvalidArgument with numpy's reason when the object is no array of numbers.
+template <typename F>
+auto converted(const std::string& what, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    throw vkdps::Error(vkdps::ErrorCode::OutOfMemory, what + ": host memory exhausted copying it");
+  } catch (py::error_already_set& e) {
+    if (e.matches(PyExc_MemoryError))
+      throw vkdps::Error(vkdps::ErrorCode::OutOfMemory, what + ": host memory exhausted copying it");
+    if (!e.matches(PyExc_Exception)) throw;
+    invalid(what + ": not an array of numbers (" + std::string(e.what()) + ")");
+  }
+}
+
+// The object as a numpy array, converted when it is not one (a list) but never copied when it is.
+py::array as_array(const py::handle& object, const std::string& what) {
+  return converted(what, [&] { return py::array(py::reinterpret_borrow<py::object>(object)); });
+}
+
+// A C-contiguous copy of type T, or the array itself when it is one already.
+template <typename T>
+py::array_t<T, py::array::c_style | py::array::forcecast> contiguous(const py::array& any, const std::string& what) {
+  return converted(what, [&] { return py::array_t<T, py::array::c_style | py::array::forcecast>(any); });
+}
+
+// The shape of an array, as "(2, 3)".
+std::string shape_text(const py::array& a) {
+  std::string shape;
+  for (py::ssize_t d = 0; d < a.ndim(); ++d) shape += (d ? ", " : "") + std::to_string(a.shape(d));
+  return "(" + shape + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// A rows x cols float64 matrix from any array-like, its shape checked before anything is
+// converted (a broadcast array of any size costs nothing until it is copied), then finiteness.
 template <size_t N>
 std::array<double, N> to_matrix(const py::handle& object, int rows, int cols, const std::string& what) {
-  auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(object);
-  if (!a) invalid(what + ": not a numeric array");
-  if (a.ndim() != 2 || a.shape(0) != rows || a.shape(1) != cols) {
-    std::string shape;
-    for (py::ssize_t d = 0; d < a.ndim(); ++d) shape += (d ? ", " : "") + std::to_string(a.shape(d));
-    invalid(what + ": expected shape (" + std::to_string(rows) + ", " + std::to_string(cols) + "), got (" + shape +
-            ")");
-  }
+  const py::array any = as_array(object, what);
+  if (any.ndim() != 2 || any.shape(0) != rows || any.shape(1) != cols)
+    invalid(what + ": expected shape (" + std::to_string(rows) + ", " + std::to_string(cols) + "), got " +
+            shape_text(any));
+  if (any.dtype().kind() != 'f' && any.dtype().kind() != 'i' && any.dtype().kind() != 'u')
+    invalid(what + ": expected real numbers, got dtype " +
+            py::str(static_cast<py::object>(any.dtype())).cast<std::string>());
+  const auto a = contiguous<double>(any, what);
   std::array<double, N> out{};
   for (size_t i = 0; i < N; ++i) {
     out[i] = a.data()[i];
@@ -86,17 +177,15 @@ std::array<double, N> to_matrix(const py::handle& object, int rows, int cols, co
 
 // A world-to-camera pose: 3x4 [R | t], or 4x4 with the last row 0 0 0 1.
 std::array<double, 12> to_pose(const py::handle& object, const std::string& what) {
-  auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(object);
-  if (a && a.ndim() == 2 && a.shape(0) == 4 && a.shape(1) == 4) {
-    const double* m = a.data();
+  const py::array any = as_array(object, what);
+  if (any.ndim() == 2 && any.shape(0) == 4 && any.shape(1) == 4) {
+    const std::array<double, 16> m = to_matrix<16>(any, 4, 4, what);
     if (m[12] != 0 || m[13] != 0 || m[14] != 0 || m[15] != 1) invalid(what + ": a 4x4 pose must end in 0 0 0 1");
     std::array<double, 12> pose{};
-    std::copy(m, m + 12, pose.begin());
-    for (double v : pose)
-      if (!std::isfinite(v)) invalid(what + ": not finite");
+    std::copy(m.begin(), m.begin() + 12, pose.begin());
     return pose;
   }
-  return to_matrix<12>(object, 3, 4, what);
+  return to_matrix<12>(any, 3, 4, what);
 }
 
 // An image array kept alive for the run, and the vkdps::Image viewing it.
@@ -105,31 +194,46 @@ struct BorrowedImage {
   vkdps::Image image;
 };
 
-BorrowedImage borrow_image(const py::handle& object, const std::string& what) {
-  BorrowedImage out;
-  const py::array any = py::array::ensure(object);
-  if (!any) invalid(what + ": not an array");
-  if (any.ndim() != 3 || any.shape(2) != 3) invalid(what + ": expected an (H, W, 3) RGB array");
-  if (any.shape(0) < 1 || any.shape(1) < 1 || any.shape(0) > vkdps::io::kMaxImageSide ||
-      any.shape(1) > vkdps::io::kMaxImageSide) {
-    invalid(what + ": " + std::to_string(any.shape(1)) + "x" + std::to_string(any.shape(0)) +
-            " is not an image size vkdps takes (1 to " + std::to_string(vkdps::io::kMaxImageSide) + " a side)");
+// The image as numpy sees it, its dtype and shape checked against what vkdps takes before
+// any pixel is copied: a broadcast (zero-stride) array declares any size for free.
+py::array checked_image(const py::handle& object, const std::string& what) {
+  const py::array any = as_array(object, what);
+  if (any.ndim() != 3 || any.shape(2) != 3) invalid(what + ": expected an (H, W, 3) RGB array, got " + shape_text(any));
+  const py::ssize_t height = any.shape(0), width = any.shape(1);
+  if (height < 1 || width < 1 || height > vkdps::io::kMaxImageSide || width > vkdps::io::kMaxImageSide ||
+      static_cast<int64_t>(width) * height > vkdps::io::kMaxImagePixels) {
+    invalid(what + ": " + std::to_string(width) + "x" + std::to_string(height) +
+            " is not an image size vkdps takes (1 to " + std::to_string(vkdps::io::kMaxImageSide) + " a side, " +
+            std::to_string(vkdps::io::kMaxImagePixels) + " pixels in all)");
   }
-  out.image.width = static_cast<int>(any.shape(1));
-  out.image.height = static_cast<int>(any.shape(0));
   const py::dtype dtype = any.dtype();
-  if (dtype.is(py::dtype::of<uint8_t>())) {
-    auto a = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(any);
-    out.image.pixels = a.data();
-    out.array = a;
-  } else if (dtype.kind() == 'f') {
-    auto a = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(any);
-    out.image.pixels_f32 = a.data();
-    out.array = a;
-  } else {
+  if (!dtype.is(py::dtype::of<uint8_t>()) && dtype.kind() != 'f')
     invalid(what + ": pixels must be uint8 or floating point (0..255), got dtype " +
             py::str(static_cast<py::object>(dtype)).cast<std::string>());
+  return any;
+}
+
+// The pixels as vkdps reads them: borrowed when they are C-contiguous uint8 or float32, else
+// converted once. A float pixel that is not finite would make every depth it touches garbage.
+BorrowedImage borrow_image(const py::array& any, const std::string& what) {
+  BorrowedImage out;
+  out.image.width = static_cast<int>(any.shape(1));
+  out.image.height = static_cast<int>(any.shape(0));
+  if (any.dtype().is(py::dtype::of<uint8_t>())) {
+    const auto a = contiguous<uint8_t>(any, what);
+    out.image.pixels = a.data();
+    out.array = a;
+    return out;
   }
+  const auto a = contiguous<float>(any, what);
+  const float* pixels = a.data();
+  const size_t count = static_cast<size_t>(a.size());
+  for (size_t i = 0; i < count; ++i)
+    if (!std::isfinite(pixels[i]))
+      invalid(what + ": pixel (" + std::to_string(i / 3 % out.image.width) + ", " +
+              std::to_string(i / 3 / out.image.width) + ") is not finite");
+  out.image.pixels_f32 = pixels;
+  out.array = a;
   return out;
 }
 
@@ -147,34 +251,64 @@ struct PyDepthResult {
 // One K for every image, or one per image.
 std::vector<std::array<double, 9>> intrinsics_for(const py::object& K, size_t n) {
   std::vector<std::array<double, 9>> intrinsics;
-  const auto k_array = py::array::ensure(K);
-  if (k_array && k_array.ndim() == 2) {
+  if (py::isinstance<py::array>(K) && K.cast<py::array>().ndim() == 2) {
     intrinsics.assign(n, to_matrix<9>(K, 3, 3, "K"));
     return intrinsics;
   }
-  const py::sequence ks = K.cast<py::sequence>();
+  if (!py::isinstance<py::array>(K) && PySequence_Check(K.ptr()) && py::len(K) == 3 && !PyUnicode_Check(K.ptr())) {
+    // A 3x3 nested list is one K, a list of arrays one per image: numpy tells them apart.
+    const py::array nested = converted("K", [&] { return py::array(K); });
+    if (nested.ndim() == 2) {
+      intrinsics.assign(n, to_matrix<9>(nested, 3, 3, "K"));
+      return intrinsics;
+    }
+  }
+  const py::sequence ks = sequence_argument(K, "K");
   if (py::len(ks) != n) invalid("K: " + std::to_string(py::len(ks)) + " matrices for " + std::to_string(n) + " images");
   for (size_t i = 0; i < n; ++i) intrinsics.push_back(to_matrix<9>(ks[i], 3, 3, "K[" + std::to_string(i) + "]"));
   return intrinsics;
 }
 
-// One feature id per image; all 0 (no reuse) when none are given.
+// One feature id per image, each an integer in [0, 2^64); all 0 (no reuse) when none are given.
 std::vector<uint64_t> feature_ids_for(const py::object& feature_ids, size_t n) {
   std::vector<uint64_t> ids(n, 0);
   if (feature_ids.is_none()) return ids;
-  ids = feature_ids.cast<std::vector<uint64_t>>();
-  if (ids.size() != n) invalid("feature_ids: " + std::to_string(ids.size()) + " for " + std::to_string(n) + " images");
+  const py::sequence given = sequence_argument(feature_ids, "feature_ids");
+  if (py::len(given) != n)
+    invalid("feature_ids: " + std::to_string(py::len(given)) + " for " + std::to_string(n) + " images");
+  for (size_t i = 0; i < n; ++i) {
+    const std::string what = "feature_ids[" + std::to_string(i) + "]";
+    const py::object item = given[i];
+    PyObject* index = PyNumber_Index(item.ptr());
+    if (index) {
+      ids[i] = PyLong_AsUnsignedLongLong(index);
+      Py_DECREF(index);
+    }
+    if (!index || PyErr_Occurred()) {
+      PyErr_Clear();
+      invalid(what + ": " + short_repr(item) + " is not an integer in [0, 2**64)");
+    }
+  }
   return ids;
 }
 
 // The request's views, the reference first. They view the images' pixels, which `borrowed` keeps
-// alive for the run.
-void add_views(const py::sequence& images, const std::vector<std::array<double, 9>>& intrinsics,
-               const py::sequence& poses, const std::vector<uint64_t>& ids, std::vector<BorrowedImage>& borrowed,
-               vkdps::DepthRequest& request) {
+// alive for the run. Every image is checked, and the request checked to fit the device, before
+// the first is copied.
+void add_views(const vkdps::DepthEstimator& estimator, const py::sequence& images,
+               const std::vector<std::array<double, 9>>& intrinsics, const py::sequence& poses,
+               const std::vector<uint64_t>& ids, std::vector<BorrowedImage>& borrowed, vkdps::DepthRequest& request) {
+  std::vector<py::array> arrays;
   for (size_t i = 0; i < intrinsics.size(); ++i) {
-    const std::string name = "images[" + std::to_string(i) + "]";
-    borrowed.push_back(borrow_image(images[i], name));
+    arrays.push_back(checked_image(images[i], "images[" + std::to_string(i) + "]"));
+    if (arrays[i].shape(0) != arrays[0].shape(0) || arrays[i].shape(1) != arrays[0].shape(1))
+      invalid("images[" + std::to_string(i) + "]: " + shape_text(arrays[i]) + ", not the reference's " +
+              shape_text(arrays[0]) + "; every image must be one size");
+  }
+  estimator.check_fits(static_cast<int>(arrays[0].shape(1)), static_cast<int>(arrays[0].shape(0)), request.labels,
+                       static_cast<int>(intrinsics.size() - 1));
+  for (size_t i = 0; i < intrinsics.size(); ++i) {
+    borrowed.push_back(borrow_image(arrays[i], "images[" + std::to_string(i) + "]"));
     vkdps::View view{borrowed.back().image, {intrinsics[i], to_pose(poses[i], "poses[" + std::to_string(i) + "]")}};
     view.image.feature_id = ids[i];
     if (i == 0)
@@ -184,6 +318,26 @@ void add_views(const py::sequence& images, const std::vector<std::array<double, 
   }
 }
 
+// The estimators whose run() is under way on this thread. DepthEstimator holds a
+// non-recursive mutex for the whole run, so a progress callback that calls the same
+// estimator again would wait on itself forever: it is refused instead.
+thread_local std::vector<const vkdps::DepthEstimator*> running_on_this_thread;
+
+void check_not_running(const vkdps::DepthEstimator& estimator, const std::string& call) {
+  if (std::find(running_on_this_thread.begin(), running_on_this_thread.end(), &estimator) !=
+      running_on_this_thread.end())
+    invalid(call +
+            ": called from this estimator's own progress callback, which would wait for the run that called "
+            "it; use another DepthEstimator or call it after run() returns");
+}
+
+struct RunningHere {
+  explicit RunningHere(const vkdps::DepthEstimator& estimator) { running_on_this_thread.push_back(&estimator); }
+  ~RunningHere() { running_on_this_thread.pop_back(); }
+  RunningHere(const RunningHere&) = delete;
+  RunningHere& operator=(const RunningHere&) = delete;
+};
+
 // The run, with the GIL released while the device works. A Python callable is called with
 // the GIL held; an exception it raises is kept and raised once the run has returned, not
 // thrown through vkdps.
@@ -192,6 +346,7 @@ vkdps::DepthResult run_without_gil(vkdps::DepthEstimator& estimator, const vkdps
   std::exception_ptr callback_error;
   vkdps::ProgressCallback callback;
   if (!progress.is_none()) {
+    if (!PyCallable_Check(progress.ptr())) invalid("progress: not callable, got " + short_repr(progress));
     callback = [&](const std::string& stage, double fraction) {
       if (callback_error) return;
       py::gil_scoped_acquire gil;
@@ -204,6 +359,7 @@ vkdps::DepthResult run_without_gil(vkdps::DepthEstimator& estimator, const vkdps
   }
   vkdps::DepthResult result;
   {
+    RunningHere running(estimator);
     py::gil_scoped_release released;
     result = estimator.run(request, callback);
   }
@@ -235,9 +391,13 @@ PyDepthResult to_python(vkdps::DepthResult&& result, float far_limit, bool initi
   return out;
 }
 
-PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence& images, const py::object& K,
-                            const py::sequence& poses, int labels, float min_depth, bool initial_depth,
-                            const py::object& progress, const py::object& feature_ids) {
+PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& images_arg, const py::object& K,
+                            const py::object& poses_arg, const py::object& labels_arg, const py::object& min_depth_arg,
+                            const py::object& initial_depth, const py::object& progress,
+                            const py::object& feature_ids) {
+  check_not_running(estimator, "run");
+  const py::sequence images = sequence_argument(images_arg, "images");
+  const py::sequence poses = sequence_argument(poses_arg, "poses");
   const size_t n = py::len(images);
   if (n < 2) invalid("images: give the reference and at least one source, got " + std::to_string(n) + " image(s)");
   if (py::len(poses) != n) {
@@ -247,12 +407,17 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::sequence
   const std::vector<uint64_t> ids = feature_ids_for(feature_ids, n);
   std::vector<BorrowedImage> borrowed;
   vkdps::DepthRequest request;
-  request.labels = labels;
-  request.min_depth = min_depth;
-  request.initial_depth = initial_depth;
-  add_views(images, intrinsics, poses, ids, borrowed, request);
+  request.labels = static_cast<int>(integer_argument(labels_arg, "labels", 2, std::numeric_limits<int>::max()));
+  request.min_depth = static_cast<float>(number_argument(min_depth_arg, "min_depth"));
+  const int wants_initial = PyObject_IsTrue(initial_depth.ptr());
+  if (wants_initial < 0) {
+    PyErr_Clear();
+    invalid("initial_depth: not a truth value, got " + short_repr(initial_depth));
+  }
+  request.initial_depth = wants_initial == 1;
+  add_views(estimator, images, intrinsics, poses, ids, borrowed, request);
   vkdps::DepthResult result = run_without_gil(estimator, request, progress);
-  return to_python(std::move(result), static_cast<float>(labels) * min_depth, initial_depth);
+  return to_python(std::move(result), static_cast<float>(request.labels) * request.min_depth, request.initial_depth);
 }
 
 py::array_t<uint8_t> read_image(const std::string& path) {
@@ -280,13 +445,22 @@ void bind_errors(py::module_& m) {
       .value("Io", vkdps::ErrorCode::Io);
 
   static py::exception<vkdps::Error> error_type(m, "Error");
+  // Besides vkdps::Error itself: host memory exhausted anywhere (numpy's arrays for the
+  // results, a vector) and a folder the file system refuses are vkdps.Errors too, with codes.
   py::register_exception_translator([](std::exception_ptr p) {
+    const auto raise = [](vkdps::ErrorCode code, const std::string& message) {
+      py::object error = py::reinterpret_borrow<py::object>(error_type.ptr())(message);
+      error.attr("code") = py::cast(code);
+      PyErr_SetObject(error_type.ptr(), error.ptr());
+    };
     try {
       if (p) std::rethrow_exception(p);
     } catch (const vkdps::Error& e) {
-      py::object error = py::reinterpret_borrow<py::object>(error_type.ptr())(e.what());
-      error.attr("code") = py::cast(e.code());
-      PyErr_SetObject(error_type.ptr(), error.ptr());
+      raise(e.code(), e.what());
+    } catch (const std::bad_alloc&) {
+      raise(vkdps::ErrorCode::OutOfMemory, "host memory exhausted");
+    } catch (const std::filesystem::filesystem_error& e) {
+      raise(vkdps::ErrorCode::Io, e.path1().string() + ": " + e.code().message());
     }
   });
 }
@@ -377,16 +551,23 @@ void bind_estimator(py::module_& m) {
            "4x4, one per image. progress(stage, fraction): called as the forward goes.")
       .def(
           "check_fits",
-          [](const vkdps::DepthEstimator& e, int width, int height, int labels, int sources) {
-            e.check_fits(width, height, labels, sources);
+          [](const vkdps::DepthEstimator& e, const py::object& width, const py::object& height,
+             const py::object& labels, const py::object& sources) {
+            e.check_fits(int_argument(width, "width"), int_argument(height, "height"), int_argument(labels, "labels"),
+                         int_argument(sources, "sources"));
           },
           py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
           "Raises vkdps.Error (LimitExceeded) when a request of this size could not run on the device")
       .def(
           "warm_up",
-          [](vkdps::DepthEstimator& e, int width, int height, int labels, int sources) {
+          [](vkdps::DepthEstimator& e, const py::object& width, const py::object& height, const py::object& labels,
+             const py::object& sources) {
+            check_not_running(e, "warm_up");
+            const int w = int_argument(width, "width"), h = int_argument(height, "height");
+            const int l = int_argument(labels, "labels"), n = int_argument(sources, "sources");
+            RunningHere running(e);
             py::gil_scoped_release released;
-            e.warm_up(width, height, labels, sources);
+            e.warm_up(w, h, l, n);
           },
           py::arg("width"), py::arg("height"), py::arg("labels") = vkdps::kDefaultLabels, py::arg("sources") = 1,
           "Runs one forward of this size on blank views, so that the first real one finds its buffers (and the "
@@ -433,26 +614,51 @@ void bind_scene(py::module_& m) {
 }
 
 // vkdps.reconstruct(): `vkdps reconstruct` for a whole scene.
-void reconstruct_scene(const std::string& scene, const std::string& out, const std::string& weights,
-                       const std::string& method, const std::string& device, std::optional<float> min_depth, int labels,
-                       int neighbours, const std::string& size, std::optional<double> scale,
-                       const std::vector<std::string>& views, bool quiet) {
+// The C++ options of vkdps.reconstruct(), every number checked as the command line checks it.
+vkdps::recon::ReconstructOptions reconstruct_options(const std::string& scene, const std::string& out,
+                                                     const std::string& weights, const std::string& method,
+                                                     const std::string& device, const py::object& min_depth,
+                                                     const py::object& labels, const py::object& neighbours,
+                                                     const std::string& size, const py::object& scale,
+                                                     const std::vector<std::string>& views, bool quiet) {
   vkdps::recon::ReconstructOptions o;
   o.scene = scene;
   o.out = out;
   o.method = checked_method(method, !weights.empty());
   o.weights = weights;
   o.device = device;
-  if (min_depth) {
-    o.min_depth = *min_depth;
+  if (!min_depth.is_none()) {
+    o.min_depth = static_cast<float>(number_argument(min_depth, "min_depth"));
+    if (!(o.min_depth > 0 && o.min_depth <= 1e4))
+      invalid("min_depth: " + short_repr(min_depth) + " is not in (0, 1e4]");
     o.min_depth_given = true;
   }
-  o.labels = labels;
-  o.neighbours = neighbours;
-  o.size = size;
-  o.scale = scale.value_or(0);
+  o.labels = static_cast<int>(integer_argument(labels, "labels", 2, 1024));
+  o.neighbours = static_cast<int>(integer_argument(neighbours, "neighbours", 0, 64));
+  if (!size.empty()) {
+    int width = 0, height = 0;
+    vkdps::cli::parse_size(size, "size", &width, &height);
+    o.size = std::to_string(width) + "x" + std::to_string(height);
+  }
+  o.scale = scale.is_none() ? 0 : number_argument(scale, "scale");
+  if (!scale.is_none() && !(std::isfinite(o.scale) && o.scale > 0))
+    invalid("scale: " + short_repr(scale) + " is not a positive number");
   o.views = views;
   o.quiet = quiet;
+  return o;
+}
+
+// vkdps.reconstruct(): `vkdps reconstruct` for a whole scene. The output is checked as the
+// command line checks it, before any work: a file where the folder should be, or a folder that
+// is, lies in or holds the scene.
+void reconstruct_scene(const std::string& scene, const std::string& out, const std::string& weights,
+                       const std::string& method, const std::string& device, const py::object& min_depth,
+                       const py::object& labels, const py::object& neighbours, const std::string& size,
+                       const py::object& scale, const std::vector<std::string>& views, bool quiet) {
+  const vkdps::recon::ReconstructOptions o = reconstruct_options(scene, out, weights, method, device, min_depth, labels,
+                                                                 neighbours, size, scale, views, quiet);
+  vkdps::check_output_directory(out);
+  vkdps::cli::check_output_apart(out, "out", scene, "scene");
   py::gil_scoped_release released;
   if (vkdps::recon::reconstruct(o) != 0)
     throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");

@@ -4,6 +4,7 @@ Run by ctest (tests/CMakeLists.txt) with PYTHONPATH at the built package, VKDPS_
 `vkdps`, VKDPS_SOURCE_DIR at the checkout and the Khronos validation layer on (VKDPS_VALIDATION=1).
 """
 import os
+import shutil
 import subprocess
 import sys
 import threading
@@ -172,6 +173,132 @@ def test_errors_carry_the_code_and_the_message(context, tmp_path):
     with pytest.raises(vkdps.Error) as error:
         vkdps.Context(method="sgm")
     assert error.value.code == vkdps.ErrorCode.InvalidArgument and "sgm" in str(error.value)
+
+
+def expect_error(code, fragment, call, *args, **kwargs):
+    with pytest.raises(vkdps.Error) as error:
+        call(*args, **kwargs)
+    assert error.value.code == code, error.value
+    assert fragment in str(error.value), error.value
+
+
+def test_every_failure_is_a_vkdps_error_with_its_code(context, tmp_path):
+    images, K, poses = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    bad = vkdps.ErrorCode.InvalidArgument
+    expect_error(bad, "feature_ids[0]: -1 is not an integer", estimator.run, images, K, poses, feature_ids=[-1, 2])
+    expect_error(bad, "feature_ids[1]: 1.5", estimator.run, images, K, poses, feature_ids=[1, 1.5])
+    expect_error(bad, "feature_ids: expected a list", estimator.run, images, K, poses, feature_ids="ab")
+    expect_error(bad, "K: expected a list", estimator.run, images, 5, poses)
+    expect_error(bad, "poses: expected a list", estimator.run, images, K, 5)
+    expect_error(bad, "images: expected a list", estimator.run, 5, K, poses)
+    expect_error(bad, "labels: 1099511627776 is not an integer", estimator.run, images, K, poses, labels=2**40)
+    expect_error(bad, "labels: expected an integer, got 8.5", estimator.run, images, K, poses, labels=8.5)
+    expect_error(bad, "min_depth: expected a number", estimator.run, images, K, poses, min_depth="1")
+    expect_error(bad, "progress: not callable", estimator.run, images, K, poses, progress=5)
+    expect_error(bad, "width: 1099511627776", estimator.check_fits, 2**40, 3)
+    expect_error(bad, "images[0]: not an array of numbers", estimator.run, [[[1, 2], [3]], images[1]], K, poses)
+    nan = images[0].astype(np.float32)
+    nan[5, 7, 1] = np.nan
+    expect_error(bad, "images[0]: pixel (7, 5) is not finite", estimator.run, [nan, images[1]], K, poses)
+    expect_error(bad, "K: expected shape (3, 3), got (1000000, 1000000)", estimator.run, images,
+                 np.broadcast_to(0.0, (10**6, 10**6)), poses)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    scene = os.path.join(SOURCE, "samples", "hololens_seq_5")
+    expect_error(bad, "a_file: exists and is a regular file", vkdps.reconstruct, scene, str(a_file), method="classic")
+    expect_error(bad, "size 4294967936x480: expected WIDTHxHEIGHT", vkdps.reconstruct, scene, str(tmp_path / "o"),
+                 method="classic", size="4294967936x480")
+    expect_error(bad, "labels: 4294967298 is not", vkdps.reconstruct, scene, str(tmp_path / "o"), method="classic",
+                 labels=2**32 + 2)
+    assert not (tmp_path / "o").exists()
+
+
+def test_huge_or_broadcast_arrays_are_refused_before_any_copy(context):
+    _, K, poses = small_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    for dtype in (np.uint8, np.float32, np.float64):
+        huge = np.broadcast_to(np.zeros((1, 1, 3), dtype), (60000, 60000, 3))
+        expect_error(vkdps.ErrorCode.InvalidArgument, "60000x60000 is not an image size", estimator.run,
+                     [huge, huge], K, poses)
+        # Within 16384 a side but beyond 64 Mpixel: refused on its shape, where a copy would take 3 GB.
+        wide = np.broadcast_to(np.zeros((1, 1, 3), dtype), (16384, 16384, 3))
+        expect_error(vkdps.ErrorCode.InvalidArgument, "67108864 pixels in all", estimator.run, [wide, wide], K, poses)
+        # A size vkdps takes but the device cannot run: refused before either is copied.
+        tall = np.broadcast_to(np.zeros((1, 1, 3), dtype), (8192, 8192, 3))
+        before = rss_bytes()
+        expect_error(vkdps.ErrorCode.LimitExceeded, "8192x8192", estimator.run, [tall, tall], K, poses)
+        assert rss_bytes() - before < 64 * 2**20
+
+
+# A child interpreter under an address-space limit just above what it holds: each image's copy
+# fails, which must be a vkdps.Error (OutOfMemory), not a crash on the array that was not made.
+ADDRESS_SPACE_CHILD = """
+import resource, numpy as np, vkdps
+estimator = vkdps.DepthEstimator(vkdps.Context(), method="classic")
+K = np.array([[100, 0, 80], [0, 100, 64], [0, 0, 1.0]])
+poses = [np.hstack([np.eye(3), np.zeros((3, 1))]) for _ in range(2)]
+poses[1][0, 3] = -0.1
+estimator.check_fits(4096, 4096, 64, 1)
+with open("/proc/self/status") as status:
+    vm = next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmSize"))
+resource.setrlimit(resource.RLIMIT_AS, (vm + 64 * 2**20, resource.RLIM_INFINITY))
+for dtype in (np.uint8, np.float64):
+    big = np.broadcast_to(np.zeros((1, 1, 3), dtype), (4096, 4096, 3))
+    try:
+        estimator.run([big, big], K, poses)
+        print("no error")
+    except vkdps.Error as error:
+        print(error.code, error)
+"""
+
+
+def test_a_copy_beyond_the_address_space_is_an_out_of_memory_error():
+    child = subprocess.run([sys.executable, "-c", ADDRESS_SPACE_CHILD], capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, (child.returncode, child.stderr)
+    lines = child.stdout.splitlines()
+    assert len(lines) == 2 and all("ErrorCode.OutOfMemory" in line and "host memory exhausted" in line
+                                   for line in lines), child.stdout
+
+
+# A progress callback that runs its own estimator again: DepthEstimator's mutex is not
+# recursive, so without the check this child never ends.
+REENTRY_CHILD = """
+import numpy as np, vkdps
+estimator = vkdps.DepthEstimator(vkdps.Context(), method="classic")
+image = np.zeros((128, 160, 3), np.uint8)
+K = np.array([[100, 0, 80], [0, 100, 64], [0, 0, 1.0]])
+poses = [np.hstack([np.eye(3), np.zeros((3, 1))]) for _ in range(2)]
+poses[1][0, 3] = -0.1
+for again in (lambda: estimator.run([image, image], K, poses), lambda: estimator.warm_up(160, 128)):
+    try:
+        estimator.run([image, image], K, poses, progress=lambda stage, fraction: again())
+        print("no error")
+    except vkdps.Error as error:
+        print(error.code, error)
+print(estimator.run([image, image], K, poses).depth.shape)
+"""
+
+
+def test_a_callback_that_reenters_its_estimator_gets_an_error():
+    child = subprocess.run([sys.executable, "-c", REENTRY_CHILD], capture_output=True, text=True, timeout=120)
+    assert child.returncode == 0, (child.returncode, child.stderr)
+    lines = child.stdout.splitlines()
+    assert lines[0].startswith("ErrorCode.InvalidArgument run: called from this estimator's own progress callback")
+    assert lines[1].startswith("ErrorCode.InvalidArgument warm_up: called from")
+    assert lines[2] == "(128, 160)"  # the estimator runs again afterwards
+
+
+def test_reconstruct_refuses_an_output_in_or_around_the_scene(tmp_path):
+    scene = tmp_path / "scene"
+    shutil.copytree(os.path.join(SOURCE, "samples", "hololens_seq_5"), scene)
+    os.symlink(scene, tmp_path / "link")
+    before = sorted(str(p) for p in scene.rglob("*"))
+    bad = vkdps.ErrorCode.InvalidArgument
+    for out in (scene, scene / "sub", tmp_path / "link" / "sub", tmp_path):
+        expect_error(bad, "writing there could replace its files", vkdps.reconstruct, str(scene), str(out),
+                     method="classic", size="160x128")
+    assert sorted(str(p) for p in scene.rglob("*")) == before
 
 
 def test_float_pixels_and_one_K_for_all_give_the_same_depth(context):
