@@ -1524,5 +1524,120 @@ TEST_F(CliTest, ReconstructBadInputStopsBeforeTheDevice) {
   EXPECT_FALSE(fs::exists(path("out/depth")));
 }
 
+// A parse error of CLI11's own (exit 2, the option named) or one of vkdps's.
+void expect_refused(const Result& r, const std::string& fragment) {
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.output.find(fragment), std::string::npos) << "message should mention '" << fragment << "'";
+}
+
+// Every integer is plain decimal within its type's range: sscanf and strtol would read
+// 2/4294967298 as 2/2, 010 as 8 and 0x40 as 64.
+TEST_F(CliTest, IntegerOptionsAreParsedStrictly) {
+  const std::string run = "run " + sample("mvs_test_00000") + " -o " + path("out") + " --method classic";
+  const std::string rec = "reconstruct " + sample(kSequence) + " -o " + path("out") + " --method classic";
+  const std::pair<std::string, std::string> kCases[] = {
+      {rec + " --shard 2/4294967298", "--shard 2/4294967298: expected I/N"},
+      {rec + " --shard 1/2x", "--shard 1/2x: expected I/N"},
+      {rec + " --shard ' 1/2'", "--shard  1/2: expected I/N"},
+      {rec + " --size 4294967936x480", "--size 4294967936x480: expected WIDTHxHEIGHT"},
+      {run + " --size 4294967936x480", "--size 4294967936x480: expected WIDTHxHEIGHT"},
+      {run + " --size 640x480x", "--size 640x480x: expected WIDTHxHEIGHT"},
+      {run + " --size ' 64x64'", "--size  64x64: expected WIDTHxHEIGHT"},
+      {run + " --labels 4294967298", "--labels: '4294967298' is not a whole number in [2, 1024]"},
+      {run + " --labels 0x40", "--labels: '0x40' is not a whole number"},
+      {run + " --labels 1e3", "--labels: '1e3' is not a whole number"},
+      {rec + " --neighbours 4294967297", "--neighbours: '4294967297' is not a whole number in [1, 64]"},
+      {rec + " --every -1", "--every: '-1' is not a whole number in [1, 2147483647]"},
+      {rec + " --every 4294967297", "--every: '4294967297' is not a whole number"},
+      {"make-weights --random " + path("w.vkdpsw") + " --seed -1", "--seed: '-1' is not a whole number"},
+      {"make-weights --random " + path("w.vkdpsw") + " --seed 4294967296", "--seed: '4294967296' is not"},
+      {"fuse " + path("out") + " --min-consistent 3.5", "--min-consistent: '3.5' is not a whole number in [0, 64]"},
+  };
+  for (const auto& [args, message] : kCases) expect_refused(vkdps(args), message);
+  EXPECT_FALSE(fs::exists(path("out")));
+  EXPECT_FALSE(fs::exists(path("w.vkdpsw")));
+  // A leading zero is decimal, not octal.
+  const Result r = vkdps(run + " --labels 010 --size 160x128");
+  EXPECT_EQ(r.code, 0);
+  EXPECT_NE(r.output.find("160x128, 10 labels"), std::string::npos) << r.output;
+}
+
+// Every file and folder under `root`, to see that a refused command changed nothing there.
+std::vector<std::string> listing(const fs::path& root) {
+  std::vector<std::string> names;
+  for (const auto& entry : fs::recursive_directory_iterator(root)) names.push_back(entry.path().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+// No output may replace an input: an output folder that is the scene, lies in it (through a
+// link too) or holds it, a converted file that is its checkpoint by any name, error maps in
+// the ground truth or the reconstruction's depth maps. Each is refused before any work.
+TEST_F(CliTest, NoOutputReplacesAnInput) {
+  fs::create_directories(path("parent"));
+  const std::string scene = path("parent/scene");
+  fs::copy(sample(kSequence), scene, fs::copy_options::recursive);
+  fs::create_directory_symlink(scene, path("link"));
+  const std::vector<std::string> before = listing(path("parent"));
+  const std::string classic = " --method classic --size 160x128 -q";
+  for (const std::string& out : {scene, scene + "/sub", scene + "/images", path("link") + "/sub", path("parent")}) {
+    expect_error(vkdps("run " + scene + " -o " + out + classic), 2, "writing there could replace its files");
+    expect_error(vkdps("reconstruct " + scene + " -o " + out + classic), 2, "writing there could replace its files");
+  }
+  EXPECT_EQ(listing(path("parent")), before);
+
+  WeightsFile::save(path("w.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
+  const std::string weights = read_bytes(path("w.vkdpsw"));
+  fs::create_symlink(path("w.vkdpsw"), path("w_link.vkdpsw"));
+  fs::create_hard_link(path("w.vkdpsw"), path("w_hard.vkdpsw"));
+  fs::create_directory_symlink(dir_, path("dir_link"));
+  const std::pair<std::string, std::string> kSameFile[] = {
+      {"w.vkdpsw", "w.vkdpsw"},          {"w_link.vkdpsw", "w.vkdpsw"},      {"w.vkdpsw", "w_hard.vkdpsw"},
+      {"w.vkdpsw", "dir_link/w.vkdpsw"}, {"w.vkdpsw", "parent/../w.vkdpsw"},
+  };
+  for (const auto& [in, out] : kSameFile)
+    expect_error(vkdps("convert " + path(in) + " -o " + path(out)), 2, "itself; writing it would replace the input");
+  EXPECT_EQ(read_bytes(path("w.vkdpsw")), weights);
+
+  ASSERT_EQ(vkdps("reconstruct " + scene + " -o " + path("out") + classic).code, 0);
+  const std::vector<std::string> reconstruction = listing(path("out"));
+  for (const std::string& maps : {scene + "/depth", scene, scene + "/images", path("link") + "/new"})
+    expect_error(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + maps), 2,
+                 "whose ground truth and images the maps could replace");
+  expect_error(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + path("out/depth")), 2,
+               "is the reconstruction's");
+  EXPECT_EQ(listing(path("parent")), before);
+  EXPECT_EQ(listing(path("out")), reconstruction);
+  EXPECT_EQ(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + path("out/errors")).code, 0);
+}
+
+// `vkdps run` checks the request against the estimator from the images' headers before
+// decoding any: four black 8192 x 8192 PNGs (a few hundred KB each) took 2.7 GB of host memory
+// before the device refused them, and --size 16384x4096 on a small scene 2.2 GB.
+TEST_F(CliTest, RunChecksSizesBeforeDecoding) {
+  const std::string scene = path("black");
+  fs::create_directories(scene);
+  ASSERT_TRUE(cv::imwrite(scene + "/0000.png", cv::Mat::zeros(8192, 8192, CV_8UC3)));
+  std::string poses;
+  for (int i = 1; i < 4; ++i) fs::copy_file(scene + "/0000.png", scene + "/000" + std::to_string(i) + ".png");
+  for (int i = 0; i < 4; ++i) poses += "1 0 0 " + std::to_string(-0.1 * i) + " 0 1 0 0 0 0 1 0\n";
+  write_text(scene + "/cam.txt", "8000 0 4095.5\n0 8000 4095.5\n0 0 1\n");
+  write_text(scene + "/poses.txt", poses);
+  WeightsFile::save(path("w.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
+  const std::pair<std::string, long> kCases[] = {
+      {scene + " --method classic", kPeakRssMib},
+      {scene + " --method patchmatch", kPeakRssMib},
+      {scene + " --weights " + path("w.vkdpsw"), kPeakRssWithPipelinesMib},
+      {sample("mvs_test_00000") + " --method classic --size 16384x4096", kPeakRssMib},
+  };
+  for (const auto& [args, limit] : kCases) {
+    const Measured m = vkdps_measured("run " + args + " -o " + path("out") + " -q");
+    EXPECT_EQ(m.result.code, 1);
+    EXPECT_NE(m.result.output.find("vkdps: reference 000"), std::string::npos) << m.result.output;
+    EXPECT_LT(m.peak_rss_mib, limit) << args;
+    EXPECT_FALSE(fs::exists(path("out"))) << "nothing is written for a run that cannot start";
+  }
+}
+
 }  // namespace
 }  // namespace vkdps::testing

@@ -15,6 +15,8 @@
 #include <cstring>
 #include <filesystem>
 #include <iostream>
+#include "cli/numbers.hpp"
+#include "cli/paths.hpp"
 #include "util/atomic_file.hpp"
 #include "util/bounded_file.hpp"
 #include "vkdps/io/depth_io.hpp"
@@ -115,7 +117,7 @@ struct TuneArgs {
 // miscompiles it (the cache is written all the same, without it).
 int cmd_tune(const TuneArgs& a) {
   int width = 320, height = 240;
-  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &width, &height);
+  if (!a.size.empty()) vkdps::cli::parse_size(a.size, "--size", &width, &height);
   vkdps::ContextOptions options;
   options.device = a.device;
   vkdps::Context context(options);
@@ -147,6 +149,7 @@ struct ConvertArgs {
 // nothing in the file runs (src/weights/checkpoint_conversion.hpp).
 int cmd_convert(const ConvertArgs& a) {
   vkdps::check_output_file(a.output);  // before the work, as well as at the write
+  vkdps::cli::check_not_same_file(a.output, a.checkpoint, "checkpoint");
   const std::vector<uint8_t> bytes = vkdps::read_file_bounded(a.checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
   const std::vector<vkdps::WeightTensor> tensors = vkdps::net::convert_dpsnet_checkpoint(bytes, a.fp16, a.checkpoint);
   const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, a.fp16);
@@ -492,28 +495,47 @@ int report_run(const vkdps::DepthEstimator& estimator, const vkdps::Context& con
   return 0;
 }
 
+// The run's size, from the images' headers, checked to fit the estimator before any image is
+// decoded: four 8192 x 8192 PNGs of a few hundred KB each would otherwise take gigabytes of
+// host memory before the device refused them.
+void check_run_fits(const vkdps::DepthEstimator& estimator, const vkdps::io::Scene& scene,
+                    const vkdps::io::ViewSelection& selection, ResizeTarget target, int labels) {
+  const vkdps::io::SceneView& reference = scene.views[selection.reference];
+  const vkdps::recon::ViewSize size = vkdps::recon::view_size(reference, target.width, target.height);
+  for (size_t source : selection.sources) vkdps::recon::view_size(scene.views[source], target.width, target.height);
+  try {
+    estimator.check_fits(size.width, size.height, labels, static_cast<int>(selection.sources.size()));
+  } catch (const vkdps::Error& e) {
+    if (e.code() != vkdps::ErrorCode::LimitExceeded) throw;
+    throw vkdps::Error(vkdps::ErrorCode::LimitExceeded, "reference " + reference.name + ": " + e.what());
+  }
+}
+
 int cmd_run(const RunArgs& a) {
   Progress progress(a.quiet);
   vkdps::check_output_directory(a.outdir);  // before the work
+  vkdps::cli::check_output_apart(a.outdir, "-o", a.scene, "scene");
   check_method_arguments(a);
   ResizeTarget target;
-  if (!a.size.empty()) vkdps::io::parse_size_argument(a.size, &target.width, &target.height);
+  if (!a.size.empty()) vkdps::cli::parse_size(a.size, "--size", &target.width, &target.height);
 
   auto scene = vkdps::io::load_scene(a.scene);
   if (a.scale > 0) vkdps::io::rescale(scene, a.scale);
   const auto points = vkdps::recon::read_sparse_points(scene);
   const ViewChoice choice = choose_views(a, scene, points, target);
   const Sweep sweep = choose_sweep(a, scene, choice.selection.reference, choice.selection.sources, target, points);
+
+  // Weights are checked before the device is opened, so a bad file fails fast; the images are
+  // decoded once the estimator has said their size fits.
+  const auto weights = load_weights(a.weights, progress);
+  const auto context = open_context(a, progress);
+  auto estimator = vkdps::DepthEstimator::create(context, a.method, weights);
+  check_run_fits(estimator, scene, choice.selection, target, a.labels);
   const LoadedViews views = load_views(scene, choice.selection, target);
   progress.line("load", describe_views(a, scene, views, choice.chosen));
   const vkdps::DepthRequest request = make_request(a, sweep.min_depth, scene, views);
-
-  // Weights are checked before the device is opened, so a bad file fails fast.
-  const auto weights = load_weights(a.weights, progress);
   create_output_folder(a.outdir);
-  const auto context = open_context(a, progress);
   progress.line("sweep", describe_sweep(a, scene, sweep));
-  auto estimator = vkdps::DepthEstimator::create(context, a.method, weights);
   const double before_run = progress.elapsed();
   const vkdps::DepthResult result = run_forward(estimator, request, progress);
   write_run_outputs(a, sweep.min_depth, scene, views, result, progress);
@@ -524,6 +546,7 @@ int cmd_run(const RunArgs& a) {
 
 int cmd_reconstruct(const vkdps::recon::ReconstructOptions& options) {
   vkdps::check_output_directory(options.out);  // before the work
+  vkdps::cli::check_output_apart(options.out, "-o", options.scene, "scene");
   return vkdps::recon::reconstruct(options);
 }
 
@@ -545,7 +568,28 @@ struct EvalSceneArgs {
   bool json = false;
 };
 
+// The error maps, DIR/NAME.png, written where they would replace no input: not in the scene (its
+// ground truth depth/NAME.png, its images) nor in the reconstruction's depth maps, masks or
+// COLMAP workspace.
+void check_error_maps_folder(const EvalSceneArgs& a) {
+  const std::string& dir = a.options.error_maps;
+  if (dir.empty()) return;
+  vkdps::check_output_directory(dir);
+  if (vkdps::cli::is_within(dir, a.scene))
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                       "--error-maps " + dir + ": is in the scene " + a.scene +
+                           ", whose ground truth and images the maps could replace; give a folder outside it");
+  for (const char* input : {"depth", "masks", "colmap"}) {
+    const std::string folder = (fs::path(a.out) / input).string();
+    if (vkdps::cli::is_within(dir, folder))
+      throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                         "--error-maps " + dir + ": is the reconstruction's " + folder +
+                             ", whose files the maps could replace; give another folder");
+  }
+}
+
 int cmd_eval_scene(const EvalSceneArgs& a) {
+  check_error_maps_folder(a);
   const auto result = vkdps::recon::evaluate_scene(a.out, a.scene, a.options);
   std::cout << (a.json ? vkdps::recon::scene_eval_json(result, a.options)
                        : vkdps::recon::scene_eval_table(result, a.options))
@@ -608,13 +652,31 @@ const CLI::Validator kProbability = number_in(0, 1, false);
 // keeps every plane finite and the scene within planet scale.
 const CLI::Validator kMinDepth = number_in(0, 1e4, true);
 
+// A whole number within [lowest, highest], written in plain decimal. CLI11 alone reads integers
+// with strtoll in base 0 (010 is 8, 0x40 is 64) and takes leading blanks; the text is rewritten
+// to the plain value it was checked as (a transform, not a check, whose text CLI11 would not
+// keep), which CLI11 then converts.
+CLI::Validator integer_in(int64_t lowest, int64_t highest) {
+  const std::string range = "[" + std::to_string(lowest) + ", " + std::to_string(highest) + "]";
+  return CLI::Validator(
+      [=](std::string& text) -> std::string {
+        int64_t value = 0;
+        if (!vkdps::cli::parse_integer(text, lowest, highest, &value))
+          return "'" + text + "' is not a whole number in " + range;
+        text = std::to_string(value);
+        return "";
+      },
+      "INTEGER in " + range);
+}
+const CLI::Validator kLabels = integer_in(2, 1024);
+
 // The filter's thresholds (recon/fusion.hpp), shared by reconstruct and fuse.
 void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
   app->add_option("--min-confidence", o.min_confidence, "fusion: least confidence a pixel needs")
       ->check(kProbability)
       ->capture_default_str();
   app->add_option("--min-consistent", o.min_consistent, "fusion: neighbours that must agree with a pixel")
-      ->check(CLI::Range(0, 64))
+      ->transform(integer_in(0, 64))
       ->capture_default_str();
   app->add_option("--max-depth-error", o.max_relative_depth_error,
                   "fusion: largest relative depth difference after reprojection")
@@ -623,13 +685,6 @@ void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
   app->add_option("--max-reprojection-error", o.max_reprojection_error, "fusion: largest reprojection error in pixels")
       ->check(kPositive)
       ->capture_default_str();
-}
-
-void parse_shard(const std::string& text, int* index, int* count) {
-  char slash = 0, extra = 0;
-  if (std::sscanf(text.c_str(), "%d%c%d%c", index, &slash, count, &extra) != 3 || slash != '/' || *count < 1 ||
-      *index < 1 || *index > *count)
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--shard " + text + ": expected I/N with 1 <= I <= N");
 }
 
 // run's options as CLI11 fills them: --method is a name, which CLI11 checks and run_args()
@@ -658,7 +713,14 @@ vkdps::recon::ReconstructOptions reconstruct_options(const ReconstructCommand& c
   vkdps::recon::ReconstructOptions o = command.options;
   o.method = vkdps::parse_method(command.method);
   o.min_depth_given = command.min_depth->count() > 0;
-  if (!command.shard.empty()) parse_shard(command.shard, &o.shard_index, &o.shard_count);
+  if (!command.shard.empty()) vkdps::cli::parse_shard(command.shard, "--shard", &o.shard_index, &o.shard_count);
+  // The library reads --size with sscanf, which wraps a side beyond int: it gets the text
+  // this parse accepted, written plainly.
+  if (!o.size.empty()) {
+    int width = 0, height = 0;
+    vkdps::cli::parse_size(o.size, "--size", &width, &height);
+    o.size = std::to_string(width) + "x" + std::to_string(height);
+  }
   return o;
 }
 
@@ -692,7 +754,8 @@ void add_make_weights(CLI::App& app, MakeWeightsArgs& a) {
   auto* make_weights = app.add_subcommand(
       "make-weights", "Write DPSNet weights with random values: useless for depth, for plumbing and benchmarks");
   make_weights->add_option("--random", a.output, "the weights file to write (random values)")->required();
-  make_weights->add_option("--seed", a.seed, "the random generator's seed (the same seed, the same file)");
+  make_weights->add_option("--seed", a.seed, "the random generator's seed (the same seed, the same file)")
+      ->transform(integer_in(0, UINT32_MAX));
   make_weights->add_flag("--fp16", a.fp16, "store weights as float16");
 }
 
@@ -707,8 +770,7 @@ void add_run(CLI::App& app, RunCommand& command) {
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
   run->add_option("--ref", a.ref, "reference image name (default: the first view)");
   run->add_option("--src", a.sources, "source image name (repeatable; default: all other views)");
-  run->add_option("--labels", a.labels, "number of depth labels (the released model used 64)")
-      ->check(CLI::Range(2, 1024));
+  run->add_option("--labels", a.labels, "number of depth labels (the released model used 64)")->transform(kLabels);
   command.min_depth = run->add_option("--min-depth", a.min_depth,
                                       "nearest-plane parameter in the scene's units (default: from a COLMAP model's "
                                       "sparse points seen by the reference, else 0.5 m as the released model)")
@@ -738,12 +800,12 @@ void add_reconstruct(CLI::App& app, ReconstructCommand& command) {
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
   reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)");
   reconstruct->add_option("--every", rec.every, "reconstruct every K-th view (scene order)")
-      ->check(CLI::PositiveNumber);
+      ->transform(integer_in(1, INT32_MAX));
   reconstruct
       ->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2; patchmatch 8, at most 8)")
-      ->check(CLI::Range(1, 64));
+      ->transform(integer_in(1, 64));
   reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
-  reconstruct->add_option("--labels", rec.labels, "number of depth labels")->check(CLI::Range(2, 1024));
+  reconstruct->add_option("--labels", rec.labels, "number of depth labels")->transform(kLabels);
   command.min_depth = reconstruct
                           ->add_option("--min-depth", rec.min_depth,
                                        "nearest-plane parameter in the scene's units (default: from a COLMAP "
