@@ -113,6 +113,29 @@ double number_argument(const py::handle& value, const std::string& what) {
   return number;
 }
 
+// A file or folder path: a str or an os.PathLike (pathlib.Path), never empty, and without the NUL
+// that the file system would silently end it at ("a.png\0x" would open a.png). Empty only
+// where `may_be_empty` (an optional path, such as no weights).
+std::string path_argument(const py::handle& value, const std::string& what, bool may_be_empty = false) {
+  PyObject* fs_path = PyOS_FSPath(value.ptr());
+  if (!fs_path) {
+    PyErr_Clear();
+    invalid(what + ": expected a path (str or os.PathLike), got " + short_repr(value));
+  }
+  const py::object owned = py::reinterpret_steal<py::object>(fs_path);
+  if (!PyUnicode_Check(fs_path)) invalid(what + ": expected a str path, got " + short_repr(value));
+  Py_ssize_t size = 0;
+  const char* text = PyUnicode_AsUTF8AndSize(fs_path, &size);
+  if (!text) {
+    PyErr_Clear();
+    invalid(what + ": " + short_repr(value) + " cannot be written as UTF-8");
+  }
+  std::string path(text, static_cast<size_t>(size));
+  if (path.empty() && !may_be_empty) invalid(what + ": an empty path names nothing");
+  if (path.find('\0') != std::string::npos) invalid(what + ": " + short_repr(value) + " contains a NUL character");
+  return path;
+}
+
 // A list, tuple or other sequence, not a string (whose characters would pass for items).
 py::sequence sequence_argument(const py::handle& value, const std::string& what) {
   if (!PySequence_Check(value.ptr()) || PyUnicode_Check(value.ptr()) || PyBytes_Check(value.ptr()))
@@ -420,7 +443,8 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& 
   return to_python(std::move(result), static_cast<float>(request.labels) * request.min_depth, request.initial_depth);
 }
 
-py::array_t<uint8_t> read_image(const std::string& path) {
+py::array_t<uint8_t> read_image(const py::object& path_arg) {
+  const std::string path = path_argument(path_arg, "path");
   vkdps::io::RgbImage image;
   {
     py::gil_scoped_release released;
@@ -503,7 +527,8 @@ void bind_weights(py::module_& m) {
   py::class_<vkdps::Weights, std::shared_ptr<vkdps::Weights>>(m, "Weights", "DPSNet weights")
       .def_static(
           "load",
-          [](const std::string& path) {
+          [](const py::object& path_arg) {
+            const std::string path = path_argument(path_arg, "path");
             py::gil_scoped_release released;
             return std::const_pointer_cast<vkdps::Weights>(vkdps::Weights::load(path));
           },
@@ -594,13 +619,18 @@ void bind_scene(py::module_& m) {
       .def(
           "index",
           [](const vkdps::io::Scene& s, const std::string& name) {
+            // select_views takes an empty name for the default reference, which is no view's name.
+            if (name.empty()) invalid("index: an empty name names no view");
             return vkdps::io::select_views(s, name, {}).reference;
           },
           py::arg("name"), "The position of the view called `name` (vkdps.Error naming the views otherwise)")
       .def("__len__", [](const vkdps::io::Scene& s) { return s.views.size(); });
   m.def(
       "load_scene",
-      [](const std::string& path, std::optional<double> scale) {
+      [](const py::object& path_arg, const py::object& scale_arg) {
+        const std::string path = path_argument(path_arg, "path");
+        const std::optional<double> scale =
+            scale_arg.is_none() ? std::nullopt : std::optional<double>(number_argument(scale_arg, "scale"));
         py::gil_scoped_release released;
         vkdps::io::Scene scene = vkdps::io::load_scene(path);
         if (scale) vkdps::io::rescale(scene, *scale);
@@ -615,17 +645,17 @@ void bind_scene(py::module_& m) {
 
 // vkdps.reconstruct(): `vkdps reconstruct` for a whole scene.
 // The C++ options of vkdps.reconstruct(), every number checked as the command line checks it.
-vkdps::recon::ReconstructOptions reconstruct_options(const std::string& scene, const std::string& out,
-                                                     const std::string& weights, const std::string& method,
+vkdps::recon::ReconstructOptions reconstruct_options(const py::object& scene, const py::object& out,
+                                                     const py::object& weights, const std::string& method,
                                                      const std::string& device, const py::object& min_depth,
                                                      const py::object& labels, const py::object& neighbours,
                                                      const std::string& size, const py::object& scale,
                                                      const std::vector<std::string>& views, bool quiet) {
   vkdps::recon::ReconstructOptions o;
-  o.scene = scene;
-  o.out = out;
-  o.method = checked_method(method, !weights.empty());
-  o.weights = weights;
+  o.scene = path_argument(scene, "scene");
+  o.out = path_argument(out, "out");
+  o.weights = path_argument(weights, "weights", true);
+  o.method = checked_method(method, !o.weights.empty());
   o.device = device;
   if (!min_depth.is_none()) {
     o.min_depth = static_cast<float>(number_argument(min_depth, "min_depth"));
@@ -651,14 +681,14 @@ vkdps::recon::ReconstructOptions reconstruct_options(const std::string& scene, c
 // vkdps.reconstruct(): `vkdps reconstruct` for a whole scene. The output is checked as the
 // command line checks it, before any work: a file where the folder should be, or a folder that
 // is, lies in or holds the scene.
-void reconstruct_scene(const std::string& scene, const std::string& out, const std::string& weights,
+void reconstruct_scene(const py::object& scene, const py::object& out, const py::object& weights,
                        const std::string& method, const std::string& device, const py::object& min_depth,
                        const py::object& labels, const py::object& neighbours, const std::string& size,
                        const py::object& scale, const std::vector<std::string>& views, bool quiet) {
   const vkdps::recon::ReconstructOptions o = reconstruct_options(scene, out, weights, method, device, min_depth, labels,
                                                                  neighbours, size, scale, views, quiet);
-  vkdps::check_output_directory(out);
-  vkdps::cli::check_output_apart(out, "out", scene, "scene");
+  vkdps::check_output_directory(o.out);
+  vkdps::cli::check_output_apart(o.out, "out", o.scene, "scene");
   py::gil_scoped_release released;
   if (vkdps::recon::reconstruct(o) != 0)
     throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");

@@ -1562,6 +1562,21 @@ TEST_F(CliTest, IntegerOptionsAreParsedStrictly) {
   EXPECT_NE(r.output.find("160x128, 10 labels"), std::string::npos) << r.output;
 }
 
+// An empty path or name is refused naming its option: "" meant the default (--ref "" ran the
+// first view) or reached the file system ("vkdps: : Invalid argument", exit 1).
+TEST_F(CliTest, EmptyPathsAndNamesAreRefused) {
+  const std::string run = "run " + sample("mvs_test_00000") + " --method classic";
+  for (const std::string& args :
+       {run + " -o ''", run + " -o " + path("out") + " --ref ''", run + " -o " + path("out") + " --src ''",
+        "run '' -o " + path("out"), "convert '' -o " + path("w.vkdpsw"), "eval-scene " + path("out") + " '' ",
+        "reconstruct " + sample(kSequence) + " -o " + path("out") + " --views ''"}) {
+    const Result r = vkdps(args);
+    EXPECT_EQ(r.code, 2) << args;
+    EXPECT_NE(r.output.find("an empty value names nothing"), std::string::npos) << args;
+  }
+  EXPECT_FALSE(fs::exists(path("out")));
+}
+
 // Every file and folder under `root`, to see that a refused command changed nothing there.
 std::vector<std::string> listing(const fs::path& root) {
   std::vector<std::string> names;

@@ -1,4 +1,5 @@
 # Type stubs for the vkdps package (its compiled part is vkdps._vkdps).
+import os
 from enum import Enum
 from typing import Callable, Optional, Sequence, Union
 
@@ -43,7 +44,7 @@ class Context:
 
 class Weights:
     @staticmethod
-    def load(path: str) -> Weights: ...
+    def load(path: Union[str, os.PathLike[str]]) -> Weights: ...
 
 class DepthResult:
     depth: npt.NDArray[np.float32]  # (H, W); 0 = invalid
@@ -94,12 +95,12 @@ class Scene:
     def index(self, name: str) -> int: ...
     def __len__(self) -> int: ...
 
-def load_scene(path: str, scale: Optional[float] = None) -> Scene: ...
-def read_image(path: str) -> npt.NDArray[np.uint8]: ...
+def load_scene(path: Union[str, os.PathLike[str]], scale: Optional[float] = None) -> Scene: ...
+def read_image(path: Union[str, os.PathLike[str]]) -> npt.NDArray[np.uint8]: ...
 def reconstruct(
-    scene: str,
-    out: str,
-    weights: str = "",
+    scene: Union[str, os.PathLike[str]],
+    out: Union[str, os.PathLike[str]],
+    weights: Union[str, os.PathLike[str]] = "",
     method: str = "dpsnet",
     device: str = "",
     min_depth: Optional[float] = None,

@@ -670,6 +670,11 @@ CLI::Validator integer_in(int64_t lowest, int64_t highest) {
 }
 const CLI::Validator kLabels = integer_in(2, 1024);
 
+// A path or name given as "" would otherwise mean the default (the first view for --ref, no
+// weights) or reach the file system as a path that names nothing.
+const CLI::Validator kNonEmpty(
+    [](std::string& text) -> std::string { return text.empty() ? "an empty value names nothing" : ""; }, "TEXT");
+
 // The filter's thresholds (recon/fusion.hpp), shared by reconstruct and fuse.
 void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
   app->add_option("--min-confidence", o.min_confidence, "fusion: least confidence a pixel needs")
@@ -745,15 +750,19 @@ void add_tune(CLI::App& app, TuneArgs& a) {
 
 void add_convert(CLI::App& app, ConvertArgs& a) {
   auto* convert = app.add_subcommand("convert", "Convert the official DPSNet checkpoint to a vkdps weights file");
-  convert->add_option("CHECKPOINT", a.checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")->required();
-  convert->add_option("-o,--output", a.output, "output weights file")->required();
+  convert->add_option("CHECKPOINT", a.checkpoint, "dpsnet.pth.tar (legacy or zip torch format)")
+      ->check(kNonEmpty)
+      ->required();
+  convert->add_option("-o,--output", a.output, "output weights file")->check(kNonEmpty)->required();
   convert->add_flag("--fp16", a.fp16, "store weights as float16");
 }
 
 void add_make_weights(CLI::App& app, MakeWeightsArgs& a) {
   auto* make_weights = app.add_subcommand(
       "make-weights", "Write DPSNet weights with random values: useless for depth, for plumbing and benchmarks");
-  make_weights->add_option("--random", a.output, "the weights file to write (random values)")->required();
+  make_weights->add_option("--random", a.output, "the weights file to write (random values)")
+      ->check(kNonEmpty)
+      ->required();
   make_weights->add_option("--seed", a.seed, "the random generator's seed (the same seed, the same file)")
       ->transform(integer_in(0, UINT32_MAX));
   make_weights->add_flag("--fp16", a.fp16, "store weights as float16");
@@ -762,14 +771,17 @@ void add_make_weights(CLI::App& app, MakeWeightsArgs& a) {
 void add_run(CLI::App& app, RunCommand& command) {
   RunArgs& a = command.args;
   auto* run = app.add_subcommand("run", "Estimate the reference view's depth for a scene");
-  run->add_option("SCENE", a.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")->required();
-  run->add_option("-o,--output", a.outdir, "output folder (created if needed)")->required();
-  run->add_option("--weights", a.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself");
+  run->add_option("SCENE", a.scene, "DeMoN folder (cam.txt, poses.txt) or COLMAP text model (sparse/)")
+      ->check(kNonEmpty)
+      ->required();
+  run->add_option("-o,--output", a.outdir, "output folder (created if needed)")->check(kNonEmpty)->required();
+  run->add_option("--weights", a.weights, "DPSNet weights: a file from vkdps convert, or the checkpoint itself")
+      ->check(kNonEmpty);
   run->add_option("--method", command.method,
                   "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted planes)")
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
-  run->add_option("--ref", a.ref, "reference image name (default: the first view)");
-  run->add_option("--src", a.sources, "source image name (repeatable; default: all other views)");
+  run->add_option("--ref", a.ref, "reference image name (default: the first view)")->check(kNonEmpty);
+  run->add_option("--src", a.sources, "source image name (repeatable; default: all other views)")->check(kNonEmpty);
   run->add_option("--labels", a.labels, "number of depth labels (the released model used 64)")->transform(kLabels);
   command.min_depth = run->add_option("--min-depth", a.min_depth,
                                       "nearest-plane parameter in the scene's units (default: from a COLMAP model's "
@@ -789,22 +801,25 @@ void add_reconstruct(CLI::App& app, ReconstructCommand& command) {
   vkdps::recon::ReconstructOptions& rec = command.options;
   auto* reconstruct =
       app.add_subcommand("reconstruct", "Depth for every view of a scene, neighbours chosen per view, then fused");
-  reconstruct->add_option("SCENE", rec.scene, "DeMoN folder or COLMAP text model")->required();
+  reconstruct->add_option("SCENE", rec.scene, "DeMoN folder or COLMAP text model")->check(kNonEmpty)->required();
   reconstruct->add_option("-o,--output", rec.out, "output folder (created if needed; reruns skip complete views)")
+      ->check(kNonEmpty)
       ->required();
-  reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)");
+  reconstruct->add_option("--weights", rec.weights, "DPSNet weights file (from vkdps convert)")->check(kNonEmpty);
   reconstruct
       ->add_option("--method", command.method,
                    "dpsnet (needs --weights), or without weights classic (plane sweep) or patchmatch (slanted "
                    "planes, a photometric and a geometric pass)")
       ->check(CLI::IsMember({"dpsnet", "classic", "patchmatch"}));
-  reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)");
+  reconstruct->add_option("--views", rec.views, "reconstruct only these images (names; default: every view)")
+      ->check(kNonEmpty);
   reconstruct->add_option("--every", rec.every, "reconstruct every K-th view (scene order)")
       ->transform(integer_in(1, INT32_MAX));
   reconstruct
       ->add_option("--neighbours", rec.neighbours, "source views per depth map (default 2; patchmatch 8, at most 8)")
       ->transform(integer_in(1, 64));
-  reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)");
+  reconstruct->add_option("--pairs", rec.pairs_file, "MVSNet pair.txt with the neighbours to use (view indices)")
+      ->check(kNonEmpty);
   reconstruct->add_option("--labels", rec.labels, "number of depth labels")->transform(kLabels);
   command.min_depth = reconstruct
                           ->add_option("--min-depth", rec.min_depth,
@@ -824,7 +839,7 @@ void add_reconstruct(CLI::App& app, ReconstructCommand& command) {
 
 void add_fuse(CLI::App& app, FuseArgs& a) {
   auto* fuse = app.add_subcommand("fuse", "Filter and fuse the depth maps of a reconstruction (after its shards)");
-  fuse->add_option("OUT", a.dir, "the reconstruct output folder")->required();
+  fuse->add_option("OUT", a.dir, "the reconstruct output folder")->check(kNonEmpty)->required();
   add_fusion_options(fuse, a.options);
   fuse->add_flag("-q,--quiet", a.quiet, "no progress lines");
 }
@@ -832,13 +847,15 @@ void add_fuse(CLI::App& app, FuseArgs& a) {
 void add_eval_scene(CLI::App& app, EvalSceneArgs& a) {
   auto* eval_scene =
       app.add_subcommand("eval-scene", "Compare a reconstruction (depth maps, filter, fused cloud) with ground truth");
-  eval_scene->add_option("OUT", a.out, "the reconstruct output folder")->required();
-  eval_scene->add_option("SCENE", a.scene, "the scene, with depth/NAME.png ground truth")->required();
+  eval_scene->add_option("OUT", a.out, "the reconstruct output folder")->check(kNonEmpty)->required();
+  eval_scene->add_option("SCENE", a.scene, "the scene, with depth/NAME.png ground truth")->required()->check(kNonEmpty);
   eval_scene->add_option("--threshold", a.options.threshold, "distance for accuracy and completeness (m)")
       ->check(kPositive);
-  eval_scene->add_option("--error-maps", a.options.error_maps,
-                         "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
-                         "the filter dropped the pixel, grey without ground truth");
+  eval_scene
+      ->add_option("--error-maps", a.options.error_maps,
+                   "write DIR/NAME.png per view: red too far, blue too near (full at 10%), dim where "
+                   "the filter dropped the pixel, grey without ground truth")
+      ->check(kNonEmpty);
   eval_scene
       ->add_option("--align", a.options.align,
                    "none; global: scale the reconstruction by the median over views of median(gt / depth) (a model "
@@ -850,8 +867,10 @@ void add_eval_scene(CLI::App& app, EvalSceneArgs& a) {
 
 void add_eval(CLI::App& app, EvalArgs& a) {
   auto* eval = app.add_subcommand("eval", "Compare a depth map with ground truth (DPSNet paper's metrics)");
-  eval->add_option("PRED", a.pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")->required();
-  eval->add_option("GT", a.gt, "ground-truth depth (same formats; 0 = invalid)")->required();
+  eval->add_option("PRED", a.pred, "predicted depth (.npy, .pfm or uint16 millimetre .png)")
+      ->check(kNonEmpty)
+      ->required();
+  eval->add_option("GT", a.gt, "ground-truth depth (same formats; 0 = invalid)")->check(kNonEmpty)->required();
   eval->add_option("--min-depth", a.min_depth, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
   eval->add_option("--max-depth", a.max_depth, "largest ground-truth depth evaluated (metres)")->check(kPositive);
   eval->add_option("--align", a.align,

@@ -214,6 +214,23 @@ def test_every_failure_is_a_vkdps_error_with_its_code(context, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_paths_are_str_or_pathlike_never_empty_nor_cut_at_a_nul(tmp_path):
+    import pathlib
+
+    image = pathlib.Path(SAMPLE) / "0000.jpg"
+    assert vkdps.read_image(image).shape == (480, 640, 3)  # os.PathLike, as str
+    assert len(vkdps.load_scene(pathlib.Path(SAMPLE))) == 2
+    bad = vkdps.ErrorCode.InvalidArgument
+    # "0000.jpg\0x" would open 0000.jpg: the C file system ends a path at its first NUL.
+    expect_error(bad, "contains a NUL character", vkdps.read_image, str(image) + "\0.png")
+    expect_error(bad, "contains a NUL character", vkdps.load_scene, SAMPLE + "\0/elsewhere")
+    expect_error(bad, "path: an empty path names nothing", vkdps.Weights.load, "")
+    expect_error(bad, "out: an empty path names nothing", vkdps.reconstruct, SAMPLE, "", method="classic")
+    expect_error(bad, "path: expected a path", vkdps.read_image, 5)
+    expect_error(bad, "scale: expected a number, got a string", vkdps.load_scene, SAMPLE, scale="2")
+    expect_error(bad, "an empty name names no view", vkdps.load_scene(SAMPLE).index, "")
+
+
 def test_huge_or_broadcast_arrays_are_refused_before_any_copy(context):
     _, K, poses = small_inputs()
     estimator = vkdps.DepthEstimator(context, method="classic")
