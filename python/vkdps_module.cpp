@@ -37,11 +37,17 @@ namespace py = pybind11;
 
 namespace {
 
-// One heap vector handed to numpy, which frees it with the array.
+// One heap vector handed to numpy, which frees it with the array. numpy's MemoryError for the
+// array's own header is a vkdps.Error (OutOfMemory) as every other exhausted allocation is.
 py::array_t<float> to_array(std::vector<float>&& values, int height, int width) {
   auto* owned = new std::vector<float>(std::move(values));
   py::capsule free_when_done(owned, [](void* p) { delete static_cast<std::vector<float>*>(p); });
-  return py::array_t<float>({height, width}, owned->data(), free_when_done);
+  try {
+    return py::array_t<float>({height, width}, owned->data(), free_when_done);
+  } catch (py::error_already_set& e) {
+    if (!e.matches(PyExc_MemoryError)) throw;
+    throw vkdps::Error(vkdps::ErrorCode::OutOfMemory, "the result's arrays: host memory exhausted");
+  }
 }
 
 template <size_t N>
