@@ -1551,6 +1551,7 @@ TEST_F(CliTest, IntegerOptionsAreParsedStrictly) {
       {rec + " --every 4294967297", "--every: '4294967297' is not a whole number"},
       {"make-weights --random " + path("w.vkdpsw") + " --seed -1", "--seed: '-1' is not a whole number"},
       {"make-weights --random " + path("w.vkdpsw") + " --seed 4294967296", "--seed: '4294967296' is not"},
+      {"tune --size 4294967936x480", "--size 4294967936x480: expected WIDTHxHEIGHT"},
       {"fuse " + path("out") + " --min-consistent 3.5", "--min-consistent: '3.5' is not a whole number in [0, 64]"},
   };
   for (const auto& [args, message] : kCases) expect_refused(vkdps(args), message);
@@ -1652,6 +1653,14 @@ TEST_F(CliTest, RunChecksSizesBeforeDecoding) {
     EXPECT_LT(m.peak_rss_mib, limit) << args;
     EXPECT_FALSE(fs::exists(path("out"))) << "nothing is written for a run that cannot start";
   }
+  // A small reference with sources of another size: refused on their headers too.
+  ASSERT_TRUE(cv::imwrite(scene + "/0000.png", cv::Mat::zeros(480, 640, CV_8UC3)));
+  write_text(scene + "/cam.txt", "500 0 319.5\n0 500 239.5\n0 0 1\n");
+  const Measured m = vkdps_measured("run " + scene + " --method classic -o " + path("out") + " -q");
+  EXPECT_EQ(m.result.code, 2);
+  EXPECT_NE(m.result.output.find("0001.png: 8192x8192, not the reference's 640x480"), std::string::npos);
+  EXPECT_LT(m.peak_rss_mib, kPeakRssMib);
+  EXPECT_FALSE(fs::exists(path("out")));
 }
 
 }  // namespace

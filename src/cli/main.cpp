@@ -502,7 +502,16 @@ void check_run_fits(const vkdps::DepthEstimator& estimator, const vkdps::io::Sce
                     const vkdps::io::ViewSelection& selection, ResizeTarget target, int labels) {
   const vkdps::io::SceneView& reference = scene.views[selection.reference];
   const vkdps::recon::ViewSize size = vkdps::recon::view_size(reference, target.width, target.height);
-  for (size_t source : selection.sources) vkdps::recon::view_size(scene.views[source], target.width, target.height);
+  for (size_t source : selection.sources) {
+    // Views of another size would be refused by the run, but only once all were decoded.
+    const vkdps::recon::ViewSize other = vkdps::recon::view_size(scene.views[source], target.width, target.height);
+    if (other.width != size.width || other.height != size.height)
+      throw vkdps::Error(vkdps::ErrorCode::InvalidInput,
+                         scene.views[source].image_path + ": " + std::to_string(other.width) + "x" +
+                             std::to_string(other.height) + ", not the reference's " + std::to_string(size.width) +
+                             "x" + std::to_string(size.height) +
+                             "; every view of a run is one size (--size WIDTHxHEIGHT resizes them all)");
+  }
   try {
     estimator.check_fits(size.width, size.height, labels, static_cast<int>(selection.sources.size()));
   } catch (const vkdps::Error& e) {
