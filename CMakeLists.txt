@@ -109,6 +109,7 @@ vkdps_layer(vkdps_util OBJECT SEES util HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/util/bounded_file.cpp
   src/util/text_file.cpp
   src/util/atomic_file.cpp
+  src/util/paths.cpp
 )
 vkdps_layer(vkdps_vk OBJECT SEES util vk runtime HEADERS ${VKDPS_BASE_HEADERS} SOURCES
   src/vk/check.cpp

@@ -25,7 +25,6 @@
 #include <vector>
 
 #include "cli/numbers.hpp"
-#include "cli/paths.hpp"
 #include "util/atomic_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
@@ -396,15 +395,13 @@ vkdps::DepthResult run_without_gil(vkdps::DepthEstimator& estimator, const vkdps
   return result;
 }
 
-// The result as numpy arrays, invalid depth masked as the CLI writes it.
-PyDepthResult to_python(vkdps::DepthResult&& result, float far_limit, bool initial_depth) {
+// The result as numpy arrays (masked by the estimator unless raw depth was asked for).
+PyDepthResult to_python(vkdps::DepthResult&& result, bool initial_depth) {
   const bool with_normals = !result.normals.values.empty();
-  vkdps::io::mask_invalid_depth(result.depth, &result.confidence, far_limit, with_normals ? &result.normals : nullptr);
   PyDepthResult out;
   out.depth = to_array(std::move(result.depth.values), result.depth.height, result.depth.width);
   out.confidence = to_array(std::move(result.confidence.values), result.confidence.height, result.confidence.width);
   if (initial_depth) {
-    vkdps::io::mask_invalid_depth(result.initial_depth, nullptr, far_limit);
     out.initial_depth =
         to_array(std::move(result.initial_depth.values), result.initial_depth.height, result.initial_depth.width);
   }
@@ -420,10 +417,20 @@ PyDepthResult to_python(vkdps::DepthResult&& result, float far_limit, bool initi
   return out;
 }
 
+// A Python truth value, or InvalidArgument naming `what`.
+bool truth_argument(const py::object& value, const char* what) {
+  const int truth = PyObject_IsTrue(value.ptr());
+  if (truth < 0) {
+    PyErr_Clear();
+    invalid(std::string(what) + ": not a truth value, got " + short_repr(value));
+  }
+  return truth == 1;
+}
+
 PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& images_arg, const py::object& K,
                             const py::object& poses_arg, const py::object& labels_arg, const py::object& min_depth_arg,
-                            const py::object& initial_depth, const py::object& progress,
-                            const py::object& feature_ids) {
+                            const py::object& initial_depth, const py::object& progress, const py::object& feature_ids,
+                            const py::object& raw_depth) {
   check_not_running(estimator, "run");
   const py::sequence images = sequence_argument(images_arg, "images");
   const py::sequence poses = sequence_argument(poses_arg, "poses");
@@ -438,15 +445,11 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& 
   vkdps::DepthRequest request;
   request.labels = static_cast<int>(integer_argument(labels_arg, "labels", 2, std::numeric_limits<int>::max()));
   request.min_depth = static_cast<float>(number_argument(min_depth_arg, "min_depth"));
-  const int wants_initial = PyObject_IsTrue(initial_depth.ptr());
-  if (wants_initial < 0) {
-    PyErr_Clear();
-    invalid("initial_depth: not a truth value, got " + short_repr(initial_depth));
-  }
-  request.initial_depth = wants_initial == 1;
+  request.initial_depth = truth_argument(initial_depth, "initial_depth");
+  request.raw_depth = truth_argument(raw_depth, "raw_depth");
   add_views(estimator, images, intrinsics, poses, ids, borrowed, request);
   vkdps::DepthResult result = run_without_gil(estimator, request, progress);
-  return to_python(std::move(result), static_cast<float>(request.labels) * request.min_depth, request.initial_depth);
+  return to_python(std::move(result), request.initial_depth);
 }
 
 py::array_t<uint8_t> read_image(const py::object& path_arg) {
@@ -577,9 +580,12 @@ void bind_estimator(py::module_& m) {
       .def("run", &run_estimator, py::arg("images"), py::arg("K"), py::arg("poses"),
            py::arg("labels") = vkdps::kDefaultLabels, py::arg("min_depth") = vkdps::kDefaultMinDepth,
            py::arg("initial_depth") = false, py::arg("progress") = py::none(), py::arg("feature_ids") = py::none(),
+           py::arg("raw_depth") = false,
            "images: the reference first, then the sources, each (H, W, 3) RGB, uint8 or float 0..255, all one size. "
            "K: one 3x3 intrinsic matrix (pixels) for all, or one per image. poses: world-to-camera, 3x4 [R | t] or "
-           "4x4, one per image. progress(stage, fraction): called as the forward goes.")
+           "4x4, one per image. progress(stage, fraction): called as the forward goes. The depth is 0 where it is "
+           "invalid (not finite and positive, or beyond labels * min_depth), as the CLI and C++ return it; "
+           "raw_depth=True: as computed.")
       .def(
           "check_fits",
           [](const vkdps::DepthEstimator& e, const py::object& width, const py::object& height,
@@ -694,7 +700,6 @@ void reconstruct_scene(const py::object& scene, const py::object& out, const py:
   const vkdps::recon::ReconstructOptions o = reconstruct_options(scene, out, weights, method, device, min_depth, labels,
                                                                  neighbours, size, scale, views, quiet);
   vkdps::check_output_directory(o.out);
-  vkdps::cli::check_output_apart(o.out, "out", o.scene, "scene");
   py::gil_scoped_release released;
   if (vkdps::recon::reconstruct(o) != 0)
     throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");

@@ -1772,9 +1772,9 @@ TEST_F(CliTest, NoOutputReplacesAnInput) {
   const std::vector<std::string> reconstruction = listing(path("out"));
   for (const std::string& maps : {scene + "/depth", scene, scene + "/images", path("link") + "/new"})
     expect_error(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + maps), 2,
-                 "whose ground truth and images the maps could replace");
+                 "is or lies inside the scene");
   expect_error(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + path("out/depth")), 2,
-               "is the reconstruction's");
+               "is or lies inside the reconstruction's folder");
   EXPECT_EQ(listing(path("parent")), before);
   EXPECT_EQ(listing(path("out")), reconstruction);
   EXPECT_EQ(vkdps("eval-scene " + path("out") + " " + scene + " --error-maps " + path("out/errors")).code, 0);

@@ -143,8 +143,11 @@ const std::array<double, 9> kK = {60, 0, 31.5, 0, 60, 23.5, 0, 0, 1};
 
 io::Scene line_of_cameras(const std::vector<std::array<double, 12>>& poses) {
   io::Scene scene{"synthetic", "demon", {}};
-  for (size_t i = 0; i < poses.size(); ++i)
-    scene.views.push_back({"v" + std::to_string(i), "", kK, poses[i], kW, kH, i + 1});
+  for (size_t i = 0; i < poses.size(); ++i) {
+    std::string name = "v";
+    name += std::to_string(i);  // "v" + to_string trips GCC 12's -Wrestrict (a false positive)
+    scene.views.push_back({name, "", kK, poses[i], kW, kH, i + 1});
+  }
   return scene;
 }
 

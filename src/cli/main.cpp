@@ -16,8 +16,8 @@
 #include <filesystem>
 #include <iostream>
 #include "cli/numbers.hpp"
-#include "cli/paths.hpp"
 #include "util/atomic_file.hpp"
+#include "util/paths.hpp"
 #include "util/bounded_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
@@ -149,7 +149,7 @@ struct ConvertArgs {
 // nothing in the file runs (src/weights/checkpoint_conversion.hpp).
 int cmd_convert(const ConvertArgs& a) {
   vkdps::check_output_file(a.output);  // before the work, as well as at the write
-  vkdps::cli::check_not_same_file(a.output, a.checkpoint, "checkpoint");
+  vkdps::check_not_same_file(a.output, a.checkpoint, "checkpoint");
   const std::vector<uint8_t> bytes = vkdps::read_file_bounded(a.checkpoint, vkdps::kMaxCheckpointBytes, "a checkpoint");
   const std::vector<vkdps::WeightTensor> tensors = vkdps::net::convert_dpsnet_checkpoint(bytes, a.fp16, a.checkpoint);
   const std::vector<uint8_t> file = vkdps::WeightsFile::serialize(vkdps::WeightsHeader{}, tensors, a.fp16);
@@ -426,19 +426,15 @@ vkdps::DepthResult run_forward(vkdps::DepthEstimator& estimator, const vkdps::De
   return result;
 }
 
-vkdps::DepthMap to_output(vkdps::DepthMap out, float far_limit) {
-  vkdps::io::mask_invalid_depth(out, nullptr, far_limit);
-  return out;
-}
-
+// `confidence`, where given, picks the pixels the colour range is taken from.
 void write_outputs(const std::string& dir, const std::string& prefix, const vkdps::DepthMap& depth,
-                   const vkdps::io::SceneView& view, const std::array<double, 9>& K, const vkdps::io::RgbImage& colour,
-                   const std::string& unit, const Progress& progress) {
+                   const vkdps::DepthMap* confidence, const vkdps::io::SceneView& view, const std::array<double, 9>& K,
+                   const vkdps::io::RgbImage& colour, const std::string& unit, const Progress& progress) {
   const std::string base = (fs::path(dir) / prefix).string();
   vkdps::io::write_depth_npy(base + ".npy", depth);
   vkdps::io::write_depth_pfm(base + ".pfm", depth);
   vkdps::io::write_depth_png_mm(base + ".png", depth);
-  auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f);
+  auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f, confidence);
   vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi, unit);
   std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
   vkdps::io::write_point_cloud_ply(ply, depth, K, view.pose, colour, true);
@@ -447,19 +443,17 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
 
 // The whole set is written first, then moved in: a failure (a full disk)
 // leaves the folder's previous outputs as they were.
-void write_run_outputs(const RunArgs& a, float min_depth, const vkdps::io::Scene& scene, const LoadedViews& views,
+void write_run_outputs(const RunArgs& a, const vkdps::io::Scene& scene, const LoadedViews& views,
                        const vkdps::DepthResult& result, const Progress& progress) {
   // A COLMAP model's units are its own: metres only if its poses are.
   const std::string unit = vkdps::io::depth_unit(scene);
   vkdps::StagedOutputs outputs(a.outdir);
   const std::string& staging = outputs.staging();
-  const float far_limit = a.labels * min_depth;
   const auto& ref_view = scene.views[views.order[0]];
-  vkdps::DepthMap depth = result.depth;
-  vkdps::DepthMap confidence = result.confidence;
-  vkdps::DepthMap normals = result.normals;
-  vkdps::io::mask_invalid_depth(depth, &confidence, far_limit, normals.values.empty() ? nullptr : &normals);
-  write_outputs(staging, "depth", depth, ref_view, views.intrinsics[0], views.images[0], unit, progress);
+  const vkdps::DepthMap& depth = result.depth;  // masked by the estimator
+  const vkdps::DepthMap& confidence = result.confidence;
+  const vkdps::DepthMap& normals = result.normals;
+  write_outputs(staging, "depth", depth, &confidence, ref_view, views.intrinsics[0], views.images[0], unit, progress);
   const std::string confidence_base = (fs::path(staging) / "confidence").string();
   vkdps::io::write_depth_npy(confidence_base + ".npy", confidence);
   vkdps::io::write_unit_png(confidence_base + ".png", confidence);
@@ -471,7 +465,7 @@ void write_run_outputs(const RunArgs& a, float min_depth, const vkdps::io::Scene
     progress.line("write", "normal.npy (3 x height x width, camera frame)");
   }
   if (a.also_initial)
-    write_outputs(staging, "initial_depth", to_output(result.initial_depth, far_limit), ref_view, views.intrinsics[0],
+    write_outputs(staging, "initial_depth", result.initial_depth, nullptr, ref_view, views.intrinsics[0],
                   views.images[0], unit, progress);
   outputs.commit();
   progress.line("write", "the set moved into " + a.outdir);
@@ -523,7 +517,7 @@ void check_run_fits(const vkdps::DepthEstimator& estimator, const vkdps::io::Sce
 int cmd_run(const RunArgs& a) {
   Progress progress(a.quiet);
   vkdps::check_output_directory(a.outdir);  // before the work
-  vkdps::cli::check_output_apart(a.outdir, "-o", a.scene, "scene");
+  vkdps::check_output_apart(a.outdir, "the output folder", a.scene, "the scene", true);
   check_method_arguments(a);
   ResizeTarget target;
   if (!a.size.empty()) vkdps::cli::parse_size(a.size, "--size", &target.width, &target.height);
@@ -547,7 +541,7 @@ int cmd_run(const RunArgs& a) {
   progress.line("sweep", describe_sweep(a, scene, sweep));
   const double before_run = progress.elapsed();
   const vkdps::DepthResult result = run_forward(estimator, request, progress);
-  write_run_outputs(a, sweep.min_depth, scene, views, result, progress);
+  write_run_outputs(a, scene, views, result, progress);
   return report_run(estimator, *context, request, result, progress, before_run);
 }
 
@@ -555,7 +549,6 @@ int cmd_run(const RunArgs& a) {
 
 int cmd_reconstruct(const vkdps::recon::ReconstructOptions& options) {
   vkdps::check_output_directory(options.out);  // before the work
-  vkdps::cli::check_output_apart(options.out, "-o", options.scene, "scene");
   return vkdps::recon::reconstruct(options);
 }
 
@@ -577,28 +570,7 @@ struct EvalSceneArgs {
   bool json = false;
 };
 
-// The error maps, DIR/NAME.png, written where they would replace no input: not in the scene (its
-// ground truth depth/NAME.png, its images) nor in the reconstruction's depth maps, masks or
-// COLMAP workspace.
-void check_error_maps_folder(const EvalSceneArgs& a) {
-  const std::string& dir = a.options.error_maps;
-  if (dir.empty()) return;
-  vkdps::check_output_directory(dir);
-  if (vkdps::cli::is_within(dir, a.scene))
-    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
-                       "--error-maps " + dir + ": is in the scene " + a.scene +
-                           ", whose ground truth and images the maps could replace; give a folder outside it");
-  for (const char* input : {"depth", "masks", "colmap"}) {
-    const std::string folder = (fs::path(a.out) / input).string();
-    if (vkdps::cli::is_within(dir, folder))
-      throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
-                         "--error-maps " + dir + ": is the reconstruction's " + folder +
-                             ", whose files the maps could replace; give another folder");
-  }
-}
-
 int cmd_eval_scene(const EvalSceneArgs& a) {
-  check_error_maps_folder(a);
   const auto result = vkdps::recon::evaluate_scene(a.out, a.scene, a.options);
   std::cout << (a.json ? vkdps::recon::scene_eval_json(result, a.options)
                        : vkdps::recon::scene_eval_table(result, a.options))

@@ -19,6 +19,7 @@
 #include <unistd.h>
 
 #include "util/atomic_file.hpp"
+#include "util/paths.hpp"
 #include "util/bounded_file.hpp"
 #include "util/text.hpp"
 #include "vkdps/io/depth_io.hpp"
@@ -1096,39 +1097,7 @@ FusedCount write_fusion(const fs::path& out, const std::vector<FusionView>& geom
   return {ply.count(), ply.removed()};
 }
 
-// The folder as the file system resolves it: absolute, with every symbolic
-// link of the part that exists resolved and "." and ".." removed.
-fs::path resolved(const fs::path& folder) {
-  std::error_code error;
-  fs::path path = fs::weakly_canonical(fs::absolute(folder), error);
-  return error ? fs::absolute(folder).lexically_normal() : path;
-}
-
 }  // namespace
-
-// By resolved names, and for the folders of `inner` (and above) that exist, by
-// device and inode, which also sees through bind mounts and names that
-// resolve differently.
-bool folder_within(const std::string& inner, const std::string& outer) {
-  const fs::path in = resolved(inner), out = resolved(outer);
-  const auto [mismatch, unused] = std::mismatch(out.begin(), out.end(), in.begin(), in.end());
-  if (mismatch == out.end()) return true;
-  struct stat outer_stat {};
-  if (::stat(out.c_str(), &outer_stat) != 0) return false;
-  for (fs::path up = in; up.has_relative_path(); up = up.parent_path()) {
-    struct stat st {};
-    if (::stat(up.c_str(), &st) == 0 && st.st_dev == outer_stat.st_dev && st.st_ino == outer_stat.st_ino) return true;
-  }
-  return false;
-}
-
-void check_output_apart(const std::string& output, const std::string& output_what, const std::string& input,
-                        const std::string& input_what, bool or_containing) {
-  const bool inside = folder_within(output, input);
-  if (!inside && !(or_containing && folder_within(input, output))) return;
-  bad_argument(output_what + " " + output + (inside ? " is or lies inside " : " holds ") + input_what + " " + input +
-               ", whose files its outputs could replace; choose a folder outside it");
-}
 
 namespace {
 

@@ -88,18 +88,6 @@ struct ReconstructOptions {
 // the process exit code.
 int reconstruct(const ReconstructOptions& options);
 
-// Whether the folder `inner` is the folder `outer` or lies inside it, as the
-// file system resolves them (symbolic links, "..", device and inode).
-bool folder_within(const std::string& inner, const std::string& outer);
-
-// Throws vkdps::Error(InvalidArgument) naming both folders when the folder
-// `output` is the folder `input` or lies inside it, or, with `or_containing`,
-// holds it: compared as the file system resolves them (symbolic links, "..",
-// and device and inode for folders that exist). `output_what` and
-// `input_what` name them in the message ("the output folder", "the scene").
-void check_output_apart(const std::string& output, const std::string& output_what, const std::string& input,
-                        const std::string& input_what, bool or_containing);
-
 // Throws vkdps::Error(InvalidArgument) naming the field when one of `options`
 // is outside the range the CLI accepts.
 void check_fusion_options(const FusionOptions& options);

@@ -13,6 +13,8 @@
 #include <unordered_map>
 
 #include "util/bounded_file.hpp"
+#include "util/atomic_file.hpp"
+#include "util/paths.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "io/png.hpp"
 #include "vkdps/io/image.hpp"
@@ -217,10 +219,9 @@ std::map<size_t, std::vector<size_t>> view_sources(const fs::path& out, const io
 // or ground truth, in OUT's map folders (or a folder holding OUT) the
 // reconstruction's own files. Refused before anything is written.
 void check_error_map_folder(const std::string& folder, const std::string& out_dir, const std::string& scene_dir) {
+  check_output_directory(folder);
   check_output_apart(folder, "--error-maps", scene_dir, "the scene", false);
-  if (folder_within(out_dir, folder))
-    throw Error(ErrorCode::InvalidArgument, "--error-maps " + folder + " holds the reconstruction " + out_dir +
-                                                ", whose files its maps could replace; choose a folder outside it");
+  check_output_apart(out_dir, "the reconstruction", folder, "--error-maps", false);
   for (const char* maps : {"depth", "confidence", "normal", "patchmatch", "masks", "colmap"})
     check_output_apart(folder, "--error-maps", (fs::path(out_dir) / maps).string(), "the reconstruction's folder",
                        false);

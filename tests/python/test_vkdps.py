@@ -256,14 +256,14 @@ estimator = vkdps.DepthEstimator(vkdps.Context(), method="classic")
 K = np.array([[100, 0, 80], [0, 100, 64], [0, 0, 1.0]])
 poses = [np.hstack([np.eye(3), np.zeros((3, 1))]) for _ in range(2)]
 poses[1][0, 3] = -0.1
-estimator.check_fits(4096, 4096, 64, 1)
+estimator.check_fits(4096, 4096, 16, 1)
 with open("/proc/self/status") as status:
     vm = next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmSize"))
 resource.setrlimit(resource.RLIMIT_AS, (vm + 64 * 2**20, resource.RLIM_INFINITY))
 for dtype in (np.uint8, np.float64):
     big = np.broadcast_to(np.zeros((1, 1, 3), dtype), (4096, 4096, 3))
     try:
-        estimator.run([big, big], K, poses)
+        estimator.run([big, big], K, poses, labels=16)
         print("no error")
     except vkdps.Error as error:
         print(error.code, error)
