@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "cli/numbers.hpp"
+#include "io/metrics.hpp"
 #include "util/atomic_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
@@ -256,10 +257,16 @@ BorrowedImage borrow_image(const py::array& any, const std::string& what) {
   const auto a = contiguous<float>(any, what);
   const float* pixels = a.data();
   const size_t count = static_cast<size_t>(a.size());
-  for (size_t i = 0; i < count; ++i)
+  float brightest = 0;
+  for (size_t i = 0; i < count; ++i) {
     if (!std::isfinite(pixels[i]))
       invalid(what + ": pixel (" + std::to_string(i / 3 % out.image.width) + ", " +
               std::to_string(i / 3 / out.image.width) + ") is not finite");
+    brightest = std::max(brightest, pixels[i]);
+  }
+  // Float images on 0..1 (as many libraries make them) would be near-black on the 0..255 scale.
+  if (brightest > 0 && brightest <= 1)
+    invalid(what + ": every float pixel lies within 0..1; vkdps takes floats on the 0..255 scale (multiply by 255)");
   out.image.pixels_f32 = pixels;
   out.array = a;
   return out;
@@ -621,7 +628,9 @@ void bind_scene(py::module_& m) {
           "pose", [](const vkdps::io::SceneView& v) { return matrix(v.pose, 3, 4); }, "world-to-camera [R | t], 3x4")
       .def_readonly("width", &vkdps::io::SceneView::width, "the size the camera was calibrated for; 0: unknown")
       .def_readonly("height", &vkdps::io::SceneView::height)
-      .def("__repr__", [](const vkdps::io::SceneView& v) { return "SceneView('" + v.name + "')"; });
+      .def("__repr__", [](const vkdps::io::SceneView& v) {
+        return "SceneView('" + v.name + "', " + std::to_string(v.width) + "x" + std::to_string(v.height) + ")";
+      });
   py::class_<vkdps::io::Scene>(m, "Scene", "A DeMoN folder or a COLMAP text model")
       .def_readonly("root", &vkdps::io::Scene::root)
       .def_readonly("format", &vkdps::io::Scene::format, "'demon' or 'colmap'")
@@ -636,7 +645,11 @@ void bind_scene(py::module_& m) {
             return vkdps::io::select_views(s, name, {}).reference;
           },
           py::arg("name"), "The position of the view called `name` (vkdps.Error naming the views otherwise)")
-      .def("__len__", [](const vkdps::io::Scene& s) { return s.views.size(); });
+      .def("__len__", [](const vkdps::io::Scene& s) { return s.views.size(); })
+      .def("__repr__", [](const vkdps::io::Scene& s) {
+        return "Scene('" + s.root + "', " + s.format + ", " + std::to_string(s.views.size()) + " views, " +
+               (s.metric() ? "metric" : "model units") + ")";
+      });
   m.def(
       "load_scene",
       [](const py::object& path_arg, const py::object& scale_arg) {
@@ -653,6 +666,98 @@ void bind_scene(py::module_& m) {
       "model's metres per unit, applied to its translations");
   m.def("read_image", &read_image, py::arg("path"),
         "A JPEG or PNG decoded to (H, W, 3) uint8 RGB, as the command line decodes it");
+}
+
+// A depth map from an (H, W) real array, its shape and size checked before it is copied.
+vkdps::DepthMap depth_argument(const py::handle& object, const std::string& what) {
+  const py::array any = as_array(object, what);
+  if (any.ndim() != 2) invalid(what + ": expected an (H, W) depth array, got " + shape_text(any));
+  const py::ssize_t height = any.shape(0), width = any.shape(1);
+  if (height < 1 || width < 1 || height > vkdps::io::kMaxImageSide || width > vkdps::io::kMaxImageSide ||
+      static_cast<int64_t>(width) * height > vkdps::io::kMaxImagePixels)
+    invalid(what + ": " + std::to_string(width) + "x" + std::to_string(height) + " is not a map size vkdps takes");
+  if (any.dtype().kind() != 'f' && any.dtype().kind() != 'i' && any.dtype().kind() != 'u')
+    invalid(what + ": expected real numbers, got dtype " +
+            py::str(static_cast<py::object>(any.dtype())).cast<std::string>());
+  const auto a = contiguous<float>(any, what);
+  return {static_cast<int>(width), static_cast<int>(height), std::vector<float>(a.data(), a.data() + a.size())};
+}
+
+py::dict metrics_dict(const vkdps::io::DepthMetrics& m) {
+  py::dict d;
+  d["abs_rel"] = m.abs_rel, d["abs_diff"] = m.abs_diff, d["sq_rel"] = m.sq_rel, d["rmse"] = m.rmse;
+  d["rmse_log"] = m.rmse_log, d["a1"] = m.a1, d["a2"] = m.a2, d["a3"] = m.a3;
+  d["valid_pixels"] = m.valid_pixels, d["invalid_predictions"] = m.invalid_predictions, d["scale"] = m.scale;
+  d["min_depth"] = m.min_depth, d["max_depth"] = m.max_depth;
+  return d;
+}
+
+// Depth maps in and out of files, scored and coloured as the command line does it.
+void bind_depth_files(py::module_& m) {
+  m.def(
+      "evaluate",
+      [](const py::object& depth, const py::object& gt, const py::object& min_depth, const py::object& max_depth,
+         const std::string& align) {
+        if (align != "none" && align != "median") invalid("align: 'none' or 'median', got '" + align + "'");
+        return metrics_dict(vkdps::io::evaluate_prediction(
+            depth_argument(depth, "depth"), depth_argument(gt, "gt"), number_argument(min_depth, "min_depth"),
+            number_argument(max_depth, "max_depth"), align == "median"));
+      },
+      py::arg("depth"), py::arg("gt"), py::arg("min_depth") = vkdps::io::kEvaluatedMinDepth,
+      py::arg("max_depth") = vkdps::io::kEvaluatedMaxDepth, py::arg("align") = "none",
+      "The DPSNet paper's metrics of `depth` against `gt`, as `vkdps eval` computes them: over the ground truth "
+      "within [min_depth, max_depth] (the DeMoN/DPSNet protocol's 0.5 to 10 m; pixels outside are left out), an "
+      "invalid prediction (0) counting as a 1 mm one; align='median' first multiplies the depth by median(gt / "
+      "depth). A dict, with the range scored.");
+  m.def(
+      "save_depth",
+      [](const py::object& path_arg, const py::object& depth_arg) {
+        const std::string path = path_argument(path_arg, "path");
+        const vkdps::DepthMap depth = depth_argument(depth_arg, "depth");
+        const std::string ext = std::filesystem::path(path).extension().string();
+        if (ext == ".npy") return vkdps::io::write_depth_npy(path, depth);
+        if (ext == ".pfm") return vkdps::io::write_depth_pfm(path, depth);
+        if (ext == ".png") {
+          const std::string warning =
+              vkdps::io::png_depth_limit_warning(path, vkdps::io::write_depth_png_mm(path, depth), "units");
+          if (!warning.empty()) PyErr_WarnEx(PyExc_UserWarning, warning.c_str(), 1);
+          return;
+        }
+        invalid(path + ": save_depth writes .npy (float32), .pfm or .png (uint16 thousandths)");
+      },
+      py::arg("path"), py::arg("depth"), "Writes a depth map as the command line writes it, by extension");
+  m.def(
+      "colorize_depth",
+      [](const py::object& path_arg, const py::object& depth_arg, const py::object& confidence_arg,
+         const std::string& unit) {
+        const std::string path = path_argument(path_arg, "path");
+        const vkdps::DepthMap depth = depth_argument(depth_arg, "depth");
+        std::optional<vkdps::DepthMap> confidence;
+        if (!confidence_arg.is_none()) confidence = depth_argument(confidence_arg, "confidence");
+        const auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f, confidence ? &*confidence : nullptr);
+        vkdps::io::write_depth_color_png(path, depth, lo, hi, unit);
+        return py::make_tuple(lo, hi);
+      },
+      py::arg("path"), py::arg("depth"), py::arg("confidence") = py::none(), py::arg("unit") = "m",
+      "Writes depth_color.png as the command line does: magma in inverse depth over a range robust to outliers "
+      "(from the confident pixels where a confidence map is given), with a colour bar; returns the range");
+  m.def(
+      "write_point_cloud",
+      [](const py::object& path_arg, const py::object& depth_arg, const py::object& K, const py::object& pose,
+         const py::object& image_arg) {
+        const std::string path = path_argument(path_arg, "path");
+        const vkdps::DepthMap depth = depth_argument(depth_arg, "depth");
+        const BorrowedImage colour = borrow_image(checked_image(image_arg, "image"), "image");
+        if (colour.image.width != depth.width || colour.image.height != depth.height || !colour.image.pixels)
+          invalid("image: expected a uint8 (H, W, 3) image of the depth map's size");
+        const vkdps::io::RgbImage rgb{depth.width, depth.height,
+                                      std::vector<uint8_t>(colour.image.pixels,
+                                                           colour.image.pixels + 3 * depth.values.size())};
+        vkdps::io::write_point_cloud_ply(path, depth, to_matrix<9>(K, 3, 3, "K"), to_pose(pose, "pose"), rgb, true);
+      },
+      py::arg("path"), py::arg("depth"), py::arg("K"), py::arg("pose"), py::arg("image"),
+      "Back-projects the valid pixels of `depth` through K and the world-to-camera pose into a coloured "
+      "binary PLY in world coordinates, as the command line's points.ply");
 }
 
 // vkdps.reconstruct(): `vkdps reconstruct` for a whole scene.
@@ -725,5 +830,6 @@ PYBIND11_MODULE(_vkdps, m) {
   bind_depth_result(m);
   bind_estimator(m);
   bind_scene(m);
+  bind_depth_files(m);
   bind_reconstruct(m);
 }

@@ -960,10 +960,19 @@ TEST_F(CliTest, ReconstructClassicSequence) {
       v.pose = sv.pose;
       for (const auto& n : pairs_list[i].neighbours) v.neighbours.push_back(n.view);
     }
-    const auto in_memory = recon::fuse(views, {});
-    ASSERT_EQ(in_memory.points.size(), points.size());
+    // The same fusion in memory, then the same outlier removal.
+    const auto fused = recon::fuse(views, {});
+    std::vector<float> xyz;
+    for (const auto& p : fused.points) xyz.insert(xyz.end(), {p.x, p.y, p.z});
+    const recon::FusionOptions defaults;
+    const std::vector<uint8_t> kept =
+        recon::statistical_inliers(xyz, defaults.outlier_neighbours, defaults.outlier_std_ratio);
+    std::vector<recon::FusedPoint> in_memory;
+    for (size_t i = 0; i < fused.points.size(); ++i)
+      if (kept[i]) in_memory.push_back(fused.points[i]);
+    ASSERT_EQ(in_memory.size(), points.size());
     for (size_t i = 0; i < points.size(); ++i) {
-      const auto &a = points[i], &b = in_memory.points[i];
+      const auto &a = points[i], &b = in_memory[i];
       ASSERT_TRUE(a.x == b.x && a.y == b.y && a.z == b.z && a.nx == b.nx && a.ny == b.ny && a.nz == b.nz) << i;
     }
   }

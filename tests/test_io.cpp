@@ -918,6 +918,16 @@ TEST(DepthIo, ColourRangeIsRobustToOutliers) {
   EXPECT_EQ(depth_colour_range(empty, 0.5f, 10.0f), std::make_pair(0.5f, 10.0f));
 }
 
+// Depth a 16-bit PNG of millimetres cannot hold is counted, for the caller's warning.
+TEST(DepthIo, PngCountsTheDepthItCannotHold) {
+  TempDir dir;
+  const DepthMap depth{4, 1, {1.0f, 65.535f, 65.6f, 1000.0f}};
+  EXPECT_EQ(write_depth_png_mm(dir.file("d.png"), depth), 2u);
+  EXPECT_EQ(read_depth(dir.file("d.png")).values[3], 65.535f);
+  EXPECT_NE(png_depth_limit_warning("d.png", 2, "m").find("2 pixels lie beyond the 65.535 m"), std::string::npos);
+  EXPECT_EQ(png_depth_limit_warning("d.png", 0, "m"), "");
+}
+
 TEST(DepthIo, NpyDtypes) {
   TempDir dir;
   write_bytes(dir.path() / "mm.npy", npy_file("<u2", "(1, 3)", {0, 0, 0xD2, 0x04, 0xFF, 0xFF}));

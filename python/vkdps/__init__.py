@@ -21,10 +21,14 @@ from ._vkdps import (
     Scene,
     SceneView,
     Weights,
+    colorize_depth,
     devices,
+    evaluate,
     load_scene,
     read_image,
     reconstruct,
+    save_depth,
+    write_point_cloud,
 )
 
 __all__ = [
@@ -37,8 +41,12 @@ __all__ = [
     "Scene",
     "SceneView",
     "Weights",
+    "colorize_depth",
     "devices",
+    "evaluate",
     "load_scene",
     "read_image",
     "reconstruct",
+    "save_depth",
+    "write_point_cloud",
 ]

@@ -433,7 +433,9 @@ void write_outputs(const std::string& dir, const std::string& prefix, const vkdp
   const std::string base = (fs::path(dir) / prefix).string();
   vkdps::io::write_depth_npy(base + ".npy", depth);
   vkdps::io::write_depth_pfm(base + ".pfm", depth);
-  vkdps::io::write_depth_png_mm(base + ".png", depth);
+  const std::string clamped =
+      vkdps::io::png_depth_limit_warning(prefix + ".png", vkdps::io::write_depth_png_mm(base + ".png", depth), unit);
+  if (!clamped.empty()) std::fprintf(stderr, "vkdps: warning: %s\n", clamped.c_str());
   auto [lo, hi] = vkdps::io::depth_colour_range(depth, 0.5f, 10.0f, confidence);
   vkdps::io::write_depth_color_png(base + "_color.png", depth, lo, hi, unit);
   std::string ply = (fs::path(dir) / (prefix == "depth" ? "points.ply" : prefix + "_points.ply")).string();
@@ -582,7 +584,7 @@ int cmd_eval_scene(const EvalSceneArgs& a) {
 
 struct EvalArgs {
   std::string pred, gt;
-  double min_depth = 0.5, max_depth = 10.0;
+  double min_depth = vkdps::io::kEvaluatedMinDepth, max_depth = vkdps::io::kEvaluatedMaxDepth;
   std::string align = "none";
   bool json = false;
 };
@@ -593,16 +595,8 @@ int cmd_eval(const EvalArgs& a) {
                                                               " must be less than --max-depth " +
                                                               CLI::detail::to_string(a.max_depth));
   }
-  auto pred = vkdps::io::read_depth(a.pred);
-  auto gt = vkdps::io::read_depth(a.gt);
-  double scale = 1;
-  if (a.align == "median") {
-    // A depth in a model's units, compared with metric ground truth.
-    scale = vkdps::io::median_ratio(pred, gt, a.min_depth, a.max_depth);
-    for (float& value : pred.values) value = static_cast<float>(value * scale);
-  }
-  auto metrics = vkdps::io::evaluate_depth(pred, gt, a.min_depth, a.max_depth);
-  metrics.scale = scale;
+  const auto metrics = vkdps::io::evaluate_prediction(vkdps::io::read_depth(a.pred), vkdps::io::read_depth(a.gt),
+                                                      a.min_depth, a.max_depth, a.align == "median");
   // No std::endl: the result stays in the buffer until finish_stdout writes and checks it.
   std::cout << (a.json ? vkdps::io::metrics_json(metrics) : vkdps::io::metrics_table(metrics)) << '\n';
   return 0;
@@ -852,8 +846,14 @@ void add_eval(CLI::App& app, EvalArgs& a) {
       ->check(kNonEmpty)
       ->required();
   eval->add_option("GT", a.gt, "ground-truth depth (same formats; 0 = invalid)")->check(kNonEmpty)->required();
-  eval->add_option("--min-depth", a.min_depth, "smallest ground-truth depth evaluated (metres)")->check(kNonNegative);
-  eval->add_option("--max-depth", a.max_depth, "largest ground-truth depth evaluated (metres)")->check(kPositive);
+  eval->add_option("--min-depth", a.min_depth,
+                   "smallest ground-truth depth scored (scene units; the DeMoN/DPSNet protocol's 0.5 m)")
+      ->check(kNonNegative)
+      ->capture_default_str();
+  eval->add_option("--max-depth", a.max_depth,
+                   "largest ground-truth depth scored; pixels beyond either are left out (the protocol's 10 m)")
+      ->check(kPositive)
+      ->capture_default_str();
   eval->add_option("--align", a.align,
                    "none, or median: first multiply the prediction by median(gt / pred), for depth in a model's units")
       ->check(CLI::IsMember({"none", "median"}));

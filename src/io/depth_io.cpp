@@ -224,15 +224,25 @@ void write_png(const std::string& path, const cv::Mat& image) {
   write_file_atomically(path, bytes);
 }
 
-void write_depth_png_mm(const std::string& path, const DepthMap& depth) {
+size_t write_depth_png_mm(const std::string& path, const DepthMap& depth) {
   check_depth(depth, path);
   cv::Mat image(depth.height, depth.width, CV_16UC1);
   auto* out = image.ptr<uint16_t>();  // freshly allocated, hence continuous
+  size_t clamped = 0;
   for (size_t i = 0; i < depth.values.size(); ++i) {
     const float d = depth.values[i];
-    out[i] = valid_depth(d) ? static_cast<uint16_t>(std::clamp(std::round(double(d) * 1000.0), 1.0, 65535.0)) : 0;
+    const double thousandths = std::round(double(d) * 1000.0);
+    clamped += valid_depth(d) && thousandths > 65535.0;
+    out[i] = valid_depth(d) ? static_cast<uint16_t>(std::clamp(thousandths, 1.0, 65535.0)) : 0;
   }
   write_png(path, image);
+  return clamped;
+}
+
+std::string png_depth_limit_warning(const std::string& path, size_t clamped, const std::string& unit) {
+  if (clamped == 0) return "";
+  return path + ": " + std::to_string(clamped) + " pixels lie beyond the 65.535 " + unit +
+         " a 16-bit PNG of thousandths holds and are written as 65535; the .npy and .pfm hold their depth";
 }
 
 namespace {

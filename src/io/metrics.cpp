@@ -72,6 +72,23 @@ DepthMetrics evaluate_depth(const DepthMap& pred, const DepthMap& gt, double min
   return m;
 }
 
+DepthMetrics evaluate_prediction(DepthMap pred, const DepthMap& gt, double min_depth, double max_depth,
+                                 bool align_median) {
+  if (!(min_depth < max_depth)) {
+    char text[96];
+    std::snprintf(text, sizeof text, "min_depth %g must be less than max_depth %g", min_depth, max_depth);
+    throw Error(ErrorCode::InvalidArgument, text);
+  }
+  double scale = 1;
+  if (align_median) {
+    scale = median_ratio(pred, gt, min_depth, max_depth);
+    for (float& value : pred.values) value = static_cast<float>(value * scale);
+  }
+  DepthMetrics metrics = evaluate_depth(pred, gt, min_depth, max_depth);
+  metrics.scale = scale;
+  return metrics;
+}
+
 double median_ratio(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth) {
   std::vector<double> ratios;
   for (size_t i = 0; i < gt.values.size() && i < pred.values.size(); ++i) {

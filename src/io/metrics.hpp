@@ -55,6 +55,17 @@ std::vector<std::string> check_sweep_depth(const DepthMap& depth, int labels, do
 // align scale-ambiguous methods. Throws InvalidArgument when no pixel has both.
 double median_ratio(const DepthMap& pred, const DepthMap& gt, double min_depth, double max_depth);
 
+// The protocol's ground-truth range (DeMoN's and DPSNet's evaluations): `vkdps eval` and
+// Python's vkdps.evaluate() score ground truth within it unless told otherwise.
+inline constexpr double kEvaluatedMinDepth = 0.5, kEvaluatedMaxDepth = 10.0;
+
+// evaluate_depth, after multiplying `pred` by median_ratio when `align_median` (a
+// prediction in a model's units against metric ground truth); metrics.scale says by what.
+// The one evaluation of `vkdps eval` and vkdps.evaluate(). Throws InvalidArgument for
+// min_depth >= max_depth and as evaluate_depth does.
+DepthMetrics evaluate_prediction(DepthMap pred, const DepthMap& gt, double min_depth, double max_depth,
+                                 bool align_median);
+
 // A JSON object with the fields of DepthMetrics, in declaration order.
 std::string metrics_json(const DepthMetrics& metrics);
 

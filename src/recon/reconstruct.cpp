@@ -306,7 +306,8 @@ void write_view_outputs(const fs::path& out, const std::string& stem, const Dept
   }
   for (const auto& p : paths) fs::create_directories(fs::path(p).parent_path());
   auto [lo, hi] = io::depth_colour_range(depth, 0.5f, 10.0f, &confidence);
-  io::write_depth_png_mm(paths[1], depth);
+  const std::string clamped = io::png_depth_limit_warning(paths[1], io::write_depth_png_mm(paths[1], depth), unit);
+  if (!clamped.empty()) std::fprintf(stderr, "vkdps: warning: %s\n", clamped.c_str());
   io::write_depth_color_png(paths[2], depth, lo, hi, unit);
   io::write_depth_npy(paths[3], confidence);
   io::write_unit_png(paths[4], confidence);

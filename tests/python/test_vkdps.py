@@ -3,6 +3,7 @@
 Run by ctest (tests/CMakeLists.txt) with PYTHONPATH at the built package, VKDPS_CLI at the built
 `vkdps`, VKDPS_SOURCE_DIR at the checkout and the Khronos validation layer on (VKDPS_VALIDATION=1).
 """
+import json
 import os
 import shutil
 import subprocess
@@ -443,6 +444,40 @@ def test_reconstruct_writes_a_whole_scene(tmp_path):
     with pytest.raises(vkdps.Error) as error:
         vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out))
     assert "weights" in str(error.value)
+
+
+def test_the_helpers_write_and_score_as_the_cli_does(context, tmp_path):
+    """save_depth, colorize_depth, write_point_cloud and evaluate give the CLI's own files and
+    metrics, byte for byte; run() masks as the CLI does unless raw_depth=True."""
+    cli_run(tmp_path / "cli", "--method", "classic")
+    images, K, poses = sample_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    result = estimator.run(images, K, poses)
+    for name in ("depth.npy", "depth.pfm", "depth.png"):
+        vkdps.save_depth(tmp_path / name, result.depth)
+        assert (tmp_path / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+    low, high = vkdps.colorize_depth(tmp_path / "color.png", result.depth, result.confidence)
+    assert 0 < low < high
+    assert (tmp_path / "color.png").read_bytes() == (tmp_path / "cli" / "depth_color.png").read_bytes()
+    vkdps.write_point_cloud(tmp_path / "points.ply", result.depth, K[0], poses[0], images[0])
+    assert (tmp_path / "points.ply").read_bytes() == (tmp_path / "cli" / "points.ply").read_bytes()
+    gt = np.load(os.path.join(SAMPLE, "0000.npy"))
+    metrics = vkdps.evaluate(result.depth, gt)
+    cli = subprocess.run([CLI, "eval", str(tmp_path / "cli" / "depth.npy"), os.path.join(SAMPLE, "0000.npy"), "--json"],
+                         check=True, capture_output=True, text=True)
+    assert metrics == pytest.approx(json.loads(cli.stdout))
+    assert (metrics["min_depth"], metrics["max_depth"]) == (0.5, 10.0)
+    assert vkdps.evaluate(result.depth, gt, max_depth=100)["valid_pixels"] > metrics["valid_pixels"]
+    raw = estimator.run(images, K, poses, raw_depth=True)
+    far = result.depth == 0
+    assert np.array_equal(raw.depth[~far], result.depth[~far])
+    expect_error(vkdps.ErrorCode.InvalidArgument, "save_depth writes", vkdps.save_depth, tmp_path / "d.txt",
+                 result.depth)
+    # Float images on 0..1 would be near-black on vkdps's 0..255 scale: refused, saying so.
+    unit = [image.astype(np.float32) / 255 for image in images]
+    expect_error(vkdps.ErrorCode.InvalidArgument, "within 0..1", estimator.run, unit, K, poses)
+    scene = vkdps.load_scene(SAMPLE)
+    assert repr(scene).startswith("Scene(") and "2 views" in repr(scene) and "metric" in repr(scene)
 
 
 def test_every_public_name_has_a_stub_and_a_docstring():

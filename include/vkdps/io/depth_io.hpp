@@ -31,8 +31,11 @@ void write_depth_pfm(const std::string& path, const DepthMap& depth);
 
 // 16-bit greyscale PNG in millimetres, rounded to nearest. Invalid and
 // negative depths become 0; a valid depth below 0.5 mm becomes 1 so that it
-// stays valid; depths beyond 65.535 m are clamped to 65535.
-void write_depth_png_mm(const std::string& path, const DepthMap& depth);
+// stays valid; depths beyond 65.535 m, which the format cannot hold, are
+// clamped to 65535. Returns how many were: a caller warns with the count.
+size_t write_depth_png_mm(const std::string& path, const DepthMap& depth);
+// The warning for `clamped` pixels of `path` beyond the PNG's 65.535 `unit`s; empty for 0.
+std::string png_depth_limit_warning(const std::string& path, size_t clamped, const std::string& unit);
 
 // An 8-bit colour PNG for people: the depth map coloured with
 // cv::COLORMAP_MAGMA, linear in inverse depth (as DPSNet's depth planes are)
