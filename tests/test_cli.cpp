@@ -1533,6 +1533,12 @@ std::string scaled_sequence(const fs::path& to, double scale) {
 // give 0.05 and 20 times its depth, classic and DPSNet, with no option. The
 // default reference is the view that sees the most points, not the first
 // registered, and its sources its best neighbours.
+size_t count_of(const std::string& text, const std::string& part) {
+  size_t count = 0;
+  for (size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + part.size())) ++count;
+  return count;
+}
+
 TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
   WeightsFile::save(path("random.vkdpsw"), WeightsHeader{}, net::random_dpsnet_weights(5).tensors(), false);
   for (const std::string& method : {std::string(" --method classic"), " --weights " + path("random.vkdpsw")}) {
@@ -1550,7 +1556,12 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
                               "neighbour as the source, sources 00152.png, 192x128"),
                 std::string::npos)
           << r.output;
-      EXPECT_EQ(r.output.find("warning"), std::string::npos) << r.output;
+      // No warning about the sweep; at 20 units per metre depth.png cannot hold the depth
+      // (65.535 units at most), and says so.
+      const std::string png_warning = "pixels lie beyond the 65.535 units a 16-bit PNG";
+      const size_t warnings = count_of(r.output, "warning"), png_warnings = count_of(r.output, png_warning);
+      EXPECT_EQ(png_warnings, scale == 20.0 ? 1u : 0u) << r.output;
+      EXPECT_EQ(warnings, png_warnings) << r.output;
       fs::remove_all(scene);
       const DepthMap depth = io::read_depth(out + "/depth.npy");
       if (scale == 1.0) {
