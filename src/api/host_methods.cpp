@@ -9,6 +9,20 @@
 namespace vkdps::api {
 namespace {
 
+// A host method's maps as the request's result: the reference's size, masked, timed.
+DepthResult host_result(const DepthRequest& request, const RequestClock& clock, std::vector<float>&& depth,
+                        std::vector<float>&& confidence, std::vector<float>&& normals, uint64_t peak_device_bytes) {
+  const int w = request.reference.image.width, h = request.reference.image.height;
+  DepthResult result;
+  result.depth = {w, h, std::move(depth)};
+  result.confidence = {w, h, std::move(confidence)};
+  if (!normals.empty()) result.normals = {w, h, std::move(normals)};
+  result.peak_device_bytes = peak_device_bytes;
+  mask_result(result, mask_limit(request));
+  clock.stamp(result);
+  return result;
+}
+
 class ClassicMethod final : public DepthMethod {
  public:
   explicit ClassicMethod(GpuContext& gpu) : gpu_(gpu), classic_(gpu) {}
@@ -23,14 +37,7 @@ class ClassicMethod final : public DepthMethod {
     const RequestClock clock(gpu_);
     check_no_view_maps(request);
     auto out = classic_.run(to_input(request), progress);
-    const int w = request.reference.image.width, h = request.reference.image.height;
-    DepthResult result;
-    result.depth = {w, h, std::move(out.depth)};
-    result.confidence = {w, h, std::move(out.confidence)};
-    result.peak_device_bytes = out.peak_device_bytes;
-    mask_result(result, mask_limit(request));
-    clock.stamp(result);
-    return result;
+    return host_result(request, clock, std::move(out.depth), std::move(out.confidence), {}, out.peak_device_bytes);
   }
 
  private:
@@ -68,15 +75,9 @@ class PatchMatchMethod final : public DepthMethod {
     check_host_request(request, kind());
     const RequestClock clock(gpu_);
     auto out = patchmatch_.run(patchmatch_input(request), progress);
-    const int w = request.reference.image.width, h = request.reference.image.height;
-    DepthResult result;
-    result.depth = {w, h, std::move(out.depth)};
-    result.confidence = {w, h, std::move(out.confidence)};
-    result.normals = {w, h, std::move(out.normals)};
-    result.peak_device_bytes = out.peak_device_bytes;
+    DepthResult result = host_result(request, clock, std::move(out.depth), std::move(out.confidence),
+                                     std::move(out.normals), out.peak_device_bytes);
     result.features_reused = out.sources_reused;
-    mask_result(result, mask_limit(request));
-    clock.stamp(result);
     return result;
   }
 
