@@ -157,12 +157,13 @@ std::string random_hex() {
 
 // Staging folders whose writer is gone (a kill -9 before commit), found by taking their
 // lock: one held is a live writer's, in whatever process, PID namespace or (on a shared
-// file system) machine. A folder without its lock file is being created, or is not ours.
+// file system) machine; that holds for one still being made (".vkdps-staging-new-", killed
+// before its rename) too. A folder without its lock file is being created, or is not ours.
 void remove_abandoned_staging(const std::filesystem::path& folder) {
   std::error_code error;
   for (const auto& entry : std::filesystem::directory_iterator(folder, error)) {
     const std::string name = entry.path().filename().string();
-    if (name.rfind(kStagingPrefix, 0) != 0 || name.rfind(kStagingMadePrefix, 0) == 0) continue;
+    if (name.rfind(kStagingPrefix, 0) != 0) continue;
     const std::string lock = (entry.path() / kStagingLock).string();
     if (::access(lock.c_str(), F_OK) != 0) continue;
     try {
