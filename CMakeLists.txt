@@ -98,7 +98,7 @@ function(vkdps_layer name type)
   target_include_directories(${name} PRIVATE ${view})
   target_compile_options(${name} PRIVATE ${VKDPS_WARNINGS})
 endfunction()
-set(VKDPS_BASE_HEADERS error.hpp defaults.hpp)
+set(VKDPS_BASE_HEADERS error.hpp defaults.hpp camera.hpp)
 set(VKDPS_LIBRARY_FOLDERS util vk runtime ops weights net api)
 
 # The library's layers are object libraries: compiled once, linked into both

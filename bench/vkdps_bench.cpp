@@ -363,8 +363,7 @@ SceneImages make_input(int w, int h, int images, int labels, const std::string& 
       throw Error(ErrorCode::InvalidArgument, scene_dir + " has fewer than " + std::to_string(images) + " images");
     for (int v = 0; v <= views; ++v) {
       auto image = io::read_image(scene.views[v].image_path);
-      Ks.push_back(net::scale_intrinsics(scene.views[v].K, static_cast<double>(w) / image.width,
-                                         static_cast<double>(h) / image.height));
+      Ks.push_back(resized_intrinsics(scene.views[v].K, image.width, image.height, w, h));
       s.pixels.push_back(io::resize_image(image, w, h).rgb);
       poses.push_back(scene.views[v].pose);
     }

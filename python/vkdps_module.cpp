@@ -272,6 +272,47 @@ BorrowedImage borrow_image(const py::array& any, const std::string& what) {
   return out;
 }
 
+// A size argument: a (width, height) pair of integers or the text "WIDTHxHEIGHT", each side
+// 1 to io::kMaxImageSide.
+std::pair<int, int> size_argument(const py::object& size, const std::string& what) {
+  int width = 0, height = 0;
+  if (PyUnicode_Check(size.ptr())) {
+    vkdps::cli::parse_size(size.cast<std::string>(), what, &width, &height);
+    return {width, height};
+  }
+  if (!PySequence_Check(size.ptr()) || py::len(size) != 2)
+    invalid(what + ": expected (width, height) or \"WIDTHxHEIGHT\", got " + short_repr(size));
+  const py::sequence pair = size.cast<py::sequence>();
+  width = static_cast<int>(integer_argument(pair[0], what + "[0] (width)", 1, vkdps::io::kMaxImageSide));
+  height = static_cast<int>(integer_argument(pair[1], what + "[1] (height)", 1, vkdps::io::kMaxImageSide));
+  return {width, height};
+}
+
+// An image resized to width x height and its K to match (io::resize_image and
+// vkdps::resized_intrinsics, pixel centres at integer coordinates); unchanged when it is that size.
+struct ResizedView {
+  py::array image;
+  std::array<double, 9> K;
+};
+ResizedView resized_view(const py::array& image, const std::array<double, 9>& K, int width, int height,
+                         const std::string& what) {
+  const int own_width = static_cast<int>(image.shape(1)), own_height = static_cast<int>(image.shape(0));
+  if (own_width == width && own_height == height) return {image, K};
+  if (!image.dtype().is(py::dtype::of<uint8_t>()))
+    invalid(what + ": size= resizes uint8 images; resize a float image to " + std::to_string(width) + "x" +
+            std::to_string(height) + " first, or pass it as uint8");
+  const auto pixels = contiguous<uint8_t>(image, what);
+  vkdps::io::RgbImage rgb{own_width, own_height, std::vector<uint8_t>(pixels.data(), pixels.data() + pixels.size())};
+  vkdps::io::RgbImage resized;
+  {
+    py::gil_scoped_release released;
+    resized = vkdps::io::resize_image(rgb, width, height);
+  }
+  py::array_t<uint8_t> out({height, width, 3});
+  std::copy(resized.rgb.begin(), resized.rgb.end(), out.mutable_data());
+  return {out, vkdps::resized_intrinsics(K, own_width, own_height, width, height)};
+}
+
 // What run() returns: numpy arrays and the run's figures.
 struct PyDepthResult {
   py::array_t<float> depth, confidence;
@@ -328,17 +369,24 @@ std::vector<uint64_t> feature_ids_for(const py::object& feature_ids, size_t n) {
 }
 
 // The request's views, the reference first. They view the images' pixels, which `borrowed` keeps
-// alive for the run. Every image is checked, and the request checked to fit the device, before
-// the first is copied.
+// alive for the run. Every image is checked (and resized to `size` where one is given, with its K),
+// and the request checked to fit the device, before the first is copied.
 void add_views(const vkdps::DepthEstimator& estimator, const py::sequence& images,
-               const std::vector<std::array<double, 9>>& intrinsics, const py::sequence& poses,
-               const std::vector<uint64_t>& ids, std::vector<BorrowedImage>& borrowed, vkdps::DepthRequest& request) {
+               std::vector<std::array<double, 9>> intrinsics, const py::sequence& poses,
+               const std::vector<uint64_t>& ids, const std::optional<std::pair<int, int>>& size,
+               std::vector<BorrowedImage>& borrowed, vkdps::DepthRequest& request) {
   std::vector<py::array> arrays;
   for (size_t i = 0; i < intrinsics.size(); ++i) {
-    arrays.push_back(checked_image(images[i], "images[" + std::to_string(i) + "]"));
+    const std::string what = "images[" + std::to_string(i) + "]";
+    arrays.push_back(checked_image(images[i], what));
+    if (size) {
+      ResizedView resized = resized_view(arrays[i], intrinsics[i], size->first, size->second, what);
+      arrays[i] = resized.image;
+      intrinsics[i] = resized.K;
+    }
     if (arrays[i].shape(0) != arrays[0].shape(0) || arrays[i].shape(1) != arrays[0].shape(1))
-      invalid("images[" + std::to_string(i) + "]: " + shape_text(arrays[i]) + ", not the reference's " +
-              shape_text(arrays[0]) + "; every image must be one size");
+      invalid(what + ": " + shape_text(arrays[i]) + ", not the reference's " + shape_text(arrays[0]) +
+              "; every image must be one size (or give size=)");
   }
   estimator.check_fits(static_cast<int>(arrays[0].shape(1)), static_cast<int>(arrays[0].shape(0)), request.labels,
                        static_cast<int>(intrinsics.size() - 1));
@@ -437,7 +485,7 @@ bool truth_argument(const py::object& value, const char* what) {
 PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& images_arg, const py::object& K,
                             const py::object& poses_arg, const py::object& labels_arg, const py::object& min_depth_arg,
                             const py::object& initial_depth, const py::object& progress, const py::object& feature_ids,
-                            const py::object& raw_depth) {
+                            const py::object& raw_depth, const py::object& size_arg) {
   check_not_running(estimator, "run");
   const py::sequence images = sequence_argument(images_arg, "images");
   const py::sequence poses = sequence_argument(poses_arg, "poses");
@@ -454,7 +502,9 @@ PyDepthResult run_estimator(vkdps::DepthEstimator& estimator, const py::object& 
   request.min_depth = static_cast<float>(number_argument(min_depth_arg, "min_depth"));
   request.initial_depth = truth_argument(initial_depth, "initial_depth");
   request.raw_depth = truth_argument(raw_depth, "raw_depth");
-  add_views(estimator, images, intrinsics, poses, ids, borrowed, request);
+  std::optional<std::pair<int, int>> size;
+  if (!size_arg.is_none()) size = size_argument(size_arg, "size");
+  add_views(estimator, images, intrinsics, poses, ids, size, borrowed, request);
   vkdps::DepthResult result = run_without_gil(estimator, request, progress);
   return to_python(std::move(result), request.initial_depth);
 }
@@ -587,12 +637,13 @@ void bind_estimator(py::module_& m) {
       .def("run", &run_estimator, py::arg("images"), py::arg("K"), py::arg("poses"),
            py::arg("labels") = vkdps::kDefaultLabels, py::arg("min_depth") = vkdps::kDefaultMinDepth,
            py::arg("initial_depth") = false, py::arg("progress") = py::none(), py::arg("feature_ids") = py::none(),
-           py::arg("raw_depth") = false,
+           py::arg("raw_depth") = false, py::arg("size") = py::none(),
            "images: the reference first, then the sources, each (H, W, 3) RGB, uint8 or float 0..255, all one size. "
            "K: one 3x3 intrinsic matrix (pixels) for all, or one per image. poses: world-to-camera, 3x4 [R | t] or "
            "4x4, one per image. progress(stage, fraction): called as the forward goes. The depth is 0 where it is "
            "invalid (not finite and positive, or beyond labels * min_depth), as the CLI and C++ return it; "
-           "raw_depth=True: as computed.")
+           "raw_depth=True: as computed. size=(width, height) or \"WxH\": every (uint8) image resized to it and "
+           "its K scaled to match, as vkdps.resize() does; the depth is at that size.")
       .def(
           "check_fits",
           [](const vkdps::DepthEstimator& e, const py::object& width, const py::object& height,
@@ -666,6 +717,19 @@ void bind_scene(py::module_& m) {
       "model's metres per unit, applied to its translations");
   m.def("read_image", &read_image, py::arg("path"),
         "A JPEG or PNG decoded to (H, W, 3) uint8 RGB, as the command line decodes it");
+  m.def(
+      "resize",
+      [](const py::object& image, const py::object& K, const py::object& size) {
+        const auto [width, height] = size_argument(size, "size");
+        ResizedView resized =
+            resized_view(checked_image(image, "image"), to_matrix<9>(K, 3, 3, "K"), width, height, "image");
+        return py::make_tuple(resized.image, matrix(resized.K, 3, 3));
+      },
+      py::arg("image"), py::arg("K"), py::arg("size"),
+      "(image, K) for a (H, W, 3) uint8 image resized to size=(width, height) or \"WxH\" (area averaging when it "
+      "shrinks, bilinear when it grows) and its 3x3 K to match: fx and fy scale with the sides, and cx' = (cx + "
+      "0.5) sx - 0.5 because pixel centres sit at integer coordinates (pixel (0, 0) covers [-0.5, 0.5)), the "
+      "convention of every K vkdps takes and returns");
 }
 
 // A depth map from an (H, W) real array, its shape and size checked before it is copied.
@@ -699,9 +763,9 @@ void bind_depth_files(py::module_& m) {
       [](const py::object& depth, const py::object& gt, const py::object& min_depth, const py::object& max_depth,
          const std::string& align) {
         if (align != "none" && align != "median") invalid("align: 'none' or 'median', got '" + align + "'");
-        return metrics_dict(vkdps::io::evaluate_prediction(
-            depth_argument(depth, "depth"), depth_argument(gt, "gt"), number_argument(min_depth, "min_depth"),
-            number_argument(max_depth, "max_depth"), align == "median"));
+        return metrics_dict(vkdps::io::evaluate_prediction(depth_argument(depth, "depth"), depth_argument(gt, "gt"),
+                                                           number_argument(min_depth, "min_depth"),
+                                                           number_argument(max_depth, "max_depth"), align == "median"));
       },
       py::arg("depth"), py::arg("gt"), py::arg("min_depth") = vkdps::io::kEvaluatedMinDepth,
       py::arg("max_depth") = vkdps::io::kEvaluatedMaxDepth, py::arg("align") = "none",
@@ -750,9 +814,9 @@ void bind_depth_files(py::module_& m) {
         const BorrowedImage colour = borrow_image(checked_image(image_arg, "image"), "image");
         if (colour.image.width != depth.width || colour.image.height != depth.height || !colour.image.pixels)
           invalid("image: expected a uint8 (H, W, 3) image of the depth map's size");
-        const vkdps::io::RgbImage rgb{depth.width, depth.height,
-                                      std::vector<uint8_t>(colour.image.pixels,
-                                                           colour.image.pixels + 3 * depth.values.size())};
+        const vkdps::io::RgbImage rgb{
+            depth.width, depth.height,
+            std::vector<uint8_t>(colour.image.pixels, colour.image.pixels + 3 * depth.values.size())};
         vkdps::io::write_point_cloud_ply(path, depth, to_matrix<9>(K, 3, 3, "K"), to_pose(pose, "pose"), rgb, true);
       },
       py::arg("path"), py::arg("depth"), py::arg("K"), py::arg("pose"), py::arg("image"),

@@ -956,7 +956,7 @@ TEST_F(CliTest, ReconstructClassicSequence) {
       v.depth = depth.values;
       v.confidence = io::read_depth(out + "/confidence/" + kSequenceStems[i] + ".npy").values;
       v.rgb.assign(3 * v.depth.size(), 0);
-      v.K = net::scale_intrinsics(sv.K, 270.0 / sv.width, 180.0 / sv.height);
+      v.K = resized_intrinsics(sv.K, sv.width, sv.height, 270, 180);
       v.pose = sv.pose;
       for (const auto& n : pairs_list[i].neighbours) v.neighbours.push_back(n.view);
     }

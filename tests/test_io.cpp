@@ -818,17 +818,19 @@ TEST(Image, ResizeAndScaledIntrinsicsAgree) {
     ASSERT_EQ(resized.width, width);
     ASSERT_EQ(resized.height, height);
     ASSERT_EQ(resized.rgb.size(), size_t(width) * height * 3);
-    const auto Ks = net::scale_intrinsics(K, width / 64.0, height / 48.0);
+    const auto Ks = vkdps::resized_intrinsics(K, 64, 48, width, height);
     const auto found = centroid(resized);
     // The naive cx * sx is off by 0.5 (1 - sx): 0.25 pixel at half size.
     EXPECT_NEAR(found[0], Ks[0] * X / Z + Ks[2], 0.05);
     EXPECT_NEAR(found[1], Ks[4] * Y / Z + Ks[5], 0.05);
   }
 
-  const auto scaled = net::scale_intrinsics({100, 2, 50, 0, 90, 40, 0, 0, 1}, 0.5, 0.25);
+  const auto scaled = vkdps::scale_intrinsics({100, 2, 50, 0, 90, 40, 0, 0, 1}, 0.5, 0.25);
   EXPECT_EQ(scaled, (std::array<double, 9>{50, 1, 24.75, 0, 22.5, 9.625, 0, 0, 1}));
-  EXPECT_VKDPS_ERROR(net::scale_intrinsics(K, 0, 1), ErrorCode::InvalidArgument, "positive");
-  EXPECT_VKDPS_ERROR(net::scale_intrinsics(K, 1, std::nan("")), ErrorCode::InvalidArgument, "positive");
+  EXPECT_VKDPS_ERROR(vkdps::scale_intrinsics(K, 0, 1), ErrorCode::InvalidArgument, "positive");
+  EXPECT_VKDPS_ERROR(vkdps::scale_intrinsics(K, 1, std::nan("")), ErrorCode::InvalidArgument, "positive");
+  EXPECT_EQ(vkdps::resized_intrinsics({100, 2, 50, 0, 90, 40, 0, 0, 1}, 640, 480, 320, 120), scaled);
+  EXPECT_VKDPS_ERROR(vkdps::resized_intrinsics(K, 64, 0, 32, 24), ErrorCode::InvalidArgument, "64x0 to 32x24");
   EXPECT_VKDPS_ERROR(resize_image(image, 0, 10), ErrorCode::InvalidArgument, "0x10");
   EXPECT_VKDPS_ERROR(resize_image(image, 20000, 10), ErrorCode::InvalidArgument, "20000x10");
   EXPECT_VKDPS_ERROR(resize_image(RgbImage{4, 4, std::vector<uint8_t>(5)}, 2, 2), ErrorCode::InvalidArgument,

@@ -3,13 +3,16 @@
 //   auto context = std::make_shared<vkdps::Context>();            // picks a device
 //   auto weights = vkdps::Weights::load("dpsnet.vkdpsw");          // once, shareable
 //   vkdps::DepthEstimator dpsnet(context, weights);
-//   vkdps::DepthResult r = dpsnet.run(request);                    // r.depth: metres
+//   vkdps::DepthResult r = dpsnet.run(request);                    // r.depth: scene units
 //
 // Conventions: images are 8-bit RGB, row-major, height x width x 3. K is the
-// 3x3 intrinsic matrix in pixels (row-major) for the image as passed; poses are
-// world-to-camera [R | t], row-major 3x4, in metres (DPSNet's labels are
-// metric: depth d_i = labels * min_depth / i). Depth maps are row-major
-// float32 metres.
+// 3x3 intrinsic matrix in pixels (row-major) for the image as passed, pixel
+// centres at integer coordinates (vkdps/camera.hpp; resized_intrinsics() for a
+// resized image); poses are world-to-camera [R | t], row-major 3x4. Lengths
+// (translations, min_depth, depth) are in scene units: metres for a metric
+// scene, which DPSNet's trained planes assume (depth d_i = labels * min_depth /
+// i, min_depth 0.5 m); a COLMAP model is in its own units unless rescaled.
+// Depth maps are row-major float32 in those units.
 //
 // Thread safety: a Context and a Weights may be shared by any number of
 // DepthEstimators and threads. One DepthEstimator runs one request at a time;
@@ -30,6 +33,7 @@
 #include <utility>
 #include <vector>
 
+#include "vkdps/camera.hpp"
 #include "vkdps/defaults.hpp"
 #include "vkdps/error.hpp"
 
@@ -187,7 +191,7 @@ struct View {
   Image image;
   Camera camera;
   // PatchMatch only, optional, host memory at the image's size: depth
-  // (height x width, metres, 0 = invalid) and unit normals (3 x height x width
+  // (height x width, scene units, 0 = invalid) and unit normals (3 x height x width
   // planar, camera frame). The reference's pair (both or neither) gives the
   // planes to start from instead of random ones; the sources' depth maps (all
   // or none) add the geometric-consistency term of a second pass.
@@ -199,13 +203,13 @@ struct DepthRequest {
   View reference;
   std::vector<View> sources;  // at least one, all the reference's size
   int labels = kDefaultLabels;
-  float min_depth = kDefaultMinDepth;  // metres
+  float min_depth = kDefaultMinDepth;  // scene units (metres for metric scenes)
   bool initial_depth = false;          // DPSNet: also return the depth before cost aggregation
   // The result's maps are masked (mask_invalid_depth, far limit labels * min_depth): 0
   // where a pixel has no valid depth, in the CLI, Python and C++ alike. true: the depth
   // as the method computed it, beyond the far limit included.
   bool raw_depth = false;
-  // DPSNet: also copy the depth (float32 metres, row-major) into the
+  // DPSNet: also copy the depth (float32 scene units, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
   // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL). These device copies are
@@ -219,7 +223,7 @@ struct DepthRequest {
 
 struct DepthMap {
   int width = 0, height = 0;
-  std::vector<float> values;  // height x width, row-major, metres; 0 or non-finite = invalid
+  std::vector<float> values;  // height x width, row-major, scene units; 0 or non-finite = invalid
 };
 
 struct DepthResult {

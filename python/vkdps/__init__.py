@@ -27,6 +27,7 @@ from ._vkdps import (
     load_scene,
     read_image,
     reconstruct,
+    resize,
     save_depth,
     write_point_cloud,
 )
@@ -47,6 +48,7 @@ __all__ = [
     "load_scene",
     "read_image",
     "reconstruct",
+    "resize",
     "save_depth",
     "write_point_cloud",
 ]

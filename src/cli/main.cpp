@@ -1,6 +1,5 @@
 // vkdps: the command line. Uses only the public API (vkdps/vkdps.hpp), the
-// file-format libraries (src/io, src/weights) and the camera geometry of
-// net/dpsnet_input.hpp (scale_intrinsics), and net/random_weights.hpp for
+// file-format libraries (src/io, src/weights), and net/random_weights.hpp for
 // make-weights.
 //
 // Exit codes: 0 success, 2 bad input or arguments, 1 runtime failure (no
@@ -24,7 +23,6 @@
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
 #include "vkdps/io/scene.hpp"
-#include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
 #include "recon/scene_eval.hpp"
 #include "recon/view_selection.hpp"
@@ -326,8 +324,7 @@ LoadedViews load_views(const vkdps::io::Scene& scene, const vkdps::io::ViewSelec
     vkdps::io::check_image_size(view, image.width, image.height);
     auto K = view.K;
     if (target.width > 0 && (image.width != target.width || image.height != target.height)) {
-      K = vkdps::net::scale_intrinsics(K, static_cast<double>(target.width) / image.width,
-                                       static_cast<double>(target.height) / image.height);
+      K = vkdps::resized_intrinsics(K, image.width, image.height, target.width, target.height);
       image = vkdps::io::resize_image(image, target.width, target.height);
     }
     loaded.images.push_back(std::move(image));

@@ -139,20 +139,6 @@ int half_size(int image_size) { return (image_size + 2 - 3) / 2 + 1; }
 
 int feature_size(int image_size) { return half_size(half_size(image_size)); }
 
-std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy) {
-  if (!(std::isfinite(sx) && sx > 0 && std::isfinite(sy) && sy > 0)) {
-    throw Error(ErrorCode::InvalidArgument, "scale_intrinsics: scale factors must be finite and positive, got " +
-                                                std::to_string(sx) + " and " + std::to_string(sy));
-  }
-  std::array<double, 9> scaled = K;
-  scaled[0] = K[0] * sx;
-  scaled[1] = K[1] * sx;
-  scaled[2] = (K[2] + 0.5) * sx - 0.5;
-  scaled[4] = K[4] * sy;
-  scaled[5] = (K[5] + 0.5) * sy - 0.5;
-  return scaled;
-}
-
 std::array<double, 9> feature_intrinsics(const std::array<double, 9>& K) {
   std::array<double, 9> k4 = K;
   for (int i = 0; i < 6; ++i) k4[i] /= 4.0;

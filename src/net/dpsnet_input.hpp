@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "vkdps/camera.hpp"
 #include "vkdps/defaults.hpp"
 
 namespace vkdps::net {
@@ -54,17 +55,6 @@ void check_image_side(int width, int height, const char* method, const std::stri
 // Feature-map size for an image dimension: two stride-2 3x3 convs with padding 1.
 int feature_size(int image_size);
 int half_size(int image_size);
-
-// K for an image resized by sx = new_width / old_width, sy = new_height /
-// old_height (K row-major [fx s cx; 0 fy cy; 0 0 1]):
-//   fx' = fx sx, s' = s sx, fy' = fy sy,
-//   cx' = (cx + 0.5) sx - 0.5, cy' = (cy + 0.5) sy - 0.5.
-// Resizing scales the continuous image plane whose edge is at -0.5 (pixel centres
-// at integers), so a point at x maps to (x + 0.5) sx - 0.5; this
-// is also what cv::resize samples. DPSNet's own loader scales cx by sx alone,
-// which shifts the image by 0.5 (1 - sx) pixels, a quarter pixel at half size.
-// Throws InvalidArgument unless sx and sy are finite and positive.
-std::array<double, 9> scale_intrinsics(const std::array<double, 9>& K, double sx, double sy);
 
 // K with its first two rows divided by 4, as DPSNet does for its 1/4-scale features.
 std::array<double, 9> feature_intrinsics(const std::array<double, 9>& K);

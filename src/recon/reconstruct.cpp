@@ -94,8 +94,7 @@ class ImageCache {
     Loaded loaded{io::read_image(v.image_path), v.K};
     io::check_image_size(v, loaded.image.width, loaded.image.height);
     if (width_ > 0 && (loaded.image.width != width_ || loaded.image.height != height_)) {
-      loaded.K = net::scale_intrinsics(v.K, static_cast<double>(width_) / loaded.image.width,
-                                       static_cast<double>(height_) / loaded.image.height);
+      loaded.K = resized_intrinsics(v.K, loaded.image.width, loaded.image.height, width_, height_);
       loaded.image = io::resize_image(loaded.image, width_, height_);
     }
     ++decoded_;

@@ -102,8 +102,7 @@ struct Camera {
 Camera camera_of(const io::SceneView& view, int native_width, int native_height, int width, int height, double scale) {
   const int calibrated_w = view.width > 0 ? view.width : native_width,
             calibrated_h = view.height > 0 ? view.height : native_height;
-  const auto K = net::scale_intrinsics(view.K, static_cast<double>(width) / calibrated_w,
-                                       static_cast<double>(height) / calibrated_h);
+  const auto K = resized_intrinsics(view.K, calibrated_w, calibrated_h, width, height);
   return {intrinsics_of(K), rotation_of(view.pose), translation_of(view.pose) * scale};
 }
 

@@ -97,9 +97,7 @@ ViewSize view_size(const io::SceneView& view, int width, int height) {
   const io::ImageSize own = io::read_image_size(view.image_path);
   io::check_image_size(view, own.width, own.height);
   if (width > 0 && (own.width != width || own.height != height))
-    return {width, height,
-            net::scale_intrinsics(view.K, static_cast<double>(width) / own.width,
-                                  static_cast<double>(height) / own.height)};
+    return {width, height, resized_intrinsics(view.K, own.width, own.height, width, height)};
   return {own.width, own.height, view.K};
 }
 

@@ -20,14 +20,14 @@ std::vector<float> classic_forward(const net::DpsnetInput& input, const net::Cla
     return v;
   };
   const std::vector<float> reference = offset(guide);
-  const auto K_ref = net::scale_intrinsics(input.reference.K, sx, sy);
+  const auto K_ref = scale_intrinsics(input.reference.K, sx, sy);
   std::vector<float> cost(L * plane, 0.0f);
   for (int j = 0; j < views; ++j) {
     const auto& source_view = input.sources[j];
     const std::vector<float> source = offset(net::classic_grey_levels(source_view, w, h));
     const auto rel = net::relative_pose(input.reference.pose, source_view.pose);
     const auto warped = plane_sweep(source.data(), 0, source.data(), 1, h, w, L, input.min_depth, K_ref,
-                                    net::scale_intrinsics(source_view.K, sx, sy), rel.R, rel.t);
+                                    scale_intrinsics(source_view.K, sx, sy), rel.R, rel.t);
     const auto view_cost = zncc_cost(reference.data(), warped.data(), L, h, w, options.zncc_radius);
     for (size_t i = 0; i < cost.size(); ++i) cost[i] += view_cost[i] / views;
   }

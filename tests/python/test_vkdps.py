@@ -480,10 +480,40 @@ def test_the_helpers_write_and_score_as_the_cli_does(context, tmp_path):
     assert repr(scene).startswith("Scene(") and "2 views" in repr(scene) and "metric" in repr(scene)
 
 
+def test_run_at_a_size_equals_the_clis_size_and_resize(context, tmp_path):
+    """run(size=) resizes every image and scales its K as `vkdps run --size` does, bit for bit;
+    vkdps.resize() is that step, with cx' = (cx + 0.5) sx - 0.5 (pixel centres at integers)."""
+    cli_depth, cli_confidence = cli_run(tmp_path, "--method", "classic", "--size", "320x240")
+    images, K, poses = sample_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    result = estimator.run(images, K, poses, size=(320, 240))
+    assert result.depth.shape == (240, 320)
+    assert np.array_equal(result.depth, cli_depth) and np.array_equal(result.confidence, cli_confidence)
+    assert np.array_equal(estimator.run(images, K, poses, size="320x240").depth, cli_depth)
+    small, k = vkdps.resize(images[0], K[0], (320, 240))
+    assert small.shape == (240, 320, 3) and small.dtype == np.uint8
+    expected = K[0].copy()
+    expected[0, :] *= 0.5
+    expected[1, :] *= 0.5
+    expected[0, 2] = (K[0][0, 2] + 0.5) * 0.5 - 0.5
+    expected[1, 2] = (K[0][1, 2] + 0.5) * 0.5 - 0.5
+    expected[2, :] = K[0][2, :]
+    assert np.allclose(k, expected, rtol=0, atol=1e-12)
+    resized = [vkdps.resize(image, k0, (320, 240)) for image, k0 in zip(images, K)]
+    by_hand = estimator.run([r[0] for r in resized], [r[1] for r in resized], poses)
+    assert np.array_equal(by_hand.depth, cli_depth)
+    floats = [image.astype(np.float32) for image in images]
+    expect_error(vkdps.ErrorCode.InvalidArgument, "size= resizes uint8", estimator.run, floats, K, poses,
+                 size=(320, 240))
+    expect_error(vkdps.ErrorCode.InvalidArgument, "size[0] (width)", vkdps.resize, images[0], K[0], (0, 240))
+    expect_error(vkdps.ErrorCode.InvalidArgument, "size", vkdps.resize, images[0], K[0], "320by240")
+
+
 def test_every_public_name_has_a_stub_and_a_docstring():
     stub = open(os.path.join(os.path.dirname(vkdps.__file__), "__init__.pyi")).read()
     for name in vkdps.__all__:
         assert f"class {name}" in stub or f"def {name}(" in stub, f"{name} has no type stub"
-    for function in (vkdps.devices, vkdps.load_scene, vkdps.read_image, vkdps.reconstruct, vkdps.Weights.load):
+    for function in (vkdps.devices, vkdps.load_scene, vkdps.read_image, vkdps.resize, vkdps.reconstruct,
+                     vkdps.Weights.load):
         assert function.__doc__ and len(function.__doc__) > 40
     assert vkdps.DepthEstimator.run.__doc__ and "poses" in vkdps.DepthEstimator.run.__doc__

@@ -14,7 +14,7 @@
 #include "vkdps/vkdps.hpp"
 
 // Depth maps are the public vkdps::DepthMap (height x width, row-major,
-// metres; 0 or non-finite = invalid).
+// scene units, metres for a metric scene; 0 or non-finite = invalid).
 namespace vkdps::io {
 
 // The library's mask (vkdps.hpp), which every DepthEstimator result has been through
@@ -29,7 +29,7 @@ void write_depth_npy(const std::string& path, const DepthMap& depth);
 // is the image's last. Values are written unchanged, invalid ones included.
 void write_depth_pfm(const std::string& path, const DepthMap& depth);
 
-// 16-bit greyscale PNG in millimetres, rounded to nearest. Invalid and
+// 16-bit greyscale PNG in thousandths of a unit (millimetres for a metric scene), rounded to nearest. Invalid and
 // negative depths become 0; a valid depth below 0.5 mm becomes 1 so that it
 // stays valid; depths beyond 65.535 m, which the format cannot hold, are
 // clamped to 65535. Returns how many were: a caller warns with the count.
