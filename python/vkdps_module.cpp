@@ -677,7 +677,8 @@ void bind_scene(py::module_& m) {
       .def_property_readonly("K", [](const vkdps::io::SceneView& v) { return matrix(v.K, 3, 3); })
       .def_property_readonly(
           "pose", [](const vkdps::io::SceneView& v) { return matrix(v.pose, 3, 4); }, "world-to-camera [R | t], 3x4")
-      .def_readonly("width", &vkdps::io::SceneView::width, "the size the camera was calibrated for; 0: unknown")
+      .def_readonly("width", &vkdps::io::SceneView::width,
+                    "the size its K is for: COLMAP's camera size, a DeMoN image's own")
       .def_readonly("height", &vkdps::io::SceneView::height)
       .def("__repr__", [](const vkdps::io::SceneView& v) {
         return "SceneView('" + v.name + "', " + std::to_string(v.width) + "x" + std::to_string(v.height) + ")";

@@ -345,8 +345,8 @@ TEST(Scene, LoadsTheDemonSample) {
   const std::array<double, 9> K = {570.3422, 0, 320, 0, 570.3422, 240, 0, 0, 1};
   for (const SceneView& view : scene.views) {
     for (int i = 0; i < 9; ++i) EXPECT_DOUBLE_EQ(view.K[i], K[i]) << i;
-    EXPECT_EQ(view.width, 0);
-    EXPECT_EQ(view.height, 0);
+    EXPECT_EQ(view.width, 640);  // the image's own size, from its header
+    EXPECT_EQ(view.height, 480);
   }
   EXPECT_DOUBLE_EQ(scene.views[0].pose[0], -5.697859e-01);
   EXPECT_DOUBLE_EQ(scene.views[0].pose[3], -5.118300e-01);

@@ -17,6 +17,7 @@
 #include "util/text.hpp"
 #include "util/text_file.hpp"
 #include "vkdps/error.hpp"
+#include "vkdps/io/image.hpp"
 
 namespace vkdps::io {
 namespace {
@@ -219,9 +220,13 @@ Scene load_demon(const fs::path& root, const std::string& name) {
          (root / "poses.txt").string() + " has " + std::to_string(poses.size()) +
          " poses; it needs one line per image, in file name order");
   }
+  // cam.txt's K is for each image as stored, so a view's size is its image's (read from the
+  // header alone, checked against the bounds of io/image.hpp).
   Scene scene{name, "demon", {}};
   for (size_t i = 0; i < images.size(); ++i) {
-    scene.views.push_back({images[i], (root / images[i]).string(), K, poses[i], 0, 0});
+    const std::string path = (root / images[i]).string();
+    const ImageSize size = read_image_size(path);
+    scene.views.push_back({images[i], path, K, poses[i], size.width, size.height});
   }
   return scene;
 }

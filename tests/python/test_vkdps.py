@@ -421,6 +421,8 @@ def test_scenes_load_in_both_layouts():
     assert demon.format == "demon" and demon.metric and len(demon) == 2
     assert demon.views[0].K.shape == (3, 3) and demon.views[0].pose.shape == (3, 4)
     assert demon.index("0001.jpg") == 1
+    assert (demon.views[0].width, demon.views[0].height) == (640, 480)  # a DeMoN view knows its size
+    assert repr(demon.views[0]) == "SceneView('0000.jpg', 640x480)"
     with pytest.raises(vkdps.Error) as error:
         demon.index("nope.jpg")
     assert "0000.jpg" in str(error.value)  # the message lists the views there are

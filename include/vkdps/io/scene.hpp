@@ -36,7 +36,7 @@ struct SceneView {
   std::string image_path;       // the file to read
   std::array<double, 9> K;      // row-major [fx s cx; 0 fy cy; 0 0 1], pixels, native image size
   std::array<double, 12> pose;  // world-to-camera [R|t], row-major 3x4, R a rotation
-  // The size the camera model was calibrated for (COLMAP), 0 = unknown (DeMoN).
+  // The size the camera model is for: COLMAP's WIDTH and HEIGHT, a DeMoN image's own (its header).
   int width = 0, height = 0;
   uint64_t colmap_id = 0;  // IMAGE_ID in images.txt (COLMAP), 0 for DeMoN folders
 };
@@ -63,7 +63,8 @@ inline const char* depth_unit(const Scene& scene) { return scene.metric() ? "m" 
 // Detects the layout of the folder at `path` and loads it. Throws
 // vkdps::Error(InvalidInput) for a missing or unrecognised folder and for
 // malformed files (messages name the file and, for text, the 1-based line).
-// Every image file must exist; its content is not read here.
+// Every image file must exist; a DeMoN folder's are read as far as their header
+// (their size), a COLMAP model's not at all.
 Scene load_scene(const std::string& path);
 
 struct ViewSelection {
@@ -78,7 +79,7 @@ struct ViewSelection {
 ViewSelection select_views(const Scene& scene, const std::string& ref_name, const std::vector<std::string>& src_names);
 
 // Checks the decoded size of a view's image against the camera's WIDTH and
-// HEIGHT (skipped when unknown): intrinsics calibrated for another size would
+// HEIGHT (skipped when both are 0): intrinsics calibrated for another size would
 // silently misplace every pixel. Throws InvalidInput naming both sizes.
 void check_image_size(const SceneView& view, int width, int height);
 
