@@ -175,6 +175,7 @@ vkdps_layer(vkdps_net OBJECT SEES util vk runtime ops weights net HEADERS ${VKDP
   src/net/conv_tuning.cpp
   src/net/dpsnet_vulkan.cpp
   src/net/classic_stereo.cpp
+  src/net/segment_progress.cpp
   src/net/patchmatch_stereo.cpp
 )
 target_link_libraries(vkdps_net PUBLIC vkdps_ops vkdps_weights PRIVATE Eigen3::Eigen ${VKDPS_LIBRARY_OPENCV}

@@ -267,10 +267,11 @@ void mask_invalid_depth(DepthMap& depth, DepthMap* confidence, float far_limit, 
 // the stage's name and the fraction of the forward done by then (its share of
 // the multiply-adds), increasing to 1 at the last call. DPSNet's stages are
 // those of DepthResult::stage_seconds, "cost volume" and "3d network" once per
-// source view; the classic method's are "prepare" (host) and "sweep and
-// filtering"; PatchMatch's "prepare", then "photometric" or "geometric" after
-// each iteration. With a callback, DPSNet's forward is submitted as one command
-// buffer a stage, each with its own fence (docs/embedding.md, "Progress").
+// source view; the classic method's "prepare" (host), "matching" once per source
+// view and "filtering" (per chunk of labels), then "regression"; PatchMatch's
+// "prepare", then "photometric" or "geometric" after each iteration. With a
+// callback, the DPSNet and classic forwards are submitted as one command buffer a
+// stage, each with its own fence (docs/embedding.md, "Progress").
 using ProgressCallback = std::function<void(const std::string& stage, double fraction)>;
 
 class Submission;

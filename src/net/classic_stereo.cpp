@@ -10,6 +10,7 @@
 #include "ops/copy_strided.hpp"
 #include "ops/depth_regression.hpp"
 #include "ops/plane_sweep_warp.hpp"
+#include "net/segment_progress.hpp"
 #include "vkdps/error.hpp"
 
 namespace vkdps::net {
@@ -133,40 +134,38 @@ ops::DeviceSpan greys_span(const ClassicBuffers& buffers, const SweepSizes& s) {
   return span(buffers.greys, (static_cast<size_t>(s.views) + 1) * s.plane);
 }
 
-// For labels [first_label, first_label + n): each source warped onto the
-// reference's planes and its ZNCC cost averaged into `cost`.
-void record_matching_costs(ops::OpContext& ctx, const DpsnetInput& input, const ClassicOptions& options,
-                           const SweepSizes& s, const ClassicBuffers& buffers, int first_label, int n) {
+// For labels [first_label, first_label + n): source j warped onto the reference's planes
+// and its ZNCC cost averaged into `cost` (the first source's written, the others' added).
+void record_matching_cost(ops::OpContext& ctx, const DpsnetInput& input, const ClassicOptions& options,
+                          const SweepSizes& s, const ClassicBuffers& buffers, int j, int first_label, int n) {
   const size_t count = n * s.plane;
   const ops::DeviceSpan greys = greys_span(buffers, s);
-  const auto K_ref = scale_intrinsics(input.reference.K, s.sx, s.sy);
-  for (int j = 0; j < s.views; ++j) {
-    const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
-    ops::PlaneSweepArgs sweep;
-    sweep.reference = greys.sub(0, s.plane);
-    sweep.source = greys.sub((j + 1) * s.plane, s.plane);
-    sweep.output = span(buffers.warped, count);
-    sweep.c_ref = 0;
-    sweep.c_src = 1;
-    sweep.h = s.h;
-    sweep.w = s.w;
-    sweep.labels = s.labels;
-    sweep.min_depth = input.min_depth;
-    sweep.first_label = first_label;
-    sweep.label_count = n;
-    sweep.geometry = ops::plane_sweep_geometry(K_ref, scale_intrinsics(input.sources[j].K, s.sx, s.sy), rel.R, rel.t);
-    ops::record_plane_sweep(ctx, sweep);
-    ops::ZnccCostArgs zncc{greys.sub(0, s.plane),
-                           span(buffers.warped, count),
-                           span(buffers.cost, count),
-                           s.h,
-                           s.w,
-                           n,
-                           options.zncc_radius,
-                           j > 0,
-                           1.0f / s.views};
-    ops::record_zncc_cost(ctx, zncc);
-  }
+  const auto rel = relative_pose(input.reference.pose, input.sources[j].pose);
+  ops::PlaneSweepArgs sweep;
+  sweep.reference = greys.sub(0, s.plane);
+  sweep.source = greys.sub((j + 1) * s.plane, s.plane);
+  sweep.output = span(buffers.warped, count);
+  sweep.c_ref = 0;
+  sweep.c_src = 1;
+  sweep.h = s.h;
+  sweep.w = s.w;
+  sweep.labels = s.labels;
+  sweep.min_depth = input.min_depth;
+  sweep.first_label = first_label;
+  sweep.label_count = n;
+  sweep.geometry = ops::plane_sweep_geometry(scale_intrinsics(input.reference.K, s.sx, s.sy),
+                                             scale_intrinsics(input.sources[j].K, s.sx, s.sy), rel.R, rel.t);
+  ops::record_plane_sweep(ctx, sweep);
+  ops::ZnccCostArgs zncc{greys.sub(0, s.plane),
+                         span(buffers.warped, count),
+                         span(buffers.cost, count),
+                         s.h,
+                         s.w,
+                         n,
+                         options.zncc_radius,
+                         j > 0,
+                         1.0f / s.views};
+  ops::record_zncc_cost(ctx, zncc);
 }
 
 // The guided filter of the chunk's cost, written to its labels of `filtered`.
@@ -205,6 +204,35 @@ void record_regression(ops::OpContext& ctx, const DpsnetInput& input, const Clas
   regression.confidence = span(buffers.confidence, pixels);
   regression.peak = true;
   ops::record_depth_regression(ctx, regression);
+}
+
+// The host's part before the submission: a small share of a run's time.
+constexpr double kPrepareShare = 0.01;
+
+// The forward, in stages (segments of the submission when `segmented`, for progress): per
+// chunk of labels, each source's matching cost, then the guided filter; then the regression.
+std::vector<SegmentStage> record_stages(ops::OpContext& ctx, const DpsnetInput& input, const ClassicOptions& options,
+                                        const SweepSizes& s, const ClassicBuffers& buffers, int chunk, bool segmented) {
+  std::vector<SegmentStage> stages;
+  auto end_stage = [&](const char* name, double work) {
+    stages.push_back({name, work});
+    if (segmented) ctx.recorder.end_segment();
+  };
+  // A stage's work per label: its share of a forward's time on lavapipe, where the kinds of
+  // stage keep their ratio across image sizes and source counts (bench/README.md, "Progress").
+  constexpr double kMatchingWork = 4, kFilterWork = 6.5, kRegressionWork = 1;
+  for (int l0 = 0; l0 < s.labels; l0 += chunk) {
+    const int n = std::min(chunk, s.labels - l0);
+    for (int j = 0; j < s.views; ++j) {
+      record_matching_cost(ctx, input, options, s, buffers, j, l0, n);
+      end_stage("matching", kMatchingWork * n);
+    }
+    record_guided_filter(ctx, options, s, buffers, l0, n);
+    end_stage("filtering", kFilterWork * n);
+  }
+  record_regression(ctx, input, options, s, buffers);
+  end_stage("regression", kRegressionWork * s.labels);
+  return stages;
 }
 
 ClassicOutputs download_outputs(GpuContext& gpu, const SweepSizes& s, const ClassicBuffers& buffers) {
@@ -259,29 +287,26 @@ void ClassicStereo::check_fits(int height, int width, int labels, int sources) c
 ClassicOutputs ClassicStereo::run(const DpsnetInput& input,
                                   const std::function<void(const std::string&, double)>& progress) {
   validate_input(input, "the classic method");
-  auto report = [&](const char* stage, double fraction) {
-    if (progress) progress(stage, fraction);
-  };
   const SweepSizes s = sweep_sizes(input, options_.downscale);
   check_fits(s.H, s.W, s.labels, s.views);
   gpu_.allocator().reset_peak();
   const HostImages host = prepare_host_images(input, s, options_.filter_radius);
   const int chunk = static_cast<int>(std::min<size_t>(s.labels, binding_limit() / s.plane));
   const ClassicBuffers buffers = create_buffers(gpu_, host, s, chunk * s.plane);
-  // The host's part before the one submission is a small share of a run's time.
-  report("prepare", 0.01);
+  if (progress) progress("prepare", kPrepareShare);
 
   vk::CommandRecorder recorder(gpu_.device());
   ops::OpContext ctx{gpu_.device(), gpu_.pipelines(), recorder};
   recorder.begin();
-  for (int l0 = 0; l0 < s.labels; l0 += chunk) {
-    const int n = std::min(chunk, s.labels - l0);
-    record_matching_costs(ctx, input, options_, s, buffers, l0, n);
-    record_guided_filter(ctx, options_, s, buffers, l0, n);
+  const std::vector<SegmentStage> stages = record_stages(ctx, input, options_, s, buffers, chunk, progress != nullptr);
+  recorder.submit();
+  if (progress) {
+    double work = 0;
+    for (const SegmentStage& stage : stages) work += stage.work;
+    wait_reporting_stages(recorder, stages, work * kPrepareShare / (1 - kPrepareShare), progress);
+  } else {
+    recorder.wait();
   }
-  record_regression(ctx, input, options_, s, buffers);
-  recorder.submit_and_wait();
-  report("sweep and filtering", 1.0);
   return download_outputs(gpu_, s, buffers);
 }
 

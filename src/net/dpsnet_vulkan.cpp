@@ -15,6 +15,7 @@
 #include "ops/plane_sweep_warp.hpp"
 #include "ops/avgpool2d.hpp"
 #include "ops/upsample_bilinear.hpp"
+#include "net/segment_progress.hpp"
 #include "vk/timestamp_query_pool.hpp"
 #include "vkdps/error.hpp"
 
@@ -680,18 +681,10 @@ void DpsnetVulkan::wait(vk::CommandRecorder& recorder) {
     return;
   }
   // Each stage's share: its multiply-adds, and one more so that stages
-  // without convolutions count too.
-  std::vector<double> done_after(ws.marks.size());
-  double total = 0;
-  for (size_t i = 0; i < ws.marks.size(); ++i) done_after[i] = total += ws.mark_work[i].algorithm_macs + 1;
-  size_t reported = 0;
-  auto report_until = [&](size_t completed) {
-    for (; reported < completed; ++reported) progress(ws.marks[reported], done_after[reported] / total);
-  };
-  // Segment k of the submission ends with stage k (Forward::mark).
-  constexpr uint64_t kPollNs = 20'000'000;
-  while (!recorder.wait_for(kPollNs)) report_until(std::min(recorder.segments_completed(), ws.marks.size()));
-  report_until(ws.marks.size());
+  // without convolutions count too. Segment k of the submission ends with stage k (Forward::mark).
+  std::vector<SegmentStage> stages;
+  for (size_t i = 0; i < ws.marks.size(); ++i) stages.push_back({ws.marks[i], ws.mark_work[i].algorithm_macs + 1.0});
+  wait_reporting_stages(recorder, stages, 0, progress);
 }
 
 void DpsnetVulkan::discard() {

@@ -131,6 +131,21 @@ def test_progress_reports_each_stage_as_the_device_completes_it(context, weights
     assert features_at < end - 0.3 * sum(result.stage_seconds.values()), (features_at - start, end - start)
 
 
+def test_classic_progress_reports_its_stages_as_they_end(context):
+    """The classic method's forward is submitted in segments, one a stage: the matching cost of
+    each source, the guided filter, the regression; each is reported once its fence signals,
+    with the same depth as without a callback."""
+    images, K, poses = sample_inputs()
+    estimator = vkdps.DepthEstimator(context, method="classic")
+    calls = []
+    images, poses = [images[0]] + [images[1]] * 3, [poses[0]] + [poses[1]] * 3
+    result = estimator.run(images, K[0], poses, progress=lambda stage, f: calls.append((stage, f)))
+    assert [stage for stage, _ in calls] == ["prepare", "matching", "matching", "matching", "filtering", "regression"]
+    fractions = [f for _, f in calls]
+    assert fractions == sorted(fractions) and fractions[0] == pytest.approx(0.01) and fractions[-1] == 1.0
+    assert np.array_equal(result.depth, estimator.run(images, K[0], poses).depth)
+
+
 def test_an_exception_in_the_progress_callback_reaches_the_caller(context):
     estimator = vkdps.DepthEstimator(context, method="classic")
 
