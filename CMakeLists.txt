@@ -242,6 +242,7 @@ vkdps_layer(vkdps_recon STATIC SEES ${VKDPS_LIBRARY_FOLDERS} io recon HEADERS ${
   src/recon/colmap_workspace.cpp
   src/recon/reconstruct.cpp
   src/recon/scene_eval.cpp
+  src/recon/scale_estimate.cpp
 )
 target_link_libraries(vkdps_recon PUBLIC vkdps_io PRIVATE Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 vkdps_layer(vkdps_reference STATIC SEES util vk runtime ops weights net reference HEADERS ${VKDPS_BASE_HEADERS}

@@ -1637,6 +1637,223 @@ TEST_F(CliTest, SweepFromSparsePointsFollowsTheModelsScale) {
       << wrong.output;
 }
 
+// ---------------------------------------------------------------- scale
+
+// A camera's centre in the world, C = -R^T t.
+std::array<double, 3> camera_centre(const std::array<double, 12>& pose) {
+  std::array<double, 3> c{};
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 3; ++k) c[r] -= pose[4 * k + r] * pose[4 * k + 3];
+  return c;
+}
+
+// The number after `label` in `text` (0 when absent).
+double number_after(const std::string& text, const std::string& label) {
+  const size_t at = text.find(label);
+  return at == std::string::npos ? 0 : std::stod(text.substr(at + label.size()));
+}
+
+// The sequence with its translations and points divided by 20, i.e. 20 m per
+// unit: the true camera centres of the metric sample, rotated and shifted as
+// GPS or a survey would give them, recover 20 through the fitted similarity,
+// and --scale takes the file `vkdps scale -o` wrote as it takes the number.
+TEST_F(CliTest, ScaleFromReferenceCentres) {
+  constexpr double k = 20;
+  const std::string scene = scaled_sequence(dir_ / "scene", 1 / k);
+  const io::Scene metric = io::load_scene(sample(kSequence));
+  // A rotation of 0.7 rad about (1, 2, 3)/|.|, then a shift.
+  const double angle = 0.7, n = std::sqrt(14.0), a[3] = {1 / n, 2 / n, 3 / n};
+  const double c = std::cos(angle), s = std::sin(angle);
+  const double Q[3][3] = {
+      {c + a[0] * a[0] * (1 - c), a[0] * a[1] * (1 - c) - a[2] * s, a[0] * a[2] * (1 - c) + a[1] * s},
+      {a[1] * a[0] * (1 - c) + a[2] * s, c + a[1] * a[1] * (1 - c), a[1] * a[2] * (1 - c) - a[0] * s},
+      {a[2] * a[0] * (1 - c) - a[1] * s, a[2] * a[1] * (1 - c) + a[0] * s, c + a[2] * a[2] * (1 - c)}};
+  std::string reference = "# IMAGE_NAME X Y Z (metres)\n\n";
+  for (size_t i = metric.views.size(); i-- > 0;) {  // another order than the model's
+    const auto centre = camera_centre(metric.views[i].pose);
+    char line[200];
+    double world[3] = {512000, 5400000, 210};
+    for (int r = 0; r < 3; ++r)
+      for (int j = 0; j < 3; ++j) world[r] += Q[r][j] * centre[j];
+    std::snprintf(line, sizeof line, "%s %.17g %.17g %.17g\n", metric.views[i].name.c_str(), world[0], world[1],
+                  world[2]);
+    reference += line;
+  }
+  write_text(path("reference.txt"), reference);
+  const Result r = vkdps("scale " + scene + " --reference " + path("reference.txt") + " -o " + path("scale.json"));
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NEAR(number_after(r.output, "metres per unit: ") / k, 1, 1e-6) << r.output;
+  EXPECT_LT(number_after(r.output, "RMS residual: "), 1e-6) << r.output;
+  EXPECT_NE(r.output.find("5 images of " + scene), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("use it: vkdps reconstruct " + scene + " -o OUT_M --scale 20"), std::string::npos);
+  std::ifstream file(path("scale.json"));
+  const auto json = nlohmann::json::parse(file);
+  EXPECT_NEAR(json.at("metres_per_unit").get<double>() / k, 1, 1e-8);
+  EXPECT_EQ(json.at("computed_from"), "reference");
+  EXPECT_EQ(json.at("images"), 5);
+  // A reconstruction folder stands for its scene.
+  fs::create_directories(path("recon"));
+  write_text(path("recon/reconstruct.json"),
+             nlohmann::json{{"scene", scene}, {"width", 0}, {"height", 0}, {"views", nlohmann::json::array()}}.dump());
+  const Result from_out = vkdps("scale " + path("recon") + " --reference " + path("reference.txt"));
+  EXPECT_NEAR(number_after(from_out.output, "metres per unit: ") / k, 1, 1e-6) << from_out.output;
+  // The file as --scale: the same planes in metres as --scale 20 (SweepFromSparsePointsFollowsTheModelsScale).
+  const Result run = vkdps("run " + scene + " -o " + path("run") +
+                           " --method classic --size 192x128 --labels 32 --scale " + path("scale.json"));
+  EXPECT_EQ(run.code, 0) << run.output;
+  EXPECT_NE(run.output.find("depth planes 0.8272 to 25.64 m plus infinity"), std::string::npos) << run.output;
+}
+
+// Each way a reference file or a scale file cannot fix the scale is refused, named.
+TEST_F(CliTest, ScaleRefusesDegenerateReferences) {
+  const std::string scene = sample(kSequence);
+  const std::pair<std::string, std::string> kCases[] = {
+      {"00150.png 0 0 0\n00152.png 1 0 0\n", "2 image(s) with a centre; a scale, rotation and shift need at least 3"},
+      {"00150.png 0 0 0\n00152.png 1 0 0\nnope.png 0 1 0\n", "ref.txt:3: image nope.png is not in the scene"},
+      {"00150.png 0 0 0\n# x\n00152.png 1 0 0\n00150.png 0 1 0\n",
+       "ref.txt:4: image 00150.png is given again (first on line 1)"},
+      {"00150.png 0 0 0\n00152.png 1 1 1\n00154.png 2 2 2\n00156.png -3 -3 -3\n",
+       "the 4 reference centres lie on one line"},
+      {"00150.png 5 5 5\n00152.png 5 5 5\n00154.png 5 5 5\n", "the 3 reference centres coincide"},
+      {"00150.png 0 0\n", "ref.txt:1: expected IMAGE_NAME X Y Z (4 fields), found 3"},
+      {"00150.png 0 x 0\n", "ref.txt:1: expected a finite number for Y, found 'x'"},
+      {"00150.png 0 nan 0\n", "ref.txt:1: expected a finite number for Y, found 'nan'"},
+  };
+  for (const auto& [text, message] : kCases) {
+    write_text(path("ref.txt"), text);
+    expect_error(vkdps("scale " + scene + " --reference " + path("ref.txt") + " -o " + path("s.json")), 2, message);
+    EXPECT_FALSE(fs::exists(path("s.json")));
+  }
+  // The model's own centres on one line: three views of one camera moved along its x axis.
+  const std::string line_scene = copy_scene(kSequence);
+  std::string images = "# one line\n";
+  for (int i = 0; i < 3; ++i)
+    images += std::to_string(26 + 2 * i) + " 1 0 0 0 " + std::to_string(i) + " 0 0 1 0015" + std::to_string(2 * i) +
+              ".png\n\n";
+  write_text(line_scene + "/sparse/images.txt", images);
+  write_text(path("ref.txt"), "00150.png 0 0 0\n00152.png 1 0 0\n00154.png 0 1 0\n");
+  expect_error(vkdps("scale " + line_scene + " --reference " + path("ref.txt")), 2,
+               "the model's centres of its 3 images lie on one line");
+  // The scale file never goes into the scene folder; one of --distance and --reference.
+  write_text(path("ref.txt"), "00150.png 0 0 0\n00152.png 1 0 0\n00154.png 0 1 0\n");
+  expect_error(vkdps("scale " + line_scene + " --reference " + path("ref.txt") + " -o " + line_scene + "/s.json"), 2,
+               "the scale file's folder");
+  EXPECT_FALSE(fs::exists(line_scene + "/s.json"));
+  expect_error(vkdps("scale " + scene), 2, "give one of --distance VIEW U1,V1 U2,V2 METRES and --reference FILE");
+  // --scale FILE: a file that is no scale file, or holds no usable one, is named (exit 2).
+  const std::pair<std::string, std::string> kFiles[] = {
+      {"{}", "not a scale file written by vkdps scale"},
+      {"{\"metres_per_unit\": \"2\"}", "metres_per_unit is not a number"},
+      {"{\"metres_per_unit\": -1}", "metres_per_unit -1 is not a number in (0, 1e30]"},
+      {"[[[[[[[[1]]]]]]]]", "nested too deep"},
+  };
+  for (const auto& [text, message] : kFiles) {
+    write_text(path("bad.json"), text);
+    for (const std::string& command : {"run " + scene + " -o " + path("out") + " --method classic",
+                                       "reconstruct " + scene + " -o " + path("out") + " --method classic"}) {
+      const Result r = vkdps(command + " --scale " + path("bad.json"));
+      EXPECT_EQ(r.code, 2);
+      EXPECT_NE(r.output.find("--scale: " + path("bad.json") + ": " + message), std::string::npos) << r.output;
+    }
+  }
+  const Result missing = vkdps("run " + scene + " -o " + path("out") + " --method classic --scale " + path("none"));
+  EXPECT_EQ(missing.code, 2);
+  EXPECT_NE(missing.output.find("--scale: " + path("none") + ": cannot open"), std::string::npos) << missing.output;
+  EXPECT_FALSE(fs::exists(path("out")));
+}
+
+// The world point (metres) of pixel (u, v) of a view of the metric sample at depth z (metres).
+std::array<double, 3> world_point(const io::SceneView& view, int u, int v, double z) {
+  const double camera[3] = {(u - view.K[2]) / view.K[0] * z, (v - view.K[5]) / view.K[4] * z, z};
+  std::array<double, 3> world{};
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 3; ++k) world[r] += view.pose[4 * k + r] * (camera[k] - view.pose[4 * k + 3]);
+  return world;
+}
+
+double distance_between(const std::array<double, 3>& a, const std::array<double, 3>& b) {
+  return std::hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+}
+
+// One known distance between two pixels of 00150.png fixes the scale of the
+// sequence divided by 20 (20 m per unit). From a classic reconstruction at a
+// third of the size, pairs on textured surfaces seen by its neighbours give it
+// within 6%: its depth lies 6% beyond the sample's ground truth
+// (`eval-scene --align global` scales it by 0.94), so one distance does no better. With a
+// known depth map (at the reconstruction's size or the image's own) it comes
+// back exactly, also from a reconstruction made with --scale 2, whose depth
+// is in that guess's metres.
+TEST_F(CliTest, ScaleFromAKnownDistance) {
+  constexpr double k = 20;
+  const std::string scene = scaled_sequence(dir_ / "scene", 1 / k);
+  const std::string out = path("out");
+  ASSERT_EQ(vkdps("reconstruct " + scene + " -o " + out +
+                  " --method classic --size 192x128 --labels 32 --views 00150.png 00152.png -q")
+                .code,
+            0);
+  const io::Scene metric = io::load_scene(sample(kSequence));
+  const DepthMap truth = io::read_depth(sample(kSequence) + "/depth/00150.png");
+  ASSERT_EQ(truth.width, 540);
+  const int kPairs[][4] = {{360, 300, 62, 250}, {340, 220, 100, 300}, {300, 320, 40, 220}, {480, 300, 200, 300}};
+  // The scale from the distance between the pair's points, at the ground truth's depth or at `depth` metres.
+  auto scale_of = [&](const std::string& folder, const int(&p)[4], double depth = 0) {
+    const auto z = [&](int u, int v) { return depth > 0 ? depth : truth.values[v * 540 + u]; };
+    const double length = distance_between(world_point(metric.views[0], p[0], p[1], z(p[0], p[1])),
+                                           world_point(metric.views[0], p[2], p[3], z(p[2], p[3])));
+    char args[200];
+    std::snprintf(args, sizeof args, " --distance 00150.png %d,%d %d,%d %.17g", p[0], p[1], p[2], p[3], length);
+    const Result r = vkdps("scale " + folder + args);
+    EXPECT_EQ(r.code, 0) << r.output;
+    return number_after(r.output, "metres per unit: ");
+  };
+  for (const auto& p : kPairs) {
+    ASSERT_GT(truth.values[p[1] * 540 + p[0]], 0);
+    ASSERT_GT(truth.values[p[3] * 540 + p[2]], 0);
+    EXPECT_NEAR(scale_of(out, p) / k, 1, 0.06) << p[0] << "," << p[1] << " " << p[2] << "," << p[3];
+  }
+  const Result written = vkdps("scale " + out + " --distance 00150.png 340,220 100,300 1.5 -o " + path("s.json"));
+  EXPECT_NE(written.output.find("use it: vkdps reconstruct " + scene + " -o OUT_M --scale"), std::string::npos);
+  const auto json = nlohmann::json::parse(std::ifstream(path("s.json")));
+  EXPECT_EQ(json.at("computed_from"), "distance");
+  EXPECT_EQ(json.at("view"), "00150.png");
+  EXPECT_NEAR(json.at("metres_per_unit").get<double>() / number_after(written.output, "metres per unit: "), 1, 1e-8);
+
+  // A wall 1.5 m in front of the camera as the depth map, in the model's units or in the metres of a
+  // --scale R, at the reconstruction's size or the image's own.
+  auto record = nlohmann::json::parse(std::ifstream(out + "/reconstruct.json"));
+  auto exact = [&](double recorded_scale, int width, int height) {
+    fs::remove_all(path("gt"));
+    fs::create_directories(path("gt/depth"));
+    record["scale"] = recorded_scale, record["width"] = width, record["height"] = height;
+    write_text(path("gt/reconstruct.json"), record.dump());
+    const double z = 1.5 / k * (recorded_scale > 0 ? recorded_scale : 1);
+    const int w = width > 0 ? width : 540, h = width > 0 ? height : 360;
+    io::write_depth_npy(path("gt/depth/00150.npy"),
+                        DepthMap{w, h, std::vector<float>(static_cast<size_t>(w) * h, static_cast<float>(z))});
+    for (const auto& p : kPairs) EXPECT_NEAR(scale_of(path("gt"), p, 1.5) / k, 1, 1e-6);
+  };
+  exact(0, 192, 128);
+  exact(2, 0, 0);
+  // A hole around a point.
+  DepthMap holed = io::read_depth(path("gt/depth/00150.npy"));
+  for (int y = 210; y < 230; ++y)
+    for (int x = 330; x < 350; ++x) holed.values[y * 540 + x] = 0;
+  io::write_depth_npy(path("gt/depth/00150.npy"), holed);
+  expect_error(vkdps("scale " + path("gt") + " --distance 00150.png 100,300 340,220 1"), 2,
+               "point 2 (340, 220) of 00150.png has no valid depth within 2 pixels in its depth map");
+
+  const std::pair<std::string, std::string> kCases[] = {
+      {out + " --distance 00154.png 1,1 2,2 1", "view 00154.png was not reconstructed in " + out},
+      {out + " --distance 00150.png 540,10 2,2 1", "point 1 (540, 10) of 00150.png lies outside its 540x360 image"},
+      {out + " --distance 00150.png 340,220 340,220 1", "are one point in the model"},
+      {out + " --distance 00150.png 340:220 2,2 1", "--distance point 1: '340:220' is not U,V"},
+      {out + " --distance 00150.png 1,1 2,x 1", "--distance point 2 V: 'x' is not a finite number"},
+      {out + " --distance 00150.png 1,1 2,2 0", "--distance METRES: '0' is not positive"},
+      {scene + " --distance 00150.png 1,1 2,2 1", scene + "/reconstruct.json"},
+  };
+  for (const auto& [args, message] : kCases) expect_error(vkdps("scale " + args), 2, message);
+}
+
 // A view the model has no points for (00154: the points are 00150's and
 // 00152's) shares none with any view: it gets neighbours from the poses and
 // its sweep from the points its neighbours see in its image, where before it

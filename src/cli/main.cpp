@@ -8,6 +8,7 @@
 #include <CLI/CLI.hpp>
 
 #include <algorithm>
+#include <charconv>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -26,6 +27,7 @@
 #include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/reconstruct.hpp"
+#include "recon/scale_estimate.hpp"
 #include "recon/scene_eval.hpp"
 #include "recon/view_selection.hpp"
 #include "vkdps/vkdps.hpp"
@@ -580,6 +582,97 @@ int cmd_eval_scene(const EvalSceneArgs& a) {
   return 0;
 }
 
+// ---------------------------------------------------------------- scale
+
+struct ScaleArgs {
+  std::string input;                  // a reconstruction folder, or a scene for --reference
+  std::vector<std::string> distance;  // VIEW U1,V1 U2,V2 METRES
+  std::string reference, output;
+};
+
+// A finite number, the whole of `text`; refused naming `what`.
+double parse_real(const std::string& text, const std::string& what) {
+  double value = 0;
+  const auto [end, status] = std::from_chars(text.data(), text.data() + text.size(), value);
+  if (text.empty() || status != std::errc() || end != text.data() + text.size() || !std::isfinite(value))
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, what + ": '" + text + "' is not a finite number");
+  return value;
+}
+
+// "U,V": a pixel of the image, pixel centres at integers.
+vkdps::recon::ImagePoint parse_image_point(const std::string& text, const std::string& what) {
+  const size_t comma = text.find(',');
+  if (comma == std::string::npos)
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, what + ": '" + text + "' is not U,V (two numbers, pixels)");
+  return {parse_real(text.substr(0, comma), what + " U"), parse_real(text.substr(comma + 1), what + " V")};
+}
+
+vkdps::recon::KnownDistance parse_distance(const std::vector<std::string>& fields) {
+  vkdps::recon::KnownDistance distance;
+  distance.view = fields[0];
+  distance.points = {parse_image_point(fields[1], "--distance point 1"),
+                     parse_image_point(fields[2], "--distance point 2")};
+  distance.metres = parse_real(fields[3], "--distance METRES");
+  if (!(distance.metres > 0))
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument, "--distance METRES: '" + fields[3] + "' is not positive");
+  return distance;
+}
+
+// The scale, the command that uses it, and the file written with -o.
+void report_scale(const ScaleArgs& a, double metres_per_unit, const std::string& scene, const std::string& json) {
+  std::printf("metres per unit: %.9g\nuse it: vkdps reconstruct %s -o OUT_M --scale %.9g\n", metres_per_unit,
+              scene.c_str(), metres_per_unit);
+  if (a.output.empty()) return;
+  vkdps::recon::write_scale_file(a.output, json, scene);
+  std::printf("wrote %s (--scale %s reads it)\n", a.output.c_str(), a.output.c_str());
+}
+
+int cmd_scale_distance(const ScaleArgs& a) {
+  const vkdps::recon::KnownDistance distance = parse_distance(a.distance);
+  const vkdps::recon::DistanceScale scale = vkdps::recon::scale_from_distance(a.input, distance);
+  for (int i = 0; i < 2; ++i) {
+    const auto& p = scale.points[i];
+    std::printf("point %d (%g, %g) of %s: depth %.6g units (median of %zu pixels), at (%.6g, %.6g, %.6g)\n", i + 1,
+                distance.points[i].u, distance.points[i].v, distance.view.c_str(), p.depth, p.samples, p.world[0],
+                p.world[1], p.world[2]);
+  }
+  std::printf("distance in the model: %.9g units, known: %.9g m\n", scale.model_distance, distance.metres);
+  if (scale.recorded_scale > 0)
+    std::printf("(%s was made with --scale %.9g; the scale below is the scene file's, as --scale takes it)\n",
+                a.input.c_str(), scale.recorded_scale);
+  std::fflush(stdout);
+  report_scale(a, scale.metres_per_unit, scale.scene, vkdps::recon::distance_scale_json(scale, distance, a.input));
+  return 0;
+}
+
+int cmd_scale_reference(const ScaleArgs& a) {
+  // A reconstruction folder stands for the scene it was made from.
+  std::string scene_path = a.input;
+  if (fs::is_regular_file(fs::path(a.input) / "reconstruct.json"))
+    scene_path = vkdps::recon::read_reconstruction_record((fs::path(a.input) / "reconstruct.json").string()).scene;
+  if (!a.output.empty()) vkdps::recon::check_scale_file_output(a.output, scene_path);  // before the work
+  const vkdps::io::Scene scene = vkdps::io::load_scene(scene_path);                    // the file's units: --scale's S
+  const auto centres = vkdps::recon::read_reference_centres(a.reference);
+  const vkdps::recon::ReferenceScale scale = vkdps::recon::scale_from_reference(scene, centres, a.reference);
+  std::printf("%zu images of %s fitted to %s (scale, rotation, shift):\n", centres.size(), scene_path.c_str(),
+              a.reference.c_str());
+  for (size_t i = 0; i < centres.size(); ++i)
+    std::printf("  %-32s residual %.4g m\n", centres[i].name.c_str(), scale.residual_metres[i]);
+  std::printf("RMS residual: %.4g m\n", scale.rms_metres);
+  std::fflush(stdout);
+  report_scale(a, scale.metres_per_unit, scene_path,
+               vkdps::recon::reference_scale_json(scale, centres, scene_path, a.reference));
+  return 0;
+}
+
+int cmd_scale(const ScaleArgs& a) {
+  if (a.distance.empty() == a.reference.empty())
+    throw vkdps::Error(vkdps::ErrorCode::InvalidArgument,
+                       "give one of --distance VIEW U1,V1 U2,V2 METRES and --reference FILE");
+  if (!a.output.empty()) vkdps::check_output_file(a.output);  // before the work
+  return a.distance.empty() ? cmd_scale_reference(a) : cmd_scale_distance(a);
+}
+
 // ---------------------------------------------------------------- eval
 
 struct EvalArgs {
@@ -626,6 +719,24 @@ const CLI::Validator kProbability = number_in(0, 1, false);
 // The nearest plane: the farthest finite plane is labels times it, so this
 // keeps every plane finite and the scene within planet scale.
 const CLI::Validator kMinDepth = number_in(0, 1e4, true);
+
+// --scale: a number in (0, 1e30], or else the path of a file that `vkdps scale -o` wrote,
+// rewritten to the number it holds (a file that is not one is refused, named).
+const CLI::Validator kScale(
+    [](std::string& text) -> std::string {
+      double value = 0;
+      if (CLI::detail::lexical_cast(text, value)) return kPositive(text);
+      try {
+        value = vkdps::recon::read_scale_file(text);
+      } catch (const vkdps::Error& e) {
+        return e.what();
+      }
+      char number[32];
+      std::snprintf(number, sizeof number, "%.17g", value);
+      text = number;
+      return "";
+    },
+    "NUMBER or FILE");
 
 // A whole number within [lowest, highest], written in plain decimal. CLI11 alone reads integers
 // with strtoll in base 0 (010 is 8, 0x40 is 64) and takes leading blanks; the text is rewritten
@@ -713,6 +824,7 @@ struct Commands {
   ReconstructCommand reconstruct;
   FuseArgs fuse;
   EvalSceneArgs eval_scene;
+  ScaleArgs scale;
   EvalArgs eval;
 };
 
@@ -764,9 +876,9 @@ void add_run(CLI::App& app, RunCommand& command) {
                           ->check(kMinDepth);
   run->add_option("--size", a.size, "resize every image to WIDTHxHEIGHT (intrinsics scaled to match)");
   run->add_option("--scale", a.scale,
-                  "metres per unit of a COLMAP model's poses and points: depth comes out in metres (default: in "
-                  "the model's units)")
-      ->check(kPositive);
+                  "metres per unit of a COLMAP model's poses and points, or a file from vkdps scale -o: depth "
+                  "comes out in metres (default: in the model's units)")
+      ->transform(kScale);
   run->add_option("--device", a.device, "device index or name substring (see vkdps devices)");
   run->add_flag("--also-initial", a.also_initial, "also write the depth before cost aggregation (DPSNet)");
   run->add_flag("-q,--quiet", a.quiet, "no progress lines");
@@ -802,8 +914,10 @@ void add_reconstruct(CLI::App& app, ReconstructCommand& command) {
                                        "model's sparse points, else 0.5 m)")
                           ->check(kMinDepth);
   reconstruct->add_option("--size", rec.size, "resize every image to WIDTHxHEIGHT");
-  reconstruct->add_option("--scale", rec.scale, "metres per unit of a COLMAP model (depth and cloud in metres)")
-      ->check(kPositive);
+  reconstruct
+      ->add_option("--scale", rec.scale,
+                   "metres per unit of a COLMAP model, or a file from vkdps scale -o (depth and cloud in metres)")
+      ->transform(kScale);
   reconstruct->add_option("--shard", command.shard, "I/N: reconstruct the I-th of N deterministic subsets (1-based)");
   reconstruct->add_option("--device", rec.device, "device index or name substring");
   add_fusion_options(reconstruct, rec.fusion);
@@ -860,6 +974,36 @@ void add_eval(CLI::App& app, EvalArgs& a) {
   eval->add_flag("--json", a.json, "print JSON instead of a table");
 }
 
+void add_scale(CLI::App& app, ScaleArgs& a) {
+  auto* scale = app.add_subcommand(
+      "scale",
+      "Find a COLMAP model's metres per unit, for --scale, from one known distance or reference camera centres");
+  scale
+      ->add_option("INPUT", a.input,
+                   "a folder written by vkdps reconstruct (--distance needs its depth maps), or for --reference "
+                   "also a scene")
+      ->check(kNonEmpty)
+      ->required();
+  auto* distance = scale
+                       ->add_option("--distance", a.distance,
+                                    "two pixels of one reconstructed view (pixel centres at integers, in the "
+                                    "scene's image) and the metres between them; each gets the median depth of "
+                                    "the 5x5 pixels around it. A reconstruction made with --scale R is handled: "
+                                    "the result is still the scene file's metres per unit")
+                       ->expected(4)
+                       ->type_name("VIEW U1,V1 U2,V2 METRES");
+  scale
+      ->add_option("--reference", a.reference,
+                   "lines IMAGE_NAME X Y Z: camera centres in metres (GPS, a survey) of at least 3 images not on "
+                   "one line; a similarity is fitted to the model's centres and its residuals printed")
+      ->check(kNonEmpty)
+      ->type_name("FILE")
+      ->excludes(distance);
+  scale->add_option("-o,--output", a.output, "also write the scale to this JSON file, which --scale FILE reads")
+      ->check(kNonEmpty)
+      ->type_name("FILE");
+}
+
 // In the order `vkdps --help` lists them.
 void add_commands(CLI::App& app, Commands& commands) {
   app.add_subcommand("devices", "List Vulkan devices with index, type, memory and driver");
@@ -870,6 +1014,7 @@ void add_commands(CLI::App& app, Commands& commands) {
   add_reconstruct(app, commands.reconstruct);
   add_fuse(app, commands.fuse);
   add_eval_scene(app, commands.eval_scene);
+  add_scale(app, commands.scale);
   add_eval(app, commands.eval);
 }
 
@@ -883,6 +1028,7 @@ int run_command(const CLI::App& app, const Commands& commands) {
   if (app.got_subcommand("reconstruct")) return cmd_reconstruct(reconstruct_options(commands.reconstruct));
   if (app.got_subcommand("fuse")) return cmd_fuse(commands.fuse);
   if (app.got_subcommand("eval-scene")) return cmd_eval_scene(commands.eval_scene);
+  if (app.got_subcommand("scale")) return cmd_scale(commands.scale);
   return 2;
 }
 
