@@ -21,7 +21,9 @@
 #   vkdps reconstruct OUT/scene -o OUT/vkdps --method classic   (or --weights W)
 #
 # The model's scale is arbitrary; vkdps takes its sweep from the sparse points
-# (README, "Scenes"), so no option is needed.
+# (README, "Scenes"), so no option is needed. For metric depth, `vkdps scale`
+# finds the metres per unit from one known distance or reference camera
+# centres, for `reconstruct --scale` (README, "From photos").
 #
 # The matching and mapper settings are not COLMAP's defaults: with those, the
 # mapper registered 18 of the 60 images of a hand-held HoloLens sequence
