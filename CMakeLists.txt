@@ -217,8 +217,10 @@ vkdps_layer(vkdps_io_files OBJECT SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkd
   src/io/image.cpp
   src/io/depth_io.cpp
   src/io/npy.cpp
+  src/io/reconstruction.cpp
 )
-target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG)
+# nlohmann-json (header-only) parses reconstruct.json inside the library; no installed header names it.
+target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG nlohmann_json::nlohmann_json)
 add_library(vkdps_io_shared SHARED $<TARGET_OBJECTS:vkdps_io_files>)
 target_include_directories(vkdps_io_shared PUBLIC $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 # OpenCV decodes and encodes the images: a private dependency of the shared

@@ -33,6 +33,12 @@ cmake -S "$prefix/share/vkdps/examples/embed" -B "$prefix/embed-build" -DCMAKE_P
 cmake --build "$prefix/embed-build" -j 2 > /dev/null
 LD_LIBRARY_PATH="$prefix/lib" "$prefix/bin/vkdps" make-weights --random "$prefix/random.vkdpsw" > /dev/null
 LD_LIBRARY_PATH="$prefix/lib" "$prefix/embed-build/embed" "$prefix/random.vkdpsw"
+# A reconstruction folder read back through pkg-config's vkdps_io (vkdps/io/reconstruction.hpp).
+LD_LIBRARY_PATH="$prefix/lib" "$prefix/bin/vkdps" reconstruct "$source_dir/samples/hololens_seq_5" -o "$prefix/recon" \
+  --method classic --size 160x128 --labels 8 --quiet > /dev/null 2>&1
+g++ -std=c++20 "$source_dir/tests/consumer/read_reconstruction.cpp" -o "$prefix/read-reconstruction-pc" \
+  $(PKG_CONFIG_PATH="$prefix/lib/pkgconfig" pkg-config --cflags --libs vkdps_io)
+"$prefix/read-reconstruction-pc" "$prefix/recon"
 
 example=$prefix/share/vkdps/examples/host_pixels
 cmake -S "$example" -B "$prefix/host-pixels-build" -DCMAKE_PREFIX_PATH="$prefix" "${hidden[@]}" > /dev/null
@@ -66,4 +72,4 @@ if nm -DC --defined-only "$prefix/lib/libvkdps_io.so" | grep -E 'vkdps::(recon|r
   echo "install_consumer: libvkdps_io.so holds more than the io layer (above)" >&2
   exit 1
 fi
-echo "install_consumer: find_package (shared without OpenCV and libzip, static), pkg-config (vkdps, vkdps_io, rpath), host_pixels, embed and Python passed"
+echo "install_consumer: find_package (shared without OpenCV and libzip, static), pkg-config (vkdps, vkdps_io, rpath), read_reconstruction, host_pixels, embed and Python passed"

@@ -1,6 +1,7 @@
 // Scene reconstruction without a device: pair files, neighbour selection,
 // filtering and fusion on synthetic scenes with exact depth, the PLY and
-// COLMAP workspace formats.
+// COLMAP workspace formats, reconstruct.json's reader; and on the device a
+// small reconstruction's report and its outputs read back.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
@@ -12,6 +13,9 @@
 #include <random>
 #include <unistd.h>
 
+#include "vkdps/io/depth_io.hpp"
+#include "vkdps/io/image.hpp"
+#include "vkdps/io/reconstruction.hpp"
 #include "vkdps/io/scene.hpp"
 #include "recon/colmap_workspace.hpp"
 #include "recon/fusion.hpp"
@@ -470,6 +474,143 @@ TEST_F(ColmapWorkspaceTest, ImagesWithExtensionsOpenCvCannotWriteAreWrittenAsPng
   EXPECT_EQ(head("a.weird"), "\x89PNG");
   EXPECT_EQ(head("c.png.v2"), "\x89PNG");
   EXPECT_EQ(head("b.JPG").substr(0, 2), "\xff\xd8");
+}
+
+// ---------------------------------------------------------------- the report and the reader
+
+using ReconstructReportTest = TempDir;
+
+ReconstructOptions small_classic_run(const fs::path& out) {
+  ReconstructOptions o;
+  o.scene = (source_dir() / "samples" / "hololens_seq_5").string();
+  o.out = out.string();
+  o.method = Method::Classic;
+  o.size = "160x128";
+  o.labels = 8;
+  o.quiet = true;
+  return o;
+}
+
+// Issue 44: reconstruct() returns what it did, a first run and a rerun alike.
+TEST_F(ReconstructReportTest, CountsTheViewsOfAFirstRunAndOfReruns) {
+  const ReconstructOptions o = small_classic_run(dir_ / "out");
+  const ReconstructReport first = reconstruct(o);
+  EXPECT_EQ(first.exit_code(), 0);
+  EXPECT_EQ(first.validation_messages, 0u);
+  EXPECT_EQ(first.done, 5u);
+  EXPECT_EQ(first.already_complete, 0u);
+  EXPECT_TRUE(first.skipped.empty());
+  EXPECT_EQ(first.images_decoded, 5u);
+  ASSERT_EQ(first.view_seconds.size(), 5u);
+  double view_total = 0;
+  for (const auto& v : first.view_seconds) {
+    EXPECT_GT(v.seconds, 0) << v.name;
+    view_total += v.seconds;
+  }
+  EXPECT_EQ(first.view_seconds[0].name, "00150.png");
+  EXPECT_GE(first.seconds, view_total);
+  ASSERT_TRUE(first.fused.has_value());
+  EXPECT_EQ(first.fused->points, read_fused_ply((dir_ / "out" / "fused.ply").string()).size());
+  EXPECT_GT(first.fused->points, 1000u);
+
+  const ReconstructReport rerun = reconstruct(o);
+  EXPECT_EQ(rerun.done, 0u);
+  EXPECT_EQ(rerun.already_complete, 5u);
+  EXPECT_TRUE(rerun.view_seconds.empty());
+  ASSERT_TRUE(rerun.fused.has_value());
+  EXPECT_EQ(rerun.fused->points, first.fused->points);  // fusion does not depend on timing
+
+  fs::remove(dir_ / "out" / "depth" / "00154.npy");
+  const ReconstructReport resumed = reconstruct(o);
+  EXPECT_EQ(resumed.done, 1u);
+  EXPECT_EQ(resumed.already_complete, 4u);
+  ASSERT_EQ(resumed.view_seconds.size(), 1u);
+  EXPECT_EQ(resumed.view_seconds[0].name, "00154.png");
+  const FuseReport fused = fuse_output(o.out, o.fusion, true);
+  EXPECT_EQ(fused.points, resumed.fused->points);
+  EXPECT_EQ(fused.outliers_removed, resumed.fused->outliers_removed);
+}
+
+using ReconstructionReaderTest = TempDir;
+
+// Issue 44: io::read_reconstruction lists what reconstruct wrote, and the
+// paths it gives hold the maps.
+TEST_F(ReconstructionReaderTest, ReadsWhatReconstructWrote) {
+  const ReconstructOptions o = small_classic_run(dir_ / "out");
+  reconstruct(o);
+  fs::remove(dir_ / "out" / "confidence" / "00156.npy");
+  const io::Reconstruction r = io::read_reconstruction(o.out);
+  EXPECT_EQ(r.folder, o.out);
+  EXPECT_EQ(fs::path(r.scene), fs::absolute(o.scene).lexically_normal());
+  EXPECT_EQ(r.method, Method::Classic);
+  EXPECT_EQ(r.width, 160);
+  EXPECT_EQ(r.height, 128);
+  EXPECT_EQ(r.scale, 0);
+  EXPECT_EQ(r.unit, "units");  // a COLMAP model without a scale
+  EXPECT_EQ(r.labels, 8);
+  EXPECT_EQ(r.neighbours, kDefaultNeighbours);
+  ASSERT_EQ(r.views.size(), 5u);
+  for (size_t i = 0; i < r.views.size(); ++i) {
+    const io::ReconstructionView& v = r.views[i];
+    EXPECT_EQ(v.index, i);
+    EXPECT_EQ(v.stem, fs::path(v.name).stem().string());
+    EXPECT_EQ(v.complete, v.name != "00156.png") << v.name;
+    EXPECT_GT(v.min_depth, 0) << v.name;
+    EXPECT_TRUE(v.normals.empty());
+    EXPECT_EQ(v.depth, (dir_ / "out" / "depth" / (v.stem + ".npy")).string());
+    const DepthMap depth = io::read_depth(v.depth);
+    EXPECT_EQ(depth.width, 160);
+    EXPECT_EQ(depth.height, 128);
+    const io::ImageSize mask = io::read_image_size(v.mask);
+    EXPECT_EQ(mask.width, 160);
+  }
+  EXPECT_EQ(r.views[0].name, "00150.png");
+  EXPECT_EQ(read_pairs(r.pairs, 5).size(), 5u);
+  EXPECT_TRUE(fs::is_regular_file(r.fused_ply));
+  EXPECT_TRUE(fs::is_directory(r.colmap));
+  EXPECT_EQ(read_reconstruction_record((dir_ / "out" / "reconstruct.json").string()).views.size(), 5u);
+}
+
+// Issue 44: a reconstruct.json that vkdps did not write is refused, naming
+// the file and what is wrong, before any path of it is used.
+TEST_F(ReconstructionReaderTest, RefusesMalformedRecords) {
+  const std::string scene = (source_dir() / "samples" / "hololens_seq_5").string();
+  const std::string head = "{\"scene\": \"" + scene + "\", \"method\": \"classic\", \"width\": 0, \"height\": 0, ";
+  const auto expect_refused = [&](const std::string& text, const std::string& what) {
+    fs::remove_all(dir_ / "out");
+    fs::create_directories(dir_ / "out");
+    if (!text.empty()) write("out/reconstruct.json", text);
+    try {
+      io::read_reconstruction((dir_ / "out").string());
+      ADD_FAILURE() << "accepted " << text;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ErrorCode::InvalidInput) << e.what();
+      EXPECT_NE(std::string(e.what()).find((dir_ / "out" / "reconstruct.json").string()), std::string::npos)
+          << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  expect_refused("", "no such file");
+  expect_refused("{\"scene\": ", "not a reconstruct.json written by vkdps reconstruct");
+  expect_refused(std::string(64, '['), "nested deeper than 8 levels");
+  expect_refused(head + "\"views\": 3}", "not a reconstruct.json");
+  expect_refused(head + "\"views\": [{\"name\": \"a.png\"}]}", "not a reconstruct.json");  // no index
+  expect_refused(head + "\"views\": [{\"index\": 0, \"name\": \"a.png\", \"stem\": \"../../a\"}]}",
+                 "view a.png has the stem '../../a', not 'a'");
+  expect_refused(head + "\"views\": [{\"index\": -1, \"name\": \"a.png\"}]}", "the index of view a.png -1");
+  expect_refused(head + "\"views\": [{\"index\": 1e300, \"name\": \"a.png\"}]}", "the index of view a.png 1e+300");
+  expect_refused(head + "\"views\": [{\"index\": 0.5, \"name\": \"a.png\"}]}", "is not an integer");
+  expect_refused(head + "\"labels\": 1e20, \"views\": []}", "labels 1e+20 is not an integer from 0 to 1024");
+  expect_refused("{\"scene\": \"" + scene + "\", \"width\": 1e20, \"height\": 0, \"views\": []}", "width 1e+20");
+  expect_refused(head + "\"scale\": -1, \"views\": []}", "scale -1 is not a number from 0 to 1e30");
+  expect_refused("{\"scene\": \"" + scene + "\", \"method\": \"nope\", \"width\": 0, \"height\": 0, \"views\": []}",
+                 "nope");
+  // What a hand-written record of the required fields gives: no views, the defaults.
+  write("out/reconstruct.json", head + "\"views\": []}");
+  const io::Reconstruction r = io::read_reconstruction((dir_ / "out").string());
+  EXPECT_TRUE(r.views.empty());
+  EXPECT_EQ(r.unit, "units");
+  EXPECT_EQ(r.neighbours, 0);
 }
 
 }  // namespace

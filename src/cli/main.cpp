@@ -551,7 +551,7 @@ int cmd_run(const RunArgs& a) {
 
 int cmd_reconstruct(const vkdps::recon::ReconstructOptions& options) {
   vkdps::check_output_directory(options.out);  // before the work
-  return vkdps::recon::reconstruct(options);
+  return vkdps::recon::reconstruct(options).exit_code();
 }
 
 struct FuseArgs {
@@ -561,7 +561,7 @@ struct FuseArgs {
 };
 
 int cmd_fuse(const FuseArgs& a) {
-  const size_t points = vkdps::recon::fuse_output(a.dir, a.options, a.quiet);
+  const size_t points = vkdps::recon::fuse_output(a.dir, a.options, a.quiet).points;
   std::fprintf(stderr, "vkdps fuse: %zu points\n", points);
   return 0;
 }

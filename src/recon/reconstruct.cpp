@@ -27,6 +27,7 @@
 #include "vkdps/io/image.hpp"
 #include "io/metrics.hpp"
 #include "io/npy.hpp"
+#include "vkdps/io/reconstruction.hpp"
 #include "vkdps/io/scene.hpp"
 #include "net/dpsnet_input.hpp"
 #include "recon/colmap_workspace.hpp"
@@ -247,43 +248,9 @@ std::vector<size_t> choose_references(const io::Scene& scene, const ReconstructO
 // far above any scene's.
 constexpr uint64_t kMaxManifestBytes = uint64_t{64} << 20;
 
-// reconstruct.json nests three deep (the record, its views, a view); the
-// parser recurses once per level and costs memory per open bracket, so text
-// nested deeper than this is refused by a scan before it is parsed.
-constexpr size_t kMaxManifestDepth = 8;
-// The most parse events (a key, a value, an array's or object's start and end)
-// it may hold: about ten a view, for far more views than a scene has. Each
-// parsed value costs tens of bytes, so this bounds what a file of small values
-// costs once parsed, which its byte cap alone would not.
-constexpr size_t kMaxManifestEvents = size_t{1} << 22;
-
 std::string read_text(const fs::path& path) {
   const std::vector<uint8_t> bytes = read_file_bounded(path.string(), kMaxManifestBytes, "a reconstruct.json");
   return std::string(bytes.begin(), bytes.end());
-}
-
-// Throws InvalidInput naming `path` when `text` nests arrays or objects deeper
-// than kMaxManifestDepth (brackets inside strings are skipped).
-void check_json_depth(const std::string& path, const std::string& text) {
-  size_t depth = 0;
-  bool in_string = false;
-  for (size_t i = 0; i < text.size(); ++i) {
-    const char c = text[i];
-    if (in_string) {
-      if (c == '\\')
-        ++i;
-      else if (c == '"')
-        in_string = false;
-    } else if (c == '"') {
-      in_string = true;
-    } else if (c == '[' || c == '{') {
-      if (++depth > kMaxManifestDepth)
-        bad_input(path + ": nested deeper than " + std::to_string(kMaxManifestDepth) + " levels at byte " +
-                  std::to_string(i) + "; not a reconstruct.json written by vkdps reconstruct");
-    } else if ((c == ']' || c == '}') && depth > 0) {
-      --depth;
-    }
-  }
 }
 
 void write_text(const fs::path& path, const std::string& text) {
@@ -663,9 +630,9 @@ void check_same_reconstruction(const fs::path& manifest_path, const std::string&
 
 // The shard's views (--shard), as the outputs already in OUT leave them.
 struct ShardViews {
-  std::vector<size_t> todo;          // to compute, as indices into Plan::pairs
-  std::vector<std::string> skipped;  // "NAME: why"
-  size_t already = 0;                // complete from an earlier run
+  std::vector<size_t> todo;  // to compute, as indices into Plan::pairs
+  std::vector<ReconstructReport::Skipped> skipped;
+  size_t already = 0;  // complete from an earlier run
 };
 
 ShardViews shard_views(const Plan& plan, const ReconstructOptions& o, const Log& log) {
@@ -678,7 +645,7 @@ ShardViews shard_views(const Plan& plan, const ReconstructOptions& o, const Log&
     const auto& name = plan.scene.views[reference].name;
     const std::string stem = output_stem(name);
     if (plan.pairs[p].neighbours.empty()) {
-      shard.skipped.push_back(name + ": no usable neighbour");
+      shard.skipped.push_back({name, "no usable neighbour"});
     } else if (untouched(out, stem, normals)) {
       shard.todo.push_back(p);
     } else if (const std::string damage = view_damage(out, stem, plan.sizes[reference], normals); damage.empty()) {
@@ -799,6 +766,7 @@ ViewRequest view_request(const PairEntry& entry, const ReconstructOptions& o, co
 struct EstimateCounts {
   size_t done = 0;  // views whose outputs were written
   size_t features_computed = 0, features_reused = 0;
+  std::vector<ReconstructReport::ViewSeconds> view_seconds;  // of each view done
 };
 
 // The views whose photometric planes the shard's geometric passes read: each
@@ -902,23 +870,35 @@ void estimate_views(DepthEstimator& estimator, ImageCache& images, const Plan& p
     counts.features_computed += view.held.size() - result.features_reused;
     write_view_outputs(out, output_stem(name), result, io::depth_unit(plan.scene));
     ++counts.done;
+    counts.view_seconds.push_back({name, seconds_since(view_start)});
     log(view_progress("", counts.done, todo.size(), name, view_start, loop_start, view.sources));
   }
 }
 
+// The report of the shard's views and their estimation, before any fusion.
+ReconstructReport views_report(const ShardViews& shard, const EstimateCounts& counts, size_t decoded) {
+  ReconstructReport report;
+  report.done = counts.done;
+  report.already_complete = shard.already;
+  report.skipped = shard.skipped;
+  report.view_seconds = counts.view_seconds;
+  report.images_decoded = decoded;
+  return report;
+}
+
 // The closing lines on stderr: views done, already complete and skipped, the
-// fusion (`fused`: its points, none for a shard of several), time and cache use.
-std::string summary(const ReconstructOptions& o, const ShardViews& shard, const EstimateCounts& counts,
-                    std::optional<size_t> fused, double seconds, size_t decoded) {
-  std::string summary = "vkdps reconstruct: " + std::to_string(counts.done) + " view(s) done";
-  if (shard.already) summary += ", " + std::to_string(shard.already) + " already complete";
-  summary += ", " + std::to_string(shard.skipped.size()) + " skipped";
-  for (const auto& s : shard.skipped) summary += "\n  skipped " + s;
-  summary += fused ? "\n  fused " + std::to_string(*fused) + " points into " + (fs::path(o.out) / "fused.ply").string()
-                   : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
-                         " done; once every shard is, run: vkdps fuse " + o.out;
+// fusion (its points, none for a shard of several), time and cache use.
+std::string summary(const ReconstructOptions& o, const ReconstructReport& report, const EstimateCounts& counts) {
+  std::string summary = "vkdps reconstruct: " + std::to_string(report.done) + " view(s) done";
+  if (report.already_complete) summary += ", " + std::to_string(report.already_complete) + " already complete";
+  summary += ", " + std::to_string(report.skipped.size()) + " skipped";
+  for (const auto& s : report.skipped) summary += "\n  skipped " + s.name + ": " + s.reason;
+  summary += report.fused ? "\n  fused " + std::to_string(report.fused->points) + " points into " +
+                                (fs::path(o.out) / "fused.ply").string()
+                          : "\n  shard " + std::to_string(o.shard_index) + "/" + std::to_string(o.shard_count) +
+                                " done; once every shard is, run: vkdps fuse " + o.out;
   char line[160];
-  std::snprintf(line, sizeof line, "\n  %.1f s (%zu image(s) decoded)", seconds, decoded);
+  std::snprintf(line, sizeof line, "\n  %.1f s (%zu image(s) decoded)", report.seconds, report.images_decoded);
   summary += line;
   if (o.method == Method::Dpsnet && counts.done > 0) {
     std::snprintf(line, sizeof line, "\n  DPSNet features: %zu computed, %zu reused from the cache",
@@ -1073,13 +1053,8 @@ void write_fused_view(const fs::path& staging, size_t index, const FusionView& v
 }
 
 // Fuses every view, writing fused.ply, masks/ and colmap/ to replace the
-// previous ones in OUT as one set; returns the points fused.
-// The points fused.ply holds, and the outliers left out of it.
-struct FusedCount {
-  size_t points = 0, outliers = 0;
-};
-
-FusedCount write_fusion(const fs::path& out, const std::vector<FusionView>& geometry, FusionMapCache& maps,
+// previous ones in OUT as one set.
+FuseReport write_fusion(const fs::path& out, const std::vector<FusionView>& geometry, FusionMapCache& maps,
                         const FusionOptions& options) {
   StagedOutputs outputs(out.string());
   const fs::path staging(outputs.staging());
@@ -1133,7 +1108,7 @@ void check_fusion_options(const FusionOptions& o) {
     refuse("outlier_std_ratio", o.outlier_std_ratio, "a positive number");
 }
 
-int reconstruct(const ReconstructOptions& options) {
+ReconstructReport reconstruct(const ReconstructOptions& options) {
   const Log log{options.quiet, std::chrono::steady_clock::now()};
   const ReconstructOptions o = checked_options(options);
   check_out_apart(o.out, "the output folder", o.scene, "the scene");
@@ -1157,19 +1132,21 @@ int reconstruct(const ReconstructOptions& options) {
     if (o.method == Method::PatchMatch)
       run_photometric_pass(estimation->estimator, images, plan, shard.todo, o, log, counts);
     estimate_views(estimation->estimator, images, plan, shard.todo, o, log, counts);
-    if (size_t messages = estimation->context->validation_message_count()) {
-      std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", messages);
-      return 1;
-    }
   }
-  std::optional<size_t> fused;
-  if (o.shard_count == 1) fused = fuse_output(o.out, o.fusion, o.quiet);
-  const std::string text = summary(o, shard, counts, fused, seconds_since(log.start), images.decoded());
-  std::fprintf(stderr, "%s\n", text.c_str());
-  return 0;
+  ReconstructReport report = views_report(shard, counts, images.decoded());
+  if (estimation) report.validation_messages = estimation->context->validation_message_count();
+  if (report.validation_messages) {
+    std::fprintf(stderr, "vkdps: the Vulkan validation layer reported %zu message(s)\n", report.validation_messages);
+    report.seconds = seconds_since(log.start);
+    return report;
+  }
+  if (o.shard_count == 1) report.fused = fuse_output(o.out, o.fusion, o.quiet);
+  report.seconds = seconds_since(log.start);
+  std::fprintf(stderr, "%s\n", summary(o, report, counts).c_str());
+  return report;
 }
 
-size_t fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
+FuseReport fuse_output(const std::string& out_dir, const FusionOptions& options, bool quiet) {
   const auto start = std::chrono::steady_clock::now();
   const fs::path out(out_dir);
   check_fusion_options(options);
@@ -1185,59 +1162,19 @@ size_t fuse_output(const std::string& out_dir, const FusionOptions& options, boo
   const FusionGeometry geometry = fusion_geometry(scene, pairs, sizes, out_dir, normals);
   ImageCache images(scene, record.width, record.height);
   FusionMapCache maps(geometry, images, out, normals);
-  const FusedCount fused = write_fusion(out, geometry.views, maps, options);
+  const FuseReport fused = write_fusion(out, geometry.views, maps, options);
   if (!quiet)
     std::fprintf(stderr, "[fuse] %zu views, %zu points (%zu outliers removed) -> %s, masks/, colmap/ (%.1f s)\n",
-                 geometry.views.size(), fused.points, fused.outliers, (out / "fused.ply").string().c_str(),
+                 geometry.views.size(), fused.points, fused.outliers_removed, (out / "fused.ply").string().c_str(),
                  seconds_since(start));
-  return fused.points;
+  return fused;
 }
-
-namespace {
-
-std::string number_text(double value) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%g", value);
-  return text;
-}
-
-Method method_of_record(const std::string& manifest_path, const std::string& name) {
-  try {
-    return parse_method(name);
-  } catch (const Error& e) {
-    bad_input(manifest_path + ": " + e.what());
-  }
-}
-
-}  // namespace
 
 ReconstructionRecord read_reconstruction_record(const std::string& manifest_path) {
-  try {
-    const std::string text = read_text(manifest_path);
-    check_json_depth(manifest_path, text);
-    size_t events = 0;
-    const auto count = [&](int, nlohmann::json::parse_event_t, nlohmann::json&) {
-      if (++events > kMaxManifestEvents)
-        bad_input(manifest_path + ": more than " + std::to_string(kMaxManifestEvents) +
-                  " JSON values; not a reconstruct.json written by vkdps reconstruct");
-      return true;
-    };
-    const nlohmann::json manifest = nlohmann::json::parse(text, count);
-    ReconstructionRecord record{manifest.at("scene").get<std::string>(),
-                                manifest.at("width").get<int>(),
-                                manifest.at("height").get<int>(),
-                                manifest.value("scale", 0.0),
-                                method_of_record(manifest_path, manifest.value("method", std::string("dpsnet"))),
-                                manifest.value("neighbours", 0),
-                                {}};
-    if (!(record.scale >= 0 && record.scale <= kMaxScale))
-      bad_input(manifest_path + ": scale " + number_text(record.scale) + " is not a number from 0 to 1e30");
-    for (const auto& view : manifest.at("views")) record.views.push_back(view.at("name").get<std::string>());
-    if (record.width < 0 || record.height < 0) bad_input(manifest_path + ": negative width or height");
-    return record;
-  } catch (const nlohmann::json::exception& e) {
-    bad_input(manifest_path + ": not a reconstruct.json written by vkdps reconstruct (" + e.what() + ")");
-  }
+  const io::Reconstruction r = io::read_reconstruction(fs::path(manifest_path).parent_path().string());
+  ReconstructionRecord record{r.scene, r.width, r.height, r.scale, r.method, r.neighbours, {}};
+  for (const io::ReconstructionView& view : r.views) record.views.push_back(view.name);
+  return record;
 }
 
 }  // namespace vkdps::recon

@@ -20,6 +20,7 @@
 // so shards on any number of machines cover every view once.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -80,13 +81,41 @@ struct ReconstructOptions {
   FusionOptions fusion;
 };
 
-// Runs the reconstruction; fuses when it is not a shard of several. Every
-// check of the input (scene, images, poses, --pairs, arguments) happens before
-// the device is opened and throws vkdps::Error(InvalidInput/InvalidArgument)
-// naming the file, line or value; so do options out of range (labels < 2, ...)
-// and an output folder that is, lies inside or holds the scene folder. Returns
-// the process exit code.
-int reconstruct(const ReconstructOptions& options);
+// What fuse_output did: the points fused.ply holds, and the outliers left out of it.
+struct FuseReport {
+  size_t points = 0, outliers_removed = 0;
+};
+
+// What a reconstruct run did, as its summary prints it.
+struct ReconstructReport {
+  struct Skipped {
+    std::string name, reason;
+  };
+  struct ViewSeconds {
+    std::string name;
+    double seconds = 0;  // its depth maps computed and written (PatchMatch: the geometric pass)
+  };
+  size_t done = 0;                        // views whose outputs this run wrote
+  size_t already_complete = 0;            // views complete from an earlier run, left as they were
+  std::vector<Skipped> skipped;           // views with no usable neighbour
+  std::vector<ViewSeconds> view_seconds;  // each view done, in the order done
+  size_t images_decoded = 0;
+  std::optional<FuseReport> fused;  // none for a shard of several, or when validation reported messages
+  double seconds = 0;               // the whole run
+  // The Vulkan validation layer's messages: the run stops before fusing and
+  // exits 1 when there are any.
+  size_t validation_messages = 0;
+  int exit_code() const { return validation_messages > 0 ? 1 : 0; }
+};
+
+// Runs the reconstruction; fuses when it is not a shard of several, and
+// prints the summary on stderr. Every check of the input (scene, images,
+// poses, --pairs, arguments) happens before the device is opened and throws
+// vkdps::Error(InvalidInput/InvalidArgument) naming the file, line or value;
+// so do options out of range (labels < 2, ...) and an output folder that is,
+// lies inside or holds the scene folder. The process exits with the report's
+// exit_code().
+ReconstructReport reconstruct(const ReconstructOptions& options);
 
 // Throws vkdps::Error(InvalidArgument) naming the field when one of `options`
 // is outside the range the CLI accepts.
@@ -96,12 +125,11 @@ void check_fusion_options(const FusionOptions& options);
 // shards): writes out/fused.ply, out/masks/STEM.png (255 = kept) and COLMAP's
 // dense workspace in out/colmap (recon/colmap_workspace.hpp). Throws
 // InvalidInput when a view that has neighbours has no complete outputs yet.
-// Returns the number of points fused.
-size_t fuse_output(const std::string& out, const FusionOptions& options, bool quiet);
+FuseReport fuse_output(const std::string& out, const FusionOptions& options, bool quiet);
 
-// What OUT/reconstruct.json records of a reconstruction, each field checked
-// for its type. Throws InvalidInput naming the file when it is not one that
-// reconstruct wrote (unreadable, not JSON, a field missing or mistyped).
+// What OUT/reconstruct.json records of a reconstruction (`manifest_path`),
+// read by io::read_reconstruction (vkdps/io/reconstruction.hpp), which throws
+// InvalidInput naming the file when it is not one that reconstruct wrote.
 struct ReconstructionRecord {
   std::string scene;          // absolute path of the scene folder
   int width = 0, height = 0;  // the depth maps' size; 0 for each view's own
