@@ -16,7 +16,7 @@ if(NOT Python3_FOUND OR NOT pybind11_FOUND)
 endif()
 
 # NO_EXTRAS: no link-time optimisation (minutes of serial LTRANS for no measured gain).
-pybind11_add_module(vkdps_python MODULE NO_EXTRAS vkdps_module.cpp)
+pybind11_add_module(vkdps_python MODULE NO_EXTRAS vkdps_module.cpp reconstruction.cpp)
 set_target_properties(vkdps_python PROPERTIES OUTPUT_NAME _vkdps
                                               LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/vkdps)
 target_include_directories(vkdps_python PRIVATE ${PROJECT_SOURCE_DIR}/src)

@@ -31,6 +31,7 @@
 #include "vkdps/io/image.hpp"
 #include "vkdps/io/scene.hpp"
 #include "recon/reconstruct.hpp"
+#include "reconstruction.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace py = pybind11;
@@ -797,26 +798,41 @@ vkdps::recon::ReconstructOptions reconstruct_options(const py::object& scene, co
 
 // vkdps.reconstruct(): `vkdps reconstruct` for a whole scene. The output is checked as the
 // command line checks it, before any work: a file where the folder should be, or a folder that
-// is, lies in or holds the scene.
-void reconstruct_scene(const py::object& scene, const py::object& out, const py::object& weights,
-                       const std::string& method, const std::string& device, const py::object& min_depth,
-                       const py::object& labels, const py::object& neighbours, const std::string& size,
-                       const py::object& scale, const std::vector<std::string>& views, bool quiet) {
+// is, lies in or holds the scene. Returns the folder's vkdps.Reconstruction with the run's report.
+py::object reconstruct_scene(const py::object& scene, const py::object& out, const py::object& weights,
+                             const std::string& method, const std::string& device, const py::object& min_depth,
+                             const py::object& labels, const py::object& neighbours, const std::string& size,
+                             const py::object& scale, const std::vector<std::string>& views, bool quiet) {
   const vkdps::recon::ReconstructOptions o = reconstruct_options(scene, out, weights, method, device, min_depth, labels,
                                                                  neighbours, size, scale, views, quiet);
   vkdps::check_output_directory(o.out);
-  py::gil_scoped_release released;
-  if (vkdps::recon::reconstruct(o) != 0)
+  vkdps::recon::ReconstructReport report;
+  {
+    py::gil_scoped_release released;
+    report = vkdps::recon::reconstruct(o);
+  }
+  if (report.exit_code() != 0)
     throw vkdps::Error(vkdps::ErrorCode::Validation, "reconstruct: the Vulkan validation layer reported messages");
+  return vkdps::python::reconstruction_object(o.out, std::move(report));
 }
 
 void bind_reconstruct(py::module_& m) {
+  vkdps::python::bind_reconstruction_types(m);
+  m.def(
+      "read_reconstruction",
+      [](const py::object& out) {
+        return vkdps::python::reconstruction_object(path_argument(out, "out"), std::nullopt);
+      },
+      py::arg("out"),
+      "What `vkdps reconstruct SCENE -o OUT` left in OUT: its record (scene, method, size, unit, views) and each "
+      "view's depth, confidence, normals and mask, and the fused cloud, as numpy arrays");
   m.def("reconstruct", &reconstruct_scene, py::arg("scene"), py::arg("out"), py::arg("weights") = "",
         py::arg("method") = "dpsnet", py::arg("device") = "", py::arg("min_depth") = py::none(),
         py::arg("labels") = vkdps::kDefaultLabels, py::arg("neighbours") = 0, py::arg("size") = "",
         py::arg("scale") = py::none(), py::arg("views") = std::vector<std::string>{}, py::arg("quiet") = true,
         "vkdps reconstruct: every view's depth and confidence under out/, then the fused cloud fused.ply and "
-        "COLMAP's dense workspace out/colmap; a rerun skips complete views");
+        "COLMAP's dense workspace out/colmap; a rerun skips complete views. Returns out's vkdps.Reconstruction, "
+        "whose .report says what the run did");
 }
 
 }  // namespace

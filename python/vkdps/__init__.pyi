@@ -96,6 +96,55 @@ class Scene:
     def index(self, name: str) -> int: ...
     def __len__(self) -> int: ...
 
+class ReconstructReport:
+    """What a vkdps.reconstruct() run did, as its summary prints it."""
+
+    done: int
+    already_complete: int
+    skipped: dict[str, str]  # name: reason
+    view_seconds: dict[str, float]  # name: seconds, of each view done
+    images_decoded: int
+    fused_points: Optional[int]
+    outliers_removed: Optional[int]
+    seconds: float
+    validation_messages: int
+
+class ReconstructionView:
+    name: str
+    stem: str
+    index: int
+    min_depth: float
+    complete: bool
+    depth_path: str
+    confidence_path: str
+    normals_path: Optional[str]  # PatchMatch
+    mask_path: str
+
+class Reconstruction:
+    """What `vkdps reconstruct` left in a folder; see vkdps.read_reconstruction."""
+
+    folder: str
+    scene: str
+    method: str
+    unit: str  # 'm', 'units' (a COLMAP model in its own units), '' when the scene folder is gone
+    scale: Optional[float]
+    size: Optional[tuple[int, int]]
+    labels: int
+    neighbours: int
+    views: list[ReconstructionView]
+    pairs_path: str
+    fused_ply_path: str
+    colmap_path: str
+    report: Optional[ReconstructReport]  # vkdps.reconstruct()'s; None from read_reconstruction()
+    def view(self, name: str) -> ReconstructionView: ...
+    def depth(self, name: str) -> npt.NDArray[np.float32]: ...
+    def confidence(self, name: str) -> npt.NDArray[np.float32]: ...
+    def normals(self, name: str) -> npt.NDArray[np.float32]: ...  # PatchMatch: (3, H, W)
+    def mask(self, name: str) -> npt.NDArray[np.uint8]: ...
+    def points(self) -> dict[str, npt.NDArray[np.generic]]: ...  # xyz, normals (float32), rgb (uint8), each (N, 3)
+    def __len__(self) -> int: ...
+
+def read_reconstruction(out: Union[str, os.PathLike[str]]) -> Reconstruction: ...
 def load_scene(path: Union[str, os.PathLike[str]], scale: Optional[float] = None) -> Scene: ...
 def read_image(path: Union[str, os.PathLike[str]]) -> npt.NDArray[np.uint8]: ...
 def reconstruct(
@@ -111,7 +160,7 @@ def reconstruct(
     scale: Optional[float] = None,
     views: Sequence[str] = (),
     quiet: bool = True,
-) -> None: ...
+) -> Reconstruction: ...
 def evaluate(
     depth: ArrayLike, gt: ArrayLike, min_depth: float = 0.5, max_depth: float = 10.0, align: str = "none"
 ) -> dict[str, float]: ...

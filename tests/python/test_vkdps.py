@@ -435,7 +435,9 @@ def test_scenes_load_in_both_layouts():
 
 def test_reconstruct_writes_a_whole_scene(tmp_path):
     out = tmp_path / "out"
-    vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out), method="classic", size="160x128")
+    reconstruction = vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out), method="classic",
+                                       size="160x128")
+    assert isinstance(reconstruction, vkdps.Reconstruction) and reconstruction.report.done == 5
     assert (out / "fused.ply").stat().st_size > 1000
     depth_maps = sorted(p.name for p in (out / "depth").glob("*.npy"))
     assert len(depth_maps) == 5
@@ -444,6 +446,58 @@ def test_reconstruct_writes_a_whole_scene(tmp_path):
     with pytest.raises(vkdps.Error) as error:
         vkdps.reconstruct(os.path.join(SOURCE, "samples", "hololens_seq_5"), str(out))
     assert "weights" in str(error.value)
+
+
+def test_reconstruct_returns_its_report_and_read_reconstruction_its_outputs(tmp_path):
+    """Issue 44: reconstruct() returns the folder's Reconstruction with the run's report;
+    read_reconstruction() gives the same outputs back as numpy arrays."""
+    scene = os.path.join(SOURCE, "samples", "hololens_seq_5")
+    out = tmp_path / "out"
+    first = vkdps.reconstruct(scene, out, method="classic", size="160x128", labels=8)
+    report = first.report
+    assert (report.done, report.already_complete, report.skipped) == (5, 0, {})
+    assert sorted(report.view_seconds) == [v.name for v in first.views]
+    assert all(seconds > 0 for seconds in report.view_seconds.values()) and report.seconds > 0
+    assert report.images_decoded == 5 and report.validation_messages == 0 and report.outliers_removed >= 0
+    again = vkdps.reconstruct(scene, out, method="classic", size="160x128", labels=8).report
+    assert (again.done, again.already_complete, again.view_seconds) == (0, 5, {})
+    assert again.fused_points == report.fused_points
+
+    r = vkdps.read_reconstruction(out)
+    assert r.report is None and len(r) == 5
+    assert (r.scene, r.method, r.unit, r.scale, r.size, r.labels) == (scene, "classic", "units", None, (160, 128), 8)
+    assert "5 views (5 complete)" in repr(r) and "classic" in repr(r)
+    view = r.views[1]
+    assert view.name == "00152.png" and view.complete and view.normals_path is None
+    depth = r.depth(view.name)
+    assert depth.dtype == np.float32 and np.array_equal(depth, np.load(out / "depth" / "00152.npy"))
+    assert np.array_equal(r.confidence(view.name), np.load(view.confidence_path))
+    mask = r.mask(view.name)
+    assert mask.shape == (128, 160) and mask.dtype == np.uint8 and set(np.unique(mask)) <= {0, 255}
+    points = r.points()
+    assert points["xyz"].shape == (report.fused_points, 3) and points["xyz"].dtype == np.float32
+    assert points["normals"].shape == points["xyz"].shape and points["rgb"].dtype == np.uint8
+    assert np.allclose(np.linalg.norm(points["normals"], axis=1), 1, atol=1e-3)
+
+    expect_error(vkdps.ErrorCode.InvalidArgument, "no view 'nope.png'", r.depth, "nope.png")
+    expect_error(vkdps.ErrorCode.InvalidArgument, "writes no normal maps", r.normals, view.name)
+    os.remove(view.depth_path)
+    assert not vkdps.read_reconstruction(out).views[1].complete
+    expect_error(vkdps.ErrorCode.InvalidInput, "00152.npy", r.depth, view.name)
+    (out / "fused.ply").write_bytes(b"ply\nnot one")
+    expect_error(vkdps.ErrorCode.InvalidInput, "fused.ply", r.points)
+    (out / "reconstruct.json").write_text('{"scene": 3}')
+    expect_error(vkdps.ErrorCode.InvalidInput, "reconstruct.json: not a reconstruct.json", vkdps.read_reconstruction,
+                 out)
+    expect_error(vkdps.ErrorCode.InvalidInput, "no such file", vkdps.read_reconstruction, tmp_path / "none")
+
+
+def test_read_reconstruction_gives_patchmatch_normals(tmp_path):
+    r = vkdps.reconstruct(SAMPLE, tmp_path / "out", method="patchmatch", size="160x128")
+    assert r.unit == "m" and r.report.done == 2
+    view = r.views[0]
+    normals = r.normals(view.name)
+    assert normals.shape == (3, 128, 160) and np.array_equal(normals, np.load(view.normals_path))
 
 
 def test_the_helpers_write_and_score_as_the_cli_does(context, tmp_path):
