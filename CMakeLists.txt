@@ -183,6 +183,7 @@ vkdps_layer(vkdps_api OBJECT SEES ${VKDPS_LIBRARY_FOLDERS} HEADERS ${VKDPS_BASE_
   src/api/depth_method.cpp
   src/api/dpsnet_method.cpp
   src/api/host_methods.cpp
+  src/api/method.cpp
   src/api/vkdps.cpp
 )
 target_link_libraries(vkdps_api PUBLIC vkdps_net)

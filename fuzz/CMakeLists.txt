@@ -1,6 +1,6 @@
 # libFuzzer targets for the readers of hostile files: weights, PyTorch
-# checkpoints, scenes, depth maps, .npy arrays, images, pair files and
-# sparse points. A project of its
+# checkpoints, scenes, depth maps, .npy arrays, images, pair files,
+# sparse points and reconstruct.json. A project of its
 # own, because it needs clang and none of Vulkan:
 #   cmake -S fuzz -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ && cmake --build build-fuzz
 # scripts/fuzz.sh builds and runs them all.
@@ -18,6 +18,7 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(JPEG REQUIRED)
+find_package(nlohmann_json REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
@@ -35,6 +36,7 @@ add_link_options(-fsanitize=fuzzer,address,undefined)
 set(VKDPS_ROOT ${CMAKE_CURRENT_SOURCE_DIR}/..)
 add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/error.cpp
+  ${VKDPS_ROOT}/src/api/method.cpp
   ${VKDPS_ROOT}/src/util/text.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_architecture.cpp
   ${VKDPS_ROOT}/src/net/dpsnet_weights.cpp
@@ -44,6 +46,7 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/io/image.cpp
   ${VKDPS_ROOT}/src/io/npy.cpp
   ${VKDPS_ROOT}/src/io/scene.cpp
+  ${VKDPS_ROOT}/src/io/reconstruction.cpp
   ${VKDPS_ROOT}/src/util/bounded_file.cpp
   ${VKDPS_ROOT}/src/util/text_file.cpp
   ${VKDPS_ROOT}/src/weights/weights_file.cpp
@@ -56,7 +59,8 @@ add_library(vkdps_fuzz_readers STATIC
   ${VKDPS_ROOT}/src/recon/view_selection.cpp
 )
 target_include_directories(vkdps_fuzz_readers PUBLIC ${VKDPS_ROOT}/include ${VKDPS_ROOT}/src)
-target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG PkgConfig::LIBZIP)
+target_link_libraries(vkdps_fuzz_readers PUBLIC Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG PkgConfig::LIBZIP
+                                                nlohmann_json::nlohmann_json)
 
 # One executable per fuzz_*.cpp; scripts/fuzz.sh finds them the same way.
 file(GLOB VKDPS_FUZZ_TARGETS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz_*.cpp)

@@ -236,25 +236,6 @@ void DepthEstimator::warm_up(int width, int height, int labels, int source_views
   });
 }
 
-Method parse_method(const std::string& name) {
-  if (name == "dpsnet") return Method::Dpsnet;
-  if (name == "classic") return Method::Classic;
-  if (name == "patchmatch") return Method::PatchMatch;
-  throw Error(ErrorCode::InvalidArgument, "unknown method '" + name + "': dpsnet, classic or patchmatch");
-}
-
-const char* method_name(Method method) {
-  switch (method) {
-    case Method::Dpsnet:
-      return "dpsnet";
-    case Method::Classic:
-      return "classic";
-    case Method::PatchMatch:
-      return "patchmatch";
-  }
-  throw Error(ErrorCode::InvalidArgument, "method_name: not a vkdps::Method");
-}
-
 DepthEstimator DepthEstimator::create(std::shared_ptr<Context> context, Method method,
                                       std::shared_ptr<const Weights> weights) {
   if (method == Method::Dpsnet) return DepthEstimator(std::move(context), std::move(weights));
