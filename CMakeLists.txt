@@ -184,6 +184,7 @@ vkdps_layer(vkdps_api OBJECT SEES ${VKDPS_LIBRARY_FOLDERS} HEADERS ${VKDPS_BASE_
   src/api/depth_method.cpp
   src/api/dpsnet_method.cpp
   src/api/host_methods.cpp
+  src/api/method.cpp
   src/api/vkdps.cpp
 )
 target_link_libraries(vkdps_api PUBLIC vkdps_net)
@@ -218,8 +219,10 @@ vkdps_layer(vkdps_io_files OBJECT SEES util io HEADERS ${VKDPS_BASE_HEADERS} vkd
   src/io/image.cpp
   src/io/depth_io.cpp
   src/io/npy.cpp
+  src/io/reconstruction.cpp
 )
-target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG)
+# nlohmann-json (header-only) parses reconstruct.json inside the library; no installed header names it.
+target_link_libraries(vkdps_io_files PRIVATE Eigen3::Eigen ${OpenCV_LIBS} JPEG::JPEG nlohmann_json::nlohmann_json)
 add_library(vkdps_io_shared SHARED $<TARGET_OBJECTS:vkdps_io_files>)
 target_include_directories(vkdps_io_shared PUBLIC $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 # OpenCV decodes and encodes the images: a private dependency of the shared
