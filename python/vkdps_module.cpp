@@ -31,6 +31,7 @@
 #include "vkdps/io/image.hpp"
 #include "vkdps/io/scene.hpp"
 #include "recon/reconstruct.hpp"
+#include "recon/scale_estimate.hpp"
 #include "reconstruction.hpp"
 #include "vkdps/vkdps.hpp"
 
@@ -671,6 +672,20 @@ void bind_estimator(py::module_& m) {
 }
 
 // vkdps.SceneView, vkdps.Scene, vkdps.load_scene() and vkdps.read_image(): the CLI's readers.
+// A scale argument: a number (metres per unit), or the path (str or os.PathLike) of a file
+// that `vkdps scale -o` wrote, as the command line's --scale takes it.
+double scale_argument(const py::object& scale) {
+  if (!PyUnicode_Check(scale.ptr()) && !PyObject_HasAttrString(scale.ptr(), "__fspath__")) {
+    const double value = number_argument(scale, "scale");
+    if (!(std::isfinite(value) && value > 0 && value <= vkdps::recon::kMaxScale))
+      invalid("scale: " + short_repr(scale) + " is not a positive number");
+    return value;
+  }
+  const std::string path = path_argument(scale, "scale");
+  py::gil_scoped_release released;
+  return vkdps::recon::read_scale_file(path);
+}
+
 void bind_scene(py::module_& m) {
   py::class_<vkdps::io::SceneView>(m, "SceneView", "One view of a scene")
       .def_readonly("name", &vkdps::io::SceneView::name)
@@ -708,7 +723,7 @@ void bind_scene(py::module_& m) {
       [](const py::object& path_arg, const py::object& scale_arg) {
         const std::string path = path_argument(path_arg, "path");
         const std::optional<double> scale =
-            scale_arg.is_none() ? std::nullopt : std::optional<double>(number_argument(scale_arg, "scale"));
+            scale_arg.is_none() ? std::nullopt : std::optional<double>(scale_argument(scale_arg));
         py::gil_scoped_release released;
         vkdps::io::Scene scene = vkdps::io::load_scene(path);
         if (scale) vkdps::io::rescale(scene, *scale);
@@ -716,7 +731,7 @@ void bind_scene(py::module_& m) {
       },
       py::arg("path"), py::arg("scale") = py::none(),
       "A DeMoN folder (images, cam.txt, poses.txt) or a COLMAP text model (sparse/, images/); scale: the "
-      "model's metres per unit, applied to its translations");
+      "model's metres per unit, applied to its translations, or the path of the file `vkdps scale -o` wrote");
   m.def("read_image", &read_image, py::arg("path"),
         "A JPEG or PNG decoded to (H, W, 3) uint8 RGB, as the command line decodes it");
   m.def(
@@ -853,9 +868,7 @@ vkdps::recon::ReconstructOptions reconstruct_options(const py::object& scene, co
     vkdps::cli::parse_size(size, "size", &width, &height);
     o.size = std::to_string(width) + "x" + std::to_string(height);
   }
-  o.scale = scale.is_none() ? 0 : number_argument(scale, "scale");
-  if (!scale.is_none() && !(std::isfinite(o.scale) && o.scale > 0))
-    invalid("scale: " + short_repr(scale) + " is not a positive number");
+  o.scale = scale.is_none() ? 0 : scale_argument(scale);
   o.views = views;
   o.quiet = quiet;
   return o;

@@ -146,7 +146,9 @@ class Reconstruction:
     def __len__(self) -> int: ...
 
 def read_reconstruction(out: Union[str, os.PathLike[str]]) -> Reconstruction: ...
-def load_scene(path: Union[str, os.PathLike[str]], scale: Optional[float] = None) -> Scene: ...
+def load_scene(
+    path: Union[str, os.PathLike[str]], scale: Union[None, float, str, os.PathLike[str]] = None
+) -> Scene: ...
 def read_image(path: Union[str, os.PathLike[str]]) -> npt.NDArray[np.uint8]: ...
 def resize(
     image: ArrayLike, K: ArrayLike, size: Union[str, tuple[int, int]]
@@ -161,7 +163,7 @@ def reconstruct(
     labels: int = 64,
     neighbours: int = 0,
     size: str = "",
-    scale: Optional[float] = None,
+    scale: Union[None, float, str, os.PathLike[str]] = None,
     views: Sequence[str] = (),
     quiet: bool = True,
 ) -> Reconstruction: ...

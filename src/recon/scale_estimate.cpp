@@ -19,6 +19,7 @@
 #include "util/text_file.hpp"
 #include "vkdps/io/depth_io.hpp"
 #include "vkdps/io/image.hpp"
+#include "vkdps/io/reconstruction.hpp"
 
 namespace vkdps::recon {
 namespace fs = std::filesystem;
@@ -37,11 +38,6 @@ std::string point_text(const ImagePoint& p) {
   char text[64];
   std::snprintf(text, sizeof text, "(%.9g, %.9g)", p.u, p.v);
   return text;
-}
-
-// The depth map's name for a view, as reconstruct names its outputs: the image name without its extension.
-std::string depth_path(const std::string& out, const std::string& name) {
-  return (fs::path(out) / "depth" / (fs::path(name).replace_extension("").string() + ".npy")).string();
 }
 
 // The median of the valid depths (finite, positive) within kDepthWindowRadius
@@ -65,15 +61,14 @@ MeasuredPoint window_depth(const DepthMap& depth, double x, double y) {
   return point;
 }
 
-// The view `name` of a reconstruction: its index in the scene, after checking it was reconstructed.
-size_t reconstructed_view(const io::Scene& scene, const ReconstructionRecord& record, const std::string& name,
-                          const std::string& out) {
-  if (std::find(record.views.begin(), record.views.end(), name) == record.views.end())
-    bad_argument("view " + printable(name, 200) + " was not reconstructed in " + out +
-                 " (its views: " + first_few(record.views) + ")");
-  for (size_t i = 0; i < scene.views.size(); ++i)
-    if (scene.views[i].name == name) return i;
-  bad_input(out + ": view " + printable(name, 200) + " is not in its scene " + record.scene);
+// The view `name` of a reconstruction, after checking it was reconstructed.
+const io::ReconstructionView& reconstructed_view(const io::Reconstruction& reconstruction, const std::string& name) {
+  for (const io::ReconstructionView& view : reconstruction.views)
+    if (view.name == name) return view;
+  std::vector<std::string> names;
+  for (const io::ReconstructionView& view : reconstruction.views) names.push_back(view.name);
+  bad_argument("view " + printable(name, 200) + " was not reconstructed in " + reconstruction.folder +
+               " (its views: " + first_few(names) + ")");
 }
 
 // The depth map of a view at the reconstruction's size, checked against it.
@@ -95,7 +90,7 @@ MeasuredPoint measure_point(const io::SceneView& view, const ViewSize& own, cons
   if (!(p.u >= -0.5 && p.v >= -0.5 && p.u < own.width - 0.5 && p.v < own.height - 0.5))
     bad_argument(which + " lies outside its " + std::to_string(own.width) + "x" + std::to_string(own.height) +
                  " image (pixel centres at integers)");
-  // The depth map's pixels: the image plane scaled about its edge at -0.5 (net::scale_intrinsics).
+  // The depth map's pixels: the image plane scaled about its edge at -0.5 (vkdps::scale_intrinsics).
   const double x = (p.u + 0.5) * size.width / own.width - 0.5, y = (p.v + 0.5) * size.height / own.height - 0.5;
   MeasuredPoint point = window_depth(depth, x, y);
   if (point.samples == 0)
@@ -113,11 +108,14 @@ MeasuredPoint measure_point(const io::SceneView& view, const ViewSize& own, cons
 DistanceScale scale_from_distance(const std::string& out, const KnownDistance& distance) {
   if (!(std::isfinite(distance.metres) && distance.metres > 0))
     bad_argument("the known distance " + number_text(distance.metres) + " is not a positive number of metres");
-  const ReconstructionRecord record = read_reconstruction_record((fs::path(out) / "reconstruct.json").string());
+  const io::Reconstruction record = io::read_reconstruction(out);
+  const io::ReconstructionView& reconstructed = reconstructed_view(record, distance.view);
   const io::Scene scene = io::load_scene(record.scene);  // the file's units: S is relative to them
-  const io::SceneView& view = scene.views[reconstructed_view(scene, record, distance.view, out)];
+  if (reconstructed.index >= scene.views.size() || scene.views[reconstructed.index].name != reconstructed.name)
+    bad_input(out + ": view " + printable(reconstructed.name, 200) + " is not in its scene " + record.scene);
+  const io::SceneView& view = scene.views[reconstructed.index];
   const ViewSize own = view_size(view, 0, 0), size = view_size(view, record.width, record.height);
-  const DepthMap depth = view_depth(depth_path(out, view.name), size);
+  const DepthMap depth = view_depth(reconstructed.depth, size);
   DistanceScale scale;
   scale.scene = record.scene;
   scale.recorded_scale = record.scale;

@@ -243,7 +243,7 @@ def test_paths_are_str_or_pathlike_never_empty_nor_cut_at_a_nul(tmp_path):
     expect_error(bad, "path: an empty path names nothing", vkdps.Weights.load, "")
     expect_error(bad, "out: an empty path names nothing", vkdps.reconstruct, SAMPLE, "", method="classic")
     expect_error(bad, "path: expected a path", vkdps.read_image, 5)
-    expect_error(bad, "scale: expected a number, got a string", vkdps.load_scene, SAMPLE, scale="2")
+    expect_error(bad, "scale: expected a number", vkdps.load_scene, SAMPLE, scale=[2])
     expect_error(bad, "an empty name names no view", vkdps.load_scene(SAMPLE).index, "")
 
 
@@ -431,7 +431,7 @@ def test_depth_arrays_own_their_memory_without_a_copy(context):
     assert np.isfinite(depth).all()  # still readable once the result is gone
 
 
-def test_scenes_load_in_both_layouts():
+def test_scenes_load_in_both_layouts(tmp_path):
     demon = vkdps.load_scene(SAMPLE)
     assert demon.format == "demon" and demon.metric and len(demon) == 2
     assert demon.views[0].K.shape == (3, 3) and demon.views[0].pose.shape == (3, 4)
@@ -446,6 +446,14 @@ def test_scenes_load_in_both_layouts():
     scaled = vkdps.load_scene(os.path.join(SOURCE, "samples", "hololens_seq_5"), scale=2.0)
     assert scaled.metric
     assert np.allclose(scaled.views[0].pose[:, 3], 2 * colmap.views[0].pose[:, 3])
+    # scale= also takes the file `vkdps scale -o` writes, as the CLI's --scale does.
+    scale_file = tmp_path / "scale.json"
+    scale_file.write_text('{"metres_per_unit": 2.0}')
+    from_file = vkdps.load_scene(os.path.join(SOURCE, "samples", "hololens_seq_5"), scale=scale_file)
+    assert np.array_equal(from_file.views[0].pose, scaled.views[0].pose)
+    scale_file.write_text('{"metres": 2.0}')
+    expect_error(vkdps.ErrorCode.InvalidInput, "not a scale file written by vkdps scale", vkdps.load_scene,
+                 os.path.join(SOURCE, "samples", "hololens_seq_5"), scale=str(scale_file))
     image = vkdps.read_image(colmap.views[0].image_path)
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
 
