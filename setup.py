@@ -22,9 +22,13 @@ class CMakeBuild(build_ext):
             "cmake", "-S", str(ROOT), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
             "-DVKDPS_BUILD_TESTS=OFF", "-DVKDPS_BUILD_EXAMPLES=OFF", f"-DPython3_EXECUTABLE={sys.executable}",
         ]
+        jobs = os.cpu_count() or 1
+        # pip shows this (and CMake's [ NN%] lines) with -v; without it, a spinner only.
+        print(f"vkdps: configuring with CMake in {build}", file=sys.stderr, flush=True)
         subprocess.run(configure, check=True)
-        subprocess.run(["cmake", "--build", str(build), "--target", "vkdps_python", "-j", str(os.cpu_count() or 1)],
-                       check=True)
+        print(f"vkdps: building the library and the module with {jobs} job(s); a few minutes on 2 cores",
+              file=sys.stderr, flush=True)
+        subprocess.run(["cmake", "--build", str(build), "--target", "vkdps_python", "-j", str(jobs)], check=True)
         built = build / "python" / "vkdps" / pathlib.Path(self.get_ext_filename(ext.name)).name
         target = pathlib.Path(self.get_ext_fullpath(ext.name))
         target.parent.mkdir(parents=True, exist_ok=True)

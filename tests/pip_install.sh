@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `python3 -m pip install --no-build-isolation --no-index .` from a clean copy
+# `python3 -m pip install -v --no-build-isolation --no-index .` from a clean copy
 # of the checkout into a fresh virtual environment (with Debian's numpy through
 # --system-site-packages), offline, then imports the module and runs it once.
 set -euo pipefail
@@ -8,7 +8,14 @@ work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 mkdir -p "$work/src" && (cd "$source_dir" && git ls-files -z --cached --others --exclude-standard | xargs -0 cp --parents -t "$work/src")
 /usr/bin/python3 -m venv --system-site-packages "$work/venv"
-"$work/venv/bin/python" -m pip install --quiet --no-build-isolation --no-index "$work/src"
+# -v, as the README says: pip then shows the build's progress, which this checks.
+if ! "$work/venv/bin/python" -m pip install -v --no-build-isolation --no-index "$work/src" >"$work/pip.log" 2>&1; then
+  cat "$work/pip.log"
+  exit 1
+fi
+for progress in "vkdps: configuring with CMake" "vkdps: building the library" "Built target vkdps_python"; do
+  grep -q "$progress" "$work/pip.log" || { echo "pip_install: no \"$progress\" in pip -v's output" >&2; exit 1; }
+done
 cd "$work"  # not the checkout, whose python/ folder is not the installed package
 "$work/venv/bin/python" - "$source_dir/samples/mvs_test_00000" <<'PY'
 import sys
