@@ -1037,6 +1037,17 @@ TEST_F(CliTest, ReconstructShardsEqualOneRunWithDpsnet) {
   for (const auto& f : files) EXPECT_EQ(read_bytes(path("one/" + f)), read_bytes(path("uncached/" + f))) << f;
   // Random weights: any confidence in [0, 1] will do.
   check_confidence(path("one/confidence/00152"), path("one/depth/00152.npy"), 0.0f);
+  // --outlier-neighbours 0 turns the outlier removal off; the options are checked like the others.
+  r = vkdps("fuse " + path("sharded") + " --outlier-neighbours 0");
+  ASSERT_EQ(r.code, 0) << r.output;
+  EXPECT_NE(r.output.find("points (0 outliers removed)"), std::string::npos) << r.output;
+  for (const auto& [option, message] :
+       {std::pair<std::string, std::string>{" --outlier-neighbours 65", "'65' is not a whole number in [0, 64]"},
+        {" --outlier-std-ratio 0", "'0' is not a number in (0, 1e+30]"}}) {
+    r = vkdps("fuse " + path("sharded") + option);
+    EXPECT_EQ(r.code, 2) << option;
+    EXPECT_NE(r.output.find(message), std::string::npos) << r.output;
+  }
 }
 
 // ---- Issue 43, hostile input third round: reconstruct, fuse and eval-scene.

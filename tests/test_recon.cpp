@@ -361,20 +361,26 @@ TEST_F(FusedPlyTest, OutliersFarFromTheSurfaceAreRemoved) {
     for (int x = 0; x < 40; ++x)
       points.push_back({0.05f * x + jitter(random), 0.05f * y, 5 + jitter(random), 0, 0, -1, 1, 2, 3});
   for (int i = 0; i < 6; ++i) points.push_back({10.0f * i - 20, 40, 160, 0, 0, -1, 9, 9, 9});
+  // A clump of 12 far points, each with its nearest 8 within the clump (as a blob of wrong
+  // depth fuses): only neighbours beyond the clump tell them from the surface.
+  for (int i = 0; i < 12; ++i) points.push_back({30 + 0.05f * (i % 4), 30 + 0.05f * (i / 4), 120, 0, 0, -1, 9, 9, 9});
   std::vector<float> xyz;
   for (const auto& p : points) xyz.insert(xyz.end(), {p.x, p.y, p.z});
-  const std::vector<uint8_t> kept = statistical_inliers(xyz, 8, 6.0);
+  const FusionOptions defaults;
+  const std::vector<uint8_t> kept = statistical_inliers(xyz, defaults.outlier_neighbours, defaults.outlier_std_ratio);
   ASSERT_EQ(kept.size(), points.size());
   for (size_t i = 0; i < 1600; ++i) EXPECT_EQ(kept[i], 1) << "surface point " << i;
   for (size_t i = 1600; i < points.size(); ++i) EXPECT_EQ(kept[i], 0) << "outlier " << i;
-  EXPECT_EQ(statistical_inliers(xyz, 8, 6.0), kept);
+  EXPECT_EQ(statistical_inliers(xyz, defaults.outlier_neighbours, defaults.outlier_std_ratio), kept);
   EXPECT_EQ(statistical_inliers(xyz, 0, 6.0), std::vector<uint8_t>(points.size(), 1)) << "0 neighbours: off";
+  const std::vector<uint8_t> eight = statistical_inliers(xyz, 8, 6.0);
+  EXPECT_EQ(std::count(eight.begin() + 1606, eight.end(), 1), 12) << "8 neighbours keep the clump";
 
   FusedPlyWriter writer((dir_ / "fused.ply").string());
   writer.add(points);
-  writer.finish(8, 6.0);
+  writer.finish(defaults.outlier_neighbours, defaults.outlier_std_ratio);
   EXPECT_EQ(writer.count(), 1600u);
-  EXPECT_EQ(writer.removed(), 6u);
+  EXPECT_EQ(writer.removed(), 18u);
   const auto back = read_fused_ply((dir_ / "fused.ply").string());
   ASSERT_EQ(back.size(), 1600u);
   EXPECT_EQ(back.back().x, points[1599].x);

@@ -773,6 +773,14 @@ void add_fusion_options(CLI::App* app, vkdps::recon::FusionOptions& o) {
   app->add_option("--max-reprojection-error", o.max_reprojection_error, "fusion: largest reprojection error in pixels")
       ->check(kPositive)
       ->capture_default_str();
+  app->add_option("--outlier-neighbours", o.outlier_neighbours,
+                  "fused.ply: nearest points whose mean distance tells an outlier; 0 keeps every point")
+      ->transform(integer_in(0, 64))
+      ->capture_default_str();
+  app->add_option("--outlier-std-ratio", o.outlier_std_ratio,
+                  "fused.ply: standard deviations beyond the cloud's mean distance at which a point goes")
+      ->check(kPositive)
+      ->capture_default_str();
 }
 
 // run's options as CLI11 fills them: --method is a name, which CLI11 checks and run_args()

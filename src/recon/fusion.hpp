@@ -37,8 +37,10 @@ struct FusionOptions {
   // Statistical outlier removal from the fused cloud (fused.ply only; masks/ and colmap/
   // keep the consistency filter's pixels): a point goes when its mean distance to its
   // `outlier_neighbours` nearest points exceeds the cloud's mean of those by
-  // `outlier_std_ratio` standard deviations. 0 neighbours keeps every point.
-  int outlier_neighbours = 8;
+  // `outlier_std_ratio` standard deviations. 0 neighbours keeps every point. A blob
+  // of wrong depth fuses into a far clump whose points are each other's nearest, so
+  // the neighbours outnumber such clumps (bench/README.md, "Whole scenes").
+  int outlier_neighbours = 32;
   double outlier_std_ratio = 6.0;
 };
 
