@@ -17,6 +17,9 @@ for progress in "vkdps: configuring with CMake" "vkdps: building the library" "B
   grep -q "$progress" "$work/pip.log" || { echo "pip_install: no \"$progress\" in pip -v's output" >&2; exit 1; }
 done
 cd "$work"  # not the checkout, whose python/ folder is not the installed package
+# The command comes with the package, on the environment's PATH, and so does `python -m vkdps`.
+"$work/venv/bin/vkdps" run "$source_dir/samples/mvs_test_00000" -o "$work/cli" --method classic --labels 16 --quiet
+"$work/venv/bin/python" -m vkdps --help | grep -q "reconstruct"
 "$work/venv/bin/python" - "$source_dir/samples/mvs_test_00000" <<'PY'
 import sys
 import vkdps
@@ -28,5 +31,7 @@ estimator = vkdps.DepthEstimator(vkdps.Context(), method="classic")
 result = estimator.run([vkdps.read_image(v.image_path) for v in views], [v.K for v in views], [v.pose for v in views],
                        labels=16)
 assert result.depth.shape == (480, 640) and (result.depth > 0).mean() > 0.5
+import numpy as np
+assert np.array_equal(result.depth, np.load("cli/depth.npy")), "the packaged command's depth is the module's"
 print("pip_install: vkdps", vkdps.devices()[0].name, "from", vkdps.__file__)
 PY

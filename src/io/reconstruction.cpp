@@ -29,11 +29,6 @@ constexpr size_t kMaxRecordDepth = 8;
 // parsed value costs tens of bytes, so this bounds what a file of small values
 // costs once parsed, which its byte cap alone would not.
 constexpr size_t kMaxRecordEvents = size_t{1} << 22;
-// The farthest finite plane is labels times min_depth: the ranges reconstruct
-// accepts (recon/reconstruct.hpp), so a record past them is not its own.
-constexpr int kMaxLabels = 1024;
-constexpr double kMaxMinDepth = 1e4, kMaxScale = 1e30;
-constexpr int kMaxNeighbours = 64;
 constexpr int64_t kMaxViews = int64_t{1} << 30;  // a view's index in its scene
 
 std::string number_text(double value) {

@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "recon/fusion.hpp"
+#include "vkdps/io/reconstruction.hpp"
 #include "vkdps/vkdps.hpp"
 
 namespace vkdps::recon {
@@ -44,12 +45,11 @@ inline int default_neighbours(Method method) {
 constexpr double kPatchMatchPoseAngleDeg = 6, kPatchMatchPointsAngleDeg = 6;
 
 // The ranges ReconstructOptions and FusionOptions are checked against (the
-// CLI's): the farthest finite plane is labels times min_depth, so these keep
-// every plane finite.
-constexpr int kMaxLabels = 1024;
-constexpr int kMaxNeighbours = 64;
-constexpr float kMaxMinDepth = 1e4f;
-constexpr double kMaxScale = 1e30;
+// CLI's), which its record's reader holds to.
+using io::kMaxLabels;
+using io::kMaxMinDepth;
+using io::kMaxNeighbours;
+using io::kMaxScale;
 
 struct ReconstructOptions {
   std::string scene, out;

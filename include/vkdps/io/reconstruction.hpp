@@ -21,6 +21,14 @@
 
 namespace vkdps::io {
 
+// The ranges `vkdps reconstruct` checks its options against, so a record beyond them is not
+// one it wrote: the farthest finite plane is labels times min_depth, so these keep every
+// plane finite.
+inline constexpr int kMaxLabels = 1024;
+inline constexpr int kMaxNeighbours = 64;
+inline constexpr float kMaxMinDepth = 1e4f;
+inline constexpr double kMaxScale = 1e30;
+
 struct ReconstructionView {
   std::string name;     // the image's name in the scene
   std::string stem;     // its outputs' file name stem

@@ -1,0 +1,4 @@
+"""`python -m vkdps ...` runs the `vkdps` command."""
+from ._cli import main
+
+main()
