@@ -14,6 +14,10 @@
 // map: the softmax mass of the four labels floor(e) - 1 .. floor(e) + 2 around the expected
 // label (those outside 0..L-1 count as 0). A sharp, unimodal distribution gives ~1; a flat or
 // multi-modal one, where the soft-argmin averages unrelated depths, gives little.
+//
+// With far_limit > 0, vkdps::mask_invalid_depth's rule: a depth not in (0, far_limit] (NaN
+// and infinities included: far_limit is finite) is written as 0 and its confidence as 0, so
+// the device copies of the depth are masked as the host results are. 0: the raw depth.
 layout(local_size_x = 8, local_size_y = 8, local_size_z = 1) in;
 
 // A texel buffer: one gather a fetch on lavapipe, where a storage buffer is read lane by lane
@@ -31,6 +35,7 @@ layout(push_constant) uniform Params {
   float value_scale;
   int write_confidence;
   int peak;
+  float far_limit;
 } p;
 
 float value_at(int l, uint i00, uint i01, uint i10, uint i11, float w00, float w01, float w10, float w11, uint plane) {
@@ -80,12 +85,14 @@ void main() {
     }
   }
   uint out_index = uint(oy * p.out_w + ox);
-  depth[p.out_base + out_index] = float(p.labels) * p.min_depth / (expected + 1e-16);
+  float d = float(p.labels) * p.min_depth / (expected + 1e-16);
+  bool masked = p.far_limit > 0.0 && !(d > 0.0 && d <= p.far_limit);
+  depth[p.out_base + out_index] = masked ? 0.0 : d;
   if (p.write_confidence != 0) {
     int centre = int(floor(expected));
     float mass = 0.0;
     for (int l = max(centre - 1, 0); l <= min(centre + 2, p.labels - 1); ++l)
       mass += exp(value_at(l, i00, i01, i10, i11, w00, w01, w10, w11, plane) - best);
-    confidence[p.confidence_base + out_index] = mass / total;
+    confidence[p.confidence_base + out_index] = masked ? 0.0 : mass / total;
   }
 }

@@ -83,6 +83,58 @@ TEST_F(GpuTest, DepthRegressionConfidenceOfPeakedAndFlatCosts) {
   }
 }
 
+// With far_limit, depth and confidence are 0 where the depth is not in (0, far_limit]
+// (vkdps::mask_invalid_depth's rule) and bit for bit the raw op's elsewhere. A cost peaked
+// at label 0 regresses to labels * min_depth / 1e-16, far beyond the limit; a NaN cost gives a
+// NaN depth under the soft-argmin.
+TEST_F(GpuTest, DepthRegressionFarLimitMasksAsTheHostRule) {
+  const int labels = 16, h = 9, w = 13, oh = 36, ow = 52;
+  const float min_depth = 0.5f, far_limit = labels * min_depth;
+  const size_t plane = static_cast<size_t>(h) * w, out_plane = static_cast<size_t>(oh) * ow;
+  std::mt19937 rng(8);
+  auto cost = random_values(labels * plane, rng, -3.0f, 3.0f);
+  for (size_t i = 0; i < plane / 3; ++i) cost[i] = 40.0f;  // label 0 of the first rows
+  for (bool peak : {false, true}) {
+    std::vector<float> volume = cost;
+    if (!peak) volume[plane - 1] = std::nanf("");  // the last pixel's label 0
+    std::vector<float> expected_confidence;
+    const auto expected = reference::depth_regression(volume.data(), labels, h, w, oh, ow, min_depth, 1.0f,
+                                                      &expected_confidence, peak, far_limit);
+    DeviceArray in = upload(volume), masked = poisoned(out_plane), masked_confidence = poisoned(out_plane);
+    DeviceArray raw = poisoned(out_plane), raw_confidence = poisoned(out_plane);
+    ops::DepthRegressionArgs args{in.span(), masked.span(), labels, h, w, oh, ow, min_depth};
+    args.confidence = masked_confidence.span();
+    args.peak = peak;
+    args.far_limit = far_limit;
+    ops::DepthRegressionArgs raw_args = args;
+    raw_args.depth = raw.span();
+    raw_args.confidence = raw_confidence.span();
+    raw_args.far_limit = 0;
+    run_ops([&](ops::OpContext& ctx) {
+      ops::record_depth_regression(ctx, args);
+      ops::record_depth_regression(ctx, raw_args);
+    });
+    const std::string what = peak ? "peak" : "soft-argmin";
+    EXPECT_TRUE(matches_reference(download(masked), expected, "masked depth, " + what));
+    EXPECT_TRUE(matches_reference(download(masked_confidence), expected_confidence, "masked confidence, " + what));
+    const auto depth = download(masked), confidence = download(masked_confidence);
+    const auto raw_depth = download(raw), raw_conf = download(raw_confidence);
+    size_t zeros = 0;
+    for (size_t i = 0; i < out_plane; ++i) {
+      const bool invalid = !(raw_depth[i] > 0 && raw_depth[i] <= far_limit);
+      zeros += invalid;
+      EXPECT_EQ(depth[i], invalid ? 0.0f : raw_depth[i]) << what << " " << i;
+      EXPECT_EQ(confidence[i], invalid ? 0.0f : raw_conf[i]) << what << " " << i;
+    }
+    // Both kinds of pixel are there, so neither comparison passes vacuously.
+    EXPECT_GT(zeros, 0u) << what;
+    EXPECT_LT(zeros, out_plane) << what;
+    if (!peak) {
+      EXPECT_TRUE(std::isnan(raw_depth[out_plane - 1]));
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Shapes, DepthRegressionTest,
                          ::testing::Values(RegressionCase{16, 9, 13, 36, 52, 0.5f, 0.0f, 3.0f},
                                            RegressionCase{7, 10, 10, 10, 10, 0.25f, 0.0f, 1.0f},

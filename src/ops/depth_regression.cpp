@@ -1,5 +1,8 @@
 #include "ops/depth_regression.hpp"
 
+#include <algorithm>
+#include <cfloat>
+
 #include "shaders/depth_regression.hpp"
 
 namespace vkdps::ops {
@@ -24,7 +27,10 @@ void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args) {
                                              .min_depth = args.min_depth,
                                              .value_scale = args.value_scale,
                                              .write_confidence = confidence ? 1 : 0,
-                                             .peak = args.peak ? 1 : 0};
+                                             .peak = args.peak ? 1 : 0,
+                                             // Finite, so that the shader's range test also
+                                             // rejects an infinite depth under an infinite limit.
+                                             .far_limit = std::min(args.far_limit, FLT_MAX)};
   const vk::BufferBinding bindings[] = {in.binding, out.binding, conf.binding};
   ctx.recorder.dispatch(ctx.pipelines.get<shaders::depth_regression>(), bindings, pc, args.out_w, args.out_h, 1);
 }

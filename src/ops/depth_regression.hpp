@@ -20,6 +20,10 @@ struct DepthRegressionArgs {
   // The best label refined by a parabola through it and its neighbours instead
   // of the soft-argmin (sub-label precision for a nearly one-hot softmax).
   bool peak = false;
+  // vkdps::mask_invalid_depth's rule, applied as the depth is written: where it is not
+  // finite and positive or lies beyond far_limit, depth and confidence are written as 0.
+  // 0: the raw depth.
+  float far_limit = 0;
 };
 
 void record_depth_regression(OpContext& ctx, const DepthRegressionArgs& args);

@@ -200,7 +200,7 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 }
 
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
-                                    float value_scale, std::vector<float>* confidence, bool peak) {
+                                    float value_scale, std::vector<float>* confidence, bool peak, float far_limit) {
   std::vector<float> up = upsample_bilinear(cost, labels, h, w, oh, ow);
   for (auto& v : up) v *= value_scale;
   const size_t plane = static_cast<size_t>(oh) * ow;
@@ -230,12 +230,20 @@ std::vector<float> depth_regression(const float* cost, int labels, int h, int w,
       }
     }
     depth[i] = static_cast<float>(labels * static_cast<double>(min_depth) / (expected + 1e-16));
-    if (confidence) {
+    // A NaN cost makes the softmax, and so its mass, NaN (and floor(NaN) no label).
+    if (confidence && !std::isfinite(expected)) {
+      (*confidence)[i] = NAN;
+    } else if (confidence) {
       const int centre = static_cast<int>(std::floor(expected));
       double mass = 0;
       for (int l = std::max(centre - 1, 0); l <= std::min(centre + 2, labels - 1); ++l)
         mass += std::exp(up[l * plane + i] - best);
       (*confidence)[i] = static_cast<float>(mass / total);
+    }
+    const float d = depth[i];
+    if (far_limit > 0 && (!std::isfinite(d) || d <= 0 || d > far_limit)) {
+      depth[i] = 0;
+      if (confidence) (*confidence)[i] = 0;
     }
   }
   return depth;

@@ -58,10 +58,12 @@ std::vector<float> plane_sweep(const float* reference, int c_ref, const float* s
 // (align_corners = false), softmax over labels, expected label, L*dmin/(e+1e-16).
 // With `confidence`, also the softmax mass of labels floor(e) - 1 .. floor(e) + 2
 // per output pixel (MVSNet's probability map). With `peak`, the best label
-// refined by a parabola through it and its neighbours replaces e.
+// refined by a parabola through it and its neighbours replaces e. With far_limit > 0,
+// depth and confidence are 0 where the depth is not finite and positive or exceeds
+// far_limit (vkdps::mask_invalid_depth's rule).
 std::vector<float> depth_regression(const float* cost, int labels, int h, int w, int oh, int ow, float min_depth,
                                     float value_scale = 1.0f, std::vector<float>* confidence = nullptr,
-                                    bool peak = false);
+                                    bool peak = false, float far_limit = 0);
 
 // RGBA8 words (R in the low byte, as VK_FORMAT_R8G8B8A8 stores them) -> planar
 // RGB [3][count] normalised as DPSNet's input, (v / 255 - 0.5) / 0.5; alpha ignored.
