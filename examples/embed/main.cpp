@@ -9,7 +9,7 @@
 // own R32_SFLOAT VkImage, submits that command buffer itself, reads the image
 // back, and checks the result equals vkdps's host-memory path bit for bit
 // (and the asynchronous submit() path, and inputs and depth in the
-// application's VkBuffers, too).
+// application's VkBuffers, too), masked and with raw_depth.
 #include <vkdps/vkdps.hpp>
 
 #include <algorithm>
@@ -189,6 +189,9 @@ App create_app() {
   return app;
 }
 
+// Bit for bit: a NaN left in the application's buffer differs from any depth.
+bool differs(float a, float b) { return std::memcmp(&a, &b, sizeof a) != 0; }
+
 std::vector<uint8_t> synthetic_rgb(int w, int h, double shift) {
   std::vector<uint8_t> rgb(static_cast<size_t>(w) * h * 3);
   for (int y = 0; y < h; ++y)
@@ -256,7 +259,10 @@ int main(int argc, char** argv) {
     vkdps::Camera ref_cam{{f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1}, {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0}};
     vkdps::Camera src_cam{ref_cam.K, {1, 0, 0, -0.1, 0, 1, 0, 0, 0, 0, 1, 0}};
     vkdps::DepthRequest gpu_request;
-    gpu_request.labels = 8;
+    // Three labels: the soft-argmin of random weights' nearly flat softmax lies near label 1,
+    // so some pixels regress beyond the far limit (3 * min_depth) and are masked, and the
+    // comparisons below see masked and valid pixels both.
+    gpu_request.labels = 3;
     gpu_request.reference.camera = ref_cam;
     gpu_request.reference.image.width = w;
     gpu_request.reference.image.height = h;
@@ -268,8 +274,8 @@ int main(int argc, char** argv) {
     src_view.image.vk_image = inputs[1].image;
     gpu_request.sources.push_back(src_view);
     gpu_request.depth_image = depth_image.image;
-    // The device copies hold the raw depth; the host results are compared raw too.
-    gpu_request.raw_depth = true;
+    // The device copies are masked as the host results are (0 = no valid depth) unless
+    // raw_depth, which step 5 asks for.
 
     // 1. Recorded into the application's command buffer, submitted by it.
     VkCommandBuffer cmd = app.begin_commands();
@@ -316,20 +322,30 @@ int main(int argc, char** argv) {
     buffer_request.depth_buffer = app_buffer.buffer;
     buffer_request.depth_buffer_offset = depth_offset;
     vkdps::DepthResult buffers = dpsnet->run(buffer_request);
+    std::vector<float> masked_in_buffer(depth_in_buffer, depth_in_buffer + static_cast<size_t>(w) * h);
 
-    size_t differ_image = 0, differ_async = 0, differ_collect = 0, differ_buffers = 0;
+    // 5. The same with raw_depth: the device copy is the raw depth, as the host result is.
+    std::fill(depth_in_buffer, depth_in_buffer + static_cast<size_t>(w) * h, std::nanf(""));
+    buffer_request.raw_depth = true;
+    vkdps::DepthResult raw = dpsnet->run(buffer_request);
+
+    size_t differ_image = 0, differ_async = 0, differ_collect = 0, differ_buffers = 0, differ_raw = 0, masked = 0;
     for (size_t i = 0; i < from_image.size(); ++i) {
-      differ_image += from_image[i] != host.depth.values[i];
-      differ_async += async.depth.values[i] != host.depth.values[i];
-      differ_collect += recorded.depth.values[i] != host.depth.values[i];
-      // A NaN left in the application's buffer counts as different too.
-      differ_buffers += depth_in_buffer[i] != host.depth.values[i] || buffers.depth.values[i] != host.depth.values[i];
+      differ_image += differs(from_image[i], host.depth.values[i]);
+      differ_async += differs(async.depth.values[i], host.depth.values[i]);
+      differ_collect += differs(recorded.depth.values[i], host.depth.values[i]);
+      differ_buffers +=
+          differs(masked_in_buffer[i], host.depth.values[i]) || differs(buffers.depth.values[i], host.depth.values[i]);
+      differ_raw += differs(depth_in_buffer[i], raw.depth.values[i]);
+      // Where the mask applies (the raw depth is valid elsewhere with these weights), so that
+      // the masked comparisons cannot pass without it.
+      masked += host.depth.values[i] == 0 && raw.depth.values[i] != 0;
     }
     std::printf(
-        "embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ; submit(): %zu; collect(): %zu; "
-        "VkBuffer inputs and depth_buffer: %zu\n",
-        w, h, context->device().name.c_str(), differ_image, from_image.size(), differ_async, differ_collect,
-        differ_buffers);
+        "embed: %dx%d on %s: depth image vs host path: %zu of %zu pixels differ (%zu masked); submit(): %zu; "
+        "collect(): %zu; VkBuffer inputs and depth_buffer: %zu; raw_depth: %zu\n",
+        w, h, context->device().name.c_str(), differ_image, from_image.size(), masked, differ_async, differ_collect,
+        differ_buffers, differ_raw);
 
     destroy(app, app_buffer);
     destroy(app, staging);
@@ -343,7 +359,8 @@ int main(int argc, char** argv) {
     vkDestroyCommandPool(app.device, app.pool, nullptr);
     vkDestroyDevice(app.device, nullptr);
     vkDestroyInstance(app.instance, nullptr);
-    return differ_image == 0 && differ_async == 0 && differ_collect == 0 && differ_buffers == 0 ? 0 : 1;
+    const bool same = differ_image == 0 && differ_async == 0 && differ_collect == 0 && differ_buffers == 0;
+    return same && differ_raw == 0 && masked > 0 ? 0 : 1;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "embed: %s\n", e.what());
     return 1;

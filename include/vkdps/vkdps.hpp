@@ -212,9 +212,8 @@ struct DepthRequest {
   // DPSNet: also copy the depth (float32 scene units, row-major) into the
   // application's buffer (usage TRANSFER_DST, width*height*4 bytes at
   // depth_buffer_offset) and/or R32_SFLOAT image (usage TRANSFER_DST, in
-  // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL). These device copies are
-  // the raw depth, whatever raw_depth says: values beyond labels * min_depth are
-  // invalid there.
+  // depth_image_layout: TRANSFER_DST_OPTIMAL or GENERAL). These device copies
+  // equal DepthResult::depth bit for bit: masked (0 = invalid) unless raw_depth.
   VkBuffer depth_buffer = VK_NULL_HANDLE;
   VkDeviceSize depth_buffer_offset = 0;
   VkImage depth_image = VK_NULL_HANDLE;

@@ -58,6 +58,8 @@ class DpsnetMethod final : public DepthMethod {
 net::DpsnetOptions options_of(const DepthRequest& request) {
   net::DpsnetOptions options;
   options.initial_depth = request.initial_depth;
+  // Masked on the device too, for the copies into the application's buffer and image.
+  options.far_limit = mask_limit(request);
   return options;
 }
 

@@ -499,6 +499,7 @@ class DpsnetVulkan::Forward {
     ops::DepthRegressionArgs args{ws_.span(kRefined), depth.sub(0, image_plane_), L_, h4_, w4_, H_, W_,
                                   input_.min_depth};
     args.confidence = ws_.span(kConfidence);
+    args.far_limit = ws_.options.far_limit;
     ops::record_depth_regression(ctx_, args);
     if (ws_.options.initial_depth) {
       args.confidence = {};

@@ -23,6 +23,10 @@ struct DpsnetOptions {
   std::function<void(const std::string& stage, double fraction)> progress;
   // Measure each stage's device time with timestamp queries (see stage_seconds).
   bool stage_timings = false;
+  // Both regressions (depth and initial depth) write vkdps::mask_invalid_depth's mask with
+  // this far limit, so the depth copied to a DepthTarget is masked as the host result is.
+  // 0: the raw depth.
+  float far_limit = 0;
 };
 
 // Device seconds of one stage of the forward, summed over views.
