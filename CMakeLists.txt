@@ -228,8 +228,11 @@ target_include_directories(vkdps_io_shared PUBLIC $<INSTALL_INTERFACE:${CMAKE_IN
 # OpenCV decodes and encodes the images: a private dependency of the shared
 # library, so a consumer of vkdps::io needs no OpenCV package.
 target_link_libraries(vkdps_io_shared PUBLIC vkdps_shared PRIVATE ${OpenCV_LIBS} JPEG::JPEG)
+# Installed beside libvkdps, which it needs: $ORIGIN finds it for a program that links only
+# libvkdps_io (its own rpath reaches only its direct dependencies).
 set_target_properties(vkdps_io_shared PROPERTIES OUTPUT_NAME vkdps_io VERSION ${PROJECT_VERSION}
-                                                 SOVERSION ${PROJECT_VERSION_MAJOR} EXPORT_NAME io)
+                                                 SOVERSION ${PROJECT_VERSION_MAJOR} EXPORT_NAME io
+                                                 INSTALL_RPATH "\$ORIGIN")
 if(NOT VKDPS_SANITIZE)
   target_link_options(vkdps_io_shared PRIVATE LINKER:--no-undefined)
 endif()
