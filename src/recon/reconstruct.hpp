@@ -6,7 +6,7 @@
 // OUT holds, besides what fusion writes (see fuse_output):
 //   reconstruct.json          the scene, settings and views (index, name, output stem)
 //   pairs.txt                 the neighbours of every view (recon/pairs.hpp)
-//   depth/STEM.npy, .png      float32 metres; uint16 millimetres (0 = invalid)
+//   depth/STEM.npy, .png      float32 scene units; uint16 thousandths of them (0 = invalid)
 //   depth/STEM_color.png      colour preview
 //   confidence/STEM.npy, .png float32 in [0, 1]; 8-bit
 //   normal/STEM.npy           PatchMatch: float32 3 x height x width, camera frame
