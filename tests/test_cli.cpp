@@ -527,8 +527,13 @@ TEST_F(CliTest, RunReplacesItsOutputsAsOneSet) {
     ::kill(child, SIGKILL);
     ::waitpid(child, nullptr, 0);
     const auto sizes = output_sizes(folder);
-    EXPECT_TRUE(std::all_of(sizes.begin(), sizes.end(), [&](const auto& s) { return s == sizes.front(); }))
-        << "a mix of old and new outputs after a kill at " << milliseconds << " ms";
+    // A mix only where the kill fell among the renames: its staging folder, marked, holds the
+    // rest of the set, which the next run moves in (StagedOutputs.ReplacesTheOldSetOnlyWhenCommitted).
+    if (!std::all_of(sizes.begin(), sizes.end(), [&](const auto& s) { return s == sizes.front(); })) {
+      bool committing = false;
+      for (const auto& entry : fs::directory_iterator(folder)) committing |= fs::exists(entry.path() / ".committing");
+      EXPECT_TRUE(committing) << "a mix of old and new outputs after a kill at " << milliseconds << " ms";
+    }
   }
   // The next run removes the staging folders the killed ones left.
   ASSERT_EQ(vkdps("run " + sample("hololens_00142") + " --method classic -q --size 128x128 -o " + folder).code, 0);

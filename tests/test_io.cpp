@@ -306,11 +306,23 @@ TEST(StagedOutputs, ReplacesTheOldSetOnlyWhenCommitted) {
   ::waitpid(writer, nullptr, 0);
   write_set(5, true);
   EXPECT_FALSE(fs::exists(live)) << "its writer is gone";
+  // A writer killed among its renames (fused.ply of its set 6 moved in, masks/ not yet):
+  // the next set moves the rest of that one in before it starts.
+  const std::string half = out + "/.vkdps-staging-00000000000000a3";
+  fs::create_directories(half + "/masks");
+  write_file_atomically(half + "/.lock", {});
+  write_file_atomically(half + "/.committing", {});
+  write_file_atomically(half + "/masks/a.png", {6});
+  write_file_atomically(out + "/fused.ply", {6});
+  { StagedOutputs next(out); }
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{6})) << "the killed set completed";
+  EXPECT_EQ(read_bytes(out + "/fused.ply"), (std::vector<uint8_t>{6}));
+  EXPECT_FALSE(fs::exists(half));
   // A folder where the set has a file is refused, and nothing moves.
   fs::remove(out + "/fused.ply");
   fs::create_directories(out + "/fused.ply");
   EXPECT_VKDPS_ERROR(write_set(4, true), ErrorCode::InvalidArgument, "is a directory");
-  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{5}));
+  EXPECT_EQ(read_bytes(out + "/masks/a.png"), (std::vector<uint8_t>{6}));
 }
 
 // A FIFO, a symbolic link or a folder at the path would be replaced by the rename: refused,

@@ -146,6 +146,11 @@ constexpr std::string_view kStagingPrefix = ".vkdps-staging-";
 constexpr std::string_view kStagingMadePrefix = ".vkdps-staging-new-";
 // Inside a staging folder: the file its writer holds locked while it lives.
 constexpr std::string_view kStagingLock = ".lock";
+// Made in a staging folder as its renames begin: one left by a killed writer holds the rest
+// of a set whose first files are in already, which the next writer moves in.
+constexpr std::string_view kStagingCommitting = ".committing";
+// A folder of the old set, moved aside into the staging folder during the renames.
+constexpr std::string_view kStagingAside = ".old-";
 
 std::string random_hex() {
   std::random_device random;
@@ -153,6 +158,42 @@ std::string random_hex() {
   char text[17];
   std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(value));
   return text;
+}
+
+// The set's entries in a staging folder, in name order: all but its lock, marker and the
+// old set's folders moved aside.
+std::vector<std::filesystem::path> staged_entries(const std::string& staging) {
+  std::vector<std::filesystem::path> entries;
+  std::error_code error;
+  for (const auto& entry : std::filesystem::directory_iterator(staging, error)) {
+    const std::string name = entry.path().filename().string();
+    if (name != kStagingLock && name != kStagingCommitting && name.rfind(kStagingAside, 0) != 0)
+      entries.push_back(entry.path());
+  }
+  if (error) throw Error(ErrorCode::Io, staging + ": cannot list the staging folder: " + error.message());
+  std::sort(entries.begin(), entries.end());
+  return entries;
+}
+
+// Renames each entry into `folder`: a folder of the old set first goes aside into the
+// staging folder (rename() cannot replace a folder that has files).
+void move_entries_in(const std::vector<std::filesystem::path>& entries, const std::string& staging,
+                     const std::string& folder) {
+  namespace fs = std::filesystem;
+  std::error_code error;
+  auto fail = [](const std::string& path, const std::error_code& code) {
+    throw Error(ErrorCode::Io, path + ": cannot move the new output in: " + code.message());
+  };
+  for (const auto& entry : entries) {
+    const fs::path target = fs::path(folder) / entry.filename();
+    if (fs::is_directory(fs::symlink_status(entry, error)) && fs::exists(fs::symlink_status(target, error))) {
+      const fs::path aside = fs::path(staging) / (std::string(kStagingAside) + entry.filename().string());
+      fs::rename(target, aside, error);
+      if (error) fail(target.string(), error);
+    }
+    fs::rename(entry, target, error);
+    if (error) fail(target.string(), error);
+  }
 }
 
 // Staging folders whose writer is gone (a kill -9 before commit), found by taking their
@@ -168,8 +209,12 @@ void remove_abandoned_staging(const std::filesystem::path& folder) {
     if (::access(lock.c_str(), F_OK) != 0) continue;
     try {
       const LockedFile held = LockedFile::acquire(lock, false, entry.path().string());
+      if (held.fd() < 0) continue;
+      // Killed among its renames: the folder holds old and new files, so the rest go in.
+      if (::access((entry.path() / kStagingCommitting).c_str(), F_OK) == 0)
+        move_entries_in(staged_entries(entry.path().string()), entry.path().string(), folder.string());
       std::error_code ignored;
-      if (held.fd() >= 0) std::filesystem::remove_all(entry.path(), ignored);
+      std::filesystem::remove_all(entry.path(), ignored);
     } catch (const Error&) {
       // A lock this file system cannot take: the folder is left, as its writer cannot be asked.
     }
@@ -209,12 +254,8 @@ StagedOutputs::~StagedOutputs() {
 
 void StagedOutputs::commit() {
   namespace fs = std::filesystem;
-  std::vector<fs::path> entries;
+  const std::vector<fs::path> entries = staged_entries(staging_);
   std::error_code error;
-  for (const auto& entry : fs::directory_iterator(staging_, error))
-    if (entry.path().filename() != kStagingLock) entries.push_back(entry.path());
-  if (error) throw Error(ErrorCode::Io, staging_ + ": cannot list the staging folder: " + error.message());
-  std::sort(entries.begin(), entries.end());
   for (const auto& entry : entries) {
     const std::string target = (fs::path(folder_) / entry.filename()).string();
     if (fs::is_directory(fs::symlink_status(entry, error))) {
@@ -223,21 +264,8 @@ void StagedOutputs::commit() {
       check_output_file(target);
     }
   }
-  auto fail = [](const std::string& path, const std::error_code& code) {
-    throw Error(ErrorCode::Io, path + ": cannot move the new output in: " + code.message());
-  };
-  for (const auto& entry : entries) {
-    const fs::path target = fs::path(folder_) / entry.filename();
-    if (fs::is_directory(fs::symlink_status(entry, error)) && fs::exists(fs::symlink_status(target, error))) {
-      // rename() cannot replace a folder that has files: the old one goes
-      // aside into the staging folder, which is removed once all is in.
-      const fs::path aside = fs::path(staging_) / (".old-" + entry.filename().string());
-      fs::rename(target, aside, error);
-      if (error) fail(target.string(), error);
-    }
-    fs::rename(entry, target, error);
-    if (error) fail(target.string(), error);
-  }
+  write_file_atomically((fs::path(staging_) / kStagingCommitting).string(), {});
+  move_entries_in(entries, staging_, folder_);
   committed_ = true;
   fs::remove_all(staging_, error);
 }

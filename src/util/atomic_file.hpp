@@ -35,8 +35,9 @@ void check_output_file(const std::string& path);
 // staging folder (".vkdps-staging-RANDOM", whose ".lock" its writer holds with
 // flock while it lives), which the next StagedOutputs in `folder` removes once
 // nobody holds that lock: a live writer's is kept whatever its process, PID
-// namespace or machine. Only a kill during the renames themselves
-// (microseconds) can leave a mix of old and new files.
+// namespace or machine. A kill during the renames themselves (a millisecond)
+// leaves a mix of old and new files and the staging folder marked as
+// committing, whose rest the next StagedOutputs in `folder` moves in first.
 class StagedOutputs {
  public:
   // Creates `folder` if needed and the staging folder in it. Throws Error(Io).
